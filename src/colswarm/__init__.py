@@ -1,0 +1,16 @@
+"""colswarm: robot swarms in column formation avoiding obstacles.
+
+The control laws of Shibahara, Wakasa and Sawada, "Network weight and
+time-varying potential function for obstacle avoidance of swarm robots in
+column formation", SICE JCMSI 15(1), 2022, on a pymunk world.
+
+    >>> from colswarm import load_scenario, Simulation
+    >>> sc = load_scenario("scenarios/trajectory.toml").resized(5, 5)   # doctest: +SKIP
+    >>> result = Simulation(sc, pattern="e").run(steps=10)             # doctest: +SKIP
+"""
+
+from .config import Scenario, ScenarioError, load_scenario
+from .patterns import PATTERNS
+from .simulate import RunResult, Simulation
+
+__all__ = ["PATTERNS", "RunResult", "Scenario", "ScenarioError", "Simulation", "load_scenario"]

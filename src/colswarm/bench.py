@@ -1,0 +1,66 @@
+"""``colswarm bench``: steps/s of the whole step loop and its split, per swarm size.
+
+Each size runs the trajectory scenario on a square grid (same spacing, head
+and centre; the obstacles stay where they are), a few warm-up steps, then
+the timed steps.  The median over steps is quoted, since these machines are
+shared and noisy; the split gives each part's median ms per step.
+"""
+
+from __future__ import annotations
+
+import math
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .config import ScenarioError, load_scenario
+from .simulate import PARTS, Simulation
+
+WARMUP = 10
+
+
+def default_scenario() -> Path:
+    """scenarios/trajectory.toml, next to the working directory or the source checkout."""
+    for base in (Path.cwd(), Path(__file__).resolve().parents[2]):
+        path = base / "scenarios" / "trajectory.toml"
+        if path.is_file():
+            return path
+    raise ScenarioError("cannot find scenarios/trajectory.toml; pass --scenario FILE")
+
+
+def bench_case(scenario_path: str | Path | None, n: int, steps: int, pattern: str,
+               contacts: str) -> dict[str, float]:
+    sc = load_scenario(scenario_path or default_scenario())
+    side = math.isqrt(n)
+    sc = sc.resized(side, side).with_overrides({"run.steps": steps + WARMUP,
+                                                "run.record_every": steps + WARMUP})
+    t0 = time.perf_counter()
+    sim = Simulation(sc, pattern=pattern, contacts=contacts)
+    build = time.perf_counter() - t0
+    result = sim.run()
+    timed = result.part_times[WARMUP:-1]  # the last row has no engine step
+    total = timed.sum(axis=1)
+    out = {"n": n, "build_s": build, "steps_per_s": 1.0 / float(np.median(total)),
+           "ms_per_step": 1e3 * float(np.median(total))}
+    for i, part in enumerate(PARTS):
+        out[f"{part}_ms"] = 1e3 * float(np.median(timed[:, i]))
+    return out
+
+
+def run_bench(scenario_path: str | Path | None, sizes: list[int], steps: int, pattern: str,
+              contacts: str) -> list[dict[str, float]]:
+    print(f"colswarm bench: trajectory scenario, pattern ({pattern}), {contacts} mode, "
+          f"{steps} timed steps after {WARMUP} warm-up; medians per step")
+    print(f"host: {platform.node()}, {platform.processor() or platform.machine()}, "
+          f"python {platform.python_version()}")
+    head = f"{'N':>8} {'steps/s':>9} {'ms/step':>8} " + " ".join(f"{p + '_ms':>13}" for p in PARTS)
+    print(head)
+    rows = []
+    for n in sizes:
+        r = bench_case(scenario_path, n, steps, pattern, contacts)
+        rows.append(r)
+        print(f"{n:>8d} {r['steps_per_s']:>9.1f} {r['ms_per_step']:>8.2f} "
+              + " ".join(f"{r[p + '_ms']:>13.3f}" for p in PARTS), flush=True)
+    return rows

@@ -1,0 +1,197 @@
+"""The command line: ``colswarm run``, ``colswarm bench``, ``colswarm schema``,
+``colswarm patterns``.
+
+Exit codes: 0 success; 1 the run diverged (its records are kept);
+2 bad input (scenario, override, output path), with a one-line message;
+130 interrupted by Ctrl-C (its records are kept).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+from typing import Sequence
+
+from .config import ScenarioError, load_scenario, parse_override, schema_markdown
+from .patterns import PATTERNS
+
+EXIT_DIVERGED, EXIT_USAGE, EXIT_INTERRUPTED = 1, 2, 130
+
+
+class UsageError(Exception):
+    """Bad input: printed as one line, exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2 (argparse's own convention)
+        self.exit(EXIT_USAGE, f"colswarm: error: {message}\n")
+
+
+def _pattern_help() -> str:
+    return "; ".join(f"{k}: {p.name} (weights ({p.weight}), {p.potential})"
+                     for k, p in PATTERNS.items())
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="colswarm",
+        description=(
+            "Simulate large robot swarms in column formation avoiding obstacles with the "
+            "control laws of Shibahara, Wakasa and Sawada (SICE JCMSI 2022), on a pymunk world."
+        ),
+        epilog="Exit codes: 0 ok, 1 diverged (records kept), 2 bad input, 130 interrupted.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    run = sub.add_parser(
+        "run", help="run a scenario and write a run folder",
+        description="Run a scenario file for one pattern and write a run folder with "
+                    "trajectory.npz, metrics.csv and manifest.json.",
+    )
+    run.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file (see `colswarm schema`)")
+    run.add_argument("--pattern", choices=list(PATTERNS), help="the paper's pattern, overriding "
+                     f"control.pattern: {_pattern_help()}")
+    run.add_argument("--steps", type=int, metavar="K", help="number of steps (overrides run.steps)")
+    run.add_argument("--contacts", choices=["resolve", "detect"],
+                     help="contact mode (overrides run.contacts): 'detect' counts contacts only "
+                          "(the paper's ideal dynamics), 'resolve' lets the engine resolve them")
+    run.add_argument("--record-every", type=int, metavar="K",
+                     help="keep every K-th frame in trajectory.npz (overrides run.record_every)")
+    run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                     help="override any scenario field by dotted name, e.g. --set control.eps=0.05 "
+                          "--set obstacles.2.ko=1000 (repeatable; values are TOML)")
+    run.add_argument("--out", type=Path, metavar="DIR",
+                     help="run folder to write (default: runs/<scenario>-<pattern>)")
+    run.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
+
+    bench = sub.add_parser(
+        "bench", help="measure steps/s and the split of a step",
+        description="Time the trajectory scenario's step loop at several swarm sizes and print "
+                    "the median steps/s and the split of a step (controller, engine, contacts, "
+                    "metrics).",
+    )
+    bench.add_argument("--scenario", default=None, metavar="SCENARIO",
+                       help="scenario file (default: the packaged scenarios/trajectory.toml)")
+    bench.add_argument("--sizes", default="2500,10000", metavar="N,N,...",
+                       help="swarm sizes (square grids; default 2500,10000)")
+    bench.add_argument("--steps", type=int, default=200, metavar="K",
+                       help="timed steps per size (default 200)")
+    bench.add_argument("--pattern", choices=list(PATTERNS), default="e")
+    bench.add_argument("--contacts", choices=["resolve", "detect"], default="detect")
+
+    sub.add_parser("schema", help="print the scenario schema (markdown)",
+                   description="Print every scenario field with its rule, default and meaning.")
+    sub.add_parser("patterns", help="list the paper's five patterns",
+                   description="List the patterns (a)-(e) and the laws each combines.")
+    return parser
+
+
+def _summary(result: object, out: Path) -> str:
+    from .simulate import RunResult
+
+    assert isinstance(result, RunResult)
+    sc = result.scenario
+    col = result.column
+    last = -1
+    fe_mean, fe_max = col("formation_error_mean")[last], col("formation_error_max")[last]
+    clear = col("min_obstacle_clearance")
+    rr, ro = col("contacts_robot_robot"), col("contacts_robot_obstacle")
+    clear_txt = "no obstacles" if math.isnan(clear[0]) else f"smallest obstacle clearance {clear.min():.3g}"
+    status = {"complete": "Ran", "diverged": "DIVERGED:", "interrupted": "INTERRUPTED:"}[result.status]
+    return (
+        f"{status} scenario '{sc.name}', pattern {result.laws.label} [{result.laws.description}], "
+        f"{sc.n_robots} robots, {result.steps_done} of {sc.run.steps} steps in {result.contacts_mode} "
+        f"mode, {result.wall_time:.1f} s ({result.steps_per_second:.0f} steps/s). "
+        f"At the last step: formation error mean {fe_mean:.3g} / max {fe_max:.3g}, head rank at "
+        f"mean x {col('head_x_mean')[last]:.2f} (target {sc.target.xg:g}), Vg {col('Vg')[last]:.4g}. "
+        f"Over the run: smallest robot-robot distance {col('min_robot_distance').min():.3g}, "
+        f"{clear_txt}; engine contacts: {int(rr.max())} robot-robot and {int(ro.max())} "
+        f"robot-obstacle at most at once, in {int((rr > 0).sum())} and {int((ro > 0).sum())} steps. "
+        + (f"{result.message}. " if result.message else "")
+        + f"Wrote {out}/ (trajectory.npz with {len(result.frame_steps)} frames, metrics.csv, "
+        f"manifest.json)."
+    )
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .records import OutputError, prepare_out_dir, write_run
+    from .simulate import Simulation
+
+    sc = load_scenario(args.scenario)
+    overrides = dict(parse_override(s) for s in args.set)
+    if args.pattern:
+        overrides["control.pattern"] = args.pattern
+    if args.steps is not None:
+        overrides["run.steps"] = args.steps
+    if args.contacts:
+        overrides["run.contacts"] = args.contacts
+    if args.record_every is not None:
+        overrides["run.record_every"] = args.record_every
+    if overrides:
+        sc = sc.with_overrides(overrides, source="command line")
+    out = args.out or Path("runs") / f"{sc.name}-{sc.control.pattern}"
+    try:
+        prepare_out_dir(out)  # fail before the run, not after it
+    except OutputError as e:
+        raise UsageError(str(e)) from None
+    sim = Simulation(sc)
+    result = sim.run(progress=not args.quiet)
+    write_run(result, out)
+    if not args.quiet:
+        print(_summary(result, out))
+    if result.status == "diverged":
+        print(f"colswarm: {result.message}", file=sys.stderr)
+        return EXIT_DIVERGED
+    if result.status == "interrupted":
+        return EXIT_INTERRUPTED
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from .bench import run_bench
+
+    try:
+        sizes = [int(s) for s in args.sizes.split(",") if s.strip()]
+    except ValueError:
+        raise UsageError(f"--sizes {args.sizes!r}: expected comma-separated integers") from None
+    for n in sizes:
+        side = math.isqrt(n)
+        if side * side != n or n < 1:
+            raise UsageError(f"--sizes: {n} is not a square number (the grid is m x m)")
+    if args.steps < 1:
+        raise UsageError("--steps: must be >= 1")
+    run_bench(args.scenario, sizes, args.steps, args.pattern, args.contacts)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return EXIT_USAGE
+    try:
+        if args.command == "run":
+            return cmd_run(args)
+        if args.command == "bench":
+            return cmd_bench(args)
+        if args.command == "schema":
+            print(schema_markdown())
+            return 0
+        if args.command == "patterns":
+            for k, p in PATTERNS.items():
+                print(f"({k}) {p.name:15s} weights ({p.weight:>2s})  obstacle potential {p.potential}")
+            return 0
+    except (ScenarioError, UsageError) as e:
+        print(f"colswarm: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("colswarm: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    raise AssertionError(args.command)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

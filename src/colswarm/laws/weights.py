@@ -1,0 +1,73 @@
+"""Network weights a_ij of the formation law (13): equations (7), (19), (20), (21).
+
+Every function is pure numpy and works on one entry per *directed* edge
+i -> j of the grid graph (j in N_i, the front/back/left/right neighbours of i):
+
+    dist      (E,)  |p_i - p_j|, the current distance along the edge
+    returns   (E,)  a_ij >= 0
+
+No engine import here: the laws can be tested, plotted and differentiated alone.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Distances are floored at this value before dividing by them in (19) and
+#: (20), so that two robots at exactly the same point give a huge but finite
+#: weight (the divergence check then stops the run) instead of inf/NaN.
+DISTANCE_FLOOR = 1e-12
+
+WEIGHT_LAWS = ("7", "19", "20", "21")
+
+
+def weight_threshold(dist: np.ndarray, rho: float) -> np.ndarray:
+    """(7): a_ij = 1 if |p_i - p_j| <= rho else 0 (the conventional law)."""
+    return (dist <= rho).astype(float)
+
+
+def weight_inverse(dist: np.ndarray, d: float) -> np.ndarray:
+    """(19): a_ij = d / |p_i - p_j| (previous 1): the closer, the stronger."""
+    return d / np.maximum(dist, DISTANCE_FLOOR)
+
+
+def weight_disconnect(
+    dist: np.ndarray, d: float, rho: float, sigma: float, detecting: np.ndarray
+) -> np.ndarray:
+    """(20): a_ij = d / |p_i - p_j| if |p_i - p_j| <= rho, but 0 if robot i
+    detects an obstacle (ah_i = 1) and d / |p_i - p_j| < sigma (previous 2).
+
+    ``detecting`` (E,) bool is ah_i of the edge's *source* robot i, so a_ij and
+    a_ji can differ.  Edges longer than rho get 0, as in (7).
+    """
+    ratio = d / np.maximum(dist, DISTANCE_FLOOR)
+    a = np.where(dist <= rho, ratio, 0.0)
+    a[detecting & (ratio < sigma)] = 0.0
+    return a
+
+
+def weight_exponential(dist: np.ndarray, d: float) -> np.ndarray:
+    """(21): a_ij = exp(-| |p_i - p_j| - d |) (proposed 1): weakest when the edge
+    is far from its desired length d, whether stretched or compressed."""
+    return np.exp(-np.abs(dist - d))
+
+
+def edge_weights(
+    law: str,
+    dist: np.ndarray,
+    *,
+    d: float,
+    rho: float,
+    sigma: float,
+    detecting: np.ndarray,
+) -> np.ndarray:
+    """Dispatch to the weight law named by its equation number ("7", "19", "20", "21")."""
+    if law == "7":
+        return weight_threshold(dist, rho)
+    if law == "19":
+        return weight_inverse(dist, d)
+    if law == "20":
+        return weight_disconnect(dist, d, rho, sigma, detecting)
+    if law == "21":
+        return weight_exponential(dist, d)
+    raise ValueError(f"unknown weight law {law!r}; expected one of {WEIGHT_LAWS}")

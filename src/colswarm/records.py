@@ -1,0 +1,176 @@
+"""Run folders: trajectory.npz, metrics.csv and manifest.json.
+
+    trajectory.npz   positions (frames, N, 2) float64, steps (frames,) int64:
+                     the step index k of each frame
+    metrics.csv      one row per step k = 0..K, columns of colswarm.metrics.COLUMNS
+    manifest.json    the full resolved scenario, the laws, the contact mode,
+                     status (complete / diverged / interrupted) and message,
+                     package versions, git revision, and under "timing" the
+                     wall time, steps/s and the split per part (the only
+                     fields that differ between two runs of the same scenario)
+
+Each file is written to a temporary file in the same folder, flushed to disk
+and renamed, so an interrupted write never leaves a truncated file behind.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import platform
+import subprocess
+import tempfile
+from datetime import datetime, timezone
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .metrics import COLUMNS, INT_COLUMNS
+from .simulate import RunResult
+
+FILES = ("trajectory.npz", "metrics.csv", "manifest.json")
+
+
+class OutputError(OSError):
+    """An output path that cannot be written."""
+
+
+def atomic_write(path: Path, write: Any, mode: str = "wb") -> None:
+    """Write ``path`` through ``write(fileobj)`` into a temporary file in the same
+    folder, fsync and rename it into place."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, mode) as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def prepare_out_dir(out: Path) -> Path:
+    """Create the run folder (or reuse one that holds a previous colswarm run).
+    Refuse a file, or a non-empty folder that is not a run folder, with OutputError."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"--out {out}: exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()) and not (out / "manifest.json").exists():
+        raise OutputError(f"--out {out}: folder is not empty and holds no colswarm run; "
+                          "choose another folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = tempfile.NamedTemporaryFile(dir=out, prefix=".probe.", delete=True)
+        probe.close()
+    except OSError as e:
+        raise OutputError(f"--out {out}: cannot be written ({e.strerror or e})") from None
+    return out
+
+
+def versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for pkg in ("colswarm", "numpy", "scipy", "pymunk", "tqdm"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out
+
+
+def git_revision() -> str | None:
+    """The git revision of the colswarm source, with '-dirty' if it has changes."""
+    here = Path(__file__).resolve().parent
+    try:
+        rev = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True,
+                             text=True, timeout=5)
+        if rev.returncode != 0:
+            return None
+        dirty = subprocess.run(["git", "-C", str(here), "status", "--porcelain", "--", "."],
+                               capture_output=True, text=True, timeout=5)
+        return rev.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def manifest(result: RunResult) -> dict[str, Any]:
+    sc = result.scenario
+    laws = result.laws
+    return {
+        "colswarm_run": 1,
+        "status": result.status,
+        "message": result.message,
+        "scenario": sc.to_dict(),
+        "pattern": laws.pattern,
+        "pattern_label": laws.label,
+        "laws": {"weight": laws.weight, "potential": laws.potential,
+                 "description": laws.description},
+        "contacts": result.contacts_mode,
+        "n_robots": sc.n_robots,
+        "steps": result.steps_done,
+        "steps_requested": sc.run.steps,
+        "frames": len(result.frame_steps),
+        "metrics_columns": list(COLUMNS),
+        "versions": versions(),
+        "git_revision": git_revision(),
+        "timing": {
+            "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "wall_time_s": round(result.wall_time, 4),
+            "steps_per_s": round(result.steps_per_second, 3),
+            "split_s": {k: round(v, 4) for k, v in result.timings.items()},
+            "host": platform.node(),
+        },
+    }
+
+
+def metrics_csv(result: RunResult) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(COLUMNS)
+    ints = [c in INT_COLUMNS for c in COLUMNS]
+    for row in result.metrics:
+        w.writerow([str(int(v)) if is_int else repr(float(v)) for v, is_int in zip(row, ints)])
+    return buf.getvalue()
+
+
+def write_run(result: RunResult, out: Path) -> Path:
+    """Write the run folder's three files (each atomically); the manifest last,
+    so a folder whose manifest exists holds the other two."""
+    out = prepare_out_dir(out)
+
+    def npz(fh: Any) -> None:
+        np.savez(fh, positions=result.positions, steps=result.frame_steps)
+
+    atomic_write(out / "trajectory.npz", npz)
+    atomic_write(out / "metrics.csv", lambda fh: fh.write(metrics_csv(result)), "w")
+    text = json.dumps(manifest(result), indent=2, sort_keys=False) + "\n"
+    atomic_write(out / "manifest.json", lambda fh: fh.write(text), "w")
+    return out
+
+
+class RunFolderError(ValueError):
+    """A folder that is not a (complete) colswarm run."""
+
+
+def load_run(folder: Path) -> dict[str, Any]:
+    """Read a run folder: {'manifest', 'positions', 'steps', 'metrics' (dict of columns)}."""
+    folder = Path(folder)
+    if not (folder / "manifest.json").is_file():
+        raise RunFolderError(f"{folder}: not a colswarm run folder (no manifest.json)")
+    man = json.loads((folder / "manifest.json").read_text())
+    with np.load(folder / "trajectory.npz") as z:
+        positions, steps = z["positions"], z["steps"]
+    with open(folder / "metrics.csv", newline="") as fh:
+        reader = csv.reader(fh)
+        header = next(reader)
+        data = np.array([[float(x) for x in row] for row in reader]).reshape(-1, len(header))
+    return {"manifest": man, "positions": positions, "steps": steps,
+            "metrics": {h: data[:, i] for i, h in enumerate(header)}}

@@ -1,0 +1,193 @@
+"""The loop: controller -> world -> recorder, with progress and divergence checks.
+
+    sim = Simulation(load_scenario("scenarios/trajectory.toml"), pattern="e")
+    result = sim.run(steps=200)
+    result.positions.shape   # (frames, N, 2)
+
+At every step k = 0..K the controller evaluates u[k] at p[k], the metrics of
+state p[k] are recorded (using what the controller computed), and, unless
+k = K, the world is commanded p[k+1] = p[k] + u[k].
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from tqdm import tqdm
+
+from .config import Scenario
+from .controller import Control, Controller
+from .laws.potentials import sqnorm
+from .metrics import COLUMNS, step_metrics
+from .patterns import Laws
+from .world import World
+
+PARTS = ("controller", "engine", "contacts", "metrics")
+
+
+def initial_positions(scenario: Scenario) -> np.ndarray:
+    """The grid's reference positions plus the scenario's Gaussian jitter (seeded)."""
+    p = scenario.grid.reference.copy()
+    f = scenario.formation
+    if f.jitter > 0:
+        rng = np.random.default_rng(f.seed)
+        p += f.jitter * rng.standard_normal(p.shape)
+    return p
+
+
+class Diverged(RuntimeError):
+    """The run produced a non-finite or runaway step."""
+
+
+@dataclass
+class RunResult:
+    scenario: Scenario
+    laws: Laws
+    contacts_mode: str
+    positions: np.ndarray  # (frames, N, 2)
+    frame_steps: np.ndarray  # (frames,)
+    metrics: np.ndarray  # (steps_done + 1, len(COLUMNS))
+    status: str  # "complete", "diverged" or "interrupted"
+    message: str
+    steps_done: int
+    wall_time: float
+    # (steps_done + 1, len(PARTS)) seconds spent in each part at each step k
+    # (row k: the controller and metrics at p[k], the engine step k -> k + 1)
+    part_times: np.ndarray = field(default_factory=lambda: np.zeros((0, len(PARTS))))
+
+    @property
+    def steps_per_second(self) -> float:
+        return self.steps_done / self.wall_time if self.wall_time > 0 else float("nan")
+
+    @property
+    def timings(self) -> dict[str, float]:
+        """Seconds spent in each part over the whole run."""
+        return {p: float(t) for p, t in zip(PARTS, self.part_times.sum(axis=0))}
+
+    def column(self, name: str) -> np.ndarray:
+        return self.metrics[:, COLUMNS.index(name)]
+
+
+def check_step(k: int, control: Control, u: np.ndarray, bound: float, controller: Controller) -> None:
+    """Raise Diverged naming the step, the robot and the term of u that blew up."""
+    norms = np.sqrt(sqnorm(u))
+    finite = np.isfinite(norms)
+    if finite.all() and norms.max() <= bound:
+        return
+    i = int(np.argmin(finite)) if not finite.all() else int(np.argmax(norms))
+    terms = {t: getattr(control, t)[i] for t in Control.TERMS}
+    bad = [t for t, v in terms.items() if not np.all(np.isfinite(v))]
+    if bad:
+        term = bad[0]
+        what = f"u is not finite ({term} = {terms[term].tolist()})"
+    else:
+        term = max(terms, key=lambda t: float(np.hypot(*terms[t])))
+        what = (f"|u| = {norms[i]:.4g} exceeds run.max_step = {bound:g} "
+                f"(largest term {term}, |{term}| = {float(np.hypot(*terms[term])):.4g})")
+    raise Diverged(f"diverged at step {k}: {controller.grid.label(i)}: {what}")
+
+
+class Simulation:
+    """A scenario with its laws, controller and pymunk world, ready to run."""
+
+    def __init__(self, scenario: Scenario, pattern: str | None = None, contacts: str | None = None):
+        self.scenario = scenario
+        self.laws = scenario.laws(pattern)
+        self.contacts_mode = contacts or scenario.run.contacts
+        self.controller = Controller(scenario, self.laws)
+        self.p0 = initial_positions(scenario)
+        self.world = World(
+            self.p0,
+            scenario.robot.radius,
+            self.controller.po,
+            self.controller.R,
+            contacts=self.contacts_mode,
+            substeps=scenario.run.substeps,
+            # spatial-hash cell of about one spacing (measured fastest at 10k robots)
+            cell=max(4.0 * scenario.robot.radius, scenario.formation.spacing),
+        )
+
+    def run(
+        self,
+        steps: int | None = None,
+        record_every: int | None = None,
+        progress: bool = False,
+        on_frame: object = None,
+    ) -> RunResult:
+        """Run K steps (default: the scenario's).  ``on_frame(k, p)``, if given, is
+        called for every recorded frame (used by the video writer)."""
+        sc = self.scenario
+        K = sc.run.steps if steps is None else steps
+        every = record_every or sc.run.record_every
+        schedule = np.unique(np.append(np.arange(0, K + 1, every), K))
+        frames = np.empty((len(schedule), sc.n_robots, 2))
+        recorded: list[int] = []  # the step of each stored frame
+        rows = np.empty((K + 1, len(COLUMNS)))
+        n_rows = 0
+        part_times = np.zeros((K + 1, len(PARTS)))  # seconds per step and part
+        status, message = "complete", ""
+        ctrl, world = self.controller, self.world
+        p = world.positions()
+        last_p = p
+        contacts = world.query_contacts()
+        prev_p = prev_u = None
+        k = 0
+        bar = tqdm(total=K, disable=not progress, unit="step", mininterval=0.5,
+                   desc=f"{sc.name} {self.laws.label}", leave=False)
+        t_start = time.perf_counter()
+        try:
+            while True:
+                t0 = time.perf_counter()
+                control, geom = ctrl(p)
+                u = control.u
+                t1 = time.perf_counter()
+                rows[k] = step_metrics(k, p, geom, ctrl, contacts, prev_p, prev_u)
+                n_rows, last_p = k + 1, p
+                if len(recorded) < len(schedule) and schedule[len(recorded)] == k:
+                    frames[len(recorded)] = p
+                    recorded.append(k)
+                    if on_frame is not None:
+                        on_frame(k, p)  # type: ignore[operator]
+                t2 = time.perf_counter()
+                part_times[k, 0] = t1 - t0
+                part_times[k, 3] = t2 - t1
+                if k == K:
+                    break
+                check_step(k, control, u, sc.run.max_step, ctrl)
+                p_next = world.step(u)
+                t3 = time.perf_counter()
+                if not np.all(np.isfinite(p_next)):
+                    raise Diverged(f"diverged at step {k}: the engine returned non-finite positions")
+                contacts = world.contacts(p_next)
+                t4 = time.perf_counter()
+                part_times[k, 1] = t3 - t2
+                part_times[k, 2] = t4 - t3
+                prev_p, prev_u, p = p, u, p_next
+                k += 1
+                bar.update(1)
+        except Diverged as e:
+            status, message = "diverged", str(e)
+        except KeyboardInterrupt:
+            status, message = "interrupted", f"interrupted after step {n_rows - 1}"
+        finally:
+            bar.close()
+        wall = time.perf_counter() - t_start
+        # a run that stopped early keeps the frame of the last state it recorded
+        if n_rows and (not recorded or recorded[-1] != n_rows - 1):
+            frames[len(recorded)] = last_p
+            recorded.append(n_rows - 1)
+        return RunResult(
+            scenario=sc,
+            laws=self.laws,
+            contacts_mode=self.contacts_mode,
+            positions=frames[: len(recorded)],
+            frame_steps=np.array(recorded, dtype=np.int64),
+            metrics=rows[:n_rows],
+            status=status,
+            message=message,
+            steps_done=max(n_rows - 1, 0),
+            wall_time=wall,
+            part_times=part_times[:n_rows],
+        )

@@ -1,0 +1,228 @@
+"""The pymunk world: robots as circles on dynamic bodies, obstacles as static
+circles, stepping with a commanded velocity, and contact counting from the
+engine's own collision detection.
+
+* Robots are DYNAMIC bodies (KINEMATIC ones ignore collisions and would pass
+  through obstacles) with infinite moment, no gravity, no damping.  Each step
+  their velocity is set to u[k] / dt and the space is stepped by dt = 1, so
+  with no contact p[k+1] = p[k] + u[k] exactly, the integrator (8).
+* ``detect`` mode: robot shapes are sensors.  The engine still finds every
+  overlap (its arbiters), but resolves none: the paper's ideal dynamics.
+* ``resolve`` mode: solid shapes, no elasticity or friction, the step split
+  into ``substeps`` engine steps.  Chipmunk integrates positions before it
+  detects contacts, so a robot can sink into an obstacle by at most the
+  distance it moves in one substep (|u| / substeps) plus the collision slop
+  before the solver pushes it back; the tests check this bound.
+* Velocities are written and positions read with ``pymunk.batch`` (one call
+  each instead of a Python loop over 10,000 bodies).  ``set_space_bodies``
+  does not check the buffer's length, so :meth:`World._write_velocities`
+  sizes the buffer to every body record of the space and checks it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pymunk
+import pymunk.batch as batch
+
+from .laws.potentials import sqnorm
+
+ROBOT, OBSTACLE = 1, 2
+
+#: Engine time step.  dt = 1 makes p + (u / dt) * dt == p + u exact in floats.
+DT = 1.0
+
+
+@dataclass(frozen=True)
+class Contacts:
+    """Contacts at one state, as the engine detected them."""
+
+    robot_robot: np.ndarray  # (K, 2) robot index pairs
+    robot_obstacle: np.ndarray  # (M, 2) (robot index, obstacle index)
+
+    @property
+    def counts(self) -> tuple[int, int]:
+        return len(self.robot_robot), len(self.robot_obstacle)
+
+
+class World:
+    """A pymunk space holding the swarm and the obstacles."""
+
+    def __init__(
+        self,
+        positions: np.ndarray,
+        radius: float,
+        obstacles: np.ndarray,
+        obstacle_radii: np.ndarray,
+        *,
+        contacts: str = "detect",
+        substeps: int = 1,
+        cell: float | None = None,
+    ):
+        if contacts not in ("detect", "resolve"):
+            raise ValueError(f"contacts must be 'detect' or 'resolve', got {contacts!r}")
+        self.mode = contacts
+        self.substeps = substeps if contacts == "resolve" else 1
+        self.n = len(positions)
+        self.radius = float(radius)
+        self.po = np.asarray(obstacles, dtype=float).reshape(-1, 2)
+        self.R = np.asarray(obstacle_radii, dtype=float)
+        space = pymunk.Space()
+        space.gravity = (0.0, 0.0)
+        space.damping = 1.0
+        if contacts == "resolve":
+            # Chipmunk's default slop (0.1) is the robots' whole radius here.
+            space.collision_slop = 1e-3 * self.radius
+            space.iterations = 20
+        # A spatial hash is ~4.5x faster than the default tree for 10k equal circles.
+        dim = cell if cell is not None else 10.0 * self.radius
+        space.use_spatial_hash(dim, max(1000, 10 * self.n))
+        sensor = contacts == "detect"
+        self.robot_bodies = []
+        for x, y in positions:
+            body = pymunk.Body(1.0, float("inf"))
+            body.position = (float(x), float(y))
+            shape = pymunk.Circle(body, self.radius)
+            shape.sensor = sensor
+            shape.elasticity = 0.0
+            shape.friction = 0.0
+            shape.collision_type = ROBOT
+            space.add(body, shape)
+            self.robot_bodies.append(body)
+        self.obstacle_bodies = []
+        for (x, y), R in zip(self.po, self.R):
+            body = pymunk.Body(body_type=pymunk.Body.STATIC)
+            body.position = (float(x), float(y))
+            shape = pymunk.Circle(body, float(R))
+            shape.elasticity = 0.0
+            shape.friction = 0.0
+            shape.collision_type = OBSTACLE
+            space.add(body, shape)
+            self.obstacle_bodies.append(body)
+        self.space = space
+        self._index_bodies()
+
+    # ---------------------------------------------------------------- layout
+    def _index_bodies(self) -> None:
+        """Map the engine's body records (in its native order) to robot and
+        obstacle indices: robots 0..N-1, obstacle l as N + l, other bodies -1."""
+        buf = batch.Buffer()
+        batch.get_space_bodies(self.space, batch.BodyFields.BODY_ID, buf)
+        rec_ids = np.frombuffer(buf.int_buf(), dtype=np.uintp).copy()
+        self.n_records = len(rec_ids)
+        known = [b.id for b in self.robot_bodies] + [b.id for b in self.obstacle_bodies]
+        ids = np.array(known, dtype=np.uintp)
+        order = np.argsort(ids)
+        self._sorted_ids = ids[order]
+        self._sorted_index = order  # position in `known` = robot i or N + l
+        rec_index = self._lookup(rec_ids)
+        self.robot_record = np.full(self.n, -1, dtype=np.intp)
+        is_robot = (rec_index >= 0) & (rec_index < self.n)
+        self.robot_record[rec_index[is_robot]] = np.nonzero(is_robot)[0]
+        if np.any(self.robot_record < 0):
+            raise RuntimeError("pymunk.batch did not list every robot body")
+        self._vel = np.zeros((self.n_records, 2))
+        # robots usually come first, in order: then plain slices replace gathers
+        self._robots_first = bool(np.array_equal(self.robot_record, np.arange(self.n)))
+
+    def _lookup(self, body_ids: np.ndarray) -> np.ndarray:
+        """Indices (robot i, or N + l for obstacle l, or -1) of engine body ids."""
+        pos = np.searchsorted(self._sorted_ids, body_ids)
+        pos = np.minimum(pos, len(self._sorted_ids) - 1)
+        hit = self._sorted_ids[pos] == body_ids
+        return np.where(hit, self._sorted_index[pos], -1)
+
+    def _write_velocities(self, records: np.ndarray) -> None:
+        """Write one velocity per body record.  ``set_space_bodies`` reads as many
+        records as the space has bodies whatever the buffer's length, so a short
+        buffer would silently write garbage: refuse it."""
+        if records.shape != (self.n_records, 2) or records.dtype != np.float64:
+            raise ValueError(
+                f"velocity buffer must be float64 of shape ({self.n_records}, 2) "
+                f"(one record per body in the space), got {records.dtype} {records.shape}"
+            )
+        buf = batch.Buffer()
+        buf.set_float_buf(memoryview(np.ascontiguousarray(records)).cast("B"))
+        batch.set_space_bodies(self.space, batch.BodyFields.VELOCITY, buf)
+
+    # --------------------------------------------------------------- access
+    def positions(self) -> np.ndarray:
+        """(N, 2) robot positions, read from the engine in one batch call."""
+        buf = batch.Buffer()
+        batch.get_space_bodies(self.space, batch.BodyFields.POSITION, buf)
+        rec = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, 2)
+        if self._robots_first:
+            return rec[: self.n].copy()
+        return rec[self.robot_record]
+
+    def step(self, u: np.ndarray) -> np.ndarray:
+        """Command p[k+1] = p[k] + u[k] (velocity u / dt for one dt) and return
+        the positions the engine reached."""
+        if self._robots_first:
+            np.divide(u, DT, out=self._vel[: self.n])
+        else:
+            self._vel[self.robot_record] = u / DT
+        self._write_velocities(self._vel)
+        h = DT / self.substeps
+        for _ in range(self.substeps):
+            self.space.step(h)
+        return self.positions()
+
+    def contacts(self, p: np.ndarray) -> Contacts:
+        """The contacts at the current state, from the engine's arbiters.  The
+        engine also keeps arbiters of pairs that separated up to a few steps
+        earlier (collision persistence), so pairs are kept only where the
+        circles overlap at the positions ``p`` (N, 2) of this state."""
+        buf = batch.Buffer()
+        batch.get_space_arbiters(
+            self.space, batch.ArbiterFields.BODY_A_ID | batch.ArbiterFields.BODY_B_ID, buf
+        )
+        ids = np.frombuffer(buf.int_buf(), dtype=np.uintp).reshape(-1, 2)
+        if len(ids) == 0:
+            empty = np.empty((0, 2), dtype=np.intp)
+            return Contacts(empty, empty)
+        idx = self._lookup(ids)
+        a, b = idx[:, 0], idx[:, 1]
+        rr = (a >= 0) & (a < self.n) & (b >= 0) & (b < self.n)
+        # robot-obstacle, either way round
+        ro1 = (a >= 0) & (a < self.n) & (b >= self.n)
+        ro2 = (b >= 0) & (b < self.n) & (a >= self.n)
+        pr = np.stack([a[rr], b[rr]], axis=1)
+        ro = np.concatenate(
+            [np.stack([a[ro1], b[ro1] - self.n], 1), np.stack([b[ro2], a[ro2] - self.n], 1)]
+        )
+        return self._overlapping(pr, ro, p)
+
+    def _overlapping(self, rr: np.ndarray, ro: np.ndarray, p: np.ndarray) -> Contacts:
+        """Candidate pairs (robot-robot (K, 2), robot-obstacle (M, 2)), made unique
+        and kept where the circles overlap at ``p``: |centres| < sum of radii."""
+        rr = np.sort(rr.reshape(-1, 2).astype(np.intp), axis=1)
+        ro = ro.reshape(-1, 2).astype(np.intp)
+        if len(rr):
+            rr = np.unique(rr, axis=0)
+            dd = sqnorm(p[rr[:, 0]] - p[rr[:, 1]])
+            rr = rr[dd < (2.0 * self.radius) ** 2]
+        if len(ro):
+            ro = np.unique(ro, axis=0)
+            dd = sqnorm(p[ro[:, 0]] - self.po[ro[:, 1]])
+            ro = ro[dd < (self.radius + self.R[ro[:, 1]]) ** 2]
+        return Contacts(rr, ro)
+
+    def query_contacts(self) -> Contacts:
+        """Contacts at the current state from the engine's shape queries (no step
+        needed): used for the initial state, before any arbiter exists."""
+        p = self.positions()
+        rr: list[tuple[int, int]] = []
+        ro: list[tuple[int, int]] = []
+        for i, body in enumerate(self.robot_bodies):
+            for shape in body.shapes:
+                for hit in self.space.shape_query(shape):
+                    other = hit.shape.body
+                    j = int(self._lookup(np.array([other.id], dtype=np.uintp))[0])
+                    if 0 <= j < self.n and j > i:
+                        rr.append((i, j))
+                    elif j >= self.n:
+                        ro.append((i, j - self.n))
+        return self._overlapping(np.array(rr), np.array(ro), p)
