@@ -22,6 +22,7 @@ import os
 import platform
 import subprocess
 import tempfile
+import zipfile
 from datetime import datetime, timezone
 from importlib import metadata
 from pathlib import Path
@@ -147,7 +148,13 @@ def write_run(result: RunResult, out: Path) -> Path:
     out = prepare_out_dir(out)
 
     def npz(fh: Any) -> None:
-        np.savez(fh, positions=result.positions, steps=result.frame_steps)
+        # like np.savez, but with fixed zip timestamps so that two runs of the
+        # same scenario give byte-identical files
+        with zipfile.ZipFile(fh, "w", zipfile.ZIP_STORED, allowZip64=True) as zf:
+            for name, arr in (("positions", result.positions), ("steps", result.frame_steps)):
+                info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+                with zf.open(info, "w", force_zip64=True) as f:
+                    np.lib.format.write_array(f, np.ascontiguousarray(arr), allow_pickle=False)
 
     atomic_write(out / "trajectory.npz", npz)
     atomic_write(out / "metrics.csv", lambda fh: fh.write(metrics_csv(result)), "w")
