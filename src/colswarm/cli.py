@@ -132,11 +132,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     if overrides:
         sc = sc.with_overrides(overrides, source="command line")
     out = args.out or Path("runs") / f"{sc.name}-{sc.control.pattern}"
+    sim = Simulation(sc)  # rejects degenerate parameters before anything is written
     try:
         prepare_out_dir(out)  # fail before the run, not after it
     except OutputError as e:
         raise UsageError(str(e)) from None
-    sim = Simulation(sc)
     result = sim.run(progress=not args.quiet)
     write_run(result, out)
     if not args.quiet:

@@ -1,0 +1,183 @@
+"""End to end through the command line: run folders, determinism, bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import zipfile
+
+import numpy as np
+import pytest
+
+from colswarm.cli import main
+from colswarm.metrics import COLUMNS
+from colswarm.records import load_run
+
+SMALL = """
+name = "tiny"
+[formation]
+ranks = 5
+files = 4
+head_x = 0.0
+center_y = 0.0
+jitter = 0.05
+seed = 3
+[target]
+xg = 40.0
+[[obstacles]]
+x = 5.0
+y = 0.3
+radius = 0.75
+ko = 450.0
+sigma_o = 1.5
+[run]
+steps = 40
+record_every = 3
+"""
+
+
+@pytest.fixture
+def scenario_file(tmp_path):
+    path = tmp_path / "tiny.toml"
+    path.write_text(SMALL)
+    return path
+
+
+def run_cli(*args):
+    return main([str(a) for a in args])
+
+
+def test_run_writes_a_complete_run_folder(scenario_file, tmp_path, capsys):
+    out = tmp_path / "run"
+    assert run_cli("run", scenario_file, "--pattern", "d", "--out", out) == 0
+    summary = capsys.readouterr().out
+    assert "pattern (d) proposed 1" in summary and "40 of 40 steps" in summary
+    run = load_run(out)
+    assert run["positions"].shape == (15, 20, 2)  # steps 0, 3, ..., 39 and the last, 40
+    assert run["positions"].dtype == np.float64
+    assert run["steps"].tolist() == list(range(0, 40, 3)) + [40]
+    assert list(run["metrics"]) == list(COLUMNS)
+    assert run["metrics"]["step"].tolist() == list(range(41))
+    man = run["manifest"]
+    assert man["status"] == "complete" and man["pattern"] == "d"
+    assert man["laws"] == {"weight": "21", "potential": "angle",
+                           "description": "weights (21), obstacle potential (22) with w from (24)"}
+    assert man["scenario"]["control"]["pattern"] == "d"
+    assert man["scenario"]["formation"]["jitter"] == 0.05
+    assert {"numpy", "pymunk", "scipy", "python"} <= set(man["versions"])
+    assert man["timing"]["steps_per_s"] > 0
+    # frames are the states of those steps: the head rank's mean x matches metrics.csv
+    head = run["positions"][:, :4, 0].mean(axis=1)
+    np.testing.assert_allclose(head, run["metrics"]["head_x_mean"][run["steps"]], rtol=1e-15)
+
+
+def test_same_scenario_gives_identical_files(scenario_file, tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    for out in (a, b):
+        assert run_cli("run", scenario_file, "--quiet", "--out", out) == 0
+    assert (a / "trajectory.npz").read_bytes() == (b / "trajectory.npz").read_bytes()
+    assert (a / "metrics.csv").read_bytes() == (b / "metrics.csv").read_bytes()
+    ma, mb = (json.loads((d / "manifest.json").read_text()) for d in (a, b))
+    ma.pop("timing"), mb.pop("timing")
+    assert ma == mb
+
+
+def test_overrides_and_flags(scenario_file, tmp_path):
+    out = tmp_path / "o"
+    assert run_cli("run", scenario_file, "--quiet", "--out", out, "--steps", "7", "--contacts",
+                   "resolve", "--record-every", "7", "--set", "control.eps=0.05",
+                   "--set", "obstacles.0.ko=100") == 0
+    man = load_run(out)["manifest"]
+    assert man["steps"] == 7 and man["contacts"] == "resolve"
+    assert man["scenario"]["control"]["eps"] == 0.05
+    assert man["scenario"]["obstacles"][0]["ko"] == 100.0
+    with zipfile.ZipFile(out / "trajectory.npz") as z:
+        assert sorted(z.namelist()) == ["positions.npy", "steps.npy"]
+
+
+BAD = [
+    ("[formation]\nrankz = 3\n", "formation.rankz: unknown key"),
+    ("[control]\neps = \"big\"\n", "control.eps: must be a finite number"),
+    ("[robot]\nradius = -0.1\n", "robot.radius: must be a finite number > 0"),
+    ("[formation]\nranks = 0\n", "formation.ranks: must be an integer >= 1"),
+    ("[formation]\nfiles = 2.5\n", "formation.files: must be an integer"),
+    ("[control]\nalpha = nan\n", "control.alpha"),
+    ("[control]\nkc = -1\n", "control.kc: must be a finite number >= 0"),
+    ("[control]\npattern = \"f\"\n", "control.pattern: must be one of"),
+    ("[run]\ncontacts = \"bounce\"\n", "run.contacts"),
+    ("[[obstacles]]\nx = 1\ny = 2\nradius = 1\nko = 5\n", "obstacles.0.sigma_o: missing"),
+    ("colour = 3\n", "colour: unknown key"),
+    ("[formation\n", "not valid TOML"),
+    ("[control]\ntheta_s = 1.5707963\n[[obstacles]]\nx = 1\ny = 2\nradius = 0.75\nko = 5\n"
+     "sigma_o = 1.5\n", "obstacles.0.sigma_o: with the elliptic potential"),
+]
+
+
+@pytest.mark.parametrize("text, field", BAD)
+def test_bad_scenario_exits_2_with_the_field(tmp_path, capsys, text, field):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    out = tmp_path / "never"
+    assert run_cli("run", path, "--out", out, "--steps", "2") == 2
+    err = capsys.readouterr().err
+    assert field in err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert not out.exists()  # nothing half-written
+
+
+def test_degenerate_elliptic_parameters_are_fine_for_other_patterns(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text("[formation]\nranks = 2\nfiles = 2\n[control]\ntheta_s = 1.5707963\n"
+                    "[[obstacles]]\nx = 1\ny = 2\nradius = 0.75\nko = 5\nsigma_o = 1.5\n")
+    assert run_cli("run", path, "--pattern", "a", "--steps", "2", "--quiet",
+                   "--out", tmp_path / "o") == 0
+
+
+def test_bad_override_and_paths(scenario_file, tmp_path, capsys):
+    assert run_cli("run", scenario_file, "--set", "control.nope=1", "--out", tmp_path / "x") == 2
+    assert "control.nope: unknown key" in capsys.readouterr().err
+    assert run_cli("run", scenario_file, "--set", "obstacles.4.ko=1") == 2
+    assert "obstacles.4.ko" in capsys.readouterr().err
+    assert run_cli("run", tmp_path / "missing.toml") == 2
+    assert "no such scenario file" in capsys.readouterr().err
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    assert run_cli("run", scenario_file, "--out", afile) == 2
+    assert "not a folder" in capsys.readouterr().err
+    busy = tmp_path / "busy"
+    busy.mkdir()
+    (busy / "thesis.tex").write_text("x")
+    assert run_cli("run", scenario_file, "--out", busy) == 2
+    assert "holds no colswarm run" in capsys.readouterr().err
+    assert sorted(p.name for p in busy.iterdir()) == ["thesis.tex"]
+
+
+def test_divergence_stops_and_keeps_records(scenario_file, tmp_path, capsys):
+    out = tmp_path / "div"
+    code = run_cli("run", scenario_file, "--quiet", "--out", out, "--set", "run.max_step=0.01")
+    assert code == 1
+    err = capsys.readouterr().err
+    assert "diverged at step 0: robot" in err and "(rank " in err and "largest term u" in err
+    run = load_run(out)
+    assert run["manifest"]["status"] == "diverged"
+    assert run["metrics"]["step"].tolist() == [0]
+    assert run["steps"].tolist() == [0]
+
+
+def test_help_is_complete():
+    for args in (["--help"], ["run", "--help"], ["bench", "--help"]):
+        proc = subprocess.run([sys.executable, "-m", "colswarm.cli", *args], capture_output=True,
+                              text=True)
+        assert proc.returncode == 0
+    text = subprocess.run([sys.executable, "-m", "colswarm.cli", "run", "--help"],
+                          capture_output=True, text=True).stdout
+    for flag in ("--pattern", "--steps", "--contacts", "--record-every", "--out", "--set"):
+        assert flag in text
+
+
+def test_schema_lists_every_field(capsys):
+    assert run_cli("schema") == 0
+    text = capsys.readouterr().out
+    for name in ("formation.ranks", "control.theta_s", "obstacles.N.sigma_o", "run.substeps"):
+        assert f"`{name}`" in text
