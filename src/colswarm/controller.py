@@ -79,6 +79,8 @@ class PairSearch:
         self.full_searches = 0
         self.partial_updates = 0
         self._ref: np.ndarray | None = None  # (N, 2) references, centroid frame
+        self._tree: cKDTree | None = None  # KD-tree of the references at the last full search
+        self._changed = np.zeros(0, dtype=bool)
         e = np.empty(0, dtype=np.intp)
         self._cand = (e, e)
         self._full_size = 0
@@ -93,39 +95,53 @@ class PairSearch:
         pairs = tree.query_pairs(radius, output_type="ndarray")
         return np.ascontiguousarray(pairs[:, 0]), np.ascontiguousarray(pairs[:, 1])
 
+    def _full(self, s: np.ndarray) -> None:
+        self._ref = s.copy()
+        self._tree = cKDTree(self._ref, balanced_tree=False, compact_nodes=False)
+        pairs = self._tree.query_pairs(self.cutoff + self.skin, output_type="ndarray")
+        self._cand = (np.ascontiguousarray(pairs[:, 0]), np.ascontiguousarray(pairs[:, 1]))
+        self._changed = np.zeros(len(s), dtype=bool)  # reference moved since the tree
+        self._full_size = len(pairs)
+        self.full_searches += 1
+
     def _update(self, p: np.ndarray) -> None:
         s = p - np.array([p[:, 0].mean(), p[:, 1].mean()])
-        reach = self.cutoff + self.skin
-        if self._ref is None or self._ref.shape != s.shape:
-            moved = np.arange(len(s))
-        else:
-            moved = np.nonzero(pot.sqnorm(s - self._ref) > (0.5 * self.skin) ** 2)[0]
-            if len(moved) == 0:
-                return
-        ci, cj = self._cand
-        if (len(moved) > len(s) // 8 or len(ci) > 2 * self._full_size + 1000
-                or not np.isfinite(s).all()):
-            self._ref = s.copy()
-            self._cand = self.fresh(s, reach)
-            self._full_size = len(self._cand[0])
-            self.full_searches += 1
+        if self._ref is None or self._ref.shape != s.shape or len(s) < 2:
+            self._full(s)
             return
         ref = self._ref
-        assert ref is not None
+        moved = np.nonzero(pot.sqnorm(s - ref) > (0.5 * self.skin) ** 2)[0]
+        if len(moved) == 0:
+            return
+        ci, cj = self._cand
+        changed = self._changed.copy()
+        changed[moved] = True
+        n_changed = int(changed.sum())
+        if (n_changed > len(s) // 8 or len(ci) > 2 * self._full_size + 1000
+                or not np.isfinite(s).all()):
+            self._full(s)
+            return
         ref[moved] = s[moved]
-        flag = np.zeros(len(s), dtype=bool)
-        flag[moved] = True
-        keep = ~(flag[ci] | flag[cj])
-        tree = cKDTree(ref, balanced_tree=False, compact_nodes=False)
-        hits = tree.query_ball_point(ref[moved], reach, return_sorted=False)
-        counts = np.fromiter((len(h) for h in hits), dtype=np.intp, count=len(hits))
-        a = np.repeat(moved, counts)
-        b = np.fromiter((j for h in hits for j in h), dtype=np.intp, count=int(counts.sum()))
-        # each pair once: drop self-pairs, and pairs of two movers found twice
-        new = (a != b) & (~flag[b] | (a < b))
-        a, b = a[new], b[new]
-        lo, hi = np.minimum(a, b), np.maximum(a, b)
-        self._cand = (np.concatenate([ci[keep], lo]), np.concatenate([cj[keep], hi]))
+        self._changed = changed
+        reach = self.cutoff + self.skin
+        mover = np.zeros(len(s), dtype=bool)
+        mover[moved] = True
+        keep = ~(mover[ci] | mover[cj])
+        # pairs of the movers with robots whose reference is still the tree's ...
+        tm = cKDTree(ref[moved], balanced_tree=False, compact_nodes=False)
+        h1 = tm.sparse_distance_matrix(self._tree, reach, output_type="ndarray")
+        a1, b1 = moved[h1["i"]], h1["j"].astype(np.intp)
+        ok1 = ~changed[b1]
+        # ... and with the robots whose reference has moved since (movers included)
+        u = np.nonzero(changed)[0]
+        tu = cKDTree(ref[u], balanced_tree=False, compact_nodes=False)
+        h2 = tm.sparse_distance_matrix(tu, reach, output_type="ndarray")
+        a2, b2 = moved[h2["i"]], u[h2["j"]]
+        ok2 = (a2 != b2) & (~mover[b2] | (a2 < b2))  # mover pairs are found both ways
+        a = np.concatenate([a1[ok1], a2[ok2]])
+        b = np.concatenate([b1[ok1], b2[ok2]])
+        self._cand = (np.concatenate([ci[keep], np.minimum(a, b)]),
+                      np.concatenate([cj[keep], np.maximum(a, b)]))
         self.partial_updates += 1
 
     def __call__(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -224,13 +240,17 @@ class Controller:
         # formation (13), over directed edges: each undirected edge both ways
         half = self.edge_vectors(p)
         hdist = np.sqrt(pot.sqnorm(half))
-        rel = np.concatenate([half, -half])
-        edist = np.concatenate([hdist, hdist])
-        a = edge_weights(
-            self.laws.weight, edist, d=self.d, rho=c.rho, sigma=c.sigma,
-            detecting=np.take(detecting, self.src),
-        )
-        uf = -c.eps * self.scatter_edges(a[:, None] * (rel - self.offsets))
+        if self.laws.weight == "20":  # a_ij != a_ji: it depends on ah of the source i
+            a = edge_weights("20", np.concatenate([hdist, hdist]), d=self.d, rho=c.rho,
+                             sigma=c.sigma, detecting=np.take(detecting, self.src))
+        else:  # symmetric: evaluate once per undirected edge
+            ah = edge_weights(self.laws.weight, hdist, d=self.d, rho=c.rho, sigma=c.sigma,
+                              detecting=detecting[:0])
+            a = np.concatenate([ah, ah])
+        h = len(half)
+        e_fwd = a[:h, None] * (half - self.offsets[:h])  # i = src, j = dst
+        e_bwd = a[h:, None] * (-half - self.offsets[h:])  # the reverse edges
+        uf = -c.eps * self.scatter_edges(np.concatenate([e_fwd, e_bwd]))
         # target (15)
         ug = -c.alpha * pot.target_gradient(p, self.xg, c.kg)
         # robot-robot (17), over the pairs within the cutoff

@@ -106,7 +106,7 @@ class Simulation:
             contacts=self.contacts_mode,
             substeps=scenario.run.substeps,
             # spatial-hash cell of about one spacing (measured fastest at 10k robots)
-            cell=max(4.0 * scenario.robot.radius, scenario.formation.spacing),
+            cell=max(4.0 * scenario.robot.radius, 2.0 * scenario.formation.spacing),
         )
 
     def run(

@@ -110,8 +110,12 @@ def repulsion_gradient(
 # ------------------------------------------------------------------------ obstacles
 def obstacle_offsets(p: np.ndarray, po: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """diff = p_i - p_o_l (N, c, 2) and its norm (N, c)."""
-    diff = p[:, None, :] - po[None, :, :]
-    return diff, np.sqrt(sqnorm(diff))
+    dx = p[:, 0:1] - po[None, :, 0]
+    dy = p[:, 1:2] - po[None, :, 1]
+    diff = np.empty(dx.shape + (2,))
+    diff[:, :, 0] = dx
+    diff[:, :, 1] = dy
+    return diff, np.sqrt(dx * dx + dy * dy)
 
 
 def detection(dist: np.ndarray, r: float, R: np.ndarray, D: float) -> np.ndarray:
