@@ -64,13 +64,18 @@ class PairSearch:
     by a candidate list of the pairs within ``cutoff + skin`` of each other at
     reference positions r_i, filtered by the current distance at every call.
     Positions are taken relative to the swarm's centroid (a common shift
-    changes no distance).  While every robot is within skin/2 of its reference,
-    any pair left out of the list is farther apart than ``cutoff``, so the
-    result equals a fresh search at every step.  Robots that moved farther get
-    new references and their pairs are searched again (against a tree of the
-    references); a full search runs only when many robots moved or the list
-    has grown with stale pairs.  The tests check the result against a fresh
-    search at every step.
+    changes no distance).  Invariant: the list holds every pair with
+    |r_i - r_j| <= cutoff + skin.  While every robot is within skin/2 of its
+    reference, a pair left out is then farther apart than ``cutoff``, so the
+    result equals a fresh search at every step.
+
+    Robots that moved farther ("movers") get new references and their pairs
+    are searched again: against the KD-tree of the last full search for the
+    robots whose references are still that tree's, and against a small tree
+    of the robots whose references moved since.  A full search runs when more
+    than N/8 references have moved since the last one, or the list has grown
+    with stale pairs.  The tests check the result against a fresh search at
+    every step.
     """
 
     def __init__(self, cutoff: float, skin: float):

@@ -47,6 +47,13 @@ class Contacts:
         return len(self.robot_robot), len(self.robot_obstacle)
 
 
+def _unique_rows(pairs: np.ndarray, base: int) -> np.ndarray:
+    """Unique rows of a (K, 2) array of non-negative ints whose second column is
+    < base, sorted (np.unique(axis=0) is much slower)."""
+    key = np.unique(pairs[:, 0].astype(np.int64) * base + pairs[:, 1])
+    return np.stack([key // base, key % base], axis=1).astype(np.intp)
+
+
 class World:
     """A pymunk space holding the swarm and the obstacles."""
 
@@ -201,11 +208,11 @@ class World:
         rr = np.sort(rr.reshape(-1, 2).astype(np.intp), axis=1)
         ro = ro.reshape(-1, 2).astype(np.intp)
         if len(rr):
-            rr = np.unique(rr, axis=0)
+            rr = _unique_rows(rr, self.n)
             dd = sqnorm(p[rr[:, 0]] - p[rr[:, 1]])
             rr = rr[dd < (2.0 * self.radius) ** 2]
         if len(ro):
-            ro = np.unique(ro, axis=0)
+            ro = _unique_rows(ro, max(len(self.po), 1))
             dd = sqnorm(p[ro[:, 0]] - self.po[ro[:, 1]])
             ro = ro[dd < (self.radius + self.R[ro[:, 1]]) ** 2]
         return Contacts(rr, ro)
