@@ -51,12 +51,14 @@ def test_step_is_exact_integrator_without_contacts():
     assert np.array_equal(w.step(u), p0 + u)
 
 
+@pytest.mark.parametrize("pipelined", [False, True])
 @pytest.mark.parametrize("pattern", list(PATTERNS))
-def test_detect_mode_equals_numpy_integrator(pattern):
+def test_detect_mode_equals_numpy_integrator(pattern, pipelined):
     """In detect mode the engine's trajectory is p[k+1] = p[k] + u[k] (8) to 1e-9
-    over 300 steps, on a small grid that passes an obstacle (contacts included)."""
+    over 300 steps, on a small grid that passes an obstacle (contacts included),
+    with the engine step run in sequence or overlapped with the controller."""
     sc = small_scenario(control={"pattern": pattern}, run={"steps": 300, "record_every": 1})
-    result = Simulation(sc).run()
+    result = Simulation(sc, pipelined=pipelined).run()
     assert result.status == "complete", result.message
     ctrl = Controller(sc, sc.laws())
     p = initial_positions(sc)
@@ -144,3 +146,11 @@ def test_initial_contacts_come_from_engine_queries():
     c = w.query_contacts()
     assert c.robot_robot.tolist() == [[0, 1]]
     assert c.robot_obstacle.tolist() == [[2, 0]]
+
+
+def test_pipelined_loop_gives_identical_records():
+    sc = small_scenario(formation={"jitter": 0.1}, run={"steps": 120, "record_every": 1})
+    a = Simulation(sc, pipelined=True).run()
+    b = Simulation(sc, pipelined=False).run()
+    assert np.array_equal(a.positions, b.positions)
+    assert np.array_equal(a.metrics, b.metrics)

@@ -41,7 +41,7 @@ def bench_case(scenario_path: str | Path | None, n: int, steps: int, pattern: st
     build = time.perf_counter() - t0
     result = sim.run()
     timed = result.part_times[WARMUP:-1]  # the last row has no engine step
-    total = timed.sum(axis=1)
+    total = result.step_wall[WARMUP:-1]
     out = {"n": n, "build_s": build, "steps_per_s": 1.0 / float(np.median(total)),
            "ms_per_step": 1e3 * float(np.median(total))}
     for i, part in enumerate(PARTS):

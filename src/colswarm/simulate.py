@@ -12,6 +12,7 @@ k = K, the world is commanded p[k+1] = p[k] + u[k].
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -22,7 +23,7 @@ from .controller import Control, Controller
 from .laws.potentials import sqnorm
 from .metrics import COLUMNS, step_metrics
 from .patterns import Laws
-from .world import World
+from .world import Contacts, World
 
 PARTS = ("controller", "engine", "contacts", "metrics")
 
@@ -56,6 +57,8 @@ class RunResult:
     # (steps_done + 1, len(PARTS)) seconds spent in each part at each step k
     # (row k: the controller and metrics at p[k], the engine step k -> k + 1)
     part_times: np.ndarray = field(default_factory=lambda: np.zeros((0, len(PARTS))))
+    # (steps_done + 1,) wall time of each step (parts overlap when pipelined)
+    step_wall: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def steps_per_second(self) -> float:
@@ -92,12 +95,15 @@ def check_step(k: int, control: Control, u: np.ndarray, bound: float, controller
 class Simulation:
     """A scenario with its laws, controller and pymunk world, ready to run."""
 
-    def __init__(self, scenario: Scenario, pattern: str | None = None, contacts: str | None = None):
+    def __init__(self, scenario: Scenario, pattern: str | None = None, contacts: str | None = None,
+                 pipelined: bool = True):
         self.scenario = scenario
         self.laws = scenario.laws(pattern)
         self.contacts_mode = contacts or scenario.run.contacts
         self.controller = Controller(scenario, self.laws)
         self.p0 = initial_positions(scenario)
+        # overlap the engine step with the next controller evaluation (detect mode only)
+        self.pipelined = pipelined and self.contacts_mode == "detect"
         self.world = World(
             self.p0,
             scenario.robot.radius,
@@ -127,6 +133,7 @@ class Simulation:
         rows = np.empty((K + 1, len(COLUMNS)))
         n_rows = 0
         part_times = np.zeros((K + 1, len(PARTS)))  # seconds per step and part
+        step_wall = np.zeros(K + 1)  # seconds of wall time per step
         status, message = "complete", ""
         ctrl, world = self.controller, self.world
         p = world.positions()
@@ -136,13 +143,23 @@ class Simulation:
         k = 0
         bar = tqdm(total=K, disable=not progress, unit="step", mininterval=0.5,
                    desc=f"{sc.name} {self.laws.label}", leave=False)
+        pool = ThreadPoolExecutor(1, thread_name_prefix="colswarm-engine") if self.pipelined else None
+
+        def engine(u: np.ndarray) -> tuple[np.ndarray, Contacts, float, float]:
+            t = time.perf_counter()
+            q = world.step(u)
+            t_mid = time.perf_counter()
+            cts = world.contacts(q)
+            return q, cts, t_mid - t, time.perf_counter() - t_mid
+
         t_start = time.perf_counter()
         try:
+            t0 = time.perf_counter()
+            control, geom = ctrl(p)
+            part_times[0, 0] = time.perf_counter() - t0
             while True:
-                t0 = time.perf_counter()
-                control, geom = ctrl(p)
-                u = control.u
                 t1 = time.perf_counter()
+                u = control.u
                 rows[k] = step_metrics(k, p, geom, ctrl, contacts, prev_p, prev_u)
                 n_rows, last_p = k + 1, p
                 if len(recorded) < len(schedule) and schedule[len(recorded)] == k:
@@ -151,20 +168,39 @@ class Simulation:
                     if on_frame is not None:
                         on_frame(k, p)  # type: ignore[operator]
                 t2 = time.perf_counter()
-                part_times[k, 0] = t1 - t0
                 part_times[k, 3] = t2 - t1
+                step_wall[k] += t2 - t1
                 if k == K:
                     break
                 check_step(k, control, u, sc.run.max_step, ctrl)
-                p_next = world.step(u)
-                t3 = time.perf_counter()
+                if pool is not None:
+                    # detect mode: the engine resolves nothing, so p[k+1] = p[k] + u[k]
+                    # exactly; evaluate the controller there while the engine steps
+                    # (pymunk and numpy release the GIL), then check the engine agrees.
+                    job = pool.submit(engine, u)
+                    p_next = p + u
+                    t3 = time.perf_counter()
+                    next_control, next_geom = ctrl(p_next)
+                    t_ctrl = time.perf_counter() - t3
+                    p_eng, contacts, t_eng, t_con = job.result()
+                    if not np.array_equal(p_eng, p_next):  # never expected; stay exact
+                        p_next = p_eng
+                        t3 = time.perf_counter()
+                        next_control, next_geom = ctrl(p_next)
+                        t_ctrl += time.perf_counter() - t3
+                else:
+                    p_next, contacts, t_eng, t_con = engine(u)
+                    t3 = time.perf_counter()
+                    if np.all(np.isfinite(p_next)):
+                        next_control, next_geom = ctrl(p_next)
+                    t_ctrl = time.perf_counter() - t3
                 if not np.all(np.isfinite(p_next)):
                     raise Diverged(f"diverged at step {k}: the engine returned non-finite positions")
-                contacts = world.contacts(p_next)
-                t4 = time.perf_counter()
-                part_times[k, 1] = t3 - t2
-                part_times[k, 2] = t4 - t3
+                part_times[k, 1], part_times[k, 2] = t_eng, t_con
+                part_times[k + 1, 0] = t_ctrl
+                step_wall[k] += time.perf_counter() - t2
                 prev_p, prev_u, p = p, u, p_next
+                control, geom = next_control, next_geom
                 k += 1
                 bar.update(1)
         except Diverged as e:
@@ -173,6 +209,8 @@ class Simulation:
             status, message = "interrupted", f"interrupted after step {n_rows - 1}"
         finally:
             bar.close()
+            if pool is not None:
+                pool.shutdown(wait=True)
         wall = time.perf_counter() - t_start
         # a run that stopped early keeps the frame of the last state it recorded
         if n_rows and (not recorded or recorded[-1] != n_rows - 1):
@@ -190,4 +228,5 @@ class Simulation:
             steps_done=max(n_rows - 1, 0),
             wall_time=wall,
             part_times=part_times[:n_rows],
+            step_wall=step_wall[:n_rows],
         )
