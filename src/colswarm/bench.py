@@ -64,3 +64,41 @@ def run_bench(scenario_path: str | Path | None, sizes: list[int], steps: int, pa
         print(f"{n:>8d} {r['steps_per_s']:>9.1f} {r['ms_per_step']:>8.2f} "
               + " ".join(f"{r[p + '_ms']:>13.3f}" for p in PARTS), flush=True)
     return rows
+
+
+def bench_render(scenario_path: str | Path | None, n: int = 10000, frames: int = 150,
+                 size: tuple[int, int] = (1280, 720)) -> dict[str, float]:
+    """Render + encode ``frames`` frames of a real run of the trajectory scenario
+    (N robots, trails on) to an MP4 in a temporary folder; frames per second."""
+    import tempfile
+
+    from .render import FrameRenderer, VideoOptions, VideoWriter, trajectory_window
+
+    sc = load_scenario(scenario_path or default_scenario())
+    side = math.isqrt(n)
+    sc = sc.resized(side, side)
+    result = Simulation(sc).run(steps=frames - 1, record_every=1)
+    opt = VideoOptions(size=size)
+    window = trajectory_window(sc, result.positions, size)
+    fr = FrameRenderer(sc, result.laws.label, opt, window)
+    with tempfile.TemporaryDirectory() as tmp:
+        writer = VideoWriter(Path(tmp) / "bench.mp4", size, opt.fps, opt.preset)
+        t_draw = np.zeros(frames)
+        t0 = time.perf_counter()
+        for i, (k, p) in enumerate(zip(result.frame_steps, result.positions)):
+            t = time.perf_counter()
+            fr.draw(int(k), p)
+            raw = fr.raw()
+            t_draw[i] = time.perf_counter() - t
+            writer.write(raw)
+        writer.close()
+        total = time.perf_counter() - t0
+    return {"n": n, "frames": frames, "fps": frames / total,
+            "draw_ms": 1e3 * float(np.median(t_draw)), "total_s": total}
+
+
+def print_render_bench(scenario_path: str | Path | None) -> None:
+    r = bench_render(scenario_path)
+    print(f"render + encode (libx264 veryfast, 1280x720, trails on), N = {r['n']}: "
+          f"{r['fps']:.1f} frames/s over {r['frames']} frames "
+          f"(median draw {r['draw_ms']:.2f} ms/frame; encoding runs in ffmpeg's process)")

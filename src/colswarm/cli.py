@@ -1,5 +1,5 @@
-"""The command line: ``colswarm run``, ``colswarm bench``, ``colswarm schema``,
-``colswarm patterns``.
+"""The command line: ``colswarm run``, ``render``, ``plot``, ``bench``, ``schema``,
+``patterns``.
 
 Exit codes: 0 success; 1 the run diverged (its records are kept);
 2 bad input (scenario, override, output path), with a one-line message;
@@ -64,7 +64,34 @@ def build_parser() -> argparse.ArgumentParser:
                           "--set obstacles.2.ko=1000 (repeatable; values are TOML)")
     run.add_argument("--out", type=Path, metavar="DIR",
                      help="run folder to write (default: runs/<scenario>-<pattern>)")
+    run.add_argument("--video", type=Path, metavar="FILE.mp4",
+                     help="also render the run to an MP4 as it goes (options below)")
     run.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
+    _video_options(run)
+
+    render = sub.add_parser(
+        "render", help="render a saved run folder to an MP4",
+        description="Re-render a run folder's trajectory.npz to an MP4 video (H.264, yuv420p) "
+                    "in the style of the paper's videos, without a display.",
+    )
+    render.add_argument("run_dir", metavar="RUN_DIR", type=Path, help="a folder written by `colswarm run`")
+    render.add_argument("-o", "--output", type=Path, required=True, metavar="FILE.mp4",
+                        help="the video file to write (or FILE.png: one still frame, see --at)")
+    render.add_argument("--at", type=int, metavar="K",
+                        help="with a .png output: the recorded frame at or before step K "
+                             "(default the last)")
+    render.add_argument("--quiet", action="store_true", help="no progress bar")
+    _video_options(render)
+
+    plot = sub.add_parser(
+        "plot", help="the paper's figures (Figs. 7-10 and more) from run folders",
+        description="Write PNG figures comparing run folders: fig7_vg, fig8_trajectories, "
+                    "fig9_trajectories_zoom, fig10_head_x, formation_error, clearance.",
+    )
+    plot.add_argument("run_dirs", metavar="RUN_DIR", type=Path, nargs="+",
+                      help="one or more folders written by `colswarm run`")
+    plot.add_argument("-o", "--out", type=Path, default=Path("runs/figures"), metavar="DIR",
+                      help="folder for the PNGs (default runs/figures)")
 
     bench = sub.add_parser(
         "bench", help="measure steps/s and the split of a step",
@@ -80,12 +107,44 @@ def build_parser() -> argparse.ArgumentParser:
                        help="timed steps per size (default 200)")
     bench.add_argument("--pattern", choices=list(PATTERNS), default="e")
     bench.add_argument("--contacts", choices=["resolve", "detect"], default="detect")
+    bench.add_argument("--no-render", action="store_true",
+                       help="skip the video benchmark (render + encode of 10,000 robots at 1280x720)")
 
     sub.add_parser("schema", help="print the scenario schema (markdown)",
                    description="Print every scenario field with its rule, default and meaning.")
     sub.add_parser("patterns", help="list the paper's five patterns",
                    description="List the patterns (a)-(e) and the laws each combines.")
     return parser
+
+
+def _video_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("video options")
+    g.add_argument("--video-size", default="1280x720", metavar="WxH",
+                   help="frame size in pixels, multiples of 16 (default 1280x720)")
+    g.add_argument("--fps", type=int, default=30, help="frames per second (default 30)")
+    g.add_argument("--frame-stride", type=int, default=1, metavar="K",
+                   help="render every K-th recorded frame (default 1)")
+    g.add_argument("--window", metavar="XMIN,XMAX,YMIN,YMAX",
+                   help="a fixed world window (default: fitted to the scene)")
+    g.add_argument("--follow", action="store_true", help="a window that follows the swarm in x")
+    g.add_argument("--no-trails", action="store_true", help="draw no trajectory trails")
+    g.add_argument("--field", action="store_true",
+                   help="underlay the obstacle potential (22) with w = 1")
+    g.add_argument("--colour", choices=["plain", "error"], default="plain",
+                   help="'error' shades robots from black to red by formation error")
+
+
+def _video(args: argparse.Namespace) -> object:
+    from .render import RenderError, VideoOptions, parse_size, parse_window
+
+    try:
+        return VideoOptions(
+            size=parse_size(args.video_size), fps=args.fps, stride=args.frame_stride,
+            window=parse_window(args.window) if args.window else None, follow=args.follow,
+            trails=not args.no_trails, field=args.field, colour=args.colour,
+        )
+    except RenderError as e:
+        raise UsageError(str(e)) from None
 
 
 def _summary(result: object, out: Path) -> str:
@@ -133,14 +192,34 @@ def cmd_run(args: argparse.Namespace) -> int:
         sc = sc.with_overrides(overrides, source="command line")
     out = args.out or Path("runs") / f"{sc.name}-{sc.control.pattern}"
     sim = Simulation(sc)  # rejects degenerate parameters before anything is written
+    recorder = None
+    if args.video is not None:
+        from .render import RenderError, VideoRecorder, check_video_path
+
+        options = _video(args)
+        try:
+            check_video_path(args.video)
+        except RenderError as e:
+            raise UsageError(str(e)) from None
     try:
         prepare_out_dir(out)  # fail before the run, not after it
     except OutputError as e:
         raise UsageError(str(e)) from None
-    result = sim.run(progress=not args.quiet)
+    if args.video is not None:
+        recorder = VideoRecorder(args.video, sc, sim.laws.label, options)  # type: ignore[arg-type]
+    try:
+        result = sim.run(progress=not args.quiet, on_frame=recorder)
+    except BaseException:
+        if recorder is not None:
+            recorder.abort()
+        raise
     write_run(result, out)
+    if recorder is not None:
+        video = recorder.close()
     if not args.quiet:
         print(_summary(result, out))
+        if recorder is not None:
+            print(f"Video: {video} ({recorder.writer.frames} frames).")
     if result.status == "diverged":
         print(f"colswarm: {result.message}", file=sys.stderr)
         return EXIT_DIVERGED
@@ -163,6 +242,41 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.steps < 1:
         raise UsageError("--steps: must be >= 1")
     run_bench(args.scenario, sizes, args.steps, args.pattern, args.contacts)
+    if not args.no_render:
+        from .bench import print_render_bench
+
+        print_render_bench(args.scenario)
+    return 0
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    from .records import RunFolderError
+    from .render import RenderError, render_run, render_still
+
+    options = _video(args)
+    try:
+        if args.output.suffix.lower() == ".png":
+            path = render_still(args.run_dir, args.output, options, args.at)  # type: ignore[arg-type]
+        else:
+            path = render_run(args.run_dir, args.output, options, progress=not args.quiet)  # type: ignore[arg-type]
+    except (RunFolderError, RenderError) as e:
+        raise UsageError(str(e)) from None
+    if not args.quiet:
+        print(f"Wrote {path}.")
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from .plots import plot_runs
+    from .records import RunFolderError
+
+    try:
+        paths = plot_runs(args.run_dirs, args.out)
+    except RunFolderError as e:
+        raise UsageError(str(e)) from None
+    except OSError as e:
+        raise UsageError(f"--out {args.out}: cannot be written ({e.strerror or e})") from None
+    print("Wrote " + ", ".join(str(p) for p in paths) + ".")
     return 0
 
 
@@ -177,6 +291,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return cmd_run(args)
         if args.command == "bench":
             return cmd_bench(args)
+        if args.command == "render":
+            return cmd_render(args)
+        if args.command == "plot":
+            return cmd_plot(args)
         if args.command == "schema":
             print(schema_markdown())
             return 0

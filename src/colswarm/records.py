@@ -46,6 +46,7 @@ def atomic_write(path: Path, write: Any, mode: str = "wb") -> None:
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.chmod(tmp, default_mode())
         with os.fdopen(fd, mode) as fh:
             write(fh)
             fh.flush()
@@ -57,6 +58,13 @@ def atomic_write(path: Path, write: Any, mode: str = "wb") -> None:
         except FileNotFoundError:
             pass
         raise
+
+
+def default_mode() -> int:
+    """The mode a new file gets from the umask (mkstemp's files are 0600)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
 
 
 def prepare_out_dir(out: Path) -> Path:
