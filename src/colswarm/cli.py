@@ -64,6 +64,11 @@ def build_parser() -> argparse.ArgumentParser:
                           "--set obstacles.2.ko=1000 (repeatable; values are TOML)")
     run.add_argument("--out", type=Path, metavar="DIR",
                      help="run folder to write (default: runs/<scenario>-<pattern>)")
+    run.add_argument("--stability", action="store_true",
+                     help="also compute the spectral radius of the linearised step A[k] "
+                          "(Sec. 5.2) and write stability.csv")
+    run.add_argument("--every", type=int, default=1, metavar="K",
+                     help="with --stability: analyse every K-th step (default 1)")
     run.add_argument("--video", type=Path, metavar="FILE.mp4",
                      help="also render the run to an MP4 as it goes (options below)")
     run.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
@@ -191,6 +196,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     if overrides:
         sc = sc.with_overrides(overrides, source="command line")
     out = args.out or Path("runs") / f"{sc.name}-{sc.control.pattern}"
+    if args.every < 1:
+        raise UsageError(f"--every {args.every}: must be >= 1")
     sim = Simulation(sc)  # rejects degenerate parameters before anything is written
     recorder = None
     if args.video is not None:
@@ -208,7 +215,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.video is not None:
         recorder = VideoRecorder(args.video, sc, sim.laws.label, options)  # type: ignore[arg-type]
     try:
-        result = sim.run(progress=not args.quiet, on_frame=recorder)
+        result = sim.run(progress=not args.quiet, on_frame=recorder,
+                         stability_every=args.every if args.stability else None)
     except BaseException:
         if recorder is not None:
             recorder.abort()
@@ -220,6 +228,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(_summary(result, out))
         if recorder is not None:
             print(f"Video: {video} ({recorder.writer.frames} frames).")
+        if result.stability is not None and len(result.stability):
+            st = result.stability
+            print(f"Stability: largest spectral radius of A[k] {st[:, 1].max():.4g} at step "
+                  f"{int(st[st[:, 1].argmax(), 0])} over {len(st)} analysed steps "
+                  f"({'symmetric' if st[:, 3].all() else 'non-symmetric at some steps'}).")
     if result.status == "diverged":
         print(f"colswarm: {result.message}", file=sys.stderr)
         return EXIT_DIVERGED

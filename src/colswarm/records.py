@@ -1,5 +1,7 @@
 """Run folders: trajectory.npz, metrics.csv and manifest.json.
 
+    stability.csv    (with --stability) step, spectral_radius, max_real, symmetric,
+                     iterations of A[k] (colswarm.stability)
     trajectory.npz   positions (frames, N, 2) float64, steps (frames,) int64:
                      the step index k of each frame
     metrics.csv      one row per step k = 0..K, columns of colswarm.metrics.COLUMNS
@@ -127,6 +129,11 @@ def manifest(result: RunResult) -> dict[str, Any]:
         "steps": result.steps_done,
         "steps_requested": sc.run.steps,
         "frames": len(result.frame_steps),
+        "stability": None if result.stability is None else {
+            "analysed_steps": len(result.stability),
+            "max_spectral_radius": float(result.stability[:, 1].max()) if len(result.stability)
+            else None,
+        },
         "metrics_columns": list(COLUMNS),
         "versions": versions(),
         "git_revision": git_revision(),
@@ -150,6 +157,18 @@ def metrics_csv(result: RunResult) -> str:
     return buf.getvalue()
 
 
+def stability_csv(result: RunResult) -> str:
+    from .stability import STABILITY_COLUMNS
+
+    assert result.stability is not None
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(STABILITY_COLUMNS)
+    for k, rho, lr, sym, it in result.stability:
+        w.writerow([int(k), repr(float(rho)), repr(float(lr)), int(sym), int(it)])
+    return buf.getvalue()
+
+
 def write_run(result: RunResult, out: Path) -> Path:
     """Write the run folder's three files (each atomically); the manifest last,
     so a folder whose manifest exists holds the other two."""
@@ -166,6 +185,8 @@ def write_run(result: RunResult, out: Path) -> Path:
 
     atomic_write(out / "trajectory.npz", npz)
     atomic_write(out / "metrics.csv", lambda fh: fh.write(metrics_csv(result)), "w")
+    if result.stability is not None:
+        atomic_write(out / "stability.csv", lambda fh: fh.write(stability_csv(result)), "w")
     text = json.dumps(manifest(result), indent=2, sort_keys=False) + "\n"
     atomic_write(out / "manifest.json", lambda fh: fh.write(text), "w")
     return out
@@ -187,5 +208,12 @@ def load_run(folder: Path) -> dict[str, Any]:
         reader = csv.reader(fh)
         header = next(reader)
         data = np.array([[float(x) for x in row] for row in reader]).reshape(-1, len(header))
-    return {"manifest": man, "positions": positions, "steps": steps,
-            "metrics": {h: data[:, i] for i, h in enumerate(header)}}
+    out = {"manifest": man, "positions": positions, "steps": steps,
+           "metrics": {h: data[:, i] for i, h in enumerate(header)}}
+    if (folder / "stability.csv").is_file():
+        with open(folder / "stability.csv", newline="") as fh:
+            reader = csv.reader(fh)
+            header = next(reader)
+            sdata = np.array([[float(x) for x in row] for row in reader]).reshape(-1, len(header))
+        out["stability"] = {h: sdata[:, i] for i, h in enumerate(header)}
+    return out

@@ -59,6 +59,8 @@ class RunResult:
     part_times: np.ndarray = field(default_factory=lambda: np.zeros((0, len(PARTS))))
     # (steps_done + 1,) wall time of each step (parts overlap when pipelined)
     step_wall: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    # (analysed steps, 5): colswarm.stability.STABILITY_COLUMNS, or None
+    stability: np.ndarray | None = None
 
     @property
     def steps_per_second(self) -> float:
@@ -121,9 +123,12 @@ class Simulation:
         record_every: int | None = None,
         progress: bool = False,
         on_frame: object = None,
+        stability_every: int | None = None,
     ) -> RunResult:
         """Run K steps (default: the scenario's).  ``on_frame(k, p)``, if given, is
-        called for every recorded frame (used by the video writer)."""
+        called for every recorded frame (used by the video writer).  With
+        ``stability_every = E`` the spectrum of A[k] (colswarm.stability) is
+        computed at every E-th step and returned as ``RunResult.stability``."""
         sc = self.scenario
         K = sc.run.steps if steps is None else steps
         every = record_every or sc.run.record_every
@@ -144,6 +149,12 @@ class Simulation:
         bar = tqdm(total=K, disable=not progress, unit="step", mininterval=0.5,
                    desc=f"{sc.name} {self.laws.label}", leave=False)
         pool = ThreadPoolExecutor(1, thread_name_prefix="colswarm-engine") if self.pipelined else None
+        stab_rows: list[tuple[float, ...]] = []
+        solver = None
+        if stability_every:
+            from .stability import SpectrumSolver, linearise
+
+            solver = SpectrumSolver()
 
         def engine(u: np.ndarray) -> tuple[np.ndarray, Contacts, float, float]:
             t = time.perf_counter()
@@ -167,6 +178,10 @@ class Simulation:
                     recorded.append(k)
                     if on_frame is not None:
                         on_frame(k, p)  # type: ignore[operator]
+                if solver is not None and k % stability_every == 0:  # type: ignore[operator]
+                    spec = solver(linearise(ctrl, p, geom))
+                    stab_rows.append((k, spec.spectral_radius, spec.max_real,
+                                      int(spec.symmetric), spec.iterations))
                 t2 = time.perf_counter()
                 part_times[k, 3] = t2 - t1
                 step_wall[k] += t2 - t1
@@ -229,4 +244,5 @@ class Simulation:
             wall_time=wall,
             part_times=part_times[:n_rows],
             step_wall=step_wall[:n_rows],
+            stability=np.array(stab_rows, dtype=float).reshape(-1, 5) if solver else None,
         )
