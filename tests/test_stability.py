@@ -138,3 +138,35 @@ def test_run_writes_stability_rows(tmp_path):
     assert list(st) == ["step", "spectral_radius", "max_real", "symmetric", "iterations"]
     assert np.all(st["spectral_radius"] >= np.abs(st["max_real"]) - 1e-12)
     assert run["manifest"]["stability"]["analysed_steps"] == 11
+
+
+def test_table2_small(tmp_path, capsys):
+    """The Table 2 command end to end on a 6 x 6 stability scenario, 15 steps."""
+    from colswarm.cli import main
+
+    path = tmp_path / "st.toml"
+    path.write_text(
+        "[formation]\nranks = 6\nfiles = 6\nhead_x = 0.0\ncenter_y = 0.0\n[target]\nxg = 60.0\n"
+        "[[obstacles]]\nx = 4.0\ny = 0.4\nradius = 1.0\nko = 6000.0\nsigma_o = 2.75\n")
+    out = tmp_path / "t2"
+    assert main(["table2", "--scenario", str(path), "--out", str(out), "--steps", "15",
+                 "--workers", "2", "--quiet"]) == 0
+    text = capsys.readouterr().out
+    assert "| (e) smallest? |" in text and "/ 319" in text
+    rows = (out / "table2.csv").read_text().splitlines()
+    assert len(rows) == 1 + 30
+    assert rows[0].startswith("pattern,column,max_spectral_radius")
+    vals = [float(r.split(",")[2]) for r in rows[1:]]
+    assert all(v >= 0.99 for v in vals)  # the y translation mode has eigenvalue 1
+
+
+def test_plot_fig11(tmp_path):
+    from colswarm.cli import main
+    from colswarm.records import write_run
+
+    dirs = []
+    for pattern in ("a", "c"):
+        r = Simulation(small_scenario(run={"steps": 20}), pattern=pattern).run(stability_every=2)
+        dirs.append(str(write_run(r, tmp_path / pattern)))
+    assert main(["plot", *dirs, "-o", str(tmp_path / "f")]) == 0
+    assert (tmp_path / "f" / "fig11_spectral_radius.png").stat().st_size > 5000

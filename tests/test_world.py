@@ -148,9 +148,21 @@ def test_initial_contacts_come_from_engine_queries():
     assert c.robot_obstacle.tolist() == [[2, 0]]
 
 
-def test_pipelined_loop_gives_identical_records():
-    sc = small_scenario(formation={"jitter": 0.1}, run={"steps": 120, "record_every": 1})
+@pytest.mark.parametrize("mode", ["detect", "resolve"])
+def test_pipelined_loop_gives_identical_records(mode):
+    sc = small_scenario(formation={"jitter": 0.1, "spacing": 0.3},
+                        run={"steps": 120, "record_every": 1, "contacts": mode})
     a = Simulation(sc, pipelined=True).run()
     b = Simulation(sc, pipelined=False).run()
     assert np.array_equal(a.positions, b.positions)
     assert np.array_equal(a.metrics, b.metrics)
+    if mode == "resolve":
+        assert a.column("contacts_robot_robot").max() > 0  # some steps were mispredicted
+
+
+def test_predict_is_exact_without_contacts():
+    for substeps in (1, 3, 4):
+        p = np.stack(np.meshgrid(np.arange(4.0), np.arange(3.0)), -1).reshape(-1, 2)
+        w = World(p, 0.1, np.empty((0, 2)), np.empty(0), contacts="resolve", substeps=substeps)
+        u = np.random.default_rng(substeps).normal(0, 0.1, p.shape)
+        assert np.array_equal(w.step(u), w.predict(p, u))

@@ -112,8 +112,30 @@ def build_parser() -> argparse.ArgumentParser:
                        help="timed steps per size (default 200)")
     bench.add_argument("--pattern", choices=list(PATTERNS), default="e")
     bench.add_argument("--contacts", choices=["resolve", "detect"], default="detect")
+    bench.add_argument("--no-stability", action="store_true",
+                       help="skip the stability-analysis benchmark (N = 2,500)")
     bench.add_argument("--no-render", action="store_true",
                        help="skip the video benchmark (render + encode of 10,000 robots at 1280x720)")
+
+    t2 = sub.add_parser(
+        "table2", help="regenerate the paper's Table 2 (stability per pattern, gain, range)",
+        description="Run the stability scenario for the five patterns x ko in {1000, 1200, 1400, "
+                    "1600} (rho as in the scenario) and rho in {5, 15} (ko as in the scenario), "
+                    "with the stability analysis; write table2.csv and table2.md (each value the "
+                    "largest spectral radius over the run, beside the paper's) and say for each "
+                    "column whether (e) is the smallest.",
+    )
+    t2.add_argument("--scenario", type=Path, default=Path("scenarios/stability.toml"),
+                    metavar="SCENARIO", help="default scenarios/stability.toml")
+    t2.add_argument("--out", type=Path, default=Path("runs/table2"), metavar="DIR",
+                    help="default runs/table2")
+    t2.add_argument("--workers", type=int, default=None, metavar="N",
+                    help="parallel processes (default: the number of CPU cores)")
+    t2.add_argument("--steps", type=int, default=None, metavar="K",
+                    help="steps per case (default: the scenario's run.steps)")
+    t2.add_argument("--every", type=int, default=1, metavar="K",
+                    help="analyse every K-th step (default 1)")
+    t2.add_argument("--quiet", action="store_true", help="no progress bar")
 
     sub.add_parser("schema", help="print the scenario schema (markdown)",
                    description="Print every scenario field with its rule, default and meaning.")
@@ -255,6 +277,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.steps < 1:
         raise UsageError("--steps: must be >= 1")
     run_bench(args.scenario, sizes, args.steps, args.pattern, args.contacts)
+    if not args.no_stability:
+        from .bench import print_stability_bench
+
+        print_stability_bench()
     if not args.no_render:
         from .bench import print_render_bench
 
@@ -293,6 +319,27 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_table2(args: argparse.Namespace) -> int:
+    import os
+
+    from .table2 import run_table2
+
+    workers = args.workers or os.cpu_count() or 1
+    if workers < 1 or args.every < 1 or (args.steps is not None and args.steps < 1):
+        raise UsageError("--workers, --every and --steps must be >= 1")
+    if not args.scenario.is_file():
+        raise UsageError(f"--scenario {args.scenario}: no such scenario file")
+    load_scenario(args.scenario)  # bad input fails here, with the field's name
+    try:
+        md = run_table2(args.scenario, args.out, workers, args.steps, args.every,
+                        progress=not args.quiet)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    print(md, end="")
+    print(f"Wrote {args.out}/table2.csv and {args.out}/table2.md.")
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -308,6 +355,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return cmd_render(args)
         if args.command == "plot":
             return cmd_plot(args)
+        if args.command == "table2":
+            return cmd_table2(args)
         if args.command == "schema":
             print(schema_markdown())
             return 0

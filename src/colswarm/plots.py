@@ -5,6 +5,8 @@ comparing any number of runs (e.g. the five patterns).
     fig8_trajectories.png         trajectories, the whole scene (Fig. 8), a panel per run
     fig9_trajectories_zoom.png    trajectories around the obstacles (Fig. 9)
     fig10_head_x.png              x of the head rank's robots over steps (Fig. 10)
+    fig11_spectral_radius.png     spectral radius of A[k] over steps, overall and enlarged
+                                  (Fig. 11; runs made with --stability)
     formation_error.png           formation error (mean and max over edges) over steps
     clearance.png                 minimum obstacle clearance and robot distance over steps
 """
@@ -134,6 +136,29 @@ def plot_runs(run_dirs: list[Path], out: Path) -> list[Path]:
     fig.savefig(out / "fig10_head_x.png", dpi=120)
     plt.close(fig)
     written.append(out / "fig10_head_x.png")
+    with_stab = [r for r in runs if "stability" in r]
+    if with_stab:
+        fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+        for ax, zoom in zip(axes, (False, True)):
+            for run in with_stab:
+                st = run["stability"]
+                ax.plot(st["step"], st["spectral_radius"], lw=0.8, label=_label(run))
+            ax.axhline(1.0, color="k", lw=0.6, ls="--")
+            ax.set_xlabel("step k")
+            ax.set_ylabel("max |eigenvalue| of A[k]")
+            if zoom:
+                ax.set_ylim(0.95, 2.0)
+                ax.set_title("(b) enlarged")
+            else:
+                ax.set_yscale("log")
+                ax.set_title("(a) overall")
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7)
+        fig.suptitle("Fig. 11: largest eigenvalue (spectral radius) of the linearised step")
+        fig.tight_layout()
+        fig.savefig(out / "fig11_spectral_radius.png", dpi=120)
+        plt.close(fig)
+        written.append(out / "fig11_spectral_radius.png")
     written.append(_series(plt, runs, [("formation_error_mean", "-"), ("formation_error_max", ":")],
                            "|p_i - p_j - d_j| over edges", "Formation error (mean, max)",
                            out / "formation_error.png", log=True))

@@ -25,7 +25,7 @@ from .metrics import COLUMNS, step_metrics
 from .patterns import Laws
 from .world import Contacts, World
 
-PARTS = ("controller", "engine", "contacts", "metrics")
+PARTS = ("controller", "engine", "contacts", "metrics", "stability")
 
 
 def initial_positions(scenario: Scenario) -> np.ndarray:
@@ -104,8 +104,8 @@ class Simulation:
         self.contacts_mode = contacts or scenario.run.contacts
         self.controller = Controller(scenario, self.laws)
         self.p0 = initial_positions(scenario)
-        # overlap the engine step with the next controller evaluation (detect mode only)
-        self.pipelined = pipelined and self.contacts_mode == "detect"
+        # overlap the engine step with the next controller evaluation
+        self.pipelined = pipelined
         self.world = World(
             self.p0,
             scenario.robot.radius,
@@ -178,27 +178,30 @@ class Simulation:
                     recorded.append(k)
                     if on_frame is not None:
                         on_frame(k, p)  # type: ignore[operator]
+                t_m = time.perf_counter()
                 if solver is not None and k % stability_every == 0:  # type: ignore[operator]
                     spec = solver(linearise(ctrl, p, geom))
                     stab_rows.append((k, spec.spectral_radius, spec.max_real,
                                       int(spec.symmetric), spec.iterations))
                 t2 = time.perf_counter()
-                part_times[k, 3] = t2 - t1
+                part_times[k, 3] = t_m - t1
+                part_times[k, 4] = t2 - t_m
                 step_wall[k] += t2 - t1
                 if k == K:
                     break
                 check_step(k, control, u, sc.run.max_step, ctrl)
                 if pool is not None:
-                    # detect mode: the engine resolves nothing, so p[k+1] = p[k] + u[k]
-                    # exactly; evaluate the controller there while the engine steps
+                    # Where no contact holds them back the engine puts the robots at
+                    # world.predict(p, u), bit for bit (in detect mode always: it resolves
+                    # nothing).  Evaluate the controller there while the engine steps
                     # (pymunk and numpy release the GIL), then check the engine agrees.
                     job = pool.submit(engine, u)
-                    p_next = p + u
+                    p_next = world.predict(p, u)
                     t3 = time.perf_counter()
                     next_control, next_geom = ctrl(p_next)
                     t_ctrl = time.perf_counter() - t3
                     p_eng, contacts, t_eng, t_con = job.result()
-                    if not np.array_equal(p_eng, p_next):  # never expected; stay exact
+                    if not np.array_equal(p_eng, p_next):  # a contact was resolved
                         p_next = p_eng
                         t3 = time.perf_counter()
                         next_control, next_geom = ctrl(p_next)

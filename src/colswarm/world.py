@@ -177,6 +177,18 @@ class World:
             self.space.step(h)
         return self.positions()
 
+    def predict(self, p: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Where ``step(u)`` puts robots that meet no contact, bit for bit: Chipmunk
+        adds v * h to the position once per substep (v = u / dt, no gravity,
+        damping 1, no bias velocity without contacts).  Robots that the engine
+        moved differently were held back by a contact."""
+        v = u / DT
+        h = DT / self.substeps
+        q = p
+        for _ in range(self.substeps):
+            q = q + v * h
+        return q
+
     def contacts(self, p: np.ndarray) -> Contacts:
         """The contacts at the current state, from the engine's arbiters.  The
         engine also keeps arbiters of pairs that separated up to a few steps
