@@ -137,6 +137,26 @@ def build_parser() -> argparse.ArgumentParser:
                     help="analyse every K-th step (default 1)")
     t2.add_argument("--quiet", action="store_true", help="no progress bar")
 
+    rp = sub.add_parser(
+        "reproduce", help="run the paper's experiments and check its claims (REPORT.md)",
+        description="Run the trajectory (both contact modes and without obstacles), stability "
+                    "and convergence experiments for all five patterns, Table 2, the figures and "
+                    "the videos, and write REPORT.md: one section per claim of the paper with "
+                    "the measured figures and a verdict (holds / does not hold / partly) under "
+                    "thresholds fixed in code.",
+    )
+    rp.add_argument("--out", type=Path, default=Path("runs/reproduce"), metavar="DIR",
+                    help="report folder (default runs/reproduce)")
+    rp.add_argument("--scale", choices=["full", "small"], default="full",
+                    help="'full': the paper's sizes (about 20 min here); 'small': 20 x 20 grids, "
+                         "a few hundred steps (under 2 min)")
+    rp.add_argument("--workers", type=int, default=None, metavar="N",
+                    help="parallel processes (default: the number of CPU cores)")
+    rp.add_argument("--scenarios", type=Path, default=Path("scenarios"), metavar="DIR",
+                    help="folder with trajectory.toml, stability.toml, convergence.toml")
+    rp.add_argument("--no-videos", action="store_true", help="skip the five videos")
+    rp.add_argument("--quiet", action="store_true", help="no progress bars")
+
     sub.add_parser("schema", help="print the scenario schema (markdown)",
                    description="Print every scenario field with its rule, default and meaning.")
     sub.add_parser("patterns", help="list the paper's five patterns",
@@ -340,6 +360,30 @@ def cmd_table2(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    import os
+
+    from .reproduce import SCENARIOS, reproduce
+
+    workers = args.workers or os.cpu_count() or 1
+    if workers < 1:
+        raise UsageError("--workers: must be >= 1")
+    for name in SCENARIOS:
+        path = args.scenarios / f"{name}.toml"
+        if not path.is_file():
+            raise UsageError(f"--scenarios {args.scenarios}: no {name}.toml there")
+        load_scenario(path)
+    try:
+        path, text = reproduce(args.scenarios, args.out, args.scale, workers,
+                               progress=not args.quiet, videos=not args.no_videos)
+    except OSError as e:
+        raise UsageError(f"--out {args.out}: cannot be written ({e.strerror or e})") from None
+    summary = text.split("## Summary", 1)[1].split("##", 1)[0].strip()
+    print(summary)
+    print(f"Wrote {path}.")
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -357,6 +401,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return cmd_plot(args)
         if args.command == "table2":
             return cmd_table2(args)
+        if args.command == "reproduce":
+            return cmd_reproduce(args)
         if args.command == "schema":
             print(schema_markdown())
             return 0

@@ -12,6 +12,20 @@
     engine_correction_max     max_i |p_i[k] - p_i[k-1] - u_i[k-1]|: how far the engine
                               moved robots away from the integrator (8); 0 up to
                               rounding in detect mode
+    engine_corrections        robots moved more than 1e-9 d off the integrator
+    x_min                     smallest x over the robots (the tail has passed an
+                              obstacle line x0 once x_min > x0)
+    near_obstacle             robots within the detection range D of an obstacle (18)
+    oscillation_near          mean over those robots of |p_i[k] - 2 p_i[k-1] + p_i[k-2]|
+                              (the second difference; 0 for straight uniform motion)
+    lateral_reversals         reversals of the lateral direction sign(y_i[k] - y_i[k-1])
+                              made while near an obstacle, counted since k = 0; steps
+                              with |y_i[k] - y_i[k-1]| < REVERSAL_DEADBAND d are ignored
+    ever_near                 robots that have been near an obstacle at least once
+    stagnating                robots stalled in front of an obstacle for at least
+                              STAGNATION_STEPS consecutive steps: near it, behind its
+                              centre (x_i < x_o) and moving forward by less than
+                              STAGNATION_SPEED d per step
 """
 
 from __future__ import annotations
@@ -35,8 +49,28 @@ COLUMNS = (
     "head_x_mean",
     "step_max",
     "engine_correction_max",
+    "engine_corrections",
+    "x_min",
+    "near_obstacle",
+    "oscillation_near",
+    "lateral_reversals",
+    "ever_near",
+    "stagnating",
 )
-INT_COLUMNS = frozenset({"step", "contacts_robot_robot", "contacts_robot_obstacle"})
+INT_COLUMNS = frozenset({"step", "contacts_robot_robot", "contacts_robot_obstacle",
+                         "engine_corrections", "near_obstacle", "lateral_reversals", "ever_near",
+                         "stagnating"})
+
+# Thresholds of the per-robot trackers, fixed before any result was seen:
+#: a lateral step below 1 % of the spacing is no direction at all (numerical
+#: noise, formation creep), so it neither starts nor ends a reversal.
+REVERSAL_DEADBAND = 0.01
+#: "stalled" is a forward step below 2 % of the spacing per step, against the
+#: 0.1-0.4 d per step at which the swarm travels in the paper's experiments.
+STAGNATION_SPEED = 0.02
+#: 50 consecutive stalled steps (a few times the ~10 steps a robot needs to
+#: slide around an obstacle of radius 2.5 at 0.3 d per step).
+STAGNATION_STEPS = 50
 
 
 def min_pair_distance(p: np.ndarray, geom: Geometry) -> float:
@@ -51,37 +85,72 @@ def min_pair_distance(p: np.ndarray, geom: Geometry) -> float:
     return float(d[:, 1].min())
 
 
-def step_metrics(
-    k: int,
-    p: np.ndarray,
-    geom: Geometry,
-    controller: Controller,
-    contacts: Contacts,
-    prev_p: np.ndarray | None,
-    prev_u: np.ndarray | None,
-) -> list[float]:
-    """The row of metrics.csv for state p[k] (values in COLUMNS order)."""
-    half = controller.grid.n_undirected
-    if half:
-        ferr = np.sqrt(sqnorm(geom.edge_rel - controller.offsets[:half]))
-        fmean, fmax = float(ferr.mean()), float(ferr.max())
-    else:
-        fmean = fmax = 0.0
-    if geom.obstacle_dist.size:
-        clear = geom.obstacle_dist - controller.r - controller.R[None, :]
-        cmin = float(clear.min())
-    else:
-        cmin = float("nan")
-    head = p[: controller.grid.files, 0]
-    if prev_p is None or prev_u is None:
-        smax = corr = 0.0
-    else:
-        dp = p - prev_p
-        smax = float(np.sqrt(np.max(sqnorm(dp))))
-        dc = dp - prev_u
-        corr = float(np.sqrt(np.max(sqnorm(dc))))
-    n_rr, n_ro = contacts.counts
-    return [
-        k, fmean, fmax, min_pair_distance(p, geom), cmin, n_rr, n_ro,
-        controller.target_potential(p), float(head.mean()), smax, corr,
-    ]
+class MetricsRecorder:
+    """Computes the row of metrics.csv for each state p[k] in turn; keeps the
+    per-robot state of the trackers (last lateral sign, ever near, stall
+    counters)."""
+
+    def __init__(self, controller: Controller):
+        self.ctrl = controller
+        n = controller.grid.size
+        self.d = controller.grid.spacing
+        self.prev_p: np.ndarray | None = None
+        self.prev_dp: np.ndarray | None = None
+        self.lat_sign = np.zeros(n, dtype=np.int8)
+        self.ever_near = np.zeros(n, dtype=bool)
+        self.stall = np.zeros(n, dtype=np.int64)
+        self.reversals = 0
+
+    def __call__(self, k: int, p: np.ndarray, geom: Geometry, contacts: Contacts,
+                 prev_u: np.ndarray | None) -> list[float]:
+        ctrl, d = self.ctrl, self.d
+        half = ctrl.grid.n_undirected
+        if half:
+            ferr = np.sqrt(sqnorm(geom.edge_rel - ctrl.offsets[:half]))
+            fmean, fmax = float(ferr.mean()), float(ferr.max())
+        else:
+            fmean = fmax = 0.0
+        if geom.obstacle_dist.size:
+            clear = geom.obstacle_dist - ctrl.r - ctrl.R[None, :]
+            cmin = float(clear.min())
+            near_obs = geom.detected
+            near = near_obs.any(axis=1)
+        else:
+            cmin = float("nan")
+            near = np.zeros(len(p), dtype=bool)
+            near_obs = np.zeros((len(p), 0), dtype=bool)
+        head = p[: ctrl.grid.files, 0]
+        smax = corr = osc = 0.0
+        n_corr = 0
+        prev_p, prev_dp = self.prev_p, self.prev_dp
+        dp = None
+        if prev_p is not None and prev_u is not None:
+            dp = p - prev_p
+            smax = float(np.sqrt(np.max(sqnorm(dp))))
+            c2 = sqnorm(dp - prev_u)
+            corr = float(np.sqrt(np.max(c2)))
+            n_corr = int(np.count_nonzero(c2 > (1e-9 * d) ** 2))
+            if prev_dp is not None and near.any():
+                osc = float(np.sqrt(sqnorm(dp[near] - prev_dp[near])).mean())
+            # lateral reversals while near
+            vy = dp[:, 1]
+            sign = np.where(vy > REVERSAL_DEADBAND * d, 1, np.where(vy < -REVERSAL_DEADBAND * d,
+                                                                    -1, 0)).astype(np.int8)
+            flip = near & (sign != 0) & (self.lat_sign != 0) & (sign != self.lat_sign)
+            self.reversals += int(np.count_nonzero(flip))
+            self.lat_sign = np.where(sign != 0, sign, self.lat_sign).astype(np.int8)
+            # stalls in front of an obstacle that the robot detects
+            if near_obs.size:
+                behind = (p[:, 0][:, None] < ctrl.po[None, :, 0]) & near_obs
+                stalled = behind.any(axis=1) & (dp[:, 0] < STAGNATION_SPEED * d)
+                self.stall = np.where(stalled, self.stall + 1, 0)
+        self.ever_near |= near
+        n_rr, n_ro = contacts.counts
+        self.prev_p, self.prev_dp = p, dp
+        return [
+            k, fmean, fmax, min_pair_distance(p, geom), cmin, n_rr, n_ro,
+            ctrl.target_potential(p), float(head.mean()), smax, corr, n_corr,
+            float(p[:, 0].min()), int(np.count_nonzero(near)), osc, self.reversals,
+            int(np.count_nonzero(self.ever_near)),
+            int(np.count_nonzero(self.stall >= STAGNATION_STEPS)),
+        ]

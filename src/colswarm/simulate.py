@@ -21,7 +21,7 @@ from tqdm import tqdm
 from .config import Scenario
 from .controller import Control, Controller
 from .laws.potentials import sqnorm
-from .metrics import COLUMNS, step_metrics
+from .metrics import COLUMNS, MetricsRecorder
 from .patterns import Laws
 from .world import Contacts, World
 
@@ -144,7 +144,8 @@ class Simulation:
         p = world.positions()
         last_p = p
         contacts = world.query_contacts()
-        prev_p = prev_u = None
+        prev_u = None
+        metrics = MetricsRecorder(ctrl)
         k = 0
         bar = tqdm(total=K, disable=not progress, unit="step", mininterval=0.5,
                    desc=f"{sc.name} {self.laws.label}", leave=False)
@@ -171,7 +172,7 @@ class Simulation:
             while True:
                 t1 = time.perf_counter()
                 u = control.u
-                rows[k] = step_metrics(k, p, geom, ctrl, contacts, prev_p, prev_u)
+                rows[k] = metrics(k, p, geom, contacts, prev_u)
                 n_rows, last_p = k + 1, p
                 if len(recorded) < len(schedule) and schedule[len(recorded)] == k:
                     frames[len(recorded)] = p
@@ -217,7 +218,7 @@ class Simulation:
                 part_times[k, 1], part_times[k, 2] = t_eng, t_con
                 part_times[k + 1, 0] = t_ctrl
                 step_wall[k] += time.perf_counter() - t2
-                prev_p, prev_u, p = p, u, p_next
+                prev_u, p = u, p_next
                 control, geom = next_control, next_geom
                 k += 1
                 bar.update(1)

@@ -11,18 +11,15 @@ from __future__ import annotations
 
 import csv
 import io
-import multiprocessing
-import os
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
 from .config import Scenario, load_scenario
+from .parallel import run_parallel
 from .patterns import PATTERNS
 
 COLUMNS: tuple[tuple[str, str, float], ...] = (
@@ -73,27 +70,16 @@ def run_case(scenario: dict[str, Any], case: Case, steps: int | None, every: int
             "wall_s": time.perf_counter() - t0}
 
 
-def run_table2(scenario_path: Path, out: Path, workers: int, steps: int | None, every: int,
+def run_table2(scenario: Path | Scenario, out: Path, workers: int, steps: int | None, every: int,
                progress: bool = True) -> str:
-    sc = load_scenario(scenario_path)
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     if len(sc.obstacles) != 1:
-        raise ValueError(f"{scenario_path}: Table 2 needs a scenario with one obstacle")
+        raise ValueError(f"{sc.name}: Table 2 needs a scenario with one obstacle")
     out.mkdir(parents=True, exist_ok=True)
     todo = cases()
-    results: list[dict[str, Any]] = []
     data = sc.to_dict()
-    # Each worker process runs one case at a time on one core: its BLAS (used by
-    # ARPACK) must not start threads of its own, or the cores are oversubscribed
-    # and every case runs twice as slow (measured).  The variables are read when
-    # numpy loads, so the workers are spawned, not forked.
-    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        futures = [pool.submit(run_case, data, c, steps, every) for c in todo]
-        for fut in tqdm(as_completed(futures), total=len(futures), disable=not progress,
-                        unit="case", desc="table2"):
-            results.append(fut.result())
+    results = run_parallel(run_case, [(data, c, steps, every) for c in todo], workers,
+                           progress, desc="table2")
     by = {(r["pattern"], r["column"]): r for r in results}
     from .records import atomic_write
 
@@ -115,7 +101,8 @@ def run_table2(scenario_path: Path, out: Path, workers: int, steps: int | None, 
 def markdown(by: dict[tuple[str, str], dict[str, Any]], steps: int, every: int) -> str:
     cols = [col for col, _, _ in COLUMNS]
     lines = [
-        f"Largest spectral radius of A[k] over {steps} steps (every {every}. step analysed); "
+        f"Largest spectral radius of A[k] over {steps} steps ("
+        + ("every step" if every == 1 else f"every {every}th step") + " analysed); "
         "measured here / paper's Table 2.",
         "",
         "| pattern | " + " | ".join(cols) + " |",

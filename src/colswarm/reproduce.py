@@ -1,0 +1,395 @@
+"""``colswarm reproduce``: run the paper's experiments for all five patterns and
+check each of its claims against measured figures, with fixed thresholds.
+
+The claims (../shared/MODEL.md, end) and how each is judged; every threshold
+is a module constant set before any result was seen, with the reason:
+
+* Fig. 7 - all patterns converge in the collision-free steady state: per
+  pattern, Vg never increases and ends below ``CONVERGED_VG`` of its start.
+* (a), (b), (c) oscillate near obstacles: a pattern oscillates if its robots
+  near an obstacle reverse their lateral direction more than
+  ``OSCILLATING_REVERSALS`` times each on average (a smooth pass swerves out
+  and back: one or two reversals).
+* (d) oscillates less: fewer reversals per near robot and a smaller mean
+  second difference near obstacles than each of (a), (b), (c).
+* (d) does not recover the formation after the obstacles / stagnates in front
+  of the large one; (e) recovers without stagnating: recovered means the
+  formation error at the last step is within ``RECOVERY_FACTOR`` (+
+  ``RECOVERY_SLACK`` d) of the same pattern's run without obstacles (a common
+  target compresses the column even without obstacles, so the obstacle-free
+  run is the reference); stagnation is robots stalled in front of an
+  obstacle (colswarm.metrics.STAGNATION_*).
+* Fig. 11 / Table 2: (b), (c) reach tens to hundreds (max >= ``LARGE_RADIUS``);
+  (d), (e) are not oscillatory (oscillation index of the spectral radius
+  series <= ``OSCILLATORY_INDEX``) while (a)-(c) are; (e) has the smallest
+  maximum in every column of Table 2.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .config import Scenario, load_scenario
+from .parallel import run_parallel
+from .patterns import PATTERNS
+
+#: Vg below 1 % of its start: the target terms alone shrink it by (1 - 2 alpha kg)^(2k),
+#: 1 % by k = 2300 with the paper's gains; the convergence runs have 3000 steps.
+CONVERGED_VG = 1e-2
+#: more than two lateral reversals per robot near an obstacle: a smooth pass has
+#: one (out, then back) or two.
+OSCILLATING_REVERSALS = 2.0
+#: the last-step formation error within 10 % of the obstacle-free run's ...
+RECOVERY_FACTOR = 1.10
+#: ... plus 1 % of the spacing (absolute slack for an error that is near zero).
+RECOVERY_SLACK = 0.01
+#: "tens to hundreds": a maximum spectral radius of at least 10.
+LARGE_RADIUS = 10.0
+#: total variation of the spectral radius over its excursion (max - min): one rise
+#: and fall gives about 2; above 6 it has swung up and down at least three times.
+OSCILLATORY_INDEX = 6.0
+
+SCENARIOS = ("trajectory", "stability", "convergence")
+
+
+# ----------------------------------------------------------------- scenarios
+def small(sc: Scenario, side: int = 20, steps: int | None = None) -> Scenario:
+    """A side x side version: the same spacing and head; obstacles keep their
+    x, radius and gains, their lateral offset from the formation's centre is
+    scaled by side / files (so they sit at the same place across the files)."""
+    s = side / sc.formation.files
+    over: dict[str, Any] = {"formation.ranks": side, "formation.files": side}
+    for i, o in enumerate(sc.obstacles):
+        over[f"obstacles.{i}.y"] = sc.formation.center_y + s * (o.y - sc.formation.center_y)
+    if steps is not None:
+        over["run.steps"] = steps
+    return sc.with_overrides(over)
+
+
+def scenarios(root: Path, scale: str) -> dict[str, Scenario]:
+    out = {name: load_scenario(root / f"{name}.toml") for name in SCENARIOS}
+    if scale == "small":
+        out = {"trajectory": small(out["trajectory"], steps=400),
+               "stability": small(out["stability"], steps=300),
+               "convergence": small(out["convergence"], steps=2500)}
+    for name in out:
+        out[name] = out[name].with_overrides({"run.record_every": 1 if scale == "small" else 2})
+    return out
+
+
+# ---------------------------------------------------------------------- cases
+def run_case(name: str, scenario: dict[str, Any], pattern: str, contacts: str,
+             stability: bool, out: str) -> dict[str, Any]:
+    from .records import write_run
+    from .simulate import Simulation
+
+    sc = Scenario.from_dict(scenario)
+    t0 = time.perf_counter()
+    r = Simulation(sc, pattern=pattern, contacts=contacts, pipelined=False).run(
+        stability_every=1 if stability else None)
+    write_run(r, Path(out))
+    return {"name": name, "pattern": pattern, "status": r.status, "message": r.message,
+            "wall_s": time.perf_counter() - t0, "dir": out}
+
+
+def plan(scs: dict[str, Scenario], out: Path) -> list[tuple[Any, ...]]:
+    cases = []
+    traj = scs["trajectory"]
+    free_data = {**traj.to_dict(), "obstacles": [], "name": traj.name + "-free"}
+    for p in PATTERNS:
+        for mode in ("detect", "resolve"):
+            cases.append((f"trajectory-{p}-{mode}", traj.to_dict(), p, mode, False,
+                          str(out / "runs" / f"trajectory-{p}-{mode}")))
+        cases.append((f"trajectory-{p}-free", free_data, p, "detect", False,
+                      str(out / "runs" / f"trajectory-{p}-free")))
+        cases.append((f"stability-{p}", scs["stability"].to_dict(), p, "detect", True,
+                      str(out / "runs" / f"stability-{p}")))
+        cases.append((f"convergence-{p}", scs["convergence"].to_dict(), p, "detect", False,
+                      str(out / "runs" / f"convergence-{p}")))
+    return cases
+
+
+# -------------------------------------------------------------------- measures
+def oscillation_index(rho: np.ndarray) -> float:
+    """Total variation of a series over its excursion (max - min); 0 if flat."""
+    if len(rho) < 2:
+        return 0.0
+    span = float(rho.max() - rho.min())
+    return float(np.abs(np.diff(rho)).sum() / span) if span > 1e-12 else 0.0
+
+
+def trajectory_measures(run: dict[str, Any], free: dict[str, Any], sc: Scenario) -> dict[str, Any]:
+    m, f = run["metrics"], free["metrics"]
+    d = sc.formation.spacing
+    near_steps = m["near_obstacle"] > 0
+    ever = float(m["ever_near"][-1])
+    line = max((o.x + o.radius for o in sc.obstacles), default=-math.inf)
+    passed = np.nonzero(m["x_min"] > line)[0]
+    threshold = RECOVERY_FACTOR * f["formation_error_mean"] + RECOVERY_SLACK * d
+    ok = m["formation_error_mean"] <= threshold
+    recovery_step = None
+    if len(passed):
+        # the first step after the tail passed from which the error stays under
+        tail_ok = np.flip(np.logical_and.accumulate(np.flip(ok)))
+        after = np.nonzero(tail_ok & (m["step"] >= passed[0]))[0]
+        recovery_step = int(m["step"][after[0]]) if len(after) else None
+    rr, ro = m["contacts_robot_robot"], m["contacts_robot_obstacle"]
+    return {
+        "reversals_per_robot": float(m["lateral_reversals"][-1]) / ever if ever else 0.0,
+        "oscillation_near": float(m["oscillation_near"][near_steps].mean()) if near_steps.any()
+        else 0.0,
+        "robots_near": int(ever),
+        "stagnating_max": int(m["stagnating"].max()),
+        "tail_passed_step": int(m["step"][passed[0]]) if len(passed) else None,
+        "fe_last": float(m["formation_error_mean"][-1]),
+        "fe_free_last": float(f["formation_error_mean"][-1]),
+        "recovered": bool(ok[-1]) and len(passed) > 0,
+        "recovery_step": recovery_step,
+        "min_clearance": float(np.nanmin(m["min_obstacle_clearance"])),
+        "min_robot_distance": float(m["min_robot_distance"].min()),
+        "rr_max": int(rr.max()), "ro_max": int(ro.max()),
+        "rr_steps": int((rr > 0).sum()), "ro_steps": int((ro > 0).sum()),
+        "correction_steps": int((m["engine_corrections"] > 0).sum()),
+        "corrections_max": int(m["engine_corrections"].max()),
+        "correction_max": float(m["engine_correction_max"].max()),
+    }
+
+
+def divergence_step(a: dict[str, Any], b: dict[str, Any], tol: float = 1e-9) -> int | None:
+    """The first recorded step at which two runs' positions differ by more than tol."""
+    n = min(len(a["steps"]), len(b["steps"]))
+    for i in range(n):
+        if np.max(np.abs(a["positions"][i] - b["positions"][i])) > tol:
+            return int(a["steps"][i])
+    return None
+
+
+# ---------------------------------------------------------------------- report
+def _v(ok: bool | None, partly: bool = False) -> str:
+    return "partly" if partly else ("holds" if ok else "does not hold")
+
+
+def _fmt(x: Any) -> str:
+    if x is None:
+        return "-"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, float):
+        return f"{x:.3g}"
+    return str(x)
+
+
+def report(out: Path, scs: dict[str, Scenario], runs: dict[str, dict[str, Any]],
+           table2_md: str, table2: dict[tuple[str, str], float], figures: list[Path],
+           videos: list[Path], scale: str, wall: float) -> str:
+    P = list(PATTERNS)
+    traj, stab, conv = scs["trajectory"], scs["stability"], scs["convergence"]
+    tm = {p: trajectory_measures(runs[f"trajectory-{p}-detect"], runs[f"trajectory-{p}-free"], traj)
+          for p in P}
+    tr = {p: trajectory_measures(runs[f"trajectory-{p}-resolve"], runs[f"trajectory-{p}-free"],
+                                 traj) for p in P}
+    L: list[str] = []
+    L.append("# colswarm reproduction report\n")
+    L.append(f"Scale: **{scale}** ({traj.n_robots} robots in the trajectory experiment, "
+             f"{stab.n_robots} in the stability experiment, {conv.n_robots} in the convergence "
+             f"experiment; {traj.run.steps}, {stab.run.steps} and {conv.run.steps} steps). "
+             f"Wall time {wall / 60:.1f} min. Trajectory runs in `detect` mode unless stated. "
+             "Thresholds are fixed in `colswarm/reproduce.py` and `colswarm/metrics.py`.\n")
+    verdicts: list[tuple[str, str]] = []
+
+    # --- Fig. 7
+    rows = []
+    conv_ok = {}
+    for p in P:
+        vg = runs[f"convergence-{p}"]["metrics"]["Vg"]
+        mono = bool(np.all(np.diff(vg) <= 1e-9 * vg[0]))
+        ratio = float(vg[-1] / vg[0]) if vg[0] else 0.0
+        conv_ok[p] = mono and ratio <= CONVERGED_VG
+        rows.append(f"| ({p}) | {vg[0]:.4g} | {vg[-1]:.4g} | {ratio:.3g} | {_fmt(mono)} | "
+                    f"{_v(conv_ok[p])} |")
+    v = _v(all(conv_ok.values()), partly=any(conv_ok.values()) and not all(conv_ok.values()))
+    verdicts.append(("Fig. 7: all patterns converge to the target", v))
+    L.append("## 1. Convergence without collision (Fig. 7)\n")
+    L.append("> \"the all patterns converge to the target position after enough time has "
+             "passed\"\n")
+    L.append(f"Vg = sum_i kg (x_i - xg + a d)^2 (per-rank targets, no obstacles). Holds for a "
+             f"pattern if Vg never increases and ends below {CONVERGED_VG:g} of its start.\n")
+    L.append("| pattern | Vg[0] | Vg[end] | ratio | never increases | verdict |\n|---|---|---|---|---|---|")
+    L += rows
+    L.append(f"\n**Verdict: {v}.**\n")
+
+    # --- oscillation
+    L.append("## 2. Oscillation near obstacles (Figs. 8-10)\n")
+    L.append("> \"In pattern (a), oscillatory behaviours are observed near the obstacles. "
+             "Patterns (b) and (c) ... also show oscillatory behaviours.\" \"(d) ... reduces "
+             "the oscillatory behaviours near obstacles.\"\n")
+    L.append(f"Reversals: lateral direction reversals per robot while within D of an obstacle "
+             f"(a pattern oscillates above {OSCILLATING_REVERSALS:g}). Second difference: mean "
+             "|p[k] - 2 p[k-1] + p[k-2]| over the robots within D, averaged over the steps with "
+             "such robots.\n")
+    L.append("| pattern | robots near | reversals per robot | second difference | oscillates |\n"
+             "|---|---|---|---|---|")
+    osc = {}
+    for p in P:
+        t = tm[p]
+        osc[p] = t["reversals_per_robot"] > OSCILLATING_REVERSALS
+        L.append(f"| ({p}) | {t['robots_near']} | {t['reversals_per_robot']:.3g} | "
+                 f"{t['oscillation_near']:.3g} | {_fmt(osc[p])} |")
+    abc = [osc[p] for p in "abc"]
+    v = _v(all(abc), partly=any(abc) and not all(abc))
+    verdicts.append(("(a), (b), (c) oscillate near obstacles", v))
+    less_r = tm["d"]["reversals_per_robot"] < min(tm[p]["reversals_per_robot"] for p in "abc")
+    less_o = tm["d"]["oscillation_near"] < min(tm[p]["oscillation_near"] for p in "abc")
+    v2 = _v(less_r and less_o, partly=less_r != less_o)
+    verdicts.append(("(d) oscillates less than (a)-(c)", v2))
+    L.append(f"\n**Verdict, (a)-(c) oscillate: {v}.** **(d) oscillates less than each of "
+             f"(a)-(c) (both measures): {v2}.**\n")
+
+    # --- recovery and stagnation
+    L.append("## 3. Formation recovery and stagnation (Figs. 8-10)\n")
+    L.append("> \"(d) ... the swarm robots are not able to recover to the desired formation "
+             "after avoiding obstacles. The cause of this is thought to be the stagnation of the "
+             "swarm robots in front of the large obstacle. In pattern (e) ... the swarm robots "
+             "are able to recover to the desired formation without stagnating in front of the "
+             "obstacle.\"\n")
+    L.append(f"Recovered: the mean formation error at the last step is at most {RECOVERY_FACTOR:g} "
+             f"x that of the same pattern without obstacles + {RECOVERY_SLACK:g} d, and the tail "
+             "has passed the last obstacle. Recovery step: the first step after the tail passed "
+             "from which that holds to the end. Stagnating: robots stalled in front of an "
+             "obstacle for 50 steps or more (forward step < 0.02 d).\n")
+    L.append("| pattern | tail passed at step | error at end | without obstacles | recovered | "
+             "recovery step | stagnating robots (max) |\n|---|---|---|---|---|---|---|")
+    for p in P:
+        t = tm[p]
+        L.append(f"| ({p}) | {_fmt(t['tail_passed_step'])} | {t['fe_last']:.3g} | "
+                 f"{t['fe_free_last']:.3g} | {_fmt(t['recovered'])} | {_fmt(t['recovery_step'])} "
+                 f"| {t['stagnating_max']} |")
+    d_norec, d_stag = not tm["d"]["recovered"], tm["d"]["stagnating_max"] > 0
+    v = _v(d_norec and d_stag, partly=d_norec != d_stag)
+    verdicts.append(("(d) does not recover; it stagnates in front of the large obstacle", v))
+    e_rec, e_nostag = tm["e"]["recovered"], tm["e"]["stagnating_max"] == 0
+    v2 = _v(e_rec and e_nostag, partly=e_rec != e_nostag)
+    verdicts.append(("(e) recovers the formation without stagnating", v2))
+    L.append(f"\n**Verdict, (d) does not recover and stagnates: {v}.** **(e) recovers without "
+             f"stagnating: {v2}.**\n")
+
+    # --- stability
+    L.append("## 4. Stability: Fig. 11 and Table 2\n")
+    L.append("> \"the maximum eigenvalues of Patterns (a)-(c) are oscillatory and the robots "
+             "divergence is large. In Patterns (d) and (e), the maximum eigenvalues are not "
+             "oscillatory\" \"pattern (e) is the smallest even when the gain is changed\"\n")
+    L.append(f"Spectral radius of A[k] at every step of the stability experiment. Oscillation "
+             f"index: total variation / (max - min) of the series (oscillatory above "
+             f"{OSCILLATORY_INDEX:g}).\n")
+    L.append("| pattern | max spectral radius | at step | oscillation index | oscillatory |\n"
+             "|---|---|---|---|---|")
+    oi, rmax = {}, {}
+    for p in P:
+        st = runs[f"stability-{p}"]["stability"]
+        rho = st["spectral_radius"]
+        oi[p] = oscillation_index(rho)
+        rmax[p] = float(rho.max())
+        L.append(f"| ({p}) | {rmax[p]:.4g} | {int(st['step'][rho.argmax()])} | {oi[p]:.3g} | "
+                 f"{_fmt(oi[p] > OSCILLATORY_INDEX)} |")
+    big = all(rmax[p] >= LARGE_RADIUS for p in "bc")
+    verdicts.append(("(b), (c) maximum eigenvalue tens to hundreds", _v(big, partly=any(
+        rmax[p] >= LARGE_RADIUS for p in "bc") and not big)))
+    osc_abc = [oi[p] > OSCILLATORY_INDEX for p in "abc"]
+    calm_de = [oi[p] <= OSCILLATORY_INDEX for p in "de"]
+    good = all(osc_abc) and all(calm_de)
+    verdicts.append(("(a)-(c) oscillatory, (d), (e) not (Fig. 11)",
+                     _v(good, partly=not good and (any(osc_abc) or any(calm_de)))))
+    L.append("\nTable 2 (largest spectral radius over the run; measured / paper's):\n")
+    L.append(table2_md)
+    cols = sorted({c for _, c in table2})
+    e_small = [min(PATTERNS, key=lambda p: table2[(p, c)]) == "e" for c in cols]
+    verdicts.append(("Table 2: (e) smallest in every column",
+                     _v(all(e_small), partly=any(e_small) and not all(e_small))))
+    L.append("")
+
+    # --- safety and contact modes
+    L.append("## 5. Safety and the two contact modes\n")
+    L.append("Trajectory experiment. `detect` is the paper's ideal dynamics (contacts counted, "
+             "not resolved); in `resolve` the engine pushes overlapping robots apart. Penetration: "
+             "-(min clearance) when negative. Corrections: robots the engine moved off the "
+             "integrator (8).\n")
+    L.append("| pattern | mode | min clearance | min robot distance | robot-robot contacts (max, "
+             "steps) | robot-obstacle contacts (max, steps) | correction steps | max robots "
+             "corrected | max correction | error at end | runs differ from step |")
+    L.append("|---|---|---|---|---|---|---|---|---|---|---|")
+    for p in P:
+        first = divergence_step(runs[f"trajectory-{p}-detect"], runs[f"trajectory-{p}-resolve"])
+        for mode, t in (("detect", tm[p]), ("resolve", tr[p])):
+            L.append(f"| ({p}) | {mode} | {t['min_clearance']:.3g} | {t['min_robot_distance']:.3g}"
+                     f" | {t['rr_max']}, {t['rr_steps']} | {t['ro_max']}, {t['ro_steps']} | "
+                     f"{t['correction_steps']} | {t['corrections_max']} | "
+                     f"{t['correction_max']:.3g} | {t['fe_last']:.3g} | "
+                     f"{_fmt(first) if mode == 'resolve' else ''} |")
+    L.append("")
+
+    # --- summary
+    L.insert(2, "## Summary\n\n| claim | verdict |\n|---|---|\n" + "\n".join(
+        f"| {c} | {v} |" for c, v in verdicts) + "\n")
+    L.append("## Figures and videos\n")
+    for f in figures:
+        L.append(f"- [{f.name}]({f.relative_to(out)})")
+    for vid in videos:
+        L.append(f"- [{vid.name}]({vid.relative_to(out)})")
+    text = "\n".join(L) + "\n"
+    return text
+
+
+def reproduce(root: Path, out: Path, scale: str, workers: int, progress: bool = True,
+              videos: bool = True) -> tuple[Path, str]:
+    from .plots import plot_runs
+    from .records import atomic_write, load_run
+    from .render import VideoOptions, render_run
+    from .table2 import COLUMNS as T2COLS
+    from .table2 import run_table2
+
+    t0 = time.perf_counter()
+    scs = scenarios(root, scale)
+    out.mkdir(parents=True, exist_ok=True)
+    cases = plan(scs, out)
+    results = run_parallel(run_case, cases, workers, progress, desc=f"reproduce ({scale})")
+    failed = [r for r in results if r["status"] != "complete"]
+    runs = {r["name"]: load_run(Path(r["dir"])) for r in results}
+    t2md = run_table2(scs["stability"], out / "table2", workers, None, 1, progress)
+    import csv
+
+    with open(out / "table2" / "table2.csv", newline="") as fh:
+        t2 = {(r["pattern"], r["column"]): float(r["max_spectral_radius"])
+              for r in csv.DictReader(fh)}
+    assert len(t2) == len(PATTERNS) * len(T2COLS)
+    figs = []
+    fig_dir = out / "figures"
+    wanted = {"trajectory": {"fig8_trajectories.png", "fig9_trajectories_zoom.png",
+                             "fig10_head_x.png", "formation_error.png", "clearance.png"},
+              "stability": {"fig11_spectral_radius.png"},
+              "convergence": {"fig7_vg.png"}}
+    for group, names in (("trajectory", [f"trajectory-{p}-detect" for p in PATTERNS]),
+                         ("stability", [f"stability-{p}" for p in PATTERNS]),
+                         ("convergence", [f"convergence-{p}" for p in PATTERNS])):
+        made = plot_runs([out / "runs" / n for n in names], fig_dir / group)
+        for f in made:
+            if f.name in wanted[group]:
+                figs.append(f)
+            else:
+                f.unlink()
+    vids = []
+    if videos:
+        opt = VideoOptions(size=(1280, 720) if scale == "full" else (640, 368))
+        for p in PATTERNS:
+            vids.append(render_run(out / "runs" / f"trajectory-{p}-detect",
+                                   out / "videos" / f"trajectory-{p}.mp4", opt, progress=False))
+    text = report(out, scs, runs, t2md, t2, figs, vids, scale, time.perf_counter() - t0)
+    if failed:
+        text += "\n## Runs that did not complete\n\n" + "\n".join(
+            f"- {r['name']}: {r['status']}: {r['message']}" for r in failed) + "\n"
+    atomic_write(out / "REPORT.md", lambda fh: fh.write(text), "w")
+    return out / "REPORT.md", text
