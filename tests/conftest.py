@@ -10,6 +10,13 @@ from colswarm.config import Scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = sorted((ROOT / "scenarios").glob("*.toml"))
+FUZZ_CASES = [0]  # scenario documents tried by tests/test_fuzz.py
+
+
+def pytest_terminal_summary(terminalreporter):  # noqa: D103 - pytest hook
+    if FUZZ_CASES[0]:
+        terminalreporter.write_line(f"scenario fuzzing: {FUZZ_CASES[0]} generated scenario "
+                                    "files tried")
 
 
 def small_scenario(**sections: dict) -> Scenario:

@@ -181,3 +181,29 @@ def test_schema_lists_every_field(capsys):
     text = capsys.readouterr().out
     for name in ("formation.ranks", "control.theta_s", "obstacles.N.sigma_o", "run.substeps"):
         assert f"`{name}`" in text
+
+
+@pytest.mark.parametrize("sig, code", [("SIGINT", 130), ("SIGTERM", 143)])
+def test_signal_stops_cleanly_and_keeps_records(tmp_path, sig, code):
+    """A signal during a run stops it: the records so far are written, the
+    manifest says interrupted, and the exit code tells which signal."""
+    import signal
+    import time
+
+    path = tmp_path / "long.toml"
+    path.write_text(SMALL.replace("steps = 40", "steps = 1000000").replace("ranks = 5", "ranks = 30")
+                    .replace("files = 4", "files = 30"))
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "colswarm.cli", "run", str(path), "--quiet",
+                             "--out", str(out)], stderr=subprocess.PIPE, text=True)
+    time.sleep(3.0)
+    proc.send_signal(getattr(signal, sig))
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == code, err
+    run = load_run(out)
+    man = run["manifest"]
+    assert man["status"] == "interrupted" and sig in man["message"]
+    n = len(run["metrics"]["step"])
+    assert n > 1 and man["steps"] == n - 1
+    assert run["steps"][-1] == n - 1  # the last state reached is kept as a frame
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temp files left

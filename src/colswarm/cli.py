@@ -3,7 +3,7 @@
 
 Exit codes: 0 success; 1 the run diverged (its records are kept);
 2 bad input (scenario, override, output path), with a one-line message;
-130 interrupted by Ctrl-C (its records are kept).
+130 interrupted by Ctrl-C, 143 by SIGTERM (its records are kept).
 """
 
 from __future__ import annotations
@@ -17,7 +17,37 @@ from typing import Sequence
 from .config import ScenarioError, load_scenario, parse_override, schema_markdown
 from .patterns import PATTERNS
 
-EXIT_DIVERGED, EXIT_USAGE, EXIT_INTERRUPTED = 1, 2, 130
+EXIT_DIVERGED, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED = 1, 2, 130, 143
+
+
+class _Signals:
+    """SIGTERM is turned into the same clean stop as Ctrl-C (the loop keeps what it
+    recorded and the manifest says interrupted); which one came sets the exit code.
+    A second signal during the final writes aborts them at once: every file is
+    written atomically, so none is left half-written."""
+
+    def __init__(self) -> None:
+        self.received: str | None = None
+
+    def __enter__(self) -> "_Signals":
+        import signal
+
+        def on_signal(signum: int, frame: object) -> None:
+            self.received = signal.Signals(signum).name
+            raise KeyboardInterrupt
+
+        self._old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        import signal
+
+        for s, h in self._old.items():
+            signal.signal(s, h)
+
+    @property
+    def exit_code(self) -> int:
+        return EXIT_TERMINATED if self.received == "SIGTERM" else EXIT_INTERRUPTED
 
 
 class UsageError(Exception):
@@ -41,7 +71,8 @@ def build_parser() -> argparse.ArgumentParser:
             "Simulate large robot swarms in column formation avoiding obstacles with the "
             "control laws of Shibahara, Wakasa and Sawada (SICE JCMSI 2022), on a pymunk world."
         ),
-        epilog="Exit codes: 0 ok, 1 diverged (records kept), 2 bad input, 130 interrupted.",
+        epilog="Exit codes: 0 ok, 1 diverged (records kept), 2 bad input, 130 interrupted "
+               "(Ctrl-C), 143 terminated (SIGTERM); interrupted runs keep their records.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
@@ -256,16 +287,19 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise UsageError(str(e)) from None
     if args.video is not None:
         recorder = VideoRecorder(args.video, sc, sim.laws.label, options)  # type: ignore[arg-type]
-    try:
-        result = sim.run(progress=not args.quiet, on_frame=recorder,
-                         stability_every=args.every if args.stability else None)
-    except BaseException:
+    with _Signals() as signals:
+        try:
+            result = sim.run(progress=not args.quiet, on_frame=recorder,
+                             stability_every=args.every if args.stability else None)
+        except BaseException:
+            if recorder is not None:
+                recorder.abort()
+            raise
+        if signals.received:
+            result.message = f"{result.message} ({signals.received})"
+        write_run(result, out)
         if recorder is not None:
-            recorder.abort()
-        raise
-    write_run(result, out)
-    if recorder is not None:
-        video = recorder.close()
+            video = recorder.close()
     if not args.quiet:
         print(_summary(result, out))
         if recorder is not None:
@@ -279,7 +313,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"colswarm: {result.message}", file=sys.stderr)
         return EXIT_DIVERGED
     if result.status == "interrupted":
-        return EXIT_INTERRUPTED
+        print(f"colswarm: {result.message}; the records so far are in {out}/", file=sys.stderr)
+        return signals.exit_code
     return 0
 
 
