@@ -14,17 +14,18 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-from .config import ScenarioError, load_scenario, parse_override, schema_markdown
+from .config import Scenario, ScenarioError, load_scenario, parse_override, schema_markdown
 from .patterns import PATTERNS
 
 EXIT_DIVERGED, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED = 1, 2, 130, 143
 
 
 class _Signals:
-    """SIGTERM is turned into the same clean stop as Ctrl-C (the loop keeps what it
-    recorded and the manifest says interrupted); which one came sets the exit code.
-    A second signal during the final writes aborts them at once: every file is
-    written atomically, so none is left half-written."""
+    """SIGINT (Ctrl-C) and SIGTERM stop a run cleanly at the top of the next step:
+    what was recorded is written, with a checkpoint to resume from, and the
+    manifest says interrupted; which signal came sets the exit code.  A second
+    signal stops at once: every file is written atomically, so none is left
+    half-written (the folder keeps its last checkpoint)."""
 
     def __init__(self) -> None:
         self.received: str | None = None
@@ -33,8 +34,9 @@ class _Signals:
         import signal
 
         def on_signal(signum: int, frame: object) -> None:
-            self.received = signal.Signals(signum).name
-            raise KeyboardInterrupt
+            if self.received is not None:
+                raise KeyboardInterrupt  # a second signal: stop at once
+            self.received = signal.Signals(signum).name  # the loop stops at the next step
 
         self._old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         return self
@@ -81,7 +83,15 @@ def build_parser() -> argparse.ArgumentParser:
         description="Run a scenario file for one pattern and write a run folder with "
                     "trajectory.npz, metrics.csv and manifest.json.",
     )
-    run.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file (see `colswarm schema`)")
+    run.add_argument("scenario", metavar="SCENARIO", nargs="?",
+                     help="scenario TOML file (see `colswarm schema`); not with --resume")
+    run.add_argument("--resume", type=Path, metavar="RUN_DIR",
+                     help="continue an interrupted or killed run from its checkpoint.npz; the "
+                          "finished folder is the same as an uninterrupted run's")
+    run.add_argument("--checkpoint-every", type=int, metavar="K",
+                     help="write checkpoint.npz every K steps (overrides run.checkpoint_every; "
+                          "default: every 60 s of wall time)")
+    run.add_argument("--no-checkpoint", action="store_true", help="write no checkpoint")
     run.add_argument("--pattern", choices=list(PATTERNS), help="the paper's pattern, overriding "
                      f"control.pattern: {_pattern_help()}")
     run.add_argument("--steps", type=int, metavar="K", help="number of steps (overrides run.steps)")
@@ -253,25 +263,49 @@ def _summary(result: object, out: Path) -> str:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .records import OutputError, prepare_out_dir, write_run
+    from .records import (CHECKPOINT_SECONDS, OutputError, RunFolderError, load_checkpoint,
+                          prepare_out_dir, start_run, write_checkpoint, write_run)
     from .simulate import Simulation
 
-    sc = load_scenario(args.scenario)
+    resume_state = None
+    if args.resume is not None:
+        if args.scenario or args.set or args.pattern or args.steps is not None or args.contacts \
+                or args.record_every is not None or args.stability or args.out or args.video:
+            raise UsageError("--resume RUN_DIR continues the run as it was started: give no "
+                             "scenario, --set, --pattern, --steps, --contacts, --record-every, "
+                             "--stability, --out or --video with it")
+        try:
+            meta, resume_state = load_checkpoint(args.resume)
+        except RunFolderError as e:
+            raise UsageError(str(e)) from None
+        sc = Scenario.from_dict(meta["scenario"], f"{args.resume}/checkpoint.npz")
+        args.out = args.resume
+        args.stability, args.every = meta["stability_every"] is not None, meta["stability_every"] or 1
+        args.contacts = meta["contacts"]
+    elif args.scenario is None:
+        raise UsageError("give a SCENARIO file, or --resume RUN_DIR")
+    else:
+        sc = load_scenario(args.scenario)
     overrides = dict(parse_override(s) for s in args.set)
     if args.pattern:
         overrides["control.pattern"] = args.pattern
     if args.steps is not None:
         overrides["run.steps"] = args.steps
-    if args.contacts:
+    if args.contacts and resume_state is None:
         overrides["run.contacts"] = args.contacts
     if args.record_every is not None:
         overrides["run.record_every"] = args.record_every
+    if args.checkpoint_every is not None:
+        if args.checkpoint_every < 0:
+            raise UsageError(f"--checkpoint-every {args.checkpoint_every}: must be >= 0")
+        overrides["run.checkpoint_every"] = args.checkpoint_every
     if overrides:
         sc = sc.with_overrides(overrides, source="command line")
     out = args.out or Path("runs") / f"{sc.name}-{sc.control.pattern}"
     if args.every < 1:
         raise UsageError(f"--every {args.every}: must be >= 1")
-    sim = Simulation(sc)  # rejects degenerate parameters before anything is written
+    # rejects degenerate parameters before anything is written
+    sim = Simulation(sc, start_positions=None if resume_state is None else resume_state["p"])
     recorder = None
     if args.video is not None:
         from .render import RenderError, VideoRecorder, check_video_path
@@ -287,10 +321,23 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise UsageError(str(e)) from None
     if args.video is not None:
         recorder = VideoRecorder(args.video, sc, sim.laws.label, options)  # type: ignore[arg-type]
+    stability_every = args.every if args.stability else None
+    meta = {"scenario": sc.to_dict(), "contacts": sim.contacts_mode,
+            "stability_every": stability_every}
+    start_run(out, sc, sim.laws, sim.contacts_mode, resuming=resume_state is not None)
+    every = sc.run.checkpoint_every
+
+    def checkpoint(state: dict) -> None:
+        write_checkpoint(out, state, meta)
+
     with _Signals() as signals:
         try:
-            result = sim.run(progress=not args.quiet, on_frame=recorder,
-                             stability_every=args.every if args.stability else None)
+            result = sim.run(
+                progress=not args.quiet, on_frame=recorder, stability_every=stability_every,
+                checkpoint=None if args.no_checkpoint else checkpoint,
+                checkpoint_every=every or None,
+                checkpoint_seconds=None if every else CHECKPOINT_SECONDS,
+                resume=resume_state, stop=lambda: signals.received is not None)
         except BaseException:
             if recorder is not None:
                 recorder.abort()

@@ -178,6 +178,8 @@ class RunConfig:
                        "'resolve': the engine resolves contacts", choices=("detect", "resolve"))
     substeps: int = _f(4, "int", "engine substeps per step in 'resolve' mode", ge=1, le=64)
     max_step: float = _f(1000.0, "float", "a step |u_i| larger than this stops the run as diverged", gt=0)
+    checkpoint_every: int = _f(0, "int", "write checkpoint.npz every K steps; 0: every 60 s of wall "
+                               "time (so only runs longer than a minute get one)", ge=0)
 
 
 _SECTIONS = {

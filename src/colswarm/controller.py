@@ -102,7 +102,10 @@ class PairSearch:
 
     def _full(self, s: np.ndarray) -> None:
         self._ref = s.copy()
-        self._tree = cKDTree(self._ref, balanced_tree=False, compact_nodes=False)
+        # the tree keeps its own copy: cKDTree does not copy contiguous input, and
+        # _ref is updated in place by the partial updates
+        self._tree_data = s.copy()
+        self._tree = cKDTree(self._tree_data, balanced_tree=False, compact_nodes=False)
         pairs = self._tree.query_pairs(self.cutoff + self.skin, output_type="ndarray")
         self._cand = (np.ascontiguousarray(pairs[:, 0]), np.ascontiguousarray(pairs[:, 1]))
         self._changed = np.zeros(len(s), dtype=bool)  # reference moved since the tree
@@ -148,6 +151,26 @@ class PairSearch:
         self._cand = (np.concatenate([ci[keep], np.minimum(a, b)]),
                       np.concatenate([cj[keep], np.maximum(a, b)]))
         self.partial_updates += 1
+
+    def get_state(self) -> dict[str, np.ndarray]:
+        """Everything the next calls depend on (for checkpoints)."""
+        if self._ref is None:
+            return {}
+        return {"ref": self._ref.copy(), "tree_data": self._tree_data.copy(),
+                "cand_i": self._cand[0].copy(), "cand_j": self._cand[1].copy(),
+                "changed": self._changed.copy(),
+                "counters": np.array([self._full_size, self.full_searches, self.partial_updates])}
+
+    def set_state(self, state: dict[str, np.ndarray]) -> None:
+        if not state:
+            return
+        self._ref = state["ref"].copy()
+        self._tree_data = state["tree_data"].copy()
+        self._tree = cKDTree(self._tree_data, balanced_tree=False, compact_nodes=False)
+        self._cand = (state["cand_i"].astype(np.intp), state["cand_j"].astype(np.intp))
+        self._changed = state["changed"].astype(bool)
+        self._full_size, self.full_searches, self.partial_updates = (
+            int(v) for v in state["counters"])
 
     def __call__(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Pairs (i, j), each (P,), with |p_i - p_j| <= cutoff, and their squared

@@ -101,6 +101,23 @@ class MetricsRecorder:
         self.stall = np.zeros(n, dtype=np.int64)
         self.reversals = 0
 
+    def get_state(self) -> dict[str, np.ndarray]:
+        out = {"lat_sign": self.lat_sign.copy(), "ever_near": self.ever_near.copy(),
+               "stall": self.stall.copy(), "reversals": np.array(self.reversals)}
+        if self.prev_p is not None:
+            out["prev_p"] = self.prev_p.copy()
+        if self.prev_dp is not None:
+            out["prev_dp"] = self.prev_dp.copy()
+        return out
+
+    def set_state(self, state: dict[str, np.ndarray]) -> None:
+        self.lat_sign = state["lat_sign"].astype(np.int8)
+        self.ever_near = state["ever_near"].astype(bool)
+        self.stall = state["stall"].astype(np.int64)
+        self.reversals = int(state["reversals"])
+        self.prev_p = state.get("prev_p")
+        self.prev_dp = state.get("prev_dp")
+
     def __call__(self, k: int, p: np.ndarray, geom: Geometry, contacts: Contacts,
                  prev_u: np.ndarray | None) -> list[float]:
         ctrl, d = self.ctrl, self.d

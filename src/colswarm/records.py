@@ -36,6 +36,10 @@ from .metrics import COLUMNS, INT_COLUMNS
 from .simulate import RunResult
 
 FILES = ("trajectory.npz", "metrics.csv", "manifest.json")
+RESULT_FILES = ("trajectory.npz", "metrics.csv", "stability.csv")
+CHECKPOINT = "checkpoint.npz"
+#: seconds of wall time between checkpoints when run.checkpoint_every = 0
+CHECKPOINT_SECONDS = 60.0
 
 
 class OutputError(OSError):
@@ -187,9 +191,53 @@ def write_run(result: RunResult, out: Path) -> Path:
     atomic_write(out / "metrics.csv", lambda fh: fh.write(metrics_csv(result)), "w")
     if result.stability is not None:
         atomic_write(out / "stability.csv", lambda fh: fh.write(stability_csv(result)), "w")
+    if result.stability is None:
+        (out / "stability.csv").unlink(missing_ok=True)
     text = json.dumps(manifest(result), indent=2, sort_keys=False) + "\n"
     atomic_write(out / "manifest.json", lambda fh: fh.write(text), "w")
+    if result.status == "complete":
+        (out / CHECKPOINT).unlink(missing_ok=True)  # nothing left to resume
     return out
+
+
+def start_run(out: Path, sc: Any, laws: Any, contacts: str, resuming: bool = False) -> None:
+    """Mark the folder as holding a run in progress: a manifest with status
+    "running" (a killed run leaves it so), and no result files of an earlier
+    run that could be taken for this one's."""
+    if not resuming:
+        for name in RESULT_FILES + (CHECKPOINT,):
+            (out / name).unlink(missing_ok=True)
+    man = {"colswarm_run": 1, "status": "running",
+           "message": "in progress, or killed: `colswarm run --resume` continues from the "
+                      "last checkpoint", "scenario": sc.to_dict(), "pattern": laws.pattern,
+           "pattern_label": laws.label, "contacts": contacts}
+    text = json.dumps(man, indent=2) + "\n"
+    atomic_write(out / "manifest.json", lambda fh: fh.write(text), "w")
+
+
+def write_checkpoint(out: Path, state: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
+    """The full state of a run at the top of a step, atomically."""
+    arrays = dict(state)
+    arrays["meta"] = np.array(json.dumps(meta))
+
+    def write(fh: Any) -> None:
+        np.savez(fh, **arrays)
+
+    atomic_write(Path(out) / CHECKPOINT, write)
+
+
+def load_checkpoint(folder: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    path = Path(folder) / CHECKPOINT
+    if not path.is_file():
+        raise RunFolderError(f"{folder}: no {CHECKPOINT} (nothing to resume: the run finished, "
+                             "or was stopped before its first checkpoint)")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            state = {k: z[k] for k in z.files}
+        meta = json.loads(str(state.pop("meta")))
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as e:
+        raise RunFolderError(f"{path}: not a readable checkpoint ({e})") from None
+    return meta, state
 
 
 class RunFolderError(ValueError):

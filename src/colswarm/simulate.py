@@ -14,6 +14,7 @@ from __future__ import annotations
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 from tqdm import tqdm
@@ -36,6 +37,10 @@ def initial_positions(scenario: Scenario) -> np.ndarray:
         rng = np.random.default_rng(f.seed)
         p += f.jitter * rng.standard_normal(p.shape)
     return p
+
+
+def _sub(state: dict[str, np.ndarray], prefix: str) -> dict[str, np.ndarray]:
+    return {key[len(prefix):]: v for key, v in state.items() if key.startswith(prefix)}
 
 
 class Diverged(RuntimeError):
@@ -98,12 +103,12 @@ class Simulation:
     """A scenario with its laws, controller and pymunk world, ready to run."""
 
     def __init__(self, scenario: Scenario, pattern: str | None = None, contacts: str | None = None,
-                 pipelined: bool = True):
+                 pipelined: bool = True, start_positions: np.ndarray | None = None):
         self.scenario = scenario
         self.laws = scenario.laws(pattern)
         self.contacts_mode = contacts or scenario.run.contacts
         self.controller = Controller(scenario, self.laws)
-        self.p0 = initial_positions(scenario)
+        self.p0 = initial_positions(scenario) if start_positions is None else start_positions
         # overlap the engine step with the next controller evaluation
         self.pipelined = pipelined
         self.world = World(
@@ -124,11 +129,24 @@ class Simulation:
         progress: bool = False,
         on_frame: object = None,
         stability_every: int | None = None,
+        checkpoint: Callable[[dict[str, np.ndarray]], None] | None = None,
+        checkpoint_every: int | None = None,
+        checkpoint_seconds: float | None = None,
+        resume: dict[str, np.ndarray] | None = None,
+        stop: Callable[[], bool] | None = None,
     ) -> RunResult:
         """Run K steps (default: the scenario's).  ``on_frame(k, p)``, if given, is
         called for every recorded frame (used by the video writer).  With
         ``stability_every = E`` the spectrum of A[k] (colswarm.stability) is
-        computed at every E-th step and returned as ``RunResult.stability``."""
+        computed at every E-th step and returned as ``RunResult.stability``.
+
+        Checkpoints: ``checkpoint(state)`` is called with the full state at the
+        top of a step, every ``checkpoint_every`` steps or ``checkpoint_seconds``
+        of wall time, and when ``stop()`` returns True (then the run ends there,
+        interrupted).  ``resume=state`` continues from such a state (the
+        Simulation must have been built with ``start_positions=state["p"]``) and
+        gives the same records as an uninterrupted run, bit for bit, in detect
+        mode."""
         sc = self.scenario
         K = sc.run.steps if steps is None else steps
         every = record_every or sc.run.record_every
@@ -144,18 +162,58 @@ class Simulation:
         p = world.positions()
         last_p = p
         contacts = world.query_contacts()
-        prev_u = None
+        prev_u: np.ndarray | None = None
         metrics = MetricsRecorder(ctrl)
         k = 0
-        bar = tqdm(total=K, disable=not progress, unit="step", mininterval=0.5,
-                   desc=f"{sc.name} {self.laws.label}", leave=False)
-        pool = ThreadPoolExecutor(1, thread_name_prefix="colswarm-engine") if self.pipelined else None
         stab_rows: list[tuple[float, ...]] = []
         solver = None
         if stability_every:
             from .stability import SpectrumSolver, linearise
 
             solver = SpectrumSolver()
+        if resume is not None:
+            k = int(resume["k"])
+            if not np.array_equal(resume["p"], p) or k > K:
+                raise ValueError("resume: the simulation must start at the state's positions "
+                                 "and the state must be within the run")
+            prev_u = resume.get("prev_u")
+            contacts = Contacts(resume["contacts_rr"].astype(np.intp),
+                                resume["contacts_ro"].astype(np.intp))
+            n_rows = k
+            rows[:k] = resume["rows"]
+            recorded = [int(v) for v in resume["recorded"]]
+            frames[: len(recorded)] = resume["frames"]
+            stab_rows = [tuple(r) for r in resume["stab_rows"]]
+            part_times[:k] = resume["part_times"]
+            step_wall[:k] = resume["step_wall"]
+            ctrl.search.set_state(_sub(resume, "search/"))
+            metrics.set_state(_sub(resume, "metrics/"))
+            if solver is not None:
+                solver.set_state(_sub(resume, "solver/"))
+            last_p = metrics.prev_p if metrics.prev_p is not None else p
+        k_start = k
+
+        def snapshot() -> dict[str, np.ndarray]:
+            state: dict[str, np.ndarray] = {
+                "k": np.array(k), "p": p, "contacts_rr": contacts.robot_robot,
+                "contacts_ro": contacts.robot_obstacle, "rows": rows[:k],
+                "recorded": np.array(recorded, dtype=np.int64),
+                "frames": frames[: len(recorded)],
+                "stab_rows": np.array(stab_rows, dtype=float).reshape(-1, 5),
+                "part_times": part_times[:k], "step_wall": step_wall[:k],
+            }
+            if prev_u is not None:
+                state["prev_u"] = prev_u
+            for prefix, part in (("search/", ctrl.search), ("metrics/", metrics),
+                                 ("solver/", solver)):
+                if part is not None:
+                    state.update({prefix + key: v for key, v in part.get_state().items()})
+            return state
+
+        bar = tqdm(total=K, initial=k, disable=not progress, unit="step", mininterval=0.5,
+                   desc=f"{sc.name} {self.laws.label}", leave=False)
+        pool = ThreadPoolExecutor(1, thread_name_prefix="colswarm-engine") if self.pipelined else None
+        t_checkpoint = time.perf_counter()
 
         def engine(u: np.ndarray) -> tuple[np.ndarray, Contacts, float, float]:
             t = time.perf_counter()
@@ -170,6 +228,18 @@ class Simulation:
             control, geom = ctrl(p)
             part_times[0, 0] = time.perf_counter() - t0
             while True:
+                if k > k_start and k < K:
+                    if stop is not None and stop():
+                        status, message = "interrupted", f"interrupted after step {k - 1}"
+                        if checkpoint is not None:
+                            checkpoint(snapshot())
+                        break
+                    now = time.perf_counter()
+                    if checkpoint is not None and (
+                            (checkpoint_every and k % checkpoint_every == 0)
+                            or (checkpoint_seconds and now - t_checkpoint >= checkpoint_seconds)):
+                        checkpoint(snapshot())
+                        t_checkpoint = time.perf_counter()
                 t1 = time.perf_counter()
                 u = control.u
                 rows[k] = metrics(k, p, geom, contacts, prev_u)

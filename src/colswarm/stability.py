@@ -161,6 +161,14 @@ class SpectrumSolver:
         self._v_lm: np.ndarray | None = None
         self._v_lr: np.ndarray | None = None
 
+    def get_state(self) -> dict[str, np.ndarray]:
+        return {k: v.copy() for k, v in (("v_lm", self._v_lm), ("v_lr", self._v_lr))
+                if v is not None}
+
+    def set_state(self, state: dict[str, np.ndarray]) -> None:
+        self._v_lm = state.get("v_lm")
+        self._v_lr = state.get("v_lr")
+
     def _solve(self, A: sp.csr_matrix, which: str, symmetric: bool,
                v0: np.ndarray | None) -> tuple[complex, np.ndarray, int]:
         count = [0]
@@ -177,6 +185,10 @@ class SpectrumSolver:
             v0 = np.real(v0).astype(float)
             if not np.any(v0):
                 v0 = None
+        if v0 is None:
+            # ARPACK's own start vector is random and its generator's state carries
+            # over between calls: a fixed one keeps runs reproducible
+            v0 = np.random.default_rng(0).standard_normal(n)
         kw = {"k": 1, "which": which, "tol": self.tol, "v0": v0, "ncv": min(n, 40),
               "maxiter": 20 * n}
         try:

@@ -1,0 +1,151 @@
+"""Checkpoints and --resume: a resumed run's folder equals an uninterrupted
+run's; SIGKILL at random moments leaves only loadable files behind."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from colswarm.cli import main
+from colswarm.patterns import PATTERNS
+from colswarm.records import load_checkpoint, load_run, start_run, write_checkpoint, write_run
+from colswarm.simulate import Simulation
+
+from .conftest import small_scenario
+
+TOML = """
+[formation]
+ranks = {m}
+files = {m}
+head_x = 0.0
+center_y = 0.0
+jitter = 0.05
+seed = 7
+[control]
+pattern = "{pattern}"
+[target]
+xg = 60.0
+[[obstacles]]
+x = 6.0
+y = 0.4
+radius = 1.0
+ko = 450.0
+sigma_o = 1.5
+[run]
+steps = {steps}
+record_every = 3
+checkpoint_every = {every}
+"""
+
+
+def same_folders(a, b):
+    for name in ("trajectory.npz", "metrics.csv", "stability.csv"):
+        assert (a / name).exists() == (b / name).exists(), name
+        if (a / name).exists():
+            assert (a / name).read_bytes() == (b / name).read_bytes(), name
+    ma, mb = (json.loads((d / "manifest.json").read_text()) for d in (a, b))
+    ma.pop("timing"), mb.pop("timing")
+    assert ma == mb
+    assert not (a / "checkpoint.npz").exists() and not (b / "checkpoint.npz").exists()
+
+
+@pytest.mark.parametrize("pattern", list(PATTERNS))
+def test_resume_equals_uninterrupted(tmp_path, pattern):
+    path = tmp_path / "s.toml"
+    path.write_text(TOML.format(m=6, pattern=pattern, steps=80, every=0))
+    ref = tmp_path / "ref"
+    assert main(["run", str(path), "--quiet", "--out", str(ref), "--stability", "--every", "4"]) == 0
+    # the same run stopped cleanly after a few steps (as Ctrl-C does), then resumed
+    from colswarm.config import load_scenario
+
+    sc = load_scenario(path)
+    sim = Simulation(sc)
+    out = tmp_path / "cut"
+    out.mkdir()
+    start_run(out, sc, sim.laws, sim.contacts_mode)
+    meta = {"scenario": sc.to_dict(), "contacts": "detect", "stability_every": 4}
+    calls = itertools.count()
+    r = sim.run(stability_every=4, checkpoint=lambda s: write_checkpoint(out, s, meta),
+                stop=lambda: next(calls) >= 37)
+    assert r.status == "interrupted" and r.steps_done == 37
+    write_run(r, out)
+    assert load_run(out)["manifest"]["status"] == "interrupted"
+    assert main(["run", "--resume", str(out), "--quiet"]) == 0
+    same_folders(ref, out)
+
+
+def test_resume_refuses_what_it_cannot_do(tmp_path, capsys):
+    assert main(["run", "--resume", str(tmp_path)]) == 2
+    assert "no checkpoint.npz" in capsys.readouterr().err
+    assert main(["run", "x.toml", "--resume", str(tmp_path)]) == 2
+    assert main(["run"]) == 2
+
+
+def test_checkpoints_every_k_steps(tmp_path):
+    sc = small_scenario(run={"steps": 30})
+    seen = []
+    Simulation(sc).run(checkpoint=lambda s: seen.append(int(s["k"])), checkpoint_every=10)
+    assert seen == [10, 20]
+
+
+def files_load(folder):
+    """Every file left in the folder is complete: it loads."""
+    for p in folder.iterdir():
+        if p.name == "manifest.json":
+            json.loads(p.read_text())
+        elif p.suffix == ".npz":
+            if p.name == "checkpoint.npz":
+                load_checkpoint(folder)
+            else:
+                with np.load(p) as z:
+                    [z[k] for k in z.files]
+        elif p.suffix == ".csv":
+            lines = p.read_text().splitlines()
+            assert all(len(line.split(",")) == len(lines[0].split(",")) for line in lines)
+        else:
+            raise AssertionError(f"unexpected file {p.name}")
+
+
+def test_sigkill_at_random_moments(tmp_path):
+    rng = np.random.default_rng(11)
+    path = tmp_path / "s.toml"
+    path.write_text(TOML.format(m=20, pattern="e", steps=600, every=10))
+    ref = tmp_path / "ref"
+    assert main(["run", str(path), "--quiet", "--out", str(ref)]) == 0
+    out = tmp_path / "killed"
+    kills, deadline = 0, time.monotonic() + 150
+    while kills < 20 and time.monotonic() < deadline:
+        if (out / "checkpoint.npz").exists():
+            cmd = ["run", "--resume", str(out), "--quiet"]
+        else:
+            cmd = ["run", str(path), "--quiet", "--out", str(out)]
+        proc = subprocess.Popen([sys.executable, "-m", "colswarm.cli", *cmd],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        time.sleep(rng.uniform(0.3, 1.6))
+        if proc.poll() is None:
+            os.kill(proc.pid, signal.SIGKILL)
+            kills += 1
+        proc.wait()
+        if out.exists():
+            files_load(out)
+        if out.exists() and load_run_status(out) == "complete":
+            break
+    assert kills >= 20
+    if load_run_status(out) != "complete":
+        if (out / "checkpoint.npz").exists():
+            assert main(["run", "--resume", str(out), "--quiet"]) == 0
+        else:
+            assert main(["run", str(path), "--quiet", "--out", str(out)]) == 0
+    same_folders(ref, out)
+
+
+def load_run_status(folder):
+    return json.loads((folder / "manifest.json").read_text())["status"]
