@@ -207,3 +207,16 @@ def test_signal_stops_cleanly_and_keeps_records(tmp_path, sig, code):
     assert n > 1 and man["steps"] == n - 1
     assert run["steps"][-1] == n - 1  # the last state reached is kept as a frame
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temp files left
+
+
+def test_not_enough_disk_space_is_refused_before_the_run(scenario_file, tmp_path, capsys,
+                                                         monkeypatch):
+    import shutil
+    from collections import namedtuple
+
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda p: usage(10**9, 10**9 - 1000, 1000))
+    out = tmp_path / "full"
+    assert run_cli("run", scenario_file, "--out", out) == 2
+    assert "GB free on its disk" in capsys.readouterr().err
+    assert not out.exists()

@@ -262,6 +262,22 @@ def _summary(result: object, out: Path) -> str:
     )
 
 
+def _check_space(out: Path, sc: Scenario) -> None:
+    """Refuse a run whose records cannot fit on the output's disk: the frames,
+    twice over (the result and the checkpoint), plus metrics."""
+    import shutil
+
+    frames = sc.run.steps // sc.run.record_every + 2
+    need = 2 * frames * sc.n_robots * 16 + (sc.run.steps + 1) * 300 + 10_000_000
+    probe = Path(out).absolute()
+    while not probe.exists():
+        probe = probe.parent
+    free = shutil.disk_usage(probe).free
+    if free < need:
+        raise UsageError(f"--out {out}: {free / 1e9:.2f} GB free on its disk, but the run needs "
+                         f"about {need / 1e9:.2f} GB (raise run.record_every or free space)")
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from .records import (CHECKPOINT_SECONDS, OutputError, RunFolderError, load_checkpoint,
                           prepare_out_dir, start_run, write_checkpoint, write_run)
@@ -315,6 +331,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             check_video_path(args.video)
         except RenderError as e:
             raise UsageError(str(e)) from None
+    _check_space(out, sc)
     try:
         prepare_out_dir(out)  # fail before the run, not after it
     except OutputError as e:
@@ -498,6 +515,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("colswarm: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except OSError as e:  # e.g. the disk filled up while writing: no file is half-written
+        where = f" {e.filename}" if getattr(e, "filename", None) else ""
+        print(f"colswarm: error: cannot write{where}: {e.strerror or e}", file=sys.stderr)
+        return EXIT_USAGE
     raise AssertionError(args.command)
 
 
