@@ -9,7 +9,8 @@ import pytest
 from colswarm.config import Scenario
 
 ROOT = Path(__file__).resolve().parents[1]
-SCENARIOS = sorted((ROOT / "scenarios").glob("*.toml"))
+SCENARIOS = sorted(p for p in (ROOT / "scenarios").glob("*.toml") if "sweep" not in p.name)
+SWEEPS = sorted((ROOT / "scenarios").glob("*sweep*.toml"))
 FUZZ_CASES = [0]  # scenario documents tried by tests/test_fuzz.py
 
 

@@ -42,27 +42,49 @@ def bench_case(scenario_path: str | Path | None, n: int, steps: int, pattern: st
     result = sim.run()
     timed = result.part_times[WARMUP:-1]  # the last row has no engine step
     total = result.step_wall[WARMUP:-1]
+    import resource
+
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
     out = {"n": n, "build_s": build, "steps_per_s": 1.0 / float(np.median(total)),
-           "ms_per_step": 1e3 * float(np.median(total))}
+           "ms_per_step": 1e3 * float(np.median(total)), "peak_mb": peak_mb}
     for i, part in enumerate(PARTS):
         out[f"{part}_ms"] = 1e3 * float(np.median(timed[:, i]))
     return out
 
 
 def run_bench(scenario_path: str | Path | None, sizes: list[int], steps: int, pattern: str,
-              contacts: str) -> list[dict[str, float]]:
+              contacts: str, profile: str | None = None) -> list[dict[str, float]]:
+    if profile:
+        import cProfile
+
+        prof = cProfile.Profile()
+        prof.enable()
+        try:
+            return run_bench(scenario_path, sizes, steps, pattern, contacts)
+        finally:
+            prof.disable()
+            prof.dump_stats(profile)
+            print(f"profile written to {profile} (python -m pstats {profile})")
     print(f"colswarm bench: trajectory scenario, pattern ({pattern}), {contacts} mode, "
           f"{steps} timed steps after {WARMUP} warm-up; medians per step")
     print(f"host: {platform.node()}, {platform.processor() or platform.machine()}, "
           f"python {platform.python_version()}")
-    head = f"{'N':>8} {'steps/s':>9} {'ms/step':>8} " + " ".join(f"{p + '_ms':>13}" for p in PARTS)
+    head = (f"{'N':>8} {'steps/s':>9} {'ms/step':>8} " + " ".join(f"{p + '_ms':>13}" for p in PARTS)
+            + f" {'peak_MB':>8}")
     print(head)
     rows = []
     for n in sizes:
         r = bench_case(scenario_path, n, steps, pattern, contacts)
         rows.append(r)
         print(f"{n:>8d} {r['steps_per_s']:>9.1f} {r['ms_per_step']:>8.2f} "
-              + " ".join(f"{r[p + '_ms']:>13.3f}" for p in PARTS), flush=True)
+              + " ".join(f"{r[p + '_ms']:>13.3f}" for p in PARTS) + f" {r['peak_mb']:>8.0f}",
+              flush=True)
+    if len(rows) > 1:
+        base = rows[0]
+        for r in rows[1:]:
+            print(f"time per step at N = {r['n']} is {r['ms_per_step'] / base['ms_per_step']:.2f}x "
+                  f"that at N = {base['n']} (N ratio {r['n'] / base['n']:.1f}x)")
+    print("peak_MB: the process's peak resident memory so far (sizes run in the order given)")
     return rows
 
 

@@ -153,6 +153,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="timed steps per size (default 200)")
     bench.add_argument("--pattern", choices=list(PATTERNS), default="e")
     bench.add_argument("--contacts", choices=["resolve", "detect"], default="detect")
+    bench.add_argument("--profile", metavar="FILE.prof",
+                       help="write a cProfile profile of the step benchmark to FILE.prof")
     bench.add_argument("--no-stability", action="store_true",
                        help="skip the stability-analysis benchmark (N = 2,500)")
     bench.add_argument("--no-render", action="store_true",
@@ -197,6 +199,22 @@ def build_parser() -> argparse.ArgumentParser:
                     help="folder with trajectory.toml, stability.toml, convergence.toml")
     rp.add_argument("--no-videos", action="store_true", help="skip the five videos")
     rp.add_argument("--quiet", action="store_true", help="no progress bars")
+
+    sw = sub.add_parser(
+        "sweep", help="run a parameter sweep on Dask (local or a cluster)",
+        description="Run every case of a sweep file (patterns x seeds x the product of axes, or "
+                    "a list of cases) on Dask distributed: an embedded LocalCluster by default, "
+                    "or an existing cluster. Each case writes OUT/cases/<id>/; OUT/results.csv "
+                    "gets a row per case as it finishes. Rerunning skips complete cases.",
+    )
+    sw.add_argument("sweep_file", metavar="SWEEP.toml", type=Path)
+    sw.add_argument("--out", type=Path, required=True, metavar="DIR")
+    where = sw.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, metavar="N",
+                       help="local worker processes (default: the number of CPU cores)")
+    where.add_argument("--scheduler", metavar="ADDRESS|FILE",
+                       help="an existing Dask scheduler: tcp://host:8786 or a scheduler JSON file")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar")
 
     sub.add_parser("schema", help="print the scenario schema (markdown)",
                    description="Print every scenario field with its rule, default and meaning.")
@@ -395,7 +413,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
             raise UsageError(f"--sizes: {n} is not a square number (the grid is m x m)")
     if args.steps < 1:
         raise UsageError("--steps: must be >= 1")
-    run_bench(args.scenario, sizes, args.steps, args.pattern, args.contacts)
+    run_bench(args.scenario, sizes, args.steps, args.pattern, args.contacts, args.profile)
     if not args.no_stability:
         from .bench import print_stability_bench
 
@@ -483,6 +501,28 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import run_sweep
+
+    if args.workers is not None and args.workers < 1:
+        raise UsageError("--workers: must be >= 1")
+    try:
+        prepare = args.out
+        prepare.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UsageError(f"--out {args.out}: cannot be written ({e.strerror or e})") from None
+    s = run_sweep(args.sweep_file, args.out, args.workers, args.scheduler, progress=not args.quiet)
+    over = ""
+    if "overhead_fraction" in s:
+        over = (f"; Dask: {s['compute_s']:.1f} s computing in {s['elapsed_s']:.1f} s wall, "
+                f"idle or scheduling {100 * s['overhead_fraction']:.1f} % of worker time")
+    print(f"Sweep '{s['name']}': {s['cases']} cases, ran {s['ran']}, skipped {s['skipped']} "
+          f"complete, {len(s['failed'])} failed{over}. Wrote {args.out}/results.csv.")
+    for cid in s["failed"]:
+        print(f"  failed: {cid}", file=sys.stderr)
+    return 1 if s["failed"] else 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -502,6 +542,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return cmd_table2(args)
         if args.command == "reproduce":
             return cmd_reproduce(args)
+        if args.command == "sweep":
+            return cmd_sweep(args)
         if args.command == "schema":
             print(schema_markdown())
             return 0

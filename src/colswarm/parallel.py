@@ -1,34 +1,118 @@
-"""Running independent cases in parallel processes, with progress.
+"""Running independent cases in parallel on Dask distributed, with progress.
 
-Each worker process runs one case at a time on one core: its BLAS (used by
-ARPACK in the stability analysis) must not start threads of its own, or the
-cores are oversubscribed and every case runs about twice as slow (measured
-with two Table 2 cases side by side).  The variables are read when numpy
-loads, so the workers are spawned, not forked.
+One mechanism for every batch of runs (``colswarm sweep``, ``table2``,
+``reproduce``): with no address an embedded ``LocalCluster`` of single-
+threaded worker processes sized to the machine; with a scheduler address or
+a scheduler file, an existing Dask cluster (e.g. one started on SLURM with
+dask-jobqueue).  Only the small return values travel back to the client;
+large arrays stay in the run folders the cases write.
+
+Each worker runs one case at a time on one core: its BLAS (used by ARPACK in
+the stability analysis) must not start threads of its own, or the cores are
+oversubscribed and every case runs about twice as slow (measured with two
+Table 2 cases side by side), so the local workers are started with the
+BLAS thread variables set to 1.
 """
 
 from __future__ import annotations
 
-import multiprocessing
 import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from typing import Any, Callable, Sequence
+import time
+from contextlib import contextmanager
+from typing import Any, Callable, Iterator, Sequence
 
 from tqdm import tqdm
 
+BLAS_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@contextmanager
+def dask_client(workers: int | None = None, scheduler: str | None = None) -> Iterator[Any]:
+    """A distributed.Client: to ``scheduler`` (an address, or a scheduler JSON file)
+    if given, else to a LocalCluster of ``workers`` single-threaded processes."""
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        if os.path.isfile(scheduler):
+            client = Client(scheduler_file=scheduler)
+        else:
+            client = Client(scheduler)
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    saved = {v: os.environ.get(v) for v in BLAS_VARS}
+    for v in BLAS_VARS:
+        os.environ[v] = "1"  # inherited by the worker processes
+    try:
+        cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
+                               processes=True, dashboard_address=None, silence_logs=40)
+    finally:
+        for v, old in saved.items():
+            if old is None:
+                os.environ.pop(v, None)
+            else:
+                os.environ[v] = old
+    client = Client(cluster)
+    try:
+        yield client
+    finally:
+        client.close()
+        cluster.close()
+
+
+def _timed(fn: Callable[..., Any], *args: Any) -> tuple[Any, float]:
+    t = time.perf_counter()
+    out = fn(*args)
+    return out, time.perf_counter() - t
+
+
+class Batch:
+    """Submits cases to a Dask client and yields (index, result) as they finish,
+    keeping the scheduling overhead: the time from submission to result minus
+    the time the case computed on its worker."""
+
+    def __init__(self, client: Any):
+        self.client = client
+        self.compute_s = 0.0
+        self.elapsed_s = 0.0
+
+    def run(self, fn: Callable[..., Any], args: Sequence[tuple[Any, ...]],
+            progress: bool = True, desc: str = "cases") -> Iterator[tuple[int, Any]]:
+        from distributed import as_completed
+
+        t0 = time.perf_counter()
+        futures = [self.client.submit(_timed, fn, *a, pure=False) for a in args]
+        index = {f.key: i for i, f in enumerate(futures)}
+        bar = tqdm(total=len(futures), disable=not progress, unit="case", desc=desc)
+        try:
+            for fut in as_completed(futures):
+                out, seconds = fut.result()
+                self.compute_s += seconds
+                bar.update(1)
+                yield index[fut.key], out
+        finally:
+            bar.close()
+            self.elapsed_s += time.perf_counter() - t0
+
+    def overhead(self, workers: int) -> dict[str, float]:
+        """Scheduling vs compute: the wall time the workers were not computing."""
+        capacity = self.elapsed_s * max(workers, 1)
+        idle = max(capacity - self.compute_s, 0.0)
+        return {"elapsed_s": self.elapsed_s, "compute_s": self.compute_s,
+                "overhead_s": idle, "overhead_fraction": idle / capacity if capacity else 0.0}
+
 
 def run_parallel(fn: Callable[..., Any], args: Sequence[tuple[Any, ...]], workers: int,
-                 progress: bool = True, desc: str = "cases") -> list[Any]:
-    """``[fn(*a) for a in args]``, computed in ``workers`` processes (in order)."""
-    if workers <= 1:
+                 progress: bool = True, desc: str = "cases",
+                 scheduler: str | None = None) -> list[Any]:
+    """``[fn(*a) for a in args]`` on Dask (in order); in this process if workers <= 1
+    and no scheduler is given."""
+    if workers <= 1 and not scheduler:
         return [fn(*a) for a in tqdm(args, disable=not progress, unit="case", desc=desc)]
-    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
-    ctx = multiprocessing.get_context("spawn")
     results: list[Any] = [None] * len(args)
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        futures = {pool.submit(fn, *a): i for i, a in enumerate(args)}
-        for fut in tqdm(as_completed(futures), total=len(futures), disable=not progress,
-                        unit="case", desc=desc):
-            results[futures[fut]] = fut.result()
+    with dask_client(workers, scheduler) as client:
+        for i, out in Batch(client).run(fn, args, progress, desc):
+            results[i] = out
     return results
