@@ -126,17 +126,21 @@ def oscillation_index(rho: np.ndarray) -> float:
 def trajectory_measures(run: dict[str, Any], free: dict[str, Any], sc: Scenario) -> dict[str, Any]:
     m, f = run["metrics"], free["metrics"]
     d = sc.formation.spacing
+    n = min(len(m["step"]), len(f["step"]))  # a diverged run stops early
+    f_fe = f["formation_error_mean"][:n]
     near_steps = m["near_obstacle"] > 0
     ever = float(m["ever_near"][-1])
     line = max((o.x + o.radius for o in sc.obstacles), default=-math.inf)
     passed = np.nonzero(m["x_min"] > line)[0]
-    threshold = RECOVERY_FACTOR * f["formation_error_mean"] + RECOVERY_SLACK * d
-    ok = m["formation_error_mean"] <= threshold
+    threshold = RECOVERY_FACTOR * f_fe + RECOVERY_SLACK * d
+    ok = m["formation_error_mean"][:n] <= threshold
+    both_complete = (run["manifest"]["status"] == "complete"
+                     and free["manifest"]["status"] == "complete")
     recovery_step = None
-    if len(passed):
+    if len(passed) and both_complete:
         # the first step after the tail passed from which the error stays under
         tail_ok = np.flip(np.logical_and.accumulate(np.flip(ok)))
-        after = np.nonzero(tail_ok & (m["step"] >= passed[0]))[0]
+        after = np.nonzero(tail_ok & (m["step"][:n] >= passed[0]))[0]
         recovery_step = int(m["step"][after[0]]) if len(after) else None
     rr, ro = m["contacts_robot_robot"], m["contacts_robot_obstacle"]
     return {
@@ -146,9 +150,11 @@ def trajectory_measures(run: dict[str, Any], free: dict[str, Any], sc: Scenario)
         "robots_near": int(ever),
         "stagnating_max": int(m["stagnating"].max()),
         "tail_passed_step": int(m["step"][passed[0]]) if len(passed) else None,
-        "fe_last": float(m["formation_error_mean"][-1]),
-        "fe_free_last": float(f["formation_error_mean"][-1]),
-        "recovered": bool(ok[-1]) and len(passed) > 0,
+        "status": _status(run),
+        "free_status": _status(free),
+        "fe_last": float(m["formation_error_mean"][n - 1]),
+        "fe_free_last": float(f_fe[-1]),
+        "recovered": bool(ok[-1]) and len(passed) > 0 and both_complete,
         "recovery_step": recovery_step,
         "min_clearance": float(np.nanmin(m["min_obstacle_clearance"])),
         "min_robot_distance": float(m["min_robot_distance"].min()),
@@ -158,6 +164,11 @@ def trajectory_measures(run: dict[str, Any], free: dict[str, Any], sc: Scenario)
         "corrections_max": int(m["engine_corrections"].max()),
         "correction_max": float(m["engine_correction_max"].max()),
     }
+
+
+def _status(run: dict[str, Any]) -> str:
+    man = run["manifest"]
+    return "complete" if man["status"] == "complete" else f"{man['status']} at step {man['steps']}"
 
 
 def divergence_step(a: dict[str, Any], b: dict[str, Any], tol: float = 1e-9) -> int | None:
@@ -210,8 +221,9 @@ def report(out: Path, scs: dict[str, Scenario], runs: dict[str, dict[str, Any]],
         mono = bool(np.all(np.diff(vg) <= 1e-9 * vg[0]))
         ratio = float(vg[-1] / vg[0]) if vg[0] else 0.0
         conv_ok[p] = mono and ratio <= CONVERGED_VG
-        rows.append(f"| ({p}) | {vg[0]:.4g} | {vg[-1]:.4g} | {ratio:.3g} | {_fmt(mono)} | "
-                    f"{_v(conv_ok[p])} |")
+        conv_ok[p] = conv_ok[p] and runs[f"convergence-{p}"]["manifest"]["status"] == "complete"
+        rows.append(f"| ({p}) | {_status(runs[f'convergence-{p}'])} | {vg[0]:.4g} | {vg[-1]:.4g} | "
+                    f"{ratio:.3g} | {_fmt(mono)} | {_v(conv_ok[p])} |")
     v = _v(all(conv_ok.values()), partly=any(conv_ok.values()) and not all(conv_ok.values()))
     verdicts.append(("Fig. 7: all patterns converge to the target", v))
     L.append("## 1. Convergence without collision (Fig. 7)\n")
@@ -219,7 +231,8 @@ def report(out: Path, scs: dict[str, Scenario], runs: dict[str, dict[str, Any]],
              "passed\"\n")
     L.append(f"Vg = sum_i kg (x_i - xg + a d)^2 (per-rank targets, no obstacles). Holds for a "
              f"pattern if Vg never increases and ends below {CONVERGED_VG:g} of its start.\n")
-    L.append("| pattern | Vg[0] | Vg[end] | ratio | never increases | verdict |\n|---|---|---|---|---|---|")
+    L.append("| pattern | run | Vg[0] | Vg[end] | ratio | never increases | verdict |\n"
+             "|---|---|---|---|---|---|---|")
     L += rows
     L.append(f"\n**Verdict: {v}.**\n")
 
@@ -232,13 +245,13 @@ def report(out: Path, scs: dict[str, Scenario], runs: dict[str, dict[str, Any]],
              f"(a pattern oscillates above {OSCILLATING_REVERSALS:g}). Second difference: mean "
              "|p[k] - 2 p[k-1] + p[k-2]| over the robots within D, averaged over the steps with "
              "such robots.\n")
-    L.append("| pattern | robots near | reversals per robot | second difference | oscillates |\n"
-             "|---|---|---|---|---|")
+    L.append("| pattern | run | robots near | reversals per robot | second difference | "
+             "oscillates |\n|---|---|---|---|---|---|")
     osc = {}
     for p in P:
         t = tm[p]
         osc[p] = t["reversals_per_robot"] > OSCILLATING_REVERSALS
-        L.append(f"| ({p}) | {t['robots_near']} | {t['reversals_per_robot']:.3g} | "
+        L.append(f"| ({p}) | {t['status']} | {t['robots_near']} | {t['reversals_per_robot']:.3g} | "
                  f"{t['oscillation_near']:.3g} | {_fmt(osc[p])} |")
     abc = [osc[p] for p in "abc"]
     v = _v(all(abc), partly=any(abc) and not all(abc))
@@ -262,13 +275,16 @@ def report(out: Path, scs: dict[str, Scenario], runs: dict[str, dict[str, Any]],
              "has passed the last obstacle. Recovery step: the first step after the tail passed "
              "from which that holds to the end. Stagnating: robots stalled in front of an "
              "obstacle for 50 steps or more (forward step < 0.02 d).\n")
-    L.append("| pattern | tail passed at step | error at end | without obstacles | recovered | "
-             "recovery step | stagnating robots (max) |\n|---|---|---|---|---|---|---|")
+    L.append("A run that diverged (a step beyond run.max_step) is not recovered; the errors "
+             "are then compared at the last step both runs reached.\n")
+    L.append("| pattern | run | run without obstacles | tail passed at step | error at end | "
+             "without obstacles | recovered | recovery step | stagnating robots (max) |\n"
+             "|---|---|---|---|---|---|---|---|---|")
     for p in P:
         t = tm[p]
-        L.append(f"| ({p}) | {_fmt(t['tail_passed_step'])} | {t['fe_last']:.3g} | "
-                 f"{t['fe_free_last']:.3g} | {_fmt(t['recovered'])} | {_fmt(t['recovery_step'])} "
-                 f"| {t['stagnating_max']} |")
+        L.append(f"| ({p}) | {t['status']} | {t['free_status']} | {_fmt(t['tail_passed_step'])} | "
+                 f"{t['fe_last']:.3g} | {t['fe_free_last']:.3g} | {_fmt(t['recovered'])} | "
+                 f"{_fmt(t['recovery_step'])} | {t['stagnating_max']} |")
     d_norec, d_stag = not tm["d"]["recovered"], tm["d"]["stagnating_max"] > 0
     v = _v(d_norec and d_stag, partly=d_norec != d_stag)
     verdicts.append(("(d) does not recover; it stagnates in front of the large obstacle", v))
@@ -286,15 +302,16 @@ def report(out: Path, scs: dict[str, Scenario], runs: dict[str, dict[str, Any]],
     L.append(f"Spectral radius of A[k] at every step of the stability experiment. Oscillation "
              f"index: total variation / (max - min) of the series (oscillatory above "
              f"{OSCILLATORY_INDEX:g}).\n")
-    L.append("| pattern | max spectral radius | at step | oscillation index | oscillatory |\n"
-             "|---|---|---|---|---|")
+    L.append("| pattern | run | max spectral radius | at step | oscillation index | oscillatory |\n"
+             "|---|---|---|---|---|---|")
     oi, rmax = {}, {}
     for p in P:
         st = runs[f"stability-{p}"]["stability"]
         rho = st["spectral_radius"]
         oi[p] = oscillation_index(rho)
         rmax[p] = float(rho.max())
-        L.append(f"| ({p}) | {rmax[p]:.4g} | {int(st['step'][rho.argmax()])} | {oi[p]:.3g} | "
+        L.append(f"| ({p}) | {_status(runs[f'stability-{p}'])} | {rmax[p]:.4g} | "
+                 f"{int(st['step'][rho.argmax()])} | {oi[p]:.3g} | "
                  f"{_fmt(oi[p] > OSCILLATORY_INDEX)} |")
     big = all(rmax[p] >= LARGE_RADIUS for p in "bc")
     verdicts.append(("(b), (c) maximum eigenvalue tens to hundreds", _v(big, partly=any(
@@ -318,14 +335,15 @@ def report(out: Path, scs: dict[str, Scenario], runs: dict[str, dict[str, Any]],
              "not resolved); in `resolve` the engine pushes overlapping robots apart. Penetration: "
              "-(min clearance) when negative. Corrections: robots the engine moved off the "
              "integrator (8).\n")
-    L.append("| pattern | mode | min clearance | min robot distance | robot-robot contacts (max, "
+    L.append("| pattern | mode | run | min clearance | min robot distance | robot-robot contacts (max, "
              "steps) | robot-obstacle contacts (max, steps) | correction steps | max robots "
              "corrected | max correction | error at end | runs differ from step |")
-    L.append("|---|---|---|---|---|---|---|---|---|---|---|")
+    L.append("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for p in P:
         first = divergence_step(runs[f"trajectory-{p}-detect"], runs[f"trajectory-{p}-resolve"])
         for mode, t in (("detect", tm[p]), ("resolve", tr[p])):
-            L.append(f"| ({p}) | {mode} | {t['min_clearance']:.3g} | {t['min_robot_distance']:.3g}"
+            L.append(f"| ({p}) | {mode} | {t['status']} | {t['min_clearance']:.3g} | "
+                     f"{t['min_robot_distance']:.3g}"
                      f" | {t['rr_max']}, {t['rr_steps']} | {t['ro_max']}, {t['ro_steps']} | "
                      f"{t['correction_steps']} | {t['corrections_max']} | "
                      f"{t['correction_max']:.3g} | {t['fe_last']:.3g} | "
@@ -344,6 +362,17 @@ def report(out: Path, scs: dict[str, Scenario], runs: dict[str, dict[str, Any]],
     return text
 
 
+def _final(folder: Path) -> str | None:
+    """'complete' or 'diverged' for a run folder whose run ended, else None."""
+    import json
+
+    try:
+        status = json.loads((folder / "manifest.json").read_text())["status"]
+    except (OSError, ValueError, KeyError):
+        return None
+    return status if status in ("complete", "diverged") else None
+
+
 def reproduce(root: Path, out: Path, scale: str, workers: int, progress: bool = True,
               videos: bool = True) -> tuple[Path, str]:
     from .plots import plot_runs
@@ -356,10 +385,18 @@ def reproduce(root: Path, out: Path, scale: str, workers: int, progress: bool = 
     scs = scenarios(root, scale)
     out.mkdir(parents=True, exist_ok=True)
     cases = plan(scs, out)
-    results = run_parallel(run_case, cases, workers, progress, desc=f"reproduce ({scale})")
-    failed = [r for r in results if r["status"] != "complete"]
-    runs = {r["name"]: load_run(Path(r["dir"])) for r in results}
-    t2md = run_table2(scs["stability"], out / "table2", workers, None, 1, progress)
+    # rerunning the command reuses the runs that ended (complete or diverged)
+    todo = [c for c in cases if _final(Path(c[-1])) is None]
+    results = run_parallel(run_case, todo, workers, progress, desc=f"reproduce ({scale})")
+    runs = {c[0]: load_run(Path(c[-1])) for c in cases}
+    failed = [(name, r["manifest"]) for name, r in runs.items()
+              if r["manifest"]["status"] != "complete"]
+    t2_csv = out / "table2" / "table2.csv"
+    if t2_csv.is_file() and (out / "table2" / "table2.md").is_file() and \
+            len(t2_csv.read_text().splitlines()) == 1 + len(PATTERNS) * len(T2COLS):
+        t2md = (out / "table2" / "table2.md").read_text()
+    else:
+        t2md = run_table2(scs["stability"], out / "table2", workers, None, 1, progress)
     import csv
 
     with open(out / "table2" / "table2.csv", newline="") as fh:
@@ -390,6 +427,7 @@ def reproduce(root: Path, out: Path, scale: str, workers: int, progress: bool = 
     text = report(out, scs, runs, t2md, t2, figs, vids, scale, time.perf_counter() - t0)
     if failed:
         text += "\n## Runs that did not complete\n\n" + "\n".join(
-            f"- {r['name']}: {r['status']}: {r['message']}" for r in failed) + "\n"
+            f"- {name}: {man['status']}: {man['message']}" for name, man in failed) + "\n"
+    del results
     atomic_write(out / "REPORT.md", lambda fh: fh.write(text), "w")
     return out / "REPORT.md", text
