@@ -82,13 +82,21 @@ def prepare_out_dir(out: Path) -> Path:
     if out.is_dir() and any(out.iterdir()) and not (out / "manifest.json").exists():
         raise OutputError(f"--out {out}: folder is not empty and holds no colswarm run; "
                           "choose another folder")
+    problem = writable_folder(out)
+    if problem:
+        raise OutputError(f"--out {out}: cannot be written ({problem})")
+    return out
+
+
+def writable_folder(folder: Path) -> str | None:
+    """Create ``folder`` if needed and try a file in it: None if that works, else why not."""
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = tempfile.NamedTemporaryFile(dir=out, prefix=".probe.", delete=True)
+        Path(folder).mkdir(parents=True, exist_ok=True)
+        probe = tempfile.NamedTemporaryFile(dir=folder, prefix=".probe.", delete=True)
         probe.close()
     except OSError as e:
-        raise OutputError(f"--out {out}: cannot be written ({e.strerror or e})") from None
-    return out
+        return str(e.strerror or e)
+    return None
 
 
 def versions() -> dict[str, str]:

@@ -326,13 +326,11 @@ def check_video_path(path: Path) -> Path:
         raise RenderError(f"--video {path}: the file name must end in .mp4")
     if path.is_dir():
         raise RenderError(f"--video {path}: is a folder")
-    parent = path.parent
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-        probe = tempfile.NamedTemporaryFile(dir=parent, prefix=".probe.", delete=True)
-        probe.close()
-    except OSError as e:
-        raise RenderError(f"--video {path}: cannot be written ({e.strerror or e})") from None
+    from .records import writable_folder
+
+    problem = writable_folder(path.parent)
+    if problem:
+        raise RenderError(f"--video {path}: cannot be written ({problem})")
     return path
 
 
