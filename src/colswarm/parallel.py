@@ -42,12 +42,19 @@ def dask_client(workers: int | None = None, scheduler: str | None = None) -> Ite
         finally:
             client.close()
         return
+    import dask
+
     saved = {v: os.environ.get(v) for v in BLAS_VARS}
     for v in BLAS_VARS:
         os.environ[v] = "1"  # inherited by the worker processes
     try:
-        cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
-                               processes=True, dashboard_address=None, silence_logs=40)
+        # Dask sets MALLOC_TRIM_THRESHOLD_ for its workers, which also fixes glibc's
+        # mmap threshold: every numpy temporary over 128 KiB is then mapped and
+        # unmapped anew (page faults at every step; measured 6-40 % slower here).
+        with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
+            cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1,
+                                   threads_per_worker=1, processes=True,
+                                   dashboard_address=None, silence_logs=40)
     finally:
         for v, old in saved.items():
             if old is None:
