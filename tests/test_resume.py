@@ -99,6 +99,8 @@ def test_checkpoints_every_k_steps(tmp_path):
 def files_load(folder):
     """Every file left in the folder is complete: it loads."""
     for p in folder.iterdir():
+        if p.name.startswith(".") and p.name.endswith(".tmp"):
+            continue  # a write cut short: never the file itself, removed at the next start
         if p.name == "manifest.json":
             json.loads(p.read_text())
         elif p.suffix == ".npz":
@@ -115,29 +117,34 @@ def files_load(folder):
 
 
 def test_sigkill_at_random_moments(tmp_path):
+    """20 SIGKILLs at random moments of a run and of its resumptions; after each,
+    every file left loads; then --resume completes it to the uninterrupted run's
+    folder.  A run that finishes before it is killed is started again."""
+    import shutil
+
     rng = np.random.default_rng(11)
     path = tmp_path / "s.toml"
-    path.write_text(TOML.format(m=20, pattern="e", steps=600, every=10))
+    path.write_text(TOML.format(m=10, pattern="e", steps=6000, every=100))
     ref = tmp_path / "ref"
     assert main(["run", str(path), "--quiet", "--out", str(ref)]) == 0
     out = tmp_path / "killed"
-    kills, deadline = 0, time.monotonic() + 150
+    kills, deadline = 0, time.monotonic() + 240
     while kills < 20 and time.monotonic() < deadline:
+        if out.exists() and load_run_status(out) == "complete":
+            shutil.rmtree(out)  # finished before the kill: start again
         if (out / "checkpoint.npz").exists():
             cmd = ["run", "--resume", str(out), "--quiet"]
         else:
             cmd = ["run", str(path), "--quiet", "--out", str(out)]
         proc = subprocess.Popen([sys.executable, "-m", "colswarm.cli", *cmd],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        time.sleep(rng.uniform(0.3, 1.6))
+        time.sleep(rng.uniform(0.3, 1.2))
         if proc.poll() is None:
             os.kill(proc.pid, signal.SIGKILL)
             kills += 1
         proc.wait()
         if out.exists():
             files_load(out)
-        if out.exists() and load_run_status(out) == "complete":
-            break
     assert kills >= 20
     if load_run_status(out) != "complete":
         if (out / "checkpoint.npz").exists():
@@ -145,6 +152,7 @@ def test_sigkill_at_random_moments(tmp_path):
         else:
             assert main(["run", str(path), "--quiet", "--out", str(out)]) == 0
     same_folders(ref, out)
+    assert not [p.name for p in out.iterdir() if p.name.startswith(".")]
 
 
 def load_run_status(folder):

@@ -85,6 +85,8 @@ def prepare_out_dir(out: Path) -> Path:
     problem = writable_folder(out)
     if problem:
         raise OutputError(f"--out {out}: cannot be written ({problem})")
+    for stale in out.glob(".*.tmp"):  # left by a write that a kill -9 cut short
+        stale.unlink(missing_ok=True)
     return out
 
 
