@@ -10,7 +10,6 @@ import pytest
 
 from colswarm.controller import Controller
 from colswarm.laws import potentials as pot
-from colswarm.laws.weights import edge_weights
 from colswarm.patterns import PATTERNS
 from colswarm.simulate import Simulation, initial_positions
 from colswarm.stability import SpectrumSolver, dense_spectrum, linearise

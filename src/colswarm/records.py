@@ -35,7 +35,6 @@ import numpy as np
 from .metrics import COLUMNS, INT_COLUMNS
 from .simulate import RunResult
 
-FILES = ("trajectory.npz", "metrics.csv", "manifest.json")
 RESULT_FILES = ("trajectory.npz", "metrics.csv", "stability.csv")
 CHECKPOINT = "checkpoint.npz"
 #: seconds of wall time between checkpoints when run.checkpoint_every = 0
