@@ -55,6 +55,7 @@ class Geometry:
     obstacle_diff: np.ndarray  # (N, c, 2) p_i - p_o
     obstacle_dist: np.ndarray  # (N, c)
     detected: np.ndarray  # (N, c) ah_il of (18)
+    detecting: np.ndarray  # (N,) ah_i: robot i detects some obstacle
 
 
 class PairSearch:
@@ -292,7 +293,7 @@ class Controller:
             strength, wx, wy = self.obstacle_shape(*sub)
             uo[near] = -c.alpha * pot.obstacle_gradient(sub[0], strength, wx, wy)
         geom = Geometry(half, hdist, a, np.stack([pi, pj], axis=1), np.sqrt(d2), diff, dist,
-                        detected)
+                        detected, detecting)
         return Control(uf, ug, uc, uo), geom
 
     # ------------------------------------------------------------ potentials

@@ -131,7 +131,7 @@ class MetricsRecorder:
             clear = geom.obstacle_dist - ctrl.r - ctrl.R[None, :]
             cmin = float(clear.min())
             near_obs = geom.detected
-            near = near_obs.any(axis=1)
+            near = geom.detecting
         else:
             cmin = float("nan")
             near = np.zeros(len(p), dtype=bool)

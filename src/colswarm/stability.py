@@ -129,8 +129,7 @@ def linearise(ctrl: Controller, p: np.ndarray, geom: Geometry | None = None) -> 
         _blocks(rows, cols, vals, i, j, -h)
         _blocks(rows, cols, vals, j, i, -h)
     # obstacles
-    detecting = geom.detected.any(axis=1) if geom.detected.size else np.zeros(n, bool)
-    near = np.nonzero(detecting)[0]
+    near = np.nonzero(geom.detecting)[0]
     if len(near):
         diff, dist, det = geom.obstacle_diff[near], geom.obstacle_dist[near], geom.detected[near]
         strength, wx, wy = ctrl.obstacle_shape(diff, dist, det)
