@@ -157,3 +157,32 @@ def test_sigkill_at_random_moments(tmp_path):
 
 def load_run_status(folder):
     return json.loads((folder / "manifest.json").read_text())["status"]
+
+
+def test_write_cut_short_leaves_a_run_folder(tmp_path, monkeypatch):
+    """A kill between the files of write_run (as sweeps and reproduce write
+    them) leaves a folder marked "running" that the next write accepts, not
+    an unknown folder that it refuses."""
+    from colswarm import records
+
+    r = Simulation(small_scenario()).run(steps=5)
+    real = records.atomic_write
+    calls = []
+
+    def dying(path, write, mode="wb"):
+        calls.append(path.name)
+        if path.name == "metrics.csv":
+            raise KeyboardInterrupt  # killed after trajectory.npz was written
+        real(path, write, mode)
+
+    monkeypatch.setattr(records, "atomic_write", dying)
+    out = tmp_path / "case"
+    with pytest.raises(KeyboardInterrupt):
+        write_run(r, out)
+    assert calls[:2] == ["manifest.json", "trajectory.npz"]
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["status"] == "running"
+    monkeypatch.setattr(records, "atomic_write", real)
+    write_run(r, out)  # accepted and completed
+    assert json.loads((out / "manifest.json").read_text())["status"] == "complete"
+    assert load_run(out)["positions"].shape == r.positions.shape

@@ -99,7 +99,7 @@ base = "base.toml"
 patterns = ["a", "b", "c", "d", "e"]
 [axes]
 "control.eps" = [0.05, 0.07, 0.09, 0.1]
-""", steps=1500)
+""", steps=6000)  # ~0.5 s a case: the kill comes while most are still to run
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "colswarm.cli", "sweep", str(path), "--out",
                              str(out), "--workers", "2", "--quiet"], start_new_session=True,

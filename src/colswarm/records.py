@@ -184,8 +184,12 @@ def stability_csv(result: RunResult) -> str:
 
 def write_run(result: RunResult, out: Path) -> Path:
     """Write the run folder's three files (each atomically); the manifest last,
-    so a folder whose manifest exists holds the other two."""
+    so a folder whose manifest says "complete" holds the other two.  A manifest
+    "running" is written first, so that a write cut short by a kill leaves a
+    folder that is still known as a run folder (and is run again) instead of
+    an unknown one."""
     out = prepare_out_dir(out)
+    start_run(out, result.scenario, result.laws, result.contacts_mode, resuming=True)
 
     def npz(fh: Any) -> None:
         # like np.savez, but with fixed zip timestamps so that two runs of the
