@@ -1,5 +1,6 @@
-"""The vectorised controller against a plain per-robot loop written straight
-from ../shared/MODEL.md (math module, named neighbours, no numpy tricks)."""
+"""The controller against a plain per-robot loop written straight from
+../shared/MODEL.md (math module, named neighbours, no numpy tricks), and the
+compiled kernels against the numpy reference (Controller(plain=True))."""
 
 from __future__ import annotations
 
@@ -8,7 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from colswarm.controller import Controller, PairSearch
+from colswarm import kernels
+from colswarm.controller import Controller, cutoff_pairs
+from colswarm.laws.weights import DISTANCE_FLOOR
 from colswarm.patterns import PATTERNS
 from colswarm.simulate import initial_positions
 
@@ -100,13 +103,14 @@ def jittered_states(sc, seed):
         yield base + [shift, 0.0] + 0.25 * rng.standard_normal(base.shape)
 
 
+@pytest.mark.parametrize("plain", [False, True], ids=["kernels", "plain"])
 @pytest.mark.parametrize("pattern", list(PATTERNS))
 @pytest.mark.parametrize("target", ["common", "per_rank"])
-def test_vectorised_equals_loop(pattern, target):
+def test_controller_equals_loop(pattern, target, plain):
     sc = small_scenario(control={"pattern": pattern, "rho": 1.4, "D": 3.0},
                         target={"mode": target})
     laws = sc.laws()
-    ctrl = Controller(sc, laws)
+    ctrl = Controller(sc, laws, plain=plain)
     for p in jittered_states(sc, seed=1):
         control, _ = ctrl(p)
         ref = loop_control(sc, laws, p, cutoff=ctrl.cutoff)
@@ -139,22 +143,119 @@ def test_cutoff_against_uncut_sum():
         assert bound < 1e-9
 
 
-def test_pair_search_equals_fresh_search_every_step():
-    """The Verlet list with partial updates gives exactly the pairs of a fresh
-    KD-tree search at every step, on states with large local kicks."""
-    rng = np.random.default_rng(4)
-    p = np.stack(np.meshgrid(np.arange(30.0), np.arange(30.0)), -1).reshape(-1, 2)
-    search = PairSearch(1.66, 0.5)
-    for k in range(200):
-        drift = np.array([0.3, 0.0])
+def kicked_states(seed, side=30, steps=200):
+    """A drifting grid with random local kicks (robots leave their cells, pile
+    up, spread out)."""
+    rng = np.random.default_rng(seed)
+    p = np.stack(np.meshgrid(np.arange(float(side)), np.arange(float(side))), -1).reshape(-1, 2)
+    for _ in range(steps):
         kick = np.zeros_like(p)
         hit = rng.choice(len(p), size=rng.integers(0, 40), replace=False)
         kick[hit] = rng.normal(0, 1.0, size=(len(hit), 2))
-        p = p + drift + 0.02 * rng.standard_normal(p.shape) + kick
-        i, j, d2 = search(p)
-        got = set(zip(np.minimum(i, j).tolist(), np.maximum(i, j).tolist()))
-        fi, fj = PairSearch.fresh(p, 1.66)
-        assert got == set(zip(fi.tolist(), fj.tolist())), f"step {k}"
-        assert len(got) == len(i)  # no pair twice
-        np.testing.assert_allclose(d2, np.sum((p[i] - p[j]) ** 2, axis=1), rtol=1e-15)
-    assert search.partial_updates > 0 and search.full_searches >= 1
+        p = p + [0.3, 0.0] + 0.02 * rng.standard_normal(p.shape) + kick
+        yield p
+
+
+def test_cell_list_finds_exactly_the_pairs_within_the_cutoff():
+    """The kernel's cell list gives the pairs of a brute-force O(N^2) check, in
+    lexicographic order, on states with large local kicks, and the KD-tree
+    reference gives the same."""
+    sc = small_scenario(formation={"ranks": 30, "files": 30})
+    ctrl = Controller(sc, sc.laws())
+    cut2 = ctrl.cutoff ** 2
+    for k, p in enumerate(kicked_states(4)):
+        _, geom = ctrl(p)
+        dx = p[:, None, 0] - p[None, :, 0]
+        dy = p[:, None, 1] - p[None, :, 1]
+        i, j = np.nonzero(np.triu(dx * dx + dy * dy <= cut2, k=1))  # lexicographic
+        np.testing.assert_array_equal(geom.pairs, np.stack([i, j], 1), err_msg=f"state {k}")
+        np.testing.assert_array_equal(geom.pair_dist, np.sqrt((dx * dx + dy * dy)[i, j]))
+        ri, rj, _ = cutoff_pairs(p, ctrl.cutoff)
+        np.testing.assert_array_equal(np.stack([ri, rj], 1), geom.pairs)
+
+
+def test_spread_out_swarm_falls_back_to_the_kd_tree():
+    """A swarm too spread out for a dense cell grid gives the same result."""
+    sc = small_scenario(formation={"ranks": 30, "files": 30})
+    ctrl = Controller(sc, sc.laws())
+    narrow = Controller(sc, sc.laws())
+    narrow.max_cells = 4  # every state is "too spread out"
+    for p in kicked_states(5, steps=20):
+        (a, ga), (b, gb) = ctrl(p), narrow(p)
+        np.testing.assert_array_equal(ga.pairs, gb.pairs)
+        np.testing.assert_array_equal(a.uc, b.uc)
+        x = np.ascontiguousarray(p[:, 0])
+        assert kernels.repulsion_cells(x, x, 1.0, 1.0, 1.0, 1.0, 4, np.empty(9, np.intp),
+                                       np.empty(9, np.intp), np.empty(9), np.empty_like(p)) == -1
+
+
+def test_short_pair_buffer_grows():
+    sc = small_scenario(formation={"ranks": 30, "files": 30})
+    ctrl = Controller(sc, sc.laws())
+    ref = Controller(sc, sc.laws())
+    ctrl._pair_cap = 5
+    p = next(iter(kicked_states(6, steps=1)))
+    (a, ga), (b, gb) = ctrl(p), ref(p)
+    np.testing.assert_array_equal(ga.pairs, gb.pairs)
+    np.testing.assert_array_equal(a.uc, b.uc)
+    assert ctrl._pair_cap > len(ga.pairs)
+
+
+@pytest.mark.parametrize("pattern", list(PATTERNS))
+def test_kernels_equal_plain_numpy_per_step(pattern):
+    """Every term and every Geometry field of the kernels against the numpy
+    reference on the same states (to 1e-12: exp and arccos may round
+    differently in the last bit on some machines; here they agree exactly)."""
+    sc = small_scenario(control={"pattern": pattern, "D": 3.0},
+                        formation={"ranks": 12, "files": 12})
+    laws = sc.laws()
+    fast, plain = Controller(sc, laws), Controller(sc, laws, plain=True)
+    for p in jittered_states(sc, seed=7):
+        (a, ga), (b, gb) = fast(p), plain(p)
+        for name in Control_TERMS:
+            np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=0, atol=1e-12,
+                                       err_msg=name)
+        for f in ("edge_rel", "edge_dist", "weights", "pair_dist", "obstacle_diff",
+                  "obstacle_dist"):
+            np.testing.assert_allclose(getattr(ga, f), getattr(gb, f), rtol=1e-12, atol=0,
+                                       err_msg=f)
+        for f in ("pairs", "detected", "detecting"):
+            np.testing.assert_array_equal(getattr(ga, f), getattr(gb, f), err_msg=f)
+
+
+def test_kernel_constants_match_the_laws():
+    assert kernels._FLOOR == DISTANCE_FLOOR
+    from colswarm.laws.weights import WEIGHT_LAWS
+    assert tuple(kernels.WEIGHT_CODES) == WEIGHT_LAWS
+
+
+Control_TERMS = ("uf", "ug", "uc", "uo")
+
+
+@pytest.mark.parametrize("pattern", list(PATTERNS))
+def test_kernel_runs_follow_the_plain_numpy_runs(pattern):
+    """Whole runs (engine, controller, metrics): the kernels against the numpy
+    reference, 100 steps of the trajectory scenario on a 30 x 30 grid past its
+    obstacles.  Trajectories to 1e-9, every metric to 1e-9 (relative), the
+    integer ones exactly.  (These dynamics amplify rounding: a one-ulp change
+    of the initial positions grows past 1e-9 after ~150 steps for patterns
+    (b) and (c), so a longer horizon would test the chaos, not the code.)"""
+    from colswarm.config import load_scenario
+    from colswarm.metrics import COLUMNS, INT_COLUMNS
+    from colswarm.simulate import Simulation
+
+    from .conftest import ROOT
+
+    sc = load_scenario(ROOT / "scenarios" / "trajectory.toml").resized(30, 30)
+    a = Simulation(sc, pattern=pattern).run(steps=100, record_every=1)
+    b = Simulation(sc, pattern=pattern, plain=True).run(steps=100, record_every=1)
+    assert a.status == b.status == "complete"
+    assert a.metrics[-1, COLUMNS.index("near_obstacle")] > 0 or a.metrics[:, COLUMNS.index(
+        "ever_near")].max() > 0  # the swarm reached the obstacles
+    np.testing.assert_allclose(a.positions, b.positions, rtol=0, atol=1e-9)
+    for col, name in enumerate(COLUMNS):
+        if name in INT_COLUMNS:
+            np.testing.assert_array_equal(a.metrics[:, col], b.metrics[:, col], err_msg=name)
+        else:
+            np.testing.assert_allclose(a.metrics[:, col], b.metrics[:, col], rtol=1e-9,
+                                       atol=1e-12, err_msg=name)

@@ -13,13 +13,14 @@ from colswarm.world import Contacts
 
 from .conftest import ROOT, small_scenario
 
+PLAIN = pytest.mark.parametrize("plain", [False, True], ids=["kernels", "plain"])
 NONE = Contacts(np.empty((0, 2), dtype=np.intp), np.empty((0, 2), dtype=np.intp))
 
 
-def feed(sc, states):
+def feed(sc, states, plain=False):
     """Rows of metrics.csv for a given sequence of states (N, 2)."""
-    ctrl = Controller(sc, sc.laws())
-    rec = MetricsRecorder(ctrl)
+    ctrl = Controller(sc, sc.laws(), plain=plain)
+    rec = MetricsRecorder(ctrl, plain=plain)
     rows, prev = [], None
     for k, p in enumerate(states):
         _, geom = ctrl(p)
@@ -35,10 +36,11 @@ def grid_sc(**obstacle):
                           obstacles=obs, control={"D": 50.0})
 
 
-def test_straight_line_has_zero_oscillation():
+@PLAIN
+def test_straight_line_has_zero_oscillation(plain):
     sc = grid_sc()
     q = sc.grid.reference
-    rows = feed(sc, [q + [0.3 * k, 0.0] for k in range(30)])
+    rows = feed(sc, [q + [0.3 * k, 0.0] for k in range(30)], plain)
     assert all(r["near_obstacle"] == 9 for r in rows)
     assert all(r["oscillation_near"] == pytest.approx(0.0, abs=1e-12) for r in rows)
     assert rows[-1]["lateral_reversals"] == 0
@@ -46,7 +48,8 @@ def test_straight_line_has_zero_oscillation():
     assert all(r["formation_error_max"] == pytest.approx(0.0, abs=1e-12) for r in rows)
 
 
-def test_zig_zag_has_the_computed_values():
+@PLAIN
+def test_zig_zag_has_the_computed_values(plain):
     """Lateral steps +a, -a, +a, ... while moving forward: the second difference
     is |(-a) - (+a)| = 2a at every step from k = 2, and every step from k = 2 is
     a reversal."""
@@ -54,7 +57,7 @@ def test_zig_zag_has_the_computed_values():
     q = sc.grid.reference
     a = 0.1
     ys = np.concatenate([[0.0], np.cumsum([a if k % 2 == 0 else -a for k in range(20)])])
-    rows = feed(sc, [q + [0.3 * k, y] for k, y in enumerate(ys)])
+    rows = feed(sc, [q + [0.3 * k, y] for k, y in enumerate(ys)], plain)
     for r in rows[2:]:
         assert r["oscillation_near"] == pytest.approx(2 * a, rel=1e-12)
     assert rows[-1]["lateral_reversals"] == 9 * 19  # 9 robots, reversals at k = 2..20
@@ -62,16 +65,17 @@ def test_zig_zag_has_the_computed_values():
     assert oscillation_index(np.array([1, 1.5, 2, 1.5, 1.0])) == pytest.approx(2.0)
 
 
-def test_grid_stopped_in_front_of_a_wall_stagnates():
+@PLAIN
+def test_grid_stopped_in_front_of_a_wall_stagnates(plain):
     sc = grid_sc(x=3.0, radius=1.0)
     q = sc.grid.reference
     states = [q + [min(0.3 * k, 1.0), 0.0] for k in range(STAGNATION_STEPS + 10)]
-    rows = feed(sc, states)
+    rows = feed(sc, states, plain)
     # moving for 4 steps, then stalled: stagnating once 50 stalled steps have passed
     assert rows[STAGNATION_STEPS]["stagnating"] == 0
     assert rows[-1]["stagnating"] == 9
     # the same grid moving on does not stagnate
-    rows = feed(sc, [q + [0.3 * k, 0.0] for k in range(STAGNATION_STEPS + 10)])
+    rows = feed(sc, [q + [0.3 * k, 0.0] for k in range(STAGNATION_STEPS + 10)], plain)
     assert max(r["stagnating"] for r in rows) == 0
 
 

@@ -5,9 +5,10 @@
     uc_i = -alpha grad Vc_i(p_i)                                  (17)
     uo_i = -alpha grad_r Vo_i(r) at r = p_i, shape frozen at p_i  (26)
 
-:class:`Controller` evaluates all of it for the whole swarm at once (numpy,
-vectorised) and also returns the geometry it computed on the way
-(:class:`Geometry`) so that the per-step metrics need not compute it again.
+:class:`Controller` evaluates all of it for the whole swarm at once (compiled
+kernels, or the plain numpy reference) and also returns the geometry it
+computed on the way (:class:`Geometry`) so that the per-step metrics need not
+compute it again.
 """
 
 from __future__ import annotations
@@ -17,14 +18,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from . import kernels
 from .config import Scenario
 from .laws import potentials as pot
 from .laws.weights import edge_weights
 from .patterns import Laws
-
-
-#: Verlet skin, in units of the spacing d (see PairSearch).
-VERLET_SKIN = 0.5
 
 
 @dataclass(frozen=True)
@@ -58,137 +56,41 @@ class Geometry:
     detecting: np.ndarray  # (N,) ah_i: robot i detects some obstacle
 
 
-class PairSearch:
-    """Robot pairs within ``cutoff``, exactly, with a Verlet list updated in part.
-
-    The KD-tree search of all pairs (the costliest part of a step) is replaced
-    by a candidate list of the pairs within ``cutoff + skin`` of each other at
-    reference positions r_i, filtered by the current distance at every call.
-    Positions are taken relative to the swarm's centroid (a common shift
-    changes no distance).  Invariant: the list holds every pair with
-    |r_i - r_j| <= cutoff + skin.  While every robot is within skin/2 of its
-    reference, a pair left out is then farther apart than ``cutoff``, so the
-    result equals a fresh search at every step.
-
-    Robots that moved farther ("movers") get new references and their pairs
-    are searched again: against the KD-tree of the last full search for the
-    robots whose references are still that tree's, and against a small tree
-    of the robots whose references moved since.  A full search runs when more
-    than N/8 references have moved since the last one, or the list has grown
-    with stale pairs.  The tests check the result against a fresh search at
-    every step.
-    """
-
-    def __init__(self, cutoff: float, skin: float):
-        self.cutoff = cutoff
-        self.skin = skin
-        self.full_searches = 0
-        self.partial_updates = 0
-        self._ref: np.ndarray | None = None  # (N, 2) references, centroid frame
-        self._tree: cKDTree | None = None  # KD-tree of the references at the last full search
-        self._changed = np.zeros(0, dtype=bool)
+def fresh_pairs(p: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """All pairs (i, j), i < j, with |p_i - p_j| <= radius, from a KD-tree."""
+    if len(p) < 2:
         e = np.empty(0, dtype=np.intp)
-        self._cand = (e, e)
-        self._full_size = 0
+        return e, e
+    tree = cKDTree(p, balanced_tree=False, compact_nodes=False)
+    pairs = tree.query_pairs(radius, output_type="ndarray")
+    return np.ascontiguousarray(pairs[:, 0]), np.ascontiguousarray(pairs[:, 1])
 
-    @staticmethod
-    def fresh(p: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
-        """All pairs (i, j), i < j, with |p_i - p_j| <= radius, from a KD-tree."""
-        if len(p) < 2:
-            e = np.empty(0, dtype=np.intp)
-            return e, e
-        tree = cKDTree(p, balanced_tree=False, compact_nodes=False)
-        pairs = tree.query_pairs(radius, output_type="ndarray")
-        return np.ascontiguousarray(pairs[:, 0]), np.ascontiguousarray(pairs[:, 1])
 
-    def _full(self, s: np.ndarray) -> None:
-        self._ref = s.copy()
-        # the tree keeps its own copy: cKDTree does not copy contiguous input, and
-        # _ref is updated in place by the partial updates
-        self._tree_data = s.copy()
-        self._tree = cKDTree(self._tree_data, balanced_tree=False, compact_nodes=False)
-        pairs = self._tree.query_pairs(self.cutoff + self.skin, output_type="ndarray")
-        self._cand = (np.ascontiguousarray(pairs[:, 0]), np.ascontiguousarray(pairs[:, 1]))
-        self._changed = np.zeros(len(s), dtype=bool)  # reference moved since the tree
-        self._full_size = len(pairs)
-        self.full_searches += 1
-
-    def _update(self, p: np.ndarray) -> None:
-        s = p - np.array([p[:, 0].mean(), p[:, 1].mean()])
-        if self._ref is None or self._ref.shape != s.shape or len(s) < 2:
-            self._full(s)
-            return
-        ref = self._ref
-        moved = np.nonzero(pot.sqnorm(s - ref) > (0.5 * self.skin) ** 2)[0]
-        if len(moved) == 0:
-            return
-        ci, cj = self._cand
-        changed = self._changed.copy()
-        changed[moved] = True
-        n_changed = int(changed.sum())
-        if (n_changed > len(s) // 8 or len(ci) > 2 * self._full_size + 1000
-                or not np.isfinite(s).all()):
-            self._full(s)
-            return
-        ref[moved] = s[moved]
-        self._changed = changed
-        reach = self.cutoff + self.skin
-        mover = np.zeros(len(s), dtype=bool)
-        mover[moved] = True
-        keep = ~(mover[ci] | mover[cj])
-        # pairs of the movers with robots whose reference is still the tree's ...
-        tm = cKDTree(ref[moved], balanced_tree=False, compact_nodes=False)
-        h1 = tm.sparse_distance_matrix(self._tree, reach, output_type="ndarray")
-        a1, b1 = moved[h1["i"]], h1["j"].astype(np.intp)
-        ok1 = ~changed[b1]
-        # ... and with the robots whose reference has moved since (movers included)
-        u = np.nonzero(changed)[0]
-        tu = cKDTree(ref[u], balanced_tree=False, compact_nodes=False)
-        h2 = tm.sparse_distance_matrix(tu, reach, output_type="ndarray")
-        a2, b2 = moved[h2["i"]], u[h2["j"]]
-        ok2 = (a2 != b2) & (~mover[b2] | (a2 < b2))  # mover pairs are found both ways
-        a = np.concatenate([a1[ok1], a2[ok2]])
-        b = np.concatenate([b1[ok1], b2[ok2]])
-        self._cand = (np.concatenate([ci[keep], np.minimum(a, b)]),
-                      np.concatenate([cj[keep], np.maximum(a, b)]))
-        self.partial_updates += 1
-
-    def get_state(self) -> dict[str, np.ndarray]:
-        """Everything the next calls depend on (for checkpoints)."""
-        if self._ref is None:
-            return {}
-        return {"ref": self._ref.copy(), "tree_data": self._tree_data.copy(),
-                "cand_i": self._cand[0].copy(), "cand_j": self._cand[1].copy(),
-                "changed": self._changed.copy(),
-                "counters": np.array([self._full_size, self.full_searches, self.partial_updates])}
-
-    def set_state(self, state: dict[str, np.ndarray]) -> None:
-        if not state:
-            return
-        self._ref = state["ref"].copy()
-        self._tree_data = state["tree_data"].copy()
-        self._tree = cKDTree(self._tree_data, balanced_tree=False, compact_nodes=False)
-        self._cand = (state["cand_i"].astype(np.intp), state["cand_j"].astype(np.intp))
-        self._changed = state["changed"].astype(bool)
-        self._full_size, self.full_searches, self.partial_updates = (
-            int(v) for v in state["counters"])
-
-    def __call__(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Pairs (i, j), each (P,), with |p_i - p_j| <= cutoff, and their squared
-        distances (P,)."""
-        self._update(p)
-        ci, cj = self._cand
-        dx, dy = pot.pair_deltas(p, ci, cj)
-        d2 = dx * dx + dy * dy
-        keep = np.nonzero(d2 <= self.cutoff * self.cutoff)[0]
-        return np.take(ci, keep), np.take(cj, keep), np.take(d2, keep)
+def cutoff_pairs(p: np.ndarray, cutoff: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pairs (i, j), i < j, with dx^2 + dy^2 <= cutoff^2 (dx = x_i - x_j, as
+    the laws compute it), in lexicographic order, and their squared distances.
+    The KD-tree searches a hair wider than the cutoff so that its own rounding
+    at the edge cannot drop a pair; the test that decides is the one above."""
+    pi, pj = fresh_pairs(p, cutoff * (1.0 + 1e-9))
+    dx, dy = pot.pair_deltas(p, pi, pj)
+    d2 = dx * dx + dy * dy
+    keep = np.nonzero(d2 <= cutoff * cutoff)[0]
+    pi, pj, d2 = pi[keep], pj[keep], d2[keep]
+    order = np.lexsort((pj, pi))
+    return pi[order], pj[order], d2[order]
 
 
 class Controller:
     """u = uf + ug + uc + uo of (9) for the laws ``laws`` and the parameters of
-    ``scenario``.  Call it on positions (N, 2); it returns (Control, Geometry)."""
+    ``scenario``.  Call it on positions (N, 2); it returns (Control, Geometry).
 
-    def __init__(self, scenario: Scenario, laws: Laws):
+    By default the sums run in the compiled kernels of :mod:`colswarm.kernels`
+    (one pass over the robots each, the pairs from a cell list).  With
+    ``plain=True`` they run in the numpy code of :mod:`colswarm.laws` with a
+    fresh KD-tree search of the pairs: the reference the kernels are tested
+    against (to 1e-12 per step, 1e-9 over whole runs)."""
+
+    def __init__(self, scenario: Scenario, laws: Laws, plain: bool = False):
         scenario.check_model(laws.pattern)
         self.scenario = scenario
         self.laws = laws
@@ -214,7 +116,15 @@ class Controller:
         # Nt_i of (16) is the robots within rho; beyond the Gaussian cutoff their
         # terms are below c.cutoff_tol and are skipped (see repulsion_cutoff).
         self.cutoff = min(c.rho, pot.repulsion_cutoff(c.sigma_c, c.cutoff_tol))
-        self.search = PairSearch(self.cutoff, skin=VERLET_SKIN * grid.spacing)
+        self.plain = plain
+        self._weight_code = kernels.WEIGHT_CODES[laws.weight]
+        self._potential_code = kernels.POTENTIAL_CODES[laws.potential]
+        self._cw, self._c0 = pot.angle_weight_constants(c.cs, c.theta_s, c.c0)
+        self._off = np.ascontiguousarray(self.offsets[: grid.n_undirected])
+        self._pair_cap = 8 * grid.size + 64  # grows to the largest pair count seen
+        # the cell list's grid may have this many cells; a swarm spread wider
+        # falls back to a KD-tree
+        self.max_cells = max(4 * grid.size, 4096)
 
     # ------------------------------------------------------------------ terms
     def obstacle_shape(
@@ -258,6 +168,52 @@ class Controller:
         return out.reshape(-1, 2)
 
     def __call__(self, p: np.ndarray) -> tuple[Control, Geometry]:
+        if self.plain:
+            return self._plain(p)
+        c = self.c
+        n, nobs = len(p), len(self.R)
+        x = np.ascontiguousarray(p[:, 0])
+        y = np.ascontiguousarray(p[:, 1])
+        # obstacles: distances, detection (18) and (26)
+        diff = np.empty((n, nobs, 2))
+        dist = np.empty((n, nobs))
+        detected = np.empty((n, nobs), dtype=bool)
+        detecting = np.empty(n, dtype=bool)
+        uo = np.empty((n, 2))
+        kernels.obstacles(x, y, self.po, self.R, self.ko, self.sigma_o, self.r, c.D,
+                          self._potential_code, c.cs, c.theta_s, self._cw, self._c0, c.kx, c.ky,
+                          c.alpha, diff, dist, detected, detecting, uo)
+        # formation (13)
+        h = len(self._off)
+        half = np.empty((h, 2))
+        hdist = np.empty(h)
+        a = np.empty(2 * h)
+        uf = np.empty((n, 2))
+        kernels.formation(x, y, self.grid.ranks, self.grid.files, self._off, self._weight_code,
+                          self.d, c.rho, c.sigma, detecting, c.eps, half, hdist, a, uf)
+        # target (15)
+        ug = -c.alpha * pot.target_gradient(p, self.xg, c.kg)
+        # robot-robot (17), over the pairs within the cutoff
+        uc = np.empty((n, 2))
+        while True:
+            pi = np.empty(self._pair_cap, dtype=np.intp)
+            pj = np.empty(self._pair_cap, dtype=np.intp)
+            d2 = np.empty(self._pair_cap)
+            count = kernels.repulsion_cells(x, y, self.cutoff, c.kc, c.sigma_c, c.alpha,
+                                            self.max_cells, pi, pj, d2, uc)
+            if count < self._pair_cap:  # the kernel needs room for one more
+                break
+            self._pair_cap = count + count // 4 + 64  # too short: once more, longer
+        if count < 0:  # too spread out for a cell grid
+            pi, pj, d2 = cutoff_pairs(p, self.cutoff)
+            kernels.accumulate_repulsion(x, y, pi, pj, d2, c.kc, c.sigma_c, c.alpha, uc)
+            count = len(pi)
+        geom = Geometry(half, hdist, a, np.stack([pi[:count], pj[:count]], axis=1),
+                        np.sqrt(d2[:count]), diff, dist, detected, detecting)
+        return Control(uf, ug, uc, uo), geom
+
+    def _plain(self, p: np.ndarray) -> tuple[Control, Geometry]:
+        """The reference: numpy code of colswarm.laws, pairs from a KD-tree."""
         c = self.c
         n = len(p)
         # obstacles: distances and detection (18)
@@ -283,7 +239,7 @@ class Controller:
         # target (15)
         ug = -c.alpha * pot.target_gradient(p, self.xg, c.kg)
         # robot-robot (17), over the pairs within the cutoff
-        pi, pj, d2 = self.search(p)
+        pi, pj, d2 = cutoff_pairs(p, self.cutoff)
         uc = -c.alpha * pot.repulsion_gradient(p, pi, pj, c.kc, c.sigma_c)
         # obstacles (26): only robots that detect an obstacle (ah = 1) feel one
         uo = np.zeros((n, 2))

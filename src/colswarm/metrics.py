@@ -33,6 +33,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from . import kernels
 from .controller import Controller, Geometry
 from .laws.potentials import sqnorm
 from .world import Contacts
@@ -90,8 +91,12 @@ class MetricsRecorder:
     per-robot state of the trackers (last lateral sign, ever near, stall
     counters)."""
 
-    def __init__(self, controller: Controller):
+    def __init__(self, controller: Controller, plain: bool = False):
         self.ctrl = controller
+        # plain: the numpy code below, the reference of kernels.step_metrics
+        self.plain = plain
+        self._out = np.zeros(len(kernels.METRIC_SLOTS))
+        self._none = np.zeros((0, 2))
         n = controller.grid.size
         self.d = controller.grid.spacing
         self.prev_p: np.ndarray | None = None
@@ -120,6 +125,32 @@ class MetricsRecorder:
 
     def __call__(self, k: int, p: np.ndarray, geom: Geometry, contacts: Contacts,
                  prev_u: np.ndarray | None) -> list[float]:
+        if self.plain:
+            return self._plain(k, p, geom, contacts, prev_u)
+        ctrl, d = self.ctrl, self.d
+        has_prev = self.prev_p is not None and prev_u is not None
+        has_prev_dp = has_prev and self.prev_dp is not None
+        dp = np.empty_like(p) if has_prev else None
+        out = self._out
+        kernels.step_metrics(
+            np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]), geom.edge_rel,
+            ctrl._off, geom.obstacle_dist, ctrl.R, ctrl.r, geom.detected, geom.detecting,
+            np.ascontiguousarray(ctrl.po[:, 0]), ctrl.xg, ctrl.c.kg, ctrl.grid.files, has_prev,
+            self.prev_p if has_prev else self._none, prev_u if has_prev else self._none,
+            has_prev_dp, self.prev_dp if has_prev_dp else self._none, d, REVERSAL_DEADBAND,
+            STAGNATION_SPEED, STAGNATION_STEPS, self.lat_sign, self.ever_near, self.stall,
+            dp if has_prev else self._none, out)
+        self.reversals += int(out[11])
+        n_rr, n_ro = contacts.counts
+        self.prev_p, self.prev_dp = p, dp
+        return [
+            k, out[0], out[1], min_pair_distance(p, geom), out[2], n_rr, n_ro, out[3], out[4],
+            out[5], out[6], int(out[7]), out[8], int(out[9]), out[10], self.reversals,
+            int(out[12]), int(out[13]),
+        ]
+
+    def _plain(self, k: int, p: np.ndarray, geom: Geometry, contacts: Contacts,
+               prev_u: np.ndarray | None) -> list[float]:
         ctrl, d = self.ctrl, self.d
         half = ctrl.grid.n_undirected
         if half:

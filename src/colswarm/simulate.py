@@ -80,12 +80,15 @@ class RunResult:
         return self.metrics[:, COLUMNS.index(name)]
 
 
-def check_step(k: int, control: Control, u: np.ndarray, bound: float, controller: Controller) -> None:
-    """Raise Diverged naming the step, the robot and the term of u that blew up."""
+def step_problem(k: int, control: Control, u: np.ndarray, bound: float,
+                 controller: Controller) -> str | None:
+    """None if the step u[k] is finite and within ``bound`` for every robot, else
+    the message of the divergence: the step, the robot and the term of u that
+    blew up."""
     norms = np.sqrt(sqnorm(u))
     finite = np.isfinite(norms)
     if finite.all() and norms.max() <= bound:
-        return
+        return None
     i = int(np.argmin(finite)) if not finite.all() else int(np.argmax(norms))
     terms = {t: getattr(control, t)[i] for t in Control.TERMS}
     bad = [t for t, v in terms.items() if not np.all(np.isfinite(v))]
@@ -96,18 +99,22 @@ def check_step(k: int, control: Control, u: np.ndarray, bound: float, controller
         term = max(terms, key=lambda t: float(np.hypot(*terms[t])))
         what = (f"|u| = {norms[i]:.4g} exceeds run.max_step = {bound:g} "
                 f"(largest term {term}, |{term}| = {float(np.hypot(*terms[term])):.4g})")
-    raise Diverged(f"diverged at step {k}: {controller.grid.label(i)}: {what}")
+    return f"diverged at step {k}: {controller.grid.label(i)}: {what}"
 
 
 class Simulation:
     """A scenario with its laws, controller and pymunk world, ready to run."""
 
     def __init__(self, scenario: Scenario, pattern: str | None = None, contacts: str | None = None,
-                 pipelined: bool = True, start_positions: np.ndarray | None = None):
+                 pipelined: bool = True, start_positions: np.ndarray | None = None,
+                 plain: bool = False):
         self.scenario = scenario
         self.laws = scenario.laws(pattern)
         self.contacts_mode = contacts or scenario.run.contacts
-        self.controller = Controller(scenario, self.laws)
+        # plain: the numpy reference of the controller and metrics instead of the
+        # compiled kernels (for the tests; several times slower)
+        self.plain = plain
+        self.controller = Controller(scenario, self.laws, plain=plain)
         self.p0 = initial_positions(scenario) if start_positions is None else start_positions
         # overlap the engine step with the next controller evaluation
         self.pipelined = pipelined
@@ -118,8 +125,8 @@ class Simulation:
             self.controller.R,
             contacts=self.contacts_mode,
             substeps=scenario.run.substeps,
-            # spatial-hash cell of about one spacing (measured fastest at 10k robots)
-            cell=max(4.0 * scenario.robot.radius, 2.0 * scenario.formation.spacing),
+            # spatial-hash cell of 1.5 spacings (measured fastest at 10k robots)
+            cell=max(4.0 * scenario.robot.radius, 1.5 * scenario.formation.spacing),
         )
 
     def run(
@@ -163,7 +170,7 @@ class Simulation:
         last_p = p
         contacts = world.query_contacts()
         prev_u: np.ndarray | None = None
-        metrics = MetricsRecorder(ctrl)
+        metrics = MetricsRecorder(ctrl, plain=self.plain)
         k = 0
         stab_rows: list[tuple[float, ...]] = []
         solver = None
@@ -186,7 +193,6 @@ class Simulation:
             stab_rows = [tuple(r) for r in resume["stab_rows"]]
             part_times[:k] = resume["part_times"]
             step_wall[:k] = resume["step_wall"]
-            ctrl.search.set_state(_sub(resume, "search/"))
             metrics.set_state(_sub(resume, "metrics/"))
             if solver is not None:
                 solver.set_state(_sub(resume, "solver/"))
@@ -204,8 +210,7 @@ class Simulation:
             }
             if prev_u is not None:
                 state["prev_u"] = prev_u
-            for prefix, part in (("search/", ctrl.search), ("metrics/", metrics),
-                                 ("solver/", solver)):
+            for prefix, part in (("metrics/", metrics), ("solver/", solver)):
                 if part is not None:
                     state.update({prefix + key: v for key, v in part.get_state().items()})
             return state
@@ -242,6 +247,13 @@ class Simulation:
                         t_checkpoint = time.perf_counter()
                 t1 = time.perf_counter()
                 u = control.u
+                problem = job = None
+                if k < K:
+                    problem = step_problem(k, control, u, sc.run.max_step, ctrl)
+                    if problem is None and pool is not None:
+                        # the engine steps k -> k + 1 in its thread while this one
+                        # records state k and evaluates the controller at k + 1
+                        job = pool.submit(engine, u)
                 rows[k] = metrics(k, p, geom, contacts, prev_u)
                 n_rows, last_p = k + 1, p
                 if len(recorded) < len(schedule) and schedule[len(recorded)] == k:
@@ -257,16 +269,17 @@ class Simulation:
                 t2 = time.perf_counter()
                 part_times[k, 3] = t_m - t1
                 part_times[k, 4] = t2 - t_m
-                step_wall[k] += t2 - t1
                 if k == K:
+                    step_wall[k] += t2 - t1
                     break
-                check_step(k, control, u, sc.run.max_step, ctrl)
-                if pool is not None:
+                if problem is not None:
+                    raise Diverged(problem)
+                if job is not None:
                     # Where no contact holds them back the engine puts the robots at
                     # world.predict(p, u), bit for bit (in detect mode always: it resolves
                     # nothing).  Evaluate the controller there while the engine steps
-                    # (pymunk and numpy release the GIL), then check the engine agrees.
-                    job = pool.submit(engine, u)
+                    # (pymunk and the kernels release the GIL), then check the engine
+                    # agrees.
                     p_next = world.predict(p, u)
                     t3 = time.perf_counter()
                     next_control, next_geom = ctrl(p_next)
@@ -287,7 +300,7 @@ class Simulation:
                     raise Diverged(f"diverged at step {k}: the engine returned non-finite positions")
                 part_times[k, 1], part_times[k, 2] = t_eng, t_con
                 part_times[k + 1, 0] = t_ctrl
-                step_wall[k] += time.perf_counter() - t2
+                step_wall[k] += time.perf_counter() - t1
                 prev_u, p = u, p_next
                 control, geom = next_control, next_geom
                 k += 1

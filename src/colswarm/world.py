@@ -84,8 +84,10 @@ class World:
             space.collision_slop = 1e-3 * self.radius
             space.iterations = 20
         # A spatial hash is ~4.5x faster than the default tree for 10k equal circles.
+        # Chipmunk clears its whole table at every step: about 2 buckets per shape
+        # measured fastest at 10,000 robots (10 per shape cost 0.6 ms more).
         dim = cell if cell is not None else 10.0 * self.radius
-        space.use_spatial_hash(dim, max(1000, 10 * self.n))
+        space.use_spatial_hash(dim, max(1000, 2 * self.n))
         sensor = contacts == "detect"
         self.robot_bodies = []
         for x, y in positions:

@@ -1,0 +1,453 @@
+"""Compiled kernels of the step loop (numba): the controller's three sums.
+
+The numpy code of :mod:`colswarm.laws` and ``Controller(plain=True)`` is the
+reference; these kernels compute the same quantities in one pass over the
+robots each, with the same formulas in the same order of operations, so they
+agree with it to rounding (the elementary functions exp and arccos may differ
+in the last bit; the tests hold the kernels to 1e-12 of the reference per step
+and whole runs to 1e-9).  Why compiled code: at 10,000 robots the numpy
+controller spends most of its ~5 ms per step making and gathering
+temporaries (pair lists, (N, c) arrays); the loops below touch each robot's
+data once and need ~1 ms, which the 200 steps/s floor of the step loop needs.
+
+* :func:`formation` -- (13) over the grid's edges, with the weight laws (7),
+  (19), (20), (21); also the edge vectors, lengths and weights.
+* :func:`obstacles` -- detection (18) and the obstacle term (26) of the
+  circular (22), angle-weighted (24) or elliptic (25) potential.
+* :func:`repulsion_cells` -- (17) over the pairs within the cutoff, found
+  exactly with a cell list (cells slightly larger than the cutoff, half-shell
+  neighbour cells, each pair once), summed in the reference's order;
+  :func:`accumulate_repulsion` is (17) over a given pair list, used when the
+  swarm is too spread out for a dense cell grid.
+* :func:`step_metrics` -- the row of metrics.csv (colswarm.metrics).
+
+All kernels release the GIL (the engine steps in another thread meanwhile)
+and are cached on disk by numba (compiled once per machine, ~seconds).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+#: weight laws by code (the order of colswarm.laws.weights.WEIGHT_LAWS)
+WEIGHT_CODES = {"7": 0, "19": 1, "20": 2, "21": 3}
+#: obstacle potentials by code
+POTENTIAL_CODES = {"circular": 0, "angle": 1, "elliptic": 2}
+
+_FLOOR = 1e-12  # colswarm.laws.weights.DISTANCE_FLOOR (checked by the tests)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _weight(law: int, dist: float, d: float, rho: float, sigma: float, detecting: bool) -> float:
+    if law == 0:  # (7)
+        return 1.0 if dist <= rho else 0.0
+    if law == 1:  # (19)
+        return d / max(dist, _FLOOR)
+    if law == 2:  # (20)
+        ratio = d / max(dist, _FLOOR)
+        a = ratio if dist <= rho else 0.0
+        if detecting and ratio < sigma:
+            a = 0.0
+        return a
+    return math.exp(-abs(dist - d))  # (21)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def formation(x, y, m, n, off, law, d, rho, sigma, detecting, eps, edge_rel, edge_dist,
+              weights, uf):
+    """uf of (13) for an m x n grid (robot i = a n + b), in place.
+
+    ``off`` (H, 2) are the desired offsets d_j of the undirected edges (src <
+    dst) in the order of ``Grid.edges`` (back edges, then right edges); the
+    reverse edge's offset is their negation.  Writes edge_rel (H, 2) = p_src -
+    p_dst, edge_dist (H,), weights (2H,) a_ij of the directed edges (forward
+    half, then reverse half) and uf (N, 2)."""
+    nb = (m - 1) * n
+    h = nb + m * (n - 1)
+    # edge vectors, lengths and weights, both directions
+    for a in range(m):
+        for b in range(n):
+            i = a * n + b
+            if a < m - 1:  # back edge (a, b) -> (a + 1, b)
+                e = a * n + b
+                j = i + n
+                hx = x[i] - x[j]
+                hy = y[i] - y[j]
+                dist = math.sqrt(hx * hx + hy * hy)
+                edge_rel[e, 0] = hx
+                edge_rel[e, 1] = hy
+                edge_dist[e] = dist
+                w = _weight(law, dist, d, rho, sigma, detecting[i])
+                weights[e] = w
+                # only (20) depends on the direction (ah of the source robot)
+                weights[h + e] = _weight(law, dist, d, rho, sigma, detecting[j]) if law == 2 else w
+            if b < n - 1:  # right edge (a, b) -> (a, b + 1)
+                e = nb + a * (n - 1) + b
+                j = i + 1
+                hx = x[i] - x[j]
+                hy = y[i] - y[j]
+                dist = math.sqrt(hx * hx + hy * hy)
+                edge_rel[e, 0] = hx
+                edge_rel[e, 1] = hy
+                edge_dist[e] = dist
+                w = _weight(law, dist, d, rho, sigma, detecting[i])
+                weights[e] = w
+                # only (20) depends on the direction (ah of the source robot)
+                weights[h + e] = _weight(law, dist, d, rho, sigma, detecting[j]) if law == 2 else w
+    # sum over the neighbours, in the order of Controller.scatter_edges:
+    # back, right (forward edges of i), then front, left (reverse edges into i)
+    for a in range(m):
+        for b in range(n):
+            i = a * n + b
+            sx = 0.0
+            sy = 0.0
+            if a < m - 1:
+                e = a * n + b
+                w = weights[e]
+                sx += w * (edge_rel[e, 0] - off[e, 0])
+                sy += w * (edge_rel[e, 1] - off[e, 1])
+            if b < n - 1:
+                e = nb + a * (n - 1) + b
+                w = weights[e]
+                sx += w * (edge_rel[e, 0] - off[e, 0])
+                sy += w * (edge_rel[e, 1] - off[e, 1])
+            if a > 0:
+                e = (a - 1) * n + b
+                w = weights[h + e]
+                sx += w * (-edge_rel[e, 0] - (-off[e, 0]))
+                sy += w * (-edge_rel[e, 1] - (-off[e, 1]))
+            if b > 0:
+                e = nb + a * (n - 1) + b - 1
+                w = weights[h + e]
+                sx += w * (-edge_rel[e, 0] - (-off[e, 0]))
+                sy += w * (-edge_rel[e, 1] - (-off[e, 1]))
+            uf[i, 0] = -eps * sx
+            uf[i, 1] = -eps * sy
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def obstacles(x, y, po, R, ko, sigma_o, r, D, potential, cs, theta_s, cw, c0, kx, ky, alpha,
+              diff, dist, detected, detecting, uo):
+    """Detection (18) and uo of (26), in place.  Writes diff (N, c, 2) = p_i -
+    p_o, dist (N, c), detected (N, c), detecting (N,) and uo (N, 2) (zero for
+    robots that detect no obstacle)."""
+    nrob = len(x)
+    c = len(R)
+    for i in range(nrob):
+        near = False
+        for ll in range(c):
+            dx = x[i] - po[ll, 0]
+            dy = y[i] - po[ll, 1]
+            s = math.sqrt(dx * dx + dy * dy)
+            diff[i, ll, 0] = dx
+            diff[i, ll, 1] = dy
+            dist[i, ll] = s
+            det = s - r - R[ll] <= D
+            detected[i, ll] = det
+            near = near or det
+        detecting[i] = near
+        gx = 0.0
+        gy = 0.0
+        if near:
+            for ll in range(c):
+                if not detected[i, ll]:
+                    # strength 0: the reference adds a zero term here
+                    continue
+                dx = diff[i, ll, 0]
+                dy = diff[i, ll, 1]
+                s = dist[i, ll]
+                strength = ko[ll] * 1.0
+                wx = sigma_o[ll]
+                wy = sigma_o[ll]
+                if potential != 0:
+                    cos = -dx / max(s, _FLOOR)
+                    theta = math.acos(min(max(cos, -1.0), 1.0))
+                    active = theta >= 0.0 and theta < theta_s
+                    strength = strength * (cw * math.exp(-cs * theta) + c0 if active else 0.0)
+                    if potential == 2:
+                        gap = abs(theta_s - theta)
+                        sxx = (kx / r) * R[ll] * gap
+                        syy = (ky / r) * R[ll] / max(s, _FLOOR) - gap
+                        wx = wx + (sxx if active else 0.0)
+                        wy = wy + (syy if active else 0.0)
+                if strength == 0.0:  # potentials._safe_widths
+                    wx = 1.0
+                    wy = 1.0
+                v = strength * math.exp(-(dx * dx / wx + dy * dy / wy))
+                tx = -2.0 * v * dx / wx
+                ty = -2.0 * v * dy / wy
+                gx += tx
+                gy += ty
+            uo[i, 0] = -alpha * gx
+            uo[i, 1] = -alpha * gy
+        else:
+            uo[i, 0] = 0.0
+            uo[i, 1] = 0.0
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def repulsion_cells(x, y, cutoff, kc, sigma_c, alpha, max_cells, pi, pj, pd2, uc):
+    """uc of (17) over all pairs with |p_i - p_j| <= cutoff, found with a cell
+    list; writes the pairs (i < j, in lexicographic order) and their squared
+    distances into pi, pj, pd2 and uc (N, 2) in place.
+
+    Returns the number of pairs P, or -1 if the swarm's bounding box needs more
+    than ``max_cells`` cells (then use a KD-tree and
+    :func:`accumulate_repulsion`).
+    The buffers need room for P + 1 entries; if they are shorter, only the
+    returned count is right: call again with longer ones."""
+    nrob = len(x)
+    for i in range(nrob):
+        uc[i, 0] = 0.0
+        uc[i, 1] = 0.0
+    if nrob < 2:
+        return 0
+    xmin = x[0]
+    xmax = x[0]
+    ymin = y[0]
+    ymax = y[0]
+    for i in range(1, nrob):
+        xmin = min(xmin, x[i])
+        xmax = max(xmax, x[i])
+        ymin = min(ymin, y[i])
+        ymax = max(ymax, y[i])
+    # cells a little larger than the cutoff: two points within the cutoff are in
+    # the same or adjacent cells despite the rounding of (x - xmin) / h
+    h = cutoff * (1.0 + 1e-9)
+    fx = (xmax - xmin) / h + 1.0
+    fy = (ymax - ymin) / h + 1.0
+    if not (fx * fy <= max_cells):  # also catches non-finite extents
+        return -1
+    nx = int(fx)
+    ny = int(fy)
+    ncell = nx * ny
+    cell = np.empty(nrob, dtype=np.int64)
+    start = np.zeros(ncell + 1, dtype=np.int64)
+    for i in range(nrob):
+        cx = min(int((x[i] - xmin) / h), nx - 1)
+        cy = min(int((y[i] - ymin) / h), ny - 1)
+        cell[i] = cx * ny + cy
+        start[cell[i] + 1] += 1
+    for k in range(ncell):
+        start[k + 1] += start[k]
+    fill = start[:-1].copy()
+    order = np.empty(nrob, dtype=np.int64)
+    xs = np.empty(nrob)
+    ys = np.empty(nrob)
+    for i in range(nrob):  # robots in index order within each cell
+        s = fill[cell[i]]
+        order[s] = i
+        xs[s] = x[i]
+        ys[s] = y[i]
+        fill[cell[i]] += 1
+    # the candidate pairs: each robot with the later robots of its cell and all
+    # robots of 4 of the 8 neighbour cells (a half shell); every candidate is
+    # written, and kept (count advanced) if within the cutoff: no branch
+    cut2 = cutoff * cutoff
+    last = len(pi) - 1
+    count = 0
+    lo = np.empty(5, dtype=np.int64)
+    hi = np.empty(5, dtype=np.int64)
+    for cx in range(nx):
+        for cy in range(ny):
+            k = cx * ny + cy
+            if start[k] == start[k + 1]:
+                continue
+            nr = 1
+            hi[0] = start[k + 1]
+            if cy + 1 < ny:
+                lo[nr] = start[k + 1]
+                hi[nr] = start[k + 2]
+                nr += 1
+            if cx + 1 < nx:
+                q = k + ny
+                lo[nr] = start[max(q - 1, (cx + 1) * ny)]
+                hi[nr] = start[min(q + 2, (cx + 2) * ny)]
+                nr += 1
+            for s in range(start[k], start[k + 1]):
+                i = order[s]
+                xi = xs[s]
+                yi = ys[s]
+                lo[0] = s + 1
+                for r in range(nr):
+                    for t in range(lo[r], hi[r]):
+                        dx = xi - xs[t]
+                        dy = yi - ys[t]
+                        d2 = dx * dx + dy * dy
+                        w = min(count, last)
+                        pi[w] = i
+                        pj[w] = order[t]
+                        pd2[w] = d2
+                        count += d2 <= cut2
+    if count > last:
+        return count
+    _sort_pairs(nrob, count, pi, pj, pd2)
+    accumulate_repulsion(x, y, pi[:count], pj[:count], pd2[:count], kc, sigma_c, alpha, uc)
+    return count
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _sort_pairs(nrob, count, pi, pj, pd2):
+    """Put the first ``count`` pairs in lexicographic order (i < j, by i, then
+    by j), in place: a counting sort by i and an insertion sort of each row
+    (a few entries)."""
+    row = np.zeros(nrob + 1, dtype=np.int64)
+    for k in range(count):
+        row[min(pi[k], pj[k]) + 1] += 1
+    for a in range(nrob):
+        row[a + 1] += row[a]
+    fill = row[:-1].copy()
+    sj = np.empty(count, dtype=np.int64)
+    sd = np.empty(count)
+    for k in range(count):
+        a = min(pi[k], pj[k])
+        t = fill[a]
+        sj[t] = max(pi[k], pj[k])
+        sd[t] = pd2[k]
+        fill[a] += 1
+    for a in range(nrob):
+        for t in range(row[a] + 1, row[a + 1]):
+            vj = sj[t]
+            vd = sd[t]
+            q = t - 1
+            while q >= row[a] and sj[q] > vj:
+                sj[q + 1] = sj[q]
+                sd[q + 1] = sd[q]
+                q -= 1
+            sj[q + 1] = vj
+            sd[q + 1] = vd
+        for t in range(row[a], row[a + 1]):
+            pi[t] = a
+            pj[t] = sj[t]
+            pd2[t] = sd[t]
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def accumulate_repulsion(x, y, pi, pj, pd2, kc, sigma_c, alpha, uc):
+    """uc = -alpha grad Vc of (17) over the pairs (i, j) given, with the
+    reference's order of operations (potentials.repulsion_gradient): per robot,
+    the sum over its pairs as first member minus the sum over its pairs as
+    second member, each in the order of the list."""
+    nrob = len(x)
+    first = np.zeros((nrob, 2))
+    second = np.zeros((nrob, 2))
+    g0 = -2.0 * kc / sigma_c
+    for k in range(len(pi)):
+        a = pi[k]
+        b = pj[k]
+        dx = x[a] - x[b]
+        dy = y[a] - y[b]
+        g = g0 * math.exp(-pd2[k] / sigma_c)
+        fx = g * dx
+        fy = g * dy
+        first[a, 0] += fx
+        first[a, 1] += fy
+        second[b, 0] += fx
+        second[b, 1] += fy
+    for i in range(nrob):
+        uc[i, 0] = -alpha * (first[i, 0] - second[i, 0])
+        uc[i, 1] = -alpha * (first[i, 1] - second[i, 1])
+
+
+#: slots of the array filled by :func:`step_metrics`
+METRIC_SLOTS = ("formation_error_mean", "formation_error_max", "min_obstacle_clearance", "Vg",
+                "head_x_mean", "step_max", "engine_correction_max", "engine_corrections",
+                "x_min", "near_obstacle", "oscillation_near", "new_reversals", "ever_near",
+                "stagnating")
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def step_metrics(x, y, edge_rel, off, dist, R, r, detected, detecting, pox, xg, kg, files,
+                 has_prev, prev_p, prev_u, has_prev_dp, prev_dp, d, deadband, speed,
+                 stall_steps, lat_sign, ever_near, stall, dp, out):
+    """The row of colswarm.metrics for state p = (x, y), in one pass per array
+    (the numpy reference is ``MetricsRecorder(plain=True)``).  Updates the
+    trackers lat_sign, ever_near, stall in place, writes dp = p - prev_p when
+    ``has_prev`` and the values named by METRIC_SLOTS into ``out``."""
+    n = len(x)
+    c = len(R)
+    h = len(edge_rel)
+    # formation error over the undirected edges
+    s = 0.0
+    emax = 0.0
+    for e in range(h):
+        ex = edge_rel[e, 0] - off[e, 0]
+        ey = edge_rel[e, 1] - off[e, 1]
+        v = math.sqrt(ex * ex + ey * ey)
+        s += v
+        emax = max(emax, v)
+    out[0] = s / h if h else 0.0
+    out[1] = emax
+    # clearance
+    cmin = np.inf
+    for i in range(n):
+        for ll in range(c):
+            cmin = min(cmin, dist[i, ll] - r - R[ll])
+    out[2] = cmin if c else np.nan
+    # target potential, head, x_min, near
+    vg = 0.0
+    xmin = np.inf
+    near_count = 0
+    for i in range(n):
+        t = x[i] - xg[i]
+        vg += kg * (t * t)
+        xmin = min(xmin, x[i])
+        near_count += detecting[i]
+    out[3] = vg
+    hs = 0.0
+    for i in range(files):
+        hs += x[i]
+    out[4] = hs / files
+    out[8] = xmin
+    out[9] = near_count
+    smax2 = 0.0
+    cmax2 = 0.0
+    ncorr = 0
+    osc = 0.0
+    flips = 0
+    tol2 = (1e-9 * d) ** 2
+    if has_prev:
+        for i in range(n):
+            dx = x[i] - prev_p[i, 0]
+            dy = y[i] - prev_p[i, 1]
+            dp[i, 0] = dx
+            dp[i, 1] = dy
+            smax2 = max(smax2, dx * dx + dy * dy)
+            cx = dx - prev_u[i, 0]
+            cy = dy - prev_u[i, 1]
+            c2 = cx * cx + cy * cy
+            cmax2 = max(cmax2, c2)
+            ncorr += c2 > tol2
+            near = detecting[i]
+            if has_prev_dp and near:
+                ox = dx - prev_dp[i, 0]
+                oy = dy - prev_dp[i, 1]
+                osc += math.sqrt(ox * ox + oy * oy)
+            # lateral reversals while near an obstacle
+            sign = 1 if dy > deadband * d else (-1 if dy < -deadband * d else 0)
+            if near and sign != 0 and lat_sign[i] != 0 and sign != lat_sign[i]:
+                flips += 1
+            if sign != 0:
+                lat_sign[i] = sign
+            # stalls in front of an obstacle that the robot detects
+            if c:
+                behind = False
+                for ll in range(c):
+                    behind = behind or (x[i] < pox[ll] and detected[i, ll])
+                stall[i] = stall[i] + 1 if behind and dx < speed * d else 0
+    out[5] = math.sqrt(smax2)
+    out[6] = math.sqrt(cmax2)
+    out[7] = ncorr
+    out[10] = osc / near_count if (has_prev and has_prev_dp and near_count) else 0.0
+    out[11] = flips
+    ever = 0
+    stagnating = 0
+    for i in range(n):
+        ever_near[i] = ever_near[i] or detecting[i]
+        ever += ever_near[i]
+        stagnating += stall[i] >= stall_steps
+    out[12] = ever
+    out[13] = stagnating
