@@ -179,26 +179,26 @@ def test_spread_out_swarm_falls_back_to_the_kd_tree():
     sc = small_scenario(formation={"ranks": 30, "files": 30})
     ctrl = Controller(sc, sc.laws())
     narrow = Controller(sc, sc.laws())
-    narrow.max_cells = 4  # every state is "too spread out"
+    narrow._work.max_cells = 4  # every state is "too spread out"
     for p in kicked_states(5, steps=20):
         (a, ga), (b, gb) = ctrl(p), narrow(p)
         np.testing.assert_array_equal(ga.pairs, gb.pairs)
         np.testing.assert_array_equal(a.uc, b.uc)
-        x = np.ascontiguousarray(p[:, 0])
-        assert kernels.repulsion_cells(x, x, 1.0, 1.0, 1.0, 1.0, 4, np.empty(9, np.intp),
-                                       np.empty(9, np.intp), np.empty(9), np.empty_like(p)) == -1
+    work = kernels.PairWork(len(p), 4, 16)
+    x = np.ascontiguousarray(p[:, 0])
+    assert kernels.repulsion_cells(x, x, 1.0, 1.0, 1.0, 1.0, np.empty_like(p), *work.args()) == -1
 
 
 def test_short_pair_buffer_grows():
     sc = small_scenario(formation={"ranks": 30, "files": 30})
     ctrl = Controller(sc, sc.laws())
     ref = Controller(sc, sc.laws())
-    ctrl._pair_cap = 5
+    ctrl._work.resize(5)
     p = next(iter(kicked_states(6, steps=1)))
     (a, ga), (b, gb) = ctrl(p), ref(p)
     np.testing.assert_array_equal(ga.pairs, gb.pairs)
     np.testing.assert_array_equal(a.uc, b.uc)
-    assert ctrl._pair_cap > len(ga.pairs)
+    assert ctrl._work.cap > len(ga.pairs)
 
 
 @pytest.mark.parametrize("pattern", list(PATTERNS))

@@ -166,3 +166,23 @@ def test_predict_is_exact_without_contacts():
         w = World(p, 0.1, np.empty((0, 2)), np.empty(0), contacts="resolve", substeps=substeps)
         u = np.random.default_rng(substeps).normal(0, 0.1, p.shape)
         assert np.array_equal(w.step(u), w.predict(p, u))
+
+
+@pytest.mark.parametrize("mode", ["detect", "resolve"])
+def test_contact_kernel_equals_numpy_filter(mode):
+    """kernels.contact_pairs (the loop's path) gives exactly the pairs of the
+    numpy filter World.contacts_plain, on a crowded swarm shaken near two
+    obstacles."""
+    rng = np.random.default_rng(3)
+    g = np.stack(np.meshgrid(np.arange(12.0), np.arange(12.0)), -1).reshape(-1, 2)
+    p = 0.18 * g + 0.02 * rng.standard_normal(g.shape)
+    po, R = np.array([[2.3, 1.0], [1.0, 2.4]]), np.array([0.4, 0.3])
+    w = World(p, 0.1, po, R, contacts=mode, substeps=2)
+    seen = np.zeros(2, dtype=int)
+    for _ in range(40):
+        q = w.step(rng.normal(0.0, 0.05, p.shape))
+        a, b = w.contacts(q), w.contacts_plain(q)
+        np.testing.assert_array_equal(a.robot_robot, b.robot_robot)
+        np.testing.assert_array_equal(a.robot_obstacle, b.robot_obstacle)
+        seen += a.counts
+    assert seen[0] > 0 and seen[1] > 0  # there were contacts of both kinds to compare

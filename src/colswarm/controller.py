@@ -121,10 +121,9 @@ class Controller:
         self._potential_code = kernels.POTENTIAL_CODES[laws.potential]
         self._cw, self._c0 = pot.angle_weight_constants(c.cs, c.theta_s, c.c0)
         self._off = np.ascontiguousarray(self.offsets[: grid.n_undirected])
-        self._pair_cap = 8 * grid.size + 64  # grows to the largest pair count seen
-        # the cell list's grid may have this many cells; a swarm spread wider
-        # falls back to a KD-tree
-        self.max_cells = max(4 * grid.size, 4096)
+        # the cell list's grid may have this many cells (a swarm spread wider
+        # falls back to a KD-tree); room for 6 pairs per robot, grown on demand
+        self._work = kernels.PairWork(grid.size, max(8 * grid.size, 4096), 6 * grid.size + 64)
 
     # ------------------------------------------------------------------ terms
     def obstacle_shape(
@@ -195,18 +194,18 @@ class Controller:
         ug = -c.alpha * pot.target_gradient(p, self.xg, c.kg)
         # robot-robot (17), over the pairs within the cutoff
         uc = np.empty((n, 2))
+        w = self._work
         while True:
-            pi = np.empty(self._pair_cap, dtype=np.intp)
-            pj = np.empty(self._pair_cap, dtype=np.intp)
-            d2 = np.empty(self._pair_cap)
-            count = kernels.repulsion_cells(x, y, self.cutoff, c.kc, c.sigma_c, c.alpha,
-                                            self.max_cells, pi, pj, d2, uc)
-            if count < self._pair_cap:  # the kernel needs room for one more
+            count = kernels.repulsion_cells(x, y, self.cutoff, c.kc, c.sigma_c, c.alpha, uc,
+                                            *w.args())
+            if count < w.cap:  # the kernel needs room for one more
                 break
-            self._pair_cap = count + count // 4 + 64  # too short: once more, longer
+            w.resize(count + count // 4 + 64)  # too short: once more, longer
+        pi, pj, d2 = w.pi, w.pj, w.pd2
         if count < 0:  # too spread out for a cell grid
             pi, pj, d2 = cutoff_pairs(p, self.cutoff)
-            kernels.accumulate_repulsion(x, y, pi, pj, d2, c.kc, c.sigma_c, c.alpha, uc)
+            kernels.accumulate_repulsion(x, y, pi, pj, d2, c.kc, c.sigma_c, c.alpha, uc,
+                                         w.first, w.second)
             count = len(pi)
         geom = Geometry(half, hdist, a, np.stack([pi[:count], pj[:count]], axis=1),
                         np.sqrt(d2[:count]), diff, dist, detected, detecting)

@@ -188,17 +188,49 @@ def obstacles(x, y, po, R, ko, sigma_o, r, D, potential, cs, theta_s, cw, c0, kx
             uo[i, 1] = 0.0
 
 
+class PairWork:
+    """Scratch arrays of :func:`repulsion_cells` for N robots, kept between calls
+    (fresh multi-megabyte arrays at every step cost page faults: ~2.5 ms per
+    step at 40,000 robots).  ``cap`` is the room for pairs (grown on demand)."""
+
+    def __init__(self, n: int, max_cells: int, cap: int):
+        self.n, self.max_cells = n, max_cells
+        self.cell = np.empty(n, dtype=np.int64)
+        self.order = np.empty(n, dtype=np.int64)
+        self.xs = np.empty(n)
+        self.ys = np.empty(n)
+        self.start = np.empty(max_cells + 2, dtype=np.int64)
+        self.row = np.empty(n + 1, dtype=np.int64)
+        self.first = np.empty((n, 2))
+        self.second = np.empty((n, 2))
+        self.resize(cap)
+
+    def resize(self, cap: int) -> None:
+        self.cap = cap
+        self.pi = np.empty(cap, dtype=np.int64)
+        self.pj = np.empty(cap, dtype=np.int64)
+        self.pd2 = np.empty(cap)
+        self.sj = np.empty(cap, dtype=np.int64)
+        self.sd = np.empty(cap)
+
+    def args(self) -> tuple:
+        return (self.max_cells, self.pi, self.pj, self.pd2, self.cell, self.order, self.xs,
+                self.ys, self.start, self.row, self.sj, self.sd, self.first, self.second)
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
-def repulsion_cells(x, y, cutoff, kc, sigma_c, alpha, max_cells, pi, pj, pd2, uc):
+def repulsion_cells(x, y, cutoff, kc, sigma_c, alpha, uc, max_cells, pi, pj, pd2, cell, order,
+                    xs, ys, start, row, sj, sd, first, second):
     """uc of (17) over all pairs with |p_i - p_j| <= cutoff, found with a cell
     list; writes the pairs (i < j, in lexicographic order) and their squared
-    distances into pi, pj, pd2 and uc (N, 2) in place.
+    distances into pi, pj, pd2 and uc (N, 2) in place (the other arrays are
+    scratch: :class:`PairWork`).
 
     Returns the number of pairs P, or -1 if the swarm's bounding box needs more
     than ``max_cells`` cells (then use a KD-tree and
-    :func:`accumulate_repulsion`).
-    The buffers need room for P + 1 entries; if they are shorter, only the
-    returned count is right: call again with longer ones."""
+    :func:`accumulate_repulsion`).  The pair buffers need room for P + 1
+    entries; if they are shorter, only the returned count is right: call
+    again with longer ones."""
     nrob = len(x)
     for i in range(nrob):
         uc[i, 0] = 0.0
@@ -214,9 +246,9 @@ def repulsion_cells(x, y, cutoff, kc, sigma_c, alpha, max_cells, pi, pj, pd2, uc
         xmax = max(xmax, x[i])
         ymin = min(ymin, y[i])
         ymax = max(ymax, y[i])
-    # cells a little larger than the cutoff: two points within the cutoff are in
-    # the same or adjacent cells despite the rounding of (x - xmin) / h
-    h = cutoff * (1.0 + 1e-9)
+    # cells of half the cutoff (a hair more: two points within the cutoff are at
+    # most 2 cells apart in each axis despite the rounding of (x - xmin) / h)
+    h = 0.5 * cutoff * (1.0 + 1e-9)
     fx = (xmax - xmin) / h + 1.0
     fy = (ymax - ymin) / h + 1.0
     if not (fx * fy <= max_cells):  # also catches non-finite extents
@@ -224,56 +256,60 @@ def repulsion_cells(x, y, cutoff, kc, sigma_c, alpha, max_cells, pi, pj, pd2, uc
     nx = int(fx)
     ny = int(fy)
     ncell = nx * ny
-    cell = np.empty(nrob, dtype=np.int64)
-    start = np.zeros(ncell + 1, dtype=np.int64)
+    for k in range(ncell + 2):
+        start[k] = 0
     for i in range(nrob):
         cx = min(int((x[i] - xmin) / h), nx - 1)
         cy = min(int((y[i] - ymin) / h), ny - 1)
         cell[i] = cx * ny + cy
-        start[cell[i] + 1] += 1
+        start[cell[i] + 2] += 1
     for k in range(ncell):
-        start[k + 1] += start[k]
-    fill = start[:-1].copy()
-    order = np.empty(nrob, dtype=np.int64)
-    xs = np.empty(nrob)
-    ys = np.empty(nrob)
-    for i in range(nrob):  # robots in index order within each cell
-        s = fill[cell[i]]
+        start[k + 2] += start[k + 1]
+    for i in range(nrob):  # robots in index order within each cell (start[k + 1]: fill)
+        s = start[cell[i] + 1]
         order[s] = i
         xs[s] = x[i]
         ys[s] = y[i]
-        fill[cell[i]] += 1
-    # the candidate pairs: each robot with the later robots of its cell and all
-    # robots of 4 of the 8 neighbour cells (a half shell); every candidate is
-    # written, and kept (count advanced) if within the cutoff: no branch
+        start[cell[i] + 1] = s + 1
+    # now start[k] .. start[k + 1] are the robots of cell k.  Candidates of robot
+    # i in cell (cx, cy) (a half shell, each pair once): the later robots of its
+    # column's cells cy .. cy + 2, and the cells cy - 2 .. cy + 2 of columns
+    # cx + 1 and cx + 2 (three contiguous ranges of the sorted robots).  Every
+    # candidate is written and kept (count advanced) if within the cutoff: no
+    # branch.
     cut2 = cutoff * cutoff
     last = len(pi) - 1
     count = 0
-    lo = np.empty(5, dtype=np.int64)
-    hi = np.empty(5, dtype=np.int64)
     for cx in range(nx):
         for cy in range(ny):
             k = cx * ny + cy
             if start[k] == start[k + 1]:
                 continue
-            nr = 1
-            hi[0] = start[k + 1]
-            if cy + 1 < ny:
-                lo[nr] = start[k + 1]
-                hi[nr] = start[k + 2]
-                nr += 1
+            top = start[cx * ny + min(cy + 3, ny)]
+            lo1 = hi1 = lo2 = hi2 = 0
             if cx + 1 < nx:
-                q = k + ny
-                lo[nr] = start[max(q - 1, (cx + 1) * ny)]
-                hi[nr] = start[min(q + 2, (cx + 2) * ny)]
-                nr += 1
+                q = (cx + 1) * ny
+                lo1 = start[q + max(cy - 2, 0)]
+                hi1 = start[q + min(cy + 3, ny)]
+            if cx + 2 < nx:
+                q = (cx + 2) * ny
+                lo2 = start[q + max(cy - 2, 0)]
+                hi2 = start[q + min(cy + 3, ny)]
             for s in range(start[k], start[k + 1]):
                 i = order[s]
                 xi = xs[s]
                 yi = ys[s]
-                lo[0] = s + 1
-                for r in range(nr):
-                    for t in range(lo[r], hi[r]):
+                for r in range(3):
+                    if r == 0:
+                        lo = s + 1
+                        hi = top
+                    elif r == 1:
+                        lo = lo1
+                        hi = hi1
+                    else:
+                        lo = lo2
+                        hi = hi2
+                    for t in range(lo, hi):
                         dx = xi - xs[t]
                         dy = yi - ys[t]
                         d2 = dx * dx + dy * dy
@@ -284,56 +320,62 @@ def repulsion_cells(x, y, cutoff, kc, sigma_c, alpha, max_cells, pi, pj, pd2, uc
                         count += d2 <= cut2
     if count > last:
         return count
-    _sort_pairs(nrob, count, pi, pj, pd2)
-    accumulate_repulsion(x, y, pi[:count], pj[:count], pd2[:count], kc, sigma_c, alpha, uc)
+    _sort_pairs(nrob, count, pi, pj, pd2, row, sj, sd)
+    accumulate_repulsion(x, y, pi[:count], pj[:count], pd2[:count], kc, sigma_c, alpha, uc,
+                         first, second)
     return count
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _sort_pairs(nrob, count, pi, pj, pd2):
+def _sort_pairs(nrob, count, pi, pj, pd2, row, sj, sd):
     """Put the first ``count`` pairs in lexicographic order (i < j, by i, then
     by j), in place: a counting sort by i and an insertion sort of each row
-    (a few entries)."""
-    row = np.zeros(nrob + 1, dtype=np.int64)
+    (a few entries).  row (N + 1), sj, sd (count) are scratch."""
+    for a in range(nrob + 1):
+        row[a] = 0
     for k in range(count):
         row[min(pi[k], pj[k]) + 1] += 1
     for a in range(nrob):
         row[a + 1] += row[a]
-    fill = row[:-1].copy()
-    sj = np.empty(count, dtype=np.int64)
-    sd = np.empty(count)
-    for k in range(count):
+    for k in range(count):  # row[a] advances to the end of row a - 1 ...
         a = min(pi[k], pj[k])
-        t = fill[a]
+        t = row[a]
         sj[t] = max(pi[k], pj[k])
         sd[t] = pd2[k]
-        fill[a] += 1
-    for a in range(nrob):
-        for t in range(row[a] + 1, row[a + 1]):
+        row[a] = t + 1
+    lo = 0
+    for a in range(nrob):  # ... so row a is lo .. row[a]
+        hi = row[a]
+        for t in range(lo + 1, hi):
             vj = sj[t]
             vd = sd[t]
             q = t - 1
-            while q >= row[a] and sj[q] > vj:
+            while q >= lo and sj[q] > vj:
                 sj[q + 1] = sj[q]
                 sd[q + 1] = sd[q]
                 q -= 1
             sj[q + 1] = vj
             sd[q + 1] = vd
-        for t in range(row[a], row[a + 1]):
+        for t in range(lo, hi):
             pi[t] = a
             pj[t] = sj[t]
             pd2[t] = sd[t]
+        lo = hi
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def accumulate_repulsion(x, y, pi, pj, pd2, kc, sigma_c, alpha, uc):
+def accumulate_repulsion(x, y, pi, pj, pd2, kc, sigma_c, alpha, uc, first, second):
     """uc = -alpha grad Vc of (17) over the pairs (i, j) given, with the
     reference's order of operations (potentials.repulsion_gradient): per robot,
     the sum over its pairs as first member minus the sum over its pairs as
-    second member, each in the order of the list."""
+    second member, each in the order of the list.  first, second (N, 2) are
+    scratch."""
     nrob = len(x)
-    first = np.zeros((nrob, 2))
-    second = np.zeros((nrob, 2))
+    for i in range(nrob):
+        first[i, 0] = 0.0
+        first[i, 1] = 0.0
+        second[i, 0] = 0.0
+        second[i, 1] = 0.0
     g0 = -2.0 * kc / sigma_c
     for k in range(len(pi)):
         a = pi[k]
@@ -451,3 +493,81 @@ def step_metrics(x, y, edge_rel, off, dist, R, r, detected, detecting, pox, xg, 
         stagnating += stall[i] >= stall_steps
     out[12] = ever
     out[13] = stagnating
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def combine(uf, ug, uc, uo, bound, u):
+    """u = uf + ug + uc + uo of (9) (summed in that order, as Control.u), in
+    place; True if every |u_i| is finite and at most ``bound``."""
+    ok = True
+    for i in range(len(u)):
+        ux = uf[i, 0] + ug[i, 0] + uc[i, 0] + uo[i, 0]
+        uy = uf[i, 1] + ug[i, 1] + uc[i, 1] + uo[i, 1]
+        u[i, 0] = ux
+        u[i, 1] = uy
+        ok = ok and math.sqrt(ux * ux + uy * uy) <= bound  # False for nan too
+    return ok
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def same_and_finite(a, b):
+    """(a == b everywhere, b finite everywhere) for two (N, 2) arrays."""
+    same = True
+    finite = True
+    for i in range(len(a)):
+        for j in range(2):
+            same = same and a[i, j] == b[i, j]
+            finite = finite and math.isfinite(b[i, j])
+    return same, finite
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def contact_pairs(ids, sorted_ids, sorted_index, n, x, y, po, r, R):
+    """The engine's arbiters (K, 2) of body ids -> (robot-robot pairs (i < j),
+    robot-obstacle pairs (i, l)), each unique, sorted and kept only where the
+    circles overlap at the positions (x, y): the arithmetic of
+    World._overlapping, without its numpy calls (a few hundred microseconds
+    for the few dozen arbiters of a step)."""
+    m = len(ids)
+    c = len(R)
+    base = max(c, 1)
+    rr = np.empty(m, dtype=np.int64)
+    ro = np.empty(m, dtype=np.int64)
+    nrr = 0
+    nro = 0
+    top = len(sorted_ids) - 1
+    lim = (2.0 * r) ** 2
+    idx = np.empty(2, dtype=np.int64)
+    for k in range(m):
+        for s in range(2):
+            pos = min(np.searchsorted(sorted_ids, ids[k, s]), top)
+            idx[s] = sorted_index[pos] if sorted_ids[pos] == ids[k, s] else -1
+        a = idx[0]
+        b = idx[1]
+        if 0 <= a < n and 0 <= b < n:
+            i = min(a, b)
+            j = max(a, b)
+            dx = x[i] - x[j]
+            dy = y[i] - y[j]
+            if dx * dx + dy * dy < lim:
+                rr[nrr] = i * n + j
+                nrr += 1
+        elif (0 <= a < n and b >= n) or (0 <= b < n and a >= n):
+            i = a if a < n else b
+            ll = (b if a < n else a) - n
+            dx = x[i] - po[ll, 0]
+            dy = y[i] - po[ll, 1]
+            if dx * dx + dy * dy < (r + R[ll]) ** 2:
+                ro[nro] = i * base + ll
+                nro += 1
+    rr = np.unique(rr[:nrr])
+    ro = np.unique(ro[:nro])
+    out_rr = np.empty((len(rr), 2), dtype=np.int64)
+    for k in range(len(rr)):
+        out_rr[k, 0] = rr[k] // n
+        out_rr[k, 1] = rr[k] % n
+    out_ro = np.empty((len(ro), 2), dtype=np.int64)
+    for k in range(len(ro)):
+        out_ro[k, 0] = ro[k] // base
+        out_ro[k, 1] = ro[k] % base
+    return out_rr, out_ro

@@ -19,6 +19,7 @@ from typing import Callable
 import numpy as np
 from tqdm import tqdm
 
+from . import kernels
 from .config import Scenario
 from .controller import Control, Controller
 from .laws.potentials import sqnorm
@@ -246,14 +247,16 @@ class Simulation:
                         checkpoint(snapshot())
                         t_checkpoint = time.perf_counter()
                 t1 = time.perf_counter()
-                u = control.u
+                u = np.empty_like(p)
+                fine = kernels.combine(control.uf, control.ug, control.uc, control.uo,
+                                       sc.run.max_step, u)  # u = control.u, checked
                 problem = job = None
-                if k < K:
+                if k < K and not fine:
                     problem = step_problem(k, control, u, sc.run.max_step, ctrl)
-                    if problem is None and pool is not None:
-                        # the engine steps k -> k + 1 in its thread while this one
-                        # records state k and evaluates the controller at k + 1
-                        job = pool.submit(engine, u)
+                if k < K and problem is None and pool is not None:
+                    # the engine steps k -> k + 1 in its thread while this one
+                    # records state k and evaluates the controller at k + 1
+                    job = pool.submit(engine, u)
                 rows[k] = metrics(k, p, geom, contacts, prev_u)
                 n_rows, last_p = k + 1, p
                 if len(recorded) < len(schedule) and schedule[len(recorded)] == k:
@@ -274,6 +277,7 @@ class Simulation:
                     break
                 if problem is not None:
                     raise Diverged(problem)
+                t_ctrl = 0.0
                 if job is not None:
                     # Where no contact holds them back the engine puts the robots at
                     # world.predict(p, u), bit for bit (in detect mode always: it resolves
@@ -285,19 +289,17 @@ class Simulation:
                     next_control, next_geom = ctrl(p_next)
                     t_ctrl = time.perf_counter() - t3
                     p_eng, contacts, t_eng, t_con = job.result()
-                    if not np.array_equal(p_eng, p_next):  # a contact was resolved
-                        p_next = p_eng
-                        t3 = time.perf_counter()
-                        next_control, next_geom = ctrl(p_next)
-                        t_ctrl += time.perf_counter() - t3
+                    same, finite = kernels.same_and_finite(p_next, p_eng)
+                    p_next = p_eng
                 else:
                     p_next, contacts, t_eng, t_con = engine(u)
-                    t3 = time.perf_counter()
-                    if np.all(np.isfinite(p_next)):
-                        next_control, next_geom = ctrl(p_next)
-                    t_ctrl = time.perf_counter() - t3
-                if not np.all(np.isfinite(p_next)):
+                    same, finite = False, bool(np.all(np.isfinite(p_next)))
+                if not finite:
                     raise Diverged(f"diverged at step {k}: the engine returned non-finite positions")
+                if not same:  # no prediction, or a contact was resolved
+                    t3 = time.perf_counter()
+                    next_control, next_geom = ctrl(p_next)
+                    t_ctrl += time.perf_counter() - t3
                 part_times[k, 1], part_times[k, 2] = t_eng, t_con
                 part_times[k + 1, 0] = t_ctrl
                 step_wall[k] += time.perf_counter() - t1
