@@ -259,3 +259,52 @@ def test_kernel_runs_follow_the_plain_numpy_runs(pattern):
         else:
             np.testing.assert_allclose(a.metrics[:, col], b.metrics[:, col], rtol=1e-9,
                                        atol=1e-12, err_msg=name)
+
+
+def assert_same_evaluation(got, want):
+    (a, ga), (b, gb) = got, want
+    for name in Control_TERMS:
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    for f in ("edge_rel", "edge_dist", "weights", "pairs", "pair_dist", "obstacle_diff",
+              "obstacle_dist", "detected", "detecting"):
+        np.testing.assert_array_equal(getattr(ga, f), getattr(gb, f), err_msg=f)
+
+
+@pytest.mark.parametrize("pattern", list(PATTERNS))
+def test_update_after_a_few_robots_moved_equals_a_full_evaluation(pattern):
+    """Controller.update (the engine held a few robots back) gives exactly what
+    a full evaluation at the new positions gives: small corrections, jumps
+    across cells, into and out of the detection range, next to each other,
+    out of the swarm's bounding box."""
+    sc = small_scenario(control={"pattern": pattern, "D": 3.0},
+                        formation={"ranks": 16, "files": 16})
+    laws = sc.laws()
+    fast, full = Controller(sc, laws), Controller(sc, laws)
+    rng = np.random.default_rng(8)
+    for k, p in enumerate(jittered_states(sc, seed=9)):
+        for trial in range(6):
+            prev = fast(p)
+            q = p.copy()
+            hit = rng.choice(len(p), size=rng.integers(1, 12), replace=False)
+            scale = [1e-6, 0.05, 0.8, 3.0][trial % 4]
+            q[hit] += scale * rng.standard_normal((len(hit), 2))
+            if trial == 5:
+                q[hit[0]] = p.max(axis=0) + [4.0, 1.0]  # leaves the bounding box
+                q[hit[-1]] = p[(hit[-1] + 1) % len(p)] + [0.05, 0.0]  # onto a neighbour
+            got = fast.update(q, *prev)
+            assert_same_evaluation(got, full(q))
+    assert fast.partial_updates >= 20  # the partial path ran, not only its fallback
+
+
+def test_update_falls_back_to_a_full_evaluation():
+    sc = small_scenario(formation={"ranks": 16, "files": 16})
+    ctrl, ref = Controller(sc, sc.laws()), Controller(sc, sc.laws())
+    p = next(iter(jittered_states(sc, seed=10)))
+    first = ctrl(p)
+    ctrl(p + 0.01)  # another last call: first is stale
+    q = p.copy()
+    q[3] += 0.2
+    assert_same_evaluation(ctrl.update(q, *first), ref(q))
+    many = p + 0.01 * np.random.default_rng(0).standard_normal(p.shape)  # every robot moved
+    assert_same_evaluation(ctrl.update(many, *ctrl(p)), ref(many))
+    assert ctrl.partial_updates == 0

@@ -43,17 +43,38 @@ class Control:
 
 @dataclass(frozen=True)
 class Geometry:
-    """What the controller measured at p[k]."""
+    """What the controller measured at p[k].
+
+    ``pairs`` and ``pair_dist`` may be computed on first use (after
+    Controller.update, so that the step loop can hand the engine its next step
+    first); the controller computes them before it reuses the arrays they come
+    from."""
 
     edge_rel: np.ndarray  # (H, 2) p_i - p_j per undirected edge (src < dst)
     edge_dist: np.ndarray  # (H,)
     weights: np.ndarray  # (E,) a_ij per directed edge (Grid.edges order)
-    pairs: np.ndarray  # (P, 2) robot pairs within the repulsion cutoff
-    pair_dist: np.ndarray  # (P,)
+    _pairs: object  # (P, 2) robot pairs within the repulsion cutoff (i < j, lexicographic),
+    _pair_dist: object  # (P,) their distances; or a function giving both
     obstacle_diff: np.ndarray  # (N, c, 2) p_i - p_o
     obstacle_dist: np.ndarray  # (N, c)
     detected: np.ndarray  # (N, c) ah_il of (18)
     detecting: np.ndarray  # (N,) ah_i: robot i detects some obstacle
+
+    def _settle(self) -> None:
+        if callable(self._pairs):
+            pairs, dist = self._pairs()
+            object.__setattr__(self, "_pairs", pairs)
+            object.__setattr__(self, "_pair_dist", dist)
+
+    @property
+    def pairs(self) -> np.ndarray:
+        self._settle()
+        return self._pairs  # type: ignore[return-value]
+
+    @property
+    def pair_dist(self) -> np.ndarray:
+        self._settle()
+        return self._pair_dist  # type: ignore[return-value]
 
 
 def fresh_pairs(p: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
@@ -117,6 +138,8 @@ class Controller:
         # terms are below c.cutoff_tol and are skipped (see repulsion_cutoff).
         self.cutoff = min(c.rho, pot.repulsion_cutoff(c.sigma_c, c.cutoff_tol))
         self.plain = plain
+        self.partial_updates = 0  # calls of update() that did not fall back
+        self._last: tuple[np.ndarray, Geometry] | None = None  # positions and geometry
         self._weight_code = kernels.WEIGHT_CODES[laws.weight]
         self._potential_code = kernels.POTENTIAL_CODES[laws.potential]
         self._cw, self._c0 = pot.angle_weight_constants(c.cs, c.theta_s, c.c0)
@@ -169,6 +192,8 @@ class Controller:
     def __call__(self, p: np.ndarray) -> tuple[Control, Geometry]:
         if self.plain:
             return self._plain(p)
+        if self._last is not None:
+            self._last[1]._settle()  # its pair list may still need the work arrays
         c = self.c
         n, nobs = len(p), len(self.R)
         x = np.ascontiguousarray(p[:, 0])
@@ -205,11 +230,75 @@ class Controller:
         if count < 0:  # too spread out for a cell grid
             pi, pj, d2 = cutoff_pairs(p, self.cutoff)
             kernels.accumulate_repulsion(x, y, pi, pj, d2, c.kc, c.sigma_c, c.alpha, uc,
-                                         w.first, w.second)
+                                         w.first, w.second, np.empty(len(pi)),
+                                         np.empty(len(pi)))
             count = len(pi)
+        w.count = count
         geom = Geometry(half, hdist, a, np.stack([pi[:count], pj[:count]], axis=1),
                         np.sqrt(d2[:count]), diff, dist, detected, detecting)
+        self._last = (p.copy(), geom)  # what update() starts from
         return Control(uf, ug, uc, uo), geom
+
+    def update(self, p: np.ndarray, control: Control, geom: Geometry,
+               in_place: bool = False) -> tuple[Control, Geometry]:
+        """The controller at positions ``p`` that differ from those of this
+        controller's last call, which returned (control, geom), only for a few
+        robots (the engine held back those in contact): those robots' terms,
+        their neighbours' and their pairs' partners' are computed again, the
+        rest kept; the new pair list is merged when first used.  The result
+        equals ``self(p)`` bit for bit (the tests check it); it is ``self(p)``
+        where this cannot be done (plain controller, another last call, too
+        many robots moved).  ``in_place``: overwrite the arrays of (control,
+        geom) instead of copying them (for a caller that drops them)."""
+        last = self._last
+        if self.plain or last is None or last[1] is not geom or last[0].shape != p.shape:
+            return self(p)
+        rows = kernels.moved_rows(last[0], p)
+        n = len(p)
+        if len(rows) == 0 or len(rows) > n // 16:
+            return self(p)
+        c = self.c
+        x = np.ascontiguousarray(p[:, 0])
+        y = np.ascontiguousarray(p[:, 1])
+        w = self._work
+
+        def own(a: np.ndarray) -> np.ndarray:
+            return a if in_place else a.copy()
+
+        uc = own(control.uc)
+        old = last[0]
+        if not kernels.repulsion_touched(x, y, np.ascontiguousarray(old[:, 0]),
+                                         np.ascontiguousarray(old[:, 1]), rows, self.cutoff,
+                                         c.kc, c.sigma_c, c.alpha, uc, w.meta, w.order, w.start):
+            return self(p)
+        self.partial_updates += 1
+        diff, dist_o, detected, detecting, uo = (own(geom.obstacle_diff), own(geom.obstacle_dist),
+                                                 own(geom.detected), own(geom.detecting),
+                                                 own(control.uo))
+        kernels.obstacles_rows(rows, x, y, self.po, self.R, self.ko, self.sigma_o, self.r, c.D,
+                               self._potential_code, c.cs, c.theta_s, self._cw, self._c0, c.kx,
+                               c.ky, c.alpha, diff, dist_o, detected, detecting, uo)
+        half, hdist, a, uf = (own(geom.edge_rel), own(geom.edge_dist), own(geom.weights),
+                              own(control.uf))
+        kernels.formation_rows(rows, x, y, self.grid.ranks, self.grid.files, self._off,
+                               self._weight_code, self.d, c.rho, c.sigma, detecting, c.eps, half,
+                               hdist, a, uf)
+        ug = -c.alpha * pot.target_gradient(p, self.xg, c.kg)
+        old_dist = geom.pair_dist
+        count = w.count
+
+        def pair_list() -> tuple[np.ndarray, np.ndarray]:
+            k, pairs, dist = kernels.merge_pairs(x, y, rows, self.cutoff, count, w.pi, w.pj,
+                                                 old_dist, w.meta, w.order, w.start)
+            if k < 0:  # a pile-up overflowed the search buffer: search afresh
+                pi, pj, d2 = cutoff_pairs(p, self.cutoff)
+                return np.stack([pi, pj], axis=1), np.sqrt(d2)
+            return pairs[:k], dist[:k]
+
+        new = Geometry(half, hdist, a, pair_list, None, diff, dist_o, detected, detecting)
+        w.meta[5] = 0.0  # the cell list is stale now for the moved robots
+        self._last = (p.copy(), new)
+        return Control(uf, ug, uc, uo), new
 
     def _plain(self, p: np.ndarray) -> tuple[Control, Geometry]:
         """The reference: numpy code of colswarm.laws, pairs from a KD-tree."""

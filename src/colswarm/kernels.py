@@ -55,6 +55,69 @@ def _weight(law: int, dist: float, d: float, rho: float, sigma: float, detecting
     return math.exp(-abs(dist - d))  # (21)
 
 
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _edge(e, i, j, h, x, y, law, d, rho, sigma, detecting, edge_rel, edge_dist, weights):
+    """Edge e from robot i to robot j (i < j): p_i - p_j, its length and the
+    weights of both directions (forward at e, reverse at h + e)."""
+    hx = x[i] - x[j]
+    hy = y[i] - y[j]
+    dist = math.sqrt(hx * hx + hy * hy)
+    edge_rel[e, 0] = hx
+    edge_rel[e, 1] = hy
+    edge_dist[e] = dist
+    w = _weight(law, dist, d, rho, sigma, detecting[i])
+    weights[e] = w
+    # only (20) depends on the direction (ah of the source robot)
+    weights[h + e] = _weight(law, dist, d, rho, sigma, detecting[j]) if law == 2 else w
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _edges_of(a, b, m, n, h, x, y, law, d, rho, sigma, detecting, edge_rel, edge_dist,
+              weights):
+    """The back and right edges of robot (a, b)."""
+    nb = (m - 1) * n
+    i = a * n + b
+    if a < m - 1:  # back edge (a, b) -> (a + 1, b)
+        _edge(a * n + b, i, i + n, h, x, y, law, d, rho, sigma, detecting, edge_rel, edge_dist,
+              weights)
+    if b < n - 1:  # right edge (a, b) -> (a, b + 1)
+        _edge(nb + a * (n - 1) + b, i, i + 1, h, x, y, law, d, rho, sigma, detecting, edge_rel,
+              edge_dist, weights)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _formation_sum(a, b, m, n, h, off, eps, edge_rel, weights, uf):
+    """uf of robot (a, b): the sum over its neighbours in the order of
+    Controller.scatter_edges: back, right (its forward edges), then front,
+    left (the reverse edges into it)."""
+    nb = (m - 1) * n
+    i = a * n + b
+    sx = 0.0
+    sy = 0.0
+    if a < m - 1:
+        e = a * n + b
+        w = weights[e]
+        sx += w * (edge_rel[e, 0] - off[e, 0])
+        sy += w * (edge_rel[e, 1] - off[e, 1])
+    if b < n - 1:
+        e = nb + a * (n - 1) + b
+        w = weights[e]
+        sx += w * (edge_rel[e, 0] - off[e, 0])
+        sy += w * (edge_rel[e, 1] - off[e, 1])
+    if a > 0:
+        e = (a - 1) * n + b
+        w = weights[h + e]
+        sx += w * (-edge_rel[e, 0] - (-off[e, 0]))
+        sy += w * (-edge_rel[e, 1] - (-off[e, 1]))
+    if b > 0:
+        e = nb + a * (n - 1) + b - 1
+        w = weights[h + e]
+        sx += w * (-edge_rel[e, 0] - (-off[e, 0]))
+        sy += w * (-edge_rel[e, 1] - (-off[e, 1]))
+    uf[i, 0] = -eps * sx
+    uf[i, 1] = -eps * sy
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def formation(x, y, m, n, off, law, d, rho, sigma, detecting, eps, edge_rel, edge_dist,
               weights, uf):
@@ -65,67 +128,102 @@ def formation(x, y, m, n, off, law, d, rho, sigma, detecting, eps, edge_rel, edg
     reverse edge's offset is their negation.  Writes edge_rel (H, 2) = p_src -
     p_dst, edge_dist (H,), weights (2H,) a_ij of the directed edges (forward
     half, then reverse half) and uf (N, 2)."""
+    h = len(edge_dist)
     nb = (m - 1) * n
-    h = nb + m * (n - 1)
-    # edge vectors, lengths and weights, both directions
+    for e in range(nb):  # back edges (a, b) -> (a + 1, b): e = i = a n + b
+        _edge(e, e, e + n, h, x, y, law, d, rho, sigma, detecting, edge_rel, edge_dist, weights)
+    for a in range(m):  # right edges (a, b) -> (a, b + 1)
+        for b in range(n - 1):
+            i = a * n + b
+            _edge(nb + a * (n - 1) + b, i, i + 1, h, x, y, law, d, rho, sigma, detecting,
+                  edge_rel, edge_dist, weights)
     for a in range(m):
         for b in range(n):
-            i = a * n + b
-            if a < m - 1:  # back edge (a, b) -> (a + 1, b)
-                e = a * n + b
-                j = i + n
-                hx = x[i] - x[j]
-                hy = y[i] - y[j]
-                dist = math.sqrt(hx * hx + hy * hy)
-                edge_rel[e, 0] = hx
-                edge_rel[e, 1] = hy
-                edge_dist[e] = dist
-                w = _weight(law, dist, d, rho, sigma, detecting[i])
-                weights[e] = w
-                # only (20) depends on the direction (ah of the source robot)
-                weights[h + e] = _weight(law, dist, d, rho, sigma, detecting[j]) if law == 2 else w
-            if b < n - 1:  # right edge (a, b) -> (a, b + 1)
-                e = nb + a * (n - 1) + b
-                j = i + 1
-                hx = x[i] - x[j]
-                hy = y[i] - y[j]
-                dist = math.sqrt(hx * hx + hy * hy)
-                edge_rel[e, 0] = hx
-                edge_rel[e, 1] = hy
-                edge_dist[e] = dist
-                w = _weight(law, dist, d, rho, sigma, detecting[i])
-                weights[e] = w
-                # only (20) depends on the direction (ah of the source robot)
-                weights[h + e] = _weight(law, dist, d, rho, sigma, detecting[j]) if law == 2 else w
-    # sum over the neighbours, in the order of Controller.scatter_edges:
-    # back, right (forward edges of i), then front, left (reverse edges into i)
-    for a in range(m):
-        for b in range(n):
-            i = a * n + b
-            sx = 0.0
-            sy = 0.0
-            if a < m - 1:
-                e = a * n + b
-                w = weights[e]
-                sx += w * (edge_rel[e, 0] - off[e, 0])
-                sy += w * (edge_rel[e, 1] - off[e, 1])
-            if b < n - 1:
-                e = nb + a * (n - 1) + b
-                w = weights[e]
-                sx += w * (edge_rel[e, 0] - off[e, 0])
-                sy += w * (edge_rel[e, 1] - off[e, 1])
-            if a > 0:
-                e = (a - 1) * n + b
-                w = weights[h + e]
-                sx += w * (-edge_rel[e, 0] - (-off[e, 0]))
-                sy += w * (-edge_rel[e, 1] - (-off[e, 1]))
-            if b > 0:
-                e = nb + a * (n - 1) + b - 1
-                w = weights[h + e]
-                sx += w * (-edge_rel[e, 0] - (-off[e, 0]))
-                sy += w * (-edge_rel[e, 1] - (-off[e, 1]))
-            uf[i, 0] = -eps * sx
-            uf[i, 1] = -eps * sy
+            _formation_sum(a, b, m, n, h, off, eps, edge_rel, weights, uf)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def formation_rows(rows, x, y, m, n, off, law, d, rho, sigma, detecting, eps, edge_rel,
+                   edge_dist, weights, uf):
+    """:func:`formation` where only the robots ``rows`` moved (or changed ah):
+    their edges and the sums of their neighbours and themselves, in place."""
+    h = len(edge_dist)
+    for i in rows:
+        a, b = i // n, i % n
+        _edges_of(a, b, m, n, h, x, y, law, d, rho, sigma, detecting, edge_rel, edge_dist,
+                  weights)
+        if a > 0:  # the front neighbour's back edge
+            _edges_of(a - 1, b, m, n, h, x, y, law, d, rho, sigma, detecting, edge_rel,
+                      edge_dist, weights)
+        if b > 0:  # the left neighbour's right edge
+            _edges_of(a, b - 1, m, n, h, x, y, law, d, rho, sigma, detecting, edge_rel,
+                      edge_dist, weights)
+    for i in rows:
+        a, b = i // n, i % n
+        _formation_sum(a, b, m, n, h, off, eps, edge_rel, weights, uf)
+        if a > 0:
+            _formation_sum(a - 1, b, m, n, h, off, eps, edge_rel, weights, uf)
+        if a < m - 1:
+            _formation_sum(a + 1, b, m, n, h, off, eps, edge_rel, weights, uf)
+        if b > 0:
+            _formation_sum(a, b - 1, m, n, h, off, eps, edge_rel, weights, uf)
+        if b < n - 1:
+            _formation_sum(a, b + 1, m, n, h, off, eps, edge_rel, weights, uf)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _obstacle_row(i, x, y, po, R, ko, sigma_o, r, D, potential, cs, theta_s, cw, c0, kx, ky,
+                  alpha, diff, dist, detected, detecting, uo):
+    c = len(R)
+    near = False
+    for ll in range(c):
+        dx = x[i] - po[ll, 0]
+        dy = y[i] - po[ll, 1]
+        s = math.sqrt(dx * dx + dy * dy)
+        diff[i, ll, 0] = dx
+        diff[i, ll, 1] = dy
+        dist[i, ll] = s
+        det = s - r - R[ll] <= D
+        detected[i, ll] = det
+        near = near or det
+    detecting[i] = near
+    gx = 0.0
+    gy = 0.0
+    if near:
+        for ll in range(c):
+            if not detected[i, ll]:
+                # strength 0: the reference adds a zero term here
+                continue
+            dx = diff[i, ll, 0]
+            dy = diff[i, ll, 1]
+            s = dist[i, ll]
+            strength = ko[ll] * 1.0
+            wx = sigma_o[ll]
+            wy = sigma_o[ll]
+            if potential != 0:
+                cos = -dx / max(s, _FLOOR)
+                theta = math.acos(min(max(cos, -1.0), 1.0))
+                active = theta >= 0.0 and theta < theta_s
+                strength = strength * (cw * math.exp(-cs * theta) + c0 if active else 0.0)
+                if potential == 2:
+                    gap = abs(theta_s - theta)
+                    sxx = (kx / r) * R[ll] * gap
+                    syy = (ky / r) * R[ll] / max(s, _FLOOR) - gap
+                    wx = wx + (sxx if active else 0.0)
+                    wy = wy + (syy if active else 0.0)
+            if strength == 0.0:  # potentials._safe_widths
+                wx = 1.0
+                wy = 1.0
+            v = strength * math.exp(-(dx * dx / wx + dy * dy / wy))
+            tx = -2.0 * v * dx / wx
+            ty = -2.0 * v * dy / wy
+            gx += tx
+            gy += ty
+        uo[i, 0] = -alpha * gx
+        uo[i, 1] = -alpha * gy
+    else:
+        uo[i, 0] = 0.0
+        uo[i, 1] = 0.0
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -134,64 +232,28 @@ def obstacles(x, y, po, R, ko, sigma_o, r, D, potential, cs, theta_s, cw, c0, kx
     """Detection (18) and uo of (26), in place.  Writes diff (N, c, 2) = p_i -
     p_o, dist (N, c), detected (N, c), detecting (N,) and uo (N, 2) (zero for
     robots that detect no obstacle)."""
-    nrob = len(x)
-    c = len(R)
-    for i in range(nrob):
-        near = False
-        for ll in range(c):
-            dx = x[i] - po[ll, 0]
-            dy = y[i] - po[ll, 1]
-            s = math.sqrt(dx * dx + dy * dy)
-            diff[i, ll, 0] = dx
-            diff[i, ll, 1] = dy
-            dist[i, ll] = s
-            det = s - r - R[ll] <= D
-            detected[i, ll] = det
-            near = near or det
-        detecting[i] = near
-        gx = 0.0
-        gy = 0.0
-        if near:
-            for ll in range(c):
-                if not detected[i, ll]:
-                    # strength 0: the reference adds a zero term here
-                    continue
-                dx = diff[i, ll, 0]
-                dy = diff[i, ll, 1]
-                s = dist[i, ll]
-                strength = ko[ll] * 1.0
-                wx = sigma_o[ll]
-                wy = sigma_o[ll]
-                if potential != 0:
-                    cos = -dx / max(s, _FLOOR)
-                    theta = math.acos(min(max(cos, -1.0), 1.0))
-                    active = theta >= 0.0 and theta < theta_s
-                    strength = strength * (cw * math.exp(-cs * theta) + c0 if active else 0.0)
-                    if potential == 2:
-                        gap = abs(theta_s - theta)
-                        sxx = (kx / r) * R[ll] * gap
-                        syy = (ky / r) * R[ll] / max(s, _FLOOR) - gap
-                        wx = wx + (sxx if active else 0.0)
-                        wy = wy + (syy if active else 0.0)
-                if strength == 0.0:  # potentials._safe_widths
-                    wx = 1.0
-                    wy = 1.0
-                v = strength * math.exp(-(dx * dx / wx + dy * dy / wy))
-                tx = -2.0 * v * dx / wx
-                ty = -2.0 * v * dy / wy
-                gx += tx
-                gy += ty
-            uo[i, 0] = -alpha * gx
-            uo[i, 1] = -alpha * gy
-        else:
-            uo[i, 0] = 0.0
-            uo[i, 1] = 0.0
+    for i in range(len(x)):
+        _obstacle_row(i, x, y, po, R, ko, sigma_o, r, D, potential, cs, theta_s, cw, c0, kx, ky,
+                      alpha, diff, dist, detected, detecting, uo)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def obstacles_rows(rows, x, y, po, R, ko, sigma_o, r, D, potential, cs, theta_s, cw, c0, kx,
+                   ky, alpha, diff, dist, detected, detecting, uo):
+    """:func:`obstacles` for the robots ``rows`` only, in place."""
+    for i in rows:
+        _obstacle_row(i, x, y, po, R, ko, sigma_o, r, D, potential, cs, theta_s, cw, c0, kx, ky,
+                      alpha, diff, dist, detected, detecting, uo)
 
 
 class PairWork:
     """Scratch arrays of :func:`repulsion_cells` for N robots, kept between calls
     (fresh multi-megabyte arrays at every step cost page faults: ~2.5 ms per
-    step at 40,000 robots).  ``cap`` is the room for pairs (grown on demand)."""
+    step at 40,000 robots).  ``cap`` is the room for pairs (grown on demand).
+
+    After a call it also holds what :func:`repulsion_update` starts from: the
+    cell list (``meta`` = xmin, ymin, cell size, nx, ny, valid; ``order``,
+    ``start``) and the pair list with each pair's term (``pfx``, ``pfy``)."""
 
     def __init__(self, n: int, max_cells: int, cap: int):
         self.n, self.max_cells = n, max_cells
@@ -203,6 +265,8 @@ class PairWork:
         self.row = np.empty(n + 1, dtype=np.int64)
         self.first = np.empty((n, 2))
         self.second = np.empty((n, 2))
+        self.meta = np.zeros(6)
+        self.count = 0
         self.resize(cap)
 
     def resize(self, cap: int) -> None:
@@ -210,17 +274,21 @@ class PairWork:
         self.pi = np.empty(cap, dtype=np.int64)
         self.pj = np.empty(cap, dtype=np.int64)
         self.pd2 = np.empty(cap)
+        self.pfx = np.empty(cap)
+        self.pfy = np.empty(cap)
         self.sj = np.empty(cap, dtype=np.int64)
         self.sd = np.empty(cap)
+        self.meta[5] = 0.0  # no pair list to update
 
     def args(self) -> tuple:
-        return (self.max_cells, self.pi, self.pj, self.pd2, self.cell, self.order, self.xs,
-                self.ys, self.start, self.row, self.sj, self.sd, self.first, self.second)
+        return (self.max_cells, self.pi, self.pj, self.pd2, self.pfx, self.pfy, self.meta,
+                self.cell, self.order, self.xs, self.ys, self.start, self.row, self.sj, self.sd,
+                self.first, self.second)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def repulsion_cells(x, y, cutoff, kc, sigma_c, alpha, uc, max_cells, pi, pj, pd2, cell, order,
-                    xs, ys, start, row, sj, sd, first, second):
+def repulsion_cells(x, y, cutoff, kc, sigma_c, alpha, uc, max_cells, pi, pj, pd2, pfx, pfy,
+                    meta, cell, order, xs, ys, start, row, sj, sd, first, second):
     """uc of (17) over all pairs with |p_i - p_j| <= cutoff, found with a cell
     list; writes the pairs (i < j, in lexicographic order) and their squared
     distances into pi, pj, pd2 and uc (N, 2) in place (the other arrays are
@@ -232,6 +300,7 @@ def repulsion_cells(x, y, cutoff, kc, sigma_c, alpha, uc, max_cells, pi, pj, pd2
     entries; if they are shorter, only the returned count is right: call
     again with longer ones."""
     nrob = len(x)
+    meta[5] = 0.0
     for i in range(nrob):
         uc[i, 0] = 0.0
         uc[i, 1] = 0.0
@@ -322,8 +391,200 @@ def repulsion_cells(x, y, cutoff, kc, sigma_c, alpha, uc, max_cells, pi, pj, pd2
         return count
     _sort_pairs(nrob, count, pi, pj, pd2, row, sj, sd)
     accumulate_repulsion(x, y, pi[:count], pj[:count], pd2[:count], kc, sigma_c, alpha, uc,
-                         first, second)
+                         first, second, pfx, pfy)
+    meta[0] = xmin
+    meta[1] = ymin
+    meta[2] = h
+    meta[3] = nx
+    meta[4] = ny
+    meta[5] = 1.0
     return count
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def moved_rows(p, q):
+    """Indices of the rows where the (N, 2) arrays p and q differ."""
+    m = 0
+    for i in range(len(p)):
+        m += p[i, 0] != q[i, 0] or p[i, 1] != q[i, 1]
+    rows = np.empty(m, dtype=np.int64)
+    m = 0
+    for i in range(len(p)):
+        if p[i, 0] != q[i, 0] or p[i, 1] != q[i, 1]:
+            rows[m] = i
+            m += 1
+    return rows
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _window_pairs(c, xc, yc, x, y, moved, rows, cut2, meta, order, start, nb, nd):
+    """The robots within the cutoff of the point (xc, yc) (robot c there, left
+    out): the unmoved ones from the cell list, the moved ones directly.
+    Writes their indices into nb and squared distances into nd; returns how
+    many (-1 if more than fit)."""
+    xmin = meta[0]
+    ymin = meta[1]
+    h = meta[2]
+    nx = int(meta[3])
+    ny = int(meta[4])
+    fx = (xc - xmin) / h
+    fy = (yc - ymin) / h
+    k = 0
+    if abs(fx) < 1e15 and abs(fy) < 1e15:
+        cx = int(math.floor(fx))
+        cy = int(math.floor(fy))
+        ylo = max(cy - 2, 0)
+        yhi = min(cy + 2, ny - 1)
+        if ylo <= yhi:
+            for qx in range(max(cx - 2, 0), min(cx + 2, nx - 1) + 1):
+                for t in range(start[qx * ny + ylo], start[qx * ny + yhi + 1]):
+                    j = order[t]
+                    if moved[j] or j == c:
+                        continue
+                    dx = xc - x[j]
+                    dy = yc - y[j]
+                    d2 = dx * dx + dy * dy
+                    if d2 <= cut2:
+                        if k == len(nb):
+                            return -1
+                        nb[k] = j
+                        nd[k] = d2
+                        k += 1
+    for j in rows:
+        if j == c:
+            continue
+        dx = xc - x[j]
+        dy = yc - y[j]
+        d2 = dx * dx + dy * dy
+        if d2 <= cut2:
+            if k == len(nb):
+                return -1
+            nb[k] = j
+            nd[k] = d2
+            k += 1
+    return k
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def repulsion_touched(x, y, px, py, rows, cutoff, kc, sigma_c, alpha, uc, meta, order, start):
+    """uc at positions (x, y) that differ from the last call's (px, py), whose
+    cell list is given and whose uc is in ``uc``, only for the robots
+    ``rows``: the uc of every robot that gains or loses a pair (the moved ones
+    and their partners before and after) is summed again over its pairs in
+    the order of the full call (by partner index: as first member, then as
+    second), in place, so that uc equals the full call's bit for bit.
+    Returns False if this cannot be done (then call repulsion_cells)."""
+    nrob = len(x)
+    if meta[5] != 1.0:
+        return False
+    moved = np.zeros(nrob, dtype=np.bool_)
+    for c in rows:
+        moved[c] = True
+    cut2 = cutoff * cutoff
+    nb = np.empty(512, dtype=np.int64)
+    nd = np.empty(512)
+    touched = moved.copy()
+    for c in rows:  # partners before (old positions) and after (new positions)
+        for xc, yc in ((px[c], py[c]), (x[c], y[c])):
+            k = _window_pairs(c, xc, yc, x, y, moved, rows, cut2, meta, order, start, nb, nd)
+            if k < 0:
+                return False
+            for t in range(k):
+                touched[nb[t]] = True
+    g0 = -2.0 * kc / sigma_c
+    for i in range(nrob):
+        if not touched[i]:
+            continue
+        k = _window_pairs(i, x[i], y[i], x, y, moved, rows, cut2, meta, order, start, nb, nd)
+        if k < 0:
+            return False
+        for t in range(1, k):  # by partner index (insertion sort: a few entries)
+            vj = nb[t]
+            vd = nd[t]
+            q = t - 1
+            while q >= 0 and nb[q] > vj:
+                nb[q + 1] = nb[q]
+                nd[q + 1] = nd[q]
+                q -= 1
+            nb[q + 1] = vj
+            nd[q + 1] = vd
+        fx = 0.0
+        fy = 0.0
+        sx = 0.0
+        sy = 0.0
+        for t in range(k):  # i as first member: pairs (i, j), j > i, by j ...
+            j = nb[t]
+            if j > i:
+                g = g0 * math.exp(-nd[t] / sigma_c)
+                fx += g * (x[i] - x[j])
+                fy += g * (y[i] - y[j])
+        for t in range(k):  # ... and as second member: pairs (j, i), j < i, by j
+            j = nb[t]
+            if j < i:
+                g = g0 * math.exp(-nd[t] / sigma_c)
+                sx += g * (x[j] - x[i])
+                sy += g * (y[j] - y[i])
+        uc[i, 0] = -alpha * (fx - sx)
+        uc[i, 1] = -alpha * (fy - sy)
+    return True
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def merge_pairs(x, y, rows, cutoff, count, pi, pj, old_dist, meta, order, start):
+    """The pair list (lexicographic) and distances at positions (x, y) that
+    differ from the last call's only for the robots ``rows``, from that call's
+    pair list (count, pi, pj, its distances old_dist) and cell list: its pairs
+    of unmoved robots kept, those of the moved robots found again.  The same
+    list as a full call's.  Returns (P, pairs (P', 2), distances (P',)), P = -1
+    if a robot has too many neighbours for the search buffer."""
+    nrob = len(x)
+    none = np.empty((0, 2), dtype=np.int64)
+    moved = np.zeros(nrob, dtype=np.bool_)
+    for c in rows:
+        moved[c] = True
+    cut2 = cutoff * cutoff
+    nb = np.empty(512, dtype=np.int64)
+    nd = np.empty(512)
+    room = 64 * len(rows) + 64
+    key = np.empty(room, dtype=np.int64)
+    kd2 = np.empty(room)
+    m = 0
+    for c in rows:
+        k = _window_pairs(c, x[c], y[c], x, y, moved, rows, cut2, meta, order, start, nb, nd)
+        if k < 0:
+            return -1, none, np.empty(0)
+        for t in range(k):
+            j = nb[t]
+            if moved[j] and j < c:  # a pair of two moved robots: found from both
+                continue
+            if m == room:
+                return -1, none, np.empty(0)
+            key[m] = min(c, j) * nrob + max(c, j)
+            kd2[m] = nd[t]
+            m += 1
+    srt = np.argsort(key[:m])
+    pairs = np.empty((count + m, 2), dtype=np.int64)
+    dist = np.empty(count + m)
+    out = 0
+    k = 0
+    t = 0
+    while k < count or t < m:
+        if k < count and (moved[pi[k]] or moved[pj[k]]):
+            k += 1
+            continue
+        if t >= m or (k < count and pi[k] * nrob + pj[k] < key[srt[t]]):
+            pairs[out, 0] = pi[k]
+            pairs[out, 1] = pj[k]
+            dist[out] = old_dist[k]
+            k += 1
+        else:
+            q = srt[t]
+            pairs[out, 0] = key[q] // nrob
+            pairs[out, 1] = key[q] % nrob
+            dist[out] = math.sqrt(kd2[q])
+            t += 1
+        out += 1
+    return out, pairs, dist
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -364,18 +625,12 @@ def _sort_pairs(nrob, count, pi, pj, pd2, row, sj, sd):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def accumulate_repulsion(x, y, pi, pj, pd2, kc, sigma_c, alpha, uc, first, second):
+def accumulate_repulsion(x, y, pi, pj, pd2, kc, sigma_c, alpha, uc, first, second, pfx, pfy):
     """uc = -alpha grad Vc of (17) over the pairs (i, j) given, with the
     reference's order of operations (potentials.repulsion_gradient): per robot,
     the sum over its pairs as first member minus the sum over its pairs as
-    second member, each in the order of the list.  first, second (N, 2) are
-    scratch."""
-    nrob = len(x)
-    for i in range(nrob):
-        first[i, 0] = 0.0
-        first[i, 1] = 0.0
-        second[i, 0] = 0.0
-        second[i, 1] = 0.0
+    second member, each in the order of the list.  Each pair's term goes to
+    pfx, pfy; first, second (N, 2) are scratch."""
     g0 = -2.0 * kc / sigma_c
     for k in range(len(pi)):
         a = pi[k]
@@ -383,12 +638,28 @@ def accumulate_repulsion(x, y, pi, pj, pd2, kc, sigma_c, alpha, uc, first, secon
         dx = x[a] - x[b]
         dy = y[a] - y[b]
         g = g0 * math.exp(-pd2[k] / sigma_c)
-        fx = g * dx
-        fy = g * dy
-        first[a, 0] += fx
-        first[a, 1] += fy
-        second[b, 0] += fx
-        second[b, 1] += fy
+        pfx[k] = g * dx
+        pfy[k] = g * dy
+    _sum_terms(pi, pj, pfx, pfy, alpha, uc, first, second)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _sum_terms(pi, pj, pfx, pfy, alpha, uc, first, second):
+    """uc_i = -alpha (sum of the terms of i's pairs as first member - sum as
+    second member), each sum in list order."""
+    nrob = len(uc)
+    for i in range(nrob):
+        first[i, 0] = 0.0
+        first[i, 1] = 0.0
+        second[i, 0] = 0.0
+        second[i, 1] = 0.0
+    for k in range(len(pi)):
+        a = pi[k]
+        b = pj[k]
+        first[a, 0] += pfx[k]
+        first[a, 1] += pfy[k]
+        second[b, 0] += pfx[k]
+        second[b, 1] += pfy[k]
     for i in range(nrob):
         uc[i, 0] = -alpha * (first[i, 0] - second[i, 0])
         uc[i, 1] = -alpha * (first[i, 1] - second[i, 1])

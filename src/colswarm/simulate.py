@@ -221,12 +221,32 @@ class Simulation:
         pool = ThreadPoolExecutor(1, thread_name_prefix="colswarm-engine") if self.pipelined else None
         t_checkpoint = time.perf_counter()
 
-        def engine(u: np.ndarray) -> tuple[np.ndarray, Contacts, float, float]:
+        def engine(u: np.ndarray, filter_here: bool) -> tuple[np.ndarray, object, float, float]:
+            """Step the engine and read its arbiters; filter them into the contacts
+            here, or (filter_here False) later in the main thread while the engine
+            takes its next step: whichever thread has time to spare."""
             t = time.perf_counter()
             q = world.step(u)
             t_mid = time.perf_counter()
-            cts = world.contacts(q)
-            return q, cts, t_mid - t, time.perf_counter() - t_mid
+            ids = world.arbiters()
+            found = world.contacts_from(ids, q) if filter_here else ids
+            return q, found, t_mid - t, time.perf_counter() - t_mid
+
+        pending: list = []  # (arbiters or contacts, positions, step) of the last engine step
+        filter_in_engine = True
+
+        def settle() -> Contacts:
+            """The contacts of the current state (filtering them if the engine
+            thread left that to this one)."""
+            if not pending:
+                return contacts
+            found, q, step = pending.pop()
+            if isinstance(found, Contacts):
+                return found
+            t = time.perf_counter()
+            cts = world.contacts_from(found, q)
+            part_times[step, 2] += time.perf_counter() - t
+            return cts
 
         t_start = time.perf_counter()
         try:
@@ -238,12 +258,14 @@ class Simulation:
                     if stop is not None and stop():
                         status, message = "interrupted", f"interrupted after step {k - 1}"
                         if checkpoint is not None:
+                            contacts = settle()
                             checkpoint(snapshot())
                         break
                     now = time.perf_counter()
                     if checkpoint is not None and (
                             (checkpoint_every and k % checkpoint_every == 0)
                             or (checkpoint_seconds and now - t_checkpoint >= checkpoint_seconds)):
+                        contacts = settle()
                         checkpoint(snapshot())
                         t_checkpoint = time.perf_counter()
                 t1 = time.perf_counter()
@@ -256,7 +278,10 @@ class Simulation:
                 if k < K and problem is None and pool is not None:
                     # the engine steps k -> k + 1 in its thread while this one
                     # records state k and evaluates the controller at k + 1
-                    job = pool.submit(engine, u)
+                    job = pool.submit(engine, u, filter_in_engine)
+                t_s = time.perf_counter()
+                contacts = settle()
+                t_settle = time.perf_counter() - t_s
                 rows[k] = metrics(k, p, geom, contacts, prev_u)
                 n_rows, last_p = k + 1, p
                 if len(recorded) < len(schedule) and schedule[len(recorded)] == k:
@@ -270,7 +295,7 @@ class Simulation:
                     stab_rows.append((k, spec.spectral_radius, spec.max_real,
                                       int(spec.symmetric), spec.iterations))
                 t2 = time.perf_counter()
-                part_times[k, 3] = t_m - t1
+                part_times[k, 3] = t_m - t1 - t_settle
                 part_times[k, 4] = t2 - t_m
                 if k == K:
                     step_wall[k] += t2 - t1
@@ -288,19 +313,26 @@ class Simulation:
                     t3 = time.perf_counter()
                     next_control, next_geom = ctrl(p_next)
                     t_ctrl = time.perf_counter() - t3
-                    p_eng, contacts, t_eng, t_con = job.result()
+                    p_eng, ids, t_eng, t_con = job.result()
                     same, finite = kernels.same_and_finite(p_next, p_eng)
                     p_next = p_eng
                 else:
-                    p_next, contacts, t_eng, t_con = engine(u)
+                    p_next, ids, t_eng, t_con = engine(u, True)
                     same, finite = False, bool(np.all(np.isfinite(p_next)))
                 if not finite:
                     raise Diverged(f"diverged at step {k}: the engine returned non-finite positions")
                 if not same:  # no prediction, or a contact was resolved
                     t3 = time.perf_counter()
-                    next_control, next_geom = ctrl(p_next)
+                    if job is not None:  # only the robots held back differ
+                        next_control, next_geom = ctrl.update(p_next, next_control, next_geom,
+                                                               in_place=True)
+                    else:
+                        next_control, next_geom = ctrl(p_next)
                     t_ctrl += time.perf_counter() - t3
                 part_times[k, 1], part_times[k, 2] = t_eng, t_con
+                pending.append((ids, p_next, k))
+                # the contacts go to the thread that waited for the other last step
+                filter_in_engine = t_eng + t_con < part_times[k, 3] + t_ctrl
                 part_times[k + 1, 0] = t_ctrl
                 step_wall[k] += time.perf_counter() - t1
                 prev_u, p = u, p_next

@@ -208,11 +208,19 @@ class World:
         engine also keeps arbiters of pairs that separated up to a few steps
         earlier (collision persistence), so pairs are kept only where the
         circles overlap at the positions ``p`` (N, 2) of this state."""
+        return self.contacts_from(self.arbiters(), p)
+
+    def arbiters(self) -> np.ndarray:
+        """(K, 2) body ids of the engine's arbiters now (read between steps)."""
         buf = batch.Buffer()
         batch.get_space_arbiters(
             self.space, batch.ArbiterFields.BODY_A_ID | batch.ArbiterFields.BODY_B_ID, buf
         )
-        ids = np.frombuffer(buf.int_buf(), dtype=np.uintp).reshape(-1, 2)
+        return np.frombuffer(buf.int_buf(), dtype=np.uintp).reshape(-1, 2).copy()
+
+    def contacts_from(self, ids: np.ndarray, p: np.ndarray) -> Contacts:
+        """:meth:`contacts` from arbiters read earlier with :meth:`arbiters` (no
+        engine access: can run while the engine steps on)."""
         rr, ro = kernels.contact_pairs(ids, self._sorted_ids, self._sorted_index, self.n,
                                        np.ascontiguousarray(p[:, 0]),
                                        np.ascontiguousarray(p[:, 1]), self.po, self.radius,
