@@ -220,3 +220,15 @@ def test_not_enough_disk_space_is_refused_before_the_run(scenario_file, tmp_path
     assert run_cli("run", scenario_file, "--out", out) == 2
     assert "GB free on its disk" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_bench_prints_the_split_ratios_and_the_reference(capsys):
+    """The bench's table (not its timings: those are checked by running it)."""
+    assert run_cli("bench", "--sizes", "100,400", "--steps", "5", "--no-render",
+                   "--no-stability", "--reference") == 0
+    out = capsys.readouterr().out
+    head = [line for line in out.splitlines() if line.split()[:2] == ["N", "steps/s"]]
+    assert head and all(p + "_ms" in head[0] for p in ("controller", "engine", "contacts",
+                                                       "metrics"))
+    assert out.count("plain numpy reference: the kernels are") == 2
+    assert "time per step at N = 400 is" in out and "that at N = 100" in out

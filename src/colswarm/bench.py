@@ -31,13 +31,13 @@ def default_scenario() -> Path:
 
 
 def bench_case(scenario_path: str | Path | None, n: int, steps: int, pattern: str,
-               contacts: str) -> dict[str, float]:
+               contacts: str, plain: bool = False) -> dict[str, float]:
     sc = load_scenario(scenario_path or default_scenario())
     side = math.isqrt(n)
     sc = sc.resized(side, side).with_overrides({"run.steps": steps + WARMUP,
                                                 "run.record_every": steps + WARMUP})
     t0 = time.perf_counter()
-    sim = Simulation(sc, pattern=pattern, contacts=contacts)
+    sim = Simulation(sc, pattern=pattern, contacts=contacts, plain=plain)
     build = time.perf_counter() - t0
     result = sim.run()
     timed = result.part_times[WARMUP:-1]  # the last row has no engine step
@@ -53,14 +53,18 @@ def bench_case(scenario_path: str | Path | None, n: int, steps: int, pattern: st
 
 
 def run_bench(scenario_path: str | Path | None, sizes: list[int], steps: int, pattern: str,
-              contacts: str, profile: str | None = None) -> list[dict[str, float]]:
+              contacts: str, profile: str | None = None,
+              reference: bool = False) -> list[dict[str, float]]:
+    """Print the table of ``colswarm bench`` and return its rows; with
+    ``reference`` each size is also run with the plain numpy reference of the
+    controller and metrics, and the speed-up printed."""
     if profile:
         import cProfile
 
         prof = cProfile.Profile()
         prof.enable()
         try:
-            return run_bench(scenario_path, sizes, steps, pattern, contacts)
+            return run_bench(scenario_path, sizes, steps, pattern, contacts, reference=reference)
         finally:
             prof.disable()
             prof.dump_stats(profile)
@@ -73,17 +77,24 @@ def run_bench(scenario_path: str | Path | None, sizes: list[int], steps: int, pa
             + f" {'peak_MB':>8}")
     print(head)
     rows = []
+
+    def show(r: dict[str, float], label: str = "") -> None:
+        print(f"{int(r['n']):>8d} {r['steps_per_s']:>9.1f} {r['ms_per_step']:>8.2f} "
+              + " ".join(f"{r[p + '_ms']:>13.3f}" for p in PARTS) + f" {r['peak_mb']:>8.0f}"
+              + label, flush=True)
+
     for n in sizes:
         r = bench_case(scenario_path, n, steps, pattern, contacts)
         rows.append(r)
-        print(f"{n:>8d} {r['steps_per_s']:>9.1f} {r['ms_per_step']:>8.2f} "
-              + " ".join(f"{r[p + '_ms']:>13.3f}" for p in PARTS) + f" {r['peak_mb']:>8.0f}",
-              flush=True)
-    if len(rows) > 1:
-        base = rows[0]
-        for r in rows[1:]:
-            print(f"time per step at N = {r['n']} is {r['ms_per_step'] / base['ms_per_step']:.2f}x "
-                  f"that at N = {base['n']} (N ratio {r['n'] / base['n']:.1f}x)")
+        show(r)
+        if reference:
+            ref = bench_case(scenario_path, n, steps, pattern, contacts, plain=True)
+            r["reference_ms_per_step"] = ref["ms_per_step"]
+            show(ref, f"  plain numpy reference: the kernels are "
+                      f"{ref['ms_per_step'] / r['ms_per_step']:.2f}x faster")
+    for prev, r in zip(rows, rows[1:]):
+        print(f"time per step at N = {r['n']} is {r['ms_per_step'] / prev['ms_per_step']:.2f}x "
+              f"that at N = {prev['n']} (N ratio {r['n'] / prev['n']:.1f}x)")
     print("peak_MB: the process's peak resident memory so far (sizes run in the order given)")
     return rows
 

@@ -155,6 +155,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--contacts", choices=["resolve", "detect"], default="detect")
     bench.add_argument("--profile", metavar="FILE.prof",
                        help="write a cProfile profile of the step benchmark to FILE.prof")
+    bench.add_argument("--reference", action="store_true",
+                       help="also time the plain numpy reference of the controller and the "
+                            "metrics (Simulation(plain=True)) at each size, for the speed-up")
     bench.add_argument("--no-stability", action="store_true",
                        help="skip the stability-analysis benchmark (N = 2,500)")
     bench.add_argument("--no-render", action="store_true",
@@ -413,7 +416,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
             raise UsageError(f"--sizes: {n} is not a square number (the grid is m x m)")
     if args.steps < 1:
         raise UsageError("--steps: must be >= 1")
-    run_bench(args.scenario, sizes, args.steps, args.pattern, args.contacts, args.profile)
+    run_bench(args.scenario, sizes, args.steps, args.pattern, args.contacts, args.profile,
+              reference=args.reference)
     if not args.no_stability:
         from .bench import print_stability_bench
 

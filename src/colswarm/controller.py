@@ -139,7 +139,8 @@ class Controller:
         self.cutoff = min(c.rho, pot.repulsion_cutoff(c.sigma_c, c.cutoff_tol))
         self.plain = plain
         self.partial_updates = 0  # calls of update() that did not fall back
-        self._last: tuple[np.ndarray, Geometry] | None = None  # positions and geometry
+        # x, y and the geometry of the last call (for update())
+        self._last: tuple[np.ndarray, np.ndarray, Geometry] | None = None
         self._weight_code = kernels.WEIGHT_CODES[laws.weight]
         self._potential_code = kernels.POTENTIAL_CODES[laws.potential]
         self._cw, self._c0 = pot.angle_weight_constants(c.cs, c.theta_s, c.c0)
@@ -193,11 +194,11 @@ class Controller:
         if self.plain:
             return self._plain(p)
         if self._last is not None:
-            self._last[1]._settle()  # its pair list may still need the work arrays
+            self._last[2]._settle()  # its pair list may still need the work arrays
         c = self.c
         n, nobs = len(p), len(self.R)
-        x = np.ascontiguousarray(p[:, 0])
-        y = np.ascontiguousarray(p[:, 1])
+        x = p[:, 0].copy()  # copies: kept for update()
+        y = p[:, 1].copy()
         # obstacles: distances, detection (18) and (26)
         diff = np.empty((n, nobs, 2))
         dist = np.empty((n, nobs))
@@ -230,13 +231,12 @@ class Controller:
         if count < 0:  # too spread out for a cell grid
             pi, pj, d2 = cutoff_pairs(p, self.cutoff)
             kernels.accumulate_repulsion(x, y, pi, pj, d2, c.kc, c.sigma_c, c.alpha, uc,
-                                         w.first, w.second, np.empty(len(pi)),
-                                         np.empty(len(pi)))
+                                         w.first, w.second)
             count = len(pi)
         w.count = count
         geom = Geometry(half, hdist, a, np.stack([pi[:count], pj[:count]], axis=1),
                         np.sqrt(d2[:count]), diff, dist, detected, detecting)
-        self._last = (p.copy(), geom)  # what update() starts from
+        self._last = (x, y, geom)  # what update() starts from (x, y: fresh copies)
         return Control(uf, ug, uc, uo), geom
 
     def update(self, p: np.ndarray, control: Control, geom: Geometry,
@@ -251,9 +251,10 @@ class Controller:
         many robots moved).  ``in_place``: overwrite the arrays of (control,
         geom) instead of copying them (for a caller that drops them)."""
         last = self._last
-        if self.plain or last is None or last[1] is not geom or last[0].shape != p.shape:
+        if self.plain or last is None or last[2] is not geom or len(last[0]) != len(p):
             return self(p)
-        rows = kernels.moved_rows(last[0], p)
+        px, py = last[0], last[1]
+        rows = kernels.moved_rows(px, py, p)
         n = len(p)
         if len(rows) == 0 or len(rows) > n // 16:
             return self(p)
@@ -266,10 +267,8 @@ class Controller:
             return a if in_place else a.copy()
 
         uc = own(control.uc)
-        old = last[0]
-        if not kernels.repulsion_touched(x, y, np.ascontiguousarray(old[:, 0]),
-                                         np.ascontiguousarray(old[:, 1]), rows, self.cutoff,
-                                         c.kc, c.sigma_c, c.alpha, uc, w.meta, w.order, w.start):
+        if not kernels.repulsion_touched(x, y, px, py, rows, self.cutoff, c.kc, c.sigma_c,
+                                         c.alpha, uc, w.meta, w.order, w.start):
             return self(p)
         self.partial_updates += 1
         diff, dist_o, detected, detecting, uo = (own(geom.obstacle_diff), own(geom.obstacle_dist),
@@ -283,7 +282,8 @@ class Controller:
         kernels.formation_rows(rows, x, y, self.grid.ranks, self.grid.files, self._off,
                                self._weight_code, self.d, c.rho, c.sigma, detecting, c.eps, half,
                                hdist, a, uf)
-        ug = -c.alpha * pot.target_gradient(p, self.xg, c.kg)
+        ug = own(control.ug)  # per robot: only the moved ones change
+        ug[rows] = -c.alpha * pot.target_gradient(p[rows], self.xg[rows], c.kg)
         old_dist = geom.pair_dist
         count = w.count
 
@@ -297,7 +297,7 @@ class Controller:
 
         new = Geometry(half, hdist, a, pair_list, None, diff, dist_o, detected, detecting)
         w.meta[5] = 0.0  # the cell list is stale now for the moved robots
-        self._last = (p.copy(), new)
+        self._last = (x, y, new)
         return Control(uf, ug, uc, uo), new
 
     def _plain(self, p: np.ndarray) -> tuple[Control, Geometry]:

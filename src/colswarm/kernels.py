@@ -251,9 +251,9 @@ class PairWork:
     (fresh multi-megabyte arrays at every step cost page faults: ~2.5 ms per
     step at 40,000 robots).  ``cap`` is the room for pairs (grown on demand).
 
-    After a call it also holds what :func:`repulsion_update` starts from: the
-    cell list (``meta`` = xmin, ymin, cell size, nx, ny, valid; ``order``,
-    ``start``) and the pair list with each pair's term (``pfx``, ``pfy``)."""
+    After a call it also holds what Controller.update starts from: the cell
+    list (``meta`` = xmin, ymin, cell size, nx, ny, valid; ``order``,
+    ``start``) and the pair list (``pi``, ``pj``, ``pd2``, ``count``)."""
 
     def __init__(self, n: int, max_cells: int, cap: int):
         self.n, self.max_cells = n, max_cells
@@ -274,21 +274,18 @@ class PairWork:
         self.pi = np.empty(cap, dtype=np.int64)
         self.pj = np.empty(cap, dtype=np.int64)
         self.pd2 = np.empty(cap)
-        self.pfx = np.empty(cap)
-        self.pfy = np.empty(cap)
         self.sj = np.empty(cap, dtype=np.int64)
         self.sd = np.empty(cap)
         self.meta[5] = 0.0  # no pair list to update
 
     def args(self) -> tuple:
-        return (self.max_cells, self.pi, self.pj, self.pd2, self.pfx, self.pfy, self.meta,
+        return (self.max_cells, self.pi, self.pj, self.pd2, self.meta,
                 self.cell, self.order, self.xs, self.ys, self.start, self.row, self.sj, self.sd,
                 self.first, self.second)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def repulsion_cells(x, y, cutoff, kc, sigma_c, alpha, uc, max_cells, pi, pj, pd2, pfx, pfy,
-                    meta, cell, order, xs, ys, start, row, sj, sd, first, second):
+def repulsion_cells(x, y, cutoff, kc, sigma_c, alpha, uc, max_cells, pi, pj, pd2, meta, cell, order, xs, ys, start, row, sj, sd, first, second):
     """uc of (17) over all pairs with |p_i - p_j| <= cutoff, found with a cell
     list; writes the pairs (i < j, in lexicographic order) and their squared
     distances into pi, pj, pd2 and uc (N, 2) in place (the other arrays are
@@ -391,7 +388,7 @@ def repulsion_cells(x, y, cutoff, kc, sigma_c, alpha, uc, max_cells, pi, pj, pd2
         return count
     _sort_pairs(nrob, count, pi, pj, pd2, row, sj, sd)
     accumulate_repulsion(x, y, pi[:count], pj[:count], pd2[:count], kc, sigma_c, alpha, uc,
-                         first, second, pfx, pfy)
+                         first, second)
     meta[0] = xmin
     meta[1] = ymin
     meta[2] = h
@@ -402,15 +399,15 @@ def repulsion_cells(x, y, cutoff, kc, sigma_c, alpha, uc, max_cells, pi, pj, pd2
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def moved_rows(p, q):
-    """Indices of the rows where the (N, 2) arrays p and q differ."""
+def moved_rows(px, py, q):
+    """Indices of the robots whose positions q (N, 2) differ from (px, py)."""
     m = 0
-    for i in range(len(p)):
-        m += p[i, 0] != q[i, 0] or p[i, 1] != q[i, 1]
+    for i in range(len(q)):
+        m += px[i] != q[i, 0] or py[i] != q[i, 1]
     rows = np.empty(m, dtype=np.int64)
     m = 0
-    for i in range(len(p)):
-        if p[i, 0] != q[i, 0] or p[i, 1] != q[i, 1]:
+    for i in range(len(q)):
+        if px[i] != q[i, 0] or py[i] != q[i, 1]:
             rows[m] = i
             m += 1
     return rows
@@ -625,12 +622,18 @@ def _sort_pairs(nrob, count, pi, pj, pd2, row, sj, sd):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def accumulate_repulsion(x, y, pi, pj, pd2, kc, sigma_c, alpha, uc, first, second, pfx, pfy):
+def accumulate_repulsion(x, y, pi, pj, pd2, kc, sigma_c, alpha, uc, first, second):
     """uc = -alpha grad Vc of (17) over the pairs (i, j) given, with the
     reference's order of operations (potentials.repulsion_gradient): per robot,
     the sum over its pairs as first member minus the sum over its pairs as
-    second member, each in the order of the list.  Each pair's term goes to
-    pfx, pfy; first, second (N, 2) are scratch."""
+    second member, each in the order of the list.  first, second (N, 2) are
+    scratch."""
+    nrob = len(x)
+    for i in range(nrob):
+        first[i, 0] = 0.0
+        first[i, 1] = 0.0
+        second[i, 0] = 0.0
+        second[i, 1] = 0.0
     g0 = -2.0 * kc / sigma_c
     for k in range(len(pi)):
         a = pi[k]
@@ -638,28 +641,12 @@ def accumulate_repulsion(x, y, pi, pj, pd2, kc, sigma_c, alpha, uc, first, secon
         dx = x[a] - x[b]
         dy = y[a] - y[b]
         g = g0 * math.exp(-pd2[k] / sigma_c)
-        pfx[k] = g * dx
-        pfy[k] = g * dy
-    _sum_terms(pi, pj, pfx, pfy, alpha, uc, first, second)
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _sum_terms(pi, pj, pfx, pfy, alpha, uc, first, second):
-    """uc_i = -alpha (sum of the terms of i's pairs as first member - sum as
-    second member), each sum in list order."""
-    nrob = len(uc)
-    for i in range(nrob):
-        first[i, 0] = 0.0
-        first[i, 1] = 0.0
-        second[i, 0] = 0.0
-        second[i, 1] = 0.0
-    for k in range(len(pi)):
-        a = pi[k]
-        b = pj[k]
-        first[a, 0] += pfx[k]
-        first[a, 1] += pfy[k]
-        second[b, 0] += pfx[k]
-        second[b, 1] += pfy[k]
+        fx = g * dx
+        fy = g * dy
+        first[a, 0] += fx
+        first[a, 1] += fy
+        second[b, 0] += fx
+        second[b, 1] += fy
     for i in range(nrob):
         uc[i, 0] = -alpha * (first[i, 0] - second[i, 0])
         uc[i, 1] = -alpha * (first[i, 1] - second[i, 1])
