@@ -8,6 +8,7 @@ shared and noisy; the split gives each part's median ms per step.
 
 from __future__ import annotations
 
+import itertools
 import math
 import platform
 import time
@@ -92,7 +93,7 @@ def run_bench(scenario_path: str | Path | None, sizes: list[int], steps: int, pa
             r["reference_ms_per_step"] = ref["ms_per_step"]
             show(ref, f"  plain numpy reference: the kernels are "
                       f"{ref['ms_per_step'] / r['ms_per_step']:.2f}x faster")
-    for prev, r in zip(rows, rows[1:]):
+    for prev, r in itertools.pairwise(rows):
         print(f"time per step at N = {r['n']} is {r['ms_per_step'] / prev['ms_per_step']:.2f}x "
               f"that at N = {prev['n']} (N ratio {r['n'] / prev['n']:.1f}x)")
     print("peak_MB: the process's peak resident memory so far (sizes run in the order given)")

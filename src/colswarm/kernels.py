@@ -428,8 +428,8 @@ def _window_pairs(c, xc, yc, x, y, moved, rows, cut2, meta, order, start, nb, nd
     fy = (yc - ymin) / h
     k = 0
     if abs(fx) < 1e15 and abs(fy) < 1e15:
-        cx = int(math.floor(fx))
-        cy = int(math.floor(fy))
+        cx = math.floor(fx)  # an int in numba, as in Python
+        cy = math.floor(fy)
         ylo = max(cy - 2, 0)
         yhi = min(cy + 2, ny - 1)
         if ylo <= yhi:
