@@ -1,28 +1,34 @@
-"""Compiled kernels of the step loop (numba): the controller's three sums.
+"""Compiled kernels of the step loop (numba).
 
 The numpy code of :mod:`colswarm.laws` and ``Controller(plain=True)`` is the
 reference; these kernels compute the same quantities in one pass over the
 robots each, with the same formulas in the same order of operations, so they
-agree with it to rounding (the elementary functions exp and arccos may differ
-in the last bit; the tests hold the kernels to 1e-12 of the reference per step
-and whole runs to 1e-9).  Why compiled code: at 10,000 robots the numpy
-controller spends most of its ~5 ms per step making and gathering
-temporaries (pair lists, (N, c) arrays); the loops below touch each robot's
-data once and need ~1 ms, which the 200 steps/s floor of the step loop needs.
+agree with it to rounding (on the development machine bit for bit; the
+elementary functions exp and arccos may differ in the last bit elsewhere: the
+tests hold the kernels to 1e-12 of the reference per step and whole runs to
+1e-9).  Why compiled code: at 10,000 robots the numpy controller spends most
+of its time making and gathering temporaries (pair lists, (N, c) arrays); the
+loops below touch each robot's data once, which the 200 steps/s floor of the
+step loop needs (colswarm bench --reference gives the ratio).
 
 * :func:`formation` -- (13) over the grid's edges, with the weight laws (7),
   (19), (20), (21); also the edge vectors, lengths and weights.
 * :func:`obstacles` -- detection (18) and the obstacle term (26) of the
   circular (22), angle-weighted (24) or elliptic (25) potential.
 * :func:`repulsion_cells` -- (17) over the pairs within the cutoff, found
-  exactly with a cell list (cells slightly larger than the cutoff, half-shell
-  neighbour cells, each pair once), summed in the reference's order;
-  :func:`accumulate_repulsion` is (17) over a given pair list, used when the
-  swarm is too spread out for a dense cell grid.
-* :func:`step_metrics` -- the row of metrics.csv (colswarm.metrics).
+  exactly with a cell list (cells of half the cutoff and a hair more, a half
+  shell, each pair once), put in lexicographic order and summed in the
+  reference's order; :func:`accumulate_repulsion` is (17) over a given pair
+  list, used when the swarm is too spread out for a dense cell grid.
+* :func:`obstacles_rows`, :func:`formation_rows`, :func:`repulsion_touched`,
+  :func:`merge_pairs` -- the same for a state where only a few robots moved
+  (Controller.update, after the engine held back robots in contact).
+* :func:`step_metrics` -- the row of metrics.csv (colswarm.metrics);
+  :func:`contact_pairs` -- the engine's arbiters to contacts (World.contacts);
+  :func:`combine`, :func:`same_and_finite` -- u of (9) and the loop's checks.
 
 All kernels release the GIL (the engine steps in another thread meanwhile)
-and are cached on disk by numba (compiled once per machine, ~seconds).
+and are cached on disk by numba (compiled once per machine, about 15 s).
 """
 
 from __future__ import annotations
