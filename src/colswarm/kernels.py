@@ -420,6 +420,22 @@ def moved_rows(px, py, q):
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _keep_if_near(j, xc, yc, x, y, cut2, nb, nd, k):
+    """Append robot j to (nb, nd) if within the cutoff of (xc, yc); the new
+    count, or -1 if the buffers are full."""
+    dx = xc - x[j]
+    dy = yc - y[j]
+    d2 = dx * dx + dy * dy
+    if d2 > cut2:
+        return k
+    if k == len(nb):
+        return -1
+    nb[k] = j
+    nd[k] = d2
+    return k + 1
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _window_pairs(c, xc, yc, x, y, moved, rows, cut2, meta, order, start, nb, nd):
     """The robots within the cutoff of the point (xc, yc) (robot c there, left
     out): the unmoved ones from the cell list, the moved ones directly.
@@ -442,29 +458,15 @@ def _window_pairs(c, xc, yc, x, y, moved, rows, cut2, meta, order, start, nb, nd
             for qx in range(max(cx - 2, 0), min(cx + 2, nx - 1) + 1):
                 for t in range(start[qx * ny + ylo], start[qx * ny + yhi + 1]):
                     j = order[t]
-                    if moved[j] or j == c:
-                        continue
-                    dx = xc - x[j]
-                    dy = yc - y[j]
-                    d2 = dx * dx + dy * dy
-                    if d2 <= cut2:
-                        if k == len(nb):
+                    if not moved[j] and j != c:
+                        k = _keep_if_near(j, xc, yc, x, y, cut2, nb, nd, k)
+                        if k < 0:
                             return -1
-                        nb[k] = j
-                        nd[k] = d2
-                        k += 1
     for j in rows:
-        if j == c:
-            continue
-        dx = xc - x[j]
-        dy = yc - y[j]
-        d2 = dx * dx + dy * dy
-        if d2 <= cut2:
-            if k == len(nb):
+        if j != c:
+            k = _keep_if_near(j, xc, yc, x, y, cut2, nb, nd, k)
+            if k < 0:
                 return -1
-            nb[k] = j
-            nd[k] = d2
-            k += 1
     return k
 
 

@@ -97,6 +97,7 @@ class MetricsRecorder:
         self.plain = plain
         self._out = np.zeros(len(kernels.METRIC_SLOTS))
         self._none = np.zeros((0, 2))
+        self._pox = np.ascontiguousarray(controller.po[:, 0])
         n = controller.grid.size
         self.d = controller.grid.spacing
         self.prev_p: np.ndarray | None = None
@@ -135,19 +136,19 @@ class MetricsRecorder:
         kernels.step_metrics(
             np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]), geom.edge_rel,
             ctrl._off, geom.obstacle_dist, ctrl.R, ctrl.r, geom.detected, geom.detecting,
-            np.ascontiguousarray(ctrl.po[:, 0]), ctrl.xg, ctrl.c.kg, ctrl.grid.files, has_prev,
+            self._pox, ctrl.xg, ctrl.c.kg, ctrl.grid.files, has_prev,
             self.prev_p if has_prev else self._none, prev_u if has_prev else self._none,
             has_prev_dp, self.prev_dp if has_prev_dp else self._none, d, REVERSAL_DEADBAND,
             STAGNATION_SPEED, STAGNATION_STEPS, self.lat_sign, self.ever_near, self.stall,
             dp if has_prev else self._none, out)
-        self.reversals += int(out[11])
+        o = dict(zip(kernels.METRIC_SLOTS, out.tolist()))
+        self.reversals += int(o["new_reversals"])
         n_rr, n_ro = contacts.counts
         self.prev_p, self.prev_dp = p, dp
-        return [
-            k, out[0], out[1], min_pair_distance(p, geom), out[2], n_rr, n_ro, out[3], out[4],
-            out[5], out[6], int(out[7]), out[8], int(out[9]), out[10], self.reversals,
-            int(out[12]), int(out[13]),
-        ]
+        row = dict(o, step=k, min_robot_distance=min_pair_distance(p, geom),
+                   contacts_robot_robot=n_rr, contacts_robot_obstacle=n_ro,
+                   lateral_reversals=self.reversals)
+        return [int(row[c]) if c in INT_COLUMNS else row[c] for c in COLUMNS]
 
     def _plain(self, k: int, p: np.ndarray, geom: Geometry, contacts: Contacts,
                prev_u: np.ndarray | None) -> list[float]:

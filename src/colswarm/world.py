@@ -92,7 +92,7 @@ class World:
         sensor = contacts == "detect"
         # all bodies first, then all shapes: the engine's structs then lie in
         # memory in robot order without shapes between them, which makes the
-        # engine's passes over the bodies ~15 % faster at 40,000 robots (the
+        # engine's step ~8 % faster at 40,000 robots (the
         # swarm no longer fits the cache)
         self.robot_bodies = []
         for x, y in positions:
@@ -229,11 +229,7 @@ class World:
 
     def contacts_plain(self, p: np.ndarray) -> Contacts:
         """:meth:`contacts` in numpy (the reference of kernels.contact_pairs)."""
-        buf = batch.Buffer()
-        batch.get_space_arbiters(
-            self.space, batch.ArbiterFields.BODY_A_ID | batch.ArbiterFields.BODY_B_ID, buf
-        )
-        ids = np.frombuffer(buf.int_buf(), dtype=np.uintp).reshape(-1, 2)
+        ids = self.arbiters()
         if len(ids) == 0:
             empty = np.empty((0, 2), dtype=np.intp)
             return Contacts(empty, empty)
