@@ -41,6 +41,74 @@ CHECKPOINT = "checkpoint.npz"
 CHECKPOINT_SECONDS = 60.0
 
 
+#: Bumped whenever a change of the code changes the numbers a run writes (a law,
+#: the summation order, a metric): it is part of every run's content key, so a
+#: result made by code that computed differently is never reused.
+NUMERICS_VERSION = 1
+
+
+def run_key(scenario: Any, steps: int | None = None, record_every: int | None = None,
+            stability_every: int | None = None) -> str:
+    """The content key of a run: a SHA-256 of everything that decides its records
+    (the resolved scenario with the steps and recording actually used, the
+    stability stride, colswarm's version and NUMERICS_VERSION); not of its name,
+    its description or how often it checkpoints."""
+    import hashlib
+
+    data = scenario.to_dict()
+    data.pop("name", None)
+    data.pop("description", None)
+    run = dict(data["run"])
+    run.pop("checkpoint_every", None)
+    if steps is not None:
+        run["steps"] = steps
+    if record_every is not None:
+        run["record_every"] = record_every
+    data["run"] = run
+    payload = {"scenario": data, "stability_every": stability_every or None,
+               "numerics": NUMERICS_VERSION, "colswarm": _own_version()}
+    text = json.dumps(payload, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def result_key(result: RunResult) -> str:
+    return run_key(result.scenario, result.steps_requested, result.record_every,
+                   result.stability_every)
+
+
+def _own_version() -> str:
+    try:
+        return metadata.version("colswarm")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def reusable(folder: Path, key: str) -> tuple[bool, str]:
+    """Whether ``folder`` holds an ended run (complete or diverged) made from the
+    inputs whose content key is ``key``; and, in words, why (not)."""
+    folder = Path(folder)
+    try:
+        man = json.loads((folder / "manifest.json").read_text())
+    except FileNotFoundError:
+        return False, "no run there yet"
+    except (OSError, ValueError) as e:
+        return False, f"its manifest.json is unreadable ({type(e).__name__})"
+    if not isinstance(man, dict) or man.get("colswarm_run") != 1:
+        return False, "its manifest.json is not a colswarm run's"
+    status = man.get("status")
+    if status not in ("complete", "diverged"):
+        return False, f"its run did not end (status {status!r})"
+    old = man.get("run_key")
+    if old != key:
+        return False, ("it was made from other inputs (content key "
+                       f"{str(old)[:12]} != {key[:12]})" if old else
+                       "it records no content key (made by an older colswarm)")
+    for name in ("trajectory.npz", "metrics.csv"):
+        if not (folder / name).is_file():
+            return False, f"its {name} is missing"
+    return True, f"same inputs (content key {key[:12]}), status {status}"
+
+
 class OutputError(OSError):
     """An output path that cannot be written."""
 
@@ -138,9 +206,12 @@ def manifest(result: RunResult) -> dict[str, Any]:
         "laws": {"weight": laws.weight, "potential": laws.potential,
                  "description": laws.description},
         "contacts": result.contacts_mode,
+        "run_key": result_key(result),
+        "stability_every": result.stability_every,
+        "record_every": result.record_every,
         "n_robots": sc.n_robots,
         "steps": result.steps_done,
-        "steps_requested": sc.run.steps,
+        "steps_requested": result.steps_requested if result.steps_requested >= 0 else sc.run.steps,
         "frames": len(result.frame_steps),
         "stability": None if result.stability is None else {
             "analysed_steps": len(result.stability),

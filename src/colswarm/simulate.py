@@ -67,6 +67,10 @@ class RunResult:
     step_wall: np.ndarray = field(default_factory=lambda: np.zeros(0))
     # (analysed steps, 5): colswarm.stability.STABILITY_COLUMNS, or None
     stability: np.ndarray | None = None
+    # what the run was asked for (with the scenario, the inputs of its content key)
+    steps_requested: int = -1
+    record_every: int = 1
+    stability_every: int | None = None
 
     @property
     def steps_per_second(self) -> float:
@@ -109,9 +113,18 @@ class Simulation:
     def __init__(self, scenario: Scenario, pattern: str | None = None, contacts: str | None = None,
                  pipelined: bool = True, start_positions: np.ndarray | None = None,
                  plain: bool = False):
+        # the pattern and contact mode are folded into the scenario, so that the
+        # scenario a run keeps (and its manifest records) is exactly what ran
+        over: dict[str, object] = {}
+        if pattern is not None and pattern != scenario.control.pattern:
+            over["control.pattern"] = pattern
+        if contacts is not None and contacts != scenario.run.contacts:
+            over["run.contacts"] = contacts
+        if over:
+            scenario = scenario.with_overrides(over, source="Simulation")
         self.scenario = scenario
-        self.laws = scenario.laws(pattern)
-        self.contacts_mode = contacts or scenario.run.contacts
+        self.laws = scenario.laws()
+        self.contacts_mode = scenario.run.contacts
         # plain: the numpy reference of the controller and metrics instead of the
         # compiled kernels (for the tests; several times slower)
         self.plain = plain
@@ -366,4 +379,7 @@ class Simulation:
             part_times=part_times[:n_rows],
             step_wall=step_wall[:n_rows],
             stability=np.array(stab_rows, dtype=float).reshape(-1, 5) if solver else None,
+            steps_requested=K,
+            record_every=every,
+            stability_every=stability_every or None,
         )

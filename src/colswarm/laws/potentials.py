@@ -127,7 +127,7 @@ def relative_angle(diff: np.ndarray, dist: np.ndarray) -> np.ndarray:
     """(23), as read here: theta_il = arccos(e_x . (p_o_l - p_i) / |p_o_l - p_i|)
     in [0, pi].  A robot behind the obstacle, heading at it, has theta ~ 0; one
     beside it pi/2; one that has passed it ~ pi.  A robot exactly at the centre
-    gets theta = 0.  diff (N, c, 2) = p_i - p_o, dist (N, c) -> (N, c)."""
+    (no line of sight) gets theta = pi/2 (arccos of 0; the kernels agree).  diff (N, c, 2) = p_i - p_o, dist (N, c) -> (N, c)."""
     cos = -diff[:, :, 0] / np.maximum(dist, DISTANCE_FLOOR)
     return np.arccos(np.clip(cos, -1.0, 1.0))
 
