@@ -101,6 +101,13 @@ def files_load(folder):
     for p in folder.iterdir():
         if p.name.startswith(".") and p.name.endswith(".tmp"):
             continue  # a write cut short: never the file itself, removed at the next start
+        if p.name == ".colswarm.lock":
+            # a killed run leaves its lock file, but the kernel dropped the lock itself
+            import fcntl
+
+            with open(p) as fh:
+                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)  # raises if still held
+            continue
         if p.name == "manifest.json":
             json.loads(p.read_text())
         elif p.suffix == ".npz":

@@ -138,22 +138,28 @@ def print_render_bench(scenario_path: str | Path | None) -> None:
           f"(median draw {r['draw_ms']:.2f} ms/frame; encoding runs in ffmpeg's process)")
 
 
-def bench_stability(steps: int = 300) -> dict[str, float]:
-    """Median time of one analysed step (A[k] and its spectrum) on the stability
-    scenario (N = 2,500), for patterns (a) and (e), analysing every step."""
-    path = default_scenario().parent / "stability.toml"
+def bench_stability(scenario_path: str | Path | None = None,
+                    steps: int = 300) -> dict[str, float]:
+    """Median time of one analysed step (A[k] and its spectrum), analysing every
+    step, for patterns (a), (c) and (e): on ``scenario_path`` (``bench
+    --scenario``) at its own size, or by default on the stability scenario
+    (N = 2,500)."""
+    path = Path(scenario_path) if scenario_path else default_scenario().parent / "stability.toml"
     out: dict[str, float] = {}
     for pattern in ("a", "c", "e"):
         sc = load_scenario(path)
-        r = Simulation(sc, pattern=pattern).run(steps=steps, stability_every=1)
+        out["n"] = sc.n_robots
+        r = Simulation(sc, pattern=pattern).run(steps=min(steps, sc.run.steps),
+                                                stability_every=1)
         t = r.part_times[:, PARTS.index("stability")]
         out[pattern] = 1e3 * float(np.median(t))
         out[pattern + "_max"] = 1e3 * float(t.max())
     return out
 
 
-def print_stability_bench(steps: int = 300) -> None:
-    r = bench_stability(steps)
-    print(f"stability (A[k] + spectral radius), N = 2,500, first {steps} steps of the stability "
-          "scenario, every step: median " + ", ".join(
+def print_stability_bench(scenario_path: str | Path | None = None, steps: int = 300) -> None:
+    r = bench_stability(scenario_path, steps)
+    name = Path(scenario_path).name if scenario_path else "the stability scenario"
+    print(f"stability (A[k] + spectral radius), N = {int(r['n']):,}, first {steps} steps of "
+          f"{name}, every step: median " + ", ".join(
               f"({p}) {r[p]:.1f} ms (max {r[p + '_max']:.0f})" for p in ("a", "c", "e")))

@@ -61,6 +61,13 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"colswarm: error: {message}\n")
 
 
+def version_text() -> str:
+    from .records import _own_version, git_revision
+
+    rev = git_revision()
+    return f"colswarm {_own_version()} (git {rev or 'revision unknown: not a git checkout'})"
+
+
 def _pattern_help() -> str:
     return "; ".join(f"{k}: {p.name} (weights ({p.weight}), {p.potential})"
                      for k, p in PATTERNS.items())
@@ -76,6 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="Exit codes: 0 ok, 1 diverged (records kept), 2 bad input, 130 interrupted "
                "(Ctrl-C), 143 terminated (SIGTERM); interrupted runs keep their records.",
     )
+    parser.add_argument("--version", action="version", version=version_text(),
+                        help="print colswarm's version and the git revision runs record")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
     run = sub.add_parser(
@@ -108,7 +117,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--stability", action="store_true",
                      help="also compute the spectral radius of the linearised step A[k] "
                           "(Sec. 5.2) and write stability.csv")
-    run.add_argument("--every", type=int, default=1, metavar="K",
+    run.add_argument("--every", type=int, default=None, metavar="K",
                      help="with --stability: analyse every K-th step (default 1)")
     run.add_argument("--video", type=Path, metavar="FILE.mp4",
                      help="also render the run to an MP4 as it goes (options below)")
@@ -146,7 +155,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "metrics).",
     )
     bench.add_argument("--scenario", default=None, metavar="SCENARIO",
-                       help="scenario file (default: the packaged scenarios/trajectory.toml)")
+                       help="scenario file for all three benchmarks (default: "
+                            "scenarios/trajectory.toml for the step and video benchmarks, "
+                            "scenarios/stability.toml for the stability one)")
     bench.add_argument("--sizes", default="2500,10000", metavar="N,N,...",
                        help="swarm sizes (square grids; default 2500,10000)")
     bench.add_argument("--steps", type=int, default=200, metavar="K",
@@ -299,25 +310,63 @@ def _check_space(out: Path, sc: Scenario) -> None:
                          f"about {need / 1e9:.2f} GB (raise run.record_every or free space)")
 
 
-def cmd_run(args: argparse.Namespace) -> int:
-    from .records import (CHECKPOINT_SECONDS, OutputError, RunFolderError, load_checkpoint,
-                          prepare_out_dir, start_run, write_checkpoint, write_run)
-    from .simulate import Simulation
+def _check_memory(sc: Scenario) -> None:
+    """Refuse a run whose records cannot fit in memory, before anything is written."""
+    from .simulate import available_memory, memory_needed
 
+    need, free = memory_needed(sc), available_memory()
+    if free is not None and need > free:
+        raise UsageError(f"run.steps: the run would keep about {need / 2**30:.1f} GiB of records "
+                         f"in memory ({sc.run.steps + 1} steps, a frame every "
+                         f"{sc.run.record_every} of {sc.n_robots} robots), but "
+                         f"{free / 2**30:.1f} GiB is available (raise run.record_every or lower "
+                         "run.steps)")
+
+
+def _new_folders(path: Path) -> list[Path]:
+    """The folders that creating ``path`` (a folder) would create, innermost first."""
+    out = []
+    p = Path(path).absolute()
+    while not p.exists():
+        out.append(p)
+        p = p.parent
+    return out
+
+
+def _remove_empty(folders: list[Path]) -> None:
+    for f in folders:
+        try:
+            f.rmdir()
+        except OSError:
+            break
+
+
+def _resolve_run_args(args: argparse.Namespace) -> tuple[Scenario, dict | None]:
+    """The scenario a `colswarm run` runs (with its overrides), and the checkpoint
+    state it resumes from, if any; every flag checked before anything is written."""
+    from .records import RunFolderError, load_checkpoint
+
+    if args.no_checkpoint and args.checkpoint_every is not None:
+        raise UsageError("--no-checkpoint and --checkpoint-every contradict each other: give one")
+    if args.every is not None and not args.stability and args.resume is None:
+        raise UsageError("--every K applies to the stability analysis: give --stability with it")
+    if args.every is not None and args.every < 1:
+        raise UsageError(f"--every {args.every}: must be >= 1")
     resume_state = None
     if args.resume is not None:
         if args.scenario or args.set or args.pattern or args.steps is not None or args.contacts \
-                or args.record_every is not None or args.stability or args.out or args.video:
+                or args.record_every is not None or args.stability or args.out or args.video \
+                or args.every is not None:
             raise UsageError("--resume RUN_DIR continues the run as it was started: give no "
                              "scenario, --set, --pattern, --steps, --contacts, --record-every, "
-                             "--stability, --out or --video with it")
+                             "--stability, --every, --out or --video with it")
         try:
             meta, resume_state = load_checkpoint(args.resume)
-        except RunFolderError as e:
+            sc = Scenario.from_dict(meta["scenario"], f"{args.resume}/checkpoint.npz")
+        except (RunFolderError, ScenarioError) as e:
             raise UsageError(str(e)) from None
-        sc = Scenario.from_dict(meta["scenario"], f"{args.resume}/checkpoint.npz")
         args.out = args.resume
-        args.stability, args.every = meta["stability_every"] is not None, meta["stability_every"] or 1
+        args.stability, args.every = meta["stability_every"] is not None, meta["stability_every"]
         args.contacts = meta["contacts"]
     elif args.scenario is None:
         raise UsageError("give a SCENARIO file, or --resume RUN_DIR")
@@ -338,28 +387,58 @@ def cmd_run(args: argparse.Namespace) -> int:
         overrides["run.checkpoint_every"] = args.checkpoint_every
     if overrides:
         sc = sc.with_overrides(overrides, source="command line")
+    return sc, resume_state
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .records import FolderLock, OutputError, prepare_out_dir, remove_stale
+    from .simulate import Simulation
+
+    sc, resume_state = _resolve_run_args(args)
     out = args.out or Path("runs") / f"{sc.name}-{sc.control.pattern}"
-    if args.every < 1:
-        raise UsageError(f"--every {args.every}: must be >= 1")
     # rejects degenerate parameters before anything is written
     sim = Simulation(sc, start_positions=None if resume_state is None else resume_state["p"])
-    recorder = None
-    if args.video is not None:
-        from .render import RenderError, VideoRecorder, check_video_path
-
-        options = _video(args)
-        try:
-            check_video_path(args.video)
-        except RenderError as e:
-            raise UsageError(str(e)) from None
-    _check_space(out, sc)
+    options = _video(args) if args.video is not None else None
+    if args.video is not None and args.video.suffix.lower() != ".mp4":
+        raise UsageError(f"--video {args.video}: the file name must end in .mp4")
+    _check_memory(sc)
+    created = _new_folders(out)
     try:
-        prepare_out_dir(out)  # fail before the run, not after it
+        prepare_out_dir(out, clean=False)  # fail before the run, not after it
+        _check_space(out, sc)
+        if args.video is not None:
+            from .render import RenderError, check_video_path
+
+            try:
+                check_video_path(args.video)
+            except RenderError as e:
+                raise UsageError(str(e)) from None
+        lock = FolderLock(out).acquire()
+        remove_stale(out)  # only now: another run's temporary files are its own
     except OutputError as e:
+        _remove_empty(created)
         raise UsageError(str(e)) from None
-    if args.video is not None:
-        recorder = VideoRecorder(args.video, sc, sim.laws.label, options)  # type: ignore[arg-type]
-    stability_every = args.every if args.stability else None
+    except UsageError:
+        _remove_empty(created)
+        raise
+    try:
+        return _run_locked(args, sc, sim, out, options, resume_state)
+    finally:
+        lock.release()
+
+
+def _run_locked(args: argparse.Namespace, sc: Scenario, sim: object, out: Path, options: object,
+                resume_state: dict | None) -> int:
+    """The run itself, in a folder this process holds the lock of: the manifest
+    says "running" until the run ends, and whatever stops it (an error, a full
+    disk, a second Ctrl-C) leaves the manifest saying so."""
+    from .records import (CHECKPOINT_SECONDS, mark_failed, start_run, write_checkpoint,
+                          write_run)
+    from .simulate import Simulation
+
+    assert isinstance(sim, Simulation)
+    recorder = None
+    stability_every = (args.every or 1) if args.stability else None
     meta = {"scenario": sc.to_dict(), "contacts": sim.contacts_mode,
             "stability_every": stability_every}
     start_run(out, sc, sim.laws, sim.contacts_mode, resuming=resume_state is not None)
@@ -368,23 +447,45 @@ def cmd_run(args: argparse.Namespace) -> int:
     def checkpoint(state: dict) -> None:
         write_checkpoint(out, state, meta)
 
-    with _Signals() as signals:
-        try:
+    try:
+        if args.video is not None:
+            from .render import VideoRecorder
+
+            recorder = VideoRecorder(args.video, sc, sim.laws.label, options)  # type: ignore[arg-type]
+        with _Signals() as signals:
             result = sim.run(
                 progress=not args.quiet, on_frame=recorder, stability_every=stability_every,
                 checkpoint=None if args.no_checkpoint else checkpoint,
                 checkpoint_every=every or None,
                 checkpoint_seconds=None if every else CHECKPOINT_SECONDS,
                 resume=resume_state, stop=lambda: signals.received is not None)
-        except BaseException:
-            if recorder is not None:
-                recorder.abort()
-            raise
-        if signals.received:
-            result.message = f"{result.message} ({signals.received})"
-        write_run(result, out)
+            if signals.received:
+                result.message = f"{result.message} ({signals.received})"
+            write_run(result, out)
+            video = recorder.close() if recorder is not None else None
+    except KeyboardInterrupt:  # a second Ctrl-C: stop at once, the folder says so
         if recorder is not None:
-            video = recorder.close()
+            recorder.abort()
+        mark_failed(out, "interrupted at once (a second signal)", status="interrupted")
+        raise
+    except OSError as e:
+        if recorder is not None:
+            recorder.abort()
+        where = f" {e.filename}" if getattr(e, "filename", None) else ""
+        what = f"cannot write{where}: {e.strerror or e}"
+        mark_failed(out, what)
+        raise UsageError(what) from None
+    except MemoryError:
+        if recorder is not None:
+            recorder.abort()
+        mark_failed(out, "out of memory")
+        raise UsageError("out of memory during the run (raise run.record_every, lower "
+                         "run.steps or the number of robots)") from None
+    except BaseException as e:
+        if recorder is not None:
+            recorder.abort()
+        mark_failed(out, f"failed: {type(e).__name__}: {e}".splitlines()[0])
+        raise
     if not args.quiet:
         print(_summary(result, out))
         if recorder is not None:
@@ -406,14 +507,25 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     from .bench import run_bench
 
+    from .config import MAX_ROBOTS
+
     try:
         sizes = [int(s) for s in args.sizes.split(",") if s.strip()]
     except ValueError:
         raise UsageError(f"--sizes {args.sizes!r}: expected comma-separated integers") from None
+    if not sizes:
+        raise UsageError(f"--sizes {args.sizes!r}: give at least one size, e.g. 2500,10000")
     for n in sizes:
+        if n < 1 or n > MAX_ROBOTS:
+            raise UsageError(f"--sizes: {n} must be between 1 and {MAX_ROBOTS}")
         side = math.isqrt(n)
-        if side * side != n or n < 1:
+        if side * side != n:
             raise UsageError(f"--sizes: {n} is not a square number (the grid is m x m)")
+    if args.scenario is not None:
+        try:
+            load_scenario(args.scenario)
+        except ScenarioError as e:
+            raise UsageError(f"--scenario: {e}") from None
     if args.steps < 1:
         raise UsageError("--steps: must be >= 1")
     run_bench(args.scenario, sizes, args.steps, args.pattern, args.contacts, args.profile,
@@ -421,7 +533,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if not args.no_stability:
         from .bench import print_stability_bench
 
-        print_stability_bench()
+        print_stability_bench(args.scenario)
     if not args.no_render:
         from .bench import print_render_bench
 
@@ -465,19 +577,24 @@ def cmd_table2(args: argparse.Namespace) -> int:
 
     from .table2 import run_table2
 
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers {args.workers}: must be >= 1 (default: the number of cores)")
+    if args.every < 1 or (args.steps is not None and args.steps < 1):
+        raise UsageError("--every and --steps must be >= 1")
     workers = args.workers or os.cpu_count() or 1
-    if workers < 1 or args.every < 1 or (args.steps is not None and args.steps < 1):
-        raise UsageError("--workers, --every and --steps must be >= 1")
     if not args.scenario.is_file():
         raise UsageError(f"--scenario {args.scenario}: no such scenario file")
     load_scenario(args.scenario)  # bad input fails here, with the field's name
     try:
-        md = run_table2(args.scenario, args.out, workers, args.steps, args.every,
-                        progress=not args.quiet)
+        md, counts = run_table2(args.scenario, args.out, workers, args.steps, args.every,
+                                progress=not args.quiet)
     except ValueError as e:
         raise UsageError(str(e)) from None
     print(md, end="")
-    print(f"Wrote {args.out}/table2.csv and {args.out}/table2.md.")
+    reused = (f"; reused {counts['reused']} cells of the earlier {args.out}/table2.csv made from "
+              "the same inputs (content key)" if counts["reused"] else "")
+    print(f"Ran {counts['ran']} cells{reused}. Wrote {args.out}/table2.csv and "
+          f"{args.out}/table2.md.")
     return 0
 
 
@@ -486,9 +603,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
     from .reproduce import SCENARIOS, reproduce
 
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers {args.workers}: must be >= 1 (default: the number of cores)")
     workers = args.workers or os.cpu_count() or 1
-    if workers < 1:
-        raise UsageError("--workers: must be >= 1")
     for name in SCENARIOS:
         path = args.scenarios / f"{name}.toml"
         if not path.is_file():
@@ -528,6 +645,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    for stream in (sys.stdout, sys.stderr):
+        # a terminal that cannot print a character (a non-UTF-8 locale) gets an
+        # escape instead of a UnicodeEncodeError after the run
+        reconfigure = getattr(stream, "reconfigure", None)
+        if reconfigure is not None:
+            reconfigure(errors="backslashreplace")
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:
@@ -568,5 +691,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     raise AssertionError(args.command)
 
 
+def entry() -> None:
+    """The ``colswarm`` command: main(), then exit without tearing down the
+    interpreter.  Every file is written and closed by then; what is skipped is
+    freeing the pymunk space body by body, which takes over a minute for a
+    million robots."""
+    import os
+
+    code = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -39,6 +39,13 @@ from .patterns import PATTERNS, POTENTIALS, Laws, resolve_laws
 
 MAX_ROBOTS = 1_000_000
 MAX_STEPS = 10_000_000
+#: Every coordinate a scenario places (robots, obstacles, target) stays within
+#: +-MAX_COORD: pymunk's spatial hash overflows its integer cell index near
+#: 3.2e9 (and then hangs in Space.add), and at 1e7 a double still resolves
+#: 2e-9, far below any length of the model.  A run whose robots leave
+#: +-RUNAWAY_COORD stops as diverged.
+MAX_COORD = 1e7
+RUNAWAY_COORD = 1e9
 
 
 class ScenarioError(ValueError):
@@ -117,16 +124,19 @@ def _f(default: Any, kind: str, doc: str, **rules: Any) -> Any:
 class FormationConfig:
     ranks: int = _f(100, "int", "m: number of ranks (rows, counted from the head)", ge=1)
     files: int = _f(100, "int", "n: number of files (columns, counted from the left)", ge=1)
-    spacing: float = _f(1.0, "float", "d: desired distance between neighbours", gt=0)
-    head_x: float = _f(99.0, "float", "initial x of the head rank (rank 0)")
-    center_y: float = _f(199.5, "float", "initial y of the centre of the files")
-    jitter: float = _f(0.0, "float", "std. dev. of a Gaussian jitter added to each initial coordinate", ge=0)
+    spacing: float = _f(1.0, "float", "d: desired distance between neighbours", gt=0, le=1e5)
+    head_x: float = _f(99.0, "float", "initial x of the head rank (rank 0)", ge=-MAX_COORD,
+                       le=MAX_COORD)
+    center_y: float = _f(199.5, "float", "initial y of the centre of the files", ge=-MAX_COORD,
+                         le=MAX_COORD)
+    jitter: float = _f(0.0, "float", "std. dev. of a Gaussian jitter added to each initial coordinate",
+                       ge=0, le=1e5)
     seed: int = _f(0, "int", "seed of the initial jitter", ge=0)
 
 
 @dataclass(frozen=True)
 class RobotConfig:
-    radius: float = _f(0.1, "float", "r: robot radius", gt=0)
+    radius: float = _f(0.1, "float", "r: robot radius", gt=0, le=1e5)
 
 
 @dataclass(frozen=True)
@@ -158,14 +168,14 @@ class ControlConfig:
 class TargetConfig:
     mode: str = _f("common", "str", "'common': xg for all; 'per_rank': xg - a d for rank a (Fig. 7)",
                    choices=("common", "per_rank"))
-    xg: float = _f(400.0, "float", "target x coordinate (14)")
+    xg: float = _f(400.0, "float", "target x coordinate (14)", ge=-MAX_COORD, le=MAX_COORD)
 
 
 @dataclass(frozen=True)
 class ObstacleConfig:
-    x: float = _f(MISSING, "float", "x of the centre p_o")
-    y: float = _f(MISSING, "float", "y of the centre p_o")
-    radius: float = _f(MISSING, "float", "R: obstacle radius", gt=0)
+    x: float = _f(MISSING, "float", "x of the centre p_o", ge=-MAX_COORD, le=MAX_COORD)
+    y: float = _f(MISSING, "float", "y of the centre p_o", ge=-MAX_COORD, le=MAX_COORD)
+    radius: float = _f(MISSING, "float", "R: obstacle radius", gt=0, le=1e6)
     ko: float = _f(MISSING, "float", "ko, obstacle gain (22), (25)", ge=0)
     sigma_o: float = _f(MISSING, "float", "sigma_o, obstacle Gaussian width (22), (25)", gt=0)
 
@@ -177,7 +187,8 @@ class RunConfig:
     contacts: str = _f("detect", "str", "'detect': the paper's ideal dynamics, contacts counted only; "
                        "'resolve': the engine resolves contacts", choices=("detect", "resolve"))
     substeps: int = _f(4, "int", "engine substeps per step in 'resolve' mode", ge=1, le=64)
-    max_step: float = _f(1000.0, "float", "a step |u_i| larger than this stops the run as diverged", gt=0)
+    max_step: float = _f(1000.0, "float", "a step |u_i| larger than this stops the run as diverged",
+                         gt=0, le=1e6)
     checkpoint_every: int = _f(0, "int", "write checkpoint.npz every K steps; 0: every 60 s of wall "
                                "time (so only runs longer than a minute get one)", ge=0)
 
@@ -313,7 +324,25 @@ def _build(data: Any) -> Scenario:
         raise ScenarioError(
             f"formation: ranks * files must be <= {MAX_ROBOTS}, got {sc.n_robots}"
         )
+    _check_extent(sc.formation)
     return sc
+
+
+def _check_extent(f: FormationConfig) -> None:
+    """The initial grid (with 10 standard deviations of jitter) within +-MAX_COORD."""
+    margin = 10.0 * f.jitter
+    back = f.head_x - (f.ranks - 1) * f.spacing - margin
+    half = 0.5 * (f.files - 1) * f.spacing + margin
+    if f.head_x + margin > MAX_COORD or back < -MAX_COORD:
+        raise ScenarioError(
+            f"formation.head_x: the grid's ranks span x {back:.4g} .. {f.head_x + margin:.4g} "
+            f"(head_x - (ranks - 1) spacing, with 10 x jitter), which must stay within "
+            f"+-{MAX_COORD:g}")
+    if abs(f.center_y) + half > MAX_COORD:
+        raise ScenarioError(
+            f"formation.center_y: the grid's files span y {f.center_y - half:.4g} .. "
+            f"{f.center_y + half:.4g} (center_y +- (files - 1) spacing / 2, with 10 x jitter), "
+            f"which must stay within +-{MAX_COORD:g}")
 
 
 def _set_dotted(data: dict[str, Any], key: str, value: Any, source: str) -> None:
@@ -321,7 +350,8 @@ def _set_dotted(data: dict[str, Any], key: str, value: Any, source: str) -> None
     node: Any = data
     for depth, part in enumerate(parts[:-1]):
         if isinstance(node, list):
-            if not part.isdigit() or int(part) >= len(node):
+            # isdecimal, not isdigit: '²' is a digit that int() refuses
+            if not (part.isascii() and part.isdecimal()) or int(part) >= len(node):
                 raise ScenarioError(f"{source}: {key}: no obstacle {part!r} "
                                     f"(there are {len(node)})")
             node = node[int(part)]

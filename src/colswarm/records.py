@@ -37,6 +37,8 @@ from .simulate import RunResult
 
 RESULT_FILES = ("trajectory.npz", "metrics.csv", "stability.csv")
 CHECKPOINT = "checkpoint.npz"
+#: the lock file of a run folder (see FolderLock)
+LOCK = ".colswarm.lock"
 #: seconds of wall time between checkpoints when run.checkpoint_every = 0
 CHECKPOINT_SECONDS = 60.0
 
@@ -140,21 +142,113 @@ def default_mode() -> int:
     return 0o666 & ~mask
 
 
-def prepare_out_dir(out: Path) -> Path:
+def read_manifest(folder: Path) -> dict[str, Any] | None:
+    """The folder's manifest.json if it is a colswarm run's (``"colswarm_run": 1``);
+    None if there is none; RunFolderError if it is unreadable or someone else's."""
+    path = Path(folder) / "manifest.json"
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        return None
+    except (OSError, UnicodeDecodeError) as e:
+        raise RunFolderError(f"{path}: cannot be read ({e})") from None
+    try:
+        man = json.loads(text)
+    except ValueError:
+        raise RunFolderError(f"{path}: not valid JSON (truncated or not a colswarm "
+                             "manifest)") from None
+    if not isinstance(man, dict) or man.get("colswarm_run") != 1:
+        raise RunFolderError(f"{path}: not a colswarm run's manifest (no \"colswarm_run\": 1)")
+    return man
+
+
+def prepare_out_dir(out: Path, clean: bool = True) -> Path:
     """Create the run folder (or reuse one that holds a previous colswarm run).
-    Refuse a file, or a non-empty folder that is not a run folder, with OutputError."""
+    Refuse a file, or a non-empty folder whose manifest does not say it is a
+    colswarm run (another program's folder is never overwritten), with
+    OutputError."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise OutputError(f"--out {out}: exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()) and not (out / "manifest.json").exists():
-        raise OutputError(f"--out {out}: folder is not empty and holds no colswarm run; "
-                          "choose another folder")
+    if out.is_dir() and any(f.name != LOCK for f in out.iterdir()):
+        try:
+            ours = read_manifest(out) is not None
+        except RunFolderError:
+            ours = False
+        if not ours:
+            raise OutputError(f"--out {out}: folder is not empty and holds no colswarm run; "
+                              "choose another folder")
     problem = writable_folder(out)
     if problem:
         raise OutputError(f"--out {out}: cannot be written ({problem})")
-    for stale in out.glob(".*.tmp"):  # left by a write that a kill -9 cut short
-        stale.unlink(missing_ok=True)
+    if clean:
+        remove_stale(out)
     return out
+
+
+def remove_stale(out: Path) -> None:
+    """Remove the temporary files of writes that a kill -9 cut short.  Only call
+    it holding the folder's lock (or where no other run can write), since a
+    live run's temporary files look the same."""
+    for stale in Path(out).glob(".*.tmp"):
+        stale.unlink(missing_ok=True)
+
+
+class FolderLock:
+    """An exclusive lock on a run folder for as long as a run writes into it
+    (``fcntl.flock`` on ``DIR/.colswarm.lock``: the kernel drops it when the
+    process dies, so a kill -9 leaves no lock held, only the file, which the
+    next run takes over).  A second run into a busy folder is refused with
+    OutputError naming the process that holds it.  The file is removed on
+    release; a process that locked a file just removed notices (the path no
+    longer names its file) and tries again."""
+
+    def __init__(self, folder: Path):
+        self.folder = Path(folder)
+        self.fd: int | None = None
+
+    def acquire(self) -> "FolderLock":
+        import fcntl
+
+        path = self.folder / LOCK
+        for _ in range(100):
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                try:
+                    holder = os.pread(fd, 200, 0).decode(errors="replace").strip()
+                finally:
+                    os.close(fd)
+                raise OutputError(f"--out {self.folder}: another colswarm run is writing into it "
+                                  f"({holder or 'another process'}); wait for it or choose "
+                                  "another folder") from None
+            try:
+                same = os.fstat(fd).st_ino == os.stat(path).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                os.ftruncate(fd, 0)
+                os.pwrite(fd, f"pid {os.getpid()} on {platform.node()}\n".encode(), 0)
+                self.fd = fd
+                return self
+            os.close(fd)  # its holder removed it as we locked it: lock the new one
+        raise OutputError(f"--out {self.folder}: cannot lock {path}")
+
+    def release(self) -> None:
+        if self.fd is not None:
+            try:
+                os.unlink(self.folder / LOCK)  # before unlocking: see acquire
+            except FileNotFoundError:
+                pass
+            os.close(self.fd)
+            self.fd = None
+
+    def __enter__(self) -> "FolderLock":
+        return self.acquire()
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
 
 
 def writable_folder(folder: Path) -> str | None:
@@ -170,7 +264,8 @@ def writable_folder(folder: Path) -> str | None:
 
 def versions() -> dict[str, str]:
     out = {"python": platform.python_version()}
-    for pkg in ("colswarm", "numpy", "scipy", "pymunk", "tqdm"):
+    # every package whose version can change the numbers a run writes
+    for pkg in ("colswarm", "numpy", "scipy", "numba", "llvmlite", "pymunk", "tqdm"):
         try:
             out[pkg] = metadata.version(pkg)
         except metadata.PackageNotFoundError:
@@ -292,11 +387,32 @@ def start_run(out: Path, sc: Any, laws: Any, contacts: str, resuming: bool = Fal
         for name in RESULT_FILES + (CHECKPOINT,):
             (out / name).unlink(missing_ok=True)
     man = {"colswarm_run": 1, "status": "running",
-           "message": "in progress, or killed: `colswarm run --resume` continues from the "
-                      "last checkpoint", "scenario": sc.to_dict(), "pattern": laws.pattern,
+           "message": "in progress, or killed (if the folder holds a checkpoint.npz, "
+                      "`colswarm run --resume` continues from it)", "scenario": sc.to_dict(), "pattern": laws.pattern,
            "pattern_label": laws.label, "contacts": contacts}
     text = json.dumps(man, indent=2) + "\n"
     atomic_write(out / "manifest.json", lambda fh: fh.write(text), "w")
+
+
+def mark_failed(out: Path, message: str, status: str = "failed") -> None:
+    """Rewrite a run folder's "running" manifest as "failed" with ``message``
+    (a run that stopped on an error is never left looking as if it ran on)."""
+    path = Path(out) / "manifest.json"
+    try:
+        man = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return
+    if not isinstance(man, dict) or man.get("status") != "running":
+        return
+    man["status"] = status
+    hint = (" (its last checkpoint is kept: `colswarm run --resume` continues from it)"
+            if (Path(out) / CHECKPOINT).is_file() else "")
+    man["message"] = message + hint
+    text = json.dumps(man, indent=2) + "\n"
+    try:
+        atomic_write(path, lambda fh: fh.write(text), "w")
+    except OSError:
+        pass  # the disk that failed the run may refuse this too; the folder says "running"
 
 
 def write_checkpoint(out: Path, state: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
@@ -319,8 +435,14 @@ def load_checkpoint(folder: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]
         with np.load(path, allow_pickle=False) as z:
             state = {k: z[k] for k in z.files}
         meta = json.loads(str(state.pop("meta")))
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as e:
-        raise RunFolderError(f"{path}: not a readable checkpoint ({e})") from None
+        if not isinstance(meta, dict) or not {"scenario", "contacts", "stability_every"} <= set(meta):
+            raise KeyError("meta")
+        for key in ("k", "p", "rows"):
+            if key not in state:
+                raise KeyError(key)
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
+        raise RunFolderError(f"{path}: not a readable checkpoint ({type(e).__name__}: {e}); "
+                             "it cannot be resumed") from None
     return meta, state
 
 
@@ -328,24 +450,53 @@ class RunFolderError(ValueError):
     """A folder that is not a (complete) colswarm run."""
 
 
-def load_run(folder: Path) -> dict[str, Any]:
-    """Read a run folder: {'manifest', 'positions', 'steps', 'metrics' (dict of columns)}."""
-    folder = Path(folder)
-    if not (folder / "manifest.json").is_file():
-        raise RunFolderError(f"{folder}: not a colswarm run folder (no manifest.json)")
-    man = json.loads((folder / "manifest.json").read_text())
-    with np.load(folder / "trajectory.npz") as z:
-        positions, steps = z["positions"], z["steps"]
-    with open(folder / "metrics.csv", newline="") as fh:
-        reader = csv.reader(fh)
-        header = next(reader)
-        data = np.array([[float(x) for x in row] for row in reader]).reshape(-1, len(header))
-    out = {"manifest": man, "positions": positions, "steps": steps,
-           "metrics": {h: data[:, i] for i, h in enumerate(header)}}
-    if (folder / "stability.csv").is_file():
-        with open(folder / "stability.csv", newline="") as fh:
+def _read_csv(path: Path) -> dict[str, np.ndarray]:
+    try:
+        with open(path, newline="") as fh:
             reader = csv.reader(fh)
             header = next(reader)
-            sdata = np.array([[float(x) for x in row] for row in reader]).reshape(-1, len(header))
-        out["stability"] = {h: sdata[:, i] for i, h in enumerate(header)}
+            data = np.array([[float(x) for x in row] for row in reader])
+    except StopIteration:
+        raise RunFolderError(f"{path}: empty (truncated?)") from None
+    except (OSError, ValueError, UnicodeDecodeError) as e:
+        raise RunFolderError(f"{path}: unreadable ({type(e).__name__}: {e})") from None
+    try:
+        data = data.reshape(-1, len(header))
+    except ValueError:
+        raise RunFolderError(f"{path}: rows do not match its header (truncated?)") from None
+    return {h: data[:, i] for i, h in enumerate(header)}
+
+
+def load_run(folder: Path) -> dict[str, Any]:
+    """Read a run folder: {'manifest', 'positions', 'steps', 'metrics' (dict of
+    columns)[, 'stability']}.  A folder whose run is still going or was killed
+    before its records were written, or whose files are truncated, raises
+    RunFolderError saying which."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise RunFolderError(f"{folder}: no such run folder")
+    man = read_manifest(folder)
+    if man is None:
+        raise RunFolderError(f"{folder}: not a colswarm run folder (no manifest.json)")
+    status = man.get("status")
+    missing = [n for n in ("trajectory.npz", "metrics.csv") if not (folder / n).is_file()]
+    if missing:
+        why = {"running": "its run is still running, or was killed before it wrote its records",
+               "failed": f"its run failed ({man.get('message', '')})"}.get(
+            str(status), f"its manifest says {status!r}")
+        hint = "; `colswarm run --resume` continues it" if (folder / CHECKPOINT).is_file() else ""
+        raise RunFolderError(f"{folder}: {' and '.join(missing)} missing: {why}{hint}")
+    try:
+        with np.load(folder / "trajectory.npz", allow_pickle=False) as z:
+            positions, steps = z["positions"], z["steps"]
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
+        raise RunFolderError(f"{folder}/trajectory.npz: unreadable ({type(e).__name__}: {e}; "
+                             "truncated?)") from None
+    if positions.ndim != 3 or positions.shape[2] != 2 or len(steps) != len(positions):
+        raise RunFolderError(f"{folder}/trajectory.npz: positions {positions.shape} and steps "
+                             f"{steps.shape} do not match (frames, N, 2) and (frames,)")
+    out = {"manifest": man, "positions": positions, "steps": steps,
+           "metrics": _read_csv(folder / "metrics.csv")}
+    if (folder / "stability.csv").is_file():
+        out["stability"] = _read_csv(folder / "stability.csv")
     return out

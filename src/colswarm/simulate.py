@@ -20,7 +20,7 @@ import numpy as np
 from tqdm import tqdm
 
 from . import kernels
-from .config import Scenario
+from .config import RUNAWAY_COORD, Scenario
 from .controller import Control, Controller
 from .laws.potentials import sqnorm
 from .metrics import COLUMNS, MetricsRecorder
@@ -38,6 +38,30 @@ def initial_positions(scenario: Scenario) -> np.ndarray:
         rng = np.random.default_rng(f.seed)
         p += f.jitter * rng.standard_normal(p.shape)
     return p
+
+
+def memory_needed(scenario: Scenario, steps: int | None = None,
+                  record_every: int | None = None) -> int:
+    """Bytes a run keeps in memory for its records: the recorded frames, the
+    metrics rows and the per-step timings (the world and the controller's
+    arrays come on top, about 3 kB per robot)."""
+    K = scenario.run.steps if steps is None else steps
+    every = record_every or scenario.run.record_every
+    frames = K // every + 2
+    n = scenario.n_robots
+    return frames * n * 16 + (K + 1) * (len(COLUMNS) + len(PARTS) + 1) * 8 + n * 3000
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available to a new allocation (Linux MemAvailable), or None."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
 
 
 def _sub(state: dict[str, np.ndarray], prefix: str) -> dict[str, np.ndarray]:
@@ -334,6 +358,9 @@ class Simulation:
                     same, finite = False, bool(np.all(np.isfinite(p_next)))
                 if not finite:
                     raise Diverged(f"diverged at step {k}: the engine returned non-finite positions")
+                if p_next.max() > RUNAWAY_COORD or p_next.min() < -RUNAWAY_COORD:
+                    raise Diverged(f"diverged at step {k}: a robot left +-{RUNAWAY_COORD:g} (runaway; "
+                                   "the engine cannot hold coordinates much larger)")
                 if not same:  # no prediction, or a contact was resolved
                     t3 = time.perf_counter()
                     if job is not None:  # only the robots held back differ

@@ -1,0 +1,5 @@
+"""``python -m colswarm``: the same as the ``colswarm`` command."""
+
+from .cli import entry
+
+entry()
