@@ -38,6 +38,11 @@ from .config import Scenario, load_scenario
 from .parallel import run_parallel
 from .patterns import PATTERNS
 
+#: From the perturbed start (jitter of 0.2 d), the mean formation error must end below a
+#: tenth of its start: the jitter is mostly of short wavelength, which the formation law
+#: (13) removes within a few hundred steps at eps = 0.1; a law that does not pull robots
+#: to their offsets (or diverges) keeps it.
+CONVERGED_FORMATION = 0.1
 #: Vg below 1 % of its start: the target terms alone shrink it by (1 - 2 alpha kg)^(2k),
 #: 1 % by k = 2300 with the paper's gains; the convergence runs have 3000 steps.
 CONVERGED_VG = 1e-2
@@ -54,7 +59,7 @@ LARGE_RADIUS = 10.0
 #: and fall gives about 2; above 6 it has swung up and down at least three times.
 OSCILLATORY_INDEX = 6.0
 
-SCENARIOS = ("trajectory", "stability", "convergence")
+SCENARIOS = ("trajectory", "stability", "convergence", "convergence_perturbed")
 
 
 # ----------------------------------------------------------------- scenarios
@@ -76,42 +81,54 @@ def scenarios(root: Path, scale: str) -> dict[str, Scenario]:
     if scale == "small":
         out = {"trajectory": small(out["trajectory"], steps=400),
                "stability": small(out["stability"], steps=300),
-               "convergence": small(out["convergence"], steps=2500)}
+               "convergence": small(out["convergence"], steps=2500),
+               "convergence_perturbed": small(out["convergence_perturbed"], steps=2500)}
     for name in out:
         out[name] = out[name].with_overrides({"run.record_every": 1 if scale == "small" else 2})
     return out
 
 
 # ---------------------------------------------------------------------- cases
-def run_case(name: str, scenario: dict[str, Any], pattern: str, contacts: str,
-             stability: bool, out: str) -> dict[str, Any]:
+def run_case(name: str, scenario: dict[str, Any], stability_every: int | None,
+             out: str) -> dict[str, Any]:
+    """One run of the report, from its resolved scenario (pattern and contact mode
+    included, so its manifest says exactly what ran), into its folder."""
     from .records import write_run
     from .simulate import Simulation
 
     sc = Scenario.from_dict(scenario)
     t0 = time.perf_counter()
-    r = Simulation(sc, pattern=pattern, contacts=contacts, pipelined=False).run(
-        stability_every=1 if stability else None)
+    r = Simulation(sc, pipelined=False).run(stability_every=stability_every)
     write_run(r, Path(out))
-    return {"name": name, "pattern": pattern, "status": r.status, "message": r.message,
+    return {"name": name, "status": r.status, "message": r.message,
             "wall_s": time.perf_counter() - t0, "dir": out}
 
 
-def plan(scs: dict[str, Scenario], out: Path) -> list[tuple[Any, ...]]:
+def plan(scs: dict[str, Scenario], out: Path) -> list[tuple[str, dict[str, Any], int | None, str]]:
+    """The report's runs: (name, resolved scenario, stability stride, folder)."""
     cases = []
     traj = scs["trajectory"]
-    free_data = {**traj.to_dict(), "obstacles": [], "name": traj.name + "-free"}
+    free = Scenario.from_dict({**traj.to_dict(), "obstacles": [], "name": traj.name + "-free"})
+
+    def case(name: str, sc: Scenario, pattern: str, mode: str = "detect",
+             every: int | None = None) -> None:
+        resolved = sc.with_overrides({"control.pattern": pattern, "run.contacts": mode})
+        cases.append((name, resolved.to_dict(), every, str(out / "runs" / name)))
+
     for p in PATTERNS:
         for mode in ("detect", "resolve"):
-            cases.append((f"trajectory-{p}-{mode}", traj.to_dict(), p, mode, False,
-                          str(out / "runs" / f"trajectory-{p}-{mode}")))
-        cases.append((f"trajectory-{p}-free", free_data, p, "detect", False,
-                      str(out / "runs" / f"trajectory-{p}-free")))
-        cases.append((f"stability-{p}", scs["stability"].to_dict(), p, "detect", True,
-                      str(out / "runs" / f"stability-{p}")))
-        cases.append((f"convergence-{p}", scs["convergence"].to_dict(), p, "detect", False,
-                      str(out / "runs" / f"convergence-{p}")))
+            case(f"trajectory-{p}-{mode}", traj, p, mode)
+        case(f"trajectory-{p}-free", free, p)
+        case(f"stability-{p}", scs["stability"], p, every=1)
+        case(f"convergence-{p}", scs["convergence"], p)
+        case(f"convergence_perturbed-{p}", scs["convergence_perturbed"], p)
     return cases
+
+
+def case_key(case: tuple[str, dict[str, Any], int | None, str]) -> str:
+    from .records import run_key
+
+    return run_key(Scenario.from_dict(case[1]), stability_every=case[2])
 
 
 # -------------------------------------------------------------------- measures
@@ -166,6 +183,21 @@ def trajectory_measures(run: dict[str, Any], free: dict[str, Any], sc: Scenario)
     }
 
 
+def convergence_measures(run: dict[str, Any]) -> dict[str, Any]:
+    """Vg and formation error at the start and end of a convergence run (Fig. 7)."""
+    m = run["metrics"]
+    vg, fe = m["Vg"], m["formation_error_mean"]
+    return {
+        "status": _status(run),
+        "complete": run["manifest"]["status"] == "complete",
+        "vg0": float(vg[0]), "vg_end": float(vg[-1]),
+        "vg_ratio": float(vg[-1] / vg[0]) if vg[0] else 0.0,
+        "mono": bool(np.all(np.diff(vg) <= 1e-9 * vg[0])),
+        "fe0": float(fe[0]), "fe_end": float(fe[-1]),
+        "fe_ratio": float(fe[-1] / fe[0]) if fe[0] else 0.0,
+    }
+
+
 def _status(run: dict[str, Any]) -> str:
     man = run["manifest"]
     return "complete" if man["status"] == "complete" else f"{man['status']} at step {man['steps']}"
@@ -217,13 +249,10 @@ def report(out: Path, scs: dict[str, Scenario], runs: dict[str, dict[str, Any]],
     rows = []
     conv_ok = {}
     for p in P:
-        vg = runs[f"convergence-{p}"]["metrics"]["Vg"]
-        mono = bool(np.all(np.diff(vg) <= 1e-9 * vg[0]))
-        ratio = float(vg[-1] / vg[0]) if vg[0] else 0.0
-        conv_ok[p] = mono and ratio <= CONVERGED_VG
-        conv_ok[p] = conv_ok[p] and runs[f"convergence-{p}"]["manifest"]["status"] == "complete"
-        rows.append(f"| ({p}) | {_status(runs[f'convergence-{p}'])} | {vg[0]:.4g} | {vg[-1]:.4g} | "
-                    f"{ratio:.3g} | {_fmt(mono)} | {_v(conv_ok[p])} |")
+        c = convergence_measures(runs[f"convergence-{p}"])
+        conv_ok[p] = c["mono"] and c["vg_ratio"] <= CONVERGED_VG and c["complete"]
+        rows.append(f"| ({p}) | {c['status']} | {c['vg0']:.4g} | {c['vg_end']:.4g} | "
+                    f"{c['vg_ratio']:.3g} | {_fmt(c['mono'])} | {_v(conv_ok[p])} |")
     v = _v(all(conv_ok.values()), partly=any(conv_ok.values()) and not all(conv_ok.values()))
     verdicts.append(("Fig. 7: all patterns converge to the target", v))
     L.append("## 1. Convergence without collision (Fig. 7)\n")
@@ -231,10 +260,35 @@ def report(out: Path, scs: dict[str, Scenario], runs: dict[str, dict[str, Any]],
              "passed\"\n")
     L.append(f"Vg = sum_i kg (x_i - xg + a d)^2 (per-rank targets, no obstacles). Holds for a "
              f"pattern if Vg never increases and ends below {CONVERGED_VG:g} of its start.\n")
+    L.append("In the paper's setting the robots start exactly in formation, so the formation "
+             "and robot-robot terms stay 0 and every pattern gives the same Vg (the target term "
+             "alone): this part cannot tell the patterns apart. The second table starts from a "
+             "perturbed grid (`convergence_perturbed.toml`: jitter 0.2 d, seeded, target 200 d "
+             "farther), where the formation law acts.\n")
     L.append("| pattern | run | Vg[0] | Vg[end] | ratio | never increases | verdict |\n"
              "|---|---|---|---|---|---|---|")
     L += rows
-    L.append(f"\n**Verdict: {v}.**\n")
+    L.append(f"\n**Verdict (paper's setting): {v}.**\n")
+    rows = []
+    pert_ok = {}
+    for p in P:
+        c = convergence_measures(runs[f"convergence_perturbed-{p}"])
+        pert_ok[p] = (c["complete"] and c["vg_ratio"] <= CONVERGED_VG
+                      and c["fe_ratio"] <= CONVERGED_FORMATION)
+        rows.append(f"| ({p}) | {c['status']} | {c['vg_ratio']:.3g} | {_fmt(c['mono'])} | "
+                    f"{c['fe0']:.3g} | {c['fe_end']:.3g} | {c['fe_ratio']:.3g} | "
+                    f"{_v(pert_ok[p])} |")
+    v = _v(all(pert_ok.values()), partly=any(pert_ok.values()) and not all(pert_ok.values()))
+    verdicts.append(("Fig. 7 from a perturbed start: all patterns converge (target and "
+                     "formation)", v))
+    L.append(f"From the perturbed start a pattern converges if its run completes, Vg ends below "
+             f"{CONVERGED_VG:g} of its start and the mean formation error below "
+             f"{CONVERGED_FORMATION:g} of its start (Vg need not fall at every step here: the "
+             "formation law moves robots against their own targets while it repairs the grid).\n")
+    L.append("| pattern | run | Vg ratio | Vg never increases | formation error at start | "
+             "at end | ratio | verdict |\n|---|---|---|---|---|---|---|---|")
+    L += rows
+    L.append(f"\n**Verdict (perturbed start): {v}.**\n")
 
     # --- oscillation
     L.append("## 2. Oscillation near obstacles (Figs. 8-10)\n")
@@ -362,21 +416,10 @@ def report(out: Path, scs: dict[str, Scenario], runs: dict[str, dict[str, Any]],
     return text
 
 
-def _final(folder: Path) -> str | None:
-    """'complete' or 'diverged' for a run folder whose run ended, else None."""
-    import json
-
-    try:
-        status = json.loads((folder / "manifest.json").read_text())["status"]
-    except (OSError, ValueError, KeyError):
-        return None
-    return status if status in ("complete", "diverged") else None
-
-
 def reproduce(root: Path, out: Path, scale: str, workers: int, progress: bool = True,
               videos: bool = True) -> tuple[Path, str]:
     from .plots import plot_runs
-    from .records import atomic_write, load_run
+    from .records import atomic_write, load_run, reusable
     from .render import VideoOptions, render_run
     from .table2 import COLUMNS as T2COLS
     from .table2 import run_table2
@@ -385,18 +428,23 @@ def reproduce(root: Path, out: Path, scale: str, workers: int, progress: bool = 
     scs = scenarios(root, scale)
     out.mkdir(parents=True, exist_ok=True)
     cases = plan(scs, out)
-    # rerunning the command reuses the runs that ended (complete or diverged)
-    todo = [c for c in cases if _final(Path(c[-1])) is None]
+    # a run that ended is reused only if its folder was made from the same inputs
+    todo, reasons = [], {}
+    for c in cases:
+        ok, why = reusable(Path(c[-1]), case_key(c))
+        reasons[c[0]] = why
+        if not ok:
+            todo.append(c)
+    reused = len(cases) - len(todo)
+    if progress:
+        print(f"reproduce ({scale}): {len(cases)} runs: reusing {reused} made from the same "
+              f"inputs, running {len(todo)}")
     results = run_parallel(run_case, todo, workers, progress, desc=f"reproduce ({scale})")
     runs = {c[0]: load_run(Path(c[-1])) for c in cases}
     failed = [(name, r["manifest"]) for name, r in runs.items()
               if r["manifest"]["status"] != "complete"]
-    t2_csv = out / "table2" / "table2.csv"
-    if t2_csv.is_file() and (out / "table2" / "table2.md").is_file() and \
-            len(t2_csv.read_text().splitlines()) == 1 + len(PATTERNS) * len(T2COLS):
-        t2md = (out / "table2" / "table2.md").read_text()
-    else:
-        t2md = run_table2(scs["stability"], out / "table2", workers, None, 1, progress)
+    # its cells are reused by content key too (table2.csv keeps each cell's key)
+    t2md, t2counts = run_table2(scs["stability"], out / "table2", workers, None, 1, progress)
     import csv
 
     with open(out / "table2" / "table2.csv", newline="") as fh:
@@ -425,6 +473,15 @@ def reproduce(root: Path, out: Path, scale: str, workers: int, progress: bool = 
             vids.append(render_run(out / "runs" / f"trajectory-{p}-detect",
                                    out / "videos" / f"trajectory-{p}.mp4", opt, progress=False))
     text = report(out, scs, runs, t2md, t2, figs, vids, scale, time.perf_counter() - t0)
+    ran = {c[0] for c in todo}
+    text += ("\n## Runs reused\n\nA run is reused only when its folder's manifest records the "
+             "same content key (a hash of the resolved scenario, steps, recording, analysis "
+             "stride and numerics version) and its run ended. "
+             f"This report ran {len(todo)} of {len(cases)} runs and reused {reused}; of Table 2 "
+             f"it ran {t2counts['ran']} cells and reused {t2counts['reused']}.\n\n"
+             "| run | ran or reused | why |\n|---|---|---|\n" + "\n".join(
+                 f"| {name} | {'ran' if name in ran else 'reused'} | {why} |"
+                 for name, why in reasons.items()) + "\n")
     if failed:
         text += "\n## Runs that did not complete\n\n" + "\n".join(
             f"- {name}: {man['status']}: {man['message']}" for name, man in failed) + "\n"

@@ -53,15 +53,28 @@ def cases() -> list[Case]:
     return [Case(p, col, key, val) for p in PATTERNS for col, key, val in COLUMNS]
 
 
+def case_scenario(sc: Scenario, case: Case, steps: int | None) -> Scenario:
+    """The scenario of one cell, resolved: its pattern, its column's parameter, its steps."""
+    over: dict[str, Any] = {case.key: case.value, "control.pattern": case.pattern}
+    if steps is not None:
+        over["run.steps"] = steps
+    return sc.with_overrides(over, source=f"table2 ({case.pattern}) {case.column}")
+
+
+def case_key(sc: Scenario, case: Case, steps: int | None, every: int) -> str:
+    from .records import run_key
+
+    return run_key(case_scenario(sc, case, steps), stability_every=every)
+
+
 def run_case(scenario: dict[str, Any], case: Case, steps: int | None, every: int) -> dict[str, Any]:
     """One cell: run the case with the stability analysis; its largest radius."""
     from .simulate import Simulation
 
-    sc = Scenario.from_dict(scenario).with_overrides({case.key: case.value})
+    sc = case_scenario(Scenario.from_dict(scenario), case, steps)
     t0 = time.perf_counter()
     # one process per core: no engine thread (it would only oversubscribe the cores)
-    r = Simulation(sc, pattern=case.pattern, pipelined=False).run(steps=steps,
-                                                                   stability_every=every)
+    r = Simulation(sc, pipelined=False).run(stability_every=every)
     st = r.stability
     assert st is not None
     i = int(np.argmax(st[:, 1]))
@@ -70,32 +83,63 @@ def run_case(scenario: dict[str, Any], case: Case, steps: int | None, every: int
             "wall_s": time.perf_counter() - t0}
 
 
+CSV_COLUMNS = ("pattern", "column", "max_spectral_radius", "at_step", "analysed_steps", "paper",
+               "status", "wall_s", "run_key")
+
+
+def previous_cells(path: Path) -> dict[str, dict[str, Any]]:
+    """The cells of an earlier table2.csv, by content key (none if unreadable)."""
+    try:
+        with open(path, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    except (OSError, UnicodeDecodeError, csv.Error):
+        return {}
+    out = {}
+    for r in rows:
+        try:
+            out[r["run_key"]] = {"pattern": r["pattern"], "column": r["column"],
+                                 "value": float(r["max_spectral_radius"]),
+                                 "at_step": int(r["at_step"]),
+                                 "analysed_steps": int(r["analysed_steps"]),
+                                 "status": r["status"], "wall_s": float(r["wall_s"])}
+        except (KeyError, TypeError, ValueError):
+            continue
+    return out
+
+
 def run_table2(scenario: Path | Scenario, out: Path, workers: int, steps: int | None, every: int,
-               progress: bool = True) -> str:
+               progress: bool = True, reuse: bool = True,
+               scheduler: str | None = None) -> tuple[str, dict[str, int]]:
+    """Compute (or, with ``reuse``, take from OUT/table2.csv the cells whose content
+    key is unchanged) the 30 cells; write table2.csv and table2.md.  Returns the
+    markdown and the counts {"ran": .., "reused": ..}."""
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     if len(sc.obstacles) != 1:
         raise ValueError(f"{sc.name}: Table 2 needs a scenario with one obstacle")
     out.mkdir(parents=True, exist_ok=True)
     todo = cases()
+    keys = {c: case_key(sc, c, steps, every) for c in todo}
+    old = previous_cells(out / "table2.csv") if reuse else {}
+    by = {(c.pattern, c.column): old[keys[c]] for c in todo if keys[c] in old}
+    missing = [c for c in todo if (c.pattern, c.column) not in by]
     data = sc.to_dict()
-    results = run_parallel(run_case, [(data, c, steps, every) for c in todo], workers,
-                           progress, desc="table2")
-    by = {(r["pattern"], r["column"]): r for r in results}
+    results = run_parallel(run_case, [(data, c, steps, every) for c in missing], workers,
+                           progress, desc="table2", scheduler=scheduler)
+    by.update({(r["pattern"], r["column"]): r for r in results})
     from .records import atomic_write
 
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["pattern", "column", "max_spectral_radius", "at_step", "analysed_steps",
-                "paper", "status", "wall_s"])
+    w.writerow(CSV_COLUMNS)
     for c in todo:
         r = by[(c.pattern, c.column)]
         paper = PAPER[c.pattern][[col for col, _, _ in COLUMNS].index(c.column)]
         w.writerow([c.pattern, c.column, repr(r["value"]), r["at_step"], r["analysed_steps"],
-                    paper, r["status"], round(r["wall_s"], 2)])
+                    paper, r["status"], round(r["wall_s"], 2), keys[c]])
     atomic_write(out / "table2.csv", lambda fh: fh.write(buf.getvalue()), "w")
     md = markdown(by, steps if steps is not None else sc.run.steps, every)
     atomic_write(out / "table2.md", lambda fh: fh.write(md), "w")
-    return md
+    return md, {"ran": len(missing), "reused": len(todo) - len(missing)}
 
 
 def markdown(by: dict[tuple[str, str], dict[str, Any]], steps: int, every: int) -> str:
