@@ -1,0 +1,284 @@
+"""Bad input and hostile use of the command line: one-line errors (exit 2), no
+data lost, nothing half-written, manifests that say how a run ended."""
+
+from __future__ import annotations
+
+import errno
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from colswarm.cli import main
+
+from .conftest import ROOT
+
+SCENARIO = """
+name = "err"
+[formation]
+ranks = 5
+files = 5
+head_x = 0.0
+center_y = 0.0
+[target]
+xg = 60.0
+[[obstacles]]
+x = 6.0
+y = 0.4
+radius = 1.0
+ko = 450.0
+sigma_o = 1.5
+[run]
+steps = 20
+"""
+
+
+@pytest.fixture
+def scenario(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text(SCENARIO)
+    return path
+
+
+def one_line_error(capsys, *needles):
+    err = capsys.readouterr().err.strip()
+    assert "Traceback" not in err and len(err.splitlines()) == 1, err
+    for n in needles:
+        assert n in err, err
+    return err
+
+
+def test_a_foreign_folder_with_a_manifest_is_never_overwritten(scenario, tmp_path, capsys):
+    app = tmp_path / "webapp"
+    app.mkdir()
+    (app / "manifest.json").write_text('{"name": "my-app", "icons": []}')
+    (app / "metrics.csv").write_text("a,b\n1,2\n")
+    assert main(["run", str(scenario), "--out", str(app), "--quiet"]) == 2
+    one_line_error(capsys, "holds no colswarm run")
+    assert (app / "manifest.json").read_text() == '{"name": "my-app", "icons": []}'
+    assert (app / "metrics.csv").read_text() == "a,b\n1,2\n"
+    assert sorted(p.name for p in app.iterdir()) == ["manifest.json", "metrics.csv"]
+
+
+def test_a_second_run_into_a_busy_folder_is_refused(scenario, tmp_path, capsys):
+    from colswarm.records import FolderLock
+
+    out = tmp_path / "busy"
+    assert main(["run", str(scenario), "--out", str(out), "--quiet"]) == 0
+    before = (out / "metrics.csv").read_bytes()
+    with FolderLock(out):  # as another run would hold it
+        assert main(["run", str(scenario), "--out", str(out), "--quiet", "--steps", "5"]) == 2
+        one_line_error(capsys, "another colswarm run", f"pid {os.getpid()}")
+    assert (out / "metrics.csv").read_bytes() == before
+    # released: the folder can be used again, and no lock file is left behind
+    assert main(["run", str(scenario), "--out", str(out), "--quiet", "--steps", "5"]) == 0
+    assert not (out / ".colswarm.lock").exists()
+
+
+def test_a_lock_held_by_another_process_is_refused(scenario, tmp_path, capsys):
+    out = tmp_path / "busy2"
+    out.mkdir()
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time; from colswarm.records import FolderLock; "
+         f"FolderLock({str(out)!r}).acquire(); print('locked', flush=True); time.sleep(60)"],
+        stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        assert main(["run", str(scenario), "--out", str(out), "--quiet"]) == 2
+        one_line_error(capsys, f"pid {holder.pid}")
+    finally:
+        holder.kill()
+        holder.wait()
+    # the kernel dropped the dead holder's lock: the next run takes the folder
+    assert main(["run", str(scenario), "--out", str(out), "--quiet"]) == 0
+
+
+@pytest.mark.parametrize("override, field", [
+    ("formation.head_x=-4e9", "formation.head_x"),
+    ("formation.jitter=1e9", "formation.jitter"),
+    ("formation.spacing=1e300", "formation.spacing"),
+    ("obstacles.0.x=-4e9", "obstacles.0.x"),
+    ("target.xg=1e12", "target.xg"),
+    ("formation.center_y=9.99999e6", "formation.center_y"),  # within the bound, the files are not
+])
+def test_coordinates_the_engine_cannot_hold_are_refused(scenario, tmp_path, capsys, override,
+                                                         field):
+    out = tmp_path / "never"
+    assert main(["run", str(scenario), "--set", override, "--set", "formation.files=100",
+                 "--out", str(out), "--quiet"]) == 2
+    one_line_error(capsys, field)
+    assert not out.exists()
+
+
+def test_a_runaway_swarm_stops_as_diverged_with_its_records(scenario, tmp_path, monkeypatch):
+    import colswarm.simulate as simulate
+    from colswarm.config import load_scenario
+    from colswarm.simulate import Simulation
+
+    # the head rank starts at x = 3.9 and heads for the target at 60 (about 0.06 per
+    # step): with the bound lowered to 4.2 it crosses it after a few steps, which must
+    # stop the run like a real runaway would, keeping the states up to the last one
+    monkeypatch.setattr(simulate, "RUNAWAY_COORD", 4.2)
+    sc = load_scenario(scenario).with_overrides({"formation.head_x": 3.9})
+    r = Simulation(sc).run()
+    assert r.status == "diverged" and "runaway" in r.message
+    k = int(r.message.split("step ")[1].split(":")[0])
+    assert k > 2 and r.steps_done == k and len(r.metrics) == k + 1
+    assert 4.1 < np.abs(r.positions[-1]).max() <= 4.2  # the last state kept is within it
+
+
+def test_records_that_cannot_fit_in_memory_are_refused_before_anything(scenario, tmp_path,
+                                                                        capsys, monkeypatch):
+    import colswarm.simulate as simulate
+
+    monkeypatch.setattr(simulate, "available_memory", lambda: 50_000_000)
+    out, video = tmp_path / "a" / "b", tmp_path / "v" / "w" / "x.mp4"
+    assert main(["run", str(scenario), "--steps", "10000000", "--out", str(out),
+                 "--video", str(video), "--quiet"]) == 2
+    one_line_error(capsys, "run.steps", "GiB")
+    assert not (tmp_path / "a").exists() and not (tmp_path / "v").exists()
+    # the estimate is of the right size: 10M steps of 25 robots, a frame every step
+    need = simulate.memory_needed(
+        __import__("colswarm.config", fromlist=["x"]).load_scenario(scenario).with_overrides(
+            {"run.steps": 10_000_000}))
+    assert 10_000_001 * 25 * 16 < need < 10_000_001 * 25 * 16 * 1.5
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--set", "obstacles.².ko=1"], "obstacles.²"),
+    (["--every", "3"], "--stability"),
+    (["--no-checkpoint", "--checkpoint-every", "5"], "--no-checkpoint"),
+    (["--checkpoint-every", "-1"], "--checkpoint-every"),
+    (["--stability", "--every", "0"], "--every"),
+])
+def test_bad_flags_are_one_line_errors(scenario, tmp_path, capsys, args, needle):
+    out = tmp_path / "never"
+    assert main(["run", str(scenario), "--out", str(out), "--quiet", *args]) == 2
+    one_line_error(capsys, needle)
+    assert not out.exists()
+
+
+def test_an_unwritable_out_is_reported_as_such(scenario, capsys):
+    assert main(["run", str(scenario), "--out", "/proc/colswarm-x", "--quiet"]) == 2
+    err = one_line_error(capsys, "/proc/colswarm-x", "cannot be written")
+    assert "GB free" not in err
+
+
+def test_a_run_that_fails_after_it_started_says_so(scenario, tmp_path, capsys, monkeypatch):
+    import colswarm.records as records
+
+    def full_disk(result, out):
+        raise OSError(errno.ENOSPC, "No space left on device", str(out / "trajectory.npz"))
+
+    monkeypatch.setattr(records, "write_run", full_disk)
+    out = tmp_path / "full"
+    assert main(["run", str(scenario), "--out", str(out), "--quiet"]) == 2
+    err = one_line_error(capsys, "trajectory.npz", "No space left")
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["status"] == "failed" and "No space left" in man["message"]
+    # no checkpoint was written (a 20-step run), so nothing points to --resume
+    assert not (out / "checkpoint.npz").exists()
+    assert "--resume" not in man["message"] and "--resume" not in err
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]
+
+
+def test_render_and_plot_say_what_is_wrong_with_a_run_folder(scenario, tmp_path, capsys):
+    from colswarm.records import start_run
+
+    out = tmp_path / "run"
+    assert main(["run", str(scenario), "--out", str(out), "--quiet"]) == 0
+    # killed before its records were written: a manifest "running" and nothing else
+    killed = tmp_path / "killed"
+    killed.mkdir()
+    from colswarm.config import load_scenario
+
+    sc = load_scenario(scenario)
+    start_run(killed, sc, sc.laws(), "detect")
+    for cmd in (["render", str(killed), "-o", str(tmp_path / "k.mp4")],
+                ["plot", str(killed), "-o", str(tmp_path / "figs")]):
+        assert main(cmd + ["--quiet"] if cmd[0] == "render" else cmd) == 2
+        one_line_error(capsys, "still running, or was killed", "trajectory.npz")
+    assert not (tmp_path / "k.mp4").exists()
+    # truncated files
+    for name in ("trajectory.npz", "manifest.json", "metrics.csv"):
+        broken = tmp_path / f"broken-{name}"
+        broken.mkdir()
+        for f in out.iterdir():
+            (broken / f.name).write_bytes(f.read_bytes())
+        data = (broken / name).read_bytes()
+        (broken / name).write_bytes(data[: len(data) // 2])
+        assert main(["plot", str(broken), "-o", str(tmp_path / "figs2")]) == 2
+        one_line_error(capsys, name)
+
+
+def test_resume_from_an_empty_or_corrupt_checkpoint(scenario, tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["run", str(scenario), "--out", str(out), "--quiet"]) == 0
+    for content in (b"", b"PK\x03\x04garbage", b"not a zip at all"):
+        (out / "checkpoint.npz").write_bytes(content)
+        assert main(["run", "--resume", str(out), "--quiet"]) == 2
+        one_line_error(capsys, "checkpoint.npz", "cannot be resumed")
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["bench", "--sizes", ","], "--sizes"),
+    (["bench", "--sizes", "-4"], "--sizes"),
+    (["bench", "--sizes", "10"], "square"),
+    (["table2", "--workers", "0"], "--workers"),
+    (["reproduce", "--workers", "0"], "--workers"),
+])
+def test_other_commands_refuse_bad_numbers(capsys, args, needle):
+    assert main(args) == 2
+    one_line_error(capsys, needle)
+
+
+def test_version_and_python_m(tmp_path):
+    from colswarm.records import git_revision
+
+    for cmd in ([sys.executable, "-m", "colswarm", "--version"],
+                [sys.executable, "-m", "colswarm.cli", "--version"]):
+        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path)
+        assert proc.returncode == 0, proc.stderr
+        from importlib.metadata import version
+
+        assert proc.stdout.startswith(f"colswarm {version('colswarm')} (git ")
+        rev = git_revision()
+        if rev:
+            assert rev in proc.stdout
+
+
+def test_a_terminal_that_cannot_print_unicode_still_gets_its_summary(tmp_path):
+    path = tmp_path / "u.toml"
+    path.write_text(SCENARIO.replace('name = "err"', 'name = "σ-Schwarm"'))
+    env = {**os.environ, "PYTHONIOENCODING": "ascii"}
+    proc = subprocess.run([sys.executable, "-m", "colswarm", "run", str(path), "--out",
+                           str(tmp_path / "out")], capture_output=True, text=True, env=env,
+                          errors="replace")
+    assert proc.returncode == 0, proc.stderr
+    assert "\\u03c3-Schwarm" in proc.stdout  # escaped, not a UnicodeEncodeError
+
+
+def test_manifests_record_the_pattern_and_mode_that_ran(tmp_path):
+    """Simulation(sc, pattern=..., contacts=...) folds them into its scenario, so the
+    manifest describes the run, and a run rebuilt from the manifest is the same run."""
+    from colswarm.config import Scenario, load_scenario
+    from colswarm.records import load_run, write_run
+    from colswarm.simulate import Simulation
+
+    sc = load_scenario(ROOT / "scenarios" / "stability.toml").resized(5, 5).with_overrides(
+        {"run.steps": 30})
+    assert sc.control.pattern == "e" and sc.run.contacts == "detect"
+    r = Simulation(sc, pattern="c", contacts="resolve").run()
+    man = load_run(write_run(r, tmp_path / "a"))["manifest"]
+    assert man["scenario"]["control"]["pattern"] == "c" and man["pattern"] == "c"
+    assert man["scenario"]["run"]["contacts"] == "resolve" and man["contacts"] == "resolve"
+    again = Simulation(Scenario.from_dict(man["scenario"])).run()
+    write_run(again, tmp_path / "b")
+    assert (tmp_path / "a" / "metrics.csv").read_bytes() == \
+        (tmp_path / "b" / "metrics.csv").read_bytes()
+    # and the mode mattered: the detect run of the same pattern differs
+    other = Simulation(sc, pattern="c").run()
+    assert not np.array_equal(other.metrics, r.metrics)
