@@ -153,6 +153,7 @@ def test_records_that_cannot_fit_in_memory_are_refused_before_anything(scenario,
     (["--no-checkpoint", "--checkpoint-every", "5"], "--no-checkpoint"),
     (["--checkpoint-every", "-1"], "--checkpoint-every"),
     (["--stability", "--every", "0"], "--every"),
+    (["--video", "x.avi"], "--video"),
 ])
 def test_bad_flags_are_one_line_errors(scenario, tmp_path, capsys, args, needle):
     out = tmp_path / "never"
