@@ -16,14 +16,86 @@ BLAS thread variables set to 1.
 
 from __future__ import annotations
 
+import json
 import os
 import time
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from typing import Any, Callable, Iterator, Sequence
+from pathlib import Path
+from typing import Any
 
 from tqdm import tqdm
 
 BLAS_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+#: seconds to wait for an existing scheduler to answer: long enough for a busy
+#: cluster's scheduler, short enough that a mistyped host fails while one waits
+CONNECT_TIMEOUT_S = 10.0
+
+
+class SchedulerError(Exception):
+    """A --scheduler that names no reachable scheduler (a bad address, a file that
+    is not a scheduler file, a host that does not answer).  One line."""
+
+
+def scheduler_address(scheduler: str) -> str:
+    """The address in ``scheduler``: the ``address`` of a scheduler JSON file (as
+    ``dask scheduler --scheduler-file`` writes it) if it names a file, else itself."""
+    path = Path(scheduler)
+    if not path.exists():
+        return scheduler
+    where = f"--scheduler {scheduler}"
+    if path.is_dir():
+        raise SchedulerError(f"{where}: is a folder, not a scheduler address or JSON file")
+    # read here rather than by Client(scheduler_file=...): on a file that is not
+    # JSON that fails with a bare AssertionError and leaves a client thread behind
+    try:
+        cfg = json.loads(path.read_bytes().decode("utf-8"))
+    except OSError as e:
+        raise SchedulerError(f"{where}: cannot be read ({e.strerror or e})") from None
+    except (UnicodeDecodeError, ValueError):
+        raise SchedulerError(f"{where}: not a scheduler JSON file (not JSON)") from None
+    if not isinstance(cfg, dict) or not isinstance(cfg.get("address"), str):
+        raise SchedulerError(f"{where}: not a scheduler JSON file (no \"address\")")
+    return cfg["address"]
+
+
+def _probe(address: str, timeout: float) -> None:
+    """Open and close one connection to ``address`` (raising like distributed.Client
+    would).  Done before the Client is made because a Client whose connection
+    failed prints a traceback from its finaliser when the program exits."""
+    import asyncio
+
+    from distributed.comm import connect as open_comm
+
+    async def probe() -> None:
+        comm = await open_comm(address, timeout=timeout)
+        await comm.close()
+
+    try:
+        asyncio.get_running_loop()
+    except RuntimeError:  # no loop running here (the CLI): probe
+        asyncio.run(probe())
+
+
+def connect(scheduler: str, timeout: float | None = None) -> Any:
+    """A distributed.Client to an existing scheduler, or SchedulerError saying why not."""
+    from distributed import Client
+
+    address = scheduler_address(scheduler)
+    shown = scheduler if address == scheduler else f"{scheduler} ({address})"
+    wait = CONNECT_TIMEOUT_S if timeout is None else timeout
+    try:
+        _probe(address, wait)
+        return Client(address, timeout=wait, set_as_default=False)
+    except (ValueError, TypeError) as e:  # distributed's parse of the address
+        raise SchedulerError(f"--scheduler {shown}: not a scheduler address such as "
+                             f"tcp://host:8786, nor a scheduler JSON file ({e})") from None
+    except (OSError, TimeoutError) as e:  # refused, unknown host, no answer in time
+        first = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise SchedulerError(f"--scheduler {shown}: the scheduler could not be reached "
+                             f"({first})") from None
 
 
 @contextmanager
@@ -33,15 +105,15 @@ def dask_client(workers: int | None = None, scheduler: str | None = None) -> Ite
     from distributed import Client, LocalCluster
 
     if scheduler:
-        if os.path.isfile(scheduler):
-            client = Client(scheduler_file=scheduler)
-        else:
-            client = Client(scheduler)
+        client = connect(scheduler)
         try:
             yield client
         finally:
             client.close()
         return
+    if workers is not None and workers < 1:
+        # LocalCluster would take 0 for "as many as cores": refuse instead of guessing
+        raise ValueError(f"workers: must be >= 1, not {workers}")
     import dask
 
     saved = {v: os.environ.get(v) for v in BLAS_VARS}
