@@ -208,7 +208,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Run every case of a sweep file (patterns x seeds x the product of axes, or "
                     "a list of cases) on Dask distributed: an embedded LocalCluster by default, "
                     "or an existing cluster. Each case writes OUT/cases/<id>/; OUT/results.csv "
-                    "gets a row per case as it finishes. Rerunning skips complete cases.",
+                    "gets a row per case as it finishes. Rerunning into the same --out reuses "
+                    "a case only if its folder holds an ended run made from the same inputs "
+                    "(its content key); the others run again.",
     )
     sw.add_argument("sweep_file", metavar="SWEEP.toml", type=Path)
     sw.add_argument("--out", type=Path, required=True, metavar="DIR")
@@ -506,22 +508,28 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import run_sweep
+    from .parallel import SchedulerError
+    from .records import OutputError
+    from .sweep import load_sweep, run_sweep
 
     if args.workers is not None and args.workers < 1:
-        raise UsageError("--workers: must be >= 1")
+        raise UsageError(f"--workers: must be >= 1, not {args.workers}")
+    # the whole sweep file (every case) is validated before anything is created, and
+    # run_sweep reaches the scheduler before it makes --out: a bad input leaves nothing
+    sweep = load_sweep(args.sweep_file)
     try:
-        prepare = args.out
-        prepare.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise UsageError(f"--out {args.out}: cannot be written ({e.strerror or e})") from None
-    s = run_sweep(args.sweep_file, args.out, args.workers, args.scheduler, progress=not args.quiet)
+        s = run_sweep(sweep, args.out, args.workers, args.scheduler, progress=not args.quiet)
+    except (SchedulerError, OutputError) as e:
+        raise UsageError(str(e)) from None
     over = ""
     if "overhead_fraction" in s:
         over = (f"; Dask: {s['compute_s']:.1f} s computing in {s['elapsed_s']:.1f} s wall, "
                 f"idle or scheduling {100 * s['overhead_fraction']:.1f} % of worker time")
-    print(f"Sweep '{s['name']}': {s['cases']} cases, ran {s['ran']}, skipped {s['skipped']} "
-          f"complete, {len(s['failed'])} failed{over}. Wrote {args.out}/results.csv.")
+    because = ", ".join(f"{n} {why}" for why, n in s["ran_because"].items())
+    ran = f"ran {s['ran']}" + (f" ({because})" if because else "")
+    reused = f"reused {s['reused']}" + (" (same inputs)" if s["reused"] else "")
+    print(f"Sweep '{s['name']}': {s['cases']} cases, {ran}, {reused}, {len(s['failed'])} "
+          f"failed or diverged{over}. Wrote {args.out}/results.csv.")
     for cid in s["failed"]:
         print(f"  failed: {cid}", file=sys.stderr)
     return 1 if s["failed"] else 0

@@ -17,10 +17,17 @@ A sweep file (TOML)::
 
 Every case is (pattern, seed, one combination of the axes or one listed case)
 and writes its own run folder ``OUT/cases/<id>/``; ``OUT/results.csv`` has one
-row per case (its parameters, summary metrics, wall time, status) and is
-rewritten as cases finish.  Rerunning the same command skips the cases whose
-folder holds a complete run and reruns failed, interrupted or missing ones.
-A case that raises is recorded as failed with its error; the others go on.
+row per case (the value of every override and every axis it used, summary
+metrics, wall time, status, and whether it was reused) and is rewritten as
+cases finish.  Rerunning a sweep into the same folder reuses a case only if
+its folder holds an ended run (complete or diverged: both are deterministic)
+made from the same inputs, by the content key of colswarm.records.run_key;
+every other case (missing, interrupted, failed, or made from other inputs,
+e.g. after the overrides were edited) is run again over its folder.  A case
+that raises is recorded as failed with its error; the others go on.
+
+A sweep has at most MAX_CASES cases; the count is checked before any list of
+values or cases is made, so a slip such as ``num = 100000000`` fails at once.
 """
 
 from __future__ import annotations
@@ -32,6 +39,7 @@ import math
 import re
 import time
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -43,6 +51,11 @@ from .patterns import PATTERNS
 
 SWEEP_KEYS = ("name", "description", "base", "patterns", "seeds", "stability_every",
               "overrides", "axes", "cases")
+#: The most cases one sweep may have (the product of the axes' lengths, or the
+#: number of listed cases, x patterns x seeds).  Each case is a resolved scenario
+#: in memory and a run folder on disk: an axis of 10^8 values grew past 6 GB
+#: before a single case ran.  Split a larger study into several sweeps.
+MAX_CASES = 100_000
 SUMMARY = ("steps_done", "formation_error_mean_end", "formation_error_max_end", "head_x_end",
            "Vg_end", "min_obstacle_clearance", "min_robot_distance", "contact_steps",
            "max_spectral_radius")
@@ -55,20 +68,28 @@ class SweepCase:
     params: dict[str, Any]  # the dotted overrides of this case (axes or listed), and the seed
     scenario: dict[str, Any]  # the resolved scenario
 
+    def key(self, stability_every: int | None) -> str:
+        """The content key its run folder must record to be reused (colswarm.records)."""
+        from .records import run_key
+
+        return run_key(Scenario.from_dict(self.scenario), stability_every=stability_every)
+
 
 @dataclass(frozen=True)
 class Sweep:
     name: str
     cases: tuple[SweepCase, ...]
-    param_names: tuple[str, ...]
+    param_names: tuple[str, ...]  # the results.csv columns: every override, axis or listed field
     stability_every: int | None
 
 
-def _values(key: str, spec: Any, where: str) -> list[Any]:
+def _axis(key: str, spec: Any, where: str) -> tuple[int, Callable[[], list[Any]]]:
+    """The number of values of an axis, and a function that makes them: the count
+    is known (and checked against MAX_CASES) before a list of that length exists."""
     if isinstance(spec, list):
         if not spec:
             raise ScenarioError(f"{where}: axes.{key}: an empty list")
-        return spec
+        return len(spec), lambda: spec
     if isinstance(spec, dict):
         allowed = {"start", "stop", "step", "num"}
         bad = set(spec) - allowed
@@ -80,19 +101,43 @@ def _values(key: str, spec: Any, where: str) -> list[Any]:
             v = spec.get(name, 1)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ScenarioError(f"{where}: axes.{key}.{name}: must be a finite number")
+        ints = all(isinstance(spec.get(n, 1), int) for n in ("start", "stop", "step"))
         if "num" in spec:
             num = spec["num"]
             if not isinstance(num, int) or num < 1:
                 raise ScenarioError(f"{where}: axes.{key}.num: must be an integer >= 1")
-            vals = np.linspace(start, stop, num)
-        else:
-            step = spec["step"]
-            if step == 0 or (stop - start) / step < 0:
-                raise ScenarioError(f"{where}: axes.{key}.step: must go from start to stop")
-            vals = np.arange(start, stop + step * 1e-9, step)
-        ints = all(isinstance(spec.get(n, 1), int) for n in ("start", "stop", "step"))
-        return [int(v) if ints and "num" not in spec else float(v) for v in vals]
+            return num, lambda: [float(v) for v in np.linspace(start, stop, num)]
+        step = spec["step"]
+        if step == 0 or (stop - start) / step < 0:
+            raise ScenarioError(f"{where}: axes.{key}.step: must go from start to stop")
+        # the length np.arange(start, stop + step * 1e-9, step) will have; a quotient
+        # too large for a float (1e308 / 1e-308) is simply too many values
+        span = (stop - start) / step + 1e-9
+        count = math.ceil(span) if math.isfinite(span) else MAX_CASES + 1
+        return count, lambda: [int(v) if ints else float(v)
+                               for v in np.arange(start, stop + step * 1e-9, step)]
     raise ScenarioError(f"{where}: axes.{key}: must be a list or a range table")
+
+
+def _values(key: str, spec: Any, where: str) -> list[Any]:
+    """The values of one axis (refused above MAX_CASES values)."""
+    count, make = _axis(key, spec, where)
+    if count > MAX_CASES:
+        raise ScenarioError(f"{where}: axes.{key}: {count} values, above the limit of "
+                            f"{MAX_CASES} cases a sweep (colswarm.sweep.MAX_CASES)")
+    return make()
+
+
+def _dotted(data: dict[str, Any], key: str) -> Any:
+    """The value at a dotted field of a resolved scenario ("obstacles.2.ko")."""
+    node: Any = data
+    try:
+        for part in key.split("."):
+            node = node[int(part)] if isinstance(node, list) else node[part]
+    except (KeyError, IndexError, ValueError, TypeError):
+        # a field another case has (a listed case that replaced the obstacle list)
+        return ""
+    return node
 
 
 def _case_id(pattern: str, params: dict[str, Any]) -> str:
@@ -102,11 +147,23 @@ def _case_id(pattern: str, params: dict[str, Any]) -> str:
 
 
 def load_sweep(path: Path) -> Sweep:
+    """Read and validate a sweep file and resolve every case (each one validated
+    like a scenario file): nothing is created, so a caller can refuse a bad sweep
+    before making any folder."""
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        raw = path.read_bytes()
     except FileNotFoundError:
         raise ScenarioError(f"{path}: no such sweep file") from None
+    except IsADirectoryError:
+        raise ScenarioError(f"{path}: is a folder, not a sweep file") from None
+    except OSError as e:
+        raise ScenarioError(f"{path}: cannot be read ({e.strerror or e})") from None
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as e:
+        raise ScenarioError(f"{path}: not a text (UTF-8) file: byte {e.start} is "
+                            f"{raw[e.start]:#04x}; a sweep file is TOML") from None
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"{path}: not valid TOML ({e})") from None
     where = str(path)
@@ -133,18 +190,35 @@ def load_sweep(path: Path) -> Sweep:
     axes, listed = data.get("axes"), data.get("cases")
     if axes is not None and listed is not None:
         raise ScenarioError(f"{where}: give [axes] or [[cases]], not both")
-    combos: list[dict[str, Any]] = [{}]
+    # count the cases before making any list of them (see MAX_CASES)
+    per_case = len(patterns) * len(seeds or [None])
+    counted: list[tuple[str, int, Callable[[], list[Any]]]] = []
     if axes is not None:
         if not isinstance(axes, dict):
             raise ScenarioError(f"{where}: axes: must be a table")
-        for key, spec in axes.items():
-            combos = [{**c, key: v} for c in combos for v in _values(key, spec, where)]
+        counted = [(f"axes.{key}", *_axis(key, spec, where)) for key, spec in axes.items()]
     elif listed is not None:
         if not isinstance(listed, list) or not listed or not all(isinstance(c, dict) for c in listed):
             raise ScenarioError(f"{where}: cases: must be a non-empty array of tables")
+        counted = [("cases", len(listed), lambda: listed)]
+    total = math.prod(n for _, n, _ in counted) * per_case
+    if total > MAX_CASES:
+        field, n, _ = max(counted, key=lambda c: c[1]) if counted else ("patterns", 1, None)
+        raise ScenarioError(
+            f"{where}: {field}: {n} values make {total} cases with the rest of the sweep "
+            f"({len(patterns)} pattern(s) x {len(seeds or [None])} seed(s) x the product of "
+            f"the axes), above the limit of {MAX_CASES} (colswarm.sweep.MAX_CASES); "
+            "split it into smaller sweeps")
+    combos: list[dict[str, Any]] = [{}]
+    if axes is not None:
+        for (_, _, make), key in zip(counted, axes):
+            combos = [{**c, key: v} for c in combos for v in make()]
+    elif listed is not None:
         combos = [dict(c) for c in listed]
     cases = []
-    names: list[str] = []
+    # the columns of results.csv: every override (the same for every case unless an
+    # axis or a listed case sets it too), then the axes, listed fields and the seed
+    names: list[str] = list(overrides)
     for combo in combos:
         for seed in (seeds or [None]):
             params = dict(combo)
@@ -190,11 +264,17 @@ def summarise(folder: Path) -> dict[str, Any]:
 
 
 def run_sweep_case(case: SweepCase, folder: str, stability_every: int | None) -> dict[str, Any]:
-    """Run one case into its folder and return its summary (or its error)."""
-    from .records import write_run
+    """Run one case into its folder (over whatever run it held) and return its
+    summary (or its error)."""
+    from .records import CHECKPOINT, RESULT_FILES, write_run
     from .simulate import Simulation
 
     try:
+        # a run it held came from other inputs or did not end: remove it first (the
+        # manifest before the rest), so that a case which now fails leaves no
+        # numbers from other inputs behind
+        for name in ("manifest.json", *RESULT_FILES, CHECKPOINT):
+            (Path(folder) / name).unlink(missing_ok=True)
         sc = Scenario.from_dict(case.scenario)
         r = Simulation(sc, pipelined=False).run(stability_every=stability_every)
         write_run(r, Path(folder))
@@ -203,11 +283,18 @@ def run_sweep_case(case: SweepCase, folder: str, stability_every: int | None) ->
         return {"status": "failed", "message": f"{type(e).__name__}: {e}".splitlines()[0]}
 
 
-def complete(folder: Path) -> bool:
-    try:
-        return json.loads((folder / "manifest.json").read_text())["status"] == "complete"
-    except (OSError, ValueError, KeyError):
-        return False
+#: short names for reusable()'s reasons, to count them in sweep.json and the CLI
+#: summary (first match wins; a reason none matches is counted under itself)
+WHY = (("no run there", "missing"), ("other inputs", "made from other inputs"),
+       ("no content key", "made by an older colswarm"), ("did not end", "not ended"),
+       ("is missing", "files missing"), ("manifest.json", "no readable manifest"))
+
+
+def why_label(reason: str) -> str:
+    for words, label in WHY:
+        if words in reason:
+            return label
+    return re.sub(r"\s*\(.*\)", "", reason)
 
 
 def write_results(out: Path, sweep: Sweep, rows: dict[str, dict[str, Any]]) -> None:
@@ -215,51 +302,82 @@ def write_results(out: Path, sweep: Sweep, rows: dict[str, dict[str, Any]]) -> N
 
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["case", "pattern", *sweep.param_names, *SUMMARY, "wall_s", "status", "message"])
+    w.writerow(["case", "pattern", *sweep.param_names, *SUMMARY, "wall_s", "status", "message",
+                "reused"])
     for c in sweep.cases:
         r = rows.get(c.id)
         if r is None:
             continue
-        w.writerow([c.id, c.pattern, *[c.params.get(k, "") for k in sweep.param_names],
+        w.writerow([c.id, c.pattern, *[_dotted(c.scenario, k) for k in sweep.param_names],
                     *["" if r.get(k) is None else r.get(k) for k in SUMMARY],
                     "" if r.get("wall_s") is None else round(r["wall_s"], 3), r["status"],
-                    r.get("message", "")])
+                    r.get("message", ""), r.get("reused", "")])
     atomic_write(out / "results.csv", lambda fh: fh.write(buf.getvalue()), "w")
 
 
-def run_sweep(path: Path, out: Path, workers: int | None, scheduler: str | None,
-              progress: bool = True) -> dict[str, Any]:
-    from .parallel import Batch, dask_client
+def _counts(labels: list[str]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for label in labels:
+        out[label] = out.get(label, 0) + 1
+    return out
 
-    sweep = load_sweep(path)
+
+def run_sweep(sweep: Sweep | Path | str, out: Path, workers: int | None, scheduler: str | None,
+              progress: bool = True) -> dict[str, Any]:
+    """Run the cases of ``sweep`` (a Sweep or a sweep file) that ``out`` holds no
+    reusable run of, on Dask.  Raises SchedulerError (colswarm.parallel) for a
+    scheduler that cannot be reached and OutputError (colswarm.records) for an
+    ``out`` that cannot be written, in both cases before creating anything."""
+    from contextlib import ExitStack
+
+    from .parallel import Batch, dask_client
+    from .records import OutputError, atomic_write, reusable
+
+    if not isinstance(sweep, Sweep):
+        sweep = load_sweep(Path(sweep))
+    if workers is not None and workers < 1:
+        raise ValueError(f"workers: must be >= 1, not {workers}")
     out = Path(out)
-    (out / "cases").mkdir(parents=True, exist_ok=True)
-    rows: dict[str, dict[str, Any]] = {}
-    todo = []
-    for c in sweep.cases:
-        folder = out / "cases" / c.id
-        if complete(folder):
-            rows[c.id] = summarise(folder)
-        else:
-            todo.append(c)
-    skipped = len(rows)
-    write_results(out, sweep, rows)
-    t0 = time.perf_counter()
-    stats: dict[str, float] = {}
-    if todo:
-        with dask_client(workers, scheduler) as client:
+    with ExitStack() as stack:
+        client = None
+        if scheduler:
+            # connect first: an address that names no scheduler must not leave an
+            # empty output folder behind
+            client = stack.enter_context(dask_client(None, scheduler))
+        try:
+            (out / "cases").mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise OutputError(f"--out {out}: cannot be written ({e.strerror or e})") from None
+        rows: dict[str, dict[str, Any]] = {}
+        todo: list[SweepCase] = []
+        why: dict[str, str] = {}
+        for c in sweep.cases:
+            folder = out / "cases" / c.id
+            ok, reason = reusable(folder, c.key(sweep.stability_every))
+            if ok:
+                rows[c.id] = {**summarise(folder), "reused": "yes"}
+            else:
+                todo.append(c)
+                why[c.id] = reason
+        reused = len(rows)
+        write_results(out, sweep, rows)
+        t0 = time.perf_counter()
+        stats: dict[str, float] = {}
+        if todo:
+            if client is None:
+                client = stack.enter_context(dask_client(workers, None))
             n_workers = len(client.scheduler_info()["workers"]) or 1
             batch = Batch(client)
             args = [(c, str(out / "cases" / c.id), sweep.stability_every) for c in todo]
             for i, res in batch.run(run_sweep_case, args, progress, desc=f"sweep {sweep.name}"):
-                rows[todo[i].id] = res
+                c = todo[i]
+                rows[c.id] = {**res, "reused": f"no: {why[c.id]}"}
                 write_results(out, sweep, rows)
-            stats = batch.overhead(n_workers)
-    failed = [cid for cid, r in rows.items() if r["status"] != "complete"]
+            stats = {**batch.overhead(n_workers), "workers": n_workers}
+    failed = [c.id for c in sweep.cases if rows[c.id]["status"] != "complete"]
     summary = {"name": sweep.name, "cases": len(sweep.cases), "ran": len(todo),
-               "skipped": skipped, "failed": failed, "wall_s": time.perf_counter() - t0, **stats}
-    from .records import atomic_write
-
+               "ran_because": _counts([why_label(why[c.id]) for c in todo]),
+               "reused": reused, "failed": failed, "wall_s": time.perf_counter() - t0, **stats}
     text = json.dumps(summary, indent=2) + "\n"
     atomic_write(out / "sweep.json", lambda fh: fh.write(text), "w")
     return summary
