@@ -41,6 +41,7 @@ import time
 import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass
+from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
@@ -111,9 +112,10 @@ def _axis(key: str, spec: Any, where: str) -> tuple[int, Callable[[], list[Any]]
         if step == 0 or (stop - start) / step < 0:
             raise ScenarioError(f"{where}: axes.{key}.step: must go from start to stop")
         # the length np.arange(start, stop + step * 1e-9, step) will have; a quotient
-        # too large for a float (1e308 / 1e-308) is simply too many values
+        # too large for a float (1e308 / 1e-308) is counted exactly instead
         span = (stop - start) / step + 1e-9
-        count = math.ceil(span) if math.isfinite(span) else MAX_CASES + 1
+        count = (math.ceil(span) if math.isfinite(span) else
+                 math.floor((Fraction(stop) - Fraction(start)) / Fraction(step)) + 1)
         return count, lambda: [int(v) if ints else float(v)
                                for v in np.arange(start, stop + step * 1e-9, step)]
     raise ScenarioError(f"{where}: axes.{key}: must be a list or a range table")
