@@ -63,8 +63,9 @@ def scheduler_address(scheduler: str) -> str:
 
 def _probe(address: str, timeout: float) -> None:
     """Open and close one connection to ``address`` (raising like distributed.Client
-    would).  Done before the Client is made because a Client whose connection
-    failed prints a traceback from its finaliser when the program exits."""
+    would).  Done before the Client is made so that a bad or silent address never
+    leaves a half-started Client behind: one made with set_as_default=False
+    printed a traceback from its finaliser at exit, after the one-line error."""
     import asyncio
 
     from distributed.comm import connect as open_comm
@@ -88,7 +89,7 @@ def connect(scheduler: str, timeout: float | None = None) -> Any:
     wait = CONNECT_TIMEOUT_S if timeout is None else timeout
     try:
         _probe(address, wait)
-        return Client(address, timeout=wait, set_as_default=False)
+        return Client(address, timeout=wait)
     except (ValueError, TypeError) as e:  # distributed's parse of the address
         raise SchedulerError(f"--scheduler {shown}: not a scheduler address such as "
                              f"tcp://host:8786, nor a scheduler JSON file ({e})") from None
