@@ -163,6 +163,11 @@ def test_sigkill_at_random_moments(tmp_path):
 
 
 def load_run_status(folder):
+    """The manifest's status; None for a folder a kill left before its first
+    manifest (it holds at most the run's lock file, and the next run takes it)."""
+    if not (folder / "manifest.json").exists():
+        assert {p.name for p in folder.iterdir()} <= {".colswarm.lock"}
+        return None
     return json.loads((folder / "manifest.json").read_text())["status"]
 
 
