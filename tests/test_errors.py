@@ -82,8 +82,9 @@ def test_a_lock_held_by_another_process_is_refused(scenario, tmp_path, capsys):
     out = tmp_path / "busy2"
     out.mkdir()
     holder = subprocess.Popen(
-        [sys.executable, "-c", "import sys, time; from colswarm.records import FolderLock; "
-         f"FolderLock({str(out)!r}).acquire(); print('locked', flush=True); time.sleep(60)"],
+        [sys.executable, "-c", ("import sys, time; from colswarm.records import FolderLock; "
+                                f"FolderLock({str(out)!r}).acquire(); print('locked', flush=True); "
+                                "time.sleep(60)")],
         stdout=subprocess.PIPE, text=True)
     try:
         assert holder.stdout.readline().strip() == "locked"
@@ -114,7 +115,7 @@ def test_coordinates_the_engine_cannot_hold_are_refused(scenario, tmp_path, caps
 
 
 def test_a_runaway_swarm_stops_as_diverged_with_its_records(scenario, tmp_path, monkeypatch):
-    import colswarm.simulate as simulate
+    from colswarm import simulate
     from colswarm.config import load_scenario
     from colswarm.simulate import Simulation
 
@@ -132,7 +133,7 @@ def test_a_runaway_swarm_stops_as_diverged_with_its_records(scenario, tmp_path, 
 
 def test_records_that_cannot_fit_in_memory_are_refused_before_anything(scenario, tmp_path,
                                                                         capsys, monkeypatch):
-    import colswarm.simulate as simulate
+    from colswarm import simulate
 
     monkeypatch.setattr(simulate, "available_memory", lambda: 50_000_000)
     out, video = tmp_path / "a" / "b", tmp_path / "v" / "w" / "x.mp4"
@@ -169,7 +170,7 @@ def test_an_unwritable_out_is_reported_as_such(scenario, capsys):
 
 
 def test_a_run_that_fails_after_it_started_says_so(scenario, tmp_path, capsys, monkeypatch):
-    import colswarm.records as records
+    from colswarm import records
 
     def full_disk(result, out):
         raise OSError(errno.ENOSPC, "No space left on device", str(out / "trajectory.npz"))
@@ -241,7 +242,7 @@ def test_version_and_python_m(tmp_path):
 
     for cmd in ([sys.executable, "-m", "colswarm", "--version"],
                 [sys.executable, "-m", "colswarm.cli", "--version"]):
-        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path)
+        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, check=False)
         assert proc.returncode == 0, proc.stderr
         from importlib.metadata import version
 
@@ -257,7 +258,7 @@ def test_a_terminal_that_cannot_print_unicode_still_gets_its_summary(tmp_path):
     env = {**os.environ, "PYTHONIOENCODING": "ascii"}
     proc = subprocess.run([sys.executable, "-m", "colswarm", "run", str(path), "--out",
                            str(tmp_path / "out")], capture_output=True, text=True, env=env,
-                          errors="replace")
+                          errors="replace", check=False)
     assert proc.returncode == 0, proc.stderr
     assert "\\u03c3-Schwarm" in proc.stdout  # escaped, not a UnicodeEncodeError
 

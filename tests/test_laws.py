@@ -113,7 +113,7 @@ def test_min_elliptic_width():
 
 
 def test_obstacle_gradient_circular():
-    diff, dist = pot.obstacle_offsets(np.array([[1.0, 0.0]]), np.array([[0.0, 0.0]]))
+    diff, _ = pot.obstacle_offsets(np.array([[1.0, 0.0]]), np.array([[0.0, 0.0]]))
     strength = np.array([[6000.0]])
     width = np.array([[2.75]])
     v = pot.obstacle_potential(diff, strength, width, width)

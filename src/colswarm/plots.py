@@ -54,7 +54,7 @@ def _trajectories(ax: Any, run: dict[str, Any], sc: Scenario, window: Any = None
     n = pos.shape[1]
     every = max(1, int(np.ceil(n / MAX_PATHS)))
     paths = np.transpose(pos[:, ::every, :], (1, 0, 2))
-    ax.add_collection(LineCollection(paths, colors="k", linewidths=0.15, rasterized=True))
+    ax.add_collection(LineCollection(list(paths), colors="k", linewidths=0.15, rasterized=True))
     _obstacles(ax, sc)
     ax.set_aspect("equal")
     if window is None:

@@ -25,10 +25,10 @@ import platform
 import subprocess
 import tempfile
 import zipfile
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 
@@ -207,7 +207,7 @@ class FolderLock:
         self.folder = Path(folder)
         self.fd: int | None = None
 
-    def acquire(self) -> "FolderLock":
+    def acquire(self) -> Self:
         import fcntl
 
         path = self.folder / LOCK
@@ -244,8 +244,9 @@ class FolderLock:
             os.close(self.fd)
             self.fd = None
 
-    def __enter__(self) -> "FolderLock":
-        return self.acquire()
+    def __enter__(self) -> Self:
+        self.acquire()
+        return self
 
     def __exit__(self, *exc: object) -> None:
         self.release()
@@ -255,8 +256,8 @@ def writable_folder(folder: Path) -> str | None:
     """Create ``folder`` if needed and try a file in it: None if that works, else why not."""
     try:
         Path(folder).mkdir(parents=True, exist_ok=True)
-        probe = tempfile.NamedTemporaryFile(dir=folder, prefix=".probe.", delete=True)
-        probe.close()
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".probe.", delete=True):
+            pass
     except OSError as e:
         return str(e.strerror or e)
     return None
@@ -278,11 +279,11 @@ def git_revision() -> str | None:
     here = Path(__file__).resolve().parent
     try:
         rev = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True,
-                             text=True, timeout=5)
+                             text=True, timeout=5, check=False)
         if rev.returncode != 0:
             return None
         dirty = subprocess.run(["git", "-C", str(here), "status", "--porcelain", "--", "."],
-                               capture_output=True, text=True, timeout=5)
+                               capture_output=True, text=True, timeout=5, check=False)
         return rev.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
     except (OSError, subprocess.SubprocessError):
         return None
@@ -317,7 +318,7 @@ def manifest(result: RunResult) -> dict[str, Any]:
         "versions": versions(),
         "git_revision": git_revision(),
         "timing": {
-            "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
             "wall_time_s": round(result.wall_time, 4),
             "steps_per_s": round(result.steps_per_second, 3),
             "split_s": {k: round(v, 4) for k, v in result.timings.items()},
@@ -417,7 +418,7 @@ def mark_failed(out: Path, message: str, status: str = "failed") -> None:
 
 def write_checkpoint(out: Path, state: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
     """The full state of a run at the top of a step, atomically."""
-    arrays = dict(state)
+    arrays: dict[str, Any] = dict(state)
     arrays["meta"] = np.array(json.dumps(meta))
 
     def write(fh: Any) -> None:

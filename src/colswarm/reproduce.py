@@ -279,8 +279,8 @@ def report(out: Path, scs: dict[str, Scenario], runs: dict[str, dict[str, Any]],
                     f"{c['fe0']:.3g} | {c['fe_end']:.3g} | {c['fe_ratio']:.3g} | "
                     f"{_v(pert_ok[p])} |")
     v = _v(all(pert_ok.values()), partly=any(pert_ok.values()) and not all(pert_ok.values()))
-    verdicts.append(("Fig. 7 from a perturbed start: all patterns converge (target and "
-                     "formation)", v))
+    verdicts.append((("Fig. 7 from a perturbed start: all patterns converge (target and "
+                      "formation)"), v))
     L.append(f"From the perturbed start a pattern converges if its run completes, Vg ends below "
              f"{CONVERGED_VG:g} of its start and the mean formation error below "
              f"{CONVERGED_FORMATION:g} of its start (Vg need not fall at every step here: the "

@@ -12,9 +12,9 @@ k = K, the world is commanded p[k+1] = p[k] + u[k].
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 from tqdm import tqdm

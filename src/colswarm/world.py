@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pymunk
-import pymunk.batch as batch
+from pymunk import batch
 
 from . import kernels
 from .laws.potentials import sqnorm
@@ -163,7 +163,7 @@ class World:
                 f"(one record per body in the space), got {records.dtype} {records.shape}"
             )
         buf = batch.Buffer()
-        buf.set_float_buf(memoryview(np.ascontiguousarray(records)).cast("B"))
+        buf.set_float_buf(np.ascontiguousarray(records).data.cast("B"))
         batch.set_space_bodies(self.space, batch.BodyFields.VELOCITY, buf)
 
     # --------------------------------------------------------------- access
@@ -270,6 +270,7 @@ class World:
             for shape in body.shapes:
                 for hit in self.space.shape_query(shape):
                     other = hit.shape.body
+                    assert other is not None  # every shape in the space is on a body
                     j = int(self._lookup(np.array([other.id], dtype=np.uintp))[0])
                     if 0 <= j < self.n and j > i:
                         rr.append((i, j))
