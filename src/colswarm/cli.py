@@ -229,12 +229,16 @@ def build_parser() -> argparse.ArgumentParser:
 def _video_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("video options")
     g.add_argument("--video-size", default="1280x720", metavar="WxH",
-                   help="frame size in pixels, multiples of 16 (default 1280x720)")
-    g.add_argument("--fps", type=int, default=30, help="frames per second (default 30)")
+                   help="frame size in pixels, multiples of 16, at most 8K (default 1280x720)")
+    g.add_argument("--fps", type=int, default=30,
+                   help="frames per second, 1 to 240 (default 30)")
     g.add_argument("--frame-stride", type=int, default=1, metavar="K",
-                   help="render every K-th recorded frame (default 1)")
+                   help="render every K-th recorded frame, K >= 1 (default 1)")
     g.add_argument("--window", metavar="XMIN,XMAX,YMIN,YMAX",
-                   help="a fixed world window (default: fitted to the scene)")
+                   help="a fixed world window, shown whole and centred at equal scale: the "
+                        "limiting span fills the frame, gray bars pad the other (default: "
+                        "fitted to the scene). Spans between 1e-6 and 1e12 units. Robot dots "
+                        "are drawn at most 12 px in radius, however far it zooms in")
     g.add_argument("--follow", action="store_true", help="a window that follows the swarm in x")
     g.add_argument("--no-trails", action="store_true", help="draw no trajectory trails")
     g.add_argument("--field", action="store_true",
@@ -431,16 +435,34 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 def cmd_render(args: argparse.Namespace) -> int:
     from .records import RunFolderError
-    from .render import RenderError, render_run, render_still
+    from .render import (RenderError, RenderInterrupted, check_video_path, render_run,
+                         render_still)
 
     options = _video(args)
-    try:
-        if args.output.suffix.lower() == ".png":
-            path = render_still(args.run_dir, args.output, options, args.at)  # type: ignore[arg-type]
-        else:
-            path = render_run(args.run_dir, args.output, options, progress=not args.quiet)  # type: ignore[arg-type]
-    except (RunFolderError, RenderError) as e:
-        raise UsageError(str(e)) from None
+    out = args.output
+    kind = out.suffix.lower()
+    if kind not in (".mp4", ".png"):
+        raise UsageError(f"-o {out}: the file name must end in .mp4 (a video) or .png "
+                         f"(a still frame)")
+    # SIGTERM as Ctrl-C: the render stops at the next frame and removes its
+    # temporary file; nothing is written (exit 143, or 130 for SIGINT)
+    with _Signals() as signals:
+        def stop() -> bool:
+            return signals.received is not None
+
+        try:
+            if kind == ".png":
+                path = render_still(args.run_dir, out, options, args.at, stop=stop)  # type: ignore[arg-type]
+            else:
+                check_video_path(out, "-o")
+                path = render_run(args.run_dir, out, options, progress=not args.quiet,  # type: ignore[arg-type]
+                                  stop=stop)
+        except (RunFolderError, RenderError) as e:
+            raise UsageError(str(e)) from None
+        except (RenderInterrupted, KeyboardInterrupt):  # a second signal: at once
+            print(f"colswarm: render interrupted ({signals.received or 'SIGINT'}); {out} was not "
+                  f"written", file=sys.stderr)
+            return signals.exit_code
     if not args.quiet:
         print(f"Wrote {path}.")
     return 0

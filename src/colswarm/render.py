@@ -9,8 +9,10 @@ audio are initialised (``SDL_VIDEODRIVER=dummy`` is set if unset), so this
 works with no X server and no GPU.  Frames are streamed to ffmpeg one by one
 (the surface's own 32-bit buffer is handed over as ``bgr0``; ffmpeg converts
 it to yuv420p H.264 in its own process), never holding the video in memory.
-The MP4 is written to a temporary file beside the target and renamed when
-complete.
+The MP4 is written to a temporary file beside the target,
+``.NAME.<host>.<pid>.<random>.tmp.mp4``, and renamed when complete; a writer
+that starts removes the temporary files of the same NAME left by dead
+processes of its host (a kill -9, a crash), never those of a live one.
 
 Speed at 10,000 robots: robots are stamped into a ``pixels2d`` view of the
 surface with numpy (no per-robot draw call), trails are sampled along each
@@ -19,9 +21,15 @@ robot's segment since the previous frame and stamped the same way.
 
 from __future__ import annotations
 
+import errno
 import math
 import os
+import re
+import shutil
+import socket
+import struct
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -35,11 +43,33 @@ WHITE = (255, 255, 255)
 BLACK = (0, 0, 0)
 GRAY = (115, 115, 115)
 TRAIL = (190, 190, 190)
+LETTERBOX = (224, 224, 224)  # the frame outside a --window of another aspect
 COLOUR_MODES = ("plain", "error")
+# A robot's dot is at most this many pixels in radius: the stamping costs one
+# numpy pass per pixel of the dot, so a tiny --window (1e-3 wide: a dot of
+# 300 px radius) would otherwise take minutes a frame.  Documented in --window.
+MAX_DOT_RADIUS_PX = 12
+# --window spans, in world units: beyond these the pixel scale (7680 px over
+# the span at most, 16 px at least) is no longer a sensible finite number.
+MIN_SPAN, MAX_SPAN = 1e-6, 1e12
+# A span must also be this fraction of its coordinates' size, or float64 cannot
+# tell its pixels apart (1e-9 leaves some 10^7 distinct values across it).
+MIN_RELATIVE_SPAN = 1e-9
+# Pixel coordinates are clipped to this before the cast to int64: a robot far
+# outside a tiny window would otherwise overflow and wrap into the frame.
+_PIXEL_LIMIT = float(2 ** 40)
+TEMP_SUFFIX = ".tmp.mp4"
+# At most this many trail pixels are stamped a frame (some 4 frames' worth of
+# 1280 x 720): a bound whatever the zoom and the number of robots in view.
+TRAIL_SAMPLES = 4_000_000
 
 
 class RenderError(ValueError):
     """Bad video options or an unwritable video path."""
+
+
+class RenderInterrupted(Exception):
+    """``stop()`` asked a render to end (a signal): nothing was written."""
 
 
 def _pygame() -> Any:
@@ -74,8 +104,8 @@ class VideoOptions:
         if w < 16 or h < 16 or w % 16 or h % 16:
             raise RenderError(f"--video-size {w}x{h}: width and height must be multiples of 16 "
                               f"and >= 16 (e.g. 1280x720)")
-        if w * h > 7680 * 4320:
-            raise RenderError(f"--video-size {w}x{h}: larger than 8K")
+        if w * h > 7680 * 4320 or max(w, h) > 7680:
+            raise RenderError(f"--video-size {w}x{h}: larger than 8K (7680x4320, or 4320x7680)")
         if not 1 <= self.fps <= 240:
             raise RenderError(f"--fps {self.fps}: must be between 1 and 240")
         if self.stride < 1:
@@ -83,10 +113,9 @@ class VideoOptions:
         if self.colour not in COLOUR_MODES:
             raise RenderError(f"--colour {self.colour!r}: must be one of {COLOUR_MODES}")
         if self.window is not None:
-            x0, x1, y0, y1 = self.window
-            if not (all(math.isfinite(v) for v in self.window) and x1 > x0 and y1 > y0):
-                raise RenderError("--window: expected XMIN,XMAX,YMIN,YMAX with XMAX > XMIN "
-                                  "and YMAX > YMIN")
+            problem = window_problem(self.window)
+            if problem:
+                raise RenderError(f"--window {','.join(f'{v:g}' for v in self.window)}: {problem}")
         if self.window is not None and self.follow:
             raise RenderError("--window and --follow exclude each other")
 
@@ -99,17 +128,43 @@ def parse_size(text: str) -> tuple[int, int]:
     return w, h
 
 
+def window_problem(window: tuple[float, float, float, float]) -> str | None:
+    """Why ``window`` (xmin, xmax, ymin, ymax) cannot be drawn, or None."""
+    try:
+        x0, x1, y0, y1 = (float(v) for v in window)
+    except (TypeError, ValueError):
+        return "expected four numbers XMIN,XMAX,YMIN,YMAX"
+    if not all(math.isfinite(v) for v in (x0, x1, y0, y1)):
+        return "XMIN,XMAX,YMIN,YMAX must be finite numbers"
+    for axis, lo, hi in (("X", x0, x1), ("Y", y0, y1)):
+        if not hi > lo:
+            return f"{axis}MAX must be greater than {axis}MIN"
+        span = hi - lo  # inf when the bounds are finite but their difference is not
+        if not MIN_SPAN <= span <= MAX_SPAN:
+            return (f"the {axis.lower()} span {span:g} must be between {MIN_SPAN:g} and "
+                    f"{MAX_SPAN:g} world units (else the pixel scale is not finite)")
+        if span < MIN_RELATIVE_SPAN * max(abs(lo), abs(hi)):
+            return (f"the {axis.lower()} span {span:g} must be at least {MIN_RELATIVE_SPAN:g} "
+                    f"of its bounds' size (float precision)")
+    return None
+
+
 def parse_window(text: str) -> tuple[float, float, float, float]:
     try:
         x0, x1, y0, y1 = (float(v) for v in text.split(","))
     except ValueError:
-        raise RenderError(f"--window {text!r}: expected XMIN,XMAX,YMIN,YMAX") from None
+        raise RenderError(f"--window {text!r}: expected four numbers XMIN,XMAX,YMIN,YMAX") from None
+    problem = window_problem((x0, x1, y0, y1))
+    if problem:
+        raise RenderError(f"--window {text!r}: {problem}")
     return x0, x1, y0, y1
 
 
 def fit_window(x0: float, x1: float, y0: float, y1: float, size: tuple[int, int],
                margin: float = 0.04) -> tuple[float, float, float, float]:
-    """Grow the box by ``margin`` and to the frame's aspect ratio (equal axes)."""
+    """Grow the box by ``margin`` and to the frame's aspect ratio (equal axes):
+    the windows fitted to a scene.  A --window is shown as given, letterboxed
+    (FrameRenderer)."""
     w, h = size
     dx, dy = max(x1 - x0, 1e-9), max(y1 - y0, 1e-9)
     x0, x1 = x0 - margin * dx, x1 + margin * dx
@@ -163,7 +218,12 @@ def nice_length(span: float) -> float:
 
 class FrameRenderer:
     """Draws frames of one run.  ``draw(k, p)`` renders state p (N, 2) at step k
-    and returns the pygame surface; ``rgb()`` gives it as (H, W, 3) uint8."""
+    and returns the pygame surface; ``rgb()`` gives it as (H, W, 3) uint8.
+
+    ``window`` (xmin, xmax, ymin, ymax) is shown whole, centred, at equal scale:
+    the limiting span fills the frame and the frame beyond the other span's
+    bounds is a letterbox bar (none for the windows fitted to the frame's
+    aspect by ``fit_window``)."""
 
     def __init__(self, scenario: Scenario, label: str, options: VideoOptions,
                  window: tuple[float, float, float, float]):
@@ -173,49 +233,80 @@ class FrameRenderer:
         self.label = label
         self.opt = options
         self.W, self.H = options.size
-        x0, x1, y0, y1 = window
-        self.scale = self.W / (x1 - x0)  # pixels per world unit, equal axes
-        self.x0, self.y_top = x0, y1
+        x0, x1, y0, y1 = (float(v) for v in window)
+        # pixels per world unit, equal axes: whichever span is limiting sets it
+        self.scale = min(self.W / (x1 - x0), self.H / (y1 - y0))
+        if not (math.isfinite(self.scale) and self.scale > 0):
+            raise RenderError(f"window {window}: no finite pixel scale")
+        # the world point at the frame's top-left corner: the window's centre
+        # sits at the frame's centre
+        self.x0 = (x0 + x1) / 2 - self.W / (2 * self.scale)
+        self.y_top = (y0 + y1) / 2 + self.H / (2 * self.scale)
+        left, right = ((x0 - self.x0) * self.scale, (x1 - self.x0) * self.scale)
+        top, bottom = ((self.y_top - y1) * self.scale, (self.y_top - y0) * self.scale)
+        left, top = (round(max(v, 0.0)) for v in (left, top))
+        right, bottom = round(min(right, self.W)), round(min(bottom, self.H))
+        # the letterbox bars, fixed in the frame (pixel rectangles x, y, w, h)
+        self.bars = [r for r in ((0, 0, left, self.H), (right, 0, self.W - right, self.H),
+                                 (0, 0, self.W, top), (0, bottom, self.W, self.H - bottom))
+                     if r[2] > 0 and r[3] > 0]
         self.surface = pg.Surface((self.W, self.H), depth=32)
         self.trail = pg.Surface((self.W, self.H), depth=32)
         self.trail.fill(WHITE)
         self.trail.set_colorkey(WHITE)
         self.base: Any = None
+        self.obstacle_mask: np.ndarray | None = None  # (W, H), with the background
         self.font = pg.font.Font(None, max(14, self.H // 36))
         self.prev: np.ndarray | None = None
-        r_px = scenario.robot.radius * self.scale
-        rad = max(int(math.floor(r_px)), 0)
+        # the dot is capped (MAX_DOT_RADIUS_PX): its cost grows with its area
+        r_px = min(scenario.robot.radius * self.scale, float(MAX_DOT_RADIUS_PX))
+        rad = max(math.floor(r_px), 0)
         oy, ox = np.mgrid[-rad:rad + 1, -rad:rad + 1]
         inside = ox * ox + oy * oy <= max(r_px, 0.5) ** 2
         self.disk = (ox[inside], oy[inside])  # pixel offsets of a robot's dot
+        self.dot_radius = rad
         self.po = np.array([[o.x, o.y] for o in scenario.obstacles]).reshape(-1, 2)
         grid = scenario.grid
         self.src, self.dst = grid.edges
         self.offsets = grid.offsets
         self.degree = np.bincount(self.src, minlength=grid.size).astype(float)
-        self._map = {c: self.surface.map_rgb(c) for c in (BLACK, TRAIL)}
+        self._map = {c: self.surface.map_rgb(c) for c in (BLACK, TRAIL, GRAY)}
 
     # ------------------------------------------------------------ transform
+    def _pixel_floats(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World (N, 2) -> pixel coordinates as floats (y up in the world), far
+        off-frame points clipped to +-2^40 (not inf, nan, or past int64)."""
+        lim = _PIXEL_LIMIT
+        fx = np.nan_to_num((p[:, 0] - self.x0) * self.scale, nan=-lim, posinf=lim, neginf=-lim)
+        fy = np.nan_to_num((self.y_top - p[:, 1]) * self.scale, nan=-lim, posinf=lim, neginf=-lim)
+        return np.clip(fx, -lim, lim), np.clip(fy, -lim, lim)
+
     def to_pixels(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """World (N, 2) -> integer pixel columns and rows (y up in the world)."""
-        px = np.floor((p[:, 0] - self.x0) * self.scale).astype(np.int64)
-        py = np.floor((self.y_top - p[:, 1]) * self.scale).astype(np.int64)
-        return px, py
+        """World (N, 2) -> integer pixel columns and rows (y up in the world).
+        Far off-frame points are clipped, not wrapped, by the cast."""
+        fx, fy = self._pixel_floats(p)
+        return np.floor(fx).astype(np.int64), np.floor(fy).astype(np.int64)
 
     def _follow(self, p: np.ndarray) -> None:
         """Move the window so the swarm's median x sits at the centre; shift the
         trails by whole pixels with it."""
         width = self.W / self.scale
         want = float(np.median(p[:, 0])) - width / 2
-        shift = int(round((want - self.x0) * self.scale))
-        if shift:
-            self.x0 += shift / self.scale
+        if not math.isfinite(want):
+            return
+        shift = round((want - self.x0) * self.scale)
+        if abs(shift) >= self.W:  # a jump past the frame: no trail stays in view
+            self.trail.fill(WHITE)
+        else:
             self.trail.scroll(-shift, 0)
             if shift > 0:
                 self.trail.fill(WHITE, (self.W - shift, 0, shift, self.H))
-            else:
+            elif shift < 0:
                 self.trail.fill(WHITE, (0, 0, -shift, self.H))
+        if shift:
+            self.x0 += shift / self.scale
             self.base = None
+            self.obstacle_mask = None
 
     # --------------------------------------------------------------- layers
     def _background(self) -> Any:
@@ -242,7 +333,39 @@ class FrameRenderer:
         self.base = base
         return base
 
+    def _obstacles(self) -> np.ndarray | None:
+        """The obstacles' disks as a (W, H) mask of the frame, computed over each
+        disk's bounding box clipped to the frame: the cost is bounded by the
+        frame whatever the scale (pygame's circle of a 10^6 px radius is not).
+        Pixel (i, j) is inside when its centre (i + 1/2, j + 1/2) is."""
+        if self.obstacle_mask is not None or not self.sc.obstacles:
+            return self.obstacle_mask
+        mask = np.zeros((self.W, self.H), dtype=bool)
+        for o in self.sc.obstacles:
+            cx = (o.x - self.x0) * self.scale
+            cy = (self.y_top - o.y) * self.scale
+            r = max(o.radius * self.scale, 1.0)
+            if not (math.isfinite(cx) and math.isfinite(cy)):
+                continue
+            c0 = int(np.clip(np.floor(cx - r), 0, self.W))
+            c1 = int(np.clip(np.ceil(cx + r) + 1, 0, self.W))
+            r0 = int(np.clip(np.floor(cy - r), 0, self.H))
+            r1 = int(np.clip(np.ceil(cy + r) + 1, 0, self.H))
+            if c0 >= c1 or r0 >= r1:
+                continue
+            dx = np.arange(c0, c1) + 0.5 - cx
+            dy = np.arange(r0, r1) + 0.5 - cy
+            mask[c0:c1, r0:r1] |= dx[:, None] ** 2 + dy[None, :] ** 2 <= r * r
+        self.obstacle_mask = mask
+        return mask
+
     def _stamp(self, pixels: np.ndarray, px: np.ndarray, py: np.ndarray, colour: Any) -> None:
+        rad = self.dot_radius  # only the dots that reach into the frame cost anything
+        near = (px >= -rad) & (px < self.W + rad) & (py >= -rad) & (py < self.H + rad)
+        if not near.all():
+            px, py = px[near], py[near]
+            if not np.isscalar(colour):
+                colour = colour[near]
         ox, oy = self.disk
         for dx, dy in zip(ox, oy):
             x, y = px + dx, py + dy
@@ -250,16 +373,36 @@ class FrameRenderer:
             pixels[x[ok], y[ok]] = colour if np.isscalar(colour) else colour[ok]
 
     def _trails(self, p: np.ndarray) -> None:
+        """Add each robot's segment since the previous frame to the trails: the
+        part of it inside the frame (clipped, Liang-Barsky), sampled once per
+        pixel of its length.  A segment's cost is so bounded by the frame, not
+        by the zoom, and a long one (a tiny window, --follow) has no gaps."""
         if self.prev is None or self.prev.shape != p.shape:
             self.prev = p.copy()
             return
-        seg = (p - self.prev) * self.scale
-        n = np.clip(np.ceil(np.sqrt(sqnorm(seg))), 1, 64).astype(np.int64)
+        ax, ay = self._pixel_floats(self.prev)
+        bx, by = self._pixel_floats(p)
+        dx, dy = bx - ax, by - ay
+        t0, t1 = np.zeros(len(p)), np.ones(len(p))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            for d, q in ((-dx, ax), (dx, self.W - ax), (-dy, ay), (dy, self.H - ay)):
+                r = q / d
+                t0 = np.where(d < 0, np.maximum(t0, r), t0)
+                t1 = np.where(d > 0, np.minimum(t1, r), t1)
+                t1 = np.where((d == 0) & (q < 0), -1.0, t1)  # parallel, outside
+        seen = t1 >= t0
+        length = (t1 - t0) * np.hypot(dx, dy)
+        n = np.where(seen, np.clip(np.ceil(np.nan_to_num(length)), 1, None), 0).astype(np.int64)
+        total = int(n.sum())
+        if total > TRAIL_SAMPLES:  # very many long segments in view: thin them evenly
+            n = np.where(n > 0, np.maximum(n * TRAIL_SAMPLES // total, 1), 0)
         idx = np.repeat(np.arange(len(p)), n)
         start = np.repeat(np.cumsum(n) - n, n)
-        t = (np.arange(len(idx)) - start + 1) / n[idx]
-        pts = self.prev[idx] + t[:, None] * (p[idx] - self.prev[idx])
-        px, py = self.to_pixels(pts)
+        # from just past the clipped start to the clipped end: the start was the
+        # end of the previous frame's segment
+        t = t0[idx] + (t1[idx] - t0[idx]) * (np.arange(len(idx)) - start + 1) / n[idx]
+        px = np.floor(ax[idx] + t * dx[idx]).astype(np.int64)
+        py = np.floor(ay[idx] + t * dy[idx]).astype(np.int64)
         ok = (px >= 0) & (px < self.W) & (py >= 0) & (py < self.H)
         pixels = self.pg.surfarray.pixels2d(self.trail)
         pixels[px[ok], py[ok]] = self._map[TRAIL]
@@ -278,7 +421,7 @@ class FrameRenderer:
         s.blit(img, (8, 6))
         span = self.W / self.scale
         length = nice_length(span)
-        px = int(round(length * self.scale))
+        px = round(length * self.scale)
         y = self.H - 14
         pg.draw.line(s, BLACK, (12, y), (12 + px, y), 2)
         pg.draw.line(s, BLACK, (12, y - 4), (12, y + 4), 2)
@@ -294,12 +437,11 @@ class FrameRenderer:
         if self.opt.trails:
             self._trails(p)
             s.blit(self.trail, (0, 0))
-        for o in self.sc.obstacles:
-            cx = (o.x - self.x0) * self.scale
-            cy = (self.y_top - o.y) * self.scale
-            pg.draw.circle(s, GRAY, (cx, cy), max(o.radius * self.scale, 1.0))
         px, py = self.to_pixels(p)
         pixels = pg.surfarray.pixels2d(s)
+        mask = self._obstacles()
+        if mask is not None:
+            pixels[mask] = self._map[GRAY]
         if self.opt.colour == "error":
             # black (on formation) to red (an edge error of d or more)
             e = np.clip(self.robot_errors(p) / self.sc.formation.spacing, 0.0, 1.0)
@@ -308,6 +450,8 @@ class FrameRenderer:
         else:
             self._stamp(pixels, px, py, self._map[BLACK])
         del pixels
+        for bar in self.bars:  # the requested window's bounds are honoured
+            s.fill(LETTERBOX, bar)
         self._overlay(k)
         return s
 
@@ -320,59 +464,189 @@ class FrameRenderer:
         return bytes(self.surface.get_buffer().raw)
 
 
-def check_video_path(path: Path) -> Path:
+def check_video_path(path: Path, option: str = "--video") -> Path:
+    """``path`` as a video to write, or a RenderError naming ``option``."""
     path = Path(path)
     if path.suffix.lower() != ".mp4":
-        raise RenderError(f"--video {path}: the file name must end in .mp4")
+        raise RenderError(f"{option} {path}: the file name must end in .mp4")
     if path.is_dir():
-        raise RenderError(f"--video {path}: is a folder")
+        raise RenderError(f"{option} {path}: is a folder")
     from .records import writable_folder
 
     problem = writable_folder(path.parent)
     if problem:
-        raise RenderError(f"--video {path}: cannot be written ({problem})")
+        raise RenderError(f"{option} {path}: cannot be written ({problem})")
     return path
 
 
+def _host_tag() -> str:
+    """This host's name as it appears in a temporary file's name: a pid only
+    means something on its own host (a folder may be shared over the network)."""
+    return re.sub(r"[^A-Za-z0-9-]", "-", socket.gethostname())[:32] or "host"
+
+
+def _temp_name(stem: str) -> re.Pattern[str]:
+    """``.STEM.<host>.<pid>.<random>.tmp.mp4``: mkstemp's random part has no
+    dots, so the temporary file of a video ``STEM.x.mp4`` never matches STEM's."""
+    return re.compile(re.escape(f".{stem}.") + r"([A-Za-z0-9-]+)\.(\d+)\.[a-z0-9_]+"
+                      + re.escape(TEMP_SUFFIX))
+
+
+def _alive(pid: int) -> bool:
+    """Whether a process ``pid`` exists (one of another user's counts)."""
+    if pid <= 0:
+        return True  # not a writer's pid; 0 would signal our own process group
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (OverflowError, ValueError):
+        return False  # no process can have it
+    except OSError:  # EPERM: it exists, another user's
+        return True
+    return True
+
+
+def remove_stale_temps(path: Path) -> list[Path]:
+    """Remove the temporary files of video ``path`` (same folder, same name) left
+    by processes of this host that are gone: a kill -9, a crash or a power cut
+    leaves them, and nothing else would.  A live process's file is kept (its
+    pid may be reused by an unrelated process: then the file is kept too)."""
+    path = Path(path)
+    pattern, host = _temp_name(path.stem), _host_tag()
+    removed: list[Path] = []
+    try:
+        names = [e.name for e in os.scandir(path.parent)]
+    except OSError:
+        return removed
+    for name in names:
+        m = pattern.fullmatch(name)
+        if m and m[1] == host and not _alive(int(m[2])):
+            try:
+                (path.parent / name).unlink()
+                removed.append(path.parent / name)
+            except OSError:  # removed by another writer meanwhile, or not ours to remove
+                pass
+    return removed
+
+
+def mp4_complete(path: Path) -> bool:
+    """Whether the file's top-level MP4 boxes run exactly to its end and include
+    the index (moov) and the media (mdat): ffmpeg's exit status is not reported
+    through imageio, and an encoder killed or out of space mid-file leaves a
+    truncated or index-less file."""
+    size, pos, kinds = path.stat().st_size, 0, set()
+    with open(path, "rb") as fh:
+        while pos < size:
+            fh.seek(pos)
+            head = fh.read(8)
+            if len(head) < 8:
+                return False
+            n, kind = struct.unpack(">I4s", head)
+            if n == 1:  # a 64-bit size follows
+                ext = fh.read(8)
+                if len(ext) < 8:
+                    return False
+                n = struct.unpack(">Q", ext)[0]
+            elif n == 0:  # to the end of the file
+                n = size - pos
+            if n < 8:
+                return False
+            kinds.add(kind)
+            pos += n
+    return pos == size and {b"moov", b"mdat"} <= kinds
+
+
 class VideoWriter:
-    """Streams frames to an MP4 (H.264, yuv420p) beside ``path``; renamed into
-    place by ``close()``, removed by ``abort()``."""
+    """Streams frames to an MP4 (H.264, yuv420p) in a temporary file beside
+    ``path``, ``.NAME.<host>.<pid>.<random>.tmp.mp4``; renamed into place by
+    ``close()``, removed by ``abort()`` and on any failure.  A failure to write
+    (disk full, ffmpeg gone) is an OSError naming ``path``, one line."""
 
     def __init__(self, path: Path, size: tuple[int, int], fps: int, preset: str = "veryfast"):
         import imageio_ffmpeg
 
         self.path = check_video_path(path)
-        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.stem}.", suffix=".tmp.mp4",
-                                   dir=self.path.parent)
+        remove_stale_temps(self.path)
+        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.stem}.{_host_tag()}.{os.getpid()}.",
+                                   suffix=TEMP_SUFFIX, dir=self.path.parent)
         os.close(fd)
         self.tmp = Path(tmp)
         self.frames = 0
-        self._gen = imageio_ffmpeg.write_frames(
-            str(self.tmp), size, fps=fps, codec="libx264", pix_fmt_in="bgr0",
-            pix_fmt_out="yuv420p", quality=None, macro_block_size=16,
-            output_params=["-preset", preset, "-crf", "23", "-movflags", "+faststart"],
-        )
-        self._gen.send(None)
+        try:
+            # ffmpeg's own log is off: a failure is reported here, in one line
+            self._gen = imageio_ffmpeg.write_frames(
+                str(self.tmp), size, fps=fps, codec="libx264", pix_fmt_in="bgr0",
+                pix_fmt_out="yuv420p", quality=None, macro_block_size=16,
+                ffmpeg_log_level="quiet",
+                output_params=["-preset", preset, "-crf", "23", "-movflags", "+faststart"],
+            )
+            self._gen.send(None)
+        except Exception as e:  # noqa: BLE001 - any failure to start ffmpeg: one line
+            self.tmp.unlink(missing_ok=True)
+            raise self._failure(e) from None
+        except BaseException:
+            self.tmp.unlink(missing_ok=True)
+            raise
+
+    def _failure(self, e: BaseException) -> OSError:
+        """The one-line error for a failed write of the video, naming it."""
+        try:
+            full = shutil.disk_usage(self.path.parent).free < 1 << 20
+        except OSError:
+            full = False
+        if full:  # ffmpeg died of it; the pipe only says "broken"
+            return OSError(errno.ENOSPC, "video encoding failed: " + os.strerror(errno.ENOSPC),
+                           str(self.path))
+        lines = str(e).strip().splitlines()
+        first = (lines[0] if lines else type(e).__name__)[:200]
+        m = re.match(r"\[Errno (\d+)\] (.*)", first)
+        if isinstance(e, OSError) and e.errno and e.strerror:
+            code, why = e.errno, e.strerror
+        elif m:  # imageio re-raises the pipe's OSError as a message
+            code, why = int(m[1]), m[2]
+        else:
+            code, why = errno.EIO, first
+        if code == errno.EPIPE:
+            why = "the encoder (ffmpeg) stopped"
+        return OSError(code, f"video encoding failed: {why}", str(self.path))
 
     def write(self, raw: bytes) -> None:
-        self._gen.send(raw)
+        try:
+            self._gen.send(raw)
+        except Exception as e:  # noqa: BLE001 - imageio raises bare IOError/OSError/others
+            err = self._failure(e)
+            self.abort()
+            raise err from None
         self.frames += 1
 
     def close(self) -> Path:
-        self._gen.close()
-        if self.frames == 0:
-            self.tmp.unlink(missing_ok=True)
-            raise RenderError(f"{self.path}: no frame to write")
-        from .records import default_mode
+        try:
+            self._gen.close()  # ffmpeg finishes the file and exits
+            if self.frames == 0:
+                raise RenderError(f"{self.path}: no frame to write")
+            if not mp4_complete(self.tmp):
+                raise OSError(errno.EIO, "the encoder's output is incomplete")
+            from .records import default_mode
 
-        os.chmod(self.tmp, default_mode())
-        os.replace(self.tmp, self.path)
+            os.chmod(self.tmp, default_mode())
+            os.replace(self.tmp, self.path)
+        except RenderError:
+            self.tmp.unlink(missing_ok=True)
+            raise
+        except Exception as e:  # noqa: BLE001 - any failure to finish: one line, no temp left
+            err = self._failure(e)
+            self.tmp.unlink(missing_ok=True)
+            raise err from None
+        except BaseException:
+            self.tmp.unlink(missing_ok=True)
+            raise
         return self.path
 
     def abort(self) -> None:
         try:
             self._gen.close()
-        except Exception:  # noqa: BLE001 - cleaning up after another error
+        except Exception:  # noqa: BLE001, S110 - cleaning up after another error
             pass
         self.tmp.unlink(missing_ok=True)
 
@@ -405,9 +679,11 @@ class VideoRecorder:
         self.writer.abort()
 
 
-def render_still(run_dir: Path, out: Path, options: VideoOptions, at: int | None = None) -> Path:
+def render_still(run_dir: Path, out: Path, options: VideoOptions, at: int | None = None,
+                 stop: Callable[[], bool] | None = None) -> Path:
     """Render one frame of a saved run (the recorded frame at or before step
-    ``at``; default the last), with the trails up to it, as a PNG."""
+    ``at``; default the last), with the trails up to it, as a PNG.  When
+    ``stop()`` says so (a signal), RenderInterrupted before anything is written."""
     from .config import Scenario
     from .records import atomic_write, load_run
 
@@ -427,14 +703,19 @@ def render_still(run_dir: Path, out: Path, options: VideoOptions, at: int | None
             fr._trails(p)
     fr.prev = None  # the trails are drawn; do not draw the last segment twice
     fr.draw(int(steps[last]), positions[last])
+    if stop is not None and stop():
+        raise RenderInterrupted(f"{out} not written")
     out.parent.mkdir(parents=True, exist_ok=True)
     pg = fr.pg
     atomic_write(out, lambda fh: pg.image.save(fr.surface, fh, "png"))
     return out
 
 
-def render_run(run_dir: Path, out: Path, options: VideoOptions, progress: bool = True) -> Path:
-    """Re-render a saved run folder to an MP4."""
+def render_run(run_dir: Path, out: Path, options: VideoOptions, progress: bool = True,
+               stop: Callable[[], bool] | None = None) -> Path:
+    """Re-render a saved run folder to an MP4.  ``stop()`` is asked before each
+    frame: when True (a signal) the temporary file is removed and
+    RenderInterrupted raised, nothing written."""
     from tqdm import tqdm
 
     from .config import Scenario
@@ -451,6 +732,8 @@ def render_run(run_dir: Path, out: Path, options: VideoOptions, progress: bool =
     try:
         for k, p in tqdm(zip(run["steps"], positions), total=len(positions), disable=not progress,
                          unit="frame", desc=f"render {Path(run_dir).name}", leave=False):
+            if stop is not None and stop():
+                raise RenderInterrupted(f"{out} not written")
             rec(int(k), p)
         return rec.close()
     except BaseException:
