@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import errno
 import os
+from pathlib import Path
 
 import imageio_ffmpeg
 import numpy as np
@@ -17,6 +19,13 @@ from colswarm.simulate import Simulation
 from .conftest import small_scenario
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+
+
+def read_png(path) -> np.ndarray:
+    """A PNG file as (H, W, 3) uint8, decoded by pygame."""
+    import pygame
+
+    return pygame.surfarray.array3d(pygame.image.load(str(path))).transpose(1, 0, 2)
 
 
 def three_robots() -> Scenario:
@@ -46,10 +55,19 @@ def test_frame_shape_and_pixels_at_known_positions():
         if abs(y - 45) > 2:
             assert flipped.tolist() != [0, 0, 0]
     # the obstacle centre (120, 30) is gray, a point off any object is white
-    assert img[int(8 * 60), int(8 * 120)].tolist() == [115, 115, 115]
-    assert img[int(8 * 80), int(8 * 100)].tolist() == [255, 255, 255]
-    # a scale error of 2 would put the third robot at (120, 20) px: still white there
-    assert img[int(8 * 90 - 4 * 10), 4 * 60].tolist() == [255, 255, 255]
+    assert img[(8 * 60), (8 * 120)].tolist() == [115, 115, 115]
+    assert img[(8 * 80), (8 * 100)].tolist() == [255, 255, 255]
+    # the third robot's dot, radius 0.5 x 8 = 4 px about (480, 640): on its row
+    # exactly the columns 476..484 are black.  An offset of a pixel or more, a
+    # wrong dot scale (a radius of 2 or 8 px), or a flip moves or resizes the run.
+    black = np.flatnonzero((img[640] == 0).all(axis=1))
+    assert black.tolist() == list(range(476, 485))
+    # the obstacle's disk, radius 5 x 8 = 40 px about (960, 480): gray to 39 px
+    # out from the centre, white from 41 px (a wrong radius or centre fails)
+    assert img[480, 960 + 39].tolist() == [115, 115, 115]
+    assert img[480, 960 + 41].tolist() == [255, 255, 255]
+    assert img[480 - 39, 960].tolist() == [115, 115, 115]
+    assert img[480 - 41, 960].tolist() == [255, 255, 255]
 
 
 def test_trails_and_error_colours():
@@ -62,10 +80,10 @@ def test_trails_and_error_colours():
     fr.draw(1, q)
     img = fr.rgb()
     # the trail of robot 0 runs from x = 20 to 60 along y = 55
-    row = int(8 * (90 - 55))
-    assert img[row, int(8 * 40)].tolist() == [190, 190, 190]
-    assert img[row, int(8 * 60)][0] < 200  # robot 0 itself: dark
-    r2 = img[int(8 * (90 - 40)), int(8 * 60)]
+    row = 8 * (90 - 55)
+    assert img[row, (8 * 40)].tolist() == [190, 190, 190]
+    assert img[row, (8 * 60)][0] < 200  # robot 0 itself: dark
+    r2 = img[(8 * (90 - 40)), (8 * 60)]
     assert r2[0] > 50 and r2[1] == 0  # red, by its formation error
 
 
@@ -73,13 +91,6 @@ def test_fit_window_keeps_aspect_and_box():
     x0, x1, y0, y1 = fit_window(0, 100, 0, 10, (1280, 720), margin=0)
     assert (x1 - x0) / (y1 - y0) == pytest.approx(1280 / 720)
     assert x0 <= 0 and x1 >= 100 and y0 <= 0 and y1 >= 10
-
-
-def test_bad_video_options():
-    with pytest.raises(RenderError, match="multiples of 16"):
-        VideoOptions(size=(1000, 700))
-    with pytest.raises(RenderError, match="--window"):
-        VideoOptions(window=(5.0, 1.0, 0.0, 1.0))
 
 
 def test_run_with_video_and_render_read_back(tmp_path, capsys):
@@ -128,17 +139,466 @@ def test_plots_for_two_runs(tmp_path):
     names = sorted(p.name for p in out.iterdir())
     assert names == sorted(["fig7_vg.png", "fig8_trajectories.png", "fig9_trajectories_zoom.png",
                             "fig10_head_x.png", "formation_error.png", "clearance.png"])
+    # Read each figure back: it decodes (not truncated), has its figsize x dpi,
+    # and shows its data.  The series (and fig. 10's target line) are in colour:
+    # a figure with its axes and labels but no line is all grays.  Fig. 9 zooms
+    # on the obstacle, a disk of gray 0.55 (140): without it, a few antialiased
+    # pixels of that shade at most.  Fig. 8's paths are black hairlines.
+    sizes = {"fig7_vg.png": (480, 840), "formation_error.png": (480, 840),
+             "clearance.png": (480, 840), "fig10_head_x.png": (600, 840),
+             "fig8_trajectories.png": (754, 1040), "fig9_trajectories_zoom.png": (754, 1040)}
     for p in out.iterdir():
-        assert p.stat().st_size > 5000 and p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        img = read_png(p).astype(int)
+        assert img.shape[:2] == sizes[p.name], p.name
+        coloured = (img.max(axis=-1) - img.min(axis=-1) > 60).sum()
+        if p.name.startswith(("fig8", "fig9")):
+            assert coloured == 0, p.name
+        else:
+            assert coloured > 500, p.name
+    fig9 = read_png(out / "fig9_trajectories_zoom.png")
+    assert (fig9 == 140).all(axis=-1).sum() > 1000
 
 
 def test_still_frame_png(tmp_path):
+    """The PNG read back shows the robots and the obstacle where the window puts
+    them: (-8, 12) x (-5.5, 5.5) in 320 x 176 is 16 px per unit, pixel
+    (16 (x + 8), 16 (5.5 - y)), y up; a robot (radius 0.1: 1.6 px) is a 3 x 3 dot."""
     r = Simulation(small_scenario(run={"steps": 20, "record_every": 5})).run()
     run = write_run(r, tmp_path / "run")
     out = tmp_path / "still.png"
-    assert main(["render", str(run), "-o", str(out), "--at", "12", "--video-size", "320x176"]) == 0
-    import pygame
-
-    img = pygame.image.load(str(out))
-    assert img.get_size() == (320, 176)
+    assert main(["render", str(run), "-o", str(out), "--at", "12", "--video-size", "320x176",
+                 "--window=-8,12,-5.5,5.5"]) == 0
+    img = read_png(out)
+    assert img.shape == (176, 320, 3)
+    p = r.positions[2]  # --at 12: the frame of step 10 (frames every 5 steps)
+    assert r.frame_steps[2] == 10
+    cols, rows = np.floor(16 * (p[:, 0] + 8)).astype(int), np.floor(16 * (5.5 - p[:, 1])).astype(int)
+    for c, w in zip(cols, rows):
+        assert (img[w - 1:w + 2, c - 1:c + 2] == 0).all(), (c, w)
+    # nothing else is black between the title and the scale bar: 36 dots of 9 px
+    # (a dot too large or too small, a robot drawn twice or missed, changes this)
+    assert (img[30:150] == 0).all(axis=-1).sum() == 36 * 9
+    # the obstacle (6, 0.4), radius 1 (16 px): centre (224, 81.6)
+    assert img[81, 224].tolist() == [115, 115, 115]
+    assert img[81, 224 + 14].tolist() == [115, 115, 115]
+    assert img[81, 224 + 18].tolist() == [255, 255, 255]
+    assert img[81 + 18, 224].tolist() == [255, 255, 255]
     assert main(["render", str(run), "-o", str(tmp_path / "x.png"), "--at", "-1"]) == 2
+
+
+# ---------------------------------------------------------------- --window
+
+
+@pytest.mark.parametrize("window, scale, x0, y_top, bars", [
+    # tall: 20 x 90 in 1280 x 720 -> 8 px/unit from the height; 160 units wide,
+    # centred on x = 10: the frame spans x -70..90; bars left of col 560 and
+    # from col 720
+    ((0.0, 20.0, 0.0, 90.0), 8.0, -70.0, 90.0, "cols"),
+    # wide: 160 x 10 -> 8 px/unit from the width; 90 units tall centred on
+    # y = 5: the frame spans y -40..50; bars above row 320 and from row 400
+    ((0.0, 160.0, 0.0, 10.0), 8.0, 0.0, 50.0, "rows"),
+])
+def test_window_is_letterboxed_with_all_four_bounds(window, scale, x0, y_top, bars):
+    sc = three_robots()
+    opt = VideoOptions(size=(1280, 720), trails=False)
+    fr = FrameRenderer(sc, "x", opt, window)
+    xmin, xmax, ymin, ymax = window
+    r = 0.5  # the robots' radius: the dots lie just inside the window's corners
+    p = np.array([[xmin + r, ymin + r], [xmax - r, ymin + r], [xmin + r, ymax - r]])
+    fr.draw(0, p)
+    img = fr.rgb()
+    for x, y in p:
+        col, row = int(scale * (x - x0)), int(scale * (y_top - y))
+        assert 0 <= col < 1280 and 0 <= row < 720
+        assert img[row, col].tolist() == [0, 0, 0], (x, y)
+    # the window's edges are where the letterbox bars begin (224 gray)
+    bar = [224, 224, 224]
+    if bars == "cols":
+        assert img[360, 559].tolist() == bar and img[360, 560].tolist() != bar
+        assert img[360, 719].tolist() != bar and img[360, 720].tolist() == bar
+    else:
+        assert img[319, 640].tolist() == bar and img[320, 640].tolist() != bar
+        assert img[399, 640].tolist() != bar and img[400, 640].tolist() == bar
+    # a robot outside the requested window is not shown (the bounds hold)
+    outside = np.array([[xmin - 5.0, (ymin + ymax) / 2], [(xmin + xmax) / 2, ymin - 5.0]])
+    fr.draw(1, outside)
+    img = fr.rgb()
+    for x, y in outside:
+        col, row = int(scale * (x - x0)), int(scale * (y_top - y))
+        if 0 <= col < 1280 and 0 <= row < 720:
+            assert img[row, col].tolist() == bar, (x, y)
+
+
+def test_tiny_window_caps_the_dot_and_renders():
+    """A window 1e-3 wide is 7.2e5 px per unit: the robot (radius 0.5) would be a
+    dot of 360,000 px; it is drawn MAX_DOT_RADIUS_PX = 12 px in radius, and the
+    obstacle that covers the frame costs no more than the frame."""
+    from colswarm.render import MAX_DOT_RADIUS_PX
+
+    assert MAX_DOT_RADIUS_PX == 12  # the figure the --window help gives
+    sc = three_robots()
+    fr = FrameRenderer(sc, "x", VideoOptions(size=(1280, 720)),
+                       (20.0 - 5e-4, 20.0 + 5e-4, 45.0 - 5e-4, 45.0 + 5e-4))
+    # half a pixel off the centre, so the robot sits in pixel (640, 360) exactly
+    h = 0.5 / fr.scale
+    p = np.array([[20.0 + h, 45.0 - h], [20.0 + 3e-4, 55.0], [119.9999, 30.0]])
+    fr.draw(0, p)
+    img = fr.rgb()
+    black = np.flatnonzero((img[360] == 0).all(axis=1))
+    assert black.tolist() == list(range(640 - 12, 640 + 13))
+    black = np.flatnonzero((img[:, 640] == 0).all(axis=1))
+    assert black.tolist() == list(range(360 - 12, 360 + 13))
+    # moved 1e-5: 7.2 px to the right, from pixel 640.5 to 647.7
+    fr.draw(1, p + [1e-5, 0.0])
+    black = np.flatnonzero((fr.rgb()[360] == 0).all(axis=1))
+    assert black.tolist() == list(range(647 - 12, 647 + 13))
+    # an obstacle filling the frame: a window inside the disk about (120, 30)
+    fr = FrameRenderer(sc, "x", VideoOptions(size=(1280, 720), trails=False),
+                       (120.0 - 5e-4, 120.0 + 5e-4, 30.0 - 5e-4, 30.0 + 5e-4))
+    fr.draw(0, p)
+    img = fr.rgb()
+    # the square window is 720 px wide, centred: cols 280..999, the rest bars
+    assert img[360, 640].tolist() == [115, 115, 115]
+    assert img[100, 300].tolist() == [115, 115, 115] == img[700, 990].tolist()
+    assert img[360, 279].tolist() == [224, 224, 224] == img[360, 1000].tolist()
+
+
+def test_window_help_states_the_dot_cap(capsys):
+    with pytest.raises(SystemExit):
+        main(["render", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "at most 12 px in radius" in text
+
+
+@pytest.fixture(scope="module")
+def saved_run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("saved")
+    r = Simulation(small_scenario(run={"steps": 10, "record_every": 5})).run()
+    return write_run(r, root / "run")
+
+
+BAD_OPTIONS = [
+    (["--window", "a,b,c,d"], "--window", "four numbers"),
+    (["--window", "1,2,3"], "--window", "four numbers"),
+    (["--window", "nan,1,0,1"], "--window", "finite"),
+    (["--window", "0,inf,0,1"], "--window", "finite"),
+    (["--window", "5,1,0,1"], "--window", "XMAX must be greater than XMIN"),
+    (["--window", "0,1,2,2"], "--window", "YMAX must be greater than YMIN"),
+    (["--window=-1e308,1e308,0,1"], "--window", "between 1e-06 and 1e+12"),  # was ZeroDivisionError
+    (["--window", "0,1e-300,0,1"], "--window", "between 1e-06 and 1e+12"),
+    (["--window", "1e9,1000000000.0001,0,1"], "--window", "precision"),
+    (["--video-size", "abc"], "--video-size", "WIDTHxHEIGHT"),
+    (["--video-size", "1000x700"], "--video-size", "multiples of 16"),
+    (["--video-size", "0x0"], "--video-size", "multiples of 16"),
+    (["--video-size", "16000x16"], "--video-size", "8K"),
+    (["--fps", "0"], "--fps", "between 1 and 240"),
+    (["--fps", "-3"], "--fps", "between 1 and 240"),
+    (["--fps", "x"], "--fps", "invalid int"),
+    (["--frame-stride", "0"], "--frame-stride", ">= 1"),
+]
+
+
+def cli(argv) -> int:
+    """``main(argv)``'s exit code, also where argparse exits (a non-integer)."""
+    try:
+        return main(argv)
+    except SystemExit as e:
+        return e.code
+
+
+def _one_line_error(capsys, option, rule):
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    assert option in err and rule in err, err
+
+
+@pytest.mark.parametrize("args, option, rule", BAD_OPTIONS)
+def test_bad_render_options_are_one_line_errors(saved_run, tmp_path, capsys, args, option, rule):
+    out = tmp_path / "v" / "a.mp4"
+    assert cli(["render", str(saved_run), "-o", str(out), "--quiet", *args]) == 2
+    _one_line_error(capsys, option, rule)
+    assert not out.exists() and not (out.parent.exists() and os.listdir(out.parent))
+
+
+@pytest.mark.parametrize("args, option, rule", BAD_OPTIONS[::3] + [BAD_OPTIONS[-1]])
+def test_bad_video_options_of_run_are_one_line_errors(tmp_path, capsys, args, option, rule):
+    path = tmp_path / "s.toml"
+    path.write_text("[formation]\nranks = 3\nfiles = 3\n[run]\nsteps = 5\n")
+    video = tmp_path / "v" / "run.mp4"
+    assert cli(["run", str(path), "--quiet", "--out", str(tmp_path / "r"), "--video", str(video),
+                *args]) == 2
+    _one_line_error(capsys, option, rule)
+    assert not video.exists() and not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize("name", ["x.avi", "x", "x.mp4.gif"])
+def test_output_that_is_not_mp4_or_png(saved_run, tmp_path, capsys, name):
+    out = tmp_path / name
+    assert main(["render", str(saved_run), "-o", str(out)]) == 2
+    _one_line_error(capsys, "-o", ".mp4 (a video) or .png")
+    assert os.listdir(tmp_path) == []
+
+
+def test_bad_window_built_in_code():
+    with pytest.raises(RenderError, match="multiples of 16"):
+        VideoOptions(size=(1000, 700))
+    with pytest.raises(RenderError, match="--window 5,1,0,1: XMAX must be greater"):
+        VideoOptions(window=(5.0, 1.0, 0.0, 1.0))
+    with pytest.raises(RenderError, match="between"):
+        VideoOptions(window=(-1e308, 1e308, 0.0, 1.0))
+
+
+# ------------------------------------------------------ --follow and --field
+
+
+def test_follow_keeps_the_swarm_at_its_column():
+    """Following, the swarm's median x is at the frame's centre: a robot that
+    moved 50 units right stays at its column, the world (the obstacle, the
+    trails) moves 400 px left (8 px per unit)."""
+    sc = three_robots()
+    fr = FrameRenderer(sc, "x", VideoOptions(follow=True), (0.0, 160.0, 0.0, 90.0))
+    p = np.array([[20.0, 55.0], [20.0, 45.0], [20.0, 35.0]])
+    cols = []
+    for k in range(3):
+        fr.draw(k, p + [50.0 * k, 0.0])
+        img = fr.rgb()
+        black = np.flatnonzero((img[(8 * (90 - 45))] == 0).all(axis=1))
+        cols.append(black.mean())
+    assert all(abs(c - 640) <= 1 for c in cols), cols  # x = 20, 70, 120 at the centre
+    # frame 2: the window spans x 40..200; the obstacle (120, 30) at col 640
+    assert img[(8 * 60), 640 + 20].tolist() == [115, 115, 115]
+    # the trail of robot 0 from x = 20 to 70 (drawn in frame 1, scrolled since):
+    # world x = 60 is at col 8 (60 - 40) = 160; unscrolled it would be at 560
+    row = 8 * (90 - 55)
+    assert img[row, 160].tolist() == [190, 190, 190]
+    # and without a gap: from the frame's left edge (x = 40) to the dot at 640 +- 4
+    assert (img[row, :636] == 190).all()
+    assert img[row + 8, 160].tolist() == [255, 255, 255]  # between the robots' rows
+
+
+def test_field_is_strongest_at_the_obstacle_and_falls_off():
+    """The underlay shades by log(1 + V) / log(1 + ko), V = ko exp(-d^2 / sigma_o):
+    red = 255 - 90 level.  With ko = 1000, sigma_o = 100: d = 10 -> 179,
+    d = 20 -> 217, d = 30 -> 254 (to a unit or two: the field is evaluated per
+    4 x 4 block), the same in every direction about the obstacle's centre."""
+    sc = Scenario.from_dict({
+        "formation": {"ranks": 1, "files": 1, "head_x": 5.0, "center_y": 5.0, "spacing": 1.0},
+        "obstacles": [{"x": 100.0, "y": 60.0, "radius": 1.0, "ko": 1000.0, "sigma_o": 100.0}],
+    })
+    fr = FrameRenderer(sc, "x", VideoOptions(field=True, trails=False), (0.0, 160.0, 0.0, 90.0))
+    fr.draw(0, np.array([[5.0, 5.0]]))
+    img = fr.rgb().astype(int)
+    cx, cy = 800, 240  # pixel of (100, 60): y up, so row 8 (90 - 60)
+    expected = {}
+    for d in (2.0, 10.0, 20.0, 30.0):
+        level = np.log1p(1000 * np.exp(-d * d / 100)) / np.log1p(1000)
+        expected[d] = 255 - int(level * 90)
+    for d, red in expected.items():
+        px = int(8 * d)
+        for row, col in ((cy, cx + px), (cy, cx - px), (cy - px, cx), (cy + px, cx)):
+            if 0 <= row < 720:
+                r, b = img[row, col, 0], img[row, col, 2]
+                assert abs(r - red) <= 2 and b == 255, (d, row, col, r, red)
+    reds = [img[cy, cx + int(8 * d), 0] for d in sorted(expected)]
+    assert reds == sorted(reds) and reds[0] < 170 and reds[-1] >= 250
+    # mirrored in y (a flipped underlay) the strongest shade would be at row 480
+    assert img[480, cx + 16, 0] > 250
+
+
+# ------------------------------------------------------------ temp files
+
+
+def _dead_pid() -> int:
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    return proc.pid
+
+
+def test_stale_temp_files_of_dead_writers_are_removed(tmp_path):
+    """A writer's temporary file is .NAME.<host>.<pid>.<random>.tmp.mp4; a new
+    video NAME removes those whose pid is dead, and keeps a live process's,
+    another name's, and another host's."""
+    import re
+
+    from colswarm.render import VideoWriter
+
+    first = VideoWriter(tmp_path / "run.mp4", (64, 48), 10)
+    m = re.fullmatch(rf"\.run\.([A-Za-z0-9-]+)\.{os.getpid()}\.[a-z0-9_]+\.tmp\.mp4",
+                     first.tmp.name)
+    assert m, first.tmp.name
+    host, dead = m[1], _dead_pid()
+    stale = tmp_path / f".run.{host}.{dead}.abc123_x.tmp.mp4"  # a kill -9
+    live = tmp_path / f".run.{host}.{os.getpid()}.zzz.tmp.mp4"
+    other_name = tmp_path / f".run.v2.{host}.{dead}.abc.tmp.mp4"  # video run.v2.mp4's
+    other_host = tmp_path / f".run.not-{host}.{dead}.abc.tmp.mp4"
+    for f in (stale, live, other_name, other_host):
+        f.write_bytes(b"partial")
+    second = VideoWriter(tmp_path / "run.mp4", (64, 48), 10)
+    assert not stale.exists()
+    assert live.exists() and other_name.exists() and other_host.exists()
+    assert first.tmp.exists()  # a live writer's file is never touched
+    for w in (first, second):
+        w.write(bytes(64 * 48 * 4))
+    first.close()
+    second.close()
+    assert (tmp_path / "run.mp4").exists() and not first.tmp.exists() and not second.tmp.exists()
+
+
+@pytest.mark.parametrize("sig, code", [("SIGTERM", 143), ("SIGINT", 130)])
+def test_signal_stops_render_and_leaves_nothing(tmp_path, sig, code):
+    """A signal to `colswarm render` (600 frames at 1280 x 720: several seconds)
+    once its temporary file exists: exit 143 / 130, no temp file, no video."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import colswarm
+
+    r = Simulation(small_scenario(run={"steps": 600, "record_every": 1})).run()
+    run = write_run(r, tmp_path / "run")
+    out_dir = tmp_path / "v"
+    out_dir.mkdir()
+    env = dict(os.environ, PYTHONPATH=str(Path(colswarm.__file__).parents[1]))
+    proc = subprocess.Popen([sys.executable, "-m", "colswarm.cli", "render", str(run), "-o",
+                             str(out_dir / "r.mp4"), "--quiet"], stderr=subprocess.PIPE,
+                            text=True, env=env)
+    try:
+        for _ in range(6000):  # up to a minute for it to start
+            if any(n.endswith(".tmp.mp4") for n in os.listdir(out_dir)) or proc.poll() is not None:
+                break
+            time.sleep(0.01)
+        assert proc.poll() is None, "render ended before it could be signalled"
+        proc.send_signal(getattr(signal, sig))
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == code, err
+    assert "Traceback" not in err and "not written" in err
+    assert os.listdir(out_dir) == []
+
+
+class _FailingPipe:
+    """ffmpeg's stdin, failing after two frames as ``fail`` says."""
+
+    def __init__(self, pipe, proc, fail):
+        self.pipe, self.proc, self.fail, self.n = pipe, proc, fail, 0
+
+    def write(self, data):
+        self.n += 1
+        if self.n > 2:
+            if self.fail == "disk full":
+                # what ffmpeg's write to a full disk comes to here: ENOSPC
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+            self.proc.kill()  # ffmpeg dies: the next write breaks the pipe
+            self.proc.wait()
+        return self.pipe.write(data)
+
+    def __getattr__(self, name):
+        return getattr(self.pipe, name)
+
+
+@pytest.mark.parametrize("fail, why", [("disk full", "No space left on device"),
+                                       ("ffmpeg killed", "the encoder (ffmpeg) stopped")])
+@pytest.mark.parametrize("command", ["render", "run"])
+def test_failed_video_write_is_one_line_and_leaves_no_temp(tmp_path, capsys, monkeypatch,
+                                                           saved_run, fail, why, command):
+    import subprocess
+
+    real = subprocess.Popen
+
+    def popen(cmd, *args, **kwargs):
+        proc = real(cmd, *args, **kwargs)
+        if "ffmpeg" in os.path.basename(str(cmd[0])) and proc.stdin is not None:  # the writer
+            proc.stdin = _FailingPipe(proc.stdin, proc, fail)
+        return proc
+
+    monkeypatch.setattr(subprocess, "Popen", popen)
+    video = tmp_path / "v" / "out.mp4"
+    if command == "render":
+        argv = ["render", str(saved_run), "-o", str(video), "--quiet", "--video-size", "320x176"]
+    else:
+        path = tmp_path / "s.toml"
+        path.write_text("[formation]\nranks = 3\nfiles = 3\n[run]\nsteps = 8\n")
+        argv = ["run", str(path), "--quiet", "--out", str(tmp_path / "r"), "--video", str(video),
+                "--video-size", "320x176"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    assert str(video) in err and why in err, err
+    assert os.listdir(video.parent) == []  # neither the video nor its temporary file
+
+
+def test_mp4_complete_rejects_a_truncated_file(tmp_path):
+    """The check that keeps a video cut short (ffmpeg killed or out of space
+    while finishing) from being renamed into place."""
+    from colswarm.render import VideoWriter, mp4_complete
+
+    w = VideoWriter(tmp_path / "a.mp4", (64, 48), 10)
+    for _ in range(3):
+        w.write(bytes(64 * 48 * 4))
+    path = w.close()
+    data = path.read_bytes()
+    assert mp4_complete(path)
+    (tmp_path / "cut.mp4").write_bytes(data[: len(data) - 100])
+    assert not mp4_complete(tmp_path / "cut.mp4")
+    (tmp_path / "head.mp4").write_bytes(data[:40])
+    assert not mp4_complete(tmp_path / "head.mp4")
+
+
+def _ffmpeg_processes(monkeypatch) -> list:
+    """Record the ffmpeg writers started from now on."""
+    import subprocess
+
+    real, procs = subprocess.Popen, []
+
+    def popen(cmd, *args, **kwargs):
+        proc = real(cmd, *args, **kwargs)
+        if "ffmpeg" in os.path.basename(str(cmd[0])) and proc.stdin is not None:
+            procs.append(proc)
+        return proc
+
+    monkeypatch.setattr(subprocess, "Popen", popen)
+    return procs
+
+
+def test_video_cut_short_is_not_renamed_into_place(tmp_path, monkeypatch):
+    """ffmpeg killed (the OOM killer, say) after some frames, before it wrote
+    the index: close() must not rename the truncated file into place."""
+    from colswarm.render import VideoWriter
+
+    procs = _ffmpeg_processes(monkeypatch)
+    w = VideoWriter(tmp_path / "a.mp4", (64, 48), 10)
+    for _ in range(3):
+        w.write(bytes(64 * 48 * 4))
+    procs[0].kill()
+    procs[0].wait()
+    with pytest.raises(OSError) as e:
+        w.close()
+    assert e.value.filename == str(tmp_path / "a.mp4") and "incomplete" in str(e.value)
+    assert os.listdir(tmp_path) == []
+
+
+def test_broken_pipe_on_a_full_disk_says_so(tmp_path, monkeypatch):
+    """A full disk kills ffmpeg; here only the pipe breaks (EPIPE): the message
+    says why from the disk's free space."""
+    import shutil
+    from collections import namedtuple
+
+    from colswarm.render import VideoWriter
+
+    procs = _ffmpeg_processes(monkeypatch)
+    w = VideoWriter(tmp_path / "a.mp4", (64, 48), 10)
+    w.write(bytes(64 * 48 * 4))
+    procs[0].kill()
+    procs[0].wait()
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda p: usage(10**9, 10**9 - 1000, 1000))
+    with pytest.raises(OSError) as e:
+        w.write(bytes(64 * 48 * 4))
+    assert e.value.errno == errno.ENOSPC and e.value.filename == str(tmp_path / "a.mp4")
+    assert os.listdir(tmp_path) == []
