@@ -195,8 +195,14 @@ def test_signal_stops_cleanly_and_keeps_records(tmp_path, sig, code):
                     .replace("files = 4", "files = 30"))
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "colswarm.cli", "run", str(path), "--quiet",
-                             "--out", str(out)], stderr=subprocess.PIPE, text=True)
-    time.sleep(3.0)
+                             "--out", str(out), "--checkpoint-every", "50"],
+                            stderr=subprocess.PIPE, text=True)
+    # signal once the run is well under way (its first checkpoint is written at
+    # step 50), not after a fixed time that a loaded machine may not honour
+    deadline = time.monotonic() + 120
+    while not (out / "checkpoint.npz").exists() and time.monotonic() < deadline:
+        assert proc.poll() is None, proc.communicate()[1]
+        time.sleep(0.05)
     proc.send_signal(getattr(signal, sig))
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == code, err
