@@ -13,7 +13,7 @@ from colswarm import kernels
 from colswarm.controller import Controller, cutoff_pairs
 from colswarm.laws.weights import DISTANCE_FLOOR
 from colswarm.patterns import PATTERNS
-from colswarm.simulate import initial_positions
+from colswarm.simulate import Simulation, initial_positions
 
 from .conftest import small_scenario
 
@@ -128,19 +128,42 @@ def test_printed_c0_equals_loop():
         np.testing.assert_allclose(control.uo, ref[:, 3], rtol=0, atol=1e-12)
 
 
-def test_cutoff_against_uncut_sum():
-    """Leaving out the pairs beyond the Gaussian cutoff changes uc by less than
-    the documented bound (a few times 2 alpha kc cutoff tol / sigma_c)."""
-    sc = small_scenario(control={"pattern": "a", "rho": 50.0})
-    ctrl = Controller(sc, sc.laws())
-    assert ctrl.cutoff == pytest.approx(1.6622583, rel=1e-6)
+@pytest.mark.parametrize("plain", [False, True], ids=["kernels", "plain"])
+@pytest.mark.parametrize("tol", [1e-12, 1e-6])
+def test_cutoff_against_uncut_sum(tol, plain):
+    """The cutoff leaves out exactly the pairs between sqrt(sigma_c ln(1 / tol))
+    and rho: the uncut sum (every pair within rho, a plain loop) minus the cut
+    one equals the sum of the left-out pairs' terms, found by brute force (so a
+    cutoff too wide leaves out nothing, and one too narrow drops pairs whose
+    terms are not negligible), the difference is not zero, and each left-out
+    pair's term is below the documented 2 alpha kc s tol / sigma_c."""
+    sc = small_scenario(control={"pattern": "a", "rho": 50.0, "cutoff_tol": tol})
     c = sc.control
-    bound = 2 * c.alpha * c.kc * ctrl.cutoff * c.cutoff_tol / c.sigma_c * sc.n_robots
+    ctrl = Controller(sc, sc.laws(), plain=plain)
+    s_cut = math.sqrt(c.sigma_c * math.log(1.0 / tol))  # exp(-s^2 / sigma_c) = tol
+    assert ctrl.cutoff == pytest.approx(s_cut, rel=1e-12)
+    g = 2 * c.alpha * c.kc / c.sigma_c  # uc_i = g sum_j exp(-s^2 / sigma_c) (p_i - p_j)
+    n = sc.n_robots
     for p in jittered_states(sc, seed=3):
         control, _ = ctrl(p)
         uncut = loop_control(sc, sc.laws(), p, cutoff=None)[:, 2]
-        assert np.max(np.abs(control.uc - uncut)) < bound
-        assert bound < 1e-9
+        left = np.zeros((n, 2))  # the left-out pairs' terms, summed per robot
+        bound = np.zeros(n)  # the documented bound, summed over them
+        n_left = 0
+        for i in range(n):
+            for j in range(n):
+                s = math.dist(p[i], p[j])
+                if i != j and s_cut < s <= c.rho:
+                    term = g * math.exp(-s * s / c.sigma_c) * (p[i] - p[j])
+                    assert math.hypot(*term) <= 2 * c.alpha * c.kc * s * tol / c.sigma_c
+                    left[i] += term
+                    bound[i] += 2 * c.alpha * c.kc * s * tol / c.sigma_c
+                    n_left += 1
+        assert n_left > 0  # pairs between the cutoff and rho exist in these states
+        diff = uncut - control.uc
+        np.testing.assert_allclose(diff, left, rtol=0, atol=1e-16)
+        assert np.abs(diff).max() > 1e-14  # nonzero: well above the comparison's rounding
+        assert np.all(np.hypot(diff[:, 0], diff[:, 1]) <= bound + 1e-16)
 
 
 def kicked_states(seed, side=30, steps=200):
@@ -308,3 +331,115 @@ def test_update_falls_back_to_a_full_evaluation():
     many = p + 0.01 * np.random.default_rng(0).standard_normal(p.shape)  # every robot moved
     assert_same_evaluation(ctrl.update(many, *ctrl(p)), ref(many))
     assert ctrl.partial_updates == 0
+
+
+# the paper's patterns as MODEL.md tabulates them: (weight law, obstacle potential)
+MODEL_LAWS = {"a": ("7", "circular"), "b": ("19", "circular"), "c": ("20", "circular"),
+              "d": ("21", "angle"), "e": ("21", "elliptic")}
+
+
+@pytest.mark.parametrize("plain", [False, True], ids=["kernels", "plain"])
+@pytest.mark.parametrize("pattern, weight, potential", [
+    ("a", "21", "elliptic"), ("a", "19", "pattern"), ("b", "pattern", "angle"),
+    ("c", "7", "elliptic"), ("d", "20", "circular"), ("e", "7", "pattern"),
+    ("e", "pattern", "circular"), ("c", "pattern", "pattern"),
+])
+def test_weight_and_potential_overrides_equal_loop(pattern, weight, potential, plain):
+    """control.weight / control.potential pick the law in force whatever the
+    pattern ("pattern" keeps the pattern's own): every term equals the loop
+    reference run with the laws named by hand (so a controller that ignored
+    an override, or applied it to the wrong term, fails)."""
+    from types import SimpleNamespace
+
+    sc = small_scenario(control={"pattern": pattern, "weight": weight, "potential": potential,
+                                 "rho": 1.4, "D": 3.0})
+    want = SimpleNamespace(weight=MODEL_LAWS[pattern][0] if weight == "pattern" else weight,
+                           potential=MODEL_LAWS[pattern][1] if potential == "pattern"
+                           else potential)
+    ctrl = Controller(sc, sc.laws(), plain=plain)
+    sim_ctrl = Simulation(sc, pipelined=False).controller  # the controller a run uses
+    for p in jittered_states(sc, seed=11):
+        ref = loop_control(sc, want, p, cutoff=ctrl.cutoff)
+        for got in (ctrl(p)[0], sim_ctrl(p)[0]):
+            for t, name in enumerate(Control_TERMS):
+                np.testing.assert_allclose(getattr(got, name), ref[:, t], rtol=0, atol=1e-12,
+                                           err_msg=f"{pattern}/{weight}/{potential}: {name}")
+
+
+def test_overrides_change_the_terms_they_name():
+    """The overrides are not no-ops on these states: (a) with weight (21) and
+    the elliptic potential differs from plain (a) in uf and uo, not in ug, uc."""
+    base = small_scenario(control={"pattern": "a", "D": 3.0})
+    over = small_scenario(control={"pattern": "a", "weight": "21", "potential": "elliptic",
+                                   "D": 3.0})
+    p = next(iter(jittered_states(base, seed=12))) + [3.0, 0.0]
+    a, b = Controller(base, base.laws())(p)[0], Controller(over, over.laws())(p)[0]
+    assert np.abs(a.uf - b.uf).max() > 1e-3 and np.abs(a.uo - b.uo).max() > 1e-3
+    np.testing.assert_array_equal(a.ug, b.ug)
+    np.testing.assert_array_equal(a.uc, b.uc)
+
+
+def piled_state(ranks, files, piled, seed, radius=0.4):
+    """A grid with ``piled`` of its robots dropped into one disk (a pile-up)."""
+    rng = np.random.default_rng(seed)
+    p = np.stack(np.meshgrid(np.arange(float(files)), np.arange(float(ranks))), -1).reshape(-1, 2)
+    hit = rng.choice(len(p), size=piled, replace=False)
+    ang = rng.uniform(0, 2 * np.pi, piled)
+    rad = radius * np.sqrt(rng.uniform(0, 1, piled))
+    p[hit] = [files / 2, ranks / 2] + np.stack([rad * np.cos(ang), rad * np.sin(ang)], 1)
+    return p, hit
+
+
+def brute_pairs(p, cutoff):
+    dx = p[:, None, 0] - p[None, :, 0]
+    dy = p[:, None, 1] - p[None, :, 1]
+    return np.stack(np.nonzero(np.triu(dx * dx + dy * dy <= cutoff * cutoff, k=1)), 1)
+
+
+def test_pair_buffer_overflow_in_a_pile_up_equals_the_reference():
+    """A pile-up has far more pairs than the pair buffer's initial room (6 per
+    robot): the kernel overflows it, the controller grows it and sums again,
+    and the result equals the numpy reference and a brute-force pair list."""
+    sc = small_scenario(formation={"ranks": 16, "files": 16})
+    ctrl, plain = Controller(sc, sc.laws()), Controller(sc, sc.laws(), plain=True)
+    cap0 = ctrl._work.cap
+    for seed in range(3):
+        p, _ = piled_state(16, 16, 150, seed)
+        want_pairs = brute_pairs(p, ctrl.cutoff)
+        assert len(want_pairs) > cap0  # the state does overflow the initial buffer
+        (a, ga), (b, gb) = ctrl(p), plain(p)
+        np.testing.assert_array_equal(ga.pairs, want_pairs)
+        np.testing.assert_array_equal(gb.pairs, want_pairs)
+        for name in Control_TERMS:
+            np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=0, atol=1e-12,
+                                       err_msg=name)
+        assert np.abs(a.uc).max() > 1.0  # the pile's repulsion is what was summed
+    assert ctrl._work.cap > len(want_pairs)
+
+
+@pytest.mark.parametrize("piled, partial", [(150, 1), (600, 0)])
+def test_update_in_a_pile_up_overflows_and_equals_the_reference(piled, partial):
+    """Controller.update when a robot inside a pile-up moved: with ~150
+    neighbours its new pairs overflow the merge buffer (64 per moved robot +
+    64), with ~600 the window search's (512): the pair list is searched afresh
+    or the whole evaluation redone, and the result equals the numpy reference
+    and, bit for bit, a full evaluation."""
+    side = 16 if piled == 150 else 26
+    sc = small_scenario(formation={"ranks": side, "files": side})
+    ctrl, full = Controller(sc, sc.laws()), Controller(sc, sc.laws())
+    plain = Controller(sc, sc.laws(), plain=True)
+    p, hit = piled_state(side, side, piled, seed=4)
+    mover = hit[0]
+    q = p.copy()
+    q[mover] += [0.05, -0.03]  # stays in the pile
+    neighbours = np.sum(np.hypot(*(q - q[mover]).T) <= ctrl.cutoff) - 1
+    assert neighbours > (128 if piled == 150 else 512)  # more than the buffer holds
+    got = ctrl.update(q, *ctrl(p))
+    assert ctrl.partial_updates == partial  # which fallback ran
+    assert_same_evaluation(got, full(q))
+    (a, ga), (b, gb) = got, plain(q)
+    np.testing.assert_array_equal(ga.pairs, brute_pairs(q, ctrl.cutoff))
+    np.testing.assert_array_equal(ga.pairs, gb.pairs)
+    for name in Control_TERMS:
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=0, atol=1e-12,
+                                   err_msg=name)
