@@ -126,46 +126,160 @@ def test_consensus_spectrum_closed_form(m, n, eps):
     assert spec.max_real == pytest.approx(1.0, abs=1e-9)
 
 
-def test_run_writes_stability_rows(tmp_path):
+@pytest.mark.parametrize("pattern", ["a", "c", "e"])
+def test_run_writes_stability_rows(tmp_path, pattern):
+    """The recorded spectrum of every analysed step is that of A[k] at that
+    step's own state: rebuilt from the recorded positions and solved densely
+    with numpy (no ARPACK, no warm start), spectral radius and largest real
+    part agree to 1e-6; the symmetric flag is the dense matrix's; and
+    stability.csv holds the same numbers."""
     from colswarm.records import load_run, write_run
 
-    sc = small_scenario(run={"steps": 30})
-    r = Simulation(sc, pattern="c").run(stability_every=3)
+    sc = small_scenario(run={"steps": 30, "record_every": 1},
+                        formation={"jitter": 0.15, "seed": 1, "head_x": 4.0},
+                        control={"pattern": pattern, "D": 2.0, "rho": 1.3, "sigma": 0.95})
+    r = Simulation(sc).run(stability_every=3)
+    assert r.status == "complete", r.message
     assert r.stability is not None and r.stability[:, 0].tolist() == list(range(0, 31, 3))
+    assert np.ptp(r.stability[:, 1]) > 0.01  # the radius varies: a step off would show
+    ctrl = Controller(sc, sc.laws(), plain=True)
+    for step, radius, max_real, symmetric, _ in r.stability:
+        p = r.positions[int(step)]
+        assert r.frame_steps[int(step)] == step
+        dense = linearise(ctrl, p).A.toarray()
+        w = np.linalg.eigvals(dense)
+        assert radius == pytest.approx(np.abs(w).max(), rel=1e-6), f"step {step}"
+        assert max_real == pytest.approx(w.real.max(), rel=1e-6, abs=1e-9), f"step {step}"
+        assert bool(symmetric) == np.allclose(dense, dense.T, rtol=0, atol=1e-14)
+    if pattern == "c":
+        assert 0 < r.stability[:, 3].sum() < len(r.stability)  # eigs and eigsh both ran
     run = load_run(write_run(r, tmp_path / "run"))
     st = run["stability"]
     assert list(st) == ["step", "spectral_radius", "max_real", "symmetric", "iterations"]
-    assert np.all(st["spectral_radius"] >= np.abs(st["max_real"]) - 1e-12)
+    np.testing.assert_array_equal(np.stack([st[k] for k in st], 1), r.stability)
     assert run["manifest"]["stability"]["analysed_steps"] == 11
 
 
+# The paper's Table 2, as ../shared/MODEL.md transcribes it (columns as below)
+PAPER_TABLE2 = {
+    "a": (1.28, 1.30, 1.32, 1.64, 1.68, 4.22),
+    "b": (122, 60.6, 30.1, 131, 44.3, 177),
+    "c": (20.9, 48.7, 80.2, 52.9, 48.5, 319),
+    "d": (1.61, 1.61, 1.61, 1.61, 1.69, 1.63),
+    "e": (1.09, 1.10, 1.11, 1.12, 1.63, 1.26),
+}
+TABLE2_COLUMNS = ("ko=1000", "ko=1200", "ko=1400", "ko=1600", "rho=5", "rho=15")
+TABLE2_SMALL = ("[formation]\nranks = 6\nfiles = 6\nhead_x = 0.0\ncenter_y = 0.0\n[target]\n"
+                "xg = 60.0\n[[obstacles]]\nx = 4.0\ny = 0.4\nradius = 1.0\nko = 6000.0\n"
+                "sigma_o = 2.75\n")
+
+
 def test_table2_small(tmp_path, capsys):
-    """The Table 2 command end to end on a 6 x 6 stability scenario, 15 steps."""
+    """The Table 2 command end to end on a 6 x 6 stability scenario, 15 steps:
+    each cell is the largest spectral radius of that case's own run (two cells
+    rerun alone), the gain columns set ko (for every pattern the four differ)
+    and the range columns rho with ko left at the scenario's 6000, and the
+    printed table shows the csv's values beside the paper's, with the "(e)
+    smallest?" verdict of the csv's values."""
+    import csv
+
     from colswarm.cli import main
+    from colswarm.config import load_scenario
 
     path = tmp_path / "st.toml"
-    path.write_text(
-        "[formation]\nranks = 6\nfiles = 6\nhead_x = 0.0\ncenter_y = 0.0\n[target]\nxg = 60.0\n"
-        "[[obstacles]]\nx = 4.0\ny = 0.4\nradius = 1.0\nko = 6000.0\nsigma_o = 2.75\n")
+    path.write_text(TABLE2_SMALL)
     out = tmp_path / "t2"
     assert main(["table2", "--scenario", str(path), "--out", str(out), "--steps", "15",
                  "--workers", "2", "--quiet"]) == 0
     text = capsys.readouterr().out
-    assert "| (e) smallest? |" in text and "/ 319" in text
-    rows = (out / "table2.csv").read_text().splitlines()
-    assert len(rows) == 1 + 30
-    assert rows[0].startswith("pattern,column,max_spectral_radius")
-    vals = [float(r.split(",")[2]) for r in rows[1:]]
-    assert all(v >= 0.99 for v in vals)  # the y translation mode has eigenvalue 1
+    with open(out / "table2.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    cell = {(r["pattern"], r["column"]): r for r in rows}
+    assert len(rows) == 30 and set(cell) == {(p, c) for p in "abcde" for c in TABLE2_COLUMNS}
+    value = {k: float(r["max_spectral_radius"]) for k, r in cell.items()}
+    # two cells rerun alone: the csv holds the maximum of their own series
+    sc = load_scenario(path)
+    for (pattern, column), over in ((("a", "ko=1200"), {"obstacles.0.ko": 1200.0}),
+                                    (("e", "rho=5"), {"control.rho": 5.0})):
+        st = Simulation(sc.with_overrides(over), pattern=pattern).run(
+            steps=15, stability_every=1).stability
+        assert st[:, 0].tolist() == list(range(16))
+        row = cell[(pattern, column)]
+        assert value[(pattern, column)] == pytest.approx(st[:, 1].max(), rel=1e-9)
+        assert int(row["at_step"]) == int(st[np.argmax(st[:, 1]), 0])
+        assert int(row["analysed_steps"]) == 16 and row["status"] == "complete"
+    for p in "abcde":
+        ko_cells = [value[(p, c)] for c in TABLE2_COLUMNS[:4]]
+        assert len(set(ko_cells)) == 4, (p, ko_cells)  # each gain column sets its own ko
+        for c in TABLE2_COLUMNS[4:]:  # ko = 6000 there, not one of the gain columns' values
+            assert all(abs(value[(p, c)] - v) > 1e-6 for v in ko_cells), (p, c)
+    for p in "bde":  # (19), (21) ignore rho; the repulsion is cut at 1.66 < 5 (README)
+        assert value[(p, "rho=5")] == value[(p, "rho=15")]
+    # the printed table: measured / paper's per cell, and the verdict row
+    lines = {ln.split("|")[1].strip(): [c.strip() for c in ln.split("|")[2:-1]]
+             for ln in text.splitlines() if ln.startswith("| (")}
+    for p in "abcde":
+        got = next(v for k, v in lines.items() if k.startswith(f"({p}) "))
+        assert got == [f"{value[(p, c)]:.3g} / {PAPER_TABLE2[p][i]:g}"
+                       for i, c in enumerate(TABLE2_COLUMNS)], p
+        assert [float(cell[(p, c)]["paper"]) for c in TABLE2_COLUMNS] == list(PAPER_TABLE2[p])
+    best = [min("abcde", key=lambda p: value[(p, c)]) for c in TABLE2_COLUMNS]
+    assert lines["(e) smallest?"] == ["yes" if b == "e" else f"no ({b})" for b in best]
 
 
-def test_plot_fig11(tmp_path):
+def test_plot_fig11(tmp_path, monkeypatch):
+    """Fig. 11 as `colswarm plot` draws it: in both panels one curve per run,
+    labelled with the run's pattern, whose points are exactly the run's
+    (step, spectral radius) series; the enlarged panel shows 0.95..2 on a
+    linear axis, the overall one a log axis; and the saved PNG has both
+    curves' colours where the enlarged panel's curves lie."""
+    import matplotlib
+    import matplotlib.image as mpimg
+    from matplotlib.colors import to_rgb
+
+    from colswarm import plots
     from colswarm.cli import main
     from colswarm.records import write_run
 
-    dirs = []
-    for pattern in ("a", "c"):
-        r = Simulation(small_scenario(run={"steps": 20}), pattern=pattern).run(stability_every=2)
+    figures = []
+    real = plots._plt()
+
+    class Keep:  # pyplot, but the figures are kept for the test instead of closed
+        def __getattr__(self, name):
+            return getattr(real, name)
+
+        def close(self, fig):
+            figures.append(fig)
+
+    monkeypatch.setattr(plots, "_plt", lambda: Keep())
+    runs, dirs = {}, []
+    for pattern in ("a", "e"):
+        sc = small_scenario(run={"steps": 20}, formation={"head_x": 4.0})
+        r = Simulation(sc, pattern=pattern).run(stability_every=2)
+        runs[sc.laws(pattern).label] = r.stability
         dirs.append(str(write_run(r, tmp_path / pattern)))
+    assert all(np.ptp(st[:, 1]) > 1e-3 for st in runs.values())  # curves, not flat lines
     assert main(["plot", *dirs, "-o", str(tmp_path / "f")]) == 0
-    assert (tmp_path / "f" / "fig11_spectral_radius.png").stat().st_size > 5000
+    fig = next(f for f in figures if f._suptitle is not None
+               and f._suptitle.get_text().startswith("Fig. 11"))
+    overall, zoom = fig.axes[:2]
+    for ax in (overall, zoom):
+        curves = {ln.get_label(): ln for ln in ax.get_lines() if not ln.get_label().startswith("_")}
+        assert set(curves) == set(runs) == {"(a) conventional", "(e) proposed 1 + 2"}
+        for label, st in runs.items():
+            np.testing.assert_array_equal(curves[label].get_xdata(), st[:, 0])
+            np.testing.assert_array_equal(curves[label].get_ydata(), st[:, 1])
+    assert overall.get_yscale() == "log" and zoom.get_yscale() == "linear"
+    assert zoom.get_ylim() == (0.95, 2.0)
+    # the PNG: the curves' colours are drawn inside the enlarged panel
+    img = mpimg.imread(tmp_path / "f" / "fig11_spectral_radius.png")[..., :3]
+    h, w = img.shape[:2]
+    x0, y0, x1, y1 = zoom.get_position().extents  # figure fraction, y up
+    panel = img[int((1 - y1) * h) + 2:int((1 - y0) * h) - 2, int(x0 * w) + 2:int(x1 * w) - 2]
+    for label in runs:
+        colour = np.array(to_rgb(next(ln for ln in zoom.get_lines()
+                                      if ln.get_label() == label).get_color()))
+        n_px = np.sum(np.all(np.abs(panel - colour) < 0.06, axis=-1))
+        assert n_px > 150, (label, n_px)  # more than its legend sample (~25 px)
+    for f in figures:
+        matplotlib.pyplot.close(f)
