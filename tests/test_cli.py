@@ -177,10 +177,47 @@ def test_help_is_complete():
 
 
 def test_schema_lists_every_field(capsys):
+    """`colswarm schema` and the README's schema table list exactly the fields
+    of the scenario's section dataclasses (found from Scenario's own fields, so
+    a section or field left out of the schema, or a stale README row, fails),
+    with each field's default."""
+    import dataclasses
+    import re
+    import typing
+    from pathlib import Path
+
+    from colswarm import config
+
+    expected = {}
+    hints = typing.get_type_hints(config.Scenario)
+    for f in dataclasses.fields(config.Scenario):
+        kind = hints[f.name]
+        if typing.get_origin(kind) is tuple:  # obstacles: tuple[ObstacleConfig, ...]
+            kind, prefix = typing.get_args(kind)[0], f"{f.name}.N"
+        else:
+            prefix = f.name
+        if dataclasses.is_dataclass(kind):
+            for g in dataclasses.fields(kind):
+                expected[f"{prefix}.{g.name}"] = ("required" if g.default is dataclasses.MISSING
+                                                  else repr(g.default))
+    assert len(expected) > 30 and "run.checkpoint_every" in expected
+
+    def table(text):
+        rows = [ln for ln in text.splitlines() if re.match(r"\| `[A-Za-z0-9_.]+` \|", ln)]
+        return {ln.split("`")[1]: [c.strip() for c in ln.split("|")[1:-1]] for ln in rows}
+
     assert run_cli("schema") == 0
-    text = capsys.readouterr().out
-    for name in ("formation.ranks", "control.theta_s", "obstacles.N.sigma_o", "run.substeps"):
-        assert f"`{name}`" in text
+    printed = table(capsys.readouterr().out)
+    assert set(printed) == set(expected)
+    for name, default in expected.items():
+        assert printed[name][2] == default, name
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    # the table after "`colswarm schema` prints this table." in "Scenario files"
+    section = readme.split("## Scenario files", 1)[1].split("\n## ", 1)[0]
+    after = section.split("`colswarm schema` prints this table.", 1)[1].lstrip("\n")
+    documented = table(after.split("\n\n", 1)[0])
+    assert set(documented) == set(expected)
+    assert documented == printed  # the README's table is the schema's, row for row
 
 
 @pytest.mark.parametrize("sig, code", [("SIGINT", 130), ("SIGTERM", 143)])
