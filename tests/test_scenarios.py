@@ -3,19 +3,65 @@ steps at a reduced size (like VMAS's smoke test over every scenario)."""
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
 from colswarm.config import load_scenario
+from colswarm.metrics import COLUMNS
 from colswarm.patterns import PATTERNS
 from colswarm.simulate import Simulation
 
-from .conftest import SCENARIOS
+from .conftest import ROOT, SCENARIOS
 
 
-def test_the_papers_experiments_are_all_there():
-    names = {p.stem for p in SCENARIOS}
-    assert {"trajectory", "stability", "convergence"} <= names
+def scenario_files():
+    """Every .toml in scenarios/ that is a scenario (a sweep file names a
+    ``base``), told apart by content, not by name."""
+    import tomllib
+
+    out = []
+    for path in sorted((ROOT / "scenarios").glob("*.toml")):
+        if "base" not in tomllib.loads(path.read_text()):
+            out.append(path)
+    return out
+
+
+def readme_scenario_table():
+    """The file names in the README's scenario table ("| `name.toml` | ...")."""
+    section = (ROOT / "README.md").read_text().split("## Scenario files", 1)[1].split("\n## ")[0]
+    return {m.group(1) for m in re.finditer(r"^\| `([^`]+\.toml)` \|", section,
+                                                re.MULTILINE)}
+
+
+def test_every_scenario_file_is_documented_loads_and_runs_reduced():
+    """Every scenario file in scenarios/ is listed in the README's table (and
+    the table lists no other), the paper's three experiments among them; each
+    loads, and runs at 6 x 6 for 10 steps to a complete run with finite
+    positions, a metrics row per step and the last frame at step 10.  Every
+    sweep file's base is one of them."""
+    import tomllib
+
+    files = scenario_files()
+    names = {p.name for p in files}
+    assert names == readme_scenario_table()
+    assert {"trajectory.toml", "stability.toml", "convergence.toml"} <= names
+    assert {p.name for p in SCENARIOS} == names  # the smoke tests below run them all
+    for path in files:
+        sc = load_scenario(path).resized(6, 6)
+        r = Simulation(sc).run(steps=10)
+        assert r.status == "complete", (path.name, r.message)
+        assert r.steps_done == 10 and len(r.metrics) == 11 and r.frame_steps[-1] == 10
+        assert r.positions.shape[1:] == (36, 2) and np.isfinite(r.positions).all()
+        clearance = r.column("min_obstacle_clearance")  # nan without obstacles (metrics.py)
+        assert np.isfinite(clearance).all() if sc.obstacles else np.isnan(clearance).all()
+        others = [c for c in range(r.metrics.shape[1]) if c != COLUMNS.index("min_obstacle_clearance")]
+        assert np.isfinite(r.metrics[:, others]).all(), path.name
+        assert not np.array_equal(r.positions[0], r.positions[-1])  # the swarm moved
+    for path in (ROOT / "scenarios").glob("*.toml"):
+        base = tomllib.loads(path.read_text()).get("base")
+        assert base is None or base in names, (path.name, base)
 
 
 @pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
