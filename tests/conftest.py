@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from colswarm.config import Scenario
@@ -14,7 +16,7 @@ SWEEPS = sorted((ROOT / "scenarios").glob("*sweep*.toml"))
 FUZZ_CASES = [0]  # scenario documents tried by tests/test_fuzz.py
 
 
-def pytest_terminal_summary(terminalreporter):  # noqa: D103 - pytest hook
+def pytest_terminal_summary(terminalreporter):  # a pytest hook
     if FUZZ_CASES[0]:
         terminalreporter.write_line(f"scenario fuzzing: {FUZZ_CASES[0]} generated scenario "
                                     "files tried")
@@ -42,3 +44,59 @@ def small_scenario(**sections: dict) -> Scenario:
 @pytest.fixture
 def small() -> Scenario:
     return small_scenario()
+
+
+# the forms of a divergence message (colswarm.simulate.step_problem and the loop)
+DIVERGED = re.compile(
+    r"diverged at step (?P<step>\d+): (?:"
+    r"robot (?P<robot>\d+) \(rank (?P<rank>\d+), file (?P<file>\d+)\): (?:"
+    r"\|u\| = (?P<norm>\S+) exceeds run\.max_step = (?P<bound>\S+) "
+    r"\(largest term (?P<term>u[fgco]), \|(?P=term)\| = (?P<term_norm>\S+)\)"
+    r"|u is not finite \((?P<bad>u[fgco]) = \[.*\]\))"
+    r"|the engine returned non-finite positions)")
+
+
+def check_divergence(sc: Scenario, message: str, metrics: dict, positions: np.ndarray,
+                     frame_steps: np.ndarray) -> int:
+    """A diverged run's records justify its message: the message has a
+    documented form; the records stop at its step k (metrics rows 0..k, the
+    last frame the state of step k, all finite); every recorded step before
+    it was within run.max_step (detect mode: step_max is |u| exactly); and
+    the numpy reference controller, evaluated afresh at the last frame, gives
+    the robot, the |u|, the bound and the term the message names.  Returns k."""
+    from colswarm.controller import Controller
+
+    m = DIVERGED.fullmatch(message)
+    assert m is not None, message
+    k = int(m["step"])
+    assert metrics["step"].tolist() == list(range(k + 1)), message
+    assert frame_steps[-1] == k and np.isfinite(positions).all()
+    bound = sc.run.max_step
+    if sc.run.contacts == "detect":
+        assert np.all(metrics["step_max"][1:] <= bound), message
+    u_terms, _ = Controller(sc, sc.laws(), plain=True)(positions[-1])
+    u = u_terms.u
+    norms = np.hypot(u[:, 0], u[:, 1])
+    if m["robot"] is None:  # the engine's positions, not u, went non-finite
+        assert np.isfinite(norms).all() and norms.max() <= bound, message
+        return k
+    i = int(m["robot"])
+    assert i < sc.n_robots and divmod(i, sc.formation.files) == (int(m["rank"]), int(m["file"]))
+    if m["bad"] is not None:
+        assert not np.isfinite(getattr(u_terms, m["bad"])[i]).all(), message
+        return k
+    assert float(m["bound"]) == pytest.approx(bound, rel=1e-5)
+    assert np.isfinite(norms).all(), message  # else the message would say "not finite"
+    assert norms[i] == pytest.approx(float(m["norm"]), rel=1e-3) and norms[i] > bound, message
+    assert norms[i] >= norms.max() * (1 - 1e-9), message  # the robot with the largest step
+    term = {t: float(np.hypot(*getattr(u_terms, t)[i])) for t in u_terms.TERMS}
+    assert term[m["term"]] == pytest.approx(float(m["term_norm"]), rel=1e-3), message
+    assert term[m["term"]] >= max(term.values()) * (1 - 1e-9), message
+    return k
+
+
+def result_metrics(r) -> dict:
+    """A RunResult's metrics as {column: values}, like records.load_run's."""
+    from colswarm.metrics import COLUMNS
+
+    return {name: r.metrics[:, i] for i, name in enumerate(COLUMNS)}

@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 
 from colswarm.config import load_scenario
+from colswarm.metrics import COLUMNS
 from colswarm.patterns import PATTERNS
 from colswarm.simulate import Simulation
 
-from .conftest import ROOT
+from .conftest import ROOT, check_divergence, result_metrics
 
 pytestmark = pytest.mark.slow
 
@@ -38,11 +39,20 @@ def test_trajectory_experiment_runs_at_full_scale(pattern):
 
 def test_pattern_b_diverges_at_full_scale_and_keeps_its_records():
     """(b)'s weight d / |p_i - p_j| grows without bound as robots close in: at
-    full scale its formation term blows up at step 101 (media/REPORT.md), and
-    the run stops there with the records up to that step."""
+    full scale the run diverges (the step at which it does depends on the last
+    bits of the arithmetic: README) and stops there cleanly.  Whatever the
+    step: the message names a robot and a term in the documented form, the
+    records stop at that step, every recorded step before it was within
+    run.max_step, and the numpy reference at the last state gives the robot,
+    |u| and term the message names (conftest.check_divergence)."""
     sc = load_scenario(ROOT / "scenarios" / "trajectory.toml")
     r = Simulation(sc, pattern="b").run()
-    assert r.status == "diverged"
-    assert r.message.startswith("diverged at step 101: robot ") and "largest term uf" in r.message
-    assert r.steps_done == 101 and len(r.metrics) == 102
-    assert np.isfinite(r.positions).all() and r.frame_steps[-1] == 101
+    assert r.status == "diverged", r.message
+    assert "robot " in r.message and "largest term" in r.message  # |u| over the bound, finite
+    k = check_divergence(r.scenario, r.message, result_metrics(r), r.positions, r.frame_steps)
+    assert 0 < k < sc.run.steps and r.steps_done == k and len(r.metrics) == k + 1
+    assert np.isfinite(r.metrics[:, COLUMNS.index("step_max")]).all()
+    assert r.positions.shape[1:] == (10000, 2)
+    # the frames up to it are the usual schedule (every record_every-th step) plus the last
+    every = sc.run.record_every
+    assert r.frame_steps.tolist() == sorted(set(range(0, k + 1, every)) | {k})
