@@ -1,17 +1,23 @@
 """Property-based fuzzing of scenario files: valid and invalid TOML documents
 (wrong types, out-of-range values, unknown keys, empty or huge grids, NaN and
-inf literals, obstacles over the formation) either run a few steps or fail
-with a one-line error and exit code 2 - never a traceback."""
+inf literals, obstacles over the formation) either fail with a one-line error
+and exit code 2 - never a traceback - or run three steps to the outcome the
+numpy reference predicts: diverged (with a message the records confirm) where
+the reference integrator exceeds run.max_step, complete where it does not."""
 
 from __future__ import annotations
 
 import json
 import math
 
+import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from colswarm.cli import main
+from colswarm.config import Scenario
+from colswarm.records import load_run
 
 from . import conftest
 
@@ -31,7 +37,7 @@ VALID = {  # a valid value for each field (hostile ones are mixed in below)
     "target": {"mode": st.sampled_from(["common", "per_rank"]), "xg": f(-50, 50)},
     "run": {"steps": st.integers(0, 3), "record_every": st.integers(1, 3),
             "contacts": st.sampled_from(["detect", "resolve"]), "substeps": st.integers(1, 4),
-            "max_step": f(0.1, 1e4)},
+            "max_step": st.one_of(f(0.1, 1e4), f(1e-3, 0.5))},  # small: divergence plausible
 }
 OBSTACLE = {"x": f(-5, 10), "y": f(-5, 5), "radius": f(0.1, 3), "ko": f(0, 1000),
             "sigma_o": f(0.1, 3)}
@@ -65,16 +71,18 @@ def toml_value(v):
     return "[" + ", ".join(toml_value(x) for x in v) + "]"
 
 
-def field(draw, valid):
+def field(draw, valid, hostile=True):
     """A valid value most of the time, else anything (wrong type, NaN, out of range)."""
-    return draw(valid) if draw(st.integers(0, 29)) else draw(values)
+    return draw(valid) if not hostile or draw(st.integers(0, 29)) else draw(values)
 
 
 @st.composite
-def scenario_text(draw):
+def scenario_text(draw, hostile=True):
+    """A scenario file; ``hostile=False``: every key valid and present when
+    drawn (so that most files run, and their outcome can be predicted)."""
     lines = []
     if draw(st.booleans()):
-        name = draw(words) if draw(st.integers(0, 9)) else draw(numbers)
+        name = draw(words) if not hostile or draw(st.integers(0, 9)) else draw(numbers)
         lines.append(f"name = {toml_value(name)}")
     for section, keys in VALID.items():
         if section != "formation" and not draw(st.booleans()):
@@ -84,28 +92,55 @@ def scenario_text(draw):
         if section == "formation":  # keep the grid small unless the draw says otherwise
             chosen = ["ranks", "files"] + [k for k in chosen if k not in ("ranks", "files")]
         for key in chosen:
-            if section == "formation" and key in ("ranks", "files") and draw(
+            if hostile and section == "formation" and key in ("ranks", "files") and draw(
                     st.integers(0, 19)) == 0:
                 v = draw(st.sampled_from([0, -1, 10_000_000]))  # empty or huge grids
             else:
-                v = field(draw, keys[key])
+                v = field(draw, keys[key], hostile)
             lines.append(f"{key} = {toml_value(v)}")
-        if draw(st.integers(0, 14)) == 0:
+        if hostile and draw(st.integers(0, 14)) == 0:
             lines.append(f"{draw(st.sampled_from(UNKNOWN))} = 1")
     for _ in range(draw(st.integers(0, 2))):
         lines.append("[[obstacles]]")
         for key, valid in OBSTACLE.items():
-            if draw(st.integers(0, 19)):  # now and then a required key is missing
-                lines.append(f"{key} = {toml_value(field(draw, valid))}")
-    if draw(st.integers(0, 19)) == 0:
+            if not hostile or draw(st.integers(0, 19)):  # now and then a required key is missing
+                lines.append(f"{key} = {toml_value(field(draw, valid, hostile))}")
+    if hostile and draw(st.integers(0, 19)) == 0:
         lines.append(draw(st.sampled_from(["[formation", "x = ", "= 3", "[[run]]\nsteps = 1"])))
     return "\n".join(lines) + "\n"
 
 
-@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
-                                                                   HealthCheck.too_slow])
-@given(text=scenario_text())
-def test_fuzzed_scenarios_run_or_fail_with_one_line(tmp_path_factory, text):
+scenario_files = st.one_of(scenario_text(), scenario_text(hostile=False))
+
+
+def expected_outcome(path, steps=3):
+    """The outcome the file must have, from the numpy reference alone: (None,
+    None) for bad input (exit code 2 expected); else (scenario, k): k the step
+    at which |u[k]| first exceeds run.max_step (or is not finite) along the
+    reference integrator p[k + 1] = p[k] + u[k] (8), None if no step k < steps
+    does.  In detect mode the engine is that integrator, so k is the run's
+    divergence step; in resolve mode only k = 0 is certain (the engine moves
+    the robots differently afterwards)."""
+    from colswarm.config import ScenarioError, load_scenario
+    from colswarm.controller import Controller
+    from colswarm.simulate import initial_positions
+
+    try:
+        sc = load_scenario(path).with_overrides({"run.steps": steps})
+        ctrl = Controller(sc, sc.laws(), plain=True)
+    except ScenarioError:
+        return None, None
+    p = initial_positions(sc)
+    for k in range(steps):
+        u = ctrl(p)[0].u
+        norms = np.hypot(u[:, 0], u[:, 1])
+        if not np.isfinite(norms).all() or norms.max() > sc.run.max_step:
+            return sc, k
+        p = p + u
+    return sc, None
+
+
+def check_fuzzed(tmp_path_factory, text):
     conftest.FUZZ_CASES[0] += 1
     tmp = tmp_path_factory.mktemp("fuzz")
     path = tmp / "s.toml"
@@ -121,6 +156,49 @@ def test_fuzzed_scenarios_run_or_fail_with_one_line(tmp_path_factory, text):
     if code == 2:
         assert msg.startswith("colswarm: error: ") and msg.count("\n") == 1, msg
         assert not (tmp / "run").exists()
+        return
+    assert code in (0, 1), (code, msg)
+    sc, expected = expected_outcome(path)
+    assert sc is not None, msg  # the reference accepts what the command ran
+    exact = sc.run.contacts == "detect" or expected == 0  # see expected_outcome
+    run = load_run(tmp / "run")
+    man, metrics = run["manifest"], run["metrics"]
+    assert Scenario.from_dict(man["scenario"]) == sc  # it ran the file, with 3 steps
+    if code == 1:
+        assert man["status"] == "diverged" and msg == f"colswarm: {man['message']}\n", msg
+        k = conftest.check_divergence(sc, man["message"], metrics, run["positions"],
+                                      run["steps"])
+        if exact:
+            assert k == expected, (man["message"], expected)
     else:
-        assert code in (0, 1), (code, msg)
-        assert (tmp / "run" / "manifest.json").is_file()
+        # complete: every step k < 3 passed the divergence check
+        assert not exact or expected is None, f"the reference diverges at step {expected}"
+        assert man["status"] == "complete" and msg == "", msg
+        assert metrics["step"].tolist() == [0, 1, 2, 3]
+        assert run["steps"][-1] == 3 and np.isfinite(run["positions"]).all()
+        if sc.run.contacts == "detect":  # step_max is |u[k - 1]| exactly there
+            assert np.all(metrics["step_max"][1:] <= sc.run.max_step)
+
+
+SETTINGS = {"deadline": None,
+            "suppress_health_check": [HealthCheck.function_scoped_fixture, HealthCheck.too_slow]}
+
+
+@settings(max_examples=120, **SETTINGS)
+@given(text=scenario_files)
+def test_fuzzed_scenarios_run_or_fail_with_one_line(tmp_path_factory, text):
+    """Bad input: one line, exit code 2, nothing written.  Otherwise a run
+    folder whose status is justified: diverged only with a documented message
+    that the records and the numpy reference confirm, at the step where the
+    reference integrator first exceeds run.max_step (detect mode; resolve
+    mode: when that is step 0), and complete only where the reference does not
+    diverge, with every step within bounds."""
+    check_fuzzed(tmp_path_factory, text)
+
+
+@pytest.mark.slow
+@settings(max_examples=1000, **SETTINGS)
+@given(text=scenario_files)
+def test_fuzzed_scenarios_many(tmp_path_factory, text):
+    """The same with 1000 generated files."""
+    check_fuzzed(tmp_path_factory, text)
