@@ -4,8 +4,8 @@ contact handling and contact counting."""
 from __future__ import annotations
 
 import numpy as np
-import pymunk.batch as batch
 import pytest
+from pymunk import batch
 from scipy.spatial.distance import cdist
 
 from colswarm.config import Scenario
@@ -186,3 +186,107 @@ def test_contact_kernel_equals_numpy_filter(mode):
         np.testing.assert_array_equal(a.robot_obstacle, b.robot_obstacle)
         seen += a.counts
     assert seen[0] > 0 and seen[1] > 0  # there were contacts of both kinds to compare
+
+
+SLOP = 1e-3 * 0.1  # README "The world": collision slop 1e-3 r, r = 0.1
+HEAD_ON_SPEEDS = (0.0285, 0.1527, 0.1993, 0.2381)  # the worst found on a grid of speeds
+
+
+def robot_pair_head_on(substeps, speed, steps=40, mode="resolve"):
+    """Two robots driven at each other at ``speed`` each (no controller), a
+    hair off the same line: their centre distance after every step and the
+    engine's robot-robot contact count of each state."""
+    w = World(np.array([[0.0, 0.0], [2.0, 0.013]]), 0.1, np.empty((0, 2)), np.empty(0),
+              contacts=mode, substeps=substeps)
+    u = np.array([[speed, 0.0], [-speed, 0.0]])
+    dist, counts = [], []
+    for _ in range(steps):
+        p = w.step(u)
+        dist.append(float(np.hypot(*(p[0] - p[1]))))
+        counts.append(w.contacts(p).counts[0])
+    return np.array(dist), np.array(counts)
+
+
+@pytest.mark.parametrize("substeps", [1, 2, 4, 8])
+def test_resolve_robot_pair_head_on_within_one_substep_of_closing_motion(substeps):
+    """Two robots driven head-on into each other in resolve mode (the same
+    pair in detect mode passes through: centres within 0.02): they sink into
+    each other by at most one substep of their closing motion,
+    |u_i - u_j| / substeps, plus the slop, and the engine counts a contact
+    exactly at the states where the circles overlap."""
+    for speed in HEAD_ON_SPEEDS:
+        dist, counts = robot_pair_head_on(substeps, speed)
+        closing = 2 * speed
+        assert dist.min() >= 0.2 - (closing / substeps + SLOP), (speed, dist.min())
+        assert counts.sum() > 0  # they met
+        np.testing.assert_array_equal(counts, (dist < 0.2).astype(int))  # brute force
+    free, _ = robot_pair_head_on(substeps, 0.05, mode="detect")
+    assert free.min() < 0.02
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "README 'The world' bounds the sinking of a robot into another by one substep "
+    "of its motion, |u| / substeps, plus the slop; two robots approaching each other "
+    "at |u| each close by 2 |u| / substeps per substep, and the engine lets their "
+    "centre distance reach 2r - 1.66 .. 1.99 times that tolerance"))
+@pytest.mark.parametrize("substeps", [1, 2, 4, 8])
+def test_resolve_robot_pair_head_on_documented_bound(substeps):
+    """The README's bound for robot-robot contacts, read per robot: the centre
+    distance never goes below 2r - (|u| / substeps + slop)."""
+    for speed in HEAD_ON_SPEEDS:
+        dist, _ = robot_pair_head_on(substeps, speed)
+        assert dist.min() >= 0.2 - (speed / substeps + SLOP), (speed, dist.min())
+
+
+def pile_up(substeps):
+    """A 5 x 5 swarm (gaps of 0.05 between robots) driven by its target into a
+    large obstacle straight ahead (ko = 0: nothing repels them but the
+    engine): the robots behind push those in front against it."""
+    sc = Scenario.from_dict({
+        "formation": {"ranks": 5, "files": 5, "spacing": 0.25, "head_x": 0.0, "center_y": 0.0,
+                      "jitter": 0.01, "seed": 2},
+        "control": {"pattern": "a", "kg": 0.3, "kc": 0.5},
+        "target": {"xg": 20.0},
+        "obstacles": [{"x": 4.5, "y": 0.0, "radius": 3.0, "ko": 0.0, "sigma_o": 1.0}],
+        "run": {"steps": 100, "record_every": 1, "contacts": "resolve", "substeps": substeps},
+    })
+    return sc, Simulation(sc).run()
+
+
+def pile_up_check(substeps):
+    sc, r = pile_up(substeps)
+    assert r.status == "complete", r.message
+    P = r.positions
+    ctrl = Controller(sc, sc.laws())
+    u_max = np.array([np.hypot(*ctrl(p)[0].u.T).max() for p in P])  # commanded at each state
+    clearance = np.hypot(P[..., 0] - 4.5, P[..., 1]) - 0.1 - 3.0  # (frames, N), brute force
+    # after step k the overlap is at most one substep of the largest commanded |u[k]|
+    tol = u_max[:-1] / substeps + SLOP
+    worst = -clearance[1:].min(axis=1)
+    assert np.all(worst <= tol), (worst / tol).max()
+    np.testing.assert_allclose(r.column("min_obstacle_clearance"), clearance.min(axis=1),
+                               rtol=0, atol=1e-12)
+    counts = np.array([geometric_counts(p, np.array([[4.5, 0.0]]), np.array([3.0]), 0.1)
+                       for p in P])
+    np.testing.assert_array_equal(r.column("contacts_robot_robot"), counts[:, 0])
+    np.testing.assert_array_equal(r.column("contacts_robot_obstacle"), counts[:, 1])
+    # it was a pile-up: many robots against the obstacle and each other, held
+    # back by the engine, and the swarm still in front of the obstacle
+    assert counts[:, 1].max() >= 10 and counts[:, 0].max() >= 10
+    assert r.column("engine_correction_max").max() > 0.05
+    assert P[-1, :, 0].max() < 4.5
+
+
+@pytest.mark.parametrize("substeps", [2, 4, 8])
+def test_resolve_pile_up_against_an_obstacle(substeps):
+    """No robot of a pile-up sinks into the obstacle by more than the stated
+    tolerance (one substep of the largest commanded |u| plus the slop) at any
+    step, and the engine's contact counts equal a brute-force count."""
+    pile_up_check(substeps)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "with run.substeps = 1 the pile-up's front robots sink into the obstacle by "
+    "1.035 times the stated tolerance |u| / substeps + slop"))
+def test_resolve_pile_up_against_an_obstacle_one_substep():
+    pile_up_check(1)
