@@ -109,8 +109,8 @@ BAD = [
     ("[[obstacles]]\nx = 1\ny = 2\nradius = 1\nko = 5\n", "obstacles.0.sigma_o: missing"),
     ("colour = 3\n", "colour: unknown key"),
     ("[formation\n", "not valid TOML"),
-    ("[control]\ntheta_s = 1.5707963\n[[obstacles]]\nx = 1\ny = 2\nradius = 0.75\nko = 5\n"
-     "sigma_o = 1.5\n", "obstacles.0.sigma_o: with the elliptic potential"),
+    (("[control]\ntheta_s = 1.5707963\n[[obstacles]]\nx = 1\ny = 2\nradius = 0.75\nko = 5\n"
+      "sigma_o = 1.5\n"), "obstacles.0.sigma_o: with the elliptic potential"),
 ]
 
 
@@ -168,10 +168,10 @@ def test_divergence_stops_and_keeps_records(scenario_file, tmp_path, capsys):
 def test_help_is_complete():
     for args in (["--help"], ["run", "--help"], ["bench", "--help"]):
         proc = subprocess.run([sys.executable, "-m", "colswarm.cli", *args], capture_output=True,
-                              text=True)
+                              text=True, check=False)
         assert proc.returncode == 0
     text = subprocess.run([sys.executable, "-m", "colswarm.cli", "run", "--help"],
-                          capture_output=True, text=True).stdout
+                          capture_output=True, text=True, check=False).stdout
     for flag in ("--pattern", "--steps", "--contacts", "--record-every", "--out", "--set"):
         assert flag in text
 

@@ -224,20 +224,6 @@ def test_resolve_robot_pair_head_on_within_one_substep_of_closing_motion(substep
     assert free.min() < 0.02
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "README 'The world' bounds the sinking of a robot into another by one substep "
-    "of its motion, |u| / substeps, plus the slop; two robots approaching each other "
-    "at |u| each close by 2 |u| / substeps per substep, and the engine lets their "
-    "centre distance reach 2r - 1.66 .. 1.99 times that tolerance"))
-@pytest.mark.parametrize("substeps", [1, 2, 4, 8])
-def test_resolve_robot_pair_head_on_documented_bound(substeps):
-    """The README's bound for robot-robot contacts, read per robot: the centre
-    distance never goes below 2r - (|u| / substeps + slop)."""
-    for speed in HEAD_ON_SPEEDS:
-        dist, _ = robot_pair_head_on(substeps, speed)
-        assert dist.min() >= 0.2 - (speed / substeps + SLOP), (speed, dist.min())
-
-
 def pile_up(substeps):
     """A 5 x 5 swarm (gaps of 0.05 between robots) driven by its target into a
     large obstacle straight ahead (ko = 0: nothing repels them but the

@@ -11,8 +11,9 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import NoReturn, Sequence
+from typing import NoReturn, Self
 
 from .config import Scenario, ScenarioError, load_scenario, parse_override, schema_markdown
 from .patterns import PATTERNS
@@ -30,7 +31,7 @@ class _Signals:
     def __init__(self) -> None:
         self.received: str | None = None
 
-    def __enter__(self) -> "_Signals":
+    def __enter__(self) -> Self:
         import signal
 
         def on_signal(signum: int, frame: object) -> None:
@@ -438,8 +439,7 @@ def _run_locked(args: argparse.Namespace, sc: Scenario, sim: object, out: Path, 
     """The run itself, in a folder this process holds the lock of: the manifest
     says "running" until the run ends, and whatever stops it (an error, a full
     disk, a second Ctrl-C) leaves the manifest saying so."""
-    from .records import (CHECKPOINT_SECONDS, mark_failed, start_run, write_checkpoint,
-                          write_run)
+    from .records import CHECKPOINT_SECONDS, mark_failed, start_run, write_checkpoint, write_run
     from .simulate import Simulation
 
     assert isinstance(sim, Simulation)
@@ -512,7 +512,6 @@ def _run_locked(args: argparse.Namespace, sc: Scenario, sim: object, out: Path, 
 
 def cmd_bench(args: argparse.Namespace) -> int:
     from .bench import run_bench
-
     from .config import MAX_ROBOTS
 
     try:
@@ -549,8 +548,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 def cmd_render(args: argparse.Namespace) -> int:
     from .records import RunFolderError
-    from .render import (RenderError, RenderInterrupted, check_video_path, render_run,
-                         render_still)
+    from .render import RenderError, RenderInterrupted, check_video_path, render_run, render_still
 
     options = _video(args)
     out = args.output
