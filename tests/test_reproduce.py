@@ -102,10 +102,20 @@ def test_reproduce_small_writes_every_section(tmp_path, capsys):
                     "## Figures and videos"):
         assert section in text
     summary = text.split("## Summary")[1].split("## 1.")[0]
-    assert summary.count("| ") >= 9 and all(
-        v in ("holds", "does not hold", "partly")
-        for v in [line.rsplit("|", 2)[1].strip() for line in summary.splitlines()[4:]
-                  if line.startswith("|")])
+    verdicts = {line.split("|")[1].strip(): line.split("|")[2].strip()
+                for line in summary.splitlines() if line.startswith("| ") and "claim" not in line}
+    assert len(verdicts) == 9
+    # Fig. 7 in the paper's setting is the target term alone (the robots start in
+    # formation): Vg[end] / Vg[0] = (1 - 2 alpha kg)^(2 K) = 0.999^5000 for every
+    # pattern at K = 2500 steps, below 1 %: the verdict must be "holds", and the
+    # report's ratios must be that number
+    assert verdicts["Fig. 7: all patterns converge to the target"] == "holds"
+    fig7 = text.split("## 1.")[1].split("**Verdict (paper's setting)")[0]
+    ratios = [float(line.split("|")[5]) for line in fig7.splitlines()
+              if line.startswith("| (")]
+    assert ratios == pytest.approx([0.999 ** 5000] * 5, rel=2e-3)
+    # a first run into a fresh folder ran everything and reused nothing
+    assert "reused 0; of Table 2 it ran 30 cells and reused 0" in text
     assert (out / "table2" / "table2.md").is_file()
     assert len(list((out / "videos").glob("*.mp4"))) == 5
     assert (out / "figures" / "stability" / "fig11_spectral_radius.png").is_file()
