@@ -11,7 +11,6 @@ import pytest
 
 from colswarm import kernels
 from colswarm.controller import Controller, cutoff_pairs
-from colswarm.laws.weights import DISTANCE_FLOOR
 from colswarm.patterns import PATTERNS
 from colswarm.simulate import Simulation, initial_positions
 
@@ -244,12 +243,6 @@ def test_kernels_equal_plain_numpy_per_step(pattern):
                                        err_msg=f)
         for f in ("pairs", "detected", "detecting"):
             np.testing.assert_array_equal(getattr(ga, f), getattr(gb, f), err_msg=f)
-
-
-def test_kernel_constants_match_the_laws():
-    assert kernels._FLOOR == DISTANCE_FLOOR
-    from colswarm.laws.weights import WEIGHT_LAWS
-    assert tuple(kernels.WEIGHT_CODES) == WEIGHT_LAWS
 
 
 Control_TERMS = ("uf", "ug", "uc", "uo")

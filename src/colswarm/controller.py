@@ -296,7 +296,7 @@ class Controller:
             return pairs[:k], dist[:k]
 
         new = Geometry(half, hdist, a, pair_list, None, diff, dist_o, detected, detecting)
-        w.meta[5] = 0.0  # the cell list is stale now for the moved robots
+        w.meta[kernels.META_VALID] = 0.0  # the cell list is stale now for the moved robots
         self._last = (x, y, new)
         return Control(uf, ug, uc, uo), new
 

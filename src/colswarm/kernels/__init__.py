@@ -1,0 +1,56 @@
+"""Compiled kernels of the step loop (numba), one module per concern.
+
+The numpy code of :mod:`colswarm.laws` and ``Controller(plain=True)`` is the
+reference; these kernels compute the same quantities in one pass over the
+robots each, with the same formulas in the same order of operations, so they
+agree with it to rounding (on the development machine bit for bit; the
+elementary functions exp and arccos may differ in the last bit elsewhere: the
+tests hold the kernels to 1e-12 of the reference per step and whole runs to
+1e-9).  Why compiled code: at 10,000 robots the numpy controller spends most
+of its time making and gathering temporaries (pair lists, (N, c) arrays); the
+loops touch each robot's data once, which the 200 steps/s floor of the step
+loop needs (colswarm bench --reference gives the ratio).
+
+=============  ==============================================================
+``laws``       (13) formation, (18)+(26) obstacles, (17) over a pair list,
+               u of (9) and the loop's checks
+``cells``      the neighbour search: pairs within the cutoff from a cell list,
+               and (17) over them (``repulsion_cells``, ``PairWork``)
+``update``     the incremental update after the engine held robots back
+               (Controller.update): row-wise laws, touched pairs, merged list
+``metrics``    the row of metrics.csv (colswarm.metrics)
+``contacts``   the engine's arbiters to contacts (World.contacts)
+``codes``      the named codes shared with the numpy side: weight laws,
+               potentials, the slots of PairWork.meta and of the metrics row
+=============  ==============================================================
+
+All kernels release the GIL (the engine steps in another thread meanwhile)
+and are cached on disk by numba (``__pycache__`` of each module).  numba's
+cache watches only the file of the kernel it caches: a kernel that calls a
+helper of another module (update and cells call helpers of laws) keeps the
+cached code of the old helper after that module is edited; delete
+``src/colswarm/kernels/__pycache__`` after editing ``laws.py``.
+"""
+
+from __future__ import annotations
+
+from .cells import PairWork, repulsion_cells
+from .codes import (
+    FLOOR,
+    META_SLOTS,
+    META_VALID,
+    METRIC_SLOTS,
+    POTENTIAL_CODES,
+    WEIGHT_CODES,
+)
+from .contacts import contact_pairs
+from .laws import accumulate_repulsion, combine, formation, obstacles, same_and_finite
+from .metrics import step_metrics
+from .update import formation_rows, merge_pairs, moved_rows, obstacles_rows, repulsion_touched
+
+__all__ = [
+    "FLOOR", "META_SLOTS", "META_VALID", "METRIC_SLOTS", "POTENTIAL_CODES", "WEIGHT_CODES",
+    "PairWork", "accumulate_repulsion", "combine", "contact_pairs", "formation",
+    "formation_rows", "merge_pairs", "moved_rows", "obstacles", "obstacles_rows",
+    "repulsion_cells", "repulsion_touched", "same_and_finite", "step_metrics",
+]

@@ -1,0 +1,63 @@
+"""Named codes shared by the numpy side and the compiled side.
+
+Plain Python ints: numba reads a module global as a compile-time constant,
+so ``law == WEIGHT_DISCONNECT`` inside a kernel costs the same as
+``law == 2``.  The codes are built from the numpy side's own names
+(colswarm.laws.weights.WEIGHT_LAWS, colswarm.patterns.POTENTIALS), so the
+two cannot drift apart; the tests check each name against its law.
+"""
+
+from __future__ import annotations
+
+from ..laws.weights import DISTANCE_FLOOR, WEIGHT_LAWS
+from ..patterns import POTENTIALS
+
+#: weight law by name -> code (the order of colswarm.laws.weights.WEIGHT_LAWS)
+WEIGHT_CODES = {law: code for code, law in enumerate(WEIGHT_LAWS)}
+WEIGHT_THRESHOLD = WEIGHT_CODES["7"]  # (7)
+WEIGHT_INVERSE = WEIGHT_CODES["19"]  # (19)
+WEIGHT_DISCONNECT = WEIGHT_CODES["20"]  # (20): the only one that depends on ah_i
+WEIGHT_EXPONENTIAL = WEIGHT_CODES["21"]  # (21)
+
+#: obstacle potential by name -> code (the order of colswarm.patterns.POTENTIALS)
+POTENTIAL_CODES = {name: code for code, name in enumerate(POTENTIALS)}
+POTENTIAL_CIRCULAR = POTENTIAL_CODES["circular"]  # (22), w = 1
+POTENTIAL_ANGLE = POTENTIAL_CODES["angle"]  # (22), w of (24)
+POTENTIAL_ELLIPTIC = POTENTIAL_CODES["elliptic"]  # (25), w of (24)
+
+#: distances are floored here before dividing by them (colswarm.laws.weights)
+FLOOR = DISTANCE_FLOOR
+
+#: slots of PairWork.meta: the cell list of the last repulsion_cells call
+#: (origin, cell size, cells per axis) and whether it and the pair list are
+#: valid for Controller.update
+META_SLOTS = ("xmin", "ymin", "cell", "nx", "ny", "valid")
+META_XMIN = META_SLOTS.index("xmin")
+META_YMIN = META_SLOTS.index("ymin")
+META_CELL = META_SLOTS.index("cell")
+META_NX = META_SLOTS.index("nx")
+META_NY = META_SLOTS.index("ny")
+META_VALID = META_SLOTS.index("valid")
+
+#: slots of the array filled by kernels.step_metrics (columns of metrics.csv)
+METRIC_SLOTS = ("formation_error_mean", "formation_error_max", "min_obstacle_clearance", "Vg",
+                "head_x_mean", "step_max", "engine_correction_max", "engine_corrections",
+                "x_min", "near_obstacle", "oscillation_near", "new_reversals", "ever_near",
+                "stagnating")
+M_ERROR_MEAN = METRIC_SLOTS.index("formation_error_mean")
+M_ERROR_MAX = METRIC_SLOTS.index("formation_error_max")
+M_CLEARANCE = METRIC_SLOTS.index("min_obstacle_clearance")
+M_VG = METRIC_SLOTS.index("Vg")
+M_HEAD_X = METRIC_SLOTS.index("head_x_mean")
+M_STEP_MAX = METRIC_SLOTS.index("step_max")
+M_CORRECTION_MAX = METRIC_SLOTS.index("engine_correction_max")
+M_CORRECTIONS = METRIC_SLOTS.index("engine_corrections")
+M_X_MIN = METRIC_SLOTS.index("x_min")
+M_NEAR = METRIC_SLOTS.index("near_obstacle")
+M_OSCILLATION = METRIC_SLOTS.index("oscillation_near")
+M_NEW_REVERSALS = METRIC_SLOTS.index("new_reversals")
+M_EVER_NEAR = METRIC_SLOTS.index("ever_near")
+M_STAGNATING = METRIC_SLOTS.index("stagnating")
+
+#: room of the per-robot neighbour buffer of the window search (update)
+WINDOW_ROOM = 512

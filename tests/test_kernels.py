@@ -1,0 +1,116 @@
+"""The kernels package: every kernel reachable from it, the named codes of the
+compiled side equal to the numpy side's, numba's disk cache on, and the
+background compilation covering what a run calls."""
+
+from __future__ import annotations
+
+import importlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from numba.core.registry import CPUDispatcher
+
+from colswarm import kernels
+from colswarm.kernels import codes
+from colswarm.laws.weights import DISTANCE_FLOOR, WEIGHT_LAWS, edge_weights
+from colswarm.patterns import POTENTIALS
+
+MODULES = ("laws", "cells", "update", "metrics", "contacts")
+
+
+def _dispatchers(module):
+    return {name: f for name, f in vars(module).items()
+            if isinstance(f, CPUDispatcher) and f.py_func.__module__ == module.__name__}
+
+
+def test_every_public_kernel_is_reachable_from_the_package():
+    seen = set()
+    for name in MODULES:
+        mod = importlib.import_module(f"colswarm.kernels.{name}")
+        for kname, f in _dispatchers(mod).items():
+            if kname.startswith("_"):
+                continue
+            assert getattr(kernels, kname, None) is f, f"kernels.{kname} (from {name})"
+            assert kname in kernels.__all__
+            seen.add(kname)
+    assert {"formation", "obstacles", "repulsion_cells", "step_metrics", "contact_pairs",
+            "combine", "same_and_finite", "merge_pairs", "repulsion_touched"} <= seen
+    for name in kernels.__all__:
+        assert hasattr(kernels, name), name
+
+
+def test_every_kernel_is_cached_on_disk_next_to_its_module():
+    """cache=True on every kernel (a kernel without it is compiled again by
+    every process: seconds per run), and numba's cache files go to the
+    __pycache__ of the kernel's own module (or NUMBA_CACHE_DIR)."""
+    for name in MODULES:
+        mod = importlib.import_module(f"colswarm.kernels.{name}")
+        for kname, f in _dispatchers(mod).items():
+            cache = f._cache
+            assert type(cache).__name__ == "FunctionCache", f"{name}.{kname}: no disk cache"
+            path = Path(cache._cache_path)
+            source = Path(mod.__file__).resolve().parent
+            assert path.name == "__pycache__" and path.parent.resolve() == source \
+                or "NUMBA_CACHE_DIR" in __import__("os").environ, (kname, path)
+
+
+def test_weight_codes_are_the_numpy_side_laws():
+    assert tuple(codes.WEIGHT_CODES) == WEIGHT_LAWS
+    assert sorted(codes.WEIGHT_CODES.values()) == list(range(len(WEIGHT_LAWS)))
+    named = {"7": codes.WEIGHT_THRESHOLD, "19": codes.WEIGHT_INVERSE,
+             "20": codes.WEIGHT_DISCONNECT, "21": codes.WEIGHT_EXPONENTIAL}
+    assert named == codes.WEIGHT_CODES
+    assert kernels.FLOOR == DISTANCE_FLOOR
+
+
+@pytest.mark.parametrize("law", WEIGHT_LAWS)
+@pytest.mark.parametrize("detecting", [False, True])
+def test_compiled_weight_of_each_code_is_its_numpy_law(law, detecting):
+    """The compiled weight law behind each code against the numpy law of the
+    same name (a swapped code would pass the name check but not this)."""
+    from colswarm.kernels.laws import _weight
+
+    d, rho, sigma = 1.0, 2.5, 0.8
+    dist = np.array([0.0, 0.3, 0.9, 1.0, 1.3, 2.4, 2.6, 7.0])
+    want = edge_weights(law, dist, d=d, rho=rho, sigma=sigma,
+                        detecting=np.full(len(dist), detecting))
+    got = [_weight(codes.WEIGHT_CODES[law], v, d, rho, sigma, detecting) for v in dist]
+    np.testing.assert_array_equal(got, want)
+
+
+def test_potential_codes_are_the_numpy_side_potentials():
+    assert tuple(codes.POTENTIAL_CODES) == POTENTIALS
+    assert (codes.POTENTIAL_CIRCULAR, codes.POTENTIAL_ANGLE, codes.POTENTIAL_ELLIPTIC) == \
+        tuple(codes.POTENTIAL_CODES[p] for p in ("circular", "angle", "elliptic"))
+
+
+def test_meta_slots_hold_the_cell_list():
+    rng = np.random.default_rng(3)
+    p = rng.uniform(0.0, 5.0, (200, 2))
+    x, y = p[:, 0].copy(), p[:, 1].copy()
+    work = kernels.PairWork(len(p), 10_000, 4000)
+    assert work.meta[codes.META_VALID] == 0.0 and len(work.meta) == len(codes.META_SLOTS)
+    cutoff = 0.5
+    count = kernels.repulsion_cells(x, y, cutoff, 1.0, 0.1, 0.01, np.empty_like(p), *work.args())
+    assert count > 0
+    meta = work.meta
+    h = 0.5 * cutoff * (1.0 + 1e-9)
+    assert meta[codes.META_VALID] == 1.0
+    assert (meta[codes.META_XMIN], meta[codes.META_YMIN]) == (x.min(), y.min())
+    assert meta[codes.META_CELL] == h
+    assert meta[codes.META_NX] == int((x.max() - x.min()) / h + 1.0)
+    assert meta[codes.META_NY] == int((y.max() - y.min()) / h + 1.0)
+    work.resize(10)  # a new pair buffer: nothing to update from
+    assert meta[codes.META_VALID] == 0.0
+
+
+def test_metric_slots_are_named_metrics_columns():
+    from colswarm.metrics import COLUMNS
+
+    assert set(codes.METRIC_SLOTS) - {"new_reversals"} <= set(COLUMNS)
+    for const, name in ((codes.M_ERROR_MEAN, "formation_error_mean"), (codes.M_VG, "Vg"),
+                        (codes.M_STAGNATING, "stagnating"), (codes.M_X_MIN, "x_min")):
+        assert codes.METRIC_SLOTS[const] == name
+    slots = [v for k, v in vars(codes).items() if k.startswith("M_")]
+    assert sorted(slots) == list(range(len(codes.METRIC_SLOTS)))
