@@ -7,6 +7,60 @@ from numba import njit
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
+def _search(a, v):
+    """np.searchsorted(a, v) (side "left") for a sorted: the first index with
+    a[index] >= v (len(a) if none).  By hand, as :func:`_sort_unique`: numba's
+    np.searchsorted and np.unique would compile several seconds of generic
+    sorting code into the first run."""
+    lo = 0
+    hi = len(a)
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if a[mid] < v:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _sort_unique(a):
+    """Sort the int64 keys a in place (heapsort) and move the distinct ones to
+    the front; returns how many: a[:count] is np.unique(a)."""
+    n = len(a)
+    for top in range(n // 2 - 1, -1, -1):
+        _sift(a, top, n)
+    for end in range(n - 1, 0, -1):
+        v = a[0]
+        a[0] = a[end]
+        a[end] = v
+        _sift(a, 0, end)
+    count = 0
+    for k in range(n):
+        if count == 0 or a[k] != a[count - 1]:
+            a[count] = a[k]
+            count += 1
+    return count
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _sift(a, top, end):
+    """Sift a[top] down the max-heap a[:end]."""
+    v = a[top]
+    while True:
+        child = 2 * top + 1
+        if child >= end:
+            break
+        if child + 1 < end and a[child + 1] > a[child]:
+            child += 1
+        if a[child] <= v:
+            break
+        a[top] = a[child]
+        top = child
+    a[top] = v
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def contact_pairs(ids, sorted_ids, sorted_index, n, x, y, po, r, R):
     """The engine's arbiters (K, 2) of body ids -> (robot-robot pairs (i < j),
     robot-obstacle pairs (i, l)), each unique, sorted and kept only where the
@@ -25,7 +79,7 @@ def contact_pairs(ids, sorted_ids, sorted_index, n, x, y, po, r, R):
     idx = np.empty(2, dtype=np.int64)
     for k in range(m):
         for s in range(2):
-            pos = min(np.searchsorted(sorted_ids, ids[k, s]), top)
+            pos = min(_search(sorted_ids, ids[k, s]), top)
             idx[s] = sorted_index[pos] if sorted_ids[pos] == ids[k, s] else -1
         a = idx[0]
         b = idx[1]
@@ -45,8 +99,8 @@ def contact_pairs(ids, sorted_ids, sorted_index, n, x, y, po, r, R):
             if dx * dx + dy * dy < (r + R[ll]) ** 2:
                 ro[nro] = i * base + ll
                 nro += 1
-    rr = np.unique(rr[:nrr])
-    ro = np.unique(ro[:nro])
+    rr = rr[:_sort_unique(rr[:nrr])]
+    ro = ro[:_sort_unique(ro[:nro])]
     out_rr = np.empty((len(rr), 2), dtype=np.int64)
     for k in range(len(rr)):
         out_rr[k, 0] = rr[k] // n
