@@ -114,3 +114,43 @@ def test_metric_slots_are_named_metrics_columns():
         assert codes.METRIC_SLOTS[const] == name
     slots = [v for k, v in vars(codes).items() if k.startswith("M_")]
     assert sorted(slots) == list(range(len(codes.METRIC_SLOTS)))
+
+
+@pytest.mark.parametrize("contacts", ["detect", "resolve"])
+def test_background_compilation_covers_every_kernel_call_of_a_run(monkeypatch, contacts):
+    """Controller.kernel_calls (what the background thread compiles) has the
+    exact signature of every kernel call a run makes: a wrong dtype or layout
+    there would leave that kernel to be compiled in the run's first step."""
+    from colswarm.simulate import Simulation
+    from tests.conftest import small_scenario
+
+    # an obstacle the head rank touches from the first steps: in resolve mode
+    # the engine holds robots back at every step (Controller.update runs)
+    sc = small_scenario(formation={"ranks": 8, "files": 8}, run={"steps": 30},
+                        obstacles=[{"x": 1.0, "y": 0.4, "radius": 1.0, "ko": 1.0,
+                                    "sigma_o": 1.5}])
+    sim = Simulation(sc, contacts=contacts)
+    warm: dict[str, tuple] = {}
+    for kernel, args in sim.controller.kernel_calls():
+        warm[kernel.py_func.__name__] = kernels.signature(args)  # type: ignore[attr-defined]
+    seen: list[tuple[str, tuple]] = []
+    for name in warm:
+        real = getattr(kernels, name)
+
+        def spy(*args, _real=real, _name=name):
+            seen.append((_name, kernels.signature(args)))
+            return _real(*args)
+
+        monkeypatch.setattr(kernels, name, spy)
+    result = sim.run()
+    assert result.status == "complete"
+    names = {name for name, _ in seen}
+    assert {"obstacles", "formation", "repulsion_cells", "combine", "step_metrics",
+            "contact_pairs", "same_and_finite"} <= names
+    if contacts == "resolve":
+        assert sim.controller.partial_updates > 0
+        assert {"moved_rows", "repulsion_touched", "formation_rows", "merge_pairs"} <= names
+    else:
+        assert "moved_rows" not in warm  # detect mode never updates: nothing compiled for it
+    for name, sig in seen:
+        assert sig == warm[name], name

@@ -148,6 +148,62 @@ class Controller:
         # the cell list's grid may have this many cells (a swarm spread wider
         # falls back to a KD-tree); room for 6 pairs per robot, grown on demand
         self._work = kernels.PairWork(grid.size, max(8 * grid.size, 4096), 6 * grid.size + 64)
+        if not plain:
+            # the first run on a machine compiles the kernels (seconds): start
+            # now, while the caller builds the pymunk world
+            kernels.compile_in_background(self.kernel_calls())
+
+    def kernel_calls(self) -> list[tuple[object, tuple]]:
+        """The kernels a run calls (the controller's, the step loop's, the
+        metrics' and the world's contact filter), in the order of their first
+        call, each with stand-in arguments of the types the run passes: small
+        arrays of the same dtypes, the scalars themselves (the tests check
+        that a run calls nothing else).  The incremental update's kernels
+        come last, and only in resolve mode (detect mode never calls them)."""
+        from .metrics import MetricsRecorder
+
+        c, nobs = self.c, len(self.R)
+        x = np.zeros(1)
+        rows = np.zeros(1, dtype=np.int64)
+        p = np.zeros((1, 2))
+        v = np.zeros((1, 2))
+        diff = np.zeros((1, nobs, 2))
+        dist = np.zeros((1, nobs))
+        detected = np.zeros((1, nobs), dtype=bool)
+        detecting = np.zeros(1, dtype=bool)
+        h = len(self._off)
+        half, hdist, a = np.zeros((h, 2)), np.zeros(h), np.zeros(2 * h)
+        ug = -c.alpha * pot.target_gradient(p, self.xg[:1], c.kg)
+        obstacle = (self.po, self.R, self.ko, self.sigma_o, self.r, c.D, self._potential_code,
+                    c.cs, c.theta_s, self._cw, self._c0, c.kx, c.ky, c.alpha)
+        form = (self.grid.ranks, self.grid.files, self._off, self._weight_code, self.d, c.rho,
+                c.sigma, detecting, c.eps, half, hdist, a, v)
+        w = self._work
+        calls: list[tuple[object, tuple]] = [
+            (kernels.obstacles, (x, x, *obstacle, diff, dist, detected, detecting, v)),
+            (kernels.formation, (x, x, *form)),
+            (kernels.repulsion_cells, (x, x, self.cutoff, c.kc, c.sigma_c, c.alpha, v,
+                                       *w.args())),
+            (kernels.combine, (v, ug, v, v, self.scenario.run.max_step, v)),
+            MetricsRecorder.kernel_call(self),
+            # World.contacts_from: body ids (uintp), the robots' index (intp)
+            (kernels.contact_pairs, (np.zeros((1, 2), dtype=np.uintp),
+                                     np.zeros(1, dtype=np.uintp), np.zeros(1, dtype=np.intp),
+                                     self.grid.size, x, x, self.po, float(self.r), self.R)),
+            (kernels.same_and_finite, (p, p)),
+        ]
+        if self.scenario.run.contacts == "resolve":
+            calls += [
+                (kernels.moved_rows, (x, x, p)),
+                (kernels.repulsion_touched, (x, x, x, x, rows, self.cutoff, c.kc, c.sigma_c,
+                                             c.alpha, v, w.meta, w.order, w.start)),
+                (kernels.obstacles_rows, (rows, x, x, *obstacle, diff, dist, detected,
+                                          detecting, v)),
+                (kernels.formation_rows, (rows, x, x, *form)),
+                (kernels.merge_pairs, (x, x, rows, self.cutoff, w.count, w.pi, w.pj, x, w.meta,
+                                       w.order, w.start)),
+            ]
+        return calls
 
     # ------------------------------------------------------------------ terms
     def obstacle_shape(

@@ -107,6 +107,21 @@ class MetricsRecorder:
         self.stall = np.zeros(n, dtype=np.int64)
         self.reversals = 0
 
+    @staticmethod
+    def kernel_call(controller: Controller) -> tuple[object, tuple]:
+        """kernels.step_metrics with stand-in arguments of the types that
+        __call__ passes (for Controller.kernel_calls)."""
+        ctrl = controller
+        nobs = len(ctrl.R)
+        x, p = np.zeros(1), np.zeros((1, 2))
+        detecting = np.zeros(1, dtype=bool)
+        return kernels.step_metrics, (
+            x, x, np.zeros((1, 2)), ctrl._off, np.zeros((1, nobs)), ctrl.R, ctrl.r,
+            np.zeros((1, nobs), dtype=bool), detecting, np.ascontiguousarray(ctrl.po[:, 0]),
+            ctrl.xg, ctrl.c.kg, ctrl.grid.files, True, p, p, True, p, ctrl.grid.spacing,
+            REVERSAL_DEADBAND, STAGNATION_SPEED, STAGNATION_STEPS, np.zeros(1, dtype=np.int8),
+            detecting, np.zeros(1, dtype=np.int64), p, np.zeros(len(kernels.METRIC_SLOTS)))
+
     def get_state(self) -> dict[str, np.ndarray]:
         out = {"lat_sign": self.lat_sign.copy(), "ever_near": self.ever_near.copy(),
                "stall": self.stall.copy(), "reversals": np.array(self.reversals)}

@@ -20,6 +20,7 @@ loop needs (colswarm bench --reference gives the ratio).
                (Controller.update): row-wise laws, touched pairs, merged list
 ``metrics``    the row of metrics.csv (colswarm.metrics)
 ``contacts``   the engine's arbiters to contacts (World.contacts)
+``background`` compiles what a run needs in a thread (Controller starts it)
 ``codes``      the named codes shared with the numpy side: weight laws,
                potentials, the slots of PairWork.meta and of the metrics row
 =============  ==============================================================
@@ -34,6 +35,7 @@ cached code of the old helper after that module is edited; delete
 
 from __future__ import annotations
 
+from .background import compile_in_background, signature
 from .cells import PairWork, repulsion_cells
 from .codes import (
     FLOOR,
@@ -49,8 +51,26 @@ from .metrics import step_metrics
 from .update import formation_rows, merge_pairs, moved_rows, obstacles_rows, repulsion_touched
 
 __all__ = [
-    "FLOOR", "META_SLOTS", "META_VALID", "METRIC_SLOTS", "POTENTIAL_CODES", "WEIGHT_CODES",
-    "PairWork", "accumulate_repulsion", "combine", "contact_pairs", "formation",
-    "formation_rows", "merge_pairs", "moved_rows", "obstacles", "obstacles_rows",
-    "repulsion_cells", "repulsion_touched", "same_and_finite", "step_metrics",
+    "FLOOR",
+    "META_SLOTS",
+    "META_VALID",
+    "METRIC_SLOTS",
+    "POTENTIAL_CODES",
+    "WEIGHT_CODES",
+    "PairWork",
+    "accumulate_repulsion",
+    "combine",
+    "compile_in_background",
+    "contact_pairs",
+    "formation",
+    "formation_rows",
+    "merge_pairs",
+    "moved_rows",
+    "obstacles",
+    "obstacles_rows",
+    "repulsion_cells",
+    "repulsion_touched",
+    "same_and_finite",
+    "signature",
+    "step_metrics",
 ]
