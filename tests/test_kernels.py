@@ -154,3 +154,20 @@ def test_background_compilation_covers_every_kernel_call_of_a_run(monkeypatch, c
         assert "moved_rows" not in warm  # detect mode never updates: nothing compiled for it
     for name, sig in seen:
         assert sig == warm[name], name
+
+
+def test_contact_filter_sort_and_search_are_numpy_s():
+    """The contact filter's hand-written np.unique and np.searchsorted (which
+    spare the first run numba's generic sort) against numpy's."""
+    from colswarm.kernels.contacts import _search, _sort_unique
+
+    rng = np.random.default_rng(5)
+    for n in (0, 1, 2, 3, 7, 64, 1000):
+        a = rng.integers(0, max(n // 2, 1), n).astype(np.int64)
+        want = np.unique(a)
+        b = a.copy()
+        count = _sort_unique(b)
+        np.testing.assert_array_equal(b[:count], want)
+        ids = np.sort(rng.choice(10_000, size=max(n, 1), replace=False)).astype(np.uintp)
+        for v in np.concatenate([ids[:5], ids[-3:], [0, 5_000, 20_000]]).astype(np.uintp):
+            assert _search(ids, v) == np.searchsorted(ids, v)
