@@ -171,3 +171,40 @@ def test_contact_filter_sort_and_search_are_numpy_s():
         ids = np.sort(rng.choice(10_000, size=max(n, 1), replace=False)).astype(np.uintp)
         for v in np.concatenate([ids[:5], ids[-3:], [0, 5_000, 20_000]]).astype(np.uintp):
             assert _search(ids, v) == np.searchsorted(ids, v)
+
+
+def test_cached_kernels_are_dropped_when_any_source_of_the_package_changes(tmp_path):
+    """numba's cache only watches each kernel's own file; a helper inlined from
+    another module of the package would stay stale without this guard."""
+    from colswarm.kernels import guard_cache
+
+    pkg = tmp_path / "kernels"
+    (pkg / "__pycache__").mkdir(parents=True)
+    (pkg / "laws.py").write_text("x = 1\n")
+    (pkg / "update.py").write_text("y = 2\n")
+    cached = [pkg / "__pycache__" / "update.merge_pairs-10.py311.nbi",
+              pkg / "__pycache__" / "update.merge_pairs-10.py311.1.nbc"]
+    for f in cached:
+        f.write_bytes(b"compiled")
+    assert guard_cache(pkg)  # first sight: no stamp, so nothing cached can be trusted
+    assert not any(f.exists() for f in cached)
+    for f in cached:
+        f.write_bytes(b"compiled")
+    assert not guard_cache(pkg) and all(f.exists() for f in cached)  # unchanged sources
+    (pkg / "laws.py").write_text("x = 3\n")  # the helper's module, not the kernel's
+    assert guard_cache(pkg)
+    assert not any(f.exists() for f in cached)
+    other = pkg / "__pycache__" / "laws.cpython-311.pyc"
+    other.write_bytes(b"bytecode")
+    (pkg / "laws.py").write_text("x = 4\n")
+    guard_cache(pkg)
+    assert other.exists()  # only numba's files go
+    # a file whose constants the kernels compile in counts too
+    numpy_side = tmp_path / "weights.py"
+    numpy_side.write_text("FLOOR = 1e-12\n")
+    guard_cache(pkg, (numpy_side,))
+    for f in cached:
+        f.write_bytes(b"compiled")
+    assert not guard_cache(pkg, (numpy_side,))
+    numpy_side.write_text("FLOOR = 1e-9\n")
+    assert guard_cache(pkg, (numpy_side,)) and not any(f.exists() for f in cached)

@@ -28,12 +28,51 @@ loop needs (colswarm bench --reference gives the ratio).
 All kernels release the GIL (the engine steps in another thread meanwhile)
 and are cached on disk by numba (``__pycache__`` of each module).  numba's
 cache watches only the file of the kernel it caches: a kernel that calls a
-helper of another module (update and cells call helpers of laws) keeps the
-cached code of the old helper after that module is edited; delete
-``src/colswarm/kernels/__pycache__`` after editing ``laws.py``.
+helper of another module (update and cells call helpers of laws) would keep
+the cached code of the old helper after that module is edited.  So the
+package keeps a hash of all its sources beside the cache and drops every
+cached kernel of the package when any source changed (``guard_cache``),
+before numba loads one.  (With NUMBA_CACHE_DIR set, numba caches elsewhere
+and this guard does not see it: give each checkout its own NUMBA_CACHE_DIR.)
 """
 
 from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+STAMP = "colswarm-kernels.sha256"
+
+
+def guard_cache(package: Path, also: tuple[Path, ...] = ()) -> bool:
+    """Drop the package's cached kernels (``__pycache__/*.nbi``, ``*.nbc``) if any
+    of its sources, or of the files ``also`` (whose constants the kernels
+    compile in), changed since they were cached; True if it dropped them."""
+    digest = hashlib.sha256()
+    for src in (*sorted(package.glob("*.py")), *also):
+        digest.update(src.name.encode() + b"\0" + src.read_bytes() + b"\0")
+    cache = package / "__pycache__"
+    stamp = cache / STAMP
+    try:
+        if stamp.read_text() == digest.hexdigest():
+            return False
+    except OSError:
+        pass
+    dropped = False
+    try:
+        cache.mkdir(exist_ok=True)
+        for f in (*cache.glob("*.nbi"), *cache.glob("*.nbc")):
+            f.unlink(missing_ok=True)
+            dropped = True
+        stamp.write_text(digest.hexdigest())
+    except OSError:
+        pass  # a read-only install: numba then does not cache here either
+    return dropped
+
+
+_HERE = Path(__file__).resolve().parent
+# codes.py takes the law names and the distance floor from the numpy side
+guard_cache(_HERE, (*sorted((_HERE.parent / "laws").glob("*.py")), _HERE.parent / "patterns.py"))
 
 from .background import compile_in_background, signature
 from .cells import PairWork, repulsion_cells
