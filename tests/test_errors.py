@@ -115,15 +115,16 @@ def test_coordinates_the_engine_cannot_hold_are_refused(scenario, tmp_path, caps
 
 
 def test_a_runaway_swarm_stops_as_diverged_with_its_records(scenario, tmp_path, monkeypatch):
-    from colswarm import simulate
+    from colswarm import config
     from colswarm.config import load_scenario
     from colswarm.simulate import Simulation
 
     # the head rank starts at x = 3.9 and heads for the target at 60 (about 0.06 per
     # step): with the bound lowered to 4.2 it crosses it after a few steps, which must
     # stop the run like a real runaway would, keeping the states up to the last one
-    monkeypatch.setattr(simulate, "RUNAWAY_COORD", 4.2)
     sc = load_scenario(scenario).with_overrides({"formation.head_x": 3.9})
+    monkeypatch.setattr(config, "RUNAWAY_COORD", 4.2)
+    assert sc.coord_limit == 4.2
     r = Simulation(sc).run()
     assert r.status == "diverged" and "runaway" in r.message
     k = int(r.message.split("step ")[1].split(":")[0])

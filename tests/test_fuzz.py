@@ -145,8 +145,10 @@ def expected_outcome(path, steps=3):
 
 
 # pymunk's spatial hash loops over int cell indices: a robot 2^31 cells from
-# the origin makes it spin for ever (test_far_from_the_origin_runs_or_is_rejected)
-HASH_LIMIT = 2.0**30
+# the origin makes it spin for ever (test_far_from_the_origin_runs_or_is_rejected);
+# colswarm refuses scenes beyond HASH_CELLS cells and stops a run (runaway) before
+# a robot is stepped past them, which the reference integrator here does not model
+from colswarm.config import HASH_CELLS as HASH_LIMIT
 
 
 def check_fuzzed(tmp_path_factory, text):
@@ -215,22 +217,25 @@ def test_fuzzed_scenarios_many(tmp_path_factory, text):
     check_fuzzed(tmp_path_factory, text)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "a robot more than 2^31 spatial-hash cells from the origin (|x| > ~6e8 with the "
-    "default cell of 1.5 d) hangs pymunk's spatial hash (int cell indices overflow), "
-    "and config accepts any finite formation.head_x / center_y"))
-def test_far_from_the_origin_runs_or_is_rejected(tmp_path):
-    """A scenario whose formation starts at x = -1e10 either runs its three
-    steps or is rejected with exit code 2, within 20 s (not a hang)."""
+@pytest.mark.parametrize("text", [
+    "[formation]\nranks = 3\nfiles = 1\nhead_x = -1e10\n",  # beyond MAX_COORD
+    # within MAX_COORD, but 6e9 hash cells of max(4 r, 1.5 d) = 1.5e-3 from the origin
+    "[formation]\nranks = 3\nfiles = 1\nhead_x = -9e6\nspacing = 1e-3\n[robot]\nradius = 1e-4\n",
+])
+def test_far_from_the_origin_runs_or_is_rejected(tmp_path, text):
+    """A formation beyond the engine's hash range (far out, or with a tiny cell)
+    is rejected with a one-line error naming the field, quickly (not a hang)."""
     import subprocess
     import sys
 
     path = tmp_path / "far.toml"
-    path.write_text("[formation]\nranks = 3\nfiles = 1\nhead_x = -1e10\n")
+    path.write_text(text)
     try:
         proc = subprocess.run([sys.executable, "-m", "colswarm.cli", "run", str(path), "--quiet",
                                "--out", str(tmp_path / "run"), "--steps", "3"],
                               capture_output=True, text=True, timeout=20, check=False)
     except subprocess.TimeoutExpired:
         pytest.fail("colswarm run did not finish in 20 s")
-    assert proc.returncode in (0, 2), proc.stderr
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.startswith("colswarm: error: ") and proc.stderr.count("\n") == 1
+    assert "formation." in proc.stderr

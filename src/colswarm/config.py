@@ -46,6 +46,11 @@ MAX_STEPS = 10_000_000
 #: +-RUNAWAY_COORD stops as diverged.
 MAX_COORD = 1e7
 RUNAWAY_COORD = 1e9
+#: pymunk's spatial hash turns a coordinate into an int cell index (x / cell):
+#: past 2^31 cells it overflows and loops for ever.  The scene must start within
+#: HASH_CELLS cells of the origin, and a run stops (runaway) before a robot
+#: would be stepped beyond it.
+HASH_CELLS = 2.0**29
 
 
 class ScenarioError(ValueError):
@@ -220,6 +225,18 @@ class Scenario:
         return Grid(f.ranks, f.files, f.spacing, f.head_x, f.center_y)
 
     @property
+    def engine_cell(self) -> float:
+        """The engine's spatial-hash cell: 1.5 spacings (measured fastest at 10,000
+        robots), at least 4 robot radii."""
+        return max(4.0 * self.robot.radius, 1.5 * self.formation.spacing)
+
+    @property
+    def coord_limit(self) -> float:
+        """The largest |coordinate| a robot may reach: RUNAWAY_COORD, or fewer if
+        the engine's cell is small (HASH_CELLS cells)."""
+        return min(RUNAWAY_COORD, HASH_CELLS * self.engine_cell)
+
+    @property
     def n_robots(self) -> int:
         return self.formation.ranks * self.formation.files
 
@@ -325,7 +342,26 @@ def _build(data: Any) -> Scenario:
             f"formation: ranks * files must be <= {MAX_ROBOTS}, got {sc.n_robots}"
         )
     _check_extent(sc.formation)
+    _check_hash_range(sc)
     return sc
+
+
+def _check_hash_range(sc: Scenario) -> None:
+    """Every place the scene starts from within the engine's hash range."""
+    f, limit = sc.formation, sc.coord_limit
+    margin = 10.0 * f.jitter
+    reach = max(abs(f.head_x) + margin, abs(f.head_x - (f.ranks - 1) * f.spacing) + margin,
+                abs(f.center_y) + 0.5 * (f.files - 1) * f.spacing + margin)
+    rule = (f"the engine's spatial-hash cell is max(4 robot.radius, 1.5 formation.spacing) = "
+            f"{sc.engine_cell:.3g}, and coordinates must stay within {HASH_CELLS:.3g} cells "
+            f"(+-{limit:.3g})")
+    if reach > limit:
+        raise ScenarioError(f"formation.spacing: the grid reaches |coordinate| {reach:.3g}, but "
+                            f"{rule}: move it nearer the origin or raise the spacing")
+    for i, o in enumerate(sc.obstacles):
+        if max(abs(o.x), abs(o.y)) + o.radius > limit:
+            raise ScenarioError(f"obstacles.{i}.x: the obstacle reaches |coordinate| "
+                                f"{max(abs(o.x), abs(o.y)) + o.radius:.3g}, but {rule}")
 
 
 def _check_extent(f: FormationConfig) -> None:

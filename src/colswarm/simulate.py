@@ -20,7 +20,7 @@ import numpy as np
 from tqdm import tqdm
 
 from . import kernels
-from .config import RUNAWAY_COORD, Scenario
+from .config import HASH_CELLS, Scenario
 from .controller import Control, Controller
 from .laws.potentials import sqnorm
 from .metrics import COLUMNS, MetricsRecorder
@@ -163,8 +163,7 @@ class Simulation:
             self.controller.R,
             contacts=self.contacts_mode,
             substeps=scenario.run.substeps,
-            # spatial-hash cell of 1.5 spacings (measured fastest at 10k robots)
-            cell=max(4.0 * scenario.robot.radius, 1.5 * scenario.formation.spacing),
+            cell=scenario.engine_cell,
         )
 
     def run(
@@ -206,6 +205,10 @@ class Simulation:
         ctrl, world = self.controller, self.world
         p = world.positions()
         last_p = p
+        # how far from the origin the robots are: a robot must never be stepped past
+        # the engine's hash range (colswarm.config.HASH_CELLS), where pymunk hangs
+        limit = sc.coord_limit
+        reach = max(float(p.max()), -float(p.min()))
         contacts = world.query_contacts()
         prev_u: np.ndarray | None = None
         metrics = MetricsRecorder(ctrl, plain=self.plain)
@@ -312,6 +315,11 @@ class Simulation:
                 problem = job = None
                 if k < K and not fine:
                     problem = step_problem(k, control, u, sc.run.max_step, ctrl)
+                if k < K and problem is None and reach + sc.run.max_step > limit \
+                        and float(np.abs(p + u).max()) > limit:  # rare: near the edge only
+                    problem = (f"diverged at step {k}: a robot would leave +-{limit:.3g} (runaway: "
+                               "the engine's spatial hash cannot hold coordinates beyond "
+                               f"{HASH_CELLS:.3g} cells of {sc.engine_cell:.3g})")
                 if k < K and problem is None and pool is not None:
                     # the engine steps k -> k + 1 in its thread while this one
                     # records state k and evaluates the controller at k + 1
@@ -358,9 +366,7 @@ class Simulation:
                     same, finite = False, bool(np.all(np.isfinite(p_next)))
                 if not finite:
                     raise Diverged(f"diverged at step {k}: the engine returned non-finite positions")
-                if p_next.max() > RUNAWAY_COORD or p_next.min() < -RUNAWAY_COORD:
-                    raise Diverged(f"diverged at step {k}: a robot left +-{RUNAWAY_COORD:g} (runaway; "
-                                   "the engine cannot hold coordinates much larger)")
+                reach = max(float(p_next.max()), -float(p_next.min()))
                 if not same:  # no prediction, or a contact was resolved
                     t3 = time.perf_counter()
                     if job is not None:  # only the robots held back differ
