@@ -143,9 +143,18 @@ def test_sigkill_at_random_moments(tmp_path):
             cmd = ["run", "--resume", str(out), "--quiet"]
         else:
             cmd = ["run", str(path), "--quiet", "--out", str(out)]
+        before = manifest_stamp(out)
         proc = subprocess.Popen([sys.executable, "-m", "colswarm.cli", *cmd],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        time.sleep(rng.uniform(0.3, 1.2))
+        # a random moment of the run itself, timed from when it marked its folder
+        # "running" (on a loaded machine the interpreter's start alone can outlast
+        # a fixed delay), or now and then of its start-up
+        if rng.uniform() < 0.8:
+            start = time.monotonic()
+            while (manifest_stamp(out) == before and proc.poll() is None
+                   and time.monotonic() - start < 60):
+                time.sleep(0.01)
+        time.sleep(rng.uniform(0.0, 0.9))
         if proc.poll() is None:
             os.kill(proc.pid, signal.SIGKILL)
             kills += 1
@@ -162,11 +171,19 @@ def test_sigkill_at_random_moments(tmp_path):
     assert not [p.name for p in out.iterdir() if p.name.startswith(".")]
 
 
+def manifest_stamp(folder):
+    try:
+        st = (folder / "manifest.json").stat()
+    except FileNotFoundError:
+        return None
+    return st.st_ino, st.st_mtime_ns
+
+
 def load_run_status(folder):
     """The manifest's status; None for a folder a kill left before its first
     manifest (it holds at most the run's lock file, and the next run takes it)."""
     if not (folder / "manifest.json").exists():
-        assert {p.name for p in folder.iterdir()} <= {".colswarm.lock"}
+        assert not folder.exists() or {p.name for p in folder.iterdir()} <= {".colswarm.lock"}
         return None
     return json.loads((folder / "manifest.json").read_text())["status"]
 
