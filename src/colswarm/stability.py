@@ -35,6 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+from numba import njit
 from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, eigs, eigsh
 
 from .controller import Controller, Geometry
@@ -85,14 +86,134 @@ class Linearisation:
     symmetric: bool
 
 
-def _blocks(rows: list, cols: list, vals: list, i: np.ndarray, j: np.ndarray,
-            h: np.ndarray) -> None:
-    """Append the 2x2 blocks h (K, 2, 2) at block positions (i, j) (K,)."""
-    for a in (0, 1):
-        for b in (0, 1):
-            rows.append(2 * i + a)
-            cols.append(2 * j + b)
-            vals.append(h[:, a, b])
+@njit(cache=True, nogil=True, error_model="numpy")
+def _assemble(n, src, dst, a, eps, gx, pi, pj, hp, near, ho):  # pragma: no cover (compiled)
+    """CSR arrays of A = I - eps (L_a kron I_2) - alpha H in one O(nnz) pass.
+
+    Every term of A lives in 2x2 blocks: the robot's own block (identity,
+    Laplacian diagonal ``-eps a``, target ``gx`` on x, the pair blocks ``hp``
+    of its pairs, its obstacle block ``ho``) and one block per neighbour (grid
+    edge: ``eps a`` on the diagonal; pair: ``-hp``).  The off-diagonal blocks
+    are bucketed by row (counting sort), sorted by column within the row
+    (rows hold about ten blocks: insertion sort) and merged where an edge and a
+    pair coincide; each block is stored whole (a grid-only block keeps its two
+    zeros), so a robot's two rows share one column pattern.  A scipy COO -> CSR
+    build from Python lists did the same in about 20 ms per step at N = 2,500
+    (sorting and summing duplicates); this takes well under one."""
+    ne, npair = len(src), len(pi)
+    # own blocks, entries (xx, xy, yx, yy)
+    own = np.zeros((n, 4))
+    for i in range(n):
+        own[i, 0] = 1.0 + gx
+        own[i, 3] = 1.0
+    for e in range(ne):
+        w = eps * a[e]
+        own[src[e], 0] -= w
+        own[src[e], 3] -= w
+    for q in range(npair):
+        for r in range(4):
+            own[pi[q], r] += hp[q, r // 2, r % 2]
+            own[pj[q], r] += hp[q, r // 2, r % 2]
+    for m in range(len(near)):
+        for r in range(4):
+            own[near[m], r] += ho[m, r // 2, r % 2]
+    # off-diagonal blocks (column, 4 entries), bucketed by row
+    k = ne + 2 * npair
+    start = np.zeros(n + 1, dtype=np.int64)
+    for e in range(ne):
+        start[src[e] + 1] += 1
+    for q in range(npair):
+        start[pi[q] + 1] += 1
+        start[pj[q] + 1] += 1
+    for i in range(n):
+        start[i + 1] += start[i]
+    fill = start[:-1].copy()
+    bcol = np.empty(k, dtype=np.int64)
+    bval = np.empty((k, 4))
+    for e in range(ne):
+        s = fill[src[e]]
+        fill[src[e]] += 1
+        bcol[s] = dst[e]
+        w = eps * a[e]
+        bval[s, 0] = w
+        bval[s, 1] = 0.0
+        bval[s, 2] = 0.0
+        bval[s, 3] = w
+    for q in range(npair):
+        s = fill[pi[q]]
+        fill[pi[q]] += 1
+        bcol[s] = pj[q]
+        for r in range(4):
+            bval[s, r] = -hp[q, r // 2, r % 2]
+        s = fill[pj[q]]
+        fill[pj[q]] += 1
+        bcol[s] = pi[q]
+        for r in range(4):
+            bval[s, r] = -hp[q, r // 2, r % 2]
+    # per row: sort the blocks by column (stable insertion sort, rows hold about
+    # ten), merge equal columns (an edge that is also a pair), put the own block
+    # in its place; each block is stored whole, so rows 2i and 2i + 1 share one
+    # column pattern (a grid-only block keeps its two zeros)
+    order = np.empty(k, dtype=np.int64)
+    ncol = np.empty(n, dtype=np.int64)  # blocks of row i, own included
+    for i in range(n):
+        lo, hi = start[i], start[i + 1]
+        for t in range(lo, hi):
+            order[t] = t
+        for t in range(lo + 1, hi):
+            o = order[t]
+            u = t - 1
+            while u >= lo and bcol[order[u]] > bcol[o]:
+                order[u + 1] = order[u]
+                u -= 1
+            order[u + 1] = o
+        distinct = 1
+        for t in range(lo + 1, hi):
+            if bcol[order[t]] != bcol[order[t - 1]]:
+                distinct += 1
+        ncol[i] = (distinct if hi > lo else 0) + 1
+    indptr = np.zeros(2 * n + 1, dtype=np.int32)
+    for i in range(n):
+        indptr[2 * i + 1] = indptr[2 * i] + 2 * ncol[i]
+        indptr[2 * i + 2] = indptr[2 * i + 1] + 2 * ncol[i]
+    nnz = indptr[2 * n]
+    indices = np.empty(nnz, dtype=np.int32)
+    data = np.zeros(nnz)
+    for i in range(n):
+        w = 2 * ncol[i]  # row 2i at p, row 2i + 1 at p + w
+        p = indptr[2 * i] - 2
+        last = -1
+        own_done = False
+        for t in range(start[i], start[i + 1] + 1):
+            if t < start[i + 1]:
+                o = order[t]
+                col = bcol[o]
+            else:
+                o = -1
+                col = n  # past the end: the own block if still to go
+            if not own_done and col > i:
+                p += 2
+                _put(indices, data, p, w, i, own[i])
+                own_done = True
+            if o < 0:
+                break
+            if col != last:
+                p += 2
+                last = col
+            _put(indices, data, p, w, col, bval[o])
+    return indptr, indices, data
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _put(indices, data, p, w, col, blk):  # pragma: no cover (compiled)
+    """Add block ``blk`` (xx, xy, yx, yy) at block column ``col``: row 2i at p,
+    row 2i + 1 at p + w."""
+    indices[p], indices[p + 1] = 2 * col, 2 * col + 1
+    indices[p + w], indices[p + w + 1] = 2 * col, 2 * col + 1
+    data[p] += blk[0]
+    data[p + 1] += blk[1]
+    data[p + w] += blk[2]
+    data[p + w + 1] += blk[3]
 
 
 def linearise(ctrl: Controller, p: np.ndarray, geom: Geometry | None = None) -> Linearisation:
@@ -101,42 +222,23 @@ def linearise(ctrl: Controller, p: np.ndarray, geom: Geometry | None = None) -> 
         _, geom = ctrl(p)
     c = ctrl.c
     n = len(p)
-    rows: list = []
-    cols: list = []
-    vals: list = []
-    # identity
-    diag = np.arange(2 * n)
-    rows.append(diag)
-    cols.append(diag)
-    vals.append(np.ones(2 * n))
-    # formation: -eps (L_a kron I_2)
     src, dst, a = ctrl.src, ctrl.dst, geom.weights
-    for comp in (0, 1):
-        rows += [2 * src + comp, 2 * src + comp]
-        cols += [2 * src + comp, 2 * dst + comp]
-        vals += [-c.eps * a, c.eps * a]
-    # target: -alpha 2 kg on the x entries
-    rows.append(2 * np.arange(n))
-    cols.append(2 * np.arange(n))
-    vals.append(np.full(n, -c.alpha * target_hessian_xx(c.kg)))
-    # robot-robot
+    # robot-robot: the pair blocks of A (alpha H enters with a minus sign)
     i, j = geom.pairs[:, 0], geom.pairs[:, 1]
-    if len(i):
-        dx, dy = pot.pair_deltas(p, i, j)
-        h = -c.alpha * repulsion_hessian(dx, dy, c.kc, c.sigma_c)
-        _blocks(rows, cols, vals, i, i, h)
-        _blocks(rows, cols, vals, j, j, h)
-        _blocks(rows, cols, vals, i, j, -h)
-        _blocks(rows, cols, vals, j, i, -h)
-    # obstacles
+    dx, dy = pot.pair_deltas(p, i, j)
+    hp = -c.alpha * repulsion_hessian(dx, dy, c.kc, c.sigma_c)
+    # obstacles: the robots' own blocks
     near = np.nonzero(geom.detecting)[0]
+    ho = np.zeros((0, 2, 2))
     if len(near):
         diff, dist, det = geom.obstacle_diff[near], geom.obstacle_dist[near], geom.detected[near]
         strength, wx, wy = ctrl.obstacle_shape(diff, dist, det)
-        h = -c.alpha * obstacle_hessian(diff, strength, wx, wy)
-        _blocks(rows, cols, vals, near, near, h)
-    A = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                      shape=(2 * n, 2 * n))
+        ho = -c.alpha * obstacle_hessian(diff, strength, wx, wy)
+    gx = -c.alpha * target_hessian_xx(c.kg)
+    indptr, indices, data = _assemble(n, src, dst, np.ascontiguousarray(a, dtype=float),
+                                      float(c.eps), float(gx), i, j, hp, near, ho)
+    A = sp.csr_matrix((data, indices, indptr), shape=(2 * n, 2 * n))
+    A.has_sorted_indices = True  # by construction: no duplicates, columns ascending
     half = len(a) // 2
     symmetric = bool(np.array_equal(a[:half], a[half:]))
     return Linearisation(A, symmetric)
