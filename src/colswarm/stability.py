@@ -87,7 +87,9 @@ class Linearisation:
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _assemble(n, src, dst, a, eps, gx, pi, pj, hp, near, ho):  # pragma: no cover (compiled)
+def _assemble(n: int, src: np.ndarray, dst: np.ndarray, a: np.ndarray, eps: float, gx: float,
+              pi: np.ndarray, pj: np.ndarray, hp: np.ndarray, near: np.ndarray,
+              ho: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """CSR arrays of A = I - eps (L_a kron I_2) - alpha H in one O(nnz) pass.
 
     Every term of A lives in 2x2 blocks: the robot's own block (identity,
@@ -205,7 +207,8 @@ def _assemble(n, src, dst, a, eps, gx, pi, pj, hp, near, ho):  # pragma: no cove
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _put(indices, data, p, w, col, blk):  # pragma: no cover (compiled)
+def _put(indices: np.ndarray, data: np.ndarray, p: int, w: int, col: int,
+         blk: np.ndarray) -> None:
     """Add block ``blk`` (xx, xy, yx, yy) at block column ``col``: row 2i at p,
     row 2i + 1 at p + w."""
     indices[p], indices[p + 1] = 2 * col, 2 * col + 1
