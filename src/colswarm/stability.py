@@ -31,6 +31,7 @@ step's eigenvector.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -256,25 +257,231 @@ class Spectrum:
     iterations: int  # matrix-vector products used
 
 
+# ----------------------------------------------------------- the bounds
+#
+# For symmetric A (every pattern but (c)) A has the form
+#
+#     A = I - sum_{i<j} (e_i - e_j)(e_i - e_j)^T kron C_ij + blockdiag(G_i)
+#
+# with C_ij = A_ij, the 2x2 off-diagonal block of robots i and j (eps a_ij I
+# of a grid edge plus alpha H_phi of a robot pair), and G_i = A_ii - I +
+# sum_j C_ij, the rest of robot i's own block (the target on x, the obstacle).
+# Where every C_ij is positive semidefinite and no G_i has a positive
+# eigenvalue, the sum is negative semidefinite and lambda_max(A) <= 1, while
+# the common shift in y, e_y = (0, 1, 0, 1, ...) / sqrt(N), has Rayleigh
+# quotient 1 (the Laplacian and the pair terms annihilate it, the target acts
+# on x only): lambda_max = 1 exactly, the neutral mode that makes Krylov
+# solvers crawl (the eigenvalues below it are 1 - eps lambda_2(L) ~ 0.9996,
+# ...).  Where the pieces are not all of that sign, the parts of the wrong
+# sign bound how far lambda_max can exceed 1: with C_ij = C+ - nu u u^T,
+# block Gershgorin on the remainder gives
+#
+#     lambda_max(A) <= 1 + max_i (2 sum_j nu_ij + max(lambda_max(G_i), 0)).
+#
+# A robot pair that is not a grid edge (diagonal neighbours: the Gaussian's
+# tangential curvature is negative) has nu > 0 at every step; its negative
+# part is charged to a path i - k - j over a common neighbour k, since
+# (u.(v_i - v_j))^2 <= 2 (u.(v_i - v_k))^2 + 2 (u.(v_k - v_j))^2, where the
+# two couplings (grid edges, eps a ~ 0.1) have room to spare.  The bound is
+# then tight to rounding wherever the obstacle is out of reach and no pair is
+# squeezed, which is most steps of a run: there the analysis costs two O(nnz)
+# passes instead of an eigensolve.  The same blocks give the block-Gershgorin
+# lower bound of lambda_min, which says when the bottom end of the spectrum
+# cannot decide the spectral radius.
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _eig2(xx: float, xy: float, yy: float) -> tuple[float, float, float, float]:
+    """Eigenvalues lo <= hi of [[xx, xy], [xy, yy]] and the unit eigenvector of lo."""
+    m = 0.5 * (xx + yy)
+    d = 0.5 * (xx - yy)
+    r = math.sqrt(d * d + xy * xy)
+    lo = m - r
+    # (xy, lo - xx) and (lo - yy, xy) both solve it: take the longer (better conditioned)
+    ax, ay = xy, lo - xx
+    bx, by = lo - yy, xy
+    if ax * ax + ay * ay >= bx * bx + by * by:
+        ux, uy = ax, ay
+    else:
+        ux, uy = bx, by
+    nn = math.sqrt(ux * ux + uy * uy)
+    if nn == 0.0:  # a multiple of the identity: any direction
+        return lo, m + r, 1.0, 0.0
+    return lo, m + r, ux / nn, uy / nn
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _find(bcol: np.ndarray, lo: int, hi: int, c: int) -> int:
+    """First position in the sorted bcol[lo:hi] that is >= c."""
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if bcol[mid] < c:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _block_bounds(indptr: np.ndarray, indices: np.ndarray,
+                  data: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+    """Per robot i: excess_i (lambda_max(A) <= 1 + max_i excess_i) and low_i
+    (lambda_min(A) >= min_i low_i), for symmetric A in the 2x2 block layout of
+    linearise (rows 2i and 2i + 1 share their columns, in pairs 2c, 2c + 1).
+    The flag is False (and the bounds void) for any other layout."""
+    m = (len(indptr) - 1) // 2
+    excess = np.zeros(m)
+    low = np.zeros(m)
+    bptr = np.zeros(m + 1, dtype=np.int64)
+    for i in range(m):
+        w = indptr[2 * i + 1] - indptr[2 * i]
+        if indptr[2 * i + 2] - indptr[2 * i + 1] != w or w % 2:
+            return excess, low, False
+        bptr[i + 1] = bptr[i] + w // 2
+    nb = bptr[m]
+    bcol = np.empty(nb, dtype=np.int64)
+    C = np.empty((nb, 3))  # xx, xy (symmetrised), yy of each block
+    for i in range(m):
+        p = indptr[2 * i]
+        w = indptr[2 * i + 1] - p
+        for t in range(w // 2):
+            c = indices[p + 2 * t]
+            if (c % 2 or indices[p + 2 * t + 1] != c + 1 or indices[p + w + 2 * t] != c
+                    or indices[p + w + 2 * t + 1] != c + 1):
+                return excess, low, False
+            if t and c // 2 <= bcol[bptr[i] + t - 1]:
+                return excess, low, False  # columns must ascend
+            s = bptr[i] + t
+            bcol[s] = c // 2
+            C[s, 0] = data[p + 2 * t]
+            C[s, 1] = 0.5 * (data[p + 2 * t + 1] + data[p + w + 2 * t])
+            C[s, 2] = data[p + w + 2 * t + 1]
+    # the copy of coupling (i, j) that carries its loads: the one in row min(i, j)
+    can = np.empty(nb, dtype=np.int64)
+    for i in range(m):
+        for s in range(bptr[i], bptr[i + 1]):
+            j = bcol[s]
+            if j >= i:
+                can[s] = s
+            else:
+                q = _find(bcol, bptr[j], bptr[j + 1], i)
+                if q == bptr[j + 1] or bcol[q] != i:
+                    return excess, low, False  # not structurally symmetric
+                can[s] = q
+    # G_i, and the block-Gershgorin lower bound lambda_min(A_ii) - sum_j |A_ij|
+    for i in range(m):
+        gxx, gxy, gyy, off = 0.0, 0.0, 0.0, 0.0
+        axx, axy, ayy = 0.0, 0.0, 0.0
+        for s in range(bptr[i], bptr[i + 1]):
+            if bcol[s] == i:
+                axx, axy, ayy = C[s, 0], C[s, 1], C[s, 2]
+                gxx += axx - 1.0
+                gxy += axy
+                gyy += ayy - 1.0
+            else:
+                gxx += C[s, 0]
+                gxy += C[s, 1]
+                gyy += C[s, 2]
+                lo, hi, _, _ = _eig2(C[s, 0], C[s, 1], C[s, 2])
+                off += max(-lo, hi)
+        excess[i] = max(_eig2(gxx, gxy, gyy)[1], 0.0)
+        low[i] = _eig2(axx, axy, ayy)[0] - off
+    # charge each coupling's negative part -nu u u^T to a path i - k - j: the two
+    # couplings on it take 2 nu u u^T each (the common neighbour k that keeps the
+    # most room); one that fits nowhere stays and counts in the excess below
+    load = np.zeros((nb, 3))
+    for i in range(m):
+        for s in range(bptr[i], bptr[i + 1]):
+            j = bcol[s]
+            if j <= i:
+                continue
+            lo, _, ux, uy = _eig2(C[s, 0], C[s, 1], C[s, 2])
+            if lo >= 0.0:
+                continue
+            lxx, lxy, lyy = -2.0 * lo * ux * ux, -2.0 * lo * ux * uy, -2.0 * lo * uy * uy
+            best, b1, b2 = 0.0, -1, -1
+            a, b = bptr[i], bptr[j]
+            while a < bptr[i + 1] and b < bptr[j + 1]:  # merge the two sorted rows
+                if bcol[a] < bcol[b]:
+                    a += 1
+                elif bcol[b] < bcol[a]:
+                    b += 1
+                else:
+                    if bcol[a] != i and bcol[a] != j:
+                        ca, cb = can[a], can[b]
+                        room = min(
+                            _eig2(C[ca, 0] - load[ca, 0] - lxx, C[ca, 1] - load[ca, 1] - lxy,
+                                  C[ca, 2] - load[ca, 2] - lyy)[0],
+                            _eig2(C[cb, 0] - load[cb, 0] - lxx, C[cb, 1] - load[cb, 1] - lxy,
+                                  C[cb, 2] - load[cb, 2] - lyy)[0])
+                        if room >= best:
+                            best, b1, b2 = room, ca, cb
+                    a += 1
+                    b += 1
+            if b1 >= 0:
+                C[s, 0] -= lo * ux * ux  # the pair keeps its positive part
+                C[s, 1] -= lo * ux * uy
+                C[s, 2] -= lo * uy * uy
+                for q in (b1, b2):
+                    load[q, 0] += lxx
+                    load[q, 1] += lxy
+                    load[q, 2] += lyy
+    for i in range(m):
+        for s in range(bptr[i], bptr[i + 1]):
+            j = bcol[s]
+            if j > i:
+                lo = _eig2(C[s, 0] - load[s, 0], C[s, 1] - load[s, 1], C[s, 2] - load[s, 2])[0]
+                if lo < 0.0:
+                    excess[i] -= 2.0 * lo
+                    excess[j] -= 2.0 * lo
+    return excess, low, True
+
+
 class SpectrumSolver:
-    """Largest |lambda| and largest real part of A[k], step after step, with the
-    previous step's eigenvectors as starting vectors."""
+    """Largest |lambda| and largest real part of A[k], step after step.
+
+    Symmetric A (all patterns but (c)): lambda_max from the bounds above where
+    they pin it to ``CERTIFY`` (relative), else from ARPACK (eigsh, largest
+    algebraic); lambda_min only where the lower bound leaves it able to decide
+    the spectral radius (eigsh, smallest algebraic).  Non-symmetric A: eigs,
+    largest magnitude and largest real part.  Each solve starts from the
+    previous step's eigenvector plus a fixed random vector weighted towards the
+    robots that can move that end of the spectrum (the excess above, or the
+    lower bound): the state is nearly mirror-symmetric about the obstacle, and a
+    new extreme mode of the other parity has no component along the previous
+    eigenvector (warm starts alone missed it at 27 of the first 400 steps of
+    pattern (e), by up to 1.8 %).  The random vector comes from a fixed seed,
+    so runs stay reproducible."""
+
+    #: lambda_max is taken from the bounds where upper - lower <= CERTIFY |upper|
+    CERTIFY = 2e-7
+    #: weight of the random part of a start vector (the previous eigenvector has norm 1)
+    MIX = 0.05
 
     def __init__(self, tol: float = 1e-8):
         self.tol = tol
-        self._v_lm: np.ndarray | None = None
-        self._v_lr: np.ndarray | None = None
+        self._v: dict[str, np.ndarray] = {}  # the previous eigenvector per end ("LA", ...)
 
     def get_state(self) -> dict[str, np.ndarray]:
-        return {k: v.copy() for k, v in (("v_lm", self._v_lm), ("v_lr", self._v_lr))
-                if v is not None}
+        return {"v_" + k.lower(): v.copy() for k, v in self._v.items()}
 
     def set_state(self, state: dict[str, np.ndarray]) -> None:
-        self._v_lm = state.get("v_lm")
-        self._v_lr = state.get("v_lr")
+        self._v = {k[2:].upper(): np.asarray(v) for k, v in state.items() if k.startswith("v_")}
+
+    def _start(self, which: str, n: int, weight: np.ndarray | None) -> np.ndarray:
+        """Start vector: the previous eigenvector of this end plus MIX times a
+        fixed random vector, scaled per robot by sqrt(weight) where given."""
+        r = np.random.default_rng(0).standard_normal(n)
+        if weight is not None and weight.max() > 0.0:
+            r *= np.repeat(np.sqrt(weight / weight.max()), 2)
+        r /= np.linalg.norm(r)
+        v = self._v.get(which)
+        if v is None or v.shape != (n,) or not np.all(np.isfinite(v)) or not np.any(v):
+            return r
+        v = np.real(v)
+        return v / np.linalg.norm(v) + self.MIX * r
 
     def _solve(self, A: sp.csr_matrix, which: str, symmetric: bool,
-               v0: np.ndarray | None) -> tuple[complex, np.ndarray, int]:
+               weight: np.ndarray | None) -> tuple[complex, int]:
         count = [0]
 
         def mv(x: np.ndarray) -> np.ndarray:
@@ -283,28 +490,16 @@ class SpectrumSolver:
 
         n = A.shape[0]
         op = LinearOperator(A.shape, matvec=mv, dtype=float)
-        if v0 is not None and (v0.shape != (n,) or not np.all(np.isfinite(v0))):
-            v0 = None
-        if v0 is not None:
-            v0 = np.real(v0).astype(float)
-            if not np.any(v0):
-                v0 = None
-        if v0 is None:
-            # ARPACK's own start vector is random and its generator's state carries
-            # over between calls: a fixed one keeps runs reproducible
-            v0 = np.random.default_rng(0).standard_normal(n)
-        kw = {"k": 1, "which": which, "tol": self.tol, "v0": v0, "ncv": min(n, 40),
-              "maxiter": 20 * n}
+        kw = {"k": 1, "which": which, "tol": self.tol, "v0": self._start(which, n, weight),
+              "ncv": min(n, 20), "maxiter": 20 * n}
         try:
-            if symmetric:
-                w, v = eigsh(op, **kw)
-            else:
-                w, v = eigs(op, **kw)
+            w, v = (eigsh if symmetric else eigs)(op, **kw)
         except ArpackNoConvergence as e:  # keep the best estimate, never fail a run
             w, v = e.eigenvalues, e.eigenvectors
             if len(w) == 0:
                 raise
-        return complex(w[0]), v[:, 0], count[0]
+        self._v[which] = v[:, 0].real if symmetric else v[:, 0]
+        return complex(w[0]), count[0]
 
     def __call__(self, lin: Linearisation) -> Spectrum:
         A = lin.A
@@ -312,18 +507,32 @@ class SpectrumSolver:
         if n <= 2:
             w = np.linalg.eigvals(A.toarray())
             return Spectrum(float(np.abs(w).max()), float(w.real.max()), lin.symmetric, 0)
-        sym = lin.symmetric
-        lam, v, it = self._solve(A, "LM", sym, self._v_lm)
-        self._v_lm = v.real if sym else v
-        rho = abs(lam)
-        if sym and lam.real > 0:
-            max_real = lam.real  # the largest |lambda| is positive: it is also the largest
+        if not lin.symmetric:
+            lam, it = self._solve(A, "LM", False, None)
+            lam_r, it_r = self._solve(A, "LR", False, None)
+            # the largest real part can be no smaller than that of the largest |lambda|
+            return Spectrum(abs(lam), max(lam_r.real, lam.real), False, it + it_r)
+        A = A.tocsr()
+        excess, low, ok = _block_bounds(A.indptr, A.indices, A.data)
+        # lower bound of lambda_max: the Rayleigh quotient of the shift in y
+        e_y = np.zeros(n)
+        e_y[1::2] = 1.0 / math.sqrt(n // 2)
+        lower = float(e_y @ (A @ e_y))
+        it = 1
+        upper = 1.0 + float(excess.max()) if ok else math.inf
+        if upper - lower <= self.CERTIFY * abs(upper):
+            lam_max = lower
         else:
-            lam_r, v_r, it_r = self._solve(A, "LA" if sym else "LR", sym, self._v_lr)
-            self._v_lr = v_r.real if sym else v_r
-            max_real = lam_r.real
-            it += it_r
-        return Spectrum(float(rho), float(max_real), sym, it)
+            lam, it_a = self._solve(A, "LA", True, excess if ok else None)
+            lam_max = max(lam.real, lower)
+            it += it_a
+        rho = abs(lam_max)
+        if not ok or float(low.min()) < -lam_max:  # the bottom end may decide
+            weight = np.maximum(-lam_max - low, 0.0) if ok else None
+            lam_min, it_s = self._solve(A, "SA", True, weight)
+            rho = max(rho, -lam_min.real)
+            it += it_s
+        return Spectrum(float(rho), float(lam_max), True, it)
 
 
 def dense_spectrum(A: sp.spmatrix) -> np.ndarray:
