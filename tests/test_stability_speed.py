@@ -1,0 +1,181 @@
+"""The fast spectrum (colswarm.stability.SpectrumSolver) against dense solves,
+step after step, on a reduced stability scenario: every value within 1e-6
+relative, over the steps where the obstacle is out of reach (lambda = 1, the
+shift in y, and below it the slow cluster 1 - eps lambda(L)), where it
+decides, and where eigenvalue 1 is N-fold (no grid edge in force); the
+bounds the solver takes lambda_max from are true bounds; the compiled
+assembly equals the plain scipy build; the solver's state round-trips."""
+
+from __future__ import annotations
+
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.linalg as sl
+import scipy.sparse as sp
+
+from colswarm.config import load_scenario
+from colswarm.laws import potentials as pot
+from colswarm.patterns import PATTERNS
+from colswarm.simulate import Simulation
+from colswarm.stability import (
+    SpectrumSolver,
+    _block_bounds,
+    linearise,
+    obstacle_hessian,
+    repulsion_hessian,
+    target_hessian_xx,
+)
+
+STABILITY = Path(__file__).resolve().parents[1] / "scenarios" / "stability.toml"
+
+
+@cache
+def reduced(pattern: str, **control: float):
+    """The stability scenario at 10 x 10 robots (centred on the obstacle, as the
+    full one), 400 steps: the obstacle is reached near step 125 and passed by
+    step 300.  Returns (controller, positions of steps 0..400)."""
+    sc = load_scenario(STABILITY).with_overrides(
+        {"formation.ranks": 10, "formation.files": 10, "run.steps": 400,
+         "control.pattern": pattern, **{f"control.{k}": v for k, v in control.items()}},
+        source="reduced")
+    sim = Simulation(sc, pipelined=False)
+    r = sim.run(record_every=1)
+    assert r.status == "complete", r.message
+    return sim.controller, r.positions
+
+
+def dense(lin):
+    A = lin.A.toarray()
+    return sl.eigvalsh(A) if lin.symmetric else np.linalg.eigvals(A)
+
+
+def check_run(ctrl, positions, steps):
+    """Solve the steps in order (warm starts as in a run); compare with dense."""
+    solver = SpectrumSolver()
+    out = []
+    for k in steps:
+        lin = linearise(ctrl, positions[k])
+        spec = solver(lin)
+        w = dense(lin)
+        rho, max_real = np.abs(w).max(), w.real.max()
+        assert spec.spectral_radius == pytest.approx(rho, rel=1e-6), k
+        assert spec.max_real == pytest.approx(max_real, rel=1e-6, abs=1e-9), k
+        out.append((k, max_real, spec.iterations, np.sum(np.abs(w - 1.0) < 1e-9)))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("pattern", list(PATTERNS))
+def test_every_value_against_dense(pattern):
+    ctrl, pos = reduced(pattern)
+    rows = check_run(ctrl, pos, range(0, 401, 3))
+    # the run covered both regimes the solver tells apart:
+    assert np.any(rows[:, 1] > 1.05)  # the obstacle decides
+    if pattern != "c":
+        # the obstacle out of reach: lambda_max = 1 from the bounds, no eigensolve
+        # (one matrix-vector product: the Rayleigh quotient of the shift in y)
+        certified = rows[rows[:, 2] == 1]
+        assert len(certified) > 20
+        np.testing.assert_allclose(certified[:, 1], 1.0, rtol=0, atol=2e-7)
+
+
+def test_eigenvalue_one_n_fold():
+    """rho below the spacing cuts every grid edge (7) and every pair: each
+    robot's y is neutral, eigenvalue 1 is N-fold where the obstacle is out of
+    reach, and the obstacle alone makes the rest."""
+    ctrl, pos = reduced("a", rho=0.9)
+    rows = check_run(ctrl, pos, range(0, 401, 8))
+    assert rows[:, 3].max() >= 90  # N = 100: 1 is (nearly) 100-fold
+    assert np.any(rows[:, 1] > 1.05)
+
+
+@pytest.mark.parametrize("pattern", ["a", "e"])
+def test_bounds_hold(pattern):
+    """The bounds are bounds: lambda_max <= 1 + max excess, lambda_min >= min low,
+    at every step (a wrong sign or a path charged twice would break them), and
+    the upper one is tight to 1e-9 where the obstacle is out of reach."""
+    ctrl, pos = reduced(pattern)
+    tight = 0
+    for k in range(0, 401, 4):
+        lin = linearise(ctrl, pos[k])
+        A = lin.A.tocsr()
+        excess, low, ok = _block_bounds(A.indptr, A.indices, A.data)
+        assert ok
+        w = sl.eigvalsh(A.toarray())
+        assert w[-1] <= 1.0 + excess.max() + 1e-12, k
+        assert w[0] >= low.min() - 1e-12, k
+        tight += bool(excess.max() < 1e-9 and abs(w[-1] - 1.0) < 1e-12)
+    assert tight > 10
+
+
+def test_bounds_refuse_another_layout():
+    """A matrix not in linearise's 2x2 block layout gets no bounds (the solver
+    then solves both ends)."""
+    A = sp.random(8, 8, density=0.3, random_state=1, format="csr")
+    A = (A + A.T).tocsr()
+    A.sort_indices()
+    assert not _block_bounds(A.indptr, A.indices, A.data)[2]
+
+
+def coo_linearise(ctrl, p):
+    """A[k] built entry by entry through scipy's COO -> CSR (duplicates summed):
+    the plain reference of the compiled assembly."""
+    _, geom = ctrl(p)
+    c, n = ctrl.c, len(p)
+    rows, cols, vals = [np.arange(2 * n)], [np.arange(2 * n)], [np.ones(2 * n)]
+    a = geom.weights
+    for comp in (0, 1):
+        rows += [2 * ctrl.src + comp, 2 * ctrl.src + comp]
+        cols += [2 * ctrl.src + comp, 2 * ctrl.dst + comp]
+        vals += [-c.eps * a, c.eps * a]
+    rows.append(2 * np.arange(n))
+    cols.append(2 * np.arange(n))
+    vals.append(np.full(n, -c.alpha * target_hessian_xx(c.kg)))
+
+    def blocks(i, j, h):
+        for x in (0, 1):
+            for y in (0, 1):
+                rows.append(2 * i + x)
+                cols.append(2 * j + y)
+                vals.append(h[:, x, y])
+
+    i, j = geom.pairs[:, 0], geom.pairs[:, 1]
+    dx, dy = pot.pair_deltas(p, i, j)
+    h = -c.alpha * repulsion_hessian(dx, dy, c.kc, c.sigma_c)
+    blocks(i, i, h)
+    blocks(j, j, h)
+    blocks(i, j, -h)
+    blocks(j, i, -h)
+    near = np.nonzero(geom.detecting)[0]
+    if len(near):
+        s, wx, wy = ctrl.obstacle_shape(geom.obstacle_diff[near], geom.obstacle_dist[near],
+                                        geom.detected[near])
+        blocks(near, near, -c.alpha * obstacle_hessian(geom.obstacle_diff[near], s, wx, wy))
+    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                         shape=(2 * n, 2 * n))
+
+
+@pytest.mark.parametrize("pattern", ["c", "e"])
+def test_assembly_equals_coo_build(pattern):
+    ctrl, pos = reduced(pattern)
+    for k in (0, 130, 200, 260):
+        A = linearise(ctrl, pos[k]).A
+        A.check_format(full_check=True)
+        ref = coo_linearise(ctrl, pos[k])
+        assert abs(A - ref).max() <= 1e-15 * max(1.0, abs(ref).max()), k
+
+
+def test_state_round_trip_is_bitwise():
+    """A solver restored from get_state continues bit for bit (what --resume needs)."""
+    ctrl, pos = reduced("e")
+    steps = range(120, 220, 5)
+    a = SpectrumSolver()
+    full = [a(linearise(ctrl, pos[k])) for k in steps]
+    b = SpectrumSolver()
+    head = [b(linearise(ctrl, pos[k])) for k in steps[:10]]
+    c = SpectrumSolver()
+    c.set_state(b.get_state())
+    tail = [c(linearise(ctrl, pos[k])) for k in steps[10:]]
+    assert head + tail == full
