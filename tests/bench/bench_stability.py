@@ -1,0 +1,178 @@
+"""Benchmark of the stability analysis (issue "Speed, part 2"), side by side in
+one process over the same states: steps 0-400 of patterns (a), (d), (e) on
+scenarios/stability.toml (N = 2,500).  Per step it times
+
+* new:  linearise + SpectrumSolver (colswarm.stability), warm-started along the run,
+* old:  the previous COO assembly + the previous SpectrumSolver (ARPACK, ncv 40,
+        warm start from the previous eigenvector only), kept below for comparison,
+* cold: one ``eigsh(A, k=1, which='LM')`` on the same A[k] (eigs for (c)),
+
+and prints the medians, the ratio cold / new (the floor: >= 4) and cold / old,
+and how far old and new values differ (new is checked against dense solves by
+tests/test_stability_speed.py).  BLAS runs on one thread, as in colswarm
+table2's workers.
+
+    PYTHONPATH=src python tests/bench/bench_stability.py [--steps 400] [--patterns ade]
+"""
+
+from __future__ import annotations
+
+import os
+
+for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, eigs, eigsh
+
+from colswarm.config import load_scenario
+from colswarm.laws import potentials as pot
+from colswarm.simulate import Simulation
+from colswarm.stability import (
+    Linearisation,
+    SpectrumSolver,
+    linearise,
+    obstacle_hessian,
+    repulsion_hessian,
+    target_hessian_xx,
+)
+
+SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "stability.toml"
+
+
+# ------------------------------------------------ the previous implementation
+def old_linearise(ctrl, p, geom):
+    """A[k] through a scipy COO -> CSR build from Python lists (before the change)."""
+    c, n = ctrl.c, len(p)
+    rows, cols, vals = [np.arange(2 * n)], [np.arange(2 * n)], [np.ones(2 * n)]
+    a = geom.weights
+    for comp in (0, 1):
+        rows += [2 * ctrl.src + comp, 2 * ctrl.src + comp]
+        cols += [2 * ctrl.src + comp, 2 * ctrl.dst + comp]
+        vals += [-c.eps * a, c.eps * a]
+    rows.append(2 * np.arange(n))
+    cols.append(2 * np.arange(n))
+    vals.append(np.full(n, -c.alpha * target_hessian_xx(c.kg)))
+
+    def blocks(i, j, h):
+        for x in (0, 1):
+            for y in (0, 1):
+                rows.append(2 * i + x)
+                cols.append(2 * j + y)
+                vals.append(h[:, x, y])
+
+    i, j = geom.pairs[:, 0], geom.pairs[:, 1]
+    if len(i):
+        dx, dy = pot.pair_deltas(p, i, j)
+        h = -c.alpha * repulsion_hessian(dx, dy, c.kc, c.sigma_c)
+        blocks(i, i, h)
+        blocks(j, j, h)
+        blocks(i, j, -h)
+        blocks(j, i, -h)
+    near = np.nonzero(geom.detecting)[0]
+    if len(near):
+        s, wx, wy = ctrl.obstacle_shape(geom.obstacle_diff[near], geom.obstacle_dist[near],
+                                        geom.detected[near])
+        blocks(near, near, -c.alpha * obstacle_hessian(geom.obstacle_diff[near], s, wx, wy))
+    A = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(2 * n, 2 * n))
+    half = len(a) // 2
+    return Linearisation(A, bool(np.array_equal(a[:half], a[half:])))
+
+
+class OldSpectrumSolver:
+    """The previous SpectrumSolver: LM (then LA if needed), tol 1e-8, ncv 40,
+    warm-started from the previous eigenvector alone."""
+
+    def __init__(self):
+        self._v = {}
+
+    def _solve(self, A, which, symmetric):
+        n = A.shape[0]
+        v0 = self._v.get(which)
+        v0 = np.random.default_rng(0).standard_normal(n) if v0 is None else np.real(v0)
+        op = LinearOperator(A.shape, matvec=lambda x: A @ x, dtype=float)
+        kw = {"k": 1, "which": which, "tol": 1e-8, "v0": v0, "ncv": min(n, 40),
+              "maxiter": 20 * n}
+        try:
+            w, v = (eigsh if symmetric else eigs)(op, **kw)
+        except ArpackNoConvergence as e:
+            w, v = e.eigenvalues, e.eigenvectors
+        self._v[which] = v[:, 0].real if symmetric else v[:, 0]
+        return complex(w[0])
+
+    def __call__(self, lin):
+        sym = lin.symmetric
+        lam = self._solve(lin.A, "LM", sym)
+        if sym and lam.real > 0:
+            return abs(lam), lam.real
+        return abs(lam), self._solve(lin.A, "LA" if sym else "LR", sym).real
+
+
+# ------------------------------------------------------------------- bench
+def bench(pattern: str, steps: int) -> dict:
+    sc = load_scenario(SCENARIO)
+    sim = Simulation(sc, pattern=pattern, pipelined=False)
+    pos = sim.run(steps=steps, record_every=1).positions
+    ctrl = sim.controller
+    new, old = SpectrumSolver(), OldSpectrumSolver()
+    # compile and warm up once, outside the timings
+    SpectrumSolver()(linearise(ctrl, pos[0]))
+    t_new, t_old, t_cold, dev, its = [], [], [], [], []
+    for k in range(steps + 1):
+        _, geom = ctrl(pos[k])
+        t0 = time.perf_counter()
+        spec = new(linearise(ctrl, pos[k], geom))
+        t1 = time.perf_counter()
+        o = old(old_linearise(ctrl, pos[k], geom))
+        t2 = time.perf_counter()
+        lin = linearise(ctrl, pos[k], geom)
+        t3 = time.perf_counter()
+        (eigsh if lin.symmetric else eigs)(lin.A, k=1, which="LM")
+        t4 = time.perf_counter()
+        t_new.append(t1 - t0)
+        t_old.append(t2 - t1)
+        t_cold.append(t4 - t3)
+        its.append(spec.iterations)
+        dev.append(max(abs(spec.spectral_radius - o[0]) / o[0],
+                       abs(spec.max_real - o[1]) / abs(o[1])))
+    ms = {name: 1e3 * np.asarray(t) for name, t in
+          (("new", t_new), ("old", t_old), ("cold", t_cold))}
+    dev_a = np.asarray(dev)
+    return {"pattern": pattern, "steps": steps + 1,
+            **{f"{k}_median": float(np.median(v)) for k, v in ms.items()},
+            **{f"{k}_mean": float(np.mean(v)) for k, v in ms.items()},
+            "per_step_ratio_median": float(np.median(ms["cold"] / ms["new"])),
+            "certified": int(np.sum(np.asarray(its) == 1)),
+            "old_vs_new_over_1e-6": int(np.sum(dev_a > 1e-6)), "old_vs_new_max": float(dev_a.max())}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--steps", type=int, default=400)
+    ap.add_argument("--patterns", default="ade")
+    args = ap.parse_args()
+    print(f"stability analysis, N = 2,500, steps 0-{args.steps}, ms per analysed step "
+          "(assembly + spectral radius + largest real part)")
+    print(f"{'':4}{'new':>16}{'old':>16}{'cold eigsh':>16}{'cold/new':>10}{'cold/old':>10}"
+          f"{'step ratio':>11}{'certified':>10}{'old != new':>11}")
+    for p in args.patterns:
+        r = bench(p, args.steps)
+        print(f"({p}) " + "".join(f"{r[k + '_median']:7.2f} ({r[k + '_mean']:6.2f})"
+                                    for k in ("new", "old", "cold"))
+              + f"{r['cold_median'] / r['new_median']:10.1f}{r['cold_median'] / r['old_median']:10.1f}"
+              f"{r['per_step_ratio_median']:11.1f}{r['certified']:10d}"
+              f"{r['old_vs_new_over_1e-6']:11d}", flush=True)
+    print("columns: median (mean) ms; cold/new and cold/old: ratios of the medians; step ratio: "
+          "median of cold/new per step; certified: steps whose lambda_max came from the bounds; "
+          "old != new: steps where the old solver's value differs from the new by > 1e-6 "
+          "relative (the new one is checked against dense solves in tests/test_stability_speed.py)")
+
+
+if __name__ == "__main__":
+    main()
