@@ -456,6 +456,8 @@ class SpectrumSolver:
     CERTIFY = 2e-7
     #: weight of the random part of a start vector (the previous eigenvector has norm 1)
     MIX = 0.05
+    #: ARPACK's Krylov subspace dimension
+    NCV = 20
 
     def __init__(self, tol: float = 1e-8):
         self.tol = tol
@@ -491,7 +493,7 @@ class SpectrumSolver:
         n = A.shape[0]
         op = LinearOperator(A.shape, matvec=mv, dtype=float)
         kw = {"k": 1, "which": which, "tol": self.tol, "v0": self._start(which, n, weight),
-              "ncv": min(n, 20), "maxiter": 20 * n}
+              "ncv": min(n, self.NCV), "maxiter": 20 * n}
         try:
             w, v = (eigsh if symmetric else eigs)(op, **kw)
         except ArpackNoConvergence as e:  # keep the best estimate, never fail a run
@@ -522,16 +524,27 @@ class SpectrumSolver:
         upper = 1.0 + float(excess.max()) if ok else math.inf
         if upper - lower <= self.CERTIFY * abs(upper):
             lam_max = lower
-        else:
-            lam, it_a = self._solve(A, "LA", True, excess if ok else None)
-            lam_max = max(lam.real, lower)
+            rho = abs(lam_max)
+            if float(low.min()) < -lam_max:  # the bottom end may decide
+                lam_min, it_s = self._solve(A, "SA", True, np.maximum(-lam_max - low, 0.0))
+                rho = max(rho, -lam_min.real)
+                it += it_s
+            return Spectrum(float(rho), float(lam_max), True, it)
+        # One solve for the largest |lambda|: where it is positive (nearly every
+        # step) it is lambda_max as well; one Krylov run for both ends (eigsh
+        # "BE") or one per end ("LA", "SA") took about twice the products.
+        weight = excess + np.maximum(-low, 0.0) if ok else None
+        lam, it_m = self._solve(A, "LM", True, weight)
+        it += it_m
+        rho = abs(lam.real)
+        if lam.real > 0.0:
+            lam_max = lam.real
+        else:  # the bottom end decides rho: lambda_max from a second solve
+            lam_a, it_a = self._solve(A, "LA", True, excess if ok else None)
+            lam_max = lam_a.real
             it += it_a
-        rho = abs(lam_max)
-        if not ok or float(low.min()) < -lam_max:  # the bottom end may decide
-            weight = np.maximum(-lam_max - low, 0.0) if ok else None
-            lam_min, it_s = self._solve(A, "SA", True, weight)
-            rho = max(rho, -lam_min.real)
-            it += it_s
+        lam_max = max(lam_max, lower)  # never below a Rayleigh quotient in hand
+        rho = max(rho, abs(lam_max))
         return Spectrum(float(rho), float(lam_max), True, it)
 
 

@@ -152,11 +152,49 @@ def bench(pattern: str, steps: int) -> dict:
             "old_vs_new_over_1e-6": int(np.sum(dev_a > 1e-6)), "old_vs_new_max": float(dev_a.max())}
 
 
+def table2_check(ranks: int, steps: int) -> None:
+    """Table 2 reduced (ranks x ranks robots, ``steps`` steps) for (a), (d), (e):
+    the largest spectral radius of each cell from the old and the new solver on
+    the same states, and a tight eigsh (tol 1e-13) at the new argmax step."""
+    from colswarm.table2 import COLUMNS
+
+    base = load_scenario(SCENARIO).with_overrides(
+        {"formation.ranks": ranks, "formation.files": ranks, "run.steps": steps}, source="t2")
+    print(f"reduced Table 2: {ranks} x {ranks} robots, {steps} steps; max spectral radius")
+    print(f"{'cell':16}{'old':>14}{'new':>14}{'tight':>14}{'new/old-1':>11}{'new/tight-1':>12}")
+    for pattern in "ade":
+        for col, key, val in COLUMNS:
+            sc = base.with_overrides({key: val, "control.pattern": pattern}, source="t2")
+            sim = Simulation(sc, pipelined=False)
+            pos = sim.run(record_every=1).positions
+            ctrl = sim.controller
+            new, old = SpectrumSolver(), OldSpectrumSolver()
+            r_new, r_old = [], []
+            for k in range(len(pos)):
+                _, geom = ctrl(pos[k])
+                r_new.append(new(linearise(ctrl, pos[k], geom)).spectral_radius)
+                r_old.append(old(old_linearise(ctrl, pos[k], geom))[0])
+            k = int(np.argmax(r_new))
+            A = linearise(ctrl, pos[k]).A
+            v0 = np.random.default_rng(k).standard_normal(A.shape[0])
+            ends = [eigsh(A, k=1, which=w, tol=1e-13, ncv=80, v0=v0)[0][0] for w in ("LA", "SA")]
+            tight = max(ends[0], -ends[1])
+            mn, mo = max(r_new), max(r_old)
+            print(f"({pattern}) {col:11}{mo:14.8f}{mn:14.8f}{tight:14.8f}{mn / mo - 1:11.1e}"
+                  f"{mn / tight - 1:12.1e}", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--patterns", default="ade")
+    ap.add_argument("--table2", type=int, metavar="RANKS", default=0,
+                    help="instead: the reduced Table 2 check on a RANKS x RANKS grid "
+                         "(--steps steps)")
     args = ap.parse_args()
+    if args.table2:
+        table2_check(args.table2, args.steps)
+        return
     print(f"stability analysis, N = 2,500, steps 0-{args.steps}, ms per analysed step "
           "(assembly + spectral radius + largest real part)")
     print(f"{'':4}{'new':>16}{'old':>16}{'cold eigsh':>16}{'cold/new':>10}{'cold/old':>10}"
