@@ -140,10 +140,13 @@ def print_render_bench(scenario_path: str | Path | None) -> None:
 
 def bench_stability(scenario_path: str | Path | None = None,
                     steps: int = 300) -> dict[str, float]:
-    """Median time of one analysed step (A[k] and its spectrum), analysing every
-    step, for patterns (a), (c) and (e): on ``scenario_path`` (``bench
-    --scenario``) at its own size, or by default on the stability scenario
-    (N = 2,500)."""
+    """Median and mean time of one analysed step (A[k] and its spectrum),
+    analysing every step, for patterns (a), (c) and (e): on ``scenario_path``
+    (``bench --scenario``) at its own size, or by default on the stability
+    scenario (N = 2,500).  Also the share of steps whose lambda_max came from
+    the bounds alone (one matrix-vector product; symmetric patterns).  The
+    comparison with a cold eigsh and with the previous solver is
+    tests/bench/bench_stability.py."""
     path = Path(scenario_path) if scenario_path else default_scenario().parent / "stability.toml"
     out: dict[str, float] = {}
     for pattern in ("a", "c", "e"):
@@ -153,7 +156,11 @@ def bench_stability(scenario_path: str | Path | None = None,
                                                 stability_every=1)
         t = r.part_times[:, PARTS.index("stability")]
         out[pattern] = 1e3 * float(np.median(t))
+        out[pattern + "_mean"] = 1e3 * float(t.mean())
         out[pattern + "_max"] = 1e3 * float(t.max())
+        st = r.stability
+        out[pattern + "_bounded"] = float(np.mean(st[:, 4] == 1)) if st is not None and len(st) \
+            else 0.0
     return out
 
 
@@ -161,5 +168,6 @@ def print_stability_bench(scenario_path: str | Path | None = None, steps: int = 
     r = bench_stability(scenario_path, steps)
     name = Path(scenario_path).name if scenario_path else "the stability scenario"
     print(f"stability (A[k] + spectral radius), N = {int(r['n']):,}, first {steps} steps of "
-          f"{name}, every step: median " + ", ".join(
-              f"({p}) {r[p]:.1f} ms (max {r[p + '_max']:.0f})" for p in ("a", "c", "e")))
+          f"{name}, every step: median (mean, max) " + ", ".join(
+              f"({p}) {r[p]:.1f} ms ({r[p + '_mean']:.1f}, {r[p + '_max']:.0f}; "
+              f"{100 * r[p + '_bounded']:.0f} % from the bounds)" for p in ("a", "c", "e")))
