@@ -285,3 +285,142 @@ def test_manifests_record_the_pattern_and_mode_that_ran(tmp_path):
     # and the mode mattered: the detect run of the same pattern differs
     other = Simulation(sc, pattern="c").run()
     assert not np.array_equal(other.metrics, r.metrics)
+
+
+def test_an_obstacle_too_large_for_the_engine_is_refused(scenario, tmp_path, capsys):
+    # pymunk puts a static circle into every hash cell it covers: 1e6 hung Space.add
+    assert main(["run", str(scenario), "--set", "obstacles.0.radius=1e6", "--out",
+                 str(tmp_path / "o"), "--quiet"]) == 2
+    one_line_error(capsys, "obstacles.0.radius", "engine cells")
+    assert main(["run", str(scenario), "--set", "obstacles.0.radius=50", "--out",
+                 str(tmp_path / "o"), "--quiet"]) == 0  # a large but sane obstacle runs
+
+
+@pytest.mark.parametrize("damage", ["p_short", "p_nan", "k_negative", "k_huge", "frames_short",
+                                    "contacts_out_of_range", "prev_u_short"])
+def test_a_checkpoint_that_does_not_fit_its_scenario_is_refused(scenario, tmp_path, capsys,
+                                                                 damage):
+    """Arrays of the wrong shape reached the compiled kernels (a malloc abort)."""
+    out = tmp_path / "run"
+    assert main(["run", str(scenario), "--out", str(out), "--quiet", "--steps", "30",
+                 "--checkpoint-every", "10"]) == 0
+    # the run completed and removed its checkpoint: write one as a run stopped at 10 would
+    from colswarm.config import load_scenario
+    from colswarm.records import write_checkpoint
+    from colswarm.simulate import Simulation
+
+    sc = load_scenario(scenario).with_overrides({"run.steps": 30, "run.checkpoint_every": 10})
+    states = []
+    Simulation(sc).run(checkpoint=states.append, checkpoint_every=10, stop=lambda: len(states) > 0)
+    state = {k: np.array(v) for k, v in states[0].items()}
+    meta = {"scenario": sc.to_dict(), "contacts": "detect", "stability_every": None}
+    write_checkpoint(out, state, meta)
+    assert main(["run", "--resume", str(out), "--quiet"]) == 0  # intact: resumes
+    write_checkpoint(out, state, meta)
+    bad = dict(state)
+    if damage == "p_short":
+        bad["p"] = state["p"][:1]
+    elif damage == "p_nan":
+        bad["p"] = np.full_like(state["p"], np.nan)
+    elif damage == "k_negative":
+        bad["k"] = np.array(-5)
+    elif damage == "k_huge":
+        bad["k"] = np.array(10**12)
+    elif damage == "frames_short":
+        bad["frames"] = state["frames"][:, :3]
+    elif damage == "contacts_out_of_range":
+        bad["contacts_rr"] = np.array([[0, 10**6]])
+    elif damage == "prev_u_short":
+        bad["prev_u"] = state["prev_u"][:2]
+    write_checkpoint(out, bad, meta)
+    assert main(["run", "--resume", str(out), "--quiet"]) == 2
+    one_line_error(capsys, "checkpoint.npz", "cannot be resumed")
+
+
+def test_batch_commands_never_overwrite_a_foreign_folder_and_lock_theirs(tmp_path, capsys):
+    from colswarm.records import FolderLock
+
+    st = tmp_path / "st.toml"
+    st.write_text("[formation]\nranks = 3\nfiles = 3\nhead_x = 0.0\ncenter_y = 0.0\n"
+                  "[target]\nxg = 60.0\n[[obstacles]]\nx = 4.0\ny = 0.4\nradius = 1.0\n"
+                  "ko = 6000.0\nsigma_o = 2.75\n[run]\nsteps = 3\n")
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "manifest.json").write_text('{"program": "other"}')
+    (other / "table2.md").write_text("precious")
+    (other / "results.csv").write_text("precious")
+    sweep = tmp_path / "sw.toml"
+    sweep.write_text('base = "st.toml"\npatterns = ["a"]\n[axes]\n"control.eps" = [0.05]\n')
+    for cmd in (["table2", "--scenario", str(st), "--out", str(other), "--workers", "1",
+                 "--quiet"],
+                ["sweep", str(sweep), "--out", str(other), "--workers", "1", "--quiet"]):
+        assert main(cmd) == 2
+        one_line_error(capsys, str(other), "choose another folder")
+    assert (other / "table2.md").read_text() == "precious"
+    assert (other / "results.csv").read_text() == "precious"
+    # its own folder: reused; busy: refused, naming the holder
+    out = tmp_path / "t2"
+    args = ["table2", "--scenario", str(st), "--out", str(out), "--workers", "1", "--quiet"]
+    assert main(args) == 0
+    capsys.readouterr()
+    with FolderLock(out):
+        assert main(args) == 2
+        one_line_error(capsys, "another colswarm run", f"pid {os.getpid()}")
+    assert main(args) == 0 and "reused 30 cells" in capsys.readouterr().out
+
+
+def test_table2_that_cannot_fit_in_memory_is_refused(tmp_path, capsys, monkeypatch):
+    from colswarm import simulate
+
+    monkeypatch.setattr(simulate, "available_memory", lambda: 100_000_000)
+    out = tmp_path / "t2"
+    assert main(["table2", "--scenario", str(ROOT / "scenarios" / "stability.toml"), "--steps",
+                 "10000000", "--out", str(out), "--quiet"]) == 2
+    one_line_error(capsys, "--steps", "GiB")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("name, folder", [("../../escape", "_.._escape-e"),
+                                          ("/abs/name", "_abs_name-e"), ("a/b", "a_b-e"),
+                                          ("x\ny", "x_y-e"), ("\x00", "_-e")])
+def test_a_scenario_name_cannot_choose_where_a_run_writes(tmp_path, monkeypatch, name, folder):
+    path = tmp_path / "s.toml"
+    path.write_text(SCENARIO.replace('name = "err"', f"name = {json.dumps(name)}"))
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    assert main(["run", str(path), "--quiet"]) == 0
+    assert [p.name for p in (work / "runs").iterdir()] == [folder]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.toml", "work"]
+
+
+@pytest.mark.parametrize("damage", ["metrics_header", "positions_nan", "no_frames",
+                                    "robots_differ", "marker_true"])
+def test_damaged_run_folders_are_one_line_errors_for_plot_and_render(scenario, tmp_path, capsys,
+                                                                     damage):
+    from colswarm.records import load_run
+
+    out = tmp_path / "run"
+    assert main(["run", str(scenario), "--out", str(out), "--quiet"]) == 0
+    run = load_run(out)
+    if damage == "metrics_header":
+        (out / "metrics.csv").write_text("ste")
+    elif damage in ("positions_nan", "no_frames", "robots_differ"):
+        pos, steps = run["positions"], run["steps"]
+        if damage == "positions_nan":
+            pos = np.full_like(pos, np.nan)
+        elif damage == "no_frames":
+            pos, steps = pos[:0], steps[:0]
+        else:
+            pos = pos[:, :7]
+        np.savez(out / "trajectory.npz", positions=pos, steps=steps)
+    else:
+        man = json.loads((out / "manifest.json").read_text())
+        (out / "manifest.json").write_text(json.dumps({**man, "colswarm_run": True}))
+    figs = tmp_path / "figs"
+    assert main(["plot", str(out), "-o", str(figs)]) == 2
+    one_line_error(capsys)
+    assert not figs.exists() or not list(figs.iterdir())
+    assert main(["render", str(out), "-o", str(tmp_path / "x.png"), "--quiet"]) == 2
+    one_line_error(capsys)
+    assert not (tmp_path / "x.png").exists()

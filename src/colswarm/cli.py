@@ -13,10 +13,13 @@ import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import NoReturn, Self
+from typing import TYPE_CHECKING, NoReturn, Self
 
 from .config import Scenario, ScenarioError, load_scenario, parse_override, schema_markdown
 from .patterns import PATTERNS
+
+if TYPE_CHECKING:
+    from .records import FolderLock
 
 EXIT_DIVERGED, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED = 1, 2, 130, 143
 
@@ -330,6 +333,16 @@ def _check_memory(sc: Scenario) -> None:
                          "run.steps)")
 
 
+def _safe_name(name: str) -> str:
+    """A scenario name as a folder name: no path separators, no '..', nothing
+    that is not a plain letter, digit or one of _ . + - (a shared scenario file
+    must not choose where a run writes)."""
+    import re
+
+    safe = re.sub(r"[^A-Za-z0-9_.+-]", "_", name).lstrip(".")
+    return safe[:100] or "scenario"
+
+
 def _new_folders(path: Path) -> list[Path]:
     """The folders that creating ``path`` (a folder) would create, innermost first."""
     out = []
@@ -351,7 +364,7 @@ def _remove_empty(folders: list[Path]) -> None:
 def _resolve_run_args(args: argparse.Namespace) -> tuple[Scenario, dict | None]:
     """The scenario a `colswarm run` runs (with its overrides), and the checkpoint
     state it resumes from, if any; every flag checked before anything is written."""
-    from .records import RunFolderError, load_checkpoint
+    from .records import RunFolderError, check_resume_state, load_checkpoint
 
     if args.no_checkpoint and args.checkpoint_every is not None:
         raise UsageError("--no-checkpoint and --checkpoint-every contradict each other: give one")
@@ -370,6 +383,7 @@ def _resolve_run_args(args: argparse.Namespace) -> tuple[Scenario, dict | None]:
         try:
             meta, resume_state = load_checkpoint(args.resume)
             sc = Scenario.from_dict(meta["scenario"], f"{args.resume}/checkpoint.npz")
+            check_resume_state(sc, resume_state, args.resume / "checkpoint.npz")
         except (RunFolderError, ScenarioError) as e:
             raise UsageError(str(e)) from None
         args.out = args.resume
@@ -402,7 +416,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from .simulate import Simulation
 
     sc, resume_state = _resolve_run_args(args)
-    out = args.out or Path("runs") / f"{sc.name}-{sc.control.pattern}"
+    out = args.out or Path("runs") / f"{_safe_name(sc.name)}-{sc.control.pattern}"
     # rejects degenerate parameters before anything is written
     sim = Simulation(sc, start_positions=None if resume_state is None else resume_state["p"])
     options = _video(args) if args.video is not None else None
@@ -594,6 +608,34 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _claim(out: Path, kind: str) -> FolderLock:
+    """The output folder of a batch command, checked, created, locked and marked."""
+    from .records import OutputError, claim_output
+
+    created = _new_folders(out)
+    try:
+        return claim_output(out, kind)
+    except OutputError as e:
+        _remove_empty(created)
+        raise UsageError(str(e)) from None
+
+
+def _check_batch_memory(scenarios: list[Scenario], workers: int, field: str) -> None:
+    """Refuse a batch whose runs cannot fit in memory side by side (``workers`` at
+    once), before anything is written."""
+    from .simulate import available_memory, memory_needed
+
+    if not scenarios:
+        return
+    need = max(memory_needed(s) for s in scenarios) * min(workers, len(scenarios))
+    free = available_memory()
+    if free is not None and need > free:
+        raise UsageError(f"{field}: {min(workers, len(scenarios))} runs side by side would keep "
+                         f"about {need / 2**30:.1f} GiB of records in memory, but "
+                         f"{free / 2**30:.1f} GiB is available (fewer steps, a larger "
+                         "run.record_every or fewer --workers)")
+
+
 def cmd_table2(args: argparse.Namespace) -> int:
     import os
 
@@ -606,12 +648,19 @@ def cmd_table2(args: argparse.Namespace) -> int:
     workers = args.workers or os.cpu_count() or 1
     if not args.scenario.is_file():
         raise UsageError(f"--scenario {args.scenario}: no such scenario file")
-    load_scenario(args.scenario)  # bad input fails here, with the field's name
+    sc = load_scenario(args.scenario)  # bad input fails here, with the field's name
+    from .table2 import case_scenario, cases
+
+    _check_batch_memory([case_scenario(sc, c, args.steps) for c in cases()[:1]], workers,
+                        "--steps")
+    lock = _claim(args.out, "table2")
     try:
         md, counts = run_table2(args.scenario, args.out, workers, args.steps, args.every,
                                 progress=not args.quiet)
     except ValueError as e:
         raise UsageError(str(e)) from None
+    finally:
+        lock.release()
     print(md, end="")
     reused = (f"; reused {counts['reused']} cells of the earlier {args.out}/table2.csv made from "
               "the same inputs (content key)" if counts["reused"] else "")
@@ -633,11 +682,17 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         if not path.is_file():
             raise UsageError(f"--scenarios {args.scenarios}: no {name}.toml there")
         load_scenario(path)
+    from .reproduce import scenarios
+
+    _check_batch_memory(list(scenarios(args.scenarios, args.scale).values()), workers, "--scale")
+    lock = _claim(args.out, "reproduce")
     try:
         path, text = reproduce(args.scenarios, args.out, args.scale, workers,
                                progress=not args.quiet, videos=not args.no_videos)
     except OSError as e:
         raise UsageError(f"--out {args.out}: cannot be written ({e.strerror or e})") from None
+    finally:
+        lock.release()
     summary = text.split("## Summary", 1)[1].split("##", 1)[0].strip()
     print(summary)
     print(f"Wrote {path}.")
@@ -645,6 +700,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
+    import os
+
     from .parallel import SchedulerError
     from .records import OutputError
     from .sweep import load_sweep, run_sweep
@@ -654,6 +711,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     # the whole sweep file (every case) is validated before anything is created, and
     # run_sweep reaches the scheduler before it makes --out: a bad input leaves nothing
     sweep = load_sweep(args.sweep_file)
+    from .config import Scenario as _Scenario
+
+    _check_batch_memory([_Scenario.from_dict(c.scenario) for c in sweep.cases[:1000]],
+                        args.workers or os.cpu_count() or 1, "run.steps")
     try:
         s = run_sweep(sweep, args.out, args.workers, args.scheduler, progress=not args.quiet)
     except (SchedulerError, OutputError) as e:

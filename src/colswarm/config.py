@@ -51,6 +51,9 @@ RUNAWAY_COORD = 1e9
 #: HASH_CELLS cells of the origin, and a run stops (runaway) before a robot
 #: would be stepped beyond it.
 HASH_CELLS = 2.0**29
+#: ... and an obstacle of radius R covers about (2 R / cell)^2 of its cells: past a
+#: radius of 500 cells (a million cells, about 2 s in Space.add) it is refused
+MAX_OBSTACLE_CELLS = 500.0
 
 
 class ScenarioError(ValueError):
@@ -359,6 +362,12 @@ def _check_hash_range(sc: Scenario) -> None:
         raise ScenarioError(f"formation.spacing: the grid reaches |coordinate| {reach:.3g}, but "
                             f"{rule}: move it nearer the origin or raise the spacing")
     for i, o in enumerate(sc.obstacles):
+        if o.radius > MAX_OBSTACLE_CELLS * sc.engine_cell:
+            raise ScenarioError(
+                f"obstacles.{i}.radius: must be <= {MAX_OBSTACLE_CELLS:g} engine cells "
+                f"({MAX_OBSTACLE_CELLS * sc.engine_cell:.4g} with the cell max(4 robot.radius, "
+                f"1.5 formation.spacing) = {sc.engine_cell:.3g}), got {o.radius:g}: pymunk "
+                "puts a static circle into every hash cell it covers")
         if max(abs(o.x), abs(o.y)) + o.radius > limit:
             raise ScenarioError(f"obstacles.{i}.x: the obstacle reaches |coordinate| "
                                 f"{max(abs(o.x), abs(o.y)) + o.radius:.3g}, but {rule}")

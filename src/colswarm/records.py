@@ -95,7 +95,7 @@ def reusable(folder: Path, key: str) -> tuple[bool, str]:
         return False, "no run there yet"
     except (OSError, ValueError) as e:
         return False, f"its manifest.json is unreadable ({type(e).__name__})"
-    if not isinstance(man, dict) or man.get("colswarm_run") != 1:
+    if not isinstance(man, dict) or not _is_one(man.get("colswarm_run")):
         return False, "its manifest.json is not a colswarm run's"
     status = man.get("status")
     if status not in ("complete", "diverged"):
@@ -142,6 +142,60 @@ def default_mode() -> int:
     return 0o666 & ~mask
 
 
+def _is_one(value: Any) -> bool:
+    """The manifest's marker, exactly the integer 1 (not true, not 1.0)."""
+    return type(value) is int and value == 1
+
+
+def check_resume_state(sc: Any, state: dict[str, np.ndarray], path: Path) -> None:
+    """Refuse a checkpoint whose arrays do not fit its own scenario (a damaged or
+    edited file): the compiled kernels would otherwise read past them."""
+    from .metrics import COLUMNS as METRIC_COLUMNS
+    from .simulate import PARTS
+
+    n, steps = sc.n_robots, sc.run.steps
+
+    def bad(what: str) -> RunFolderError:
+        return RunFolderError(f"{path}: {what}; it does not fit its scenario ({n} robots, "
+                              f"{steps} steps) and cannot be resumed")
+
+    try:
+        k = int(state["k"])
+    except (TypeError, ValueError):
+        raise bad("step k is not an integer") from None
+    if not 0 <= k <= steps:
+        raise bad(f"step k = {k} is outside 0..{steps}")
+    shapes = {"p": (n, 2), "rows": (k, len(METRIC_COLUMNS)), "part_times": (k, len(PARTS)),
+              "step_wall": (k,)}
+    if "prev_u" in state:
+        shapes["prev_u"] = (n, 2)
+    if "metrics/prev_p" in state:
+        shapes["metrics/prev_p"] = (n, 2)
+    for key, shape in shapes.items():
+        arr = state.get(key)
+        if arr is None or arr.shape != shape or arr.dtype.kind not in "fi":
+            got = "missing" if arr is None else f"{arr.dtype} {arr.shape}"
+            raise bad(f"{key} is {got}, not {shape}")
+    if not np.all(np.isfinite(state["p"])):
+        raise bad("positions p are not finite")
+    rec, frames = state.get("recorded"), state.get("frames")
+    if rec is None or frames is None or rec.ndim != 1 or frames.shape != (len(rec), n, 2) \
+            or (len(rec) and (rec.min() < 0 or rec.max() > k)):
+        raise bad("recorded frames and their steps do not match")
+    for key in ("contacts_rr", "contacts_ro"):
+        arr = state.get(key)
+        if arr is None or arr.ndim != 2 or arr.shape[1] != 2 or (arr.size and (
+                arr.min() < 0 or arr.max() >= n + len(sc.obstacles))):
+            raise bad(f"{key} is not a list of index pairs")
+    st = state.get("stab_rows")
+    if st is None or st.ndim != 2 or st.shape[1] != 5:
+        raise bad("stab_rows is not (analysed steps, 5)")
+    for key in ("metrics/lat_sign", "metrics/ever_near", "metrics/stall", "metrics/prev_dp"):
+        arr = state.get(key)
+        if arr is not None and (arr.ndim < 1 or arr.shape[0] != n):
+            raise bad(f"{key} has shape {arr.shape}, not {n} robots")
+
+
 def read_manifest(folder: Path) -> dict[str, Any] | None:
     """The folder's manifest.json if it is a colswarm run's (``"colswarm_run": 1``);
     None if there is none; RunFolderError if it is unreadable or someone else's."""
@@ -157,7 +211,7 @@ def read_manifest(folder: Path) -> dict[str, Any] | None:
     except ValueError:
         raise RunFolderError(f"{path}: not valid JSON (truncated or not a colswarm "
                              "manifest)") from None
-    if not isinstance(man, dict) or man.get("colswarm_run") != 1:
+    if not isinstance(man, dict) or not _is_one(man.get("colswarm_run")):
         raise RunFolderError(f"{path}: not a colswarm run's manifest (no \"colswarm_run\": 1)")
     return man
 
@@ -192,6 +246,39 @@ def remove_stale(out: Path) -> None:
     live run's temporary files look the same."""
     for stale in Path(out).glob(".*.tmp"):
         stale.unlink(missing_ok=True)
+
+
+OUTPUT_MARK = ".colswarm-output"
+
+
+def claim_output(out: Path, kind: str) -> FolderLock:
+    """Take ``out`` for a batch command (``kind``: sweep, table2, reproduce): refuse
+    a file, or a non-empty folder not marked as that command's (another
+    program's files are never overwritten); create it, lock it (FolderLock: a
+    second command into a busy folder is refused naming the other process) and
+    mark it.  The caller releases the returned lock."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"--out {out}: exists and is not a folder")
+    if out.is_dir() and any(f.name != LOCK for f in out.iterdir()):
+        try:
+            owner = json.loads((out / OUTPUT_MARK).read_text()).get("colswarm_output")
+        except (OSError, ValueError, AttributeError):
+            owner = None
+        if owner != kind:
+            raise OutputError(f"--out {out}: folder is not empty and holds no colswarm {kind} "
+                              "output; choose another folder")
+    problem = writable_folder(out)
+    if problem:
+        raise OutputError(f"--out {out}: cannot be written ({problem})")
+    lock = FolderLock(out).acquire()
+    try:
+        text = json.dumps({"colswarm_output": kind}) + "\n"
+        atomic_write(out / OUTPUT_MARK, lambda fh: fh.write(text), "w")
+    except BaseException:
+        lock.release()
+        raise
+    return lock
 
 
 class FolderLock:
@@ -496,8 +583,23 @@ def load_run(folder: Path) -> dict[str, Any]:
     if positions.ndim != 3 or positions.shape[2] != 2 or len(steps) != len(positions):
         raise RunFolderError(f"{folder}/trajectory.npz: positions {positions.shape} and steps "
                              f"{steps.shape} do not match (frames, N, 2) and (frames,)")
-    out = {"manifest": man, "positions": positions, "steps": steps,
-           "metrics": _read_csv(folder / "metrics.csv")}
+    if len(positions) == 0:
+        raise RunFolderError(f"{folder}/trajectory.npz: no frames")
+    n = man.get("n_robots")
+    if isinstance(n, int) and positions.shape[1] != n:
+        raise RunFolderError(f"{folder}/trajectory.npz: {positions.shape[1]} robots, but the "
+                             f"manifest's run has {n}")
+    if not np.all(np.isfinite(positions)):
+        raise RunFolderError(f"{folder}/trajectory.npz: positions that are not finite (a run "
+                             "keeps only finite states: the file is damaged)")
+    metrics = _read_csv(folder / "metrics.csv")
+    missing_cols = [c for c in COLUMNS if c not in metrics]
+    if missing_cols:
+        raise RunFolderError(f"{folder}/metrics.csv: no column {missing_cols[0]!r} "
+                             "(truncated, or not a colswarm metrics file)")
+    if len(metrics["step"]) == 0:
+        raise RunFolderError(f"{folder}/metrics.csv: no rows")
+    out = {"manifest": man, "positions": positions, "steps": steps, "metrics": metrics}
     if (folder / "stability.csv").is_file():
         out["stability"] = _read_csv(folder / "stability.csv")
     return out

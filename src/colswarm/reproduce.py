@@ -436,9 +436,8 @@ def reproduce(root: Path, out: Path, scale: str, workers: int, progress: bool = 
         if not ok:
             todo.append(c)
     reused = len(cases) - len(todo)
-    if progress:
-        print(f"reproduce ({scale}): {len(cases)} runs: reusing {reused} made from the same "
-              f"inputs, running {len(todo)}")
+    print(f"reproduce ({scale}): {len(cases)} runs: reusing {reused} made from the same "
+          f"inputs, running {len(todo)}", flush=True)
     results = run_parallel(run_case, todo, workers, progress, desc=f"reproduce ({scale})")
     runs = {c[0]: load_run(Path(c[-1])) for c in cases}
     failed = [(name, r["manifest"]) for name, r in runs.items()

@@ -333,7 +333,7 @@ def run_sweep(sweep: Sweep | Path | str, out: Path, workers: int | None, schedul
     from contextlib import ExitStack
 
     from .parallel import Batch, dask_client
-    from .records import OutputError, atomic_write, reusable
+    from .records import OutputError, atomic_write, claim_output, reusable
 
     if not isinstance(sweep, Sweep):
         sweep = load_sweep(Path(sweep))
@@ -347,8 +347,11 @@ def run_sweep(sweep: Sweep | Path | str, out: Path, workers: int | None, schedul
             # empty output folder behind
             client = stack.enter_context(dask_client(None, scheduler))
         try:
+            stack.callback(claim_output(out, "sweep").release)
             (out / "cases").mkdir(parents=True, exist_ok=True)
         except OSError as e:
+            if isinstance(e, OutputError):
+                raise
             raise OutputError(f"--out {out}: cannot be written ({e.strerror or e})") from None
         rows: dict[str, dict[str, Any]] = {}
         todo: list[SweepCase] = []
