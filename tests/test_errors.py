@@ -156,6 +156,8 @@ def test_records_that_cannot_fit_in_memory_are_refused_before_anything(scenario,
     (["--checkpoint-every", "-1"], "--checkpoint-every"),
     (["--stability", "--every", "0"], "--every"),
     (["--video", "x.avi"], "--video"),
+    (["--fps", "10"], "--fps"),  # a video option without --video is not ignored silently
+    (["--follow"], "--follow"),
 ])
 def test_bad_flags_are_one_line_errors(scenario, tmp_path, capsys, args, needle):
     out = tmp_path / "never"
@@ -424,3 +426,15 @@ def test_damaged_run_folders_are_one_line_errors_for_plot_and_render(scenario, t
     assert main(["render", str(out), "-o", str(tmp_path / "x.png"), "--quiet"]) == 2
     one_line_error(capsys)
     assert not (tmp_path / "x.png").exists()
+
+
+def test_render_options_that_do_not_apply_are_refused(scenario, tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["run", str(scenario), "--out", str(out), "--quiet"]) == 0
+    for args, needle in ((["-o", str(tmp_path / "v.mp4"), "--at", "3"], "--at"),
+                         (["-o", str(tmp_path / "s.png"), "--fps", "10"], "--fps"),
+                         (["-o", str(tmp_path / "s.png"), "--frame-stride", "2"], "--frame-stride")):
+        assert main(["render", str(out), *args, "--quiet"]) == 2
+        one_line_error(capsys, needle)
+    assert not list(tmp_path.glob("*.mp4")) and not list(tmp_path.glob("*.png"))
+    assert main(["render", str(out), "-o", str(tmp_path / "s.png"), "--at", "3", "--quiet"]) == 0

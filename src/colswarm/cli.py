@@ -361,6 +361,18 @@ def _remove_empty(folders: list[Path]) -> None:
             break
 
 
+#: the video options and their defaults (colswarm run ignores none of them silently)
+VIDEO_DEFAULTS = {"video_size": "1280x720", "fps": 30, "frame_stride": 1, "window": None,
+                  "follow": False, "no_trails": False, "field": False, "colour": "plain"}
+
+
+def _given_video_options(args: argparse.Namespace, names: tuple[str, ...] | None = None
+                         ) -> list[str]:
+    """The video options given with a value other than their default, as flags."""
+    return ["--" + k.replace("_", "-") for k, v in VIDEO_DEFAULTS.items()
+            if (names is None or k in names) and getattr(args, k, v) != v]
+
+
 def _resolve_run_args(args: argparse.Namespace) -> tuple[Scenario, dict | None]:
     """The scenario a `colswarm run` runs (with its overrides), and the checkpoint
     state it resumes from, if any; every flag checked before anything is written."""
@@ -372,6 +384,9 @@ def _resolve_run_args(args: argparse.Namespace) -> tuple[Scenario, dict | None]:
         raise UsageError("--every K applies to the stability analysis: give --stability with it")
     if args.every is not None and args.every < 1:
         raise UsageError(f"--every {args.every}: must be >= 1")
+    if args.video is None and _given_video_options(args):
+        raise UsageError(f"{_given_video_options(args)[0]} is a video option: give --video "
+                         "FILE.mp4 with it")
     resume_state = None
     if args.resume is not None:
         if args.scenario or args.set or args.pattern or args.steps is not None or args.contacts \
@@ -570,6 +585,12 @@ def cmd_render(args: argparse.Namespace) -> int:
     if kind not in (".mp4", ".png"):
         raise UsageError(f"-o {out}: the file name must end in .mp4 (a video) or .png "
                          f"(a still frame)")
+    if kind == ".mp4" and args.at is not None:
+        raise UsageError("--at K picks the frame of a still: give -o FILE.png with it")
+    if kind == ".png":
+        given = _given_video_options(args, ("fps", "frame_stride"))
+        if given:
+            raise UsageError(f"{given[0]} applies to videos, not to a still frame (-o {out})")
     # SIGTERM as Ctrl-C: the render stops at the next frame and removes its
     # temporary file; nothing is written (exit 143, or 130 for SIGINT)
     with _Signals() as signals:
