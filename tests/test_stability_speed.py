@@ -119,10 +119,12 @@ def test_bounds_refuse_another_layout():
     assert not _block_bounds(A.indptr, A.indices, A.data)[2]
 
 
-def coo_linearise(ctrl, p):
+def coo_linearise(ctrl, p, geom=None):
     """A[k] built entry by entry through scipy's COO -> CSR (duplicates summed):
-    the plain reference of the compiled assembly."""
-    _, geom = ctrl(p)
+    the plain reference of the compiled assembly (and the assembly before it,
+    which tests/bench/bench_stability.py times)."""
+    if geom is None:
+        _, geom = ctrl(p)
     c, n = ctrl.c, len(p)
     rows, cols, vals = [np.arange(2 * n)], [np.arange(2 * n)], [np.ones(2 * n)]
     a = geom.weights

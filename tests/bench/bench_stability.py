@@ -23,23 +23,21 @@ for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the tests' reference assembly
+
 import numpy as np
-import scipy.sparse as sp
 from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, eigs, eigsh
 
 from colswarm.config import load_scenario
-from colswarm.laws import potentials as pot
 from colswarm.simulate import Simulation
 from colswarm.stability import (
     Linearisation,
     SpectrumSolver,
     linearise,
-    obstacle_hessian,
-    repulsion_hessian,
-    target_hessian_xx,
 )
 
 SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "stability.toml"
@@ -47,42 +45,13 @@ SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "stability.toml"
 
 # ------------------------------------------------ the previous implementation
 def old_linearise(ctrl, p, geom):
-    """A[k] through a scipy COO -> CSR build from Python lists (before the change)."""
-    c, n = ctrl.c, len(p)
-    rows, cols, vals = [np.arange(2 * n)], [np.arange(2 * n)], [np.ones(2 * n)]
+    """A[k] through a scipy COO -> CSR build from Python lists (before the change),
+    the same code as the tests' reference of the compiled assembly."""
+    from tests.test_stability_speed import coo_linearise
+
     a = geom.weights
-    for comp in (0, 1):
-        rows += [2 * ctrl.src + comp, 2 * ctrl.src + comp]
-        cols += [2 * ctrl.src + comp, 2 * ctrl.dst + comp]
-        vals += [-c.eps * a, c.eps * a]
-    rows.append(2 * np.arange(n))
-    cols.append(2 * np.arange(n))
-    vals.append(np.full(n, -c.alpha * target_hessian_xx(c.kg)))
-
-    def blocks(i, j, h):
-        for x in (0, 1):
-            for y in (0, 1):
-                rows.append(2 * i + x)
-                cols.append(2 * j + y)
-                vals.append(h[:, x, y])
-
-    i, j = geom.pairs[:, 0], geom.pairs[:, 1]
-    if len(i):
-        dx, dy = pot.pair_deltas(p, i, j)
-        h = -c.alpha * repulsion_hessian(dx, dy, c.kc, c.sigma_c)
-        blocks(i, i, h)
-        blocks(j, j, h)
-        blocks(i, j, -h)
-        blocks(j, i, -h)
-    near = np.nonzero(geom.detecting)[0]
-    if len(near):
-        s, wx, wy = ctrl.obstacle_shape(geom.obstacle_diff[near], geom.obstacle_dist[near],
-                                        geom.detected[near])
-        blocks(near, near, -c.alpha * obstacle_hessian(geom.obstacle_diff[near], s, wx, wy))
-    A = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                      shape=(2 * n, 2 * n))
     half = len(a) // 2
-    return Linearisation(A, bool(np.array_equal(a[:half], a[half:])))
+    return Linearisation(coo_linearise(ctrl, p, geom), bool(np.array_equal(a[:half], a[half:])))
 
 
 class OldSpectrumSolver:
