@@ -438,3 +438,19 @@ def test_render_options_that_do_not_apply_are_refused(scenario, tmp_path, capsys
         one_line_error(capsys, needle)
     assert not list(tmp_path.glob("*.mp4")) and not list(tmp_path.glob("*.png"))
     assert main(["render", str(out), "-o", str(tmp_path / "s.png"), "--at", "3", "--quiet"]) == 0
+
+
+def test_resume_of_a_busy_folder_names_the_run_that_holds_it(scenario, tmp_path, capsys):
+    from colswarm.config import load_scenario
+    from colswarm.records import FolderLock, start_run
+
+    out = tmp_path / "busy"
+    out.mkdir()
+    sc = load_scenario(scenario)
+    start_run(out, sc, sc.laws(), "detect")  # a run that has not checkpointed yet
+    with FolderLock(out):
+        assert main(["run", "--resume", str(out), "--quiet"]) == 2
+        one_line_error(capsys, "another colswarm run", f"pid {os.getpid()}")
+    assert main(["run", "--resume", str(out), "--quiet"]) == 2  # not busy: no checkpoint
+    one_line_error(capsys, "no checkpoint.npz")
+    assert not (out / ".colswarm.lock").exists()

@@ -343,6 +343,18 @@ def _safe_name(name: str) -> str:
     return safe[:100] or "scenario"
 
 
+def _refuse_if_busy(folder: Path) -> None:
+    """UsageError naming the process if another run holds ``folder``'s lock."""
+    from .records import FolderLock, OutputError
+
+    if not Path(folder).is_dir():
+        return
+    try:
+        FolderLock(folder).acquire().release()
+    except OutputError as e:
+        raise UsageError(str(e)) from None
+
+
 def _new_folders(path: Path) -> list[Path]:
     """The folders that creating ``path`` (a folder) would create, innermost first."""
     out = []
@@ -400,6 +412,7 @@ def _resolve_run_args(args: argparse.Namespace) -> tuple[Scenario, dict | None]:
             sc = Scenario.from_dict(meta["scenario"], f"{args.resume}/checkpoint.npz")
             check_resume_state(sc, resume_state, args.resume / "checkpoint.npz")
         except (RunFolderError, ScenarioError) as e:
+            _refuse_if_busy(args.resume)  # a run still writing there: say that instead
             raise UsageError(str(e)) from None
         args.out = args.resume
         args.stability, args.every = meta["stability_every"] is not None, meta["stability_every"]
