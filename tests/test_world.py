@@ -239,7 +239,7 @@ def pile_up(substeps):
     return sc, Simulation(sc).run()
 
 
-def pile_up_check(substeps):
+def check_pile_up(substeps):
     sc, r = pile_up(substeps)
     assert r.status == "complete", r.message
     P = r.positions
@@ -268,11 +268,11 @@ def test_resolve_pile_up_against_an_obstacle(substeps):
     """No robot of a pile-up sinks into the obstacle by more than the stated
     tolerance (one substep of the largest commanded |u| plus the slop) at any
     step, and the engine's contact counts equal a brute-force count."""
-    pile_up_check(substeps)
+    check_pile_up(substeps)
 
 
 @pytest.mark.xfail(strict=True, reason=(
     "with run.substeps = 1 the pile-up's front robots sink into the obstacle by "
     "1.035 times the stated tolerance |u| / substeps + slop"))
 def test_resolve_pile_up_against_an_obstacle_one_substep():
-    pile_up_check(1)
+    check_pile_up(1)

@@ -311,7 +311,9 @@ def _eig2(xx: float, xy: float, yy: float) -> tuple[float, float, float, float]:
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _find(bcol: np.ndarray, lo: int, hi: int, c: int) -> int:
-    """First position in the sorted bcol[lo:hi] that is >= c."""
+    """First position in the sorted bcol[lo:hi] that is >= c.  (The same search as
+    kernels.contacts._search, kept here: numba's cache of this module would not
+    see a change to a helper in that package.)"""
     while lo < hi:
         mid = (lo + hi) // 2
         if bcol[mid] < c:
