@@ -90,13 +90,11 @@ def reusable(folder: Path, key: str) -> tuple[bool, str]:
     inputs whose content key is ``key``; and, in words, why (not)."""
     folder = Path(folder)
     try:
-        man = json.loads((folder / "manifest.json").read_text())
-    except FileNotFoundError:
+        man = read_manifest(folder)
+    except RunFolderError as e:
+        return False, f"its manifest is not a readable colswarm run's ({e})"
+    if man is None:
         return False, "no run there yet"
-    except (OSError, ValueError) as e:
-        return False, f"its manifest.json is unreadable ({type(e).__name__})"
-    if not isinstance(man, dict) or not _is_one(man.get("colswarm_run")):
-        return False, "its manifest.json is not a colswarm run's"
     status = man.get("status")
     if status not in ("complete", "diverged"):
         return False, f"its run did not end (status {status!r})"
