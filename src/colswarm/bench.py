@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import ScenarioError, load_scenario
-from .simulate import PARTS, Simulation
+from .simulate import PARTS, T_STABILITY, Simulation
 
 WARMUP = 10
 
@@ -154,12 +154,14 @@ def bench_stability(scenario_path: str | Path | None = None,
         out["n"] = sc.n_robots
         r = Simulation(sc, pattern=pattern).run(steps=min(steps, sc.run.steps),
                                                 stability_every=1)
-        t = r.part_times[:, PARTS.index("stability")]
+        t = r.part_times[:, T_STABILITY]
         out[pattern] = 1e3 * float(np.median(t))
         out[pattern + "_mean"] = 1e3 * float(t.mean())
         out[pattern + "_max"] = 1e3 * float(t.max())
+        from .stability import S_ITERATIONS
+
         st = r.stability
-        out[pattern + "_bounded"] = float(np.mean(st[:, 4] == 1)) if st is not None and len(st) \
+        out[pattern + "_bounded"] = float(np.mean(st[:, S_ITERATIONS] == 1)) if st is not None and len(st) \
             else 0.0
     return out
 

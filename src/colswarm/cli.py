@@ -539,10 +539,12 @@ def _run_locked(args: argparse.Namespace, sc: Scenario, sim: object, out: Path, 
         if recorder is not None:
             print(f"Video: {video} ({recorder.writer.frames} frames).")
         if result.stability is not None and len(result.stability):
+            from .stability import S_RHO, S_STEP, S_SYMMETRIC
+
             st = result.stability
-            print(f"Stability: largest spectral radius of A[k] {st[:, 1].max():.4g} at step "
-                  f"{int(st[st[:, 1].argmax(), 0])} over {len(st)} analysed steps "
-                  f"({'symmetric' if st[:, 3].all() else 'non-symmetric at some steps'}).")
+            print(f"Stability: largest spectral radius of A[k] {st[:, S_RHO].max():.4g} at step "
+                  f"{int(st[st[:, S_RHO].argmax(), S_STEP])} over {len(st)} analysed steps "
+                  f"({'symmetric' if st[:, S_SYMMETRIC].all() else 'non-symmetric at some steps'}).")
     if result.status == "diverged":
         print(f"colswarm: {result.message}", file=sys.stderr)
         return EXIT_DIVERGED

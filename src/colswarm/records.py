@@ -377,6 +377,11 @@ def git_revision() -> str | None:
 def manifest(result: RunResult) -> dict[str, Any]:
     sc = result.scenario
     laws = result.laws
+    max_rho = None
+    if result.stability is not None and len(result.stability):
+        from .stability import S_RHO
+
+        max_rho = float(result.stability[:, S_RHO].max())
     return {
         "colswarm_run": 1,
         "status": result.status,
@@ -396,8 +401,7 @@ def manifest(result: RunResult) -> dict[str, Any]:
         "frames": len(result.frame_steps),
         "stability": None if result.stability is None else {
             "analysed_steps": len(result.stability),
-            "max_spectral_radius": float(result.stability[:, 1].max()) if len(result.stability)
-            else None,
+            "max_spectral_radius": max_rho,
         },
         "metrics_columns": list(COLUMNS),
         "versions": versions(),

@@ -28,6 +28,8 @@ from .patterns import Laws
 from .world import Contacts, World
 
 PARTS = ("controller", "engine", "contacts", "metrics", "stability")
+#: columns of RunResult.part_times, by name
+T_CONTROLLER, T_ENGINE, T_CONTACTS, T_METRICS, T_STABILITY = range(len(PARTS))
 
 
 def initial_positions(scenario: Scenario) -> np.ndarray:
@@ -285,14 +287,14 @@ class Simulation:
                 return found
             t = time.perf_counter()
             cts = world.contacts_from(found, q)
-            part_times[step, 2] += time.perf_counter() - t
+            part_times[step, T_CONTACTS] += time.perf_counter() - t
             return cts
 
         t_start = time.perf_counter()
         try:
             t0 = time.perf_counter()
             control, geom = ctrl(p)
-            part_times[0, 0] = time.perf_counter() - t0
+            part_times[0, T_CONTROLLER] = time.perf_counter() - t0
             while True:
                 if k > k_start and k < K:
                     if stop is not None and stop():
@@ -340,8 +342,8 @@ class Simulation:
                     stab_rows.append((k, spec.spectral_radius, spec.max_real,
                                       int(spec.symmetric), spec.iterations))
                 t2 = time.perf_counter()
-                part_times[k, 3] = t_m - t1 - t_settle
-                part_times[k, 4] = t2 - t_m
+                part_times[k, T_METRICS] = t_m - t1 - t_settle
+                part_times[k, T_STABILITY] = t2 - t_m
                 if k == K:
                     step_wall[k] += t2 - t1
                     break
@@ -375,11 +377,11 @@ class Simulation:
                     else:
                         next_control, next_geom = ctrl(p_next)
                     t_ctrl += time.perf_counter() - t3
-                part_times[k, 1], part_times[k, 2] = t_eng, t_con
+                part_times[k, T_ENGINE], part_times[k, T_CONTACTS] = t_eng, t_con
                 pending.append((ids, p_next, k))
                 # the contacts go to the thread that waited for the other last step
-                filter_in_engine = t_eng + t_con < part_times[k, 3] + t_ctrl
-                part_times[k + 1, 0] = t_ctrl
+                filter_in_engine = t_eng + t_con < part_times[k, T_METRICS] + t_ctrl
+                part_times[k + 1, T_CONTROLLER] = t_ctrl
                 step_wall[k] += time.perf_counter() - t1
                 prev_u, p = u, p_next
                 control, geom = next_control, next_geom

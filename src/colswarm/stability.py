@@ -43,6 +43,8 @@ from .controller import Controller, Geometry
 from .laws import potentials as pot
 
 STABILITY_COLUMNS = ("step", "spectral_radius", "max_real", "symmetric", "iterations")
+#: columns of RunResult.stability (the rows of stability.csv), by name
+S_STEP, S_RHO, S_MAX_REAL, S_SYMMETRIC, S_ITERATIONS = range(len(STABILITY_COLUMNS))
 
 
 # ----------------------------------------------------------------- Hessians

@@ -70,6 +70,7 @@ def case_key(sc: Scenario, case: Case, steps: int | None, every: int) -> str:
 def run_case(scenario: dict[str, Any], case: Case, steps: int | None, every: int) -> dict[str, Any]:
     """One cell: run the case with the stability analysis; its largest radius."""
     from .simulate import Simulation
+    from .stability import S_RHO, S_STEP
 
     sc = case_scenario(Scenario.from_dict(scenario), case, steps)
     t0 = time.perf_counter()
@@ -77,9 +78,9 @@ def run_case(scenario: dict[str, Any], case: Case, steps: int | None, every: int
     r = Simulation(sc, pipelined=False).run(stability_every=every)
     st = r.stability
     assert st is not None
-    i = int(np.argmax(st[:, 1]))
-    return {"pattern": case.pattern, "column": case.column, "value": float(st[i, 1]),
-            "at_step": int(st[i, 0]), "analysed_steps": len(st), "status": r.status,
+    i = int(np.argmax(st[:, S_RHO]))
+    return {"pattern": case.pattern, "column": case.column, "value": float(st[i, S_RHO]),
+            "at_step": int(st[i, S_STEP]), "analysed_steps": len(st), "status": r.status,
             "wall_s": time.perf_counter() - t0}
 
 
