@@ -12,7 +12,12 @@ per step is the difference of the two wall times over LONG - SHORT steps
 so start-up and compilation cancel out.  Recording is thinned to every 1000th
 step unless ``--record-every`` is given (the scenario's own is every 2nd).
 ``--reference`` also times the plain numpy reference of the controller and
-metrics (``Simulation(plain=True)``, in-process) at the same sizes.  Peak
+metrics (``Simulation(plain=True)``, in-process) at the same sizes.
+``--own-recording`` also runs each size with the scenario's own recording
+(every 2nd step) and times the same steps in-process as `colswarm bench`
+does (``Simulation.run``'s own per-step clock, mean over steps SHORT..LONG,
+no recording), and prints both as ratios to the thinned run: a per-step cost
+of real runs that the bench does not see shows up as ratios above 1.  Peak
 memory is the LONG run's maximum resident set (from the kernel's accounting
 of the waited-for child).
 """
@@ -73,18 +78,34 @@ def reference_per_step(side: int, steps: int = 60) -> float:
     return 1e3 * float(np.median(r.step_wall[10:-1]))
 
 
+def bench_per_step(side: int) -> float:
+    """ms per step as `colswarm bench` measures it (the run's own per-step clock,
+    recording off), mean over the same steps SHORT..LONG as the process runs."""
+    import numpy as np
+
+    from colswarm.config import load_scenario
+    from colswarm.simulate import Simulation
+
+    sc = load_scenario(SCENARIO).resized(side, side).with_overrides(
+        {"run.steps": LONG, "run.record_every": LONG})
+    r = Simulation(sc).run()
+    return 1e3 * float(np.mean(r.step_wall[SHORT:LONG]))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sizes", default="10000,40000,99856")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--record-every", type=int, default=1000)
     ap.add_argument("--reference", action="store_true")
+    ap.add_argument("--own-recording", action="store_true")
     args = ap.parse_args()
     sizes = [int(s) for s in args.sizes.split(",")]
     print(f"whole `colswarm run` processes, trajectory scenario: ({LONG} - {SHORT} steps), least "
           f"of {args.repeats}; recording every {args.record_every} steps; host {os.uname().nodename}")
     print(f"{'N':>8} {'steps/s':>9} {'ms/step':>9} {'x N0':>7} {'peak_MB':>8}"
-          + ("  reference ms/step (speed-up)" if args.reference else ""))
+          + ("  reference ms/step (speed-up)" if args.reference else "")
+          + ("  every-2nd-step/thinned  bench/thinned" if args.own_recording else ""))
     base = None
     for n in sizes:
         side = math.isqrt(n)
@@ -97,6 +118,10 @@ def main() -> None:
         if args.reference:
             ref = reference_per_step(side)
             line += f"  {ref:.2f} ({ref / r['ms_per_step']:.2f}x)"
+        if args.own_recording:
+            own = per_step(side, args.repeats, 2)["ms_per_step"]
+            bench = min(bench_per_step(side) for _ in range(args.repeats))
+            line += f"  {own / r['ms_per_step']:.3f}  {bench / r['ms_per_step']:.3f}"
         print(line, flush=True)
 
 
