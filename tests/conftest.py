@@ -96,7 +96,7 @@ def check_divergence(sc: Scenario, message: str, metrics: dict, positions: np.nd
 
 
 def result_metrics(r) -> dict:
-    """A RunResult's metrics as {column: values}, like records.load_run's."""
+    """A RunResult's metrics as {column: values}, like records.read_run's."""
     from colswarm.metrics import COLUMNS
 
     return {name: r.metrics[:, i] for i, name in enumerate(COLUMNS)}

@@ -12,7 +12,7 @@ import pytest
 
 from colswarm.cli import main
 from colswarm.metrics import COLUMNS
-from colswarm.records import load_run
+from colswarm.records import read_run
 
 SMALL = """
 name = "tiny"
@@ -53,7 +53,7 @@ def test_run_writes_a_complete_run_folder(scenario_file, tmp_path, capsys):
     assert run_cli("run", scenario_file, "--pattern", "d", "--out", out) == 0
     summary = capsys.readouterr().out
     assert "pattern (d) proposed 1" in summary and "40 of 40 steps" in summary
-    run = load_run(out)
+    run = read_run(out)
     assert run["positions"].shape == (15, 20, 2)  # steps 0, 3, ..., 39 and the last, 40
     assert run["positions"].dtype == np.float64
     assert run["steps"].tolist() == list(range(0, 40, 3)) + [40]
@@ -88,7 +88,7 @@ def test_overrides_and_flags(scenario_file, tmp_path):
     assert run_cli("run", scenario_file, "--quiet", "--out", out, "--steps", "7", "--contacts",
                    "resolve", "--record-every", "7", "--set", "control.eps=0.05",
                    "--set", "obstacles.0.ko=100") == 0
-    man = load_run(out)["manifest"]
+    man = read_run(out)["manifest"]
     assert man["steps"] == 7 and man["contacts"] == "resolve"
     assert man["scenario"]["control"]["eps"] == 0.05
     assert man["scenario"]["obstacles"][0]["ko"] == 100.0
@@ -159,7 +159,7 @@ def test_divergence_stops_and_keeps_records(scenario_file, tmp_path, capsys):
     assert code == 1
     err = capsys.readouterr().err
     assert "diverged at step 0: robot" in err and "(rank " in err and "largest term u" in err
-    run = load_run(out)
+    run = read_run(out)
     assert run["manifest"]["status"] == "diverged"
     assert run["metrics"]["step"].tolist() == [0]
     assert run["steps"].tolist() == [0]
@@ -243,7 +243,7 @@ def test_signal_stops_cleanly_and_keeps_records(tmp_path, sig, code):
     proc.send_signal(getattr(signal, sig))
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == code, err
-    run = load_run(out)
+    run = read_run(out)
     man = run["manifest"]
     assert man["status"] == "interrupted" and sig in man["message"]
     n = len(run["metrics"]["step"])

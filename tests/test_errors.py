@@ -270,14 +270,14 @@ def test_manifests_record_the_pattern_and_mode_that_ran(tmp_path):
     """Simulation(sc, pattern=..., contacts=...) folds them into its scenario, so the
     manifest describes the run, and a run rebuilt from the manifest is the same run."""
     from colswarm.config import Scenario, load_scenario
-    from colswarm.records import load_run, write_run
+    from colswarm.records import read_run, write_run
     from colswarm.simulate import Simulation
 
     sc = load_scenario(ROOT / "scenarios" / "stability.toml").resized(5, 5).with_overrides(
         {"run.steps": 30})
     assert sc.control.pattern == "e" and sc.run.contacts == "detect"
     r = Simulation(sc, pattern="c", contacts="resolve").run()
-    man = load_run(write_run(r, tmp_path / "a"))["manifest"]
+    man = read_run(write_run(r, tmp_path / "a"))["manifest"]
     assert man["scenario"]["control"]["pattern"] == "c" and man["pattern"] == "c"
     assert man["scenario"]["run"]["contacts"] == "resolve" and man["contacts"] == "resolve"
     again = Simulation(Scenario.from_dict(man["scenario"])).run()
@@ -400,11 +400,11 @@ def test_a_scenario_name_cannot_choose_where_a_run_writes(tmp_path, monkeypatch,
                                     "robots_differ", "marker_true"])
 def test_damaged_run_folders_are_one_line_errors_for_plot_and_render(scenario, tmp_path, capsys,
                                                                      damage):
-    from colswarm.records import load_run
+    from colswarm.records import read_run
 
     out = tmp_path / "run"
     assert main(["run", str(scenario), "--out", str(out), "--quiet"]) == 0
-    run = load_run(out)
+    run = read_run(out)
     if damage == "metrics_header":
         (out / "metrics.csv").write_text("ste")
     elif damage in ("positions_nan", "no_frames", "robots_differ"):

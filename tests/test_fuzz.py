@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 
 from colswarm.cli import main
 from colswarm.config import Scenario
-from colswarm.records import load_run
+from colswarm.records import read_run
 
 from . import conftest
 
@@ -173,7 +173,7 @@ def check_fuzzed(tmp_path_factory, text):
     assert code in (0, 1), (code, msg)
     assert sc is not None, msg  # the reference accepts what the command ran
     exact = sc.run.contacts == "detect" or expected == 0  # see expected_outcome
-    run = load_run(tmp / "run")
+    run = read_run(tmp / "run")
     man, metrics = run["manifest"], run["metrics"]
     assert Scenario.from_dict(man["scenario"]) == sc  # it ran the file, with 3 steps
     if code == 1:

@@ -135,28 +135,26 @@ def test_plots_for_two_runs(tmp_path):
         r = Simulation(sc, pattern=pattern).run()
         dirs.append(write_run(r, tmp_path / pattern))
     out = tmp_path / "figs"
-    assert main(["plot", *map(str, dirs), "-o", str(out)]) == 0
+    assert main(["plot", *map(str, dirs), "-o", str(out), "--dpi", "100"]) == 0
     names = sorted(p.name for p in out.iterdir())
     assert names == sorted(["fig7_vg.png", "fig8_trajectories.png", "fig9_trajectories_zoom.png",
                             "fig10_head_x.png", "formation_error.png", "clearance.png"])
-    # Read each figure back: it decodes (not truncated), has its figsize x dpi,
-    # and shows its data.  The series (and fig. 10's target line) are in colour:
-    # a figure with its axes and labels but no line is all grays.  Fig. 9 zooms
-    # on the obstacle, a disk of gray 0.55 (140): without it, a few antialiased
-    # pixels of that shade at most.  Fig. 8's paths are black hairlines.
-    sizes = {"fig7_vg.png": (480, 840), "formation_error.png": (480, 840),
-             "clearance.png": (480, 840), "fig10_head_x.png": (600, 840),
-             "fig8_trajectories.png": (754, 1040), "fig9_trajectories_zoom.png": (754, 1040)}
+    # Read each figure back: it decodes (not truncated), is a column (3.5 in) or
+    # a page (7.16 in) wide at 100 dpi, and shows its data in colour (a figure
+    # with its axes and labels but no line is all grays).  Fig. 9 zooms on the
+    # obstacle, an outline over a light gray fill (0.5 at alpha 0.15 on white:
+    # 236); without it, a few antialiased pixels of that shade at most.
+    widths = {"fig8_trajectories.png": 716, "fig9_trajectories_zoom.png": 716}
     for p in out.iterdir():
         img = read_png(p).astype(int)
-        assert img.shape[:2] == sizes[p.name], p.name
+        assert img.shape[1] == widths.get(p.name, 350), p.name
         coloured = (img.max(axis=-1) - img.min(axis=-1) > 60).sum()
         if p.name.startswith(("fig8", "fig9")):
-            assert coloured == 0, p.name
+            assert coloured == 0, p.name  # black paths (one panel per run)
         else:
             assert coloured > 500, p.name
-    fig9 = read_png(out / "fig9_trajectories_zoom.png")
-    assert (fig9 == 140).all(axis=-1).sum() > 1000
+    fig9 = read_png(out / "fig9_trajectories_zoom.png").astype(int)
+    assert (np.abs(fig9 - 236) <= 1).all(axis=-1).sum() > 1000
 
 
 def test_still_frame_png(tmp_path):
@@ -602,3 +600,25 @@ def test_broken_pipe_on_a_full_disk_says_so(tmp_path, monkeypatch):
         w.write(bytes(64 * 48 * 4))
     assert e.value.errno == errno.ENOSPC and e.value.filename == str(tmp_path / "a.mp4")
     assert os.listdir(tmp_path) == []
+
+
+def test_obstacles_are_drawn_under_the_trails_and_robots_inside_are_marked():
+    """A robot that went into the obstacle (120, 30), radius 5, is not hidden by
+    it: its trail shows on the gray disk and its dot is drawn blue (INSIDE);
+    the robots outside stay black."""
+    from colswarm.render import INSIDE
+
+    sc = three_robots()
+    fr = FrameRenderer(sc, "x", VideoOptions(), (0.0, 160.0, 0.0, 90.0))
+    p = np.array([[20.0, 55.0], [20.0, 45.0], [110.0, 30.0]])
+    fr.draw(0, p)
+    q = p + [[0.0, 0.0], [0.0, 0.0], [8.0, 0.0]]  # the third robot to (118, 30): inside
+    fr.draw(1, q)
+    img = fr.rgb()
+    assert img[8 * 60, 8 * 118].tolist() == list(INSIDE)
+    assert img[8 * 35, 8 * 20].tolist() == [0, 0, 0]
+    # its trail from x = 110 to 118 crosses the disk's edge at x = 115 (col 920):
+    # trail colour on the disk at x = 116 (col 928), as off it at x = 112
+    assert img[8 * 60, 928].tolist() == [190, 190, 190] == img[8 * 60, 896].tolist()
+    # and the disk itself is still there beside the trail
+    assert img[8 * 60 + 8, 8 * 120].tolist() == [115, 115, 115]

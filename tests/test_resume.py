@@ -16,7 +16,7 @@ import pytest
 
 from colswarm.cli import main
 from colswarm.patterns import PATTERNS
-from colswarm.records import load_checkpoint, load_run, start_run, write_checkpoint, write_run
+from colswarm.records import load_checkpoint, read_run, start_run, write_checkpoint, write_run
 from colswarm.simulate import Simulation
 
 from .conftest import small_scenario
@@ -77,7 +77,7 @@ def test_resume_equals_uninterrupted(tmp_path, pattern):
                 stop=lambda: next(calls) >= 37)
     assert r.status == "interrupted" and r.steps_done == 37
     write_run(r, out)
-    assert load_run(out)["manifest"]["status"] == "interrupted"
+    assert read_run(out)["manifest"]["status"] == "interrupted"
     assert main(["run", "--resume", str(out), "--quiet"]) == 0
     same_folders(ref, out)
 
@@ -214,4 +214,4 @@ def test_write_cut_short_leaves_a_run_folder(tmp_path, monkeypatch):
     monkeypatch.setattr(records, "atomic_write", real)
     write_run(r, out)  # accepted and completed
     assert json.loads((out / "manifest.json").read_text())["status"] == "complete"
-    assert load_run(out)["positions"].shape == r.positions.shape
+    assert read_run(out)["positions"].shape == r.positions.shape

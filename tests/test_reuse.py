@@ -85,7 +85,7 @@ P = "abcde"
 
 
 def synthetic_run(n=50, status="complete", **cols):
-    """A run dict like load_run's, with every metric column; ``cols`` override."""
+    """A run dict like read_run's, with every metric column; ``cols`` override."""
     steps = np.arange(n, dtype=float)
     m = {"step": steps, "formation_error_mean": np.full(n, 0.1),
          "formation_error_max": np.full(n, 0.2), "min_robot_distance": np.full(n, 0.9),

@@ -133,7 +133,7 @@ def test_run_writes_stability_rows(tmp_path, pattern):
     with numpy (no ARPACK, no warm start), spectral radius and largest real
     part agree to 1e-6; the symmetric flag is the dense matrix's; and
     stability.csv holds the same numbers."""
-    from colswarm.records import load_run, write_run
+    from colswarm.records import read_run, write_run
 
     sc = small_scenario(run={"steps": 30, "record_every": 1},
                         formation={"jitter": 0.15, "seed": 1, "head_x": 4.0},
@@ -153,7 +153,7 @@ def test_run_writes_stability_rows(tmp_path, pattern):
         assert bool(symmetric) == np.allclose(dense, dense.T, rtol=0, atol=1e-14)
     if pattern == "c":
         assert 0 < r.stability[:, 3].sum() < len(r.stability)  # eigs and eigsh both ran
-    run = load_run(write_run(r, tmp_path / "run"))
+    run = read_run(write_run(r, tmp_path / "run"))
     st = run["stability"]
     assert list(st) == ["step", "spectral_radius", "max_real", "symmetric", "iterations"]
     np.testing.assert_array_equal(np.stack([st[k] for k in st], 1), r.stability)

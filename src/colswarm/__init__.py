@@ -11,6 +11,9 @@ column formation", SICE JCMSI 15(1), 2022, on a pymunk world.
 
 from .config import Scenario, ScenarioError, load_scenario
 from .patterns import PATTERNS
+from .records import RunFolderError, load_run, write_run
 from .simulate import RunResult, Simulation
+from .tables import Table
 
-__all__ = ["PATTERNS", "RunResult", "Scenario", "ScenarioError", "Simulation", "load_scenario"]
+__all__ = ["PATTERNS", "RunFolderError", "RunResult", "Scenario", "ScenarioError", "Simulation",
+           "Table", "load_run", "load_scenario", "write_run"]

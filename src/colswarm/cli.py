@@ -143,14 +143,33 @@ def build_parser() -> argparse.ArgumentParser:
     _video_options(render)
 
     plot = sub.add_parser(
-        "plot", help="the paper's figures (Figs. 7-10 and more) from run folders",
-        description="Write PNG figures comparing run folders: fig7_vg, fig8_trajectories, "
-                    "fig9_trajectories_zoom, fig10_head_x, formation_error, clearance.",
+        "plot", help="the paper's figures (Figs. 7-11 and more) from run folders",
+        description="Write figures comparing run folders (or sweep cases): fig7_vg, "
+                    "fig8_trajectories, fig9_trajectories_zoom, fig10_head_x, "
+                    "fig11_spectral_radius (runs made with --stability), formation_error, "
+                    "clearance.  Each run is labelled by its pattern and the parameters in "
+                    "which the runs differ; obstacles are outlines over the paths, and robot "
+                    "centres inside an obstacle are marked red.",
     )
     plot.add_argument("run_dirs", metavar="RUN_DIR", type=Path, nargs="+",
                       help="one or more folders written by `colswarm run`")
     plot.add_argument("-o", "--out", type=Path, default=Path("runs/figures"), metavar="DIR",
-                      help="folder for the PNGs (default runs/figures)")
+                      help="folder for the figures (default runs/figures)")
+    plot.add_argument("--labels", metavar="A,B,...",
+                      help="one legend label per RUN_DIR, comma-separated (default: the pattern "
+                           "and the differing parameters)")
+    plot.add_argument("--window", metavar="XMIN,XMAX,YMIN,YMAX",
+                      help="region of the zoomed trajectory figure, world units (default: "
+                           "around the obstacles)")
+    plot.add_argument("--overlay", action="store_true",
+                      help="trajectories and head-rank positions of all runs on one axis, a "
+                           "colour per run (default: a panel per run)")
+    plot.add_argument("--paper-titles", action="store_true",
+                      help="titles with the paper's figure numbers (\"Fig. 9: ...\")")
+    plot.add_argument("--format", choices=("png", "pdf", "svg"), default="png",
+                      help="file format (default png)")
+    plot.add_argument("--dpi", type=int, default=300,
+                      help="resolution of PNGs and of the rasterised paths (default 300)")
 
     bench = sub.add_parser(
         "bench", help="measure steps/s and the split of a step",
@@ -536,6 +555,9 @@ def _run_locked(args: argparse.Namespace, sc: Scenario, sim: object, out: Path, 
         raise
     if not args.quiet:
         print(_summary(result, out))
+        warning = result.penetration().warning()
+        if warning:
+            print(warning)
         if recorder is not None:
             print(f"Video: {video} ({recorder.writer.frames} frames).")
         if result.stability is not None and len(result.stability):
@@ -631,12 +653,16 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from .plots import plot_runs
+    from .plots import PlotError, PlotOptions, parse_window, plot_runs
     from .records import RunFolderError
 
     try:
-        paths = plot_runs(args.run_dirs, args.out)
-    except RunFolderError as e:
+        labels = None if args.labels is None else [t.strip() for t in args.labels.split(",")]
+        window = None if args.window is None else parse_window(args.window)
+        options = PlotOptions(labels=labels, window=window, overlay=args.overlay,
+                              paper_titles=args.paper_titles, format=args.format, dpi=args.dpi)
+        paths = plot_runs(args.run_dirs, args.out, options)
+    except (RunFolderError, PlotError) as e:
         raise UsageError(str(e)) from None
     except OSError as e:
         raise UsageError(f"--out {args.out}: cannot be written ({e.strerror or e})") from None

@@ -30,6 +30,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -218,3 +222,108 @@ class MetricsRecorder:
             int(np.count_nonzero(self.ever_near)),
             int(np.count_nonzero(self.stall >= STAGNATION_STEPS)),
         ]
+
+
+def inside_obstacles(p: np.ndarray, obstacles: Sequence[Any]) -> np.ndarray:
+    """Which robots have their centre inside an obstacle.
+
+    Parameters
+    ----------
+    p : ndarray, shape (N, 2) or (frames, N, 2)
+        Robot positions, in world units (d).
+    obstacles : sequence of colswarm.config.ObstacleConfig
+        The scenario's obstacles (centre ``x``, ``y`` and ``radius`` R).
+
+    Returns
+    -------
+    ndarray of bool, shape ``p.shape[:-1]``
+        True where ``|p_i - p_o| < R`` for some obstacle.
+
+    Examples
+    --------
+    >>> from colswarm.config import ObstacleConfig
+    >>> o = ObstacleConfig(x=0.0, y=0.0, radius=1.0, ko=1.0, sigma_o=1.0)
+    >>> inside_obstacles(np.array([[0.5, 0.0], [1.5, 0.0]]), [o]).tolist()
+    [True, False]
+    """
+    inside = np.zeros(p.shape[:-1], dtype=bool)
+    for o in obstacles:
+        inside |= (p[..., 0] - o.x) ** 2 + (p[..., 1] - o.y) ** 2 < o.radius ** 2
+    return inside
+
+
+@dataclass(frozen=True)
+class Penetration:
+    """How far robots went into obstacles over a run (see ``penetration``).
+
+    Attributes
+    ----------
+    depth : float
+        The deepest overlap, ``-min_k min_obstacle_clearance`` (robot edge into
+        the obstacle, in d); 0 if no robot ever overlapped one.
+    depth_step : int
+        The step k of that deepest overlap (-1 if none).
+    centres_inside : int
+        The most robot centres inside an obstacle at once, over the recorded frames.
+    centres_step : int
+        The step of the frame with that many (-1 if none).
+    centres_inside_last : int
+        Robot centres inside an obstacle at the last recorded frame.
+    """
+
+    depth: float
+    depth_step: int
+    centres_inside: int
+    centres_step: int
+    centres_inside_last: int
+
+    def warning(self) -> str | None:
+        """A one-line warning if any robot overlapped an obstacle, else None."""
+        if self.depth <= 0:
+            return None
+        head = (f"WARNING: robots went into obstacles: deepest penetration {self.depth:.3g} "
+                f"(robot edge into the obstacle; minimum clearance {-self.depth:.3g}) at step {self.depth_step}; ")
+        if not self.centres_inside:
+            return head + "no robot centre inside an obstacle in the recorded frames."
+        return head + (f"{self.centres_inside} robot centres inside an obstacle at most (step "
+                       f"{self.centres_step}, of the recorded frames), "
+                       f"{self.centres_inside_last} at the last frame.")
+
+
+def penetration(positions: np.ndarray, frame_steps: np.ndarray, steps: np.ndarray,
+                clearance: np.ndarray, obstacles: Sequence[Any]) -> Penetration:
+    """How far robots went into obstacles.
+
+    Parameters
+    ----------
+    positions : ndarray, shape (frames, N, 2)
+        The recorded frames (world units, d).
+    frame_steps : ndarray, shape (frames,)
+        The step k of each frame.
+    steps, clearance : ndarray, shape (K + 1,)
+        The ``step`` and ``min_obstacle_clearance`` columns of metrics.csv
+        (every step; nan without obstacles).
+    obstacles : sequence of colswarm.config.ObstacleConfig
+
+    Returns
+    -------
+    Penetration
+
+    Examples
+    --------
+    >>> from colswarm.config import ObstacleConfig
+    >>> o = ObstacleConfig(x=0.0, y=0.0, radius=1.0, ko=1.0, sigma_o=1.0)
+    >>> pos = np.array([[[3.0, 0.0]], [[0.5, 0.0]]])
+    >>> pen = penetration(pos, np.array([0, 1]), np.array([0, 1]), np.array([1.9, -0.6]), [o])
+    >>> pen.depth, pen.depth_step, pen.centres_inside, pen.centres_step
+    (0.6, 1, 1, 1)
+    """
+    if not obstacles or len(clearance) == 0 or not np.isfinite(clearance).any():
+        return Penetration(0.0, -1, 0, -1, 0)
+    i = int(np.nanargmin(clearance))
+    depth = max(0.0, -float(clearance[i]))
+    counts = inside_obstacles(positions, obstacles).sum(axis=1)
+    j = int(np.argmax(counts))
+    n = int(counts[j])
+    return Penetration(depth, int(steps[i]) if depth > 0 else -1, n,
+                       int(frame_steps[j]) if n else -1, int(counts[-1]))

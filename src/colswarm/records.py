@@ -557,11 +557,12 @@ def _read_csv(path: Path) -> dict[str, np.ndarray]:
     return {h: data[:, i] for i, h in enumerate(header)}
 
 
-def load_run(folder: Path) -> dict[str, Any]:
-    """Read a run folder: {'manifest', 'positions', 'steps', 'metrics' (dict of
-    columns)[, 'stability']}.  A folder whose run is still going or was killed
-    before its records were written, or whose files are truncated, raises
-    RunFolderError saying which."""
+def read_run(folder: Path) -> dict[str, Any]:
+    """Read a run folder as plain data: {'manifest', 'positions', 'steps',
+    'metrics' (dict of columns)[, 'stability' (dict of columns)]}.  A folder
+    whose run is still going or was killed before its records were written, or
+    whose files are truncated, raises RunFolderError saying which.
+    ``load_run`` gives the same as a RunResult."""
     folder = Path(folder)
     if not folder.is_dir():
         raise RunFolderError(f"{folder}: no such run folder")
@@ -605,3 +606,76 @@ def load_run(folder: Path) -> dict[str, Any]:
     if (folder / "stability.csv").is_file():
         out["stability"] = _read_csv(folder / "stability.csv")
     return out
+
+
+def load_run(folder: Path) -> RunResult:
+    """Read a run folder back as the RunResult that wrote it.
+
+    Parameters
+    ----------
+    folder : path
+        A folder written by ``colswarm run`` or ``write_run``.
+
+    Returns
+    -------
+    RunResult
+        ``positions`` (frames, N, 2), ``frame_steps`` (frames,), ``metrics``
+        and ``stability`` (Tables, columns by name), the scenario and laws of
+        the manifest, ``status`` and ``message``; ``manifest`` holds the
+        manifest itself (versions, timing).  The per-part timings are not
+        kept in a folder: ``part_times`` and ``step_wall`` are empty and
+        ``wall_time`` is the manifest's.
+
+    Raises
+    ------
+    RunFolderError
+        If the folder is not a finished colswarm run, or its files are
+        damaged (the message says which).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from colswarm import Simulation, load_run, load_scenario, write_run
+    >>> sc = load_scenario("scenarios/stability.toml").resized(3, 3)
+    >>> r = Simulation(sc, pattern="a").run(steps=4, stability_every=2)
+    >>> folder = write_run(r, tempfile.mkdtemp() + "/run")
+    >>> back = load_run(folder)
+    >>> back.metrics.columns == r.metrics.columns, bool((back.metrics == r.metrics).all())
+    (True, True)
+    >>> back.stability["step"].tolist(), back.laws.label == r.laws.label
+    ([0.0, 2.0, 4.0], True)
+    """
+    from .config import Scenario
+    from .stability import STABILITY_COLUMNS
+    from .tables import Table
+
+    folder = Path(folder)
+    raw = read_run(folder)
+    man = raw["manifest"]
+    where = f"{folder}/manifest.json"
+    try:
+        sc = Scenario.from_dict(man["scenario"], where)
+        laws = sc.laws(man.get("pattern"))
+    except (KeyError, TypeError, ValueError) as e:
+        raise RunFolderError(f"{where}: its scenario cannot be read ({e})") from None
+    metrics = Table(np.column_stack([raw["metrics"][c] for c in COLUMNS]), COLUMNS)
+    stability = None
+    if "stability" in raw:
+        st = raw["stability"]
+        missing = [c for c in STABILITY_COLUMNS if c not in st]
+        if missing:
+            raise RunFolderError(f"{folder}/stability.csv: no column {missing[0]!r}")
+        stability = Table(np.column_stack([st[c] for c in STABILITY_COLUMNS]).reshape(
+            -1, len(STABILITY_COLUMNS)), STABILITY_COLUMNS)
+    timing = man.get("timing") or {}
+    every = man.get("record_every")
+    return RunResult(
+        scenario=sc, laws=laws, contacts_mode=str(man.get("contacts", sc.run.contacts)),
+        positions=raw["positions"], frame_steps=raw["steps"], metrics=metrics,
+        status=str(man.get("status")), message=str(man.get("message") or ""),
+        steps_done=int(metrics["step"][-1]),
+        wall_time=float(timing.get("wall_time_s", 0.0) or 0.0),
+        stability=stability,
+        steps_requested=int(man.get("steps_requested", -1)),
+        record_every=every if isinstance(every, int) else sc.run.record_every,
+        stability_every=man.get("stability_every"), manifest=man)

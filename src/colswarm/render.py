@@ -1,7 +1,8 @@
 """Off-screen frames with pygame-ce and MP4 through imageio-ffmpeg.
 
 Paper style: white background, robots as black dots, their trajectories as
-thin trails, obstacles as gray disks, world coordinates to scale with equal
+thin trails, obstacles as gray disks under the trails (a robot whose
+centre is inside an obstacle is drawn blue), world coordinates to scale with equal
 axes (y up), and an overlay with the step, the pattern and a scale bar.
 
 Only pygame's surfaces, drawing and font modules are used: no display and no
@@ -38,11 +39,13 @@ import numpy as np
 
 from .config import Scenario
 from .laws.potentials import sqnorm
+from .metrics import inside_obstacles
 
 WHITE = (255, 255, 255)
 BLACK = (0, 0, 0)
 GRAY = (115, 115, 115)
 TRAIL = (190, 190, 190)
+INSIDE = (0, 90, 255)  # a robot whose centre is inside an obstacle
 LETTERBOX = (224, 224, 224)  # the frame outside a --window of another aspect
 COLOUR_MODES = ("plain", "error")
 # A robot's dot is at most this many pixels in radius: the stamping costs one
@@ -270,7 +273,7 @@ class FrameRenderer:
         self.src, self.dst = grid.edges
         self.offsets = grid.offsets
         self.degree = np.bincount(self.src, minlength=grid.size).astype(float)
-        self._map = {c: self.surface.map_rgb(c) for c in (BLACK, TRAIL, GRAY)}
+        self._map = {c: self.surface.map_rgb(c) for c in (BLACK, TRAIL, GRAY, INSIDE)}
 
     # ------------------------------------------------------------ transform
     def _pixel_floats(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -434,21 +437,30 @@ class FrameRenderer:
         if self.opt.follow:
             self._follow(p)
         s.blit(self._background(), (0, 0))
+        # the obstacles under the trails and the robots: a path or a robot that
+        # went into an obstacle stays visible on it, and a robot whose centre
+        # is inside one is drawn in INSIDE
+        mask = self._obstacles()
+        if mask is not None:
+            pixels = pg.surfarray.pixels2d(s)
+            pixels[mask] = self._map[GRAY]
+            del pixels
         if self.opt.trails:
             self._trails(p)
             s.blit(self.trail, (0, 0))
         px, py = self.to_pixels(p)
         pixels = pg.surfarray.pixels2d(s)
-        mask = self._obstacles()
-        if mask is not None:
-            pixels[mask] = self._map[GRAY]
         if self.opt.colour == "error":
             # black (on formation) to red (an edge error of d or more)
             e = np.clip(self.robot_errors(p) / self.sc.formation.spacing, 0.0, 1.0)
             red = np.round(e * 230).astype(pixels.dtype)
-            self._stamp(pixels, px, py, red << self.surface.get_shifts()[0])
+            colour: Any = red << self.surface.get_shifts()[0]
         else:
-            self._stamp(pixels, px, py, self._map[BLACK])
+            colour = self._map[BLACK]
+        inside = inside_obstacles(p, self.sc.obstacles)
+        if inside.any():
+            colour = np.where(inside, self._map[INSIDE], colour).astype(pixels.dtype)
+        self._stamp(pixels, px, py, colour)
         del pixels
         for bar in self.bars:  # the requested window's bounds are honoured
             s.fill(LETTERBOX, bar)
@@ -685,12 +697,12 @@ def render_still(run_dir: Path, out: Path, options: VideoOptions, at: int | None
     ``at``; default the last), with the trails up to it, as a PNG.  When
     ``stop()`` says so (a signal), RenderInterrupted before anything is written."""
     from .config import Scenario
-    from .records import atomic_write, load_run
+    from .records import atomic_write, read_run
 
     out = Path(out)
     if out.suffix.lower() != ".png":
         raise RenderError(f"-o {out}: a still frame must be a .png file")
-    run = load_run(run_dir)
+    run = read_run(run_dir)
     sc = Scenario.from_dict(run["manifest"]["scenario"], f"{run_dir}/manifest.json")
     steps, positions = run["steps"], run["positions"]
     last = len(steps) - 1 if at is None else int(np.searchsorted(steps, at, side="right")) - 1
@@ -719,9 +731,9 @@ def render_run(run_dir: Path, out: Path, options: VideoOptions, progress: bool =
     from tqdm import tqdm
 
     from .config import Scenario
-    from .records import load_run
+    from .records import read_run
 
-    run = load_run(run_dir)
+    run = read_run(run_dir)
     sc = Scenario.from_dict(run["manifest"]["scenario"], f"{run_dir}/manifest.json")
     label = run["manifest"]["pattern_label"]
     positions = run["positions"]

@@ -419,7 +419,7 @@ def report(out: Path, scs: dict[str, Scenario], runs: dict[str, dict[str, Any]],
 def reproduce(root: Path, out: Path, scale: str, workers: int, progress: bool = True,
               videos: bool = True) -> tuple[Path, str]:
     from .plots import plot_runs
-    from .records import atomic_write, load_run, reusable
+    from .records import atomic_write, read_run, reusable
     from .render import VideoOptions, render_run
     from .table2 import COLUMNS as T2COLS
     from .table2 import run_table2
@@ -439,7 +439,7 @@ def reproduce(root: Path, out: Path, scale: str, workers: int, progress: bool = 
     print(f"reproduce ({scale}): {len(cases)} runs: reusing {reused} made from the same "
           f"inputs, running {len(todo)}", flush=True)
     results = run_parallel(run_case, todo, workers, progress, desc=f"reproduce ({scale})")
-    runs = {c[0]: load_run(Path(c[-1])) for c in cases}
+    runs = {c[0]: read_run(Path(c[-1])) for c in cases}
     failed = [(name, r["manifest"]) for name, r in runs.items()
               if r["manifest"]["status"] != "complete"]
     # its cells are reused by content key too (table2.csv keeps each cell's key)

@@ -15,6 +15,7 @@ import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from typing import Any, cast
 
 import numpy as np
 from tqdm import tqdm
@@ -23,8 +24,9 @@ from . import kernels
 from .config import HASH_CELLS, Scenario
 from .controller import Control, Controller
 from .laws.potentials import sqnorm
-from .metrics import COLUMNS, MetricsRecorder
+from .metrics import COLUMNS, INT_COLUMNS, MetricsRecorder, Penetration, penetration
 from .patterns import Laws
+from .tables import Table
 from .world import Contacts, World
 
 PARTS = ("controller", "engine", "contacts", "metrics", "stability")
@@ -76,12 +78,68 @@ class Diverged(RuntimeError):
 
 @dataclass
 class RunResult:
+    """What a run gives: its records, by name, and what it was asked for.
+
+    Returned by ``Simulation.run`` and by ``colswarm.load_run(DIR)`` (from a run
+    folder written by ``colswarm run`` or ``colswarm.records.write_run``).
+
+    Attributes
+    ----------
+    scenario : Scenario
+        The resolved scenario that ran (its pattern and contact mode included).
+    laws : Laws
+        The weight law and obstacle potential (``laws.label``, e.g. "(e)").
+    contacts_mode : str
+        "detect" or "resolve".
+    positions : ndarray, shape (frames, N, 2), float64
+        The recorded robot positions, in world units (d).
+    frame_steps : ndarray, shape (frames,), int64
+        The step k of each recorded frame.
+    metrics : Table, shape (steps_done + 1, len(COLUMNS))
+        One row per state p[k], k = 0..steps_done; columns by name:
+        ``metrics["Vg"]`` (names: ``colswarm.metrics.COLUMNS``).
+    status : str
+        "complete", "diverged" or "interrupted".
+    message : str
+        Why a run stopped early ("" when complete).
+    steps_done : int
+        Steps taken (the last state is p[steps_done]).
+    wall_time : float
+        Seconds the run took (0 for a run read back from a folder: the
+        manifest's ``timing`` has it).
+    part_times : ndarray, shape (steps_done + 1, len(PARTS))
+        Seconds per part (controller, engine, contacts, metrics, stability)
+        at each step; empty for a run read back from a folder.
+    step_wall : ndarray, shape (steps_done + 1,)
+        Wall time of each step; empty for a run read back from a folder.
+    stability : Table or None, shape (analysed steps, 5)
+        With ``stability_every``: the columns of
+        ``colswarm.stability.STABILITY_COLUMNS`` (step, spectral_radius,
+        max_real, symmetric, iterations).
+    steps_requested, record_every, stability_every : int, int, int or None
+        What the run was asked for (with the scenario, its content key).
+    manifest : dict or None
+        The run folder's manifest.json, for a run read by ``load_run``.
+
+    Examples
+    --------
+    >>> from colswarm import Simulation, load_scenario
+    >>> sc = load_scenario("scenarios/stability.toml").resized(4, 4)
+    >>> r = Simulation(sc, pattern="e").run(steps=5, progress=False)
+    >>> r.positions.shape[1:], r.metrics.shape == (6, len(r.metrics.columns))
+    ((16, 2), True)
+    >>> r.metrics["step"].tolist()
+    [0.0, 1.0, 2.0, 3.0, 4.0, 5.0]
+    >>> bool(r.column("Vg")[0] == r.metrics["Vg"][0])
+    True
+    """
+
     scenario: Scenario
     laws: Laws
     contacts_mode: str
     positions: np.ndarray  # (frames, N, 2)
     frame_steps: np.ndarray  # (frames,)
-    metrics: np.ndarray  # (steps_done + 1, len(COLUMNS))
+    metrics: np.ndarray  # Table (steps_done + 1, len(COLUMNS))
     status: str  # "complete", "diverged" or "interrupted"
     message: str
     steps_done: int
@@ -91,15 +149,26 @@ class RunResult:
     part_times: np.ndarray = field(default_factory=lambda: np.zeros((0, len(PARTS))))
     # (steps_done + 1,) wall time of each step (parts overlap when pipelined)
     step_wall: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    # (analysed steps, 5): colswarm.stability.STABILITY_COLUMNS, or None
+    # (analysed steps, 5): Table of colswarm.stability.STABILITY_COLUMNS, or None
     stability: np.ndarray | None = None
     # what the run was asked for (with the scenario, the inputs of its content key)
     steps_requested: int = -1
     record_every: int = 1
     stability_every: int | None = None
+    # the manifest.json of a run read back from its folder (colswarm.load_run)
+    manifest: dict[str, Any] | None = None
+
+    def __post_init__(self) -> None:
+        from .stability import STABILITY_COLUMNS
+
+        if not isinstance(self.metrics, Table):
+            self.metrics = Table(self.metrics, COLUMNS)
+        if self.stability is not None and not isinstance(self.stability, Table):
+            self.stability = Table(self.stability, STABILITY_COLUMNS)
 
     @property
     def steps_per_second(self) -> float:
+        """Steps per second of wall time (nan if no time was measured)."""
         return self.steps_done / self.wall_time if self.wall_time > 0 else float("nan")
 
     @property
@@ -108,7 +177,67 @@ class RunResult:
         return {p: float(t) for p, t in zip(PARTS, self.part_times.sum(axis=0))}
 
     def column(self, name: str) -> np.ndarray:
-        return self.metrics[:, COLUMNS.index(name)]
+        """One column of the metrics, shape (steps_done + 1,).
+
+        Parameters
+        ----------
+        name : str
+            A name of ``colswarm.metrics.COLUMNS`` (e.g. "Vg",
+            "min_obstacle_clearance"), or of the stability columns
+            ("spectral_radius", ...: then shape (analysed steps,)).
+
+        Raises
+        ------
+        KeyError
+            Naming the valid columns, if ``name`` is none of them.
+        """
+        metrics = cast(Table, self.metrics)
+        stability = cast("Table | None", self.stability)
+        if name in metrics.columns:
+            return metrics[name]
+        if stability is not None and name in stability.columns:
+            return stability[name]
+        names = list(COLUMNS)
+        if stability is not None:
+            names += [c for c in stability.columns if c != "step"]
+        raise KeyError(f"no column {name!r}; the columns are: {', '.join(names)}")
+
+    def to_dataframe(self, which: str = "metrics") -> Any:
+        """The metrics (or the stability rows) as a pandas DataFrame indexed by step.
+
+        pandas is the optional extra ``colswarm[data]``: without it this raises
+        ImportError saying how to install it.
+
+        Parameters
+        ----------
+        which : {"metrics", "stability"}
+            Which records.
+
+        Returns
+        -------
+        pandas.DataFrame
+            One row per step (index ``step``), one column per name; the
+            count columns as int64.
+        """
+        from .stability import STABILITY_COLUMNS
+
+        if which not in ("metrics", "stability"):
+            raise ValueError(f"which = {which!r}: 'metrics' or 'stability'")
+        table = self.metrics if which == "metrics" else self.stability
+        if table is None:
+            raise ValueError("this run has no stability records (run it with stability_every)")
+        assert isinstance(table, Table)
+        df = table.to_dataframe()
+        ints = INT_COLUMNS if which == "metrics" else {"symmetric", "iterations"}
+        for c in df.columns:
+            if c in ints and c in COLUMNS + STABILITY_COLUMNS:
+                df[c] = df[c].astype("int64")
+        return df
+
+    def penetration(self) -> Penetration:
+        """How far robots went into obstacles (colswarm.metrics.penetration)."""
+        return penetration(self.positions, self.frame_steps, self.metrics["step"],
+                           self.metrics["min_obstacle_clearance"], self.scenario.obstacles)
 
 
 def step_problem(k: int, control: Control, u: np.ndarray, bound: float,

@@ -244,9 +244,9 @@ def load_sweep(path: Path) -> Sweep:
 
 # ------------------------------------------------------------------ one case
 def summarise(folder: Path) -> dict[str, Any]:
-    from .records import load_run
+    from .records import read_run
 
-    run = load_run(folder)
+    run = read_run(folder)
     m, man = run["metrics"], run["manifest"]
     st = run.get("stability")
     rr, ro = m["contacts_robot_robot"], m["contacts_robot_obstacle"]

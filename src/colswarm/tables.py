@@ -1,0 +1,131 @@
+"""Named columns for the per-step records of a run (``RunResult.metrics`` and
+``RunResult.stability``).
+
+A ``Table`` is a 2-D float64 numpy array, rows by step, whose columns also have
+names: ``t["Vg"]`` is a column, ``t.columns`` the names in order.  Everything
+that worked on the plain array still works (``t[:, 3]``, ``len(t)``, iterating
+over rows, ``np.array_equal``); arithmetic and reductions give plain arrays.
+
+    >>> import numpy as np
+    >>> t = Table(np.array([[0.0, 1.5], [1.0, 2.5]]), ("step", "Vg"))
+    >>> t["Vg"]
+    array([1.5, 2.5])
+    >>> t.columns
+    ('step', 'Vg')
+    >>> t[:, 0].tolist(), len(t)
+    ([0.0, 1.0], 2)
+    >>> t["vg"]
+    Traceback (most recent call last):
+    ...
+    KeyError: "no column 'vg'; the columns are: step, Vg"
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from typing import Any, Self
+
+import numpy as np
+
+PANDAS_MISSING = ("to_dataframe needs pandas, an optional extra of colswarm: "
+                  "pip install 'colswarm[data]' (or pip install pandas)")
+
+
+def _pandas() -> Any:
+    try:
+        import pandas
+    except ImportError:
+        raise ImportError(PANDAS_MISSING) from None
+    return pandas
+
+
+class Table(np.ndarray):
+    """A (rows, len(columns)) float64 array whose columns have names.
+
+    Parameters
+    ----------
+    data : array_like, shape (rows, len(columns))
+        The values; a (0,) or empty input gives a table with no rows.
+    columns : sequence of str
+        The column names, in order (e.g. ``colswarm.metrics.COLUMNS``).
+
+    Examples
+    --------
+    >>> t = Table([[0, 2.0], [1, 3.0]], ["step", "x"])
+    >>> t["x"].tolist(), "x" in t.columns, t.names()
+    ([2.0, 3.0], True, ('step', 'x'))
+    """
+
+    columns: tuple[str, ...]
+
+    def __new__(cls, data: Any, columns: Sequence[str]) -> Self:
+        cols = tuple(str(c) for c in columns)
+        arr = np.asarray(data, dtype=np.float64)
+        if arr.size == 0:
+            arr = arr.reshape(0, len(cols))
+        if arr.ndim != 2 or arr.shape[1] != len(cols):
+            raise ValueError(f"a table of {len(cols)} columns needs shape (rows, {len(cols)}), "
+                             f"not {arr.shape}")
+        obj = arr.view(cls)
+        obj.columns = cols
+        return obj
+
+    def __array_finalize__(self, obj: Any) -> None:
+        self.columns = getattr(obj, "columns", ())
+
+    def __array_wrap__(self, arr: Any, context: Any = None, return_scalar: bool = False) -> Any:
+        # arithmetic and reductions give plain arrays (or scalars): their
+        # columns need not be the table's
+        out = np.asarray(arr).view(np.ndarray)
+        return out[()] if return_scalar else out
+
+    def __reduce__(self) -> Any:
+        return (Table, (np.asarray(self).view(np.ndarray).copy(), self.columns))
+
+    def names(self) -> tuple[str, ...]:
+        """The column names, in order (the same as ``columns``)."""
+        return self.columns
+
+    def index(self, name: str) -> int:
+        """The position of column ``name``; KeyError listing the valid names if none."""
+        try:
+            return self.columns.index(name)
+        except ValueError:
+            raise KeyError(f"no column {name!r}; the columns are: "
+                           + ", ".join(self.columns)) from None
+
+    def __getitem__(self, key: Any) -> Any:
+        if isinstance(key, str):
+            return np.asarray(self).view(np.ndarray)[:, self.index(key)]
+        if isinstance(key, list) and key and all(isinstance(k, str) for k in key):
+            return Table(np.asarray(self)[:, [self.index(k) for k in key]], key)
+        out = super().__getitem__(key)
+        if isinstance(out, Table) and (out.ndim != 2 or out.shape[1] != len(self.columns)):
+            return out.view(np.ndarray)  # a column or a cell: its name no longer applies
+        return out
+
+    def as_dict(self) -> dict[str, np.ndarray]:
+        """The columns as {name: (rows,) array}, in order."""
+        plain = np.asarray(self).view(np.ndarray)
+        return {c: plain[:, i] for i, c in enumerate(self.columns)}
+
+    def items(self) -> Iterator[tuple[str, np.ndarray]]:
+        """(name, column) pairs, in order."""
+        return iter(self.as_dict().items())
+
+    def to_dataframe(self, index: str | None = "step") -> Any:
+        """The table as a pandas DataFrame (pandas is the optional extra
+        ``colswarm[data]``; ImportError saying so if it is missing).
+
+        Parameters
+        ----------
+        index : str or None
+            The column to use as the index (default ``step``, as an integer
+            index); None for a plain range index.
+        """
+        pd = _pandas()
+        df = pd.DataFrame(self.as_dict())
+        if index is not None and index in df.columns:
+            df[index] = df[index].astype("int64")
+            df = df.set_index(index)
+        return df

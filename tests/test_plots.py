@@ -1,0 +1,223 @@
+"""colswarm plot: labels, options, layout (text inside the canvas, no
+overlapping labels) and an image comparison against a reference that was
+looked at (see REFERENCE below)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from colswarm.cli import main
+from colswarm.plots import PlotError, PlotOptions, differing, figures, plot_runs, run_labels
+from colswarm.records import write_run
+from colswarm.simulate import Simulation
+
+from .conftest import small_scenario
+
+DATA = Path(__file__).parent / "data"
+#: Fig. 9 of the two runs of ``two_runs`` at 60 dpi, made by this code and looked
+#: at before it was committed: the obstacle (6, 0.4), R = 1, is an outline with a
+#: light fill drawn over both panels' black paths; panel (e) at ko = 10 shows
+#: paths crossing the disk and red crosses at the positions inside it, its title
+#: counting them; panel (a) at ko = 450 none; axes "x [d]", "y [d]", the
+#: caption "scenario 'small', 36 robots, 150 steps, detect contacts" at the bottom.
+REFERENCE = DATA / "fig9_two_runs.png"
+
+
+@pytest.fixture(scope="module")
+def two_runs():
+    runs = []
+    for pattern, ko in (("a", 450.0), ("e", 10.0)):
+        sc = small_scenario(run={"steps": 150, "record_every": 3})
+        sc = sc.with_overrides({"obstacles.0.ko": ko})
+        runs.append(Simulation(sc, pattern=pattern).run(stability_every=15))
+    return runs
+
+
+def text_problems(fig) -> list[str]:
+    """What is wrong with a figure's text, in words: text (a label, a title, a
+    tick label, a legend) reaching outside the canvas, or two of them
+    overlapping, by their extents as the renderer draws them."""
+    from matplotlib.legend import Legend
+    from matplotlib.text import Text
+
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    canvas = fig.bbox
+    boxes = []
+    legends = [a for a in fig.findobj(Legend)]
+    skip = {id(t) for leg in legends for t in leg.findobj(Text)}
+    for ax in fig.axes:  # tick labels beyond an axis' limits are not drawn
+        for axis in (ax.xaxis, ax.yaxis):
+            lo, hi = sorted(axis.get_view_interval())
+            tol = 1e-9 * max(abs(lo), abs(hi), 1.0)
+            for ticks, locs in ((axis.get_major_ticks(), axis.get_majorticklocs()),
+                                (axis.get_minor_ticks(), axis.get_minorticklocs())):
+                for tick, loc in zip(ticks, locs):
+                    if not lo - tol <= loc <= hi + tol:
+                        skip.update((id(tick.label1), id(tick.label2)))
+    for t in fig.findobj(Text):
+        if id(t) in skip or not t.get_visible() or not t.get_text().strip():
+            continue
+        boxes.append((repr(t.get_text()), t.get_window_extent(renderer)))
+    for leg in legends:
+        if leg.get_visible():
+            boxes.append((f"legend {[t.get_text() for t in leg.get_texts()][:2]}",
+                          leg.get_window_extent(renderer)))
+    problems = []
+    for name, b in boxes:
+        if b.x0 < canvas.x0 - 1 or b.y0 < canvas.y0 - 1 or b.x1 > canvas.x1 + 1 \
+                or b.y1 > canvas.y1 + 1:
+            problems.append(f"{name} outside the canvas")
+    for i, (n1, b1) in enumerate(boxes):
+        for n2, b2 in boxes[i + 1:]:
+            # overlapping by more than a pixel each way (touching is fine)
+            if min(b1.x1, b2.x1) - max(b1.x0, b2.x0) > 1 and \
+                    min(b1.y1, b2.y1) - max(b1.y0, b2.y0) > 1:
+                problems.append(f"{n1} overlaps {n2}")
+    return problems
+
+
+def test_text_problems_finds_overlaps_and_text_outside():
+    """The layout check itself can fail: two titles on top of each other, and
+    a label pushed off the canvas."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(3, 2))
+    ax.set_title("a title")
+    fig.text(0.5, 0.5, "one")
+    fig.text(0.5, 0.5, "two")
+    fig.text(0.99, 0.5, "far off to the right")
+    problems = text_problems(fig)
+    plt.close(fig)
+    assert "'one' overlaps 'two'" in problems
+    assert "'far off to the right' outside the canvas" in problems
+
+
+@pytest.mark.parametrize("overlay, paper", [(False, False), (True, True)])
+def test_figures_have_no_overlapping_or_clipped_text(two_runs, overlay, paper):
+    import matplotlib.pyplot as plt
+
+    figs = figures(two_runs, PlotOptions(overlay=overlay, paper_titles=paper, dpi=100))
+    assert set(figs) == {"fig7_vg", "fig8_trajectories", "fig9_trajectories_zoom",
+                         "fig10_head_x", "fig11_spectral_radius", "formation_error",
+                         "clearance"}
+    try:
+        for name, fig in figs.items():
+            assert text_problems(fig) == [], name
+            if paper and name.startswith("fig"):
+                assert fig.get_suptitle().startswith(f"Fig. {name[3:].split('_')[0]}:"), name
+    finally:
+        for fig in figs.values():
+            plt.close(fig)
+
+
+def test_labels_name_the_parameters_that_differ_and_axes_their_units(two_runs):
+    import matplotlib.pyplot as plt
+
+    assert differing(two_runs) == ["control.pattern", "ko"]
+    assert run_labels(two_runs) == ["(a) conventional, ko = 450", "(e) proposed 1 + 2, ko = 10"]
+    assert run_labels(two_runs, ["A", "B"]) == ["A", "B"]
+    with pytest.raises(PlotError, match="--labels: 1 labels for 2 runs"):
+        run_labels(two_runs, ["A"])
+    figs = figures(two_runs)
+    try:
+        fe = figs["formation_error"]
+        legend = [t.get_text() for t in fe.legends[0].get_texts()]
+        assert legend == ["(a) conventional, ko = 450", "(e) proposed 1 + 2, ko = 10",
+                          "mean over the grid's edges", "max over the grid's edges"]
+        ax = fe.axes[0]
+        # one colour per run, its mean solid and its max dashed
+        lines = [ln for ln in ax.get_lines() if len(ln.get_xdata())]
+        assert [ln.get_linestyle() for ln in lines] == ["-", "--", "-", "--"]
+        assert lines[0].get_color() == lines[1].get_color() != lines[2].get_color()
+        assert ax.get_xlabel() == "step k" and ax.get_ylabel().endswith("[d]")
+        # the clearance has its own axis with a zero line
+        top = figs["clearance"].axes[0]
+        assert any(np.all(np.asarray(ln.get_ydata()) == 0) for ln in top.get_lines())
+        assert figs["fig9_trajectories_zoom"].axes[-1].get_xlabel() == "x [d]"
+        # the caption: what the runs share
+        assert "scenario 'small', 36 robots, 150 steps, detect contacts" in \
+            fe.legends[0].get_title().get_text()
+    finally:
+        for fig in figs.values():
+            plt.close(fig)
+
+
+def test_robots_inside_an_obstacle_are_marked(two_runs):
+    import matplotlib.pyplot as plt
+
+    a, e = two_runs
+    assert a.penetration().centres_inside == 0 < e.penetration().centres_inside
+    figs = figures(two_runs)
+    try:
+        ax_a, ax_e = figs["fig9_trajectories_zoom"].axes
+        assert "inside an obstacle" not in ax_a.get_title()
+        n = int((np.hypot(e.positions[..., 0] - 6.0, e.positions[..., 1] - 0.4) < 1.0).sum())
+        assert ax_e.get_title().endswith(f"{n} recorded positions inside an obstacle (red)")
+        crosses = [ln for ln in ax_e.get_lines() if ln.get_marker() == "x"]
+        assert len(crosses) == 1 and len(crosses[0].get_xdata()) == n
+        # the obstacle is an outline over the paths, its fill translucent
+        (disk,) = ax_e.patches
+        assert disk.get_zorder() > ax_e.collections[0].get_zorder()
+        assert disk.get_facecolor()[3] < 0.5 and disk.get_edgecolor()[3] == 1
+    finally:
+        for fig in figs.values():
+            plt.close(fig)
+
+
+def test_plot_options_formats_and_errors(two_runs, tmp_path, capsys):
+    dirs = [write_run(r, tmp_path / f"r{i}") for i, r in enumerate(two_runs)]
+    args = ["plot", *map(str, dirs), "-o", str(tmp_path / "f")]
+    assert main(args + ["--format", "svg", "--labels", "A,B", "--overlay", "--paper-titles",
+                        "--window", "0,12,-4,4"]) == 0
+    svg = (tmp_path / "f" / "fig9_trajectories_zoom.svg").read_text()
+    assert svg.lstrip().startswith("<?xml") and ">A<" not in svg  # text is drawn as paths
+    assert main(args + ["--format", "pdf", "--dpi", "50"]) == 0
+    assert (tmp_path / "f" / "clearance.pdf").read_bytes().startswith(b"%PDF")
+    assert main(args + ["--dpi", "50"]) == 0
+    from .test_render import read_png
+
+    assert read_png(tmp_path / "f" / "clearance.png").shape[1] == 175  # 3.5 in x 50 dpi
+    capsys.readouterr()
+    for bad, msg in ((["--window", "1,2,3"], "--window 1,2,3: four numbers"),
+                     (["--window", "5,1,0,1"], "--window 5,1,0,1: needs finite XMIN < XMAX"),
+                     (["--labels", "A"], "--labels: 1 labels for 2 runs"),
+                     (["--dpi", "5"], "--dpi 5: an integer from 20 to 2400")):
+        assert main(args + bad) == 2, bad
+        err = capsys.readouterr().err
+        assert msg in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_fig9_matches_the_reference_image(two_runs, tmp_path):
+    """Compared with matplotlib's own image comparison (RMS of the pixel
+    differences).  The reference was looked at (REFERENCE); a filled, opaque
+    obstacle (the old drawing, hiding the paths) differs by far more than the
+    tolerance, which is checked too."""
+    from matplotlib.patches import Circle
+    from matplotlib.testing.compare import compare_images
+
+    from colswarm import plots
+
+    out = plot_runs(two_runs, tmp_path / "now", PlotOptions(dpi=60))
+    new = tmp_path / "now" / "fig9_trajectories_zoom.png"
+    assert new in out
+    assert compare_images(str(REFERENCE), str(new), tol=3) is None
+
+    def filled(ax, r):
+        for o in r.scenario.obstacles:
+            ax.add_patch(Circle((o.x, o.y), o.radius, color="0.55", zorder=4))
+
+    old = plots._obstacles
+    plots._obstacles = filled
+    try:
+        plot_runs(two_runs, tmp_path / "filled", PlotOptions(dpi=60))
+    finally:
+        plots._obstacles = old
+    assert compare_images(str(REFERENCE), str(tmp_path / "filled" / "fig9_trajectories_zoom.png"),
+                          tol=3) is not None
