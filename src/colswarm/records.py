@@ -350,8 +350,13 @@ def writable_folder(folder: Path) -> str | None:
 
 def versions() -> dict[str, str]:
     out = {"python": platform.python_version()}
-    # every package whose version can change the numbers a run writes
-    for pkg in ("colswarm", "numpy", "scipy", "numba", "llvmlite", "pymunk", "tqdm"):
+    # every package whose version can change the numbers a run writes (numpy,
+    # scipy's eigensolvers and KD-tree, numba and its llvmlite compiling the
+    # kernels, pymunk's engine), and those that write the files (tqdm, for
+    # completeness; matplotlib, pygame-ce and imageio-ffmpeg draw figures and
+    # videos from the records, which they do not change)
+    for pkg in ("colswarm", "numpy", "scipy", "numba", "llvmlite", "pymunk", "tqdm",
+                "matplotlib", "pygame-ce", "imageio-ffmpeg"):
         try:
             out[pkg] = metadata.version(pkg)
         except metadata.PackageNotFoundError:
