@@ -259,7 +259,7 @@ def test_plot_fig11(tmp_path, monkeypatch):
         runs[sc.laws(pattern).label] = r.stability
         dirs.append(str(write_run(r, tmp_path / pattern)))
     assert all(np.ptp(st[:, 1]) > 1e-3 for st in runs.values())  # curves, not flat lines
-    assert main(["plot", *dirs, "-o", str(tmp_path / "f")]) == 0
+    assert main(["plot", *dirs, "-o", str(tmp_path / "f"), "--paper-titles", "--dpi", "120"]) == 0
     fig = next(f for f in figures if f._suptitle is not None
                and f._suptitle.get_text().startswith("Fig. 11"))
     overall, zoom = fig.axes[:2]
