@@ -236,6 +236,27 @@ def build_parser() -> argparse.ArgumentParser:
                        help="an existing Dask scheduler: tcp://host:8786 or a scheduler JSON file")
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
 
+    tu = sub.add_parser(
+        "tune", help="tune parameters with Optuna on Dask (local or a cluster)",
+        description="Run (or continue) an Optuna study whose trials are colswarm runs: the "
+                    "parameters, objectives and constraints of a study file, ask/tell with as "
+                    "many trials in flight as Dask workers, stored in OUT/study.db (SQLite). "
+                    "The same command again continues the study: trials a killed process left "
+                    "running are marked failed and asked again, finished ones are kept, and "
+                    "the study stops when --trials trials have finished. Writes "
+                    "OUT/trials.csv, OUT/best.toml, OUT/summary.md and OUT/figures/.",
+    )
+    tu.add_argument("study_file", metavar="STUDY.toml", type=Path)
+    tu.add_argument("--out", type=Path, required=True, metavar="DIR")
+    tu.add_argument("--trials", type=int, metavar="N",
+                    help="finished trials to reach (default: the study file's trials)")
+    where = tu.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, metavar="N",
+                       help="local worker processes (default: the number of CPU cores)")
+    where.add_argument("--scheduler", metavar="ADDRESS|FILE",
+                       help="an existing Dask scheduler: tcp://host:8786 or a scheduler JSON file")
+    tu.add_argument("--quiet", action="store_true", help="no progress bar")
+
     sub.add_parser("schema", help="print the scenario schema (markdown)",
                    description="Print every scenario field with its rule, default and meaning.")
     sub.add_parser("patterns", help="list the paper's five patterns",
@@ -767,6 +788,47 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 1 if s["failed"] else 0
 
 
+def cmd_tune(args: argparse.Namespace) -> int:
+    import os
+
+    from .parallel import SchedulerError
+    from .records import OutputError
+    from .tune import TuneError, load_study, run_tune
+
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers: must be >= 1, not {args.workers}")
+    if args.trials is not None and args.trials < 1:
+        raise UsageError(f"--trials: must be >= 1, not {args.trials}")
+    # the whole study file (every run, every range) is validated before anything is
+    # created, and run_tune reaches the scheduler before it makes --out
+    study = load_study(args.study_file)
+    if args.trials is not None and study.sampler["kind"] == "grid":
+        import math
+
+        size = math.prod(len(p.grid()) for p in study.params)
+        if args.trials > size:
+            raise UsageError(f"--trials {args.trials}: above the grid's {size} points")
+    _check_batch_memory([Scenario.from_dict(r.scenario) for r in study.runs],
+                        args.workers or os.cpu_count() or 1, "run.steps")
+    created = _new_folders(args.out)
+    try:
+        s = run_tune(study, args.out, args.trials, args.workers, args.scheduler,
+                     progress=not args.quiet)
+    except (SchedulerError, OutputError, TuneError) as e:
+        _remove_empty(created)
+        raise UsageError(str(e)) from None
+    states = ", ".join(f"{n} {k}" for k, n in sorted(s["states"].items()))
+    again = (f"; {len(s['interrupted_reasked'])} trial(s) left running by a killed process "
+             "were marked failed and asked again" if s["interrupted_reasked"] else "")
+    best = ("no trial completed" if s["best"] is None else
+            f"best trial {s['best']} ({', '.join(f'{v:.6g}' for v in s['best_values'])})")
+    print(f"Study '{s['name']}': {s['finished']} of {s['requested']} trials finished ({states}); "
+          f"ran {s['ran']}, {s['finished_before']} were finished before{again}; {best}. "
+          f"Wrote {args.out}/trials.csv, {args.out}/summary.md"
+          + (f", {args.out}/best.toml" if s["best"] is not None else "") + ".")
+    return 0 if s["best"] is not None else 1
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     for stream in (sys.stdout, sys.stderr):
         # a terminal that cannot print a character (a non-UTF-8 locale) gets an
@@ -794,6 +856,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return cmd_reproduce(args)
         if args.command == "sweep":
             return cmd_sweep(args)
+        if args.command == "tune":
+            return cmd_tune(args)
         if args.command == "schema":
             print(schema_markdown())
             return 0

@@ -246,7 +246,12 @@ def load_sweep(path: Path) -> Sweep:
 def summarise(folder: Path) -> dict[str, Any]:
     from .records import load_run
 
-    run = load_run(folder)
+    return summarise_run(load_run(folder))
+
+
+def summarise_run(run: dict[str, Any]) -> dict[str, Any]:
+    """The SUMMARY values of a run as colswarm.records.load_run returns it (also
+    used by colswarm.tune on the records of a run cut short at a stage)."""
     m, man = run["metrics"], run["manifest"]
     st = run.get("stability")
     rr, ro = m["contacts_robot_robot"], m["contacts_robot_obstacle"]
