@@ -603,6 +603,7 @@ def run_trial_run(scenario: dict[str, Any], folder: str, stability_every: int | 
         load_checkpoint,
         load_run,
         run_key,
+        start_run,
         write_checkpoint,
         write_run,
     )
@@ -629,6 +630,9 @@ def run_trial_run(scenario: dict[str, Any], folder: str, stability_every: int | 
                     "measures": _partial(state, sc)}
         sim = Simulation(sc, pipelined=False,
                          start_positions=None if state is None else state["p"])
+        # a folder with a run in progress (a killed worker leaves it so): its checkpoint
+        # is then one that `colswarm run --resume` can continue, too
+        start_run(out, sc, sim.laws, sim.contacts_mode, resuming=state is not None)
         k0 = 0 if state is None else int(state["k"])
         saved: dict[str, Any] = {}
         meta = {"scenario": sc.to_dict(), "contacts": sim.contacts_mode,
@@ -683,7 +687,24 @@ def _sampler(study: Study, n_existing: int) -> Any:
     if kind == "cmaes":
         return optuna.samplers.CmaEsSampler(seed=seed,
                                             n_startup_trials=s.get("n_startup_trials", 1))
-    return optuna.samplers.GridSampler({p.name: p.grid() for p in study.params}, seed=seed)
+    return _GridSampler({p.name: p.grid() for p in study.params}, seed=seed)
+
+
+def _grid_sampler_class() -> Any:
+    import optuna
+
+    class GridSampler(optuna.samplers.GridSampler):
+        """Optuna's grid sampler without its study.stop() once the grid is used up
+        (which raises outside study.optimize): the tuner counts the trials itself."""
+
+        def after_trial(self, study: Any, trial: Any, state: Any, values: Any) -> None:
+            return None
+
+    return GridSampler
+
+
+def _GridSampler(search_space: dict[str, list[Any]], seed: int) -> Any:  # noqa: N802
+    return _grid_sampler_class()(search_space, seed=seed)
 
 
 def _constraints_func(trial: Any) -> list[float]:
@@ -1256,10 +1277,10 @@ def write_figures(study: Study, ostudy: Any, out: Path) -> tuple[list[str], list
                 warnings.simplefilter("ignore", ExperimentalWarning)
                 warnings.simplefilter("ignore", UserWarning)
                 ax = make()
-            first = ax.flat[0] if isinstance(ax, np.ndarray) else ax
-            fig = first.figure
-            fig.set_size_inches(max(fig.get_size_inches()[0], 6.4), 4.8)
-            fig.tight_layout()
+                first = ax.flat[0] if isinstance(ax, np.ndarray) else ax
+                fig = first.figure
+                fig.set_size_inches(max(fig.get_size_inches()[0], 6.4), 4.8)
+                fig.tight_layout()
             atomic_write(out / "figures" / name, lambda fh: fig.savefig(fh, format="png", dpi=100))
             plt.close(fig)
             written.append(f"figures/{name}")
