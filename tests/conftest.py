@@ -11,7 +11,9 @@ import pytest
 from colswarm.config import Scenario
 
 ROOT = Path(__file__).resolve().parents[1]
-SCENARIOS = sorted(p for p in (ROOT / "scenarios").glob("*.toml") if "sweep" not in p.name)
+# scenario files; sweep and study files (colswarm tune) name a base scenario
+SCENARIOS = sorted(p for p in (ROOT / "scenarios").glob("*.toml") if "sweep" not in p.name
+                   and not re.search(r'(?m)^base\s*=', p.read_text()))
 SWEEPS = sorted((ROOT / "scenarios").glob("*sweep*.toml"))
 FUZZ_CASES = [0]  # scenario documents tried by tests/test_fuzz.py
 

@@ -674,7 +674,7 @@ def _sampler(study: Study, n_existing: int) -> Any:
     seed = (study.seed + 1_000_003 * n_existing) % 2**32
     s = study.sampler
     kind = s["kind"]
-    cons = _constraints_func if study.constraints else None
+    cons = _constraints_func if study.constraints and not _set_constraint_api() else None
     if kind == "tpe":
         return optuna.samplers.TPESampler(
             seed=seed, n_startup_trials=s.get("n_startup_trials", 10),
@@ -687,7 +687,7 @@ def _sampler(study: Study, n_existing: int) -> Any:
     if kind == "cmaes":
         return optuna.samplers.CmaEsSampler(seed=seed,
                                             n_startup_trials=s.get("n_startup_trials", 1))
-    return _GridSampler({p.name: p.grid() for p in study.params}, seed=seed)
+    return _grid_sampler({p.name: p.grid() for p in study.params}, seed=seed)
 
 
 def _grid_sampler_class() -> Any:
@@ -703,12 +703,28 @@ def _grid_sampler_class() -> Any:
     return GridSampler
 
 
-def _GridSampler(search_space: dict[str, list[Any]], seed: int) -> Any:  # noqa: N802
+def _grid_sampler(search_space: dict[str, list[Any]], seed: int) -> Any:
     return _grid_sampler_class()(search_space, seed=seed)
 
 
 def _constraints_func(trial: Any) -> list[float]:
     return list(trial.user_attrs.get("constraints", [1e300]))
+
+
+def _set_constraint_api() -> bool:
+    """Whether Optuna takes constraints through Trial.set_constraint (5.0, which
+    deprecates the samplers' constraints_func) rather than constraints_func (4.x)."""
+    import optuna
+
+    return hasattr(optuna.trial.Trial, "set_constraint")
+
+
+def _set_constraints(study: Study, trial: Any, values: list[float]) -> None:
+    """The trial's constraint values (<= 0: met), for the samplers and for us."""
+    trial.set_user_attr("constraints", values)
+    if _set_constraint_api():
+        for c, v in zip(study.constraints, values):
+            trial.set_constraint(c.name, v)
 
 
 def _pruner(study: Study) -> Any:
@@ -914,7 +930,7 @@ class Tuner:
             self.finish_failed(trial, "failed", f"objective {missing[0].name}: the metric "
                                f"{missing[0].metric} has no finite value on its runs", metrics)
             return
-        trial.set_user_attr("constraints", [c.violation(metrics) for c in self.study.constraints])
+        _set_constraints(self.study, trial, [c.violation(metrics) for c in self.study.constraints])
         trial.set_user_attr(STATUS, "complete")
         self.ostudy.tell(trial, values)
 
@@ -926,7 +942,7 @@ class Tuner:
         trial.set_user_attr(STATUS, status)
         trial.set_user_attr("reason", reason)
         trial.set_user_attr("metrics", metrics)
-        trial.set_user_attr("constraints", [1e300] * len(self.study.constraints))
+        _set_constraints(self.study, trial, [1e300] * len(self.study.constraints))
         if self.study.penalty is not None:
             self.ostudy.tell(trial, list(self.study.penalty))
         else:
@@ -963,7 +979,9 @@ def run_tune(study: Study | Path | str, out: Path, trials: int | None = None,
             raise ValueError(f"--trials {total}: above the grid's {size} points")
     if workers is not None and workers < 1:
         raise ValueError(f"workers: must be >= 1, not {workers}")
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    # Optuna's own log lines (a trial finished, a plot with no feasible trial) would
+    # interleave with the progress bar; what they say is in trials.csv and summary.md
+    optuna.logging.set_verbosity(optuna.logging.ERROR)
     out = Path(out)
     t_start = time.perf_counter()
     with ExitStack() as stack:
@@ -1316,7 +1334,8 @@ def write_figures(study: Study, ostudy: Any, out: Path) -> tuple[list[str], list
     if len(names) in (2, 3):
         save("pareto.png", lambda: vm.plot_pareto_front(
             ostudy, target_names=names,
-            constraints_func=_constraints_func if study.constraints else None))
+            constraints_func=_constraints_func if study.constraints and not _set_constraint_api()
+            else None))
     elif len(names) > 3:
         notes.append("pareto.png not drawn: a Pareto front is drawn for 2 or 3 objectives")
     return written, notes
