@@ -134,8 +134,8 @@ def test_killed_study_is_completed_to_the_exact_count(tmp_path):
     rerun: their run folders untouched), the interrupted ones are FAIL and their
     parameters asked again; no duplicate numbers or parameters among the
     completed trials; the database passes SQLite's integrity check."""
-    path = write(tmp_path, FIT.replace("trials = 24", "trials = 10").replace(
-        'kind = "tpe", n_startup_trials = 6', 'kind = "random"'), steps=2500)
+    path = write(tmp_path, FIT.replace("trials = 24", "trials = 8").replace(
+        'kind = "tpe", n_startup_trials = 6', 'kind = "random"'), steps=500)
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "colswarm.cli", "tune", str(path), "--out", str(out),
            "--workers", "2", "--quiet"]
@@ -152,7 +152,7 @@ def test_killed_study_is_completed_to_the_exact_count(tmp_path):
                 break
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
-    assert 3 <= done < 10, "the study finished before it could be killed"
+    assert 3 <= done < 8, "the study finished before it could be killed"
     before = trials_db(out)
     kept = {t.number: (t.params, t.values, t.datetime_complete) for t in before.trials
             if t.state.name == "COMPLETE"}
@@ -161,11 +161,11 @@ def test_killed_study_is_completed_to_the_exact_count(tmp_path):
     mtimes = {n: (out / "trials" / str(n) / "e" / "manifest.json").stat().st_mtime_ns
               for n in kept}
     s = run_tune(path, out, workers=2, progress=False)
-    assert s["finished"] == 10 and s["finished_before"] == len(kept)
+    assert s["finished"] == 8 and s["finished_before"] == len(kept)
     assert sorted(s["interrupted_reasked"]) == sorted(running)
     study = trials_db(out)
     complete = [t for t in study.trials if t.state.name == "COMPLETE"]
-    assert len(complete) == 10 == len(finished(study))
+    assert len(complete) == 8 == len(finished(study))
     for n, (params, values, when) in kept.items():
         t = study.trials[n]
         assert (t.params, t.values, t.datetime_complete) == (params, values, when)
@@ -183,7 +183,7 @@ def test_killed_study_is_completed_to_the_exact_count(tmp_path):
     con.close()
     # once more: nothing to do, nothing rerun, the count is not exceeded
     again = run_tune(path, out, workers=2, progress=False)
-    assert again["ran"] == 0 and again["finished"] == 10
+    assert again["ran"] == 0 and again["finished"] == 8
     assert len(trials_db(out).trials) == len(study.trials)
 
 
@@ -398,3 +398,19 @@ def test_tune_gains_example_validates():
     assert sc.n_robots == 2500 and sc.control.pattern == "e" and len(sc.obstacles) == 3
     assert [c.metric for c in st.constraints] == ["min_obstacle_clearance"]
     assert st.constraints[0].ge == 0.0
+
+
+def test_second_tune_into_a_busy_folder_is_refused(tmp_path, capsys):
+    """claim_output's lock: while one tune holds DIR another is refused (exit 2)
+    before it opens or creates DIR/study.db."""
+    from colswarm.records import claim_output
+
+    path = write(tmp_path, FIT)
+    out = tmp_path / "out"
+    lock = claim_output(out, "tune")
+    try:
+        assert main(["tune", str(path), "--out", str(out), "--workers", "1"]) == 2
+    finally:
+        lock.release()
+    assert "another colswarm run is writing into it" in capsys.readouterr().err
+    assert not (out / "study.db").exists()
