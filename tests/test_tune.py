@@ -96,13 +96,14 @@ def trials_db(out):
     return optuna.load_study(study_name=name, storage=storage)
 
 
-def test_tiny_study_finds_the_closed_form_optimum_and_best_toml_runs(tmp_path, capsys):
+def test_tiny_study_finds_the_closed_form_optimum_and_best_toml_runs(tmp_path, scheduler,
+                                                                     capsys):
     """Catches: parameters not reaching the run (the value of each trial must be
     the closed form at its kg), values not told to the sampler (no convergence),
     a best.toml that is not the best trial's scenario, or one `run` refuses."""
     path = write(tmp_path, FIT)
     out = tmp_path / "out"
-    assert main(["tune", str(path), "--out", str(out), "--workers", "2", "--quiet"]) == 0
+    assert main(["tune", str(path), "--out", str(out), "--scheduler", scheduler, "--quiet"]) == 0
     assert "24 of 24 trials finished (24 complete)" in capsys.readouterr().out
     study = trials_db(out)
     for t in study.trials:
@@ -128,7 +129,7 @@ def test_tiny_study_finds_the_closed_form_optimum_and_best_toml_runs(tmp_path, c
     assert f"## Best: trial {best.number}" in summary and "importances.png not drawn" in summary
 
 
-def test_killed_study_is_completed_to_the_exact_count(tmp_path):
+def test_killed_study_is_completed_to_the_exact_count(tmp_path, scheduler):
     """kill -9 with trials in flight, then the same command: the study reaches
     exactly the requested count; trials finished before the kill are kept (not
     rerun: their run folders untouched), the interrupted ones are FAIL and their
@@ -138,7 +139,7 @@ def test_killed_study_is_completed_to_the_exact_count(tmp_path):
         'kind = "tpe", n_startup_trials = 6', 'kind = "random"'), steps=500)
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "colswarm.cli", "tune", str(path), "--out", str(out),
-           "--workers", "2", "--quiet"]
+           "--scheduler", scheduler, "--quiet"]
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
     proc = subprocess.Popen(cmd, start_new_session=True, env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
@@ -160,7 +161,7 @@ def test_killed_study_is_completed_to_the_exact_count(tmp_path):
     assert running, "no trial was in flight at the kill"
     mtimes = {n: (out / "trials" / str(n) / "e" / "manifest.json").stat().st_mtime_ns
               for n in kept}
-    s = run_tune(path, out, workers=2, progress=False)
+    s = run_tune(path, out, scheduler=scheduler, progress=False)
     assert s["finished"] == 8 and s["finished_before"] == len(kept)
     assert sorted(s["interrupted_reasked"]) == sorted(running)
     study = trials_db(out)
@@ -182,7 +183,7 @@ def test_killed_study_is_completed_to_the_exact_count(tmp_path):
     assert con.execute("PRAGMA integrity_check").fetchone() == ("ok",)
     con.close()
     # once more: nothing to do, nothing rerun, the count is not exceeded
-    again = run_tune(path, out, workers=2, progress=False)
+    again = run_tune(path, out, scheduler=scheduler, progress=False)
     assert again["ran"] == 0 and again["finished"] == 8
     assert len(trials_db(out).trials) == len(study.trials)
 
