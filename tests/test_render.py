@@ -380,9 +380,12 @@ def test_field_is_strongest_at_the_obstacle_and_falls_off():
     """The underlay shades by log(1 + V) / log(1 + ko), V = ko exp(-d^2 / sigma_o):
     red = 255 - 90 level.  With ko = 1000, sigma_o = 100: d = 10 -> 179,
     d = 20 -> 217, d = 30 -> 254 (to a unit or two: the field is evaluated per
-    4 x 4 block), the same in every direction about the obstacle's centre."""
+    4 x 4 block), the same in every direction about the obstacle's centre.
+    Pattern (a) (the circular (22), w = 1) with a detection range D past the
+    frame, so that the potential is in force everywhere."""
     sc = Scenario.from_dict({
         "formation": {"ranks": 1, "files": 1, "head_x": 5.0, "center_y": 5.0, "spacing": 1.0},
+        "control": {"pattern": "a", "D": 1000.0},
         "obstacles": [{"x": 100.0, "y": 60.0, "radius": 1.0, "ko": 1000.0, "sigma_o": 100.0}],
     })
     fr = FrameRenderer(sc, "x", VideoOptions(field=True, trails=False), (0.0, 160.0, 0.0, 90.0))
@@ -403,6 +406,42 @@ def test_field_is_strongest_at_the_obstacle_and_falls_off():
     assert reds == sorted(reds) and reds[0] < 170 and reds[-1] >= 250
     # mirrored in y (a flipped underlay) the strongest shade would be at row 480
     assert img[480, cx + 16, 0] > 250
+
+
+def test_field_is_the_potential_in_force():
+    """The underlay's field for (e) is the controller's own (25): at each point,
+    ko w ah exp(-[dx^2 / (sigma_o + sigma_x) + dy^2 / (sigma_o + sigma_y)]) with
+    w, ah, sigma_x, sigma_y those Controller.obstacle_shape gives a robot there;
+    as a selected robot sees it, the same shape frozen at that robot.  Behind the
+    obstacle (theta >= theta_s) and beyond D it is 0, which (22) with w = 1 is not."""
+    from colswarm.controller import Controller
+    from colswarm.render import obstacle_field
+
+    sc = small_scenario(control={"pattern": "e"})
+    o = sc.obstacles[0]
+    xs, ys = np.meshgrid(np.linspace(-8, 20, 29), np.linspace(-9, 9, 19), indexing="ij")
+    V = obstacle_field(sc, xs, ys)
+    ctrl = Controller(sc, sc.laws())
+    pts = np.stack([xs.ravel(), ys.ravel()], axis=1)
+    diff = pts[:, None, :] - ctrl.po[None]
+    dist = np.sqrt((diff ** 2).sum(-1))
+    detected = dist - ctrl.r - ctrl.R[None] <= sc.control.D
+    strength, wx, wy = ctrl.obstacle_shape(diff, dist, detected)
+    with np.errstate(all="ignore"):
+        want = np.where(strength[:, 0] != 0, strength[:, 0] * np.exp(
+            -(diff[:, 0, 0] ** 2 / wx[:, 0] + diff[:, 0, 1] ** 2 / wy[:, 0])), 0.0)
+    assert np.allclose(V.ravel(), want, rtol=1e-12, atol=0)
+    assert V[xs > o.x + 1].max() == 0.0  # passed it: w(theta >= theta_s) = 0
+    assert V[np.abs(xs - 0) < 1e-9].max() > 0  # ahead, in range: in force
+    # as the robot at (0, 1) sees it: its frozen shape, evaluated everywhere
+    at = np.array([0.0, 1.0])
+    Va = obstacle_field(sc, xs, ys, at)
+    d0 = at - ctrl.po[0]
+    s, wx0, wy0 = ctrl.obstacle_shape(d0[None, None], np.hypot(*d0)[None, None],
+                                      np.array([[True]]))
+    want = s[0, 0] * np.exp(-((xs - o.x) ** 2 / wx0[0, 0] + (ys - o.y) ** 2 / wy0[0, 0]))
+    assert np.allclose(Va, want, rtol=1e-12, atol=0)
+    assert wx0[0, 0] != wy0[0, 0]  # elliptic, not the circle of (22)
 
 
 # ------------------------------------------------------------ temp files

@@ -259,7 +259,9 @@ def _video_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--follow", action="store_true", help="a window that follows the swarm in x")
     g.add_argument("--no-trails", action="store_true", help="draw no trajectory trails")
     g.add_argument("--field", action="store_true",
-                   help="underlay the obstacle potential (22) with w = 1")
+                   help="underlay the obstacle potential in force for the pattern ((22) or "
+                        "(25), with the detection (18), the angle weight (24) and the elliptic "
+                        "widths, as a robot at each point sees them)")
     g.add_argument("--colour", choices=["plain", "error"], default="plain",
                    help="'error' shades robots from black to red by formation error")
 

@@ -404,6 +404,8 @@ def manifest(result: RunResult) -> dict[str, Any]:
             "max_spectral_radius": max_rho,
         },
         "metrics_columns": list(COLUMNS),
+        # parameters changed between steps (Simulation.set), only when some were
+        **({"changes": result.changes} if result.changes else {}),
         "versions": versions(),
         "git_revision": git_revision(),
         "timing": {

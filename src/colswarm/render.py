@@ -95,7 +95,7 @@ class VideoOptions:
     window: tuple[float, float, float, float] | None = None  # xmin, xmax, ymin, ymax
     follow: bool = False  # a window that follows the swarm in x
     trails: bool = True
-    field: bool = False  # underlay of the obstacle potential (22), w = 1
+    field: bool = False  # underlay of the obstacle potential in force (obstacle_field)
     colour: str = "plain"  # "plain" or "error": shade robots by formation error
     preset: str = "veryfast"  # libx264 preset
 
@@ -206,6 +206,43 @@ def trajectory_window(sc: Scenario, positions: np.ndarray,
     return fit_window(min(xs), max(xs), min(ys), max(ys), size)
 
 
+def obstacle_field(sc: Scenario, X: np.ndarray, Y: np.ndarray,
+                   at: np.ndarray | None = None) -> np.ndarray:
+    """The obstacle potential in force, Vo(r) of (22) or (25) for the scenario's
+    laws, at the points (X, Y): with the detection ah (18), the angle weight w
+    (24) and the elliptic widths sigma_x, sigma_y (25) where the pattern uses
+    them, frozen as (26) freezes them: at a robot standing at each point
+    (``at`` None: the potential a robot there is pushed by), or at the robot
+    at ``at`` (2,) (the field that one robot sees everywhere)."""
+    from .laws import potentials as pot
+
+    laws, c = sc.laws(), sc.control
+    r = sc.robot.radius
+    V = np.zeros_like(X, dtype=float)
+    for o in sc.obstacles:
+        R = np.array([o.radius])
+        if at is None:
+            diff = np.stack([X - o.x, Y - o.y], axis=-1).reshape(-1, 1, 2)
+        else:
+            diff = np.array([[[at[0] - o.x, at[1] - o.y]]], dtype=float)
+        dist = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2)
+        strength = o.ko * pot.detection(dist, r, R, c.D)
+        sx = sy = np.zeros_like(dist)
+        if laws.potential in ("angle", "elliptic"):
+            theta = pot.relative_angle(diff, dist)
+            strength = strength * pot.angle_weight(theta, c.cs, c.theta_s, c.c0)
+            if laws.potential == "elliptic":
+                sx, sy = pot.elliptic_widths(theta, dist, R, r, c.kx, c.ky, c.theta_s)
+        shape = X.shape if at is None else ()
+        strength, wx, wy = (np.reshape(v[:, 0], shape) for v in
+                            (strength, o.sigma_o + sx, o.sigma_o + sy))
+        on = strength != 0.0  # elsewhere the widths need not be positive (not in force)
+        with np.errstate(all="ignore"):
+            g = np.exp(-((X - o.x) ** 2 / wx + (Y - o.y) ** 2 / wy))
+        V += np.where(on, strength * np.where(on, g, 0.0), 0.0)
+    return V
+
+
 def nice_length(span: float) -> float:
     """A round length (1, 2 or 5 times a power of ten) near span / 8."""
     target = span / 8
@@ -255,6 +292,9 @@ class FrameRenderer:
         self.trail.fill(WHITE)
         self.trail.set_colorkey(WHITE)
         self.base: Any = None
+        # the --field underlay: the shape in force at each point (None) or as the
+        # robot at this position (2,) sees it (the viewer's selected robot)
+        self.field_at: np.ndarray | None = None
         self.obstacle_mask: np.ndarray | None = None  # (W, H), with the background
         self.font = pg.font.Font(None, max(14, self.H // 36))
         self.prev: np.ndarray | None = None
@@ -319,9 +359,7 @@ class FrameRenderer:
             cx = self.x0 + (np.arange(0, self.W, f) + f / 2) / self.scale
             cy = self.y_top - (np.arange(0, self.H, f) + f / 2) / self.scale
             X, Y = np.meshgrid(cx, cy, indexing="ij")
-            V = np.zeros_like(X)
-            for o in self.sc.obstacles:
-                V += o.ko * np.exp(-((X - o.x) ** 2 + (Y - o.y) ** 2) / o.sigma_o)
+            V = obstacle_field(self.sc, X, Y, self.field_at)
             kmax = max(o.ko for o in self.sc.obstacles) or 1.0
             level = np.clip(np.log1p(V) / np.log1p(kmax), 0.0, 1.0)
             level = np.repeat(np.repeat(level, f, 0), f, 1)[: self.W, : self.H]

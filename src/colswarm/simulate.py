@@ -4,24 +4,35 @@
     result = sim.run(steps=200)
     result.positions.shape   # (frames, N, 2)
 
+or step by step (what ``colswarm view`` and the scripts in scenarios/ use):
+
+    sim = Simulation(scenario, pattern="a")
+    sim.state.k, sim.state.positions, sim.state.uo, sim.state.metrics["Vg"]
+    state = sim.step()                  # k -> k + 1
+    for state in sim.steps(50): ...     # 50 more
+    sim.set("control.pattern", "e")     # validated like --set; from this step on
+    result = sim.result()               # what was stepped, as a RunResult
+
 At every step k = 0..K the controller evaluates u[k] at p[k], the metrics of
 state p[k] are recorded (using what the controller computed), and, unless
-k = K, the world is commanded p[k+1] = p[k] + u[k].
+k = K, the world is commanded p[k+1] = p[k] + u[k].  ``run`` is a loop over
+the same stepper, with the progress bar, checkpoints and the stop request.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from typing import Self
 
 import numpy as np
 from tqdm import tqdm
 
 from . import kernels
-from .config import HASH_CELLS, Scenario
-from .controller import Control, Controller
+from .config import HASH_CELLS, Scenario, ScenarioError
+from .controller import Control, Controller, Geometry
 from .laws.potentials import sqnorm
 from .metrics import COLUMNS, MetricsRecorder
 from .patterns import Laws
@@ -97,6 +108,8 @@ class RunResult:
     steps_requested: int = -1
     record_every: int = 1
     stability_every: int | None = None
+    # parameters changed between steps (Simulation.set): {"step", "key", "value"}
+    changes: list[dict[str, object]] = field(default_factory=list)
 
     @property
     def steps_per_second(self) -> float:
@@ -133,12 +146,373 @@ def step_problem(k: int, control: Control, u: np.ndarray, bound: float,
     return f"diverged at step {k}: {controller.grid.label(i)}: {what}"
 
 
+@dataclass(frozen=True)
+class State:
+    """The simulation at step k: positions p[k], the four terms of u[k] per robot
+    (each (N, 2)), the row of metrics.csv of state k by column name, and the
+    engine's contacts at p[k]."""
+
+    k: int
+    positions: np.ndarray
+    control: Control
+    metrics: Mapping[str, float]
+    contacts: Contacts
+
+    @property
+    def uf(self) -> np.ndarray:
+        return self.control.uf
+
+    @property
+    def ug(self) -> np.ndarray:
+        return self.control.ug
+
+    @property
+    def uc(self) -> np.ndarray:
+        return self.control.uc
+
+    @property
+    def uo(self) -> np.ndarray:
+        return self.control.uo
+
+    @property
+    def u(self) -> np.ndarray:
+        return self.control.u
+
+
+class _Grow:
+    """Rows of a fixed shape, growing by doubling when the number of steps is
+    not known in advance (a run knows it: no growth there)."""
+
+    def __init__(self, shape: tuple[int, ...], capacity: int, zero: bool = False):
+        self.a = (np.zeros if zero else np.empty)((max(capacity, 1), *shape))
+        self.zero = zero
+
+    def ensure(self, n: int) -> np.ndarray:
+        if n > len(self.a):
+            grown = (np.zeros if self.zero else np.empty)((max(n, 2 * len(self.a)), *self.a.shape[1:]))
+            grown[: len(self.a)] = self.a
+            self.a = grown
+        return self.a
+
+
+# the scenario fields that shape the pymunk world or the grid: fixed once built
+_FIXED = ("formation.", "robot.", "run.contacts", "run.substeps")
+_FIXED_OBSTACLE = ("x", "y", "radius")
+
+
+class _Stepper:
+    """The state of one run of a Simulation and the work of one step, shared by
+    ``Simulation.run``, ``Simulation.step`` and the viewer.
+
+    A step k -> k + 1 (``advance``) computes u[k], hands the engine its step in
+    a thread (pipelined), records state k (``record``: contacts, metrics row,
+    frame, stability) while the engine steps, evaluates the controller at the
+    predicted p[k+1] and checks it against the engine.  ``record`` of the new
+    state k + 1 is left to the next ``advance`` (where it overlaps the engine
+    again) unless someone asks for it first (``Simulation.state``)."""
+
+    def __init__(self, sim: Simulation, steps: int | None, record_every: int,
+                 on_frame: Callable[[int, np.ndarray], None] | None,
+                 stability_every: int | None, resume: dict[str, np.ndarray] | None):
+        sc = sim.scenario
+        self.sim = sim
+        self.scenario0 = sc
+        self.K = steps
+        self.every = record_every
+        self.on_frame = on_frame
+        self.stability_every = stability_every or None
+        self.ctrl, self.world = sim.controller, sim.world
+        n_frames = (steps // record_every + 2) if steps is not None else 16
+        cap = steps + 1 if steps is not None else 64
+        self.frames = _Grow((sc.n_robots, 2), n_frames)
+        self.recorded: list[int] = []  # the step of each stored frame
+        self.rows = _Grow((len(COLUMNS),), cap)
+        self.part_times = _Grow((len(PARTS),), cap + 1, zero=True)  # seconds per step and part
+        self.step_wall = _Grow((), cap + 1, zero=True)  # seconds of wall time per step
+        self.n_rows = 0
+        self.changes: list[dict[str, object]] = []
+        p = self.world.positions()
+        self.p = self.last_p = p
+        # how far from the origin the robots are: a robot must never be stepped past
+        # the engine's hash range (colswarm.config.HASH_CELLS), where pymunk hangs
+        self.reach = max(float(p.max()), -float(p.min())) if p.size else 0.0
+        self.contacts = self.world.query_contacts()
+        self.prev_u: np.ndarray | None = None
+        self.metrics = MetricsRecorder(self.ctrl, plain=sim.plain)
+        self.k = 0
+        self.stab_rows: list[tuple[float, ...]] = []
+        self.solver = None
+        if stability_every:
+            from .stability import SpectrumSolver
+
+            self.solver = SpectrumSolver()
+        if resume is not None:
+            self._resume(resume)
+        self.k_start = self.k
+        self.pool = ThreadPoolExecutor(1, thread_name_prefix="colswarm-engine") \
+            if sim.pipelined else None
+        # (arbiters or contacts, positions, step) of the last engine step
+        self.pending: list = []
+        self.filter_in_engine = True
+        self.control: Control | None = None
+        self.geom: Geometry | None = None
+        self.recorded_row = False  # row k is in self.rows
+        self.failed: str | None = None  # why no further step can be taken
+
+    def _resume(self, resume: dict[str, np.ndarray]) -> None:
+        k = int(resume["k"])
+        if not np.array_equal(resume["p"], self.p) or (self.K is not None and k > self.K):
+            raise ValueError("resume: the simulation must start at the state's positions "
+                             "and the state must be within the run")
+        self.k = k
+        self.prev_u = resume.get("prev_u")
+        self.contacts = Contacts(resume["contacts_rr"].astype(np.intp),
+                                 resume["contacts_ro"].astype(np.intp))
+        self.n_rows = k
+        self.rows.ensure(k)[:k] = resume["rows"]
+        self.recorded = [int(v) for v in resume["recorded"]]
+        self.frames.ensure(len(self.recorded))[: len(self.recorded)] = resume["frames"]
+        self.stab_rows = [tuple(r) for r in resume["stab_rows"]]
+        self.part_times.ensure(k + 1)[:k] = resume["part_times"]
+        self.step_wall.ensure(k + 1)[:k] = resume["step_wall"]
+        self.metrics.set_state(_sub(resume, "metrics/"))
+        if self.solver is not None:
+            self.solver.set_state(_sub(resume, "solver/"))
+        self.last_p = self.metrics.prev_p if self.metrics.prev_p is not None else self.p
+
+    # ------------------------------------------------------------- the parts
+    def begin(self) -> None:
+        """The controller at the first state (once)."""
+        if self.control is None:
+            t0 = time.perf_counter()
+            self.control, self.geom = self.ctrl(self.p)
+            self.part_times.ensure(self.k + 1)[self.k, T_CONTROLLER] = time.perf_counter() - t0
+
+    def engine(self, u: np.ndarray, filter_here: bool) -> tuple[np.ndarray, object, float, float]:
+        """Step the engine and read its arbiters; filter them into the contacts
+        here, or (filter_here False) later in the main thread while the engine
+        takes its next step: whichever thread has time to spare."""
+        world = self.world
+        t = time.perf_counter()
+        q = world.step(u)
+        t_mid = time.perf_counter()
+        ids = world.arbiters()
+        found = world.contacts_from(ids, q) if filter_here else ids
+        return q, found, t_mid - t, time.perf_counter() - t_mid
+
+    def settle(self) -> Contacts:
+        """The contacts of the current state (filtering them if the engine
+        thread left that to this one)."""
+        if self.pending:
+            found, q, step = self.pending.pop()
+            if isinstance(found, Contacts):
+                self.contacts = found
+            else:
+                t = time.perf_counter()
+                self.contacts = self.world.contacts_from(found, q)
+                self.part_times.a[step, T_CONTACTS] += time.perf_counter() - t
+        return self.contacts
+
+    def record(self) -> float:
+        """Record state k (once): its contacts, its metrics row, its frame if
+        due, its spectrum if due.  Returns the seconds spent settling the
+        contacts (they count as contacts, not metrics)."""
+        if self.recorded_row:
+            return 0.0
+        self.begin()
+        k, p = self.k, self.p
+        t1 = time.perf_counter()
+        contacts = self.settle()
+        t_settle = time.perf_counter() - t1
+        assert self.geom is not None
+        self.rows.ensure(k + 1)[k] = self.metrics(k, p, self.geom, contacts, self.prev_u)
+        self.n_rows, self.last_p, self.recorded_row = k + 1, p, True
+        if k % self.every == 0 or k == self.K:
+            self.frames.ensure(len(self.recorded) + 1)[len(self.recorded)] = p
+            self.recorded.append(k)
+            if self.on_frame is not None:
+                self.on_frame(k, p)
+        t_m = time.perf_counter()
+        if self.solver is not None and k % self.stability_every == 0:  # type: ignore[operator]
+            from .stability import linearise
+
+            spec = self.solver(linearise(self.ctrl, p, self.geom))
+            self.stab_rows.append((k, spec.spectral_radius, spec.max_real,
+                                   int(spec.symmetric), spec.iterations))
+        t2 = time.perf_counter()
+        pt = self.part_times.ensure(k + 1)
+        pt[k, T_METRICS] += t_m - t1 - t_settle
+        pt[k, T_STABILITY] += t2 - t_m
+        self.step_wall.ensure(k + 1)[k] += t2 - t1
+        return t_settle
+
+    def advance(self) -> None:
+        """One step k -> k + 1, recording state k on the way; Diverged (with
+        state k recorded) if u[k] or the engine's answer is not a step to take."""
+        if self.failed is not None:
+            raise Diverged(self.failed)
+        self.begin()
+        try:
+            self._advance()
+        except Diverged as e:
+            self.failed = str(e)
+            raise
+        except BaseException:
+            self.failed = f"interrupted during step {self.k}"
+            raise
+
+    def _advance(self) -> None:
+        sc, ctrl, world = self.sim.scenario, self.ctrl, self.world
+        k, p, control = self.k, self.p, self.control
+        assert control is not None
+        t1 = time.perf_counter()
+        u = np.empty_like(p)
+        fine = kernels.combine(control.uf, control.ug, control.uc, control.uo,
+                               sc.run.max_step, u)  # u = control.u, checked
+        problem = job = None
+        if not fine:
+            problem = step_problem(k, control, u, sc.run.max_step, ctrl)
+        limit = sc.coord_limit
+        if problem is None and self.reach + sc.run.max_step > limit \
+                and float(np.abs(p + u).max()) > limit:  # rare: near the edge only
+            problem = (f"diverged at step {k}: a robot would leave +-{limit:.3g} (runaway: "
+                       "the engine's spatial hash cannot hold coordinates beyond "
+                       f"{HASH_CELLS:.3g} cells of {sc.engine_cell:.3g})")
+        if problem is None and self.pool is not None:
+            # the engine steps k -> k + 1 in its thread while this one
+            # records state k and evaluates the controller at k + 1
+            job = self.pool.submit(self.engine, u, self.filter_in_engine)
+        t_pre = time.perf_counter() - t1
+        pt = self.part_times.ensure(k + 2)
+        pt[k, T_METRICS] += t_pre  # computing and checking u counts with the metrics
+        self.record()
+        if problem is not None:
+            raise Diverged(problem)
+        t1 = time.perf_counter()
+        t_ctrl = 0.0
+        if job is not None:
+            # Where no contact holds them back the engine puts the robots at
+            # world.predict(p, u), bit for bit (in detect mode always: it resolves
+            # nothing).  Evaluate the controller there while the engine steps
+            # (pymunk and the kernels release the GIL), then check the engine
+            # agrees.
+            p_next = world.predict(p, u)
+            t3 = time.perf_counter()
+            next_control, next_geom = ctrl(p_next)
+            t_ctrl = time.perf_counter() - t3
+            p_eng, ids, t_eng, t_con = job.result()
+            same, finite = kernels.same_and_finite(p_next, p_eng)
+            p_next = p_eng
+        else:
+            p_next, ids, t_eng, t_con = self.engine(u, True)
+            same, finite = False, bool(np.all(np.isfinite(p_next)))
+        if not finite:
+            raise Diverged(f"diverged at step {k}: the engine returned non-finite positions")
+        self.reach = max(float(p_next.max()), -float(p_next.min()))
+        if not same:  # no prediction, or a contact was resolved
+            t3 = time.perf_counter()
+            if job is not None:  # only the robots held back differ
+                next_control, next_geom = ctrl.update(p_next, next_control, next_geom,
+                                                       in_place=True)
+            else:
+                next_control, next_geom = ctrl(p_next)
+            t_ctrl += time.perf_counter() - t3
+        pt = self.part_times.a
+        pt[k, T_ENGINE], pt[k, T_CONTACTS] = t_eng, t_con
+        self.pending.append((ids, p_next, k))
+        # the contacts go to the thread that waited for the other last step
+        self.filter_in_engine = t_eng + t_con < pt[k, T_METRICS] + t_ctrl
+        pt[k + 1, T_CONTROLLER] = t_ctrl
+        self.step_wall.a[k] += t_pre + time.perf_counter() - t1
+        self.prev_u, self.p = u, p_next
+        self.control, self.geom = next_control, next_geom
+        self.k = k + 1
+        self.recorded_row = False
+
+    def state(self) -> State:
+        self.record()
+        assert self.control is not None
+        row = self.rows.a[self.k]
+        return State(self.k, self.p, self.control, dict(zip(COLUMNS, row.tolist())),
+                     self.contacts)
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """The full state at the top of step k (before its row is recorded), for
+        a checkpoint that ``Simulation.run(resume=...)`` continues from."""
+        if self.recorded_row or self.changes:
+            raise RuntimeError("a checkpoint is taken at the top of a step of a run "
+                               "without parameter changes")
+        k = self.k
+        self.settle()
+        state: dict[str, np.ndarray] = {
+            "k": np.array(k), "p": self.p, "contacts_rr": self.contacts.robot_robot,
+            "contacts_ro": self.contacts.robot_obstacle, "rows": self.rows.a[:k],
+            "recorded": np.array(self.recorded, dtype=np.int64),
+            "frames": self.frames.a[: len(self.recorded)],
+            "stab_rows": np.array(self.stab_rows, dtype=float).reshape(-1, 5),
+            "part_times": self.part_times.a[:k], "step_wall": self.step_wall.a[:k],
+        }
+        if self.prev_u is not None:
+            state["prev_u"] = self.prev_u
+        for prefix, part in (("metrics/", self.metrics), ("solver/", self.solver)):
+            if part is not None:
+                state.update({prefix + key: v for key, v in part.get_state().items()})
+        return state
+
+    def swap_controller(self, ctrl: Controller) -> None:
+        """New laws or parameters from the current step on: state k keeps the
+        row recorded under the old ones; u[k] is evaluated afresh."""
+        self.record()
+        self.ctrl = ctrl
+        self.metrics.ctrl = ctrl
+        t0 = time.perf_counter()
+        self.control, self.geom = ctrl(self.p)
+        self.part_times.a[self.k, T_CONTROLLER] += time.perf_counter() - t0
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.shutdown(wait=True)
+            self.pool = None
+
+    def result(self, status: str, message: str, wall: float) -> RunResult:
+        n_rows, recorded = self.n_rows, list(self.recorded)
+        frames = self.frames.a
+        # a run that stopped early keeps the frame of the last state it recorded
+        if n_rows and (not recorded or recorded[-1] != n_rows - 1):
+            frames = self.frames.ensure(len(recorded) + 1)
+            frames[len(recorded)] = self.last_p
+            recorded.append(n_rows - 1)
+        if self.K is None:
+            frames = frames[: len(recorded)].copy()  # the stepper may go on
+        return RunResult(
+            scenario=self.scenario0,
+            laws=self.scenario0.laws(),
+            contacts_mode=self.scenario0.run.contacts,
+            positions=frames[: len(recorded)],
+            frame_steps=np.array(recorded, dtype=np.int64),
+            metrics=self.rows.a[:n_rows].copy() if self.K is None else self.rows.a[:n_rows],
+            status=status,
+            message=message,
+            steps_done=max(n_rows - 1, 0),
+            wall_time=wall,
+            part_times=self.part_times.a[:n_rows],
+            step_wall=self.step_wall.a[:n_rows],
+            stability=np.array(self.stab_rows, dtype=float).reshape(-1, 5)
+            if self.solver else None,
+            steps_requested=self.K if self.K is not None else max(n_rows - 1, 0),
+            record_every=self.every,
+            stability_every=self.stability_every,
+            changes=list(self.changes),
+        )
+
+
 class Simulation:
-    """A scenario with its laws, controller and pymunk world, ready to run."""
+    """A scenario with its laws, controller and pymunk world, ready to run: all
+    at once (``run``) or step by step (``step``, ``steps``, ``state``, ``set``)."""
 
     def __init__(self, scenario: Scenario, pattern: str | None = None, contacts: str | None = None,
                  pipelined: bool = True, start_positions: np.ndarray | None = None,
-                 plain: bool = False):
+                 plain: bool = False, stability_every: int | None = None):
         # the pattern and contact mode are folded into the scenario, so that the
         # scenario a run keeps (and its manifest records) is exactly what ran
         over: dict[str, object] = {}
@@ -158,6 +532,8 @@ class Simulation:
         self.p0 = initial_positions(scenario) if start_positions is None else start_positions
         # overlap the engine step with the next controller evaluation
         self.pipelined = pipelined
+        # the stepper's stability stride (step/steps/state; run takes its own)
+        self.stability_every = stability_every
         self.world = World(
             self.p0,
             scenario.robot.radius,
@@ -167,7 +543,78 @@ class Simulation:
             substeps=scenario.run.substeps,
             cell=scenario.engine_cell,
         )
+        self._stepper: _Stepper | None = None
+        self._t_created = time.perf_counter()
 
+    # ------------------------------------------------------------- stepwise
+    def _live(self) -> _Stepper:
+        if self._stepper is None:
+            self._stepper = _Stepper(self, None, self.scenario.run.record_every, None,
+                                     self.stability_every, None)
+        return self._stepper
+
+    @property
+    def k(self) -> int:
+        """The current step."""
+        return self._stepper.k if self._stepper is not None else 0
+
+    @property
+    def state(self) -> State:
+        """The state at the current step k (its metrics row is computed on first use)."""
+        return self._live().state()
+
+    def step(self) -> State:
+        """One step k -> k + 1; returns the new state.  Diverged (the message
+        says the step, the robot and the term) if u[k] is not finite or too
+        large, and from then on."""
+        self._live().advance()
+        return self.state
+
+    def steps(self, count: int) -> Iterator[State]:
+        """``count`` steps, yielding the state after each."""
+        for _ in range(count):
+            yield self.step()
+
+    def set(self, key: str, value: object) -> None:
+        """Change a scenario parameter by dotted name (``control.pattern``,
+        ``obstacles.0.ko``, ...) from the current step on: u[k] and every later
+        step use it.  Validated like ``--set`` (ScenarioError naming the field);
+        fields that shape the world (formation.*, robot.*, run.contacts,
+        run.substeps, an obstacle's x, y, radius) cannot change.  Recorded in
+        RunResult.changes (the manifest's "changes") with the step."""
+        fixed = key.startswith(_FIXED) or (
+            key.startswith("obstacles.") and key.rsplit(".", 1)[-1] in _FIXED_OBSTACLE)
+        if fixed:
+            raise ScenarioError(f"set: {key}: fixed once the world is built (it places robots "
+                                "or obstacles in the engine); start a new Simulation")
+        sc = self.scenario.with_overrides({key: value}, source="set")
+        laws = sc.laws()
+        ctrl = Controller(sc, laws, plain=self.plain)  # rejects degenerate parameters
+        st = self._live()
+        self.scenario, self.laws, self.controller = sc, laws, ctrl
+        st.swap_controller(ctrl)
+        st.changes.append({"step": st.k, "key": key, "value": value})
+
+    def result(self) -> RunResult:
+        """What the stepper has stepped so far, as a RunResult (for write_run or
+        the plots): frames every run.record_every steps and the current one."""
+        st = self._live()
+        st.record()
+        status = "diverged" if st.failed else "complete"
+        return st.result(status, st.failed or "", time.perf_counter() - self._t_created)
+
+    def close(self) -> None:
+        """End the engine thread of the stepper (run() ends its own)."""
+        if self._stepper is not None:
+            self._stepper.close()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ run
     def run(
         self,
         steps: int | None = None,
@@ -181,10 +628,11 @@ class Simulation:
         resume: dict[str, np.ndarray] | None = None,
         stop: Callable[[], bool] | None = None,
     ) -> RunResult:
-        """Run K steps (default: the scenario's).  ``on_frame(k, p)``, if given, is
-        called for every recorded frame (used by the video writer).  With
-        ``stability_every = E`` the spectrum of A[k] (colswarm.stability) is
-        computed at every E-th step and returned as ``RunResult.stability``.
+        """Run K steps (default: the scenario's) from the first state.
+        ``on_frame(k, p)``, if given, is called for every recorded frame (used by
+        the video writer).  With ``stability_every = E`` the spectrum of A[k]
+        (colswarm.stability) is computed at every E-th step and returned as
+        ``RunResult.stability``.
 
         Checkpoints: ``checkpoint(state)`` is called with the full state at the
         top of a step, every ``checkpoint_every`` steps or ``checkpoint_seconds``
@@ -193,228 +641,42 @@ class Simulation:
         Simulation must have been built with ``start_positions=state["p"]``) and
         gives the same records as an uninterrupted run, bit for bit, in detect
         mode."""
+        if self._stepper is not None:
+            raise RuntimeError("run() starts from the first state: this Simulation was already "
+                               "stepped (use step()/steps() and result(), or a new Simulation)")
         sc = self.scenario
         K = sc.run.steps if steps is None else steps
         every = record_every or sc.run.record_every
-        schedule = np.unique(np.append(np.arange(0, K + 1, every), K))
-        frames = np.empty((len(schedule), sc.n_robots, 2))
-        recorded: list[int] = []  # the step of each stored frame
-        rows = np.empty((K + 1, len(COLUMNS)))
-        n_rows = 0
-        part_times = np.zeros((K + 1, len(PARTS)))  # seconds per step and part
-        step_wall = np.zeros(K + 1)  # seconds of wall time per step
+        st = _Stepper(self, K, every, on_frame, stability_every, resume)  # type: ignore[arg-type]
+        k_start = st.k_start
         status, message = "complete", ""
-        ctrl, world = self.controller, self.world
-        p = world.positions()
-        last_p = p
-        # how far from the origin the robots are: a robot must never be stepped past
-        # the engine's hash range (colswarm.config.HASH_CELLS), where pymunk hangs
-        limit = sc.coord_limit
-        reach = max(float(p.max()), -float(p.min()))
-        contacts = world.query_contacts()
-        prev_u: np.ndarray | None = None
-        metrics = MetricsRecorder(ctrl, plain=self.plain)
-        k = 0
-        stab_rows: list[tuple[float, ...]] = []
-        solver = None
-        if stability_every:
-            from .stability import SpectrumSolver, linearise
-
-            solver = SpectrumSolver()
-        if resume is not None:
-            k = int(resume["k"])
-            if not np.array_equal(resume["p"], p) or k > K:
-                raise ValueError("resume: the simulation must start at the state's positions "
-                                 "and the state must be within the run")
-            prev_u = resume.get("prev_u")
-            contacts = Contacts(resume["contacts_rr"].astype(np.intp),
-                                resume["contacts_ro"].astype(np.intp))
-            n_rows = k
-            rows[:k] = resume["rows"]
-            recorded = [int(v) for v in resume["recorded"]]
-            frames[: len(recorded)] = resume["frames"]
-            stab_rows = [tuple(r) for r in resume["stab_rows"]]
-            part_times[:k] = resume["part_times"]
-            step_wall[:k] = resume["step_wall"]
-            metrics.set_state(_sub(resume, "metrics/"))
-            if solver is not None:
-                solver.set_state(_sub(resume, "solver/"))
-            last_p = metrics.prev_p if metrics.prev_p is not None else p
-        k_start = k
-
-        def snapshot() -> dict[str, np.ndarray]:
-            state: dict[str, np.ndarray] = {
-                "k": np.array(k), "p": p, "contacts_rr": contacts.robot_robot,
-                "contacts_ro": contacts.robot_obstacle, "rows": rows[:k],
-                "recorded": np.array(recorded, dtype=np.int64),
-                "frames": frames[: len(recorded)],
-                "stab_rows": np.array(stab_rows, dtype=float).reshape(-1, 5),
-                "part_times": part_times[:k], "step_wall": step_wall[:k],
-            }
-            if prev_u is not None:
-                state["prev_u"] = prev_u
-            for prefix, part in (("metrics/", metrics), ("solver/", solver)):
-                if part is not None:
-                    state.update({prefix + key: v for key, v in part.get_state().items()})
-            return state
-
-        bar = tqdm(total=K, initial=k, disable=not progress, unit="step", mininterval=0.5,
+        bar = tqdm(total=K, initial=k_start, disable=not progress, unit="step", mininterval=0.5,
                    desc=f"{sc.name} {self.laws.label}", leave=False)
-        pool = ThreadPoolExecutor(1, thread_name_prefix="colswarm-engine") if self.pipelined else None
-        t_checkpoint = time.perf_counter()
-
-        def engine(u: np.ndarray, filter_here: bool) -> tuple[np.ndarray, object, float, float]:
-            """Step the engine and read its arbiters; filter them into the contacts
-            here, or (filter_here False) later in the main thread while the engine
-            takes its next step: whichever thread has time to spare."""
-            t = time.perf_counter()
-            q = world.step(u)
-            t_mid = time.perf_counter()
-            ids = world.arbiters()
-            found = world.contacts_from(ids, q) if filter_here else ids
-            return q, found, t_mid - t, time.perf_counter() - t_mid
-
-        pending: list = []  # (arbiters or contacts, positions, step) of the last engine step
-        filter_in_engine = True
-
-        def settle() -> Contacts:
-            """The contacts of the current state (filtering them if the engine
-            thread left that to this one)."""
-            if not pending:
-                return contacts
-            found, q, step = pending.pop()
-            if isinstance(found, Contacts):
-                return found
-            t = time.perf_counter()
-            cts = world.contacts_from(found, q)
-            part_times[step, T_CONTACTS] += time.perf_counter() - t
-            return cts
-
-        t_start = time.perf_counter()
+        t_start = t_checkpoint = time.perf_counter()
         try:
-            t0 = time.perf_counter()
-            control, geom = ctrl(p)
-            part_times[0, T_CONTROLLER] = time.perf_counter() - t0
-            while True:
-                if k > k_start and k < K:
+            st.begin()
+            while st.k < K:
+                if st.k > k_start:
                     if stop is not None and stop():
-                        status, message = "interrupted", f"interrupted after step {k - 1}"
+                        status, message = "interrupted", f"interrupted after step {st.k - 1}"
                         if checkpoint is not None:
-                            contacts = settle()
-                            checkpoint(snapshot())
+                            checkpoint(st.snapshot())
                         break
-                    now = time.perf_counter()
                     if checkpoint is not None and (
-                            (checkpoint_every and k % checkpoint_every == 0)
-                            or (checkpoint_seconds and now - t_checkpoint >= checkpoint_seconds)):
-                        contacts = settle()
-                        checkpoint(snapshot())
+                            (checkpoint_every and st.k % checkpoint_every == 0)
+                            or (checkpoint_seconds
+                                and time.perf_counter() - t_checkpoint >= checkpoint_seconds)):
+                        checkpoint(st.snapshot())
                         t_checkpoint = time.perf_counter()
-                t1 = time.perf_counter()
-                u = np.empty_like(p)
-                fine = kernels.combine(control.uf, control.ug, control.uc, control.uo,
-                                       sc.run.max_step, u)  # u = control.u, checked
-                problem = job = None
-                if k < K and not fine:
-                    problem = step_problem(k, control, u, sc.run.max_step, ctrl)
-                if k < K and problem is None and reach + sc.run.max_step > limit \
-                        and float(np.abs(p + u).max()) > limit:  # rare: near the edge only
-                    problem = (f"diverged at step {k}: a robot would leave +-{limit:.3g} (runaway: "
-                               "the engine's spatial hash cannot hold coordinates beyond "
-                               f"{HASH_CELLS:.3g} cells of {sc.engine_cell:.3g})")
-                if k < K and problem is None and pool is not None:
-                    # the engine steps k -> k + 1 in its thread while this one
-                    # records state k and evaluates the controller at k + 1
-                    job = pool.submit(engine, u, filter_in_engine)
-                t_s = time.perf_counter()
-                contacts = settle()
-                t_settle = time.perf_counter() - t_s
-                rows[k] = metrics(k, p, geom, contacts, prev_u)
-                n_rows, last_p = k + 1, p
-                if len(recorded) < len(schedule) and schedule[len(recorded)] == k:
-                    frames[len(recorded)] = p
-                    recorded.append(k)
-                    if on_frame is not None:
-                        on_frame(k, p)  # type: ignore[operator]
-                t_m = time.perf_counter()
-                if solver is not None and k % stability_every == 0:  # type: ignore[operator]
-                    spec = solver(linearise(ctrl, p, geom))
-                    stab_rows.append((k, spec.spectral_radius, spec.max_real,
-                                      int(spec.symmetric), spec.iterations))
-                t2 = time.perf_counter()
-                part_times[k, T_METRICS] = t_m - t1 - t_settle
-                part_times[k, T_STABILITY] = t2 - t_m
-                if k == K:
-                    step_wall[k] += t2 - t1
-                    break
-                if problem is not None:
-                    raise Diverged(problem)
-                t_ctrl = 0.0
-                if job is not None:
-                    # Where no contact holds them back the engine puts the robots at
-                    # world.predict(p, u), bit for bit (in detect mode always: it resolves
-                    # nothing).  Evaluate the controller there while the engine steps
-                    # (pymunk and the kernels release the GIL), then check the engine
-                    # agrees.
-                    p_next = world.predict(p, u)
-                    t3 = time.perf_counter()
-                    next_control, next_geom = ctrl(p_next)
-                    t_ctrl = time.perf_counter() - t3
-                    p_eng, ids, t_eng, t_con = job.result()
-                    same, finite = kernels.same_and_finite(p_next, p_eng)
-                    p_next = p_eng
-                else:
-                    p_next, ids, t_eng, t_con = engine(u, True)
-                    same, finite = False, bool(np.all(np.isfinite(p_next)))
-                if not finite:
-                    raise Diverged(f"diverged at step {k}: the engine returned non-finite positions")
-                reach = max(float(p_next.max()), -float(p_next.min()))
-                if not same:  # no prediction, or a contact was resolved
-                    t3 = time.perf_counter()
-                    if job is not None:  # only the robots held back differ
-                        next_control, next_geom = ctrl.update(p_next, next_control, next_geom,
-                                                               in_place=True)
-                    else:
-                        next_control, next_geom = ctrl(p_next)
-                    t_ctrl += time.perf_counter() - t3
-                part_times[k, T_ENGINE], part_times[k, T_CONTACTS] = t_eng, t_con
-                pending.append((ids, p_next, k))
-                # the contacts go to the thread that waited for the other last step
-                filter_in_engine = t_eng + t_con < part_times[k, T_METRICS] + t_ctrl
-                part_times[k + 1, T_CONTROLLER] = t_ctrl
-                step_wall[k] += time.perf_counter() - t1
-                prev_u, p = u, p_next
-                control, geom = next_control, next_geom
-                k += 1
+                st.advance()
                 bar.update(1)
+            else:
+                st.record()  # the last state, K
         except Diverged as e:
             status, message = "diverged", str(e)
         except KeyboardInterrupt:
-            status, message = "interrupted", f"interrupted after step {n_rows - 1}"
+            status, message = "interrupted", f"interrupted after step {st.n_rows - 1}"
         finally:
             bar.close()
-            if pool is not None:
-                pool.shutdown(wait=True)
-        wall = time.perf_counter() - t_start
-        # a run that stopped early keeps the frame of the last state it recorded
-        if n_rows and (not recorded or recorded[-1] != n_rows - 1):
-            frames[len(recorded)] = last_p
-            recorded.append(n_rows - 1)
-        return RunResult(
-            scenario=sc,
-            laws=self.laws,
-            contacts_mode=self.contacts_mode,
-            positions=frames[: len(recorded)],
-            frame_steps=np.array(recorded, dtype=np.int64),
-            metrics=rows[:n_rows],
-            status=status,
-            message=message,
-            steps_done=max(n_rows - 1, 0),
-            wall_time=wall,
-            part_times=part_times[:n_rows],
-            step_wall=step_wall[:n_rows],
-            stability=np.array(stab_rows, dtype=float).reshape(-1, 5) if solver else None,
-            steps_requested=K,
-            record_every=every,
-            stability_every=stability_every or None,
-        )
+            st.close()
+        return st.result(status, message, time.perf_counter() - t_start)

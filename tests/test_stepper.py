@@ -1,0 +1,143 @@
+"""The step-wise Simulation API: step/steps/state/set/result give exactly what
+run gives, the state's terms are the controller's, and set() changes the laws
+from the step it is called at, validated like --set and recorded."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from colswarm.config import ScenarioError
+from colswarm.controller import Controller
+from colswarm.metrics import COLUMNS
+from colswarm.records import write_run
+from colswarm.simulate import Diverged, Simulation
+
+from .conftest import small_scenario
+
+
+@pytest.mark.parametrize("pattern,contacts", [("a", "detect"), ("e", "detect"),
+                                              ("c", "resolve")])
+def test_steps_equal_run(pattern, contacts):
+    """Stepping one by one (reading every state on the way, which records each
+    row before the next step instead of while the engine steps) gives the run's
+    trajectory, metrics and stability rows bit for bit."""
+    sc = small_scenario(run={"steps": 40, "record_every": 3, "contacts": contacts},
+                        control={"pattern": pattern})
+    ref = Simulation(sc).run(stability_every=4)
+    with Simulation(sc, stability_every=4) as sim:
+        states = [sim.state] + list(sim.steps(40))
+        got = sim.result()
+    assert [s.k for s in states] == list(range(41))
+    assert np.array_equal(got.metrics, ref.metrics)
+    assert np.array_equal(got.frame_steps, ref.frame_steps)
+    assert np.array_equal(got.positions, ref.positions)
+    assert np.array_equal(got.stability, ref.stability)
+    for s in states:
+        assert [s.metrics[c] for c in COLUMNS] == ref.metrics[s.k].tolist()
+    assert np.array_equal(states[-1].positions, ref.positions[-1])
+
+
+def test_state_terms_are_the_controllers():
+    sc = small_scenario(control={"pattern": "e"})
+    sim = Simulation(sc)
+    for _ in sim.steps(12):
+        pass
+    s = sim.state
+    control, _ = Controller(sc, sc.laws())(s.positions)
+    for term in ("uf", "ug", "uc", "uo"):
+        assert np.array_equal(getattr(s, term), getattr(control, term)), term
+    # and the next step is p + u (detect mode: no contact resolved)
+    u = s.u.copy()
+    p = s.positions.copy()
+    assert np.array_equal(sim.step().positions, sim.world.predict(p, u))
+    assert s.contacts.counts == (s.metrics["contacts_robot_robot"],
+                                 s.metrics["contacts_robot_obstacle"])
+    sim.close()
+
+
+def test_set_changes_the_laws_from_that_step(tmp_path):
+    sc = small_scenario(control={"pattern": "a"}, run={"steps": 30})
+    sim = Simulation(sc)
+    list(sim.steps(10))
+    p10 = sim.state.positions.copy()
+    sim.set("control.pattern", "e")
+    sim.set("obstacles.0.ko", 1000)
+    assert sim.laws.pattern == "e" and sim.scenario.obstacles[0].ko == 1000
+    new = sc.with_overrides({"control.pattern": "e", "obstacles.0.ko": 1000})
+    control, _ = Controller(new, new.laws())(p10)
+    old, _ = Controller(sc, sc.laws())(p10)
+    assert not np.allclose(control.uo, old.uo)  # the change matters here
+    assert np.array_equal(sim.state.uo, control.uo)
+    p11 = sim.step().positions
+    assert np.array_equal(p11, sim.world.predict(p10, control.u))
+    # the row of step 10 was recorded under the old laws; the steps before agree with
+    # an unchanged run
+    ref = Simulation(sc).run(steps=11)
+    r = sim.result()
+    assert np.array_equal(r.metrics[:11], ref.metrics[:11])
+    assert not np.array_equal(r.positions[-1], ref.positions[-1])
+    assert r.changes == [{"step": 10, "key": "control.pattern", "value": "e"},
+                         {"step": 10, "key": "obstacles.0.ko", "value": 1000}]
+    write_run(r, tmp_path / "run")
+    m = json.loads((tmp_path / "run" / "manifest.json").read_text())
+    assert m["changes"] == r.changes and m["pattern"] == "a"
+    # a run without changes writes no such key
+    write_run(ref, tmp_path / "ref")
+    assert "changes" not in json.loads((tmp_path / "ref" / "manifest.json").read_text())
+    sim.close()
+
+
+@pytest.mark.parametrize("key,value,field", [
+    ("control.pattern", "z", "control.pattern"),
+    ("control.eps", 2.0, "control.eps"),
+    ("control.nope", 1, "control.nope"),
+    ("obstacles.3.ko", 1, "obstacles.3.ko"),
+    ("obstacles.0.x", 1.0, "obstacles.0.x"),
+    ("formation.ranks", 3, "formation.ranks"),
+    ("run.contacts", "resolve", "run.contacts"),
+])
+def test_set_rejects_bad_fields(key, value, field):
+    sim = Simulation(small_scenario())
+    list(sim.steps(2))
+    before = sim.state
+    with pytest.raises(ScenarioError, match=field.replace(".", r"\.")):
+        sim.set(key, value)
+    # nothing changed
+    assert sim.scenario.control.pattern == "e" and sim.result().changes == []
+    assert np.array_equal(sim.state.u, before.u)
+    sim.close()
+
+
+def test_set_rejects_degenerate_elliptic_widths():
+    sim = Simulation(small_scenario(control={"pattern": "a"}))
+    with pytest.raises(ScenarioError, match="obstacles.0.sigma_o"):
+        sim.set("control.theta_s", 3.0)  # sigma_o + sigma_y < 0 with (25)... under (e)
+        sim.set("control.pattern", "e")
+    sim.close()
+
+
+def test_step_diverges_with_the_runs_message():
+    sc = small_scenario(run={"max_step": 0.05, "steps": 50})
+    ref = Simulation(sc).run()
+    assert ref.status == "diverged"
+    sim = Simulation(sc)
+    with pytest.raises(Diverged) as e:
+        for _ in sim.steps(50):
+            pass
+    assert str(e.value) == ref.message
+    with pytest.raises(Diverged):  # and it stays diverged
+        sim.step()
+    r = sim.result()
+    assert r.status == "diverged" and np.array_equal(r.metrics, ref.metrics)
+    sim.close()
+
+
+def test_run_after_step_is_refused():
+    sim = Simulation(small_scenario())
+    sim.step()
+    with pytest.raises(RuntimeError, match="already stepped"):
+        sim.run()
+    sim.close()
