@@ -1,5 +1,5 @@
-"""The command line: ``colswarm run``, ``render``, ``plot``, ``bench``, ``schema``,
-``patterns``.
+"""The command line: ``colswarm run``, ``render``, ``view``, ``plot``, ``bench``,
+``schema``, ``patterns``.
 
 Exit codes: 0 success; 1 the run diverged (its records are kept);
 2 bad input (scenario, override, output path), with a one-line message;
@@ -13,7 +13,7 @@ import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, NoReturn, Self
+from typing import TYPE_CHECKING, Any, NoReturn, Self
 
 from .config import Scenario, ScenarioError, load_scenario, parse_override, schema_markdown
 from .patterns import PATTERNS
@@ -236,11 +236,98 @@ def build_parser() -> argparse.ArgumentParser:
                        help="an existing Dask scheduler: tcp://host:8786 or a scheduler JSON file")
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
 
+    _view_parser(sub)
+
     sub.add_parser("schema", help="print the scenario schema (markdown)",
                    description="Print every scenario field with its rule, default and meaning.")
     sub.add_parser("patterns", help="list the paper's five patterns",
                    description="List the patterns (a)-(e) and the laws each combines.")
     return parser
+
+
+def _view_parser(sub: Any) -> None:
+    from .viewer import CONTROLS
+
+    view = sub.add_parser(
+        "view", help="watch a scenario live in a window, or replay a run folder",
+        description="Open a window (pygame-ce; needs a display) that simulates SCENARIO live, "
+                    "or replays RUN_DIR with a timeline. Controls: "
+                    + "; ".join(f"{k}: {v}" for k, v in CONTROLS) + ".",
+    )
+    view.add_argument("source", metavar="SCENARIO|RUN_DIR",
+                      help="a scenario TOML file (live) or a folder written by `colswarm run`")
+    view.add_argument("--pattern", choices=list(PATTERNS), help="live: the pattern to start with")
+    view.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                      help="live: override a scenario field, as for `colswarm run`")
+    view.add_argument("--contacts", choices=["resolve", "detect"], help="live: contact mode")
+    view.add_argument("--size", default="1280x720", metavar="WxH",
+                      help="initial window size (default 1280x720; the window is resizable)")
+    view.add_argument("--at", type=int, metavar="K", help="replay: start at step K")
+    view.add_argument("--shots", type=Path, default=None, metavar="DIR",
+                      help="folder for screenshots (S) and recordings (R) (default: here)")
+    view.add_argument("--bench", type=int, metavar="K",
+                      help="draw K frames with no input (live: one step per frame), print the "
+                           "frames/s and exit")
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    from .render import RenderError, parse_size
+
+    try:
+        size = parse_size(args.size)
+    except RenderError as e:
+        raise UsageError(str(e).replace("--video-size", "--size")) from None
+    if not (64 <= size[0] <= 7680 and 64 <= size[1] <= 4320):
+        raise UsageError(f"--size {args.size}: between 64x64 and 7680x4320")
+    if args.bench is not None and args.bench < 1:
+        raise UsageError(f"--bench {args.bench}: must be >= 1")
+    from .viewer import Viewer, display_problem
+
+    src = Path(args.source)
+    problem = display_problem()
+    if problem:
+        raise UsageError(problem)
+    if src.is_dir():
+        if args.pattern or args.set or args.contacts:
+            raise UsageError("--pattern, --set and --contacts apply to a live scenario, not to "
+                             "a replayed run folder")
+        from .records import RunFolderError
+        from .viewer import ReplaySource
+
+        try:
+            source: object = ReplaySource(src)
+        except RunFolderError as e:
+            raise UsageError(str(e)) from None
+        if args.at is not None:
+            source.seek_step(args.at)  # type: ignore[attr-defined]
+    else:
+        if args.at is not None:
+            raise UsageError("--at K applies to a replayed run folder")
+        from .simulate import Simulation
+        from .viewer import LiveSource
+
+        sc = load_scenario(src)
+        overrides = dict(parse_override(s) for s in args.set)
+        if overrides:
+            sc = sc.with_overrides(overrides, source="command line")
+        source = LiveSource(Simulation(sc, pattern=args.pattern, contacts=args.contacts))
+    try:
+        viewer = Viewer(source, size, shots=args.shots,
+                        fps_cap=None if args.bench is not None else 60)
+    except Exception as e:  # noqa: BLE001 - SDL cannot open the window: one line
+        raise UsageError(f"cannot open a window: {e}".splitlines()[0]) from None
+    try:
+        if args.bench is not None:
+            viewer.loop(args.bench)  # a first frame outside the timing: the window maps
+            fps = viewer.loop(args.bench)
+            kind = "live, one step per frame" if getattr(source, "live", False) else "replay"
+            print(f"colswarm view: {args.bench} frames at {viewer.size[0]}x{viewer.size[1]}, "
+                  f"{viewer.sc.n_robots} robots ({kind}): {fps:.1f} frames/s")
+        else:
+            viewer.loop()
+    finally:
+        viewer.close()
+    return 0
 
 
 def _video_options(p: argparse.ArgumentParser) -> None:
@@ -798,6 +885,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return cmd_reproduce(args)
         if args.command == "sweep":
             return cmd_sweep(args)
+        if args.command == "view":
+            return cmd_view(args)
         if args.command == "schema":
             print(schema_markdown())
             return 0

@@ -1,0 +1,351 @@
+"""``colswarm view`` in a real window under a real X server (Xvfb): events go
+through pygame's event queue, as a user's would.
+
+Xvfb comes from Debian's packages (``apt-get install -y xvfb``; ``.ci/run``
+installs it and sets COLSWARM_REQUIRE_XVFB=1, so that there these tests fail
+instead of skipping when it is missing)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from colswarm.controller import Controller
+from colswarm.records import write_run
+from colswarm.simulate import Simulation
+
+from .conftest import ROOT, small_scenario
+
+XVFB = shutil.which("Xvfb")
+REQUIRED = os.environ.get("COLSWARM_REQUIRE_XVFB") == "1"
+
+
+@pytest.fixture(scope="module")
+def xdisplay():
+    """An Xvfb server on a free display number (Xvfb picks it: -displayfd),
+    stopped after the module; DISPLAY and SDL_VIDEODRIVER point at it meanwhile."""
+    if XVFB is None:
+        if REQUIRED:
+            pytest.fail("Xvfb is not installed, and COLSWARM_REQUIRE_XVFB=1")
+        pytest.skip("Xvfb is not installed (apt-get install -y xvfb): no X server for the "
+                    "window tests")
+    r, w = os.pipe()
+    proc = subprocess.Popen([XVFB, "-displayfd", str(w), "-screen", "0", "1600x1000x24",
+                             "-nolisten", "tcp"], pass_fds=(w,), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    os.close(w)
+    number = b""
+    deadline = time.monotonic() + 20
+    while not number.endswith(b"\n") and time.monotonic() < deadline:
+        chunk = os.read(r, 16)
+        if not chunk:
+            break
+        number += chunk
+    os.close(r)
+    if not number.strip():
+        proc.kill()
+        pytest.fail("Xvfb did not start")
+    saved = {k: os.environ.get(k) for k in ("DISPLAY", "SDL_VIDEODRIVER")}
+    os.environ["DISPLAY"] = f":{number.decode().strip()}"
+    os.environ["SDL_VIDEODRIVER"] = "x11"
+    yield os.environ["DISPLAY"]
+    for k, v in saved.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
+    proc.terminate()
+    proc.wait(10)
+
+
+def _viewer(source, tmp_path, size=(640, 480)):
+    from colswarm.viewer import Viewer
+
+    return Viewer(source, size, shots=tmp_path, fps_cap=None)
+
+
+@pytest.fixture
+def live(xdisplay, tmp_path):
+    from colswarm.viewer import LiveSource
+
+    sim = Simulation(small_scenario(control={"pattern": "a"}, run={"steps": 200}))
+    v = _viewer(LiveSource(sim), tmp_path)
+    yield v, sim
+    v.close()
+    sim.close()
+
+
+def key(v, name):
+    pg = v.pg
+    code = pg.key.key_code(name)
+    pg.event.post(pg.event.Event(pg.KEYDOWN, key=code, mod=0, unicode=name, scancode=0))
+
+
+def click(v, pos, button=1):
+    pg = v.pg
+    pos = (int(round(pos[0])), int(round(pos[1])))
+    pg.event.post(pg.event.Event(pg.MOUSEBUTTONDOWN, pos=pos, button=button))
+    pg.event.post(pg.event.Event(pg.MOUSEBUTTONUP, pos=pos, button=button))
+
+
+def test_pause_then_step_advances_exactly_one_step(live):
+    v, sim = live
+    v.per_frame = 4
+    v.frame()
+    assert sim.k == 4  # running: per_frame steps a frame
+    key(v, "space")
+    v.frame()
+    v.frame()
+    assert v.paused and sim.k == 4
+    key(v, "right")
+    v.frame()
+    assert sim.k == 5
+    v.frame()
+    assert sim.k == 5
+    key(v, "space")
+    v.frame()
+    assert not v.paused and sim.k == 9
+
+
+def test_wheel_zoom_keeps_the_point_under_the_cursor(live):
+    v, _ = live
+    pg = v.pg
+    key(v, "space")
+    v.frame()
+    at = (200, 150)
+    before = v.to_world(*at)
+    scale = v.fr.scale
+    pg.mouse.set_pos(at)
+    for _ in range(20):  # let SDL see where the pointer went
+        pg.event.pump()
+        if pg.mouse.get_pos() == at:
+            break
+        time.sleep(0.05)
+    assert pg.mouse.get_pos() == at
+    pg.event.post(pg.event.Event(pg.MOUSEWHEEL, x=0, y=1, flipped=False, precise_x=0.0,
+                                 precise_y=1.0))
+    v.frame()
+    assert v.fr.scale == pytest.approx(scale * 1.25, rel=1e-12)
+    after = v.to_world(*at)
+    assert after == pytest.approx(before, abs=1e-9)
+    # and the centre moved: it was not a zoom about the window's centre
+    assert v.to_world(320, 240) != pytest.approx(before, abs=1e-3)
+
+
+def test_clicking_a_robot_selects_it_and_shows_the_controllers_values(live):
+    v, sim = live
+    key(v, "space")
+    for _ in range(12):  # a few steps in, with the obstacle detected
+        sim.step()
+    v.frame()
+    i = 27  # rank 4, file 3
+    state = sim.state
+    click(v, v.to_pixel(*state.positions[i]))
+    v.frame()
+    assert v.selected == i
+    ins = v.inspection
+    assert ins is not None and (ins.rank, ins.file) == (4, 3)
+    for t in ("uf", "ug", "uc", "uo"):
+        assert np.array_equal(ins.terms[t], getattr(state, t)[i]), t
+    assert np.array_equal(ins.position, state.positions[i])
+    # the obstacle's shape as the controller has it
+    ctrl = Controller(sim.scenario, sim.laws)
+    _, geom = ctrl(state.positions)
+    strength, wx, wy = ctrl.obstacle_shape(geom.obstacle_diff, geom.obstacle_dist, geom.detected)
+    o = ins.obstacles[0]
+    assert o["ah"] == 1.0 and strength[i, 0] == pytest.approx(ctrl.ko[0] * o["w"])
+    assert o["sigma_x"] == o["sigma_y"] == 0.0  # pattern (a): the circle (22)
+    key(v, "5")  # (e): the angle weight and the elliptic widths
+    v.frame()
+    ins = v.inspection
+    ctrl = Controller(sim.scenario, sim.laws)
+    _, geom = ctrl(sim.state.positions)
+    strength, wx, wy = ctrl.obstacle_shape(geom.obstacle_diff, geom.obstacle_dist, geom.detected)
+    o = ins.obstacles[0]
+    assert strength[i, 0] == pytest.approx(ctrl.ko[0] * o["w"], rel=1e-12)
+    assert o["w"] < 1.0 and o["sigma_x"] > 0
+    assert wx[i, 0] == pytest.approx(ctrl.sigma_o[0] + o["sigma_x"], rel=1e-12)
+    assert wy[i, 0] == pytest.approx(ctrl.sigma_o[0] + o["sigma_y"], rel=1e-12)
+    assert set(ins.edges) == {"F", "B", "L", "R"}
+    src, dst = sim.scenario.grid.edges
+    for name, j in sim.scenario.grid.neighbours(i).items():
+        e = np.nonzero((src == i) & (dst == j))[0][0]
+        assert ins.edges[name] == geom.weights[e], name
+    assert len(set(ins.edges.values())) > 1  # (21): they differ edge by edge
+    # a click on empty space selects none
+    click(v, (5, 470))
+    v.frame()
+    assert v.selected is None and v.inspection is None
+
+
+def test_screenshot_has_robots_and_obstacles_where_they_are(live, tmp_path):
+    v, sim = live
+    key(v, "space")
+    key(v, "t")  # no trails
+    v.frame()
+    v.set_camera(-8.0, 8.0, 30.0)  # 30 px per unit: robot dots of 3 px radius
+    key(v, "s")
+    v.frame()
+    shots = list(tmp_path.glob("colswarm-view-*.png"))
+    assert len(shots) == 1
+    img = v.pg.image.load(str(shots[0]))
+    assert img.get_size() == (640, 480)
+    o = sim.scenario.obstacles[0]
+    ox, oy = (int(c) for c in v.to_pixel(o.x, o.y))
+    assert tuple(img.get_at((ox, oy)))[:3] == (115, 115, 115)
+    p = sim.state.positions
+    for i in (0, 5, 30, 35):
+        px, py = (int(c) for c in v.to_pixel(*p[i]))
+        assert tuple(img.get_at((px, py)))[:3] == (0, 0, 0), i
+    # between two robots of a rank, and off the swarm: background
+    mid = (p[0] + p[1]) / 2
+    assert tuple(img.get_at(tuple(int(c) for c in v.to_pixel(*mid))))[:3] == (255, 255, 255)
+
+
+def test_recording_writes_an_mp4_of_the_frames_drawn(live, tmp_path):
+    import imageio_ffmpeg
+
+    v, sim = live
+    key(v, "r")
+    for _ in range(10):
+        v.frame()
+    key(v, "r")
+    v.frame()
+    assert v.writer is None
+    videos = list(tmp_path.glob("colswarm-view-*.mp4"))
+    assert len(videos) == 1 and not list(tmp_path.glob(".*tmp.mp4"))
+    frames, _ = imageio_ffmpeg.count_frames_and_secs(str(videos[0]))
+    assert frames == 10
+    reader = imageio_ffmpeg.read_frames(str(videos[0]))
+    meta = next(reader)
+    assert tuple(meta["size"]) == (640, 480)
+    reader.close()
+
+
+def test_a_pattern_switch_changes_the_laws_from_the_next_step(live):
+    v, sim = live
+    key(v, "space")
+    for _ in range(8):
+        sim.step()
+    v.frame()
+    k = sim.k
+    p = sim.state.positions.copy()
+    u_a = sim.state.u.copy()
+    key(v, "5")
+    v.frame()
+    assert sim.k == k and sim.laws.pattern == "e"
+    sc_e = sim.scenario
+    control, _ = Controller(sc_e, sc_e.laws())(p)
+    assert not np.allclose(control.u, u_a)
+    key(v, "right")
+    v.frame()
+    assert sim.k == k + 1
+    assert np.array_equal(sim.state.positions, sim.world.predict(p, control.u))
+    assert sim.result().changes == [{"step": k, "key": "control.pattern", "value": "e"}]
+    assert "(e)" in v.hud_lines()[0]
+
+
+def test_scrubbing_a_replay_shows_the_recorded_frame(xdisplay, tmp_path):
+    from colswarm.viewer import ReplaySource
+
+    sc = small_scenario(run={"steps": 60, "record_every": 5})
+    r = Simulation(sc).run()
+    write_run(r, tmp_path / "run")
+    v = _viewer(ReplaySource(tmp_path / "run"), tmp_path)
+    try:
+        key(v, "t")
+        v.frame()
+        src = v.source
+        x, y, w, _ = v._timeline_rect()
+        click(v, (x + w * 0.5, y + 5))  # the middle of the timeline: frame 6 of 0..12
+        v.frame()
+        assert src.index == 6 and src.k == 30 and v.paused
+        assert np.array_equal(src.positions, r.positions[6])
+        key(v, "s")
+        v.frame()
+        img = v.pg.image.load(str(next(tmp_path.glob("colswarm-view-000030.png"))))
+        for i in (0, 35):
+            now = tuple(int(c) for c in v.to_pixel(*r.positions[6][i]))
+            then = tuple(int(c) for c in v.to_pixel(*r.positions[0][i]))
+            assert tuple(img.get_at(now))[:3] == (0, 0, 0)
+            assert tuple(img.get_at(then))[:3] != (0, 0, 0)
+        key(v, "right")
+        v.frame()
+        assert src.k == 35
+        key(v, "end")
+        v.frame()
+        assert src.k == 60
+        key(v, "home")
+        v.frame()
+        assert src.k == 0
+        src.seek_step(42)
+        assert src.k == 40
+    finally:
+        v.close()
+
+
+def _cli(args, env=None, timeout=300):
+    e = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
+    e.update(env or {})
+    return subprocess.run([sys.executable, "-m", "colswarm", *args], capture_output=True,
+                          text=True, timeout=timeout, env={k: v for k, v in e.items()
+                                                           if v is not None}, cwd=ROOT)
+
+
+def test_view_bench_prints_frames_per_second(xdisplay, tmp_path):
+    sc = tmp_path / "s.toml"
+    sc.write_text('[formation]\nranks = 10\nfiles = 10\n')
+    proc = _cli(["view", str(sc), "--bench", "20", "--size", "320x240"])
+    assert proc.returncode == 0, proc.stderr
+    assert "20 frames at 320x240, 100 robots (live" in proc.stdout
+    assert float(proc.stdout.split(": ")[-1].split()[0]) > 0
+
+
+def test_view_without_a_display_is_one_line(tmp_path):
+    env = {"DISPLAY": None, "WAYLAND_DISPLAY": None}
+    e = {k: v for k, v in os.environ.items() if k not in env}
+    e["PYTHONPATH"] = str(ROOT / "src")
+    proc = subprocess.run([sys.executable, "-m", "colswarm", "view",
+                           str(ROOT / "scenarios" / "trajectory.toml"), "--bench", "2"],
+                          capture_output=True, text=True, timeout=120, env=e, cwd=ROOT)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "no display" in lines[0] and "--video" in lines[0]
+    assert "colswarm render" in lines[0]
+
+
+def test_view_help_lists_the_controls():
+    proc = _cli(["view", "--help"])
+    assert proc.returncode == 0
+    text = " ".join(proc.stdout.split())
+    for k in ("space", "Q / Esc", "G: obstacle potential in force", "R: start / stop recording",
+              "1-5"):
+        assert k in text, k
+
+
+@pytest.mark.slow
+def test_live_view_of_10000_robots_draws_30_frames_per_second(xdisplay):
+    proc = _cli(["view", str(ROOT / "scenarios" / "trajectory.toml"), "--bench", "150"],
+                timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    fps = float(proc.stdout.split(": ")[-1].split()[0])
+    assert "10000 robots (live" in proc.stdout and fps >= 30, proc.stdout
+
+
+def test_bad_view_arguments_are_one_line(tmp_path):
+    for args, want in ((["view", str(tmp_path / "nope.toml")], "nope.toml"),
+                       (["view", str(ROOT / "scenarios" / "trajectory.toml"), "--at", "5"],
+                        "--at K applies"),
+                       (["view", str(ROOT / "scenarios" / "trajectory.toml"), "--size", "3x3"],
+                        "--size")):
+        proc = _cli(args, env={"DISPLAY": ":0"})
+        assert proc.returncode == 2, args
+        assert len(proc.stderr.strip().splitlines()) == 1 and want in proc.stderr, proc.stderr
+    assert Path(tmp_path).exists()
