@@ -292,6 +292,10 @@ class Viewer:
         self._steps: list[tuple[float, int]] = []
         self.note = ""
         self._shot_due = False
+        self._full = True
+        self._dirty: list[Any] = []
+        self._last_dirty: list[Any] = []
+        self._last_box: Any = None
         self.opt = VideoOptions(size=(_ceil16(size[0]), _ceil16(size[1])), trails=True)
         if source.live:
             window = scenario_window(self.sc, size)
@@ -324,6 +328,7 @@ class Viewer:
         self._invalidate()
 
     def _invalidate(self) -> None:
+        self._full = True  # the next frame updates the whole window
         fr = self.fr
         fr.base = None
         fr.obstacle_mask = None
@@ -447,8 +452,10 @@ class Viewer:
             self._set_option(colour="plain" if self.opt.colour == "error" else "error")
         elif key == pg.K_c:
             self.show_contacts = not self.show_contacts
+            self._full = True
         elif key == pg.K_h:
             self.show_help = not self.show_help
+            self._full = True
         elif key == pg.K_s:
             self._shot_due = True  # of this frame, once drawn
         elif key == pg.K_r:
@@ -506,7 +513,7 @@ class Viewer:
         if not self.paused:
             self._advance(self.per_frame)
         self.draw()
-        self.pg.display.flip()
+        self.present()
         if self._shot_due:
             self._shot_due = False
             self.screenshot()
@@ -519,9 +526,40 @@ class Viewer:
         if self.fps_cap:
             self.clock.tick(self.fps_cap)
 
+    def present(self) -> None:
+        """Show the frame: the whole window, or (nothing else having changed) only
+        the rectangles drawn on this frame and the last: the swarm's box, the HUD,
+        the inspector.  Under X the copy to the server is most of a frame's cost."""
+        pg = self.pg
+        if self._full or self.show_help or self.follow:
+            pg.display.flip()
+        else:
+            pg.display.update(self._dirty + self._last_dirty)
+        self._last_dirty = self._dirty
+        self._full = False
+
+    def _swarm_rect(self, p: np.ndarray) -> Any:
+        fx, fy = self.fr._pixel_floats(p)
+        pad = self.fr.dot_radius + 4
+        if not len(fx):
+            return self.pg.Rect(0, 0, 0, 0)
+        x0, x1 = int(np.floor(fx.min())) - pad, int(np.ceil(fx.max())) + pad
+        y0, y1 = int(np.floor(fy.min())) - pad, int(np.ceil(fy.max())) + pad
+        w, h = self.size
+        x0, x1, y0, y1 = max(x0, 0), min(x1, w), max(y0, 0), min(y1, h)
+        return self.pg.Rect(x0, y0, max(x1 - x0, 0), max(y1 - y0, 0))
+
     def draw(self) -> None:
         fr, src = self.fr, self.source
         p = src.positions
+        pg = self.pg
+        w, h = self.size
+        # the rectangles this frame changes (see present): the swarm where it was
+        # and is, the overlay line and scale bar of the frame, the texts
+        box = self._swarm_rect(p)
+        self._dirty = [box, self._last_box, pg.Rect(0, 0, min(w, 700), 32),
+                       pg.Rect(0, h - 30, min(w, 400), 30)]
+        self._last_box = box
         if self.follow:
             c = np.median(p, axis=0)
             w, h = self.size
@@ -570,7 +608,9 @@ class Viewer:
         x, y = pos
         if right:
             x -= wmax + 8
-        self.screen.fill(HUD_BG, (x - 4, y - 2, wmax + 8, hsum + 4))
+        rect = self.pg.Rect(x - 4, y - 2, wmax + 8, hsum + 4)
+        self.screen.fill(HUD_BG, rect)
+        self._dirty.append(rect)
         for img in imgs:
             self.screen.blit(img, (x, y))
             y += img.get_height()
@@ -607,6 +647,7 @@ class Viewer:
     def _draw_inspector(self, ins: Inspection) -> None:
         pg, fr = self.pg, self.fr
         cx, cy = self.to_pixel(*ins.position)
+        self._dirty.append(self.pg.Rect(int(cx) - 66, int(cy) - 66, 132, 132))
         longest = max(float(np.hypot(*v)) for v in ins.terms.values()) or 1.0
         gain = 60.0 / longest  # the longest arrow is 60 px
         for t, v in ins.terms.items():
@@ -631,6 +672,7 @@ class Viewer:
         pg, src = self.pg, self.source
         x, y, w, h = self._timeline_rect()
         pg.draw.rect(self.screen, (200, 200, 200), (x, y, w, h))
+        self._dirty.append(pg.Rect(x, y, w, h))
         n = max(len(src.frames) - 1, 1)
         pg.draw.rect(self.screen, (60, 60, 200), (x, y, round(w * src.index / n), h))
         self._text([f"{src.k}"], (x + w + 8, y - 3))
