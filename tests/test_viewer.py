@@ -90,7 +90,7 @@ def key(v, name):
 
 def click(v, pos, button=1):
     pg = v.pg
-    pos = (int(round(pos[0])), int(round(pos[1])))
+    pos = (round(pos[0]), round(pos[1]))
     pg.event.post(pg.event.Event(pg.MOUSEBUTTONDOWN, pos=pos, button=button))
     pg.event.post(pg.event.Event(pg.MOUSEBUTTONUP, pos=pos, button=button))
 
@@ -212,7 +212,7 @@ def test_screenshot_has_robots_and_obstacles_where_they_are(live, tmp_path):
 def test_recording_writes_an_mp4_of_the_frames_drawn(live, tmp_path):
     import imageio_ffmpeg
 
-    v, sim = live
+    v, _ = live
     key(v, "r")
     for _ in range(10):
         v.frame()
@@ -295,7 +295,7 @@ def _cli(args, env=None, timeout=300):
     e = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
     e.update(env or {})
     return subprocess.run([sys.executable, "-m", "colswarm", *args], capture_output=True,
-                          text=True, timeout=timeout, env={k: v for k, v in e.items()
+                          text=True, timeout=timeout, check=False, env={k: v for k, v in e.items()
                                                            if v is not None}, cwd=ROOT)
 
 
@@ -314,7 +314,8 @@ def test_view_without_a_display_is_one_line(tmp_path):
     e["PYTHONPATH"] = str(ROOT / "src")
     proc = subprocess.run([sys.executable, "-m", "colswarm", "view",
                            str(ROOT / "scenarios" / "trajectory.toml"), "--bench", "2"],
-                          capture_output=True, text=True, timeout=120, env=e, cwd=ROOT)
+                          capture_output=True, text=True, timeout=120, env=e, cwd=ROOT,
+                          check=False)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "no display" in lines[0] and "--video" in lines[0]

@@ -7,10 +7,14 @@ column formation", SICE JCMSI 15(1), 2022, on a pymunk world.
     >>> from colswarm import load_scenario, Simulation
     >>> sc = load_scenario("scenarios/trajectory.toml").resized(5, 5)   # doctest: +SKIP
     >>> result = Simulation(sc, pattern="e").run(steps=10)             # doctest: +SKIP
+
+or step by step (``sim.step()``, ``sim.steps(K)``, ``sim.state``, ``sim.set``,
+``sim.result()``; see colswarm.simulate).
 """
 
 from .config import Scenario, ScenarioError, load_scenario
 from .patterns import PATTERNS
-from .simulate import RunResult, Simulation
+from .simulate import Diverged, RunResult, Simulation, State
 
-__all__ = ["PATTERNS", "RunResult", "Scenario", "ScenarioError", "Simulation", "load_scenario"]
+__all__ = ["PATTERNS", "Diverged", "RunResult", "Scenario", "ScenarioError", "Simulation", "State",
+           "load_scenario"]
