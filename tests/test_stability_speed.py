@@ -181,3 +181,70 @@ def test_state_round_trip_is_bitwise():
     c.set_state(b.get_state())
     tail = [c(linearise(ctrl, pos[k])) for k in steps[10:]]
     assert head + tail == full
+
+
+def test_both_ends_in_one_run_against_dense():
+    """Pattern (a) near the obstacle: the bottom end decides the radius at most
+    steps, and the solver takes both ends from one eigsh "BE" run there (the
+    state flag it keeps says so); every value still matches the dense one, at
+    every step of the stretch (warm starts carry over from step to step)."""
+    ctrl, pos = reduced("a")
+    solver = SpectrumSolver()
+    both = 0
+    for k in range(120, 320):
+        lin = linearise(ctrl, pos[k])
+        used_both = solver._bottom
+        spec = solver(lin)
+        w = dense(lin)
+        assert spec.spectral_radius == pytest.approx(np.abs(w).max(), rel=1e-6), k
+        assert spec.max_real == pytest.approx(w.real.max(), rel=1e-6, abs=1e-9), k
+        both += used_both and spec.iterations > 1
+    assert both > 20
+
+
+@pytest.mark.parametrize("pattern", ["a", "e"])
+def test_capped_bounds_are_bounds(pattern):
+    """With the charging skipped (cap = 0: any positive own part), the bounds
+    are looser but still bounds, and never tighter than the charged ones."""
+    ctrl, pos = reduced(pattern)
+    skipped = 0
+    for k in range(100, 320, 6):
+        A = linearise(ctrl, pos[k]).A.tocsr()
+        full, low, _ = _block_bounds(A.indptr, A.indices, A.data)
+        capped, low_c, ok = _block_bounds(A.indptr, A.indices, A.data, 0.0)
+        assert ok
+        np.testing.assert_array_equal(low_c, low)
+        assert np.all(capped >= full - 1e-15), k
+        w = sl.eigvalsh(A.toarray())
+        assert w[-1] <= 1.0 + capped.max() + 1e-12, k
+        skipped += bool(np.any(capped > full))
+    assert skipped > 5
+
+
+def test_state_keeps_the_two_end_flag():
+    ctrl, pos = reduced("a")
+    a = SpectrumSolver()
+    for k in range(200, 212):
+        a(linearise(ctrl, pos[k]))
+    b = SpectrumSolver()
+    b.set_state(a.get_state())
+    assert b._bottom == a._bottom
+    assert [b(linearise(ctrl, pos[k])) for k in range(212, 230)] == \
+        [a(linearise(ctrl, pos[k])) for k in range(212, 230)]
+
+
+def test_warm_starts_alone_would_fail():
+    """The checks above can fail: the same solver without the random part of its
+    start vectors (warm starts alone) misses modes of the other parity at some
+    steps of (e) on the reduced grid (9 of 401 when written)."""
+    ctrl, pos = reduced("e")
+    solver = SpectrumSolver()
+    solver.MIX = 0.0
+    bad = 0
+    for k in range(401):
+        lin = linearise(ctrl, pos[k])
+        spec = solver(lin)
+        w = dense(lin)
+        bad += bool(abs(spec.spectral_radius / np.abs(w).max() - 1.0) > 1e-6
+                    or abs(spec.max_real / w.real.max() - 1.0) > 1e-6)
+    assert bad > 0

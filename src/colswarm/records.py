@@ -46,7 +46,7 @@ CHECKPOINT_SECONDS = 60.0
 #: Bumped whenever a change of the code changes the numbers a run writes (a law,
 #: the summation order, a metric): it is part of every run's content key, so a
 #: result made by code that computed differently is never reused.
-NUMERICS_VERSION = 1
+NUMERICS_VERSION = 2
 
 
 def run_key(scenario: Any, steps: int | None = None, record_every: int | None = None,

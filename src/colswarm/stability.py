@@ -324,12 +324,18 @@ def _find(bcol: np.ndarray, lo: int, hi: int, c: int) -> int:
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _block_bounds(indptr: np.ndarray, indices: np.ndarray,
-                  data: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+def _block_bounds(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray,
+                  cap: float = math.inf) -> tuple[np.ndarray, np.ndarray, bool]:
     """Per robot i: excess_i (lambda_max(A) <= 1 + max_i excess_i) and low_i
     (lambda_min(A) >= min_i low_i), for symmetric A in the 2x2 block layout of
     linearise (rows 2i and 2i + 1 share their columns, in pairs 2c, 2c + 1).
-    The flag is False (and the bounds void) for any other layout."""
+    The flag is False (and the bounds void) for any other layout.
+
+    Where some robot's own part G_i already has an eigenvalue above ``cap``, the
+    bound cannot come out below 1 + cap whatever the charging does, and the
+    charging of negative parts to paths (the costly part) is skipped: the
+    bounds returned are then still bounds, only looser (every negative part
+    counted where it is)."""
     m = (len(indptr) - 1) // 2
     excess = np.zeros(m)
     low = np.zeros(m)
@@ -387,6 +393,7 @@ def _block_bounds(indptr: np.ndarray, indices: np.ndarray,
                 off += max(-lo, hi)
         excess[i] = max(_eig2(gxx, gxy, gyy)[1], 0.0)
         low[i] = _eig2(axx, axy, ayy)[0] - off
+    charge = excess.max() <= cap
     # charge each coupling's negative part -nu u u^T to a path i - k - j: the two
     # couplings on it take 2 nu u u^T each (the common neighbour k that keeps the
     # most room); one that fits nowhere stays and counts in the excess below
@@ -394,7 +401,7 @@ def _block_bounds(indptr: np.ndarray, indices: np.ndarray,
     for i in range(m):
         for s in range(bptr[i], bptr[i + 1]):
             j = bcol[s]
-            if j <= i:
+            if j <= i or not charge:
                 continue
             lo, _, ux, uy = _eig2(C[s, 0], C[s, 1], C[s, 2])
             if lo >= 0.0:
@@ -442,50 +449,80 @@ class SpectrumSolver:
     """Largest |lambda| and largest real part of A[k], step after step.
 
     Symmetric A (all patterns but (c)): lambda_max from the bounds above where
-    they pin it to ``CERTIFY`` (relative), else from ARPACK (eigsh, largest
-    algebraic); lambda_min only where the lower bound leaves it able to decide
-    the spectral radius (eigsh, smallest algebraic).  Non-symmetric A: eigs,
-    largest magnitude and largest real part.  Each solve starts from the
-    previous step's eigenvector plus a fixed random vector weighted towards the
-    robots that can move that end of the spectrum (the excess above, or the
-    lower bound): the state is nearly mirror-symmetric about the obstacle, and a
-    new extreme mode of the other parity has no component along the previous
-    eigenvector (warm starts alone missed it at 27 of the first 400 steps of
-    pattern (e), by up to 1.8 %).  The random vector comes from a fixed seed,
-    so runs stay reproducible."""
+    they pin it to ``CERTIFY`` (relative), else from ARPACK (eigsh);
+    lambda_min only where the lower bound leaves it able to decide the
+    spectral radius.  Non-symmetric A: eigs, largest magnitude and largest
+    real part.  Each solve starts from the previous step's eigenvector(s)
+    plus a fixed random vector weighted towards the robots that can move that
+    end of the spectrum (the excess above, or the lower bound): the state is
+    nearly mirror-symmetric about the obstacle, and a new extreme mode of the
+    other parity has no component along the previous eigenvector (warm starts
+    alone missed it at 27 of the first 400 steps of pattern (e), by up to
+    1.8 %).  The random vector comes from a fixed seed, so runs stay
+    reproducible.
+
+    Accuracy: ARPACK stops when the Ritz residual ||A v - theta v|| is at most
+    ``tol |theta|`` (tol 1e-8).  For symmetric A some eigenvalue then lies
+    within that distance of theta (Weinstein's bound), but not necessarily the
+    extreme one: the mirror-image modes come in nearly equal pairs (1.309733
+    and 1.309451 at step 285 of (e)), and with tol 5e-7 the solve stopped on
+    the pair's lower member at two of the first 400 steps of (e), 2e-4 off,
+    before the other parity had grown out of the random part; asking for two
+    Ritz pairs instead cost more products than it saved.  So the residual is
+    driven well below what the 1e-6 accuracy alone would need.
+
+    Two ends: where the bottom end decided the radius at the previous solved
+    step (pattern (a) near the obstacle, most steps there), both ends come
+    from one Krylov run (eigsh "BE", k = 2) started from both previous
+    eigenvectors; a step whose radius the top decides goes back to one
+    largest-|lambda| solve."""
 
     #: lambda_max is taken from the bounds where upper - lower <= CERTIFY |upper|
     CERTIFY = 2e-7
     #: weight of the random part of a start vector (the previous eigenvector has norm 1)
     MIX = 0.05
-    #: ARPACK's Krylov subspace dimension
+    #: ARPACK's Krylov subspace dimension, one end and both ends ("BE")
     NCV = 20
+    NCV_BOTH = 20
+    #: Ritz pairs per one-end solve (see Accuracy above)
+    K = 1
 
     def __init__(self, tol: float = 1e-8):
         self.tol = tol
         self._v: dict[str, np.ndarray] = {}  # the previous eigenvector per end ("LA", ...)
+        self._bottom = False  # the bottom end decided the last solved radius
 
     def get_state(self) -> dict[str, np.ndarray]:
-        return {"v_" + k.lower(): v.copy() for k, v in self._v.items()}
+        state = {"v_" + k.lower(): v.copy() for k, v in self._v.items()}
+        state["bottom"] = np.array(self._bottom)
+        return state
 
     def set_state(self, state: dict[str, np.ndarray]) -> None:
         self._v = {k[2:].upper(): np.asarray(v) for k, v in state.items() if k.startswith("v_")}
+        self._bottom = bool(state["bottom"]) if "bottom" in state else False
 
-    def _start(self, which: str, n: int, weight: np.ndarray | None) -> np.ndarray:
-        """Start vector: the previous eigenvector of this end plus MIX times a
-        fixed random vector, scaled per robot by sqrt(weight) where given."""
+    def _random(self, n: int, weight: np.ndarray | None) -> np.ndarray:
+        """The fixed random vector (unit norm), scaled per robot by sqrt(weight) where given."""
         r = np.random.default_rng(0).standard_normal(n)
         if weight is not None and weight.max() > 0.0:
             r *= np.repeat(np.sqrt(weight / weight.max()), 2)
-        r /= np.linalg.norm(r)
-        v = self._v.get(which)
-        if v is None or v.shape != (n,) or not np.all(np.isfinite(v)) or not np.any(v):
-            return r
-        v = np.real(v)
-        return v / np.linalg.norm(v) + self.MIX * r
+        return r / np.linalg.norm(r)
 
-    def _solve(self, A: sp.csr_matrix, which: str, symmetric: bool,
-               weight: np.ndarray | None) -> tuple[complex, int]:
+    def _start(self, which: tuple[str, ...], n: int, weight: np.ndarray | None) -> np.ndarray:
+        """Start vector: the previous eigenvectors of these ends (each of norm 1)
+        plus MIX times the fixed random vector."""
+        r = self._random(n, weight)
+        v0 = np.zeros(n)
+        for end in which:
+            v = self._v.get(end)
+            if v is None or v.shape != (n,) or not np.all(np.isfinite(v)) or not np.any(v):
+                continue
+            v = np.real(v)
+            v0 += v / np.linalg.norm(v)
+        return v0 + self.MIX * r if np.any(v0) else r
+
+    def _eig(self, A: sp.csr_matrix, which: str, symmetric: bool, k: int, ncv: int,
+             v0: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
         count = [0]
 
         def mv(x: np.ndarray) -> np.ndarray:
@@ -494,16 +531,35 @@ class SpectrumSolver:
 
         n = A.shape[0]
         op = LinearOperator(A.shape, matvec=mv, dtype=float)
-        kw = {"k": 1, "which": which, "tol": self.tol, "v0": self._start(which, n, weight),
-              "ncv": min(n, self.NCV), "maxiter": 20 * n}
+        kw = {"k": k, "which": which, "tol": self.tol, "v0": v0, "ncv": min(n, ncv),
+              "maxiter": 20 * n}
         try:
             w, v = (eigsh if symmetric else eigs)(op, **kw)
         except ArpackNoConvergence as e:  # keep the best estimate, never fail a run
             w, v = e.eigenvalues, e.eigenvectors
             if len(w) == 0:
                 raise
-        self._v[which] = v[:, 0].real if symmetric else v[:, 0]
-        return complex(w[0]), count[0]
+        return w, v, count[0]
+
+    def _solve(self, A: sp.csr_matrix, which: str, symmetric: bool,
+               weight: np.ndarray | None) -> tuple[complex, int]:
+        n = A.shape[0]
+        k = self.K if symmetric else 1
+        w, v, it = self._eig(A, which, symmetric, k, self.NCV, self._start((which,), n, weight))
+        j = {"LM": np.argmax(np.abs(w)), "LA": np.argmax(w.real),
+             "SA": np.argmin(w.real)}[which] if symmetric else 0
+        self._v[which] = v[:, j].real if symmetric else v[:, j]
+        return complex(w[j]), it
+
+    def _solve_both(self, A: sp.csr_matrix, weight: np.ndarray | None) -> tuple[float, float, int]:
+        """lambda_min and lambda_max of symmetric A from one eigsh "BE" run."""
+        n = A.shape[0]
+        w, v, it = self._eig(A, "BE", True, 2, self.NCV_BOTH,
+                             self._start(("SA", "LA"), n, weight))
+        lo, hi = int(np.argmin(w)), int(np.argmax(w))
+        self._v["SA"], self._v["LA"] = v[:, lo].real, v[:, hi].real
+        self._v["LM"] = self._v["SA"] if -w[lo] > w[hi] else self._v["LA"]
+        return float(w[lo]), float(w[hi]), it
 
     def __call__(self, lin: Linearisation) -> Spectrum:
         A = lin.A
@@ -517,12 +573,14 @@ class SpectrumSolver:
             # the largest real part can be no smaller than that of the largest |lambda|
             return Spectrum(abs(lam), max(lam_r.real, lam.real), False, it + it_r)
         A = A.tocsr()
-        excess, low, ok = _block_bounds(A.indptr, A.indices, A.data)
         # lower bound of lambda_max: the Rayleigh quotient of the shift in y
         e_y = np.zeros(n)
         e_y[1::2] = 1.0 / math.sqrt(n // 2)
         lower = float(e_y @ (A @ e_y))
         it = 1
+        # an excess above cap leaves upper - lower > CERTIFY upper whatever else
+        cap = lower / (1.0 - self.CERTIFY) - 1.0
+        excess, low, ok = _block_bounds(A.indptr, A.indices, A.data, cap)
         upper = 1.0 + float(excess.max()) if ok else math.inf
         if upper - lower <= self.CERTIFY * abs(upper):
             lam_max = lower
@@ -532,21 +590,26 @@ class SpectrumSolver:
                 rho = max(rho, -lam_min.real)
                 it += it_s
             return Spectrum(float(rho), float(lam_max), True, it)
-        # One solve for the largest |lambda|: where it is positive (nearly every
-        # step) it is lambda_max as well; one Krylov run for both ends (eigsh
-        # "BE") or one per end ("LA", "SA") took about twice the products.
         weight = excess + np.maximum(-low, 0.0) if ok else None
-        lam, it_m = self._solve(A, "LM", True, weight)
-        it += it_m
-        rho = abs(lam.real)
-        if lam.real > 0.0:
-            lam_max = lam.real
-        else:  # the bottom end decides rho: lambda_max from a second solve
-            lam_a, it_a = self._solve(A, "LA", True, excess if ok else None)
-            lam_max = lam_a.real
-            it += it_a
+        if self._bottom and ok and float(low.min()) < -lower:
+            # the bottom end decided last time: both ends in one Krylov run
+            lam_min, lam_max, it_b = self._solve_both(A, weight)
+            it += it_b
+        else:
+            # One solve for the largest |lambda|: where it is positive it is
+            # lambda_max as well; where not, lambda_max from a second solve.
+            lam, it_m = self._solve(A, "LM", True, weight)
+            it += it_m
+            if lam.real > 0.0:
+                lam_min, lam_max = -abs(lam.real), lam.real  # lam_min: only |.| <= rho matters
+            else:  # the bottom end decides rho: lambda_max from a second solve
+                lam_a, it_a = self._solve(A, "LA", True, excess if ok else None)
+                lam_min, lam_max = lam.real, lam_a.real
+                self._v["SA"] = self._v["LM"]
+                it += it_a
         lam_max = max(lam_max, lower)  # never below a Rayleigh quotient in hand
-        rho = max(rho, abs(lam_max))
+        rho = max(abs(lam_min), abs(lam_max))
+        self._bottom = -lam_min > lam_max
         return Spectrum(float(rho), float(lam_max), True, it)
 
 
