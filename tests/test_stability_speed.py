@@ -248,3 +248,33 @@ def test_warm_starts_alone_would_fail():
         bad += bool(abs(spec.spectral_radius / np.abs(w).max() - 1.0) > 1e-6
                     or abs(spec.max_real / w.real.max() - 1.0) > 1e-6)
     assert bad > 0
+
+
+def test_both_ends_run_that_does_not_converge_falls_back():
+    """A both-ends run is capped at BOTH_RESTARTS restarts; one that does not
+    converge by then hands over to the one-end solves, which still give the
+    dense values.  (Uncapped, a few steps of pattern (a) at rho = 15 took tens
+    of thousands of products each and one Table 2 cell 10 minutes.)  With one
+    restart allowed the runs cannot converge, so this stretch goes through the
+    fallback at every both-ends step: the products of every step stay within
+    what one capped run plus two one-end solves may take."""
+    ctrl, pos = reduced("a")
+    solver = SpectrumSolver()
+    solver.BOTH_RESTARTS = 1
+    outcomes = []
+    both = solver._solve_both
+
+    def spy(*args):
+        out = both(*args)
+        outcomes.append(isinstance(out, int))
+        return out
+
+    solver._solve_both = spy
+    for k in range(120, 220):
+        lin = linearise(ctrl, pos[k])
+        spec = solver(lin)
+        w = dense(lin)
+        assert spec.spectral_radius == pytest.approx(np.abs(w).max(), rel=1e-6), k
+        assert spec.max_real == pytest.approx(w.real.max(), rel=1e-6, abs=1e-9), k
+        assert spec.iterations < 2000, k
+    assert sum(outcomes) > 10  # the capped runs handed over

@@ -486,6 +486,9 @@ class SpectrumSolver:
     #: ARPACK's Krylov subspace dimension, one end and both ends ("BE")
     NCV = 20
     NCV_BOTH = 20
+    #: restarts a both-ends run may take before the ends are solved one by one
+    #: (a converging one takes 2-3: about 40 products)
+    BOTH_RESTARTS = 8
     #: Ritz pairs per one-end solve (see Accuracy above)
     K = 1
 
@@ -524,7 +527,11 @@ class SpectrumSolver:
         return v0 + self.MIX * r if np.any(v0) else r
 
     def _eig(self, A: sp.csr_matrix, which: str, symmetric: bool, k: int, ncv: int,
-             v0: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+             v0: np.ndarray, maxiter: int | None = None) -> tuple[np.ndarray, np.ndarray, int]:
+        """ARPACK on A; ``maxiter`` restarts at most (default 20 n): with a
+        ``maxiter`` given, a run that does not converge raises
+        ArpackNoConvergence (carrying its products in ``e.products``) instead
+        of returning its best estimate."""
         count = [0]
 
         def mv(x: np.ndarray) -> np.ndarray:
@@ -534,10 +541,13 @@ class SpectrumSolver:
         n = A.shape[0]
         op = LinearOperator(A.shape, matvec=mv, dtype=float)
         kw = {"k": k, "which": which, "tol": self.tol, "v0": v0, "ncv": min(n, ncv),
-              "maxiter": 20 * n}
+              "maxiter": 20 * n if maxiter is None else maxiter}
         try:
             w, v = (eigsh if symmetric else eigs)(op, **kw)
         except ArpackNoConvergence as e:  # keep the best estimate, never fail a run
+            if maxiter is not None:
+                e.products = count[0]  # type: ignore[attr-defined]
+                raise
             w, v = e.eigenvalues, e.eigenvectors
             if len(w) == 0:
                 raise
@@ -553,11 +563,20 @@ class SpectrumSolver:
         self._v[which] = v[:, j].real if symmetric else v[:, j]
         return complex(w[j]), it
 
-    def _solve_both(self, A: sp.csr_matrix, weight: np.ndarray | None) -> tuple[float, float, int]:
-        """lambda_min and lambda_max of symmetric A from one eigsh "BE" run."""
+    def _solve_both(self, A: sp.csr_matrix,
+                    weight: np.ndarray | None) -> tuple[float, float, int] | int:
+        """lambda_min and lambda_max of symmetric A from one eigsh "BE" run, or,
+        where that run does not converge within BOTH_RESTARTS restarts, the
+        matrix-vector products it spent (the caller then solves each end on its
+        own).  Without the cap a few steps of pattern (a) at rho = 15 took
+        tens of thousands of products each: clustered eigenvalues at both ends
+        slow a two-ended Krylov run far more than two one-ended ones."""
         n = A.shape[0]
-        w, v, it = self._eig(A, "BE", True, 2, self.NCV_BOTH,
-                             self._start(("SA", "LA"), n, weight))
+        try:
+            w, v, it = self._eig(A, "BE", True, 2, self.NCV_BOTH,
+                                 self._start(("SA", "LA"), n, weight), self.BOTH_RESTARTS)
+        except ArpackNoConvergence as e:
+            return int(getattr(e, "products", 0))
         lo, hi = int(np.argmin(w)), int(np.argmax(w))
         self._v["SA"], self._v["LA"] = v[:, lo].real, v[:, hi].real
         self._v["LM"] = self._v["SA"] if -w[lo] > w[hi] else self._v["LA"]
@@ -593,9 +612,15 @@ class SpectrumSolver:
                 it += it_s
             return Spectrum(float(rho), float(lam_max), True, it)
         weight = excess + np.maximum(-low, 0.0) if ok else None
+        both: tuple[float, float, int] | int | None = None
         if self._bottom and ok and float(low.min()) < -lower:
             # the bottom end decided last time: both ends in one Krylov run
-            lam_min, lam_max, it_b = self._solve_both(A, weight)
+            both = self._solve_both(A, weight)
+            if isinstance(both, int):  # it did not converge: one end at a time
+                it += both
+                both = None
+        if isinstance(both, tuple):
+            lam_min, lam_max, it_b = both
             it += it_b
         else:
             # One solve for the largest |lambda|: where it is positive it is
