@@ -138,6 +138,36 @@ def print_render_bench(scenario_path: str | Path | None) -> None:
           f"(median draw {r['draw_ms']:.2f} ms/frame; encoding runs in ffmpeg's process)")
 
 
+def bench_view(scenario_path: str | Path | None, frames: int = 150,
+               size: tuple[int, int] = (1280, 720)) -> dict[str, float] | str:
+    """Frames/s of the live viewer (``colswarm view SCENARIO --bench K``: one
+    simulated step per drawn frame, no input) on the scenario at its own size,
+    after ``frames`` untimed frames (the window maps, the kernels warm up); or,
+    where no window can open, the reason."""
+    from .viewer import LiveSource, Viewer, display_problem
+
+    problem = display_problem()
+    if problem:
+        return problem
+    sc = load_scenario(scenario_path or default_scenario())
+    viewer = Viewer(LiveSource(Simulation(sc)), size, shots=None, fps_cap=None)
+    try:
+        viewer.loop(frames)
+        fps = viewer.loop(frames)
+    finally:
+        viewer.close()
+    return {"n": sc.n_robots, "fps": fps, "frames": frames}
+
+
+def print_view_bench(scenario_path: str | Path | None) -> None:
+    r = bench_view(scenario_path)
+    if isinstance(r, str):
+        print(f"view: skipped ({r.split(':')[0]})")
+        return
+    print(f"view (live, one step per frame, 1280x720), N = {r['n']}: {r['fps']:.1f} frames/s "
+          f"over {r['frames']} frames")
+
+
 def bench_stability(scenario_path: str | Path | None = None,
                     steps: int = 300) -> dict[str, float]:
     """Median and mean time of one analysed step (A[k] and its spectrum),

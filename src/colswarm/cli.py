@@ -196,6 +196,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="skip the stability-analysis benchmark (N = 2,500)")
     bench.add_argument("--no-render", action="store_true",
                        help="skip the video benchmark (render + encode of 10,000 robots at 1280x720)")
+    bench.add_argument("--no-view", action="store_true",
+                       help="skip the live-viewer benchmark (the scenario's robots, one step per "
+                            "frame, 1280x720; needs a display, skipped with a line where none is)")
 
     t2 = sub.add_parser(
         "table2", help="regenerate the paper's Table 2 (stability per pattern, gain, range)",
@@ -718,6 +721,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from .bench import print_render_bench
 
         print_render_bench(args.scenario)
+    if not args.no_view:
+        from .bench import print_view_bench
+
+        print_view_bench(args.scenario)
     return 0
 
 
