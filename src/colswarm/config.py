@@ -13,7 +13,9 @@ and lists them all):
     [[obstacles]] x, y, radius, ko, sigma_o        (one table per obstacle)
     [run]         steps, record_every, contacts, substeps, max_step
 
-Loading rejects unknown keys, wrong types (a bool is not a number, a float
+A float field may be written as an expression string, ``theta_s = "pi/3"``
+(numbers, pi, + - * /, parentheses: colswarm.expr); it becomes the float
+Python computes for ``math.pi / 3``.  Loading rejects unknown keys, wrong types (a bool is not a number, a float
 is not an integer), non-finite numbers and out-of-range values, raising
 :class:`ScenarioError` with ``<source>: <field>: <rule>``.
 
@@ -32,6 +34,7 @@ from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+from .expr import GRAMMAR, ExprError, number
 from .formation import Grid
 from .laws.potentials import C0_MODES, min_elliptic_width
 from .laws.weights import WEIGHT_LAWS
@@ -89,7 +92,14 @@ class Spec:
         return noun + (" " + " and ".join(parts) if parts else "")
 
     def check(self, name: str, value: Any) -> Any:
-        """Return the value converted to its type, or raise ScenarioError."""
+        """Return the value converted to its type, or raise ScenarioError.  A float
+        field also takes an expression string ("pi/3", colswarm.expr)."""
+        if self.kind == "float" and isinstance(value, str):
+            try:
+                value = number(value)
+            except ExprError as e:
+                raise ScenarioError(f"{name}: must be {self.rule()} or an expression of "
+                                    f"{GRAMMAR}: {e}") from None
         if self.kind == "str":
             ok = isinstance(value, str)
         elif self.kind == "int":

@@ -12,6 +12,15 @@ A sweep file (TOML)::
     [axes]                          # the product of these (dotted scenario fields)
     "control.eps" = [0.05, 0.1]
     "obstacles.2.ko" = { start = 1000, stop = 1600, num = 4 }   # or step = ...
+    "control.theta_s" = { start = "pi/6", stop = "pi/2", step = "pi/6" }
+
+A range includes its stop unless ``endpoint = false``: ``{start, stop, num}``
+is ``np.linspace(start, stop, num, endpoint=...)``; ``{start, stop, step}`` is
+start, start + step, ... up to stop, which it includes when stop lies on that
+grid (within 1e-9 step).  Float values are ``np.linspace``-exact, so a range
+that reaches ``"pi/2"`` ends on ``math.pi / 2`` itself.  Numbers in a range,
+and values of a float field anywhere in a sweep or scenario file, may be
+expressions (``"pi/3"``: numbers, pi, + - * /, parentheses; colswarm.expr).
     [[cases]]                       # or an explicit list of cases (not with [axes])
     "obstacles.0.ko" = 1000
 
@@ -48,6 +57,7 @@ from typing import Any
 import numpy as np
 
 from .config import Scenario, ScenarioError, load_scenario
+from .expr import GRAMMAR, ExprError, number
 from .patterns import PATTERNS
 
 SWEEP_KEYS = ("name", "description", "base", "patterns", "seeds", "stability_every",
@@ -92,32 +102,56 @@ def _axis(key: str, spec: Any, where: str) -> tuple[int, Callable[[], list[Any]]
             raise ScenarioError(f"{where}: axes.{key}: an empty list")
         return len(spec), lambda: spec
     if isinstance(spec, dict):
-        allowed = {"start", "stop", "step", "num"}
+        allowed = {"start", "stop", "step", "num", "endpoint"}
         bad = set(spec) - allowed
         if bad or not {"start", "stop"} <= set(spec) or ("step" in spec) == ("num" in spec):
             raise ScenarioError(f"{where}: axes.{key}: a range is {{start, stop, step}} or "
-                                "{start, stop, num}")
-        start, stop = spec["start"], spec["stop"]
-        for name in ("start", "stop", "step", "num"):
+                                "{start, stop, num}, with an optional endpoint = true/false")
+        endpoint = spec.get("endpoint", True)
+        if not isinstance(endpoint, bool):
+            raise ScenarioError(f"{where}: axes.{key}.endpoint: must be true or false")
+        vals: dict[str, Any] = {}
+        for name in ("start", "stop", "step"):
             v = spec.get(name, 1)
+            if isinstance(v, str):
+                try:
+                    v = number(v)
+                except ExprError as e:
+                    raise ScenarioError(f"{where}: axes.{key}.{name}: must be a finite number "
+                                        f"or an expression of {GRAMMAR}: {e}") from None
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ScenarioError(f"{where}: axes.{key}.{name}: must be a finite number")
-        ints = all(isinstance(spec.get(n, 1), int) for n in ("start", "stop", "step"))
+            vals[name] = v
+        start, stop, step = vals["start"], vals["stop"], vals["step"]
+        ints = all(isinstance(vals[n], int) for n in ("start", "stop", "step"))
         if "num" in spec:
             num = spec["num"]
-            if not isinstance(num, int) or num < 1:
+            if isinstance(num, bool) or not isinstance(num, int) or num < 1:
                 raise ScenarioError(f"{where}: axes.{key}.num: must be an integer >= 1")
-            return num, lambda: [float(v) for v in np.linspace(start, stop, num)]
-        step = spec["step"]
+            return num, lambda: [float(v) for v in np.linspace(start, stop, num,
+                                                                endpoint=endpoint)]
         if step == 0 or (stop - start) / step < 0:
             raise ScenarioError(f"{where}: axes.{key}.step: must go from start to stop")
-        # the length np.arange(start, stop + step * 1e-9, step) will have; a quotient
-        # too large for a float (1e308 / 1e-308) is counted exactly instead
+        # the number of grid points start + i step up to stop (stop counts as on the
+        # grid within 1e-9 step); a quotient too large for a float (1e308 / 1e-308)
+        # is counted exactly instead
         span = (stop - start) / step + 1e-9
-        count = (math.ceil(span) if math.isfinite(span) else
-                 math.floor((Fraction(stop) - Fraction(start)) / Fraction(step)) + 1)
-        return count, lambda: [int(v) if ints else float(v)
-                               for v in np.arange(start, stop + step * 1e-9, step)]
+        if math.isfinite(span):
+            count = math.floor(span) + 1
+            on_grid = abs(span - 1e-9 - round(span - 1e-9)) <= 1e-9
+        else:
+            q = (Fraction(stop) - Fraction(start)) / Fraction(step)
+            count, on_grid = math.floor(q) + 1, q.denominator == 1
+        if on_grid and not endpoint:
+            count -= 1
+            if count < 1:
+                raise ScenarioError(f"{where}: axes.{key}: endpoint = false leaves no value")
+        if ints:
+            return count, lambda: [int(start + i * step) for i in range(count)]
+        # linspace-exact: a grid that reaches stop ends on stop itself ("pi/3"
+        # stays math.pi / 3), the others on start + (count - 1) step
+        last = stop if on_grid and endpoint else start + (count - 1) * step
+        return count, lambda: [float(v) for v in np.linspace(start, last, count)]
     raise ScenarioError(f"{where}: axes.{key}: must be a list or a range table")
 
 
