@@ -332,7 +332,8 @@ def test_sweep_through_an_existing_scheduler_equals_a_local_run(tmp_path, cluste
     before = worker.state.executed_count
     target = cluster.scheduler_address if via == "address" else str(cluster.file)
     assert main(["sweep", str(path), "--out", str(out), "--scheduler", target, "--quiet"]) == 0
-    assert worker.state.executed_count - before == 4  # the cases ran on that cluster's worker
+    # the cases and their no-obstacle twins ran on that cluster's worker
+    assert worker.state.executed_count - before == 4 + len(load_sweep(path).twins) == 8
     assert [r["status"] for r in results(out)] == ["complete"] * 4
     for case in load_sweep(path).cases:
         for name in ("trajectory.npz", "metrics.csv", "stability.csv"):
@@ -383,7 +384,7 @@ patterns = ["a", "b", "c", "d", "e"]
                 and '"complete"' in (p / "manifest.json").read_text()]
     s = run_sweep(path, out, workers=2, scheduler=None, progress=False)
     assert s["reused"] == len(complete) >= 3
-    assert s["ran"] == 20 - len(complete) and not s["failed"]
+    assert s["ran"] == 20 - len(complete) and not s["failed"], results(out)
 
 
 def test_bad_sweep_files(tmp_path):

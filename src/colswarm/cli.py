@@ -242,7 +242,10 @@ def build_parser() -> argparse.ArgumentParser:
         description="Run every case of a sweep file (patterns x seeds x the product of axes, or "
                     "a list of cases) on Dask distributed: an embedded LocalCluster by default, "
                     "or an existing cluster. Each case writes OUT/cases/<id>/; OUT/results.csv "
-                    "gets a row per case as it finishes. Rerunning into the same --out reuses "
+                    "gets a row per case as it finishes; OUT/summary.md ranks them (--rank) "
+                    "with a plot over the axes (OUT/summary.png). Each distinct configuration "
+                    "is also run without obstacles (OUT/twins/<id>/), so results.csv reports "
+                    "each case's end formation error relative to that twin. Rerunning into the same --out reuses "
                     "a case only if its folder holds an ended run made from the same inputs "
                     "(its content key); the others run again.",
     )
@@ -254,6 +257,14 @@ def build_parser() -> argparse.ArgumentParser:
     where.add_argument("--scheduler", metavar="ADDRESS|FILE",
                        help="an existing Dask scheduler: tcp://host:8786 or a scheduler JSON file")
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    sw.add_argument("--rank", metavar="METRIC", default=None,
+                    help="the results.csv metric OUT/summary.md ranks the cases by (default: "
+                         "formation_error_mean_end_excess, the end formation error minus the "
+                         "same case's without obstacles; formation_error_mean_end with "
+                         "--no-twins)")
+    sw.add_argument("--no-twins", action="store_true",
+                    help="do not run each case's no-obstacle twin (OUT/twins/): no *_excess "
+                         "and *_no_obstacles columns")
 
     tu = sub.add_parser(
         "tune", help="tune parameters with Optuna on Dask (local or a cluster)",
@@ -882,12 +893,19 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     # the whole sweep file (every case) is validated before anything is created, and
     # run_sweep reaches the scheduler before it makes --out: a bad input leaves nothing
     sweep = load_sweep(args.sweep_file)
+    from .sweep import rank_metric
+
+    try:
+        rank_metric(args.rank, not args.no_twins)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
     from .config import Scenario as _Scenario
 
     _check_batch_memory([_Scenario.from_dict(c.scenario) for c in sweep.cases[:1000]],
                         args.workers or os.cpu_count() or 1, "run.steps")
     try:
-        s = run_sweep(sweep, args.out, args.workers, args.scheduler, progress=not args.quiet)
+        s = run_sweep(sweep, args.out, args.workers, args.scheduler, progress=not args.quiet,
+                      twins=not args.no_twins, rank=args.rank)
     except (SchedulerError, OutputError) as e:
         raise UsageError(str(e)) from None
     over = ""
@@ -898,7 +916,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     ran = f"ran {s['ran']}" + (f" ({because})" if because else "")
     reused = f"reused {s['reused']}" + (" (same inputs)" if s["reused"] else "")
     print(f"Sweep '{s['name']}': {s['cases']} cases, {ran}, {reused}, {len(s['failed'])} "
-          f"failed or diverged{over}. Wrote {args.out}/results.csv.")
+          f"failed or diverged{over}; {s['twins']} no-obstacle twins ({s['twins_ran']} ran). "
+          f"Wrote {args.out}/results.csv and {args.out}/summary.md (ranked by {s['rank']}).")
     for cid in s["failed"]:
         print(f"  failed: {cid}", file=sys.stderr)
     return 1 if s["failed"] else 0

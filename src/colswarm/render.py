@@ -300,6 +300,11 @@ class FrameRenderer:
         self.field_at: np.ndarray | None = None
         self.obstacle_mask: np.ndarray | None = None  # (W, H), with the background
         self.font = pg.font.Font(None, max(14, self.H // 36))
+        self.small_font = pg.font.Font(None, max(12, self.H // 48))
+        self._texts: dict[tuple[str, bool, bool], Any] = {}
+        self._bars: list[Any] | None = None
+        self._params: str | None = None
+        self._axes_cache: tuple[float, list[tuple[Any, tuple[int, int]]]] | None = None
         self.prev: np.ndarray | None = None
         # the dot is capped (MAX_DOT_RADIUS_PX): its cost grows with its area
         r_px = min(scenario.robot.radius * self.scale, float(MAX_DOT_RADIUS_PX))
@@ -455,20 +460,145 @@ class FrameRenderer:
         e = np.sqrt(sqnorm(p[self.src] - p[self.dst] - self.offsets))
         return np.bincount(self.src, e, minlength=len(p)) / np.maximum(self.degree, 1)
 
+    # -------------------------------------------------------------- overlay
+    def _text(self, text: str, small: bool = False, box: bool = True) -> Any:
+        """A rendered text surface, cached: the tick labels and the captions repeat
+        from frame to frame, and rendering text is the overlay's main cost."""
+        key = (text, small, box)
+        img = self._texts.get(key)
+        if img is None:
+            font = self.small_font if small else self.font
+            img = font.render(text, True, BLACK, WHITE if box else None)
+            if len(self._texts) > 512:  # --follow walks through many tick values
+                self._texts.clear()
+            self._texts[key] = img
+        return img
+
+    def parameters_text(self) -> str:
+        """The scenario and the parameters that matter for the laws in force:
+        those of the weight law and of the obstacle potential, the obstacles'
+        gains and widths (one value per distinct value)."""
+        sc, c = self.sc, self.sc.control
+        laws = sc.laws()
+        parts = [f"scenario '{sc.name}'", f"{sc.run.contacts} contacts",
+                 f"eps = {c.eps:g}", f"kg = {c.kg:g}", f"kc = {c.kc:g}", f"rho = {c.rho:g}"]
+        if laws.weight == "20":
+            parts.append(f"sigma = {c.sigma:g}")
+        if sc.obstacles:
+            for name in ("ko", "sigma_o"):
+                vals = list(dict.fromkeys(getattr(o, name) for o in sc.obstacles))
+                parts.append(f"{name} = " + "/".join(f"{v:g}" for v in vals))
+            parts.append(f"D = {c.D:g}")
+            if laws.potential in ("angle", "elliptic"):
+                parts.append(f"theta_s = {c.theta_s:.4g} ({math.degrees(c.theta_s):.4g} deg)")
+                parts.append(f"cs = {c.cs:g}")
+            if laws.potential == "elliptic":
+                parts.append(f"kx = {c.kx:g}, ky = {c.ky:g}")
+        return ",  ".join(parts)
+
+    def _colour_bar(self, rgb: np.ndarray, title: str, low: str, high: str) -> Any:
+        """A vertical colour bar (the top is ``rgb[-1]``) with its title and end
+        labels, as one surface (built once)."""
+        h = max(self.H // 4, 40)
+        w = 12
+        levels = np.linspace(1.0, 0.0, h)
+        idx = np.round(levels * (len(rgb) - 1)).astype(int)
+        bar = np.repeat(rgb[idx][None, :, :], w, axis=0)  # (w, h, 3)
+        t, lo, hi = self._text(title, True), self._text(low, True), self._text(high, True)
+        width = max(t.get_width(), w + 4 + max(lo.get_width(), hi.get_width()))
+        surf = self.pg.Surface((width + 8, h + t.get_height() + 10), depth=32)
+        surf.fill(WHITE)
+        surf.blit(t, (4, 2))
+        y0 = t.get_height() + 6
+        block = self.pg.Surface((w, h), depth=32)
+        self.pg.surfarray.blit_array(block, bar.astype(np.uint8))
+        surf.blit(block, (4, y0))
+        self.pg.draw.rect(surf, BLACK, (4, y0, w, h), 1)
+        surf.blit(hi, (w + 8, y0))
+        surf.blit(lo, (w + 8, y0 + h - lo.get_height()))
+        return surf
+
+    def _colour_bars(self) -> list[Any]:
+        if self._bars is not None:
+            return self._bars
+        bars = []
+        level = np.linspace(0.0, 1.0, 256)
+        if self.opt.colour == "error":
+            rgb = np.zeros((256, 3))
+            rgb[:, 0] = np.round(level * 230)
+            bars.append(self._colour_bar(rgb, "robot's edge error", "0",
+                                         f">= d = {self.sc.formation.spacing:g}"))
+        if self.opt.field and self.sc.obstacles:
+            kmax = max(o.ko for o in self.sc.obstacles) or 1.0
+            rgb = np.empty((256, 3))
+            rgb[:, 0] = 255 - (level * 90).astype(np.uint8)
+            rgb[:, 1] = 255 - (level * 60).astype(np.uint8)
+            rgb[:, 2] = 255
+            bars.append(self._colour_bar(rgb, "obstacle potential (log)", "0", f"{kmax:g}"))
+        self._bars = bars
+        return bars
+
+    def ticks(self) -> tuple[float, np.ndarray, np.ndarray]:
+        """The tick spacing in world units and the x and y tick values in view."""
+        step = nice_length(self.W / self.scale)
+        x1 = self.x0 + self.W / self.scale
+        y0 = self.y_top - self.H / self.scale
+        xs = np.arange(math.ceil(self.x0 / step), math.floor(x1 / step) + 1) * step
+        ys = np.arange(math.ceil(y0 / step), math.floor(self.y_top / step) + 1) * step
+        return step, xs, ys
+
+    def _axes(self) -> list[tuple[Any, tuple[int, int]]]:
+        """Ticks in world units along the bottom and the left edge, labelled, as
+        the (surface, position) blits of one frame: built again only when the
+        window moves (--follow), so that a frame costs one ``blits`` call."""
+        if self._axes_cache is not None and self._axes_cache[0] == self.x0:
+            return self._axes_cache[1]
+        step, xs, ys = self.ticks()
+        digits = max(0, -math.floor(math.log10(step) + 1e-9))
+        out: list[tuple[Any, tuple[int, int]]] = []
+        if len(xs) <= 40 and len(ys) <= 40:  # no sane frame has more; never thousands
+            vtick, htick = self.pg.Surface((1, 7)), self.pg.Surface((7, 1))
+            vtick.fill(BLACK)
+            htick.fill(BLACK)
+            for v in xs:
+                c = round((v - self.x0) * self.scale)
+                lab = self._text(f"{v:.{digits}f}", True)
+                out += [(vtick, (c, self.H - 7)),
+                        (lab, (c - lab.get_width() // 2, self.H - 8 - lab.get_height()))]
+            for v in ys:
+                r = round((self.y_top - v) * self.scale)
+                lab = self._text(f"{v:.{digits}f}", True)
+                out += [(htick, (0, r)), (lab, (8, r - lab.get_height() // 2))]
+            unit = self._text("x, y in world units", True)
+            out.append((unit, (self.W - unit.get_width() - 6,
+                               self.H - 8 - 2 * unit.get_height())))
+        self._axes_cache = (self.x0, out)
+        return out
+
     def _overlay(self, k: int) -> None:
         pg, s = self.pg, self.surface
+        s.blits(self._axes(), doreturn=False)
         text = f"k = {k}    {self.label}    {self.sc.n_robots} robots"
         img = self.font.render(text, True, BLACK, WHITE)
         s.blit(img, (8, 6))
+        if self._params is None:
+            self._params = self.parameters_text()
+        params = self._text(self._params, True)
+        s.blit(params, (8, 8 + img.get_height()))
+        y = 14 + img.get_height() + params.get_height()
+        for bar in self._colour_bars():
+            s.blit(bar, (self.W - bar.get_width() - 8, y))
+            y += bar.get_height() + 8
         span = self.W / self.scale
         length = nice_length(span)
         px = round(length * self.scale)
-        y = self.H - 14
-        pg.draw.line(s, BLACK, (12, y), (12 + px, y), 2)
-        pg.draw.line(s, BLACK, (12, y - 4), (12, y + 4), 2)
-        pg.draw.line(s, BLACK, (12 + px, y - 4), (12 + px, y + 4), 2)
-        lab = self.font.render(f"{length:g} (d = {self.sc.formation.spacing:g})", True, BLACK)
-        s.blit(lab, (18 + px, y - lab.get_height() // 2))
+        y = self.H - 22 - self.small_font.get_height()
+        x = 40
+        pg.draw.line(s, BLACK, (x, y), (x + px, y), 2)
+        pg.draw.line(s, BLACK, (x, y - 4), (x, y + 4), 2)
+        pg.draw.line(s, BLACK, (x + px, y - 4), (x + px, y + 4), 2)
+        lab = self._text(f"{length:g} (d = {self.sc.formation.spacing:g})")
+        s.blit(lab, (x + 6 + px, y - lab.get_height() // 2))
 
     def draw(self, k: int, p: np.ndarray) -> Any:
         pg, s = self.pg, self.surface

@@ -49,7 +49,7 @@ import re
 import time
 import tomllib
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from fractions import Fraction
 from pathlib import Path
 from typing import Any
@@ -70,6 +70,11 @@ MAX_CASES = 100_000
 SUMMARY = ("steps_done", "formation_error_mean_end", "formation_error_max_end", "head_x_end",
            "Vg_end", "min_obstacle_clearance", "min_robot_distance", "contact_steps",
            "max_spectral_radius")
+#: results.csv's columns relative to each case's no-obstacle twin (see Sweep.twins):
+#: the twin's end formation error, and the case's minus the twin's ("excess": what
+#: the obstacles left of the formation error, not the common target's compression)
+RELATIVE = ("formation_error_mean_end_no_obstacles", "formation_error_mean_end_excess",
+            "formation_error_max_end_no_obstacles", "formation_error_max_end_excess")
 
 
 @dataclass(frozen=True)
@@ -78,6 +83,7 @@ class SweepCase:
     pattern: str
     params: dict[str, Any]  # the dotted overrides of this case (axes or listed), and the seed
     scenario: dict[str, Any]  # the resolved scenario
+    twin: str = ""  # the id of its no-obstacle twin (Sweep.twins); "" if it has no obstacles
 
     def key(self, stability_every: int | None) -> str:
         """The content key its run folder must record to be reused (colswarm.records)."""
@@ -92,6 +98,9 @@ class Sweep:
     cases: tuple[SweepCase, ...]
     param_names: tuple[str, ...]  # the results.csv columns: every override, axis or listed field
     stability_every: int | None
+    #: one run without obstacles per distinct non-obstacle configuration of the
+    #: cases (OUT/twins/<id>/), the reference of the *_no_obstacles columns
+    twins: tuple[SweepCase, ...] = ()
 
 
 def _axis(key: str, spec: Any, where: str) -> tuple[int, Callable[[], list[Any]]]:
@@ -150,8 +159,8 @@ def _axis(key: str, spec: Any, where: str) -> tuple[int, Callable[[], list[Any]]
             return count, lambda: [int(start + i * step) for i in range(count)]
         # linspace-exact: a grid that reaches stop ends on stop itself ("pi/3"
         # stays math.pi / 3), the others on start + (count - 1) step
-        last = stop if on_grid and endpoint else start + (count - 1) * step
-        return count, lambda: [float(v) for v in np.linspace(start, last, count)]
+        return count, lambda: [float(v) for v in np.linspace(
+            start, stop if on_grid and endpoint else start + (count - 1) * step, count)]
     raise ScenarioError(f"{where}: axes.{key}: must be a list or a range table")
 
 
@@ -273,7 +282,33 @@ def load_sweep(path: Path) -> Sweep:
     if len(set(ids)) != len(ids):
         raise ScenarioError(f"{where}: two cases have the same parameters")
     name = data.get("name", path.stem)
-    return Sweep(str(name), tuple(cases), tuple(names), every or None)
+    cases, twins = _with_twins(cases)
+    return Sweep(str(name), tuple(cases), tuple(names), every or None, twins)
+
+
+def _with_twins(cases: list[SweepCase]) -> tuple[list[SweepCase], tuple[SweepCase, ...]]:
+    """The cases, each naming its no-obstacle twin, and the twins: one per distinct
+    scenario that a case becomes without its obstacles (so the four ko values of
+    one pattern share one twin)."""
+    twins: dict[str, SweepCase] = {}
+    by_scene: dict[str, str] = {}
+    out = []
+    for c in cases:
+        if not c.scenario["obstacles"]:
+            out.append(c)
+            continue
+        scene = {**c.scenario, "obstacles": []}
+        text = json.dumps(scene, sort_keys=True)
+        tid = by_scene.get(text)
+        if tid is None:
+            kept = {k: v for k, v in c.params.items() if not k.startswith("obstacles")}
+            tid = _case_id(c.pattern, kept)
+            while tid in twins:  # a listed case that changed something else as well
+                tid += "_"
+            twins[tid] = SweepCase(tid, c.pattern, kept, scene)
+            by_scene[text] = tid
+        out.append(replace(c, twin=tid))
+    return out, tuple(twins.values())
 
 
 # ------------------------------------------------------------------ one case
@@ -338,19 +373,36 @@ def why_label(reason: str) -> str:
     return re.sub(r"\s*\(.*\)", "", reason)
 
 
-def write_results(out: Path, sweep: Sweep, rows: dict[str, dict[str, Any]]) -> None:
+def relative(case: dict[str, Any], twin: dict[str, Any] | None) -> dict[str, Any]:
+    """The RELATIVE columns of a case from its own summary and its twin's (None: the
+    case has no obstacles, so it is its own reference)."""
+    out: dict[str, Any] = {}
+    for m in ("formation_error_mean_end", "formation_error_max_end"):
+        ref = case.get(m) if twin is None else (
+            twin.get(m) if twin.get("status") == "complete" else None)
+        out[f"{m}_no_obstacles"] = ref
+        v = case.get(m)
+        out[f"{m}_excess"] = None if ref is None or v is None else v - ref
+    return out
+
+
+def write_results(out: Path, sweep: Sweep, rows: dict[str, dict[str, Any]],
+                  twin_rows: dict[str, dict[str, Any]] | None = None) -> None:
     from .records import atomic_write
 
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["case", "pattern", *sweep.param_names, *SUMMARY, "wall_s", "status", "message",
-                "reused"])
+    w.writerow(["case", "pattern", *sweep.param_names, *SUMMARY, *RELATIVE, "wall_s", "status",
+                "message", "reused"])
+    twin_rows = twin_rows or {}
     for c in sweep.cases:
         r = rows.get(c.id)
         if r is None:
             continue
+        rel = relative(r, twin_rows.get(c.twin, {}) if c.twin else None)
         w.writerow([c.id, c.pattern, *[_dotted(c.scenario, k) for k in sweep.param_names],
                     *["" if r.get(k) is None else r.get(k) for k in SUMMARY],
+                    *["" if rel[k] is None else rel[k] for k in RELATIVE],
                     "" if r.get("wall_s") is None else round(r["wall_s"], 3), r["status"],
                     r.get("message", ""), r.get("reused", "")])
     atomic_write(out / "results.csv", lambda fh: fh.write(buf.getvalue()), "w")
@@ -364,11 +416,16 @@ def _counts(labels: list[str]) -> dict[str, int]:
 
 
 def run_sweep(sweep: Sweep | Path | str, out: Path, workers: int | None, scheduler: str | None,
-              progress: bool = True) -> dict[str, Any]:
+              progress: bool = True, twins: bool = True,
+              rank: str | None = None) -> dict[str, Any]:
     """Run the cases of ``sweep`` (a Sweep or a sweep file) that ``out`` holds no
-    reusable run of, on Dask.  Raises SchedulerError (colswarm.parallel) for a
+    reusable run of, on Dask, and (``twins``) each case's no-obstacle twin into
+    ``OUT/twins/<id>/``; write ``OUT/results.csv``, ``OUT/sweep.json`` and
+    ``OUT/summary.md`` (the cases ranked by ``rank``, default DEFAULT_RANK, with
+    ``OUT/summary.png``).  Raises SchedulerError (colswarm.parallel) for a
     scheduler that cannot be reached and OutputError (colswarm.records) for an
-    ``out`` that cannot be written, in both cases before creating anything."""
+    ``out`` that cannot be written, in both cases before creating anything;
+    ValueError for an unknown ``rank``."""
     from contextlib import ExitStack
 
     from .parallel import Batch, dask_client
@@ -378,6 +435,9 @@ def run_sweep(sweep: Sweep | Path | str, out: Path, workers: int | None, schedul
         sweep = load_sweep(Path(sweep))
     if workers is not None and workers < 1:
         raise ValueError(f"workers: must be >= 1, not {workers}")
+    rank = rank_metric(rank, twins)
+    if not twins:
+        sweep = replace(sweep, cases=tuple(replace(c, twin="") for c in sweep.cases), twins=())
     out = Path(out)
     with ExitStack() as stack:
         client = None
@@ -388,23 +448,29 @@ def run_sweep(sweep: Sweep | Path | str, out: Path, workers: int | None, schedul
         try:
             stack.callback(claim_output(out, "sweep").release)
             (out / "cases").mkdir(parents=True, exist_ok=True)
+            if sweep.twins:
+                (out / "twins").mkdir(exist_ok=True)
         except OSError as e:
             if isinstance(e, OutputError):
                 raise
             raise OutputError(f"--out {out}: cannot be written ({e.strerror or e})") from None
         rows: dict[str, dict[str, Any]] = {}
-        todo: list[SweepCase] = []
+        twin_rows: dict[str, dict[str, Any]] = {}
+        # (case, its folder, its stability_every, the rows it goes to)
+        jobs = [(c, out / "cases" / c.id, sweep.stability_every, rows) for c in sweep.cases]
+        jobs += [(t, out / "twins" / t.id, None, twin_rows) for t in sweep.twins]
+        todo: list[tuple[SweepCase, Path, int | None, dict[str, dict[str, Any]]]] = []
         why: dict[str, str] = {}
-        for c in sweep.cases:
-            folder = out / "cases" / c.id
-            ok, reason = reusable(folder, c.key(sweep.stability_every))
+        for job in jobs:
+            c, folder, every, dest = job
+            ok, reason = reusable(folder, c.key(every))
             if ok:
-                rows[c.id] = {**summarise(folder), "reused": "yes"}
+                dest[c.id] = {**summarise(folder), "reused": "yes"}
             else:
-                todo.append(c)
-                why[c.id] = reason
+                todo.append(job)
+                why[str(folder)] = reason
         reused = len(rows)
-        write_results(out, sweep, rows)
+        write_results(out, sweep, rows, twin_rows)
         t0 = time.perf_counter()
         stats: dict[str, float] = {}
         if todo:
@@ -412,16 +478,157 @@ def run_sweep(sweep: Sweep | Path | str, out: Path, workers: int | None, schedul
                 client = stack.enter_context(dask_client(workers, None))
             n_workers = len(client.scheduler_info()["workers"]) or 1
             batch = Batch(client)
-            args = [(c, str(out / "cases" / c.id), sweep.stability_every) for c in todo]
+            args = [(c, str(folder), every) for c, folder, every, _ in todo]
             for i, res in batch.run(run_sweep_case, args, progress, desc=f"sweep {sweep.name}"):
-                c = todo[i]
-                rows[c.id] = {**res, "reused": f"no: {why[c.id]}"}
-                write_results(out, sweep, rows)
+                c, folder, _, dest = todo[i]
+                dest[c.id] = {**res, "reused": f"no: {why[str(folder)]}"}
+                write_results(out, sweep, rows, twin_rows)
             stats = {**batch.overhead(n_workers), "workers": n_workers}
     failed = [c.id for c in sweep.cases if rows[c.id]["status"] != "complete"]
-    summary = {"name": sweep.name, "cases": len(sweep.cases), "ran": len(todo),
-               "ran_because": _counts([why_label(why[c.id]) for c in todo]),
-               "reused": reused, "failed": failed, "wall_s": time.perf_counter() - t0, **stats}
+    failed += [f"twins/{t.id}" for t in sweep.twins if twin_rows[t.id]["status"] != "complete"]
+    ran = [folder for _, folder, _, dest in todo if dest is rows]
+    summary = {"name": sweep.name, "cases": len(sweep.cases), "ran": len(ran),
+               "ran_because": _counts([why_label(why[str(f)]) for f in ran]),
+               "reused": reused, "twins": len(sweep.twins), "twins_ran": len(todo) - len(ran),
+               "failed": failed, "rank": rank,
+               "wall_s": time.perf_counter() - t0, **stats}
     text = json.dumps(summary, indent=2) + "\n"
     atomic_write(out / "sweep.json", lambda fh: fh.write(text), "w")
+    write_summary(out, sweep, rows, twin_rows, rank)
     return summary
+
+
+# ------------------------------------------------------------------ summary.md
+#: the metric summary.md ranks by unless told (with twins; without them, the
+#: plain end error)
+DEFAULT_RANK = "formation_error_mean_end_excess"
+#: metrics where more is better (ranked from the largest); all others from the smallest
+HIGHER_BETTER = ("min_obstacle_clearance", "min_robot_distance")
+RANKABLE = tuple(k for k in (*SUMMARY, *RELATIVE) if k != "steps_done") + ("wall_s",)
+
+
+def rank_metric(rank: str | None, twins: bool = True) -> str:
+    """The metric to rank by: ``rank``, checked, or the default."""
+    if rank is None:
+        return DEFAULT_RANK if twins else "formation_error_mean_end"
+    if rank not in RANKABLE:
+        raise ValueError(f"--rank {rank}: not a results.csv metric (one of {', '.join(RANKABLE)})")
+    if rank in RELATIVE and not twins:
+        raise ValueError(f"--rank {rank}: needs the no-obstacle twins (drop --no-twins)")
+    return rank
+
+
+def _table(sweep: Sweep, rows: dict[str, dict[str, Any]],
+           twin_rows: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    table = []
+    for c in sweep.cases:
+        r = rows.get(c.id, {"status": "missing"})
+        rel = relative(r, twin_rows.get(c.twin, {}) if c.twin else None)
+        table.append({"case": c.id, "pattern": c.pattern,
+                      **{k: _dotted(c.scenario, k) for k in sweep.param_names}, **r, **rel})
+    return table
+
+
+def ranked(table: list[dict[str, Any]], rank: str) -> list[dict[str, Any]]:
+    """The rows best first by ``rank``; rows without a value (failed) last."""
+    sign = -1.0 if rank in HIGHER_BETTER else 1.0
+    return sorted(table, key=lambda r: (r.get(rank) is None or r.get("status") != "complete",
+                                        sign * (r.get(rank) or 0.0)))
+
+
+def _cell(v: Any) -> str:
+    if v is None or v == "":
+        return ""
+    return f"{v:.6g}" if isinstance(v, float) else str(v)
+
+
+def varying(sweep: Sweep) -> list[str]:
+    """The results.csv parameter columns (and pattern) whose value differs between cases."""
+    cols = ["pattern", *sweep.param_names]
+    vals = {k: {_cell(c.pattern if k == "pattern" else _dotted(c.scenario, k)) for c in sweep.cases}
+            for k in cols}
+    return [k for k in cols if len(vals[k]) > 1]
+
+
+def write_summary(out: Path, sweep: Sweep, rows: dict[str, dict[str, Any]],
+                  twin_rows: dict[str, dict[str, Any]], rank: str) -> None:
+    """OUT/summary.md: the cases ranked by ``rank`` and OUT/summary.png, ``rank``
+    over the first varying numeric parameter, one line per value of the others."""
+    from .records import atomic_write
+
+    table = _table(sweep, rows, twin_rows)
+    order = ranked(table, rank)
+    params = varying(sweep)
+    shown = [rank] + [m for m in ("formation_error_mean_end", "formation_error_mean_end_excess",
+                                  "min_obstacle_clearance") if m != rank
+                      and (m not in RELATIVE or sweep.twins)]
+    best = "largest" if rank in HIGHER_BETTER else "smallest"
+    lines = [f"# Sweep '{sweep.name}'", "",
+             f"{len(sweep.cases)} cases ranked by `{rank}` ({best} first).", ""]
+    if sweep.twins:
+        lines += [f"`*_excess` = the case's end formation error minus that of the same case "
+                  f"without obstacles (one of {len(sweep.twins)} no-obstacle twins in "
+                  "twins/): what the obstacles left, not the common target's compression.", ""]
+    plotted = _summary_plot(out, table, params, rank)
+    if plotted:
+        lines += ["![summary](summary.png)", ""]
+    head = ["rank", *params, *shown, "status"]
+    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for i, r in enumerate(order, 1):
+        lines.append("| " + " | ".join([str(i), *[_cell(r.get(k)) for k in params],
+                                        *[_cell(r.get(k)) for k in shown],
+                                        str(r.get("status", ""))]) + " |")
+    lines += ["", "Every case's folder is cases/<case>/; all columns are in results.csv.", ""]
+    text = "\n".join(lines)
+    atomic_write(out / "summary.md", lambda fh: fh.write(text), "w")
+
+
+def _number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _summary_plot(out: Path, table: list[dict[str, Any]], params: list[str], rank: str) -> bool:
+    """summary.png: ``rank`` over the varying numeric parameter with the most values
+    (one line per combination of the others), or one bar per case when none is
+    numeric.  False when there is nothing to plot."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .records import atomic_write
+
+    done = [r for r in table if _number(r.get(rank)) and r.get("status") == "complete"]
+    if not done:
+        return False
+    numeric = [k for k in params if all(_number(r.get(k)) for r in table)]
+    fig, ax = plt.subplots(figsize=(5.0, 3.2), layout="constrained")
+    if numeric:
+        x = max(numeric, key=lambda k: len({r[k] for r in table}))
+        others = [k for k in params if k != x]
+        groups: dict[str, list[dict[str, Any]]] = {}
+        for r in done:
+            label = ", ".join(f"{k} = {_cell(r.get(k))}" for k in others) or rank
+            groups.setdefault(label, []).append(r)
+        for label, rs in groups.items():
+            rs.sort(key=lambda r: r[x])
+            ax.plot([r[x] for r in rs], [r[rank] for r in rs], marker="o", label=label)
+        ax.set_xlabel(x)
+        if len(groups) > 1 or others:
+            ax.legend(fontsize=6, loc="best")
+    else:
+        ax.bar(range(len(done)), [r[rank] for r in done])
+        ax.set_xticks(range(len(done)),
+                      [", ".join(_cell(r.get(k)) for k in params) or r["case"] for r in done],
+                      rotation=60, ha="right", fontsize=6)
+        ax.set_xlabel(", ".join(params) or "case")
+    if any(r[rank] < 0 for r in done) or rank.endswith("_excess"):
+        ax.axhline(0.0, color="0.5", lw=0.6)
+    ax.set_ylabel(rank, fontsize=7)
+    import io as _io
+
+    buf = _io.BytesIO()
+    fig.savefig(buf, format="png", dpi=120)
+    plt.close(fig)
+    atomic_write(out / "summary.png", lambda fh: fh.write(buf.getvalue()), "wb")
+    return True
