@@ -173,9 +173,10 @@ def test_still_frame_png(tmp_path):
     cols, rows = np.floor(16 * (p[:, 0] + 8)).astype(int), np.floor(16 * (5.5 - p[:, 1])).astype(int)
     for c, w in zip(cols, rows):
         assert (img[w - 1:w + 2, c - 1:c + 2] == 0).all(), (c, w)
-    # nothing else is black between the title and the scale bar: 36 dots of 9 px
-    # (a dot too large or too small, a robot drawn twice or missed, changes this)
-    assert (img[30:150] == 0).all(axis=-1).sum() == 36 * 9
+    # nothing else is black between the title and the scale bar, right of the y
+    # ticks: 36 dots of 9 px (a dot too large or too small, a robot drawn twice
+    # or missed, changes this)
+    assert (img[30:140, 32:] == 0).all(axis=-1).sum() == 36 * 9
     # the obstacle (6, 0.4), radius 1 (16 px): centre (224, 81.6)
     assert img[81, 224].tolist() == [115, 115, 115]
     assert img[81, 224 + 14].tolist() == [115, 115, 115]
@@ -242,13 +243,14 @@ def test_tiny_window_caps_the_dot_and_renders():
     p = np.array([[20.0 + h, 45.0 - h], [20.0 + 3e-4, 55.0], [119.9999, 30.0]])
     fr.draw(0, p)
     img = fr.rgb()
-    black = np.flatnonzero((img[360] == 0).all(axis=1))
+    # (away from the frame's edges, where the axes' ticks are)
+    black = np.flatnonzero((img[360, 200:] == 0).all(axis=1)) + 200
     assert black.tolist() == list(range(640 - 12, 640 + 13))
-    black = np.flatnonzero((img[:, 640] == 0).all(axis=1))
+    black = np.flatnonzero((img[100:680, 640] == 0).all(axis=1)) + 100
     assert black.tolist() == list(range(360 - 12, 360 + 13))
     # moved 1e-5: 7.2 px to the right, from pixel 640.5 to 647.7
     fr.draw(1, p + [1e-5, 0.0])
-    black = np.flatnonzero((fr.rgb()[360] == 0).all(axis=1))
+    black = np.flatnonzero((fr.rgb()[360, 200:] == 0).all(axis=1)) + 200
     assert black.tolist() == list(range(647 - 12, 647 + 13))
     # an obstacle filling the frame: a window inside the disk about (120, 30)
     fr = FrameRenderer(sc, "x", VideoOptions(size=(1280, 720), trails=False),
@@ -661,3 +663,71 @@ def test_obstacles_are_drawn_under_the_trails_and_robots_inside_are_marked():
     assert img[8 * 60, 928].tolist() == [190, 190, 190] == img[8 * 60, 896].tolist()
     # and the disk itself is still there beside the trail
     assert img[8 * 60 + 8, 8 * 120].tolist() == [115, 115, 115]
+
+
+def test_overlay_ticks_are_at_world_positions():
+    sc = three_robots()
+    fr = FrameRenderer(sc, "x", VideoOptions(trails=False), (0.0, 160.0, 0.0, 90.0))
+    step, xs, ys = fr.ticks()
+    assert step == 20.0 and xs.tolist() == [0, 20, 40, 60, 80, 100, 120, 140, 160]
+    assert ys.tolist() == [0, 20, 40, 60, 80]
+    fr.draw(0, np.array([[20.0, 55.0], [20.0, 45.0], [20.0, 35.0]]))
+    img = fr.rgb()
+    # the x tick of x = 100 is a black mark in column 8 x 100, on the bottom 7 rows;
+    # the columns beside it are not black (a tick at a wrong world x fails)
+    assert (img[720 - 7:, 800] == 0).all()
+    assert not (img[720 - 7:, 790] == 0).all() and not (img[720 - 7:, 810] == 0).all()
+    # the y tick of y = 40 is a mark on row 8 (90 - 40) = 400, from the left edge
+    assert (img[400, :7] == 0).all() and not (img[410, :7] == 0).all()
+    # --follow moves the window, and the ticks with it
+    fr.x0 += 30.0
+    assert fr.ticks()[1].tolist()[0] == 40.0
+
+
+def _right_strip(img):
+    return img[:, -160:].reshape(-1, 3)
+
+
+def test_colour_bars_for_error_and_field():
+    sc = three_robots()
+    p = np.array([[20.0, 55.0], [20.0, 45.0], [20.0, 35.0]])
+    strips = {}
+    for colour, field in (("plain", False), ("error", False), ("plain", True)):
+        fr = FrameRenderer(sc, "x", VideoOptions(colour=colour, field=field, trails=False),
+                           (0.0, 160.0, 0.0, 90.0))
+        fr.draw(0, p)
+        strips[colour, field] = _right_strip(fr.rgb())
+    def reds(s):
+        return (s[:, 0] >= 220) & (s[:, 1:] == 0).all(1)
+
+    def blues(s):  # the field's shade near its strongest, (165, 195, 255)
+        return (s[:, 0] <= 170) & (s[:, 1] <= 200) & (s[:, 2] == 255)
+
+    full_red = reds(strips["error", False])
+    assert full_red.sum() >= 10 * 3  # the top of the error bar: red of an error >= d
+    full_field = blues(strips["plain", True])
+    assert full_field.sum() >= 10  # the top of the field bar: the strongest shade
+    # neither bar without its option
+    for key in (("plain", False), ("plain", True)):
+        s = strips[key]
+        assert not reds(s).any()
+    assert not blues(strips["plain", False]).any()
+
+
+def test_overlay_names_the_scenario_and_the_parameters_in_force():
+    base = three_robots().to_dict()
+    base["name"] = "my_study"
+    e = Scenario.from_dict({**base, "control": {"pattern": "e", "theta_s": 1.0}})
+    a = Scenario.from_dict({**base, "control": {"pattern": "a", "theta_s": 1.0}})
+    opt = VideoOptions(trails=False)
+    te = FrameRenderer(e, "x", opt, (0.0, 160.0, 0.0, 90.0)).parameters_text()
+    ta = FrameRenderer(a, "x", opt, (0.0, 160.0, 0.0, 90.0)).parameters_text()
+    assert "scenario 'my_study'" in te and "ko = 1" in te and "sigma_o = 1" in te
+    assert "theta_s = 1 (57.3 deg)" in te and "kx = 0.05, ky = 0.05" in te
+    # pattern (a): the circular potential and (7) use neither theta_s nor kx, ky
+    assert "theta_s" not in ta and "kx" not in ta and "rho = 50" in ta
+    fr = FrameRenderer(e, "x", opt, (0.0, 160.0, 0.0, 90.0))
+    fr.draw(0, np.array([[20.0, 55.0], [20.0, 45.0], [20.0, 35.0]]))
+    h = fr.font.get_height()
+    row = fr.rgb()[8 + h: 8 + h + fr.small_font.get_height(), 8:400]
+    assert (row == 0).all(-1).sum() > 50  # the parameters' text is drawn under the first line
