@@ -65,8 +65,7 @@ def test_malformed_expression_is_one_line_exit_2(tmp_path, capsys):
 def test_ranges_take_expressions_and_end_exactly_on_stop():
     w = "w"
     v = _values("k", {"start": "pi/6", "stop": "pi/2", "step": "pi/6"}, w)
-    assert len(v) == 3 and v[0] == math.pi / 6 and v[-1] == math.pi / 2
-    assert v == [float(x) for x in np.linspace(math.pi / 6, math.pi / 2, 3)]
+    assert v == [math.pi / 6, math.pi / 3, math.pi / 2]  # exactly: not arange's drift
     assert _values("k", {"start": 0, "stop": "pi", "num": 4}, w) == [
         float(x) for x in np.linspace(0, math.pi, 4)]
     assert _values("k", {"start": 0, "stop": "pi", "num": 4}, w)[1] == math.pi / 3

@@ -26,9 +26,9 @@ from typing import Any
 #: longer text is refused before it is parsed (a typed value is short)
 MAX_LENGTH = 200
 NAMES = {"pi": math.pi}
-_BIN = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul,
+_BIN: dict[type, Any] = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul,
         ast.Div: operator.truediv}
-_UN = {ast.USub: operator.neg, ast.UAdd: operator.pos}
+_UN: dict[type, Any] = {ast.USub: operator.neg, ast.UAdd: operator.pos}
 GRAMMAR = "numbers, pi, + - * / and parentheses"
 
 
@@ -38,7 +38,8 @@ class ExprError(ValueError):
 
 def _eval(node: ast.AST) -> float | int:
     if isinstance(node, ast.Constant) and type(node.value) in (int, float):
-        return node.value  # type: ignore[no-any-return]
+        value: float | int = node.value  # type: ignore[assignment]
+        return value
     if isinstance(node, ast.Name) and node.id in NAMES:
         return NAMES[node.id]
     if isinstance(node, ast.BinOp) and type(node.op) in _BIN:
@@ -48,7 +49,7 @@ def _eval(node: ast.AST) -> float | int:
         except ZeroDivisionError:
             raise ExprError("division by zero") from None
     if isinstance(node, ast.UnaryOp) and type(node.op) in _UN:
-        return _UN[type(node.op)](_eval(node.operand))  # type: ignore[no-any-return]
+        return _UN[type(node.op)](_eval(node.operand))  # type: ignore[no-any-return, operator]
     if isinstance(node, ast.Name):
         raise ExprError(f"unknown name {node.id!r} (only pi)")
     raise ExprError(f"{ast.unparse(node)!r} is not allowed (only {GRAMMAR})")
@@ -98,4 +99,4 @@ def maybe_number(value: Any) -> Any:
     return number(value) if isinstance(value, str) else value
 
 
-__all__ = ["ExprError", "GRAMMAR", "MAX_LENGTH", "maybe_number", "number"]
+__all__ = ["GRAMMAR", "MAX_LENGTH", "ExprError", "maybe_number", "number"]

@@ -17,8 +17,10 @@ A sweep file (TOML)::
 A range includes its stop unless ``endpoint = false``: ``{start, stop, num}``
 is ``np.linspace(start, stop, num, endpoint=...)``; ``{start, stop, step}`` is
 start, start + step, ... up to stop, which it includes when stop lies on that
-grid (within 1e-9 step).  Float values are ``np.linspace``-exact, so a range
-that reaches ``"pi/2"`` ends on ``math.pi / 2`` itself.  Numbers in a range,
+grid (within 1e-9 step), each value ``start + i * step`` computed from start
+(as ``np.linspace`` computes its values, never accumulated), the last one stop
+itself: ``{start = "pi/6", stop = "pi/2", step = "pi/6"}`` is exactly
+``math.pi / 6, math.pi / 3, math.pi / 2``.  Numbers in a range,
 and values of a float field anywhere in a sweep or scenario file, may be
 expressions (``"pi/3"``: numbers, pi, + - * /, parentheses; colswarm.expr).
     [[cases]]                       # or an explicit list of cases (not with [axes])
@@ -157,10 +159,16 @@ def _axis(key: str, spec: Any, where: str) -> tuple[int, Callable[[], list[Any]]
                 raise ScenarioError(f"{where}: axes.{key}: endpoint = false leaves no value")
         if ints:
             return count, lambda: [int(start + i * step) for i in range(count)]
-        # linspace-exact: a grid that reaches stop ends on stop itself ("pi/3"
-        # stays math.pi / 3), the others on start + (count - 1) step
-        return count, lambda: [float(v) for v in np.linspace(
-            start, stop if on_grid and endpoint else start + (count - 1) * step, count)]
+        # each value start + i step computed from start (not accumulated, as
+        # np.linspace does), and a grid that reaches stop ends on stop itself:
+        # {start = "pi/6", stop = "pi/2", step = "pi/6"} is pi/6, pi/3, pi/2 exactly
+        def make() -> list[Any]:
+            vals = [float(start + i * step) for i in range(count)]
+            if on_grid and endpoint:
+                vals[-1] = float(stop)
+            return vals
+
+        return count, make
     raise ScenarioError(f"{where}: axes.{key}: must be a list or a range table")
 
 
@@ -566,9 +574,9 @@ def write_summary(out: Path, sweep: Sweep, rows: dict[str, dict[str, Any]],
     lines = [f"# Sweep '{sweep.name}'", "",
              f"{len(sweep.cases)} cases ranked by `{rank}` ({best} first).", ""]
     if sweep.twins:
-        lines += [f"`*_excess` = the case's end formation error minus that of the same case "
-                  f"without obstacles (one of {len(sweep.twins)} no-obstacle twins in "
-                  "twins/): what the obstacles left, not the common target's compression.", ""]
+        lines += [(f"`*_excess` = the case's end formation error minus that of the same case "
+                   f"without obstacles (one of {len(sweep.twins)} no-obstacle twins in "
+                   "twins/): what the obstacles left, not the common target's compression."), ""]
     plotted = _summary_plot(out, table, params, rank)
     if plotted:
         lines += ["![summary](summary.png)", ""]
