@@ -131,3 +131,13 @@ def test_plot_labels_sweep_cases_by_their_swept_values(swept):
         ko = "300" if "ko=300.0" in f.name else "600"
         eps = "0.05" if "eps=0.05" in f.name else "0.1"
         assert lab.startswith(f"({pattern})") and f"ko = {ko}" in lab and f"eps = {eps}" in lab
+
+
+def test_sweep_without_obstacles_ranks_by_the_plain_error(tmp_path):
+    path = write(tmp_path, 'base = "base.toml"\n[overrides]\n"obstacles" = []\n'
+                 '[axes]\n"control.eps" = [0.05, 0.1]\n', steps=20)
+    s = run_sweep(path, tmp_path / "out", workers=1, scheduler=None, progress=False)
+    assert s["twins"] == 0 and s["rank"] == "formation_error_mean_end"
+    rows = _rows(tmp_path / "out")
+    # its own reference: the excess is exactly 0
+    assert all(float(r["formation_error_mean_end_excess"]) == 0.0 for r in rows)

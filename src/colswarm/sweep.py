@@ -443,7 +443,9 @@ def run_sweep(sweep: Sweep | Path | str, out: Path, workers: int | None, schedul
         sweep = load_sweep(Path(sweep))
     if workers is not None and workers < 1:
         raise ValueError(f"workers: must be >= 1, not {workers}")
-    rank = rank_metric(rank, twins)
+    # a sweep without obstacles is its own reference (every excess 0): rank it by
+    # the plain end error unless told otherwise
+    rank = rank_metric(rank, twins and (bool(sweep.twins) or rank is not None))
     if not twins:
         sweep = replace(sweep, cases=tuple(replace(c, twin="") for c in sweep.cases), twins=())
     out = Path(out)
