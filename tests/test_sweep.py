@@ -384,7 +384,9 @@ patterns = ["a", "b", "c", "d", "e"]
                 and '"complete"' in (p / "manifest.json").read_text()]
     s = run_sweep(path, out, workers=2, scheduler=None, progress=False)
     assert s["reused"] == len(complete) >= 3
-    assert s["ran"] == 20 - len(complete) and not s["failed"], results(out)
+    assert s["ran"] == 20 - len(complete) and not s["failed"], [
+        (r["case"], r["status"], r.get("message")) for r in results(out)
+        if r["status"] != "complete"]
 
 
 def test_bad_sweep_files(tmp_path):

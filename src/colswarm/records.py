@@ -246,6 +246,19 @@ def remove_stale(out: Path) -> None:
         stale.unlink(missing_ok=True)
 
 
+def clear_run(folder: Path) -> None:
+    """Empty a run folder that a batch command (sweep, tune) is about to run
+    again: the temporary files of writes a kill cut short, then the manifest
+    (so that a folder caught half-way is never taken for a finished run), then
+    the result files and the checkpoint.  Left behind, a killed write's
+    temporary file made the next write refuse the folder as "not a colswarm
+    run".  Call it only holding the batch's lock."""
+    folder = Path(folder)
+    remove_stale(folder)
+    for name in ("manifest.json", *RESULT_FILES, CHECKPOINT):
+        (folder / name).unlink(missing_ok=True)
+
+
 OUTPUT_MARK = ".colswarm-output"
 
 

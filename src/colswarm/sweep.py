@@ -350,15 +350,14 @@ def summarise_run(run: dict[str, Any]) -> dict[str, Any]:
 def run_sweep_case(case: SweepCase, folder: str, stability_every: int | None) -> dict[str, Any]:
     """Run one case into its folder (over whatever run it held) and return its
     summary (or its error)."""
-    from .records import CHECKPOINT, RESULT_FILES, write_run
+    from .records import clear_run, write_run
     from .simulate import Simulation
 
     try:
         # a run it held came from other inputs or did not end: remove it first (the
         # manifest before the rest), so that a case which now fails leaves no
         # numbers from other inputs behind
-        for name in ("manifest.json", *RESULT_FILES, CHECKPOINT):
-            (Path(folder) / name).unlink(missing_ok=True)
+        clear_run(Path(folder))
         sc = Scenario.from_dict(case.scenario)
         r = Simulation(sc, pipelined=False).run(stability_every=stability_every)
         write_run(r, Path(folder))

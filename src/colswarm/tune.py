@@ -599,7 +599,7 @@ def run_trial_run(scenario: dict[str, Any], folder: str, stability_every: int | 
     "measures"}; an error is a result ("failed"), not an exception."""
     from .records import (
         CHECKPOINT,
-        RESULT_FILES,
+        clear_run,
         load_checkpoint,
         read_run,
         run_key,
@@ -623,8 +623,7 @@ def run_trial_run(scenario: dict[str, Any], folder: str, stability_every: int | 
             except ValueError:
                 state = None
         if state is None:
-            for name in ("manifest.json", *RESULT_FILES, CHECKPOINT):
-                (out / name).unlink(missing_ok=True)
+            clear_run(out)
         if state is not None and until is not None and int(state["k"]) == until:
             return {"ended": False, "status": "running", "message": "", "k": until,
                     "measures": _partial(state, sc)}
