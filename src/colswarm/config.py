@@ -12,6 +12,7 @@ and lists them all):
     [target]      mode, xg
     [[obstacles]] x, y, radius, ko, sigma_o        (one table per obstacle)
     [run]         steps, record_every, contacts, substeps, max_step
+    [noise]       sensing, actuation, seed   (omitted from to_dict while all 0)
 
 Loading rejects unknown keys, wrong types (a bool is not a number, a float
 is not an integer), non-finite numbers and out-of-range values, raising
@@ -201,13 +202,32 @@ class RunConfig:
                                "time (so only runs longer than a minute get one)", ge=0)
 
 
+@dataclass(frozen=True)
+class NoiseConfig:
+    sensing: float = _f(0.0, "float", "std. dev. of each robot's position-estimate error per axis "
+                        "and step; every law but the target term (15) is evaluated at the "
+                        "estimates (README: Noise)", ge=0, le=1e5)
+    actuation: float = _f(0.0, "float", "std. dev. per axis of a Gaussian added to the applied "
+                          "step u_i[k]", ge=0, le=1e5)
+    seed: int = _f(0, "int", "seed of the noise: step k draws from default_rng([seed, k, 0]) "
+                   "(sensing) and ([seed, k, 1]) (actuation)", ge=0)
+
+    @property
+    def active(self) -> bool:
+        return self.sensing > 0 or self.actuation > 0
+
+
 _SECTIONS = {
     "formation": FormationConfig,
     "robot": RobotConfig,
     "control": ControlConfig,
     "target": TargetConfig,
     "run": RunConfig,
+    "noise": NoiseConfig,
 }
+#: sections to_dict leaves out while they hold their defaults (so that the
+#: manifests and content keys of scenarios without them stay as they were)
+_OPTIONAL = ("noise",)
 
 
 @dataclass(frozen=True)
@@ -220,6 +240,7 @@ class Scenario:
     target: TargetConfig = field(default_factory=TargetConfig)
     obstacles: tuple[ObstacleConfig, ...] = ()
     run: RunConfig = field(default_factory=RunConfig)
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
 
     # ------------------------------------------------------------ derived
     @property
@@ -251,7 +272,10 @@ class Scenario:
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {"name": self.name, "description": self.description}
         for key in _SECTIONS:
-            out[key] = _section_dict(getattr(self, key))
+            section = getattr(self, key)
+            if key in _OPTIONAL and section == type(section)():
+                continue
+            out[key] = _section_dict(section)
         out["obstacles"] = [_section_dict(o) for o in self.obstacles]
         return out
 
@@ -266,6 +290,8 @@ class Scenario:
         """A copy with fields replaced by dotted name ("control.eps", "run.steps",
         "obstacles.2.ko"), validated like a file."""
         data = copy.deepcopy(self.to_dict())
+        for key in _OPTIONAL:
+            data.setdefault(key, _section_dict(getattr(self, key)))
         for key, value in overrides.items():
             _set_dotted(data, key, value, source)
         return Scenario.from_dict(data, source)
@@ -455,7 +481,7 @@ def schema_markdown() -> str:
 
 
 __all__ = [
-    "ControlConfig", "FormationConfig", "ObstacleConfig", "RobotConfig", "RunConfig",
+    "ControlConfig", "FormationConfig", "NoiseConfig", "ObstacleConfig", "RobotConfig", "RunConfig",
     "Scenario", "ScenarioError", "TargetConfig", "load_scenario", "parse_override",
     "replace", "schema_markdown",
 ]

@@ -31,7 +31,7 @@ import numpy as np
 from tqdm import tqdm
 
 from . import kernels
-from .config import HASH_CELLS, Scenario, ScenarioError
+from .config import HASH_CELLS, NoiseConfig, Scenario, ScenarioError
 from .controller import Control, Controller, Geometry
 from .laws.potentials import sqnorm
 from .metrics import COLUMNS, INT_COLUMNS, MetricsRecorder, Penetration, penetration
@@ -80,6 +80,32 @@ def available_memory() -> int | None:
 
 def _sub(state: dict[str, np.ndarray], prefix: str) -> dict[str, np.ndarray]:
     return {key[len(prefix):]: v for key, v in state.items() if key.startswith(prefix)}
+
+
+def sensing_error(noise: NoiseConfig, k: int, n: int) -> np.ndarray:
+    """nu[k] (n, 2): the robots' position-estimate errors at step k (``[noise]
+    sensing``), from default_rng([seed, k, 0]): the same for a given seed and
+    step whatever came before (a resumed run draws what it would have)."""
+    rng = np.random.default_rng([noise.seed, k, 0])
+    return noise.sensing * rng.standard_normal((n, 2))
+
+
+def actuation_error(noise: NoiseConfig, k: int, n: int) -> np.ndarray:
+    """The error (n, 2) added to the applied step u[k] (``[noise] actuation``),
+    from default_rng([seed, k, 1])."""
+    rng = np.random.default_rng([noise.seed, k, 1])
+    return noise.actuation * rng.standard_normal((n, 2))
+
+
+def control_at(ctrl: Controller, p: np.ndarray, k: int, noise: NoiseConfig) -> tuple[Control, Geometry]:
+    """u[k]'s terms and the geometry at the true p[k].  With sensing noise every
+    law but the target term is evaluated at the estimates p + nu[k] (README:
+    Noise), ug at p; the geometry (metrics, stability) is the true one."""
+    if noise.sensing <= 0:
+        return ctrl(p)
+    sensed, _ = ctrl(p + sensing_error(noise, k, len(p)))
+    true, geom = ctrl(p)  # last: the geometry the next update() would start from
+    return Control(sensed.uf, true.ug, sensed.uc, sensed.uo), geom
 
 
 class Diverged(RuntimeError):
@@ -413,8 +439,11 @@ class _Stepper:
         """The controller at the first state (once)."""
         if self.control is None:
             t0 = time.perf_counter()
-            self.control, self.geom = self.ctrl(self.p)
+            self.control, self.geom = self._control_at(self.p, self.k)
             self.part_times.ensure(self.k + 1)[self.k, T_CONTROLLER] = time.perf_counter() - t0
+
+    def _control_at(self, p: np.ndarray, k: int) -> tuple[Control, Geometry]:
+        return control_at(self.ctrl, p, k, self.sim.scenario.noise)
 
     def engine(self, u: np.ndarray, filter_here: bool) -> tuple[np.ndarray, object, float, float]:
         """Step the engine and read its arbiters; filter them into the contacts
@@ -497,6 +526,10 @@ class _Stepper:
         u = np.empty_like(p)
         fine = kernels.combine(control.uf, control.ug, control.uc, control.uo,
                                sc.run.max_step, u)  # u = control.u, checked
+        if sc.noise.actuation > 0:  # the step applied: u[k] plus its error
+            u += actuation_error(sc.noise, k, len(u))
+            fine = fine and bool(np.all(np.isfinite(u))) \
+                and float(sqnorm(u).max(initial=0.0)) <= sc.run.max_step ** 2
         problem = job = None
         if not fine:
             problem = step_problem(k, control, u, sc.run.max_step, ctrl)
@@ -526,7 +559,7 @@ class _Stepper:
             # agrees.
             p_next = world.predict(p, u)
             t3 = time.perf_counter()
-            next_control, next_geom = ctrl(p_next)
+            next_control, next_geom = self._control_at(p_next, k + 1)
             t_ctrl = time.perf_counter() - t3
             p_eng, ids, t_eng, t_con = job.result()
             same, finite = kernels.same_and_finite(p_next, p_eng)
@@ -539,11 +572,11 @@ class _Stepper:
         self.reach = max(float(p_next.max()), -float(p_next.min()))
         if not same:  # no prediction, or a contact was resolved
             t3 = time.perf_counter()
-            if job is not None:  # only the robots held back differ
+            if job is not None and sc.noise.sensing <= 0:  # only the robots held back differ
                 next_control, next_geom = ctrl.update(p_next, next_control, next_geom,
                                                        in_place=True)
             else:
-                next_control, next_geom = ctrl(p_next)
+                next_control, next_geom = self._control_at(p_next, k + 1)
             t_ctrl += time.perf_counter() - t3
         pt = self.part_times.a
         pt[k, T_ENGINE], pt[k, T_CONTACTS] = t_eng, t_con
@@ -594,7 +627,7 @@ class _Stepper:
         self.ctrl = ctrl
         self.metrics.ctrl = ctrl
         t0 = time.perf_counter()
-        self.control, self.geom = ctrl(self.p)
+        self.control, self.geom = self._control_at(self.p, self.k)
         self.part_times.a[self.k, T_CONTROLLER] += time.perf_counter() - t0
 
     def close(self) -> None:
