@@ -57,6 +57,10 @@ HASH_CELLS = 2.0**29
 MAX_OBSTACLE_CELLS = 500.0
 
 
+#: array kinds of Spec: their lengths
+_ARRAYS = {"vec2": 2, "vec4": 4}
+
+
 class ScenarioError(ValueError):
     """A scenario (file, override or parameter combination) that cannot be run.
     The message is one line and names the field."""
@@ -86,11 +90,20 @@ class Spec:
             parts.append(f"< {self.lt:g}")
         if self.le is not None:
             parts.append(f"<= {self.le:g}")
+        if self.kind in _ARRAYS:
+            each = "finite numbers" + (" " + " and ".join(parts) if parts else "")
+            return f"an array of {_ARRAYS[self.kind]} {each}"
         noun = {"int": "an integer", "float": "a finite number", "str": "a string"}[self.kind]
         return noun + (" " + " and ".join(parts) if parts else "")
 
     def check(self, name: str, value: Any) -> Any:
         """Return the value converted to its type, or raise ScenarioError."""
+        if self.kind in _ARRAYS:
+            size = _ARRAYS[self.kind]
+            if not isinstance(value, (list, tuple)) or len(value) != size:
+                raise ScenarioError(f"{name}: must be {self.rule()}, got {_show(value)}")
+            each = replace(self, kind="float")
+            return tuple(each.check(f"{name}[{i}]", v) for i, v in enumerate(value))
         if self.kind == "str":
             ok = isinstance(value, str)
         elif self.kind == "int":
@@ -118,7 +131,7 @@ class Spec:
 
 def _show(value: Any) -> str:
     kind = {bool: "boolean", str: "string", int: "integer", float: "number", list: "array",
-            dict: "table"}.get(type(value), type(value).__name__)
+            tuple: "array", dict: "table"}.get(type(value), type(value).__name__)
     text = repr(value)
     if len(text) > 40:
         text = text[:37] + "..."
@@ -189,6 +202,25 @@ class ObstacleConfig:
     sigma_o: float = _f(MISSING, "float", "sigma_o, obstacle Gaussian width (22), (25)", gt=0)
 
 
+MAX_FOREST = 5000
+FOREST_TRIES = 2000
+
+
+@dataclass(frozen=True, kw_only=True)
+class ForestConfig:
+    count: int = _f(MISSING, "int", "number of circles to place", ge=1, le=MAX_FOREST)
+    radius: tuple[float, float] = _f(MISSING, "vec2", "[lo, hi]: each radius R uniform in it",
+                                     gt=0, le=1e6)
+    region: tuple[float, float, float, float] = _f(
+        MISSING, "vec4", "[xmin, xmax, ymin, ymax]: every circle lies inside it",
+        ge=-MAX_COORD, le=MAX_COORD)
+    min_gap: float = _f(0.0, "float", "least distance between two circles' edges (and to the "
+                        "[[obstacles]])", ge=0, le=1e6)
+    seed: int = _f(0, "int", "seed of the placement", ge=0)
+    ko: float = _f(MISSING, "float", "ko of every circle (22), (25)", ge=0)
+    sigma_o: float = _f(MISSING, "float", "sigma_o of every circle (22), (25)", gt=0)
+
+
 @dataclass(frozen=True)
 class RunConfig:
     steps: int = _f(1500, "int", "number of steps k", ge=0, le=MAX_STEPS)
@@ -239,6 +271,7 @@ class Scenario:
     control: ControlConfig = field(default_factory=ControlConfig)
     target: TargetConfig = field(default_factory=TargetConfig)
     obstacles: tuple[ObstacleConfig, ...] = ()
+    forest: tuple[ForestConfig, ...] = ()
     run: RunConfig = field(default_factory=RunConfig)
     noise: NoiseConfig = field(default_factory=NoiseConfig)
 
@@ -276,8 +309,30 @@ class Scenario:
             if key in _OPTIONAL and section == type(section)():
                 continue
             out[key] = _section_dict(section)
-        out["obstacles"] = [_section_dict(o) for o in self.obstacles]
+        explicit = self.obstacles[: len(self.obstacles) - self.n_generated]
+        out["obstacles"] = [_section_dict(o) for o in explicit]
+        if self.forest:
+            out["forest"] = [_section_dict(f) for f in self.forest]
         return out
+
+    @property
+    def n_generated(self) -> int:
+        """How many of ``obstacles`` (the last ones) the ``[[forest]]`` tables placed."""
+        return sum(f.count for f in self.forest)
+
+    def obstacle_field(self, i: int, name: str) -> str:
+        """The field to name in an error about obstacles[i].name: the
+        [[obstacles]] entry, or the [[forest]] table that placed it."""
+        first = len(self.obstacles) - self.n_generated
+        if i < first:
+            return f"obstacles.{i}.{name}"
+        j = i - first
+        for t, f in enumerate(self.forest):
+            if j < f.count:
+                key = name if name in ("ko", "sigma_o", "radius") else "region"
+                return f"forest.{t}.{key} (its circle {j})"
+            j -= f.count
+        return f"obstacles.{i}.{name}"
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], source: str = "scenario") -> Scenario:
@@ -313,7 +368,7 @@ class Scenario:
                 w = min_elliptic_width(o.sigma_o, o.radius, self.robot.radius, c.ky, c.theta_s, c.D)
                 if w <= 0.0:
                     raise ScenarioError(
-                        f"obstacles.{i}.sigma_o: with the elliptic potential (25) sigma_o + sigma_y "
+                        f"{self.obstacle_field(i, 'sigma_o')}: with the elliptic potential (25) sigma_o + sigma_y "
                         f"must stay > 0 where the obstacle is detected, but its minimum "
                         f"sigma_o + ky R / (r (D + r + R)) - theta_s = {w:.4g}; raise sigma_o or "
                         f"lower control.theta_s"
@@ -321,7 +376,16 @@ class Scenario:
 
 
 def _section_dict(obj: Any) -> dict[str, Any]:
-    return {f.name: getattr(obj, f.name) for f in fields(obj)}
+    """A section as plain TOML/JSON values (arrays as lists).  A field whose
+    metadata says ``omit_default`` is left out while it holds its default (so
+    that options added later leave older scenarios' dicts as they were)."""
+    out = {}
+    for f in fields(obj):
+        value = getattr(obj, f.name)
+        if f.metadata.get("omit_default") and value == f.default:
+            continue
+        out[f.name] = list(value) if isinstance(value, tuple) else value
+    return out
 
 
 def _build_section(cls: type, data: Any, where: str) -> Any:
@@ -346,7 +410,7 @@ def _build_section(cls: type, data: Any, where: str) -> Any:
 def _build(data: Any) -> Scenario:
     if not isinstance(data, dict):
         raise ScenarioError(f"scenario must be a table, got {_show(data)}")
-    allowed = ["name", "description", *_SECTIONS, "obstacles"]
+    allowed = ["name", "description", *_SECTIONS, "obstacles", "forest"]
     for key in data:
         if key not in allowed:
             raise ScenarioError(f"{key}: unknown key (allowed: {', '.join(allowed)})")
@@ -362,9 +426,18 @@ def _build(data: Any) -> Scenario:
     obs = data.get("obstacles", [])
     if not isinstance(obs, list):
         raise ScenarioError(f"obstacles: must be an array of tables ([[obstacles]]), got {_show(obs)}")
-    kwargs["obstacles"] = tuple(
+    explicit = tuple(
         _build_section(ObstacleConfig, o, f"obstacles.{i}") for i, o in enumerate(obs)
     )
+    trees = data.get("forest", [])
+    if not isinstance(trees, list):
+        raise ScenarioError(f"forest: must be an array of tables ([[forest]]), got {_show(trees)}")
+    forest = tuple(_build_section(ForestConfig, f, f"forest.{i}") for i, f in enumerate(trees))
+    placed = list(explicit)
+    for i, f in enumerate(forest):
+        placed += place_forest(f, placed, f"forest.{i}")
+    kwargs["obstacles"] = tuple(placed)
+    kwargs["forest"] = forest
     sc = Scenario(**kwargs)
     if sc.n_robots > MAX_ROBOTS:
         raise ScenarioError(
@@ -373,6 +446,60 @@ def _build(data: Any) -> Scenario:
     _check_extent(sc.formation)
     _check_hash_range(sc)
     return sc
+
+
+def place_forest(f: ForestConfig, others: list[ObstacleConfig],
+                 where: str = "forest") -> list[ObstacleConfig]:
+    """The circles of a [[forest]] table, placed one after the other by
+    ``numpy.random.default_rng(seed)``: radius uniform in [lo, hi], then the
+    centre uniform where the circle lies inside the region, drawn again (up to
+    FOREST_TRIES times) while it comes nearer than min_gap, edge to edge, to a
+    circle placed before or to one of ``others``.  Deterministic: the same
+    table and others give the same circles.  A packing that cannot be done
+    raises ScenarioError naming the field."""
+    import numpy as np
+
+    lo, hi = f.radius
+    x0, x1, y0, y1 = f.region
+    if lo > hi:
+        raise ScenarioError(f"{where}.radius: must be [lo, hi] with lo <= hi, got [{lo:g}, {hi:g}]")
+    if x0 >= x1 or y0 >= y1:
+        raise ScenarioError(f"{where}.region: must be [xmin, xmax, ymin, ymax] with xmin < xmax "
+                            f"and ymin < ymax, got [{x0:g}, {x1:g}, {y0:g}, {y1:g}]")
+    if 2 * hi > min(x1 - x0, y1 - y0):
+        raise ScenarioError(f"{where}.region: a circle of the largest radius {hi:g} does not fit "
+                            f"inside it ({x1 - x0:g} x {y1 - y0:g})")
+    # the discs of radius R + gap / 2 are disjoint and lie in the region grown by gap / 2
+    area = (x1 - x0 + f.min_gap) * (y1 - y0 + f.min_gap)
+    least = f.count * math.pi * (lo + 0.5 * f.min_gap) ** 2
+    if least > area:
+        raise ScenarioError(
+            f"{where}.count: {f.count} circles of radius >= {lo:g} with min_gap {f.min_gap:g} "
+            f"need at least {least:.4g} of area, but the region (grown by min_gap / 2) has "
+            f"{area:.4g}: lower count, radius or min_gap, or widen the region")
+    rng = np.random.default_rng(f.seed)
+    cx = [o.x for o in others]
+    cy = [o.y for o in others]
+    cr = [o.radius for o in others]
+    out: list[ObstacleConfig] = []
+    for t in range(f.count):
+        r = float(rng.uniform(lo, hi))
+        ox, oy, orr = np.array(cx), np.array(cy), np.array(cr)
+        for _ in range(FOREST_TRIES):
+            x = float(rng.uniform(x0 + r, x1 - r))
+            y = float(rng.uniform(y0 + r, y1 - r))
+            if not len(ox) or np.all(np.hypot(ox - x, oy - y) >= orr + r + f.min_gap):
+                break
+        else:
+            raise ScenarioError(
+                f"{where}.count: placed {t} of {f.count} circles, then found no room for the next "
+                f"(radius {r:.3g}, min_gap {f.min_gap:g}) in {FOREST_TRIES} random tries: lower "
+                f"count, radius or min_gap, or widen the region")
+        cx.append(x)
+        cy.append(y)
+        cr.append(r)
+        out.append(ObstacleConfig(x=x, y=y, radius=r, ko=f.ko, sigma_o=f.sigma_o))
+    return out
 
 
 def _check_hash_range(sc: Scenario) -> None:
@@ -390,12 +517,12 @@ def _check_hash_range(sc: Scenario) -> None:
     for i, o in enumerate(sc.obstacles):
         if o.radius > MAX_OBSTACLE_CELLS * sc.engine_cell:
             raise ScenarioError(
-                f"obstacles.{i}.radius: must be <= {MAX_OBSTACLE_CELLS:g} engine cells "
+                f"{sc.obstacle_field(i, 'radius')}: must be <= {MAX_OBSTACLE_CELLS:g} engine cells "
                 f"({MAX_OBSTACLE_CELLS * sc.engine_cell:.4g} with the cell max(4 robot.radius, "
                 f"1.5 formation.spacing) = {sc.engine_cell:.3g}), got {o.radius:g}: pymunk "
                 "puts a static circle into every hash cell it covers")
         if max(abs(o.x), abs(o.y)) + o.radius > limit:
-            raise ScenarioError(f"obstacles.{i}.x: the obstacle reaches |coordinate| "
+            raise ScenarioError(f"{sc.obstacle_field(i, 'x')}: the obstacle reaches |coordinate| "
                                 f"{max(abs(o.x), abs(o.y)) + o.radius:.3g}, but {rule}")
 
 
@@ -471,7 +598,8 @@ def load_scenario(path: str | Path) -> Scenario:
 def schema_markdown() -> str:
     """The schema as a markdown table (used for the README)."""
     rows = ["| field | type and rule | default | meaning |", "|---|---|---|---|"]
-    sections: list[tuple[str, type]] = [*_SECTIONS.items(), ("obstacles.N", ObstacleConfig)]
+    sections: list[tuple[str, type]] = [*_SECTIONS.items(), ("obstacles.N", ObstacleConfig),
+                                        ("forest.N", ForestConfig)]
     for key, cls in sections:
         for f in fields(cls):
             spec: Spec = f.metadata["spec"]
@@ -481,7 +609,7 @@ def schema_markdown() -> str:
 
 
 __all__ = [
-    "ControlConfig", "FormationConfig", "NoiseConfig", "ObstacleConfig", "RobotConfig", "RunConfig",
+    "ControlConfig", "ForestConfig", "FormationConfig", "NoiseConfig", "ObstacleConfig", "RobotConfig", "RunConfig",
     "Scenario", "ScenarioError", "TargetConfig", "load_scenario", "parse_override",
     "replace", "schema_markdown",
 ]

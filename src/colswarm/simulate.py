@@ -744,7 +744,8 @@ class Simulation:
         run.substeps, an obstacle's x, y, radius) cannot change.  Recorded in
         RunResult.changes (the manifest's "changes") with the step."""
         fixed = key.startswith(_FIXED) or (
-            key.startswith("obstacles.") and key.rsplit(".", 1)[-1] in _FIXED_OBSTACLE)
+            key.startswith("obstacles.") and key.rsplit(".", 1)[-1] in _FIXED_OBSTACLE) or (
+            key.startswith("forest.") and key.rsplit(".", 1)[-1] not in ("ko", "sigma_o"))
         if fixed:
             raise ScenarioError(f"set: {key}: fixed once the world is built (it places robots "
                                 "or obstacles in the engine); start a new Simulation")
