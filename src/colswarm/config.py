@@ -138,8 +138,9 @@ def _show(value: Any) -> str:
     return f"{kind} {text}"
 
 
-def _f(default: Any, kind: str, doc: str, **rules: Any) -> Any:
-    return field(default=default, metadata={"spec": Spec(kind, doc, **rules)})
+def _f(default: Any, kind: str, doc: str, omit_default: bool = False, **rules: Any) -> Any:
+    return field(default=default, metadata={"spec": Spec(kind, doc, **rules),
+                                            "omit_default": omit_default})
 
 
 @dataclass(frozen=True)
@@ -200,6 +201,13 @@ class ObstacleConfig:
     radius: float = _f(MISSING, "float", "R: obstacle radius", gt=0, le=1e6)
     ko: float = _f(MISSING, "float", "ko, obstacle gain (22), (25)", ge=0)
     sigma_o: float = _f(MISSING, "float", "sigma_o, obstacle Gaussian width (22), (25)", gt=0)
+    velocity: tuple[float, float] = _f((0.0, 0.0), "vec2", "[vx, vy]: constant velocity per step "
+                                       "(the centre at step k is p_o + k v; README: Moving "
+                                       "obstacles)", omit_default=True, ge=-1e6, le=1e6)
+
+    @property
+    def moving(self) -> bool:
+        return self.velocity != (0.0, 0.0)
 
 
 MAX_FOREST = 5000
@@ -314,6 +322,21 @@ class Scenario:
         if self.forest:
             out["forest"] = [_section_dict(f) for f in self.forest]
         return out
+
+    @property
+    def moving(self) -> bool:
+        """Whether some obstacle moves."""
+        return any(o.moving for o in self.obstacles)
+
+    def obstacle_positions(self, steps: Any) -> Any:
+        """The obstacles' centres (len(steps), c, 2) at the steps given:
+        p_o + k v (float64, the values the controller and the engine use)."""
+        import numpy as np
+
+        k = np.asarray(steps, dtype=float).reshape(-1, 1, 1)
+        po = np.array([[o.x, o.y] for o in self.obstacles], dtype=float).reshape(1, -1, 2)
+        v = np.array([o.velocity for o in self.obstacles], dtype=float).reshape(1, -1, 2)
+        return po + k * v
 
     @property
     def n_generated(self) -> int:

@@ -134,6 +134,9 @@ class Controller:
         self.R = np.array([o.radius for o in obs], dtype=float)
         self.ko = np.array([o.ko for o in obs], dtype=float)
         self.sigma_o = np.array([o.sigma_o for o in obs], dtype=float)
+        # moving obstacles: po is p_o + k v at the step k of the last move_obstacles(k)
+        self.moving = scenario.moving
+        self.obstacle_step = 0
         # Nt_i of (16) is the robots within rho; beyond the Gaussian cutoff their
         # terms are below c.cutoff_tol and are skipped (see repulsion_cutoff).
         self.cutoff = min(c.rho, pot.repulsion_cutoff(c.sigma_c, c.cutoff_tol))
@@ -152,6 +155,14 @@ class Controller:
             # the first run on a machine compiles the kernels (seconds): start
             # now, while the caller builds the pymunk world
             kernels.compile_in_background(self.kernel_calls())
+
+    def move_obstacles(self, k: int) -> None:
+        """Put the obstacles where they are at step k (p_o + k v) for the next
+        evaluations; a no-op when none moves.  ``po`` becomes a new array (an
+        evaluation in flight keeps the one it was given)."""
+        if self.moving and k != self.obstacle_step:
+            self.po = self.scenario.obstacle_positions([k])[0]
+            self.obstacle_step = k
 
     def kernel_calls(self) -> list[tuple[object, tuple]]:
         """The kernels a run calls (the controller's, the step loop's, the

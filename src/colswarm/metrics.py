@@ -111,6 +111,12 @@ class MetricsRecorder:
         self.stall = np.zeros(n, dtype=np.int64)
         self.reversals = 0
 
+    def _obstacle_x(self) -> np.ndarray:
+        """The obstacles' x at the controller's current step (they may move)."""
+        if self.ctrl.moving:
+            self._pox = np.ascontiguousarray(self.ctrl.po[:, 0])
+        return self._pox
+
     @staticmethod
     def kernel_call(controller: Controller) -> tuple[object, tuple]:
         """kernels.step_metrics with stand-in arguments of the types that
@@ -155,7 +161,7 @@ class MetricsRecorder:
         kernels.step_metrics(
             np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]), geom.edge_rel,
             ctrl._off, geom.obstacle_dist, ctrl.R, ctrl.r, geom.detected, geom.detecting,
-            self._pox, ctrl.xg, ctrl.c.kg, ctrl.grid.files, has_prev,
+            self._obstacle_x(), ctrl.xg, ctrl.c.kg, ctrl.grid.files, has_prev,
             self.prev_p if has_prev else self._none, prev_u if has_prev else self._none,
             has_prev_dp, self.prev_dp if has_prev_dp else self._none, d, REVERSAL_DEADBAND,
             STAGNATION_SPEED, STAGNATION_STEPS, self.lat_sign, self.ever_near, self.stall,
@@ -224,7 +230,8 @@ class MetricsRecorder:
         ]
 
 
-def inside_obstacles(p: np.ndarray, obstacles: Sequence[Any]) -> np.ndarray:
+def inside_obstacles(p: np.ndarray, obstacles: Sequence[Any],
+                     centres: np.ndarray | None = None) -> np.ndarray:
     """Which robots have their centre inside an obstacle.
 
     Parameters
@@ -233,6 +240,8 @@ def inside_obstacles(p: np.ndarray, obstacles: Sequence[Any]) -> np.ndarray:
         Robot positions, in world units (d).
     obstacles : sequence of colswarm.config.ObstacleConfig
         The scenario's obstacles (centre ``x``, ``y`` and ``radius`` R).
+    centres : ndarray, shape (c, 2) or (frames, c, 2), optional
+        The centres to use instead of ``x``, ``y`` (moving obstacles: per frame).
 
     Returns
     -------
@@ -247,8 +256,13 @@ def inside_obstacles(p: np.ndarray, obstacles: Sequence[Any]) -> np.ndarray:
     [True, False]
     """
     inside = np.zeros(p.shape[:-1], dtype=bool)
-    for o in obstacles:
-        inside |= (p[..., 0] - o.x) ** 2 + (p[..., 1] - o.y) ** 2 < o.radius ** 2
+    for l, o in enumerate(obstacles):
+        if centres is None:
+            ox, oy = o.x, o.y
+        else:
+            c = np.asarray(centres)[..., l, :]
+            ox, oy = (c[0], c[1]) if c.ndim == 1 else (c[:, None, 0], c[:, None, 1])
+        inside |= (p[..., 0] - ox) ** 2 + (p[..., 1] - oy) ** 2 < o.radius ** 2
     return inside
 
 
@@ -291,7 +305,8 @@ class Penetration:
 
 
 def penetration(positions: np.ndarray, frame_steps: np.ndarray, steps: np.ndarray,
-                clearance: np.ndarray, obstacles: Sequence[Any]) -> Penetration:
+                clearance: np.ndarray, obstacles: Sequence[Any],
+                centres: np.ndarray | None = None) -> Penetration:
     """How far robots went into obstacles.
 
     Parameters
@@ -304,6 +319,8 @@ def penetration(positions: np.ndarray, frame_steps: np.ndarray, steps: np.ndarra
         The ``step`` and ``min_obstacle_clearance`` columns of metrics.csv
         (every step; nan without obstacles).
     obstacles : sequence of colswarm.config.ObstacleConfig
+    centres : ndarray, shape (frames, c, 2), optional
+        The obstacles' centres at each frame (moving obstacles).
 
     Returns
     -------
@@ -322,7 +339,7 @@ def penetration(positions: np.ndarray, frame_steps: np.ndarray, steps: np.ndarra
         return Penetration(0.0, -1, 0, -1, 0)
     i = int(np.nanargmin(clearance))
     depth = max(0.0, -float(clearance[i]))
-    counts = inside_obstacles(positions, obstacles).sum(axis=1)
+    counts = inside_obstacles(positions, obstacles, centres).sum(axis=1)
     j = int(np.argmax(counts))
     n = int(counts[j])
     return Penetration(depth, int(steps[i]) if depth > 0 else -1, n,

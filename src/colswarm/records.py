@@ -3,7 +3,9 @@
     stability.csv    (with --stability) step, spectral_radius, max_real, symmetric,
                      iterations of A[k] (colswarm.stability)
     trajectory.npz   positions (frames, N, 2) float64, steps (frames,) int64:
-                     the step index k of each frame
+                     the step index k of each frame; obstacles (frames, c, 2)
+                     float64, the obstacles' centres at each frame, only when
+                     some obstacle moves (obstacles.N.velocity)
     metrics.csv      one row per step k = 0..K, columns of colswarm.metrics.COLUMNS
     manifest.json    the full resolved scenario, the laws, the contact mode,
                      status (complete / diverged / interrupted) and message,
@@ -458,7 +460,10 @@ def write_run(result: RunResult, out: Path) -> Path:
         # like np.savez, but with fixed zip timestamps so that two runs of the
         # same scenario give byte-identical files
         with zipfile.ZipFile(fh, "w", zipfile.ZIP_STORED, allowZip64=True) as zf:
-            for name, arr in (("positions", result.positions), ("steps", result.frame_steps)):
+            arrays = [("positions", result.positions), ("steps", result.frame_steps)]
+            if result.scenario.moving:
+                arrays.append(("obstacles", result.obstacle_positions))
+            for name, arr in arrays:
                 info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
                 with zf.open(info, "w", force_zip64=True) as f:
                     np.lib.format.write_array(f, np.ascontiguousarray(arr), allow_pickle=False)
@@ -587,6 +592,7 @@ def read_run(folder: Path) -> dict[str, Any]:
     try:
         with np.load(folder / "trajectory.npz", allow_pickle=False) as z:
             positions, steps = z["positions"], z["steps"]
+            obstacles = z["obstacles"] if "obstacles" in z.files else None
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
         raise RunFolderError(f"{folder}/trajectory.npz: unreadable ({type(e).__name__}: {e}; "
                              "truncated?)") from None
@@ -610,6 +616,11 @@ def read_run(folder: Path) -> dict[str, Any]:
     if len(metrics["step"]) == 0:
         raise RunFolderError(f"{folder}/metrics.csv: no rows")
     out = {"manifest": man, "positions": positions, "steps": steps, "metrics": metrics}
+    if obstacles is not None:
+        if obstacles.shape[:1] != positions.shape[:1] or obstacles.ndim != 3:
+            raise RunFolderError(f"{folder}/trajectory.npz: obstacles {obstacles.shape} do not "
+                                 f"match (frames, c, 2) for {len(positions)} frames")
+        out["obstacles"] = obstacles
     if (folder / "stability.csv").is_file():
         out["stability"] = _read_csv(folder / "stability.csv")
     return out

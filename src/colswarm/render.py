@@ -382,9 +382,9 @@ class FrameRenderer:
         if self.obstacle_mask is not None or not self.sc.obstacles:
             return self.obstacle_mask
         mask = np.zeros((self.W, self.H), dtype=bool)
-        for o in self.sc.obstacles:
-            cx = (o.x - self.x0) * self.scale
-            cy = (self.y_top - o.y) * self.scale
+        for o, (ox, oy) in zip(self.sc.obstacles, self.po):
+            cx = (ox - self.x0) * self.scale
+            cy = (self.y_top - oy) * self.scale
             r = max(o.radius * self.scale, 1.0)
             if not (math.isfinite(cx) and math.isfinite(cy)):
                 continue
@@ -475,6 +475,9 @@ class FrameRenderer:
         if self.opt.follow:
             self._follow(p)
         s.blit(self._background(), (0, 0))
+        if self.sc.moving:  # moving obstacles: drawn where they are at step k
+            self.po = self.sc.obstacle_positions([k])[0]
+            self.obstacle_mask = None
         # the obstacles under the trails and the robots: a path or a robot that
         # went into an obstacle stays visible on it, and a robot whose centre
         # is inside one is drawn in INSIDE
@@ -495,7 +498,7 @@ class FrameRenderer:
             colour: Any = red << self.surface.get_shifts()[0]
         else:
             colour = self._map[BLACK]
-        inside = inside_obstacles(p, self.sc.obstacles)
+        inside = inside_obstacles(p, self.sc.obstacles, self.po)
         if inside.any():
             colour = np.where(inside, self._map[INSIDE], colour).astype(pixels.dtype)
         self._stamp(pixels, px, py, colour)

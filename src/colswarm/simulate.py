@@ -100,7 +100,9 @@ def actuation_error(noise: NoiseConfig, k: int, n: int) -> np.ndarray:
 def control_at(ctrl: Controller, p: np.ndarray, k: int, noise: NoiseConfig) -> tuple[Control, Geometry]:
     """u[k]'s terms and the geometry at the true p[k].  With sensing noise every
     law but the target term is evaluated at the estimates p + nu[k] (README:
-    Noise), ug at p; the geometry (metrics, stability) is the true one."""
+    Noise), ug at p; the geometry (metrics, stability) is the true one.  Moving
+    obstacles are put where they are at step k first."""
+    ctrl.move_obstacles(k)
     if noise.sensing <= 0:
         return ctrl(p)
     sensed, _ = ctrl(p + sensing_error(noise, k, len(p)))
@@ -272,10 +274,17 @@ class RunResult:
                 df[c] = df[c].astype("int64")
         return df
 
+    @property
+    def obstacle_positions(self) -> np.ndarray:
+        """The obstacles' centres at each recorded frame, (frames, c, 2): p_o + k v
+        (constant where no obstacle moves)."""
+        return self.scenario.obstacle_positions(self.frame_steps)
+
     def penetration(self) -> Penetration:
         """How far robots went into obstacles (colswarm.metrics.penetration)."""
         return penetration(self.positions, self.frame_steps, self.metrics["step"],
-                           self.metrics["min_obstacle_clearance"], self.scenario.obstacles)
+                           self.metrics["min_obstacle_clearance"], self.scenario.obstacles,
+                           self.obstacle_positions if self.scenario.moving else None)
 
 
 def step_problem(k: int, control: Control, u: np.ndarray, bound: float,
@@ -419,6 +428,7 @@ class _Stepper:
             raise ValueError("resume: the simulation must start at the state's positions "
                              "and the state must be within the run")
         self.k = k
+        self.world.set_step(k)
         self.prev_u = resume.get("prev_u")
         self.contacts = Contacts(resume["contacts_rr"].astype(np.intp),
                                  resume["contacts_ro"].astype(np.intp))
@@ -466,7 +476,8 @@ class _Stepper:
                 self.contacts = found
             else:
                 t = time.perf_counter()
-                self.contacts = self.world.contacts_from(found, q)
+                self.contacts = self.world.contacts_from(found, q,
+                                                         self.world.obstacles_at(step + 1))
                 self.part_times.a[step, T_CONTACTS] += time.perf_counter() - t
         return self.contacts
 
@@ -539,6 +550,11 @@ class _Stepper:
             problem = (f"diverged at step {k}: a robot would leave +-{limit:.3g} (runaway: "
                        "the engine's spatial hash cannot hold coordinates beyond "
                        f"{HASH_CELLS:.3g} cells of {sc.engine_cell:.3g})")
+        if problem is None and ctrl.moving:
+            far = np.abs(sc.obstacle_positions([k + 1])[0]).max(axis=1) + ctrl.R
+            if far.max() > limit:
+                problem = (f"diverged at step {k}: obstacle {int(np.argmax(far))} (moving) would "
+                           f"leave +-{limit:.3g} (the engine's spatial hash cannot hold it)")
         if problem is None and self.pool is not None:
             # the engine steps k -> k + 1 in its thread while this one
             # records state k and evaluates the controller at k + 1
@@ -703,6 +719,8 @@ class Simulation:
             contacts=self.contacts_mode,
             substeps=scenario.run.substeps,
             cell=scenario.engine_cell,
+            obstacle_velocities=np.array([o.velocity for o in scenario.obstacles],
+                                         dtype=float).reshape(-1, 2) if scenario.moving else None,
         )
         self._stepper: _Stepper | None = None
         self._t_created = time.perf_counter()

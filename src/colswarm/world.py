@@ -68,6 +68,7 @@ class World:
         contacts: str = "detect",
         substeps: int = 1,
         cell: float | None = None,
+        obstacle_velocities: np.ndarray | None = None,
     ):
         if contacts not in ("detect", "resolve"):
             raise ValueError(f"contacts must be 'detect' or 'resolve', got {contacts!r}")
@@ -77,6 +78,12 @@ class World:
         self.radius = float(radius)
         self.po = np.asarray(obstacles, dtype=float).reshape(-1, 2)
         self.R = np.asarray(obstacle_radii, dtype=float)
+        # moving obstacles: KINEMATIC bodies at p_o + k v (k: the engine's step)
+        self.po0 = self.po
+        self.vo = (np.zeros_like(self.po) if obstacle_velocities is None
+                   else np.asarray(obstacle_velocities, dtype=float).reshape(-1, 2))
+        self.moving = np.nonzero(np.any(self.vo != 0.0, axis=1))[0]
+        self.k = 0
         space = pymunk.Space()
         space.gravity = (0.0, 0.0)
         space.damping = 1.0
@@ -110,8 +117,9 @@ class World:
         space.add(*self.robot_bodies)
         space.add(*shapes)
         self.obstacle_bodies = []
-        for (x, y), R in zip(self.po, self.R):
-            body = pymunk.Body(body_type=pymunk.Body.STATIC)
+        for l, ((x, y), R) in enumerate(zip(self.po, self.R)):
+            kind = pymunk.Body.KINEMATIC if l in self.moving else pymunk.Body.STATIC
+            body = pymunk.Body(body_type=kind)
             body.position = (float(x), float(y))
             shape = pymunk.Circle(body, float(R))
             shape.elasticity = 0.0
@@ -143,6 +151,9 @@ class World:
         if np.any(self.robot_record < 0):
             raise RuntimeError("pymunk.batch did not list every robot body")
         self._vel = np.zeros((self.n_records, 2))
+        if len(self.moving):  # the kinematic obstacles' records keep their velocity
+            obstacle = rec_index >= self.n
+            self._vel[np.nonzero(obstacle)[0]] = self.vo[rec_index[obstacle] - self.n] / DT
         # robots usually come first, in order: then plain slices replace gathers
         self._robots_first = bool(np.array_equal(self.robot_record, np.arange(self.n)))
 
@@ -189,7 +200,26 @@ class World:
         h = DT / self.substeps
         for _ in range(self.substeps):
             self.space.step(h)
+        self.k += 1
+        if len(self.moving):
+            self.set_step(self.k)
         return self.positions()
+
+    def obstacles_at(self, k: int) -> np.ndarray:
+        """The obstacles' centres (c, 2) at step k: p_o + k v."""
+        if not len(self.moving):
+            return self.po0
+        return self.po0 + float(k) * self.vo
+
+    def set_step(self, k: int) -> None:
+        """Make k the engine's step: the moving obstacles' bodies are put exactly
+        at p_o + k v (the engine integrated them there up to rounding) and
+        ``po`` (which the contact filter reads) becomes a new array."""
+        self.k = k
+        if len(self.moving):
+            self.po = self.obstacles_at(k)
+            for l in self.moving:
+                self.obstacle_bodies[l].position = (float(self.po[l, 0]), float(self.po[l, 1]))
 
     def predict(self, p: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Where ``step(u)`` puts robots that meet no contact, bit for bit: Chipmunk
@@ -218,13 +248,15 @@ class World:
         )
         return np.frombuffer(buf.int_buf(), dtype=np.uintp).reshape(-1, 2).copy()
 
-    def contacts_from(self, ids: np.ndarray, p: np.ndarray) -> Contacts:
+    def contacts_from(self, ids: np.ndarray, p: np.ndarray,
+                      po: np.ndarray | None = None) -> Contacts:
         """:meth:`contacts` from arbiters read earlier with :meth:`arbiters` (no
-        engine access: can run while the engine steps on)."""
+        engine access: can run while the engine steps on; then pass the
+        obstacles' centres ``po`` of that state, since they may have moved on)."""
         rr, ro = kernels.contact_pairs(ids, self._sorted_ids, self._sorted_index, self.n,
                                        np.ascontiguousarray(p[:, 0]),
-                                       np.ascontiguousarray(p[:, 1]), self.po, self.radius,
-                                       self.R)
+                                       np.ascontiguousarray(p[:, 1]),
+                                       self.po if po is None else po, self.radius, self.R)
         return Contacts(rr.astype(np.intp, copy=False), ro.astype(np.intp, copy=False))
 
     def contacts_plain(self, p: np.ndarray) -> Contacts:

@@ -1,0 +1,170 @@
+"""Moving obstacles (obstacles.N.velocity): the potentials, the engine, the
+contact counts, the run folder and the frames follow p_o + k v."""
+
+from __future__ import annotations
+
+import itertools
+import os
+
+import numpy as np
+import pytest
+
+from colswarm.cli import main
+from colswarm.config import ScenarioError
+from colswarm.metrics import COLUMNS
+from colswarm.records import read_run, start_run, write_checkpoint, write_run
+from colswarm.simulate import Simulation
+
+from .conftest import small_scenario
+from .test_resume import same_folders
+
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+
+# the obstacle comes down across the column's path (from y = -6 at 0.15 per step)
+CROSSING = {"x": 4.0, "y": -6.0, "radius": 1.0, "ko": 450.0, "sigma_o": 1.5,
+            "velocity": [0.02, 0.15]}
+
+
+def crossing(**sections):
+    sections.setdefault("obstacles", [CROSSING])
+    return small_scenario(**sections)
+
+
+def test_velocity_is_validated_and_left_out_while_zero():
+    assert "velocity" not in small_scenario().to_dict()["obstacles"][0]
+    assert not small_scenario().moving
+    sc = crossing()
+    assert sc.moving and sc.to_dict()["obstacles"][0]["velocity"] == [0.02, 0.15]
+    for bad, rule in (([0.0, float("nan")], r"obstacles\.0\.velocity\[1\]: must be a finite"),
+                      ([1.0], r"obstacles\.0\.velocity: must be an array of 2"),
+                      ("fast", r"obstacles\.0\.velocity: must be an array of 2"),
+                      ([float("inf"), 0.0], r"obstacles\.0\.velocity\[0\]: must be a finite")):
+        with pytest.raises(ScenarioError, match=rule):
+            small_scenario(obstacles=[{**CROSSING, "velocity": bad}])
+
+
+def test_uo_points_away_from_the_current_not_the_initial_position():
+    """Pattern (a): the circular potential's gradient is along p_i - p_o, so each
+    detecting robot's uo is parallel (and opposite in sign to the gradient) to
+    its offset from where the obstacle is now."""
+    sc = crossing(control={"pattern": "a"})
+    sim = Simulation(sc)
+    for _ in range(30):
+        st = sim.step()
+    po_now = sc.obstacle_positions([st.k])[0, 0]
+    np.testing.assert_allclose(po_now, [4.0 + 0.6, -6.0 + 4.5])
+    near = np.nonzero(np.hypot(*st.uo.T) > 1e-9)[0]
+    assert len(near) > 5
+    for i in near:
+        off_now = st.positions[i] - po_now
+        off_then = st.positions[i] - np.array([4.0, -6.0])
+        uo = st.uo[i]
+        cross_now = abs(uo[0] * off_now[1] - uo[1] * off_now[0]) / np.hypot(*uo) / np.hypot(*off_now)
+        cross_then = abs(uo[0] * off_then[1] - uo[1] * off_then[0]) / np.hypot(*uo) / np.hypot(
+            *off_then)
+        assert cross_now < 1e-9 and uo @ off_now > 0
+        assert cross_then > 1e-3
+    sim.close()
+
+
+@pytest.mark.parametrize("mode", ["detect", "resolve"])
+def test_contacts_with_a_moving_obstacle_equal_a_brute_force_count(mode):
+    sc = crossing(run={"contacts": mode}, control={"pattern": "a"},
+                  obstacles=[{**CROSSING, "x": -1.0, "ko": 5.0}])  # weak: the robots meet it
+    r = Simulation(sc).run(steps=80, record_every=1)
+    assert r.status == "complete"
+    po = r.obstacle_positions
+    assert po.shape == (81, 1, 2)
+    d = np.hypot(*(r.positions - po[:, :1, :]).transpose(2, 0, 1))
+    brute = (d < sc.robot.radius + 1.0).sum(axis=1)
+    got = r.metrics[:, COLUMNS.index("contacts_robot_obstacle")]
+    assert brute.max() > 0  # the obstacle met the swarm
+    np.testing.assert_array_equal(got, brute)
+    # the clearance is to the moving obstacle too
+    clear = r.metrics[:, COLUMNS.index("min_obstacle_clearance")]
+    np.testing.assert_allclose(clear, d.min(axis=1) - sc.robot.radius - 1.0, rtol=0, atol=1e-12)
+
+
+def test_the_resolve_engine_pushes_robots_off_a_moving_obstacle():
+    sc = crossing(run={"contacts": "resolve"}, control={"pattern": "a"},
+                  obstacles=[{**CROSSING, "x": -1.0, "ko": 0.0}])  # no potential: the engine alone
+    r = Simulation(sc).run(steps=80, record_every=1)
+    po = r.obstacle_positions
+    d = np.hypot(*(r.positions - po[:, :1, :]).transpose(2, 0, 1))
+    free = Simulation(crossing(control={"pattern": "a"},
+                               obstacles=[{**CROSSING, "x": -1.0, "ko": 0.0}]))
+    rf = free.run(steps=80, record_every=1)
+    df = np.hypot(*(rf.positions - po[:, :1, :]).transpose(2, 0, 1))
+    assert df.min() < 0.5  # without contacts a robot would pass near its centre
+    assert d.min() > 1.0 + sc.robot.radius - 0.2  # held out to within a substep's motion
+
+
+@pytest.mark.parametrize("pattern", ["c", "e"])
+def test_moving_kernel_runs_follow_the_plain_numpy_runs(pattern):
+    sc = crossing(control={"pattern": pattern}, noise={"sensing": 0.02, "seed": 1})
+    a = Simulation(sc).run(steps=60, record_every=1)
+    b = Simulation(sc, plain=True).run(steps=60, record_every=1)
+    np.testing.assert_allclose(a.positions, b.positions, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(a.metrics[:, 6], b.metrics[:, 6])
+    assert a.metrics[:, COLUMNS.index("near_obstacle")].max() > 0
+
+
+def test_the_run_folder_records_obstacle_positions_only_when_one_moves(tmp_path):
+    r = Simulation(crossing()).run(steps=20, record_every=5)
+    write_run(r, tmp_path / "m")
+    got = read_run(tmp_path / "m")
+    np.testing.assert_array_equal(got["obstacles"][:, 0], [[4.0 + 0.02 * k, -6.0 + 0.15 * k]
+                                                            for k in (0, 5, 10, 15, 20)])
+    r2 = Simulation(small_scenario()).run(steps=20, record_every=5)
+    write_run(r2, tmp_path / "s")
+    assert "obstacles" not in read_run(tmp_path / "s")
+    with np.load(tmp_path / "s" / "trajectory.npz") as z:
+        assert z.files == ["positions", "steps"]
+
+
+def test_moving_resume_equals_uninterrupted(tmp_path):
+    from .test_resume import TOML
+
+    path = tmp_path / "s.toml"
+    text = TOML.format(m=6, pattern="e", steps=70, every=0)
+    text = text.replace("sigma_o = 1.5\n", "sigma_o = 1.5\nvelocity = [-0.05, 0.02]\n", 1)
+    path.write_text(text)
+    ref = tmp_path / "ref"
+    assert main(["run", str(path), "--quiet", "--out", str(ref), "--set",
+                 "run.contacts='resolve'"]) == 0
+    from colswarm.config import load_scenario
+
+    sc = load_scenario(path).with_overrides({"run.contacts": "resolve"})
+    assert sc.moving
+    sim = Simulation(sc)
+    out = tmp_path / "cut"
+    out.mkdir()
+    start_run(out, sc, sim.laws, sim.contacts_mode)
+    meta = {"scenario": sc.to_dict(), "contacts": "resolve", "stability_every": None}
+    calls = itertools.count()
+    r = sim.run(checkpoint=lambda s: write_checkpoint(out, s, meta),
+                stop=lambda: next(calls) >= 31)
+    assert r.status == "interrupted"
+    write_run(r, out)
+    assert main(["run", "--resume", str(out), "--quiet"]) == 0
+    same_folders(ref, out)
+
+
+def test_frames_draw_the_obstacle_where_it_is():
+    from colswarm.config import Scenario
+    from colswarm.render import FrameRenderer, VideoOptions
+
+    sc = Scenario.from_dict({
+        "formation": {"ranks": 1, "files": 1, "head_x": 20.0, "center_y": 45.0},
+        "obstacles": [{"x": 120.0, "y": 30.0, "radius": 5.0, "ko": 1.0, "sigma_o": 1.0,
+                       "velocity": [-1.0, 0.5]}],
+    })
+    fr = FrameRenderer(sc, "x", VideoOptions(size=(1280, 720), trails=False),
+                       (0.0, 160.0, 0.0, 90.0))
+    fr.draw(0, np.array([[20.0, 45.0]]))
+    img = fr.rgb()
+    assert img[8 * 60, 8 * 120].tolist() == [115, 115, 115]
+    fr.draw(40, np.array([[20.0, 45.0]]))  # the centre is at (80, 50) now
+    img = fr.rgb()
+    assert img[8 * 40, 8 * 80].tolist() == [115, 115, 115]
+    assert img[8 * 60, 8 * 120].tolist() == [255, 255, 255]
