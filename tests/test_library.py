@@ -42,7 +42,7 @@ def test_crossing_obstacle_cuts_through_the_column_path():
     po = sc.obstacle_positions([0, 230])[:, 0]
     f = sc.formation
     lo, hi = f.center_y - (f.files - 1) / 2, f.center_y + (f.files - 1) / 2
-    assert po[0, 1] < lo and lo < po[1, 1] < hi  # below the column, then inside its band
+    assert po[0, 1] < lo < po[1, 1] < hi  # below the column, then inside its band
     small = sc.with_overrides({"formation.ranks": 8, "formation.files": 8})
     r = Simulation(small, pattern="a").run(steps=260, record_every=20)
     assert r.status == "complete"

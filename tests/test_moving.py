@@ -168,3 +168,14 @@ def test_frames_draw_the_obstacle_where_it_is():
     img = fr.rgb()
     assert img[8 * 40, 8 * 80].tolist() == [115, 115, 115]
     assert img[8 * 60, 8 * 120].tolist() == [255, 255, 255]
+
+
+def test_a_velocity_cannot_be_set_mid_run_and_runaway_obstacles_stop_the_run():
+    sim = Simulation(crossing())
+    with pytest.raises(ScenarioError, match="fixed once the world is built"):
+        sim.set("obstacles.0.velocity", [0.0, 1.0])
+    sim.close()
+    far = crossing(obstacles=[{**CROSSING, "velocity": [1e6, 0.0]}])
+    r = Simulation(far).run(steps=1000)  # the hash holds 2^29 cells of 1.5: about 8e8
+    assert r.status == "diverged" and "obstacle 0 (moving) would leave" in r.message
+    assert 780 < r.steps_done < 810

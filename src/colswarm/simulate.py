@@ -360,7 +360,7 @@ class _Grow:
 
 # the scenario fields that shape the pymunk world or the grid: fixed once built
 _FIXED = ("formation.", "robot.", "run.contacts", "run.substeps")
-_FIXED_OBSTACLE = ("x", "y", "radius")
+_FIXED_OBSTACLE = ("x", "y", "radius", "velocity")
 
 
 class _Stepper:
