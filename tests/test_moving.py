@@ -179,3 +179,17 @@ def test_a_velocity_cannot_be_set_mid_run_and_runaway_obstacles_stop_the_run():
     r = Simulation(far).run(steps=1000)  # the hash holds 2^29 cells of 1.5: about 8e8
     assert r.status == "diverged" and "obstacle 0 (moving) would leave" in r.message
     assert 780 < r.steps_done < 810
+
+
+def test_figures_follow_the_moving_obstacle(tmp_path):
+    from colswarm.plots import obstacle_window
+
+    sc = crossing(obstacles=[{**CROSSING, "x": -1.0, "velocity": [2.0, 0.15]}])
+    r = Simulation(sc).run(steps=40, record_every=10)
+    x0, x1, _, _ = obstacle_window(r)
+    assert x0 < -1.0 and x1 > -1.0 + 80.0  # the whole path, not only the start
+    from colswarm.cli import main as cli
+
+    write_run(r, tmp_path / "run")
+    assert cli(["plot", str(tmp_path / "run"), "--out", str(tmp_path / "fig")]) == 0
+    assert (tmp_path / "fig" / "fig9_trajectories_zoom.png").stat().st_size > 1000

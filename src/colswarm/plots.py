@@ -227,6 +227,17 @@ def _title(name: str, opt: PlotOptions) -> str:
 def _obstacles(ax: Any, r: RunResult) -> None:
     from matplotlib.patches import Circle
 
+    if r.scenario.moving:  # the centres' paths, the disks at the first and last frame
+        po = r.obstacle_positions
+        for o, path in zip(r.scenario.obstacles, np.transpose(po, (1, 0, 2))):
+            if o.moving:
+                ax.plot(path[:, 0], path[:, 1], ":", color="0.3", lw=0.8, zorder=4)
+                ax.add_patch(Circle(tuple(path[0]), o.radius, facecolor="none",
+                                    edgecolor="0.5", lw=0.6, ls="--", zorder=4))
+        for o, (x, y) in zip(r.scenario.obstacles, po[-1]):
+            ax.add_patch(Circle((x, y), o.radius, facecolor=(0.5, 0.5, 0.5, 0.15),
+                                edgecolor="0.15", lw=0.8, zorder=4))
+        return
     for o in r.scenario.obstacles:
         ax.add_patch(Circle((o.x, o.y), o.radius, facecolor=(0.5, 0.5, 0.5, 0.15),
                             edgecolor="0.15", lw=0.8, zorder=4))
@@ -235,7 +246,8 @@ def _obstacles(ax: Any, r: RunResult) -> None:
 def _inside_marks(ax: Any, r: RunResult) -> int:
     """Cross the recorded positions whose robot centre is inside an obstacle;
     return how many there are."""
-    inside = inside_obstacles(r.positions, r.scenario.obstacles)
+    inside = inside_obstacles(r.positions, r.scenario.obstacles,
+                              r.obstacle_positions if r.scenario.moving else None)
     pts = r.positions[inside]
     if len(pts):
         every = max(1, int(np.ceil(len(pts) / MAX_MARKS)))
@@ -276,6 +288,13 @@ def obstacle_window(r: RunResult) -> tuple[float, float, float, float] | None:
         return None
     R = max(o.radius for o in obs)
     pad = 6 * R
+    if r.scenario.moving:  # around the centres' paths, as far as the swarm went
+        po = r.obstacle_positions
+        x, y = po[..., 0], po[..., 1]
+        y_lo = max(float(y.min()), float(r.positions[..., 1].min()))
+        y_hi = min(float(y.max()), float(r.positions[..., 1].max()))
+        return (float(x.min()) - pad, float(x.max()) + 2 * pad,
+                min(y_lo, y_hi) - pad, max(y_lo, y_hi) + pad)
     return (min(o.x for o in obs) - pad, max(o.x for o in obs) + 2 * pad,
             min(o.y for o in obs) - pad, max(o.y for o in obs) + pad)
 
