@@ -193,3 +193,63 @@ def test_figures_follow_the_moving_obstacle(tmp_path):
     write_run(r, tmp_path / "run")
     assert cli(["plot", str(tmp_path / "run"), "--out", str(tmp_path / "fig")]) == 0
     assert (tmp_path / "fig" / "fig9_trajectories_zoom.png").stat().st_size > 1000
+
+
+# ------------------------------------------------------------------ waypoint paths
+PATH = {"x": 0.0, "y": 0.0, "radius": 1.0, "ko": 450.0, "sigma_o": 1.5,
+        "path": [[10.0, 0.0], [10.0, 10.0]], "speed": 1.0}
+
+
+@pytest.mark.parametrize("end, steps, want", [
+    ("stop", [0, 5, 15, 20, 100], [[0, 0], [5, 0], [10, 5], [10, 10], [10, 10]]),
+    ("reverse", [15, 25, 40, 45], [[10, 5], [10, 5], [0, 0], [5, 0]]),
+    ("loop", [20 + 200 ** 0.5, 20 + 200 ** 0.5 + 5], [[0, 0], [5, 0]]),
+])
+def test_a_path_obstacle_moves_along_its_waypoints_at_its_speed(end, steps, want):
+    sc = small_scenario(obstacles=[{**PATH, "path_end": end}])
+    assert sc.moving
+    np.testing.assert_allclose(sc.obstacle_positions(steps)[:, 0], want, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("over, rule", [
+    ({"path": [[1.0, float("nan")]]}, r"obstacles\.0\.path\[0\]\[1\]: must be a finite"),
+    ({"path": [[1.0, 2.0], [1.0, 2.0]]}, r"obstacles\.0\.path\[1\]: the same point"),
+    ({"path": [[0.0, 0.0]]}, r"obstacles\.0\.path\[0\]: the same point"),
+    ({"path": []}, r"obstacles\.0\.path: must be an array of 1 to"),
+    ({"speed": 0.0}, r"obstacles\.0\.speed: must be > 0"),
+    ({"velocity": [1.0, 0.0]}, r"obstacles\.0\.path: give the obstacle a velocity or a path"),
+    ({"path_end": "bounce"}, r"obstacles\.0\.path_end: must be one of"),
+    ({"path": [[1.0, 2.0, 3.0]]}, r"obstacles\.0\.path\[0\]: must be an array of 2"),
+])
+def test_bad_paths_are_one_line_naming_the_field(over, rule):
+    with pytest.raises(ScenarioError, match=rule):
+        small_scenario(obstacles=[{**PATH, **over}])
+    with pytest.raises(ScenarioError, match=r"obstacles\.0\.speed: there is no path"):
+        small_scenario(obstacles=[{**CROSSING, "speed": 1.0}])
+
+
+@pytest.mark.parametrize("mode", ["detect", "resolve"])
+def test_a_path_obstacle_drives_the_potential_the_engine_and_the_contacts(mode):
+    # down through the column's head ranks, then back across them (reverse)
+    obstacle = {"x": -1.0, "y": -6.0, "radius": 1.0, "ko": 5.0, "sigma_o": 1.5,
+                "path": [[-1.0, 6.0], [-3.0, 6.0]], "speed": 0.2, "path_end": "reverse"}
+    sc = small_scenario(obstacles=[obstacle], control={"pattern": "a"}, run={"contacts": mode})
+    r = Simulation(sc).run(steps=90, record_every=1)
+    assert r.status == "complete"
+    po = r.obstacle_positions
+    np.testing.assert_allclose(po[30, 0], [-1.0, 0.0], atol=1e-12)
+    d = np.hypot(*(r.positions - po[:, :1, :]).transpose(2, 0, 1))
+    brute = (d < sc.robot.radius + 1.0).sum(axis=1)
+    got = r.metrics[:, COLUMNS.index("contacts_robot_obstacle")]
+    assert brute.max() > 0
+    np.testing.assert_array_equal(got, brute)
+    if mode == "detect":  # uo along the offset from the current centre
+        sim = Simulation(sc)
+        for _ in range(30):
+            st = sim.step()
+        now = sc.obstacle_positions([30])[0, 0]
+        i = int(np.argmax(np.hypot(*st.uo.T)))
+        off = st.positions[i] - now
+        assert abs(st.uo[i, 0] * off[1] - st.uo[i, 1] * off[0]) < 1e-9 * np.hypot(*off) * \
+            np.hypot(*st.uo[i]) and st.uo[i] @ off > 0
+        sim.close()

@@ -59,6 +59,8 @@ MAX_OBSTACLE_CELLS = 500.0
 
 #: array kinds of Spec: their lengths
 _ARRAYS = {"vec2": 2, "vec4": 4}
+MAX_WAYPOINTS = 1000
+PATH_ENDS = ("stop", "loop", "reverse")
 
 
 class ScenarioError(ValueError):
@@ -90,6 +92,9 @@ class Spec:
             parts.append(f"< {self.lt:g}")
         if self.le is not None:
             parts.append(f"<= {self.le:g}")
+        if self.kind == "points":
+            each = "finite numbers" + (" " + " and ".join(parts) if parts else "")
+            return f"an array of 1 to {MAX_WAYPOINTS} [x, y] points of {each}"
         if self.kind in _ARRAYS:
             each = "finite numbers" + (" " + " and ".join(parts) if parts else "")
             return f"an array of {_ARRAYS[self.kind]} {each}"
@@ -98,6 +103,11 @@ class Spec:
 
     def check(self, name: str, value: Any) -> Any:
         """Return the value converted to its type, or raise ScenarioError."""
+        if self.kind == "points":
+            if not isinstance(value, (list, tuple)) or not 1 <= len(value) <= MAX_WAYPOINTS:
+                raise ScenarioError(f"{name}: must be {self.rule()}, got {_show(value)}")
+            point = replace(self, kind="vec2")
+            return tuple(point.check(f"{name}[{i}]", v) for i, v in enumerate(value))
         if self.kind in _ARRAYS:
             size = _ARRAYS[self.kind]
             if not isinstance(value, (list, tuple)) or len(value) != size:
@@ -204,10 +214,41 @@ class ObstacleConfig:
     velocity: tuple[float, float] = _f((0.0, 0.0), "vec2", "[vx, vy]: constant velocity per step "
                                        "(the centre at step k is p_o + k v; README: Moving "
                                        "obstacles)", omit_default=True, ge=-1e6, le=1e6)
+    path: tuple[tuple[float, float], ...] = _f(
+        (), "points", "waypoints [[x, y], ...] after the centre (x, y): the obstacle moves along "
+        "them at `speed` (not with a velocity)", omit_default=True, ge=-MAX_COORD, le=MAX_COORD)
+    speed: float = _f(0.0, "float", "speed along `path`, d per step", omit_default=True, ge=0,
+                      le=1e6)
+    path_end: str = _f("stop", "str", "at the path's end: 'stop' there, 'loop' (on to the start "
+                       "and round again) or 'reverse' (back and forth)", omit_default=True,
+                       choices=PATH_ENDS)
 
     @property
     def moving(self) -> bool:
-        return self.velocity != (0.0, 0.0)
+        return self.velocity != (0.0, 0.0) or (bool(self.path) and self.speed > 0)
+
+    def path_positions(self, steps: Any) -> Any:
+        """The centre (len(steps), 2) at the steps given, along ``path``: the arc
+        length speed k along the polyline from (x, y), then as ``path_end`` says."""
+        import numpy as np
+
+        pts = np.array([(self.x, self.y), *self.path], dtype=float)
+        if self.path_end == "loop" and not np.array_equal(pts[-1], pts[0]):
+            pts = np.vstack([pts, pts[:1]])
+        seg = np.hypot(*np.diff(pts, axis=0).T)
+        cum = np.concatenate([[0.0], np.cumsum(seg)])
+        total = float(cum[-1])
+        s = self.speed * np.asarray(steps, dtype=float).ravel()
+        if self.path_end == "stop":
+            s = np.minimum(s, total)
+        elif self.path_end == "loop":
+            s = np.mod(s, total)
+        else:
+            s = np.mod(s, 2.0 * total)
+            s = np.where(s > total, 2.0 * total - s, s)
+        j = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1)
+        t = (s - cum[j]) / seg[j]
+        return pts[j] + t[:, None] * (pts[j + 1] - pts[j])
 
 
 MAX_FOREST = 5000
@@ -336,7 +377,11 @@ class Scenario:
         k = np.asarray(steps, dtype=float).reshape(-1, 1, 1)
         po = np.array([[o.x, o.y] for o in self.obstacles], dtype=float).reshape(1, -1, 2)
         v = np.array([o.velocity for o in self.obstacles], dtype=float).reshape(1, -1, 2)
-        return po + k * v
+        out = po + k * v
+        for l, o in enumerate(self.obstacles):
+            if o.path:
+                out[:, l] = o.path_positions(k)
+        return out
 
     @property
     def n_generated(self) -> int:
@@ -452,6 +497,8 @@ def _build(data: Any) -> Scenario:
     explicit = tuple(
         _build_section(ObstacleConfig, o, f"obstacles.{i}") for i, o in enumerate(obs)
     )
+    for i, o in enumerate(explicit):
+        _check_motion(o, f"obstacles.{i}")
     trees = data.get("forest", [])
     if not isinstance(trees, list):
         raise ScenarioError(f"forest: must be an array of tables ([[forest]]), got {_show(trees)}")
@@ -469,6 +516,22 @@ def _build(data: Any) -> Scenario:
     _check_extent(sc.formation)
     _check_hash_range(sc)
     return sc
+
+
+def _check_motion(o: ObstacleConfig, where: str) -> None:
+    """A velocity or a path with a speed, not both; no zero-length segment."""
+    if o.path and o.velocity != (0.0, 0.0):
+        raise ScenarioError(f"{where}.path: give the obstacle a velocity or a path, not both")
+    if o.path and o.speed <= 0:
+        raise ScenarioError(f"{where}.speed: must be > 0 to move along the path, got {o.speed:g}")
+    if not o.path and o.speed > 0:
+        raise ScenarioError(f"{where}.speed: there is no path to move along ({where}.path)")
+    prev = (o.x, o.y)
+    for j, point in enumerate(o.path):
+        if point == prev:
+            raise ScenarioError(f"{where}.path[{j}]: the same point as the one before it "
+                                f"({point[0]:g}, {point[1]:g}): a segment of zero length")
+        prev = point
 
 
 def place_forest(f: ForestConfig, others: list[ObstacleConfig],

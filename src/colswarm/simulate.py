@@ -360,7 +360,7 @@ class _Grow:
 
 # the scenario fields that shape the pymunk world or the grid: fixed once built
 _FIXED = ("formation.", "robot.", "run.contacts", "run.substeps")
-_FIXED_OBSTACLE = ("x", "y", "radius", "velocity")
+_FIXED_OBSTACLE = ("x", "y", "radius", "velocity", "path", "speed", "path_end")
 
 
 class _Stepper:
@@ -719,8 +719,9 @@ class Simulation:
             contacts=self.contacts_mode,
             substeps=scenario.run.substeps,
             cell=scenario.engine_cell,
-            obstacle_velocities=np.array([o.velocity for o in scenario.obstacles],
-                                         dtype=float).reshape(-1, 2) if scenario.moving else None,
+            obstacle_motion=(lambda k: scenario.obstacle_positions([k])[0])
+            if scenario.moving else None,
+            moving=[l for l, o in enumerate(scenario.obstacles) if o.moving],
         )
         self._stepper: _Stepper | None = None
         self._t_created = time.perf_counter()

@@ -21,6 +21,7 @@ engine's own collision detection.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -68,7 +69,8 @@ class World:
         contacts: str = "detect",
         substeps: int = 1,
         cell: float | None = None,
-        obstacle_velocities: np.ndarray | None = None,
+        obstacle_motion: Callable[[int], np.ndarray] | None = None,
+        moving: Sequence[int] = (),
     ):
         if contacts not in ("detect", "resolve"):
             raise ValueError(f"contacts must be 'detect' or 'resolve', got {contacts!r}")
@@ -78,11 +80,11 @@ class World:
         self.radius = float(radius)
         self.po = np.asarray(obstacles, dtype=float).reshape(-1, 2)
         self.R = np.asarray(obstacle_radii, dtype=float)
-        # moving obstacles: KINEMATIC bodies at p_o + k v (k: the engine's step)
+        # moving obstacles: KINEMATIC bodies at obstacle_motion(k) (k: the engine's
+        # step), each step given the velocity that takes them to the next position
         self.po0 = self.po
-        self.vo = (np.zeros_like(self.po) if obstacle_velocities is None
-                   else np.asarray(obstacle_velocities, dtype=float).reshape(-1, 2))
-        self.moving = np.nonzero(np.any(self.vo != 0.0, axis=1))[0]
+        self.motion = obstacle_motion
+        self.moving = np.asarray(moving if obstacle_motion is not None else (), dtype=np.intp)
         self.k = 0
         space = pymunk.Space()
         space.gravity = (0.0, 0.0)
@@ -151,9 +153,12 @@ class World:
         if np.any(self.robot_record < 0):
             raise RuntimeError("pymunk.batch did not list every robot body")
         self._vel = np.zeros((self.n_records, 2))
-        if len(self.moving):  # the kinematic obstacles' records keep their velocity
-            obstacle = rec_index >= self.n
-            self._vel[np.nonzero(obstacle)[0]] = self.vo[rec_index[obstacle] - self.n] / DT
+        # the records of the moving (kinematic) obstacles, in the order of self.moving
+        self._moving_records = np.empty(0, dtype=np.intp)
+        if len(self.moving):
+            where = {int(ix): r for r, ix in enumerate(rec_index) if ix >= self.n}
+            self._moving_records = np.array([where[self.n + int(l)] for l in self.moving],
+                                            dtype=np.intp)
         # robots usually come first, in order: then plain slices replace gathers
         self._robots_first = bool(np.array_equal(self.robot_record, np.arange(self.n)))
 
@@ -196,6 +201,9 @@ class World:
             np.divide(u, DT, out=self._vel[: self.n])
         else:
             self._vel[self.robot_record] = u / DT
+        if len(self.moving):  # to where they are at the next step
+            nxt = self.obstacles_at(self.k + 1)
+            self._vel[self._moving_records] = (nxt[self.moving] - self.po[self.moving]) / DT
         self._write_velocities(self._vel)
         h = DT / self.substeps
         for _ in range(self.substeps):
@@ -206,14 +214,14 @@ class World:
         return self.positions()
 
     def obstacles_at(self, k: int) -> np.ndarray:
-        """The obstacles' centres (c, 2) at step k: p_o + k v."""
-        if not len(self.moving):
+        """The obstacles' centres (c, 2) at step k (p_o + k v, or along a path)."""
+        if not len(self.moving) or self.motion is None:
             return self.po0
-        return self.po0 + float(k) * self.vo
+        return self.motion(k)
 
     def set_step(self, k: int) -> None:
         """Make k the engine's step: the moving obstacles' bodies are put exactly
-        at p_o + k v (the engine integrated them there up to rounding) and
+        where they are at step k (the engine integrated them there up to rounding) and
         ``po`` (which the contact filter reads) becomes a new array."""
         self.k = k
         if len(self.moving):
