@@ -12,6 +12,7 @@ and lists them all):
     [target]      mode, xg
     [[obstacles]] x, y, radius, ko, sigma_o        (one table per obstacle)
     [run]         steps, record_every, contacts, substeps, max_step
+    [noise]       sensing, actuation, seed   (omitted from to_dict while all 0)
 
 A float field may be written as an expression string, ``theta_s = "pi/3"``
 (numbers, pi, + - * /, parentheses: colswarm.expr); it becomes the float
@@ -59,6 +60,12 @@ HASH_CELLS = 2.0**29
 MAX_OBSTACLE_CELLS = 500.0
 
 
+#: array kinds of Spec: their lengths
+_ARRAYS = {"vec2": 2, "vec4": 4}
+MAX_WAYPOINTS = 1000
+PATH_ENDS = ("stop", "loop", "reverse")
+
+
 class ScenarioError(ValueError):
     """A scenario (file, override or parameter combination) that cannot be run.
     The message is one line and names the field."""
@@ -88,12 +95,29 @@ class Spec:
             parts.append(f"< {self.lt:g}")
         if self.le is not None:
             parts.append(f"<= {self.le:g}")
+        if self.kind == "points":
+            each = "finite numbers" + (" " + " and ".join(parts) if parts else "")
+            return f"an array of 1 to {MAX_WAYPOINTS} [x, y] points of {each}"
+        if self.kind in _ARRAYS:
+            each = "finite numbers" + (" " + " and ".join(parts) if parts else "")
+            return f"an array of {_ARRAYS[self.kind]} {each}"
         noun = {"int": "an integer", "float": "a finite number", "str": "a string"}[self.kind]
         return noun + (" " + " and ".join(parts) if parts else "")
 
     def check(self, name: str, value: Any) -> Any:
         """Return the value converted to its type, or raise ScenarioError.  A float
         field also takes an expression string ("pi/3", colswarm.expr)."""
+        if self.kind == "points":
+            if not isinstance(value, (list, tuple)) or not 1 <= len(value) <= MAX_WAYPOINTS:
+                raise ScenarioError(f"{name}: must be {self.rule()}, got {_show(value)}")
+            point = replace(self, kind="vec2")
+            return tuple(point.check(f"{name}[{i}]", v) for i, v in enumerate(value))
+        if self.kind in _ARRAYS:
+            size = _ARRAYS[self.kind]
+            if not isinstance(value, (list, tuple)) or len(value) != size:
+                raise ScenarioError(f"{name}: must be {self.rule()}, got {_show(value)}")
+            each = replace(self, kind="float")
+            return tuple(each.check(f"{name}[{i}]", v) for i, v in enumerate(value))
         if self.kind == "float" and isinstance(value, str):
             try:
                 value = number(value)
@@ -127,15 +151,16 @@ class Spec:
 
 def _show(value: Any) -> str:
     kind = {bool: "boolean", str: "string", int: "integer", float: "number", list: "array",
-            dict: "table"}.get(type(value), type(value).__name__)
+            tuple: "array", dict: "table"}.get(type(value), type(value).__name__)
     text = repr(value)
     if len(text) > 40:
         text = text[:37] + "..."
     return f"{kind} {text}"
 
 
-def _f(default: Any, kind: str, doc: str, **rules: Any) -> Any:
-    return field(default=default, metadata={"spec": Spec(kind, doc, **rules)})
+def _f(default: Any, kind: str, doc: str, omit_default: bool = False, **rules: Any) -> Any:
+    return field(default=default, metadata={"spec": Spec(kind, doc, **rules),
+                                            "omit_default": omit_default})
 
 
 @dataclass(frozen=True)
@@ -196,6 +221,63 @@ class ObstacleConfig:
     radius: float = _f(MISSING, "float", "R: obstacle radius", gt=0, le=1e6)
     ko: float = _f(MISSING, "float", "ko, obstacle gain (22), (25)", ge=0)
     sigma_o: float = _f(MISSING, "float", "sigma_o, obstacle Gaussian width (22), (25)", gt=0)
+    velocity: tuple[float, float] = _f((0.0, 0.0), "vec2", "[vx, vy]: constant velocity per step "
+                                       "(the centre at step k is p_o + k v; README: Moving "
+                                       "obstacles)", omit_default=True, ge=-1e6, le=1e6)
+    path: tuple[tuple[float, float], ...] = _f(
+        (), "points", "waypoints [[x, y], ...] after the centre (x, y): the obstacle moves along "
+        "them at `speed` (not with a velocity)", omit_default=True, ge=-MAX_COORD, le=MAX_COORD)
+    speed: float = _f(0.0, "float", "speed along `path`, d per step", omit_default=True, ge=0,
+                      le=1e6)
+    path_end: str = _f("stop", "str", "at the path's end: 'stop' there, 'loop' (on to the start "
+                       "and round again) or 'reverse' (back and forth)", omit_default=True,
+                       choices=PATH_ENDS)
+
+    @property
+    def moving(self) -> bool:
+        return self.velocity != (0.0, 0.0) or (bool(self.path) and self.speed > 0)
+
+    def path_positions(self, steps: Any) -> Any:
+        """The centre (len(steps), 2) at the steps given, along ``path``: the arc
+        length speed k along the polyline from (x, y), then as ``path_end`` says."""
+        import numpy as np
+
+        pts = np.array([(self.x, self.y), *self.path], dtype=float)
+        if self.path_end == "loop" and not np.array_equal(pts[-1], pts[0]):
+            pts = np.vstack([pts, pts[:1]])
+        seg = np.hypot(*np.diff(pts, axis=0).T)
+        cum = np.concatenate([[0.0], np.cumsum(seg)])
+        total = float(cum[-1])
+        s = self.speed * np.asarray(steps, dtype=float).ravel()
+        if self.path_end == "stop":
+            s = np.minimum(s, total)
+        elif self.path_end == "loop":
+            s = np.mod(s, total)
+        else:
+            s = np.mod(s, 2.0 * total)
+            s = np.where(s > total, 2.0 * total - s, s)
+        j = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1)
+        t = (s - cum[j]) / seg[j]
+        return pts[j] + t[:, None] * (pts[j + 1] - pts[j])
+
+
+MAX_FOREST = 5000
+FOREST_TRIES = 2000
+
+
+@dataclass(frozen=True, kw_only=True)
+class ForestConfig:
+    count: int = _f(MISSING, "int", "number of circles to place", ge=1, le=MAX_FOREST)
+    radius: tuple[float, float] = _f(MISSING, "vec2", "[lo, hi]: each radius R uniform in it",
+                                     gt=0, le=1e6)
+    region: tuple[float, float, float, float] = _f(
+        MISSING, "vec4", "[xmin, xmax, ymin, ymax]: every circle lies inside it",
+        ge=-MAX_COORD, le=MAX_COORD)
+    min_gap: float = _f(0.0, "float", "least distance between two circles' edges (and to the "
+                        "[[obstacles]])", ge=0, le=1e6)
+    seed: int = _f(0, "int", "seed of the placement", ge=0)
+    ko: float = _f(MISSING, "float", "ko of every circle (22), (25)", ge=0)
+    sigma_o: float = _f(MISSING, "float", "sigma_o of every circle (22), (25)", gt=0)
 
 
 @dataclass(frozen=True)
@@ -211,13 +293,32 @@ class RunConfig:
                                "time (so only runs longer than a minute get one)", ge=0)
 
 
+@dataclass(frozen=True)
+class NoiseConfig:
+    sensing: float = _f(0.0, "float", "std. dev. of each robot's position-estimate error per axis "
+                        "and step; every law but the target term (15) is evaluated at the "
+                        "estimates (README: Noise)", ge=0, le=1e5)
+    actuation: float = _f(0.0, "float", "std. dev. per axis of a Gaussian added to the applied "
+                          "step u_i[k]", ge=0, le=1e5)
+    seed: int = _f(0, "int", "seed of the noise: step k draws from default_rng([seed, k, 0]) "
+                   "(sensing) and ([seed, k, 1]) (actuation)", ge=0)
+
+    @property
+    def active(self) -> bool:
+        return self.sensing > 0 or self.actuation > 0
+
+
 _SECTIONS = {
     "formation": FormationConfig,
     "robot": RobotConfig,
     "control": ControlConfig,
     "target": TargetConfig,
     "run": RunConfig,
+    "noise": NoiseConfig,
 }
+#: sections to_dict leaves out while they hold their defaults (so that the
+#: manifests and content keys of scenarios without them stay as they were)
+_OPTIONAL = ("noise",)
 
 
 @dataclass(frozen=True)
@@ -229,7 +330,9 @@ class Scenario:
     control: ControlConfig = field(default_factory=ControlConfig)
     target: TargetConfig = field(default_factory=TargetConfig)
     obstacles: tuple[ObstacleConfig, ...] = ()
+    forest: tuple[ForestConfig, ...] = ()
     run: RunConfig = field(default_factory=RunConfig)
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
 
     # ------------------------------------------------------------ derived
     @property
@@ -261,9 +364,53 @@ class Scenario:
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {"name": self.name, "description": self.description}
         for key in _SECTIONS:
-            out[key] = _section_dict(getattr(self, key))
-        out["obstacles"] = [_section_dict(o) for o in self.obstacles]
+            section = getattr(self, key)
+            if key in _OPTIONAL and section == type(section)():
+                continue
+            out[key] = _section_dict(section)
+        explicit = self.obstacles[: len(self.obstacles) - self.n_generated]
+        out["obstacles"] = [_section_dict(o) for o in explicit]
+        if self.forest:
+            out["forest"] = [_section_dict(f) for f in self.forest]
         return out
+
+    @property
+    def moving(self) -> bool:
+        """Whether some obstacle moves."""
+        return any(o.moving for o in self.obstacles)
+
+    def obstacle_positions(self, steps: Any) -> Any:
+        """The obstacles' centres (len(steps), c, 2) at the steps given:
+        p_o + k v (float64, the values the controller and the engine use)."""
+        import numpy as np
+
+        k = np.asarray(steps, dtype=float).reshape(-1, 1, 1)
+        po = np.array([[o.x, o.y] for o in self.obstacles], dtype=float).reshape(1, -1, 2)
+        v = np.array([o.velocity for o in self.obstacles], dtype=float).reshape(1, -1, 2)
+        out = po + k * v
+        for l, o in enumerate(self.obstacles):
+            if o.path:
+                out[:, l] = o.path_positions(k)
+        return out
+
+    @property
+    def n_generated(self) -> int:
+        """How many of ``obstacles`` (the last ones) the ``[[forest]]`` tables placed."""
+        return sum(f.count for f in self.forest)
+
+    def obstacle_field(self, i: int, name: str) -> str:
+        """The field to name in an error about obstacles[i].name: the
+        [[obstacles]] entry, or the [[forest]] table that placed it."""
+        first = len(self.obstacles) - self.n_generated
+        if i < first:
+            return f"obstacles.{i}.{name}"
+        j = i - first
+        for t, f in enumerate(self.forest):
+            if j < f.count:
+                key = name if name in ("ko", "sigma_o", "radius") else "region"
+                return f"forest.{t}.{key} (its circle {j})"
+            j -= f.count
+        return f"obstacles.{i}.{name}"
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], source: str = "scenario") -> Scenario:
@@ -276,6 +423,8 @@ class Scenario:
         """A copy with fields replaced by dotted name ("control.eps", "run.steps",
         "obstacles.2.ko"), validated like a file."""
         data = copy.deepcopy(self.to_dict())
+        for key in _OPTIONAL:
+            data.setdefault(key, _section_dict(getattr(self, key)))
         for key, value in overrides.items():
             _set_dotted(data, key, value, source)
         return Scenario.from_dict(data, source)
@@ -297,7 +446,7 @@ class Scenario:
                 w = min_elliptic_width(o.sigma_o, o.radius, self.robot.radius, c.ky, c.theta_s, c.D)
                 if w <= 0.0:
                     raise ScenarioError(
-                        f"obstacles.{i}.sigma_o: with the elliptic potential (25) sigma_o + sigma_y "
+                        f"{self.obstacle_field(i, 'sigma_o')}: with the elliptic potential (25) sigma_o + sigma_y "
                         f"must stay > 0 where the obstacle is detected, but its minimum "
                         f"sigma_o + ky R / (r (D + r + R)) - theta_s = {w:.4g}; raise sigma_o or "
                         f"lower control.theta_s"
@@ -305,7 +454,16 @@ class Scenario:
 
 
 def _section_dict(obj: Any) -> dict[str, Any]:
-    return {f.name: getattr(obj, f.name) for f in fields(obj)}
+    """A section as plain TOML/JSON values (arrays as lists).  A field whose
+    metadata says ``omit_default`` is left out while it holds its default (so
+    that options added later leave older scenarios' dicts as they were)."""
+    out = {}
+    for f in fields(obj):
+        value = getattr(obj, f.name)
+        if f.metadata.get("omit_default") and value == f.default:
+            continue
+        out[f.name] = list(value) if isinstance(value, tuple) else value
+    return out
 
 
 def _build_section(cls: type, data: Any, where: str) -> Any:
@@ -330,7 +488,7 @@ def _build_section(cls: type, data: Any, where: str) -> Any:
 def _build(data: Any) -> Scenario:
     if not isinstance(data, dict):
         raise ScenarioError(f"scenario must be a table, got {_show(data)}")
-    allowed = ["name", "description", *_SECTIONS, "obstacles"]
+    allowed = ["name", "description", *_SECTIONS, "obstacles", "forest"]
     for key in data:
         if key not in allowed:
             raise ScenarioError(f"{key}: unknown key (allowed: {', '.join(allowed)})")
@@ -346,9 +504,20 @@ def _build(data: Any) -> Scenario:
     obs = data.get("obstacles", [])
     if not isinstance(obs, list):
         raise ScenarioError(f"obstacles: must be an array of tables ([[obstacles]]), got {_show(obs)}")
-    kwargs["obstacles"] = tuple(
+    explicit = tuple(
         _build_section(ObstacleConfig, o, f"obstacles.{i}") for i, o in enumerate(obs)
     )
+    for i, o in enumerate(explicit):
+        _check_motion(o, f"obstacles.{i}")
+    trees = data.get("forest", [])
+    if not isinstance(trees, list):
+        raise ScenarioError(f"forest: must be an array of tables ([[forest]]), got {_show(trees)}")
+    forest = tuple(_build_section(ForestConfig, f, f"forest.{i}") for i, f in enumerate(trees))
+    placed = list(explicit)
+    for i, f in enumerate(forest):
+        placed += place_forest(f, placed, f"forest.{i}")
+    kwargs["obstacles"] = tuple(placed)
+    kwargs["forest"] = forest
     sc = Scenario(**kwargs)
     if sc.n_robots > MAX_ROBOTS:
         raise ScenarioError(
@@ -357,6 +526,76 @@ def _build(data: Any) -> Scenario:
     _check_extent(sc.formation)
     _check_hash_range(sc)
     return sc
+
+
+def _check_motion(o: ObstacleConfig, where: str) -> None:
+    """A velocity or a path with a speed, not both; no zero-length segment."""
+    if o.path and o.velocity != (0.0, 0.0):
+        raise ScenarioError(f"{where}.path: give the obstacle a velocity or a path, not both")
+    if o.path and o.speed <= 0:
+        raise ScenarioError(f"{where}.speed: must be > 0 to move along the path, got {o.speed:g}")
+    if not o.path and o.speed > 0:
+        raise ScenarioError(f"{where}.speed: there is no path to move along ({where}.path)")
+    prev = (o.x, o.y)
+    for j, point in enumerate(o.path):
+        if point == prev:
+            raise ScenarioError(f"{where}.path[{j}]: the same point as the one before it "
+                                f"({point[0]:g}, {point[1]:g}): a segment of zero length")
+        prev = point
+
+
+def place_forest(f: ForestConfig, others: list[ObstacleConfig],
+                 where: str = "forest") -> list[ObstacleConfig]:
+    """The circles of a [[forest]] table, placed one after the other by
+    ``numpy.random.default_rng(seed)``: radius uniform in [lo, hi], then the
+    centre uniform where the circle lies inside the region, drawn again (up to
+    FOREST_TRIES times) while it comes nearer than min_gap, edge to edge, to a
+    circle placed before or to one of ``others``.  Deterministic: the same
+    table and others give the same circles.  A packing that cannot be done
+    raises ScenarioError naming the field."""
+    import numpy as np
+
+    lo, hi = f.radius
+    x0, x1, y0, y1 = f.region
+    if lo > hi:
+        raise ScenarioError(f"{where}.radius: must be [lo, hi] with lo <= hi, got [{lo:g}, {hi:g}]")
+    if x0 >= x1 or y0 >= y1:
+        raise ScenarioError(f"{where}.region: must be [xmin, xmax, ymin, ymax] with xmin < xmax "
+                            f"and ymin < ymax, got [{x0:g}, {x1:g}, {y0:g}, {y1:g}]")
+    if 2 * hi > min(x1 - x0, y1 - y0):
+        raise ScenarioError(f"{where}.region: a circle of the largest radius {hi:g} does not fit "
+                            f"inside it ({x1 - x0:g} x {y1 - y0:g})")
+    # the discs of radius R + gap / 2 are disjoint and lie in the region grown by gap / 2
+    area = (x1 - x0 + f.min_gap) * (y1 - y0 + f.min_gap)
+    least = f.count * math.pi * (lo + 0.5 * f.min_gap) ** 2
+    if least > area:
+        raise ScenarioError(
+            f"{where}.count: {f.count} circles of radius >= {lo:g} with min_gap {f.min_gap:g} "
+            f"need at least {least:.4g} of area, but the region (grown by min_gap / 2) has "
+            f"{area:.4g}: lower count, radius or min_gap, or widen the region")
+    rng = np.random.default_rng(f.seed)
+    cx = [o.x for o in others]
+    cy = [o.y for o in others]
+    cr = [o.radius for o in others]
+    out: list[ObstacleConfig] = []
+    for t in range(f.count):
+        r = float(rng.uniform(lo, hi))
+        ox, oy, orr = np.array(cx), np.array(cy), np.array(cr)
+        for _ in range(FOREST_TRIES):
+            x = float(rng.uniform(x0 + r, x1 - r))
+            y = float(rng.uniform(y0 + r, y1 - r))
+            if not len(ox) or np.all(np.hypot(ox - x, oy - y) >= orr + r + f.min_gap):
+                break
+        else:
+            raise ScenarioError(
+                f"{where}.count: placed {t} of {f.count} circles, then found no room for the next "
+                f"(radius {r:.3g}, min_gap {f.min_gap:g}) in {FOREST_TRIES} random tries: lower "
+                f"count, radius or min_gap, or widen the region")
+        cx.append(x)
+        cy.append(y)
+        cr.append(r)
+        out.append(ObstacleConfig(x=x, y=y, radius=r, ko=f.ko, sigma_o=f.sigma_o))
+    return out
 
 
 def _check_hash_range(sc: Scenario) -> None:
@@ -374,12 +613,12 @@ def _check_hash_range(sc: Scenario) -> None:
     for i, o in enumerate(sc.obstacles):
         if o.radius > MAX_OBSTACLE_CELLS * sc.engine_cell:
             raise ScenarioError(
-                f"obstacles.{i}.radius: must be <= {MAX_OBSTACLE_CELLS:g} engine cells "
+                f"{sc.obstacle_field(i, 'radius')}: must be <= {MAX_OBSTACLE_CELLS:g} engine cells "
                 f"({MAX_OBSTACLE_CELLS * sc.engine_cell:.4g} with the cell max(4 robot.radius, "
                 f"1.5 formation.spacing) = {sc.engine_cell:.3g}), got {o.radius:g}: pymunk "
                 "puts a static circle into every hash cell it covers")
         if max(abs(o.x), abs(o.y)) + o.radius > limit:
-            raise ScenarioError(f"obstacles.{i}.x: the obstacle reaches |coordinate| "
+            raise ScenarioError(f"{sc.obstacle_field(i, 'x')}: the obstacle reaches |coordinate| "
                                 f"{max(abs(o.x), abs(o.y)) + o.radius:.3g}, but {rule}")
 
 
@@ -455,7 +694,8 @@ def load_scenario(path: str | Path) -> Scenario:
 def schema_markdown() -> str:
     """The schema as a markdown table (used for the README)."""
     rows = ["| field | type and rule | default | meaning |", "|---|---|---|---|"]
-    sections: list[tuple[str, type]] = [*_SECTIONS.items(), ("obstacles.N", ObstacleConfig)]
+    sections: list[tuple[str, type]] = [*_SECTIONS.items(), ("obstacles.N", ObstacleConfig),
+                                        ("forest.N", ForestConfig)]
     for key, cls in sections:
         for f in fields(cls):
             spec: Spec = f.metadata["spec"]
@@ -465,7 +705,7 @@ def schema_markdown() -> str:
 
 
 __all__ = [
-    "ControlConfig", "FormationConfig", "ObstacleConfig", "RobotConfig", "RunConfig",
+    "ControlConfig", "ForestConfig", "FormationConfig", "NoiseConfig", "ObstacleConfig", "RobotConfig", "RunConfig",
     "Scenario", "ScenarioError", "TargetConfig", "load_scenario", "parse_override",
     "replace", "schema_markdown",
 ]

@@ -31,7 +31,7 @@ import numpy as np
 from tqdm import tqdm
 
 from . import kernels
-from .config import HASH_CELLS, Scenario, ScenarioError
+from .config import HASH_CELLS, NoiseConfig, Scenario, ScenarioError
 from .controller import Control, Controller, Geometry
 from .laws.potentials import sqnorm
 from .metrics import COLUMNS, INT_COLUMNS, MetricsRecorder, Penetration, penetration
@@ -80,6 +80,34 @@ def available_memory() -> int | None:
 
 def _sub(state: dict[str, np.ndarray], prefix: str) -> dict[str, np.ndarray]:
     return {key[len(prefix):]: v for key, v in state.items() if key.startswith(prefix)}
+
+
+def sensing_error(noise: NoiseConfig, k: int, n: int) -> np.ndarray:
+    """nu[k] (n, 2): the robots' position-estimate errors at step k (``[noise]
+    sensing``), from default_rng([seed, k, 0]): the same for a given seed and
+    step whatever came before (a resumed run draws what it would have)."""
+    rng = np.random.default_rng([noise.seed, k, 0])
+    return noise.sensing * rng.standard_normal((n, 2))
+
+
+def actuation_error(noise: NoiseConfig, k: int, n: int) -> np.ndarray:
+    """The error (n, 2) added to the applied step u[k] (``[noise] actuation``),
+    from default_rng([seed, k, 1])."""
+    rng = np.random.default_rng([noise.seed, k, 1])
+    return noise.actuation * rng.standard_normal((n, 2))
+
+
+def control_at(ctrl: Controller, p: np.ndarray, k: int, noise: NoiseConfig) -> tuple[Control, Geometry]:
+    """u[k]'s terms and the geometry at the true p[k].  With sensing noise every
+    law but the target term is evaluated at the estimates p + nu[k] (README:
+    Noise), ug at p; the geometry (metrics, stability) is the true one.  Moving
+    obstacles are put where they are at step k first."""
+    ctrl.move_obstacles(k)
+    if noise.sensing <= 0:
+        return ctrl(p)
+    sensed, _ = ctrl(p + sensing_error(noise, k, len(p)))
+    true, geom = ctrl(p)  # last: the geometry the next update() would start from
+    return Control(sensed.uf, true.ug, sensed.uc, sensed.uo), geom
 
 
 class Diverged(RuntimeError):
@@ -246,10 +274,17 @@ class RunResult:
                 df[c] = df[c].astype("int64")
         return df
 
+    @property
+    def obstacle_positions(self) -> np.ndarray:
+        """The obstacles' centres at each recorded frame, (frames, c, 2): p_o + k v
+        (constant where no obstacle moves)."""
+        return self.scenario.obstacle_positions(self.frame_steps)
+
     def penetration(self) -> Penetration:
         """How far robots went into obstacles (colswarm.metrics.penetration)."""
         return penetration(self.positions, self.frame_steps, self.metrics["step"],
-                           self.metrics["min_obstacle_clearance"], self.scenario.obstacles)
+                           self.metrics["min_obstacle_clearance"], self.scenario.obstacles,
+                           self.obstacle_positions if self.scenario.moving else None)
 
 
 def step_problem(k: int, control: Control, u: np.ndarray, bound: float,
@@ -325,7 +360,7 @@ class _Grow:
 
 # the scenario fields that shape the pymunk world or the grid: fixed once built
 _FIXED = ("formation.", "robot.", "run.contacts", "run.substeps")
-_FIXED_OBSTACLE = ("x", "y", "radius")
+_FIXED_OBSTACLE = ("x", "y", "radius", "velocity", "path", "speed", "path_end")
 
 
 class _Stepper:
@@ -393,6 +428,7 @@ class _Stepper:
             raise ValueError("resume: the simulation must start at the state's positions "
                              "and the state must be within the run")
         self.k = k
+        self.world.set_step(k)
         self.prev_u = resume.get("prev_u")
         self.contacts = Contacts(resume["contacts_rr"].astype(np.intp),
                                  resume["contacts_ro"].astype(np.intp))
@@ -413,8 +449,11 @@ class _Stepper:
         """The controller at the first state (once)."""
         if self.control is None:
             t0 = time.perf_counter()
-            self.control, self.geom = self.ctrl(self.p)
+            self.control, self.geom = self._control_at(self.p, self.k)
             self.part_times.ensure(self.k + 1)[self.k, T_CONTROLLER] = time.perf_counter() - t0
+
+    def _control_at(self, p: np.ndarray, k: int) -> tuple[Control, Geometry]:
+        return control_at(self.ctrl, p, k, self.sim.scenario.noise)
 
     def engine(self, u: np.ndarray, filter_here: bool) -> tuple[np.ndarray, object, float, float]:
         """Step the engine and read its arbiters; filter them into the contacts
@@ -437,7 +476,8 @@ class _Stepper:
                 self.contacts = found
             else:
                 t = time.perf_counter()
-                self.contacts = self.world.contacts_from(found, q)
+                self.contacts = self.world.contacts_from(found, q,
+                                                         self.world.obstacles_at(step + 1))
                 self.part_times.a[step, T_CONTACTS] += time.perf_counter() - t
         return self.contacts
 
@@ -497,6 +537,10 @@ class _Stepper:
         u = np.empty_like(p)
         fine = kernels.combine(control.uf, control.ug, control.uc, control.uo,
                                sc.run.max_step, u)  # u = control.u, checked
+        if sc.noise.actuation > 0:  # the step applied: u[k] plus its error
+            u += actuation_error(sc.noise, k, len(u))
+            fine = fine and bool(np.all(np.isfinite(u))) \
+                and float(sqnorm(u).max(initial=0.0)) <= sc.run.max_step ** 2
         problem = job = None
         if not fine:
             problem = step_problem(k, control, u, sc.run.max_step, ctrl)
@@ -506,6 +550,11 @@ class _Stepper:
             problem = (f"diverged at step {k}: a robot would leave +-{limit:.3g} (runaway: "
                        "the engine's spatial hash cannot hold coordinates beyond "
                        f"{HASH_CELLS:.3g} cells of {sc.engine_cell:.3g})")
+        if problem is None and ctrl.moving:
+            far = np.abs(sc.obstacle_positions([k + 1])[0]).max(axis=1) + ctrl.R
+            if far.max() > limit:
+                problem = (f"diverged at step {k}: obstacle {int(np.argmax(far))} (moving) would "
+                           f"leave +-{limit:.3g} (the engine's spatial hash cannot hold it)")
         if problem is None and self.pool is not None:
             # the engine steps k -> k + 1 in its thread while this one
             # records state k and evaluates the controller at k + 1
@@ -526,7 +575,7 @@ class _Stepper:
             # agrees.
             p_next = world.predict(p, u)
             t3 = time.perf_counter()
-            next_control, next_geom = ctrl(p_next)
+            next_control, next_geom = self._control_at(p_next, k + 1)
             t_ctrl = time.perf_counter() - t3
             p_eng, ids, t_eng, t_con = job.result()
             same, finite = kernels.same_and_finite(p_next, p_eng)
@@ -539,11 +588,11 @@ class _Stepper:
         self.reach = max(float(p_next.max()), -float(p_next.min()))
         if not same:  # no prediction, or a contact was resolved
             t3 = time.perf_counter()
-            if job is not None:  # only the robots held back differ
+            if job is not None and sc.noise.sensing <= 0:  # only the robots held back differ
                 next_control, next_geom = ctrl.update(p_next, next_control, next_geom,
                                                        in_place=True)
             else:
-                next_control, next_geom = ctrl(p_next)
+                next_control, next_geom = self._control_at(p_next, k + 1)
             t_ctrl += time.perf_counter() - t3
         pt = self.part_times.a
         pt[k, T_ENGINE], pt[k, T_CONTACTS] = t_eng, t_con
@@ -594,7 +643,7 @@ class _Stepper:
         self.ctrl = ctrl
         self.metrics.ctrl = ctrl
         t0 = time.perf_counter()
-        self.control, self.geom = ctrl(self.p)
+        self.control, self.geom = self._control_at(self.p, self.k)
         self.part_times.a[self.k, T_CONTROLLER] += time.perf_counter() - t0
 
     def close(self) -> None:
@@ -670,6 +719,9 @@ class Simulation:
             contacts=self.contacts_mode,
             substeps=scenario.run.substeps,
             cell=scenario.engine_cell,
+            obstacle_motion=(lambda k: scenario.obstacle_positions([k])[0])
+            if scenario.moving else None,
+            moving=[l for l, o in enumerate(scenario.obstacles) if o.moving],
         )
         self._stepper: _Stepper | None = None
         self._t_created = time.perf_counter()
@@ -711,7 +763,8 @@ class Simulation:
         run.substeps, an obstacle's x, y, radius) cannot change.  Recorded in
         RunResult.changes (the manifest's "changes") with the step."""
         fixed = key.startswith(_FIXED) or (
-            key.startswith("obstacles.") and key.rsplit(".", 1)[-1] in _FIXED_OBSTACLE)
+            key.startswith("obstacles.") and key.rsplit(".", 1)[-1] in _FIXED_OBSTACLE) or (
+            key.startswith("forest.") and key.rsplit(".", 1)[-1] not in ("ko", "sigma_o"))
         if fixed:
             raise ScenarioError(f"set: {key}: fixed once the world is built (it places robots "
                                 "or obstacles in the engine); start a new Simulation")
