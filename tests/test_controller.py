@@ -32,9 +32,13 @@ def loop_control(sc, laws, p, cutoff=None):
         cw = 1 / (1 - math.exp(-c.cs * c.theta_s))
         c0 = -math.exp(-c.cs * c.theta_s)
     out = np.zeros((n, 4, 2))
+    # the readings of rho (MODEL.md, "Open questions"): "all-weights" puts every
+    # weight law to 0 beyond rho; "sensing" also detects within min(D, rho) only
+    gated = c.rho_reading in ("all-weights", "sensing")
+    D = min(c.D, c.rho) if c.rho_reading == "sensing" else c.D
 
     def detects(k):
-        return any(math.dist(p[k], (o.x, o.y)) - r - o.radius <= c.D for o in obs)
+        return any(math.dist(p[k], (o.x, o.y)) - r - o.radius <= D for o in obs)
 
     for i in range(n):
         xi, yi = p[i]
@@ -53,6 +57,8 @@ def loop_control(sc, laws, p, cutoff=None):
                     a = 0.0
             else:
                 a = math.exp(-abs(dist - d))
+            if gated and dist > c.rho:
+                a = 0.0
             ufx += a * (xi - p[j][0] - dx * d)
             ufy += a * (yi - p[j][1] - dy * d)
         out[i, 0] = (-c.eps * ufx, -c.eps * ufy)
@@ -74,7 +80,7 @@ def loop_control(sc, laws, p, cutoff=None):
         gx = gy = 0.0
         for o in obs:
             dist = math.dist(p[i], (o.x, o.y))
-            if dist - r - o.radius > c.D:
+            if dist - r - o.radius > D:
                 continue  # ah = 0
             theta = math.acos(max(-1.0, min(1.0, (o.x - xi) / dist)))
             if laws.potential == "circular":
@@ -100,6 +106,38 @@ def jittered_states(sc, seed):
     base = initial_positions(sc)
     for shift in (0.0, 2.5, 5.0, 8.0):
         yield base + [shift, 0.0] + 0.25 * rng.standard_normal(base.shape)
+
+
+@pytest.mark.parametrize("plain", [False, True], ids=["kernels", "plain"])
+@pytest.mark.parametrize("pattern", list(PATTERNS))
+@pytest.mark.parametrize("reading", ["all-weights", "sensing"])
+def test_rho_readings_equal_loop(pattern, reading, plain):
+    """The readings of rho against the loop: rho = 1.1 cuts some grid edges
+    (jitter 0.25) and, read as a sensing range, some detections (D = 3)."""
+    sc = small_scenario(control={"pattern": pattern, "rho": 1.1, "D": 3.0,
+                                 "rho_reading": reading})
+    laws = sc.laws()
+    ctrl = Controller(sc, laws, plain=plain)
+    default = Controller(sc.with_overrides({"control.rho_reading": "paper-7-20"}), laws)
+    changed = set()
+    for p in jittered_states(sc, seed=4):
+        control, geom = ctrl(p)
+        ref = loop_control(sc, laws, p, cutoff=ctrl.cutoff)
+        for t, name in enumerate(("uf", "ug", "uc", "uo")):
+            np.testing.assert_allclose(getattr(control, name), ref[:, t], rtol=0, atol=1e-12,
+                                       err_msg=f"pattern {pattern}, term {name}")
+        base, bgeom = default(p)
+        if not np.array_equal(control.uf, base.uf):
+            changed.add("uf")
+        if not np.array_equal(geom.detected, bgeom.detected):
+            changed.add("detected")
+    # the reading does something: (19), (21) now gated; (7) was already (and
+    # (20) was, though its ah_i may change under "sensing")
+    if laws.weight in ("19", "21"):
+        assert "uf" in changed
+    elif laws.weight == "7":
+        assert "uf" not in changed
+    assert ("detected" in changed) == (reading == "sensing")
 
 
 @pytest.mark.parametrize("plain", [False, True], ids=["kernels", "plain"])
@@ -223,12 +261,17 @@ def test_short_pair_buffer_grows():
     assert ctrl._work.cap > len(ga.pairs)
 
 
+@pytest.mark.parametrize("reading", ["paper-7-20", "all-weights", "sensing"])
 @pytest.mark.parametrize("pattern", list(PATTERNS))
-def test_kernels_equal_plain_numpy_per_step(pattern):
+def test_kernels_equal_plain_numpy_per_step(pattern, reading):
     """Every term and every Geometry field of the kernels against the numpy
     reference on the same states (to 1e-12: exp and arccos may round
-    differently in the last bit on some machines; here they agree exactly)."""
-    sc = small_scenario(control={"pattern": pattern, "D": 3.0},
+    differently in the last bit on some machines; here they agree exactly),
+    for each reading of rho (rho = 1.1 cuts some edges and detections of the
+    other readings)."""
+    rho = {"paper-7-20": 50.0}.get(reading, 1.1)
+    sc = small_scenario(control={"pattern": pattern, "D": 3.0, "rho": rho,
+                                 "rho_reading": reading},
                         formation={"ranks": 12, "files": 12})
     laws = sc.laws()
     fast, plain = Controller(sc, laws), Controller(sc, laws, plain=True)
@@ -286,13 +329,16 @@ def assert_same_evaluation(got, want):
         np.testing.assert_array_equal(getattr(ga, f), getattr(gb, f), err_msg=f)
 
 
+@pytest.mark.parametrize("reading", ["paper-7-20", "sensing"])
 @pytest.mark.parametrize("pattern", list(PATTERNS))
-def test_update_after_a_few_robots_moved_equals_a_full_evaluation(pattern):
+def test_update_after_a_few_robots_moved_equals_a_full_evaluation(pattern, reading):
     """Controller.update (the engine held a few robots back) gives exactly what
     a full evaluation at the new positions gives: small corrections, jumps
     across cells, into and out of the detection range, next to each other,
     out of the swarm's bounding box."""
-    sc = small_scenario(control={"pattern": pattern, "D": 3.0},
+    rho = 50.0 if reading == "paper-7-20" else 1.1
+    sc = small_scenario(control={"pattern": pattern, "D": 3.0, "rho": rho,
+                                 "rho_reading": reading},
                         formation={"ranks": 16, "files": 16})
     laws = sc.laws()
     fast, full = Controller(sc, laws), Controller(sc, laws)

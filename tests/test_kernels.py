@@ -64,19 +64,24 @@ def test_weight_codes_are_the_numpy_side_laws():
     assert kernels.FLOOR == DISTANCE_FLOOR
 
 
+@pytest.mark.parametrize("gate", [False, True], ids=["paper-7-20", "all-weights"])
 @pytest.mark.parametrize("law", WEIGHT_LAWS)
 @pytest.mark.parametrize("detecting", [False, True])
-def test_compiled_weight_of_each_code_is_its_numpy_law(law, detecting):
+def test_compiled_weight_of_each_code_is_its_numpy_law(law, detecting, gate):
     """The compiled weight law behind each code against the numpy law of the
-    same name (a swapped code would pass the name check but not this)."""
+    same name (a swapped code would pass the name check but not this), with
+    and without the gate by rho of the "all-weights" reading."""
     from colswarm.kernels.laws import _weight
 
     d, rho, sigma = 1.0, 2.5, 0.8
-    dist = np.array([0.0, 0.3, 0.9, 1.0, 1.3, 2.4, 2.6, 7.0])
+    dist = np.array([0.0, 0.3, 0.9, 1.0, 1.3, 2.4, 2.5, 2.6, 7.0])
     want = edge_weights(law, dist, d=d, rho=rho, sigma=sigma,
-                        detecting=np.full(len(dist), detecting))
-    got = [_weight(codes.WEIGHT_CODES[law], v, d, rho, sigma, detecting) for v in dist]
+                        detecting=np.full(len(dist), detecting), gate=gate)
+    got = [_weight(codes.weight_code(law, gate), v, d, rho, sigma, detecting) for v in dist]
     np.testing.assert_array_equal(got, want)
+    # gated: nothing beyond rho (every law); ungated: (19), (21) reach beyond it
+    beyond = np.asarray(got)[dist > rho]
+    assert (not beyond.any()) == (gate or law in ("7", "20"))
 
 
 def test_potential_codes_are_the_numpy_side_potentials():

@@ -27,10 +27,30 @@ def test_the_content_key_follows_what_decides_the_records():
     # every input that does changes the key
     for over in ({"control.pattern": "a"}, {"run.contacts": "resolve"}, {"run.steps": 21},
                  {"run.record_every": 2}, {"obstacles.0.ko": 451.0}, {"formation.seed": 1},
-                 {"control.eps": 0.1 + 1e-15}):
+                 {"control.eps": 0.1 + 1e-15}, {"control.rho_reading": "all-weights"},
+                 {"control.rho_reading": "sensing"}):
         assert run_key(sc.with_overrides(over)) != k, over
     assert run_key(sc, stability_every=1) != k
     assert run_key(sc, steps=21) == run_key(sc.with_overrides({"run.steps": 21}))
+
+
+def test_the_default_rho_reading_keeps_the_keys_of_older_runs():
+    """control.rho_reading came later; at its default the key is computed
+    without it, as before, so the run folders made before stay reusable."""
+    import hashlib
+    import json
+
+    from colswarm.records import NUMERICS_VERSION, _own_version
+
+    sc = small_scenario()
+    data = sc.to_dict()
+    del data["name"], data["description"]
+    del data["control"]["rho_reading"]
+    del data["run"]["checkpoint_every"]
+    payload = {"scenario": data, "stability_every": None, "numerics": NUMERICS_VERSION,
+               "colswarm": _own_version()}
+    text = json.dumps(payload, sort_keys=True, separators=(",", ":"))
+    assert run_key(sc) == hashlib.sha256(text.encode()).hexdigest()
 
 
 def test_reusable_only_for_an_ended_run_of_the_same_inputs(tmp_path):

@@ -73,10 +73,15 @@ def frozen_u(ctrl, p):
     return u
 
 
+@pytest.mark.parametrize("reading", ["paper-7-20", "all-weights", "sensing"])
 @pytest.mark.parametrize("pattern", list(PATTERNS))
-def test_a_equals_the_frozen_parameter_definition(pattern):
+def test_a_equals_the_frozen_parameter_definition(pattern, reading):
+    """A[k] against finite differences of u with the weights, ah, w and the
+    widths frozen, for each reading of rho (rho = 1.3 cuts edges for all, and
+    detection under "sensing", where it is below D)."""
     sc = small_scenario(formation={"ranks": 4, "files": 5},
-                        control={"pattern": pattern, "D": 2.0, "rho": 1.3})
+                        control={"pattern": pattern, "D": 2.0, "rho": 1.3,
+                                 "rho_reading": reading})
     ctrl = Controller(sc, sc.laws())
     for seed in (2, 3):
         p = state(sc, seed, shift=3.5, jitter=0.25)
@@ -85,10 +90,12 @@ def test_a_equals_the_frozen_parameter_definition(pattern):
         np.testing.assert_allclose(lin.A.toarray(), J, rtol=0, atol=3e-6 * max(1, np.abs(J).max()))
 
 
+@pytest.mark.parametrize("reading", ["paper-7-20", "sensing"])
 @pytest.mark.parametrize("pattern", list(PATTERNS))
-def test_sparse_spectrum_against_dense(pattern):
+def test_sparse_spectrum_against_dense(pattern, reading):
     sc = small_scenario(formation={"ranks": 6, "files": 6},
-                        control={"pattern": pattern, "D": 2.0, "rho": 1.3, "sigma": 0.9})
+                        control={"pattern": pattern, "D": 2.0, "rho": 1.3, "sigma": 0.9,
+                                 "rho_reading": reading})
     ctrl = Controller(sc, sc.laws())
     solver = SpectrumSolver()
     seen_asym = False
@@ -283,3 +290,25 @@ def test_plot_fig11(tmp_path, monkeypatch):
         assert n_px > 150, (label, n_px)  # more than its legend sample (~25 px)
     for f in figures:
         matplotlib.pyplot.close(f)
+
+
+@pytest.mark.parametrize("pattern", ["b", "d", "e"])
+def test_rho_readings_change_a_where_rho_did_not_act(pattern):
+    """(19), (21) ignore rho under today's reading, so A[k] of (b), (d), (e) is
+    the same at rho = 1.3 and rho = 50; gated by rho ("all-weights") it is not,
+    and "sensing" (detection within min(D, rho)) changes it again."""
+    def matrix(rho, reading):
+        sc = small_scenario(formation={"ranks": 4, "files": 5},
+                            control={"pattern": pattern, "D": 2.0, "rho": rho,
+                                     "rho_reading": reading})
+        ctrl = Controller(sc, sc.laws())
+        return linearise(ctrl, state(sc, 2, shift=3.5, jitter=0.25)).A.toarray()
+
+    today = matrix(1.3, "paper-7-20")
+    # only the robot-robot pairs between 1.3 and the cutoff 1.66 differ (< 1e-7)
+    np.testing.assert_allclose(today, matrix(50.0, "paper-7-20"), rtol=0, atol=1e-6)
+    gated = matrix(1.3, "all-weights")
+    assert np.abs(gated - today).max() > 1e-3
+    # nothing is beyond 50: the readings agree
+    np.testing.assert_array_equal(matrix(50.0, "all-weights"), matrix(50.0, "paper-7-20"))
+    assert np.abs(matrix(1.3, "sensing") - gated).max() > 1e-6

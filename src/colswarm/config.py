@@ -8,7 +8,7 @@ and lists them all):
     [formation]   ranks, files, spacing, head_x, center_y, jitter, seed
     [robot]       radius
     [control]     pattern, weight, potential, eps, alpha, kg, kc, sigma_c,
-                  rho, sigma, D, kx, ky, cs, theta_s, c0, cutoff_tol
+                  rho, rho_reading, sigma, D, kx, ky, cs, theta_s, c0, cutoff_tol
     [target]      mode, xg
     [[obstacles]] x, y, radius, ko, sigma_o        (one table per obstacle)
     [run]         steps, record_every, contacts, substeps, max_step
@@ -34,7 +34,7 @@ from typing import Any
 
 from .formation import Grid
 from .laws.potentials import C0_MODES, min_elliptic_width
-from .laws.weights import WEIGHT_LAWS
+from .laws.weights import DEFAULT_RHO_READING, RHO_READINGS, WEIGHT_LAWS, detection_range
 from .patterns import PATTERNS, POTENTIALS, Laws, resolve_laws
 
 MAX_ROBOTS = 1_000_000
@@ -160,6 +160,10 @@ class ControlConfig:
     kc: float = _f(5.0, "float", "kc, robot-robot repulsion gain (16)", ge=0)
     sigma_c: float = _f(0.1, "float", "sigma_c, robot-robot Gaussian width (16)", gt=0)
     rho: float = _f(50.0, "float", "rho, sensing range (7), (17), (20)", gt=0)
+    rho_reading: str = _f(DEFAULT_RHO_READING, "str",
+                          "what rho gates: 'paper-7-20' (7), (20) and (17); 'all-weights' also "
+                          "(19), (21); 'sensing' also the detection (18), within min(D, rho)",
+                          choices=RHO_READINGS)
     sigma: float = _f(0.8, "float", "sigma, disconnection threshold of (20)", ge=0)
     D: float = _f(10.0, "float", "D, obstacle detection threshold (18)", ge=0)
     kx: float = _f(0.05, "float", "kx of (25)", ge=0)
@@ -170,6 +174,12 @@ class ControlConfig:
                  choices=C0_MODES)
     cutoff_tol: float = _f(1e-12, "float", "robot-robot pairs whose Gaussian is below this are skipped",
                            gt=0, le=1e-6)
+
+    @property
+    def detection_range(self) -> float:
+        """The threshold of (18) in force: D, or min(D, rho) under the "sensing"
+        reading of rho."""
+        return detection_range(self.rho_reading, self.D, self.rho)
 
 
 @dataclass(frozen=True)
@@ -284,7 +294,8 @@ class Scenario:
         c = self.control
         if laws.potential == "elliptic":
             for i, o in enumerate(self.obstacles):
-                w = min_elliptic_width(o.sigma_o, o.radius, self.robot.radius, c.ky, c.theta_s, c.D)
+                w = min_elliptic_width(o.sigma_o, o.radius, self.robot.radius, c.ky, c.theta_s,
+                                       c.detection_range)
                 if w <= 0.0:
                     raise ScenarioError(
                         f"obstacles.{i}.sigma_o: with the elliptic potential (25) sigma_o + sigma_y "

@@ -21,7 +21,7 @@ from scipy.spatial import cKDTree
 from . import kernels
 from .config import Scenario
 from .laws import potentials as pot
-from .laws.weights import edge_weights
+from .laws.weights import edge_weights, gates_all_weights
 from .patterns import Laws
 
 
@@ -141,7 +141,11 @@ class Controller:
         self.partial_updates = 0  # calls of update() that did not fall back
         # x, y and the geometry of the last call (for update())
         self._last: tuple[np.ndarray, np.ndarray, Geometry] | None = None
-        self._weight_code = kernels.WEIGHT_CODES[laws.weight]
+        # the reading of rho (control.rho_reading): gate (19), (21) by rho too,
+        # and detect obstacles within min(D, rho)
+        self._gate = gates_all_weights(c.rho_reading)
+        self.D = c.detection_range
+        self._weight_code = kernels.weight_code(laws.weight, self._gate)
         self._potential_code = kernels.POTENTIAL_CODES[laws.potential]
         self._cw, self._c0 = pot.angle_weight_constants(c.cs, c.theta_s, c.c0)
         self._off = np.ascontiguousarray(self.offsets[: grid.n_undirected])
@@ -174,7 +178,7 @@ class Controller:
         h = len(self._off)
         half, hdist, a = np.zeros((h, 2)), np.zeros(h), np.zeros(2 * h)
         ug = -c.alpha * pot.target_gradient(p, self.xg[:1], c.kg)
-        obstacle = (self.po, self.R, self.ko, self.sigma_o, self.r, c.D, self._potential_code,
+        obstacle = (self.po, self.R, self.ko, self.sigma_o, self.r, self.D, self._potential_code,
                     c.cs, c.theta_s, self._cw, self._c0, c.kx, c.ky, c.alpha)
         form = (self.grid.ranks, self.grid.files, self._off, self._weight_code, self.d, c.rho,
                 c.sigma, detecting, c.eps, half, hdist, a, v)
@@ -261,7 +265,7 @@ class Controller:
         detected = np.empty((n, nobs), dtype=bool)
         detecting = np.empty(n, dtype=bool)
         uo = np.empty((n, 2))
-        kernels.obstacles(x, y, self.po, self.R, self.ko, self.sigma_o, self.r, c.D,
+        kernels.obstacles(x, y, self.po, self.R, self.ko, self.sigma_o, self.r, self.D,
                           self._potential_code, c.cs, c.theta_s, self._cw, self._c0, c.kx, c.ky,
                           c.alpha, diff, dist, detected, detecting, uo)
         # formation (13)
@@ -330,7 +334,7 @@ class Controller:
         diff, dist_o, detected, detecting, uo = (own(geom.obstacle_diff), own(geom.obstacle_dist),
                                                  own(geom.detected), own(geom.detecting),
                                                  own(control.uo))
-        kernels.obstacles_rows(rows, x, y, self.po, self.R, self.ko, self.sigma_o, self.r, c.D,
+        kernels.obstacles_rows(rows, x, y, self.po, self.R, self.ko, self.sigma_o, self.r, self.D,
                                self._potential_code, c.cs, c.theta_s, self._cw, self._c0, c.kx,
                                c.ky, c.alpha, diff, dist_o, detected, detecting, uo)
         half, hdist, a, uf = (own(geom.edge_rel), own(geom.edge_dist), own(geom.weights),
@@ -362,7 +366,7 @@ class Controller:
         n = len(p)
         # obstacles: distances and detection (18)
         diff, dist = pot.obstacle_offsets(p, self.po)
-        detected = pot.detection(dist, self.r, self.R, c.D)
+        detected = pot.detection(dist, self.r, self.R, self.D)
         detecting = np.zeros(n, dtype=bool)  # ah_i: robot i detects some obstacle
         for col in detected.T:
             detecting |= col
@@ -371,10 +375,11 @@ class Controller:
         hdist = np.sqrt(pot.sqnorm(half))
         if self.laws.weight == "20":  # a_ij != a_ji: it depends on ah of the source i
             a = edge_weights("20", np.concatenate([hdist, hdist]), d=self.d, rho=c.rho,
-                             sigma=c.sigma, detecting=np.take(detecting, self.src))
+                             sigma=c.sigma, detecting=np.take(detecting, self.src),
+                             gate=self._gate)
         else:  # symmetric: evaluate once per undirected edge
             ah = edge_weights(self.laws.weight, hdist, d=self.d, rho=c.rho, sigma=c.sigma,
-                              detecting=detecting[:0])
+                              detecting=detecting[:0], gate=self._gate)
             a = np.concatenate([ah, ah])
         h = len(half)
         e_fwd = a[:h, None] * (half - self.offsets[:h])  # i = src, j = dst

@@ -32,6 +32,7 @@ from typing import Any, Self
 
 import numpy as np
 
+from .laws.weights import DEFAULT_RHO_READING
 from .metrics import COLUMNS, INT_COLUMNS
 from .simulate import RunResult
 
@@ -60,6 +61,12 @@ def run_key(scenario: Any, steps: int | None = None, record_every: int | None = 
     data = scenario.to_dict()
     data.pop("name", None)
     data.pop("description", None)
+    control = dict(data["control"])
+    if control.get("rho_reading") == DEFAULT_RHO_READING:
+        # added later with today's reading as the default: the runs made before
+        # it keep their keys (and stay reusable)
+        control.pop("rho_reading")
+    data["control"] = control
     run = dict(data["run"])
     run.pop("checkpoint_every", None)
     if steps is not None:

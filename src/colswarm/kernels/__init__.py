@@ -83,6 +83,7 @@ from .codes import (
     METRIC_SLOTS,
     POTENTIAL_CODES,
     WEIGHT_CODES,
+    weight_code,
 )
 from .contacts import contact_pairs
 from .laws import accumulate_repulsion, combine, formation, obstacles, same_and_finite
@@ -112,4 +113,5 @@ __all__ = [
     "same_and_finite",
     "signature",
     "step_metrics",
+    "weight_code",
 ]

@@ -18,6 +18,18 @@ WEIGHT_THRESHOLD = WEIGHT_CODES["7"]  # (7)
 WEIGHT_INVERSE = WEIGHT_CODES["19"]  # (19)
 WEIGHT_DISCONNECT = WEIGHT_CODES["20"]  # (20): the only one that depends on ah_i
 WEIGHT_EXPONENTIAL = WEIGHT_CODES["21"]  # (21)
+#: added to a law's code: the law, and 0 beyond rho as well (the "all-weights"
+#: and "sensing" readings of rho, for (19) and (21); (7), (20) gate already)
+WEIGHT_GATED = 16
+
+
+def weight_code(law: str, gate: bool) -> int:
+    """The kernels' code of weight law ``law``, gated by rho if ``gate`` (and the
+    law does not gate itself)."""
+    code = WEIGHT_CODES[law]
+    if gate and code in (WEIGHT_INVERSE, WEIGHT_EXPONENTIAL):
+        code += WEIGHT_GATED
+    return code
 
 #: obstacle potential by name -> code (the order of colswarm.patterns.POTENTIALS)
 POTENTIAL_CODES = {name: code for code, name in enumerate(POTENTIALS)}

@@ -25,6 +25,7 @@ from .codes import (
     POTENTIAL_CIRCULAR,
     POTENTIAL_ELLIPTIC,
     WEIGHT_DISCONNECT,
+    WEIGHT_GATED,
     WEIGHT_INVERSE,
     WEIGHT_THRESHOLD,
 )
@@ -32,6 +33,10 @@ from .codes import (
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _weight(law: int, dist: float, d: float, rho: float, sigma: float, detecting: bool) -> float:
+    if law >= WEIGHT_GATED:  # (19), (21) gated by rho (codes.weight_code)
+        if not dist <= rho:
+            return 0.0
+        law -= WEIGHT_GATED
     if law == WEIGHT_THRESHOLD:  # (7)
         return 1.0 if dist <= rho else 0.0
     if law == WEIGHT_INVERSE:  # (19)

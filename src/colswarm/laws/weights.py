@@ -20,6 +20,32 @@ DISTANCE_FLOOR = 1e-12
 
 WEIGHT_LAWS = ("7", "19", "20", "21")
 
+#: Readings of the sensing range rho (MODEL.md, "Open questions"), selected by
+#: ``control.rho_reading``:
+#:
+#: * ``"paper-7-20"`` (the default): rho gates (7), (20) and the robot-robot
+#:   set Nt_i of (17) only; (19) and (21) ignore it.
+#: * ``"all-weights"``: every weight law is 0 beyond rho (a robot cannot weigh
+#:   a neighbour it does not sense): (19) and (21) are gated like (7).
+#: * ``"sensing"``: "all-weights", and obstacles are sensed only within rho
+#:   too: detection (18) needs |p_i - p_o| - r - R <= min(D, rho).
+RHO_READINGS = ("paper-7-20", "all-weights", "sensing")
+DEFAULT_RHO_READING = RHO_READINGS[0]
+
+
+def gates_all_weights(reading: str) -> bool:
+    """True if, under this reading of rho, every weight law is 0 beyond rho."""
+    if reading not in RHO_READINGS:
+        raise ValueError(f"unknown rho reading {reading!r}; expected one of {RHO_READINGS}")
+    return reading != "paper-7-20"
+
+
+def detection_range(reading: str, D: float, rho: float) -> float:
+    """The threshold of (18) under this reading of rho: D, or min(D, rho) for "sensing"."""
+    if reading not in RHO_READINGS:
+        raise ValueError(f"unknown rho reading {reading!r}; expected one of {RHO_READINGS}")
+    return min(D, rho) if reading == "sensing" else D
+
 
 def weight_threshold(dist: np.ndarray, rho: float) -> np.ndarray:
     """(7): a_ij = 1 if |p_i - p_j| <= rho else 0 (the conventional law)."""
@@ -60,14 +86,20 @@ def edge_weights(
     rho: float,
     sigma: float,
     detecting: np.ndarray,
+    gate: bool = False,
 ) -> np.ndarray:
-    """Dispatch to the weight law named by its equation number ("7", "19", "20", "21")."""
+    """Dispatch to the weight law named by its equation number ("7", "19", "20", "21").
+
+    ``gate``: also 0 beyond rho for (19) and (21) (the "all-weights" and
+    "sensing" readings of rho; (7) and (20) are gated by rho already)."""
     if law == "7":
         return weight_threshold(dist, rho)
     if law == "19":
-        return weight_inverse(dist, d)
+        a = weight_inverse(dist, d)
+        return np.where(dist <= rho, a, 0.0) if gate else a
     if law == "20":
         return weight_disconnect(dist, d, rho, sigma, detecting)
     if law == "21":
-        return weight_exponential(dist, d)
+        a = weight_exponential(dist, d)
+        return np.where(dist <= rho, a, 0.0) if gate else a
     raise ValueError(f"unknown weight law {law!r}; expected one of {WEIGHT_LAWS}")
