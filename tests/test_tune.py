@@ -330,6 +330,9 @@ BAD = [  # (where the text goes: top of the file, instead of the parameter, at t
     ("end", '[pruner]\nkind = "hyperband"', "pruner.kind"),
     ("top", 'penalty = [1.0, 2.0]', "penalty"),
     ("top", 'steps = 0', "steps"),
+    ("end", '[[enqueue]]\n"control.kg" = 7.0', "enqueue.0.control.kg: must be a number in [0, 5]"),
+    ("end", '[[enqueue]]\n"control.eps" = 0.1', "enqueue.0.control.eps: not a parameter"),
+    ("top", 'enqueue = 3', "enqueue: must be an array of tables"),
 ]
 
 
@@ -400,6 +403,64 @@ loss = "squared_log_ratio"
     v = o.value({"slow/a": {"head_x_end": 30.0 * math.e}, "fast/e": {"head_x_end": 40.0},
                  "slow/e": {"head_x_end": -1.0}})
     assert v == pytest.approx(0.5)  # (1^2 + 0^2) / 2; slow/e is not in the table
+
+
+def test_enqueued_points_are_the_first_trials_and_only_once(tmp_path, scheduler):
+    """enqueue: the first trials run at the given parameters (the rest sampled);
+    continuing the study does not enqueue them again."""
+    path = write(tmp_path, FIT.replace("trials = 24", "trials = 3")
+                 + '\n[[enqueue]]\n"control.kg" = 1.25\n[[enqueue]]\n"control.kg" = 4.5\n')
+    out = tmp_path / "out"
+    run_tune(path, out, scheduler=scheduler, progress=False)
+    study = trials_db(out)
+    kgs = [t.params["control.kg"] for t in sorted(study.trials, key=lambda t: t.number)]
+    assert kgs[:2] == [1.25, 4.5] and len(kgs) == 3
+    assert study.trials[0].values[0] == pytest.approx(abs(head_x_end(1.25) - TARGET), abs=1e-9)
+    run_tune(path, out, trials=5, scheduler=scheduler, progress=False)
+    kgs = [t.params["control.kg"] for t in trials_db(out).trials]
+    assert len(kgs) == 5 and kgs.count(1.25) == 1 and kgs.count(4.5) == 1
+    # the enqueued points are part of the study's inputs
+    assert load_study(path).fingerprint != load_study(write(tmp_path, FIT)).fingerprint
+
+
+def test_calibrate_table2_study_fits_the_paper_table():
+    """scenarios/calibrate_table2.toml: the unknowns and the rho reading as
+    parameters, the target table the paper's (a), (d), (e) cells in four of
+    colswarm.table2's columns, (b), (c) constrained >= 10, and trial 0 the
+    defaults of the stability scenario."""
+    from colswarm.laws.weights import RHO_READINGS
+    from colswarm.table2 import COLUMNS, PAPER
+
+    st = load_study(ROOT / "scenarios" / "calibrate_table2.toml")
+    params = {p.name: p for p in st.params}
+    assert {"control.eps", "control.alpha", "control.sigma_c", "control.theta_s"} <= set(params)
+    assert params["control.rho_reading"].choices == RHO_READINGS
+    assert st.stability_every == 10
+    runs = {r.id: Scenario.from_dict(r.scenario) for r in st.runs}
+    base = load_scenario(ROOT / "scenarios" / "stability.toml")
+    # the proxy's columns (ko = 1200, 1400 left to the confirmation)
+    names = {"ko=1000": "ko1000", "ko=1600": "ko1600", "rho=5": "rho5", "rho=15": "rho15"}
+    want = {}
+    for j, (col, key, value) in enumerate(COLUMNS):
+        if col not in names:
+            continue
+        for p in "ade":
+            rid = f"{names[col]}/{p}"
+            want[rid] = PAPER[p][j]
+            sc = runs[rid]
+            assert sc.control.pattern == p and sc.n_robots == 2500
+            got = sc.obstacles[0].ko if key == "obstacles.0.ko" else sc.control.rho
+            assert got == value
+            other = sc.control.rho if key == "obstacles.0.ko" else sc.obstacles[0].ko
+            assert other == (base.control.rho if key == "obstacles.0.ko" else base.obstacles[0].ko)
+    (fit,) = st.objectives
+    assert fit.target == want and fit.loss == "squared_log_ratio"
+    (bc,) = st.constraints
+    assert bc.ge == 10.0 and bc.reduce == "min" and {r[-1] for r in bc.runs} == {"b", "c"}
+    c = base.control
+    assert st.enqueue[0] == {"control.eps": c.eps, "control.alpha": c.alpha,
+                             "control.sigma_c": c.sigma_c, "control.theta_s": c.theta_s,
+                             "control.rho_reading": c.rho_reading}
 
 
 def test_tune_gains_example_validates():

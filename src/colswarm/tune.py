@@ -12,6 +12,8 @@ A study file (TOML)::
     sampler = "tpe"                   # tpe | random | grid | cmaes | nsga2, or a table
                                       # {kind = "tpe", n_startup_trials = 5, multivariate = true}
     penalty = [10.0]                  # optional: failed trials get these values (else FAIL)
+    enqueue = [{"control.sigma_c" = 0.1}]  # optional: the first trials' parameters (e.g. the
+                                      # defaults, as a baseline); unnamed ones are sampled
     [overrides]                       # fixed fields of every run
     "formation.ranks" = 50
     [cases.ko1000]                    # optional: several runs per trial ("columns"), each
@@ -80,7 +82,7 @@ from .patterns import PATTERNS
 
 STUDY_KEYS = ("name", "description", "base", "patterns", "steps", "stability_every", "seed",
               "trials", "sampler", "penalty", "overrides", "cases", "params", "objectives",
-              "constraints", "pruner")
+              "constraints", "pruner", "enqueue")
 #: the metrics an objective or a constraint can use: every one computed by the code
 #: that computes it for `colswarm sweep` (sweep.SUMMARY) or `colswarm reproduce`
 #: (reproduce.trajectory_measures), or the last value of a metrics.csv column
@@ -225,6 +227,7 @@ class Study:
     pruner: dict[str, Any]
     penalty: tuple[float, ...] | None
     source: str = ""
+    enqueue: tuple[dict[str, Any], ...] = ()  # the first trials' parameters
     fingerprint: str = ""
     steps: int = field(default=0)  # the fewest steps of a run
 
@@ -529,10 +532,37 @@ def load_study(path: Path) -> Study:
             raise ScenarioError(f"{where}: penalty: must be a list of {len(objectives)} finite "
                                 "number(s), one per objective")
         penalty = tuple(float(v) for v in penalty)
+    enqueue = _enqueue(where, data.get("enqueue", []), params)
     study = Study(name, data.get("description", ""), tuple(runs), params, objectives,
                   constraints, every or None, seed, trials, sampler, pr, penalty, where,
-                  steps=steps)
+                  enqueue, steps=steps)
     return _with_fingerprint(study)
+
+
+def _enqueue(where: str, spec: Any, params: tuple[Param, ...]) -> tuple[dict[str, Any], ...]:
+    """The ``enqueue`` list: tables {parameter: value}, each value within its range
+    (or one of its choices)."""
+    if not isinstance(spec, list) or not all(isinstance(t, dict) for t in spec):
+        raise ScenarioError(f"{where}: enqueue: must be an array of tables {{parameter = value}}")
+    by_name = {p.name: p for p in params}
+    out = []
+    for i, table in enumerate(spec):
+        for name, v in table.items():
+            f = f"{where}: enqueue.{i}.{name}"
+            par = by_name.get(name)
+            if par is None:
+                raise ScenarioError(f"{f}: not a parameter of the study "
+                                    f"({', '.join(by_name)})")
+            if par.kind == "choice":
+                if not any(type(v) is type(c) and v == c for c in par.choices):
+                    raise ScenarioError(f"{f}: must be one of its choices "
+                                        f"{list(par.choices)}, got {v!r}")
+            elif not _number(v) or (par.kind == "int" and not isinstance(v, int)) \
+                    or not par.low <= v <= par.high:
+                raise ScenarioError(f"{f}: must be a{'n integer' if par.kind == 'int' else ' number'}"
+                                    f" in [{par.low:g}, {par.high:g}], got {v!r}")
+        out.append(dict(table))
+    return tuple(out)
 
 
 def _with_fingerprint(study: Study) -> Study:
@@ -552,6 +582,8 @@ def _with_fingerprint(study: Study) -> Study:
         "sampler": study.sampler, "pruner": study.pruner, "seed": study.seed,
         "penalty": study.penalty,
     }
+    if study.enqueue:  # (only when given: older studies keep their fingerprints)
+        payload["enqueue"] = list(study.enqueue)
     text = json.dumps(payload, sort_keys=True, default=repr)
     return replace(study, fingerprint=hashlib.sha256(text.encode()).hexdigest())
 
@@ -768,6 +800,8 @@ def open_study(study: Study, out: Path) -> Any:
                             sampler=_sampler(study, 0), pruner=_pruner(study))
     s.set_user_attr("colswarm_fingerprint", study.fingerprint)
     s.set_user_attr("colswarm_study", study.source)
+    for params in study.enqueue:  # a new study only: a continued one has them already
+        s.enqueue_trial(params)
     return s
 
 
