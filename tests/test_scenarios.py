@@ -86,3 +86,37 @@ def test_table1_parameters():
         (140, 190, 2.5, 6000)]
     cv = load_scenario(SCENARIOS[[p.stem for p in SCENARIOS].index("convergence")])
     assert cv.target.mode == "per_rank" and not cv.obstacles
+
+
+#: the fields the calibration (scenarios/calibrate_table2.toml) fits
+CALIBRATED = ("eps", "alpha", "sigma_c", "theta_s", "rho_reading")
+
+
+def test_calibrated_scenarios_are_their_bases_with_the_fitted_values():
+    """scenarios/calibrated/X.toml is scenarios/X.toml with the fitted control
+    values of media/CALIBRATION.md and nothing else changed; all files carry
+    the same fit, and each runs reduced for every pattern."""
+    from dataclasses import replace
+
+    files = sorted((ROOT / "scenarios" / "calibrated").glob("*.toml"))
+    assert {p.name for p in files} >= {"stability.toml", "trajectory.toml"}
+    fits = set()
+    doc = (ROOT / "media" / "CALIBRATION.md").read_text()
+    for path in files:
+        sc = load_scenario(path)
+        base = load_scenario(ROOT / "scenarios" / path.name)
+        fit = {k: getattr(sc.control, k) for k in CALIBRATED}
+        assert fit != {k: getattr(base.control, k) for k in CALIBRATED}
+        fits.add(tuple(fit.items()))
+        # nothing but the fitted fields differs (names and descriptions aside)
+        same = replace(sc, name=base.name, description=base.description,
+                       control=replace(sc.control, **{k: getattr(base.control, k)
+                                                      for k in CALIBRATED}))
+        assert same == base, path.name
+        for k, v in fit.items():
+            assert (f"`control.{k}` = {v!r}" if isinstance(v, str)
+                    else f"`control.{k}` = {v:.6g}") in doc, (k, v)
+        for pattern in PATTERNS:
+            r = Simulation(sc.resized(6, 5), pattern=pattern).run(steps=5)
+            assert r.status == "complete", (path.name, pattern, r.message)
+    assert len(fits) == 1
