@@ -33,7 +33,7 @@ def test_default_noise_is_left_out_of_the_scenario_dict_and_set_puts_it_in():
 @pytest.mark.parametrize("key, value, rule", [
     ("sensing", -0.1, ">= 0"), ("actuation", float("inf"), "finite"),
     ("actuation", float("nan"), "finite"), ("seed", -1, ">= 0"), ("seed", 1.5, "integer"),
-    ("sensing", "0.1", "finite number"), ("bogus", 1.0, "unknown key"),
+    ("sensing", "lots", "expression"), ("bogus", 1.0, "unknown key"),
 ])
 def test_bad_noise_is_one_line_naming_the_field(key, value, rule):
     with pytest.raises(ScenarioError) as e:
