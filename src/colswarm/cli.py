@@ -254,12 +254,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sw.add_argument("sweep_file", metavar="SWEEP.toml", type=Path)
     sw.add_argument("--out", type=Path, required=True, metavar="DIR")
-    where = sw.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=int, metavar="N",
-                       help="local worker processes (default: the number of CPU cores)")
-    where.add_argument("--scheduler", metavar="ADDRESS|FILE",
-                       help="an existing Dask scheduler: tcp://host:8786 or a scheduler JSON file")
-    sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    _dask_options(sw)
     sw.add_argument("--rank", metavar="METRIC", default=None,
                     help="the results.csv metric OUT/summary.md ranks the cases by (default: "
                          "formation_error_mean_end_excess, the end formation error minus the "
@@ -283,12 +278,7 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("--out", type=Path, required=True, metavar="DIR")
     tu.add_argument("--trials", type=int, metavar="N",
                     help="finished trials to reach (default: the study file's trials)")
-    where = tu.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=int, metavar="N",
-                       help="local worker processes (default: the number of CPU cores)")
-    where.add_argument("--scheduler", metavar="ADDRESS|FILE",
-                       help="an existing Dask scheduler: tcp://host:8786 or a scheduler JSON file")
-    tu.add_argument("--quiet", action="store_true", help="no progress bar")
+    _dask_options(tu)
     _view_parser(sub)
 
     sub.add_parser("schema", help="print the scenario schema (markdown)",
@@ -381,6 +371,17 @@ def cmd_view(args: argparse.Namespace) -> int:
     finally:
         viewer.close()
     return 0
+
+
+def _dask_options(p: argparse.ArgumentParser) -> None:
+    """Where a batch command's cases run (local workers or an existing Dask
+    scheduler, one or the other), and --quiet."""
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, metavar="N",
+                       help="local worker processes (default: the number of CPU cores)")
+    where.add_argument("--scheduler", metavar="ADDRESS|FILE",
+                       help="an existing Dask scheduler: tcp://host:8786 or a scheduler JSON file")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def _video_options(p: argparse.ArgumentParser) -> None:
