@@ -685,6 +685,26 @@ def parse_override(text: str) -> tuple[str, Any]:
     return key, value
 
 
+def read_toml(path: Path, kind: str) -> dict[str, Any]:
+    """The table of a TOML file that should hold a ``kind`` ("sweep file",
+    "study file"), or a one-line ScenarioError saying why it cannot be read."""
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: no such {kind}") from None
+    except IsADirectoryError:
+        raise ScenarioError(f"{path}: is a folder, not a {kind}") from None
+    except OSError as e:
+        raise ScenarioError(f"{path}: cannot be read ({e.strerror or e})") from None
+    try:
+        return tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as e:
+        raise ScenarioError(f"{path}: not a text (UTF-8) file: byte {e.start} is "
+                            f"{raw[e.start]:#04x}; a {kind} is TOML") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"{path}: not valid TOML ({e})") from None
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario TOML file."""
     path = Path(path)

@@ -49,7 +49,6 @@ import json
 import math
 import re
 import time
-import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from fractions import Fraction
@@ -58,7 +57,7 @@ from typing import Any
 
 import numpy as np
 
-from .config import Scenario, ScenarioError, load_scenario
+from .config import Scenario, ScenarioError, load_scenario, read_toml
 from .expr import GRAMMAR, ExprError, number
 from .patterns import PATTERNS
 
@@ -204,21 +203,7 @@ def load_sweep(path: Path) -> Sweep:
     like a scenario file): nothing is created, so a caller can refuse a bad sweep
     before making any folder."""
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise ScenarioError(f"{path}: no such sweep file") from None
-    except IsADirectoryError:
-        raise ScenarioError(f"{path}: is a folder, not a sweep file") from None
-    except OSError as e:
-        raise ScenarioError(f"{path}: cannot be read ({e.strerror or e})") from None
-    try:
-        data = tomllib.loads(raw.decode("utf-8"))
-    except UnicodeDecodeError as e:
-        raise ScenarioError(f"{path}: not a text (UTF-8) file: byte {e.start} is "
-                            f"{raw[e.start]:#04x}; a sweep file is TOML") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(f"{path}: not valid TOML ({e})") from None
+    data = read_toml(path, "sweep file")
     where = str(path)
     for key in data:
         if key not in SWEEP_KEYS:

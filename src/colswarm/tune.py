@@ -77,7 +77,7 @@ from typing import Any
 
 import numpy as np
 
-from .config import Scenario, ScenarioError, load_scenario
+from .config import Scenario, ScenarioError, load_scenario, read_toml
 from .patterns import PATTERNS
 
 STUDY_KEYS = ("name", "description", "base", "patterns", "steps", "stability_every", "seed",
@@ -242,21 +242,7 @@ class Study:
 
 # ----------------------------------------------------------------- the study file
 def _read_toml(path: Path) -> dict[str, Any]:
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise ScenarioError(f"{path}: no such study file") from None
-    except IsADirectoryError:
-        raise ScenarioError(f"{path}: is a folder, not a study file") from None
-    except OSError as e:
-        raise ScenarioError(f"{path}: cannot be read ({e.strerror or e})") from None
-    try:
-        return tomllib.loads(raw.decode("utf-8"))
-    except UnicodeDecodeError as e:
-        raise ScenarioError(f"{path}: not a text (UTF-8) file: byte {e.start} is "
-                            f"{raw[e.start]:#04x}; a study file is TOML") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(f"{path}: not valid TOML ({e})") from None
+    return read_toml(path, "study file")
 
 
 def _number(v: Any) -> bool:
