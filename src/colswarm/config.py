@@ -68,7 +68,21 @@ PATH_ENDS = ("stop", "loop", "reverse")
 
 class ScenarioError(ValueError):
     """A scenario (file, override or parameter combination) that cannot be run.
-    The message is one line and names the field."""
+
+    The message is one line, ``<source>: <field>: <rule>``, and names the
+    field and the rule it breaks (the command line prints it and exits with
+    code 2).
+
+    Examples
+    --------
+    >>> from colswarm import ScenarioError, load_scenario
+    >>> sc = load_scenario("scenarios/stability.toml")
+    >>> try:
+    ...     sc.with_overrides({"control.eps": -1.0})
+    ... except ScenarioError as e:
+    ...     print(e)
+    override: control.eps: must be a finite number > 0 and < 1, got -1.0
+    """
 
 
 @dataclass(frozen=True)
@@ -333,6 +347,50 @@ _OPTIONAL = ("noise",)
 
 @dataclass(frozen=True)
 class Scenario:
+    """A validated scenario: the swarm, its control laws, target, obstacles and run.
+
+    Made by ``load_scenario`` (a TOML file) or ``Scenario.from_dict`` and
+    changed by ``with_overrides`` / ``resized``, which validate like a file;
+    frozen.  Lengths are in world units (the formation spacing d in the
+    paper's scenarios), angles in radians, times in steps k.  The README's
+    "Scenario files" table lists every field with its rule and default.
+
+    Attributes
+    ----------
+    name, description : str
+        The scenario's name (default: the file's stem) and one line about it.
+    formation : FormationConfig
+        The m x n grid: ``ranks`` m, ``files`` n, ``spacing`` d, ``head_x``,
+        ``center_y``, ``jitter`` (d) and its ``seed``.
+    robot : RobotConfig
+        ``radius`` r (d).
+    control : ControlConfig
+        The pattern, the weight law and obstacle potential, and the gains of
+        (9)-(26) (``eps``, ``alpha``, ``kg``, ``kc``, ``theta_s`` in radians ...).
+    target : TargetConfig
+        ``mode`` and ``xg``, the target x (d).
+    obstacles : tuple of ObstacleConfig
+        Each ``x``, ``y``, ``radius`` R (d), ``ko``, ``sigma_o`` and its
+        motion; the ``[[forest]]`` tables' circles come last.
+    forest : tuple of ForestConfig
+        Random fields of obstacles, as written (their circles are in
+        ``obstacles``).
+    run : RunConfig
+        ``steps`` K, ``record_every``, ``contacts``, ``substeps``, ``max_step`` (d).
+    noise : NoiseConfig
+        Sensing and actuation noise (d) and its seed.
+
+    Examples
+    --------
+    >>> from colswarm import load_scenario
+    >>> sc = load_scenario("scenarios/stability.toml")
+    >>> sc.name, sc.formation.ranks, sc.formation.files, sc.n_robots
+    ('stability', 50, 50, 2500)
+    >>> o = sc.obstacles[0]
+    >>> (o.x, o.y, o.radius), sc.control.pattern, sc.run.contacts
+    ((140.0, 190.0, 2.5), 'e', 'detect')
+    """
+
     name: str = "scenario"
     description: str = ""
     formation: FormationConfig = field(default_factory=FormationConfig)
@@ -347,31 +405,116 @@ class Scenario:
     # ------------------------------------------------------------ derived
     @property
     def grid(self) -> Grid:
+        """The formation's grid (``colswarm.formation.Grid``): positions, edges, offsets.
+
+        ``grid.reference`` (N, 2) are the desired positions q_i in d, robot
+        i = a n + b of rank a (0 = head) and file b (0 = largest y).
+
+        Examples
+        --------
+        >>> from colswarm import load_scenario
+        >>> g = load_scenario("scenarios/stability.toml").resized(2, 3).grid
+        >>> g.reference.tolist()   # head_x = 99, center_y = 190, d = 1
+        [[99.0, 191.0], [99.0, 190.0], [99.0, 189.0], [98.0, 191.0], [98.0, 190.0], [98.0, 189.0]]
+        >>> g.n_undirected         # 3 back edges + 2 x 2 side edges
+        7
+        """
         f = self.formation
         return Grid(f.ranks, f.files, f.spacing, f.head_x, f.center_y)
 
     @property
     def engine_cell(self) -> float:
-        """The engine's spatial-hash cell: 1.5 spacings (measured fastest at 10,000
-        robots), at least 4 robot radii."""
+        """The engine's spatial-hash cell, in d: 1.5 spacings, at least 4 robot radii.
+
+        (1.5 spacings measured fastest at 10,000 robots.)
+
+        Examples
+        --------
+        >>> from colswarm import load_scenario
+        >>> sc = load_scenario("scenarios/stability.toml")   # d = 1, r = 0.1
+        >>> sc.engine_cell, sc.with_overrides({"robot.radius": 0.45}).engine_cell
+        (1.5, 1.8)
+        """
         return max(4.0 * self.robot.radius, 1.5 * self.formation.spacing)
 
     @property
     def coord_limit(self) -> float:
-        """The largest |coordinate| a robot may reach: RUNAWAY_COORD, or fewer if
-        the engine's cell is small (HASH_CELLS cells)."""
+        """The largest |coordinate| (d) a robot may reach before the run stops as diverged.
+
+        ``RUNAWAY_COORD``, or fewer if the engine's cell is small:
+        ``HASH_CELLS`` cells of ``engine_cell``.
+
+        Examples
+        --------
+        >>> from colswarm import load_scenario
+        >>> from colswarm.config import HASH_CELLS
+        >>> sc = load_scenario("scenarios/stability.toml")
+        >>> sc.coord_limit == HASH_CELLS * 1.5
+        True
+        """
         return min(RUNAWAY_COORD, HASH_CELLS * self.engine_cell)
 
     @property
     def n_robots(self) -> int:
+        """N, the number of robots: ranks x files.
+
+        Examples
+        --------
+        >>> from colswarm import load_scenario
+        >>> load_scenario("scenarios/stability.toml").resized(4, 6).n_robots
+        24
+        """
         return self.formation.ranks * self.formation.files
 
     def laws(self, pattern: str | None = None) -> Laws:
+        """The laws in force: the pattern's weight law and potential, or the scenario's own.
+
+        Parameters
+        ----------
+        pattern : str, optional
+            A key of ``colswarm.PATTERNS`` instead of ``control.pattern``.
+
+        Returns
+        -------
+        colswarm.patterns.Laws
+            ``pattern``, ``weight`` (equation number) and ``potential``.
+
+        Examples
+        --------
+        >>> from colswarm import load_scenario
+        >>> sc = load_scenario("scenarios/stability.toml")
+        >>> sc.laws()
+        Laws(pattern='e', weight='21', potential='elliptic')
+        >>> sc.laws("a").label
+        '(a) conventional'
+        """
         c = self.control
         return resolve_laws(pattern or c.pattern, c.weight, c.potential)
 
     # ------------------------------------------------------------ conversion
     def to_dict(self) -> dict[str, Any]:
+        """The scenario as plain TOML/JSON values, as a file would hold it.
+
+        Sections by name (``[noise]`` left out while all 0; the obstacles the
+        ``[[forest]]`` tables placed are not listed, their tables are).
+        ``Scenario.from_dict`` reads it back as the same scenario (a run
+        folder's manifest keeps it).
+
+        Returns
+        -------
+        dict
+            {"name", "description", "formation", ..., "obstacles": [...]}.
+
+        Examples
+        --------
+        >>> from colswarm import Scenario, load_scenario
+        >>> sc = load_scenario("scenarios/stability.toml")
+        >>> d = sc.to_dict()
+        >>> d["formation"]["ranks"], d["obstacles"][0]["ko"]
+        (50, 6000.0)
+        >>> Scenario.from_dict(d) == sc
+        True
+        """
         out: dict[str, Any] = {"name": self.name, "description": self.description}
         for key in _SECTIONS:
             section = getattr(self, key)
@@ -386,12 +529,41 @@ class Scenario:
 
     @property
     def moving(self) -> bool:
-        """Whether some obstacle moves."""
+        """Whether some obstacle moves (a velocity or a path).
+
+        Examples
+        --------
+        >>> from colswarm import load_scenario
+        >>> sc = load_scenario("scenarios/stability.toml")
+        >>> sc.moving, sc.with_overrides({"obstacles.0.velocity": [0.0, 0.1]}).moving
+        (False, True)
+        """
         return any(o.moving for o in self.obstacles)
 
     def obstacle_positions(self, steps: Any) -> Any:
-        """The obstacles' centres (len(steps), c, 2) at the steps given:
-        p_o + k v (float64, the values the controller and the engine use)."""
+        """The obstacles' centres at the steps given, in d.
+
+        p_o + k v, or along the path (float64, the values the controller and
+        the engine use).
+
+        Parameters
+        ----------
+        steps : array_like of int, shape (S,)
+            Steps k.
+
+        Returns
+        -------
+        ndarray, shape (S, c, 2)
+            The centre of each of the c obstacles at each step.
+
+        Examples
+        --------
+        >>> from colswarm import load_scenario
+        >>> sc = load_scenario("scenarios/stability.toml")     # obstacle at (140, 190)
+        >>> sc = sc.with_overrides({"obstacles.0.velocity": [-0.5, 0.0]})
+        >>> sc.obstacle_positions([0, 10]).tolist()            # 10 steps of 0.5 d to -x
+        [[[140.0, 190.0]], [[135.0, 190.0]]]
+        """
         import numpy as np
 
         k = np.asarray(steps, dtype=float).reshape(-1, 1, 1)
@@ -405,12 +577,43 @@ class Scenario:
 
     @property
     def n_generated(self) -> int:
-        """How many of ``obstacles`` (the last ones) the ``[[forest]]`` tables placed."""
+        """How many of ``obstacles`` (the last ones) the ``[[forest]]`` tables placed.
+
+        Examples
+        --------
+        >>> from colswarm import load_scenario
+        >>> load_scenario("scenarios/stability.toml").n_generated   # no [[forest]]
+        0
+        >>> sc = load_scenario("scenarios/forest.toml")
+        >>> sc.n_generated == sum(f.count for f in sc.forest) > 0
+        True
+        """
         return sum(f.count for f in self.forest)
 
     def obstacle_field(self, i: int, name: str) -> str:
-        """The field to name in an error about obstacles[i].name: the
-        [[obstacles]] entry, or the [[forest]] table that placed it."""
+        """The field to name in an error about ``obstacles[i].<name>``.
+
+        The ``[[obstacles]]`` entry, or the ``[[forest]]`` table that placed
+        the circle.
+
+        Parameters
+        ----------
+        i : int
+            Index into ``obstacles``.
+        name : str
+            The obstacle field ("ko", "sigma_o", "x", ...).
+
+        Returns
+        -------
+        str
+            e.g. ``"obstacles.0.ko"`` or ``"forest.0.ko (its circle 3)"``.
+
+        Examples
+        --------
+        >>> from colswarm import load_scenario
+        >>> load_scenario("scenarios/stability.toml").obstacle_field(0, "sigma_o")
+        'obstacles.0.sigma_o'
+        """
         first = len(self.obstacles) - self.n_generated
         if i < first:
             return f"obstacles.{i}.{name}"
@@ -424,14 +627,78 @@ class Scenario:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], source: str = "scenario") -> Scenario:
+        """Build and validate a scenario from plain data (a parsed TOML file, ``to_dict``).
+
+        Parameters
+        ----------
+        data : dict
+            Sections by name, as in a scenario file; missing keys take their
+            defaults.
+        source : str
+            What to name in an error message (a file name).
+
+        Returns
+        -------
+        Scenario
+
+        Raises
+        ------
+        ScenarioError
+            ``<source>: <field>: <rule>`` for an unknown key, a wrong type or
+            an out-of-range value.
+
+        Examples
+        --------
+        >>> from colswarm import Scenario
+        >>> sc = Scenario.from_dict({"formation": {"ranks": 2, "files": 3}, "target": {"xg": 50.0}})
+        >>> sc.n_robots, sc.target.xg, sc.obstacles
+        (6, 50.0, ())
+        >>> Scenario.from_dict({"formation": {"ranks": 0}}, "mine.toml")
+        Traceback (most recent call last):
+        ...
+        colswarm.config.ScenarioError: mine.toml: formation.ranks: must be an integer >= 1...
+        """
         try:
             return _build(data)
         except ScenarioError as e:
             raise ScenarioError(f"{source}: {e}") from None
 
     def with_overrides(self, overrides: dict[str, Any], source: str = "override") -> Scenario:
-        """A copy with fields replaced by dotted name ("control.eps", "run.steps",
-        "obstacles.2.ko"), validated like a file."""
+        """A copy with fields replaced by dotted name, validated like a file.
+
+        Parameters
+        ----------
+        overrides : dict of str to value
+            ``{"control.eps": 0.05, "run.steps": 200, "obstacles.0.ko": 3000.0}``:
+            dotted field names (an obstacle by its index) and values in the
+            field's unit (a float field also takes an expression such as
+            ``"pi/3"``).
+        source : str
+            What to name in an error message.
+
+        Returns
+        -------
+        Scenario
+            A new scenario; this one is unchanged.
+
+        Raises
+        ------
+        ScenarioError
+            Naming the field, for an unknown field or a bad value.
+
+        Examples
+        --------
+        >>> import math
+        >>> from colswarm import load_scenario
+        >>> sc = load_scenario("scenarios/stability.toml")
+        >>> sc2 = sc.with_overrides({"obstacles.0.ko": 3000.0, "control.theta_s": "pi/4"})
+        >>> sc2.obstacles[0].ko, sc2.control.theta_s == math.pi / 4, sc.obstacles[0].ko
+        (3000.0, True, 6000.0)
+        >>> sc.with_overrides({"control.epsilon": 0.1})
+        Traceback (most recent call last):
+        ...
+        colswarm.config.ScenarioError: override: control.epsilon: unknown key (allowed: ...)
+        """
         data = copy.deepcopy(self.to_dict())
         for key in _OPTIONAL:
             data.setdefault(key, _section_dict(getattr(self, key)))
@@ -440,15 +707,78 @@ class Scenario:
         return Scenario.from_dict(data, source)
 
     def with_pattern(self, pattern: str) -> Scenario:
+        """A copy running pattern ``pattern``: ``with_overrides({"control.pattern": pattern})``.
+
+        Parameters
+        ----------
+        pattern : {"a", "b", "c", "d", "e"}
+            A key of ``colswarm.PATTERNS``.
+
+        Returns
+        -------
+        Scenario
+
+        Examples
+        --------
+        >>> from colswarm import load_scenario
+        >>> load_scenario("scenarios/stability.toml").with_pattern("b").laws().weight
+        '19'
+        """
         return self.with_overrides({"control.pattern": pattern})
 
     def resized(self, ranks: int, files: int) -> Scenario:
-        """The same scenario with an m x n grid (same spacing, head and centre)."""
+        """The same scenario with an m x n grid (same spacing, head and centre).
+
+        Parameters
+        ----------
+        ranks : int
+            m, the number of ranks (rows across the heading), >= 1.
+        files : int
+            n, the number of files (columns along the heading), >= 1.
+
+        Returns
+        -------
+        Scenario
+            With N = m n robots; the head rank stays at ``head_x`` and the
+            files centred on ``center_y``.
+
+        Examples
+        --------
+        >>> from colswarm import load_scenario
+        >>> sc = load_scenario("scenarios/stability.toml").resized(3, 5)
+        >>> q = sc.grid.reference
+        >>> sc.n_robots, float(q[:, 0].max()), float(q[:, 1].mean())
+        (15, 99.0, 190.0)
+        """
         return self.with_overrides({"formation.ranks": ranks, "formation.files": files})
 
     def check_model(self, pattern: str | None = None) -> None:
-        """Reject parameter combinations that make a law degenerate for the laws in
-        force (pattern-dependent), naming the field."""
+        """Reject parameter combinations that make a law degenerate for the laws in force.
+
+        Pattern-dependent: the elliptic potential (25) needs sigma_o +
+        sigma_y > 0 wherever an obstacle is detected.
+
+        Parameters
+        ----------
+        pattern : str, optional
+            Check for this pattern's laws instead of ``control.pattern``'s.
+
+        Raises
+        ------
+        ScenarioError
+            Naming the field and what to change.
+
+        Examples
+        --------
+        >>> from colswarm import load_scenario
+        >>> sc = load_scenario("scenarios/stability.toml").with_overrides(
+        ...     {"control.pattern": "a", "obstacles.0.sigma_o": 0.01, "control.theta_s": 1.5})
+        >>> sc.check_model()           # (a): the circular potential (22), no width to check
+        >>> sc.check_model("e")
+        Traceback (most recent call last):
+        ...
+        colswarm.config.ScenarioError: obstacles.0.sigma_o: with the elliptic potential (25) ...
+        """
         laws = self.laws(pattern)
         c = self.control
         if laws.potential == "elliptic":
@@ -706,7 +1036,34 @@ def read_toml(path: Path, kind: str) -> dict[str, Any]:
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario TOML file."""
+    """Read and validate a scenario TOML file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file (``scenarios/*.toml``); its stem is the name if it gives none.
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError
+        One line naming the file and the field (a missing or unreadable file,
+        invalid TOML, an unknown key, a wrong type or range).
+
+    Examples
+    --------
+    >>> from colswarm import load_scenario
+    >>> sc = load_scenario("scenarios/trajectory.toml")
+    >>> sc.name, sc.n_robots == sc.formation.ranks * sc.formation.files
+    ('trajectory', True)
+    >>> load_scenario("scenarios/no_such.toml")
+    Traceback (most recent call last):
+    ...
+    colswarm.config.ScenarioError: scenarios/no_such.toml: no such scenario file
+    """
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")

@@ -283,6 +283,14 @@ class Penetration:
         The step of the frame with that many (-1 if none).
     centres_inside_last : int
         Robot centres inside an obstacle at the last recorded frame.
+
+    Examples
+    --------
+    >>> from colswarm.metrics import Penetration
+    >>> p = Penetration(depth=0.25, depth_step=40, centres_inside=0, centres_step=-1,
+    ...                 centres_inside_last=0)
+    >>> p.depth > 0, Penetration(0.0, -1, 0, -1, 0).warning() is None
+    (True, True)
     """
 
     depth: float
@@ -292,7 +300,22 @@ class Penetration:
     centres_inside_last: int
 
     def warning(self) -> str | None:
-        """A one-line warning if any robot overlapped an obstacle, else None."""
+        """A one-line warning if any robot overlapped an obstacle, else None.
+
+        Returns
+        -------
+        str or None
+            "WARNING: robots went into obstacles: deepest penetration ..." with
+            the depth (d), its step and the robot centres inside.
+
+        Examples
+        --------
+        >>> from colswarm.metrics import Penetration
+        >>> print(Penetration(0.25, 40, 3, 42, 0).warning())
+        WARNING: robots went into obstacles: deepest penetration 0.25 (robot edge into the
+        obstacle; minimum clearance -0.25) at step 40; 3 robot centres inside an obstacle at
+        most (step 42, of the recorded frames), 0 at the last frame.
+        """
         if self.depth <= 0:
             return None
         head = (f"WARNING: robots went into obstacles: deepest penetration {self.depth:.3g} "

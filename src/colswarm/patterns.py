@@ -18,6 +18,30 @@ POTENTIALS = ("circular", "angle", "elliptic")
 
 @dataclass(frozen=True)
 class Pattern:
+    """One of the paper's five patterns (a)-(e): a weight law and an obstacle potential.
+
+    The values of ``colswarm.PATTERNS``, by key.
+
+    Attributes
+    ----------
+    key : str
+        "a" .. "e".
+    name : str
+        The paper's name ("conventional", ..., "proposed 1 + 2").
+    weight : str
+        The network weight law by equation number: "7", "19", "20" or "21".
+    potential : str
+        The obstacle potential: "circular", "angle" or "elliptic".
+
+    Examples
+    --------
+    >>> from colswarm import PATTERNS
+    >>> list(PATTERNS)
+    ['a', 'b', 'c', 'd', 'e']
+    >>> PATTERNS["e"]
+    Pattern(key='e', name='proposed 1 + 2', weight='21', potential='elliptic')
+    """
+
     key: str
     name: str
     weight: str
@@ -25,6 +49,14 @@ class Pattern:
 
     @property
     def label(self) -> str:
+        """The legend label, "(key) name".
+
+        Examples
+        --------
+        >>> from colswarm import PATTERNS
+        >>> PATTERNS["a"].label
+        '(a) conventional'
+        """
         return f"({self.key}) {self.name}"
 
 
@@ -39,8 +71,29 @@ PATTERNS: dict[str, Pattern] = {
 
 @dataclass(frozen=True)
 class Laws:
-    """The laws a run uses: the pattern it was named after, and the weight law
-    and obstacle potential actually in force (a scenario may override either)."""
+    """The laws a run uses: its pattern, and the weight law and obstacle potential in force.
+
+    A scenario may override either (``control.weight``,
+    ``control.potential``); ``Scenario.laws()`` and ``RunResult.laws``.
+
+    Attributes
+    ----------
+    pattern : str
+        The key of the pattern the run was named after ("a" .. "e").
+    weight : str
+        The weight law in force, by equation number ("7", "19", "20", "21").
+    potential : str
+        The obstacle potential in force ("circular", "angle", "elliptic").
+
+    Examples
+    --------
+    >>> from colswarm import load_scenario
+    >>> sc = load_scenario("scenarios/stability.toml")
+    >>> sc.laws("d")
+    Laws(pattern='d', weight='21', potential='angle')
+    >>> sc.with_overrides({"control.weight": "7"}).laws("d").label
+    '(d) proposed 1 (custom)'
+    """
 
     pattern: str
     weight: str
@@ -48,6 +101,14 @@ class Laws:
 
     @property
     def label(self) -> str:
+        """The pattern's label, with " (custom)" if the laws differ from the pattern's.
+
+        Examples
+        --------
+        >>> from colswarm.patterns import Laws
+        >>> Laws("e", "21", "elliptic").label, Laws("e", "7", "elliptic").label
+        ('(e) proposed 1 + 2', '(e) proposed 1 + 2 (custom)')
+        """
         p = PATTERNS[self.pattern]
         base = p.label
         if (self.weight, self.potential) != (p.weight, p.potential):
@@ -56,6 +117,14 @@ class Laws:
 
     @property
     def description(self) -> str:
+        """The laws in words, by the paper's equation numbers.
+
+        Examples
+        --------
+        >>> from colswarm.patterns import Laws
+        >>> Laws("a", "7", "circular").description
+        'weights (7), obstacle potential (22) with w = 1'
+        """
         pot = {
             "circular": "(22) with w = 1",
             "angle": "(22) with w from (24)",

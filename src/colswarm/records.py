@@ -468,11 +468,54 @@ def stability_csv(result: RunResult) -> str:
 
 
 def write_run(result: RunResult, out: Path) -> Path:
-    """Write the run folder's three files (each atomically); the manifest last,
-    so a folder whose manifest says "complete" holds the other two.  A manifest
-    "running" is written first, so that a write cut short by a kill leaves a
-    folder that is still known as a run folder (and is run again) instead of
-    an unknown one."""
+    """Write a RunResult as a run folder (trajectory.npz, metrics.csv, manifest.json).
+
+    With stability records also stability.csv.
+
+    Each file is written atomically, the manifest last, so a folder whose
+    manifest says "complete" holds the others.  A manifest "running" is
+    written first, so that a write cut short by a kill leaves a folder that
+    is still known as a run folder (and is run again) instead of an unknown
+    one.  ``load_run`` reads it back.
+
+    Parameters
+    ----------
+    result : RunResult
+        From ``Simulation.run``, ``Simulation.result`` or ``load_run``.
+    out : path
+        The folder: created, or one that holds a previous colswarm run
+        (overwritten).
+
+    Returns
+    -------
+    Path
+        ``out``.  ``trajectory.npz`` holds ``positions`` (frames, N, 2)
+        float64 in d and ``steps`` (frames,) int64; ``metrics.csv`` one row
+        per step k = 0..steps_done.
+
+    Raises
+    ------
+    colswarm.records.OutputError
+        If ``out`` is a file, cannot be written, or is a non-empty folder
+        holding no colswarm run (another program's folder is never
+        overwritten).
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> import numpy as np
+    >>> from colswarm import Simulation, load_scenario, write_run
+    >>> sc = load_scenario("scenarios/stability.toml").resized(3, 3)   # record_every = 2
+    >>> r = Simulation(sc).run(steps=4)
+    >>> folder = write_run(r, tempfile.mkdtemp() + "/run")
+    >>> sorted(os.listdir(folder))
+    ['manifest.json', 'metrics.csv', 'trajectory.npz']
+    >>> with np.load(folder / "trajectory.npz") as z:
+    ...     z["positions"].shape, z["steps"].tolist()
+    ((3, 9, 2), [0, 2, 4])
+    >>> len(open(folder / "metrics.csv").readlines())   # a header and k = 0..4
+    6
+    """
     out = prepare_out_dir(out)
     start_run(out, result.scenario, result.laws, result.contacts_mode, resuming=True)
 
@@ -569,7 +612,22 @@ def load_checkpoint(folder: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]
 
 
 class RunFolderError(ValueError):
-    """A folder that is not a (complete) colswarm run."""
+    """A folder that is not a (complete) colswarm run; the message says why.
+
+    Raised by ``load_run`` (and ``read_run``) for a missing folder, one with
+    no manifest.json, a run still going or killed before it wrote its
+    records, or truncated or damaged files.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from colswarm import RunFolderError, load_run
+    >>> try:
+    ...     load_run(tempfile.mkdtemp())
+    ... except RunFolderError as e:
+    ...     print(str(e).split(": ", 1)[1])
+    not a colswarm run folder (no manifest.json)
+    """
 
 
 def _read_csv(path: Path) -> dict[str, np.ndarray]:

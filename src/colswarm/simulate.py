@@ -111,7 +111,28 @@ def control_at(ctrl: Controller, p: np.ndarray, k: int, noise: NoiseConfig) -> t
 
 
 class Diverged(RuntimeError):
-    """The run produced a non-finite or runaway step."""
+    """The run produced a non-finite or runaway step.
+
+    Raised by ``Simulation.step`` (and ``steps``) when u[k] is not finite or
+    some robot's step ``|u_i[k]|`` exceeds ``run.max_step`` (in d), or the
+    engine returns non-finite positions; the message names the step k, the
+    robot (rank, file) and the term of u that blew up.  ``Simulation.run``
+    catches it and returns a RunResult with ``status == "diverged"`` and the
+    message.
+
+    Examples
+    --------
+    >>> from colswarm import Diverged, Simulation, load_scenario
+    >>> sc = load_scenario("scenarios/stability.toml").resized(3, 3)
+    >>> sc = sc.with_overrides({"run.max_step": 1e-9})   # any step is too large
+    >>> r = Simulation(sc).run(steps=5)
+    >>> r.status, r.steps_done, r.message[:20]
+    ('diverged', 0, 'diverged at step 0: ')
+    >>> Simulation(sc).step()
+    Traceback (most recent call last):
+    ...
+    colswarm.simulate.Diverged: diverged at step 0: robot ... exceeds run.max_step = 1e-09 ...
+    """
 
 
 @dataclass
@@ -155,9 +176,14 @@ class RunResult:
         ``colswarm.stability.STABILITY_COLUMNS`` (step, spectral_radius,
         max_real, symmetric, iterations).
     steps_requested, record_every, stability_every : int, int, int or None
-        What the run was asked for (with the scenario, its content key).
+        What the run was asked for (with the scenario, its content key):
+        steps K, the frame stride (steps) and the stability stride (steps).
     manifest : dict or None
         The run folder's manifest.json, for a run read by ``load_run``.
+    changes : list of dict
+        The parameters changed between steps by ``Simulation.set``, each
+        ``{"step": k, "key": dotted name, "value": new value}`` (the
+        manifest's "changes"); empty for a plain run.
 
     Examples
     --------
@@ -208,28 +234,71 @@ class RunResult:
 
     @property
     def steps_per_second(self) -> float:
-        """Steps per second of wall time (nan if no time was measured)."""
+        """Steps per second of wall time, ``steps_done / wall_time`` (nan if none measured).
+
+        Examples
+        --------
+        >>> from colswarm import Simulation, load_scenario
+        >>> sc = load_scenario("scenarios/stability.toml").resized(3, 3)
+        >>> r = Simulation(sc).run(steps=4)
+        >>> bool(r.steps_per_second > 0), r.steps_per_second == r.steps_done / r.wall_time
+        (True, True)
+        """
         return self.steps_done / self.wall_time if self.wall_time > 0 else float("nan")
 
     @property
     def timings(self) -> dict[str, float]:
-        """Seconds spent in each part over the whole run."""
+        """Seconds spent in each part over the whole run, by part name.
+
+        The parts are ``colswarm.simulate.PARTS``: the column sums of
+        ``part_times`` (all 0 for a run read back from a folder).
+
+        Examples
+        --------
+        >>> from colswarm import Simulation, load_scenario
+        >>> sc = load_scenario("scenarios/stability.toml").resized(3, 3)
+        >>> t = Simulation(sc).run(steps=4).timings
+        >>> list(t)
+        ['controller', 'engine', 'contacts', 'metrics', 'stability']
+        >>> all(seconds >= 0 for seconds in t.values())
+        True
+        """
         return {p: float(t) for p, t in zip(PARTS, self.part_times.sum(axis=0))}
 
     def column(self, name: str) -> np.ndarray:
-        """One column of the metrics, shape (steps_done + 1,).
+        """One column of the metrics (or of the stability records), by name.
 
         Parameters
         ----------
         name : str
             A name of ``colswarm.metrics.COLUMNS`` (e.g. "Vg",
             "min_obstacle_clearance"), or of the stability columns
-            ("spectral_radius", ...: then shape (analysed steps,)).
+            ("spectral_radius", ...).
+
+        Returns
+        -------
+        ndarray, shape (steps_done + 1,), float64
+            The column, one value per step k = 0..steps_done (lengths in d);
+            a stability column has shape (analysed steps,).
 
         Raises
         ------
         KeyError
             Naming the valid columns, if ``name`` is none of them.
+
+        Examples
+        --------
+        >>> from colswarm import Simulation, load_scenario
+        >>> sc = load_scenario("scenarios/stability.toml").resized(3, 3)
+        >>> r = Simulation(sc).run(steps=6, stability_every=3)
+        >>> r.column("Vg").shape, r.column("spectral_radius").shape
+        ((7,), (3,))
+        >>> r.column("step").tolist()
+        [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
+        >>> r.column("vg")
+        Traceback (most recent call last):
+        ...
+        KeyError: "no column 'vg'; the columns are: step, formation_error_mean, ..."
         """
         metrics = cast(Table, self.metrics)
         stability = cast("Table | None", self.stability)
@@ -258,6 +327,27 @@ class RunResult:
         pandas.DataFrame
             One row per step (index ``step``), one column per name; the
             count columns as int64.
+
+        Raises
+        ------
+        ValueError
+            For another ``which``, or "stability" of a run without
+            stability records.
+        ImportError
+            Without pandas, saying how to install it.
+
+        Examples
+        --------
+        >>> from colswarm import Simulation, load_scenario
+        >>> sc = load_scenario("scenarios/stability.toml").resized(3, 3)
+        >>> r = Simulation(sc).run(steps=4, stability_every=2)
+        >>> df = r.to_dataframe()
+        >>> df.shape == (5, len(r.metrics.columns) - 1), df.index.name
+        (True, 'step')
+        >>> str(df["contacts_robot_robot"].dtype)
+        'int64'
+        >>> r.to_dataframe("stability").index.tolist()
+        [0, 2, 4]
         """
         from .stability import STABILITY_COLUMNS
 
@@ -276,12 +366,41 @@ class RunResult:
 
     @property
     def obstacle_positions(self) -> np.ndarray:
-        """The obstacles' centres at each recorded frame, (frames, c, 2): p_o + k v
-        (constant where no obstacle moves)."""
+        """The obstacles' centres at each recorded frame, shape (frames, c, 2), in d.
+
+        p_o + k v at the frame's step k (``Scenario.obstacle_positions``):
+        constant where no obstacle moves.
+
+        Examples
+        --------
+        >>> from colswarm import Simulation, load_scenario
+        >>> sc = load_scenario("scenarios/stability.toml").resized(3, 3)
+        >>> r = Simulation(sc).run(steps=4)       # frames at k = 0, 2, 4
+        >>> r.obstacle_positions.shape
+        (3, 1, 2)
+        >>> r.obstacle_positions[-1].tolist()     # obstacles.0 at (140, 190)
+        [[140.0, 190.0]]
+        """
         return self.scenario.obstacle_positions(self.frame_steps)
 
     def penetration(self) -> Penetration:
-        """How far robots went into obstacles (colswarm.metrics.penetration)."""
+        """How far robots went into obstacles over the run (``colswarm.metrics.penetration``).
+
+        Returns
+        -------
+        colswarm.metrics.Penetration
+            The deepest overlap (d) and its step, the most robot centres
+            inside an obstacle at once; ``.warning()`` is the run summary's
+            warning line (None if no robot overlapped an obstacle).
+
+        Examples
+        --------
+        >>> from colswarm import Simulation, load_scenario
+        >>> sc = load_scenario("scenarios/stability.toml").resized(3, 3)
+        >>> p = Simulation(sc).run(steps=4).penetration()  # 40 d from the obstacle
+        >>> p.depth, p.depth_step, p.centres_inside, p.warning()
+        (0.0, -1, 0, None)
+        """
         return penetration(self.positions, self.frame_steps, self.metrics["step"],
                            self.metrics["min_obstacle_clearance"], self.scenario.obstacles,
                            self.obstacle_positions if self.scenario.moving else None)
@@ -311,9 +430,35 @@ def step_problem(k: int, control: Control, u: np.ndarray, bound: float,
 
 @dataclass(frozen=True)
 class State:
-    """The simulation at step k: positions p[k], the four terms of u[k] per robot
-    (each (N, 2)), the row of metrics.csv of state k by column name, and the
-    engine's contacts at p[k]."""
+    """The simulation at step k, as ``Simulation.state`` and ``step`` give it.
+
+    Attributes
+    ----------
+    k : int
+        The step.
+    positions : ndarray, shape (N, 2), float64
+        p[k], in world units (d).
+    control : colswarm.controller.Control
+        The four terms of u[k] of (9), each (N, 2), in d per step:
+        ``uf`` (formation, (13)), ``ug`` (target, (15)), ``uc`` (robot
+        repulsion, (17)), ``uo`` (obstacles, (26)); also as properties of
+        the state itself.
+    metrics : mapping of str to float
+        The row of metrics.csv of state k, by column name.
+    contacts : colswarm.world.Contacts
+        The engine's contacts at p[k]: ``robot_robot`` (pairs, 2) and
+        ``robot_obstacle`` (pairs, 2) index arrays.
+
+    Examples
+    --------
+    >>> from colswarm import Simulation, load_scenario
+    >>> sc = load_scenario("scenarios/stability.toml").resized(3, 3)
+    >>> st = Simulation(sc).state
+    >>> st.k, st.positions.shape, st.uo.shape, st.metrics["step"]
+    (0, (9, 2), (9, 2), 0.0)
+    >>> st.positions[0].tolist()   # robot 0: head rank x = 99, left file y = 190 + 1
+    [99.0, 191.0]
+    """
 
     k: int
     positions: np.ndarray
@@ -323,22 +468,71 @@ class State:
 
     @property
     def uf(self) -> np.ndarray:
+        """The formation term of u[k], (13): shape (N, 2), in d per step.
+
+        Examples
+        --------
+        >>> from colswarm import Simulation, load_scenario
+        >>> sc = load_scenario("scenarios/stability.toml").resized(3, 3)
+        >>> st = Simulation(sc).state   # the grid is exactly in formation at k = 0
+        >>> st.uf.shape, bool((st.uf == 0).all())
+        ((9, 2), True)
+        """
         return self.control.uf
 
     @property
     def ug(self) -> np.ndarray:
+        """The target term of u[k], (15): shape (N, 2), in d per step.
+
+        Examples
+        --------
+        >>> from colswarm import Simulation, load_scenario
+        >>> sc = load_scenario("scenarios/stability.toml").resized(3, 3)
+        >>> st = Simulation(sc).state   # the target xg = 400 lies ahead, in +x
+        >>> st.ug.shape, bool((st.ug[:, 0] > 0).all())
+        ((9, 2), True)
+        """
         return self.control.ug
 
     @property
     def uc(self) -> np.ndarray:
+        """The robot-robot repulsion term of u[k], (17): shape (N, 2), in d per step.
+
+        Examples
+        --------
+        >>> from colswarm import Simulation, load_scenario
+        >>> sc = load_scenario("scenarios/stability.toml").resized(3, 3)
+        >>> Simulation(sc).state.uc.shape
+        (9, 2)
+        """
         return self.control.uc
 
     @property
     def uo(self) -> np.ndarray:
+        """The obstacle term of u[k], (26): shape (N, 2), in d per step.
+
+        Examples
+        --------
+        >>> from colswarm import Simulation, load_scenario
+        >>> sc = load_scenario("scenarios/stability.toml").resized(3, 3)
+        >>> st = Simulation(sc).state   # the obstacle is 40 d ahead, beyond D = 10
+        >>> st.uo.shape, bool((st.uo == 0).all())
+        ((9, 2), True)
+        """
         return self.control.uo
 
     @property
     def u(self) -> np.ndarray:
+        """The whole step u[k] = uf + ug + uc + uo of (9): shape (N, 2), in d per step.
+
+        Examples
+        --------
+        >>> from colswarm import Simulation, load_scenario
+        >>> sc = load_scenario("scenarios/stability.toml").resized(3, 3)
+        >>> st = Simulation(sc).state
+        >>> bool((st.u == st.uf + st.ug + st.uc + st.uo).all())
+        True
+        """
         return self.control.u
 
 
@@ -684,8 +878,51 @@ class _Stepper:
 
 
 class Simulation:
-    """A scenario with its laws, controller and pymunk world, ready to run: all
-    at once (``run``) or step by step (``step``, ``steps``, ``state``, ``set``)."""
+    """A scenario with its laws, controller and pymunk world, ready to run.
+
+    All at once (``run``) or step by step (``step``, ``steps``, ``state``,
+    ``set``, then ``result``).  The robots start at the grid's reference
+    positions plus the scenario's seeded jitter.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        What to run (``load_scenario``, ``Scenario.with_overrides``).
+    pattern : {"a", "b", "c", "d", "e"}, optional
+        The paper's pattern (``colswarm.PATTERNS``), instead of
+        ``control.pattern``; folded into the scenario the result keeps.
+    contacts : {"detect", "resolve"}, optional
+        Instead of ``run.contacts``: "detect" counts contacts only (the
+        paper's ideal dynamics), "resolve" lets the engine push robots apart.
+    pipelined : bool
+        Overlap the engine step with the next controller evaluation (two
+        threads; the same records either way).
+    start_positions : ndarray, shape (N, 2), optional
+        Initial positions p[0] in d (e.g. a checkpoint's ``"p"`` to resume).
+    plain : bool
+        Use the plain numpy reference of the controller and metrics instead
+        of the compiled kernels (for tests; several times slower).
+    stability_every : int, optional
+        The stride E (steps) of the stability analysis for the step-by-step
+        interface (``run`` takes its own).
+
+    Raises
+    ------
+    ScenarioError
+        For a pattern or contact mode that is not one, or parameters that
+        make a law degenerate, naming the field.
+
+    Examples
+    --------
+    >>> from colswarm import Simulation, load_scenario
+    >>> sc = load_scenario("scenarios/stability.toml").resized(3, 3)
+    >>> sim = Simulation(sc, pattern="a", contacts="resolve")
+    >>> sim.scenario.control.pattern, sim.contacts_mode, sim.laws.label, sim.k
+    ('a', 'resolve', '(a) conventional', 0)
+    >>> r = sim.run(steps=4)
+    >>> r.scenario.control.pattern, r.positions.shape   # frames at k = 0, 2, 4
+    ('a', (3, 9, 2))
+    """
 
     def __init__(self, scenario: Scenario, pattern: str | None = None, contacts: str | None = None,
                  pipelined: bool = True, start_positions: np.ndarray | None = None,
@@ -735,33 +972,130 @@ class Simulation:
 
     @property
     def k(self) -> int:
-        """The current step."""
+        """The current step k of the step-by-step interface (0 before the first step).
+
+        Examples
+        --------
+        >>> from colswarm import Simulation, load_scenario
+        >>> sim = Simulation(load_scenario("scenarios/stability.toml").resized(3, 3))
+        >>> before = sim.k
+        >>> _ = sim.step()
+        >>> before, sim.k
+        (0, 1)
+        >>> sim.close()
+        """
         return self._stepper.k if self._stepper is not None else 0
 
     @property
     def state(self) -> State:
-        """The state at the current step k (its metrics row is computed on first use)."""
+        """The State at the current step k (its metrics row is computed on first use).
+
+        Examples
+        --------
+        >>> from colswarm import Simulation, load_scenario
+        >>> sim = Simulation(load_scenario("scenarios/stability.toml").resized(3, 3))
+        >>> st = sim.state
+        >>> st.k, st.positions.shape, st.metrics["step"]
+        (0, (9, 2), 0.0)
+        >>> st.positions[:3, 1].tolist()   # the head rank's files, y = 190 + 1, 190, 190 - 1
+        [191.0, 190.0, 189.0]
+        >>> sim.close()
+        """
         return self._live().state()
 
     def step(self) -> State:
-        """One step k -> k + 1; returns the new state.  Diverged (the message
-        says the step, the robot and the term) if u[k] is not finite or too
-        large, and from then on."""
+        """One step k -> k + 1: command p[k + 1] = p[k] + u[k] and return the new state.
+
+        Returns
+        -------
+        State
+            The state at k + 1 (positions (N, 2) in d, u[k + 1]'s terms,
+            its metrics row, contacts).
+
+        Raises
+        ------
+        Diverged
+            If u[k] is not finite or too large (the message says the step,
+            the robot and the term), and at every later call.
+
+        Examples
+        --------
+        >>> from colswarm import Simulation, load_scenario
+        >>> sim = Simulation(load_scenario("scenarios/stability.toml").resized(3, 3))
+        >>> p0, u0 = sim.state.positions.copy(), sim.state.u.copy()
+        >>> st = sim.step()
+        >>> st.k, st.metrics["step"]
+        (1, 1.0)
+        >>> bool(abs(st.positions - (p0 + u0)).max() < 1e-9)   # detect mode: the integrator
+        True
+        >>> sim.close()
+        """
         self._live().advance()
         return self.state
 
     def steps(self, count: int) -> Iterator[State]:
-        """``count`` steps, yielding the state after each."""
+        """Take ``count`` steps, yielding the state after each.
+
+        Parameters
+        ----------
+        count : int
+            How many steps (k -> k + count).
+
+        Yields
+        ------
+        State
+            The state at k + 1, k + 2, ..., k + count.
+
+        Raises
+        ------
+        Diverged
+            As ``step``.
+
+        Examples
+        --------
+        >>> from colswarm import Simulation, load_scenario
+        >>> with Simulation(load_scenario("scenarios/stability.toml").resized(3, 3)) as sim:
+        ...     [st.k for st in sim.steps(3)] + [st.k for st in sim.steps(2)]
+        [1, 2, 3, 4, 5]
+        """
         for _ in range(count):
             yield self.step()
 
     def set(self, key: str, value: object) -> None:
-        """Change a scenario parameter by dotted name (``control.pattern``,
-        ``obstacles.0.ko``, ...) from the current step on: u[k] and every later
-        step use it.  Validated like ``--set`` (ScenarioError naming the field);
-        fields that shape the world (formation.*, robot.*, run.contacts,
-        run.substeps, an obstacle's x, y, radius) cannot change.  Recorded in
-        RunResult.changes (the manifest's "changes") with the step."""
+        """Change a scenario parameter by dotted name from the current step on.
+
+        u[k] and every later step use it.  Recorded in ``RunResult.changes``
+        (the manifest's "changes") with the step.
+
+        Parameters
+        ----------
+        key : str
+            A dotted scenario field (``control.pattern``, ``obstacles.0.ko``,
+            ``control.theta_s``, ...).  Fields that shape the world
+            (formation.*, robot.*, run.contacts, run.substeps, an
+            obstacle's x, y, radius, ...) cannot change.
+        value : object
+            Its new value, validated like ``--set`` (in the field's unit).
+
+        Raises
+        ------
+        ScenarioError
+            For a bad value, an unknown or a fixed field, naming the field.
+
+        Examples
+        --------
+        >>> from colswarm import Simulation, load_scenario
+        >>> sim = Simulation(load_scenario("scenarios/stability.toml").resized(3, 3), pattern="a")
+        >>> _ = list(sim.steps(2))
+        >>> sim.set("control.pattern", "e")
+        >>> sim.laws.label, sim.result().changes
+        ('(e) proposed 1 + 2', [{'step': 2, 'key': 'control.pattern', 'value': 'e'}])
+        >>> sim.set("formation.ranks", 4)
+        Traceback (most recent call last):
+        ...
+        colswarm.config.ScenarioError: set: formation.ranks: fixed once the world is built ...
+        >>> sim.close()
+        """
         fixed = key.startswith(_FIXED) or (
             key.startswith("obstacles.") and key.rsplit(".", 1)[-1] in _FIXED_OBSTACLE) or (
             key.startswith("forest.") and key.rsplit(".", 1)[-1] not in ("ko", "sigma_o"))
@@ -777,15 +1111,46 @@ class Simulation:
         st.changes.append({"step": st.k, "key": key, "value": value})
 
     def result(self) -> RunResult:
-        """What the stepper has stepped so far, as a RunResult (for write_run or
-        the plots): frames every run.record_every steps and the current one."""
+        """What the step-by-step interface has stepped so far, as a RunResult.
+
+        For ``write_run`` or the plots: frames every ``run.record_every``
+        steps and the current one; the metrics of every step k = 0..k now.
+
+        Returns
+        -------
+        RunResult
+            ``status`` "complete" (or "diverged" after a Diverged step),
+            ``steps_done`` the current k, ``positions`` (frames, N, 2).
+
+        Examples
+        --------
+        >>> from colswarm import Simulation, load_scenario
+        >>> sc = load_scenario("scenarios/stability.toml").resized(3, 3)  # record_every = 2
+        >>> with Simulation(sc) as sim:
+        ...     _ = list(sim.steps(5))
+        ...     r = sim.result()
+        >>> r.status, r.steps_done, r.frame_steps.tolist(), r.positions.shape
+        ('complete', 5, [0, 2, 4, 5], (4, 9, 2))
+        """
         st = self._live()
         st.record()
         status = "diverged" if st.failed else "complete"
         return st.result(status, st.failed or "", time.perf_counter() - self._t_created)
 
     def close(self) -> None:
-        """End the engine thread of the stepper (run() ends its own)."""
+        """End the engine thread of the step-by-step interface (``run`` ends its own).
+
+        A Simulation is also a context manager that closes on exit.
+
+        Examples
+        --------
+        >>> from colswarm import Simulation, load_scenario
+        >>> sim = Simulation(load_scenario("scenarios/stability.toml").resized(3, 3))
+        >>> _ = sim.step()
+        >>> sim.close()
+        >>> sim.result().steps_done   # what was stepped stays readable
+        1
+        """
         if self._stepper is not None:
             self._stepper.close()
 
@@ -809,19 +1174,73 @@ class Simulation:
         resume: dict[str, np.ndarray] | None = None,
         stop: Callable[[], bool] | None = None,
     ) -> RunResult:
-        """Run K steps (default: the scenario's) from the first state.
-        ``on_frame(k, p)``, if given, is called for every recorded frame (used by
-        the video writer).  With ``stability_every = E`` the spectrum of A[k]
-        (colswarm.stability) is computed at every E-th step and returned as
-        ``RunResult.stability``.
+        """Run K steps from the first state and return the records.
 
-        Checkpoints: ``checkpoint(state)`` is called with the full state at the
-        top of a step, every ``checkpoint_every`` steps or ``checkpoint_seconds``
-        of wall time, and when ``stop()`` returns True (then the run ends there,
-        interrupted).  ``resume=state`` continues from such a state (the
-        Simulation must have been built with ``start_positions=state["p"]``) and
-        gives the same records as an uninterrupted run, bit for bit, in detect
-        mode."""
+        At every step k = 0..K the metrics of p[k] are recorded; a divergence
+        or an interruption ends the run early (its status says which), it
+        does not raise.
+
+        Parameters
+        ----------
+        steps : int, optional
+            K, the number of steps (default: ``run.steps``).
+        record_every : int, optional
+            Keep every K-th position frame (default: ``run.record_every``);
+            the last state is always kept.
+        progress : bool
+            Show a tqdm progress bar.
+        on_frame : callable, optional
+            ``on_frame(k, p)`` for every recorded frame, p (N, 2) in d (the
+            video writer uses it).
+        stability_every : int, optional
+            E: the spectrum of A[k] (``colswarm.stability``) at every E-th
+            step, in ``RunResult.stability``.
+        checkpoint : callable, optional
+            ``checkpoint(state)`` is called with the full state (a dict of
+            arrays) at the top of a step, every ``checkpoint_every`` steps or
+            ``checkpoint_seconds`` of wall time, and when ``stop()`` returns
+            True.
+        checkpoint_every : int, optional
+            Steps between checkpoints.
+        checkpoint_seconds : float, optional
+            Seconds of wall time between checkpoints.
+        resume : dict of ndarray, optional
+            A checkpoint's state to continue from (the Simulation must have
+            been built with ``start_positions=state["p"]``): the same
+            records as an uninterrupted run, bit for bit, in detect mode.
+        stop : callable, optional
+            ``stop()`` is asked before each step; True ends the run there,
+            "interrupted" (after a last checkpoint).
+
+        Returns
+        -------
+        RunResult
+            ``positions`` (frames, N, 2) in d, ``metrics`` (K + 1 rows),
+            ``stability`` (one row per analysed step) or None, ``status``
+            "complete", "diverged" or "interrupted".
+
+        Raises
+        ------
+        RuntimeError
+            If this Simulation was already stepped (``step``/``steps``).
+
+        Examples
+        --------
+        >>> from colswarm import Simulation, load_scenario
+        >>> sc = load_scenario("scenarios/stability.toml").resized(3, 3)
+        >>> r = Simulation(sc).run(steps=6, record_every=3, stability_every=2)
+        >>> r.status, r.frame_steps.tolist(), len(r.metrics), r.stability["step"].tolist()
+        ('complete', [0, 3, 6], 7, [0.0, 2.0, 4.0, 6.0])
+        >>> states = []
+        >>> r = Simulation(sc).run(steps=6, checkpoint=states.append, checkpoint_every=100,
+        ...                        stop=lambda: True)
+        >>> r.status, r.message, r.steps_done, int(states[0]["k"])
+        ('interrupted', 'interrupted after step 0', 0, 1)
+
+        (Step 0 -> 1 was taken, then ``stop()`` ended the run: its records
+        hold state 0, the checkpoint the top of step 1, where a resumed run
+        goes on.)
+        """
         if self._stepper is not None:
             raise RuntimeError("run() starts from the first state: this Simulation was already "
                                "stepped (use step()/steps() and result(), or a new Simulation)")

@@ -80,6 +80,46 @@ RELATIVE = ("formation_error_mean_end_no_obstacles", "formation_error_mean_end_e
 
 @dataclass(frozen=True)
 class SweepCase:
+    """One case of a sweep: a pattern and one combination of the axes (or a listed case).
+
+    Attributes
+    ----------
+    id : str
+        Its folder name under ``OUT/cases/`` (pattern and parameters).
+    pattern : str
+        "a" .. "e".
+    params : dict
+        Its dotted overrides (axes or listed fields, and ``formation.seed``).
+    scenario : dict
+        The resolved scenario (``Scenario.to_dict``).
+    twin : str
+        The id of its no-obstacle twin (``Sweep.twins``); "" if it has no
+        obstacles.
+
+    Examples
+    --------
+    >>> from colswarm.sweep import load_sweep
+    >>> import os, tempfile
+    >>> from pathlib import Path
+    >>> folder = Path(tempfile.mkdtemp())
+    >>> base = os.path.abspath("scenarios/stability.toml")   # 40 d before one obstacle
+    >>> _ = (folder / "s.toml").write_text(f'''
+    ... base = "{base}"
+    ... patterns = ["a", "e"]
+    ... [overrides]
+    ... "formation.ranks" = 3
+    ... "formation.files" = 3
+    ... "run.steps" = 4
+    ... [axes]
+    ... "obstacles.0.ko" = [1000.0, 2000.0]
+    ... ''')
+    >>> case = load_sweep(folder / "s.toml").cases[0]
+    >>> case.id, case.pattern, case.params, case.twin
+    ('a__obstacles.0.ko=1000.0', 'a', {'obstacles.0.ko': 1000.0}, 'a')
+    >>> case.scenario["formation"]["ranks"], case.scenario["obstacles"][0]["ko"]
+    (3, 1000.0)
+    """
+
     id: str
     pattern: str
     params: dict[str, Any]  # the dotted overrides of this case (axes or listed), and the seed
@@ -87,7 +127,39 @@ class SweepCase:
     twin: str = ""  # the id of its no-obstacle twin (Sweep.twins); "" if it has no obstacles
 
     def key(self, stability_every: int | None) -> str:
-        """The content key its run folder must record to be reused (colswarm.records)."""
+        """The content key its run folder must record to be reused (``colswarm.records.run_key``).
+
+        Parameters
+        ----------
+        stability_every : int or None
+            The stability stride the case runs with (part of the key).
+
+        Returns
+        -------
+        str
+            A hex digest of the scenario, the steps, strides and code version.
+
+        Examples
+        --------
+        >>> from colswarm.sweep import load_sweep
+        >>> import os, tempfile
+        >>> from pathlib import Path
+        >>> folder = Path(tempfile.mkdtemp())
+        >>> base = os.path.abspath("scenarios/stability.toml")   # 40 d before one obstacle
+        >>> _ = (folder / "s.toml").write_text(f'''
+        ... base = "{base}"
+        ... patterns = ["a", "e"]
+        ... [overrides]
+        ... "formation.ranks" = 3
+        ... "formation.files" = 3
+        ... "run.steps" = 4
+        ... [axes]
+        ... "obstacles.0.ko" = [1000.0, 2000.0]
+        ... ''')
+        >>> a, b = load_sweep(folder / "s.toml").cases[:2]
+        >>> a.key(None) == a.key(None), a.key(None) == a.key(10), a.key(None) == b.key(None)
+        (True, False, False)
+        """
         from .records import run_key
 
         return run_key(Scenario.from_dict(self.scenario), stability_every=stability_every)
@@ -95,6 +167,48 @@ class SweepCase:
 
 @dataclass(frozen=True)
 class Sweep:
+    """A sweep file, read and resolved: its cases and their no-obstacle twins.
+
+    Attributes
+    ----------
+    name : str
+        The sweep's name (default: the file's stem).
+    cases : tuple of SweepCase
+        Every (pattern, seed, combination) case, each a resolved scenario.
+    param_names : tuple of str
+        The parameter columns of results.csv: every override, axis or
+        listed field, and the seed.
+    stability_every : int or None
+        The stability stride (steps), None for no analysis.
+    twins : tuple of SweepCase
+        One run without obstacles per distinct non-obstacle configuration
+        of the cases (``OUT/twins/<id>/``), the reference of the
+        ``*_no_obstacles`` columns.
+
+    Examples
+    --------
+    >>> from colswarm.sweep import load_sweep
+    >>> import os, tempfile
+    >>> from pathlib import Path
+    >>> folder = Path(tempfile.mkdtemp())
+    >>> base = os.path.abspath("scenarios/stability.toml")   # 40 d before one obstacle
+    >>> _ = (folder / "s.toml").write_text(f'''
+    ... base = "{base}"
+    ... patterns = ["a", "e"]
+    ... [overrides]
+    ... "formation.ranks" = 3
+    ... "formation.files" = 3
+    ... "run.steps" = 4
+    ... [axes]
+    ... "obstacles.0.ko" = [1000.0, 2000.0]
+    ... ''')
+    >>> sw = load_sweep(folder / "s.toml")
+    >>> len(sw.cases), [t.id for t in sw.twins]     # 2 patterns x 2 ko; a twin per pattern
+    (4, ['a', 'e'])
+    >>> sw.param_names
+    ('formation.ranks', 'formation.files', 'run.steps', 'obstacles.0.ko')
+    """
+
     name: str
     cases: tuple[SweepCase, ...]
     param_names: tuple[str, ...]  # the results.csv columns: every override, axis or listed field
@@ -199,9 +313,57 @@ def _case_id(pattern: str, params: dict[str, Any]) -> str:
 
 
 def load_sweep(path: Path) -> Sweep:
-    """Read and validate a sweep file and resolve every case (each one validated
-    like a scenario file): nothing is created, so a caller can refuse a bad sweep
-    before making any folder."""
+    """Read and validate a sweep file and resolve every case, each validated like a scenario file.
+
+    Nothing is created, so a caller can refuse a bad sweep before making any
+    folder.  The file's format is in this module's docstring.
+
+    Parameters
+    ----------
+    path : path
+        The sweep file (TOML); its ``base`` is relative to it.
+
+    Returns
+    -------
+    Sweep
+        Its cases (patterns x seeds x the product of the axes, or the
+        listed cases) and their no-obstacle twins.
+
+    Raises
+    ------
+    ScenarioError
+        One line naming the file and the key: an unknown key, a bad range,
+        more than MAX_CASES cases, or a case that is not a valid scenario.
+
+    Examples
+    --------
+    >>> from colswarm.sweep import load_sweep
+    >>> import os, tempfile
+    >>> from pathlib import Path
+    >>> folder = Path(tempfile.mkdtemp())
+    >>> base = os.path.abspath("scenarios/stability.toml")   # 40 d before one obstacle
+    >>> _ = (folder / "s.toml").write_text(f'''
+    ... base = "{base}"
+    ... patterns = ["a", "e"]
+    ... [overrides]
+    ... "formation.ranks" = 3
+    ... "formation.files" = 3
+    ... "run.steps" = 4
+    ... [axes]
+    ... "obstacles.0.ko" = [1000.0, 2000.0]
+    ... ''')
+    >>> sw = load_sweep(folder / "s.toml")
+    >>> sw.name, [c.id for c in sw.cases][:2]
+    ('s', ['a__obstacles.0.ko=1000.0', 'e__obstacles.0.ko=1000.0'])
+    >>> _ = (folder / "bad.toml").write_text(f'''
+    ... base = "{base}"
+    ... paterns = ["a"]
+    ... ''')
+    >>> load_sweep(folder / "bad.toml")
+    Traceback (most recent call last):
+    ...
+    colswarm.config.ScenarioError: .../bad.toml: paterns: unknown key (allowed: name, ...)
+    """
     path = Path(path)
     data = read_toml(path, "sweep file")
     where = str(path)
@@ -410,14 +572,85 @@ def _counts(labels: list[str]) -> dict[str, int]:
 def run_sweep(sweep: Sweep | Path | str, out: Path, workers: int | None, scheduler: str | None,
               progress: bool = True, twins: bool = True,
               rank: str | None = None) -> dict[str, Any]:
-    """Run the cases of ``sweep`` (a Sweep or a sweep file) that ``out`` holds no
-    reusable run of, on Dask, and (``twins``) each case's no-obstacle twin into
-    ``OUT/twins/<id>/``; write ``OUT/results.csv``, ``OUT/sweep.json`` and
-    ``OUT/summary.md`` (the cases ranked by ``rank``, default DEFAULT_RANK, with
-    ``OUT/summary.png``).  Raises SchedulerError (colswarm.parallel) for a
-    scheduler that cannot be reached and OutputError (colswarm.records) for an
-    ``out`` that cannot be written, in both cases before creating anything;
-    ValueError for an unknown ``rank``."""
+    """Run a sweep's cases on Dask and write its results, reusing runs made from the same inputs.
+
+    Every case that ``out`` holds no reusable run of (by content key) runs
+    into ``OUT/cases/<id>/``, and (``twins``) each case's no-obstacle twin
+    into ``OUT/twins/<id>/``; then ``OUT/results.csv`` (a row per case),
+    ``OUT/sweep.json`` (the counts below) and ``OUT/summary.md`` (the cases
+    ranked by ``rank``, with ``OUT/summary.png``).
+
+    Parameters
+    ----------
+    sweep : Sweep or path
+        A Sweep (``load_sweep``) or a sweep file.
+    out : path
+        The output folder (created; locked while the sweep runs).
+    workers : int or None
+        Worker processes of the local Dask cluster (default: one per core);
+        not used with ``scheduler``.
+    scheduler : str or None
+        An existing Dask scheduler's address or scheduler JSON file.
+    progress : bool
+        Show a progress bar.
+    twins : bool
+        Also run each case's no-obstacle twin (the ``*_excess`` columns).
+    rank : str, optional
+        The results column summary.md ranks by (default
+        ``DEFAULT_RANK``, or the plain end error without twins).
+
+    Returns
+    -------
+    dict
+        ``name``, ``cases``, ``ran``, ``reused``, ``twins``, ``twins_ran``,
+        ``failed`` (ids of cases that did not complete), ``rank``,
+        ``wall_s`` (seconds) and the Dask overhead.
+
+    Raises
+    ------
+    colswarm.parallel.SchedulerError
+        For a scheduler that cannot be reached, before creating anything.
+    colswarm.records.OutputError
+        For an ``out`` that cannot be written, before creating anything.
+    ValueError
+        For an unknown ``rank`` or ``workers`` < 1.
+
+    Examples
+    --------
+    A one-worker Dask cluster in this process (a real run would use the
+    default local cluster, ``scheduler=None``):
+
+    >>> from distributed import LocalCluster
+    >>> from colswarm.sweep import run_sweep
+    >>> import os, tempfile
+    >>> from pathlib import Path
+    >>> folder = Path(tempfile.mkdtemp())
+    >>> base = os.path.abspath("scenarios/stability.toml")   # 40 d before one obstacle
+    >>> _ = (folder / "s.toml").write_text(f'''
+    ... base = "{base}"
+    ... patterns = ["a", "e"]
+    ... [overrides]
+    ... "formation.ranks" = 3
+    ... "formation.files" = 3
+    ... "run.steps" = 4
+    ... [axes]
+    ... "obstacles.0.ko" = [1000.0, 2000.0]
+    ... ''')
+    >>> with LocalCluster(n_workers=1, processes=False, dashboard_address=":0",
+    ...                   silence_logs=40) as cluster:
+    ...     first = run_sweep(folder / "s.toml", folder / "out", None,
+    ...                       cluster.scheduler_address, progress=False)
+    ...     again = run_sweep(folder / "s.toml", folder / "out", None,
+    ...                       cluster.scheduler_address, progress=False)
+    >>> first["cases"], first["ran"], first["twins_ran"], first["failed"]
+    (4, 4, 2, [])
+    >>> again["ran"], again["reused"]      # the same inputs: every run reused
+    (0, 4)
+    >>> sorted(os.listdir(folder / "out" / "cases"))[:1]
+    ['a__obstacles.0.ko=1000.0']
+    >>> len(open(folder / "out" / "results.csv").readlines())   # a header and 4 cases
+    5
+    """
     from contextlib import ExitStack
 
     from .parallel import Batch, dask_client

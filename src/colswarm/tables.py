@@ -49,11 +49,19 @@ class Table(np.ndarray):
     columns : sequence of str
         The column names, in order (e.g. ``colswarm.metrics.COLUMNS``).
 
+    Raises
+    ------
+    ValueError
+        If ``data`` is not (rows, len(columns)).
+
     Examples
     --------
+    >>> from colswarm import Table
     >>> t = Table([[0, 2.0], [1, 3.0]], ["step", "x"])
-    >>> t["x"].tolist(), "x" in t.columns, t.names()
-    ([2.0, 3.0], True, ('step', 'x'))
+    >>> t["x"].tolist(), "x" in t.columns, t.names(), t.shape
+    ([2.0, 3.0], True, ('step', 'x'), (2, 2))
+    >>> t[["x"]].columns, t[1].tolist(), float(t.sum())   # plain arrays from slices and sums
+    (('x',), [1.0, 3.0], 6.0)
     """
 
     columns: tuple[str, ...]
@@ -83,11 +91,49 @@ class Table(np.ndarray):
         return (Table, (np.asarray(self).view(np.ndarray).copy(), self.columns))
 
     def names(self) -> tuple[str, ...]:
-        """The column names, in order (the same as ``columns``)."""
+        """The column names, in order (the same as ``columns``).
+
+        Returns
+        -------
+        tuple of str
+
+        Examples
+        --------
+        >>> from colswarm import Table
+        >>> Table([[0.0, 1.0]], ["step", "Vg"]).names()
+        ('step', 'Vg')
+        """
         return self.columns
 
     def index(self, name: str) -> int:
-        """The position of column ``name``; KeyError listing the valid names if none."""
+        """The position of column ``name``.
+
+        Parameters
+        ----------
+        name : str
+            A column name.
+
+        Returns
+        -------
+        int
+            Its index, 0-based (``t[:, t.index(name)]`` is the column).
+
+        Raises
+        ------
+        KeyError
+            Listing the valid names, if ``name`` is none of them.
+
+        Examples
+        --------
+        >>> from colswarm import Table
+        >>> t = Table([[0.0, 1.0]], ["step", "Vg"])
+        >>> t.index("Vg")
+        1
+        >>> t.index("vg")
+        Traceback (most recent call last):
+        ...
+        KeyError: "no column 'vg'; the columns are: step, Vg"
+        """
         try:
             return self.columns.index(name)
         except ValueError:
@@ -105,23 +151,64 @@ class Table(np.ndarray):
         return out
 
     def as_dict(self) -> dict[str, np.ndarray]:
-        """The columns as {name: (rows,) array}, in order."""
+        """The columns as {name: (rows,) array}, in order.
+
+        Returns
+        -------
+        dict of str to ndarray, shape (rows,)
+            Views of the columns (plain float64 arrays).
+
+        Examples
+        --------
+        >>> from colswarm import Table
+        >>> d = Table([[0.0, 1.5], [1.0, 2.5]], ["step", "Vg"]).as_dict()
+        >>> list(d), d["Vg"].tolist()
+        (['step', 'Vg'], [1.5, 2.5])
+        """
         plain = np.asarray(self).view(np.ndarray)
         return {c: plain[:, i] for i, c in enumerate(self.columns)}
 
     def items(self) -> Iterator[tuple[str, np.ndarray]]:
-        """(name, column) pairs, in order."""
+        """(name, column) pairs, in order.
+
+        Returns
+        -------
+        iterator of (str, ndarray of shape (rows,))
+
+        Examples
+        --------
+        >>> from colswarm import Table
+        >>> [(n, c.tolist()) for n, c in Table([[0.0, 1.5]], ["step", "Vg"]).items()]
+        [('step', [0.0]), ('Vg', [1.5])]
+        """
         return iter(self.as_dict().items())
 
     def to_dataframe(self, index: str | None = "step") -> Any:
-        """The table as a pandas DataFrame (pandas is the optional extra
-        ``colswarm[data]``; ImportError saying so if it is missing).
+        """The table as a pandas DataFrame (pandas: the optional extra ``colswarm[data]``).
 
         Parameters
         ----------
         index : str or None
             The column to use as the index (default ``step``, as an integer
             index); None for a plain range index.
+
+        Returns
+        -------
+        pandas.DataFrame
+            (rows, len(columns)), or one column fewer with the index.
+
+        Raises
+        ------
+        ImportError
+            Without pandas, saying how to install it.
+
+        Examples
+        --------
+        >>> from colswarm import Table
+        >>> t = Table([[0.0, 1.5], [1.0, 2.5]], ["step", "Vg"])
+        >>> df = t.to_dataframe()
+        >>> df.index.tolist(), df.columns.tolist(), t.to_dataframe(index=None).shape
+        ([0, 1], ['Vg'], (2, 2))
         """
         pd = _pandas()
         df = pd.DataFrame(self.as_dict())

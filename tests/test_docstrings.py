@@ -1,0 +1,260 @@
+"""The public Python API is documented: every name of ``colswarm.__all__``, the
+public methods and properties of those classes (and of the types they hand
+out: Pattern, Laws, Penetration), and the entry points the README names
+(plots, sweeps, tuning, Table 2, ``expr.number``) has a numpydoc docstring --
+a one-line summary, a Parameters section naming every parameter of its
+signature, Returns (or Yields) where it returns something, and an Examples
+section -- and its examples pass as doctests.
+
+The list is built from ``colswarm.__all__`` and the classes' own members, so a
+public function added to ``__all__`` (or a method added to one of these
+classes) without such a docstring fails ``test_documented``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import doctest
+import importlib
+import inspect
+import re
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+
+import colswarm
+
+from .conftest import ROOT
+
+#: the entry points the README's "Python API" section names, beside colswarm.__all__
+ENTRY_POINTS = [
+    "colswarm.plots.plot_runs", "colswarm.plots.figures", "colswarm.plots.PlotOptions",
+    "colswarm.sweep.load_sweep", "colswarm.sweep.run_sweep", "colswarm.sweep.Sweep",
+    "colswarm.sweep.SweepCase",
+    "colswarm.tune.load_study", "colswarm.tune.run_tune", "colswarm.tune.Study",
+    "colswarm.expr.number", "colswarm.table2.run_table2",
+    # the types that public results hold: PATTERNS's values, RunResult.laws,
+    # RunResult.penetration()
+    "colswarm.patterns.Pattern", "colswarm.patterns.Laws", "colswarm.metrics.Penetration",
+]
+SECTIONS = ("Parameters", "Returns", "Yields", "Raises", "Warns", "Attributes", "Examples",
+            "Notes", "See Also", "Other Parameters", "References")
+
+
+def _resolve(dotted: str) -> Any:
+    module, name = dotted.rsplit(".", 1)
+    return getattr(importlib.import_module(module), name)
+
+
+def _members(cls: type) -> Iterator[tuple[str, Any]]:
+    """The public methods and properties a class defines itself (not those it
+    inherits from ndarray, Exception or object; not dataclass fields)."""
+    for name, attr in vars(cls).items():
+        if name.startswith("_"):
+            continue
+        if isinstance(attr, (staticmethod, classmethod)):
+            yield name, attr.__func__
+        elif isinstance(attr, property) or inspect.isfunction(attr):
+            yield name, attr
+
+
+def public_objects() -> dict[str, Any]:
+    """{dotted name: object} of everything that must be documented."""
+    top = [(f"colswarm.{n}", getattr(colswarm, n)) for n in colswarm.__all__]
+    out: dict[str, Any] = {}
+    for name, obj in top + [(d, _resolve(d)) for d in ENTRY_POINTS]:
+        if not (inspect.isclass(obj) or callable(obj)):
+            continue  # data (PATTERNS): its values' type is listed (Pattern)
+        out[name] = obj
+        if inspect.isclass(obj):
+            for m, attr in _members(obj):
+                out[f"{name}.{m}"] = attr
+    return out
+
+
+PUBLIC = public_objects()
+
+
+def sections(doc: str) -> dict[str, list[str]]:
+    """A cleaned docstring's numpydoc sections: {header: its lines}; the text
+    before the first header is under "" (a header is a known name underlined
+    by dashes of its length)."""
+    lines = doc.splitlines()
+    out: dict[str, list[str]] = {"": []}
+    current = ""
+    i = 0
+    while i < len(lines):
+        line = lines[i]
+        nxt = lines[i + 1] if i + 1 < len(lines) else ""
+        if line.strip() in SECTIONS and re.fullmatch(r"-{3,}", nxt.strip()) \
+                and len(nxt.strip()) == len(line.strip()):
+            current = line.strip()
+            out[current] = []
+            i += 2
+            continue
+        out[current].append(line)
+        i += 1
+    return out
+
+
+def documented_names(lines: list[str]) -> set[str]:
+    """The names a Parameters/Attributes section documents: its unindented
+    ``name : type`` (or ``a, b : type``, or a bare ``name``) lines."""
+    names: set[str] = set()
+    for line in lines:
+        if not line.strip() or line[0].isspace():
+            continue
+        head = line.split(" : ", 1)[0]
+        names.update(n.strip().lstrip("*") for n in head.split(","))
+    return names
+
+
+def _own_doc(obj: Any) -> str | None:
+    doc = vars(obj).get("__doc__") if inspect.isclass(obj) else obj.__doc__
+    return inspect.cleandoc(doc) if doc else None
+
+
+def _signature(obj: Any) -> inspect.Signature | None:
+    if inspect.isclass(obj) and issubclass(obj, BaseException):
+        return None  # an exception takes its message
+    try:
+        return inspect.signature(obj)
+    except (TypeError, ValueError):
+        return None
+
+
+def problems(obj: Any, name: str) -> list[str]:
+    """What the docstring of ``obj`` lacks, as messages (empty: documented)."""
+    doc = _own_doc(obj)
+    if not doc:
+        return [f"{name}: no docstring"]
+    if inspect.isclass(obj) and doc.startswith(obj.__name__ + "("):
+        return [f"{name}: only the signature dataclass writes as its docstring"]
+    out = []
+    secs = sections(doc)
+    intro = secs[""]
+    if not intro or not intro[0].strip():
+        out.append(f"{name}: no summary line")
+    elif len(intro) > 1 and intro[1].strip():
+        out.append(f"{name}: the summary is more than one line")
+    fn = obj.fget if isinstance(obj, property) else obj
+    sig = None if isinstance(obj, property) else _signature(fn)
+    if sig is not None:
+        params = [p for p, v in sig.parameters.items() if p not in ("self", "cls")
+                  and v.kind not in (v.VAR_POSITIONAL, v.VAR_KEYWORD)]
+        if inspect.isclass(obj) and dataclasses.is_dataclass(obj):
+            listed = documented_names(secs.get("Parameters", []) + secs.get("Attributes", []))
+        else:
+            listed = documented_names(secs.get("Parameters", []))
+        missing = [p for p in params if p not in listed]
+        if missing:
+            out.append(f"{name}: Parameters does not document {', '.join(missing)}")
+        if not inspect.isclass(obj) and sig.return_annotation not in (None, "None",
+                                                                      inspect.Signature.empty):
+            if not (secs.get("Returns") or secs.get("Yields")):
+                out.append(f"{name}: returns {sig.return_annotation} but has no Returns section")
+    if not any(line.lstrip().startswith(">>> ") for line in secs.get("Examples", [])):
+        out.append(f"{name}: no Examples section with an example")
+    return out
+
+
+def test_the_list_covers_the_api():
+    """The names the README's Python API section promises are on the list."""
+    for name in ("colswarm.Simulation.run", "colswarm.Simulation.step",
+                 "colswarm.Simulation.steps", "colswarm.Simulation.state",
+                 "colswarm.Simulation.set", "colswarm.Simulation.result",
+                 "colswarm.RunResult.column", "colswarm.RunResult.to_dataframe",
+                 "colswarm.Scenario.with_overrides", "colswarm.Scenario.resized",
+                 "colswarm.Table.to_dataframe", "colswarm.load_run", "colswarm.write_run",
+                 "colswarm.load_scenario", "colswarm.plots.plot_runs",
+                 "colswarm.sweep.run_sweep", "colswarm.sweep.load_sweep",
+                 "colswarm.tune.run_tune", "colswarm.Diverged"):
+        assert name in PUBLIC
+    assert len(PUBLIC) > 60
+
+
+@pytest.mark.parametrize("name", sorted(PUBLIC))
+def test_documented(name):
+    assert problems(PUBLIC[name], name) == []
+
+
+def test_the_check_finds_what_is_missing():
+    """The checker itself: an undocumented function, a stale Parameters section,
+    a missing Returns or Examples section are each reported."""
+
+    def bare(x: int) -> int:
+        return x
+
+    def stale(x: int, y: int) -> int:
+        """Add.
+
+        Parameters
+        ----------
+        x : int
+            A number.
+
+        Returns
+        -------
+        int
+
+        Examples
+        --------
+        >>> 1
+        1
+        """
+        return x + y
+
+    def no_returns(x: int) -> int:
+        """Add.
+        Two lines of summary.
+
+        Parameters
+        ----------
+        x : int
+
+        Examples
+        --------
+        Nothing to run.
+        """
+        return x
+
+    @dataclasses.dataclass
+    class Auto:
+        a: int
+
+    assert problems(bare, "bare") == ["bare: no docstring"]
+    assert problems(stale, "stale") == ["stale: Parameters does not document y"]
+    assert problems(no_returns, "r") == [
+        "r: the summary is more than one line",
+        "r: returns <class 'int'> but has no Returns section",
+        "r: no Examples section with an example"]
+    assert problems(Auto, "Auto") == ["Auto: only the signature dataclass writes as its docstring"]
+    assert documented_names(["a, b : float", "    a description : not a name", "c"]) == {
+        "a", "b", "c"}
+
+
+@pytest.mark.parametrize("name", sorted(PUBLIC))
+def test_examples_pass(name, monkeypatch, capsys):
+    """The examples of ``name``'s docstring, run as a doctest on their own (each
+    imports what it uses, as a reader copying it would), from the repository
+    root (they read scenarios/) and writing only into temporary folders."""
+    monkeypatch.chdir(ROOT)
+    obj = PUBLIC[name]
+    module = inspect.getmodule(obj.fget if isinstance(obj, property) else obj)
+    finder = doctest.DocTestFinder(recurse=False)
+    tests = [t for t in finder.find(obj, name, module=module, globs={}) if t.examples]
+    assert tests, f"{name}: no examples"
+    runner = doctest.DocTestRunner(
+        optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+    before = _tree()
+    for t in tests:
+        runner.run(t)
+    result = runner.summarize(verbose=False)
+    assert result.failed == 0, capsys.readouterr().out
+    assert _tree() == before  # nothing written into the repository
+
+
+def _tree() -> set[str]:
+    """The files and folders at the repository's top and in scenarios/."""
+    return {str(p.relative_to(ROOT)) for d in (ROOT, ROOT / "scenarios") for p in d.iterdir()}
