@@ -150,10 +150,10 @@ def problems(obj: Any, name: str) -> list[str]:
         missing = [p for p in params if p not in listed]
         if missing:
             out.append(f"{name}: Parameters does not document {', '.join(missing)}")
-        if not inspect.isclass(obj) and sig.return_annotation not in (None, "None",
-                                                                      inspect.Signature.empty):
-            if not (secs.get("Returns") or secs.get("Yields")):
-                out.append(f"{name}: returns {sig.return_annotation} but has no Returns section")
+        returns = sig.return_annotation not in (None, "None", inspect.Signature.empty)
+        if returns and not inspect.isclass(obj) and not (secs.get("Returns")
+                                                         or secs.get("Yields")):
+            out.append(f"{name}: returns {sig.return_annotation} but has no Returns section")
     if not any(line.lstrip().startswith(">>> ") for line in secs.get("Examples", [])):
         out.append(f"{name}: no Examples section with an example")
     return out
@@ -227,7 +227,7 @@ def test_the_check_finds_what_is_missing():
     assert problems(stale, "stale") == ["stale: Parameters does not document y"]
     assert problems(no_returns, "r") == [
         "r: the summary is more than one line",
-        "r: returns <class 'int'> but has no Returns section",
+        "r: returns int but has no Returns section",
         "r: no Examples section with an example"]
     assert problems(Auto, "Auto") == ["Auto: only the signature dataclass writes as its docstring"]
     assert documented_names(["a, b : float", "    a description : not a name", "c"]) == {

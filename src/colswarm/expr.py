@@ -72,6 +72,17 @@ def number(text: str) -> float:
     ExprError
         with a one-line reason, for text outside the grammar, a division by
         zero, or a value that is not finite.
+
+    Examples
+    --------
+    >>> import math
+    >>> from colswarm.expr import number
+    >>> number("pi/3") == math.pi / 3, number(" (1 + 2) * 0.5 "), number("1e-3")
+    (True, 1.5, 0.001)
+    >>> number("2**10")
+    Traceback (most recent call last):
+    ...
+    colswarm.expr.ExprError: '2 ** 10' is not allowed (only numbers, pi, + - * / and parentheses)
     """
     if not isinstance(text, str):
         raise ExprError(f"must be a string, got {type(text).__name__}")

@@ -81,8 +81,25 @@ class PlotOptions:
     paper_titles : bool
         Prefix titles with the paper's figure number ("Fig. 9: ...").
     format : {"png", "pdf", "svg"}
+        The files' format.
     dpi : int
-        Resolution of PNGs (and of the rasterised paths in PDF/SVG).
+        Resolution of PNGs (and of the rasterised paths in PDF/SVG), 20 to 2400.
+
+    Raises
+    ------
+    colswarm.plots.PlotError
+        For a format that is none of these, a dpi out of range, or a window
+        that is not finite with XMIN < XMAX and YMIN < YMAX.
+
+    Examples
+    --------
+    >>> from colswarm.plots import PlotOptions
+    >>> PlotOptions(window=(120.0, 160.0, 180.0, 200.0), format="pdf").dpi
+    300
+    >>> PlotOptions(window=(160.0, 120.0, 180.0, 200.0))
+    Traceback (most recent call last):
+    ...
+    colswarm.plots.PlotError: --window 160,120,180,200: needs finite XMIN < XMAX and YMIN < YMAX
     """
 
     labels: Sequence[str] | None = None
@@ -369,7 +386,29 @@ def figures(runs: Sequence[RunResult], options: PlotOptions | None = None) -> di
     Returns
     -------
     dict of str to matplotlib.figure.Figure
-        The caller closes them (``plot_runs`` saves and closes them).
+        By the names of the module docstring (``fig11_spectral_radius``
+        only when some run has stability records); lengths in d ("world
+        units" if some run's spacing is not 1), time in steps k.  The
+        caller closes them (``plot_runs`` saves and closes them).
+
+    Raises
+    ------
+    colswarm.plots.PlotError
+        For no runs, or labels of the wrong count.
+
+    Examples
+    --------
+    >>> import matplotlib.pyplot as plt
+    >>> from colswarm import Simulation, load_scenario
+    >>> from colswarm.plots import figures
+    >>> sc = load_scenario("scenarios/stability.toml").resized(3, 3)
+    >>> figs = figures([Simulation(sc, pattern=p).run(steps=4) for p in "ae"])
+    >>> sorted(figs)     # no stability records: no Fig. 11
+    ['clearance', 'fig10_head_x', 'fig7_vg', 'fig8_trajectories', 'fig9_trajectories_zoom', 'formation_error']
+    >>> len(figs["fig10_head_x"].axes)   # a panel per run
+    2
+    >>> for f in figs.values():
+    ...     plt.close(f)
     """
     opt = options or PlotOptions()
     if not runs:

@@ -111,9 +111,61 @@ def previous_cells(path: Path) -> dict[str, dict[str, Any]]:
 def run_table2(scenario: Path | Scenario, out: Path, workers: int, steps: int | None, every: int,
                progress: bool = True, reuse: bool = True,
                scheduler: str | None = None) -> tuple[str, dict[str, int]]:
-    """Compute (or, with ``reuse``, take from OUT/table2.csv the cells whose content
-    key is unchanged) the 30 cells; write table2.csv and table2.md.  Returns the
-    markdown and the counts {"ran": .., "reused": ..}."""
+    """Compute the paper's Table 2 (5 patterns x 6 settings) on a one-obstacle scenario.
+
+    Each cell is the largest spectral radius of A[k] over a run, analysed at
+    every ``every``-th step.  With ``reuse`` the cells of ``OUT/table2.csv``
+    whose content key is unchanged are taken from there; writes
+    ``OUT/table2.csv`` and ``OUT/table2.md``.
+
+    Parameters
+    ----------
+    scenario : Scenario or path
+        The base scenario (``scenarios/stability.toml``): exactly one obstacle.
+    out : path
+        The output folder (created).
+    workers : int
+        Worker processes; 1 (and no ``scheduler``) runs the cells in this
+        process.
+    steps : int or None
+        Steps K of every run (None: the scenario's ``run.steps``).
+    every : int
+        The stability stride (steps).
+    progress : bool
+        Show a progress bar.
+    reuse : bool
+        Take unchanged cells from a previous ``OUT/table2.csv``.
+    scheduler : str, optional
+        An existing Dask scheduler's address or scheduler JSON file.
+
+    Returns
+    -------
+    markdown : str
+        The table, measured / paper's value per cell.
+    counts : dict
+        ``{"ran": cells computed, "reused": cells taken from table2.csv}``.
+
+    Raises
+    ------
+    ValueError
+        If the scenario has not exactly one obstacle.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> from pathlib import Path
+    >>> from colswarm import load_scenario
+    >>> from colswarm.table2 import run_table2
+    >>> sc = load_scenario("scenarios/stability.toml").resized(3, 3)
+    >>> out = Path(tempfile.mkdtemp())
+    >>> md, counts = run_table2(sc, out, 1, 4, 2, progress=False)
+    >>> counts, sorted(os.listdir(out))
+    ({'ran': 30, 'reused': 0}, ['table2.csv', 'table2.md'])
+    >>> [line.split(" | ")[0] for line in md.splitlines() if line.startswith("| (")][:2]
+    ['| (a) conventional', '| (b) previous 1']
+    >>> run_table2(sc, out, 1, 4, 2, progress=False)[1]    # the same inputs: all reused
+    {'ran': 0, 'reused': 30}
+    """
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     if len(sc.obstacles) != 1:
         raise ValueError(f"{sc.name}: Table 2 needs a scenario with one obstacle")

@@ -214,6 +214,67 @@ class Run:
 
 @dataclass(frozen=True)
 class Study:
+    """A study file, read and validated: the runs of a trial, the search space, the measures.
+
+    Attributes
+    ----------
+    name, description : str
+        The study's name (default: the file's stem) and one line about it.
+    runs : tuple of Run
+        The runs of every trial, ids ``case/pattern`` (or ``pattern``),
+        each with its resolved scenario before the trial's parameters.
+    params : tuple of Param
+        The search space, by dotted scenario field (float, int or choice).
+    objectives, constraints : tuple of Measure
+        What a trial is scored by, and the feasibility bounds (``ge``/``le``).
+    stability_every : int or None
+        The stability stride (steps), None for no analysis.
+    seed : int
+        The sampler's seed.
+    trials : int
+        The default number of finished trials to reach.
+    sampler, pruner : dict
+        ``{"kind": ..., options}``; the pruner's ``stages`` (steps).
+    penalty : tuple of float or None
+        The values a failed trial gets (None: it is FAIL).
+    source : str
+        The study file.
+    enqueue : tuple of dict
+        The first trials' parameters.
+    fingerprint : str
+        SHA-256 of everything that decides the trials' values (a database
+        made by another study is refused).
+    steps : int
+        The fewest steps of a run.
+
+    Examples
+    --------
+    >>> from colswarm.tune import load_study
+    >>> import os, tempfile
+    >>> from pathlib import Path
+    >>> folder = Path(tempfile.mkdtemp())
+    >>> base = os.path.abspath("scenarios/stability.toml")   # head x = 99, target xg = 400
+    >>> _ = (folder / "t.toml").write_text(f'''
+    ... name = "tiny"
+    ... base = "{base}"
+    ... patterns = ["a"]
+    ... steps = 4
+    ... trials = 3
+    ... sampler = "random"
+    ... [overrides]
+    ... "formation.ranks" = 3
+    ... "formation.files" = 3
+    ... [params]
+    ... "control.kg" = {{low = 0.01, high = 0.1}}
+    ... [[objectives]]
+    ... metric = "head_x_end"
+    ... direction = "maximize"
+    ... ''')
+    >>> st = load_study(folder / "t.toml")
+    >>> st.name, [r.id for r in st.runs], [p.name for p in st.params], st.trials, st.steps
+    ('tiny', ['a'], ['control.kg'], 3, 4)
+    """
+
     name: str
     description: str
     runs: tuple[Run, ...]
@@ -233,9 +294,83 @@ class Study:
 
     @property
     def directions(self) -> list[str]:
+        """Optuna's directions, "minimize" or "maximize", one per objective.
+
+        Examples
+        --------
+        >>> from colswarm.tune import load_study
+        >>> import os, tempfile
+        >>> from pathlib import Path
+        >>> folder = Path(tempfile.mkdtemp())
+        >>> base = os.path.abspath("scenarios/stability.toml")   # head x = 99, target xg = 400
+        >>> _ = (folder / "t.toml").write_text(f'''
+        ... name = "tiny"
+        ... base = "{base}"
+        ... patterns = ["a"]
+        ... steps = 4
+        ... trials = 3
+        ... sampler = "random"
+        ... [overrides]
+        ... "formation.ranks" = 3
+        ... "formation.files" = 3
+        ... [params]
+        ... "control.kg" = {{low = 0.01, high = 0.1}}
+        ... [[objectives]]
+        ... metric = "head_x_end"
+        ... direction = "maximize"
+        ... ''')
+        >>> load_study(folder / "t.toml").directions
+        ['maximize']
+        """
         return [o.direction for o in self.objectives]
 
     def trial_scenarios(self, params: dict[str, Any], number: int) -> list[Scenario]:
+        """The scenarios of a trial's runs: each run's scenario with the trial's parameters.
+
+        Parameters
+        ----------
+        params : dict of str to value
+            The trial's parameters, by dotted scenario field.
+        number : int
+            The trial's number (named in a validation error).
+
+        Returns
+        -------
+        list of Scenario
+            One per run of ``runs``, in order.
+
+        Raises
+        ------
+        ScenarioError
+            If a parameter value makes an invalid scenario.
+
+        Examples
+        --------
+        >>> from colswarm.tune import load_study
+        >>> import os, tempfile
+        >>> from pathlib import Path
+        >>> folder = Path(tempfile.mkdtemp())
+        >>> base = os.path.abspath("scenarios/stability.toml")   # head x = 99, target xg = 400
+        >>> _ = (folder / "t.toml").write_text(f'''
+        ... name = "tiny"
+        ... base = "{base}"
+        ... patterns = ["a"]
+        ... steps = 4
+        ... trials = 3
+        ... sampler = "random"
+        ... [overrides]
+        ... "formation.ranks" = 3
+        ... "formation.files" = 3
+        ... [params]
+        ... "control.kg" = {{low = 0.01, high = 0.1}}
+        ... [[objectives]]
+        ... metric = "head_x_end"
+        ... direction = "maximize"
+        ... ''')
+        >>> [sc.control.kg for sc in load_study(folder / "t.toml").trial_scenarios(
+        ...     {"control.kg": 0.05}, 0)]
+        [0.05]
+        """
         return [Scenario.from_dict(r.scenario).with_overrides(params, source=f"trial {number}")
                 for r in self.runs]
 
@@ -371,8 +506,53 @@ def _measure(where: str, i: int, spec: Any, run_ids: list[str], stability: bool,
 
 
 def load_study(path: Path) -> Study:
-    """Read and validate a study file, every run's scenario and every parameter's
-    range with it: nothing is created, so a bad file is refused before any folder."""
+    """Read and validate a study file, every run's scenario and every parameter's range with it.
+
+    Nothing is created, so a bad file is refused before any folder.  The
+    file's format is in this module's docstring.
+
+    Parameters
+    ----------
+    path : path
+        The study file (TOML); its ``base`` files are relative to it.
+
+    Returns
+    -------
+    Study
+
+    Raises
+    ------
+    ScenarioError
+        One line naming the file and the key (an unknown key or metric, a
+        bad range, a run's scenario that is invalid).
+
+    Examples
+    --------
+    >>> from colswarm.tune import load_study
+    >>> import os, tempfile
+    >>> from pathlib import Path
+    >>> folder = Path(tempfile.mkdtemp())
+    >>> base = os.path.abspath("scenarios/stability.toml")   # head x = 99, target xg = 400
+    >>> _ = (folder / "t.toml").write_text(f'''
+    ... name = "tiny"
+    ... base = "{base}"
+    ... patterns = ["a"]
+    ... steps = 4
+    ... trials = 3
+    ... sampler = "random"
+    ... [overrides]
+    ... "formation.ranks" = 3
+    ... "formation.files" = 3
+    ... [params]
+    ... "control.kg" = {{low = 0.01, high = 0.1}}
+    ... [[objectives]]
+    ... metric = "head_x_end"
+    ... direction = "maximize"
+    ... ''')
+    >>> st = load_study(folder / "t.toml")
+    >>> st.params[0].name, st.params[0].low, st.params[0].high, st.sampler["kind"]
+    ('control.kg', 0.01, 0.1, 'random')
+    """
     path = Path(path)
     data = _read_toml(path)
     where = str(path)
@@ -977,9 +1157,83 @@ def _key(sc: Scenario, every: int | None) -> str:
 def run_tune(study: Study | Path | str, out: Path, trials: int | None = None,
              workers: int | None = None, scheduler: str | None = None,
              progress: bool = True) -> dict[str, Any]:
-    """Run (or continue) the study in ``out`` until ``trials`` trials (default: the
-    study file's) have finished.  Raises SchedulerError, OutputError or TuneError
-    before anything is written for a bad scheduler, folder or database."""
+    """Run (or continue) an Optuna study whose trials are colswarm runs, on Dask.
+
+    Trials run until ``trials`` of them have finished (COMPLETE, PRUNED, or
+    FAIL from a failed or diverged run).  Writes ``OUT/study.db`` (Optuna's
+    SQLite storage), ``OUT/trials/<number>/<run>/`` (run folders),
+    ``OUT/trials.csv``, ``OUT/best.toml``, ``OUT/summary.md`` and figures
+    under ``OUT/figures/``.
+
+    Parameters
+    ----------
+    study : Study or path
+        A Study (``load_study``) or a study file.
+    out : path
+        The output folder (created; locked while the study runs).
+    trials : int, optional
+        How many finished trials to reach (default: the study file's).
+    workers : int, optional
+        Worker processes of the local Dask cluster (default: one per core).
+    scheduler : str, optional
+        An existing Dask scheduler's address or scheduler JSON file.
+    progress : bool
+        Show a progress bar.
+
+    Returns
+    -------
+    dict
+        ``name``, ``requested``, ``finished``, ``finished_before``, ``ran``,
+        ``states`` (counts by status), ``best`` (trial number) and
+        ``best_values``, ``wall_s`` (seconds), ``outputs`` (files written).
+
+    Raises
+    ------
+    colswarm.parallel.SchedulerError, colswarm.records.OutputError, TuneError
+        Before anything is written, for a bad scheduler, folder or database
+        (one made by another study).
+    ValueError
+        For ``trials`` < 1 (or above a grid sampler's points) or ``workers`` < 1.
+
+    Examples
+    --------
+    Three random trials of kg on a one-worker Dask cluster in this process;
+    the objective ``head_x_end`` grows with kg (the target pulls harder),
+    so the best trial is the one with the largest kg:
+
+    >>> import optuna
+    >>> from distributed import LocalCluster
+    >>> from colswarm.tune import run_tune
+    >>> import os, tempfile
+    >>> from pathlib import Path
+    >>> folder = Path(tempfile.mkdtemp())
+    >>> base = os.path.abspath("scenarios/stability.toml")   # head x = 99, target xg = 400
+    >>> _ = (folder / "t.toml").write_text(f'''
+    ... name = "tiny"
+    ... base = "{base}"
+    ... patterns = ["a"]
+    ... steps = 4
+    ... trials = 3
+    ... sampler = "random"
+    ... [overrides]
+    ... "formation.ranks" = 3
+    ... "formation.files" = 3
+    ... [params]
+    ... "control.kg" = {{low = 0.01, high = 0.1}}
+    ... [[objectives]]
+    ... metric = "head_x_end"
+    ... direction = "maximize"
+    ... ''')
+    >>> with LocalCluster(n_workers=1, processes=False, dashboard_address=":0",
+    ...                   silence_logs=40) as cluster:
+    ...     s = run_tune(folder / "t.toml", folder / "out", scheduler=cluster.scheduler_address,
+    ...                  progress=False)
+    >>> s["finished"], s["states"], sorted(os.listdir(folder / "out" / "trials"))
+    (3, {'complete': 3}, ['0', '1', '2'])
+    >>> db = optuna.load_study(study_name=None, storage=f"sqlite:///{folder}/out/study.db")
+    >>> s["best"] == max(db.trials, key=lambda t: t.params["control.kg"]).number
+    True
+    """
     import optuna
     from distributed import wait
     from tqdm import tqdm
