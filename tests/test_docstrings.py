@@ -1,7 +1,7 @@
 """The public Python API is documented: every name of ``colswarm.__all__``, the
 public methods and properties of those classes (and of the types they hand
 out: Pattern, Laws, Penetration), and the entry points the README names
-(plots, sweeps, tuning, Table 2, ``expr.number``) has a numpydoc docstring --
+(plots, sweeps, tuning, Table 2, the report, ``expr.number``) has a numpydoc docstring --
 a one-line summary, a Parameters section naming every parameter of its
 signature, Returns (or Yields) where it returns something, and an Examples
 section -- and its examples pass as doctests.
@@ -33,7 +33,7 @@ ENTRY_POINTS = [
     "colswarm.sweep.load_sweep", "colswarm.sweep.run_sweep", "colswarm.sweep.Sweep",
     "colswarm.sweep.SweepCase",
     "colswarm.tune.load_study", "colswarm.tune.run_tune", "colswarm.tune.Study",
-    "colswarm.expr.number", "colswarm.table2.run_table2",
+    "colswarm.expr.number", "colswarm.table2.run_table2", "colswarm.reproduce.reproduce",
     # the types that public results hold: PATTERNS's values, RunResult.laws,
     # RunResult.penetration()
     "colswarm.patterns.Pattern", "colswarm.patterns.Laws", "colswarm.metrics.Penetration",
@@ -258,3 +258,10 @@ def test_examples_pass(name, monkeypatch, capsys):
 def _tree() -> set[str]:
     """The files and folders at the repository's top and in scenarios/."""
     return {str(p.relative_to(ROOT)) for d in (ROOT, ROOT / "scenarios") for p in d.iterdir()}
+
+
+def test_package_example(monkeypatch):
+    """The example of ``colswarm``'s own docstring (``help(colswarm)``)."""
+    monkeypatch.chdir(ROOT)
+    result = doctest.testmod(colswarm, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+    assert result.attempted >= 3 and result.failed == 0

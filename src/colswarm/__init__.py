@@ -5,11 +5,17 @@ time-varying potential function for obstacle avoidance of swarm robots in
 column formation", SICE JCMSI 15(1), 2022, on a pymunk world.
 
     >>> from colswarm import load_scenario, Simulation
-    >>> sc = load_scenario("scenarios/trajectory.toml").resized(5, 5)   # doctest: +SKIP
-    >>> result = Simulation(sc, pattern="e").run(steps=10)             # doctest: +SKIP
+    >>> sc = load_scenario("scenarios/trajectory.toml").resized(5, 5)
+    >>> result = Simulation(sc, pattern="e").run(steps=10)
+    >>> result.status, result.positions.shape[1:], len(result.metrics)
+    ('complete', (25, 2), 11)
 
 or step by step (``sim.step()``, ``sim.steps(K)``, ``sim.state``, ``sim.set``,
-``sim.result()``; see colswarm.simulate).
+``sim.result()``; see colswarm.simulate).  Every name below has a numpydoc
+docstring with the shapes and units of its arrays and a checked example
+(``help(colswarm.Simulation.run)``); lengths are in world units (the
+formation spacing d in the paper's scenarios), time in steps k, angles in
+radians.
 """
 
 from .config import Scenario, ScenarioError, load_scenario

@@ -418,6 +418,53 @@ def report(out: Path, scs: dict[str, Scenario], runs: dict[str, dict[str, Any]],
 
 def reproduce(root: Path, out: Path, scale: str, workers: int, progress: bool = True,
               videos: bool = True) -> tuple[Path, str]:
+    """Run the paper's experiments and write the reproduction report ``OUT/REPORT.md``.
+
+    The runs of ``plan`` (5 patterns x trajectory in detect and resolve
+    mode and without obstacles, stability with the analysis at every step,
+    convergence and perturbed convergence: 30 runs) into ``OUT/runs/``,
+    Table 2 into ``OUT/table2/``, the figures into ``OUT/figures/`` and
+    (``videos``) the five trajectory videos into ``OUT/videos/``.  A run
+    whose folder was made from the same inputs (content key) is reused.
+
+    Parameters
+    ----------
+    root : path
+        The folder of the paper's scenario files (``scenarios/``).
+    out : path
+        The output folder (created).
+    scale : {"full", "small"}
+        "full": the paper's swarms and steps (hours); "small": 20 x 20
+        versions with fewer steps (``small``).
+    workers : int
+        Dask worker processes (1: in this process).
+    progress : bool
+        Show progress bars.
+    videos : bool
+        Also render the trajectory videos.
+
+    Returns
+    -------
+    path : Path
+        ``OUT/REPORT.md``.
+    text : str
+        Its markdown.
+
+    Examples
+    --------
+    What a small-scale report would run (it takes minutes, so only its plan
+    here):
+
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from colswarm.reproduce import plan, scenarios
+    >>> scs = scenarios(Path("scenarios"), "small")
+    >>> sorted(scs), scs["stability"].n_robots, scs["stability"].run.steps
+    (['convergence', 'convergence_perturbed', 'stability', 'trajectory'], 400, 300)
+    >>> runs = plan(scs, Path(tempfile.mkdtemp()))
+    >>> len(runs), [name for name, _, _, _ in runs][:3]
+    (30, ['trajectory-a-detect', 'trajectory-a-resolve', 'trajectory-a-free'])
+    """
     from .plots import plot_runs
     from .records import atomic_write, read_run, reusable
     from .render import VideoOptions, render_run
