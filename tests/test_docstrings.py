@@ -138,6 +138,8 @@ def problems(obj: Any, name: str) -> list[str]:
         out.append(f"{name}: no summary line")
     elif len(intro) > 1 and intro[1].strip():
         out.append(f"{name}: the summary is more than one line")
+    elif not intro[0].rstrip().endswith("."):
+        out.append(f"{name}: the summary line does not end with a full stop")
     fn = obj.fget if isinstance(obj, property) else obj
     sig = None if isinstance(obj, property) else _signature(fn)
     if sig is not None:
@@ -150,6 +152,9 @@ def problems(obj: Any, name: str) -> list[str]:
         missing = [p for p in params if p not in listed]
         if missing:
             out.append(f"{name}: Parameters does not document {', '.join(missing)}")
+        stale = sorted(listed - set(sig.parameters)) if not dataclasses.is_dataclass(obj) else []
+        if stale:
+            out.append(f"{name}: Parameters documents {', '.join(stale)}, not parameters of it")
         returns = sig.return_annotation not in (None, "None", inspect.Signature.empty)
         if returns and not inspect.isclass(obj) and not (secs.get("Returns")
                                                          or secs.get("Yields")):
@@ -186,6 +191,18 @@ def test_the_check_finds_what_is_missing():
     def bare(x: int) -> int:
         return x
 
+    def no_stop(x: int) -> None:
+        """Do nothing
+
+        Parameters
+        ----------
+        x : int
+
+        Examples
+        --------
+        >>> no_stop(1)
+        """
+
     def stale(x: int, y: int) -> int:
         """Add.
 
@@ -193,6 +210,8 @@ def test_the_check_finds_what_is_missing():
         ----------
         x : int
             A number.
+        z : int
+            Renamed to y long ago.
 
         Returns
         -------
@@ -224,7 +243,9 @@ def test_the_check_finds_what_is_missing():
         a: int
 
     assert problems(bare, "bare") == ["bare: no docstring"]
-    assert problems(stale, "stale") == ["stale: Parameters does not document y"]
+    assert problems(no_stop, "n") == ["n: the summary line does not end with a full stop"]
+    assert problems(stale, "stale") == ["stale: Parameters does not document y",
+                                        "stale: Parameters documents z, not parameters of it"]
     assert problems(no_returns, "r") == [
         "r: the summary is more than one line",
         "r: returns int but has no Returns section",
@@ -234,25 +255,51 @@ def test_the_check_finds_what_is_missing():
         "a", "b", "c"}
 
 
-@pytest.mark.parametrize("name", sorted(PUBLIC))
-def test_examples_pass(name, monkeypatch, capsys):
-    """The examples of ``name``'s docstring, run as a doctest on their own (each
-    imports what it uses, as a reader copying it would), from the repository
-    root (they read scenarios/) and writing only into temporary folders."""
-    monkeypatch.chdir(ROOT)
-    obj = PUBLIC[name]
+def run_examples(obj: Any, name: str) -> tuple[doctest.TestResults, str]:
+    """Run the examples of ``obj``'s own docstring as a doctest with empty
+    globals (so each must import what it uses); (results, the failure report)."""
     module = inspect.getmodule(obj.fget if isinstance(obj, property) else obj)
     finder = doctest.DocTestFinder(recurse=False)
     tests = [t for t in finder.find(obj, name, module=module, globs={}) if t.examples]
-    assert tests, f"{name}: no examples"
+    report: list[str] = []
     runner = doctest.DocTestRunner(
         optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
-    before = _tree()
     for t in tests:
-        runner.run(t)
-    result = runner.summarize(verbose=False)
-    assert result.failed == 0, capsys.readouterr().out
+        runner.run(t, out=report.append)
+    return runner.summarize(verbose=False), "".join(report)
+
+
+@pytest.mark.parametrize("name", sorted(PUBLIC))
+def test_examples_pass(name, monkeypatch):
+    """The examples of ``name``'s docstring pass, each on its own (importing
+    what it uses, as a reader copying it would), from the repository root
+    (they read scenarios/) and writing only into temporary folders."""
+    monkeypatch.chdir(ROOT)
+    before = _tree()
+    result, report = run_examples(PUBLIC[name], name)
+    assert result.attempted > 0, f"{name}: no examples"
+    assert result.failed == 0, report
     assert _tree() == before  # nothing written into the repository
+
+
+def test_a_wrong_example_fails():
+    """The runner itself: a wrong expected output, and an example that uses a
+    name it did not import, are failures."""
+
+    def wrong() -> None:
+        """Nothing.
+
+        Examples
+        --------
+        >>> 1 + 1
+        3
+        >>> load_scenario  # not imported here
+        <function load_scenario at ...>
+        """
+
+    result, report = run_examples(wrong, "wrong")
+    assert (result.attempted, result.failed) == (2, 2)
+    assert "Expected:\n    3\nGot:\n    2" in report and "NameError" in report
 
 
 def _tree() -> set[str]:

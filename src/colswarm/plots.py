@@ -404,7 +404,8 @@ def figures(runs: Sequence[RunResult], options: PlotOptions | None = None) -> di
     >>> sc = load_scenario("scenarios/stability.toml").resized(3, 3)
     >>> figs = figures([Simulation(sc, pattern=p).run(steps=4) for p in "ae"])
     >>> sorted(figs)     # no stability records: no Fig. 11
-    ['clearance', 'fig10_head_x', 'fig7_vg', 'fig8_trajectories', 'fig9_trajectories_zoom', 'formation_error']
+    ['clearance', 'fig10_head_x', 'fig7_vg', 'fig8_trajectories', 'fig9_trajectories_zoom',
+     'formation_error']
     >>> len(figs["fig10_head_x"].axes)   # a panel per run
     2
     >>> for f in figs.values():
