@@ -18,6 +18,7 @@ import doctest
 import importlib
 import inspect
 import re
+import tempfile
 from collections.abc import Iterator
 from typing import Any
 
@@ -270,11 +271,13 @@ def run_examples(obj: Any, name: str) -> tuple[doctest.TestResults, str]:
 
 
 @pytest.mark.parametrize("name", sorted(PUBLIC))
-def test_examples_pass(name, monkeypatch):
+def test_examples_pass(name, monkeypatch, tmp_path):
     """The examples of ``name``'s docstring pass, each on its own (importing
     what it uses, as a reader copying it would), from the repository root
-    (they read scenarios/) and writing only into temporary folders."""
+    (they read scenarios/) and writing only into temporary folders (here
+    made under pytest's tmp_path, so they are cleaned up)."""
     monkeypatch.chdir(ROOT)
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     before = _tree()
     result, report = run_examples(PUBLIC[name], name)
     assert result.attempted > 0, f"{name}: no examples"
