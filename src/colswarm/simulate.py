@@ -1006,6 +1006,9 @@ class Simulation:
     def step(self) -> State:
         """One step k -> k + 1: command p[k + 1] = p[k] + u[k] and return the new state.
 
+        In "resolve" mode the engine may hold robots back from p[k] + u[k]
+        where they touch; in "detect" mode p[k + 1] is p[k] + u[k].
+
         Returns
         -------
         State
