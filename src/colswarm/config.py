@@ -5,7 +5,9 @@ the README's "Scenario files" section is generated from the same ``Spec``s
 and lists them all):
 
     name, description
-    [formation]   ranks, files, spacing, head_x, center_y, jitter, seed
+    [formation]   ranks, files, spacing, head_x, center_y, jitter, seed, shape,
+                  half_angle, angle, count, path (the last five only for non-grid
+                  shapes, omitted from to_dict while at their defaults)
     [robot]       radius
     [control]     pattern, weight, potential, eps, alpha, kg, kc, sigma_c,
                   rho, rho_reading, sigma, D, kx, ky, cs, theta_s, c0, cutoff_tol
@@ -32,11 +34,12 @@ import copy
 import math
 import tomllib
 from dataclasses import MISSING, dataclass, field, fields, replace
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
 from .expr import GRAMMAR, ExprError, number
-from .formation import Grid
+from .formation import SHAPES, Formation, FormationError, Grid, from_file, hex_lattice, line, wedge
 from .laws.potentials import C0_MODES, min_elliptic_width
 from .laws.weights import DEFAULT_RHO_READING, RHO_READINGS, WEIGHT_LAWS, detection_range
 from .patterns import PATTERNS, POTENTIALS, Laws, resolve_laws
@@ -175,6 +178,42 @@ class FormationConfig:
     jitter: float = _f(0.0, "float", "std. dev. of a Gaussian jitter added to each initial coordinate",
                        ge=0, le=1e5)
     seed: int = _f(0, "int", "seed of the initial jitter", ge=0)
+    shape: str = _f("grid", "str", "the formation graph (README: Formation shapes): 'grid' "
+                    "(ranks x files, the paper's), 'wedge' (a V of `ranks` rows, 2 ranks - 1 "
+                    "robots), 'hex' (ranks x files on a hexagonal lattice), 'line' (`count` "
+                    "robots) or 'file' (offsets and edges from `path`)", omit_default=True,
+                    choices=SHAPES)
+    half_angle: float = _f(45.0, "float", "wedge: degrees between each arm and the heading",
+                           omit_default=True, ge=1, le=90)
+    angle: float = _f(0.0, "float", "line: degrees between the line and the heading (0: one "
+                      "behind the other, 90: abreast)", omit_default=True, ge=0, le=90)
+    count: int = _f(10, "int", "line: number of robots", omit_default=True, ge=1)
+    path: str = _f("", "str", "file: a CSV or NPZ of robot offsets (from head_x, center_y) and "
+                   "edges (README: Formation files); relative to the scenario file's folder",
+                   omit_default=True)
+
+
+#: the [formation] fields each shape uses beyond spacing, head_x, center_y,
+#: jitter, seed (a shape-specific field set for another shape is an error)
+SHAPE_FIELDS = {"grid": ("ranks", "files"), "wedge": ("ranks", "half_angle"),
+                "hex": ("ranks", "files"), "line": ("count", "angle"), "file": ("path",)}
+
+
+def build_formation(f: FormationConfig) -> Formation:
+    """The formation graph of a [formation] table (FormationError if it
+    cannot be built: a formation file's rules, README: Formation files)."""
+    if f.shape == "grid":
+        return Grid(f.ranks, f.files, f.spacing, f.head_x, f.center_y)
+    if f.shape == "wedge":
+        return wedge(f.ranks, f.half_angle, f.spacing, f.head_x, f.center_y)
+    if f.shape == "hex":
+        return hex_lattice(f.ranks, f.files, f.spacing, f.head_x, f.center_y)
+    if f.shape == "line":
+        return line(f.count, f.angle, f.spacing, f.head_x, f.center_y)
+    if not f.path:
+        raise FormationError("formation.path", "shape 'file' needs the path of a formation "
+                             "file (CSV or NPZ, README: Formation files)")
+    return from_file(f.path, f.spacing, f.head_x, f.center_y)
 
 
 @dataclass(frozen=True)
@@ -345,10 +384,15 @@ class Scenario:
     noise: NoiseConfig = field(default_factory=NoiseConfig)
 
     # ------------------------------------------------------------ derived
+    @cached_property
+    def graph(self) -> Formation:
+        """The formation graph of [formation] (a Grid for shape 'grid')."""
+        return build_formation(self.formation)
+
     @property
-    def grid(self) -> Grid:
-        f = self.formation
-        return Grid(f.ranks, f.files, f.spacing, f.head_x, f.center_y)
+    def grid(self) -> Formation:
+        """The formation graph (the name of old; a Grid only for shape 'grid')."""
+        return self.graph
 
     @property
     def engine_cell(self) -> float:
@@ -364,7 +408,14 @@ class Scenario:
 
     @property
     def n_robots(self) -> int:
-        return self.formation.ranks * self.formation.files
+        f = self.formation
+        if f.shape in ("grid", "hex"):
+            return f.ranks * f.files
+        if f.shape == "wedge":
+            return 2 * f.ranks - 1
+        if f.shape == "line":
+            return f.count
+        return self.graph.size
 
     def laws(self, pattern: str | None = None) -> Laws:
         c = self.control
@@ -530,13 +581,64 @@ def _build(data: Any) -> Scenario:
     kwargs["obstacles"] = tuple(placed)
     kwargs["forest"] = forest
     sc = Scenario(**kwargs)
+    _check_shape_fields(sc.formation)
     if sc.n_robots > MAX_ROBOTS:
+        what = {"grid": "ranks * files", "hex": "ranks * files", "wedge": "2 ranks - 1",
+                "line": "count", "file": "the number of robots of path"}[sc.formation.shape]
         raise ScenarioError(
-            f"formation: ranks * files must be <= {MAX_ROBOTS}, got {sc.n_robots}"
+            f"formation: {what} must be <= {MAX_ROBOTS}, got {sc.n_robots}"
         )
-    _check_extent(sc.formation)
+    if sc.formation.shape == "grid":
+        _check_extent(sc.formation)
+    else:
+        try:
+            sc.graph  # reads and checks a formation file
+        except FormationError as e:
+            raise ScenarioError(str(e)) from None
+        _check_graph_extent(sc)
     _check_hash_range(sc)
     return sc
+
+
+def _check_shape_fields(f: FormationConfig) -> None:
+    """A shape-specific field of [formation] given for a shape that does not use it."""
+    used = SHAPE_FIELDS[f.shape]
+    for x in fields(f):
+        if x.metadata.get("omit_default") and x.name != "shape" and x.name not in used \
+                and getattr(f, x.name) != x.default:
+            users = [k for k, v in SHAPE_FIELDS.items() if x.name in v]
+            raise ScenarioError(f"formation.{x.name}: only for shape {' or '.join(map(repr, users))}"
+                                f", but shape is {f.shape!r}")
+
+
+def _check_graph_extent(sc: Scenario) -> None:
+    """A non-grid formation: within +-MAX_COORD (and the engine's hash range),
+    no two robots overlapping at the start."""
+    import numpy as np
+
+    f, q = sc.formation, sc.graph.reference
+    margin = 10.0 * f.jitter
+    reach = float(np.abs(q).max()) + margin
+    if reach > MAX_COORD:
+        raise ScenarioError(f"formation.head_x: the {f.shape} formation reaches |coordinate| "
+                            f"{reach:.4g} (with 10 x jitter), which must stay within +-{MAX_COORD:g}")
+    if reach > sc.coord_limit:
+        raise ScenarioError(f"formation.spacing: the {f.shape} formation reaches |coordinate| "
+                            f"{reach:.3g}, but the engine's spatial-hash cell is max(4 robot.radius,"
+                            f" 1.5 formation.spacing) = {sc.engine_cell:.3g}, and coordinates must "
+                            f"stay within {HASH_CELLS:.3g} cells (+-{sc.coord_limit:.3g})")
+    if len(q) > 1:
+        from scipy.spatial import cKDTree
+
+        d, j = cKDTree(q).query(q, k=2)
+        i = int(np.argmin(d[:, 1]))
+        if d[i, 1] < 2.0 * sc.robot.radius:
+            a, b = sorted((i, int(j[i, 1])))
+            field = {"wedge": "half_angle", "line": "spacing", "file": "path"}.get(f.shape,
+                                                                                 "spacing")
+            raise ScenarioError(f"formation.{field}: robots {a} and {b} of the {f.shape} "
+                                f"formation start {d[i, 1]:.4g} apart, closer than two robot "
+                                f"radii ({2.0 * sc.robot.radius:g}): they would overlap")
 
 
 def _check_motion(o: ObstacleConfig, where: str) -> None:
@@ -719,6 +821,11 @@ def load_scenario(path: str | Path) -> Scenario:
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"{path}: not valid TOML ({e})") from None
     data.setdefault("name", path.stem)
+    form = data.get("formation")
+    if isinstance(form, dict) and isinstance(form.get("path"), str) and form["path"] \
+            and not Path(form["path"]).is_absolute():
+        # a formation file is found beside the scenario file
+        form["path"] = str(path.parent / form["path"])
     return Scenario.from_dict(data, str(path))
 
 

@@ -20,6 +20,7 @@ from scipy.spatial import cKDTree
 
 from . import kernels
 from .config import Scenario
+from .formation import Grid
 from .laws import potentials as pot
 from .laws.weights import edge_weights, gates_all_weights
 from .patterns import Laws
@@ -50,9 +51,9 @@ class Geometry:
     first); the controller computes them before it reuses the arrays they come
     from."""
 
-    edge_rel: np.ndarray  # (H, 2) p_i - p_j per undirected edge (src < dst)
+    edge_rel: np.ndarray  # (H, 2) p_i - p_j per link (Formation.links order)
     edge_dist: np.ndarray  # (H,)
-    weights: np.ndarray  # (E,) a_ij per directed edge (Grid.edges order)
+    weights: np.ndarray  # (E,) a_ij per directed edge (Formation.edges order)
     _pairs: object  # (P, 2) robot pairs within the repulsion cutoff (i < j, lexicographic),
     _pair_dist: object  # (P,) their distances; or a function giving both
     obstacle_diff: np.ndarray  # (N, c, 2) p_i - p_o
@@ -111,24 +112,40 @@ class Controller:
     fresh KD-tree search of the pairs: the reference the kernels are tested
     against (to 1e-12 per step, 1e-9 over whole runs)."""
 
-    def __init__(self, scenario: Scenario, laws: Laws, plain: bool = False):
+    def __init__(self, scenario: Scenario, laws: Laws, plain: bool = False,
+                 general: bool = False):
         scenario.check_model(laws.pattern)
         self.scenario = scenario
         self.laws = laws
         c = scenario.control
         self.c = c
-        grid = scenario.grid
-        self.grid = grid
-        self.d = grid.spacing
+        graph = scenario.graph
+        self.graph = graph
+        self.grid = graph  # the name of old (any formation, not only a grid)
+        self.d = graph.spacing
         self.r = scenario.robot.radius
-        self.src, self.dst = grid.edges
-        self.offsets = grid.offsets
-        # target x per robot: common xg, or xg - a d for rank a (Fig. 7)
+        self.src, self.dst = graph.edges
+        self.offsets = graph.offsets
+        # target x per robot: common xg, or xg minus the depth behind the
+        # leaders (xg - a d for rank a of a grid, Fig. 7)
         t = scenario.target
         if t.mode == "common":
-            self.xg = np.full(grid.size, t.xg)
+            self.xg = np.full(graph.size, t.xg)
         else:
-            self.xg = t.xg - grid.rank * grid.spacing
+            self.xg = t.xg - graph.depth
+        # the formation kernels: the grid's specialised ones (its m x n
+        # arithmetic), or the general graph kernels (links and CSR), which
+        # give a grid the same numbers bit for bit (general=True: for the tests)
+        if isinstance(graph, Grid) and not general:
+            self._form_kernel, self._form_rows = kernels.formation, kernels.formation_rows
+            self._shape: tuple = (graph.ranks, graph.files)
+        else:
+            start, inc = graph.csr
+            la = np.ascontiguousarray(graph.links[:, 0], dtype=np.int64)
+            lb = np.ascontiguousarray(graph.links[:, 1], dtype=np.int64)
+            self._form_kernel = kernels.graph_formation
+            self._form_rows = kernels.graph_formation_rows
+            self._shape = (la, lb, start, inc)
         obs = scenario.obstacles
         self.po = np.array([[o.x, o.y] for o in obs], dtype=float).reshape(-1, 2)
         self.R = np.array([o.radius for o in obs], dtype=float)
@@ -151,10 +168,10 @@ class Controller:
         self._weight_code = kernels.weight_code(laws.weight, self._gate)
         self._potential_code = kernels.POTENTIAL_CODES[laws.potential]
         self._cw, self._c0 = pot.angle_weight_constants(c.cs, c.theta_s, c.c0)
-        self._off = np.ascontiguousarray(self.offsets[: grid.n_undirected])
+        self._off = np.ascontiguousarray(self.offsets[: graph.n_undirected])
         # the cell list's grid may have this many cells (a swarm spread wider
         # falls back to a KD-tree); room for 6 pairs per robot, grown on demand
-        self._work = kernels.PairWork(grid.size, max(8 * grid.size, 4096), 6 * grid.size + 64)
+        self._work = kernels.PairWork(graph.size, max(8 * graph.size, 4096), 6 * graph.size + 64)
         if not plain:
             # the first run on a machine compiles the kernels (seconds): start
             # now, while the caller builds the pymunk world
@@ -191,12 +208,12 @@ class Controller:
         ug = -c.alpha * pot.target_gradient(p, self.xg[:1], c.kg)
         obstacle = (self.po, self.R, self.ko, self.sigma_o, self.r, self.D, self._potential_code,
                     c.cs, c.theta_s, self._cw, self._c0, c.kx, c.ky, c.alpha)
-        form = (self.grid.ranks, self.grid.files, self._off, self._weight_code, self.d, c.rho,
-                c.sigma, detecting, c.eps, half, hdist, a, v)
+        form = (*self._shape, self._off, self._weight_code, self.d, c.rho, c.sigma, detecting,
+                c.eps, half, hdist, a, v)
         w = self._work
         calls: list[tuple[object, tuple]] = [
             (kernels.obstacles, (x, x, *obstacle, diff, dist, detected, detecting, v)),
-            (kernels.formation, (x, x, *form)),
+            (self._form_kernel, (x, x, *form)),
             (kernels.repulsion_cells, (x, x, self.cutoff, c.kc, c.sigma_c, c.alpha, v,
                                        *w.args())),
             (kernels.combine, (v, ug, v, v, self.scenario.run.max_step, v)),
@@ -204,7 +221,7 @@ class Controller:
             # World.contacts_from: body ids (uintp), the robots' index (intp)
             (kernels.contact_pairs, (np.zeros((1, 2), dtype=np.uintp),
                                      np.zeros(1, dtype=np.uintp), np.zeros(1, dtype=np.intp),
-                                     self.grid.size, x, x, self.po, float(self.r), self.R)),
+                                     self.graph.size, x, x, self.po, float(self.r), self.R)),
             (kernels.same_and_finite, (p, p)),
         ]
         if self.scenario.run.contacts == "resolve":
@@ -214,7 +231,7 @@ class Controller:
                                              c.alpha, v, w.meta, w.order, w.start)),
                 (kernels.obstacles_rows, (rows, x, x, *obstacle, diff, dist, detected,
                                           detecting, v)),
-                (kernels.formation_rows, (rows, x, x, *form)),
+                (self._form_rows, (rows, x, x, *form)),
                 (kernels.merge_pairs, (x, x, rows, self.cutoff, w.count, w.pi, w.pj, x, w.meta,
                                        w.order, w.start)),
             ]
@@ -240,26 +257,14 @@ class Controller:
         return strength, width_x, width_y
 
     def edge_vectors(self, p: np.ndarray) -> np.ndarray:
-        """p_i - p_j (H, 2) for the grid's undirected edges (src < dst), in the order
-        of ``Grid.edges``: back edges first, then right edges.  Plain slices of the
-        (m, n, 2) grid, much faster than gathering by index."""
-        g = p.reshape(self.grid.ranks, self.grid.files, 2)
-        back = (g[:-1, :] - g[1:, :]).reshape(-1, 2)
-        right = (g[:, :-1] - g[:, 1:]).reshape(-1, 2)
-        return np.concatenate([back, right])
+        """p_i - p_j (H, 2) for the formation's links, in the order of
+        ``Formation.links`` (Formation.edge_vectors: the grid's by slices)."""
+        return self.graph.edge_vectors(p)
 
     def scatter_edges(self, v: np.ndarray) -> np.ndarray:
         """sum_{j in N_i} v_ij for every robot i (N, 2), for v (E, 2) given per
-        directed edge in the order of ``Grid.edges``."""
-        m, n = self.grid.ranks, self.grid.files
-        nb, nr = (m - 1) * n, m * (n - 1)
-        h = nb + nr
-        out = np.zeros((m, n, 2))
-        out[:-1, :] += v[:nb].reshape(m - 1, n, 2)
-        out[:, :-1] += v[nb:h].reshape(m, n - 1, 2)
-        out[1:, :] += v[h:h + nb].reshape(m - 1, n, 2)
-        out[:, 1:] += v[h + nb:].reshape(m, n - 1, 2)
-        return out.reshape(-1, 2)
+        directed edge in the order of ``Formation.edges``."""
+        return self.graph.scatter_edges(v)
 
     def __call__(self, p: np.ndarray) -> tuple[Control, Geometry]:
         if self.plain:
@@ -285,8 +290,8 @@ class Controller:
         hdist = np.empty(h)
         a = np.empty(2 * h)
         uf = np.empty((n, 2))
-        kernels.formation(x, y, self.grid.ranks, self.grid.files, self._off, self._weight_code,
-                          self.d, c.rho, c.sigma, detecting, c.eps, half, hdist, a, uf)
+        self._form_kernel(x, y, *self._shape, self._off, self._weight_code, self.d, c.rho,
+                          c.sigma, detecting, c.eps, half, hdist, a, uf)
         # target (15)
         ug = -c.alpha * pot.target_gradient(p, self.xg, c.kg)
         # robot-robot (17), over the pairs within the cutoff
@@ -350,9 +355,8 @@ class Controller:
                                c.ky, c.alpha, diff, dist_o, detected, detecting, uo)
         half, hdist, a, uf = (own(geom.edge_rel), own(geom.edge_dist), own(geom.weights),
                               own(control.uf))
-        kernels.formation_rows(rows, x, y, self.grid.ranks, self.grid.files, self._off,
-                               self._weight_code, self.d, c.rho, c.sigma, detecting, c.eps, half,
-                               hdist, a, uf)
+        self._form_rows(rows, x, y, *self._shape, self._off, self._weight_code, self.d, c.rho,
+                        c.sigma, detecting, c.eps, half, hdist, a, uf)
         ug = own(control.ug)  # per robot: only the moved ones change
         ug[rows] = -c.alpha * pot.target_gradient(p[rows], self.xg[rows], c.kg)
         old_dist = geom.pair_dist

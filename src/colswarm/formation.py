@@ -1,9 +1,30 @@
-"""The column formation: an m x n grid of robots, its neighbour graph (Fig. 2)
-and the desired offsets d_j of (11).
+"""Formations as graphs: N robots with desired (reference) positions q_i and
+the links between neighbours; every link is a pair of directed edges (i, j)
+and (j, i) with the desired offsets d_ij = q_i - q_j of (11).
 
-Robot (a, b) has rank a = 0..m-1 counted from the head (a = 0 is the front
-line) and file b = 0..n-1 counted from the left; the heading is +x, so left is
-+y.  Its index is ``i = a * n + b``.  The reference (desired) position is
+:class:`Formation` is what the laws, the metrics, the stability analysis and
+the plots use: ``reference`` (N, 2), ``edges`` (src, dst) of the E = 2H
+directed edges -- the H links once (src = first end), then the same links
+reversed -- their ``offsets`` (E, 2), the per-robot CSR of the edges leaving
+each robot (``csr``: in the order of the directed edges), the ``leaders``
+(the robots at the front: the "head rank" of a grid) and ``depth`` (how far
+behind the leaders each robot stands, for the per-rank target (Fig. 7)).
+
+The built-in shapes (config ``formation.shape``): :class:`Grid`, the paper's
+column formation and the default, and :func:`wedge`, :func:`hex_lattice`,
+:func:`line` and :func:`from_file` (offsets and links from a CSV or NPZ
+file, README: Formation files), which give a general :class:`Graph`.
+
+The grid is a specialised fast path of the same abstraction: its edges are
+in the order of the general CSR (back, right, then front, left for each
+robot), and its ``edge_vectors``/``scatter_edges`` and the grid kernels
+(kernels.laws.formation) use the m x n arithmetic, which lives only here
+and in those kernels; the general kernels (kernels.graph) give a grid the
+same numbers bit for bit (tests/test_graphs.py).
+
+The grid: robot (a, b) has rank a = 0..m-1 counted from the head (a = 0 is
+the front line) and file b = 0..n-1 counted from the left; the heading is +x,
+so left is +y.  Its index is ``i = a * n + b``.  The reference position is
 
     q_(a,b) = (head_x - a d,  center_y + ((n - 1) / 2 - b) d)
 
@@ -13,14 +34,145 @@ d_B = (d, 0) as in (11).
 
 from __future__ import annotations
 
+import io
+import math
 from dataclasses import dataclass
 from functools import cached_property
+from pathlib import Path
 
 import numpy as np
 
 
+#: the shapes of config ``formation.shape``
+SHAPES = ("grid", "wedge", "hex", "line", "file")
+#: two robots whose reference positions are nearer than this many spacings
+#: count as the same place; the leaders are the robots within it of the front
+SAME_PLACE = 1e-9
+
+
+class FormationError(ValueError):
+    """A formation that cannot be built: ``field`` (of config's [formation])
+    and the rule it breaks, one line."""
+
+    def __init__(self, field: str, rule: str):
+        super().__init__(f"{field}: {rule}")
+        self.field = field
+        self.rule = rule
+
+
+class Formation:
+    """What every formation gives (see the module's doc).  Subclasses set
+    ``spacing``, ``reference`` and ``links`` (H, 2); the rest follows."""
+
+    spacing: float
+    shape: str = "graph"
+
+    # ---------------------------------------------------------------- graph
+    @property
+    def reference(self) -> np.ndarray:  # (N, 2), set by subclasses
+        raise NotImplementedError
+
+    @property
+    def links(self) -> np.ndarray:  # (H, 2): the undirected edges, each once
+        raise NotImplementedError
+
+    @property
+    def size(self) -> int:
+        return len(self.reference)
+
+    @cached_property
+    def edges(self) -> tuple[np.ndarray, np.ndarray]:
+        """Directed edges (src, dst), (E,) each: j = dst is in N_i for i = src.
+        Every link appears twice, once each way; the first half of the arrays
+        holds each link once (src = its first end)."""
+        la = np.ascontiguousarray(self.links[:, 0], dtype=np.int64)
+        lb = np.ascontiguousarray(self.links[:, 1], dtype=np.int64)
+        return np.concatenate([la, lb]), np.concatenate([lb, la])
+
+    @property
+    def n_undirected(self) -> int:
+        return len(self.links)
+
+    @cached_property
+    def offsets(self) -> np.ndarray:
+        """(E, 2) desired offsets d_j = q_i - q_j of (11) for each directed edge."""
+        src, dst = self.edges
+        return self.reference[src] - self.reference[dst]
+
+    @cached_property
+    def csr(self) -> tuple[np.ndarray, np.ndarray]:
+        """(start (N + 1,), edge (E,)): the directed edges leaving robot i are
+        edge[start[i]:start[i + 1]], in the order of ``edges`` (for a grid:
+        back, right, front, left, the order of the grid kernel's sums)."""
+        src, _ = self.edges
+        order = np.argsort(src, kind="stable").astype(np.int64)
+        start = np.zeros(self.size + 1, dtype=np.int64)
+        np.cumsum(np.bincount(src, minlength=self.size), out=start[1:])
+        return start, order
+
+    @cached_property
+    def leaders(self) -> np.ndarray:
+        """The robots at the front (largest reference x, within SAME_PLACE
+        spacings), in index order: the grid's head rank."""
+        x = self.reference[:, 0]
+        return np.nonzero(x >= x.max() - SAME_PLACE * self.spacing)[0].astype(np.int64)
+
+    @cached_property
+    def depth(self) -> np.ndarray:
+        """(N,) how far behind the leaders each robot stands in the formation
+        (x of the leaders minus its reference x; a d for rank a of a grid)."""
+        return self.reference[self.leaders[0], 0] - self.reference[:, 0]
+
+    @cached_property
+    def rank(self) -> np.ndarray:
+        """(N,) hops from the nearest leader along the edges (a grid's rank a)."""
+        start, order = self.csr
+        _, dst = self.edges
+        hops = np.full(self.size, -1, dtype=np.int64)
+        hops[self.leaders] = 0
+        front = list(self.leaders)
+        while front:
+            nxt = []
+            for i in front:
+                for e in order[start[i]:start[i + 1]]:
+                    j = dst[e]
+                    if hops[j] < 0:
+                        hops[j] = hops[i] + 1
+                        nxt.append(j)
+            front = nxt
+        return hops
+
+    @property
+    def file(self) -> np.ndarray:
+        """(N,) the grid's file b; -1 for other shapes."""
+        return np.full(self.size, -1, dtype=np.int64)
+
+    # ------------------------------------------------------- reference numpy
+    def edge_vectors(self, p: np.ndarray) -> np.ndarray:
+        """p_i - p_j (H, 2) for the links (i, j), in the order of ``links``."""
+        return p[self.links[:, 0]] - p[self.links[:, 1]]
+
+    def scatter_edges(self, v: np.ndarray) -> np.ndarray:
+        """sum_{j in N_i} v_ij for every robot i (N, 2), for v (E, 2) given per
+        directed edge in the order of ``edges`` (summed in the CSR order)."""
+        out = np.zeros((self.size, 2))
+        np.add.at(out, self.edges[0], v)
+        return out
+
+    # ------------------------------------------------------------- messages
+    def neighbours(self, i: int) -> dict[str, int]:
+        """The neighbours of robot i by name (a grid's F, B, L, R; else 'j')."""
+        start, order = self.csr
+        _, dst = self.edges
+        return {str(int(dst[e])): int(dst[e]) for e in order[start[i]:start[i + 1]]}
+
+    def label(self, i: int) -> str:
+        """'robot i (...)' for messages."""
+        return f"robot {int(i)} ({self.shape}, {int(self.rank[int(i)])} hops from a leader)"
+
+
 @dataclass(frozen=True)
-class Grid:
+class Grid(Formation):
     """An m x n column formation with spacing d."""
 
     ranks: int  # m
@@ -28,10 +180,28 @@ class Grid:
     spacing: float  # d
     head_x: float
     center_y: float
+    shape = "grid"
 
     @property
     def size(self) -> int:
         return self.ranks * self.files
+
+    @cached_property
+    def links(self) -> np.ndarray:
+        """(H, 2): the back edges (a, b) -> (a + 1, b), then the right edges
+        (a, b) -> (a, b + 1), each in index order."""
+        src, dst = self.edges
+        return np.stack([src[: len(src) // 2], dst[: len(src) // 2]], axis=1)
+
+    @cached_property
+    def leaders(self) -> np.ndarray:
+        """The head rank (rank 0): robots 0 .. n-1."""
+        return np.arange(self.files, dtype=np.int64)
+
+    @cached_property
+    def depth(self) -> np.ndarray:
+        """a d for rank a (the per-rank target xg - a d of Fig. 7)."""
+        return self.rank * self.spacing
 
     @cached_property
     def rank(self) -> np.ndarray:
@@ -68,11 +238,27 @@ class Grid:
     def n_undirected(self) -> int:
         return len(self.edges[0]) // 2
 
-    @cached_property
-    def offsets(self) -> np.ndarray:
-        """(E, 2) desired offsets d_j = q_i - q_j of (11) for each directed edge."""
-        src, dst = self.edges
-        return self.reference[src] - self.reference[dst]
+    def edge_vectors(self, p: np.ndarray) -> np.ndarray:
+        """p_i - p_j (H, 2) for the grid's links, in the order of ``links``: back
+        edges first, then right edges.  Plain slices of the (m, n, 2) grid,
+        much faster than gathering by index."""
+        g = p.reshape(self.ranks, self.files, 2)
+        back = (g[:-1, :] - g[1:, :]).reshape(-1, 2)
+        right = (g[:, :-1] - g[:, 1:]).reshape(-1, 2)
+        return np.concatenate([back, right])
+
+    def scatter_edges(self, v: np.ndarray) -> np.ndarray:
+        """sum_{j in N_i} v_ij for every robot i (N, 2), for v (E, 2) given per
+        directed edge in the order of ``edges``, by slices of the grid."""
+        m, n = self.ranks, self.files
+        nb, nr = (m - 1) * n, m * (n - 1)
+        h = nb + nr
+        out = np.zeros((m, n, 2))
+        out[:-1, :] += v[:nb].reshape(m - 1, n, 2)
+        out[:, :-1] += v[nb:h].reshape(m, n - 1, 2)
+        out[1:, :] += v[h:h + nb].reshape(m - 1, n, 2)
+        out[:, 1:] += v[h + nb:].reshape(m, n - 1, 2)
+        return out.reshape(-1, 2)
 
     def neighbours(self, i: int) -> dict[str, int]:
         """The named neighbours F, B, L, R of robot i that exist (Fig. 2)."""
@@ -92,3 +278,223 @@ class Grid:
         """'robot i (rank a, file b)' for messages."""
         a, b = divmod(int(i), self.files)
         return f"robot {int(i)} (rank {a}, file {b})"
+
+
+class Graph(Formation):
+    """A general formation: reference positions (N, 2) and links (H, 2)."""
+
+    def __init__(self, shape: str, spacing: float, reference: np.ndarray, links: np.ndarray):
+        self.shape = shape
+        self.spacing = float(spacing)
+        self._reference = np.ascontiguousarray(reference, dtype=float).reshape(-1, 2)
+        self._links = np.ascontiguousarray(links, dtype=np.int64).reshape(-1, 2)
+
+    @property
+    def reference(self) -> np.ndarray:
+        return self._reference
+
+    @property
+    def links(self) -> np.ndarray:
+        return self._links
+
+    def __repr__(self) -> str:
+        return f"Graph({self.shape!r}, {self.size} robots, {self.n_undirected} links)"
+
+
+def wedge(rows: int, half_angle: float, spacing: float, head_x: float,
+          center_y: float) -> Graph:
+    """A V heading +x: the apex (robot 0) at (head_x, center_y), then for each
+    row k = 1 .. rows-1 a robot on the left arm and one on the right arm, k d
+    from the apex at ``half_angle`` degrees either side of the heading; each
+    arm's robots linked one after the other from the apex (every link d long)."""
+    t = math.radians(half_angle)
+    ref = [(head_x, center_y)]
+    links = []
+    for k in range(1, rows):
+        for side, sign in ((0, 1.0), (1, -1.0)):
+            ref.append((head_x - k * spacing * math.cos(t), center_y + sign * k * spacing * math.sin(t)))
+            i = len(ref) - 1
+            links.append((0 if k == 1 else i - 2, i))
+    return Graph("wedge", spacing, np.array(ref), np.array(links, dtype=np.int64))
+
+
+def hex_lattice(ranks: int, files: int, spacing: float, head_x: float,
+                center_y: float) -> Graph:
+    """``ranks`` rows of ``files`` robots on a hexagonal (triangular) lattice:
+    rows sqrt(3)/2 d apart along the heading, every other row shifted d/2 to
+    the right; robot a * files + b is row a, place b from the left; each robot
+    linked to its (up to 6) lattice neighbours, all d away."""
+    a, b = np.divmod(np.arange(ranks * files), files)
+    ref = np.empty((ranks * files, 2))
+    ref[:, 0] = head_x - a * (math.sqrt(3.0) / 2.0) * spacing
+    ref[:, 1] = center_y + ((files - 1) / 2.0 - b - 0.5 * (a % 2)) * spacing
+    links = []
+    for i in range(ranks * files):
+        ai, bi = divmod(i, files)
+        if bi + 1 < files:
+            links.append((i, i + 1))
+        if ai + 1 < ranks:
+            # the row behind: places b and b - 1 (an even row) or b and b + 1 (odd)
+            for bj in ((bi - 1, bi) if ai % 2 == 0 else (bi, bi + 1)):
+                if 0 <= bj < files:
+                    links.append((i, (ai + 1) * files + bj))
+    return Graph("hex", spacing, ref, np.array(links, dtype=np.int64).reshape(-1, 2))
+
+
+def line(count: int, angle: float, spacing: float, head_x: float, center_y: float) -> Graph:
+    """``count`` robots on a straight line, each linked to the next, d apart:
+    robot 0 at the head, the line at ``angle`` degrees to the heading (0: one
+    behind the other, in line ahead; 90: abreast, across the heading), centred
+    on center_y."""
+    t = math.radians(angle)
+    k = np.arange(count)
+    ref = np.empty((count, 2))
+    ref[:, 0] = head_x - k * spacing * (0.0 if angle == 90.0 else math.cos(t))
+    ref[:, 1] = center_y + ((count - 1) / 2.0 - k) * spacing * math.sin(t)
+    links = np.stack([k[:-1], k[1:]], axis=1)
+    return Graph("line", spacing, ref, links)
+
+
+#: the most robots a formation file may hold (config.MAX_ROBOTS checks the total)
+MAX_FILE_ROBOTS = 1_000_000
+
+
+def read_formation_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """(offsets (N, 2), links (H, 2)) of a formation file (README: Formation
+    files), or FormationError("formation.path", why).
+
+    * CSV (any suffix but .npz): one record a line, ``robot,x,y`` (the next
+      robot's offset from (head_x, center_y)) or ``edge,i,j`` (a link between
+      robots i and j, 0-based, in the order of the robot lines); blank lines
+      and lines starting with # are skipped.
+    * NPZ: arrays ``offsets`` (N, 2) of floats and ``edges`` (H, 2) of integers.
+    """
+    name = "formation.path"
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise FormationError(name, f"{path}: no such formation file") from None
+    except IsADirectoryError:
+        raise FormationError(name, f"{path}: is a folder, not a formation file") from None
+    except OSError as e:
+        raise FormationError(name, f"{path}: cannot be read ({e.strerror or e})") from None
+    if path.suffix.lower() == ".npz":
+        try:
+            with np.load(io.BytesIO(raw), allow_pickle=False) as z:
+                missing = [k for k in ("offsets", "edges") if k not in z.files]
+                if missing:
+                    raise FormationError(name, f"{path}: an NPZ formation file needs the arrays "
+                                         f"'offsets' (N, 2) and 'edges' (H, 2); missing "
+                                         f"{', '.join(missing)}")
+                off, edges = z["offsets"], z["edges"]
+        except FormationError:
+            raise
+        except Exception as e:  # a damaged zip, pickled objects, ...
+            raise FormationError(name, f"{path}: not a readable NPZ file ({e})") from None
+        if off.ndim != 2 or off.shape[1] != 2 or not np.issubdtype(off.dtype, np.number) \
+                or np.issubdtype(off.dtype, np.complexfloating) or off.dtype == bool:
+            raise FormationError(name, f"{path}: 'offsets' must be an (N, 2) array of numbers, "
+                                 f"got shape {off.shape} of {off.dtype}")
+        if edges.size == 0:
+            edges = edges.reshape(0, 2)
+        if edges.ndim != 2 or edges.shape[1] != 2 or not np.issubdtype(edges.dtype, np.integer):
+            raise FormationError(name, f"{path}: 'edges' must be an (H, 2) array of integers, "
+                                 f"got shape {edges.shape} of {edges.dtype}")
+        return off.astype(float), edges.astype(np.int64)
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise FormationError(name, f"{path}: not a text (UTF-8) file: byte {e.start}; a formation "
+                             "file is CSV (robot,x,y and edge,i,j lines) or .npz") from None
+    robots: list[tuple[float, float]] = []
+    links: list[tuple[int, int]] = []
+    for no, row in enumerate(text.splitlines(), 1):
+        row = row.strip()
+        if not row or row.startswith("#"):
+            continue
+        cells = [c.strip() for c in row.split(",")]
+        where = f"{path} line {no}"
+        if len(cells) == 3 and cells[0] == "robot":
+            try:
+                x, y = float(cells[1]), float(cells[2])
+            except ValueError:
+                raise FormationError(name, f"{where}: 'robot,x,y' needs two numbers, got "
+                                     f"{row[:60]!r}") from None
+            if not (math.isfinite(x) and math.isfinite(y)):
+                raise FormationError(name, f"{where}: the offset must be finite, got {row[:60]!r}")
+            robots.append((x, y))
+            if len(robots) > MAX_FILE_ROBOTS:
+                raise FormationError(name, f"{path}: more than {MAX_FILE_ROBOTS} robots")
+        elif len(cells) == 3 and cells[0] == "edge":
+            try:
+                links.append((int(cells[1]), int(cells[2])))
+            except ValueError:
+                raise FormationError(name, f"{where}: 'edge,i,j' needs two robot indices "
+                                     f"(integers), got {row[:60]!r}") from None
+        else:
+            raise FormationError(name, f"{where}: expected 'robot,x,y' or 'edge,i,j', got "
+                                 f"{row[:60]!r}")
+    return np.array(robots, dtype=float).reshape(-1, 2), np.array(links, dtype=np.int64).reshape(-1, 2)
+
+
+def check_graph(ref: np.ndarray, links: np.ndarray, spacing: float, where: str) -> None:
+    """The rules every formation file obeys, or FormationError(where, rule):
+    at least two robots and one edge, edges between existing robots, no
+    self-loop or repeated edge, no two robots at the same place, connected."""
+    n = len(ref)
+    if n == 0:
+        raise FormationError(where, "the formation has no robots")
+    if len(links) == 0:
+        raise FormationError(where, f"the formation has no edges ({n} robots): every robot needs "
+                             "a neighbour to keep the formation")
+    bad = np.nonzero((links < 0) | (links >= n))[0]
+    if len(bad):
+        i, j = links[bad[0]]
+        raise FormationError(where, f"edge {bad[0]} ({i}, {j}) names a robot that does not exist "
+                             f"(robots are 0 .. {n - 1})")
+    loop = np.nonzero(links[:, 0] == links[:, 1])[0]
+    if len(loop):
+        raise FormationError(where, f"edge {loop[0]} links robot {links[loop[0], 0]} to itself")
+    key = np.sort(links, axis=1)
+    _, first, counts = np.unique(key, axis=0, return_index=True, return_counts=True)
+    if np.any(counts > 1):
+        k = int(np.nonzero(counts > 1)[0][0])
+        i, j = key[first[k]]
+        raise FormationError(where, f"the edge between robots {i} and {j} is given twice (an edge "
+                             "links both robots both ways)")
+    order = np.lexsort((ref[:, 1], ref[:, 0]))
+    step = np.hypot(*np.diff(ref[order], axis=0).T) if n > 1 else np.zeros(0)
+    same = np.nonzero(step <= SAME_PLACE * spacing)[0]
+    if len(same):
+        i, j = sorted((int(order[same[0]]), int(order[same[0] + 1])))
+        raise FormationError(where, f"robots {i} and {j} have the same offset "
+                             f"({ref[i, 0]:g}, {ref[i, 1]:g}): duplicate robots")
+    seen = np.zeros(n, dtype=bool)
+    adj: list[list[int]] = [[] for _ in range(n)]
+    for i, j in links.tolist():
+        adj[i].append(j)
+        adj[j].append(i)
+    stack = [0]
+    seen[0] = True
+    while stack:
+        for j in adj[stack.pop()]:
+            if not seen[j]:
+                seen[j] = True
+                stack.append(j)
+    if not seen.all():
+        k = int(np.nonzero(~seen)[0][0])
+        raise FormationError(where, f"the graph is not connected: robot {k} cannot be reached "
+                             f"from robot 0 along the edges ({int(seen.sum())} of {n} robots "
+                             "can); a formation is one connected graph")
+
+
+def from_file(path: str | Path, spacing: float, head_x: float, center_y: float) -> Graph:
+    """The formation of a file (read_formation_file), its offsets placed from
+    (head_x, center_y), checked by check_graph."""
+    off, links = read_formation_file(path)
+    check_graph(off, links, spacing, "formation.path")
+    ref = np.empty_like(off)
+    ref[:, 0] = head_x + off[:, 0]
+    ref[:, 1] = center_y + off[:, 1]
+    return Graph("file", spacing, ref, links)

@@ -7,7 +7,7 @@
     contacts_robot_robot      robot-robot overlaps detected by the engine
     contacts_robot_obstacle   robot-obstacle overlaps detected by the engine
     Vg                        sum_i kg (x_i - xg_i)^2 of (14)
-    head_x_mean               mean x of the head rank (a = 0), Fig. 10
+    head_x_mean               mean x of the leaders (a grid's head rank a = 0), Fig. 10
     step_max                  max_i |p_i[k] - p_i[k-1]| (0 at k = 0)
     engine_correction_max     max_i |p_i[k] - p_i[k-1] - u_i[k-1]|: how far the engine
                               moved robots away from the integrator (8); 0 up to
@@ -102,8 +102,8 @@ class MetricsRecorder:
         self._out = np.zeros(len(kernels.METRIC_SLOTS))
         self._none = np.zeros((0, 2))
         self._pox = np.ascontiguousarray(controller.po[:, 0])
-        n = controller.grid.size
-        self.d = controller.grid.spacing
+        n = controller.graph.size
+        self.d = controller.graph.spacing
         self.prev_p: np.ndarray | None = None
         self.prev_dp: np.ndarray | None = None
         self.lat_sign = np.zeros(n, dtype=np.int8)
@@ -128,7 +128,7 @@ class MetricsRecorder:
         return kernels.step_metrics, (
             x, x, np.zeros((1, 2)), ctrl._off, np.zeros((1, nobs)), ctrl.R, ctrl.r,
             np.zeros((1, nobs), dtype=bool), detecting, np.ascontiguousarray(ctrl.po[:, 0]),
-            ctrl.xg, ctrl.c.kg, ctrl.grid.files, True, p, p, True, p, ctrl.grid.spacing,
+            ctrl.xg, ctrl.c.kg, ctrl.graph.leaders, True, p, p, True, p, ctrl.graph.spacing,
             REVERSAL_DEADBAND, STAGNATION_SPEED, STAGNATION_STEPS, np.zeros(1, dtype=np.int8),
             detecting, np.zeros(1, dtype=np.int64), p, np.zeros(len(kernels.METRIC_SLOTS)))
 
@@ -161,7 +161,7 @@ class MetricsRecorder:
         kernels.step_metrics(
             np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]), geom.edge_rel,
             ctrl._off, geom.obstacle_dist, ctrl.R, ctrl.r, geom.detected, geom.detecting,
-            self._obstacle_x(), ctrl.xg, ctrl.c.kg, ctrl.grid.files, has_prev,
+            self._obstacle_x(), ctrl.xg, ctrl.c.kg, ctrl.graph.leaders, has_prev,
             self.prev_p if has_prev else self._none, prev_u if has_prev else self._none,
             has_prev_dp, self.prev_dp if has_prev_dp else self._none, d, REVERSAL_DEADBAND,
             STAGNATION_SPEED, STAGNATION_STEPS, self.lat_sign, self.ever_near, self.stall,
@@ -178,7 +178,7 @@ class MetricsRecorder:
     def _plain(self, k: int, p: np.ndarray, geom: Geometry, contacts: Contacts,
                prev_u: np.ndarray | None) -> list[float]:
         ctrl, d = self.ctrl, self.d
-        half = ctrl.grid.n_undirected
+        half = ctrl.graph.n_undirected
         if half:
             ferr = np.sqrt(sqnorm(geom.edge_rel - ctrl.offsets[:half]))
             fmean, fmax = float(ferr.mean()), float(ferr.max())
@@ -193,7 +193,7 @@ class MetricsRecorder:
             cmin = float("nan")
             near = np.zeros(len(p), dtype=bool)
             near_obs = np.zeros((len(p), 0), dtype=bool)
-        head = p[: ctrl.grid.files, 0]
+        head = p[ctrl.graph.leaders, 0]  # a grid's head rank
         smax = corr = osc = 0.0
         n_corr = 0
         prev_p, prev_dp = self.prev_p, self.prev_dp

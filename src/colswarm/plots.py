@@ -4,7 +4,7 @@ comparing any number of runs (e.g. the five patterns, or the cases of a sweep).
     fig7_vg                   Vg over steps (Fig. 7)
     fig8_trajectories         trajectories, the whole scene (Fig. 8), a panel per run
     fig9_trajectories_zoom    trajectories around the obstacles (Fig. 9), or in --window
-    fig10_head_x              x of the head rank's robots over steps (Fig. 10)
+    fig10_head_x              x of the leaders (a grid's head rank) over steps (Fig. 10)
     fig11_spectral_radius     spectral radius of A[k] over steps, overall and enlarged
                               (Fig. 11; runs made with --stability)
     formation_error           formation error over steps: mean (solid) and max (dashed)
@@ -400,7 +400,7 @@ def figures(runs: Sequence[RunResult], options: PlotOptions | None = None) -> di
                          squeeze=False, sharex=True)
         for i, (r, lab, col) in enumerate(zip(runs, labels, colours)):
             ax = axes[0 if opt.overlay else i, 0]
-            head = r.positions[:, : r.scenario.formation.files, 0]
+            head = r.positions[:, r.scenario.graph.leaders, 0]
             lines = ax.plot(r.frame_steps, head, "-", color=col, lw=0.3)
             lines[0].set_label(lab)
             if i == 0 or not opt.overlay:

@@ -14,6 +14,7 @@ loop needs (colswarm bench --reference gives the ratio).
 =============  ==============================================================
 ``laws``       (13) formation, (18)+(26) obstacles, (17) over a pair list,
                u of (9) and the loop's checks
+``graph``      (13) over any formation graph (links and a per-robot CSR)
 ``cells``      the neighbour search: pairs within the cutoff from a cell list,
                and (17) over them (``repulsion_cells``, ``PairWork``)
 ``update``     the incremental update after the engine held robots back
@@ -86,6 +87,7 @@ from .codes import (
     weight_code,
 )
 from .contacts import contact_pairs
+from .graph import graph_formation, graph_formation_rows
 from .laws import accumulate_repulsion, combine, formation, obstacles, same_and_finite
 from .metrics import step_metrics
 from .update import formation_rows, merge_pairs, moved_rows, obstacles_rows, repulsion_touched
@@ -104,6 +106,8 @@ __all__ = [
     "contact_pairs",
     "formation",
     "formation_rows",
+    "graph_formation",
+    "graph_formation_rows",
     "merge_pairs",
     "moved_rows",
     "obstacles",

@@ -30,7 +30,7 @@ __all__ = ["METRIC_SLOTS", "step_metrics"]
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def step_metrics(x, y, edge_rel, off, dist, R, r, detected, detecting, pox, xg, kg, files,
+def step_metrics(x, y, edge_rel, off, dist, R, r, detected, detecting, pox, xg, kg, leaders,
                  has_prev, prev_p, prev_u, has_prev_dp, prev_dp, d, deadband, speed,
                  stall_steps, lat_sign, ever_near, stall, dp, out):
     """The row of colswarm.metrics for state p = (x, y), in one pass per array
@@ -40,7 +40,7 @@ def step_metrics(x, y, edge_rel, off, dist, R, r, detected, detecting, pox, xg, 
     n = len(x)
     c = len(R)
     h = len(edge_rel)
-    # formation error over the undirected edges
+    # formation error over the links
     s = 0.0
     emax = 0.0
     for e in range(h):
@@ -67,10 +67,10 @@ def step_metrics(x, y, edge_rel, off, dist, R, r, detected, detecting, pox, xg, 
         xmin = min(xmin, x[i])
         near_count += detecting[i]
     out[M_VG] = vg
-    hs = 0.0
-    for i in range(files):
+    hs = 0.0  # the mean x of the formation's leaders (a grid's head rank)
+    for i in leaders:
         hs += x[i]
-    out[M_HEAD_X] = hs / files
+    out[M_HEAD_X] = hs / len(leaders)
     out[M_X_MIN] = xmin
     out[M_NEAR] = near_count
     smax2 = 0.0

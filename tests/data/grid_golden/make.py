@@ -21,6 +21,7 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
+from typing import Any, Callable
 
 import numpy as np
 
@@ -38,8 +39,9 @@ CASES: dict[str, tuple[str, list[str]]] = {
 }
 
 
-def command(case: str, out: Path) -> list[str]:
-    """The CLI call of a case, writing its run folder to ``out``."""
+def cli_args(case: str, out: Path) -> list[str]:
+    """The arguments of the CLI call of a case (after ``colswarm``), writing
+    its run folder to ``out``."""
     import tomllib
 
     name, extra = CASES[case]
@@ -51,16 +53,21 @@ def command(case: str, out: Path) -> list[str]:
     for i, o in enumerate(data.get("obstacles", [])):
         y = f["center_y"] + scale * (o["y"] - f["center_y"])
         sets.append(f"obstacles.{i}.y={y!r}")
-    args = [sys.executable, "-m", "colswarm.cli", "run", str(path), "--out", str(out),
-            "--quiet", "--no-checkpoint", *extra]
+    args = ["run", str(path), "--out", str(out), "--quiet", "--no-checkpoint", *extra]
     for s in sets:
         args += ["--set", s]
     return args
 
 
-def run_case(case: str, out: Path) -> dict[str, str]:
-    """Run one case into ``out``; its metrics.csv, stability.csv and hashes."""
-    subprocess.run(command(case, out), check=True, env=dict(os.environ))
+def run_case(case: str, out: Path, cli: Callable[[list[str]], Any] | None = None
+             ) -> dict[str, str]:
+    """Run one case into ``out`` (by ``cli(args)``, else a subprocess); its
+    metrics.csv, stability.csv and hashes."""
+    if cli is None:
+        subprocess.run([sys.executable, "-m", "colswarm.cli", *cli_args(case, out)], check=True,
+                       env=dict(os.environ))
+    else:
+        assert cli(cli_args(case, out)) in (0, None)
     got = {"metrics.csv": (out / "metrics.csv").read_text()}
     if (out / "stability.csv").exists():
         got["stability.csv"] = (out / "stability.csv").read_text()
