@@ -494,7 +494,15 @@ class Scenario:
         return self.with_overrides({"control.pattern": pattern})
 
     def resized(self, ranks: int, files: int) -> Scenario:
-        """The same scenario with an m x n grid (same spacing, head and centre)."""
+        """The same scenario with an m x n grid (same spacing, head and centre);
+        another shape of about as many robots: a hex lattice of m x n, a wedge
+        of m rows, a line of m n robots (a formation file cannot be resized)."""
+        shape = self.formation.shape
+        if shape == "file":
+            raise ScenarioError(f"formation.shape: a formation of a file ({self.formation.path})"
+                                " cannot be resized")
+        if shape == "line":
+            return self.with_overrides({"formation.count": ranks * files})
         return self.with_overrides({"formation.ranks": ranks, "formation.files": files})
 
     def check_model(self, pattern: str | None = None) -> None:

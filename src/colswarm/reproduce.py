@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from .config import Scenario, load_scenario
+from .config import Scenario, ScenarioError, load_scenario
 from .parallel import run_parallel
 from .patterns import PATTERNS
 
@@ -78,6 +78,10 @@ def small(sc: Scenario, side: int = 20, steps: int | None = None) -> Scenario:
 
 def scenarios(root: Path, scale: str) -> dict[str, Scenario]:
     out = {name: load_scenario(root / f"{name}.toml") for name in SCENARIOS}
+    for name, sc in out.items():
+        if sc.formation.shape != "grid":  # the paper's claims are about its grids
+            raise ScenarioError(f"{root / (name + '.toml')}: formation.shape: the paper's "
+                                f"experiments are grids (shape 'grid'), got {sc.formation.shape!r}")
     if scale == "small":
         out = {"trajectory": small(out["trajectory"], steps=400),
                "stability": small(out["stability"], steps=300),

@@ -229,7 +229,7 @@ class Inspection:
 def inspect(ctrl: Controller, control: Control, geom: Geometry, i: int,
             p: np.ndarray) -> Inspection:
     """Robot i's terms, edge weights and obstacle shape, as the controller has them."""
-    grid = ctrl.grid
+    grid = ctrl.graph
     terms = {t: np.array(getattr(control, t)[i]) for t in Control.TERMS}
     terms["u"] = terms["uf"] + terms["ug"] + terms["uc"] + terms["uo"]
     src, dst = grid.edges
@@ -655,7 +655,9 @@ class Viewer:
             pg.draw.line(self.screen, TERM_COLOURS[t], (cx, cy), end, 2)
             pg.draw.circle(self.screen, TERM_COLOURS[t], end, 3)
         pg.draw.circle(self.screen, RED, (cx, cy), 8, 1)
-        lines = [f"robot {ins.i}: rank {ins.rank}, file {ins.file}",
+        where = f"rank {ins.rank}, file {ins.file}" if ins.file >= 0 else f"{ins.rank} hops " \
+            "from a leader"
+        lines = [f"robot {ins.i}: {where}",
                  f"p = ({ins.position[0]:.4f}, {ins.position[1]:.4f})",
                  f"|u| = {float(np.hypot(*ins.terms['u'])):.4g}  (arrows: 60 px = {longest:.3g})"]
         for t in ("uf", "ug", "uc", "uo"):
