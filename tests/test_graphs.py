@@ -172,3 +172,224 @@ def test_graph_kernels_equal_the_reference_and_their_update(shape, extra, patter
         np.testing.assert_array_equal(getattr(v, t), getattr(w, t))
     np.testing.assert_array_equal(h.weights, k.weights)
     np.testing.assert_array_equal(h.edge_rel, k.edge_rel)
+
+
+# ------------------------------------------------------------ A[k]
+@pytest.mark.parametrize("shape, extra", [("wedge", {"ranks": 4, "spacing": 0.5}),
+                                          ("hex", {"ranks": 3, "files": 3, "spacing": 0.5})])
+def test_stability_a_of_a_wedge_and_a_hex_is_the_jacobian_of_the_step(shape, extra):
+    """Pattern (a) with every edge within rho and every robot detecting the
+    obstacle: A[k] of a wedge and a hex lattice is the finite-difference
+    Jacobian of p -> p + u(p) (as tests/test_stability.py checks for grids):
+    fails if stability's assembly used grid arithmetic instead of the edges."""
+    from colswarm.stability import linearise
+
+    from .test_stability import fd_jacobian
+
+    sc = shape_scenario(shape, **extra).with_overrides(
+        {"control.pattern": "a", "control.D": 100.0, "control.kc": 5.0})
+    ctrl = Controller(sc, sc.laws())
+    p = jittered(sc, 1) + [4.0, 0.0]
+    _, geom = ctrl(p)
+    d = np.sqrt(np.sum((p[:, None] - p[None]) ** 2, -1))
+    assert np.all(np.abs(d[np.triu_indices(len(p), 1)] - ctrl.cutoff) > 1e-3)
+    lin = linearise(ctrl, p, geom)
+    J = np.eye(p.size) + fd_jacobian(lambda q: ctrl(q)[0].u, p)
+    np.testing.assert_allclose(lin.A.toarray(), J, rtol=0, atol=2e-7)
+
+
+@pytest.mark.parametrize("count, eps", [(7, 0.3), (12, 0.45)])
+def test_consensus_spectrum_of_a_line_is_the_path_graphs(count, eps):
+    """No obstacle, repulsion or target, weights (7): A = I - eps L kron I_2
+    with L the path graph's Laplacian, eigenvalues 4 sin^2(k pi / 2 N)."""
+    from colswarm.stability import dense_spectrum, linearise
+
+    sc = small_scenario(formation={"shape": "line", "count": count, "angle": 35.0},
+                        obstacles=[], control={"pattern": "a", "eps": eps, "kc": 0.0, "kg": 0.0})
+    ctrl = Controller(sc, sc.laws())
+    lin = linearise(ctrl, jittered(sc, 0, 0.05))
+    lam = 4 * np.sin(np.arange(count) * math.pi / (2 * count)) ** 2
+    expected = np.sort(np.repeat(1 - eps * lam, 2))
+    np.testing.assert_allclose(np.sort(dense_spectrum(lin.A).real), expected, atol=1e-12)
+
+
+# ------------------------------------------------- leaders, target, metrics
+def test_leaders_depth_and_the_rank_target_of_each_shape():
+    """The leaders are the front robots (a grid's rank 0, a wedge's apex, a hex
+    lattice's first row, all of a line abreast); per_rank targets are xg
+    minus the depth behind them (a grid's xg - a d; a hex row a: a sqrt(3)/2 d)."""
+    g = small_scenario(formation={"ranks": 4, "files": 3}).graph
+    assert g.leaders.tolist() == [0, 1, 2] and g.rank.tolist() == np.repeat(range(4), 3).tolist()
+    w = shape_scenario("wedge", ranks=4).graph
+    assert w.leaders.tolist() == [0] and w.rank.tolist() == [0, 1, 1, 2, 2, 3, 3]
+    ab = shape_scenario("line", count=5, angle=90.0).graph
+    assert ab.leaders.tolist() == [0, 1, 2, 3, 4]
+    sc = shape_scenario("hex", ranks=3, files=4, spacing=2.0).with_overrides(
+        {"target.mode": "per_rank", "target.xg": 50.0})
+    assert sc.graph.leaders.tolist() == [0, 1, 2, 3]
+    xg = Controller(sc, sc.laws()).xg
+    row = np.arange(12) // 4
+    np.testing.assert_allclose(xg, 50.0 - row * math.sqrt(3) / 2 * 2.0, rtol=0, atol=1e-12)
+
+
+def test_head_x_mean_is_the_mean_x_of_the_leaders(tmp_path):
+    """metrics.csv's head_x_mean of a wedge run is its apex's x at every step
+    (the compiled and the numpy metrics); a grid's is its head rank's."""
+    from colswarm.simulate import Simulation
+
+    from .conftest import result_metrics
+
+    for sc, lead in ((shape_scenario("wedge", ranks=5), [0]),
+                     (small_scenario(formation={"ranks": 3, "files": 4}), [0, 1, 2, 3])):
+        r = Simulation(sc).run(steps=8, record_every=1)
+        head = result_metrics(r)["head_x_mean"]
+        np.testing.assert_allclose(head, r.positions[:, lead, 0].mean(axis=1), rtol=0,
+                                   atol=1e-12)
+
+
+# ------------------------------------------------------------ formation files
+FILE_SCENARIO = """
+name = "from-file"
+[formation]
+shape = "file"
+path = "{path}"
+head_x = 0.0
+center_y = 0.0
+[target]
+xg = 60.0
+[[obstacles]]
+x = 6.0
+y = 0.4
+radius = 1.0
+ko = 450.0
+sigma_o = 1.5
+[run]
+steps = 5
+"""
+
+
+def write_csv(path, offsets, edges):
+    rows = ["# a formation: robot offsets, then edges"]
+    rows += [f"robot,{float(x)!r},{float(y)!r}" for x, y in offsets]
+    rows += [f"edge,{i},{j}" for i, j in edges]
+    path.write_text("\n".join(rows) + "\n")
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".npz"])
+def test_a_formation_file_gives_the_same_run_as_the_built_in_shape(tmp_path, suffix):
+    """A wedge written to a CSV or NPZ (offsets from head_x, center_y; edges)
+    and read back as shape 'file' (path relative to the scenario file) is the
+    same formation and gives the same control bit for bit."""
+    from colswarm.config import load_scenario
+
+    built = shape_scenario("wedge", ranks=5)
+    g = built.graph
+    off = g.reference - [built.formation.head_x, built.formation.center_y]
+    f = tmp_path / "forms" / f"v{suffix}"
+    f.parent.mkdir()
+    if suffix == ".csv":
+        write_csv(f, off, g.links)
+    else:
+        np.savez(f, offsets=off, edges=g.links)
+    (tmp_path / "s.toml").write_text(FILE_SCENARIO.format(path=f"forms/v{suffix}"))
+    sc = load_scenario(tmp_path / "s.toml")
+    assert sc.formation.path == str(tmp_path / "forms" / f"v{suffix}")
+    np.testing.assert_array_equal(sc.graph.reference, g.reference)
+    np.testing.assert_array_equal(sc.graph.links, g.links)
+    assert sc.n_robots == 9 and sc.graph.leaders.tolist() == [0]
+    p = jittered(built, 4)
+    u1, _ = Controller(built, built.laws())(p)
+    u2, _ = Controller(sc, sc.laws())(p)
+    np.testing.assert_array_equal(u1.u, u2.u)
+    assert main(["run", str(tmp_path / "s.toml"), "--out", str(tmp_path / "run"), "--quiet"]) == 0
+
+
+SQUARE = [(0.0, 0.0), (0.0, -1.0), (-1.0, 0.0), (-1.0, -1.0)]
+
+
+@pytest.mark.parametrize("content, needles", [
+    ((SQUARE, [(0, 1), (1, 7)]), ["formation.path", "edge 1 (1, 7)", "does not exist", "0 .. 3"]),
+    ((SQUARE + [(0.0, -1.0)], [(0, 1), (1, 2), (2, 3), (3, 4)]),
+     ["formation.path", "robots 1 and 4", "same offset", "duplicate"]),
+    ((SQUARE, []), ["formation.path", "no edges"]),
+    ((SQUARE, [(0, 1), (2, 3)]), ["formation.path", "not connected", "robot 2"]),
+    ((SQUARE, [(0, 1), (1, 0), (1, 2), (2, 3)]), ["formation.path", "0 and 1", "twice"]),
+    ((SQUARE, [(0, 1), (1, 1), (1, 2), (2, 3)]), ["formation.path", "to itself"]),
+    ("robot,0,0\nrobot,1,x\n", ["formation.path", "line 2", "two numbers"]),
+    ("robot,0,0\nnode,1,0\n", ["formation.path", "line 2", "expected 'robot,x,y' or 'edge,i,j'"]),
+    ("robot,0,nan\n", ["formation.path", "finite"]),
+    (b"\x89PNG\r\n\x1a\n\x00", ["formation.path", "not a text (UTF-8) file"]),
+    (None, ["formation.path", "no such formation file"]),
+    ("npz-missing", ["formation.path", "missing edges"]),
+    ("npz-float-edges", ["formation.path", "'edges' must be an (H, 2) array of integers"]),
+    ("npz-damaged", ["formation.path", "not a readable NPZ file"]),
+])
+def test_bad_formation_files_are_one_line_errors(tmp_path, capsys, content, needles):
+    """Dangling edge indices, duplicate robots, no edges, a disconnected
+    graph, repeated edges, self-loops, unparsable or unreadable files: exit
+    2, one line naming formation.path and the rule, nothing written."""
+    suffix = ".npz" if isinstance(content, str) and content.startswith("npz") else ".csv"
+    f = tmp_path / f"form{suffix}"
+    if isinstance(content, tuple):
+        write_csv(f, *content)
+    elif content == "npz-missing":
+        np.savez(f, offsets=np.array(SQUARE))
+    elif content == "npz-float-edges":
+        np.savez(f, offsets=np.array(SQUARE), edges=np.array([[0.0, 1.0]]))
+    elif content == "npz-damaged":
+        f.write_bytes(b"PK\x03\x04 not really a zip")
+    elif isinstance(content, bytes):
+        f.write_bytes(content)
+    elif content is not None:
+        f.write_text(content)
+    (tmp_path / "s.toml").write_text(FILE_SCENARIO.format(path=f.name))
+    out = tmp_path / "run"
+    assert main(["run", str(tmp_path / "s.toml"), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "Traceback" not in err and len(err.splitlines()) == 1, err
+    for n in needles:
+        assert n in err, err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("formation, needles", [
+    ({"count": 5}, ["formation.count", "only for shape 'line'", "'grid'"]),
+    ({"shape": "wedge", "ranks": 4, "files": 4, "path": "x.csv"}, ["formation.path", "'file'"]),
+    ({"shape": "wedge", "ranks": 4, "half_angle": 3.0}, ["formation.half_angle", "overlap"]),
+    ({"shape": "line", "count": 3, "spacing": 0.15}, ["formation.spacing", "overlap"]),
+    ({"shape": "file"}, ["formation.path", "needs the path"]),
+    ({"shape": "star"}, ["formation.shape", "one of 'grid'"]),
+    ({"shape": "line", "count": 2_000_000}, ["formation", "count must be <= 1000000"]),
+    ({"shape": "hex", "ranks": 3, "files": 3, "head_x": -9.9e6, "spacing": 1e5},
+     ["formation.head_x", "+-1e+07"]),
+])
+def test_bad_shape_fields_are_one_line_errors(formation, needles):
+    with pytest.raises(ScenarioError) as e:
+        small_scenario(formation=formation)
+    msg = str(e.value)
+    assert "\n" not in msg
+    for n in needles:
+        assert n in msg, msg
+
+
+def test_shape_fields_leave_old_manifests_alone():
+    """The shape fields are omitted from to_dict at their defaults (a grid
+    scenario's manifest and content key stay as they were) and kept otherwise."""
+    grid = small_scenario()
+    assert set(grid.to_dict()["formation"]) == {"ranks", "files", "spacing", "head_x", "center_y",
+                                                "jitter", "seed"}
+    w = shape_scenario("wedge", ranks=4, half_angle=60.0)
+    assert w.to_dict()["formation"]["shape"] == "wedge"
+    assert Scenario.from_dict(w.to_dict()).graph.reference.tolist() == w.graph.reference.tolist()
+
+
+def test_reproduce_refuses_a_non_grid_paper_scenario(tmp_path):
+    from colswarm import reproduce
+
+    for name in reproduce.SCENARIOS:
+        text = (Path(__file__).resolve().parents[1] / "scenarios" / f"{name}.toml").read_text()
+        if name == "stability":
+            text = text.replace("[formation]\n", '[formation]\nshape = "hex"\n', 1)
+        (tmp_path / f"{name}.toml").write_text(text)
+    with pytest.raises(ScenarioError, match="stability.toml: formation.shape: .*grids.*'hex'"):
+        reproduce.scenarios(tmp_path, "small")

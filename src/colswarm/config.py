@@ -590,6 +590,11 @@ def _build(data: Any) -> Scenario:
     kwargs["forest"] = forest
     sc = Scenario(**kwargs)
     _check_shape_fields(sc.formation)
+    if sc.formation.shape == "file":
+        try:
+            sc.graph  # reads and checks the formation file
+        except FormationError as e:
+            raise ScenarioError(str(e)) from None
     if sc.n_robots > MAX_ROBOTS:
         what = {"grid": "ranks * files", "hex": "ranks * files", "wedge": "2 ranks - 1",
                 "line": "count", "file": "the number of robots of path"}[sc.formation.shape]
@@ -600,7 +605,7 @@ def _build(data: Any) -> Scenario:
         _check_extent(sc.formation)
     else:
         try:
-            sc.graph  # reads and checks a formation file
+            sc.graph
         except FormationError as e:
             raise ScenarioError(str(e)) from None
         _check_graph_extent(sc)
