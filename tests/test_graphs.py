@@ -75,7 +75,7 @@ def test_general_kernel_on_a_grid_is_the_grid_kernel_bit_for_bit(pattern, m, n):
     grid = sc.graph
     assert isinstance(grid, Grid)
     start, inc = grid.csr
-    src, dst = grid.edges
+    _, dst = grid.edges
     for i in range(grid.size):  # the CSR is back, right, front, left
         names = {j: k for k, j in grid.neighbours(i).items()}
         assert [names[dst[e]] for e in inc[start[i]:start[i + 1]]] == \

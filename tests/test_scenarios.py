@@ -53,7 +53,8 @@ def test_every_scenario_file_is_documented_loads_and_runs_reduced():
         r = Simulation(sc).run(steps=10)
         assert r.status == "complete", (path.name, r.message)
         assert r.steps_done == 10 and len(r.metrics) == 11 and r.frame_steps[-1] == 10
-        assert r.positions.shape[1:] == (36, 2) and np.isfinite(r.positions).all()
+        assert sc.n_robots == 36 or sc.formation.shape != "grid"  # a wedge of 6 rows: 11
+        assert r.positions.shape[1:] == (sc.n_robots, 2) and np.isfinite(r.positions).all()
         clearance = r.column("min_obstacle_clearance")  # nan without obstacles (metrics.py)
         assert np.isfinite(clearance).all() if sc.obstacles else np.isnan(clearance).all()
         others = [c for c in range(r.metrics.shape[1]) if c != COLUMNS.index("min_obstacle_clearance")]
@@ -70,7 +71,8 @@ def test_scenario_runs_reduced(path, pattern):
     sc = load_scenario(path).resized(6, 5)
     r = Simulation(sc, pattern=pattern).run(steps=5)
     assert r.status == "complete", r.message
-    assert r.positions.shape[1:] == (30, 2) and np.isfinite(r.positions).all()
+    assert r.positions.shape[1:] == (sc.n_robots, 2) and np.isfinite(r.positions).all()
+    assert sc.n_robots == 30 or sc.formation.shape != "grid"
 
 
 def test_table1_parameters():

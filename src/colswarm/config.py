@@ -258,7 +258,8 @@ class ControlConfig:
 
 @dataclass(frozen=True)
 class TargetConfig:
-    mode: str = _f("common", "str", "'common': xg for all; 'per_rank': xg - a d for rank a (Fig. 7)",
+    mode: str = _f("common", "str", "'common': xg for all; 'per_rank': xg - a d for rank a (Fig. 7); for "
+                   "another shape xg minus the robot's depth behind the leaders",
                    choices=("common", "per_rank"))
     xg: float = _f(400.0, "float", "target x coordinate (14)", ge=-MAX_COORD, le=MAX_COORD)
 
@@ -592,7 +593,7 @@ def _build(data: Any) -> Scenario:
     _check_shape_fields(sc.formation)
     if sc.formation.shape == "file":
         try:
-            sc.graph  # reads and checks the formation file
+            _ = sc.graph  # reads and checks the formation file
         except FormationError as e:
             raise ScenarioError(str(e)) from None
     if sc.n_robots > MAX_ROBOTS:
@@ -605,7 +606,7 @@ def _build(data: Any) -> Scenario:
         _check_extent(sc.formation)
     else:
         try:
-            sc.graph
+            _ = sc.graph
         except FormationError as e:
             raise ScenarioError(str(e)) from None
         _check_graph_extent(sc)

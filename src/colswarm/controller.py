@@ -14,6 +14,7 @@ compute it again.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -136,6 +137,8 @@ class Controller:
         # the formation kernels: the grid's specialised ones (its m x n
         # arithmetic), or the general graph kernels (links and CSR), which
         # give a grid the same numbers bit for bit (general=True: for the tests)
+        self._form_kernel: Any
+        self._form_rows: Any
         if isinstance(graph, Grid) and not general:
             self._form_kernel, self._form_rows = kernels.formation, kernels.formation_rows
             self._shape: tuple = (graph.ranks, graph.files)

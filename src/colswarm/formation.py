@@ -36,12 +36,12 @@ from __future__ import annotations
 
 import io
 import math
+import zipfile
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 
 import numpy as np
-
 
 #: the shapes of config ``formation.shape``
 SHAPES = ("grid", "wedge", "hex", "line", "file")
@@ -390,7 +390,7 @@ def read_formation_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
                 off, edges = z["offsets"], z["edges"]
         except FormationError:
             raise
-        except Exception as e:  # a damaged zip, pickled objects, ...
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:  # damaged
             raise FormationError(name, f"{path}: not a readable NPZ file ({e})") from None
         if off.ndim != 2 or off.shape[1] != 2 or not np.issubdtype(off.dtype, np.number) \
                 or np.issubdtype(off.dtype, np.complexfloating) or off.dtype == bool:
