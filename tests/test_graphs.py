@@ -83,7 +83,7 @@ def test_general_kernel_on_a_grid_is_the_grid_kernel_bit_for_bit(pattern, m, n):
     p = jittered(sc, 3, 0.2)
     ref = Controller(sc, sc.laws())
     gen = Controller(sc, sc.laws(), general=True)
-    assert gen._form_kernel is kernels.graph_formation and ref._form_kernel is kernels.formation
+    assert gen._form_names[0] == "graph_formation" and ref._form_names[0] == "formation"
     u1, g1 = ref(p)
     u2, g2 = gen(p)
     assert g1.detecting.any() and (m == 1 or not g1.detecting.all())  # ah varies
@@ -393,3 +393,33 @@ def test_reproduce_refuses_a_non_grid_paper_scenario(tmp_path):
         (tmp_path / f"{name}.toml").write_text(text)
     with pytest.raises(ScenarioError, match="stability.toml: formation.shape: .*grids.*'hex'"):
         reproduce.scenarios(tmp_path, "small")
+
+
+@pytest.mark.parametrize("contacts", ["detect", "resolve"])
+def test_background_compilation_covers_the_graph_kernels(monkeypatch, contacts):
+    """Controller.kernel_calls of a non-grid formation names the graph kernels
+    with the signatures a run calls them with (else they would compile in the
+    run's first step), and the run calls no grid kernel."""
+    from colswarm.simulate import Simulation
+
+    sc = small_scenario(formation={"shape": "hex", "ranks": 8, "files": 8}, run={"steps": 30},
+                        obstacles=[{"x": 1.0, "y": 0.4, "radius": 1.0, "ko": 1.0,
+                                    "sigma_o": 1.5}])
+    sim = Simulation(sc, contacts=contacts)
+    warm = {k.py_func.__name__: kernels.signature(a) for k, a in sim.controller.kernel_calls()}
+    assert "graph_formation" in warm and "formation" not in warm
+    seen: list[tuple[str, tuple]] = []
+    for name in ("formation", "formation_rows", "graph_formation", "graph_formation_rows"):
+        real = getattr(kernels, name)
+
+        def spy(*args, _real=real, _name=name):
+            seen.append((_name, kernels.signature(args)))
+            return _real(*args)
+
+        monkeypatch.setattr(kernels, name, spy)
+    assert sim.run().status == "complete"
+    names = {name for name, _ in seen}
+    assert names == ({"graph_formation", "graph_formation_rows"} if contacts == "resolve"
+                     else {"graph_formation"})
+    for name, sig in seen:
+        assert sig == warm[name], name

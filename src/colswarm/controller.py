@@ -14,7 +14,6 @@ compute it again.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -137,17 +136,15 @@ class Controller:
         # the formation kernels: the grid's specialised ones (its m x n
         # arithmetic), or the general graph kernels (links and CSR), which
         # give a grid the same numbers bit for bit (general=True: for the tests)
-        self._form_kernel: Any
-        self._form_rows: Any
+        # (by name: looked up in kernels at each call)
         if isinstance(graph, Grid) and not general:
-            self._form_kernel, self._form_rows = kernels.formation, kernels.formation_rows
+            self._form_names = ("formation", "formation_rows")
             self._shape: tuple = (graph.ranks, graph.files)
         else:
             start, inc = graph.csr
             la = np.ascontiguousarray(graph.links[:, 0], dtype=np.int64)
             lb = np.ascontiguousarray(graph.links[:, 1], dtype=np.int64)
-            self._form_kernel = kernels.graph_formation
-            self._form_rows = kernels.graph_formation_rows
+            self._form_names = ("graph_formation", "graph_formation_rows")
             self._shape = (la, lb, start, inc)
         obs = scenario.obstacles
         self.po = np.array([[o.x, o.y] for o in obs], dtype=float).reshape(-1, 2)
@@ -216,7 +213,7 @@ class Controller:
         w = self._work
         calls: list[tuple[object, tuple]] = [
             (kernels.obstacles, (x, x, *obstacle, diff, dist, detected, detecting, v)),
-            (self._form_kernel, (x, x, *form)),
+            (getattr(kernels, self._form_names[0]), (x, x, *form)),
             (kernels.repulsion_cells, (x, x, self.cutoff, c.kc, c.sigma_c, c.alpha, v,
                                        *w.args())),
             (kernels.combine, (v, ug, v, v, self.scenario.run.max_step, v)),
@@ -234,7 +231,7 @@ class Controller:
                                              c.alpha, v, w.meta, w.order, w.start)),
                 (kernels.obstacles_rows, (rows, x, x, *obstacle, diff, dist, detected,
                                           detecting, v)),
-                (self._form_rows, (rows, x, x, *form)),
+                (getattr(kernels, self._form_names[1]), (rows, x, x, *form)),
                 (kernels.merge_pairs, (x, x, rows, self.cutoff, w.count, w.pi, w.pj, x, w.meta,
                                        w.order, w.start)),
             ]
@@ -293,8 +290,9 @@ class Controller:
         hdist = np.empty(h)
         a = np.empty(2 * h)
         uf = np.empty((n, 2))
-        self._form_kernel(x, y, *self._shape, self._off, self._weight_code, self.d, c.rho,
-                          c.sigma, detecting, c.eps, half, hdist, a, uf)
+        form = getattr(kernels, self._form_names[0])
+        form(x, y, *self._shape, self._off, self._weight_code, self.d, c.rho, c.sigma, detecting,
+             c.eps, half, hdist, a, uf)
         # target (15)
         ug = -c.alpha * pot.target_gradient(p, self.xg, c.kg)
         # robot-robot (17), over the pairs within the cutoff
@@ -358,8 +356,9 @@ class Controller:
                                c.ky, c.alpha, diff, dist_o, detected, detecting, uo)
         half, hdist, a, uf = (own(geom.edge_rel), own(geom.edge_dist), own(geom.weights),
                               own(control.uf))
-        self._form_rows(rows, x, y, *self._shape, self._off, self._weight_code, self.d, c.rho,
-                        c.sigma, detecting, c.eps, half, hdist, a, uf)
+        form_rows = getattr(kernels, self._form_names[1])
+        form_rows(rows, x, y, *self._shape, self._off, self._weight_code, self.d, c.rho, c.sigma,
+                  detecting, c.eps, half, hdist, a, uf)
         ug = own(control.ug)  # per robot: only the moved ones change
         ug[rows] = -c.alpha * pot.target_gradient(p[rows], self.xg[rows], c.kg)
         old_dist = geom.pair_dist
