@@ -423,3 +423,21 @@ def test_background_compilation_covers_the_graph_kernels(monkeypatch, contacts):
                      else {"graph_formation"})
     for name, sig in seen:
         assert sig == warm[name], name
+
+
+def test_viewer_inspects_a_robot_of_any_graph():
+    """The viewer's inspector on a wedge: the robot's hops from the apex (its
+    rank), no file, and the weights a_ij of its edges by neighbour."""
+    from colswarm.viewer import inspect
+
+    sc = shape_scenario("wedge", ranks=4)
+    ctrl = Controller(sc, sc.laws("c"))
+    p = jittered(sc, 5)
+    control, geom = ctrl(p)
+    ins = inspect(ctrl, control, geom, 3, p)  # the left arm's second robot
+    assert (ins.rank, ins.file) == (2, -1)
+    assert set(ins.edges) == {"1", "5"}
+    src, dst = sc.graph.edges
+    for name, w in ins.edges.items():
+        e = np.nonzero((src == 3) & (dst == int(name)))[0][0]
+        assert w == geom.weights[e]

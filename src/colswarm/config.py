@@ -734,7 +734,7 @@ def _check_hash_range(sc: Scenario) -> None:
     rule = (f"the engine's spatial-hash cell is max(4 robot.radius, 1.5 formation.spacing) = "
             f"{sc.engine_cell:.3g}, and coordinates must stay within {HASH_CELLS:.3g} cells "
             f"(+-{limit:.3g})")
-    if reach > limit:
+    if f.shape == "grid" and reach > limit:  # other shapes: _check_graph_extent
         raise ScenarioError(f"formation.spacing: the grid reaches |coordinate| {reach:.3g}, but "
                             f"{rule}: move it nearer the origin or raise the spacing")
     for i, o in enumerate(sc.obstacles):

@@ -185,7 +185,7 @@ def fit_window(x0: float, x1: float, y0: float, y1: float, size: tuple[int, int]
 def scenario_window(sc: Scenario, size: tuple[int, int]) -> tuple[float, float, float, float]:
     """A fixed window for a run not yet made: the formation's start, the target
     and the obstacles."""
-    q = sc.grid.reference
+    q = sc.graph.reference
     xs = [q[:, 0].min(), q[:, 0].max(), sc.target.xg]
     ys = [q[:, 1].min(), q[:, 1].max()]
     for o in sc.obstacles:
@@ -314,7 +314,7 @@ class FrameRenderer:
         self.disk = (ox[inside], oy[inside])  # pixel offsets of a robot's dot
         self.dot_radius = rad
         self.po = np.array([[o.x, o.y] for o in scenario.obstacles]).reshape(-1, 2)
-        grid = scenario.grid
+        grid = scenario.graph
         self.src, self.dst = grid.edges
         self.offsets = grid.offsets
         self.degree = np.bincount(self.src, minlength=grid.size).astype(float)

@@ -45,8 +45,8 @@ T_CONTROLLER, T_ENGINE, T_CONTACTS, T_METRICS, T_STABILITY = range(len(PARTS))
 
 
 def initial_positions(scenario: Scenario) -> np.ndarray:
-    """The grid's reference positions plus the scenario's Gaussian jitter (seeded)."""
-    p = scenario.grid.reference.copy()
+    """The formation's reference positions plus the scenario's Gaussian jitter (seeded)."""
+    p = scenario.graph.reference.copy()
     f = scenario.formation
     if f.jitter > 0:
         rng = np.random.default_rng(f.seed)
@@ -306,7 +306,7 @@ def step_problem(k: int, control: Control, u: np.ndarray, bound: float,
         term = max(terms, key=lambda t: float(np.hypot(*terms[t])))
         what = (f"|u| = {norms[i]:.4g} exceeds run.max_step = {bound:g} "
                 f"(largest term {term}, |{term}| = {float(np.hypot(*terms[term])):.4g})")
-    return f"diverged at step {k}: {controller.grid.label(i)}: {what}"
+    return f"diverged at step {k}: {controller.graph.label(i)}: {what}"
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,8 @@ Reading (../shared/MODEL.md): write the step as p[k+1] ~ A[k] p[k] with
 
     A[k] = I - eps (L_a[k] kron I_2) - alpha H[k]
 
-* L_a[k] is the weighted Laplacian of the grid, (L_a)_ii = sum_j a_ij and
+* L_a[k] is the weighted Laplacian of the formation graph (any shape: it is
+  assembled from the directed edges (src, dst)), (L_a)_ii = sum_j a_ij and
   (L_a)_ij = -a_ij for j in N_i, with the weights a_ij frozen at p[k]; it is
   non-symmetric where a_ij != a_ji, which only (20) allows (pattern (c)).
 * H[k] is the Jacobian of the gradient field the robots follow,

@@ -4,7 +4,9 @@ term (26) with detection (18), the repulsion (17) over a given pair list, and
 u = uf + ug + uc + uo with the loop's checks.
 
 * :func:`formation` -- (13) over the grid's edges; also the edge vectors,
-  lengths and weights.
+  lengths and weights.  The grid's specialised fast path (its m x n
+  arithmetic); any other formation graph runs colswarm.kernels.graph, which
+  gives a grid the same numbers bit for bit.
 * :func:`obstacles` -- detection (18) and (26) of the circular (22),
   angle-weighted (24) or elliptic (25) potential.
 * :func:`accumulate_repulsion` -- (17) over the pairs given, in the
