@@ -51,7 +51,8 @@ def small() -> Scenario:
 # the forms of a divergence message (colswarm.simulate.step_problem and the loop)
 DIVERGED = re.compile(
     r"diverged at step (?P<step>\d+): (?:"
-    r"robot (?P<robot>\d+) \(rank (?P<rank>\d+), file (?P<file>\d+)\): (?:"
+    r"robot (?P<robot>\d+) \((?:rank (?P<rank>\d+), file (?P<file>\d+)"
+    r"|(?P<shape>wedge|hex|line|file), (?P<hops>\d+) hops from a leader)\): (?:"
     r"\|u\| = (?P<norm>\S+) exceeds run\.max_step = (?P<bound>\S+) "
     r"\(largest term (?P<term>u[fgco]), \|(?P=term)\| = (?P<term_norm>\S+)\)"
     r"|u is not finite \((?P<bad>u[fgco]) = \[.*\]\))"
@@ -83,7 +84,11 @@ def check_divergence(sc: Scenario, message: str, metrics: dict, positions: np.nd
         assert np.isfinite(norms).all() and norms.max() <= bound, message
         return k
     i = int(m["robot"])
-    assert i < sc.n_robots and divmod(i, sc.formation.files) == (int(m["rank"]), int(m["file"]))
+    assert i < sc.n_robots
+    if sc.formation.shape == "grid":
+        assert divmod(i, sc.formation.files) == (int(m["rank"]), int(m["file"]))
+    else:
+        assert (m["shape"], int(m["hops"])) == (sc.formation.shape, sc.graph.rank[i])
     if m["bad"] is not None:
         assert not np.isfinite(getattr(u_terms, m["bad"])[i]).all(), message
         return k

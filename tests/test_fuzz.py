@@ -25,7 +25,9 @@ f = st.floats
 VALID = {  # a valid value for each field (hostile ones are mixed in below)
     "formation": {"ranks": st.integers(1, 4), "files": st.integers(1, 4), "spacing": f(0.2, 2),
                   "head_x": f(-10, 10), "center_y": f(-10, 10), "jitter": f(0, 0.5),
-                  "seed": st.integers(0, 10)},
+                  "seed": st.integers(0, 10),
+                  "shape": st.sampled_from(["grid", "grid", "wedge", "hex", "line"]),
+                  "count": st.integers(1, 6), "half_angle": f(1, 90), "angle": f(0, 90)},
     "robot": {"radius": f(0.01, 0.3)},
     "control": {"pattern": st.sampled_from("abcde"),
                 "weight": st.sampled_from(["pattern", "7", "19", "20", "21"]),
@@ -41,7 +43,7 @@ VALID = {  # a valid value for each field (hostile ones are mixed in below)
 }
 OBSTACLE = {"x": f(-5, 10), "y": f(-5, 5), "radius": f(0.1, 3), "ko": f(0, 1000),
             "sigma_o": f(0.1, 3)}
-UNKNOWN = ["rankz", "colour", "gain", "shape"]
+UNKNOWN = ["rankz", "colour", "gain", "shapes"]
 
 numbers = st.one_of(
     st.integers(-3, 8),
