@@ -293,7 +293,7 @@ def test_a_formation_file_gives_the_same_run_as_the_built_in_shape(tmp_path, suf
         np.savez(f, offsets=off, edges=g.links)
     (tmp_path / "s.toml").write_text(FILE_SCENARIO.format(path=f"forms/v{suffix}"))
     sc = load_scenario(tmp_path / "s.toml")
-    assert sc.formation.path == str(tmp_path / "forms" / f"v{suffix}")
+    assert sc.formation.path == str((tmp_path / "forms" / f"v{suffix}").resolve())
     np.testing.assert_array_equal(sc.graph.reference, g.reference)
     np.testing.assert_array_equal(sc.graph.links, g.links)
     assert sc.n_robots == 9 and sc.graph.leaders.tolist() == [0]
@@ -441,3 +441,19 @@ def test_viewer_inspects_a_robot_of_any_graph():
     for name, w in ins.edges.items():
         e = np.nonzero((src == 3) & (dst == int(name)))[0][0]
         assert w == geom.weights[e]
+
+
+def test_the_content_key_of_a_file_formation_follows_the_files_content(tmp_path):
+    """Two runs of the same scenario whose formation file changed in between
+    have different content keys (a sweep must not reuse the old run); an
+    unchanged file gives the same key."""
+    from colswarm.config import load_scenario
+    from colswarm.records import run_key
+
+    f = tmp_path / "f.csv"
+    write_csv(f, SQUARE, [(0, 1), (0, 2), (1, 3), (2, 3)])
+    (tmp_path / "s.toml").write_text(FILE_SCENARIO.format(path="f.csv"))
+    k1 = run_key(load_scenario(tmp_path / "s.toml"))
+    assert run_key(load_scenario(tmp_path / "s.toml")) == k1
+    write_csv(f, [(0.0, 0.0), (0.0, -1.5), (-1.0, 0.0), (-1.0, -1.0)], [(0, 1), (0, 2), (1, 3), (2, 3)])
+    assert run_key(load_scenario(tmp_path / "s.toml")) != k1

@@ -838,8 +838,9 @@ def load_scenario(path: str | Path) -> Scenario:
     form = data.get("formation")
     if isinstance(form, dict) and isinstance(form.get("path"), str) and form["path"] \
             and not Path(form["path"]).is_absolute():
-        # a formation file is found beside the scenario file
-        form["path"] = str(path.parent / form["path"])
+        # a formation file is found beside the scenario file (an absolute path,
+        # so that the run's manifest names it from anywhere)
+        form["path"] = str((path.parent / form["path"]).resolve())
     return Scenario.from_dict(data, str(path))
 
 

@@ -78,6 +78,11 @@ def run_key(scenario: Any, steps: int | None = None, record_every: int | None = 
     data["run"] = run
     payload = {"scenario": data, "stability_every": stability_every or None,
                "numerics": NUMERICS_VERSION, "colswarm": _own_version()}
+    if data["formation"].get("shape") == "file":
+        # the formation file's content, not only its path, decides the records
+        g = scenario.graph
+        payload["formation_graph"] = hashlib.sha256(
+            g.reference.tobytes() + b"|" + g.links.tobytes()).hexdigest()
     text = json.dumps(payload, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()
 
