@@ -508,8 +508,10 @@ class Scenario:
 
     @property
     def n_robots(self) -> int:
-        """N, the number of robots: ranks x files for a grid or a hex lattice,
-        2 ranks - 1 for a wedge, count for a line, the file's robots for a file.
+        """N, the number of robots of the formation.
+
+        ranks x files for a grid or a hex lattice, 2 ranks - 1 for a wedge,
+        count for a line, the file's robots for a file.
 
         Examples
         --------
