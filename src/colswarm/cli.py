@@ -264,6 +264,31 @@ def build_parser() -> argparse.ArgumentParser:
                     help="do not run each case's no-obstacle twin (OUT/twins/): no *_excess "
                          "and *_no_obstacles columns")
 
+    cp = sub.add_parser(
+        "compare", help="the patterns side by side on several scenes: the paper's claim metrics",
+        description="Run every pattern of --patterns on each SCENARIO (x each seed of --seeds) "
+                    "on Dask, each with its no-obstacle twin, and write OUT/compare.csv (one "
+                    "row per scene and pattern: oscillation, recovery, stagnation, min "
+                    "clearance, contacts; over several seeds their mean, std, min, max and "
+                    "n), OUT/cases.csv (one row per run), OUT/summary.md (a table per scene, "
+                    "the patterns ranked per metric, whether the paper's ranking holds) and "
+                    "OUT/compare.png. Rerunning into the same --out reuses every run made "
+                    "from the same inputs (content key).",
+    )
+    cp.add_argument("scenarios", metavar="SCENARIO", nargs="*", type=Path,
+                    help="scenario TOML files (the scenes)")
+    cp.add_argument("--patterns", default=",".join(PATTERNS), metavar="a,d,e",
+                    help="the patterns to compare (default: all five)")
+    cp.add_argument("--out", type=Path, required=True, metavar="DIR")
+    cp.add_argument("--seeds", metavar="N|S,S,...",
+                    help="N: the seeds 0..N-1; or a comma list. Each sets noise.seed in a scene "
+                         "with noise and formation.seed in one with a jitter (default: the "
+                         "scenes' own, one run each)")
+    cp.add_argument("--steps", type=int, metavar="K", help="steps per run (overrides run.steps)")
+    cp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a field of every scene by dotted name (repeatable)")
+    _dask_options(cp)
+
     tu = sub.add_parser(
         "tune", help="tune parameters with Optuna on Dask (local or a cluster)",
         description="Run (or continue) an Optuna study whose trials are colswarm runs: the "
@@ -931,6 +956,46 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 1 if s["failed"] else 0
 
 
+def cmd_compare(args: argparse.Namespace) -> int:
+    import os
+
+    from .compare import CompareError, parse_patterns, parse_seeds, plan, run_compare
+    from .parallel import SchedulerError
+    from .records import OutputError
+
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers: must be >= 1, not {args.workers}")
+    if args.steps is not None and args.steps < 1:
+        raise UsageError(f"--steps {args.steps}: must be >= 1")
+    # every option and scene is checked before anything is created
+    try:
+        patterns = parse_patterns(args.patterns)
+        seeds = parse_seeds(args.seeds) if args.seeds is not None else None
+        overrides = dict(parse_override(s) for s in args.set)
+        if args.steps is not None:
+            overrides["run.steps"] = args.steps
+        cmp = plan(args.scenarios, patterns, seeds, overrides)
+    except CompareError as e:
+        raise UsageError(str(e)) from None
+    _check_batch_memory([Scenario.from_dict(c.scenario) for c in cmp.cases[:1000]],
+                        args.workers or os.cpu_count() or 1, "run.steps")
+    created = _new_folders(args.out)
+    try:
+        s = run_compare(cmp, args.out, args.workers, args.scheduler, progress=not args.quiet)
+    except (SchedulerError, OutputError) as e:
+        _remove_empty(created)
+        raise UsageError(str(e)) from None
+    print(f"Compare: {s['cases']} runs, ran {s['ran']}, reused {s['reused']} (same inputs), "
+          f"{len(s['failed'])} failed or diverged; {s['twins']} no-obstacle twins "
+          f"({s['twins_ran']} ran). Wrote {args.out}/compare.csv, {args.out}/cases.csv, "
+          f"{args.out}/summary.md and {args.out}/compare.png.")
+    for scene, verdict in s["verdicts"].items():
+        print(f"  {scene}: the paper's ranking {verdict}")
+    for cid in s["failed"]:
+        print(f"  failed: {cid}", file=sys.stderr)
+    return 1 if s["failed"] else 0
+
+
 def cmd_tune(args: argparse.Namespace) -> int:
     import os
 
@@ -1001,6 +1066,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return cmd_sweep(args)
         if args.command == "tune":
             return cmd_tune(args)
+        if args.command == "compare":
+            return cmd_compare(args)
         if args.command == "view":
             return cmd_view(args)
         if args.command == "schema":

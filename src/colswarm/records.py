@@ -301,6 +301,21 @@ def claim_output(out: Path, kind: str) -> FolderLock:
     return lock
 
 
+def claim_batch(stack: Any, out: Path, kind: str, folders: tuple[str, ...] = ()) -> None:
+    """claim_output(``out``, ``kind``) for a batch command, released when ``stack``
+    (a contextlib.ExitStack) closes, with the sub-folders ``folders`` made in it;
+    any failure is an OutputError naming --out (one line)."""
+    out = Path(out)
+    try:
+        stack.callback(claim_output(out, kind).release)
+        for name in folders:
+            (out / name).mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        if isinstance(e, OutputError):
+            raise
+        raise OutputError(f"--out {out}: cannot be written ({e.strerror or e})") from None
+
+
 class FolderLock:
     """An exclusive lock on a run folder for as long as a run writes into it
     (``fcntl.flock`` on ``DIR/.colswarm.lock``: the kernel drops it when the

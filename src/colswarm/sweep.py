@@ -49,7 +49,7 @@ import json
 import math
 import re
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from fractions import Fraction
 from pathlib import Path
@@ -279,10 +279,12 @@ def load_sweep(path: Path) -> Sweep:
     return Sweep(str(name), tuple(cases), tuple(names), every or None, twins)
 
 
-def _with_twins(cases: list[SweepCase]) -> tuple[list[SweepCase], tuple[SweepCase, ...]]:
+def _with_twins(cases: list[SweepCase], twin_id: Callable[[SweepCase, dict[str, Any]], str]
+                | None = None) -> tuple[list[SweepCase], tuple[SweepCase, ...]]:
     """The cases, each naming its no-obstacle twin, and the twins: one per distinct
     scenario that a case becomes without its obstacles (so the four ko values of
-    one pattern share one twin)."""
+    one pattern share one twin).  ``twin_id(case, its non-obstacle params)`` names
+    a twin's folder (default: the case id of those params)."""
     twins: dict[str, SweepCase] = {}
     by_scene: dict[str, str] = {}
     out = []
@@ -295,7 +297,7 @@ def _with_twins(cases: list[SweepCase]) -> tuple[list[SweepCase], tuple[SweepCas
         tid = by_scene.get(text)
         if tid is None:
             kept = {k: v for k, v in c.params.items() if not k.startswith("obstacles")}
-            tid = _case_id(c.pattern, kept)
+            tid = twin_id(c, kept) if twin_id else _case_id(c.pattern, kept)
             while tid in twins:  # a listed case that changed something else as well
                 tid += "_"
             twins[tid] = SweepCase(tid, c.pattern, kept, scene)
@@ -407,31 +409,40 @@ def _counts(labels: list[str]) -> dict[str, int]:
     return out
 
 
-def run_sweep(sweep: Sweep | Path | str, out: Path, workers: int | None, scheduler: str | None,
-              progress: bool = True, twins: bool = True,
-              rank: str | None = None) -> dict[str, Any]:
-    """Run the cases of ``sweep`` (a Sweep or a sweep file) that ``out`` holds no
-    reusable run of, on Dask, and (``twins``) each case's no-obstacle twin into
-    ``OUT/twins/<id>/``; write ``OUT/results.csv``, ``OUT/sweep.json`` and
-    ``OUT/summary.md`` (the cases ranked by ``rank``, default DEFAULT_RANK, with
-    ``OUT/summary.png``).  Raises SchedulerError (colswarm.parallel) for a
-    scheduler that cannot be reached and OutputError (colswarm.records) for an
-    ``out`` that cannot be written, in both cases before creating anything;
-    ValueError for an unknown ``rank``."""
+@dataclass
+class Batched:
+    """What run_cases did: the summary row of every case and twin (by id), the
+    jobs it ran (case, folder, stability stride, the rows it went to), why each
+    ran (by folder), how many cases it reused, its wall time and Dask's
+    scheduling figures (Batch.overhead and workers; empty when nothing ran)."""
+    rows: dict[str, dict[str, Any]]
+    twin_rows: dict[str, dict[str, Any]]
+    todo: list[tuple[SweepCase, Path, int | None, dict[str, dict[str, Any]]]]
+    why: dict[str, str]
+    reused: int
+    wall_s: float
+    stats: dict[str, float]
+
+    def ran(self) -> list[Path]:
+        """The folders of the cases (not twins) it ran."""
+        return [folder for _, folder, _, dest in self.todo if dest is self.rows]
+
+
+def run_cases(cases: tuple[SweepCase, ...], twins: tuple[SweepCase, ...], out: Path, kind: str,
+              stability_every: int | None, workers: int | None, scheduler: str | None,
+              progress: bool = True, desc: str = "cases",
+              written: Callable[[dict[str, dict[str, Any]], dict[str, dict[str, Any]]], None]
+              | None = None) -> Batched:
+    """The machinery of a batch command (``kind``: sweep, compare): reach the
+    scheduler, take ``out`` (records.claim_batch), reuse every case and twin whose
+    folder (OUT/cases/<id>/, OUT/twins/<id>/) holds an ended run of the same
+    content key, and run the others on Dask, calling ``written(rows, twin_rows)``
+    after the reuse check and as each case finishes."""
     from contextlib import ExitStack
 
     from .parallel import Batch, dask_client
-    from .records import OutputError, atomic_write, claim_output, reusable
+    from .records import claim_batch, reusable
 
-    if not isinstance(sweep, Sweep):
-        sweep = load_sweep(Path(sweep))
-    if workers is not None and workers < 1:
-        raise ValueError(f"workers: must be >= 1, not {workers}")
-    # a sweep without obstacles is its own reference (every excess 0): rank it by
-    # the plain end error unless told otherwise
-    rank = rank_metric(rank, twins and (bool(sweep.twins) or rank is not None))
-    if not twins:
-        sweep = replace(sweep, cases=tuple(replace(c, twin="") for c in sweep.cases), twins=())
     out = Path(out)
     with ExitStack() as stack:
         client = None
@@ -439,20 +450,12 @@ def run_sweep(sweep: Sweep | Path | str, out: Path, workers: int | None, schedul
             # connect first: an address that names no scheduler must not leave an
             # empty output folder behind
             client = stack.enter_context(dask_client(None, scheduler))
-        try:
-            stack.callback(claim_output(out, "sweep").release)
-            (out / "cases").mkdir(parents=True, exist_ok=True)
-            if sweep.twins:
-                (out / "twins").mkdir(exist_ok=True)
-        except OSError as e:
-            if isinstance(e, OutputError):
-                raise
-            raise OutputError(f"--out {out}: cannot be written ({e.strerror or e})") from None
+        claim_batch(stack, out, kind, ("cases", "twins") if twins else ("cases",))
         rows: dict[str, dict[str, Any]] = {}
         twin_rows: dict[str, dict[str, Any]] = {}
         # (case, its folder, its stability_every, the rows it goes to)
-        jobs = [(c, out / "cases" / c.id, sweep.stability_every, rows) for c in sweep.cases]
-        jobs += [(t, out / "twins" / t.id, None, twin_rows) for t in sweep.twins]
+        jobs = [(c, out / "cases" / c.id, stability_every, rows) for c in cases]
+        jobs += [(t, out / "twins" / t.id, None, twin_rows) for t in twins]
         todo: list[tuple[SweepCase, Path, int | None, dict[str, dict[str, Any]]]] = []
         why: dict[str, str] = {}
         for job in jobs:
@@ -464,7 +467,8 @@ def run_sweep(sweep: Sweep | Path | str, out: Path, workers: int | None, schedul
                 todo.append(job)
                 why[str(folder)] = reason
         reused = len(rows)
-        write_results(out, sweep, rows, twin_rows)
+        if written:
+            written(rows, twin_rows)
         t0 = time.perf_counter()
         stats: dict[str, float] = {}
         if todo:
@@ -473,19 +477,54 @@ def run_sweep(sweep: Sweep | Path | str, out: Path, workers: int | None, schedul
             n_workers = len(client.scheduler_info()["workers"]) or 1
             batch = Batch(client)
             args = [(c, str(folder), every) for c, folder, every, _ in todo]
-            for i, res in batch.run(run_sweep_case, args, progress, desc=f"sweep {sweep.name}"):
+            for i, res in batch.run(run_sweep_case, args, progress, desc=desc):
                 c, folder, _, dest = todo[i]
                 dest[c.id] = {**res, "reused": f"no: {why[str(folder)]}"}
-                write_results(out, sweep, rows, twin_rows)
+                if written:
+                    written(rows, twin_rows)
             stats = {**batch.overhead(n_workers), "workers": n_workers}
+    return Batched(rows, twin_rows, todo, why, reused, time.perf_counter() - t0, stats)
+
+
+def run_sweep(sweep: Sweep | Path | str, out: Path, workers: int | None, scheduler: str | None,
+              progress: bool = True, twins: bool = True,
+              rank: str | None = None) -> dict[str, Any]:
+    """Run the cases of ``sweep`` (a Sweep or a sweep file) that ``out`` holds no
+    reusable run of, on Dask, and (``twins``) each case's no-obstacle twin into
+    ``OUT/twins/<id>/``; write ``OUT/results.csv``, ``OUT/sweep.json`` and
+    ``OUT/summary.md`` (the cases ranked by ``rank``, default DEFAULT_RANK, with
+    ``OUT/summary.png``).  Raises SchedulerError (colswarm.parallel) for a
+    scheduler that cannot be reached and OutputError (colswarm.records) for an
+    ``out`` that cannot be written, in both cases before creating anything;
+    ValueError for an unknown ``rank``."""
+    from .records import atomic_write
+
+    if not isinstance(sweep, Sweep):
+        sweep = load_sweep(Path(sweep))
+    if workers is not None and workers < 1:
+        raise ValueError(f"workers: must be >= 1, not {workers}")
+    # a sweep without obstacles is its own reference (every excess 0): rank it by
+    # the plain end error unless told otherwise
+    rank = rank_metric(rank, twins and (bool(sweep.twins) or rank is not None))
+    if not twins:
+        sweep = replace(sweep, cases=tuple(replace(c, twin="") for c in sweep.cases), twins=())
+    out = Path(out)
+    done = sweep
+
+    def written(rows: dict[str, dict[str, Any]], twin_rows: dict[str, dict[str, Any]]) -> None:
+        write_results(out, done, rows, twin_rows)
+
+    b = run_cases(sweep.cases, sweep.twins, out, "sweep", sweep.stability_every, workers,
+                  scheduler, progress, f"sweep {sweep.name}", written)
+    rows, twin_rows = b.rows, b.twin_rows
     failed = [c.id for c in sweep.cases if rows[c.id]["status"] != "complete"]
     failed += [f"twins/{t.id}" for t in sweep.twins if twin_rows[t.id]["status"] != "complete"]
-    ran = [folder for _, folder, _, dest in todo if dest is rows]
+    ran = b.ran()
     summary = {"name": sweep.name, "cases": len(sweep.cases), "ran": len(ran),
-               "ran_because": _counts([why_label(why[str(f)]) for f in ran]),
-               "reused": reused, "twins": len(sweep.twins), "twins_ran": len(todo) - len(ran),
+               "ran_because": _counts([why_label(b.why[str(f)]) for f in ran]),
+               "reused": b.reused, "twins": len(sweep.twins), "twins_ran": len(b.todo) - len(ran),
                "failed": failed, "rank": rank,
-               "wall_s": time.perf_counter() - t0, **stats}
+               "wall_s": b.wall_s, **b.stats}
     text = json.dumps(summary, indent=2) + "\n"
     atomic_write(out / "sweep.json", lambda fh: fh.write(text), "w")
     write_summary(out, sweep, rows, twin_rows, rank)
@@ -573,8 +612,54 @@ def write_summary(out: Path, sweep: Sweep, rows: dict[str, dict[str, Any]],
                                         *[_cell(r.get(k)) for k in shown],
                                         str(r.get("status", ""))]) + " |")
     lines += ["", "Every case's folder is cases/<case>/; all columns are in results.csv.", ""]
+    lines += _seed_spread(sweep, table, params, shown)
     text = "\n".join(lines)
     atomic_write(out / "summary.md", lambda fh: fh.write(text), "w")
+
+
+#: the scenario fields that are seeds: a sweep varying one of them gets the spread
+#: over it in summary.md
+SEED_FIELDS = ("noise.seed", "formation.seed")
+
+
+def spread(values: Sequence[Any]) -> dict[str, Any]:
+    """mean, sample standard deviation (ddof = 1; None below 2 values), min, max
+    and n of the finite numbers among ``values`` (None and NaN are left out)."""
+    v = np.array([float(x) for x in values if _number(x) and math.isfinite(x)])
+    n = len(v)
+    if not n:
+        return {"mean": None, "std": None, "min": None, "max": None, "n": 0}
+    return {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if n > 1 else None,
+            "min": float(v.min()), "max": float(v.max()), "n": n}
+
+
+def _seed_spread(sweep: Sweep, table: list[dict[str, Any]], params: list[str],
+                 shown: list[str]) -> list[str]:
+    """summary.md's section on a sweep that varies a seed (SEED_FIELDS): for each
+    combination of the other varying parameters, each shown metric's mean ± sample
+    std (n) over the seeds' complete cases.  Empty for a sweep without one."""
+    seeds = [k for k in params if k in SEED_FIELDS]
+    if not seeds:
+        return []
+    others = [k for k in params if k not in seeds]
+    groups: dict[tuple[str, ...], list[dict[str, Any]]] = {}
+    for r in table:
+        groups.setdefault(tuple(_cell(r.get(k)) for k in others), []).append(r)
+    lines = [f"## Spread over {', '.join(f'`{k}`' for k in seeds)}", "",
+             ("Mean ± sample standard deviation (n complete cases) over the seeds, for each "
+             "combination of the other parameters."), "",
+             "| " + " | ".join([*others, *shown, "cases"]) + " |",
+             "|" + "---|" * (len(others) + len(shown) + 1)]
+    for key, rs in groups.items():
+        done = [r for r in rs if r.get("status") == "complete"]
+        cells = []
+        for m in shown:
+            st = spread([r.get(m) for r in done])
+            cells.append("" if st["mean"] is None else
+                         f"{st['mean']:.6g}" + ("" if st["std"] is None else
+                                                f" ± {st['std']:.3g}") + f" ({st['n']})")
+        lines.append("| " + " | ".join([*key, *cells, str(len(rs))]) + " |")
+    return lines + [""]
 
 
 def _number(v: Any) -> bool:

@@ -985,7 +985,7 @@ def run_tune(study: Study | Path | str, out: Path, trials: int | None = None,
     from tqdm import tqdm
 
     from .parallel import dask_client
-    from .records import OutputError, claim_output, remove_stale
+    from .records import claim_batch, remove_stale
 
     if not isinstance(study, Study):
         study = load_study(Path(study))
@@ -1007,13 +1007,7 @@ def run_tune(study: Study | Path | str, out: Path, trials: int | None = None,
         client = None
         if scheduler:
             client = stack.enter_context(dask_client(None, scheduler))
-        try:
-            stack.callback(claim_output(out, "tune").release)
-            (out / "trials").mkdir(parents=True, exist_ok=True)
-        except OSError as e:
-            if isinstance(e, OutputError):
-                raise
-            raise OutputError(f"--out {out}: cannot be written ({e.strerror or e})") from None
+        claim_batch(stack, out, "tune", ("trials",))
         remove_stale(out)
         ostudy = open_study(study, out)
         interrupted = recover(ostudy)

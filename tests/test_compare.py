@@ -1,0 +1,269 @@
+"""`colswarm compare`: the claim metrics of each scene x pattern equal those of
+separate `colswarm run`s of the same cases (computed here from their
+metrics.csv), the seed spread equals numpy's over separately run seeds, the
+verdict on the paper's ranking, reuse on a rerun and a rerun after --set, bad
+input refused in one line with nothing written; and a sweep over a seed reports
+the spread over it."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from colswarm.cli import main
+from colswarm.compare import paper_ranking, parse_seeds, ranking, ranking_sentence
+
+from .test_sweep import write
+
+SCENE = """
+name = "{name}"
+[formation]
+ranks = 10
+files = 10
+head_x = 0.0
+center_y = 0.0
+[target]
+xg = 60.0
+[[obstacles]]
+x = 12.0
+y = {y}
+radius = 1.5
+ko = 450.0
+sigma_o = 1.5
+[run]
+steps = {steps}
+{extra}
+"""
+
+
+def scene(tmp, name, y=0.4, steps=150, extra=""):
+    path = tmp / f"{name}.toml"
+    path.write_text(SCENE.format(name=name, y=y, steps=steps, extra=extra))
+    return path
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    """A Dask scheduler with one worker in this process (starts in a second)."""
+    from distributed import LocalCluster
+
+    file = tmp_path_factory.mktemp("scheduler") / "scheduler.json"
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp",
+                      dashboard_address=":0", scheduler_kwargs={"scheduler_file": str(file)},
+                      silence_logs=40) as c:
+        c.file = file
+        yield c
+
+
+def rows(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def metrics(folder):
+    """metrics.csv of a run folder as float columns."""
+    r = rows(folder / "metrics.csv")
+    return {k: np.array([float(x[k]) for x in r]) for k in r[0]}
+
+
+def measured(run, free):
+    """The claim metrics of a run from its metrics.csv and its obstacle-free run's,
+    written out here from their definitions (README: Comparing scenes)."""
+    m, f = metrics(run), metrics(free)
+    near = m["near_obstacle"] > 0
+    return {
+        "reversals_per_robot": m["lateral_reversals"][-1] / m["ever_near"][-1],
+        "oscillation_near": m["oscillation_near"][near].mean(),
+        "formation_error_excess_end": m["formation_error_mean"][-1] - f["formation_error_mean"][-1],
+        "stagnating_max": m["stagnating"].max(),
+        "min_clearance": np.nanmin(m["min_obstacle_clearance"]),
+        "robot_obstacle_contact_steps": (m["contacts_robot_obstacle"] > 0).sum(),
+        "robot_robot_contact_steps": (m["contacts_robot_robot"] > 0).sum(),
+    }
+
+
+def separate(tmp, path, pattern, *sets):
+    """`colswarm run` of one case and of the same case without obstacles."""
+    out = tmp / f"sep-{path.stem}-{pattern}-{'-'.join(sets)}"
+    extra = [a for s in sets for a in ("--set", s)]
+    assert main(["run", str(path), "--pattern", pattern, "--out", str(out / "run"), "--quiet",
+                 "--no-checkpoint", *extra]) == 0
+    assert main(["run", str(path), "--pattern", pattern, "--out", str(out / "free"), "--quiet",
+                 "--no-checkpoint", "--set", "obstacles=[]", *extra]) == 0
+    return out / "run", out / "free"
+
+
+@pytest.fixture(scope="module")
+def compared(tmp_path_factory, cluster):
+    tmp = tmp_path_factory.mktemp("cmp")
+    scenes = [scene(tmp, "left", y=0.4), scene(tmp, "mid", y=0.0)]
+    out = tmp / "out"
+    assert main(["compare", *map(str, scenes), "--patterns", "a,e", "--out", str(out),
+                 "--scheduler", str(cluster.file), "--quiet"]) == 0
+    return tmp, scenes, out
+
+
+def test_compare_equals_separate_runs(compared):
+    tmp, scenes, out = compared
+    table = {(r["scene"], r["pattern"]): r for r in rows(out / "compare.csv")}
+    assert len(table) == 4
+    differ = 0
+    for path in scenes:
+        got_by_pattern = {}
+        for p in "ae":
+            run, free = separate(tmp, path, p)
+            # the same run: compare's case folder holds the records `colswarm run` writes
+            assert (out / "cases" / f"{path.stem}__{p}" / "metrics.csv").read_bytes() == \
+                (run / "metrics.csv").read_bytes()
+            want = measured(run, free)
+            row = table[(path.stem, p)]
+            assert row["n"] == "1" and row["status"] == "complete"
+            for k, v in want.items():
+                assert float(row[k]) == pytest.approx(float(v), rel=1e-12, abs=1e-15), k
+            got_by_pattern[p] = want
+        differ += got_by_pattern["a"]["oscillation_near"] != \
+            got_by_pattern["e"]["oscillation_near"]
+    assert differ  # the patterns are told apart
+    text = (out / "summary.md").read_text()
+    assert "## `left`" in text and "## `mid`" in text and "![compare](compare.png)" in text
+    assert (out / "compare.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # (d) is not compared: no claim can be judged
+    assert "The paper's ranking cannot be judged on `mid`" in text
+
+
+def test_rerun_reuses_and_a_changed_set_reruns(compared, cluster, capsys):
+    _, scenes, out = compared
+    folders = sorted((out / "cases").glob("*/metrics.csv")) + \
+        sorted((out / "twins").glob("*/metrics.csv"))
+    assert len(folders) == 8
+    before = {f: f.stat().st_mtime_ns for f in folders}
+    args = ["compare", *map(str, scenes), "--patterns", "a,e", "--out", str(out),
+            "--scheduler", str(cluster.file), "--quiet"]
+    assert main(args) == 0
+    s = json.loads((out / "compare.json").read_text())
+    assert s["ran"] == 0 and s["reused"] == 4 and s["twins_ran"] == 0
+    assert {f: f.stat().st_mtime_ns for f in folders} == before
+    assert all(r["reused"] == "yes" for r in rows(out / "cases.csv"))
+    old = {(r["scene"], r["pattern"]): r for r in rows(out / "compare.csv")}
+    assert main(args + ["--set", "control.eps=0.05", "--steps", "120"]) == 0
+    s = json.loads((out / "compare.json").read_text())
+    assert s["ran"] == 4 and s["reused"] == 0 and s["twins_ran"] == 4
+    assert all(r["reused"].startswith("no: it was made from other inputs")
+               for r in rows(out / "cases.csv"))
+    new = {(r["scene"], r["pattern"]): r for r in rows(out / "compare.csv")}
+    assert any(new[k]["oscillation_near"] != old[k]["oscillation_near"] for k in new)
+
+
+def test_seed_spread_equals_numpy_over_separate_runs(tmp_path, cluster):
+    noisy = scene(tmp_path, "noisy", y=0.0, steps=100, extra="[noise]\nsensing = 0.02\n")
+    plain = scene(tmp_path, "plain", y=0.0, steps=100)
+    out = tmp_path / "out"
+    assert main(["compare", str(noisy), str(plain), "--patterns", "e", "--seeds", "0,3,5",
+                 "--out", str(out), "--scheduler", str(cluster.file), "--quiet"]) == 0
+    table = {r["scene"]: r for r in rows(out / "compare.csv")}
+    per_seed = [measured(*separate(tmp_path, noisy, "e", f"noise.seed={s}")) for s in (0, 3, 5)]
+    r = table["noisy"]
+    assert r["n"] == "3"
+    for k in ("reversals_per_robot", "oscillation_near", "min_clearance"):
+        v = np.array([float(m[k]) for m in per_seed])
+        assert v.std() > 0, k  # the seeds make a difference
+        assert float(r[f"{k}_mean"]) == pytest.approx(v.mean(), rel=1e-12)
+        assert float(r[f"{k}_std"]) == pytest.approx(v.std(ddof=1), rel=1e-9)
+        assert float(r[f"{k}_min"]) == pytest.approx(v.min(), rel=1e-12)
+        assert float(r[f"{k}_max"]) == pytest.approx(v.max(), rel=1e-12)
+        assert r[f"{k}_n"] == "3"
+    # a scene without noise or jitter: a seed changes nothing, it runs once
+    assert table["plain"]["n"] == "1" and table["plain"]["min_clearance_std"] == ""
+    assert sorted(p.name for p in (out / "cases").iterdir()) == [
+        "noisy__e__seed=0", "noisy__e__seed=3", "noisy__e__seed=5", "plain__e"]
+    assert "a seed changes nothing" in (out / "summary.md").read_text()
+
+
+def _means(**by_pattern):
+    keys = ("reversals_per_robot", "formation_error_excess_end", "stagnating_max")
+    return {p: dict(zip(keys, v)) for p, v in by_pattern.items()}
+
+
+def test_paper_ranking_on_synthetic_metrics():
+    # (d) oscillates less than (a), (c); (e) ends nearer its formation and stalls less
+    good = _means(a=(5.0, 0.1, 0), c=(4.0, 0.2, 0), d=(1.0, 0.5, 7), e=(2.0, 0.01, 0))
+    verdict, checks = paper_ranking(good)
+    assert verdict == "holds" and [ok for _, ok, _ in checks] == [True, True, True]
+    # (d) above (c) on oscillation: one claim fails
+    partly = _means(a=(5.0, 0.1, 0), c=(0.5, 0.2, 0), d=(1.0, 0.5, 7), e=(2.0, 0.01, 0))
+    assert paper_ranking(partly)[0] == "partly holds"
+    assert [ok for _, ok, _ in paper_ranking(partly)[1]] == [False, True, True]
+    bad = _means(a=(0.5, 0.1, 0), d=(1.0, 0.01, 0), e=(2.0, 0.5, 0))  # a tie counts as not
+    assert paper_ranking(bad)[0] == "does not hold"
+    assert paper_ranking(_means(a=(1, 1, 1), e=(1, 1, 1)))[0] == "cannot be judged"
+    # only (d) and (e): the oscillation claim is not judged, the two others are
+    verdict, checks = paper_ranking(_means(d=(1.0, 0.5, 3), e=(2.0, 0.1, 0)))
+    assert verdict == "holds" and checks[0][1] is None
+    text = ranking_sentence("s", _means(d=(1.0, 0.5, 3), e=(2.0, 0.1, 0)))
+    assert text.startswith("The paper's ranking holds on `s`:") and "Not judged: (d) osc" in text
+    # higher is better for clearance, lower for oscillation; missing values left out
+    assert ranking({"a": 1.0, "d": 3.0, "e": None}, "min_clearance") == ["d", "a"]
+    assert ranking({"a": 1.0, "d": 3.0, "e": 0.5}, "reversals_per_robot") == ["e", "a", "d"]
+
+
+def test_parse_seeds():
+    assert parse_seeds("3") == (0, 1, 2)
+    assert parse_seeds("4, 1,9") == (4, 1, 9)
+
+
+@pytest.mark.parametrize("args, option", [
+    (["--patterns", "a,x"], "--patterns a,x"),
+    (["--patterns", "a,a"], "--patterns a,a"),
+    (["--seeds", "0"], "--seeds 0"),
+    (["--seeds", "1,1"], "--seeds 1,1"),
+    (["--seeds", "-2"], "--seeds -2"),
+    (["--seeds", "two"], "--seeds two"),
+    (["--steps", "0"], "--steps 0"),
+    (["--set", "control.eps=-1"], "control.eps"),
+    (["--workers", "0"], "--workers"),
+    ([], "SCENARIO"),  # no scenario at all
+    (["MISSING"], "no such scenario file"),
+    (["FOLDER"], "cannot be read"),
+])
+def test_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys, args, option):
+    good = scene(tmp_path, "good")
+    (tmp_path / "folder.toml").mkdir()
+    files = [str(good)] if args and args[0] not in ("MISSING", "FOLDER") else []
+    args = [str(tmp_path / "missing.toml") if a == "MISSING" else
+            str(tmp_path / "folder.toml") if a == "FOLDER" else a for a in args]
+    out = tmp_path / "out"
+    assert main(["compare", *files, *args, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and option in err, err
+    assert not out.exists()
+
+
+def test_sweep_over_a_seed_reports_the_spread(tmp_path):
+    from colswarm.sweep import run_sweep
+
+    base = ('base = "base.toml"\npatterns = ["e"]\nseeds = [0, 1, 2]\n'
+            '[overrides]\n"formation.jitter" = 0.05\n[axes]\n"control.eps" = [0.05, 0.1]\n')
+    path = write(tmp_path, base, steps=30)
+    out = tmp_path / "out"
+    run_sweep(path, out, workers=1, scheduler=None, progress=False)
+    res = rows(out / "results.csv")
+    text = (out / "summary.md").read_text()
+    assert "## Spread over `formation.seed`" in text
+    lines = [line for line in text.split("## Spread over", 1)[1].splitlines()
+             if line.startswith("| ") and "---" not in line]
+    head = [c.strip() for c in lines[0].strip("|").split("|")]
+    assert head[0] == "control.eps"
+    col = head.index("min_obstacle_clearance")
+    for line in lines[1:]:
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        v = np.array([float(r["min_obstacle_clearance"]) for r in res
+                      if float(r["control.eps"]) == float(cells[0])])
+        assert len(v) == 3 and v.std() > 0
+        assert cells[col] == f"{v.mean():.6g} ± {v.std(ddof=1):.3g} (3)"
+    # without a seed axis there is no such section
+    path = write(tmp_path, base.replace("seeds = [0, 1, 2]\n", ""), steps=30)
+    run_sweep(path, tmp_path / "out2", workers=1, scheduler=None, progress=False)
+    assert "Spread over" not in (tmp_path / "out2" / "summary.md").read_text()
