@@ -267,3 +267,19 @@ def test_sweep_over_a_seed_reports_the_spread(tmp_path):
     path = write(tmp_path, base.replace("seeds = [0, 1, 2]\n", ""), steps=30)
     run_sweep(path, tmp_path / "out2", workers=1, scheduler=None, progress=False)
     assert "Spread over" not in (tmp_path / "out2" / "summary.md").read_text()
+
+
+def test_a_forest_scene_gets_a_twin_without_its_circles(tmp_path):
+    from colswarm.compare import plan
+    from colswarm.config import Scenario
+
+    forest = ("[[forest]]\ncount = 2\nradius = [0.5, 1.0]\nregion = [8.0, 20.0, -5.0, 5.0]\n"
+              "min_gap = 0.5\nseed = 1\nko = 450.0\nsigma_o = 1.5\n")
+    path = scene(tmp_path, "trees", extra=forest)
+    cmp = plan([path], ["e"])
+    (case,), (twin,) = cmp.cases, cmp.twins
+    assert case.twin == twin.id
+    assert len(Scenario.from_dict(case.scenario).obstacles) == 3  # one listed, two placed
+    assert Scenario.from_dict(twin.scenario).obstacles == ()
+    assert {k: v for k, v in twin.scenario.items() if k not in ("obstacles", "forest")} == \
+        {k: v for k, v in case.scenario.items() if k not in ("obstacles", "forest")}

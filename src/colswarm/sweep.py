@@ -289,14 +289,17 @@ def _with_twins(cases: list[SweepCase], twin_id: Callable[[SweepCase, dict[str, 
     by_scene: dict[str, str] = {}
     out = []
     for c in cases:
-        if not c.scenario["obstacles"]:
+        if not c.scenario["obstacles"] and not c.scenario.get("forest"):
             out.append(c)
             continue
-        scene = {**c.scenario, "obstacles": []}
+        # without its [[obstacles]] and the circles of its [[forest]] tables
+        scene = {k: v for k, v in c.scenario.items() if k != "forest"}
+        scene["obstacles"] = []
         text = json.dumps(scene, sort_keys=True)
         tid = by_scene.get(text)
         if tid is None:
-            kept = {k: v for k, v in c.params.items() if not k.startswith("obstacles")}
+            kept = {k: v for k, v in c.params.items()
+                    if not k.startswith(("obstacles", "forest"))}
             tid = twin_id(c, kept) if twin_id else _case_id(c.pattern, kept)
             while tid in twins:  # a listed case that changed something else as well
                 tid += "_"
