@@ -16,7 +16,11 @@ import pytest
 from colswarm.cli import main
 from colswarm.compare import paper_ranking, parse_seeds, ranking, ranking_sentence
 
+from . import test_sweep
 from .test_sweep import write
+
+#: a Dask scheduler with one worker in this process (starts in a second)
+cluster = test_sweep.cluster
 
 SCENE = """
 name = "{name}"
@@ -43,19 +47,6 @@ def scene(tmp, name, y=0.4, steps=150, extra=""):
     path = tmp / f"{name}.toml"
     path.write_text(SCENE.format(name=name, y=y, steps=steps, extra=extra))
     return path
-
-
-@pytest.fixture(scope="module")
-def cluster(tmp_path_factory):
-    """A Dask scheduler with one worker in this process (starts in a second)."""
-    from distributed import LocalCluster
-
-    file = tmp_path_factory.mktemp("scheduler") / "scheduler.json"
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp",
-                      dashboard_address=":0", scheduler_kwargs={"scheduler_file": str(file)},
-                      silence_logs=40) as c:
-        c.file = file
-        yield c
 
 
 def rows(path):
@@ -155,6 +146,14 @@ def test_rerun_reuses_and_a_changed_set_reruns(compared, cluster, capsys):
                for r in rows(out / "cases.csv"))
     new = {(r["scene"], r["pattern"]): r for r in rows(out / "compare.csv")}
     assert any(new[k]["oscillation_near"] != old[k]["oscillation_near"] for k in new)
+    # a run that a Ctrl-C cut short (its manifest says interrupted) is the only one rerun
+    man = out / "cases" / "mid__e" / "manifest.json"
+    m = json.loads(man.read_text())
+    man.write_text(json.dumps({**m, "status": "interrupted"}))
+    assert main(args + ["--set", "control.eps=0.05", "--steps", "120"]) == 0
+    s = json.loads((out / "compare.json").read_text())
+    assert s["ran"] == 1 and s["reused"] == 3 and s["twins_ran"] == 0
+    assert {(r["scene"], r["pattern"]): r for r in rows(out / "compare.csv")} == new
 
 
 def test_seed_spread_equals_numpy_over_separate_runs(tmp_path, cluster):
