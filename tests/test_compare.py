@@ -282,3 +282,14 @@ def test_a_forest_scene_gets_a_twin_without_its_circles(tmp_path):
     assert Scenario.from_dict(twin.scenario).obstacles == ()
     assert {k: v for k, v in twin.scenario.items() if k not in ("obstacles", "forest")} == \
         {k: v for k, v in case.scenario.items() if k not in ("obstacles", "forest")}
+
+
+def test_a_folder_of_other_files_is_refused_and_left_alone(tmp_path, capsys):
+    out = tmp_path / "theirs"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    assert main(["compare", str(scene(tmp_path, "good")), "--patterns", "e",
+                 "--out", str(out), "--workers", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "holds no colswarm compare output" in err
+    assert [p.name for p in out.iterdir()] == ["notes.txt"]
