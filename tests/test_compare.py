@@ -240,14 +240,14 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys, args, option
     assert not out.exists()
 
 
-def test_sweep_over_a_seed_reports_the_spread(tmp_path):
+def test_sweep_over_a_seed_reports_the_spread(tmp_path, cluster):
     from colswarm.sweep import run_sweep
 
     base = ('base = "base.toml"\npatterns = ["e"]\nseeds = [0, 1, 2]\n'
             '[overrides]\n"formation.jitter" = 0.05\n[axes]\n"control.eps" = [0.05, 0.1]\n')
     path = write(tmp_path, base, steps=30)
     out = tmp_path / "out"
-    run_sweep(path, out, workers=1, scheduler=None, progress=False)
+    run_sweep(path, out, workers=None, scheduler=str(cluster.file), progress=False)
     res = rows(out / "results.csv")
     text = (out / "summary.md").read_text()
     assert "## Spread over `formation.seed`" in text
@@ -264,7 +264,8 @@ def test_sweep_over_a_seed_reports_the_spread(tmp_path):
         assert cells[col] == f"{v.mean():.6g} ± {v.std(ddof=1):.3g} (3)"
     # without a seed axis there is no such section
     path = write(tmp_path, base.replace("seeds = [0, 1, 2]\n", ""), steps=30)
-    run_sweep(path, tmp_path / "out2", workers=1, scheduler=None, progress=False)
+    run_sweep(path, tmp_path / "out2", workers=None, scheduler=str(cluster.file),
+              progress=False)
     assert "Spread over" not in (tmp_path / "out2" / "summary.md").read_text()
 
 
