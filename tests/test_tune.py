@@ -189,7 +189,10 @@ def test_killed_study_is_completed_to_the_exact_count(tmp_path, scheduler):
     for n, params in running.items():
         assert study.trials[n].state.name == "FAIL"
         assert study.trials[n].user_attrs["colswarm_status"] == "interrupted"
-        assert params["control.kg"] in kgs  # asked again, and completed
+        # asked again, and completed; a trial killed between Optuna's ask and its
+        # first suggestion has no parameters to ask again (tune.recover skips it)
+        if "control.kg" in params:
+            assert params["control.kg"] in kgs
     con = sqlite3.connect(out / "study.db")
     assert con.execute("PRAGMA integrity_check").fetchone() == ("ok",)
     con.close()
