@@ -10,7 +10,8 @@ and lists them all):
     [control]     pattern, weight, potential, eps, alpha, kg, kc, sigma_c,
                   rho, rho_reading, sigma, D, kx, ky, cs, theta_s, c0, cutoff_tol
     [target]      mode, xg
-    [[obstacles]] x, y, radius, ko, sigma_o        (one table per obstacle)
+    [[obstacles]] x, y, radius, ko, sigma_o, velocity, path, speed, path_end,
+                  shape, vertices                (one table per obstacle)
     [run]         steps, record_every, contacts, substeps, max_step
     [noise]       sensing, actuation, seed   (omitted from to_dict while all 0)
 
@@ -40,6 +41,7 @@ from .formation import Grid
 from .laws.potentials import C0_MODES, min_elliptic_width
 from .laws.weights import DEFAULT_RHO_READING, RHO_READINGS, WEIGHT_LAWS, detection_range
 from .patterns import PATTERNS, POTENTIALS, Laws, resolve_laws
+from .shapes import SHAPES, check_core
 
 MAX_ROBOTS = 1_000_000
 MAX_STEPS = 10_000_000
@@ -242,6 +244,13 @@ class ObstacleConfig:
     path_end: str = _f("stop", "str", "at the path's end: 'stop' there, 'loop' (on to the start "
                        "and round again) or 'reverse' (back and forth)", omit_default=True,
                        choices=PATH_ENDS)
+    shape: str = _f("circle", "str", "the core: 'circle' (the point (x, y)), 'segment' (a wall "
+                    "of thickness R) or 'polygon' (convex, rounded by R); README: Obstacle shapes",
+                    omit_default=True, choices=SHAPES)
+    vertices: tuple[tuple[float, float], ...] = _f(
+        (), "points", "the core's points [[x, y], ...] relative to (x, y): a segment's 2 end "
+        "points, a polygon's 3 to 64 corners (convex, in order)", omit_default=True,
+        ge=-MAX_COORD, le=MAX_COORD)
 
     @property
     def moving(self) -> bool:
@@ -520,6 +529,9 @@ def _build(data: Any) -> Scenario:
     )
     for i, o in enumerate(explicit):
         _check_motion(o, f"obstacles.{i}")
+        bad = check_core(o.shape, o.vertices)
+        if bad is not None:
+            raise ScenarioError(f"obstacles.{i}.{bad[0]}: {bad[1]}")
     trees = data.get("forest", [])
     if not isinstance(trees, list):
         raise ScenarioError(f"forest: must be an array of tables ([[forest]]), got {_show(trees)}")
@@ -622,6 +634,21 @@ def _check_hash_range(sc: Scenario) -> None:
         raise ScenarioError(f"formation.spacing: the grid reaches |coordinate| {reach:.3g}, but "
                             f"{rule}: move it nearer the origin or raise the spacing")
     for i, o in enumerate(sc.obstacles):
+        if o.vertices:  # a segment or polygon: its bounding box, grown by R
+            vx = [o.x + v[0] for v in o.vertices]
+            vy = [o.y + v[1] for v in o.vertices]
+            cells = ((max(vx) - min(vx) + 2 * o.radius) / sc.engine_cell + 1) * (
+                (max(vy) - min(vy) + 2 * o.radius) / sc.engine_cell + 1)
+            if cells > (2 * MAX_OBSTACLE_CELLS) ** 2:
+                raise ScenarioError(
+                    f"obstacles.{i}.vertices: the {o.shape}'s bounding box covers {cells:.3g} "
+                    f"engine cells of {sc.engine_cell:.3g}, more than {(2 * MAX_OBSTACLE_CELLS) ** 2:g}: "
+                    "pymunk puts a static shape into every hash cell its box covers; split it")
+            far = max(max(abs(a) for a in vx), max(abs(b) for b in vy)) + o.radius
+            if far > limit:
+                raise ScenarioError(f"obstacles.{i}.vertices: the {o.shape} reaches |coordinate| "
+                                    f"{far:.3g}, but {rule}")
+            continue
         if o.radius > MAX_OBSTACLE_CELLS * sc.engine_cell:
             raise ScenarioError(
                 f"{sc.obstacle_field(i, 'radius')}: must be <= {MAX_OBSTACLE_CELLS:g} engine cells "

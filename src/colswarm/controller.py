@@ -19,7 +19,9 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from . import kernels
+from . import shapes as shp
 from .config import Scenario
+from .kernels import shapes as kshapes
 from .laws import potentials as pot
 from .laws.weights import edge_weights, gates_all_weights
 from .patterns import Laws
@@ -59,6 +61,10 @@ class Geometry:
     obstacle_dist: np.ndarray  # (N, c)
     detected: np.ndarray  # (N, c) ah_il of (18)
     detecting: np.ndarray  # (N,) ah_i: robot i detects some obstacle
+    # segments/polygons (colswarm.shapes): obstacle_diff is r = p_i - c(p_i), obstacle_dist
+    # the signed distance to the core, and this (N, c, 2) the face normals (0 where J = I);
+    # None in a scene of circles
+    obstacle_normal: np.ndarray | None = None
 
     def _settle(self) -> None:
         if callable(self._pairs):
@@ -134,6 +140,9 @@ class Controller:
         self.R = np.array([o.radius for o in obs], dtype=float)
         self.ko = np.array([o.ko for o in obs], dtype=float)
         self.sigma_o = np.array([o.sigma_o for o in obs], dtype=float)
+        # the cores of segment/polygon obstacles; a scene of circles runs the circle kernels
+        self.cores = shp.Cores.of(obs)
+        self.shaped = self.cores.shaped
         # moving obstacles: po is p_o + k v at the step k of the last move_obstacles(k)
         self.moving = scenario.moving
         self.obstacle_step = 0
@@ -194,8 +203,13 @@ class Controller:
         form = (self.grid.ranks, self.grid.files, self._off, self._weight_code, self.d, c.rho,
                 c.sigma, detecting, c.eps, half, hdist, a, v)
         w = self._work
+        shaped = (self.po, self.cores.verts, self.cores.start, *obstacle[1:])
+        normal = np.zeros((1, nobs, 2))
+        first = ((kshapes.obstacles_shaped, (x, x, *shaped, diff, dist, normal, detected,
+                                             detecting, v)) if self.shaped else
+                 (kernels.obstacles, (x, x, *obstacle, diff, dist, detected, detecting, v)))
         calls: list[tuple[object, tuple]] = [
-            (kernels.obstacles, (x, x, *obstacle, diff, dist, detected, detecting, v)),
+            first,
             (kernels.formation, (x, x, *form)),
             (kernels.repulsion_cells, (x, x, self.cutoff, c.kc, c.sigma_c, c.alpha, v,
                                        *w.args())),
@@ -207,11 +221,17 @@ class Controller:
                                      self.grid.size, x, x, self.po, float(self.r), self.R)),
             (kernels.same_and_finite, (p, p)),
         ]
+        if self.shaped:  # World.contacts_from keeps the pairs that overlap the cores
+            calls.insert(-1, (kshapes.contacts_shaped, (np.zeros((1, 2), dtype=np.int64), x, x,
+                                                        self.po, self.cores.verts,
+                                                        self.cores.start, float(self.r), self.R)))
         if self.scenario.run.contacts == "resolve":
             calls += [
                 (kernels.moved_rows, (x, x, p)),
                 (kernels.repulsion_touched, (x, x, x, x, rows, self.cutoff, c.kc, c.sigma_c,
                                              c.alpha, v, w.meta, w.order, w.start)),
+                (kshapes.obstacles_shaped_rows, (rows, x, x, *shaped, diff, dist, normal,
+                                                 detected, detecting, v)) if self.shaped else
                 (kernels.obstacles_rows, (rows, x, x, *obstacle, diff, dist, detected,
                                           detecting, v)),
                 (kernels.formation_rows, (rows, x, x, *form)),
@@ -227,6 +247,8 @@ class Controller:
         """(strength ko w ah, width_x, width_y), each (N, c), of the obstacle
         potential in force, frozen at the current positions."""
         c = self.c
+        if self.shaped:  # the signed distance is negative inside a core: the angle and
+            dist = np.abs(dist)  # widths take |r|
         strength = self.ko[None, :] * detected
         width_x = np.broadcast_to(self.sigma_o[None, :], dist.shape)
         width_y = width_x
@@ -276,9 +298,17 @@ class Controller:
         detected = np.empty((n, nobs), dtype=bool)
         detecting = np.empty(n, dtype=bool)
         uo = np.empty((n, 2))
-        kernels.obstacles(x, y, self.po, self.R, self.ko, self.sigma_o, self.r, self.D,
-                          self._potential_code, c.cs, c.theta_s, self._cw, self._c0, c.kx, c.ky,
-                          c.alpha, diff, dist, detected, detecting, uo)
+        normal = None
+        if self.shaped:
+            normal = np.empty((n, nobs, 2))
+            kshapes.obstacles_shaped(x, y, self.po, self.cores.verts, self.cores.start, self.R,
+                                     self.ko, self.sigma_o, self.r, self.D, self._potential_code,
+                                     c.cs, c.theta_s, self._cw, self._c0, c.kx, c.ky, c.alpha,
+                                     diff, dist, normal, detected, detecting, uo)
+        else:
+            kernels.obstacles(x, y, self.po, self.R, self.ko, self.sigma_o, self.r, self.D,
+                              self._potential_code, c.cs, c.theta_s, self._cw, self._c0, c.kx,
+                              c.ky, c.alpha, diff, dist, detected, detecting, uo)
         # formation (13)
         h = len(self._off)
         half = np.empty((h, 2))
@@ -306,7 +336,7 @@ class Controller:
             count = len(pi)
         w.count = count
         geom = Geometry(half, hdist, a, np.stack([pi[:count], pj[:count]], axis=1),
-                        np.sqrt(d2[:count]), diff, dist, detected, detecting)
+                        np.sqrt(d2[:count]), diff, dist, detected, detecting, normal)
         self._last = (x, y, geom)  # what update() starts from (x, y: fresh copies)
         return Control(uf, ug, uc, uo), geom
 
@@ -345,9 +375,20 @@ class Controller:
         diff, dist_o, detected, detecting, uo = (own(geom.obstacle_diff), own(geom.obstacle_dist),
                                                  own(geom.detected), own(geom.detecting),
                                                  own(control.uo))
-        kernels.obstacles_rows(rows, x, y, self.po, self.R, self.ko, self.sigma_o, self.r, self.D,
-                               self._potential_code, c.cs, c.theta_s, self._cw, self._c0, c.kx,
-                               c.ky, c.alpha, diff, dist_o, detected, detecting, uo)
+        normal = None
+        if self.shaped:
+            assert geom.obstacle_normal is not None
+            normal = own(geom.obstacle_normal)
+            kshapes.obstacles_shaped_rows(rows, x, y, self.po, self.cores.verts, self.cores.start,
+                                          self.R, self.ko, self.sigma_o, self.r, self.D,
+                                          self._potential_code, c.cs, c.theta_s, self._cw,
+                                          self._c0, c.kx, c.ky, c.alpha, diff, dist_o, normal,
+                                          detected, detecting, uo)
+        else:
+            kernels.obstacles_rows(rows, x, y, self.po, self.R, self.ko, self.sigma_o, self.r,
+                                   self.D, self._potential_code, c.cs, c.theta_s, self._cw,
+                                   self._c0, c.kx, c.ky, c.alpha, diff, dist_o, detected,
+                                   detecting, uo)
         half, hdist, a, uf = (own(geom.edge_rel), own(geom.edge_dist), own(geom.weights),
                               own(control.uf))
         kernels.formation_rows(rows, x, y, self.grid.ranks, self.grid.files, self._off,
@@ -366,7 +407,8 @@ class Controller:
                 return np.stack([pi, pj], axis=1), np.sqrt(d2)
             return pairs[:k], dist[:k]
 
-        new = Geometry(half, hdist, a, pair_list, None, diff, dist_o, detected, detecting)
+        new = Geometry(half, hdist, a, pair_list, None, diff, dist_o, detected, detecting,
+                       normal)
         w.meta[kernels.META_VALID] = 0.0  # the cell list is stale now for the moved robots
         self._last = (x, y, new)
         return Control(uf, ug, uc, uo), new
@@ -376,7 +418,11 @@ class Controller:
         c = self.c
         n = len(p)
         # obstacles: distances and detection (18)
-        diff, dist = pot.obstacle_offsets(p, self.po)
+        normal = None
+        if self.shaped:
+            diff, dist, normal = shp.core_offsets(p, self.po, self.cores)
+        else:
+            diff, dist = pot.obstacle_offsets(p, self.po)
         detected = pot.detection(dist, self.r, self.R, self.D)
         detecting = np.zeros(n, dtype=bool)  # ah_i: robot i detects some obstacle
         for col in detected.T:
@@ -407,9 +453,13 @@ class Controller:
         if len(near):
             sub = diff[near], dist[near], detected[near]
             strength, wx, wy = self.obstacle_shape(*sub)
-            uo[near] = -c.alpha * pot.obstacle_gradient(sub[0], strength, wx, wy)
+            if normal is None:
+                uo[near] = -c.alpha * pot.obstacle_gradient(sub[0], strength, wx, wy)
+            else:
+                uo[near] = -c.alpha * shp.obstacle_gradient(sub[0], normal[near], strength, wx,
+                                                            wy)
         geom = Geometry(half, hdist, a, np.stack([pi, pj], axis=1), np.sqrt(d2), diff, dist,
-                        detected, detecting)
+                        detected, detecting, normal)
         return Control(uf, ug, uc, uo), geom
 
     # ------------------------------------------------------------ potentials

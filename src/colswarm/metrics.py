@@ -3,6 +3,7 @@
     formation_error_mean/max  mean / max over the grid's edges of |p_i - p_j - d_j|
     min_robot_distance        min over robot pairs of |p_i - p_j| (centre to centre)
     min_obstacle_clearance    min over robots and obstacles of |p_i - p_o| - r - R
+                              (segments, polygons: the signed distance to the core)
                               (negative: overlapping; nan without obstacles)
     contacts_robot_robot      robot-robot overlaps detected by the engine
     contacts_robot_obstacle   robot-obstacle overlaps detected by the engine
@@ -262,8 +263,30 @@ def inside_obstacles(p: np.ndarray, obstacles: Sequence[Any],
         else:
             c = np.asarray(centres)[..., l, :]
             ox, oy = (c[0], c[1]) if c.ndim == 1 else (c[:, None, 0], c[:, None, 1])
+        if getattr(o, "shape", "circle") != "circle":  # within R of the core (colswarm.shapes)
+            inside |= _inside_core(p, o, ox, oy)
+            continue
         inside |= (p[..., 0] - ox) ** 2 + (p[..., 1] - oy) ** 2 < o.radius ** 2
     return inside
+
+
+def _inside_core(p: np.ndarray, o: Any, ox: Any, oy: Any) -> np.ndarray:
+    """Robots p (..., 2) whose centre is within R of a segment's or polygon's core
+    at the reference point (ox, oy) (scalars, or (frames, 1) per frame)."""
+    from .shapes import core_offset, counter_clockwise
+
+    verts = counter_clockwise(o.vertices)
+    flat = p.reshape(-1, p.shape[-1]) if p.ndim == 2 else p
+    if p.ndim == 2:
+        _, s, _ = core_offset(flat, np.array([float(ox), float(oy)]), verts)
+        return s < o.radius
+    out = np.zeros(p.shape[:-1], dtype=bool)
+    for f in range(p.shape[0]):
+        ref = np.array([float(np.ravel(ox)[f if np.size(ox) > 1 else 0]),
+                        float(np.ravel(oy)[f if np.size(oy) > 1 else 0])])
+        _, s, _ = core_offset(p[f], ref, verts)
+        out[f] = s < o.radius
+    return out
 
 
 @dataclass(frozen=True)

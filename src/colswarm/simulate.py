@@ -54,6 +54,24 @@ def initial_positions(scenario: Scenario) -> np.ndarray:
     return p
 
 
+def check_start_clear(scenario: Scenario, p: np.ndarray, ctrl: Controller) -> None:
+    """In resolve mode no robot may start overlapping a segment or polygon (the
+    engine would shoot it out at once): ScenarioError naming the obstacle."""
+    from .shapes import core_offset
+
+    for l, o in enumerate(scenario.obstacles):
+        if o.shape == "circle":
+            continue
+        _, s, _ = core_offset(p, ctrl.po[l], ctrl.cores.of_obstacle(l))
+        bad = np.nonzero(s < scenario.robot.radius + o.radius)[0]
+        if len(bad):
+            raise ScenarioError(
+                f"obstacles.{l}.vertices: with run.contacts = 'resolve' no robot may start "
+                f"overlapping the {o.shape} (distance to its core >= robot.radius + radius "
+                f"= {scenario.robot.radius + o.radius:g}), but {len(bad)} robots do (robot "
+                f"{int(bad[0])} at {float(s[bad[0]]):.3g}): move it or the formation")
+
+
 def memory_needed(scenario: Scenario, steps: int | None = None,
                   record_every: int | None = None) -> int:
     """Bytes a run keeps in memory for its records: the recorded frames, the
@@ -551,7 +569,7 @@ class _Stepper:
                        "the engine's spatial hash cannot hold coordinates beyond "
                        f"{HASH_CELLS:.3g} cells of {sc.engine_cell:.3g})")
         if problem is None and ctrl.moving:
-            far = np.abs(sc.obstacle_positions([k + 1])[0]).max(axis=1) + ctrl.R
+            far = np.abs(sc.obstacle_positions([k + 1])[0]).max(axis=1) + ctrl.R + ctrl.cores.reach
             if far.max() > limit:
                 problem = (f"diverged at step {k}: obstacle {int(np.argmax(far))} (moving) would "
                            f"leave +-{limit:.3g} (the engine's spatial hash cannot hold it)")
@@ -707,6 +725,8 @@ class Simulation:
         self.plain = plain
         self.controller = Controller(scenario, self.laws, plain=plain)
         self.p0 = initial_positions(scenario) if start_positions is None else start_positions
+        if self.contacts_mode == "resolve":
+            check_start_clear(scenario, self.p0, self.controller)
         # overlap the engine step with the next controller evaluation
         self.pipelined = pipelined
         # the stepper's stability stride (step/steps/state; run takes its own)
@@ -722,6 +742,7 @@ class Simulation:
             obstacle_motion=(lambda k: scenario.obstacle_positions([k])[0])
             if scenario.moving else None,
             moving=[l for l, o in enumerate(scenario.obstacles) if o.moving],
+            cores=self.controller.cores,
         )
         self._stepper: _Stepper | None = None
         self._t_created = time.perf_counter()

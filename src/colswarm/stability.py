@@ -39,6 +39,7 @@ import scipy.sparse as sp
 from numba import njit
 from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, eigs, eigsh
 
+from . import shapes
 from .controller import Controller, Geometry
 from .laws import potentials as pot
 
@@ -239,7 +240,11 @@ def linearise(ctrl: Controller, p: np.ndarray, geom: Geometry | None = None) -> 
     if len(near):
         diff, dist, det = geom.obstacle_diff[near], geom.obstacle_dist[near], geom.detected[near]
         strength, wx, wy = ctrl.obstacle_shape(diff, dist, det)
-        ho = -c.alpha * obstacle_hessian(diff, strength, wx, wy)
+        if geom.obstacle_normal is None:
+            ho = -c.alpha * obstacle_hessian(diff, strength, wx, wy)
+        else:  # segments/polygons: J^T H_r J per obstacle (colswarm.shapes)
+            ho = -c.alpha * shapes.obstacle_hessian(diff, geom.obstacle_normal[near], strength,
+                                                    wx, wy)
     gx = -c.alpha * target_hessian_xx(c.kg)
     indptr, indices, data = _assemble(n, src, dst, np.ascontiguousarray(a, dtype=float),
                                       float(c.eps), float(gx), i, j, hp, near, ho)

@@ -1,5 +1,6 @@
 """The pymunk world: robots as circles on dynamic bodies, obstacles as static
-circles, stepping with a commanded velocity, and contact counting from the
+(or kinematic, when they move) circles, segments or rounded polygons
+(colswarm.shapes), stepping with a commanded velocity, and contact counting from the
 engine's own collision detection.
 
 * Robots are DYNAMIC bodies (KINEMATIC ones ignore collisions and would pass
@@ -29,7 +30,9 @@ import pymunk
 from pymunk import batch
 
 from . import kernels
+from .kernels import shapes as kshapes
 from .laws.potentials import sqnorm
+from .shapes import Cores, core_offset
 
 ROBOT, OBSTACLE = 1, 2
 
@@ -71,6 +74,7 @@ class World:
         cell: float | None = None,
         obstacle_motion: Callable[[int], np.ndarray] | None = None,
         moving: Sequence[int] = (),
+        cores: Cores | None = None,
     ):
         if contacts not in ("detect", "resolve"):
             raise ValueError(f"contacts must be 'detect' or 'resolve', got {contacts!r}")
@@ -80,6 +84,10 @@ class World:
         self.radius = float(radius)
         self.po = np.asarray(obstacles, dtype=float).reshape(-1, 2)
         self.R = np.asarray(obstacle_radii, dtype=float)
+        # segment/polygon cores (colswarm.shapes), relative to the bodies' positions;
+        # None or no vertices: every obstacle is a circle
+        self.cores = cores if cores is not None and cores.shaped else None
+        self._no_radius = np.full(len(self.R), np.inf)  # lets every arbiter through
         # moving obstacles: KINEMATIC bodies at obstacle_motion(k) (k: the engine's
         # step), each step given the velocity that takes them to the next position
         self.po0 = self.po
@@ -123,7 +131,14 @@ class World:
             kind = pymunk.Body.KINEMATIC if l in self.moving else pymunk.Body.STATIC
             body = pymunk.Body(body_type=kind)
             body.position = (float(x), float(y))
-            shape = pymunk.Circle(body, float(R))
+            verts = self.cores.of_obstacle(l) if self.cores is not None else ()
+            if len(verts) == 2:  # a wall: the segment, thickness R
+                shape = pymunk.Segment(body, tuple(map(float, verts[0])),
+                                       tuple(map(float, verts[1])), float(R))
+            elif len(verts) >= 3:  # a convex polygon rounded by R
+                shape = pymunk.Poly(body, [tuple(map(float, v)) for v in verts], radius=float(R))
+            else:
+                shape = pymunk.Circle(body, float(R))
             shape.elasticity = 0.0
             shape.friction = 0.0
             shape.collision_type = OBSTACLE
@@ -261,10 +276,17 @@ class World:
         """:meth:`contacts` from arbiters read earlier with :meth:`arbiters` (no
         engine access: can run while the engine steps on; then pass the
         obstacles' centres ``po`` of that state, since they may have moved on)."""
-        rr, ro = kernels.contact_pairs(ids, self._sorted_ids, self._sorted_index, self.n,
-                                       np.ascontiguousarray(p[:, 0]),
-                                       np.ascontiguousarray(p[:, 1]),
-                                       self.po if po is None else po, self.radius, self.R)
+        x = np.ascontiguousarray(p[:, 0])
+        y = np.ascontiguousarray(p[:, 1])
+        po = self.po if po is None else po
+        if self.cores is None:
+            rr, ro = kernels.contact_pairs(ids, self._sorted_ids, self._sorted_index, self.n, x, y,
+                                           po, self.radius, self.R)
+        else:  # every robot-obstacle arbiter, then those that overlap the core + R
+            rr, ro = kernels.contact_pairs(ids, self._sorted_ids, self._sorted_index, self.n, x, y,
+                                           po, self.radius, self._no_radius)
+            ro = kshapes.contacts_shaped(ro, x, y, po, self.cores.verts, self.cores.start,
+                                         self.radius, self.R)
         return Contacts(rr.astype(np.intp, copy=False), ro.astype(np.intp, copy=False))
 
     def contacts_plain(self, p: np.ndarray) -> Contacts:
@@ -296,8 +318,13 @@ class World:
             rr = rr[dd < (2.0 * self.radius) ** 2]
         if len(ro):
             ro = _unique_rows(ro, max(len(self.po), 1))
-            dd = sqnorm(p[ro[:, 0]] - self.po[ro[:, 1]])
-            ro = ro[dd < (self.radius + self.R[ro[:, 1]]) ** 2]
+            if self.cores is None:
+                dd = sqnorm(p[ro[:, 0]] - self.po[ro[:, 1]])
+                ro = ro[dd < (self.radius + self.R[ro[:, 1]]) ** 2]
+            else:  # the signed distance to the core (colswarm.shapes) < r + R
+                s = np.array([core_offset(p[i], self.po[l], self.cores.of_obstacle(l))[1][0]
+                              for i, l in ro]).reshape(-1)
+                ro = ro[s < self.radius + self.R[ro[:, 1]]]
         return Contacts(rr, ro)
 
     def query_contacts(self) -> Contacts:

@@ -1,0 +1,202 @@
+"""The obstacle laws for scenes with segment or polygon obstacles (colswarm.shapes):
+detection (18) and uo of (26) with r = p - c(p), c(p) the nearest point of the
+core, and the gradient projected by J = dr/dp.  A scene of circles only never
+calls these: it runs kernels.laws.obstacles, whose arithmetic is the paper's.
+
+* :func:`obstacles_shaped`, :func:`obstacles_shaped_rows` -- as
+  kernels.laws.obstacles / kernels.update.obstacles_rows, also writing the face
+  normals (zero where J = I) for the stability analysis.
+* :func:`contacts_shaped` -- which robot-obstacle pairs of the engine's
+  arbiters overlap: signed distance to the core < r + R.
+
+The cores are flat arrays: obstacle l has the vertices ``verts[start[l]:
+start[l + 1]]`` relative to its reference point po[l] (none: a circle, 2: a
+segment, >= 3: a counter-clockwise convex polygon).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .codes import FLOOR, POTENTIAL_CIRCULAR, POTENTIAL_ELLIPTIC
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _segment(px, py, ax, ay, bx, by):
+    """(rx, ry, s, nx, ny) of p to the segment a-b: n the face normal on p's side,
+    (0, 0) in an end point's region (J = I)."""
+    ex = bx - ax
+    ey = by - ay
+    wx = px - ax
+    wy = py - ay
+    t = (wx * ex + wy * ey) / (ex * ex + ey * ey)
+    if t <= 0.0:
+        return wx, wy, math.sqrt(wx * wx + wy * wy), 0.0, 0.0
+    if t >= 1.0:
+        rx = px - bx
+        ry = py - by
+        return rx, ry, math.sqrt(rx * rx + ry * ry), 0.0, 0.0
+    length = math.sqrt(ex * ex + ey * ey)
+    nx = -ey / length
+    ny = ex / length
+    h = wx * nx + wy * ny
+    if h < 0.0:
+        nx = -nx
+        ny = -ny
+        h = -h
+    return h * nx, h * ny, h, nx, ny
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _core(px, py, ox, oy, verts, a, b):
+    """(rx, ry, signed s, nx, ny) of p to the core of one obstacle (colswarm.shapes)."""
+    m = b - a
+    if m == 0:
+        rx = px - ox
+        ry = py - oy
+        return rx, ry, math.sqrt(rx * rx + ry * ry), 0.0, 0.0
+    if m == 2:
+        return _segment(px, py, ox + verts[a, 0], oy + verts[a, 1], ox + verts[a + 1, 0],
+                        oy + verts[a + 1, 1])
+    # polygon: the edge whose line is farthest on the outer side
+    best = -math.inf
+    bnx = 0.0
+    bny = 0.0
+    for j in range(m):
+        k = a + j
+        k1 = a + (j + 1) % m
+        vx = ox + verts[k, 0]
+        vy = oy + verts[k, 1]
+        ex = ox + verts[k1, 0] - vx
+        ey = oy + verts[k1, 1] - vy
+        length = math.sqrt(ex * ex + ey * ey)
+        nx = ey / length
+        ny = -ex / length
+        h = (px - vx) * nx + (py - vy) * ny
+        if h > best:
+            best = h
+            bnx = nx
+            bny = ny
+    if best <= 0.0:  # inside (or on the boundary): r = depth n, outwards
+        return -best * bnx, -best * bny, best, bnx, bny
+    rx = 0.0
+    ry = 0.0
+    s = math.inf
+    nx = 0.0
+    ny = 0.0
+    for j in range(m):
+        k = a + j
+        k1 = a + (j + 1) % m
+        qx, qy, qs, qnx, qny = _segment(px, py, ox + verts[k, 0], oy + verts[k, 1],
+                                        ox + verts[k1, 0], oy + verts[k1, 1])
+        if qs < s:
+            rx, ry, s, nx, ny = qx, qy, qs, qnx, qny
+    return rx, ry, s, nx, ny
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _shaped_row(i, x, y, po, verts, start, R, ko, sigma_o, r, D, potential, cs, theta_s, cw, c0,
+                kx, ky, alpha, diff, dist, normal, detected, detecting, uo):
+    """kernels.laws._obstacle_row with r = p - c(p): the same arithmetic, |s| in
+    the angle and widths, each obstacle's term projected by its J."""
+    c = len(R)
+    near = False
+    for ll in range(c):
+        dx, dy, s, nx, ny = _core(x[i], y[i], po[ll, 0], po[ll, 1], verts, start[ll],
+                                  start[ll + 1])
+        diff[i, ll, 0] = dx
+        diff[i, ll, 1] = dy
+        dist[i, ll] = s
+        normal[i, ll, 0] = nx
+        normal[i, ll, 1] = ny
+        det = s - r - R[ll] <= D
+        detected[i, ll] = det
+        near = near or det
+    detecting[i] = near
+    gx = 0.0
+    gy = 0.0
+    if near:
+        for ll in range(c):
+            if not detected[i, ll]:
+                continue
+            dx = diff[i, ll, 0]
+            dy = diff[i, ll, 1]
+            s = abs(dist[i, ll])
+            strength = ko[ll] * 1.0
+            wx = sigma_o[ll]
+            wy = sigma_o[ll]
+            if potential != POTENTIAL_CIRCULAR:
+                cos = -dx / max(s, FLOOR)
+                theta = math.acos(min(max(cos, -1.0), 1.0))
+                active = theta >= 0.0 and theta < theta_s
+                strength = strength * (cw * math.exp(-cs * theta) + c0 if active else 0.0)
+                if potential == POTENTIAL_ELLIPTIC:
+                    gap = abs(theta_s - theta)
+                    sxx = (kx / r) * R[ll] * gap
+                    syy = (ky / r) * R[ll] / max(s, FLOOR) - gap
+                    wx = wx + (sxx if active else 0.0)
+                    wy = wy + (syy if active else 0.0)
+            if strength == 0.0:
+                wx = 1.0
+                wy = 1.0
+            v = strength * math.exp(-(dx * dx / wx + dy * dy / wy))
+            tx = -2.0 * v * dx / wx
+            ty = -2.0 * v * dy / wy
+            nx = normal[i, ll, 0]
+            ny = normal[i, ll, 1]
+            if nx != 0.0 or ny != 0.0:  # a face: J = n n^T
+                dot = tx * nx + ty * ny
+                tx = dot * nx
+                ty = dot * ny
+            gx += tx
+            gy += ty
+        uo[i, 0] = -alpha * gx
+        uo[i, 1] = -alpha * gy
+    else:
+        uo[i, 0] = 0.0
+        uo[i, 1] = 0.0
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def obstacles_shaped(x, y, po, verts, start, R, ko, sigma_o, r, D, potential, cs, theta_s, cw,
+                     c0, kx, ky, alpha, diff, dist, normal, detected, detecting, uo):
+    """Detection (18) and uo of (26) for shaped obstacles, in place: diff (N, c, 2)
+    = r, dist (N, c) the signed distance to the core, normal (N, c, 2)."""
+    for i in range(len(x)):
+        _shaped_row(i, x, y, po, verts, start, R, ko, sigma_o, r, D, potential, cs, theta_s, cw,
+                    c0, kx, ky, alpha, diff, dist, normal, detected, detecting, uo)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def obstacles_shaped_rows(rows, x, y, po, verts, start, R, ko, sigma_o, r, D, potential, cs,
+                          theta_s, cw, c0, kx, ky, alpha, diff, dist, normal, detected,
+                          detecting, uo):
+    """:func:`obstacles_shaped` for the robots ``rows`` only, in place."""
+    for i in rows:
+        _shaped_row(i, x, y, po, verts, start, R, ko, sigma_o, r, D, potential, cs, theta_s, cw,
+                    c0, kx, ky, alpha, diff, dist, normal, detected, detecting, uo)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def contacts_shaped(ro, x, y, po, verts, start, r, R):
+    """The rows (i, l) of ro (M, 2) where robot i overlaps obstacle l: signed
+    distance to the core < r + R_l (order kept)."""
+    keep = np.zeros(len(ro), dtype=np.bool_)
+    count = 0
+    for k in range(len(ro)):
+        i = ro[k, 0]
+        ll = ro[k, 1]
+        _, _, s, _, _ = _core(x[i], y[i], po[ll, 0], po[ll, 1], verts, start[ll], start[ll + 1])
+        if s < r + R[ll]:
+            keep[k] = True
+            count += 1
+    out = np.empty((count, 2), dtype=ro.dtype)
+    j = 0
+    for k in range(len(ro)):
+        if keep[k]:
+            out[j, 0] = ro[k, 0]
+            out[j, 1] = ro[k, 1]
+            j += 1
+    return out

@@ -1,0 +1,298 @@
+"""Obstacle shapes: every obstacle is a core and a radius R.
+
+=========  ====================================================  ==============
+shape      core                                                  pymunk shape
+=========  ====================================================  ==============
+circle     the point p_o = (x, y)                                Circle(R)
+segment    the segment between its 2 ``vertices``                Segment(R)
+polygon    the convex polygon of its >= 3 ``vertices``           Poly(radius=R)
+=========  ====================================================  ==============
+
+The ``vertices`` are relative to the obstacle's reference point (x, y), which
+moves with ``velocity`` or along ``path``: the core moves rigidly.
+
+The reading (README "Obstacle shapes"), which is the paper's for circles:
+where the paper uses p_i - p_o, the laws use r(p) = p - c(p), c(p) the nearest
+point of the core.  Detection (18), the potentials (22)-(25), the angle (23)
+and the clearance take r and s = |r|.  On each region of the plane r is affine
+in p with J = dr/dp = I (the point of a circle, an end point, a corner) or
+J = n n^T (a face, n its unit normal): the gradient of (26) is J^T grad_r V,
+the Hessian of A[k] J^T H_r J (the shape frozen, as for circles).
+
+Inside a core (a polygon's interior, or exactly on a segment): r = depth n with
+n the outward normal of the nearest edge and depth the distance to it (r = 0
+on the boundary), J = n n^T; the *signed* distance -depth is what detection
+(always detected) and the clearance (-depth - r - R: the penetration) use.  The
+force there points outwards (it is the mirror of the outside force, not the
+gradient of a potential; no point of the plane gives a nan).
+
+This module is the numpy reference; colswarm.kernels.shapes compiles the same
+formulas for the step loop.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+SHAPES = ("circle", "segment", "polygon")
+#: corners of a polygon at most (each robot visits every edge per step)
+MAX_VERTICES = 64
+
+
+def check_core(shape: str, vertices: Sequence[Sequence[float]]) -> tuple[str, str] | None:
+    """None if ``vertices`` make a valid core for ``shape``, else (field, rule):
+    the field ("vertices" or "vertices[j]") and a one-line rule."""
+    v = [tuple(map(float, p)) for p in vertices]
+    if shape == "circle":
+        if v:
+            return "vertices", ("a circle has no vertices (its core is the point (x, y)); "
+                                "set shape = 'segment' or 'polygon'")
+        return None
+    if shape == "segment":
+        if len(v) != 2:
+            return "vertices", f"a segment needs exactly 2 end points [[x, y], [x, y]], got {len(v)}"
+        if v[0] == v[1]:
+            return "vertices", (f"the segment's end points are the same point ({v[0][0]:g}, "
+                                f"{v[0][1]:g}): a segment of zero length")
+        return None
+    if shape != "polygon":
+        return "shape", f"must be one of {', '.join(SHAPES)}, got {shape!r}"
+    m = len(v)
+    if not 3 <= m <= MAX_VERTICES:
+        return "vertices", f"a polygon needs 3 to {MAX_VERTICES} corners, got {m}"
+    for j in range(m):
+        if v[j] == v[(j + 1) % m]:
+            return f"vertices[{(j + 1) % m}]", ("the same point as the corner before it: an edge "
+                                                "of zero length")
+    pts = np.array(v)
+    area = _signed_area(pts)
+    scale = float(np.abs(pts - pts.mean(axis=0)).max())
+    if abs(area) <= 1e-12 * scale * scale:
+        return "vertices", "the polygon has zero area (its corners are collinear)"
+    sign = 1.0 if area > 0 else -1.0
+    turning = 0.0
+    for j in range(m):
+        a, b, c = pts[j - 1], pts[j], pts[(j + 1) % m]
+        e1, e2 = b - a, c - b
+        cross = float(e1[0] * e2[1] - e1[1] * e2[0])
+        if sign * cross <= 1e-12 * float(np.hypot(*e1) * np.hypot(*e2)):
+            what = "collinear with its neighbours" if abs(cross) <= 1e-12 * float(
+                np.hypot(*e1) * np.hypot(*e2)) else "a reflex (inward) corner"
+            return f"vertices[{j}]", (f"the polygon must be strictly convex, but corner {j} is "
+                                      f"{what}")
+        turning += math.atan2(cross, float(e1 @ e2))
+    if abs(abs(turning) - 2.0 * math.pi) > 1e-6:
+        return "vertices", ("the polygon is self-intersecting (its edges wind round "
+                            f"{abs(turning) / (2 * math.pi):.0f} times); give the corners in order")
+    return None
+
+
+def _signed_area(pts: np.ndarray) -> float:
+    x, y = pts[:, 0], pts[:, 1]
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def counter_clockwise(vertices: Sequence[Sequence[float]]) -> np.ndarray:
+    """The vertices (k, 2), a polygon's turned counter-clockwise (its outward
+    normals are then (e_y, -e_x) of each edge e)."""
+    pts = np.array(vertices, dtype=float).reshape(-1, 2)
+    if len(pts) >= 3 and _signed_area(pts) < 0:
+        pts = pts[::-1].copy()
+    return pts
+
+
+@dataclass(frozen=True)
+class Cores:
+    """The cores of a scene's obstacles, flat: obstacle l has the vertices
+    ``verts[start[l]:start[l + 1]]`` relative to its reference point (none: a
+    circle; 2: a segment; >= 3: a polygon, counter-clockwise)."""
+
+    verts: np.ndarray  # (V, 2)
+    start: np.ndarray  # (c + 1,) int64
+
+    @classmethod
+    def of(cls, obstacles: Sequence[Any]) -> Cores:
+        parts = [counter_clockwise(o.vertices) if getattr(o, "shape", "circle") != "circle"
+                 else np.zeros((0, 2)) for o in obstacles]
+        start = np.zeros(len(parts) + 1, dtype=np.int64)
+        start[1:] = np.cumsum([len(q) for q in parts])
+        verts = np.concatenate(parts) if parts else np.zeros((0, 2))
+        return cls(np.ascontiguousarray(verts.reshape(-1, 2), dtype=float), start)
+
+    @property
+    def shaped(self) -> bool:
+        """Whether some obstacle is not a circle (else the circle kernels run)."""
+        return len(self.verts) > 0
+
+    def of_obstacle(self, l: int) -> np.ndarray:
+        return self.verts[self.start[l]:self.start[l + 1]]
+
+    @property
+    def reach(self) -> np.ndarray:
+        """(c,) the farthest a core reaches from its reference point."""
+        out = np.zeros(len(self.start) - 1)
+        for l in range(len(out)):
+            v = self.of_obstacle(l)
+            if len(v):
+                out[l] = float(np.hypot(v[:, 0], v[:, 1]).max())
+        return out
+
+
+# ------------------------------------------------------------------ geometry
+def _segment(p: np.ndarray, a: np.ndarray, b: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """r (M, 2), s (M,) and the face normal n (M, 2) (0 in an end point's
+    region, where J = I) of points p (M, 2) to the segment a-b."""
+    e = b - a
+    w = p - a
+    t = (w[:, 0] * e[0] + w[:, 1] * e[1]) / (e[0] * e[0] + e[1] * e[1])
+    length = math.sqrt(e[0] * e[0] + e[1] * e[1])
+    n = np.array([-e[1] / length, e[0] / length])
+    h = w[:, 0] * n[0] + w[:, 1] * n[1]
+    flip = np.where(h < 0, -1.0, 1.0)
+    h = h * flip
+    normal = np.zeros_like(p)
+    r = np.empty_like(p)
+    face = (t > 0) & (t < 1)
+    lo = t <= 0
+    hi = ~face & ~lo
+    normal[face, 0] = n[0] * flip[face]
+    normal[face, 1] = n[1] * flip[face]
+    r[face] = h[face, None] * normal[face]
+    r[lo] = w[lo]
+    r[hi] = p[hi] - b
+    s = np.where(face, h, np.sqrt(r[:, 0] ** 2 + r[:, 1] ** 2))
+    return r, s, normal
+
+
+def core_offset(p: np.ndarray, ref: np.ndarray, verts: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For points p (M, 2) and one obstacle (reference point ``ref``, vertices
+    ``verts`` relative to it): r (M, 2), the signed distance s (M,) (negative
+    inside a polygon) and the face normal n (M, 2) (zero where J = I)."""
+    p = np.asarray(p, dtype=float).reshape(-1, 2)
+    m = len(verts)
+    if m == 0:
+        r = p - ref
+        return r, np.sqrt(r[:, 0] ** 2 + r[:, 1] ** 2), np.zeros_like(p)
+    v = verts + ref
+    if m == 2:
+        return _segment(p, v[0], v[1])
+    # polygon (counter-clockwise): the signed distances to the edges' lines
+    e = np.roll(v, -1, axis=0) - v
+    length = np.hypot(e[:, 0], e[:, 1])
+    nrm = np.stack([e[:, 1] / length, -e[:, 0] / length], axis=1)  # outward
+    h = (p[:, None, 0] - v[None, :, 0]) * nrm[None, :, 0] + \
+        (p[:, None, 1] - v[None, :, 1]) * nrm[None, :, 1]
+    best = np.argmax(h, axis=1)
+    hb = h[np.arange(len(p)), best]
+    r = np.empty_like(p)
+    s = np.empty(len(p))
+    normal = np.zeros_like(p)
+    inside = hb <= 0
+    nb = nrm[best[inside]]
+    r[inside] = -hb[inside, None] * nb
+    s[inside] = hb[inside]
+    normal[inside] = nb
+    out = np.nonzero(~inside)[0]
+    if len(out):
+        q = p[out]
+        rs, ss, ns = zip(*(_segment(q, v[j], v[(j + 1) % m]) for j in range(m)))
+        ss_all = np.stack(ss, axis=1)
+        k = np.argmin(ss_all, axis=1)
+        rows = np.arange(len(out))
+        r[out] = np.stack(rs, axis=1)[rows, k]
+        s[out] = ss_all[rows, k]
+        normal[out] = np.stack(ns, axis=1)[rows, k]
+    return r, s, normal
+
+
+def core_offsets(p: np.ndarray, po: np.ndarray, cores: Cores
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """diff = r (N, c, 2), the signed distance (N, c) and the face normals
+    (N, c, 2) of every robot to every obstacle (po (c, 2) the reference points)."""
+    n, c = len(p), len(po)
+    diff = np.empty((n, c, 2))
+    dist = np.empty((n, c))
+    normal = np.zeros((n, c, 2))
+    for l in range(c):
+        diff[:, l], dist[:, l], normal[:, l] = core_offset(p, po[l], cores.of_obstacle(l))
+    return diff, dist, normal
+
+
+def project(t: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """J^T t per (robot, obstacle): t where the normal is 0 (J = I), else
+    n (n . t).  t, normal (..., 2)."""
+    face = (normal[..., 0] != 0.0) | (normal[..., 1] != 0.0)
+    dot = t[..., 0] * normal[..., 0] + t[..., 1] * normal[..., 1]
+    return np.where(face[..., None], dot[..., None] * normal, t)
+
+
+def obstacle_gradient(diff: np.ndarray, normal: np.ndarray, strength: np.ndarray,
+                      width_x: np.ndarray, width_y: np.ndarray) -> np.ndarray:
+    """(26) for shapes: sum_l J_l^T grad_r V_il (N, 2) (potentials.obstacle_gradient
+    with each obstacle's term projected by its J)."""
+    from .laws import potentials as pot
+
+    v = pot.obstacle_potential(diff, strength, width_x, width_y)
+    wx, wy = pot._safe_widths(strength, width_x, width_y)
+    t = np.empty(diff.shape)
+    t[..., 0] = -2.0 * v * diff[..., 0] / wx
+    t[..., 1] = -2.0 * v * diff[..., 1] / wy
+    return project(t, normal).sum(axis=1)
+
+
+def obstacle_hessian(diff: np.ndarray, normal: np.ndarray, strength: np.ndarray,
+                     width_x: np.ndarray, width_y: np.ndarray) -> np.ndarray:
+    """sum_l J_l^T H_r J_l (M, 2, 2): stability.obstacle_hessian per obstacle,
+    projected onto the face normal where J = n n^T."""
+    from .laws import potentials as pot
+
+    g = pot.obstacle_potential(diff, strength, width_x, width_y)
+    wx, wy = pot._safe_widths(strength, width_x, width_y)
+    dx, dy = diff[..., 0], diff[..., 1]
+    h = np.empty(diff.shape[:2] + (2, 2))
+    h[..., 0, 0] = g * (4.0 * dx * dx / wx**2 - 2.0 / wx)
+    h[..., 1, 1] = g * (4.0 * dy * dy / wy**2 - 2.0 / wy)
+    h[..., 0, 1] = h[..., 1, 0] = g * 4.0 * dx * dy / (wx * wy)
+    face = (normal[..., 0] != 0.0) | (normal[..., 1] != 0.0)
+    nn = normal[..., :, None] * normal[..., None, :]
+    proj = nn @ h @ nn
+    return np.where(face[..., None, None], proj, h).sum(axis=1)
+
+
+def inside(p: np.ndarray, po: np.ndarray, cores: Cores, R: np.ndarray) -> np.ndarray:
+    """(N,) whether each robot centre lies inside some obstacle (s < R)."""
+    out = np.zeros(len(p), dtype=bool)
+    for l in range(len(po)):
+        _, s, _ = core_offset(p, po[l], cores.of_obstacle(l))
+        out |= s < R[l]
+    return out
+
+
+def outline(ref: np.ndarray, verts: np.ndarray, R: float, per_turn: int = 48) -> np.ndarray:
+    """The boundary of core + disc R as a closed polyline (K, 2) (for drawing):
+    a circle, a stadium (segment) or a rounded polygon."""
+    ref = np.asarray(ref, dtype=float)
+    if len(verts) == 0:
+        a = np.linspace(0.0, 2 * math.pi, per_turn + 1)
+        return ref + R * np.stack([np.cos(a), np.sin(a)], axis=1)
+    loop = counter_clockwise(verts) + ref  # a segment: there and back
+    m = len(loop)
+    pts = []
+    for j in range(m):
+        e_in = loop[j] - loop[j - 1]
+        e_out = loop[(j + 1) % m] - loop[j]
+        a0 = math.atan2(-e_in[0], e_in[1])  # the outward normal (e_y, -e_x)
+        a1 = math.atan2(-e_out[0], e_out[1])
+        span = math.pi if m == 2 else (a1 - a0) % (2 * math.pi)
+        steps = max(2, int(span / (2 * math.pi) * per_turn) + 2)
+        for t in np.linspace(0.0, span, steps):
+            pts.append(loop[j] + R * np.array([math.cos(a0 + t), math.sin(a0 + t)]))
+    pts.append(pts[0])
+    return np.array(pts)
