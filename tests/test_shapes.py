@@ -156,7 +156,7 @@ def test_gradient_equals_finite_differences(pattern, shape):
     h = 1e-6
     for pt in FD_POINTS[shape]:
         p = np.array([pt], dtype=float)
-        control, geom = ctrl(p)
+        control, _ = ctrl(p)
         frozen = frozen_parts(ctrl, p)
         fd = np.array([(potential_at(ctrl, p[0] + h * e, frozen)
                         - potential_at(ctrl, p[0] - h * e, frozen)) / (2 * h)
@@ -184,7 +184,7 @@ def test_stability_hessian_equals_finite_differences(pattern, shape):
         A = linearise(ctrl, p).A.toarray()
         frozen = frozen_parts(ctrl, p)
 
-        def grad(q):
+        def grad(q, frozen=frozen):
             return np.array([(potential_at(ctrl, q + h * e, frozen)
                               - potential_at(ctrl, q - h * e, frozen)) / (2 * h)
                              for e in np.eye(2)])

@@ -228,9 +228,9 @@ class TargetConfig:
 
 @dataclass(frozen=True)
 class ObstacleConfig:
-    x: float = _f(MISSING, "float", "x of the centre p_o", ge=-MAX_COORD, le=MAX_COORD)
-    y: float = _f(MISSING, "float", "y of the centre p_o", ge=-MAX_COORD, le=MAX_COORD)
-    radius: float = _f(MISSING, "float", "R: obstacle radius", gt=0, le=1e6)
+    x: float = _f(MISSING, "float", "x of the centre p_o (segment, polygon: the reference point)", ge=-MAX_COORD, le=MAX_COORD)
+    y: float = _f(MISSING, "float", "y of the centre p_o (segment, polygon: the reference point)", ge=-MAX_COORD, le=MAX_COORD)
+    radius: float = _f(MISSING, "float", "R: obstacle radius (segment: thickness; polygon: rounding radius)", gt=0, le=1e6)
     ko: float = _f(MISSING, "float", "ko, obstacle gain (22), (25)", ge=0)
     sigma_o: float = _f(MISSING, "float", "sigma_o, obstacle Gaussian width (22), (25)", gt=0)
     velocity: tuple[float, float] = _f((0.0, 0.0), "vec2", "[vx, vy]: constant velocity per step "

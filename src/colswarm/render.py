@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from . import shapes
 from .config import Scenario
 from .laws.potentials import sqnorm
 from .metrics import inside_obstacles
@@ -189,8 +190,9 @@ def scenario_window(sc: Scenario, size: tuple[int, int]) -> tuple[float, float, 
     xs = [q[:, 0].min(), q[:, 0].max(), sc.target.xg]
     ys = [q[:, 1].min(), q[:, 1].max()]
     for o in sc.obstacles:
-        xs += [o.x - o.radius, o.x + o.radius]
-        ys += [o.y - o.radius, o.y + o.radius]
+        ex = shapes.extent(o)
+        xs += [ex[0], ex[1]]
+        ys += [ex[2], ex[3]]
     return fit_window(min(xs), max(xs), min(ys), max(ys), size)
 
 
@@ -204,8 +206,9 @@ def trajectory_window(sc: Scenario, positions: np.ndarray,
     y0, y1 = np.percentile(y, [0.1, 99.9])
     xs, ys = [x0, x1], [y0, y1]
     for o in sc.obstacles:
-        xs += [o.x - o.radius, o.x + o.radius]
-        ys += [o.y - o.radius, o.y + o.radius]
+        ex = shapes.extent(o)
+        xs += [ex[0], ex[1]]
+        ys += [ex[2], ex[3]]
     return fit_window(min(xs), max(xs), min(ys), max(ys), size)
 
 
@@ -224,12 +227,20 @@ def obstacle_field(sc: Scenario, X: np.ndarray, Y: np.ndarray,
     V = np.zeros_like(X, dtype=float)
     for o in sc.obstacles:
         R = np.array([o.radius])
-        if at is None:
-            diff = np.stack([X - o.x, Y - o.y], axis=-1).reshape(-1, 1, 2)
+        if o.shape != "circle":  # r = p - c(p), the signed distance (colswarm.shapes)
+            pts = np.stack([X, Y], axis=-1).reshape(-1, 2) if at is None else \
+                np.asarray(at, dtype=float).reshape(1, 2)
+            rr, signed, _ = shapes.offsets_of(o, pts)
+            diff = rr.reshape(-1, 1, 2)
+            strength = o.ko * pot.detection(signed.reshape(-1, 1), r, R, c.D)
+            dist = np.abs(signed).reshape(-1, 1)
         else:
-            diff = np.array([[[at[0] - o.x, at[1] - o.y]]], dtype=float)
-        dist = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2)
-        strength = o.ko * pot.detection(dist, r, R, c.D)
+            if at is None:
+                diff = np.stack([X - o.x, Y - o.y], axis=-1).reshape(-1, 1, 2)
+            else:
+                diff = np.array([[[at[0] - o.x, at[1] - o.y]]], dtype=float)
+            dist = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2)
+            strength = o.ko * pot.detection(dist, r, R, c.D)
         sx = sy = np.zeros_like(dist)
         if laws.potential in ("angle", "elliptic"):
             theta = pot.relative_angle(diff, dist)
@@ -241,7 +252,12 @@ def obstacle_field(sc: Scenario, X: np.ndarray, Y: np.ndarray,
                             (strength, o.sigma_o + sx, o.sigma_o + sy))
         on = strength != 0.0  # elsewhere the widths need not be positive (not in force)
         with np.errstate(all="ignore"):
-            g = np.exp(-((X - o.x) ** 2 / wx + (Y - o.y) ** 2 / wy))
+            if o.shape != "circle":
+                rx, ry = (shapes.offsets_of(o, np.stack([X, Y], axis=-1).reshape(-1, 2))[0]
+                          .reshape(X.shape + (2,)).transpose(2, *range(X.ndim)))
+                g = np.exp(-(rx ** 2 / wx + ry ** 2 / wy))
+            else:
+                g = np.exp(-((X - o.x) ** 2 / wx + (Y - o.y) ** 2 / wy))
         V += np.where(on, strength * np.where(on, g, 0.0), 0.0)
     return V
 
@@ -388,6 +404,9 @@ class FrameRenderer:
             return self.obstacle_mask
         mask = np.zeros((self.W, self.H), dtype=bool)
         for o, (ox, oy) in zip(self.sc.obstacles, self.po):
+            if o.shape != "circle":
+                self._shape_mask(mask, o, (ox, oy))
+                continue
             cx = (ox - self.x0) * self.scale
             cy = (self.y_top - oy) * self.scale
             r = max(o.radius * self.scale, 1.0)
@@ -404,6 +423,23 @@ class FrameRenderer:
             mask[c0:c1, r0:r1] |= dx[:, None] ** 2 + dy[None, :] ** 2 <= r * r
         self.obstacle_mask = mask
         return mask
+
+    def _shape_mask(self, mask: np.ndarray, o: Any, ref: tuple[float, float]) -> None:
+        """A segment's or polygon's pixels (core + R, at least a pixel thick) into
+        mask, over its bounding box clipped to the frame."""
+        ex = shapes.extent(o, ref)
+        pad = 1.0 / self.scale
+        c0 = int(np.clip(np.floor((ex[0] - pad - self.x0) * self.scale), 0, self.W))
+        c1 = int(np.clip(np.ceil((ex[1] + pad - self.x0) * self.scale) + 1, 0, self.W))
+        r0 = int(np.clip(np.floor((self.y_top - ex[3] - pad) * self.scale), 0, self.H))
+        r1 = int(np.clip(np.ceil((self.y_top - ex[2] + pad) * self.scale) + 1, 0, self.H))
+        if c0 >= c1 or r0 >= r1:
+            return
+        wx = self.x0 + (np.arange(c0, c1) + 0.5) / self.scale
+        wy = self.y_top - (np.arange(r0, r1) + 0.5) / self.scale
+        pts = np.stack(np.meshgrid(wx, wy, indexing="ij"), axis=-1).reshape(-1, 2)
+        _, s, _ = shapes.offsets_of(o, pts, ref)
+        mask[c0:c1, r0:r1] |= (s <= max(o.radius, pad)).reshape(c1 - c0, r1 - r0)
 
     def _stamp(self, pixels: np.ndarray, px: np.ndarray, py: np.ndarray, colour: Any) -> None:
         rad = self.dot_radius  # only the dots that reach into the frame cost anything

@@ -97,7 +97,7 @@ def _signed_area(pts: np.ndarray) -> float:
     return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
 
 
-def counter_clockwise(vertices: Sequence[Sequence[float]]) -> np.ndarray:
+def counter_clockwise(vertices: Any) -> np.ndarray:
     """The vertices (k, 2), a polygon's turned counter-clockwise (its outward
     normals are then (e_y, -e_x) of each edge e)."""
     pts = np.array(vertices, dtype=float).reshape(-1, 2)
@@ -296,3 +296,22 @@ def outline(ref: np.ndarray, verts: np.ndarray, R: float, per_turn: int = 48) ->
             pts.append(loop[j] + R * np.array([math.cos(a0 + t), math.sin(a0 + t)]))
     pts.append(pts[0])
     return np.array(pts)
+
+
+def extent(o: Any, ref: Sequence[float] | None = None) -> tuple[float, float, float, float]:
+    """(xmin, xmax, ymin, ymax) of an obstacle (config.ObstacleConfig) grown by its
+    R, with its reference point at ``ref`` (default (x, y))."""
+    x, y = (o.x, o.y) if ref is None else (float(ref[0]), float(ref[1]))
+    v = np.array(getattr(o, "vertices", ()) or [(0.0, 0.0)], dtype=float).reshape(-1, 2)
+    return (x + float(v[:, 0].min()) - o.radius, x + float(v[:, 0].max()) + o.radius,
+            y + float(v[:, 1].min()) - o.radius, y + float(v[:, 1].max()) + o.radius)
+
+
+def offsets_of(o: Any, points: np.ndarray, ref: Sequence[float] | None = None
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """core_offset of points (M, 2) to obstacle o (config.ObstacleConfig) with
+    its reference point at ``ref`` (default (x, y))."""
+    x, y = (o.x, o.y) if ref is None else (float(ref[0]), float(ref[1]))
+    verts = counter_clockwise(o.vertices) if getattr(o, "shape", "circle") != "circle" \
+        else np.zeros((0, 2))
+    return core_offset(points, np.array([x, y]), verts)

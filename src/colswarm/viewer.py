@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from . import shapes
 from .config import Scenario
 from .controller import Control, Controller, Geometry
 from .laws import potentials as pot
@@ -190,8 +191,11 @@ class ReplaySource:
         pi, pj = fresh_pairs(p, 2 * r)
         rr = np.stack([pi, pj], axis=1)
         ctrl = self.controller()
-        d = np.sqrt(((p[:, None, :] - ctrl.po[None]) ** 2).sum(-1)) if len(ctrl.R) else \
-            np.zeros((len(p), 0))
+        if ctrl.shaped:  # the signed distance to each core (colswarm.shapes)
+            d = shapes.core_offsets(p, ctrl.po, ctrl.cores)[1]
+        else:
+            d = np.sqrt(((p[:, None, :] - ctrl.po[None]) ** 2).sum(-1)) if len(ctrl.R) else \
+                np.zeros((len(p), 0))
         ro = np.argwhere(d < r + ctrl.R[None, :])
         return rr, ro
 
@@ -241,7 +245,7 @@ def inspect(ctrl: Controller, control: Control, geom: Geometry, i: int,
     c = ctrl.c
     diff, dist = geom.obstacle_diff[i:i + 1], geom.obstacle_dist[i:i + 1]
     detected = geom.detected[i:i + 1]
-    theta = pot.relative_angle(diff, dist)
+    theta = pot.relative_angle(diff, np.abs(dist) if ctrl.shaped else dist)
     _, wx, wy = ctrl.obstacle_shape(diff, dist, detected)
     obstacles = []
     for o in range(len(ctrl.R)):

@@ -131,18 +131,19 @@ class World:
             kind = pymunk.Body.KINEMATIC if l in self.moving else pymunk.Body.STATIC
             body = pymunk.Body(body_type=kind)
             body.position = (float(x), float(y))
-            verts = self.cores.of_obstacle(l) if self.cores is not None else ()
-            if len(verts) == 2:  # a wall: the segment, thickness R
-                shape = pymunk.Segment(body, tuple(map(float, verts[0])),
-                                       tuple(map(float, verts[1])), float(R))
-            elif len(verts) >= 3:  # a convex polygon rounded by R
-                shape = pymunk.Poly(body, [tuple(map(float, v)) for v in verts], radius=float(R))
+            verts = self.cores.of_obstacle(l) if self.cores is not None else np.zeros((0, 2))
+            pts = [(float(vx), float(vy)) for vx, vy in verts]
+            body_shape: pymunk.Shape
+            if len(pts) == 2:  # a wall: the segment, thickness R
+                body_shape = pymunk.Segment(body, pts[0], pts[1], float(R))
+            elif len(pts) >= 3:  # a convex polygon rounded by R
+                body_shape = pymunk.Poly(body, pts, radius=float(R))
             else:
-                shape = pymunk.Circle(body, float(R))
-            shape.elasticity = 0.0
-            shape.friction = 0.0
-            shape.collision_type = OBSTACLE
-            space.add(body, shape)
+                body_shape = pymunk.Circle(body, float(R))
+            body_shape.elasticity = 0.0
+            body_shape.friction = 0.0
+            body_shape.collision_type = OBSTACLE
+            space.add(body, body_shape)
             self.obstacle_bodies.append(body)
         self.space = space
         self._read_buf = batch.Buffer()
