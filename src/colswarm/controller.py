@@ -203,7 +203,7 @@ class Controller:
         form = (self.grid.ranks, self.grid.files, self._off, self._weight_code, self.d, c.rho,
                 c.sigma, detecting, c.eps, half, hdist, a, v)
         w = self._work
-        shaped = (self.po, self.cores.verts, self.cores.start, *obstacle[1:])
+        shaped = (self.po, self.cores.verts, self.cores.edges, self.cores.start, *obstacle[1:])
         normal = np.zeros((1, nobs, 2))
         first = ((kshapes.obstacles_shaped, (x, x, *shaped, diff, dist, normal, detected,
                                              detecting, v)) if self.shaped else
@@ -222,9 +222,9 @@ class Controller:
             (kernels.same_and_finite, (p, p)),
         ]
         if self.shaped:  # World.contacts_from keeps the pairs that overlap the cores
+            cores = (self.cores.verts, self.cores.edges, self.cores.start)
             calls.insert(-1, (kshapes.contacts_shaped, (np.zeros((1, 2), dtype=np.int64), x, x,
-                                                        self.po, self.cores.verts,
-                                                        self.cores.start, float(self.r), self.R)))
+                                                        self.po, *cores, float(self.r), self.R)))
         if self.scenario.run.contacts == "resolve":
             calls += [
                 (kernels.moved_rows, (x, x, p)),
@@ -301,10 +301,11 @@ class Controller:
         normal = None
         if self.shaped:
             normal = np.empty((n, nobs, 2))
-            kshapes.obstacles_shaped(x, y, self.po, self.cores.verts, self.cores.start, self.R,
-                                     self.ko, self.sigma_o, self.r, self.D, self._potential_code,
-                                     c.cs, c.theta_s, self._cw, self._c0, c.kx, c.ky, c.alpha,
-                                     diff, dist, normal, detected, detecting, uo)
+            kshapes.obstacles_shaped(x, y, self.po, self.cores.verts, self.cores.edges,
+                                     self.cores.start, self.R, self.ko, self.sigma_o, self.r,
+                                     self.D, self._potential_code, c.cs, c.theta_s, self._cw,
+                                     self._c0, c.kx, c.ky, c.alpha, diff, dist, normal, detected,
+                                     detecting, uo)
         else:
             kernels.obstacles(x, y, self.po, self.R, self.ko, self.sigma_o, self.r, self.D,
                               self._potential_code, c.cs, c.theta_s, self._cw, self._c0, c.kx,
@@ -379,11 +380,11 @@ class Controller:
         if self.shaped:
             assert geom.obstacle_normal is not None
             normal = own(geom.obstacle_normal)
-            kshapes.obstacles_shaped_rows(rows, x, y, self.po, self.cores.verts, self.cores.start,
-                                          self.R, self.ko, self.sigma_o, self.r, self.D,
-                                          self._potential_code, c.cs, c.theta_s, self._cw,
-                                          self._c0, c.kx, c.ky, c.alpha, diff, dist_o, normal,
-                                          detected, detecting, uo)
+            kshapes.obstacles_shaped_rows(rows, x, y, self.po, self.cores.verts,
+                                          self.cores.edges, self.cores.start, self.R, self.ko,
+                                          self.sigma_o, self.r, self.D, self._potential_code,
+                                          c.cs, c.theta_s, self._cw, self._c0, c.kx, c.ky,
+                                          c.alpha, diff, dist_o, normal, detected, detecting, uo)
         else:
             kernels.obstacles_rows(rows, x, y, self.po, self.R, self.ko, self.sigma_o, self.r,
                                    self.D, self._potential_code, c.cs, c.theta_s, self._cw,

@@ -55,7 +55,8 @@ def check_core(shape: str, vertices: Sequence[Sequence[float]]) -> tuple[str, st
         return None
     if shape == "segment":
         if len(v) != 2:
-            return "vertices", f"a segment needs exactly 2 end points [[x, y], [x, y]], got {len(v)}"
+            return "vertices", ("a segment needs exactly 2 end points [[x, y], [x, y]], got "
+                                f"{len(v)}")
         if v[0] == v[1]:
             return "vertices", (f"the segment's end points are the same point ({v[0][0]:g}, "
                                 f"{v[0][1]:g}): a segment of zero length")
@@ -114,6 +115,7 @@ class Cores:
 
     verts: np.ndarray  # (V, 2)
     start: np.ndarray  # (c + 1,) int64
+    edges: np.ndarray  # (V, 3): (u_x, u_y, length) of the edge from each vertex to the next
 
     @classmethod
     def of(cls, obstacles: Sequence[Any]) -> Cores:
@@ -122,7 +124,9 @@ class Cores:
         start = np.zeros(len(parts) + 1, dtype=np.int64)
         start[1:] = np.cumsum([len(q) for q in parts])
         verts = np.concatenate(parts) if parts else np.zeros((0, 2))
-        return cls(np.ascontiguousarray(verts.reshape(-1, 2), dtype=float), start)
+        edges = np.concatenate([edge_table(q) for q in parts]) if parts else np.zeros((0, 3))
+        return cls(np.ascontiguousarray(verts.reshape(-1, 2), dtype=float), start,
+                   np.ascontiguousarray(edges.reshape(-1, 3), dtype=float))
 
     @property
     def shaped(self) -> bool:
@@ -143,35 +147,49 @@ class Cores:
         return out
 
 
+def edge_table(verts: np.ndarray) -> np.ndarray:
+    """(k, 3): (u_x, u_y, length) of the edge from each vertex to the next (a
+    segment: its one edge, then a row of zeros; a circle: nothing)."""
+    k = len(verts)
+    out = np.zeros((k, 3))
+    if k >= 2:
+        e = (np.roll(verts, -1, axis=0) - verts)[: k if k > 2 else 1]
+        length = np.hypot(e[:, 0], e[:, 1])
+        out[: len(e), 0] = e[:, 0] / length
+        out[: len(e), 1] = e[:, 1] / length
+        out[: len(e), 2] = length
+    return out
+
+
 # ------------------------------------------------------------------ geometry
-def _segment(p: np.ndarray, a: np.ndarray, b: np.ndarray
+def _segment(p: np.ndarray, a: np.ndarray, edge: np.ndarray
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """r (M, 2), s (M,) and the face normal n (M, 2) (0 in an end point's
-    region, where J = I) of points p (M, 2) to the segment a-b."""
-    e = b - a
+    region, where J = I) of points p (M, 2) to the segment from a along the
+    unit vector edge[:2] over the length edge[2] (kernels.shapes._segment)."""
+    ux, uy, length = float(edge[0]), float(edge[1]), float(edge[2])
     w = p - a
-    t = (w[:, 0] * e[0] + w[:, 1] * e[1]) / (e[0] * e[0] + e[1] * e[1])
-    length = math.sqrt(e[0] * e[0] + e[1] * e[1])
-    n = np.array([-e[1] / length, e[0] / length])
-    h = w[:, 0] * n[0] + w[:, 1] * n[1]
-    flip = np.where(h < 0, -1.0, 1.0)
-    h = h * flip
+    t = w[:, 0] * ux + w[:, 1] * uy
+    h = w[:, 0] * uy - w[:, 1] * ux  # along n = (u_y, -u_x)
+    sign = np.where(h < 0, -1.0, 1.0)
     normal = np.zeros_like(p)
     r = np.empty_like(p)
-    face = (t > 0) & (t < 1)
     lo = t <= 0
-    hi = ~face & ~lo
-    normal[face, 0] = n[0] * flip[face]
-    normal[face, 1] = n[1] * flip[face]
-    r[face] = h[face, None] * normal[face]
+    hi = ~lo & (t >= length)
+    face = ~lo & ~hi
+    normal[face, 0] = sign[face] * uy
+    normal[face, 1] = -sign[face] * ux
+    r[face, 0] = h[face] * uy
+    r[face, 1] = -h[face] * ux
     r[lo] = w[lo]
-    r[hi] = p[hi] - b
-    s = np.where(face, h, np.sqrt(r[:, 0] ** 2 + r[:, 1] ** 2))
+    r[hi, 0] = w[hi, 0] - length * ux
+    r[hi, 1] = w[hi, 1] - length * uy
+    s = np.where(face, np.abs(h), np.sqrt(r[:, 0] ** 2 + r[:, 1] ** 2))
     return r, s, normal
 
 
-def core_offset(p: np.ndarray, ref: np.ndarray, verts: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def core_offset(p: np.ndarray, ref: np.ndarray, verts: np.ndarray,
+                edges: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For points p (M, 2) and one obstacle (reference point ``ref``, vertices
     ``verts`` relative to it): r (M, 2), the signed distance s (M,) (negative
     inside a polygon) and the face normal n (M, 2) (zero where J = I)."""
@@ -181,14 +199,13 @@ def core_offset(p: np.ndarray, ref: np.ndarray, verts: np.ndarray
         r = p - ref
         return r, np.sqrt(r[:, 0] ** 2 + r[:, 1] ** 2), np.zeros_like(p)
     v = verts + ref
+    edges = edge_table(verts) if edges is None else edges
     if m == 2:
-        return _segment(p, v[0], v[1])
+        return _segment(p, v[0], edges[0])
     # polygon (counter-clockwise): the signed distances to the edges' lines
-    e = np.roll(v, -1, axis=0) - v
-    length = np.hypot(e[:, 0], e[:, 1])
-    nrm = np.stack([e[:, 1] / length, -e[:, 0] / length], axis=1)  # outward
-    h = (p[:, None, 0] - v[None, :, 0]) * nrm[None, :, 0] + \
-        (p[:, None, 1] - v[None, :, 1]) * nrm[None, :, 1]
+    nrm = np.stack([edges[:, 1], -edges[:, 0]], axis=1)  # outward
+    h = (p[:, None, 0] - ref[0] - verts[None, :, 0]) * nrm[None, :, 0] + \
+        (p[:, None, 1] - ref[1] - verts[None, :, 1]) * nrm[None, :, 1]
     best = np.argmax(h, axis=1)
     hb = h[np.arange(len(p)), best]
     r = np.empty_like(p)
@@ -202,7 +219,7 @@ def core_offset(p: np.ndarray, ref: np.ndarray, verts: np.ndarray
     out = np.nonzero(~inside)[0]
     if len(out):
         q = p[out]
-        rs, ss, ns = zip(*(_segment(q, v[j], v[(j + 1) % m]) for j in range(m)))
+        rs, ss, ns = zip(*(_segment(q, v[j], edges[j]) for j in range(m)))
         ss_all = np.stack(ss, axis=1)
         k = np.argmin(ss_all, axis=1)
         rows = np.arange(len(out))
@@ -221,7 +238,9 @@ def core_offsets(p: np.ndarray, po: np.ndarray, cores: Cores
     dist = np.empty((n, c))
     normal = np.zeros((n, c, 2))
     for l in range(c):
-        diff[:, l], dist[:, l], normal[:, l] = core_offset(p, po[l], cores.of_obstacle(l))
+        sl = slice(cores.start[l], cores.start[l + 1])
+        diff[:, l], dist[:, l], normal[:, l] = core_offset(p, po[l], cores.verts[sl],
+                                                           cores.edges[sl])
     return diff, dist, normal
 
 

@@ -286,7 +286,8 @@ class World:
         else:  # every robot-obstacle arbiter, then those that overlap the core + R
             rr, ro = kernels.contact_pairs(ids, self._sorted_ids, self._sorted_index, self.n, x, y,
                                            po, self.radius, self._no_radius)
-            ro = kshapes.contacts_shaped(ro, x, y, po, self.cores.verts, self.cores.start,
+            cores = self.cores
+            ro = kshapes.contacts_shaped(ro, x, y, po, cores.verts, cores.edges, cores.start,
                                          self.radius, self.R)
         return Contacts(rr.astype(np.intp, copy=False), ro.astype(np.intp, copy=False))
 

@@ -11,7 +11,9 @@ calls these: it runs kernels.laws.obstacles, whose arithmetic is the paper's.
 
 The cores are flat arrays: obstacle l has the vertices ``verts[start[l]:
 start[l + 1]]`` relative to its reference point po[l] (none: a circle, 2: a
-segment, >= 3: a counter-clockwise convex polygon).
+segment, >= 3: a counter-clockwise convex polygon), and ``edges[k]`` = (u_x,
+u_y, length) of the edge from vertex k to the next one (precomputed by
+shapes.Cores: no square root or division per robot on a face).
 """
 from __future__ import annotations
 
@@ -24,57 +26,45 @@ from .codes import FLOOR, POTENTIAL_CIRCULAR, POTENTIAL_ELLIPTIC
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _segment(px, py, ax, ay, bx, by):
-    """(rx, ry, s, nx, ny) of p to the segment a-b: n the face normal on p's side,
-    (0, 0) in an end point's region (J = I)."""
-    ex = bx - ax
-    ey = by - ay
+def _segment(px, py, ax, ay, ux, uy, length):
+    """(rx, ry, s, nx, ny) of p to the segment from a along the unit vector u over
+    ``length``: n the face normal on p's side, (0, 0) in an end point's region
+    (J = I)."""
     wx = px - ax
     wy = py - ay
-    t = (wx * ex + wy * ey) / (ex * ex + ey * ey)
+    t = wx * ux + wy * uy
     if t <= 0.0:
         return wx, wy, math.sqrt(wx * wx + wy * wy), 0.0, 0.0
-    if t >= 1.0:
-        rx = px - bx
-        ry = py - by
+    if t >= length:
+        rx = wx - length * ux
+        ry = wy - length * uy
         return rx, ry, math.sqrt(rx * rx + ry * ry), 0.0, 0.0
-    length = math.sqrt(ex * ex + ey * ey)
-    nx = -ey / length
-    ny = ex / length
-    h = wx * nx + wy * ny
+    h = wx * uy - wy * ux  # along n = (u_y, -u_x), the outward normal of a ccw edge
     if h < 0.0:
-        nx = -nx
-        ny = -ny
-        h = -h
-    return h * nx, h * ny, h, nx, ny
+        return h * uy, -h * ux, -h, -uy, ux
+    return h * uy, -h * ux, h, uy, -ux
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _core(px, py, ox, oy, verts, a, b):
-    """(rx, ry, signed s, nx, ny) of p to the core of one obstacle (colswarm.shapes)."""
+def _core(px, py, ox, oy, verts, edges, a, b):
+    """(rx, ry, signed s, nx, ny) of p to the core of one obstacle (colswarm.shapes);
+    edges[k] = (u_x, u_y, length) of the edge from vertex k to the next."""
     m = b - a
     if m == 0:
         rx = px - ox
         ry = py - oy
         return rx, ry, math.sqrt(rx * rx + ry * ry), 0.0, 0.0
     if m == 2:
-        return _segment(px, py, ox + verts[a, 0], oy + verts[a, 1], ox + verts[a + 1, 0],
-                        oy + verts[a + 1, 1])
+        return _segment(px, py, ox + verts[a, 0], oy + verts[a, 1], edges[a, 0], edges[a, 1],
+                        edges[a, 2])
     # polygon: the edge whose line is farthest on the outer side
     best = -math.inf
     bnx = 0.0
     bny = 0.0
-    for j in range(m):
-        k = a + j
-        k1 = a + (j + 1) % m
-        vx = ox + verts[k, 0]
-        vy = oy + verts[k, 1]
-        ex = ox + verts[k1, 0] - vx
-        ey = oy + verts[k1, 1] - vy
-        length = math.sqrt(ex * ex + ey * ey)
-        nx = ey / length
-        ny = -ex / length
-        h = (px - vx) * nx + (py - vy) * ny
+    for k in range(a, b):
+        nx = edges[k, 1]
+        ny = -edges[k, 0]
+        h = (px - ox - verts[k, 0]) * nx + (py - oy - verts[k, 1]) * ny
         if h > best:
             best = h
             bnx = nx
@@ -86,25 +76,22 @@ def _core(px, py, ox, oy, verts, a, b):
     s = math.inf
     nx = 0.0
     ny = 0.0
-    for j in range(m):
-        k = a + j
-        k1 = a + (j + 1) % m
-        qx, qy, qs, qnx, qny = _segment(px, py, ox + verts[k, 0], oy + verts[k, 1],
-                                        ox + verts[k1, 0], oy + verts[k1, 1])
+    for k in range(a, b):
+        qx, qy, qs, qnx, qny = _segment(px, py, ox + verts[k, 0], oy + verts[k, 1], edges[k, 0],
+                                        edges[k, 1], edges[k, 2])
         if qs < s:
             rx, ry, s, nx, ny = qx, qy, qs, qnx, qny
     return rx, ry, s, nx, ny
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _shaped_row(i, x, y, po, verts, start, R, ko, sigma_o, r, D, potential, cs, theta_s, cw, c0,
-                kx, ky, alpha, diff, dist, normal, detected, detecting, uo):
-    """kernels.laws._obstacle_row with r = p - c(p): the same arithmetic, |s| in
-    the angle and widths, each obstacle's term projected by its J."""
-    c = len(R)
+def _shaped_row(i, x, y, po, verts, edges, start, R, ko, sigma_o, r, D, potential, cs, theta_s,
+                cw, c0, kx, ky, alpha, diff, dist, normal, detected, detecting, uo):
+    """kernels.laws._obstacle_row with r = p - c(p): robot i's geometry, then its
+    force (:func:`_shaped_force`)."""
     near = False
-    for ll in range(c):
-        dx, dy, s, nx, ny = _core(x[i], y[i], po[ll, 0], po[ll, 1], verts, start[ll],
+    for ll in range(len(R)):
+        dx, dy, s, nx, ny = _core(x[i], y[i], po[ll, 0], po[ll, 1], verts, edges, start[ll],
                                   start[ll + 1])
         diff[i, ll, 0] = dx
         diff[i, ll, 1] = dy
@@ -115,6 +102,17 @@ def _shaped_row(i, x, y, po, verts, start, R, ko, sigma_o, r, D, potential, cs, 
         detected[i, ll] = det
         near = near or det
     detecting[i] = near
+    _shaped_force(i, R, ko, sigma_o, r, potential, cs, theta_s, cw, c0, kx, ky, alpha, diff,
+                  dist, normal, detected, detecting, uo)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _shaped_force(i, R, ko, sigma_o, r, potential, cs, theta_s, cw, c0, kx, ky, alpha, diff,
+                  dist, normal, detected, detecting, uo):
+    """uo of robot i from its geometry: the arithmetic of kernels.laws._obstacle_row,
+    |s| in the angle and widths, each obstacle's term projected by its J."""
+    c = len(R)
+    near = detecting[i]
     gx = 0.0
     gy = 0.0
     if near:
@@ -160,27 +158,67 @@ def _shaped_row(i, x, y, po, verts, start, R, ko, sigma_o, r, D, potential, cs, 
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def obstacles_shaped(x, y, po, verts, start, R, ko, sigma_o, r, D, potential, cs, theta_s, cw,
-                     c0, kx, ky, alpha, diff, dist, normal, detected, detecting, uo):
+def obstacles_shaped(x, y, po, verts, edges, start, R, ko, sigma_o, r, D, potential, cs, theta_s,
+                     cw, c0, kx, ky, alpha, diff, dist, normal, detected, detecting, uo):
     """Detection (18) and uo of (26) for shaped obstacles, in place: diff (N, c, 2)
-    = r, dist (N, c) the signed distance to the core, normal (N, c, 2)."""
-    for i in range(len(x)):
-        _shaped_row(i, x, y, po, verts, start, R, ko, sigma_o, r, D, potential, cs, theta_s, cw,
-                    c0, kx, ky, alpha, diff, dist, normal, detected, detecting, uo)
+    = r, dist (N, c) the signed distance to the core, normal (N, c, 2).  The
+    geometry runs obstacle by obstacle, each with the loop of its kind (measured
+    2-3x faster than robot by robot through the general :func:`_core`), then the
+    force robot by robot (the same values as :func:`_shaped_row`)."""
+    n = len(x)
+    for i in range(n):
+        detecting[i] = False
+    for ll in range(len(R)):
+        a = start[ll]
+        m = start[ll + 1] - a
+        ox = po[ll, 0]
+        oy = po[ll, 1]
+        if m == 2:
+            ax = ox + verts[a, 0]
+            ay = oy + verts[a, 1]
+            ux = edges[a, 0]
+            uy = edges[a, 1]
+            length = edges[a, 2]
+            for i in range(n):
+                dx, dy, s, nx, ny = _segment(x[i], y[i], ax, ay, ux, uy, length)
+                diff[i, ll, 0] = dx
+                diff[i, ll, 1] = dy
+                dist[i, ll] = s
+                normal[i, ll, 0] = nx
+                normal[i, ll, 1] = ny
+                det = s - r - R[ll] <= D
+                detected[i, ll] = det
+                if det:
+                    detecting[i] = True
+        else:
+            for i in range(n):
+                dx, dy, s, nx, ny = _core(x[i], y[i], ox, oy, verts, edges, a, a + m)
+                diff[i, ll, 0] = dx
+                diff[i, ll, 1] = dy
+                dist[i, ll] = s
+                normal[i, ll, 0] = nx
+                normal[i, ll, 1] = ny
+                det = s - r - R[ll] <= D
+                detected[i, ll] = det
+                if det:
+                    detecting[i] = True
+    for i in range(n):
+        _shaped_force(i, R, ko, sigma_o, r, potential, cs, theta_s, cw, c0, kx, ky, alpha, diff,
+                      dist, normal, detected, detecting, uo)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def obstacles_shaped_rows(rows, x, y, po, verts, start, R, ko, sigma_o, r, D, potential, cs,
+def obstacles_shaped_rows(rows, x, y, po, verts, edges, start, R, ko, sigma_o, r, D, potential, cs,
                           theta_s, cw, c0, kx, ky, alpha, diff, dist, normal, detected,
                           detecting, uo):
     """:func:`obstacles_shaped` for the robots ``rows`` only, in place."""
     for i in rows:
-        _shaped_row(i, x, y, po, verts, start, R, ko, sigma_o, r, D, potential, cs, theta_s, cw,
-                    c0, kx, ky, alpha, diff, dist, normal, detected, detecting, uo)
+        _shaped_row(i, x, y, po, verts, edges, start, R, ko, sigma_o, r, D, potential, cs,
+                    theta_s, cw, c0, kx, ky, alpha, diff, dist, normal, detected, detecting, uo)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def contacts_shaped(ro, x, y, po, verts, start, r, R):
+def contacts_shaped(ro, x, y, po, verts, edges, start, r, R):
     """The rows (i, l) of ro (M, 2) where robot i overlaps obstacle l: signed
     distance to the core < r + R_l (order kept)."""
     keep = np.zeros(len(ro), dtype=np.bool_)
@@ -188,7 +226,8 @@ def contacts_shaped(ro, x, y, po, verts, start, r, R):
     for k in range(len(ro)):
         i = ro[k, 0]
         ll = ro[k, 1]
-        _, _, s, _, _ = _core(x[i], y[i], po[ll, 0], po[ll, 1], verts, start[ll], start[ll + 1])
+        _, _, s, _, _ = _core(x[i], y[i], po[ll, 0], po[ll, 1], verts, edges, start[ll],
+                          start[ll + 1])
         if s < r + R[ll]:
             keep[k] = True
             count += 1
