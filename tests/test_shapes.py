@@ -106,7 +106,8 @@ def test_kernel_equals_numpy_reference_everywhere(pattern):
         np.testing.assert_allclose(getattr(a, t), getattr(b, t), rtol=0, atol=1e-12)
         assert np.isfinite(getattr(a, t)).all()
     np.testing.assert_allclose(ga.obstacle_dist, gb.obstacle_dist, rtol=0, atol=1e-12)
-    np.testing.assert_array_equal(ga.obstacle_normal, gb.obstacle_normal)
+    np.testing.assert_array_equal(ga.obstacle_face, gb.obstacle_face)
+    assert ga.obstacle_face.any() and not ga.obstacle_face.all()
     assert ga.obstacle_dist[0, 1] < 0 and ga.obstacle_dist[1, 0] == 0.0
     assert ga.detected[0, 1] and ga.detected[1, 0]  # inside a core: always detected
     if pattern == "a":  # inside, a robot is pushed out through the polygon's nearest face
@@ -202,7 +203,7 @@ def test_circle_only_scene_runs_the_circle_kernels():
     """A scene of circles keeps today's kernels (no normals, no shaped kernel)."""
     sc = small_scenario()
     ctrl = Controller(sc, sc.laws())
-    assert not ctrl.shaped and ctrl(ctrl.grid.reference)[1].obstacle_normal is None
+    assert not ctrl.shaped and ctrl(ctrl.grid.reference)[1].obstacle_face is None
     names = {getattr(f, "__name__", "") for f, _ in ctrl.kernel_calls()}
     assert "obstacles" in names and "obstacles_shaped" not in names
     assert "shape" not in sc.to_dict()["obstacles"][0]

@@ -62,9 +62,9 @@ class Geometry:
     detected: np.ndarray  # (N, c) ah_il of (18)
     detecting: np.ndarray  # (N,) ah_i: robot i detects some obstacle
     # segments/polygons (colswarm.shapes): obstacle_diff is r = p_i - c(p_i), obstacle_dist
-    # the signed distance to the core, and this (N, c, 2) the face normals (0 where J = I);
-    # None in a scene of circles
-    obstacle_normal: np.ndarray | None = None
+    # the signed distance to the core, and this (N, c) whether the robot is beside a
+    # face of the core (J = n n^T, n = r / |r|; else J = I); None in a scene of circles
+    obstacle_face: np.ndarray | None = None
 
     def _settle(self) -> None:
         if callable(self._pairs):
@@ -204,8 +204,8 @@ class Controller:
                 c.sigma, detecting, c.eps, half, hdist, a, v)
         w = self._work
         shaped = (self.po, self.cores.verts, self.cores.edges, self.cores.start, *obstacle[1:])
-        normal = np.zeros((1, nobs, 2))
-        first = ((kshapes.obstacles_shaped, (x, x, *shaped, diff, dist, normal, detected,
+        face = np.zeros((1, nobs), dtype=bool)
+        first = ((kshapes.obstacles_shaped, (x, x, *shaped, diff, dist, face, detected,
                                              detecting, v)) if self.shaped else
                  (kernels.obstacles, (x, x, *obstacle, diff, dist, detected, detecting, v)))
         calls: list[tuple[object, tuple]] = [
@@ -230,7 +230,7 @@ class Controller:
                 (kernels.moved_rows, (x, x, p)),
                 (kernels.repulsion_touched, (x, x, x, x, rows, self.cutoff, c.kc, c.sigma_c,
                                              c.alpha, v, w.meta, w.order, w.start)),
-                (kshapes.obstacles_shaped_rows, (rows, x, x, *shaped, diff, dist, normal,
+                (kshapes.obstacles_shaped_rows, (rows, x, x, *shaped, diff, dist, face,
                                                  detected, detecting, v)) if self.shaped else
                 (kernels.obstacles_rows, (rows, x, x, *obstacle, diff, dist, detected,
                                           detecting, v)),
@@ -298,13 +298,13 @@ class Controller:
         detected = np.empty((n, nobs), dtype=bool)
         detecting = np.empty(n, dtype=bool)
         uo = np.empty((n, 2))
-        normal = None
+        face = None
         if self.shaped:
-            normal = np.empty((n, nobs, 2))
+            face = np.empty((n, nobs), dtype=bool)
             kshapes.obstacles_shaped(x, y, self.po, self.cores.verts, self.cores.edges,
                                      self.cores.start, self.R, self.ko, self.sigma_o, self.r,
                                      self.D, self._potential_code, c.cs, c.theta_s, self._cw,
-                                     self._c0, c.kx, c.ky, c.alpha, diff, dist, normal, detected,
+                                     self._c0, c.kx, c.ky, c.alpha, diff, dist, face, detected,
                                      detecting, uo)
         else:
             kernels.obstacles(x, y, self.po, self.R, self.ko, self.sigma_o, self.r, self.D,
@@ -337,7 +337,7 @@ class Controller:
             count = len(pi)
         w.count = count
         geom = Geometry(half, hdist, a, np.stack([pi[:count], pj[:count]], axis=1),
-                        np.sqrt(d2[:count]), diff, dist, detected, detecting, normal)
+                        np.sqrt(d2[:count]), diff, dist, detected, detecting, face)
         self._last = (x, y, geom)  # what update() starts from (x, y: fresh copies)
         return Control(uf, ug, uc, uo), geom
 
@@ -376,15 +376,15 @@ class Controller:
         diff, dist_o, detected, detecting, uo = (own(geom.obstacle_diff), own(geom.obstacle_dist),
                                                  own(geom.detected), own(geom.detecting),
                                                  own(control.uo))
-        normal = None
+        face = None
         if self.shaped:
-            assert geom.obstacle_normal is not None
-            normal = own(geom.obstacle_normal)
+            assert geom.obstacle_face is not None
+            face = own(geom.obstacle_face)
             kshapes.obstacles_shaped_rows(rows, x, y, self.po, self.cores.verts,
                                           self.cores.edges, self.cores.start, self.R, self.ko,
                                           self.sigma_o, self.r, self.D, self._potential_code,
                                           c.cs, c.theta_s, self._cw, self._c0, c.kx, c.ky,
-                                          c.alpha, diff, dist_o, normal, detected, detecting, uo)
+                                          c.alpha, diff, dist_o, face, detected, detecting, uo)
         else:
             kernels.obstacles_rows(rows, x, y, self.po, self.R, self.ko, self.sigma_o, self.r,
                                    self.D, self._potential_code, c.cs, c.theta_s, self._cw,
@@ -409,7 +409,7 @@ class Controller:
             return pairs[:k], dist[:k]
 
         new = Geometry(half, hdist, a, pair_list, None, diff, dist_o, detected, detecting,
-                       normal)
+                       face)
         w.meta[kernels.META_VALID] = 0.0  # the cell list is stale now for the moved robots
         self._last = (x, y, new)
         return Control(uf, ug, uc, uo), new
@@ -419,9 +419,10 @@ class Controller:
         c = self.c
         n = len(p)
         # obstacles: distances and detection (18)
-        normal = None
+        face = None
         if self.shaped:
             diff, dist, normal = shp.core_offsets(p, self.po, self.cores)
+            face = shp.is_face(normal)
         else:
             diff, dist = pot.obstacle_offsets(p, self.po)
         detected = pot.detection(dist, self.r, self.R, self.D)
@@ -454,13 +455,13 @@ class Controller:
         if len(near):
             sub = diff[near], dist[near], detected[near]
             strength, wx, wy = self.obstacle_shape(*sub)
-            if normal is None:
+            if face is None:
                 uo[near] = -c.alpha * pot.obstacle_gradient(sub[0], strength, wx, wy)
             else:
-                uo[near] = -c.alpha * shp.obstacle_gradient(sub[0], normal[near], strength, wx,
-                                                            wy)
+                uo[near] = -c.alpha * shp.obstacle_gradient(sub[0], sub[1], face[near], strength,
+                                                            wx, wy)
         geom = Geometry(half, hdist, a, np.stack([pi, pj], axis=1), np.sqrt(d2), diff, dist,
-                        detected, detecting, normal)
+                        detected, detecting, face)
         return Control(uf, ug, uc, uo), geom
 
     # ------------------------------------------------------------ potentials

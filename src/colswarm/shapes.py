@@ -244,26 +244,32 @@ def core_offsets(p: np.ndarray, po: np.ndarray, cores: Cores
     return diff, dist, normal
 
 
-def project(t: np.ndarray, normal: np.ndarray) -> np.ndarray:
-    """J^T t per (robot, obstacle): t where the normal is 0 (J = I), else
-    n (n . t).  t, normal (..., 2)."""
-    face = (normal[..., 0] != 0.0) | (normal[..., 1] != 0.0)
-    dot = t[..., 0] * normal[..., 0] + t[..., 1] * normal[..., 1]
-    return np.where(face[..., None], dot[..., None] * normal, t)
+def is_face(normal: np.ndarray) -> np.ndarray:
+    """(...,) whether J = n n^T (a face) for the normals (..., 2) of core_offset."""
+    return (normal[..., 0] != 0.0) | (normal[..., 1] != 0.0)
 
 
-def obstacle_gradient(diff: np.ndarray, normal: np.ndarray, strength: np.ndarray,
-                      width_x: np.ndarray, width_y: np.ndarray) -> np.ndarray:
+def obstacle_gradient(diff: np.ndarray, dist: np.ndarray, face: np.ndarray,
+                      strength: np.ndarray, width_x: np.ndarray, width_y: np.ndarray
+                      ) -> np.ndarray:
     """(26) for shapes: sum_l J_l^T grad_r V_il (N, 2) (potentials.obstacle_gradient
-    with each obstacle's term projected by its J)."""
+    with each obstacle's term projected by its J: n (n . t) with n = r / |r| beside
+    a face, where r = |s| n; at r = 0 the term is 0 anyway).  The arithmetic of
+    kernels.shapes._shaped_force."""
     from .laws import potentials as pot
 
     v = pot.obstacle_potential(diff, strength, width_x, width_y)
     wx, wy = pot._safe_widths(strength, width_x, width_y)
-    t = np.empty(diff.shape)
-    t[..., 0] = -2.0 * v * diff[..., 0] / wx
-    t[..., 1] = -2.0 * v * diff[..., 1] / wy
-    return project(t, normal).sum(axis=1)
+    tx = -2.0 * v * diff[..., 0] / wx
+    ty = -2.0 * v * diff[..., 1] / wy
+    s = np.abs(dist)
+    on = face & (s > 0.0)
+    safe = np.where(on, s, 1.0)
+    nx, ny = diff[..., 0] / safe, diff[..., 1] / safe
+    dot = tx * nx + ty * ny
+    tx = np.where(on, dot * nx, tx)
+    ty = np.where(on, dot * ny, ty)
+    return np.stack([tx.sum(axis=1), ty.sum(axis=1)], axis=1)
 
 
 def obstacle_hessian(diff: np.ndarray, normal: np.ndarray, strength: np.ndarray,

@@ -240,11 +240,11 @@ def linearise(ctrl: Controller, p: np.ndarray, geom: Geometry | None = None) -> 
     if len(near):
         diff, dist, det = geom.obstacle_diff[near], geom.obstacle_dist[near], geom.detected[near]
         strength, wx, wy = ctrl.obstacle_shape(diff, dist, det)
-        if geom.obstacle_normal is None:
+        if not ctrl.shaped:
             ho = -c.alpha * obstacle_hessian(diff, strength, wx, wy)
-        else:  # segments/polygons: J^T H_r J per obstacle (colswarm.shapes)
-            ho = -c.alpha * shapes.obstacle_hessian(diff, geom.obstacle_normal[near], strength,
-                                                    wx, wy)
+        else:  # segments/polygons: J^T H_r J per obstacle, the faces' normals afresh
+            _, _, normal = shapes.core_offsets(p[near], ctrl.po, ctrl.cores)
+            ho = -c.alpha * shapes.obstacle_hessian(diff, normal, strength, wx, wy)
     gx = -c.alpha * target_hessian_xx(c.kg)
     indptr, indices, data = _assemble(n, src, dst, np.ascontiguousarray(a, dtype=float),
                                       float(c.eps), float(gx), i, j, hp, near, ho)

@@ -4,8 +4,8 @@ core, and the gradient projected by J = dr/dp.  A scene of circles only never
 calls these: it runs kernels.laws.obstacles, whose arithmetic is the paper's.
 
 * :func:`obstacles_shaped`, :func:`obstacles_shaped_rows` -- as
-  kernels.laws.obstacles / kernels.update.obstacles_rows, also writing the face
-  normals (zero where J = I) for the stability analysis.
+  kernels.laws.obstacles / kernels.update.obstacles_rows, also writing which
+  pairs are beside a face (J = n n^T with n = r / |r|; else J = I).
 * :func:`contacts_shaped` -- which robot-obstacle pairs of the engine's
   arbiters overlap: signed distance to the core < r + R.
 
@@ -86,7 +86,7 @@ def _core(px, py, ox, oy, verts, edges, a, b):
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _shaped_row(i, x, y, po, verts, edges, start, R, ko, sigma_o, r, D, potential, cs, theta_s,
-                cw, c0, kx, ky, alpha, diff, dist, normal, detected, detecting, uo):
+                cw, c0, kx, ky, alpha, diff, dist, face, detected, detecting, uo):
     """kernels.laws._obstacle_row with r = p - c(p): robot i's geometry, then its
     force (:func:`_shaped_force`)."""
     near = False
@@ -96,19 +96,18 @@ def _shaped_row(i, x, y, po, verts, edges, start, R, ko, sigma_o, r, D, potentia
         diff[i, ll, 0] = dx
         diff[i, ll, 1] = dy
         dist[i, ll] = s
-        normal[i, ll, 0] = nx
-        normal[i, ll, 1] = ny
+        face[i, ll] = nx != 0.0 or ny != 0.0
         det = s - r - R[ll] <= D
         detected[i, ll] = det
         near = near or det
     detecting[i] = near
     _shaped_force(i, R, ko, sigma_o, r, potential, cs, theta_s, cw, c0, kx, ky, alpha, diff,
-                  dist, normal, detected, detecting, uo)
+                  dist, face, detected, detecting, uo)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _shaped_force(i, R, ko, sigma_o, r, potential, cs, theta_s, cw, c0, kx, ky, alpha, diff,
-                  dist, normal, detected, detecting, uo):
+                  dist, face, detected, detecting, uo):
     """uo of robot i from its geometry: the arithmetic of kernels.laws._obstacle_row,
     |s| in the angle and widths, each obstacle's term projected by its J."""
     c = len(R)
@@ -142,9 +141,9 @@ def _shaped_force(i, R, ko, sigma_o, r, potential, cs, theta_s, cw, c0, kx, ky, 
             v = strength * math.exp(-(dx * dx / wx + dy * dy / wy))
             tx = -2.0 * v * dx / wx
             ty = -2.0 * v * dy / wy
-            nx = normal[i, ll, 0]
-            ny = normal[i, ll, 1]
-            if nx != 0.0 or ny != 0.0:  # a face: J = n n^T
+            if face[i, ll] and s > 0.0:  # a face: J = n n^T, n = r / |r| (r = 0: t = 0)
+                nx = dx / s
+                ny = dy / s
                 dot = tx * nx + ty * ny
                 tx = dot * nx
                 ty = dot * ny
@@ -159,9 +158,10 @@ def _shaped_force(i, R, ko, sigma_o, r, potential, cs, theta_s, cw, c0, kx, ky, 
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def obstacles_shaped(x, y, po, verts, edges, start, R, ko, sigma_o, r, D, potential, cs, theta_s,
-                     cw, c0, kx, ky, alpha, diff, dist, normal, detected, detecting, uo):
+                     cw, c0, kx, ky, alpha, diff, dist, face, detected, detecting, uo):
     """Detection (18) and uo of (26) for shaped obstacles, in place: diff (N, c, 2)
-    = r, dist (N, c) the signed distance to the core, normal (N, c, 2).  The
+    = r, dist (N, c) the signed distance to the core, face (N, c) whether J = n n^T
+    (n = r / |r|; else J = I).  The
     geometry runs obstacle by obstacle, each with the loop of its kind (measured
     2-3x faster than robot by robot through the general :func:`_core`), then the
     force robot by robot (the same values as :func:`_shaped_row`)."""
@@ -184,8 +184,7 @@ def obstacles_shaped(x, y, po, verts, edges, start, R, ko, sigma_o, r, D, potent
                 diff[i, ll, 0] = dx
                 diff[i, ll, 1] = dy
                 dist[i, ll] = s
-                normal[i, ll, 0] = nx
-                normal[i, ll, 1] = ny
+                face[i, ll] = nx != 0.0 or ny != 0.0
                 det = s - r - R[ll] <= D
                 detected[i, ll] = det
                 if det:
@@ -196,25 +195,24 @@ def obstacles_shaped(x, y, po, verts, edges, start, R, ko, sigma_o, r, D, potent
                 diff[i, ll, 0] = dx
                 diff[i, ll, 1] = dy
                 dist[i, ll] = s
-                normal[i, ll, 0] = nx
-                normal[i, ll, 1] = ny
+                face[i, ll] = nx != 0.0 or ny != 0.0
                 det = s - r - R[ll] <= D
                 detected[i, ll] = det
                 if det:
                     detecting[i] = True
     for i in range(n):
         _shaped_force(i, R, ko, sigma_o, r, potential, cs, theta_s, cw, c0, kx, ky, alpha, diff,
-                      dist, normal, detected, detecting, uo)
+                      dist, face, detected, detecting, uo)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def obstacles_shaped_rows(rows, x, y, po, verts, edges, start, R, ko, sigma_o, r, D, potential, cs,
-                          theta_s, cw, c0, kx, ky, alpha, diff, dist, normal, detected,
+                          theta_s, cw, c0, kx, ky, alpha, diff, dist, face, detected,
                           detecting, uo):
     """:func:`obstacles_shaped` for the robots ``rows`` only, in place."""
     for i in rows:
         _shaped_row(i, x, y, po, verts, edges, start, R, ko, sigma_o, r, D, potential, cs,
-                    theta_s, cw, c0, kx, ky, alpha, diff, dist, normal, detected, detecting, uo)
+                    theta_s, cw, c0, kx, ky, alpha, diff, dist, face, detected, detecting, uo)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
