@@ -370,3 +370,80 @@ def test_shape_round_trips_through_to_dict():
     again = Scenario.from_dict(sc.to_dict())
     assert again == sc
     assert sc.to_dict()["obstacles"][0]["shape"] == "segment"
+
+
+def independent_convex(pts):
+    """Whether pts (in the order given) are the corners of a strictly convex
+    polygon, by scipy's convex hull: every point a hull vertex, in hull order
+    (either way round)."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    m = len(pts)
+    if m < 3 or len({tuple(p) for p in pts}) < m:
+        return False
+    try:
+        hull = ConvexHull(np.array(pts, dtype=float))
+    except QhullError:  # all collinear
+        return False
+    order = list(hull.vertices)  # counter-clockwise
+    if len(order) != m:
+        return False
+    k = order.index(0)
+    ccw = order[k:] + order[:k]
+    cw = [ccw[0]] + ccw[1:][::-1]
+    return list(range(m)) in (ccw, cw)
+
+
+def test_polygon_check_agrees_with_an_independent_convexity_test():
+    """Random corner lists on a small integer grid (so that repeated, collinear,
+    reflex and crossing corners are common): check_core accepts exactly those
+    that scipy's convex hull says are a strictly convex polygon in order."""
+    rng = np.random.default_rng(7)
+    accepted = 0
+    for _ in range(1500):
+        m = int(rng.integers(3, 7))
+        pts = [tuple(map(int, q)) for q in rng.integers(0, 4, (m, 2))]
+        ok = shp.check_core("polygon", pts) is None
+        assert ok == independent_convex(pts), pts
+        accepted += ok
+    assert 50 < accepted < 1450  # both outcomes were tried
+
+
+def test_frames_draw_walls_and_polygons_where_they_are():
+    """A wall from (40, 20) to (120, 70), thickness 2, and a triangle (100, 10),
+    (140, 10), (120, 40) rounded by 1, at 8 px per d: pixels on the cores and
+    within R are the obstacle gray, pixels just beyond R are not; a robot on the
+    wall is drawn as inside (blue)."""
+    import os
+
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    from colswarm.render import INSIDE, FrameRenderer, VideoOptions
+
+    sc = Scenario.from_dict({
+        "formation": {"ranks": 1, "files": 2, "head_x": 5.0, "center_y": 80.0},
+        "control": {"pattern": "a"},
+        "obstacles": [
+            {"x": 40.0, "y": 20.0, "radius": 2.0, "ko": 1.0, "sigma_o": 1.0, "shape": "segment",
+             "vertices": [[0.0, 0.0], [80.0, 50.0]]},
+            {"x": 100.0, "y": 10.0, "radius": 1.0, "ko": 1.0, "sigma_o": 1.0, "shape": "polygon",
+             "vertices": [[0.0, 0.0], [40.0, 0.0], [20.0, 30.0]]}],
+    })
+    fr = FrameRenderer(sc, "x", VideoOptions(trails=False), (0.0, 160.0, 0.0, 90.0))
+    fr.draw(0, np.array([[5.0, 80.0], [80.0, 45.0]]))  # the second robot on the wall
+    img = fr.rgb()
+    gray = img[8 * (90 - 40) + 4, 8 * 120].tolist()  # the triangle's inside
+    assert gray != [255, 255, 255] and gray[0] == gray[1] == gray[2]
+
+    def at(x, y):
+        return img[int(8 * (90 - y)), int(8 * x)].tolist()
+
+    n = np.array([-50.0, 80.0]) / np.hypot(50.0, 80.0)  # the wall's normal
+    for t in (0.1, 0.3, 0.7, 0.9):
+        q = np.array([40.0, 20.0]) + t * np.array([80.0, 50.0])
+        for off in (0.0, 1.5, -1.5):
+            assert at(*(q + off * n)) == gray, (t, off)
+        for off in (2.5, -2.5):
+            assert at(*(q + off * n)) == [255, 255, 255], (t, off)
+    assert at(120.0, 40.5) == gray and at(120.0, 41.6) == [255, 255, 255]  # the apex + R
+    assert at(99.5, 10.0) == gray and at(98.5, 9.0) == [255, 255, 255]  # a rounded corner
+    assert at(80.0, 45.0) == list(INSIDE)
