@@ -447,3 +447,39 @@ def test_frames_draw_walls_and_polygons_where_they_are():
     assert at(120.0, 40.5) == gray and at(120.0, 41.6) == [255, 255, 255]  # the apex + R
     assert at(99.5, 10.0) == gray and at(98.5, 9.0) == [255, 255, 255]  # a rounded corner
     assert at(80.0, 45.0) == list(INSIDE)
+
+
+def test_a_shape_cannot_be_changed_mid_run():
+    sim = Simulation(shaped(run={"steps": 5}))
+    sim.step()
+    for key, value in (("obstacles.0.vertices", [[0.0, 0.0], [2.0, 2.0]]),
+                       ("obstacles.2.shape", "segment")):
+        with pytest.raises(ScenarioError, match=rf"set: {key}: fixed once the world is built"):
+            sim.set(key, value)
+    sim.set("obstacles.0.ko", 10.0)  # the gains may change
+    assert sim.controller.ko[0] == 10.0
+
+
+@pytest.mark.parametrize("mode", ["detect", "resolve"])
+def test_contact_kernel_equals_numpy_filter_for_shapes(mode):
+    """kernels.shapes.contacts_shaped (the loop's path) gives exactly the pairs of
+    the numpy filter World.contacts_plain, and both the brute-force pairs, on a
+    crowd shaken against a wall and a polygon."""
+    rng = np.random.default_rng(3)
+    g = np.stack(np.meshgrid(np.arange(12.0), np.arange(12.0)), -1).reshape(-1, 2)
+    p = 0.18 * g + 0.02 * rng.standard_normal(g.shape)
+    wall = {**WALL, "x": 1.0, "y": 0.2, "vertices": [[0.0, 0.0], [0.3, 1.5]]}
+    block = {**BLOCK, "x": 0.6, "y": 1.3, "vertices": [[0.0, 0.0], [0.5, 0.1], [0.4, 0.5]]}
+    sc = small_scenario(obstacles=[wall, block], control={"pattern": "a"})
+    ctrl = Controller(sc, sc.laws())
+    w = World(p, 0.1, ctrl.po, ctrl.R, contacts=mode, substeps=2, cores=ctrl.cores)
+    seen = 0
+    for _ in range(40):
+        q = w.step(rng.normal(0.0, 0.05, p.shape))
+        a, b = w.contacts(q), w.contacts_plain(q)
+        np.testing.assert_array_equal(a.robot_obstacle, b.robot_obstacle)
+        brute = sorted((i, l) for l, o in enumerate((wall, block))
+                       for i in np.nonzero(brute_distance(q, o) < 0.1 + o["radius"])[0])
+        assert [tuple(map(int, r)) for r in a.robot_obstacle] == brute
+        seen += len(a.robot_obstacle)
+    assert seen > 10

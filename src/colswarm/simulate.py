@@ -378,7 +378,7 @@ class _Grow:
 
 # the scenario fields that shape the pymunk world or the grid: fixed once built
 _FIXED = ("formation.", "robot.", "run.contacts", "run.substeps")
-_FIXED_OBSTACLE = ("x", "y", "radius", "velocity", "path", "speed", "path_end")
+_FIXED_OBSTACLE = ("x", "y", "radius", "velocity", "path", "speed", "path_end", "shape", "vertices")
 
 
 class _Stepper:
