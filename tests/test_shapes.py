@@ -483,3 +483,35 @@ def test_contact_kernel_equals_numpy_filter_for_shapes(mode):
         assert [tuple(map(int, r)) for r in a.robot_obstacle] == brute
         seen += len(a.robot_obstacle)
     assert seen > 10
+
+
+@pytest.mark.parametrize("pattern", list("ace"))
+def test_deep_inside_a_big_polygon_the_force_is_finite_and_points_out(pattern):
+    """Robots 20 and 35 d inside a 100 x 100 square, the left face nearest and
+    ahead (theta = 0), with sigma_o at the edge of the scenario check (1.03:
+    sigma_o + sigma_y > 0 for |r| <= D + r + R only): the elliptic widths stay
+    > 0 (they take |r| at most D + r + R), uo is finite and points out through
+    the left face, and the kernel equals the reference; a robot 1 d inside the
+    right face (theta = pi) is pushed out only by the circular potential."""
+    big = {"x": 0.0, "y": 0.0, "radius": 0.5, "ko": 450.0, "sigma_o": 1.03, "shape": "polygon",
+           "vertices": [[0.0, 0.0], [100.0, 0.0], [100.0, 100.0], [0.0, 100.0]]}
+    sc = small_scenario(control={"pattern": pattern}, obstacles=[big],
+                        formation={"ranks": 1, "files": 3})
+    p = np.array([[20.0, 50.0], [35.0, 50.0], [99.0, 50.0]])
+    ctrl = Controller(sc, sc.laws())
+    a, ga = ctrl(p)
+    b, _ = Controller(sc, sc.laws(), plain=True)(p)
+    np.testing.assert_allclose(a.uo, b.uo, rtol=0, atol=1e-12)
+    assert np.isfinite(a.uo).all()
+    np.testing.assert_array_equal(ga.obstacle_dist[:, 0], [-20.0, -35.0, -1.0])
+    np.testing.assert_array_equal(ga.obstacle_diff[:, 0], [[-20.0, 0.0], [-35.0, 0.0],
+                                                           [1.0, 0.0]])
+    assert ga.detected.all()
+    strength, wx, wy = ctrl.obstacle_shape(ga.obstacle_diff, ga.obstacle_dist, ga.detected)
+    on = strength != 0
+    assert np.all(wx[on] > 0) and np.all(wy[on] > 0)
+    assert np.all(a.uo[:, 1] == 0.0) and np.all(a.uo[:2, 0] <= 0.0)  # out to the left
+    if sc.laws().potential == "circular":
+        assert a.uo[2, 0] > 1e-3  # near the right face: out to the right
+    else:
+        assert on[:2].all() and not on[2].any()  # the angle weight: ahead only

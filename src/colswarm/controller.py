@@ -247,8 +247,10 @@ class Controller:
         """(strength ko w ah, width_x, width_y), each (N, c), of the obstacle
         potential in force, frozen at the current positions."""
         c = self.c
+        wdist = dist
         if self.shaped:  # the signed distance is negative inside a core: the angle and
-            dist = np.abs(dist)  # widths take |r|
+            dist = np.abs(dist)  # widths take |r|, the widths at most D + r + R (the
+            wdist = np.minimum(dist, self.D + self.r + self.R[None, :])  # check's bound)
         strength = self.ko[None, :] * detected
         width_x = np.broadcast_to(self.sigma_o[None, :], dist.shape)
         width_y = width_x
@@ -256,7 +258,8 @@ class Controller:
             theta = pot.relative_angle(diff, dist)
             strength = strength * pot.angle_weight(theta, c.cs, c.theta_s, c.c0)
             if self.laws.potential == "elliptic":
-                sx, sy = pot.elliptic_widths(theta, dist, self.R, self.r, c.kx, c.ky, c.theta_s)
+                sx, sy = pot.elliptic_widths(theta, wdist, self.R, self.r, c.kx, c.ky,
+                                             c.theta_s)
                 width_x = width_x + sx
                 width_y = width_y + sy
         return strength, width_x, width_y

@@ -101,12 +101,12 @@ def _shaped_row(i, x, y, po, verts, edges, start, R, ko, sigma_o, r, D, potentia
         detected[i, ll] = det
         near = near or det
     detecting[i] = near
-    _shaped_force(i, R, ko, sigma_o, r, potential, cs, theta_s, cw, c0, kx, ky, alpha, diff,
+    _shaped_force(i, R, ko, sigma_o, r, D, potential, cs, theta_s, cw, c0, kx, ky, alpha, diff,
                   dist, face, detected, detecting, uo)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _shaped_force(i, R, ko, sigma_o, r, potential, cs, theta_s, cw, c0, kx, ky, alpha, diff,
+def _shaped_force(i, R, ko, sigma_o, r, D, potential, cs, theta_s, cw, c0, kx, ky, alpha, diff,
                   dist, face, detected, detecting, uo):
     """uo of robot i from its geometry: the arithmetic of kernels.laws._obstacle_row,
     |s| in the angle and widths, each obstacle's term projected by its J."""
@@ -132,7 +132,9 @@ def _shaped_force(i, R, ko, sigma_o, r, potential, cs, theta_s, cw, c0, kx, ky, 
                 if potential == POTENTIAL_ELLIPTIC:
                     gap = abs(theta_s - theta)
                     sxx = (kx / r) * R[ll] * gap
-                    syy = (ky / r) * R[ll] / max(s, FLOOR) - gap
+                    # deep inside a core |r| may pass D + r + R, the largest distance
+                    # of a detected circle, which the scenario's check of sigma_y assumes
+                    syy = (ky / r) * R[ll] / max(min(s, D + r + R[ll]), FLOOR) - gap
                     wx = wx + (sxx if active else 0.0)
                     wy = wy + (syy if active else 0.0)
             if strength == 0.0:
@@ -201,7 +203,7 @@ def obstacles_shaped(x, y, po, verts, edges, start, R, ko, sigma_o, r, D, potent
                 if det:
                     detecting[i] = True
     for i in range(n):
-        _shaped_force(i, R, ko, sigma_o, r, potential, cs, theta_s, cw, c0, kx, ky, alpha, diff,
+        _shaped_force(i, R, ko, sigma_o, r, D, potential, cs, theta_s, cw, c0, kx, ky, alpha, diff,
                       dist, face, detected, detecting, uo)
 
 
