@@ -515,3 +515,19 @@ def test_deep_inside_a_big_polygon_the_force_is_finite_and_points_out(pattern):
         assert a.uo[2, 0] > 1e-3  # near the right face: out to the right
     else:
         assert on[:2].all() and not on[2].any()  # the angle weight: ahead only
+
+
+def test_field_of_a_wall_uses_the_distance_to_the_wall():
+    """render.obstacle_field (--field) for a horizontal wall, pattern (a):
+    V = ko exp(-s^2 / sigma_o) with s the distance to the segment: the same at
+    every x along the wall, and about the end points as about a circle's centre."""
+    from colswarm.render import obstacle_field
+
+    wall = {"x": 0.0, "y": 0.0, "radius": 0.5, "ko": 100.0, "sigma_o": 4.0, "shape": "segment",
+            "vertices": [[-10.0, 0.0], [10.0, 0.0]]}
+    sc = small_scenario(control={"pattern": "a", "D": 50.0}, obstacles=[wall])
+    X = np.array([[-8.0, -3.0, 0.0, 5.0, 9.0, 13.0, -10.0]])
+    Y = np.array([[2.0, 2.0, -2.0, 2.0, -2.0, 0.0, 3.0]])
+    V = obstacle_field(sc, X, Y)
+    s = np.array([2.0, 2.0, 2.0, 2.0, 2.0, 3.0, 3.0])  # to the face; to the end points
+    np.testing.assert_allclose(V[0], 100.0 * np.exp(-s ** 2 / 4.0), rtol=1e-12)
