@@ -531,3 +531,29 @@ def test_field_of_a_wall_uses_the_distance_to_the_wall():
     V = obstacle_field(sc, X, Y)
     s = np.array([2.0, 2.0, 2.0, 2.0, 2.0, 3.0, 3.0])  # to the face; to the end points
     np.testing.assert_allclose(V[0], 100.0 * np.exp(-s ** 2 / 4.0), rtol=1e-12)
+
+
+def test_figures_outline_walls_and_polygons_at_distance_R_from_their_cores():
+    """plots draw a segment or polygon as the outline of core + R: every point of
+    the patch's boundary is at distance R of the core (brute force), and the
+    outline goes all the way round (it reaches every side)."""
+    from matplotlib.patches import Circle, Polygon
+
+    from colswarm.config import ObstacleConfig
+    from colswarm.plots import _obstacle_patch
+
+    for table in (SEGMENT, POLYGON, CIRCLE):
+        o = ObstacleConfig(**{k: (tuple(map(tuple, v)) if k == "vertices" else v)
+                              for k, v in table.items()})
+        patch = _obstacle_patch(o, (o.x, o.y), facecolor="none")
+        if o.shape == "circle":
+            assert isinstance(patch, Circle) and patch.radius == o.radius
+            continue
+        assert isinstance(patch, Polygon)
+        xy = patch.get_xy()
+        np.testing.assert_allclose(brute_distance(xy, table), o.radius, atol=1e-9)
+        ex = shp.extent(o)
+        assert xy[:, 0].min() == pytest.approx(ex[0], abs=0.01 * o.radius)
+        assert xy[:, 0].max() == pytest.approx(ex[1], abs=0.01 * o.radius)
+        assert xy[:, 1].min() == pytest.approx(ex[2], abs=0.01 * o.radius)
+        assert xy[:, 1].max() == pytest.approx(ex[3], abs=0.01 * o.radius)

@@ -271,22 +271,15 @@ def inside_obstacles(p: np.ndarray, obstacles: Sequence[Any],
 
 
 def _inside_core(p: np.ndarray, o: Any, ox: Any, oy: Any) -> np.ndarray:
-    """Robots p (..., 2) whose centre is within R of a segment's or polygon's core
-    at the reference point (ox, oy) (scalars, or (frames, 1) per frame)."""
-    from .shapes import core_offset, counter_clockwise
+    """Robots p (N, 2) or (frames, N, 2) whose centre is within R of a segment's or
+    polygon's core with the reference point (ox, oy): scalars, or (frames, 1)."""
+    from .shapes import offsets_of
 
-    verts = counter_clockwise(o.vertices)
-    flat = p.reshape(-1, p.shape[-1]) if p.ndim == 2 else p
     if p.ndim == 2:
-        _, s, _ = core_offset(flat, np.array([float(ox), float(oy)]), verts)
-        return s < o.radius
-    out = np.zeros(p.shape[:-1], dtype=bool)
-    for f in range(p.shape[0]):
-        ref = np.array([float(np.ravel(ox)[f if np.size(ox) > 1 else 0]),
-                        float(np.ravel(oy)[f if np.size(oy) > 1 else 0])])
-        _, s, _ = core_offset(p[f], ref, verts)
-        out[f] = s < o.radius
-    return out
+        return offsets_of(o, p, (float(ox), float(oy)))[1] < o.radius
+    rx, ry = np.broadcast_to(ox, (p.shape[0], 1)), np.broadcast_to(oy, (p.shape[0], 1))
+    return np.stack([offsets_of(o, q, (float(rx[f, 0]), float(ry[f, 0])))[1] < o.radius
+                     for f, q in enumerate(p)])
 
 
 @dataclass(frozen=True)

@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from . import shapes
 from .metrics import inside_obstacles
 from .simulate import RunResult
 
@@ -224,23 +225,33 @@ def _title(name: str, opt: PlotOptions) -> str:
     return f"{fig}: {words[0].lower() + words[1:]}" if opt.paper_titles and fig else words
 
 
-def _obstacles(ax: Any, r: RunResult) -> None:
-    from matplotlib.patches import Circle
+def _obstacle_patch(o: Any, centre: Any, **style: Any) -> Any:
+    """A circle, or a segment's or polygon's outline (core + R, colswarm.shapes)
+    with its reference point at ``centre``."""
+    from matplotlib.patches import Circle, Polygon
 
+    if o.shape == "circle":
+        return Circle(tuple(centre), o.radius, **style)
+    loop = shapes.outline(np.asarray(centre, dtype=float), shapes.counter_clockwise(o.vertices),
+                          o.radius)
+    return Polygon(loop, closed=True, **style)
+
+
+def _obstacles(ax: Any, r: RunResult) -> None:
     if r.scenario.moving:  # the centres' paths, the disks at the first and last frame
         po = r.obstacle_positions
         for o, path in zip(r.scenario.obstacles, np.transpose(po, (1, 0, 2))):
             if o.moving:
                 ax.plot(path[:, 0], path[:, 1], ":", color="0.3", lw=0.8, zorder=4)
-                ax.add_patch(Circle(tuple(path[0]), o.radius, facecolor="none",
-                                    edgecolor="0.5", lw=0.6, ls="--", zorder=4))
+                ax.add_patch(_obstacle_patch(o, path[0], facecolor="none",
+                                             edgecolor="0.5", lw=0.6, ls="--", zorder=4))
         for o, (x, y) in zip(r.scenario.obstacles, po[-1]):
-            ax.add_patch(Circle((x, y), o.radius, facecolor=(0.5, 0.5, 0.5, 0.15),
-                                edgecolor="0.15", lw=0.8, zorder=4))
+            ax.add_patch(_obstacle_patch(o, (x, y), facecolor=(0.5, 0.5, 0.5, 0.15),
+                                         edgecolor="0.15", lw=0.8, zorder=4))
         return
     for o in r.scenario.obstacles:
-        ax.add_patch(Circle((o.x, o.y), o.radius, facecolor=(0.5, 0.5, 0.5, 0.15),
-                            edgecolor="0.15", lw=0.8, zorder=4))
+        ax.add_patch(_obstacle_patch(o, (o.x, o.y), facecolor=(0.5, 0.5, 0.5, 0.15),
+                                     edgecolor="0.15", lw=0.8, zorder=4))
 
 
 def _inside_marks(ax: Any, r: RunResult) -> int:
@@ -275,8 +286,9 @@ def _auto_window(runs: Sequence[RunResult]) -> tuple[float, float, float, float]
     y0, y1 = np.percentile(y, 0.1), np.percentile(y, 99.9)
     for r in runs:
         for o in r.scenario.obstacles:
-            x0, x1 = min(x0, o.x - o.radius), max(x1, o.x + o.radius)
-            y0, y1 = min(y0, o.y - o.radius), max(y1, o.y + o.radius)
+            ex = shapes.extent(o)  # (x - R, x + R, ...) for a circle
+            x0, x1 = min(x0, ex[0]), max(x1, ex[1])
+            y0, y1 = min(y0, ex[2]), max(y1, ex[3])
     pad = 0.02 * max(x1 - x0, y1 - y0, 1e-9)
     return x0 - pad, x1 + pad, y0 - pad, y1 + pad
 
@@ -295,8 +307,10 @@ def obstacle_window(r: RunResult) -> tuple[float, float, float, float] | None:
         y_hi = min(float(y.max()), float(r.positions[..., 1].max()))
         return (float(x.min()) - pad, float(x.max()) + 2 * pad,
                 min(y_lo, y_hi) - pad, max(y_lo, y_hi) + pad)
-    return (min(o.x for o in obs) - pad, max(o.x for o in obs) + 2 * pad,
-            min(o.y for o in obs) - pad, max(o.y for o in obs) + pad)
+    # the cores' extent (a circle's: its centre)
+    core = [shapes.core_extent(o) for o in obs]
+    return (min(c[0] for c in core) - pad, max(c[1] for c in core) + 2 * pad,
+            min(c[2] for c in core) - pad, max(c[3] for c in core) + pad)
 
 
 def _trajectory_figure(plt: Any, runs: Sequence[RunResult], labels: list[str], colours: list[Any],

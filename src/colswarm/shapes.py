@@ -291,15 +291,6 @@ def obstacle_hessian(diff: np.ndarray, normal: np.ndarray, strength: np.ndarray,
     return np.where(face[..., None, None], proj, h).sum(axis=1)
 
 
-def inside(p: np.ndarray, po: np.ndarray, cores: Cores, R: np.ndarray) -> np.ndarray:
-    """(N,) whether each robot centre lies inside some obstacle (s < R)."""
-    out = np.zeros(len(p), dtype=bool)
-    for l in range(len(po)):
-        _, s, _ = core_offset(p, po[l], cores.of_obstacle(l))
-        out |= s < R[l]
-    return out
-
-
 def outline(ref: np.ndarray, verts: np.ndarray, R: float, per_turn: int = 48) -> np.ndarray:
     """The boundary of core + disc R as a closed polyline (K, 2) (for drawing):
     a circle, a stadium (segment) or a rounded polygon."""
@@ -323,13 +314,19 @@ def outline(ref: np.ndarray, verts: np.ndarray, R: float, per_turn: int = 48) ->
     return np.array(pts)
 
 
-def extent(o: Any, ref: Sequence[float] | None = None) -> tuple[float, float, float, float]:
-    """(xmin, xmax, ymin, ymax) of an obstacle (config.ObstacleConfig) grown by its
-    R, with its reference point at ``ref`` (default (x, y))."""
+def core_extent(o: Any, ref: Sequence[float] | None = None) -> tuple[float, float, float, float]:
+    """(xmin, xmax, ymin, ymax) of an obstacle's core (config.ObstacleConfig; a
+    circle's: its centre) with its reference point at ``ref`` (default (x, y))."""
     x, y = (o.x, o.y) if ref is None else (float(ref[0]), float(ref[1]))
     v = np.array(getattr(o, "vertices", ()) or [(0.0, 0.0)], dtype=float).reshape(-1, 2)
-    return (x + float(v[:, 0].min()) - o.radius, x + float(v[:, 0].max()) + o.radius,
-            y + float(v[:, 1].min()) - o.radius, y + float(v[:, 1].max()) + o.radius)
+    return (x + float(v[:, 0].min()), x + float(v[:, 0].max()),
+            y + float(v[:, 1].min()), y + float(v[:, 1].max()))
+
+
+def extent(o: Any, ref: Sequence[float] | None = None) -> tuple[float, float, float, float]:
+    """(xmin, xmax, ymin, ymax) of an obstacle, its core grown by R."""
+    x0, x1, y0, y1 = core_extent(o, ref)
+    return x0 - o.radius, x1 + o.radius, y0 - o.radius, y1 + o.radius
 
 
 def offsets_of(o: Any, points: np.ndarray, ref: Sequence[float] | None = None
