@@ -557,3 +557,22 @@ def test_figures_outline_walls_and_polygons_at_distance_R_from_their_cores():
         assert xy[:, 0].max() == pytest.approx(ex[1], abs=0.01 * o.radius)
         assert xy[:, 1].min() == pytest.approx(ex[2], abs=0.01 * o.radius)
         assert xy[:, 1].max() == pytest.approx(ex[3], abs=0.01 * o.radius)
+
+
+def test_forest_keeps_its_gap_to_walls_and_polygons():
+    """A [[forest]] placed beside a wall that crosses its region: no circle comes
+    nearer the wall (or the polygon) than min_gap, edge to edge."""
+    wall = {**WALL, "sigma_o": 2.0, "x": 0.0, "y": 0.0, "vertices": [[10.0, -30.0], [40.0, 30.0]]}
+    poly = {**POLYGON, "x": 30.0, "y": -20.0}
+    sc = Scenario.from_dict({
+        "control": {"pattern": "a"},
+        "obstacles": [wall, poly],
+        "forest": [{"count": 30, "radius": [0.5, 1.5], "region": [0.0, 50.0, -30.0, 30.0],
+                    "min_gap": 2.0, "seed": 4, "ko": 1.0, "sigma_o": 2.0}],
+    })
+    trees = sc.obstacles[2:]
+    assert len(trees) == 30
+    for table in (wall, poly):
+        for t in trees:
+            edge = brute_distance(np.array([[t.x, t.y]]), table)[0] - table["radius"] - t.radius
+            assert edge >= 2.0 - 1e-9

@@ -41,7 +41,7 @@ from .formation import Grid
 from .laws.potentials import C0_MODES, min_elliptic_width
 from .laws.weights import DEFAULT_RHO_READING, RHO_READINGS, WEIGHT_LAWS, detection_range
 from .patterns import PATTERNS, POTENTIALS, Laws, resolve_laws
-from .shapes import SHAPES, check_core
+from .shapes import SHAPES, check_core, offsets_of
 
 MAX_ROBOTS = 1_000_000
 MAX_STEPS = 10_000_000
@@ -573,7 +573,8 @@ def place_forest(f: ForestConfig, others: list[ObstacleConfig],
     ``numpy.random.default_rng(seed)``: radius uniform in [lo, hi], then the
     centre uniform where the circle lies inside the region, drawn again (up to
     FOREST_TRIES times) while it comes nearer than min_gap, edge to edge, to a
-    circle placed before or to one of ``others``.  Deterministic: the same
+    circle placed before or to one of ``others`` (a segment or polygon: to its
+    core grown by R).  Deterministic: the same
     table and others give the same circles.  A packing that cannot be done
     raises ScenarioError naming the field."""
     import numpy as np
@@ -597,9 +598,11 @@ def place_forest(f: ForestConfig, others: list[ObstacleConfig],
             f"need at least {least:.4g} of area, but the region (grown by min_gap / 2) has "
             f"{area:.4g}: lower count, radius or min_gap, or widen the region")
     rng = np.random.default_rng(f.seed)
-    cx = [o.x for o in others]
-    cy = [o.y for o in others]
-    cr = [o.radius for o in others]
+    circles = [o for o in others if o.shape == "circle"]
+    walls = [o for o in others if o.shape != "circle"]  # by the distance to their cores
+    cx = [o.x for o in circles]
+    cy = [o.y for o in circles]
+    cr = [o.radius for o in circles]
     out: list[ObstacleConfig] = []
     for t in range(f.count):
         r = float(rng.uniform(lo, hi))
@@ -607,7 +610,9 @@ def place_forest(f: ForestConfig, others: list[ObstacleConfig],
         for _ in range(FOREST_TRIES):
             x = float(rng.uniform(x0 + r, x1 - r))
             y = float(rng.uniform(y0 + r, y1 - r))
-            if not len(ox) or np.all(np.hypot(ox - x, oy - y) >= orr + r + f.min_gap):
+            if (not len(ox) or np.all(np.hypot(ox - x, oy - y) >= orr + r + f.min_gap)) and all(
+                    offsets_of(w, np.array([[x, y]]))[1][0] >= w.radius + r + f.min_gap
+                    for w in walls):
                 break
         else:
             raise ScenarioError(
