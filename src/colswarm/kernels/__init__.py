@@ -20,6 +20,8 @@ loop needs (colswarm bench --reference gives the ratio).
                (Controller.update): row-wise laws, touched pairs, merged list
 ``metrics``    the row of metrics.csv (colswarm.metrics)
 ``contacts``   the engine's arbiters to contacts (World.contacts)
+``shapes``     scenes with segment or polygon obstacles: (18)+(26) with r = p - c(p)
+               and the contact filter by the distance to the cores
 ``background`` compiles what a run needs in a thread (Controller starts it)
 ``codes``      the named codes shared with the numpy side: weight laws,
                potentials, the slots of PairWork.meta and of the metrics row
