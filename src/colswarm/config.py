@@ -12,7 +12,8 @@ and lists them all):
     [control]     pattern, weight, potential, eps, alpha, kg, kc, sigma_c,
                   rho, rho_reading, sigma, D, kx, ky, cs, theta_s, c0, cutoff_tol
     [target]      mode, xg
-    [[obstacles]] x, y, radius, ko, sigma_o        (one table per obstacle)
+    [[obstacles]] x, y, radius, ko, sigma_o, velocity, path, speed, path_end,
+                  shape, vertices                (one table per obstacle)
     [run]         steps, record_every, contacts, substeps, max_step
     [noise]       sensing, actuation, seed   (omitted from to_dict while all 0)
 
@@ -39,10 +40,13 @@ from pathlib import Path
 from typing import Any
 
 from .expr import GRAMMAR, ExprError, number
-from .formation import SHAPES, Formation, FormationError, Grid, from_file, hex_lattice, line, wedge
+from .formation import SHAPES as FORMATION_SHAPES
+from .formation import Formation, FormationError, Grid, from_file, hex_lattice, line, wedge
 from .laws.potentials import C0_MODES, min_elliptic_width
 from .laws.weights import DEFAULT_RHO_READING, RHO_READINGS, WEIGHT_LAWS, detection_range
 from .patterns import PATTERNS, POTENTIALS, Laws, resolve_laws
+from .shapes import SHAPES as OBSTACLE_SHAPES
+from .shapes import check_core, offsets_of
 
 MAX_ROBOTS = 1_000_000
 MAX_STEPS = 10_000_000
@@ -196,7 +200,7 @@ class FormationConfig:
                     "(ranks x files, the paper's), 'wedge' (a V of `ranks` rows, 2 ranks - 1 "
                     "robots), 'hex' (ranks x files on a hexagonal lattice), 'line' (`count` "
                     "robots) or 'file' (offsets and edges from `path`)", omit_default=True,
-                    choices=SHAPES)
+                    choices=FORMATION_SHAPES)
     half_angle: float = _f(45.0, "float", "wedge: degrees between each arm and the heading",
                            omit_default=True, ge=1, le=90)
     angle: float = _f(0.0, "float", "line: degrees between the line and the heading (0: one "
@@ -280,9 +284,9 @@ class TargetConfig:
 
 @dataclass(frozen=True)
 class ObstacleConfig:
-    x: float = _f(MISSING, "float", "x of the centre p_o", ge=-MAX_COORD, le=MAX_COORD)
-    y: float = _f(MISSING, "float", "y of the centre p_o", ge=-MAX_COORD, le=MAX_COORD)
-    radius: float = _f(MISSING, "float", "R: obstacle radius", gt=0, le=1e6)
+    x: float = _f(MISSING, "float", "x of the centre p_o (segment, polygon: the reference point)", ge=-MAX_COORD, le=MAX_COORD)
+    y: float = _f(MISSING, "float", "y of the centre p_o (segment, polygon: the reference point)", ge=-MAX_COORD, le=MAX_COORD)
+    radius: float = _f(MISSING, "float", "R: obstacle radius (segment: thickness; polygon: rounding radius)", gt=0, le=1e6)
     ko: float = _f(MISSING, "float", "ko, obstacle gain (22), (25)", ge=0)
     sigma_o: float = _f(MISSING, "float", "sigma_o, obstacle Gaussian width (22), (25)", gt=0)
     velocity: tuple[float, float] = _f((0.0, 0.0), "vec2", "[vx, vy]: constant velocity per step "
@@ -296,6 +300,13 @@ class ObstacleConfig:
     path_end: str = _f("stop", "str", "at the path's end: 'stop' there, 'loop' (on to the start "
                        "and round again) or 'reverse' (back and forth)", omit_default=True,
                        choices=PATH_ENDS)
+    shape: str = _f("circle", "str", "the core: 'circle' (the point (x, y)), 'segment' (a wall "
+                    "of thickness R) or 'polygon' (convex, rounded by R); README: Obstacle shapes",
+                    omit_default=True, choices=OBSTACLE_SHAPES)
+    vertices: tuple[tuple[float, float], ...] = _f(
+        (), "points", "the core's points [[x, y], ...] relative to (x, y): a segment's 2 end "
+        "points, a polygon's 3 to 64 corners (convex, in order)", omit_default=True,
+        ge=-MAX_COORD, le=MAX_COORD)
 
     @property
     def moving(self) -> bool:
@@ -927,6 +938,9 @@ def _build(data: Any) -> Scenario:
     )
     for i, o in enumerate(explicit):
         _check_motion(o, f"obstacles.{i}")
+        bad = check_core(o.shape, o.vertices)
+        if bad is not None:
+            raise ScenarioError(f"obstacles.{i}.{bad[0]}: {bad[1]}")
     trees = data.get("forest", [])
     if not isinstance(trees, list):
         raise ScenarioError(f"forest: must be an array of tables ([[forest]]), got {_show(trees)}")
@@ -1024,7 +1038,8 @@ def place_forest(f: ForestConfig, others: list[ObstacleConfig],
     ``numpy.random.default_rng(seed)``: radius uniform in [lo, hi], then the
     centre uniform where the circle lies inside the region, drawn again (up to
     FOREST_TRIES times) while it comes nearer than min_gap, edge to edge, to a
-    circle placed before or to one of ``others``.  Deterministic: the same
+    circle placed before or to one of ``others`` (a segment or polygon: to its
+    core grown by R).  Deterministic: the same
     table and others give the same circles.  A packing that cannot be done
     raises ScenarioError naming the field."""
     import numpy as np
@@ -1048,9 +1063,11 @@ def place_forest(f: ForestConfig, others: list[ObstacleConfig],
             f"need at least {least:.4g} of area, but the region (grown by min_gap / 2) has "
             f"{area:.4g}: lower count, radius or min_gap, or widen the region")
     rng = np.random.default_rng(f.seed)
-    cx = [o.x for o in others]
-    cy = [o.y for o in others]
-    cr = [o.radius for o in others]
+    circles = [o for o in others if o.shape == "circle"]
+    walls = [o for o in others if o.shape != "circle"]  # by the distance to their cores
+    cx = [o.x for o in circles]
+    cy = [o.y for o in circles]
+    cr = [o.radius for o in circles]
     out: list[ObstacleConfig] = []
     for t in range(f.count):
         r = float(rng.uniform(lo, hi))
@@ -1058,7 +1075,9 @@ def place_forest(f: ForestConfig, others: list[ObstacleConfig],
         for _ in range(FOREST_TRIES):
             x = float(rng.uniform(x0 + r, x1 - r))
             y = float(rng.uniform(y0 + r, y1 - r))
-            if not len(ox) or np.all(np.hypot(ox - x, oy - y) >= orr + r + f.min_gap):
+            if (not len(ox) or np.all(np.hypot(ox - x, oy - y) >= orr + r + f.min_gap)) and all(
+                    offsets_of(w, np.array([[x, y]]))[1][0] >= w.radius + r + f.min_gap
+                    for w in walls):
                 break
         else:
             raise ScenarioError(
@@ -1085,6 +1104,21 @@ def _check_hash_range(sc: Scenario) -> None:
         raise ScenarioError(f"formation.spacing: the grid reaches |coordinate| {reach:.3g}, but "
                             f"{rule}: move it nearer the origin or raise the spacing")
     for i, o in enumerate(sc.obstacles):
+        if o.vertices:  # a segment or polygon: its bounding box, grown by R
+            vx = [o.x + v[0] for v in o.vertices]
+            vy = [o.y + v[1] for v in o.vertices]
+            cells = ((max(vx) - min(vx) + 2 * o.radius) / sc.engine_cell + 1) * (
+                (max(vy) - min(vy) + 2 * o.radius) / sc.engine_cell + 1)
+            if cells > (2 * MAX_OBSTACLE_CELLS) ** 2:
+                raise ScenarioError(
+                    f"obstacles.{i}.vertices: the {o.shape}'s bounding box covers {cells:.3g} "
+                    f"engine cells of {sc.engine_cell:.3g}, more than {(2 * MAX_OBSTACLE_CELLS) ** 2:g}: "
+                    "pymunk puts a static shape into every hash cell its box covers; split it")
+            far = max(max(abs(a) for a in vx), max(abs(b) for b in vy)) + o.radius
+            if far > limit:
+                raise ScenarioError(f"obstacles.{i}.vertices: the {o.shape} reaches |coordinate| "
+                                    f"{far:.3g}, but {rule}")
+            continue
         if o.radius > MAX_OBSTACLE_CELLS * sc.engine_cell:
             raise ScenarioError(
                 f"{sc.obstacle_field(i, 'radius')}: must be <= {MAX_OBSTACLE_CELLS:g} engine cells "

@@ -3,6 +3,7 @@
     formation_error_mean/max  mean / max over the grid's edges of |p_i - p_j - d_j|
     min_robot_distance        min over robot pairs of |p_i - p_j| (centre to centre)
     min_obstacle_clearance    min over robots and obstacles of |p_i - p_o| - r - R
+                              (segments, polygons: the signed distance to the core)
                               (negative: overlapping; nan without obstacles)
     contacts_robot_robot      robot-robot overlaps detected by the engine
     contacts_robot_obstacle   robot-obstacle overlaps detected by the engine
@@ -262,8 +263,23 @@ def inside_obstacles(p: np.ndarray, obstacles: Sequence[Any],
         else:
             c = np.asarray(centres)[..., l, :]
             ox, oy = (c[0], c[1]) if c.ndim == 1 else (c[:, None, 0], c[:, None, 1])
+        if getattr(o, "shape", "circle") != "circle":  # within R of the core (colswarm.shapes)
+            inside |= _inside_core(p, o, ox, oy)
+            continue
         inside |= (p[..., 0] - ox) ** 2 + (p[..., 1] - oy) ** 2 < o.radius ** 2
     return inside
+
+
+def _inside_core(p: np.ndarray, o: Any, ox: Any, oy: Any) -> np.ndarray:
+    """Robots p (N, 2) or (frames, N, 2) whose centre is within R of a segment's or
+    polygon's core with the reference point (ox, oy): scalars, or (frames, 1)."""
+    from .shapes import offsets_of
+
+    if p.ndim == 2:
+        return offsets_of(o, p, (float(ox), float(oy)))[1] < o.radius
+    rx, ry = np.broadcast_to(ox, (p.shape[0], 1)), np.broadcast_to(oy, (p.shape[0], 1))
+    return np.stack([offsets_of(o, q, (float(rx[f, 0]), float(ry[f, 0])))[1] < o.radius
+                     for f, q in enumerate(p)])
 
 
 @dataclass(frozen=True)
