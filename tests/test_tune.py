@@ -101,10 +101,18 @@ def test_tiny_study_finds_the_closed_form_optimum_and_best_toml_runs(tmp_path, s
     """Catches: parameters not reaching the run (the value of each trial must be
     the closed form at its kg), values not told to the sampler (no convergence),
     a best.toml that is not the best trial's scenario, or one `run` refuses."""
+    import matplotlib
+
     path = write(tmp_path, FIT)
     out = tmp_path / "out"
+    def style():  # the rc settings but the backend (write_figures selects Agg)
+        return {k: v for k, v in matplotlib.rcParams.items() if not k.startswith("backend")}
+
+    before = style()
     assert main(["tune", str(path), "--out", str(out), "--scheduler", scheduler, "--quiet"]) == 0
     assert "24 of 24 trials finished (24 complete)" in capsys.readouterr().out
+    # optuna's figures set the ggplot style: it must not leak into later figures
+    assert style() == before
     study = trials_db(out)
     for t in study.trials:
         assert t.user_attrs["metrics"]["e"]["head_x_end"] == pytest.approx(

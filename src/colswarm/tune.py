@@ -1557,6 +1557,12 @@ def write_figures(study: Study, ostudy: Any, out: Path) -> tuple[list[str], list
     names = [o.name for o in study.objectives]
 
     def save(name: str, make: Any) -> None:
+        # optuna's figures call plt.style.use("ggplot"): keep that to this figure,
+        # not to every later figure of the process (colswarm plot's, a user's)
+        with matplotlib.rc_context():
+            _save(name, make)
+
+    def _save(name: str, make: Any) -> None:
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", ExperimentalWarning)
