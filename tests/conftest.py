@@ -24,6 +24,19 @@ def pytest_terminal_summary(terminalreporter):  # a pytest hook
                                     "files tried")
 
 
+#: the target and the obstacle of small_scenario as scenario-file text, for the
+#: tests that write scenario files (each adds its own [formation] and [run])
+SMALL_SCENE = """
+[target]
+xg = 60.0
+[[obstacles]]
+x = 6.0
+y = 0.4
+radius = 1.0
+ko = 450.0
+sigma_o = 1.5
+"""
+
 def small_scenario(**sections: dict) -> Scenario:
     """A 6 x 6 grid heading +x at an obstacle placed just ahead of it (off the
     centre line, so detection, angles and the elliptic widths all vary), the

@@ -14,7 +14,7 @@ import pytest
 
 from colswarm.cli import main
 
-from .conftest import ROOT
+from .conftest import ROOT, SMALL_SCENE
 
 SCENARIO = """
 name = "err"
@@ -23,14 +23,7 @@ ranks = 5
 files = 5
 head_x = 0.0
 center_y = 0.0
-[target]
-xg = 60.0
-[[obstacles]]
-x = 6.0
-y = 0.4
-radius = 1.0
-ko = 450.0
-sigma_o = 1.5
+""" + SMALL_SCENE + """
 [run]
 steps = 20
 """

@@ -19,7 +19,7 @@ from colswarm.controller import Controller
 from colswarm.formation import Grid, hex_lattice, line, wedge
 from colswarm.simulate import initial_positions
 
-from .conftest import small_scenario
+from .conftest import SMALL_SCENE, small_scenario
 
 GOLDEN = Path(__file__).resolve().parent / "data" / "grid_golden"
 
@@ -255,14 +255,7 @@ shape = "file"
 path = "{path}"
 head_x = 0.0
 center_y = 0.0
-[target]
-xg = 60.0
-[[obstacles]]
-x = 6.0
-y = 0.4
-radius = 1.0
-ko = 450.0
-sigma_o = 1.5
+""" + SMALL_SCENE + """
 [run]
 steps = 5
 """

@@ -16,7 +16,7 @@ from colswarm.metrics import COLUMNS, INT_COLUMNS
 from colswarm.simulate import Simulation, actuation_error, initial_positions, sensing_error
 
 from .conftest import ROOT, small_scenario
-from .test_resume import TOML, same_folders
+from .test_resume import TOML, cut_and_resume, same_folders
 
 NOISY = {"sensing": 0.05, "actuation": 0.01, "seed": 5}
 
@@ -144,11 +144,6 @@ def test_stability_linearises_the_noise_free_map():
 
 
 def test_noisy_resume_equals_uninterrupted(tmp_path):
-    import itertools
-
-    from colswarm.config import load_scenario
-    from colswarm.records import start_run, write_checkpoint, write_run
-
     path = tmp_path / "s.toml"
     path.write_text(TOML.format(m=6, pattern="e", steps=60, every=0)
                     + "[noise]\nsensing = 0.05\nactuation = 0.01\nseed = 8\n")
@@ -156,16 +151,4 @@ def test_noisy_resume_equals_uninterrupted(tmp_path):
     assert main(["run", str(path), "--quiet", "--out", str(ref), "--stability", "--every", "4"]) == 0
     assert json.loads((ref / "manifest.json").read_text())["scenario"]["noise"] == {
         "sensing": 0.05, "actuation": 0.01, "seed": 8}
-    sc = load_scenario(path)
-    sim = Simulation(sc)
-    out = tmp_path / "cut"
-    out.mkdir()
-    start_run(out, sc, sim.laws, sim.contacts_mode)
-    meta = {"scenario": sc.to_dict(), "contacts": "detect", "stability_every": 4}
-    calls = itertools.count()
-    r = sim.run(stability_every=4, checkpoint=lambda s: write_checkpoint(out, s, meta),
-                stop=lambda: next(calls) >= 23)
-    assert r.status == "interrupted" and r.steps_done == 23
-    write_run(r, out)
-    assert main(["run", "--resume", str(out), "--quiet"]) == 0
-    same_folders(ref, out)
+    same_folders(ref, cut_and_resume(path, tmp_path / "cut", 23))

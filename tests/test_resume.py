@@ -19,7 +19,7 @@ from colswarm.patterns import PATTERNS
 from colswarm.records import load_checkpoint, read_run, start_run, write_checkpoint, write_run
 from colswarm.simulate import Simulation
 
-from .conftest import small_scenario
+from .conftest import SMALL_SCENE, small_scenario
 
 TOML = """
 [formation]
@@ -31,14 +31,7 @@ jitter = 0.05
 seed = 7
 [control]
 pattern = "{pattern}"
-[target]
-xg = 60.0
-[[obstacles]]
-x = 6.0
-y = 0.4
-radius = 1.0
-ko = 450.0
-sigma_o = 1.5
+""" + SMALL_SCENE + """
 [run]
 steps = {steps}
 record_every = 3
@@ -57,29 +50,35 @@ def same_folders(a, b):
     assert not (a / "checkpoint.npz").exists() and not (b / "checkpoint.npz").exists()
 
 
+def cut_and_resume(path, out, stop_at, every=4):
+    """The run of scenario file ``path`` (stability every ``every`` steps)
+    stopped cleanly after ``stop_at`` steps (as Ctrl-C does) into ``out``, its
+    folder written as interrupted, then resumed with ``colswarm run --resume``;
+    returns ``out``."""
+    from colswarm.config import load_scenario
+
+    sc = load_scenario(path)
+    sim = Simulation(sc)
+    out.mkdir()
+    start_run(out, sc, sim.laws, sim.contacts_mode)
+    meta = {"scenario": sc.to_dict(), "contacts": "detect", "stability_every": every}
+    calls = itertools.count()
+    r = sim.run(stability_every=every, checkpoint=lambda s: write_checkpoint(out, s, meta),
+                stop=lambda: next(calls) >= stop_at)
+    assert r.status == "interrupted" and r.steps_done == stop_at
+    write_run(r, out)
+    assert read_run(out)["manifest"]["status"] == "interrupted"
+    assert main(["run", "--resume", str(out), "--quiet"]) == 0
+    return out
+
+
 @pytest.mark.parametrize("pattern", list(PATTERNS))
 def test_resume_equals_uninterrupted(tmp_path, pattern):
     path = tmp_path / "s.toml"
     path.write_text(TOML.format(m=6, pattern=pattern, steps=80, every=0))
     ref = tmp_path / "ref"
     assert main(["run", str(path), "--quiet", "--out", str(ref), "--stability", "--every", "4"]) == 0
-    # the same run stopped cleanly after a few steps (as Ctrl-C does), then resumed
-    from colswarm.config import load_scenario
-
-    sc = load_scenario(path)
-    sim = Simulation(sc)
-    out = tmp_path / "cut"
-    out.mkdir()
-    start_run(out, sc, sim.laws, sim.contacts_mode)
-    meta = {"scenario": sc.to_dict(), "contacts": "detect", "stability_every": 4}
-    calls = itertools.count()
-    r = sim.run(stability_every=4, checkpoint=lambda s: write_checkpoint(out, s, meta),
-                stop=lambda: next(calls) >= 37)
-    assert r.status == "interrupted" and r.steps_done == 37
-    write_run(r, out)
-    assert read_run(out)["manifest"]["status"] == "interrupted"
-    assert main(["run", "--resume", str(out), "--quiet"]) == 0
-    same_folders(ref, out)
+    same_folders(ref, cut_and_resume(path, tmp_path / "cut", 37))
 
 
 def test_resume_refuses_what_it_cannot_do(tmp_path, capsys):

@@ -23,7 +23,7 @@ from colswarm.config import ScenarioError
 from colswarm.parallel import Batch
 from colswarm.sweep import load_sweep, run_sweep, run_sweep_case, write_results
 
-from .conftest import ROOT, SWEEPS
+from .conftest import ROOT, SMALL_SCENE, SWEEPS
 
 BASE = """
 [formation]
@@ -31,14 +31,7 @@ ranks = 6
 files = 6
 head_x = 0.0
 center_y = 0.0
-[target]
-xg = 60.0
-[[obstacles]]
-x = 6.0
-y = 0.4
-radius = 1.0
-ko = 450.0
-sigma_o = 1.5
+""" + SMALL_SCENE + """
 [run]
 steps = {steps}
 """
