@@ -208,6 +208,46 @@ def test_paper_ranking_on_synthetic_metrics():
     assert ranking({"a": 1.0, "d": 3.0, "e": 0.5}, "reversals_per_robot") == ["e", "a", "d"]
 
 
+def test_claims_on_patterns_that_never_met_an_obstacle_or_tie_are_not_wins():
+    """Catches: a scene without obstacles (or one the swarm never reached) judged
+    "does not hold" from zeros, and float noise deciding a claim."""
+    never = _means(a=(0.0, 0.0, 0), d=(0.0, 0.0, 0), e=(0.0, 0.0, 0))
+    for m in never.values():
+        m["robots_near"] = 0
+    verdict, checks = paper_ranking(never)
+    assert verdict == "cannot be judged"
+    assert all(ok is None and "came within D" in why for _, ok, why in checks)
+    # one pattern far from every obstacle: the claims that need it are not judged
+    one = _means(a=(5.0, 0.1, 0), d=(1.0, 0.5, 7), e=(2.0, 0.01, 0))
+    one["a"]["robots_near"] = 0
+    assert [ok for _, ok, _ in paper_ranking(one)[1]] == [None, True, True]
+    # (e) "nearer its formation" than (d) by 1.7e-8 of 1.4e-7: a tie, not a win
+    noise = _means(a=(5.0, 0.1, 0), d=(1.0, -1.399e-07, 7), e=(2.0, -1.231e-07 - 1.7e-8, 0))
+    assert [ok for _, ok, _ in paper_ranking(noise)[1]] == [True, False, True]
+    assert [ok for _, ok, _ in paper_ranking(_means(
+        a=(5.0, 0.1, 0), d=(1.0, 0.5, 7), e=(2.0, 0.4, 0)))[1]] == [True, True, True]
+
+
+def test_the_same_scene_twice_and_a_bad_set_name_the_scene(tmp_path, capsys):
+    """Catches: a scene run twice under two labels; a --set error that does not
+    say which of several scenes it concerns."""
+    good = scene(tmp_path, "good")
+    out = tmp_path / "out"
+    again = tmp_path / "sub" / ".." / "good.toml"
+    (tmp_path / "sub").mkdir()
+    assert main(["compare", str(good), str(again), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "given twice" in err and not out.exists()
+    bare = tmp_path / "bare.toml"  # the same scene without its obstacle
+    text = good.read_text()
+    bare.write_text(text[:text.index("[[obstacles]]")] + text[text.index("[run]"):])
+    assert main(["compare", str(bare), str(good), "--set", "obstacles.0.ko=5",
+                 "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and str(bare) in err and "obstacles.0" in err, err
+    assert not out.exists()
+
+
 def test_parse_seeds():
     assert parse_seeds("3") == (0, 1, 2)
     assert parse_seeds("4, 1,9") == (4, 1, 9)

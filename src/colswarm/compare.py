@@ -37,7 +37,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .config import Scenario, load_scenario
+from .config import Scenario, ScenarioError, load_scenario
 from .patterns import PATTERNS
 from .sweep import SweepCase, _with_twins, run_cases, spread
 
@@ -61,6 +61,13 @@ CLAIM_METRICS: tuple[tuple[str, str, str], ...] = (
     ("robot_robot_contact_steps", "lower", "steps with a robot-robot contact"),
 )
 METRICS = tuple(m for m, _, _ in CLAIM_METRICS)
+#: robots that came within D of an obstacle in a run: a claim on a pattern none of
+#: whose robots did (a scene without obstacles, or one the swarm never reached)
+#: cannot be judged
+NEAR = "robots_near"
+#: two means closer than this (absolute, plus relative to the larger) are a tie:
+#: the paper's "less than" is then not met, and the ranking shows "="
+TIE_ABS, TIE_REL = 1e-9, 1e-6
 BETTER = {m: b for m, b, _ in CLAIM_METRICS}
 STATS = ("mean", "std", "min", "max", "n")
 
@@ -150,10 +157,19 @@ def plan(paths: Sequence[str | Path], patterns: Sequence[str], seeds: Sequence[i
         raise CompareError("--patterns: give at least one pattern")
     scenes, cases = [], []
     labels: set[str] = set()
+    seen: dict[Path, str] = {}
     for path in paths:
+        key = Path(path).resolve()
+        if key in seen:
+            raise CompareError(f"SCENARIO: {path} is given twice (as {seen[key]} before): "
+                               "each scene once")
+        seen[key] = str(path)
         sc = load_scenario(path)
         if overrides:
-            sc = sc.with_overrides(overrides, source="command line")
+            try:
+                sc = sc.with_overrides(overrides, source="command line")
+            except ScenarioError as e:
+                raise ScenarioError(f"{path}: {e}") from None
         label = re.sub(r"[^A-Za-z0-9_.+-]", "_", Path(path).stem) or "scene"
         base, k = label, 2
         while label in labels:
@@ -195,13 +211,19 @@ def case_metrics(folder: Path, twin: Path | None, scenario: dict[str, Any]) -> d
         "min_clearance": t["min_clearance"] if math.isfinite(t["min_clearance"]) else None,
         "robot_obstacle_contact_steps": t["ro_steps"],
         "robot_robot_contact_steps": t["rr_steps"],
+        NEAR: t["robots_near"] if twin is not None else 0,
     }
 
 
 def aggregate(per_seed: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     """Each metric's spread (colswarm.sweep.spread) over the runs of one scene and
     pattern."""
-    return {m: spread([r.get(m) for r in per_seed]) for m in METRICS}
+    return {m: spread([r.get(m) for r in per_seed]) for m in (*METRICS, NEAR)}
+
+
+def tie(a: float, b: float) -> bool:
+    """Whether two means are equal within TIE_ABS + TIE_REL max(|a|, |b|)."""
+    return abs(a - b) <= TIE_ABS + TIE_REL * max(abs(a), abs(b))
 
 
 def ranking(means: dict[str, Any], metric: str) -> list[str]:
@@ -215,8 +237,9 @@ def paper_ranking(means: dict[str, dict[str, Any]]) -> tuple[str, list[tuple[str
                                                                              str]]]:
     """The verdict on the paper's ranking (holds / partly holds / does not hold /
     cannot be judged) from ``means[pattern][metric]``, and each claim of
-    PAPER_CLAIMS with whether it holds (None: a pattern it needs is missing) and
-    the figures that decide it."""
+    PAPER_CLAIMS with whether it holds (None: a pattern it needs is missing, or
+    none of its robots came within D of an obstacle: means[p][NEAR] is 0) and the
+    figures that decide it.  "Less than" is strict beyond a tie (``tie``)."""
     checks: list[tuple[str, bool | None, str]] = []
     for claim, metric, best, others in PAPER_CLAIMS:
         v = means.get(best, {}).get(metric)
@@ -226,8 +249,13 @@ def paper_ranking(means: dict[str, dict[str, Any]]) -> tuple[str, list[tuple[str
             need = f"({best}) and " + (" or ".join(f"({o})" for o in others))
             checks.append((claim, None, f"needs {need}"))
             continue
+        far = [q for q in (best, *[o for o, _ in rivals]) if not means[q].get(NEAR, 1)]
+        if far:
+            checks.append((claim, None, "no robot of " + ", ".join(f"({q})" for q in far)
+                           + " came within D of an obstacle"))
+            continue
         sign = -1.0 if BETTER[metric] == "higher" else 1.0
-        ok = all(sign * v < sign * r for _, r in rivals)
+        ok = all(sign * v < sign * r and not tie(v, r) for _, r in rivals)
         checks.append((claim, ok, f"{metric}: ({best}) {_g(v)} vs "
                        + ", ".join(f"({o}) {_g(r)}" for o, r in rivals)))
     judged = [ok for _, ok, _ in checks if ok is not None]
@@ -383,7 +411,7 @@ def write_summary(out: Path, cmp: Compare, table: dict[tuple[str, str], dict[str
             st = table[(scene.label, p)]
             L.append(f"| ({p}) | " + " | ".join(_cell(st[m], cmp.spread) for m in METRICS)
                      + f" | {status[(scene.label, p)]} |")
-        means = {p: {m: table[(scene.label, p)][m]["mean"] for m in METRICS}
+        means = {p: {m: table[(scene.label, p)][m]["mean"] for m in (*METRICS, NEAR)}
                  for p in cmp.patterns}
         L += ["", "Ranking, best first:", ""]
         for m in METRICS:
@@ -392,7 +420,7 @@ def write_summary(out: Path, cmp: Compare, table: dict[tuple[str, str], dict[str
             text = f"- `{m}`{' ↑' if up else ''}: " + (f"({order[0]}) {_g(means[order[0]][m])}"
                                                       if order else "no values")
             for prev, p in itertools.pairwise(order):
-                sep = "=" if means[p][m] == means[prev][m] else (">" if up else "<")
+                sep = "=" if tie(means[p][m], means[prev][m]) else (">" if up else "<")
                 text += f" {sep} ({p}) {_g(means[p][m])}"
             L.append(text)
         verdicts[scene.label] = paper_ranking(means)[0]
