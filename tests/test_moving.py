@@ -253,3 +253,27 @@ def test_a_path_obstacle_drives_the_potential_the_engine_and_the_contacts(mode):
         assert abs(st.uo[i, 0] * off[1] - st.uo[i, 1] * off[0]) < 1e-9 * np.hypot(*off) * \
             np.hypot(*st.uo[i]) and st.uo[i] @ off > 0
         sim.close()
+
+
+def test_a_wall_too_fast_for_the_substeps_is_refused_in_resolve_mode():
+    """A wall (R = 0.1) moving 2 d per step in 4 substeps jumps 0.5 per substep,
+    more than robot.radius + R = 0.2: the engine carried it through the whole
+    column (found by a hostile review).  Refused in resolve mode, naming the field;
+    16 substeps (0.125 each) push the robots along instead; detect mode is free."""
+    wall = {"shape": "segment", "x": 8.0, "y": 0.0, "vertices": [[0.0, -5.0], [0.0, 5.0]],
+            "radius": 0.1, "ko": 0.0, "sigma_o": 1.5, "velocity": [-2.0, 0.0]}
+    with pytest.raises(ScenarioError, match=r"obstacles\.0\.velocity: in resolve mode an "
+                       r"obstacle must move less than robot\.radius \+ radius = 0\.2 per engine"
+                       r" substep.*above 10$"):
+        small_scenario(obstacles=[wall], run={"contacts": "resolve", "steps": 12})
+    small_scenario(obstacles=[wall], run={"contacts": "detect", "steps": 12})
+    path = {**wall, "velocity": [0.0, 0.0], "path": [[-20.0, 0.0]], "speed": 2.0}
+    with pytest.raises(ScenarioError, match=r"obstacles\.0\.speed: in resolve mode"):
+        small_scenario(obstacles=[path], run={"contacts": "resolve", "steps": 12})
+    sc = small_scenario(obstacles=[wall], run={"contacts": "resolve", "steps": 12,
+                                               "substeps": 16})
+    r = Simulation(sc).run(steps=12, record_every=1)
+    wall_x = r.obstacle_positions[:, 0, 0]
+    # every robot stays ahead of (at smaller x than) the wall's far face, pushed along
+    assert np.all(r.positions[-1, :, 0] < wall_x[-1] - 0.1)
+    assert r.positions[-1, :, 0].max() < r.positions[0, :, 0].min()

@@ -314,7 +314,8 @@ BAD = [
      r"obstacles\.0\.vertices\[2\]: the polygon must be strictly convex.*reflex"),
     ({"shape": "polygon", "vertices": [[0, 0], [1, 0], [2, 0], [1, 1]]},
      r"obstacles\.0\.vertices\[1\]: .*collinear"),
-    ({"shape": "polygon", "vertices": [[0, 0], [2, 2], [2, 0], [0, 2]]}, r"obstacles\.0\.vertices"),
+    ({"shape": "polygon", "vertices": [[0, 0], [2, 2], [2, 0], [0, 2]]},  # a bow tie: area 0
+     r"obstacles\.0\.vertices: the polygon is self-intersecting"),
     ({"shape": "polygon", "vertices": [[0, 0], [4, 1], [1, -2], [2, 3], [3, -2]]},
      r"obstacles\.0\.vertices: the polygon is self-intersecting"),
     ({"shape": "polygon", "vertices": [[0, 0], [1, 0], [1, 0], [0, 1]]},

@@ -613,12 +613,19 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     sc, resume_state = _resolve_run_args(args)
     out = args.out or Path("runs") / f"{_safe_name(sc.name)}-{sc.control.pattern}"
+    # the memory a run's records need, before the (possibly long) build of its world
+    _check_memory(sc)
     # rejects degenerate parameters before anything is written
-    sim = Simulation(sc, start_positions=None if resume_state is None else resume_state["p"])
+    try:
+        sim = Simulation(sc, start_positions=None if resume_state is None else resume_state["p"])
+    except ScenarioError as e:  # a check of the built world: name the file like load_scenario
+        source = args.scenario if args.scenario is not None else args.resume
+        if source is None or str(e).startswith(str(source)):
+            raise
+        raise ScenarioError(f"{source}: {e}") from None
     options = _video(args) if args.video is not None else None
     if args.video is not None and args.video.suffix.lower() != ".mp4":
         raise UsageError(f"--video {args.video}: the file name must end in .mp4")
-    _check_memory(sc)
     created = _new_folders(out)
     try:
         prepare_out_dir(out, clean=False)  # fail before the run, not after it

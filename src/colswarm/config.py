@@ -286,7 +286,7 @@ class TargetConfig:
 class ObstacleConfig:
     x: float = _f(MISSING, "float", "x of the centre p_o (segment, polygon: the reference point)", ge=-MAX_COORD, le=MAX_COORD)
     y: float = _f(MISSING, "float", "y of the centre p_o (segment, polygon: the reference point)", ge=-MAX_COORD, le=MAX_COORD)
-    radius: float = _f(MISSING, "float", "R: obstacle radius (segment: thickness; polygon: rounding radius)", gt=0, le=1e6)
+    radius: float = _f(MISSING, "float", "R: obstacle radius (segment: half its thickness, the wall is 2R wide; polygon: rounding radius)", gt=0, le=1e6)
     ko: float = _f(MISSING, "float", "ko, obstacle gain (22), (25)", ge=0)
     sigma_o: float = _f(MISSING, "float", "sigma_o, obstacle Gaussian width (22), (25)", gt=0)
     velocity: tuple[float, float] = _f((0.0, 0.0), "vec2", "[vx, vy]: constant velocity per step "
@@ -301,7 +301,7 @@ class ObstacleConfig:
                        "and round again) or 'reverse' (back and forth)", omit_default=True,
                        choices=PATH_ENDS)
     shape: str = _f("circle", "str", "the core: 'circle' (the point (x, y)), 'segment' (a wall "
-                    "of thickness R) or 'polygon' (convex, rounded by R); README: Obstacle shapes",
+                    "2R thick) or 'polygon' (convex, rounded by R); README: Obstacle shapes",
                     omit_default=True, choices=OBSTACLE_SHAPES)
     vertices: tuple[tuple[float, float], ...] = _f(
         (), "points", "the core's points [[x, y], ...] relative to (x, y): a segment's 2 end "
@@ -972,7 +972,29 @@ def _build(data: Any) -> Scenario:
             raise ScenarioError(str(e)) from None
         _check_graph_extent(sc)
     _check_hash_range(sc)
+    _check_resolve_motion(sc)
     return sc
+
+
+def _check_resolve_motion(sc: Scenario) -> None:
+    """In resolve mode an obstacle may move less than robot.radius + radius per
+    engine substep: a robot it touches then still has its centre on the near side
+    of the core after the substep and is pushed out that way; a faster obstacle
+    jumps over the robots (the engine finds them on its far side, or not at
+    all), and a wall sweeps through the column."""
+    if sc.run.contacts != "resolve":
+        return
+    for i, o in enumerate(sc.obstacles):
+        moved = o.speed if o.path else math.hypot(*o.velocity)
+        bound = sc.robot.radius + o.radius
+        if moved / sc.run.substeps >= bound:
+            field = "speed" if o.path else "velocity"
+            raise ScenarioError(
+                f"obstacles.{i}.{field}: in resolve mode an obstacle must move less than "
+                f"robot.radius + radius = {bound:g} per engine substep, but it moves {moved:g} "
+                f"per step in run.substeps = {sc.run.substeps} (the engine would carry it "
+                f"through the robots): slow it or raise run.substeps above "
+                f"{math.floor(moved / bound)}")
 
 
 def _check_shape_fields(f: FormationConfig) -> None:

@@ -74,7 +74,12 @@ def check_core(shape: str, vertices: Sequence[Sequence[float]]) -> tuple[str, st
     area = _signed_area(pts)
     scale = float(np.abs(pts - pts.mean(axis=0)).max())
     if abs(area) <= 1e-12 * scale * scale:
-        return "vertices", "the polygon has zero area (its corners are collinear)"
+        d = pts - pts[0]
+        spread = float(np.abs(d[:, 0, None] * d[None, :, 1] - d[:, 1, None] * d[None, :, 0]).max())
+        if spread <= 1e-12 * scale * scale:
+            return "vertices", "the polygon has zero area (its corners are collinear)"
+        return "vertices", ("the polygon is self-intersecting (its edges cross, the areas on "
+                            "either side cancel); give the corners in order round the polygon")
     sign = 1.0 if area > 0 else -1.0
     turning = 0.0
     for j in range(m):

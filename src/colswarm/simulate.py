@@ -68,8 +68,9 @@ def check_start_clear(scenario: Scenario, p: np.ndarray, ctrl: Controller) -> No
             raise ScenarioError(
                 f"obstacles.{l}.vertices: with run.contacts = 'resolve' no robot may start "
                 f"overlapping the {o.shape} (distance to its core >= robot.radius + radius "
-                f"= {scenario.robot.radius + o.radius:g}), but {len(bad)} robots do (robot "
-                f"{int(bad[0])} at {float(s[bad[0]]):.3g}): move it or the formation")
+                f"= {scenario.robot.radius + o.radius:g}), but {len(bad)} robot(s) do (robot "
+                f"{int(bad[0])} at distance {float(s[bad[0]]):.3g}): move the obstacle or the "
+                "formation")
 
 
 def memory_needed(scenario: Scenario, steps: int | None = None,
