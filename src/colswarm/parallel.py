@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import os
 import time
+import warnings
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -124,7 +125,11 @@ def dask_client(workers: int | None = None, scheduler: str | None = None) -> Ite
         # Dask sets MALLOC_TRIM_THRESHOLD_ for its workers, which also fixes glibc's
         # mmap threshold: every numpy temporary over 128 KiB is then mapped and
         # unmapped anew (page faults at every step; measured 6-40 % slower here).
-        with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
+        with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}), \
+                warnings.catch_warnings():
+            # the scheduler's HTTP server (health checks, no dashboard) moves to
+            # another port when 8787 is taken, and says so on stderr even with --quiet
+            warnings.filterwarnings("ignore", message=r"Port \d+ is already in use")
             cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1,
                                    threads_per_worker=1, processes=True,
                                    dashboard_address=None, silence_logs=40)
