@@ -553,6 +553,23 @@ def _given_video_options(args: argparse.Namespace, names: tuple[str, ...] | None
             if (names is None or k in names) and getattr(args, k, v) != v]
 
 
+def _check_resume_inputs(sc: Scenario, meta: dict, where: Path) -> None:
+    """Refuse to resume from inputs other than the run's: a formation file
+    changed since the run started (its graph hash), or another content key
+    (another colswarm numerics); a checkpoint older than these records is
+    taken as it is."""
+    from .records import RunFolderError, formation_hash, run_key
+
+    old = meta.get("formation_graph")
+    if isinstance(old, str) and formation_hash(sc) != old:
+        raise RunFolderError(f"formation.path: the formation file changed since the run started "
+                             f"({sc.formation.path}); restore it, or start the run again")
+    key = meta.get("run_key")
+    if isinstance(key, str) and run_key(sc, stability_every=meta.get("stability_every")) != key:
+        raise RunFolderError(f"{where}: made from other inputs (content key {key[:12]}; another "
+                             "colswarm version or numerics): start the run again")
+
+
 def _resolve_run_args(args: argparse.Namespace) -> tuple[Scenario, dict | None]:
     """The scenario a `colswarm run` runs (with its overrides), and the checkpoint
     state it resumes from, if any; every flag checked before anything is written."""
@@ -579,6 +596,7 @@ def _resolve_run_args(args: argparse.Namespace) -> tuple[Scenario, dict | None]:
             meta, resume_state = load_checkpoint(args.resume)
             sc = Scenario.from_dict(meta["scenario"], f"{args.resume}/checkpoint.npz")
             check_resume_state(sc, resume_state, args.resume / "checkpoint.npz")
+            _check_resume_inputs(sc, meta, args.resume / "checkpoint.npz")
         except (RunFolderError, ScenarioError) as e:
             _refuse_if_busy(args.resume)  # a run still writing there: say that instead
             raise UsageError(str(e)) from None
@@ -649,14 +667,28 @@ def _run_locked(args: argparse.Namespace, sc: Scenario, sim: object, out: Path, 
     """The run itself, in a folder this process holds the lock of: the manifest
     says "running" until the run ends, and whatever stops it (an error, a full
     disk, a second Ctrl-C) leaves the manifest saying so."""
-    from .records import CHECKPOINT_SECONDS, mark_failed, start_run, write_checkpoint, write_run
+    from .records import (
+        CHECKPOINT_SECONDS,
+        formation_hash,
+        mark_failed,
+        run_key,
+        start_run,
+        write_checkpoint,
+        write_run,
+    )
     from .simulate import Simulation
 
     assert isinstance(sim, Simulation)
     recorder = None
     stability_every = (args.every or 1) if args.stability else None
     meta = {"scenario": sc.to_dict(), "contacts": sim.contacts_mode,
-            "stability_every": stability_every}
+            "stability_every": stability_every,
+            # what --resume compares: the inputs' content key, and the graph of
+            # a formation file (which the scenario names only by its path)
+            "run_key": run_key(sc, stability_every=stability_every)}
+    graph = formation_hash(sc)
+    if graph is not None:
+        meta["formation_graph"] = graph
     start_run(out, sc, sim.laws, sim.contacts_mode, resuming=resume_state is not None)
     every = sc.run.checkpoint_every
 

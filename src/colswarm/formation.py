@@ -288,6 +288,8 @@ class Graph(Formation):
         self.spacing = float(spacing)
         self._reference = np.ascontiguousarray(reference, dtype=float).reshape(-1, 2)
         self._links = np.ascontiguousarray(links, dtype=np.int64).reshape(-1, 2)
+        #: a file's offsets as read (from head_x, center_y), for the run folder
+        self.file_offsets: np.ndarray | None = None
 
     @property
     def reference(self) -> np.ndarray:
@@ -497,4 +499,6 @@ def from_file(path: str | Path, spacing: float, head_x: float, center_y: float) 
     ref = np.empty_like(off)
     ref[:, 0] = head_x + off[:, 0]
     ref[:, 1] = center_y + off[:, 1]
-    return Graph("file", spacing, ref, links)
+    g = Graph("file", spacing, ref, links)
+    g.file_offsets = off
+    return g

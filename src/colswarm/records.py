@@ -7,6 +7,10 @@
                      float64, the obstacles' centres at each frame, only when
                      some obstacle moves (obstacles.N.velocity)
     metrics.csv      one row per step k = 0..K, columns of colswarm.metrics.COLUMNS
+    formation.npz    (shape "file" only) the formation the run used: ``offsets``
+                     (N, 2) from (head_x, center_y) and ``edges`` (H, 2), an NPZ
+                     formation file; read back instead of the scenario's path
+                     (which may have moved or changed since)
     manifest.json    the full resolved scenario, the laws, the contact mode,
                      status (complete / diverged / interrupted) and message,
                      package versions, git revision, and under "timing" the
@@ -38,7 +42,9 @@ from .laws.weights import DEFAULT_RHO_READING
 from .metrics import COLUMNS, INT_COLUMNS
 from .simulate import RunResult
 
-RESULT_FILES = ("trajectory.npz", "metrics.csv", "stability.csv")
+RESULT_FILES = ("trajectory.npz", "metrics.csv", "stability.csv", "formation.npz")
+#: the formation a run of shape "file" used, beside its trajectory
+FORMATION_FILE = "formation.npz"
 CHECKPOINT = "checkpoint.npz"
 #: the lock file of a run folder (see FolderLock)
 LOCK = ".colswarm.lock"
@@ -78,13 +84,25 @@ def run_key(scenario: Any, steps: int | None = None, record_every: int | None = 
     data["run"] = run
     payload = {"scenario": data, "stability_every": stability_every or None,
                "numerics": NUMERICS_VERSION, "colswarm": _own_version()}
-    if data["formation"].get("shape") == "file":
+    graph = formation_hash(scenario)
+    if graph is not None:
         # the formation file's content, not only its path, decides the records
-        g = scenario.graph
-        payload["formation_graph"] = hashlib.sha256(
-            g.reference.tobytes() + b"|" + g.links.tobytes()).hexdigest()
+        payload["formation_graph"] = graph
     text = json.dumps(payload, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()
+
+
+def formation_hash(scenario: Any) -> str | None:
+    """A SHA-256 of the formation graph (reference positions and links) of a
+    scenario of shape "file", None for the built-in shapes (their fields say it
+    all).  Part of the content key, the manifest and the checkpoint: a changed
+    formation file is told from the one the run used."""
+    import hashlib
+
+    if scenario.formation.shape != "file":
+        return None
+    g = scenario.graph
+    return hashlib.sha256(g.reference.tobytes() + b"|" + g.links.tobytes()).hexdigest()
 
 
 def result_key(result: RunResult) -> str:
@@ -443,6 +461,8 @@ def manifest(result: RunResult) -> dict[str, Any]:
         "stability_every": result.stability_every,
         "record_every": result.record_every,
         "n_robots": sc.n_robots,
+        # shape "file": the graph the run used (its formation.npz; read_run checks it)
+        **({"formation_graph": formation_hash(sc)} if sc.formation.shape == "file" else {}),
         "steps": result.steps_done,
         "steps_requested": result.steps_requested if result.steps_requested >= 0 else sc.run.steps,
         "frames": len(result.frame_steps),
@@ -540,18 +560,22 @@ def write_run(result: RunResult, out: Path) -> Path:
     start_run(out, result.scenario, result.laws, result.contacts_mode, resuming=True)
 
     def npz(fh: Any) -> None:
-        # like np.savez, but with fixed zip timestamps so that two runs of the
-        # same scenario give byte-identical files
-        with zipfile.ZipFile(fh, "w", zipfile.ZIP_STORED, allowZip64=True) as zf:
-            arrays = [("positions", result.positions), ("steps", result.frame_steps)]
-            if result.scenario.moving:
-                arrays.append(("obstacles", result.obstacle_positions))
-            for name, arr in arrays:
-                info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-                with zf.open(info, "w", force_zip64=True) as f:
-                    np.lib.format.write_array(f, np.ascontiguousarray(arr), allow_pickle=False)
+        arrays = [("positions", result.positions), ("steps", result.frame_steps)]
+        if result.scenario.moving:
+            arrays.append(("obstacles", result.obstacle_positions))
+        _write_npz(fh, arrays)
 
     atomic_write(out / "trajectory.npz", npz)
+    graph = result.scenario.graph if result.scenario.formation.shape == "file" else None
+    if graph is not None:
+        off = graph.file_offsets
+        if off is None:  # not read from a file: the offsets from (head_x, center_y)
+            f = result.scenario.formation
+            off = graph.reference - np.array([f.head_x, f.center_y])
+        atomic_write(out / FORMATION_FILE,
+                     lambda fh: _write_npz(fh, [("offsets", off), ("edges", graph.links)]))
+    else:
+        (out / FORMATION_FILE).unlink(missing_ok=True)
     atomic_write(out / "metrics.csv", lambda fh: fh.write(metrics_csv(result)), "w")
     if result.stability is not None:
         atomic_write(out / "stability.csv", lambda fh: fh.write(stability_csv(result)), "w")
@@ -562,6 +586,16 @@ def write_run(result: RunResult, out: Path) -> Path:
     if result.status == "complete":
         (out / CHECKPOINT).unlink(missing_ok=True)  # nothing left to resume
     return out
+
+
+def _write_npz(fh: Any, arrays: list[tuple[str, Any]]) -> None:
+    """Like np.savez, but with fixed zip timestamps so that two runs of the
+    same scenario give byte-identical files."""
+    with zipfile.ZipFile(fh, "w", zipfile.ZIP_STORED, allowZip64=True) as zf:
+        for name, arr in arrays:
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            with zf.open(info, "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.ascontiguousarray(arr), allow_pickle=False)
 
 
 def start_run(out: Path, sc: Any, laws: Any, contacts: str, resuming: bool = False) -> None:
@@ -724,6 +758,46 @@ def read_run(folder: Path) -> dict[str, Any]:
     return out
 
 
+def run_scenario(folder: Path, man: dict[str, Any], robots: int | None = None) -> Any:
+    """The Scenario of a run folder's manifest ``man``, with the formation the
+    run used: for shape "file" the folder's formation.npz (not the scenario's
+    path, which may have moved or changed since; the scenario still names
+    that path).  A folder without one (written before it was kept) reads the
+    path, and RunFolderError says so if that graph is not the run's (its
+    hash, or its number of robots against the trajectory's ``robots``).
+    ScenarioError for a manifest whose scenario is not valid."""
+    import copy
+    import dataclasses
+
+    from .config import Scenario
+
+    folder = Path(folder)
+    where = f"{folder}/manifest.json"
+    data = man["scenario"]
+    form = data.get("formation") if isinstance(data, dict) else None
+    stored = folder / FORMATION_FILE
+    if isinstance(form, dict) and form.get("shape") == "file" and stored.is_file():
+        local = copy.deepcopy(data)
+        local["formation"]["path"] = str(stored.resolve())
+        sc_local = Scenario.from_dict(local, f"{folder}/{FORMATION_FILE}")
+        sc = dataclasses.replace(sc_local, formation=dataclasses.replace(
+            sc_local.formation, path=str(form.get("path", ""))))
+        sc.__dict__["graph"] = sc_local.graph  # Scenario.graph is a cached_property
+    else:
+        sc = Scenario.from_dict(data, where)
+    recorded = man.get("formation_graph")
+    if isinstance(recorded, str) and formation_hash(sc) != recorded:
+        raise RunFolderError(f"{where}: formation.path: {sc.formation.path} is not the formation "
+                             f"file the run used (it changed since, and the folder has no "
+                             f"{FORMATION_FILE})")
+    if robots is not None and sc.n_robots != robots:
+        raise RunFolderError(f"{where}: its formation has {sc.n_robots} robots but the run's "
+                             f"trajectory.npz {robots}" + (
+                                 f" (formation.path {sc.formation.path} changed since the run)"
+                                 if sc.formation.shape == "file" else ""))
+    return sc
+
+
 def load_run(folder: Path) -> RunResult:
     """Read a run folder back as the RunResult that wrote it.
 
@@ -761,7 +835,6 @@ def load_run(folder: Path) -> RunResult:
     >>> back.stability["step"].tolist(), back.laws.label == r.laws.label
     ([0.0, 2.0, 4.0], True)
     """
-    from .config import Scenario
     from .stability import STABILITY_COLUMNS
     from .tables import Table
 
@@ -770,8 +843,10 @@ def load_run(folder: Path) -> RunResult:
     man = raw["manifest"]
     where = f"{folder}/manifest.json"
     try:
-        sc = Scenario.from_dict(man["scenario"], where)
+        sc = run_scenario(folder, man, raw["positions"].shape[1])
         laws = sc.laws(man.get("pattern"))
+    except RunFolderError:
+        raise
     except (KeyError, TypeError, ValueError) as e:
         raise RunFolderError(f"{where}: its scenario cannot be read ({e})") from None
     metrics = Table(np.column_stack([raw["metrics"][c] for c in COLUMNS]), COLUMNS)

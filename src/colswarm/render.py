@@ -903,14 +903,13 @@ def render_still(run_dir: Path, out: Path, options: VideoOptions, at: int | None
     """Render one frame of a saved run (the recorded frame at or before step
     ``at``; default the last), with the trails up to it, as a PNG.  When
     ``stop()`` says so (a signal), RenderInterrupted before anything is written."""
-    from .config import Scenario
-    from .records import atomic_write, read_run
+    from .records import atomic_write, read_run, run_scenario
 
     out = Path(out)
     if out.suffix.lower() != ".png":
         raise RenderError(f"-o {out}: a still frame must be a .png file")
     run = read_run(run_dir)
-    sc = Scenario.from_dict(run["manifest"]["scenario"], f"{run_dir}/manifest.json")
+    sc = run_scenario(run_dir, run["manifest"], run["positions"].shape[1])
     steps, positions = run["steps"], run["positions"]
     last = len(steps) - 1 if at is None else int(np.searchsorted(steps, at, side="right")) - 1
     if last < 0:
@@ -937,11 +936,10 @@ def render_run(run_dir: Path, out: Path, options: VideoOptions, progress: bool =
     RenderInterrupted raised, nothing written."""
     from tqdm import tqdm
 
-    from .config import Scenario
-    from .records import read_run
+    from .records import read_run, run_scenario
 
     run = read_run(run_dir)
-    sc = Scenario.from_dict(run["manifest"]["scenario"], f"{run_dir}/manifest.json")
+    sc = run_scenario(run_dir, run["manifest"], run["positions"].shape[1])
     label = run["manifest"]["pattern_label"]
     positions = run["positions"]
     window = options.window or (None if options.follow else

@@ -138,11 +138,11 @@ class ReplaySource:
     live = False
 
     def __init__(self, folder: Path):
-        from .records import read_run
+        from .records import read_run, run_scenario
 
         run = read_run(folder)
         self.folder = Path(folder)
-        self.scenario = Scenario.from_dict(run["manifest"]["scenario"], f"{folder}/manifest.json")
+        self.scenario = run_scenario(folder, run["manifest"], run["positions"].shape[1])
         self.label = str(run["manifest"]["pattern_label"])
         self.frames = run["positions"]
         self.steps = run["steps"].astype(int)

@@ -1,0 +1,118 @@
+"""Formation graphs, the review's findings (issue #17): a formation file that
+changed under a run (resume, read-back), formation files that gave tracebacks,
+relative paths, the value of a shape field at its default in sweeps and plots."""
+
+from __future__ import annotations
+
+import itertools
+import json
+
+import numpy as np
+import pytest
+
+from colswarm.cli import main
+from colswarm.records import load_run
+from colswarm.simulate import Simulation
+
+from .test_graphs import FILE_SCENARIO, SQUARE, write_csv
+
+SQUARE_EDGES = [(0, 1), (0, 2), (1, 3), (2, 3)]
+MOVED = [(0.0, 0.0), (0.0, -1.5), (-1.0, 0.0), (-1.0, -1.0)]
+
+
+def file_scenario(tmp_path, offsets=SQUARE, edges=SQUARE_EDGES, name="f.csv", steps=5):
+    f = tmp_path / name
+    write_csv(f, offsets, edges)
+    s = tmp_path / "s.toml"
+    s.write_text(FILE_SCENARIO.format(path=name).replace("steps = 5", f"steps = {steps}"))
+    return s, f
+
+
+def one_error_line(capsys):
+    err = capsys.readouterr().err.strip()
+    assert "Traceback" not in err and len(err.splitlines()) == 1, err
+    return err
+
+
+# ------------------------------------------------- 1: resume after a change
+def test_resume_refuses_a_formation_file_changed_since_the_run_started(tmp_path, monkeypatch,
+                                                                      capsys):
+    """A run of a formation file stopped after its first checkpoints, the
+    file changed, then --resume: refused (exit 2, one line naming
+    formation.path), the folder left as it was (no hybrid 'complete' run made
+    half of the old file, half of the new).  Unchanged, the resume runs."""
+    s, f = file_scenario(tmp_path, steps=30)
+    out = tmp_path / "run"
+    run = Simulation.run
+
+    def cut(self, *a, **kw):
+        calls = itertools.count()
+        kw["stop"] = lambda: next(calls) >= 12
+        return run(self, *a, **kw)
+
+    monkeypatch.setattr(Simulation, "run", cut)
+    main(["run", str(s), "--out", str(out), "--checkpoint-every", "4", "--quiet"])
+    monkeypatch.setattr(Simulation, "run", run)
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["status"] == "interrupted" and (out / "checkpoint.npz").is_file()
+    capsys.readouterr()
+    write_csv(f, MOVED, SQUARE_EDGES)
+    assert main(["run", "--resume", str(out), "--quiet"]) == 2
+    err = one_error_line(capsys)
+    assert "formation.path" in err and "changed since the run started" in err, err
+    assert json.loads((out / "manifest.json").read_text())["status"] == "interrupted"
+    write_csv(f, SQUARE, SQUARE_EDGES)
+    assert main(["run", "--resume", str(out), "--quiet"]) == 0
+    assert load_run(out).status == "complete"
+
+
+# --------------------------------------------- 2: reading back a file's run
+def test_a_finished_run_reads_back_the_formation_it_used(tmp_path):
+    """A 4-robot run of a formation file; then the file is rewritten with 3
+    or 6 robots, or deleted: load_run (plot, render, view) gives the run's own
+    4-robot graph (kept in the folder's formation.npz), the scenario still
+    naming the path, and the same content key as the run's manifest."""
+    from colswarm.records import result_key
+    from colswarm.viewer import ReplaySource
+
+    s, f = file_scenario(tmp_path)
+    out = tmp_path / "run"
+    assert main(["run", str(s), "--out", str(out), "--quiet"]) == 0
+    key = json.loads((out / "manifest.json").read_text())["run_key"]
+    ref = load_run(out).scenario.graph.reference.copy()
+    for rows in ([(0.0, 0.0), (0.0, -1.0), (-1.0, 0.0)],
+                 SQUARE + [(-2.0, 0.0), (-2.0, -1.0)]):
+        write_csv(f, rows, [(i, i + 1) for i in range(len(rows) - 1)])
+        back = load_run(out)
+        assert back.scenario.n_robots == 4 and back.scenario.formation.path == str(f.resolve())
+        np.testing.assert_array_equal(back.scenario.graph.reference, ref)
+        assert result_key(back) == key
+        assert ReplaySource(out).scenario.n_robots == 4
+    f.unlink()
+    assert load_run(out).scenario.graph.links.tolist() == [list(e) for e in SQUARE_EDGES]
+    assert main(["plot", str(out), "--out", str(tmp_path / "png")]) == 0
+
+
+def test_an_older_run_folder_refuses_a_changed_formation_file(tmp_path, capsys):
+    """A run folder without formation.npz (as written before it was kept):
+    a file changed to another graph or another number of robots is refused,
+    one line, not drawn with wrong counts (render's IndexError)."""
+    from colswarm.records import RunFolderError
+
+    s, f = file_scenario(tmp_path)
+    out = tmp_path / "run"
+    assert main(["run", str(s), "--out", str(out), "--quiet"]) == 0
+    (out / "formation.npz").unlink()
+    assert load_run(out).scenario.n_robots == 4
+    write_csv(f, MOVED, SQUARE_EDGES)
+    with pytest.raises(RunFolderError, match="not the formation file the run used"):
+        load_run(out)
+    man = json.loads((out / "manifest.json").read_text())
+    del man["formation_graph"]  # older still: only the count can be checked
+    (out / "manifest.json").write_text(json.dumps(man))
+    write_csv(f, SQUARE + [(-2.0, 0.0), (-2.0, -1.0)], SQUARE_EDGES + [(2, 4), (4, 5)])
+    with pytest.raises(RunFolderError, match="6 robots but the run's trajectory.npz 4"):
+        load_run(out)
+    capsys.readouterr()
+    assert main(["render", str(out), "-o", str(tmp_path / "a.png")]) == 2
+    assert "6 robots" in one_error_line(capsys)
