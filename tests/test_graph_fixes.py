@@ -116,3 +116,76 @@ def test_an_older_run_folder_refuses_a_changed_formation_file(tmp_path, capsys):
     capsys.readouterr()
     assert main(["render", str(out), "-o", str(tmp_path / "a.png")]) == 2
     assert "6 robots" in one_error_line(capsys)
+
+
+# ------------------------------------- 3, 4, 5, 9: formation files' messages
+def _npz(f, offsets, edges):
+    np.savez(f, offsets=np.asarray(offsets, dtype=float), edges=np.asarray(edges))
+
+
+@pytest.mark.parametrize("make, needles", [
+    # 3: the NPZ reader checks finiteness as the CSV reader does
+    (lambda f: _npz(f.with_suffix(".npz"), [(0.0, 0.0), (np.nan, 1.0)], [(0, 1)]),
+     ["formation.path", "robot 1 must be finite"]),
+    (lambda f: _npz(f.with_suffix(".npz"), [(0.0, 0.0), (np.inf, 1.0)], [(0, 1)]),
+     ["formation.path", "robot 1 must be finite"]),
+    # 3: a far offset of a file names its path, not head_x
+    (lambda f: write_csv(f, [(0.0, 0.0), (-2e7, 0.0)], [(0, 1)]),
+     ["formation.path", "+-1e+07"]),
+    # 4: an edge index beyond int64
+    (lambda f: f.write_text(f"robot,0,0\nrobot,0,-1\nedge,0,{2**63}\n"),
+     ["formation.path", "line 3", "does not exist"]),
+    (lambda f: _npz(f.with_suffix(".npz"), [(0.0, 0.0), (0.0, -1.0)],
+                    np.array([[0, 2**63 + 5]], dtype=np.uint64)),
+     ["formation.path", "does not exist"]),
+    # 5: a .npy array named .npz; 9: not a zip at all (not numpy's allow_pickle hint)
+    (lambda f: np.save(f.with_suffix(".npz.npy"), np.zeros((2, 2))) or
+     f.with_suffix(".npz.npy").rename(f.with_suffix(".npz")),
+     ["formation.path", "not an NPZ (zip) archive", ".npy"]),
+    (lambda f: f.with_suffix(".npz").write_text("robot,0,0\n"),
+     ["formation.path", "not an NPZ (zip) archive"]),
+    # 9: not a regular file
+    (lambda f: f.with_suffix(".npz").symlink_to("/dev/zero"),
+     ["formation.path", "not a regular file"]),
+])
+def test_formation_files_that_gave_tracebacks_are_one_line_errors(tmp_path, capsys, make,
+                                                                  needles):
+    f = tmp_path / "form.csv"
+    make(f)
+    name = "form.npz" if f.with_suffix(".npz").exists() or f.with_suffix(".npz").is_symlink() \
+        else "form.csv"
+    (tmp_path / "s.toml").write_text(FILE_SCENARIO.format(path=name))
+    out = tmp_path / "run"
+    assert main(["run", str(tmp_path / "s.toml"), "--out", str(out), "--quiet"]) == 2
+    err = one_error_line(capsys)
+    for n in needles:
+        assert n in err, err
+    assert "allow_pickle" not in err
+    assert not out.exists()
+
+
+def test_a_fifo_and_a_huge_file_are_refused_before_reading(tmp_path, monkeypatch):
+    """A FIFO (which would block the read for ever) and a file above the size
+    limit are refused from their stat, not read."""
+    import os
+
+    from colswarm import formation
+
+    os.mkfifo(tmp_path / "f.csv")
+    with pytest.raises(formation.FormationError, match="not a regular file"):
+        formation.read_formation_file(tmp_path / "f.csv")
+    write_csv(tmp_path / "g.csv", SQUARE, SQUARE_EDGES)
+    monkeypatch.setattr(formation, "MAX_FILE_BYTES", 20)
+    with pytest.raises(formation.FormationError, match="more than a formation file may hold"):
+        formation.read_formation_file(tmp_path / "g.csv")
+
+
+def test_a_csv_with_a_byte_order_mark_is_read(tmp_path):
+    """A UTF-8 CSV saved by a spreadsheet starts with a BOM: the same formation."""
+    from colswarm.formation import read_formation_file
+
+    write_csv(tmp_path / "a.csv", SQUARE, SQUARE_EDGES)
+    (tmp_path / "b.csv").write_bytes(b"\xef\xbb\xbf" + (tmp_path / "a.csv").read_bytes())
+    for got, want in zip(read_formation_file(tmp_path / "b.csv"),
+                         read_formation_file(tmp_path / "a.csv")):
+        np.testing.assert_array_equal(got, want)

@@ -995,8 +995,13 @@ def _check_graph_extent(sc: Scenario) -> None:
     margin = 10.0 * f.jitter
     reach = float(np.abs(q).max()) + margin
     if reach > MAX_COORD:
-        raise ScenarioError(f"formation.head_x: the {f.shape} formation reaches |coordinate| "
-                            f"{reach:.4g} (with 10 x jitter), which must stay within +-{MAX_COORD:g}")
+        # a file whose offsets (not its place) reach that far names its path
+        spread = float(np.abs(q - np.array([f.head_x, f.center_y])).max())
+        field = "path" if f.shape == "file" and spread >= max(abs(f.head_x), abs(f.center_y)) \
+            else "head_x"
+        raise ScenarioError(f"formation.{field}: the {f.shape} formation reaches |coordinate| "
+                            f"{reach:.4g} (from head_x, center_y, with 10 x jitter), which must "
+                            f"stay within +-{MAX_COORD:g}")
     if reach > sc.coord_limit:
         raise ScenarioError(f"formation.spacing: the {f.shape} formation reaches |coordinate| "
                             f"{reach:.3g}, but the engine's spatial-hash cell is max(4 robot.radius,"

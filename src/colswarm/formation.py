@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import io
 import math
+import stat
 import zipfile
 from dataclasses import dataclass
 from functools import cached_property
@@ -359,6 +360,10 @@ def line(count: int, angle: float, spacing: float, head_x: float, center_y: floa
 
 #: the most robots a formation file may hold (config.MAX_ROBOTS checks the total)
 MAX_FILE_ROBOTS = 1_000_000
+#: the largest formation file read (checked before reading: /dev/zero, a FIFO)
+MAX_FILE_BYTES = 256 * 2**20
+#: edge indices beyond this name no robot (and would not fit int64 arithmetic)
+MAX_INDEX = 2**40
 
 
 def read_formation_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
@@ -374,7 +379,19 @@ def read_formation_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     name = "formation.path"
     path = Path(path)
     try:
-        raw = path.read_bytes()
+        st = path.stat()  # before opening: a FIFO would block, /dev/zero never end
+        if stat.S_ISDIR(st.st_mode):
+            raise IsADirectoryError
+        if not stat.S_ISREG(st.st_mode):
+            raise FormationError(name, f"{path}: not a regular file (a device, FIFO or socket); "
+                                 "a formation file is a CSV or NPZ file")
+        if st.st_size > MAX_FILE_BYTES:
+            raise FormationError(name, f"{path}: {st.st_size} bytes, more than a formation file "
+                                 f"may hold ({MAX_FILE_BYTES} bytes)")
+        with open(path, "rb") as fh:
+            raw = fh.read(MAX_FILE_BYTES + 1)
+        if len(raw) > MAX_FILE_BYTES:
+            raise FormationError(name, f"{path}: more than {MAX_FILE_BYTES} bytes")
     except FileNotFoundError:
         raise FormationError(name, f"{path}: no such formation file") from None
     except IsADirectoryError:
@@ -382,6 +399,11 @@ def read_formation_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     except OSError as e:
         raise FormationError(name, f"{path}: cannot be read ({e.strerror or e})") from None
     if path.suffix.lower() == ".npz":
+        if not raw.startswith((b"PK\x03\x04", b"PK\x05\x06")):
+            what = " (it is a .npy array: save offsets and edges with numpy.savez)" \
+                if raw.startswith(b"\x93NUMPY") else ""
+            raise FormationError(name, f"{path}: not an NPZ (zip) archive{what}; an NPZ formation "
+                                 "file holds the arrays 'offsets' (N, 2) and 'edges' (H, 2)")
         try:
             with np.load(io.BytesIO(raw), allow_pickle=False) as z:
                 missing = [k for k in ("offsets", "edges") if k not in z.files]
@@ -403,12 +425,24 @@ def read_formation_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         if edges.ndim != 2 or edges.shape[1] != 2 or not np.issubdtype(edges.dtype, np.integer):
             raise FormationError(name, f"{path}: 'edges' must be an (H, 2) array of integers, "
                                  f"got shape {edges.shape} of {edges.dtype}")
-        return off.astype(float), edges.astype(np.int64)
+        off = off.astype(float)
+        bad = np.nonzero(~np.isfinite(off).all(axis=1))[0]
+        if len(bad):
+            raise FormationError(name, f"{path}: the offset of robot {int(bad[0])} must be finite, "
+                                 f"got {off[bad[0]].tolist()}")
+        if len(off) > MAX_FILE_ROBOTS:
+            raise FormationError(name, f"{path}: more than {MAX_FILE_ROBOTS} robots")
+        if edges.size and (edges.max() > MAX_INDEX or edges.min() < -MAX_INDEX):
+            k = int(np.argmax(np.any((edges > MAX_INDEX) | (edges < -MAX_INDEX), axis=1)))
+            raise FormationError(name, f"{path}: edge {k} {edges[k].tolist()} names a robot that "
+                                 f"does not exist (robots are 0 .. {len(off) - 1})")
+        return off, edges.astype(np.int64)
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as e:
         raise FormationError(name, f"{path}: not a text (UTF-8) file: byte {e.start}; a formation "
                              "file is CSV (robot,x,y and edge,i,j lines) or .npz") from None
+    text = text.removeprefix("\ufeff")  # a byte-order mark (spreadsheets write one)
     robots: list[tuple[float, float]] = []
     links: list[tuple[int, int]] = []
     for no, row in enumerate(text.splitlines(), 1):
@@ -430,10 +464,14 @@ def read_formation_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
                 raise FormationError(name, f"{path}: more than {MAX_FILE_ROBOTS} robots")
         elif len(cells) == 3 and cells[0] == "edge":
             try:
-                links.append((int(cells[1]), int(cells[2])))
+                i, j = int(cells[1]), int(cells[2])
             except ValueError:
                 raise FormationError(name, f"{where}: 'edge,i,j' needs two robot indices "
                                      f"(integers), got {row[:60]!r}") from None
+            if max(abs(i), abs(j)) > MAX_INDEX:
+                raise FormationError(name, f"{where}: edge ({i}, {j}) names a robot that does not "
+                                     f"exist (at most {MAX_FILE_ROBOTS} robots)")
+            links.append((i, j))
         else:
             raise FormationError(name, f"{where}: expected 'robot,x,y' or 'edge,i,j', got "
                                  f"{row[:60]!r}")
