@@ -189,3 +189,42 @@ def test_a_csv_with_a_byte_order_mark_is_read(tmp_path):
     for got, want in zip(read_formation_file(tmp_path / "b.csv"),
                          read_formation_file(tmp_path / "a.csv")):
         np.testing.assert_array_equal(got, want)
+
+
+# -------------------------------------------------- 6: relative paths
+def test_a_relative_formation_path_resolves_from_the_file_that_set_it(tmp_path, monkeypatch):
+    """scenario file: its folder; --set / with_overrides: the current folder;
+    from_dict(data, source): source's folder (or base); a sweep case: the
+    sweep file's folder.  Always held (and recorded) absolute, so that plot,
+    render and load_run work from any folder."""
+    from colswarm.config import Scenario
+    from colswarm.sweep import load_sweep
+
+    (tmp_path / "forms").mkdir()
+    (tmp_path / "elsewhere").mkdir()
+    s, f = file_scenario(tmp_path / "forms", name="f.csv")
+    want = str(f.resolve())
+    monkeypatch.chdir(tmp_path / "elsewhere")
+    data = {"formation": {"shape": "file", "path": "f.csv", "head_x": 0.0, "center_y": 0.0},
+            "target": {"xg": 60.0}}
+    assert Scenario.from_dict(data, str(s)).formation.path == want
+    assert Scenario.from_dict(data, base=tmp_path / "forms").formation.path == want
+    grid = Scenario.from_dict({"target": {"xg": 60.0}, "formation": {"head_x": 0.0,
+                                                                     "center_y": 0.0}})
+    monkeypatch.chdir(tmp_path / "forms")
+    sc = grid.with_overrides({"formation.shape": "file", "formation.path": "f.csv"})
+    assert sc.formation.path == want
+    out = tmp_path / "run"
+    assert main(["run", "s.toml", "--set", 'formation.path="./f.csv"', "--out", str(out),
+                 "--quiet"]) == 0
+    assert json.loads((out / "manifest.json").read_text())["scenario"]["formation"]["path"] \
+        == want
+    sweep = tmp_path / "forms" / "sw.toml"
+    sweep.write_text(f'base = "s.toml"\n[axes]\n"formation.path" = ["f.csv", "g.csv"]\n')
+    write_csv(tmp_path / "forms" / "g.csv", MOVED, SQUARE_EDGES)
+    monkeypatch.chdir(tmp_path / "elsewhere")
+    cases = load_sweep(sweep).cases
+    assert [c.scenario["formation"]["path"] for c in cases] == [want, str(
+        (tmp_path / "forms" / "g.csv").resolve())]
+    monkeypatch.chdir(tmp_path)
+    assert load_run(out).scenario.formation.path == want

@@ -699,7 +699,8 @@ class Scenario:
         return f"obstacles.{i}.{name}"
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any], source: str = "scenario") -> Scenario:
+    def from_dict(cls, data: dict[str, Any], source: str = "scenario",
+                  base: str | Path | None = None) -> Scenario:
         """Build and validate a scenario from plain data (a parsed TOML file, ``to_dict``).
 
         Parameters
@@ -709,6 +710,11 @@ class Scenario:
             defaults.
         source : str
             What to name in an error message (a file name).
+        base : path, optional
+            The folder a relative ``formation.path`` is taken from: default
+            the folder of ``source`` if that names a file, else the current
+            folder.  The scenario holds it absolute (so a run's manifest
+            names it from anywhere).
 
         Returns
         -------
@@ -731,12 +737,15 @@ class Scenario:
         ...
         colswarm.config.ScenarioError: mine.toml: formation.ranks: must be an integer >= 1...
         """
+        if base is None:
+            base = Path(source).parent if Path(source).is_file() else Path.cwd()
         try:
-            return _build(data)
+            return _build(_absolute_formation_path(data, Path(base)))
         except ScenarioError as e:
             raise ScenarioError(f"{source}: {e}") from None
 
-    def with_overrides(self, overrides: dict[str, Any], source: str = "override") -> Scenario:
+    def with_overrides(self, overrides: dict[str, Any], source: str = "override",
+                       base: str | Path | None = None) -> Scenario:
         """A copy with fields replaced by dotted name, validated like a file.
 
         Parameters
@@ -748,6 +757,9 @@ class Scenario:
             ``"pi/3"``).
         source : str
             What to name in an error message.
+        base : path, optional
+            The folder a relative ``formation.path`` among the overrides is
+            taken from (default: the current folder); held absolute.
 
         Returns
         -------
@@ -777,7 +789,7 @@ class Scenario:
             data.setdefault(key, _section_dict(getattr(self, key)))
         for key, value in overrides.items():
             _set_dotted(data, key, value, source)
-        return Scenario.from_dict(data, source)
+        return Scenario.from_dict(data, source, Path.cwd() if base is None else base)
 
     def with_pattern(self, pattern: str) -> Scenario:
         """A copy running pattern ``pattern``: ``with_overrides({"control.pattern": pattern})``.
@@ -880,6 +892,16 @@ class Scenario:
                         f"sigma_o + ky R / (r (D + r + R)) - theta_s = {w:.4g}; raise sigma_o or "
                         f"lower control.theta_s"
                     )
+
+
+def _absolute_formation_path(data: Any, base: Path) -> Any:
+    """``data`` with a relative formation.path taken from ``base`` (a copy;
+    anything else, even a malformed table, as it is for _build to judge)."""
+    form = data.get("formation") if isinstance(data, dict) else None
+    path = form.get("path") if isinstance(form, dict) else None
+    if not isinstance(path, str) or not path or Path(path).is_absolute():
+        return data
+    return {**data, "formation": {**form, "path": str((base / path).resolve())}}
 
 
 def _section_dict(obj: Any) -> dict[str, Any]:
@@ -1248,13 +1270,9 @@ def load_scenario(path: str | Path) -> Scenario:
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"{path}: not valid TOML ({e})") from None
     data.setdefault("name", path.stem)
-    form = data.get("formation")
-    if isinstance(form, dict) and isinstance(form.get("path"), str) and form["path"] \
-            and not Path(form["path"]).is_absolute():
-        # a formation file is found beside the scenario file (an absolute path,
-        # so that the run's manifest names it from anywhere)
-        form["path"] = str((path.parent / form["path"]).resolve())
-    return Scenario.from_dict(data, str(path))
+    # a formation file is found beside the scenario file (an absolute path,
+    # so that the run's manifest names it from anywhere)
+    return Scenario.from_dict(data, str(path), path.parent)
 
 
 def schema_markdown() -> str:

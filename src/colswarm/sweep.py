@@ -386,7 +386,8 @@ def load_sweep(path: Path) -> Sweep:
     overrides = data.get("overrides", {})
     if not isinstance(overrides, dict):
         raise ScenarioError(f"{where}: overrides: must be a table of dotted fields")
-    base = base.with_overrides(overrides, source=f"{where}: overrides")
+    # a relative formation.path of the sweep file is taken from its folder
+    base = base.with_overrides(overrides, source=f"{where}: overrides", base=path.parent)
     axes, listed = data.get("axes"), data.get("cases")
     if axes is not None and listed is not None:
         raise ScenarioError(f"{where}: give [axes] or [[cases]], not both")
@@ -429,7 +430,9 @@ def load_sweep(path: Path) -> Sweep:
                     names.append(k)
             for p in patterns:
                 try:
-                    sc = base.with_overrides({**params, "control.pattern": p}, source=where)
+                    sc = base.with_overrides({**params, "control.pattern": p},
+                                             source=f"{where}: case {_case_id(p, params)}",
+                                             base=path.parent)
                 except ScenarioError as e:
                     raise ScenarioError(str(e)) from None
                 cases.append(SweepCase(_case_id(p, params), p, params, sc.to_dict()))
