@@ -228,3 +228,43 @@ def test_a_relative_formation_path_resolves_from_the_file_that_set_it(tmp_path, 
         (tmp_path / "forms" / "g.csv").resolve())]
     monkeypatch.chdir(tmp_path)
     assert load_run(out).scenario.formation.path == want
+
+
+# ------------------------------------- 7: shape fields at their defaults
+def test_sweeps_show_the_value_a_case_used_at_a_fields_default(tmp_path):
+    """A sweep over formation.half_angle [30, 45, 60] of a wedge and one over
+    formation.shape [wedge, grid]: results.csv / summary.md take the value of
+    each case (45, grid), not a blank (to_dict leaves defaults out)."""
+    from colswarm.sweep import _dotted, load_sweep
+
+    base = tmp_path / "w.toml"
+    base.write_text('[formation]\nshape = "wedge"\nranks = 4\nhead_x = 0.0\ncenter_y = 0.0\n'
+                    '[target]\nxg = 60.0\n[run]\nsteps = 3\n')
+    (tmp_path / "a.toml").write_text('base = "w.toml"\npatterns = ["e"]\n'
+                                     '[axes]\n"formation.half_angle" = [30.0, 45.0, 60.0]\n')
+    sw = load_sweep(tmp_path / "a.toml")
+    assert [_dotted(c.scenario, "formation.half_angle") for c in sw.cases] == [30.0, 45.0, 60.0]
+    (tmp_path / "b.toml").write_text('base = "w.toml"\npatterns = ["e"]\n'
+                                     '[axes]\n"formation.shape" = ["wedge", "grid"]\n')
+    sw = load_sweep(tmp_path / "b.toml")
+    assert [_dotted(c.scenario, "formation.shape") for c in sw.cases] == ["wedge", "grid"]
+    assert _dotted(sw.cases[0].scenario, "noise.seed") == 0          # an optional section
+    assert _dotted(sw.cases[0].scenario, "obstacles.3.ko") == ""     # no such obstacle
+
+
+def test_plot_labels_give_the_value_a_run_used_and_skip_fields_its_shape_ignores():
+    """plot --overlay of wedges at 30 and 45 degrees: 'half_angle = 45', not
+    None; a wedge against a grid: the shape, without the grid's files for the
+    wedge."""
+    from colswarm.plots import run_labels
+
+    from .test_graphs import shape_scenario
+
+    runs = [Simulation(shape_scenario("wedge", ranks=4, half_angle=h)).run(steps=2)
+            for h in (30.0, 45.0)]
+    labels = run_labels(runs)
+    assert labels[1].endswith("formation.half_angle = 45"), labels
+    grid = Simulation(shape_scenario("grid", ranks=3, files=3)).run(steps=2)
+    labels = run_labels([grid, runs[0]])
+    assert "formation.shape = grid" in labels[0] and "formation.shape = wedge" in labels[1]
+    assert "files" not in labels[1] and "half_angle" not in labels[0], labels

@@ -163,6 +163,21 @@ def _params(r: RunResult) -> dict[str, Any]:
     d.pop("description", None)
     obstacles = d.pop("obstacles")
     flat = _flat(d)
+    # the formation fields its shape uses, at their defaults too (to_dict leaves
+    # those out); not the fields it ignores (a wedge's files)
+    from dataclasses import fields
+
+    from .config import SHAPE_FIELDS
+
+    f = r.scenario.formation
+    used = set(SHAPE_FIELDS[f.shape])
+    for x in fields(f):
+        key = f"formation.{x.name}"
+        if x.name in ("ranks", "files", "half_angle", "angle", "count", "path") \
+                and x.name not in used:
+            flat.pop(key, None)
+        else:
+            flat[key] = getattr(f, x.name)
     flat.pop("run.checkpoint_every", None)
     flat["control.pattern"] = r.laws.label
     flat["run.contacts"] = r.contacts_mode
@@ -198,7 +213,7 @@ def run_labels(runs: Sequence[RunResult], labels: Sequence[str] | None = None) -
     for r in runs:
         p = _params(r)
         parts = [f"{SHORT.get(k, k.split('.', 1)[-1] if k.startswith('control.') else k)} = "
-                 f"{_show(p.get(k))}" for k in diff]
+                 f"{_show(p[k])}" for k in diff if k in p]  # not a field its shape ignores
         out.append(", ".join([r.laws.label] + parts))
     if len(set(out)) < len(out):  # identical runs (the same folder twice): number them
         out = [f"{lab} [{i + 1}]" for i, lab in enumerate(out)]

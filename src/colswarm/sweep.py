@@ -301,9 +301,31 @@ def _dotted(data: dict[str, Any], key: str) -> Any:
         for part in key.split("."):
             node = node[int(part)] if isinstance(node, list) else node[part]
     except (KeyError, IndexError, ValueError, TypeError):
-        # a field another case has (a listed case that replaced the obstacle list)
-        return ""
+        # a field to_dict leaves out at its default (formation.shape = "grid",
+        # formation.half_angle = 45): the value the case used; else a field
+        # another case has (a listed case that replaced the obstacle list)
+        return _default(data, key)
     return node
+
+
+def _default(data: dict[str, Any], key: str) -> Any:
+    """The default of the dataclass field at dotted ``key`` (a section's field,
+    or a field of an obstacle the case has), "" for anything else."""
+    from dataclasses import MISSING, fields
+
+    from .config import _SECTIONS, ObstacleConfig
+
+    parts = key.split(".")
+    cls: Any = None
+    if len(parts) == 2 and parts[0] in _SECTIONS:
+        cls = _SECTIONS[parts[0]]
+    elif len(parts) == 3 and parts[0] == "obstacles" and parts[1].isdecimal() \
+            and int(parts[1]) < len(data.get("obstacles", [])):
+        cls = ObstacleConfig
+    for f in fields(cls) if cls is not None else ():
+        if f.name == parts[-1] and f.default is not MISSING:
+            return list(f.default) if isinstance(f.default, tuple) else f.default
+    return ""
 
 
 def _case_id(pattern: str, params: dict[str, Any]) -> str:
