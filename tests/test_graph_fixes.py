@@ -268,3 +268,91 @@ def test_plot_labels_give_the_value_a_run_used_and_skip_fields_its_shape_ignores
     labels = run_labels([grid, runs[0]])
     assert "formation.shape = grid" in labels[0] and "formation.shape = wedge" in labels[1]
     assert "files" not in labels[1] and "half_angle" not in labels[0], labels
+
+
+# ---------------------------------------- 10, 11, 12: fields and degenerate shapes
+WEDGE_FILE = ('[formation]\nshape = "wedge"\nranks = 4\nhead_x = 0.0\ncenter_y = 0.0\n{extra}'
+              '[target]\nxg = 60.0\n[run]\nsteps = 3\n')
+
+
+@pytest.mark.parametrize("how", ["file", "set-default", "set-other"])
+def test_a_field_the_shape_ignores_is_refused_when_given(tmp_path, capsys, how):
+    """formation.files given for a wedge (in the file at its default, or by
+    --set) is refused, one line naming it; it was ignored, yet changed the
+    content key."""
+    s = tmp_path / "w.toml"
+    s.write_text(WEDGE_FILE.format(extra="files = 100\n" if how == "file" else ""))
+    extra = [] if how == "file" else ["--set", "formation.files=" +
+                                      ("100" if how == "set-default" else "3")]
+    out = tmp_path / "run"
+    assert main(["run", str(s), "--out", str(out), "--quiet", *extra]) == 2
+    err = one_error_line(capsys)
+    assert "formation.files: only for shape 'grid' or 'hex', but shape is 'wedge'" in err, err
+    assert not out.exists()
+
+
+def test_a_sweep_case_that_is_not_a_scenario_is_named(tmp_path):
+    """A base wedge with half_angle = 30 swept over formation.shape [wedge,
+    grid]: the error names the grid case (the whole sweep is refused)."""
+    from colswarm.config import ScenarioError
+    from colswarm.sweep import load_sweep
+
+    (tmp_path / "w.toml").write_text(WEDGE_FILE.format(extra="half_angle = 30.0\n"))
+    (tmp_path / "sw.toml").write_text('base = "w.toml"\npatterns = ["e"]\n'
+                                      '[axes]\n"formation.shape" = ["wedge", "grid"]\n')
+    with pytest.raises(ScenarioError, match=r"case e__formation.shape=_grid_: "
+                                            r"formation.half_angle: only for shape 'wedge'"):
+        load_sweep(tmp_path / "sw.toml")
+
+
+@pytest.mark.parametrize("field, value", [("half_angle", "pi/3"), ("angle", "PI / 4")])
+def test_degree_fields_refuse_expressions_of_pi(field, value):
+    """half_angle and angle are degrees: "pi/3" (1.047 degrees) is refused,
+    saying degrees; a plain expression of degrees still works."""
+    from colswarm.config import ScenarioError
+
+    from .conftest import small_scenario
+
+    shape, extra = ("wedge", {"ranks": 4}) if field == "half_angle" else ("line", {"count": 4})
+    sc = small_scenario(formation={"shape": shape, **extra})
+    with pytest.raises(ScenarioError, match=rf"formation.{field}: must be a finite number of "
+                                            r"degrees .*pi is for radians"):
+        sc.with_overrides({f"formation.{field}": value})
+    assert getattr(sc.with_overrides({f"formation.{field}": "120/2"}).formation, field) == 60.0
+
+
+@pytest.mark.parametrize("formation, needles", [
+    ({"shape": "line", "count": 1}, ["formation.count", ">= 2"]),
+    ({"shape": "wedge", "ranks": 1}, ["formation.ranks", "has no edge"]),
+    ({"shape": "hex", "ranks": 1, "files": 1}, ["formation.files", "has no edge"]),
+    ({"shape": "line", "count": 2_000_000}, ["formation.count: count must be <= 1000000"]),
+    ({"shape": "wedge", "ranks": 600_000}, ["formation.ranks: 2 ranks - 1 must be <= 1000000"]),
+])
+def test_degenerate_and_huge_shapes_name_their_field(formation, needles):
+    """One robot without an edge (as a formation file of one robot is
+    refused), and too many robots: the field, not 'formation:'."""
+    from colswarm.config import Scenario, ScenarioError
+
+    data = {"formation": {"head_x": 0.0, "center_y": 0.0, **formation}, "target": {"xg": 60.0}}
+    with pytest.raises(ScenarioError) as e:
+        Scenario.from_dict(data)
+    for n in needles:
+        assert n in str(e.value), str(e.value)
+
+
+def test_a_run_too_big_for_memory_is_refused_before_the_world_is_built(tmp_path, monkeypatch,
+                                                                        capsys):
+    """The memory check needs only the scenario: it comes before Simulation
+    (which took 105-113 s to build 1e6 robots before the refusal)."""
+    import colswarm.simulate as simulate
+
+    monkeypatch.setattr(simulate, "available_memory", lambda: 1000)
+
+    def no_world(*a, **kw):
+        raise AssertionError("the world was built before the memory check")
+
+    monkeypatch.setattr(simulate.Simulation, "__init__", no_world)
+    s = tmp_path / "w.toml"
+    s.write_text(WEDGE_FILE.format(extra=""))
+    assert main(["run", str(s), "--out", str(tmp_path / "run"), "--quiet"]) == 2
+    assert "run.steps: the run would keep about" in one_error_line(capsys)

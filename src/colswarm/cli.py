@@ -631,12 +631,12 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     sc, resume_state = _resolve_run_args(args)
     out = args.out or Path("runs") / f"{_safe_name(sc.name)}-{sc.control.pattern}"
+    _check_memory(sc)  # from the scenario alone: before building the world (minutes at 1e6)
     # rejects degenerate parameters before anything is written
     sim = Simulation(sc, start_positions=None if resume_state is None else resume_state["p"])
     options = _video(args) if args.video is not None else None
     if args.video is not None and args.video.suffix.lower() != ".mp4":
         raise UsageError(f"--video {args.video}: the file name must end in .mp4")
-    _check_memory(sc)
     created = _new_folders(out)
     try:
         prepare_out_dir(out, clean=False)  # fail before the run, not after it

@@ -103,6 +103,8 @@ class Spec:
     le: float | None = None  # <=
     lt: float | None = None  # <
     choices: tuple[str, ...] | None = None
+    #: "degrees" for an angle in degrees: no expression with pi (radians) taken
+    unit: str | None = None
 
     def rule(self) -> str:
         parts = []
@@ -123,6 +125,8 @@ class Spec:
             each = "finite numbers" + (" " + " and ".join(parts) if parts else "")
             return f"an array of {_ARRAYS[self.kind]} {each}"
         noun = {"int": "an integer", "float": "a finite number", "str": "a string"}[self.kind]
+        if self.unit:
+            noun += f" of {self.unit}"
         return noun + (" " + " and ".join(parts) if parts else "")
 
     def check(self, name: str, value: Any) -> Any:
@@ -140,6 +144,10 @@ class Spec:
             each = replace(self, kind="float")
             return tuple(each.check(f"{name}[{i}]", v) for i, v in enumerate(value))
         if self.kind == "float" and isinstance(value, str):
+            if self.unit == "degrees" and "pi" in value.lower():
+                raise ScenarioError(f"{name}: must be {self.rule()}, got {value!r}: pi is for "
+                                    "radians (control.theta_s); write the angle in degrees "
+                                    "(pi/3 -> 60)")
             try:
                 value = number(value)
             except ExprError as e:
@@ -201,11 +209,14 @@ class FormationConfig:
                     "robots), 'hex' (ranks x files on a hexagonal lattice), 'line' (`count` "
                     "robots) or 'file' (offsets and edges from `path`)", omit_default=True,
                     choices=FORMATION_SHAPES)
-    half_angle: float = _f(45.0, "float", "wedge: degrees between each arm and the heading",
-                           omit_default=True, ge=1, le=90)
-    angle: float = _f(0.0, "float", "line: degrees between the line and the heading (0: one "
-                      "behind the other, 90: abreast)", omit_default=True, ge=0, le=90)
-    count: int = _f(10, "int", "line: number of robots", omit_default=True, ge=1)
+    half_angle: float = _f(45.0, "float", "wedge: the angle between each arm and the heading, "
+                           "in degrees (not radians: no pi)", omit_default=True, ge=1, le=90,
+                           unit="degrees")
+    angle: float = _f(0.0, "float", "line: the angle between the line and the heading, in "
+                      "degrees (not radians: no pi; 0: one behind the other, 90: abreast)",
+                      omit_default=True, ge=0, le=90, unit="degrees")
+    count: int = _f(10, "int", "line: number of robots (a line needs an edge: >= 2)",
+                    omit_default=True, ge=2)
     path: str = _f("", "str", "file: a CSV or NPZ of robot offsets (from head_x, center_y) and "
                    "edges (README: Formation files); relative to the scenario file's folder",
                    omit_default=True)
@@ -789,7 +800,13 @@ class Scenario:
             data.setdefault(key, _section_dict(getattr(self, key)))
         for key, value in overrides.items():
             _set_dotted(data, key, value, source)
-        return Scenario.from_dict(data, source, Path.cwd() if base is None else base)
+        sc = Scenario.from_dict(data, source, Path.cwd() if base is None else base)
+        given = [k.split(".", 1)[1] for k in overrides if k.startswith("formation.")]
+        try:
+            _check_unused_given(sc.formation.shape, given)
+        except ScenarioError as e:
+            raise ScenarioError(f"{source}: {e}") from None
+        return sc
 
     def with_pattern(self, pattern: str) -> Scenario:
         """A copy running pattern ``pattern``: ``with_overrides({"control.pattern": pattern})``.
@@ -850,6 +867,8 @@ class Scenario:
                                 " cannot be resized")
         if shape == "line":
             return self.with_overrides({"formation.count": ranks * files})
+        if shape == "wedge":
+            return self.with_overrides({"formation.ranks": ranks})
         return self.with_overrides({"formation.ranks": ranks, "formation.files": files})
 
     def check_model(self, pattern: str | None = None) -> None:
@@ -979,12 +998,19 @@ def _build(data: Any) -> Scenario:
             _ = sc.graph  # reads and checks the formation file
         except FormationError as e:
             raise ScenarioError(str(e)) from None
+    field_of = {"grid": "ranks", "hex": "ranks", "wedge": "ranks", "line": "count",
+                "file": "path"}[sc.formation.shape]
     if sc.n_robots > MAX_ROBOTS:
         what = {"grid": "ranks * files", "hex": "ranks * files", "wedge": "2 ranks - 1",
                 "line": "count", "file": "the number of robots of path"}[sc.formation.shape]
         raise ScenarioError(
-            f"formation: {what} must be <= {MAX_ROBOTS}, got {sc.n_robots}"
+            f"formation.{field_of}: {what} must be <= {MAX_ROBOTS}, got {sc.n_robots}"
         )
+    if sc.formation.shape in ("wedge", "hex") and sc.n_robots < 2:
+        # as a formation file needs: a robot without a neighbour keeps no formation
+        raise ScenarioError(f"formation.{'ranks' if sc.formation.shape == 'wedge' else 'files'}:"
+                            f" a {sc.formation.shape} of one robot has no edge; it needs >= 2 "
+                            "robots (wedge: ranks >= 2; hex: ranks * files >= 2)")
     if sc.formation.shape == "grid":
         _check_extent(sc.formation)
     else:
@@ -1006,6 +1032,19 @@ def _check_shape_fields(f: FormationConfig) -> None:
             users = [k for k, v in SHAPE_FIELDS.items() if x.name in v]
             raise ScenarioError(f"formation.{x.name}: only for shape {' or '.join(map(repr, users))}"
                                 f", but shape is {f.shape!r}")
+
+
+def _check_unused_given(shape: str, given: list[str]) -> None:
+    """A shape-specific [formation] field written in a scenario file or given
+    as an override for a shape that does not use it, even at its default
+    value (a wedge's files: ignored, but it would change the content key).
+    Not for from_dict, which reads manifests (to_dict always has ranks, files)."""
+    used = SHAPE_FIELDS[shape]
+    for name in given:
+        users = [k for k, v in SHAPE_FIELDS.items() if name in v]
+        if users and name not in used:
+            raise ScenarioError(f"formation.{name}: only for shape {' or '.join(map(repr, users))}"
+                                f", but shape is {shape!r}")
 
 
 def _check_graph_extent(sc: Scenario) -> None:
@@ -1272,7 +1311,13 @@ def load_scenario(path: str | Path) -> Scenario:
     data.setdefault("name", path.stem)
     # a formation file is found beside the scenario file (an absolute path,
     # so that the run's manifest names it from anywhere)
-    return Scenario.from_dict(data, str(path), path.parent)
+    sc = Scenario.from_dict(data, str(path), path.parent)
+    form = data.get("formation")
+    try:
+        _check_unused_given(sc.formation.shape, list(form) if isinstance(form, dict) else [])
+    except ScenarioError as e:
+        raise ScenarioError(f"{path}: {e}") from None
+    return sc
 
 
 def schema_markdown() -> str:
