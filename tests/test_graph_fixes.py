@@ -220,7 +220,7 @@ def test_a_relative_formation_path_resolves_from_the_file_that_set_it(tmp_path, 
     assert json.loads((out / "manifest.json").read_text())["scenario"]["formation"]["path"] \
         == want
     sweep = tmp_path / "forms" / "sw.toml"
-    sweep.write_text(f'base = "s.toml"\n[axes]\n"formation.path" = ["f.csv", "g.csv"]\n')
+    sweep.write_text('base = "s.toml"\n[axes]\n"formation.path" = ["f.csv", "g.csv"]\n')
     write_csv(tmp_path / "forms" / "g.csv", MOVED, SQUARE_EDGES)
     monkeypatch.chdir(tmp_path / "elsewhere")
     cases = load_sweep(sweep).cases
@@ -344,7 +344,7 @@ def test_a_run_too_big_for_memory_is_refused_before_the_world_is_built(tmp_path,
                                                                         capsys):
     """The memory check needs only the scenario: it comes before Simulation
     (which took 105-113 s to build 1e6 robots before the refusal)."""
-    import colswarm.simulate as simulate
+    from colswarm import simulate
 
     monkeypatch.setattr(simulate, "available_memory", lambda: 1000)
 
@@ -356,3 +356,30 @@ def test_a_run_too_big_for_memory_is_refused_before_the_world_is_built(tmp_path,
     s.write_text(WEDGE_FILE.format(extra=""))
     assert main(["run", str(s), "--out", str(tmp_path / "run"), "--quiet"]) == 2
     assert "run.steps: the run would keep about" in one_error_line(capsys)
+
+
+# ------------------------------------------------- 8: plots of two shapes
+def test_plots_of_two_shapes_keep_their_axes_and_say_leaders(tmp_path):
+    """A hex against a wedge: long labels wrapped (no 'constrained_layout
+    not applied' warning, axes not squashed), Fig. 10 about the leaders
+    rather than a grid's head rank / rank 0; a grid keeps the paper's words."""
+    import warnings
+
+    from colswarm.plots import figures
+
+    from .test_graphs import shape_scenario
+
+    runs = [Simulation(shape_scenario("hex", ranks=3, files=3, jitter=0.01)).run(steps=3),
+            Simulation(shape_scenario("wedge", ranks=30, half_angle=50.0)).run(steps=4)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        figs = figures(runs)
+        for name, fig in figs.items():
+            fig.savefig(tmp_path / f"{name}.png", dpi=60)
+    fig10 = figs["fig10_head_x"]
+    assert fig10._suptitle.get_text() == "Position of the leaders"
+    assert {ax.get_ylabel() for ax in fig10.axes} == {"x of the leaders [d]"}
+    grid = Simulation(shape_scenario("grid", ranks=3, files=3)).run(steps=2)
+    fig10 = figures([grid])["fig10_head_x"]
+    assert fig10._suptitle.get_text() == "Position of the head rank"
+    assert fig10.axes[0].get_ylabel() == "x of rank 0 [d]"

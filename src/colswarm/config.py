@@ -218,7 +218,8 @@ class FormationConfig:
     count: int = _f(10, "int", "line: number of robots (a line needs an edge: >= 2)",
                     omit_default=True, ge=2)
     path: str = _f("", "str", "file: a CSV or NPZ of robot offsets (from head_x, center_y) and "
-                   "edges (README: Formation files); relative to the scenario file's folder",
+                   "edges (README: Formation files); relative to the folder of the file that gives it "
+                   "(scenario or sweep file; --set: the current folder), held absolute",
                    omit_default=True)
 
 
@@ -918,7 +919,8 @@ def _absolute_formation_path(data: Any, base: Path) -> Any:
     anything else, even a malformed table, as it is for _build to judge)."""
     form = data.get("formation") if isinstance(data, dict) else None
     path = form.get("path") if isinstance(form, dict) else None
-    if not isinstance(path, str) or not path or Path(path).is_absolute():
+    if not isinstance(form, dict) or not isinstance(path, str) or not path \
+            or Path(path).is_absolute():
         return data
     return {**data, "formation": {**form, "path": str((base / path).resolve())}}
 

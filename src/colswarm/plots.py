@@ -24,6 +24,7 @@ an obstacle are marked with red crosses, and the panel's title gives their count
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -194,6 +195,10 @@ def _show(v: Any) -> str:
     return f"{v:.4g}" if isinstance(v, float) else str(v)
 
 
+#: the longest line of a run's label in a legend or panel title
+LABEL_WIDTH = 48
+
+
 def differing(runs: Sequence[RunResult]) -> list[str]:
     """The parameters (dotted names) whose values differ between ``runs``."""
     ps = [_params(r) for r in runs]
@@ -217,7 +222,10 @@ def run_labels(runs: Sequence[RunResult], labels: Sequence[str] | None = None) -
         out.append(", ".join([r.laws.label] + parts))
     if len(set(out)) < len(out):  # identical runs (the same folder twice): number them
         out = [f"{lab} [{i + 1}]" for i, lab in enumerate(out)]
-    return out
+    # a long label (runs that differ in many fields: two shapes) on lines of
+    # LABEL_WIDTH characters, so that legends and panel titles leave the axes room
+    return [textwrap.fill(lab, LABEL_WIDTH, break_long_words=False) if len(lab) > LABEL_WIDTH
+            else lab for lab in out]
 
 
 def caption(runs: Sequence[RunResult]) -> str:
@@ -465,6 +473,7 @@ def figures(runs: Sequence[RunResult], options: PlotOptions | None = None) -> di
             figs[name] = _trajectory_figure(plt, runs, labels, colours, opt, name, zoom)
         # Fig. 10
         panels = 1 if opt.overlay else len(runs)
+        grids = all(r.scenario.formation.shape == "grid" for r in runs)
         fig, axes = _new(plt, cap, panels, 1, figsize=(COLUMN_WIDTH, 1.6 * panels + 0.9),
                          squeeze=False, sharex=True)
         for i, (r, lab, col) in enumerate(zip(runs, labels, colours)):
@@ -477,9 +486,11 @@ def figures(runs: Sequence[RunResult], options: PlotOptions | None = None) -> di
                            label=f"target xg = {r.scenario.target.xg:g}")
             if not opt.overlay:
                 ax.set_title(lab)
-            ax.set_ylabel(f"x of rank 0 [{unit}]")
+            ax.set_ylabel(f"x of rank 0 [{unit}]" if grids else f"x of the leaders [{unit}]")
         axes[-1, 0].set_xlabel("step k")
-        fig.suptitle(_title("fig10_head_x", opt))
+        # "head rank" is a grid's word: a wedge's leader is its apex, a line's its head
+        fig.suptitle(_title("fig10_head_x", opt) if grids else
+                     _title("fig10_head_x", opt).replace("the head rank", "the leaders"))
         if opt.overlay:
             _legend_below(fig, axes[0, 0])
         else:

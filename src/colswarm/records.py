@@ -568,7 +568,7 @@ def write_run(result: RunResult, out: Path) -> Path:
     atomic_write(out / "trajectory.npz", npz)
     graph = result.scenario.graph if result.scenario.formation.shape == "file" else None
     if graph is not None:
-        off = graph.file_offsets
+        off = getattr(graph, "file_offsets", None)  # formation.Graph of from_file
         if off is None:  # not read from a file: the offsets from (head_x, center_y)
             f = result.scenario.formation
             off = graph.reference - np.array([f.head_x, f.center_y])
