@@ -750,7 +750,10 @@ class Scenario:
         colswarm.config.ScenarioError: mine.toml: formation.ranks: must be an integer >= 1...
         """
         if base is None:
-            base = Path(source).parent if Path(source).is_file() else Path.cwd()
+            try:
+                base = Path(source).parent if Path(source).is_file() else Path.cwd()
+            except (OSError, ValueError):  # a source that is no path (too long, a NUL)
+                base = Path.cwd()
         try:
             return _build(_absolute_formation_path(data, Path(base)))
         except ScenarioError as e:
