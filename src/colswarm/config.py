@@ -103,6 +103,8 @@ class Spec:
     le: float | None = None  # <=
     lt: float | None = None  # <
     choices: tuple[str, ...] | None = None
+    #: "degrees" for an angle in degrees: no expression with pi (radians) taken
+    unit: str | None = None
 
     def rule(self) -> str:
         parts = []
@@ -123,6 +125,8 @@ class Spec:
             each = "finite numbers" + (" " + " and ".join(parts) if parts else "")
             return f"an array of {_ARRAYS[self.kind]} {each}"
         noun = {"int": "an integer", "float": "a finite number", "str": "a string"}[self.kind]
+        if self.unit:
+            noun += f" of {self.unit}"
         return noun + (" " + " and ".join(parts) if parts else "")
 
     def check(self, name: str, value: Any) -> Any:
@@ -140,6 +144,10 @@ class Spec:
             each = replace(self, kind="float")
             return tuple(each.check(f"{name}[{i}]", v) for i, v in enumerate(value))
         if self.kind == "float" and isinstance(value, str):
+            if self.unit == "degrees" and "pi" in value.lower():
+                raise ScenarioError(f"{name}: must be {self.rule()}, got {value!r}: pi is for "
+                                    "radians (control.theta_s); write the angle in degrees "
+                                    "(pi/3 -> 60)")
             try:
                 value = number(value)
             except ExprError as e:
@@ -201,13 +209,17 @@ class FormationConfig:
                     "robots), 'hex' (ranks x files on a hexagonal lattice), 'line' (`count` "
                     "robots) or 'file' (offsets and edges from `path`)", omit_default=True,
                     choices=FORMATION_SHAPES)
-    half_angle: float = _f(45.0, "float", "wedge: degrees between each arm and the heading",
-                           omit_default=True, ge=1, le=90)
-    angle: float = _f(0.0, "float", "line: degrees between the line and the heading (0: one "
-                      "behind the other, 90: abreast)", omit_default=True, ge=0, le=90)
-    count: int = _f(10, "int", "line: number of robots", omit_default=True, ge=1)
+    half_angle: float = _f(45.0, "float", "wedge: the angle between each arm and the heading, "
+                           "in degrees (not radians: no pi)", omit_default=True, ge=1, le=90,
+                           unit="degrees")
+    angle: float = _f(0.0, "float", "line: the angle between the line and the heading, in "
+                      "degrees (not radians: no pi; 0: one behind the other, 90: abreast)",
+                      omit_default=True, ge=0, le=90, unit="degrees")
+    count: int = _f(10, "int", "line: number of robots (a line needs an edge: >= 2)",
+                    omit_default=True, ge=2)
     path: str = _f("", "str", "file: a CSV or NPZ of robot offsets (from head_x, center_y) and "
-                   "edges (README: Formation files); relative to the scenario file's folder",
+                   "edges (README: Formation files); relative to the folder of the file that gives it "
+                   "(scenario or sweep file; --set: the current folder), held absolute",
                    omit_default=True)
 
 
@@ -699,7 +711,8 @@ class Scenario:
         return f"obstacles.{i}.{name}"
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any], source: str = "scenario") -> Scenario:
+    def from_dict(cls, data: dict[str, Any], source: str = "scenario",
+                  base: str | Path | None = None) -> Scenario:
         """Build and validate a scenario from plain data (a parsed TOML file, ``to_dict``).
 
         Parameters
@@ -709,6 +722,11 @@ class Scenario:
             defaults.
         source : str
             What to name in an error message (a file name).
+        base : path, optional
+            The folder a relative ``formation.path`` is taken from: default
+            the folder of ``source`` if that names a file, else the current
+            folder.  The scenario holds it absolute (so a run's manifest
+            names it from anywhere).
 
         Returns
         -------
@@ -731,12 +749,18 @@ class Scenario:
         ...
         colswarm.config.ScenarioError: mine.toml: formation.ranks: must be an integer >= 1...
         """
+        if base is None:
+            try:
+                base = Path(source).parent if Path(source).is_file() else Path.cwd()
+            except (OSError, ValueError):  # a source that is no path (too long, a NUL)
+                base = Path.cwd()
         try:
-            return _build(data)
+            return _build(_absolute_formation_path(data, Path(base)))
         except ScenarioError as e:
             raise ScenarioError(f"{source}: {e}") from None
 
-    def with_overrides(self, overrides: dict[str, Any], source: str = "override") -> Scenario:
+    def with_overrides(self, overrides: dict[str, Any], source: str = "override",
+                       base: str | Path | None = None) -> Scenario:
         """A copy with fields replaced by dotted name, validated like a file.
 
         Parameters
@@ -748,6 +772,9 @@ class Scenario:
             ``"pi/3"``).
         source : str
             What to name in an error message.
+        base : path, optional
+            The folder a relative ``formation.path`` among the overrides is
+            taken from (default: the current folder); held absolute.
 
         Returns
         -------
@@ -777,7 +804,13 @@ class Scenario:
             data.setdefault(key, _section_dict(getattr(self, key)))
         for key, value in overrides.items():
             _set_dotted(data, key, value, source)
-        return Scenario.from_dict(data, source)
+        sc = Scenario.from_dict(data, source, Path.cwd() if base is None else base)
+        given = [k.split(".", 1)[1] for k in overrides if k.startswith("formation.")]
+        try:
+            _check_unused_given(sc.formation.shape, given)
+        except ScenarioError as e:
+            raise ScenarioError(f"{source}: {e}") from None
+        return sc
 
     def with_pattern(self, pattern: str) -> Scenario:
         """A copy running pattern ``pattern``: ``with_overrides({"control.pattern": pattern})``.
@@ -838,6 +871,8 @@ class Scenario:
                                 " cannot be resized")
         if shape == "line":
             return self.with_overrides({"formation.count": ranks * files})
+        if shape == "wedge":
+            return self.with_overrides({"formation.ranks": ranks})
         return self.with_overrides({"formation.ranks": ranks, "formation.files": files})
 
     def check_model(self, pattern: str | None = None) -> None:
@@ -880,6 +915,17 @@ class Scenario:
                         f"sigma_o + ky R / (r (D + r + R)) - theta_s = {w:.4g}; raise sigma_o or "
                         f"lower control.theta_s"
                     )
+
+
+def _absolute_formation_path(data: Any, base: Path) -> Any:
+    """``data`` with a relative formation.path taken from ``base`` (a copy;
+    anything else, even a malformed table, as it is for _build to judge)."""
+    form = data.get("formation") if isinstance(data, dict) else None
+    path = form.get("path") if isinstance(form, dict) else None
+    if not isinstance(form, dict) or not isinstance(path, str) or not path \
+            or Path(path).is_absolute():
+        return data
+    return {**data, "formation": {**form, "path": str((base / path).resolve())}}
 
 
 def _section_dict(obj: Any) -> dict[str, Any]:
@@ -957,12 +1003,19 @@ def _build(data: Any) -> Scenario:
             _ = sc.graph  # reads and checks the formation file
         except FormationError as e:
             raise ScenarioError(str(e)) from None
+    field_of = {"grid": "ranks", "hex": "ranks", "wedge": "ranks", "line": "count",
+                "file": "path"}[sc.formation.shape]
     if sc.n_robots > MAX_ROBOTS:
         what = {"grid": "ranks * files", "hex": "ranks * files", "wedge": "2 ranks - 1",
                 "line": "count", "file": "the number of robots of path"}[sc.formation.shape]
         raise ScenarioError(
-            f"formation: {what} must be <= {MAX_ROBOTS}, got {sc.n_robots}"
+            f"formation.{field_of}: {what} must be <= {MAX_ROBOTS}, got {sc.n_robots}"
         )
+    if sc.formation.shape in ("wedge", "hex") and sc.n_robots < 2:
+        # as a formation file needs: a robot without a neighbour keeps no formation
+        raise ScenarioError(f"formation.{'ranks' if sc.formation.shape == 'wedge' else 'files'}:"
+                            f" a {sc.formation.shape} of one robot has no edge; it needs >= 2 "
+                            "robots (wedge: ranks >= 2; hex: ranks * files >= 2)")
     if sc.formation.shape == "grid":
         _check_extent(sc.formation)
     else:
@@ -1008,6 +1061,19 @@ def _check_shape_fields(f: FormationConfig) -> None:
                                 f", but shape is {f.shape!r}")
 
 
+def _check_unused_given(shape: str, given: list[str]) -> None:
+    """A shape-specific [formation] field written in a scenario file or given
+    as an override for a shape that does not use it, even at its default
+    value (a wedge's files: ignored, but it would change the content key).
+    Not for from_dict, which reads manifests (to_dict always has ranks, files)."""
+    used = SHAPE_FIELDS[shape]
+    for name in given:
+        users = [k for k, v in SHAPE_FIELDS.items() if name in v]
+        if users and name not in used:
+            raise ScenarioError(f"formation.{name}: only for shape {' or '.join(map(repr, users))}"
+                                f", but shape is {shape!r}")
+
+
 def _check_graph_extent(sc: Scenario) -> None:
     """A non-grid formation: within +-MAX_COORD (and the engine's hash range),
     no two robots overlapping at the start."""
@@ -1017,8 +1083,13 @@ def _check_graph_extent(sc: Scenario) -> None:
     margin = 10.0 * f.jitter
     reach = float(np.abs(q).max()) + margin
     if reach > MAX_COORD:
-        raise ScenarioError(f"formation.head_x: the {f.shape} formation reaches |coordinate| "
-                            f"{reach:.4g} (with 10 x jitter), which must stay within +-{MAX_COORD:g}")
+        # a file whose offsets (not its place) reach that far names its path
+        spread = float(np.abs(q - np.array([f.head_x, f.center_y])).max())
+        field = "path" if f.shape == "file" and spread >= max(abs(f.head_x), abs(f.center_y)) \
+            else "head_x"
+        raise ScenarioError(f"formation.{field}: the {f.shape} formation reaches |coordinate| "
+                            f"{reach:.4g} (from head_x, center_y, with 10 x jitter), which must "
+                            f"stay within +-{MAX_COORD:g}")
     if reach > sc.coord_limit:
         raise ScenarioError(f"formation.spacing: the {f.shape} formation reaches |coordinate| "
                             f"{reach:.3g}, but the engine's spatial-hash cell is max(4 robot.radius,"
@@ -1265,13 +1336,15 @@ def load_scenario(path: str | Path) -> Scenario:
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"{path}: not valid TOML ({e})") from None
     data.setdefault("name", path.stem)
+    # a formation file is found beside the scenario file (an absolute path,
+    # so that the run's manifest names it from anywhere)
+    sc = Scenario.from_dict(data, str(path), path.parent)
     form = data.get("formation")
-    if isinstance(form, dict) and isinstance(form.get("path"), str) and form["path"] \
-            and not Path(form["path"]).is_absolute():
-        # a formation file is found beside the scenario file (an absolute path,
-        # so that the run's manifest names it from anywhere)
-        form["path"] = str((path.parent / form["path"]).resolve())
-    return Scenario.from_dict(data, str(path))
+    try:
+        _check_unused_given(sc.formation.shape, list(form) if isinstance(form, dict) else [])
+    except ScenarioError as e:
+        raise ScenarioError(f"{path}: {e}") from None
+    return sc
 
 
 def schema_markdown() -> str:

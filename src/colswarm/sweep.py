@@ -301,9 +301,31 @@ def _dotted(data: dict[str, Any], key: str) -> Any:
         for part in key.split("."):
             node = node[int(part)] if isinstance(node, list) else node[part]
     except (KeyError, IndexError, ValueError, TypeError):
-        # a field another case has (a listed case that replaced the obstacle list)
-        return ""
+        # a field to_dict leaves out at its default (formation.shape = "grid",
+        # formation.half_angle = 45): the value the case used; else a field
+        # another case has (a listed case that replaced the obstacle list)
+        return _default(data, key)
     return node
+
+
+def _default(data: dict[str, Any], key: str) -> Any:
+    """The default of the dataclass field at dotted ``key`` (a section's field,
+    or a field of an obstacle the case has), "" for anything else."""
+    from dataclasses import MISSING, fields
+
+    from .config import _SECTIONS, ObstacleConfig
+
+    parts = key.split(".")
+    cls: Any = None
+    if len(parts) == 2 and parts[0] in _SECTIONS:
+        cls = _SECTIONS[parts[0]]
+    elif len(parts) == 3 and parts[0] == "obstacles" and parts[1].isdecimal() \
+            and int(parts[1]) < len(data.get("obstacles", [])):
+        cls = ObstacleConfig
+    for f in fields(cls) if cls is not None else ():
+        if f.name == parts[-1] and f.default is not MISSING:
+            return list(f.default) if isinstance(f.default, tuple) else f.default
+    return ""
 
 
 def _case_id(pattern: str, params: dict[str, Any]) -> str:
@@ -386,7 +408,8 @@ def load_sweep(path: Path) -> Sweep:
     overrides = data.get("overrides", {})
     if not isinstance(overrides, dict):
         raise ScenarioError(f"{where}: overrides: must be a table of dotted fields")
-    base = base.with_overrides(overrides, source=f"{where}: overrides")
+    # a relative formation.path of the sweep file is taken from its folder
+    base = base.with_overrides(overrides, source=f"{where}: overrides", base=path.parent)
     axes, listed = data.get("axes"), data.get("cases")
     if axes is not None and listed is not None:
         raise ScenarioError(f"{where}: give [axes] or [[cases]], not both")
@@ -429,7 +452,9 @@ def load_sweep(path: Path) -> Sweep:
                     names.append(k)
             for p in patterns:
                 try:
-                    sc = base.with_overrides({**params, "control.pattern": p}, source=where)
+                    sc = base.with_overrides({**params, "control.pattern": p},
+                                             source=f"{where}: case {_case_id(p, params)}",
+                                             base=path.parent)
                 except ScenarioError as e:
                     raise ScenarioError(str(e)) from None
                 cases.append(SweepCase(_case_id(p, params), p, params, sc.to_dict()))
