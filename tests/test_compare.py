@@ -307,6 +307,15 @@ def test_sweep_over_a_seed_reports_the_spread(tmp_path, cluster):
     run_sweep(path, tmp_path / "out2", workers=None, scheduler=str(cluster.file),
               progress=False)
     assert "Spread over" not in (tmp_path / "out2" / "summary.md").read_text()
+    assert "changes nothing here" not in text  # the jitter makes the seed count
+    # a seed axis over a scene without jitter or noise: identical runs, said so
+    path = write(tmp_path, base.replace('"formation.jitter" = 0.05\n', ""), steps=30)
+    run_sweep(path, tmp_path / "out3", workers=None, scheduler=str(cluster.file),
+              progress=False)
+    text = (tmp_path / "out3" / "summary.md").read_text()
+    assert "`formation.seed` changes nothing here: no case has an initial jitter" in text
+    res = rows(tmp_path / "out3" / "results.csv")
+    assert len({r["min_obstacle_clearance"] for r in res if r["control.eps"] == "0.05"}) == 1
 
 
 def test_a_forest_scene_gets_a_twin_without_its_circles(tmp_path):

@@ -39,7 +39,7 @@ from typing import Any
 
 from .config import Scenario, ScenarioError, load_scenario
 from .patterns import PATTERNS
-from .sweep import SweepCase, _with_twins, run_cases, spread
+from .sweep import SweepCase, _with_twins, run_cases, seed_fields, spread
 
 #: (column, better: "lower" or "higher", what it measures); the values of one run
 #: come from colswarm.reproduce.trajectory_measures (see case_metrics)
@@ -113,17 +113,6 @@ def parse_seeds(text: str) -> tuple[int, ...]:
     if len(set(vals)) != len(vals):
         raise CompareError(f"--seeds {text}: a seed given twice: {rule}")
     return tuple(vals)
-
-
-def seed_fields(sc: Scenario) -> tuple[str, ...]:
-    """The fields a seed sets in a scene: noise.seed with noise, formation.seed with
-    a jitter; none when the seed would change nothing."""
-    out = []
-    if sc.noise.active:
-        out.append("noise.seed")
-    if sc.formation.jitter > 0:
-        out.append("formation.seed")
-    return tuple(out)
 
 
 @dataclass(frozen=True)

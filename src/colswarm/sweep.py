@@ -883,6 +883,17 @@ def write_summary(out: Path, sweep: Sweep, rows: dict[str, dict[str, Any]],
 SEED_FIELDS = ("noise.seed", "formation.seed")
 
 
+def seed_fields(sc: Scenario) -> tuple[str, ...]:
+    """The seeds that change a scene's runs: noise.seed with noise, formation.seed
+    with an initial jitter; none when a seed would change nothing."""
+    out = []
+    if sc.noise.active:
+        out.append("noise.seed")
+    if sc.formation.jitter > 0:
+        out.append("formation.seed")
+    return tuple(out)
+
+
 def spread(values: Sequence[Any]) -> dict[str, Any]:
     """mean, sample standard deviation (ddof = 1; None below 2 values), min, max
     and n of the finite numbers among ``values`` (None and NaN are left out)."""
@@ -906,9 +917,18 @@ def _seed_spread(sweep: Sweep, table: list[dict[str, Any]], params: list[str],
     groups: dict[tuple[str, ...], list[dict[str, Any]]] = {}
     for r in table:
         groups.setdefault(tuple(_cell(r.get(k)) for k in others), []).append(r)
+    used = set().union(*(seed_fields(Scenario.from_dict(c.scenario)) for c in sweep.cases))
+    idle = [k for k in seeds if k not in used]
     lines = [f"## Spread over {', '.join(f'`{k}`' for k in seeds)}", "",
              ("Mean ± sample standard deviation (n complete cases) over the seeds, for each "
-             "combination of the other parameters."), "",
+             "combination of the other parameters."), ""]
+    if idle:
+        why = {"noise.seed": "no case has noise", "formation.seed": "no case has an initial "
+               "jitter (formation.jitter = 0)"}
+        lines += [("**" + "; ".join(f"`{k}` changes nothing here: {why[k]}" for k in idle)
+                   + ". The runs of a group differ only in that seed, so they are identical: "
+                   "the spread below is no sample of anything.**"), ""]
+    lines += [
              "| " + " | ".join([*others, *shown, "cases"]) + " |",
              "|" + "---|" * (len(others) + len(shown) + 1)]
     for key, rs in groups.items():
