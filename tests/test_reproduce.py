@@ -120,3 +120,143 @@ def test_reproduce_small_writes_every_section(tmp_path, capsys):
     assert len(list((out / "videos").glob("*.mp4"))) == 5
     assert (out / "figures" / "stability" / "fig11_spectral_radius.png").is_file()
     assert "Wrote" in capsys.readouterr().out
+
+
+# ------------------------------------------------------------------ --params
+def tiny_scenarios(folder, params="[control]\nsigma_c = 0.3\neps = 0.12\n"):
+    """The report's four scenarios at 4 x 4 robots and 20 steps (the paper's files
+    otherwise), with a calibrated/params.toml of PARAMS, in FOLDER."""
+    from colswarm.config import load_scenario
+    from colswarm.reproduce import SCENARIOS
+    from colswarm.tune import scenario_toml
+
+    folder.mkdir(parents=True, exist_ok=True)
+    for name in SCENARIOS:
+        sc = load_scenario(ROOT / "scenarios" / f"{name}.toml").with_overrides(
+            {"formation.ranks": 4, "formation.files": 4, "run.steps": 20})
+        (folder / f"{name}.toml").write_text(scenario_toml(sc, f"tiny {name}"))
+    (folder / "calibrated").mkdir(exist_ok=True)
+    (folder / "calibrated" / "params.toml").write_text(params)
+    return folder
+
+
+def test_calibrated_params_are_the_one_file_applied_to_every_scenario():
+    """--params calibrated: every scenario of the report carries the values of
+    scenarios/calibrated/params.toml (read here with tomllib, not through the
+    code under test) and nothing else differs from the defaults' scenarios; the
+    fit differs from the defaults, so no calibrated run has a default run's key."""
+    import tomllib
+
+    from colswarm.reproduce import case_key, params_file, plan, scenarios
+
+    root = ROOT / "scenarios"
+    fitted = tomllib.loads((root / "calibrated" / "params.toml").read_text())["control"]
+    assert set(fitted) >= {"eps", "alpha", "sigma_c", "theta_s", "rho_reading"}
+    cal = scenarios(root, "small", params_file("calibrated", root))
+    dflt = scenarios(root, "small", params_file("defaults", root))
+    assert cal.keys() == dflt.keys()
+    for name in cal:
+        c, d = cal[name].to_dict(), dflt[name].to_dict()
+        for k, v in fitted.items():
+            assert c["control"][k] == v, (name, k)
+        assert c["control"]["sigma_c"] != d["control"]["sigma_c"]
+        c["control"] = {k: v for k, v in c["control"].items() if k not in fitted}
+        d["control"] = {k: v for k, v in d["control"].items() if k not in fitted}
+        assert c == d, name
+    keys_cal = {case_key(x) for x in plan(cal, ROOT / "x")}
+    keys_dflt = {case_key(x) for x in plan(dflt, ROOT / "x")}
+    assert len(keys_cal) == len(keys_dflt) == 30 and not keys_cal & keys_dflt
+
+
+@pytest.mark.parametrize("params, rule", [
+    ("nonsense", "'defaults', 'calibrated' or a parameter file"),
+    ("missing.toml", "no parameter file"),
+    ("[control]\nsigma_c = -1.0\n", "control.sigma_c"),
+    ("[control]\nno_such = 1.0\n", "no_such"),
+    ("[control]\nsigma_c = \"wide\"\n", "control.sigma_c"),
+    ("[run]\nsteps = 3\n", "one [control] table"),
+    ("[control]\n", "sets no parameter"),
+    ("[control]\nsigma_c = [0.1, 0.2]\n", "control.sigma_c: must be a single value"),
+])
+@pytest.mark.parametrize("command", ["reproduce", "table2"])
+def test_bad_params_exit_2_naming_the_rule_and_write_nothing(tmp_path, capsys, params, rule,
+                                                              command):
+    from colswarm.cli import main
+
+    scen = tiny_scenarios(tmp_path / "s")
+    if params not in ("nonsense", "missing.toml"):
+        (tmp_path / "bad.toml").write_text(params)
+        params = str(tmp_path / "bad.toml")
+    out = tmp_path / "out"
+    where = (["--scenarios", str(scen)] if command == "reproduce"
+             else ["--scenario", str(scen / "stability.toml")])
+    assert main([command, *where, "--out", str(out), "--params", params, "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert rule in err and len(err.strip().splitlines()) == 1, err
+    assert not out.exists()
+
+
+def test_reproduce_params_calibrated_runs_carry_the_values(tmp_path, capsys):
+    """Every run of `reproduce --params calibrated` (and every Table 2 cell) was
+    made from the parameter file's values: its manifest's scenario holds them,
+    the report says so; a defaults report into the same folder reuses none of
+    those runs (content keys), and its runs carry the files' own values."""
+    import csv
+    import json
+
+    from colswarm.cli import main
+    from colswarm.reproduce import plan, scenarios
+    from colswarm.table2 import case_key, cases
+
+    scen = tiny_scenarios(tmp_path / "s")
+    out = tmp_path / "rep"
+    argv = ["reproduce", "--scale", "full", "--scenarios", str(scen), "--out", str(out),
+            "--quiet", "--no-videos", "--workers", "1"]
+    assert main([*argv, "--params", "calibrated"]) == 0
+    assert "Parameters: **calibrated**" in capsys.readouterr().out
+    text = (out / "REPORT.md").read_text()
+    assert "`control.sigma_c` = 0.3" in text and "`control.eps` = 0.12" in text
+    names = [c[0] for c in plan(scenarios(scen, "full"), out)]
+    assert len(names) == 30
+    for name in names:
+        sc = json.loads((out / "runs" / name / "manifest.json").read_text())["scenario"]
+        assert (sc["control"]["sigma_c"], sc["control"]["eps"]) == (0.3, 0.12), name
+    stab = scenarios(scen, "full", scen / "calibrated" / "params.toml")["stability"]
+    assert stab.control.sigma_c == 0.3
+    with open(out / "table2" / "table2.csv", newline="") as fh:
+        keys = {r["run_key"] for r in csv.DictReader(fh)}
+    assert keys == {case_key(stab, c, None, 1) for c in cases()}
+    # the defaults into the same folder: nothing of the calibrated report is reused
+    assert main([*argv, "--params", "defaults"]) == 0
+    assert "Parameters: **defaults**" in capsys.readouterr().out
+    text = (out / "REPORT.md").read_text()
+    assert "ran 30 of 30 runs and reused 0; of Table 2 it ran 30 cells and reused 0" in text
+    for name in names:
+        sc = json.loads((out / "runs" / name / "manifest.json").read_text())["scenario"]
+        assert (sc["control"]["sigma_c"], sc["control"]["eps"]) == (0.1, 0.1), name
+
+
+def test_table2_params_calibrated_uses_the_values(tmp_path, capsys):
+    """`colswarm table2 --params calibrated` runs the cells of the scenario with
+    the parameter file's values (the content keys of that scenario, and none of
+    the defaults')."""
+    import csv
+
+    from colswarm.cli import main
+    from colswarm.config import load_scenario
+    from colswarm.table2 import case_key, cases
+
+    scen = tiny_scenarios(tmp_path / "s")
+    base = load_scenario(scen / "stability.toml")
+    tables = {}
+    for params in ("calibrated", "defaults"):
+        out = tmp_path / params
+        assert main(["table2", "--scenario", str(scen / "stability.toml"), "--out", str(out),
+                     "--params", params, "--quiet", "--workers", "1"]) == 0
+        with open(out / "table2.csv", newline="") as fh:
+            tables[params] = {r["run_key"]: float(r["max_spectral_radius"])
+                              for r in csv.DictReader(fh)}
+    cal = base.with_overrides({"control.sigma_c": 0.3, "control.eps": 0.12})
+    assert set(tables["calibrated"]) == {case_key(cal, c, None, 1) for c in cases()}
+    assert set(tables["defaults"]) == {case_key(base, c, None, 1) for c in cases()}
+    assert "Parameters: calibrated" in capsys.readouterr().out

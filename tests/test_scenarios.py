@@ -92,31 +92,29 @@ def test_table1_parameters():
 CALIBRATED = ("eps", "alpha", "sigma_c", "theta_s", "rho_reading")
 
 
-def test_calibrated_scenarios_are_their_bases_with_the_fitted_values():
-    """scenarios/calibrated/X.toml is scenarios/X.toml with the fitted control
-    values of media/CALIBRATION.md and nothing else changed; all files carry
-    the same fit, and each runs reduced for every pattern."""
-    from dataclasses import replace
+def test_calibrated_params_are_one_file_of_the_fitted_values():
+    """scenarios/calibrated/params.toml is the one place of the fitted values
+    (no copied scenario files beside it): exactly the fields the calibration
+    fits, not all at the defaults, each stated in media/CALIBRATION.md; applied
+    to each scenario of the report it runs reduced for every pattern."""
+    import tomllib
 
-    files = sorted((ROOT / "scenarios" / "calibrated").glob("*.toml"))
-    assert {p.name for p in files} >= {"stability.toml", "trajectory.toml"}
-    fits = set()
+    from colswarm.reproduce import SCENARIOS, apply_params, load_params
+
+    folder = ROOT / "scenarios" / "calibrated"
+    assert sorted(p.name for p in folder.iterdir()) == ["params.toml"]
+    fit = tomllib.loads((folder / "params.toml").read_text())["control"]
+    assert set(fit) == set(CALIBRATED)
     doc = (ROOT / "media" / "CALIBRATION.md").read_text()
-    for path in files:
-        sc = load_scenario(path)
-        base = load_scenario(ROOT / "scenarios" / path.name)
-        fit = {k: getattr(sc.control, k) for k in CALIBRATED}
-        assert fit != {k: getattr(base.control, k) for k in CALIBRATED}
-        fits.add(tuple(fit.items()))
-        # nothing but the fitted fields differs (names and descriptions aside)
-        same = replace(sc, name=base.name, description=base.description,
-                       control=replace(sc.control, **{k: getattr(base.control, k)
-                                                      for k in CALIBRATED}))
-        assert same == base, path.name
-        for k, v in fit.items():
-            assert (f"`control.{k}` = {v!r}" if isinstance(v, str)
-                    else f"`control.{k}` = {v:.6g}") in doc, (k, v)
+    for k, v in fit.items():
+        assert (f"`control.{k}` = {v!r}" if isinstance(v, str)
+                else f"`control.{k}` = {v:.6g}") in doc, (k, v)
+    over = load_params(folder / "params.toml")
+    for name in SCENARIOS:
+        base = load_scenario(ROOT / "scenarios" / f"{name}.toml")
+        assert {k: getattr(base.control, k) for k in CALIBRATED} != fit, name
+        sc = apply_params(base, over, "params.toml")
+        assert {k: getattr(sc.control, k) for k in CALIBRATED} == fit
         for pattern in PATTERNS:
             r = Simulation(sc.resized(6, 5), pattern=pattern).run(steps=5)
-            assert r.status == "complete", (path.name, pattern, r.message)
-    assert len(fits) == 1
+            assert r.status == "complete", (name, pattern, r.message)

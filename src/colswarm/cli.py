@@ -210,8 +210,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     t2.add_argument("--scenario", type=Path, default=Path("scenarios/stability.toml"),
                     metavar="SCENARIO", help="default scenarios/stability.toml")
-    t2.add_argument("--out", type=Path, default=Path("runs/table2"), metavar="DIR",
-                    help="default runs/table2")
+    t2.add_argument("--out", type=Path, default=None, metavar="DIR",
+                    help="default runs/table2 (runs/table2-calibrated with --params calibrated)")
+    t2.add_argument("--params", default="defaults", metavar="SET",
+                    help="which values of the parameters the paper leaves open: 'defaults' (the scenario "
+                         "files', MODEL.md's), 'calibrated' (the fit to Table 2 in "
+                         "media/CALIBRATION.md, from the scenario's folder/calibrated/params.toml) or a "
+                         "parameter file (.toml, one [control] table); default 'defaults'")
     t2.add_argument("--workers", type=int, default=None, metavar="N",
                     help="parallel processes (default: the number of CPU cores)")
     t2.add_argument("--steps", type=int, default=None, metavar="K",
@@ -228,8 +233,14 @@ def build_parser() -> argparse.ArgumentParser:
                     "the measured figures and a verdict (holds / does not hold / partly) under "
                     "thresholds fixed in code.",
     )
-    rp.add_argument("--out", type=Path, default=Path("runs/reproduce"), metavar="DIR",
-                    help="report folder (default runs/reproduce)")
+    rp.add_argument("--out", type=Path, default=None, metavar="DIR",
+                    help="report folder (default runs/reproduce; runs/reproduce-calibrated with "
+                         "--params calibrated)")
+    rp.add_argument("--params", default="defaults", metavar="SET",
+                    help="which values of the parameters the paper leaves open: 'defaults' (the scenario "
+                         "files', MODEL.md's), 'calibrated' (the fit to Table 2 in "
+                         "media/CALIBRATION.md, from --scenarios/calibrated/params.toml) or a "
+                         "parameter file (.toml, one [control] table); default 'defaults'")
     rp.add_argument("--scale", choices=["full", "small"], default="full",
                     help="'full': the paper's sizes (about 20 min here); 'small': 20 x 20 grids, "
                          "a few hundred steps (under 2 min)")
@@ -839,24 +850,39 @@ def cmd_table2(args: argparse.Namespace) -> int:
     if not args.scenario.is_file():
         raise UsageError(f"--scenario {args.scenario}: no such scenario file")
     sc = load_scenario(args.scenario)  # bad input fails here, with the field's name
+    from .reproduce import apply_params, load_params, params_file
     from .table2 import case_scenario, cases
+
+    ppath = params_file(args.params, args.scenario.parent)
+    if ppath is not None and not ppath.is_file():
+        raise UsageError(f"--params {args.params}: no parameter file {ppath}")
+    sc = apply_params(sc, load_params(ppath), str(ppath))
+    if args.out is None:
+        args.out = Path("runs/table2" if ppath is None else f"runs/table2-{_params_tag(args)}")
 
     _check_batch_memory([case_scenario(sc, c, args.steps) for c in cases()[:1]], workers,
                         "--steps")
     lock = _claim(args.out, "table2")
     try:
-        md, counts = run_table2(args.scenario, args.out, workers, args.steps, args.every,
+        md, counts = run_table2(sc, args.out, workers, args.steps, args.every,
                                 progress=not args.quiet)
     except ValueError as e:
         raise UsageError(str(e)) from None
     finally:
         lock.release()
     print(md, end="")
+    if ppath is not None:
+        print(f"Parameters: {args.params} ({ppath}).")
     reused = (f"; reused {counts['reused']} cells of the earlier {args.out}/table2.csv made from "
               "the same inputs (content key)" if counts["reused"] else "")
     print(f"Ran {counts['ran']} cells{reused}. Wrote {args.out}/table2.csv and "
           f"{args.out}/table2.md.")
     return 0
+
+
+def _params_tag(args: argparse.Namespace) -> str:
+    """The default output folder's suffix for --params: its name, or the file's stem."""
+    return args.params if args.params == "calibrated" else Path(args.params).stem
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
@@ -872,19 +898,29 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         if not path.is_file():
             raise UsageError(f"--scenarios {args.scenarios}: no {name}.toml there")
         load_scenario(path)
-    from .reproduce import scenarios
+    from .reproduce import params_file, scenarios
 
-    _check_batch_memory(list(scenarios(args.scenarios, args.scale).values()), workers, "--scale")
+    ppath = params_file(args.params, args.scenarios)
+    if ppath is not None and not ppath.is_file():
+        raise UsageError(f"--params {args.params}: no parameter file {ppath}")
+    # a bad parameter file fails here, before anything is written, naming the field
+    scs = scenarios(args.scenarios, args.scale, ppath)
+    if args.out is None:
+        args.out = Path("runs/reproduce" if ppath is None
+                        else f"runs/reproduce-{_params_tag(args)}")
+    _check_batch_memory(list(scs.values()), workers, "--scale")
     lock = _claim(args.out, "reproduce")
     try:
         path, text = reproduce(args.scenarios, args.out, args.scale, workers,
-                               progress=not args.quiet, videos=not args.no_videos)
+                               progress=not args.quiet, videos=not args.no_videos,
+                               params=args.params)
     except OSError as e:
         raise UsageError(f"--out {args.out}: cannot be written ({e.strerror or e})") from None
     finally:
         lock.release()
     summary = text.split("## Summary", 1)[1].split("##", 1)[0].strip()
     print(summary)
+    print(next(line for line in text.splitlines() if line.startswith("Parameters: ")))
     print(f"Wrote {path}.")
     return 0
 

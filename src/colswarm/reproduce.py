@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from .config import Scenario, load_scenario
+from .config import Scenario, ScenarioError, load_scenario
 from .parallel import run_parallel
 from .patterns import PATTERNS
 
@@ -61,6 +61,67 @@ OSCILLATORY_INDEX = 6.0
 
 SCENARIOS = ("trajectory", "stability", "convergence", "convergence_perturbed")
 
+#: the named parameter sets of ``--params``: "defaults", the scenario files' values
+#: (../shared/MODEL.md's), and "calibrated", the values fitted to Table 2
+#: (media/CALIBRATION.md), kept in one file, ``<scenarios>/calibrated/params.toml``
+PARAMS = ("defaults", "calibrated")
+CALIBRATED_FILE = Path("calibrated") / "params.toml"
+
+
+# ---------------------------------------------------------------- parameters
+def params_file(spec: str, root: Path) -> Path | None:
+    """The parameter file that ``--params SPEC`` names, relative to the scenario
+    folder ROOT: None for "defaults", ROOT/calibrated/params.toml for
+    "calibrated", the file itself for a path ending in .toml."""
+    if spec == "defaults":
+        return None
+    if spec == "calibrated":
+        return root / CALIBRATED_FILE
+    if spec.endswith(".toml"):
+        return Path(spec)
+    raise ScenarioError(f"--params {spec!r}: give 'defaults', 'calibrated' or a parameter "
+                        "file (.toml)")
+
+
+def load_params(path: Path | None) -> dict[str, Any]:
+    """The overrides of a parameter file ({"control.sigma_c": 0.5, ...}; {} for
+    None): a TOML file with one [control] table of values, checked against a
+    scenario by :func:`apply_params`.  A one-line ScenarioError otherwise."""
+    from .config import read_toml
+
+    if path is None:
+        return {}
+    data = read_toml(path, "parameter file")
+    for key, value in data.items():
+        if key != "control" or not isinstance(value, dict):
+            raise ScenarioError(f"{path}: {key}: a parameter file holds one [control] table "
+                                "(the fitted control.* values), nothing else")
+    control = data.get("control", {})
+    if not control:
+        raise ScenarioError(f"{path}: [control]: sets no parameter")
+    for key, value in control.items():
+        if isinstance(value, (dict, list)):
+            raise ScenarioError(f"{path}: control.{key}: must be a single value, not a "
+                                f"{'table' if isinstance(value, dict) else 'list'}")
+    return {f"control.{k}": v for k, v in control.items()}
+
+
+def apply_params(sc: Scenario, params: dict[str, Any], source: str) -> Scenario:
+    """SC with the parameter overrides, validated like a scenario file (an unknown
+    field, a wrong type or a value out of range names the field)."""
+    return sc.with_overrides(params, source=source) if params else sc
+
+
+def params_note(spec: str, path: Path | None, params: dict[str, Any]) -> str:
+    """One sentence for a report: which parameters its runs used."""
+    if path is None:
+        return ("Parameters: **defaults** (the scenario files' values, ../shared/MODEL.md's; "
+                "`--params calibrated` runs the values fitted to Table 2).")
+    values = ", ".join(f"`{k}` = {v!r}" for k, v in params.items())
+    name = spec if spec in PARAMS else "from a file"
+    return (f"Parameters: **{name}** (`{path}`: {values}; every other value as in the "
+            "scenario files).")
+
 
 # ----------------------------------------------------------------- scenarios
 def small(sc: Scenario, side: int = 20, steps: int | None = None) -> Scenario:
@@ -76,8 +137,12 @@ def small(sc: Scenario, side: int = 20, steps: int | None = None) -> Scenario:
     return sc.with_overrides(over)
 
 
-def scenarios(root: Path, scale: str) -> dict[str, Scenario]:
-    out = {name: load_scenario(root / f"{name}.toml") for name in SCENARIOS}
+def scenarios(root: Path, scale: str, params: Path | None = None) -> dict[str, Scenario]:
+    """The report's four scenarios from ROOT at SCALE, with the parameter file's
+    values (none: the files' own)."""
+    over = load_params(params)
+    out = {name: apply_params(load_scenario(root / f"{name}.toml"), over, str(params))
+           for name in SCENARIOS}
     if scale == "small":
         out = {"trajectory": small(out["trajectory"], steps=400),
                "stability": small(out["stability"], steps=300),
@@ -229,7 +294,7 @@ def _fmt(x: Any) -> str:
 
 def report(out: Path, scs: dict[str, Scenario], runs: dict[str, dict[str, Any]],
            table2_md: str, table2: dict[tuple[str, str], float], figures: list[Path],
-           videos: list[Path], scale: str, wall: float) -> str:
+           videos: list[Path], scale: str, wall: float, note: str = "") -> str:
     P = list(PATTERNS)
     traj, stab, conv = scs["trajectory"], scs["stability"], scs["convergence"]
     tm = {p: trajectory_measures(runs[f"trajectory-{p}-detect"], runs[f"trajectory-{p}-free"], traj)
@@ -243,6 +308,9 @@ def report(out: Path, scs: dict[str, Scenario], runs: dict[str, dict[str, Any]],
              f"experiment; {traj.run.steps}, {stab.run.steps} and {conv.run.steps} steps). "
              f"Wall time {wall / 60:.1f} min. Trajectory runs in `detect` mode unless stated. "
              "Thresholds are fixed in `colswarm/reproduce.py` and `colswarm/metrics.py`.\n")
+    if note:
+        L.append(note + "\n")
+    head = len(L)
     verdicts: list[tuple[str, str]] = []
 
     # --- Fig. 7
@@ -405,7 +473,7 @@ def report(out: Path, scs: dict[str, Scenario], runs: dict[str, dict[str, Any]],
     L.append("")
 
     # --- summary
-    L.insert(2, "## Summary\n\n| claim | verdict |\n|---|---|\n" + "\n".join(
+    L.insert(head, "## Summary\n\n| claim | verdict |\n|---|---|\n" + "\n".join(
         f"| {c} | {v} |" for c, v in verdicts) + "\n")
     L.append("## Figures and videos\n")
     for f in figures:
@@ -417,7 +485,10 @@ def report(out: Path, scs: dict[str, Scenario], runs: dict[str, dict[str, Any]],
 
 
 def reproduce(root: Path, out: Path, scale: str, workers: int, progress: bool = True,
-              videos: bool = True) -> tuple[Path, str]:
+              videos: bool = True, params: str = "defaults") -> tuple[Path, str]:
+    """Run the report's experiments (reusing runs by content key), Table 2, the
+    figures and videos, and write OUT/REPORT.md.  PARAMS: "defaults",
+    "calibrated" (ROOT/calibrated/params.toml) or a parameter file."""
     from .plots import plot_runs
     from .records import atomic_write, read_run, reusable
     from .render import VideoOptions, render_run
@@ -425,7 +496,9 @@ def reproduce(root: Path, out: Path, scale: str, workers: int, progress: bool = 
     from .table2 import run_table2
 
     t0 = time.perf_counter()
-    scs = scenarios(root, scale)
+    ppath = params_file(params, root)
+    scs = scenarios(root, scale, ppath)
+    note = params_note(params, ppath, load_params(ppath))
     out.mkdir(parents=True, exist_ok=True)
     cases = plan(scs, out)
     # a run that ended is reused only if its folder was made from the same inputs
@@ -436,7 +509,7 @@ def reproduce(root: Path, out: Path, scale: str, workers: int, progress: bool = 
         if not ok:
             todo.append(c)
     reused = len(cases) - len(todo)
-    print(f"reproduce ({scale}): {len(cases)} runs: reusing {reused} made from the same "
+    print(f"reproduce ({scale}, {params} parameters): {len(cases)} runs: reusing {reused} made from the same "
           f"inputs, running {len(todo)}", flush=True)
     results = run_parallel(run_case, todo, workers, progress, desc=f"reproduce ({scale})")
     runs = {c[0]: read_run(Path(c[-1])) for c in cases}
@@ -471,7 +544,7 @@ def reproduce(root: Path, out: Path, scale: str, workers: int, progress: bool = 
         for p in PATTERNS:
             vids.append(render_run(out / "runs" / f"trajectory-{p}-detect",
                                    out / "videos" / f"trajectory-{p}.mp4", opt, progress=False))
-    text = report(out, scs, runs, t2md, t2, figs, vids, scale, time.perf_counter() - t0)
+    text = report(out, scs, runs, t2md, t2, figs, vids, scale, time.perf_counter() - t0, note)
     ran = {c[0] for c in todo}
     text += ("\n## Runs reused\n\nA run is reused only when its folder's manifest records the "
              "same content key (a hash of the resolved scenario, steps, recording, analysis "
