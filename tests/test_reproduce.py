@@ -256,7 +256,9 @@ def test_table2_params_calibrated_uses_the_values(tmp_path, capsys):
         with open(out / "table2.csv", newline="") as fh:
             tables[params] = {r["run_key"]: float(r["max_spectral_radius"])
                               for r in csv.DictReader(fh)}
+        note = (out / "table2.md").read_text().split("\n\n")[-1]
+        assert note.startswith(f"Parameters: **{params}**"), note
+        assert ("`control.sigma_c` = 0.3" in note) == (params == "calibrated")
     cal = base.with_overrides({"control.sigma_c": 0.3, "control.eps": 0.12})
     assert set(tables["calibrated"]) == {case_key(cal, c, None, 1) for c in cases()}
     assert set(tables["defaults"]) == {case_key(base, c, None, 1) for c in cases()}
-    assert "Parameters: calibrated" in capsys.readouterr().out

@@ -850,13 +850,14 @@ def cmd_table2(args: argparse.Namespace) -> int:
     if not args.scenario.is_file():
         raise UsageError(f"--scenario {args.scenario}: no such scenario file")
     sc = load_scenario(args.scenario)  # bad input fails here, with the field's name
-    from .reproduce import apply_params, load_params, params_file
+    from .reproduce import apply_params, load_params, params_file, params_note
     from .table2 import case_scenario, cases
 
     ppath = params_file(args.params, args.scenario.parent)
     if ppath is not None and not ppath.is_file():
         raise UsageError(f"--params {args.params}: no parameter file {ppath}")
-    sc = apply_params(sc, load_params(ppath), str(ppath))
+    params = load_params(ppath)
+    sc = apply_params(sc, params, str(ppath))
     if args.out is None:
         args.out = Path("runs/table2" if ppath is None else f"runs/table2-{_params_tag(args)}")
 
@@ -865,14 +866,13 @@ def cmd_table2(args: argparse.Namespace) -> int:
     lock = _claim(args.out, "table2")
     try:
         md, counts = run_table2(sc, args.out, workers, args.steps, args.every,
-                                progress=not args.quiet)
+                                progress=not args.quiet,
+                                note=params_note(args.params, ppath, params))
     except ValueError as e:
         raise UsageError(str(e)) from None
     finally:
         lock.release()
     print(md, end="")
-    if ppath is not None:
-        print(f"Parameters: {args.params} ({ppath}).")
     reused = (f"; reused {counts['reused']} cells of the earlier {args.out}/table2.csv made from "
               "the same inputs (content key)" if counts["reused"] else "")
     print(f"Ran {counts['ran']} cells{reused}. Wrote {args.out}/table2.csv and "

@@ -110,10 +110,11 @@ def previous_cells(path: Path) -> dict[str, dict[str, Any]]:
 
 def run_table2(scenario: Path | Scenario, out: Path, workers: int, steps: int | None, every: int,
                progress: bool = True, reuse: bool = True,
-               scheduler: str | None = None) -> tuple[str, dict[str, int]]:
+               scheduler: str | None = None, note: str = "") -> tuple[str, dict[str, int]]:
     """Compute (or, with ``reuse``, take from OUT/table2.csv the cells whose content
-    key is unchanged) the 30 cells; write table2.csv and table2.md.  Returns the
-    markdown and the counts {"ran": .., "reused": ..}."""
+    key is unchanged) the 30 cells; write table2.csv and table2.md (with NOTE, e.g.
+    which parameters, under the table).  Returns the markdown and the counts
+    {"ran": .., "reused": ..}."""
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     if len(sc.obstacles) != 1:
         raise ValueError(f"{sc.name}: Table 2 needs a scenario with one obstacle")
@@ -139,6 +140,8 @@ def run_table2(scenario: Path | Scenario, out: Path, workers: int, steps: int | 
                     paper, r["status"], round(r["wall_s"], 2), keys[c]])
     atomic_write(out / "table2.csv", lambda fh: fh.write(buf.getvalue()), "w")
     md = markdown(by, steps if steps is not None else sc.run.steps, every)
+    if note:
+        md += f"\n{note}\n"
     atomic_write(out / "table2.md", lambda fh: fh.write(md), "w")
     return md, {"ran": len(missing), "reused": len(todo) - len(missing)}
 
