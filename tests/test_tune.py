@@ -426,7 +426,8 @@ def test_enqueued_points_are_the_first_trials_and_only_once(tmp_path, scheduler)
 def test_calibrate_table2_study_fits_the_paper_table():
     """scenarios/calibrate_table2.toml: the unknowns and the rho reading as
     parameters, the target table the paper's (a), (d), (e) cells in four of
-    colswarm.table2's columns, (b), (c) constrained >= 5 (the proxy's bound), and trial 0 the
+    colswarm.table2's columns, (b), (c) constrained >= 5 (the proxy's bound), the
+    clearance of every run of (a), (d), (e) constrained >= 0, and trial 0 the
     defaults of the stability scenario."""
     from colswarm.laws.weights import RHO_READINGS
     from colswarm.table2 import COLUMNS, PAPER
@@ -455,8 +456,11 @@ def test_calibrate_table2_study_fits_the_paper_table():
             assert other == (base.control.rho if key == "obstacles.0.ko" else base.obstacles[0].ko)
     (fit,) = st.objectives
     assert fit.target == want and fit.loss == "squared_log_ratio"
-    (bc,) = st.constraints
+    bc, clear = st.constraints
     assert bc.ge == 5.0 and bc.reduce == "min" and {r[-1] for r in bc.runs} == {"b", "c"}
+    # no robot centre inside the obstacle in any run of (a), (d), (e)
+    assert clear.metric == "min_obstacle_clearance" and clear.reduce == "min"
+    assert clear.ge == 0.0 and clear.le is None and set(clear.runs) == set(want)
     c = base.control
     assert st.enqueue[0] == {"control.eps": c.eps, "control.alpha": c.alpha,
                              "control.sigma_c": c.sigma_c, "control.theta_s": c.theta_s,
