@@ -110,7 +110,7 @@ def previous_cells(path: Path) -> dict[str, dict[str, Any]]:
 
 def run_table2(scenario: Path | Scenario, out: Path, workers: int, steps: int | None, every: int,
                progress: bool = True, reuse: bool = True,
-               scheduler: str | None = None) -> tuple[str, dict[str, int]]:
+               scheduler: str | None = None, note: str = "") -> tuple[str, dict[str, int]]:
     """Compute the paper's Table 2 (5 patterns x 6 settings) on a one-obstacle scenario.
 
     Each cell is the largest spectral radius of A[k] over a run, analysed at
@@ -137,6 +137,9 @@ def run_table2(scenario: Path | Scenario, out: Path, workers: int, steps: int | 
         Take unchanged cells from a previous ``OUT/table2.csv``.
     scheduler : str, optional
         An existing Dask scheduler's address or scheduler JSON file.
+    note : str
+        A sentence written under the table in table2.md (e.g. which
+        parameters the cells used).
 
     Returns
     -------
@@ -191,6 +194,8 @@ def run_table2(scenario: Path | Scenario, out: Path, workers: int, steps: int | 
                     paper, r["status"], round(r["wall_s"], 2), keys[c]])
     atomic_write(out / "table2.csv", lambda fh: fh.write(buf.getvalue()), "w")
     md = markdown(by, steps if steps is not None else sc.run.steps, every)
+    if note:
+        md += f"\n{note}\n"
     atomic_write(out / "table2.md", lambda fh: fh.write(md), "w")
     return md, {"ran": len(missing), "reused": len(todo) - len(missing)}
 
