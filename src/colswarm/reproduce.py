@@ -244,7 +244,7 @@ def trajectory_measures(run: dict[str, Any], free: dict[str, Any], sc: Scenario)
         "recovery_step": recovery_step,
         # nan without obstacles (every row nan), without numpy's all-nan warning
         "min_clearance": (float(np.nanmin(m["min_obstacle_clearance"]))
-                          if np.isfinite(m["min_obstacle_clearance"]).any() else math.nan),
+                          if not np.isnan(m["min_obstacle_clearance"]).all() else math.nan),
         "min_robot_distance": float(m["min_robot_distance"].min()),
         "rr_max": int(rr.max()), "ro_max": int(ro.max()),
         "rr_steps": int((rr > 0).sum()), "ro_steps": int((ro > 0).sum()),
