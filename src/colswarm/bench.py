@@ -70,7 +70,8 @@ def run_bench(scenario_path: str | Path | None, sizes: list[int], steps: int, pa
             prof.disable()
             prof.dump_stats(profile)
             print(f"profile written to {profile} (python -m pstats {profile})")
-    print(f"colswarm bench: trajectory scenario, pattern ({pattern}), {contacts} mode, "
+    what = "trajectory scenario" if scenario_path is None else f"scenario {scenario_path}"
+    print(f"colswarm bench: {what}, pattern ({pattern}), {contacts} mode, "
           f"{steps} timed steps after {WARMUP} warm-up; medians per step")
     print(f"host: {platform.node()}, {platform.processor() or platform.machine()}, "
           f"python {platform.python_version()}")
