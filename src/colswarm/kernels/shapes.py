@@ -158,6 +158,19 @@ def _shaped_force(i, R, ko, sigma_o, r, D, potential, cs, theta_s, cw, c0, kx, k
         uo[i, 1] = 0.0
 
 
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _store(i, ll, dx, dy, s, nx, ny, r, R, D, diff, dist, face, detected, detecting):
+    """Write pair (i, ll)'s geometry and detection (18); sets detecting[i] if it detects."""
+    diff[i, ll, 0] = dx
+    diff[i, ll, 1] = dy
+    dist[i, ll] = s
+    face[i, ll] = nx != 0.0 or ny != 0.0
+    det = s - r - R[ll] <= D
+    detected[i, ll] = det
+    if det:
+        detecting[i] = True
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def obstacles_shaped(x, y, po, verts, edges, start, R, ko, sigma_o, r, D, potential, cs, theta_s,
                      cw, c0, kx, ky, alpha, diff, dist, face, detected, detecting, uo):
@@ -183,25 +196,11 @@ def obstacles_shaped(x, y, po, verts, edges, start, R, ko, sigma_o, r, D, potent
             length = edges[a, 2]
             for i in range(n):
                 dx, dy, s, nx, ny = _segment(x[i], y[i], ax, ay, ux, uy, length)
-                diff[i, ll, 0] = dx
-                diff[i, ll, 1] = dy
-                dist[i, ll] = s
-                face[i, ll] = nx != 0.0 or ny != 0.0
-                det = s - r - R[ll] <= D
-                detected[i, ll] = det
-                if det:
-                    detecting[i] = True
+                _store(i, ll, dx, dy, s, nx, ny, r, R, D, diff, dist, face, detected, detecting)
         else:
             for i in range(n):
                 dx, dy, s, nx, ny = _core(x[i], y[i], ox, oy, verts, edges, a, a + m)
-                diff[i, ll, 0] = dx
-                diff[i, ll, 1] = dy
-                dist[i, ll] = s
-                face[i, ll] = nx != 0.0 or ny != 0.0
-                det = s - r - R[ll] <= D
-                detected[i, ll] = det
-                if det:
-                    detecting[i] = True
+                _store(i, ll, dx, dy, s, nx, ny, r, R, D, diff, dist, face, detected, detecting)
     for i in range(n):
         _shaped_force(i, R, ko, sigma_o, r, D, potential, cs, theta_s, cw, c0, kx, ky, alpha, diff,
                       dist, face, detected, detecting, uo)
