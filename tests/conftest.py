@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import re
 from pathlib import Path
 
@@ -11,6 +12,13 @@ import pytest
 from colswarm.config import Scenario
 
 ROOT = Path(__file__).resolve().parents[1]
+#: pandas is an optional extra (colswarm[data]): the examples of to_dataframe need it
+HAVE_PANDAS = importlib.util.find_spec("pandas") is not None
+
+
+def needs_pandas(examples: str) -> bool:
+    """Whether doctest examples call to_dataframe (and so cannot run without pandas)."""
+    return "to_dataframe(" in examples
 # scenario files; sweep and study files (colswarm tune) name a base scenario
 SCENARIOS = sorted(p for p in (ROOT / "scenarios").glob("*.toml") if "sweep" not in p.name
                    and not re.search(r'(?m)^base\s*=', p.read_text()))

@@ -18,7 +18,7 @@ from colswarm.metrics import COLUMNS
 from colswarm.simulate import Simulation
 from colswarm.stability import STABILITY_COLUMNS
 
-from .conftest import small_scenario
+from .conftest import HAVE_PANDAS, needs_pandas, small_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -125,8 +125,13 @@ def test_run_summary_warns_of_robots_inside_obstacles(tmp_path, capsys):
 def test_docstring_examples(module, monkeypatch):
     monkeypatch.chdir(ROOT)  # the examples read scenarios/
     mod = importlib.import_module(module)
-    result = doctest.testmod(mod, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
-    assert result.failed == 0
+    runner = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+    report: list[str] = []
+    for t in doctest.DocTestFinder().find(mod):
+        if HAVE_PANDAS or not needs_pandas(t.docstring or ""):  # pandas is optional
+            runner.run(t, out=report.append)
+    result = runner.summarize(verbose=False)
+    assert result.attempted > 0 and result.failed == 0, "".join(report)
 
 
 def test_readme_examples(monkeypatch):

@@ -26,7 +26,7 @@ import pytest
 
 import colswarm
 
-from .conftest import ROOT
+from .conftest import HAVE_PANDAS, ROOT, needs_pandas
 
 #: the entry points the README's "Python API" section names, beside colswarm.__all__
 ENTRY_POINTS = [
@@ -278,6 +278,8 @@ def test_examples_pass(name, monkeypatch, tmp_path):
     made under pytest's tmp_path, so they are cleaned up)."""
     monkeypatch.chdir(ROOT)
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    if not HAVE_PANDAS and needs_pandas(inspect.getdoc(PUBLIC[name]) or ""):
+        pytest.skip("the example needs pandas (pip install 'colswarm[data]')")
     before = _tree()
     result, report = run_examples(PUBLIC[name], name)
     assert result.attempted > 0, f"{name}: no examples"

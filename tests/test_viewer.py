@@ -348,7 +348,8 @@ def test_bench_reports_the_viewer(xdisplay, tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "view: skipped (no display" in proc.stdout
     proc = _cli([*base, "--no-view"])
-    assert proc.returncode == 0 and "view" not in proc.stdout
+    assert proc.returncode == 0
+    assert not [x for x in proc.stdout.splitlines() if x.startswith("view")], proc.stdout
 
 
 def test_bad_view_arguments_are_one_line(tmp_path):
