@@ -85,22 +85,28 @@ def _core(px, py, ox, oy, verts, edges, a, b):
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _store(i, ll, dx, dy, s, nx, ny, r, R, D, diff, dist, face, detected, detecting):
+    """Write pair (i, ll)'s geometry and detection (18); sets detecting[i] if it detects."""
+    diff[i, ll, 0] = dx
+    diff[i, ll, 1] = dy
+    dist[i, ll] = s
+    face[i, ll] = nx != 0.0 or ny != 0.0
+    det = s - r - R[ll] <= D
+    detected[i, ll] = det
+    if det:
+        detecting[i] = True
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _shaped_row(i, x, y, po, verts, edges, start, R, ko, sigma_o, r, D, potential, cs, theta_s,
                 cw, c0, kx, ky, alpha, diff, dist, face, detected, detecting, uo):
     """kernels.laws._obstacle_row with r = p - c(p): robot i's geometry, then its
     force (:func:`_shaped_force`)."""
-    near = False
+    detecting[i] = False
     for ll in range(len(R)):
         dx, dy, s, nx, ny = _core(x[i], y[i], po[ll, 0], po[ll, 1], verts, edges, start[ll],
                                   start[ll + 1])
-        diff[i, ll, 0] = dx
-        diff[i, ll, 1] = dy
-        dist[i, ll] = s
-        face[i, ll] = nx != 0.0 or ny != 0.0
-        det = s - r - R[ll] <= D
-        detected[i, ll] = det
-        near = near or det
-    detecting[i] = near
+        _store(i, ll, dx, dy, s, nx, ny, r, R, D, diff, dist, face, detected, detecting)
     _shaped_force(i, R, ko, sigma_o, r, D, potential, cs, theta_s, cw, c0, kx, ky, alpha, diff,
                   dist, face, detected, detecting, uo)
 
@@ -156,19 +162,6 @@ def _shaped_force(i, R, ko, sigma_o, r, D, potential, cs, theta_s, cw, c0, kx, k
     else:
         uo[i, 0] = 0.0
         uo[i, 1] = 0.0
-
-
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _store(i, ll, dx, dy, s, nx, ny, r, R, D, diff, dist, face, detected, detecting):
-    """Write pair (i, ll)'s geometry and detection (18); sets detecting[i] if it detects."""
-    diff[i, ll, 0] = dx
-    diff[i, ll, 1] = dy
-    dist[i, ll] = s
-    face[i, ll] = nx != 0.0 or ny != 0.0
-    det = s - r - R[ll] <= D
-    detected[i, ll] = det
-    if det:
-        detecting[i] = True
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
