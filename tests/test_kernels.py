@@ -213,3 +213,20 @@ def test_cached_kernels_are_dropped_when_any_source_of_the_package_changes(tmp_p
     assert not guard_cache(pkg, (numpy_side,))
     numpy_side.write_text("FLOOR = 1e-9\n")
     assert guard_cache(pkg, (numpy_side,)) and not any(f.exists() for f in cached)
+
+
+def test_compiled_target_term_is_the_numpy_laws_bit_for_bit():
+    """kernels.target gives -alpha * potentials.target_gradient exactly (the
+    same operations in the same order): the paper's runs stay byte-identical."""
+    from colswarm.laws.potentials import target_gradient
+
+    rng = np.random.default_rng(7)
+    p = rng.normal(0.0, 300.0, (257, 2))
+    xg = rng.normal(400.0, 50.0, 257)
+    for kg, alpha in ((0.05, 0.01), (1.0 / 3.0, 0.7), (2.5e-3, 1e-5)):
+        want = -alpha * target_gradient(p, xg, kg)
+        got = np.empty_like(p)
+        kernels.target(np.ascontiguousarray(p[:, 0]), xg, 2.0 * kg, -alpha, got)
+        assert got.tobytes() == want.tobytes()
+    with pytest.raises(ValueError, match="one row per robot"):  # not a write past the end
+        kernels.target(np.ascontiguousarray(p[:, 0]), xg[:10], 0.1, -0.01, got)

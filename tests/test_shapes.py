@@ -116,6 +116,55 @@ def test_kernel_equals_numpy_reference_everywhere(pattern):
         assert uo[0, 1] < 0 and abs(uo[0, 0]) < 1e-12 * abs(uo[0, 1])  # the bottom, y = -2
 
 
+WALLS = [dict(SEGMENT), dict(SEGMENT, x=9.0, y=-4.0, vertices=[[0.0, 0.0], [-2.0, 0.5]]),
+         dict(SEGMENT, x=4.0, y=-1.0, vertices=[[0.0, 0.0], [0.0, 3.0]])]
+
+
+@pytest.mark.parametrize("pattern", list("ae"))
+def test_all_segment_scene_kernel_equals_numpy_reference(pattern):
+    """A scene of walls only runs the kernels' segment loop (no general core):
+    it equals the numpy reference, and the rows kernel on a subset equals the
+    full pass on those rows."""
+    from colswarm.kernels import shapes as kshapes
+
+    sc = shaped(control={"pattern": pattern}, obstacles=WALLS)
+    ck, cp = Controller(sc, sc.laws()), Controller(sc, sc.laws(), plain=True)
+    rng = np.random.default_rng(3)
+    p = rng.uniform([2, -6], [11, 6], (36, 2))  # the 6 x 6 grid
+    p[0] = [6.5, 2.5]  # on the first wall
+    p[1] = [4.0, -1.0]  # on an end point of the third
+    a, ga = ck(p)
+    b, gb = cp(p)
+    for t in a.TERMS:
+        np.testing.assert_allclose(getattr(a, t), getattr(b, t), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ga.obstacle_diff, gb.obstacle_diff, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ga.obstacle_dist, gb.obstacle_dist, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(ga.obstacle_face, gb.obstacle_face)
+    np.testing.assert_array_equal(ga.detected, gb.detected)
+    assert ga.detected.any() and not ga.detected.all() and ga.obstacle_face.any()
+    # the rows kernel: scrambled rows of a copy, recomputed, give the full pass's
+    rows = np.array([0, 5, 17, 35], dtype=np.int64)
+    out = [a.uo.copy(), ga.obstacle_diff.copy(), ga.obstacle_dist.copy(),
+           ga.obstacle_face.copy(), ga.detected.copy(), ga.detecting.copy()]
+    uo, diff, dist, face, det, detg = out
+    for arr in (uo, diff, dist):
+        arr[rows] = 7.0
+    face[rows] = ~face[rows]
+    det[rows] = ~det[rows]
+    detg[rows] = ~detg[rows]
+    c = sc.control
+    kshapes.obstacles_shaped_rows(rows, p[:, 0].copy(), p[:, 1].copy(), ck.po, ck.cores.verts,
+                                  ck.cores.edges, ck.cores.start, ck.R, ck.ko, ck.sigma_o, ck.r,
+                                  ck.D, ck._potential_code, c.cs, c.theta_s, ck._cw, ck._c0, c.kx,
+                                  c.ky, c.alpha, diff, dist, face, det, detg, uo)
+    np.testing.assert_array_equal(uo, a.uo)
+    np.testing.assert_array_equal(diff, ga.obstacle_diff)
+    np.testing.assert_array_equal(dist, ga.obstacle_dist)
+    np.testing.assert_array_equal(face, ga.obstacle_face)
+    np.testing.assert_array_equal(det, ga.detected)
+    np.testing.assert_array_equal(detg, ga.detecting)
+
+
 def frozen_parts(ctrl, p):
     """The shape of each obstacle's potential (strength, widths) frozen at p."""
     _, geom = ctrl(p[None] if p.ndim == 1 else p)

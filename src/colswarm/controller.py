@@ -215,6 +215,7 @@ class Controller:
         h = len(self._off)
         half, hdist, a = np.zeros((h, 2)), np.zeros(h), np.zeros(2 * h)
         ug = -c.alpha * pot.target_gradient(p, self.xg[:1], c.kg)
+        xg = np.ascontiguousarray(self.xg[:1])
         obstacle = (self.po, self.R, self.ko, self.sigma_o, self.r, self.D, self._potential_code,
                     c.cs, c.theta_s, self._cw, self._c0, c.kx, c.ky, c.alpha)
         form = (*self._shape, self._off, self._weight_code, self.d, c.rho, c.sigma, detecting,
@@ -228,6 +229,7 @@ class Controller:
         calls: list[tuple[object, tuple]] = [
             first,
             (getattr(kernels, self._form_names[0]), (x, x, *form)),
+            (kernels.target, (x, xg, 2.0 * c.kg, -c.alpha, v)),
             (kernels.repulsion_cells, (x, x, self.cutoff, c.kc, c.sigma_c, c.alpha, v,
                                        *w.args())),
             (kernels.combine, (v, ug, v, v, self.scenario.run.max_step, v)),
@@ -327,8 +329,9 @@ class Controller:
         form = getattr(kernels, self._form_names[0])
         form(x, y, *self._shape, self._off, self._weight_code, self.d, c.rho, c.sigma, detecting,
              c.eps, half, hdist, a, uf)
-        # target (15)
-        ug = -c.alpha * pot.target_gradient(p, self.xg, c.kg)
+        # target (15): -c.alpha * pot.target_gradient(p, self.xg, c.kg), compiled
+        ug = np.empty((n, 2))
+        kernels.target(x, self.xg, 2.0 * c.kg, -c.alpha, ug)
         # robot-robot (17), over the pairs within the cutoff
         uc = np.empty((n, 2))
         w = self._work

@@ -90,7 +90,14 @@ from .codes import (
 )
 from .contacts import contact_pairs
 from .graph import graph_formation, graph_formation_rows
-from .laws import accumulate_repulsion, combine, formation, obstacles, same_and_finite
+from .laws import (
+    accumulate_repulsion,
+    combine,
+    formation,
+    obstacles,
+    same_and_finite,
+    target,
+)
 from .metrics import step_metrics
 from .update import formation_rows, merge_pairs, moved_rows, obstacles_rows, repulsion_touched
 
@@ -119,5 +126,6 @@ __all__ = [
     "same_and_finite",
     "signature",
     "step_metrics",
+    "target",
     "weight_code",
 ]

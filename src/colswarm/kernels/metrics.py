@@ -105,8 +105,11 @@ def step_metrics(x, y, edge_rel, off, dist, R, r, detected, detecting, pox, xg, 
             # stalls in front of an obstacle that the robot detects
             if c:
                 behind = False
-                for ll in range(c):
-                    behind = behind or (x[i] < pox[ll] and detected[i, ll])
+                if near:  # detecting[i] is any(detected[i]): no obstacle is detected otherwise
+                    for ll in range(c):
+                        if x[i] < pox[ll] and detected[i, ll]:
+                            behind = True
+                            break
                 stall[i] = stall[i] + 1 if behind and dx < speed * d else 0
     out[M_STEP_MAX] = math.sqrt(smax2)
     out[M_CORRECTION_MAX] = math.sqrt(cmax2)

@@ -98,17 +98,66 @@ def _store(i, ll, dx, dy, s, nx, ny, r, R, D, diff, dist, face, detected, detect
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _shaped_row(i, x, y, po, verts, edges, start, R, ko, sigma_o, r, D, potential, cs, theta_s,
-                cw, c0, kx, ky, alpha, diff, dist, face, detected, detecting, uo):
-    """kernels.laws._obstacle_row with r = p - c(p): robot i's geometry, then its
-    force (:func:`_shaped_force`)."""
-    detecting[i] = False
-    for ll in range(len(R)):
-        dx, dy, s, nx, ny = _core(x[i], y[i], po[ll, 0], po[ll, 1], verts, edges, start[ll],
-                                  start[ll + 1])
-        _store(i, ll, dx, dy, s, nx, ny, r, R, D, diff, dist, face, detected, detecting)
-    _shaped_force(i, R, ko, sigma_o, r, D, potential, cs, theta_s, cw, c0, kx, ky, alpha, diff,
-                  dist, face, detected, detecting, uo)
+def _segments(po, verts, edges, start):
+    """(c, 5) table of every segment obstacle's (a_x, a_y, u_x, u_y, length): its
+    first end point in the world (po + vertex, the sum :func:`_core` forms) and
+    its edge; the rows of other obstacles are unused.  Also whether every
+    obstacle is a segment."""
+    c = len(start) - 1
+    seg = np.zeros((c, 5))
+    every = True
+    for ll in range(c):
+        a = start[ll]
+        if start[ll + 1] - a == 2:
+            seg[ll, 0] = po[ll, 0] + verts[a, 0]
+            seg[ll, 1] = po[ll, 1] + verts[a, 1]
+            seg[ll, 2] = edges[a, 0]
+            seg[ll, 3] = edges[a, 1]
+            seg[ll, 4] = edges[a, 2]
+        else:
+            every = False
+    return seg, every
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _rows_segments(rows, x, y, seg, R, ko, sigma_o, r, D, potential, cs, theta_s, cw, c0, kx, ky,
+                   alpha, diff, dist, face, detected, detecting, uo):
+    """:func:`obstacles_shaped_rows` where every obstacle is a segment (the rows
+    of ``seg``): robot by robot, its row of the (N, c) arrays written while in
+    cache, then its force (:func:`_shaped_force`)."""
+    for i in rows:
+        detecting[i] = False
+        px = x[i]
+        py = y[i]
+        for ll in range(len(R)):
+            dx, dy, s, nx, ny = _segment(px, py, seg[ll, 0], seg[ll, 1], seg[ll, 2], seg[ll, 3],
+                                         seg[ll, 4])
+            _store(i, ll, dx, dy, s, nx, ny, r, R, D, diff, dist, face, detected, detecting)
+        _shaped_force(i, R, ko, sigma_o, r, D, potential, cs, theta_s, cw, c0, kx, ky, alpha, diff,
+                      dist, face, detected, detecting, uo)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _rows_general(rows, x, y, po, verts, edges, start, seg, R, ko, sigma_o, r, D, potential, cs,
+                  theta_s, cw, c0, kx, ky, alpha, diff, dist, face, detected, detecting, uo):
+    """:func:`_rows_segments` for any cores: segments from ``seg``, the others
+    through :func:`_core` (a separate loop: with the general core inlined the
+    segments' loop ran 1.3x slower)."""
+    for i in rows:
+        detecting[i] = False
+        px = x[i]
+        py = y[i]
+        for ll in range(len(R)):
+            a = start[ll]
+            b = start[ll + 1]
+            if b - a == 2:
+                dx, dy, s, nx, ny = _segment(px, py, seg[ll, 0], seg[ll, 1], seg[ll, 2],
+                                             seg[ll, 3], seg[ll, 4])
+            else:
+                dx, dy, s, nx, ny = _core(px, py, po[ll, 0], po[ll, 1], verts, edges, a, b)
+            _store(i, ll, dx, dy, s, nx, ny, r, R, D, diff, dist, face, detected, detecting)
+        _shaped_force(i, R, ko, sigma_o, r, D, potential, cs, theta_s, cw, c0, kx, ky, alpha, diff,
+                      dist, face, detected, detecting, uo)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
@@ -169,34 +218,12 @@ def obstacles_shaped(x, y, po, verts, edges, start, R, ko, sigma_o, r, D, potent
                      cw, c0, kx, ky, alpha, diff, dist, face, detected, detecting, uo):
     """Detection (18) and uo of (26) for shaped obstacles, in place: diff (N, c, 2)
     = r, dist (N, c) the signed distance to the core, face (N, c) whether J = n n^T
-    (n = r / |r|; else J = I).  The
-    geometry runs obstacle by obstacle, each with the loop of its kind (measured
-    2-3x faster than robot by robot through the general :func:`_core`), then the
-    force robot by robot (the same values as :func:`_shaped_row`)."""
-    n = len(x)
-    for i in range(n):
-        detecting[i] = False
-    for ll in range(len(R)):
-        a = start[ll]
-        m = start[ll + 1] - a
-        ox = po[ll, 0]
-        oy = po[ll, 1]
-        if m == 2:
-            ax = ox + verts[a, 0]
-            ay = oy + verts[a, 1]
-            ux = edges[a, 0]
-            uy = edges[a, 1]
-            length = edges[a, 2]
-            for i in range(n):
-                dx, dy, s, nx, ny = _segment(x[i], y[i], ax, ay, ux, uy, length)
-                _store(i, ll, dx, dy, s, nx, ny, r, R, D, diff, dist, face, detected, detecting)
-        else:
-            for i in range(n):
-                dx, dy, s, nx, ny = _core(x[i], y[i], ox, oy, verts, edges, a, a + m)
-                _store(i, ll, dx, dy, s, nx, ny, r, R, D, diff, dist, face, detected, detecting)
-    for i in range(n):
-        _shaped_force(i, R, ko, sigma_o, r, D, potential, cs, theta_s, cw, c0, kx, ky, alpha, diff,
-                      dist, face, detected, detecting, uo)
+    (n = r / |r|; else J = I).  Robot by robot (at 10,000 robots and 20 walls
+    measured 1.4x faster than obstacle by obstacle, whose strided stores
+    dominated): :func:`obstacles_shaped_rows` over every robot."""
+    obstacles_shaped_rows(np.arange(len(x)), x, y, po, verts, edges, start, R, ko, sigma_o, r, D,
+                          potential, cs, theta_s, cw, c0, kx, ky, alpha, diff, dist, face,
+                          detected, detecting, uo)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -204,9 +231,14 @@ def obstacles_shaped_rows(rows, x, y, po, verts, edges, start, R, ko, sigma_o, r
                           theta_s, cw, c0, kx, ky, alpha, diff, dist, face, detected,
                           detecting, uo):
     """:func:`obstacles_shaped` for the robots ``rows`` only, in place."""
-    for i in rows:
-        _shaped_row(i, x, y, po, verts, edges, start, R, ko, sigma_o, r, D, potential, cs,
-                    theta_s, cw, c0, kx, ky, alpha, diff, dist, face, detected, detecting, uo)
+    seg, every = _segments(po, verts, edges, start)
+    if every:
+        _rows_segments(rows, x, y, seg, R, ko, sigma_o, r, D, potential, cs, theta_s, cw, c0, kx,
+                       ky, alpha, diff, dist, face, detected, detecting, uo)
+    else:
+        _rows_general(rows, x, y, po, verts, edges, start, seg, R, ko, sigma_o, r, D, potential,
+                      cs, theta_s, cw, c0, kx, ky, alpha, diff, dist, face, detected, detecting,
+                      uo)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
