@@ -238,6 +238,7 @@ class Controller:
             (kernels.contact_pairs, (np.zeros((1, 2), dtype=np.uintp),
                                      np.zeros(1, dtype=np.uintp), np.zeros(1, dtype=np.intp),
                                      self.graph.size, x, x, self.po, float(self.r), self.R)),
+            (kernels.predict, (p, p, 1.0, 1.0, 1, p)),  # World.predict
             (kernels.same_and_finite, (p, p)),
         ]
         if self.shaped:  # World.contacts_from keeps the pairs that overlap the cores

@@ -706,8 +706,23 @@ class _Stepper:
         contacts = self.settle()
         t_settle = time.perf_counter() - t1
         assert self.geom is not None
-        self.rows.ensure(k + 1)[k] = self.metrics(k, p, self.geom, contacts, self.prev_u)
+        self._store_row(k, p, self.metrics(k, p, self.geom, contacts, self.prev_u))
+        t_m, t2 = self._record_rest()
+        pt = self.part_times.ensure(k + 1)
+        pt[k, T_METRICS] += t_m - t1 - t_settle
+        pt[k, T_STABILITY] += t2 - t_m
+        self.step_wall.ensure(k + 1)[k] += t2 - t1
+        return t_settle
+
+    def _store_row(self, k: int, p: np.ndarray, row: list[float]) -> None:
+        self.rows.ensure(k + 1)[k] = row
         self.n_rows, self.last_p, self.recorded_row = k + 1, p, True
+
+    def _record_rest(self) -> tuple[float, float]:
+        """The parts of record() besides the metrics row: the frame if due (and
+        the on_frame callback), the spectrum if due; returns the clock before
+        and after the spectrum."""
+        k, p = self.k, self.p
         if k % self.every == 0 or k == self.K:
             self.frames.ensure(len(self.recorded) + 1)[len(self.recorded)] = p
             self.recorded.append(k)
@@ -720,12 +735,27 @@ class _Stepper:
             spec = self.solver(linearise(self.ctrl, p, self.geom))
             self.stab_rows.append((k, spec.spectral_radius, spec.max_real,
                                    int(spec.symmetric), spec.iterations))
-        t2 = time.perf_counter()
-        pt = self.part_times.ensure(k + 1)
-        pt[k, T_METRICS] += t_m - t1 - t_settle
-        pt[k, T_STABILITY] += t2 - t_m
-        self.step_wall.ensure(k + 1)[k] += t2 - t1
-        return t_settle
+        return t_m, time.perf_counter()
+
+    def _join_row(self, job: Any, k: int, p: np.ndarray) -> None:
+        """After an error on this thread: wait for the engine thread's job and
+        keep the metrics row of state k if it was computed (the run's result
+        holds every state it recorded)."""
+        try:
+            row = job.result()[0]
+        except Exception:  # noqa: BLE001 -- the error raised on this thread says enough
+            return
+        self._store_row(k, p, row)
+
+    def _metrics_then_engine(self, args: tuple, u: np.ndarray, filter_here: bool) -> tuple:
+        """The engine thread's work when it also takes the metrics row of state
+        k (computed from its immutable inputs: p[k], the settled geometry, the
+        contacts, u[k-1]) while the main thread evaluates the controller: the
+        row and its seconds, then the engine step (:meth:`engine`)."""
+        t = time.perf_counter()
+        row = self.metrics(*args)
+        t_row = time.perf_counter() - t
+        return (row, t_row) + self.engine(u, filter_here)
 
     def advance(self) -> None:
         """One step k -> k + 1, recording state k on the way; Diverged (with
@@ -768,14 +798,47 @@ class _Stepper:
             if far.max() > limit:
                 problem = (f"diverged at step {k}: obstacle {int(np.argmax(far))} (moving) would "
                            f"leave +-{limit:.3g} (the engine's spatial hash cannot hold it)")
+        with_row = False  # the engine thread takes the metrics row of state k too
+        t_main = t_settle = t_row = 0.0  # seconds: recording here, settling, the row there
         if problem is None and self.pool is not None:
             # the engine steps k -> k + 1 in its thread while this one
-            # records state k and evaluates the controller at k + 1
-            job = self.pool.submit(self.engine, u, self.filter_in_engine)
+            # records state k and evaluates the controller at k + 1.  The
+            # metrics row of state k goes to the engine thread as well (its
+            # inputs are settled here first), which balances the two threads;
+            # the frame and the spectrum stay here.  (Not with moving obstacles:
+            # the row reads their x at step k, which the controller's evaluation
+            # at k + 1 moves on.)
+            if not self.recorded_row and not ctrl.moving:
+                self.begin()
+                ts = time.perf_counter()
+                contacts = self.settle()
+                t_settle = time.perf_counter() - ts
+                assert self.geom is not None
+                self.geom._settle()  # its pair list: before the controller reuses the buffers
+                with_row = True
+                job = self.pool.submit(self._metrics_then_engine,
+                                       (k, p, self.geom, contacts, self.prev_u), u,
+                                       self.filter_in_engine)
+            else:
+                job = self.pool.submit(self.engine, u, self.filter_in_engine)
         t_pre = time.perf_counter() - t1
         pt = self.part_times.ensure(k + 2)
-        pt[k, T_METRICS] += t_pre  # computing and checking u counts with the metrics
-        self.record()
+        # computing and checking u counts with the metrics (settling the contacts not)
+        pt[k, T_METRICS] += t_pre - (t_settle if with_row else 0.0)
+        if with_row:
+            assert job is not None
+            t1 = time.perf_counter()
+            try:
+                t_m, t2 = self._record_rest()
+            except BaseException:
+                self._join_row(job, k, p)
+                raise
+            pt[k, T_METRICS] += t_m - t1
+            pt[k, T_STABILITY] += t2 - t_m
+            self.step_wall.a[k] += t2 - t1
+            t_main = t2 - t1
+        else:
+            self.record()
         if problem is not None:
             raise Diverged(problem)
         t1 = time.perf_counter()
@@ -788,9 +851,19 @@ class _Stepper:
             # agrees.
             p_next = world.predict(p, u)
             t3 = time.perf_counter()
-            next_control, next_geom = self._control_at(p_next, k + 1)
+            try:
+                next_control, next_geom = self._control_at(p_next, k + 1)
+            except BaseException:
+                if with_row:
+                    self._join_row(job, k, p)
+                raise
             t_ctrl = time.perf_counter() - t3
-            p_eng, ids, t_eng, t_con = job.result()
+            if with_row:
+                row, t_row, p_eng, ids, t_eng, t_con = job.result()
+                self._store_row(k, p, row)
+                pt[k, T_METRICS] += t_row
+            else:
+                p_eng, ids, t_eng, t_con = job.result()
             same, finite = kernels.same_and_finite(p_next, p_eng)
             p_next = p_eng
         else:
@@ -809,9 +882,13 @@ class _Stepper:
             t_ctrl += time.perf_counter() - t3
         pt = self.part_times.a
         pt[k, T_ENGINE], pt[k, T_CONTACTS] = t_eng, t_con
+        # the contacts go to the thread that waited for the other last step (the
+        # engine thread's work includes the metrics row when it took it)
+        if with_row:
+            self.filter_in_engine = t_row + t_eng + t_con < t_pre + t_main + t_ctrl
+        else:
+            self.filter_in_engine = t_eng + t_con < pt[k, T_METRICS] + t_ctrl
         self.pending.append((ids, p_next, k))
-        # the contacts go to the thread that waited for the other last step
-        self.filter_in_engine = t_eng + t_con < pt[k, T_METRICS] + t_ctrl
         pt[k + 1, T_CONTROLLER] = t_ctrl
         self.step_wall.a[k] += t_pre + time.perf_counter() - t1
         self.prev_u, self.p = u, p_next

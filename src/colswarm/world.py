@@ -249,12 +249,11 @@ class World:
         """Where ``step(u)`` puts robots that meet no contact, bit for bit: Chipmunk
         adds v * h to the position once per substep (v = u / dt, no gravity,
         damping 1, no bias velocity without contacts).  Robots that the engine
-        moved differently were held back by a contact."""
-        v = u / DT
-        h = DT / self.substeps
-        q = p
-        for _ in range(self.substeps):
-            q = q + v * h
+        moved differently were held back by a contact.  (Compiled: the numpy
+        ``v = u / DT; q = q + v * h`` per substep, bit for bit.)"""
+        q = np.empty_like(p)
+        kernels.predict(np.ascontiguousarray(p), np.ascontiguousarray(u), DT, DT / self.substeps,
+                        self.substeps, q)
         return q
 
     def contacts(self, p: np.ndarray) -> Contacts:

@@ -95,6 +95,7 @@ from .laws import (
     combine,
     formation,
     obstacles,
+    predict,
     same_and_finite,
     target,
 )
@@ -121,6 +122,7 @@ __all__ = [
     "moved_rows",
     "obstacles",
     "obstacles_rows",
+    "predict",
     "repulsion_cells",
     "repulsion_touched",
     "same_and_finite",

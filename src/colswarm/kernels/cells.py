@@ -47,18 +47,19 @@ class PairWork:
         self.pi = np.empty(cap, dtype=np.int64)
         self.pj = np.empty(cap, dtype=np.int64)
         self.pd2 = np.empty(cap)
+        self.si = np.empty(cap, dtype=np.int64)
         self.sj = np.empty(cap, dtype=np.int64)
         self.sd = np.empty(cap)
         self.meta[META_VALID] = 0.0  # no pair list to update
 
     def args(self) -> tuple:
         return (self.max_cells, self.pi, self.pj, self.pd2, self.meta,
-                self.cell, self.order, self.xs, self.ys, self.start, self.row, self.sj, self.sd,
-                self.first, self.second)
+                self.cell, self.order, self.xs, self.ys, self.start, self.row, self.si, self.sj,
+                self.sd, self.first, self.second)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def repulsion_cells(x, y, cutoff, kc, sigma_c, alpha, uc, max_cells, pi, pj, pd2, meta, cell, order, xs, ys, start, row, sj, sd, first, second):
+def repulsion_cells(x, y, cutoff, kc, sigma_c, alpha, uc, max_cells, pi, pj, pd2, meta, cell, order, xs, ys, start, row, si, sj, sd, first, second):
     """uc of (17) over all pairs with |p_i - p_j| <= cutoff, found with a cell
     list; writes the pairs (i < j, in lexicographic order) and their squared
     distances into pi, pj, pd2 and uc (N, 2) in place (the other arrays are
@@ -114,8 +115,8 @@ def repulsion_cells(x, y, cutoff, kc, sigma_c, alpha, uc, max_cells, pi, pj, pd2
     # i in cell (cx, cy) (a half shell, each pair once): the later robots of its
     # column's cells cy .. cy + 2, and the cells cy - 2 .. cy + 2 of columns
     # cx + 1 and cx + 2 (three contiguous ranges of the sorted robots).  Every
-    # candidate is written and kept (count advanced) if within the cutoff: no
-    # branch.
+    # candidate is written to (si, sj, sd) and kept (count advanced) if within
+    # the cutoff: no branch.  _sort_pairs then puts them in order into pi, pj, pd2.
     cut2 = cutoff * cutoff
     last = len(pi) - 1
     count = 0
@@ -153,13 +154,13 @@ def repulsion_cells(x, y, cutoff, kc, sigma_c, alpha, uc, max_cells, pi, pj, pd2
                         dy = yi - ys[t]
                         d2 = dx * dx + dy * dy
                         w = min(count, last)
-                        pi[w] = i
-                        pj[w] = order[t]
-                        pd2[w] = d2
+                        si[w] = i
+                        sj[w] = order[t]
+                        sd[w] = d2
                         count += d2 <= cut2
     if count > last:
         return count
-    _sort_pairs(nrob, count, pi, pj, pd2, row, sj, sd)
+    _sort_pairs(nrob, count, si, sj, sd, row, pi, pj, pd2)
     accumulate_repulsion(x, y, pi[:count], pj[:count], pd2[:count], kc, sigma_c, alpha, uc,
                          first, second)
     meta[META_XMIN] = xmin
@@ -172,37 +173,35 @@ def repulsion_cells(x, y, cutoff, kc, sigma_c, alpha, uc, max_cells, pi, pj, pd2
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _sort_pairs(nrob, count, pi, pj, pd2, row, sj, sd):
-    """Put the first ``count`` pairs in lexicographic order (i < j, by i, then
-    by j), in place: a counting sort by i and an insertion sort of each row
-    (a few entries).  row (N + 1), sj, sd (count) are scratch."""
+def _sort_pairs(nrob, count, si, sj, sd, row, pi, pj, pd2):
+    """The first ``count`` pairs (si, sj) with squared distances sd, put in
+    lexicographic order (i < j, by i, then by j) into pi, pj, pd2: a counting
+    sort by i straight into place and an insertion sort of each row (a few
+    entries; stable).  row (N + 1) is scratch."""
     for a in range(nrob + 1):
         row[a] = 0
     for k in range(count):
-        row[min(pi[k], pj[k]) + 1] += 1
+        row[min(si[k], sj[k]) + 1] += 1
     for a in range(nrob):
         row[a + 1] += row[a]
     for k in range(count):  # row[a] advances to the end of row a - 1 ...
-        a = min(pi[k], pj[k])
+        a = min(si[k], sj[k])
         t = row[a]
-        sj[t] = max(pi[k], pj[k])
-        sd[t] = pd2[k]
+        pi[t] = a
+        pj[t] = max(si[k], sj[k])
+        pd2[t] = sd[k]
         row[a] = t + 1
     lo = 0
     for a in range(nrob):  # ... so row a is lo .. row[a]
         hi = row[a]
         for t in range(lo + 1, hi):
-            vj = sj[t]
-            vd = sd[t]
+            vj = pj[t]
+            vd = pd2[t]
             q = t - 1
-            while q >= lo and sj[q] > vj:
-                sj[q + 1] = sj[q]
-                sd[q + 1] = sd[q]
+            while q >= lo and pj[q] > vj:
+                pj[q + 1] = pj[q]
+                pd2[q + 1] = pd2[q]
                 q -= 1
-            sj[q + 1] = vj
-            sd[q + 1] = vd
-        for t in range(lo, hi):
-            pi[t] = a
-            pj[t] = sj[t]
-            pd2[t] = sd[t]
+            pj[q + 1] = vj
+            pd2[q + 1] = vd
         lo = hi

@@ -12,6 +12,7 @@ u = uf + ug + uc + uo with the loop's checks.
 * :func:`accumulate_repulsion` -- (17) over the pairs given, in the
   reference's order of operations.
 * :func:`target` -- (15).
+* :func:`predict` -- where the engine puts a robot that meets no contact.
 * :func:`combine`, :func:`same_and_finite` -- u of (9) and the loop's checks.
 
 The helpers ``_edge``, ``_edges_of``, ``_formation_sum``, ``_obstacle_row``
@@ -249,6 +250,20 @@ def target(x, xg, two_kg, minus_alpha, ug):
     for i in range(len(x)):
         ug[i, 0] = minus_alpha * (two_kg * (x[i] - xg[i]))
         ug[i, 1] = minus_alpha * 0.0
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def predict(p, u, dt, h, substeps, q):
+    """q = where the engine puts robots that meet no contact (World.predict), in
+    place: v = u / dt, then q = q + v * h once per substep from q = p -- the
+    numpy expression's operations in its order (the same bits)."""
+    for i in range(len(p)):
+        for k in range(2):
+            v = u[i, k] / dt
+            a = p[i, k]
+            for _ in range(substeps):
+                a = a + v * h
+            q[i, k] = a
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
