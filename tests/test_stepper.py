@@ -141,3 +141,34 @@ def test_run_after_step_is_refused():
     with pytest.raises(RuntimeError, match="already stepped"):
         sim.run()
     sim.close()
+
+
+@pytest.mark.parametrize("where", ["controller", "frame"])
+def test_interrupt_while_the_engine_thread_takes_the_row_keeps_it(monkeypatch, where):
+    """The metrics row of state k is computed in the engine's thread while this
+    one evaluates the controller at k + 1 (or records state k's frame); Ctrl-C
+    there still leaves row k in the result, equal to an uninterrupted run's."""
+    from colswarm import simulate
+
+    sc = small_scenario(run={"steps": 20, "record_every": 1})
+    ref = Simulation(sc).run()
+    if where == "controller":
+        real = simulate.control_at
+
+        def control_at(ctrl, p, k, noise):
+            if k == 6:
+                raise KeyboardInterrupt
+            return real(ctrl, p, k, noise)
+
+        monkeypatch.setattr(simulate, "control_at", control_at)
+        got = Simulation(sc).run()
+    else:
+        def on_frame(k, p):
+            if k == 5:
+                raise KeyboardInterrupt
+
+        got = Simulation(sc).run(on_frame=on_frame)
+    assert got.status == "interrupted"
+    assert got.message == "interrupted after step 5"
+    assert len(got.metrics) == 6
+    assert np.array_equal(got.metrics, ref.metrics[:6])

@@ -630,6 +630,8 @@ class _Stepper:
         # (arbiters or contacts, positions, step) of the last engine step
         self.pending: list = []
         self.filter_in_engine = True
+        self.row_in_engine = True  # the engine thread takes the metrics rows
+        self.row_seconds = 0.0  # what the last metrics row took
         self.control: Control | None = None
         self.geom: Geometry | None = None
         self.recorded_row = False  # row k is in self.rows
@@ -706,7 +708,9 @@ class _Stepper:
         contacts = self.settle()
         t_settle = time.perf_counter() - t1
         assert self.geom is not None
+        t_r = time.perf_counter()
         self._store_row(k, p, self.metrics(k, p, self.geom, contacts, self.prev_u))
+        self.row_seconds = time.perf_counter() - t_r
         t_m, t2 = self._record_rest()
         pt = self.part_times.ensure(k + 1)
         pt[k, T_METRICS] += t_m - t1 - t_settle
@@ -808,7 +812,7 @@ class _Stepper:
             # the frame and the spectrum stay here.  (Not with moving obstacles:
             # the row reads their x at step k, which the controller's evaluation
             # at k + 1 moves on.)
-            if not self.recorded_row and not ctrl.moving:
+            if not self.recorded_row and not ctrl.moving and self.row_in_engine:
                 self.begin()
                 ts = time.perf_counter()
                 contacts = self.settle()
@@ -885,9 +889,20 @@ class _Stepper:
         # the contacts go to the thread that waited for the other last step (the
         # engine thread's work includes the metrics row when it took it)
         if with_row:
-            self.filter_in_engine = t_row + t_eng + t_con < t_pre + t_main + t_ctrl
+            there, here = t_row + t_eng + t_con, t_pre + t_main + t_ctrl
+            self.filter_in_engine = there < here
+            self.row_seconds = t_row
         else:
-            self.filter_in_engine = t_eng + t_con < pt[k, T_METRICS] + t_ctrl
+            there, here = t_eng + t_con, pt[k, T_METRICS] + t_ctrl
+            self.filter_in_engine = there < here
+        # the row goes where the longer of the two threads' steps gets shorter
+        # (the row itself the same either way; only the clock depends on it)
+        if job is not None and not ctrl.moving:
+            r = self.row_seconds
+            if with_row:
+                self.row_in_engine = max(here + r, there - r) >= max(here, there)
+            else:
+                self.row_in_engine = max(here - r, there + r) < max(here, there)
         self.pending.append((ids, p_next, k))
         pt[k + 1, T_CONTROLLER] = t_ctrl
         self.step_wall.a[k] += t_pre + time.perf_counter() - t1
