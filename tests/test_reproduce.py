@@ -79,6 +79,25 @@ def test_grid_stopped_in_front_of_a_wall_stagnates(plain):
     assert max(r["stagnating"] for r in rows) == 0
 
 
+@PLAIN
+def test_stall_in_front_of_a_wall_is_upstream_of_its_nearest_point(plain):
+    """A slanted wall from (6, -3) (its reference point) to (-4, 3): a grid
+    stopped on its upstream side stagnates; the same grid stopped past it (all
+    robots' x below the reference x = 6, but downstream of the wall) does not:
+    'behind' is the x of p - c(p) < 0, not x_i < x_o."""
+    wall = {"shape": "segment", "x": 6.0, "y": -3.0, "vertices": [[0.0, 0.0], [-10.0, 6.0]],
+            "radius": 0.1}
+    sc = grid_sc(**wall)
+    q = sc.grid.reference  # 3 x 3: x = 0, -1, -2; y = -1, 0, 1
+    before = [q + [-3.0 + min(0.3 * k, 1.5), 0.0] for k in range(STAGNATION_STEPS + 10)]
+    rows = feed(sc, before, plain)
+    assert rows[-1]["near_obstacle"] == 9 and rows[-1]["stagnating"] == 9
+    past = [q + [3.5 + min(0.3 * k, 2.0), 0.0] for k in range(STAGNATION_STEPS + 10)]
+    assert float(np.max(past[-1][:, 0])) < 6.0  # x_i < x_o for every robot
+    rows = feed(sc, past, plain)
+    assert rows[-1]["near_obstacle"] == 9 and rows[-1]["stagnating"] == 0
+
+
 def test_small_scale_places_obstacles_proportionally():
     from colswarm.config import load_scenario
 

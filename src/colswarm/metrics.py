@@ -24,9 +24,10 @@
                               with |y_i[k] - y_i[k-1]| < REVERSAL_DEADBAND d are ignored
     ever_near                 robots that have been near an obstacle at least once
     stagnating                robots stalled in front of an obstacle for at least
-                              STAGNATION_STEPS consecutive steps: near it, behind its
-                              centre (x_i < x_o) and moving forward by less than
-                              STAGNATION_SPEED d per step
+                              STAGNATION_STEPS consecutive steps: near it, behind it
+                              (the x of p_i - c(p_i) < 0, c(p_i) the nearest point of
+                              its core: x_i < x_o for a circle) and moving forward by
+                              less than STAGNATION_SPEED d per step
 """
 
 from __future__ import annotations
@@ -102,7 +103,6 @@ class MetricsRecorder:
         self.plain = plain
         self._out = np.zeros(len(kernels.METRIC_SLOTS))
         self._none = np.zeros((0, 2))
-        self._pox = np.ascontiguousarray(controller.po[:, 0])
         n = controller.graph.size
         self.d = controller.graph.spacing
         self.prev_p: np.ndarray | None = None
@@ -111,12 +111,6 @@ class MetricsRecorder:
         self.ever_near = np.zeros(n, dtype=bool)
         self.stall = np.zeros(n, dtype=np.int64)
         self.reversals = 0
-
-    def _obstacle_x(self) -> np.ndarray:
-        """The obstacles' x at the controller's current step (they may move)."""
-        if self.ctrl.moving:
-            self._pox = np.ascontiguousarray(self.ctrl.po[:, 0])
-        return self._pox
 
     @staticmethod
     def kernel_call(controller: Controller) -> tuple[object, tuple]:
@@ -128,7 +122,7 @@ class MetricsRecorder:
         detecting = np.zeros(1, dtype=bool)
         return kernels.step_metrics, (
             x, x, np.zeros((1, 2)), ctrl._off, np.zeros((1, nobs)), ctrl.R, ctrl.r,
-            np.zeros((1, nobs), dtype=bool), detecting, np.ascontiguousarray(ctrl.po[:, 0]),
+            np.zeros((1, nobs), dtype=bool), detecting, np.zeros((1, nobs, 2)),
             ctrl.xg, ctrl.c.kg, ctrl.graph.leaders, True, p, p, True, p, ctrl.graph.spacing,
             REVERSAL_DEADBAND, STAGNATION_SPEED, STAGNATION_STEPS, np.zeros(1, dtype=np.int8),
             detecting, np.zeros(1, dtype=np.int64), p, np.zeros(len(kernels.METRIC_SLOTS)))
@@ -162,7 +156,7 @@ class MetricsRecorder:
         kernels.step_metrics(
             np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]), geom.edge_rel,
             ctrl._off, geom.obstacle_dist, ctrl.R, ctrl.r, geom.detected, geom.detecting,
-            self._obstacle_x(), ctrl.xg, ctrl.c.kg, ctrl.graph.leaders, has_prev,
+            geom.obstacle_diff, ctrl.xg, ctrl.c.kg, ctrl.graph.leaders, has_prev,
             self.prev_p if has_prev else self._none, prev_u if has_prev else self._none,
             has_prev_dp, self.prev_dp if has_prev_dp else self._none, d, REVERSAL_DEADBAND,
             STAGNATION_SPEED, STAGNATION_STEPS, self.lat_sign, self.ever_near, self.stall,
@@ -216,7 +210,7 @@ class MetricsRecorder:
             self.lat_sign = np.where(sign != 0, sign, self.lat_sign).astype(np.int8)
             # stalls in front of an obstacle that the robot detects
             if near_obs.size:
-                behind = (p[:, 0][:, None] < ctrl.po[None, :, 0]) & near_obs
+                behind = (geom.obstacle_diff[:, :, 0] < 0.0) & near_obs
                 stalled = behind.any(axis=1) & (dp[:, 0] < STAGNATION_SPEED * d)
                 self.stall = np.where(stalled, self.stall + 1, 0)
         self.ever_near |= near

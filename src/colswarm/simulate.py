@@ -754,8 +754,9 @@ class _Stepper:
     def _metrics_then_engine(self, args: tuple, u: np.ndarray, filter_here: bool) -> tuple:
         """The engine thread's work when it also takes the metrics row of state
         k (computed from its immutable inputs: p[k], the settled geometry, the
-        contacts, u[k-1]) while the main thread evaluates the controller: the
-        row and its seconds, then the engine step (:meth:`engine`)."""
+        contacts, u[k-1]; nothing of the controller that its evaluation at k + 1
+        changes) while the main thread evaluates the controller: the row and
+        its seconds, then the engine step (:meth:`engine`)."""
         t = time.perf_counter()
         row = self.metrics(*args)
         t_row = time.perf_counter() - t
@@ -809,10 +810,8 @@ class _Stepper:
             # records state k and evaluates the controller at k + 1.  The
             # metrics row of state k goes to the engine thread as well (its
             # inputs are settled here first), which balances the two threads;
-            # the frame and the spectrum stay here.  (Not with moving obstacles:
-            # the row reads their x at step k, which the controller's evaluation
-            # at k + 1 moves on.)
-            if not self.recorded_row and not ctrl.moving and self.row_in_engine:
+            # the frame and the spectrum stay here.
+            if not self.recorded_row and self.row_in_engine:
                 self.begin()
                 ts = time.perf_counter()
                 contacts = self.settle()
@@ -897,7 +896,7 @@ class _Stepper:
             self.filter_in_engine = there < here
         # the row goes where the longer of the two threads' steps gets shorter
         # (the row itself the same either way; only the clock depends on it)
-        if job is not None and not ctrl.moving:
+        if job is not None:
             r = self.row_seconds
             if with_row:
                 self.row_in_engine = max(here + r, there - r) >= max(here, there)

@@ -30,13 +30,15 @@ __all__ = ["METRIC_SLOTS", "step_metrics"]
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def step_metrics(x, y, edge_rel, off, dist, R, r, detected, detecting, pox, xg, kg, leaders,
+def step_metrics(x, y, edge_rel, off, dist, R, r, detected, detecting, diff, xg, kg, leaders,
                  has_prev, prev_p, prev_u, has_prev_dp, prev_dp, d, deadband, speed,
                  stall_steps, lat_sign, ever_near, stall, dp, out):
     """The row of colswarm.metrics for state p = (x, y), in one pass per array
     (the numpy reference is ``MetricsRecorder(plain=True)``).  Updates the
     trackers lat_sign, ever_near, stall in place, writes dp = p - prev_p when
-    ``has_prev`` and the values named by METRIC_SLOTS into ``out``."""
+    ``has_prev`` and the values named by METRIC_SLOTS into ``out``.  ``diff``
+    (N, c, 2) is the geometry's p_i - c(p_i): a robot is behind an obstacle
+    where its x is negative (x_i < x_o for a circle)."""
     n = len(x)
     c = len(R)
     h = len(edge_rel)
@@ -107,7 +109,7 @@ def step_metrics(x, y, edge_rel, off, dist, R, r, detected, detecting, pox, xg, 
                 behind = False
                 if near:  # detecting[i] is any(detected[i]): no obstacle is detected otherwise
                     for ll in range(c):
-                        if x[i] < pox[ll] and detected[i, ll]:
+                        if diff[i, ll, 0] < 0.0 and detected[i, ll]:
                             behind = True
                             break
                 stall[i] = stall[i] + 1 if behind and dx < speed * d else 0
