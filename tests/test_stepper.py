@@ -143,15 +143,25 @@ def test_run_after_step_is_refused():
     sim.close()
 
 
-@pytest.mark.parametrize("where", ["controller", "frame"])
+@pytest.mark.parametrize("where", ["controller", "frame", "predict", "engine"])
 def test_interrupt_while_the_engine_thread_takes_the_row_keeps_it(monkeypatch, where):
     """The metrics row of state k is computed in the engine's thread while this
-    one evaluates the controller at k + 1 (or records state k's frame); Ctrl-C
-    there still leaves row k in the result, equal to an uninterrupted run's."""
+    one records state k's frame and evaluates the controller at k + 1; Ctrl-C
+    anywhere there (or an error in the engine step after the row) still leaves
+    row k in the result, equal to an uninterrupted run's, with its frame."""
     from colswarm import simulate
+    from colswarm.world import World
 
     sc = small_scenario(run={"steps": 20, "record_every": 1})
     ref = Simulation(sc).run()
+    advance = simulate._Stepper._advance
+
+    def row_there(self):  # the row in the engine thread at every step
+        self.row_in_engine = True
+        return advance(self)
+
+    monkeypatch.setattr(simulate._Stepper, "_advance", row_there)
+    on_frame = None
     if where == "controller":
         real = simulate.control_at
 
@@ -161,14 +171,38 @@ def test_interrupt_while_the_engine_thread_takes_the_row_keeps_it(monkeypatch, w
             return real(ctrl, p, k, noise)
 
         monkeypatch.setattr(simulate, "control_at", control_at)
-        got = Simulation(sc).run()
-    else:
+    elif where == "frame":
         def on_frame(k, p):
             if k == 5:
                 raise KeyboardInterrupt
+    else:
+        name = "predict" if where == "predict" else "step"
+        real_w = getattr(World, name)
+        calls = []
 
-        got = Simulation(sc).run(on_frame=on_frame)
+        def fail_6th(self, *a):
+            calls.append(1)
+            if len(calls) == 6:
+                raise KeyboardInterrupt
+            return real_w(self, *a)
+
+        monkeypatch.setattr(World, name, fail_6th)
+    got = Simulation(sc).run(on_frame=on_frame)
     assert got.status == "interrupted"
     assert got.message == "interrupted after step 5"
     assert len(got.metrics) == 6
     assert np.array_equal(got.metrics, ref.metrics[:6])
+    assert got.frame_steps.tolist() == list(range(6))
+
+
+def test_an_open_ended_stepper_grows_its_clocks():
+    """Stepping past the first allocation (64 steps) without reading states
+    (the row in the engine thread): the per-step clocks grow with the run."""
+    sim = Simulation(small_scenario(run={"steps": 100}))
+    st = sim._live()
+    for _ in range(80):
+        st.row_in_engine = True
+        st.advance()
+    assert st.k == 80 and st.n_rows == 80
+    assert len(st.step_wall.a) >= 81 and (st.step_wall.a[:80] > 0).all()
+    sim.close()

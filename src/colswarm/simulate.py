@@ -21,6 +21,7 @@ the same stepper, with the progress bar, checkpoints and the stop request.
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Callable, Iterator, Mapping
 from concurrent.futures import ThreadPoolExecutor
@@ -632,6 +633,7 @@ class _Stepper:
         self.filter_in_engine = True
         self.row_in_engine = True  # the engine thread takes the metrics rows
         self.row_seconds = 0.0  # what the last metrics row took
+        self._worker_row: tuple[int, list[float], float] | None = None  # (k, row, seconds)
         self.control: Control | None = None
         self.geom: Geometry | None = None
         self.recorded_row = False  # row k is in self.rows
@@ -742,25 +744,32 @@ class _Stepper:
         return t_m, time.perf_counter()
 
     def _join_row(self, job: Any, k: int, p: np.ndarray) -> None:
-        """After an error on this thread: wait for the engine thread's job and
-        keep the metrics row of state k if it was computed (the run's result
-        holds every state it recorded)."""
-        try:
-            row = job.result()[0]
-        except Exception:  # noqa: BLE001 -- the error raised on this thread says enough
-            return
-        self._store_row(k, p, row)
+        """Wait for the engine thread's job (also after an error on this thread
+        or in the engine) and store the metrics row of state k if it made it:
+        the run's result holds every state it recorded, frame and row."""
+        if not job.done():
+            with contextlib.suppress(BaseException):  # the error raised here says enough
+                job.result()
+        made = self._worker_row
+        if made is not None and made[0] == k and not self.recorded_row:
+            self._store_row(k, p, made[1])
+            self.part_times.a[k, T_METRICS] += made[2]
+            self.row_seconds = made[2]
 
-    def _metrics_then_engine(self, args: tuple, u: np.ndarray, filter_here: bool) -> tuple:
+    def _metrics_then_engine(self, k: int, p: np.ndarray, geom: Geometry,
+                             prev_u: np.ndarray | None, u: np.ndarray,
+                             filter_here: bool) -> tuple:
         """The engine thread's work when it also takes the metrics row of state
-        k (computed from its immutable inputs: p[k], the settled geometry, the
-        contacts, u[k-1]; nothing of the controller that its evaluation at k + 1
-        changes) while the main thread evaluates the controller: the row and
-        its seconds, then the engine step (:meth:`engine`)."""
+        k: the contacts of state k (filtered here if the last step left them to
+        this thread), the row from its inputs (p[k], the settled geometry, the
+        contacts, u[k-1]: nothing that this thread's controller evaluation at
+        k + 1 changes), kept in ``_worker_row``; then the engine step
+        (:meth:`engine`)."""
+        contacts = self.settle()  # its filtering counts as contacts (settle)
         t = time.perf_counter()
-        row = self.metrics(*args)
-        t_row = time.perf_counter() - t
-        return (row, t_row) + self.engine(u, filter_here)
+        row = self.metrics(k, p, geom, contacts, prev_u)
+        self._worker_row = (k, row, time.perf_counter() - t)
+        return self.engine(u, filter_here)
 
     def advance(self) -> None:
         """One step k -> k + 1, recording state k on the way; Diverged (with
@@ -804,74 +813,62 @@ class _Stepper:
                 problem = (f"diverged at step {k}: obstacle {int(np.argmax(far))} (moving) would "
                            f"leave +-{limit:.3g} (the engine's spatial hash cannot hold it)")
         with_row = False  # the engine thread takes the metrics row of state k too
-        t_main = t_settle = t_row = 0.0  # seconds: recording here, settling, the row there
+        t_main = 0.0  # seconds this thread records state k while the engine thread works
+        # grown before the engine thread may write into them (settling the contacts)
+        pt = self.part_times.ensure(k + 2)
+        self.step_wall.ensure(k + 2)
         if problem is None and self.pool is not None:
             # the engine steps k -> k + 1 in its thread while this one
             # records state k and evaluates the controller at k + 1.  The
-            # metrics row of state k goes to the engine thread as well (its
-            # inputs are settled here first), which balances the two threads;
-            # the frame and the spectrum stay here.
+            # metrics row of state k goes to the engine thread as well when that
+            # balances the two threads (row_in_engine), computed there before
+            # the engine step from inputs that nothing changes meanwhile; the
+            # frame and the spectrum stay here.
             if not self.recorded_row and self.row_in_engine:
                 self.begin()
-                ts = time.perf_counter()
-                contacts = self.settle()
-                t_settle = time.perf_counter() - ts
                 assert self.geom is not None
                 self.geom._settle()  # its pair list: before the controller reuses the buffers
                 with_row = True
-                job = self.pool.submit(self._metrics_then_engine,
-                                       (k, p, self.geom, contacts, self.prev_u), u,
+                self._worker_row = None
+                job = self.pool.submit(self._metrics_then_engine, k, p, self.geom, self.prev_u, u,
                                        self.filter_in_engine)
             else:
                 job = self.pool.submit(self.engine, u, self.filter_in_engine)
         t_pre = time.perf_counter() - t1
-        pt = self.part_times.ensure(k + 2)
-        # computing and checking u counts with the metrics (settling the contacts not)
-        pt[k, T_METRICS] += t_pre - (t_settle if with_row else 0.0)
-        if with_row:
-            assert job is not None
-            t1 = time.perf_counter()
-            try:
-                t_m, t2 = self._record_rest()
-            except BaseException:
-                self._join_row(job, k, p)
-                raise
-            pt[k, T_METRICS] += t_m - t1
-            pt[k, T_STABILITY] += t2 - t_m
-            self.step_wall.a[k] += t2 - t1
-            t_main = t2 - t1
-        else:
-            self.record()
-        if problem is not None:
-            raise Diverged(problem)
-        t1 = time.perf_counter()
+        pt[k, T_METRICS] += t_pre  # computing and checking u counts with the metrics
         t_ctrl = 0.0
-        if job is not None:
-            # Where no contact holds them back the engine puts the robots at
-            # world.predict(p, u), bit for bit (in detect mode always: it resolves
-            # nothing).  Evaluate the controller there while the engine steps
-            # (pymunk and the kernels release the GIL), then check the engine
-            # agrees.
-            p_next = world.predict(p, u)
-            t3 = time.perf_counter()
-            try:
-                next_control, next_geom = self._control_at(p_next, k + 1)
-            except BaseException:
-                if with_row:
-                    self._join_row(job, k, p)
-                raise
-            t_ctrl = time.perf_counter() - t3
+        try:
             if with_row:
-                row, t_row, p_eng, ids, t_eng, t_con = job.result()
-                self._store_row(k, p, row)
-                pt[k, T_METRICS] += t_row
+                t1 = time.perf_counter()
+                t_m, t2 = self._record_rest()
+                pt[k, T_METRICS] += t_m - t1
+                pt[k, T_STABILITY] += t2 - t_m
+                self.step_wall.a[k] += t2 - t1
+                t_main = t2 - t1
             else:
+                self.record()
+            if problem is not None:
+                raise Diverged(problem)
+            t1 = time.perf_counter()
+            if job is not None:
+                # Where no contact holds them back the engine puts the robots at
+                # world.predict(p, u), bit for bit (in detect mode always: it
+                # resolves nothing).  Evaluate the controller there while the
+                # engine steps (pymunk and the kernels release the GIL), then
+                # check the engine agrees.
+                p_next = world.predict(p, u)
+                t3 = time.perf_counter()
+                next_control, next_geom = self._control_at(p_next, k + 1)
+                t_ctrl = time.perf_counter() - t3
                 p_eng, ids, t_eng, t_con = job.result()
-            same, finite = kernels.same_and_finite(p_next, p_eng)
-            p_next = p_eng
-        else:
-            p_next, ids, t_eng, t_con = self.engine(u, True)
-            same, finite = False, bool(np.all(np.isfinite(p_next)))
+                same, finite = kernels.same_and_finite(p_next, p_eng)
+                p_next = p_eng
+            else:
+                p_next, ids, t_eng, t_con = self.engine(u, True)
+                same, finite = False, bool(np.all(np.isfinite(p_next)))
+        finally:
+            if with_row:  # also after an error here or there: row k is kept if it was made
+                self._join_row(job, k, p)
         if not finite:
             raise Diverged(f"diverged at step {k}: the engine returned non-finite positions")
         self.reach = max(float(p_next.max()), -float(p_next.min()))
@@ -885,17 +882,16 @@ class _Stepper:
             t_ctrl += time.perf_counter() - t3
         pt = self.part_times.a
         pt[k, T_ENGINE], pt[k, T_CONTACTS] = t_eng, t_con
-        # the contacts go to the thread that waited for the other last step (the
-        # engine thread's work includes the metrics row when it took it)
-        if with_row:
-            there, here = t_row + t_eng + t_con, t_pre + t_main + t_ctrl
-            self.filter_in_engine = there < here
-            self.row_seconds = t_row
-        else:
-            there, here = t_eng + t_con, pt[k, T_METRICS] + t_ctrl
-            self.filter_in_engine = there < here
+        # the seconds of each thread at this step: here, computing u, recording
+        # state k (the frame, the spectrum; the row when it stayed here) and the
+        # controller; there, the row when it went there and the engine
+        t_row = self.row_seconds if with_row else 0.0
+        here = (t_pre + t_main if with_row else pt[k, T_METRICS] + pt[k, T_STABILITY]) + t_ctrl
+        there = t_row + t_eng + t_con
+        # the contacts go to the thread that waited for the other last step
+        self.filter_in_engine = there < here
         # the row goes where the longer of the two threads' steps gets shorter
-        # (the row itself the same either way; only the clock depends on it)
+        # (the row itself is the same either way; only the clock depends on it)
         if job is not None:
             r = self.row_seconds
             if with_row:

@@ -257,6 +257,8 @@ def predict(p, u, dt, h, substeps, q):
     """q = where the engine puts robots that meet no contact (World.predict), in
     place: v = u / dt, then q = q + v * h once per substep from q = p -- the
     numpy expression's operations in its order (the same bits)."""
+    if len(u) != len(p) or len(q) != len(p):
+        raise ValueError("predict: p, u and q need one row per robot")
     for i in range(len(p)):
         for k in range(2):
             v = u[i, k] / dt
