@@ -43,6 +43,9 @@ from .world import Contacts, World
 PARTS = ("controller", "engine", "contacts", "metrics", "stability")
 #: columns of RunResult.part_times, by name
 T_CONTROLLER, T_ENGINE, T_CONTACTS, T_METRICS, T_STABILITY = range(len(PARTS))
+# the step loop times both threads for the metrics rows over ROW_TRIAL steps
+# each, once every ROW_PERIOD steps (_Stepper._choose_row_thread)
+ROW_TRIAL, ROW_PERIOD = 12, 400
 
 
 def initial_positions(scenario: Scenario) -> np.ndarray:
@@ -633,6 +636,11 @@ class _Stepper:
         self.filter_in_engine = True
         self.row_in_engine = True  # the engine thread takes the metrics rows
         self.row_seconds = 0.0  # what the last metrics row took
+        # which thread takes the rows is measured, not guessed (the two threads
+        # share the memory bus and the GIL, so moving the row also slows or
+        # speeds the other thread's work): each period of ROW_PERIOD steps
+        # starts with ROW_TRIAL steps each way, then keeps the faster way
+        self._row_walls: dict[bool, list[float]] = {True: [], False: []}
         self._worker_row: tuple[int, list[float], float] | None = None  # (k, row, seconds)
         self.control: Control | None = None
         self.geom: Geometry | None = None
@@ -742,6 +750,25 @@ class _Stepper:
             self.stab_rows.append((k, spec.spectral_radius, spec.max_real,
                                    int(spec.symmetric), spec.iterations))
         return t_m, time.perf_counter()
+
+    def _choose_row_thread(self, k: int, with_row: bool, wall: float) -> None:
+        """Where the next steps' metrics rows go (``row_in_engine``): each
+        ROW_PERIOD steps (counted from the run's first) begin with ROW_TRIAL
+        steps with the row in the engine thread and ROW_TRIAL with it here,
+        timed by this thread's wall clock per step (its wait for the engine
+        included; the first two of each trial left out as the change-over);
+        the rest of the period goes the faster way.  Only the clock depends
+        on it: the row is the same in either thread."""
+        i = (k - self.k_start) % ROW_PERIOD
+        if i < 2 * ROW_TRIAL:
+            if i % ROW_TRIAL >= 2:
+                self._row_walls[with_row].append(wall)
+            self.row_in_engine = i + 1 < ROW_TRIAL or i + 1 == 2 * ROW_TRIAL
+            if i + 1 == 2 * ROW_TRIAL:
+                there, here = self._row_walls[True], self._row_walls[False]
+                if there and here:
+                    self.row_in_engine = float(np.median(there)) <= float(np.median(here))
+                self._row_walls = {True: [], False: []}
 
     def _join_row(self, job: Any, k: int, p: np.ndarray) -> None:
         """Wait for the engine thread's job (also after an error on this thread
@@ -882,25 +909,18 @@ class _Stepper:
             t_ctrl += time.perf_counter() - t3
         pt = self.part_times.a
         pt[k, T_ENGINE], pt[k, T_CONTACTS] = t_eng, t_con
-        # the seconds of each thread at this step: here, computing u, recording
-        # state k (the frame, the spectrum; the row when it stayed here) and the
-        # controller; there, the row when it went there and the engine
-        t_row = self.row_seconds if with_row else 0.0
+        # the contacts go to the thread that waited for the other last step: the
+        # seconds of each at this step (here, computing u, recording state k --
+        # the frame, the spectrum, the row when it stayed here -- and the
+        # controller; there, the row when it went there and the engine)
         here = (t_pre + t_main if with_row else pt[k, T_METRICS] + pt[k, T_STABILITY]) + t_ctrl
-        there = t_row + t_eng + t_con
-        # the contacts go to the thread that waited for the other last step
+        there = (self.row_seconds if with_row else 0.0) + t_eng + t_con
         self.filter_in_engine = there < here
-        # the row goes where the longer of the two threads' steps gets shorter
-        # (the row itself is the same either way; only the clock depends on it)
-        if job is not None:
-            r = self.row_seconds
-            if with_row:
-                self.row_in_engine = max(here + r, there - r) >= max(here, there)
-            else:
-                self.row_in_engine = max(here - r, there + r) < max(here, there)
         self.pending.append((ids, p_next, k))
         pt[k + 1, T_CONTROLLER] = t_ctrl
         self.step_wall.a[k] += t_pre + time.perf_counter() - t1
+        if job is not None:
+            self._choose_row_thread(k, with_row, float(self.step_wall.a[k]))
         self.prev_u, self.p = u, p_next
         self.control, self.geom = next_control, next_geom
         self.k = k + 1
