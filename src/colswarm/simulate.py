@@ -848,12 +848,11 @@ class _Stepper:
             # the engine steps k -> k + 1 in its thread while this one
             # records state k and evaluates the controller at k + 1.  The
             # metrics row of state k goes to the engine thread as well when that
-            # balances the two threads (row_in_engine), computed there before
-            # the engine step from inputs that nothing changes meanwhile; the
-            # frame and the spectrum stay here.
+            # is the faster way (row_in_engine, measured: _choose_row_thread),
+            # computed there before the engine step from inputs that nothing
+            # changes meanwhile; the frame and the spectrum stay here.
             if not self.recorded_row and self.row_in_engine:
-                self.begin()
-                assert self.geom is not None
+                assert self.geom is not None  # advance() ran begin()
                 self.geom._settle()  # its pair list: before the controller reuses the buffers
                 with_row = True
                 self._worker_row = None
