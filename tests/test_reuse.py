@@ -98,6 +98,23 @@ def test_table2_reuses_cells_by_content_key(tmp_path):
     (out / "table2.csv").write_text("\n".join(lines) + "\n")
     _, counts = run_table2(sc, out, 1, 8, 2, progress=False)
     assert counts == {"ran": 1, "reused": 29}
+    # the other scope (every analysed step solved) made other records: no reuse,
+    # and the same maxima
+    import csv
+
+    def cells():
+        with open(out / "table2.csv", newline="") as fh:
+            return {(r["pattern"], r["column"]): r for r in csv.DictReader(fh)}
+
+    some = cells()
+    _, counts = run_table2(sc, out, 1, 8, 2, progress=False, scope="all")
+    assert counts == {"ran": 30, "reused": 0}
+    every = cells()
+    for k, r in every.items():
+        assert float(some[k]["max_spectral_radius"]) == pytest.approx(
+            float(r["max_spectral_radius"]), rel=1e-6)
+        assert int(r["solved_steps"]) == int(r["analysed_steps"]) == 5  # steps 0, 2, .., 8
+        assert int(some[k]["solved_steps"]) <= 5
 
 
 # ------------------------------------------------------------- verdicts

@@ -21,10 +21,12 @@ from colswarm.laws import potentials as pot
 from colswarm.patterns import PATTERNS
 from colswarm.simulate import Simulation
 from colswarm.stability import (
+    MaxSpectrum,
     SpectrumSolver,
     _block_bounds,
     linearise,
     obstacle_hessian,
+    radius_bound,
     repulsion_hessian,
     target_hessian_xx,
 )
@@ -278,3 +280,93 @@ def test_both_ends_run_that_does_not_converge_falls_back():
         assert spec.max_real == pytest.approx(w.real.max(), rel=1e-6, abs=1e-9), k
         assert spec.iterations < 2000, k
     assert sum(outcomes) > 10  # the capped runs handed over
+
+
+# ------------------------------------------------ only the maximum (Table 2)
+@pytest.mark.parametrize("pattern", list(PATTERNS))
+def test_radius_bound_is_a_bound(pattern):
+    """radius_bound >= the dense spectral radius at every state of a run (a bound
+    below rho, e.g. the norms of (c) on the wrong axis or a dropped charging
+    term, would let MaxSpectrum skip the maximum), and close to it on most
+    steps (else it would skip nothing)."""
+    ctrl, pos = reduced(pattern)
+    ratio = []
+    for k in range(0, 401, 5):
+        lin = linearise(ctrl, pos[k])
+        rho = np.abs(dense(lin)).max()
+        ub = radius_bound(lin)
+        assert ub >= rho * (1 - 1e-12), k
+        ratio.append(ub / rho)
+    assert np.median(ratio) < 1.25
+
+
+@pytest.mark.parametrize("pattern", list(PATTERNS))
+def test_max_scope_gives_the_same_maximum(pattern):
+    """A run with stability_scope="max" has the maximum (value and step) of the
+    run that solves every step, with far fewer solves; its rows are solves of
+    those steps (the same radii to 1e-6), and its maximum is within 1e-6 of a
+    dense solve at that step."""
+    sc = load_scenario(STABILITY).with_overrides(
+        {"formation.ranks": 10, "formation.files": 10, "run.steps": 400,
+         "control.pattern": pattern}, source="reduced")
+    full = Simulation(sc, pipelined=False).run(stability_every=1).stability
+    sim = Simulation(sc, pipelined=False)
+    r = sim.run(stability_every=1, stability_scope="max", record_every=1)
+    part = r.stability
+    assert r.stability_scope == "max"
+    i, j = np.argmax(full["spectral_radius"]), np.argmax(part["spectral_radius"])
+    assert part["spectral_radius"][j] == pytest.approx(full["spectral_radius"][i], rel=1e-6)
+    assert part["step"][j] == full["step"][i]
+    assert len(part) < 0.6 * len(full)
+    at = {int(s): v for s, v in zip(full["step"], full["spectral_radius"])}
+    for s, v in zip(part["step"], part["spectral_radius"]):
+        assert v == pytest.approx(at[int(s)], rel=1e-6), s
+    k = int(part["step"][j])
+    rho = np.abs(dense(linearise(sim.controller, r.positions[k]))).max()
+    assert part["spectral_radius"][j] == pytest.approx(rho, rel=1e-6)
+
+
+def test_max_scope_skips_only_below_the_best():
+    """A step is skipped exactly where its bound is below (1 - MARGIN) times the
+    best radius solved so far, and a solve raises the best."""
+    ctrl, pos = reduced("e")
+    m = MaxSpectrum()
+    for n, k in enumerate(range(150, 200, 10)):
+        lin = linearise(ctrl, pos[k])
+        ub = radius_bound(lin)
+        m.best = ub / (1 - MaxSpectrum.MARGIN) * (1 + 1e-12)
+        assert m(lin) is None
+        m.best = ub * (1 - 1e-12)
+        spec = m(lin)
+        assert spec is not None and m.best == max(ub * (1 - 1e-12), spec.spectral_radius)
+        assert m.bounded == 2 * (n + 1)
+
+
+def test_max_scope_resumes_bit_for_bit():
+    """Its state (the best radius so far, the solver's vectors) travels in the
+    checkpoint: a run stopped and resumed gives the same rows bit for bit."""
+    import itertools
+
+    sc = load_scenario(STABILITY).with_overrides(
+        {"formation.ranks": 8, "formation.files": 8, "run.steps": 260}, source="reduced")
+    ref = Simulation(sc).run(stability_every=1, stability_scope="max")
+    states = []
+    calls = itertools.count()
+    cut = Simulation(sc).run(stability_every=1, stability_scope="max",
+                             checkpoint=states.append, stop=lambda: next(calls) >= 190)
+    assert cut.status == "interrupted" and float(states[-1]["solver/best"]) > 1.0
+    rest = Simulation(sc, start_positions=states[-1]["p"]).run(
+        stability_every=1, stability_scope="max", resume=states[-1])
+    np.testing.assert_array_equal(rest.stability, ref.stability)
+
+
+def test_scope_decides_the_content_key():
+    from colswarm.records import run_key
+
+    sc = load_scenario(STABILITY)
+    assert run_key(sc, stability_every=1) == run_key(sc, stability_every=1,
+                                                     stability_scope="all")
+    assert run_key(sc, stability_every=1) != run_key(sc, stability_every=1,
+                                                     stability_scope="max")
+    with pytest.raises(ValueError, match="stability_scope"):
+        Simulation(sc.resized(3, 3)).run(steps=2, stability_every=1, stability_scope="some")

@@ -223,6 +223,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="steps per case (default: the scenario's run.steps)")
     t2.add_argument("--every", type=int, default=1, metavar="K",
                     help="analyse every K-th step (default 1)")
+    t2.add_argument("--scope", choices=("max", "all"), default="max",
+                    help="'max' (default): bound every analysed step's spectral radius and run "
+                         "the eigensolver only where the bound reaches the largest radius "
+                         "solved so far (the same maxima, far fewer solves); 'all': solve "
+                         "every analysed step")
     t2.add_argument("--quiet", action="store_true", help="no progress bar")
 
     rp = sub.add_parser(
@@ -930,7 +935,7 @@ def cmd_table2(args: argparse.Namespace) -> int:
     try:
         md, counts = run_table2(sc, args.out, workers, args.steps, args.every,
                                 progress=not args.quiet,
-                                note=params_note(args.params, ppath, params))
+                                note=params_note(args.params, ppath, params), scope=args.scope)
     except ValueError as e:
         raise UsageError(str(e)) from None
     finally:

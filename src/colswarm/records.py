@@ -59,7 +59,7 @@ NUMERICS_VERSION = 2
 
 
 def run_key(scenario: Any, steps: int | None = None, record_every: int | None = None,
-            stability_every: int | None = None) -> str:
+            stability_every: int | None = None, stability_scope: str = "all") -> str:
     """The content key of a run: a SHA-256 of everything that decides its records
     (the resolved scenario with the steps and recording actually used, the
     stability stride, colswarm's version and NUMERICS_VERSION); not of its name,
@@ -84,6 +84,10 @@ def run_key(scenario: Any, steps: int | None = None, record_every: int | None = 
     data["run"] = run
     payload = {"scenario": data, "stability_every": stability_every or None,
                "numerics": NUMERICS_VERSION, "colswarm": _own_version()}
+    if stability_every and stability_scope != "all":
+        # only the maximum's steps analysed (Simulation.run): other records; "all"
+        # stays out of the payload, so that the keys made before it stay the same
+        payload["stability_scope"] = stability_scope
     graph = formation_hash(scenario)
     if graph is not None:
         # the formation file's content, not only its path, decides the records
@@ -107,7 +111,7 @@ def formation_hash(scenario: Any) -> str | None:
 
 def result_key(result: RunResult) -> str:
     return run_key(result.scenario, result.steps_requested, result.record_every,
-                   result.stability_every)
+                   result.stability_every, result.stability_scope)
 
 
 def _own_version() -> str:
@@ -469,6 +473,8 @@ def manifest(result: RunResult) -> dict[str, Any]:
         "stability": None if result.stability is None else {
             "analysed_steps": len(result.stability),
             "max_spectral_radius": max_rho,
+            # rows only where a step could hold the maximum (Simulation.run)
+            **({"scope": result.stability_scope} if result.stability_scope != "all" else {}),
         },
         "metrics_columns": list(COLUMNS),
         # parameters changed between steps (Simulation.set), only when some were
@@ -869,4 +875,5 @@ def load_run(folder: Path) -> RunResult:
         stability=stability,
         steps_requested=int(man.get("steps_requested", -1)),
         record_every=every if isinstance(every, int) else sc.run.record_every,
-        stability_every=man.get("stability_every"), manifest=man)
+        stability_every=man.get("stability_every"),
+        stability_scope=str((man.get("stability") or {}).get("scope", "all")), manifest=man)

@@ -201,6 +201,9 @@ class RunResult:
     steps_requested, record_every, stability_every : int, int, int or None
         What the run was asked for (with the scenario, its content key):
         steps K, the frame stride (steps) and the stability stride (steps).
+    stability_scope : str
+        "all" (a stability row per analysed step) or "max" (rows only at the
+        steps that can hold the run's largest radius; see ``Simulation.run``).
     manifest : dict or None
         The run folder's manifest.json, for a run read by ``load_run``.
     changes : list of dict
@@ -242,6 +245,9 @@ class RunResult:
     steps_requested: int = -1
     record_every: int = 1
     stability_every: int | None = None
+    # "all": a stability row per analysed step; "max": only the steps that can
+    # hold the run's largest radius (colswarm.stability.MaxSpectrum)
+    stability_scope: str = "all"
     # the manifest.json of a run read back from its folder (colswarm.load_run)
     manifest: dict[str, Any] | None = None
     # parameters changed between steps (Simulation.set): {"step", "key", "value"}
@@ -593,7 +599,8 @@ class _Stepper:
 
     def __init__(self, sim: Simulation, steps: int | None, record_every: int,
                  on_frame: Callable[[int, np.ndarray], None] | None,
-                 stability_every: int | None, resume: dict[str, np.ndarray] | None):
+                 stability_every: int | None, resume: dict[str, np.ndarray] | None,
+                 stability_scope: str = "all"):
         sc = sim.scenario
         self.sim = sim
         self.scenario0 = sc
@@ -621,11 +628,12 @@ class _Stepper:
         self.metrics = MetricsRecorder(self.ctrl, plain=sim.plain)
         self.k = 0
         self.stab_rows: list[tuple[float, ...]] = []
-        self.solver = None
+        self.solver: Any = None
+        self.stability_scope = stability_scope
         if stability_every:
-            from .stability import SpectrumSolver
+            from .stability import MaxSpectrum, SpectrumSolver
 
-            self.solver = SpectrumSolver()
+            self.solver = MaxSpectrum() if stability_scope == "max" else SpectrumSolver()
         if resume is not None:
             self._resume(resume)
         self.k_start = self.k
@@ -747,8 +755,9 @@ class _Stepper:
             from .stability import linearise
 
             spec = self.solver(linearise(self.ctrl, p, self.geom))
-            self.stab_rows.append((k, spec.spectral_radius, spec.max_real,
-                                   int(spec.symmetric), spec.iterations))
+            if spec is not None:  # None: skipped by MaxSpectrum (cannot be the maximum)
+                self.stab_rows.append((k, spec.spectral_radius, spec.max_real,
+                                       int(spec.symmetric), spec.iterations))
         return t_m, time.perf_counter()
 
     def _choose_row_thread(self, k: int, with_row: bool, wall: float) -> None:
@@ -998,6 +1007,7 @@ class _Stepper:
             steps_requested=self.K if self.K is not None else max(n_rows - 1, 0),
             record_every=self.every,
             stability_every=self.stability_every,
+            stability_scope=self.stability_scope if self.solver else "all",
             changes=list(self.changes),
         )
 
@@ -1299,6 +1309,7 @@ class Simulation:
         progress: bool = False,
         on_frame: object = None,
         stability_every: int | None = None,
+        stability_scope: str = "all",
         checkpoint: Callable[[dict[str, np.ndarray]], None] | None = None,
         checkpoint_every: int | None = None,
         checkpoint_seconds: float | None = None,
@@ -1326,6 +1337,13 @@ class Simulation:
         stability_every : int, optional
             E: the spectrum of A[k] (``colswarm.stability``) at every E-th
             step, in ``RunResult.stability``.
+        stability_scope : {"all", "max"}
+            "all" (default): every analysed step gets its spectrum (Fig. 11).
+            "max": only the run's largest spectral radius is wanted (Table 2):
+            every analysed step gets a cheap upper bound of its radius and
+            the eigensolver runs only where that bound reaches the largest
+            radius solved so far (``colswarm.stability.MaxSpectrum``); the
+            maximum is exact, the other steps get no row.
         checkpoint : callable, optional
             ``checkpoint(state)`` is called with the full state (a dict of
             arrays) at the top of a step, every ``checkpoint_every`` steps or
@@ -1378,7 +1396,10 @@ class Simulation:
         sc = self.scenario
         K = sc.run.steps if steps is None else steps
         every = record_every or sc.run.record_every
-        st = _Stepper(self, K, every, on_frame, stability_every, resume)  # type: ignore[arg-type]
+        if stability_scope not in ("all", "max"):
+            raise ValueError(f"stability_scope = {stability_scope!r}: 'all' or 'max'")
+        st = _Stepper(self, K, every, on_frame, stability_every, resume,  # type: ignore[arg-type]
+                      stability_scope)
         k_start = st.k_start
         status, message = "complete", ""
         bar = tqdm(total=K, initial=k_start, disable=not progress, unit="step", mininterval=0.5,

@@ -646,6 +646,71 @@ class SpectrumSolver:
         return Spectrum(float(rho), float(lam_max), True, it)
 
 
+def radius_bound(lin: Linearisation) -> float:
+    """An upper bound of the spectral radius of A[k], in O(nnz) without an
+    eigensolve.  Symmetric A: max(|1 + max excess|, |min low|) from the block
+    bounds above (lambda_max <= 1 + max excess, lambda_min >= min low);
+    otherwise (pattern (c)) the least of ||A||_1, ||A||_inf and their
+    geometric mean (>= ||A||_2), each >= rho(A).  inf where the bounds do not
+    apply (a layout _block_bounds does not know)."""
+    A = lin.A.tocsr()
+    if lin.symmetric:
+        excess, low, ok = _block_bounds(A.indptr, A.indices, A.data)
+        if not ok or not len(excess):
+            return math.inf
+        return max(abs(1.0 + float(excess.max())), abs(float(low.min())))
+    Aa = abs(A)
+    r1 = float(Aa.sum(axis=0).max())
+    ri = float(Aa.sum(axis=1).max())
+    return min(r1, ri, math.sqrt(r1 * ri))
+
+
+class MaxSpectrum:
+    """The largest spectral radius of A[k] over a run, exact, with few eigensolves.
+
+    At each analysed step the cheap upper bound :func:`radius_bound` of
+    rho(A[k]) is computed; the eigensolver (:class:`SpectrumSolver`, warm
+    started from the last solved step) runs only where that bound is not below
+    ``(1 - MARGIN)`` times the largest radius solved so far.  A step it skips
+    has rho(A[k]) <= bound < (1 - MARGIN) max, so it cannot hold the run's
+    maximum: the maximum (and its step) is the one a solve at every step
+    gives, to the solver's accuracy (MARGIN covers the rounding of the bound
+    and the solver's own tolerance).  Skipped steps return None (they get no
+    row in ``RunResult.stability``); on the stability scenario 150-300 of its
+    1201 steps are solved.  Only the radius is exact on the rows it returns:
+    ``max_real`` of a non-symmetric A is the real part of the largest-|lambda|
+    eigenvalue (a lower bound of the largest real part), not a second solve."""
+
+    #: relative slack of the skip test (the issue's accuracy, 1e-6)
+    MARGIN = 1e-6
+
+    def __init__(self, tol: float = 1e-8):
+        self.solver = SpectrumSolver(tol)
+        self.best = -math.inf
+        self.bounded = 0  # steps analysed (bounded), solved or not
+
+    def get_state(self) -> dict[str, np.ndarray]:
+        return {**self.solver.get_state(), "best": np.array(self.best),
+                "bounded": np.array(self.bounded)}
+
+    def set_state(self, state: dict[str, np.ndarray]) -> None:
+        self.solver.set_state({k: v for k, v in state.items() if k not in ("best", "bounded")})
+        self.best = float(state["best"]) if "best" in state else -math.inf
+        self.bounded = int(state["bounded"]) if "bounded" in state else 0
+
+    def __call__(self, lin: Linearisation) -> Spectrum | None:
+        self.bounded += 1
+        if radius_bound(lin) < (1.0 - self.MARGIN) * self.best:
+            return None
+        if lin.symmetric:
+            spec = self.solver(lin)
+        else:  # the radius alone: one eigs solve
+            lam, it = self.solver._solve(lin.A, "LM", False, None)
+            spec = Spectrum(abs(lam), lam.real, False, it)
+        self.best = max(self.best, spec.spectral_radius)
+        return spec
+
+
 def dense_spectrum(A: sp.spmatrix) -> np.ndarray:
     """All eigenvalues of A (small grids only: for the tests)."""
     return np.linalg.eigvals(A.toarray())

@@ -5,6 +5,13 @@ A[k] over the run.  Reading of the table's columns: the four gain columns
 set the obstacle's ko to 1000, 1200, 1400, 1600 with rho at the scenario's
 value (50, Table 1); the two range columns set rho to 5 and 15 with ko at the
 scenario's value (6000, Table 1).
+
+A cell needs only the run's maximum, so by default (``scope="max"``) every
+analysed step gets a cheap upper bound of its radius and the eigensolver runs
+only at the steps whose bound reaches the largest radius solved so far
+(colswarm.stability.MaxSpectrum): the same maximum as a solve at every step
+(to 1e-6 relative; a test compares them) with 4-8x fewer solves.
+``scope="all"`` solves every analysed step, as ``colswarm run --stability``.
 """
 
 from __future__ import annotations
@@ -61,31 +68,35 @@ def case_scenario(sc: Scenario, case: Case, steps: int | None) -> Scenario:
     return sc.with_overrides(over, source=f"table2 ({case.pattern}) {case.column}")
 
 
-def case_key(sc: Scenario, case: Case, steps: int | None, every: int) -> str:
+def case_key(sc: Scenario, case: Case, steps: int | None, every: int, scope: str = "max") -> str:
     from .records import run_key
 
-    return run_key(case_scenario(sc, case, steps), stability_every=every)
+    return run_key(case_scenario(sc, case, steps), stability_every=every, stability_scope=scope)
 
 
-def run_case(scenario: dict[str, Any], case: Case, steps: int | None, every: int) -> dict[str, Any]:
-    """One cell: run the case with the stability analysis; its largest radius."""
+def run_case(scenario: dict[str, Any], case: Case, steps: int | None, every: int,
+             scope: str = "max") -> dict[str, Any]:
+    """One cell: run the case with the stability analysis; its largest radius
+    (``scope``: see the module doc)."""
     from .simulate import Simulation
     from .stability import S_RHO, S_STEP
 
     sc = case_scenario(Scenario.from_dict(scenario), case, steps)
     t0 = time.perf_counter()
     # one process per core: no engine thread (it would only oversubscribe the cores)
-    r = Simulation(sc, pipelined=False).run(stability_every=every)
+    r = Simulation(sc, pipelined=False).run(stability_every=every, stability_scope=scope)
     st = r.stability
     assert st is not None
     i = int(np.argmax(st[:, S_RHO]))
     return {"pattern": case.pattern, "column": case.column, "value": float(st[i, S_RHO]),
-            "at_step": int(st[i, S_STEP]), "analysed_steps": len(st), "status": r.status,
-            "wall_s": time.perf_counter() - t0}
+            "at_step": int(st[i, S_STEP]),
+            "analysed_steps": len(range(0, r.steps_done + 1, every)), "solved_steps": len(st),
+            "status": r.status, "wall_s": time.perf_counter() - t0}
 
 
-CSV_COLUMNS = ("pattern", "column", "max_spectral_radius", "at_step", "analysed_steps", "paper",
-               "status", "wall_s", "run_key")
+#: analysed_steps: the steps analysed (bounded); solved_steps: those the eigensolver ran at
+CSV_COLUMNS = ("pattern", "column", "max_spectral_radius", "at_step", "analysed_steps",
+               "solved_steps", "paper", "status", "wall_s", "run_key")
 
 
 def previous_cells(path: Path) -> dict[str, dict[str, Any]]:
@@ -102,6 +113,8 @@ def previous_cells(path: Path) -> dict[str, dict[str, Any]]:
                                  "value": float(r["max_spectral_radius"]),
                                  "at_step": int(r["at_step"]),
                                  "analysed_steps": int(r["analysed_steps"]),
+                                 "solved_steps": int(r.get("solved_steps")
+                                                     or r["analysed_steps"]),
                                  "status": r["status"], "wall_s": float(r["wall_s"])}
         except (KeyError, TypeError, ValueError):
             continue
@@ -110,7 +123,8 @@ def previous_cells(path: Path) -> dict[str, dict[str, Any]]:
 
 def run_table2(scenario: Path | Scenario, out: Path, workers: int, steps: int | None, every: int,
                progress: bool = True, reuse: bool = True,
-               scheduler: str | None = None, note: str = "") -> tuple[str, dict[str, int]]:
+               scheduler: str | None = None, note: str = "",
+               scope: str = "max") -> tuple[str, dict[str, int]]:
     """Compute the paper's Table 2 (5 patterns x 6 settings) on a one-obstacle scenario.
 
     Each cell is the largest spectral radius of A[k] over a run, analysed at
@@ -140,6 +154,10 @@ def run_table2(scenario: Path | Scenario, out: Path, workers: int, steps: int | 
     note : str
         A sentence written under the table in table2.md (e.g. which
         parameters the cells used).
+    scope : {"max", "all"}
+        "max" (default): the eigensolver only at the steps that can hold a
+        cell's maximum (the same maximum, far fewer solves); "all": at every
+        analysed step.
 
     Returns
     -------
@@ -174,12 +192,14 @@ def run_table2(scenario: Path | Scenario, out: Path, workers: int, steps: int | 
         raise ValueError(f"{sc.name}: Table 2 needs a scenario with one obstacle")
     out.mkdir(parents=True, exist_ok=True)
     todo = cases()
-    keys = {c: case_key(sc, c, steps, every) for c in todo}
+    if scope not in ("max", "all"):
+        raise ValueError(f"scope = {scope!r}: 'max' or 'all'")
+    keys = {c: case_key(sc, c, steps, every, scope) for c in todo}
     old = previous_cells(out / "table2.csv") if reuse else {}
     by = {(c.pattern, c.column): old[keys[c]] for c in todo if keys[c] in old}
     missing = [c for c in todo if (c.pattern, c.column) not in by]
     data = sc.to_dict()
-    results = run_parallel(run_case, [(data, c, steps, every) for c in missing], workers,
+    results = run_parallel(run_case, [(data, c, steps, every, scope) for c in missing], workers,
                            progress, desc="table2", scheduler=scheduler)
     by.update({(r["pattern"], r["column"]): r for r in results})
     from .records import atomic_write
@@ -191,20 +211,26 @@ def run_table2(scenario: Path | Scenario, out: Path, workers: int, steps: int | 
         r = by[(c.pattern, c.column)]
         paper = PAPER[c.pattern][[col for col, _, _ in COLUMNS].index(c.column)]
         w.writerow([c.pattern, c.column, repr(r["value"]), r["at_step"], r["analysed_steps"],
-                    paper, r["status"], round(r["wall_s"], 2), keys[c]])
+                    r["solved_steps"], paper, r["status"], round(r["wall_s"], 2), keys[c]])
     atomic_write(out / "table2.csv", lambda fh: fh.write(buf.getvalue()), "w")
-    md = markdown(by, steps if steps is not None else sc.run.steps, every)
+    md = markdown(by, steps if steps is not None else sc.run.steps, every, scope)
     if note:
         md += f"\n{note}\n"
     atomic_write(out / "table2.md", lambda fh: fh.write(md), "w")
     return md, {"ran": len(missing), "reused": len(todo) - len(missing)}
 
 
-def markdown(by: dict[tuple[str, str], dict[str, Any]], steps: int, every: int) -> str:
+def markdown(by: dict[tuple[str, str], dict[str, Any]], steps: int, every: int,
+             scope: str = "all") -> str:
     cols = [col for col, _, _ in COLUMNS]
+    solved = sum(r.get("solved_steps", r["analysed_steps"]) for r in by.values())
+    analysed = sum(r["analysed_steps"] for r in by.values())
+    how = ("" if scope == "all" else
+           f"; the eigensolver at the {solved} of {analysed} analysed steps whose bound could "
+           "hold their cell's maximum")
     lines = [
         f"Largest spectral radius of A[k] over {steps} steps ("
-        + ("every step" if every == 1 else f"every {every}th step") + " analysed); "
+        + ("every step" if every == 1 else f"every {every}th step") + f" analysed{how}); "
         "measured here / paper's Table 2.",
         "",
         "| pattern | " + " | ".join(cols) + " |",

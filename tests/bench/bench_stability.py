@@ -7,7 +7,9 @@ scenarios/stability.toml (N = 2,500).  Per step it times
         warm start from the previous eigenvector only), kept below for comparison,
 * cold: one ``eigsh(A, k=1, which='LM')`` on the same A[k] (eigs for (c)),
 
-and prints the medians, the ratio cold / new (the floor: >= 4) and cold / old,
+and prints the medians and means, the ratios cold / new of the medians and of
+the means (the means: the time over the same states, the measure the issue
+quotes its 1.5-2.6x in; the floor: >= 4) and cold / old,
 and how far old and new values differ (new is checked against dense solves by
 tests/test_stability_speed.py).  BLAS runs on one thread, as in colswarm
 table2's workers.
@@ -166,16 +168,23 @@ def main() -> None:
         return
     print(f"stability analysis, N = 2,500, steps 0-{args.steps}, ms per analysed step "
           "(assembly + spectral radius + largest real part)")
-    print(f"{'':4}{'new':>16}{'old':>16}{'cold eigsh':>16}{'cold/new':>10}{'cold/old':>10}"
-          f"{'step ratio':>11}{'certified':>10}{'old != new':>11}")
+    print(f"{'':4}{'new':>16}{'old':>16}{'cold eigsh':>16}{'cold/new':>10}{'(means)':>9}"
+          f"{'cold/old':>10}{'step ratio':>11}{'certified':>10}{'old != new':>11}")
+    tot = {"new": 0.0, "cold": 0.0}
     for p in args.patterns:
         r = bench(p, args.steps)
         print(f"({p}) " + "".join(f"{r[k + '_median']:7.2f} ({r[k + '_mean']:6.2f})"
                                     for k in ("new", "old", "cold"))
-              + f"{r['cold_median'] / r['new_median']:10.1f}{r['cold_median'] / r['old_median']:10.1f}"
+              + f"{r['cold_median'] / r['new_median']:10.1f}{r['cold_mean'] / r['new_mean']:9.1f}"
+              f"{r['cold_median'] / r['old_median']:10.1f}"
               f"{r['per_step_ratio_median']:11.1f}{r['certified']:10d}"
               f"{r['old_vs_new_over_1e-6']:11d}", flush=True)
-    print("columns: median (mean) ms; cold/new and cold/old: ratios of the medians; step ratio: "
+        tot["new"] += r["new_mean"]
+        tot["cold"] += r["cold_mean"]
+    print(f"all patterns: cold / new of the total time over the same states "
+          f"{tot['cold'] / tot['new']:.1f}x")
+    print("columns: median (mean) ms; cold/new and cold/old: ratios of the medians, (means): of "
+          "the means; step ratio: "
           "median of cold/new per step; certified: steps whose lambda_max came from the bounds; "
           "old != new: steps where the old solver's value differs from the new by > 1e-6 "
           "relative (the new one is checked against dense solves in tests/test_stability_speed.py)")
