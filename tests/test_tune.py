@@ -285,6 +285,33 @@ def test_staged_runs_equal_uninterrupted_runs(tmp_path):
     assert r1["measures"]["max_spectral_radius"] <= r3["measures"]["max_spectral_radius"]
 
 
+def test_max_scope_trial_runs_give_the_same_maximum(tmp_path):
+    """stability_scope = "max": a trial run's max_spectral_radius equals the one
+    that solves every step (to 1e-6), from fewer solves, staged runs included
+    (the best-so-far travels in the checkpoint); the scopes never share a
+    content key, so a study never reads one scope's run as the other's."""
+    from colswarm.config import load_scenario
+    from colswarm.records import read_run, run_key
+
+    sc = load_scenario(ROOT / "scenarios" / "stability.toml").with_overrides(
+        {"formation.ranks": 8, "formation.files": 8, "run.steps": 240}, source="t")
+    d = sc.to_dict()
+    every = run_trial_run(d, str(tmp_path / "all"), 1, None)
+    some = run_trial_run(d, str(tmp_path / "max"), 1, None, "max")
+    run_trial_run(d, str(tmp_path / "staged"), 1, 150, "max")
+    staged = run_trial_run(d, str(tmp_path / "staged"), 1, None, "max")
+    rho = every["measures"]["max_spectral_radius"]
+    assert rho > 1.5  # the obstacle was met
+    assert some["measures"]["max_spectral_radius"] == pytest.approx(rho, rel=1e-6)
+    assert staged["measures"] == some["measures"]
+    assert len(read_run(tmp_path / "max")["stability"]["step"]) < \
+        0.75 * len(read_run(tmp_path / "all")["stability"]["step"])
+    man = read_run(tmp_path / "max")["manifest"]
+    assert man["stability"]["scope"] == "max"
+    assert man["run_key"] == run_key(sc, stability_every=1, stability_scope="max") \
+        != run_key(sc, stability_every=1)
+
+
 def test_pruned_trials_are_recorded(tmp_path, scheduler):
     """With a median pruner at steps 5 and 10, trials far from the target stop
     early as PRUNED (they count toward the total), with their intermediate
@@ -337,6 +364,8 @@ BAD = [  # (where the text goes: top of the file, instead of the parameter, at t
     ("end", '[[constraints]]\nmetric = "Vg_end"', "constraints.0: give one bound"),
     ("top", 'sampler = "annealing"', "sampler"),
     ("top", 'stability_every = -1', "stability_every"),
+    ("top", 'stability_every = 2\nstability_scope = "some"', "stability_scope: must be"),
+    ("top", 'stability_scope = "max"', "stability_scope: \"max\" needs stability_every"),
     ("end", '[pruner]\nkind = "median"\nstages = [0, 10]', "pruner.stages"),
     ("end", '[pruner]\nkind = "hyperband"', "pruner.kind"),
     ("top", 'penalty = [1.0, 2.0]', "penalty"),

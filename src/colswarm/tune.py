@@ -7,6 +7,9 @@ A study file (TOML)::
     patterns = ["e"]                  # default: the base scenario's pattern
     steps = 300                       # run.steps of every run (default: the base's)
     stability_every = 10              # > 0: the stability analysis every K steps
+    stability_scope = "max"           # optional: "all" (default) solves every analysed step;
+                                      # "max" only those that can hold a run's largest radius
+                                      # (the same max_spectral_radius, far fewer eigensolves)
     seed = 0                          # the sampler's seed
     trials = 40                       # default of --trials
     sampler = "tpe"                   # tpe | random | grid | cmaes | nsga2, or a table
@@ -80,7 +83,8 @@ import numpy as np
 from .config import Scenario, ScenarioError, load_scenario, read_toml
 from .patterns import PATTERNS
 
-STUDY_KEYS = ("name", "description", "base", "patterns", "steps", "stability_every", "seed",
+STUDY_KEYS = ("name", "description", "base", "patterns", "steps", "stability_every",
+              "stability_scope", "seed",
               "trials", "sampler", "penalty", "overrides", "cases", "params", "objectives",
               "constraints", "pruner", "enqueue")
 #: the metrics an objective or a constraint can use: every one computed by the code
@@ -229,6 +233,9 @@ class Study:
         What a trial is scored by, and the feasibility bounds (``ge``/``le``).
     stability_every : int or None
         The stability stride (steps), None for no analysis.
+    stability_scope : str
+        "all" (every analysed step solved) or "max" (only the steps that can
+        hold a run's largest radius: ``Simulation.run``'s ``stability_scope``).
     seed : int
         The sampler's seed.
     trials : int
@@ -291,6 +298,7 @@ class Study:
     enqueue: tuple[dict[str, Any], ...] = ()  # the first trials' parameters
     fingerprint: str = ""
     steps: int = field(default=0)  # the fewest steps of a run
+    stability_scope: str = "all"
 
     @property
     def directions(self) -> list[str]:
@@ -566,6 +574,11 @@ def load_study(path: Path) -> Study:
     if not re.fullmatch(r"[A-Za-z0-9_.+-]+", name):
         raise ScenarioError(f"{where}: name: must be letters, digits and _ . + -")
     every = _int(f"{where}: stability_every", data.get("stability_every", 0), 0)
+    scope = data.get("stability_scope", "all")
+    if scope not in ("all", "max"):
+        raise ScenarioError(f"{where}: stability_scope: must be \"all\" or \"max\", got {scope!r}")
+    if scope == "max" and not every:
+        raise ScenarioError(f"{where}: stability_scope: \"max\" needs stability_every >= 1")
     seed = _int(f"{where}: seed", data.get("seed", 0), 0)
     trials = _int(f"{where}: trials", data.get("trials", 20), 1)
     overrides = data.get("overrides", {})
@@ -701,7 +714,7 @@ def load_study(path: Path) -> Study:
     enqueue = _enqueue(where, data.get("enqueue", []), params)
     study = Study(name, data.get("description", ""), tuple(runs), params, objectives,
                   constraints, every or None, seed, trials, sampler, pr, penalty, where,
-                  enqueue, steps=steps)
+                  enqueue, steps=steps, stability_scope=scope)
     return _with_fingerprint(study)
 
 
@@ -741,7 +754,8 @@ def _with_fingerprint(study: Study) -> Study:
 
     payload = {
         "runs": [[r.id, run_key(Scenario.from_dict(r.scenario),
-                                stability_every=study.stability_every)] for r in study.runs],
+                                stability_every=study.stability_every,
+                                stability_scope=study.stability_scope)] for r in study.runs],
         "params": [asdict(p) for p in study.params],
         "objectives": [asdict(m) for m in study.objectives],
         "constraints": [asdict(m) for m in study.constraints],
@@ -790,7 +804,7 @@ def _partial(state: dict[str, np.ndarray], sc: Scenario) -> dict[str, Any]:
 
 
 def run_trial_run(scenario: dict[str, Any], folder: str, stability_every: int | None,
-                  until: int | None) -> dict[str, Any]:
+                  until: int | None, stability_scope: str = "all") -> dict[str, Any]:
     """Run one run of a trial into ``folder``: to its end (``until`` None), written as
     a run folder; or to step ``until``, kept as the folder's checkpoint.npz (a later
     call continues from it).  Returns {"ended", "status", "message", "k",
@@ -810,7 +824,7 @@ def run_trial_run(scenario: dict[str, Any], folder: str, stability_every: int | 
     out = Path(folder)
     try:
         sc = Scenario.from_dict(scenario)
-        key = run_key(sc, stability_every=stability_every)
+        key = run_key(sc, stability_every=stability_every, stability_scope=stability_scope)
         out.mkdir(parents=True, exist_ok=True)
         state = None
         if (out / CHECKPOINT).is_file():
@@ -843,7 +857,8 @@ def run_trial_run(scenario: dict[str, Any], folder: str, stability_every: int | 
         def keep(s: dict[str, np.ndarray]) -> None:
             saved["state"] = s
 
-        r = sim.run(stability_every=stability_every, resume=state, stop=stop,
+        r = sim.run(stability_every=stability_every, stability_scope=stability_scope,
+                    resume=state, stop=stop,
                     checkpoint=keep if until is not None else None)
         if r.status == "interrupted" and "state" in saved:
             write_checkpoint(out, saved["state"], meta)
@@ -1036,7 +1051,7 @@ class Tuner:
 
     # -------------------------------------------------------------- one trial
     def start(self, submit: Any) -> None:
-        from .records import read_run, reusable, run_key
+        from .records import read_run, reusable
 
         trial = self.ostudy.ask({p.name: p.distribution() for p in self.study.params})
         folder = self.out / "trials" / str(trial.number)
@@ -1048,7 +1063,7 @@ class Tuner:
         live = _Live(trial, scs, [folder / r.folder_name for r in self.study.runs], [], {})
         trial.set_user_attr("runs", [str(f.relative_to(self.out)) for f in live.folders])
         for i, sc in enumerate(scs):
-            key = run_key(sc, stability_every=self.study.stability_every)
+            key = _key(sc, self.study)
             old = self.index.get(key)
             if old is not None and reusable(old, key)[0]:
                 try:
@@ -1075,14 +1090,15 @@ class Tuner:
         live.waiting = len(pending)
         for i in pending:
             submit(live.trial.number, i, (live.scenarios[i].to_dict(), str(live.folders[i]),
-                                          self.study.stability_every, until))
+                                          self.study.stability_every, until,
+                                          self.study.stability_scope))
 
     def on_result(self, number: int, i: int, res: dict[str, Any], submit: Any) -> None:
         live = self.live[number]
         live.results[i] = res
         live.waiting -= 1
         if res.get("ended") and res.get("status") in ("complete", "diverged"):
-            self.index.setdefault(_key(live.scenarios[i], self.study.stability_every),
+            self.index.setdefault(_key(live.scenarios[i], self.study),
                                   live.folders[i])
         if live.waiting:
             return
@@ -1148,10 +1164,11 @@ class Tuner:
             self.ostudy.tell(trial, state=TrialState.FAIL)
 
 
-def _key(sc: Scenario, every: int | None) -> str:
+def _key(sc: Scenario, study: Study) -> str:
     from .records import run_key
 
-    return run_key(sc, stability_every=every)
+    return run_key(sc, stability_every=study.stability_every,
+                   stability_scope=study.stability_scope)
 
 
 def run_tune(study: Study | Path | str, out: Path, trials: int | None = None,
