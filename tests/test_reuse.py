@@ -114,7 +114,7 @@ def test_table2_reuses_cells_by_content_key(tmp_path):
         assert float(some[k]["max_spectral_radius"]) == pytest.approx(
             float(r["max_spectral_radius"]), rel=1e-6)
         assert int(r["solved_steps"]) == int(r["analysed_steps"]) == 5  # steps 0, 2, .., 8
-        assert int(some[k]["solved_steps"]) <= 5
+        assert int(some[k]["analysed_steps"]) == 5
 
 
 # ------------------------------------------------------------- verdicts

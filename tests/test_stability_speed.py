@@ -327,19 +327,27 @@ def test_max_scope_gives_the_same_maximum(pattern):
 
 
 def test_max_scope_skips_only_below_the_best():
-    """A step is skipped exactly where its bound is below (1 - MARGIN) times the
-    best radius solved so far, and a solve raises the best."""
+    """A step is skipped exactly where its bound is below (1 - 1e-6) times the
+    best radius solved so far (a best just above that threshold skips, just
+    below it solves: a larger margin, a smaller one or the other inequality
+    fails), and a solve raises the best to the radius it found."""
     ctrl, pos = reduced("e")
     m = MaxSpectrum()
+    assert MaxSpectrum.MARGIN == 1e-6
     for n, k in enumerate(range(150, 200, 10)):
         lin = linearise(ctrl, pos[k])
         ub = radius_bound(lin)
-        m.best = ub / (1 - MaxSpectrum.MARGIN) * (1 + 1e-12)
+        threshold = ub / (1 - 1e-6)
+        m.best = threshold * (1 + 1e-9)
         assert m(lin) is None
-        m.best = ub * (1 - 1e-12)
+        assert m.best == threshold * (1 + 1e-9)  # a skip leaves the best alone
+        m.best = threshold * (1 - 1e-9)
         spec = m(lin)
-        assert spec is not None and m.best == max(ub * (1 - 1e-12), spec.spectral_radius)
-        assert m.bounded == 2 * (n + 1)
+        assert spec is not None
+        m.best = 0.0
+        assert m(lin).spectral_radius == m.best == pytest.approx(
+            np.abs(dense(lin)).max(), rel=1e-6)
+        assert m.bounded == 3 * (n + 1)
 
 
 def test_max_scope_resumes_bit_for_bit():
@@ -364,9 +372,42 @@ def test_scope_decides_the_content_key():
     from colswarm.records import run_key
 
     sc = load_scenario(STABILITY)
+    # the key of an "all" run is the one made before scopes existed (c2654fb), so
+    # that its folders stay reusable; update with NUMERICS_VERSION or the version
+    assert run_key(sc, stability_every=1) == \
+        "bb3a3ae02c8d765ffefa3996174ce02235e104b5bb018a08242c21765f2df855"
     assert run_key(sc, stability_every=1) == run_key(sc, stability_every=1,
                                                      stability_scope="all")
     assert run_key(sc, stability_every=1) != run_key(sc, stability_every=1,
                                                      stability_scope="max")
     with pytest.raises(ValueError, match="stability_scope"):
         Simulation(sc.resized(3, 3)).run(steps=2, stability_every=1, stability_scope="some")
+
+
+def test_resume_refuses_the_other_scope():
+    """A checkpoint of a "max" run continued as "all" (or the other way round)
+    would mix rows of the two kinds under one scope's key: refused."""
+    sc = load_scenario(STABILITY).resized(4, 4)
+    for made, asked in (("max", "all"), ("all", "max")):
+        states = []
+        Simulation(sc).run(steps=30, stability_every=1, stability_scope=made,
+                           checkpoint=states.append, checkpoint_every=10)
+        with pytest.raises(ValueError, match="stability_scope"):
+            Simulation(sc, start_positions=states[-1]["p"]).run(
+                steps=30, stability_every=1, stability_scope=asked, resume=states[-1])
+
+
+def test_table2_cell_in_max_scope():
+    """table2.run_case passes its scope on: the same maximum and step as the
+    cell solved at every step, from fewer solves (a run_case that ignored the
+    scope would solve all)."""
+    from colswarm.table2 import cases, run_case
+
+    sc = load_scenario(STABILITY).with_overrides(
+        {"formation.ranks": 10, "formation.files": 10}, source="reduced").to_dict()
+    case = next(c for c in cases() if c.pattern == "e" and c.column == "ko=1000")
+    some, every = run_case(sc, case, 300, 1, "max"), run_case(sc, case, 300, 1, "all")
+    assert some["value"] == pytest.approx(every["value"], rel=1e-6)
+    assert some["at_step"] == every["at_step"]
+    assert some["analysed_steps"] == every["analysed_steps"] == every["solved_steps"] == 301
+    assert some["solved_steps"] < 0.75 * 301

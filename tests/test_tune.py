@@ -308,6 +308,14 @@ def test_max_scope_trial_runs_give_the_same_maximum(tmp_path):
         0.75 * len(read_run(tmp_path / "all")["stability"]["step"])
     man = read_run(tmp_path / "max")["manifest"]
     assert man["stability"]["scope"] == "max"
+    assert man["stability"]["analysed_steps"] == 241
+    assert man["stability"]["solved_steps"] == len(read_run(tmp_path / "max")["stability"]["step"])
+    # a checkpoint of a max-scope trial run: `colswarm run --resume` continues it
+    # in its scope, with the records of the uninterrupted run
+    run_trial_run(d, str(tmp_path / "cli"), 1, 100, "max")
+    assert main(["run", "--resume", str(tmp_path / "cli"), "--quiet"]) == 0
+    for name in ("stability.csv", "metrics.csv"):
+        assert (tmp_path / "cli" / name).read_bytes() == (tmp_path / "max" / name).read_bytes()
     assert man["run_key"] == run_key(sc, stability_every=1, stability_scope="max") \
         != run_key(sc, stability_every=1)
 
@@ -531,3 +539,25 @@ def test_second_tune_into_a_busy_folder_is_refused(tmp_path, capsys):
         lock.release()
     assert "another colswarm run is writing into it" in capsys.readouterr().err
     assert not (out / "study.db").exists()
+
+
+def test_study_scope_reaches_the_trial_runs(tmp_path, scheduler):
+    """stability_scope = "max" in a study file: the study says so, its
+    fingerprint differs from the same study without it, and the trial's runs
+    are made in that scope (their manifests say so)."""
+    import json
+
+    study = FIT.replace('seed = 3', 'seed = 3\nstability_every = 2') + \
+        '[[constraints]]\nmetric = "max_spectral_radius"\nle = 1e9\n'
+    plain = load_study(write(tmp_path, study))
+    scoped_path = write(tmp_path, study.replace('seed = 3', 'seed = 3\nstability_scope = "max"'))
+    scoped = load_study(scoped_path)
+    assert (plain.stability_scope, scoped.stability_scope) == ("all", "max")
+    assert plain.fingerprint != scoped.fingerprint
+    out = tmp_path / "out"
+    assert main(["tune", str(scoped_path), "--out", str(out), "--trials", "1", "--quiet",
+                 "--scheduler", scheduler]) in (0, 1)
+    mans = list((out / "trials").rglob("manifest.json"))
+    assert mans
+    for m in mans:
+        assert json.loads(m.read_text())["stability"]["scope"] == "max"

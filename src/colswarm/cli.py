@@ -569,6 +569,12 @@ def _given_video_options(args: argparse.Namespace, names: tuple[str, ...] | None
             if (names is None or k in names) and getattr(args, k, v) != v]
 
 
+def _scope(meta: dict) -> str:
+    """The stability scope a checkpoint's run was made with ("all" unless it says)."""
+    scope = meta.get("stability_scope", "all")
+    return scope if scope in ("all", "max") else "all"
+
+
 def _check_resume_inputs(sc: Scenario, meta: dict, where: Path) -> None:
     """Refuse to resume from inputs other than the run's: a formation file
     changed since the run started (its graph hash), or another content key
@@ -581,7 +587,8 @@ def _check_resume_inputs(sc: Scenario, meta: dict, where: Path) -> None:
         raise RunFolderError(f"formation.path: the formation file changed since the run started "
                              f"({sc.formation.path}); restore it, or start the run again")
     key = meta.get("run_key")
-    if isinstance(key, str) and run_key(sc, stability_every=meta.get("stability_every")) != key:
+    if isinstance(key, str) and run_key(sc, stability_every=meta.get("stability_every"),
+                                        stability_scope=_scope(meta)) != key:
         raise RunFolderError(f"{where}: made from other inputs (content key {key[:12]}; another "
                              "colswarm version or numerics): start the run again")
 
@@ -618,6 +625,7 @@ def _resolve_run_args(args: argparse.Namespace) -> tuple[Scenario, dict | None]:
             raise UsageError(str(e)) from None
         args.out = args.resume
         args.stability, args.every = meta["stability_every"] is not None, meta["stability_every"]
+        args.stability_scope = _scope(meta)
         args.contacts = meta["contacts"]
     elif args.scenario is None:
         raise UsageError("give a SCENARIO file, or --resume RUN_DIR")
@@ -703,11 +711,14 @@ def _run_locked(args: argparse.Namespace, sc: Scenario, sim: object, out: Path, 
     assert isinstance(sim, Simulation)
     recorder = None
     stability_every = (args.every or 1) if args.stability else None
+    # "max" only when continuing a run made so (a tune study's checkpoint)
+    scope = getattr(args, "stability_scope", "all") if stability_every else "all"
     meta = {"scenario": sc.to_dict(), "contacts": sim.contacts_mode,
             "stability_every": stability_every,
+            **({"stability_scope": scope} if scope != "all" else {}),
             # what --resume compares: the inputs' content key, and the graph of
             # a formation file (which the scenario names only by its path)
-            "run_key": run_key(sc, stability_every=stability_every)}
+            "run_key": run_key(sc, stability_every=stability_every, stability_scope=scope)}
     graph = formation_hash(sc)
     if graph is not None:
         meta["formation_graph"] = graph
@@ -725,6 +736,7 @@ def _run_locked(args: argparse.Namespace, sc: Scenario, sim: object, out: Path, 
         with _Signals() as signals:
             result = sim.run(
                 progress=not args.quiet, on_frame=recorder, stability_every=stability_every,
+                stability_scope=scope,
                 checkpoint=None if args.no_checkpoint else checkpoint,
                 checkpoint_every=every or None,
                 checkpoint_seconds=None if every else CHECKPOINT_SECONDS,

@@ -504,6 +504,10 @@ def figures(runs: Sequence[RunResult], options: PlotOptions | None = None) -> di
             for ax, zoomed in zip(axes, (False, True)):
                 for r, lab, col in stab:
                     assert r.stability is not None
+                    if r.stability_scope == "max":  # only the steps that could hold the max
+                        ax.plot(r.stability["step"], r.stability["spectral_radius"], ".",
+                                color=col, ms=2, label=f"{lab} (solved steps only)")
+                        continue
                     ax.plot(r.stability["step"], r.stability["spectral_radius"], color=col,
                             lw=0.8, label=lab)
                 ax.axhline(1.0, color="k", lw=0.6, ls="--")

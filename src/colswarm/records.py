@@ -471,10 +471,12 @@ def manifest(result: RunResult) -> dict[str, Any]:
         "steps_requested": result.steps_requested if result.steps_requested >= 0 else sc.run.steps,
         "frames": len(result.frame_steps),
         "stability": None if result.stability is None else {
-            "analysed_steps": len(result.stability),
+            "analysed_steps": len(result.stability) if result.stability_scope == "all" else
+            len(range(0, result.steps_done + 1, result.stability_every or 1)),
             "max_spectral_radius": max_rho,
             # rows only where a step could hold the maximum (Simulation.run)
-            **({"scope": result.stability_scope} if result.stability_scope != "all" else {}),
+            **({"scope": result.stability_scope, "solved_steps": len(result.stability)}
+               if result.stability_scope != "all" else {}),
         },
         "metrics_columns": list(COLUMNS),
         # parameters changed between steps (Simulation.set), only when some were

@@ -602,7 +602,7 @@ def reproduce(root: Path, out: Path, scale: str, workers: int, progress: bool = 
     ran = {c[0] for c in todo}
     text += ("\n## Runs reused\n\nA run is reused only when its folder's manifest records the "
              "same content key (a hash of the resolved scenario, steps, recording, analysis "
-             "stride and numerics version) and its run ended. "
+             "stride and scope, and numerics version) and its run ended. "
              f"This report ran {len(todo)} of {len(cases)} runs and reused {reused}; of Table 2 "
              f"it ran {t2counts['ran']} cells and reused {t2counts['reused']}.\n\n"
              "| run | ran or reused | why |\n|---|---|---|\n" + "\n".join(

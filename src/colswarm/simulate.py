@@ -673,6 +673,11 @@ class _Stepper:
         self.part_times.ensure(k + 1)[:k] = resume["part_times"]
         self.step_wall.ensure(k + 1)[:k] = resume["step_wall"]
         self.metrics.set_state(_sub(resume, "metrics/"))
+        if ("solver/best" in resume) != (self.stability_scope == "max" and self.solver is not None) \
+                and any(key.startswith("solver/") for key in resume):
+            raise ValueError("resume: the state was made with stability_scope = "
+                             f"{'max' if 'solver/best' in resume else 'all'!r}, this run asks "
+                             f"for {self.stability_scope!r}")
         if self.solver is not None:
             self.solver.set_state(_sub(resume, "solver/"))
         self.last_p = self.metrics.prev_p if self.metrics.prev_p is not None else self.p
@@ -1343,7 +1348,9 @@ class Simulation:
             every analysed step gets a cheap upper bound of its radius and
             the eigensolver runs only where that bound reaches the largest
             radius solved so far (``colswarm.stability.MaxSpectrum``); the
-            maximum is exact, the other steps get no row.
+            maximum is exact, the other steps get no row (and for
+            non-symmetric A, pattern (c), ``max_real`` is the real part of the
+            largest-|lambda| eigenvalue, not a second solve).
         checkpoint : callable, optional
             ``checkpoint(state)`` is called with the full state (a dict of
             arrays) at the top of a step, every ``checkpoint_every`` steps or

@@ -27,7 +27,9 @@ both statements.
 The state vector is interleaved, (x_0, y_0, x_1, y_1, ...), so A is 2N x 2N
 and sparse.  Its spectral radius (largest |lambda|) is computed with ARPACK:
 eigsh where A is symmetric, eigs otherwise, warm-started from the previous
-step's eigenvector.
+step's eigenvector.  Where only the run's largest radius is wanted (Table 2,
+studies), MaxSpectrum bounds every step without an eigensolve and solves only
+the steps whose bound reaches the largest radius solved so far.
 """
 
 from __future__ import annotations
@@ -650,19 +652,21 @@ def radius_bound(lin: Linearisation) -> float:
     """An upper bound of the spectral radius of A[k], in O(nnz) without an
     eigensolve.  Symmetric A: max(|1 + max excess|, |min low|) from the block
     bounds above (lambda_max <= 1 + max excess, lambda_min >= min low);
-    otherwise (pattern (c)) the least of ||A||_1, ||A||_inf and their
-    geometric mean (>= ||A||_2), each >= rho(A).  inf where the bounds do not
-    apply (a layout _block_bounds does not know)."""
+    otherwise (pattern (c)) the smaller of ||A||_1 and ||A||_inf, each >=
+    rho(A).  inf where the bounds do not apply (a layout _block_bounds does not
+    know, no robots) or are not finite (NaN entries of a diverging run)."""
     A = lin.A.tocsr()
+    if A.shape[0] == 0:
+        return math.inf
     if lin.symmetric:
         excess, low, ok = _block_bounds(A.indptr, A.indices, A.data)
-        if not ok or not len(excess):
+        if not ok:
             return math.inf
-        return max(abs(1.0 + float(excess.max())), abs(float(low.min())))
-    Aa = abs(A)
-    r1 = float(Aa.sum(axis=0).max())
-    ri = float(Aa.sum(axis=1).max())
-    return min(r1, ri, math.sqrt(r1 * ri))
+        b = max(abs(1.0 + float(excess.max())), abs(float(low.min())))
+    else:
+        Aa = abs(A)
+        b = min(float(Aa.sum(axis=0).max()), float(Aa.sum(axis=1).max()))
+    return b if math.isfinite(b) else math.inf
 
 
 class MaxSpectrum:
@@ -702,7 +706,7 @@ class MaxSpectrum:
         self.bounded += 1
         if radius_bound(lin) < (1.0 - self.MARGIN) * self.best:
             return None
-        if lin.symmetric:
+        if lin.symmetric or lin.A.shape[0] <= 2:
             spec = self.solver(lin)
         else:  # the radius alone: one eigs solve
             lam, it = self.solver._solve(lin.A, "LM", False, None)

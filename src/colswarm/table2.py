@@ -187,13 +187,13 @@ def run_table2(scenario: Path | Scenario, out: Path, workers: int, steps: int | 
     >>> run_table2(sc, out, 1, 4, 2, progress=False)[1]    # the same inputs: all reused
     {'ran': 0, 'reused': 30}
     """
+    if scope not in ("max", "all"):
+        raise ValueError(f"scope = {scope!r}: 'max' or 'all'")
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     if len(sc.obstacles) != 1:
         raise ValueError(f"{sc.name}: Table 2 needs a scenario with one obstacle")
     out.mkdir(parents=True, exist_ok=True)
     todo = cases()
-    if scope not in ("max", "all"):
-        raise ValueError(f"scope = {scope!r}: 'max' or 'all'")
     keys = {c: case_key(sc, c, steps, every, scope) for c in todo}
     old = previous_cells(out / "table2.csv") if reuse else {}
     by = {(c.pattern, c.column): old[keys[c]] for c in todo if keys[c] in old}

@@ -847,7 +847,8 @@ def run_trial_run(scenario: dict[str, Any], folder: str, stability_every: int | 
         k0 = 0 if state is None else int(state["k"])
         saved: dict[str, Any] = {}
         meta = {"scenario": sc.to_dict(), "contacts": sim.contacts_mode,
-                "stability_every": stability_every, "run_key": key}
+                "stability_every": stability_every, "run_key": key,
+                **({"stability_scope": stability_scope} if stability_scope != "all" else {})}
         calls = [k0]
 
         def stop() -> bool:  # called at the top of every step k > k0
