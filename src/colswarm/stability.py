@@ -590,7 +590,10 @@ class SpectrumSolver:
         self._v["LM"] = self._v["SA"] if -w[lo] > w[hi] else self._v["LA"]
         return float(w[lo]), float(w[hi]), it
 
-    def __call__(self, lin: Linearisation) -> Spectrum:
+    def __call__(self, lin: Linearisation,
+                 bounds: tuple[np.ndarray, np.ndarray, bool] | None = None) -> Spectrum:
+        """The spectrum of A[k]; ``bounds``: _block_bounds(A) already computed
+        (without a cap: at least as tight as the capped ones computed here)."""
         A = lin.A
         n = A.shape[0]
         if n <= 2:
@@ -609,7 +612,8 @@ class SpectrumSolver:
         it = 1
         # an excess above cap leaves upper - lower > CERTIFY upper whatever else
         cap = lower / (1.0 - self.CERTIFY) - 1.0
-        excess, low, ok = _block_bounds(A.indptr, A.indices, A.data, cap)
+        excess, low, ok = (_block_bounds(A.indptr, A.indices, A.data, cap) if bounds is None
+                           else bounds)
         upper = 1.0 + float(excess.max()) if ok else math.inf
         if upper - lower <= self.CERTIFY * abs(upper):
             lam_max = lower
@@ -655,18 +659,25 @@ def radius_bound(lin: Linearisation) -> float:
     otherwise (pattern (c)) the smaller of ||A||_1 and ||A||_inf, each >=
     rho(A).  inf where the bounds do not apply (a layout _block_bounds does not
     know, no robots) or are not finite (NaN entries of a diverging run)."""
+    return _radius_bound(lin)[0]
+
+
+def _radius_bound(lin: Linearisation) -> tuple[float, tuple[np.ndarray, np.ndarray, bool] | None]:
+    """:func:`radius_bound` and, for symmetric A, the block bounds it came from."""
     A = lin.A.tocsr()
     if A.shape[0] == 0:
-        return math.inf
+        return math.inf, None
+    bounds = None
     if lin.symmetric:
-        excess, low, ok = _block_bounds(A.indptr, A.indices, A.data)
+        bounds = _block_bounds(A.indptr, A.indices, A.data)
+        excess, low, ok = bounds
         if not ok:
-            return math.inf
+            return math.inf, bounds
         b = max(abs(1.0 + float(excess.max())), abs(float(low.min())))
     else:
         Aa = abs(A)
         b = min(float(Aa.sum(axis=0).max()), float(Aa.sum(axis=1).max()))
-    return b if math.isfinite(b) else math.inf
+    return (b if math.isfinite(b) else math.inf), bounds
 
 
 class MaxSpectrum:
@@ -704,10 +715,13 @@ class MaxSpectrum:
 
     def __call__(self, lin: Linearisation) -> Spectrum | None:
         self.bounded += 1
-        if radius_bound(lin) < (1.0 - self.MARGIN) * self.best:
+        bound, blocks = _radius_bound(lin)
+        if bound < (1.0 - self.MARGIN) * self.best:
             return None
         if lin.symmetric or lin.A.shape[0] <= 2:
-            spec = self.solver(lin)
+            # the solver reuses the block bounds (computed without a cap) instead of
+            # computing them again: one O(nnz) pass less per solved step
+            spec = self.solver(lin, blocks)
         else:  # the radius alone: one eigs solve
             lam, it = self.solver._solve(lin.A, "LM", False, None)
             spec = Spectrum(abs(lam), lam.real, False, it)
