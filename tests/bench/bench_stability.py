@@ -6,6 +6,8 @@ scenarios/stability.toml (N = 2,500).  Per step it times
 * old:  the previous COO assembly + the previous SpectrumSolver (ARPACK, ncv 40,
         warm start from the previous eigenvector only), kept below for comparison,
 * cold: one ``eigsh(A, k=1, which='LM')`` on the same A[k] (eigs for (c)),
+* max:  linearise + MaxSpectrum (what ``colswarm table2`` pays per analysed
+        step: a bound at every step, a solve where it could hold the maximum),
 
 and prints the medians and means, the ratios cold / new of the medians and of
 the means (the means: the time over the same states, the measure the issue
@@ -38,6 +40,7 @@ from colswarm.config import load_scenario
 from colswarm.simulate import Simulation
 from colswarm.stability import (
     Linearisation,
+    MaxSpectrum,
     SpectrumSolver,
     linearise,
 )
@@ -91,10 +94,12 @@ def bench(pattern: str, steps: int) -> dict:
     sim = Simulation(sc, pattern=pattern, pipelined=False)
     pos = sim.run(steps=steps, record_every=1).positions
     ctrl = sim.controller
-    new, old = SpectrumSolver(), OldSpectrumSolver()
+    new, old, top = SpectrumSolver(), OldSpectrumSolver(), MaxSpectrum()
     # compile and warm up once, outside the timings
     SpectrumSolver()(linearise(ctrl, pos[0]))
-    t_new, t_old, t_cold, dev, its = [], [], [], [], []
+    MaxSpectrum()(linearise(ctrl, pos[0]))
+    t_new, t_old, t_cold, t_max, dev, its = [], [], [], [], [], []
+    top_rho, all_rho, solved = -np.inf, -np.inf, 0
     for k in range(steps + 1):
         _, geom = ctrl(pos[k])
         t0 = time.perf_counter()
@@ -106,6 +111,11 @@ def bench(pattern: str, steps: int) -> dict:
         t3 = time.perf_counter()
         (eigsh if lin.symmetric else eigs)(lin.A, k=1, which="LM")
         t4 = time.perf_counter()
+        m = top(linearise(ctrl, pos[k], geom))
+        t_max.append(time.perf_counter() - t4)
+        if m is not None:
+            top_rho, solved = max(top_rho, m.spectral_radius), solved + 1
+        all_rho = max(all_rho, spec.spectral_radius)
         t_new.append(t1 - t0)
         t_old.append(t2 - t1)
         t_cold.append(t4 - t3)
@@ -113,14 +123,15 @@ def bench(pattern: str, steps: int) -> dict:
         dev.append(max(abs(spec.spectral_radius - o[0]) / o[0],
                        abs(spec.max_real - o[1]) / abs(o[1])))
     ms = {name: 1e3 * np.asarray(t) for name, t in
-          (("new", t_new), ("old", t_old), ("cold", t_cold))}
+          (("new", t_new), ("old", t_old), ("cold", t_cold), ("max", t_max))}
     dev_a = np.asarray(dev)
     return {"pattern": pattern, "steps": steps + 1,
             **{f"{k}_median": float(np.median(v)) for k, v in ms.items()},
             **{f"{k}_mean": float(np.mean(v)) for k, v in ms.items()},
             "per_step_ratio_median": float(np.median(ms["cold"] / ms["new"])),
             "certified": int(np.sum(np.asarray(its) == 1)),
-            "old_vs_new_over_1e-6": int(np.sum(dev_a > 1e-6)), "old_vs_new_max": float(dev_a.max())}
+            "old_vs_new_over_1e-6": int(np.sum(dev_a > 1e-6)), "old_vs_new_max": float(dev_a.max()),
+            "max_solved": solved, "max_rel": abs(top_rho - all_rho) / all_rho}
 
 
 def table2_check(ranks: int, steps: int) -> None:
@@ -181,6 +192,11 @@ def main() -> None:
               f"{r['old_vs_new_over_1e-6']:11d}", flush=True)
         tot["new"] += r["new_mean"]
         tot["cold"] += r["cold_mean"]
+        print(f"    max scope (colswarm table2): {r['max_mean']:.2f} ms per analysed step "
+              f"(mean; median {r['max_median']:.2f}), cold / max of the means "
+              f"{r['cold_mean'] / r['max_mean']:.1f}x; solved {r['max_solved']} of "
+              f"{r['steps']} steps; its maximum vs every step solved: {r['max_rel']:.1e} "
+              "relative", flush=True)
     print(f"all patterns: cold / new of the total time over the same states "
           f"{tot['cold'] / tot['new']:.1f}x")
     print("columns: median (mean) ms; cold/new and cold/old: ratios of the medians, (means): of "
