@@ -629,7 +629,8 @@ class _Stepper:
         self.k = 0
         self.stab_rows: list[tuple[float, ...]] = []
         self.solver: Any = None
-        self.stability_scope = stability_scope
+        # "all" for a run without the analysis (nothing to scope)
+        self.stability_scope = stability_scope if stability_every else "all"
         if stability_every:
             from .stability import MaxSpectrum, SpectrumSolver
 
@@ -673,7 +674,7 @@ class _Stepper:
         self.part_times.ensure(k + 1)[:k] = resume["part_times"]
         self.step_wall.ensure(k + 1)[:k] = resume["step_wall"]
         self.metrics.set_state(_sub(resume, "metrics/"))
-        if ("solver/best" in resume) != (self.stability_scope == "max" and self.solver is not None) \
+        if ("solver/best" in resume) != (self.stability_scope == "max") \
                 and any(key.startswith("solver/") for key in resume):
             raise ValueError("resume: the state was made with stability_scope = "
                              f"{'max' if 'solver/best' in resume else 'all'!r}, this run asks "
@@ -1012,7 +1013,7 @@ class _Stepper:
             steps_requested=self.K if self.K is not None else max(n_rows - 1, 0),
             record_every=self.every,
             stability_every=self.stability_every,
-            stability_scope=self.stability_scope if self.solver else "all",
+            stability_scope=self.stability_scope,
             changes=list(self.changes),
         )
 

@@ -10,7 +10,8 @@ A cell needs only the run's maximum, so by default (``scope="max"``) every
 analysed step gets a cheap upper bound of its radius and the eigensolver runs
 only at the steps whose bound reaches the largest radius solved so far
 (colswarm.stability.MaxSpectrum): the same maximum as a solve at every step
-(to 1e-6 relative; a test compares them) with 4-8x fewer solves.
+(to 1e-6 relative; a test compares them) with 4-8x fewer solves at the
+default parameters (2-8x at the calibrated ones, whose bounds are looser).
 ``scope="all"`` solves every analysed step, as ``colswarm run --stability``.
 """
 
