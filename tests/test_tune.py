@@ -561,3 +561,79 @@ def test_study_scope_reaches_the_trial_runs(tmp_path, scheduler):
     assert mans
     for m in mans:
         assert json.loads(m.read_text())["stability"]["scope"] == "max"
+
+
+CASES_STRIDE = """
+name = "strides"
+base = "base.toml"
+patterns = ["a"]
+seed = 3
+trials = 1
+sampler = "random"
+[cases.plain]
+"control.eps" = 0.1
+[cases.bc]
+patterns = ["b", "c"]
+stability_every = 1
+stability_scope = "max"
+"run.steps" = 6
+[params]
+"control.kg" = {low = 0.0, high = 5.0}
+[[objectives]]
+metric = "head_x_end"
+runs = ["plain/a"]
+[[constraints]]
+metric = "max_spectral_radius"
+runs = ["bc/b", "bc/c"]
+reduce = "min"
+ge = 0.0
+"""
+
+
+def test_a_case_sets_its_own_stability_stride_and_length(tmp_path, scheduler):
+    """A case's stability_every / stability_scope / run.steps apply to its runs
+    only: the other case's runs have no analysis and the study's length, and the
+    trial's run folders say so; a study that writes the study-wide stride into
+    each case has the fingerprint of the one that leaves it to the study."""
+    import json
+
+    path = write(tmp_path, CASES_STRIDE)
+    st = load_study(path)
+    strides = {r.id: (r.stability_every, r.stability_scope) for r in st.runs}
+    assert strides == {"plain/a": (None, "all"), "bc/b": (1, "max"), "bc/c": (1, "max")}
+    assert st.steps == 6
+    out = tmp_path / "out"
+    assert main(["tune", str(path), "--out", str(out), "--quiet",
+                 "--scheduler", scheduler]) in (0, 1)
+    mans = {m.parent.name: json.loads(m.read_text())
+            for m in (out / "trials").rglob("manifest.json")}
+    assert set(mans) == {"plain-a", "bc-b", "bc-c"}
+    assert mans["plain-a"]["stability"] is None and mans["plain-a"]["steps"] == K
+    for name in ("bc-b", "bc-c"):
+        assert mans[name]["stability"]["scope"] == "max" and mans[name]["steps"] == 6
+    db = trials_db(out)
+    (t,) = db.trials
+    assert t.user_attrs["metrics"]["bc/c"]["max_spectral_radius"] > 0
+    # the study-wide stride written into every case: the same runs, the same keys
+    wide = CASES_STRIDE.replace('seed = 3', 'seed = 3\nstability_every = 2')
+    explicit = wide.replace('[cases.plain]', '[cases.plain]\nstability_every = 2')
+    a, b = load_study(write(tmp_path, wide)), load_study(write(tmp_path, explicit))
+    assert [r.stability_every for r in a.runs] == [2, 1, 1]
+    assert a.fingerprint == b.fingerprint != st.fingerprint
+
+
+@pytest.mark.parametrize("text, field", [
+    ('stability_every = "x"', "cases.bc: stability_every"),
+    ('stability_every = 0', "cases.bc: stability_scope: \"max\" needs stability_every"),
+    ('stability_scope = "every"', "cases.bc: stability_scope: must be"),
+])
+def test_bad_case_strides_are_one_line_errors(tmp_path, text, field):
+    study = CASES_STRIDE.replace('stability_every = 1\nstability_scope = "max"\n', text + "\n"
+                                 + ('stability_scope = "max"\n' if "every =" in text else ""))
+    with pytest.raises(ScenarioError, match=field.replace('"', '.')):
+        load_study(write(tmp_path, study))
+    # max_spectral_radius over a run the case does not analyse names that run
+    bare = CASES_STRIDE.replace('runs = ["bc/b", "bc/c"]', 'runs = ["bc/b", "plain/a"]')
+    with pytest.raises(ScenarioError, match=r"constraints.0.metric: max_spectral_radius needs "
+                                            r"stability_every >= 1 \(not analysed: plain/a\)"):
+        load_study(write(tmp_path, bare))

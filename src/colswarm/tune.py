@@ -22,6 +22,11 @@ A study file (TOML)::
     [cases.ko1000]                    # optional: several runs per trial ("columns"), each
     base = "stability.toml"           # with its own base, patterns and overrides
     "obstacles.0.ko" = 1000
+    [cases.bc]                        # a case may set its own stability_every and
+    patterns = ["b", "c"]             # stability_scope (default: the study's), and its
+    stability_every = 1               # runs' length by "run.steps"
+    stability_scope = "max"
+    "run.steps" = 300
     [params]                          # the search space, by dotted scenario field
     "control.sigma_c" = {low = 0.05, high = 2.0, log = true}
     "formation.seed" = {low = 0, high = 9, int = true}
@@ -210,6 +215,8 @@ class Measure:
 class Run:
     id: str
     scenario: dict[str, Any]  # the resolved scenario without the trial's parameters
+    stability_every: int | None = None  # the run's stability stride (its case's, or the study's)
+    stability_scope: str = "all"
 
     @property
     def folder_name(self) -> str:
@@ -232,10 +239,12 @@ class Study:
     objectives, constraints : tuple of Measure
         What a trial is scored by, and the feasibility bounds (``ge``/``le``).
     stability_every : int or None
-        The stability stride (steps), None for no analysis.
+        The study's stability stride (steps), None for no analysis: the default
+        of its cases (each run's own is ``Run.stability_every``).
     stability_scope : str
         "all" (every analysed step solved) or "max" (only the steps that can
-        hold a run's largest radius: ``Simulation.run``'s ``stability_scope``).
+        hold a run's largest radius: ``Simulation.run``'s ``stability_scope``);
+        the default of its cases (``Run.stability_scope``).
     seed : int
         The sampler's seed.
     trials : int
@@ -451,7 +460,17 @@ def _param(where: str, name: str, spec: Any, bases: list[Scenario]) -> Param:
     return p
 
 
-def _measure(where: str, i: int, spec: Any, run_ids: list[str], stability: bool,
+def _stride(where: str, every: Any, scope: Any) -> tuple[int, str]:
+    """A study's (or a case's) stability_every and stability_scope, checked."""
+    every = _int(f"{where}: stability_every", every, 0)
+    if scope not in ("all", "max"):
+        raise ScenarioError(f"{where}: stability_scope: must be \"all\" or \"max\", got {scope!r}")
+    if scope == "max" and not every:
+        raise ScenarioError(f"{where}: stability_scope: \"max\" needs stability_every >= 1")
+    return every, scope
+
+
+def _measure(where: str, i: int, spec: Any, run_ids: list[str], analysed: set[str],
              objective: bool) -> Measure:
     kind = "objectives" if objective else "constraints"
     f = f"{where}: {kind}.{i}"
@@ -462,8 +481,6 @@ def _measure(where: str, i: int, spec: Any, run_ids: list[str], stability: bool,
     if metric not in METRICS:
         raise ScenarioError(f"{f}.metric: {metric!r} is not a metric (one of "
                             f"{', '.join(METRICS)})")
-    if metric == "max_spectral_radius" and not stability:
-        raise ScenarioError(f"{f}.metric: max_spectral_radius needs stability_every >= 1")
     name = spec.get("name", metric)
     if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_.+-]+", name):
         raise ScenarioError(f"{f}.name: must be letters, digits and _ . + -")
@@ -471,6 +488,10 @@ def _measure(where: str, i: int, spec: Any, run_ids: list[str], stability: bool,
     if not isinstance(runs, list) or not runs or not all(r in run_ids for r in runs):
         raise ScenarioError(f"{f}.runs: must be a non-empty list of the study's runs "
                             f"({', '.join(run_ids)})")
+    if metric == "max_spectral_radius" and not set(runs) <= analysed:
+        bare = [r for r in runs if r not in analysed]
+        raise ScenarioError(f"{f}.metric: max_spectral_radius needs stability_every >= 1 "
+                            f"(not analysed: {', '.join(bare)})")
     reduce = spec.get("reduce", "mean")
     if reduce not in REDUCE:
         raise ScenarioError(f"{f}.reduce: must be one of {', '.join(REDUCE)}")
@@ -573,12 +594,8 @@ def load_study(path: Path) -> Study:
     name = data.get("name", path.stem)
     if not re.fullmatch(r"[A-Za-z0-9_.+-]+", name):
         raise ScenarioError(f"{where}: name: must be letters, digits and _ . + -")
-    every = _int(f"{where}: stability_every", data.get("stability_every", 0), 0)
-    scope = data.get("stability_scope", "all")
-    if scope not in ("all", "max"):
-        raise ScenarioError(f"{where}: stability_scope: must be \"all\" or \"max\", got {scope!r}")
-    if scope == "max" and not every:
-        raise ScenarioError(f"{where}: stability_scope: \"max\" needs stability_every >= 1")
+    every, scope = _stride(where, data.get("stability_every", 0),
+                           data.get("stability_scope", "all"))
     seed = _int(f"{where}: seed", data.get("seed", 0), 0)
     trials = _int(f"{where}: trials", data.get("trials", 20), 1)
     overrides = data.get("overrides", {})
@@ -609,7 +626,7 @@ def load_study(path: Path) -> Study:
         sc = top.with_overrides(overrides, source=f"{where}: overrides")
         for p in top_patterns or [sc.control.pattern]:
             runs.append(Run(p, sc.with_overrides({"control.pattern": p},
-                                                 source=where).to_dict()))
+                                                 source=where).to_dict(), every or None, scope))
     else:
         if not isinstance(cases, dict) or not cases:
             raise ScenarioError(f"{where}: cases: must be a table of named cases")
@@ -626,11 +643,15 @@ def load_study(path: Path) -> Study:
                                     "at the top)")
             pats = patterns_of(f"{f}.patterns", case.pop("patterns")) if "patterns" in case \
                 else top_patterns
+            c_every = case.pop("stability_every", every)
+            c_every, c_scope = _stride(f"{where}: {f}", c_every,
+                                       case.pop("stability_scope", scope if c_every else "all"))
             sc = base.with_overrides(overrides, source=f"{where}: overrides")
             sc = sc.with_overrides(case, source=f"{where}: {f}")
             for p in pats or [sc.control.pattern]:
                 runs.append(Run(f"{cname}/{p}", sc.with_overrides({"control.pattern": p},
-                                                                  source=where).to_dict()))
+                                                                  source=where).to_dict(),
+                                c_every or None, c_scope))
     run_ids = [r.id for r in runs]
     bases = [Scenario.from_dict(r.scenario) for r in runs]
     params_spec = data.get("params")
@@ -640,11 +661,12 @@ def load_study(path: Path) -> Study:
     objs = data.get("objectives")
     if not isinstance(objs, list) or not objs:
         raise ScenarioError(f"{where}: objectives: must be an array of tables ([[objectives]])")
-    objectives = tuple(_measure(where, i, o, run_ids, every > 0, True) for i, o in enumerate(objs))
+    analysed = {r.id for r in runs if r.stability_every}
+    objectives = tuple(_measure(where, i, o, run_ids, analysed, True) for i, o in enumerate(objs))
     cons = data.get("constraints", [])
     if not isinstance(cons, list):
         raise ScenarioError(f"{where}: constraints: must be an array of tables ([[constraints]])")
-    constraints = tuple(_measure(where, i, c, run_ids, every > 0, False)
+    constraints = tuple(_measure(where, i, c, run_ids, analysed, False)
                         for i, c in enumerate(cons))
     names = [m.name for m in objectives + constraints]
     if len(set(names)) != len(names):
@@ -754,8 +776,8 @@ def _with_fingerprint(study: Study) -> Study:
 
     payload = {
         "runs": [[r.id, run_key(Scenario.from_dict(r.scenario),
-                                stability_every=study.stability_every,
-                                stability_scope=study.stability_scope)] for r in study.runs],
+                                stability_every=r.stability_every,
+                                stability_scope=r.stability_scope)] for r in study.runs],
         "params": [asdict(p) for p in study.params],
         "objectives": [asdict(m) for m in study.objectives],
         "constraints": [asdict(m) for m in study.constraints],
@@ -1064,7 +1086,7 @@ class Tuner:
         live = _Live(trial, scs, [folder / r.folder_name for r in self.study.runs], [], {})
         trial.set_user_attr("runs", [str(f.relative_to(self.out)) for f in live.folders])
         for i, sc in enumerate(scs):
-            key = _key(sc, self.study)
+            key = _key(sc, self.study.runs[i])
             old = self.index.get(key)
             if old is not None and reusable(old, key)[0]:
                 try:
@@ -1090,16 +1112,16 @@ class Tuner:
         until = self.stages[live.stage]
         live.waiting = len(pending)
         for i in pending:
+            r = self.study.runs[i]
             submit(live.trial.number, i, (live.scenarios[i].to_dict(), str(live.folders[i]),
-                                          self.study.stability_every, until,
-                                          self.study.stability_scope))
+                                          r.stability_every, until, r.stability_scope))
 
     def on_result(self, number: int, i: int, res: dict[str, Any], submit: Any) -> None:
         live = self.live[number]
         live.results[i] = res
         live.waiting -= 1
         if res.get("ended") and res.get("status") in ("complete", "diverged"):
-            self.index.setdefault(_key(live.scenarios[i], self.study),
+            self.index.setdefault(_key(live.scenarios[i], self.study.runs[i]),
                                   live.folders[i])
         if live.waiting:
             return
@@ -1165,11 +1187,10 @@ class Tuner:
             self.ostudy.tell(trial, state=TrialState.FAIL)
 
 
-def _key(sc: Scenario, study: Study) -> str:
+def _key(sc: Scenario, run: Run) -> str:
     from .records import run_key
 
-    return run_key(sc, stability_every=study.stability_every,
-                   stability_scope=study.stability_scope)
+    return run_key(sc, stability_every=run.stability_every, stability_scope=run.stability_scope)
 
 
 def run_tune(study: Study | Path | str, out: Path, trials: int | None = None,
