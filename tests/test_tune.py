@@ -515,6 +515,43 @@ def test_calibrate_table2_study_fits_the_paper_table():
                              "control.rho_reading": c.rho_reading}
 
 
+def test_calibrate_table2_bc_study_checks_b_c_in_every_column():
+    """scenarios/calibrate_table2_bc.toml: (b), (c) in all six of Table 2's
+    columns, every step with the max scope, >= 10 (the full table's bound: a
+    maximum over the first 300 steps is at most the one over 1200); (a), (d), (e)
+    the proxy of calibrate_table2.toml with its target table; trial 0 the fit of
+    scenarios/calibrated/params.toml."""
+    import tomllib
+
+    from colswarm.table2 import COLUMNS
+
+    st = load_study(ROOT / "scenarios" / "calibrate_table2_bc.toml")
+    first = load_study(ROOT / "scenarios" / "calibrate_table2.toml")
+    runs = {r.id: r for r in st.runs}
+    base = load_scenario(ROOT / "scenarios" / "stability.toml")
+    (bc,) = st.constraints
+    assert bc.ge == 10.0 and bc.reduce == "min" and bc.metric == "max_spectral_radius"
+    cells = set()
+    for rid in bc.runs:
+        r = runs[rid]
+        sc = Scenario.from_dict(r.scenario)
+        assert (r.stability_every, r.stability_scope, sc.run.steps) == (1, "max", 300)
+        assert sc.control.pattern in "bc" and sc.n_robots == 2500
+        cells.add((sc.obstacles[0].ko, sc.control.rho, sc.control.pattern))
+    assert cells == {(base.obstacles[0].ko if key == "control.rho" else value,
+                      value if key == "control.rho" else base.control.rho, p)
+                     for _, key, value in COLUMNS for p in "bc"}
+    (fit,) = st.objectives
+    assert fit.target == first.objectives[0].target and fit.loss == "squared_log_ratio"
+    for rid in fit.target:
+        r = runs[rid]
+        assert (r.stability_every, r.stability_scope) == (10, "all")
+        assert r.scenario == next(q for q in first.runs if q.id == rid).scenario
+    fitted = tomllib.loads((ROOT / "scenarios" / "calibrated" / "params.toml").read_text())
+    fitted = fitted["control"]
+    assert st.enqueue[0] == {f"control.{k}": fitted[k] for k in ("sigma_c", "eps", "theta_s")}
+
+
 def test_tune_gains_example_validates():
     st = load_study(ROOT / "scenarios" / "tune_gains.toml")
     assert {p.name for p in st.params} >= {"obstacles.0.ko", "control.kx", "control.ky",
@@ -637,3 +674,13 @@ def test_bad_case_strides_are_one_line_errors(tmp_path, text, field):
     with pytest.raises(ScenarioError, match=r"constraints.0.metric: max_spectral_radius needs "
                                             r"stability_every >= 1 \(not analysed: plain/a\)"):
         load_study(write(tmp_path, bare))
+
+
+def test_progress_bar_says_when_the_best_is_infeasible(tmp_path, scheduler, capsys):
+    """No trial meets the constraint: the bar's best is the least violating one
+    and says it is infeasible (it read as a feasible best before)."""
+    path = write(tmp_path, FIT.replace("trials = 24", "trials = 1")
+                 + '\n[[constraints]]\nname = "never"\nmetric = "head_x_end"\nle = -1.0\n')
+    run_tune(path, tmp_path / "out", scheduler=scheduler, progress=True)
+    err = capsys.readouterr().err
+    assert "(trial 0, infeasible)" in err, err[-500:]

@@ -1344,7 +1344,8 @@ def run_tune(study: Study | Path | str, out: Path, trials: int | None = None,
                         best = best_trial(study, ostudy)
                         if best is not None:
                             bar.set_postfix_str(f"best {_fmt_values(best.values)} "
-                                                f"(trial {best.number})")
+                                                f"(trial {best.number}"
+                                                f"{'' if _feasible(best) else ', infeasible'})")
                         bar.refresh()
                         now = time.perf_counter()
                         figs = now - tuner.last_figures >= FIGURE_SECONDS
