@@ -247,7 +247,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "media/CALIBRATION.md, from --scenarios/calibrated/params.toml) or a "
                          "parameter file (.toml, one [control] table); default 'defaults'")
     rp.add_argument("--scale", choices=["full", "small"], default="full",
-                    help="'full': the paper's sizes (about 20 min here); 'small': 20 x 20 grids, "
+                    help="'full': the paper's sizes (about 12 min on 2 cores from scratch); 'small': 20 x 20 grids, "
                          "a few hundred steps (under 2 min)")
     rp.add_argument("--workers", type=int, default=None, metavar="N",
                     help="parallel processes (default: the number of CPU cores)")
