@@ -519,10 +519,8 @@ def test_calibrate_table2_bc_study_checks_b_c_in_every_column():
     """scenarios/calibrate_table2_bc.toml: (b), (c) in all six of Table 2's
     columns, every step with the max scope, >= 10 (the full table's bound: a
     maximum over the first 300 steps is at most the one over 1200); (a), (d), (e)
-    the proxy of calibrate_table2.toml with its target table; trial 0 the fit of
-    scenarios/calibrated/params.toml."""
-    import tomllib
-
+    the proxy of calibrate_table2.toml with its target table; trial 0 the first
+    study's fit."""
     from colswarm.table2 import COLUMNS
 
     st = load_study(ROOT / "scenarios" / "calibrate_table2_bc.toml")
@@ -547,9 +545,11 @@ def test_calibrate_table2_bc_study_checks_b_c_in_every_column():
         r = runs[rid]
         assert (r.stability_every, r.stability_scope) == (10, "all")
         assert r.scenario == next(q for q in first.runs if q.id == rid).scenario
-    fitted = tomllib.loads((ROOT / "scenarios" / "calibrated" / "params.toml").read_text())
-    fitted = fitted["control"]
-    assert st.enqueue[0] == {f"control.{k}": fitted[k] for k in ("sigma_c", "eps", "theta_s")}
+    # trial 0: the first study's best point (media/CALIBRATION.md): sigma_c = 0.5,
+    # eps and theta_s at the stability scenario's defaults
+    c = base.control
+    assert st.enqueue[0] == {"control.sigma_c": 0.5, "control.eps": c.eps,
+                             "control.theta_s": c.theta_s}
 
 
 def test_tune_gains_example_validates():
