@@ -23,8 +23,9 @@ A study file (TOML)::
     base = "stability.toml"           # with its own base, patterns and overrides
     "obstacles.0.ko" = 1000
     [cases.bc]                        # a case may set its own stability_every and
-    patterns = ["b", "c"]             # stability_scope (default: the study's), and its
-    stability_every = 1               # runs' length by "run.steps"
+    patterns = ["b", "c"]             # stability_scope (default: the study's; a case with
+    stability_every = 1               # stability_every = 0 has no analysis, scope "all"),
+                                      # and its runs' length by "run.steps"
     stability_scope = "max"
     "run.steps" = 300
     [params]                          # the search space, by dotted scenario field
