@@ -18,11 +18,35 @@ formation spacing d in the paper's scenarios), time in steps k, angles in
 radians.
 """
 
-from .config import Scenario, ScenarioError, load_scenario
-from .patterns import PATTERNS
-from .records import RunFolderError, load_run, write_run
-from .simulate import Diverged, RunResult, Simulation, State
-from .tables import Table
+from typing import TYPE_CHECKING
 
 __all__ = ["PATTERNS", "Diverged", "RunFolderError", "RunResult", "Scenario", "ScenarioError",
            "Simulation", "State", "Table", "load_run", "load_scenario", "write_run"]
+
+# where each name lives: imported on first use (``import colswarm.kernels`` in a
+# process that compiles the kernels need not load the simulator, pymunk, scipy)
+_HOME = {"Scenario": "config", "ScenarioError": "config", "load_scenario": "config",
+         "PATTERNS": "patterns", "RunFolderError": "records", "load_run": "records",
+         "write_run": "records", "Diverged": "simulate", "RunResult": "simulate",
+         "Simulation": "simulate", "State": "simulate", "Table": "tables"}
+
+if TYPE_CHECKING:
+    from .config import Scenario, ScenarioError, load_scenario
+    from .patterns import PATTERNS
+    from .records import RunFolderError, load_run, write_run
+    from .simulate import Diverged, RunResult, Simulation, State
+    from .tables import Table
+
+
+def __getattr__(name: str) -> object:
+    if name in _HOME:
+        import importlib
+
+        value = getattr(importlib.import_module(f".{_HOME[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

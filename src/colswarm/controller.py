@@ -185,6 +185,7 @@ class Controller:
             # the first run on a machine compiles the kernels (seconds): start
             # now, while the caller builds the pymunk world
             kernels.compile_in_background(self.kernel_calls())
+        self._compiling = not plain  # until the first call has waited for it
 
     def move_obstacles(self, k: int) -> None:
         """Put the obstacles where they are at step k (p_o + k v) for the next
@@ -297,6 +298,9 @@ class Controller:
     def __call__(self, p: np.ndarray) -> tuple[Control, Geometry]:
         if self.plain:
             return self._plain(p)
+        if self._compiling:  # the kernels: compiled, or loaded from the helper's cache
+            kernels.wait_for_compilation()
+            self._compiling = False
         if self._last is not None:
             self._last[2]._settle()  # its pair list may still need the work arrays
         c = self.c

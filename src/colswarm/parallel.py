@@ -11,7 +11,9 @@ Each worker runs one case at a time on one core: its BLAS (used by ARPACK in
 the stability analysis) must not start threads of its own, or the cores are
 oversubscribed and every case runs about twice as slow (measured with two
 Table 2 cases side by side), so the local workers are started with the
-BLAS thread variables set to 1.
+BLAS thread variables set to 1, and without the helper process that compiles
+kernels beside a lone run on a cold numba cache (colswarm.kernels.background:
+the workers already use every core).
 """
 
 from __future__ import annotations
@@ -28,6 +30,8 @@ from typing import Any
 from tqdm import tqdm
 
 BLAS_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+#: what the local workers inherit: one thread each, no compile helper process
+WORKER_ENV = {**dict.fromkeys(BLAS_VARS, "1"), "COLSWARM_COMPILE_PROCESS": "0"}
 
 
 #: seconds to wait for an existing scheduler to answer: long enough for a busy
@@ -118,9 +122,8 @@ def dask_client(workers: int | None = None, scheduler: str | None = None) -> Ite
         raise ValueError(f"workers: must be >= 1, not {workers}")
     import dask
 
-    saved = {v: os.environ.get(v) for v in BLAS_VARS}
-    for v in BLAS_VARS:
-        os.environ[v] = "1"  # inherited by the worker processes
+    saved = {v: os.environ.get(v) for v in WORKER_ENV}
+    os.environ.update(WORKER_ENV)  # inherited by the worker processes
     try:
         # Dask sets MALLOC_TRIM_THRESHOLD_ for its workers, which also fixes glibc's
         # mmap threshold: every numpy temporary over 128 KiB is then mapped and

@@ -84,7 +84,12 @@ marks["simulation"] = time.time()
 result = sim.run(steps=1)
 marks["first_step"] = time.time()
 assert result.status == "complete", result.message
-print(json.dumps({"marks": marks, "compiles": compiles}))
+from colswarm.kernels import background
+how = {}
+for t in background._threads:
+    for name, way in getattr(t, "report", {}).items():
+        how[name.replace("colswarm.", "")] = way
+print(json.dumps({"marks": marks, "compiles": compiles, "how": how}))
 """
 
 
@@ -113,6 +118,7 @@ def measure(scenario: str, cache: str, src: str) -> dict:
         if thread == "MainThread":
             in_main += own
     return {"to_first_step": m["first_step"], "stages": stages, "kernels": per_kernel,
+            "how": data.get("how", {}),
             "compile_total": sum(per_kernel.values()), "compile_in_main_thread": in_main,
             "process": t_end - t0}
 
@@ -144,6 +150,13 @@ def show(label: str, runs: list[dict]) -> None:
         rows = [(statistics.median(r["kernels"].get(k, 0.0) for r in runs), k) for k in names]
         for v, k in sorted(rows, reverse=True):
             print(f"        {k:34s} {v:6.2f} s")
+    how = runs[0].get("how", {})
+    if how:
+        ways: dict[str, list[str]] = {}
+        for name, way in sorted(how.items()):
+            ways.setdefault(way, []).append(name.rsplit(".", 1)[-1])
+        print("    the run's kernels (first run): " + "; ".join(
+            f"{way}: {', '.join(names)}" for way, names in sorted(ways.items())))
 
 
 def main() -> None:

@@ -23,7 +23,8 @@ loop needs (colswarm bench --reference gives the ratio).
 ``contacts``   the engine's arbiters to contacts (World.contacts)
 ``shapes``     scenes with segment or polygon obstacles: (18)+(26) with r = p - c(p)
                and the contact filter by the distance to the cores
-``background`` compiles what a run needs in a thread (Controller starts it)
+``background`` compiles what a run needs in a thread, on a cold cache with a
+               helper process beside it (Controller starts it)
 ``codes``      the named codes shared with the numpy side: weight laws,
                potentials, the slots of PairWork.meta and of the metrics row
 =============  ==============================================================
@@ -78,6 +79,7 @@ _HERE = Path(__file__).resolve().parent
 guard_cache(_HERE, (*sorted((_HERE.parent / "laws").glob("*.py")), _HERE.parent / "patterns.py"))
 
 from .background import compile_in_background, signature
+from .background import wait as wait_for_compilation
 from .cells import PairWork, repulsion_cells
 from .codes import (
     FLOOR,
@@ -129,5 +131,6 @@ __all__ = [
     "signature",
     "step_metrics",
     "target",
+    "wait_for_compilation",
     "weight_code",
 ]

@@ -1,24 +1,54 @@
-"""Compile the kernels a run needs in a background thread.
+"""Compile the kernels a run needs in the background: a thread, and on a cold
+cache a second process beside it.
 
 The first run on a machine (no numba cache yet) compiles every kernel it
-calls, several seconds in all.  ``compile_in_background`` starts that work
-while the caller goes on (building the pymunk world, the first steps'
+calls, about 11 s of one core in all.  ``compile_in_background`` starts that
+work while the caller goes on (building the pymunk world, the first steps'
 numpy work): numba's compiler holds the GIL for its Python passes but
 releases it in LLVM, and a kernel called before its compilation ends just
-waits for it (numba's compiler lock).  With a warm cache the thread loads
-the kernels from disk instead, also off the main thread.
+waits for it (numba's compiler lock).  With a warm cache the thread loads the
+kernels from disk instead, also off the main thread.
+
+numba compiles one kernel at a time per process (its compiler lock), so on a
+cold cache the thread alone keeps one core busy.  When two or more kernels are
+missing from the cache and the machine has a second core, a helper process
+(``_helper_main``, a fresh interpreter) compiles from the end of the list
+while the thread compiles from its start; each claims a kernel before
+compiling it (a file created exclusively), so they meet in the middle without
+compiling one twice.  The helper writes what it compiled to numba's cache and
+says so on its stdout; the thread then loads those kernels from the cache (the
+same machine code as compiling them here).  If the helper fails or is killed,
+the thread compiles what it left.  ``COLSWARM_COMPILE_PROCESS=0`` turns the
+helper off (the thread alone, as before).
 """
 
 from __future__ import annotations
 
 import atexit
+import os
+import pickle
+import select
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
 import threading
+import time
 from collections.abc import Sequence
+from pathlib import Path
 
 from numba import typeof
 
 _stop = threading.Event()
 _threads: list[threading.Thread] = []
+_helpers: list[subprocess.Popen] = []
+
+HELPER_CODE = "import sys; from colswarm.kernels.background import _helper_main; " \
+    "_helper_main(sys.argv[1])"
+
+#: seconds the thread waits for its helper before it compiles the rest itself
+HELPER_WAIT_S = 120.0
 
 
 def signature(args: Sequence[object]) -> tuple:
@@ -26,33 +56,252 @@ def signature(args: Sequence[object]) -> tuple:
     return tuple(typeof(a) for a in args)
 
 
-def compile_in_background(calls: Sequence[tuple[object, Sequence[object]]]) -> threading.Thread:
+def _in_memory(kernel: object, sig: tuple) -> bool:
+    try:
+        return tuple(sig) in kernel.overloads  # type: ignore[attr-defined]
+    except Exception:  # noqa: BLE001
+        return False
+
+
+def _compiled(kernel: object, sig: tuple) -> bool | None:
+    """True if ``kernel`` has ``sig`` in memory or in numba's disk cache (then
+    compiling it only loads it), False if it must be compiled; None if numba's
+    cache cannot tell (a kernel without a cache, numba's internals moved): then
+    a helper could not hand it over either."""
+    try:
+        if tuple(sig) in kernel.overloads:  # type: ignore[attr-defined]
+            return True
+        cache = kernel._cache  # type: ignore[attr-defined]
+        key = cache._index_key(sig, kernel.targetctx.codegen())  # type: ignore[attr-defined]
+        return key in cache._cache_file._load_index()
+    except Exception:  # noqa: BLE001
+        return None
+
+
+def _size(kernel: object, seen: set | None = None) -> int:
+    """The bytecode size of ``kernel`` and of the kernels it calls: what its
+    compilation costs, roughly (measured: about 1 ms per byte, plus ~0.2 s)."""
+    from numba.core.registry import CPUDispatcher
+
+    seen = set() if seen is None else seen
+    func = getattr(kernel, "py_func", None)
+    if func is None or func in seen:
+        return 0
+    seen.add(func)
+    size = len(func.__code__.co_code)
+    for name in func.__code__.co_names:
+        callee = func.__globals__.get(name)
+        if isinstance(callee, CPUDispatcher):
+            size += _size(callee, seen)
+    return size
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def _claim(folder: str | None, i: int) -> bool:
+    """Claim entry i of the list (True: this side compiles it); no folder: no helper."""
+    if folder is None:
+        return True
+    try:
+        os.close(os.open(os.path.join(folder, str(i)), os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+        return True
+    except FileExistsError:
+        return False
+    except OSError:
+        return True
+
+
+def _start_helper(entries: list[tuple[int, str, str, tuple]],
+                  folder: str) -> subprocess.Popen | None:
+    """The helper process, given ``entries`` [(i, module, name, sig), ...] on its
+    stdin; None if it cannot start."""
+    env = dict(os.environ)
+    src = str(Path(__file__).resolve().parents[2])  # the package's own copy first
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (src, env.get("PYTHONPATH")) if p)
+    try:
+        proc = subprocess.Popen(
+            [sys.executable, "-c", HELPER_CODE, folder],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env,
+            start_new_session=True)  # a Ctrl-C in the terminal is the parent's to handle
+        assert proc.stdin is not None
+        proc.stdin.write(pickle.dumps(entries))
+        proc.stdin.close()
+    except (OSError, pickle.PicklingError, AttributeError, TypeError, ValueError):
+        return None
+    _helpers.append(proc)
+    return proc
+
+
+class CompileThread(threading.Thread):
+    """The thread of :func:`compile_in_background`.  ``report`` says, once it
+    ended, how each kernel of its list came to be ready: ``"memory"`` (already
+    in this process), ``"cache"`` (loaded from numba's cache), ``"thread"``
+    (compiled here), ``"helper"`` (compiled by the helper process and loaded
+    from the cache it wrote) or ``"failed"`` (left to the call); keys
+    ``module.name``."""
+
+    report: dict[str, str]
+
+
+def compile_in_background(calls: Sequence[tuple[object, Sequence[object]]]) -> CompileThread:
     """Compile (or load from the cache) each ``kernel`` of ``calls`` =
-    [(kernel, args), ...] for the types of its stand-in ``args``, in order, in
-    a daemon thread; returns the thread.  A failure is left to the real call
-    (which compiles again and raises in the caller's thread)."""
+    [(kernel, args), ...] for the types of its stand-in ``args`` in a daemon
+    thread, with a helper process for the cold ones (module docstring);
+    returns the thread (:func:`wait` joins it).  A failure is left to the real
+    call (which compiles again and raises in the caller's thread)."""
+    todo = []
+    for kernel, args in calls:
+        try:
+            sig = signature(args)
+        except Exception:  # noqa: BLE001, S112 - the call itself will say what is wrong
+            continue
+        todo.append((kernel, sig))
+    found = {i: _compiled(kernel, sig) for i, (kernel, sig) in enumerate(todo)}
+    before = {i: ("memory" if _in_memory(*todo[i]) else "cache" if found[i] else "cold")
+              for i in found}
+    cold = [i for i in before if before[i] == "cold"]
+    folder: str | None = None
+    helper = None
+    if len(cold) >= 2 and None not in found.values() and _cores() >= 2 and os.name == "posix" \
+            and os.environ.get("COLSWARM_COMPILE_PROCESS") != "0":
+        # the thread takes the largest first, the helper (which starts later)
+        # the smallest: they meet where the work left is smallest
+        order = sorted(range(len(todo)), key=lambda i: -_size(todo[i][0]))
+        todo = [todo[i] for i in order]
+        before = {new: before[old] for new, old in enumerate(order)}
+        cold = [i for i in before if before[i] == "cold"]
+        entries = [(i, todo[i][0].py_func.__module__, todo[i][0].py_func.__name__,  # type: ignore[attr-defined]
+                    todo[i][1]) for i in reversed(cold)]
+        folder = tempfile.mkdtemp(prefix="colswarm-compile-")
+        helper = _start_helper(entries, folder)
+        if helper is None:
+            shutil.rmtree(folder, ignore_errors=True)
+            folder = None
+    report: dict[str, str] = {}
+
+    def ready(i: int, how: str) -> None:
+        kernel, sig = todo[i]
+        try:
+            kernel.compile(sig)  # type: ignore[attr-defined]
+        except Exception:  # noqa: BLE001 - the call itself will say what is wrong
+            how = "failed"
+        name = f"{kernel.py_func.__module__}.{kernel.py_func.__name__}"  # type: ignore[attr-defined]
+        report[name] = before[i] if before[i] != "cold" else how
 
     def work() -> None:
-        for kernel, args in calls:
-            if _stop.is_set():
-                return
-            try:
-                kernel.compile(signature(args))  # type: ignore[attr-defined]
-            except Exception:  # noqa: BLE001, S112 - the call itself will say what is wrong
-                continue
+        try:
+            theirs = []
+            for i in range(len(todo)):
+                if _stop.is_set():
+                    return
+                if before[i] != "cold" or _claim(folder, i):
+                    ready(i, "thread")
+                else:
+                    theirs.append(i)
+            done = _helper_done(helper, set(theirs)) if helper is not None else set()
+            for i in theirs:  # loads what the helper cached, compiles what it did not
+                if _stop.is_set():
+                    return
+                ready(i, "helper" if i in done else "thread")
+        finally:
+            if helper is not None:
+                _end(helper)
+            if folder is not None:
+                shutil.rmtree(folder, ignore_errors=True)
 
-    t = threading.Thread(target=work, name="colswarm-compile", daemon=True)
+    t = CompileThread(target=work, name="colswarm-compile", daemon=True)
+    t.report = report
     _threads[:] = [old for old in _threads if old.is_alive()]
     _threads.append(t)
     t.start()
     return t
 
 
+def wait() -> None:
+    """Wait for the compile threads started so far (each is bounded: it waits
+    at most HELPER_WAIT_S for its helper).  A run calls this before its first
+    kernel call: a kernel that the helper is compiling would otherwise be
+    compiled here a second time meanwhile."""
+    for t in _threads.copy():  # another thread may start one meanwhile
+        if t is not threading.current_thread():
+            t.join()
+
+
+def _helper_done(helper: subprocess.Popen, theirs: set[int]) -> set[int]:
+    """The entries of ``theirs`` the helper says it cached ("i" lines on its
+    stdout), waiting until it has them all, ends, or HELPER_WAIT_S pass."""
+    done: set[int] = set()
+    assert helper.stdout is not None
+    fd = helper.stdout.fileno()
+    deadline = time.monotonic() + HELPER_WAIT_S
+    buf = b""
+    while not theirs <= done and not _stop.is_set():
+        left = deadline - time.monotonic()
+        if left <= 0:
+            break
+        if not select.select([fd], [], [], min(left, 0.25))[0]:
+            continue
+        chunk = os.read(fd, 4096)
+        if not chunk:  # it ended
+            break
+        buf += chunk
+        *lines, buf = buf.split(b"\n")
+        for line in lines:
+            if line.strip().isdigit():
+                done.add(int(line))
+    return done
+
+
+def _end(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.terminate()
+    try:
+        proc.wait(timeout=5)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+    if proc.stdout is not None:
+        proc.stdout.close()
+
+
 @atexit.register
 def _finish() -> None:
     # a process that ends early (an error before its first step) waits for the
     # kernel being compiled, not for all of them, and never tears down the
-    # interpreter under a running compilation
+    # interpreter under a running compilation; the helper is stopped
     _stop.set()
+    for proc in _helpers:
+        if proc.poll() is None:
+            proc.terminate()
     for t in _threads:
         t.join()
+    for proc in _helpers:
+        _end(proc)
+
+
+def _helper_main(folder: str) -> None:
+    """The helper process: compile the entries on stdin, claimed in their
+    order, and print each one's index once numba has cached it."""
+    import importlib
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    parent = os.getppid()
+    entries = pickle.loads(sys.stdin.buffer.read())
+    try:
+        for i, module, name, sig in entries:
+            if not _claim(folder, i):
+                return  # the thread got here first: it compiles the rest
+            try:
+                kernel = getattr(importlib.import_module(module), name)
+                kernel.compile(sig)
+            except Exception:  # noqa: BLE001, S112 - the thread compiles it again and sees
+                continue
+            print(i, flush=True)
+    finally:
+        if os.getppid() != parent:  # the parent was killed: nobody else removes it
+            shutil.rmtree(folder, ignore_errors=True)

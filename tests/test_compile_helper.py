@@ -1,0 +1,157 @@
+"""The first run on a cold numba cache: the compile thread and its helper
+process (colswarm.kernels.background).  Each test runs a fresh interpreter
+with an empty NUMBA_CACHE_DIR, since this process has every kernel in memory
+already."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+RUN = r"""
+import json, sys
+import numpy as np
+from colswarm.simulate import Simulation
+from colswarm.kernels import background
+from tests.conftest import small_scenario
+
+sc = small_scenario(formation={"ranks": 5, "files": 5}, run={"steps": 20})
+sim = Simulation(sc, pattern="e")
+result = sim.run()
+report = {}
+hits = {}
+for t in background._threads:
+    report.update(t.report)
+for kernel, args in sim.controller.kernel_calls():
+    sig = background.signature(args)
+    name = kernel.py_func.__module__ + "." + kernel.py_func.__name__
+    hits[name] = [kernel._cache_hits[sig], kernel._cache_misses[sig]]
+np.save(sys.argv[1], result.positions)
+print(json.dumps({"status": result.status, "report": report, "hits": hits,
+                  "helpers": [p.returncode for p in background._helpers]}))
+"""
+
+
+def _fresh(code: str, tmp_path: Path, *args: str, **env: str) -> dict:
+    cache = tmp_path / "numba-cache"
+    cache.mkdir(exist_ok=True)
+    environ = {k: v for k, v in os.environ.items() if k != "COLSWARM_COMPILE_PROCESS"}
+    environ.update(NUMBA_CACHE_DIR=str(cache),
+                   PYTHONPATH=os.pathsep.join([str(ROOT / "src"), str(ROOT)]), **env)
+    out = subprocess.run([sys.executable, "-c", code, *args], check=False, env=environ, cwd=ROOT,
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
+
+
+@pytest.mark.skipif(_cores() < 2 or os.name != "posix", reason="the helper needs a second core")
+def test_helper_compiles_part_of_a_cold_run_and_the_run_loads_it(tmp_path):
+    """On a cold cache the helper process compiles some of the run's kernels and
+    the run loads each of those from the cache the helper wrote (one cache hit,
+    no compilation of its own); the thread compiles the others; nothing is
+    compiled twice, and the run's trajectory is the same bits as this
+    process's (whose kernels were compiled here)."""
+    from colswarm.simulate import Simulation
+    from tests.conftest import small_scenario
+
+    data = _fresh(RUN, tmp_path, str(tmp_path / "p.npy"))
+    assert data["status"] == "complete"
+    report, hits = data["report"], data["hits"]
+    assert set(hits) <= set(report)
+    ways = set(report.values())
+    assert ways <= {"helper", "thread"}, report  # a cold cache: nothing in memory or cached
+    assert "helper" in ways and "thread" in ways, report
+    for name, way in report.items():
+        if name in hits:
+            cache_hits, misses = hits[name]
+            if way == "helper":
+                assert (cache_hits, misses) == (1, 0), (name, hits[name])
+            else:
+                assert (cache_hits, misses) == (0, 1), (name, hits[name])
+    assert len(data["helpers"]) == 1 and data["helpers"][0] is not None  # it ended
+    sc = small_scenario(formation={"ranks": 5, "files": 5}, run={"steps": 20})
+    here = Simulation(sc, pattern="e").run()
+    np.testing.assert_array_equal(np.load(tmp_path / "p.npy"), here.positions)
+
+
+FAKE = r"""
+import json, os, subprocess, sys
+import numpy as np
+from colswarm import kernels
+from colswarm.kernels import background
+
+claimed = []
+
+def fake_start(entries, folder):
+    # a helper that claims every cold kernel at once and dies without a word
+    for i, *_ in entries:
+        open(os.path.join(folder, str(i)), "x").close()
+        claimed.append(i)
+    proc = subprocess.Popen([sys.executable, "-c", "pass"], stdout=subprocess.PIPE)
+    background._helpers.append(proc)
+    return proc
+
+if sys.argv[1] == "fake":
+    background._start_helper = fake_start
+x = np.arange(4.0)
+p = np.arange(8.0).reshape(4, 2)
+calls = [(kernels.target, (x, x + 1.0, 2.0, -0.5, p.copy())),
+         (kernels.combine, (p, p, p, p, 100.0, p.copy())),
+         (kernels.same_and_finite, (p, p))]
+t = kernels.compile_in_background(calls)
+kernels.wait_for_compilation()
+ug = np.empty((4, 2))
+kernels.target(x, x + 1.0, 2.0, -0.5, ug)
+ready = [kernels.signature(args) in kernel.overloads for kernel, args in calls]
+print(json.dumps({"claimed": claimed, "report": t.report, "ready": ready,
+                  "ug": ug.tolist(), "helpers": len(background._helpers)}))
+"""
+
+
+@pytest.mark.skipif(_cores() < 2 or os.name != "posix", reason="the helper needs a second core")
+def test_thread_compiles_what_a_failed_helper_claimed(tmp_path):
+    """A helper that claims kernels and ends without compiling them (killed,
+    crashed): the thread sees it end and compiles them itself, so every kernel
+    is ready when the run waits for it."""
+    data = _fresh(FAKE, tmp_path, "fake")
+    assert sorted(data["claimed"]) == [0, 1, 2]
+    assert data["ready"] == [True, True, True]
+    assert set(data["report"].values()) == {"thread"}, data["report"]
+    assert data["ug"] == [[-0.5 * (2.0 * -1.0), -0.0]] * 4
+
+
+def test_no_helper_when_turned_off_or_warm(tmp_path):
+    """COLSWARM_COMPILE_PROCESS=0: the thread alone compiles a cold run; and a
+    run whose kernels are in memory starts no helper at all."""
+    from colswarm import kernels
+    from colswarm.kernels import background
+    from colswarm.simulate import Simulation
+    from tests.conftest import small_scenario
+
+    data = _fresh(FAKE, tmp_path, "real", COLSWARM_COMPILE_PROCESS="0")
+    assert data["helpers"] == 0
+    assert set(data["report"].values()) == {"thread"}, data["report"]
+    assert data["ready"] == [True, True, True]
+    sc = small_scenario(formation={"ranks": 3, "files": 3}, run={"steps": 2})
+    Simulation(sc).run()  # every kernel of the run in memory now
+    before = len(background._helpers)
+    sim = Simulation(sc)
+    kernels.wait_for_compilation()
+    assert len(background._helpers) == before
+    assert set(background._threads[-1].report.values()) == {"memory"}
+    assert sim.run().status == "complete"
