@@ -40,12 +40,12 @@ print(json.dumps({"status": result.status, "report": report, "hits": hits,
 """
 
 
-def _fresh(code: str, tmp_path: Path, *args: str, **env: str) -> dict:
+def _fresh(code: str, tmp_path: Path, *args: str, src: Path = ROOT / "src", **env: str) -> dict:
     cache = tmp_path / "numba-cache"
     cache.mkdir(exist_ok=True)
     environ = {k: v for k, v in os.environ.items() if k != "COLSWARM_COMPILE_PROCESS"}
     environ.update(NUMBA_CACHE_DIR=str(cache),
-                   PYTHONPATH=os.pathsep.join([str(ROOT / "src"), str(ROOT)]), **env)
+                   PYTHONPATH=os.pathsep.join([str(src), str(ROOT)]), **env)
     out = subprocess.run([sys.executable, "-c", code, *args], check=False, env=environ, cwd=ROOT,
                          capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-3000:]
@@ -65,11 +65,15 @@ def test_helper_compiles_part_of_a_cold_run_and_the_run_loads_it(tmp_path):
     the run loads each of those from the cache the helper wrote (one cache hit,
     no compilation of its own); the thread compiles the others; nothing is
     compiled twice, and the run's trajectory is the same bits as this
-    process's (whose kernels were compiled here)."""
+    process's (whose kernels were compiled here).  The package is imported
+    through a symlink: numba names its cache folder after the path as
+    imported, so the helper must import it by that same path."""
     from colswarm.simulate import Simulation
     from tests.conftest import small_scenario
 
-    data = _fresh(RUN, tmp_path, str(tmp_path / "p.npy"))
+    link = tmp_path / "linked-src"
+    link.symlink_to(ROOT / "src", target_is_directory=True)
+    data = _fresh(RUN, tmp_path, str(tmp_path / "p.npy"), src=link)
     assert data["status"] == "complete"
     report, hits = data["report"], data["hits"]
     assert set(hits) <= set(report)
@@ -108,6 +112,10 @@ def fake_start(entries, folder):
 
 if sys.argv[1] == "fake":
     background._start_helper = fake_start
+if sys.argv[1] == "notmp":  # a read-only /tmp: no claim folder
+    def no_folder(*args, **kwargs):
+        raise OSError("No usable temporary directory found")
+    background.tempfile.mkdtemp = no_folder
 x = np.arange(4.0)
 p = np.arange(8.0).reshape(4, 2)
 calls = [(kernels.target, (x, x + 1.0, 2.0, -0.5, p.copy())),
@@ -133,6 +141,15 @@ def test_thread_compiles_what_a_failed_helper_claimed(tmp_path):
     assert data["ready"] == [True, True, True]
     assert set(data["report"].values()) == {"thread"}, data["report"]
     assert data["ug"] == [[-0.5 * (2.0 * -1.0), -0.0]] * 4
+
+
+def test_no_temporary_folder_means_the_thread_alone(tmp_path):
+    """No writable temporary folder for the claims (a read-only root file
+    system): the run does not fail, the thread compiles everything."""
+    data = _fresh(FAKE, tmp_path, "notmp")
+    assert data["helpers"] == 0
+    assert set(data["report"].values()) == {"thread"}, data["report"]
+    assert data["ready"] == [True, True, True]
 
 
 def test_no_helper_when_turned_off_or_warm(tmp_path):

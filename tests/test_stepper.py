@@ -206,3 +206,20 @@ def test_an_open_ended_stepper_grows_its_clocks():
     assert st.k == 80 and st.n_rows == 80
     assert len(st.step_wall.a) >= 81 and (st.step_wall.a[:80] > 0).all()
     sim.close()
+
+
+def test_interrupt_before_the_first_row_says_so(monkeypatch):
+    """Ctrl-C before state 0 is recorded (a first run still compiling): the
+    message names no step that never ran ("after step -1" before)."""
+    from colswarm.metrics import MetricsRecorder
+
+    sc = small_scenario(formation={"ranks": 3, "files": 3}, run={"steps": 5})
+
+    def interrupted(self, *a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(MetricsRecorder, "__call__", interrupted)
+    got = Simulation(sc).run()
+    assert got.status == "interrupted"
+    assert got.message == "interrupted before step 0"
+    assert len(got.metrics) == 0

@@ -1435,7 +1435,8 @@ class Simulation:
         except Diverged as e:
             status, message = "diverged", str(e)
         except KeyboardInterrupt:
-            status, message = "interrupted", f"interrupted after step {st.n_rows - 1}"
+            status, message = "interrupted", (f"interrupted after step {st.n_rows - 1}"
+                                              if st.n_rows else "interrupted before step 0")
         finally:
             bar.close()
             st.close()

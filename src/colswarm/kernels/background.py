@@ -13,13 +13,20 @@ numba compiles one kernel at a time per process (its compiler lock), so on a
 cold cache the thread alone keeps one core busy.  When two or more kernels are
 missing from the cache and the machine has a second core, a helper process
 (``_helper_main``, a fresh interpreter) compiles from the end of the list
-while the thread compiles from its start; each claims a kernel before
+(the smallest kernels, by bytecode size) while the thread compiles from its
+start (the largest); each claims a kernel before
 compiling it (a file created exclusively), so they meet in the middle without
 compiling one twice.  The helper writes what it compiled to numba's cache and
 says so on its stdout; the thread then loads those kernels from the cache (the
-same machine code as compiling them here).  If the helper fails or is killed,
-the thread compiles what it left.  ``COLSWARM_COMPILE_PROCESS=0`` turns the
-helper off (the thread alone, as before).
+same machine code as compiling them here).  A run's first controller call
+waits for the thread (:func:`wait`), so that it does not compile a kernel the
+helper is still compiling.  If the helper fails, is killed
+or does not answer within HELPER_WAIT_S, the thread compiles what it left;
+with no second core, no writable temporary folder for the claims, or
+``COLSWARM_COMPILE_PROCESS=0``, the thread works alone.  The helper imports
+the package by the same path as this process (numba names its cache folders
+after it), ignores Ctrl-C (the parent stops it) and removes the claim folder
+itself if the parent dies first.
 """
 
 from __future__ import annotations
@@ -36,7 +43,6 @@ import tempfile
 import threading
 import time
 from collections.abc import Sequence
-from pathlib import Path
 
 from numba import typeof
 
@@ -44,11 +50,16 @@ _stop = threading.Event()
 _threads: list[threading.Thread] = []
 _helpers: list[subprocess.Popen] = []
 
-HELPER_CODE = "import sys; from colswarm.kernels.background import _helper_main; " \
-    "_helper_main(sys.argv[1])"
+# the helper's interpreter: the package's folder on its path only if it is not
+# there already (an installed package: site-packages, which must not go before
+# the standard library), then _helper_main(folder, parent pid, package folder)
+HELPER_CODE = ("import sys\n"
+               "if sys.argv[3] not in sys.path: sys.path.insert(0, sys.argv[3])\n"
+               "from colswarm.kernels.background import _helper_main\n"
+               "_helper_main(sys.argv[1], int(sys.argv[2]), sys.argv[4])\n")
 
 #: seconds the thread waits for its helper before it compiles the rest itself
-HELPER_WAIT_S = 120.0
+HELPER_WAIT_S = 60.0
 
 
 def signature(args: Sequence[object]) -> tuple:
@@ -119,14 +130,16 @@ def _claim(folder: str | None, i: int) -> bool:
 def _start_helper(entries: list[tuple[int, str, str, tuple]],
                   folder: str) -> subprocess.Popen | None:
     """The helper process, given ``entries`` [(i, module, name, sig), ...] on its
-    stdin; None if it cannot start."""
-    env = dict(os.environ)
-    src = str(Path(__file__).resolve().parents[2])  # the package's own copy first
-    env["PYTHONPATH"] = os.pathsep.join(p for p in (src, env.get("PYTHONPATH")) if p)
+    stdin; None if it cannot start.  It must import this very copy of the
+    package, by the same path (numba's cache folder under NUMBA_CACHE_DIR is
+    named after the path a module was imported from; a resolved symlink would
+    cache where this process never looks)."""
+    package = os.path.dirname(os.path.abspath(__file__))  # .../colswarm/kernels
+    root = os.path.dirname(os.path.dirname(package))
     try:
         proc = subprocess.Popen(
-            [sys.executable, "-c", HELPER_CODE, folder],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env,
+            [sys.executable, "-c", HELPER_CODE, folder, str(os.getpid()), root, package],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
             start_new_session=True)  # a Ctrl-C in the terminal is the parent's to handle
         assert proc.stdin is not None
         proc.stdin.write(pickle.dumps(entries))
@@ -177,9 +190,12 @@ def compile_in_background(calls: Sequence[tuple[object, Sequence[object]]]) -> C
         cold = [i for i in before if before[i] == "cold"]
         entries = [(i, todo[i][0].py_func.__module__, todo[i][0].py_func.__name__,  # type: ignore[attr-defined]
                     todo[i][1]) for i in reversed(cold)]
-        folder = tempfile.mkdtemp(prefix="colswarm-compile-")
-        helper = _start_helper(entries, folder)
-        if helper is None:
+        try:
+            folder = tempfile.mkdtemp(prefix="colswarm-compile-")
+        except OSError:  # no writable temporary folder: the thread alone
+            folder = None
+        helper = _start_helper(entries, folder) if folder is not None else None
+        if helper is None and folder is not None:
             shutil.rmtree(folder, ignore_errors=True)
             folder = None
     report: dict[str, str] = {}
@@ -207,7 +223,7 @@ def compile_in_background(calls: Sequence[tuple[object, Sequence[object]]]) -> C
             for i in theirs:  # loads what the helper cached, compiles what it did not
                 if _stop.is_set():
                     return
-                ready(i, "helper" if i in done else "thread")
+                ready(i, "helper" if i in done and _compiled(*todo[i]) else "thread")
         finally:
             if helper is not None:
                 _end(helper)
@@ -261,7 +277,7 @@ def _end(proc: subprocess.Popen) -> None:
     if proc.poll() is None:
         proc.terminate()
     try:
-        proc.wait(timeout=5)
+        proc.wait(timeout=1)
     except subprocess.TimeoutExpired:
         proc.kill()
         proc.wait()
@@ -284,24 +300,29 @@ def _finish() -> None:
         _end(proc)
 
 
-def _helper_main(folder: str) -> None:
+def _helper_main(folder: str, parent: int, package: str) -> None:
     """The helper process: compile the entries on stdin, claimed in their
-    order, and print each one's index once numba has cached it."""
+    order, and print each one's index once numba has cached it.  It gives up
+    when it is not the parent's copy of the package, and removes the claim
+    folder itself when the parent is gone."""
     import importlib
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    parent = os.getppid()
-    entries = pickle.loads(sys.stdin.buffer.read())
     try:
+        entries = pickle.loads(sys.stdin.buffer.read())
+        if os.path.dirname(os.path.abspath(__file__)) != package:
+            return  # another copy: its cache would be elsewhere
         for i, module, name, sig in entries:
-            if not _claim(folder, i):
-                return  # the thread got here first: it compiles the rest
+            if os.getppid() != parent or not _claim(folder, i):
+                return  # the parent is gone, or its thread got here first
             try:
                 kernel = getattr(importlib.import_module(module), name)
                 kernel.compile(sig)
             except Exception:  # noqa: BLE001, S112 - the thread compiles it again and sees
                 continue
             print(i, flush=True)
+    except BrokenPipeError:  # the parent is gone
+        pass
     finally:
-        if os.getppid() != parent:  # the parent was killed: nobody else removes it
+        if os.getppid() != parent:  # nobody else removes it
             shutil.rmtree(folder, ignore_errors=True)
