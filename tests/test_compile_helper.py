@@ -9,6 +9,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -136,13 +137,17 @@ def test_thread_compiles_what_a_failed_helper_claimed(tmp_path):
     """A helper that claims kernels and ends without compiling them (killed,
     crashed): the thread sees it end and compiles them itself, so every kernel
     is ready when the run waits for it."""
+    t0 = time.perf_counter()
     data = _fresh(FAKE, tmp_path, "fake")
+    # it saw the helper end: no wait for HELPER_WAIT_S (60 s)
+    assert time.perf_counter() - t0 < 30
     assert sorted(data["claimed"]) == [0, 1, 2]
     assert data["ready"] == [True, True, True]
     assert set(data["report"].values()) == {"thread"}, data["report"]
     assert data["ug"] == [[-0.5 * (2.0 * -1.0), -0.0]] * 4
 
 
+@pytest.mark.skipif(_cores() < 2 or os.name != "posix", reason="the helper needs a second core")
 def test_no_temporary_folder_means_the_thread_alone(tmp_path):
     """No writable temporary folder for the claims (a read-only root file
     system): the run does not fail, the thread compiles everything."""
@@ -172,3 +177,92 @@ def test_no_helper_when_turned_off_or_warm(tmp_path):
     assert len(background._helpers) == before
     assert set(background._threads[-1].report.values()) == {"memory"}
     assert sim.run().status == "complete"
+
+
+def test_a_kernel_another_one_calls_stays_with_the_thread():
+    """The helper's share leaves out a kernel that another kernel of the list
+    calls (a scene of polygons in resolve mode: obstacles_shaped calls
+    obstacles_shaped_rows), which the thread compiles with its caller; the
+    list is sorted largest first and the helper's share smallest first."""
+    from colswarm.config import load_scenario
+    from colswarm.controller import Controller
+    from colswarm.kernels import background
+    from colswarm.kernels import shapes as kshapes
+
+    assert kshapes.obstacles_shaped_rows.py_func in background._reachable(
+        kshapes.obstacles_shaped)[1:]
+    sc = load_scenario(ROOT / "scenarios" / "polygons.toml").with_overrides(
+        {"run.contacts": "resolve"})
+    ctrl = Controller(sc, sc.laws())
+    todo = [(kernel, background.signature(args)) for kernel, args in ctrl.kernel_calls()]
+    names = [k.py_func.__name__ for k, _ in todo]
+    assert "obstacles_shaped" in names and "obstacles_shaped_rows" in names
+    ordered, before, entries = background._plan(todo, dict.fromkeys(range(len(todo)), "cold"))
+    assert set(before.values()) == {"cold"}
+    sizes = [background._size(k) for k, _ in ordered]
+    assert sizes == sorted(sizes, reverse=True)
+    given = [name for _, _, name, _ in entries]
+    assert "obstacles_shaped_rows" not in given and "obstacles_shaped" in given
+    for kernel, _ in ordered:  # left out exactly when another kernel of the list calls it
+        called = any(kernel.py_func in background._reachable(other)[1:]
+                     for other, _ in ordered if other is not kernel)
+        assert (kernel.py_func.__name__ not in given) == called, kernel.py_func.__name__
+    assert [i for i, *_ in entries] == sorted((i for i, *_ in entries), reverse=True)
+    for i, module, name, sig in entries:
+        assert (ordered[i][0].py_func.__module__, ordered[i][0].py_func.__name__) == (module, name)
+        assert ordered[i][1] == sig
+    # nothing cold: nothing for the helper; the states follow their kernels
+    assert background._plan(todo, dict.fromkeys(range(len(todo)), "cache"))[2] == []
+    mixed = {i: "cold" if i % 2 else "cache" for i in range(len(todo))}
+    ordered, before, entries = background._plan(todo, mixed)
+    for new, (kernel, _) in enumerate(ordered):
+        old = next(i for i, (k, _) in enumerate(todo) if k is kernel)
+        assert before[new] == mixed[old]
+    assert all(before[i] == "cold" for i, *_ in entries)
+
+
+LAZY = r"""
+import json, sys
+import colswarm.kernels
+light = "pymunk" not in sys.modules and "colswarm.simulate" not in sys.modules
+import colswarm
+print(json.dumps({"light": light, "simulate": colswarm.simulate.__name__,
+                  "Simulation": colswarm.Simulation.__name__,
+                  "all": sorted(colswarm.__all__), "home": sorted(colswarm._HOME)}))
+"""
+
+
+def test_package_imports_its_names_on_first_use(tmp_path):
+    """``import colswarm.kernels`` (what the helper imports) loads neither the
+    simulator nor pymunk; every public name and every submodule is still
+    there on first use."""
+    data = _fresh(LAZY, tmp_path)
+    assert data["light"]
+    assert data["simulate"] == "colswarm.simulate" and data["Simulation"] == "Simulation"
+    assert data["all"] == data["home"]
+
+
+NOJIT = r"""
+import json, threading
+import numpy as np
+from colswarm import kernels
+errors = []
+threading.excepthook = lambda args: errors.append(repr(args.exc_value))
+x = np.arange(4.0)
+p = np.zeros((4, 2))
+t = kernels.compile_in_background([(kernels.target, (x, x, 2.0, -0.5, p)),
+                                    (kernels.combine, (p, p, p, p, 1.0, p))])
+kernels.wait_for_compilation()
+ug = np.empty((4, 2))
+kernels.target(x, x + 1.0, 2.0, -0.5, ug)
+print(json.dumps({"errors": errors, "report": t.report, "ug": ug.tolist()}))
+"""
+
+
+def test_numba_disabled_leaves_the_thread_quiet(tmp_path):
+    """NUMBA_DISABLE_JIT=1 (debugging the kernels as Python): the compile thread
+    has nothing to compile and must not die with a traceback."""
+    data = _fresh(NOJIT, tmp_path, NUMBA_DISABLE_JIT="1")
+    assert data["errors"] == []
+    assert set(data["report"]) == {"colswarm.kernels.laws.target", "colswarm.kernels.laws.combine"}
+    assert data["ug"] == [[1.0, -0.0]] * 4

@@ -415,18 +415,22 @@ def test_sweep_files_in_scenarios():
 
 def test_local_workers_run_one_thread_and_no_compile_helper(monkeypatch):
     """The local workers inherit one BLAS thread each and no compile helper
-    process (they already use every core); this process's environment is
-    given back as it was."""
+    process (they already use every core), also after a restart; this
+    process's environment is given back as it was."""
     import os
 
     from colswarm.parallel import WORKER_ENV, dask_client
 
     monkeypatch.setenv("OMP_NUM_THREADS", "7")
     monkeypatch.delenv("COLSWARM_COMPILE_PROCESS", raising=False)
+    def env(keys):
+        return {k: os.environ.get(k) for k in keys}
+
     with dask_client(workers=1) as client:
-        seen = client.submit(lambda keys: {k: os.environ.get(k) for k in keys},
-                             sorted(WORKER_ENV), pure=False).result()
-    assert seen == WORKER_ENV
+        seen = client.submit(env, sorted(WORKER_ENV), pure=False).result()
+        assert os.environ["OMP_NUM_THREADS"] == "7"  # given back once the workers started
+        assert "COLSWARM_COMPILE_PROCESS" not in os.environ
+        client.restart()  # a worker the nanny starts again keeps them
+        again = client.submit(env, sorted(WORKER_ENV), pure=False).result()
+    assert seen == WORKER_ENV and again == WORKER_ENV
     assert seen["COLSWARM_COMPILE_PROCESS"] == "0" and seen["OPENBLAS_NUM_THREADS"] == "1"
-    assert os.environ["OMP_NUM_THREADS"] == "7"
-    assert "COLSWARM_COMPILE_PROCESS" not in os.environ

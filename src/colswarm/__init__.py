@@ -38,15 +38,21 @@ if TYPE_CHECKING:
     from .tables import Table
 
 
-def __getattr__(name: str) -> object:
-    if name in _HOME:
+if not TYPE_CHECKING:  # (type checkers see the imports above, and no catch-all)
+    def __getattr__(name: str) -> object:
         import importlib
 
-        value = getattr(importlib.import_module(f".{_HOME[name]}", __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+        if name in _HOME:
+            value = getattr(importlib.import_module(f".{_HOME[name]}", __name__), name)
+            globals()[name] = value
+            return value
+        try:  # a submodule, as ``import colswarm; colswarm.simulate`` always gave
+            return importlib.import_module(f".{name}", __name__)
+        except ModuleNotFoundError as e:
+            if e.name != f"{__name__}.{name}":
+                raise
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+    return sorted(set(globals()) - {"TYPE_CHECKING"} | set(__all__))

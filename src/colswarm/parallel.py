@@ -135,7 +135,8 @@ def dask_client(workers: int | None = None, scheduler: str | None = None) -> Ite
             warnings.filterwarnings("ignore", message=r"Port \d+ is already in use")
             cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1,
                                    threads_per_worker=1, processes=True,
-                                   dashboard_address=None, silence_logs=40)
+                                   dashboard_address=None, silence_logs=40,
+                                   env=dict(WORKER_ENV))  # also for a restarted worker
     finally:
         for v, old in saved.items():
             if old is None:

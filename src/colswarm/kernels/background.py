@@ -20,9 +20,11 @@ compiling one twice.  The helper writes what it compiled to numba's cache and
 says so on its stdout; the thread then loads those kernels from the cache (the
 same machine code as compiling them here).  A run's first controller call
 waits for the thread (:func:`wait`), so that it does not compile a kernel the
-helper is still compiling.  If the helper fails, is killed
-or does not answer within HELPER_WAIT_S, the thread compiles what it left;
-with no second core, no writable temporary folder for the claims, or
+helper is still compiling.  A kernel that another of the list calls stays
+with the thread (it is compiled with its caller).  If the helper fails, is killed
+or does not answer within HELPER_WAIT_S of the thread's own share, the thread
+compiles what it left; with no second core, not on POSIX, a kernel numba
+cannot cache, no writable temporary folder for the claims, or
 ``COLSWARM_COMPILE_PROCESS=0``, the thread works alone.  The helper imports
 the package by the same path as this process (numba names its cache folders
 after it), ignores Ctrl-C (the parent stops it) and removes the claim folder
@@ -89,22 +91,32 @@ def _compiled(kernel: object, sig: tuple) -> bool | None:
         return None
 
 
-def _size(kernel: object, seen: set | None = None) -> int:
-    """The bytecode size of ``kernel`` and of the kernels it calls: what its
-    compilation costs, roughly (measured: about 1 ms per byte, plus ~0.2 s)."""
+def _reachable(kernel: object) -> list:
+    """The Python functions of ``kernel`` and of every kernel it calls, found
+    through the global names its bytecode uses (each once)."""
     from numba.core.registry import CPUDispatcher
 
-    seen = set() if seen is None else seen
-    func = getattr(kernel, "py_func", None)
-    if func is None or func in seen:
-        return 0
-    seen.add(func)
-    size = len(func.__code__.co_code)
-    for name in func.__code__.co_names:
-        callee = func.__globals__.get(name)
-        if isinstance(callee, CPUDispatcher):
-            size += _size(callee, seen)
-    return size
+    out: list = []
+    todo = [kernel]
+    while todo:
+        func = getattr(todo.pop(), "py_func", None)
+        if func is None or func in out:
+            continue
+        out.append(func)
+        todo += [callee for name in func.__code__.co_names
+                 if isinstance(callee := func.__globals__.get(name), CPUDispatcher)]
+    return out
+
+
+def _size(kernel: object) -> int:
+    """The bytecode size of ``kernel`` and of the kernels it calls: what its
+    compilation costs, roughly (measured: about 1 ms per byte, plus ~0.2 s)."""
+    return sum(len(func.__code__.co_code) for func in _reachable(kernel))
+
+
+def _name(kernel: object) -> str:
+    func = getattr(kernel, "py_func", kernel)  # a plain function under NUMBA_DISABLE_JIT
+    return f"{getattr(func, '__module__', '?')}.{getattr(func, '__name__', repr(func))}"
 
 
 def _cores() -> int:
@@ -114,8 +126,10 @@ def _cores() -> int:
         return os.cpu_count() or 1
 
 
-def _claim(folder: str | None, i: int) -> bool:
-    """Claim entry i of the list (True: this side compiles it); no folder: no helper."""
+def _claim(folder: str | None, i: int, unsure: bool = True) -> bool:
+    """Claim entry i of the list (True: this side compiles it); no folder: no
+    helper.  ``unsure``: the answer when the claim cannot be made (the thread
+    then compiles it, the helper leaves it)."""
     if folder is None:
         return True
     try:
@@ -124,7 +138,7 @@ def _claim(folder: str | None, i: int) -> bool:
     except FileExistsError:
         return False
     except OSError:
-        return True
+        return unsure
 
 
 def _start_helper(entries: list[tuple[int, str, str, tuple]],
@@ -137,17 +151,43 @@ def _start_helper(entries: list[tuple[int, str, str, tuple]],
     package = os.path.dirname(os.path.abspath(__file__))  # .../colswarm/kernels
     root = os.path.dirname(os.path.dirname(package))
     try:
+        data = pickle.dumps(entries)
         proc = subprocess.Popen(
             [sys.executable, "-c", HELPER_CODE, folder, str(os.getpid()), root, package],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
             start_new_session=True)  # a Ctrl-C in the terminal is the parent's to handle
-        assert proc.stdin is not None
-        proc.stdin.write(pickle.dumps(entries))
-        proc.stdin.close()
     except (OSError, pickle.PicklingError, AttributeError, TypeError, ValueError):
         return None
     _helpers.append(proc)
+    try:
+        assert proc.stdin is not None
+        proc.stdin.write(data)
+        proc.stdin.close()
+    except OSError:
+        _end(proc)
+        return None
     return proc
+
+
+def _plan(todo: list[tuple[object, tuple]], before: dict[int, str]
+          ) -> tuple[list[tuple[object, tuple]], dict[int, str], list[tuple[int, str, str, tuple]]]:
+    """The order of the list and the helper's share: (todo, before) sorted by
+    size, largest first (the thread takes the largest first, the helper, which
+    starts later, the smallest: they meet where the work left is smallest), and
+    the helper's entries [(i, module, name, sig), ...], smallest first: the
+    cold kernels that no other kernel of the list calls (one that another
+    calls is compiled with it: it stays with the thread, or both sides would
+    compile it)."""
+    order = sorted(range(len(todo)), key=lambda i: -_size(todo[i][0]))
+    todo = [todo[i] for i in order]
+    before = {new: before[old] for new, old in enumerate(order)}
+    inner = {func for kernel, _ in todo for func in _reachable(kernel)[1:]}
+    entries = []
+    for i in reversed(range(len(todo))):
+        func = getattr(todo[i][0], "py_func", None)
+        if before[i] == "cold" and func is not None and func not in inner:
+            entries.append((i, func.__module__, func.__name__, todo[i][1]))
+    return todo, before, entries
 
 
 class CompileThread(threading.Thread):
@@ -182,14 +222,7 @@ def compile_in_background(calls: Sequence[tuple[object, Sequence[object]]]) -> C
     helper = None
     if len(cold) >= 2 and None not in found.values() and _cores() >= 2 and os.name == "posix" \
             and os.environ.get("COLSWARM_COMPILE_PROCESS") != "0":
-        # the thread takes the largest first, the helper (which starts later)
-        # the smallest: they meet where the work left is smallest
-        order = sorted(range(len(todo)), key=lambda i: -_size(todo[i][0]))
-        todo = [todo[i] for i in order]
-        before = {new: before[old] for new, old in enumerate(order)}
-        cold = [i for i in before if before[i] == "cold"]
-        entries = [(i, todo[i][0].py_func.__module__, todo[i][0].py_func.__name__,  # type: ignore[attr-defined]
-                    todo[i][1]) for i in reversed(cold)]
+        todo, before, entries = _plan(todo, before)
         try:
             folder = tempfile.mkdtemp(prefix="colswarm-compile-")
         except OSError:  # no writable temporary folder: the thread alone
@@ -206,8 +239,7 @@ def compile_in_background(calls: Sequence[tuple[object, Sequence[object]]]) -> C
             kernel.compile(sig)  # type: ignore[attr-defined]
         except Exception:  # noqa: BLE001 - the call itself will say what is wrong
             how = "failed"
-        name = f"{kernel.py_func.__module__}.{kernel.py_func.__name__}"  # type: ignore[attr-defined]
-        report[name] = before[i] if before[i] != "cold" else how
+        report[_name(kernel)] = before[i] if before[i] != "cold" and how != "failed" else how
 
     def work() -> None:
         try:
@@ -220,6 +252,8 @@ def compile_in_background(calls: Sequence[tuple[object, Sequence[object]]]) -> C
                 else:
                     theirs.append(i)
             done = _helper_done(helper, set(theirs)) if helper is not None else set()
+            if helper is not None:
+                _end(helper)  # done, or silent past HELPER_WAIT_S: the rest is the thread's
             for i in theirs:  # loads what the helper cached, compiles what it did not
                 if _stop.is_set():
                     return
@@ -313,11 +347,12 @@ def _helper_main(folder: str, parent: int, package: str) -> None:
         if os.path.dirname(os.path.abspath(__file__)) != package:
             return  # another copy: its cache would be elsewhere
         for i, module, name, sig in entries:
-            if os.getppid() != parent or not _claim(folder, i):
+            if os.getppid() != parent or not _claim(folder, i, unsure=False):
                 return  # the parent is gone, or its thread got here first
             try:
                 kernel = getattr(importlib.import_module(module), name)
-                kernel.compile(sig)
+                if not _compiled(kernel, sig):  # (another run may have cached it meanwhile)
+                    kernel.compile(sig)
             except Exception:  # noqa: BLE001, S112 - the thread compiles it again and sees
                 continue
             print(i, flush=True)
