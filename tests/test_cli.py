@@ -278,3 +278,24 @@ def test_bench_prints_the_split_ratios_and_the_reference(capsys):
                                                        "metrics"))
     assert out.count("plain numpy reference: the kernels are") == 2
     assert "time per step at N = 400 is" in out and "that at N = 100" in out
+
+
+def test_first_run_says_it_is_compiling(scenario_file, tmp_path, capsys, monkeypatch):
+    """A run whose kernels are still being compiled (a cold numba cache) says so
+    before its progress bar sits at 0 %; a warm one and --quiet say nothing."""
+    from colswarm.controller import Controller
+
+    assert run_cli("run", scenario_file, "--steps", "2", "--out", tmp_path / "warm") == 0
+    assert "compiling" not in capsys.readouterr().err  # this process has them all
+    init = Controller.__init__
+
+    def cold(self, *a, **k):
+        init(self, *a, **k)
+        self.cold_kernels = 4
+
+    monkeypatch.setattr(Controller, "__init__", cold)
+    assert run_cli("run", scenario_file, "--steps", "2", "--out", tmp_path / "cold") == 0
+    err = capsys.readouterr().err
+    assert "colswarm: compiling 4 kernels of the step loop (the first run here" in err
+    assert run_cli("run", scenario_file, "--steps", "2", "--quiet", "--out", tmp_path / "q") == 0
+    assert "compiling" not in capsys.readouterr().err

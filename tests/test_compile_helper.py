@@ -26,6 +26,7 @@ from tests.conftest import small_scenario
 
 sc = small_scenario(formation={"ranks": 5, "files": 5}, run={"steps": 20})
 sim = Simulation(sc, pattern="e")
+pending = sim.controller.cold_kernels
 result = sim.run()
 report = {}
 hits = {}
@@ -36,7 +37,7 @@ for kernel, args in sim.controller.kernel_calls():
     name = kernel.py_func.__module__ + "." + kernel.py_func.__name__
     hits[name] = [kernel._cache_hits[sig], kernel._cache_misses[sig]]
 np.save(sys.argv[1], result.positions)
-print(json.dumps({"status": result.status, "report": report, "hits": hits,
+print(json.dumps({"status": result.status, "report": report, "hits": hits, "pending": pending,
                   "helpers": [p.returncode for p in background._helpers]}))
 """
 
@@ -76,6 +77,7 @@ def test_helper_compiles_part_of_a_cold_run_and_the_run_loads_it(tmp_path):
     link.symlink_to(ROOT / "src", target_is_directory=True)
     data = _fresh(RUN, tmp_path, str(tmp_path / "p.npy"), src=link)
     assert data["status"] == "complete"
+    assert data["pending"] == len(data["hits"])  # every kernel of the run was cold
     report, hits = data["report"], data["hits"]
     assert set(hits) <= set(report)
     ways = set(report.values())
@@ -176,6 +178,7 @@ def test_no_helper_when_turned_off_or_warm(tmp_path):
     kernels.wait_for_compilation()
     assert len(background._helpers) == before
     assert set(background._threads[-1].report.values()) == {"memory"}
+    assert sim.controller.cold_kernels == 0
     assert sim.run().status == "complete"
 
 

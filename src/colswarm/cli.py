@@ -664,6 +664,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         if source is None or str(e).startswith(str(source)):
             raise
         raise ScenarioError(f"{source}: {e}") from None
+    cold = sim.controller.cold_kernels
+    if cold and not args.quiet:  # the progress bar would sit at 0 % meanwhile, unexplained
+        print(f"colswarm: compiling {cold} kernels of the step loop (the first run here; "
+              "numba caches them for the next ones)", file=sys.stderr)
     options = _video(args) if args.video is not None else None
     if args.video is not None and args.video.suffix.lower() != ".mp4":
         raise UsageError(f"--video {args.video}: the file name must end in .mp4")

@@ -181,10 +181,13 @@ class Controller:
         # the cell list's grid may have this many cells (a swarm spread wider
         # falls back to a KD-tree); room for 6 pairs per robot, grown on demand
         self._work = kernels.PairWork(graph.size, max(8 * graph.size, 4096), 6 * graph.size + 64)
+        #: how many of the run's kernels had to be compiled (in neither memory nor
+        #: numba's cache) when it was built: nonzero on a first run on a machine
+        self.cold_kernels = 0
         if not plain:
             # the first run on a machine compiles the kernels (seconds): start
             # now, while the caller builds the pymunk world
-            kernels.compile_in_background(self.kernel_calls())
+            self.cold_kernels = kernels.compile_in_background(self.kernel_calls()).cold
         self._compiling = not plain  # until the first call has waited for it
 
     def move_obstacles(self, k: int) -> None:

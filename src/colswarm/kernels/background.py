@@ -49,7 +49,7 @@ from collections.abc import Sequence
 from numba import typeof
 
 _stop = threading.Event()
-_threads: list[threading.Thread] = []
+_threads: list[CompileThread] = []
 _helpers: list[subprocess.Popen] = []
 
 # the helper's interpreter: the package's folder on its path only if it is not
@@ -199,6 +199,7 @@ class CompileThread(threading.Thread):
     ``module.name``."""
 
     report: dict[str, str]
+    cold: int  # how many of its kernels were in neither memory nor numba's cache
 
 
 def compile_in_background(calls: Sequence[tuple[object, Sequence[object]]]) -> CompileThread:
@@ -266,6 +267,7 @@ def compile_in_background(calls: Sequence[tuple[object, Sequence[object]]]) -> C
 
     t = CompileThread(target=work, name="colswarm-compile", daemon=True)
     t.report = report
+    t.cold = len(cold)
     _threads[:] = [old for old in _threads if old.is_alive()]
     _threads.append(t)
     t.start()
