@@ -15,6 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from colswarm.kernels.background import _cores  # the helper's own test of the machine
+
 ROOT = Path(__file__).resolve().parents[1]
 
 RUN = r"""
@@ -52,13 +54,6 @@ def _fresh(code: str, tmp_path: Path, *args: str, src: Path = ROOT / "src", **en
                          capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-3000:]
     return json.loads(out.stdout.strip().splitlines()[-1])
-
-
-def _cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:
-        return os.cpu_count() or 1
 
 
 @pytest.mark.skipif(_cores() < 2 or os.name != "posix", reason="the helper needs a second core")

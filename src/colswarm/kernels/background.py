@@ -81,9 +81,9 @@ def _compiled(kernel: object, sig: tuple) -> bool | None:
     compiling it only loads it), False if it must be compiled; None if numba's
     cache cannot tell (a kernel without a cache, numba's internals moved): then
     a helper could not hand it over either."""
+    if _in_memory(kernel, sig):
+        return True
     try:
-        if tuple(sig) in kernel.overloads:  # type: ignore[attr-defined]
-            return True
         cache = kernel._cache  # type: ignore[attr-defined]
         key = cache._index_key(sig, kernel.targetctx.codegen())  # type: ignore[attr-defined]
         return key in cache._cache_file._load_index()
