@@ -428,6 +428,35 @@ def versions() -> dict[str, str]:
     return out
 
 
+def _cpu_model() -> str:
+    """The processor's model name (from /proc/cpuinfo where there is one)."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as fh:
+            for line in fh:
+                if line.lower().startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown"
+
+
+def machine() -> dict[str, str]:
+    """What the numbers of a run can depend on besides the versions: the CPU and
+    the target numba compiles the kernels for (its CPU name; NUMBA_CPU_NAME
+    overrides the host's).  Iterative solvers (the stability analysis) and
+    BLAS kernels may differ in their last bits between CPUs; the README says
+    which outputs are bitwise the same on every CPU."""
+    out = {"cpu": _cpu_model(), "arch": platform.machine(), "system": platform.system()}
+    try:
+        import llvmlite.binding as ll
+        from numba.core import config as nconfig
+
+        out["numba_target"] = str(nconfig.CPU_NAME or ll.get_host_cpu_name())
+    except Exception:  # noqa: BLE001 - a record, never a reason to fail a run
+        out["numba_target"] = "unknown"
+    return out
+
+
 def git_revision() -> str | None:
     """The git revision of the colswarm source, with '-dirty' if it has changes."""
     here = Path(__file__).resolve().parent
@@ -482,6 +511,7 @@ def manifest(result: RunResult) -> dict[str, Any]:
         # parameters changed between steps (Simulation.set), only when some were
         **({"changes": result.changes} if result.changes else {}),
         "versions": versions(),
+        "machine": machine(),
         "git_revision": git_revision(),
         "timing": {
             "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
