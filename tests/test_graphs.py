@@ -31,20 +31,141 @@ def _make_module():
     return mod
 
 
+#: what a golden comparison allows, per file: the result of an iterative solver
+#: (ARPACK's spectral radius, with BLAS dot products whose summation order the
+#: CPU's kernel picks) differs between CPUs in its last bits; so does
+#: engine_correction_max, the engine's own round-off (~1e-14 d), through the C
+#: library's math (glibc picks FMA versions on CPUs that have FMA).  Every other
+#: number is the same bit for bit on every x86-64 CPU (the positions, every other
+#: metric): test_golden_claims_hold_on_an_old_cpu checks that claim.
+STABILITY_RTOL = 1e-12
+ROUNDOFF_ATOL = {"engine_correction_max": 1e-12}  # in d
+
+
+def _rows(text: str) -> tuple[list[str], list[list[str]]]:
+    lines = text.splitlines()
+    return lines[0].split(","), [line.split(",") for line in lines[1:]]
+
+
+def golden_differences(case: str, got: dict[str, str], golden: dict[str, str]) -> list[str]:
+    """What differs between a case's outputs and its golden ones beyond the
+    tolerances above (empty: the same): trajectory.npz and positions by their
+    sha256, metrics.csv cell by cell exactly except the round-off columns,
+    stability.csv exactly in its integer columns and to STABILITY_RTOL in the
+    spectral radius and the largest real part."""
+    out = [f"{case}: files {sorted(got)} != {sorted(golden)}"] if set(got) != set(golden) else []
+    for key in sorted(set(got) & set(golden)):
+        if not key.endswith(".csv"):
+            if got[key] != golden[key]:
+                out.append(f"{case}: {key} differs from the base commit's (bitwise)")
+            continue
+        head_g, rows_g = _rows(golden[key])
+        head, rows = _rows(got[key])
+        if head != head_g or len(rows) != len(rows_g):
+            out.append(f"{case}: {key}: columns or row count differ")
+            continue
+        for row, row_g in zip(rows, rows_g):
+            for name, a, b in zip(head, row, row_g):
+                if a == b:
+                    continue
+                x, y = float(a), float(b)
+                if key == "stability.csv" and name in ("spectral_radius", "max_real"):
+                    ok = abs(x - y) <= STABILITY_RTOL * abs(y)
+                else:
+                    ok = abs(x - y) <= ROUNDOFF_ATOL.get(name, -1.0)
+                if not ok:
+                    out.append(f"{case}: {key} step {row[0]} {name}: {a} != golden {b}")
+    return out
+
+
 @pytest.mark.parametrize("case", ["trajectory_e", "trajectory_c_resolve", "stability_e",
                                   "convergence_e"])
 def test_grid_runs_match_the_base_commit(case, tmp_path):
-    """Reduced paper runs (10 x 10, 60 steps) give byte for byte the files the
-    base commit d46dd8e wrote (tests/data/grid_golden/make.py): metrics.csv,
-    stability.csv, trajectory.npz.  Fails for any change of a grid number:
-    another order of the edges or the sums, another head rank, rank target,
-    weight of (20), incremental update (the resolve case)."""
+    """Reduced paper runs (10 x 10, 60 steps) give the files the base commit
+    d46dd8e wrote (tests/data/grid_golden/make.py): trajectory.npz and
+    metrics.csv byte for byte (but the engine's round-off column), stability.csv
+    to 1e-12 relative (golden_differences).  Fails for any change of a grid
+    number: another order of the edges or the sums, another head rank, rank
+    target, weight of (20), incremental update (the resolve case)."""
     make = _make_module()
     golden = json.loads((GOLDEN / "golden.json").read_text())[case]
     got = make.run_case(case, tmp_path / case, cli=main)
+    assert golden_differences(case, got, golden) == []
+
+
+def test_golden_differences_tolerates_only_what_it_says():
+    """The comparison is not looser than stated: a last-bit change of a
+    position hash, of any metric but the round-off one, or of a spectral radius
+    beyond 1e-12 relative is a difference; 2 ulp of a radius and 1e-15 d of the
+    engine's round-off are not."""
+    golden = json.loads((GOLDEN / "golden.json").read_text())["stability_e"]
+    assert golden_differences("c", dict(golden), golden) == []
+
+    def edit(key, row, col, value):
+        head, rows = _rows(golden[key])
+        rows[row][head.index(col)] = value
+        return {**golden, key: "\n".join([",".join(head)] + [",".join(r) for r in rows])}
+
+    _head, rows = _rows(golden["stability.csv"])
+    rho = float(rows[1][1])
+    assert golden_differences("c", edit("stability.csv", 1, "spectral_radius",
+                                        repr(rho * (1 + 4.4e-16))), golden) == []
+    assert golden_differences("c", edit("stability.csv", 1, "spectral_radius",
+                                        repr(rho * (1 + 1e-10))), golden) != []
+    assert golden_differences("c", edit("stability.csv", 1, "iterations", "99"), golden) != []
+    mhead, mrows = _rows(golden["metrics.csv"])
+    corr = float(mrows[5][mhead.index("engine_correction_max")])
+    assert golden_differences("c", edit("metrics.csv", 5, "engine_correction_max",
+                                        repr(corr + 1e-15)), golden) == []
+    vg = float(mrows[5][mhead.index("Vg")])
+    assert golden_differences("c", edit("metrics.csv", 5, "Vg", repr(float(np.nextafter(vg, 0)))),
+                              golden) != []
+    assert golden_differences("c", {**golden, "positions": "0" * 64}, golden) != []
+
+
+#: another x86-64 CPU, as far as one machine can play it: numba compiles for the
+#: baseline x86-64 (no AVX, no FMA), numpy's SIMD loops fall back to its baseline,
+#: OpenBLAS takes its Prescott kernels, glibc its math without AVX and FMA
+OLD_CPU = {
+    "NUMBA_CPU_NAME": "x86-64",
+    "NPY_DISABLE_CPU_FEATURES": "X86_V4,X86_V3,AVX512_ICL,AVX512_SPR",
+    "OPENBLAS_CORETYPE": "Prescott",
+    "GLIBC_TUNABLES": "glibc.cpu.hwcaps=-AVX,-AVX2,-FMA,-FMA4,-AVX512F,-AVX512DQ,-AVX512VL,"
+                      "-AVX512BW,-AVX512CD",
+}
+
+
+@pytest.mark.slow
+def test_golden_claims_hold_on_an_old_cpu(tmp_path):
+    """The claim of golden_differences, tested: with the kernels compiled for
+    the baseline x86-64 and numpy, OpenBLAS and glibc on their plain code paths
+    (OLD_CPU, in a subprocess with its own numba cache), the four golden cases
+    still give the golden positions and metrics bit for bit (but the round-off
+    column) and the radii to 1e-12.  Fails if a result that the README says is
+    bitwise on every CPU depends on the CPU's instruction set (e.g. kernels
+    compiled with fastmath or FMA contraction, a sum in numpy's SIMD order)."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, **OLD_CPU, "NUMBA_CACHE_DIR": str(tmp_path / "numba"),
+           "COLSWARM_COMPILE_PROCESS": "0"}
+    code = (
+        "import json, sys; from pathlib import Path; "
+        "sys.path.insert(0, sys.argv[1]); "
+        "from tests.test_graphs import _make_module, GOLDEN; make = _make_module(); "
+        "from colswarm.cli import main; "
+        "print(json.dumps({c: make.run_case(c, Path(sys.argv[2]) / c, cli=main) "
+        "for c in make.CASES}))")
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run([sys.executable, "-c", code, str(root), str(tmp_path / "runs")],
+                         env=env, capture_output=True, text=True, timeout=900, check=False)
+    assert out.returncode == 0, out.stderr[-2000:]
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    golden = json.loads((GOLDEN / "golden.json").read_text())
     assert set(got) == set(golden)
-    for key in golden:
-        assert got[key] == golden[key], f"{case}: {key} differs from the base commit's"
+    for case in golden:
+        assert golden_differences(case, got[case], golden[case]) == []
 
 
 # ------------------------------------------------------------ the kernels

@@ -8,8 +8,11 @@ became graphs), from a pristine checkout of it:
 Each case is a reduced paper scenario (10 x 10 robots, 60 steps) run by the
 CLI; kept are metrics.csv, stability.csv (where written) and the sha256 of
 trajectory.npz and of its positions array (golden.json).  The test runs the
-same cases with the current code and compares bytes: the refactor must not
-change a single number of the grid's runs.  Do not regenerate them with the
+same cases with the current code and compares them: trajectory.npz and
+metrics.csv byte for byte (but engine_correction_max, the engine's own round-off),
+stability.csv to 1e-12 relative (an iterative eigensolver and BLAS dot products
+differ in their last bits between CPUs; tests/test_graphs.py::golden_differences
+states it, and a slow test checks the claim on a simulated older CPU).  Do not regenerate them with the
 current code (that would make the test compare the code with itself).
 """
 from __future__ import annotations
