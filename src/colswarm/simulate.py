@@ -32,7 +32,7 @@ import numpy as np
 from tqdm import tqdm
 
 from . import kernels
-from .config import HASH_CELLS, NoiseConfig, Scenario, ScenarioError
+from .config import HASH_CELLS, MAX_STEPS, NoiseConfig, Scenario, ScenarioError
 from .controller import Control, Controller, Geometry
 from .laws.potentials import sqnorm
 from .metrics import COLUMNS, INT_COLUMNS, MetricsRecorder, Penetration, penetration
@@ -46,6 +46,208 @@ T_CONTROLLER, T_ENGINE, T_CONTACTS, T_METRICS, T_STABILITY = range(len(PARTS))
 # the step loop times both threads for the metrics rows over ROW_TRIAL steps
 # each, once every ROW_PERIOD steps (_Stepper._choose_row_thread)
 ROW_TRIAL, ROW_PERIOD = 12, 400
+
+
+# ------------------------------------------------------ argument checks
+# Every public entry point checks its arguments once, on entry, before anything
+# reaches pymunk or a compiled kernel (which trust the shapes they are given: a
+# short array is read or written past its end).  Wrong types raise TypeError,
+# bad values ValueError (ScenarioError for scenario fields), each one line
+# naming the argument and the rule, in the words of colswarm.config.
+
+
+def _is_int(value: object) -> bool:
+    """An integer (a numpy integer too), not a bool."""
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def _show_arg(value: object) -> str:
+    if isinstance(value, np.ndarray):
+        return f"an array of dtype {value.dtype} and shape {value.shape}"
+    text = " ".join(repr(value).split())  # one line
+    return f"{type(value).__name__} {text[:37] + '...' if len(text) > 40 else text}"
+
+
+def check_int(where: str, value: object, low: int, high: int | None = None) -> int:
+    """``value`` as an int (numpy integers taken), ``low <= value <= high``."""
+    rule = f"an integer >= {low}" + (f" and <= {high}" if high is not None else "")
+    if not _is_int(value):
+        raise TypeError(f"{where}: must be {rule}, got {_show_arg(value)}")
+    v = int(value)  # type: ignore[call-overload]
+    if v < low or (high is not None and v > high):
+        raise ValueError(f"{where}: must be {rule}, got {v}")
+    return v
+
+
+def check_stride(where: str, value: object) -> int | None:
+    """A stride in steps: None (the default), or an integer >= 1."""
+    return None if value is None else check_int(where, value, 1)
+
+
+def check_flag(where: str, value: object) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{where}: must be True or False, got {_show_arg(value)}")
+    return bool(value)
+
+
+def check_callable(where: str, value: object) -> Any:
+    if value is not None and not callable(value):
+        raise TypeError(f"{where}: must be a callable or None, got {_show_arg(value)}")
+    return value
+
+
+def check_positions(where: str, value: object, n: int, limit: float) -> np.ndarray:
+    """Positions (n, 2) in d as a fresh C-contiguous float64 array: real numbers
+    (no bools, strings or complex), finite, within +-limit (the engine's
+    spatial hash)."""
+    if isinstance(value, (str, bytes, Mapping)) or value is None:
+        raise TypeError(f"{where}: must be an array of shape ({n}, 2) of finite numbers, "
+                        f"got {_show_arg(value)}")
+    try:
+        a = np.asarray(value)
+        if a.dtype.kind not in "iufO":
+            raise TypeError
+        a = np.array(a, dtype=np.float64, order="C", copy=True)
+    except (TypeError, ValueError, OverflowError):
+        raise TypeError(f"{where}: must be an array of shape ({n}, 2) of finite numbers, got "
+                        f"{_show_arg(value)}") from None
+    if a.shape != (n, 2):
+        raise ValueError(f"{where}: must have shape ({n}, 2) (one row [x, y] per robot of the "
+                         f"scenario), got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{where}: must be finite numbers, got {int((~np.isfinite(a)).sum())} "
+                         "nan or inf value(s)")
+    if a.size and float(np.abs(a).max()) > limit:
+        raise ValueError(f"{where}: coordinates must be within +-{limit:.3g} (the engine's "
+                         f"spatial hash), got {float(np.abs(a).max()):.3g}")
+    return a
+
+
+def plain_value(value: object) -> object:
+    """A value for the scenario's validators: numpy scalars as Python numbers,
+    numpy arrays and tuples as lists (of Python numbers), recursively."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return plain_value(value.tolist())
+    if isinstance(value, (list, tuple)):
+        return [plain_value(v) for v in value]
+    return value
+
+
+def scenario_key(scenario: Scenario) -> str:
+    """A SHA-256 of what decides a run's dynamics: the scenario without its
+    name, description, steps and recording (a checkpoint keeps it, and a resume
+    into another scenario is refused)."""
+    import hashlib
+    import json
+
+    data = scenario.to_dict()
+    for key in ("name", "description"):
+        data.pop(key, None)
+    data["run"] = {k: v for k, v in data["run"].items()
+                   if k not in ("steps", "record_every", "checkpoint_every")}
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def check_resume(state: object, scenario: Scenario, p0: np.ndarray, steps: int,
+                 stability_every: int | None, stability_scope: str) -> dict[str, np.ndarray]:
+    """A checkpoint's state (``Simulation.run(checkpoint=...)``) checked against
+    the run that resumes it: every array the stepper reads, with its shape, its
+    dtype and its range, the positions those the Simulation starts at, the
+    step within the run, the same stability analysis, and (if the state says)
+    the same scenario.  Returns the arrays; TypeError or ValueError otherwise,
+    before anything of the Simulation changed."""
+    from .metrics import COLUMNS as METRIC_COLUMNS
+
+    def bad(what: str) -> ValueError:
+        return ValueError(f"run: resume: {what}")
+
+    if not isinstance(state, Mapping):
+        raise TypeError("run: resume: must be a checkpoint's state (the dict of arrays that "
+                        f"run's checkpoint callback is given), got {_show_arg(state)}")
+    out: dict[str, np.ndarray] = {}
+    for key, value in state.items():
+        if not isinstance(key, str):
+            raise TypeError(f"run: resume: its keys must be strings, got {_show_arg(key)}")
+        try:
+            arr = np.asarray(value)
+        except Exception:  # noqa: BLE001 - whatever it is, it is not an array
+            raise TypeError(f"run: resume: {key} must be an array, got {_show_arg(value)}"
+                            ) from None
+        if key != "scenario_key" and arr.dtype.kind not in "biuf":
+            raise TypeError(f"run: resume: {key} must be an array of numbers, got dtype "
+                            f"{arr.dtype}")
+        out[key] = arr
+    n, nobs = scenario.n_robots, len(scenario.obstacles)
+    required = ("k", "p", "contacts_rr", "contacts_ro", "rows", "recorded", "frames", "stab_rows",
+                "part_times", "step_wall", "metrics/lat_sign", "metrics/ever_near",
+                "metrics/stall", "metrics/reversals")
+    missing = [key for key in required if key not in out]
+    if missing:
+        raise bad(f"no {', '.join(missing)} (not a checkpoint's state)")
+    key = out.get("scenario_key")
+    if key is not None and (key.shape != () or str(key) != scenario_key(scenario)):
+        raise bad("the state was made by a run of another scenario (its scenario_key differs): "
+                  "resume it with the scenario that made it")
+    kk = out["k"]
+    if kk.shape != () or kk.dtype.kind not in "iu":
+        raise bad(f"k must be an integer step, got {kk.dtype} {kk.shape}")
+    k = int(kk)
+    if not 0 <= k <= steps:
+        raise bad(f"step k = {k} is outside this run's 0..{steps}")
+    shapes: dict[str, tuple[int, ...]] = {
+        "p": (n, 2), "rows": (k, len(METRIC_COLUMNS)), "part_times": (k, len(PARTS)),
+        "step_wall": (k,), "prev_u": (n, 2), "metrics/prev_p": (n, 2),
+        "metrics/prev_dp": (n, 2), "metrics/lat_sign": (n,), "metrics/ever_near": (n,),
+        "metrics/stall": (n,), "metrics/reversals": ()}
+    for name, shape in shapes.items():
+        if name in out and out[name].shape != shape:
+            raise bad(f"{name} has shape {out[name].shape}, not {shape} (this run: {n} robots, "
+                      f"step {k})")
+    for name in ("p", "prev_u", "metrics/prev_p", "metrics/prev_dp"):
+        if name in out and not np.all(np.isfinite(out[name])):
+            raise bad(f"{name} is not finite")
+    if k > 0 and "prev_u" not in out:
+        raise bad(f"no prev_u (the step u[k - 1] of a state at step k = {k})")
+    if not np.array_equal(out["p"], p0):
+        raise bad("the Simulation must start at the state's positions (build it with "
+                  "start_positions=state['p'])")
+    rec, frames = out["recorded"], out["frames"]
+    if rec.ndim != 1 or (rec.size and rec.dtype.kind not in "iu") \
+            or frames.shape != (len(rec), n, 2) \
+            or (len(rec) and (rec.min() < 0 or rec.max() >= max(k, 1)
+                              or np.any(np.diff(rec) <= 0))):
+        raise bad(f"recorded (steps, increasing, < k = {k}) and frames (recorded, {n}, 2) do "
+                  "not match")
+    for name, high in (("contacts_rr", (n, n)), ("contacts_ro", (n, nobs))):
+        arr = out[name]
+        if arr.ndim != 2 or arr.shape[1] != 2 or (arr.size and (
+                arr.dtype.kind not in "iu" or arr.min() < 0 or arr[:, 0].max() >= high[0]
+                or arr[:, 1].max() >= high[1])):
+            raise bad(f"{name} is not a list of index pairs (M, 2) within {high}")
+    stab = out["stab_rows"]
+    if stab.ndim != 2 or stab.shape[1] != 5:
+        raise bad(f"stab_rows has shape {stab.shape}, not (analysed steps, 5)")
+    solver = {name for name in out if name.startswith("solver/")}
+    if (bool(solver) or len(stab) > 0) and not stability_every:
+        raise bad("the state was made with the stability analysis: give the run its "
+                  "stability_every")
+    if stability_every and k > 0 and not solver:
+        raise bad("the state was made without the stability analysis: give no stability_every")
+    if solver and ("solver/best" in solver) != (stability_scope == "max"):
+        raise bad("the state was made with stability_scope = "
+                  f"{'max' if 'solver/best' in solver else 'all'!r}, this run asks for "
+                  f"{stability_scope!r}")
+    for name in solver:
+        arr = out[name]
+        if name.startswith("solver/v_") and (arr.ndim != 1 or len(arr) != 2 * n
+                                             or not np.all(np.isfinite(arr))):
+            raise bad(f"{name} is not a finite vector of {2 * n} (2 per robot)")
+        if not name.startswith("solver/v_") and arr.shape != ():
+            raise bad(f"{name} has shape {arr.shape}, not ()")
+    return out
 
 
 def initial_positions(scenario: Scenario) -> np.ndarray:
@@ -436,24 +638,48 @@ class RunResult:
 
 
 def step_problem(k: int, control: Control, u: np.ndarray, bound: float,
-                 controller: Controller) -> str | None:
+                 controller: Controller, eta: np.ndarray | None = None,
+                 noise: NoiseConfig | None = None) -> str | None:
     """None if the step u[k] is finite and within ``bound`` for every robot, else
     the message of the divergence: the step, the robot and the term of u that
-    blew up."""
+    blew up.  With noise: ``eta`` is the actuation error added to the applied
+    step ``u`` (a term like the others: named when it is the largest), and
+    with sensing noise the message says that uf, uc, uo were evaluated at the
+    position estimates."""
     norms = np.sqrt(sqnorm(u))
     finite = np.isfinite(norms)
     if finite.all() and norms.max() <= bound:
         return None
     i = int(np.argmin(finite)) if not finite.all() else int(np.argmax(norms))
     terms = {t: getattr(control, t)[i] for t in Control.TERMS}
+    if eta is not None:
+        terms["eta"] = eta[i]
     bad = [t for t, v in terms.items() if not np.all(np.isfinite(v))]
     if bad:
         term = bad[0]
         what = f"u is not finite ({term} = {terms[term].tolist()})"
     else:
         term = max(terms, key=lambda t: float(np.hypot(*terms[t])))
-        what = (f"|u| = {norms[i]:.4g} exceeds run.max_step = {bound:g} "
-                f"(largest term {term}, |{term}| = {float(np.hypot(*terms[term])):.4g})")
+        size = float(np.hypot(*terms[term]))
+        what = f"|u| = {norms[i]:.4g} exceeds run.max_step = {bound:g} "
+        if eta is None:
+            what += f"(largest term {term}, |{term}| = {size:.4g})"
+        else:
+            e = float(np.hypot(*eta[i]))
+            without = float(np.hypot(*(u[i] - eta[i])))
+            a = f"noise.actuation = {noise.actuation:g}" if noise is not None else "noise.actuation"
+            if without <= bound:  # the step without its noise was within the bound
+                term = "eta"
+                what += (f"(caused by eta, the actuation noise of {a}: |eta| = {e:.4g}, the "
+                         f"step without it |u - eta| = {without:.4g})")
+            elif term == "eta":
+                what += f"(largest term eta, the actuation noise of {a}, |eta| = {e:.4g})"
+            else:
+                what += (f"(largest term {term}, |{term}| = {size:.4g}; actuation noise of {a}: "
+                         f"|eta| = {e:.4g})")
+    if noise is not None and noise.sensing > 0 and term in ("uf", "uc", "uo"):
+        what += (f" (with noise.sensing = {noise.sensing:g}: {term} was evaluated at the "
+                 "robots' position estimates)")
     return f"diverged at step {k}: {controller.graph.label(i)}: {what}"
 
 
@@ -655,6 +881,7 @@ class _Stepper:
         self.geom: Geometry | None = None
         self.recorded_row = False  # row k is in self.rows
         self.failed: str | None = None  # why no further step can be taken
+        self._key: str | None = None  # scenario_key(scenario0), on the first snapshot
 
     def _resume(self, resume: dict[str, np.ndarray]) -> None:
         k = int(resume["k"])
@@ -836,13 +1063,15 @@ class _Stepper:
         u = np.empty_like(p)
         fine = kernels.combine(control.uf, control.ug, control.uc, control.uo,
                                sc.run.max_step, u)  # u = control.u, checked
+        eta = None
         if sc.noise.actuation > 0:  # the step applied: u[k] plus its error
-            u += actuation_error(sc.noise, k, len(u))
+            eta = actuation_error(sc.noise, k, len(u))
+            u += eta
             fine = fine and bool(np.all(np.isfinite(u))) \
                 and float(sqnorm(u).max(initial=0.0)) <= sc.run.max_step ** 2
         problem = job = None
         if not fine:
-            problem = step_problem(k, control, u, sc.run.max_step, ctrl)
+            problem = step_problem(k, control, u, sc.run.max_step, ctrl, eta, sc.noise)
         limit = sc.coord_limit
         if problem is None and self.reach + sc.run.max_step > limit \
                 and float(np.abs(p + u).max()) > limit:  # rare: near the edge only
@@ -962,6 +1191,8 @@ class _Stepper:
             "frames": self.frames.a[: len(self.recorded)],
             "stab_rows": np.array(self.stab_rows, dtype=float).reshape(-1, 5),
             "part_times": self.part_times.a[:k], "step_wall": self.step_wall.a[:k],
+            # which scenario made it (a resume into another is refused: check_resume)
+            "scenario_key": np.array(self._scenario_key()),
         }
         if self.prev_u is not None:
             state["prev_u"] = self.prev_u
@@ -969,6 +1200,11 @@ class _Stepper:
             if part is not None:
                 state.update({prefix + key: v for key, v in part.get_state().items()})
         return state
+
+    def _scenario_key(self) -> str:
+        if self._key is None:
+            self._key = scenario_key(self.scenario0)
+        return self._key
 
     def swap_controller(self, ctrl: Controller) -> None:
         """New laws or parameters from the current step on: state k keeps the
@@ -1068,15 +1304,35 @@ class Simulation:
     def __init__(self, scenario: Scenario, pattern: str | None = None, contacts: str | None = None,
                  pipelined: bool = True, start_positions: np.ndarray | None = None,
                  plain: bool = False, stability_every: int | None = None):
+        # not yet built: what close(), __del__-time finalisers or a failed
+        # constructor may look at
+        self._stepper: _Stepper | None = None
+        self._busy: str | None = None  # "run" while run() is running (its callbacks)
+        self._ran = False  # run() took this Simulation's world through its steps
+        # every argument checked before anything is built (the compiled kernels
+        # and pymunk trust the shapes they are given)
+        if not isinstance(scenario, Scenario):
+            raise TypeError("Simulation: scenario must be a Scenario (colswarm.load_scenario, "
+                            f"Scenario.from_dict), got {_show_arg(scenario)}")
+        for name, value in (("pattern", pattern), ("contacts", contacts)):
+            if value is not None and not isinstance(value, str):
+                raise TypeError(f"Simulation: {name} must be a string or None, got "
+                                f"{_show_arg(value)}")
+        pipelined = check_flag("Simulation: pipelined", pipelined)
+        plain = check_flag("Simulation: plain", plain)
+        stability_every = check_stride("Simulation: stability_every", stability_every)
         # the pattern and contact mode are folded into the scenario, so that the
         # scenario a run keeps (and its manifest records) is exactly what ran
         over: dict[str, object] = {}
         if pattern is not None and pattern != scenario.control.pattern:
-            over["control.pattern"] = pattern
+            over["control.pattern"] = str(pattern)
         if contacts is not None and contacts != scenario.run.contacts:
-            over["run.contacts"] = contacts
+            over["run.contacts"] = str(contacts)
         if over:
             scenario = scenario.with_overrides(over, source="Simulation")
+        p0 = initial_positions(scenario) if start_positions is None else check_positions(
+            "Simulation: start_positions", start_positions, scenario.n_robots,
+            scenario.coord_limit)
         self.scenario = scenario
         self.laws = scenario.laws()
         self.contacts_mode = scenario.run.contacts
@@ -1084,7 +1340,7 @@ class Simulation:
         # compiled kernels (for the tests; several times slower)
         self.plain = plain
         self.controller = Controller(scenario, self.laws, plain=plain)
-        self.p0 = initial_positions(scenario) if start_positions is None else start_positions
+        self.p0 = p0
         if self.contacts_mode == "resolve":
             check_start_clear(scenario, self.p0, self.controller)
         # overlap the engine step with the next controller evaluation
@@ -1104,11 +1360,34 @@ class Simulation:
             moving=[l for l, o in enumerate(scenario.obstacles) if o.moving],
             cores=self.controller.cores,
         )
-        self._stepper: _Stepper | None = None
         self._t_created = time.perf_counter()
 
+    def __reduce_ex__(self, protocol: object) -> Any:
+        raise TypeError("a Simulation cannot be pickled or copied (it holds a pymunk world, "
+                        "compiled kernels' buffers and an engine thread): pickle its scenario "
+                        "(sim.scenario) and build a new Simulation from it, or pickle a "
+                        "RunResult (sim.run(), sim.result())")
+
+    def _idle(self, what: str) -> None:
+        """Refuse a call made from inside run() (its on_frame, checkpoint or stop
+        callback): the run's stepper would not see it, or it would step the
+        world under the run."""
+        if self._busy is not None:
+            raise RuntimeError(f"Simulation.{what} cannot be called from inside run() (its "
+                               "on_frame, checkpoint or stop callback); use step()/steps() "
+                               "and set() between steps, or a new Simulation")
+
+    def _fresh(self, what: str) -> None:
+        """Refuse the step-by-step interface after run(): run() took the world
+        through its steps, so the stepper would start from its last state as k = 0."""
+        self._idle(what)
+        if self._ran:
+            raise RuntimeError(f"Simulation.{what}: this Simulation already ran (run() took "
+                               "its world through the steps): build a new Simulation")
+
     # ------------------------------------------------------------- stepwise
-    def _live(self) -> _Stepper:
+    def _live(self, what: str = "state") -> _Stepper:
+        self._fresh(what)
         if self._stepper is None:
             self._stepper = _Stepper(self, None, self.scenario.run.record_every, None,
                                      self.stability_every, None)
@@ -1177,7 +1456,7 @@ class Simulation:
         True
         >>> sim.close()
         """
-        self._live().advance()
+        self._live("step").advance()
         return self.state
 
     def steps(self, count: int) -> Iterator[State]:
@@ -1205,6 +1484,11 @@ class Simulation:
         ...     [st.k for st in sim.steps(3)] + [st.k for st in sim.steps(2)]
         [1, 2, 3, 4, 5]
         """
+        count = check_int("Simulation.steps: count", count, 0)
+        self._fresh("steps")
+        return self._steps(count)
+
+    def _steps(self, count: int) -> Iterator[State]:
         for _ in range(count):
             yield self.step()
 
@@ -1243,6 +1527,12 @@ class Simulation:
         colswarm.config.ScenarioError: set: formation.ranks: fixed once the world is built ...
         >>> sim.close()
         """
+        if not isinstance(key, str):
+            raise TypeError(f"set: key must be a string (a dotted scenario field such as "
+                            f"'control.eps'), got {_show_arg(key)}")
+        key = str(key)
+        value = plain_value(value)  # numpy scalars as Python numbers
+        self._fresh("set")
         fixed = key.startswith(_FIXED) or (
             key.startswith("obstacles.") and key.rsplit(".", 1)[-1] in _FIXED_OBSTACLE) or (
             key.startswith("forest.") and key.rsplit(".", 1)[-1] not in ("ko", "sigma_o"))
@@ -1252,7 +1542,7 @@ class Simulation:
         sc = self.scenario.with_overrides({key: value}, source="set")
         laws = sc.laws()
         ctrl = Controller(sc, laws, plain=self.plain)  # rejects degenerate parameters
-        st = self._live()
+        st = self._live("set")
         self.scenario, self.laws, self.controller = sc, laws, ctrl
         st.swap_controller(ctrl)
         st.changes.append({"step": st.k, "key": key, "value": value})
@@ -1279,7 +1569,7 @@ class Simulation:
         >>> r.status, r.steps_done, r.frame_steps.tolist(), r.positions.shape
         ('complete', 5, [0, 2, 4, 5], (4, 9, 2))
         """
-        st = self._live()
+        st = self._live("result")
         st.record()
         status = "diverged" if st.failed else "complete"
         return st.result(status, st.failed or "", time.perf_counter() - self._t_created)
@@ -1298,6 +1588,7 @@ class Simulation:
         >>> sim.result().steps_done   # what was stepped stays readable
         1
         """
+        self._idle("close")
         if self._stepper is not None:
             self._stepper.close()
 
@@ -1398,16 +1689,58 @@ class Simulation:
         hold state 0, the checkpoint the top of step 1, where a resumed run
         goes on.)
         """
+        self._idle("run")
         if self._stepper is not None:
             raise RuntimeError("run() starts from the first state: this Simulation was already "
                                "stepped (use step()/steps() and result(), or a new Simulation)")
+        if self._ran:
+            raise RuntimeError("run() starts from the first state: this Simulation already ran "
+                               "(its world is at the last state): build a new Simulation")
         sc = self.scenario
-        K = sc.run.steps if steps is None else steps
-        every = record_every or sc.run.record_every
-        if stability_scope not in ("all", "max"):
-            raise ValueError(f"stability_scope = {stability_scope!r}: 'all' or 'max'")
-        st = _Stepper(self, K, every, on_frame, stability_every, resume,  # type: ignore[arg-type]
-                      stability_scope)
+        K = sc.run.steps if steps is None else check_int("run: steps", steps, 0, MAX_STEPS)
+        every = check_stride("run: record_every", record_every) or sc.run.record_every
+        progress = check_flag("run: progress", progress)
+        frame_callback = check_callable("run: on_frame", on_frame)
+        stability_every = check_stride("run: stability_every", stability_every)
+        if not isinstance(stability_scope, str) or stability_scope not in ("all", "max"):
+            raise ValueError(f"run: stability_scope: must be 'all' or 'max', got "
+                             f"{_show_arg(stability_scope)}")
+        stability_scope = str(stability_scope)
+        checkpoint = check_callable("run: checkpoint", checkpoint)
+        checkpoint_every = check_stride("run: checkpoint_every", checkpoint_every)
+        if checkpoint_seconds is not None:
+            if not isinstance(checkpoint_seconds, (int, float, np.integer, np.floating)) \
+                    or isinstance(checkpoint_seconds, (bool, np.bool_)):
+                raise TypeError("run: checkpoint_seconds: must be a finite number > 0 or None, "
+                                f"got {_show_arg(checkpoint_seconds)}")
+            checkpoint_seconds = float(checkpoint_seconds)
+            if not (np.isfinite(checkpoint_seconds) and checkpoint_seconds > 0):
+                raise ValueError("run: checkpoint_seconds: must be a finite number > 0 or None, "
+                                 f"got {checkpoint_seconds}")
+        stop = check_callable("run: stop", stop)
+        if resume is not None:
+            resume = check_resume(resume, sc, self.p0, K, stability_every, stability_scope)
+        need, free = memory_needed(sc, K, every), available_memory()
+        if free is not None and need > free:
+            raise ValueError(f"run: steps: the run would keep about {need / 2**30:.1f} GiB of "
+                             f"records in memory ({K + 1} steps, a frame every {every} of "
+                             f"{sc.n_robots} robots), but {free / 2**30:.1f} GiB is available "
+                             "(raise record_every or lower steps)")
+        self._busy = "run"
+        try:
+            self._ran = True
+            return self._run(K, every, progress, frame_callback, stability_every, stability_scope,
+                             checkpoint, checkpoint_every, checkpoint_seconds, resume, stop)
+        finally:
+            self._busy = None
+
+    def _run(self, K: int, every: int, progress: bool,
+             on_frame: Callable[[int, np.ndarray], None] | None, stability_every: int | None,
+             stability_scope: str, checkpoint: Callable[[dict[str, np.ndarray]], None] | None,
+             checkpoint_every: int | None, checkpoint_seconds: float | None,
+             resume: dict[str, np.ndarray] | None, stop: Callable[[], bool] | None) -> RunResult:
+        sc = self.scenario
+        st = _Stepper(self, K, every, on_frame, stability_every, resume, stability_scope)
         k_start = st.k_start
         status, message = "complete", ""
         bar = tqdm(total=K, initial=k_start, disable=not progress, unit="step", mininterval=0.5,

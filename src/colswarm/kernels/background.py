@@ -51,6 +51,9 @@ from numba import typeof
 _stop = threading.Event()
 _threads: list[CompileThread] = []
 _helpers: list[subprocess.Popen] = []
+# guards _threads and _helpers: Simulations are built in several threads at once,
+# and a thread listed in _threads must already be started (wait() joins it)
+_lock = threading.Lock()
 
 # the helper's interpreter: the package's folder on its path only if it is not
 # there already (an installed package: site-packages, which must not go before
@@ -158,7 +161,8 @@ def _start_helper(entries: list[tuple[int, str, str, tuple]],
             start_new_session=True)  # a Ctrl-C in the terminal is the parent's to handle
     except (OSError, pickle.PicklingError, AttributeError, TypeError, ValueError):
         return None
-    _helpers.append(proc)
+    with _lock:
+        _helpers.append(proc)
     try:
         assert proc.stdin is not None
         proc.stdin.write(data)
@@ -268,9 +272,10 @@ def compile_in_background(calls: Sequence[tuple[object, Sequence[object]]]) -> C
     t = CompileThread(target=work, name="colswarm-compile", daemon=True)
     t.report = report
     t.cold = len(cold)
-    _threads[:] = [old for old in _threads if old.is_alive()]
-    _threads.append(t)
-    t.start()
+    with _lock:  # started before it is listed: wait() in another thread may join it at once
+        t.start()
+        _threads[:] = [old for old in _threads if old.is_alive()]
+        _threads.append(t)
     return t
 
 
@@ -279,7 +284,9 @@ def wait() -> None:
     at most HELPER_WAIT_S for its helper).  A run calls this before its first
     kernel call: a kernel that the helper is compiling would otherwise be
     compiled here a second time meanwhile."""
-    for t in _threads.copy():  # another thread may start one meanwhile
+    with _lock:  # another thread may start one meanwhile
+        threads = _threads.copy()
+    for t in threads:
         if t is not threading.current_thread():
             t.join()
 
@@ -327,12 +334,14 @@ def _finish() -> None:
     # kernel being compiled, not for all of them, and never tears down the
     # interpreter under a running compilation; the helper is stopped
     _stop.set()
-    for proc in _helpers:
+    with _lock:
+        helpers, threads = _helpers.copy(), _threads.copy()
+    for proc in helpers:
         if proc.poll() is None:
             proc.terminate()
-    for t in _threads:
+    for t in threads:
         t.join()
-    for proc in _helpers:
+    for proc in helpers:
         _end(proc)
 
 
