@@ -578,6 +578,15 @@ def plot_runs(runs: Sequence[Path | str | RunResult], out: Path | str,
     list of Path
         The files written, ``out/<name>.<format>``.
 
+    Raises
+    ------
+    colswarm.plots.PlotError
+        Before anything is written, if one of the files exists and colswarm
+        did not write it (another program's file, or one of ours changed
+        since: the folder's ledger ``.colswarm-outputs.json`` keeps the
+        content hash of each file written, records.output_problem); such a
+        file is never written over.
+
     Examples
     --------
     >>> import tempfile
@@ -589,17 +598,36 @@ def plot_runs(runs: Sequence[Path | str | RunResult], out: Path | str,
     >>> sorted(p.name for p in paths)[:2]
     ['clearance.svg', 'fig10_head_x.svg']
     """
-    from .records import load_run
+    from .records import OutputError, load_run, output_problem, write_output
 
     opt = options or PlotOptions()
     results = [r if isinstance(r, RunResult) else load_run(Path(r)) for r in runs]
     out = Path(out)
+    # the files it will write, checked before any is drawn or written
+    stab = any(r.stability is not None and len(r.stability) for r in results)
+    names = [n for n in TITLES if stab or n != "fig11_spectral_radius"]
+    remedy = "move it away, or choose another -o folder"
+    for name in names:
+        try:
+            problem = output_problem(out / f"{name}.{opt.format}", remedy)
+        except OutputError as e:  # the folder's ledger is not colswarm's
+            problem = str(e)
+        if problem:
+            raise PlotError(f"-o {problem}")
     out.mkdir(parents=True, exist_ok=True)
     plt = _plt()
     written = []
-    for name, fig in figures(results, opt).items():
-        path = out / f"{name}.{opt.format}"
-        fig.savefig(path, dpi=opt.dpi)
-        plt.close(fig)
-        written.append(path)
+    figs = figures(results, opt)
+    try:
+        for name, fig in figs.items():
+            path = out / f"{name}.{opt.format}"
+            try:
+                write_output(path, lambda fh, f=fig: f.savefig(fh, format=opt.format, dpi=opt.dpi),
+                             remedy=remedy)
+            except OutputError as e:  # made there meanwhile, by another program
+                raise PlotError(f"-o {e}") from None
+            written.append(path)
+    finally:
+        for fig in figs.values():
+            plt.close(fig)
     return written

@@ -28,6 +28,8 @@ import io
 import json
 import os
 import platform
+import re
+import socket
 import subprocess
 import tempfile
 import zipfile
@@ -151,9 +153,10 @@ class OutputError(OSError):
 
 def atomic_write(path: Path, write: Any, mode: str = "wb") -> None:
     """Write ``path`` through ``write(fileobj)`` into a temporary file in the same
-    folder, fsync and rename it into place."""
+    folder (``.NAME.<host>.<pid>.<random>.tmp``: see remove_stale), fsync and
+    rename it into place."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = _mkstemp(path)
     try:
         os.chmod(tmp, default_mode())
         with os.fdopen(fd, mode) as fh:
@@ -161,12 +164,82 @@ def atomic_write(path: Path, write: Any, mode: str = "wb") -> None:
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         try:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
+        if isinstance(e, OSError) and e.filename is None and e.errno is not None:
+            # a write's error (a full disk) names no file: name the one it was for
+            raise OSError(e.errno, e.strerror, str(path)) from None
         raise
+
+
+#: the suffix of atomic_write's temporary files
+TEMP_SUFFIX = ".tmp"
+
+
+def host_tag() -> str:
+    """This host's name as it appears in a temporary file's name: a pid only
+    means something on its own host (a folder may be shared over the network)."""
+    return re.sub(r"[^A-Za-z0-9-]", "-", socket.gethostname())[:32] or "host"
+
+
+def _mkstemp(path: Path, suffix: str = TEMP_SUFFIX) -> tuple[int, str]:
+    """A temporary file beside ``path``: ``.NAME.<host>.<pid>.<random>SUFFIX``."""
+    return tempfile.mkstemp(prefix=f".{path.name}.{host_tag()}.{os.getpid()}.", suffix=suffix,
+                            dir=path.parent)
+
+
+def temp_pattern(name: str | None, suffix: str = TEMP_SUFFIX) -> re.Pattern[str]:
+    """The temporary files of ``name`` (of any name for None):
+    ``.NAME.<host>.<pid>.<random>SUFFIX``, groups host and pid.  mkstemp's
+    random part has no dots, so the temporary file of ``NAME.x`` never matches
+    NAME's."""
+    head = re.escape(f".{name}.") if name is not None else r"\..+\."
+    return re.compile(head + r"([A-Za-z0-9-]+)\.(\d+)\.[a-z0-9_]+" + re.escape(suffix))
+
+
+def alive(pid: int) -> bool:
+    """Whether a process ``pid`` exists (one of another user's counts)."""
+    if pid <= 0:
+        return True  # not a writer's pid; 0 would signal our own process group
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (OverflowError, ValueError):
+        return False  # no process can have it
+    except OSError:  # EPERM: it exists, another user's
+        return True
+    return True
+
+
+def remove_stale_temps(folder: Path, names: Any = None, suffix: str = TEMP_SUFFIX) -> list[Path]:
+    """Remove the temporary files of the files ``names`` (an iterable of file
+    names; None: of any name) in ``folder`` left by processes of this host
+    that are gone: a kill -9, a crash or a power cut leaves them, and nothing
+    else would.  A live process's file is kept (its pid may be reused by an
+    unrelated process: then the file is kept too), and so is every file of
+    another form (a user's ``.notes.tmp``).  Returns the files removed."""
+    folder = Path(folder)
+    patterns = [temp_pattern(None, suffix)] if names is None else \
+        [temp_pattern(n, suffix) for n in names]
+    host = host_tag()
+    removed: list[Path] = []
+    try:
+        entries = [e.name for e in os.scandir(folder)]
+    except OSError:
+        return removed
+    for entry in entries:
+        m = next((m for m in (p.fullmatch(entry) for p in patterns) if m), None)
+        if m and m[1] == host and not alive(int(m[2])):
+            try:
+                (folder / entry).unlink()
+                removed.append(folder / entry)
+            except OSError:  # removed by another writer meanwhile, or not ours to remove
+                pass
+    return removed
 
 
 def default_mode() -> int:
@@ -250,15 +323,24 @@ def read_manifest(folder: Path) -> dict[str, Any] | None:
     return man
 
 
+def _own_entry(name: str) -> bool:
+    """Whether ``name`` in a run folder is colswarm's own bookkeeping: its lock,
+    its outputs ledger, or the temporary file of a write of a run's file
+    (another run's, or one cut short by a kill)."""
+    return name in (LOCK, OUTPUTS) or bool(_RUN_TEMP.fullmatch(name) or _LEGACY_TEMP.fullmatch(name))
+
+
 def prepare_out_dir(out: Path, clean: bool = True) -> Path:
     """Create the run folder (or reuse one that holds a previous colswarm run).
     Refuse a file, or a non-empty folder whose manifest does not say it is a
     colswarm run (another program's folder is never overwritten), with
-    OutputError."""
+    OutputError.  A run folder's other files (a user's notes) are left alone:
+    a run writes and removes only its own files (RUN_FILES and their
+    temporary files)."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise OutputError(f"--out {out}: exists and is not a folder")
-    if out.is_dir() and any(f.name != LOCK for f in out.iterdir()):
+    if out.is_dir() and any(not _own_entry(f.name) for f in out.iterdir()):
         try:
             ours = read_manifest(out) is not None
         except RunFolderError:
@@ -274,12 +356,33 @@ def prepare_out_dir(out: Path, clean: bool = True) -> Path:
     return out
 
 
-def remove_stale(out: Path) -> None:
-    """Remove the temporary files of writes that a kill -9 cut short.  Only call
-    it holding the folder's lock (or where no other run can write), since a
-    live run's temporary files look the same."""
-    for stale in Path(out).glob(".*.tmp"):
-        stale.unlink(missing_ok=True)
+#: the files a run writes into its folder (and only these, with their temporaries)
+RUN_FILES = ("manifest.json", *RESULT_FILES, CHECKPOINT)
+_RUN_TEMP = re.compile("|".join(temp_pattern(n).pattern for n in RUN_FILES))
+# the temporary files of colswarm before 0.x named them .NAME.<random>.tmp
+_LEGACY_TEMP = re.compile("|".join(re.escape(f".{n}.") + r"[a-z0-9_]{8}\.tmp" for n in RUN_FILES))
+
+
+def remove_stale(out: Path) -> list[Path]:
+    """Remove the temporary files of a run folder's writes that a kill -9 cut
+    short: those of the run's own files (RUN_FILES) whose process is gone
+    (remove_stale_temps: a live run's temporary files are kept, and so is
+    any file that is not a colswarm temporary file, such as a user's
+    ``.notes.tmp``), and those of older colswarm versions (``.NAME.<random>.tmp``,
+    no pid: only call this holding the folder's lock)."""
+    out = Path(out)
+    removed = remove_stale_temps(out, RUN_FILES)
+    try:
+        legacy = [e.name for e in os.scandir(out) if _LEGACY_TEMP.fullmatch(e.name)]
+    except OSError:
+        legacy = []
+    for name in legacy:
+        try:
+            (out / name).unlink()
+            removed.append(out / name)
+        except OSError:
+            pass
+    return removed
 
 
 def clear_run(folder: Path) -> None:
@@ -291,8 +394,190 @@ def clear_run(folder: Path) -> None:
     run".  Call it only holding the batch's lock."""
     folder = Path(folder)
     remove_stale(folder)
-    for name in ("manifest.json", *RESULT_FILES, CHECKPOINT):
+    for name in RUN_FILES:
         (folder / name).unlink(missing_ok=True)
+
+
+# ------------------------------------------------------------- outputs ledger
+#: The ledger of the files colswarm wrote into a folder of outputs (figures,
+#: stills, videos): {"colswarm_outputs": 1, "files": {name: {"sha256", "size"}}}.
+#: A command replaces a file only if the ledger has it with the same content
+#: (write_output): another program's file, or one of ours that a user edited,
+#: is never written over.
+OUTPUTS = ".colswarm-outputs.json"
+
+
+def _digest(path: Path) -> dict[str, Any]:
+    import hashlib
+
+    h = hashlib.sha256()
+    size = 0
+    with open(path, "rb") as fh:
+        while chunk := fh.read(1 << 20):
+            h.update(chunk)
+            size += len(chunk)
+    return {"sha256": h.hexdigest(), "size": size}
+
+
+def _read_ledger(folder: Path) -> dict[str, Any]:
+    """The ledger's files (empty without one); OutputError if the file of its
+    name is not a colswarm ledger."""
+    path = Path(folder) / OUTPUTS
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return {}
+    except (OSError, ValueError) as e:
+        raise OutputError(f"{path}: not a readable colswarm outputs ledger ({e}); remove it "
+                          "or write elsewhere") from None
+    files = data.get("files") if isinstance(data, dict) else None
+    if not (isinstance(data, dict) and _is_one(data.get("colswarm_outputs"))
+            and isinstance(files, dict)):
+        raise OutputError(f"{path}: not a colswarm outputs ledger; remove it or write elsewhere")
+    return files
+
+
+class _FolderMutex:
+    """flock on the folder itself, for a ledger's read-modify-write (nothing
+    is left in the folder; a file system without flock: no mutual exclusion)."""
+
+    def __init__(self, folder: Path):
+        self.folder = Path(folder)
+        self.fd: int | None = None
+
+    def __enter__(self) -> Self:
+        import fcntl
+
+        try:
+            self.fd = os.open(self.folder, os.O_RDONLY | os.O_DIRECTORY)
+            fcntl.flock(self.fd, fcntl.LOCK_EX)
+        except OSError:
+            pass
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.fd is not None:
+            os.close(self.fd)  # drops the lock
+            self.fd = None
+
+
+def output_problem(path: Path, remedy: str = "move or rename it, or write elsewhere") -> str | None:
+    """Why ``path`` may not be written by a colswarm command, or None: it does
+    not exist, or it is a file the folder's ledger (OUTPUTS) says colswarm
+    wrote, with the same content.  Anything else, another program's file, one
+    of ours changed since, a link or a folder, is never written over."""
+    path = Path(path)
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return None
+    except OSError as e:
+        return f"{path}: cannot be checked ({e.strerror or e})"
+    import stat
+
+    if stat.S_ISLNK(st.st_mode):
+        return f"{path}: exists and is a link, which colswarm does not write over; {remedy}"
+    if stat.S_ISDIR(st.st_mode):
+        return f"{path}: exists and is a folder; {remedy}"
+    if path.name == OUTPUTS:
+        return f"{path}: is colswarm's ledger of the folder's outputs; {remedy}"
+    entry = _read_ledger(path.parent).get(path.name)
+    if not isinstance(entry, dict) or not stat.S_ISREG(st.st_mode):
+        return f"{path}: exists and colswarm did not write it, so it is not written over; {remedy}"
+    same = False
+    if entry.get("size") == st.st_size:  # else changed, and no need to read it
+        try:
+            same = _digest(path) == {"sha256": entry.get("sha256"), "size": entry.get("size")}
+        except OSError:
+            same = False
+    if same:
+        return None
+    return (f"{path}: exists and was changed since colswarm wrote it, so it is not written "
+            f"over; {remedy}")
+
+
+def _record(folder: Path, name: str, entry: dict[str, Any]) -> None:
+    """Add ``name`` with ``entry`` to the folder's ledger (held under _FolderMutex),
+    dropping the names whose files are gone."""
+    folder = Path(folder)
+    files = {k: v for k, v in _read_ledger(folder).items()
+             if k != name and os.path.lexists(folder / k)}
+    files[name] = entry
+    text = json.dumps({"colswarm_outputs": 1, "files": files}, indent=1, sort_keys=True) + "\n"
+    atomic_write(folder / OUTPUTS, lambda fh: fh.write(text), "w")
+
+
+def place_output(tmp: Path, path: Path, remedy: str = "move or rename it, or write elsewhere") -> Path:
+    """Move the finished temporary file ``tmp`` (beside ``path``) to ``path`` if
+    output_problem allows it (OutputError naming the file if not), and record
+    it in the ledger.  A new name is taken with a hard link, which fails if
+    another process made the file meanwhile."""
+    tmp, path = Path(tmp), Path(path)
+    with _FolderMutex(path.parent):
+        existed = os.path.lexists(path)  # before the check: a name free now is linked
+        problem = output_problem(path, remedy)
+        if problem:
+            raise OutputError(problem)
+        _record(path.parent, path.name, _digest(tmp))  # first: a stray entry harms nothing
+        if existed:
+            os.replace(tmp, path)
+            return path
+        try:
+            os.link(tmp, path)
+        except FileExistsError:
+            raise OutputError(output_problem(path, remedy) or f"{path}: appeared meanwhile; "
+                              f"{remedy}") from None
+        except OSError:  # no hard links here (some network and FAT file systems)
+            os.replace(tmp, path)
+            return path
+        os.unlink(tmp)
+    return path
+
+
+def place_new(tmp: Path, path: Path) -> Path:
+    """Move the finished temporary file ``tmp`` to ``path``, or to the first of
+    ``STEM-2.SUFFIX``, ``STEM-3.SUFFIX``, ... that does not exist: never over a
+    file (a hard link fails on an existing name).  Returns the name taken."""
+    tmp, path = Path(tmp), Path(path)
+    for i in range(1, 1_000_000):
+        name = path if i == 1 else path.with_name(f"{path.stem}-{i}{path.suffix}")
+        try:
+            os.link(tmp, name)
+        except FileExistsError:
+            continue
+        except OSError:  # no hard links here: a rename onto a name that is free
+            if os.path.lexists(name):
+                continue
+            os.replace(tmp, name)
+            return name
+        os.unlink(tmp)
+        return name
+    raise OutputError(f"{path}: no free name like it in its folder")
+
+
+def write_output(path: Path, write: Any, mode: str = "wb", new_name: bool = False,
+                 remedy: str = "move or rename it, or write elsewhere") -> Path:
+    """Write an output file (a figure, a still, a screenshot) through
+    ``write(fileobj)`` as atomic_write does, but never over a file colswarm
+    did not write (place_output: OutputError naming it; with ``new_name``
+    under the first free name like it, place_new).  First removes the
+    temporary files of ``path`` that dead processes left (remove_stale_temps).
+    Returns the path written."""
+    path = Path(path)
+    remove_stale_temps(path.parent, [path.name])
+    fd, tmp = _mkstemp(path)
+    try:
+        os.chmod(tmp, default_mode())
+        with os.fdopen(fd, mode) as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        return place_new(Path(tmp), path) if new_name else place_output(Path(tmp), path, remedy)
+    finally:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
 
 
 OUTPUT_MARK = ".colswarm-output"
@@ -451,7 +736,7 @@ def machine() -> dict[str, str]:
         import llvmlite.binding as ll
         from numba.core import config as nconfig
 
-        out["numba_target"] = str(nconfig.CPU_NAME or ll.get_host_cpu_name())
+        out["numba_target"] = str(getattr(nconfig, "CPU_NAME", None) or ll.get_host_cpu_name())
     except Exception:  # noqa: BLE001 - a record, never a reason to fail a run
         out["numba_target"] = "unknown"
     return out
@@ -639,28 +924,38 @@ def _write_npz(fh: Any, arrays: list[tuple[str, Any]]) -> None:
 def start_run(out: Path, sc: Any, laws: Any, contacts: str, resuming: bool = False) -> None:
     """Mark the folder as holding a run in progress: a manifest with status
     "running" (a killed run leaves it so), and no result files of an earlier
-    run that could be taken for this one's."""
-    if not resuming:
-        for name in RESULT_FILES + (CHECKPOINT,):
-            (out / name).unlink(missing_ok=True)
+    run that could be taken for this one's.  The manifest is written first: a
+    write that fails (a full disk) leaves the earlier run whole, its manifest
+    and its files."""
     man = {"colswarm_run": 1, "status": "running",
            "message": "in progress, or killed (if the folder holds a checkpoint.npz, "
                       "`colswarm run --resume` continues from it)", "scenario": sc.to_dict(), "pattern": laws.pattern,
            "pattern_label": laws.label, "contacts": contacts}
     text = json.dumps(man, indent=2) + "\n"
     atomic_write(out / "manifest.json", lambda fh: fh.write(text), "w")
+    if not resuming:
+        for name in RESULT_FILES + (CHECKPOINT,):
+            (out / name).unlink(missing_ok=True)
 
 
-def mark_failed(out: Path, message: str, status: str = "failed") -> None:
-    """Rewrite a run folder's "running" manifest as "failed" with ``message``
-    (a run that stopped on an error is never left looking as if it ran on)."""
+def mark_failed(out: Path, message: str, status: str = "failed") -> bool:
+    """Rewrite a run folder's "running" manifest as ``status`` ("failed",
+    "interrupted") with ``message`` (a run that stopped on an error is never
+    left looking as if it ran on).  Where the new manifest cannot be written
+    (the full disk that stopped the run), the old one is overwritten in place,
+    in the blocks it already has (the message shortened to fit); where that
+    fails too, stderr says that the manifest still says "running", and why.
+    Returns whether the manifest says ``status`` now (False also for a
+    manifest that did not say "running")."""
+    import sys
+
     path = Path(out) / "manifest.json"
     try:
         man = json.loads(path.read_text())
     except (OSError, ValueError):
-        return
+        return False
     if not isinstance(man, dict) or man.get("status") != "running":
-        return
+        return False
     man["status"] = status
     hint = (" (its last checkpoint is kept: `colswarm run --resume` continues from it)"
             if (Path(out) / CHECKPOINT).is_file() else "")
@@ -668,8 +963,44 @@ def mark_failed(out: Path, message: str, status: str = "failed") -> None:
     text = json.dumps(man, indent=2) + "\n"
     try:
         atomic_write(path, lambda fh: fh.write(text), "w")
+        return True
+    except OSError as e:
+        first = e
+    try:
+        _overwrite_in_place(path, man)
+        return True
     except OSError:
-        pass  # the disk that failed the run may refuse this too; the folder says "running"
+        pass
+    why = first.strerror or str(first)
+    print(f"colswarm: warning: {path} still says \"running\": the run {status} ({message}), "
+          f"but that could not be recorded ({why})", file=sys.stderr)
+    return False
+
+
+def _overwrite_in_place(path: Path, man: dict[str, Any]) -> None:
+    """Write the manifest ``man`` over the file ``path`` in place, padded with
+    blanks to its size (valid JSON): no new block is needed, as on a full
+    disk.  The message is shortened if the text would not fit."""
+    size = path.stat().st_size
+    # the folder goes without saying (the file is in it); then the middle goes
+    msg = str(man.get("message", "")).replace(f"{path.parent}{os.sep}", "")
+    man["message"] = msg
+    while True:
+        data = (json.dumps(man, indent=2)).encode()
+        if len(data) + 1 <= size or not msg:
+            break
+        keep = max(len(msg) - (len(data) + 1 - size) - 3, 0)
+        msg = msg[: (keep + 1) // 2] + msg[len(msg) - keep // 2:] if keep else ""
+        man["message"] = msg[: (keep + 1) // 2] + "..." + msg[(keep + 1) // 2:] if msg else ""
+    if len(data) + 1 > size:
+        raise OSError(f"{path}: the new manifest does not fit in the old one's size")
+    data = data + b" " * (size - len(data) - 1) + b"\n"
+    fd = os.open(path, os.O_WRONLY)
+    try:
+        os.pwrite(fd, data, 0)
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def write_checkpoint(out: Path, state: dict[str, np.ndarray], meta: dict[str, Any]) -> None:

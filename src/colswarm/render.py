@@ -27,7 +27,6 @@ import math
 import os
 import re
 import shutil
-import socket
 import struct
 import tempfile
 from collections.abc import Callable
@@ -683,70 +682,61 @@ class FrameRenderer:
         return bytes(self.surface.get_buffer().raw)
 
 
-def check_video_path(path: Path, option: str = "--video") -> Path:
-    """``path`` as a video to write, or a RenderError naming ``option``."""
+def check_video_path(path: Path, option: str = "--video", new_name: bool = False) -> Path:
+    """``path`` as a video to write, or a RenderError naming ``option``: among
+    others, a file there that colswarm did not write (records.output_problem:
+    another program's, or one of ours changed since) is never written over.
+    With ``new_name`` (the viewer's recordings) an existing file is no
+    obstacle: the video takes the first free name like it."""
     path = Path(path)
     if path.suffix.lower() != ".mp4":
         raise RenderError(f"{option} {path}: the file name must end in .mp4")
     if path.is_dir():
         raise RenderError(f"{option} {path}: is a folder")
-    from .records import writable_folder
+    from .records import OutputError, output_problem, writable_folder
 
     problem = writable_folder(path.parent)
     if problem:
         raise RenderError(f"{option} {path}: cannot be written ({problem})")
+    if not new_name:
+        try:
+            problem = output_problem(path, _remedy(option))
+        except OutputError as e:  # the folder's ledger is not colswarm's
+            problem = str(e)
+        if problem:
+            raise RenderError(f"{option} {problem}")
     return path
 
 
+def _remedy(option: str) -> str:
+    return f"move or rename it, or give {option} another file name"
+
+
 def _host_tag() -> str:
-    """This host's name as it appears in a temporary file's name: a pid only
-    means something on its own host (a folder may be shared over the network)."""
-    return re.sub(r"[^A-Za-z0-9-]", "-", socket.gethostname())[:32] or "host"
+    """This host's name as it appears in a temporary file's name (records.host_tag)."""
+    from .records import host_tag
 
-
-def _temp_name(stem: str) -> re.Pattern[str]:
-    """``.STEM.<host>.<pid>.<random>.tmp.mp4``: mkstemp's random part has no
-    dots, so the temporary file of a video ``STEM.x.mp4`` never matches STEM's."""
-    return re.compile(re.escape(f".{stem}.") + r"([A-Za-z0-9-]+)\.(\d+)\.[a-z0-9_]+"
-                      + re.escape(TEMP_SUFFIX))
+    return host_tag()
 
 
 def _alive(pid: int) -> bool:
-    """Whether a process ``pid`` exists (one of another user's counts)."""
-    if pid <= 0:
-        return True  # not a writer's pid; 0 would signal our own process group
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except (OverflowError, ValueError):
-        return False  # no process can have it
-    except OSError:  # EPERM: it exists, another user's
-        return True
-    return True
+    """Whether a process ``pid`` exists (records.alive)."""
+    from .records import alive
+
+    return alive(pid)
 
 
 def remove_stale_temps(path: Path) -> list[Path]:
-    """Remove the temporary files of video ``path`` (same folder, same name) left
-    by processes of this host that are gone: a kill -9, a crash or a power cut
-    leaves them, and nothing else would.  A live process's file is kept (its
-    pid may be reused by an unrelated process: then the file is kept too)."""
+    """Remove the temporary files of video ``path`` (same folder, same name,
+    ``.STEM.<host>.<pid>.<random>.tmp.mp4``) left by processes of this host that
+    are gone: a kill -9, a crash or a power cut leaves them, and nothing else
+    would.  A live process's file is kept (its pid may be reused by an
+    unrelated process: then the file is kept too).  The same mechanism as
+    every other colswarm write's (records.remove_stale_temps)."""
+    from .records import remove_stale_temps as remove
+
     path = Path(path)
-    pattern, host = _temp_name(path.stem), _host_tag()
-    removed: list[Path] = []
-    try:
-        names = [e.name for e in os.scandir(path.parent)]
-    except OSError:
-        return removed
-    for name in names:
-        m = pattern.fullmatch(name)
-        if m and m[1] == host and not _alive(int(m[2])):
-            try:
-                (path.parent / name).unlink()
-                removed.append(path.parent / name)
-            except OSError:  # removed by another writer meanwhile, or not ours to remove
-                pass
-    return removed
+    return remove(path.parent, [path.stem], TEMP_SUFFIX)
 
 
 def mp4_complete(path: Path) -> bool:
@@ -782,10 +772,12 @@ class VideoWriter:
     ``close()``, removed by ``abort()`` and on any failure.  A failure to write
     (disk full, ffmpeg gone) is an OSError naming ``path``, one line."""
 
-    def __init__(self, path: Path, size: tuple[int, int], fps: int, preset: str = "veryfast"):
+    def __init__(self, path: Path, size: tuple[int, int], fps: int, preset: str = "veryfast",
+                 new_name: bool = False):
         import imageio_ffmpeg
 
-        self.path = check_video_path(path)
+        self.path = check_video_path(path, new_name=new_name)
+        self.new_name = new_name
         remove_stale_temps(self.path)
         fd, tmp = tempfile.mkstemp(prefix=f".{self.path.stem}.{_host_tag()}.{os.getpid()}.",
                                    suffix=TEMP_SUFFIX, dir=self.path.parent)
@@ -846,10 +838,18 @@ class VideoWriter:
                 raise RenderError(f"{self.path}: no frame to write")
             if not mp4_complete(self.tmp):
                 raise OSError(errno.EIO, "the encoder's output is incomplete")
-            from .records import default_mode
+            from .records import OutputError, default_mode, place_new, place_output
 
             os.chmod(self.tmp, default_mode())
-            os.replace(self.tmp, self.path)
+            if self.new_name:
+                self.path = place_new(self.tmp, self.path)
+            else:
+                try:
+                    self.path = place_output(self.tmp, self.path, _remedy("--video"))
+                except OutputError:
+                    # a file colswarm did not write appeared there during the
+                    # render: never written over, the video takes a new name
+                    self.path = place_new(self.tmp, self.path)
         except RenderError:
             self.tmp.unlink(missing_ok=True)
             raise
@@ -903,11 +903,17 @@ def render_still(run_dir: Path, out: Path, options: VideoOptions, at: int | None
     """Render one frame of a saved run (the recorded frame at or before step
     ``at``; default the last), with the trails up to it, as a PNG.  When
     ``stop()`` says so (a signal), RenderInterrupted before anything is written."""
-    from .records import atomic_write, read_run, run_scenario
+    from .records import OutputError, output_problem, read_run, run_scenario, write_output
 
     out = Path(out)
     if out.suffix.lower() != ".png":
         raise RenderError(f"-o {out}: a still frame must be a .png file")
+    try:  # before the work: never over a file colswarm did not write
+        problem = output_problem(out, _remedy("-o"))
+    except OutputError as e:
+        problem = str(e)
+    if problem:
+        raise RenderError(f"-o {problem}")
     run = read_run(run_dir)
     sc = run_scenario(run_dir, run["manifest"], run["positions"].shape[1])
     steps, positions = run["steps"], run["positions"]
@@ -925,8 +931,11 @@ def render_still(run_dir: Path, out: Path, options: VideoOptions, at: int | None
         raise RenderInterrupted(f"{out} not written")
     out.parent.mkdir(parents=True, exist_ok=True)
     pg = fr.pg
-    atomic_write(out, lambda fh: pg.image.save(fr.surface, fh, "png"))
-    return out
+    try:
+        return write_output(out, lambda fh: pg.image.save(fr.surface, fh, "png"),
+                            remedy=_remedy("-o"))
+    except OutputError as e:  # a file made there meanwhile: not written over
+        raise RenderError(f"-o {e}") from None
 
 
 def render_run(run_dir: Path, out: Path, options: VideoOptions, progress: bool = True,

@@ -520,9 +520,16 @@ class Viewer:
         self.present()
         if self._shot_due:
             self._shot_due = False
-            self.screenshot()
+            try:
+                self.screenshot()
+            except OSError as e:  # a full disk, an unwritable folder: shown, not fatal
+                self.note = f"screenshot not written: {e.strerror or e}"
         if self.writer is not None:
-            self.writer.write(self._window_bytes())
+            try:
+                self.writer.write(self._window_bytes())
+            except OSError as e:  # a full disk: the writer removed its file; shown, not fatal
+                self.writer = None
+                self.note = f"recording stopped, not written: {e}".splitlines()[0]
         self.frames_drawn += 1
         self._times.append(time.perf_counter())
         del self._times[:-30]
@@ -696,30 +703,48 @@ class Viewer:
         return bytes(self.pg.image.tobytes(sub, "BGRA"))
 
     def screenshot(self, path: Path | None = None) -> Path:
-        from .records import atomic_write
+        """Save the window as a PNG: by default ``colswarm-view-<step>.png`` in
+        the shots folder, or the first free ``colswarm-view-<step>-<n>.png``
+        (records.place_new: never over an existing file, another view's, another
+        run's or another program's); a given ``path`` only where no file, or
+        one colswarm wrote and nobody changed, is (records.write_output)."""
+        from .records import write_output
 
-        if path is None:
-            path = self.shots / f"colswarm-view-{self.source.k:06d}.png"
         pg, screen = self.pg, self.screen
-        atomic_write(Path(path), lambda fh: pg.image.save(screen, fh, "png"))
+        if path is None:
+            path = write_output(self.shots / f"colswarm-view-{self.source.k:06d}.png",
+                                lambda fh: pg.image.save(screen, fh, "png"), new_name=True)
+        else:
+            path = write_output(Path(path), lambda fh: pg.image.save(screen, fh, "png"))
         self.note = f"screenshot {path}"
         return Path(path)
 
     def toggle_recording(self, path: Path | None = None) -> Path | None:
         """Start recording the window to an MP4 (the --video encoder), or stop."""
         if self.writer is not None:
-            out = self.writer.close()
-            self.note = f"recorded {out} ({self.writer.frames} frames)"
-            self.writer = None
+            writer, self.writer = self.writer, None
+            try:
+                out = writer.close()
+            except (OSError, ValueError) as e:  # a full disk: shown, not fatal
+                self.note = f"recording not written: {e}".splitlines()[0]
+                return None
+            self.recording_path = out  # the name it took
+            self.note = f"recorded {out} ({writer.frames} frames)"
             return out
         w, h = self.size
         if w < 16 or h < 16:
             self.note = "window too small to record"
             return None
+        new_name = path is None  # then -2, -3, ... rather than over another recording
         if path is None:
             path = self.shots / f"colswarm-view-{time.strftime('%Y%m%d-%H%M%S')}.mp4"
+        try:
+            self.writer = VideoWriter(Path(path), (w // 16 * 16, h // 16 * 16), 30,
+                                      new_name=new_name)
+        except (OSError, ValueError) as e:  # RenderError: a file not ours there, no folder
+            self.note = f"not recording: {e}".splitlines()[0]
+            return None
         self.recording_path = Path(path)
-        self.writer = VideoWriter(self.recording_path, (w // 16 * 16, h // 16 * 16), 30)
         return None
 
     def close(self) -> None:
