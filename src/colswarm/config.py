@@ -33,13 +33,18 @@ from __future__ import annotations
 
 import copy
 import math
+import reprlib
+import stat
+import threading
 import tomllib
 from dataclasses import MISSING, dataclass, field, fields, replace
 from functools import cached_property
 from pathlib import Path
 from typing import Any
 
-from .expr import GRAMMAR, ExprError, number
+import numpy as np
+
+from .expr import GRAMMAR, ExprError, number, one_line
 from .formation import SHAPES as FORMATION_SHAPES
 from .formation import Formation, FormationError, Grid, from_file, hex_lattice, line, wedge
 from .laws.potentials import C0_MODES, min_elliptic_width
@@ -91,6 +96,11 @@ class ScenarioError(ValueError):
     override: control.eps: must be a finite number > 0 and < 1, got -1.0
     """
 
+    def __init__(self, message: object = "") -> None:
+        # one line whatever a file or a value holds (newlines, control characters,
+        # undecodable file names), and bounded in length
+        super().__init__(one_line(str(message)))
+
 
 @dataclass(frozen=True)
 class Spec:
@@ -132,6 +142,7 @@ class Spec:
     def check(self, name: str, value: Any) -> Any:
         """Return the value converted to its type, or raise ScenarioError.  A float
         field also takes an expression string ("pi/3", colswarm.expr)."""
+        value = _plain(value)
         if self.kind == "points":
             if not isinstance(value, (list, tuple)) or not 1 <= len(value) <= MAX_WAYPOINTS:
                 raise ScenarioError(f"{name}: must be {self.rule()}, got {_show(value)}")
@@ -145,7 +156,7 @@ class Spec:
             return tuple(each.check(f"{name}[{i}]", v) for i, v in enumerate(value))
         if self.kind == "float" and isinstance(value, str):
             if self.unit == "degrees" and "pi" in value.lower():
-                raise ScenarioError(f"{name}: must be {self.rule()}, got {value!r}: pi is for "
+                raise ScenarioError(f"{name}: must be {self.rule()}, got {_brief(value)}: pi is for "
                                     "radians (control.theta_s); write the angle in degrees "
                                     "(pi/3 -> 60)")
             try:
@@ -162,11 +173,22 @@ class Spec:
         if not ok:
             raise ScenarioError(f"{name}: must be {self.rule()}, got {_show(value)}")
         if self.kind == "float":
-            value = float(value)
+            try:
+                value = float(value)
+            except OverflowError:  # an integer beyond the doubles (10**400)
+                raise ScenarioError(f"{name}: must be {self.rule()}, got {_show(value)}, "
+                                    "beyond the range of a double") from None
             if not math.isfinite(value):
                 raise ScenarioError(f"{name}: must be {self.rule()}, got {value}")
+        elif self.kind == "int":
+            value = int(value)  # a subclass of int as a plain int
+            if abs(value) > MAX_INT:
+                raise ScenarioError(f"{name}: must be {self.rule()}, got {_show(value)}, beyond "
+                                    f"the 64-bit integers (|value| <= 2**63 - 1)")
+        elif self.kind == "str":
+            value = str(value)  # a subclass of str (numpy.str_) as a plain str
         if self.choices is not None and value not in self.choices:
-            raise ScenarioError(f"{name}: must be {self.rule()}, got {value!r}")
+            raise ScenarioError(f"{name}: must be {self.rule()}, got {_brief(value)}")
         bad = (
             (self.ge is not None and value < self.ge)
             or (self.gt is not None and value <= self.gt)
@@ -174,17 +196,62 @@ class Spec:
             or (self.lt is not None and value >= self.lt)
         )
         if bad:
-            raise ScenarioError(f"{name}: must be {self.rule()}, got {value!r}")
+            raise ScenarioError(f"{name}: must be {self.rule()}, got {_brief(value)}")
         return value
+
+
+#: an integer field holds a 64-bit integer at most (numpy's seeds, counts and
+#: indices are int64)
+MAX_INT = 2**63 - 1
+
+
+def _plain(value: Any) -> Any:
+    """A numpy scalar as the Python number it holds (float32 -> float, int64 ->
+    int, bool_ -> bool, str_ -> str), a numpy array as a list; anything else as
+    it is (so that the Python API takes what numpy computes)."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    return value
+
+
+class _Repr(reprlib.Repr):
+    """repr bounded in length and depth (a value of a hostile file may be a
+    string of megabytes, an integer of thousands of digits, nested deeply)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.maxlevel, self.maxlist, self.maxtuple, self.maxdict = 2, 4, 4, 4
+        self.maxstring, self.maxother, self.maxlong = 40, 40, 40
+
+    def repr_int(self, x: int, level: int) -> str:
+        if x.bit_length() > 128:  # repr of more than 4300 digits raises
+            return f"{'-' if x < 0 else ''}<an integer of {int(x.bit_length() * 0.30103) + 1} digits>"
+        return super().repr_int(x, level)
+
+    def repr_instance(self, x: Any, level: int) -> str:
+        try:
+            return super().repr_instance(x, level)
+        except Exception:  # noqa: BLE001 - a value whose repr fails is named by its type
+            return f"<{type(x).__name__}>"
+
+
+_REPR = _Repr()
+
+
+def _brief(value: Any) -> str:
+    """repr(value), bounded in length and depth."""
+    try:
+        return _REPR.repr(value)
+    except RecursionError:
+        return f"<a {type(value).__name__} nested too deeply>"
 
 
 def _show(value: Any) -> str:
     kind = {bool: "boolean", str: "string", int: "integer", float: "number", list: "array",
             tuple: "array", dict: "table"}.get(type(value), type(value).__name__)
-    text = repr(value)
-    if len(text) > 40:
-        text = text[:37] + "..."
-    return f"{kind} {text}"
+    return f"{kind} {_brief(value)}"
 
 
 def _f(default: Any, kind: str, doc: str, omit_default: bool = False, **rules: Any) -> Any:
@@ -192,8 +259,25 @@ def _f(default: Any, kind: str, doc: str, omit_default: bool = False, **rules: A
                                             "omit_default": omit_default})
 
 
+def _checked(obj: Any, where: str) -> None:
+    """Every field of a section checked by its Spec and held as the plain Python
+    value it converts to (a section made directly or by dataclasses.replace,
+    not read from a file: numpy numbers are taken, a wrong type or range is a
+    ScenarioError naming ``where.<field>``)."""
+    for f in fields(obj):
+        value = getattr(obj, f.name)
+        if type(value) is type(f.default) and value == f.default:
+            continue  # a default is valid (and an empty path or vertices is one)
+        checked = f.metadata["spec"].check(f"{where}.{f.name}", value)
+        if checked is not value:
+            object.__setattr__(obj, f.name, checked)
+
+
 @dataclass(frozen=True)
 class FormationConfig:
+    def __post_init__(self) -> None:
+        _checked(self, "formation")
+
     ranks: int = _f(100, "int", "m: number of ranks (rows, counted from the head)", ge=1)
     files: int = _f(100, "int", "n: number of files (columns, counted from the left)", ge=1)
     spacing: float = _f(1.0, "float", "d: desired distance between neighbours", gt=0, le=1e5)
@@ -248,11 +332,17 @@ def build_formation(f: FormationConfig) -> Formation:
 
 @dataclass(frozen=True)
 class RobotConfig:
+    def __post_init__(self) -> None:
+        _checked(self, "robot")
+
     radius: float = _f(0.1, "float", "r: robot radius", gt=0, le=1e5)
 
 
 @dataclass(frozen=True)
 class ControlConfig:
+    def __post_init__(self) -> None:
+        _checked(self, "control")
+
     pattern: str = _f("e", "str", "the paper's pattern (a)-(e) of Sec. 5", choices=tuple(PATTERNS))
     weight: str = _f("pattern", "str", "network weight law, by equation number; 'pattern' = the pattern's",
                      choices=("pattern",) + WEIGHT_LAWS)
@@ -288,6 +378,9 @@ class ControlConfig:
 
 @dataclass(frozen=True)
 class TargetConfig:
+    def __post_init__(self) -> None:
+        _checked(self, "target")
+
     mode: str = _f("common", "str", "'common': xg for all; 'per_rank': xg - a d for rank a (Fig. 7); for "
                    "another shape xg minus the robot's depth behind the leaders",
                    choices=("common", "per_rank"))
@@ -296,6 +389,9 @@ class TargetConfig:
 
 @dataclass(frozen=True)
 class ObstacleConfig:
+    def __post_init__(self) -> None:
+        _checked(self, "obstacle")
+
     x: float = _f(MISSING, "float", "x of the centre p_o (segment, polygon: the reference point)", ge=-MAX_COORD, le=MAX_COORD)
     y: float = _f(MISSING, "float", "y of the centre p_o (segment, polygon: the reference point)", ge=-MAX_COORD, le=MAX_COORD)
     radius: float = _f(MISSING, "float", "R: obstacle radius (segment: half its thickness, the wall is 2R wide; polygon: rounding radius)", gt=0, le=1e6)
@@ -349,11 +445,17 @@ class ObstacleConfig:
 
 
 MAX_FOREST = 5000
+#: the most obstacles of a scenario, the [[forest]] circles with them (each is
+#: a static shape of the engine and a term of the laws at every step)
+MAX_OBSTACLES = 20000
 FOREST_TRIES = 2000
 
 
 @dataclass(frozen=True, kw_only=True)
 class ForestConfig:
+    def __post_init__(self) -> None:
+        _checked(self, "forest")
+
     count: int = _f(MISSING, "int", "number of circles to place", ge=1, le=MAX_FOREST)
     radius: tuple[float, float] = _f(MISSING, "vec2", "[lo, hi]: each radius R uniform in it",
                                      gt=0, le=1e6)
@@ -369,6 +471,9 @@ class ForestConfig:
 
 @dataclass(frozen=True)
 class RunConfig:
+    def __post_init__(self) -> None:
+        _checked(self, "run")
+
     steps: int = _f(1500, "int", "number of steps k", ge=0, le=MAX_STEPS)
     record_every: int = _f(1, "int", "keep every K-th position frame in trajectory.npz", ge=1)
     contacts: str = _f("detect", "str", "'detect': the paper's ideal dynamics, contacts counted only; "
@@ -382,6 +487,9 @@ class RunConfig:
 
 @dataclass(frozen=True)
 class NoiseConfig:
+    def __post_init__(self) -> None:
+        _checked(self, "noise")
+
     sensing: float = _f(0.0, "float", "std. dev. of each robot's position-estimate error per axis "
                         "and step; every law but the target term (15) is evaluated at the "
                         "estimates (README: Noise)", ge=0, le=1e5)
@@ -394,6 +502,10 @@ class NoiseConfig:
     def active(self) -> bool:
         return self.sensing > 0 or self.actuation > 0
 
+
+#: the longest name and description of a scenario (a run's manifest holds them)
+MAX_NAME = 1000
+MAX_DESCRIPTION = 10_000
 
 _SECTIONS = {
     "formation": FormationConfig,
@@ -464,6 +576,29 @@ class Scenario:
     forest: tuple[ForestConfig, ...] = ()
     run: RunConfig = field(default_factory=RunConfig)
     noise: NoiseConfig = field(default_factory=NoiseConfig)
+
+    def __post_init__(self) -> None:
+        # made by from_dict, or directly / by dataclasses.replace: the same checks
+        for key, most in (("name", MAX_NAME), ("description", MAX_DESCRIPTION)):
+            value = _plain(getattr(self, key))
+            if not isinstance(value, str):
+                raise ScenarioError(f"{key}: must be a string, got {_show(value)}")
+            if len(value) > most:
+                raise ScenarioError(f"{key}: must be at most {most} characters, got "
+                                    f"{len(value)}")
+            object.__setattr__(self, key, str(value))
+        for key, cls in _SECTIONS.items():
+            if not isinstance(getattr(self, key), cls):
+                raise ScenarioError(f"{key}: must be a {cls.__name__}, got "
+                                    f"{_show(getattr(self, key))}")
+        for key, cls in (("obstacles", ObstacleConfig), ("forest", ForestConfig)):
+            items = getattr(self, key)
+            if not isinstance(items, (tuple, list)) or not all(isinstance(o, cls) for o in items):
+                raise ScenarioError(f"{key}: must be a tuple of {cls.__name__}, got "
+                                    f"{_show(items)}")
+            object.__setattr__(self, key, tuple(items))
+        if not getattr(_BUILDING, "on", False):
+            _check_scenario(self, graph=False)
 
     # ------------------------------------------------------------ derived
     @cached_property
@@ -758,6 +893,9 @@ class Scenario:
             return _build(_absolute_formation_path(data, Path(base)))
         except ScenarioError as e:
             raise ScenarioError(f"{source}: {e}") from None
+        except RecursionError:  # a value nested thousands of levels deep
+            raise ScenarioError(f"{source}: a value is nested too deeply (tables or arrays "
+                                "within each other)") from None
 
     def with_overrides(self, overrides: dict[str, Any], source: str = "override",
                        base: str | Path | None = None) -> Scenario:
@@ -799,13 +937,19 @@ class Scenario:
         ...
         colswarm.config.ScenarioError: override: control.epsilon: unknown key (allowed: ...)
         """
+        if not isinstance(overrides, dict):
+            raise ScenarioError(f"{source}: overrides must be a dict {{dotted field: value}}, "
+                                f"got {_show(overrides)}")
         data = copy.deepcopy(self.to_dict())
         for key in _OPTIONAL:
             data.setdefault(key, _section_dict(getattr(self, key)))
         for key, value in overrides.items():
             _set_dotted(data, key, value, source)
         sc = Scenario.from_dict(data, source, Path.cwd() if base is None else base)
-        given = [k.split(".", 1)[1] for k in overrides if k.startswith("formation.")]
+        given = [k.split(".", 1)[1] for k in overrides
+                 if isinstance(k, str) and k.startswith("formation.")]
+        if isinstance(overrides.get("formation"), dict):  # formation = {count = 5}, merged
+            given += [k for k in overrides["formation"] if isinstance(k, str)]
         try:
             _check_unused_given(sc.formation.shape, given)
         except ScenarioError as e:
@@ -925,7 +1069,11 @@ def _absolute_formation_path(data: Any, base: Path) -> Any:
     if not isinstance(form, dict) or not isinstance(path, str) or not path \
             or Path(path).is_absolute():
         return data
-    return {**data, "formation": {**form, "path": str((base / path).resolve())}}
+    try:
+        full = (base / path).resolve()
+    except (OSError, ValueError):  # a NUL, a loop of links: read_formation_file says why
+        full = base / path
+    return {**data, "formation": {**form, "path": str(full)}}
 
 
 def _section_dict(obj: Any) -> dict[str, Any]:
@@ -970,15 +1118,17 @@ def _build(data: Any) -> Scenario:
     kwargs: dict[str, Any] = {}
     for key in ("name", "description"):
         if key in data:
-            if not isinstance(data[key], str):
-                raise ScenarioError(f"{key}: must be a string, got {_show(data[key])}")
-            kwargs[key] = data[key]
+            kwargs[key] = data[key]  # checked by Scenario
     for key, cls in _SECTIONS.items():
         if key in data:
             kwargs[key] = _build_section(cls, data[key], key)
-    obs = data.get("obstacles", [])
+    obs = _plain(data.get("obstacles", []))
+    if isinstance(obs, tuple):  # as a Scenario holds them (the Python API)
+        obs = list(obs)
     if not isinstance(obs, list):
         raise ScenarioError(f"obstacles: must be an array of tables ([[obstacles]]), got {_show(obs)}")
+    if len(obs) > MAX_OBSTACLES:
+        raise ScenarioError(f"obstacles: at most {MAX_OBSTACLES} obstacles, got {len(obs)}")
     explicit = tuple(
         _build_section(ObstacleConfig, o, f"obstacles.{i}") for i, o in enumerate(obs)
     )
@@ -987,25 +1137,59 @@ def _build(data: Any) -> Scenario:
         bad = check_core(o.shape, o.vertices)
         if bad is not None:
             raise ScenarioError(f"obstacles.{i}.{bad[0]}: {bad[1]}")
-    trees = data.get("forest", [])
+    trees = _plain(data.get("forest", []))
+    if isinstance(trees, tuple):
+        trees = list(trees)
     if not isinstance(trees, list):
         raise ScenarioError(f"forest: must be an array of tables ([[forest]]), got {_show(trees)}")
+    if len(trees) > MAX_OBSTACLES:
+        raise ScenarioError(f"forest: at most {MAX_OBSTACLES} obstacles in all, got "
+                            f"{len(trees)} [[forest]] tables")
     forest = tuple(_build_section(ForestConfig, f, f"forest.{i}") for i, f in enumerate(trees))
+    total = len(explicit) + sum(f.count for f in forest)
+    if total > MAX_OBSTACLES:  # before placing them (each placement tries many times)
+        where = "forest" if forest else "obstacles"
+        raise ScenarioError(f"{where}: at most {MAX_OBSTACLES} obstacles in all ([[obstacles]] "
+                            f"and the [[forest]] circles), got {total}")
     placed = list(explicit)
     for i, f in enumerate(forest):
         placed += place_forest(f, placed, f"forest.{i}")
     kwargs["obstacles"] = tuple(placed)
     kwargs["forest"] = forest
-    sc = Scenario(**kwargs)
+    _BUILDING.on = True  # the checks below, with the graph's, in their order
+    try:
+        sc = Scenario(**kwargs)
+    finally:
+        _BUILDING.on = False
+    _check_scenario(sc)
+    return sc
+
+
+#: set while _build makes a Scenario (which then checks it whole, graph and all)
+_BUILDING = threading.local()
+
+
+def _check_scenario(sc: Scenario, graph: bool = True) -> None:
+    """What a scenario's sections must obey together.  Without ``graph`` (a
+    Scenario made directly or by dataclasses.replace) the checks that build the
+    formation graph are left out: reading a formation file, its robot count,
+    the extent of a non-grid formation (a run folder's scenario holds the graph
+    of a file that may have changed since; records.run_scenario)."""
+    if len(sc.obstacles) > MAX_OBSTACLES:
+        raise ScenarioError(f"obstacles: at most {MAX_OBSTACLES} obstacles (with the [[forest]] "
+                            f"circles), got {len(sc.obstacles)}")
     _check_shape_fields(sc.formation)
-    if sc.formation.shape == "file":
+    file = sc.formation.shape == "file"
+    if file and not graph:
+        pass
+    elif file:
         try:
             _ = sc.graph  # reads and checks the formation file
         except FormationError as e:
             raise ScenarioError(str(e)) from None
     field_of = {"grid": "ranks", "hex": "ranks", "wedge": "ranks", "line": "count",
                 "file": "path"}[sc.formation.shape]
-    if sc.n_robots > MAX_ROBOTS:
+    if (graph or not file) and sc.n_robots > MAX_ROBOTS:
         what = {"grid": "ranks * files", "hex": "ranks * files", "wedge": "2 ranks - 1",
                 "line": "count", "file": "the number of robots of path"}[sc.formation.shape]
         raise ScenarioError(
@@ -1018,7 +1202,7 @@ def _build(data: Any) -> Scenario:
                             "robots (wedge: ranks >= 2; hex: ranks * files >= 2)")
     if sc.formation.shape == "grid":
         _check_extent(sc.formation)
-    else:
+    elif graph:
         try:
             _ = sc.graph
         except FormationError as e:
@@ -1026,7 +1210,6 @@ def _build(data: Any) -> Scenario:
         _check_graph_extent(sc)
     _check_hash_range(sc)
     _check_resolve_motion(sc)
-    return sc
 
 
 def _check_resolve_motion(sc: Scenario) -> None:
@@ -1042,12 +1225,23 @@ def _check_resolve_motion(sc: Scenario) -> None:
         bound = sc.robot.radius + o.radius
         if moved / sc.run.substeps >= bound:
             field = "speed" if o.path else "velocity"
+            most = int(_spec(RunConfig, "substeps").le or 1)
+            need = math.floor(moved / bound) + 1  # the fewest substeps it would need
+            fix = (f"slow it or raise run.substeps above {need - 1}" if need <= most else
+                   f"slow it below {most:g} x {bound:g} = {most * bound:g} per step (it would "
+                   f"need {need:.4g} substeps, and run.substeps is at most {most:g}), or run "
+                   "with run.contacts = 'detect'")
             raise ScenarioError(
-                f"obstacles.{i}.{field}: in resolve mode an obstacle must move less than "
+                f"{sc.obstacle_field(i, field)}: in resolve mode an obstacle must move less than "
                 f"robot.radius + radius = {bound:g} per engine substep, but it moves {moved:g} "
                 f"per step in run.substeps = {sc.run.substeps} (the engine would carry it "
-                f"through the robots): slow it or raise run.substeps above "
-                f"{math.floor(moved / bound)}")
+                f"through the robots): {fix}")
+
+
+def _spec(cls: type, name: str) -> Spec:
+    """The Spec of field ``name`` of a section class."""
+    spec: Spec = next(f for f in fields(cls) if f.name == name).metadata["spec"]
+    return spec
 
 
 def _check_shape_fields(f: FormationConfig) -> None:
@@ -1240,16 +1434,31 @@ def _check_extent(f: FormationConfig) -> None:
             f"which must stay within +-{MAX_COORD:g}")
 
 
-def _set_dotted(data: dict[str, Any], key: str, value: Any, source: str) -> None:
+def _set_dotted(data: dict[str, Any], key: Any, value: Any, source: str) -> None:
+    """Set the field named by the dotted ``key`` in a scenario's dict.  A table
+    given for a table (``formation = {ranks = 2}``, a whole section or an
+    obstacle) is merged into it: the fields it names change, the others keep
+    their values (it does not reset them to their defaults)."""
+    if not isinstance(key, str):
+        raise ScenarioError(f"{source}: {_brief(key)}: a field is named by a string "
+                            f"('control.eps', 'obstacles.0.ko'), got {_show(key)}")
     parts = key.split(".")
+    if len(parts) > 8 or not all(parts):
+        raise ScenarioError(f"{source}: {key}: not a field name (section.field, e.g. "
+                            "control.eps, or obstacles.N.field)")
     node: Any = data
+
+    def item(part: str) -> Any:
+        # isdecimal, not isdigit: '²' is a digit that int() refuses
+        if not (part.isascii() and part.isdecimal()) or len(part) > 9 \
+                or int(part) >= len(node):
+            raise ScenarioError(f"{source}: {key}: no obstacle {part!r} "
+                                f"(there are {len(node)})")
+        return node[int(part)]
+
     for depth, part in enumerate(parts[:-1]):
         if isinstance(node, list):
-            # isdecimal, not isdigit: '²' is a digit that int() refuses
-            if not (part.isascii() and part.isdecimal()) or int(part) >= len(node):
-                raise ScenarioError(f"{source}: {key}: no obstacle {part!r} "
-                                    f"(there are {len(node)})")
-            node = node[int(part)]
+            node = item(part)
         elif isinstance(node, dict) and part in node and isinstance(node[part], (dict, list)):
             node = node[part]
         else:
@@ -1257,42 +1466,99 @@ def _set_dotted(data: dict[str, Any], key: str, value: Any, source: str) -> None
             raise ScenarioError(f"{source}: {where}: unknown section")
     last = parts[-1]
     if isinstance(node, list):
-        raise ScenarioError(f"{source}: {key}: name a field of an obstacle, e.g. obstacles.0.ko")
-    node[last] = value  # unknown keys are caught by from_dict
+        if isinstance(value, dict) and isinstance(item(last), dict):  # obstacles.0 = {ko = 1}
+            node[int(last)] = {**node[int(last)], **value}
+            return
+        raise ScenarioError(f"{source}: {key}: name a field of an obstacle, e.g. obstacles.0.ko"
+                            " (or give a table of its fields)")
+    old = node.get(last)
+    if isinstance(old, dict) and isinstance(value, dict):
+        node[last] = {**old, **value}  # merged; unknown keys are caught by from_dict
+    else:
+        node[last] = value  # unknown keys are caught by from_dict
+
+
+#: the longest ``--set`` text
+MAX_OVERRIDE = 10_000
 
 
 def parse_override(text: str) -> tuple[str, Any]:
     """'control.eps=0.2' -> ('control.eps', 0.2); the value is read as a TOML value
-    (so strings need quotes, or are taken as bare strings if they do not parse)."""
+    (so strings need quotes, or are taken as bare strings if they do not parse).
+    A table value is merged into the table it names (``formation={ranks=2}``
+    sets formation.ranks; the other fields of [formation] keep their values)."""
+    if not isinstance(text, str):
+        raise ScenarioError(f"--set {_brief(text)}: expected a string KEY=VALUE")
+    if len(text) > MAX_OVERRIDE:
+        raise ScenarioError(f"--set {text[:40]!r}...: longer than {MAX_OVERRIDE} characters")
     if "=" not in text:
         raise ScenarioError(f"--set {text!r}: expected KEY=VALUE, e.g. control.eps=0.2")
     key, raw = text.split("=", 1)
     key = key.strip()
+    if not key:
+        raise ScenarioError(f"--set {text!r}: no KEY before '=' (KEY=VALUE, e.g. "
+                            "control.eps=0.2)")
     try:
         value = tomllib.loads(f"v = {raw.strip()}")["v"]
-    except tomllib.TOMLDecodeError:
+    except (tomllib.TOMLDecodeError, KeyError):
         value = raw.strip()
+    except RecursionError:
+        raise ScenarioError(f"--set {key}: the value is nested too deeply") from None
+    except ValueError:  # an integer of more than 4300 digits
+        raise ScenarioError(f"--set {key}: the value is not a number colswarm can read (an "
+                            "integer of thousands of digits?)") from None
     return key, value
+
+
+#: the largest TOML file read (a scenario, sweep, study or parameter file is a
+#: few kilobytes; checked before reading: /dev/zero, a FIFO)
+MAX_TOML_BYTES = 16 * 2**20
 
 
 def read_toml(path: Path, kind: str) -> dict[str, Any]:
     """The table of a TOML file that should hold a ``kind`` ("sweep file",
-    "study file"), or a one-line ScenarioError saying why it cannot be read."""
+    "study file"), or a one-line ScenarioError saying why it cannot be read
+    (no such file, a folder, a device or FIFO, too large, unreadable, not
+    UTF-8, not TOML, nested too deeply)."""
     try:
-        raw = path.read_bytes()
+        st = path.stat()  # before opening: a FIFO would block, /dev/zero never end
+        if stat.S_ISDIR(st.st_mode):
+            raise IsADirectoryError
+        if not stat.S_ISREG(st.st_mode):
+            raise ScenarioError(f"{path}: not a regular file (a device, FIFO or socket); a "
+                                f"{kind} is a TOML file")
+        if st.st_size > MAX_TOML_BYTES:
+            raise ScenarioError(f"{path}: {st.st_size} bytes, more than a {kind} may hold "
+                                f"({MAX_TOML_BYTES} bytes)")
+        with open(path, "rb") as fh:
+            raw = fh.read(MAX_TOML_BYTES + 1)
+        if len(raw) > MAX_TOML_BYTES:
+            raise ScenarioError(f"{path}: more than {MAX_TOML_BYTES} bytes")
     except FileNotFoundError:
         raise ScenarioError(f"{path}: no such {kind}") from None
     except IsADirectoryError:
         raise ScenarioError(f"{path}: is a folder, not a {kind}") from None
     except OSError as e:
         raise ScenarioError(f"{path}: cannot be read ({e.strerror or e})") from None
+    except ValueError as e:  # a NUL in the path
+        if isinstance(e, ScenarioError):
+            raise
+        raise ScenarioError(f"{path}: cannot be read ({e})") from None
     try:
-        return tomllib.loads(raw.decode("utf-8"))
+        text = raw.decode("utf-8")
     except UnicodeDecodeError as e:
         raise ScenarioError(f"{path}: not a text (UTF-8) file: byte {e.start} is "
                             f"{raw[e.start]:#04x}; a {kind} is TOML") from None
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"{path}: not valid TOML ({e})") from None
+    except RecursionError:
+        raise ScenarioError(f"{path}: not valid TOML for colswarm (arrays or tables nested too "
+                            "deeply)") from None
+    except ValueError:  # tomllib: an integer of more than 4300 digits
+        raise ScenarioError(f"{path}: not valid TOML for colswarm (an integer of thousands of "
+                            "digits)") from None
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -1324,17 +1590,12 @@ def load_scenario(path: str | Path) -> Scenario:
     ...
     colswarm.config.ScenarioError: scenarios/no_such.toml: no such scenario file
     """
-    path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ScenarioError(f"{path}: no such scenario file") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise ScenarioError(f"{path}: cannot be read ({e})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(f"{path}: not valid TOML ({e})") from None
+        path = Path(path)
+    except TypeError:
+        raise ScenarioError(f"{_brief(path)}: a scenario file is named by a path, got "
+                            f"{_show(path)}") from None
+    data = read_toml(path, "scenario file")
     data.setdefault("name", path.stem)
     # a formation file is found beside the scenario file (an absolute path,
     # so that the run's manifest names it from anywhere)

@@ -32,8 +32,35 @@ _UN: dict[type, Any] = {ast.USub: operator.neg, ast.UAdd: operator.pos}
 GRAMMAR = "numbers, pi, + - * / and parentheses"
 
 
+#: the longest error message (a longer one keeps its head and its tail)
+MAX_MESSAGE = 2000
+
+
+def one_line(text: str) -> str:
+    """``text`` as one printable line: every character that is not printable (a
+    newline, a tab, a control or format character, a lone surrogate of a
+    non-UTF-8 file name) written as its escape, and a text longer than
+    MAX_MESSAGE shortened in the middle.  What every error message of
+    colswarm's readers goes through.
+
+    >>> one_line("a\\nb\\udcff")
+    'a\\\\nb\\\\udcff'
+    """
+    text = str(text)
+    if not text.isprintable():
+        text = "".join(c if c.isprintable() else
+                       ascii(c)[1:-1] if ord(c) > 0xFF or c in "\n\r\t" else f"\\x{ord(c):02x}"
+                       for c in text)
+    if len(text) > MAX_MESSAGE:
+        text = text[: MAX_MESSAGE - 500] + " ... " + text[-495:]
+    return text
+
+
 class ExprError(ValueError):
     """Text that is not an expression of the grammar; the message is one line."""
+
+    def __init__(self, message: object = "") -> None:
+        super().__init__(one_line(str(message)))
 
 
 def _eval(node: ast.AST) -> float | int:
@@ -92,7 +119,7 @@ def number(text: str) -> float:
         raise ExprError("an empty expression")
     try:
         tree = ast.parse(text.strip(), mode="eval")
-    except SyntaxError:
+    except (SyntaxError, ValueError, RecursionError, MemoryError):  # a NUL, a lone surrogate
         raise ExprError(f"{text!r} does not parse") from None
     try:
         value = float(_eval(tree.body))
@@ -110,4 +137,4 @@ def maybe_number(value: Any) -> Any:
     return number(value) if isinstance(value, str) else value
 
 
-__all__ = ["GRAMMAR", "MAX_LENGTH", "ExprError", "maybe_number", "number"]
+__all__ = ["GRAMMAR", "MAX_LENGTH", "MAX_MESSAGE", "ExprError", "maybe_number", "number", "one_line"]

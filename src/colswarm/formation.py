@@ -56,7 +56,9 @@ class FormationError(ValueError):
     and the rule it breaks, one line."""
 
     def __init__(self, field: str, rule: str):
-        super().__init__(f"{field}: {rule}")
+        from .expr import one_line
+
+        super().__init__(one_line(f"{field}: {rule}"))
         self.field = field
         self.rule = rule
 
@@ -364,6 +366,48 @@ MAX_FILE_ROBOTS = 1_000_000
 MAX_FILE_BYTES = 256 * 2**20
 #: edge indices beyond this name no robot (and would not fit int64 arithmetic)
 MAX_INDEX = 2**40
+#: the most edges a formation file may hold (4 per robot of the largest file; a
+#: hexagonal lattice has 3 per robot)
+MAX_FILE_EDGES = 4 * MAX_FILE_ROBOTS
+#: the most members of an NPZ formation file (it needs two)
+MAX_NPZ_MEMBERS = 1000
+
+
+def _npz_array(z: zipfile.ZipFile, key: str, rows: int, kinds: str, what: str,
+               path: Path) -> np.ndarray | None:
+    """The array ``key`` of an NPZ archive (None if it has none), read only after
+    its zip entry's size and its .npy header (shape, dtype) are checked: at
+    most ``rows`` rows of 2 values of a dtype kind in ``kinds``, so that a
+    small compressed file cannot unpack to gigabytes."""
+    name = "formation.path"
+    info = next((z.getinfo(m) for m in (f"{key}.npy", key) if m in z.NameToInfo), None)
+    if info is None:
+        return None
+    limit = rows * 2 * 16 + 4096  # 16 bytes: the widest number (longdouble) + the header
+    if info.file_size > limit:
+        raise FormationError(name, f"{path}: its array {key!r} unpacks to {info.file_size} "
+                             f"bytes, more than {what} can take ({limit} bytes: at most {rows} "
+                             "rows of 2 numbers)")
+    with z.open(info) as fh:
+        version = np.lib.format.read_magic(fh)
+        if version not in ((1, 0), (2, 0), (3, 0)):
+            raise ValueError(f"unknown .npy version {version}")
+        read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                       else np.lib.format.read_array_header_2_0)
+        shape, _, dtype = read_header(fh, max_header_size=10000)
+    count = math.prod(shape)
+    if dtype.kind not in kinds or dtype.hasobject or dtype.subdtype is not None \
+            or not (count == 0 or (len(shape) == 2 and shape[1] == 2)):
+        noun = "integers" if kinds == "iu" else "numbers"
+        raise FormationError(name, f"{path}: {key!r} must be an ({'H' if kinds == 'iu' else 'N'}"
+                             f", 2) array of {noun}, got shape {shape} of {dtype}")
+    if count > 2 * rows:
+        raise FormationError(name, f"{path}: {key!r} has {shape[0]} rows, more than {what} may "
+                             f"hold ({rows})")
+    with z.open(info) as fh:
+        arr: np.ndarray = np.lib.format.read_array(fh, allow_pickle=False,
+                                                   max_header_size=10000)
+    return arr
 
 
 def read_formation_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
@@ -398,6 +442,10 @@ def read_formation_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         raise FormationError(name, f"{path}: is a folder, not a formation file") from None
     except OSError as e:
         raise FormationError(name, f"{path}: cannot be read ({e.strerror or e})") from None
+    except ValueError as e:  # a NUL in the path
+        if isinstance(e, FormationError):
+            raise
+        raise FormationError(name, f"{path}: cannot be read ({e})") from None
     if path.suffix.lower() == ".npz":
         if not raw.startswith((b"PK\x03\x04", b"PK\x05\x06")):
             what = " (it is a .npy array: save offsets and edges with numpy.savez)" \
@@ -405,17 +453,25 @@ def read_formation_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
             raise FormationError(name, f"{path}: not an NPZ (zip) archive{what}; an NPZ formation "
                                  "file holds the arrays 'offsets' (N, 2) and 'edges' (H, 2)")
         try:
-            with np.load(io.BytesIO(raw), allow_pickle=False) as z:
-                missing = [k for k in ("offsets", "edges") if k not in z.files]
-                if missing:
-                    raise FormationError(name, f"{path}: an NPZ formation file needs the arrays "
-                                         f"'offsets' (N, 2) and 'edges' (H, 2); missing "
-                                         f"{', '.join(missing)}")
-                off, edges = z["offsets"], z["edges"]
+            with zipfile.ZipFile(io.BytesIO(raw)) as z:
+                if len(z.infolist()) > MAX_NPZ_MEMBERS:
+                    raise FormationError(name, f"{path}: {len(z.infolist())} members, more "
+                                         f"than an NPZ formation file may hold "
+                                         f"({MAX_NPZ_MEMBERS}; it needs 'offsets' and 'edges')")
+                got = (_npz_array(z, "offsets", MAX_FILE_ROBOTS, "iuf", "a formation file", path),
+                       _npz_array(z, "edges", MAX_FILE_EDGES, "iu", "a formation file", path))
         except FormationError:
             raise
-        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:  # damaged
-            raise FormationError(name, f"{path}: not a readable NPZ file ({e})") from None
+        except Exception as e:  # noqa: BLE001 - damaged: zip, zlib, lzma, .npy header errors
+            what = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
+            raise FormationError(name, f"{path}: not a readable NPZ file ({what})") from None
+        missing = [k for k, a in zip(("offsets", "edges"), got) if a is None]
+        if missing:
+            raise FormationError(name, f"{path}: an NPZ formation file needs the arrays "
+                                 f"'offsets' (N, 2) and 'edges' (H, 2); missing "
+                                 f"{', '.join(missing)}")
+        off, edges = got
+        assert off is not None and edges is not None
         if off.ndim != 2 or off.shape[1] != 2 or not np.issubdtype(off.dtype, np.number) \
                 or np.issubdtype(off.dtype, np.complexfloating) or off.dtype == bool:
             raise FormationError(name, f"{path}: 'offsets' must be an (N, 2) array of numbers, "
@@ -472,6 +528,8 @@ def read_formation_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
                 raise FormationError(name, f"{where}: edge ({i}, {j}) names a robot that does not "
                                      f"exist (at most {MAX_FILE_ROBOTS} robots)")
             links.append((i, j))
+            if len(links) > MAX_FILE_EDGES:
+                raise FormationError(name, f"{path}: more than {MAX_FILE_EDGES} edges")
         else:
             raise FormationError(name, f"{where}: expected 'robot,x,y' or 'edge,i,j', got "
                                  f"{row[:60]!r}")

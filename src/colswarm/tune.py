@@ -135,8 +135,29 @@ FIGURE_SECONDS = 15.0
 STATUS = "colswarm_status"
 
 
+#: the most trials a study may ask for (in all: --trials, the study file's trials)
+MAX_TRIALS = 100_000
+#: the most runs of a trial (cases x patterns), parameters, enqueued trials and
+#: measures of a study file: each run's scenario is validated for every
+#: parameter's range, and a trial runs them all
+MAX_RUNS = 1000
+MAX_PARAMS = 100
+MAX_MEASURES = 100
+#: the most points of a grid sampler's grid (Optuna lists them all)
+MAX_GRID = 1_000_000
+#: the longest study name (it names best.toml's scenarios) and case name (a
+#: folder of every trial)
+MAX_NAME = 100
+MAX_DESCRIPTION = 10_000
+
+
 class TuneError(ValueError):
     """A study database that cannot be continued with this study file.  One line."""
+
+    def __init__(self, message: object = "") -> None:
+        from .expr import one_line
+
+        super().__init__(one_line(str(message)))
 
 
 @dataclass(frozen=True)
@@ -161,6 +182,18 @@ class Param:
         if self.kind == "choice":
             return list(self.choices)
         return list(range(int(self.low), int(self.high) + 1))
+
+    @property
+    def grid_size(self) -> int:
+        """len(grid()), without making the list (an int range may be huge)."""
+        if self.kind == "choice":
+            return len(self.choices)
+        return int(self.high) - int(self.low) + 1
+
+
+def grid_size(params: tuple[Param, ...] | list[Param]) -> int:
+    """The number of points of a grid sampler's grid over ``params``."""
+    return math.prod(p.grid_size for p in params)
 
 
 @dataclass(frozen=True)
@@ -399,13 +432,23 @@ def _read_toml(path: Path) -> dict[str, Any]:
 
 
 def _number(v: Any) -> bool:
-    return not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    try:
+        return math.isfinite(v)
+    except OverflowError:  # an integer beyond the doubles (10**400)
+        return False
 
 
-def _int(where: str, v: Any, low: int) -> int:
-    if isinstance(v, bool) or not isinstance(v, int) or v < low:
-        raise ScenarioError(f"{where}: must be an integer >= {low}")
+def _int(where: str, v: Any, low: int, high: int = 2**63 - 1) -> int:
+    if isinstance(v, bool) or not isinstance(v, int) or not low <= v <= high:
+        raise ScenarioError(f"{where}: must be an integer >= {low} and <= {high}")
     return v
+
+
+def _name(v: Any) -> bool:
+    """A name of letters, digits and _ . + - (a study's, an objective's)."""
+    return isinstance(v, str) and len(v) <= MAX_NAME and bool(re.fullmatch(r"[A-Za-z0-9_.+-]+", v))
 
 
 def _keys(where: str, table: Any, allowed: tuple[str, ...], what: str = "table") -> dict[str, Any]:
@@ -479,12 +522,13 @@ def _measure(where: str, i: int, spec: Any, run_ids: list[str], analysed: set[st
                else ("name", "metric", "reduce", "ge", "le", "runs"))
     _keys(f, spec, allowed)
     metric = spec.get("metric")
-    if metric not in METRICS:
+    if not isinstance(metric, str) or metric not in METRICS:
         raise ScenarioError(f"{f}.metric: {metric!r} is not a metric (one of "
                             f"{', '.join(METRICS)})")
     name = spec.get("name", metric)
-    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_.+-]+", name):
-        raise ScenarioError(f"{f}.name: must be letters, digits and _ . + -")
+    if not _name(name):
+        raise ScenarioError(f"{f}.name: must be letters, digits and _ . + - (at most "
+                            f"{MAX_NAME})")
     runs = spec.get("runs", run_ids)
     if not isinstance(runs, list) or not runs or not all(r in run_ids for r in runs):
         raise ScenarioError(f"{f}.runs: must be a non-empty list of the study's runs "
@@ -592,13 +636,17 @@ def load_study(path: Path) -> Study:
     for key in ("name", "description"):
         if key in data and not isinstance(data[key], str):
             raise ScenarioError(f"{where}: {key}: must be a string")
+    if len(data.get("description", "")) > MAX_DESCRIPTION:
+        raise ScenarioError(f"{where}: description: must be at most {MAX_DESCRIPTION} "
+                            "characters")
     name = data.get("name", path.stem)
-    if not re.fullmatch(r"[A-Za-z0-9_.+-]+", name):
-        raise ScenarioError(f"{where}: name: must be letters, digits and _ . + -")
+    if not _name(name):
+        raise ScenarioError(f"{where}: name: must be letters, digits and _ . + - (at most "
+                            f"{MAX_NAME})")
     every, scope = _stride(where, data.get("stability_every", 0),
                            data.get("stability_scope", "all"))
     seed = _int(f"{where}: seed", data.get("seed", 0), 0)
-    trials = _int(f"{where}: trials", data.get("trials", 20), 1)
+    trials = _int(f"{where}: trials", data.get("trials", 20), 1, MAX_TRIALS)
     overrides = data.get("overrides", {})
     if not isinstance(overrides, dict):
         raise ScenarioError(f"{where}: overrides: must be a table of dotted fields")
@@ -611,7 +659,8 @@ def load_study(path: Path) -> Study:
         return load_scenario(path.parent / value)
 
     def patterns_of(field_name: str, value: Any) -> list[str]:
-        if not isinstance(value, list) or not value or any(p not in PATTERNS for p in value) \
+        if not isinstance(value, list) or not value or \
+                any(not isinstance(p, str) or p not in PATTERNS for p in value) \
                 or len(set(value)) != len(value):
             raise ScenarioError(f"{where}: {field_name}: must be a non-empty list of distinct "
                                 f"patterns {list(PATTERNS)}")
@@ -631,10 +680,13 @@ def load_study(path: Path) -> Study:
     else:
         if not isinstance(cases, dict) or not cases:
             raise ScenarioError(f"{where}: cases: must be a table of named cases")
+        if len(cases) > MAX_RUNS:
+            raise ScenarioError(f"{where}: cases: at most {MAX_RUNS} cases, got {len(cases)}")
         for cname, case in cases.items():
             f = f"cases.{cname}"
-            if not re.fullmatch(r"[A-Za-z0-9_.+=-]+", cname):
-                raise ScenarioError(f"{where}: {f}: a case name is letters, digits and _ . + = -")
+            if len(cname) > MAX_NAME or not re.fullmatch(r"[A-Za-z0-9_.+=-]+", cname):
+                raise ScenarioError(f"{where}: {f}: a case name is letters, digits and _ . + = - "
+                                    f"(at most {MAX_NAME})")
             if not isinstance(case, dict):
                 raise ScenarioError(f"{where}: {f}: must be a table")
             case = dict(case)
@@ -654,14 +706,24 @@ def load_study(path: Path) -> Study:
                                                                   source=where).to_dict(),
                                 c_every or None, c_scope))
     run_ids = [r.id for r in runs]
+    if len(runs) > MAX_RUNS:
+        raise ScenarioError(f"{where}: cases: a trial would make {len(runs)} runs (cases x "
+                            f"patterns), more than {MAX_RUNS}")
     bases = [Scenario.from_dict(r.scenario) for r in runs]
     params_spec = data.get("params")
     if not isinstance(params_spec, dict) or not params_spec:
         raise ScenarioError(f"{where}: params: must be a table of at least one dotted field")
+    if len(params_spec) > MAX_PARAMS:
+        raise ScenarioError(f"{where}: params: at most {MAX_PARAMS} parameters, got "
+                            f"{len(params_spec)}")
     params = tuple(_param(where, k, v, bases) for k, v in params_spec.items())
     objs = data.get("objectives")
     if not isinstance(objs, list) or not objs:
         raise ScenarioError(f"{where}: objectives: must be an array of tables ([[objectives]])")
+    n_cons = len(data["constraints"]) if isinstance(data.get("constraints"), list) else 0
+    if len(objs) + n_cons > MAX_MEASURES:
+        raise ScenarioError(f"{where}: objectives: at most {MAX_MEASURES} objectives and "
+                            "constraints in all")
     analysed = {r.id for r in runs if r.stability_every}
     objectives = tuple(_measure(where, i, o, run_ids, analysed, True) for i, o in enumerate(objs))
     cons = data.get("constraints", [])
@@ -676,14 +738,16 @@ def load_study(path: Path) -> Study:
     # the sampler
     spec = data.get("sampler", "tpe" if len(objectives) == 1 else "nsga2")
     sampler = {"kind": spec} if isinstance(spec, str) else spec
-    if not isinstance(sampler, dict) or sampler.get("kind") not in SAMPLERS:
+    if not isinstance(sampler, dict) or not isinstance(sampler.get("kind"), str) \
+            or sampler["kind"] not in SAMPLERS:
         raise ScenarioError(f"{where}: sampler: must be one of {', '.join(SAMPLERS)} (or a table "
                             "with kind)")
     kind = sampler["kind"]
     _keys(f"{where}: sampler", sampler, ("kind", *SAMPLERS[kind]))
     for key in ("n_startup_trials", "population_size"):
         if key in sampler:
-            _int(f"{where}: sampler.{key}", sampler[key], 2 if key == "population_size" else 0)
+            _int(f"{where}: sampler.{key}", sampler[key], 2 if key == "population_size" else 0,
+                 MAX_TRIALS)
     if "multivariate" in sampler and not isinstance(sampler["multivariate"], bool):
         raise ScenarioError(f"{where}: sampler.multivariate: must be true or false")
     if kind == "cmaes":
@@ -700,7 +764,11 @@ def load_study(path: Path) -> Study:
             if par.kind == "float":
                 raise ScenarioError(f"{where}: params.{par.name}: the grid sampler needs choices "
                                     "or an int range")
-        size = math.prod(len(par.grid()) for par in params)
+        size = grid_size(params)
+        if size > MAX_GRID:
+            raise ScenarioError(f"{where}: params: the grid has {size:.4g} points, more than "
+                                f"{MAX_GRID} (the grid sampler lists them all): narrow the "
+                                "ranges or give fewer choices")
         if trials > size:
             raise ScenarioError(f"{where}: trials: {trials} above the grid's {size} points")
     # the pruner and its stages
@@ -708,7 +776,7 @@ def load_study(path: Path) -> Study:
     pr = dict(_keys(f"{where}: pruner", data.get("pruner", {"kind": "none"}),
                     ("kind", *{k for v in PRUNERS.values() for k in v})))
     pkind = pr.setdefault("kind", "median")
-    if pkind not in PRUNERS:
+    if not isinstance(pkind, str) or pkind not in PRUNERS:
         raise ScenarioError(f"{where}: pruner.kind: must be one of {', '.join(PRUNERS)}")
     _keys(f"{where}: pruner", pr, ("kind", *PRUNERS[pkind]))
     for key in ("n_startup_trials", "n_warmup_steps", "min_resource"):
@@ -746,6 +814,8 @@ def _enqueue(where: str, spec: Any, params: tuple[Param, ...]) -> tuple[dict[str
     (or one of its choices)."""
     if not isinstance(spec, list) or not all(isinstance(t, dict) for t in spec):
         raise ScenarioError(f"{where}: enqueue: must be an array of tables {{parameter = value}}")
+    if len(spec) > MAX_TRIALS:
+        raise ScenarioError(f"{where}: enqueue: at most {MAX_TRIALS} tables, got {len(spec)}")
     by_name = {p.name: p for p in params}
     out = []
     for i, table in enumerate(spec):
@@ -980,14 +1050,91 @@ def _pruner(study: Study) -> Any:
 def open_study(study: Study, out: Path) -> Any:
     """The Optuna study in ``out/study.db`` (created, or loaded if it exists and was
     made from the same study file: TuneError otherwise)."""
+    try:
+        return _open_study(study, out)
+    except TuneError:
+        raise
+    except Exception as e:  # noqa: BLE001 - sqlalchemy's and Optuna's errors on a bad database
+        first = (str(e).splitlines() or [""])[0]
+        raise TuneError(f"--out {out}: its study.db cannot be used as an Optuna study "
+                        f"({type(e).__name__}: {first}); choose another folder") from None
+
+
+#: the first bytes of an SQLite database file
+SQLITE_MAGIC = b"SQLite format 3\x00"
+
+
+def check_database(out: Path) -> None:
+    """TuneError (one line) unless ``out/study.db`` is absent, empty, or an
+    Optuna storage that SQLite can read: not a file of another kind, not
+    damaged (truncated), not another program's database, not locked by
+    another program.  Read-only: nothing is created or changed."""
+    import sqlite3
+
+    db = Path(out) / "study.db"
+    if not db.exists() and not db.is_symlink():
+        return
+    where = f"--out {out}: its study.db"
+    if not db.is_file():
+        raise TuneError(f"{where} is not a file (a folder, a dangling link or a device); "
+                        "choose another folder")
+    try:
+        with open(db, "rb") as fh:
+            head = fh.read(100)
+    except OSError as e:
+        raise TuneError(f"{where} cannot be read ({e.strerror or e})") from None
+    if not head:
+        return  # an empty file: SQLite makes a new database in it
+    if head.startswith(SQLITE_MAGIC) and len(head) < 100:
+        raise TuneError(f"{where} is truncated ({len(head)} bytes, less than an SQLite "
+                        "database's header); choose another folder")
+    if not head.startswith(SQLITE_MAGIC):
+        raise TuneError(f"{where} is not an SQLite database (its first bytes are "
+                        f"{head[:16]!r}); a study's storage is Optuna's SQLite file: choose "
+                        "another folder")
+    try:
+        con = sqlite3.connect(f"{db.resolve().as_uri()}?mode=ro", uri=True, timeout=2.0)
+        try:
+            tables = {r[0] for r in con.execute(
+                "SELECT name FROM sqlite_master WHERE type = 'table'")}
+            if tables and not {"studies", "trials", "version_info"} <= tables:
+                raise TuneError(f"{where} is an SQLite database of another program (no Optuna "
+                                f"tables; it has {', '.join(sorted(tables)[:5])}); choose "
+                                "another folder")
+            if tables:
+                bad = con.execute("PRAGMA quick_check(1)").fetchone()
+                if bad is None or bad[0] != "ok":
+                    why = "; ".join(str(bad[0]).split("\n")) if bad else "no answer"
+                    raise TuneError(f"{where} is damaged (SQLite: {why}); choose another "
+                                    "folder")
+                names = [r[0] for r in con.execute("SELECT study_name FROM studies")]
+                if any(not isinstance(n, str) or not n for n in names):
+                    raise TuneError(f"{where} holds a study without a name (not one colswarm "
+                                    "made); choose another folder")
+        finally:
+            con.close()
+    except sqlite3.OperationalError as e:
+        what = ("is locked by another program" if "locked" in str(e) else
+                f"cannot be read by SQLite ({e})")
+        raise TuneError(f"{where} {what}; choose another folder") from None
+    except sqlite3.DatabaseError as e:  # "file is not a database", "malformed"
+        raise TuneError(f"{where} is damaged or not an SQLite database ({e}); choose another "
+                        "folder") from None
+
+
+def _open_study(study: Study, out: Path) -> Any:
     import optuna
 
+    check_database(out)
     storage = optuna.storages.RDBStorage(_url(out))
     existing = {s.study_name: s for s in storage.get_all_studies()}
     others = sorted(set(existing) - {study.name})
     if others:
-        raise TuneError(f"--out {out}: its study.db holds the study {others[0]!r}, not "
-                        f"{study.name!r}; choose another folder")
+        held = (f"the study {others[0]!r}" if len(others) == 1 else
+                f"{len(others)} other studies ({', '.join(map(repr, others[:3]))}"
+                + (", ..." if len(others) > 3 else "") + ")")
+        raise TuneError(f"--out {out}: its study.db holds {held}, not {study.name!r}; choose "
+                        "another folder")
     if study.name in existing:
         fs = existing[study.name]
         fp = fs.user_attrs.get("colswarm_fingerprint")
@@ -1284,14 +1431,16 @@ def run_tune(study: Study | Path | str, out: Path, trials: int | None = None,
     if not isinstance(study, Study):
         study = load_study(Path(study))
     total = study.trials if trials is None else trials
-    if total < 1:
-        raise ValueError(f"trials: must be >= 1, not {total}")
+    if isinstance(total, bool) or not isinstance(total, int) or not 1 <= total <= MAX_TRIALS:
+        raise TuneError(f"--trials {total!r}: must be an integer >= 1 and <= {MAX_TRIALS} "
+                        "(the finished trials to reach, the earlier ones counted)")
     if study.sampler["kind"] == "grid":
-        size = math.prod(len(p.grid()) for p in study.params)
+        size = grid_size(study.params)
         if total > size:
-            raise ValueError(f"--trials {total}: above the grid's {size} points")
-    if workers is not None and workers < 1:
-        raise ValueError(f"workers: must be >= 1, not {workers}")
+            raise TuneError(f"--trials {total}: above the grid's {size} points")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
+                                or workers < 1):
+        raise TuneError(f"--workers {workers!r}: must be an integer >= 1")
     # Optuna's own log lines (a trial finished, a plot with no feasible trial) would
     # interleave with the progress bar; what they say is in trials.csv and summary.md
     optuna.logging.set_verbosity(optuna.logging.ERROR)
@@ -1365,6 +1514,26 @@ def run_tune(study: Study | Path | str, out: Path, trials: int | None = None,
             "best": None if best is None else best.number,
             "best_values": None if best is None else list(best.values),
             "wall_s": time.perf_counter() - t_start, "outputs": paths}
+
+
+def trials_line(s: dict[str, Any]) -> str:
+    """How many trials finished, for run_tune's summary ``s``: ``--trials`` is
+    the number of finished trials to reach, the earlier ones counted, so a
+    continued study says how many finished before and how many now.
+
+    >>> trials_line({"finished": 5, "requested": 5, "finished_before": 0, "ran": 5})
+    '5 of 5 trials finished'
+    >>> trials_line({"finished": 5, "requested": 5, "finished_before": 3, "ran": 2})
+    '5 of 5 trials finished (3 before, 2 now)'
+    >>> trials_line({"finished": 5, "requested": 2, "finished_before": 5, "ran": 0})
+    '5 trials finished, all before (2 requested in all: none ran)'
+    """
+    fin, req, before, ran = s["finished"], s["requested"], s["finished_before"], s["ran"]
+    if before >= req:
+        return f"{fin} trials finished, all before ({req} requested in all: none ran)"
+    if before:
+        return f"{fin} of {req} trials finished ({before} before, {ran} now)"
+    return f"{fin} of {req} trials finished"
 
 
 def _counts(labels: list[str]) -> dict[str, int]:
