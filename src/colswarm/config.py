@@ -227,7 +227,11 @@ class _Repr(reprlib.Repr):
 
     def repr_int(self, x: int, level: int) -> str:
         if x.bit_length() > 128:  # repr of more than 4300 digits raises
-            return f"{'-' if x < 0 else ''}<an integer of {int(x.bit_length() * 0.30103) + 1} digits>"
+            n = int((x.bit_length() - 1) * 0.30102999566398120)  # 10**n <= |x|, nearly
+            if x.bit_length() < 100_000:
+                n += abs(x) >= 10 ** (n + 1)
+                return f"{'-' if x < 0 else ''}<{n + 1} digits>"
+            return f"{'-' if x < 0 else ''}<about {n + 1} digits>"
         return super().repr_int(x, level)
 
     def repr_instance(self, x: Any, level: int) -> str:
@@ -1530,8 +1534,8 @@ def read_toml(path: Path, kind: str) -> dict[str, Any]:
         if st.st_size > MAX_TOML_BYTES:
             raise ScenarioError(f"{path}: {st.st_size} bytes, more than a {kind} may hold "
                                 f"({MAX_TOML_BYTES} bytes)")
-        with open(path, "rb") as fh:
-            raw = fh.read(MAX_TOML_BYTES + 1)
+        with open(path, "rb") as fh:  # read(n) allocates n bytes first: not more than the file
+            raw = fh.read(min(st.st_size, MAX_TOML_BYTES) + 1)
         if len(raw) > MAX_TOML_BYTES:
             raise ScenarioError(f"{path}: more than {MAX_TOML_BYTES} bytes")
     except FileNotFoundError:

@@ -432,8 +432,8 @@ def read_formation_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         if st.st_size > MAX_FILE_BYTES:
             raise FormationError(name, f"{path}: {st.st_size} bytes, more than a formation file "
                                  f"may hold ({MAX_FILE_BYTES} bytes)")
-        with open(path, "rb") as fh:
-            raw = fh.read(MAX_FILE_BYTES + 1)
+        with open(path, "rb") as fh:  # read(n) allocates n bytes first: not more than the file
+            raw = fh.read(min(st.st_size, MAX_FILE_BYTES) + 1)
         if len(raw) > MAX_FILE_BYTES:
             raise FormationError(name, f"{path}: more than {MAX_FILE_BYTES} bytes")
     except FileNotFoundError:

@@ -1060,6 +1060,8 @@ def open_study(study: Study, out: Path) -> Any:
                         f"({type(e).__name__}: {first}); choose another folder") from None
 
 
+#: seconds to wait for another program's lock on study.db before refusing it
+LOCK_WAIT_S = 2.0
 #: the first bytes of an SQLite database file
 SQLITE_MAGIC = b"SQLite format 3\x00"
 
@@ -1093,7 +1095,7 @@ def check_database(out: Path) -> None:
                         f"{head[:16]!r}); a study's storage is Optuna's SQLite file: choose "
                         "another folder")
     try:
-        con = sqlite3.connect(f"{db.resolve().as_uri()}?mode=ro", uri=True, timeout=2.0)
+        con = sqlite3.connect(f"{db.resolve().as_uri()}?mode=ro", uri=True, timeout=LOCK_WAIT_S)
         try:
             tables = {r[0] for r in con.execute(
                 "SELECT name FROM sqlite_master WHERE type = 'table'")}
@@ -1123,9 +1125,9 @@ def check_database(out: Path) -> None:
 
 
 def _open_study(study: Study, out: Path) -> Any:
+    check_database(out)
     import optuna
 
-    check_database(out)
     storage = optuna.storages.RDBStorage(_url(out))
     existing = {s.study_name: s for s in storage.get_all_studies()}
     others = sorted(set(existing) - {study.name})
@@ -1421,13 +1423,6 @@ def run_tune(study: Study | Path | str, out: Path, trials: int | None = None,
     >>> s["best"] == max(db.trials, key=lambda t: t.params["control.kg"]).number
     True
     """
-    import optuna
-    from distributed import wait
-    from tqdm import tqdm
-
-    from .parallel import dask_client
-    from .records import claim_batch, remove_stale
-
     if not isinstance(study, Study):
         study = load_study(Path(study))
     total = study.trials if trials is None else trials
@@ -1441,6 +1436,13 @@ def run_tune(study: Study | Path | str, out: Path, trials: int | None = None,
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
                                 or workers < 1):
         raise TuneError(f"--workers {workers!r}: must be an integer >= 1")
+    import optuna
+    from distributed import wait
+    from tqdm import tqdm
+
+    from .parallel import dask_client
+    from .records import claim_batch, remove_stale
+
     # Optuna's own log lines (a trial finished, a plot with no feasible trial) would
     # interleave with the progress bar; what they say is in trials.csv and summary.md
     optuna.logging.set_verbosity(optuna.logging.ERROR)
