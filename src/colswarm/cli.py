@@ -4,21 +4,86 @@
 Exit codes: 0 success; 1 the run diverged (its records are kept);
 2 bad input (scenario, override, output path), with a one-line message;
 130 interrupted by Ctrl-C, 143 by SIGTERM (its records are kept).
+
+Signals: ``entry()`` (the ``colswarm`` command, ``python -m colswarm``)
+installs its SIGINT and SIGTERM handlers before anything heavy is imported, so
+that a signal at any moment (imports, parsing, building the world, compiling
+the kernels, a batch's cluster) ends the command with one line on stderr
+saying it was interrupted and what was kept, exit 130 (SIGINT) or 143
+(SIGTERM), no traceback; ``main()`` installs them for its own call and
+restores the caller's after it.  Only the standard library's light modules
+are imported at the top of this module.
 """
 
 from __future__ import annotations
 
-import argparse
-import math
+import signal
 import sys
+
+
+class Interrupted(KeyboardInterrupt):
+    """A stop signal (SIGINT or SIGTERM) turned into an exception in the main
+    thread: a KeyboardInterrupt (every handler of those applies) that says
+    which signal came (``signame``), for the exit code."""
+
+    def __init__(self, signame: str = "SIGINT") -> None:
+        super().__init__(signame)
+        self.signame = signame
+
+
+class _Stop:
+    """The handler of the whole command: the first SIGINT or SIGTERM raises
+    Interrupted where the main thread is; later ones are only recorded (the
+    first one's clean-up is under way: closing a cluster, writing what was
+    kept), so that no second exception cuts that clean-up half-way."""
+
+    def __init__(self, raising: bool = True) -> None:
+        self.received: list[str] = []
+        self.raising = raising  # False: record only (module level, before entry())
+
+    def __call__(self, signum: int, frame: object) -> None:
+        name = _signame(signum)
+        self.received.append(name)
+        if len(self.received) == 1 and self.raising:
+            raise Interrupted(name)
+
+    def install(self) -> dict[int, object]:
+        """Set this as the SIGINT and SIGTERM handler (main thread only); the
+        handlers of before, to restore (empty outside the main thread)."""
+        import threading
+
+        if threading.current_thread() is not threading.main_thread():
+            return {}
+        return {s: signal.signal(s, self) for s in (signal.SIGINT, signal.SIGTERM)}
+
+
+def _signame(signum: int) -> str:
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
+
+
+def _restore(handlers: dict[int, object]) -> None:
+    for s, h in handlers.items():
+        signal.signal(s, h)  # type: ignore[arg-type]
+
+
+#: python -m colswarm.cli: the signals that came during this module's imports
+#: (recorded, handled by entry()); None when imported as a module
+_EARLY: _Stop | None = None
+if __name__ == "__main__":  # before the imports below
+    _EARLY = _Stop(raising=False)
+    _EARLY.install()
+
+import argparse  # (after the early handlers above)
+import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn, Self
 
-from .config import Scenario, ScenarioError, load_scenario, parse_override, schema_markdown
-from .patterns import PATTERNS
-
 if TYPE_CHECKING:
+    from .config import Scenario
     from .records import FolderLock
 
 EXIT_DIVERGED, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED = 1, 2, 130, 143
@@ -35,21 +100,16 @@ class _Signals:
         self.received: str | None = None
 
     def __enter__(self) -> Self:
-        import signal
-
         def on_signal(signum: int, frame: object) -> None:
             if self.received is not None:
-                raise KeyboardInterrupt  # a second signal: stop at once
-            self.received = signal.Signals(signum).name  # the loop stops at the next step
+                raise Interrupted(self.received)  # a second signal: stop at once
+            self.received = _signame(signum)  # the loop stops at the next step
 
         self._old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         return self
 
     def __exit__(self, *exc: object) -> None:
-        import signal
-
-        for s, h in self._old.items():
-            signal.signal(s, h)
+        _restore(self._old)  # type: ignore[arg-type]
 
     @property
     def exit_code(self) -> int:
@@ -73,11 +133,15 @@ def version_text() -> str:
 
 
 def _pattern_help() -> str:
+    from .patterns import PATTERNS
+
     return "; ".join(f"{k}: {p.name} (weights ({p.weight}), {p.potential})"
                      for k, p in PATTERNS.items())
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .patterns import PATTERNS
+
     parser = _Parser(
         prog="colswarm",
         description=(
@@ -330,6 +394,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _view_parser(sub: Any) -> None:
+    from .patterns import PATTERNS
     from .viewer import CONTROLS
 
     view = sub.add_parser(
@@ -355,6 +420,7 @@ def _view_parser(sub: Any) -> None:
 
 
 def cmd_view(args: argparse.Namespace) -> int:
+    from .config import load_scenario, parse_override
     from .render import RenderError, parse_size
 
     try:
@@ -596,6 +662,7 @@ def _check_resume_inputs(sc: Scenario, meta: dict, where: Path) -> None:
 def _resolve_run_args(args: argparse.Namespace) -> tuple[Scenario, dict | None]:
     """The scenario a `colswarm run` runs (with its overrides), and the checkpoint
     state it resumes from, if any; every flag checked before anything is written."""
+    from .config import Scenario, ScenarioError, load_scenario, parse_override
     from .records import RunFolderError, check_resume_state, load_checkpoint
 
     if args.no_checkpoint and args.checkpoint_every is not None:
@@ -650,6 +717,16 @@ def _resolve_run_args(args: argparse.Namespace) -> tuple[Scenario, dict | None]:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    try:
+        return _cmd_run(args)
+    except KeyboardInterrupt as e:
+        out = getattr(args, "run_folder", None)
+        raise _kept(e, "before the run started: nothing was written" if out is None else
+                    f"the records are in {out}/ (its manifest says how far it got)") from None
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from .config import ScenarioError
     from .records import FolderLock, OutputError, prepare_out_dir, remove_stale
     from .simulate import Simulation
 
@@ -687,10 +764,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     except OutputError as e:
         _remove_empty(created)
         raise UsageError(str(e)) from None
-    except UsageError:
+    except (UsageError, KeyboardInterrupt):
         _remove_empty(created)
         raise
     try:
+        args.run_folder = out  # from here on the folder says what became of the run
         return _run_locked(args, sc, sim, out, options, resume_state)
     finally:
         lock.release()
@@ -749,11 +827,14 @@ def _run_locked(args: argparse.Namespace, sc: Scenario, sim: object, out: Path, 
                 result.message = f"{result.message} ({signals.received})"
             write_run(result, out)
             video = recorder.close() if recorder is not None else None
-    except KeyboardInterrupt:  # a second Ctrl-C: stop at once, the folder says so
+    except KeyboardInterrupt as e:  # a second signal (or one before the loop): at once
         if recorder is not None:
             recorder.abort()
-        mark_failed(out, "interrupted at once (a second signal)", status="interrupted")
-        raise
+        name = getattr(e, "signame", "SIGINT")
+        mark_failed(out, f"interrupted at once ({name})", status="interrupted")
+        kept = ("its last checkpoint is kept: `colswarm run --resume` continues from it"
+                if (out / "checkpoint.npz").is_file() else "its manifest says interrupted")
+        raise _kept(e, f"stopped at once, {out}/ was not finished ({kept})") from None
     except OSError as e:
         if recorder is not None:
             recorder.abort()
@@ -797,7 +878,7 @@ def _run_locked(args: argparse.Namespace, sc: Scenario, sim: object, out: Path, 
 
 def cmd_bench(args: argparse.Namespace) -> int:
     from .bench import run_bench
-    from .config import MAX_ROBOTS
+    from .config import MAX_ROBOTS, ScenarioError, load_scenario
 
     try:
         sizes = [int(s) for s in args.sizes.split(",") if s.strip()]
@@ -921,16 +1002,58 @@ def _check_batch_memory(scenarios: list[Scenario], workers: int, field: str) -> 
                          "run.record_every or fewer --workers)")
 
 
+def _ended_runs(out: Path, folders: tuple[str, ...] = ("cases", "twins")) -> int:
+    """How many run folders OUT/<folder>/*/ hold an ended run (complete or
+    diverged: what a rerun reuses), for the line of an interrupted batch."""
+    import json
+
+    n = 0
+    for sub in folders:
+        for man in Path(out, sub).glob("*/manifest.json"):
+            try:
+                status = json.loads(man.read_text()).get("status")
+            except (OSError, ValueError, AttributeError):
+                continue
+            n += status in ("complete", "diverged")
+    return n
+
+
+def _batch_kept(out: Path, what: str) -> str:
+    """The kept-text of an interrupted sweep or compare (``what``: its runs)."""
+    n = _ended_runs(out)
+    if not n:
+        return f"no {what} had finished"
+    return (f"{n} finished {what} are kept in {out}/ (cases/, twins/): the same command "
+            "reuses them and runs the rest")
+
+
+def _workers(args: argparse.Namespace) -> int | None:
+    """--workers checked: >= 1, and at most the cores this process may use (more
+    would only share them: capped, with a warning line); None if not given."""
+    if args.workers is None:
+        return None
+    if args.workers < 1:
+        raise UsageError(f"--workers {args.workers}: must be >= 1 (default: the number of "
+                         "CPU cores)")
+    from .parallel import cores
+
+    n = cores()
+    if args.workers > n:
+        print(f"colswarm: warning: --workers {args.workers} is more than the {n} CPU "
+              f"core{'s' if n > 1 else ''} here: using {n}", file=sys.stderr)
+        return n
+    return int(args.workers)
+
+
 def cmd_table2(args: argparse.Namespace) -> int:
     import os
 
+    from .config import load_scenario
     from .table2 import run_table2
 
-    if args.workers is not None and args.workers < 1:
-        raise UsageError(f"--workers {args.workers}: must be >= 1 (default: the number of cores)")
     if args.every < 1 or (args.steps is not None and args.steps < 1):
         raise UsageError("--every and --steps must be >= 1")
-    workers = args.workers or os.cpu_count() or 1
+    workers = _workers(args) or os.cpu_count() or 1
     if not args.scenario.is_file():
         raise UsageError(f"--scenario {args.scenario}: no such scenario file")
     sc = load_scenario(args.scenario)  # bad input fails here, with the field's name
@@ -954,6 +1077,8 @@ def cmd_table2(args: argparse.Namespace) -> int:
                                 note=params_note(args.params, ppath, params), scope=args.scope)
     except ValueError as e:
         raise UsageError(str(e)) from None
+    except KeyboardInterrupt as e:  # run_table2 says what it kept
+        raise _kept(e, f"nothing was written in {args.out}/") from None
     finally:
         lock.release()
     print(md, end="")
@@ -972,11 +1097,10 @@ def _params_tag(args: argparse.Namespace) -> str:
 def cmd_reproduce(args: argparse.Namespace) -> int:
     import os
 
+    from .config import load_scenario
     from .reproduce import SCENARIOS, reproduce
 
-    if args.workers is not None and args.workers < 1:
-        raise UsageError(f"--workers {args.workers}: must be >= 1 (default: the number of cores)")
-    workers = args.workers or os.cpu_count() or 1
+    workers = _workers(args) or os.cpu_count() or 1
     for name in SCENARIOS:
         path = args.scenarios / f"{name}.toml"
         if not path.is_file():
@@ -1000,6 +1124,12 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
                                params=args.params)
     except OSError as e:
         raise UsageError(f"--out {args.out}: cannot be written ({e.strerror or e})") from None
+    except KeyboardInterrupt as e:
+        n = _ended_runs(args.out, ("runs",))
+        t2 = getattr(e, "kept", None)  # Table 2's, if it was running
+        e.kept = None  # type: ignore[attr-defined]
+        raise _kept(e, f"no REPORT.md; {n} finished runs are kept in {args.out}/runs/"
+                    + (f"; Table 2: {t2}" if t2 else ": the same command reuses them")) from None
     finally:
         lock.release()
     summary = text.split("## Summary", 1)[1].split("##", 1)[0].strip()
@@ -1016,8 +1146,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from .records import OutputError
     from .sweep import load_sweep, run_sweep
 
-    if args.workers is not None and args.workers < 1:
-        raise UsageError(f"--workers: must be >= 1, not {args.workers}")
+    workers = _workers(args)
     # the whole sweep file (every case) is validated before anything is created, and
     # run_sweep reaches the scheduler before it makes --out: a bad input leaves nothing
     sweep = load_sweep(args.sweep_file)
@@ -1030,12 +1159,17 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from .config import Scenario as _Scenario
 
     _check_batch_memory([_Scenario.from_dict(c.scenario) for c in sweep.cases[:1000]],
-                        args.workers or os.cpu_count() or 1, "run.steps")
+                        workers or os.cpu_count() or 1, "run.steps")
     try:
-        s = run_sweep(sweep, args.out, args.workers, args.scheduler, progress=not args.quiet,
+        s = run_sweep(sweep, args.out, workers, args.scheduler, progress=not args.quiet,
                       twins=not args.no_twins, rank=args.rank)
     except (SchedulerError, OutputError) as e:
         raise UsageError(str(e)) from None
+    except KeyboardInterrupt as e:
+        kept = _batch_kept(args.out, "runs")
+        if _ended_runs(args.out) and (args.out / "results.csv").is_file():
+            kept += f" ({args.out}/results.csv lists the finished cases)"
+        raise _kept(e, kept) from None
     over = ""
     if "overhead_fraction" in s:
         over = (f"; Dask: {s['compute_s']:.1f} s computing in {s['elapsed_s']:.1f} s wall, "
@@ -1055,11 +1189,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
     import os
 
     from .compare import CompareError, parse_patterns, parse_seeds, plan, run_compare
+    from .config import Scenario, parse_override
     from .parallel import SchedulerError
     from .records import OutputError
 
-    if args.workers is not None and args.workers < 1:
-        raise UsageError(f"--workers: must be >= 1, not {args.workers}")
+    workers = _workers(args)
     if args.steps is not None and args.steps < 1:
         raise UsageError(f"--steps {args.steps}: must be >= 1")
     # every option and scene is checked before anything is created
@@ -1073,13 +1207,15 @@ def cmd_compare(args: argparse.Namespace) -> int:
     except CompareError as e:
         raise UsageError(str(e)) from None
     _check_batch_memory([Scenario.from_dict(c.scenario) for c in cmp.cases[:1000]],
-                        args.workers or os.cpu_count() or 1, "run.steps")
+                        workers or os.cpu_count() or 1, "run.steps")
     created = _new_folders(args.out)
     try:
-        s = run_compare(cmp, args.out, args.workers, args.scheduler, progress=not args.quiet)
+        s = run_compare(cmp, args.out, workers, args.scheduler, progress=not args.quiet)
     except (SchedulerError, OutputError) as e:
         _remove_empty(created)
         raise UsageError(str(e)) from None
+    except KeyboardInterrupt as e:
+        raise _kept(e, _batch_kept(args.out, "runs")) from None
     print(f"Compare: {s['cases']} runs, ran {s['ran']}, reused {s['reused']} (same inputs), "
           f"{len(s['failed'])} failed or diverged; {s['twins']} no-obstacle twins "
           f"({s['twins_ran']} ran). Wrote {args.out}/compare.csv, {args.out}/cases.csv, "
@@ -1094,12 +1230,12 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def cmd_tune(args: argparse.Namespace) -> int:
     import os
 
+    from .config import Scenario
     from .parallel import SchedulerError
     from .records import OutputError
     from .tune import TuneError, load_study, run_tune
 
-    if args.workers is not None and args.workers < 1:
-        raise UsageError(f"--workers: must be >= 1, not {args.workers}")
+    workers = _workers(args)
     if args.trials is not None and args.trials < 1:
         raise UsageError(f"--trials: must be >= 1, not {args.trials}")
     # the whole study file (every run, every range) is validated before anything is
@@ -1112,14 +1248,16 @@ def cmd_tune(args: argparse.Namespace) -> int:
         if args.trials > size:
             raise UsageError(f"--trials {args.trials}: above the grid's {size} points")
     _check_batch_memory([Scenario.from_dict(r.scenario) for r in study.runs],
-                        args.workers or os.cpu_count() or 1, "run.steps")
+                        workers or os.cpu_count() or 1, "run.steps")
     created = _new_folders(args.out)
     try:
-        s = run_tune(study, args.out, args.trials, args.workers, args.scheduler,
+        s = run_tune(study, args.out, args.trials, workers, args.scheduler,
                      progress=not args.quiet)
     except (SchedulerError, OutputError, TuneError) as e:
         _remove_empty(created)
         raise UsageError(str(e)) from None
+    except KeyboardInterrupt as e:
+        raise _kept(e, _tune_kept(args.out)) from None
     states = ", ".join(f"{n} {k}" for k, n in sorted(s["states"].items()))
     again = (f"; {len(s['interrupted_reasked'])} trial(s) left running by a killed process "
              "were marked failed and asked again" if s["interrupted_reasked"] else "")
@@ -1132,13 +1270,58 @@ def cmd_tune(args: argparse.Namespace) -> int:
     return 0 if s["best"] is not None else 1
 
 
+def exit_code(e: BaseException) -> int:
+    """The exit code of an interruption: 143 for SIGTERM, else 130."""
+    return EXIT_TERMINATED if getattr(e, "signame", None) == "SIGTERM" else EXIT_INTERRUPTED
+
+
+def _kept(e: KeyboardInterrupt, text: str) -> KeyboardInterrupt:
+    """``e`` with what the interrupted command kept (printed on its one line)."""
+    if getattr(e, "kept", None) is None:
+        e.kept = text  # type: ignore[attr-defined]
+    return e
+
+
+def _tune_kept(out: Path) -> str:
+    """The kept-text of an interrupted study: its finished trials (study.db)."""
+    import csv
+
+    try:
+        with open(out / "trials.csv", newline="") as fh:
+            n = sum(r.get("state") not in ("RUNNING", "WAITING") for r in csv.DictReader(fh))
+    except (OSError, UnicodeDecodeError, csv.Error):
+        return "no trial had finished"
+    return (f"the study's {n} finished trials are kept in {out}/study.db (trials.csv): the "
+            "same command continues it (trials left running are asked again)")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """The command line: parse ``argv`` (default sys.argv[1:]), run the command,
+    return its exit code.  SIGINT and SIGTERM are handled for the call (the
+    caller's handlers are restored after it): the first ends the command with
+    one line saying what was kept, exit 130 or 143."""
+    stop = _Stop()
+    old = stop.install()
+    try:
+        return _main(argv)
+    except KeyboardInterrupt as e:
+        name = getattr(e, "signame", None) or (stop.received[0] if stop.received else "SIGINT")
+        kept = getattr(e, "kept", None)
+        print(f"colswarm: interrupted ({name})" + (f"; {kept}" if kept else ""), file=sys.stderr)
+        return EXIT_TERMINATED if name == "SIGTERM" else EXIT_INTERRUPTED
+    finally:
+        _restore(old)
+
+
+def _main(argv: Sequence[str] | None) -> int:
     for stream in (sys.stdout, sys.stderr):
         # a terminal that cannot print a character (a non-UTF-8 locale) gets an
         # escape instead of a UnicodeEncodeError after the run
         reconfigure = getattr(stream, "reconfigure", None)
         if reconfigure is not None:
             reconfigure(errors="backslashreplace")
+    from .config import ScenarioError
+
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:
@@ -1166,18 +1349,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "view":
             return cmd_view(args)
         if args.command == "schema":
+            from .config import schema_markdown
+
             print(schema_markdown())
             return 0
         if args.command == "patterns":
+            from .patterns import PATTERNS
+
             for k, p in PATTERNS.items():
                 print(f"({k}) {p.name:15s} weights ({p.weight:>2s})  obstacle potential {p.potential}")
             return 0
     except (ScenarioError, UsageError) as e:
         print(f"colswarm: error: {e}", file=sys.stderr)
         return EXIT_USAGE
-    except KeyboardInterrupt:
-        print("colswarm: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
     except OSError as e:  # e.g. the disk filled up while writing: no file is half-written
         where = f" {e.filename}" if getattr(e, "filename", None) else ""
         print(f"colswarm: error: cannot write{where}: {e.strerror or e}", file=sys.stderr)
@@ -1185,17 +1369,70 @@ def main(argv: Sequence[str] | None = None) -> int:
     raise AssertionError(args.command)
 
 
+def _end_compilation() -> None:
+    """Stop the kernels' background compilation (its thread and helper process,
+    colswarm.kernels.background), as its atexit hook would: entry() leaves by
+    os._exit, which runs no atexit hook, and an interrupted run may leave it
+    compiling.  The thread ends after the kernel it is compiling."""
+    bg = sys.modules.get("colswarm.kernels.background")
+    finish = getattr(bg, "_finish", None)
+    if callable(finish):
+        finish()
+
+
+def _run_finalizers() -> None:
+    """multiprocessing's exit work, which os._exit skips: the finalizers of its
+    objects that are still alive (the queues and locks of a Dask cluster that an
+    interruption closed), whose semaphores its resource tracker would otherwise
+    report as "leaked" on stderr once this process is gone."""
+    util = sys.modules.get("multiprocessing.util")
+    if util is None:
+        return
+    import gc
+
+    gc.collect()
+    run = getattr(util, "_run_finalizers", None)
+    if callable(run):
+        run()
+
+
 def entry() -> None:
     """The ``colswarm`` command: main(), then exit without tearing down the
     interpreter.  Every file is written and closed by then; what is skipped is
     freeing the pymunk space body by body, which takes over a minute for a
-    million robots."""
+    million robots.  SIGINT and SIGTERM are handled from the first line on
+    (before the heavy imports); the compile helper is stopped before the exit."""
+    stop = _Stop()
+    stop.install()
     import os
 
-    code = main()
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(code)
+    code = EXIT_INTERRUPTED
+    try:
+        try:
+            if _EARLY is not None and _EARLY.received:  # during python -m's imports
+                raise Interrupted(_EARLY.received[0])
+            code = main()
+        except KeyboardInterrupt as e:  # between entry()'s first line and main()'s
+            print(f"colswarm: interrupted ({getattr(e, 'signame', 'SIGINT')})", file=sys.stderr)
+            code = exit_code(e)
+        except SystemExit as e:  # --help, --version, a usage error: argparse's own exit
+            code = e.code if isinstance(e.code, int) else (0 if e.code is None else EXIT_USAGE)
+            if e.code is not None and not isinstance(e.code, int):
+                print(e.code, file=sys.stderr)
+        except BaseException:  # noqa: BLE001 - a bug: its traceback, as Python prints it
+            import traceback
+
+            traceback.print_exc()
+            code = 1
+        stop.received.append("(exiting)")  # from here on a signal is only recorded
+        _end_compilation()
+        _run_finalizers()
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except KeyboardInterrupt as e:  # a signal in the short window before the line above
+        code = exit_code(e) if code == 0 else code
+    finally:
+        os._exit(code)
 
 
 if __name__ == "__main__":

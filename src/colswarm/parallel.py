@@ -14,16 +14,28 @@ Table 2 cases side by side), so the local workers are started with the
 BLAS thread variables set to 1, and without the helper process that compiles
 kernels beside a lone run on a cold numba cache (colswarm.kernels.background:
 the workers already use every core).
+
+Signals: the local workers ignore SIGINT (a Ctrl-C in the terminal reaches
+the whole process group; the client process stops them), and a LocalCluster
+is started and closed with SIGINT and SIGTERM held (:func:`held_signals`):
+a signal that comes meanwhile is handed on once the cluster is up or down, so
+that no half-started cluster or worker process is left behind.  A batch
+stopped by a signal (a KeyboardInterrupt through :func:`dask_client`) closes
+its client and cluster without distributed's log lines about the connections
+the closing cuts.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import os
+import signal
+import threading
 import time
 import warnings
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Generator, Iterator, Sequence
+from contextlib import closing, contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +49,91 @@ WORKER_ENV = {**dict.fromkeys(BLAS_VARS, "1"), "COLSWARM_COMPILE_PROCESS": "0"}
 #: seconds to wait for an existing scheduler to answer: long enough for a busy
 #: cluster's scheduler, short enough that a mistyped host fails while one waits
 CONNECT_TIMEOUT_S = 10.0
+
+
+#: the signals a batch stops on (held while a cluster starts or closes)
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def cores() -> int:
+    """The CPU cores this process may run on (its affinity), at least 1."""
+    try:
+        return max(len(os.sched_getaffinity(0)), 1)
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+@contextmanager
+def held_signals() -> Iterator[list[int]]:
+    """SIGINT and SIGTERM held in the block: one that comes meanwhile is recorded
+    (in the list yielded) and raised again once the block ends, with the
+    handlers of before restored, so that it does what it would have done (a
+    KeyboardInterrupt, the caller's own handler, SIGTERM's default).  Used
+    around what must not be cut half-way: starting a LocalCluster (its worker
+    processes would be left running) and closing it.  Outside the main thread
+    (where handlers cannot be set) the block runs as it is."""
+    got: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield got
+        return
+
+    def hold(signum: int, frame: object) -> None:
+        got.append(signum)
+
+    old = {s: signal.signal(s, hold) for s in STOP_SIGNALS}
+    try:
+        yield got
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        if got:
+            signal.raise_signal(got[0])
+
+
+def dask_setup(worker: object) -> None:
+    """Run in each local worker process as it starts (a Dask preload: the
+    workers are started with ``preload=["colswarm.parallel"]``): ignore SIGINT,
+    and exit cleanly at once on SIGTERM (:func:`_worker_exit`).
+    A Ctrl-C in a terminal reaches every process of the group; the workers'
+    KeyboardInterrupts would print tracebacks and lose their connections
+    while the client process, which handles the signal, closes them."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, _worker_exit)
+
+
+def _worker_exit(signum: int, frame: object) -> None:
+    """SIGTERM in a local worker (its nanny ends it so when it does not stop in
+    time, e.g. while a case computes under a closing cluster): exit at once,
+    after multiprocessing's finalizers, so that the semaphores it made (tqdm's
+    lock) are unregistered and the resource tracker reports none as leaked."""
+    try:
+        from multiprocessing import util
+
+        util._run_finalizers(0)  # type: ignore[attr-defined]
+    finally:
+        os._exit(128 + signum)
+
+
+@contextmanager
+def _quiet_logs(quiet: bool) -> Iterator[None]:
+    """distributed's and tornado's log lines off (``quiet``) for the block: the
+    connections a closing cuts under running tasks (CommClosedError, a worker
+    "died") are what an interrupted batch expects."""
+    if not quiet:
+        yield
+        return
+    loggers = [logging.getLogger(n) for n in ("distributed", "tornado", "asyncio")]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.CRITICAL + 1)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            yield
+    finally:
+        for lg, level in zip(loggers, levels):
+            lg.setLevel(level)
 
 
 class SchedulerError(Exception):
@@ -107,20 +204,42 @@ def connect(scheduler: str, timeout: float | None = None) -> Any:
 @contextmanager
 def dask_client(workers: int | None = None, scheduler: str | None = None) -> Iterator[Any]:
     """A distributed.Client: to ``scheduler`` (an address, or a scheduler JSON file)
-    if given, else to a LocalCluster of ``workers`` single-threaded processes."""
-    from distributed import Client, LocalCluster
+    if given, else to a LocalCluster of ``workers`` single-threaded processes.
 
+    The cluster starts and closes with SIGINT and SIGTERM held
+    (:func:`held_signals`); a block ended by a KeyboardInterrupt (a signal)
+    closes the client, then the cluster, with distributed's logging silenced."""
     if scheduler:
-        client = connect(scheduler)
+        client = None
         try:
+            with held_signals():  # a signal meanwhile: raised here, once it is made
+                client = connect(scheduler)
             yield client
-        finally:
-            client.close()
+        except BaseException as e:
+            if client is not None:
+                _close(client, None, quiet=isinstance(e, KeyboardInterrupt))
+            raise
+        _close(client, None, quiet=False)
         return
     if workers is not None and workers < 1:
         # LocalCluster would take 0 for "as many as cores": refuse instead of guessing
         raise ValueError(f"workers: must be >= 1, not {workers}")
+    cluster = client = None
+    try:
+        with held_signals():  # a signal meanwhile: raised once both are made, then closed
+            cluster, client = _local_cluster(workers)
+        yield client
+    except BaseException as e:
+        if cluster is not None:
+            _close(client, cluster, quiet=isinstance(e, KeyboardInterrupt))
+        raise
+    _close(client, cluster, quiet=False)
+
+
+def _local_cluster(workers: int | None) -> tuple[Any, Any]:
+    """A LocalCluster of ``workers`` processes (one per core if None) and its Client."""
     import dask
+    from distributed import Client, LocalCluster
 
     saved = {v: os.environ.get(v) for v in WORKER_ENV}
     os.environ.update(WORKER_ENV)  # inherited by the worker processes
@@ -136,6 +255,7 @@ def dask_client(workers: int | None = None, scheduler: str | None = None) -> Ite
             cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1,
                                    threads_per_worker=1, processes=True,
                                    dashboard_address=None, silence_logs=40,
+                                   preload=[__name__],  # dask_setup: no SIGINT
                                    env=dict(WORKER_ENV))  # also for a restarted worker
     finally:
         for v, old in saved.items():
@@ -143,12 +263,25 @@ def dask_client(workers: int | None = None, scheduler: str | None = None) -> Ite
                 os.environ.pop(v, None)
             else:
                 os.environ[v] = old
-    client = Client(cluster)
     try:
-        yield client
-    finally:
-        client.close()
+        client = Client(cluster)
+    except BaseException:
         cluster.close()
+        raise
+    return cluster, client
+
+
+def _close(client: Any, cluster: Any, quiet: bool) -> None:
+    """Close ``client``, then ``cluster`` (None: an existing scheduler's, not
+    ours), with the stop signals held; ``quiet``: after an interruption, with
+    distributed's logging off (running tasks are cut)."""
+    with held_signals(), _quiet_logs(quiet):
+        try:
+            if client is not None:
+                client.close()
+        finally:
+            if cluster is not None:
+                cluster.close()
 
 
 def _timed(fn: Callable[..., Any], *args: Any) -> tuple[Any, float]:
@@ -193,15 +326,31 @@ class Batch:
                 "overhead_s": idle, "overhead_fraction": idle / capacity if capacity else 0.0}
 
 
+def run_each(fn: Callable[..., Any], args: Sequence[tuple[Any, ...]], workers: int,
+             progress: bool = True, desc: str = "cases",
+             scheduler: str | None = None) -> Generator[tuple[int, Any], None, None]:
+    """``(i, fn(*args[i]))`` for each case as it finishes, on Dask; in this process,
+    in order, if workers <= 1 and no scheduler is given.  The cluster lives as
+    long as the iterator: close it (``contextlib.closing``) when stopping early,
+    e.g. on a KeyboardInterrupt, so that its workers are stopped at once."""
+    if workers <= 1 and not scheduler:
+        with tqdm(total=len(args), disable=not progress, unit="case", desc=desc) as bar:
+            for i, a in enumerate(args):
+                out = fn(*a)
+                bar.update(1)
+                yield i, out
+        return
+    with dask_client(workers, scheduler) as client:
+        yield from Batch(client).run(fn, args, progress, desc)
+
+
 def run_parallel(fn: Callable[..., Any], args: Sequence[tuple[Any, ...]], workers: int,
                  progress: bool = True, desc: str = "cases",
                  scheduler: str | None = None) -> list[Any]:
     """``[fn(*a) for a in args]`` on Dask (in order); in this process if workers <= 1
     and no scheduler is given."""
-    if workers <= 1 and not scheduler:
-        return [fn(*a) for a in tqdm(args, disable=not progress, unit="case", desc=desc)]
     results: list[Any] = [None] * len(args)
-    with dask_client(workers, scheduler) as client:
-        for i, out in Batch(client).run(fn, args, progress, desc):
+    with closing(run_each(fn, args, workers, progress, desc, scheduler)) as each:
+        for i, out in each:
             results[i] = out
     return results

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from .config import Scenario, load_scenario
-from .parallel import run_parallel
+from .parallel import run_each
 from .patterns import PATTERNS
 
 COLUMNS: tuple[tuple[str, str, float], ...] = (
@@ -131,7 +131,10 @@ def run_table2(scenario: Path | Scenario, out: Path, workers: int, steps: int | 
     Each cell is the largest spectral radius of A[k] over a run, analysed at
     every ``every``-th step.  With ``reuse`` the cells of ``OUT/table2.csv``
     whose content key is unchanged are taken from there; writes
-    ``OUT/table2.csv`` and ``OUT/table2.md``.
+    ``OUT/table2.csv`` and ``OUT/table2.md``.  Stopped by a KeyboardInterrupt
+    (a signal), it stops its workers and writes the cells finished so far to
+    ``OUT/table2.csv`` (reused by the next call), no table2.md, and raises
+    it again with ``kept`` saying so.
 
     Parameters
     ----------
@@ -200,25 +203,56 @@ def run_table2(scenario: Path | Scenario, out: Path, workers: int, steps: int | 
     by = {(c.pattern, c.column): old[keys[c]] for c in todo if keys[c] in old}
     missing = [c for c in todo if (c.pattern, c.column) not in by]
     data = sc.to_dict()
-    results = run_parallel(run_case, [(data, c, steps, every, scope) for c in missing], workers,
-                           progress, desc="table2", scheduler=scheduler)
-    by.update({(r["pattern"], r["column"]): r for r in results})
+    ran = 0
+    each = run_each(run_case, [(data, c, steps, every, scope) for c in missing], workers,
+                    progress, desc="table2", scheduler=scheduler)
+    try:
+        for _, r in each:
+            by[(r["pattern"], r["column"])] = r
+            ran += 1
+    except KeyboardInterrupt as e:
+        # a signal: the workers stopped first, then the cells finished so far kept
+        # in table2.csv (by content key: a rerun reuses them); no table2.md
+        each.close()
+        if ran:  # the cells of other inputs than an earlier table2.md's
+            _write_csv(out, todo, by, keys)
+            (out / "table2.md").unlink(missing_ok=True)
+        kept = len(by)
+        e.kept = (f"kept the {kept} finished cells of {len(todo)} in {out}/table2.csv "  # type: ignore[attr-defined]
+                  f"({ran} ran, {kept - ran} reused): the same command reuses them"
+                  if kept else f"no cell had finished: nothing was written in {out}/")
+        raise
+    finally:
+        each.close()
+    _write_csv(out, todo, by, keys)
     from .records import atomic_write
 
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(CSV_COLUMNS)
-    for c in todo:
-        r = by[(c.pattern, c.column)]
-        paper = PAPER[c.pattern][[col for col, _, _ in COLUMNS].index(c.column)]
-        w.writerow([c.pattern, c.column, repr(r["value"]), r["at_step"], r["analysed_steps"],
-                    r["solved_steps"], paper, r["status"], round(r["wall_s"], 2), keys[c]])
-    atomic_write(out / "table2.csv", lambda fh: fh.write(buf.getvalue()), "w")
     md = markdown(by, steps if steps is not None else sc.run.steps, every, scope)
     if note:
         md += f"\n{note}\n"
     atomic_write(out / "table2.md", lambda fh: fh.write(md), "w")
     return md, {"ran": len(missing), "reused": len(todo) - len(missing)}
+
+
+def _write_csv(out: Path, todo: list[Case], by: dict[tuple[str, str], dict[str, Any]],
+               keys: dict[Case, str]) -> None:
+    """OUT/table2.csv (atomically): a row per cell of ``todo`` that ``by`` holds,
+    in the table's order (all of them, or those finished before a signal)."""
+    from .records import atomic_write
+
+    if not any((c.pattern, c.column) in by for c in todo):
+        return  # nothing to keep: an earlier table2.csv stays as it was
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(CSV_COLUMNS)
+    for c in todo:
+        r = by.get((c.pattern, c.column))
+        if r is None:
+            continue
+        paper = PAPER[c.pattern][[col for col, _, _ in COLUMNS].index(c.column)]
+        w.writerow([c.pattern, c.column, repr(r["value"]), r["at_step"], r["analysed_steps"],
+                    r["solved_steps"], paper, r["status"], round(r["wall_s"], 2), keys[c]])
+    atomic_write(out / "table2.csv", lambda fh: fh.write(buf.getvalue()), "w")
 
 
 def markdown(by: dict[tuple[str, str], dict[str, Any]], steps: int, every: int,
