@@ -31,6 +31,7 @@ import io
 import itertools
 import json
 import math
+import operator
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -39,7 +40,16 @@ from typing import Any
 
 from .config import Scenario, ScenarioError, load_scenario
 from .patterns import PATTERNS
-from .sweep import SweepCase, _with_twins, run_cases, seed_fields, spread
+from .sweep import (
+    MAX_CASES,
+    MAX_INT,
+    SEED_FIELDS,
+    SweepCase,
+    _with_twins,
+    run_cases,
+    seed_fields,
+    spread,
+)
 
 #: (column, better: "lower" or "higher", what it measures); the values of one run
 #: come from colswarm.reproduce.trajectory_measures (see case_metrics)
@@ -140,10 +150,21 @@ def plan(paths: Sequence[str | Path], patterns: Sequence[str], seeds: Sequence[i
          overrides: dict[str, Any] | None = None) -> Compare:
     """The cases of a compare, every scene read and validated (ScenarioError naming
     the file and field) before anything is created."""
+    if isinstance(paths, (str, Path)) or not isinstance(paths, Sequence) or not all(
+            isinstance(p, (str, Path)) for p in paths):
+        raise CompareError("SCENARIO: give a list of scenario files (paths)")
     if not paths:
         raise CompareError("SCENARIO: give at least one scenario file")
-    if not patterns:
-        raise CompareError("--patterns: give at least one pattern")
+    patterns = _check_patterns(patterns)
+    seeds = _check_seeds(seeds)
+    overrides = _check_overrides(overrides, seeds)
+    # count the cases before reading any scene: every scene x pattern (x seed)
+    total = len(paths) * len(patterns) * (len(seeds) if seeds is not None else 1)
+    if total > MAX_CASES:
+        raise CompareError(f"SCENARIO: {len(paths)} scene(s) x {len(patterns)} pattern(s) x "
+                           f"{len(seeds) if seeds is not None else 1} seed(s) make {total} "
+                           f"cases, above the limit of {MAX_CASES} (colswarm.sweep.MAX_CASES); "
+                           "split the comparison")
     scenes, cases = [], []
     labels: set[str] = set()
     seen: dict[Path, str] = {}
@@ -178,6 +199,85 @@ def plan(paths: Sequence[str | Path], patterns: Sequence[str], seeds: Sequence[i
     cases, twins = _with_twins(cases, twin_id=lambda c, kept: c.id)
     return Compare(tuple(scenes), tuple(patterns), tuple(seeds) if seeds is not None else None,
                    tuple(cases), twins)
+
+
+def _check_patterns(patterns: Any) -> tuple[str, ...]:
+    rule = f"a list of distinct pattern letters ({', '.join(PATTERNS)})"
+    if isinstance(patterns, str) or not isinstance(patterns, Sequence):
+        raise CompareError(f"--patterns: must be {rule}")
+    if not patterns:
+        raise CompareError("--patterns: give at least one pattern")
+    out = []
+    for p in patterns:
+        if not isinstance(p, str) or p not in PATTERNS:
+            raise CompareError(f"--patterns: unknown pattern {_show(p)}: must be {rule}")
+        if str(p) in out:
+            raise CompareError(f"--patterns: pattern {str(p)!r} given twice: must be {rule}")
+        out.append(str(p))
+    return tuple(out)
+
+
+def _check_seeds(seeds: Any) -> tuple[int, ...] | None:
+    """The seeds as Python integers (numpy integers accepted), or None."""
+    if seeds is None:
+        return None
+    rule = "must be a list of distinct integers >= 0 (at most 2**63 - 1)"
+    if isinstance(seeds, (str, bytes)) or not hasattr(seeds, "__iter__"):
+        raise CompareError(f"--seeds: {rule}")
+    out: list[int] = []
+    for s in seeds:
+        try:
+            if isinstance(s, bool) or type(s).__name__ == "bool_":
+                raise TypeError
+            v = operator.index(s)  # an int, or a numpy integer of the Python API
+        except TypeError:
+            raise CompareError(f"--seeds: {_show(s)}: {rule}") from None
+        if not 0 <= v <= MAX_INT:
+            raise CompareError(f"--seeds: {_show(v)}: {rule}")
+        if v in out:
+            raise CompareError(f"--seeds: {v} given twice: {rule}")
+        out.append(v)
+        if len(out) > MAX_CASES:
+            raise CompareError(f"--seeds: more than {MAX_CASES} seeds "
+                               "(colswarm.sweep.MAX_CASES)")
+    if not out:
+        raise CompareError(f"--seeds: give at least one seed: {rule}")
+    return tuple(out)
+
+
+def _plain(value: Any) -> Any:
+    """A numpy scalar (or array) of the Python API as the Python value a TOML file gives."""
+    import numpy as np
+
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
+
+
+def _check_overrides(overrides: Any, seeds: tuple[int, ...] | None) -> dict[str, Any]:
+    if overrides is None:
+        return {}
+    if not isinstance(overrides, dict) or not all(isinstance(k, str) for k in overrides):
+        raise CompareError("--set: the overrides must be a table of dotted fields")
+    out = {k: _plain(v) for k, v in overrides.items()}
+    for key in out:
+        field = ".".join(key.split("."))
+        if field == "control.pattern":
+            raise CompareError(f"--set {key}: the patterns are set by --patterns; give them "
+                               "there only")
+        if seeds is not None and field in SEED_FIELDS:
+            raise CompareError(f"--set {key}: --seeds sets it in every seeded scene; give it "
+                               "in one place only")
+    return out
+
+
+def _show(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 # ------------------------------------------------------------------ measures
@@ -296,10 +396,15 @@ def run_compare(cmp: Compare, out: Path, workers: int | None = None, scheduler: 
     for c in cmp.cases:
         row = b.rows[c.id]
         values: dict[str, Any] = {}
-        if row["status"] != "failed" and (not c.twin or twin_ok[c.twin]):
-            values = case_metrics(out / "cases" / c.id,
-                                  out / "twins" / c.twin if c.twin else None, c.scenario)
-        per_case[c.id] = {"status": row["status"], "reused": row.get("reused", ""), **values}
+        status = row["status"]
+        if status != "failed" and (not c.twin or twin_ok[c.twin]):
+            try:
+                values = case_metrics(out / "cases" / c.id,
+                                      out / "twins" / c.twin if c.twin else None, c.scenario)
+            except (ValueError, KeyError, IndexError, TypeError, OSError) as e:
+                # a run folder damaged since it ran (RunFolderError is a ValueError)
+                status = "failed: " + f"{type(e).__name__}: {e}".splitlines()[0][:200]
+        per_case[c.id] = {"status": status, "reused": row.get("reused", ""), **values}
     groups: dict[tuple[str, str], list[SweepCase]] = {}
     for c in cmp.cases:
         groups.setdefault((c.params["scene"], c.pattern), []).append(c)

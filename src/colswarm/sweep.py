@@ -47,6 +47,7 @@ import csv
 import io
 import json
 import math
+import os
 import re
 import time
 from collections.abc import Callable, Sequence
@@ -243,6 +244,11 @@ def _axis(key: str, spec: Any, where: str) -> tuple[int, Callable[[], list[Any]]
                 except ExprError as e:
                     raise ScenarioError(f"{where}: axes.{key}.{name}: must be a finite number "
                                         f"or an expression of {GRAMMAR}: {e}") from None
+            if isinstance(v, (np.integer, np.floating)):  # the Python API's numpy scalars
+                v = v.item()
+            if isinstance(v, int) and not isinstance(v, bool) and abs(v) > MAX_INT:
+                raise ScenarioError(f"{where}: axes.{key}.{name}: an integer of {v.bit_length()} "
+                                    "bits, beyond the 64-bit integers (|value| <= 2**63 - 1)")
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ScenarioError(f"{where}: axes.{key}.{name}: must be a finite number")
             vals[name] = v
@@ -250,6 +256,8 @@ def _axis(key: str, spec: Any, where: str) -> tuple[int, Callable[[], list[Any]]
         ints = all(isinstance(vals[n], int) for n in ("start", "stop", "step"))
         if "num" in spec:
             num = spec["num"]
+            if isinstance(num, np.integer):
+                num = int(num)
             if isinstance(num, bool) or not isinstance(num, int) or num < 1:
                 raise ScenarioError(f"{where}: axes.{key}.num: must be an integer >= 1")
             return num, lambda: [float(v) for v in np.linspace(start, stop, num,
@@ -334,7 +342,7 @@ def _case_id(pattern: str, params: dict[str, Any]) -> str:
     return re.sub(r"[^A-Za-z0-9_.=+-]", "_", "__".join(parts))
 
 
-def load_sweep(path: Path) -> Sweep:
+def load_sweep(path: Path, progress: bool = False) -> Sweep:
     """Read and validate a sweep file and resolve every case, each validated like a scenario file.
 
     Nothing is created, so a caller can refuse a bad sweep before making any
@@ -387,42 +395,70 @@ def load_sweep(path: Path) -> Sweep:
     colswarm.config.ScenarioError: .../bad.toml: paterns: unknown key (allowed: name, ...)
     """
     path = Path(path)
-    data = read_toml(path, "sweep file")
     where = str(path)
+    _check_file(path, "sweep file")
+    data = read_toml(path, "sweep file")
     for key in data:
         if key not in SWEEP_KEYS:
-            raise ScenarioError(f"{where}: {key}: unknown key (allowed: {', '.join(SWEEP_KEYS)})")
-    if not isinstance(data.get("base"), str):
+            raise ScenarioError(f"{where}: {_short(key)}: unknown key "
+                                f"(allowed: {', '.join(SWEEP_KEYS)})")
+    for key in ("name", "description"):
+        if key in data and not isinstance(data[key], str):
+            raise ScenarioError(f"{where}: {key}: must be a string, not {_kind(data[key])}")
+    base_name = data.get("base")
+    if not isinstance(base_name, str) or not base_name.strip() or "\0" in base_name:
         raise ScenarioError(f"{where}: base: must name a scenario file (a string)")
-    base = load_scenario(path.parent / data["base"])
+    base = load_scenario(path.parent / base_name)
     patterns = data.get("patterns", [base.control.pattern])
-    if not isinstance(patterns, list) or not patterns or any(p not in PATTERNS for p in patterns):
+    if not isinstance(patterns, list) or not patterns or not all(
+            isinstance(p, str) and p in PATTERNS for p in patterns):
         raise ScenarioError(f"{where}: patterns: must be a non-empty list of {list(PATTERNS)}")
+    twice = _first_repeat(patterns)
+    if twice is not None:
+        raise ScenarioError(f"{where}: patterns: {twice!r} is given twice: each pattern once")
     seeds = data.get("seeds")
     if seeds is not None and (not isinstance(seeds, list) or not seeds or any(
-            isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds)):
-        raise ScenarioError(f"{where}: seeds: must be a non-empty list of integers >= 0")
+            isinstance(s, bool) or not isinstance(s, int) or not 0 <= s <= MAX_INT for s in seeds)):
+        raise ScenarioError(f"{where}: seeds: must be a non-empty list of integers >= 0 "
+                            f"(64-bit: at most 2**63 - 1)")
+    twice = _first_repeat(seeds or [])
+    if twice is not None:
+        raise ScenarioError(f"{where}: seeds: {twice} is given twice: each seed once")
     every = data.get("stability_every", 0)
-    if isinstance(every, bool) or not isinstance(every, int) or every < 0:
-        raise ScenarioError(f"{where}: stability_every: must be an integer >= 0")
+    if isinstance(every, bool) or not isinstance(every, int) or not 0 <= every <= MAX_STRIDE:
+        raise ScenarioError(f"{where}: stability_every: must be an integer >= 0 and "
+                            f"<= {MAX_STRIDE}")
     overrides = data.get("overrides", {})
     if not isinstance(overrides, dict):
         raise ScenarioError(f"{where}: overrides: must be a table of dotted fields")
-    # a relative formation.path of the sweep file is taken from its folder
-    base = base.with_overrides(overrides, source=f"{where}: overrides", base=path.parent)
     axes, listed = data.get("axes"), data.get("cases")
     if axes is not None and listed is not None:
         raise ScenarioError(f"{where}: give [axes] or [[cases]], not both")
+    if axes is not None and not isinstance(axes, dict):
+        raise ScenarioError(f"{where}: axes: must be a table")
+    if listed is not None and (not isinstance(listed, list) or not listed
+                               or not all(isinstance(c, dict) for c in listed)):
+        raise ScenarioError(f"{where}: cases: must be a non-empty array of tables")
+    # every field is set in one place only: an axis or listed field that an
+    # override, the patterns or the seeds also set would silently win over it
+    owner = {"control.pattern": "patterns"}
+    if seeds is not None:
+        owner["formation.seed"] = "seeds"
+    fields = _claim(dict(owner), overrides, "overrides", where)
+    if axes is not None:
+        _claim(fields, axes, "axes", where)
+    for i, case in enumerate(listed or []):
+        # a listed field may replace an override for its case (that is what a
+        # listed case is for), but not the patterns or the seeds
+        _claim(dict(owner), case, f"cases[{i}]", where)
+    # a relative formation.path of the sweep file is taken from its folder
+    base = base.with_overrides(overrides, source=f"{where}: overrides", base=path.parent)
     # count the cases before making any list of them (see MAX_CASES)
     per_case = len(patterns) * len(seeds or [None])
     counted: list[tuple[str, int, Callable[[], list[Any]]]] = []
     if axes is not None:
-        if not isinstance(axes, dict):
-            raise ScenarioError(f"{where}: axes: must be a table")
         counted = [(f"axes.{key}", *_axis(key, spec, where)) for key, spec in axes.items()]
     elif listed is not None:
-        if not isinstance(listed, list) or not listed or not all(isinstance(c, dict) for c in listed):
-            raise ScenarioError(f"{where}: cases: must be a non-empty array of tables")
         counted = [("cases", len(listed), lambda: listed)]
     total = math.prod(n for _, n, _ in counted) * per_case
     if total > MAX_CASES:
@@ -439,31 +475,129 @@ def load_sweep(path: Path) -> Sweep:
     elif listed is not None:
         combos = [dict(c) for c in listed]
     cases = []
-    # the columns of results.csv: every override (the same for every case unless an
-    # axis or a listed case sets it too), then the axes, listed fields and the seed
-    names: list[str] = list(overrides)
-    for combo in combos:
-        for seed in (seeds or [None]):
-            params = dict(combo)
-            if seed is not None:
-                params["formation.seed"] = seed
-            for k in params:
-                if k not in names:
-                    names.append(k)
-            for p in patterns:
-                try:
-                    sc = base.with_overrides({**params, "control.pattern": p},
-                                             source=f"{where}: case {_case_id(p, params)}",
-                                             base=path.parent)
-                except ScenarioError as e:
-                    raise ScenarioError(str(e)) from None
-                cases.append(SweepCase(_case_id(p, params), p, params, sc.to_dict()))
-    ids = [c.id for c in cases]
-    if len(set(ids)) != len(ids):
-        raise ScenarioError(f"{where}: two cases have the same parameters")
+    # the columns of results.csv: every override (the same for every case unless a
+    # listed case sets it too), then the axes, listed fields and the seed
+    names: dict[str, None] = dict.fromkeys(overrides)
+    bar = _progress(progress and total >= PROGRESS_CASES, total, f"reading {path.name}")
+    try:
+        for combo in combos:
+            for seed in (seeds or [None]):
+                params = dict(combo)
+                if seed is not None:
+                    params["formation.seed"] = seed
+                names.update(dict.fromkeys(params))
+                for p in patterns:
+                    cid = _case_id(p, params)
+                    try:
+                        sc = base.with_overrides({**params, "control.pattern": p},
+                                                 source=f"{where}: case {_short(cid)}",
+                                                 base=path.parent)
+                    except ScenarioError as e:
+                        raise ScenarioError(str(e)) from None
+                    except RecursionError:
+                        raise ScenarioError(f"{where}: case {_short(cid)}: a value nested too "
+                                            "deeply") from None
+                    cases.append(SweepCase(cid, p, params, sc.to_dict()))
+                    if bar is not None:
+                        bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    seen: dict[str, SweepCase] = {}
+    for c in cases:
+        other = seen.setdefault(c.id, c)
+        if other is not c:
+            raise ScenarioError(f"{where}: two cases have the same parameters "
+                                f"({_short(c.id)}): each combination once")
     name = data.get("name", path.stem)
     cases, twins = _with_twins(cases)
     return Sweep(str(name), tuple(cases), tuple(names), every or None, twins)
+
+
+#: the largest sweep file read (bytes): 100,000 listed cases fit in a few MB
+MAX_FILE_BYTES = 64 * 2**20
+#: the largest integer a seed may be (a 64-bit one, as the scenario's seeds)
+MAX_INT = 2**63 - 1
+#: the largest stability stride (the longest run's steps, config's run.steps limit)
+MAX_STRIDE = 10_000_000
+#: load_sweep and run_cases show a progress bar (with ``progress``) from this many cases
+PROGRESS_CASES = 5_000
+
+
+def _check_file(path: Path, kind: str) -> None:
+    """Refuse, before reading it, a ``kind`` file that is no regular file (a FIFO
+    or a device would be read without end) or larger than MAX_FILE_BYTES."""
+    import stat
+
+    try:
+        st = path.stat()
+    except (OSError, ValueError):
+        return  # read_toml says why it cannot be read
+    if stat.S_ISDIR(st.st_mode):
+        return
+    if not stat.S_ISREG(st.st_mode):
+        raise ScenarioError(f"{path}: not a regular file (a device, FIFO or socket); a {kind} "
+                            "is a TOML file")
+    if st.st_size > MAX_FILE_BYTES:
+        raise ScenarioError(f"{path}: {st.st_size} bytes, above the {MAX_FILE_BYTES} a {kind} "
+                            "may have (colswarm.sweep.MAX_FILE_BYTES)")
+
+
+def _kind(value: Any) -> str:
+    names = {bool: "a boolean", int: "an integer", float: "a number", str: "a string",
+             list: "an array", dict: "a table"}
+    return names.get(type(value), type(value).__name__)
+
+
+def _short(text: str, most: int = 100) -> str:
+    """``text`` cut to ``most`` characters (a case id or key in a one-line message)."""
+    text = str(text)
+    return text if len(text) <= most else text[: most - 3] + "..."
+
+
+def _first_repeat(values: list[Any]) -> Any:
+    seen: set[Any] = set()
+    for v in values:
+        if v in seen:
+            return v
+        seen.add(v)
+    return None
+
+
+def _field(key: str) -> str:
+    """The field a dotted key names: ``obstacles.00.ko`` and ``obstacles.0.ko``
+    are the same field (config reads an index as an integer)."""
+    return ".".join(str(int(p)) if p.isascii() and p.isdecimal() else p for p in key.split("."))
+
+
+def _claim(owner: dict[str, str], table: dict[str, Any], what: str,
+           where: str) -> dict[str, str]:
+    """Record that ``what`` (overrides, axes, cases[i]) sets the fields of ``table``
+    in ``owner`` (field -> who sets it), refusing a field another one sets, or
+    one that ``table`` names twice (``obstacles.0.ko``, ``obstacles.00.ko``)."""
+    mine: dict[str, str] = {}
+    for key in table:
+        field = _field(key)
+        if field in mine:
+            raise ScenarioError(f"{where}: {what}.{_short(key)}: the same field as "
+                                f"{what}.{_short(mine[field])}; give it once")
+        mine[field] = key
+        other = owner.get(field)
+        if other is not None:
+            how = "" if other in ("patterns", "seeds") else f".{_short(field)}"
+            raise ScenarioError(f"{where}: {what}.{_short(key)}: also set by {other}{how}; "
+                                "give each field in one place only")
+        owner[field] = what
+    return owner
+
+
+def _progress(show: bool, total: int, desc: str) -> Any:
+    """A tqdm bar on stderr for a long start-up (None when not shown)."""
+    if not show:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="case", desc=desc, mininterval=1.0, leave=False)
 
 
 def _with_twins(cases: list[SweepCase], twin_id: Callable[[SweepCase, dict[str, Any]], str]
@@ -526,21 +660,66 @@ def summarise_run(run: dict[str, Any]) -> dict[str, Any]:
 
 def run_sweep_case(case: SweepCase, folder: str, stability_every: int | None) -> dict[str, Any]:
     """Run one case into its folder (over whatever run it held) and return its
-    summary (or its error)."""
+    summary (or its error).  A folder that holds a file colswarm did not write
+    (foreign_file) is left exactly as it is and the case fails, naming it."""
     from .records import clear_run, write_run
     from .simulate import Simulation
 
     try:
+        path = Path(folder)
+        if path.exists() and not path.is_dir():
+            return {"status": "failed", "message": f"{path}: exists and is not a folder, so "
+                    "the case cannot be run there; move it away and run again"}
+        user = foreign_file(path)
+        if user is not None:
+            return {"status": "failed", "message": (
+                f"{path}: holds {_short(user, 60)!r}, which colswarm did not write: the case "
+                "is not run over it and nothing there was removed; move it out of the folder "
+                "and run again")}
         # a run it held came from other inputs or did not end: remove it first (the
         # manifest before the rest), so that a case which now fails leaves no
         # numbers from other inputs behind
-        clear_run(Path(folder))
+        clear_run(path)
         sc = Scenario.from_dict(case.scenario)
         r = Simulation(sc, pipelined=False).run(stability_every=stability_every)
-        write_run(r, Path(folder))
-        return summarise(Path(folder))
+        write_run(r, path)
+        return summarise(path)
     except Exception as e:  # noqa: BLE001 - a failing case is a result, not the end of the sweep
         return {"status": "failed", "message": f"{type(e).__name__}: {e}".splitlines()[0]}
+
+
+def _own_run_names() -> tuple[str, ...]:
+    from . import records
+
+    return tuple(getattr(records, "RUN_FILES", ("manifest.json", *records.RESULT_FILES,
+                                                records.CHECKPOINT)))
+
+
+def foreign_file(folder: Path) -> str | None:
+    """The name of the first entry of a case's run folder that colswarm did not
+    write there (None if there is none, or no folder): colswarm writes only a
+    run's files (records.write_run: manifest.json, trajectory.npz, metrics.csv,
+    stability.csv, formation.npz; checkpoint.npz), their temporary files
+    (``.NAME.*.tmp``), a run's lock (``.colswarm.lock``) and the probe of
+    records.writable_folder (``.probe.*``).  A case is never run over anything
+    else: clearing the folder and then refusing it (records.prepare_out_dir
+    refuses a folder with other files and no manifest) lost the case's results
+    and failed it on every rerun."""
+    from .records import LOCK
+
+    names = _own_run_names()
+    own = set(names) | {LOCK}
+    temp = re.compile("|".join(re.escape(f".{n}.") + r"[^/]+\.tmp" for n in names)
+                      + r"|\.probe\..+")
+    try:
+        entries = sorted(os.scandir(folder), key=lambda e: e.name)
+    except (FileNotFoundError, NotADirectoryError):
+        return None
+    for e in entries:
+        if (e.name in own or temp.fullmatch(e.name)) and e.is_file(follow_symlinks=False):
+            continue
+        return e.name
+    return None
 
 
 #: short names for reusable()'s reasons, to count them in sweep.json and the CLI
@@ -624,10 +803,15 @@ def run_cases(cases: tuple[SweepCase, ...], twins: tuple[SweepCase, ...], out: P
               written: Callable[[dict[str, dict[str, Any]], dict[str, dict[str, Any]]], None]
               | None = None) -> Batched:
     """The machinery of a batch command (``kind``: sweep, compare): reach the
-    scheduler, take ``out`` (records.claim_batch), reuse every case and twin whose
-    folder (OUT/cases/<id>/, OUT/twins/<id>/) holds an ended run of the same
-    content key, and run the others on Dask, calling ``written(rows, twin_rows)``
-    after the reuse check and as each case finishes."""
+    scheduler, take ``out`` (records.claim_batch) and remove the temporary files
+    that killed runs left there (remove_stale_outputs), reuse every case and twin
+    whose folder (OUT/cases/<id>/, OUT/twins/<id>/) holds an ended run of the
+    same content key, and run the others on Dask.  ``written(rows, twin_rows)``
+    is called after the reuse check, as cases finish (at most every
+    WRITE_EVERY_S seconds, and never more than a tenth of the time: a rewrite
+    of every row after each of 90,000 cases made the sweep quadratic), and
+    once more when the batch ends or is interrupted (Ctrl-C: the rows of the
+    cases that finished are written, then KeyboardInterrupt goes on up)."""
     from contextlib import ExitStack
 
     from .parallel import Batch, dask_client
@@ -641,6 +825,7 @@ def run_cases(cases: tuple[SweepCase, ...], twins: tuple[SweepCase, ...], out: P
             # empty output folder behind
             client = stack.enter_context(dask_client(None, scheduler))
         claim_batch(stack, out, kind, ("cases", "twins") if twins else ("cases",))
+        remove_stale_outputs(out)
         rows: dict[str, dict[str, Any]] = {}
         twin_rows: dict[str, dict[str, Any]] = {}
         # (case, its folder, its stability_every, the rows it goes to)
@@ -648,32 +833,120 @@ def run_cases(cases: tuple[SweepCase, ...], twins: tuple[SweepCase, ...], out: P
         jobs += [(t, out / "twins" / t.id, None, twin_rows) for t in twins]
         todo: list[tuple[SweepCase, Path, int | None, dict[str, dict[str, Any]]]] = []
         why: dict[str, str] = {}
-        for job in jobs:
-            c, folder, every, dest = job
-            ok, reason = reusable(folder, c.key(every))
-            if ok:
-                dest[c.id] = {**summarise(folder), "reused": "yes"}
-            else:
-                todo.append(job)
-                why[str(folder)] = reason
+        bar = _progress(progress and len(jobs) >= PROGRESS_CASES, len(jobs),
+                        f"{desc}: reuse check")
+        try:
+            for job in jobs:
+                c, folder, every, dest = job
+                ok, reason = reusable(folder, c.key(every))
+                if ok:
+                    try:
+                        dest[c.id] = {**summarise(folder), "reused": "yes"}
+                    except (ValueError, KeyError, IndexError, TypeError, OSError) as e:
+                        # a damaged record (RunFolderError is a ValueError): run it again
+                        ok, reason = False, ("its records cannot be read ("
+                                             + f"{type(e).__name__}: {e}".splitlines()[0] + ")")
+                if not ok:
+                    todo.append(job)
+                    why[str(folder)] = reason
+                if bar is not None:
+                    bar.update(1)
+        finally:
+            if bar is not None:
+                bar.close()
         reused = len(rows)
-        if written:
-            written(rows, twin_rows)
+        writer = _Writer(written, rows, twin_rows)
+        writer.write()
         t0 = time.perf_counter()
         stats: dict[str, float] = {}
         if todo:
-            if client is None:
-                client = stack.enter_context(dask_client(workers, None))
-            n_workers = len(client.scheduler_info()["workers"]) or 1
-            batch = Batch(client)
-            args = [(c, str(folder), every) for c, folder, every, _ in todo]
-            for i, res in batch.run(run_sweep_case, args, progress, desc=desc):
-                c, folder, _, dest = todo[i]
-                dest[c.id] = {**res, "reused": f"no: {why[str(folder)]}"}
-                if written:
-                    written(rows, twin_rows)
-            stats = {**batch.overhead(n_workers), "workers": n_workers}
+            try:
+                if client is None:
+                    client = stack.enter_context(dask_client(workers, None))
+                n_workers = len(client.scheduler_info()["workers"]) or 1
+                batch = Batch(client)
+                args = [(c, str(folder), every) for c, folder, every, _ in todo]
+                for i, res in batch.run(run_sweep_case, args, progress, desc=desc):
+                    c, folder, _, dest = todo[i]
+                    dest[c.id] = {**res, "reused": f"no: {why[str(folder)]}"}
+                    writer.changed()
+                stats = {**batch.overhead(n_workers), "workers": n_workers}
+            finally:
+                # also on Ctrl-C or a lost cluster: the rows of what finished
+                writer.write()
     return Batched(rows, twin_rows, todo, why, reused, time.perf_counter() - t0, stats)
+
+
+#: run_cases rewrites results at most this often while cases finish (seconds)
+WRITE_EVERY_S = 2.0
+
+
+class _Writer:
+    """Calls ``written(rows, twin_rows)`` now (write), or after a change once
+    WRITE_EVERY_S seconds and ten times the last write's duration have passed
+    (changed): the rewrites of the whole table take at most about a tenth of
+    the batch's time, however many cases it has."""
+
+    def __init__(self, written: Callable[[dict[str, dict[str, Any]], dict[str, dict[str, Any]]],
+                                         None] | None,
+                 rows: dict[str, dict[str, Any]], twin_rows: dict[str, dict[str, Any]]):
+        self.written, self.rows, self.twin_rows = written, rows, twin_rows
+        self.last = 0.0
+        self.cost = 0.0
+        self.pending = False
+
+    def write(self) -> None:
+        if self.written is None:
+            return
+        t = time.perf_counter()
+        self.pending = False
+        self.written(self.rows, self.twin_rows)
+        self.last = time.perf_counter()
+        self.cost = self.last - t
+
+    def changed(self) -> None:
+        self.pending = True
+        if time.perf_counter() - self.last >= max(WRITE_EVERY_S, 10 * self.cost):
+            self.write()
+
+
+#: the files a batch command writes into its output folder (OUT/): their
+#: temporary files (records.atomic_write) are its own to remove
+BATCH_FILES = ("results.csv", "sweep.json", "summary.md", "summary.png", "cases.csv",
+               "compare.csv", "compare.json", "compare.png", ".colswarm-output")
+
+
+def remove_stale_outputs(out: Path) -> list[Path]:
+    """Remove from ``out`` the temporary files of BATCH_FILES (``.NAME.*.tmp``,
+    records.atomic_write) that a killed batch left: a kill -9 during a rewrite
+    of results.csv left one that no later run removed.  Called holding the
+    folder's lock (records.claim_output), before this run writes anything but
+    its mark: every such file older than the lock is a dead process's (only
+    the lock's holder writes there).  Another file, a user's ``.notes.tmp``,
+    is never touched.  Returns the files removed."""
+    from .records import LOCK
+
+    out = Path(out)
+    try:
+        since = (out / LOCK).stat().st_mtime
+    except OSError:
+        return []
+    pattern = re.compile("|".join(re.escape(f".{n}.") + r"[^/]+\.tmp" for n in BATCH_FILES))
+    removed = []
+    try:
+        entries = list(os.scandir(out))
+    except OSError:
+        return []
+    for e in entries:
+        if not pattern.fullmatch(e.name):
+            continue
+        try:
+            if e.is_file(follow_symlinks=False) and e.stat(follow_symlinks=False).st_mtime <= since:
+                os.unlink(e.path)
+                removed.append(Path(e.path))
+        except OSError:
+            pass
+    return removed
 
 
 def run_sweep(sweep: Sweep | Path | str, out: Path, workers: int | None, scheduler: str | None,
