@@ -408,7 +408,10 @@ def load_sweep(path: Path, progress: bool = False) -> Sweep:
     base_name = data.get("base")
     if not isinstance(base_name, str) or not base_name.strip() or "\0" in base_name:
         raise ScenarioError(f"{where}: base: must name a scenario file (a string)")
-    base = load_scenario(path.parent / base_name)
+    try:
+        base = load_scenario(path.parent / base_name)
+    except ScenarioError as e:  # naming the sweep file too: which base, read from where
+        raise ScenarioError(f"{where}: base: {e}") from None
     patterns = data.get("patterns", [base.control.pattern])
     if not isinstance(patterns, list) or not patterns or not all(
             isinstance(p, str) and p in PATTERNS for p in patterns):
