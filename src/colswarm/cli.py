@@ -1004,11 +1004,17 @@ def _check_batch_memory(scenarios: list[Scenario], workers: int, field: str) -> 
 
 def _ended_runs(out: Path, folders: tuple[str, ...] = ("cases", "twins")) -> int:
     """How many run folders OUT/<folder>/*/ hold an ended run (complete or
-    diverged: what a rerun reuses), for the line of an interrupted batch."""
+    diverged: what a rerun reuses), for the line of an interrupted batch; the
+    temporary files its stopped workers left there are removed."""
     import json
+
+    from .records import RUN_FILES, remove_stale_temps
 
     n = 0
     for sub in folders:
+        for folder in Path(out, sub).glob("*/"):
+            # the temporary file of a write that the workers' end cut short
+            remove_stale_temps(folder, RUN_FILES)
         for man in Path(out, sub).glob("*/manifest.json"):
             try:
                 status = json.loads(man.read_text()).get("status")

@@ -281,7 +281,32 @@ def _close(client: Any, cluster: Any, quiet: bool) -> None:
                 client.close()
         finally:
             if cluster is not None:
+                if quiet:
+                    _end_workers(cluster)
                 cluster.close()
+
+
+def _end_workers(cluster: Any) -> None:
+    """SIGTERM to a LocalCluster's worker processes, their nannies told not to
+    restart them: a worker computing a case would otherwise be waited for
+    (4 s), then SIGKILLed, leaving the semaphores it made registered (the
+    resource tracker's "leaked semaphore" warning); :func:`_worker_exit`
+    ends it at once, cleanly."""
+    try:
+        from distributed.core import Status
+
+        nannies = list(getattr(cluster, "workers", {}).values())
+    except Exception:  # noqa: BLE001 - distributed's internals moved: close as before
+        return
+    for nanny in nannies:
+        pid = getattr(nanny, "pid", None)
+        if not isinstance(pid, int) or getattr(nanny, "status", None) != Status.running:
+            continue
+        nanny.status = Status.closing_gracefully  # its worker's exit is not restarted
+        try:
+            os.kill(pid, signal.SIGTERM)
+        except OSError:
+            pass
 
 
 def _timed(fn: Callable[..., Any], *args: Any) -> tuple[Any, float]:
