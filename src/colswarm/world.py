@@ -22,12 +22,14 @@ engine's own collision detection.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 import pymunk
 from pymunk import batch
+from pymunk._chipmunk_cffi import ffi as _ffi
+from pymunk._chipmunk_cffi import lib as _lib
 
 from . import kernels
 from .kernels import shapes as kshapes
@@ -148,6 +150,9 @@ class World:
         self.space = space
         self._read_buf = batch.Buffer()
         self._index_bodies()
+        # what the next step() must do once to go on exactly (restore_engine_state,
+        # engine_state): None in a plain run
+        self._carry: _Carry | None = None
 
     # ---------------------------------------------------------------- layout
     def _index_bodies(self) -> None:
@@ -222,7 +227,11 @@ class World:
             self._vel[self._moving_records] = (nxt[self.moving] - self.po[self.moving]) / DT
         self._write_velocities(self._vel)
         h = DT / self.substeps
-        for _ in range(self.substeps):
+        rest = self.substeps
+        if self._carry is not None:  # once, after engine_state or restore_engine_state
+            self._carried_substep(h)
+            rest -= 1
+        for _ in range(rest):
             self.space.step(h)
         self.k += 1
         if len(self.moving):
@@ -345,3 +354,351 @@ class World:
                     elif j >= self.n:
                         ro.append((i, j - self.n))
         return self._overlapping(np.array(rr), np.array(ro), p)
+
+    # ---------------------------------------------------------- engine state
+    # Between two steps the engine keeps more than positions and velocities, and
+    # a world rebuilt from the positions alone (a resumed run) would step on
+    # differently wherever contacts persist (resolve mode): its cached arbiters
+    # (every pair that touched in the last ``collision_persistence`` engine
+    # steps) with their contacts' accumulated impulses (the next step starts
+    # from them: warm starting), their state (a pair that touched in the last
+    # engine step goes on as "normal", one that touches again after a gap starts
+    # as a "first collision", which skips the warm start), the space's time stamp
+    # and last time step (the warm start scales the impulses by dt / last dt, 0
+    # for a fresh space), and each body's bias velocity (the solver's push out
+    # of an overlap, added to the velocity at the next position update only).
+    # engine_state() reads all of it, restore_engine_state() puts it into a
+    # fresh world.  Chipmunk's arbiters and contacts are plain structs in
+    # pymunk's cffi interface (what pymunk's own pickling of a Space uses); a
+    # body's bias velocity is not, and is read the one way the engine exposes it:
+    # a position update from the origin with zero velocity, which moves the body
+    # by exactly its bias velocity and clears it.  The body is put back, and its
+    # next position update adds the bias velocity read (_carried_substep), with
+    # the same arithmetic as the engine's, so the world reads as if untouched.
+
+    def _shapes(self) -> list[pymunk.Shape]:
+        """The shape of robot i at i, of obstacle l at N + l."""
+        return [next(iter(b.shapes)) for b in (*self.robot_bodies, *self.obstacle_bodies)]
+
+    def _cached_arbiters(self) -> list:
+        arbs: list = []
+        _lib.cpSpaceEachCachedArbiter(self.space._space, _lib.ext_cpArbiterIteratorFunc,
+                                      _ffi.new_handle(arbs))
+        return arbs
+
+    def engine_state(self) -> dict[str, np.ndarray]:
+        """The engine's state between two steps beyond the bodies' positions and
+        velocities, as arrays (for a checkpoint): the cached arbiters (their
+        shapes as robot i / N + obstacle l, in order) with their contacts, the
+        space's time stamp and last time step, the robots' bias velocities.  The
+        world goes on exactly as if it had not been asked (see above);
+        :meth:`restore_engine_state` puts the state into a fresh world at the
+        same positions."""
+        shapes = self._shapes()
+        ptrs = np.array([int(_ffi.cast("uintptr_t", s._shape)) for s in shapes], dtype=np.uint64)
+        by_ptr = np.argsort(ptrs)
+        arbs = self._cached_arbiters()
+        size = _ffi.sizeof("struct cpContact")
+        a = len(arbs)
+        pairs = np.empty((a, 2), dtype=np.uint64)
+        ints = np.empty((a, _N_ARB_INTS), dtype=np.int64)
+        floats = np.empty((a, 6), dtype=np.float64)
+        raw = []
+        for j, arb in enumerate(arbs):
+            pairs[j] = (int(_ffi.cast("uintptr_t", arb.a)), int(_ffi.cast("uintptr_t", arb.b)))
+            n = arb.count if arb.contacts != _ffi.NULL else 0
+            ints[j] = (n, arb.state, arb.stamp, arb.swapped, _process_collision(arb))
+            floats[j] = (arb.e, arb.u, arb.surface_vr.x, arb.surface_vr.y, arb.n.x, arb.n.y)
+            raw.append(bytes(_ffi.buffer(arb.contacts, n * size)) if n else b"")
+        pos = np.minimum(np.searchsorted(ptrs[by_ptr], pairs), len(ptrs) - 1)
+        index = by_ptr[pos].reshape(a, 2)
+        if a and not np.all(ptrs[index] == pairs):
+            raise RuntimeError("engine_state: an arbiter of a shape that is not the world's")
+        order = np.lexsort((index[:, 1], index[:, 0]))  # a canonical order (not the engine's)
+        index, ints, floats = index[order], ints[order], floats[order]
+        contacts = np.frombuffer(b"".join(raw[j] for j in order), dtype=_CONTACT)
+        stamp = int(_lib.cpSpaceGetTimestamp(self.space._space))
+        bias = self._read_bias(index, ints, stamp)
+        robots = sorted(bias)
+        return {
+            "stamp": np.array(stamp, dtype=np.int64),
+            "dt": np.array(float(_lib.cpSpaceGetCurrentTimeStep(self.space._space))),
+            "arbiter_shapes": index.astype(np.int64),
+            "arbiter_ints": ints,
+            "arbiter_floats": floats,
+            "contacts": np.stack([contacts[f] for f in _CONTACT_FLOATS], axis=1).reshape(-1, 11),
+            "contact_hash": contacts["hash"].astype(np.uint64),
+            "bias_robots": np.array(robots, dtype=np.int64),
+            "bias": np.array([bias[i] for i in robots], dtype=np.float64).reshape(-1, 2),
+        }
+
+    def _read_bias(self, index: np.ndarray, ints: np.ndarray, stamp: int) -> dict[int, tuple]:
+        """The bias velocity of each robot that the last engine step's solver may
+        have pushed (those of its arbiters with contacts; all others are at 0),
+        read and put back for the next step (``_carry``)."""
+        carry = self._carry if self._carry is not None else _Carry()
+        if self.mode == "resolve":
+            live = (ints[:, 0] > 0) & (ints[:, 2] == stamp)
+            robots = np.unique(index[live].reshape(-1))
+            for i in robots[robots < self.n].tolist():
+                if i not in carry.bias:  # read already (a second call before a step)
+                    carry.bias[i] = _take_bias(self.robot_bodies[i])
+        if carry.bias or carry.states:
+            self._carry = carry
+        return dict(carry.bias)
+
+    def restore_engine_state(self, state: Mapping[str, np.ndarray]) -> None:
+        """Put an :meth:`engine_state` into this world: a fresh one (never
+        stepped), built at the positions of the state it was read from.  Its next
+        step is then the step the original world would have taken.  ValueError
+        (one line) for arrays that are not such a state for this world."""
+        check_engine_state(state, self.n, len(self.obstacle_bodies))
+        if self._cached_arbiters() or self._carry is not None:
+            raise ValueError("resume: engine state: the world has stepped already (restore it "
+                             "into a fresh World at the state's positions)")
+        shapes = self._shapes()
+        pairs = np.asarray(state["arbiter_shapes"]).astype(np.int64)
+        ints = np.asarray(state["arbiter_ints"]).astype(np.int64)
+        floats = np.asarray(state["arbiter_floats"], dtype=np.float64)
+        rec = np.zeros(len(state["contacts"]), dtype=_CONTACT)
+        for f, name in enumerate(_CONTACT_FLOATS):
+            rec[name] = np.asarray(state["contacts"], dtype=np.float64)[:, f]
+        rec["hash"] = np.asarray(state["contact_hash"]).astype(np.uint64)
+        space = self.space._space
+        # The contacts go to one block of Chipmunk's heap that the arbiters point
+        # into (Chipmunk never frees an arbiter's contacts; it reads them when the
+        # pair touches again, for their impulses, then points the arbiter to its
+        # own buffers).  cpSpaceAddCachedArbiter would copy each arbiter's contacts
+        # into a contact buffer of its own (32 KiB each: a GiB for 30,000 arbiters);
+        # given none, and the space's time stamp moved on past the collision
+        # persistence before each call, it reuses one buffer for all.
+        size = _ffi.sizeof("struct cpContact")
+        total = len(rec)
+        block = _lib.cpContactArrAlloc(max(total, 1))
+        if total:
+            _ffi.memmove(block, rec.tobytes(), total * size)
+        persist = int(self.space.collision_persistence) + 1
+        stamp0 = int(state["stamp"])
+        carry = _Carry()
+        at = 0
+        for j in range(len(pairs)):
+            sa, sb = shapes[int(pairs[j, 0])], shapes[int(pairs[j, 1])]
+            n, st, stamp, swapped, pc = (int(v) for v in ints[j])
+            arb = _lib.cpArbiterNew(sa._shape, sb._shape)
+            arb.e, arb.u = float(floats[j, 0]), float(floats[j, 1])
+            arb.surface_vr = (float(floats[j, 2]), float(floats[j, 3]))
+            arb.n = (float(floats[j, 4]), float(floats[j, 5]))
+            arb.count = 0
+            arb.contacts = _lib.cpContactArrAlloc(1)  # freed by cpSpaceAddCachedArbiter
+            _lib.cpSpaceSetTimestamp(space, (stamp0 - (len(pairs) - j) * persist) % 2 ** 32)
+            _lib.cpSpaceAddCachedArbiter(space, arb)
+            arb.count = n
+            arb.contacts = block + at if n else _ffi.NULL
+            at += n
+            arb.swapped, arb.stamp, arb.state = swapped, stamp, st
+            _set_process_collision(arb, pc)
+            if self.mode == "resolve":
+                carry.states[(min(sa, sb, key=id), max(sa, sb, key=id))] = st
+        _lib.cpSpaceSetTimestamp(space, stamp0)
+        _lib.cpSpaceSetCurrentTimeStep(space, float(state["dt"]))
+        robots = np.asarray(state["bias_robots"]).astype(np.int64)
+        bias = np.asarray(state["bias"], dtype=np.float64)
+        carry.bias = {int(i): (float(x), float(y)) for i, (x, y) in zip(robots, bias)}
+        if carry.bias or carry.states:
+            self._carry = carry
+
+    def _carried_substep(self, h: float) -> None:
+        """The first engine substep after engine_state or restore_engine_state:
+        the robots' bias velocities read are added at their position update, as
+        the engine would have, and (resolve mode) each restored arbiter that
+        touches again gets the state the original's would have (the engine
+        reset every restored arbiter to "normal", since it cannot tell which of
+        them touched in the last step)."""
+        carry = self._carry
+        assert carry is not None
+        self._carry = None
+        moved = []
+        for i, vb in carry.bias.items():
+            body = self.robot_bodies[i]
+            body.position_func = _biased(vb)
+            moved.append(body)
+        fix = _state_fix(carry.states) if carry.states else None
+        if fix is not None:
+            for other in (ROBOT, OBSTACLE):
+                self.space.on_collision(ROBOT, other, pre_solve=fix)
+        try:
+            self.space.step(h)
+        finally:
+            for body in moved:
+                body.position_func = pymunk.Body.update_position
+            if fix is not None:
+                for other in (ROBOT, OBSTACLE):
+                    self.space.on_collision(ROBOT, other, pre_solve=pymunk.empty_callback)
+
+
+#: the integer fields of an arbiter in engine_state: contact count, state, time
+#: stamp, swapped, process collision
+_N_ARB_INTS = 5
+_CONTACT_FLOATS = ("r1x", "r1y", "r2x", "r2y", "nMass", "tMass", "bounce", "jnAcc", "jtAcc",
+                   "jBias", "bias")
+
+
+def _contact_dtype() -> np.dtype:
+    """struct cpContact as a numpy record (the offsets from pymunk's cffi)."""
+    names, formats, offsets = [], [], []
+    for fname, ftype in _ffi.typeof("struct cpContact").fields:
+        if ftype.type.kind == "struct":  # cpVect r1, r2
+            for c in ("x", "y"):
+                names.append(fname + c)
+                formats.append("f8")
+                offsets.append(ftype.offset + _ffi.offsetof("cpVect", c))
+        else:
+            names.append(fname)
+            formats.append("u8" if fname == "hash" else "f8")
+            offsets.append(ftype.offset)
+    return np.dtype({"names": names, "formats": formats, "offsets": offsets,
+                     "itemsize": _ffi.sizeof("struct cpContact")})
+
+
+_CONTACT = _contact_dtype()
+_HAS_PROCESS = any(f == "processCollision" for f, _ in _ffi.typeof("struct cpArbiter").fields)
+#: Chipmunk's arbiter states
+_FIRST, _NORMAL, _IGNORE, _CACHED = (int(_lib.CP_ARBITER_STATE_FIRST_COLLISION),
+                                     int(_lib.CP_ARBITER_STATE_NORMAL),
+                                     int(_lib.CP_ARBITER_STATE_IGNORE),
+                                     int(_lib.CP_ARBITER_STATE_CACHED))
+
+
+def _process_collision(arb: object) -> int:
+    return int(arb.processCollision) if _HAS_PROCESS else 1  # type: ignore[attr-defined]
+
+
+def _set_process_collision(arb: object, value: int) -> None:
+    if _HAS_PROCESS:
+        arb.processCollision = value  # type: ignore[attr-defined]
+
+
+@dataclass
+class _Carry:
+    """What the next step carries over (World._carried_substep): robot index ->
+    bias velocity; restored arbiter (its two shapes) -> its state then."""
+
+    bias: dict[int, tuple[float, float]] = field(default_factory=dict)
+    states: dict[tuple[pymunk.Shape, pymunk.Shape], int] = field(default_factory=dict)
+
+
+def _take_bias(body: pymunk.Body) -> tuple[float, float]:
+    """A body's bias velocity, read by a position update from the origin with
+    velocity -0 (-0 + v_bias == v_bias, also for a zero of either sign; the
+    origin + v_bias * 1 is exact); the body's position and velocity are put back
+    (the update clears the bias velocity: _biased adds it at the next one)."""
+    b = body._body
+    p, v = _lib.cpBodyGetPosition(b), _lib.cpBodyGetVelocity(b)
+    p, v = (p.x, p.y), (v.x, v.y)
+    _lib.cpBodySetPosition(b, (0.0, 0.0))
+    _lib.cpBodySetVelocity(b, (-0.0, -0.0))
+    _lib.cpBodyUpdatePosition(b, 1.0)
+    q = _lib.cpBodyGetPosition(b)
+    vb = (q.x, q.y)
+    _lib.cpBodySetPosition(b, p)
+    _lib.cpBodySetVelocity(b, v)
+    return vb
+
+
+def _biased(vb: tuple[float, float]) -> Callable[[pymunk.Body, float], None]:
+    """A position update function that adds the bias velocity vb as the engine's
+    own does: p + (v + v_bias) * dt (then its bias velocity is 0)."""
+
+    def update(body: pymunk.Body, dt: float) -> None:
+        b = body._body
+        v = _lib.cpBodyGetVelocity(b)
+        v = (v.x, v.y)
+        _lib.cpBodySetVelocity(b, (v[0] + vb[0], v[1] + vb[1]))
+        _lib.cpBodyUpdatePosition(b, dt)  # its own bias velocity is 0 here
+        _lib.cpBodySetVelocity(b, v)
+
+    return update
+
+
+def _state_fix(states: dict[tuple[pymunk.Shape, pymunk.Shape], int]
+               ) -> Callable[[pymunk.Arbiter, pymunk.Space, object], None]:
+    """A pre-solve callback for the first step after a restore: a restored arbiter
+    that touches again gets the state the original's would have had: "first
+    collision" for one cached (it had not touched in the last engine step), else
+    "normal" (restore_engine_state)."""
+
+    def pre_solve(arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
+        a, b = arbiter.shapes
+        st = states.get((min(a, b, key=id), max(a, b, key=id)))
+        if st is not None and st != _IGNORE:
+            arbiter._arbiter.state = _FIRST if st == _CACHED else _NORMAL
+
+    return pre_solve
+
+
+def check_engine_state(state: Mapping[str, np.ndarray], n_robots: int, n_obstacles: int,
+                       where: str = "resume") -> None:
+    """Check the arrays of a :meth:`World.engine_state` (the ``engine/`` part of a
+    checkpoint, without the prefix) against a world of ``n_robots`` robots and
+    ``n_obstacles`` obstacles: every array, its shape, dtype and range, before
+    any reaches the engine (a damaged checkpoint must not crash it).  ValueError,
+    one line starting with ``where``, naming the checkpoint's key, otherwise."""
+    n_shapes = n_robots + n_obstacles
+
+    def bad(key: str, what: str) -> ValueError:
+        return ValueError(f"{where}: engine/{key} {what} (not an engine state of this world: "
+                          f"{n_robots} robots, {n_obstacles} obstacles)")
+
+    missing = [k for k in ENGINE_KEYS if k not in state]
+    if missing:
+        raise ValueError(f"{where}: no engine/{', engine/'.join(missing)} (an incomplete engine "
+                         "state)")
+    arr: dict[str, np.ndarray] = {}
+    for k in ENGINE_KEYS:
+        try:
+            arr[k] = np.asarray(state[k])
+        except Exception:  # noqa: BLE001 - whatever it is, it is not an array
+            raise bad(k, "is not an array") from None
+        whole = k in ("stamp", "arbiter_shapes", "arbiter_ints", "contact_hash", "bias_robots")
+        if arr[k].dtype.kind not in ("iu" if whole else "iuf") and arr[k].size:
+            raise bad(k, f"is {arr[k].dtype}, not {'integers' if whole else 'numbers'}")
+    a = len(arr["arbiter_shapes"]) if arr["arbiter_shapes"].ndim else -1
+    b = len(arr["bias_robots"]) if arr["bias_robots"].ndim == 1 else -1
+    shapes = {"stamp": (), "dt": (), "arbiter_shapes": (a, 2), "arbiter_ints": (a, _N_ARB_INTS),
+              "arbiter_floats": (a, 6), "bias_robots": (b,), "bias": (b, 2)}
+    for k, shape in shapes.items():
+        if arr[k].shape != shape or -1 in shape:
+            raise bad(k, f"has shape {arr[k].shape}")
+    if not 0 <= int(arr["stamp"]) < 2 ** 32:
+        raise bad("stamp", "is not a 32-bit time stamp")
+    if not (np.isfinite(arr["dt"]) and float(arr["dt"]) >= 0):
+        raise bad("dt", "is not a time step >= 0")
+    pairs = arr["arbiter_shapes"].astype(np.int64)
+    if a and (arr["arbiter_shapes"].min() < 0 or arr["arbiter_shapes"].max() >= n_shapes
+              or np.any(pairs[:, 0] == pairs[:, 1])):
+        raise bad("arbiter_shapes", f"are not pairs of shapes 0..{n_shapes - 1} (robot i, "
+                  "obstacle N + l)")
+    if a and len(np.unique(np.sort(pairs, axis=1), axis=0)) != a:
+        raise bad("arbiter_shapes", "hold a pair twice")
+    ints = arr["arbiter_ints"]
+    if a and (ints[:, 0].min() < 0 or ints[:, 0].max() > 2):  # CP_MAX_CONTACTS_PER_ARBITER
+        raise bad("arbiter_ints", "have a contact count outside 0..2")
+    if a and (not np.all(np.isin(ints[:, 1], (_FIRST, _NORMAL, _IGNORE, _CACHED)))
+              or ints[:, 2].min() < 0 or ints[:, 2].max() >= 2 ** 32
+              or not np.all(np.isin(ints[:, 3:], (0, 1)))):
+        raise bad("arbiter_ints", "have a state, time stamp or flag out of range")
+    c = int(ints[:, 0].sum()) if a else 0
+    for k, shape in (("contacts", (c, len(_CONTACT_FLOATS))), ("contact_hash", (c,))):
+        if arr[k].shape != shape:
+            raise bad(k, f"has shape {arr[k].shape}, not {shape} (the arbiters' {c} contacts)")
+    for k in ("arbiter_floats", "contacts", "bias"):
+        if not np.all(np.isfinite(arr[k])):
+            raise bad(k, "is not finite")
+    robots = arr["bias_robots"]
+    if b and (robots.min() < 0 or robots.max() >= n_robots or len(np.unique(robots)) != b):
+        raise bad("bias_robots", f"are not distinct robots 0..{n_robots - 1}")
+
+
+#: the arrays of World.engine_state (a checkpoint keeps them as engine/<key>)
+ENGINE_KEYS = ("stamp", "dt", "arbiter_shapes", "arbiter_ints", "arbiter_floats", "contacts",
+               "contact_hash", "bias_robots", "bias")
