@@ -188,6 +188,28 @@ def test_screenshots_never_overwrite(tmp_path):
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
 
 
+def test_screenshot_removes_killed_screenshots_temporaries(tmp_path):
+    """A screenshot or recording killed mid-write (any step, any second) leaves
+    its temporary file; the next screenshot into the folder removes those of
+    dead processes, never a live one's or a file of another name.  Fails if
+    only the temporaries of the new screenshot's own name are looked at."""
+    from colswarm.viewer import Viewer
+
+    host, dead = records.host_tag(), _dead_pid()
+    stale = [tmp_path / f".colswarm-view-000007.png.{host}.{dead}.abc.tmp",
+             tmp_path / f".colswarm-view-20261219-120000.{host}.{dead}.x_1.tmp.mp4"]
+    kept = [tmp_path / f".colswarm-view-000008.png.{host}.{os.getpid()}.abc.tmp",
+            tmp_path / f".thesis.png.{host}.{dead}.abc.tmp"]
+    for f in stale + kept:
+        f.write_bytes(b"partial")
+    v = _shot_viewer(tmp_path, 3)
+    Viewer.screenshot(v)  # type: ignore[arg-type]
+    Viewer.toggle_recording(v)  # type: ignore[arg-type]
+    assert v.writer is not None
+    v.writer.abort()
+    assert not any(f.exists() for f in stale) and all(f.exists() for f in kept)
+
+
 def test_screenshot_to_a_given_foreign_path_is_refused(tmp_path):
     """Viewer.screenshot(path) where another program's file is: OutputError,
     the file unchanged.  Fails if it atomic_writes over it."""

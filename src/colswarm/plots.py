@@ -17,6 +17,10 @@ otherwise); time is the step k.  Each run has one colour in every figure;
 its label is the pattern plus the parameters in which the runs differ (e.g.
 "(e), ko = 3000"), or ``labels``.  What the runs share is in a caption.
 
+``plot_runs`` never writes over a file it did not write: a figure name taken
+by another program's file (or by one of ours changed since) is refused,
+naming the file, before anything is drawn (records.output_problem).
+
 Obstacles are outlines drawn over the paths, so a path that went into an
 obstacle shows inside it; the recorded positions whose robot centre is inside
 an obstacle are marked with red crosses, and the panel's title gives their count.

@@ -17,8 +17,19 @@
                      wall time, steps/s and the split per part (the only
                      fields that differ between two runs of the same scenario)
 
-Each file is written to a temporary file in the same folder, flushed to disk
-and renamed, so an interrupted write never leaves a truncated file behind.
+Each file is written to a temporary file in the same folder,
+``.NAME.<host>.<pid>.<random>.tmp``, flushed to disk and renamed, so an
+interrupted write never leaves a truncated file behind; the next run into the
+folder removes the temporary files whose process is gone (remove_stale), and
+no other file: a run writes and removes only its own files (RUN_FILES), never
+the user's others in its folder.  A run that fails (a full disk) leaves its
+manifest saying "failed" with the reason (mark_failed).
+
+Outputs beside other people's files (figures, stills, videos) are written
+with write_output / place_output: never over a file colswarm did not write.
+The folder's ledger ``.colswarm-outputs.json`` keeps the SHA-256 of each file
+colswarm wrote there, and a file is replaced only if it is in the ledger with
+that content (an edit of one of ours is protected too).
 """
 
 from __future__ import annotations
@@ -191,12 +202,14 @@ def _mkstemp(path: Path, suffix: str = TEMP_SUFFIX) -> tuple[int, str]:
                             dir=path.parent)
 
 
-def temp_pattern(name: str | None, suffix: str = TEMP_SUFFIX) -> re.Pattern[str]:
-    """The temporary files of ``name`` (of any name for None):
-    ``.NAME.<host>.<pid>.<random>SUFFIX``, groups host and pid.  mkstemp's
-    random part has no dots, so the temporary file of ``NAME.x`` never matches
-    NAME's."""
-    head = re.escape(f".{name}.") if name is not None else r"\..+\."
+def temp_pattern(name: str | None, suffix: str = TEMP_SUFFIX,
+                 prefix: bool = False) -> re.Pattern[str]:
+    """The temporary files of ``name`` (of any name for None; with ``prefix``,
+    of any name that starts with ``name``): ``.NAME.<host>.<pid>.<random>SUFFIX``,
+    groups host and pid.  mkstemp's random part has no dots, so the temporary
+    file of ``NAME.x`` never matches NAME's."""
+    head = r"\..+\." if name is None else \
+        re.escape(f".{name}") + r".*\." if prefix else re.escape(f".{name}.")
     return re.compile(head + r"([A-Za-z0-9-]+)\.(\d+)\.[a-z0-9_]+" + re.escape(suffix))
 
 
@@ -215,16 +228,18 @@ def alive(pid: int) -> bool:
     return True
 
 
-def remove_stale_temps(folder: Path, names: Any = None, suffix: str = TEMP_SUFFIX) -> list[Path]:
+def remove_stale_temps(folder: Path, names: Any = None, suffix: str = TEMP_SUFFIX,
+                       prefix: bool = False) -> list[Path]:
     """Remove the temporary files of the files ``names`` (an iterable of file
-    names; None: of any name) in ``folder`` left by processes of this host
+    names, or with ``prefix`` of the names that start with one of them; None:
+    of any name) in ``folder`` left by processes of this host
     that are gone: a kill -9, a crash or a power cut leaves them, and nothing
     else would.  A live process's file is kept (its pid may be reused by an
     unrelated process: then the file is kept too), and so is every file of
     another form (a user's ``.notes.tmp``).  Returns the files removed."""
     folder = Path(folder)
     patterns = [temp_pattern(None, suffix)] if names is None else \
-        [temp_pattern(n, suffix) for n in names]
+        [temp_pattern(n, suffix, prefix) for n in names]
     host = host_tag()
     removed: list[Path] = []
     try:
@@ -564,7 +579,7 @@ def write_output(path: Path, write: Any, mode: str = "wb", new_name: bool = Fals
     temporary files of ``path`` that dead processes left (remove_stale_temps).
     Returns the path written."""
     path = Path(path)
-    remove_stale_temps(path.parent, [path.name])
+    remove_stale_temps(path.parent, [path.name, OUTPUTS])
     fd, tmp = _mkstemp(path)
     try:
         os.chmod(tmp, default_mode())

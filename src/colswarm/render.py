@@ -13,7 +13,12 @@ it to yuv420p H.264 in its own process), never holding the video in memory.
 The MP4 is written to a temporary file beside the target,
 ``.NAME.<host>.<pid>.<random>.tmp.mp4``, and renamed when complete; a writer
 that starts removes the temporary files of the same NAME left by dead
-processes of its host (a kill -9, a crash), never those of a live one.
+processes of its host (a kill -9, a crash), never those of a live one.  No
+video or still is written over a file colswarm did not write, or one of its
+own changed since (records.output_problem: the folder's ledger
+``.colswarm-outputs.json``): refused before the work (RenderError naming the
+file), or, for a file made there while a video was encoded, the video takes
+the first free name ``NAME-2.mp4``, ``NAME-3.mp4``, ...
 
 Speed at 10,000 robots: robots are stamped into a ``pixels2d`` view of the
 surface with numpy (no per-robot draw call), trails are sampled along each

@@ -56,6 +56,8 @@ RED = (220, 30, 30)
 TERM_COLOURS = {"uf": (30, 90, 220), "ug": (30, 160, 60), "uc": (200, 120, 0),
                 "uo": (200, 30, 160), "u": (0, 0, 0)}
 ZOOM_STEP = 1.25
+#: screenshots and recordings are SHOT_PREFIX<step>.png, SHOT_PREFIX<time>.mp4 (then -2, ...)
+SHOT_PREFIX = "colswarm-view-"
 CLICK_PX = 12  # a click selects the nearest robot within this many pixels
 DRAG_PX = 4  # a press that moves farther is a drag (pan), not a click
 
@@ -708,11 +710,12 @@ class Viewer:
         (records.place_new: never over an existing file, another view's, another
         run's or another program's); a given ``path`` only where no file, or
         one colswarm wrote and nobody changed, is (records.write_output)."""
-        from .records import write_output
+        from .records import remove_stale_temps, write_output
 
         pg, screen = self.pg, self.screen
-        if path is None:
-            path = write_output(self.shots / f"colswarm-view-{self.source.k:06d}.png",
+        if path is None:  # first the temporaries of screenshots that a kill cut short
+            remove_stale_temps(self.shots, [SHOT_PREFIX], prefix=True)
+            path = write_output(self.shots / f"{SHOT_PREFIX}{self.source.k:06d}.png",
                                 lambda fh: pg.image.save(screen, fh, "png"), new_name=True)
         else:
             path = write_output(Path(path), lambda fh: pg.image.save(screen, fh, "png"))
@@ -737,7 +740,12 @@ class Viewer:
             return None
         new_name = path is None  # then -2, -3, ... rather than over another recording
         if path is None:
-            path = self.shots / f"colswarm-view-{time.strftime('%Y%m%d-%H%M%S')}.mp4"
+            from .records import remove_stale_temps
+            from .render import TEMP_SUFFIX
+
+            # the temporaries of recordings that a kill cut short (other names)
+            remove_stale_temps(self.shots, [SHOT_PREFIX], TEMP_SUFFIX, prefix=True)
+            path = self.shots / f"{SHOT_PREFIX}{time.strftime('%Y%m%d-%H%M%S')}.mp4"
         try:
             self.writer = VideoWriter(Path(path), (w // 16 * 16, h // 16 * 16), 30,
                                       new_name=new_name)
