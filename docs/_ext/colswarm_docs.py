@@ -1,0 +1,128 @@
+"""Sphinx directives that generate colswarm's references from the code.
+
+``colswarm-cli``
+    The command line, from ``colswarm.cli.build_parser()``: one section per
+    subcommand with its description, its usage line (as argparse writes it)
+    and each option with its help text.  Nothing is written by hand, so the
+    page cannot drift from the parser.
+
+``colswarm-schema``
+    The scenario schema, from ``colswarm.config.schema_markdown()`` (what
+    ``colswarm schema`` prints), parsed as Markdown at build time.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from docutils import nodes
+from docutils.statemachine import StringList
+from sphinx.application import Sphinx
+from sphinx.util.docutils import SphinxDirective
+
+#: the width argparse wraps usage lines at (independent of the terminal of the build)
+USAGE_WIDTH = 88
+
+
+def _subcommands(parser: argparse.ArgumentParser) -> list[tuple[str, argparse.ArgumentParser]]:
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            return list(action.choices.items())
+    return []
+
+
+def _usage(parser: argparse.ArgumentParser) -> str:
+    formatter = argparse.HelpFormatter(prog=parser.prog, width=USAGE_WIDTH)
+    formatter.add_usage(parser.usage, parser._actions, parser._mutually_exclusive_groups,
+                        prefix="")
+    return formatter.format_help().strip()
+
+
+def _invocation(action: argparse.Action) -> str:
+    """``-o, --out DIR`` for an option, ``SCENARIO`` for a positional."""
+    formatter = argparse.HelpFormatter(prog="colswarm", width=USAGE_WIDTH)
+    return formatter._format_action_invocation(action)
+
+
+def _help(parser: argparse.ArgumentParser, action: argparse.Action) -> str:
+    if not action.help:
+        return ""
+    formatter = argparse.HelpFormatter(prog=parser.prog, width=USAGE_WIDTH)
+    return formatter._expand_help(action)
+
+
+def _option_list(parser: argparse.ArgumentParser) -> nodes.definition_list:
+    dl = nodes.definition_list()
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            continue
+        item = nodes.definition_list_item()
+        term = nodes.term()
+        term += nodes.literal(text=_invocation(action))
+        item += term
+        definition = nodes.definition()
+        text = _help(parser, action)
+        if action.choices is not None and not isinstance(action, argparse._SubParsersAction):
+            choices = ", ".join(str(c) for c in action.choices)
+            text = f"{text} (one of: {choices})" if text else f"one of: {choices}"
+        if action.required and action.option_strings:
+            text = f"{text} Required." if text else "Required."
+        definition += nodes.paragraph(text=text or "")
+        item += definition
+        dl += item
+    return dl
+
+
+class CliDirective(SphinxDirective):
+    """Render ``colswarm.cli.build_parser()``: the program, then each subcommand."""
+
+    has_content = False
+
+    def _section(self, title: str, key: str) -> nodes.section:
+        section = nodes.section()
+        section["ids"].append(nodes.make_id(f"cli-{key}"))
+        section["names"].append(nodes.fully_normalize_name(title))
+        section += nodes.title(text=title)
+        self.state.document.note_implicit_target(section, section)
+        return section
+
+    def run(self) -> list[nodes.Node]:
+        from colswarm.cli import build_parser
+
+        parser = build_parser()
+        out: list[nodes.Node] = []
+        if parser.description:
+            out.append(nodes.paragraph(text=parser.description))
+        out.append(nodes.literal_block(text=_usage(parser), language="text"))
+        out.append(_option_list(parser))
+        if parser.epilog:
+            out.append(nodes.paragraph(text=parser.epilog))
+        for name, sub in _subcommands(parser):
+            section = self._section(f"colswarm {name}", name)
+            if sub.description:
+                section += nodes.paragraph(text=sub.description)
+            section += nodes.literal_block(text=_usage(sub), language="text")
+            section += _option_list(sub)
+            out.append(section)
+        return out
+
+
+class SchemaDirective(SphinxDirective):
+    """Parse ``colswarm.config.schema_markdown()`` (Markdown) in place."""
+
+    has_content = False
+
+    def run(self) -> list[nodes.Node]:
+        from colswarm.config import schema_markdown
+
+        container = nodes.container(classes=["colswarm-schema"])
+        lines = StringList(schema_markdown().splitlines(), source="colswarm.config.schema_markdown")
+        self.state.nested_parse(lines, self.content_offset, container)
+        return [container]
+
+
+def setup(app: Sphinx) -> dict[str, Any]:
+    app.add_directive("colswarm-cli", CliDirective)
+    app.add_directive("colswarm-schema", SchemaDirective)
+    return {"version": "1", "parallel_read_safe": True, "parallel_write_safe": True}
