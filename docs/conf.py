@@ -18,6 +18,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from sphinx.application import Sphinx
+
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE / "_ext"))
 
@@ -25,10 +27,11 @@ project = "colswarm"
 author = "the colswarm authors"
 copyright = "the colswarm authors (MIT licence)"
 try:
+    from importlib.metadata import PackageNotFoundError
     from importlib.metadata import version as _version
 
     release = _version("colswarm")
-except Exception:  # not installed: the build then fails at autodoc anyway
+except PackageNotFoundError:  # not installed: the build then fails at autodoc anyway
     release = "unknown"
 version = release
 
@@ -68,7 +71,6 @@ smartquotes = False
 
 html_theme = "furo"
 html_title = f"colswarm {release}"
-html_static_path = ["_static"]
 html_show_sourcelink = False
 
 # Module docstrings (and a few prose class docstrings) are plain text, not
@@ -78,7 +80,8 @@ html_show_sourcelink = False
 PLAIN_TEXT = {"colswarm.stability.SpectrumSolver"}
 
 
-def _plain_text(app, what, name, obj, options, lines):  # noqa: ANN001, ANN202
+def _plain_text(app: Sphinx, what: str, name: str, obj: object, options: object,
+                lines: list[str]) -> None:
     if not (what == "module" or name in PLAIN_TEXT) or not any(line.strip() for line in lines):
         return
     # numpydoc ends what it processed with a comment (".." + "!! processed by
@@ -90,6 +93,6 @@ def _plain_text(app, what, name, obj, options, lines):  # noqa: ANN001, ANN202
     lines[:] = ["::", ""] + ["    " + line for line in text] + [""] + tail
 
 
-def setup(app):  # noqa: ANN001, ANN201
+def setup(app: Sphinx) -> None:
     # after numpydoc (priority 500), so that numpydoc sees the docstring as written
     app.connect("autodoc-process-docstring", _plain_text, priority=600)

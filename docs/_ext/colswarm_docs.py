@@ -6,6 +6,10 @@
     and each option with its help text.  Nothing is written by hand, so the
     page cannot drift from the parser.
 
+``colswarm-commands``
+    The list of subcommands with the one-line help of each (as
+    ``colswarm --help`` lists them).
+
 ``colswarm-schema``
     The scenario schema, from ``colswarm.config.schema_markdown()`` (what
     ``colswarm schema`` prints), parsed as Markdown at build time.
@@ -108,6 +112,32 @@ class CliDirective(SphinxDirective):
         return out
 
 
+class CommandsDirective(SphinxDirective):
+    """The subcommands of ``colswarm.cli.build_parser()``, each with its one-line help."""
+
+    has_content = False
+
+    def run(self) -> list[nodes.Node]:
+        from colswarm.cli import build_parser
+
+        parser = build_parser()
+        helps: dict[str, str] = {}
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                helps = {a.dest: a.help or "" for a in action._choices_actions}
+        dl = nodes.definition_list()
+        for name, _sub in _subcommands(parser):
+            item = nodes.definition_list_item()
+            term = nodes.term()
+            term += nodes.literal(text=f"colswarm {name}")
+            item += term
+            definition = nodes.definition()
+            definition += nodes.paragraph(text=helps.get(name, ""))
+            item += definition
+            dl += item
+        return [dl]
+
+
 class SchemaDirective(SphinxDirective):
     """Parse ``colswarm.config.schema_markdown()`` (Markdown) in place."""
 
@@ -124,5 +154,6 @@ class SchemaDirective(SphinxDirective):
 
 def setup(app: Sphinx) -> dict[str, Any]:
     app.add_directive("colswarm-cli", CliDirective)
+    app.add_directive("colswarm-commands", CommandsDirective)
     app.add_directive("colswarm-schema", SchemaDirective)
     return {"version": "1", "parallel_read_safe": True, "parallel_write_safe": True}
