@@ -45,6 +45,24 @@ def _shot_viewer(folder: Path, k: int) -> SimpleNamespace:
 # ---------------------------------------------------------------- plot
 
 
+@pytest.fixture
+def quick_figures(monkeypatch):
+    """plot_runs with one-line figures under the real names (drawing the
+    paper's figures takes seconds; writing them is what is tested here)."""
+    from colswarm import plots
+
+    def figures(runs, options=None):
+        plt = plots._plt()
+        out = {}
+        for i, name in enumerate(n for n in plots.TITLES if n != "fig11_spectral_radius"):
+            fig, ax = plt.subplots(figsize=(1, 1))
+            ax.plot([0, 1], [0, i])
+            out[name] = fig
+        return out
+
+    monkeypatch.setattr(plots, "figures", figures)
+
+
 def test_plot_refuses_a_foreign_figure_and_writes_nothing(run_dir, tmp_path, capsys):
     """`colswarm plot RUN -o DIR` into a folder holding another program's
     fig7_vg.png: exit 2, one line naming the file and what to do; the file is
@@ -63,7 +81,7 @@ def test_plot_refuses_a_foreign_figure_and_writes_nothing(run_dir, tmp_path, cap
     assert sorted(p.name for p in out.iterdir()) == ["chapter1.tex", "fig7_vg.png"]
 
 
-def test_plot_replaces_its_own_figures_but_not_a_user_edit(run_dir, tmp_path):
+def test_plot_replaces_its_own_figures_but_not_a_user_edit(run_dir, tmp_path, quick_figures):
     """A second plot into the same folder replaces the figures the first wrote
     (the ledger has them with the same content); a figure the user changed
     since is refused, kept as the user left it.  Fails if the ledger is not
@@ -85,7 +103,7 @@ def test_plot_replaces_its_own_figures_but_not_a_user_edit(run_dir, tmp_path):
     assert edited.read_bytes() == mine
 
 
-def test_plot_removes_stale_temporaries_of_dead_writers_only(run_dir, tmp_path):
+def test_plot_removes_stale_temporaries_of_dead_writers_only(run_dir, tmp_path, quick_figures):
     """A plot killed while writing fig7_vg.png leaves .fig7_vg.png.<host>.<pid>.<random>.tmp;
     the next plot into the folder removes it when that pid is dead, and keeps
     a live process's and a user's own .tmp file.  Fails if stale temporaries
