@@ -362,3 +362,18 @@ def test_plan_refuses_a_bare_path(tmp_path):
     """Bug: a str was taken as a list of one-letter paths."""
     with pytest.raises(compare_mod.CompareError, match="a list of scenario files"):
         compare_mod.plan(str(scene(tmp_path)), ["a"])
+
+
+def test_ctrl_c_during_a_compare_lists_the_finished_runs(tmp_path, monkeypatch):
+    """Bug: compare wrote cases.csv only after the whole batch: a Ctrl-C left no
+    record of the runs that finished (their folders stay, and a rerun reuses
+    them), and KeyboardInterrupt must go on up."""
+    monkeypatch.setattr(parallel, "dask_client", fake_client)
+    monkeypatch.setattr(parallel, "Batch", fake_batch(
+        lambda a: {"status": "failed", "message": "stand-in"}, interrupt_after=2))
+    cmp = compare_mod.plan([scene(tmp_path)], ["a", "d", "e"])
+    out = tmp_path / "out"
+    with pytest.raises(KeyboardInterrupt):
+        compare_mod.run_compare(cmp, out, 1, None, progress=False)
+    lines = (out / "cases.csv").read_text().splitlines()
+    assert len(lines) == 1 + 2 and lines[0].startswith("case,scene,pattern")

@@ -389,34 +389,23 @@ def run_compare(cmp: Compare, out: Path, workers: int | None = None, scheduler: 
     from .records import atomic_write
 
     out = Path(out)
+    # cases.csv is written as cases finish (and when a Ctrl-C stops the batch:
+    # the runs that finished are listed), each case's metrics read once
+    cases_csv = _CasesTable(out, cmp)
     b = run_cases(cmp.cases, cmp.twins, out, "compare", None, workers, scheduler, progress,
-                  "compare")
-    twin_ok = {t.id: b.twin_rows[t.id]["status"] != "failed" for t in cmp.twins}
-    per_case: dict[str, dict[str, Any]] = {}
-    for c in cmp.cases:
-        row = b.rows[c.id]
-        values: dict[str, Any] = {}
-        status = row["status"]
-        if status != "failed" and (not c.twin or twin_ok[c.twin]):
-            try:
-                values = case_metrics(out / "cases" / c.id,
-                                      out / "twins" / c.twin if c.twin else None, c.scenario)
-            except (ValueError, KeyError, IndexError, TypeError, OSError) as e:
-                # a run folder damaged since it ran (RunFolderError is a ValueError)
-                status = "failed: " + f"{type(e).__name__}: {e}".splitlines()[0][:200]
-        per_case[c.id] = {"status": status, "reused": row.get("reused", ""), **values}
+                  "compare", cases_csv)
+    per_case = cases_csv.per_case(b.rows, b.twin_rows)
     groups: dict[tuple[str, str], list[SweepCase]] = {}
     for c in cmp.cases:
         groups.setdefault((c.params["scene"], c.pattern), []).append(c)
     table = {key: aggregate([per_case[c.id] for c in cs if per_case[c.id].get(METRICS[0])
                              is not None]) for key, cs in groups.items()}
     status = {key: _status([per_case[c.id]["status"] for c in cs]) for key, cs in groups.items()}
-    _write_cases_csv(out, cmp, per_case)
     _write_compare_csv(out, cmp, table, status)
     plotted = _plot(out, cmp, table)
     verdicts = write_summary(out, cmp, table, status, plotted)
     ran = b.ran()
-    failed = [c.id for c in cmp.cases if b.rows[c.id]["status"] != "complete"]
+    failed = [c.id for c in cmp.cases if per_case[c.id]["status"] != "complete"]
     summary = {"scenes": [s.label for s in cmp.scenes], "patterns": list(cmp.patterns),
                "seeds": list(cmp.seeds) if cmp.seeds is not None else None,
                "cases": len(cmp.cases), "ran": len(ran), "reused": b.reused,
@@ -425,6 +414,44 @@ def run_compare(cmp: Compare, out: Path, workers: int | None = None, scheduler: 
     text = json.dumps(summary, indent=2) + "\n"
     atomic_write(out / "compare.json", lambda fh: fh.write(text), "w")
     return summary
+
+
+class _CasesTable:
+    """run_cases' ``written`` for a compare: OUT/cases.csv from the rows so far,
+    a case's CLAIM_METRICS read from its folder (case_metrics) once its run
+    and its twin's have finished."""
+
+    def __init__(self, out: Path, cmp: Compare):
+        self.out, self.cmp = out, cmp
+        self.done: dict[str, dict[str, Any]] = {}
+
+    def per_case(self, rows: dict[str, dict[str, Any]],
+                 twin_rows: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+        waiting = {}
+        for c in self.cmp.cases:
+            if c.id in self.done or c.id not in rows:
+                continue
+            row = rows[c.id]
+            if c.twin and c.twin not in twin_rows:  # listed, its metrics once the twin ran
+                waiting[c.id] = {"status": row["status"], "reused": row.get("reused", "")}
+                continue
+            values: dict[str, Any] = {}
+            status = row["status"]
+            if status != "failed" and (not c.twin or twin_rows[c.twin]["status"] != "failed"):
+                try:
+                    values = case_metrics(self.out / "cases" / c.id,
+                                          self.out / "twins" / c.twin if c.twin else None,
+                                          c.scenario)
+                except (ValueError, KeyError, IndexError, TypeError, OSError) as e:
+                    # a run folder damaged since it ran (RunFolderError is a ValueError)
+                    status = "failed: " + f"{type(e).__name__}: {e}".splitlines()[0][:200]
+            self.done[c.id] = {"status": status, "reused": row.get("reused", ""), **values}
+        return {c.id: self.done.get(c.id) or waiting[c.id] for c in self.cmp.cases
+                if c.id in self.done or c.id in waiting}
+
+    def __call__(self, rows: dict[str, dict[str, Any]],
+                 twin_rows: dict[str, dict[str, Any]]) -> None:
+        _write_cases_csv(self.out, self.cmp, self.per_case(rows, twin_rows))
 
 
 def _status(statuses: list[str]) -> str:
@@ -448,7 +475,7 @@ def _csv_write(out: Path, name: str, head: list[str], rows: list[list[Any]]) -> 
 def _write_cases_csv(out: Path, cmp: Compare, per_case: dict[str, dict[str, Any]]) -> None:
     rows = [[c.id, c.params["scene"], c.pattern, c.params.get("seed"),
              *[per_case[c.id].get(m) for m in METRICS], per_case[c.id]["status"],
-             per_case[c.id]["reused"]] for c in cmp.cases]
+             per_case[c.id]["reused"]] for c in cmp.cases if c.id in per_case]
     _csv_write(out, "cases.csv", ["case", "scene", "pattern", "seed", *METRICS, "status",
                                   "reused"], rows)
 

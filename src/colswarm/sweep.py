@@ -841,7 +841,10 @@ def run_cases(cases: tuple[SweepCase, ...], twins: tuple[SweepCase, ...], out: P
         try:
             for job in jobs:
                 c, folder, every, dest = job
-                ok, reason = reusable(folder, c.key(every))
+                if os.path.lexists(folder / "manifest.json"):
+                    ok, reason = reusable(folder, c.key(every))
+                else:  # what reusable says of a folder without one, without the key:
+                    ok, reason = False, "no run there yet"  # 2-10 ms a case (records.run_key)
                 if ok:
                     try:
                         dest[c.id] = {**summarise(folder), "reused": "yes"}
