@@ -62,7 +62,6 @@ numpydoc_validation_checks: set[str] = set()
 
 autodoc_member_order = "bysource"
 autodoc_typehints = "none"  # the numpydoc Parameters sections give the types
-autodoc_default_options = {"members": False}
 
 # MathJax is loaded by the browser when a page is read, not at build time;
 # the build itself fetches nothing
@@ -79,9 +78,32 @@ html_show_sourcelink = False
 # docstrings of functions, classes and methods are rendered as numpydoc.
 PLAIN_TEXT = {"colswarm.stability.SpectrumSolver"}
 
+# Docstrings whose prose uses a character reStructuredText reads as markup
+# (|lambda| is a substitution, *_no_obstacles an unclosed emphasis): that
+# character is escaped there (outside ``literals`` and examples), so the text
+# shows as written.
+ESCAPE = {
+    "colswarm.simulate.Simulation.run": "|",
+    "colswarm.config.Scenario.coord_limit": "|",
+    "colswarm.sweep.Sweep.twins": "*",
+}
+
+
+def _escape(line: str, chars: str) -> str:
+    if line.lstrip().startswith((">>>", "...")):
+        return line
+    parts = line.split("``")
+    for i in range(0, len(parts), 2):  # the even parts are outside ``literals``
+        for c in chars:
+            parts[i] = parts[i].replace(c, "\\" + c)
+    return "``".join(parts)
+
 
 def _plain_text(app: Sphinx, what: str, name: str, obj: object, options: object,
                 lines: list[str]) -> None:
+    if name in ESCAPE:
+        lines[:] = [_escape(line, ESCAPE[name]) for line in lines]
+        return
     if not (what == "module" or name in PLAIN_TEXT) or not any(line.strip() for line in lines):
         return
     # numpydoc ends what it processed with a comment (".." + "!! processed by

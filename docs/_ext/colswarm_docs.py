@@ -13,6 +13,11 @@
 ``colswarm-schema``
     The scenario schema, from ``colswarm.config.schema_markdown()`` (what
     ``colswarm schema`` prints), parsed as Markdown at build time.
+
+And a check: every name of ``colswarm.__all__`` (but the data ``PATTERNS``'s
+dict, whose entry is checked all the same) must be documented on an API page,
+in the module it comes from; a name added to ``__all__`` without a page
+entry is a warning, which ``sphinx-build -W`` makes an error.
 """
 
 from __future__ import annotations
@@ -23,7 +28,11 @@ from typing import Any
 from docutils import nodes
 from docutils.statemachine import StringList
 from sphinx.application import Sphinx
+from sphinx.environment import BuildEnvironment
+from sphinx.util import logging
 from sphinx.util.docutils import SphinxDirective
+
+logger = logging.getLogger(__name__)
 
 #: the width argparse wraps usage lines at (independent of the terminal of the build)
 USAGE_WIDTH = 88
@@ -152,7 +161,23 @@ class SchemaDirective(SphinxDirective):
         return [container]
 
 
+def check_public_api(app: Sphinx, env: BuildEnvironment) -> None:
+    """Warn for each name of ``colswarm.__all__`` that no API page documents."""
+    import colswarm
+
+    documented = set(env.get_domain("py").objects)  # type: ignore[attr-defined]
+    for name in colswarm.__all__:
+        obj = getattr(colswarm, name)
+        module = getattr(obj, "__module__", None)
+        if not isinstance(module, str) or not module.startswith("colswarm"):
+            module = f"colswarm.{colswarm._HOME[name]}"  # data such as PATTERNS
+        if f"{module}.{name}" not in documented:
+            logger.warning("colswarm.%s (%s.%s) is not documented on any API page "
+                           "(docs/api/*.md)", name, module, name)
+
+
 def setup(app: Sphinx) -> dict[str, Any]:
+    app.connect("env-check-consistency", check_public_api)
     app.add_directive("colswarm-cli", CliDirective)
     app.add_directive("colswarm-commands", CommandsDirective)
     app.add_directive("colswarm-schema", SchemaDirective)
