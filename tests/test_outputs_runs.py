@@ -142,15 +142,16 @@ def test_start_run_on_a_full_disk_keeps_the_earlier_run(tmp_path, monkeypatch):
 def test_a_run_folder_keeps_the_users_files(tmp_path):
     """`colswarm run --out DIR` into a folder holding an earlier run and the
     user's own files, among them hidden .tmp files of the user's (not of
-    colswarm's form) and one named like a colswarm temporary file of another
-    file: the run completes and every one of them is unchanged.  Fails with
-    the fault: remove_stale deleted every .*.tmp in the folder."""
+    colswarm's form, or of another host's): the run completes and every one
+    of them is unchanged.  Fails with the fault: remove_stale deleted every
+    .*.tmp in the folder."""
     out = tmp_path / "r"
     scenario = _scenario(tmp_path)
     assert main(["run", str(scenario), "--quiet", "--out", str(out)]) == 0
     host = records.host_tag()
     users = {"notes.txt": b"my notes", ".notes.tmp": b"vim swap", ".draft.a1b2c3d4.tmp": b"d",
-             f".notes.txt.{host}.{_dead_pid()}.abc.tmp": b"mine", "metrics.xlsx": b"sheet"}
+             f".notes.txt.not-{host}.{_dead_pid()}.abc.tmp": b"mine", "metrics.xlsx": b"sheet",
+             ".manifest.json.tmp": b"mine too"}
     for name, data in users.items():
         (out / name).write_bytes(data)
     assert main(["run", str(scenario), "--quiet", "--out", str(out)]) == 0
@@ -176,7 +177,8 @@ def test_stale_temporaries_of_dead_runs_removed_live_kept(tmp_path):
     sleeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
     try:
         stale = [first, out / f".trajectory.npz.{host}.{dead}.abcdefgh.tmp",
-                 out / f".checkpoint.npz.{host}.{dead}.q.tmp"]
+                 out / f".checkpoint.npz.{host}.{dead}.q.tmp",
+                 out / f".summary.md.{host}.{dead}.q.tmp"]  # a batch's (tune's) own
         live = [out / f".metrics.csv.{host}.{sleeper.pid}.abc.tmp",
                 out / f".manifest.json.{host}.{os.getpid()}.me.tmp",
                 out / f".manifest.json.other-{host}.{dead}.abc.tmp"]  # another host's pid

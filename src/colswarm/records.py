@@ -379,14 +379,15 @@ _LEGACY_TEMP = re.compile("|".join(re.escape(f".{n}.") + r"[a-z0-9_]{8}\.tmp" fo
 
 
 def remove_stale(out: Path) -> list[Path]:
-    """Remove the temporary files of a run folder's writes that a kill -9 cut
-    short: those of the run's own files (RUN_FILES) whose process is gone
-    (remove_stale_temps: a live run's temporary files are kept, and so is
-    any file that is not a colswarm temporary file, such as a user's
-    ``.notes.tmp``), and those of older colswarm versions (``.NAME.<random>.tmp``,
-    no pid: only call this holding the folder's lock)."""
+    """Remove the temporary files of the writes into a run folder (or a batch's
+    folder) that a kill -9 cut short: atomic_write's, of any name, whose
+    process on this host is gone (remove_stale_temps: a live process's
+    temporary files are kept, and so is any file not of that form, such as
+    a user's ``.notes.tmp``), and those of the run's files (RUN_FILES) that
+    older colswarm versions named ``.NAME.<random>.tmp``, with no pid (only
+    call this holding the folder's lock)."""
     out = Path(out)
-    removed = remove_stale_temps(out, RUN_FILES)
+    removed = remove_stale_temps(out)
     try:
         legacy = [e.name for e in os.scandir(out) if _LEGACY_TEMP.fullmatch(e.name)]
     except OSError:
