@@ -1196,7 +1196,12 @@ def _seed_spread(sweep: Sweep, table: list[dict[str, Any]], params: list[str],
     groups: dict[tuple[str, ...], list[dict[str, Any]]] = {}
     for r in table:
         groups.setdefault(tuple(_cell(r.get(k)) for k in others), []).append(r)
-    used = set().union(*(seed_fields(Scenario.from_dict(c.scenario)) for c in sweep.cases))
+    # seed_fields reads only noise and formation.jitter: one scenario per distinct
+    # pair of those sections, not one per case (90,000 from_dict took a minute)
+    distinct = {json.dumps([c.scenario.get("noise"), c.scenario["formation"].get("jitter")],
+                           sort_keys=True): c for c in sweep.cases}
+    used = set().union(*(seed_fields(Scenario.from_dict(c.scenario))
+                         for c in distinct.values()))
     idle = [k for k in seeds if k not in used]
     lines = [f"## Spread over {', '.join(f'`{k}`' for k in seeds)}", "",
              ("Mean ± sample standard deviation (n complete cases) over the seeds, for each "
@@ -1226,6 +1231,10 @@ def _number(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
+#: summary.png draws at most this many lines, or bars (the first ones)
+MAX_LINES, MAX_BARS = 20, 200
+
+
 def _summary_plot(out: Path, table: list[dict[str, Any]], params: list[str], rank: str) -> bool:
     """summary.png: ``rank`` over the varying numeric parameter with the most values
     (one line per combination of the others), or one bar per case when none is
@@ -1249,13 +1258,17 @@ def _summary_plot(out: Path, table: list[dict[str, Any]], params: list[str], ran
         for r in done:
             label = ", ".join(f"{k} = {_cell(r.get(k))}" for k in others) or rank
             groups.setdefault(label, []).append(r)
-        for label, rs in groups.items():
+        # a line per group up to MAX_LINES (thousands of lines and a legend of
+        # thousands took minutes and showed nothing); all rows are in summary.md
+        for label, rs in list(groups.items())[:MAX_LINES]:
             rs.sort(key=lambda r: r[x])
             ax.plot([r[x] for r in rs], [r[rank] for r in rs], marker="o", label=label)
-        ax.set_xlabel(x)
+        ax.set_xlabel(x if len(groups) <= MAX_LINES else
+                      f"{x} (the first {MAX_LINES} of {len(groups)} lines)")
         if len(groups) > 1 or others:
             ax.legend(fontsize=6, loc="best")
     else:
+        done = done[:MAX_BARS]
         ax.bar(range(len(done)), [r[rank] for r in done])
         ax.set_xticks(range(len(done)),
                       [", ".join(_cell(r.get(k)) for k in params) or r["case"] for r in done],
