@@ -377,3 +377,35 @@ def test_ctrl_c_during_a_compare_lists_the_finished_runs(tmp_path, monkeypatch):
         compare_mod.run_compare(cmp, out, 1, None, progress=False)
     lines = (out / "cases.csv").read_text().splitlines()
     assert len(lines) == 1 + 2 and lines[0].startswith("case,scene,pattern")
+
+
+@pytest.mark.slow
+def test_a_user_file_through_a_real_sweep_and_its_reruns(tmp_path):
+    """The first fault end to end on a Dask cluster: a rerun with other
+    overrides keeps the case with the user's file (results and file), fails
+    it naming both, runs the others; once the file is gone the rerun runs it."""
+    import csv
+
+    from distributed import LocalCluster
+
+    path = sweep_file(tmp_path)
+    out = tmp_path / "out"
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                      dashboard_address=":0", silence_logs=40) as cluster:
+        addr = cluster.scheduler_address
+        first = sweep_mod.run_sweep(path, out, None, addr, progress=False)
+        assert first["failed"] == []
+        folder = out / "cases" / "a__obstacles.0.ko=1000.0"
+        (folder / "notes.txt").write_text("keep me")
+        kept = (folder / "metrics.csv").read_bytes()
+        path.write_text(TINY.replace('"run.steps" = 4', '"run.steps" = 5'))
+        second = sweep_mod.run_sweep(path, out, None, addr, progress=False)
+        assert second["failed"] == [folder.name]
+        with open(out / "results.csv", newline="") as fh:
+            row = next(r for r in csv.DictReader(fh) if r["case"] == folder.name)
+        assert "notes.txt" in row["message"] and str(folder) in row["message"]
+        assert (folder / "metrics.csv").read_bytes() == kept
+        assert (folder / "notes.txt").read_text() == "keep me"
+        (folder / "notes.txt").unlink()
+        third = sweep_mod.run_sweep(path, out, None, addr, progress=False)
+        assert third["failed"] == [] and third["ran"] == 1
