@@ -565,7 +565,7 @@ def figures(runs: Sequence[RunResult], options: PlotOptions | None = None) -> di
 
 
 def plot_runs(runs: Sequence[Path | str | RunResult], out: Path | str,
-              options: PlotOptions | None = None) -> list[Path]:
+              options: PlotOptions | None = None, option: str = "-o") -> list[Path]:
     """Write the figures of ``runs`` into the folder ``out``.
 
     Parameters
@@ -576,6 +576,8 @@ def plot_runs(runs: Sequence[Path | str | RunResult], out: Path | str,
         The folder to write into (created).
     options : PlotOptions, optional
         Labels, window, overlay, titles, format and dpi.
+    option : str
+        The command-line option that gave ``out``, for the error messages.
 
     Returns
     -------
@@ -610,14 +612,14 @@ def plot_runs(runs: Sequence[Path | str | RunResult], out: Path | str,
     # the files it will write, checked before any is drawn or written
     stab = any(r.stability is not None and len(r.stability) for r in results)
     names = [n for n in TITLES if stab or n != "fig11_spectral_radius"]
-    remedy = "move it away, or choose another -o folder"
+    remedy = f"move it away, or choose another {option} folder"
     for name in names:
         try:
             problem = output_problem(out / f"{name}.{opt.format}", remedy)
         except OutputError as e:  # the folder's ledger is not colswarm's
             problem = str(e)
         if problem:
-            raise PlotError(f"-o {problem}")
+            raise PlotError(f"{option} {problem}")
     out.mkdir(parents=True, exist_ok=True)
     plt = _plt()
     written = []
@@ -629,7 +631,7 @@ def plot_runs(runs: Sequence[Path | str | RunResult], out: Path | str,
                 write_output(path, lambda fh, f=fig: f.savefig(fh, format=opt.format, dpi=opt.dpi),
                              remedy=remedy)
             except OutputError as e:  # made there meanwhile, by another program
-                raise PlotError(f"-o {e}") from None
+                raise PlotError(f"{option} {e}") from None
             written.append(path)
     finally:
         for fig in figs.values():
