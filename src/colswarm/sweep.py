@@ -37,8 +37,18 @@ every other case (missing, interrupted, failed, or made from other inputs,
 e.g. after the overrides were edited) is run again over its folder.  A case
 that raises is recorded as failed with its error; the others go on.
 
-A sweep has at most MAX_CASES cases; the count is checked before any list of
-values or cases is made, so a slip such as ``num = 100000000`` fails at once.
+A sweep has at most MAX_CASES (100,000) cases: patterns x seeds x the product
+of the axes' lengths (or the listed cases); the count is checked before any
+list of values or cases is made, so a slip such as ``num = 100000000`` fails
+at once.  The no-obstacle twins are not counted: a sweep runs at most as many
+again (one per distinct obstacle-free configuration).  colswarm compare has
+the same limit on scenes x patterns x seeds.  A field is set in one place
+only: an axis that an override also sets, a listed case's or an axis's
+``control.pattern`` (the patterns set it) or ``formation.seed`` beside
+``seeds`` are refused, naming the key (a listed case may replace an override:
+the override is its default).  A case folder holding a file colswarm did not
+write is never run over: the case fails naming the folder and the file, and
+runs again once the file is moved away.
 """
 
 from __future__ import annotations
@@ -587,9 +597,11 @@ def _claim(owner: dict[str, str], table: dict[str, Any], what: str,
         mine[field] = key
         other = owner.get(field)
         if other is not None:
-            how = "" if other in ("patterns", "seeds") else f".{_short(field)}"
-            raise ScenarioError(f"{where}: {what}.{_short(key)}: also set by {other}{how}; "
-                                "give each field in one place only")
+            if other in ("patterns", "seeds"):
+                raise ScenarioError(f"{where}: {what}.{_short(key)}: also set by {other} "
+                                    f"(give it as {other} = [...] only; default: the base's)")
+            raise ScenarioError(f"{where}: {what}.{_short(key)}: also set by "
+                                f"{other}.{_short(field)}; give each field in one place only")
         owner[field] = what
     return owner
 
