@@ -362,6 +362,9 @@ def load_sweep(path: Path, progress: bool = False) -> Sweep:
     ----------
     path : path
         The sweep file (TOML); its ``base`` is relative to it.
+    progress : bool
+        Show a progress bar (stderr) while the cases are resolved, for a
+        sweep of PROGRESS_CASES cases or more (a minute or two at 90,000).
 
     Returns
     -------
@@ -372,8 +375,9 @@ def load_sweep(path: Path, progress: bool = False) -> Sweep:
     Raises
     ------
     ScenarioError
-        One line naming the file and the key: an unknown key, a bad range,
-        more than MAX_CASES cases, or a case that is not a valid scenario.
+        One line naming the file and the key: an unknown key, a wrong type,
+        a bad range, a field set in two places, more than MAX_CASES cases,
+        or a case that is not a valid scenario.
 
     Examples
     --------
