@@ -106,7 +106,9 @@ def test_run_with_video_and_render_read_back(tmp_path, capsys):
     meta = next(gen)
     frames = list(gen)
     assert meta["size"] == (320, 192) and len(frames) == 11  # steps 0, 3, ..., 30
-    assert not [f for f in os.listdir(video.parent) if f.startswith(".")]  # no temp left
+    # no temp left (the outputs ledger stays)
+    assert not [f for f in os.listdir(video.parent)
+                if f.startswith(".") and f != ".colswarm-outputs.json"]
     # re-render from the run folder, every 2nd frame, following the swarm
     out = tmp_path / "again.mp4"
     assert main(["render", str(tmp_path / "r"), "-o", str(out), "--quiet", "--frame-stride", "2",
@@ -136,7 +138,7 @@ def test_plots_for_two_runs(tmp_path):
         dirs.append(write_run(r, tmp_path / pattern))
     out = tmp_path / "figs"
     assert main(["plot", *map(str, dirs), "-o", str(out), "--dpi", "100"]) == 0
-    names = sorted(p.name for p in out.iterdir())
+    names = sorted(p.name for p in out.iterdir() if p.name != ".colswarm-outputs.json")
     assert names == sorted(["fig7_vg.png", "fig8_trajectories.png", "fig9_trajectories_zoom.png",
                             "fig10_head_x.png", "formation_error.png", "clearance.png"])
     # Read each figure back: it decodes (not truncated), is a column (3.5 in) or
@@ -145,7 +147,7 @@ def test_plots_for_two_runs(tmp_path):
     # obstacle, an outline over a light gray fill (0.5 at alpha 0.15 on white:
     # 236); without it, a few antialiased pixels of that shade at most.
     widths = {"fig8_trajectories.png": 716, "fig9_trajectories_zoom.png": 716}
-    for p in out.iterdir():
+    for p in out.glob("*.png"):
         img = read_png(p).astype(int)
         assert img.shape[1] == widths.get(p.name, 350), p.name
         coloured = (img.max(axis=-1) - img.min(axis=-1) > 60).sum()
