@@ -18,6 +18,11 @@ engine's own collision detection.
   each instead of a Python loop over 10,000 bodies).  ``set_space_bodies``
   does not check the buffer's length, so :meth:`World._write_velocities`
   sizes the buffer to every body record of the space and checks it.
+* A checkpoint keeps what the engine carries from one step to the next besides
+  the bodies' positions and velocities (:meth:`World.engine_state`: its contacts'
+  impulses, their states, its bias velocities), and a resumed world gets it back
+  (:meth:`World.restore_engine_state`): a resumed run steps on bit for bit where
+  robots touch.
 """
 
 from __future__ import annotations
@@ -369,12 +374,18 @@ class World:
     # of an overlap, added to the velocity at the next position update only).
     # engine_state() reads all of it, restore_engine_state() puts it into a
     # fresh world.  Chipmunk's arbiters and contacts are plain structs in
-    # pymunk's cffi interface (what pymunk's own pickling of a Space uses); a
-    # body's bias velocity is not, and is read the one way the engine exposes it:
-    # a position update from the origin with zero velocity, which moves the body
-    # by exactly its bias velocity and clears it.  The body is put back, and its
-    # next position update adds the bias velocity read (_carried_substep), with
-    # the same arithmetic as the engine's, so the world reads as if untouched.
+    # pymunk's cffi interface (what pymunk's own pickling of a Space uses:
+    # cpSpaceAddCachedArbiter puts an arbiter back; it also lists every arbiter
+    # it is given as solved in the last engine step, which the next one resets to
+    # "normal", so the first engine step after a restore gives each restored
+    # arbiter that touches again the state the original's would have, in a
+    # pre-solve callback).  A body's bias velocity is no such field, and is read
+    # the one way the engine exposes it: a position update from the origin with
+    # zero velocity moves the body by exactly its bias velocity, and clears it.
+    # The body is put back, and its next position update adds the bias velocity
+    # read (_carried_substep) with the engine's own arithmetic, so that the world
+    # goes on as if never asked (bit for bit; only a coordinate of exactly -0.0
+    # would come back as +0.0, as the engine's position setter writes 0 + x).
 
     def _shapes(self) -> list[pymunk.Shape]:
         """The shape of robot i at i, of obstacle l at N + l."""
@@ -398,18 +409,21 @@ class World:
         ptrs = np.array([int(_ffi.cast("uintptr_t", s._shape)) for s in shapes], dtype=np.uint64)
         by_ptr = np.argsort(ptrs)
         arbs = self._cached_arbiters()
-        size = _ffi.sizeof("struct cpContact")
         a = len(arbs)
-        pairs = np.empty((a, 2), dtype=np.uint64)
-        ints = np.empty((a, _N_ARB_INTS), dtype=np.int64)
-        floats = np.empty((a, 6), dtype=np.float64)
-        raw = []
-        for j, arb in enumerate(arbs):
-            pairs[j] = (int(_ffi.cast("uintptr_t", arb.a)), int(_ffi.cast("uintptr_t", arb.b)))
-            n = arb.count if arb.contacts != _ffi.NULL else 0
-            ints[j] = (n, arb.state, arb.stamp, arb.swapped, _process_collision(arb))
-            floats[j] = (arb.e, arb.u, arb.surface_vr.x, arb.surface_vr.y, arb.n.x, arb.n.y)
-            raw.append(bytes(_ffi.buffer(arb.contacts, n * size)) if n else b"")
+        # the structs as numpy records (one copy each: the fields one by one through
+        # cffi cost ~20 us an arbiter, seconds for a large swarm's checkpoint)
+        rec = np.frombuffer(b"".join(_ffi.buffer(arb, _ARBITER.itemsize) for arb in arbs),
+                            dtype=_ARBITER)
+        counts = np.where(rec["contacts"] != 0, rec["count"], 0).astype(np.int64)
+        size = _CONTACT.itemsize
+        raw = [bytes(_ffi.buffer(arb.contacts, int(n) * size)) if n else b""
+               for arb, n in zip(arbs, counts)]
+        pairs = np.stack([rec["a"], rec["b"]], axis=1).astype(np.uint64).reshape(a, 2)
+        process = rec["processCollision"] if _HAS_PROCESS else np.ones(a, dtype=np.uint8)
+        ints = np.stack([counts, rec["state"], rec["stamp"], rec["swapped"], process],
+                        axis=1).astype(np.int64).reshape(a, _N_ARB_INTS)
+        floats = np.stack([rec[f] for f in ("e", "u", "surface_vrx", "surface_vry", "nx", "ny")],
+                          axis=1).astype(np.float64).reshape(a, 6)
         pos = np.minimum(np.searchsorted(ptrs[by_ptr], pairs), len(ptrs) - 1)
         index = by_ptr[pos].reshape(a, 2)
         if a and not np.all(ptrs[index] == pairs):
@@ -432,10 +446,12 @@ class World:
             "bias": np.array([bias[i] for i in robots], dtype=np.float64).reshape(-1, 2),
         }
 
-    def _read_bias(self, index: np.ndarray, ints: np.ndarray, stamp: int) -> dict[int, tuple]:
+    def _read_bias(self, index: np.ndarray, ints: np.ndarray,
+                   stamp: int) -> dict[int, tuple[float, float]]:
         """The bias velocity of each robot that the last engine step's solver may
-        have pushed (those of its arbiters with contacts; all others are at 0),
-        read and put back for the next step (``_carry``)."""
+        have pushed (those of the arbiters it solved: with contacts, stamped by
+        that step; every other body's is 0), read, and carried to the next step
+        (``_carry``: the read cleared it)."""
         carry = self._carry if self._carry is not None else _Carry()
         if self.mode == "resolve":
             live = (ints[:, 0] > 0) & (ints[:, 2] == stamp)
@@ -452,7 +468,7 @@ class World:
         stepped), built at the positions of the state it was read from.  Its next
         step is then the step the original world would have taken.  ValueError
         (one line) for arrays that are not such a state for this world."""
-        check_engine_state(state, self.n, len(self.obstacle_bodies))
+        check_engine_state(state, self.n, len(self.obstacle_bodies), self.mode)
         if self._cached_arbiters() or self._carry is not None:
             raise ValueError("resume: engine state: the world has stepped already (restore it "
                              "into a fresh World at the state's positions)")
@@ -543,34 +559,47 @@ _CONTACT_FLOATS = ("r1x", "r1y", "r2x", "r2y", "nMass", "tMass", "bounce", "jnAc
                    "jBias", "bias")
 
 
-def _contact_dtype() -> np.dtype:
-    """struct cpContact as a numpy record (the offsets from pymunk's cffi)."""
+def _record_dtype(struct: str, fields: Sequence[str]) -> np.dtype:
+    """A Chipmunk struct as a numpy record of the named fields (offsets and types
+    from pymunk's cffi declarations): cpVect v as vx, vy; a pointer as its
+    address."""
     names, formats, offsets = [], [], []
-    for fname, ftype in _ffi.typeof("struct cpContact").fields:
-        if ftype.type.kind == "struct":  # cpVect r1, r2
+    for fname, f in _ffi.typeof(struct).fields:
+        if fname not in fields:
+            continue
+        kind, size = f.type.kind, _ffi.sizeof(f.type)
+        if kind == "struct":  # cpVect
             for c in ("x", "y"):
                 names.append(fname + c)
                 formats.append("f8")
-                offsets.append(ftype.offset + _ffi.offsetof("cpVect", c))
-        else:
-            names.append(fname)
-            formats.append("u8" if fname == "hash" else "f8")
-            offsets.append(ftype.offset)
+                offsets.append(f.offset + _ffi.offsetof("cpVect", c))
+            continue
+        if kind == "pointer" or f.type.cname in ("uintptr_t", "cpHashValue"):
+            fmt = f"u{size}"
+        elif f.type.cname in ("double", "cpFloat"):
+            fmt = "f8"
+        elif f.type.cname.startswith("unsigned") or f.type.cname in ("cpBool", "cpTimestamp"):
+            fmt = f"u{size}"
+        else:  # int, an enum
+            fmt = f"i{size}"
+        names.append(fname)
+        formats.append(fmt)
+        offsets.append(f.offset)
     return np.dtype({"names": names, "formats": formats, "offsets": offsets,
-                     "itemsize": _ffi.sizeof("struct cpContact")})
+                     "itemsize": _ffi.sizeof(struct)})
 
 
-_CONTACT = _contact_dtype()
 _HAS_PROCESS = any(f == "processCollision" for f, _ in _ffi.typeof("struct cpArbiter").fields)
+_CONTACT = _record_dtype("struct cpContact", ("r1", "r2", "nMass", "tMass", "bounce", "jnAcc",
+                                               "jtAcc", "jBias", "bias", "hash"))
+_ARBITER = _record_dtype("struct cpArbiter", ("e", "u", "surface_vr", "a", "b", "count",
+                                               "contacts", "n", "swapped", "stamp", "state",
+                                               "processCollision"))
 #: Chipmunk's arbiter states
 _FIRST, _NORMAL, _IGNORE, _CACHED = (int(_lib.CP_ARBITER_STATE_FIRST_COLLISION),
                                      int(_lib.CP_ARBITER_STATE_NORMAL),
                                      int(_lib.CP_ARBITER_STATE_IGNORE),
                                      int(_lib.CP_ARBITER_STATE_CACHED))
-
-
-def _process_collision(arb: object) -> int:
-    return int(arb.processCollision) if _HAS_PROCESS else 1  # type: ignore[attr-defined]
 
 
 def _set_process_collision(arb: object, value: int) -> None:
@@ -637,12 +666,13 @@ def _state_fix(states: dict[tuple[pymunk.Shape, pymunk.Shape], int]
 
 
 def check_engine_state(state: Mapping[str, np.ndarray], n_robots: int, n_obstacles: int,
-                       where: str = "resume") -> None:
+                       mode: str, where: str = "resume") -> None:
     """Check the arrays of a :meth:`World.engine_state` (the ``engine/`` part of a
     checkpoint, without the prefix) against a world of ``n_robots`` robots and
-    ``n_obstacles`` obstacles: every array, its shape, dtype and range, before
-    any reaches the engine (a damaged checkpoint must not crash it).  ValueError,
-    one line starting with ``where``, naming the checkpoint's key, otherwise."""
+    ``n_obstacles`` obstacles in contact mode ``mode``: every array, its shape,
+    dtype and range, before any reaches the engine (a damaged checkpoint must
+    not crash it).  ValueError, one line starting with ``where`` and naming the
+    checkpoint's key, otherwise."""
     n_shapes = n_robots + n_obstacles
 
     def bad(key: str, what: str) -> ValueError:
@@ -650,6 +680,10 @@ def check_engine_state(state: Mapping[str, np.ndarray], n_robots: int, n_obstacl
                           f"{n_robots} robots, {n_obstacles} obstacles)")
 
     missing = [k for k in ENGINE_KEYS if k not in state]
+    if len(missing) == len(ENGINE_KEYS):
+        raise ValueError(f"{where}: the state has no engine/ arrays (the engine's contacts, "
+                         "impulses and bias velocities: World.engine_state), without which a "
+                         f"'{mode}' run cannot go on exactly; run it again from the start")
     if missing:
         raise ValueError(f"{where}: no engine/{', engine/'.join(missing)} (an incomplete engine "
                          "state)")
@@ -697,6 +731,9 @@ def check_engine_state(state: Mapping[str, np.ndarray], n_robots: int, n_obstacl
     robots = arr["bias_robots"]
     if b and (robots.min() < 0 or robots.max() >= n_robots or len(np.unique(robots)) != b):
         raise bad("bias_robots", f"are not distinct robots 0..{n_robots - 1}")
+    if b and mode != "resolve":
+        raise bad("bias", f"holds bias velocities, which only a 'resolve' world has (this one: "
+                  f"{mode!r})")
 
 
 #: the arrays of World.engine_state (a checkpoint keeps them as engine/<key>)
