@@ -164,7 +164,7 @@ def test_workers_beyond_the_cores_are_capped_with_a_warning(capsys, given):
     assert err.count("\n") == 1 and f"--workers {given}" in err and f"using {n}" in err
     assert cli._workers(argparse.Namespace(workers=1)) == 1
     assert cli._workers(argparse.Namespace(workers=None)) is None
-    with pytest.raises(cli.UsageError, match="--workers 0: must be >= 1"):
+    with pytest.raises(cli.UsageError, match="--workers: must be >= 1, not 0"):
         cli._workers(argparse.Namespace(workers=0))
 
 

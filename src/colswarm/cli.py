@@ -90,7 +90,8 @@ EXIT_DIVERGED, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED = 1, 2, 130, 143
 
 
 class _Signals:
-    """SIGINT (Ctrl-C) and SIGTERM stop a run cleanly at the top of the next step:
+    """SIGINT (Ctrl-C) and SIGTERM stop a run cleanly at the top of the next step
+    (while the kernels still compile, at once: Simulation.run ends there):
     what was recorded is written, with a checkpoint to resume from, and the
     manifest says interrupted; which signal came sets the exit code.  A second
     signal stops at once: every file is written atomically, so none is left
@@ -104,6 +105,8 @@ class _Signals:
             if self.received is not None:
                 raise Interrupted(self.received)  # a second signal: stop at once
             self.received = _signame(signum)  # the loop stops at the next step
+            if _compiling():  # its first step waits for the kernels (seconds): stop now
+                raise Interrupted(self.received)
 
         self._old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         return self
@@ -114,6 +117,13 @@ class _Signals:
     @property
     def exit_code(self) -> int:
         return EXIT_TERMINATED if self.received == "SIGTERM" else EXIT_INTERRUPTED
+
+
+def _compiling() -> bool:
+    """Whether the kernels' background compilation is still under way (a run's
+    first step waits for it: on a cold numba cache, many seconds)."""
+    bg = sys.modules.get("colswarm.kernels.background")
+    return any(t.is_alive() for t in getattr(bg, "_threads", ()))
 
 
 class UsageError(Exception):
@@ -1039,8 +1049,7 @@ def _workers(args: argparse.Namespace) -> int | None:
     if args.workers is None:
         return None
     if args.workers < 1:
-        raise UsageError(f"--workers {args.workers}: must be >= 1 (default: the number of "
-                         "CPU cores)")
+        raise UsageError(f"--workers: must be >= 1, not {args.workers}")
     from .parallel import cores
 
     n = cores()
@@ -1382,8 +1391,19 @@ def _end_compilation() -> None:
     compiling.  The thread ends after the kernel it is compiling."""
     bg = sys.modules.get("colswarm.kernels.background")
     finish = getattr(bg, "_finish", None)
-    if callable(finish):
-        finish()
+    if not callable(finish):
+        return
+    finish()
+    # a join that a signal interrupted (the run's wait for the kernels) can leave
+    # a thread marked as stopped while it still runs (CPython before 3.13), and
+    # the join above then returns at once: wait for the thread itself to end
+    # (its kernel, then its clean-up: the helper and its claim folder)
+    import time
+
+    idents = {t.ident for t in getattr(bg, "_threads", ()) if t.ident is not None}
+    deadline = time.monotonic() + 120
+    while idents & set(sys._current_frames()) and time.monotonic() < deadline:
+        time.sleep(0.02)
 
 
 def _run_finalizers() -> None:
