@@ -120,6 +120,17 @@ class Controller:
 
     def __init__(self, scenario: Scenario, laws: Laws, plain: bool = False,
                  general: bool = False):
+        # checked before anything is built or compiled (the kernels trust these)
+        if not isinstance(scenario, Scenario):
+            raise TypeError(f"Controller: scenario must be a Scenario, got {type(scenario).__name__}")
+        if not isinstance(laws, Laws):
+            raise TypeError("Controller: laws must be a Laws (Scenario.laws()), got "
+                            f"{type(laws).__name__}")
+        for name, flag in (("plain", plain), ("general", general)):
+            if not isinstance(flag, (bool, np.bool_)):
+                raise TypeError(f"Controller: {name} must be True or False, got "
+                                f"{type(flag).__name__} {flag!r}"[:200])
+        plain, general = bool(plain), bool(general)
         scenario.check_model(laws.pattern)
         self.scenario = scenario
         self.laws = laws

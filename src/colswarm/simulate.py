@@ -206,7 +206,7 @@ def check_resume(state: object, scenario: Scenario, p0: np.ndarray, steps: int,
         if name in out and out[name].shape != shape:
             raise bad(f"{name} has shape {out[name].shape}, not {shape} (this run: {n} robots, "
                       f"step {k})")
-    for name in ("p", "prev_u", "metrics/prev_p", "metrics/prev_dp"):
+    for name in ("p", "prev_u", "metrics/prev_p", "metrics/prev_dp", "frames"):
         if name in out and not np.all(np.isfinite(out[name])):
             raise bad(f"{name} is not finite")
     if k > 0 and "prev_u" not in out:
@@ -1288,6 +1288,11 @@ class Simulation:
     ScenarioError
         For a pattern or contact mode that is not one, or parameters that
         make a law degenerate, naming the field.
+    TypeError, ValueError
+        For an argument of the wrong type, or ``start_positions`` that are not
+        (N, 2) finite real numbers within the engine's range; checked before
+        anything is built.  A Simulation cannot be pickled (TypeError): pickle
+        its ``scenario``, or a RunResult.
 
     Examples
     --------
@@ -1474,6 +1479,9 @@ class Simulation:
 
         Raises
         ------
+        TypeError, ValueError
+            At the call (not at the first step) for a count that is not an
+            integer 0..10,000,000.
         Diverged
             As ``step``.
 
@@ -1484,7 +1492,7 @@ class Simulation:
         ...     [st.k for st in sim.steps(3)] + [st.k for st in sim.steps(2)]
         [1, 2, 3, 4, 5]
         """
-        count = check_int("Simulation.steps: count", count, 0)
+        count = check_int("Simulation.steps: count", count, 0, MAX_STEPS)
         self._fresh("steps")
         return self._steps(count)
 
@@ -1510,8 +1518,14 @@ class Simulation:
 
         Raises
         ------
+        TypeError
+            For a key that is not a string.
         ScenarioError
-            For a bad value, an unknown or a fixed field, naming the field.
+            For a bad value, an unknown or a fixed field, naming the field
+            (numpy scalars are taken as the Python numbers they hold).
+        RuntimeError
+            From inside ``run()``'s callbacks (the run would not see the
+            change), or after ``run()``.
 
         Examples
         --------
@@ -1669,8 +1683,17 @@ class Simulation:
 
         Raises
         ------
+        TypeError, ValueError
+            For an argument of the wrong type or out of range (steps an
+            integer 0..10,000,000, the strides integers >= 1 or None, the
+            callbacks callables, ``checkpoint_seconds`` a finite number > 0),
+            or a ``resume`` state that is not a checkpoint of this scenario
+            and run (its arrays' keys, shapes, dtypes and ranges, its
+            positions, its stability analysis), one line naming it; before
+            anything is stepped.
         RuntimeError
-            If this Simulation was already stepped (``step``/``steps``).
+            If this Simulation was already stepped (``step``/``steps``) or
+            ran, or when called from inside one of its own run's callbacks.
 
         Examples
         --------
