@@ -46,7 +46,7 @@ def test_api_fuzz_under_the_fault_handler():
     proc = subprocess.run(
         [sys.executable, "-X", "faulthandler", "-m", "pytest", "-q", "-x", "-p",
          "no:cacheprovider", "-m", "slow", "-k", "inner_fuzz", str(Path(__file__).resolve())],
-        cwd=ROOT, env=env, capture_output=True, text=True, timeout=1500)
+        check=False, cwd=ROOT, env=env, capture_output=True, text=True, timeout=1500)
     out = proc.stdout + proc.stderr
     assert "Fatal Python error" not in out, out[-6000:]
     assert proc.returncode == 0, out[-6000:]
@@ -226,33 +226,38 @@ OPS = st.lists(st.one_of(
     st.tuples(st.just("run"), st.fixed_dictionaries({}, optional=RUN))), max_size=8)
 
 
+def call(sim, op: str, args: list) -> object:
+    """One call of the step-by-step interface (steps: the iterator consumed)."""
+    from colswarm.simulate import State
+
+    if op == "step":
+        out = sim.step()
+        assert isinstance(out, State)
+        return out
+    if op == "steps":
+        return list(sim.steps(args[0]))
+    if op == "state":
+        return sim.state
+    if op == "result":
+        return sim.result()
+    if op == "close":
+        return sim.close()
+    if op == "set":
+        return sim.set(args[0], args[1])
+    return sim.run(**args[0])
+
+
 @inner
 @FUZZ
 @given(st.fixed_dictionaries({}, optional=CONSTRUCTOR_VALID), OPS)
 def test_inner_fuzz_step_by_step(ctor, ops):
-    from colswarm.simulate import Simulation, State
+    from colswarm.simulate import Simulation
 
     sim = build(ctor)
     if not isinstance(sim, Simulation):
         return
     for op, *args in ops:
-        if op == "step":
-            out = attempt("step", sim.step)
-            assert isinstance(out, (State, BaseException))
-        elif op == "steps":
-            it = attempt("steps", lambda: sim.steps(args[0]))
-            if not isinstance(it, BaseException):
-                attempt("steps", lambda: list(it))
-        elif op == "state":
-            attempt("state", lambda: sim.state)
-        elif op == "result":
-            attempt("result", sim.result)
-        elif op == "close":
-            attempt("close", sim.close)
-        elif op == "set":
-            attempt("set", lambda: sim.set(args[0], args[1]))
-        else:
-            attempt("run", lambda: sim.run(**args[0]))
+        attempt(op, lambda op=op, args=args: call(sim, op, args))
     attempt("close", sim.close)
 
 
