@@ -311,6 +311,32 @@ def test_a_resolve_state_without_the_engine_arrays_is_refused():
     same_run(plain, Simulation(sc, start_positions=s["p"]).run(record_every=1, resume=s))
 
 
+@pytest.mark.parametrize("how", ["damaged", "missing"])
+def test_the_cli_refuses_a_bad_engine_state_in_one_line(tmp_path, capsys, how):
+    """Bug: colswarm run --resume of a checkpoint whose engine arrays are damaged
+    (or missing, in resolve mode) got past the checkpoint's checks and ended in
+    a traceback from the run (or resumed inexactly) instead of exit 2 with one
+    line naming the file and the array, before anything was written."""
+    from colswarm.cli import main
+    from colswarm.records import write_checkpoint
+
+    sc = scene("polygon", "resolve")
+    plain, _, states = checkpoints(sc)
+    s = dict(states[cut_with_contacts(plain, states, "resolve")])
+    if how == "damaged":
+        s["engine/arbiter_shapes"] = s["engine/arbiter_shapes"] + 1000
+    else:
+        s = {k: v for k, v in s.items() if not k.startswith("engine/")}
+    write_checkpoint(tmp_path, s, {"scenario": sc.to_dict(), "contacts": "resolve",
+                                   "stability_every": None})
+    before = sorted(p.name for p in tmp_path.iterdir())
+    assert main(["run", "--resume", str(tmp_path), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and err.startswith("colswarm: error: ") and "engine/" in err \
+        and "checkpoint.npz" in err and "cannot be resumed" in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
 def test_start_positions_inside_a_shape_are_still_refused_for_a_fresh_run():
     """Bug: the start-overlap check (resolve mode, segments and polygons) skipped
     for a run that starts (not resumes) from given positions."""
