@@ -134,7 +134,20 @@ class Laws:
 
 
 def resolve_laws(pattern: str, weight: str = "pattern", potential: str = "pattern") -> Laws:
-    """The laws of ``pattern``, with ``weight``/``potential`` overriding when not "pattern"."""
+    """The laws of ``pattern``, with ``weight``/``potential`` overriding when not "pattern".
+
+    An unknown pattern, weight law or potential is a one-line ScenarioError
+    naming it (the Python API: ``Scenario.laws("z")``, ``Simulation(sc, pattern=...)``)."""
+    from .laws.weights import WEIGHT_LAWS
+
+    for name, value, allowed in (("pattern", pattern, tuple(PATTERNS)),
+                                 ("control.weight", weight, ("pattern", *WEIGHT_LAWS)),
+                                 ("control.potential", potential, ("pattern", *POTENTIALS))):
+        if not isinstance(value, str) or value not in allowed:
+            from .config import ScenarioError, _brief
+
+            raise ScenarioError(f"{name}: must be one of {', '.join(map(repr, allowed))}, got "
+                                f"{_brief(value)}")
     p = PATTERNS[pattern]
     return Laws(
         pattern=pattern,
