@@ -101,14 +101,14 @@ def test_an_unreadable_scenario_file_is_one_line(tmp_path, monkeypatch):
     """An unreadable file (chmod 000; root reads anything, so open is made to
     fail): 'cannot be read (Permission denied)'."""
     p = scenario_file(tmp_path, "name = 'x'\n")
-    real_open = open
+    real = type(p).read_bytes
 
-    def deny(file, *a, **k):
-        if str(file) == str(p):
-            raise PermissionError(13, "Permission denied", str(file))
-        return real_open(file, *a, **k)
+    def deny(self):
+        if self == p:
+            raise PermissionError(13, "Permission denied", str(self))
+        return real(self)
 
-    monkeypatch.setattr("builtins.open", deny)
+    monkeypatch.setattr(type(p), "read_bytes", deny)
     one_line_error(ScenarioError, lambda: load_scenario(p), str(p), "Permission denied")
 
 

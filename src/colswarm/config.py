@@ -1534,9 +1534,8 @@ def read_toml(path: Path, kind: str) -> dict[str, Any]:
         if st.st_size > MAX_TOML_BYTES:
             raise ScenarioError(f"{path}: {st.st_size} bytes, more than a {kind} may hold "
                                 f"({MAX_TOML_BYTES} bytes)")
-        with open(path, "rb") as fh:  # read(n) allocates n bytes first: not more than the file
-            raw = fh.read(min(st.st_size, MAX_TOML_BYTES) + 1)
-        if len(raw) > MAX_TOML_BYTES:
+        raw = path.read_bytes()  # a regular file of at most MAX_TOML_BYTES (just checked)
+        if len(raw) > MAX_TOML_BYTES:  # (it grew since)
             raise ScenarioError(f"{path}: more than {MAX_TOML_BYTES} bytes")
     except FileNotFoundError:
         raise ScenarioError(f"{path}: no such {kind}") from None
