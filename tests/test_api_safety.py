@@ -458,3 +458,47 @@ def test_the_divergence_message_weighs_the_noise():
     assert plain == ("diverged at step 7: robot 4 (rank 1, file 1): |u| = 3 exceeds "
                      "run.max_step = 1 (largest term ug, |ug| = 3)")
     sim.close()
+
+
+COLD_THREADS = """
+import sys, threading
+sys.path.insert(0, {tests!r})
+import numpy as np
+from conftest import small_scenario
+from colswarm.simulate import Simulation
+sc = small_scenario(formation={{"ranks": 3, "files": 3}})
+out, errors = [], []
+def go():
+    try:
+        out.append(Simulation(sc).run(steps=3))
+    except BaseException as e:
+        errors.append(repr(e))
+threads = [threading.Thread(target=go) for _ in range(4)]
+for t in threads:
+    t.start()
+for t in threads:
+    t.join()
+assert not errors, errors
+assert len(out) == 4 and all(r.status == "complete" for r in out)
+assert all(np.array_equal(r.positions, out[0].positions) for r in out)
+print("ok")
+"""
+
+
+@pytest.mark.slow
+def test_simulations_in_threads_compile_the_kernels_together(tmp_path):
+    """On a cold numba cache (a fresh NUMBA_CACHE_DIR), four threads build and
+    run Simulations at once: each starts its own compile thread (and helper
+    process) for the same kernels; numba's compiler lock must serialise them,
+    and all four runs give the same records.  Fails on the compile registry
+    race (joined before started) or a compilation that is not thread-safe."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = COLD_THREADS.format(tests=str(Path(__file__).parent))
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+    proc = subprocess.run([sys.executable, "-X", "faulthandler", "-c", code], env=env,
+                          capture_output=True, text=True, timeout=900, check=False)
+    assert proc.returncode == 0 and proc.stdout.strip() == "ok", proc.stderr[-4000:]
