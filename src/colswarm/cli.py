@@ -1022,10 +1022,14 @@ def _ended_runs(out: Path, folders: tuple[str, ...] = ("cases", "twins")) -> int
 
     n = 0
     for sub in folders:
-        for folder in Path(out, sub).glob("*/"):
-            # the temporary file of a write that the workers' end cut short
-            remove_stale_temps(folder, RUN_FILES)
-        for man in Path(out, sub).glob("*/manifest.json"):
+        try:
+            for folder in Path(out, sub).glob("*/"):
+                # the temporary file of a write that the workers' end cut short
+                remove_stale_temps(folder, RUN_FILES)
+            mans = list(Path(out, sub).glob("*/manifest.json"))
+        except OSError:
+            continue
+        for man in mans:
             try:
                 status = json.loads(man.read_text()).get("status")
             except (OSError, ValueError, AttributeError):
