@@ -151,6 +151,10 @@ def scenario_key(scenario: Scenario) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+_RESUME_FLOATS = ("p", "prev_u", "rows", "frames", "stab_rows", "part_times", "step_wall",
+                  "metrics/prev_p", "metrics/prev_dp")
+
+
 def check_resume(state: object, scenario: Scenario, p0: np.ndarray, steps: int,
                  stability_every: int | None, stability_scope: str) -> dict[str, np.ndarray]:
     """A checkpoint's state (``Simulation.run(checkpoint=...)``) checked against
@@ -179,6 +183,10 @@ def check_resume(state: object, scenario: Scenario, p0: np.ndarray, steps: int,
         if key != "scenario_key" and arr.dtype.kind not in "biuf":
             raise TypeError(f"run: resume: {key} must be an array of numbers, got dtype "
                             f"{arr.dtype}")
+        if key in _RESUME_FLOATS or key.startswith("solver/v_"):
+            # the kernels and the world take float64 (another dtype would compile
+            # another signature or be refused by numba)
+            arr = np.ascontiguousarray(arr, dtype=np.float64)
         out[key] = arr
     n, nobs = scenario.n_robots, len(scenario.obstacles)
     required = ("k", "p", "contacts_rr", "contacts_ro", "rows", "recorded", "frames", "stab_rows",
