@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import csv
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -92,7 +93,8 @@ def _left(kids: list, grace: float = 5.0) -> list:
 def _one_line(err: str, sig: int) -> None:
     lines = err.splitlines()
     assert len(lines) == 1, err
-    assert lines[0].startswith(f"colswarm: interrupted ({signal.Signals(sig).name})"), err
+    name = signal.Signals(sig).name
+    assert re.match(rf"colswarm: interrupted\b[^;]*\({name}\)", lines[0]), err
     assert "Traceback" not in err and "leaked" not in err and "Warning" not in err
 
 

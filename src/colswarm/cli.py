@@ -1321,18 +1321,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     one line saying what was kept, exit 130 or 143."""
     stop = _Stop()
     old = stop.install()
+    started: list[str] = []  # the command, once dispatched
     try:
-        return _main(argv)
+        return _main(argv, started)
     except KeyboardInterrupt as e:
         name = getattr(e, "signame", None) or (stop.received[0] if stop.received else "SIGINT")
-        kept = getattr(e, "kept", None)
+        kept = getattr(e, "kept", None) or (None if started else "nothing was written")
         print(f"colswarm: interrupted ({name})" + (f"; {kept}" if kept else ""), file=sys.stderr)
         return EXIT_TERMINATED if name == "SIGTERM" else EXIT_INTERRUPTED
     finally:
         _restore(old)
 
 
-def _main(argv: Sequence[str] | None) -> int:
+def _main(argv: Sequence[str] | None, started: list[str]) -> int:
     for stream in (sys.stdout, sys.stderr):
         # a terminal that cannot print a character (a non-UTF-8 locale) gets an
         # escape instead of a UnicodeEncodeError after the run
@@ -1346,6 +1347,7 @@ def _main(argv: Sequence[str] | None) -> int:
     if args.command is None:
         parser.print_help()
         return EXIT_USAGE
+    started.append(args.command)
     try:
         if args.command == "run":
             return cmd_run(args)
