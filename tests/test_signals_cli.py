@@ -47,10 +47,10 @@ record_every = 50
 """
 
 
-def _env(cold: bool = False) -> dict[str, str]:
+def _env(cold: Path | None = None) -> dict[str, str]:
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
-    if cold:  # an empty numba cache: the run compiles its kernels (with the helper process)
-        env["NUMBA_CACHE_DIR"] = tempfile.mkdtemp(prefix="colswarm-test-numba-")
+    if cold is not None:  # an empty numba cache: the run compiles (with the helper process)
+        env["NUMBA_CACHE_DIR"] = str(cold)
     return env
 
 
@@ -218,7 +218,8 @@ def test_run_interrupted_early_is_one_line(tmp_path, sig, when, cold):
     out = tmp_path / "run"
     before = set(Path(tempfile.gettempdir()).glob("colswarm-compile-*"))
     proc, err, kids = _signal_at([sys.executable, "-m", "colswarm", "run", str(path), "--quiet",
-                                  "--out", str(out)], tmp_path, sig, when, _env(cold))
+                                  "--out", str(out)], tmp_path, sig, when,
+                                 _env(tmp_path / "numba" if cold else None))
     assert proc.returncode == 128 + sig, err
     _one_line(err, sig)
     assert not _left(kids)
