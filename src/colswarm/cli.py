@@ -189,7 +189,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="keep every K-th frame in trajectory.npz (overrides run.record_every)")
     run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override any scenario field by dotted name, e.g. --set control.eps=0.05 "
-                          "--set obstacles.2.ko=1000 (repeatable; values are TOML)")
+                          "--set obstacles.2.ko=1000 (repeatable; values are TOML; a table, "
+                          "--set 'formation={ranks=2}', changes only the fields it names)")
     run.add_argument("--out", type=Path, metavar="DIR",
                      help="run folder to write (default: runs/<scenario>-<pattern>)")
     run.add_argument("--stability", action="store_true",
@@ -1117,6 +1118,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     import os
 
     from .config import load_scenario
+    from .plots import PlotError
+    from .render import RenderError
     from .reproduce import SCENARIOS, reproduce
 
     workers = _workers(args) or os.cpu_count() or 1
@@ -1143,6 +1146,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
                                params=args.params)
     except OSError as e:
         raise UsageError(f"--out {args.out}: cannot be written ({e.strerror or e})") from None
+    except (PlotError, RenderError) as e:  # a figure or video there colswarm did not write
+        raise UsageError(str(e).splitlines()[0]) from None
     except KeyboardInterrupt as e:
         n = _ended_runs(args.out, ("runs",))
         t2 = getattr(e, "kept", None)  # Table 2's, if it was running
@@ -1282,8 +1287,9 @@ def cmd_tune(args: argparse.Namespace) -> int:
              "were marked failed and asked again" if s["interrupted_reasked"] else "")
     best = ("no trial completed" if s["best"] is None else
             f"best trial {s['best']} ({', '.join(f'{v:.6g}' for v in s['best_values'])})")
-    print(f"Study '{s['name']}': {s['finished']} of {s['requested']} trials finished ({states}); "
-          f"ran {s['ran']}, {s['finished_before']} were finished before{again}; {best}. "
+    from .tune import trials_line
+
+    print(f"Study '{s['name']}': {trials_line(s)} ({states}){again}; {best}. "
           f"Wrote {args.out}/trials.csv, {args.out}/summary.md"
           + (f", {args.out}/best.toml" if s["best"] is not None else "") + ".")
     return 0 if s["best"] is not None else 1
