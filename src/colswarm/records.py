@@ -54,6 +54,7 @@ import numpy as np
 from .laws.weights import DEFAULT_RHO_READING
 from .metrics import COLUMNS, INT_COLUMNS
 from .simulate import RunResult
+from .world import check_engine_state
 
 RESULT_FILES = ("trajectory.npz", "metrics.csv", "stability.csv", "formation.npz")
 #: the formation a run of shape "file" used, beside its trajectory
@@ -316,6 +317,13 @@ def check_resume_state(sc: Any, state: dict[str, np.ndarray], path: Path) -> Non
         arr = state.get(key)
         if arr is not None and (arr.ndim < 1 or arr.shape[0] != n):
             raise bad(f"{key} has shape {arr.shape}, not {n} robots")
+    # the engine's contact state (World.engine_state); a resolve run needs it
+    engine = {key[len("engine/"):]: v for key, v in state.items() if key.startswith("engine/")}
+    if engine or (sc.run.contacts == "resolve" and k > 0):
+        try:
+            check_engine_state(engine, n, len(sc.obstacles), sc.run.contacts, where=str(path))
+        except ValueError as e:
+            raise RunFolderError(f"{e}; it cannot be resumed") from None
 
 
 def read_manifest(folder: Path) -> dict[str, Any] | None:

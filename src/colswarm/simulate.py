@@ -38,7 +38,7 @@ from .laws.potentials import sqnorm
 from .metrics import COLUMNS, INT_COLUMNS, MetricsRecorder, Penetration, penetration
 from .patterns import Laws
 from .tables import Table
-from .world import Contacts, World
+from .world import Contacts, World, check_engine_state
 
 PARTS = ("controller", "engine", "contacts", "metrics", "stability")
 #: columns of RunResult.part_times, by name
@@ -255,6 +255,11 @@ def check_resume(state: object, scenario: Scenario, p0: np.ndarray, steps: int,
             raise bad(f"{name} is not a finite vector of {2 * n} (2 per robot)")
         if not name.startswith("solver/v_") and arr.shape != ():
             raise bad(f"{name} has shape {arr.shape}, not ()")
+    # the engine's contact state (World.engine_state): without it a resolve run
+    # cannot go on exactly where robots touch (its impulses and bias velocities)
+    engine = _sub(out, "engine/")
+    if engine or (scenario.run.contacts == "resolve" and k > 0):
+        check_engine_state(engine, n, nobs, scenario.run.contacts, where="run: resume")
     return out
 
 
@@ -898,6 +903,9 @@ class _Stepper:
                              "and the state must be within the run")
         self.k = k
         self.world.set_step(k)
+        engine = _sub(resume, "engine/")
+        if engine:  # the engine's contacts, impulses and bias velocities at step k
+            self.world.restore_engine_state(engine)
         self.prev_u = resume.get("prev_u")
         self.contacts = Contacts(resume["contacts_rr"].astype(np.intp),
                                  resume["contacts_ro"].astype(np.intp))
@@ -1207,6 +1215,9 @@ class _Stepper:
         for prefix, part in (("metrics/", self.metrics), ("solver/", self.solver)):
             if part is not None:
                 state.update({prefix + key: v for key, v in part.get_state().items()})
+        # what the engine keeps between steps (World.engine_state): a resolve run
+        # resumes bit for bit where contacts persist
+        state.update({"engine/" + key: v for key, v in self.world.engine_state().items()})
         return state
 
     def _scenario_key(self) -> str:
@@ -1354,8 +1365,14 @@ class Simulation:
         self.plain = plain
         self.controller = Controller(scenario, self.laws, plain=plain)
         self.p0 = p0
-        if self.contacts_mode == "resolve":
+        # resolve mode: no robot may start inside a segment or polygon.  Positions
+        # given (start_positions) are checked when a run starts from them, not when
+        # it resumes a checkpoint there: a resolve run's robots touch the obstacles
+        # (by up to the engine's collision slop), and the state says how they do
+        self._clear_pending = self.contacts_mode == "resolve"
+        if self._clear_pending and start_positions is None:
             check_start_clear(scenario, self.p0, self.controller)
+            self._clear_pending = False
         # overlap the engine step with the next controller evaluation
         self.pipelined = pipelined
         # the stepper's stability stride (step/steps/state; run takes its own)
@@ -1398,10 +1415,18 @@ class Simulation:
             raise RuntimeError(f"Simulation.{what}: this Simulation already ran (run() took "
                                "its world through the steps): build a new Simulation")
 
+    def _check_start_clear(self) -> None:
+        """check_start_clear of the start positions given (start_positions), once,
+        for a run that starts from them (not one that resumes a checkpoint)."""
+        if self._clear_pending:
+            check_start_clear(self.scenario, self.p0, self.controller)
+            self._clear_pending = False
+
     # ------------------------------------------------------------- stepwise
     def _live(self, what: str = "state") -> _Stepper:
         self._fresh(what)
         if self._stepper is None:
+            self._check_start_clear()
             self._stepper = _Stepper(self, None, self.scenario.run.record_every, None,
                                      self.stability_every, None)
         return self._stepper
@@ -1751,6 +1776,8 @@ class Simulation:
         stop = check_callable("run: stop", stop)
         if resume is not None:
             resume = check_resume(resume, sc, self.p0, K, stability_every, stability_scope)
+        else:
+            self._check_start_clear()
         need, free = memory_needed(sc, K, every), available_memory()
         if free is not None and need > free:
             raise ValueError(f"run: steps: the run would keep about {need / 2**30:.1f} GiB of "
