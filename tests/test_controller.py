@@ -1,5 +1,5 @@
 """The controller against a plain per-robot loop written straight from
-../shared/MODEL.md (math module, named neighbours, no numpy tricks), and the
+docs/model.md (math module, named neighbours, no numpy tricks), and the
 compiled kernels against the numpy reference (Controller(plain=True))."""
 
 from __future__ import annotations

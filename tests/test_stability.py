@@ -167,7 +167,7 @@ def test_run_writes_stability_rows(tmp_path, pattern):
     assert run["manifest"]["stability"]["analysed_steps"] == 11
 
 
-# The paper's Table 2, as ../shared/MODEL.md transcribes it (columns as below)
+# The paper's Table 2, as docs/model.md transcribes it (columns as below)
 PAPER_TABLE2 = {
     "a": (1.28, 1.30, 1.32, 1.64, 1.68, 4.22),
     "b": (122, 60.6, 30.1, 131, 44.3, 177),

@@ -1,7 +1,7 @@
 """``colswarm reproduce``: run the paper's experiments for all five patterns and
 check each of its claims against measured figures, with fixed thresholds.
 
-The claims (../shared/MODEL.md, end) and how each is judged; every threshold
+The claims (docs/model.md, end) and how each is judged; every threshold
 is a module constant set before any result was seen, with the reason:
 
 * Fig. 7 - all patterns converge in the collision-free steady state: per
@@ -62,7 +62,7 @@ OSCILLATORY_INDEX = 6.0
 SCENARIOS = ("trajectory", "stability", "convergence", "convergence_perturbed")
 
 #: the named parameter sets of ``--params``: "defaults", the scenario files' values
-#: (../shared/MODEL.md's), and "calibrated", the values fitted to Table 2
+#: (docs/model.md's), and "calibrated", the values fitted to Table 2
 #: (media/CALIBRATION.md), kept in one file, ``<scenarios>/calibrated/params.toml``
 PARAMS = ("defaults", "calibrated")
 CALIBRATED_FILE = Path("calibrated") / "params.toml"
@@ -115,7 +115,7 @@ def apply_params(sc: Scenario, params: dict[str, Any], source: str) -> Scenario:
 def params_note(spec: str, path: Path | None, params: dict[str, Any]) -> str:
     """One sentence for a report: which parameters its runs used."""
     if path is None:
-        return ("Parameters: **defaults** (the scenario files' values, ../shared/MODEL.md's; "
+        return ("Parameters: **defaults** (the scenario files' values, docs/model.md's; "
                 "`--params calibrated` runs the values fitted to Table 2).")
     values = ", ".join(f"`{k}` = {v!r}" for k, v in params.items())
     name = spec if spec in PARAMS else "from a file"

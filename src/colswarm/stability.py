@@ -1,6 +1,6 @@
 """Per-step linearisation A[k] of the closed loop and its spectrum (Sec. 5.2).
 
-Reading (../shared/MODEL.md): write the step as p[k+1] ~ A[k] p[k] with
+Reading (docs/model.md): write the step as p[k+1] ~ A[k] p[k] with
 
     A[k] = I - eps (L_a[k] kron I_2) - alpha H[k]
 

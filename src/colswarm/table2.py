@@ -39,7 +39,7 @@ COLUMNS: tuple[tuple[str, str, float], ...] = (
     ("rho=15", "control.rho", 15.0),
 )
 
-#: The paper's Table 2 (maximum eigenvalue), as in ../shared/MODEL.md.
+#: The paper's Table 2 (maximum eigenvalue), as in docs/model.md.
 PAPER: dict[str, tuple[float, ...]] = {
     "a": (1.28, 1.30, 1.32, 1.64, 1.68, 4.22),
     "b": (122, 60.6, 30.1, 131, 44.3, 177),

@@ -7,7 +7,7 @@ Pure numpy, no engine.  Shapes used throughout:
     p   (N, 2)  positions
     po  (c, 2)  obstacle centres;  R, ko, sigma_o  (c,)
 
-Readings of the garbled print (see ../shared/MODEL.md and the README):
+Readings of the garbled print (see docs/model.md and the README):
 
 * the Gaussian exponents of (16) and (22) are ``-|.|^2 / sigma`` (not sigma^2),
   so that (25) reduces to (22) when sigma_x = sigma_y = 0;
