@@ -1702,7 +1702,8 @@ class Simulation:
         resume : dict of ndarray, optional
             A checkpoint's state to continue from (the Simulation must have
             been built with ``start_positions=state["p"]``): the same
-            records as an uninterrupted run, bit for bit, in detect mode.
+            records as an uninterrupted run, bit for bit, in either contact
+            mode (the state carries the engine's contacts in resolve mode).
         stop : callable, optional
             ``stop()`` is asked before each step; True ends the run there,
             "interrupted" (after a last checkpoint).
