@@ -830,7 +830,14 @@ def run_cases(cases: tuple[SweepCase, ...], twins: tuple[SweepCase, ...], out: P
     WRITE_EVERY_S seconds, and never more than a tenth of the time: a rewrite
     of every row after each of 90,000 cases made the sweep quadratic), and
     once more when the batch ends or is interrupted (Ctrl-C: the rows of the
-    cases that finished are written, then KeyboardInterrupt goes on up)."""
+    cases that finished are written, then KeyboardInterrupt goes on up).
+
+    Start-up (sweep file to first result, 2 shared cores, stand-in cases):
+    1,000 / 10,000 cases 16.8 s / 213 s before (the reuse check computed every
+    case's content key, 2-16 ms each in records.run_key, even for folders with
+    no run), 3.9 s / 45.5 s / 113 s at 90,000 after; the rest is load_sweep's
+    per-case validation (linear, 0.3-2 ms a case) and Dask's submit per case
+    (81 s of the 113; 33 s with one client.map)."""
     from contextlib import ExitStack
 
     from .parallel import Batch, dask_client
