@@ -265,7 +265,7 @@ def test_parse_seeds():
     (["--workers", "0"], "--workers"),
     ([], "SCENARIO"),  # no scenario at all
     (["MISSING"], "no such scenario file"),
-    (["FOLDER"], "cannot be read"),
+    (["FOLDER"], "is a folder, not a scenario file"),
 ])
 def test_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys, args, option):
     good = scene(tmp_path, "good")

@@ -200,7 +200,6 @@ base = "base.toml"
 seeds = [4]
 [overrides]
 "run.steps" = 33
-"control.eps" = 0.05
 "obstacles.0.ko" = 500.0
 [axes]
 "control.eps" = [0.07, 0.1]
@@ -208,9 +207,10 @@ seeds = [4]
     sweep = load_sweep(path)
     write_results(tmp_path, sweep, {c.id: {"status": "complete"} for c in sweep.cases})
     rows = results(tmp_path)
-    assert list(rows[0])[:6] == ["case", "pattern", "run.steps", "control.eps",
-                                 "obstacles.0.ko", "formation.seed"]
-    # the value each case used: an axis wins over the override of the same field
+    assert list(rows[0])[:6] == ["case", "pattern", "run.steps", "obstacles.0.ko",
+                                 "control.eps", "formation.seed"]
+    # the value each case used (an axis that an override also sets is refused:
+    # tests/test_batch_sweep.py)
     assert [(r["run.steps"], r["control.eps"], r["obstacles.0.ko"], r["formation.seed"])
             for r in rows] == [("33", "0.07", "500.0", "4"), ("33", "0.1", "500.0", "4")]
 

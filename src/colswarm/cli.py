@@ -1173,7 +1173,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     workers = _workers(args)
     # the whole sweep file (every case) is validated before anything is created, and
     # run_sweep reaches the scheduler before it makes --out: a bad input leaves nothing
-    sweep = load_sweep(args.sweep_file)
+    sweep = load_sweep(args.sweep_file, progress=not args.quiet)
     from .sweep import rank_metric
 
     try:

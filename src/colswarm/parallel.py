@@ -330,7 +330,11 @@ class Batch:
         from distributed import as_completed
 
         t0 = time.perf_counter()
-        futures = [self.client.submit(_timed, fn, *a, pure=False) for a in args]
+        if args and len({len(a) for a in args}) == 1:  # one map, not a submit per case
+            futures = self.client.map(_timed, [fn] * len(args), *[list(c) for c in zip(*args)],
+                                      pure=False)
+        else:
+            futures = [self.client.submit(_timed, fn, *a, pure=False) for a in args]
         index = {f.key: i for i, f in enumerate(futures)}
         bar = tqdm(total=len(futures), disable=not progress, unit="case", desc=desc)
         try:

@@ -35,6 +35,7 @@ that content (an edit of one of ours is protected too).
 from __future__ import annotations
 
 import csv
+import functools
 import io
 import json
 import os
@@ -128,6 +129,7 @@ def result_key(result: RunResult) -> str:
                    result.stability_every, result.stability_scope)
 
 
+@functools.cache
 def _own_version() -> str:
     try:
         return metadata.version("colswarm")
