@@ -170,6 +170,14 @@ def atomic_write(path: Path, write: Any, mode: str = "wb") -> None:
     folder (``.NAME.<host>.<pid>.<random>.tmp``: see remove_stale), fsync and
     rename it into place."""
     path = Path(path)
+    _through_temp(path, write, mode, lambda tmp: os.replace(tmp, path))
+
+
+def _through_temp(path: Path, write: Any, mode: str, place: Any) -> Any:
+    """``write(fileobj)`` into a new temporary file beside ``path``, flushed and
+    fsynced, then ``place(tmp)`` (which moves it into place: its result is
+    returned); the temporary is removed whatever happens, and a write's error
+    that names no file (a full disk) names ``path``."""
     fd, tmp = _mkstemp(path)
     try:
         os.chmod(tmp, default_mode())
@@ -177,16 +185,16 @@ def atomic_write(path: Path, write: Any, mode: str = "wb") -> None:
             write(fh)
             fh.flush()
             os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException as e:
+        return place(tmp)
+    except OSError as e:
+        if e.filename is None and e.errno is not None:
+            raise OSError(e.errno, e.strerror, str(path)) from None
+        raise
+    finally:
         try:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
-        if isinstance(e, OSError) and e.filename is None and e.errno is not None:
-            # a write's error (a full disk) names no file: name the one it was for
-            raise OSError(e.errno, e.strerror, str(path)) from None
-        raise
 
 
 #: the suffix of atomic_write's temporary files
@@ -591,19 +599,8 @@ def write_output(path: Path, write: Any, mode: str = "wb", new_name: bool = Fals
     Returns the path written."""
     path = Path(path)
     remove_stale_temps(path.parent, [path.name, OUTPUTS])
-    fd, tmp = _mkstemp(path)
-    try:
-        os.chmod(tmp, default_mode())
-        with os.fdopen(fd, mode) as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        return place_new(Path(tmp), path) if new_name else place_output(Path(tmp), path, remedy)
-    finally:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
+    return _through_temp(path, write, mode, lambda tmp: place_new(Path(tmp), path) if new_name
+                         else place_output(Path(tmp), path, remedy))
 
 
 OUTPUT_MARK = ".colswarm-output"
