@@ -35,7 +35,7 @@ import threading
 import time
 import warnings
 from collections.abc import Callable, Generator, Iterator, Sequence
-from contextlib import closing, contextmanager
+from contextlib import closing, contextmanager, suppress
 from pathlib import Path
 from typing import Any
 
@@ -277,7 +277,12 @@ def _close(client: Any, cluster: Any, quiet: bool) -> None:
     distributed's logging off (running tasks are cut)."""
     with held_signals(), _quiet_logs(quiet):
         try:
-            if client is not None:
+            if client is not None and quiet:
+                # an interrupted batch: a scheduler still holding many tasks may
+                # not answer in time; the cluster is closed next whatever happens
+                with suppress(Exception):
+                    client.close(timeout=3)
+            elif client is not None:
                 client.close()
         finally:
             if cluster is not None:
@@ -331,8 +336,10 @@ class Batch:
 
         t0 = time.perf_counter()
         if args and len({len(a) for a in args}) == 1:  # one map, not a submit per case
-            futures = self.client.map(_timed, [fn] * len(args), *[list(c) for c in zip(*args)],
-                                      pure=False)
+            with warnings.catch_warnings():  # a large sweep is one large graph: expected
+                warnings.filterwarnings("ignore", message="Sending large graph")
+                futures = self.client.map(_timed, [fn] * len(args),
+                                          *[list(c) for c in zip(*args)], pure=False)
         else:
             futures = [self.client.submit(_timed, fn, *a, pure=False) for a in args]
         index = {f.key: i for i, f in enumerate(futures)}
