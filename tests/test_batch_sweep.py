@@ -409,3 +409,22 @@ def test_a_user_file_through_a_real_sweep_and_its_reruns(tmp_path):
         (folder / "notes.txt").unlink()
         third = sweep_mod.run_sweep(path, out, None, addr, progress=False)
         assert third["failed"] == [] and third["ran"] == 1
+
+
+def test_an_axis_also_set_by_a_table_in_the_overrides_is_refused(tmp_path):
+    """``control = {eps = 0.1}`` in [overrides] sets control.eps (a table merges
+    into the table it names), so an axis over control.eps is refused as the
+    dotted override is; so is a listed case's table over a seed field.  Fails
+    if only dotted keys are checked: the axis silently won over the table."""
+    (tmp_path / "base.toml").write_text((ROOT / "scenarios" / "trajectory.toml").read_text())
+    sweep = tmp_path / "s.toml"
+    sweep.write_text('base = "base.toml"\npatterns = ["a"]\n[overrides]\ncontrol = {eps = 0.1}\n'
+                     '"formation.ranks" = 3\n"formation.files" = 3\n[axes]\n'
+                     '"control.eps" = [0.05, 0.1]\n')
+    with pytest.raises(ScenarioError, match=r"axes\.control\.eps: also set by overrides\.control\.eps"):
+        load_sweep(sweep)
+    sweep.write_text('base = "base.toml"\npatterns = ["a"]\nseeds = [1, 2]\n[overrides]\n'
+                     '"formation.ranks" = 3\n"formation.files" = 3\n[[cases]]\n'
+                     'formation = {seed = 4}\n')
+    with pytest.raises(ScenarioError, match=r"cases\[0\]\.formation\.seed: also set by seeds"):
+        load_sweep(sweep)

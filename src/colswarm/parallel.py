@@ -123,7 +123,11 @@ def _quiet_logs(quiet: bool) -> Iterator[None]:
     if not quiet:
         yield
         return
-    loggers = [logging.getLogger(n) for n in ("distributed", "tornado", "asyncio")]
+    # every logger of those libraries: some (distributed.client) have a level of
+    # their own and would still pass an ERROR with its traceback
+    names = [n for n in list(logging.root.manager.loggerDict)
+             if n.split(".")[0] in ("distributed", "tornado", "asyncio")]
+    loggers = [logging.getLogger(n) for n in ("distributed", "tornado", "asyncio", *names)]
     levels = [lg.level for lg in loggers]
     for lg in loggers:
         lg.setLevel(logging.CRITICAL + 1)

@@ -461,13 +461,13 @@ def load_sweep(path: Path, progress: bool = False) -> Sweep:
     owner = {"control.pattern": "patterns"}
     if seeds is not None:
         owner["formation.seed"] = "seeds"
-    fields = _claim(dict(owner), overrides, "overrides", where)
-    if axes is not None:
+    fields = _claim(dict(owner), _dotted_keys(overrides), "overrides", where)
+    if axes is not None:  # (an axis's table is its range, not fields)
         _claim(fields, axes, "axes", where)
     for i, case in enumerate(listed or []):
         # a listed field may replace an override for its case (that is what a
         # listed case is for), but not the patterns or the seeds
-        _claim(dict(owner), case, f"cases[{i}]", where)
+        _claim(dict(owner), _dotted_keys(case), f"cases[{i}]", where)
     # a relative formation.path of the sweep file is taken from its folder
     base = base.with_overrides(overrides, source=f"{where}: overrides", base=path.parent)
     # count the cases before making any list of them (see MAX_CASES)
@@ -585,6 +585,19 @@ def _field(key: str) -> str:
     """The field a dotted key names: ``obstacles.00.ko`` and ``obstacles.0.ko``
     are the same field (config reads an index as an integer)."""
     return ".".join(str(int(p)) if p.isascii() and p.isdecimal() else p for p in key.split("."))
+
+
+def _dotted_keys(table: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """``table`` with its tables spelt out as dotted keys (``control = {eps =
+    0.1}`` sets ``control.eps``, as config's with_overrides merges a table into
+    the table it names)."""
+    out: dict[str, Any] = {}
+    for key, value in table.items():
+        if isinstance(value, dict) and value:
+            out.update(_dotted_keys(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
 
 
 def _claim(owner: dict[str, str], table: dict[str, Any], what: str,
