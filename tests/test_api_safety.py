@@ -329,13 +329,24 @@ def damaged(state: dict, how: str) -> object:
         bad["part_times"] = object()
     elif how == "solver":
         bad["solver/bottom"] = np.array(False)
+    elif how == "part_times_nan":
+        bad["part_times"] = np.full_like(state["part_times"], np.nan)
+    elif how == "step_wall_negative":
+        bad["step_wall"] = -np.ones_like(state["step_wall"])
+    elif how == "stab_rows_nan_step":
+        bad["stab_rows"] = np.array([[np.nan, 1.0, 1.0, 1.0, 3.0]])
+    elif how == "stab_rows_beyond_k":
+        bad["stab_rows"] = np.array([[10.0**6, 1.0, 1.0, 1.0, 3.0]])
     return bad
 
 
 RESUME_DAMAGE = ["list", "string", "no_rows", "no_prev_u", "k_negative", "k_huge", "k_float",
                  "k_vector", "rows_columns", "frames_short", "recorded_beyond", "prev_u_short",
                  "prev_u_nan", "contacts_out_of_range", "contacts_obstacle_out_of_range",
-                 "lat_sign_short", "strings", "objects", "solver"]
+                 "lat_sign_short", "strings", "objects", "solver",
+                 # (hostile test: NaN timings and stability rows were taken as they were)
+                 "part_times_nan", "step_wall_negative", "stab_rows_nan_step",
+                 "stab_rows_beyond_k"]
 
 
 @pytest.mark.parametrize("how", RESUME_DAMAGE)

@@ -217,6 +217,16 @@ def check_resume(state: object, scenario: Scenario, p0: np.ndarray, steps: int,
     for name in ("p", "prev_u", "metrics/prev_p", "metrics/prev_dp", "frames"):
         if name in out and not np.all(np.isfinite(out[name])):
             raise bad(f"{name} is not finite")
+    for name in ("part_times", "step_wall"):  # seconds
+        if not np.all(np.isfinite(out[name]) & (out[name] >= 0)):
+            raise bad(f"{name} holds a time that is not a finite number of seconds >= 0")
+    stab = out["stab_rows"]
+    if stab.size:  # (step, radius, largest real part, symmetric, iterations)
+        whole = stab[:, [0, 3, 4]] if stab.ndim == 2 and stab.shape[1] == 5 else None
+        if whole is None or not np.all(np.isfinite(whole)) or np.any(whole != np.round(whole)) \
+                or np.any(whole < 0) or np.any(stab[:, 0] > k) or np.any(stab[:, 3] > 1):
+            raise bad("stab_rows are not rows of (step <= k, radius, largest real part, "
+                      "symmetric 0/1, iterations >= 0)")
     if k > 0 and "prev_u" not in out:
         raise bad(f"no prev_u (the step u[k - 1] of a state at step k = {k})")
     if not np.array_equal(out["p"], p0):
