@@ -509,3 +509,55 @@ def test_a_database_of_other_studies_names_them(tmp_path):
     fresh.mkdir()
     assert open_study(st, fresh).study_name == "tiny"
     assert open_study(st, fresh).study_name == "tiny"  # and again, continued
+
+
+@pytest.mark.slow
+def test_a_database_holding_the_study_and_another_names_them_all(tmp_path):
+    """study.db holding the study's own 'tiny' and a second 'zzz': refused,
+    naming both and the one asked for (was: "holds the study 'zzz', not
+    'tiny'", false: it does hold 'tiny'); nothing written into it."""
+    from colswarm.tune import TuneError, load_study, open_study
+
+    st = load_study(study_file(tmp_path))
+    out = _db_case(tmp_path, lambda p: _optuna_db(p, "tiny", "zzz"))
+    before = (out / "study.db").read_bytes()
+    text = one_line_error(TuneError, lambda: open_study(st, out),
+                          "2 studies ('tiny', 'zzz')", "'tiny' and 1 other")
+    assert "not 'tiny'" not in text
+    assert (out / "study.db").read_bytes() == before
+
+
+def _no_studies_rows(path: Path) -> None:
+    _optuna_db(path, "tiny")
+    con = sqlite3.connect(path)
+    con.execute("DELETE FROM studies")
+    con.commit()
+    con.close()
+
+
+def _orphan_trial(path: Path) -> None:
+    _optuna_db(path, "tiny")
+    con = sqlite3.connect(path)
+    con.execute("PRAGMA foreign_keys = OFF")
+    con.execute("INSERT INTO trials (number, study_id, state) VALUES (0, 99, 'COMPLETE')")
+    con.commit()
+    con.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("make", [_no_studies_rows, _orphan_trial])
+def test_a_database_with_rows_of_no_study_is_one_line(tmp_path, make):
+    """Every row of `studies` deleted (or a trial of a study id that is not
+    there): 'is inconsistent ... remove it or choose another folder' (was:
+    "(DuplicatedStudyError: Another study with study_name='tiny' already
+    exists ...)", false: the database holds no study); nothing written."""
+    from colswarm.tune import TuneError, check_database, load_study, open_study
+
+    st = load_study(study_file(tmp_path))
+    out = _db_case(tmp_path, make)
+    before = (out / "study.db").read_bytes()
+    for fn in (lambda: check_database(out), lambda: open_study(st, out)):
+        text = one_line_error(TuneError, fn, "--out", "study.db", "is inconsistent",
+                              "remove it or choose another folder")
+        assert "Duplicated" not in text and "already exists" not in text
+    assert (out / "study.db").read_bytes() == before

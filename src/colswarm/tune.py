@@ -1055,6 +1055,11 @@ def open_study(study: Study, out: Path) -> Any:
     except TuneError:
         raise
     except Exception as e:  # noqa: BLE001 - sqlalchemy's and Optuna's errors on a bad database
+        if type(e).__name__ == "DuplicatedStudyError":  # tables that disagree with each other
+            raise TuneError(f"--out {out}: its study.db is inconsistent (Optuna finds "
+                            f"rows of a study {study.name!r} its studies table does not "
+                            "hold: an edited or damaged database); remove it or choose "
+                            "another folder") from None
         first = (str(e).splitlines() or [""])[0]
         raise TuneError(f"--out {out}: its study.db cannot be used as an Optuna study "
                         f"({type(e).__name__}: {first}); choose another folder") from None
@@ -1113,6 +1118,11 @@ def check_database(out: Path) -> None:
                 if any(not isinstance(n, str) or not n for n in names):
                     raise TuneError(f"{where} holds a study without a name (not one colswarm "
                                     "made); choose another folder")
+                orphans = _orphan_tables(con, tables)
+                if orphans:
+                    raise TuneError(f"{where} is inconsistent (rows of {', '.join(orphans)} "
+                                    "belong to no study in its studies table: an edited or "
+                                    "damaged database); remove it or choose another folder")
         finally:
             con.close()
     except sqlite3.OperationalError as e:
@@ -1124,6 +1134,19 @@ def check_database(out: Path) -> None:
                         "folder") from None
 
 
+def _orphan_tables(con: Any, tables: set[str]) -> list[str]:
+    """The tables of an Optuna database with rows whose study_id is no study's
+    (Optuna would refuse the database with a DuplicatedStudyError or worse)."""
+    bad = []
+    for table in sorted(tables - {"studies"}):
+        cols = {r[1] for r in con.execute(f'PRAGMA table_info("{table}")')}
+        if "study_id" in cols and con.execute(
+                f'SELECT 1 FROM "{table}" WHERE study_id NOT IN '
+                "(SELECT study_id FROM studies) LIMIT 1").fetchone():
+            bad.append(table)
+    return bad
+
+
 def _open_study(study: Study, out: Path) -> Any:
     check_database(out)
     import optuna
@@ -1131,6 +1154,14 @@ def _open_study(study: Study, out: Path) -> Any:
     storage = optuna.storages.RDBStorage(_url(out))
     existing = {s.study_name: s for s in storage.get_all_studies()}
     others = sorted(set(existing) - {study.name})
+    if others and study.name in existing:
+        # a study's folder (trials/<number>/, trials.csv, best.toml) is one study's:
+        # another study in its database was not put there by colswarm
+        names = sorted(existing)
+        held = ", ".join(map(repr, names[:4])) + (", ..." if len(names) > 4 else "")
+        raise TuneError(f"--out {out}: its study.db holds {len(names)} studies ({held}): "
+                        f"{study.name!r} and {len(others)} other(s), but a study's folder "
+                        "holds only its own; choose another folder")
     if others:
         held = (f"the study {others[0]!r}" if len(others) == 1 else
                 f"{len(others)} other studies ({', '.join(map(repr, others[:3]))}"
@@ -1158,23 +1189,52 @@ def _open_study(study: Study, out: Path) -> Any:
     return s
 
 
-def recover(ostudy: Any) -> list[int]:
-    """Mark the trials a dead process left RUNNING as FAIL (interrupted) and enqueue
-    their parameters to be asked again; returns their numbers.  Call only holding
-    the output folder's lock (then no live process runs a trial of this study)."""
+def recover(ostudy: Any, reason: str = "its process died (or was killed) while it ran; "
+            "its parameters are queued to be asked again") -> list[int]:
+    """Mark the trials left RUNNING (by a dead process, or by this one when it is
+    interrupted) as FAIL (interrupted) and enqueue their parameters to be asked
+    again; returns their numbers.  Call only holding the output folder's lock
+    (then no other live process runs a trial of this study)."""
     from optuna.trial import TrialState
 
     storage = ostudy._storage
     numbers = []
     for t in ostudy.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
         storage.set_trial_user_attr(t._trial_id, STATUS, "interrupted")
-        storage.set_trial_user_attr(t._trial_id, "reason", "its process died (or was killed) "
-                                    "while it ran; its parameters were asked again")
+        storage.set_trial_user_attr(t._trial_id, "reason", reason)
         storage.set_trial_state_values(t._trial_id, TrialState.FAIL)
         if t.params:
             ostudy.enqueue_trial(t.params)
         numbers.append(t.number)
     return numbers
+
+
+def _waiting(ostudy: Any) -> set[int]:
+    """The numbers of the study's queued (WAITING) trials."""
+    from optuna.trial import TrialState
+
+    return {t.number for t in ostudy.get_trials(deepcopy=False, states=(TrialState.WAITING,))}
+
+
+def _on_interrupt(e: BaseException, study: Study, ostudy: Any, out: Path) -> None:
+    """A signal stopped the study: its trials in flight are marked interrupted
+    (their parameters queued), trials.csv and summary.md are rewritten from
+    study.db, and ``e.kept`` says what was kept, counted from study.db (the
+    trials.csv of the last finished trial may be older: a trial told during
+    the shutdown was missing from the count)."""
+    sig = getattr(e, "signame", None) or "SIGINT"
+    try:
+        stopped = recover(ostudy, f"the study was interrupted ({sig}) while it ran; its "
+                          "parameters are queued to be asked again")
+        n = len(finished(ostudy))
+        write_outputs(study, ostudy, out, figures=False)
+    except Exception:  # noqa: BLE001 - the database or disk failed too: the CLI says less
+        return
+    if getattr(e, "kept", None) is None:
+        e.kept = (f"the study's {n} finished trial(s) are kept in "  # type: ignore[attr-defined]
+                  f"{out}/study.db (trials.csv): the same command continues it"
+                  + (f"; the {len(stopped)} trial(s) it was running were marked interrupted, "
+                     "their parameters queued to be asked again" if stopped else ""))
 
 
 def finished(ostudy: Any) -> list[Any]:
@@ -1437,8 +1497,6 @@ def run_tune(study: Study | Path | str, out: Path, trials: int | None = None,
                                 or workers < 1):
         raise TuneError(f"--workers {workers!r}: must be an integer >= 1")
     import optuna
-    from distributed import wait
-    from tqdm import tqdm
 
     from .parallel import dask_client
     from .records import claim_batch, remove_stale
@@ -1455,67 +1513,86 @@ def run_tune(study: Study | Path | str, out: Path, trials: int | None = None,
         claim_batch(stack, out, "tune", ("trials",))
         remove_stale(out)
         ostudy = open_study(study, out)
-        interrupted = recover(ostudy)
-        done_before = len(finished(ostudy))
-        tuner = Tuner(study, out, ostudy, progress)
-        write_outputs(study, ostudy, out, figures=True)
-        ran = 0
-        if done_before < total:
-            if client is None:
-                client = stack.enter_context(dask_client(workers, None))
-            n_workers = len(client.scheduler_info()["workers"]) or 1
-            slots = max(1, math.ceil(n_workers / len(study.runs)))
-            futures: dict[Any, tuple[int, int]] = {}
+        try:
+            summary = _tune_loop(study, out, ostudy, total, workers, client, stack, progress)
+        except KeyboardInterrupt as e:
+            _on_interrupt(e, study, ostudy, out)
+            raise
+    summary["wall_s"] = time.perf_counter() - t_start
+    return summary
 
-            def submit(number: int, i: int, args: tuple[Any, ...]) -> None:
-                futures[client.submit(run_trial_run, *args, pure=False)] = (number, i)
 
-            bar = tqdm(total=total, initial=min(done_before, total), disable=not progress,
-                       unit="trial", desc=f"tune {study.name}")
-            try:
-                while True:
-                    while len(tuner.live) < slots and \
-                            len(finished(ostudy)) + len(tuner.live) < total:
-                        tuner.start(submit)
-                    if not futures:
-                        break
-                    done, _ = wait(list(futures), return_when="FIRST_COMPLETED")
-                    for fut in done:
-                        number, i = futures.pop(fut)
-                        try:
-                            res = fut.result()
-                        except Exception as e:  # noqa: BLE001 - a lost worker fails the run
-                            res = {"ended": True, "status": "failed", "k": None,
-                                   "message": f"{type(e).__name__}: {e}".splitlines()[0],
-                                   "measures": None}
-                        tuner.on_result(number, i, res, submit)
-                    n_done = len(finished(ostudy))
-                    if n_done != bar.n:
-                        ran += n_done - bar.n
-                        bar.n = n_done
-                        best = best_trial(study, ostudy)
-                        if best is not None:
-                            bar.set_postfix_str(f"best {_fmt_values(best.values)} "
-                                                f"(trial {best.number}"
-                                                f"{'' if _feasible(best) else ', infeasible'})")
-                        bar.refresh()
-                        now = time.perf_counter()
-                        figs = now - tuner.last_figures >= FIGURE_SECONDS
-                        write_outputs(study, ostudy, out, figures=figs)
-                        if figs:
-                            tuner.last_figures = time.perf_counter()
-            finally:
-                bar.close()
-        paths = write_outputs(study, ostudy, out, figures=True)
+def _tune_loop(study: Study, out: Path, ostudy: Any, total: int, workers: int | None,
+               client: Any, stack: ExitStack, progress: bool) -> dict[str, Any]:
+    """run_tune's work once it holds ``out`` and the study is open."""
+    from distributed import wait
+    from tqdm import tqdm
+
+    from .parallel import dask_client
+
+    waiting = _waiting(ostudy)
+    interrupted = recover(ostudy)
+    queued = _waiting(ostudy) - waiting  # the parameters recover queued again
+    done_before = len(finished(ostudy))
+    tuner = Tuner(study, out, ostudy, progress)
+    write_outputs(study, ostudy, out, figures=True)
+    if done_before < total:
+        if client is None:
+            client = stack.enter_context(dask_client(workers, None))
+        n_workers = len(client.scheduler_info()["workers"]) or 1
+        slots = max(1, math.ceil(n_workers / len(study.runs)))
+        futures: dict[Any, tuple[int, int]] = {}
+
+        def submit(number: int, i: int, args: tuple[Any, ...]) -> None:
+            futures[client.submit(run_trial_run, *args, pure=False)] = (number, i)
+
+        bar = tqdm(total=total, initial=min(done_before, total), disable=not progress,
+                   unit="trial", desc=f"tune {study.name}")
+        try:
+            while True:
+                while len(tuner.live) < slots and \
+                        len(finished(ostudy)) + len(tuner.live) < total:
+                    tuner.start(submit)
+                if not futures:
+                    break
+                done, _ = wait(list(futures), return_when="FIRST_COMPLETED")
+                for fut in done:
+                    number, i = futures.pop(fut)
+                    try:
+                        res = fut.result()
+                    except Exception as e:  # noqa: BLE001 - a lost worker fails the run
+                        res = {"ended": True, "status": "failed", "k": None,
+                               "message": f"{type(e).__name__}: {e}".splitlines()[0],
+                               "measures": None}
+                    tuner.on_result(number, i, res, submit)
+                n_done = len(finished(ostudy))
+                if n_done != bar.n:
+                    bar.n = n_done
+                    best = best_trial(study, ostudy)
+                    if best is not None:
+                        bar.set_postfix_str(f"best {_fmt_values(best.values)} "
+                                            f"(trial {best.number}"
+                                            f"{'' if _feasible(best) else ', infeasible'})")
+                    bar.refresh()
+                    now = time.perf_counter()
+                    figs = now - tuner.last_figures >= FIGURE_SECONDS
+                    write_outputs(study, ostudy, out, figures=figs)
+                    if figs:
+                        tuner.last_figures = time.perf_counter()
+        finally:
+            bar.close()
+    paths = write_outputs(study, ostudy, out, figures=True)
     fin = finished(ostudy)
     best = best_trial(study, ostudy)
+    left = queued & _waiting(ostudy)
     return {"name": study.name, "requested": total, "finished": len(fin),
             "finished_before": done_before, "ran": len(fin) - done_before,
             "interrupted_reasked": interrupted,
+            "interrupted_asked": len(queued - left), "interrupted_queued": len(left),
             "states": _counts([t.user_attrs.get(STATUS, t.state.name.lower()) for t in fin]),
             "best": None if best is None else best.number,
             "best_values": None if best is None else list(best.values),
-            "wall_s": time.perf_counter() - t_start, "outputs": paths}
+            "outputs": paths}
 
 
 def trials_line(s: dict[str, Any]) -> str:
@@ -1536,6 +1613,34 @@ def trials_line(s: dict[str, Any]) -> str:
     if before:
         return f"{fin} of {req} trials finished ({before} before, {ran} now)"
     return f"{fin} of {req} trials finished"
+
+
+def recovered_text(s: dict[str, Any]) -> str:
+    """What became of the trials an earlier process left running (it died or was
+    killed: a cleanly interrupted study marks its own), for run_tune's summary
+    ``s``: they are marked failed and their parameters queued, asked again only
+    when this run started trials ("" when there were none).
+
+    >>> recovered_text({"interrupted_reasked": [3], "interrupted_asked": 1,
+    ...                 "interrupted_queued": 0})
+    '; 1 trial(s) left running by a process that died or was killed were marked failed (interrupted) and their parameters asked again'
+    >>> recovered_text({"interrupted_reasked": [3, 4], "interrupted_asked": 0,
+    ...                 "interrupted_queued": 2})
+    '; 2 trial(s) left running by a process that died or was killed were marked failed (interrupted) and their parameters queued for the next run that asks for more trials'
+    """
+    n = len(s.get("interrupted_reasked") or ())
+    if not n:
+        return ""
+    asked, queued = s.get("interrupted_asked", 0), s.get("interrupted_queued", 0)
+    fate = []
+    if asked:
+        fate.append("asked again" if asked == n and not queued else f"{asked} asked again")
+    if queued:
+        fate.append(("" if queued == n and not asked else f"{queued} ")
+                    + "queued for the next run that asks for more trials")
+    return (f"; {n} trial(s) left running by a process that died or was killed were marked "
+            "failed (interrupted)"
+            + (f" and their parameters {', '.join(fate)}" if fate else ""))
 
 
 def _counts(labels: list[str]) -> dict[str, int]:
