@@ -260,3 +260,23 @@ def test_sweep_interrupted_mid_batch_closes_its_cluster(tmp_path, sig):
     assert not _left(kids)
     assert not (out / ".colswarm.lock").exists()
     assert not [p for p in out.rglob(".*.tmp")]  # nothing half-written
+
+
+def test_an_interrupted_batch_names_only_the_folders_that_hold_runs(tmp_path):
+    """The kept-line of an interrupted sweep or compare names cases/ and twins/
+    only where they hold runs (hostile test: '(cases/, twins/)' with
+    --no-twins) and says '1 finished run is' for one (was '1 finished runs are')."""
+    import json
+
+    from colswarm.cli import _batch_kept
+
+    (tmp_path / "twins").mkdir()
+    for i in range(2):
+        (tmp_path / "cases" / f"c{i}").mkdir(parents=True)
+        status = "complete" if i == 0 else "running"
+        (tmp_path / "cases" / f"c{i}" / "manifest.json").write_text(json.dumps({"status": status}))
+    line = _batch_kept(tmp_path, "runs")
+    assert line.startswith("1 finished run is kept in") and "(cases/)" in line
+    assert "twins" not in line and "reuses it" in line
+    (tmp_path / "cases" / "c1" / "manifest.json").write_text(json.dumps({"status": "complete"}))
+    assert _batch_kept(tmp_path, "runs").startswith("2 finished runs are kept in")

@@ -1044,8 +1044,12 @@ def _batch_kept(out: Path, what: str) -> str:
     n = _ended_runs(out)
     if not n:
         return f"no {what} had finished"
-    return (f"{n} finished {what} are kept in {out}/ (cases/, twins/): the same command "
-            "reuses them and runs the rest")
+    subs = ", ".join(f"{sub}/" for sub in ("cases", "twins")
+                     if next(iter(Path(out, sub).glob("*/manifest.json")), None) is not None)
+    kept = (f"1 finished {what.removesuffix('s')} is" if n == 1
+            else f"{n} finished {what} are")
+    return (f"{kept} kept in {out}/" + (f" ({subs})" if subs else "")
+            + f": the same command reuses {'it' if n == 1 else 'them'} and runs the rest")
 
 
 def _workers(args: argparse.Namespace) -> int | None:
@@ -1152,7 +1156,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         n = _ended_runs(args.out, ("runs",))
         t2 = getattr(e, "kept", None)  # Table 2's, if it was running
         e.kept = None  # type: ignore[attr-defined]
-        raise _kept(e, f"no REPORT.md; {n} finished runs are kept in {args.out}/runs/"
+        runs = "1 finished run is" if n == 1 else f"{n} finished runs are"
+        raise _kept(e, f"no REPORT.md; {runs} kept in {args.out}/runs/"
                     + (f"; Table 2: {t2}" if t2 else ": the same command reuses them")) from None
     finally:
         lock.release()
