@@ -385,8 +385,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Run (or continue) an Optuna study whose trials are colswarm runs: the "
                     "parameters, objectives and constraints of a study file, ask/tell with as "
                     "many trials in flight as Dask workers, stored in OUT/study.db (SQLite). "
-                    "The same command again continues the study: trials a killed process left "
-                    "running are marked failed and asked again, finished ones are kept, and "
+                    "The same command again continues the study: trials an interrupted or "
+                    "killed process left running are marked failed and their parameters queued "
+                    "to be asked again, finished ones are kept, and "
                     "the study stops when --trials trials have finished. Writes "
                     "OUT/trials.csv, OUT/best.toml, OUT/summary.md and OUT/figures/.",
     )
@@ -1262,7 +1263,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     from .config import Scenario
     from .parallel import SchedulerError
     from .records import OutputError
-    from .tune import TuneError, load_study, run_tune
+    from .tune import TuneError, load_study, recovered_text, run_tune
 
     workers = _workers(args)
     if args.trials is not None and args.trials < 1:
@@ -1288,8 +1289,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     except KeyboardInterrupt as e:
         raise _kept(e, _tune_kept(args.out)) from None
     states = ", ".join(f"{n} {k}" for k, n in sorted(s["states"].items()))
-    again = (f"; {len(s['interrupted_reasked'])} trial(s) left running by a killed process "
-             "were marked failed and asked again" if s["interrupted_reasked"] else "")
+    again = recovered_text(s)  # what became of trials a dead process left running
     best = ("no trial completed" if s["best"] is None else
             f"best trial {s['best']} ({', '.join(f'{v:.6g}' for v in s['best_values'])})")
     from .tune import trials_line
@@ -1318,11 +1318,12 @@ def _tune_kept(out: Path) -> str:
 
     try:
         with open(out / "trials.csv", newline="") as fh:
-            n = sum(r.get("state") not in ("RUNNING", "WAITING") for r in csv.DictReader(fh))
+            n = sum(r.get("state") not in ("RUNNING", "WAITING")
+                    and r.get("status") != "interrupted" for r in csv.DictReader(fh))
     except (OSError, UnicodeDecodeError, csv.Error):
         return "no trial had finished"
     return (f"the study's {n} finished trials are kept in {out}/study.db (trials.csv): the "
-            "same command continues it (trials left running are asked again)")
+            "same command continues it (trials left running are queued to be asked again)")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
