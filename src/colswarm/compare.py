@@ -17,7 +17,7 @@ pattern (n = 1).  A forest's placement seed is part of the scene and is not
 varied.  With several seeds every metric is reported as mean, sample standard
 deviation (ddof = 1), min, max and n over the seeds that gave a value.
 
-The paper's ranking (../shared/MODEL.md, "What the paper claims", Figs. 8-10;
+The paper's ranking (docs/model.md, "What the paper claims", Figs. 8-10;
 PAPER_CLAIMS) is judged on each scene from the metrics' means: (d) oscillates
 less than (a), (b), (c); (e) ends nearer its obstacle-free formation than (d);
 (e) stagnates less than (d).  The paper claims nothing of clearance or
