@@ -180,14 +180,13 @@ def test_help_is_complete():
 
 
 def test_schema_lists_every_field(capsys):
-    """`colswarm schema` and the README's schema table list exactly the fields
-    of the scenario's section dataclasses (found from Scenario's own fields, so
-    a section or field left out of the schema, or a stale README row, fails),
-    with each field's default."""
+    """`colswarm schema` lists exactly the fields of the scenario's section
+    dataclasses (found from Scenario's own fields, so a section or field left
+    out of the schema fails), with each field's default.  (The documentation's
+    schema page is generated from the same table at build time.)"""
     import dataclasses
     import re
     import typing
-    from pathlib import Path
 
     from colswarm import config
 
@@ -214,13 +213,6 @@ def test_schema_lists_every_field(capsys):
     assert set(printed) == set(expected)
     for name, default in expected.items():
         assert printed[name][2] == default, name
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    # the table after "`colswarm schema` prints this table." in "Scenario files"
-    section = readme.split("## Scenario files", 1)[1].split("\n## ", 1)[0]
-    after = section.split("`colswarm schema` prints this table.", 1)[1].lstrip("\n")
-    documented = table(after.split("\n\n", 1)[0])
-    assert set(documented) == set(expected)
-    assert documented == printed  # the README's table is the schema's, row for row
 
 
 @pytest.mark.parametrize("sig, code", [("SIGINT", 130), ("SIGTERM", 143)])

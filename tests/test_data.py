@@ -134,9 +134,22 @@ def test_docstring_examples(module, monkeypatch):
     assert result.attempted > 0 and result.failed == 0, "".join(report)
 
 
-def test_readme_examples(monkeypatch):
-    """The README's Python API examples, run as doctests."""
+def guide_pages_with_examples():
+    """The user guide's pages that hold Python examples (a line starting ``>>>``)."""
+    return sorted(p for p in (ROOT / "docs" / "guide").glob("*.md")
+                  if any(ln.startswith(">>> ") for ln in p.read_text().splitlines()))
+
+
+def test_guide_pages_with_examples_include_the_python_api_page():
+    assert "python-api.md" in {p.name for p in guide_pages_with_examples()}
+
+
+@pytest.mark.parametrize("page", guide_pages_with_examples(), ids=lambda p: p.name)
+def test_guide_examples(page, monkeypatch):
+    """The user guide's Python examples (docs/guide/python-api.md and any other
+    page with ``>>>`` lines), run as doctests from the repository root."""
     monkeypatch.chdir(ROOT)
-    result = doctest.testfile(str(ROOT / "README.md"), module_relative=False,
+    result = doctest.testfile(str(page), module_relative=False,
                               optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
-    assert result.attempted >= 10 and result.failed == 0
+    assert result.failed == 0
+    assert result.attempted >= (10 if page.name == "python-api.md" else 1)

@@ -28,16 +28,18 @@ def scenario_files():
     return out
 
 
-def readme_scenario_table():
-    """The file names in the README's scenario table ("| `name.toml` | ...")."""
-    section = (ROOT / "README.md").read_text().split("## Scenario files", 1)[1].split("\n## ")[0]
+def guide_scenario_table():
+    """The file names in the scenario tables ("| `name.toml` | ...") at the top
+    of the user guide's page docs/guide/scenarios.md (before its first section)."""
+    page = (ROOT / "docs" / "guide" / "scenarios.md").read_text()
+    section = page.split("# Scenario files", 1)[1].split("\n## ")[0]
     return {m.group(1) for m in re.finditer(r"^\| `([^`]+\.toml)` \|", section,
                                                 re.MULTILINE)}
 
 
 def test_every_scenario_file_is_documented_loads_and_runs_reduced():
-    """Every scenario file in scenarios/ is listed in the README's table (and
-    the table lists no other), the paper's three experiments among them; each
+    """Every scenario file in scenarios/ is listed in the tables of
+    docs/guide/scenarios.md (and they list no other), the paper's three experiments among them; each
     loads, and runs at 6 x 6 for 10 steps to a complete run with finite
     positions, a metrics row per step and the last frame at step 10.  Every
     sweep file's base is one of them."""
@@ -45,7 +47,7 @@ def test_every_scenario_file_is_documented_loads_and_runs_reduced():
 
     files = scenario_files()
     names = {p.name for p in files}
-    assert names == readme_scenario_table()
+    assert names == guide_scenario_table()
     assert {"trajectory.toml", "stability.toml", "convergence.toml"} <= names
     assert {p.name for p in SCENARIOS} == names  # the smoke tests below run them all
     for path in files:
