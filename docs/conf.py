@@ -85,7 +85,7 @@ PLAIN_TEXT = {"colswarm.stability.SpectrumSolver"}
 ESCAPE = {
     "colswarm.simulate.Simulation.run": "|",
     "colswarm.config.Scenario.coord_limit": "|",
-    "colswarm.sweep.Sweep.twins": "*",
+    "colswarm.experiments.sweep.Sweep.twins": "*",
 }
 
 

@@ -1,4 +1,4 @@
-"""Property-based fuzzing of the sweep file reader (colswarm.sweep.load_sweep):
+"""Property-based fuzzing of the sweep file reader (colswarm.experiments.sweep.load_sweep):
 generated sweep documents (every key of a sweep file, hostile values: huge and
 negative integers, NaN and inf, strings, arrays and tables where numbers go,
 ranges of every form, axes that overrides, patterns or seeds also set, two
@@ -17,7 +17,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from colswarm.config import Scenario, ScenarioError
-from colswarm.sweep import MAX_CASES, load_sweep
+from colswarm.experiments.sweep import MAX_CASES, load_sweep
 
 from .conftest import ROOT
 

@@ -15,12 +15,12 @@ from contextlib import contextmanager
 import numpy as np
 import pytest
 
-from colswarm import compare as compare_mod
-from colswarm import parallel
-from colswarm import sweep as sweep_mod
 from colswarm.config import ScenarioError
+from colswarm.experiments import compare as compare_mod
+from colswarm.experiments import parallel
+from colswarm.experiments import sweep as sweep_mod
+from colswarm.experiments.sweep import load_sweep, run_sweep_case
 from colswarm.records import LOCK, claim_output, reusable
-from colswarm.sweep import load_sweep, run_sweep_case
 
 from .conftest import ROOT
 

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from colswarm.cli import main
-from colswarm.compare import paper_ranking, parse_seeds, ranking, ranking_sentence
+from colswarm.experiments.compare import paper_ranking, parse_seeds, ranking, ranking_sentence
 
 from . import test_sweep
 from .test_sweep import write
@@ -281,7 +281,7 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys, args, option
 
 
 def test_sweep_over_a_seed_reports_the_spread(tmp_path, cluster):
-    from colswarm.sweep import run_sweep
+    from colswarm.experiments.sweep import run_sweep
 
     base = ('base = "base.toml"\npatterns = ["e"]\nseeds = [0, 1, 2]\n'
             '[overrides]\n"formation.jitter" = 0.05\n[axes]\n"control.eps" = [0.05, 0.1]\n')
@@ -319,8 +319,8 @@ def test_sweep_over_a_seed_reports_the_spread(tmp_path, cluster):
 
 
 def test_a_forest_scene_gets_a_twin_without_its_circles(tmp_path):
-    from colswarm.compare import plan
     from colswarm.config import Scenario
+    from colswarm.experiments.compare import plan
 
     forest = ("[[forest]]\ncount = 2\nradius = [0.5, 1.0]\nregion = [8.0, 20.0, -5.0, 5.0]\n"
               "min_gap = 0.5\nseed = 1\nko = 450.0\nsigma_o = 1.5\n")

@@ -30,11 +30,11 @@ from .conftest import HAVE_PANDAS, ROOT, needs_pandas
 
 #: the entry points the README's "Python API" section names, beside colswarm.__all__
 ENTRY_POINTS = [
-    "colswarm.plots.plot_runs", "colswarm.plots.figures", "colswarm.plots.PlotOptions",
-    "colswarm.sweep.load_sweep", "colswarm.sweep.run_sweep", "colswarm.sweep.Sweep",
-    "colswarm.sweep.SweepCase",
-    "colswarm.tune.load_study", "colswarm.tune.run_tune", "colswarm.tune.Study",
-    "colswarm.expr.number", "colswarm.table2.run_table2", "colswarm.reproduce.reproduce",
+    "colswarm.viz.plots.plot_runs", "colswarm.viz.plots.figures", "colswarm.viz.plots.PlotOptions",
+    "colswarm.experiments.sweep.load_sweep", "colswarm.experiments.sweep.run_sweep", "colswarm.experiments.sweep.Sweep",
+    "colswarm.experiments.sweep.SweepCase",
+    "colswarm.experiments.tune.load_study", "colswarm.experiments.tune.run_tune", "colswarm.experiments.tune.Study",
+    "colswarm.expr.number", "colswarm.experiments.table2.run_table2", "colswarm.experiments.reproduce.reproduce",
     # the types that public results hold: PATTERNS's values, RunResult.laws,
     # RunResult.penetration()
     "colswarm.patterns.Pattern", "colswarm.patterns.Laws", "colswarm.metrics.Penetration",
@@ -173,9 +173,9 @@ def test_the_list_covers_the_api():
                  "colswarm.RunResult.column", "colswarm.RunResult.to_dataframe",
                  "colswarm.Scenario.with_overrides", "colswarm.Scenario.resized",
                  "colswarm.Table.to_dataframe", "colswarm.load_run", "colswarm.write_run",
-                 "colswarm.load_scenario", "colswarm.plots.plot_runs",
-                 "colswarm.sweep.run_sweep", "colswarm.sweep.load_sweep",
-                 "colswarm.tune.run_tune", "colswarm.Diverged"):
+                 "colswarm.load_scenario", "colswarm.viz.plots.plot_runs",
+                 "colswarm.experiments.sweep.run_sweep", "colswarm.experiments.sweep.load_sweep",
+                 "colswarm.experiments.tune.run_tune", "colswarm.Diverged"):
         assert name in PUBLIC
     assert len(PUBLIC) > 60
 

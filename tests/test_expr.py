@@ -11,8 +11,8 @@ import pytest
 
 from colswarm.cli import main
 from colswarm.config import ScenarioError, load_scenario
+from colswarm.experiments.sweep import _values, load_sweep
 from colswarm.expr import ExprError, number
-from colswarm.sweep import _values, load_sweep
 
 from .conftest import ROOT
 

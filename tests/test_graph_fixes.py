@@ -73,7 +73,7 @@ def test_a_finished_run_reads_back_the_formation_it_used(tmp_path):
     4-robot graph (kept in the folder's formation.npz), the scenario still
     naming the path, and the same content key as the run's manifest."""
     from colswarm.records import result_key
-    from colswarm.viewer import ReplaySource
+    from colswarm.viz.viewer import ReplaySource
 
     s, f = file_scenario(tmp_path)
     out = tmp_path / "run"
@@ -169,7 +169,7 @@ def test_a_fifo_and_a_huge_file_are_refused_before_reading(tmp_path, monkeypatch
     limit are refused from their stat, not read."""
     import os
 
-    from colswarm import formation
+    from colswarm.scene import formation
 
     os.mkfifo(tmp_path / "f.csv")
     with pytest.raises(formation.FormationError, match="not a regular file"):
@@ -182,7 +182,7 @@ def test_a_fifo_and_a_huge_file_are_refused_before_reading(tmp_path, monkeypatch
 
 def test_a_csv_with_a_byte_order_mark_is_read(tmp_path):
     """A UTF-8 CSV saved by a spreadsheet starts with a BOM: the same formation."""
-    from colswarm.formation import read_formation_file
+    from colswarm.scene.formation import read_formation_file
 
     write_csv(tmp_path / "a.csv", SQUARE, SQUARE_EDGES)
     (tmp_path / "b.csv").write_bytes(b"\xef\xbb\xbf" + (tmp_path / "a.csv").read_bytes())
@@ -198,7 +198,7 @@ def test_a_relative_formation_path_resolves_from_the_file_that_set_it(tmp_path, 
     sweep file's folder.  Always held (and recorded) absolute, so that plot,
     render and load_run work from any folder."""
     from colswarm.config import Scenario
-    from colswarm.sweep import load_sweep
+    from colswarm.experiments.sweep import load_sweep
 
     (tmp_path / "forms").mkdir()
     (tmp_path / "elsewhere").mkdir()
@@ -235,7 +235,7 @@ def test_sweeps_show_the_value_a_case_used_at_a_fields_default(tmp_path):
     """A sweep over formation.half_angle [30, 45, 60] of a wedge and one over
     formation.shape [wedge, grid]: results.csv / summary.md take the value of
     each case (45, grid), not a blank (to_dict leaves defaults out)."""
-    from colswarm.sweep import _dotted, load_sweep
+    from colswarm.experiments.sweep import _dotted, load_sweep
 
     base = tmp_path / "w.toml"
     base.write_text('[formation]\nshape = "wedge"\nranks = 4\nhead_x = 0.0\ncenter_y = 0.0\n'
@@ -256,7 +256,7 @@ def test_plot_labels_give_the_value_a_run_used_and_skip_fields_its_shape_ignores
     """plot --overlay of wedges at 30 and 45 degrees: 'half_angle = 45', not
     None; a wedge against a grid: the shape, without the grid's files for the
     wedge."""
-    from colswarm.plots import run_labels
+    from colswarm.viz.plots import run_labels
 
     from .test_graphs import shape_scenario
 
@@ -295,7 +295,7 @@ def test_a_sweep_case_that_is_not_a_scenario_is_named(tmp_path):
     """A base wedge with half_angle = 30 swept over formation.shape [wedge,
     grid]: the error names the grid case (the whole sweep is refused)."""
     from colswarm.config import ScenarioError
-    from colswarm.sweep import load_sweep
+    from colswarm.experiments.sweep import load_sweep
 
     (tmp_path / "w.toml").write_text(WEDGE_FILE.format(extra="half_angle = 30.0\n"))
     (tmp_path / "sw.toml").write_text('base = "w.toml"\npatterns = ["e"]\n'
@@ -365,7 +365,7 @@ def test_plots_of_two_shapes_keep_their_axes_and_say_leaders(tmp_path):
     rather than a grid's head rank / rank 0; a grid keeps the paper's words."""
     import warnings
 
-    from colswarm.plots import figures
+    from colswarm.viz.plots import figures
 
     from .test_graphs import shape_scenario
 

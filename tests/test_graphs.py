@@ -1,4 +1,4 @@
-"""Formations as graphs (colswarm.formation, kernels.graph): the grid's runs
+"""Formations as graphs (colswarm.scene.formation, kernels.graph): the grid's runs
 unchanged, the general kernels against the grid's and the numpy reference,
 the built-in shapes and formation files, A[k] on any graph."""
 
@@ -16,7 +16,7 @@ from colswarm import kernels
 from colswarm.cli import main
 from colswarm.config import Scenario, ScenarioError
 from colswarm.controller import Controller
-from colswarm.formation import Grid, hex_lattice, line, wedge
+from colswarm.scene.formation import Grid, hex_lattice, line, wedge
 from colswarm.simulate import initial_positions
 
 from .conftest import SMALL_SCENE, small_scenario
@@ -498,7 +498,7 @@ def test_shape_fields_leave_old_manifests_alone():
 
 
 def test_reproduce_refuses_a_non_grid_paper_scenario(tmp_path):
-    from colswarm import reproduce
+    from colswarm.experiments import reproduce
 
     for name in reproduce.SCENARIOS:
         text = (Path(__file__).resolve().parents[1] / "scenarios" / f"{name}.toml").read_text()
@@ -542,7 +542,7 @@ def test_background_compilation_covers_the_graph_kernels(monkeypatch, contacts):
 def test_viewer_inspects_a_robot_of_any_graph():
     """The viewer's inspector on a wedge: the robot's hops from the apex (its
     rank), no file, and the weights a_ij of its edges by neighbour."""
-    from colswarm.viewer import inspect
+    from colswarm.viz.viewer import inspect
 
     sc = shape_scenario("wedge", ranks=4)
     ctrl = Controller(sc, sc.laws("c"))

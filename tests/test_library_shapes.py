@@ -7,9 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from colswarm import shapes as shp
 from colswarm.config import load_scenario
 from colswarm.metrics import COLUMNS
+from colswarm.scene import shapes as shp
 from colswarm.simulate import Simulation
 
 from .conftest import ROOT

@@ -152,7 +152,7 @@ def test_moving_resume_equals_uninterrupted(tmp_path):
 
 def test_frames_draw_the_obstacle_where_it_is():
     from colswarm.config import Scenario
-    from colswarm.render import FrameRenderer, VideoOptions
+    from colswarm.viz.render import FrameRenderer, VideoOptions
 
     sc = Scenario.from_dict({
         "formation": {"ranks": 1, "files": 1, "head_x": 20.0, "center_y": 45.0},
@@ -182,7 +182,7 @@ def test_a_velocity_cannot_be_set_mid_run_and_runaway_obstacles_stop_the_run():
 
 
 def test_figures_follow_the_moving_obstacle(tmp_path):
-    from colswarm.plots import obstacle_window
+    from colswarm.viz.plots import obstacle_window
 
     sc = crossing(obstacles=[{**CROSSING, "x": -1.0, "velocity": [2.0, 0.15]}])
     r = Simulation(sc).run(steps=40, record_every=10)

@@ -14,9 +14,9 @@ import pytest
 
 from colswarm import records
 from colswarm.cli import main
-from colswarm.plots import PlotError, PlotOptions, plot_runs
 from colswarm.records import OUTPUTS, OutputError, output_problem, write_output, write_run
 from colswarm.simulate import Simulation
+from colswarm.viz.plots import PlotError, PlotOptions, plot_runs
 
 from .conftest import small_scenario
 
@@ -33,7 +33,7 @@ def run_dir(tmp_path_factory) -> Path:
 
 def _shot_viewer(folder: Path, k: int) -> SimpleNamespace:
     """What Viewer.screenshot reads of a viewer, without a window (no display here)."""
-    from colswarm.render import _pygame
+    from colswarm.viz.render import _pygame
 
     pg = _pygame()
     screen = pg.Surface((32, 32), depth=32)
@@ -49,7 +49,7 @@ def _shot_viewer(folder: Path, k: int) -> SimpleNamespace:
 def quick_figures(monkeypatch):
     """plot_runs with one-line figures under the real names (drawing the
     paper's figures takes seconds; writing them is what is tested here)."""
-    from colswarm import plots
+    from colswarm.viz import plots
 
     def figures(runs, options=None):
         plt = plots._plt()
@@ -173,7 +173,7 @@ def test_video_finished_after_a_foreign_file_appeared_takes_a_new_name(tmp_path)
     """A file another program made at the video's name while it was encoded is
     not written over: the video takes NAME-2.mp4 (no work lost).  Fails if
     VideoWriter.close renames onto the name regardless."""
-    from colswarm.render import VideoWriter, mp4_complete
+    from colswarm.viz.render import VideoWriter, mp4_complete
 
     w = VideoWriter(tmp_path / "v.mp4", (64, 48), 10)
     w.write(bytes(64 * 48 * 4))
@@ -191,7 +191,7 @@ def test_screenshots_never_overwrite(tmp_path):
     and a foreign file with the first one's name: three different files, the
     foreign one unchanged.  Fails with screenshots named by the step only
     (each replaced the last)."""
-    from colswarm.viewer import Viewer
+    from colswarm.viz.viewer import Viewer
 
     foreign = tmp_path / "colswarm-view-000030.png"
     foreign.write_bytes(FOREIGN)
@@ -211,7 +211,7 @@ def test_screenshot_removes_killed_screenshots_temporaries(tmp_path):
     its temporary file; the next screenshot into the folder removes those of
     dead processes, never a live one's or a file of another name.  Fails if
     only the temporaries of the new screenshot's own name are looked at."""
-    from colswarm.viewer import Viewer
+    from colswarm.viz.viewer import Viewer
 
     host, dead = records.host_tag(), _dead_pid()
     stale = [tmp_path / f".colswarm-view-000007.png.{host}.{dead}.abc.tmp",
@@ -231,7 +231,7 @@ def test_screenshot_removes_killed_screenshots_temporaries(tmp_path):
 def test_screenshot_to_a_given_foreign_path_is_refused(tmp_path):
     """Viewer.screenshot(path) where another program's file is: OutputError,
     the file unchanged.  Fails if it atomic_writes over it."""
-    from colswarm.viewer import Viewer
+    from colswarm.viz.viewer import Viewer
 
     target = tmp_path / "shot.png"
     target.write_bytes(FOREIGN)
@@ -244,7 +244,7 @@ def test_recordings_in_the_same_second_never_overwrite(tmp_path, monkeypatch):
     """The viewer's recordings are named by the second they start: one started
     in the same second as another file of that name goes to NAME-2.mp4.  Fails
     if the second recording replaces the first."""
-    from colswarm.viewer import Viewer
+    from colswarm.viz.viewer import Viewer
 
     monkeypatch.setattr(time, "strftime", lambda fmt, *a: "20261219-120000")
     foreign = tmp_path / "colswarm-view-20261219-120000.mp4"

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from colswarm.cli import main
-from colswarm.plots import PlotError, PlotOptions, differing, figures, plot_runs, run_labels
 from colswarm.records import write_run
 from colswarm.simulate import Simulation
+from colswarm.viz.plots import PlotError, PlotOptions, differing, figures, plot_runs, run_labels
 
 from .conftest import small_scenario
 
@@ -202,7 +202,7 @@ def test_fig9_matches_the_reference_image(two_runs, tmp_path):
     from matplotlib.patches import Circle
     from matplotlib.testing.compare import compare_images
 
-    from colswarm import plots
+    from colswarm.viz import plots
 
     out = plot_runs(two_runs, tmp_path / "now", PlotOptions(dpi=60))
     new = tmp_path / "now" / "fig9_trajectories_zoom.png"

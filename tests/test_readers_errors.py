@@ -24,7 +24,7 @@ from colswarm.config import (
     parse_override,
     read_toml,
 )
-from colswarm.formation import FormationError, read_formation_file
+from colswarm.scene.formation import FormationError, read_formation_file
 
 ROOT = Path(__file__).resolve().parents[1]
 STABILITY = ROOT / "scenarios" / "stability.toml"
@@ -244,7 +244,7 @@ def test_a_bad_parameter_file_is_one_line(tmp_path):
     """--params FILE (reproduce.load_params reads it with read_toml): a binary
     file, a FIFO, a deep nest, a 5000-digit integer (was: a hang or a
     traceback)."""
-    from colswarm.reproduce import apply_params, load_params
+    from colswarm.experiments.reproduce import apply_params, load_params
 
     for body, needle in [(b"\x89PNG\x00\xff", "not a text (UTF-8) file"),
                          (b"[control]\nsigma_c = " + b"[" * 3000, "nested too deeply"),
@@ -275,7 +275,7 @@ def test_an_npz_bomb_is_refused_from_its_headers(tmp_path, monkeypatch):
     the peak of traced allocations stays far below the unpacked array."""
     import tracemalloc
 
-    from colswarm import formation
+    from colswarm.scene import formation
 
     monkeypatch.setattr(formation, "MAX_FILE_ROBOTS", 1000)
     p = npz_file(tmp_path, offsets=np.zeros((1_000_000, 2)), edges=np.array([[0, 1]]))
@@ -367,7 +367,7 @@ def study_file(tmp_path: Path, old: str = "", new: str = "") -> Path:
 def test_a_bad_study_file_is_one_line(tmp_path, old, new, needles):
     """Study files that raised TypeError/OverflowError, or were taken with a
     trial count or grid that could never be run."""
-    from colswarm.tune import load_study
+    from colswarm.experiments.tune import load_study
 
     if needles is None:  # the grid case
         p = study_file(tmp_path, old, new)
@@ -381,7 +381,7 @@ def test_a_bad_study_file_is_one_line(tmp_path, old, new, needles):
 def test_run_tune_caps_trials(tmp_path):
     """run_tune(trials=10**30) was taken (a study that never ends); refused
     before any folder is made."""
-    from colswarm.tune import TuneError, load_study, run_tune
+    from colswarm.experiments.tune import TuneError, load_study, run_tune
 
     st = load_study(study_file(tmp_path))
     one_line_error(TuneError, lambda: run_tune(st, tmp_path / "out", trials=10**30,
@@ -392,7 +392,7 @@ def test_run_tune_caps_trials(tmp_path):
 def test_trials_line_says_what_finished_when():
     """'5 of 2 trials finished' for a continued study whose 5 trials had all
     finished before; now it says they were finished before and none ran."""
-    from colswarm.tune import trials_line
+    from colswarm.experiments.tune import trials_line
 
     assert trials_line({"finished": 24, "requested": 24, "finished_before": 0,
                         "ran": 24}) == "24 of 24 trials finished"
@@ -469,7 +469,7 @@ def test_a_bad_study_database_is_one_line(tmp_path, make, needle):
     holding an unnamed study, or a folder: TuneError before Optuna touches it
     (was: sqlalchemy tracebacks; another program's database got Optuna's
     tables added; an unnamed study read 'holds the study None')."""
-    from colswarm.tune import TuneError, load_study, open_study
+    from colswarm.experiments.tune import TuneError, load_study, open_study
 
     st = load_study(study_file(tmp_path))
     out = _db_case(tmp_path, make)
@@ -483,8 +483,8 @@ def test_a_bad_study_database_is_one_line(tmp_path, make, needle):
 def test_a_locked_study_database_is_one_line(tmp_path, monkeypatch):
     """Another program holding an exclusive lock on study.db: 'is locked'
     (was: sqlalchemy OperationalError after Optuna's retries)."""
-    from colswarm import tune
-    from colswarm.tune import TuneError, load_study, open_study
+    from colswarm.experiments import tune
+    from colswarm.experiments.tune import TuneError, load_study, open_study
 
     monkeypatch.setattr(tune, "LOCK_WAIT_S", 0.05)
     st = load_study(study_file(tmp_path))
@@ -500,7 +500,7 @@ def test_a_locked_study_database_is_one_line(tmp_path, monkeypatch):
 @pytest.mark.slow
 def test_a_database_of_other_studies_names_them(tmp_path):
     """Two other studies: both named, and a study's own database still opens."""
-    from colswarm.tune import TuneError, load_study, open_study
+    from colswarm.experiments.tune import TuneError, load_study, open_study
 
     st = load_study(study_file(tmp_path))
     out = _db_case(tmp_path, lambda p: _optuna_db(p, "x", "y"))
@@ -516,7 +516,7 @@ def test_a_database_holding_the_study_and_another_names_them_all(tmp_path):
     """study.db holding the study's own 'tiny' and a second 'zzz': refused,
     naming both and the one asked for (was: "holds the study 'zzz', not
     'tiny'", false: it does hold 'tiny'); nothing written into it."""
-    from colswarm.tune import TuneError, load_study, open_study
+    from colswarm.experiments.tune import TuneError, load_study, open_study
 
     st = load_study(study_file(tmp_path))
     out = _db_case(tmp_path, lambda p: _optuna_db(p, "tiny", "zzz"))
@@ -551,7 +551,7 @@ def test_a_database_with_rows_of_no_study_is_one_line(tmp_path, make):
     there): 'is inconsistent ... remove it or choose another folder' (was:
     "(DuplicatedStudyError: Another study with study_name='tiny' already
     exists ...)", false: the database holds no study); nothing written."""
-    from colswarm.tune import TuneError, check_database, load_study, open_study
+    from colswarm.experiments.tune import TuneError, check_database, load_study, open_study
 
     st = load_study(study_file(tmp_path))
     out = _db_case(tmp_path, make)

@@ -27,7 +27,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from colswarm.config import Scenario, ScenarioError, load_scenario, parse_override
-from colswarm.formation import FormationError, read_formation_file
+from colswarm.scene.formation import FormationError, read_formation_file
 
 ROOT = Path(__file__).resolve().parents[1]
 STABILITY = ROOT / "scenarios" / "stability.toml"
@@ -296,7 +296,7 @@ def params_texts(draw) -> bytes:
 
 
 def _params(tmp: Path, raw: bytes) -> None:
-    from colswarm.reproduce import apply_params, load_params
+    from colswarm.experiments.reproduce import apply_params, load_params
 
     p = tmp / "params.toml"
     p.write_bytes(raw)
@@ -362,7 +362,7 @@ def study_texts(draw) -> str:
 
 
 def _study(tmp: Path, text: str) -> None:
-    from colswarm.tune import TuneError, load_study
+    from colswarm.experiments.tune import TuneError, load_study
 
     p = tmp / "t.toml"
     p.write_text(text, encoding="utf-8", errors="surrogatepass")

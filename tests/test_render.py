@@ -13,8 +13,8 @@ import pytest
 from colswarm.cli import main
 from colswarm.config import Scenario
 from colswarm.records import write_run
-from colswarm.render import FrameRenderer, RenderError, VideoOptions, fit_window
 from colswarm.simulate import Simulation
+from colswarm.viz.render import FrameRenderer, RenderError, VideoOptions, fit_window
 
 from .conftest import small_scenario
 
@@ -234,7 +234,7 @@ def test_tiny_window_caps_the_dot_and_renders():
     """A window 1e-3 wide is 7.2e5 px per unit: the robot (radius 0.5) would be a
     dot of 360,000 px; it is drawn MAX_DOT_RADIUS_PX = 12 px in radius, and the
     obstacle that covers the frame costs no more than the frame."""
-    from colswarm.render import MAX_DOT_RADIUS_PX
+    from colswarm.viz.render import MAX_DOT_RADIUS_PX
 
     assert MAX_DOT_RADIUS_PX == 12  # the figure the --window help gives
     sc = three_robots()
@@ -417,7 +417,7 @@ def test_field_is_the_potential_in_force():
     as a selected robot sees it, the same shape frozen at that robot.  Behind the
     obstacle (theta >= theta_s) and beyond D it is 0, which (22) with w = 1 is not."""
     from colswarm.controller import Controller
-    from colswarm.render import obstacle_field
+    from colswarm.viz.render import obstacle_field
 
     sc = small_scenario(control={"pattern": "e"})
     o = sc.obstacles[0]
@@ -464,7 +464,7 @@ def test_stale_temp_files_of_dead_writers_are_removed(tmp_path):
     another name's, and another host's."""
     import re
 
-    from colswarm.render import VideoWriter
+    from colswarm.viz.render import VideoWriter
 
     first = VideoWriter(tmp_path / "run.mp4", (64, 48), 10)
     m = re.fullmatch(rf"\.run\.([A-Za-z0-9-]+)\.{os.getpid()}\.[a-z0-9_]+\.tmp\.mp4",
@@ -577,7 +577,7 @@ def test_failed_video_write_is_one_line_and_leaves_no_temp(tmp_path, capsys, mon
 def test_mp4_complete_rejects_a_truncated_file(tmp_path):
     """The check that keeps a video cut short (ffmpeg killed or out of space
     while finishing) from being renamed into place."""
-    from colswarm.render import VideoWriter, mp4_complete
+    from colswarm.viz.render import VideoWriter, mp4_complete
 
     w = VideoWriter(tmp_path / "a.mp4", (64, 48), 10)
     for _ in range(3):
@@ -610,7 +610,7 @@ def _ffmpeg_processes(monkeypatch) -> list:
 def test_video_cut_short_is_not_renamed_into_place(tmp_path, monkeypatch):
     """ffmpeg killed (the OOM killer, say) after some frames, before it wrote
     the index: close() must not rename the truncated file into place."""
-    from colswarm.render import VideoWriter
+    from colswarm.viz.render import VideoWriter
 
     procs = _ffmpeg_processes(monkeypatch)
     w = VideoWriter(tmp_path / "a.mp4", (64, 48), 10)
@@ -630,7 +630,7 @@ def test_broken_pipe_on_a_full_disk_says_so(tmp_path, monkeypatch):
     import shutil
     from collections import namedtuple
 
-    from colswarm.render import VideoWriter
+    from colswarm.viz.render import VideoWriter
 
     procs = _ffmpeg_processes(monkeypatch)
     w = VideoWriter(tmp_path / "a.mp4", (64, 48), 10)
@@ -649,7 +649,7 @@ def test_obstacles_are_drawn_under_the_trails_and_robots_inside_are_marked():
     """A robot that went into the obstacle (120, 30), radius 5, is not hidden by
     it: its trail shows on the gray disk and its dot is drawn blue (INSIDE);
     the robots outside stay black."""
-    from colswarm.render import INSIDE
+    from colswarm.viz.render import INSIDE
 
     sc = three_robots()
     fr = FrameRenderer(sc, "x", VideoOptions(), (0.0, 160.0, 0.0, 90.0))

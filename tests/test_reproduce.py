@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from colswarm.controller import Controller
+from colswarm.experiments.reproduce import oscillation_index, small
 from colswarm.metrics import COLUMNS, STAGNATION_STEPS, MetricsRecorder
-from colswarm.reproduce import oscillation_index, small
 from colswarm.world import Contacts
 
 from .conftest import ROOT, small_scenario
@@ -146,8 +146,8 @@ def tiny_scenarios(folder, params="[control]\nsigma_c = 0.3\neps = 0.12\n"):
     """The report's four scenarios at 4 x 4 robots and 20 steps (the paper's files
     otherwise), with a calibrated/params.toml of PARAMS, in FOLDER."""
     from colswarm.config import load_scenario
-    from colswarm.reproduce import SCENARIOS
-    from colswarm.tune import scenario_toml
+    from colswarm.experiments.reproduce import SCENARIOS
+    from colswarm.experiments.tune import scenario_toml
 
     folder.mkdir(parents=True, exist_ok=True)
     for name in SCENARIOS:
@@ -166,7 +166,7 @@ def test_calibrated_params_are_the_one_file_applied_to_every_scenario():
     fit differs from the defaults, so no calibrated run has a default run's key."""
     import tomllib
 
-    from colswarm.reproduce import case_key, params_file, plan, scenarios
+    from colswarm.experiments.reproduce import case_key, params_file, plan, scenarios
 
     root = ROOT / "scenarios"
     fitted = tomllib.loads((root / "calibrated" / "params.toml").read_text())["control"]
@@ -224,8 +224,8 @@ def test_reproduce_params_calibrated_runs_carry_the_values(tmp_path, capsys):
     import json
 
     from colswarm.cli import main
-    from colswarm.reproduce import plan, scenarios
-    from colswarm.table2 import case_key, cases
+    from colswarm.experiments.reproduce import plan, scenarios
+    from colswarm.experiments.table2 import case_key, cases
 
     scen = tiny_scenarios(tmp_path / "s")
     out = tmp_path / "rep"
@@ -263,7 +263,7 @@ def test_table2_params_calibrated_uses_the_values(tmp_path, capsys):
 
     from colswarm.cli import main
     from colswarm.config import load_scenario
-    from colswarm.table2 import case_key, cases
+    from colswarm.experiments.table2 import case_key, cases
 
     scen = tiny_scenarios(tmp_path / "s")
     base = load_scenario(scen / "stability.toml")

@@ -75,7 +75,7 @@ def test_reusable_only_for_an_ended_run_of_the_same_inputs(tmp_path):
 
 
 def test_table2_reuses_cells_by_content_key(tmp_path):
-    from colswarm.table2 import run_table2
+    from colswarm.experiments.table2 import run_table2
 
     sc = Scenario.from_dict({
         "formation": {"ranks": 4, "files": 4, "head_x": 0.0, "center_y": 0.0},
@@ -142,7 +142,7 @@ def synthetic_run(n=50, status="complete", **cols):
 def synthetic_report(tmp_path, reversals, vg_up=(), rho_max=None, rho_wiggle=(), t2_best="e",
                      fe_end=None, stagnating=()):
     from colswarm.config import load_scenario
-    from colswarm.reproduce import report
+    from colswarm.experiments.reproduce import report
 
     from .conftest import ROOT
 
@@ -220,7 +220,7 @@ def test_report_verdicts_turn_when_the_metrics_do(tmp_path):
 
 @pytest.mark.parametrize("ratio, verdict", [(0.5, "does not hold"), (0.01, "holds")])
 def test_perturbed_convergence_needs_the_formation_to_recover(tmp_path, ratio, verdict):
-    from colswarm.reproduce import CONVERGED_FORMATION, convergence_measures
+    from colswarm.experiments.reproduce import CONVERGED_FORMATION, convergence_measures
 
     n = 40
     run = synthetic_run(n, Vg=100 * 0.8 ** np.arange(n),

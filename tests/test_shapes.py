@@ -1,4 +1,4 @@
-"""Obstacle shapes (colswarm.shapes): segments and convex polygons with a radius R.
+"""Obstacle shapes (colswarm.scene.shapes): segments and convex polygons with a radius R.
 The geometry against an independent brute force, the laws' gradient and the
 stability Hessian against finite differences, the compiled kernels against the
 numpy reference, the engine's contact counts against a brute-force count in
@@ -10,10 +10,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from colswarm import shapes as shp
 from colswarm.cli import main
 from colswarm.config import Scenario, ScenarioError
 from colswarm.controller import Controller
+from colswarm.scene import shapes as shp
 from colswarm.simulate import Simulation
 from colswarm.stability import linearise
 from colswarm.world import World
@@ -36,7 +36,7 @@ def shaped(**sections):
 # ------------------------------------------------------------ brute force
 def brute_distance(p, o):
     """Signed distance of points p (M, 2) to the core of obstacle table o, written
-    independently of colswarm.shapes: the minimum over edges of the clipped
+    independently of colswarm.scene.shapes: the minimum over edges of the clipped
     projection, negative (minus the distance to the boundary) inside a polygon."""
     p = np.asarray(p, dtype=float).reshape(-1, 2)
     ref = np.array([o["x"], o["y"]])
@@ -173,7 +173,7 @@ def frozen_parts(ctrl, p):
 
 def potential_at(ctrl, q, frozen):
     """sum_l V_l(r_l(q)) with the frozen parts (numpy, from the brute-force-tested
-    r of colswarm.shapes)."""
+    r of colswarm.scene.shapes)."""
     strength, wx, wy = frozen
     diff, _, _ = shp.core_offsets(q[None], ctrl.po, ctrl.cores)
     safe_x = np.where(strength != 0, wx, 1.0)
@@ -467,7 +467,7 @@ def test_frames_draw_walls_and_polygons_where_they_are():
     import os
 
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    from colswarm.render import INSIDE, FrameRenderer, VideoOptions
+    from colswarm.viz.render import INSIDE, FrameRenderer, VideoOptions
 
     sc = Scenario.from_dict({
         "formation": {"ranks": 1, "files": 2, "head_x": 5.0, "center_y": 80.0},
@@ -571,7 +571,7 @@ def test_field_of_a_wall_uses_the_distance_to_the_wall():
     """render.obstacle_field (--field) for a horizontal wall, pattern (a):
     V = ko exp(-s^2 / sigma_o) with s the distance to the segment: the same at
     every x along the wall, and about the end points as about a circle's centre."""
-    from colswarm.render import obstacle_field
+    from colswarm.viz.render import obstacle_field
 
     wall = {"x": 0.0, "y": 0.0, "radius": 0.5, "ko": 100.0, "sigma_o": 4.0, "shape": "segment",
             "vertices": [[-10.0, 0.0], [10.0, 0.0]]}
@@ -590,7 +590,7 @@ def test_figures_outline_walls_and_polygons_at_distance_R_from_their_cores():
     from matplotlib.patches import Circle, Polygon
 
     from colswarm.config import ObstacleConfig
-    from colswarm.plots import _obstacle_patch
+    from colswarm.viz.plots import _obstacle_patch
 
     for table in (SEGMENT, POLYGON, CIRCLE):
         o = ObstacleConfig(**{k: (tuple(map(tuple, v)) if k == "vertices" else v)

@@ -19,8 +19,9 @@ from pathlib import Path
 
 import pytest
 
-from colswarm import cli, parallel, table2
+from colswarm import cli
 from colswarm.cli import main
+from colswarm.experiments import parallel, table2
 
 from .conftest import ROOT, SMALL_SCENE
 

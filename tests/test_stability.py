@@ -244,9 +244,9 @@ def test_plot_fig11(tmp_path, monkeypatch):
     import matplotlib.image as mpimg
     from matplotlib.colors import to_rgb
 
-    from colswarm import plots
     from colswarm.cli import main
     from colswarm.records import write_run
+    from colswarm.viz import plots
 
     figures = []
     real = plots._plt()

@@ -401,7 +401,7 @@ def test_table2_cell_in_max_scope():
     """table2.run_case passes its scope on: the same maximum and step as the
     cell solved at every step, from fewer solves (a run_case that ignored the
     scope would solve all)."""
-    from colswarm.table2 import cases, run_case
+    from colswarm.experiments.table2 import cases, run_case
 
     sc = load_scenario(STABILITY).with_overrides(
         {"formation.ranks": 10, "formation.files": 10}, source="reduced").to_dict()

@@ -16,12 +16,12 @@ import time
 
 import pytest
 
-from colswarm import parallel
-from colswarm import sweep as sweep_mod
 from colswarm.cli import main
 from colswarm.config import ScenarioError
-from colswarm.parallel import Batch
-from colswarm.sweep import load_sweep, run_sweep, run_sweep_case, write_results
+from colswarm.experiments import parallel
+from colswarm.experiments import sweep as sweep_mod
+from colswarm.experiments.parallel import Batch
+from colswarm.experiments.sweep import load_sweep, run_sweep, run_sweep_case, write_results
 
 from .conftest import ROOT, SMALL_SCENE, SWEEPS
 
@@ -222,7 +222,7 @@ def test_case_count_is_capped_before_any_list_is_made(tmp_path, monkeypatch):
                        ("control.eps", '{start = 0.0, stop = 1e308, step = 1e-308}')]:
         path = write(tmp_path, f'base = "base.toml"\n[axes]\n"{axis}" = {text}\n')
         with pytest.raises(ScenarioError, match=rf"axes\.{axis}: \d+ values make \d+ cases.*"
-                                                r"limit of 100000 \(colswarm.sweep.MAX_CASES\)"):
+                                                r"limit of 100000 \(colswarm.experiments.sweep.MAX_CASES\)"):
             load_sweep(path)
     # the count is the product of the axes' lengths x patterns x seeds
     monkeypatch.setattr(sweep_mod, "MAX_CASES", 8)
@@ -398,7 +398,7 @@ def test_bad_sweep_files(tmp_path):
 
 
 def test_ranges():
-    from colswarm.sweep import _values
+    from colswarm.experiments.sweep import _values
 
     assert _values("k", {"start": 1000, "stop": 1600, "step": 200}, "w") == [1000, 1200, 1400, 1600]
     assert _values("k", {"start": 0.0, "stop": 1.0, "num": 3}, "w") == [0.0, 0.5, 1.0]
@@ -419,7 +419,7 @@ def test_local_workers_run_one_thread_and_no_compile_helper(monkeypatch):
     process's environment is given back as it was."""
     import os
 
-    from colswarm.parallel import WORKER_ENV, dask_client
+    from colswarm.experiments.parallel import WORKER_ENV, dask_client
 
     monkeypatch.setenv("OMP_NUM_THREADS", "7")
     monkeypatch.delenv("COLSWARM_COMPILE_PROCESS", raising=False)

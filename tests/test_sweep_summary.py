@@ -11,9 +11,9 @@ import json
 import pytest
 
 from colswarm.cli import main
-from colswarm.plots import run_labels
+from colswarm.experiments.sweep import load_sweep, ranked, run_sweep
 from colswarm.records import load_run
-from colswarm.sweep import load_sweep, ranked, run_sweep
+from colswarm.viz.plots import run_labels
 
 from .test_sweep import write
 

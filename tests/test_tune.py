@@ -19,8 +19,8 @@ import pytest
 
 from colswarm.cli import main
 from colswarm.config import Scenario, ScenarioError, load_scenario
+from colswarm.experiments.tune import finished, load_study, run_trial_run, run_tune
 from colswarm.records import run_key
-from colswarm.tune import finished, load_study, run_trial_run, run_tune
 
 from .conftest import ROOT, small_scenario
 
@@ -474,11 +474,11 @@ def test_enqueued_points_are_the_first_trials_and_only_once(tmp_path, scheduler)
 def test_calibrate_table2_study_fits_the_paper_table():
     """scenarios/calibrate_table2.toml: the unknowns and the rho reading as
     parameters, the target table the paper's (a), (d), (e) cells in four of
-    colswarm.table2's columns, (b), (c) constrained >= 5 (the proxy's bound), the
+    colswarm.experiments.table2's columns, (b), (c) constrained >= 5 (the proxy's bound), the
     clearance of every run of (a), (d), (e) constrained >= 0, and trial 0 the
     defaults of the stability scenario."""
+    from colswarm.experiments.table2 import COLUMNS, PAPER
     from colswarm.laws.weights import RHO_READINGS
-    from colswarm.table2 import COLUMNS, PAPER
 
     st = load_study(ROOT / "scenarios" / "calibrate_table2.toml")
     params = {p.name: p for p in st.params}
@@ -521,7 +521,7 @@ def test_calibrate_table2_bc_study_checks_b_c_in_every_column():
     maximum over the first 300 steps is at most the one over 1200); (a), (d), (e)
     the proxy of calibrate_table2.toml with its target table; trial 0 the first
     study's fit."""
-    from colswarm.table2 import COLUMNS
+    from colswarm.experiments.table2 import COLUMNS
 
     st = load_study(ROOT / "scenarios" / "calibrate_table2_bc.toml")
     first = load_study(ROOT / "scenarios" / "calibrate_table2.toml")

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from colswarm import tune
-from colswarm.tune import trials_line
+from colswarm.experiments import tune
+from colswarm.experiments.tune import trials_line
 
 from .conftest import ROOT
 
@@ -64,8 +64,8 @@ def _tiny_db_with(out: Path, finished: int, running: int) -> None:
     complete trials and ``running`` RUNNING ones (made with Optuna directly)."""
     import optuna
 
+    from colswarm.experiments.tune import STATUS, load_study, open_study
     from colswarm.records import OUTPUT_MARK
-    from colswarm.tune import STATUS, load_study, open_study
 
     out.mkdir()
     (out / OUTPUT_MARK).write_text('{"colswarm_output": "tune"}\n')  # as claim_batch marks it

@@ -66,14 +66,14 @@ def xdisplay():
 
 
 def _viewer(source, tmp_path, size=(640, 480)):
-    from colswarm.viewer import Viewer
+    from colswarm.viz.viewer import Viewer
 
     return Viewer(source, size, shots=tmp_path, fps_cap=None)
 
 
 @pytest.fixture
 def live(xdisplay, tmp_path):
-    from colswarm.viewer import LiveSource
+    from colswarm.viz.viewer import LiveSource
 
     sim = Simulation(small_scenario(control={"pattern": "a"}, run={"steps": 200}))
     v = _viewer(LiveSource(sim), tmp_path)
@@ -253,7 +253,7 @@ def test_a_pattern_switch_changes_the_laws_from_the_next_step(live):
 
 
 def test_scrubbing_a_replay_shows_the_recorded_frame(xdisplay, tmp_path):
-    from colswarm.viewer import ReplaySource
+    from colswarm.viz.viewer import ReplaySource
 
     sc = small_scenario(run={"steps": 60, "record_every": 5})
     r = Simulation(sc).run()

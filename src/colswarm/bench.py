@@ -107,7 +107,7 @@ def bench_render(scenario_path: str | Path | None, n: int = 10000, frames: int =
     (N robots, trails on) to an MP4 in a temporary folder; frames per second."""
     import tempfile
 
-    from .render import FrameRenderer, VideoOptions, VideoWriter, trajectory_window
+    from .viz.render import FrameRenderer, VideoOptions, VideoWriter, trajectory_window
 
     sc = load_scenario(scenario_path or default_scenario())
     side = math.isqrt(n)
@@ -145,7 +145,7 @@ def bench_view(scenario_path: str | Path | None, frames: int = 150,
     simulated step per drawn frame, no input) on the scenario at its own size,
     after ``frames`` untimed frames (the window maps, the kernels warm up); or,
     where no window can open, the reason."""
-    from .viewer import LiveSource, Viewer, display_problem
+    from .viz.viewer import LiveSource, Viewer, display_problem
 
     problem = display_problem()
     if problem:

@@ -407,7 +407,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _view_parser(sub: Any) -> None:
     from .patterns import PATTERNS
-    from .viewer import CONTROLS
+    from .viz.viewer import CONTROLS
 
     view = sub.add_parser(
         "view", help="watch a scenario live in a window, or replay a run folder",
@@ -433,7 +433,7 @@ def _view_parser(sub: Any) -> None:
 
 def cmd_view(args: argparse.Namespace) -> int:
     from .config import load_scenario, parse_override
-    from .render import RenderError, parse_size
+    from .viz.render import RenderError, parse_size
 
     try:
         size = parse_size(args.size)
@@ -443,7 +443,7 @@ def cmd_view(args: argparse.Namespace) -> int:
         raise UsageError(f"--size {args.size}: between 64x64 and 7680x4320")
     if args.bench is not None and args.bench < 1:
         raise UsageError(f"--bench {args.bench}: must be >= 1")
-    from .viewer import Viewer, display_problem
+    from .viz.viewer import Viewer, display_problem
 
     src = Path(args.source)
     problem = display_problem()
@@ -454,7 +454,7 @@ def cmd_view(args: argparse.Namespace) -> int:
             raise UsageError("--pattern, --set and --contacts apply to a live scenario, not to "
                              "a replayed run folder")
         from .records import RunFolderError
-        from .viewer import ReplaySource
+        from .viz.viewer import ReplaySource
 
         try:
             source: object = ReplaySource(src)
@@ -466,7 +466,7 @@ def cmd_view(args: argparse.Namespace) -> int:
         if args.at is not None:
             raise UsageError("--at K applies to a replayed run folder")
         from .simulate import Simulation
-        from .viewer import LiveSource
+        from .viz.viewer import LiveSource
 
         sc = load_scenario(src)
         overrides = dict(parse_override(s) for s in args.set)
@@ -527,7 +527,7 @@ def _video_options(p: argparse.ArgumentParser) -> None:
 
 
 def _video(args: argparse.Namespace) -> object:
-    from .render import RenderError, VideoOptions, parse_size, parse_window
+    from .viz.render import RenderError, VideoOptions, parse_size, parse_window
 
     try:
         return VideoOptions(
@@ -765,7 +765,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         prepare_out_dir(out, clean=False)  # fail before the run, not after it
         _check_space(out, sc)
         if args.video is not None:
-            from .render import RenderError, check_video_path
+            from .viz.render import RenderError, check_video_path
 
             try:
                 check_video_path(args.video)
@@ -824,7 +824,7 @@ def _run_locked(args: argparse.Namespace, sc: Scenario, sim: object, out: Path, 
 
     try:
         if args.video is not None:
-            from .render import VideoRecorder
+            from .viz.render import VideoRecorder
 
             recorder = VideoRecorder(args.video, sc, sim.laws.label, options)  # type: ignore[arg-type]
         with _Signals() as signals:
@@ -930,7 +930,13 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 def cmd_render(args: argparse.Namespace) -> int:
     from .records import RunFolderError
-    from .render import RenderError, RenderInterrupted, check_video_path, render_run, render_still
+    from .viz.render import (
+        RenderError,
+        RenderInterrupted,
+        check_video_path,
+        render_run,
+        render_still,
+    )
 
     options = _video(args)
     out = args.output
@@ -969,8 +975,8 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from .plots import PlotError, PlotOptions, parse_window, plot_runs
     from .records import RunFolderError
+    from .viz.plots import PlotError, PlotOptions, parse_window, plot_runs
 
     try:
         labels = None if args.labels is None else [t.strip() for t in args.labels.split(",")]
@@ -1060,7 +1066,7 @@ def _workers(args: argparse.Namespace) -> int | None:
         return None
     if args.workers < 1:
         raise UsageError(f"--workers: must be >= 1, not {args.workers}")
-    from .parallel import cores
+    from .experiments.parallel import cores
 
     n = cores()
     if args.workers > n:
@@ -1074,7 +1080,7 @@ def cmd_table2(args: argparse.Namespace) -> int:
     import os
 
     from .config import load_scenario
-    from .table2 import run_table2
+    from .experiments.table2 import run_table2
 
     if args.every < 1 or (args.steps is not None and args.steps < 1):
         raise UsageError("--every and --steps must be >= 1")
@@ -1082,8 +1088,8 @@ def cmd_table2(args: argparse.Namespace) -> int:
     if not args.scenario.is_file():
         raise UsageError(f"--scenario {args.scenario}: no such scenario file")
     sc = load_scenario(args.scenario)  # bad input fails here, with the field's name
-    from .reproduce import apply_params, load_params, params_file, params_note
-    from .table2 import case_scenario, cases
+    from .experiments.reproduce import apply_params, load_params, params_file, params_note
+    from .experiments.table2 import case_scenario, cases
 
     ppath = params_file(args.params, args.scenario.parent)
     if ppath is not None and not ppath.is_file():
@@ -1123,9 +1129,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     import os
 
     from .config import load_scenario
-    from .plots import PlotError
-    from .render import RenderError
-    from .reproduce import SCENARIOS, reproduce
+    from .experiments.reproduce import SCENARIOS, reproduce
+    from .viz.plots import PlotError
+    from .viz.render import RenderError
 
     workers = _workers(args) or os.cpu_count() or 1
     for name in SCENARIOS:
@@ -1133,7 +1139,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         if not path.is_file():
             raise UsageError(f"--scenarios {args.scenarios}: no {name}.toml there")
         load_scenario(path)
-    from .reproduce import params_file, scenarios
+    from .experiments.reproduce import params_file, scenarios
 
     ppath = params_file(args.params, args.scenarios)
     if ppath is not None and not ppath.is_file():
@@ -1172,15 +1178,15 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 def cmd_sweep(args: argparse.Namespace) -> int:
     import os
 
-    from .parallel import SchedulerError
+    from .experiments.parallel import SchedulerError
+    from .experiments.sweep import load_sweep, run_sweep
     from .records import OutputError
-    from .sweep import load_sweep, run_sweep
 
     workers = _workers(args)
     # the whole sweep file (every case) is validated before anything is created, and
     # run_sweep reaches the scheduler before it makes --out: a bad input leaves nothing
     sweep = load_sweep(args.sweep_file, progress=not args.quiet)
-    from .sweep import rank_metric
+    from .experiments.sweep import rank_metric
 
     try:
         rank_metric(args.rank, not args.no_twins)
@@ -1218,9 +1224,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 def cmd_compare(args: argparse.Namespace) -> int:
     import os
 
-    from .compare import CompareError, parse_patterns, parse_seeds, plan, run_compare
     from .config import Scenario, parse_override
-    from .parallel import SchedulerError
+    from .experiments.compare import CompareError, parse_patterns, parse_seeds, plan, run_compare
+    from .experiments.parallel import SchedulerError
     from .records import OutputError
 
     workers = _workers(args)
@@ -1261,9 +1267,9 @@ def cmd_tune(args: argparse.Namespace) -> int:
     import os
 
     from .config import Scenario
-    from .parallel import SchedulerError
+    from .experiments.parallel import SchedulerError
+    from .experiments.tune import TuneError, load_study, recovered_text, run_tune
     from .records import OutputError
-    from .tune import TuneError, load_study, recovered_text, run_tune
 
     workers = _workers(args)
     if args.trials is not None and args.trials < 1:
@@ -1292,7 +1298,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     again = recovered_text(s)  # what became of trials a dead process left running
     best = ("no trial completed" if s["best"] is None else
             f"best trial {s['best']} ({', '.join(f'{v:.6g}' for v in s['best_values'])})")
-    from .tune import trials_line
+    from .experiments.tune import trials_line
 
     print(f"Study '{s['name']}': {trials_line(s)} ({states}){again}; {best}. "
           f"Wrote {args.out}/trials.csv, {args.out}/summary.md"

@@ -45,13 +45,13 @@ from typing import Any
 import numpy as np
 
 from .expr import GRAMMAR, ExprError, number, one_line
-from .formation import SHAPES as FORMATION_SHAPES
-from .formation import Formation, FormationError, Grid, from_file, hex_lattice, line, wedge
 from .laws.potentials import C0_MODES, min_elliptic_width
 from .laws.weights import DEFAULT_RHO_READING, RHO_READINGS, WEIGHT_LAWS, detection_range
 from .patterns import PATTERNS, POTENTIALS, Laws, resolve_laws
-from .shapes import SHAPES as OBSTACLE_SHAPES
-from .shapes import check_core, offsets_of
+from .scene.formation import SHAPES as FORMATION_SHAPES
+from .scene.formation import Formation, FormationError, Grid, from_file, hex_lattice, line, wedge
+from .scene.shapes import SHAPES as OBSTACLE_SHAPES
+from .scene.shapes import check_core, offsets_of
 
 MAX_ROBOTS = 1_000_000
 MAX_STEPS = 10_000_000

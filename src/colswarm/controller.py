@@ -19,13 +19,13 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from . import kernels
-from . import shapes as shp
 from .config import Scenario
-from .formation import Grid
 from .kernels import shapes as kshapes
 from .laws import potentials as pot
 from .laws.weights import edge_weights, gates_all_weights
 from .patterns import Laws
+from .scene import shapes as shp
+from .scene.formation import Grid
 
 
 @dataclass(frozen=True)
@@ -62,7 +62,7 @@ class Geometry:
     obstacle_dist: np.ndarray  # (N, c)
     detected: np.ndarray  # (N, c) ah_il of (18)
     detecting: np.ndarray  # (N,) ah_i: robot i detects some obstacle
-    # segments/polygons (colswarm.shapes): obstacle_diff is r = p_i - c(p_i), obstacle_dist
+    # segments/polygons (colswarm.scene.shapes): obstacle_diff is r = p_i - c(p_i), obstacle_dist
     # the signed distance to the core, and this (N, c) whether the robot is beside a
     # face of the core (J = n n^T, n = r / |r|; else J = I); None in a scene of circles
     obstacle_face: np.ndarray | None = None

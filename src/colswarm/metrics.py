@@ -257,7 +257,7 @@ def inside_obstacles(p: np.ndarray, obstacles: Sequence[Any],
         else:
             c = np.asarray(centres)[..., l, :]
             ox, oy = (c[0], c[1]) if c.ndim == 1 else (c[:, None, 0], c[:, None, 1])
-        if getattr(o, "shape", "circle") != "circle":  # within R of the core (colswarm.shapes)
+        if getattr(o, "shape", "circle") != "circle":  # within R of the core (colswarm.scene.shapes)
             inside |= _inside_core(p, o, ox, oy)
             continue
         inside |= (p[..., 0] - ox) ** 2 + (p[..., 1] - oy) ** 2 < o.radius ** 2
@@ -267,7 +267,7 @@ def inside_obstacles(p: np.ndarray, obstacles: Sequence[Any],
 def _inside_core(p: np.ndarray, o: Any, ox: Any, oy: Any) -> np.ndarray:
     """Robots p (N, 2) or (frames, N, 2) whose centre is within R of a segment's or
     polygon's core with the reference point (ox, oy): scalars, or (frames, 1)."""
-    from .shapes import offsets_of
+    from .scene.shapes import offsets_of
 
     if p.ndim == 2:
         return offsets_of(o, p, (float(ox), float(oy)))[1] < o.radius

@@ -286,7 +286,7 @@ def initial_positions(scenario: Scenario) -> np.ndarray:
 def check_start_clear(scenario: Scenario, p: np.ndarray, ctrl: Controller) -> None:
     """In resolve mode no robot may start overlapping a segment or polygon (the
     engine would shoot it out at once): ScenarioError naming the obstacle."""
-    from .shapes import core_offset
+    from .scene.shapes import core_offset
 
     for l, o in enumerate(scenario.obstacles):
         if o.shape == "circle":

@@ -42,9 +42,9 @@ import scipy.sparse as sp
 from numba import njit
 from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, eigs, eigsh
 
-from . import shapes
 from .controller import Controller, Geometry
 from .laws import potentials as pot
+from .scene import shapes
 
 STABILITY_COLUMNS = ("step", "spectral_radius", "max_real", "symmetric", "iterations")
 #: columns of RunResult.stability (the rows of stability.csv), by name

@@ -1,6 +1,6 @@
 """The pymunk world: robots as circles on dynamic bodies, obstacles as static
 (or kinematic, when they move) circles, segments or rounded polygons
-(colswarm.shapes), stepping with a commanded velocity, and contact counting from the
+(colswarm.scene.shapes), stepping with a commanded velocity, and contact counting from the
 engine's own collision detection.
 
 * Robots are DYNAMIC bodies (KINEMATIC ones ignore collisions and would pass
@@ -39,7 +39,7 @@ from pymunk._chipmunk_cffi import lib as _lib
 from . import kernels
 from .kernels import shapes as kshapes
 from .laws.potentials import sqnorm
-from .shapes import Cores, core_offset
+from .scene.shapes import Cores, core_offset
 
 ROBOT, OBSTACLE = 1, 2
 
@@ -91,7 +91,7 @@ class World:
         self.radius = float(radius)
         self.po = np.asarray(obstacles, dtype=float).reshape(-1, 2)
         self.R = np.asarray(obstacle_radii, dtype=float)
-        # segment/polygon cores (colswarm.shapes), relative to the bodies' positions;
+        # segment/polygon cores (colswarm.scene.shapes), relative to the bodies' positions;
         # None or no vertices: every obstacle is a circle
         self.cores = cores if cores is not None and cores.shaped else None
         self._no_radius = np.full(len(self.R), np.inf)  # lets every arbiter through
@@ -336,7 +336,7 @@ class World:
             if self.cores is None:
                 dd = sqnorm(p[ro[:, 0]] - self.po[ro[:, 1]])
                 ro = ro[dd < (self.radius + self.R[ro[:, 1]]) ** 2]
-            else:  # the signed distance to the core (colswarm.shapes) < r + R
+            else:  # the signed distance to the core (colswarm.scene.shapes) < r + R
                 s = np.array([core_offset(p[i], self.po[l], self.cores.of_obstacle(l))[1][0]
                               for i, l in ro]).reshape(-1)
                 ro = ro[s < self.radius + self.R[ro[:, 1]]]

@@ -138,7 +138,7 @@ def table2_check(ranks: int, steps: int) -> None:
     """Table 2 reduced (ranks x ranks robots, ``steps`` steps) for (a), (d), (e):
     the largest spectral radius of each cell from the old and the new solver on
     the same states, and a tight eigsh (tol 1e-13) at the new argmax step."""
-    from colswarm.table2 import COLUMNS
+    from colswarm.experiments.table2 import COLUMNS
 
     base = load_scenario(SCENARIO).with_overrides(
         {"formation.ranks": ranks, "formation.files": ranks, "run.steps": steps}, source="t2")

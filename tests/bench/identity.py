@@ -32,7 +32,7 @@ SIDE = 10
 
 def _reduced(name: str, steps: int) -> list[str]:
     """--set arguments for a SIDE x SIDE version of a paper scenario (the
-    obstacles' y scaled to the files, as colswarm.reproduce.small does)."""
+    obstacles' y scaled to the files, as colswarm.experiments.reproduce.small does)."""
     data = tomllib.loads((ROOT / "scenarios" / f"{name}.toml").read_text())
     f = data["formation"]
     scale = SIDE / f["files"]

@@ -1,4 +1,4 @@
-"""The formation term (13) over any formation graph (colswarm.formation):
+"""The formation term (13) over any formation graph (colswarm.scene.formation):
 links (la, lb) and the per-robot CSR of the directed edges leaving each robot.
 
 The layout is the grid kernel's (kernels.laws.formation): edge_rel (H, 2) =

@@ -1,4 +1,4 @@
-"""The obstacle laws for scenes with segment or polygon obstacles (colswarm.shapes):
+"""The obstacle laws for scenes with segment or polygon obstacles (colswarm.scene.shapes):
 detection (18) and uo of (26) with r = p - c(p), c(p) the nearest point of the
 core, and the gradient projected by J = dr/dp.  A scene of circles only never
 calls these: it runs kernels.laws.obstacles, whose arithmetic is the paper's.
@@ -47,7 +47,7 @@ def _segment(px, py, ax, ay, ux, uy, length):
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _core(px, py, ox, oy, verts, edges, a, b):
-    """(rx, ry, signed s, nx, ny) of p to the core of one obstacle (colswarm.shapes);
+    """(rx, ry, signed s, nx, ny) of p to the core of one obstacle (colswarm.scene.shapes);
     edges[k] = (u_x, u_y, length) of the edge from vertex k to the next."""
     m = b - a
     if m == 0:

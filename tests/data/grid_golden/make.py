@@ -34,7 +34,7 @@ ROOT = HERE.parents[2]
 SIDE = 10
 STEPS = 60
 #: name -> (scenario, extra CLI arguments); obstacles' y scaled to the 10 files
-#: as colswarm.reproduce.small does (centre + 10/files (y - centre))
+#: as colswarm.experiments.reproduce.small does (centre + 10/files (y - centre))
 CASES: dict[str, tuple[str, list[str]]] = {
     "trajectory_e": ("trajectory", ["--pattern", "e"]),
     "trajectory_c_resolve": ("trajectory", ["--pattern", "c", "--contacts", "resolve"]),

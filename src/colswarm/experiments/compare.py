@@ -1,0 +1,592 @@
+"""``colswarm compare``: the paper's patterns side by side on several scenes,
+with the claim metrics of ``colswarm reproduce`` and, over several seeds, their
+spread.
+
+Every scene x pattern (x seed) is a case of the sweep machinery
+(colswarm.experiments.sweep.run_cases): run on Dask into ``OUT/cases/<scene>__<pattern>[__seed=S]/``
+with its no-obstacle twin in ``OUT/twins/`` (the reference of recovery),
+reused on a rerun when its folder holds an ended run of the same content key,
+so an interrupted compare continues where it stopped.
+
+The claim metrics of a case are colswarm.experiments.reproduce.trajectory_measures of its
+run and its twin (CLAIM_METRICS).  A seed ``s`` sets ``noise.seed = s`` in a
+scene with noise (noise.sensing or noise.actuation > 0) and
+``formation.seed = s`` in a scene with an initial jitter (formation.jitter > 0);
+in a scene with neither the seed would change nothing, so it runs once per
+pattern (n = 1).  A forest's placement seed is part of the scene and is not
+varied.  With several seeds every metric is reported as mean, sample standard
+deviation (ddof = 1), min, max and n over the seeds that gave a value.
+
+The paper's ranking (docs/model.md, "What the paper claims", Figs. 8-10;
+PAPER_CLAIMS) is judged on each scene from the metrics' means: (d) oscillates
+less than (a), (b), (c); (e) ends nearer its obstacle-free formation than (d);
+(e) stagnates less than (d).  The paper claims nothing of clearance or
+contacts between the patterns: their rankings are shown without a verdict.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import itertools
+import json
+import math
+import operator
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ..config import Scenario, ScenarioError, load_scenario
+from ..patterns import PATTERNS
+from .sweep import (
+    MAX_CASES,
+    MAX_INT,
+    SEED_FIELDS,
+    SweepCase,
+    _with_twins,
+    run_cases,
+    seed_fields,
+    spread,
+)
+
+#: (column, better: "lower" or "higher", what it measures); the values of one run
+#: come from colswarm.experiments.reproduce.trajectory_measures (see case_metrics)
+CLAIM_METRICS: tuple[tuple[str, str, str], ...] = (
+    ("reversals_per_robot", "lower", ("oscillation: lateral direction reversals per robot "
+     "within D of an obstacle")),
+    ("oscillation_near", "lower", ("oscillation: mean |p[k] - 2 p[k-1] + p[k-2]| of the robots "
+     "within D of an obstacle")),
+    ("recovered", "higher", ("recovery: 1 if the last-step formation error is within "
+     "reproduce.RECOVERY_FACTOR (+ RECOVERY_SLACK d) of the no-obstacle twin's and the tail "
+     "passed the last obstacle, else 0 (over seeds: the fraction)")),
+    ("formation_error_excess_end", "lower", ("recovery: last-step mean formation error minus "
+     "the no-obstacle twin's")),
+    ("recovery_step", "lower", ("recovery: the first step after the tail passed from which it "
+     "stays recovered (only runs that recovered)")),
+    ("stagnating_max", "lower", "stagnation: most robots stalled in front of an obstacle at once"),
+    ("min_clearance", "higher", "least robot-obstacle clearance (negative: penetration)"),
+    ("robot_obstacle_contact_steps", "lower", "steps with a robot-obstacle contact"),
+    ("robot_robot_contact_steps", "lower", "steps with a robot-robot contact"),
+)
+METRICS = tuple(m for m, _, _ in CLAIM_METRICS)
+#: robots that came within D of an obstacle in a run: a claim on a pattern none of
+#: whose robots did (a scene without obstacles, or one the swarm never reached)
+#: cannot be judged
+NEAR = "robots_near"
+#: two means closer than this (absolute, plus relative to the larger) are a tie:
+#: the paper's "less than" is then not met, and the ranking shows "="
+TIE_ABS, TIE_REL = 1e-9, 1e-6
+BETTER = {m: b for m, b, _ in CLAIM_METRICS}
+STATS = ("mean", "std", "min", "max", "n")
+
+#: the paper's ranking, as (claim, metric, the pattern that should be better,
+#: the patterns it should beat): each judged on the means, strictly
+PAPER_CLAIMS: tuple[tuple[str, str, str, str], ...] = (
+    ("(d) oscillates less than (a), (b), (c)", "reversals_per_robot", "d", "abc"),
+    ("(e) recovers the formation better than (d)", "formation_error_excess_end", "e", "d"),
+    ("(e) stagnates less than (d)", "stagnating_max", "e", "d"),
+)
+
+
+class CompareError(ValueError):
+    """A bad option of compare (one line naming it and its rule)."""
+
+
+def parse_patterns(text: str) -> tuple[str, ...]:
+    """``"a,d,e"`` -> ("a", "d", "e")."""
+    parts = [p.strip() for p in text.split(",")]
+    rule = f"a comma list of distinct pattern letters ({', '.join(PATTERNS)}), e.g. a,d,e"
+    bad = [p for p in parts if p not in PATTERNS]
+    if bad:
+        raise CompareError(f"--patterns {text}: unknown pattern {bad[0]!r}: must be {rule}")
+    if len(set(parts)) != len(parts):
+        raise CompareError(f"--patterns {text}: a pattern given twice: must be {rule}")
+    return tuple(parts)
+
+
+def parse_seeds(text: str) -> tuple[int, ...]:
+    """``"3"`` -> (0, 1, 2) (a count); ``"0,4,7"`` -> (0, 4, 7) (the seeds)."""
+    rule = ("must be a count N >= 1 (the seeds 0 .. N-1) or a comma list of distinct "
+            "integers >= 0, e.g. 0,1,2")
+    parts = [p.strip() for p in text.split(",")]
+    if not all(re.fullmatch(r"\d+", p) for p in parts):
+        raise CompareError(f"--seeds {text}: {rule}")
+    vals = [int(p) for p in parts]
+    if len(vals) == 1:
+        if vals[0] < 1:
+            raise CompareError(f"--seeds {text}: {rule}")
+        if vals[0] > 10_000:
+            raise CompareError(f"--seeds {text}: at most 10000 seeds")
+        return tuple(range(vals[0]))
+    if len(set(vals)) != len(vals):
+        raise CompareError(f"--seeds {text}: a seed given twice: {rule}")
+    return tuple(vals)
+
+
+@dataclass(frozen=True)
+class Scene:
+    label: str  # its name in ids, tables and figures (the file's stem, made unique)
+    path: str
+    seeded: bool  # whether the seeds vary it (seed_fields)
+
+
+@dataclass(frozen=True)
+class Compare:
+    scenes: tuple[Scene, ...]
+    patterns: tuple[str, ...]
+    seeds: tuple[int, ...] | None  # None: each scene's own seeds, one run each
+    cases: tuple[SweepCase, ...]  # params: {"scene": label[, "seed": s]}
+    twins: tuple[SweepCase, ...]
+
+    @property
+    def spread(self) -> bool:
+        """Whether compare.csv has the spread columns (several seeds)."""
+        return self.seeds is not None and len(self.seeds) > 1
+
+
+def plan(paths: Sequence[str | Path], patterns: Sequence[str], seeds: Sequence[int] | None = None,
+         overrides: dict[str, Any] | None = None) -> Compare:
+    """The cases of a compare, every scene read and validated (ScenarioError naming
+    the file and field) before anything is created."""
+    if isinstance(paths, (str, Path)) or not isinstance(paths, Sequence) or not all(
+            isinstance(p, (str, Path)) for p in paths):
+        raise CompareError("SCENARIO: give a list of scenario files (paths)")
+    if not paths:
+        raise CompareError("SCENARIO: give at least one scenario file")
+    patterns = _check_patterns(patterns)
+    seeds = _check_seeds(seeds)
+    overrides = _check_overrides(overrides, seeds)
+    # count the cases before reading any scene: every scene x pattern (x seed)
+    total = len(paths) * len(patterns) * (len(seeds) if seeds is not None else 1)
+    if total > MAX_CASES:
+        raise CompareError(f"SCENARIO: {len(paths)} scene(s) x {len(patterns)} pattern(s) x "
+                           f"{len(seeds) if seeds is not None else 1} seed(s) make {total} "
+                           f"cases, above the limit of {MAX_CASES} (colswarm.experiments.sweep.MAX_CASES); "
+                           "split the comparison")
+    scenes, cases = [], []
+    labels: set[str] = set()
+    seen: dict[Path, str] = {}
+    for path in paths:
+        key = Path(path).resolve()
+        if key in seen:
+            raise CompareError(f"SCENARIO: {path} is given twice (as {seen[key]} before): "
+                               "each scene once")
+        seen[key] = str(path)
+        sc = load_scenario(path)
+        if overrides:
+            try:
+                sc = sc.with_overrides(overrides, source="command line")
+            except ScenarioError as e:
+                raise ScenarioError(f"{path}: {e}") from None
+        label = re.sub(r"[^A-Za-z0-9_.+-]", "_", Path(path).stem) or "scene"
+        base, k = label, 2
+        while label in labels:
+            label, k = f"{base}-{k}", k + 1
+        labels.add(label)
+        fields = seed_fields(sc) if seeds is not None else ()
+        scenes.append(Scene(label, str(path), bool(fields)))
+        for seed in (seeds if fields and seeds is not None else [None]):
+            over = {f: seed for f in fields}
+            for p in patterns:
+                resolved = sc.with_overrides({**over, "control.pattern": p}, source=str(path))
+                cid = f"{label}__{p}" + ("" if seed is None else f"__seed={seed}")
+                params: dict[str, Any] = {"scene": label}
+                if seed is not None:
+                    params["seed"] = seed
+                cases.append(SweepCase(cid, p, params, resolved.to_dict()))
+    cases, twins = _with_twins(cases, twin_id=lambda c, kept: c.id)
+    return Compare(tuple(scenes), tuple(patterns), tuple(seeds) if seeds is not None else None,
+                   tuple(cases), twins)
+
+
+def _check_patterns(patterns: Any) -> tuple[str, ...]:
+    rule = f"a list of distinct pattern letters ({', '.join(PATTERNS)})"
+    if isinstance(patterns, str) or not isinstance(patterns, Sequence):
+        raise CompareError(f"--patterns: must be {rule}")
+    if not patterns:
+        raise CompareError("--patterns: give at least one pattern")
+    out = []
+    for p in patterns:
+        if not isinstance(p, str) or p not in PATTERNS:
+            raise CompareError(f"--patterns: unknown pattern {_show(p)}: must be {rule}")
+        if str(p) in out:
+            raise CompareError(f"--patterns: pattern {str(p)!r} given twice: must be {rule}")
+        out.append(str(p))
+    return tuple(out)
+
+
+def _check_seeds(seeds: Any) -> tuple[int, ...] | None:
+    """The seeds as Python integers (numpy integers accepted), or None."""
+    if seeds is None:
+        return None
+    rule = "must be a list of distinct integers >= 0 (at most 2**63 - 1)"
+    if isinstance(seeds, (str, bytes)) or not hasattr(seeds, "__iter__"):
+        raise CompareError(f"--seeds: {rule}")
+    out: list[int] = []
+    for s in seeds:
+        try:
+            if isinstance(s, bool) or type(s).__name__ == "bool_":
+                raise TypeError
+            v = operator.index(s)  # an int, or a numpy integer of the Python API
+        except TypeError:
+            raise CompareError(f"--seeds: {_show(s)}: {rule}") from None
+        if not 0 <= v <= MAX_INT:
+            raise CompareError(f"--seeds: {_show(v)}: {rule}")
+        if v in out:
+            raise CompareError(f"--seeds: {v} given twice: {rule}")
+        out.append(v)
+        if len(out) > MAX_CASES:
+            raise CompareError(f"--seeds: more than {MAX_CASES} seeds "
+                               "(colswarm.experiments.sweep.MAX_CASES)")
+    if not out:
+        raise CompareError(f"--seeds: give at least one seed: {rule}")
+    return tuple(out)
+
+
+def _plain(value: Any) -> Any:
+    """A numpy scalar (or array) of the Python API as the Python value a TOML file gives."""
+    import numpy as np
+
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
+
+
+def _check_overrides(overrides: Any, seeds: tuple[int, ...] | None) -> dict[str, Any]:
+    if overrides is None:
+        return {}
+    if not isinstance(overrides, dict) or not all(isinstance(k, str) for k in overrides):
+        raise CompareError("--set: the overrides must be a table of dotted fields")
+    out = {k: _plain(v) for k, v in overrides.items()}
+    for key in out:
+        field = ".".join(key.split("."))
+        if field == "control.pattern":
+            raise CompareError(f"--set {key}: the patterns are set by --patterns; give them "
+                               "there only")
+        if seeds is not None and field in SEED_FIELDS:
+            raise CompareError(f"--set {key}: --seeds sets it in every seeded scene; give it "
+                               "in one place only")
+    return out
+
+
+def _show(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+# ------------------------------------------------------------------ measures
+def case_metrics(folder: Path, twin: Path | None, scenario: dict[str, Any]) -> dict[str, Any]:
+    """The CLAIM_METRICS of one run folder, against its no-obstacle twin's folder
+    (None: the scene has no obstacles, the run is its own reference)."""
+    from ..records import read_run
+    from .reproduce import trajectory_measures
+
+    run = read_run(folder)
+    free = run if twin is None else read_run(twin)
+    t = trajectory_measures(run, free, Scenario.from_dict(scenario))
+    return {
+        "reversals_per_robot": t["reversals_per_robot"],
+        "oscillation_near": t["oscillation_near"],
+        "recovered": 1.0 if t["recovered"] else 0.0,
+        "formation_error_excess_end": t["fe_last"] - t["fe_free_last"],
+        "recovery_step": t["recovery_step"],
+        "stagnating_max": t["stagnating_max"],
+        "min_clearance": t["min_clearance"] if math.isfinite(t["min_clearance"]) else None,
+        "robot_obstacle_contact_steps": t["ro_steps"],
+        "robot_robot_contact_steps": t["rr_steps"],
+        NEAR: t["robots_near"] if twin is not None else 0,
+    }
+
+
+def aggregate(per_seed: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Each metric's spread (colswarm.experiments.sweep.spread) over the runs of one scene and
+    pattern."""
+    return {m: spread([r.get(m) for r in per_seed]) for m in (*METRICS, NEAR)}
+
+
+def tie(a: float, b: float) -> bool:
+    """Whether two means are equal within TIE_ABS + TIE_REL max(|a|, |b|)."""
+    return abs(a - b) <= TIE_ABS + TIE_REL * max(abs(a), abs(b))
+
+
+def ranking(means: dict[str, Any], metric: str) -> list[str]:
+    """The patterns best first by ``metric`` (those without a value left out)."""
+    sign = -1.0 if BETTER[metric] == "higher" else 1.0
+    have = [p for p, v in means.items() if v is not None]
+    return sorted(have, key=lambda p: sign * means[p])
+
+
+def paper_ranking(means: dict[str, dict[str, Any]]) -> tuple[str, list[tuple[str, bool | None,
+                                                                             str]]]:
+    """The verdict on the paper's ranking (holds / partly holds / does not hold /
+    cannot be judged) from ``means[pattern][metric]``, and each claim of
+    PAPER_CLAIMS with whether it holds (None: a pattern it needs is missing, or
+    none of its robots came within D of an obstacle: means[p][NEAR] is 0) and the
+    figures that decide it.  "Less than" is strict beyond a tie (``tie``)."""
+    checks: list[tuple[str, bool | None, str]] = []
+    for claim, metric, best, others in PAPER_CLAIMS:
+        v = means.get(best, {}).get(metric)
+        rivals = [(o, means[o][metric]) for o in others
+                  if o in means and means[o].get(metric) is not None]
+        if v is None or not rivals:
+            need = f"({best}) and " + (" or ".join(f"({o})" for o in others))
+            checks.append((claim, None, f"needs {need}"))
+            continue
+        far = [q for q in (best, *[o for o, _ in rivals]) if not means[q].get(NEAR, 1)]
+        if far:
+            checks.append((claim, None, "no robot of " + ", ".join(f"({q})" for q in far)
+                           + " came within D of an obstacle"))
+            continue
+        sign = -1.0 if BETTER[metric] == "higher" else 1.0
+        ok = all(sign * v < sign * r and not tie(v, r) for _, r in rivals)
+        checks.append((claim, ok, f"{metric}: ({best}) {_g(v)} vs "
+                       + ", ".join(f"({o}) {_g(r)}" for o, r in rivals)))
+    judged = [ok for _, ok, _ in checks if ok is not None]
+    if not judged:
+        verdict = "cannot be judged"
+    elif all(judged):
+        verdict = "holds"
+    elif not any(judged):
+        verdict = "does not hold"
+    else:
+        verdict = "partly holds"
+    return verdict, checks
+
+
+def ranking_sentence(scene: str, means: dict[str, dict[str, Any]]) -> str:
+    verdict, checks = paper_ranking(means)
+    parts = [f"{c}: {'yes' if ok else 'no'} ({d})" for c, ok, d in checks if ok is not None]
+    skipped = [f"{c} ({d})" for c, ok, d in checks if ok is None]
+    text = f"The paper's ranking {verdict} on `{scene}`"
+    if parts:
+        text += ": " + "; ".join(parts)
+    if skipped:
+        text += (". Not judged: " if parts else ": not judged: ") + "; ".join(skipped)
+    return text + "."
+
+
+def _g(v: Any) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
+# ------------------------------------------------------------------ running
+def run_compare(cmp: Compare, out: Path, workers: int | None = None, scheduler: str | None = None,
+                progress: bool = True) -> dict[str, Any]:
+    """Run (or reuse) every case and twin of ``cmp`` into ``out`` and write
+    OUT/cases.csv (one row per run), OUT/compare.csv (one per scene x pattern),
+    OUT/summary.md, OUT/compare.png and OUT/compare.json.  Raises SchedulerError
+    or OutputError (records) before creating anything, like colswarm.experiments.sweep."""
+    from ..records import atomic_write
+
+    out = Path(out)
+    # cases.csv is written as cases finish (and when a Ctrl-C stops the batch:
+    # the runs that finished are listed), each case's metrics read once
+    cases_csv = _CasesTable(out, cmp)
+    b = run_cases(cmp.cases, cmp.twins, out, "compare", None, workers, scheduler, progress,
+                  "compare", cases_csv)
+    per_case = cases_csv.per_case(b.rows, b.twin_rows)
+    groups: dict[tuple[str, str], list[SweepCase]] = {}
+    for c in cmp.cases:
+        groups.setdefault((c.params["scene"], c.pattern), []).append(c)
+    table = {key: aggregate([per_case[c.id] for c in cs if per_case[c.id].get(METRICS[0])
+                             is not None]) for key, cs in groups.items()}
+    status = {key: _status([per_case[c.id]["status"] for c in cs]) for key, cs in groups.items()}
+    _write_compare_csv(out, cmp, table, status)
+    plotted = _plot(out, cmp, table)
+    verdicts = write_summary(out, cmp, table, status, plotted)
+    ran = b.ran()
+    failed = [c.id for c in cmp.cases if per_case[c.id]["status"] != "complete"]
+    summary = {"scenes": [s.label for s in cmp.scenes], "patterns": list(cmp.patterns),
+               "seeds": list(cmp.seeds) if cmp.seeds is not None else None,
+               "cases": len(cmp.cases), "ran": len(ran), "reused": b.reused,
+               "twins": len(cmp.twins), "twins_ran": len(b.todo) - len(ran),
+               "failed": failed, "verdicts": verdicts, "wall_s": b.wall_s, **b.stats}
+    text = json.dumps(summary, indent=2) + "\n"
+    atomic_write(out / "compare.json", lambda fh: fh.write(text), "w")
+    return summary
+
+
+class _CasesTable:
+    """run_cases' ``written`` for a compare: OUT/cases.csv from the rows so far,
+    a case's CLAIM_METRICS read from its folder (case_metrics) once its run
+    and its twin's have finished."""
+
+    def __init__(self, out: Path, cmp: Compare):
+        self.out, self.cmp = out, cmp
+        self.done: dict[str, dict[str, Any]] = {}
+
+    def per_case(self, rows: dict[str, dict[str, Any]],
+                 twin_rows: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+        waiting = {}
+        for c in self.cmp.cases:
+            if c.id in self.done or c.id not in rows:
+                continue
+            row = rows[c.id]
+            if c.twin and c.twin not in twin_rows:  # listed, its metrics once the twin ran
+                waiting[c.id] = {"status": row["status"], "reused": row.get("reused", "")}
+                continue
+            values: dict[str, Any] = {}
+            status = row["status"]
+            if status != "failed" and (not c.twin or twin_rows[c.twin]["status"] != "failed"):
+                try:
+                    values = case_metrics(self.out / "cases" / c.id,
+                                          self.out / "twins" / c.twin if c.twin else None,
+                                          c.scenario)
+                except (ValueError, KeyError, IndexError, TypeError, OSError) as e:
+                    # a run folder damaged since it ran (RunFolderError is a ValueError)
+                    status = "failed: " + f"{type(e).__name__}: {e}".splitlines()[0][:200]
+            self.done[c.id] = {"status": status, "reused": row.get("reused", ""), **values}
+        return {c.id: self.done.get(c.id) or waiting[c.id] for c in self.cmp.cases
+                if c.id in self.done or c.id in waiting}
+
+    def __call__(self, rows: dict[str, dict[str, Any]],
+                 twin_rows: dict[str, dict[str, Any]]) -> None:
+        _write_cases_csv(self.out, self.cmp, self.per_case(rows, twin_rows))
+
+
+def _status(statuses: list[str]) -> str:
+    bad = [s for s in statuses if s != "complete"]
+    if not bad:
+        return "complete"
+    return f"{len(bad)} of {len(statuses)} runs did not complete ({', '.join(sorted(set(bad)))})"
+
+
+def _csv_write(out: Path, name: str, head: list[str], rows: list[list[Any]]) -> None:
+    from ..records import atomic_write
+
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(head)
+    for r in rows:
+        w.writerow(["" if v is None else v for v in r])
+    atomic_write(out / name, lambda fh: fh.write(buf.getvalue()), "w")
+
+
+def _write_cases_csv(out: Path, cmp: Compare, per_case: dict[str, dict[str, Any]]) -> None:
+    rows = [[c.id, c.params["scene"], c.pattern, c.params.get("seed"),
+             *[per_case[c.id].get(m) for m in METRICS], per_case[c.id]["status"],
+             per_case[c.id]["reused"]] for c in cmp.cases if c.id in per_case]
+    _csv_write(out, "cases.csv", ["case", "scene", "pattern", "seed", *METRICS, "status",
+                                  "reused"], rows)
+
+
+def _write_compare_csv(out: Path, cmp: Compare, table: dict[tuple[str, str], dict[str, Any]],
+                       status: dict[tuple[str, str], str]) -> None:
+    if cmp.spread:
+        cols = [f"{m}_{s}" for m in METRICS for s in STATS]
+    else:
+        cols = list(METRICS)
+    rows = []
+    for (scene, p), stats in table.items():
+        n = max((stats[m]["n"] for m in METRICS), default=0)
+        vals = ([stats[m][s] for m in METRICS for s in STATS] if cmp.spread
+                else [stats[m]["mean"] for m in METRICS])
+        rows.append([scene, p, n, *vals, status[(scene, p)]])
+    _csv_write(out, "compare.csv", ["scene", "pattern", "n", *cols, "status"], rows)
+
+
+def _cell(stats: dict[str, Any], several: bool) -> str:
+    if stats["mean"] is None:
+        return ""
+    if not several:
+        return _g(stats["mean"])
+    std = "" if stats["std"] is None else f" ± {_g(stats['std'])}"
+    return f"{_g(stats['mean'])}{std} ({stats['n']})"
+
+
+def write_summary(out: Path, cmp: Compare, table: dict[tuple[str, str], dict[str, Any]],
+                  status: dict[tuple[str, str], str], plotted: bool) -> dict[str, str]:
+    """OUT/summary.md; returns each scene's verdict on the paper's ranking."""
+    from ..records import atomic_write
+
+    pats = ", ".join(f"({p})" for p in cmp.patterns)
+    L = [f"# Patterns {pats} on {len(cmp.scenes)} scene(s)", ""]
+    if cmp.seeds is not None:
+        L += [(f"Seeds {', '.join(map(str, cmp.seeds))}: each sets noise.seed in a scene with "
+               "noise and formation.seed in one with an initial jitter. "
+               + ("Cells are mean ± sample std (n runs)." if cmp.spread else "")), ""]
+    L += ["Metrics (lower is better unless marked ↑): "
+          + "; ".join(f"`{m}`{' ↑' if b == 'higher' else ''}: {d}" for m, b, d in CLAIM_METRICS)
+          + ".", ""]
+    if plotted:
+        L += ["![compare](compare.png)", ""]
+    verdicts = {}
+    for scene in cmp.scenes:
+        L += [f"## `{scene.label}` ({scene.path})", ""]
+        if cmp.spread and not scene.seeded:
+            L += [("This scene has no noise and no jitter: a seed changes nothing, so each "
+                  "pattern ran once."), ""]
+        L += ["| pattern | " + " | ".join(METRICS) + " | status |",
+              "|" + "---|" * (len(METRICS) + 2)]
+        for p in cmp.patterns:
+            st = table[(scene.label, p)]
+            L.append(f"| ({p}) | " + " | ".join(_cell(st[m], cmp.spread) for m in METRICS)
+                     + f" | {status[(scene.label, p)]} |")
+        means = {p: {m: table[(scene.label, p)][m]["mean"] for m in (*METRICS, NEAR)}
+                 for p in cmp.patterns}
+        L += ["", "Ranking, best first:", ""]
+        for m in METRICS:
+            order = ranking({p: means[p][m] for p in cmp.patterns}, m)
+            up = BETTER[m] == "higher"
+            text = f"- `{m}`{' ↑' if up else ''}: " + (f"({order[0]}) {_g(means[order[0]][m])}"
+                                                      if order else "no values")
+            for prev, p in itertools.pairwise(order):
+                sep = "=" if tie(means[p][m], means[prev][m]) else (">" if up else "<")
+                text += f" {sep} ({p}) {_g(means[p][m])}"
+            L.append(text)
+        verdicts[scene.label] = paper_ranking(means)[0]
+        L += ["", f"**{ranking_sentence(scene.label, means)}**", ""]
+    L += [("Every run is in cases/<scene>__<pattern>[__seed=S]/, its no-obstacle twin in twins/; "
+          "one row per run in cases.csv, one per scene and pattern in compare.csv."), ""]
+    text = "\n".join(L)
+    atomic_write(out / "summary.md", lambda fh: fh.write(text), "w")
+    return verdicts
+
+
+def _plot(out: Path, cmp: Compare, table: dict[tuple[str, str], dict[str, Any]]) -> bool:
+    """compare.png: a panel per metric, a group of bars (one per pattern) per
+    scene, error bars the seeds' sample std."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from ..records import atomic_write
+
+    if not any(st[m]["mean"] is not None for st in table.values() for m in METRICS):
+        return False
+    cols = 3
+    rows = math.ceil(len(METRICS) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.0 * cols, 2.8 * rows), layout="constrained",
+                             squeeze=False)
+    x = np.arange(len(cmp.scenes))
+    width = 0.8 / len(cmp.patterns)
+    for ax, m in zip(axes.flat, METRICS):
+        for j, p in enumerate(cmp.patterns):
+            st = [table[(s.label, p)][m] for s in cmp.scenes]
+            mean = [np.nan if s["mean"] is None else s["mean"] for s in st]
+            err = [0.0 if s["std"] is None else s["std"] for s in st]
+            ax.bar(x - 0.4 + width * (j + 0.5), mean, width,
+                   yerr=err if cmp.spread else None, capsize=2, label=f"({p})")
+        ax.set_xticks(x, [s.label for s in cmp.scenes], fontsize=7)
+        ax.set_title(m + (" ↑" if BETTER[m] == "higher" else ""), fontsize=8)
+        ax.tick_params(axis="y", labelsize=7)
+    for ax in list(axes.flat)[len(METRICS):]:
+        ax.axis("off")
+    axes.flat[0].legend(fontsize=7)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    atomic_write(out / "compare.png", lambda fh: fh.write(buf.getvalue()), "wb")
+    return True

@@ -1,0 +1,1931 @@
+"""``colswarm tune``: Optuna studies whose trials are colswarm runs, on Dask.
+
+A study file (TOML)::
+
+    name = "gains"
+    base = "trajectory.toml"          # a scenario file, relative to the study file
+    patterns = ["e"]                  # default: the base scenario's pattern
+    steps = 300                       # run.steps of every run (default: the base's)
+    stability_every = 10              # > 0: the stability analysis every K steps
+    stability_scope = "max"           # optional: "all" (default) solves every analysed step;
+                                      # "max" only those that can hold a run's largest radius
+                                      # (the same max_spectral_radius, far fewer eigensolves)
+    seed = 0                          # the sampler's seed
+    trials = 40                       # default of --trials
+    sampler = "tpe"                   # tpe | random | grid | cmaes | nsga2, or a table
+                                      # {kind = "tpe", n_startup_trials = 5, multivariate = true}
+    penalty = [10.0]                  # optional: failed trials get these values (else FAIL)
+    enqueue = [{"control.sigma_c" = 0.1}]  # optional: the first trials' parameters (e.g. the
+                                      # defaults, as a baseline); unnamed ones are sampled
+    [overrides]                       # fixed fields of every run
+    "formation.ranks" = 50
+    [cases.ko1000]                    # optional: several runs per trial ("columns"), each
+    base = "stability.toml"           # with its own base, patterns and overrides
+    "obstacles.0.ko" = 1000
+    [cases.bc]                        # a case may set its own stability_every and
+    patterns = ["b", "c"]             # stability_scope (default: the study's; a case with
+    stability_every = 1               # stability_every = 0 has no analysis, scope "all"),
+                                      # and its runs' length by "run.steps"
+    stability_scope = "max"
+    "run.steps" = 300
+    [params]                          # the search space, by dotted scenario field
+    "control.sigma_c" = {low = 0.05, high = 2.0, log = true}
+    "formation.seed" = {low = 0, high = 9, int = true}
+    "control.c0" = {choices = ["continuous", "printed"]}
+    [[objectives]]
+    metric = "max_spectral_radius"    # a name of METRICS
+    reduce = "max"                    # over the trial's runs: mean | max | min | sum
+    direction = "minimize"
+    [[objectives]]                    # a distance to a table of target values
+    name = "table_fit"
+    metric = "max_spectral_radius"
+    target = {"ko1000/a" = 1.28, "ko1000/e" = 1.09}   # or one number for every run
+    loss = "squared_log_ratio"        # squared | abs | squared_log_ratio; mean over the table
+    [[constraints]]                   # feasible when ge <= value (or value <= le)
+    metric = "min_obstacle_clearance"
+    reduce = "min"
+    ge = 0.0
+    [pruner]                          # intermediate values at these steps (one objective)
+    kind = "median"                   # median | successive_halving | none
+    stages = [100, 200]
+
+A trial runs every (case, pattern) of the study (its "runs", named ``case/pattern``,
+or ``pattern`` without cases) with the trial's parameters, each into
+``DIR/trials/<number>/<case>-<pattern>/`` (a run folder of colswarm.records); a run
+whose content key (records.run_key) matches an ended run of an earlier trial is not
+run again, its records are read from there.  With a pruner, every run stops at each
+stage step (its full state kept as the folder's checkpoint.npz), the first objective
+is computed on the records so far and reported to Optuna, and a trial the pruner
+stops is PRUNED; the others resume from the checkpoint (detect mode: bit for bit the
+records of an uninterrupted run).
+
+Storage is Optuna's RDB storage on SQLite, ``DIR/study.db``.  The command holds
+DIR's lock (records.claim_output), so a trial that the database says is RUNNING
+when it starts was left by a process that died: it is marked FAIL (user attribute
+``colswarm_status = "interrupted"``) and its parameters are enqueued, so that they
+are asked again.  The requested number of trials counts the *finished* ones:
+COMPLETE, PRUNED, and FAIL whose run failed or diverged (a result: the dynamics
+are deterministic, the run would fail again); interrupted trials do not count.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import math
+import re
+import time
+import tomllib
+import warnings
+from contextlib import ExitStack
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..config import Scenario, ScenarioError, load_scenario, read_toml
+from ..patterns import PATTERNS
+
+STUDY_KEYS = ("name", "description", "base", "patterns", "steps", "stability_every",
+              "stability_scope", "seed",
+              "trials", "sampler", "penalty", "overrides", "cases", "params", "objectives",
+              "constraints", "pruner", "enqueue")
+#: the metrics an objective or a constraint can use: every one computed by the code
+#: that computes it for `colswarm sweep` (sweep.SUMMARY) or `colswarm reproduce`
+#: (reproduce.trajectory_measures), or the last value of a metrics.csv column
+METRICS: dict[str, str] = {
+    "steps_done": "steps the run made (fewer if it diverged)",
+    "formation_error_mean_end": "mean formation error at the last step",
+    "formation_error_max_end": "largest formation error at the last step",
+    "head_x_end": "mean x of the head rank at the last step",
+    "Vg_end": "Vg of (14) at the last step",
+    "min_obstacle_clearance": "smallest |p_i - p_o| - r - R over the run (< 0: a robot "
+                              "overlaps an obstacle; needs obstacles)",
+    "min_robot_distance": "smallest centre distance of two robots over the run",
+    "contact_steps": "steps with any robot-robot or robot-obstacle contact",
+    "max_spectral_radius": "largest spectral radius of A[k] (needs stability_every >= 1)",
+    "lateral_reversals": "lateral reversals near obstacles, all robots, at the last step",
+    "reversals_per_robot": "lateral reversals per robot that was ever near an obstacle",
+    "oscillation_near": "mean second difference of the robots near an obstacle",
+    "robots_near": "robots that were ever near an obstacle",
+    "stagnating_max": "most robots stagnating in front of an obstacle at once",
+    "tail_passed_step": "the step the tail (x_min) passes the last obstacle (steps + 1: never)",
+    "rr_steps": "steps with a robot-robot contact",
+    "ro_steps": "steps with a robot-obstacle contact",
+    "rr_max": "most robot-robot contacts at one step",
+    "ro_max": "most robot-obstacle contacts at one step",
+}
+_TRAJECTORY_KEYS = ("reversals_per_robot", "oscillation_near", "robots_near", "stagnating_max",
+                    "tail_passed_step", "rr_steps", "ro_steps", "rr_max", "ro_max")
+REDUCE = ("mean", "max", "min", "sum")
+LOSSES = ("squared", "abs", "squared_log_ratio")
+SAMPLERS: dict[str, tuple[str, ...]] = {  # kind -> the options its table may give
+    "tpe": ("n_startup_trials", "multivariate"), "random": (), "grid": (),
+    "cmaes": ("n_startup_trials",), "nsga2": ("population_size",)}
+PRUNERS: dict[str, tuple[str, ...]] = {
+    "none": ("stages",), "median": ("stages", "n_startup_trials", "n_warmup_steps"),
+    "successive_halving": ("stages", "min_resource", "reduction_factor")}
+#: seconds between two redrawings of the figures while trials finish (drawing five
+#: matplotlib figures takes about a second); they are always drawn at the end
+FIGURE_SECONDS = 15.0
+#: user attribute of a trial: complete, diverged, failed or interrupted
+STATUS = "colswarm_status"
+
+
+#: the most trials a study may ask for (in all: --trials, the study file's trials)
+MAX_TRIALS = 100_000
+#: the most runs of a trial (cases x patterns), parameters, enqueued trials and
+#: measures of a study file: each run's scenario is validated for every
+#: parameter's range, and a trial runs them all
+MAX_RUNS = 1000
+MAX_PARAMS = 100
+MAX_MEASURES = 100
+#: the most points of a grid sampler's grid (Optuna lists them all)
+MAX_GRID = 1_000_000
+#: the longest study name (it names best.toml's scenarios) and case name (a
+#: folder of every trial)
+MAX_NAME = 100
+MAX_DESCRIPTION = 10_000
+
+
+class TuneError(ValueError):
+    """A study database that cannot be continued with this study file.  One line."""
+
+    def __init__(self, message: object = "") -> None:
+        from ..expr import one_line
+
+        super().__init__(one_line(str(message)))
+
+
+@dataclass(frozen=True)
+class Param:
+    name: str
+    kind: str  # float | int | choice
+    low: float = 0.0
+    high: float = 0.0
+    log: bool = False
+    choices: tuple[Any, ...] = ()
+
+    def distribution(self) -> Any:
+        from optuna.distributions import CategoricalDistribution, FloatDistribution, IntDistribution
+
+        if self.kind == "choice":
+            return CategoricalDistribution(list(self.choices))
+        if self.kind == "int":
+            return IntDistribution(int(self.low), int(self.high), log=self.log)
+        return FloatDistribution(float(self.low), float(self.high), log=self.log)
+
+    def grid(self) -> list[Any]:
+        if self.kind == "choice":
+            return list(self.choices)
+        return list(range(int(self.low), int(self.high) + 1))
+
+    @property
+    def grid_size(self) -> int:
+        """len(grid()), without making the list (an int range may be huge)."""
+        if self.kind == "choice":
+            return len(self.choices)
+        return int(self.high) - int(self.low) + 1
+
+
+def grid_size(params: tuple[Param, ...] | list[Param]) -> int:
+    """The number of points of a grid sampler's grid over ``params``."""
+    return math.prod(p.grid_size for p in params)
+
+
+@dataclass(frozen=True)
+class Measure:
+    """An objective or a constraint: a metric over some of a trial's runs."""
+    name: str
+    metric: str
+    runs: tuple[str, ...]  # the run ids it is computed over
+    reduce: str = "mean"
+    direction: str = "minimize"
+    target: dict[str, float] | None = None  # a distance to these values (objectives)
+    loss: str = "squared"
+    ge: float | None = None  # constraints: feasible when ge <= value
+    le: float | None = None  # ... or value <= le
+
+    def value(self, results: dict[str, dict[str, Any]]) -> float | None:
+        """The value on the runs' metrics ({run id: {metric: value}}); None if a run
+        has no value of the metric (e.g. min_obstacle_clearance without obstacles)."""
+        vals = []
+        for rid in (list(self.target) if self.target is not None else self.runs):
+            v = results.get(rid, {}).get(self.metric)
+            if v is None or not math.isfinite(float(v)):
+                return None
+            v = float(v)
+            if self.target is not None:
+                t = self.target[rid]
+                if self.loss == "squared":
+                    v = (v - t) ** 2
+                elif self.loss == "abs":
+                    v = abs(v - t)
+                else:
+                    if v <= 0:
+                        return None
+                    v = math.log(v / t) ** 2
+            vals.append(v)
+        if self.target is not None or self.reduce == "mean":
+            return float(np.mean(vals))
+        if self.reduce == "max":
+            return max(vals)
+        if self.reduce == "min":
+            return min(vals)
+        return float(sum(vals))
+
+    def violation(self, results: dict[str, dict[str, Any]]) -> float:
+        """Optuna's constraint value: <= 0 when satisfied (1e300: no value)."""
+        v = self.value(results)
+        if v is None:
+            return 1e300
+        return self.ge - v if self.ge is not None else v - float(self.le)  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class Run:
+    id: str
+    scenario: dict[str, Any]  # the resolved scenario without the trial's parameters
+    stability_every: int | None = None  # the run's stability stride (its case's, or the study's)
+    stability_scope: str = "all"
+
+    @property
+    def folder_name(self) -> str:
+        return re.sub(r"[^A-Za-z0-9_.=+-]", "_", self.id.replace("/", "-"))
+
+
+@dataclass(frozen=True)
+class Study:
+    """A study file, read and validated: the runs of a trial, the search space, the measures.
+
+    Attributes
+    ----------
+    name, description : str
+        The study's name (default: the file's stem) and one line about it.
+    runs : tuple of Run
+        The runs of every trial, ids ``case/pattern`` (or ``pattern``),
+        each with its resolved scenario before the trial's parameters.
+    params : tuple of Param
+        The search space, by dotted scenario field (float, int or choice).
+    objectives, constraints : tuple of Measure
+        What a trial is scored by, and the feasibility bounds (``ge``/``le``).
+    stability_every : int or None
+        The study's stability stride (steps), None for no analysis: the default
+        of its cases (each run's own is ``Run.stability_every``).
+    stability_scope : str
+        "all" (every analysed step solved) or "max" (only the steps that can
+        hold a run's largest radius: ``Simulation.run``'s ``stability_scope``);
+        the default of its cases (``Run.stability_scope``).
+    seed : int
+        The sampler's seed.
+    trials : int
+        The default number of finished trials to reach.
+    sampler, pruner : dict
+        ``{"kind": ..., options}``; the pruner's ``stages`` (steps).
+    penalty : tuple of float or None
+        The values a failed trial gets (None: it is FAIL).
+    source : str
+        The study file.
+    enqueue : tuple of dict
+        The first trials' parameters.
+    fingerprint : str
+        SHA-256 of everything that decides the trials' values (a database
+        made by another study is refused).
+    steps : int
+        The fewest steps of a run.
+
+    Examples
+    --------
+    >>> from colswarm.experiments.tune import load_study
+    >>> import os, tempfile
+    >>> from pathlib import Path
+    >>> folder = Path(tempfile.mkdtemp())
+    >>> base = os.path.abspath("scenarios/stability.toml")   # head x = 99, target xg = 400
+    >>> _ = (folder / "t.toml").write_text(f'''
+    ... name = "tiny"
+    ... base = "{base}"
+    ... patterns = ["a"]
+    ... steps = 4
+    ... trials = 3
+    ... sampler = "random"
+    ... [overrides]
+    ... "formation.ranks" = 3
+    ... "formation.files" = 3
+    ... [params]
+    ... "control.kg" = {{low = 0.01, high = 0.1}}
+    ... [[objectives]]
+    ... metric = "head_x_end"
+    ... direction = "maximize"
+    ... ''')
+    >>> st = load_study(folder / "t.toml")
+    >>> st.name, [r.id for r in st.runs], [p.name for p in st.params], st.trials, st.steps
+    ('tiny', ['a'], ['control.kg'], 3, 4)
+    """
+
+    name: str
+    description: str
+    runs: tuple[Run, ...]
+    params: tuple[Param, ...]
+    objectives: tuple[Measure, ...]
+    constraints: tuple[Measure, ...]
+    stability_every: int | None
+    seed: int
+    trials: int
+    sampler: dict[str, Any]
+    pruner: dict[str, Any]
+    penalty: tuple[float, ...] | None
+    source: str = ""
+    enqueue: tuple[dict[str, Any], ...] = ()  # the first trials' parameters
+    fingerprint: str = ""
+    steps: int = field(default=0)  # the fewest steps of a run
+    stability_scope: str = "all"
+
+    @property
+    def directions(self) -> list[str]:
+        """Optuna's directions, "minimize" or "maximize", one per objective.
+
+        Examples
+        --------
+        >>> from colswarm.experiments.tune import load_study
+        >>> import os, tempfile
+        >>> from pathlib import Path
+        >>> folder = Path(tempfile.mkdtemp())
+        >>> base = os.path.abspath("scenarios/stability.toml")   # head x = 99, target xg = 400
+        >>> _ = (folder / "t.toml").write_text(f'''
+        ... name = "tiny"
+        ... base = "{base}"
+        ... patterns = ["a"]
+        ... steps = 4
+        ... trials = 3
+        ... sampler = "random"
+        ... [overrides]
+        ... "formation.ranks" = 3
+        ... "formation.files" = 3
+        ... [params]
+        ... "control.kg" = {{low = 0.01, high = 0.1}}
+        ... [[objectives]]
+        ... metric = "head_x_end"
+        ... direction = "maximize"
+        ... ''')
+        >>> load_study(folder / "t.toml").directions
+        ['maximize']
+        """
+        return [o.direction for o in self.objectives]
+
+    def trial_scenarios(self, params: dict[str, Any], number: int) -> list[Scenario]:
+        """The scenarios of a trial's runs: each run's scenario with the trial's parameters.
+
+        Parameters
+        ----------
+        params : dict of str to value
+            The trial's parameters, by dotted scenario field.
+        number : int
+            The trial's number (named in a validation error).
+
+        Returns
+        -------
+        list of Scenario
+            One per run of ``runs``, in order.
+
+        Raises
+        ------
+        ScenarioError
+            If a parameter value makes an invalid scenario.
+
+        Examples
+        --------
+        >>> from colswarm.experiments.tune import load_study
+        >>> import os, tempfile
+        >>> from pathlib import Path
+        >>> folder = Path(tempfile.mkdtemp())
+        >>> base = os.path.abspath("scenarios/stability.toml")   # head x = 99, target xg = 400
+        >>> _ = (folder / "t.toml").write_text(f'''
+        ... name = "tiny"
+        ... base = "{base}"
+        ... patterns = ["a"]
+        ... steps = 4
+        ... trials = 3
+        ... sampler = "random"
+        ... [overrides]
+        ... "formation.ranks" = 3
+        ... "formation.files" = 3
+        ... [params]
+        ... "control.kg" = {{low = 0.01, high = 0.1}}
+        ... [[objectives]]
+        ... metric = "head_x_end"
+        ... direction = "maximize"
+        ... ''')
+        >>> [sc.control.kg for sc in load_study(folder / "t.toml").trial_scenarios(
+        ...     {"control.kg": 0.05}, 0)]
+        [0.05]
+        """
+        return [Scenario.from_dict(r.scenario).with_overrides(params, source=f"trial {number}")
+                for r in self.runs]
+
+
+# ----------------------------------------------------------------- the study file
+def _read_toml(path: Path) -> dict[str, Any]:
+    return read_toml(path, "study file")
+
+
+def _number(v: Any) -> bool:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    try:
+        return math.isfinite(v)
+    except OverflowError:  # an integer beyond the doubles (10**400)
+        return False
+
+
+def _int(where: str, v: Any, low: int, high: int = 2**63 - 1) -> int:
+    if isinstance(v, bool) or not isinstance(v, int) or not low <= v <= high:
+        raise ScenarioError(f"{where}: must be an integer >= {low} and <= {high}")
+    return v
+
+
+def _name(v: Any) -> bool:
+    """A name of letters, digits and _ . + - (a study's, an objective's)."""
+    return isinstance(v, str) and len(v) <= MAX_NAME and bool(re.fullmatch(r"[A-Za-z0-9_.+-]+", v))
+
+
+def _keys(where: str, table: Any, allowed: tuple[str, ...], what: str = "table") -> dict[str, Any]:
+    if not isinstance(table, dict):
+        raise ScenarioError(f"{where}: must be a {what}")
+    for key in table:
+        if key not in allowed:
+            raise ScenarioError(f"{where}.{key}: unknown key (allowed: {', '.join(allowed)})")
+    return table
+
+
+def _param(where: str, name: str, spec: Any, bases: list[Scenario]) -> Param:
+    f = f"{where}: params.{name}"
+    if not isinstance(spec, dict):
+        raise ScenarioError(f"{f}: must be a table {{low, high[, log][, int]}} or {{choices}}")
+    _keys(f, spec, ("low", "high", "log", "int", "choices"))
+    if "choices" in spec:
+        if set(spec) != {"choices"}:
+            raise ScenarioError(f"{f}: give choices alone, or low and high")
+        ch = spec["choices"]
+        if not isinstance(ch, list) or not ch or not all(
+                isinstance(c, (str, bool)) or _number(c) for c in ch):
+            raise ScenarioError(f"{f}.choices: must be a non-empty list of numbers, strings "
+                                "or booleans")
+        if len(set(map(repr, ch))) != len(ch):
+            raise ScenarioError(f"{f}.choices: a value is listed twice")
+        p = Param(name, "choice", choices=tuple(ch))
+        probes = [(f"{f}.choices[{i}]", c) for i, c in enumerate(ch)]
+    else:
+        if not {"low", "high"} <= set(spec):
+            raise ScenarioError(f"{f}: a range needs low and high")
+        low, high = spec["low"], spec["high"]
+        log, is_int = spec.get("log", False), spec.get("int", False)
+        for key, v in (("log", log), ("int", is_int)):
+            if not isinstance(v, bool):
+                raise ScenarioError(f"{f}.{key}: must be true or false")
+        for key, v in (("low", low), ("high", high)):
+            if not _number(v) or (is_int and not isinstance(v, int)):
+                kind = "integer" if is_int else "number"
+                raise ScenarioError(f"{f}.{key}: must be a finite {kind}")
+        if not low < high:
+            raise ScenarioError(f"{f}.high: must be above low ({high!r} <= {low!r})")
+        if log and low <= 0:
+            raise ScenarioError(f"{f}.low: a log range needs low > 0")
+        p = Param(name, "int" if is_int else "float", float(low), float(high), log)
+        probes = [(f"{f}.low", int(low) if is_int else float(low)),
+                  (f"{f}.high", int(high) if is_int else float(high))]
+    # every end of the range (every choice) must be a valid value of the field, in
+    # every run's scenario: bad names and out-of-schema ranges fail here
+    for source, value in probes:
+        for sc in bases:
+            sc.with_overrides({name: value}, source=source)
+    return p
+
+
+def _stride(where: str, every: Any, scope: Any) -> tuple[int, str]:
+    """A study's (or a case's) stability_every and stability_scope, checked."""
+    every = _int(f"{where}: stability_every", every, 0)
+    if scope not in ("all", "max"):
+        raise ScenarioError(f"{where}: stability_scope: must be \"all\" or \"max\", got {scope!r}")
+    if scope == "max" and not every:
+        raise ScenarioError(f"{where}: stability_scope: \"max\" needs stability_every >= 1")
+    return every, scope
+
+
+def _measure(where: str, i: int, spec: Any, run_ids: list[str], analysed: set[str],
+             objective: bool) -> Measure:
+    kind = "objectives" if objective else "constraints"
+    f = f"{where}: {kind}.{i}"
+    allowed = (("name", "metric", "reduce", "direction", "target", "loss", "runs") if objective
+               else ("name", "metric", "reduce", "ge", "le", "runs"))
+    _keys(f, spec, allowed)
+    metric = spec.get("metric")
+    if not isinstance(metric, str) or metric not in METRICS:
+        raise ScenarioError(f"{f}.metric: {metric!r} is not a metric (one of "
+                            f"{', '.join(METRICS)})")
+    name = spec.get("name", metric)
+    if not _name(name):
+        raise ScenarioError(f"{f}.name: must be letters, digits and _ . + - (at most "
+                            f"{MAX_NAME})")
+    runs = spec.get("runs", run_ids)
+    if not isinstance(runs, list) or not runs or not all(r in run_ids for r in runs):
+        raise ScenarioError(f"{f}.runs: must be a non-empty list of the study's runs "
+                            f"({', '.join(run_ids)})")
+    if metric == "max_spectral_radius" and not set(runs) <= analysed:
+        bare = [r for r in runs if r not in analysed]
+        raise ScenarioError(f"{f}.metric: max_spectral_radius needs stability_every >= 1 "
+                            f"(not analysed: {', '.join(bare)})")
+    reduce = spec.get("reduce", "mean")
+    if reduce not in REDUCE:
+        raise ScenarioError(f"{f}.reduce: must be one of {', '.join(REDUCE)}")
+    if not objective:
+        if ("ge" in spec) == ("le" in spec):
+            raise ScenarioError(f"{f}: give one bound, ge or le")
+        bound = spec.get("ge", spec.get("le"))
+        if not _number(bound):
+            raise ScenarioError(f"{f}.{'ge' if 'ge' in spec else 'le'}: must be a finite number")
+        return Measure(name, metric, tuple(runs), reduce,
+                       ge=float(spec["ge"]) if "ge" in spec else None,
+                       le=float(spec["le"]) if "le" in spec else None)
+    direction = spec.get("direction", "minimize")
+    if direction not in ("minimize", "maximize"):
+        raise ScenarioError(f"{f}.direction: must be minimize or maximize")
+    loss = spec.get("loss", "squared")
+    if loss not in LOSSES:
+        raise ScenarioError(f"{f}.loss: must be one of {', '.join(LOSSES)}")
+    target = spec.get("target")
+    if target is None:
+        if "loss" in spec:
+            raise ScenarioError(f"{f}.loss: applies to a target: give target with it")
+        return Measure(name, metric, tuple(runs), reduce, direction)
+    if direction != "minimize":
+        raise ScenarioError(f"{f}.direction: a distance to a target is minimised")
+    if "runs" in spec or "reduce" in spec:
+        raise ScenarioError(f"{f}.target: a target table names its runs and is averaged: "
+                            "give no runs or reduce with it")
+    table = {r: target for r in run_ids} if _number(target) else target
+    if not isinstance(table, dict) or not table:
+        raise ScenarioError(f"{f}.target: must be a number or a table {{run = value}}")
+    for rid, v in table.items():
+        if rid not in run_ids:
+            raise ScenarioError(f"{f}.target.{rid}: not a run of the study ({', '.join(run_ids)})")
+        if not _number(v) or (loss == "squared_log_ratio" and v <= 0):
+            raise ScenarioError(f"{f}.target.{rid}: must be a finite number"
+                                + (" > 0 (loss squared_log_ratio)" if loss == "squared_log_ratio"
+                                   else ""))
+    return Measure(name, metric, tuple(table), "mean", "minimize",
+                   {k: float(v) for k, v in table.items()}, loss)
+
+
+def load_study(path: Path) -> Study:
+    """Read and validate a study file, every run's scenario and every parameter's range with it.
+
+    Nothing is created, so a bad file is refused before any folder.  The
+    file's format is in this module's docstring.
+
+    Parameters
+    ----------
+    path : path
+        The study file (TOML); its ``base`` files are relative to it.
+
+    Returns
+    -------
+    Study
+
+    Raises
+    ------
+    ScenarioError
+        One line naming the file and the key (an unknown key or metric, a
+        bad range, a run's scenario that is invalid).
+
+    Examples
+    --------
+    >>> from colswarm.experiments.tune import load_study
+    >>> import os, tempfile
+    >>> from pathlib import Path
+    >>> folder = Path(tempfile.mkdtemp())
+    >>> base = os.path.abspath("scenarios/stability.toml")   # head x = 99, target xg = 400
+    >>> _ = (folder / "t.toml").write_text(f'''
+    ... name = "tiny"
+    ... base = "{base}"
+    ... patterns = ["a"]
+    ... steps = 4
+    ... trials = 3
+    ... sampler = "random"
+    ... [overrides]
+    ... "formation.ranks" = 3
+    ... "formation.files" = 3
+    ... [params]
+    ... "control.kg" = {{low = 0.01, high = 0.1}}
+    ... [[objectives]]
+    ... metric = "head_x_end"
+    ... direction = "maximize"
+    ... ''')
+    >>> st = load_study(folder / "t.toml")
+    >>> st.params[0].name, st.params[0].low, st.params[0].high, st.sampler["kind"]
+    ('control.kg', 0.01, 0.1, 'random')
+    """
+    path = Path(path)
+    data = _read_toml(path)
+    where = str(path)
+    for key in data:
+        if key not in STUDY_KEYS:
+            raise ScenarioError(f"{where}: {key}: unknown key (allowed: {', '.join(STUDY_KEYS)})")
+    for key in ("name", "description"):
+        if key in data and not isinstance(data[key], str):
+            raise ScenarioError(f"{where}: {key}: must be a string")
+    if len(data.get("description", "")) > MAX_DESCRIPTION:
+        raise ScenarioError(f"{where}: description: must be at most {MAX_DESCRIPTION} "
+                            "characters")
+    name = data.get("name", path.stem)
+    if not _name(name):
+        raise ScenarioError(f"{where}: name: must be letters, digits and _ . + - (at most "
+                            f"{MAX_NAME})")
+    every, scope = _stride(where, data.get("stability_every", 0),
+                           data.get("stability_scope", "all"))
+    seed = _int(f"{where}: seed", data.get("seed", 0), 0)
+    trials = _int(f"{where}: trials", data.get("trials", 20), 1, MAX_TRIALS)
+    overrides = data.get("overrides", {})
+    if not isinstance(overrides, dict):
+        raise ScenarioError(f"{where}: overrides: must be a table of dotted fields")
+    if "steps" in data:
+        overrides = {**overrides, "run.steps": _int(f"{where}: steps", data["steps"], 1)}
+
+    def base_of(field_name: str, value: Any) -> Scenario:
+        if not isinstance(value, str):
+            raise ScenarioError(f"{where}: {field_name}: must name a scenario file (a string)")
+        return load_scenario(path.parent / value)
+
+    def patterns_of(field_name: str, value: Any) -> list[str]:
+        if not isinstance(value, list) or not value or \
+                any(not isinstance(p, str) or p not in PATTERNS for p in value) \
+                or len(set(value)) != len(value):
+            raise ScenarioError(f"{where}: {field_name}: must be a non-empty list of distinct "
+                                f"patterns {list(PATTERNS)}")
+        return value
+
+    top = base_of("base", data["base"]) if "base" in data else None
+    top_patterns = patterns_of("patterns", data["patterns"]) if "patterns" in data else None
+    cases = data.get("cases")
+    runs: list[Run] = []
+    if cases is None:
+        if top is None:
+            raise ScenarioError(f"{where}: base: must name a scenario file (a string)")
+        sc = top.with_overrides(overrides, source=f"{where}: overrides")
+        for p in top_patterns or [sc.control.pattern]:
+            runs.append(Run(p, sc.with_overrides({"control.pattern": p},
+                                                 source=where).to_dict(), every or None, scope))
+    else:
+        if not isinstance(cases, dict) or not cases:
+            raise ScenarioError(f"{where}: cases: must be a table of named cases")
+        if len(cases) > MAX_RUNS:
+            raise ScenarioError(f"{where}: cases: at most {MAX_RUNS} cases, got {len(cases)}")
+        for cname, case in cases.items():
+            f = f"cases.{cname}"
+            if len(cname) > MAX_NAME or not re.fullmatch(r"[A-Za-z0-9_.+=-]+", cname):
+                raise ScenarioError(f"{where}: {f}: a case name is letters, digits and _ . + = - "
+                                    f"(at most {MAX_NAME})")
+            if not isinstance(case, dict):
+                raise ScenarioError(f"{where}: {f}: must be a table")
+            case = dict(case)
+            base = base_of(f"{f}.base", case.pop("base")) if "base" in case else top
+            if base is None:
+                raise ScenarioError(f"{where}: {f}.base: no base scenario (give base here or "
+                                    "at the top)")
+            pats = patterns_of(f"{f}.patterns", case.pop("patterns")) if "patterns" in case \
+                else top_patterns
+            c_every = case.pop("stability_every", every)
+            c_every, c_scope = _stride(f"{where}: {f}", c_every,
+                                       case.pop("stability_scope", scope if c_every else "all"))
+            sc = base.with_overrides(overrides, source=f"{where}: overrides")
+            sc = sc.with_overrides(case, source=f"{where}: {f}")
+            for p in pats or [sc.control.pattern]:
+                runs.append(Run(f"{cname}/{p}", sc.with_overrides({"control.pattern": p},
+                                                                  source=where).to_dict(),
+                                c_every or None, c_scope))
+    run_ids = [r.id for r in runs]
+    if len(runs) > MAX_RUNS:
+        raise ScenarioError(f"{where}: cases: a trial would make {len(runs)} runs (cases x "
+                            f"patterns), more than {MAX_RUNS}")
+    bases = [Scenario.from_dict(r.scenario) for r in runs]
+    params_spec = data.get("params")
+    if not isinstance(params_spec, dict) or not params_spec:
+        raise ScenarioError(f"{where}: params: must be a table of at least one dotted field")
+    if len(params_spec) > MAX_PARAMS:
+        raise ScenarioError(f"{where}: params: at most {MAX_PARAMS} parameters, got "
+                            f"{len(params_spec)}")
+    params = tuple(_param(where, k, v, bases) for k, v in params_spec.items())
+    objs = data.get("objectives")
+    if not isinstance(objs, list) or not objs:
+        raise ScenarioError(f"{where}: objectives: must be an array of tables ([[objectives]])")
+    n_cons = len(data["constraints"]) if isinstance(data.get("constraints"), list) else 0
+    if len(objs) + n_cons > MAX_MEASURES:
+        raise ScenarioError(f"{where}: objectives: at most {MAX_MEASURES} objectives and "
+                            "constraints in all")
+    analysed = {r.id for r in runs if r.stability_every}
+    objectives = tuple(_measure(where, i, o, run_ids, analysed, True) for i, o in enumerate(objs))
+    cons = data.get("constraints", [])
+    if not isinstance(cons, list):
+        raise ScenarioError(f"{where}: constraints: must be an array of tables ([[constraints]])")
+    constraints = tuple(_measure(where, i, c, run_ids, analysed, False)
+                        for i, c in enumerate(cons))
+    names = [m.name for m in objectives + constraints]
+    if len(set(names)) != len(names):
+        raise ScenarioError(f"{where}: objectives: two objectives or constraints have the same "
+                            "name (give each a name)")
+    # the sampler
+    spec = data.get("sampler", "tpe" if len(objectives) == 1 else "nsga2")
+    sampler = {"kind": spec} if isinstance(spec, str) else spec
+    if not isinstance(sampler, dict) or not isinstance(sampler.get("kind"), str) \
+            or sampler["kind"] not in SAMPLERS:
+        raise ScenarioError(f"{where}: sampler: must be one of {', '.join(SAMPLERS)} (or a table "
+                            "with kind)")
+    kind = sampler["kind"]
+    _keys(f"{where}: sampler", sampler, ("kind", *SAMPLERS[kind]))
+    for key in ("n_startup_trials", "population_size"):
+        if key in sampler:
+            _int(f"{where}: sampler.{key}", sampler[key], 2 if key == "population_size" else 0,
+                 MAX_TRIALS)
+    if "multivariate" in sampler and not isinstance(sampler["multivariate"], bool):
+        raise ScenarioError(f"{where}: sampler.multivariate: must be true or false")
+    if kind == "cmaes":
+        if len(objectives) > 1:
+            raise ScenarioError(f"{where}: sampler: cmaes optimises one objective (nsga2 or tpe "
+                                "for several)")
+        try:
+            import cmaes  # noqa: F401
+        except ImportError:
+            raise ScenarioError(f"{where}: sampler: cmaes needs the Python package cmaes "
+                                "(pip install cmaes)") from None
+    if kind == "grid":
+        for par in params:
+            if par.kind == "float":
+                raise ScenarioError(f"{where}: params.{par.name}: the grid sampler needs choices "
+                                    "or an int range")
+        size = grid_size(params)
+        if size > MAX_GRID:
+            raise ScenarioError(f"{where}: params: the grid has {size:.4g} points, more than "
+                                f"{MAX_GRID} (the grid sampler lists them all): narrow the "
+                                "ranges or give fewer choices")
+        if trials > size:
+            raise ScenarioError(f"{where}: trials: {trials} above the grid's {size} points")
+    # the pruner and its stages
+    steps = min(Scenario.from_dict(r.scenario).run.steps for r in runs)
+    pr = dict(_keys(f"{where}: pruner", data.get("pruner", {"kind": "none"}),
+                    ("kind", *{k for v in PRUNERS.values() for k in v})))
+    pkind = pr.setdefault("kind", "median")
+    if not isinstance(pkind, str) or pkind not in PRUNERS:
+        raise ScenarioError(f"{where}: pruner.kind: must be one of {', '.join(PRUNERS)}")
+    _keys(f"{where}: pruner", pr, ("kind", *PRUNERS[pkind]))
+    for key in ("n_startup_trials", "n_warmup_steps", "min_resource"):
+        if key in pr:
+            _int(f"{where}: pruner.{key}", pr[key], 1 if key == "min_resource" else 0)
+    if "reduction_factor" in pr:
+        _int(f"{where}: pruner.reduction_factor", pr["reduction_factor"], 2)
+    if pkind != "none" and len(objectives) > 1:
+        raise ScenarioError(f"{where}: pruner: Optuna prunes studies of one objective only")
+    stages = pr.get("stages")
+    if stages is None:
+        stages = sorted({steps * i // 4 for i in (1, 2, 3)} - {0}) if pkind != "none" else []
+    if not isinstance(stages, list) or any(isinstance(s, bool) or not isinstance(s, int)
+                                           for s in stages) \
+            or any(not 1 <= s < steps for s in stages) or sorted(set(stages)) != stages:
+        raise ScenarioError(f"{where}: pruner.stages: must be increasing steps between 1 and "
+                            f"{steps - 1} (the runs make {steps} steps)")
+    pr["stages"] = stages
+    penalty = data.get("penalty")
+    if penalty is not None:
+        if not isinstance(penalty, list) or len(penalty) != len(objectives) or not all(
+                _number(v) for v in penalty):
+            raise ScenarioError(f"{where}: penalty: must be a list of {len(objectives)} finite "
+                                "number(s), one per objective")
+        penalty = tuple(float(v) for v in penalty)
+    enqueue = _enqueue(where, data.get("enqueue", []), params)
+    study = Study(name, data.get("description", ""), tuple(runs), params, objectives,
+                  constraints, every or None, seed, trials, sampler, pr, penalty, where,
+                  enqueue, steps=steps, stability_scope=scope)
+    return _with_fingerprint(study)
+
+
+def _enqueue(where: str, spec: Any, params: tuple[Param, ...]) -> tuple[dict[str, Any], ...]:
+    """The ``enqueue`` list: tables {parameter: value}, each value within its range
+    (or one of its choices)."""
+    if not isinstance(spec, list) or not all(isinstance(t, dict) for t in spec):
+        raise ScenarioError(f"{where}: enqueue: must be an array of tables {{parameter = value}}")
+    if len(spec) > MAX_TRIALS:
+        raise ScenarioError(f"{where}: enqueue: at most {MAX_TRIALS} tables, got {len(spec)}")
+    by_name = {p.name: p for p in params}
+    out = []
+    for i, table in enumerate(spec):
+        for name, v in table.items():
+            f = f"{where}: enqueue.{i}.{name}"
+            par = by_name.get(name)
+            if par is None:
+                raise ScenarioError(f"{f}: not a parameter of the study "
+                                    f"({', '.join(by_name)})")
+            if par.kind == "choice":
+                if not any(type(v) is type(c) and v == c for c in par.choices):
+                    raise ScenarioError(f"{f}: must be one of its choices "
+                                        f"{list(par.choices)}, got {v!r}")
+            elif not _number(v) or (par.kind == "int" and not isinstance(v, int)) \
+                    or not par.low <= v <= par.high:
+                raise ScenarioError(f"{f}: must be a{'n integer' if par.kind == 'int' else ' number'}"
+                                    f" in [{par.low:g}, {par.high:g}], got {v!r}")
+        out.append(dict(table))
+    return tuple(out)
+
+
+def _with_fingerprint(study: Study) -> Study:
+    """The study with its fingerprint: a SHA-256 of everything that decides its
+    trials' values (the runs' content keys, the parameters, the measures, the
+    sampler, the pruner, the seed, the penalty), not of its name or trial count."""
+    from dataclasses import asdict, replace
+
+    from ..records import run_key
+
+    payload = {
+        "runs": [[r.id, run_key(Scenario.from_dict(r.scenario),
+                                stability_every=r.stability_every,
+                                stability_scope=r.stability_scope)] for r in study.runs],
+        "params": [asdict(p) for p in study.params],
+        "objectives": [asdict(m) for m in study.objectives],
+        "constraints": [asdict(m) for m in study.constraints],
+        "sampler": study.sampler, "pruner": study.pruner, "seed": study.seed,
+        "penalty": study.penalty,
+    }
+    if study.enqueue:  # (only when given: older studies keep their fingerprints)
+        payload["enqueue"] = list(study.enqueue)
+    text = json.dumps(payload, sort_keys=True, default=repr)
+    return replace(study, fingerprint=hashlib.sha256(text.encode()).hexdigest())
+
+
+# ------------------------------------------------------------------ on the workers
+def measures(run: dict[str, Any], sc: Scenario) -> dict[str, Any]:
+    """Every METRICS value of a run (as records.read_run returns it), by the code
+    that computes it for sweeps and for the reproduction."""
+    from .reproduce import trajectory_measures
+    from .sweep import SUMMARY, summarise_run
+
+    s = summarise_run(run)
+    with warnings.catch_warnings():  # nanmin of a scenario without obstacles
+        warnings.simplefilter("ignore", RuntimeWarning)
+        t = trajectory_measures(run, run, sc)
+    out: dict[str, Any] = {k: s[k] for k in SUMMARY}
+    out.update({k: t[k] for k in _TRAJECTORY_KEYS})
+    if out["tail_passed_step"] is None:
+        out["tail_passed_step"] = int(s["steps_done"]) + 1
+    out["lateral_reversals"] = float(run["metrics"]["lateral_reversals"][-1])
+    for k, v in out.items():
+        if isinstance(v, (float, np.floating)) and not math.isfinite(v):
+            out[k] = None
+    return out
+
+
+def _partial(state: dict[str, np.ndarray], sc: Scenario) -> dict[str, Any]:
+    """The measures of a run stopped at a stage, from its checkpoint state."""
+    from ..metrics import COLUMNS
+    from ..stability import STABILITY_COLUMNS
+
+    rows, st = state["rows"], state["stab_rows"]
+    run = {"manifest": {"status": "running", "message": "", "steps": int(state["k"]) - 1},
+           "metrics": {c: rows[:, i] for i, c in enumerate(COLUMNS)}}
+    if len(st):
+        run["stability"] = {c: st[:, i] for i, c in enumerate(STABILITY_COLUMNS)}
+    return measures(run, sc)
+
+
+def run_trial_run(scenario: dict[str, Any], folder: str, stability_every: int | None,
+                  until: int | None, stability_scope: str = "all") -> dict[str, Any]:
+    """Run one run of a trial into ``folder``: to its end (``until`` None), written as
+    a run folder; or to step ``until``, kept as the folder's checkpoint.npz (a later
+    call continues from it).  Returns {"ended", "status", "message", "k",
+    "measures"}; an error is a result ("failed"), not an exception."""
+    from ..records import (
+        CHECKPOINT,
+        clear_run,
+        load_checkpoint,
+        read_run,
+        run_key,
+        start_run,
+        write_checkpoint,
+        write_run,
+    )
+    from ..simulate import Simulation
+
+    out = Path(folder)
+    try:
+        sc = Scenario.from_dict(scenario)
+        key = run_key(sc, stability_every=stability_every, stability_scope=stability_scope)
+        out.mkdir(parents=True, exist_ok=True)
+        state = None
+        if (out / CHECKPOINT).is_file():
+            try:
+                meta, state = load_checkpoint(out)
+                if meta.get("run_key") != key or (until is not None and int(state["k"]) > until):
+                    state = None
+            except ValueError:
+                state = None
+        if state is None:
+            clear_run(out)
+        if state is not None and until is not None and int(state["k"]) == until:
+            return {"ended": False, "status": "running", "message": "", "k": until,
+                    "measures": _partial(state, sc)}
+        sim = Simulation(sc, pipelined=False,
+                         start_positions=None if state is None else state["p"])
+        # a folder with a run in progress (a killed worker leaves it so): its checkpoint
+        # is then one that `colswarm run --resume` can continue, too
+        start_run(out, sc, sim.laws, sim.contacts_mode, resuming=state is not None)
+        k0 = 0 if state is None else int(state["k"])
+        saved: dict[str, Any] = {}
+        meta = {"scenario": sc.to_dict(), "contacts": sim.contacts_mode,
+                "stability_every": stability_every, "run_key": key,
+                **({"stability_scope": stability_scope} if stability_scope != "all" else {})}
+        calls = [k0]
+
+        def stop() -> bool:  # called at the top of every step k > k0
+            calls[0] += 1
+            return until is not None and calls[0] >= until
+
+        def keep(s: dict[str, np.ndarray]) -> None:
+            saved["state"] = s
+
+        r = sim.run(stability_every=stability_every, stability_scope=stability_scope,
+                    resume=state, stop=stop,
+                    checkpoint=keep if until is not None else None)
+        if r.status == "interrupted" and "state" in saved:
+            write_checkpoint(out, saved["state"], meta)
+            return {"ended": False, "status": "running", "message": "", "k": until,
+                    "measures": _partial(saved["state"], sc)}
+        write_run(r, out)
+        return {"ended": True, "status": r.status, "message": r.message, "k": r.steps_done,
+                "measures": measures(read_run(out), sc)}
+    except Exception as e:  # noqa: BLE001 - a failing run is a result, not the end of the study
+        return {"ended": True, "status": "failed",
+                "message": f"{type(e).__name__}: {e}".splitlines()[0], "k": None,
+                "measures": None}
+
+
+# ------------------------------------------------------------------ the study
+def _url(out: Path) -> str:
+    return f"sqlite:///{(Path(out) / 'study.db').resolve()}"
+
+
+def _sampler(study: Study, n_existing: int) -> Any:
+    import optuna
+
+    # a resumed study gets a new seed (the same for the same database): the
+    # sampler's random numbers would otherwise repeat the first trials' values
+    seed = (study.seed + 1_000_003 * n_existing) % 2**32
+    s = study.sampler
+    kind = s["kind"]
+    cons = _constraints_func if study.constraints and not _set_constraint_api() else None
+    if kind == "tpe":
+        return optuna.samplers.TPESampler(
+            seed=seed, n_startup_trials=s.get("n_startup_trials", 10),
+            multivariate=s.get("multivariate", False), constraints_func=cons)
+    if kind == "nsga2":
+        return optuna.samplers.NSGAIISampler(
+            seed=seed, population_size=s.get("population_size", 50), constraints_func=cons)
+    if kind == "random":
+        return optuna.samplers.RandomSampler(seed=seed)
+    if kind == "cmaes":
+        return optuna.samplers.CmaEsSampler(seed=seed,
+                                            n_startup_trials=s.get("n_startup_trials", 1))
+    return _grid_sampler({p.name: p.grid() for p in study.params}, seed=seed)
+
+
+def _grid_sampler_class() -> Any:
+    import optuna
+
+    class GridSampler(optuna.samplers.GridSampler):
+        """Optuna's grid sampler without its study.stop() once the grid is used up
+        (which raises outside study.optimize): the tuner counts the trials itself."""
+
+        def after_trial(self, study: Any, trial: Any, state: Any, values: Any) -> None:
+            return None
+
+    return GridSampler
+
+
+def _grid_sampler(search_space: dict[str, list[Any]], seed: int) -> Any:
+    return _grid_sampler_class()(search_space, seed=seed)
+
+
+def _constraints_func(trial: Any) -> list[float]:
+    return list(trial.user_attrs.get("constraints", [1e300]))
+
+
+def _set_constraint_api() -> bool:
+    """Whether Optuna takes constraints through Trial.set_constraint (5.0, which
+    deprecates the samplers' constraints_func) rather than constraints_func (4.x)."""
+    import optuna
+
+    return hasattr(optuna.trial.Trial, "set_constraint")
+
+
+def _set_constraints(study: Study, trial: Any, values: list[float]) -> None:
+    """The trial's constraint values (<= 0: met), for the samplers and for us."""
+    trial.set_user_attr("constraints", values)
+    if _set_constraint_api():
+        for c, v in zip(study.constraints, values):
+            trial.set_constraint(c.name, v)
+
+
+def _pruner(study: Study) -> Any:
+    import optuna
+
+    p = study.pruner
+    if p["kind"] == "median":
+        return optuna.pruners.MedianPruner(n_startup_trials=p.get("n_startup_trials", 5),
+                                           n_warmup_steps=p.get("n_warmup_steps", 0))
+    if p["kind"] == "successive_halving":
+        return optuna.pruners.SuccessiveHalvingPruner(
+            min_resource=p.get("min_resource", p["stages"][0] if p["stages"] else "auto"),
+            reduction_factor=p.get("reduction_factor", 4))
+    return optuna.pruners.NopPruner()
+
+
+def open_study(study: Study, out: Path) -> Any:
+    """The Optuna study in ``out/study.db`` (created, or loaded if it exists and was
+    made from the same study file: TuneError otherwise)."""
+    try:
+        return _open_study(study, out)
+    except TuneError:
+        raise
+    except Exception as e:  # noqa: BLE001 - sqlalchemy's and Optuna's errors on a bad database
+        if type(e).__name__ == "DuplicatedStudyError":  # tables that disagree with each other
+            raise TuneError(f"--out {out}: its study.db is inconsistent (Optuna finds "
+                            f"rows of a study {study.name!r} its studies table does not "
+                            "hold: an edited or damaged database); remove it or choose "
+                            "another folder") from None
+        first = (str(e).splitlines() or [""])[0]
+        raise TuneError(f"--out {out}: its study.db cannot be used as an Optuna study "
+                        f"({type(e).__name__}: {first}); choose another folder") from None
+
+
+#: seconds to wait for another program's lock on study.db before refusing it
+LOCK_WAIT_S = 2.0
+#: the first bytes of an SQLite database file
+SQLITE_MAGIC = b"SQLite format 3\x00"
+
+
+def check_database(out: Path) -> None:
+    """TuneError (one line) unless ``out/study.db`` is absent, empty, or an
+    Optuna storage that SQLite can read: not a file of another kind, not
+    damaged (truncated), not another program's database, not locked by
+    another program.  Read-only: nothing is created or changed."""
+    import sqlite3
+
+    db = Path(out) / "study.db"
+    if not db.exists() and not db.is_symlink():
+        return
+    where = f"--out {out}: its study.db"
+    if not db.is_file():
+        raise TuneError(f"{where} is not a file (a folder, a dangling link or a device); "
+                        "choose another folder")
+    try:
+        with open(db, "rb") as fh:
+            head = fh.read(100)
+    except OSError as e:
+        raise TuneError(f"{where} cannot be read ({e.strerror or e})") from None
+    if not head:
+        return  # an empty file: SQLite makes a new database in it
+    if head.startswith(SQLITE_MAGIC) and len(head) < 100:
+        raise TuneError(f"{where} is truncated ({len(head)} bytes, less than an SQLite "
+                        "database's header); choose another folder")
+    if not head.startswith(SQLITE_MAGIC):
+        raise TuneError(f"{where} is not an SQLite database (its first bytes are "
+                        f"{head[:16]!r}); a study's storage is Optuna's SQLite file: choose "
+                        "another folder")
+    try:
+        con = sqlite3.connect(f"{db.resolve().as_uri()}?mode=ro", uri=True, timeout=LOCK_WAIT_S)
+        try:
+            tables = {r[0] for r in con.execute(
+                "SELECT name FROM sqlite_master WHERE type = 'table'")}
+            if tables and not {"studies", "trials", "version_info"} <= tables:
+                raise TuneError(f"{where} is an SQLite database of another program (no Optuna "
+                                f"tables; it has {', '.join(sorted(tables)[:5])}); choose "
+                                "another folder")
+            if tables:
+                bad = con.execute("PRAGMA quick_check(1)").fetchone()
+                if bad is None or bad[0] != "ok":
+                    why = "; ".join(str(bad[0]).split("\n")) if bad else "no answer"
+                    raise TuneError(f"{where} is damaged (SQLite: {why}); choose another "
+                                    "folder")
+                names = [r[0] for r in con.execute("SELECT study_name FROM studies")]
+                if any(not isinstance(n, str) or not n for n in names):
+                    raise TuneError(f"{where} holds a study without a name (not one colswarm "
+                                    "made); choose another folder")
+                orphans = _orphan_tables(con, tables)
+                if orphans:
+                    raise TuneError(f"{where} is inconsistent (rows of {', '.join(orphans)} "
+                                    "belong to no study in its studies table: an edited or "
+                                    "damaged database); remove it or choose another folder")
+        finally:
+            con.close()
+    except sqlite3.OperationalError as e:
+        what = ("is locked by another program" if "locked" in str(e) else
+                f"cannot be read by SQLite ({e})")
+        raise TuneError(f"{where} {what}; choose another folder") from None
+    except sqlite3.DatabaseError as e:  # "file is not a database", "malformed"
+        raise TuneError(f"{where} is damaged or not an SQLite database ({e}); choose another "
+                        "folder") from None
+
+
+def _orphan_tables(con: Any, tables: set[str]) -> list[str]:
+    """The tables of an Optuna database with rows whose study_id is no study's
+    (Optuna would refuse the database with a DuplicatedStudyError or worse)."""
+    bad = []
+    for table in sorted(tables - {"studies"}):
+        cols = {r[1] for r in con.execute(f'PRAGMA table_info("{table}")')}
+        if "study_id" in cols and con.execute(
+                f'SELECT 1 FROM "{table}" WHERE study_id NOT IN '
+                "(SELECT study_id FROM studies) LIMIT 1").fetchone():
+            bad.append(table)
+    return bad
+
+
+def _open_study(study: Study, out: Path) -> Any:
+    check_database(out)
+    import optuna
+
+    storage = optuna.storages.RDBStorage(_url(out))
+    existing = {s.study_name: s for s in storage.get_all_studies()}
+    others = sorted(set(existing) - {study.name})
+    if others and study.name in existing:
+        # a study's folder (trials/<number>/, trials.csv, best.toml) is one study's:
+        # another study in its database was not put there by colswarm
+        names = sorted(existing)
+        held = ", ".join(map(repr, names[:4])) + (", ..." if len(names) > 4 else "")
+        raise TuneError(f"--out {out}: its study.db holds {len(names)} studies ({held}): "
+                        f"{study.name!r} and {len(others)} other(s), but a study's folder "
+                        "holds only its own; choose another folder")
+    if others:
+        held = (f"the study {others[0]!r}" if len(others) == 1 else
+                f"{len(others)} other studies ({', '.join(map(repr, others[:3]))}"
+                + (", ..." if len(others) > 3 else "") + ")")
+        raise TuneError(f"--out {out}: its study.db holds {held}, not {study.name!r}; choose "
+                        "another folder")
+    if study.name in existing:
+        fs = existing[study.name]
+        fp = fs.user_attrs.get("colswarm_fingerprint")
+        if fp != study.fingerprint:
+            raise TuneError(f"--out {out}: its study {study.name!r} was made from other inputs "
+                            f"(fingerprint {str(fp)[:12]} != {study.fingerprint[:12]}: the "
+                            "runs, parameters, objectives, sampler, pruner, seed or colswarm's "
+                            "numerics differ); choose another folder")
+        n = len(storage.get_all_trials(fs._study_id, deepcopy=False))
+        return optuna.load_study(study_name=study.name, storage=storage,
+                                 sampler=_sampler(study, n), pruner=_pruner(study))
+    directions: Any = study.directions
+    s = optuna.create_study(storage=storage, study_name=study.name, directions=directions,
+                            sampler=_sampler(study, 0), pruner=_pruner(study))
+    s.set_user_attr("colswarm_fingerprint", study.fingerprint)
+    s.set_user_attr("colswarm_study", study.source)
+    for params in study.enqueue:  # a new study only: a continued one has them already
+        s.enqueue_trial(params)
+    return s
+
+
+def recover(ostudy: Any, reason: str = "its process died (or was killed) while it ran; "
+            "its parameters are queued to be asked again") -> list[int]:
+    """Mark the trials left RUNNING (by a dead process, or by this one when it is
+    interrupted) as FAIL (interrupted) and enqueue their parameters to be asked
+    again; returns their numbers.  Call only holding the output folder's lock
+    (then no other live process runs a trial of this study)."""
+    from optuna.trial import TrialState
+
+    storage = ostudy._storage
+    numbers = []
+    for t in ostudy.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+        storage.set_trial_user_attr(t._trial_id, STATUS, "interrupted")
+        storage.set_trial_user_attr(t._trial_id, "reason", reason)
+        storage.set_trial_state_values(t._trial_id, TrialState.FAIL)
+        if t.params:
+            ostudy.enqueue_trial(t.params)
+        numbers.append(t.number)
+    return numbers
+
+
+def _waiting(ostudy: Any) -> set[int]:
+    """The numbers of the study's queued (WAITING) trials."""
+    from optuna.trial import TrialState
+
+    return {t.number for t in ostudy.get_trials(deepcopy=False, states=(TrialState.WAITING,))}
+
+
+def _on_interrupt(e: BaseException, study: Study, ostudy: Any, out: Path) -> None:
+    """A signal stopped the study: its trials in flight are marked interrupted
+    (their parameters queued), trials.csv and summary.md are rewritten from
+    study.db, and ``e.kept`` says what was kept, counted from study.db (the
+    trials.csv of the last finished trial may be older: a trial told during
+    the shutdown was missing from the count)."""
+    sig = getattr(e, "signame", None) or "SIGINT"
+    try:
+        stopped = recover(ostudy, f"the study was interrupted ({sig}) while it ran; its "
+                          "parameters are queued to be asked again")
+        n = len(finished(ostudy))
+        write_outputs(study, ostudy, out, figures=False)
+    except Exception:  # noqa: BLE001 - the database or disk failed too: the CLI says less
+        return
+    if getattr(e, "kept", None) is None:
+        e.kept = (f"the study's {n} finished trial(s) are kept in "  # type: ignore[attr-defined]
+                  f"{out}/study.db (trials.csv): the same command continues it"
+                  + (f"; the {len(stopped)} trial(s) it was running were marked interrupted, "
+                     "their parameters queued to be asked again" if stopped else ""))
+
+
+def finished(ostudy: Any) -> list[Any]:
+    """The trials that count toward the requested total (see the module's doc)."""
+    from optuna.trial import TrialState
+
+    return [t for t in ostudy.get_trials(deepcopy=False)
+            if t.state in (TrialState.COMPLETE, TrialState.PRUNED)
+            or (t.state == TrialState.FAIL and t.user_attrs.get(STATUS) in ("diverged", "failed"))]
+
+
+@dataclass
+class _Live:
+    """A trial in flight: its runs, the stage they are at, their results so far."""
+    trial: Any
+    scenarios: list[Scenario]
+    folders: list[Path]
+    todo: list[int]  # indexes of the runs still to run
+    results: dict[int, dict[str, Any]]  # run index -> the result of its last stage
+    stage: int = 0
+    waiting: int = 0
+    t0: float = field(default_factory=time.perf_counter)
+    reused: list[str] = field(default_factory=list)
+
+
+class Tuner:
+    """The ask/tell loop of one `colswarm tune` (holding the output folder)."""
+
+    def __init__(self, study: Study, out: Path, ostudy: Any, progress: bool):
+        self.study, self.out, self.ostudy, self.progress = study, Path(out), ostudy, progress
+        self.stages: list[int | None] = [*study.pruner["stages"], None]
+        self.index: dict[str, Path] = {}  # content key -> a folder with that ended run
+        self.live: dict[int, _Live] = {}
+        self.last_figures = -math.inf
+        self._scan()
+
+    def _scan(self) -> None:
+        from ..records import RunFolderError, read_manifest
+
+        for man_path in sorted((self.out / "trials").glob("*/*/manifest.json")):
+            try:
+                man = read_manifest(man_path.parent)
+            except RunFolderError:
+                continue
+            if man and man.get("status") in ("complete", "diverged") and man.get("run_key"):
+                self.index.setdefault(man["run_key"], man_path.parent)
+
+    # -------------------------------------------------------------- one trial
+    def start(self, submit: Any) -> None:
+        from ..records import read_run, reusable
+
+        trial = self.ostudy.ask({p.name: p.distribution() for p in self.study.params})
+        folder = self.out / "trials" / str(trial.number)
+        try:
+            scs = self.study.trial_scenarios(trial.params, trial.number)
+        except ScenarioError as e:
+            self.finish_failed(trial, "failed", str(e), {})
+            return
+        live = _Live(trial, scs, [folder / r.folder_name for r in self.study.runs], [], {})
+        trial.set_user_attr("runs", [str(f.relative_to(self.out)) for f in live.folders])
+        for i, sc in enumerate(scs):
+            key = _key(sc, self.study.runs[i])
+            old = self.index.get(key)
+            if old is not None and reusable(old, key)[0]:
+                try:
+                    run = read_run(old)
+                    live.results[i] = {"ended": True, "status": run["manifest"]["status"],
+                                       "message": run["manifest"]["message"],
+                                       "measures": measures(run, sc)}
+                    live.reused.append(str(old.relative_to(self.out)))
+                    continue
+                except ValueError:
+                    pass
+            live.todo.append(i)
+        trial.set_user_attr("reused", live.reused)
+        self.live[trial.number] = live
+        self._advance(live, submit)
+
+    def _advance(self, live: _Live, submit: Any) -> None:
+        """Submit the runs of the trial's current stage, or finish it."""
+        pending = [i for i in live.todo if not live.results.get(i, {}).get("ended")]
+        if not pending or live.stage >= len(self.stages):
+            self.finish(live)
+            return
+        until = self.stages[live.stage]
+        live.waiting = len(pending)
+        for i in pending:
+            r = self.study.runs[i]
+            submit(live.trial.number, i, (live.scenarios[i].to_dict(), str(live.folders[i]),
+                                          r.stability_every, until, r.stability_scope))
+
+    def on_result(self, number: int, i: int, res: dict[str, Any], submit: Any) -> None:
+        live = self.live[number]
+        live.results[i] = res
+        live.waiting -= 1
+        if res.get("ended") and res.get("status") in ("complete", "diverged"):
+            self.index.setdefault(_key(live.scenarios[i], self.study.runs[i]),
+                                  live.folders[i])
+        if live.waiting:
+            return
+        failed = [r for r in live.results.values() if r["status"] not in ("complete", "running")]
+        until = self.stages[live.stage]
+        if until is not None and not failed:
+            value = self.study.objectives[0].value(self._metrics(live))
+            if value is not None:
+                live.trial.report(value, until)
+                if live.trial.should_prune():
+                    self.finish(live, pruned=until)
+                    return
+        live.stage += 1
+        if failed:
+            self.finish(live)
+        else:
+            self._advance(live, submit)
+
+    def _metrics(self, live: _Live) -> dict[str, dict[str, Any]]:
+        return {self.study.runs[i].id: (r.get("measures") or {}) for i, r in live.results.items()}
+
+    def finish(self, live: _Live, pruned: int | None = None) -> None:
+        from optuna.trial import TrialState
+
+        self.live.pop(live.trial.number, None)
+        trial, metrics = live.trial, self._metrics(live)
+        trial.set_user_attr("metrics", metrics)
+        trial.set_user_attr("duration_s", round(time.perf_counter() - live.t0, 3))
+        bad = [(self.study.runs[i].id, r) for i, r in sorted(live.results.items())
+               if r["status"] not in ("complete", "running")]
+        if pruned is not None:
+            trial.set_user_attr(STATUS, "pruned")
+            trial.set_user_attr("reason", f"pruned at step {pruned}")
+            self.ostudy.tell(trial, state=TrialState.PRUNED)
+            return
+        if bad:
+            rid, r = bad[0]
+            status = "diverged" if r["status"] == "diverged" else "failed"
+            self.finish_failed(trial, status, f"run {rid}: {r['message']}", metrics)
+            return
+        values = [o.value(metrics) for o in self.study.objectives]
+        missing = [o for o, v in zip(self.study.objectives, values) if v is None]
+        if missing:
+            self.finish_failed(trial, "failed", f"objective {missing[0].name}: the metric "
+                               f"{missing[0].metric} has no finite value on its runs", metrics)
+            return
+        _set_constraints(self.study, trial, [c.violation(metrics) for c in self.study.constraints])
+        trial.set_user_attr(STATUS, "complete")
+        self.ostudy.tell(trial, values)
+
+    def finish_failed(self, trial: Any, status: str, reason: str,
+                      metrics: dict[str, Any]) -> None:
+        from optuna.trial import TrialState
+
+        self.live.pop(trial.number, None)
+        trial.set_user_attr(STATUS, status)
+        trial.set_user_attr("reason", reason)
+        trial.set_user_attr("metrics", metrics)
+        _set_constraints(self.study, trial, [1e300] * len(self.study.constraints))
+        if self.study.penalty is not None:
+            self.ostudy.tell(trial, list(self.study.penalty))
+        else:
+            self.ostudy.tell(trial, state=TrialState.FAIL)
+
+
+def _key(sc: Scenario, run: Run) -> str:
+    from ..records import run_key
+
+    return run_key(sc, stability_every=run.stability_every, stability_scope=run.stability_scope)
+
+
+def run_tune(study: Study | Path | str, out: Path, trials: int | None = None,
+             workers: int | None = None, scheduler: str | None = None,
+             progress: bool = True) -> dict[str, Any]:
+    """Run (or continue) an Optuna study whose trials are colswarm runs, on Dask.
+
+    Trials run until ``trials`` of them have finished (COMPLETE, PRUNED, or
+    FAIL from a failed or diverged run).  Writes ``OUT/study.db`` (Optuna's
+    SQLite storage), ``OUT/trials/<number>/<run>/`` (run folders),
+    ``OUT/trials.csv``, ``OUT/best.toml``, ``OUT/summary.md`` and figures
+    under ``OUT/figures/``.
+
+    Parameters
+    ----------
+    study : Study or path
+        A Study (``load_study``) or a study file.
+    out : path
+        The output folder (created; locked while the study runs).
+    trials : int, optional
+        How many finished trials to reach (default: the study file's).
+    workers : int, optional
+        Worker processes of the local Dask cluster (default: one per core).
+    scheduler : str, optional
+        An existing Dask scheduler's address or scheduler JSON file.
+    progress : bool
+        Show a progress bar.
+
+    Returns
+    -------
+    dict
+        ``name``, ``requested``, ``finished``, ``finished_before``, ``ran``,
+        ``states`` (counts by status), ``best`` (trial number) and
+        ``best_values``, ``wall_s`` (seconds), ``outputs`` (files written).
+
+    Raises
+    ------
+    colswarm.experiments.parallel.SchedulerError, colswarm.records.OutputError, TuneError
+        Before anything is written, for a bad scheduler, folder or database
+        (one made by another study).
+    ValueError
+        For ``trials`` < 1 (or above a grid sampler's points) or ``workers`` < 1.
+
+    Examples
+    --------
+    Three random trials of kg on a one-worker Dask cluster in this process;
+    the objective ``head_x_end`` grows with kg (the target pulls harder),
+    so the best trial is the one with the largest kg:
+
+    >>> import optuna
+    >>> from distributed import LocalCluster
+    >>> from colswarm.experiments.tune import run_tune
+    >>> import os, tempfile
+    >>> from pathlib import Path
+    >>> folder = Path(tempfile.mkdtemp())
+    >>> base = os.path.abspath("scenarios/stability.toml")   # head x = 99, target xg = 400
+    >>> _ = (folder / "t.toml").write_text(f'''
+    ... name = "tiny"
+    ... base = "{base}"
+    ... patterns = ["a"]
+    ... steps = 4
+    ... trials = 3
+    ... sampler = "random"
+    ... [overrides]
+    ... "formation.ranks" = 3
+    ... "formation.files" = 3
+    ... [params]
+    ... "control.kg" = {{low = 0.01, high = 0.1}}
+    ... [[objectives]]
+    ... metric = "head_x_end"
+    ... direction = "maximize"
+    ... ''')
+    >>> with LocalCluster(n_workers=1, processes=False, dashboard_address=":0",
+    ...                   silence_logs=40) as cluster:
+    ...     s = run_tune(folder / "t.toml", folder / "out", scheduler=cluster.scheduler_address,
+    ...                  progress=False)
+    >>> s["finished"], s["states"], sorted(os.listdir(folder / "out" / "trials"))
+    (3, {'complete': 3}, ['0', '1', '2'])
+    >>> db = optuna.load_study(study_name=None, storage=f"sqlite:///{folder}/out/study.db")
+    >>> s["best"] == max(db.trials, key=lambda t: t.params["control.kg"]).number
+    True
+    """
+    if not isinstance(study, Study):
+        study = load_study(Path(study))
+    total = study.trials if trials is None else trials
+    if isinstance(total, bool) or not isinstance(total, int) or not 1 <= total <= MAX_TRIALS:
+        raise TuneError(f"--trials {total!r}: must be an integer >= 1 and <= {MAX_TRIALS} "
+                        "(the finished trials to reach, the earlier ones counted)")
+    if study.sampler["kind"] == "grid":
+        size = grid_size(study.params)
+        if total > size:
+            raise TuneError(f"--trials {total}: above the grid's {size} points")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
+                                or workers < 1):
+        raise TuneError(f"--workers {workers!r}: must be an integer >= 1")
+    import optuna
+
+    from ..records import claim_batch, remove_stale
+    from .parallel import dask_client
+
+    # Optuna's own log lines (a trial finished, a plot with no feasible trial) would
+    # interleave with the progress bar; what they say is in trials.csv and summary.md
+    optuna.logging.set_verbosity(optuna.logging.ERROR)
+    out = Path(out)
+    t_start = time.perf_counter()
+    with ExitStack() as stack:
+        client = None
+        if scheduler:
+            client = stack.enter_context(dask_client(None, scheduler))
+        claim_batch(stack, out, "tune", ("trials",))
+        remove_stale(out)
+        ostudy = open_study(study, out)
+        try:
+            summary = _tune_loop(study, out, ostudy, total, workers, client, stack, progress)
+        except KeyboardInterrupt as e:
+            _on_interrupt(e, study, ostudy, out)
+            raise
+    summary["wall_s"] = time.perf_counter() - t_start
+    return summary
+
+
+def _tune_loop(study: Study, out: Path, ostudy: Any, total: int, workers: int | None,
+               client: Any, stack: ExitStack, progress: bool) -> dict[str, Any]:
+    """run_tune's work once it holds ``out`` and the study is open."""
+    from distributed import wait
+    from tqdm import tqdm
+
+    from .parallel import dask_client
+
+    waiting = _waiting(ostudy)
+    interrupted = recover(ostudy)
+    queued = _waiting(ostudy) - waiting  # the parameters recover queued again
+    done_before = len(finished(ostudy))
+    tuner = Tuner(study, out, ostudy, progress)
+    write_outputs(study, ostudy, out, figures=True)
+    if done_before < total:
+        if client is None:
+            client = stack.enter_context(dask_client(workers, None))
+        n_workers = len(client.scheduler_info()["workers"]) or 1
+        slots = max(1, math.ceil(n_workers / len(study.runs)))
+        futures: dict[Any, tuple[int, int]] = {}
+
+        def submit(number: int, i: int, args: tuple[Any, ...]) -> None:
+            futures[client.submit(run_trial_run, *args, pure=False)] = (number, i)
+
+        bar = tqdm(total=total, initial=min(done_before, total), disable=not progress,
+                   unit="trial", desc=f"tune {study.name}")
+        try:
+            while True:
+                while len(tuner.live) < slots and \
+                        len(finished(ostudy)) + len(tuner.live) < total:
+                    tuner.start(submit)
+                if not futures:
+                    break
+                done, _ = wait(list(futures), return_when="FIRST_COMPLETED")
+                for fut in done:
+                    number, i = futures.pop(fut)
+                    try:
+                        res = fut.result()
+                    except Exception as e:  # noqa: BLE001 - a lost worker fails the run
+                        res = {"ended": True, "status": "failed", "k": None,
+                               "message": f"{type(e).__name__}: {e}".splitlines()[0],
+                               "measures": None}
+                    tuner.on_result(number, i, res, submit)
+                n_done = len(finished(ostudy))
+                if n_done != bar.n:
+                    bar.n = n_done
+                    best = best_trial(study, ostudy)
+                    if best is not None:
+                        bar.set_postfix_str(f"best {_fmt_values(best.values)} "
+                                            f"(trial {best.number}"
+                                            f"{'' if _feasible(best) else ', infeasible'})")
+                    bar.refresh()
+                    now = time.perf_counter()
+                    figs = now - tuner.last_figures >= FIGURE_SECONDS
+                    write_outputs(study, ostudy, out, figures=figs)
+                    if figs:
+                        tuner.last_figures = time.perf_counter()
+        finally:
+            bar.close()
+    paths = write_outputs(study, ostudy, out, figures=True)
+    fin = finished(ostudy)
+    best = best_trial(study, ostudy)
+    left = queued & _waiting(ostudy)
+    return {"name": study.name, "requested": total, "finished": len(fin),
+            "finished_before": done_before, "ran": len(fin) - done_before,
+            "interrupted_reasked": interrupted,
+            "interrupted_asked": len(queued - left), "interrupted_queued": len(left),
+            "states": _counts([t.user_attrs.get(STATUS, t.state.name.lower()) for t in fin]),
+            "best": None if best is None else best.number,
+            "best_values": None if best is None else list(best.values),
+            "outputs": paths}
+
+
+def trials_line(s: dict[str, Any]) -> str:
+    """How many trials finished, for run_tune's summary ``s``: ``--trials`` is
+    the number of finished trials to reach, the earlier ones counted, so a
+    continued study says how many finished before and how many now.
+
+    >>> trials_line({"finished": 5, "requested": 5, "finished_before": 0, "ran": 5})
+    '5 of 5 trials finished'
+    >>> trials_line({"finished": 5, "requested": 5, "finished_before": 3, "ran": 2})
+    '5 of 5 trials finished (3 before, 2 now)'
+    >>> trials_line({"finished": 5, "requested": 2, "finished_before": 5, "ran": 0})
+    '5 trials finished, all before (2 requested in all: none ran)'
+    """
+    fin, req, before, ran = s["finished"], s["requested"], s["finished_before"], s["ran"]
+    if before >= req:
+        return f"{fin} trials finished, all before ({req} requested in all: none ran)"
+    if before:
+        return f"{fin} of {req} trials finished ({before} before, {ran} now)"
+    return f"{fin} of {req} trials finished"
+
+
+def recovered_text(s: dict[str, Any]) -> str:
+    """What became of the trials an earlier process left running (it died or was
+    killed: a cleanly interrupted study marks its own), for run_tune's summary
+    ``s``: they are marked failed and their parameters queued, asked again only
+    when this run started trials ("" when there were none).
+
+    >>> recovered_text({"interrupted_reasked": [3], "interrupted_asked": 1,
+    ...                 "interrupted_queued": 0})
+    '; 1 trial(s) left running by a process that died or was killed were marked failed (interrupted) and their parameters asked again'
+    >>> recovered_text({"interrupted_reasked": [3, 4], "interrupted_asked": 0,
+    ...                 "interrupted_queued": 2})
+    '; 2 trial(s) left running by a process that died or was killed were marked failed (interrupted) and their parameters queued for the next run that asks for more trials'
+    """
+    n = len(s.get("interrupted_reasked") or ())
+    if not n:
+        return ""
+    asked, queued = s.get("interrupted_asked", 0), s.get("interrupted_queued", 0)
+    fate = []
+    if asked:
+        fate.append("asked again" if asked == n and not queued else f"{asked} asked again")
+    if queued:
+        fate.append(("" if queued == n and not asked else f"{queued} ")
+                    + "queued for the next run that asks for more trials")
+    return (f"; {n} trial(s) left running by a process that died or was killed were marked "
+            "failed (interrupted)"
+            + (f" and their parameters {', '.join(fate)}" if fate else ""))
+
+
+def _counts(labels: list[str]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for label in labels:
+        out[label] = out.get(label, 0) + 1
+    return out
+
+
+def _fmt_values(values: Any) -> str:
+    return ", ".join(f"{v:.4g}" for v in values)
+
+
+# ------------------------------------------------------------------ results
+def _feasible(t: Any) -> bool:
+    return all(c <= 0 for c in t.user_attrs.get("constraints", []))
+
+
+def _scored(study: Study, ostudy: Any) -> list[Any]:
+    """COMPLETE trials whose runs completed (not penalised)."""
+    from optuna.trial import TrialState
+
+    return [t for t in ostudy.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+            if t.user_attrs.get(STATUS) == "complete"]
+
+
+def pareto_front(study: Study, trials: list[Any]) -> list[Any]:
+    sign = [1.0 if d == "minimize" else -1.0 for d in study.directions]
+
+    def dominates(a: Any, b: Any) -> bool:
+        va = [s * v for s, v in zip(sign, a.values)]
+        vb = [s * v for s, v in zip(sign, b.values)]
+        return all(x <= y for x, y in zip(va, vb)) and any(x < y for x, y in zip(va, vb))
+
+    return [t for t in trials if not any(dominates(o, t) for o in trials if o is not t)]
+
+
+def best_trial(study: Study, ostudy: Any) -> Any:
+    """The best trial: among the feasible ones (all constraints met, or the least
+    violation if none is), the best first objective on the Pareto front."""
+    scored = _scored(study, ostudy)
+    if not scored:
+        return None
+    pool = [t for t in scored if _feasible(t)] or sorted(
+        scored, key=lambda t: sum(max(c, 0.0) for c in t.user_attrs.get("constraints", [])))[:1]
+    front = pareto_front(study, pool)
+    s = 1.0 if study.directions[0] == "minimize" else -1.0
+    return min(front, key=lambda t: (s * t.values[0], t.number))
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)
+    raise TypeError(f"no TOML for {v!r}")
+
+
+def scenario_toml(sc: Scenario, header: str) -> str:
+    """A scenario file that load_scenario reads back as ``sc`` (checked)."""
+    d = sc.to_dict()
+    lines = [f"# {line}" if line else "#" for line in header.splitlines()]
+    lines += [f"name = {_toml_value(d['name'])}", f"description = {_toml_value(d['description'])}"]
+    for sec in ("formation", "robot", "control", "target", "run"):
+        lines += ["", f"[{sec}]"] + [f"{k} = {_toml_value(v)}" for k, v in d[sec].items()]
+    for o in d["obstacles"]:
+        lines += ["", "[[obstacles]]"] + [f"{k} = {_toml_value(v)}" for k, v in o.items()]
+    text = "\n".join(lines) + "\n"
+    back = Scenario.from_dict(tomllib.loads(text), "best.toml")
+    if back.to_dict() != d:
+        raise AssertionError("best.toml does not read back as the scenario it was made from")
+    return text
+
+
+def _csv_value(v: Any) -> Any:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return repr(v)
+    return v
+
+
+def write_outputs(study: Study, ostudy: Any, out: Path, figures: bool) -> list[str]:
+    """trials.csv, best.toml (and best/<run>.toml with several runs), summary.md
+    and (with ``figures``) figures/*.png, each written atomically."""
+    from ..records import atomic_write
+
+    trials = ostudy.get_trials(deepcopy=False)
+    obj_names = [o.name for o in study.objectives]
+    con_names = [c.name for c in study.constraints]
+    used = list(dict.fromkeys((m.metric, rid) for m in study.objectives + study.constraints
+                              for rid in (m.target or m.runs)))
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["number", "state", "status", *obj_names, *[f"constraint:{c}" for c in con_names],
+                "feasible", *[p.name for p in study.params],
+                *[f"{rid}:{metric}" for metric, rid in used], "duration_s", "reason", "runs",
+                "reused"])
+    for t in trials:
+        ua = t.user_attrs
+        vals = list(t.values) if t.values is not None else [None] * len(obj_names)
+        cons = ua.get("constraints", [None] * len(con_names)) if con_names else []
+        metrics = ua.get("metrics", {})
+        w.writerow([t.number, t.state.name, ua.get(STATUS, ""), *map(_csv_value, vals),
+                    *map(_csv_value, cons),
+                    "" if not con_names or "constraints" not in ua else _feasible(t),
+                    *[_csv_value(t.params.get(p.name)) for p in study.params],
+                    *[_csv_value(metrics.get(rid, {}).get(metric)) for metric, rid in used],
+                    _csv_value(ua.get("duration_s")), ua.get("reason", ""),
+                    ";".join(ua.get("runs", [])), ";".join(ua.get("reused", []))])
+    atomic_write(out / "trials.csv", lambda fh: fh.write(buf.getvalue()), "w")
+    written = ["trials.csv"]
+    best = best_trial(study, ostudy)
+    if best is not None:
+        scs = study.trial_scenarios(best.params, best.number)
+        feasible = "" if _feasible(best) else " (INFEASIBLE: no trial meets the constraints)"
+        for i, (r, sc) in enumerate(zip(study.runs, scs)):
+            sc = sc.with_overrides({}, source="best")
+            from dataclasses import replace
+
+            sc = replace(sc, name=f"{study.name}-best-{best.number}-{r.folder_name}",
+                         description=f"colswarm tune {study.name}: trial {best.number}, run "
+                                     f"{r.id}{feasible}")
+            header = (f"The best trial of the study {study.name!r} ({study.source}): trial "
+                      f"{best.number}{feasible}, run {r.id}.\n"
+                      + "\n".join(f"{o.name} = {v!r}" for o, v in zip(study.objectives,
+                                                                      best.values))
+                      + "\nparameters: " + ", ".join(f"{k} = {v!r}" for k, v in
+                                                     best.params.items())
+                      + "\nWritten by `colswarm tune`; `colswarm run` runs it.")
+            text = scenario_toml(sc, header)
+            if i == 0:
+                atomic_write(out / "best.toml", lambda fh, t=text: fh.write(t), "w")
+                written.append("best.toml")
+            if len(study.runs) > 1:
+                (out / "best").mkdir(exist_ok=True)
+                atomic_write(out / "best" / f"{r.folder_name}.toml",
+                             lambda fh, t=text: fh.write(t), "w")
+                written.append(f"best/{r.folder_name}.toml")
+    notes: list[str] = []
+    figs: list[str] = []
+    if figures:
+        figs, notes = write_figures(study, ostudy, out)
+    md = summary_md(study, ostudy, best, figs, notes)
+    atomic_write(out / "summary.md", lambda fh: fh.write(md), "w")
+    return written + ["summary.md"] + figs
+
+
+def summary_md(study: Study, ostudy: Any, best: Any, figs: list[str], notes: list[str]) -> str:
+    fin = finished(ostudy)
+    all_trials = ostudy.get_trials(deepcopy=False)
+    counts = _counts([t.user_attrs.get(STATUS, t.state.name.lower()) for t in all_trials])
+    L = [f"# Study {study.name}", ""]
+    if study.description:
+        L += [study.description, ""]
+    L += [f"Study file: `{study.source}`. Storage: `study.db` (Optuna RDB, SQLite). Sampler: "
+          f"{study.sampler['kind']} (seed {study.seed}); pruner: {study.pruner['kind']}"
+          + (f" at steps {study.pruner['stages']}" if study.pruner["stages"] else "") + ".",
+          "",
+          f"Runs per trial: {', '.join(r.id for r in study.runs)}. Parameters: "
+          + ", ".join(f"`{p.name}` " + (f"in {list(p.choices)}" if p.kind == "choice" else
+                                        f"in [{p.low:g}, {p.high:g}]"
+                                        + (" (log)" if p.log else "")
+                                        + (" (int)" if p.kind == "int" else ""))
+                      for p in study.params) + ".",
+          "",
+          "Objectives: " + "; ".join(
+              f"{o.name}: {o.direction} " + (f"the {o.loss} distance of {o.metric} to "
+                                             f"{o.target}" if o.target else
+                                             f"{o.reduce} of {o.metric} over {', '.join(o.runs)}")
+              for o in study.objectives) + "."]
+    if study.constraints:
+        L += ["", "Constraints: " + "; ".join(
+            f"{c.reduce} of {c.metric} over {', '.join(c.runs)} "
+            + (f">= {c.ge:g}" if c.ge is not None else f"<= {c.le:g}") for c in study.constraints)
+            + "."]
+    L += ["", f"Trials finished: {len(fin)} (" + ", ".join(f"{n} {k}" for k, n in
+                                                         sorted(counts.items())) + ")."]
+    if best is None:
+        L += ["", "No trial has completed yet: no best.toml."]
+    else:
+        L += ["", f"## Best: trial {best.number}" + ("" if _feasible(best) else
+                                                  " (infeasible: no trial meets the constraints)"),
+              "", "| | value |", "|---|---|"]
+        L += [f"| {o.name} | {v:.6g} |" for o, v in zip(study.objectives, best.values)]
+        L += [f"| constraint {c.name} (<= 0 met) | {v:.6g} |"
+              for c, v in zip(study.constraints, best.user_attrs.get("constraints", []))]
+        L += [f"| `{k}` | {v!r} |" for k, v in best.params.items()]
+        L += ["", "`best.toml` holds its scenario" + (" (of its first run; `best/` one per run)"
+                                                     if len(study.runs) > 1 else "")
+              + ": `colswarm run best.toml` runs it."]
+    if len(study.objectives) > 1:
+        front = pareto_front(study, [t for t in _scored(study, ostudy) if _feasible(t)])
+        L += ["", "## Pareto front (feasible trials)", "",
+              "| trial | " + " | ".join(o.name for o in study.objectives) + " |",
+              "|---" * (len(study.objectives) + 1) + "|"]
+        L += [f"| {t.number} | " + " | ".join(f"{v:.6g}" for v in t.values) + " |"
+              for t in sorted(front, key=lambda t: t.values[0])]
+    failed = [t for t in all_trials if t.user_attrs.get(STATUS) in ("diverged", "failed")]
+    if failed:
+        L += ["", "## Failed or diverged trials", ""]
+        L += [f"- trial {t.number}: {t.user_attrs.get('reason', '')}" for t in failed]
+    if figs or notes:
+        L += ["", "## Figures", ""]
+        L += [f"![{f}]({f})" for f in figs]
+        L += [f"- {n}" for n in notes]
+    return "\n".join(L) + "\n"
+
+
+def write_figures(study: Study, ostudy: Any, out: Path) -> tuple[list[str], list[str]]:
+    """Optuna's matplotlib figures (Agg): history, importances, slices, intermediate
+    values (with a pruner), Pareto front (several objectives).  Returns the files
+    written and a note for each figure left out."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import optuna.visualization.matplotlib as vm
+    from optuna.exceptions import ExperimentalWarning
+
+    from ..records import atomic_write
+
+    (out / "figures").mkdir(exist_ok=True)
+    scored = _scored(study, ostudy)
+    written: list[str] = []
+    notes: list[str] = []
+    names = [o.name for o in study.objectives]
+
+    def save(name: str, make: Any) -> None:
+        # optuna's figures call plt.style.use("ggplot"): keep that to this figure,
+        # not to every later figure of the process (colswarm plot's, a user's)
+        with matplotlib.rc_context():
+            _save(name, make)
+
+    def _save(name: str, make: Any) -> None:
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ExperimentalWarning)
+                warnings.simplefilter("ignore", UserWarning)
+                ax = make()
+                first = ax.flat[0] if isinstance(ax, np.ndarray) else ax
+                fig = first.figure
+                fig.set_size_inches(max(fig.get_size_inches()[0], 6.4), 4.8)
+                fig.tight_layout()
+            atomic_write(out / "figures" / name, lambda fh: fig.savefig(fh, format="png", dpi=100))
+            plt.close(fig)
+            written.append(f"figures/{name}")
+        except Exception as e:  # noqa: BLE001 - a figure optuna cannot draw is a note
+            plt.close("all")
+            notes.append(f"{name} not drawn: {type(e).__name__}: {str(e).splitlines()[0]}")
+
+    if not scored:
+        return written, ["no figures: no trial has completed yet"]
+    for i, n in enumerate(names):
+        fname = "history.png" if len(names) == 1 else f"history_{n}.png"
+
+        def history(i: int = i, n: str = n) -> Any:
+            def target(t: Any) -> float:
+                return float(t.values[i])
+
+            return vm.plot_optimization_history(
+                ostudy, target=target if len(names) > 1 else None, target_name=n)
+
+        save(fname, history)
+    if len(study.params) >= 2 and len(scored) >= 4:
+        save("importances.png", lambda: vm.plot_param_importances(
+            ostudy, target=(lambda t: t.values[0]) if len(names) > 1 else None,
+            target_name=names[0]))
+    else:
+        notes.append("importances.png not drawn: it needs >= 2 parameters and >= 4 completed "
+                     f"trials ({len(study.params)} parameter(s), {len(scored)} trial(s))")
+    save("slice.png", lambda: vm.plot_slice(
+        ostudy, target=(lambda t: t.values[0]) if len(names) > 1 else None,
+        target_name=names[0]))
+    if study.pruner["stages"]:
+        save("intermediate.png", lambda: vm.plot_intermediate_values(ostudy))
+    if len(names) in (2, 3):
+        save("pareto.png", lambda: vm.plot_pareto_front(
+            ostudy, target_names=names,
+            constraints_func=_constraints_func if study.constraints and not _set_constraint_api()
+            else None))
+    elif len(names) > 3:
+        notes.append("pareto.png not drawn: a Pareto front is drawn for 2 or 3 objectives")
+    return written, notes

@@ -1,0 +1,344 @@
+"""Obstacle shapes: every obstacle is a core and a radius R.
+
+=========  ====================================================  ==============
+shape      core                                                  pymunk shape
+=========  ====================================================  ==============
+circle     the point p_o = (x, y)                                Circle(R)
+segment    the segment between its 2 ``vertices``                Segment(R)
+polygon    the convex polygon of its >= 3 ``vertices``           Poly(radius=R)
+=========  ====================================================  ==============
+
+The ``vertices`` are relative to the obstacle's reference point (x, y), which
+moves with ``velocity`` or along ``path``: the core moves rigidly.
+
+The reading (README "Obstacle shapes"), which is the paper's for circles:
+where the paper uses p_i - p_o, the laws use r(p) = p - c(p), c(p) the nearest
+point of the core.  Detection (18), the potentials (22)-(25), the angle (23)
+and the clearance take r and s = |r|.  On each region of the plane r is affine
+in p with J = dr/dp = I (the point of a circle, an end point, a corner) or
+J = n n^T (a face, n its unit normal): the gradient of (26) is J^T grad_r V,
+the Hessian of A[k] J^T H_r J (the shape frozen, as for circles).
+
+Inside a core (a polygon's interior, or exactly on a segment): r = depth n with
+n the outward normal of the nearest edge and depth the distance to it (r = 0
+on the boundary), J = n n^T; the *signed* distance -depth is what detection
+(always detected) and the clearance (-depth - r - R: the penetration) use.  The
+force there points outwards (it is the mirror of the outside force, not the
+gradient of a potential; no point of the plane gives a nan).
+
+This module is the numpy reference; colswarm.kernels.shapes compiles the same
+formulas for the step loop.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+SHAPES = ("circle", "segment", "polygon")
+#: corners of a polygon at most (each robot visits every edge per step)
+MAX_VERTICES = 64
+
+
+def check_core(shape: str, vertices: Sequence[Sequence[float]]) -> tuple[str, str] | None:
+    """None if ``vertices`` make a valid core for ``shape``, else (field, rule):
+    the field ("vertices" or "vertices[j]") and a one-line rule."""
+    v = [tuple(map(float, p)) for p in vertices]
+    if shape == "circle":
+        if v:
+            return "vertices", ("a circle has no vertices (its core is the point (x, y)); "
+                                "set shape = 'segment' or 'polygon'")
+        return None
+    if shape == "segment":
+        if len(v) != 2:
+            return "vertices", ("a segment needs exactly 2 end points [[x, y], [x, y]], got "
+                                f"{len(v)}")
+        if v[0] == v[1]:
+            return "vertices", (f"the segment's end points are the same point ({v[0][0]:g}, "
+                                f"{v[0][1]:g}): a segment of zero length")
+        return None
+    if shape != "polygon":
+        return "shape", f"must be one of {', '.join(SHAPES)}, got {shape!r}"
+    m = len(v)
+    if not 3 <= m <= MAX_VERTICES:
+        return "vertices", f"a polygon needs 3 to {MAX_VERTICES} corners, got {m}"
+    for j in range(m):
+        if v[j] == v[(j + 1) % m]:
+            return f"vertices[{(j + 1) % m}]", ("the same point as the corner before it: an edge "
+                                                "of zero length")
+    pts = np.array(v)
+    area = _signed_area(pts)
+    scale = float(np.abs(pts - pts.mean(axis=0)).max())
+    if abs(area) <= 1e-12 * scale * scale:
+        d = pts - pts[0]
+        spread = float(np.abs(d[:, 0, None] * d[None, :, 1] - d[:, 1, None] * d[None, :, 0]).max())
+        if spread <= 1e-12 * scale * scale:
+            return "vertices", "the polygon has zero area (its corners are collinear)"
+        return "vertices", ("the polygon is self-intersecting (its edges cross, the areas on "
+                            "either side cancel); give the corners in order round the polygon")
+    sign = 1.0 if area > 0 else -1.0
+    turning = 0.0
+    for j in range(m):
+        a, b, c = pts[j - 1], pts[j], pts[(j + 1) % m]
+        e1, e2 = b - a, c - b
+        cross = float(e1[0] * e2[1] - e1[1] * e2[0])
+        if sign * cross <= 1e-12 * float(np.hypot(*e1) * np.hypot(*e2)):
+            what = "collinear with its neighbours" if abs(cross) <= 1e-12 * float(
+                np.hypot(*e1) * np.hypot(*e2)) else "a reflex (inward) corner"
+            return f"vertices[{j}]", (f"the polygon must be strictly convex, but corner {j} is "
+                                      f"{what}")
+        turning += math.atan2(cross, float(e1 @ e2))
+    if abs(abs(turning) - 2.0 * math.pi) > 1e-6:
+        return "vertices", ("the polygon is self-intersecting (its edges wind round "
+                            f"{abs(turning) / (2 * math.pi):.0f} times); give the corners in order")
+    return None
+
+
+def _signed_area(pts: np.ndarray) -> float:
+    x, y = pts[:, 0], pts[:, 1]
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def counter_clockwise(vertices: Any) -> np.ndarray:
+    """The vertices (k, 2), a polygon's turned counter-clockwise (its outward
+    normals are then (e_y, -e_x) of each edge e)."""
+    pts = np.array(vertices, dtype=float).reshape(-1, 2)
+    if len(pts) >= 3 and _signed_area(pts) < 0:
+        pts = pts[::-1].copy()
+    return pts
+
+
+@dataclass(frozen=True)
+class Cores:
+    """The cores of a scene's obstacles, flat: obstacle l has the vertices
+    ``verts[start[l]:start[l + 1]]`` relative to its reference point (none: a
+    circle; 2: a segment; >= 3: a polygon, counter-clockwise)."""
+
+    verts: np.ndarray  # (V, 2)
+    start: np.ndarray  # (c + 1,) int64
+    edges: np.ndarray  # (V, 3): (u_x, u_y, length) of the edge from each vertex to the next
+
+    @classmethod
+    def of(cls, obstacles: Sequence[Any]) -> Cores:
+        parts = [counter_clockwise(o.vertices) if getattr(o, "shape", "circle") != "circle"
+                 else np.zeros((0, 2)) for o in obstacles]
+        start = np.zeros(len(parts) + 1, dtype=np.int64)
+        start[1:] = np.cumsum([len(q) for q in parts])
+        verts = np.concatenate(parts) if parts else np.zeros((0, 2))
+        edges = np.concatenate([edge_table(q) for q in parts]) if parts else np.zeros((0, 3))
+        return cls(np.ascontiguousarray(verts.reshape(-1, 2), dtype=float), start,
+                   np.ascontiguousarray(edges.reshape(-1, 3), dtype=float))
+
+    @property
+    def shaped(self) -> bool:
+        """Whether some obstacle is not a circle (else the circle kernels run)."""
+        return len(self.verts) > 0
+
+    def of_obstacle(self, l: int) -> np.ndarray:
+        return self.verts[self.start[l]:self.start[l + 1]]
+
+    @property
+    def reach(self) -> np.ndarray:
+        """(c,) the farthest a core reaches from its reference point."""
+        out = np.zeros(len(self.start) - 1)
+        for l in range(len(out)):
+            v = self.of_obstacle(l)
+            if len(v):
+                out[l] = float(np.hypot(v[:, 0], v[:, 1]).max())
+        return out
+
+
+def edge_table(verts: np.ndarray) -> np.ndarray:
+    """(k, 3): (u_x, u_y, length) of the edge from each vertex to the next (a
+    segment: its one edge, then a row of zeros; a circle: nothing)."""
+    k = len(verts)
+    out = np.zeros((k, 3))
+    if k >= 2:
+        e = (np.roll(verts, -1, axis=0) - verts)[: k if k > 2 else 1]
+        length = np.hypot(e[:, 0], e[:, 1])
+        out[: len(e), 0] = e[:, 0] / length
+        out[: len(e), 1] = e[:, 1] / length
+        out[: len(e), 2] = length
+    return out
+
+
+# ------------------------------------------------------------------ geometry
+def _segment(p: np.ndarray, a: np.ndarray, edge: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """r (M, 2), s (M,) and the face normal n (M, 2) (0 in an end point's
+    region, where J = I) of points p (M, 2) to the segment from a along the
+    unit vector edge[:2] over the length edge[2] (kernels.shapes._segment)."""
+    ux, uy, length = float(edge[0]), float(edge[1]), float(edge[2])
+    w = p - a
+    t = w[:, 0] * ux + w[:, 1] * uy
+    h = w[:, 0] * uy - w[:, 1] * ux  # along n = (u_y, -u_x)
+    sign = np.where(h < 0, -1.0, 1.0)
+    normal = np.zeros_like(p)
+    r = np.empty_like(p)
+    lo = t <= 0
+    hi = ~lo & (t >= length)
+    face = ~lo & ~hi
+    normal[face, 0] = sign[face] * uy
+    normal[face, 1] = -sign[face] * ux
+    r[face, 0] = h[face] * uy
+    r[face, 1] = -h[face] * ux
+    r[lo] = w[lo]
+    r[hi, 0] = w[hi, 0] - length * ux
+    r[hi, 1] = w[hi, 1] - length * uy
+    s = np.where(face, np.abs(h), np.sqrt(r[:, 0] ** 2 + r[:, 1] ** 2))
+    return r, s, normal
+
+
+def core_offset(p: np.ndarray, ref: np.ndarray, verts: np.ndarray,
+                edges: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For points p (M, 2) and one obstacle (reference point ``ref``, vertices
+    ``verts`` relative to it): r (M, 2), the signed distance s (M,) (negative
+    inside a polygon) and the face normal n (M, 2) (zero where J = I)."""
+    p = np.asarray(p, dtype=float).reshape(-1, 2)
+    m = len(verts)
+    if m == 0:
+        r = p - ref
+        return r, np.sqrt(r[:, 0] ** 2 + r[:, 1] ** 2), np.zeros_like(p)
+    v = verts + ref
+    edges = edge_table(verts) if edges is None else edges
+    if m == 2:
+        return _segment(p, v[0], edges[0])
+    # polygon (counter-clockwise): the signed distances to the edges' lines
+    nrm = np.stack([edges[:, 1], -edges[:, 0]], axis=1)  # outward
+    h = (p[:, None, 0] - ref[0] - verts[None, :, 0]) * nrm[None, :, 0] + \
+        (p[:, None, 1] - ref[1] - verts[None, :, 1]) * nrm[None, :, 1]
+    best = np.argmax(h, axis=1)
+    hb = h[np.arange(len(p)), best]
+    r = np.empty_like(p)
+    s = np.empty(len(p))
+    normal = np.zeros_like(p)
+    inside = hb <= 0
+    nb = nrm[best[inside]]
+    r[inside] = -hb[inside, None] * nb
+    s[inside] = hb[inside]
+    normal[inside] = nb
+    out = np.nonzero(~inside)[0]
+    if len(out):
+        q = p[out]
+        rs, ss, ns = zip(*(_segment(q, v[j], edges[j]) for j in range(m)))
+        ss_all = np.stack(ss, axis=1)
+        k = np.argmin(ss_all, axis=1)
+        rows = np.arange(len(out))
+        r[out] = np.stack(rs, axis=1)[rows, k]
+        s[out] = ss_all[rows, k]
+        normal[out] = np.stack(ns, axis=1)[rows, k]
+    return r, s, normal
+
+
+def core_offsets(p: np.ndarray, po: np.ndarray, cores: Cores
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """diff = r (N, c, 2), the signed distance (N, c) and the face normals
+    (N, c, 2) of every robot to every obstacle (po (c, 2) the reference points)."""
+    n, c = len(p), len(po)
+    diff = np.empty((n, c, 2))
+    dist = np.empty((n, c))
+    normal = np.zeros((n, c, 2))
+    for l in range(c):
+        sl = slice(cores.start[l], cores.start[l + 1])
+        diff[:, l], dist[:, l], normal[:, l] = core_offset(p, po[l], cores.verts[sl],
+                                                           cores.edges[sl])
+    return diff, dist, normal
+
+
+def is_face(normal: np.ndarray) -> np.ndarray:
+    """(...,) whether J = n n^T (a face) for the normals (..., 2) of core_offset."""
+    return (normal[..., 0] != 0.0) | (normal[..., 1] != 0.0)
+
+
+def obstacle_gradient(diff: np.ndarray, dist: np.ndarray, face: np.ndarray,
+                      strength: np.ndarray, width_x: np.ndarray, width_y: np.ndarray
+                      ) -> np.ndarray:
+    """(26) for shapes: sum_l J_l^T grad_r V_il (N, 2) (potentials.obstacle_gradient
+    with each obstacle's term projected by its J: n (n . t) with n = r / |r| beside
+    a face, where r = |s| n; at r = 0 the term is 0 anyway).  The arithmetic of
+    kernels.shapes._shaped_force."""
+    from ..laws import potentials as pot
+
+    v = pot.obstacle_potential(diff, strength, width_x, width_y)
+    wx, wy = pot._safe_widths(strength, width_x, width_y)
+    tx = -2.0 * v * diff[..., 0] / wx
+    ty = -2.0 * v * diff[..., 1] / wy
+    s = np.abs(dist)
+    on = face & (s > 0.0)
+    safe = np.where(on, s, 1.0)
+    nx, ny = diff[..., 0] / safe, diff[..., 1] / safe
+    dot = tx * nx + ty * ny
+    tx = np.where(on, dot * nx, tx)
+    ty = np.where(on, dot * ny, ty)
+    return np.stack([tx.sum(axis=1), ty.sum(axis=1)], axis=1)
+
+
+def obstacle_hessian(diff: np.ndarray, normal: np.ndarray, strength: np.ndarray,
+                     width_x: np.ndarray, width_y: np.ndarray) -> np.ndarray:
+    """sum_l J_l^T H_r J_l (M, 2, 2): stability.obstacle_hessian per obstacle,
+    projected onto the face normal where J = n n^T."""
+    from ..laws import potentials as pot
+
+    g = pot.obstacle_potential(diff, strength, width_x, width_y)
+    wx, wy = pot._safe_widths(strength, width_x, width_y)
+    dx, dy = diff[..., 0], diff[..., 1]
+    h = np.empty(diff.shape[:2] + (2, 2))
+    h[..., 0, 0] = g * (4.0 * dx * dx / wx**2 - 2.0 / wx)
+    h[..., 1, 1] = g * (4.0 * dy * dy / wy**2 - 2.0 / wy)
+    h[..., 0, 1] = h[..., 1, 0] = g * 4.0 * dx * dy / (wx * wy)
+    face = (normal[..., 0] != 0.0) | (normal[..., 1] != 0.0)
+    nn = normal[..., :, None] * normal[..., None, :]
+    proj = nn @ h @ nn
+    return np.where(face[..., None, None], proj, h).sum(axis=1)
+
+
+def outline(ref: np.ndarray, verts: np.ndarray, R: float, per_turn: int = 48) -> np.ndarray:
+    """The boundary of core + disc R as a closed polyline (K, 2) (for drawing):
+    a circle, a stadium (segment) or a rounded polygon."""
+    ref = np.asarray(ref, dtype=float)
+    if len(verts) == 0:
+        a = np.linspace(0.0, 2 * math.pi, per_turn + 1)
+        return ref + R * np.stack([np.cos(a), np.sin(a)], axis=1)
+    loop = counter_clockwise(verts) + ref  # a segment: there and back
+    m = len(loop)
+    pts = []
+    for j in range(m):
+        e_in = loop[j] - loop[j - 1]
+        e_out = loop[(j + 1) % m] - loop[j]
+        a0 = math.atan2(-e_in[0], e_in[1])  # the outward normal (e_y, -e_x)
+        a1 = math.atan2(-e_out[0], e_out[1])
+        span = math.pi if m == 2 else (a1 - a0) % (2 * math.pi)
+        steps = max(2, int(span / (2 * math.pi) * per_turn) + 2)
+        for t in np.linspace(0.0, span, steps):
+            pts.append(loop[j] + R * np.array([math.cos(a0 + t), math.sin(a0 + t)]))
+    pts.append(pts[0])
+    return np.array(pts)
+
+
+def core_extent(o: Any, ref: Sequence[float] | None = None) -> tuple[float, float, float, float]:
+    """(xmin, xmax, ymin, ymax) of an obstacle's core (config.ObstacleConfig; a
+    circle's: its centre) with its reference point at ``ref`` (default (x, y))."""
+    x, y = (o.x, o.y) if ref is None else (float(ref[0]), float(ref[1]))
+    v = np.array(getattr(o, "vertices", ()) or [(0.0, 0.0)], dtype=float).reshape(-1, 2)
+    return (x + float(v[:, 0].min()), x + float(v[:, 0].max()),
+            y + float(v[:, 1].min()), y + float(v[:, 1].max()))
+
+
+def extent(o: Any, ref: Sequence[float] | None = None) -> tuple[float, float, float, float]:
+    """(xmin, xmax, ymin, ymax) of an obstacle, its core grown by R."""
+    x0, x1, y0, y1 = core_extent(o, ref)
+    return x0 - o.radius, x1 + o.radius, y0 - o.radius, y1 + o.radius
+
+
+def offsets_of(o: Any, points: np.ndarray, ref: Sequence[float] | None = None
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """core_offset of points (M, 2) to obstacle o (config.ObstacleConfig) with
+    its reference point at ``ref`` (default (x, y))."""
+    x, y = (o.x, o.y) if ref is None else (float(ref[0]), float(ref[1]))
+    verts = counter_clockwise(o.vertices) if getattr(o, "shape", "circle") != "circle" \
+        else np.zeros((0, 2))
+    return core_offset(points, np.array([x, y]), verts)
