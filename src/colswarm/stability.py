@@ -109,8 +109,20 @@ def _assemble(n: int, src: np.ndarray, dst: np.ndarray, a: np.ndarray, eps: floa
     zeros), so a robot's two rows share one column pattern.  A scipy COO -> CSR
     build from Python lists did the same in about 20 ms per step at N = 2,500
     (sorting and summing duplicates); this takes well under one."""
+    own = _own_blocks(n, src, a, eps, gx, pi, pj, hp, near, ho)
+    start, bcol, bval = _row_blocks(n, src, dst, a, eps, pi, pj, hp)
+    order, ncol = _sort_rows(n, start, bcol)
+    return _write_csr(n, start, order, bcol, bval, own, ncol)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _own_blocks(n: int, src: np.ndarray, a: np.ndarray, eps: float, gx: float,
+                pi: np.ndarray, pj: np.ndarray, hp: np.ndarray, near: np.ndarray,
+                ho: np.ndarray) -> np.ndarray:
+    """Each robot's own 2x2 block of A, entries (xx, xy, yx, yy) -> (n, 4): the
+    identity, ``gx`` on x, ``-eps a`` per grid edge out of the robot, the pair
+    blocks ``hp`` of its pairs and its obstacle block ``ho``, added in that order."""
     ne, npair = len(src), len(pi)
-    # own blocks, entries (xx, xy, yx, yy)
     own = np.zeros((n, 4))
     for i in range(n):
         own[i, 0] = 1.0 + gx
@@ -126,7 +138,18 @@ def _assemble(n: int, src: np.ndarray, dst: np.ndarray, a: np.ndarray, eps: floa
     for m in range(len(near)):
         for r in range(4):
             own[near[m], r] += ho[m, r // 2, r % 2]
-    # off-diagonal blocks (column, 4 entries), bucketed by row
+    return own
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _row_blocks(n: int, src: np.ndarray, dst: np.ndarray, a: np.ndarray, eps: float,
+                pi: np.ndarray, pj: np.ndarray,
+                hp: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The off-diagonal blocks bucketed by row (counting sort): row i's blocks
+    are start[i]:start[i + 1] of bcol (block column) and bval (xx, xy, yx, yy),
+    the grid edges first (``eps a`` on the diagonal), then the pairs (``-hp``,
+    one copy in each of the two rows)."""
+    ne, npair = len(src), len(pi)
     k = ne + 2 * npair
     start = np.zeros(n + 1, dtype=np.int64)
     for e in range(ne):
@@ -159,10 +182,15 @@ def _assemble(n: int, src: np.ndarray, dst: np.ndarray, a: np.ndarray, eps: floa
         bcol[s] = pi[q]
         for r in range(4):
             bval[s, r] = -hp[q, r // 2, r % 2]
-    # per row: sort the blocks by column (stable insertion sort, rows hold about
-    # ten), merge equal columns (an edge that is also a pair), put the own block
-    # in its place; each block is stored whole, so rows 2i and 2i + 1 share one
-    # column pattern (a grid-only block keeps its two zeros)
+    return start, bcol, bval
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _sort_rows(n: int, start: np.ndarray, bcol: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per row: the order of its blocks by column (stable insertion sort, rows
+    hold about ten) and ncol[i], the distinct block columns of row i with its
+    own block (equal columns, an edge that is also a pair, merge into one)."""
+    k = len(bcol)
     order = np.empty(k, dtype=np.int64)
     ncol = np.empty(n, dtype=np.int64)  # blocks of row i, own included
     for i in range(n):
@@ -181,6 +209,17 @@ def _assemble(n: int, src: np.ndarray, dst: np.ndarray, a: np.ndarray, eps: floa
             if bcol[order[t]] != bcol[order[t - 1]]:
                 distinct += 1
         ncol[i] = (distinct if hi > lo else 0) + 1
+    return order, ncol
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _write_csr(n: int, start: np.ndarray, order: np.ndarray, bcol: np.ndarray,
+               bval: np.ndarray, own: np.ndarray,
+               ncol: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The CSR arrays (indptr, indices, data) of A: per row, the blocks in
+    column order, equal columns summed, the own block in its place; each block
+    is stored whole, so rows 2i and 2i + 1 share one column pattern (a
+    grid-only block keeps its two zeros)."""
     indptr = np.zeros(2 * n + 1, dtype=np.int32)
     for i in range(n):
         indptr[2 * i + 1] = indptr[2 * i] + 2 * ncol[i]
@@ -349,11 +388,33 @@ def _block_bounds(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray,
     m = (len(indptr) - 1) // 2
     excess = np.zeros(m)
     low = np.zeros(m)
+    bptr, bcol, C, ok = _read_blocks(indptr, indices, data)
+    if not ok:
+        return excess, low, False
+    can, ok = _canonical_copies(bptr, bcol)
+    if not ok:
+        return excess, low, False  # not structurally symmetric
+    _own_parts(bptr, bcol, C, excess, low)
+    charge = excess.max() <= cap
+    load = _charge_paths(bptr, bcol, C, can, charge)
+    _count_left(bptr, bcol, C, load, excess)
+    return excess, low, True
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _read_blocks(indptr: np.ndarray, indices: np.ndarray,
+                 data: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+    """The 2x2 blocks of A by robot row: row i's blocks are bptr[i]:bptr[i + 1]
+    of bcol (block column, ascending) and C (xx, xy symmetrised, yy).  The flag
+    is False (and the arrays void) where A is not in linearise's block layout."""
+    m = (len(indptr) - 1) // 2
     bptr = np.zeros(m + 1, dtype=np.int64)
+    bcol = np.empty(0, dtype=np.int64)
+    C = np.empty((0, 3))
     for i in range(m):
         w = indptr[2 * i + 1] - indptr[2 * i]
         if indptr[2 * i + 2] - indptr[2 * i + 1] != w or w % 2:
-            return excess, low, False
+            return bptr, bcol, C, False
         bptr[i + 1] = bptr[i] + w // 2
     nb = bptr[m]
     bcol = np.empty(nb, dtype=np.int64)
@@ -365,16 +426,23 @@ def _block_bounds(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray,
             c = indices[p + 2 * t]
             if (c % 2 or indices[p + 2 * t + 1] != c + 1 or indices[p + w + 2 * t] != c
                     or indices[p + w + 2 * t + 1] != c + 1):
-                return excess, low, False
+                return bptr, bcol, C, False
             if t and c // 2 <= bcol[bptr[i] + t - 1]:
-                return excess, low, False  # columns must ascend
+                return bptr, bcol, C, False  # columns must ascend
             s = bptr[i] + t
             bcol[s] = c // 2
             C[s, 0] = data[p + 2 * t]
             C[s, 1] = 0.5 * (data[p + 2 * t + 1] + data[p + w + 2 * t])
             C[s, 2] = data[p + w + 2 * t + 1]
-    # the copy of coupling (i, j) that carries its loads: the one in row min(i, j)
-    can = np.empty(nb, dtype=np.int64)
+    return bptr, bcol, C, True
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _canonical_copies(bptr: np.ndarray, bcol: np.ndarray) -> tuple[np.ndarray, bool]:
+    """can[s]: the copy of coupling (i, j) that carries its loads, the one in
+    row min(i, j).  The flag is False where A is not structurally symmetric."""
+    m = len(bptr) - 1
+    can = np.empty(len(bcol), dtype=np.int64)
     for i in range(m):
         for s in range(bptr[i], bptr[i + 1]):
             j = bcol[s]
@@ -383,10 +451,17 @@ def _block_bounds(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray,
             else:
                 q = _find(bcol, bptr[j], bptr[j + 1], i)
                 if q == bptr[j + 1] or bcol[q] != i:
-                    return excess, low, False  # not structurally symmetric
+                    return can, False
                 can[s] = q
-    # G_i, and the block-Gershgorin lower bound lambda_min(A_ii) - sum_j |A_ij|
-    for i in range(m):
+    return can, True
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _own_parts(bptr: np.ndarray, bcol: np.ndarray, C: np.ndarray, excess: np.ndarray,
+               low: np.ndarray) -> None:
+    """Per robot i, in place: excess[i] = max(lambda_max(G_i), 0) and low[i], the
+    block-Gershgorin lower bound lambda_min(A_ii) - sum_j |A_ij|."""
+    for i in range(len(bptr) - 1):
         gxx, gxy, gyy, off = 0.0, 0.0, 0.0, 0.0
         axx, axy, ayy = 0.0, 0.0, 0.0
         for s in range(bptr[i], bptr[i + 1]):
@@ -403,12 +478,18 @@ def _block_bounds(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray,
                 off += max(-lo, hi)
         excess[i] = max(_eig2(gxx, gxy, gyy)[1], 0.0)
         low[i] = _eig2(axx, axy, ayy)[0] - off
-    charge = excess.max() <= cap
-    # charge each coupling's negative part -nu u u^T to a path i - k - j: the two
-    # couplings on it take 2 nu u u^T each (the common neighbour k that keeps the
-    # most room); one that fits nowhere stays and counts in the excess below
-    load = np.zeros((nb, 3))
-    for i in range(m):
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _charge_paths(bptr: np.ndarray, bcol: np.ndarray, C: np.ndarray, can: np.ndarray,
+                  charge: bool) -> np.ndarray:
+    """Charge each coupling's negative part -nu u u^T to a path i - k - j: the two
+    couplings on it take 2 nu u u^T each (the common neighbour k that keeps the
+    most room) and the pair keeps its positive part (C changed in place); one
+    that fits nowhere stays and counts in the excess (_count_left).  -> the
+    loads (xx, xy, yy) per block, all zero where ``charge`` is False."""
+    load = np.zeros((len(bcol), 3))
+    for i in range(len(bptr) - 1):
         for s in range(bptr[i], bptr[i + 1]):
             j = bcol[s]
             if j <= i or not charge:
@@ -417,25 +498,7 @@ def _block_bounds(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray,
             if lo >= 0.0:
                 continue
             lxx, lxy, lyy = -2.0 * lo * ux * ux, -2.0 * lo * ux * uy, -2.0 * lo * uy * uy
-            best, b1, b2 = 0.0, -1, -1
-            a, b = bptr[i], bptr[j]
-            while a < bptr[i + 1] and b < bptr[j + 1]:  # merge the two sorted rows
-                if bcol[a] < bcol[b]:
-                    a += 1
-                elif bcol[b] < bcol[a]:
-                    b += 1
-                else:
-                    if bcol[a] != i and bcol[a] != j:
-                        ca, cb = can[a], can[b]
-                        room = min(
-                            _eig2(C[ca, 0] - load[ca, 0] - lxx, C[ca, 1] - load[ca, 1] - lxy,
-                                  C[ca, 2] - load[ca, 2] - lyy)[0],
-                            _eig2(C[cb, 0] - load[cb, 0] - lxx, C[cb, 1] - load[cb, 1] - lxy,
-                                  C[cb, 2] - load[cb, 2] - lyy)[0])
-                        if room >= best:
-                            best, b1, b2 = room, ca, cb
-                    a += 1
-                    b += 1
+            b1, b2 = _best_path(bptr, bcol, C, can, load, i, j, lxx, lxy, lyy)
             if b1 >= 0:
                 C[s, 0] -= lo * ux * ux  # the pair keeps its positive part
                 C[s, 1] -= lo * ux * uy
@@ -444,7 +507,45 @@ def _block_bounds(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray,
                     load[q, 0] += lxx
                     load[q, 1] += lxy
                     load[q, 2] += lyy
-    for i in range(m):
+    return load
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _best_path(bptr: np.ndarray, bcol: np.ndarray, C: np.ndarray, can: np.ndarray,
+               load: np.ndarray, i: int, j: int, lxx: float, lxy: float,
+               lyy: float) -> tuple[int, int]:
+    """The canonical copies (i, k) and (k, j) of the path i - k - j over a common
+    neighbour k whose two couplings keep the most room (the larger smallest
+    eigenvalue, ties to the later k) after taking the load (lxx, lxy, lyy) on
+    top of theirs; (-1, -1) where no k leaves room >= 0."""
+    best, b1, b2 = 0.0, -1, -1
+    a, b = bptr[i], bptr[j]
+    while a < bptr[i + 1] and b < bptr[j + 1]:  # merge the two sorted rows
+        if bcol[a] < bcol[b]:
+            a += 1
+        elif bcol[b] < bcol[a]:
+            b += 1
+        else:
+            if bcol[a] != i and bcol[a] != j:
+                ca, cb = can[a], can[b]
+                room = min(
+                    _eig2(C[ca, 0] - load[ca, 0] - lxx, C[ca, 1] - load[ca, 1] - lxy,
+                          C[ca, 2] - load[ca, 2] - lyy)[0],
+                    _eig2(C[cb, 0] - load[cb, 0] - lxx, C[cb, 1] - load[cb, 1] - lxy,
+                          C[cb, 2] - load[cb, 2] - lyy)[0])
+                if room >= best:
+                    best, b1, b2 = room, ca, cb
+            a += 1
+            b += 1
+    return b1, b2
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _count_left(bptr: np.ndarray, bcol: np.ndarray, C: np.ndarray, load: np.ndarray,
+                excess: np.ndarray) -> None:
+    """Add to excess, in place, twice the negative part of every coupling (i, j)
+    left after the charging, C - load, at both ends i and j."""
+    for i in range(len(bptr) - 1):
         for s in range(bptr[i], bptr[i + 1]):
             j = bcol[s]
             if j > i:
@@ -452,7 +553,6 @@ def _block_bounds(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray,
                 if lo < 0.0:
                     excess[i] -= 2.0 * lo
                     excess[j] -= 2.0 * lo
-    return excess, low, True
 
 
 class SpectrumSolver:
