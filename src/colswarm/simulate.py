@@ -163,11 +163,29 @@ def check_resume(state: object, scenario: Scenario, p0: np.ndarray, steps: int,
     step within the run, the same stability analysis, and (if the state says)
     the same scenario.  Returns the arrays; TypeError or ValueError otherwise,
     before anything of the Simulation changed."""
-    from .metrics import COLUMNS as METRIC_COLUMNS
+    out = _resume_arrays(state)
+    n, nobs = scenario.n_robots, len(scenario.obstacles)
+    k = _resume_step(out, scenario, steps)
+    _check_resume_shapes(out, n, k)
+    _check_resume_motion(out, n, k, p0)
+    _check_resume_contacts(out, n, nobs)
+    _check_resume_solver(out, n, k, stability_every, stability_scope)
+    # the engine's contact state (World.engine_state): without it a resolve run
+    # cannot go on exactly where robots touch (its impulses and bias velocities)
+    engine = _sub(out, "engine/")
+    if engine or (scenario.run.contacts == "resolve" and k > 0):
+        check_engine_state(engine, n, nobs, scenario.run.contacts, where="run: resume")
+    return out
 
-    def bad(what: str) -> ValueError:
-        return ValueError(f"run: resume: {what}")
 
+def _bad_resume(what: str) -> ValueError:
+    """The ValueError of a checkpoint's state that does not fit the run."""
+    return ValueError(f"run: resume: {what}")
+
+
+def _resume_arrays(state: object) -> dict[str, np.ndarray]:
+    """A checkpoint's state as a dict of number arrays (the floats the kernels
+    read as contiguous float64); TypeError for anything else."""
     if not isinstance(state, Mapping):
         raise TypeError("run: resume: must be a checkpoint's state (the dict of arrays that "
                         f"run's checkpoint callback is given), got {_show_arg(state)}")
@@ -188,23 +206,36 @@ def check_resume(state: object, scenario: Scenario, p0: np.ndarray, steps: int,
             # another signature or be refused by numba)
             arr = np.ascontiguousarray(arr, dtype=np.float64)
         out[key] = arr
-    n, nobs = scenario.n_robots, len(scenario.obstacles)
+    return out
+
+
+def _resume_step(out: dict[str, np.ndarray], scenario: Scenario, steps: int) -> int:
+    """The state's step k, checked: every required array there, the same
+    scenario (where the state names one), 0 <= k <= steps."""
     required = ("k", "p", "contacts_rr", "contacts_ro", "rows", "recorded", "frames", "stab_rows",
                 "part_times", "step_wall", "metrics/lat_sign", "metrics/ever_near",
                 "metrics/stall", "metrics/reversals")
     missing = [key for key in required if key not in out]
     if missing:
-        raise bad(f"no {', '.join(missing)} (not a checkpoint's state)")
+        raise _bad_resume(f"no {', '.join(missing)} (not a checkpoint's state)")
     key = out.get("scenario_key")
     if key is not None and (key.shape != () or str(key) != scenario_key(scenario)):
-        raise bad("the state was made by a run of another scenario (its scenario_key differs): "
-                  "resume it with the scenario that made it")
+        raise _bad_resume("the state was made by a run of another scenario (its scenario_key "
+                          "differs): resume it with the scenario that made it")
     kk = out["k"]
     if kk.shape != () or kk.dtype.kind not in "iu":
-        raise bad(f"k must be an integer step, got {kk.dtype} {kk.shape}")
+        raise _bad_resume(f"k must be an integer step, got {kk.dtype} {kk.shape}")
     k = int(kk)
     if not 0 <= k <= steps:
-        raise bad(f"step k = {k} is outside this run's 0..{steps}")
+        raise _bad_resume(f"step k = {k} is outside this run's 0..{steps}")
+    return k
+
+
+def _check_resume_shapes(out: dict[str, np.ndarray], n: int, k: int) -> None:
+    """The arrays' shapes for n robots at step k, their finiteness, the times
+    (seconds >= 0) and the stability rows' whole columns."""
+    from .metrics import COLUMNS as METRIC_COLUMNS
+
     shapes: dict[str, tuple[int, ...]] = {
         "p": (n, 2), "rows": (k, len(METRIC_COLUMNS)), "part_times": (k, len(PARTS)),
         "step_wall": (k,), "prev_u": (n, 2), "metrics/prev_p": (n, 2),
@@ -212,65 +243,75 @@ def check_resume(state: object, scenario: Scenario, p0: np.ndarray, steps: int,
         "metrics/stall": (n,), "metrics/reversals": ()}
     for name, shape in shapes.items():
         if name in out and out[name].shape != shape:
-            raise bad(f"{name} has shape {out[name].shape}, not {shape} (this run: {n} robots, "
-                      f"step {k})")
+            raise _bad_resume(f"{name} has shape {out[name].shape}, not {shape} (this run: "
+                              f"{n} robots, step {k})")
     for name in ("p", "prev_u", "metrics/prev_p", "metrics/prev_dp", "frames"):
         if name in out and not np.all(np.isfinite(out[name])):
-            raise bad(f"{name} is not finite")
+            raise _bad_resume(f"{name} is not finite")
     for name in ("part_times", "step_wall"):  # seconds
         if not np.all(np.isfinite(out[name]) & (out[name] >= 0)):
-            raise bad(f"{name} holds a time that is not a finite number of seconds >= 0")
+            raise _bad_resume(f"{name} holds a time that is not a finite number of seconds >= 0")
     stab = out["stab_rows"]
     if stab.size:  # (step, radius, largest real part, symmetric, iterations)
         whole = stab[:, [0, 3, 4]] if stab.ndim == 2 and stab.shape[1] == 5 else None
         if whole is None or not np.all(np.isfinite(whole)) or np.any(whole != np.round(whole)) \
                 or np.any(whole < 0) or np.any(stab[:, 0] > k) or np.any(stab[:, 3] > 1):
-            raise bad("stab_rows are not rows of (step <= k, radius, largest real part, "
-                      "symmetric 0/1, iterations >= 0)")
+            raise _bad_resume("stab_rows are not rows of (step <= k, radius, largest real "
+                              "part, symmetric 0/1, iterations >= 0)")
+
+
+def _check_resume_motion(out: dict[str, np.ndarray], n: int, k: int, p0: np.ndarray) -> None:
+    """The previous step u[k - 1] there past step 0, the positions those the
+    Simulation starts at, the recorded steps and their frames."""
     if k > 0 and "prev_u" not in out:
-        raise bad(f"no prev_u (the step u[k - 1] of a state at step k = {k})")
+        raise _bad_resume(f"no prev_u (the step u[k - 1] of a state at step k = {k})")
     if not np.array_equal(out["p"], p0):
-        raise bad("the Simulation must start at the state's positions (build it with "
-                  "start_positions=state['p'])")
+        raise _bad_resume("the Simulation must start at the state's positions (build it with "
+                          "start_positions=state['p'])")
     rec, frames = out["recorded"], out["frames"]
     if rec.ndim != 1 or (rec.size and rec.dtype.kind not in "iu") \
             or frames.shape != (len(rec), n, 2) \
             or (len(rec) and (rec.min() < 0 or rec.max() >= max(k, 1)
                               or np.any(np.diff(rec) <= 0))):
-        raise bad(f"recorded (steps, increasing, < k = {k}) and frames (recorded, {n}, 2) do "
-                  "not match")
+        raise _bad_resume(f"recorded (steps, increasing, < k = {k}) and frames (recorded, {n}, "
+                          "2) do not match")
+
+
+def _check_resume_contacts(out: dict[str, np.ndarray], n: int, nobs: int) -> None:
+    """The contact lists: index pairs (M, 2) of robots and of robot-obstacle."""
     for name, high in (("contacts_rr", (n, n)), ("contacts_ro", (n, nobs))):
         arr = out[name]
         if arr.ndim != 2 or arr.shape[1] != 2 or (arr.size and (
                 arr.dtype.kind not in "iu" or arr.min() < 0 or arr[:, 0].max() >= high[0]
                 or arr[:, 1].max() >= high[1])):
-            raise bad(f"{name} is not a list of index pairs (M, 2) within {high}")
+            raise _bad_resume(f"{name} is not a list of index pairs (M, 2) within {high}")
+
+
+def _check_resume_solver(out: dict[str, np.ndarray], n: int, k: int,
+                         stability_every: int | None, stability_scope: str) -> None:
+    """The stability rows' shape and the solver's state against the run's
+    stability analysis (on or off, its scope)."""
     stab = out["stab_rows"]
     if stab.ndim != 2 or stab.shape[1] != 5:
-        raise bad(f"stab_rows has shape {stab.shape}, not (analysed steps, 5)")
+        raise _bad_resume(f"stab_rows has shape {stab.shape}, not (analysed steps, 5)")
     solver = {name for name in out if name.startswith("solver/")}
     if (bool(solver) or len(stab) > 0) and not stability_every:
-        raise bad("the state was made with the stability analysis: give the run its "
-                  "stability_every")
+        raise _bad_resume("the state was made with the stability analysis: give the run its "
+                          "stability_every")
     if stability_every and k > 0 and not solver:
-        raise bad("the state was made without the stability analysis: give no stability_every")
+        raise _bad_resume("the state was made without the stability analysis: give no "
+                          "stability_every")
     if solver and ("solver/best" in solver) != (stability_scope == "max"):
-        raise bad("the state was made with stability_scope = "
-                  f"{'max' if 'solver/best' in solver else 'all'!r}, this run asks for "
-                  f"{stability_scope!r}")
+        raise _bad_resume("the state was made with stability_scope = "
+                          f"{'max' if 'solver/best' in solver else 'all'!r}, this run asks for "
+                          f"{stability_scope!r}")
     for name in solver:
         arr = out[name]
         if name.startswith("solver/v_") and (arr.ndim != 1 or len(arr) != 2 * n
                                              or not np.all(np.isfinite(arr))):
-            raise bad(f"{name} is not a finite vector of {2 * n} (2 per robot)")
+            raise _bad_resume(f"{name} is not a finite vector of {2 * n} (2 per robot)")
         if not name.startswith("solver/v_") and arr.shape != ():
-            raise bad(f"{name} has shape {arr.shape}, not ()")
-    # the engine's contact state (World.engine_state): without it a resolve run
-    # cannot go on exactly where robots touch (its impulses and bias velocities)
-    engine = _sub(out, "engine/")
-    if engine or (scenario.run.contacts == "resolve" and k > 0):
-        check_engine_state(engine, n, nobs, scenario.run.contacts, where="run: resume")
-    return out
+            raise _bad_resume(f"{name} has shape {arr.shape}, not ()")
 
 
 def initial_positions(scenario: Scenario) -> np.ndarray:
