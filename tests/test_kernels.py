@@ -13,7 +13,8 @@ from numba.core.registry import CPUDispatcher
 
 from colswarm import kernels
 from colswarm.kernels import codes
-from colswarm.laws.weights import DISTANCE_FLOOR, WEIGHT_LAWS, edge_weights
+from colswarm.laws.table import WEIGHT_LAWS, edge_weights
+from colswarm.laws.weights import DISTANCE_FLOOR
 from colswarm.patterns import POTENTIALS
 
 MODULES = ("laws", "cells", "update", "metrics", "contacts")

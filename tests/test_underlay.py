@@ -13,9 +13,6 @@ from colswarm.scene import shapes as shp
 from colswarm.viz.render import obstacle_field
 from tests.conftest import small_scenario
 
-# fails today: the underlay re-implements (18) x (24) x (25) with D and without the clamp
-DRIFTED = pytest.mark.xfail(strict=True, reason="obstacle_field drifted from the controller")
-
 WALL = {"x": 0.0, "y": 0.0, "radius": 0.5, "ko": 100.0, "sigma_o": 4.0, "shape": "segment",
         "vertices": [[-10.0, 0.0], [10.0, 0.0]]}
 BLOCK = {"x": 14.0, "y": 6.0, "radius": 0.2, "ko": 300.0, "sigma_o": 2.0, "shape": "polygon",
@@ -23,7 +20,6 @@ BLOCK = {"x": 14.0, "y": 6.0, "radius": 0.2, "ko": 300.0, "sigma_o": 2.0, "shape
 CIRCLE = {"x": 4.0, "y": -7.0, "radius": 1.0, "ko": 450.0, "sigma_o": 1.5}
 
 
-@DRIFTED
 def test_under_the_sensing_reading_a_wall_is_felt_only_within_rho():
     """rho = 3 < D = 50, "sensing": a robot 5 from the wall (5 - r - R > 3) does
     not detect it, so the underlay is 0 there; 2 from it, within both, the
@@ -42,7 +38,7 @@ def test_under_the_sensing_reading_a_wall_is_felt_only_within_rho():
 
 
 @pytest.mark.parametrize("pattern", ["a", "d", "e"])
-@pytest.mark.parametrize("reading", ["paper-7-20", pytest.param("sensing", marks=DRIFTED)])
+@pytest.mark.parametrize("reading", ["paper-7-20", "sensing"])
 def test_the_underlay_is_the_potential_the_controller_applies(pattern, reading):
     """At points all over a scene of a wall, a block and a circle, the underlay
     equals sum_l Vo_l (22)/(25) with the strength ko w ah and the widths the
@@ -66,7 +62,6 @@ def test_the_underlay_is_the_potential_the_controller_applies(pattern, reading):
     np.testing.assert_allclose(V, expected, rtol=1e-12, atol=0.0)
 
 
-@DRIFTED
 def test_inside_a_large_block_the_widths_take_the_controllers_clamp():
     """Deep inside a polygon's core |r| exceeds D + r + R: the controller takes the
     elliptic widths (25) at D + r + R there (Controller.obstacle_shape), and so

@@ -46,8 +46,9 @@ import numpy as np
 
 from .expr import GRAMMAR, ExprError, number, one_line
 from .laws.potentials import C0_MODES, min_elliptic_width
-from .laws.weights import DEFAULT_RHO_READING, RHO_READINGS, WEIGHT_LAWS, detection_range
-from .patterns import PATTERNS, POTENTIALS, Laws, resolve_laws
+from .laws.table import POTENTIAL_NAMES, POTENTIALS, WEIGHT_LAWS
+from .laws.weights import DEFAULT_RHO_READING, RHO_READINGS, detection_range
+from .patterns import PATTERNS, Laws
 from .scene.formation import SHAPES as FORMATION_SHAPES
 from .scene.formation import Formation, FormationError, Grid, from_file, hex_lattice, line, wedge
 from .scene.shapes import SHAPES as OBSTACLE_SHAPES
@@ -351,7 +352,7 @@ class ControlConfig:
     weight: str = _f("pattern", "str", "network weight law, by equation number; 'pattern' = the pattern's",
                      choices=("pattern",) + WEIGHT_LAWS)
     potential: str = _f("pattern", "str", "obstacle potential; 'pattern' = the pattern's",
-                        choices=("pattern",) + POTENTIALS)
+                        choices=("pattern",) + POTENTIAL_NAMES)
     eps: float = _f(0.1, "float", "epsilon of the formation law (13)", gt=0, lt=1)
     alpha: float = _f(0.01, "float", "alpha, the step size of the gradient terms (15), (17), (26)", gt=0)
     kg: float = _f(0.05, "float", "kg, target gain (14)", ge=0)
@@ -1052,7 +1053,7 @@ class Scenario:
         """
         laws = self.laws(pattern)
         c = self.control
-        if laws.potential == "elliptic":
+        if POTENTIALS[laws.potential].elliptic:
             for i, o in enumerate(self.obstacles):
                 w = min_elliptic_width(o.sigma_o, o.radius, self.robot.radius, c.ky, c.theta_s,
                                        c.detection_range)
@@ -1063,6 +1064,25 @@ class Scenario:
                         f"sigma_o + ky R / (r (D + r + R)) - theta_s = {w:.4g}; raise sigma_o or "
                         f"lower control.theta_s"
                     )
+
+
+def resolve_laws(pattern: str, weight: str = "pattern", potential: str = "pattern") -> Laws:
+    """The laws of ``pattern``, with ``weight``/``potential`` overriding when not "pattern".
+
+    An unknown pattern, weight law or potential is a one-line ScenarioError
+    naming it (the Python API: ``Scenario.laws("z")``, ``Simulation(sc, pattern=...)``)."""
+    for name, value, allowed in (("pattern", pattern, tuple(PATTERNS)),
+                                 ("control.weight", weight, ("pattern", *WEIGHT_LAWS)),
+                                 ("control.potential", potential, ("pattern", *POTENTIAL_NAMES))):
+        if not isinstance(value, str) or value not in allowed:
+            raise ScenarioError(f"{name}: must be one of {', '.join(map(repr, allowed))}, got "
+                                f"{_brief(value)}")
+    p = PATTERNS[pattern]
+    return Laws(
+        pattern=pattern,
+        weight=p.weight if weight == "pattern" else weight,
+        potential=p.potential if potential == "pattern" else potential,
+    )
 
 
 def _absolute_formation_path(data: Any, base: Path) -> Any:

@@ -22,7 +22,8 @@ from . import kernels
 from .config import Scenario
 from .kernels import shapes as kshapes
 from .laws import potentials as pot
-from .laws.weights import edge_weights, gates_all_weights
+from .laws.table import POTENTIALS, WEIGHTS
+from .laws.weights import gates_all_weights
 from .patterns import Laws
 from .scene import shapes as shp
 from .scene.formation import Grid
@@ -184,6 +185,9 @@ class Controller:
         # the reading of rho (control.rho_reading): gate (19), (21) by rho too,
         # and detect obstacles within min(D, rho)
         self._gate = gates_all_weights(c.rho_reading)
+        #: the laws in force (colswarm.laws.table)
+        self.weight = WEIGHTS[laws.weight]
+        self.potential = POTENTIALS[laws.potential]
         self.D = c.detection_range
         self._weight_code = kernels.weight_code(laws.weight, self._gate)
         self._potential_code = kernels.POTENTIAL_CODES[laws.potential]
@@ -281,23 +285,9 @@ class Controller:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(strength ko w ah, width_x, width_y), each (N, c), of the obstacle
         potential in force, frozen at the current positions."""
-        c = self.c
-        wdist = dist
-        if self.shaped:  # the signed distance is negative inside a core: the angle and
-            dist = np.abs(dist)  # widths take |r|, the widths at most D + r + R (the
-            wdist = np.minimum(dist, self.D + self.r + self.R[None, :])  # check's bound)
-        strength = self.ko[None, :] * detected
-        width_x = np.broadcast_to(self.sigma_o[None, :], dist.shape)
-        width_y = width_x
-        if self.laws.potential in ("angle", "elliptic"):
-            theta = pot.relative_angle(diff, dist)
-            strength = strength * pot.angle_weight(theta, c.cs, c.theta_s, c.c0)
-            if self.laws.potential == "elliptic":
-                sx, sy = pot.elliptic_widths(theta, wdist, self.R, self.r, c.kx, c.ky,
-                                             c.theta_s)
-                width_x = width_x + sx
-                width_y = width_y + sy
-        return strength, width_x, width_y
+        return pot.obstacle_shape(self.potential, diff, dist, detected, ko=self.ko,
+                                  sigma_o=self.sigma_o, R=self.R, r=self.r, D=self.D, c=self.c,
+                                  shaped=self.shaped)
 
     def edge_vectors(self, p: np.ndarray) -> np.ndarray:
         """p_i - p_j (H, 2) for the formation's links, in the order of
@@ -463,13 +453,13 @@ class Controller:
         # formation (13), over directed edges: each undirected edge both ways
         half = self.edge_vectors(p)
         hdist = np.sqrt(pot.sqnorm(half))
-        if self.laws.weight == "20":  # a_ij != a_ji: it depends on ah of the source i
-            a = edge_weights("20", np.concatenate([hdist, hdist]), d=self.d, rho=c.rho,
-                             sigma=c.sigma, detecting=np.take(detecting, self.src),
-                             gate=self._gate)
+        if self.weight.needs_detection:  # a_ij != a_ji: it depends on ah of the source i
+            a = self.weight(np.concatenate([hdist, hdist]), d=self.d, rho=c.rho,
+                            sigma=c.sigma, detecting=np.take(detecting, self.src),
+                            gate=self._gate)
         else:  # symmetric: evaluate once per undirected edge
-            ah = edge_weights(self.laws.weight, hdist, d=self.d, rho=c.rho, sigma=c.sigma,
-                              detecting=detecting[:0], gate=self._gate)
+            ah = self.weight(hdist, d=self.d, rho=c.rho, sigma=c.sigma,
+                             detecting=detecting[:0], gate=self._gate)
             a = np.concatenate([ah, ah])
         h = len(half)
         e_fwd = a[:h, None] * (half - self.offsets[:h])  # i = src, j = dst

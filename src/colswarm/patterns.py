@@ -7,13 +7,19 @@ Obstacle potentials:
 * "circular": (22) with w = 1,
 * "angle":    (22) with w from (24),
 * "elliptic": (25) with w from (24).
+
+The laws themselves, with their properties, are colswarm.laws.table.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-POTENTIALS = ("circular", "angle", "elliptic")
+from .laws.table import POTENTIAL_NAMES
+from .laws.table import POTENTIALS as _POTENTIAL_LAWS
+
+#: the obstacle potentials' names (the laws themselves: colswarm.laws.table.POTENTIALS)
+POTENTIALS = POTENTIAL_NAMES
 
 
 @dataclass(frozen=True)
@@ -125,32 +131,5 @@ class Laws:
         >>> Laws("a", "7", "circular").description
         'weights (7), obstacle potential (22) with w = 1'
         """
-        pot = {
-            "circular": "(22) with w = 1",
-            "angle": "(22) with w from (24)",
-            "elliptic": "(25) with w from (24)",
-        }[self.potential]
-        return f"weights ({self.weight}), obstacle potential {pot}"
-
-
-def resolve_laws(pattern: str, weight: str = "pattern", potential: str = "pattern") -> Laws:
-    """The laws of ``pattern``, with ``weight``/``potential`` overriding when not "pattern".
-
-    An unknown pattern, weight law or potential is a one-line ScenarioError
-    naming it (the Python API: ``Scenario.laws("z")``, ``Simulation(sc, pattern=...)``)."""
-    from .laws.weights import WEIGHT_LAWS
-
-    for name, value, allowed in (("pattern", pattern, tuple(PATTERNS)),
-                                 ("control.weight", weight, ("pattern", *WEIGHT_LAWS)),
-                                 ("control.potential", potential, ("pattern", *POTENTIALS))):
-        if not isinstance(value, str) or value not in allowed:
-            from .config import ScenarioError, _brief
-
-            raise ScenarioError(f"{name}: must be one of {', '.join(map(repr, allowed))}, got "
-                                f"{_brief(value)}")
-    p = PATTERNS[pattern]
-    return Laws(
-        pattern=pattern,
-        weight=p.weight if weight == "pattern" else weight,
-        potential=p.potential if potential == "pattern" else potential,
-    )
+        return (f"weights ({self.weight}), obstacle potential "
+                f"{_POTENTIAL_LAWS[self.potential].description}")

@@ -3,17 +3,17 @@
 Plain Python ints: numba reads a module global as a compile-time constant,
 so ``law == WEIGHT_DISCONNECT`` inside a kernel costs the same as
 ``law == 2``.  The codes are built from the numpy side's own names
-(colswarm.laws.weights.WEIGHT_LAWS, colswarm.patterns.POTENTIALS), so the
-two cannot drift apart; the tests check each name against its law.
+(colswarm.laws.table: a law's code is its position in WEIGHTS or POTENTIALS),
+so the two cannot drift apart; the tests check each name against its law.
 """
 
 from __future__ import annotations
 
-from ..laws.weights import DISTANCE_FLOOR, WEIGHT_LAWS
-from ..patterns import POTENTIALS
+from ..laws.table import POTENTIALS, WEIGHTS
+from ..laws.weights import DISTANCE_FLOOR
 
-#: weight law by name -> code (the order of colswarm.laws.weights.WEIGHT_LAWS)
-WEIGHT_CODES = {law: code for code, law in enumerate(WEIGHT_LAWS)}
+#: weight law by name -> code (the order of colswarm.laws.table.WEIGHTS)
+WEIGHT_CODES = {law: code for code, law in enumerate(WEIGHTS)}
 WEIGHT_THRESHOLD = WEIGHT_CODES["7"]  # (7)
 WEIGHT_INVERSE = WEIGHT_CODES["19"]  # (19)
 WEIGHT_DISCONNECT = WEIGHT_CODES["20"]  # (20): the only one that depends on ah_i
@@ -27,11 +27,11 @@ def weight_code(law: str, gate: bool) -> int:
     """The kernels' code of weight law ``law``, gated by rho if ``gate`` (and the
     law does not gate itself)."""
     code = WEIGHT_CODES[law]
-    if gate and code in (WEIGHT_INVERSE, WEIGHT_EXPONENTIAL):
+    if gate and not WEIGHTS[law].gated_by_rho:
         code += WEIGHT_GATED
     return code
 
-#: obstacle potential by name -> code (the order of colswarm.patterns.POTENTIALS)
+#: obstacle potential by name -> code (the order of colswarm.laws.table.POTENTIALS)
 POTENTIAL_CODES = {name: code for code, name in enumerate(POTENTIALS)}
 POTENTIAL_CIRCULAR = POTENTIAL_CODES["circular"]  # (22), w = 1
 POTENTIAL_ANGLE = POTENTIAL_CODES["angle"]  # (22), w of (24)

@@ -23,6 +23,7 @@ Readings of the garbled print (see docs/model.md and the README):
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -173,6 +174,45 @@ def elliptic_widths(
     sx = (kx / r) * R[None, :] * gap
     sy = (ky / r) * R[None, :] / np.maximum(dist, DISTANCE_FLOOR) - gap
     return np.where(active, sx, 0.0), np.where(active, sy, 0.0)
+
+
+def obstacle_angle_weight(law: Any, theta: np.ndarray, c: Any) -> np.ndarray:
+    """w (N, c) of (24) for the obstacle potential ``law`` (colswarm.laws.table:
+    1 where it is not angle-weighted); ``c`` has cs, theta_s and c0 (the
+    ``control`` table)."""
+    if not law.angle_weighted:
+        return np.ones_like(theta)
+    return angle_weight(theta, c.cs, c.theta_s, c.c0)
+
+
+def obstacle_shape(law: Any, diff: np.ndarray, dist: np.ndarray, detected: np.ndarray, *,
+                   ko: np.ndarray, sigma_o: np.ndarray, R: np.ndarray, r: float, D: float,
+                   c: Any, shaped: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(strength ko w ah, width_x, width_y), each (N, c), of the obstacle potential
+    ``law`` (colswarm.laws.table.POTENTIALS) frozen at the robots' offsets
+    ``diff`` (N, c, 2), distances ``dist`` (N, c) and detection ``detected``
+    (N, c), as (26) freezes them.
+
+    ``shaped``: the scene has segment or polygon cores, so ``dist`` is the signed
+    distance r = |p - c(p)| (negative inside a core): the angle (23) and the
+    widths (25) take |r|, the widths at most D + r + R (the bound of the scene
+    check, min_elliptic_width).  ``c`` has cs, theta_s, c0, kx, ky; ``D`` is the
+    detection range of (18) in force (min(D, rho) under "sensing")."""
+    wdist = dist
+    if shaped:
+        dist = np.abs(dist)
+        wdist = np.minimum(dist, D + r + R[None, :])
+    strength = ko[None, :] * detected
+    width_x = np.broadcast_to(sigma_o[None, :], dist.shape)
+    width_y = width_x
+    if law.angle_weighted:
+        theta = relative_angle(diff, dist)
+        strength = strength * angle_weight(theta, c.cs, c.theta_s, c.c0)
+        if law.elliptic:
+            sx, sy = elliptic_widths(theta, wdist, R, r, c.kx, c.ky, c.theta_s)
+            width_x = width_x + sx
+            width_y = width_y + sy
+    return strength, width_x, width_y
 
 
 def min_elliptic_width(

@@ -1,5 +1,7 @@
 """Network weights a_ij of the formation law (13): equations (7), (19), (20), (21).
 
+The laws by name, with their properties: colswarm.laws.table.WEIGHTS.
+
 Every function is pure numpy and works on one entry per *directed* edge
 i -> j of the grid graph (j in N_i, the front/back/left/right neighbours of i):
 
@@ -17,8 +19,6 @@ import numpy as np
 #: (20), so that two robots at exactly the same point give a huge but finite
 #: weight (the divergence check then stops the run) instead of inf/NaN.
 DISTANCE_FLOOR = 1e-12
-
-WEIGHT_LAWS = ("7", "19", "20", "21")
 
 #: Readings of the sensing range rho (MODEL.md, "Open questions"), selected by
 #: ``control.rho_reading``:
@@ -76,30 +76,3 @@ def weight_exponential(dist: np.ndarray, d: float) -> np.ndarray:
     """(21): a_ij = exp(-| |p_i - p_j| - d |) (proposed 1): weakest when the edge
     is far from its desired length d, whether stretched or compressed."""
     return np.exp(-np.abs(dist - d))
-
-
-def edge_weights(
-    law: str,
-    dist: np.ndarray,
-    *,
-    d: float,
-    rho: float,
-    sigma: float,
-    detecting: np.ndarray,
-    gate: bool = False,
-) -> np.ndarray:
-    """Dispatch to the weight law named by its equation number ("7", "19", "20", "21").
-
-    ``gate``: also 0 beyond rho for (19) and (21) (the "all-weights" and
-    "sensing" readings of rho; (7) and (20) are gated by rho already)."""
-    if law == "7":
-        return weight_threshold(dist, rho)
-    if law == "19":
-        a = weight_inverse(dist, d)
-        return np.where(dist <= rho, a, 0.0) if gate else a
-    if law == "20":
-        return weight_disconnect(dist, d, rho, sigma, detecting)
-    if law == "21":
-        a = weight_exponential(dist, d)
-        return np.where(dist <= rho, a, 0.0) if gate else a
-    raise ValueError(f"unknown weight law {law!r}; expected one of {WEIGHT_LAWS}")

@@ -42,7 +42,9 @@ from typing import Any
 import numpy as np
 
 from ..config import Scenario
+from ..laws import potentials as pot
 from ..laws.potentials import sqnorm
+from ..laws.table import POTENTIALS, WEIGHTS
 from ..metrics import inside_obstacles
 from ..scene import shapes
 
@@ -218,52 +220,55 @@ def trajectory_window(sc: Scenario, positions: np.ndarray,
 
 def obstacle_field(sc: Scenario, X: np.ndarray, Y: np.ndarray,
                    at: np.ndarray | None = None) -> np.ndarray:
-    """The obstacle potential in force, Vo(r) of (22) or (25) for the scenario's
-    laws, at the points (X, Y): with the detection ah (18), the angle weight w
-    (24) and the elliptic widths sigma_x, sigma_y (25) where the pattern uses
-    them, frozen as (26) freezes them: at a robot standing at each point
-    (``at`` None: the potential a robot there is pushed by), or at the robot
-    at ``at`` (2,) (the field that one robot sees everywhere)."""
-    from ..laws import potentials as pot
-
+    """The obstacle potential in force, sum_l Vo_l of (22) or (25) for the
+    scenario's laws, at the points (X, Y): the strength ko w ah and the widths
+    frozen as the controller freezes them (colswarm.laws.potentials.obstacle_shape,
+    with the detection range in force, min(D, rho) under "sensing", and the
+    clamp of the widths for segment and polygon cores), at a robot standing at
+    each point (``at`` None: the potential a robot there is pushed by), or at
+    the robot at ``at`` (2,) (the field that one robot sees everywhere).
+    The obstacles stand at their reference points (x, y)."""
     laws, c = sc.laws(), sc.control
-    r = sc.robot.radius
-    V = np.zeros_like(X, dtype=float)
-    for o in sc.obstacles:
-        R = np.array([o.radius])
-        if o.shape != "circle":  # r = p - c(p), the signed distance (colswarm.scene.shapes)
-            pts = np.stack([X, Y], axis=-1).reshape(-1, 2) if at is None else \
-                np.asarray(at, dtype=float).reshape(1, 2)
-            rr, signed, _ = shapes.offsets_of(o, pts)
-            diff = rr.reshape(-1, 1, 2)
-            strength = o.ko * pot.detection(signed.reshape(-1, 1), r, R, c.D)
-            dist = np.abs(signed).reshape(-1, 1)
+    law = POTENTIALS[laws.potential]
+    obstacles = sc.obstacles
+    po = np.array([[o.x, o.y] for o in obstacles], dtype=float).reshape(-1, 2)
+    R = np.array([o.radius for o in obstacles], dtype=float)
+    cores = shapes.Cores.of(obstacles)
+    points = np.stack([np.ravel(X), np.ravel(Y)], axis=-1).astype(float)
+
+    def offsets(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if cores.shaped:  # r = p - c(p) and the signed distance (colswarm.scene.shapes)
+            diff, dist, _ = shapes.core_offsets(p, po, cores)
+            return diff, dist
+        return pot.obstacle_offsets(p, po)
+
+    diff, dist = offsets(points)
+    frozen = (diff, dist) if at is None else offsets(np.asarray(at, dtype=float).reshape(1, 2))
+    detected = pot.detection(frozen[1], sc.robot.radius, R, c.detection_range)
+    strength, wx, wy = pot.obstacle_shape(
+        law, *frozen, detected, ko=np.array([o.ko for o in obstacles], dtype=float),
+        sigma_o=np.array([o.sigma_o for o in obstacles], dtype=float), R=R, r=sc.robot.radius,
+        D=c.detection_range, c=c, shaped=cores.shaped)
+    shape = (len(points), len(obstacles))
+    strength, wx, wy = (np.broadcast_to(v, shape) for v in (strength, wx, wy))
+    V = pot.obstacle_potential(diff, strength, wx, wy)
+    return np.where(strength != 0.0, V, 0.0).sum(axis=1).reshape(np.shape(X))
+
+
+def _potential_parameters(names: tuple[str, ...], c: Any) -> list[str]:
+    """The parameter line's items for an obstacle potential's ``control`` fields:
+    theta_s in radians and degrees, kx and ky together."""
+    out = []
+    for name in names:
+        if name == "theta_s":
+            out.append(f"theta_s = {c.theta_s:.4g} ({math.degrees(c.theta_s):.4g} deg)")
+        elif name == "ky" and "kx" in names:
+            continue
+        elif name == "kx" and "ky" in names:
+            out.append(f"kx = {c.kx:g}, ky = {c.ky:g}")
         else:
-            if at is None:
-                diff = np.stack([X - o.x, Y - o.y], axis=-1).reshape(-1, 1, 2)
-            else:
-                diff = np.array([[[at[0] - o.x, at[1] - o.y]]], dtype=float)
-            dist = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2)
-            strength = o.ko * pot.detection(dist, r, R, c.D)
-        sx = sy = np.zeros_like(dist)
-        if laws.potential in ("angle", "elliptic"):
-            theta = pot.relative_angle(diff, dist)
-            strength = strength * pot.angle_weight(theta, c.cs, c.theta_s, c.c0)
-            if laws.potential == "elliptic":
-                sx, sy = pot.elliptic_widths(theta, dist, R, r, c.kx, c.ky, c.theta_s)
-        shape = X.shape if at is None else ()
-        strength, wx, wy = (np.reshape(v[:, 0], shape) for v in
-                            (strength, o.sigma_o + sx, o.sigma_o + sy))
-        on = strength != 0.0  # elsewhere the widths need not be positive (not in force)
-        with np.errstate(all="ignore"):
-            if o.shape != "circle":
-                rx, ry = (shapes.offsets_of(o, np.stack([X, Y], axis=-1).reshape(-1, 2))[0]
-                          .reshape(X.shape + (2,)).transpose(2, *range(X.ndim)))
-                g = np.exp(-(rx ** 2 / wx + ry ** 2 / wy))
-            else:
-                g = np.exp(-((X - o.x) ** 2 / wx + (Y - o.y) ** 2 / wy))
-        V += np.where(on, strength * np.where(on, g, 0.0), 0.0)
-    return V
+            out.append(f"{name} = {getattr(c, name):g}")
+    return out
 
 
 def nice_length(span: float) -> float:
@@ -522,18 +527,14 @@ class FrameRenderer:
         laws = sc.laws()
         parts = [f"scenario '{sc.name}'", f"{sc.run.contacts} contacts",
                  f"eps = {c.eps:g}", f"kg = {c.kg:g}", f"kc = {c.kc:g}", f"rho = {c.rho:g}"]
-        if laws.weight == "20":
-            parts.append(f"sigma = {c.sigma:g}")
+        parts += [f"{name} = {getattr(c, name):g}" for name in WEIGHTS[laws.weight].parameters
+                  if name != "rho"]  # rho: always shown
         if sc.obstacles:
             for name in ("ko", "sigma_o"):
                 vals = list(dict.fromkeys(getattr(o, name) for o in sc.obstacles))
                 parts.append(f"{name} = " + "/".join(f"{v:g}" for v in vals))
             parts.append(f"D = {c.D:g}")
-            if laws.potential in ("angle", "elliptic"):
-                parts.append(f"theta_s = {c.theta_s:.4g} ({math.degrees(c.theta_s):.4g} deg)")
-                parts.append(f"cs = {c.cs:g}")
-            if laws.potential == "elliptic":
-                parts.append(f"kx = {c.kx:g}, ky = {c.ky:g}")
+            parts += _potential_parameters(POTENTIALS[laws.potential].parameters, c)
         return ",  ".join(parts)
 
     def _colour_bar(self, rgb: np.ndarray, title: str, low: str, high: str) -> Any:

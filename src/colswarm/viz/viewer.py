@@ -252,8 +252,7 @@ def inspect(ctrl: Controller, control: Control, geom: Geometry, i: int,
     obstacles = []
     for o in range(len(ctrl.R)):
         ah = bool(detected[0, o])
-        w = (1.0 if ctrl.laws.potential == "circular" else
-             float(pot.angle_weight(theta[:, o], c.cs, c.theta_s, c.c0)[0]))
+        w = float(pot.obstacle_angle_weight(ctrl.potential, theta[:, o:o + 1], c)[0, 0])
         obstacles.append({"ah": float(ah), "theta": float(theta[0, o]), "w": w,
                           "sigma_x": float(wx[0, o] - ctrl.sigma_o[o]),
                           "sigma_y": float(wy[0, o] - ctrl.sigma_o[o])})
