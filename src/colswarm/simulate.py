@@ -1122,11 +1122,12 @@ class _Stepper:
             self.failed = f"interrupted during step {self.k}"
             raise
 
-    def _advance(self) -> None:
-        sc, ctrl, world = self.sim.scenario, self.ctrl, self.world
-        k, p, control = self.k, self.p, self.control
-        assert control is not None
-        t1 = time.perf_counter()
+    def _take_u(self, k: int, p: np.ndarray, control: Control) -> tuple[np.ndarray, str | None]:
+        """The step u[k] to apply (control.u, plus its actuation error where the
+        scenario has one) and why it is not a step to take, None where it is:
+        too long or not finite (step_problem), or a robot or a moving obstacle
+        that would leave the engine's spatial hash."""
+        sc, ctrl = self.sim.scenario, self.ctrl
         u = np.empty_like(p)
         fine = kernels.combine(control.uf, control.ug, control.uc, control.uo,
                                sc.run.max_step, u)  # u = control.u, checked
@@ -1136,7 +1137,7 @@ class _Stepper:
             u += eta
             fine = fine and bool(np.all(np.isfinite(u))) \
                 and float(sqnorm(u).max(initial=0.0)) <= sc.run.max_step ** 2
-        problem = job = None
+        problem = None
         if not fine:
             problem = step_problem(k, control, u, sc.run.max_step, ctrl, eta, sc.noise)
         limit = sc.coord_limit
@@ -1150,27 +1151,45 @@ class _Stepper:
             if far.max() > limit:
                 problem = (f"diverged at step {k}: obstacle {int(np.argmax(far))} (moving) would "
                            f"leave +-{limit:.3g} (the engine's spatial hash cannot hold it)")
+        return u, problem
+
+    def _submit_engine(self, k: int, p: np.ndarray, u: np.ndarray) -> tuple[Any, bool]:
+        """Hand the engine thread its step k -> k + 1, and the metrics row of
+        state k with it when that is the faster way (row_in_engine, measured:
+        _choose_row_thread), computed there before the engine step from inputs
+        that nothing changes meanwhile.  Returns the job and whether it takes
+        the row."""
+        assert self.pool is not None
+        if not self.recorded_row and self.row_in_engine:
+            assert self.geom is not None  # advance() ran begin()
+            self.geom._settle()  # its pair list: before the controller reuses the buffers
+            self._worker_row = None
+            return self.pool.submit(self._metrics_then_engine, k, p, self.geom, self.prev_u, u,
+                                    self.filter_in_engine), True
+        return self.pool.submit(self.engine, u, self.filter_in_engine), False
+
+    def _advance(self) -> None:
+        """The step k -> k + 1 of advance: u[k] checked (_take_u), the engine's
+        step (in its thread where pipelined: _submit_engine) while this thread
+        records state k and evaluates the controller at the predicted p[k+1],
+        then the controller corrected where the engine differs, and the
+        seconds of each part."""
+        sc, ctrl, world = self.sim.scenario, self.ctrl, self.world
+        k, p, control = self.k, self.p, self.control
+        assert control is not None
+        t1 = time.perf_counter()
+        u, problem = self._take_u(k, p, control)
+        job = None
         with_row = False  # the engine thread takes the metrics row of state k too
         t_main = 0.0  # seconds this thread records state k while the engine thread works
         # grown before the engine thread may write into them (settling the contacts)
         pt = self.part_times.ensure(k + 2)
         self.step_wall.ensure(k + 2)
         if problem is None and self.pool is not None:
-            # the engine steps k -> k + 1 in its thread while this one
-            # records state k and evaluates the controller at k + 1.  The
-            # metrics row of state k goes to the engine thread as well when that
-            # is the faster way (row_in_engine, measured: _choose_row_thread),
-            # computed there before the engine step from inputs that nothing
-            # changes meanwhile; the frame and the spectrum stay here.
-            if not self.recorded_row and self.row_in_engine:
-                assert self.geom is not None  # advance() ran begin()
-                self.geom._settle()  # its pair list: before the controller reuses the buffers
-                with_row = True
-                self._worker_row = None
-                job = self.pool.submit(self._metrics_then_engine, k, p, self.geom, self.prev_u, u,
-                                       self.filter_in_engine)
-            else:
-                job = self.pool.submit(self.engine, u, self.filter_in_engine)
+            # the engine steps k -> k + 1 in its thread while this one records
+            # state k (the frame and the spectrum stay here) and evaluates the
+            # controller at k + 1
+            job, with_row = self._submit_engine(k, p, u)
         t_pre = time.perf_counter() - t1
         pt[k, T_METRICS] += t_pre  # computing and checking u counts with the metrics
         t_ctrl = 0.0
