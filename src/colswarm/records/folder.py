@@ -52,10 +52,10 @@ from typing import Any, Self
 
 import numpy as np
 
-from .laws.weights import DEFAULT_RHO_READING
-from .metrics import COLUMNS, INT_COLUMNS
-from .simulate import RunResult
-from .world import check_engine_state
+from ..laws.weights import DEFAULT_RHO_READING
+from ..metrics import COLUMNS, INT_COLUMNS
+from ..simulate import RunResult
+from ..world import check_engine_state
 
 RESULT_FILES = ("trajectory.npz", "metrics.csv", "stability.csv", "formation.npz")
 #: the formation a run of shape "file" used, beside its trajectory
@@ -283,8 +283,8 @@ def _is_one(value: Any) -> bool:
 def check_resume_state(sc: Any, state: dict[str, np.ndarray], path: Path) -> None:
     """Refuse a checkpoint whose arrays do not fit its own scenario (a damaged or
     edited file): the compiled kernels would otherwise read past them."""
-    from .metrics import COLUMNS as METRIC_COLUMNS
-    from .simulate import PARTS
+    from ..metrics import COLUMNS as METRIC_COLUMNS
+    from ..simulate import PARTS
 
     n, steps = sc.n_robots, sc.run.steps
 
@@ -767,7 +767,7 @@ def machine() -> dict[str, str]:
 
 def git_revision() -> str | None:
     """The git revision of the colswarm source, with '-dirty' if it has changes."""
-    here = Path(__file__).resolve().parent
+    here = Path(__file__).resolve().parents[1]  # the colswarm package
     try:
         rev = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True,
                              text=True, timeout=5, check=False)
@@ -785,7 +785,7 @@ def manifest(result: RunResult) -> dict[str, Any]:
     laws = result.laws
     max_rho = None
     if result.stability is not None and len(result.stability):
-        from .stability import S_RHO
+        from ..stability import S_RHO
 
         max_rho = float(result.stability[:, S_RHO].max())
     return {
@@ -842,7 +842,7 @@ def metrics_csv(result: RunResult) -> str:
 
 
 def stability_csv(result: RunResult) -> str:
-    from .stability import STABILITY_COLUMNS
+    from ..stability import STABILITY_COLUMNS
 
     assert result.stability is not None
     buf = io.StringIO()
@@ -1161,7 +1161,7 @@ def run_scenario(folder: Path, man: dict[str, Any], robots: int | None = None) -
     import copy
     import dataclasses
 
-    from .config import Scenario
+    from ..config import Scenario
 
     folder = Path(folder)
     where = f"{folder}/manifest.json"
@@ -1227,8 +1227,8 @@ def load_run(folder: Path) -> RunResult:
     >>> back.stability["step"].tolist(), back.laws.label == r.laws.label
     ([0.0, 2.0, 4.0], True)
     """
-    from .stability import STABILITY_COLUMNS
-    from .tables import Table
+    from ..stability import STABILITY_COLUMNS
+    from ..tables import Table
 
     folder = Path(folder)
     raw = read_run(folder)

@@ -1,0 +1,117 @@
+"""Run folders: how a run is kept on disk, read back, reused and resumed.
+
+A run folder holds trajectory.npz, metrics.csv, manifest.json (with
+``--stability`` also stability.csv; for shape "file" formation.npz; while a
+run can still be resumed checkpoint.npz): colswarm.records.folder describes
+each file.  The package's modules, each of one concern:
+
+    errors      OutputError, RunFolderError
+    locks       FolderLock (one writer per folder), the temporary files of
+                atomic writes (host tags, pids) and their stale removal
+    outputs     atomic_write, and the outputs ledger of a folder of figures,
+                stills and videos (write_output: never over another's file);
+                claim_output / claim_batch for the batch commands
+    keys        run_key, the content key of a run's inputs (NUMERICS_VERSION)
+    folder      the run folder format: write_run, start_run, mark_failed,
+                read_run, load_run, the manifest
+    checkpoint  checkpoint.npz: write_checkpoint, load_checkpoint,
+                check_resume_state
+    lifecycle   run_into: one run into its folder, from the lock to the last
+                file (reuse by content key, resume from a checkpoint, nothing
+                left looking as if it ran on after a failure); reusable
+
+Every name is importable from ``colswarm.records`` as when it was one module.
+"""
+
+import sys
+import types
+
+from . import folder
+from .folder import (  # noqa: F401
+    _LEGACY_TEMP,
+    _RUN_TEMP,
+    CHECKPOINT,
+    CHECKPOINT_SECONDS,
+    FORMATION_FILE,
+    LOCK,
+    NUMERICS_VERSION,
+    OUTPUT_MARK,
+    OUTPUTS,
+    RESULT_FILES,
+    RUN_FILES,
+    TEMP_SUFFIX,
+    FolderLock,
+    OutputError,
+    RunFolderError,
+    _cpu_model,
+    _digest,
+    _FolderMutex,
+    _is_one,
+    _mkstemp,
+    _overwrite_in_place,
+    _own_entry,
+    _own_version,
+    _read_csv,
+    _read_ledger,
+    _record,
+    _through_temp,
+    _write_npz,
+    alive,
+    atomic_write,
+    check_resume_state,
+    claim_batch,
+    claim_output,
+    clear_run,
+    default_mode,
+    formation_hash,
+    git_revision,
+    host_tag,
+    load_checkpoint,
+    load_run,
+    machine,
+    manifest,
+    mark_failed,
+    metrics_csv,
+    output_problem,
+    place_new,
+    place_output,
+    prepare_out_dir,
+    read_manifest,
+    read_run,
+    remove_stale,
+    remove_stale_temps,
+    result_key,
+    reusable,
+    run_key,
+    run_scenario,
+    stability_csv,
+    start_run,
+    temp_pattern,
+    versions,
+    writable_folder,
+    write_checkpoint,
+    write_output,
+    write_run,
+)
+
+_PARTS = (folder,)
+_MISSING = object()
+
+
+class _Records(types.ModuleType):
+    """colswarm.records, whose names live in its modules: a name set on the
+    package (a test's ``monkeypatch.setattr(records, "atomic_write", ...)``)
+    is set in each of its modules that holds the same object too, so that
+    their functions call the replacement, as those of the one module
+    records.py was did (and the original again when it is set back)."""
+
+    def __setattr__(self, name: str, value: object) -> None:
+        old = self.__dict__.get(name, _MISSING)
+        if old is not _MISSING and not isinstance(old, types.ModuleType):
+            for part in _PARTS:
+                if part.__dict__.get(name, _MISSING) is old:
+                    setattr(part, name, value)
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Records
