@@ -37,6 +37,20 @@ def guide_scenario_table():
                                                 re.MULTILINE)}
 
 
+def test_every_scenario_file_has_its_gallery_picture():
+    """docs/gallery.md shows one picture per scenario file, media/gallery/<name>.png
+    (made by docs/make_gallery.py), and no picture of a scene that is gone."""
+    names = {p.stem for p in scenario_files()}
+    page = (ROOT / "docs" / "gallery.md").read_text()
+    shown = set(re.findall(r"\]\(\.\./media/gallery/([A-Za-z0-9_]+)\.png\)", page))
+    assert shown == names
+    pictures = {p.stem for p in (ROOT / "media" / "gallery").glob("*.png")}
+    assert pictures == names
+    for name in names:
+        data = (ROOT / "media" / "gallery" / f"{name}.png").read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) < 60_000, name
+
+
 def test_every_scenario_file_is_documented_loads_and_runs_reduced():
     """Every scenario file in scenarios/ is listed in the tables of
     docs/guide/scenarios.md (and they list no other), the paper's three experiments among them; each
