@@ -420,8 +420,19 @@ def read_formation_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
       and lines starting with # are skipped.
     * NPZ: arrays ``offsets`` (N, 2) of floats and ``edges`` (H, 2) of integers.
     """
-    name = "formation.path"
     path = Path(path)
+    raw = _read_bytes(path)
+    if path.suffix.lower() == ".npz":
+        off, edges = _npz_members(raw, path)
+        return _check_npz_arrays(off, edges, path)
+    return _read_csv(raw, path)
+
+
+def _read_bytes(path: Path) -> bytes:
+    """The bytes of a formation file, read only if it is a regular file of at
+    most MAX_FILE_BYTES (checked before opening: a FIFO would block, /dev/zero
+    never end); FormationError for any other file or a read that fails."""
+    name = "formation.path"
     try:
         st = path.stat()  # before opening: a FIFO would block, /dev/zero never end
         if stat.S_ISDIR(st.st_mode):
@@ -446,53 +457,77 @@ def read_formation_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         if isinstance(e, FormationError):
             raise
         raise FormationError(name, f"{path}: cannot be read ({e})") from None
-    if path.suffix.lower() == ".npz":
-        if not raw.startswith((b"PK\x03\x04", b"PK\x05\x06")):
-            what = " (it is a .npy array: save offsets and edges with numpy.savez)" \
-                if raw.startswith(b"\x93NUMPY") else ""
-            raise FormationError(name, f"{path}: not an NPZ (zip) archive{what}; an NPZ formation "
-                                 "file holds the arrays 'offsets' (N, 2) and 'edges' (H, 2)")
-        try:
-            with zipfile.ZipFile(io.BytesIO(raw)) as z:
-                if len(z.infolist()) > MAX_NPZ_MEMBERS:
-                    raise FormationError(name, f"{path}: {len(z.infolist())} members, more "
-                                         f"than an NPZ formation file may hold "
-                                         f"({MAX_NPZ_MEMBERS}; it needs 'offsets' and 'edges')")
-                got = (_npz_array(z, "offsets", MAX_FILE_ROBOTS, "iuf", "a formation file", path),
-                       _npz_array(z, "edges", MAX_FILE_EDGES, "iu", "a formation file", path))
-        except FormationError:
-            raise
-        except Exception as e:  # noqa: BLE001 - damaged: zip, zlib, lzma, .npy header errors
-            what = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
-            raise FormationError(name, f"{path}: not a readable NPZ file ({what})") from None
-        missing = [k for k, a in zip(("offsets", "edges"), got) if a is None]
-        if missing:
-            raise FormationError(name, f"{path}: an NPZ formation file needs the arrays "
-                                 f"'offsets' (N, 2) and 'edges' (H, 2); missing "
-                                 f"{', '.join(missing)}")
-        off, edges = got
-        assert off is not None and edges is not None
-        if off.ndim != 2 or off.shape[1] != 2 or not np.issubdtype(off.dtype, np.number) \
-                or np.issubdtype(off.dtype, np.complexfloating) or off.dtype == bool:
-            raise FormationError(name, f"{path}: 'offsets' must be an (N, 2) array of numbers, "
-                                 f"got shape {off.shape} of {off.dtype}")
-        if edges.size == 0:
-            edges = edges.reshape(0, 2)
-        if edges.ndim != 2 or edges.shape[1] != 2 or not np.issubdtype(edges.dtype, np.integer):
-            raise FormationError(name, f"{path}: 'edges' must be an (H, 2) array of integers, "
-                                 f"got shape {edges.shape} of {edges.dtype}")
-        off = off.astype(float)
-        bad = np.nonzero(~np.isfinite(off).all(axis=1))[0]
-        if len(bad):
-            raise FormationError(name, f"{path}: the offset of robot {int(bad[0])} must be finite, "
-                                 f"got {off[bad[0]].tolist()}")
-        if len(off) > MAX_FILE_ROBOTS:
-            raise FormationError(name, f"{path}: more than {MAX_FILE_ROBOTS} robots")
-        if edges.size and (edges.max() > MAX_INDEX or edges.min() < -MAX_INDEX):
-            k = int(np.argmax(np.any((edges > MAX_INDEX) | (edges < -MAX_INDEX), axis=1)))
-            raise FormationError(name, f"{path}: edge {k} {edges[k].tolist()} names a robot that "
-                                 f"does not exist (robots are 0 .. {len(off) - 1})")
-        return off, edges.astype(np.int64)
+    return raw
+
+
+def _npz_members(raw: bytes, path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """The arrays 'offsets' and 'edges' of an NPZ formation file's bytes, each
+    checked by _npz_array before it is unpacked; FormationError where the bytes
+    are not a readable zip archive of at most MAX_NPZ_MEMBERS members holding
+    both."""
+    name = "formation.path"
+    if not raw.startswith((b"PK\x03\x04", b"PK\x05\x06")):
+        what = " (it is a .npy array: save offsets and edges with numpy.savez)" \
+            if raw.startswith(b"\x93NUMPY") else ""
+        raise FormationError(name, f"{path}: not an NPZ (zip) archive{what}; an NPZ formation "
+                             "file holds the arrays 'offsets' (N, 2) and 'edges' (H, 2)")
+    try:
+        with zipfile.ZipFile(io.BytesIO(raw)) as z:
+            if len(z.infolist()) > MAX_NPZ_MEMBERS:
+                raise FormationError(name, f"{path}: {len(z.infolist())} members, more "
+                                     f"than an NPZ formation file may hold "
+                                     f"({MAX_NPZ_MEMBERS}; it needs 'offsets' and 'edges')")
+            got = (_npz_array(z, "offsets", MAX_FILE_ROBOTS, "iuf", "a formation file", path),
+                   _npz_array(z, "edges", MAX_FILE_EDGES, "iu", "a formation file", path))
+    except FormationError:
+        raise
+    except Exception as e:  # noqa: BLE001 - damaged: zip, zlib, lzma, .npy header errors
+        what = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
+        raise FormationError(name, f"{path}: not a readable NPZ file ({what})") from None
+    missing = [k for k, a in zip(("offsets", "edges"), got) if a is None]
+    if missing:
+        raise FormationError(name, f"{path}: an NPZ formation file needs the arrays "
+                             f"'offsets' (N, 2) and 'edges' (H, 2); missing "
+                             f"{', '.join(missing)}")
+    off, edges = got
+    assert off is not None and edges is not None
+    return off, edges
+
+
+def _check_npz_arrays(off: np.ndarray, edges: np.ndarray,
+                      path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """An NPZ formation file's offsets and edges checked (shapes, dtypes, finite
+    offsets, at most MAX_FILE_ROBOTS robots, indices within +-MAX_INDEX) and
+    returned as float and int64 arrays."""
+    name = "formation.path"
+    if off.ndim != 2 or off.shape[1] != 2 or not np.issubdtype(off.dtype, np.number) \
+            or np.issubdtype(off.dtype, np.complexfloating) or off.dtype == bool:
+        raise FormationError(name, f"{path}: 'offsets' must be an (N, 2) array of numbers, "
+                             f"got shape {off.shape} of {off.dtype}")
+    if edges.size == 0:
+        edges = edges.reshape(0, 2)
+    if edges.ndim != 2 or edges.shape[1] != 2 or not np.issubdtype(edges.dtype, np.integer):
+        raise FormationError(name, f"{path}: 'edges' must be an (H, 2) array of integers, "
+                             f"got shape {edges.shape} of {edges.dtype}")
+    off = off.astype(float)
+    bad = np.nonzero(~np.isfinite(off).all(axis=1))[0]
+    if len(bad):
+        raise FormationError(name, f"{path}: the offset of robot {int(bad[0])} must be finite, "
+                             f"got {off[bad[0]].tolist()}")
+    if len(off) > MAX_FILE_ROBOTS:
+        raise FormationError(name, f"{path}: more than {MAX_FILE_ROBOTS} robots")
+    if edges.size and (edges.max() > MAX_INDEX or edges.min() < -MAX_INDEX):
+        k = int(np.argmax(np.any((edges > MAX_INDEX) | (edges < -MAX_INDEX), axis=1)))
+        raise FormationError(name, f"{path}: edge {k} {edges[k].tolist()} names a robot that "
+                             f"does not exist (robots are 0 .. {len(off) - 1})")
+    return off, edges.astype(np.int64)
+
+
+def _read_csv(raw: bytes, path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(offsets, links) of a CSV formation file's bytes: UTF-8 (a byte-order
+    mark dropped), ``robot,x,y`` and ``edge,i,j`` lines, blank lines and #
+    comments skipped; FormationError naming the line of anything else."""
+    name = "formation.path"
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as e:
@@ -508,32 +543,44 @@ def read_formation_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         cells = [c.strip() for c in row.split(",")]
         where = f"{path} line {no}"
         if len(cells) == 3 and cells[0] == "robot":
-            try:
-                x, y = float(cells[1]), float(cells[2])
-            except ValueError:
-                raise FormationError(name, f"{where}: 'robot,x,y' needs two numbers, got "
-                                     f"{row[:60]!r}") from None
-            if not (math.isfinite(x) and math.isfinite(y)):
-                raise FormationError(name, f"{where}: the offset must be finite, got {row[:60]!r}")
-            robots.append((x, y))
+            robots.append(_csv_robot(cells, row, where))
             if len(robots) > MAX_FILE_ROBOTS:
                 raise FormationError(name, f"{path}: more than {MAX_FILE_ROBOTS} robots")
         elif len(cells) == 3 and cells[0] == "edge":
-            try:
-                i, j = int(cells[1]), int(cells[2])
-            except ValueError:
-                raise FormationError(name, f"{where}: 'edge,i,j' needs two robot indices "
-                                     f"(integers), got {row[:60]!r}") from None
-            if max(abs(i), abs(j)) > MAX_INDEX:
-                raise FormationError(name, f"{where}: edge ({i}, {j}) names a robot that does not "
-                                     f"exist (at most {MAX_FILE_ROBOTS} robots)")
-            links.append((i, j))
+            links.append(_csv_edge(cells, row, where))
             if len(links) > MAX_FILE_EDGES:
                 raise FormationError(name, f"{path}: more than {MAX_FILE_EDGES} edges")
         else:
             raise FormationError(name, f"{where}: expected 'robot,x,y' or 'edge,i,j', got "
                                  f"{row[:60]!r}")
     return np.array(robots, dtype=float).reshape(-1, 2), np.array(links, dtype=np.int64).reshape(-1, 2)
+
+
+def _csv_robot(cells: list[str], row: str, where: str) -> tuple[float, float]:
+    """The offset (x, y) of a ``robot,x,y`` line: two finite numbers."""
+    name = "formation.path"
+    try:
+        x, y = float(cells[1]), float(cells[2])
+    except ValueError:
+        raise FormationError(name, f"{where}: 'robot,x,y' needs two numbers, got "
+                             f"{row[:60]!r}") from None
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise FormationError(name, f"{where}: the offset must be finite, got {row[:60]!r}")
+    return x, y
+
+
+def _csv_edge(cells: list[str], row: str, where: str) -> tuple[int, int]:
+    """The robots (i, j) of an ``edge,i,j`` line: two integers within +-MAX_INDEX."""
+    name = "formation.path"
+    try:
+        i, j = int(cells[1]), int(cells[2])
+    except ValueError:
+        raise FormationError(name, f"{where}: 'edge,i,j' needs two robot indices "
+                             f"(integers), got {row[:60]!r}") from None
+    if max(abs(i), abs(j)) > MAX_INDEX:
+        raise FormationError(name, f"{where}: edge ({i}, {j}) names a robot that does not "
+                             f"exist (at most {MAX_FILE_ROBOTS} robots)")
+    return i, j
 
 
 def check_graph(ref: np.ndarray, links: np.ndarray, spacing: float, where: str) -> None:
