@@ -26,7 +26,7 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from .conftest import ROOT, small_scenario
+from tests.helpers import ROOT, small_scenario
 
 INNER = "COLSWARM_API_FUZZ_INNER"
 inner = pytest.mark.skipif(os.environ.get(INNER) != "1",

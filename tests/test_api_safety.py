@@ -16,8 +16,7 @@ import pytest
 
 from colswarm.config import ScenarioError
 from colswarm.simulate import RunResult, Simulation
-
-from .conftest import small_scenario
+from tests.helpers import small_scenario
 
 
 def tiny(**sections: dict):
@@ -473,9 +472,9 @@ def test_the_divergence_message_weighs_the_noise():
 
 COLD_THREADS = """
 import sys, threading
-sys.path.insert(0, {tests!r})
+sys.path.insert(0, {root!r})
 import numpy as np
-from conftest import small_scenario
+from tests.helpers import small_scenario
 from colswarm.simulate import Simulation
 sc = small_scenario(formation={{"ranks": 3, "files": 3}})
 out, errors = [], []
@@ -508,7 +507,7 @@ def test_simulations_in_threads_compile_the_kernels_together(tmp_path):
     import sys
     from pathlib import Path
 
-    code = COLD_THREADS.format(tests=str(Path(__file__).parent))
+    code = COLD_THREADS.format(root=str(Path(__file__).resolve().parents[1]))
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
     proc = subprocess.run([sys.executable, "-X", "faulthandler", "-c", code], env=env,
                           capture_output=True, text=True, timeout=900, check=False)

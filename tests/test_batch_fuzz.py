@@ -18,8 +18,7 @@ from hypothesis import strategies as st
 
 from colswarm.config import Scenario, ScenarioError
 from colswarm.experiments.sweep import MAX_CASES, load_sweep
-
-from .conftest import ROOT
+from tests.helpers import ROOT
 
 BASE = str(ROOT / "scenarios" / "stability.toml")
 FIELDS = ["control.eps", "control.rho", "run.steps", "obstacles.0.ko", "obstacles.00.ko",

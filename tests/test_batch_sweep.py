@@ -21,8 +21,7 @@ from colswarm.experiments import parallel
 from colswarm.experiments import sweep as sweep_mod
 from colswarm.experiments.sweep import load_sweep, run_sweep_case
 from colswarm.records import LOCK, claim_output, reusable
-
-from .conftest import ROOT
+from tests.helpers import ROOT
 
 STABILITY = ROOT / "scenarios" / "stability.toml"
 TINY = f'''

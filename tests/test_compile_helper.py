@@ -24,7 +24,7 @@ import json, sys
 import numpy as np
 from colswarm.simulate import Simulation
 from colswarm.kernels import background
-from tests.conftest import small_scenario
+from tests.helpers import small_scenario
 
 sc = small_scenario(formation={"ranks": 5, "files": 5}, run={"steps": 20})
 sim = Simulation(sc, pattern="e")
@@ -66,7 +66,7 @@ def test_helper_compiles_part_of_a_cold_run_and_the_run_loads_it(tmp_path):
     through a symlink: numba names its cache folder after the path as
     imported, so the helper must import it by that same path."""
     from colswarm.simulate import Simulation
-    from tests.conftest import small_scenario
+    from tests.helpers import small_scenario
 
     link = tmp_path / "linked-src"
     link.symlink_to(ROOT / "src", target_is_directory=True)
@@ -160,7 +160,7 @@ def test_no_helper_when_turned_off_or_warm(tmp_path):
     from colswarm import kernels
     from colswarm.kernels import background
     from colswarm.simulate import Simulation
-    from tests.conftest import small_scenario
+    from tests.helpers import small_scenario
 
     data = _fresh(FAKE, tmp_path, "real", COLSWARM_COMPILE_PROCESS="0")
     assert data["helpers"] == 0

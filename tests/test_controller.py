@@ -13,8 +13,7 @@ from colswarm import kernels
 from colswarm.controller import Controller, cutoff_pairs
 from colswarm.patterns import PATTERNS
 from colswarm.simulate import Simulation, initial_positions
-
-from .conftest import small_scenario
+from tests.helpers import small_scenario
 
 OFFSETS = {"R": (0.0, 1.0), "L": (0.0, -1.0), "F": (-1.0, 0.0), "B": (1.0, 0.0)}  # d_j / d, (11)
 
@@ -302,8 +301,7 @@ def test_kernel_runs_follow_the_plain_numpy_runs(pattern):
     from colswarm.config import load_scenario
     from colswarm.metrics import COLUMNS, INT_COLUMNS
     from colswarm.simulate import Simulation
-
-    from .conftest import ROOT
+    from tests.helpers import ROOT
 
     sc = load_scenario(ROOT / "scenarios" / "trajectory.toml").resized(30, 30)
     a = Simulation(sc, pattern=pattern).run(steps=100, record_every=1)

@@ -25,8 +25,7 @@ from typing import Any
 import pytest
 
 import colswarm
-
-from .conftest import HAVE_PANDAS, ROOT, needs_pandas
+from tests.helpers import HAVE_PANDAS, ROOT, needs_pandas
 
 #: the entry points the README's "Python API" section names, beside colswarm.__all__
 ENTRY_POINTS = [

@@ -13,8 +13,7 @@ import numpy as np
 import pytest
 
 from colswarm.cli import main
-
-from .conftest import ROOT, SMALL_SCENE
+from tests.helpers import ROOT, SMALL_SCENE
 
 SCENARIO = """
 name = "err"

@@ -13,8 +13,7 @@ from colswarm.cli import main
 from colswarm.config import ScenarioError, load_scenario
 from colswarm.experiments.sweep import _values, load_sweep
 from colswarm.expr import ExprError, number
-
-from .conftest import ROOT
+from tests.helpers import ROOT
 
 
 @pytest.mark.parametrize("text, value", [

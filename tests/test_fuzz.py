@@ -18,8 +18,7 @@ from hypothesis import strategies as st
 from colswarm.cli import main
 from colswarm.config import Scenario
 from colswarm.records import read_run
-
-from . import conftest
+from tests import helpers
 
 f = st.floats
 VALID = {  # a valid value for each field (hostile ones are mixed in below)
@@ -159,7 +158,7 @@ def check_fuzzed(tmp_path_factory, text):
     path.write_text(text)
     sc, expected, far = expected_outcome(path)
     assume(not far > HASH_LIMIT)  # a known hang of the engine, tested on its own
-    conftest.FUZZ_CASES[0] += 1
+    helpers.FUZZ_CASES[0] += 1
     # a few steps on a small grid: the file's own grid is kept when it is small
     import io
     from contextlib import redirect_stderr, redirect_stdout
@@ -180,7 +179,7 @@ def check_fuzzed(tmp_path_factory, text):
     assert Scenario.from_dict(man["scenario"]) == sc  # it ran the file, with 3 steps
     if code == 1:
         assert man["status"] == "diverged" and msg == f"colswarm: {man['message']}\n", msg
-        k = conftest.check_divergence(sc, man["message"], metrics, run["positions"],
+        k = helpers.check_divergence(sc, man["message"], metrics, run["positions"],
                                       run["steps"])
         if exact:
             assert k == expected, (man["message"], expected)

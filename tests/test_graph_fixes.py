@@ -310,8 +310,7 @@ def test_degree_fields_refuse_expressions_of_pi(field, value):
     """half_angle and angle are degrees: "pi/3" (1.047 degrees) is refused,
     saying degrees; a plain expression of degrees still works."""
     from colswarm.config import ScenarioError
-
-    from .conftest import small_scenario
+    from tests.helpers import small_scenario
 
     shape, extra = ("wedge", {"ranks": 4}) if field == "half_angle" else ("line", {"count": 4})
     sc = small_scenario(formation={"shape": shape, **extra})

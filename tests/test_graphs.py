@@ -18,8 +18,7 @@ from colswarm.config import Scenario, ScenarioError
 from colswarm.controller import Controller
 from colswarm.scene.formation import Grid, hex_lattice, line, wedge
 from colswarm.simulate import initial_positions
-
-from .conftest import SMALL_SCENE, small_scenario
+from tests.helpers import SMALL_SCENE, small_scenario
 
 GOLDEN = Path(__file__).resolve().parent / "data" / "grid_golden"
 
@@ -357,8 +356,7 @@ def test_head_x_mean_is_the_mean_x_of_the_leaders(tmp_path):
     """metrics.csv's head_x_mean of a wedge run is its apex's x at every step
     (the compiled and the numpy metrics); a grid's is its head rank's."""
     from colswarm.simulate import Simulation
-
-    from .conftest import result_metrics
+    from tests.helpers import result_metrics
 
     for sc, lead in ((shape_scenario("wedge", ranks=5), [0]),
                      (small_scenario(formation={"ranks": 3, "files": 4}), [0, 1, 2, 3])):

@@ -128,7 +128,7 @@ def test_background_compilation_covers_every_kernel_call_of_a_run(monkeypatch, c
     exact signature of every kernel call a run makes: a wrong dtype or layout
     there would leave that kernel to be compiled in the run's first step."""
     from colswarm.simulate import Simulation
-    from tests.conftest import small_scenario
+    from tests.helpers import small_scenario
 
     # an obstacle the head rank touches from the first steps: in resolve mode
     # the engine holds robots back at every step (Controller.update runs)

@@ -9,8 +9,7 @@ import pytest
 from colswarm.config import load_scenario
 from colswarm.metrics import COLUMNS
 from colswarm.simulate import Simulation
-
-from .conftest import ROOT
+from tests.helpers import ROOT
 
 LIB = ROOT / "scenarios"
 

@@ -11,8 +11,8 @@ from colswarm.config import load_scenario
 from colswarm.metrics import COLUMNS
 from colswarm.scene import shapes as shp
 from colswarm.simulate import Simulation
+from tests.helpers import ROOT
 
-from .conftest import ROOT
 from .test_library import header
 
 LIB = ROOT / "scenarios"

@@ -14,8 +14,8 @@ from colswarm.config import ScenarioError
 from colswarm.metrics import COLUMNS
 from colswarm.records import read_run, start_run, write_checkpoint, write_run
 from colswarm.simulate import Simulation
+from tests.helpers import small_scenario
 
-from .conftest import small_scenario
 from .test_resume import same_folders
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")

@@ -14,8 +14,8 @@ from colswarm.config import Scenario, ScenarioError
 from colswarm.controller import Controller
 from colswarm.metrics import COLUMNS, INT_COLUMNS
 from colswarm.simulate import Simulation, actuation_error, initial_positions, sensing_error
+from tests.helpers import ROOT, small_scenario
 
-from .conftest import ROOT, small_scenario
 from .test_resume import TOML, cut_and_resume, same_folders
 
 NOISY = {"sensing": 0.05, "actuation": 0.01, "seed": 5}

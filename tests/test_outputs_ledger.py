@@ -17,8 +17,7 @@ from colswarm.cli import main
 from colswarm.records import OUTPUTS, OutputError, output_problem, write_output, write_run
 from colswarm.simulate import Simulation
 from colswarm.viz.plots import PlotError, PlotOptions, plot_runs
-
-from .conftest import small_scenario
+from tests.helpers import small_scenario
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 

@@ -17,8 +17,7 @@ from colswarm import records
 from colswarm.cli import main
 from colswarm.records import mark_failed, prepare_out_dir, remove_stale, start_run, write_run
 from colswarm.simulate import Simulation
-
-from .conftest import small_scenario
+from tests.helpers import small_scenario
 
 SCENARIO = "[formation]\nranks = 3\nfiles = 3\n[run]\nsteps = 6\nrecord_every = 2\n"
 

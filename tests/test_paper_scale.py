@@ -9,8 +9,7 @@ from colswarm.config import load_scenario
 from colswarm.metrics import COLUMNS
 from colswarm.patterns import PATTERNS
 from colswarm.simulate import Simulation
-
-from .conftest import ROOT, check_divergence, result_metrics
+from tests.helpers import ROOT, check_divergence, result_metrics
 
 pytestmark = pytest.mark.slow
 
@@ -44,7 +43,7 @@ def test_pattern_b_diverges_at_full_scale_and_keeps_its_records():
     step: the message names a robot and a term in the documented form, the
     records stop at that step, every recorded step before it was within
     run.max_step, and the numpy reference at the last state gives the robot,
-    |u| and term the message names (conftest.check_divergence)."""
+    |u| and term the message names (helpers.check_divergence)."""
     sc = load_scenario(ROOT / "scenarios" / "trajectory.toml")
     r = Simulation(sc, pattern="b").run()
     assert r.status == "diverged", r.message

@@ -13,8 +13,7 @@ from colswarm.cli import main
 from colswarm.records import write_run
 from colswarm.simulate import Simulation
 from colswarm.viz.plots import PlotError, PlotOptions, differing, figures, plot_runs, run_labels
-
-from .conftest import small_scenario
+from tests.helpers import small_scenario
 
 DATA = Path(__file__).parent / "data"
 #: Fig. 9 of the two runs of ``two_runs`` at 60 dpi, made by this code and looked

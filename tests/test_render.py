@@ -15,8 +15,7 @@ from colswarm.config import Scenario
 from colswarm.records import write_run
 from colswarm.simulate import Simulation
 from colswarm.viz.render import FrameRenderer, RenderError, VideoOptions, fit_window
-
-from .conftest import small_scenario
+from tests.helpers import small_scenario
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 

@@ -10,8 +10,7 @@ from colswarm.controller import Controller
 from colswarm.experiments.reproduce import oscillation_index, small
 from colswarm.metrics import COLUMNS, STAGNATION_STEPS, MetricsRecorder
 from colswarm.world import Contacts
-
-from .conftest import ROOT, small_scenario
+from tests.helpers import ROOT, small_scenario
 
 PLAIN = pytest.mark.parametrize("plain", [False, True], ids=["kernels", "plain"])
 NONE = Contacts(np.empty((0, 2), dtype=np.intp), np.empty((0, 2), dtype=np.intp))

@@ -18,8 +18,7 @@ from colswarm.cli import main
 from colswarm.patterns import PATTERNS
 from colswarm.records import load_checkpoint, read_run, start_run, write_checkpoint, write_run
 from colswarm.simulate import Simulation
-
-from .conftest import SMALL_SCENE, small_scenario
+from tests.helpers import SMALL_SCENE, small_scenario
 
 TOML = """
 [formation]

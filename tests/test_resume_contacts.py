@@ -365,8 +365,8 @@ def test_polygons_scenario_resumed_by_the_cli_is_bit_for_bit(tmp_path, mode):
     from colswarm.cli import main
     from colswarm.config import load_scenario
     from colswarm.records import read_run, start_run, write_checkpoint, write_run
+    from tests.helpers import ROOT
 
-    from .conftest import ROOT
     from .test_resume import same_folders
 
     path = ROOT / "scenarios" / "polygons.toml"

@@ -12,8 +12,7 @@ import pytest
 from colswarm.config import Scenario
 from colswarm.records import reusable, run_key, write_run
 from colswarm.simulate import Simulation
-
-from .conftest import small_scenario
+from tests.helpers import small_scenario
 
 
 def test_the_content_key_follows_what_decides_the_records():
@@ -143,8 +142,7 @@ def synthetic_report(tmp_path, reversals, vg_up=(), rho_max=None, rho_wiggle=(),
                      fe_end=None, stagnating=()):
     from colswarm.config import load_scenario
     from colswarm.experiments.reproduce import report
-
-    from .conftest import ROOT
+    from tests.helpers import ROOT
 
     scs = {n: load_scenario(ROOT / "scenarios" / f"{n}.toml") for n in
            ("trajectory", "stability", "convergence", "convergence_perturbed")}

@@ -11,8 +11,7 @@ import sys
 import pytest
 
 import colswarm
-
-from .conftest import ROOT
+from tests.helpers import ROOT
 
 SCRIPTS = sorted((ROOT / "scenarios").glob("*.py"))
 

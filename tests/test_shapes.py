@@ -17,8 +17,7 @@ from colswarm.scene import shapes as shp
 from colswarm.simulate import Simulation
 from colswarm.stability import linearise
 from colswarm.world import World
-
-from .conftest import small_scenario
+from tests.helpers import small_scenario
 
 SEGMENT = {"x": 6.0, "y": 0.0, "radius": 0.3, "ko": 450.0, "sigma_o": 1.5, "shape": "segment",
            "vertices": [[0.0, 1.0], [1.0, 4.0]]}

@@ -22,8 +22,7 @@ import pytest
 from colswarm import cli
 from colswarm.cli import main
 from colswarm.experiments import parallel, table2
-
-from .conftest import ROOT, SMALL_SCENE
+from tests.helpers import ROOT, SMALL_SCENE
 
 psutil = pytest.importorskip("psutil")  # (a dependency of distributed)
 

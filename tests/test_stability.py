@@ -13,8 +13,7 @@ from colswarm.laws import potentials as pot
 from colswarm.patterns import PATTERNS
 from colswarm.simulate import Simulation, initial_positions
 from colswarm.stability import SpectrumSolver, dense_spectrum, linearise
-
-from .conftest import small_scenario
+from tests.helpers import small_scenario
 
 
 def fd_jacobian(f, p, h=1e-6):

@@ -14,8 +14,7 @@ from colswarm.controller import Controller
 from colswarm.metrics import COLUMNS
 from colswarm.records import write_run
 from colswarm.simulate import Diverged, Simulation
-
-from .conftest import small_scenario
+from tests.helpers import small_scenario
 
 
 @pytest.mark.parametrize("pattern,contacts", [("a", "detect"), ("e", "detect"),

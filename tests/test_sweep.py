@@ -22,8 +22,7 @@ from colswarm.experiments import parallel
 from colswarm.experiments import sweep as sweep_mod
 from colswarm.experiments.parallel import Batch
 from colswarm.experiments.sweep import load_sweep, run_sweep, run_sweep_case, write_results
-
-from .conftest import ROOT, SMALL_SCENE, SWEEPS
+from tests.helpers import ROOT, SMALL_SCENE, SWEEPS
 
 BASE = """
 [formation]

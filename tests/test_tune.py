@@ -21,8 +21,7 @@ from colswarm.cli import main
 from colswarm.config import Scenario, ScenarioError, load_scenario
 from colswarm.experiments.tune import finished, load_study, run_trial_run, run_tune
 from colswarm.records import run_key
-
-from .conftest import ROOT, small_scenario
+from tests.helpers import ROOT, small_scenario
 
 # No obstacles, targets per rank (xg - a d) and a robot-robot Gaussian so narrow
 # (sigma_c = 0.01: cutoff 0.53 < d) that no pair is within it: every robot then

@@ -15,8 +15,7 @@ import pytest
 
 from colswarm.experiments import tune
 from colswarm.experiments.tune import trials_line
-
-from .conftest import ROOT
+from tests.helpers import ROOT
 
 STUDY = f"""name = "tiny"
 base = "{ROOT / 'scenarios' / 'stability.toml'}"

@@ -20,8 +20,7 @@ import pytest
 from colswarm.controller import Controller
 from colswarm.records import write_run
 from colswarm.simulate import Simulation
-
-from .conftest import ROOT, small_scenario
+from tests.helpers import ROOT, small_scenario
 
 XVFB = shutil.which("Xvfb")
 REQUIRED = os.environ.get("COLSWARM_REQUIRE_XVFB") == "1"

@@ -13,8 +13,7 @@ from colswarm.controller import Controller
 from colswarm.patterns import PATTERNS
 from colswarm.simulate import Simulation, initial_positions
 from colswarm.world import World
-
-from .conftest import small_scenario
+from tests.helpers import small_scenario
 
 
 def make_world(mode="detect", n_obstacles=2):
