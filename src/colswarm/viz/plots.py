@@ -462,106 +462,138 @@ def figures(runs: Sequence[RunResult], options: PlotOptions | None = None) -> di
     cap = caption(runs)
     figs: dict[str, Any] = {}
     with plt.rc_context(_RC):
-        # Fig. 7
-        fig, (ax,) = _series_axes(plt, cap)
-        for r, lab, col in zip(runs, labels, colours):
-            ax.plot(r.metrics["step"], r.metrics["Vg"], color=col, label=lab)
-        ax.set_yscale("log")
-        ax.set_xlabel("step k")
-        ax.set_ylabel(f"Vg = sum of kg (x - xg)^2 [{unit}^2]")
-        fig.suptitle(_title("fig7_vg", opt))
-        _legend_below(fig, ax)
-        figs["fig7_vg"] = fig
+        figs["fig7_vg"] = _vg_figure(plt, runs, labels, colours, opt, unit, cap)
         # Figs. 8 and 9
         for name, zoom in (("fig8_trajectories", False), ("fig9_trajectories_zoom", True)):
             figs[name] = _trajectory_figure(plt, runs, labels, colours, opt, name, zoom)
-        # Fig. 10
-        panels = 1 if opt.overlay else len(runs)
-        grids = all(r.scenario.formation.shape == "grid" for r in runs)
-        fig, axes = _new(plt, cap, panels, 1, figsize=(COLUMN_WIDTH, 1.6 * panels + 0.9),
-                         squeeze=False, sharex=True)
-        for i, (r, lab, col) in enumerate(zip(runs, labels, colours)):
-            ax = axes[0 if opt.overlay else i, 0]
-            head = r.positions[:, r.scenario.graph.leaders, 0]
-            lines = ax.plot(r.frame_steps, head, "-", color=col, lw=0.3)
-            lines[0].set_label(lab)
-            if i == 0 or not opt.overlay:
-                ax.axhline(r.scenario.target.xg, color="k", lw=0.8, ls="--",
-                           label=f"target xg = {r.scenario.target.xg:g}")
-            if not opt.overlay:
-                ax.set_title(lab)
-            ax.set_ylabel(f"x of rank 0 [{unit}]" if grids else f"x of the leaders [{unit}]")
-        axes[-1, 0].set_xlabel("step k")
-        # "head rank" is a grid's word: a wedge's leader is its apex, a line's its head
-        fig.suptitle(_title("fig10_head_x", opt) if grids else
-                     _title("fig10_head_x", opt).replace("the head rank", "the leaders"))
-        if opt.overlay:
-            _legend_below(fig, axes[0, 0])
-        else:
-            axes[0, 0].legend(loc="lower right")
-        figs["fig10_head_x"] = fig
-        # Fig. 11
-        stab = [(r, lab, col) for r, lab, col in zip(runs, labels, colours)
-                if r.stability is not None and len(r.stability)]
-        if stab:
-            fig, axes = _new(plt, cap, 1, 2, figsize=(PAGE_WIDTH, 2.8))
-            for ax, zoomed in zip(axes, (False, True)):
-                for r, lab, col in stab:
-                    assert r.stability is not None
-                    if r.stability_scope == "max":  # only the steps that could hold the max
-                        ax.plot(r.stability["step"], r.stability["spectral_radius"], ".",
-                                color=col, ms=2, label=f"{lab} (solved steps only)")
-                        continue
-                    ax.plot(r.stability["step"], r.stability["spectral_radius"], color=col,
-                            lw=0.8, label=lab)
-                ax.axhline(1.0, color="k", lw=0.6, ls="--")
-                ax.set_xlabel("step k")
-                ax.set_ylabel("spectral radius of A[k]")
-                if zoomed:
-                    ax.set_ylim(0.95, 2.0)
-                    ax.set_title("enlarged (0.95 to 2)")
-                else:
-                    ax.set_yscale("log")
-                    ax.set_title("overall")
-            fig.suptitle(_title("fig11_spectral_radius", opt))
-            _legend_below(fig, axes[0], ncol=min(len(stab), 3))
+        figs["fig10_head_x"] = _head_x_figure(plt, runs, labels, colours, opt, unit, cap)
+        fig = _spectral_radius_figure(plt, runs, labels, colours, opt, cap)
+        if fig is not None:
             figs["fig11_spectral_radius"] = fig
-        # formation error: a colour per run, mean solid, max dashed
-        fig, (ax,) = _series_axes(plt, cap)
-        for r, lab, col in zip(runs, labels, colours):
-            ax.plot(r.metrics["step"], r.metrics["formation_error_mean"], "-", color=col,
-                    label=lab)
-            ax.plot(r.metrics["step"], r.metrics["formation_error_max"], "--", color=col, lw=0.8)
-        ax.plot([], [], "k-", label="mean over the grid's edges")
-        ax.plot([], [], "k--", lw=0.8, label="max over the grid's edges")
-        ax.set_yscale("log")
-        ax.set_xlabel("step k")
-        ax.set_ylabel(f"|p_i - p_j - d_ij| [{unit}]")
-        fig.suptitle(_title("formation_error", opt))
-        _legend_below(fig, ax)
-        figs["formation_error"] = fig
-        # clearance, on its own axis with its zero line; robot distance below
-        fig, (a1, a2) = _series_axes(plt, cap, rows=2, height=1.7)
-        for r, lab, col in zip(runs, labels, colours):
-            a1.plot(r.metrics["step"], r.metrics["min_obstacle_clearance"], color=col, label=lab)
-            a2.plot(r.metrics["step"], r.metrics["min_robot_distance"], color=col)
-        a1.axhline(0.0, color="r", lw=0.8, ls="--", label="0: touching (below: inside)")
-        diam = {2 * r.scenario.robot.radius for r in runs}
-        if len(diam) == 1:
-            a2.axhline(diam.pop(), color="r", lw=0.8, ls="--", label="2r: touching")
-            a2.legend(loc="best")
-        a1.set_ylabel(f"min clearance [{unit}]")
-        a1.set_title("obstacle clearance |p_i - p_o| - r - R (min over robots)")
-        a2.set_ylabel(f"min distance [{unit}]")
-        a2.set_title("robot-robot distance (min over pairs)")
-        a2.set_xlabel("step k")
-        fig.suptitle(_title("clearance", opt))
-        _legend_below(fig, a1)
-        figs["clearance"] = fig
+        figs["formation_error"] = _formation_error_figure(plt, runs, labels, colours, opt, unit,
+                                                          cap)
+        figs["clearance"] = _clearance_figure(plt, runs, labels, colours, opt, unit, cap)
         for f in figs.values():
             if f._colswarm_caption:  # not given to a legend below: at the bottom
                 f.supxlabel(f._colswarm_caption, fontsize=6, color="0.3")
     return figs
+
+
+def _vg_figure(plt: Any, runs: Sequence[RunResult], labels: list[str], colours: list[Any],
+               opt: PlotOptions, unit: str, cap: str) -> Any:
+    """Fig. 7: the target potential Vg per step, a line per run, log scale."""
+    fig, (ax,) = _series_axes(plt, cap)
+    for r, lab, col in zip(runs, labels, colours):
+        ax.plot(r.metrics["step"], r.metrics["Vg"], color=col, label=lab)
+    ax.set_yscale("log")
+    ax.set_xlabel("step k")
+    ax.set_ylabel(f"Vg = sum of kg (x - xg)^2 [{unit}^2]")
+    fig.suptitle(_title("fig7_vg", opt))
+    _legend_below(fig, ax)
+    return fig
+
+
+def _head_x_figure(plt: Any, runs: Sequence[RunResult], labels: list[str], colours: list[Any],
+                   opt: PlotOptions, unit: str, cap: str) -> Any:
+    """Fig. 10: the x of the head rank (a grid's) or the leaders per recorded
+    step, with the target line; a panel per run unless overlaid."""
+    panels = 1 if opt.overlay else len(runs)
+    grids = all(r.scenario.formation.shape == "grid" for r in runs)
+    fig, axes = _new(plt, cap, panels, 1, figsize=(COLUMN_WIDTH, 1.6 * panels + 0.9),
+                     squeeze=False, sharex=True)
+    for i, (r, lab, col) in enumerate(zip(runs, labels, colours)):
+        ax = axes[0 if opt.overlay else i, 0]
+        head = r.positions[:, r.scenario.graph.leaders, 0]
+        lines = ax.plot(r.frame_steps, head, "-", color=col, lw=0.3)
+        lines[0].set_label(lab)
+        if i == 0 or not opt.overlay:
+            ax.axhline(r.scenario.target.xg, color="k", lw=0.8, ls="--",
+                       label=f"target xg = {r.scenario.target.xg:g}")
+        if not opt.overlay:
+            ax.set_title(lab)
+        ax.set_ylabel(f"x of rank 0 [{unit}]" if grids else f"x of the leaders [{unit}]")
+    axes[-1, 0].set_xlabel("step k")
+    # "head rank" is a grid's word: a wedge's leader is its apex, a line's its head
+    fig.suptitle(_title("fig10_head_x", opt) if grids else
+                 _title("fig10_head_x", opt).replace("the head rank", "the leaders"))
+    if opt.overlay:
+        _legend_below(fig, axes[0, 0])
+    else:
+        axes[0, 0].legend(loc="lower right")
+    return fig
+
+
+def _spectral_radius_figure(plt: Any, runs: Sequence[RunResult], labels: list[str],
+                            colours: list[Any], opt: PlotOptions, cap: str) -> Any | None:
+    """Fig. 11: the spectral radius of A[k] of the runs with stability records
+    (None where none has), overall (log scale) and enlarged (0.95 to 2)."""
+    stab = [(r, lab, col) for r, lab, col in zip(runs, labels, colours)
+            if r.stability is not None and len(r.stability)]
+    if not stab:
+        return None
+    fig, axes = _new(plt, cap, 1, 2, figsize=(PAGE_WIDTH, 2.8))
+    for ax, zoomed in zip(axes, (False, True)):
+        for r, lab, col in stab:
+            assert r.stability is not None
+            if r.stability_scope == "max":  # only the steps that could hold the max
+                ax.plot(r.stability["step"], r.stability["spectral_radius"], ".",
+                        color=col, ms=2, label=f"{lab} (solved steps only)")
+                continue
+            ax.plot(r.stability["step"], r.stability["spectral_radius"], color=col,
+                    lw=0.8, label=lab)
+        ax.axhline(1.0, color="k", lw=0.6, ls="--")
+        ax.set_xlabel("step k")
+        ax.set_ylabel("spectral radius of A[k]")
+        if zoomed:
+            ax.set_ylim(0.95, 2.0)
+            ax.set_title("enlarged (0.95 to 2)")
+        else:
+            ax.set_yscale("log")
+            ax.set_title("overall")
+    fig.suptitle(_title("fig11_spectral_radius", opt))
+    _legend_below(fig, axes[0], ncol=min(len(stab), 3))
+    return fig
+
+
+def _formation_error_figure(plt: Any, runs: Sequence[RunResult], labels: list[str],
+                            colours: list[Any], opt: PlotOptions, unit: str, cap: str) -> Any:
+    """The formation error per step: a colour per run, mean solid, max dashed."""
+    fig, (ax,) = _series_axes(plt, cap)
+    for r, lab, col in zip(runs, labels, colours):
+        ax.plot(r.metrics["step"], r.metrics["formation_error_mean"], "-", color=col,
+                label=lab)
+        ax.plot(r.metrics["step"], r.metrics["formation_error_max"], "--", color=col, lw=0.8)
+    ax.plot([], [], "k-", label="mean over the grid's edges")
+    ax.plot([], [], "k--", lw=0.8, label="max over the grid's edges")
+    ax.set_yscale("log")
+    ax.set_xlabel("step k")
+    ax.set_ylabel(f"|p_i - p_j - d_ij| [{unit}]")
+    fig.suptitle(_title("formation_error", opt))
+    _legend_below(fig, ax)
+    return fig
+
+
+def _clearance_figure(plt: Any, runs: Sequence[RunResult], labels: list[str],
+                      colours: list[Any], opt: PlotOptions, unit: str, cap: str) -> Any:
+    """The obstacle clearance per step, on its own axis with its zero line, and
+    the robot-robot distance below (with 2r where all runs share one radius)."""
+    fig, (a1, a2) = _series_axes(plt, cap, rows=2, height=1.7)
+    for r, lab, col in zip(runs, labels, colours):
+        a1.plot(r.metrics["step"], r.metrics["min_obstacle_clearance"], color=col, label=lab)
+        a2.plot(r.metrics["step"], r.metrics["min_robot_distance"], color=col)
+    a1.axhline(0.0, color="r", lw=0.8, ls="--", label="0: touching (below: inside)")
+    diam = {2 * r.scenario.robot.radius for r in runs}
+    if len(diam) == 1:
+        a2.axhline(diam.pop(), color="r", lw=0.8, ls="--", label="2r: touching")
+        a2.legend(loc="best")
+    a1.set_ylabel(f"min clearance [{unit}]")
+    a1.set_title("obstacle clearance |p_i - p_o| - r - R (min over robots)")
+    a2.set_ylabel(f"min distance [{unit}]")
+    a2.set_title("robot-robot distance (min over pairs)")
+    a2.set_xlabel("step k")
+    fig.suptitle(_title("clearance", opt))
+    _legend_below(fig, a1)
+    return fig
 
 
 def plot_runs(runs: Sequence[Path | str | RunResult], out: Path | str,
