@@ -8,7 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from colswarm.config import FOREST_TRIES, Scenario, ScenarioError
+from colswarm.config import Scenario, ScenarioError
+from colswarm.scene.forest import FOREST_TRIES
 from colswarm.simulate import Simulation
 
 from .conftest import small_scenario

@@ -1,8 +1,8 @@
 """Scenario schema: frozen dataclasses, TOML in, one-line errors naming the field.
 
 A scenario file has these tables (every key optional, defaults in brackets;
-the README's "Scenario files" section is generated from the same ``Spec``s
-and lists them all):
+the docs' scenario schema page, docs/reference/schema.md, is generated from
+the same ``Spec``s and lists them all):
 
     name, description
     [formation]   ranks, files, spacing, head_x, center_y, jitter, seed, shape,
@@ -49,10 +49,12 @@ from .laws.potentials import C0_MODES, min_elliptic_width
 from .laws.table import POTENTIAL_NAMES, POTENTIALS, WEIGHT_LAWS
 from .laws.weights import DEFAULT_RHO_READING, RHO_READINGS, detection_range
 from .patterns import PATTERNS, Laws
+from .scene.forest import ForestError, place_circles
 from .scene.formation import SHAPES as FORMATION_SHAPES
 from .scene.formation import Formation, FormationError, Grid, from_file, hex_lattice, line, wedge
+from .scene.motion import PATH_ENDS, path_positions
 from .scene.shapes import SHAPES as OBSTACLE_SHAPES
-from .scene.shapes import check_core, offsets_of
+from .scene.shapes import check_core
 
 MAX_ROBOTS = 1_000_000
 MAX_STEPS = 10_000_000
@@ -76,7 +78,6 @@ MAX_OBSTACLE_CELLS = 500.0
 #: array kinds of Spec: their lengths
 _ARRAYS = {"vec2": 2, "vec4": 4}
 MAX_WAYPOINTS = 1000
-PATH_ENDS = ("stop", "loop", "reverse")
 
 
 class ScenarioError(ValueError):
@@ -293,7 +294,7 @@ class FormationConfig:
     jitter: float = _f(0.0, "float", "std. dev. of a Gaussian jitter added to each initial coordinate",
                        ge=0, le=1e5)
     seed: int = _f(0, "int", "seed of the initial jitter", ge=0)
-    shape: str = _f("grid", "str", "the formation graph (README: Formation shapes): 'grid' "
+    shape: str = _f("grid", "str", "the formation graph (docs/guide/scenarios.md, Formation shapes): 'grid' "
                     "(ranks x files, the paper's), 'wedge' (a V of `ranks` rows, 2 ranks - 1 "
                     "robots), 'hex' (ranks x files on a hexagonal lattice), 'line' (`count` "
                     "robots) or 'file' (offsets and edges from `path`)", omit_default=True,
@@ -307,7 +308,7 @@ class FormationConfig:
     count: int = _f(10, "int", "line: number of robots (a line needs an edge: >= 2)",
                     omit_default=True, ge=2)
     path: str = _f("", "str", "file: a CSV or NPZ of robot offsets (from head_x, center_y) and "
-                   "edges (README: Formation files); relative to the folder of the file that gives it "
+                   "edges (docs/guide/scenarios.md, Formation files); relative to the folder of the file that gives it "
                    "(scenario or sweep file; --set: the current folder), held absolute",
                    omit_default=True)
 
@@ -320,7 +321,7 @@ SHAPE_FIELDS = {"grid": ("ranks", "files"), "wedge": ("ranks", "half_angle"),
 
 def build_formation(f: FormationConfig) -> Formation:
     """The formation graph of a [formation] table (FormationError if it
-    cannot be built: a formation file's rules, README: Formation files)."""
+    cannot be built: a formation file's rules, docs/guide/scenarios.md, Formation files)."""
     if f.shape == "grid":
         return Grid(f.ranks, f.files, f.spacing, f.head_x, f.center_y)
     if f.shape == "wedge":
@@ -331,7 +332,7 @@ def build_formation(f: FormationConfig) -> Formation:
         return line(f.count, f.angle, f.spacing, f.head_x, f.center_y)
     if not f.path:
         raise FormationError("formation.path", "shape 'file' needs the path of a formation "
-                             "file (CSV or NPZ, README: Formation files)")
+                             "file (CSV or NPZ, docs/guide/scenarios.md, Formation files)")
     return from_file(f.path, f.spacing, f.head_x, f.center_y)
 
 
@@ -403,7 +404,7 @@ class ObstacleConfig:
     ko: float = _f(MISSING, "float", "ko, obstacle gain (22), (25)", ge=0)
     sigma_o: float = _f(MISSING, "float", "sigma_o, obstacle Gaussian width (22), (25)", gt=0)
     velocity: tuple[float, float] = _f((0.0, 0.0), "vec2", "[vx, vy]: constant velocity per step "
-                                       "(the centre at step k is p_o + k v; README: Moving "
+                                       "(the centre at step k is p_o + k v; docs/guide/scenarios.md, Moving "
                                        "obstacles)", omit_default=True, ge=-1e6, le=1e6)
     path: tuple[tuple[float, float], ...] = _f(
         (), "points", "waypoints [[x, y], ...] after the centre (x, y): the obstacle moves along "
@@ -414,7 +415,7 @@ class ObstacleConfig:
                        "and round again) or 'reverse' (back and forth)", omit_default=True,
                        choices=PATH_ENDS)
     shape: str = _f("circle", "str", "the core: 'circle' (the point (x, y)), 'segment' (a wall "
-                    "2R thick) or 'polygon' (convex, rounded by R); README: Obstacle shapes",
+                    "2R thick) or 'polygon' (convex, rounded by R); docs/guide/scenarios.md, Obstacle shapes",
                     omit_default=True, choices=OBSTACLE_SHAPES)
     vertices: tuple[tuple[float, float], ...] = _f(
         (), "points", "the core's points [[x, y], ...] relative to (x, y): a segment's 2 end "
@@ -427,33 +428,15 @@ class ObstacleConfig:
 
     def path_positions(self, steps: Any) -> Any:
         """The centre (len(steps), 2) at the steps given, along ``path``: the arc
-        length speed k along the polyline from (x, y), then as ``path_end`` says."""
-        import numpy as np
-
-        pts = np.array([(self.x, self.y), *self.path], dtype=float)
-        if self.path_end == "loop" and not np.array_equal(pts[-1], pts[0]):
-            pts = np.vstack([pts, pts[:1]])
-        seg = np.hypot(*np.diff(pts, axis=0).T)
-        cum = np.concatenate([[0.0], np.cumsum(seg)])
-        total = float(cum[-1])
-        s = self.speed * np.asarray(steps, dtype=float).ravel()
-        if self.path_end == "stop":
-            s = np.minimum(s, total)
-        elif self.path_end == "loop":
-            s = np.mod(s, total)
-        else:
-            s = np.mod(s, 2.0 * total)
-            s = np.where(s > total, 2.0 * total - s, s)
-        j = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1)
-        t = (s - cum[j]) / seg[j]
-        return pts[j] + t[:, None] * (pts[j + 1] - pts[j])
+        length speed k along the polyline from (x, y), then as ``path_end`` says
+        (colswarm.scene.motion.path_positions)."""
+        return path_positions((self.x, self.y), self.path, self.speed, self.path_end, steps)
 
 
 MAX_FOREST = 5000
 #: the most obstacles of a scenario, the [[forest]] circles with them (each is
 #: a static shape of the engine and a term of the laws at every step)
 MAX_OBSTACLES = 20000
-FOREST_TRIES = 2000
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -497,7 +480,7 @@ class NoiseConfig:
 
     sensing: float = _f(0.0, "float", "std. dev. of each robot's position-estimate error per axis "
                         "and step; every law but the target term (15) is evaluated at the "
-                        "estimates (README: Noise)", ge=0, le=1e5)
+                        "estimates (docs/guide/scenarios.md, Noise)", ge=0, le=1e5)
     actuation: float = _f(0.0, "float", "std. dev. per axis of a Gaussian added to the applied "
                           "step u_i[k]", ge=0, le=1e5)
     seed: int = _f(0, "int", "seed of the noise: step k draws from default_rng([seed, k, 0]) "
@@ -532,8 +515,9 @@ class Scenario:
     Made by ``load_scenario`` (a TOML file) or ``Scenario.from_dict`` and
     changed by ``with_overrides`` / ``resized``, which validate like a file;
     frozen.  Lengths are in world units (the formation spacing d in the
-    paper's scenarios), angles in radians, times in steps k.  The README's
-    "Scenario files" table lists every field with its rule and default.
+    paper's scenarios), angles in radians, times in steps k.  The docs'
+    scenario schema (docs/reference/schema.md) lists every field with its
+    rule and default.
 
     Attributes
     ----------
@@ -1345,61 +1329,14 @@ def _check_motion(o: ObstacleConfig, where: str) -> None:
 
 def place_forest(f: ForestConfig, others: list[ObstacleConfig],
                  where: str = "forest") -> list[ObstacleConfig]:
-    """The circles of a [[forest]] table, placed one after the other by
-    ``numpy.random.default_rng(seed)``: radius uniform in [lo, hi], then the
-    centre uniform where the circle lies inside the region, drawn again (up to
-    FOREST_TRIES times) while it comes nearer than min_gap, edge to edge, to a
-    circle placed before or to one of ``others`` (a segment or polygon: to its
-    core grown by R).  Deterministic: the same
-    table and others give the same circles.  A packing that cannot be done
-    raises ScenarioError naming the field."""
-    import numpy as np
-
-    lo, hi = f.radius
-    x0, x1, y0, y1 = f.region
-    if lo > hi:
-        raise ScenarioError(f"{where}.radius: must be [lo, hi] with lo <= hi, got [{lo:g}, {hi:g}]")
-    if x0 >= x1 or y0 >= y1:
-        raise ScenarioError(f"{where}.region: must be [xmin, xmax, ymin, ymax] with xmin < xmax "
-                            f"and ymin < ymax, got [{x0:g}, {x1:g}, {y0:g}, {y1:g}]")
-    if 2 * hi > min(x1 - x0, y1 - y0):
-        raise ScenarioError(f"{where}.region: a circle of the largest radius {hi:g} does not fit "
-                            f"inside it ({x1 - x0:g} x {y1 - y0:g})")
-    # the discs of radius R + gap / 2 are disjoint and lie in the region grown by gap / 2
-    area = (x1 - x0 + f.min_gap) * (y1 - y0 + f.min_gap)
-    least = f.count * math.pi * (lo + 0.5 * f.min_gap) ** 2
-    if least > area:
-        raise ScenarioError(
-            f"{where}.count: {f.count} circles of radius >= {lo:g} with min_gap {f.min_gap:g} "
-            f"need at least {least:.4g} of area, but the region (grown by min_gap / 2) has "
-            f"{area:.4g}: lower count, radius or min_gap, or widen the region")
-    rng = np.random.default_rng(f.seed)
-    circles = [o for o in others if o.shape == "circle"]
-    walls = [o for o in others if o.shape != "circle"]  # by the distance to their cores
-    cx = [o.x for o in circles]
-    cy = [o.y for o in circles]
-    cr = [o.radius for o in circles]
-    out: list[ObstacleConfig] = []
-    for t in range(f.count):
-        r = float(rng.uniform(lo, hi))
-        ox, oy, orr = np.array(cx), np.array(cy), np.array(cr)
-        for _ in range(FOREST_TRIES):
-            x = float(rng.uniform(x0 + r, x1 - r))
-            y = float(rng.uniform(y0 + r, y1 - r))
-            if (not len(ox) or np.all(np.hypot(ox - x, oy - y) >= orr + r + f.min_gap)) and all(
-                    offsets_of(w, np.array([[x, y]]))[1][0] >= w.radius + r + f.min_gap
-                    for w in walls):
-                break
-        else:
-            raise ScenarioError(
-                f"{where}.count: placed {t} of {f.count} circles, then found no room for the next "
-                f"(radius {r:.3g}, min_gap {f.min_gap:g}) in {FOREST_TRIES} random tries: lower "
-                f"count, radius or min_gap, or widen the region")
-        cx.append(x)
-        cy.append(y)
-        cr.append(r)
-        out.append(ObstacleConfig(x=x, y=y, radius=r, ko=f.ko, sigma_o=f.sigma_o))
-    return out
+    """The circles of a [[forest]] table (colswarm.scene.forest.place_circles:
+    seeded, deterministic) as obstacles with the table's ko and sigma_o; a
+    packing that cannot be done raises ScenarioError naming the field."""
+    try:
+        placed = place_circles(f.count, f.radius, f.region, f.min_gap, f.seed, others, where)
+    except ForestError as e:
+        raise ScenarioError(str(e)) from None
+    return [ObstacleConfig(x=x, y=y, radius=r, ko=f.ko, sigma_o=f.sigma_o) for x, y, r in placed]
 
 
 def _check_hash_range(sc: Scenario) -> None:
@@ -1632,7 +1569,7 @@ def load_scenario(path: str | Path) -> Scenario:
 
 
 def schema_markdown() -> str:
-    """The schema as a markdown table (used for the README)."""
+    """The schema as a markdown table (the docs' scenario schema page, ``colswarm schema``)."""
     rows = ["| field | type and rule | default | meaning |", "|---|---|---|---|"]
     sections: list[tuple[str, type]] = [*_SECTIONS.items(), ("obstacles.N", ObstacleConfig),
                                         ("forest.N", ForestConfig)]

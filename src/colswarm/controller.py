@@ -24,6 +24,7 @@ from .kernels import shapes as kshapes
 from .laws import potentials as pot
 from .laws.table import POTENTIALS, WEIGHTS
 from .laws.weights import gates_all_weights
+from .metrics import MetricsRecorder
 from .patterns import Laws
 from .scene import shapes as shp
 from .scene.formation import Grid
@@ -220,8 +221,6 @@ class Controller:
         arrays of the same dtypes, the scalars themselves (the tests check
         that a run calls nothing else).  The incremental update's kernels
         come last, and only in resolve mode (detect mode never calls them)."""
-        from .metrics import MetricsRecorder
-
         c, nobs = self.c, len(self.R)
         x = np.zeros(1)
         rows = np.zeros(1, dtype=np.int64)
@@ -479,8 +478,8 @@ class Controller:
             if face is None:
                 uo[near] = -c.alpha * pot.obstacle_gradient(sub[0], strength, wx, wy)
             else:
-                uo[near] = -c.alpha * shp.obstacle_gradient(sub[0], sub[1], face[near], strength,
-                                                            wx, wy)
+                uo[near] = -c.alpha * pot.face_obstacle_gradient(sub[0], sub[1], face[near],
+                                                                 strength, wx, wy)
         geom = Geometry(half, hdist, a, np.stack([pi, pj], axis=1), np.sqrt(d2), diff, dist,
                         detected, detecting, face)
         return Control(uf, ug, uc, uo), geom

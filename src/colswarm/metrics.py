@@ -34,15 +34,17 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from . import kernels
-from .controller import Controller, Geometry
 from .laws.potentials import sqnorm
 from .world import Contacts
+
+if TYPE_CHECKING:  # the metrics read a Controller's arrays; the controller names their kernel
+    from .controller import Controller, Geometry
 
 COLUMNS = (
     "step",

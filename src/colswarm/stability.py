@@ -286,7 +286,7 @@ def linearise(ctrl: Controller, p: np.ndarray, geom: Geometry | None = None) -> 
             ho = -c.alpha * obstacle_hessian(diff, strength, wx, wy)
         else:  # segments/polygons: J^T H_r J per obstacle, the faces' normals afresh
             _, _, normal = shapes.core_offsets(p[near], ctrl.po, ctrl.cores)
-            ho = -c.alpha * shapes.obstacle_hessian(diff, normal, strength, wx, wy)
+            ho = -c.alpha * pot.face_obstacle_hessian(diff, normal, strength, wx, wy)
     gx = -c.alpha * target_hessian_xx(c.kg)
     indptr, indices, data = _assemble(n, src, dst, np.ascontiguousarray(a, dtype=float),
                                       float(c.eps), float(gx), i, j, hp, near, ho)

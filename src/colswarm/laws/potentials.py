@@ -7,7 +7,7 @@ Pure numpy, no engine.  Shapes used throughout:
     p   (N, 2)  positions
     po  (c, 2)  obstacle centres;  R, ko, sigma_o  (c,)
 
-Readings of the garbled print (see docs/model.md and the README):
+Readings of the garbled print (see docs/model.md):
 
 * the Gaussian exponents of (16) and (22) are ``-|.|^2 / sigma`` (not sigma^2),
   so that (25) reduces to (22) when sigma_x = sigma_y = 0;
@@ -273,3 +273,42 @@ def obstacle_gradient(
     g[:, 0] = np.sum(-2.0 * v * diff[:, :, 0] / wx, axis=1)
     g[:, 1] = np.sum(-2.0 * v * diff[:, :, 1] / wy, axis=1)
     return g
+
+
+def face_obstacle_gradient(diff: np.ndarray, dist: np.ndarray, face: np.ndarray,
+                      strength: np.ndarray, width_x: np.ndarray, width_y: np.ndarray
+                      ) -> np.ndarray:
+    """(26) for segment and polygon cores (colswarm.scene.shapes): sum_l J_l^T
+    grad_r V_il (N, 2) (obstacle_gradient
+    with each obstacle's term projected by its J: n (n . t) with n = r / |r| beside
+    a face, where r = |s| n; at r = 0 the term is 0 anyway).  The arithmetic of
+    kernels.shapes._shaped_force."""
+    v = obstacle_potential(diff, strength, width_x, width_y)
+    wx, wy = _safe_widths(strength, width_x, width_y)
+    tx = -2.0 * v * diff[..., 0] / wx
+    ty = -2.0 * v * diff[..., 1] / wy
+    s = np.abs(dist)
+    on = face & (s > 0.0)
+    safe = np.where(on, s, 1.0)
+    nx, ny = diff[..., 0] / safe, diff[..., 1] / safe
+    dot = tx * nx + ty * ny
+    tx = np.where(on, dot * nx, tx)
+    ty = np.where(on, dot * ny, ty)
+    return np.stack([tx.sum(axis=1), ty.sum(axis=1)], axis=1)
+
+
+def face_obstacle_hessian(diff: np.ndarray, normal: np.ndarray, strength: np.ndarray,
+                     width_x: np.ndarray, width_y: np.ndarray) -> np.ndarray:
+    """sum_l J_l^T H_r J_l (M, 2, 2): stability.obstacle_hessian per obstacle
+    of a segment or polygon core, projected onto the face normal where J = n n^T."""
+    g = obstacle_potential(diff, strength, width_x, width_y)
+    wx, wy = _safe_widths(strength, width_x, width_y)
+    dx, dy = diff[..., 0], diff[..., 1]
+    h = np.empty(diff.shape[:2] + (2, 2))
+    h[..., 0, 0] = g * (4.0 * dx * dx / wx**2 - 2.0 / wx)
+    h[..., 1, 1] = g * (4.0 * dy * dy / wy**2 - 2.0 / wy)
+    h[..., 0, 1] = h[..., 1, 0] = g * 4.0 * dx * dy / (wx * wy)
+    face = (normal[..., 0] != 0.0) | (normal[..., 1] != 0.0)
+    nn = normal[..., :, None] * normal[..., None, :]
+    proj = nn @ h @ nn
+    return np.where(face[..., None, None], proj, h).sum(axis=1)

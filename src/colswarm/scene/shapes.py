@@ -11,7 +11,7 @@ polygon    the convex polygon of its >= 3 ``vertices``           Poly(radius=R)
 The ``vertices`` are relative to the obstacle's reference point (x, y), which
 moves with ``velocity`` or along ``path``: the core moves rigidly.
 
-The reading (README "Obstacle shapes"), which is the paper's for circles:
+The reading (docs/guide/scenarios.md, "Obstacle shapes"), which is the paper's for circles:
 where the paper uses p_i - p_o, the laws use r(p) = p - c(p), c(p) the nearest
 point of the core.  Detection (18), the potentials (22)-(25), the angle (23)
 and the clearance take r and s = |r|.  On each region of the plane r is affine
@@ -252,48 +252,6 @@ def core_offsets(p: np.ndarray, po: np.ndarray, cores: Cores
 def is_face(normal: np.ndarray) -> np.ndarray:
     """(...,) whether J = n n^T (a face) for the normals (..., 2) of core_offset."""
     return (normal[..., 0] != 0.0) | (normal[..., 1] != 0.0)
-
-
-def obstacle_gradient(diff: np.ndarray, dist: np.ndarray, face: np.ndarray,
-                      strength: np.ndarray, width_x: np.ndarray, width_y: np.ndarray
-                      ) -> np.ndarray:
-    """(26) for shapes: sum_l J_l^T grad_r V_il (N, 2) (potentials.obstacle_gradient
-    with each obstacle's term projected by its J: n (n . t) with n = r / |r| beside
-    a face, where r = |s| n; at r = 0 the term is 0 anyway).  The arithmetic of
-    kernels.shapes._shaped_force."""
-    from ..laws import potentials as pot
-
-    v = pot.obstacle_potential(diff, strength, width_x, width_y)
-    wx, wy = pot._safe_widths(strength, width_x, width_y)
-    tx = -2.0 * v * diff[..., 0] / wx
-    ty = -2.0 * v * diff[..., 1] / wy
-    s = np.abs(dist)
-    on = face & (s > 0.0)
-    safe = np.where(on, s, 1.0)
-    nx, ny = diff[..., 0] / safe, diff[..., 1] / safe
-    dot = tx * nx + ty * ny
-    tx = np.where(on, dot * nx, tx)
-    ty = np.where(on, dot * ny, ty)
-    return np.stack([tx.sum(axis=1), ty.sum(axis=1)], axis=1)
-
-
-def obstacle_hessian(diff: np.ndarray, normal: np.ndarray, strength: np.ndarray,
-                     width_x: np.ndarray, width_y: np.ndarray) -> np.ndarray:
-    """sum_l J_l^T H_r J_l (M, 2, 2): stability.obstacle_hessian per obstacle,
-    projected onto the face normal where J = n n^T."""
-    from ..laws import potentials as pot
-
-    g = pot.obstacle_potential(diff, strength, width_x, width_y)
-    wx, wy = pot._safe_widths(strength, width_x, width_y)
-    dx, dy = diff[..., 0], diff[..., 1]
-    h = np.empty(diff.shape[:2] + (2, 2))
-    h[..., 0, 0] = g * (4.0 * dx * dx / wx**2 - 2.0 / wx)
-    h[..., 1, 1] = g * (4.0 * dy * dy / wy**2 - 2.0 / wy)
-    h[..., 0, 1] = h[..., 1, 0] = g * 4.0 * dx * dy / (wx * wy)
-    face = (normal[..., 0] != 0.0) | (normal[..., 1] != 0.0)
-    nn = normal[..., :, None] * normal[..., None, :]
-    proj = nn @ h @ nn
-    return np.where(face[..., None, None], proj, h).sum(axis=1)
 
 
 def outline(ref: np.ndarray, verts: np.ndarray, R: float, per_turn: int = 48) -> np.ndarray:
