@@ -120,7 +120,7 @@ def test_run_summary_warns_of_robots_inside_obstacles(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("module", ["colswarm.tables", "colswarm.metrics", "colswarm.simulate",
-                                    "colswarm.records", "colswarm.plots", "colswarm.config",
+                                    "colswarm.records", "colswarm.viz.plots", "colswarm.config",
                                     "colswarm.expr"])
 def test_docstring_examples(module, monkeypatch):
     monkeypatch.chdir(ROOT)  # the examples read scenarios/

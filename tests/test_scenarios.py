@@ -117,7 +117,7 @@ def test_calibrated_params_are_one_file_of_the_fitted_values():
     to each scenario of the report it runs reduced for every pattern."""
     import tomllib
 
-    from colswarm.reproduce import SCENARIOS, apply_params, load_params
+    from colswarm.experiments.reproduce import SCENARIOS, apply_params, load_params
 
     folder = ROOT / "scenarios" / "calibrated"
     assert sorted(p.name for p in folder.iterdir()) == ["params.toml"]

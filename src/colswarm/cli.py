@@ -78,9 +78,10 @@ if __name__ == "__main__":  # before the imports below
 
 import argparse  # (after the early handlers above)
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NoReturn, Self
+from typing import TYPE_CHECKING, NoReturn, Self
 
 if TYPE_CHECKING:
     from .config import Scenario
@@ -149,9 +150,23 @@ def _pattern_help() -> str:
                      for k, p in PATTERNS.items())
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from .patterns import PATTERNS
+@dataclass(frozen=True)
+class Command:
+    """One subcommand of ``colswarm``: its name, its one-line help, its
+    description, the function that adds its arguments and the one that runs it
+    (returning the exit code).  COMMANDS lists them in the order ``--help``
+    shows them; build_parser and main read that table (as Optuna's cli does)."""
 
+    name: str
+    help: str
+    description: Callable[[], str]
+    add_arguments: Callable[[argparse.ArgumentParser], None]
+    run: Callable[[argparse.Namespace], int]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``colswarm`` parser: the program's options, then one subparser per
+    entry of COMMANDS."""
     parser = _Parser(
         prog="colswarm",
         description=(
@@ -164,271 +179,215 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=version_text(),
                         help="print colswarm's version and the git revision runs record")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-
-    run = sub.add_parser(
-        "run", help="run a scenario and write a run folder",
-        description="Run a scenario file for one pattern and write a run folder with "
-                    "trajectory.npz, metrics.csv and manifest.json.",
-    )
-    run.add_argument("scenario", metavar="SCENARIO", nargs="?",
-                     help="scenario TOML file (see `colswarm schema`); not with --resume")
-    run.add_argument("--resume", type=Path, metavar="RUN_DIR",
-                     help="continue an interrupted or killed run from its checkpoint.npz; the "
-                          "finished folder is the same as an uninterrupted run's")
-    run.add_argument("--checkpoint-every", type=int, metavar="K",
-                     help="write checkpoint.npz every K steps (overrides run.checkpoint_every; "
-                          "default: every 60 s of wall time)")
-    run.add_argument("--no-checkpoint", action="store_true", help="write no checkpoint")
-    run.add_argument("--pattern", choices=list(PATTERNS), help="the paper's pattern, overriding "
-                     f"control.pattern: {_pattern_help()}")
-    run.add_argument("--steps", type=int, metavar="K", help="number of steps (overrides run.steps)")
-    run.add_argument("--contacts", choices=["resolve", "detect"],
-                     help="contact mode (overrides run.contacts): 'detect' counts contacts only "
-                          "(the paper's ideal dynamics), 'resolve' lets the engine resolve them")
-    run.add_argument("--record-every", type=int, metavar="K",
-                     help="keep every K-th frame in trajectory.npz (overrides run.record_every)")
-    run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                     help="override any scenario field by dotted name, e.g. --set control.eps=0.05 "
-                          "--set obstacles.2.ko=1000 (repeatable; values are TOML; a table, "
-                          "--set 'formation={ranks=2}', changes only the fields it names)")
-    run.add_argument("--out", type=Path, metavar="DIR",
-                     help="run folder to write (default: runs/<scenario>-<pattern>)")
-    run.add_argument("--stability", action="store_true",
-                     help="also compute the spectral radius of the linearised step A[k] "
-                          "(Sec. 5.2) and write stability.csv")
-    run.add_argument("--every", type=int, default=None, metavar="K",
-                     help="with --stability: analyse every K-th step (default 1)")
-    run.add_argument("--video", type=Path, metavar="FILE.mp4",
-                     help="also render the run to an MP4 as it goes (options below)")
-    run.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
-    _video_options(run)
-
-    render = sub.add_parser(
-        "render", help="render a saved run folder to an MP4",
-        description="Re-render a run folder's trajectory.npz to an MP4 video (H.264, yuv420p) "
-                    "in the style of the paper's videos, without a display.",
-    )
-    render.add_argument("run_dir", metavar="RUN_DIR", type=Path, help="a folder written by `colswarm run`")
-    render.add_argument("-o", "--output", type=Path, required=True, metavar="FILE.mp4",
-                        help="the video file to write (or FILE.png: one still frame, see --at)")
-    render.add_argument("--at", type=int, metavar="K",
-                        help="with a .png output: the recorded frame at or before step K "
-                             "(default the last)")
-    render.add_argument("--quiet", action="store_true", help="no progress bar")
-    _video_options(render)
-
-    plot = sub.add_parser(
-        "plot", help="the paper's figures (Figs. 7-11 and more) from run folders",
-        description="Write figures comparing run folders (or sweep cases): fig7_vg, "
-                    "fig8_trajectories, fig9_trajectories_zoom, fig10_head_x, "
-                    "fig11_spectral_radius (runs made with --stability), formation_error, "
-                    "clearance.  Each run is labelled by its pattern and the parameters in "
-                    "which the runs differ; obstacles are outlines over the paths, and robot "
-                    "centres inside an obstacle are marked red.",
-    )
-    plot.add_argument("run_dirs", metavar="RUN_DIR", type=Path, nargs="+",
-                      help="one or more folders written by `colswarm run`")
-    plot.add_argument("-o", "--out", type=Path, default=Path("runs/figures"), metavar="DIR",
-                      help="folder for the figures (default runs/figures)")
-    plot.add_argument("--labels", metavar="A,B,...",
-                      help="one legend label per RUN_DIR, comma-separated (default: the pattern "
-                           "and the differing parameters)")
-    plot.add_argument("--window", metavar="XMIN,XMAX,YMIN,YMAX",
-                      help="region of the zoomed trajectory figure, world units (default: "
-                           "around the obstacles)")
-    plot.add_argument("--overlay", action="store_true",
-                      help="trajectories and head-rank positions of all runs on one axis, a "
-                           "colour per run (default: a panel per run)")
-    plot.add_argument("--paper-titles", action="store_true",
-                      help="titles with the paper's figure numbers (\"Fig. 9: ...\")")
-    plot.add_argument("--format", choices=("png", "pdf", "svg"), default="png",
-                      help="file format (default png)")
-    plot.add_argument("--dpi", type=int, default=300,
-                      help="resolution of PNGs and of the rasterised paths (default 300)")
-
-    bench = sub.add_parser(
-        "bench", help="measure steps/s and the split of a step",
-        description="Time the trajectory scenario's step loop at several swarm sizes and print "
-                    "the median steps/s and the split of a step (controller, engine, contacts, "
-                    "metrics).",
-    )
-    bench.add_argument("--scenario", default=None, metavar="SCENARIO",
-                       help="scenario file for all three benchmarks (default: "
-                            "scenarios/trajectory.toml for the step and video benchmarks, "
-                            "scenarios/stability.toml for the stability one)")
-    bench.add_argument("--sizes", default="2500,10000", metavar="N,N,...",
-                       help="swarm sizes (square grids; default 2500,10000)")
-    bench.add_argument("--steps", type=int, default=200, metavar="K",
-                       help="timed steps per size (default 200)")
-    bench.add_argument("--pattern", choices=list(PATTERNS), default="e")
-    bench.add_argument("--contacts", choices=["resolve", "detect"], default="detect")
-    bench.add_argument("--profile", metavar="FILE.prof",
-                       help="write a cProfile profile of the step benchmark to FILE.prof")
-    bench.add_argument("--reference", action="store_true",
-                       help="also time the plain numpy reference of the controller and the "
-                            "metrics (Simulation(plain=True)) at each size, for the speed-up")
-    bench.add_argument("--no-stability", action="store_true",
-                       help="skip the stability-analysis benchmark (N = 2,500)")
-    bench.add_argument("--no-render", action="store_true",
-                       help="skip the video benchmark (render + encode of 10,000 robots at 1280x720)")
-    bench.add_argument("--no-view", action="store_true",
-                       help="skip the live-viewer benchmark (the scenario's robots, one step per "
-                            "frame, 1280x720; needs a display, skipped with a line where none is)")
-
-    t2 = sub.add_parser(
-        "table2", help="regenerate the paper's Table 2 (stability per pattern, gain, range)",
-        description="Run the stability scenario for the five patterns x ko in {1000, 1200, 1400, "
-                    "1600} (rho as in the scenario) and rho in {5, 15} (ko as in the scenario), "
-                    "with the stability analysis; write table2.csv and table2.md (each value the "
-                    "largest spectral radius over the run, beside the paper's) and say for each "
-                    "column whether (e) is the smallest.",
-    )
-    t2.add_argument("--scenario", type=Path, default=Path("scenarios/stability.toml"),
-                    metavar="SCENARIO", help="default scenarios/stability.toml")
-    t2.add_argument("--out", type=Path, default=None, metavar="DIR",
-                    help="default runs/table2 (runs/table2-calibrated with --params calibrated)")
-    t2.add_argument("--params", default="defaults", metavar="SET",
-                    help="which values of the parameters the paper leaves open: 'defaults' (the scenario "
-                         "files', MODEL.md's), 'calibrated' (the fit to Table 2 in "
-                         "media/CALIBRATION.md, from the scenario's folder/calibrated/params.toml) or a "
-                         "parameter file (.toml, one [control] table); default 'defaults'")
-    t2.add_argument("--workers", type=int, default=None, metavar="N",
-                    help="parallel processes (default: the number of CPU cores)")
-    t2.add_argument("--steps", type=int, default=None, metavar="K",
-                    help="steps per case (default: the scenario's run.steps)")
-    t2.add_argument("--every", type=int, default=1, metavar="K",
-                    help="analyse every K-th step (default 1)")
-    t2.add_argument("--scope", choices=("max", "all"), default="max",
-                    help="'max' (default): bound every analysed step's spectral radius and run "
-                         "the eigensolver only where the bound reaches the largest radius "
-                         "solved so far (the same maxima, far fewer solves); 'all': solve "
-                         "every analysed step")
-    t2.add_argument("--quiet", action="store_true", help="no progress bar")
-
-    rp = sub.add_parser(
-        "reproduce", help="run the paper's experiments and check its claims (REPORT.md)",
-        description="Run the trajectory (both contact modes and without obstacles), stability "
-                    "and convergence experiments for all five patterns, Table 2, the figures and "
-                    "the videos, and write REPORT.md: one section per claim of the paper with "
-                    "the measured figures and a verdict (holds / does not hold / partly) under "
-                    "thresholds fixed in code.",
-    )
-    rp.add_argument("--out", type=Path, default=None, metavar="DIR",
-                    help="report folder (default runs/reproduce; runs/reproduce-calibrated with "
-                         "--params calibrated)")
-    rp.add_argument("--params", default="defaults", metavar="SET",
-                    help="which values of the parameters the paper leaves open: 'defaults' (the scenario "
-                         "files', MODEL.md's), 'calibrated' (the fit to Table 2 in "
-                         "media/CALIBRATION.md, from --scenarios/calibrated/params.toml) or a "
-                         "parameter file (.toml, one [control] table); default 'defaults'")
-    rp.add_argument("--scale", choices=["full", "small"], default="full",
-                    help="'full': the paper's sizes (about 12 min on 2 cores from scratch); 'small': 20 x 20 grids, "
-                         "a few hundred steps (under 2 min)")
-    rp.add_argument("--workers", type=int, default=None, metavar="N",
-                    help="parallel processes (default: the number of CPU cores)")
-    rp.add_argument("--scenarios", type=Path, default=Path("scenarios"), metavar="DIR",
-                    help="folder with trajectory.toml, stability.toml, convergence.toml")
-    rp.add_argument("--no-videos", action="store_true", help="skip the five videos")
-    rp.add_argument("--quiet", action="store_true", help="no progress bars")
-
-    sw = sub.add_parser(
-        "sweep", help="run a parameter sweep on Dask (local or a cluster)",
-        description="Run every case of a sweep file (patterns x seeds x the product of axes, or "
-                    "a list of cases) on Dask distributed: an embedded LocalCluster by default, "
-                    "or an existing cluster. Each case writes OUT/cases/<id>/; OUT/results.csv "
-                    "gets a row per case as it finishes; OUT/summary.md ranks them (--rank) "
-                    "with a plot over the axes (OUT/summary.png). Each distinct configuration "
-                    "is also run without obstacles (OUT/twins/<id>/), so results.csv reports "
-                    "each case's end formation error relative to that twin. Rerunning into the same --out reuses "
-                    "a case only if its folder holds an ended run made from the same inputs "
-                    "(its content key); the others run again.",
-    )
-    sw.add_argument("sweep_file", metavar="SWEEP.toml", type=Path)
-    sw.add_argument("--out", type=Path, required=True, metavar="DIR")
-    _dask_options(sw)
-    sw.add_argument("--rank", metavar="METRIC", default=None,
-                    help="the results.csv metric OUT/summary.md ranks the cases by (default: "
-                         "formation_error_mean_end_excess, the end formation error minus the "
-                         "same case's without obstacles; formation_error_mean_end with "
-                         "--no-twins)")
-    sw.add_argument("--no-twins", action="store_true",
-                    help="do not run each case's no-obstacle twin (OUT/twins/): no *_excess "
-                         "and *_no_obstacles columns")
-
-    cp = sub.add_parser(
-        "compare", help="the patterns side by side on several scenes: the paper's claim metrics",
-        description="Run every pattern of --patterns on each SCENARIO (x each seed of --seeds) "
-                    "on Dask, each with its no-obstacle twin, and write OUT/compare.csv (one "
-                    "row per scene and pattern: oscillation, recovery, stagnation, min "
-                    "clearance, contacts; over several seeds their mean, std, min, max and "
-                    "n), OUT/cases.csv (one row per run), OUT/summary.md (a table per scene, "
-                    "the patterns ranked per metric, whether the paper's ranking holds) and "
-                    "OUT/compare.png. Rerunning into the same --out reuses every run made "
-                    "from the same inputs (content key).",
-    )
-    cp.add_argument("scenarios", metavar="SCENARIO", nargs="*", type=Path,
-                    help="scenario TOML files (the scenes)")
-    cp.add_argument("--patterns", default=",".join(PATTERNS), metavar="a,d,e",
-                    help="the patterns to compare (default: all five)")
-    cp.add_argument("--out", type=Path, required=True, metavar="DIR")
-    cp.add_argument("--seeds", metavar="N|S,S,...",
-                    help="N: the seeds 0..N-1; or a comma list. Each sets noise.seed in a scene "
-                         "with noise and formation.seed in one with a jitter (default: the "
-                         "scenes' own, one run each)")
-    cp.add_argument("--steps", type=int, metavar="K", help="steps per run (overrides run.steps)")
-    cp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="override a field of every scene by dotted name (repeatable)")
-    _dask_options(cp)
-
-    tu = sub.add_parser(
-        "tune", help="tune parameters with Optuna on Dask (local or a cluster)",
-        description="Run (or continue) an Optuna study whose trials are colswarm runs: the "
-                    "parameters, objectives and constraints of a study file, ask/tell with as "
-                    "many trials in flight as Dask workers, stored in OUT/study.db (SQLite). "
-                    "The same command again continues the study: trials an interrupted or "
-                    "killed process left running are marked failed and their parameters queued "
-                    "to be asked again, finished ones are kept, and "
-                    "the study stops when --trials trials have finished. Writes "
-                    "OUT/trials.csv, OUT/best.toml, OUT/summary.md and OUT/figures/.",
-    )
-    tu.add_argument("study_file", metavar="STUDY.toml", type=Path)
-    tu.add_argument("--out", type=Path, required=True, metavar="DIR")
-    tu.add_argument("--trials", type=int, metavar="N",
-                    help="finished trials to reach (default: the study file's trials)")
-    _dask_options(tu)
-    _view_parser(sub)
-
-    sub.add_parser("schema", help="print the scenario schema (markdown)",
-                   description="Print every scenario field with its rule, default and meaning.")
-    sub.add_parser("patterns", help="list the paper's five patterns",
-                   description="List the patterns (a)-(e) and the laws each combines.")
+    for command in COMMANDS:
+        command.add_arguments(sub.add_parser(command.name, help=command.help,
+                                             description=command.description()))
     return parser
 
 
-def _view_parser(sub: Any) -> None:
+def _patterns() -> list[str]:
     from .patterns import PATTERNS
+
+    return list(PATTERNS)
+
+def _run_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", metavar="SCENARIO", nargs="?",
+                   help="scenario TOML file (see `colswarm schema`); not with --resume")
+    p.add_argument("--resume", type=Path, metavar="RUN_DIR",
+                   help="continue an interrupted or killed run from its checkpoint.npz; the "
+                        "finished folder is the same as an uninterrupted run's")
+    p.add_argument("--checkpoint-every", type=int, metavar="K",
+                   help="write checkpoint.npz every K steps (overrides run.checkpoint_every; "
+                        "default: every 60 s of wall time)")
+    p.add_argument("--no-checkpoint", action="store_true", help="write no checkpoint")
+    p.add_argument("--pattern", choices=_patterns(), help="the paper's pattern, overriding "
+                   f"control.pattern: {_pattern_help()}")
+    p.add_argument("--steps", type=int, metavar="K", help="number of steps (overrides run.steps)")
+    p.add_argument("--contacts", choices=["resolve", "detect"],
+                   help="contact mode (overrides run.contacts): 'detect' counts contacts only "
+                        "(the paper's ideal dynamics), 'resolve' lets the engine resolve them")
+    p.add_argument("--record-every", type=int, metavar="K",
+                   help="keep every K-th frame in trajectory.npz (overrides run.record_every)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override any scenario field by dotted name, e.g. --set control.eps=0.05 "
+                        "--set obstacles.2.ko=1000 (repeatable; values are TOML; a table, "
+                        "--set 'formation={ranks=2}', changes only the fields it names)")
+    p.add_argument("--out", type=Path, metavar="DIR",
+                   help="run folder to write (default: runs/<scenario>-<pattern>)")
+    p.add_argument("--stability", action="store_true",
+                   help="also compute the spectral radius of the linearised step A[k] "
+                        "(Sec. 5.2) and write stability.csv")
+    p.add_argument("--every", type=int, default=None, metavar="K",
+                   help="with --stability: analyse every K-th step (default 1)")
+    p.add_argument("--video", type=Path, metavar="FILE.mp4",
+                   help="also render the run to an MP4 as it goes (options below)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
+    _video_options(p)
+
+
+def _render_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("run_dir", metavar="RUN_DIR", type=Path, help="a folder written by `colswarm run`")
+    p.add_argument("-o", "--output", type=Path, required=True, metavar="FILE.mp4",
+                   help="the video file to write (or FILE.png: one still frame, see --at)")
+    p.add_argument("--at", type=int, metavar="K",
+                   help="with a .png output: the recorded frame at or before step K "
+                        "(default the last)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _video_options(p)
+
+
+def _plot_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("run_dirs", metavar="RUN_DIR", type=Path, nargs="+",
+                   help="one or more folders written by `colswarm run`")
+    p.add_argument("-o", "--out", type=Path, default=Path("runs/figures"), metavar="DIR",
+                   help="folder for the figures (default runs/figures)")
+    p.add_argument("--labels", metavar="A,B,...",
+                   help="one legend label per RUN_DIR, comma-separated (default: the pattern "
+                        "and the differing parameters)")
+    p.add_argument("--window", metavar="XMIN,XMAX,YMIN,YMAX",
+                   help="region of the zoomed trajectory figure, world units (default: "
+                        "around the obstacles)")
+    p.add_argument("--overlay", action="store_true",
+                   help="trajectories and head-rank positions of all runs on one axis, a "
+                        "colour per run (default: a panel per run)")
+    p.add_argument("--paper-titles", action="store_true",
+                   help="titles with the paper's figure numbers (\"Fig. 9: ...\")")
+    p.add_argument("--format", choices=("png", "pdf", "svg"), default="png",
+                   help="file format (default png)")
+    p.add_argument("--dpi", type=int, default=300,
+                   help="resolution of PNGs and of the rasterised paths (default 300)")
+
+
+def _bench_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", default=None, metavar="SCENARIO",
+                   help="scenario file for all three benchmarks (default: "
+                        "scenarios/trajectory.toml for the step and video benchmarks, "
+                        "scenarios/stability.toml for the stability one)")
+    p.add_argument("--sizes", default="2500,10000", metavar="N,N,...",
+                   help="swarm sizes (square grids; default 2500,10000)")
+    p.add_argument("--steps", type=int, default=200, metavar="K",
+                   help="timed steps per size (default 200)")
+    p.add_argument("--pattern", choices=_patterns(), default="e")
+    p.add_argument("--contacts", choices=["resolve", "detect"], default="detect")
+    p.add_argument("--profile", metavar="FILE.prof",
+                   help="write a cProfile profile of the step benchmark to FILE.prof")
+    p.add_argument("--reference", action="store_true",
+                   help="also time the plain numpy reference of the controller and the "
+                        "metrics (Simulation(plain=True)) at each size, for the speed-up")
+    p.add_argument("--no-stability", action="store_true",
+                   help="skip the stability-analysis benchmark (N = 2,500)")
+    p.add_argument("--no-render", action="store_true",
+                   help="skip the video benchmark (render + encode of 10,000 robots at 1280x720)")
+    p.add_argument("--no-view", action="store_true",
+                   help="skip the live-viewer benchmark (the scenario's robots, one step per "
+                        "frame, 1280x720; needs a display, skipped with a line where none is)")
+
+
+def _table2_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", type=Path, default=Path("scenarios/stability.toml"),
+                   metavar="SCENARIO", help="default scenarios/stability.toml")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="default runs/table2 (runs/table2-calibrated with --params calibrated)")
+    p.add_argument("--params", default="defaults", metavar="SET",
+                   help="which values of the parameters the paper leaves open: 'defaults' (the scenario "
+                        "files', docs/model.md's), 'calibrated' (the fit to Table 2 in "
+                        "media/CALIBRATION.md, from the scenario's folder/calibrated/params.toml) or a "
+                        "parameter file (.toml, one [control] table); default 'defaults'")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="parallel processes (default: the number of CPU cores)")
+    p.add_argument("--steps", type=int, default=None, metavar="K",
+                   help="steps per case (default: the scenario's run.steps)")
+    p.add_argument("--every", type=int, default=1, metavar="K",
+                   help="analyse every K-th step (default 1)")
+    p.add_argument("--scope", choices=("max", "all"), default="max",
+                   help="'max' (default): bound every analysed step's spectral radius and run "
+                        "the eigensolver only where the bound reaches the largest radius "
+                        "solved so far (the same maxima, far fewer solves); 'all': solve "
+                        "every analysed step")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _reproduce_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="report folder (default runs/reproduce; runs/reproduce-calibrated with "
+                        "--params calibrated)")
+    p.add_argument("--params", default="defaults", metavar="SET",
+                   help="which values of the parameters the paper leaves open: 'defaults' (the scenario "
+                        "files', docs/model.md's), 'calibrated' (the fit to Table 2 in "
+                        "media/CALIBRATION.md, from --scenarios/calibrated/params.toml) or a "
+                        "parameter file (.toml, one [control] table); default 'defaults'")
+    p.add_argument("--scale", choices=["full", "small"], default="full",
+                   help="'full': the paper's sizes (about 12 min on 2 cores from scratch); 'small': 20 x 20 grids, "
+                        "a few hundred steps (under 2 min)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="parallel processes (default: the number of CPU cores)")
+    p.add_argument("--scenarios", type=Path, default=Path("scenarios"), metavar="DIR",
+                   help="folder with trajectory.toml, stability.toml, convergence.toml")
+    p.add_argument("--no-videos", action="store_true", help="skip the five videos")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def _sweep_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("sweep_file", metavar="SWEEP.toml", type=Path)
+    p.add_argument("--out", type=Path, required=True, metavar="DIR")
+    _dask_options(p)
+    p.add_argument("--rank", metavar="METRIC", default=None,
+                   help="the results.csv metric OUT/summary.md ranks the cases by (default: "
+                        "formation_error_mean_end_excess, the end formation error minus the "
+                        "same case's without obstacles; formation_error_mean_end with "
+                        "--no-twins)")
+    p.add_argument("--no-twins", action="store_true",
+                   help="do not run each case's no-obstacle twin (OUT/twins/): no *_excess "
+                        "and *_no_obstacles columns")
+
+
+def _compare_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenarios", metavar="SCENARIO", nargs="*", type=Path,
+                   help="scenario TOML files (the scenes)")
+    p.add_argument("--patterns", default=",".join(_patterns()), metavar="a,d,e",
+                   help="the patterns to compare (default: all five)")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR")
+    p.add_argument("--seeds", metavar="N|S,S,...",
+                   help="N: the seeds 0..N-1; or a comma list. Each sets noise.seed in a scene "
+                        "with noise and formation.seed in one with a jitter (default: the "
+                        "scenes' own, one run each)")
+    p.add_argument("--steps", type=int, metavar="K", help="steps per run (overrides run.steps)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a field of every scene by dotted name (repeatable)")
+    _dask_options(p)
+
+
+def _tune_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("study_file", metavar="STUDY.toml", type=Path)
+    p.add_argument("--out", type=Path, required=True, metavar="DIR")
+    p.add_argument("--trials", type=int, metavar="N",
+                   help="finished trials to reach (default: the study file's trials)")
+    _dask_options(p)
+
+
+def _view_description() -> str:
     from .viz.viewer import CONTROLS
 
-    view = sub.add_parser(
-        "view", help="watch a scenario live in a window, or replay a run folder",
-        description="Open a window (pygame-ce; needs a display) that simulates SCENARIO live, "
-                    "or replays RUN_DIR with a timeline. Controls: "
-                    + "; ".join(f"{k}: {v}" for k, v in CONTROLS) + ".",
-    )
-    view.add_argument("source", metavar="SCENARIO|RUN_DIR",
-                      help="a scenario TOML file (live) or a folder written by `colswarm run`")
-    view.add_argument("--pattern", choices=list(PATTERNS), help="live: the pattern to start with")
-    view.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                      help="live: override a scenario field, as for `colswarm run`")
-    view.add_argument("--contacts", choices=["resolve", "detect"], help="live: contact mode")
-    view.add_argument("--size", default="1280x720", metavar="WxH",
-                      help="initial window size (default 1280x720; the window is resizable)")
-    view.add_argument("--at", type=int, metavar="K", help="replay: start at step K")
-    view.add_argument("--shots", type=Path, default=None, metavar="DIR",
-                      help="folder for screenshots (S) and recordings (R) (default: here)")
-    view.add_argument("--bench", type=int, metavar="K",
-                      help="draw K frames with no input (live: one step per frame), print the "
-                           "frames/s and exit")
+    return ("Open a window (pygame-ce; needs a display) that simulates SCENARIO live, "
+            "or replays RUN_DIR with a timeline. Controls: "
+            + "; ".join(f"{k}: {v}" for k, v in CONTROLS) + ".")
+
+
+def _view_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("source", metavar="SCENARIO|RUN_DIR",
+                   help="a scenario TOML file (live) or a folder written by `colswarm run`")
+    p.add_argument("--pattern", choices=_patterns(), help="live: the pattern to start with")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="live: override a scenario field, as for `colswarm run`")
+    p.add_argument("--contacts", choices=["resolve", "detect"], help="live: contact mode")
+    p.add_argument("--size", default="1280x720", metavar="WxH",
+                   help="initial window size (default 1280x720; the window is resizable)")
+    p.add_argument("--at", type=int, metavar="K", help="replay: start at step K")
+    p.add_argument("--shots", type=Path, default=None, metavar="DIR",
+                   help="folder for screenshots (S) and recordings (R) (default: here)")
+    p.add_argument("--bench", type=int, metavar="K",
+                   help="draw K frames with no input (live: one step per frame), print the "
+                        "frames/s and exit")
 
 
 def cmd_view(args: argparse.Namespace) -> int:
@@ -1332,6 +1291,104 @@ def _tune_kept(out: Path) -> str:
             "same command continues it (trials left running are queued to be asked again)")
 
 
+def cmd_schema(args: argparse.Namespace) -> int:
+    from .config import schema_markdown
+
+    print(schema_markdown())
+    return 0
+
+
+def cmd_patterns(args: argparse.Namespace) -> int:
+    from .patterns import PATTERNS
+
+    for k, p in PATTERNS.items():
+        print(f"({k}) {p.name:15s} weights ({p.weight:>2s})  obstacle potential {p.potential}")
+    return 0
+
+
+def _no_arguments(p: argparse.ArgumentParser) -> None:
+    pass
+
+
+#: the subcommands, in the order of ``colswarm --help``
+COMMANDS: tuple[Command, ...] = (
+    Command("run", "run a scenario and write a run folder",
+            lambda: ("Run a scenario file for one pattern and write a run folder with "
+                 "trajectory.npz, metrics.csv and manifest.json."),
+            _run_arguments, cmd_run),
+    Command("render", "render a saved run folder to an MP4",
+            lambda: ("Re-render a run folder's trajectory.npz to an MP4 video (H.264, yuv420p) "
+                 "in the style of the paper's videos, without a display."),
+            _render_arguments, cmd_render),
+    Command("plot", "the paper's figures (Figs. 7-11 and more) from run folders",
+            lambda: ("Write figures comparing run folders (or sweep cases): fig7_vg, "
+                 "fig8_trajectories, fig9_trajectories_zoom, fig10_head_x, "
+                 "fig11_spectral_radius (runs made with --stability), formation_error, "
+                 "clearance.  Each run is labelled by its pattern and the parameters in "
+                 "which the runs differ; obstacles are outlines over the paths, and robot "
+                 "centres inside an obstacle are marked red."),
+            _plot_arguments, cmd_plot),
+    Command("bench", "measure steps/s and the split of a step",
+            lambda: ("Time the trajectory scenario's step loop at several swarm sizes and print "
+                 "the median steps/s and the split of a step (controller, engine, contacts, "
+                 "metrics)."),
+            _bench_arguments, cmd_bench),
+    Command("table2", "regenerate the paper's Table 2 (stability per pattern, gain, range)",
+            lambda: ("Run the stability scenario for the five patterns x ko in {1000, 1200, 1400, "
+                 "1600} (rho as in the scenario) and rho in {5, 15} (ko as in the scenario), "
+                 "with the stability analysis; write table2.csv and table2.md (each value the "
+                 "largest spectral radius over the run, beside the paper's) and say for each "
+                 "column whether (e) is the smallest."),
+            _table2_arguments, cmd_table2),
+    Command("reproduce", "run the paper's experiments and check its claims (REPORT.md)",
+            lambda: ("Run the trajectory (both contact modes and without obstacles), stability "
+                 "and convergence experiments for all five patterns, Table 2, the figures and "
+                 "the videos, and write REPORT.md: one section per claim of the paper with "
+                 "the measured figures and a verdict (holds / does not hold / partly) under "
+                 "thresholds fixed in code."),
+            _reproduce_arguments, cmd_reproduce),
+    Command("sweep", "run a parameter sweep on Dask (local or a cluster)",
+            lambda: ("Run every case of a sweep file (patterns x seeds x the product of axes, or "
+                 "a list of cases) on Dask distributed: an embedded LocalCluster by default, "
+                 "or an existing cluster. Each case writes OUT/cases/<id>/; OUT/results.csv "
+                 "gets a row per case as it finishes; OUT/summary.md ranks them (--rank) "
+                 "with a plot over the axes (OUT/summary.png). Each distinct configuration "
+                 "is also run without obstacles (OUT/twins/<id>/), so results.csv reports "
+                 "each case's end formation error relative to that twin. Rerunning into the same --out reuses "
+                 "a case only if its folder holds an ended run made from the same inputs "
+                 "(its content key); the others run again."),
+            _sweep_arguments, cmd_sweep),
+    Command("compare", "the patterns side by side on several scenes: the paper's claim metrics",
+            lambda: ("Run every pattern of --patterns on each SCENARIO (x each seed of --seeds) "
+                 "on Dask, each with its no-obstacle twin, and write OUT/compare.csv (one "
+                 "row per scene and pattern: oscillation, recovery, stagnation, min "
+                 "clearance, contacts; over several seeds their mean, std, min, max and "
+                 "n), OUT/cases.csv (one row per run), OUT/summary.md (a table per scene, "
+                 "the patterns ranked per metric, whether the paper's ranking holds) and "
+                 "OUT/compare.png. Rerunning into the same --out reuses every run made "
+                 "from the same inputs (content key)."),
+            _compare_arguments, cmd_compare),
+    Command("tune", "tune parameters with Optuna on Dask (local or a cluster)",
+            lambda: ("Run (or continue) an Optuna study whose trials are colswarm runs: the "
+                 "parameters, objectives and constraints of a study file, ask/tell with as "
+                 "many trials in flight as Dask workers, stored in OUT/study.db (SQLite). "
+                 "The same command again continues the study: trials an interrupted or "
+                 "killed process left running are marked failed and their parameters queued "
+                 "to be asked again, finished ones are kept, and "
+                 "the study stops when --trials trials have finished. Writes "
+                 "OUT/trials.csv, OUT/best.toml, OUT/summary.md and OUT/figures/."),
+            _tune_arguments, cmd_tune),
+    Command("view", "watch a scenario live in a window, or replay a run folder",
+            _view_description, _view_arguments, cmd_view),
+    Command("schema", "print the scenario schema (markdown)",
+            lambda: "Print every scenario field with its rule, default and meaning.",
+            _no_arguments, cmd_schema),
+    Command("patterns", "list the paper's five patterns",
+            lambda: "List the patterns (a)-(e) and the laws each combines.",
+            _no_arguments, cmd_patterns),
+)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line: parse ``argv`` (default sys.argv[1:]), run the command,
     return its exit code.  SIGINT and SIGTERM are handled for the call (the
@@ -1367,37 +1424,7 @@ def _main(argv: Sequence[str] | None, started: list[str]) -> int:
         return EXIT_USAGE
     started.append(args.command)
     try:
-        if args.command == "run":
-            return cmd_run(args)
-        if args.command == "bench":
-            return cmd_bench(args)
-        if args.command == "render":
-            return cmd_render(args)
-        if args.command == "plot":
-            return cmd_plot(args)
-        if args.command == "table2":
-            return cmd_table2(args)
-        if args.command == "reproduce":
-            return cmd_reproduce(args)
-        if args.command == "sweep":
-            return cmd_sweep(args)
-        if args.command == "tune":
-            return cmd_tune(args)
-        if args.command == "compare":
-            return cmd_compare(args)
-        if args.command == "view":
-            return cmd_view(args)
-        if args.command == "schema":
-            from .config import schema_markdown
-
-            print(schema_markdown())
-            return 0
-        if args.command == "patterns":
-            from .patterns import PATTERNS
-
-            for k, p in PATTERNS.items():
-                print(f"({k}) {p.name:15s} weights ({p.weight:>2s})  obstacle potential {p.potential}")
-            return 0
+        return {c.name: c for c in COMMANDS}[args.command].run(args)
     except (ScenarioError, UsageError) as e:
         print(f"colswarm: error: {e}", file=sys.stderr)
         return EXIT_USAGE
@@ -1405,7 +1432,6 @@ def _main(argv: Sequence[str] | None, started: list[str]) -> int:
         where = f" {e.filename}" if getattr(e, "filename", None) else ""
         print(f"colswarm: error: cannot write{where}: {e.strerror or e}", file=sys.stderr)
         return EXIT_USAGE
-    raise AssertionError(args.command)
 
 
 def _end_compilation() -> None:

@@ -20,7 +20,7 @@ import numpy as np
 #: weight (the divergence check then stops the run) instead of inf/NaN.
 DISTANCE_FLOOR = 1e-12
 
-#: Readings of the sensing range rho (MODEL.md, "Open questions"), selected by
+#: Readings of the sensing range rho (docs/model.md, "Open questions"), selected by
 #: ``control.rho_reading``:
 #:
 #: * ``"paper-7-20"`` (the default): rho gates (7), (20) and the robot-robot
