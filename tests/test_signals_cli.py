@@ -280,3 +280,32 @@ def test_an_interrupted_batch_names_only_the_folders_that_hold_runs(tmp_path):
     assert "twins" not in line and "reuses it" in line
     (tmp_path / "cases" / "c1" / "manifest.json").write_text(json.dumps({"status": "complete"}))
     assert _batch_kept(tmp_path, "runs").startswith("2 finished runs are kept in")
+
+
+def test_an_ended_compile_threads_reused_ident_is_not_waited_for():
+    """entry() waits for the compile threads of kernels.background to end; a
+    listed thread that has ended may have its ident reused by another thread
+    (tqdm's monitor): that one is not a compile thread (its stack is not in
+    background.py), so nothing is waited for (it was: 120 s after every run)."""
+    import threading
+    import types
+
+    from colswarm.cli import _compiling_threads
+    from colswarm.kernels import background
+
+    release = threading.Event()
+    other = threading.Thread(target=release.wait, daemon=True)
+    other.start()
+    try:
+        stale = types.SimpleNamespace(ident=other.ident)  # an ended thread, its ident reused
+        fake = types.SimpleNamespace(__file__=background.__file__, _threads=[stale])
+        assert _compiling_threads(fake) == set()
+        # a thread whose stack is in the module's code is waited for
+        here = types.SimpleNamespace(__file__=__file__, _threads=[stale])
+        assert _compiling_threads(here) == set()  # release.wait runs in threading.py
+        me = types.SimpleNamespace(ident=threading.get_ident())
+        assert _compiling_threads(types.SimpleNamespace(__file__=__file__, _threads=[me])) == {
+            threading.get_ident()}
+    finally:
+        release.set()
+        other.join()

@@ -1450,10 +1450,26 @@ def _end_compilation() -> None:
     # (its kernel, then its clean-up: the helper and its claim folder)
     import time
 
-    idents = {t.ident for t in getattr(bg, "_threads", ()) if t.ident is not None}
     deadline = time.monotonic() + 120
-    while idents & set(sys._current_frames()) and time.monotonic() < deadline:
+    while _compiling_threads(bg) and time.monotonic() < deadline:
         time.sleep(0.02)
+
+
+def _compiling_threads(bg: object) -> set[int]:
+    """The idents of the compile threads of ``bg`` (colswarm.kernels.background)
+    that still run: a listed thread's ident whose live stack is in bg's code.
+    (An ended thread's ident is reused by the next thread started, e.g. tqdm's
+    monitor: the ident alone kept entry() waiting its full 120 s after a run.)"""
+    home = getattr(bg, "__file__", None)
+    frames = sys._current_frames()
+    running = set()
+    for t in getattr(bg, "_threads", ()):
+        frame = frames.get(t.ident) if t.ident is not None else None
+        while frame is not None and frame.f_code.co_filename != home:
+            frame = frame.f_back
+        if frame is not None:
+            running.add(t.ident)
+    return running
 
 
 def _run_finalizers() -> None:
