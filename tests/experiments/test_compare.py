@@ -15,9 +15,8 @@ import pytest
 
 from colswarm.cli import main
 from colswarm.experiments.compare import paper_ranking, parse_seeds, ranking, ranking_sentence
-
-from . import test_sweep
-from .test_sweep import write
+from tests.experiments import test_sweep
+from tests.experiments.test_sweep import write
 
 #: a Dask scheduler with one worker in this process (starts in a second)
 cluster = test_sweep.cluster

@@ -209,7 +209,7 @@ seeds = [4]
     assert list(rows[0])[:6] == ["case", "pattern", "run.steps", "obstacles.0.ko",
                                  "control.eps", "formation.seed"]
     # the value each case used (an axis that an override also sets is refused:
-    # tests/test_batch_sweep.py)
+    # tests/experiments/test_batch_sweep.py)
     assert [(r["run.steps"], r["control.eps"], r["obstacles.0.ko"], r["formation.seed"])
             for r in rows] == [("33", "0.07", "500.0", "4"), ("33", "0.1", "500.0", "4")]
 

@@ -14,8 +14,7 @@ from colswarm.cli import main
 from colswarm.experiments.sweep import load_sweep, ranked, run_sweep
 from colswarm.records import load_run
 from colswarm.viz.plots import run_labels
-
-from .test_sweep import write
+from tests.experiments.test_sweep import write
 
 SWEEP = """
 name = "twins"
