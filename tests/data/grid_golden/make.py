@@ -1,4 +1,4 @@
-"""Make the golden outputs of tests/test_graphs.py::test_grid_runs_match_the_base_commit.
+"""Make the golden outputs of tests/scene/test_formation.py::test_grid_runs_match_the_base_commit.
 
 They were made ONCE by the base commit d46dd8e (the code before formations
 became graphs), from a pristine checkout of it:
@@ -11,7 +11,7 @@ trajectory.npz and of its positions array (golden.json).  The test runs the
 same cases with the current code and compares them: trajectory.npz and
 metrics.csv byte for byte (but engine_correction_max, the engine's own round-off),
 stability.csv to 1e-12 relative (an iterative eigensolver and BLAS dot products
-differ in their last bits between CPUs; tests/test_graphs.py::golden_differences
+differ in their last bits between CPUs; tests/scene/test_formation.py::golden_differences
 states it, and a slow test checks the claim on a simulated older CPU).  Do not regenerate them with the
 current code (that would make the test compare the code with itself).
 """
