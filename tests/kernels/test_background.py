@@ -16,8 +16,7 @@ import numpy as np
 import pytest
 
 from colswarm.kernels.background import _cores  # the helper's own test of the machine
-
-ROOT = Path(__file__).resolve().parents[1]
+from tests.helpers import ROOT
 
 RUN = r"""
 import json, sys
