@@ -77,6 +77,9 @@ html_show_sourcelink = False
 # block quote.  They are shown as written, as a literal block; the numpydoc
 # docstrings of functions, classes and methods are rendered as numpydoc.
 PLAIN_TEXT = {"colswarm.stability.SpectrumSolver"}
+# the laws' functions: each docstring is its formula, written as plain text
+PLAIN_PREFIXES = ("colswarm.laws.weights.", "colswarm.laws.potentials.",
+                  "colswarm.scene.motion.", "colswarm.scene.forest.")
 
 # Docstrings whose prose uses a character reStructuredText reads as markup
 # (|lambda| is a substitution, *_no_obstacles an unclosed emphasis): that
@@ -104,7 +107,8 @@ def _plain_text(app: Sphinx, what: str, name: str, obj: object, options: object,
     if name in ESCAPE:
         lines[:] = [_escape(line, ESCAPE[name]) for line in lines]
         return
-    if not (what == "module" or name in PLAIN_TEXT) or not any(line.strip() for line in lines):
+    plain = what == "module" or name in PLAIN_TEXT or name.startswith(PLAIN_PREFIXES)
+    if not plain or not any(line.strip() for line in lines):
         return
     # numpydoc ends what it processed with a comment (".." + "!! processed by
     # numpydoc !!"): keep it out of the literal block
