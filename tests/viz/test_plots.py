@@ -4,8 +4,6 @@ looked at (see REFERENCE below)."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -13,9 +11,9 @@ from colswarm.cli import main
 from colswarm.records import write_run
 from colswarm.simulate import Simulation
 from colswarm.viz.plots import PlotError, PlotOptions, differing, figures, plot_runs, run_labels
-from tests.helpers import small_scenario
+from tests.helpers import ROOT, small_scenario
 
-DATA = Path(__file__).parent / "data"
+DATA = ROOT / "tests" / "data"
 #: Fig. 9 of the two runs of ``two_runs`` at 60 dpi, made by this code and looked
 #: at before it was committed: the obstacle (6, 0.4), R = 1, is an outline with a
 #: light fill drawn over both panels' black paths; panel (e) at ko = 10 shows
@@ -180,7 +178,7 @@ def test_plot_options_formats_and_errors(two_runs, tmp_path, capsys):
     assert main(args + ["--format", "pdf", "--dpi", "50"]) == 0
     assert (tmp_path / "f" / "clearance.pdf").read_bytes().startswith(b"%PDF")
     assert main(args + ["--dpi", "50"]) == 0
-    from .test_render import read_png
+    from tests.test_render import read_png
 
     assert read_png(tmp_path / "f" / "clearance.png").shape[1] == 175  # 3.5 in x 50 dpi
     capsys.readouterr()
