@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import copy
 import math
-import reprlib
 import stat
 import threading
 import tomllib
@@ -42,9 +41,6 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from .expr import GRAMMAR, ExprError, number, one_line
 from .laws.potentials import C0_MODES, min_elliptic_width
 from .laws.table import POTENTIAL_NAMES, POTENTIALS, WEIGHT_LAWS
 from .laws.weights import DEFAULT_RHO_READING, RHO_READINGS, detection_range
@@ -55,6 +51,25 @@ from .scene.formation import Formation, FormationError, Grid, from_file, hex_lat
 from .scene.motion import PATH_ENDS, path_positions
 from .scene.shapes import SHAPES as OBSTACLE_SHAPES
 from .scene.shapes import check_core
+from .spec import (  # noqa: F401 - the field machinery, importable from here as before
+    _ARRAYS,
+    _OPAQUE,
+    _REPR,
+    MAX_INT,
+    MAX_WAYPOINTS,
+    ScenarioError,
+    Spec,
+    _brief,
+    _build_section,
+    _checked,
+    _f,
+    _plain,
+    _Repr,
+    _show,
+    _spec,
+    build_table,
+    schema_rows,
+)
 
 MAX_ROBOTS = 1_000_000
 MAX_STEPS = 10_000_000
@@ -73,210 +88,6 @@ HASH_CELLS = 2.0**29
 #: ... and an obstacle of radius R covers about (2 R / cell)^2 of its cells: past a
 #: radius of 500 cells (a million cells, about 2 s in Space.add) it is refused
 MAX_OBSTACLE_CELLS = 500.0
-
-
-#: array kinds of Spec: their lengths
-_ARRAYS = {"vec2": 2, "vec4": 4}
-MAX_WAYPOINTS = 1000
-
-
-class ScenarioError(ValueError):
-    """A scenario (file, override or parameter combination) that cannot be run.
-
-    The message is one line, ``<source>: <field>: <rule>``, and names the
-    field and the rule it breaks (the command line prints it and exits with
-    code 2).
-
-    Examples
-    --------
-    >>> from colswarm import ScenarioError, load_scenario
-    >>> sc = load_scenario("scenarios/stability.toml")
-    >>> try:
-    ...     sc.with_overrides({"control.eps": -1.0})
-    ... except ScenarioError as e:
-    ...     print(e)
-    override: control.eps: must be a finite number > 0 and < 1, got -1.0
-    """
-
-    def __init__(self, message: object = "") -> None:
-        # one line whatever a file or a value holds (newlines, control characters,
-        # undecodable file names), and bounded in length
-        super().__init__(one_line(str(message)))
-
-
-@dataclass(frozen=True)
-class Spec:
-    """What a field accepts: its type ("int", "float", "str"), its range and its doc."""
-
-    kind: str
-    doc: str
-    ge: float | None = None  # >=
-    gt: float | None = None  # >
-    le: float | None = None  # <=
-    lt: float | None = None  # <
-    choices: tuple[str, ...] | None = None
-    #: "degrees" for an angle in degrees: no expression with pi (radians) taken
-    unit: str | None = None
-
-    def rule(self) -> str:
-        parts = []
-        if self.choices:
-            return "one of " + ", ".join(repr(c) for c in self.choices)
-        if self.gt is not None:
-            parts.append(f"> {self.gt:g}")
-        if self.ge is not None:
-            parts.append(f">= {self.ge:g}")
-        if self.lt is not None:
-            parts.append(f"< {self.lt:g}")
-        if self.le is not None:
-            parts.append(f"<= {self.le:g}")
-        if self.kind == "points":
-            each = "finite numbers" + (" " + " and ".join(parts) if parts else "")
-            return f"an array of 1 to {MAX_WAYPOINTS} [x, y] points of {each}"
-        if self.kind in _ARRAYS:
-            each = "finite numbers" + (" " + " and ".join(parts) if parts else "")
-            return f"an array of {_ARRAYS[self.kind]} {each}"
-        noun = {"int": "an integer", "float": "a finite number", "str": "a string"}[self.kind]
-        if self.unit:
-            noun += f" of {self.unit}"
-        return noun + (" " + " and ".join(parts) if parts else "")
-
-    def check(self, name: str, value: Any) -> Any:
-        """Return the value converted to its type, or raise ScenarioError.  A float
-        field also takes an expression string ("pi/3", colswarm.expr)."""
-        value = _plain(value)
-        if self.kind == "points":
-            if not isinstance(value, (list, tuple)) or not 1 <= len(value) <= MAX_WAYPOINTS:
-                raise ScenarioError(f"{name}: must be {self.rule()}, got {_show(value)}")
-            point = replace(self, kind="vec2")
-            return tuple(point.check(f"{name}[{i}]", v) for i, v in enumerate(value))
-        if self.kind in _ARRAYS:
-            size = _ARRAYS[self.kind]
-            if not isinstance(value, (list, tuple)) or len(value) != size:
-                raise ScenarioError(f"{name}: must be {self.rule()}, got {_show(value)}")
-            each = replace(self, kind="float")
-            return tuple(each.check(f"{name}[{i}]", v) for i, v in enumerate(value))
-        if self.kind == "float" and isinstance(value, str):
-            if self.unit == "degrees" and "pi" in value.lower():
-                raise ScenarioError(f"{name}: must be {self.rule()}, got {_brief(value)}: pi is for "
-                                    "radians (control.theta_s); write the angle in degrees "
-                                    "(pi/3 -> 60)")
-            try:
-                value = number(value)
-            except ExprError as e:
-                raise ScenarioError(f"{name}: must be {self.rule()} or an expression of "
-                                    f"{GRAMMAR}: {e}") from None
-        if self.kind == "str":
-            ok = isinstance(value, str)
-        elif self.kind == "int":
-            ok = isinstance(value, int) and not isinstance(value, bool)
-        else:
-            ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-        if not ok:
-            raise ScenarioError(f"{name}: must be {self.rule()}, got {_show(value)}")
-        if self.kind == "float":
-            try:
-                value = float(value)
-            except OverflowError:  # an integer beyond the doubles (10**400)
-                raise ScenarioError(f"{name}: must be {self.rule()}, got {_show(value)}, "
-                                    "beyond the range of a double") from None
-            if not math.isfinite(value):
-                raise ScenarioError(f"{name}: must be {self.rule()}, got {value}")
-        elif self.kind == "int":
-            value = int(value)  # a subclass of int as a plain int
-            if abs(value) > MAX_INT:
-                raise ScenarioError(f"{name}: must be {self.rule()}, got {_show(value)}, beyond "
-                                    f"the 64-bit integers (|value| <= 2**63 - 1)")
-        elif self.kind == "str":
-            value = str(value)  # a subclass of str (numpy.str_) as a plain str
-        if self.choices is not None and value not in self.choices:
-            raise ScenarioError(f"{name}: must be {self.rule()}, got {_brief(value)}")
-        bad = (
-            (self.ge is not None and value < self.ge)
-            or (self.gt is not None and value <= self.gt)
-            or (self.le is not None and value > self.le)
-            or (self.lt is not None and value >= self.lt)
-        )
-        if bad:
-            raise ScenarioError(f"{name}: must be {self.rule()}, got {_brief(value)}")
-        return value
-
-
-#: an integer field holds a 64-bit integer at most (numpy's seeds, counts and
-#: indices are int64)
-MAX_INT = 2**63 - 1
-
-
-def _plain(value: Any) -> Any:
-    """A numpy scalar as the Python number it holds (float32 -> float, int64 ->
-    int, bool_ -> bool, str_ -> str), a numpy array as a list; anything else as
-    it is (so that the Python API takes what numpy computes)."""
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    return value
-
-
-class _Repr(reprlib.Repr):
-    """repr bounded in length and depth (a value of a hostile file may be a
-    string of megabytes, an integer of thousands of digits, nested deeply)."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.maxlevel, self.maxlist, self.maxtuple, self.maxdict = 2, 4, 4, 4
-        self.maxstring, self.maxother, self.maxlong = 40, 40, 40
-
-    def repr_int(self, x: int, level: int) -> str:
-        if x.bit_length() > 128:  # repr of more than 4300 digits raises
-            n = int((x.bit_length() - 1) * 0.30102999566398120)  # 10**n <= |x|, nearly
-            if x.bit_length() < 100_000:
-                n += abs(x) >= 10 ** (n + 1)
-                return f"{'-' if x < 0 else ''}<{n + 1} digits>"
-            return f"{'-' if x < 0 else ''}<about {n + 1} digits>"
-        return super().repr_int(x, level)
-
-    def repr_instance(self, x: Any, level: int) -> str:
-        try:
-            return super().repr_instance(x, level)
-        except Exception:  # noqa: BLE001 - a value whose repr fails is named by its type
-            return f"<{type(x).__name__}>"
-
-
-_REPR = _Repr()
-
-
-def _brief(value: Any) -> str:
-    """repr(value), bounded in length and depth."""
-    try:
-        return _REPR.repr(value)
-    except RecursionError:
-        return f"<a {type(value).__name__} nested too deeply>"
-
-
-def _show(value: Any) -> str:
-    kind = {bool: "boolean", str: "string", int: "integer", float: "number", list: "array",
-            tuple: "array", dict: "table"}.get(type(value), type(value).__name__)
-    return f"{kind} {_brief(value)}"
-
-
-def _f(default: Any, kind: str, doc: str, omit_default: bool = False, **rules: Any) -> Any:
-    return field(default=default, metadata={"spec": Spec(kind, doc, **rules),
-                                            "omit_default": omit_default})
-
-
-def _checked(obj: Any, where: str) -> None:
-    """Every field of a section checked by its Spec and held as the plain Python
-    value it converts to (a section made directly or by dataclasses.replace,
-    not read from a file: numpy numbers are taken, a wrong type or range is a
-    ScenarioError naming ``where.<field>``)."""
-    for f in fields(obj):
-        value = getattr(obj, f.name)
-        if type(value) is type(f.default) and value == f.default:
-            continue  # a default is valid (and an empty path or vertices is one)
-        checked = f.metadata["spec"].check(f"{where}.{f.name}", value)
-        if checked is not value:
-            object.__setattr__(obj, f.name, checked)
 
 
 @dataclass(frozen=True)
@@ -1097,25 +908,6 @@ def _section_dict(obj: Any) -> dict[str, Any]:
     return out
 
 
-def _build_section(cls: type, data: Any, where: str) -> Any:
-    if not isinstance(data, dict):
-        raise ScenarioError(f"{where}: must be a table, got {_show(data)}")
-    known = {f.name: f for f in fields(cls)}
-    for key in data:
-        if key not in known:
-            raise ScenarioError(
-                f"{where}.{key}: unknown key (allowed: {', '.join(known)})"
-            )
-    kwargs = {}
-    for name, f in known.items():
-        spec: Spec = f.metadata["spec"]
-        if name in data:
-            kwargs[name] = spec.check(f"{where}.{name}", data[name])
-        elif f.default is MISSING:
-            raise ScenarioError(f"{where}.{name}: missing (must be {spec.rule()})")
-    return cls(**kwargs)
-
-
 def _build(data: Any) -> Scenario:
     if not isinstance(data, dict):
         raise ScenarioError(f"scenario must be a table, got {_show(data)}")
@@ -1244,12 +1036,6 @@ def _check_resolve_motion(sc: Scenario) -> None:
                 f"robot.radius + radius = {bound:g} per engine substep, but it moves {moved:g} "
                 f"per step in run.substeps = {sc.run.substeps} (the engine would carry it "
                 f"through the robots): {fix}")
-
-
-def _spec(cls: type, name: str) -> Spec:
-    """The Spec of field ``name`` of a section class."""
-    spec: Spec = next(f for f in fields(cls) if f.name == name).metadata["spec"]
-    return spec
 
 
 def _check_shape_fields(f: FormationConfig) -> None:
