@@ -102,3 +102,22 @@ def test_the_parameter_line_shows_the_parameters_the_laws_read(weight, potential
     text = FrameRenderer(sc, "x", VideoOptions(size=(320, 240)), (0.0, 60.0, -20.0, 20.0)).parameters_text()
     assert all(s in text for s in shown), text
     assert not any(h in text for h in hidden), text
+
+
+def test_every_obstacle_kind_has_its_engine_shape_and_its_vertex_count():
+    """scene.shapes.KINDS declares each kind once; the engine builds one pymunk
+    shape per kind (world.ENGINE_SHAPES), and kind_of reads a kind from a count."""
+    import pymunk
+
+    from colswarm.scene.shapes import KINDS, SHAPES, kind_of
+    from colswarm.world import ENGINE_SHAPES
+
+    assert set(ENGINE_SHAPES) == set(KINDS) and SHAPES == tuple(KINDS)
+    square = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)]
+    for pts in ([], square[:2], square[:3], square):
+        kind = kind_of(pts)
+        shape = ENGINE_SHAPES[kind.name](pymunk.Body(body_type=pymunk.Body.STATIC), pts, 0.5)
+        assert type(shape).__name__ == kind.engine
+        assert kind.vertices[0] <= len(pts) <= kind.vertices[1]
+    with pytest.raises(ValueError, match="no obstacle shape has 1 vertices"):
+        kind_of([(0.0, 0.0)])

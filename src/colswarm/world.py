@@ -39,12 +39,21 @@ from pymunk._chipmunk_cffi import lib as _lib
 from . import kernels
 from .kernels import shapes as kshapes
 from .laws.potentials import sqnorm
-from .scene.shapes import Cores, core_offset
+from .scene.shapes import Cores, core_offset, kind_of
 
 ROBOT, OBSTACLE = 1, 2
 
 #: Engine time step.  dt = 1 makes p + (u / dt) * dt == p + u exact in floats.
 DT = 1.0
+
+#: the pymunk shape of each obstacle kind (colswarm.scene.shapes.KINDS): a circle
+#: of radius R, a wall (the segment, thickness R), a convex polygon rounded by R
+ENGINE_SHAPES: dict[str, Callable[[pymunk.Body, list[tuple[float, float]], float],
+                                  pymunk.Shape]] = {
+    "circle": lambda body, pts, R: pymunk.Circle(body, R),
+    "segment": lambda body, pts, R: pymunk.Segment(body, pts[0], pts[1], R),
+    "polygon": lambda body, pts, R: pymunk.Poly(body, pts, radius=R),
+}
 
 
 @dataclass(frozen=True)
@@ -140,13 +149,7 @@ class World:
             body.position = (float(x), float(y))
             verts = self.cores.of_obstacle(l) if self.cores is not None else np.zeros((0, 2))
             pts = [(float(vx), float(vy)) for vx, vy in verts]
-            body_shape: pymunk.Shape
-            if len(pts) == 2:  # a wall: the segment, thickness R
-                body_shape = pymunk.Segment(body, pts[0], pts[1], float(R))
-            elif len(pts) >= 3:  # a convex polygon rounded by R
-                body_shape = pymunk.Poly(body, pts, radius=float(R))
-            else:
-                body_shape = pymunk.Circle(body, float(R))
+            body_shape = ENGINE_SHAPES[kind_of(pts).name](body, pts, float(R))
             body_shape.elasticity = 0.0
             body_shape.friction = 0.0
             body_shape.collision_type = OBSTACLE

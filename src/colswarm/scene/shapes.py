@@ -33,15 +33,46 @@ formulas for the step loop.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Sequence, Sized
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-SHAPES = ("circle", "segment", "polygon")
 #: corners of a polygon at most (each robot visits every edge per step)
 MAX_VERTICES = 64
+
+
+@dataclass(frozen=True)
+class ShapeKind:
+    """A kind of obstacle core, declared once: its name in scenario files
+    (``obstacles.N.shape``), what its core is, how many vertices it has (the
+    flat Cores tables and the kernels tell the kinds apart by that count) and
+    the pymunk shape that stands for it in the engine (colswarm.world)."""
+
+    name: str
+    core: str
+    vertices: tuple[int, int]  # the least and the most vertices
+    engine: str
+
+
+#: the obstacle shapes by name
+KINDS: dict[str, ShapeKind] = {k.name: k for k in (
+    ShapeKind("circle", "the point p_o = (x, y)", (0, 0), "Circle"),
+    ShapeKind("segment", "the segment between its 2 vertices", (2, 2), "Segment"),
+    ShapeKind("polygon", "the convex polygon of its vertices", (3, MAX_VERTICES), "Poly"),
+)}
+SHAPES = tuple(KINDS)
+
+
+def kind_of(vertices: Sized) -> ShapeKind:
+    """The kind of a core from its vertices (none: a circle, 2: a segment,
+    3 or more: a polygon): the one place that reads a kind from a count."""
+    m = len(vertices)
+    for kind in KINDS.values():
+        if kind.vertices[0] <= m <= kind.vertices[1]:
+            return kind
+    raise ValueError(f"no obstacle shape has {m} vertices")
 
 
 def check_core(shape: str, vertices: Sequence[Sequence[float]]) -> tuple[str, str] | None:
@@ -200,12 +231,13 @@ def core_offset(p: np.ndarray, ref: np.ndarray, verts: np.ndarray,
     inside a polygon) and the face normal n (M, 2) (zero where J = I)."""
     p = np.asarray(p, dtype=float).reshape(-1, 2)
     m = len(verts)
-    if m == 0:
+    kind = kind_of(verts).name
+    if kind == "circle":
         r = p - ref
         return r, np.sqrt(r[:, 0] ** 2 + r[:, 1] ** 2), np.zeros_like(p)
     v = verts + ref
     edges = edge_table(verts) if edges is None else edges
-    if m == 2:
+    if kind == "segment":
         return _segment(p, v[0], edges[0])
     # polygon (counter-clockwise): the signed distances to the edges' lines
     nrm = np.stack([edges[:, 1], -edges[:, 0]], axis=1)  # outward
