@@ -644,6 +644,93 @@ def test_broken_pipe_on_a_full_disk_says_so(tmp_path, monkeypatch):
     assert os.listdir(tmp_path) == []
 
 
+def _top_boxes(path: Path) -> list[bytes]:
+    """The kinds of an MP4's top-level boxes, in file order (32-bit sizes: small files)."""
+    import struct
+
+    data, pos, kinds = path.read_bytes(), 0, []
+    while pos + 8 <= len(data):
+        n, kind = struct.unpack(">I4s", data[pos:pos + 8])
+        kinds.append(kind)
+        pos += n
+    return kinds
+
+
+def _bgr0_frame(w: int, h: int, left: tuple[int, int, int], right: tuple[int, int, int]) -> bytes:
+    """A frame as the writer takes it (rows of B, G, R, X bytes): its left half
+    the RGB colour ``left``, its right half ``right``."""
+    frame = np.zeros((h, w, 4), dtype=np.uint8)
+    for cols, (r, g, b) in ((slice(0, w // 2), left), (slice(w // 2, w), right)):
+        frame[:, cols, :3] = (b, g, r)
+    return frame.tobytes()
+
+
+@pytest.mark.parametrize("preset, x264_options", [
+    ("veryfast", (b"cabac=1 ", b"subme=2 ", b"me=hex ")),
+    ("ultrafast", (b"cabac=0 ", b"subme=0 ", b"me=dia ")),
+])
+def test_video_stream_parameters(tmp_path, preset, x264_options):
+    """What VideoWriter promises of the MP4, read back with imageio-ffmpeg's
+    reader and from the file: H.264 (libx264 at crf 23 and the preset asked
+    for, in the settings x264 writes into the stream), yuv420p, the size and
+    fps given, one video frame per frame written, the index (moov) before the
+    media (mdat: +faststart), and the frame's bytes read as B, G, R, X (a red
+    half stays red: read as R, G, B, A it would come out blue)."""
+    from colswarm.viz.render import VideoWriter
+
+    w = VideoWriter(tmp_path / "a.mp4", (64, 48), 12, preset)
+    for _ in range(5):
+        w.write(_bgr0_frame(64, 48, left=(255, 0, 0), right=(0, 0, 255)))
+    path = w.close()
+    reader = imageio_ffmpeg.read_frames(str(path))
+    meta = next(reader)
+    frames = [np.frombuffer(f, dtype=np.uint8).reshape(48, 64, 3) for f in reader]
+    assert meta["codec"] == "h264" and meta["pix_fmt"].startswith("yuv420p")
+    assert meta["size"] == (64, 48) and meta["fps"] == 12.0 and len(frames) == 5
+    data = path.read_bytes()
+    assert b"libx264" in data and b"rc=crf" in data and b"crf=23.0 " in data
+    for option in x264_options:
+        assert option in data, option
+    kinds = _top_boxes(path)
+    assert kinds.index(b"moov") < kinds.index(b"mdat"), kinds
+    for f in frames:  # away from the edge between the halves (4:2:0 chroma)
+        assert np.abs(f[8:40, 4:24].astype(int) - [255, 0, 0]).max() <= 12
+        assert np.abs(f[8:40, 40:60].astype(int) - [0, 0, 255]).max() <= 12
+
+
+def test_video_writer_without_ffmpeg_fails_at_the_start_in_one_line(tmp_path, monkeypatch):
+    """IMAGEIO_FFMPEG_EXE naming no program: the writer fails when made (before
+    a run or a render does any work), an OSError naming the video, no file left."""
+    from colswarm.viz.render import VideoWriter
+
+    monkeypatch.setenv("IMAGEIO_FFMPEG_EXE", str(tmp_path / "no-ffmpeg"))
+    out = tmp_path / "v"
+    out.mkdir()
+    with pytest.raises(OSError) as e:
+        VideoWriter(out / "a.mp4", (64, 48), 10)
+    assert e.value.errno == errno.ENOENT and e.value.filename == str(out / "a.mp4")
+    assert "video encoding failed" in str(e.value) and "\n" not in str(e.value)
+    assert os.listdir(out) == []
+
+
+def test_video_of_no_frame_and_a_frame_of_another_size_leave_nothing(tmp_path):
+    """close() with no frame written: RenderError, no file; a frame whose size is
+    not the video's (a viewer window resized while recording): an OSError naming
+    the video, its temporary file removed, nothing renamed into place."""
+    from colswarm.viz.render import RenderError, VideoWriter
+
+    w = VideoWriter(tmp_path / "a.mp4", (64, 48), 10)
+    with pytest.raises(RenderError, match="no frame to write"):
+        w.close()
+    assert os.listdir(tmp_path) == []
+    w = VideoWriter(tmp_path / "a.mp4", (64, 48), 10)
+    w.write(bytes(64 * 48 * 4))
+    with pytest.raises(OSError) as e:
+        w.write(bytes(80 * 48 * 4))
+    assert e.value.filename == str(tmp_path / "a.mp4") and "64x48" in str(e.value)
+    assert os.listdir(tmp_path) == [] and w.frames == 1
+
+
 def test_obstacles_are_drawn_under_the_trails_and_robots_inside_are_marked():
     """A robot that went into the obstacle (120, 30), radius 5, is not hidden by
     it: its trail shows on the gray disk and its dot is drawn blue (INSIDE);

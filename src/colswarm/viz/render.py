@@ -1,4 +1,4 @@
-"""Off-screen frames with pygame-ce and MP4 through imageio-ffmpeg.
+"""Off-screen frames with pygame-ce, and the videos and stills made of them.
 
 Paper style: white background, robots as black dots, their trajectories as
 thin trails, obstacles as gray disks under the trails (a robot whose
@@ -7,18 +7,17 @@ axes (y up), and an overlay with the step, the pattern and a scale bar.
 
 Only pygame's surfaces, drawing and font modules are used: no display and no
 audio are initialised (``SDL_VIDEODRIVER=dummy`` is set if unset), so this
-works with no X server and no GPU.  Frames are streamed to ffmpeg one by one
-(the surface's own 32-bit buffer is handed over as ``bgr0``; ffmpeg converts
-it to yuv420p H.264 in its own process), never holding the video in memory.
-The MP4 is written to a temporary file beside the target,
-``.NAME.<host>.<pid>.<random>.tmp.mp4``, and renamed when complete; a writer
-that starts removes the temporary files of the same NAME left by dead
-processes of its host (a kill -9, a crash), never those of a live one.  No
-video or still is written over a file colswarm did not write, or one of its
-own changed since (records.output_problem: the folder's ledger
-``.colswarm-outputs.json``): refused before the work (RenderError naming the
-file), or, for a file made there while a video was encoded, the video takes
-the first free name ``NAME-2.mp4``, ``NAME-3.mp4``, ...
+works with no X server and no GPU.  The MP4 files are colswarm.viz.video's
+(VideoWriter and its helpers, importable from here as before): frames are
+streamed one by one through imageio's FFMPEG plugin to ffmpeg (the surface's
+own 32-bit buffer is handed over as ``bgr0``; ffmpeg converts it to yuv420p
+H.264 in its own process), never holding the video in memory, into a
+temporary file beside the target, ``.NAME.<host>.<pid>.<random>.tmp.mp4``,
+renamed when complete.  No video or still is written over a file colswarm
+did not write, or one of its own changed since (records.output_problem: the
+folder's ledger ``.colswarm-outputs.json``): refused before the work
+(RenderError naming the file), or, for a file made there while a video was
+encoded, the video takes the first free name ``NAME-2.mp4``, ``NAME-3.mp4``, ...
 
 Speed at 10,000 robots: robots are stamped into a ``pixels2d`` view of the
 surface with numpy (no per-robot draw call), trails are sampled along each
@@ -27,13 +26,8 @@ robot's segment since the previous frame and stamped the same way.
 
 from __future__ import annotations
 
-import errno
 import math
 import os
-import re
-import shutil
-import struct
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,6 +41,17 @@ from ..laws.potentials import sqnorm
 from ..laws.table import POTENTIALS, WEIGHTS
 from ..metrics import inside_obstacles
 from ..scene import shapes
+from .video import (  # noqa: F401 - the video files' names, importable from here as before
+    TEMP_SUFFIX,
+    RenderError,
+    VideoWriter,
+    _alive,
+    _host_tag,
+    _remedy,
+    check_video_path,
+    mp4_complete,
+    remove_stale_temps,
+)
 
 WHITE = (255, 255, 255)
 BLACK = (0, 0, 0)
@@ -68,14 +73,9 @@ MIN_RELATIVE_SPAN = 1e-9
 # Pixel coordinates are clipped to this before the cast to int64: a robot far
 # outside a tiny window would otherwise overflow and wrap into the frame.
 _PIXEL_LIMIT = float(2 ** 40)
-TEMP_SUFFIX = ".tmp.mp4"
 # At most this many trail pixels are stamped a frame (some 4 frames' worth of
 # 1280 x 720): a bound whatever the zoom and the number of robots in view.
 TRAIL_SAMPLES = 4_000_000
-
-
-class RenderError(ValueError):
-    """Bad video options or an unwritable video path."""
 
 
 class RenderInterrupted(Exception):
@@ -686,194 +686,6 @@ class FrameRenderer:
     def raw(self) -> bytes:
         """The surface's pixels in memory order: rows of B, G, R, X bytes."""
         return bytes(self.surface.get_buffer().raw)
-
-
-def check_video_path(path: Path, option: str = "--video", new_name: bool = False) -> Path:
-    """``path`` as a video to write, or a RenderError naming ``option``: among
-    others, a file there that colswarm did not write (records.output_problem:
-    another program's, or one of ours changed since) is never written over.
-    With ``new_name`` (the viewer's recordings) an existing file is no
-    obstacle: the video takes the first free name like it."""
-    path = Path(path)
-    if path.suffix.lower() != ".mp4":
-        raise RenderError(f"{option} {path}: the file name must end in .mp4")
-    if path.is_dir():
-        raise RenderError(f"{option} {path}: is a folder")
-    from ..records import OutputError, output_problem, writable_folder
-
-    problem = writable_folder(path.parent)
-    if problem:
-        raise RenderError(f"{option} {path}: cannot be written ({problem})")
-    if not new_name:
-        try:
-            problem = output_problem(path, _remedy(option))
-        except OutputError as e:  # the folder's ledger is not colswarm's
-            problem = str(e)
-        if problem:
-            raise RenderError(f"{option} {problem}")
-    return path
-
-
-def _remedy(option: str) -> str:
-    return f"move or rename it, or give {option} another file name"
-
-
-def _host_tag() -> str:
-    """This host's name as it appears in a temporary file's name (records.host_tag)."""
-    from ..records import host_tag
-
-    return host_tag()
-
-
-def _alive(pid: int) -> bool:
-    """Whether a process ``pid`` exists (records.alive)."""
-    from ..records import alive
-
-    return alive(pid)
-
-
-def remove_stale_temps(path: Path) -> list[Path]:
-    """Remove the temporary files of video ``path`` (same folder, same name,
-    ``.STEM.<host>.<pid>.<random>.tmp.mp4``) left by processes of this host that
-    are gone: a kill -9, a crash or a power cut leaves them, and nothing else
-    would.  A live process's file is kept (its pid may be reused by an
-    unrelated process: then the file is kept too).  The same mechanism as
-    every other colswarm write's (records.remove_stale_temps)."""
-    from ..records import remove_stale_temps as remove
-
-    path = Path(path)
-    return remove(path.parent, [path.stem], TEMP_SUFFIX)
-
-
-def mp4_complete(path: Path) -> bool:
-    """Whether the file's top-level MP4 boxes run exactly to its end and include
-    the index (moov) and the media (mdat): ffmpeg's exit status is not reported
-    through imageio, and an encoder killed or out of space mid-file leaves a
-    truncated or index-less file."""
-    size, pos, kinds = path.stat().st_size, 0, set()
-    with open(path, "rb") as fh:
-        while pos < size:
-            fh.seek(pos)
-            head = fh.read(8)
-            if len(head) < 8:
-                return False
-            n, kind = struct.unpack(">I4s", head)
-            if n == 1:  # a 64-bit size follows
-                ext = fh.read(8)
-                if len(ext) < 8:
-                    return False
-                n = struct.unpack(">Q", ext)[0]
-            elif n == 0:  # to the end of the file
-                n = size - pos
-            if n < 8:
-                return False
-            kinds.add(kind)
-            pos += n
-    return pos == size and {b"moov", b"mdat"} <= kinds
-
-
-class VideoWriter:
-    """Streams frames to an MP4 (H.264, yuv420p) in a temporary file beside
-    ``path``, ``.NAME.<host>.<pid>.<random>.tmp.mp4``; renamed into place by
-    ``close()``, removed by ``abort()`` and on any failure.  A failure to write
-    (disk full, ffmpeg gone) is an OSError naming ``path``, one line."""
-
-    def __init__(self, path: Path, size: tuple[int, int], fps: int, preset: str = "veryfast",
-                 new_name: bool = False):
-        import imageio_ffmpeg
-
-        self.path = check_video_path(path, new_name=new_name)
-        self.new_name = new_name
-        remove_stale_temps(self.path)
-        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.stem}.{_host_tag()}.{os.getpid()}.",
-                                   suffix=TEMP_SUFFIX, dir=self.path.parent)
-        os.close(fd)
-        self.tmp = Path(tmp)
-        self.frames = 0
-        try:
-            # ffmpeg's own log is off: a failure is reported here, in one line
-            self._gen = imageio_ffmpeg.write_frames(
-                str(self.tmp), size, fps=fps, codec="libx264", pix_fmt_in="bgr0",
-                pix_fmt_out="yuv420p", quality=None, macro_block_size=16,
-                ffmpeg_log_level="quiet",
-                output_params=["-preset", preset, "-crf", "23", "-movflags", "+faststart"],
-            )
-            self._gen.send(None)
-        except Exception as e:  # noqa: BLE001 - any failure to start ffmpeg: one line
-            self.tmp.unlink(missing_ok=True)
-            raise self._failure(e) from None
-        except BaseException:
-            self.tmp.unlink(missing_ok=True)
-            raise
-
-    def _failure(self, e: BaseException) -> OSError:
-        """The one-line error for a failed write of the video, naming it."""
-        try:
-            full = shutil.disk_usage(self.path.parent).free < 1 << 20
-        except OSError:
-            full = False
-        if full:  # ffmpeg died of it; the pipe only says "broken"
-            return OSError(errno.ENOSPC, "video encoding failed: " + os.strerror(errno.ENOSPC),
-                           str(self.path))
-        lines = str(e).strip().splitlines()
-        first = (lines[0] if lines else type(e).__name__)[:200]
-        m = re.match(r"\[Errno (\d+)\] (.*)", first)
-        if isinstance(e, OSError) and e.errno and e.strerror:
-            code, why = e.errno, e.strerror
-        elif m:  # imageio re-raises the pipe's OSError as a message
-            code, why = int(m[1]), m[2]
-        else:
-            code, why = errno.EIO, first
-        if code == errno.EPIPE:
-            why = "the encoder (ffmpeg) stopped"
-        return OSError(code, f"video encoding failed: {why}", str(self.path))
-
-    def write(self, raw: bytes) -> None:
-        try:
-            self._gen.send(raw)
-        except Exception as e:  # noqa: BLE001 - imageio raises bare IOError/OSError/others
-            err = self._failure(e)
-            self.abort()
-            raise err from None
-        self.frames += 1
-
-    def close(self) -> Path:
-        try:
-            self._gen.close()  # ffmpeg finishes the file and exits
-            if self.frames == 0:
-                raise RenderError(f"{self.path}: no frame to write")
-            if not mp4_complete(self.tmp):
-                raise OSError(errno.EIO, "the encoder's output is incomplete")
-            from ..records import OutputError, default_mode, place_new, place_output
-
-            os.chmod(self.tmp, default_mode())
-            if self.new_name:
-                self.path = place_new(self.tmp, self.path)
-            else:
-                try:
-                    self.path = place_output(self.tmp, self.path, _remedy("--video"))
-                except OutputError:
-                    # a file colswarm did not write appeared there during the
-                    # render: never written over, the video takes a new name
-                    self.path = place_new(self.tmp, self.path)
-        except RenderError:
-            self.tmp.unlink(missing_ok=True)
-            raise
-        except Exception as e:  # noqa: BLE001 - any failure to finish: one line, no temp left
-            err = self._failure(e)
-            self.tmp.unlink(missing_ok=True)
-            raise err from None
-        except BaseException:
-            self.tmp.unlink(missing_ok=True)
-            raise
-        return self.path
-
-    def abort(self) -> None:
-        try:
-            self._gen.close()
-        except Exception:  # noqa: BLE001, S110 - cleaning up after another error
-            pass
-        self.tmp.unlink(missing_ok=True)
 
 
 class VideoRecorder:
