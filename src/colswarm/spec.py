@@ -97,14 +97,18 @@ class Spec:
                                  + (f" (at most {self.most})" if self.most else ""))
         if self.noun:
             return self.noun
+
+        def bound(x: float) -> str:  # an integer's bound in full (<= 10000000, not 1e+07)
+            return str(int(x)) if self.kind == "int" and float(x).is_integer() else f"{x:g}"
+
         if self.gt is not None:
-            parts.append(f"> {self.gt:g}")
+            parts.append(f"> {bound(self.gt)}")
         if self.ge is not None:
-            parts.append(f">= {self.ge:g}")
+            parts.append(f">= {bound(self.ge)}")
         if self.lt is not None:
-            parts.append(f"< {self.lt:g}")
+            parts.append(f"< {bound(self.lt)}")
         if self.le is not None:
-            parts.append(f"<= {self.le:g}")
+            parts.append(f"<= {bound(self.le)}")
         if self.kind == "points":
             each = "finite numbers" + (" " + " and ".join(parts) if parts else "")
             return f"an array of 1 to {MAX_WAYPOINTS} [x, y] points of {each}"
@@ -198,16 +202,16 @@ class Spec:
         if self.kind == "any":
             return value
         if self.kind == "list" and isinstance(value, tuple):
-            value = list(value)  # as the Python API may give it
+            value = list(value)  # as a frozen table holds it (a tuple)
         ok = {"bool": bool, "table": dict, "list": list}[self.kind]
         if not isinstance(value, ok) or (self.nonempty and not value):
             raise ScenarioError(f"{name}: must be {self.rule()}, got {_show(value)}")
         if self.kind != "list":
             return value
-        assert self.item is not None
+        assert self.item is not None and isinstance(value, list)
         if self.most is not None and len(value) > self.most:
             raise ScenarioError(f"{name}: must be {self.rule()}, got {len(value)} values")
-        out = [self.item.check(f"{name}[{i}]", v) for i, v in enumerate(value)]
+        out = [self.item.check(f"{name}[{i}]", v) for i, v in enumerate(value)]  # as a tuple
         if self.distinct:
             seen: set[str] = set()
             for v in out:
@@ -216,7 +220,7 @@ class Spec:
                     raise ScenarioError(f"{name}: {_brief(v)} is given twice: give each value "
                                         "once")
                 seen.add(key)
-        return out
+        return tuple(out)
 
 
 #: an integer field holds a 64-bit integer at most (numpy's seeds, counts and

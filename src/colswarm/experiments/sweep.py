@@ -60,8 +60,8 @@ import math
 import os
 import re
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import MISSING, dataclass, fields, replace
 from fractions import Fraction
 from pathlib import Path
 from typing import Any
@@ -71,9 +71,8 @@ import numpy as np
 from ..config import Scenario, ScenarioError, load_scenario, read_toml
 from ..expr import GRAMMAR, ExprError, number
 from ..patterns import PATTERNS
+from ..spec import Spec, _f, build_table, schema_rows
 
-SWEEP_KEYS = ("name", "description", "base", "patterns", "seeds", "stability_every",
-              "overrides", "axes", "cases")
 #: The most cases one sweep may have (the product of the axes' lengths, or the
 #: number of listed cases, x patterns x seeds).  Each case is a resolved scenario
 #: in memory and a run folder on disk: an axis of 10^8 values grew past 6 GB
@@ -87,6 +86,52 @@ SUMMARY = ("steps_done", "formation_error_mean_end", "formation_error_max_end", 
 #: the obstacles left of the formation error, not the common target's compression)
 RELATIVE = ("formation_error_mean_end_no_obstacles", "formation_error_mean_end_excess",
             "formation_error_max_end_no_obstacles", "formation_error_max_end_excess")
+
+
+#: the largest stability stride (the longest run's steps, config's run.steps limit)
+MAX_STRIDE = 10_000_000
+#: a scenario file's name: a string that is not blank and holds no NUL
+_FILE_NAME = r"(?s)(?=.*\S)[^\x00]*"
+
+
+@dataclass(frozen=True, kw_only=True)
+class SweepFile:
+    """A sweep file's keys, as read and checked (``build_table``: an unknown key,
+    a wrong type or range is a one-line error naming the key); the format is in
+    this module's docstring and in ``schema_markdown``."""
+
+    name: str = _f("", "str", "the sweep's name (default: the file's stem)")
+    description: str = _f("", "str", "one line about the sweep (not used by its runs)")
+    base: str = _f(MISSING, "str", "the base scenario file, relative to the sweep file",
+                   match=_FILE_NAME, noun="the name of a scenario file (a string)")
+    patterns: tuple[str, ...] | None = _f(
+        None, "list", "the patterns of every case (default: the base scenario's)",
+        item=Spec("str", "", choices=tuple(PATTERNS)), nonempty=True, distinct=True)
+    seeds: tuple[int, ...] | None = _f(
+        None, "list", "formation.seed values, each a case of every combination (default: "
+        "the base's seed, one case)", item=Spec("int", "", ge=0), nonempty=True, distinct=True)
+    stability_every: int = _f(0, "int", "> 0: the stability analysis every K steps; 0: none",
+                              ge=0, le=MAX_STRIDE)
+    overrides: Mapping[str, Any] | None = _f(
+        None, "table", "dotted scenario fields set in every case (\"run.steps\" = 300)",
+        noun="a table of dotted fields")
+    axes: Mapping[str, Any] | None = _f(
+        None, "table", "dotted scenario fields, each a list of values or a range {start, "
+        "stop, step} or {start, stop, num} (optional endpoint = false): the cases are their "
+        "product (not with cases)", noun="a table of dotted fields")
+    cases: tuple[dict[str, Any], ...] | None = _f(
+        None, "list", "an explicit list of cases ([[cases]]), each a table of dotted fields "
+        "(not with axes)", item=Spec("table", ""), nonempty=True,
+        noun="a non-empty array of tables")
+
+
+SWEEP_KEYS = tuple(f.name for f in fields(SweepFile))
+
+
+def schema_markdown() -> str:
+    """The sweep file's keys as a markdown table (as config.schema_markdown
+    documents the scenario's)."""
+    return "\n".join(schema_rows([("", SweepFile)]))
 
 
 @dataclass(frozen=True)
@@ -410,87 +455,13 @@ def load_sweep(path: Path, progress: bool = False) -> Sweep:
     """
     path = Path(path)
     where = str(path)
-    _check_file(path, "sweep file")
-    data = read_toml(path, "sweep file")
-    for key in data:
-        if key not in SWEEP_KEYS:
-            raise ScenarioError(f"{where}: {_short(key)}: unknown key "
-                                f"(allowed: {', '.join(SWEEP_KEYS)})")
-    for key in ("name", "description"):
-        if key in data and not isinstance(data[key], str):
-            raise ScenarioError(f"{where}: {key}: must be a string, not {_kind(data[key])}")
-    base_name = data.get("base")
-    if not isinstance(base_name, str) or not base_name.strip() or "\0" in base_name:
-        raise ScenarioError(f"{where}: base: must name a scenario file (a string)")
-    try:
-        base = load_scenario(path.parent / base_name)
-    except ScenarioError as e:  # naming the sweep file too: which base, read from where
-        raise ScenarioError(f"{where}: base: {e}") from None
-    patterns = data.get("patterns", [base.control.pattern])
-    if not isinstance(patterns, list) or not patterns or not all(
-            isinstance(p, str) and p in PATTERNS for p in patterns):
-        raise ScenarioError(f"{where}: patterns: must be a non-empty list of {list(PATTERNS)}")
-    twice = _first_repeat(patterns)
-    if twice is not None:
-        raise ScenarioError(f"{where}: patterns: {twice!r} is given twice: each pattern once")
-    seeds = data.get("seeds")
-    if seeds is not None and (not isinstance(seeds, list) or not seeds or any(
-            isinstance(s, bool) or not isinstance(s, int) or not 0 <= s <= MAX_INT for s in seeds)):
-        raise ScenarioError(f"{where}: seeds: must be a non-empty list of integers >= 0 "
-                            f"(64-bit: at most 2**63 - 1)")
-    twice = _first_repeat(seeds or [])
-    if twice is not None:
-        raise ScenarioError(f"{where}: seeds: {twice} is given twice: each seed once")
-    every = data.get("stability_every", 0)
-    if isinstance(every, bool) or not isinstance(every, int) or not 0 <= every <= MAX_STRIDE:
-        raise ScenarioError(f"{where}: stability_every: must be an integer >= 0 and "
-                            f"<= {MAX_STRIDE}")
-    overrides = data.get("overrides", {})
-    if not isinstance(overrides, dict):
-        raise ScenarioError(f"{where}: overrides: must be a table of dotted fields")
-    axes, listed = data.get("axes"), data.get("cases")
-    if axes is not None and listed is not None:
-        raise ScenarioError(f"{where}: give [axes] or [[cases]], not both")
-    if axes is not None and not isinstance(axes, dict):
-        raise ScenarioError(f"{where}: axes: must be a table")
-    if listed is not None and (not isinstance(listed, list) or not listed
-                               or not all(isinstance(c, dict) for c in listed)):
-        raise ScenarioError(f"{where}: cases: must be a non-empty array of tables")
-    # every field is set in one place only: an axis or listed field that an
-    # override, the patterns or the seeds also set would silently win over it
-    owner = {"control.pattern": "patterns"}
-    if seeds is not None:
-        owner["formation.seed"] = "seeds"
-    fields = _claim(dict(owner), _dotted_keys(overrides), "overrides", where)
-    if axes is not None:  # (an axis's table is its range, not fields)
-        _claim(fields, axes, "axes", where)
-    for i, case in enumerate(listed or []):
-        # a listed field may replace an override for its case (that is what a
-        # listed case is for), but not the patterns or the seeds
-        _claim(dict(owner), _dotted_keys(case), f"cases[{i}]", where)
+    sf, base = _read_sweep(path)
+    patterns, seeds = sf.patterns or [base.control.pattern], sf.seeds
+    overrides = dict(sf.overrides or {})
+    _claim_all(sf, overrides, where)
     # a relative formation.path of the sweep file is taken from its folder
     base = base.with_overrides(overrides, source=f"{where}: overrides", base=path.parent)
-    # count the cases before making any list of them (see MAX_CASES)
-    per_case = len(patterns) * len(seeds or [None])
-    counted: list[tuple[str, int, Callable[[], list[Any]]]] = []
-    if axes is not None:
-        counted = [(f"axes.{key}", *_axis(key, spec, where)) for key, spec in axes.items()]
-    elif listed is not None:
-        counted = [("cases", len(listed), lambda: listed)]
-    total = math.prod(n for _, n, _ in counted) * per_case
-    if total > MAX_CASES:
-        field, n, _ = max(counted, key=lambda c: c[1]) if counted else ("patterns", 1, None)
-        raise ScenarioError(
-            f"{where}: {field}: {n} values make {total} cases with the rest of the sweep "
-            f"({len(patterns)} pattern(s) x {len(seeds or [None])} seed(s) x the product of "
-            f"the axes), above the limit of {MAX_CASES} (colswarm.experiments.sweep.MAX_CASES); "
-            "split it into smaller sweeps")
-    combos: list[dict[str, Any]] = [{}]
-    if axes is not None:
-        for (_, _, make), key in zip(counted, axes):
-            combos = [{**c, key: v} for c in combos for v in make()]
-    elif listed is not None:
-        combos = [dict(c) for c in listed]
+    combos, total = _combos(sf, len(patterns), where)
     cases = []
     # the columns of results.csv: every override (the same for every case unless a
     # listed case sets it too), then the axes, listed fields and the seed
@@ -504,17 +475,7 @@ def load_sweep(path: Path, progress: bool = False) -> Sweep:
                     params["formation.seed"] = seed
                 names.update(dict.fromkeys(params))
                 for p in patterns:
-                    cid = _case_id(p, params)
-                    try:
-                        sc = base.with_overrides({**params, "control.pattern": p},
-                                                 source=f"{where}: case {_short(cid)}",
-                                                 base=path.parent)
-                    except ScenarioError as e:
-                        raise ScenarioError(str(e)) from None
-                    except RecursionError:
-                        raise ScenarioError(f"{where}: case {_short(cid)}: a value nested too "
-                                            "deeply") from None
-                    cases.append(SweepCase(cid, p, params, sc.to_dict()))
+                    cases.append(_case(base, p, params, path))
                     if bar is not None:
                         bar.update(1)
     finally:
@@ -526,17 +487,90 @@ def load_sweep(path: Path, progress: bool = False) -> Sweep:
         if other is not c:
             raise ScenarioError(f"{where}: two cases have the same parameters "
                                 f"({_short(c.id)}): each combination once")
-    name = data.get("name", path.stem)
     cases, twins = _with_twins(cases)
-    return Sweep(str(name), tuple(cases), tuple(names), every or None, twins)
+    return Sweep(sf.name or path.stem, tuple(cases), tuple(names), sf.stability_every or None,
+                 twins)
+
+
+def _read_sweep(path: Path) -> tuple[SweepFile, Scenario]:
+    """A sweep file's table, checked key by key, and its base scenario."""
+    where = str(path)
+    _check_file(path, "sweep file")
+    data = read_toml(path, "sweep file")
+    try:
+        sf: SweepFile = build_table(SweepFile, data, "")
+    except ScenarioError as e:
+        raise ScenarioError(f"{where}: {e}") from None
+    if sf.axes is not None and sf.cases is not None:
+        raise ScenarioError(f"{where}: give [axes] or [[cases]], not both")
+    try:
+        base = load_scenario(path.parent / sf.base)
+    except ScenarioError as e:  # naming the sweep file too: which base, read from where
+        raise ScenarioError(f"{where}: base: {e}") from None
+    return sf, base
+
+
+def _claim_all(sf: SweepFile, overrides: Mapping[str, Any], where: str) -> None:
+    """Every field is set in one place only: an axis or listed field that an
+    override, the patterns or the seeds also set would silently win over it."""
+    owner = {"control.pattern": "patterns"}
+    if sf.seeds is not None:
+        owner["formation.seed"] = "seeds"
+    claimed = _claim(dict(owner), _dotted_keys(overrides), "overrides", where)
+    if sf.axes is not None:  # (an axis's table is its range, not fields)
+        _claim(claimed, dict(sf.axes), "axes", where)
+    for i, case in enumerate(sf.cases or []):
+        # a listed field may replace an override for its case (that is what a
+        # listed case is for), but not the patterns or the seeds
+        _claim(dict(owner), _dotted_keys(case), f"cases[{i}]", where)
+
+
+def _combos(sf: SweepFile, n_patterns: int, where: str) -> tuple[list[dict[str, Any]], int]:
+    """The combinations of the axes (or the listed cases), and the number of
+    cases they make with the patterns and seeds: counted before any list of
+    them is made (see MAX_CASES)."""
+    n_seeds = len(sf.seeds or [None])
+    counted: list[tuple[str, int, Callable[[], list[Any]]]] = []
+    if sf.axes is not None:
+        counted = [(f"axes.{key}", *_axis(key, spec, where)) for key, spec in sf.axes.items()]
+    elif sf.cases is not None:
+        listed = list(sf.cases)
+        counted = [("cases", len(listed), lambda: listed)]
+    total = math.prod(n for _, n, _ in counted) * n_patterns * n_seeds
+    if total > MAX_CASES:
+        field, n, _ = max(counted, key=lambda c: c[1]) if counted else ("patterns", 1, None)
+        raise ScenarioError(
+            f"{where}: {field}: {n} values make {total} cases with the rest of the sweep "
+            f"({n_patterns} pattern(s) x {n_seeds} seed(s) x the product of "
+            f"the axes), above the limit of {MAX_CASES} (colswarm.experiments.sweep.MAX_CASES); "
+            "split it into smaller sweeps")
+    combos: list[dict[str, Any]] = [{}]
+    if sf.axes is not None:
+        for (_, _, make), key in zip(counted, sf.axes):
+            combos = [{**c, key: v} for c in combos for v in make()]
+    elif sf.cases is not None:
+        combos = [dict(c) for c in sf.cases]
+    return combos, total
+
+
+def _case(base: Scenario, pattern: str, params: dict[str, Any], path: Path) -> SweepCase:
+    """The case of ``pattern`` and ``params`` (dotted fields), resolved from the
+    (overridden) base scenario and validated."""
+    cid = _case_id(pattern, params)
+    try:
+        sc = base.with_overrides({**params, "control.pattern": pattern},
+                                 source=f"{path}: case {_short(cid)}", base=path.parent)
+    except ScenarioError as e:
+        raise ScenarioError(str(e)) from None
+    except RecursionError:
+        raise ScenarioError(f"{path}: case {_short(cid)}: a value nested too deeply") from None
+    return SweepCase(cid, pattern, params, sc.to_dict())
 
 
 #: the largest sweep file read (bytes): 100,000 listed cases fit in a few MB
 MAX_FILE_BYTES = 64 * 2**20
 #: the largest integer a seed may be (a 64-bit one, as the scenario's seeds)
 MAX_INT = 2**63 - 1
-#: the largest stability stride (the longest run's steps, config's run.steps limit)
-MAX_STRIDE = 10_000_000
 #: load_sweep and run_cases show a progress bar (with ``progress``) from this many cases
 PROGRESS_CASES = 5_000
 
@@ -560,25 +594,10 @@ def _check_file(path: Path, kind: str) -> None:
                             "may have (colswarm.experiments.sweep.MAX_FILE_BYTES)")
 
 
-def _kind(value: Any) -> str:
-    names = {bool: "a boolean", int: "an integer", float: "a number", str: "a string",
-             list: "an array", dict: "a table"}
-    return names.get(type(value), type(value).__name__)
-
-
 def _short(text: str, most: int = 100) -> str:
     """``text`` cut to ``most`` characters (a case id or key in a one-line message)."""
     text = str(text)
     return text if len(text) <= most else text[: most - 3] + "..."
-
-
-def _first_repeat(values: list[Any]) -> Any:
-    seen: set[Any] = set()
-    for v in values:
-        if v in seen:
-            return v
-        seen.add(v)
-    return None
 
 
 def _field(key: str) -> str:
@@ -587,7 +606,7 @@ def _field(key: str) -> str:
     return ".".join(str(int(p)) if p.isascii() and p.isdecimal() else p for p in key.split("."))
 
 
-def _dotted_keys(table: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+def _dotted_keys(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     """``table`` with its tables spelt out as dotted keys (``control = {eps =
     0.1}`` sets ``control.eps``, as config's with_overrides merges a table into
     the table it names)."""
