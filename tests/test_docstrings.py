@@ -269,7 +269,12 @@ def run_examples(obj: Any, name: str) -> tuple[doctest.TestResults, str]:
     return runner.summarize(verbose=False), "".join(report)
 
 
-@pytest.mark.parametrize("name", sorted(PUBLIC))
+#: the examples that start a Dask cluster (marked dask: CI runs them after the default suite)
+DASK_EXAMPLES = {"colswarm.experiments.sweep.run_sweep", "colswarm.experiments.tune.run_tune"}
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.dask) if n in DASK_EXAMPLES
+                                  else n for n in sorted(PUBLIC)])
 def test_examples_pass(name, monkeypatch, tmp_path):
     """The examples of ``name``'s docstring pass, each on its own (importing
     what it uses, as a reader copying it would), from the repository root
@@ -284,6 +289,11 @@ def test_examples_pass(name, monkeypatch, tmp_path):
     assert result.attempted > 0, f"{name}: no examples"
     assert result.failed == 0, report
     assert _tree() == before  # nothing written into the repository
+
+
+def test_the_dask_examples_are_public_names():
+    """DASK_EXAMPLES names examples that exist (a renamed one would lose its mark)."""
+    assert DASK_EXAMPLES <= set(PUBLIC)
 
 
 def test_a_wrong_example_fails():

@@ -70,6 +70,7 @@ def test_a_second_run_into_a_busy_folder_is_refused(scenario, tmp_path, capsys):
     assert not (out / ".colswarm.lock").exists()
 
 
+@pytest.mark.subprocess
 def test_a_lock_held_by_another_process_is_refused(scenario, tmp_path, capsys):
     out = tmp_path / "busy2"
     out.mkdir()
@@ -232,6 +233,7 @@ def test_other_commands_refuse_bad_numbers(capsys, args, needle):
     one_line_error(capsys, needle)
 
 
+@pytest.mark.subprocess
 def test_version_and_python_m(tmp_path):
     from colswarm.records import git_revision
 
@@ -247,6 +249,7 @@ def test_version_and_python_m(tmp_path):
             assert rev in proc.stdout
 
 
+@pytest.mark.subprocess
 def test_a_terminal_that_cannot_print_unicode_still_gets_its_summary(tmp_path):
     path = tmp_path / "u.toml"
     path.write_text(SCENARIO.replace('name = "err"', 'name = "σ-Schwarm"'))

@@ -200,6 +200,7 @@ SETTINGS = {"deadline": None,
 
 @settings(max_examples=120, **SETTINGS)
 @given(text=scenario_files)
+@pytest.mark.integration
 def test_fuzzed_scenarios_run_or_fail_with_one_line(tmp_path_factory, text):
     """Bad input: one line, exit code 2, nothing written.  Otherwise a run
     folder whose status is justified: diverged only with a documented message
@@ -223,6 +224,7 @@ def test_fuzzed_scenarios_many(tmp_path_factory, text):
     # within MAX_COORD, but 6e9 hash cells of max(4 r, 1.5 d) = 1.5e-3 from the origin
     "[formation]\nranks = 3\nfiles = 1\nhead_x = -9e6\nspacing = 1e-3\n[robot]\nradius = 1e-4\n",
 ])
+@pytest.mark.subprocess
 def test_far_from_the_origin_runs_or_is_rejected(tmp_path, text):
     """A formation beyond the engine's hash range (far out, or with a tiny cell)
     is rejected with a one-line error naming the field, quickly (not a hang)."""

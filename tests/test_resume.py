@@ -121,6 +121,8 @@ def files_load(folder):
             raise AssertionError(f"unexpected file {p.name}")
 
 
+@pytest.mark.integration
+@pytest.mark.subprocess
 def test_sigkill_at_random_moments(tmp_path):
     """20 SIGKILLs at random moments of a run and of its resumptions; after each,
     every file left loads; then --resume completes it to the uninterrupted run's

@@ -37,6 +37,7 @@ def test_script_uses_only_the_public_api(script):
     ("raise_ko", "changes [{'step': "),
     ("ko_study", "(e) ko 6000: largest formation error"),
 ])
+@pytest.mark.subprocess
 def test_script_runs_reduced(tmp_path, script, expect):
     env = dict(os.environ, PYTHONPATH=str(ROOT / "src"), MPLBACKEND="Agg")
     proc = subprocess.run([sys.executable, str(ROOT / "scenarios" / f"{script}.py"), "--small",

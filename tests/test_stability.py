@@ -180,6 +180,7 @@ TABLE2_SMALL = ("[formation]\nranks = 6\nfiles = 6\nhead_x = 0.0\ncenter_y = 0.0
                 "sigma_o = 2.75\n")
 
 
+@pytest.mark.dask
 def test_table2_small(tmp_path, capsys):
     """The Table 2 command end to end on a 6 x 6 stability scenario, 15 steps:
     each cell is the largest spectral radius of that case's own run (two cells

@@ -96,6 +96,7 @@ def compared(tmp_path_factory, cluster):
     return tmp, scenes, out
 
 
+@pytest.mark.dask
 def test_compare_equals_separate_runs(compared):
     tmp, scenes, out = compared
     table = {(r["scene"], r["pattern"]): r for r in rows(out / "compare.csv")}
@@ -124,6 +125,7 @@ def test_compare_equals_separate_runs(compared):
     assert "The paper's ranking cannot be judged on `mid`" in text
 
 
+@pytest.mark.dask
 def test_rerun_reuses_and_a_changed_set_reruns(compared, cluster, capsys):
     _, scenes, out = compared
     folders = sorted((out / "cases").glob("*/metrics.csv")) + \
@@ -155,6 +157,7 @@ def test_rerun_reuses_and_a_changed_set_reruns(compared, cluster, capsys):
     assert {(r["scene"], r["pattern"]): r for r in rows(out / "compare.csv")} == new
 
 
+@pytest.mark.dask
 def test_seed_spread_equals_numpy_over_separate_runs(tmp_path, cluster):
     noisy = scene(tmp_path, "noisy", y=0.0, steps=100, extra="[noise]\nsensing = 0.02\n")
     plain = scene(tmp_path, "plain", y=0.0, steps=100)
@@ -279,6 +282,7 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys, args, option
     assert not out.exists()
 
 
+@pytest.mark.dask
 def test_sweep_over_a_seed_reports_the_spread(tmp_path, cluster):
     from colswarm.experiments.sweep import run_sweep
 

@@ -108,6 +108,8 @@ def test_small_scale_places_obstacles_proportionally():
                                                         for o in sc.obstacles])
 
 
+@pytest.mark.integration
+@pytest.mark.dask
 def test_reproduce_small_writes_every_section(tmp_path, capsys):
     from colswarm.cli import main
 
@@ -214,6 +216,7 @@ def test_bad_params_exit_2_naming_the_rule_and_write_nothing(tmp_path, capsys, p
     assert not out.exists()
 
 
+@pytest.mark.integration
 def test_reproduce_params_calibrated_runs_carry_the_values(tmp_path, capsys):
     """Every run of `reproduce --params calibrated` (and every Table 2 cell) was
     made from the parameter file's values: its manifest's scenario holds them,

@@ -76,6 +76,7 @@ stability_every = 5
 """
 
 
+@pytest.mark.dask
 def test_sweep_on_local_cluster_equals_one_by_one(tmp_path):
     path = write(tmp_path, SMALL)
     out = tmp_path / "out"
@@ -130,6 +131,7 @@ patterns = ["a", "e"]
 """
 
 
+@pytest.mark.dask
 def test_rerun_after_editing_the_overrides_reruns_every_case(tmp_path, cluster, capsys):
     path = write(tmp_path, EDITED.format(steps=30))
     out = tmp_path / "out"
@@ -158,6 +160,7 @@ def test_rerun_after_editing_the_overrides_reruns_every_case(tmp_path, cluster, 
     assert [r["reused"] for r in results(out)] == ["yes"] * 4
 
 
+@pytest.mark.dask
 def test_tampered_or_diverged_case_folders(tmp_path, cluster):
     path = write(tmp_path, 'name = "t"\nbase = "base.toml"\npatterns = ["a", "e", "c"]\n',
                  steps=20)
@@ -181,6 +184,7 @@ def test_tampered_or_diverged_case_folders(tmp_path, cluster):
     assert manifest(c)["status"] == "complete"
 
 
+@pytest.mark.dask
 def test_case_that_now_fails_keeps_no_results_from_other_inputs(tmp_path, cluster):
     text = 'name = "f"\nbase = "base.toml"\npatterns = ["e"]\n[overrides]\n"control.theta_s" = {}\n'
     path = write(tmp_path, text.format(1.0))
@@ -293,6 +297,7 @@ def test_bad_inputs_are_one_line_errors_that_create_nothing(tmp_path, monkeypatc
 
 
 @pytest.mark.parametrize("scheduler", ["nonsense", "garbage.json"])
+@pytest.mark.subprocess
 def test_bad_scheduler_leaves_no_traceback_at_exit(tmp_path, scheduler):
     # a distributed.Client whose start failed printed a traceback from its
     # finaliser at exit, after colswarm's one-line error
@@ -317,6 +322,7 @@ def local_run(tmp_path_factory):
 
 
 @pytest.mark.parametrize("via", ["address", "scheduler file"])
+@pytest.mark.dask
 def test_sweep_through_an_existing_scheduler_equals_a_local_run(tmp_path, cluster, local_run, via):
     path, local = local_run
     out = tmp_path / "out"
@@ -333,6 +339,7 @@ def test_sweep_through_an_existing_scheduler_equals_a_local_run(tmp_path, cluste
                     == (local / "cases" / case.id / name).read_bytes())
 
 
+@pytest.mark.dask
 def test_failing_case_is_reported_and_the_others_go_on(tmp_path):
     path = write(tmp_path, """
 name = "fails"
@@ -349,6 +356,9 @@ patterns = ["a", "e"]
     assert rows[3]["message"].startswith("ScenarioError: obstacles.0.sigma_o")
 
 
+@pytest.mark.integration
+@pytest.mark.dask
+@pytest.mark.subprocess
 def test_killed_sweep_reruns_only_missing_cases(tmp_path):
     path = write(tmp_path, """
 name = "long"
@@ -412,6 +422,7 @@ def test_sweep_files_in_scenarios():
     assert len(ex.cases) == 8
 
 
+@pytest.mark.dask
 def test_local_workers_run_one_thread_and_no_compile_helper(monkeypatch):
     """The local workers inherit one BLAS thread each and no compile helper
     process (they already use every core), also after a restart; this

@@ -54,6 +54,7 @@ def swept(tmp_path_factory):
     return path, out, s
 
 
+@pytest.mark.dask
 def test_results_relative_to_the_twin(swept):
     path, out, s = swept
     assert s["twins"] == 4 and s["twins_ran"] == 4 and not s["failed"]
@@ -74,6 +75,7 @@ def test_results_relative_to_the_twin(swept):
                    - float(r["formation_error_mean_end"])) > 1e-6 for r in rows)
 
 
+@pytest.mark.dask
 def test_summary_ranks_by_the_metric_with_a_plot(swept):
     _, out, s = swept
     assert s["rank"] == "formation_error_mean_end_excess"
@@ -90,6 +92,7 @@ def test_summary_ranks_by_the_metric_with_a_plot(swept):
     assert got == pytest.approx(expect, rel=1e-5)
 
 
+@pytest.mark.dask
 def test_rank_by_another_metric_reuses_every_run(swept, capsys):
     path, out, _ = swept
     assert main(["sweep", str(path), "--out", str(out), "--workers", "1", "--quiet",
@@ -120,6 +123,7 @@ def test_failed_rows_rank_last():
     assert [r["case"] for r in ranked(rows, "m")] == ["z", "y", "x"]
 
 
+@pytest.mark.dask
 def test_plot_labels_sweep_cases_by_their_swept_values(swept):
     _, out, _ = swept
     folders = sorted((out / "cases").iterdir())
@@ -132,6 +136,7 @@ def test_plot_labels_sweep_cases_by_their_swept_values(swept):
         assert lab.startswith(f"({pattern})") and f"ko = {ko}" in lab and f"eps = {eps}" in lab
 
 
+@pytest.mark.dask
 def test_sweep_without_obstacles_ranks_by_the_plain_error(tmp_path):
     path = write(tmp_path, 'base = "base.toml"\n[overrides]\n"obstacles" = []\n'
                  '[axes]\n"control.eps" = [0.05, 0.1]\n', steps=20)

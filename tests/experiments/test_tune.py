@@ -355,7 +355,7 @@ PARAM = '"control.kg" = {low = 0.0, high = 5.0}'
 BAD = [  # (where the text goes: top of the file, instead of the parameter, at the end)
     ("top", 'colour = 1', "colour: unknown key"),
     ("param", '"control.epz" = {low = 0.1, high = 0.2}', "control.epz"),
-    ("param", '"control.eps" = {low = 0.2, high = 0.1}', "params.control.eps.high"),
+    ("param", '"control.eps" = {low = 0.2, high = 0.1}', "params.control.eps.low: must be < high"),
     ("param", '"control.eps" = {low = 0.1, high = 2.0}', "params.control.eps.high"),
     ("param", '"control.eps" = {low = 0.0, high = 0.5, log = true}', "params.control.eps.low"),
     ("param", '"formation.seed" = {low = 0.5, high = 3, int = true}',
@@ -659,9 +659,9 @@ def test_a_case_sets_its_own_stability_stride_and_length(tmp_path, scheduler):
 
 
 @pytest.mark.parametrize("text, field", [
-    ('stability_every = "x"', "cases.bc: stability_every"),
-    ('stability_every = 0', "cases.bc: stability_scope: \"max\" needs stability_every"),
-    ('stability_scope = "every"', "cases.bc: stability_scope: must be"),
+    ('stability_every = "x"', "cases.bc.stability_every: must be an integer >= 0, got string"),
+    ('stability_every = 0', "cases.bc.stability_scope: \"max\" needs stability_every >= 1"),
+    ('stability_scope = "every"', "cases.bc.stability_scope: must be one of 'all', 'max', got"),
 ])
 def test_bad_case_strides_are_one_line_errors(tmp_path, text, field):
     study = CASES_STRIDE.replace('stability_every = 1\nstability_scope = "max"\n', text + "\n"

@@ -56,6 +56,7 @@ def _fresh(code: str, tmp_path: Path, *args: str, src: Path = ROOT / "src", **en
 
 
 @pytest.mark.skipif(_cores() < 2 or os.name != "posix", reason="the helper needs a second core")
+@pytest.mark.subprocess
 def test_helper_compiles_part_of_a_cold_run_and_the_run_loads_it(tmp_path):
     """On a cold cache the helper process compiles some of the run's kernels and
     the run loads each of those from the cache the helper wrote (one cache hit,
@@ -129,6 +130,7 @@ print(json.dumps({"claimed": claimed, "report": t.report, "ready": ready,
 
 
 @pytest.mark.skipif(_cores() < 2 or os.name != "posix", reason="the helper needs a second core")
+@pytest.mark.subprocess
 def test_thread_compiles_what_a_failed_helper_claimed(tmp_path):
     """A helper that claims kernels and ends without compiling them (killed,
     crashed): the thread sees it end and compiles them itself, so every kernel
@@ -144,6 +146,7 @@ def test_thread_compiles_what_a_failed_helper_claimed(tmp_path):
 
 
 @pytest.mark.skipif(_cores() < 2 or os.name != "posix", reason="the helper needs a second core")
+@pytest.mark.subprocess
 def test_no_temporary_folder_means_the_thread_alone(tmp_path):
     """No writable temporary folder for the claims (a read-only root file
     system): the run does not fail, the thread compiles everything."""
@@ -153,6 +156,7 @@ def test_no_temporary_folder_means_the_thread_alone(tmp_path):
     assert data["ready"] == [True, True, True]
 
 
+@pytest.mark.subprocess
 def test_no_helper_when_turned_off_or_warm(tmp_path):
     """COLSWARM_COMPILE_PROCESS=0: the thread alone compiles a cold run; and a
     run whose kernels are in memory starts no helper at all."""
@@ -229,6 +233,7 @@ print(json.dumps({"light": light, "simulate": colswarm.simulate.__name__,
 """
 
 
+@pytest.mark.subprocess
 def test_package_imports_its_names_on_first_use(tmp_path):
     """``import colswarm.kernels`` (what the helper imports) loads neither the
     simulator nor pymunk; every public name and every submodule is still
@@ -256,6 +261,7 @@ print(json.dumps({"errors": errors, "report": t.report, "ug": ug.tolist()}))
 """
 
 
+@pytest.mark.subprocess
 def test_numba_disabled_leaves_the_thread_quiet(tmp_path):
     """NUMBA_DISABLE_JIT=1 (debugging the kernels as Python): the compile thread
     has nothing to compile and must not die with a traceback."""

@@ -94,6 +94,7 @@ def click(v, pos, button=1):
     pg.event.post(pg.event.Event(pg.MOUSEBUTTONUP, pos=pos, button=button))
 
 
+@pytest.mark.display
 def test_pause_then_step_advances_exactly_one_step(live):
     v, sim = live
     v.per_frame = 4
@@ -113,6 +114,7 @@ def test_pause_then_step_advances_exactly_one_step(live):
     assert not v.paused and sim.k == 9
 
 
+@pytest.mark.display
 def test_wheel_zoom_keeps_the_point_under_the_cursor(live):
     v, _ = live
     pg = v.pg
@@ -138,6 +140,7 @@ def test_wheel_zoom_keeps_the_point_under_the_cursor(live):
     assert v.to_world(320, 240) != pytest.approx(before, abs=1e-3)
 
 
+@pytest.mark.display
 def test_clicking_a_robot_selects_it_and_shows_the_controllers_values(live):
     v, sim = live
     key(v, "space")
@@ -184,6 +187,7 @@ def test_clicking_a_robot_selects_it_and_shows_the_controllers_values(live):
     assert v.selected is None and v.inspection is None
 
 
+@pytest.mark.display
 def test_screenshot_has_robots_and_obstacles_where_they_are(live, tmp_path):
     v, sim = live
     key(v, "space")
@@ -208,6 +212,7 @@ def test_screenshot_has_robots_and_obstacles_where_they_are(live, tmp_path):
     assert tuple(img.get_at(tuple(int(c) for c in v.to_pixel(*mid))))[:3] == (255, 255, 255)
 
 
+@pytest.mark.display
 def test_recording_writes_an_mp4_of_the_frames_drawn(live, tmp_path):
     import imageio_ffmpeg
 
@@ -228,6 +233,7 @@ def test_recording_writes_an_mp4_of_the_frames_drawn(live, tmp_path):
     reader.close()
 
 
+@pytest.mark.display
 def test_a_pattern_switch_changes_the_laws_from_the_next_step(live):
     v, sim = live
     key(v, "space")
@@ -251,6 +257,7 @@ def test_a_pattern_switch_changes_the_laws_from_the_next_step(live):
     assert "(e)" in v.hud_lines()[0]
 
 
+@pytest.mark.display
 def test_scrubbing_a_replay_shows_the_recorded_frame(xdisplay, tmp_path):
     from colswarm.viz.viewer import ReplaySource
 
@@ -298,6 +305,8 @@ def _cli(args, env=None, timeout=300):
                                                            if v is not None}, cwd=ROOT)
 
 
+@pytest.mark.display
+@pytest.mark.subprocess
 def test_view_bench_prints_frames_per_second(xdisplay, tmp_path):
     sc = tmp_path / "s.toml"
     sc.write_text('[formation]\nranks = 10\nfiles = 10\n')
@@ -307,6 +316,7 @@ def test_view_bench_prints_frames_per_second(xdisplay, tmp_path):
     assert float(proc.stdout.split(": ")[-1].split()[0]) > 0
 
 
+@pytest.mark.subprocess
 def test_view_without_a_display_is_one_line(tmp_path):
     env = {"DISPLAY": None, "WAYLAND_DISPLAY": None}
     e = {k: v for k, v in os.environ.items() if k not in env}
@@ -321,6 +331,7 @@ def test_view_without_a_display_is_one_line(tmp_path):
     assert "colswarm render" in lines[0]
 
 
+@pytest.mark.subprocess
 def test_view_help_lists_the_controls():
     proc = _cli(["view", "--help"])
     assert proc.returncode == 0
@@ -330,6 +341,8 @@ def test_view_help_lists_the_controls():
         assert k in text, k
 
 
+@pytest.mark.display
+@pytest.mark.subprocess
 def test_bench_reports_the_viewer(xdisplay, tmp_path):
     """`colswarm bench` has a view line (the speed goal of 30 frames/s at N =
     10,000 is measured there, not asserted in the suite); without a display it
@@ -351,6 +364,7 @@ def test_bench_reports_the_viewer(xdisplay, tmp_path):
     assert not [x for x in proc.stdout.splitlines() if x.startswith("view")], proc.stdout
 
 
+@pytest.mark.subprocess
 def test_bad_view_arguments_are_one_line(tmp_path):
     for args, want in ((["view", str(tmp_path / "nope.toml")], "nope.toml"),
                        (["view", str(ROOT / "scenarios" / "trajectory.toml"), "--at", "5"],

@@ -79,8 +79,9 @@ import re
 import time
 import tomllib
 import warnings
+from collections.abc import Mapping
 from contextlib import ExitStack
-from dataclasses import dataclass, field
+from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -88,11 +89,8 @@ import numpy as np
 
 from ..config import Scenario, ScenarioError, load_scenario, read_toml
 from ..patterns import PATTERNS
+from ..spec import Spec, _brief, _f, _show, _spec, build_table, schema_rows
 
-STUDY_KEYS = ("name", "description", "base", "patterns", "steps", "stability_every",
-              "stability_scope", "seed",
-              "trials", "sampler", "penalty", "overrides", "cases", "params", "objectives",
-              "constraints", "pruner", "enqueue")
 #: the metrics an objective or a constraint can use: every one computed by the code
 #: that computes it for `colswarm sweep` (sweep.SUMMARY) or `colswarm reproduce`
 #: (reproduce.trajectory_measures), or the last value of a metrics.csv column
@@ -427,6 +425,157 @@ class Study:
 
 
 # ----------------------------------------------------------------- the study file
+#: a name of a study, an objective or a constraint (it names files and columns)
+_NAME = r"[A-Za-z0-9_.+-]+"
+_NAME_NOUN = f"a name of letters, digits and _ . + - (at most {MAX_NAME} characters)"
+#: a scenario file's name: a string that is not blank and holds no NUL
+_FILE_NAME = r"(?s)(?=.*\S)[^\x00]*"
+
+
+@dataclass(frozen=True, kw_only=True)
+class StudyFile:
+    """A study file's top-level keys, as read and checked (``build_table``: an
+    unknown key, a wrong type or range is a one-line error naming the key); the
+    format is in this module's docstring and in ``schema_markdown``."""
+
+    name: str = _f("", "str", "the study's name (default: the file's stem)", match=_NAME,
+                   most=MAX_NAME, noun=_NAME_NOUN)
+    description: str = _f("", "str", "one line about the study", most=MAX_DESCRIPTION)
+    base: str | None = _f(None, "str", "the base scenario file of every case, relative to the "
+                          "study file (required without cases)", match=_FILE_NAME,
+                          noun="the name of a scenario file (a string)")
+    patterns: tuple[str, ...] | None = _f(
+        None, "list", "the patterns of every case (default: the base scenario's)",
+        item=Spec("str", "", choices=tuple(PATTERNS)), nonempty=True, distinct=True)
+    steps: int | None = _f(None, "int", "run.steps of every run (default: the base's)", ge=1)
+    stability_every: int = _f(0, "int", "> 0: the stability analysis every K steps; 0: none "
+                              "(a case may set its own)", ge=0)
+    stability_scope: str = _f("all", "str", "'all' solves every analysed step, 'max' only "
+                              "those that can hold a run's largest radius (needs "
+                              "stability_every >= 1; a case may set its own)",
+                              choices=("all", "max"))
+    seed: int = _f(0, "int", "the sampler's seed", ge=0)
+    trials: int = _f(20, "int", "the default of --trials", ge=1, le=MAX_TRIALS)
+    sampler: str | Mapping[str, Any] | None = _f(None, "any", "tpe, random, grid, cmaes or nsga2, or a table {kind, "
+                      "options} (default: tpe for one objective, nsga2 for several)",
+                      noun="a sampler's name or a table {kind = ..., options}")
+    penalty: tuple[float, ...] | None = _f(
+        None, "list", "the values a failed trial gets, one per objective (default: FAIL)",
+        item=Spec("number", ""), nonempty=True)
+    overrides: Mapping[str, Any] | None = _f(None, "table", "dotted scenario fields of every "
+                                             "run", noun="a table of dotted fields")
+    cases: Mapping[str, Any] | None = _f(
+        None, "table", "several runs per trial: [cases.NAME] tables, each with its own base, "
+        "patterns, stability_every, stability_scope and dotted fields", nonempty=True,
+        noun="a table of named cases")
+    params: Mapping[str, Any] = _f(
+        MISSING, "table", "the search space: dotted scenario fields, each {low, high[, log][, "
+        "int]} or {choices}", nonempty=True, noun="a table of at least one dotted field")
+    objectives: tuple[Mapping[str, Any], ...] = _f(
+        MISSING, "list", "[[objectives]] tables", item=Spec("table", ""), nonempty=True,
+        noun="an array of tables ([[objectives]])")
+    constraints: tuple[Mapping[str, Any], ...] = _f(
+        (), "list", "[[constraints]] tables", item=Spec("table", ""),
+        noun="an array of tables ([[constraints]])")
+    pruner: Mapping[str, Any] | None = _f(None, "table", "a [pruner] table (default: none)")
+    enqueue: tuple[Mapping[str, Any], ...] = _f(
+        (), "list", "the first trials' parameters, tables {parameter = value}",
+        item=Spec("table", ""), most=MAX_TRIALS,
+        noun="an array of tables {parameter = value}")
+
+
+STUDY_KEYS = tuple(f.name for f in fields(StudyFile))
+
+
+@dataclass(frozen=True, kw_only=True)
+class ParamTable:
+    """A ``[params]`` entry: a range {low, high[, log][, int]} or {choices}."""
+
+    low: float | None = _f(None, "number", "the lowest value (a range)")
+    high: float | None = _f(None, "number", "the highest value (a range), > low")
+    log: bool = _f(False, "bool", "sample the range on a log scale (low > 0)")
+    choices: tuple[Any, ...] | None = _f(
+        None, "list", "the values to choose from, instead of a range", item=Spec(
+            "any", "", noun="a finite number, a string or a boolean"), nonempty=True,
+        distinct=True)
+    int: bool = _f(False, "bool", "an integer range (low and high integers)")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ObjectiveTable:
+    """An ``[[objectives]]`` table: a metric over runs, or a distance to targets."""
+
+    name: str | None = _f(None, "str", "its name (default: the metric)", match=_NAME,
+                          most=MAX_NAME, noun=_NAME_NOUN)
+    metric: str = _f(MISSING, "str", "a metric (tune.METRICS)", choices=tuple(METRICS))
+    reduce: str | None = _f(None, "str", "over the runs (default mean)", choices=REDUCE)
+    direction: str = _f("minimize", "str", "minimize or maximize",
+                        choices=("minimize", "maximize"))
+    target: float | Mapping[str, Any] | None = _f(None, "any", "a number for every run, or a table {run = value}: the "
+                     "objective is the mean loss to it",
+                     noun="a finite number or a table {run = value}")
+    loss: str | None = _f(None, "str", "the loss of a target (default squared)", choices=LOSSES)
+    runs: tuple[str, ...] | None = _f(None, "list", "the runs it is computed over (default: "
+                                      "all)", item=Spec("str", ""), nonempty=True)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ConstraintTable:
+    """A ``[[constraints]]`` table: feasible when ge <= value (or value <= le)."""
+
+    name: str | None = _f(None, "str", "its name (default: the metric)", match=_NAME,
+                          most=MAX_NAME, noun=_NAME_NOUN)
+    metric: str = _f(MISSING, "str", "a metric (tune.METRICS)", choices=tuple(METRICS))
+    reduce: str = _f("mean", "str", "over the runs", choices=REDUCE)
+    ge: float | None = _f(None, "number", "feasible when ge <= value (give ge or le)")
+    le: float | None = _f(None, "number", "feasible when value <= le (give ge or le)")
+    runs: tuple[str, ...] | None = _f(None, "list", "the runs it is computed over (default: "
+                                      "all)", item=Spec("str", ""), nonempty=True)
+
+
+@dataclass(frozen=True, kw_only=True)
+class SamplerTable:
+    """A ``sampler`` table (its options by kind: SAMPLERS)."""
+
+    kind: str = _f(MISSING, "str", "the sampler", choices=tuple(SAMPLERS))
+    n_startup_trials: int | None = _f(None, "int", "tpe, cmaes: random trials first", ge=0,
+                                      le=MAX_TRIALS)
+    multivariate: bool = _f(False, "bool", "tpe: the multivariate TPE")
+    population_size: int | None = _f(None, "int", "nsga2: the population", ge=2,
+                                     le=MAX_TRIALS)
+
+
+@dataclass(frozen=True, kw_only=True)
+class PrunerTable:
+    """The ``[pruner]`` table (its options by kind: PRUNERS)."""
+
+    kind: str = _f("median", "str", "the pruner", choices=tuple(PRUNERS))
+    stages: tuple[int, ...] | None = _f(
+        None, "list", "the steps of the intermediate values, increasing (default: 1/4, 1/2 "
+        "and 3/4 of the runs' steps)", item=Spec("int", "", ge=1))
+    n_startup_trials: int | None = _f(None, "int", "median: trials before pruning", ge=0)
+    n_warmup_steps: int | None = _f(None, "int", "median: steps before pruning", ge=0)
+    min_resource: int | None = _f(None, "int", "successive_halving", ge=1)
+    reduction_factor: int | None = _f(None, "int", "successive_halving", ge=2)
+
+
+def schema_markdown() -> str:
+    """The study file's keys as a markdown table (as config.schema_markdown
+    documents the scenario's)."""
+    return "\n".join(schema_rows([("", StudyFile), ("params.FIELD", ParamTable),
+                                  ("objectives.N", ObjectiveTable),
+                                  ("constraints.N", ConstraintTable),
+                                  ("sampler", SamplerTable), ("pruner", PrunerTable)]))
+
+
+def _table(cls: type, data: Any, field_name: str, where: str) -> Any:
+    """build_table, the error naming the study file."""
+    try:
+        return build_table(cls, data, field_name)
+    except ScenarioError as e:
+        raise ScenarioError(f"{where}: {e}") from None
+
+
 def _read_toml(path: Path) -> dict[str, Any]:
     return read_toml(path, "study file")
 
@@ -440,62 +589,33 @@ def _number(v: Any) -> bool:
         return False
 
 
-def _int(where: str, v: Any, low: int, high: int = 2**63 - 1) -> int:
-    if isinstance(v, bool) or not isinstance(v, int) or not low <= v <= high:
-        raise ScenarioError(f"{where}: must be an integer >= {low} and <= {high}")
-    return v
-
-
-def _name(v: Any) -> bool:
-    """A name of letters, digits and _ . + - (a study's, an objective's)."""
-    return isinstance(v, str) and len(v) <= MAX_NAME and bool(re.fullmatch(r"[A-Za-z0-9_.+-]+", v))
-
-
-def _keys(where: str, table: Any, allowed: tuple[str, ...], what: str = "table") -> dict[str, Any]:
-    if not isinstance(table, dict):
-        raise ScenarioError(f"{where}: must be a {what}")
-    for key in table:
-        if key not in allowed:
-            raise ScenarioError(f"{where}.{key}: unknown key (allowed: {', '.join(allowed)})")
-    return table
-
-
 def _param(where: str, name: str, spec: Any, bases: list[Scenario]) -> Param:
-    f = f"{where}: params.{name}"
-    if not isinstance(spec, dict):
-        raise ScenarioError(f"{f}: must be a table {{low, high[, log][, int]}} or {{choices}}")
-    _keys(f, spec, ("low", "high", "log", "int", "choices"))
-    if "choices" in spec:
+    f = f"params.{name}"
+    t: ParamTable = _table(ParamTable, spec, f, where)
+    f = f"{where}: {f}"
+    if t.choices is not None:
         if set(spec) != {"choices"}:
             raise ScenarioError(f"{f}: give choices alone, or low and high")
-        ch = spec["choices"]
-        if not isinstance(ch, list) or not ch or not all(
-                isinstance(c, (str, bool)) or _number(c) for c in ch):
-            raise ScenarioError(f"{f}.choices: must be a non-empty list of numbers, strings "
-                                "or booleans")
-        if len(set(map(repr, ch))) != len(ch):
-            raise ScenarioError(f"{f}.choices: a value is listed twice")
-        p = Param(name, "choice", choices=tuple(ch))
-        probes = [(f"{f}.choices[{i}]", c) for i, c in enumerate(ch)]
+        for i, c in enumerate(t.choices):
+            if not (isinstance(c, (str, bool)) or _number(c)):
+                raise ScenarioError(f"{f}.choices[{i}]: must be a finite number, a string or "
+                                    f"a boolean, got {_show(c)}")
+        p = Param(name, "choice", choices=t.choices)
+        probes = [(f"{f}.choices[{i}]", c) for i, c in enumerate(t.choices)]
     else:
-        if not {"low", "high"} <= set(spec):
+        if t.low is None or t.high is None:
             raise ScenarioError(f"{f}: a range needs low and high")
-        low, high = spec["low"], spec["high"]
-        log, is_int = spec.get("log", False), spec.get("int", False)
-        for key, v in (("log", log), ("int", is_int)):
-            if not isinstance(v, bool):
-                raise ScenarioError(f"{f}.{key}: must be true or false")
-        for key, v in (("low", low), ("high", high)):
-            if not _number(v) or (is_int and not isinstance(v, int)):
-                kind = "integer" if is_int else "number"
-                raise ScenarioError(f"{f}.{key}: must be a finite {kind}")
-        if not low < high:
-            raise ScenarioError(f"{f}.high: must be above low ({high!r} <= {low!r})")
-        if log and low <= 0:
-            raise ScenarioError(f"{f}.low: a log range needs low > 0")
-        p = Param(name, "int" if is_int else "float", float(low), float(high), log)
-        probes = [(f"{f}.low", int(low) if is_int else float(low)),
-                  (f"{f}.high", int(high) if is_int else float(high))]
+        for key, v in (("low", t.low), ("high", t.high)):
+            if t.int and not isinstance(v, int):
+                raise ScenarioError(f"{f}.{key}: must be an integer (int = true), got {v!r}")
+        if not t.low < t.high:
+            raise ScenarioError(f"{f}.low: must be < high, got low = {t.low!r}, high = "
+                                f"{t.high!r}")
+        if t.log and t.low <= 0:
+            raise ScenarioError(f"{f}.low: must be > 0 for a log range, got {t.low!r}")
+        p = Param(name, "int" if t.int else "float", float(t.low), float(t.high), t.log)
+        probes = [(f"{f}.low", int(t.low) if t.int else float(t.low)),
+                  (f"{f}.high", int(t.high) if t.int else float(t.high))]
     # every end of the range (every choice) must be a valid value of the field, in
     # every run's scenario: bad names and out-of-schema ranges fail here
     for source, value in probes:
@@ -504,78 +624,69 @@ def _param(where: str, name: str, spec: Any, bases: list[Scenario]) -> Param:
     return p
 
 
-def _stride(where: str, every: Any, scope: Any) -> tuple[int, str]:
-    """A study's (or a case's) stability_every and stability_scope, checked."""
-    every = _int(f"{where}: stability_every", every, 0)
-    if scope not in ("all", "max"):
-        raise ScenarioError(f"{where}: stability_scope: must be \"all\" or \"max\", got {scope!r}")
+def _stride(where: str, prefix: str, every: Any, scope: Any) -> tuple[int, str]:
+    """A study's (or a case's, ``prefix`` "cases.NAME.") stability_every and
+    stability_scope, checked."""
+    try:
+        every = _spec(StudyFile, "stability_every").check(f"{prefix}stability_every", every)
+        scope = _spec(StudyFile, "stability_scope").check(f"{prefix}stability_scope", scope)
+    except ScenarioError as e:
+        raise ScenarioError(f"{where}: {e}") from None
     if scope == "max" and not every:
-        raise ScenarioError(f"{where}: stability_scope: \"max\" needs stability_every >= 1")
+        raise ScenarioError(f"{where}: {prefix}stability_scope: \"max\" needs "
+                            "stability_every >= 1")
     return every, scope
 
 
 def _measure(where: str, i: int, spec: Any, run_ids: list[str], analysed: set[str],
              objective: bool) -> Measure:
     kind = "objectives" if objective else "constraints"
-    f = f"{where}: {kind}.{i}"
-    allowed = (("name", "metric", "reduce", "direction", "target", "loss", "runs") if objective
-               else ("name", "metric", "reduce", "ge", "le", "runs"))
-    _keys(f, spec, allowed)
-    metric = spec.get("metric")
-    if not isinstance(metric, str) or metric not in METRICS:
-        raise ScenarioError(f"{f}.metric: {metric!r} is not a metric (one of "
-                            f"{', '.join(METRICS)})")
-    name = spec.get("name", metric)
-    if not _name(name):
-        raise ScenarioError(f"{f}.name: must be letters, digits and _ . + - (at most "
-                            f"{MAX_NAME})")
-    runs = spec.get("runs", run_ids)
-    if not isinstance(runs, list) or not runs or not all(r in run_ids for r in runs):
-        raise ScenarioError(f"{f}.runs: must be a non-empty list of the study's runs "
-                            f"({', '.join(run_ids)})")
-    if metric == "max_spectral_radius" and not set(runs) <= analysed:
+    f = f"{kind}.{i}"
+    t = _table(ObjectiveTable if objective else ConstraintTable, spec, f, where)
+    f = f"{where}: {f}"
+    runs = list(t.runs) if t.runs is not None else run_ids
+    for r in runs:
+        if r not in run_ids:
+            raise ScenarioError(f"{f}.runs: must be a non-empty list of the study's runs "
+                                f"({', '.join(run_ids)}), got {r!r}")
+    if t.metric == "max_spectral_radius" and not set(runs) <= analysed:
         bare = [r for r in runs if r not in analysed]
         raise ScenarioError(f"{f}.metric: max_spectral_radius needs stability_every >= 1 "
                             f"(not analysed: {', '.join(bare)})")
-    reduce = spec.get("reduce", "mean")
-    if reduce not in REDUCE:
-        raise ScenarioError(f"{f}.reduce: must be one of {', '.join(REDUCE)}")
+    name = t.name if t.name is not None else t.metric
     if not objective:
-        if ("ge" in spec) == ("le" in spec):
+        if (t.ge is None) == (t.le is None):
             raise ScenarioError(f"{f}: give one bound, ge or le")
-        bound = spec.get("ge", spec.get("le"))
-        if not _number(bound):
-            raise ScenarioError(f"{f}.{'ge' if 'ge' in spec else 'le'}: must be a finite number")
-        return Measure(name, metric, tuple(runs), reduce,
-                       ge=float(spec["ge"]) if "ge" in spec else None,
-                       le=float(spec["le"]) if "le" in spec else None)
-    direction = spec.get("direction", "minimize")
-    if direction not in ("minimize", "maximize"):
-        raise ScenarioError(f"{f}.direction: must be minimize or maximize")
-    loss = spec.get("loss", "squared")
-    if loss not in LOSSES:
-        raise ScenarioError(f"{f}.loss: must be one of {', '.join(LOSSES)}")
-    target = spec.get("target")
-    if target is None:
-        if "loss" in spec:
+        return Measure(name, t.metric, tuple(runs), t.reduce,
+                       ge=float(t.ge) if t.ge is not None else None,
+                       le=float(t.le) if t.le is not None else None)
+    if t.target is None:
+        if t.loss is not None:
             raise ScenarioError(f"{f}.loss: applies to a target: give target with it")
-        return Measure(name, metric, tuple(runs), reduce, direction)
-    if direction != "minimize":
+        return Measure(name, t.metric, tuple(runs), t.reduce or "mean", t.direction)
+    return _target_measure(f, t, name, run_ids)
+
+
+def _target_measure(f: str, t: ObjectiveTable, name: str, run_ids: list[str]) -> Measure:
+    """An objective that is the mean loss to a table of target values."""
+    loss = t.loss or "squared"
+    if t.direction != "minimize":
         raise ScenarioError(f"{f}.direction: a distance to a target is minimised")
-    if "runs" in spec or "reduce" in spec:
+    if t.runs is not None or t.reduce is not None:
         raise ScenarioError(f"{f}.target: a target table names its runs and is averaged: "
                             "give no runs or reduce with it")
-    table = {r: target for r in run_ids} if _number(target) else target
+    table: Any = {r: t.target for r in run_ids} if _number(t.target) else t.target
     if not isinstance(table, dict) or not table:
-        raise ScenarioError(f"{f}.target: must be a number or a table {{run = value}}")
+        raise ScenarioError(f"{f}.target: must be a number or a table {{run = value}}, got "
+                            f"{_show(table)}")
     for rid, v in table.items():
         if rid not in run_ids:
             raise ScenarioError(f"{f}.target.{rid}: not a run of the study ({', '.join(run_ids)})")
         if not _number(v) or (loss == "squared_log_ratio" and v <= 0):
             raise ScenarioError(f"{f}.target.{rid}: must be a finite number"
                                 + (" > 0 (loss squared_log_ratio)" if loss == "squared_log_ratio"
-                                   else ""))
-    return Measure(name, metric, tuple(table), "mean", "minimize",
+                                   else "") + f", got {_show(v)}")
+    return Measure(name, t.metric, tuple(table), "mean", "minimize",
                    {k: float(v) for k, v in table.items()}, loss)
 
 
@@ -628,129 +739,135 @@ def load_study(path: Path) -> Study:
     ('control.kg', 0.01, 0.1, 'random')
     """
     path = Path(path)
-    data = _read_toml(path)
     where = str(path)
-    for key in data:
-        if key not in STUDY_KEYS:
-            raise ScenarioError(f"{where}: {key}: unknown key (allowed: {', '.join(STUDY_KEYS)})")
-    for key in ("name", "description"):
-        if key in data and not isinstance(data[key], str):
-            raise ScenarioError(f"{where}: {key}: must be a string")
-    if len(data.get("description", "")) > MAX_DESCRIPTION:
-        raise ScenarioError(f"{where}: description: must be at most {MAX_DESCRIPTION} "
-                            "characters")
-    name = data.get("name", path.stem)
-    if not _name(name):
-        raise ScenarioError(f"{where}: name: must be letters, digits and _ . + - (at most "
-                            f"{MAX_NAME})")
-    every, scope = _stride(where, data.get("stability_every", 0),
-                           data.get("stability_scope", "all"))
-    seed = _int(f"{where}: seed", data.get("seed", 0), 0)
-    trials = _int(f"{where}: trials", data.get("trials", 20), 1, MAX_TRIALS)
-    overrides = data.get("overrides", {})
-    if not isinstance(overrides, dict):
-        raise ScenarioError(f"{where}: overrides: must be a table of dotted fields")
-    if "steps" in data:
-        overrides = {**overrides, "run.steps": _int(f"{where}: steps", data["steps"], 1)}
-
-    def base_of(field_name: str, value: Any) -> Scenario:
-        if not isinstance(value, str):
-            raise ScenarioError(f"{where}: {field_name}: must name a scenario file (a string)")
-        return load_scenario(path.parent / value)
-
-    def patterns_of(field_name: str, value: Any) -> list[str]:
-        if not isinstance(value, list) or not value or \
-                any(not isinstance(p, str) or p not in PATTERNS for p in value) \
-                or len(set(value)) != len(value):
-            raise ScenarioError(f"{where}: {field_name}: must be a non-empty list of distinct "
-                                f"patterns {list(PATTERNS)}")
-        return value
-
-    top = base_of("base", data["base"]) if "base" in data else None
-    top_patterns = patterns_of("patterns", data["patterns"]) if "patterns" in data else None
-    cases = data.get("cases")
-    runs: list[Run] = []
-    if cases is None:
-        if top is None:
-            raise ScenarioError(f"{where}: base: must name a scenario file (a string)")
-        sc = top.with_overrides(overrides, source=f"{where}: overrides")
-        for p in top_patterns or [sc.control.pattern]:
-            runs.append(Run(p, sc.with_overrides({"control.pattern": p},
-                                                 source=where).to_dict(), every or None, scope))
-    else:
-        if not isinstance(cases, dict) or not cases:
-            raise ScenarioError(f"{where}: cases: must be a table of named cases")
-        if len(cases) > MAX_RUNS:
-            raise ScenarioError(f"{where}: cases: at most {MAX_RUNS} cases, got {len(cases)}")
-        for cname, case in cases.items():
-            f = f"cases.{cname}"
-            if len(cname) > MAX_NAME or not re.fullmatch(r"[A-Za-z0-9_.+=-]+", cname):
-                raise ScenarioError(f"{where}: {f}: a case name is letters, digits and _ . + = - "
-                                    f"(at most {MAX_NAME})")
-            if not isinstance(case, dict):
-                raise ScenarioError(f"{where}: {f}: must be a table")
-            case = dict(case)
-            base = base_of(f"{f}.base", case.pop("base")) if "base" in case else top
-            if base is None:
-                raise ScenarioError(f"{where}: {f}.base: no base scenario (give base here or "
-                                    "at the top)")
-            pats = patterns_of(f"{f}.patterns", case.pop("patterns")) if "patterns" in case \
-                else top_patterns
-            c_every = case.pop("stability_every", every)
-            c_every, c_scope = _stride(f"{where}: {f}", c_every,
-                                       case.pop("stability_scope", scope if c_every else "all"))
-            sc = base.with_overrides(overrides, source=f"{where}: overrides")
-            sc = sc.with_overrides(case, source=f"{where}: {f}")
-            for p in pats or [sc.control.pattern]:
-                runs.append(Run(f"{cname}/{p}", sc.with_overrides({"control.pattern": p},
-                                                                  source=where).to_dict(),
-                                c_every or None, c_scope))
+    sf = _read_study(path)
+    every, scope = _stride(where, "", sf.stability_every, sf.stability_scope)
+    runs = _runs(sf, path, every, scope)
     run_ids = [r.id for r in runs]
     if len(runs) > MAX_RUNS:
         raise ScenarioError(f"{where}: cases: a trial would make {len(runs)} runs (cases x "
                             f"patterns), more than {MAX_RUNS}")
     bases = [Scenario.from_dict(r.scenario) for r in runs]
-    params_spec = data.get("params")
-    if not isinstance(params_spec, dict) or not params_spec:
-        raise ScenarioError(f"{where}: params: must be a table of at least one dotted field")
-    if len(params_spec) > MAX_PARAMS:
+    if len(sf.params) > MAX_PARAMS:
         raise ScenarioError(f"{where}: params: at most {MAX_PARAMS} parameters, got "
-                            f"{len(params_spec)}")
-    params = tuple(_param(where, k, v, bases) for k, v in params_spec.items())
-    objs = data.get("objectives")
-    if not isinstance(objs, list) or not objs:
-        raise ScenarioError(f"{where}: objectives: must be an array of tables ([[objectives]])")
-    n_cons = len(data["constraints"]) if isinstance(data.get("constraints"), list) else 0
-    if len(objs) + n_cons > MAX_MEASURES:
+                            f"{len(sf.params)}")
+    params = tuple(_param(where, k, v, bases) for k, v in sf.params.items())
+    if len(sf.objectives) + len(sf.constraints) > MAX_MEASURES:
         raise ScenarioError(f"{where}: objectives: at most {MAX_MEASURES} objectives and "
                             "constraints in all")
     analysed = {r.id for r in runs if r.stability_every}
-    objectives = tuple(_measure(where, i, o, run_ids, analysed, True) for i, o in enumerate(objs))
-    cons = data.get("constraints", [])
-    if not isinstance(cons, list):
-        raise ScenarioError(f"{where}: constraints: must be an array of tables ([[constraints]])")
+    objectives = tuple(_measure(where, i, o, run_ids, analysed, True)
+                       for i, o in enumerate(sf.objectives))
     constraints = tuple(_measure(where, i, c, run_ids, analysed, False)
-                        for i, c in enumerate(cons))
+                        for i, c in enumerate(sf.constraints))
     names = [m.name for m in objectives + constraints]
     if len(set(names)) != len(names):
         raise ScenarioError(f"{where}: objectives: two objectives or constraints have the same "
                             "name (give each a name)")
-    # the sampler
-    spec = data.get("sampler", "tpe" if len(objectives) == 1 else "nsga2")
-    sampler = {"kind": spec} if isinstance(spec, str) else spec
-    if not isinstance(sampler, dict) or not isinstance(sampler.get("kind"), str) \
-            or sampler["kind"] not in SAMPLERS:
-        raise ScenarioError(f"{where}: sampler: must be one of {', '.join(SAMPLERS)} (or a table "
-                            "with kind)")
-    kind = sampler["kind"]
-    _keys(f"{where}: sampler", sampler, ("kind", *SAMPLERS[kind]))
-    for key in ("n_startup_trials", "population_size"):
-        if key in sampler:
-            _int(f"{where}: sampler.{key}", sampler[key], 2 if key == "population_size" else 0,
-                 MAX_TRIALS)
-    if "multivariate" in sampler and not isinstance(sampler["multivariate"], bool):
-        raise ScenarioError(f"{where}: sampler.multivariate: must be true or false")
-    if kind == "cmaes":
+    sampler = _check_sampler(sf.sampler, objectives, params, sf.trials, where)
+    steps = min(sc.run.steps for sc in bases)
+    pruner = _check_pruner(sf.pruner, steps, len(objectives), where)
+    penalty = None
+    if sf.penalty is not None:
+        if len(sf.penalty) != len(objectives):
+            raise ScenarioError(f"{where}: penalty: must be a list of {len(objectives)} finite "
+                                f"number(s), one per objective, got {len(sf.penalty)}")
+        penalty = tuple(float(v) for v in sf.penalty)
+    enqueue = _enqueue(where, sf.enqueue, params)
+    study = Study(sf.name, sf.description, tuple(runs), params, objectives, constraints,
+                  every or None, sf.seed, sf.trials, sampler, pruner, penalty, where, enqueue,
+                  steps=steps, stability_scope=scope)
+    return _with_fingerprint(study)
+
+
+def _read_study(path: Path) -> StudyFile:
+    """A study file's top-level table, checked key by key (its name defaults to
+    the file's stem, which must then be a name)."""
+    where = str(path)
+    sf: StudyFile = _table(StudyFile, _read_toml(path), "", where)
+    if not sf.name:
+        try:
+            _spec(StudyFile, "name").check("name", path.stem)
+        except ScenarioError as e:
+            raise ScenarioError(f"{where}: {e} (the file's stem: give a name)") from None
+        sf = replace(sf, name=path.stem)
+    return sf
+
+
+def _scenario(path: Path, field_name: str, name: str) -> Scenario:
+    """A base scenario of a study file (its name checked by StudyFile's base)."""
+    try:
+        _spec(StudyFile, "base").check(field_name, name)
+    except ScenarioError as e:
+        raise ScenarioError(f"{path}: {e}") from None
+    return load_scenario(path.parent / name)
+
+
+def _runs(sf: StudyFile, path: Path, every: int, scope: str) -> list[Run]:
+    """The runs of a trial: every (case, pattern), or every pattern without cases,
+    each with its resolved scenario before the trial's parameters."""
+    where = str(path)
+    overrides = dict(sf.overrides or {})
+    if sf.steps is not None:
+        overrides["run.steps"] = sf.steps
+    top = _scenario(path, "base", sf.base) if sf.base is not None else None
+    if sf.cases is None:
+        if top is None:
+            raise ScenarioError(f"{where}: base: missing (must be the name of a scenario file "
+                                "(a string); or give cases with their bases)")
+        sc = top.with_overrides(overrides, source=f"{where}: overrides")
+        return [Run(p, sc.with_overrides({"control.pattern": p}, source=where).to_dict(),
+                    every or None, scope) for p in sf.patterns or [sc.control.pattern]]
+    if len(sf.cases) > MAX_RUNS:
+        raise ScenarioError(f"{where}: cases: at most {MAX_RUNS} cases, got {len(sf.cases)}")
+    runs: list[Run] = []
+    for cname, case in sf.cases.items():
+        f = f"cases.{cname}"
+        if len(cname) > MAX_NAME or not re.fullmatch(r"[A-Za-z0-9_.+=-]+", cname):
+            raise ScenarioError(f"{where}: {f}: a case name is letters, digits and _ . + = - "
+                                f"(at most {MAX_NAME})")
+        if not isinstance(case, dict):
+            raise ScenarioError(f"{where}: {f}: must be a table, got {_show(case)}")
+        case = dict(case)
+        base = _scenario(path, f"{f}.base", case.pop("base")) if "base" in case else top
+        if base is None:
+            raise ScenarioError(f"{where}: {f}.base: no base scenario (give base here or "
+                                "at the top)")
+        pats = sf.patterns
+        if "patterns" in case:
+            try:
+                pats = _spec(StudyFile, "patterns").check(f"{f}.patterns", case.pop("patterns"))
+            except ScenarioError as e:
+                raise ScenarioError(f"{where}: {e}") from None
+        c_every = case.pop("stability_every", every)
+        c_every, c_scope = _stride(where, f"{f}.", c_every,
+                                   case.pop("stability_scope", scope if c_every else "all"))
+        sc = base.with_overrides(overrides, source=f"{where}: overrides")
+        sc = sc.with_overrides(case, source=f"{where}: {f}")
+        for p in pats or [sc.control.pattern]:
+            runs.append(Run(f"{cname}/{p}", sc.with_overrides({"control.pattern": p},
+                                                              source=where).to_dict(),
+                            c_every or None, c_scope))
+    return runs
+
+
+def _check_sampler(spec: Any, objectives: tuple[Measure, ...], params: tuple[Param, ...],
+             trials: int, where: str) -> dict[str, Any]:
+    """The sampler, {"kind": ..., options}: its name or its table, checked (its
+    options by kind, cmaes installed, a grid that can be listed)."""
+    if spec is None:
+        spec = "tpe" if len(objectives) == 1 else "nsga2"
+    if isinstance(spec, str):
+        try:
+            spec = {"kind": _spec(SamplerTable, "kind").check("sampler", spec)}
+        except ScenarioError as e:
+            raise ScenarioError(f"{where}: {e}") from None
+    elif not isinstance(spec, dict):
+        raise ScenarioError(f"{where}: sampler: must be one of {', '.join(SAMPLERS)} or a "
+                            f"table {{kind = ..., options}}, got {_show(spec)}")
+    t: SamplerTable = _table(SamplerTable, spec, "sampler", where)
+    _only(spec, ("kind", *SAMPLERS[t.kind]), f"sampler {t.kind!r}", "sampler", where)
+    if t.kind == "cmaes":
         if len(objectives) > 1:
             raise ScenarioError(f"{where}: sampler: cmaes optimises one objective (nsga2 or tpe "
                                 "for several)")
@@ -759,7 +876,7 @@ def load_study(path: Path) -> Study:
         except ImportError:
             raise ScenarioError(f"{where}: sampler: cmaes needs the Python package cmaes "
                                 "(pip install cmaes)") from None
-    if kind == "grid":
+    if t.kind == "grid":
         for par in params:
             if par.kind == "float":
                 raise ScenarioError(f"{where}: params.{par.name}: the grid sampler needs choices "
@@ -771,51 +888,40 @@ def load_study(path: Path) -> Study:
                                 "ranges or give fewer choices")
         if trials > size:
             raise ScenarioError(f"{where}: trials: {trials} above the grid's {size} points")
-    # the pruner and its stages
-    steps = min(Scenario.from_dict(r.scenario).run.steps for r in runs)
-    pr = dict(_keys(f"{where}: pruner", data.get("pruner", {"kind": "none"}),
-                    ("kind", *{k for v in PRUNERS.values() for k in v})))
-    pkind = pr.setdefault("kind", "median")
-    if not isinstance(pkind, str) or pkind not in PRUNERS:
-        raise ScenarioError(f"{where}: pruner.kind: must be one of {', '.join(PRUNERS)}")
-    _keys(f"{where}: pruner", pr, ("kind", *PRUNERS[pkind]))
-    for key in ("n_startup_trials", "n_warmup_steps", "min_resource"):
-        if key in pr:
-            _int(f"{where}: pruner.{key}", pr[key], 1 if key == "min_resource" else 0)
-    if "reduction_factor" in pr:
-        _int(f"{where}: pruner.reduction_factor", pr["reduction_factor"], 2)
-    if pkind != "none" and len(objectives) > 1:
+    return spec
+
+
+def _only(table: dict[str, Any], allowed: tuple[str, ...], what: str, field_name: str,
+          where: str) -> None:
+    """Refuse a key of ``table`` that its kind does not take (SAMPLERS, PRUNERS)."""
+    for key in table:
+        if key not in allowed:
+            raise ScenarioError(f"{where}: {field_name}.{key}: not an option of {what} (its "
+                                f"keys: {', '.join(allowed)})")
+
+
+def _check_pruner(spec: Mapping[str, Any] | None, steps: int, n_objectives: int,
+            where: str) -> dict[str, Any]:
+    """The pruner, {"kind": ..., "stages": [...], options}, checked against the
+    runs' ``steps`` (default stages: a quarter, half and three quarters)."""
+    pr: dict[str, Any] = dict(spec) if spec is not None else {"kind": "none"}
+    t: PrunerTable = _table(PrunerTable, pr, "pruner", where)
+    pkind = pr.setdefault("kind", t.kind)
+    _only(pr, ("kind", *PRUNERS[pkind]), f"pruner {pkind!r}", "pruner", where)
+    if pkind != "none" and n_objectives > 1:
         raise ScenarioError(f"{where}: pruner: Optuna prunes studies of one objective only")
-    stages = pr.get("stages")
-    if stages is None:
-        stages = sorted({steps * i // 4 for i in (1, 2, 3)} - {0}) if pkind != "none" else []
-    if not isinstance(stages, list) or any(isinstance(s, bool) or not isinstance(s, int)
-                                           for s in stages) \
-            or any(not 1 <= s < steps for s in stages) or sorted(set(stages)) != stages:
+    stages = list(t.stages) if t.stages is not None else (
+        sorted({steps * i // 4 for i in (1, 2, 3)} - {0}) if pkind != "none" else [])
+    if any(not 1 <= s < steps for s in stages) or sorted(set(stages)) != stages:
         raise ScenarioError(f"{where}: pruner.stages: must be increasing steps between 1 and "
-                            f"{steps - 1} (the runs make {steps} steps)")
+                            f"{steps - 1} (the runs make {steps} steps), got {_brief(stages)}")
     pr["stages"] = stages
-    penalty = data.get("penalty")
-    if penalty is not None:
-        if not isinstance(penalty, list) or len(penalty) != len(objectives) or not all(
-                _number(v) for v in penalty):
-            raise ScenarioError(f"{where}: penalty: must be a list of {len(objectives)} finite "
-                                "number(s), one per objective")
-        penalty = tuple(float(v) for v in penalty)
-    enqueue = _enqueue(where, data.get("enqueue", []), params)
-    study = Study(name, data.get("description", ""), tuple(runs), params, objectives,
-                  constraints, every or None, seed, trials, sampler, pr, penalty, where,
-                  enqueue, steps=steps, stability_scope=scope)
-    return _with_fingerprint(study)
+    return pr
 
 
 def _enqueue(where: str, spec: Any, params: tuple[Param, ...]) -> tuple[dict[str, Any], ...]:
     """The ``enqueue`` list: tables {parameter: value}, each value within its range
     (or one of its choices)."""
-    if not isinstance(spec, list) or not all(isinstance(t, dict) for t in spec):
-        raise ScenarioError(f"{where}: enqueue: must be an array of tables {{parameter = value}}")
-    if len(spec) > MAX_TRIALS:
-        raise ScenarioError(f"{where}: enqueue: at most {MAX_TRIALS} tables, got {len(spec)}")
     by_name = {p.name: p for p in params}
     out = []
     for i, table in enumerate(spec):
