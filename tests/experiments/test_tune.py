@@ -95,6 +95,7 @@ def trials_db(out):
     return optuna.load_study(study_name=name, storage=storage)
 
 
+@pytest.mark.dask
 def test_tiny_study_finds_the_closed_form_optimum_and_best_toml_runs(tmp_path, scheduler,
                                                                      capsys):
     """Catches: parameters not reaching the run (the value of each trial must be
@@ -147,6 +148,9 @@ def in_flight(out) -> int:
         con.close()
 
 
+@pytest.mark.integration
+@pytest.mark.dask
+@pytest.mark.subprocess
 def test_killed_study_is_completed_to_the_exact_count(tmp_path, scheduler):
     """kill -9 with trials in flight, then the same command: the study reaches
     exactly the requested count; trials finished before the kill are kept (not
@@ -227,6 +231,7 @@ ge = 0.5
 
 
 @pytest.mark.parametrize("penalty", ["", "penalty = [-1e9]"])
+@pytest.mark.dask
 def test_diverging_trial_is_recorded_and_the_study_goes_on(tmp_path, scheduler, penalty):
     """kg = 1000 makes |u| = 2 alpha kg XG = 1200 > run.max_step at step 0: that
     trial is recorded as diverged (FAIL, or COMPLETE with the penalty), with the
@@ -251,6 +256,7 @@ def test_diverging_trial_is_recorded_and_the_study_goes_on(tmp_path, scheduler, 
     assert load_scenario(out / "best.toml").control.kg == 2.0
 
 
+@pytest.mark.dask
 def test_infeasible_trials_are_not_best(tmp_path, scheduler):
     """With a constraint that only one grid point meets (head_x_end <= 10), that
     one is best although the other has the better objective (the larger
@@ -319,6 +325,7 @@ def test_max_scope_trial_runs_give_the_same_maximum(tmp_path):
         != run_key(sc, stability_every=1)
 
 
+@pytest.mark.dask
 def test_pruned_trials_are_recorded(tmp_path, scheduler):
     """With a median pruner at steps 5 and 10, trials far from the target stop
     early as PRUNED (they count toward the total), with their intermediate
@@ -341,6 +348,7 @@ def test_pruned_trials_are_recorded(tmp_path, scheduler):
     assert (out / "figures" / "intermediate.png").is_file()
 
 
+@pytest.mark.dask
 def test_other_study_in_the_same_folder_is_refused(tmp_path, scheduler, capsys):
     path = write(tmp_path, FIT.replace("trials = 24", "trials = 2"))
     out = tmp_path / "out"
@@ -452,6 +460,7 @@ loss = "squared_log_ratio"
     assert v == pytest.approx(0.5)  # (1^2 + 0^2) / 2; slow/e is not in the table
 
 
+@pytest.mark.dask
 def test_enqueued_points_are_the_first_trials_and_only_once(tmp_path, scheduler):
     """enqueue: the first trials run at the given parameters (the rest sampled);
     continuing the study does not enqueue them again."""
@@ -577,6 +586,7 @@ def test_second_tune_into_a_busy_folder_is_refused(tmp_path, capsys):
     assert not (out / "study.db").exists()
 
 
+@pytest.mark.dask
 def test_study_scope_reaches_the_trial_runs(tmp_path, scheduler):
     """stability_scope = "max" in a study file: the study says so, its
     fingerprint differs from the same study without it, and the trial's runs
@@ -626,6 +636,7 @@ ge = 0.0
 """
 
 
+@pytest.mark.dask
 def test_a_case_sets_its_own_stability_stride_and_length(tmp_path, scheduler):
     """A case's stability_every / stability_scope / run.steps apply to its runs
     only: the other case's runs have no analysis and the study's length, and the
@@ -675,6 +686,7 @@ def test_bad_case_strides_are_one_line_errors(tmp_path, text, field):
         load_study(write(tmp_path, bare))
 
 
+@pytest.mark.dask
 def test_progress_bar_says_when_the_best_is_infeasible(tmp_path, scheduler, capsys):
     """No trial meets the constraint: the bar's best is the least violating one
     and says it is infeasible (it read as a feasible best before)."""
