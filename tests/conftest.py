@@ -9,7 +9,7 @@ from colswarm.config import Scenario
 
 # HAVE_PANDAS, ROOT, SCENARIOS, needs_pandas and small_scenario are re-exported for
 # the test files other sessions own that still import them from here
-# (test_underlay, test_laws_table, test_data, test_forest, test_scenarios), until
+# (test_underlay, test_laws_table, test_data, test_scenarios), until
 # those switch to tests.helpers
 from tests.helpers import (  # noqa: F401
     FUZZ_CASES,

@@ -15,8 +15,7 @@ from colswarm.metrics import COLUMNS
 from colswarm.records import read_run, start_run, write_checkpoint, write_run
 from colswarm.simulate import Simulation
 from tests.helpers import small_scenario
-
-from .test_resume import same_folders
+from tests.test_resume import same_folders
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
@@ -123,7 +122,7 @@ def test_the_run_folder_records_obstacle_positions_only_when_one_moves(tmp_path)
 
 
 def test_moving_resume_equals_uninterrupted(tmp_path):
-    from .test_resume import TOML
+    from tests.test_resume import TOML
 
     path = tmp_path / "s.toml"
     text = TOML.format(m=6, pattern="e", steps=70, every=0)

@@ -11,8 +11,7 @@ import pytest
 from colswarm.config import Scenario, ScenarioError
 from colswarm.scene.forest import FOREST_TRIES
 from colswarm.simulate import Simulation
-
-from .conftest import small_scenario
+from tests.helpers import small_scenario
 
 FOREST = {"count": 25, "radius": [0.4, 1.2], "region": [4.0, 40.0, -12.0, 12.0], "min_gap": 0.8,
           "seed": 3, "ko": 450.0, "sigma_o": 1.5}
