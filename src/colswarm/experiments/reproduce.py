@@ -27,14 +27,24 @@ is a module constant set before any result was seen, with the reason:
 
 from __future__ import annotations
 
-import math
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from ..config import Scenario, ScenarioError, load_scenario
+
+# the run-level measures live in colswarm.measures (sweeps, tune and compare use
+# them too); imported here by their old names as well
+from ..measures import (
+    RECOVERY_FACTOR,
+    RECOVERY_SLACK,
+    convergence_measures,
+    divergence_step,
+    oscillation_index,
+    trajectory_measures,
+)
+from ..measures import run_status as _status
 from ..patterns import PATTERNS
 from .parallel import run_parallel
 
@@ -49,10 +59,8 @@ CONVERGED_VG = 1e-2
 #: more than two lateral reversals per robot near an obstacle: a smooth pass has
 #: one (out, then back) or two.
 OSCILLATING_REVERSALS = 2.0
-#: the last-step formation error within 10 % of the obstacle-free run's ...
-RECOVERY_FACTOR = 1.10
-#: ... plus 1 % of the spacing (absolute slack for an error that is near zero).
-RECOVERY_SLACK = 0.01
+#: the last-step formation error within RECOVERY_FACTOR (10 %) of the obstacle-free
+#: run's plus RECOVERY_SLACK (1 % of the spacing): colswarm.measures, imported above
 #: "tens to hundreds": a maximum spectral radius of at least 10.
 LARGE_RADIUS = 10.0
 #: total variation of the spectral radius over its excursion (max - min): one rise
@@ -161,16 +169,16 @@ def scenarios(root: Path, scale: str, params: Path | None = None) -> dict[str, S
 def run_case(name: str, scenario: dict[str, Any], stability_every: int | None,
              out: str) -> dict[str, Any]:
     """One run of the report, from its resolved scenario (pattern and contact mode
-    included, so its manifest says exactly what ran), into its folder."""
-    from ..records import write_run
-    from ..simulate import Simulation
+    included, so its manifest says exactly what ran), into its folder
+    (records.run_into: locked, and reused if a run of the same inputs ended
+    there meanwhile, "reused" then says so)."""
+    from ..records import run_into
 
-    sc = Scenario.from_dict(scenario)
     t0 = time.perf_counter()
-    r = Simulation(sc, pipelined=False).run(stability_every=stability_every)
-    write_run(r, Path(out))
-    return {"name": name, "status": r.status, "message": r.message,
-            "wall_s": time.perf_counter() - t0, "dir": out}
+    done = run_into(out, scenario, stability_every=stability_every)
+    return {"name": name, "status": done.status, "message": done.message,
+            "wall_s": time.perf_counter() - t0, "dir": out, "reused": done.reused,
+            "why": done.why}
 
 
 def plan(scs: dict[str, Scenario], out: Path) -> list[tuple[str, dict[str, Any], int | None, str]]:
@@ -200,89 +208,6 @@ def case_key(case: tuple[str, dict[str, Any], int | None, str]) -> str:
     return run_key(Scenario.from_dict(case[1]), stability_every=case[2])
 
 
-# -------------------------------------------------------------------- measures
-def oscillation_index(rho: np.ndarray) -> float:
-    """Total variation of a series over its excursion (max - min); 0 if flat."""
-    if len(rho) < 2:
-        return 0.0
-    span = float(rho.max() - rho.min())
-    return float(np.abs(np.diff(rho)).sum() / span) if span > 1e-12 else 0.0
-
-
-def trajectory_measures(run: dict[str, Any], free: dict[str, Any], sc: Scenario) -> dict[str, Any]:
-    m, f = run["metrics"], free["metrics"]
-    d = sc.formation.spacing
-    n = min(len(m["step"]), len(f["step"]))  # a diverged run stops early
-    f_fe = f["formation_error_mean"][:n]
-    near_steps = m["near_obstacle"] > 0
-    ever = float(m["ever_near"][-1])
-    line = max((o.x + o.radius for o in sc.obstacles), default=-math.inf)
-    passed = np.nonzero(m["x_min"] > line)[0]
-    threshold = RECOVERY_FACTOR * f_fe + RECOVERY_SLACK * d
-    ok = m["formation_error_mean"][:n] <= threshold
-    both_complete = (run["manifest"]["status"] == "complete"
-                     and free["manifest"]["status"] == "complete")
-    recovery_step = None
-    if len(passed) and both_complete:
-        # the first step after the tail passed from which the error stays under
-        tail_ok = np.flip(np.logical_and.accumulate(np.flip(ok)))
-        after = np.nonzero(tail_ok & (m["step"][:n] >= passed[0]))[0]
-        recovery_step = int(m["step"][after[0]]) if len(after) else None
-    rr, ro = m["contacts_robot_robot"], m["contacts_robot_obstacle"]
-    return {
-        "reversals_per_robot": float(m["lateral_reversals"][-1]) / ever if ever else 0.0,
-        "oscillation_near": float(m["oscillation_near"][near_steps].mean()) if near_steps.any()
-        else 0.0,
-        "robots_near": int(ever),
-        "stagnating_max": int(m["stagnating"].max()),
-        "tail_passed_step": int(m["step"][passed[0]]) if len(passed) else None,
-        "status": _status(run),
-        "free_status": _status(free),
-        "fe_last": float(m["formation_error_mean"][n - 1]),
-        "fe_free_last": float(f_fe[-1]),
-        "recovered": bool(ok[-1]) and len(passed) > 0 and both_complete,
-        "recovery_step": recovery_step,
-        # nan without obstacles (every row nan), without numpy's all-nan warning
-        "min_clearance": (float(np.nanmin(m["min_obstacle_clearance"]))
-                          if not np.isnan(m["min_obstacle_clearance"]).all() else math.nan),
-        "min_robot_distance": float(m["min_robot_distance"].min()),
-        "rr_max": int(rr.max()), "ro_max": int(ro.max()),
-        "rr_steps": int((rr > 0).sum()), "ro_steps": int((ro > 0).sum()),
-        "correction_steps": int((m["engine_corrections"] > 0).sum()),
-        "corrections_max": int(m["engine_corrections"].max()),
-        "correction_max": float(m["engine_correction_max"].max()),
-    }
-
-
-def convergence_measures(run: dict[str, Any]) -> dict[str, Any]:
-    """Vg and formation error at the start and end of a convergence run (Fig. 7)."""
-    m = run["metrics"]
-    vg, fe = m["Vg"], m["formation_error_mean"]
-    return {
-        "status": _status(run),
-        "complete": run["manifest"]["status"] == "complete",
-        "vg0": float(vg[0]), "vg_end": float(vg[-1]),
-        "vg_ratio": float(vg[-1] / vg[0]) if vg[0] else 0.0,
-        "mono": bool(np.all(np.diff(vg) <= 1e-9 * vg[0])),
-        "fe0": float(fe[0]), "fe_end": float(fe[-1]),
-        "fe_ratio": float(fe[-1] / fe[0]) if fe[0] else 0.0,
-    }
-
-
-def _status(run: dict[str, Any]) -> str:
-    man = run["manifest"]
-    return "complete" if man["status"] == "complete" else f"{man['status']} at step {man['steps']}"
-
-
-def divergence_step(a: dict[str, Any], b: dict[str, Any], tol: float = 1e-9) -> int | None:
-    """The first recorded step at which two runs' positions differ by more than tol."""
-    n = min(len(a["steps"]), len(b["steps"]))
-    for i in range(n):
-        if np.max(np.abs(a["positions"][i] - b["positions"][i])) > tol:
-            return int(a["steps"][i])
-    return None
-
-
 # ---------------------------------------------------------------------- report
 def _v(ok: bool | None, partly: bool = False) -> str:
     return "partly" if partly else ("holds" if ok else "does not hold")
@@ -298,17 +223,135 @@ def _fmt(x: Any) -> str:
     return str(x)
 
 
-def report(out: Path, scs: dict[str, Scenario], runs: dict[str, dict[str, Any]],
-           table2_md: str, table2: dict[tuple[str, str], float], figures: list[Path],
-           videos: list[Path], scale: str, wall: float, note: str = "") -> str:
-    P = list(PATTERNS)
-    traj, stab, conv = scs["trajectory"], scs["stability"], scs["convergence"]
+@dataclass(frozen=True)
+class Claim:
+    """One of the paper's claims, as the report's summary names it, and its
+    verdict: "holds", "partly" or "does not hold"."""
+
+    claim: str
+    verdict: str
+
+
+@dataclass
+class Findings:
+    """What the report says, computed from the runs (``judge``) before any
+    markdown is written (``render``): the measures of each pattern's runs
+    and the verdict on each claim.
+
+    ``conv`` and ``pert``: convergence_measures of the convergence runs from
+    the paper's start and the perturbed one, with ``conv_ok``/``pert_ok``
+    per pattern; ``tm`` and ``tr``: trajectory_measures in detect and resolve
+    mode; ``osc``: whether a pattern oscillates near obstacles;
+    ``stability``: per pattern its run's status, largest spectral radius,
+    its step and the oscillation index; ``parted``: the first step at which
+    the detect and resolve runs differ; ``claims``: by key, in the
+    summary's order."""
+
+    scs: dict[str, Scenario]
+    conv: dict[str, dict[str, Any]]
+    conv_ok: dict[str, bool]
+    pert: dict[str, dict[str, Any]]
+    pert_ok: dict[str, bool]
+    tm: dict[str, dict[str, Any]]
+    tr: dict[str, dict[str, Any]]
+    osc: dict[str, bool]
+    stability: dict[str, dict[str, Any]]
+    parted: dict[str, int | None]
+    claims: dict[str, Claim]
+
+    def verdict(self, key: str) -> str:
+        return self.claims[key].verdict
+
+
+def _tally(oks: list[bool]) -> str:
+    """holds if all, partly if some, does not hold if none."""
+    return _v(all(oks), partly=any(oks) and not all(oks))
+
+
+def _judge_convergence(runs: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """Fig. 7, from the paper's start and from the perturbed one."""
+    conv = {p: convergence_measures(runs[f"convergence-{p}"]) for p in PATTERNS}
+    pert = {p: convergence_measures(runs[f"convergence_perturbed-{p}"]) for p in PATTERNS}
+    conv_ok = {p: c["mono"] and c["vg_ratio"] <= CONVERGED_VG and c["complete"]
+               for p, c in conv.items()}
+    pert_ok = {p: (c["complete"] and c["vg_ratio"] <= CONVERGED_VG
+                   and c["fe_ratio"] <= CONVERGED_FORMATION) for p, c in pert.items()}
+    claims = {
+        "converge": Claim("Fig. 7: all patterns converge to the target",
+                          _tally(list(conv_ok.values()))),
+        "converge_perturbed": Claim(("Fig. 7 from a perturbed start: all patterns converge "
+                                     "(target and formation)"), _tally(list(pert_ok.values()))),
+    }
+    return {"conv": conv, "conv_ok": conv_ok, "pert": pert, "pert_ok": pert_ok, "claims": claims}
+
+
+def _judge_trajectory(tm: dict[str, dict[str, Any]]) -> tuple[dict[str, bool], dict[str, Claim]]:
+    """Figs. 8-10: oscillation near obstacles, recovery and stagnation."""
+    osc = {p: tm[p]["reversals_per_robot"] > OSCILLATING_REVERSALS for p in PATTERNS}
+    less_r = tm["d"]["reversals_per_robot"] < min(tm[p]["reversals_per_robot"] for p in "abc")
+    less_o = tm["d"]["oscillation_near"] < min(tm[p]["oscillation_near"] for p in "abc")
+    d_norec, d_stag = not tm["d"]["recovered"], tm["d"]["stagnating_max"] > 0
+    e_rec, e_nostag = tm["e"]["recovered"], tm["e"]["stagnating_max"] == 0
+    return osc, {
+        "oscillate": Claim("(a), (b), (c) oscillate near obstacles", _tally([osc[p] for p in "abc"])),
+        "d_less": Claim("(d) oscillates less than (a)-(c)",
+                        _v(less_r and less_o, partly=less_r != less_o)),
+        "d_stagnates": Claim("(d) does not recover; it stagnates in front of the large obstacle",
+                             _v(d_norec and d_stag, partly=d_norec != d_stag)),
+        "e_recovers": Claim("(e) recovers the formation without stagnating",
+                            _v(e_rec and e_nostag, partly=e_rec != e_nostag)),
+    }
+
+
+def _judge_stability(runs: dict[str, dict[str, Any]], table2: dict[tuple[str, str], float]
+                     ) -> tuple[dict[str, dict[str, Any]], dict[str, Claim]]:
+    """Fig. 11 and Table 2."""
+    stab: dict[str, dict[str, Any]] = {}
+    for p in PATTERNS:
+        st = runs[f"stability-{p}"]["stability"]
+        rho = st["spectral_radius"]
+        stab[p] = {"status": _status(runs[f"stability-{p}"]), "rmax": float(rho.max()),
+                   "at_step": int(st["step"][rho.argmax()]), "oi": oscillation_index(rho)}
+    big = all(stab[p]["rmax"] >= LARGE_RADIUS for p in "bc")
+    osc_abc = [stab[p]["oi"] > OSCILLATORY_INDEX for p in "abc"]
+    calm_de = [stab[p]["oi"] <= OSCILLATORY_INDEX for p in "de"]
+    good = all(osc_abc) and all(calm_de)
+    cols = sorted({c for _, c in table2})
+    e_small = [min(PATTERNS, key=lambda p: table2[(p, c)]) == "e" for c in cols]
+    return stab, {
+        "large": Claim("(b), (c) maximum eigenvalue tens to hundreds", _v(big, partly=any(
+            stab[p]["rmax"] >= LARGE_RADIUS for p in "bc") and not big)),
+        "fig11": Claim("(a)-(c) oscillatory, (d), (e) not (Fig. 11)",
+                       _v(good, partly=not good and (any(osc_abc) or any(calm_de)))),
+        "table2": Claim("Table 2: (e) smallest in every column", _tally(e_small)),
+    }
+
+
+def judge(scs: dict[str, Scenario], runs: dict[str, dict[str, Any]],
+          table2: dict[tuple[str, str], float]) -> Findings:
+    """The measures of the report's runs (read_run's data, by plan's names) and
+    the verdict on each claim, against the thresholds of this module."""
+    traj = scs["trajectory"]
     tm = {p: trajectory_measures(runs[f"trajectory-{p}-detect"], runs[f"trajectory-{p}-free"], traj)
-          for p in P}
+          for p in PATTERNS}
     tr = {p: trajectory_measures(runs[f"trajectory-{p}-resolve"], runs[f"trajectory-{p}-free"],
-                                 traj) for p in P}
-    L: list[str] = []
-    L.append("# colswarm reproduction report\n")
+                                 traj) for p in PATTERNS}
+    conv = _judge_convergence(runs)
+    osc, traj_claims = _judge_trajectory(tm)
+    stab, stab_claims = _judge_stability(runs, table2)
+    claims = dict(conv.pop("claims"))
+    claims.update(traj_claims)
+    claims.update(stab_claims)
+    parted = {p: divergence_step(runs[f"trajectory-{p}-detect"], runs[f"trajectory-{p}-resolve"])
+              for p in PATTERNS}
+    return Findings(scs=scs, tm=tm, tr=tr, osc=osc, stability=stab, parted=parted,
+                    claims=claims, **conv)
+
+
+# -------------------------------------------------------------- the markdown
+def _md_head(f: Findings, scale: str, wall: float, note: str) -> list[str]:
+    traj, stab, conv = f.scs["trajectory"], f.scs["stability"], f.scs["convergence"]
+    L = ["# colswarm reproduction report\n"]
     L.append(f"Scale: **{scale}** ({traj.n_robots} robots in the trajectory experiment, "
              f"{stab.n_robots} in the stability experiment, {conv.n_robots} in the convergence "
              f"experiment; {traj.run.steps}, {stab.run.steps} and {conv.run.steps} steps). "
@@ -316,20 +359,16 @@ def report(out: Path, scs: dict[str, Scenario], runs: dict[str, dict[str, Any]],
              "Thresholds are fixed in `colswarm/reproduce.py` and `colswarm/metrics.py`.\n")
     if note:
         L.append(note + "\n")
-    head = len(L)
-    verdicts: list[tuple[str, str]] = []
+    return L
 
-    # --- Fig. 7
-    rows = []
-    conv_ok = {}
-    for p in P:
-        c = convergence_measures(runs[f"convergence-{p}"])
-        conv_ok[p] = c["mono"] and c["vg_ratio"] <= CONVERGED_VG and c["complete"]
-        rows.append(f"| ({p}) | {c['status']} | {c['vg0']:.4g} | {c['vg_end']:.4g} | "
-                    f"{c['vg_ratio']:.3g} | {_fmt(c['mono'])} | {_v(conv_ok[p])} |")
-    v = _v(all(conv_ok.values()), partly=any(conv_ok.values()) and not all(conv_ok.values()))
-    verdicts.append(("Fig. 7: all patterns converge to the target", v))
-    L.append("## 1. Convergence without collision (Fig. 7)\n")
+
+def _md_summary(f: Findings) -> str:
+    return "## Summary\n\n| claim | verdict |\n|---|---|\n" + "\n".join(
+        f"| {c.claim} | {c.verdict} |" for c in f.claims.values()) + "\n"
+
+
+def _md_convergence(f: Findings) -> list[str]:
+    L = ["## 1. Convergence without collision (Fig. 7)\n"]
     L.append("> \"the all patterns converge to the target position after enough time has "
              "passed\"\n")
     L.append(f"Vg = sum_i kg (x_i - xg + a d)^2 (per-rank targets, no obstacles). Holds for a "
@@ -341,31 +380,26 @@ def report(out: Path, scs: dict[str, Scenario], runs: dict[str, dict[str, Any]],
              "farther), where the formation law acts.\n")
     L.append("| pattern | run | Vg[0] | Vg[end] | ratio | never increases | verdict |\n"
              "|---|---|---|---|---|---|---|")
-    L += rows
-    L.append(f"\n**Verdict (paper's setting): {v}.**\n")
-    rows = []
-    pert_ok = {}
-    for p in P:
-        c = convergence_measures(runs[f"convergence_perturbed-{p}"])
-        pert_ok[p] = (c["complete"] and c["vg_ratio"] <= CONVERGED_VG
-                      and c["fe_ratio"] <= CONVERGED_FORMATION)
-        rows.append(f"| ({p}) | {c['status']} | {c['vg_ratio']:.3g} | {_fmt(c['mono'])} | "
-                    f"{c['fe0']:.3g} | {c['fe_end']:.3g} | {c['fe_ratio']:.3g} | "
-                    f"{_v(pert_ok[p])} |")
-    v = _v(all(pert_ok.values()), partly=any(pert_ok.values()) and not all(pert_ok.values()))
-    verdicts.append((("Fig. 7 from a perturbed start: all patterns converge (target and "
-                      "formation)"), v))
+    for p, c in f.conv.items():
+        L.append(f"| ({p}) | {c['status']} | {c['vg0']:.4g} | {c['vg_end']:.4g} | "
+                 f"{c['vg_ratio']:.3g} | {_fmt(c['mono'])} | {_v(f.conv_ok[p])} |")
+    L.append(f"\n**Verdict (paper's setting): {f.verdict('converge')}.**\n")
     L.append(f"From the perturbed start a pattern converges if its run completes, Vg ends below "
              f"{CONVERGED_VG:g} of its start and the mean formation error below "
              f"{CONVERGED_FORMATION:g} of its start (Vg need not fall at every step here: the "
              "formation law moves robots against their own targets while it repairs the grid).\n")
     L.append("| pattern | run | Vg ratio | Vg never increases | formation error at start | "
              "at end | ratio | verdict |\n|---|---|---|---|---|---|---|---|")
-    L += rows
-    L.append(f"\n**Verdict (perturbed start): {v}.**\n")
+    for p, c in f.pert.items():
+        L.append(f"| ({p}) | {c['status']} | {c['vg_ratio']:.3g} | {_fmt(c['mono'])} | "
+                 f"{c['fe0']:.3g} | {c['fe_end']:.3g} | {c['fe_ratio']:.3g} | "
+                 f"{_v(f.pert_ok[p])} |")
+    L.append(f"\n**Verdict (perturbed start): {f.verdict('converge_perturbed')}.**\n")
+    return L
 
-    # --- oscillation
-    L.append("## 2. Oscillation near obstacles (Figs. 8-10)\n")
+
+def _md_oscillation(f: Findings) -> list[str]:
+    L = ["## 2. Oscillation near obstacles (Figs. 8-10)\n"]
     L.append("> \"In pattern (a), oscillatory behaviours are observed near the obstacles. "
              "Patterns (b) and (c) ... also show oscillatory behaviours.\" \"(d) ... reduces "
              "the oscillatory behaviours near obstacles.\"\n")
@@ -375,24 +409,16 @@ def report(out: Path, scs: dict[str, Scenario], runs: dict[str, dict[str, Any]],
              "such robots.\n")
     L.append("| pattern | run | robots near | reversals per robot | second difference | "
              "oscillates |\n|---|---|---|---|---|---|")
-    osc = {}
-    for p in P:
-        t = tm[p]
-        osc[p] = t["reversals_per_robot"] > OSCILLATING_REVERSALS
+    for p, t in f.tm.items():
         L.append(f"| ({p}) | {t['status']} | {t['robots_near']} | {t['reversals_per_robot']:.3g} | "
-                 f"{t['oscillation_near']:.3g} | {_fmt(osc[p])} |")
-    abc = [osc[p] for p in "abc"]
-    v = _v(all(abc), partly=any(abc) and not all(abc))
-    verdicts.append(("(a), (b), (c) oscillate near obstacles", v))
-    less_r = tm["d"]["reversals_per_robot"] < min(tm[p]["reversals_per_robot"] for p in "abc")
-    less_o = tm["d"]["oscillation_near"] < min(tm[p]["oscillation_near"] for p in "abc")
-    v2 = _v(less_r and less_o, partly=less_r != less_o)
-    verdicts.append(("(d) oscillates less than (a)-(c)", v2))
-    L.append(f"\n**Verdict, (a)-(c) oscillate: {v}.** **(d) oscillates less than each of "
-             f"(a)-(c) (both measures): {v2}.**\n")
+                 f"{t['oscillation_near']:.3g} | {_fmt(f.osc[p])} |")
+    L.append(f"\n**Verdict, (a)-(c) oscillate: {f.verdict('oscillate')}.** **(d) oscillates less "
+             f"than each of (a)-(c) (both measures): {f.verdict('d_less')}.**\n")
+    return L
 
-    # --- recovery and stagnation
-    L.append("## 3. Formation recovery and stagnation (Figs. 8-10)\n")
+
+def _md_recovery(f: Findings) -> list[str]:
+    L = ["## 3. Formation recovery and stagnation (Figs. 8-10)\n"]
     L.append("> \"(d) ... the swarm robots are not able to recover to the desired formation "
              "after avoiding obstacles. The cause of this is thought to be the stagnation of the "
              "swarm robots in front of the large obstacle. In pattern (e) ... the swarm robots "
@@ -408,22 +434,17 @@ def report(out: Path, scs: dict[str, Scenario], runs: dict[str, dict[str, Any]],
     L.append("| pattern | run | run without obstacles | tail passed at step | error at end | "
              "without obstacles | recovered | recovery step | stagnating robots (max) |\n"
              "|---|---|---|---|---|---|---|---|---|")
-    for p in P:
-        t = tm[p]
+    for p, t in f.tm.items():
         L.append(f"| ({p}) | {t['status']} | {t['free_status']} | {_fmt(t['tail_passed_step'])} | "
                  f"{t['fe_last']:.3g} | {t['fe_free_last']:.3g} | {_fmt(t['recovered'])} | "
                  f"{_fmt(t['recovery_step'])} | {t['stagnating_max']} |")
-    d_norec, d_stag = not tm["d"]["recovered"], tm["d"]["stagnating_max"] > 0
-    v = _v(d_norec and d_stag, partly=d_norec != d_stag)
-    verdicts.append(("(d) does not recover; it stagnates in front of the large obstacle", v))
-    e_rec, e_nostag = tm["e"]["recovered"], tm["e"]["stagnating_max"] == 0
-    v2 = _v(e_rec and e_nostag, partly=e_rec != e_nostag)
-    verdicts.append(("(e) recovers the formation without stagnating", v2))
-    L.append(f"\n**Verdict, (d) does not recover and stagnates: {v}.** **(e) recovers without "
-             f"stagnating: {v2}.**\n")
+    L.append(f"\n**Verdict, (d) does not recover and stagnates: {f.verdict('d_stagnates')}.** "
+             f"**(e) recovers without stagnating: {f.verdict('e_recovers')}.**\n")
+    return L
 
-    # --- stability
-    L.append("## 4. Stability: Fig. 11 and Table 2\n")
+
+def _md_stability(f: Findings, table2_md: str) -> list[str]:
+    L = ["## 4. Stability: Fig. 11 and Table 2\n"]
     L.append("> \"the maximum eigenvalues of Patterns (a)-(c) are oscillatory and the robots "
              "divergence is large. In Patterns (d) and (e), the maximum eigenvalues are not "
              "oscillatory\" \"pattern (e) is the smallest even when the gain is changed\"\n")
@@ -432,33 +453,17 @@ def report(out: Path, scs: dict[str, Scenario], runs: dict[str, dict[str, Any]],
              f"{OSCILLATORY_INDEX:g}).\n")
     L.append("| pattern | run | max spectral radius | at step | oscillation index | oscillatory |\n"
              "|---|---|---|---|---|---|")
-    oi, rmax = {}, {}
-    for p in P:
-        st = runs[f"stability-{p}"]["stability"]
-        rho = st["spectral_radius"]
-        oi[p] = oscillation_index(rho)
-        rmax[p] = float(rho.max())
-        L.append(f"| ({p}) | {_status(runs[f'stability-{p}'])} | {rmax[p]:.4g} | "
-                 f"{int(st['step'][rho.argmax()])} | {oi[p]:.3g} | "
-                 f"{_fmt(oi[p] > OSCILLATORY_INDEX)} |")
-    big = all(rmax[p] >= LARGE_RADIUS for p in "bc")
-    verdicts.append(("(b), (c) maximum eigenvalue tens to hundreds", _v(big, partly=any(
-        rmax[p] >= LARGE_RADIUS for p in "bc") and not big)))
-    osc_abc = [oi[p] > OSCILLATORY_INDEX for p in "abc"]
-    calm_de = [oi[p] <= OSCILLATORY_INDEX for p in "de"]
-    good = all(osc_abc) and all(calm_de)
-    verdicts.append(("(a)-(c) oscillatory, (d), (e) not (Fig. 11)",
-                     _v(good, partly=not good and (any(osc_abc) or any(calm_de)))))
+    for p, s in f.stability.items():
+        L.append(f"| ({p}) | {s['status']} | {s['rmax']:.4g} | {s['at_step']} | {s['oi']:.3g} | "
+                 f"{_fmt(s['oi'] > OSCILLATORY_INDEX)} |")
     L.append("\nTable 2 (largest spectral radius over the run; measured / paper's):\n")
     L.append(table2_md)
-    cols = sorted({c for _, c in table2})
-    e_small = [min(PATTERNS, key=lambda p: table2[(p, c)]) == "e" for c in cols]
-    verdicts.append(("Table 2: (e) smallest in every column",
-                     _v(all(e_small), partly=any(e_small) and not all(e_small))))
     L.append("")
+    return L
 
-    # --- safety and contact modes
-    L.append("## 5. Safety and the two contact modes\n")
+
+def _md_safety(f: Findings) -> list[str]:
+    L = ["## 5. Safety and the two contact modes\n"]
     L.append("Trajectory experiment. `detect` is the paper's ideal dynamics (contacts counted, "
              "not resolved); in `resolve` the engine pushes overlapping robots apart. Penetration: "
              "-(min clearance) when negative. Corrections: robots the engine moved off the "
@@ -467,27 +472,40 @@ def report(out: Path, scs: dict[str, Scenario], runs: dict[str, dict[str, Any]],
              "steps) | robot-obstacle contacts (max, steps) | correction steps | max robots "
              "corrected | max correction | error at end | runs differ from step |")
     L.append("|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for p in P:
-        first = divergence_step(runs[f"trajectory-{p}-detect"], runs[f"trajectory-{p}-resolve"])
-        for mode, t in (("detect", tm[p]), ("resolve", tr[p])):
+    for p in PATTERNS:
+        for mode, t in (("detect", f.tm[p]), ("resolve", f.tr[p])):
             L.append(f"| ({p}) | {mode} | {t['status']} | {t['min_clearance']:.3g} | "
                      f"{t['min_robot_distance']:.3g}"
                      f" | {t['rr_max']}, {t['rr_steps']} | {t['ro_max']}, {t['ro_steps']} | "
                      f"{t['correction_steps']} | {t['corrections_max']} | "
                      f"{t['correction_max']:.3g} | {t['fe_last']:.3g} | "
-                     f"{_fmt(first) if mode == 'resolve' else ''} |")
+                     f"{_fmt(f.parted[p]) if mode == 'resolve' else ''} |")
     L.append("")
+    return L
 
-    # --- summary
-    L.insert(head, "## Summary\n\n| claim | verdict |\n|---|---|\n" + "\n".join(
-        f"| {c} | {v} |" for c, v in verdicts) + "\n")
+
+def render(out: Path, f: Findings, table2_md: str, figures: list[Path], videos: list[Path],
+           scale: str, wall: float, note: str = "") -> str:
+    """The report's markdown from its findings (``judge``): the summary of the
+    verdicts, a section per claim with its measures, the figures and videos
+    (linked relative to ``out``)."""
+    L = _md_head(f, scale, wall, note)
+    L.append(_md_summary(f))
+    for section in (_md_convergence(f), _md_oscillation(f), _md_recovery(f),
+                    _md_stability(f, table2_md), _md_safety(f)):
+        L += section
     L.append("## Figures and videos\n")
-    for f in figures:
-        L.append(f"- [{f.name}]({f.relative_to(out)})")
-    for vid in videos:
-        L.append(f"- [{vid.name}]({vid.relative_to(out)})")
-    text = "\n".join(L) + "\n"
-    return text
+    L += [f"- [{p.name}]({p.relative_to(out)})" for p in figures]
+    L += [f"- [{p.name}]({p.relative_to(out)})" for p in videos]
+    return "\n".join(L) + "\n"
+
+
+def report(out: Path, scs: dict[str, Scenario], runs: dict[str, dict[str, Any]],
+           table2_md: str, table2: dict[tuple[str, str], float], figures: list[Path],
+           videos: list[Path], scale: str, wall: float, note: str = "") -> str:
+    """The report's markdown: the verdicts computed from the runs (``judge``),
+    then written (``render``)."""
+    return render(out, judge(scs, runs, table2), table2_md, figures, videos, scale, wall, note)
 
 
 def reproduce(root: Path, out: Path, scale: str, workers: int, progress: bool = True,
@@ -566,6 +584,10 @@ def reproduce(root: Path, out: Path, scale: str, workers: int, progress: bool = 
     print(f"reproduce ({scale}, {params} parameters): {len(cases)} runs: reusing {reused} made from the same "
           f"inputs, running {len(todo)}", flush=True)
     results = run_parallel(run_case, todo, workers, progress, desc=f"reproduce ({scale})")
+    # a run that another process finished meanwhile (same inputs) was reused, not run
+    reasons.update({r["name"]: r["why"] for r in results if r["reused"]})
+    ran = {r["name"] for r in results if not r["reused"]}
+    reused = len(cases) - len(ran)
     runs = {c[0]: read_run(Path(c[-1])) for c in cases}
     failed = [(name, r["manifest"]) for name, r in runs.items()
               if r["manifest"]["status"] != "complete"]
@@ -599,11 +621,10 @@ def reproduce(root: Path, out: Path, scale: str, workers: int, progress: bool = 
             vids.append(render_run(out / "runs" / f"trajectory-{p}-detect",
                                    out / "videos" / f"trajectory-{p}.mp4", opt, progress=False))
     text = report(out, scs, runs, t2md, t2, figs, vids, scale, time.perf_counter() - t0, note)
-    ran = {c[0] for c in todo}
     text += ("\n## Runs reused\n\nA run is reused only when its folder's manifest records the "
              "same content key (a hash of the resolved scenario, steps, recording, analysis "
              "stride and scope, and numerics version) and its run ended. "
-             f"This report ran {len(todo)} of {len(cases)} runs and reused {reused}; of Table 2 "
+             f"This report ran {len(ran)} of {len(cases)} runs and reused {reused}; of Table 2 "
              f"it ran {t2counts['ran']} cells and reused {t2counts['reused']}.\n\n"
              "| run | ran or reused | why |\n|---|---|---|\n" + "\n".join(
                  f"| {name} | {'ran' if name in ran else 'reused'} | {why} |"
@@ -611,6 +632,5 @@ def reproduce(root: Path, out: Path, scale: str, workers: int, progress: bool = 
     if failed:
         text += "\n## Runs that did not complete\n\n" + "\n".join(
             f"- {name}: {man['status']}: {man['message']}" for name, man in failed) + "\n"
-    del results
     atomic_write(out / "REPORT.md", lambda fh: fh.write(text), "w")
     return out / "REPORT.md", text

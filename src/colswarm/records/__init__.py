@@ -26,75 +26,91 @@ Every name is importable from ``colswarm.records`` as when it was one module.
 import sys
 import types
 
-from . import folder
+from . import checkpoint, errors, folder, keys, lifecycle, locks, outputs
+from .checkpoint import (  # noqa: F401
+    CHECKPOINT_SECONDS,
+    check_resume_state,
+    load_checkpoint,
+    write_checkpoint,
+)
+from .errors import (  # noqa: F401
+    OutputError,
+    RunFolderError,
+)
 from .folder import (  # noqa: F401
     _LEGACY_TEMP,
     _RUN_TEMP,
     CHECKPOINT,
-    CHECKPOINT_SECONDS,
     FORMATION_FILE,
-    LOCK,
-    NUMERICS_VERSION,
-    OUTPUT_MARK,
-    OUTPUTS,
     RESULT_FILES,
     RUN_FILES,
-    TEMP_SUFFIX,
-    FolderLock,
-    OutputError,
-    RunFolderError,
     _cpu_model,
-    _digest,
-    _FolderMutex,
-    _is_one,
-    _mkstemp,
     _overwrite_in_place,
     _own_entry,
-    _own_version,
     _read_csv,
-    _read_ledger,
-    _record,
-    _through_temp,
     _write_npz,
-    alive,
-    atomic_write,
-    check_resume_state,
-    claim_batch,
-    claim_output,
     clear_run,
-    default_mode,
-    formation_hash,
     git_revision,
-    host_tag,
-    load_checkpoint,
     load_run,
     machine,
     manifest,
     mark_failed,
     metrics_csv,
-    output_problem,
-    place_new,
-    place_output,
     prepare_out_dir,
     read_manifest,
     read_run,
     remove_stale,
-    remove_stale_temps,
-    result_key,
-    reusable,
-    run_key,
     run_scenario,
     stability_csv,
     start_run,
-    temp_pattern,
     versions,
-    writable_folder,
-    write_checkpoint,
-    write_output,
     write_run,
 )
+from .keys import (  # noqa: F401
+    NUMERICS_VERSION,
+    _own_version,
+    formation_hash,
+    result_key,
+    run_key,
+)
+from .lifecycle import (  # noqa: F401
+    RESUME,
+    RunOutcome,
+    failure,
+    reusable,
+    run_into,
+)
+from .locks import (  # noqa: F401
+    LOCK,
+    TEMP_SUFFIX,
+    FolderLock,
+    _FolderMutex,
+    _mkstemp,
+    alive,
+    default_mode,
+    host_tag,
+    remove_stale_temps,
+    temp_pattern,
+    writable_folder,
+)
+from .outputs import (  # noqa: F401
+    OUTPUT_MARK,
+    OUTPUTS,
+    _digest,
+    _is_one,
+    _read_ledger,
+    _record,
+    _through_temp,
+    atomic_write,
+    claim_batch,
+    claim_output,
+    output_problem,
+    place_new,
+    place_output,
+    write_output,
+)
 
-_PARTS = (folder,)
+_PARTS = (errors, locks, outputs, keys, folder, checkpoint, lifecycle,)
 _MISSING = object()
 
 
