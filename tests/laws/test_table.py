@@ -16,7 +16,7 @@ from colswarm.laws.table import (
     weight_law,
 )
 from colswarm.patterns import PATTERNS, Laws
-from tests.conftest import small_scenario
+from tests.helpers import small_scenario
 
 DIST = np.linspace(0.05, 12.0, 240)
 D_, RHO, SIGMA = 1.0, 4.0, 0.5

@@ -11,7 +11,7 @@ from colswarm.controller import Controller
 from colswarm.laws import potentials as pot
 from colswarm.scene import shapes as shp
 from colswarm.viz.render import obstacle_field
-from tests.conftest import small_scenario
+from tests.helpers import small_scenario
 
 WALL = {"x": 0.0, "y": 0.0, "radius": 0.5, "ko": 100.0, "sigma_o": 4.0, "shape": "segment",
         "vertices": [[-10.0, 0.0], [10.0, 0.0]]}
