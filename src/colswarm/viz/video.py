@@ -173,7 +173,6 @@ class VideoWriter:
 
     def __init__(self, path: Path, size: tuple[int, int], fps: int, preset: str = "veryfast",
                  new_name: bool = False):
-        _imageio()  # a missing package: said before any file is made
         self.path = check_video_path(path, new_name=new_name)
         self.new_name = new_name
         self.size = (int(size[0]), int(size[1]))
@@ -184,6 +183,7 @@ class VideoWriter:
         self.tmp = Path(tmp)
         self.frames = 0
         try:
+            _imageio()  # a missing package, then a missing ffmpeg: said now, in one line
             _check_ffmpeg()
             self._writer = open_writer(self.tmp, fps, preset)
         except Exception as e:  # noqa: BLE001 - any failure to start ffmpeg: one line
