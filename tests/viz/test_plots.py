@@ -178,7 +178,7 @@ def test_plot_options_formats_and_errors(two_runs, tmp_path, capsys):
     assert main(args + ["--format", "pdf", "--dpi", "50"]) == 0
     assert (tmp_path / "f" / "clearance.pdf").read_bytes().startswith(b"%PDF")
     assert main(args + ["--dpi", "50"]) == 0
-    from tests.test_render import read_png
+    from tests.viz.test_render import read_png
 
     assert read_png(tmp_path / "f" / "clearance.png").shape[1] == 175  # 3.5 in x 50 dpi
     capsys.readouterr()

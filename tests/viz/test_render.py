@@ -488,6 +488,7 @@ def test_stale_temp_files_of_dead_writers_are_removed(tmp_path):
 
 
 @pytest.mark.parametrize("sig, code", [("SIGTERM", 143), ("SIGINT", 130)])
+@pytest.mark.subprocess
 def test_signal_stops_render_and_leaves_nothing(tmp_path, sig, code):
     """A signal to `colswarm render` (600 frames at 1280 x 720: several seconds)
     once its temporary file exists: exit 143 / 130, no temp file, no video."""
