@@ -60,7 +60,14 @@ ScenarioError.__module__ = "colswarm.config"
 
 @dataclass(frozen=True)
 class Spec:
-    """What a field accepts: its type ("int", "float", "str"), its range and its doc."""
+    """What a field accepts: its kind, its range or other rules, and its doc.
+
+    Kinds: "int", "float" (also an expression string), "number" (an int or a
+    float, kept as it is), "str", "bool", "vec2", "vec4", "points", "table" (a
+    TOML table, checked by whoever reads it), "list" (of ``item``s) and "any".
+    ``check`` returns the value as its plain Python type (a list as a tuple) or
+    raises a one-line ScenarioError ``<name>: must be <rule>, got <value>``; an
+    item of a list is named ``<name>[i]``."""
 
     kind: str
     doc: str
