@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import time
 from contextlib import contextmanager
 
@@ -339,13 +340,14 @@ def test_plan_takes_numpy_seeds_as_integers(tmp_path):
 
 
 @pytest.mark.parametrize("kwargs,error", [
-    ({"seeds": [1, 1]}, "--seeds: 1 given twice"),
-    ({"seeds": [-1]}, "--seeds: -1"),
-    ({"seeds": [0.5]}, "--seeds: 0.5"),
-    ({"seeds": [True]}, "--seeds: True"),
-    ({"seeds": []}, "--seeds: give at least one seed"),
-    ({"patterns": ["z"]}, "--patterns: unknown pattern 'z'"),
-    ({"patterns": ["a", "a"]}, "--patterns: pattern 'a' given twice"),
+    ({"seeds": [1, 1]}, "--seeds: 1 is given twice"),
+    ({"seeds": [0, -1]}, "--seeds[1]: must be an integer >= 0, got -1"),
+    ({"seeds": [0.5]}, "--seeds[0]: must be an integer >= 0, got number 0.5"),
+    ({"seeds": [True]}, "--seeds[0]: must be an integer >= 0, got boolean True"),
+    ({"seeds": []}, "--seeds: must be a non-empty array of distinct values"),
+    ({"seeds": range(10**12)}, "--seeds: more than 100000 seeds"),
+    ({"patterns": ["z"]}, "--patterns[0]: must be one of 'a', 'b', 'c', 'd', 'e', got 'z'"),
+    ({"patterns": ["a", "a"]}, "--patterns: 'a' is given twice"),
     ({"patterns": "ab"}, "--patterns: must be"),
     ({"overrides": {"control.pattern": "b"}}, "--set control.pattern"),
     ({"seeds": [0], "overrides": {"formation.seed": 3}}, "--set formation.seed"),
@@ -355,7 +357,7 @@ def test_plan_refuses_bad_arguments_in_one_line(tmp_path, kwargs, error):
     """Bug: plan (the Python API) took duplicate or negative seeds, unknown or
     repeated patterns, and any number of cases."""
     kw = {"patterns": ["a"], **kwargs}
-    with pytest.raises(compare_mod.CompareError, match=error.replace("(", r"\(")):
+    with pytest.raises(compare_mod.CompareError, match=re.escape(error)):
         compare_mod.plan([scene(tmp_path)], kw.pop("patterns"), **kw)
 
 

@@ -31,7 +31,6 @@ import io
 import itertools
 import json
 import math
-import operator
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -40,9 +39,9 @@ from typing import Any
 
 from ..config import Scenario, ScenarioError, load_scenario
 from ..patterns import PATTERNS
+from ..spec import Spec
 from .sweep import (
     MAX_CASES,
-    MAX_INT,
     SEED_FIELDS,
     SweepCase,
     _with_twins,
@@ -201,48 +200,42 @@ def plan(paths: Sequence[str | Path], patterns: Sequence[str], seeds: Sequence[i
                    tuple(cases), twins)
 
 
+#: plan's patterns and seeds, checked by the Specs of a sweep file's (the same
+#: rules and one-line messages, ``--patterns[1]: must be one of 'a', ...``)
+PATTERNS_SPEC = Spec("list", "the patterns compared", item=Spec("str", "", choices=tuple(PATTERNS)),
+                     nonempty=True, distinct=True)
+SEEDS_SPEC = Spec("list", "the seeds of every seeded scene", item=Spec("int", "", ge=0),
+                  nonempty=True, distinct=True, most=MAX_CASES)
+
+
 def _check_patterns(patterns: Any) -> tuple[str, ...]:
-    rule = f"a list of distinct pattern letters ({', '.join(PATTERNS)})"
-    if isinstance(patterns, str) or not isinstance(patterns, Sequence):
-        raise CompareError(f"--patterns: must be {rule}")
-    if not patterns:
-        raise CompareError("--patterns: give at least one pattern")
-    out = []
-    for p in patterns:
-        if not isinstance(p, str) or p not in PATTERNS:
-            raise CompareError(f"--patterns: unknown pattern {_show(p)}: must be {rule}")
-        if str(p) in out:
-            raise CompareError(f"--patterns: pattern {str(p)!r} given twice: must be {rule}")
-        out.append(str(p))
-    return tuple(out)
+    if isinstance(patterns, Sequence) and not isinstance(patterns, (str, tuple)):
+        patterns = list(patterns)
+    try:
+        out: tuple[str, ...] = PATTERNS_SPEC.check("--patterns", patterns)
+    except ScenarioError as e:
+        raise CompareError(str(e)) from None
+    return out
 
 
 def _check_seeds(seeds: Any) -> tuple[int, ...] | None:
     """The seeds as Python integers (numpy integers accepted), or None."""
+    import numpy as np
+
     if seeds is None:
         return None
-    rule = "must be a list of distinct integers >= 0 (at most 2**63 - 1)"
-    if isinstance(seeds, (str, bytes)) or not hasattr(seeds, "__iter__"):
-        raise CompareError(f"--seeds: {rule}")
-    out: list[int] = []
-    for s in seeds:
-        try:
-            if isinstance(s, bool) or type(s).__name__ == "bool_":
-                raise TypeError
-            v = operator.index(s)  # an int, or a numpy integer of the Python API
-        except TypeError:
-            raise CompareError(f"--seeds: {_show(s)}: {rule}") from None
-        if not 0 <= v <= MAX_INT:
-            raise CompareError(f"--seeds: {_show(v)}: {rule}")
-        if v in out:
-            raise CompareError(f"--seeds: {v} given twice: {rule}")
-        out.append(v)
-        if len(out) > MAX_CASES:
+    if not isinstance(seeds, (str, bytes, list, tuple, np.ndarray)) and hasattr(seeds, "__iter__"):
+        # a range or another iterable of the Python API: at most one seed too many
+        # is taken (range(10**12) is not listed)
+        seeds = list(itertools.islice(seeds, MAX_CASES + 1))
+        if len(seeds) > MAX_CASES:
             raise CompareError(f"--seeds: more than {MAX_CASES} seeds "
                                "(colswarm.experiments.sweep.MAX_CASES)")
-    if not out:
-        raise CompareError(f"--seeds: give at least one seed: {rule}")
-    return tuple(out)
+    try:
+        out: tuple[int, ...] = SEEDS_SPEC.check("--seeds", seeds)
+    except ScenarioError as e:
+        raise CompareError(str(e)) from None
+    return out
 
 
 def _plain(value: Any) -> Any:
@@ -273,11 +266,6 @@ def _check_overrides(overrides: Any, seeds: tuple[int, ...] | None) -> dict[str,
             raise CompareError(f"--set {key}: --seeds sets it in every seeded scene; give it "
                                "in one place only")
     return out
-
-
-def _show(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
 
 
 # ------------------------------------------------------------------ measures
