@@ -7,10 +7,9 @@ import pytest
 
 from colswarm.config import Scenario
 
-# HAVE_PANDAS, ROOT, SCENARIOS, needs_pandas and small_scenario are re-exported for
-# the test files other sessions own that still import them from here
-# (test_underlay, test_laws_table, test_data, test_scenarios), until
-# those switch to tests.helpers
+# HAVE_PANDAS, ROOT, SCENARIOS and needs_pandas are re-exported for the two test
+# files other sessions own that still import them from here (test_data,
+# test_scenarios), until those switch to tests.helpers
 from tests.helpers import (  # noqa: F401
     FUZZ_CASES,
     HAVE_PANDAS,
