@@ -110,7 +110,16 @@ from .outputs import (  # noqa: F401
     write_output,
 )
 
-_PARTS = (errors, locks, outputs, keys, folder, checkpoint, lifecycle,)
+_PARTS = (errors, locks, outputs, keys, folder, checkpoint, lifecycle)
+
+# the public functions and errors say where the public finds them (help(),
+# the API pages, pickles): colswarm.records, not the module of the package
+# that holds their code
+for _name, _obj in list(globals().items()):
+    if not _name.startswith("_") and (isinstance(_obj, types.FunctionType) or (
+            isinstance(_obj, type) and issubclass(_obj, BaseException))):
+        _obj.__module__ = __name__
+del _name, _obj
 _MISSING = object()
 
 
