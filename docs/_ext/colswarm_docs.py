@@ -148,15 +148,20 @@ class CommandsDirective(SphinxDirective):
 
 
 class SchemaDirective(SphinxDirective):
-    """Parse ``colswarm.config.schema_markdown()`` (Markdown) in place."""
+    """Parse a module's ``schema_markdown()`` (Markdown) in place: the module
+    named by the optional argument (``colswarm.experiments.sweep``,
+    ``colswarm.experiments.tune``), by default ``colswarm.config``."""
 
     has_content = False
+    optional_arguments = 1
 
     def run(self) -> list[nodes.Node]:
-        from colswarm.config import schema_markdown
+        import importlib
 
+        name = self.arguments[0] if self.arguments else "colswarm.config"
+        schema_markdown = importlib.import_module(name).schema_markdown
         container = nodes.container(classes=["colswarm-schema"])
-        lines = StringList(schema_markdown().splitlines(), source="colswarm.config.schema_markdown")
+        lines = StringList(schema_markdown().splitlines(), source=f"{name}.schema_markdown")
         self.state.nested_parse(lines, self.content_offset, container)
         return [container]
 
