@@ -92,3 +92,41 @@ def test_the_file_schemas_document_every_key(module):
     documented = {r.split("`")[1] for r in rows[2:]}
     assert set(keys) <= documented
     assert len(rows) - 2 == len(documented)
+
+
+def test_fixed_is_a_property_of_the_field():
+    """Spec.fixed marks the fields that place robots or obstacles in the engine;
+    config.fixed_fields reads it for a dotted key, a table value or a whole table."""
+    from colswarm.config import field_spec, fixed_fields
+
+    assert field_spec("formation.ranks").fixed and field_spec("robot.radius").fixed
+    assert field_spec("obstacles.3.x").fixed and field_spec("forest.0.seed").fixed
+    assert field_spec("run.contacts").fixed and field_spec("run.substeps").fixed
+    for free in ("control.eps", "obstacles.0.ko", "obstacles.1.sigma_o", "forest.0.ko",
+                 "run.steps", "target.xg", "noise.sensing"):
+        assert not field_spec(free).fixed, free
+    assert field_spec("control.nothing") is None and field_spec("obstacles.x.y") is None
+    assert fixed_fields("control", {"eps": 0.2, "kg": 1.0}) == []
+    assert fixed_fields("formation", {"ranks": 3}) == ["formation.ranks"]
+    assert fixed_fields("obstacles.0") == ["obstacles.0"] and fixed_fields("formation") == [
+        "formation"]
+
+
+def test_set_refuses_a_table_that_changes_a_fixed_field():
+    """Simulation.set("formation", {...}) changed the formation without rebuilding
+    the world (only dotted keys were checked); now it is refused like
+    set("formation.ranks", ...), and a control table still goes through."""
+    from colswarm import Simulation
+    from tests.helpers import small_scenario
+
+    sim = Simulation(small_scenario(), pattern="e")
+    sim.steps(2)
+    with pytest.raises(ScenarioError, match=r"set: formation.ranks: fixed once the world is built"):
+        sim.set("formation", {"ranks": 3})
+    with pytest.raises(ScenarioError, match=r"set: obstacles.0.x: fixed once"):
+        sim.set("obstacles.0", {"x": 3.0})
+    sim.set("control", {"eps": 0.05})
+    sim.set("obstacles.0.ko", 300.0)
+    sim.steps(1)
+    assert sim.scenario.control.eps == 0.05 and sim.scenario.obstacles[0].ko == 300.0
+    sim.close()

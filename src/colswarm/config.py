@@ -95,33 +95,33 @@ class FormationConfig:
     def __post_init__(self) -> None:
         _checked(self, "formation")
 
-    ranks: int = _f(100, "int", "m: number of ranks (rows, counted from the head)", ge=1)
-    files: int = _f(100, "int", "n: number of files (columns, counted from the left)", ge=1)
-    spacing: float = _f(1.0, "float", "d: desired distance between neighbours", gt=0, le=1e5)
+    ranks: int = _f(100, "int", "m: number of ranks (rows, counted from the head)", ge=1, fixed=True)
+    files: int = _f(100, "int", "n: number of files (columns, counted from the left)", ge=1, fixed=True)
+    spacing: float = _f(1.0, "float", "d: desired distance between neighbours", gt=0, le=1e5, fixed=True)
     head_x: float = _f(99.0, "float", "initial x of the head rank (rank 0)", ge=-MAX_COORD,
-                       le=MAX_COORD)
+                       le=MAX_COORD, fixed=True)
     center_y: float = _f(199.5, "float", "initial y of the centre of the files", ge=-MAX_COORD,
-                         le=MAX_COORD)
+                         le=MAX_COORD, fixed=True)
     jitter: float = _f(0.0, "float", "std. dev. of a Gaussian jitter added to each initial coordinate",
-                       ge=0, le=1e5)
-    seed: int = _f(0, "int", "seed of the initial jitter", ge=0)
+                       ge=0, le=1e5, fixed=True)
+    seed: int = _f(0, "int", "seed of the initial jitter", ge=0, fixed=True)
     shape: str = _f("grid", "str", "the formation graph (docs/guide/scenarios.md, Formation shapes): 'grid' "
                     "(ranks x files, the paper's), 'wedge' (a V of `ranks` rows, 2 ranks - 1 "
                     "robots), 'hex' (ranks x files on a hexagonal lattice), 'line' (`count` "
                     "robots) or 'file' (offsets and edges from `path`)", omit_default=True,
-                    choices=FORMATION_SHAPES)
+                    choices=FORMATION_SHAPES, fixed=True)
     half_angle: float = _f(45.0, "float", "wedge: the angle between each arm and the heading, "
                            "in degrees (not radians: no pi)", omit_default=True, ge=1, le=90,
-                           unit="degrees")
+                           unit="degrees", fixed=True)
     angle: float = _f(0.0, "float", "line: the angle between the line and the heading, in "
                       "degrees (not radians: no pi; 0: one behind the other, 90: abreast)",
-                      omit_default=True, ge=0, le=90, unit="degrees")
+                      omit_default=True, ge=0, le=90, unit="degrees", fixed=True)
     count: int = _f(10, "int", "line: number of robots (a line needs an edge: >= 2)",
-                    omit_default=True, ge=2)
+                    omit_default=True, ge=2, fixed=True)
     path: str = _f("", "str", "file: a CSV or NPZ of robot offsets (from head_x, center_y) and "
                    "edges (docs/guide/scenarios.md, Formation files); relative to the folder of the file that gives it "
                    "(scenario or sweep file; --set: the current folder), held absolute",
-                   omit_default=True)
+                   omit_default=True, fixed=True)
 
 
 #: the [formation] fields each shape uses beyond spacing, head_x, center_y,
@@ -152,7 +152,7 @@ class RobotConfig:
     def __post_init__(self) -> None:
         _checked(self, "robot")
 
-    radius: float = _f(0.1, "float", "r: robot radius", gt=0, le=1e5)
+    radius: float = _f(0.1, "float", "r: robot radius", gt=0, le=1e5, fixed=True)
 
 
 @dataclass(frozen=True)
@@ -209,29 +209,29 @@ class ObstacleConfig:
     def __post_init__(self) -> None:
         _checked(self, "obstacle")
 
-    x: float = _f(MISSING, "float", "x of the centre p_o (segment, polygon: the reference point)", ge=-MAX_COORD, le=MAX_COORD)
-    y: float = _f(MISSING, "float", "y of the centre p_o (segment, polygon: the reference point)", ge=-MAX_COORD, le=MAX_COORD)
-    radius: float = _f(MISSING, "float", "R: obstacle radius (segment: half its thickness, the wall is 2R wide; polygon: rounding radius)", gt=0, le=1e6)
+    x: float = _f(MISSING, "float", "x of the centre p_o (segment, polygon: the reference point)", ge=-MAX_COORD, le=MAX_COORD, fixed=True)
+    y: float = _f(MISSING, "float", "y of the centre p_o (segment, polygon: the reference point)", ge=-MAX_COORD, le=MAX_COORD, fixed=True)
+    radius: float = _f(MISSING, "float", "R: obstacle radius (segment: half its thickness, the wall is 2R wide; polygon: rounding radius)", gt=0, le=1e6, fixed=True)
     ko: float = _f(MISSING, "float", "ko, obstacle gain (22), (25)", ge=0)
     sigma_o: float = _f(MISSING, "float", "sigma_o, obstacle Gaussian width (22), (25)", gt=0)
     velocity: tuple[float, float] = _f((0.0, 0.0), "vec2", "[vx, vy]: constant velocity per step "
                                        "(the centre at step k is p_o + k v; docs/guide/scenarios.md, Moving "
-                                       "obstacles)", omit_default=True, ge=-1e6, le=1e6)
+                                       "obstacles)", omit_default=True, ge=-1e6, le=1e6, fixed=True)
     path: tuple[tuple[float, float], ...] = _f(
         (), "points", "waypoints [[x, y], ...] after the centre (x, y): the obstacle moves along "
-        "them at `speed` (not with a velocity)", omit_default=True, ge=-MAX_COORD, le=MAX_COORD)
+        "them at `speed` (not with a velocity)", omit_default=True, ge=-MAX_COORD, le=MAX_COORD, fixed=True)
     speed: float = _f(0.0, "float", "speed along `path`, d per step", omit_default=True, ge=0,
-                      le=1e6)
+                      le=1e6, fixed=True)
     path_end: str = _f("stop", "str", "at the path's end: 'stop' there, 'loop' (on to the start "
                        "and round again) or 'reverse' (back and forth)", omit_default=True,
-                       choices=PATH_ENDS)
+                       choices=PATH_ENDS, fixed=True)
     shape: str = _f("circle", "str", "the core: 'circle' (the point (x, y)), 'segment' (a wall "
                     "2R thick) or 'polygon' (convex, rounded by R); docs/guide/scenarios.md, Obstacle shapes",
-                    omit_default=True, choices=OBSTACLE_SHAPES)
+                    omit_default=True, choices=OBSTACLE_SHAPES, fixed=True)
     vertices: tuple[tuple[float, float], ...] = _f(
         (), "points", "the core's points [[x, y], ...] relative to (x, y): a segment's 2 end "
         "points, a polygon's 3 to 64 corners (convex, in order)", omit_default=True,
-        ge=-MAX_COORD, le=MAX_COORD)
+        ge=-MAX_COORD, le=MAX_COORD, fixed=True)
 
     @property
     def moving(self) -> bool:
@@ -255,15 +255,15 @@ class ForestConfig:
     def __post_init__(self) -> None:
         _checked(self, "forest")
 
-    count: int = _f(MISSING, "int", "number of circles to place", ge=1, le=MAX_FOREST)
+    count: int = _f(MISSING, "int", "number of circles to place", ge=1, le=MAX_FOREST, fixed=True)
     radius: tuple[float, float] = _f(MISSING, "vec2", "[lo, hi]: each radius R uniform in it",
-                                     gt=0, le=1e6)
+                                     gt=0, le=1e6, fixed=True)
     region: tuple[float, float, float, float] = _f(
         MISSING, "vec4", "[xmin, xmax, ymin, ymax]: every circle lies inside it",
-        ge=-MAX_COORD, le=MAX_COORD)
+        ge=-MAX_COORD, le=MAX_COORD, fixed=True)
     min_gap: float = _f(0.0, "float", "least distance between two circles' edges (and to the "
-                        "[[obstacles]])", ge=0, le=1e6)
-    seed: int = _f(0, "int", "seed of the placement", ge=0)
+                        "[[obstacles]])", ge=0, le=1e6, fixed=True)
+    seed: int = _f(0, "int", "seed of the placement", ge=0, fixed=True)
     ko: float = _f(MISSING, "float", "ko of every circle (22), (25)", ge=0)
     sigma_o: float = _f(MISSING, "float", "sigma_o of every circle (22), (25)", gt=0)
 
@@ -276,8 +276,8 @@ class RunConfig:
     steps: int = _f(1500, "int", "number of steps k", ge=0, le=MAX_STEPS)
     record_every: int = _f(1, "int", "keep every K-th position frame in trajectory.npz", ge=1)
     contacts: str = _f("detect", "str", "'detect': the paper's ideal dynamics, contacts counted only; "
-                       "'resolve': the engine resolves contacts", choices=("detect", "resolve"))
-    substeps: int = _f(4, "int", "engine substeps per step in 'resolve' mode", ge=1, le=64)
+                       "'resolve': the engine resolves contacts", choices=("detect", "resolve"), fixed=True)
+    substeps: int = _f(4, "int", "engine substeps per step in 'resolve' mode", ge=1, le=64, fixed=True)
     max_step: float = _f(1000.0, "float", "a step |u_i| larger than this stops the run as diverged",
                          gt=0, le=1e6)
     checkpoint_every: int = _f(0, "int", "write checkpoint.npz every K steps; 0: every 60 s of wall "
@@ -1356,15 +1356,44 @@ def load_scenario(path: str | Path) -> Scenario:
 
 def schema_markdown() -> str:
     """The schema as a markdown table (the docs' scenario schema page, ``colswarm schema``)."""
-    rows = ["| field | type and rule | default | meaning |", "|---|---|---|---|"]
-    sections: list[tuple[str, type]] = [*_SECTIONS.items(), ("obstacles.N", ObstacleConfig),
-                                        ("forest.N", ForestConfig)]
-    for key, cls in sections:
-        for f in fields(cls):
-            spec: Spec = f.metadata["spec"]
-            default = "required" if f.default is MISSING else repr(f.default)
-            rows.append(f"| `{key}.{f.name}` | {spec.rule()} | {default} | {spec.doc} |")
-    return "\n".join(rows)
+    return "\n".join(schema_rows(_ALL_SECTIONS))
+
+
+#: every table of a scenario file, as (dotted prefix, section class)
+_ALL_SECTIONS: list[tuple[str, type]] = [*_SECTIONS.items(), ("obstacles.N", ObstacleConfig),
+                                         ("forest.N", ForestConfig)]
+
+
+def field_spec(key: str) -> Spec | None:
+    """The Spec of the scenario field named by the dotted ``key`` ("control.eps",
+    "obstacles.3.x", "forest.0.seed"), or None if it names no field (a whole
+    table, or a name with no field)."""
+    parts = str(key).split(".")
+    if len(parts) == 3 and parts[0] in ("obstacles", "forest") and parts[1].isdigit():
+        parts = [f"{parts[0]}.N", parts[2]]
+    if len(parts) != 2:
+        return None
+    cls = dict(_ALL_SECTIONS).get(parts[0])
+    found = [f for f in fields(cls) if f.name == parts[1]] if cls is not None else []
+    return found[0].metadata["spec"] if found else None
+
+
+def fixed_fields(key: str, value: Any = None) -> list[str]:
+    """The fields among ``key`` (and, when ``value`` is a table, the dotted
+    fields it sets under ``key``) that are fixed once a Simulation is built
+    (Spec.fixed: they place robots or obstacles in the engine).  A whole table
+    of such fields ("formation", "obstacles.0", "obstacles") counts as fixed."""
+    if isinstance(value, dict):
+        return [f for k, v in value.items() for f in fixed_fields(f"{key}.{k}", v)]
+    spec = field_spec(key)
+    if spec is not None:
+        return [key] if spec.fixed else []
+    parts = str(key).split(".")
+    prefix = f"{parts[0]}.N" if parts[0] in ("obstacles", "forest") else parts[0]
+    cls = dict(_ALL_SECTIONS).get(prefix)
+    if cls is not None and any(f.metadata["spec"].fixed for f in fields(cls)):
+        return [key]
+    return []
 
 
 __all__ = [

@@ -32,7 +32,7 @@ import numpy as np
 from tqdm import tqdm
 
 from . import kernels
-from .config import HASH_CELLS, MAX_STEPS, NoiseConfig, Scenario, ScenarioError
+from .config import HASH_CELLS, MAX_STEPS, NoiseConfig, Scenario, ScenarioError, fixed_fields
 from .controller import Control, Controller, Geometry
 from .laws.potentials import sqnorm
 from .metrics import COLUMNS, INT_COLUMNS, MetricsRecorder, Penetration, penetration
@@ -871,11 +871,6 @@ class _Grow:
         return self.a
 
 
-# the scenario fields that shape the pymunk world or the grid: fixed once built
-_FIXED = ("formation.", "robot.", "run.contacts", "run.substeps")
-_FIXED_OBSTACLE = ("x", "y", "radius", "velocity", "path", "speed", "path_end", "shape", "vertices")
-
-
 class _Stepper:
     """The state of one run of a Simulation and the work of one step, shared by
     ``Simulation.run``, ``Simulation.step`` and the viewer.
@@ -1650,12 +1645,10 @@ class Simulation:
         key = str(key)
         value = plain_value(value)  # numpy scalars as Python numbers
         self._fresh("set")
-        fixed = key.startswith(_FIXED) or (
-            key.startswith("obstacles.") and key.rsplit(".", 1)[-1] in _FIXED_OBSTACLE) or (
-            key.startswith("forest.") and key.rsplit(".", 1)[-1] not in ("ko", "sigma_o"))
+        fixed = fixed_fields(key, value)  # Spec.fixed of the fields (config)
         if fixed:
-            raise ScenarioError(f"set: {key}: fixed once the world is built (it places robots "
-                                "or obstacles in the engine); start a new Simulation")
+            raise ScenarioError(f"set: {fixed[0]}: fixed once the world is built (it places "
+                                "robots or obstacles in the engine); start a new Simulation")
         sc = self.scenario.with_overrides({key: value}, source="set")
         laws = sc.laws()
         ctrl = Controller(sc, laws, plain=self.plain)  # rejects degenerate parameters

@@ -89,6 +89,9 @@ class Spec:
     #: what the rule says the field must be, instead of the kind's noun ("a
     #: table of dotted fields", "a name of letters, digits and _ . + -")
     noun: str | None = None
+    #: fixed once a Simulation has built its world (the field places robots or
+    #: obstacles in the engine): Simulation.set refuses to change it mid-run
+    fixed: bool = False
 
     def rule(self) -> str:
         parts = []
@@ -345,7 +348,8 @@ def schema_rows(sections: list[tuple[str, type]]) -> list[str]:
             spec: Spec = f.metadata["spec"]
             default = "required" if f.default is MISSING else repr(f.default)
             name = f"{key}.{f.name}" if key else f.name
-            rows.append(f"| `{name}` | {spec.rule()} | {default} | {spec.doc} |")
+            doc = spec.doc + (" (fixed once a Simulation is built)" if spec.fixed else "")
+            rows.append(f"| `{name}` | {spec.rule()} | {default} | {doc} |")
     return rows
 
 
