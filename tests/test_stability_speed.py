@@ -69,7 +69,15 @@ def check_run(ctrl, positions, steps):
     return np.array(out)
 
 
-@pytest.mark.parametrize("pattern", list(PATTERNS))
+def patterns(*default: str) -> list:
+    """The patterns, those not in ``default`` marked integration: each runs 400
+    steps against dense solves, so the default suite keeps the patterns named
+    (a and e, the two ends, and any a test treats apart) and CI runs them all."""
+    return [p if p in default else pytest.param(p, marks=pytest.mark.integration)
+            for p in PATTERNS]
+
+
+@pytest.mark.parametrize("pattern", patterns("a", "c", "e"))
 def test_every_value_against_dense(pattern):
     ctrl, pos = reduced(pattern)
     rows = check_run(ctrl, pos, range(0, 401, 3))
@@ -283,7 +291,7 @@ def test_both_ends_run_that_does_not_converge_falls_back():
 
 
 # ------------------------------------------------ only the maximum (Table 2)
-@pytest.mark.parametrize("pattern", list(PATTERNS))
+@pytest.mark.parametrize("pattern", patterns("a", "e"))
 def test_radius_bound_is_a_bound(pattern):
     """radius_bound >= the dense spectral radius at every state of a run (a bound
     below rho, e.g. the norms of (c) on the wrong axis or a dropped charging
@@ -300,7 +308,7 @@ def test_radius_bound_is_a_bound(pattern):
     assert np.median(ratio) < 1.25
 
 
-@pytest.mark.parametrize("pattern", list(PATTERNS))
+@pytest.mark.parametrize("pattern", patterns("a", "e"))
 def test_max_scope_gives_the_same_maximum(pattern):
     """A run with stability_scope="max" has the maximum (value and step) of the
     run that solves every step, with far fewer solves; its rows are solves of
