@@ -186,3 +186,20 @@ def test_an_exception_in_the_run_is_recorded_and_raised(tmp_path, error, status,
     k = int(records.load_checkpoint(out)[1]["k"])
     assert 0 < k <= 12
     assert run_into(out, scenario(checkpoint_every=5)).resumed_from == k
+
+
+def test_reproduce_run_case_takes_a_run_that_ended_there_meanwhile(tmp_path):
+    """reproduce's runs go through run_into: a case whose folder another
+    process finished with the same inputs (after the report's reuse check) is
+    taken as it is, and says so; its folder is not rewritten.  Fails if
+    run_case runs over it (reused False, a new manifest)."""
+    from colswarm.experiments.reproduce import run_case
+
+    sc = scenario().to_dict()
+    out = tmp_path / "runs" / "trajectory-e-detect"
+    first = run_case("trajectory-e-detect", sc, None, str(out))
+    assert (first["status"], first["reused"]) == ("complete", False)
+    before = (out / "manifest.json").read_bytes()
+    again = run_case("trajectory-e-detect", sc, None, str(out))
+    assert (again["status"], again["reused"]) == ("complete", True)
+    assert "same inputs" in again["why"] and (out / "manifest.json").read_bytes() == before
