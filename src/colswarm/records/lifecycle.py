@@ -172,13 +172,18 @@ def run_into(folder: Path | str, scenario: Scenario | Mapping[str, Any], *,
                                      one it built, ``progress``, ``on_frame``
                                      (video), ``stop`` (signals),
                                      ``on_result`` (the signal's name in
-                                     the message); it turns the exception
-                                     into its one-line error
+                                     the message); the manifest's texts on
+                                     an exception are its own (``failure``),
+                                     and it turns the exception into its
+                                     one-line error; the video recorder's
+                                     close/abort and the summary stay its
     reproduce's runs                 ``reuse=True`` (a run that another
                                      process finished meanwhile is taken)
     a sweep's case                   ``reuse=False`` (the batch decided),
                                      ``resume="never"``, ``lock=False`` (the
-                                     batch's lock holds its folders)
+                                     batch's lock holds its folders); it
+                                     checks for a user's file and clears the
+                                     folder (clear_run) first itself
     a tune trial's run               ``reuse=False``, ``resume="auto"``,
                                      ``until=`` the stage's step,
                                      ``lock=False`` (the study's lock)
@@ -203,8 +208,9 @@ def run_into(folder: Path | str, scenario: Scenario | Mapping[str, Any], *,
         "auto": continue the folder's checkpoint.npz if it is of the same
         content key, fits the scenario and (with ``until``) is not past
         ``until``, else start over; "never": start over (the checkpoint is
-        removed); "required": continue it or raise RunFolderError saying why
-        not (no checkpoint, other inputs, damaged).
+        removed when the run starts); "required": continue it or raise
+        RunFolderError saying why not (no checkpoint, other inputs, damaged)
+        before anything is written.
     resume_state : dict of ndarray, optional
         A checkpoint state the caller read and checked itself (``colswarm
         run --resume``): continued as it is, whatever ``resume`` says.
@@ -212,7 +218,7 @@ def run_into(folder: Path | str, scenario: Scenario | Mapping[str, Any], *,
         Stop at the top of step ``until`` and keep the state as
         checkpoint.npz (the manifest says "running"; a later call with the
         same inputs continues from it): tune's stages.  A run that ends
-        (complete, diverged) before it is written as usual.
+        (complete, diverged) before step ``until`` is written as usual.
     checkpoint : bool
         Write checkpoint.npz as the run goes: every ``run.checkpoint_every``
         steps, or (0) every CHECKPOINT_SECONDS of wall time, and when
