@@ -6,18 +6,7 @@ from __future__ import annotations
 import pytest
 
 from colswarm.config import Scenario
-
-# HAVE_PANDAS, ROOT, SCENARIOS and needs_pandas are re-exported for the two test
-# files other sessions own that still import them from here (test_data,
-# test_scenarios), until those switch to tests.helpers
-from tests.helpers import (  # noqa: F401
-    FUZZ_CASES,
-    HAVE_PANDAS,
-    ROOT,
-    SCENARIOS,
-    needs_pandas,
-    small_scenario,
-)
+from tests.helpers import FUZZ_CASES, small_scenario
 
 
 def pytest_terminal_summary(terminalreporter):  # a pytest hook

@@ -168,6 +168,7 @@ def test_divergence_stops_and_keeps_records(scenario_file, tmp_path, capsys):
     assert run["steps"].tolist() == [0]
 
 
+@pytest.mark.subprocess
 def test_help_is_complete():
     for args in (["--help"], ["run", "--help"], ["bench", "--help"]):
         proc = subprocess.run([sys.executable, "-m", "colswarm.cli", *args], capture_output=True,
@@ -216,6 +217,7 @@ def test_schema_lists_every_field(capsys):
 
 
 @pytest.mark.parametrize("sig, code", [("SIGINT", 130), ("SIGTERM", 143)])
+@pytest.mark.subprocess
 def test_signal_stops_cleanly_and_keeps_records(tmp_path, sig, code):
     """A signal during a run stops it: the records so far are written, the
     manifest says interrupted, and the exit code tells which signal."""

@@ -17,8 +17,7 @@ from colswarm.cli import main
 from colswarm.metrics import COLUMNS
 from colswarm.simulate import Simulation
 from colswarm.stability import STABILITY_COLUMNS
-
-from .conftest import HAVE_PANDAS, needs_pandas, small_scenario
+from tests.helpers import HAVE_PANDAS, needs_pandas, small_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 

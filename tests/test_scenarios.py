@@ -12,8 +12,7 @@ from colswarm.config import load_scenario
 from colswarm.metrics import COLUMNS
 from colswarm.patterns import PATTERNS
 from colswarm.simulate import Simulation
-
-from .conftest import ROOT, SCENARIOS
+from tests.helpers import ROOT, SCENARIOS
 
 
 def scenario_files():
