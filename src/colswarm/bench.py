@@ -18,6 +18,9 @@ import numpy as np
 
 from .config import ScenarioError, load_scenario
 from .simulate import PARTS, T_STABILITY, Simulation
+from .stability import S_ITERATIONS
+from .viz.render import FrameRenderer, VideoOptions, VideoWriter, trajectory_window
+from .viz.viewer import LiveSource, Viewer, display_problem
 
 WARMUP = 10
 
@@ -107,8 +110,6 @@ def bench_render(scenario_path: str | Path | None, n: int = 10000, frames: int =
     (N robots, trails on) to an MP4 in a temporary folder; frames per second."""
     import tempfile
 
-    from .viz.render import FrameRenderer, VideoOptions, VideoWriter, trajectory_window
-
     sc = load_scenario(scenario_path or default_scenario())
     side = math.isqrt(n)
     sc = sc.resized(side, side)
@@ -145,7 +146,6 @@ def bench_view(scenario_path: str | Path | None, frames: int = 150,
     simulated step per drawn frame, no input) on the scenario at its own size,
     after ``frames`` untimed frames (the window maps, the kernels warm up); or,
     where no window can open, the reason."""
-    from .viz.viewer import LiveSource, Viewer, display_problem
 
     problem = display_problem()
     if problem:
@@ -189,7 +189,6 @@ def bench_stability(scenario_path: str | Path | None = None,
         out[pattern] = 1e3 * float(np.median(t))
         out[pattern + "_mean"] = 1e3 * float(t.mean())
         out[pattern + "_max"] = 1e3 * float(t.max())
-        from .stability import S_ITERATIONS
 
         st = r.stability
         out[pattern + "_bounded"] = float(np.mean(st[:, S_ITERATIONS] == 1)) if st is not None and len(st) \

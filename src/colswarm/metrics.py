@@ -41,6 +41,7 @@ from scipy.spatial import cKDTree
 
 from . import kernels
 from .laws.potentials import sqnorm
+from .scene.shapes import offsets_of
 from .world import Contacts
 
 if TYPE_CHECKING:  # the metrics read a Controller's arrays; the controller names their kernel
@@ -269,7 +270,6 @@ def inside_obstacles(p: np.ndarray, obstacles: Sequence[Any],
 def _inside_core(p: np.ndarray, o: Any, ox: Any, oy: Any) -> np.ndarray:
     """Robots p (N, 2) or (frames, N, 2) whose centre is within R of a segment's or
     polygon's core with the reference point (ox, oy): scalars, or (frames, 1)."""
-    from .scene.shapes import offsets_of
 
     if p.ndim == 2:
         return offsets_of(o, p, (float(ox), float(oy)))[1] < o.radius

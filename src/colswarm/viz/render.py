@@ -40,6 +40,7 @@ from ..laws import potentials as pot
 from ..laws.potentials import sqnorm
 from ..laws.table import POTENTIALS, WEIGHTS
 from ..metrics import inside_obstacles
+from ..records import OutputError, output_problem, read_run, run_scenario, write_output
 from ..scene import shapes
 from .video import (  # noqa: F401 - the video files' names, importable from here as before
     TEMP_SUFFIX,
@@ -721,7 +722,6 @@ def render_still(run_dir: Path, out: Path, options: VideoOptions, at: int | None
     """Render one frame of a saved run (the recorded frame at or before step
     ``at``; default the last), with the trails up to it, as a PNG.  When
     ``stop()`` says so (a signal), RenderInterrupted before anything is written."""
-    from ..records import OutputError, output_problem, read_run, run_scenario, write_output
 
     out = Path(out)
     if out.suffix.lower() != ".png":
@@ -762,8 +762,6 @@ def render_run(run_dir: Path, out: Path, options: VideoOptions, progress: bool =
     frame: when True (a signal) the temporary file is removed and
     RenderInterrupted raised, nothing written."""
     from tqdm import tqdm
-
-    from ..records import read_run, run_scenario
 
     run = read_run(run_dir)
     sc = run_scenario(run_dir, run["manifest"], run["positions"].shape[1])

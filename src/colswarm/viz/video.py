@@ -35,6 +35,18 @@ from typing import Any
 
 import numpy as np
 
+from ..records import (
+    OutputError,
+    alive,
+    default_mode,
+    host_tag,
+    output_problem,
+    place_new,
+    place_output,
+    writable_folder,
+)
+from ..records import remove_stale_temps as remove
+
 TEMP_SUFFIX = ".tmp.mp4"
 # what ffmpeg is told besides the codec, the pixel formats, the size and the fps
 CRF = "23"
@@ -56,7 +68,6 @@ def check_video_path(path: Path, option: str = "--video", new_name: bool = False
         raise RenderError(f"{option} {path}: the file name must end in .mp4")
     if path.is_dir():
         raise RenderError(f"{option} {path}: is a folder")
-    from ..records import OutputError, output_problem, writable_folder
 
     problem = writable_folder(path.parent)
     if problem:
@@ -77,14 +88,12 @@ def _remedy(option: str) -> str:
 
 def _host_tag() -> str:
     """This host's name as it appears in a temporary file's name (records.host_tag)."""
-    from ..records import host_tag
 
     return host_tag()
 
 
 def _alive(pid: int) -> bool:
     """Whether a process ``pid`` exists (records.alive)."""
-    from ..records import alive
 
     return alive(pid)
 
@@ -96,7 +105,6 @@ def remove_stale_temps(path: Path) -> list[Path]:
     would.  A live process's file is kept (its pid may be reused by an
     unrelated process: then the file is kept too).  The same mechanism as
     every other colswarm write's (records.remove_stale_temps)."""
-    from ..records import remove_stale_temps as remove
 
     path = Path(path)
     return remove(path.parent, [path.stem], TEMP_SUFFIX)
@@ -235,7 +243,6 @@ class VideoWriter:
                 raise RenderError(f"{self.path}: no frame to write")
             if not mp4_complete(self.tmp):
                 raise OSError(errno.EIO, "the encoder's output is incomplete")
-            from ..records import OutputError, default_mode, place_new, place_output
 
             os.chmod(self.tmp, default_mode())
             if self.new_name:

@@ -24,11 +24,23 @@ from typing import Any
 import numpy as np
 
 from ..config import Scenario
-from ..controller import Control, Controller, Geometry
+from ..controller import Control, Controller, Geometry, fresh_pairs
 from ..laws import potentials as pot
 from ..patterns import PATTERNS
+from ..records import read_run, remove_stale_temps, run_scenario, write_output
 from ..scene import shapes
-from .render import MAX_DOT_RADIUS_PX, WHITE, FrameRenderer, VideoOptions, VideoWriter
+from ..simulate import Diverged
+from .render import (
+    MAX_DOT_RADIUS_PX,
+    TEMP_SUFFIX,
+    WHITE,
+    FrameRenderer,
+    VideoOptions,
+    VideoWriter,
+    _pygame,
+    scenario_window,
+    trajectory_window,
+)
 
 CONTROLS = (
     ("space", "pause / resume"),
@@ -104,7 +116,6 @@ class LiveSource:
         return str(self.sim.laws.label)
 
     def advance(self, n: int) -> None:
-        from ..simulate import Diverged
 
         for _ in range(n):
             try:
@@ -140,7 +151,6 @@ class ReplaySource:
     live = False
 
     def __init__(self, folder: Path):
-        from ..records import read_run, run_scenario
 
         run = read_run(folder)
         self.folder = Path(folder)
@@ -186,7 +196,6 @@ class ReplaySource:
 
     def contacts(self) -> tuple[np.ndarray, np.ndarray]:
         """Overlapping circles at the frame (the run keeps counts, not pairs)."""
-        from ..controller import fresh_pairs
 
         sc, p = self.scenario, self.positions
         r = sc.robot.radius
@@ -265,7 +274,6 @@ class Viewer:
 
     def __init__(self, source: Any, size: tuple[int, int] = (1280, 720),
                  shots: Path | None = None, fps_cap: int | None = 60):
-        from .render import _pygame, scenario_window, trajectory_window
 
         # render.py's frames default to SDL's dummy driver (no window): a viewer
         # needs the real one
@@ -499,7 +507,6 @@ class Viewer:
         return True
 
     def _advance(self, n: int) -> None:
-        from ..simulate import Diverged
 
         try:
             self.source.advance(n)
@@ -709,7 +716,6 @@ class Viewer:
         (records.place_new: never over an existing file, another view's, another
         run's or another program's); a given ``path`` only where no file, or
         one colswarm wrote and nobody changed, is (records.write_output)."""
-        from ..records import remove_stale_temps, write_output
 
         pg, screen = self.pg, self.screen
         if path is None:  # first the temporaries of screenshots that a kill cut short
@@ -739,8 +745,6 @@ class Viewer:
             return None
         new_name = path is None  # then -2, -3, ... rather than over another recording
         if path is None:
-            from ..records import remove_stale_temps
-            from .render import TEMP_SUFFIX
 
             # the temporaries of recordings that a kill cut short (other names)
             remove_stale_temps(self.shots, [SHOT_PREFIX], TEMP_SUFFIX, prefix=True)
