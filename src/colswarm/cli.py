@@ -86,6 +86,7 @@ from typing import TYPE_CHECKING, NoReturn, Self
 if TYPE_CHECKING:
     from .config import Scenario
     from .records import FolderLock
+    from .simulate import RunResult
 
 EXIT_DIVERGED, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED = 1, 2, 130, 143
 
@@ -747,18 +748,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def _run_locked(args: argparse.Namespace, sc: Scenario, sim: object, out: Path, options: object,
                 resume_state: dict | None) -> int:
-    """The run itself, in a folder this process holds the lock of: the manifest
-    says "running" until the run ends, and whatever stops it (an error, a full
-    disk, a second Ctrl-C) leaves the manifest saying so."""
-    from .records import (
-        CHECKPOINT_SECONDS,
-        formation_hash,
-        mark_failed,
-        run_key,
-        start_run,
-        write_checkpoint,
-        write_run,
-    )
+    """The run itself, in a folder this process holds the lock of, through the
+    one run-into-a-folder lifecycle (records.run_into: the manifest says
+    "running" until the run ends, and whatever stops it, an error, a full disk,
+    a second Ctrl-C, leaves the manifest saying so); the video recorder, the
+    one-line errors and the summary are the command's own."""
+    from .records import mark_failed, run_into
+    from .records.lifecycle import failure
     from .simulate import Simulation
 
     assert isinstance(sim, Simulation)
@@ -766,78 +762,33 @@ def _run_locked(args: argparse.Namespace, sc: Scenario, sim: object, out: Path, 
     stability_every = (args.every or 1) if args.stability else None
     # "max" only when continuing a run made so (a tune study's checkpoint)
     scope = getattr(args, "stability_scope", "all") if stability_every else "all"
-    meta = {"scenario": sc.to_dict(), "contacts": sim.contacts_mode,
-            "stability_every": stability_every,
-            **({"stability_scope": scope} if scope != "all" else {}),
-            # what --resume compares: the inputs' content key, and the graph of
-            # a formation file (which the scenario names only by its path)
-            "run_key": run_key(sc, stability_every=stability_every, stability_scope=scope)}
-    graph = formation_hash(sc)
-    if graph is not None:
-        meta["formation_graph"] = graph
-    start_run(out, sc, sim.laws, sim.contacts_mode, resuming=resume_state is not None)
-    every = sc.run.checkpoint_every
-
-    def checkpoint(state: dict) -> None:
-        write_checkpoint(out, state, meta)
-
     try:
         if args.video is not None:
             from .viz.render import VideoRecorder
 
             recorder = VideoRecorder(args.video, sc, sim.laws.label, options)  # type: ignore[arg-type]
         with _Signals() as signals:
-            result = sim.run(
-                progress=not args.quiet, on_frame=recorder, stability_every=stability_every,
-                stability_scope=scope,
-                checkpoint=None if args.no_checkpoint else checkpoint,
-                checkpoint_every=every or None,
-                checkpoint_seconds=None if every else CHECKPOINT_SECONDS,
-                resume=resume_state, stop=lambda: signals.received is not None)
-            if signals.received:
-                result.message = f"{result.message} ({signals.received})"
-            write_run(result, out)
-            video = recorder.close() if recorder is not None else None
-    except KeyboardInterrupt as e:  # a second signal (or one before the loop): at once
-        if recorder is not None:
-            recorder.abort()
-        name = getattr(e, "signame", "SIGINT")
-        mark_failed(out, f"interrupted at once ({name})", status="interrupted")
-        kept = ("its last checkpoint is kept: `colswarm run --resume` continues from it"
-                if (out / "checkpoint.npz").is_file() else "its manifest says interrupted")
-        raise _kept(e, f"stopped at once, {out}/ was not finished ({kept})") from None
-    except OSError as e:
-        if recorder is not None:
-            recorder.abort()
-        where = f" {e.filename}" if getattr(e, "filename", None) else ""
-        what = f"cannot write{where}: {e.strerror or e}"
-        mark_failed(out, what)
-        raise UsageError(what) from None
-    except MemoryError:
-        if recorder is not None:
-            recorder.abort()
-        mark_failed(out, "out of memory")
-        raise UsageError("out of memory during the run (raise run.record_every, lower "
-                         "run.steps or the number of robots)") from None
-    except BaseException as e:
-        if recorder is not None:
-            recorder.abort()
-        mark_failed(out, f"failed: {type(e).__name__}: {e}".splitlines()[0])
-        raise
-    if not args.quiet:
-        print(_summary(result, out))
-        warning = result.penetration().warning()
-        if warning:
-            print(warning)
-        if recorder is not None:
-            print(f"Video: {video} ({recorder.writer.frames} frames).")
-        if result.stability is not None and len(result.stability):
-            from .stability import S_RHO, S_STEP, S_SYMMETRIC
+            def signal_named(result: RunResult) -> None:
+                if signals.received:
+                    result.message = f"{result.message} ({signals.received})"
 
-            st = result.stability
-            print(f"Stability: largest spectral radius of A[k] {st[:, S_RHO].max():.4g} at step "
-                  f"{int(st[st[:, S_RHO].argmax(), S_STEP])} over {len(st)} analysed steps "
-                  f"({'symmetric' if st[:, S_SYMMETRIC].all() else 'non-symmetric at some steps'}).")
+            outcome = run_into(
+                out, sc, stability_every=stability_every, stability_scope=scope, reuse=False,
+                resume="never" if resume_state is None else "auto", resume_state=resume_state,
+                checkpoint=not args.no_checkpoint, lock=False, simulation=sim,
+                progress=not args.quiet, on_frame=recorder,
+                stop=lambda: signals.received is not None, on_result=signal_named)
+            video = recorder.close() if recorder is not None else None
+    except BaseException as e:  # noqa: BLE001 - the manifest says it, then it goes on up
+        if recorder is not None:
+            recorder.abort()
+        status, what = failure(e)
+        mark_failed(out, what, status=status)  # (run_into has said so if it ran: the same)
+        raise _run_error(e, out, what) from None
+    result = outcome.result
+    assert result is not None
+    if not args.quiet:
+        _print_run(result, out, recorder, video)
     if result.status == "diverged":
         print(f"colswarm: {result.message}", file=sys.stderr)
         return EXIT_DIVERGED
@@ -845,6 +796,40 @@ def _run_locked(args: argparse.Namespace, sc: Scenario, sim: object, out: Path, 
         print(f"colswarm: {result.message}; the records so far are in {out}/", file=sys.stderr)
         return signals.exit_code
     return 0
+
+
+def _run_error(e: BaseException, out: Path, what: str) -> BaseException:
+    """What ``colswarm run`` raises for ``e``, which stopped a run after it started
+    (its manifest says ``what``): the one-line UsageError of a full disk or of
+    memory, the interrupt with what was kept, or ``e`` itself."""
+    if isinstance(e, KeyboardInterrupt):  # a second signal (or one before the loop): at once
+        kept = ("its last checkpoint is kept: `colswarm run --resume` continues from it"
+                if (out / "checkpoint.npz").is_file() else "its manifest says interrupted")
+        return _kept(e, f"stopped at once, {out}/ was not finished ({kept})")
+    if isinstance(e, OSError):
+        return UsageError(what)
+    if isinstance(e, MemoryError):
+        return UsageError("out of memory during the run (raise run.record_every, lower "
+                          "run.steps or the number of robots)")
+    return e
+
+
+def _print_run(result: RunResult, out: Path, recorder: object, video: object) -> None:
+    """The summary of a finished ``colswarm run``: the run, the penetration
+    warning of detect mode, the video, the stability analysis."""
+    print(_summary(result, out))
+    warning = result.penetration().warning()
+    if warning:
+        print(warning)
+    if recorder is not None:
+        print(f"Video: {video} ({recorder.writer.frames} frames).")  # type: ignore[attr-defined]
+    if result.stability is not None and len(result.stability):
+        from .stability import S_RHO, S_STEP, S_SYMMETRIC
+
+        st = result.stability
+        print(f"Stability: largest spectral radius of A[k] {st[:, S_RHO].max():.4g} at step "
+              f"{int(st[st[:, S_RHO].argmax(), S_STEP])} over {len(st)} analysed steps "
+              f"({'symmetric' if st[:, S_SYMMETRIC].all() else 'non-symmetric at some steps'}).")
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
