@@ -130,3 +130,19 @@ def test_set_refuses_a_table_that_changes_a_fixed_field():
     sim.steps(1)
     assert sim.scenario.control.eps == 0.05 and sim.scenario.obstacles[0].ko == 300.0
     sim.close()
+
+
+def test_a_number_given_for_a_named_choice_gets_a_hint():
+    """--set control.weight=21 reads 21 as a TOML integer: the error says to
+    write the law's name as a string (a name that is no choice gets no hint)."""
+    from colswarm.config import ControlConfig, _spec
+
+    spec = _spec(ControlConfig, "weight")
+    for value in (21, 21.0):
+        with pytest.raises(ScenarioError, match=r'got .*21.* \(a name, not a number: write it '
+                                                r'as the string "21"\)'):
+            spec.check("control.weight", value)
+    with pytest.raises(ScenarioError) as e:
+        spec.check("control.weight", 8)
+    assert "a name, not a number" not in str(e.value)
+    assert spec.check("control.weight", "21") == "21"

@@ -133,3 +133,19 @@ class Laws:
         """
         return (f"weights ({self.weight}), obstacle potential "
                 f"{_POTENTIAL_LAWS[self.potential].description}")
+
+
+def __getattr__(name: str) -> object:
+    """``resolve_laws`` moved to colswarm.config (it raises ScenarioError): the old
+    name works for one release, with a DeprecationWarning."""
+    if name == "resolve_laws":
+        import importlib
+        import warnings
+
+        # (by name: a deprecated alias, not a dependency of this module)
+        config = importlib.import_module("colswarm.config")
+
+        warnings.warn("colswarm.patterns.resolve_laws moved to colswarm.config.resolve_laws; "
+                      "the old name goes in the next release", DeprecationWarning, stacklevel=2)
+        return config.resolve_laws
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -167,7 +167,11 @@ class Spec:
         else:
             ok = isinstance(value, (int, float)) and not isinstance(value, bool)
         if not ok:
-            raise ScenarioError(f"{name}: must be {self.rule()}, got {_show(value)}")
+            hint = ""
+            if self.kind == "str" and self.choices and isinstance(value, (int, float)) and \
+                    not isinstance(value, bool) and _number_name(value) in self.choices:
+                hint = f" (a name, not a number: write it as the string \"{_number_name(value)}\")"
+            raise ScenarioError(f"{name}: must be {self.rule()}, got {_show(value)}{hint}")
         if self.kind == "number":  # an int stays an int, a float a float
             try:
                 finite = math.isfinite(value)
@@ -289,6 +293,11 @@ def _show(value: Any) -> str:
     kind = {bool: "boolean", str: "string", int: "integer", float: "number", list: "array",
             tuple: "array", dict: "table"}.get(type(value), type(value).__name__)
     return f"{kind} {_brief(value)}"
+
+
+def _number_name(value: float) -> str:
+    """21 and 21.0 as the name "21" (the weight laws are named by equation numbers)."""
+    return str(int(value)) if float(value).is_integer() else repr(value)
 
 
 def _f(default: Any, kind: str, doc: str, omit_default: bool = False, **rules: Any) -> Any:

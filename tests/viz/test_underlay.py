@@ -10,7 +10,7 @@ import pytest
 from colswarm.controller import Controller
 from colswarm.laws import potentials as pot
 from colswarm.scene import shapes as shp
-from colswarm.viz.render import obstacle_field
+from colswarm.viz.underlay import obstacle_field
 from tests.helpers import small_scenario
 
 WALL = {"x": 0.0, "y": 0.0, "radius": 0.5, "ko": 100.0, "sigma_o": 4.0, "shape": "segment",

@@ -29,6 +29,7 @@ from .codes import (
     POTENTIAL_CIRCULAR,
     POTENTIAL_ELLIPTIC,
     WEIGHT_DISCONNECT,
+    WEIGHT_EXPONENTIAL,
     WEIGHT_GATED,
     WEIGHT_INVERSE,
     WEIGHT_THRESHOLD,
@@ -51,7 +52,9 @@ def _weight(law: int, dist: float, d: float, rho: float, sigma: float, detecting
         if detecting and ratio < sigma:
             a = 0.0
         return a
-    return math.exp(-abs(dist - d))  # (21)
+    if law == WEIGHT_EXPONENTIAL:  # (21)
+        return math.exp(-abs(dist - d))
+    return math.nan  # a code with no branch here: the divergence check stops the run
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")

@@ -9,8 +9,8 @@ model checks of a scenario (colswarm.config) and the schema's choices.
 
 Adding a weight law is one entry in :data:`WEIGHTS` with its numpy function
 (colswarm.laws.weights), its compiled twin in colswarm.kernels.laws (the
-branch of ``_edge`` for the new code), and tests; docs/guide/laws.md shows a
-worked example.
+branch of ``_weight`` for the new code: a code with no branch gives NaN, which
+stops the run), and tests; docs/guide/laws.md shows a worked example.
 
     >>> from colswarm.laws.table import WEIGHTS, POTENTIALS
     >>> list(WEIGHTS), list(POTENTIALS)

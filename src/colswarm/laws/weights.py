@@ -76,3 +76,19 @@ def weight_exponential(dist: np.ndarray, d: float) -> np.ndarray:
     """(21): a_ij = exp(-| |p_i - p_j| - d |) (proposed 1): weakest when the edge
     is far from its desired length d, whether stretched or compressed."""
     return np.exp(-np.abs(dist - d))
+
+
+def __getattr__(name: str) -> object:
+    """``edge_weights`` and ``WEIGHT_LAWS`` moved to colswarm.laws.table: the old
+    names work for one release, with a DeprecationWarning."""
+    if name in ("edge_weights", "WEIGHT_LAWS"):
+        import importlib
+        import warnings
+
+        # (by name: a deprecated alias, not a dependency of this module)
+        table = importlib.import_module("colswarm.laws.table")
+
+        warnings.warn(f"colswarm.laws.weights.{name} moved to colswarm.laws.table.{name}; "
+                      "the old name goes in the next release", DeprecationWarning, stacklevel=2)
+        return getattr(table, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
