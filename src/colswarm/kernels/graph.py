@@ -6,7 +6,7 @@ p_la - p_lb and edge_dist (H,) per link, weights (2H,) per directed edge
 (the links forward, then reversed: edge e < H runs la -> lb, edge H + e runs
 lb -> la), and robot i's sum runs over start[i]:start[i + 1] of ``inc`` in
 that order.  With the grid's links and CSR (back, right, front, left) the
-sums are the grid kernel's bit for bit (tests/test_graphs.py).
+sums are the grid kernel's bit for bit (tests/scene/test_formation.py).
 
 * :func:`graph_formation` -- uf of (13) for every robot;
 * :func:`graph_formation_rows` -- the same where only the robots ``rows``

@@ -20,7 +20,7 @@ in the order of the general CSR (back, right, then front, left for each
 robot), and its ``edge_vectors``/``scatter_edges`` and the grid kernels
 (kernels.laws.formation) use the m x n arithmetic, which lives only here
 and in those kernels; the general kernels (kernels.graph) give a grid the
-same numbers bit for bit (tests/test_graphs.py).
+same numbers bit for bit (tests/scene/test_formation.py).
 
 The grid: robot (a, b) has rank a = 0..m-1 counted from the head (a = 0 is
 the front line) and file b = 0..n-1 counted from the left; the heading is +x,
