@@ -713,8 +713,7 @@ def run_sweep_case(case: SweepCase, folder: str, stability_every: int | None) ->
     """Run one case into its folder (over whatever run it held) and return its
     summary (or its error).  A folder that holds a file colswarm did not write
     (foreign_file) is left exactly as it is and the case fails, naming it."""
-    from ..records import clear_run, write_run
-    from ..simulate import Simulation
+    from ..records import clear_run, run_into
 
     try:
         path = Path(folder)
@@ -731,9 +730,9 @@ def run_sweep_case(case: SweepCase, folder: str, stability_every: int | None) ->
         # manifest before the rest), so that a case which now fails leaves no
         # numbers from other inputs behind
         clear_run(path)
-        sc = Scenario.from_dict(case.scenario)
-        r = Simulation(sc, pipelined=False).run(stability_every=stability_every)
-        write_run(r, path)
+        # the batch decided it runs (run_cases' reuse check) and holds its lock
+        run_into(path, case.scenario, stability_every=stability_every, reuse=False,
+                 resume="never", lock=False)
         return summarise(path)
     except Exception as e:  # noqa: BLE001 - a failing case is a result, not the end of the sweep
         return {"status": "failed", "message": f"{type(e).__name__}: {e}".splitlines()[0]}
