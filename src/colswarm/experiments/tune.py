@@ -1006,67 +1006,21 @@ def run_trial_run(scenario: dict[str, Any], folder: str, stability_every: int | 
                   until: int | None, stability_scope: str = "all") -> dict[str, Any]:
     """Run one run of a trial into ``folder``: to its end (``until`` None), written as
     a run folder; or to step ``until``, kept as the folder's checkpoint.npz (a later
-    call continues from it).  Returns {"ended", "status", "message", "k",
-    "measures"}; an error is a result ("failed"), not an exception."""
-    from ..records import (
-        CHECKPOINT,
-        clear_run,
-        load_checkpoint,
-        read_run,
-        run_key,
-        start_run,
-        write_checkpoint,
-        write_run,
-    )
-    from ..simulate import Simulation
+    call continues from it; so can `colswarm run --resume`, the manifest says
+    "running").  Returns {"ended", "status", "message", "k", "measures"}; an error
+    is a result ("failed"), not an exception (records.run_into: the study holds
+    the folder's lock, and decided that it runs)."""
+    from ..records import read_run, run_into
 
-    out = Path(folder)
     try:
         sc = Scenario.from_dict(scenario)
-        key = run_key(sc, stability_every=stability_every, stability_scope=stability_scope)
-        out.mkdir(parents=True, exist_ok=True)
-        state = None
-        if (out / CHECKPOINT).is_file():
-            try:
-                meta, state = load_checkpoint(out)
-                if meta.get("run_key") != key or (until is not None and int(state["k"]) > until):
-                    state = None
-            except ValueError:
-                state = None
-        if state is None:
-            clear_run(out)
-        if state is not None and until is not None and int(state["k"]) == until:
+        done = run_into(folder, sc, stability_every=stability_every,
+                        stability_scope=stability_scope, reuse=False, until=until, lock=False)
+        if done.state is not None:
             return {"ended": False, "status": "running", "message": "", "k": until,
-                    "measures": _partial(state, sc)}
-        sim = Simulation(sc, pipelined=False,
-                         start_positions=None if state is None else state["p"])
-        # a folder with a run in progress (a killed worker leaves it so): its checkpoint
-        # is then one that `colswarm run --resume` can continue, too
-        start_run(out, sc, sim.laws, sim.contacts_mode, resuming=state is not None)
-        k0 = 0 if state is None else int(state["k"])
-        saved: dict[str, Any] = {}
-        meta = {"scenario": sc.to_dict(), "contacts": sim.contacts_mode,
-                "stability_every": stability_every, "run_key": key,
-                **({"stability_scope": stability_scope} if stability_scope != "all" else {})}
-        calls = [k0]
-
-        def stop() -> bool:  # called at the top of every step k > k0
-            calls[0] += 1
-            return until is not None and calls[0] >= until
-
-        def keep(s: dict[str, np.ndarray]) -> None:
-            saved["state"] = s
-
-        r = sim.run(stability_every=stability_every, stability_scope=stability_scope,
-                    resume=state, stop=stop,
-                    checkpoint=keep if until is not None else None)
-        if r.status == "interrupted" and "state" in saved:
-            write_checkpoint(out, saved["state"], meta)
-            return {"ended": False, "status": "running", "message": "", "k": until,
-                    "measures": _partial(saved["state"], sc)}
-        write_run(r, out)
-        return {"ended": True, "status": r.status, "message": r.message, "k": r.steps_done,
-                "measures": measures(read_run(out), sc)}
+                    "measures": _partial(done.state, sc)}
+        return {"ended": True, "status": done.status, "message": done.message, "k": done.k,
+                "measures": measures(read_run(Path(folder)), sc)}
     except Exception as e:  # noqa: BLE001 - a failing run is a result, not the end of the study
         return {"ended": True, "status": "failed",
                 "message": f"{type(e).__name__}: {e}".splitlines()[0], "k": None,
