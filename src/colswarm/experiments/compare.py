@@ -8,7 +8,7 @@ with its no-obstacle twin in ``OUT/twins/`` (the reference of recovery),
 reused on a rerun when its folder holds an ended run of the same content key,
 so an interrupted compare continues where it stopped.
 
-The claim metrics of a case are colswarm.experiments.reproduce.trajectory_measures of its
+The claim metrics of a case are colswarm.measures.trajectory_measures of its
 run and its twin (CLAIM_METRICS).  A seed ``s`` sets ``noise.seed = s`` in a
 scene with noise (noise.sensing or noise.actuation > 0) and
 ``formation.seed = s`` in a scene with an initial jitter (formation.jitter > 0);
@@ -51,7 +51,7 @@ from .sweep import (
 )
 
 #: (column, better: "lower" or "higher", what it measures); the values of one run
-#: come from colswarm.experiments.reproduce.trajectory_measures (see case_metrics)
+#: come from colswarm.measures.trajectory_measures (see case_metrics)
 CLAIM_METRICS: tuple[tuple[str, str, str], ...] = (
     ("reversals_per_robot", "lower", ("oscillation: lateral direction reversals per robot "
      "within D of an obstacle")),
@@ -272,8 +272,8 @@ def _check_overrides(overrides: Any, seeds: tuple[int, ...] | None) -> dict[str,
 def case_metrics(folder: Path, twin: Path | None, scenario: dict[str, Any]) -> dict[str, Any]:
     """The CLAIM_METRICS of one run folder, against its no-obstacle twin's folder
     (None: the scene has no obstacles, the run is its own reference)."""
+    from ..measures import trajectory_measures
     from ..records import read_run
-    from .reproduce import trajectory_measures
 
     run = read_run(folder)
     free = run if twin is None else read_run(twin)

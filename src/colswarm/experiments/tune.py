@@ -93,7 +93,7 @@ from ..spec import Spec, _brief, _f, _show, _spec, build_table, schema_rows
 
 #: the metrics an objective or a constraint can use: every one computed by the code
 #: that computes it for `colswarm sweep` (sweep.SUMMARY) or `colswarm reproduce`
-#: (reproduce.trajectory_measures), or the last value of a metrics.csv column
+#: (measures.trajectory_measures), or the last value of a metrics.csv column
 METRICS: dict[str, str] = {
     "steps_done": "steps the run made (fewer if it diverged)",
     "formation_error_mean_end": "mean formation error at the last step",
@@ -971,7 +971,7 @@ def _with_fingerprint(study: Study) -> Study:
 def measures(run: dict[str, Any], sc: Scenario) -> dict[str, Any]:
     """Every METRICS value of a run (as records.read_run returns it), by the code
     that computes it for sweeps and for the reproduction."""
-    from .reproduce import trajectory_measures
+    from ..measures import trajectory_measures
     from .sweep import SUMMARY, summarise_run
 
     s = summarise_run(run)
