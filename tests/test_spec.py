@@ -146,3 +146,15 @@ def test_a_number_given_for_a_named_choice_gets_a_hint():
         spec.check("control.weight", 8)
     assert "a name, not a number" not in str(e.value)
     assert spec.check("control.weight", "21") == "21"
+
+
+def test_the_hint_survives_numbers_of_any_size():
+    """Found by test_readers_fuzz: 10**400 for a named choice raised OverflowError
+    in the hint (float(10**400)); inf and nan too must give the one-line error."""
+    from colswarm.config import ControlConfig, FormationConfig, _spec
+
+    for spec, name in ((_spec(FormationConfig, "shape"), "formation.shape"),
+                       (_spec(ControlConfig, "weight"), "control.weight")):
+        for value in (10**400, float("inf"), float("nan"), -7, 1e300):
+            with pytest.raises(ScenarioError, match=rf"^{name}: must be one of"):
+                spec.check(name, value)

@@ -297,7 +297,9 @@ def _show(value: Any) -> str:
 
 def _number_name(value: float) -> str:
     """21 and 21.0 as the name "21" (the weight laws are named by equation numbers)."""
-    return str(int(value)) if float(value).is_integer() else repr(value)
+    if isinstance(value, int):
+        return str(value)
+    return str(int(value)) if math.isfinite(value) and value.is_integer() else repr(value)
 
 
 def _f(default: Any, kind: str, doc: str, omit_default: bool = False, **rules: Any) -> Any:
