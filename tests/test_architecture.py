@@ -3,6 +3,7 @@ cycle, each layer imports only the layers below it, and no function outside
 the compiled kernels is longer than 80 lines of code."""
 
 import ast
+from functools import cache
 from pathlib import Path
 
 import pytest
@@ -54,14 +55,15 @@ def imports_of(path: Path, known: set[str]) -> set[str]:
     return {f for f in found if f in known and f != name}
 
 
-def graph() -> dict[str, set[str]]:
+@cache
+def graph() -> dict[str, frozenset[str]]:
     paths = [p for p in SRC.rglob("*.py")
              if not (p.parent == SRC and (p.stem in ALIASES or p.stem == "_moved"))]
     known = {module_name(p) for p in paths}
-    return {module_name(p): imports_of(p, known) for p in paths}
+    return {module_name(p): frozenset(imports_of(p, known)) for p in paths}
 
 
-def cycles(g: dict[str, set[str]]) -> list[list[str]]:
+def cycles(g: dict[str, set[str]] | dict[str, frozenset[str]]) -> list[list[str]]:
     """The strongly connected components of more than one module (Tarjan)."""
     index: dict[str, int] = {}
     low: dict[str, int] = {}

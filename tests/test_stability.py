@@ -234,6 +234,7 @@ def test_table2_small(tmp_path, capsys):
     assert lines["(e) smallest?"] == ["yes" if b == "e" else f"no ({b})" for b in best]
 
 
+@pytest.mark.integration  # the figure of a whole run with the analysis
 def test_plot_fig11(tmp_path, monkeypatch):
     """Fig. 11 as `colswarm plot` draws it: in both panels one curve per run,
     labelled with the run's pattern, whose points are exactly the run's

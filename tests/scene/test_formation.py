@@ -915,6 +915,7 @@ def test_a_run_too_big_for_memory_is_refused_before_the_world_is_built(tmp_path,
 
 
 # ------------------------------------------------- 8: plots of two shapes
+@pytest.mark.integration  # figures of two whole runs
 def test_plots_of_two_shapes_keep_their_axes_and_say_leaders(tmp_path):
     """A hex against a wedge: long labels wrapped (no 'constrained_layout
     not applied' warning, axes not squashed), Fig. 10 about the leaders

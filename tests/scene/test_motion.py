@@ -180,6 +180,7 @@ def test_a_velocity_cannot_be_set_mid_run_and_runaway_obstacles_stop_the_run():
     assert 780 < r.steps_done < 810
 
 
+@pytest.mark.integration  # figures of a whole run
 def test_figures_follow_the_moving_obstacle(tmp_path):
     from colswarm.viz.plots import obstacle_window
 

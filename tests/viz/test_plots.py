@@ -96,7 +96,7 @@ def test_text_problems_finds_overlaps_and_text_outside():
     assert "'far off to the right' outside the canvas" in problems
 
 
-@pytest.mark.parametrize("overlay, paper", [(False, False), (True, True)])
+@pytest.mark.parametrize("overlay, paper", [(False, False), pytest.param(True, True, marks=pytest.mark.integration)])
 def test_figures_have_no_overlapping_or_clipped_text(two_runs, overlay, paper):
     import matplotlib.pyplot as plt
 
@@ -168,6 +168,7 @@ def test_robots_inside_an_obstacle_are_marked(two_runs):
             plt.close(fig)
 
 
+@pytest.mark.integration  # every format and option of colswarm plot, end to end (7 s)
 def test_plot_options_formats_and_errors(two_runs, tmp_path, capsys):
     dirs = [write_run(r, tmp_path / f"r{i}") for i, r in enumerate(two_runs)]
     args = ["plot", *map(str, dirs), "-o", str(tmp_path / "f")]

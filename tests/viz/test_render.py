@@ -129,6 +129,7 @@ def test_render_and_plot_reject_a_folder_that_is_not_a_run(tmp_path, capsys):
     assert "not a colswarm run folder" in capsys.readouterr().err
 
 
+@pytest.mark.integration  # the figures of two runs end to end (the default keeps test_plots.py's)
 def test_plots_for_two_runs(tmp_path):
     dirs = []
     for pattern in ("a", "e"):
