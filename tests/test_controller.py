@@ -31,7 +31,7 @@ def loop_control(sc, laws, p, cutoff=None):
         cw = 1 / (1 - math.exp(-c.cs * c.theta_s))
         c0 = -math.exp(-c.cs * c.theta_s)
     out = np.zeros((n, 4, 2))
-    # the readings of rho (MODEL.md, "Open questions"): "all-weights" puts every
+    # the readings of rho (docs/model.md, "Open questions"): "all-weights" puts every
     # weight law to 0 beyond rho; "sensing" also detects within min(D, rho) only
     gated = c.rho_reading in ("all-weights", "sensing")
     D = min(c.D, c.rho) if c.rho_reading == "sensing" else c.D
@@ -370,7 +370,7 @@ def test_update_falls_back_to_a_full_evaluation():
     assert ctrl.partial_updates == 0
 
 
-# the paper's patterns as MODEL.md tabulates them: (weight law, obstacle potential)
+# the paper's patterns as docs/model.md tabulates them: (weight law, obstacle potential)
 MODEL_LAWS = {"a": ("7", "circular"), "b": ("19", "circular"), "c": ("20", "circular"),
               "d": ("21", "angle"), "e": ("21", "elliptic")}
 

@@ -108,7 +108,7 @@ def test_elliptic_widths():
 def test_min_elliptic_width():
     # 2.75 + 0.125 / (0.1 * 12.6) - pi/3 = 2.75 + 0.0992063 - 1.0471976
     assert pot.min_elliptic_width(2.75, 2.5, 0.1, 0.05, PI3, 10.0) == pytest.approx(1.8020087)
-    # the MODEL.md warning: theta_s = pi/2 with sigma_o = 1.5, R = 0.75 goes below zero
+    # the docs/model.md warning: theta_s = pi/2 with sigma_o = 1.5, R = 0.75 goes below zero
     assert pot.min_elliptic_width(1.5, 0.75, 0.1, 0.05, math.pi / 2, 10.0) < 0
 
 
