@@ -753,7 +753,7 @@ def _run_locked(args: argparse.Namespace, sc: Scenario, sim: object, out: Path, 
     "running" until the run ends, and whatever stops it, an error, a full disk,
     a second Ctrl-C, leaves the manifest saying so); the video recorder, the
     one-line errors and the summary are the command's own."""
-    from .records import mark_failed, run_into
+    from .records import run_into
     from .records.lifecycle import failure
     from .simulate import Simulation
 
@@ -782,9 +782,9 @@ def _run_locked(args: argparse.Namespace, sc: Scenario, sim: object, out: Path, 
     except BaseException as e:  # noqa: BLE001 - the manifest says it, then it goes on up
         if recorder is not None:
             recorder.abort()
-        status, what = failure(e)
-        mark_failed(out, what, status=status)  # (run_into has said so if it ran: the same)
-        raise _run_error(e, out, what) from None
+        # run_into's manifest says so already (failure(e)'s text); the video
+        # recorder's close after the run leaves an ended manifest as it is
+        raise _run_error(e, out, failure(e)[1]) from None
     result = outcome.result
     assert result is not None
     if not args.quiet:
