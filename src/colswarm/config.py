@@ -36,13 +36,15 @@ import math
 import stat
 import threading
 import tomllib
+from collections.abc import Mapping
 from dataclasses import MISSING, dataclass, field, fields, replace
 from functools import cached_property
 from pathlib import Path
 from typing import Any
 
+from .laws import user
 from .laws.potentials import C0_MODES, min_elliptic_width
-from .laws.table import POTENTIAL_NAMES, POTENTIALS, WEIGHT_LAWS
+from .laws.table import POTENTIAL_NAMES, POTENTIALS, WEIGHT_LAWS, WEIGHTS
 from .laws.weights import DEFAULT_RHO_READING, RHO_READINGS, detection_range
 from .patterns import PATTERNS, Laws
 from .scene.forest import ForestError, place_circles
@@ -155,16 +157,42 @@ class RobotConfig:
     radius: float = _f(0.1, "float", "r: robot radius", gt=0, le=1e5, fixed=True)
 
 
+#: a user law (colswarm.laws.user) beside the built-in names of control.weight/potential
+_USER_LAW = {"also": r".+:[A-Za-z_][A-Za-z0-9_]*",
+             "also_noun": "your own law, 'file.py:function' or 'package.module:function'"}
+
+
 @dataclass(frozen=True)
 class ControlConfig:
     def __post_init__(self) -> None:
         _checked(self, "control")
+        if self.potential_hessian and not user.is_reference(self.potential):
+            raise ScenarioError("control.potential_hessian: only for your own potential "
+                                "(control.potential = 'file.py:function')")
+        if self.potential_hessian and not user.is_reference(self.potential_hessian):
+            raise ScenarioError("control.potential_hessian: must be 'file.py:function' or "
+                                f"'package.module:function', got {_brief(self.potential_hessian)}")
+        if self.params is not None:
+            try:
+                params = user.check_params(self.params)
+            except user.LawError as e:
+                raise ScenarioError(str(e)) from None
+            object.__setattr__(self, "params", params or None)
 
     pattern: str = _f("e", "str", "the paper's pattern (a)-(e) of Sec. 5", choices=tuple(PATTERNS))
-    weight: str = _f("pattern", "str", "network weight law, by equation number; 'pattern' = the pattern's",
-                     choices=("pattern",) + WEIGHT_LAWS)
-    potential: str = _f("pattern", "str", "obstacle potential; 'pattern' = the pattern's",
-                        choices=("pattern",) + POTENTIAL_NAMES)
+    weight: str = _f("pattern", "str", "network weight law, by equation number; 'pattern' = the "
+                     "pattern's; or your own law, 'file.py:function' (a path relative to the "
+                     "scenario file) or 'package.module:function'",
+                     choices=("pattern",) + WEIGHT_LAWS, most=4096, **_USER_LAW)
+    potential: str = _f("pattern", "str", "obstacle potential; 'pattern' = the pattern's; or your "
+                        "own, 'file.py:function' or 'package.module:function'",
+                        choices=("pattern",) + POTENTIAL_NAMES, most=4096, **_USER_LAW)
+    potential_hessian: str = _f("", "str", "your own potential's Hessian, 'file.py:function' "
+                                "returning (V_xx, V_xy, V_yy); '' = finite differences of its "
+                                "gradient", omit_default=True, most=4096)
+    params: Mapping[str, float] | None = _f(None, "table", "your own laws' parameters, name = number, passed to them "
+                     "by keyword ([control.params]; sweep and tune vary control.params.NAME)",
+                     omit_default=True)
     eps: float = _f(0.1, "float", "epsilon of the formation law (13)", gt=0, lt=1)
     alpha: float = _f(0.01, "float", "alpha, the step size of the gradient terms (15), (17), (26)", gt=0)
     kg: float = _f(0.05, "float", "kg, target gain (14)", ge=0)
@@ -511,6 +539,86 @@ class Scenario:
         c = self.control
         return resolve_laws(pattern or c.pattern, c.weight, c.potential)
 
+    def law_objects(self, pattern: str | None = None, laws: Laws | None = None
+                    ) -> tuple[Any, Any]:
+        """The weight law and the obstacle potential in force, as objects.
+
+        Entries of colswarm.laws.table (WEIGHTS, POTENTIALS), or your own laws
+        loaded from the files the scenario names (colswarm.laws.user.UserWeight,
+        UserPotential; their signatures checked, the file read afresh: a
+        changed file is imported again).
+
+        Parameters
+        ----------
+        pattern : str, optional
+            A key of ``colswarm.PATTERNS`` instead of ``control.pattern``.
+        laws : colswarm.patterns.Laws, optional
+            These laws instead of ``Scenario.laws(pattern)``.
+
+        Returns
+        -------
+        tuple
+            (weight law, obstacle potential).
+
+        Raises
+        ------
+        ScenarioError
+            One line, where a user law cannot be had (no such file, an import
+            error, no such function, a signature it cannot be called with); its
+            ``__cause__``, a LawError, keeps the law's own traceback.
+
+        Examples
+        --------
+        >>> from colswarm import load_scenario
+        >>> weight, potential = load_scenario("scenarios/own_laws.toml").law_objects()
+        >>> weight.label, weight.names, potential.label, potential.parameters
+        ('own_laws.py:smooth', ('d',), 'own_laws.py:cauchy', ('tail',))
+        >>> load_scenario("scenarios/stability.toml").law_objects()[1].name
+        'elliptic'
+        """
+        laws = self.laws(pattern) if laws is None else laws
+        c = self.control
+        params = c.params or {}
+        try:
+            weight = (user.load_weight(laws.weight, params) if user.is_reference(laws.weight)
+                      else WEIGHTS[laws.weight])
+            potential = (user.load_potential(laws.potential, params,
+                                             hessian=c.potential_hessian or None)
+                         if user.is_reference(laws.potential) else POTENTIALS[laws.potential])
+        except user.LawError as e:
+            raise ScenarioError(str(e)) from e
+        return weight, potential
+
+    def user_laws(self, pattern: str | None = None) -> dict[str, Any]:
+        """What the manifest records of each of your own laws in force.
+
+        Parameters
+        ----------
+        pattern : str, optional
+            A key of ``colswarm.PATTERNS`` instead of ``control.pattern``.
+
+        Returns
+        -------
+        dict
+            By role ("weight", "potential"): the reference, the file, the
+            file's SHA-256 and the function's source and its SHA-256; empty
+            where both laws are built in.
+
+        Examples
+        --------
+        >>> from colswarm import load_scenario
+        >>> rec = load_scenario("scenarios/own_laws.toml").user_laws()
+        >>> sorted(rec), rec["weight"]["source"].splitlines()[0]
+        (['potential', 'weight'], 'def smooth(dist, *, d):')
+        >>> load_scenario("scenarios/stability.toml").user_laws()
+        {}
+        """
+        out = {}
+        for role, law in zip(("weight", "potential"), self.law_objects(pattern)):
+            if getattr(law, "user", False) and law.source is not None:
+                out[role] = law.source.record()
+        return out
+
     # ------------------------------------------------------------ conversion
     def to_dict(self) -> dict[str, Any]:
         """The scenario as plain TOML/JSON values, as a file would hold it.
@@ -690,7 +798,8 @@ class Scenario:
             except (OSError, ValueError):  # a source that is no path (too long, a NUL)
                 base = Path.cwd()
         try:
-            return _build(_absolute_formation_path(data, Path(base)))
+            return _build(_absolute_law_paths(_absolute_formation_path(data, Path(base)),
+                                              Path(base)))
         except ScenarioError as e:
             raise ScenarioError(f"{source}: {e}") from None
         except RecursionError:  # a value nested thousands of levels deep
@@ -743,6 +852,7 @@ class Scenario:
         data = copy.deepcopy(self.to_dict())
         for key in _OPTIONAL:
             data.setdefault(key, _section_dict(getattr(self, key)))
+        data["control"].setdefault("params", {})  # control.params.NAME may be set
         for key, value in overrides.items():
             _set_dotted(data, key, value, source)
         sc = Scenario.from_dict(data, source, Path.cwd() if base is None else base)
@@ -846,9 +956,16 @@ class Scenario:
         ...
         colswarm.config.ScenarioError: obstacles.0.sigma_o: with the elliptic potential (25) ...
         """
-        laws = self.laws(pattern)
         c = self.control
-        if POTENTIALS[laws.potential].elliptic:
+        chosen = self.law_objects(pattern)
+        own = [law for law in chosen if getattr(law, "user", False)]
+        unused = user.unused_params(c.params or {}, own)
+        if unused:
+            raise ScenarioError(f"control.params.{unused[0]}: no law in force takes it " + (
+                f"(your laws take: {', '.join(sorted({n for law in own for n in law.parameters})) or 'none of them'})"
+                if own else "(control.params is for your own laws, control.weight or "
+                "control.potential = 'file.py:function')"))
+        if getattr(chosen[1], "elliptic", False):
             for i, o in enumerate(self.obstacles):
                 w = min_elliptic_width(o.sigma_o, o.radius, self.robot.radius, c.ky, c.theta_s,
                                        c.detection_range)
@@ -869,6 +986,8 @@ def resolve_laws(pattern: str, weight: str = "pattern", potential: str = "patter
     for name, value, allowed in (("pattern", pattern, tuple(PATTERNS)),
                                  ("control.weight", weight, ("pattern", *WEIGHT_LAWS)),
                                  ("control.potential", potential, ("pattern", *POTENTIAL_NAMES))):
+        if name != "pattern" and user.is_reference(value):
+            continue  # your own law (loaded by Scenario.law_objects)
         if not isinstance(value, str) or value not in allowed:
             raise ScenarioError(f"{name}: must be one of {', '.join(map(repr, allowed))}, got "
                                 f"{_brief(value)}")
@@ -893,6 +1012,24 @@ def _absolute_formation_path(data: Any, base: Path) -> Any:
     except (OSError, ValueError):  # a NUL, a loop of links: read_formation_file says why
         full = base / path
     return {**data, "formation": {**form, "path": str(full)}}
+
+
+def _absolute_law_paths(data: Any, base: Path) -> Any:
+    """``data`` with the relative files of user laws (control.weight,
+    control.potential, control.potential_hessian = "file.py:function") taken
+    from ``base`` (a copy; anything malformed as it is, for _build to judge)."""
+    control = data.get("control") if isinstance(data, dict) else None
+    if not isinstance(control, dict):
+        return data
+    out = dict(control)
+    for key in ("weight", "potential", "potential_hessian"):
+        value = control.get(key)
+        if user.is_reference(value):
+            try:
+                out[key] = user.parse_reference(value, base).text
+            except user.LawError:
+                pass  # ControlConfig says what is wrong with it
+    return {**data, "control": out} if out != control else data
 
 
 def _section_dict(obj: Any) -> dict[str, Any]:

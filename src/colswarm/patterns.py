@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 from .laws.table import POTENTIAL_NAMES
 from .laws.table import POTENTIALS as _POTENTIAL_LAWS
+from .laws.user import is_reference
 
 #: the obstacle potentials' names (the laws themselves: colswarm.laws.table.POTENTIALS)
 POTENTIALS = POTENTIAL_NAMES
@@ -114,9 +115,14 @@ class Laws:
         >>> from colswarm.patterns import Laws
         >>> Laws("e", "21", "elliptic").label, Laws("e", "7", "elliptic").label
         ('(e) proposed 1 + 2', '(e) proposed 1 + 2 (custom)')
+        >>> Laws("e", "/home/me/mylaws.py:smooth", "elliptic").label
+        'own: mylaws.py:smooth'
         """
         p = PATTERNS[self.pattern]
         base = p.label
+        if self.user:  # your own laws: by their names
+            return "own: " + " + ".join(short_name(law) for law in (self.weight, self.potential)
+                                        if is_reference(law))
         if (self.weight, self.potential) != (p.weight, p.potential):
             base += " (custom)"
         return base
@@ -131,8 +137,34 @@ class Laws:
         >>> Laws("a", "7", "circular").description
         'weights (7), obstacle potential (22) with w = 1'
         """
-        return (f"weights ({self.weight}), obstacle potential "
-                f"{_POTENTIAL_LAWS[self.potential].description}")
+        weight = short_name(self.weight) if is_reference(self.weight) else f"({self.weight})"
+        potential = (f"{short_name(self.potential)} (your own)" if is_reference(self.potential)
+                     else _POTENTIAL_LAWS[self.potential].description)
+        return f"weights {weight}, obstacle potential {potential}"
+
+    @property
+    def user(self) -> bool:
+        """Whether either law is your own (colswarm.laws.user).
+
+        Examples
+        --------
+        >>> from colswarm.patterns import Laws
+        >>> Laws("e", "mylaws.py:smooth", "elliptic").user, Laws("e", "21", "elliptic").user
+        (True, False)
+        """
+        return is_reference(self.weight) or is_reference(self.potential)
+
+
+def short_name(reference: str) -> str:
+    """A user law's reference without the folder of its file: "mylaws.py:smooth".
+
+    >>> short_name("/home/me/study/mylaws.py:smooth"), short_name("pkg.laws:smooth")
+    ('mylaws.py:smooth', 'pkg.laws:smooth')
+    """
+    target, _, name = reference.rpartition(":")
+    if target.endswith(".py"):
+        target = target.replace("\\", "/").rsplit("/", 1)[-1]
+    return f"{target}:{name}"
 
 
 def __getattr__(name: str) -> object:

@@ -89,6 +89,11 @@ class Spec:
     #: what the rule says the field must be, instead of the kind's noun ("a
     #: table of dotted fields", "a name of letters, digits and _ . + -")
     noun: str | None = None
+    #: a "str" with choices may also be a value matching this regular
+    #: expression (whole), which the rule calls ``also_noun`` (a user law's
+    #: "file.py:function" beside the built-in laws' names)
+    also: str | None = None
+    also_noun: str | None = None
     #: fixed once a Simulation has built its world (the field places robots or
     #: obstacles in the engine): Simulation.set refuses to change it mid-run
     fixed: bool = False
@@ -96,7 +101,8 @@ class Spec:
     def rule(self) -> str:
         parts = []
         if self.choices:
-            return "one of " + ", ".join(repr(c) for c in self.choices)
+            return "one of " + ", ".join(repr(c) for c in self.choices) + (
+                f" or {self.also_noun}" if self.also_noun else "")
         if self.kind in _OPAQUE:
             return self.noun or _OPAQUE[self.kind]
         if self.kind == "list":
@@ -199,7 +205,9 @@ class Spec:
             if (self.most is not None and len(value) > self.most) or (
                     self.match is not None and not re.fullmatch(self.match, value)):
                 raise ScenarioError(f"{name}: must be {self.rule()}, got {_brief(value)}")
-        if self.choices is not None and value not in self.choices:
+        if self.choices is not None and value not in self.choices and not (
+                self.also is not None and isinstance(value, str)
+                and re.fullmatch(self.also, value)):
             raise ScenarioError(f"{name}: must be {self.rule()}, got {_brief(value)}")
         bad = (
             (self.ge is not None and value < self.ge)

@@ -4,6 +4,7 @@ is checked against the law's own numpy function, and the consumers read it."""
 import numpy as np
 import pytest
 
+from colswarm.config import ScenarioError
 from colswarm.kernels import codes
 from colswarm.laws import potentials as pot
 from colswarm.laws.table import (
@@ -86,8 +87,14 @@ def test_consumers_read_the_tables():
     assert {p.potential for p in PATTERNS.values()} == set(POTENTIAL_NAMES)
     from colswarm.config import ControlConfig, _spec
 
-    assert _spec(ControlConfig, "weight").choices == ("pattern", *WEIGHT_LAWS)
-    assert _spec(ControlConfig, "potential").choices == ("pattern", *POTENTIAL_NAMES)
+    # the schema lists the built-in names (a user law, 'file.py:function', is the other form)
+    for name, known in (("weight", WEIGHT_LAWS), ("potential", POTENTIAL_NAMES)):
+        assert _spec(ControlConfig, name).choices == ("pattern", *known)
+        ControlConfig(**{name: known[-1]})
+        ControlConfig(**{name: "mylaws.py:mine"})  # syntax only: loaded by law_objects
+        with pytest.raises(ScenarioError, match=f"control.{name}: must be one of 'pattern', "
+                           + ", ".join(f"'{law}'" for law in known)):
+            ControlConfig(**{name: "nonesuch"})
 
 
 @pytest.mark.parametrize("weight, potential, shown, hidden", [
