@@ -22,7 +22,7 @@ from . import kernels
 from .config import Scenario
 from .kernels import shapes as kshapes
 from .laws import potentials as pot
-from .laws.table import POTENTIALS, WEIGHTS
+from .laws.user import WEIGHT_CONTEXT, pair_context
 from .laws.weights import gates_all_weights
 from .metrics import MetricsRecorder
 from .patterns import Laws
@@ -94,6 +94,12 @@ def fresh_pairs(p: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
     tree = cKDTree(p, balanced_tree=False, compact_nodes=False)
     pairs = tree.query_pairs(radius, output_type="ndarray")
     return np.ascontiguousarray(pairs[:, 0]), np.ascontiguousarray(pairs[:, 1])
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    v = a.view()
+    v.flags.writeable = False
+    return v
 
 
 def cutoff_pairs(p: np.ndarray, cutoff: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -186,12 +192,20 @@ class Controller:
         # the reading of rho (control.rho_reading): gate (19), (21) by rho too,
         # and detect obstacles within min(D, rho)
         self._gate = gates_all_weights(c.rho_reading)
-        #: the laws in force (colswarm.laws.table)
-        self.weight = WEIGHTS[laws.weight]
-        self.potential = POTENTIALS[laws.potential]
+        #: the laws in force: entries of colswarm.laws.table, or the user's own
+        #: (colswarm.laws.user: evaluated in numpy, the kernels do the rest)
+        self.weight, self.potential = scenario.law_objects(laws=laws)
+        self.user_weight = bool(getattr(self.weight, "user", False))
+        self.user_potential = bool(getattr(self.potential, "user", False))
         self.D = c.detection_range
-        self._weight_code = kernels.weight_code(laws.weight, self._gate)
-        self._potential_code = kernels.POTENTIAL_CODES[laws.potential]
+        self._weight_code = (kernels.WEIGHT_GIVEN if self.user_weight else
+                             kernels.weight_code(laws.weight, self._gate))
+        # a user potential: the kernels find the offsets and the detection, its
+        # term is replaced by the user's (the circular code's is not used)
+        self._potential_code = kernels.POTENTIAL_CODES[
+            "circular" if self.user_potential else laws.potential]
+        # what a user weight law may ask for, read-only (colswarm.laws.user.WEIGHT_CONTEXT)
+        self._edge_ends = tuple(_read_only(v) for v in (self.src, self.dst))
         self._cw, self._c0 = pot.angle_weight_constants(c.cs, c.theta_s, c.c0)
         self._off = np.ascontiguousarray(self.offsets[: graph.n_undirected])
         # the cell list's grid may have this many cells (a swarm spread wider
@@ -328,11 +342,17 @@ class Controller:
             kernels.obstacles(x, y, self.po, self.R, self.ko, self.sigma_o, self.r, self.D,
                               self._potential_code, c.cs, c.theta_s, self._cw, self._c0, c.kx,
                               c.ky, c.alpha, diff, dist, detected, detecting, uo)
+        if self.user_potential:
+            uo = self.user_obstacle_term(diff, dist, detected, face)
         # formation (13)
         h = len(self._off)
         half = np.empty((h, 2))
         hdist = np.empty(h)
-        a = np.empty(2 * h)
+        if self.user_weight:  # its weights in numpy; the kernel keeps them (WEIGHT_GIVEN)
+            rel = self.edge_vectors(p)
+            a = self.user_weights(rel, np.sqrt(pot.sqnorm(rel)), detecting)
+        else:
+            a = np.empty(2 * h)
         uf = np.empty((n, 2))
         form = getattr(kernels, self._form_names[0])
         form(x, y, *self._shape, self._off, self._weight_code, self.d, c.rho, c.sigma, detecting,
@@ -373,7 +393,8 @@ class Controller:
         many robots moved).  ``in_place``: overwrite the arrays of (control,
         geom) instead of copying them (for a caller that drops them)."""
         last = self._last
-        if self.plain or last is None or last[2] is not geom or len(last[0]) != len(p):
+        if self.plain or last is None or last[2] is not geom or len(last[0]) != len(p) or \
+                self.user_weight or self.user_potential:  # a user law: evaluated afresh
             return self(p)
         px, py = last[0], last[1]
         rows = kernels.moved_rows(px, py, p)
@@ -452,7 +473,9 @@ class Controller:
         # formation (13), over directed edges: each undirected edge both ways
         half = self.edge_vectors(p)
         hdist = np.sqrt(pot.sqnorm(half))
-        if self.weight.needs_detection:  # a_ij != a_ji: it depends on ah of the source i
+        if self.user_weight:
+            a = self.user_weights(half, hdist, detecting)
+        elif self.weight.needs_detection:  # a_ij != a_ji: it depends on ah of the source i
             a = self.weight(np.concatenate([hdist, hdist]), d=self.d, rho=c.rho,
                             sigma=c.sigma, detecting=np.take(detecting, self.src),
                             gate=self._gate)
@@ -472,7 +495,9 @@ class Controller:
         # obstacles (26): only robots that detect an obstacle (ah = 1) feel one
         uo = np.zeros((n, 2))
         near = np.nonzero(detecting)[0]
-        if len(near):
+        if self.user_potential:
+            uo = self.user_obstacle_term(diff, dist, detected, face)
+        elif len(near):
             sub = diff[near], dist[near], detected[near]
             strength, wx, wy = self.obstacle_shape(*sub)
             if face is None:
@@ -483,6 +508,85 @@ class Controller:
         geom = Geometry(half, hdist, a, np.stack([pi, pj], axis=1), np.sqrt(d2), diff, dist,
                         detected, detecting, face)
         return Control(uf, ug, uc, uo), geom
+
+    # ------------------------------------------------------------ user laws
+    def user_weights(self, half: np.ndarray, hdist: np.ndarray, detecting: np.ndarray
+                     ) -> np.ndarray:
+        """a (E,) of the user's weight law (colswarm.laws.user) at the links'
+        p_i - p_j ``half`` (H, 2) and lengths ``hdist`` (H,): called once on
+        the directed edges (Formation.edges: the links, then the links reversed),
+        with the context its signature names; gated by rho under the
+        "all-weights" and "sensing" readings."""
+        law, c = self.weight, self.c
+        wants = set(law.names) | (set(WEIGHT_CONTEXT) if law.var_kw else set())
+        dist = np.concatenate([hdist, hdist])
+        ctx: dict[str, object] = {"d": self.d, "rho": c.rho, "sigma": c.sigma}
+        if "detecting" in wants:
+            ctx["detecting"] = np.take(detecting, self.src)
+        if "src" in wants or "dst" in wants:
+            ctx["src"], ctx["dst"] = self._edge_ends
+        if "rel" in wants:
+            ctx["rel"] = np.concatenate([half, -half])
+        a = law.weights(dist, ctx)
+        return np.where(dist <= c.rho, a, 0.0) if self._gate else a
+
+    def _pair_context(self, diff: np.ndarray, dist: np.ndarray, detected: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+        """The (robot, obstacle) pairs a user potential is called on (those
+        detected, (18)): rows, columns, dx, dy and the context of
+        colswarm.laws.user.POTENTIAL_CONTEXT, the shape frozen as (26) freezes it."""
+        return pair_context(diff, dist, detected, ko=self.ko, sigma_o=self.sigma_o, R=self.R,
+                            r=self.r, D=self.D)
+
+    def user_obstacle_term(self, diff: np.ndarray, dist: np.ndarray, detected: np.ndarray,
+                           face: np.ndarray | None) -> np.ndarray:
+        """uo (N, 2) of (26) for the user's potential: -alpha times the sum over
+        the obstacles each robot detects of its gradient (projected onto the
+        face normal beside a segment's or polygon's face, as for the built-in
+        potentials)."""
+        n = len(diff)
+        uo = np.zeros((n, 2))
+        rows, cols, dx, dy, ctx = self._pair_context(diff, dist, detected)
+        if not len(rows):
+            return uo
+        _, gx, gy = self.potential.evaluate(dx, dy, ctx)
+        if face is not None:
+            s = np.abs(ctx["dist"])
+            on = face[rows, cols] & (s > 0.0)
+            safe = np.where(on, s, 1.0)
+            nx, ny = dx / safe, dy / safe
+            dot = gx * nx + gy * ny
+            gx = np.where(on, dot * nx, gx)
+            gy = np.where(on, dot * ny, gy)
+        uo[:, 0] = -self.c.alpha * np.bincount(rows, gx, minlength=n)
+        uo[:, 1] = -self.c.alpha * np.bincount(rows, gy, minlength=n)
+        return uo
+
+    def user_obstacle_hessian(self, geom: Geometry, near: np.ndarray) -> np.ndarray:
+        """sum over the obstacles each robot of ``near`` detects of the Hessian
+        in r of the user's potential (M, 2, 2) with the shape frozen (J^T H J
+        beside a face), for the stability analysis (colswarm.laws.user.UserPotential.hessian)."""
+        ho = np.zeros((len(near), 2, 2))
+        rows, cols, dx, dy, ctx = self._pair_context(geom.obstacle_diff, geom.obstacle_dist,
+                                                     geom.detected)
+        if not len(rows):
+            return ho
+        hxx, hxy, hyy = self.potential.hessian(dx, dy, ctx)
+        if geom.obstacle_face is not None:  # J = n n^T: J H J = (n^T H n) n n^T
+            s = np.abs(ctx["dist"])
+            on = geom.obstacle_face[rows, cols] & (s > 0.0)
+            safe = np.where(on, s, 1.0)
+            nx, ny = dx / safe, dy / safe
+            q = hxx * nx * nx + 2.0 * hxy * nx * ny + hyy * ny * ny
+            hxx = np.where(on, q * nx * nx, hxx)
+            hxy = np.where(on, q * nx * ny, hxy)
+            hyy = np.where(on, q * ny * ny, hyy)
+        pos = np.searchsorted(near, rows)
+        m = len(near)
+        ho[:, 0, 0] = np.bincount(pos, hxx, minlength=m)
+        ho[:, 1, 1] = np.bincount(pos, hyy, minlength=m)
+        ho[:, 0, 1] = ho[:, 1, 0] = np.bincount(pos, hxy, minlength=m)
+        return ho
 
     # ------------------------------------------------------------ potentials
     def target_potential(self, p: np.ndarray) -> float:

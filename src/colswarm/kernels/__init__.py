@@ -88,6 +88,7 @@ from .codes import (
     METRIC_SLOTS,
     POTENTIAL_CODES,
     WEIGHT_CODES,
+    WEIGHT_GIVEN,
     weight_code,
 )
 from .contacts import contact_pairs
@@ -111,6 +112,7 @@ __all__ = [
     "METRIC_SLOTS",
     "POTENTIAL_CODES",
     "WEIGHT_CODES",
+    "WEIGHT_GIVEN",
     "PairWork",
     "accumulate_repulsion",
     "combine",

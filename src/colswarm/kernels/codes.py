@@ -18,6 +18,9 @@ WEIGHT_THRESHOLD = WEIGHT_CODES["7"]  # (7)
 WEIGHT_INVERSE = WEIGHT_CODES["19"]  # (19)
 WEIGHT_DISCONNECT = WEIGHT_CODES["20"]  # (20): the only one that depends on ah_i
 WEIGHT_EXPONENTIAL = WEIGHT_CODES["21"]  # (21)
+#: a weight law of the user's own (colswarm.laws.user): the caller fills the
+#: weights (numpy, before the formation kernel), the kernels keep them
+WEIGHT_GIVEN = 15
 #: added to a law's code: the law, and 0 beyond rho as well (the "all-weights"
 #: and "sensing" readings of rho, for (19) and (21); (7), (20) gate already)
 WEIGHT_GATED = 16

@@ -31,6 +31,7 @@ from .codes import (
     WEIGHT_DISCONNECT,
     WEIGHT_EXPONENTIAL,
     WEIGHT_GATED,
+    WEIGHT_GIVEN,
     WEIGHT_INVERSE,
     WEIGHT_THRESHOLD,
 )
@@ -67,6 +68,8 @@ def _edge(e, i, j, h, x, y, law, d, rho, sigma, detecting, edge_rel, edge_dist, 
     edge_rel[e, 0] = hx
     edge_rel[e, 1] = hy
     edge_dist[e] = dist
+    if law == WEIGHT_GIVEN:  # a user law's weights, filled by the caller
+        return
     w = _weight(law, dist, d, rho, sigma, detecting[i])
     weights[e] = w
     # only (20) depends on the direction (ah of the source robot)
