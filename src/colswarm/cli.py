@@ -179,10 +179,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=version_text(),
                         help="print colswarm's version and the git revision runs record")
+    parser.add_argument("--debug", action="store_true",
+                        help="where your own law (control.weight/potential = 'file.py:function') "
+                             "fails, print its traceback too")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for command in COMMANDS:
-        command.add_arguments(sub.add_parser(command.name, help=command.help,
-                                             description=command.description()))
+        p = sub.add_parser(command.name, help=command.help, description=command.description())
+        command.add_arguments(p)
+        p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                       help="where your own law fails, print its traceback too")
     return parser
 
 
@@ -346,7 +351,9 @@ def _compare_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenarios", metavar="SCENARIO", nargs="*", type=Path,
                    help="scenario TOML files (the scenes)")
     p.add_argument("--patterns", default=",".join(_patterns()), metavar="a,d,e",
-                   help="the patterns to compare (default: all five)")
+                   help="the patterns to compare (default: all five); 'own' adds each scene "
+                        "as its file gives it, e.g. with your own laws (control.weight = "
+                        "'file.py:function'), which the letters leave out: a,b,c,d,e,own")
     p.add_argument("--out", type=Path, required=True, metavar="DIR")
     p.add_argument("--seeds", metavar="N|S,S,...",
                    help="N: the seeds 0..N-1; or a comma list. Each sets noise.seed in a scene "
@@ -510,7 +517,8 @@ def _summary(result: object, out: Path) -> str:
     clear = col("min_obstacle_clearance")
     rr, ro = col("contacts_robot_robot"), col("contacts_robot_obstacle")
     clear_txt = "no obstacles" if math.isnan(clear[0]) else f"smallest obstacle clearance {clear.min():.3g}"
-    status = {"complete": "Ran", "diverged": "DIVERGED:", "interrupted": "INTERRUPTED:"}[result.status]
+    status = {"complete": "Ran", "diverged": "DIVERGED:", "interrupted": "INTERRUPTED:",
+              "failed": "FAILED:"}[result.status]
     return (
         f"{status} scenario '{sc.name}', pattern {result.laws.label} [{result.laws.description}], "
         f"{sc.n_robots} robots, {result.steps_done} of {sc.run.steps} steps in {result.contacts_mode} "
@@ -618,12 +626,20 @@ def _check_resume_inputs(sc: Scenario, meta: dict, where: Path) -> None:
     changed since the run started (its graph hash), or another content key
     (another colswarm numerics); a checkpoint older than these records is
     taken as it is."""
-    from .records import RunFolderError, formation_hash, run_key
+    from .records import RunFolderError, formation_hash, law_hashes, run_key
 
     old = meta.get("formation_graph")
     if isinstance(old, str) and formation_hash(sc) != old:
         raise RunFolderError(f"formation.path: the formation file changed since the run started "
                              f"({sc.formation.path}); restore it, or start the run again")
+    laws = meta.get("user_laws")
+    if isinstance(laws, dict):
+        now = law_hashes(sc)
+        for role, rec in laws.items():
+            if now.get(role) != rec:
+                raise RunFolderError(f"control.{role}: your law changed since the run started "
+                                     f"({getattr(sc.laws(), role, '?')}: its file or function "
+                                     "differs); restore it, or start the run again")
     key = meta.get("run_key")
     if isinstance(key, str) and run_key(sc, stability_every=meta.get("stability_every"),
                                         stability_scope=_scope(meta)) != key:
@@ -792,6 +808,12 @@ def _run_locked(args: argparse.Namespace, sc: Scenario, sim: object, out: Path, 
     if result.status == "diverged":
         print(f"colswarm: {result.message}", file=sys.stderr)
         return EXIT_DIVERGED
+    if result.status == "failed":  # a user law: what it did wrong, its traceback with --debug
+        print(f"colswarm: error: {result.message}; the records so far are in {out}/",
+              file=sys.stderr)
+        if getattr(args, "debug", False) and result.detail:
+            print(result.detail.rstrip(), file=sys.stderr)
+        return EXIT_USAGE
     if result.status == "interrupted":
         print(f"colswarm: {result.message}; the records so far are in {out}/", file=sys.stderr)
         return signals.exit_code
@@ -1412,6 +1434,9 @@ def _main(argv: Sequence[str] | None, started: list[str]) -> int:
         return {c.name: c for c in COMMANDS}[args.command].run(args)
     except (ScenarioError, UsageError) as e:
         print(f"colswarm: error: {e}", file=sys.stderr)
+        detail = getattr(e.__cause__, "detail", "")
+        if getattr(args, "debug", False) and detail:  # a user law's own traceback
+            print(detail.rstrip(), file=sys.stderr)
         return EXIT_USAGE
     except OSError as e:  # e.g. the disk filled up while writing: no file is half-written
         where = f" {e.filename}" if getattr(e, "filename", None) else ""

@@ -35,6 +35,7 @@ from . import kernels
 from .config import HASH_CELLS, MAX_STEPS, NoiseConfig, Scenario, ScenarioError, fixed_fields
 from .controller import Control, Controller, Geometry
 from .laws.potentials import sqnorm
+from .laws.user import LawError
 from .metrics import COLUMNS, INT_COLUMNS, MetricsRecorder, Penetration, penetration
 from .patterns import Laws
 from .tables import Table
@@ -447,9 +448,13 @@ class RunResult:
         One row per state p[k], k = 0..steps_done; columns by name:
         ``metrics["Vg"]`` (names: ``colswarm.metrics.COLUMNS``).
     status : str
-        "complete", "diverged" or "interrupted".
+        "complete", "diverged", "interrupted" or "failed" (a user law of
+        colswarm.laws.user raised or returned what cannot be used).
     message : str
         Why a run stopped early ("" when complete).
+    detail : str
+        Status "failed": the user law's own traceback ("" otherwise; the
+        command line prints it with --debug).
     steps_done : int
         Steps taken (the last state is p[steps_done]).
     wall_time : float
@@ -496,7 +501,7 @@ class RunResult:
     positions: np.ndarray  # (frames, N, 2)
     frame_steps: np.ndarray  # (frames,)
     metrics: np.ndarray  # Table (steps_done + 1, len(COLUMNS))
-    status: str  # "complete", "diverged" or "interrupted"
+    status: str  # "complete", "diverged", "interrupted" or "failed"
     message: str
     steps_done: int
     wall_time: float
@@ -518,6 +523,8 @@ class RunResult:
     manifest: dict[str, Any] | None = None
     # parameters changed between steps (Simulation.set): {"step", "key", "value"}
     changes: list[dict[str, object]] = field(default_factory=list)
+    # status "failed": the user law's own traceback (LawError.detail), for --debug
+    detail: str = ""
 
     def __post_init__(self) -> None:
         from .stability import STABILITY_COLUMNS
@@ -981,7 +988,10 @@ class _Stepper:
             self.part_times.ensure(self.k + 1)[self.k, T_CONTROLLER] = time.perf_counter() - t0
 
     def _control_at(self, p: np.ndarray, k: int) -> tuple[Control, Geometry]:
-        return control_at(self.ctrl, p, k, self.sim.scenario.noise)
+        try:
+            return control_at(self.ctrl, p, k, self.sim.scenario.noise)
+        except LawError as e:  # a user law: say the step
+            raise e.at_step(k) from None
 
     def engine(self, u: np.ndarray, filter_here: bool) -> tuple[np.ndarray, object, float, float]:
         """Step the engine and read its arbiters; filter them into the contacts
@@ -1864,7 +1874,7 @@ class Simulation:
         sc = self.scenario
         st = _Stepper(self, K, every, on_frame, stability_every, resume, stability_scope)
         k_start = st.k_start
-        status, message = "complete", ""
+        status, message, detail = "complete", "", ""
         bar = tqdm(total=K, initial=k_start, disable=not progress, unit="step", mininterval=0.5,
                    desc=f"{sc.name} {self.laws.label}", leave=False)
         t_start = t_checkpoint = time.perf_counter()
@@ -1889,10 +1899,15 @@ class Simulation:
                 st.record()  # the last state, K
         except Diverged as e:
             status, message = "diverged", str(e)
+        except LawError as e:  # a user law: a clean stop, the records so far kept
+            status, message = "failed", str(e if "(at step " in str(e) else e.at_step(st.k))
+            detail = e.detail
         except KeyboardInterrupt:
             status, message = "interrupted", (f"interrupted after step {st.n_rows - 1}"
                                               if st.n_rows else "interrupted before step 0")
         finally:
             bar.close()
             st.close()
-        return st.result(status, message, time.perf_counter() - t_start)
+        result = st.result(status, message, time.perf_counter() - t_start)
+        result.detail = detail
+        return result

@@ -70,6 +70,7 @@ from .keys import (  # noqa: F401
     NUMERICS_VERSION,
     _own_version,
     formation_hash,
+    law_hashes,
     result_key,
     run_key,
 )

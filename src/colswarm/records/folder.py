@@ -234,7 +234,9 @@ def manifest(result: RunResult) -> dict[str, Any]:
         "pattern": laws.pattern,
         "pattern_label": laws.label,
         "laws": {"weight": laws.weight, "potential": laws.potential,
-                 "description": laws.description},
+                 "description": laws.description,
+                 # your own laws: their files, the files' hashes, the functions' source
+                 **({"user": sc.user_laws(laws.pattern)} if laws.user else {})},
         "contacts": result.contacts_mode,
         "run_key": result_key(result),
         "stability_every": result.stability_every,

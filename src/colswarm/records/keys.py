@@ -55,6 +55,10 @@ def run_key(scenario: Any, steps: int | None = None, record_every: int | None = 
     if graph is not None:
         # the formation file's content, not only its path, decides the records
         payload["formation_graph"] = graph
+    laws = law_hashes(scenario)
+    if laws:
+        # a user law's file and function, not only its name, decide the records
+        payload["user_laws"] = laws
     text = json.dumps(payload, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()
 
@@ -70,6 +74,18 @@ def formation_hash(scenario: Any) -> str | None:
         return None
     g = scenario.graph
     return hashlib.sha256(g.reference.tobytes() + b"|" + g.links.tobytes()).hexdigest()
+
+
+def law_hashes(scenario: Any) -> dict[str, dict[str, str]]:
+    """The SHA-256 of each user law's file and of its function's source, by
+    role ("weight", "potential"; colswarm.laws.user), {} where both laws are
+    built in.  Part of the content key, the manifest and the checkpoint: a
+    changed law file is told from the one the run used."""
+    laws = scenario.laws()
+    if not laws.user:
+        return {}
+    return {role: {"file_sha256": rec["file_sha256"], "source_sha256": rec["source_sha256"]}
+            for role, rec in scenario.user_laws().items()}
 
 
 def result_key(result: RunResult) -> str:

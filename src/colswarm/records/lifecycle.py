@@ -30,7 +30,7 @@ from .folder import (
     start_run,
     write_run,
 )
-from .keys import formation_hash, run_key
+from .keys import formation_hash, law_hashes, run_key
 from .locks import FolderLock
 
 if TYPE_CHECKING:
@@ -372,6 +372,9 @@ class _Run:
         graph = formation_hash(self.sc)
         if graph is not None:
             meta["formation_graph"] = graph
+        laws = law_hashes(self.sc)
+        if laws:
+            meta["user_laws"] = laws
         return meta
 
     def start(self, simulation: Simulation | None, pipelined: bool, checkpoint: bool,
