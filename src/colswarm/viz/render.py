@@ -37,7 +37,6 @@ import numpy as np
 
 from ..config import Scenario
 from ..laws.potentials import sqnorm
-from ..laws.table import POTENTIALS, WEIGHTS
 from ..metrics import inside_obstacles
 from ..records import OutputError, output_problem, read_run, run_scenario, write_output
 from ..scene import shapes
@@ -488,17 +487,25 @@ class FrameRenderer:
         those of the weight law and of the obstacle potential, the obstacles'
         gains and widths (one value per distinct value)."""
         sc, c = self.sc, self.sc.control
-        laws = sc.laws()
         parts = [f"scenario '{sc.name}'", f"{sc.run.contacts} contacts",
                  f"eps = {c.eps:g}", f"kg = {c.kg:g}", f"kc = {c.kc:g}", f"rho = {c.rho:g}"]
-        parts += [f"{name} = {getattr(c, name):g}" for name in WEIGHTS[laws.weight].parameters
+        weight, potential = sc.law_objects()
+        own = c.params or {}
+        if getattr(weight, "user", False):  # your own law: its name and its [control.params]
+            parts.append(f"weights {weight.label}")
+        parts += [f"{name} = {getattr(c, name, own.get(name)):g}" for name in weight.parameters
                   if name != "rho"]  # rho: always shown
         if sc.obstacles:
             for name in ("ko", "sigma_o"):
                 vals = list(dict.fromkeys(getattr(o, name) for o in sc.obstacles))
                 parts.append(f"{name} = " + "/".join(f"{v:g}" for v in vals))
             parts.append(f"D = {c.D:g}")
-            parts += _potential_parameters(POTENTIALS[laws.potential].parameters, c)
+            if getattr(potential, "user", False):
+                parts.append(f"potential {potential.label}")
+                parts += [f"{name} = {own[name]:g}" for name in potential.parameters
+                          if name not in weight.parameters]
+            else:
+                parts += _potential_parameters(potential.parameters, c)
         return ",  ".join(parts)
 
     def _colour_bar(self, rgb: np.ndarray, title: str, low: str, high: str) -> Any:

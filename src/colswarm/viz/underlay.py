@@ -3,11 +3,13 @@ force, computed by the controller's own numpy laws (colswarm.laws)."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from ..config import Scenario
 from ..laws import potentials as pot
-from ..laws.table import POTENTIALS
+from ..laws.user import pair_context
 from ..scene import shapes
 
 
@@ -21,8 +23,8 @@ def obstacle_field(sc: Scenario, X: np.ndarray, Y: np.ndarray,
     each point (``at`` None: the potential a robot there is pushed by), or at
     the robot at ``at`` (2,) (the field that one robot sees everywhere).
     The obstacles stand at their reference points (x, y)."""
-    laws, c = sc.laws(), sc.control
-    law = POTENTIALS[laws.potential]
+    c = sc.control
+    law = sc.law_objects()[1]
     obstacles = sc.obstacles
     po = np.array([[o.x, o.y] for o in obstacles], dtype=float).reshape(-1, 2)
     R = np.array([o.radius for o in obstacles], dtype=float)
@@ -38,6 +40,8 @@ def obstacle_field(sc: Scenario, X: np.ndarray, Y: np.ndarray,
     diff, dist = offsets(points)
     frozen = (diff, dist) if at is None else offsets(np.asarray(at, dtype=float).reshape(1, 2))
     detected = pot.detection(frozen[1], sc.robot.radius, R, c.detection_range)
+    if getattr(law, "user", False):
+        return _user_field(sc, law, diff, frozen, detected).reshape(np.shape(X))
     strength, wx, wy = pot.obstacle_shape(
         law, *frozen, detected, ko=np.array([o.ko for o in obstacles], dtype=float),
         sigma_o=np.array([o.sigma_o for o in obstacles], dtype=float), R=R, r=sc.robot.radius,
@@ -46,3 +50,24 @@ def obstacle_field(sc: Scenario, X: np.ndarray, Y: np.ndarray,
     strength, wx, wy = (np.broadcast_to(v, shape) for v in (strength, wx, wy))
     V = pot.obstacle_potential(diff, strength, wx, wy)
     return np.where(strength != 0.0, V, 0.0).sum(axis=1).reshape(np.shape(X))
+
+
+def _user_field(sc: Scenario, law: Any, diff: np.ndarray, frozen: tuple[np.ndarray, np.ndarray],
+                detected: np.ndarray) -> np.ndarray:
+    """sum_l V_l of a user potential (colswarm.laws.user) at the points whose
+    offsets are ``diff`` (P, c, 2), over the obstacles detected from where the
+    shape is frozen (``frozen``: the points' own offsets, or one robot's)."""
+    obstacles = sc.obstacles
+    P, nobs = diff.shape[:2]
+    fdiff, fdist = (np.broadcast_to(a, (P,) + a.shape[1:]) for a in frozen)
+    rows, _, _, _, ctx = pair_context(
+        fdiff, fdist, np.broadcast_to(detected, (P, nobs)),
+        ko=np.array([o.ko for o in obstacles], dtype=float),
+        sigma_o=np.array([o.sigma_o for o in obstacles], dtype=float),
+        R=np.array([o.radius for o in obstacles], dtype=float), r=sc.robot.radius,
+        D=sc.control.detection_range)
+    if not len(rows):
+        return np.zeros(P)
+    cols = ctx["obstacle"]
+    V = law.potential(diff[rows, cols, 0], diff[rows, cols, 1], ctx)
+    return np.bincount(rows, V, minlength=P)

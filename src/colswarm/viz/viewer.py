@@ -238,7 +238,8 @@ class Inspection:
     position: np.ndarray
     terms: dict[str, np.ndarray]  # uf, ug, uc, uo, u: (2,) each
     edges: dict[str, float]  # neighbour direction -> a_ij
-    obstacles: list[dict[str, float]]  # per obstacle: ah, theta, w, sigma_x, sigma_y
+    # per obstacle: ah, theta, w, sigma_x, sigma_y (your own potential: ah, theta, V, dV/dx, dV/dy)
+    obstacles: list[dict[str, float]]
 
 
 def inspect(ctrl: Controller, control: Control, geom: Geometry, i: int,
@@ -257,8 +258,11 @@ def inspect(ctrl: Controller, control: Control, geom: Geometry, i: int,
     diff, dist = geom.obstacle_diff[i:i + 1], geom.obstacle_dist[i:i + 1]
     detected = geom.detected[i:i + 1]
     theta = pot.relative_angle(diff, np.abs(dist) if ctrl.shaped else dist)
-    _, wx, wy = ctrl.obstacle_shape(diff, dist, detected)
     obstacles = []
+    if ctrl.user_potential:  # your own potential: V and its gradient, as the law gives them
+        return Inspection(i, int(grid.rank[i]), int(grid.file[i]), np.array(p[i]), terms, edges,
+                          _user_obstacles(ctrl, diff, dist, detected, theta))
+    _, wx, wy = ctrl.obstacle_shape(diff, dist, detected)
     for o in range(len(ctrl.R)):
         ah = bool(detected[0, o])
         w = float(pot.obstacle_angle_weight(ctrl.potential, theta[:, o:o + 1], c)[0, 0])
@@ -267,6 +271,25 @@ def inspect(ctrl: Controller, control: Control, geom: Geometry, i: int,
                           "sigma_y": float(wy[0, o] - ctrl.sigma_o[o])})
     return Inspection(i, int(grid.rank[i]), int(grid.file[i]), np.array(p[i]), terms, edges,
                       obstacles)
+
+
+def _user_obstacles(ctrl: Controller, diff: np.ndarray, dist: np.ndarray, detected: np.ndarray,
+                    theta: np.ndarray) -> list[dict[str, float]]:
+    """Per obstacle, for a user potential (colswarm.laws.user): ah, theta, and
+    where detected V and dV/dx, dV/dy at the robot (else 0: it feels nothing)."""
+    rows, cols, dx, dy, ctx = ctrl._pair_context(diff, dist, detected)
+    V = gx = gy = np.zeros(0)
+    if len(rows):
+        V, gx, gy = ctrl.potential.evaluate(dx, dy, ctx)
+    out = []
+    for o in range(len(ctrl.R)):
+        hit = np.nonzero(cols == o)[0]
+        k = int(hit[0]) if len(hit) else -1
+        out.append({"ah": float(detected[0, o]), "theta": float(theta[0, o]),
+                    "V": float(V[k]) if k >= 0 else 0.0,
+                    "dV/dx": float(gx[k]) if k >= 0 else 0.0,
+                    "dV/dy": float(gy[k]) if k >= 0 else 0.0})
+    return out
 
 
 class Viewer:
@@ -684,6 +707,10 @@ class Viewer:
             lines.append(f"{t} = ({v[0]:+.4g}, {v[1]:+.4g})")
         lines.append("a_ij: " + "  ".join(f"{k} {v:.4g}" for k, v in ins.edges.items()))
         for o, d in enumerate(ins.obstacles):
+            if "V" in d:  # your own potential
+                lines.append(f"obstacle {o}: ah {d['ah']:.0f} theta {d['theta']:.3f} "
+                             f"V {d['V']:.4g} grad ({d['dV/dx']:+.4g}, {d['dV/dy']:+.4g})")
+                continue
             lines.append(f"obstacle {o}: ah {d['ah']:.0f} theta {d['theta']:.3f} w {d['w']:.3g} "
                          f"sx {d['sigma_x']:.3g} sy {d['sigma_y']:.3g}")
         del fr
