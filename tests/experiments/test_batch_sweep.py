@@ -346,7 +346,7 @@ def test_plan_takes_numpy_seeds_as_integers(tmp_path):
     ({"seeds": [True]}, "--seeds[0]: must be an integer >= 0, got boolean True"),
     ({"seeds": []}, "--seeds: must be a non-empty array of distinct values"),
     ({"seeds": range(10**12)}, "--seeds: more than 100000 seeds"),
-    ({"patterns": ["z"]}, "--patterns[0]: must be one of 'a', 'b', 'c', 'd', 'e', got 'z'"),
+    ({"patterns": ["z"]}, "--patterns[0]: must be one of 'a', 'b', 'c', 'd', 'e', 'own', got 'z'"),
     ({"patterns": ["a", "a"]}, "--patterns: 'a' is given twice"),
     ({"patterns": "ab"}, "--patterns: must be"),
     ({"overrides": {"control.pattern": "b"}}, "--set control.pattern"),

@@ -93,11 +93,19 @@ class CompareError(ValueError):
     """A bad option of compare (one line naming it and its rule)."""
 
 
+#: the pseudo-pattern of a scene's own laws: the scene as its file gives it (your
+#: own laws of colswarm.laws.user, control.weight/potential = "file.py:function",
+#: or any laws it names), beside the paper's patterns
+OWN = "own"
+KEYS = (*PATTERNS, OWN)
+
+
 def parse_patterns(text: str) -> tuple[str, ...]:
-    """``"a,d,e"`` -> ("a", "d", "e")."""
+    """``"a,d,e"`` -> ("a", "d", "e"); ``own``: the scene's own laws."""
     parts = [p.strip() for p in text.split(",")]
-    rule = f"a comma list of distinct pattern letters ({', '.join(PATTERNS)}), e.g. a,d,e"
-    bad = [p for p in parts if p not in PATTERNS]
+    rule = (f"a comma list of distinct pattern letters ({', '.join(PATTERNS)}) or '{OWN}' "
+            "(the scene's own laws), e.g. a,d,e,own")
+    bad = [p for p in parts if p not in KEYS]
     if bad:
         raise CompareError(f"--patterns {text}: unknown pattern {bad[0]!r}: must be {rule}")
     if len(set(parts)) != len(parts):
@@ -189,7 +197,7 @@ def plan(paths: Sequence[str | Path], patterns: Sequence[str], seeds: Sequence[i
         for seed in (seeds if fields and seeds is not None else [None]):
             over = {f: seed for f in fields}
             for p in patterns:
-                resolved = sc.with_overrides({**over, "control.pattern": p}, source=str(path))
+                resolved = _case_scene(sc, p, over, str(path))
                 cid = f"{label}__{p}" + ("" if seed is None else f"__seed={seed}")
                 params: dict[str, Any] = {"scene": label}
                 if seed is not None:
@@ -200,9 +208,27 @@ def plan(paths: Sequence[str | Path], patterns: Sequence[str], seeds: Sequence[i
                    tuple(cases), twins)
 
 
+def _case_scene(sc: Scenario, key: str, over: dict[str, Any], source: str) -> Scenario:
+    """The scene ``sc`` of the case ``key`` (with the seed fields ``over``): as
+    its file gives it (OWN), or running the paper's pattern ``key``, with the
+    scene's own laws (colswarm.laws.user) and their [control.params] left out."""
+    if key == OWN:
+        return sc.with_overrides(over, source=source)
+    fields: dict[str, Any] = {"control.pattern": key}
+    if sc.laws().user:
+        fields.update({"control.weight": "pattern", "control.potential": "pattern",
+                       "control.potential_hessian": ""})
+    out = sc.with_overrides({**over, **fields}, source=source)
+    if out.control.params:
+        data = out.to_dict()
+        del data["control"]["params"]
+        out = Scenario.from_dict(data, source)
+    return out
+
+
 #: plan's patterns and seeds, checked by the Specs of a sweep file's (the same
 #: rules and one-line messages, ``--patterns[1]: must be one of 'a', ...``)
-PATTERNS_SPEC = Spec("list", "the patterns compared", item=Spec("str", "", choices=tuple(PATTERNS)),
+PATTERNS_SPEC = Spec("list", "the patterns compared", item=Spec("str", "", choices=KEYS),
                      nonempty=True, distinct=True)
 SEEDS_SPEC = Spec("list", "the seeds of every seeded scene", item=Spec("int", "", ge=0),
                   nonempty=True, distinct=True, most=MAX_CASES)
