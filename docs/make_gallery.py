@@ -46,6 +46,7 @@ STEP = {
     "convergence_perturbed": 1500,
     "corridor": 900,               # inside the channel
     "crossing": 250,               # the obstacle in the column's middle (step ~230)
+    "own_laws": 300,               # as stability.toml: the large obstacle inside the column
     "stability": 300,              # the large obstacle inside the column
     "trajectory": 400,             # the obstacles inside the (reduced) column
     "trajectory_noisy": 400,

@@ -1,0 +1,371 @@
+"""Your own laws (colswarm.laws.user): a weight law or an obstacle potential in
+a file of one's own, named as control.weight / control.potential =
+"file.py:function".
+
+The reference for every equivalence here is the built-in law of the same
+equation (its compiled kernel), never the user code under test."""
+
+from __future__ import annotations
+
+import json
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from colswarm import Simulation, load_scenario
+from colswarm.config import Scenario, ScenarioError
+from colswarm.controller import Controller
+from colswarm.laws import user
+from colswarm.records import law_hashes, run_key
+from colswarm.stability import linearise
+
+ROOT = Path(__file__).resolve().parents[2]
+OWN = ROOT / "scenarios" / "own_laws.py"
+
+#: the paper's (20) written as a user law (it asks for ``detecting``)
+PAPER_20 = '''
+import numpy as np
+
+def paper_20(dist, *, d, rho, sigma, detecting):
+    ratio = d / np.maximum(dist, 1e-12)
+    a = np.where(dist <= rho, ratio, 0.0)
+    return np.where(detecting & (ratio < sigma), 0.0, a)
+'''
+
+#: (22) returning V alone (its gradient by central differences), and its Hessian
+V_ONLY = '''
+import numpy as np
+
+def gauss(dx, dy, *, ko, sigma_o, ah):
+    return ko * ah * np.exp(-(dx * dx + dy * dy) / sigma_o)
+
+def gauss_hessian(dx, dy, *, ko, sigma_o, ah):
+    g = ko * ah * np.exp(-(dx * dx + dy * dy) / sigma_o)
+    return (g * (4 * dx * dx / sigma_o**2 - 2 / sigma_o), g * 4 * dx * dy / sigma_o**2,
+            g * (4 * dy * dy / sigma_o**2 - 2 / sigma_o))
+'''
+
+
+def scene(steps: int = 160, **over: object) -> Scenario:
+    """The stability scene, small, run until the swarm is well into the obstacle."""
+    sc = load_scenario(ROOT / "scenarios" / "stability.toml").resized(8, 8)
+    return sc.with_overrides({"run.steps": steps, "control.pattern": "d",
+                              "control.potential": "circular", **over})
+
+
+def own(name: str) -> str:
+    return f"{OWN}:{name}"
+
+
+def write(tmp_path: Path, text: str, name: str = "mylaws.py") -> Path:
+    path = tmp_path / name
+    path.write_text(textwrap.dedent(text))
+    return path
+
+
+def run(sc: Scenario, **kw: object):
+    with Simulation(sc) as sim:
+        return sim.run(**kw)
+
+
+# ------------------------------------------------------------ the equivalences
+@pytest.mark.parametrize("contacts", ["detect", "resolve"])
+def test_the_papers_21_and_22_as_user_laws_give_the_builtin_run(contacts):
+    """(21) and (22) written as user functions: the built-in trajectories to
+    1e-12 and the built-in spectral radius to 1e-8 (the Hessian of the user
+    potential by finite differences of its gradient)."""
+    base = scene(**{"run.contacts": contacts})
+    mine = base.with_overrides({"control.weight": own("paper_21"),
+                                "control.potential": own("paper_22")})
+    r0 = run(base, stability_every=5)
+    r1 = run(mine, stability_every=5)
+    assert r0.status == r1.status == "complete"
+    # the swarm met the obstacle: some robot felt it
+    assert r0.column("near_obstacle").max() > 0
+    np.testing.assert_allclose(r1.positions, r0.positions, rtol=0, atol=1e-12)
+    rho0, rho1 = r0.stability[:, 1], r1.stability[:, 1]
+    np.testing.assert_allclose(rho1, rho0, rtol=0, atol=1e-8)
+    assert np.max(rho0) > 1.0 + 1e-6  # the obstacle's Hessian decides some steps
+
+
+def test_the_papers_20_as_a_user_law_gets_detecting_per_directed_edge(tmp_path):
+    """(20) depends on whether robot i of each directed edge detects an obstacle;
+    as a user law asking for ``detecting`` it gives pattern (c)'s run (a_ij !=
+    a_ji: the non-symmetric analysis)."""
+    path = write(tmp_path, PAPER_20)
+    base = scene(**{"control.pattern": "c", "control.sigma": 1.02})  # disconnects near d
+    mine = base.with_overrides({"control.weight": f"{path}:paper_20"})
+    r0, r1 = run(base, stability_every=10), run(mine, stability_every=10)
+    np.testing.assert_allclose(r1.positions, r0.positions, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r1.stability[:, 1], r0.stability[:, 1], rtol=0, atol=1e-8)
+    assert not r0.stability[:, 3].all()  # some step was non-symmetric: detection mattered
+
+
+def test_a_user_law_on_a_general_graph_and_on_polygon_cores():
+    """The general graph kernels (a wedge) and segment/polygon cores (the face
+    projection of the gradient and of the Hessian) with the user (21), (22)."""
+    sc = load_scenario(ROOT / "scenarios" / "polygons.toml")
+    sc = sc.resized(6, 6).with_overrides({"run.steps": 150, "control.pattern": "d",
+                                          "control.potential": "circular"})
+    mine = sc.with_overrides({"control.weight": own("paper_21"),
+                              "control.potential": own("paper_22")})
+    r0, r1 = run(sc, stability_every=10), run(mine, stability_every=10)
+    assert r0.column("near_obstacle").max() > 0
+    np.testing.assert_allclose(r1.positions, r0.positions, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r1.stability[:, 1], r0.stability[:, 1], rtol=0, atol=1e-8)
+    wedge = load_scenario(ROOT / "scenarios" / "wedge.toml").with_overrides(
+        {"run.steps": 40, "control.pattern": "d", "control.potential": "circular"})
+    w1 = wedge.with_overrides({"control.weight": own("paper_21")})
+    np.testing.assert_allclose(run(w1).positions, run(wedge).positions, rtol=0, atol=1e-12)
+
+
+def test_the_plain_controller_agrees_with_the_compiled_one_on_user_laws():
+    sc = scene().with_overrides({"control.weight": own("smooth"),
+                                 "control.potential": own("cauchy"), "control.params": {"tail": 1.5}})
+    rng = np.random.default_rng(1)
+    p = sc.graph.reference + np.array([35.0, 0.0]) + rng.normal(0, 0.05, (sc.n_robots, 2))
+    fast, plain = Controller(sc, sc.laws()), Controller(sc, sc.laws(), plain=True)
+    (cf, gf), (cp, gp) = fast(p), plain(p)
+    assert gf.detecting.any()
+    for t in ("uf", "ug", "uc", "uo"):
+        np.testing.assert_allclose(getattr(cf, t), getattr(cp, t), rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(gf.weights, gp.weights)
+
+
+def test_a_potential_returning_v_alone_and_an_explicit_hessian(tmp_path):
+    """V alone: the gradient by central differences (documented accuracy:
+    about 1e-9 relative here); the Hessian from the optional Hessian function
+    gives the built-in analysis to 1e-8, and finite differences of V to 1e-6."""
+    path = write(tmp_path, V_ONLY)
+    base = scene(steps=120)
+    mine = base.with_overrides({"control.weight": "21", "control.potential": f"{path}:gauss"})
+    p = base.graph.reference + np.array([36.0, 0.3])
+    c0, g0 = Controller(base, base.laws())(p)
+    c1, g1 = Controller(mine, mine.laws())(p)
+    assert np.abs(c0.uo).max() > 1e-3
+    np.testing.assert_allclose(c1.uo, c0.uo, rtol=0, atol=1e-8 * np.abs(c0.uo).max())
+    exact = mine.with_overrides({"control.potential_hessian": f"{path}:gauss_hessian"})
+    ctrl0, ctrl1, ctrl2 = (Controller(s, s.laws()) for s in (base, exact, mine))
+    A0 = linearise(ctrl0, p, g0).A
+    A1 = linearise(ctrl1, p, ctrl1(p)[1]).A
+    A2 = linearise(ctrl2, p, g1).A
+    assert abs(A0 - A1).max() < 1e-10
+    assert 1e-12 < abs(A0 - A2).max() < 1e-6  # differences: close, not exact
+
+
+def test_a_numba_compiled_law_runs_as_it_is(tmp_path):
+    pytest.importorskip("numba")
+    path = write(tmp_path, """
+        import numba
+        import numpy as np
+
+        @numba.njit(cache=False)
+        def fast_21(dist, *, d):
+            out = np.empty_like(dist)
+            for e in range(len(dist)):
+                out[e] = np.exp(-abs(dist[e] - d))
+            return out
+    """)
+    base = scene(steps=40)
+    mine = base.with_overrides({"control.weight": f"{path}:fast_21"})
+    np.testing.assert_allclose(run(mine).positions, run(base).positions, rtol=0, atol=1e-12)
+
+
+# ------------------------------------------------------------ what a law receives
+def test_a_law_receives_only_what_its_signature_names_and_its_params(tmp_path):
+    path = write(tmp_path, """
+        import numpy as np
+        SEEN = []
+
+        def w(dist, *, d, src, dst, rel, gain):
+            SEEN.append({"n": len(dist), "d": d, "src": src, "dst": dst, "rel": rel, "gain": gain})
+            return np.full(len(dist), gain)
+
+        def anything(dist, **kw):
+            SEEN.append(sorted(kw))
+            return np.ones(len(dist))
+    """)
+    sc = scene(steps=1).with_overrides({"control.weight": f"{path}:w",
+                                        "control.params": {"gain": 0.5}})
+    ctrl = Controller(sc, sc.laws())
+    p = sc.graph.reference.copy()
+    _, geom = ctrl(p)
+    mod = next(m for (f, _), m in user._modules.items() if f == str(path))
+    seen = mod.SEEN[-1]
+    src, dst = sc.graph.edges
+    assert seen["n"] == len(src) == 2 * len(sc.graph.links) and seen["d"] == sc.graph.spacing
+    np.testing.assert_array_equal(seen["src"], src)
+    np.testing.assert_array_equal(seen["rel"], p[src] - p[dst])
+    assert seen["gain"] == 0.5 and np.all(geom.weights == 0.5)
+    with pytest.raises(ValueError):  # read-only: a law cannot change the graph
+        seen["src"][0] = 3
+    sc2 = scene(steps=1).with_overrides({"control.weight": f"{path}:anything"})
+    Controller(sc2, sc2.laws())(p)
+    assert mod.SEEN[-1] == sorted(user.WEIGHT_CONTEXT)
+
+
+def test_the_potential_is_called_on_the_detected_pairs_only(tmp_path):
+    path = write(tmp_path, """
+        import numpy as np
+        SEEN = []
+
+        def v(dx, dy, *, robot, obstacle, ah, theta, dist, r, D, R):
+            SEEN.append(dict(robot=robot, obstacle=obstacle, ah=ah, theta=theta, dist=dist,
+                             r=r, D=D, R=R, dx=dx, dy=dy))
+            return np.zeros(len(dx)), np.zeros(len(dx)), np.zeros(len(dx))
+    """)
+    sc = scene(steps=1).with_overrides({"control.potential": f"{path}:v"})
+    ctrl = Controller(sc, sc.laws())
+    p = sc.graph.reference + np.array([33.0, 0.0])
+    c, geom = ctrl(p)
+    mod = next(m for (f, _), m in user._modules.items() if f == str(path))
+    seen = mod.SEEN[-1]
+    rows, cols = np.nonzero(geom.detected)
+    assert 0 < len(rows) < sc.n_robots
+    np.testing.assert_array_equal(seen["robot"], rows)
+    np.testing.assert_array_equal(seen["dx"], p[rows, 0] - sc.obstacles[0].x)
+    np.testing.assert_allclose(seen["dist"], np.hypot(seen["dx"], seen["dy"]), rtol=1e-15)
+    assert np.all(seen["ah"] == 1.0) and seen["D"] == sc.control.D and seen["r"] == 0.1
+    assert np.all((seen["theta"] >= 0) & (seen["theta"] <= np.pi))
+    assert not c.uo.any()
+
+
+# ------------------------------------------------------------ bad laws
+@pytest.mark.parametrize("text, ref, message", [
+    ("", "nope.py:w", "no such file"),
+    ("def w(:\n", "mylaws.py:w", "importing .* failed: SyntaxError"),
+    ("import nonesuch_module_xyz\n", "mylaws.py:w", "ModuleNotFoundError"),
+    ("def other(dist, *, d):\n    return dist\n", "mylaws.py:w", "defines no 'w' .*other"),
+    ("w = 3\n", "mylaws.py:w", "is a int, not a function"),
+    ("def w(*, d):\n    return d\n", "mylaws.py:w", "must take dist first"),
+    ("def w(dist, *, gain):\n    return dist\n", "mylaws.py:w", "'gain' is neither"),
+    ("def w(dist, d, /):\n    return dist\n", "mylaws.py:w", "positional-only"),
+])
+def test_a_law_that_cannot_be_had_is_one_line_before_the_run(tmp_path, text, ref, message):
+    write(tmp_path, text)
+    (tmp_path / "s.toml").write_text(f'[control]\nweight = "{ref}"\n')
+    sc = load_scenario(tmp_path / "s.toml")  # the reference is read, not imported, here
+    with pytest.raises(ScenarioError, match=message) as e:
+        Simulation(sc)
+    assert "\n" not in str(e.value) and ref.split(":")[0] in str(e.value)
+
+
+@pytest.mark.parametrize("body, message", [
+    ("return np.ones(3)", r"returned shape \(3,\) for the weights, expected \(\d+,\)"),
+    ("return dist.astype(str)", "returned dtype <U32"),
+    ("return (dist + 1j)", "returned dtype complex128"),
+    ("return float(d)", "returned float for the weights"),
+    ("out = np.ones_like(dist); out[4] = np.inf; return out", "1 non-finite value .*index 4"),
+    ("return 1 / 0", "raised ZeroDivisionError: division by zero"),
+])
+def test_a_law_that_fails_in_the_run_stops_it_cleanly(tmp_path, body, message):
+    path = write(tmp_path, f"import numpy as np\n\ndef w(dist, *, d):\n    {body}\n")
+    sc = scene(steps=20).with_overrides({"control.weight": f"{path}:w"})
+    r = run(sc)
+    assert r.status == "failed" and "\n" not in r.message
+    assert r.message.startswith(f"{path}:w: ") and r.message.endswith("(at step 0)")
+    assert __import__("re").search(message, r.message), r.message
+    assert r.steps_done == 0 and len(r.metrics) == 0  # u[0] is needed to record state 0
+
+
+def test_a_law_failing_mid_run_keeps_the_records_and_says_the_step(tmp_path):
+    path = write(tmp_path, """
+        import numpy as np
+        CALLS = [0]
+
+        def w(dist, *, d):
+            CALLS[0] += 1
+            if CALLS[0] > 12:
+                raise RuntimeError("tired")
+            return np.exp(-np.abs(dist - d))
+    """)
+    sc = scene(steps=40).with_overrides({"control.weight": f"{path}:w"})
+    r = run(sc)
+    assert r.status == "failed" and r.message.endswith("raised RuntimeError: tired (at step 12)")
+    assert r.steps_done == 11  # states 0 .. 11 recorded
+    assert f'File "{path}"' in r.detail and r.detail.rstrip().endswith("RuntimeError: tired")
+    assert "colswarm" not in r.detail  # the law's own frames only
+
+
+def test_params_are_checked(tmp_path):
+    path = write(tmp_path, "def w(dist, *, gain):\n    return dist * gain\n")
+    ok = scene().with_overrides({"control.weight": f"{path}:w", "control.params": {"gain": 2}})
+    assert ok.control.params == {"gain": 2.0}
+    for params, message in (({"gain": float("nan")}, "control.params.gain: must be a finite"),
+                            ({"gain": True}, "control.params.gain: must be a finite number"),
+                            ({"gain": "x"}, "control.params.gain: must be a finite number"),
+                            ({"d": 1.0}, "control.params.d: the name is taken"),
+                            ({"class": 1.0}, "not a name")):
+        with pytest.raises(ScenarioError, match=message):
+            scene().with_overrides({"control.weight": f"{path}:w", "control.params": params})
+    extra = ok.with_overrides({"control.params.typo": 1.0})
+    with pytest.raises(ScenarioError, match="control.params.typo: no law in force takes it"):
+        extra.check_model()
+    with pytest.raises(ScenarioError, match="control.potential_hessian: only for your own"):
+        scene().with_overrides({"control.potential_hessian": f"{path}:w"})
+
+
+def test_sweep_and_tune_fields_reach_the_params(tmp_path):
+    """control.params.NAME as a dotted field (what sweep axes and tune
+    parameters set) changes the run."""
+    sc = scene(steps=140).with_overrides({"control.potential": own("cauchy"),
+                                         "control.params": {"tail": 1.0}})
+    sc2 = sc.with_overrides({"control.params.tail": 2.0})
+    assert sc2.control.params == {"tail": 2.0} and sc.control.params == {"tail": 1.0}
+    assert run_key(sc) != run_key(sc2)
+    assert not np.array_equal(run(sc).positions, run(sc2).positions)
+
+
+# ------------------------------------------------------------ reproducibility
+def test_the_content_key_and_the_manifest_see_a_changed_law_file(tmp_path):
+    path = write(tmp_path, "import numpy as np\n\ndef w(dist, *, d):\n    return np.exp(-abs(dist - d))\n")
+    sc = scene().with_overrides({"control.weight": f"{path}:w"})
+    key, hashes = run_key(sc), law_hashes(sc)
+    assert hashes["weight"]["file_sha256"] and run_key(sc) == key  # stable while unchanged
+    path.write_text(path.read_text() + "\n# a comment\n")  # the file, not the function
+    assert run_key(sc) != key and law_hashes(sc)["weight"]["source_sha256"] == \
+        hashes["weight"]["source_sha256"]
+    rec = sc.user_laws()["weight"]
+    assert rec["file"] == str(path) and rec["source"].startswith("def w(dist, *, d):")
+    assert law_hashes(scene()) == {}
+
+
+def test_the_cli_refuses_to_resume_or_reuse_across_a_changed_law(tmp_path):
+    from colswarm.cli import main
+
+    path = write(tmp_path, "import numpy as np\n\ndef w(dist, *, d):\n    return np.exp(-abs(dist - d))\n")
+    (tmp_path / "s.toml").write_text(textwrap.dedent("""
+        [formation]
+        ranks = 4
+        files = 4
+        [control]
+        pattern = "d"
+        weight = "mylaws.py:w"
+        [run]
+        steps = 30
+    """))
+    out = tmp_path / "run"
+    assert main(["run", str(tmp_path / "s.toml"), "--out", str(out), "--quiet",
+                 "--checkpoint-every", "10"]) == 0
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["laws"]["user"]["weight"]["file"] == str(path)
+    assert man["laws"]["user"]["weight"]["file_sha256"] == law_hashes(
+        load_scenario(tmp_path / "s.toml"))["weight"]["file_sha256"]
+    from colswarm.records import reusable
+
+    assert reusable(out, run_key(load_scenario(tmp_path / "s.toml")))[0]
+    path.write_text(path.read_text().replace("abs(dist - d)", "abs(dist - d) * 2"))
+    assert not reusable(out, run_key(load_scenario(tmp_path / "s.toml")))[0]
+
+
+def test_the_compare_plan_runs_the_papers_laws_beside_the_scenes_own(tmp_path):
+    from colswarm.experiments.compare import plan
+
+    cmp = plan([ROOT / "scenarios" / "own_laws.toml"], ["a", "e", "own"])
+    by = {c.pattern: Scenario.from_dict(c.scenario) for c in cmp.cases}
+    assert by["a"].laws().weight == "7" and by["a"].control.params is None
+    assert by["e"].laws().potential == "elliptic"
+    assert by["own"].laws().user and by["own"].control.params == {"tail": 1.0}
+    assert by["own"].laws().weight == own("smooth")
