@@ -9,9 +9,11 @@ on whole arrays and passes, by keyword, only what its signature names
 
 smooth and cauchy are new laws; paper_21 and paper_22 are the paper's own (21)
 and (22) written the same way (they give the built-in laws' numbers: the tests
-check it), as a template to start from.
+check it), as a template to start from; paper_21_compiled is (21) compiled with
+numba (``colswarm bench --user-laws`` times them against the built-in laws).
 """
 
+import numba
 import numpy as np
 
 
@@ -44,3 +46,13 @@ def paper_22(dx, dy, *, ko, sigma_o, R, theta, ah):
     """The paper's (22) with w = 1: Vo = ko ah exp(-|r|^2 / sigma_o), and its gradient."""
     V = ko * ah * np.exp(-(dx * dx + dy * dy) / sigma_o)
     return V, -2.0 * dx / sigma_o * V, -2.0 * dy / sigma_o * V
+
+
+@numba.njit(cache=False)  # cache=True would write a cache beside this file
+def paper_21_compiled(dist, *, d):
+    """The paper's (21) compiled by numba (a law may be: colswarm calls it on the
+    whole array once per step, so its loop runs as machine code)."""
+    out = np.empty_like(dist)
+    for e in range(len(dist)):
+        out[e] = np.exp(-abs(dist[e] - d))
+    return out

@@ -35,11 +35,13 @@ def default_scenario() -> Path:
 
 
 def bench_case(scenario_path: str | Path | None, n: int, steps: int, pattern: str,
-               contacts: str, plain: bool = False) -> dict[str, float]:
+               contacts: str, plain: bool = False,
+               overrides: dict[str, object] | None = None) -> dict[str, float]:
     sc = load_scenario(scenario_path or default_scenario())
     side = math.isqrt(n)
     sc = sc.resized(side, side).with_overrides({"run.steps": steps + WARMUP,
-                                                "run.record_every": steps + WARMUP})
+                                                "run.record_every": steps + WARMUP,
+                                                **(overrides or {})})
     t0 = time.perf_counter()
     sim = Simulation(sc, pattern=pattern, contacts=contacts, plain=plain)
     build = time.perf_counter() - t0
@@ -101,6 +103,58 @@ def run_bench(scenario_path: str | Path | None, sizes: list[int], steps: int, pa
         print(f"time per step at N = {r['n']} is {r['ms_per_step'] / prev['ms_per_step']:.2f}x "
               f"that at N = {prev['n']} (N ratio {r['n'] / prev['n']:.1f}x)")
     print("peak_MB: the process's peak resident memory so far (sizes run in the order given)")
+    return rows
+
+
+def own_laws_file() -> Path:
+    """scenarios/own_laws.py (the worked example of user laws: the paper's (21)
+    and (22) as user functions), beside the trajectory scenario."""
+    path = default_scenario().parent / "own_laws.py"
+    if not path.is_file():
+        raise ScenarioError(f"cannot find {path} (the user-law benchmark's laws)")
+    return path
+
+
+#: the user-law benchmark's variants: (label, the overrides of pattern (d) with
+#: the circular potential); the built-in first, the reference of the ratios
+USER_LAW_VARIANTS = (
+    ("built-in (21), (22)", {}),
+    ("(21) as a numpy user law", {"control.weight": "paper_21"}),
+    ("(21) as a numba.njit user law", {"control.weight": "paper_21_compiled"}),
+    ("(22) as a numpy user potential", {"control.potential": "paper_22"}),
+)
+
+
+def bench_user_laws(scenario_path: str | Path | None, n: int, steps: int, contacts: str,
+                    rounds: int = 3) -> list[dict[str, float]]:
+    """Steps/s of pattern (d) with the circular potential, the built-in laws
+    against the same laws written as user functions (own_laws_file), each
+    variant run ``rounds`` times, alternated (one round runs every variant), so
+    that a slow spell of a shared machine falls on all of them; the median of
+    the rounds' medians per variant."""
+    law_file = own_laws_file()
+    runs: dict[str, list[float]] = {label: [] for label, _ in USER_LAW_VARIANTS}
+    for _ in range(rounds):
+        for label, over in USER_LAW_VARIANTS:
+            fields = {"control.potential": "circular",
+                      **{k: f"{law_file}:{v}" for k, v in over.items()}}
+            r = bench_case(scenario_path, n, steps, "d", contacts, overrides=fields)
+            runs[label].append(r["steps_per_s"])
+    base = float(np.median(runs[USER_LAW_VARIANTS[0][0]]))
+    return [{"label": label, "n": n, "steps_per_s": float(np.median(v)),
+             "ratio": float(np.median(v)) / base, "rounds": len(v)} for label, v in runs.items()]
+
+
+def print_user_law_bench(scenario_path: str | Path | None, sizes: list[int], steps: int,
+                         contacts: str, rounds: int = 3) -> list[dict[str, float]]:
+    rows = []
+    for n in sizes:
+        print(f"user laws, N = {n}, pattern (d) with the circular potential, {contacts} mode: "
+              f"median steps/s of {rounds} alternated rounds of {steps} steps", flush=True)
+        for r in bench_user_laws(scenario_path, n, steps, contacts, rounds):
+            rows.append(r)
+            print(f"  {r['label']:32s} {r['steps_per_s']:9.1f} steps/s  "
+                  f"{100 * r['ratio']:6.1f} % of the built-in", flush=True)
     return rows
 
 

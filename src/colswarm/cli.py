@@ -280,6 +280,10 @@ def _bench_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--reference", action="store_true",
                    help="also time the plain numpy reference of the controller and the "
                         "metrics (Simulation(plain=True)) at each size, for the speed-up")
+    p.add_argument("--user-laws", action="store_true",
+                   help="also time your own laws: pattern (d)'s (21) and (22) written as user "
+                        "functions (scenarios/own_laws.py: numpy, and numba.njit) against the "
+                        "built-in ones, at each size, 3 alternated rounds")
     p.add_argument("--no-stability", action="store_true",
                    help="skip the stability-analysis benchmark (N = 2,500)")
     p.add_argument("--no-render", action="store_true",
@@ -879,6 +883,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
         raise UsageError("--steps: must be >= 1")
     run_bench(args.scenario, sizes, args.steps, args.pattern, args.contacts, args.profile,
               reference=args.reference)
+    if args.user_laws:
+        from .bench import print_user_law_bench
+
+        print_user_law_bench(args.scenario, sizes, args.steps, args.contacts)
     if not args.no_stability:
         from .bench import print_stability_bench
 

@@ -369,3 +369,22 @@ def test_the_compare_plan_runs_the_papers_laws_beside_the_scenes_own(tmp_path):
     assert by["e"].laws().potential == "elliptic"
     assert by["own"].laws().user and by["own"].control.params == {"tail": 1.0}
     assert by["own"].laws().weight == own("smooth")
+
+
+def test_tune_writes_a_best_scenario_with_params_that_reads_back():
+    from colswarm.experiments.tune import scenario_toml
+
+    sc = load_scenario(ROOT / "scenarios" / "own_laws.toml").with_overrides(
+        {"control.params.tail": 2.5})
+    text = scenario_toml(sc, "best")
+    back = Scenario.from_dict(__import__("tomllib").loads(text))
+    assert back.control.params == {"tail": 2.5} and back.laws() == sc.laws()
+    assert run_key(back) == run_key(sc)
+
+
+def test_the_user_law_bench_runs_every_variant():
+    from colswarm.bench import USER_LAW_VARIANTS, bench_user_laws
+
+    rows = bench_user_laws(None, 16, 2, "detect", rounds=1)
+    assert [r["label"] for r in rows] == [label for label, _ in USER_LAW_VARIANTS]
+    assert rows[0]["ratio"] == 1.0 and all(r["steps_per_s"] > 0 for r in rows)
