@@ -13,6 +13,7 @@ import math
 import platform
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -117,7 +118,7 @@ def own_laws_file() -> Path:
 
 #: the user-law benchmark's variants: (label, the overrides of pattern (d) with
 #: the circular potential); the built-in first, the reference of the ratios
-USER_LAW_VARIANTS = (
+USER_LAW_VARIANTS: tuple[tuple[str, dict[str, str]], ...] = (
     ("built-in (21), (22)", {}),
     ("(21) as a numpy user law", {"control.weight": "paper_21"}),
     ("(21) as a numba.njit user law", {"control.weight": "paper_21_compiled"}),
@@ -126,7 +127,7 @@ USER_LAW_VARIANTS = (
 
 
 def bench_user_laws(scenario_path: str | Path | None, n: int, steps: int, contacts: str,
-                    rounds: int = 3) -> list[dict[str, float]]:
+                    rounds: int = 3) -> list[dict[str, Any]]:
     """Steps/s of pattern (d) with the circular potential, the built-in laws
     against the same laws written as user functions (own_laws_file), each
     variant run ``rounds`` times, alternated (one round runs every variant), so
@@ -136,8 +137,8 @@ def bench_user_laws(scenario_path: str | Path | None, n: int, steps: int, contac
     runs: dict[str, list[float]] = {label: [] for label, _ in USER_LAW_VARIANTS}
     for _ in range(rounds):
         for label, over in USER_LAW_VARIANTS:
-            fields = {"control.potential": "circular",
-                      **{k: f"{law_file}:{v}" for k, v in over.items()}}
+            fields: dict[str, object] = {"control.potential": "circular",
+                                         **{k: f"{law_file}:{v}" for k, v in over.items()}}
             r = bench_case(scenario_path, n, steps, "d", contacts, overrides=fields)
             runs[label].append(r["steps_per_s"])
     base = float(np.median(runs[USER_LAW_VARIANTS[0][0]]))
@@ -146,7 +147,7 @@ def bench_user_laws(scenario_path: str | Path | None, n: int, steps: int, contac
 
 
 def print_user_law_bench(scenario_path: str | Path | None, sizes: list[int], steps: int,
-                         contacts: str, rounds: int = 3) -> list[dict[str, float]]:
+                         contacts: str, rounds: int = 3) -> list[dict[str, Any]]:
     rows = []
     for n in sizes:
         print(f"user laws, N = {n}, pattern (d) with the circular potential, {contacts} mode: "

@@ -158,7 +158,7 @@ class RobotConfig:
 
 
 #: a user law (colswarm.laws.user) beside the built-in names of control.weight/potential
-_USER_LAW = {"also": r".+:[A-Za-z_][A-Za-z0-9_]*",
+_USER_LAW: dict[str, Any] = {"also": r".+:[A-Za-z_][A-Za-z0-9_]*",
              "also_noun": "your own law, 'file.py:function' or 'package.module:function'"}
 
 
@@ -1024,7 +1024,7 @@ def _absolute_law_paths(data: Any, base: Path) -> Any:
     out = dict(control)
     for key in ("weight", "potential", "potential_hessian"):
         value = control.get(key)
-        if user.is_reference(value):
+        if isinstance(value, str) and user.is_reference(value):
             try:
                 out[key] = user.parse_reference(value, base).text
             except user.LawError:

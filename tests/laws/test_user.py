@@ -225,6 +225,7 @@ def test_the_potential_is_called_on_the_detected_pairs_only(tmp_path):
     rows, cols = np.nonzero(geom.detected)
     assert 0 < len(rows) < sc.n_robots
     np.testing.assert_array_equal(seen["robot"], rows)
+    np.testing.assert_array_equal(seen["obstacle"], cols)
     np.testing.assert_array_equal(seen["dx"], p[rows, 0] - sc.obstacles[0].x)
     np.testing.assert_allclose(seen["dist"], np.hypot(seen["dx"], seen["dy"]), rtol=1e-15)
     assert np.all(seen["ah"] == 1.0) and seen["D"] == sc.control.D and seen["r"] == 0.1
