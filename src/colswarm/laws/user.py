@@ -10,7 +10,7 @@ built-in law is named::
     gain = 2.0
 
 A weight law is called once per step as ``smooth(dist, *, d, rho, sigma)`` with
-``dist`` the (E,) lengths |p_i - p_j| of the formation's directed edges at
+``dist`` the (E,) lengths ``|p_i - p_j|`` of the formation's directed edges at
 p[k]; it returns the (E,) weights a_ij.  An obstacle potential is called as
 ``cauchy(dx, dy, *, ko, sigma_o, R, theta, ah)`` on the (robot, obstacle)
 pairs where the robot detects the obstacle ((18): the others feel nothing, as
@@ -84,11 +84,11 @@ POTENTIAL_CONTEXT: dict[str, str] = {
     "D": "the detection range of (18) in force (a float)",
 }
 
-#: the relative step of the central differences: h = STEP * max(1, |r|) for a
+#: the relative step of the central differences: h = STEP * max(1, ``|r|``) for a
 #: gradient from V (error O(h^2) ~ 1e-11 relative, rounding ~ 1e-11), and for a
 #: Hessian from a gradient
 GRADIENT_STEP = 6.0554544523933395e-06  # cbrt(2.2e-16)
-#: the step of a Hessian from V alone (second differences): eps^(1/4) * max(1, |r|)
+#: the step of a Hessian from V alone (second differences): eps^(1/4) * max(1, ``|r|``)
 HESSIAN_STEP = 1.2207031250e-04  # (2**-52) ** 0.25
 
 #: a law file is read whole; larger ones are refused
@@ -386,7 +386,7 @@ class UserWeight(_UserLaw):
 
     @property
     def needs_detection(self) -> bool:
-        """It asks for ``detecting`` (or takes **kwargs): a_ij may differ from a_ji."""
+        """It asks for ``detecting`` (or takes ``**kwargs``): a_ij may differ from a_ji."""
         return self.var_kw or "detecting" in self.names
 
     def weights(self, dist: np.ndarray, context: Mapping[str, Any]) -> np.ndarray:
@@ -442,7 +442,7 @@ class UserPotential(_UserLaw):
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(V, dV/dx, dV/dy), each (M,), at the offsets (dx, dy), the rest of the
         shape (``context``) frozen; the gradient by central differences of V
-        where the law returns V alone (step GRADIENT_STEP * max(1, |r|))."""
+        where the law returns V alone (step GRADIENT_STEP * max(1, ``|r|``))."""
         kw = self._keywords(context)
         V, gx, gy = self._values(dx, dy, kw)
         if gx is None or gy is None:
@@ -459,9 +459,9 @@ class UserPotential(_UserLaw):
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(V_xx, V_xy, V_yy), each (M,), in r with the shape frozen: from the
         Hessian function if one is given; else central differences of the law's
-        gradient (step GRADIENT_STEP * max(1, |r|), the mixed term averaged), or
+        gradient (step GRADIENT_STEP * max(1, ``|r|``), the mixed term averaged), or
         second differences of V where it returns V alone (step HESSIAN_STEP *
-        max(1, |r|))."""
+        max(1, ``|r|``))."""
         kw = self._keywords(context)
         n = len(dx)
         if self.hessian_function is not None:
