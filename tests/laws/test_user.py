@@ -389,3 +389,91 @@ def test_the_user_law_bench_runs_every_variant():
     rows = bench_user_laws(None, 16, 2, "detect", rounds=1)
     assert [r["label"] for r in rows] == [label for label, _ in USER_LAW_VARIANTS]
     assert rows[0]["ratio"] == 1.0 and all(r["steps_per_s"] > 0 for r in rows)
+
+
+# ------------------------------------------------------------ the tools show it
+def test_the_video_line_the_underlay_and_the_inspector_show_a_user_law():
+    from colswarm.viz.render import FrameRenderer, VideoOptions
+    from colswarm.viz.underlay import obstacle_field
+    from colswarm.viz.viewer import inspect
+
+    mine = load_scenario(ROOT / "scenarios" / "own_laws.toml").resized(6, 6)
+    text = FrameRenderer(mine, "x", VideoOptions(size=(320, 240)),
+                         (0.0, 60.0, -20.0, 20.0)).parameters_text()
+    assert "weights own_laws.py:smooth" in text and "potential own_laws.py:cauchy" in text
+    assert "tail = 1" in text and "theta_s" not in text
+    # the underlay of the user (22) is the built-in circular one's (pattern (d) laws)
+    data = mine.with_overrides({"control.weight": "21", "control.potential": "circular"}).to_dict()
+    del data["control"]["params"]
+    base = Scenario.from_dict(data)
+    paper = base.with_overrides({"control.potential": own("paper_22")})
+    xs, ys = np.meshgrid(np.linspace(125, 155, 31), np.linspace(175, 205, 31))
+    V0, V1 = obstacle_field(base, xs, ys), obstacle_field(paper, xs, ys)
+    assert V0.max() > 100
+    np.testing.assert_allclose(V1, V0, rtol=1e-13, atol=1e-12)
+    at = np.array([132.0, 191.0])
+    np.testing.assert_allclose(obstacle_field(paper, xs, ys, at), obstacle_field(base, xs, ys, at),
+                               rtol=1e-13, atol=1e-12)
+    # the inspector: V and the gradient the law gives, at a robot that detects the obstacle
+    ctrl = Controller(mine, mine.laws())
+    p = mine.graph.reference + np.array([36.0, 0.0])
+    control, geom = ctrl(p)
+    i = int(np.nonzero(geom.detecting)[0][0])
+    ins = inspect(ctrl, control, geom, i, p)
+    o = ins.obstacles[0]
+    dx, dy = p[i] - (mine.obstacles[0].x, mine.obstacles[0].y)
+    fn = ctrl.potential.function
+    V, gx, gy = fn(np.array([dx]), np.array([dy]), ko=6000.0, sigma_o=2.75, ah=1.0, tail=1.0)
+    assert o["ah"] == 1.0 and o["V"] == pytest.approx(V[0], rel=1e-15)
+    assert (o["dV/dx"], o["dV/dy"]) == pytest.approx((gx[0], gy[0]), rel=1e-15)
+    np.testing.assert_allclose(ins.terms["uo"], -mine.control.alpha * np.array([gx[0], gy[0]]),
+                               rtol=1e-15)
+
+
+def test_simulation_set_changes_a_user_laws_param_between_steps():
+    sc = scene(steps=140).with_overrides({"control.potential": own("cauchy"),
+                                          "control.params": {"tail": 1.0}})
+    with Simulation(sc) as sim:
+        list(sim.steps(100))
+        sim.set("control.params.tail", 3.0)
+        list(sim.steps(40))
+        r = sim.result()
+    assert r.changes == [{"step": 100, "key": "control.params.tail", "value": 3.0}]
+    assert not np.array_equal(r.positions[-1], run(sc).positions[-1])
+
+
+def test_resume_refuses_a_changed_law_file(tmp_path, monkeypatch, capsys):
+    """A run stopped after its first checkpoints, its law file changed, then
+    --resume: refused in one line naming control.weight, the folder left as it
+    was; the file restored, the resume runs to the end."""
+    import itertools
+
+    from colswarm import load_run
+    from colswarm.cli import main
+
+    text = "import numpy as np\n\ndef w(dist, *, d):\n    return np.exp(-abs(dist - d))\n"
+    path = write(tmp_path, text)
+    (tmp_path / "s.toml").write_text('[formation]\nranks = 4\nfiles = 4\n[control]\n'
+                                     'weight = "mylaws.py:w"\n[run]\nsteps = 30\n')
+    out = tmp_path / "run"
+    real = Simulation.run
+
+    def cut(self, *a, **kw):
+        calls = itertools.count()
+        kw["stop"] = lambda: next(calls) >= 12
+        return real(self, *a, **kw)
+
+    monkeypatch.setattr(Simulation, "run", cut)
+    main(["run", str(tmp_path / "s.toml"), "--out", str(out), "--checkpoint-every", "4",
+          "--quiet"])
+    monkeypatch.setattr(Simulation, "run", real)
+    assert json.loads((out / "manifest.json").read_text())["status"] == "interrupted"
+    capsys.readouterr()
+    path.write_text(text.replace("abs(dist - d)", "2 * abs(dist - d)"))
+    assert main(["run", "--resume", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "control.weight: your law changed" in err, err
+    assert json.loads((out / "manifest.json").read_text())["status"] == "interrupted"
+    path.write_text(text)
+    assert main(["run", "--resume", str(out), "--quiet"]) == 0
+    assert load_run(out).status == "complete"
