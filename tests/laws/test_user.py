@@ -477,3 +477,36 @@ def test_resume_refuses_a_changed_law_file(tmp_path, monkeypatch, capsys):
     path.write_text(text)
     assert main(["run", "--resume", str(out), "--quiet"]) == 0
     assert load_run(out).status == "complete"
+
+
+def test_a_sweep_file_varies_a_param_of_a_user_law(tmp_path):
+    from colswarm.experiments.sweep import load_sweep
+
+    (tmp_path / "sweep.toml").write_text(textwrap.dedent(f"""
+        name = "tails"
+        base = "{ROOT / 'scenarios' / 'own_laws.toml'}"
+        [overrides]
+        "formation.ranks" = 4
+        "formation.files" = 4
+        [axes]
+        "control.params.tail" = [0.5, 2.0]
+    """))
+    sweep = load_sweep(tmp_path / "sweep.toml")
+    tails = sorted(Scenario.from_dict(c.scenario).control.params["tail"] for c in sweep.cases)
+    assert tails == [0.5, 2.0]
+    assert len({run_key(Scenario.from_dict(c.scenario)) for c in sweep.cases}) == 2
+
+
+def test_only_the_named_file_is_imported(tmp_path):
+    """The law file's folder is not put on sys.path: a sibling module it
+    imports is not found (nothing is imported from a path the scenario does
+    not name), and importing it changes no sys.path."""
+    import sys
+
+    write(tmp_path, "VALUE = 1\n", "helper_mod_xyz.py")
+    path = write(tmp_path, "import helper_mod_xyz\n\ndef w(dist, *, d):\n    return dist\n")
+    before = list(sys.path)
+    with pytest.raises(user.LawError, match="ModuleNotFoundError: No module named "
+                                            "'helper_mod_xyz'"):
+        user.load_weight(f"{path}:w")
+    assert sys.path == before and "helper_mod_xyz" not in sys.modules
