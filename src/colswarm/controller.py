@@ -562,26 +562,27 @@ class Controller:
         uo[:, 1] = -self.c.alpha * np.bincount(rows, gy, minlength=n)
         return uo
 
-    def user_obstacle_hessian(self, geom: Geometry, near: np.ndarray) -> np.ndarray:
+    def user_obstacle_hessian(self, p: np.ndarray, geom: Geometry, near: np.ndarray
+                              ) -> np.ndarray:
         """sum over the obstacles each robot of ``near`` detects of the Hessian
         in r of the user's potential (M, 2, 2) with the shape frozen (J^T H J
-        beside a face), for the stability analysis (colswarm.laws.user.UserPotential.hessian)."""
+        beside a face, the face normals afresh at ``p`` as for the built-in
+        potentials), for the stability analysis (colswarm.laws.user.UserPotential.hessian)."""
         ho = np.zeros((len(near), 2, 2))
         rows, cols, dx, dy, ctx = self._pair_context(geom.obstacle_diff, geom.obstacle_dist,
                                                      geom.detected)
         if not len(rows):
             return ho
         hxx, hxy, hyy = self.potential.hessian(dx, dy, ctx)
-        if geom.obstacle_face is not None:  # J = n n^T: J H J = (n^T H n) n n^T
-            s = np.abs(ctx["dist"])
-            on = geom.obstacle_face[rows, cols] & (s > 0.0)
-            safe = np.where(on, s, 1.0)
-            nx, ny = dx / safe, dy / safe
+        pos = np.searchsorted(near, rows)
+        if self.shaped:  # J = n n^T beside a face: J H J = (n^T H n) n n^T
+            _, _, normal = shp.core_offsets(p[near], self.po, self.cores)
+            nx, ny = normal[pos, cols, 0], normal[pos, cols, 1]
+            on = (nx != 0.0) | (ny != 0.0)
             q = hxx * nx * nx + 2.0 * hxy * nx * ny + hyy * ny * ny
             hxx = np.where(on, q * nx * nx, hxx)
             hxy = np.where(on, q * nx * ny, hxy)
             hyy = np.where(on, q * ny * ny, hyy)
-        pos = np.searchsorted(near, rows)
         m = len(near)
         ho[:, 0, 0] = np.bincount(pos, hxx, minlength=m)
         ho[:, 1, 1] = np.bincount(pos, hyy, minlength=m)

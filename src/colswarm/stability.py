@@ -280,7 +280,7 @@ def linearise(ctrl: Controller, p: np.ndarray, geom: Geometry | None = None) -> 
     near = np.nonzero(geom.detecting)[0]
     ho = np.zeros((0, 2, 2))
     if len(near) and ctrl.user_potential:  # your own potential: its Hessian (colswarm.laws.user)
-        ho = -c.alpha * ctrl.user_obstacle_hessian(geom, near)
+        ho = -c.alpha * ctrl.user_obstacle_hessian(p, geom, near)
     elif len(near):
         diff, dist, det = geom.obstacle_diff[near], geom.obstacle_dist[near], geom.detected[near]
         strength, wx, wy = ctrl.obstacle_shape(diff, dist, det)

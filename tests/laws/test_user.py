@@ -510,3 +510,67 @@ def test_only_the_named_file_is_imported(tmp_path):
                                             "'helper_mod_xyz'"):
         user.load_weight(f"{path}:w")
     assert sys.path == before and "helper_mod_xyz" not in sys.modules
+
+
+# ------------------------------------------------------------ found by review
+def test_a_law_may_return_a_read_only_or_strided_array(tmp_path):
+    """A read-only view crashed the compiled formation kernel (numba refused to
+    write into it); the weights are now always a C-contiguous copy."""
+    path = write(tmp_path, """
+        import numpy as np
+
+        def ro(dist, *, d):
+            return np.broadcast_to(np.exp(-1.0), dist.shape)
+
+        def strided(dist, *, d):
+            return np.repeat(np.exp(-np.abs(dist - d)), 2)[::2]
+    """)
+    base = scene(steps=20)
+    for name in ("ro", "strided"):
+        r = run(base.with_overrides({"control.weight": f"{path}:{name}"}))
+        assert r.status == "complete", r.message
+    np.testing.assert_allclose(run(base.with_overrides({"control.weight": f"{path}:strided"}))
+                               .positions, run(base).positions, rtol=0, atol=1e-12)
+
+
+def test_a_law_cannot_change_what_it_is_given(tmp_path):
+    path = write(tmp_path, """
+        def w(dist, *, d):
+            dist -= d
+            return dist
+    """)
+    r = run(scene(steps=5).with_overrides({"control.weight": f"{path}:w"}))
+    assert r.status == "failed" and "read-only" in r.message, r.message
+
+
+def test_a_v_only_potential_written_in_the_frozen_dist_is_refused(tmp_path):
+    """dist (like theta) is frozen at p[k]: a V written in it has a zero gradient
+    by differences, so it would push no robot; it is an error, not a silent 0."""
+    path = write(tmp_path, """
+        import numpy as np
+
+        def v(dx, dy, *, ko, sigma_o, dist):
+            return ko * np.exp(-dist * dist / sigma_o)
+    """)
+    r = run(scene(steps=160).with_overrides({"control.potential": f"{path}:v"}))
+    assert r.status == "failed" and "does not change with dx, dy" in r.message, r.message
+
+
+def test_the_hessian_on_a_face_matches_the_builtin_one_at_zero_distance():
+    """A robot exactly on a segment's core (r = 0): the built-in Hessian is
+    projected on the face normal there too; the user one was not."""
+    sc = load_scenario(ROOT / "scenarios" / "polygons.toml").resized(3, 3).with_overrides(
+        {"control.pattern": "d", "control.potential": "circular"})
+    wall = {"x": 110.0, "y": 190.0, "radius": 0.5, "ko": 100.0, "sigma_o": 1.5,
+            "shape": "segment", "vertices": [[-5.0, 0.0], [5.0, 0.0]]}
+    data = sc.to_dict()
+    data["obstacles"] = [wall]
+    data.pop("forest", None)
+    base = Scenario.from_dict(data)
+    mine = base.with_overrides({"control.potential": own("paper_22")})
+    p = base.graph.reference - base.graph.reference[4] + np.array([110.0, 190.0])  # robot 4 on it
+    c0, c1 = Controller(base, base.laws()), Controller(mine, mine.laws())
+    g0, g1 = c0(p)[1], c1(p)[1]
+    assert g0.detecting[4] and g0.obstacle_face[4, 0] and g0.obstacle_dist[4, 0] == 0.0
+    A0, A1 = linearise(c0, p, g0).A.toarray(), linearise(c1, p, g1).A.toarray()
+    np.testing.assert_allclose(A1, A0, rtol=0, atol=1e-9)

@@ -310,7 +310,9 @@ def _as_values(value: Any, what: str, n: int, where: str) -> np.ndarray:
                        "(float64)")
     if arr.shape != (n,):
         raise LawError(f"{where}: returned shape {arr.shape} for {what}, expected ({n},)")
-    arr = np.asarray(arr, dtype=np.float64)
+    # a copy of its own, C-contiguous and writable (a law may return a read-only
+    # or strided view, or an array it keeps and changes later)
+    arr = np.array(arr, dtype=np.float64, order="C", copy=True)
     bad = ~np.isfinite(arr)
     if bad.any():
         i = int(np.argmax(bad))
@@ -320,7 +322,18 @@ def _as_values(value: Any, what: str, n: int, where: str) -> np.ndarray:
     return arr
 
 
+def _read_only(value: Any) -> Any:
+    """An array as a read-only view (a law cannot change what it is given, which
+    the differences and the projections after it still use); others as they are."""
+    if isinstance(value, np.ndarray) and value.flags.writeable:
+        value = value.view()
+        value.flags.writeable = False
+    return value
+
+
 def _call(fn: Callable[..., Any], args: tuple, kw: dict[str, Any], where: str) -> Any:
+    args = tuple(_read_only(a) for a in args)
+    kw = {k: _read_only(v) for k, v in kw.items()}
     try:
         return fn(*args, **kw)
     except Exception as e:  # noqa: BLE001 - the user's code: one line, its traceback kept
@@ -449,6 +462,10 @@ class UserPotential(_UserLaw):
             h = GRADIENT_STEP * np.maximum(1.0, np.hypot(dx, dy))
             gx = (self._values(dx + h, dy, kw)[0] - self._values(dx - h, dy, kw)[0]) / (2.0 * h)
             gy = (self._values(dx, dy + h, kw)[0] - self._values(dx, dy - h, kw)[0]) / (2.0 * h)
+            if V.any() and not gx.any() and not gy.any():
+                raise LawError(f"{self.name}: V does not change with dx, dy at any robot, so it "
+                               "pushes none: write it in dx, dy (dist, theta and the rest are "
+                               "frozen at p[k], as (26) freezes the shape)")
         return V, gx, gy
 
     def potential(self, dx: np.ndarray, dy: np.ndarray, context: Mapping[str, Any]) -> np.ndarray:
