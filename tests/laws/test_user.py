@@ -574,3 +574,14 @@ def test_the_hessian_on_a_face_matches_the_builtin_one_at_zero_distance():
     assert g0.detecting[4] and g0.obstacle_face[4, 0] and g0.obstacle_dist[4, 0] == 0.0
     A0, A1 = linearise(c0, p, g0).A.toarray(), linearise(c1, p, g1).A.toarray()
     np.testing.assert_allclose(A1, A0, rtol=0, atol=1e-9)
+
+
+def test_plot_labels_name_the_user_laws_not_their_paths():
+    from colswarm.viz.plots import run_labels
+
+    base = scene(steps=2)
+    mine = base.with_overrides({"control.potential": own("cauchy"),
+                                "control.params": {"tail": 2.0}})
+    labels = run_labels([run(base), run(mine)])
+    assert labels[0] == "(d) proposed 1 (custom)"
+    assert labels[1].replace("\n", " ") == "own: own_laws.py:cauchy, params.tail = 2"

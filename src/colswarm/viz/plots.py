@@ -218,6 +218,9 @@ def run_labels(runs: Sequence[RunResult], labels: Sequence[str] | None = None) -
             raise PlotError(f"--labels: {len(labels)} labels for {len(runs)} runs")
         return list(labels)
     diff = [k for k in differing(runs) if k != "control.pattern"]
+    if any(r.laws.user for r in runs):  # the labels name the laws: "own: mylaws.py:smooth"
+        diff = [k for k in diff if k not in ("control.weight", "control.potential",
+                                             "control.potential_hessian")]
     out = []
     for r in runs:
         p = _params(r)
