@@ -1,4 +1,4 @@
-"""Your own laws, the worked example (docs/guide/your-own-laws.md).
+"""Your own laws, the worked example (docs/guide/own-laws.md).
 
 Each function is plain numpy, named from a scenario file as
 ``control.weight = "own_laws.py:smooth"`` or

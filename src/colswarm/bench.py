@@ -109,11 +109,14 @@ def run_bench(scenario_path: str | Path | None, sizes: list[int], steps: int, pa
 
 def own_laws_file() -> Path:
     """scenarios/own_laws.py (the worked example of user laws: the paper's (21)
-    and (22) as user functions), beside the trajectory scenario."""
-    path = default_scenario().parent / "own_laws.py"
-    if not path.is_file():
-        raise ScenarioError(f"cannot find {path} (the user-law benchmark's laws)")
-    return path
+    and (22) as user functions), next to the working directory or the source
+    checkout."""
+    for base in (Path.cwd(), Path(__file__).resolve().parents[2]):
+        path = base / "scenarios" / "own_laws.py"
+        if path.is_file():
+            return path
+    raise ScenarioError("cannot find scenarios/own_laws.py (the user-law benchmark's laws); "
+                        "run it from the repository")
 
 
 #: the user-law benchmark's variants: (label, the overrides of pattern (d) with

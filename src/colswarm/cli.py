@@ -207,7 +207,9 @@ def _run_arguments(p: argparse.ArgumentParser) -> None:
                         "default: every 60 s of wall time)")
     p.add_argument("--no-checkpoint", action="store_true", help="write no checkpoint")
     p.add_argument("--pattern", choices=_patterns(), help="the paper's pattern, overriding "
-                   f"control.pattern: {_pattern_help()}")
+                   f"control.pattern: {_pattern_help()} (a scenario's own laws, control.weight "
+                   "or control.potential = 'file.py:function', stay in force: to compare them "
+                   "with the patterns, use `colswarm compare --patterns ...,own`)")
     p.add_argument("--steps", type=int, metavar="K", help="number of steps (overrides run.steps)")
     p.add_argument("--contacts", choices=["resolve", "detect"],
                    help="contact mode (overrides run.contacts): 'detect' counts contacts only "
@@ -515,6 +517,9 @@ def _summary(result: object, out: Path) -> str:
 
     assert isinstance(result, RunResult)
     sc = result.scenario
+    if not len(result.metrics):  # stopped before state 0 was recorded (a user law failed)
+        return (f"{result.status.upper()}: scenario '{sc.name}', pattern {result.laws.label}: "
+                f"nothing recorded ({result.message}). Wrote {out}/.")
     col = result.column
     last = -1
     fe_mean, fe_max = col("formation_error_mean")[last], col("formation_error_max")[last]
@@ -642,7 +647,7 @@ def _check_resume_inputs(sc: Scenario, meta: dict, where: Path) -> None:
         for role, rec in laws.items():
             if now.get(role) != rec:
                 raise RunFolderError(f"control.{role}: your law changed since the run started "
-                                     f"({getattr(sc.laws(), role, '?')}: its file or function "
+                                     f"({getattr(sc.control, role, '?')}: its file or function "
                                      "differs); restore it, or start the run again")
     key = meta.get("run_key")
     if isinstance(key, str) and run_key(sc, stability_every=meta.get("stability_every"),
@@ -1442,7 +1447,7 @@ def _main(argv: Sequence[str] | None, started: list[str]) -> int:
         return {c.name: c for c in COMMANDS}[args.command].run(args)
     except (ScenarioError, UsageError) as e:
         print(f"colswarm: error: {e}", file=sys.stderr)
-        detail = getattr(e.__cause__, "detail", "")
+        detail = _law_detail(e)
         if getattr(args, "debug", False) and detail:  # a user law's own traceback
             print(detail.rstrip(), file=sys.stderr)
         return EXIT_USAGE
@@ -1450,6 +1455,24 @@ def _main(argv: Sequence[str] | None, started: list[str]) -> int:
         where = f" {e.filename}" if getattr(e, "filename", None) else ""
         print(f"colswarm: error: cannot write{where}: {e.strerror or e}", file=sys.stderr)
         return EXIT_USAGE
+
+
+def _law_detail(e: BaseException) -> str:
+    """The traceback of the user law (colswarm.laws.user.LawError.detail) that
+    caused ``e``, found along its causes and contexts (an error re-raised with
+    the file's name in front keeps the LawError as its context); "" if none."""
+    seen: set[int] = set()
+    stack: list[BaseException | None] = [e]
+    while stack:
+        x = stack.pop()
+        if x is None or id(x) in seen:
+            continue
+        seen.add(id(x))
+        detail = getattr(x, "detail", "")
+        if isinstance(detail, str) and detail:
+            return detail
+        stack += [x.__cause__, x.__context__]
+    return ""
 
 
 def _end_compilation() -> None:

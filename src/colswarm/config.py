@@ -42,6 +42,7 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any
 
+from .expr import GRAMMAR, ExprError, number
 from .laws import user
 from .laws.potentials import C0_MODES, min_elliptic_width
 from .laws.table import POTENTIAL_NAMES, POTENTIALS, WEIGHT_LAWS, WEIGHTS
@@ -157,6 +158,23 @@ class RobotConfig:
     radius: float = _f(0.1, "float", "r: robot radius", gt=0, le=1e5, fixed=True)
 
 
+def _param_numbers(params: Any) -> Any:
+    """[control.params] with expressions ("pi/3", as a float field takes them)
+    as their numbers; anything else as it is, for check_params to judge."""
+    if not isinstance(params, Mapping):
+        return params
+    out = {}
+    for key, value in params.items():
+        if isinstance(value, str):
+            try:
+                value = number(value)
+            except ExprError as e:
+                raise ScenarioError(f"control.params.{key}: must be a finite number or an "
+                                    f"expression of {GRAMMAR}: {e}") from None
+        out[key] = value
+    return out
+
+
 #: a user law (colswarm.laws.user) beside the built-in names of control.weight/potential
 _USER_LAW: dict[str, Any] = {"also": r".+:[A-Za-z_][A-Za-z0-9_]*",
              "also_noun": "your own law, 'file.py:function' or 'package.module:function'"}
@@ -174,7 +192,7 @@ class ControlConfig:
                                 f"'package.module:function', got {_brief(self.potential_hessian)}")
         if self.params is not None:
             try:
-                params = user.check_params(self.params)
+                params = user.check_params(_param_numbers(self.params))
             except user.LawError as e:
                 raise ScenarioError(str(e)) from None
             object.__setattr__(self, "params", params or None)
@@ -589,6 +607,49 @@ class Scenario:
             raise ScenarioError(str(e)) from e
         return weight, potential
 
+    def check_laws(self, pattern: str | None = None) -> tuple[Any, Any]:
+        """The laws in force loaded (``law_objects``), and every [control.params]
+        entry taken by one of them; what check_model checks of the laws (the
+        sweep, compare and tune plans check it of every case before any runs).
+
+        Parameters
+        ----------
+        pattern : str, optional
+            A key of ``colswarm.PATTERNS`` instead of ``control.pattern``.
+
+        Returns
+        -------
+        tuple
+            (weight law, obstacle potential), as ``law_objects`` gives them.
+
+        Raises
+        ------
+        ScenarioError
+            One line: a user law that cannot be had, or a [control.params]
+            entry no law in force takes (a typo, most likely).
+
+        Examples
+        --------
+        >>> from colswarm import load_scenario
+        >>> sc = load_scenario("scenarios/own_laws.toml")
+        >>> sc.check_laws()[1].label
+        'own_laws.py:cauchy'
+        >>> sc.with_overrides({"control.params.tial": 2.0}).check_laws()
+        Traceback (most recent call last):
+        ...
+        colswarm.config.ScenarioError: control.params.tial: no law in force takes it (your laws take: tail)
+        """
+        chosen = self.law_objects(pattern)
+        own = [law for law in chosen if getattr(law, "user", False)]
+        unused = user.unused_params(self.control.params or {}, own)
+        if unused:
+            takes = sorted({n for law in own for n in law.parameters})
+            raise ScenarioError(f"control.params.{unused[0]}: no law in force takes it " + (
+                f"(your laws take: {', '.join(takes) or 'none of them'})" if own else
+                "(control.params is for your own laws, control.weight or control.potential = "
+                "'file.py:function')"))
+        return chosen
+
     def user_laws(self, pattern: str | None = None) -> dict[str, Any]:
         """What the manifest records of each of your own laws in force.
 
@@ -617,6 +678,9 @@ class Scenario:
         for role, law in zip(("weight", "potential"), self.law_objects(pattern)):
             if getattr(law, "user", False) and law.source is not None:
                 out[role] = law.source.record()
+            hessian = getattr(law, "hessian_source", None)
+            if hessian is not None:  # control.potential_hessian: a file of its own, maybe
+                out["potential_hessian"] = hessian.record()
         return out
 
     # ------------------------------------------------------------ conversion
@@ -957,14 +1021,7 @@ class Scenario:
         colswarm.config.ScenarioError: obstacles.0.sigma_o: with the elliptic potential (25) ...
         """
         c = self.control
-        chosen = self.law_objects(pattern)
-        own = [law for law in chosen if getattr(law, "user", False)]
-        unused = user.unused_params(c.params or {}, own)
-        if unused:
-            raise ScenarioError(f"control.params.{unused[0]}: no law in force takes it " + (
-                f"(your laws take: {', '.join(sorted({n for law in own for n in law.parameters})) or 'none of them'})"
-                if own else "(control.params is for your own laws, control.weight or "
-                "control.potential = 'file.py:function')"))
+        chosen = self.check_laws(pattern)
         if getattr(chosen[1], "elliptic", False):
             for i, o in enumerate(self.obstacles):
                 w = min_elliptic_width(o.sigma_o, o.radius, self.robot.radius, c.ky, c.theta_s,

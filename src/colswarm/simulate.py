@@ -1465,7 +1465,19 @@ class Simulation:
             moving=[l for l, o in enumerate(scenario.obstacles) if o.moving],
             cores=self.controller.cores,
         )
+        if self.controller.user_weight or self.controller.user_potential:
+            self._try_user_laws()
         self._t_created = time.perf_counter()
+
+    def _try_user_laws(self) -> None:
+        """Your own laws (colswarm.laws.user) evaluated once at the start
+        positions, so that a law that raises or returns what cannot be used
+        there is a ScenarioError before the run (nothing recorded yet, nothing
+        written) rather than a run that fails at its first step."""
+        try:
+            self.controller(self.p0)
+        except LawError as e:
+            raise ScenarioError(f"{e} (at the start positions, before the run)") from e
 
     def __reduce_ex__(self, protocol: object) -> Any:
         raise TypeError("a Simulation cannot be pickled or copied (it holds a pymunk world, "

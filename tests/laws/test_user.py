@@ -261,14 +261,37 @@ def test_a_law_that_cannot_be_had_is_one_line_before_the_run(tmp_path, text, ref
     ("out = np.ones_like(dist); out[4] = np.inf; return out", "1 non-finite value .*index 4"),
     ("return 1 / 0", "raised ZeroDivisionError: division by zero"),
 ])
-def test_a_law_that_fails_in_the_run_stops_it_cleanly(tmp_path, body, message):
+def test_a_law_that_fails_at_the_start_is_one_line_before_the_run(tmp_path, body, message):
+    """A return that cannot be used, or an exception, at the start positions:
+    the Simulation evaluates the user's laws there once when it is built, so
+    it is a ScenarioError before the run (nothing recorded, nothing written)."""
     path = write(tmp_path, f"import numpy as np\n\ndef w(dist, *, d):\n    {body}\n")
     sc = scene(steps=20).with_overrides({"control.weight": f"{path}:w"})
-    r = run(sc)
-    assert r.status == "failed" and "\n" not in r.message
-    assert r.message.startswith(f"{path}:w: ") and r.message.endswith("(at step 0)")
-    assert __import__("re").search(message, r.message), r.message
-    assert r.steps_done == 0 and len(r.metrics) == 0  # u[0] is needed to record state 0
+    with pytest.raises(ScenarioError) as e:
+        Simulation(sc)
+    text = str(e.value)
+    assert "\n" not in text and text.startswith(f"{path}:w: ")
+    assert text.endswith("(at the start positions, before the run)")
+    assert __import__("re").search(message, text), text
+
+
+def test_the_cli_says_a_failing_law_in_one_line_and_writes_nothing(tmp_path, capsys):
+    from colswarm.cli import main
+
+    write(tmp_path, "import numpy as np\n\ndef w(dist, *, d):\n    return np.ones(3)\n")
+    (tmp_path / "s.toml").write_text('[formation]\nranks = 3\nfiles = 3\n[control]\n'
+                                     'weight = "mylaws.py:w"\n')
+    out = tmp_path / "run"
+    assert main(["run", str(tmp_path / "s.toml"), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "returned shape (3,) for the weights" in err, err
+    assert not out.exists()
+    # --debug adds the law's own traceback (here: an exception it raised)
+    write(tmp_path, "def w(dist, *, d):\n    return dist + 1 // 0\n")
+    assert main(["--debug", "run", str(tmp_path / "s.toml"), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.splitlines()[0].endswith("(at the start positions, before the run)")
+    assert "Traceback" in err and 'mylaws.py", line 2, in w' in err and not out.exists()
 
 
 def test_a_law_failing_mid_run_keeps_the_records_and_says_the_step(tmp_path):
@@ -278,7 +301,7 @@ def test_a_law_failing_mid_run_keeps_the_records_and_says_the_step(tmp_path):
 
         def w(dist, *, d):
             CALLS[0] += 1
-            if CALLS[0] > 12:
+            if CALLS[0] > 13:  # the first call: the check at the start positions
                 raise RuntimeError("tired")
             return np.exp(-np.abs(dist - d))
     """)
@@ -297,7 +320,7 @@ def test_params_are_checked(tmp_path):
     for params, message in (({"gain": float("nan")}, "control.params.gain: must be a finite"),
                             ({"gain": True}, "control.params.gain: must be a finite number"),
                             ({"gain": "x"}, "control.params.gain: must be a finite number"),
-                            ({"d": 1.0}, "control.params.d: the name is taken"),
+                            ({"d": 1.0}, "control.params.d: the laws receive 'd' already"),
                             ({"class": 1.0}, "not a name")):
         with pytest.raises(ScenarioError, match=message):
             scene().with_overrides({"control.weight": f"{path}:w", "control.params": params})
@@ -539,8 +562,8 @@ def test_a_law_cannot_change_what_it_is_given(tmp_path):
             dist -= d
             return dist
     """)
-    r = run(scene(steps=5).with_overrides({"control.weight": f"{path}:w"}))
-    assert r.status == "failed" and "read-only" in r.message, r.message
+    with pytest.raises(ScenarioError, match="w: raised ValueError: output array is read-only"):
+        Simulation(scene(steps=5).with_overrides({"control.weight": f"{path}:w"}))
 
 
 def test_a_v_only_potential_written_in_the_frozen_dist_is_refused(tmp_path):
@@ -585,3 +608,118 @@ def test_plot_labels_name_the_user_laws_not_their_paths():
     labels = run_labels([run(base), run(mine)])
     assert labels[0] == "(d) proposed 1 (custom)"
     assert labels[1].replace("\n", " ") == "own: own_laws.py:cauchy, params.tail = 2"
+
+
+# ------------------------------------------------------------ found by an outsider
+def test_the_hessian_file_is_recorded_and_keyed_apart(tmp_path):
+    """control.potential_hessian in a file of its own: a change of that file
+    changes the content key (it was left out: a stale analysis was reused)."""
+    write(tmp_path, V_ONLY, "pot.py")
+    hess = write(tmp_path, V_ONLY.replace("def gauss(", "def _unused(") + "SCALE = 1.0\n",
+                 "hess.py")
+    sc = scene().with_overrides({"control.potential": f"{tmp_path / 'pot.py'}:gauss",
+                                 "control.potential_hessian": f"{hess}:gauss_hessian"})
+    rec = sc.user_laws()
+    assert set(rec) == {"potential", "potential_hessian"}
+    assert rec["potential_hessian"]["file"] == str(hess)
+    key = run_key(sc)
+    hess.write_text(hess.read_text().replace("SCALE = 1.0", "SCALE = 2.0"))
+    assert run_key(sc) != key
+
+
+def test_a_hessian_gets_its_own_keywords_and_errors_name_it(tmp_path):
+    path = write(tmp_path, V_ONLY + textwrap.dedent("""
+        def narrow_hessian(dx, dy, *, ko):
+            return (0 * dx + ko, 0 * dx, 0 * dx + ko)
+
+        def bad_hessian(dx, dy, *, ko):
+            return (dx, dx)
+    """))
+    base = scene()
+    p = base.graph.reference + np.array([36.0, 0.3])
+    for name, ok in (("narrow_hessian", True), ("bad_hessian", False)):
+        sc = base.with_overrides({"control.potential": f"{path}:gauss",
+                                  "control.potential_hessian": f"{path}:{name}"})
+        ctrl = Controller(sc, sc.laws())
+        _, geom = ctrl(p)
+        if ok:
+            linearise(ctrl, p, geom)
+        else:
+            with pytest.raises(user.LawError, match=f"{path}:bad_hessian: returned a tuple of 2, "
+                                                        r"expected \(V_xx, V_xy, V_yy\)"):
+                linearise(ctrl, p, geom)
+
+
+def test_sys_exit_in_a_law_is_a_law_error(tmp_path):
+    path = write(tmp_path, "import sys\n\ndef w(dist, *, d):\n    sys.exit(3)\n")
+    with pytest.raises(ScenarioError, match="w: raised SystemExit: 3"):
+        Simulation(scene().with_overrides({"control.weight": f"{path}:w"}))
+
+
+def test_a_potential_may_return_a_list_of_three_and_params_take_expressions(tmp_path):
+    path = write(tmp_path, """
+        import numpy as np
+
+        def pot(dx, dy, *, ko, sigma_o, ah, gain):
+            V = gain * ko * ah * np.exp(-(dx * dx + dy * dy) / sigma_o)
+            return [V, -2.0 * dx / sigma_o * V, -2.0 * dy / sigma_o * V]
+    """)
+    sc = scene().with_overrides({"control.potential": f"{path}:pot",
+                                 "control.params": {"gain": "pi/pi"}})
+    assert sc.control.params == {"gain": 1.0}
+    p = sc.graph.reference + np.array([36.0, 0.3])
+    base = scene()
+    np.testing.assert_allclose(Controller(sc, sc.laws())(p)[0].uo,
+                               Controller(base, base.laws())(p)[0].uo, rtol=1e-13, atol=1e-15)
+    with pytest.raises(ScenarioError, match="control.params.gain: must be a finite number or an "
+                                            "expression"):
+        scene().with_overrides({"control.potential": f"{path}:pot",
+                                "control.params": {"gain": "two"}})
+
+
+def test_the_api_says_which_keyword_is_missing():
+    weight = load_scenario(ROOT / "scenarios" / "own_laws.toml").law_objects()[0]
+    with pytest.raises(user.LawError, match="smooth: no value for 'd' in the context given"):
+        weight.weights(np.ones(3), {})
+
+
+def test_sweep_tune_and_compare_check_user_laws_before_anything_runs(tmp_path):
+    from colswarm.experiments.compare import plan
+    from colswarm.experiments.sweep import load_sweep
+
+    (tmp_path / "missing.toml").write_text('[control]\nweight = "nope.py:w"\n')
+    with pytest.raises(ScenarioError, match="missing.toml: .*nope.py:w: no such file"):
+        plan([tmp_path / "missing.toml"], ["e", "own"])
+    (tmp_path / "sweep.toml").write_text(textwrap.dedent(f"""
+        name = "typo"
+        base = "{ROOT / 'scenarios' / 'own_laws.toml'}"
+        [axes]
+        "control.params.tial" = [0.5, 2.0]
+    """))
+    with pytest.raises(ScenarioError, match="control.params.tial: no law in force takes it"):
+        load_sweep(tmp_path / "sweep.toml")
+    from colswarm.experiments.tune import load_study
+
+    (tmp_path / "study.toml").write_text(textwrap.dedent(f"""
+        name = "typo"
+        base = "{ROOT / 'scenarios' / 'own_laws.toml'}"
+        trials = 2
+        [params]
+        "control.params.tial" = {{low = 0.5, high = 3.0}}
+        [[objectives]]
+        name = "clearance"
+        metric = "min_obstacle_clearance"
+        direction = "maximize"
+    """))
+    with pytest.raises(ScenarioError, match="control.params.tial: no law in force takes it"):
+        load_study(tmp_path / "study.toml")
+
+
+def test_compare_says_why_a_case_failed(tmp_path):
+    from colswarm.experiments.compare import _CasesTable, plan
+
+    cmp = plan([ROOT / "scenarios" / "own_laws.toml"], ["own"])
+    case = cmp.cases[0]
+    rows = {case.id: {"status": "failed", "message": "own_laws.py:smooth: raised X (at step 9)"}}
+    table = _CasesTable(tmp_path, cmp).per_case(rows, {case.twin: {"status": "complete"}})
+    assert table[case.id]["status"] == "failed: own_laws.py:smooth: raised X (at step 9)"

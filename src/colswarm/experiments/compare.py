@@ -198,6 +198,11 @@ def plan(paths: Sequence[str | Path], patterns: Sequence[str], seeds: Sequence[i
             over = {f: seed for f in fields}
             for p in patterns:
                 resolved = _case_scene(sc, p, over, str(path))
+                if resolved.laws().user or resolved.control.params:
+                    try:  # user laws: loaded, their params taken, before anything runs
+                        resolved.check_laws()
+                    except ScenarioError as e:
+                        raise ScenarioError(f"{path}: {e}") from None
                 cid = f"{label}__{p}" + ("" if seed is None else f"__seed={seed}")
                 params: dict[str, Any] = {"scene": label}
                 if seed is not None:
@@ -451,7 +456,9 @@ class _CasesTable:
                 continue
             values: dict[str, Any] = {}
             status = row["status"]
-            if status != "failed" and (not c.twin or twin_rows[c.twin]["status"] != "failed"):
+            if status == "failed" and row.get("message"):  # say why (a user law, ...)
+                status = "failed: " + str(row["message"]).splitlines()[0][:200]
+            if row["status"] != "failed" and (not c.twin or twin_rows[c.twin]["status"] != "failed"):
                 try:
                     values = case_metrics(self.out / "cases" / c.id,
                                           self.out / "twins" / c.twin if c.twin else None,

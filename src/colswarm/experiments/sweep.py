@@ -560,6 +560,11 @@ def _case(base: Scenario, pattern: str, params: dict[str, Any], path: Path) -> S
     try:
         sc = base.with_overrides({**params, "control.pattern": pattern},
                                  source=f"{path}: case {_short(cid)}", base=path.parent)
+        if sc.laws().user or sc.control.params:  # user laws: loaded, their params taken
+            try:
+                sc.check_laws()
+            except ScenarioError as e:
+                raise ScenarioError(f"{path}: case {_short(cid)}: {e}") from None
     except ScenarioError as e:
         raise ScenarioError(str(e)) from None
     except RecursionError:

@@ -620,7 +620,12 @@ def _param(where: str, name: str, spec: Any, bases: list[Scenario]) -> Param:
     # every run's scenario: bad names and out-of-schema ranges fail here
     for source, value in probes:
         for sc in bases:
-            sc.with_overrides({name: value}, source=source)
+            probe = sc.with_overrides({name: value}, source=source)
+            if probe.laws().user or probe.control.params:  # user laws and their params
+                try:
+                    probe.check_laws()
+                except ScenarioError as e:
+                    raise ScenarioError(f"{source}: {e}") from None
     return p
 
 

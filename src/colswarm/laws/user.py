@@ -336,7 +336,9 @@ def _call(fn: Callable[..., Any], args: tuple, kw: dict[str, Any], where: str) -
     kw = {k: _read_only(v) for k, v in kw.items()}
     try:
         return fn(*args, **kw)
-    except Exception as e:  # noqa: BLE001 - the user's code: one line, its traceback kept
+    except KeyboardInterrupt:
+        raise
+    except BaseException as e:  # noqa: BLE001 - the user's code (sys.exit too): one line
         # the law's own frames (this call's left out)
         here = e.__traceback__
         tb = "".join(traceback.format_exception(type(e), e, here.tb_next if here else None))
@@ -377,11 +379,26 @@ class _UserLaw:
         """The [control.params] it takes (shown on the parameter line of videos)."""
         return tuple(n for n in self.names if n in self.params)
 
-    def _keywords(self, context: Mapping[str, Any]) -> dict[str, Any]:
+    @property
+    def taken(self) -> set[str]:
+        """Every keyword its functions take (all of them for ``**kwargs``)."""
+        if self.var_kw or getattr(self, "hessian_var_kw", False):
+            return {*WEIGHT_CONTEXT, *POTENTIAL_CONTEXT, *self.params}
+        return {*self.names, *getattr(self, "hessian_names", ())}
+
+    def _keywords(self, context: Mapping[str, Any], names: tuple[str, ...] | None = None,
+                  var_kw: bool | None = None) -> dict[str, Any]:
+        """The keywords of a call: those its signature names (``names``, default
+        the law's), out of ``context`` and the params."""
         every = {**context, **self.params}
-        if self.var_kw:
+        if self.var_kw if var_kw is None else var_kw:
             return every
-        return {n: every[n] for n in self.names}
+        wanted = self.names if names is None else names
+        missing = [n for n in wanted if n not in every]
+        if missing:
+            raise LawError(f"{self.name}: no value for {', '.join(map(repr, missing))} in the "
+                           f"context given ({', '.join(sorted(context)) or 'none'})")
+        return {n: every[n] for n in wanted}
 
 
 @dataclass(frozen=True)
@@ -420,20 +437,30 @@ class UserPotential(_UserLaw):
     user function), with its gradient and Hessian in r."""
 
     hessian_function: Callable[..., Any] | None = field(repr=False, default=None)
+    #: the Hessian function's reference and keywords (its own signature)
+    hessian_name: str = ""
+    hessian_names: tuple[str, ...] = ()
+    hessian_var_kw: bool = False
+    #: where the Hessian function comes from (hashed apart from the potential's file)
+    hessian_source: Source | None = field(repr=False, default=None)
 
     angle_weighted = False
     elliptic = False
 
     @classmethod
     def of(cls, fn: Callable[..., Any], reference: str, params: Mapping[str, float] | None = None,
-           source: Source | None = None, hessian: Callable[..., Any] | None = None
-           ) -> UserPotential:
+           source: Source | None = None, hessian: Callable[..., Any] | None = None,
+           hessian_reference: str = "", hessian_source: Source | None = None) -> UserPotential:
         params = dict(params or {})
         names, var_kw = _signature(fn, reference, ("dx", "dy"), POTENTIAL_CONTEXT, params)
+        h_names: tuple[str, ...] = ()
+        h_var_kw = False
         if hessian is not None:
-            _signature(hessian, reference + " (its Hessian)", ("dx", "dy"), POTENTIAL_CONTEXT,
-                       params)
-        return cls(reference, fn, names, var_kw, params, source, hessian)
+            hessian_reference = hessian_reference or f"{reference} (its Hessian)"
+            h_names, h_var_kw = _signature(hessian, hessian_reference, ("dx", "dy"),
+                                           POTENTIAL_CONTEXT, params)
+        return cls(reference, fn, names, var_kw, params, source, hessian, hessian_reference,
+                   h_names, h_var_kw, hessian_source)
 
     @property
     def description(self) -> str:
@@ -443,6 +470,9 @@ class UserPotential(_UserLaw):
                 ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
         out = _call(self.function, (dx, dy), kw, self.name)
         n = len(dx)
+        if isinstance(out, list) and len(out) == 3 and all(
+                isinstance(v, np.ndarray) and v.ndim == 1 for v in out):
+            out = tuple(out)  # [V, dV/dx, dV/dy]
         if isinstance(out, tuple):
             if len(out) != 3:
                 raise LawError(f"{self.name}: returned a tuple of {len(out)}, expected "
@@ -479,16 +509,18 @@ class UserPotential(_UserLaw):
         gradient (step GRADIENT_STEP * max(1, ``|r|``), the mixed term averaged), or
         second differences of V where it returns V alone (step HESSIAN_STEP *
         max(1, ``|r|``))."""
-        kw = self._keywords(context)
         n = len(dx)
         if self.hessian_function is not None:
-            where = self.name + " (its Hessian)"
-            out = _call(self.hessian_function, (dx, dy), kw, where)
-            if not isinstance(out, tuple) or len(out) != 3:
-                raise LawError(f"{where}: returned {type(out).__name__}, expected a tuple "
-                               "(V_xx, V_xy, V_yy)")
+            where = self.hessian_name
+            out = _call(self.hessian_function, (dx, dy),
+                        self._keywords(context, self.hessian_names, self.hessian_var_kw), where)
+            if not isinstance(out, (tuple, list)) or len(out) != 3:
+                what = (f"a {type(out).__name__} of {len(out)}" if isinstance(out, (tuple, list))
+                        else type(out).__name__)
+                raise LawError(f"{where}: returned {what}, expected (V_xx, V_xy, V_yy)")
             return (_as_values(out[0], "V_xx", n, where), _as_values(out[1], "V_xy", n, where),
                     _as_values(out[2], "V_yy", n, where))
+        kw = self._keywords(context)
         scale = np.maximum(1.0, np.hypot(dx, dy))
         V, gx, _ = self._values(dx, dy, kw)
         if gx is not None:
@@ -545,8 +577,9 @@ def check_params(params: Any, where: str = "control.params") -> dict[str, float]
         if not isinstance(key, str) or not key.isidentifier() or keyword.iskeyword(key):
             raise LawError(f"{where}: {key!r} is not a name a function can take as a keyword")
         if key in WEIGHT_CONTEXT or key in POTENTIAL_CONTEXT:
-            raise LawError(f"{where}.{key}: the name is taken by what the laws receive "
-                           "(see WEIGHT_CONTEXT, POTENTIAL_CONTEXT); name it otherwise")
+            raise LawError(f"{where}.{key}: the laws receive {key!r} already (a weight law: "
+                           f"{', '.join(WEIGHT_CONTEXT)}; a potential: "
+                           f"{', '.join(POTENTIAL_CONTEXT)}); name it otherwise")
         if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer,
                                                                          np.floating)):
             raise LawError(f"{where}.{key}: must be a finite number, got "
@@ -573,16 +606,13 @@ def load_potential(text: str, params: Mapping[str, float] | None = None,
     """The obstacle potential a reference names (and its optional Hessian
     function), its signature checked."""
     fn, src = resolve(text, base)
-    hfn = None
-    if hessian:
-        hfn, hsrc = resolve(hessian, base)
-        src = Source(src.reference, src.file, src.file_sha256,
-                     src.source + ("\n" + hsrc.source if hsrc.source else ""))
-    return UserPotential.of(fn, src.reference, params, src, hfn)
+    if not hessian:
+        return UserPotential.of(fn, src.reference, params, src)
+    hfn, hsrc = resolve(hessian, base)
+    return UserPotential.of(fn, src.reference, params, src, hfn, hsrc.reference, hsrc)
 
 
 def unused_params(params: Mapping[str, float], laws: list[_UserLaw]) -> list[str]:
     """The [control.params] that no user law takes (a typo, most likely)."""
-    taken = {n for law in laws for n in law.names} if not any(law.var_kw for law in laws) \
-        else set(params)
+    taken = {n for law in laws for n in law.taken}
     return [k for k in params if k not in taken]
