@@ -608,9 +608,10 @@ class Scenario:
         return weight, potential
 
     def check_laws(self, pattern: str | None = None) -> tuple[Any, Any]:
-        """The laws in force loaded (``law_objects``), and every [control.params]
-        entry taken by one of them; what check_model checks of the laws (the
-        sweep, compare and tune plans check it of every case before any runs).
+        """The laws in force loaded, and every [control.params] entry taken by one.
+
+        What check_model checks of the laws (``law_objects``); the sweep,
+        compare and tune plans check it of every case before any runs.
 
         Parameters
         ----------
