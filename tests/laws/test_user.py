@@ -723,3 +723,24 @@ def test_compare_says_why_a_case_failed(tmp_path):
     rows = {case.id: {"status": "failed", "message": "own_laws.py:smooth: raised X (at step 9)"}}
     table = _CasesTable(tmp_path, cmp).per_case(rows, {case.twin: {"status": "complete"}})
     assert table[case.id]["status"] == "failed: own_laws.py:smooth: raised X (at step 9)"
+
+
+def test_the_field_scale_of_a_user_potential_is_its_own_peak(tmp_path):
+    """The --field colour scale tops at the largest ko for the paper's
+    potentials; a user potential's peak need not be ko (here ko / 1000)."""
+    from colswarm.viz.render import FrameRenderer, VideoOptions
+
+    path = write(tmp_path, """
+        import numpy as np
+
+        def small(dx, dy, *, ko, sigma_o):
+            V = 1e-3 * ko * np.exp(-(dx * dx + dy * dy) / sigma_o)
+            return V, -2 * dx / sigma_o * V, -2 * dy / sigma_o * V
+    """)
+    base = scene()
+    window = (120.0, 160.0, 170.0, 210.0)
+    opt = VideoOptions(size=(320, 240), field=True)
+    assert FrameRenderer(base, "x", opt, window).field_top() == 6000.0
+    mine = base.with_overrides({"control.potential": f"{path}:small"})
+    top = FrameRenderer(mine, "x", opt, window).field_top()
+    assert 5.0 < top <= 6.0  # the peak of 6 exp(-|r|^2 / 2.75) on the frame's grid

@@ -291,6 +291,7 @@ class FrameRenderer:
         self.small_font = pg.font.Font(None, max(12, self.H // 48))
         self._texts: dict[tuple[str, bool, bool], Any] = {}
         self._bars: list[Any] | None = None
+        self._field_top: float | None = None  # the --field scale's top (field_top)
         self._params: str | None = None
         self._axes_cache: tuple[float, list[tuple[Any, tuple[int, int]]]] | None = None
         self.prev: np.ndarray | None = None
@@ -352,11 +353,8 @@ class FrameRenderer:
         base.fill(WHITE)
         if self.opt.field and self.sc.obstacles:
             f = 4  # the field is evaluated on a 4x coarser grid
-            cx = self.x0 + (np.arange(0, self.W, f) + f / 2) / self.scale
-            cy = self.y_top - (np.arange(0, self.H, f) + f / 2) / self.scale
-            X, Y = np.meshgrid(cx, cy, indexing="ij")
-            V = obstacle_field(self.sc, X, Y, self.field_at)
-            kmax = max(o.ko for o in self.sc.obstacles) or 1.0
+            V = self._field_values(f)
+            kmax = self.field_top(V)
             level = np.clip(np.log1p(V) / np.log1p(kmax), 0.0, 1.0)
             level = np.repeat(np.repeat(level, f, 0), f, 1)[: self.W, : self.H]
             rgb = np.empty((self.W, self.H, 3), dtype=np.uint8)
@@ -366,6 +364,25 @@ class FrameRenderer:
             self.pg.surfarray.blit_array(base, rgb)
         self.base = base
         return base
+
+    def _field_values(self, f: int = 4) -> np.ndarray:
+        """The --field underlay's values on the frame's grid, f pixels a cell."""
+        cx = self.x0 + (np.arange(0, self.W, f) + f / 2) / self.scale
+        cy = self.y_top - (np.arange(0, self.H, f) + f / 2) / self.scale
+        X, Y = np.meshgrid(cx, cy, indexing="ij")
+        return obstacle_field(self.sc, X, Y, self.field_at)
+
+    def field_top(self, V: np.ndarray | None = None) -> float:
+        """The top of the --field colour scale: the largest obstacle gain ko (the
+        peak of the paper's potentials); for your own potential (colswarm.laws.user),
+        whose peak ko does not say, the largest value it takes in the frame."""
+        if self._field_top is None:
+            if getattr(self.sc.law_objects()[1], "user", False):
+                top = float(np.max(self._field_values() if V is None else V, initial=0.0))
+                self._field_top = top if top > 0.0 else 1.0
+            else:
+                self._field_top = max(o.ko for o in self.sc.obstacles) or 1.0
+        return self._field_top
 
     def _obstacles(self) -> np.ndarray | None:
         """The obstacles' disks as a (W, H) mask of the frame, computed over each
@@ -541,7 +558,7 @@ class FrameRenderer:
             bars.append(self._colour_bar(rgb, "robot's edge error", "0",
                                          f">= d = {self.sc.formation.spacing:g}"))
         if self.opt.field and self.sc.obstacles:
-            kmax = max(o.ko for o in self.sc.obstacles) or 1.0
+            kmax = self.field_top()
             rgb = np.empty((256, 3))
             rgb[:, 0] = 255 - (level * 90).astype(np.uint8)
             rgb[:, 1] = 255 - (level * 60).astype(np.uint8)
