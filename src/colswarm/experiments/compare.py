@@ -577,20 +577,18 @@ def write_summary(out: Path, cmp: Compare, table: dict[tuple[str, str], dict[str
 def _plot(out: Path, cmp: Compare, table: dict[tuple[str, str], dict[str, Any]]) -> bool:
     """compare.png: a panel per metric, a group of bars (one per pattern) per
     scene, error bars the seeds' sample std."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    # Figures, not pyplot: the caller's matplotlib backend and figures are left alone
     import numpy as np
 
     from ..records import atomic_write
+    from ..viz.plots import Figures
 
     if not any(st[m]["mean"] is not None for st in table.values() for m in METRICS):
         return False
     cols = 3
     rows = math.ceil(len(METRICS) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4.0 * cols, 2.8 * rows), layout="constrained",
-                             squeeze=False)
+    fig, axes = Figures.subplots(rows, cols, figsize=(4.0 * cols, 2.8 * rows),
+                                 layout="constrained", squeeze=False)
     x = np.arange(len(cmp.scenes))
     width = 0.8 / len(cmp.patterns)
     for ax, m in zip(axes.flat, METRICS):
@@ -608,6 +606,5 @@ def _plot(out: Path, cmp: Compare, table: dict[tuple[str, str], dict[str, Any]])
     axes.flat[0].legend(fontsize=7)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
     atomic_write(out / "compare.png", lambda fh: fh.write(buf.getvalue()), "wb")
     return True

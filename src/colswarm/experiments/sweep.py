@@ -1298,18 +1298,15 @@ def _summary_plot(out: Path, table: list[dict[str, Any]], params: list[str], ran
     """summary.png: ``rank`` over the varying numeric parameter with the most values
     (one line per combination of the others), or one bar per case when none is
     numeric.  False when there is nothing to plot."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    # Figures, not pyplot: the caller's matplotlib backend and figures are left alone
     from ..records import atomic_write
+    from ..viz.plots import Figures
 
     done = [r for r in table if _number(r.get(rank)) and r.get("status") == "complete"]
     if not done:
         return False
     numeric = [k for k in params if all(_number(r.get(k)) for r in table)]
-    fig, ax = plt.subplots(figsize=(5.0, 3.2), layout="constrained")
+    fig, ax = Figures.subplots(figsize=(5.0, 3.2), layout="constrained")
     if numeric:
         x = max(numeric, key=lambda k: len({r[k] for r in table}))
         others = [k for k in params if k != x]
@@ -1340,6 +1337,5 @@ def _summary_plot(out: Path, table: list[dict[str, Any]], params: list[str], ran
 
     buf = _io.BytesIO()
     fig.savefig(buf, format="png", dpi=120)
-    plt.close(fig)
     atomic_write(out / "summary.png", lambda fh: fh.write(buf.getvalue()), "wb")
     return True

@@ -1,4 +1,5 @@
-"""The paper's figures from runs (matplotlib, Agg backend), one file each,
+"""The paper's figures from runs (matplotlib Figures on their own Agg canvas:
+the caller's backend is left alone), one file each,
 comparing any number of runs (e.g. the five patterns, or the cases of a sweep).
 
     fig7_vg                   Vg over steps (Fig. 7)
@@ -142,13 +143,36 @@ def parse_window(text: str) -> tuple[float, float, float, float]:
     return vals  # type: ignore[return-value]
 
 
+class Figures:
+    """What the figures need of pyplot, without pyplot: matplotlib.figure.Figure
+    objects, which choose no backend and register nowhere, so that making them
+    never changes the caller's backend (a notebook's inline one stays) nor its
+    list of open figures.  A Figure saves itself (savefig) and a notebook
+    shows it (display(fig)); it is freed with its last reference."""
+
+    @staticmethod
+    def subplots(*args: Any, figsize: tuple[float, float] | None = None,
+                 layout: str | None = None, **kwargs: Any) -> tuple[Any, Any]:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=figsize, layout=layout)  # type: ignore[arg-type]
+        FigureCanvasAgg(fig)  # its own Agg canvas: no global backend is chosen
+        return fig, fig.subplots(*args, **kwargs)
+
+    @staticmethod
+    def rc_context(rc: dict[str, Any]) -> Any:
+        import matplotlib
+
+        return matplotlib.rc_context(rc)  # type: ignore[arg-type]  # restored on leaving
+
+    @staticmethod
+    def close(fig: Any) -> None:
+        """Nothing to close: no pyplot figure manager holds it."""
+
+
 def _plt() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    return Figures
 
 
 def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
