@@ -400,6 +400,15 @@ def control_at(ctrl: Controller, p: np.ndarray, k: int, noise: NoiseConfig) -> t
     return Control(sensed.uf, true.ug, sensed.uc, sensed.uo), geom
 
 
+def _inline() -> Any:
+    """colswarm.viz.inline (frames, videos and summaries for notebooks), by name:
+    the one call of this layer into the presentation layer above it, so that a
+    RunResult shows itself (docs/architecture.md)."""
+    import importlib
+
+    return importlib.import_module("colswarm.viz.inline")
+
+
 class Diverged(RuntimeError):
     """The run produced a non-finite or runaway step.
 
@@ -533,6 +542,78 @@ class RunResult:
             self.metrics = Table(self.metrics, COLUMNS)
         if self.stability is not None and not isinstance(self.stability, Table):
             self.stability = Table(self.stability, STABILITY_COLUMNS)
+
+    def __repr__(self) -> str:
+        """One line: the scenario, the laws, the robots, the status and the steps
+        (the records are attributes; a notebook shows ``_repr_html_``)."""
+        return (f"RunResult({self.scenario.name!r}, {self.laws.label}, "
+                f"{self.scenario.n_robots} robots, {self.status}, {self.steps_done} of "
+                f"{self.steps_requested} steps, {len(self.frame_steps)} frames, "
+                f"{self.contacts_mode})")
+
+    def _repr_html_(self) -> str:
+        return _inline().summary_html(self)
+
+    def show(self, k: int | None = None, size: tuple[int, int] = (640, 368),
+             trails: bool = True, field: bool = False) -> Any:
+        """Frame ``k`` as an image, as colswarm's videos draw it.
+
+        Parameters
+        ----------
+        k : int, optional
+            A step: the recorded frame at or before it (default the last).
+        size : (int, int)
+            Pixels (multiples of 16).
+        trails, field : bool
+            The trails up to the frame; the obstacle potential's underlay.
+
+        Returns
+        -------
+        colswarm.viz.inline.Frame
+            ``rgb`` (H, W, 3) uint8 and ``k``; a notebook shows it, ``save(path)``
+            writes a PNG.
+
+        Examples
+        --------
+        >>> from colswarm import Simulation, load_scenario
+        >>> r = Simulation(load_scenario("scenarios/stability.toml").resized(3, 3)).run(steps=10)
+        >>> frame = r.show(4, size=(320, 192))
+        >>> frame.k, frame.rgb.shape
+        (4, (192, 320, 3))
+        """
+        return _inline().show(self, k, size=size, trails=trails, field=field)
+
+    def animate(self, size: tuple[int, int] = (640, 368), fps: int = 30, stride: int = 1,
+                trails: bool = True, field: bool = False) -> Any:
+        """The recorded frames as an MP4 in memory, an inline video in a notebook.
+
+        Parameters
+        ----------
+        size : (int, int)
+            Pixels (multiples of 16).
+        fps : int
+            Frames per second.
+        stride : int
+            Every stride-th recorded frame (and the last).
+        trails, field : bool
+            The trails; the obstacle potential's underlay.
+
+        Returns
+        -------
+        colswarm.viz.inline.Video
+            ``data`` (the MP4's bytes) and ``frames``; a notebook shows it,
+            ``save(path)`` writes the MP4.
+
+        Examples
+        --------
+        >>> from colswarm import Simulation, load_scenario
+        >>> r = Simulation(load_scenario("scenarios/stability.toml").resized(3, 3)).run(steps=10)
+        >>> video = r.animate(size=(320, 192))
+        >>> video.frames, video.data[4:8]
+        (6, b'ftyp')
+        """
+        return _inline().animate(self, size=size, fps=fps, stride=stride, trails=trails,
+                                 field=field)
 
     @property
     def steps_per_second(self) -> float:
@@ -1478,6 +1559,15 @@ class Simulation:
             self.controller(self.p0)
         except LawError as e:
             raise ScenarioError(f"{e} (at the start positions, before the run)") from e
+
+    def __repr__(self) -> str:
+        """One line: the scenario, the laws, the robots and the step reached."""
+        return (f"Simulation({self.scenario.name!r}, {self.laws.label}, "
+                f"{self.scenario.n_robots} robots, {self.contacts_mode}, step {self.k})")
+
+    def _repr_html_(self) -> str:
+        """The scenario's summary and the current state drawn (a notebook)."""
+        return _inline().simulation_html(self)
 
     def __reduce_ex__(self, protocol: object) -> Any:
         raise TypeError("a Simulation cannot be pickled or copied (it holds a pymunk world, "
