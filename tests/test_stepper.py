@@ -222,3 +222,33 @@ def test_interrupt_before_the_first_row_says_so(monkeypatch):
     assert got.status == "interrupted"
     assert got.message == "interrupted before step 0"
     assert len(got.metrics) == 0
+
+
+def test_the_progress_bars_rate_starts_after_the_first_evaluation(monkeypatch):
+    """The first evaluation waits for the kernels' compilation (14 s on a
+    machine's first run): the bar's clock, which its rate and ETA come from,
+    starts after it (it showed "1/1500 [00:14<6:01:33, 14.47s/step]")."""
+    import time
+
+    from colswarm import simulate
+    from tests.helpers import small_scenario
+
+    real, bars, ready = simulate._Stepper.begin, [], []
+
+    def slow(self):
+        first = self.control is None  # begin() evaluates once; later calls return at once
+        real(self)
+        if first:
+            time.sleep(0.5)  # as a compilation would
+            ready.append(time.time())
+
+    def tqdm(*a, **kw):
+        bars.append(simulate_tqdm(*a, **kw))
+        return bars[-1]
+
+    simulate_tqdm = simulate.tqdm
+    monkeypatch.setattr(simulate._Stepper, "begin", slow)
+    monkeypatch.setattr(simulate, "tqdm", tqdm)
+    simulate.Simulation(small_scenario()).run(steps=20, progress=True)
+    (bar,) = bars
+    assert bar.start_t >= ready[0] and bar.n == 20 and bar.initial == 0

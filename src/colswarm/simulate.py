@@ -1982,6 +1982,11 @@ class Simulation:
         t_start = t_checkpoint = time.perf_counter()
         try:
             st.begin()
+            # the first evaluation waited for the kernels' compilation (seconds on a
+            # machine's first run): the bar's rate and ETA count from here
+            bar.reset(total=K)
+            bar.initial = bar.n = k_start
+            bar.refresh()
             while st.k < K:
                 if st.k > k_start:
                     if stop is not None and stop():
