@@ -32,6 +32,39 @@ def oscillation_index(rho: np.ndarray) -> float:
     return float(np.abs(np.diff(rho)).sum() / span) if span > 1e-12 else 0.0
 
 
+#: the oscillation measures: lateral reversals counted outside a dead-band of
+#: REVERSAL_DEADBAND d (colswarm.metrics), and the second difference
+OSCILLATION_MEASURES = ("reversals_per_robot", "oscillation_near")
+#: noise whose lateral step is at least this fraction of the dead-band crosses it
+#: often enough by itself (a Gaussian of std 0.5 dead-band: 5 % of the steps)
+NOISE_FLOOR_FRACTION = 0.5
+
+
+def lateral_noise(sc: Scenario) -> float:
+    """The std (world units) of the lateral step a robot takes from the noise
+    alone: the actuation noise, and the formation law's response (13) to its
+    own and its (about four) neighbours' sensing errors, eps sqrt(8) sensing;
+    sqrt of the sum of their squares.  0 without noise."""
+    n = sc.noise
+    return math.sqrt(n.actuation ** 2 + 8.0 * (sc.control.eps * n.sensing) ** 2)
+
+
+def noise_floor(sc: Scenario) -> str | None:
+    """Why the oscillation measures of scenario ``sc`` are below its noise floor
+    and are not to be ranked (None when they are not): the lateral step its
+    noise alone makes (lateral_noise) reaches NOISE_FLOOR_FRACTION of the
+    reversal dead-band, so that a robot going straight already counts
+    reversals."""
+    from .metrics import REVERSAL_DEADBAND
+
+    band = REVERSAL_DEADBAND * sc.formation.spacing
+    noise = lateral_noise(sc)
+    if noise < NOISE_FLOOR_FRACTION * band:
+        return None
+    return (f"below the noise floor: the noise alone moves a robot sideways by {noise:.3g} "
+            f"(std per step), {noise / band:.2g} x the reversal dead-band {band:.3g}")
+
+
 def trajectory_measures(run: dict[str, Any], free: dict[str, Any], sc: Scenario) -> dict[str, Any]:
     """The claim metrics of a trajectory run ``run`` of scenario ``sc`` against
     the same pattern's run without obstacles ``free`` (a run may be its own
@@ -80,6 +113,8 @@ def trajectory_measures(run: dict[str, Any], free: dict[str, Any], sc: Scenario)
         "correction_steps": int((m["engine_corrections"] > 0).sum()),
         "corrections_max": int(m["engine_corrections"].max()),
         "correction_max": float(m["engine_correction_max"].max()),
+        # the oscillation measures are noise where this says why ("" where not)
+        "oscillation_noise_floor": noise_floor(sc) or "",
     }
 
 

@@ -17,6 +17,7 @@ from colswarm.cli import main
 from colswarm.experiments.compare import paper_ranking, parse_seeds, ranking, ranking_sentence
 from tests.experiments import test_sweep
 from tests.experiments.test_sweep import write
+from tests.helpers import ROOT
 
 #: a Dask scheduler with one worker in this process (starts in a second)
 cluster = test_sweep.cluster
@@ -346,3 +347,41 @@ def test_a_folder_of_other_files_is_refused_and_left_alone(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "holds no colswarm compare output" in err
     assert [p.name for p in out.iterdir()] == ["notes.txt"]
+
+
+def test_oscillation_below_the_noise_floor_is_not_ranked_nor_judged():
+    """With noise whose lateral step alone crosses the reversal dead-band (the
+    library's trajectory_noisy: actuation 0.01 d = the dead-band, sensing 0.05 d),
+    the oscillation measures count the noise: the claim on them is not judged,
+    and the paper scenes (no noise) are judged as before."""
+    from colswarm import load_scenario
+    from colswarm.measures import lateral_noise, noise_floor
+
+    noisy = load_scenario(ROOT / "scenarios" / "trajectory_noisy.toml")
+    assert abs(lateral_noise(noisy) - (0.01**2 + 8 * (0.1 * 0.05) ** 2) ** 0.5) < 1e-15
+    why = noise_floor(noisy)
+    assert why is not None and "1.7 x the reversal dead-band 0.01" in why
+    assert noise_floor(load_scenario(ROOT / "scenarios" / "trajectory.toml")) is None
+    quiet = noisy.with_overrides({"noise.actuation": 0.001, "noise.sensing": 0.005})
+    assert noise_floor(quiet) is None  # a tenth of it: the laws' swerves dominate
+    good = _means(a=(5.0, 0.1, 0), c=(4.0, 0.2, 0), d=(1.0, 0.5, 7), e=(2.0, 0.01, 0))
+    verdict, checks = paper_ranking(good, why)
+    assert verdict == "holds" and checks[0][1] is None and "below the noise floor" in checks[0][2]
+    assert [ok for _, ok, _ in checks[1:]] == [True, True]
+    assert "Not judged: (d) oscillates less than (a), (b), (c) (reversals_per_robot is below " \
+           "the noise floor" in ranking_sentence("s", good, why)
+
+
+def test_the_summary_of_a_noisy_scene_leaves_its_oscillation_unranked(tmp_path):
+    from colswarm.experiments.compare import METRICS, NEAR, plan, write_summary
+
+    cmp = plan([ROOT / "scenarios" / "trajectory_noisy.toml"], ["d", "e"])
+    label = cmp.scenes[0].label
+    table = {(label, p): {m: {"mean": v, "std": None, "n": 1, "min": v, "max": v}
+                          for m, v in zip((*METRICS, NEAR), [1.0 + i for i in range(10)])}
+             for i, p in enumerate("de")}
+    write_summary(tmp_path, cmp, table, {(label, p): "complete" for p in "de"}, False)
+    text = (tmp_path / "summary.md").read_text()
+    assert "- `reversals_per_robot`: not ranked, below the noise floor" in text
+    assert "- `oscillation_near`: not ranked, below the noise floor" in text
+    assert "- `stagnating_max`: (d)" in text  # the other measures are ranked

@@ -38,6 +38,7 @@ from pathlib import Path
 from typing import Any
 
 from ..config import Scenario, ScenarioError, load_scenario
+from ..measures import OSCILLATION_MEASURES, noise_floor
 from ..patterns import PATTERNS
 from ..spec import Spec
 from .sweep import (
@@ -341,15 +342,20 @@ def ranking(means: dict[str, Any], metric: str) -> list[str]:
     return sorted(have, key=lambda p: sign * means[p])
 
 
-def paper_ranking(means: dict[str, dict[str, Any]]) -> tuple[str, list[tuple[str, bool | None,
-                                                                             str]]]:
+def paper_ranking(means: dict[str, dict[str, Any]], floor: str | None = None
+                  ) -> tuple[str, list[tuple[str, bool | None, str]]]:
     """The verdict on the paper's ranking (holds / partly holds / does not hold /
     cannot be judged) from ``means[pattern][metric]``, and each claim of
     PAPER_CLAIMS with whether it holds (None: a pattern it needs is missing, or
     none of its robots came within D of an obstacle: means[p][NEAR] is 0) and the
-    figures that decide it.  "Less than" is strict beyond a tie (``tie``)."""
+    figures that decide it.  "Less than" is strict beyond a tie (``tie``).
+    ``floor``: why the scene's oscillation measures are below its noise floor
+    (colswarm.measures.noise_floor): their claim is not judged."""
     checks: list[tuple[str, bool | None, str]] = []
     for claim, metric, best, others in PAPER_CLAIMS:
+        if floor and metric in OSCILLATION_MEASURES:
+            checks.append((claim, None, f"{metric} is {floor}"))
+            continue
         v = means.get(best, {}).get(metric)
         rivals = [(o, means[o][metric]) for o in others
                   if o in means and means[o].get(metric) is not None]
@@ -378,8 +384,9 @@ def paper_ranking(means: dict[str, dict[str, Any]]) -> tuple[str, list[tuple[str
     return verdict, checks
 
 
-def ranking_sentence(scene: str, means: dict[str, dict[str, Any]]) -> str:
-    verdict, checks = paper_ranking(means)
+def ranking_sentence(scene: str, means: dict[str, dict[str, Any]],
+                     floor: str | None = None) -> str:
+    verdict, checks = paper_ranking(means, floor)
     parts = [f"{c}: {'yes' if ok else 'no'} ({d})" for c, ok, d in checks if ok is not None]
     skipped = [f"{c} ({d})" for c, ok, d in checks if ok is None]
     text = f"The paper's ranking {verdict} on `{scene}`"
@@ -388,6 +395,15 @@ def ranking_sentence(scene: str, means: dict[str, dict[str, Any]]) -> str:
     if skipped:
         text += (". Not judged: " if parts else ": not judged: ") + "; ".join(skipped)
     return text + "."
+
+
+def _scene_floor(cmp: Compare, label: str) -> str | None:
+    """Why a scene's oscillation measures are below its noise floor (None if
+    not): the noise is the scene's, the same in all its cases."""
+    for c in cmp.cases:
+        if c.params.get("scene") == label:
+            return noise_floor(Scenario.from_dict(c.scenario))
+    return None
 
 
 def _g(v: Any) -> str:
@@ -555,8 +571,12 @@ def write_summary(out: Path, cmp: Compare, table: dict[tuple[str, str], dict[str
                      + f" | {status[(scene.label, p)]} |")
         means = {p: {m: table[(scene.label, p)][m]["mean"] for m in (*METRICS, NEAR)}
                  for p in cmp.patterns}
+        floor = _scene_floor(cmp, scene.label)
         L += ["", "Ranking, best first:", ""]
         for m in METRICS:
+            if floor and m in OSCILLATION_MEASURES:  # noise, not the laws: not ranked
+                L.append(f"- `{m}`: not ranked, {floor}")
+                continue
             order = ranking({p: means[p][m] for p in cmp.patterns}, m)
             up = BETTER[m] == "higher"
             text = f"- `{m}`{' ↑' if up else ''}: " + (f"({order[0]}) {_g(means[order[0]][m])}"
@@ -565,8 +585,8 @@ def write_summary(out: Path, cmp: Compare, table: dict[tuple[str, str], dict[str
                 sep = "=" if tie(means[p][m], means[prev][m]) else (">" if up else "<")
                 text += f" {sep} ({p}) {_g(means[p][m])}"
             L.append(text)
-        verdicts[scene.label] = paper_ranking(means)[0]
-        L += ["", f"**{ranking_sentence(scene.label, means)}**", ""]
+        verdicts[scene.label] = paper_ranking(means, floor)[0]
+        L += ["", f"**{ranking_sentence(scene.label, means, floor)}**", ""]
     L += [("Every run is in cases/<scene>__<pattern>[__seed=S]/, its no-obstacle twin in twins/; "
           "one row per run in cases.csv, one per scene and pattern in compare.csv."), ""]
     text = "\n".join(L)
