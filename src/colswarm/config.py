@@ -42,7 +42,6 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any
 
-from .expr import GRAMMAR, ExprError, number
 from .laws import user
 from .laws.potentials import C0_MODES, min_elliptic_width
 from .laws.table import POTENTIAL_NAMES, POTENTIALS, WEIGHT_LAWS, WEIGHTS
@@ -163,16 +162,9 @@ def _param_numbers(params: Any) -> Any:
     as their numbers; anything else as it is, for check_params to judge."""
     if not isinstance(params, Mapping):
         return params
-    out = {}
-    for key, value in params.items():
-        if isinstance(value, str):
-            try:
-                value = number(value)
-            except ExprError as e:
-                raise ScenarioError(f"control.params.{key}: must be a finite number or an "
-                                    f"expression of {GRAMMAR}: {e}") from None
-        out[key] = value
-    return out
+    number = Spec("float", "a user law's parameter")  # its rule and message for an expression
+    return {key: number.check(f"control.params.{key}", value) if isinstance(value, str) else value
+            for key, value in params.items()}
 
 
 #: a user law (colswarm.laws.user) beside the built-in names of control.weight/potential
