@@ -142,3 +142,44 @@ def test_an_interrupted_study_counts_what_the_rerun_finds(tmp_path, monkeypatch)
     s = tune.run_tune(_study(tmp_path), out, trials=n, progress=False)
     assert s["finished"] == s["finished_before"] == n and s["interrupted_reasked"] == []
     assert tune.recovered_text(s) == ""
+
+
+def test_the_summary_says_how_many_trials_are_feasible_and_shows_constraints_by_bound(tmp_path):
+    """A constraint is shown as its measure and its bound ("-0.3455, needs >= 0.5
+    (not met)"), not as Optuna's violation "(<= 0 met) 0.8455"; the summary counts
+    the feasible trials; values to a few significant digits."""
+    import optuna
+    from optuna.distributions import FloatDistribution
+    from optuna.trial import create_trial
+
+    from colswarm.experiments.tune import (
+        STATUS,
+        _constraint_text,
+        best_trial,
+        load_study,
+        summary_md,
+    )
+    from tests.experiments.test_tune import DIVERGE, write
+
+    study = load_study(write(tmp_path, DIVERGE.format(penalty="")))
+    (con,) = study.constraints
+    assert _constraint_text(con, 0.5 - (-0.34552)) == "-0.3455, needs >= 0.5 (not met)"
+    assert _constraint_text(con, 0.5 - 0.75) == "0.75, needs >= 0.5 (met)"
+    assert _constraint_text(con, 1e300) == "no value (a run without it), not met"
+    quiet = optuna.logging.get_verbosity()
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    try:
+        ostudy = optuna.create_study(directions=study.directions)
+    finally:
+        optuna.logging.set_verbosity(quiet)
+    dist = {"control.kg": FloatDistribution(0.01, 2000.0)}
+    for kg, value, viol in ((0.1, 10.123456789, 0.2), (2.0, 12.0, 0.3), (1000.0, 11.0, -0.1)):
+        ostudy.add_trial(create_trial(values=[value], params={"control.kg": kg},
+                                      distributions=dist,
+                                      user_attrs={STATUS: "complete", "constraints": [viol]}))
+    best = best_trial(study, ostudy)
+    text = summary_md(study, ostudy, best, [], [])
+    assert "Feasible (every constraint met): 1 of 3 completed trials." in text
+    assert f"## Best: trial {best.number}" in text and best.params["control.kg"] == 1000.0
+    assert "| constraint min_robot_distance | 0.6, needs >= 0.5 (met) |" in text
+    assert "(<= 0 met)" not in text and "| `control.kg` | 1000 |" in text

@@ -1890,16 +1890,22 @@ def summary_md(study: Study, ostudy: Any, best: Any, figs: list[str], notes: lis
             + "."]
     L += ["", f"Trials finished: {len(fin)} (" + ", ".join(f"{n} {k}" for k, n in
                                                          sorted(counts.items())) + ")."]
+    if study.constraints:
+        scored = _scored(study, ostudy)
+        ok = sum(_feasible(t) for t in scored)
+        L += ["", f"Feasible (every constraint met): {ok} of {len(scored)} completed trial"
+              f"{'s' if len(scored) != 1 else ''}" + (
+                  "; the best below is the least infeasible" if scored and not ok else "") + "."]
     if best is None:
         L += ["", "No trial has completed yet: no best.toml."]
     else:
         L += ["", f"## Best: trial {best.number}" + ("" if _feasible(best) else
                                                   " (infeasible: no trial meets the constraints)"),
               "", "| | value |", "|---|---|"]
-        L += [f"| {o.name} | {v:.6g} |" for o, v in zip(study.objectives, best.values)]
-        L += [f"| constraint {c.name} (<= 0 met) | {v:.6g} |"
+        L += [f"| {o.name} | {v:.4g} |" for o, v in zip(study.objectives, best.values)]
+        L += [f"| constraint {c.name} | {_constraint_text(c, v)} |"
               for c, v in zip(study.constraints, best.user_attrs.get("constraints", []))]
-        L += [f"| `{k}` | {v!r} |" for k, v in best.params.items()]
+        L += [f"| `{k}` | {_param_text(v)} |" for k, v in best.params.items()]
         L += ["", "`best.toml` holds its scenario" + (" (of its first run; `best/` one per run)"
                                                      if len(study.runs) > 1 else "")
               + ": `colswarm run best.toml` runs it."]
@@ -1908,7 +1914,7 @@ def summary_md(study: Study, ostudy: Any, best: Any, figs: list[str], notes: lis
         L += ["", "## Pareto front (feasible trials)", "",
               "| trial | " + " | ".join(o.name for o in study.objectives) + " |",
               "|---" * (len(study.objectives) + 1) + "|"]
-        L += [f"| {t.number} | " + " | ".join(f"{v:.6g}" for v in t.values) + " |"
+        L += [f"| {t.number} | " + " | ".join(f"{v:.4g}" for v in t.values) + " |"
               for t in sorted(front, key=lambda t: t.values[0])]
     failed = [t for t in all_trials if t.user_attrs.get(STATUS) in ("diverged", "failed")]
     if failed:
@@ -1919,6 +1925,27 @@ def summary_md(study: Study, ostudy: Any, best: Any, figs: list[str], notes: lis
         L += [f"![{f}]({f})" for f in figs]
         L += [f"- {n}" for n in notes]
     return "\n".join(L) + "\n"
+
+
+def _constraint_text(c: Measure, violation: float) -> str:
+    """A constraint as its measure and its bound: "-0.3455, needs >= 0 (not met)"
+    (Optuna's stored value is the violation, <= 0 when met)."""
+    if violation >= 1e299:
+        return "no value (a run without it), not met"
+    if c.ge is not None:
+        value, rule = c.ge - violation, f">= {c.ge:g}"
+    else:
+        value, rule = float(c.le) + violation, f"<= {c.le:g}"  # type: ignore[arg-type]
+    return f"{value:.4g}, needs {rule} ({'met' if violation <= 0 else 'not met'})"
+
+
+def _param_text(v: Any) -> str:
+    """A parameter's value to 6 significant digits (best.toml holds it in full)."""
+    return f"{v:.6g}" if isinstance(v, float) else repr(v)
+
+
+#: parameter importances from fewer completed trials than this are a rough guide
+IMPORTANCE_TRIALS = 20
 
 
 def write_figures(study: Study, ostudy: Any, out: Path) -> tuple[list[str], list[str]]:
@@ -1980,6 +2007,9 @@ def write_figures(study: Study, ostudy: Any, out: Path) -> tuple[list[str], list
         save("importances.png", lambda: vm.plot_param_importances(
             ostudy, target=(lambda t: t.values[0]) if len(names) > 1 else None,
             target_name=names[0]))
+        if len(scored) < IMPORTANCE_TRIALS:
+            notes.append(f"importances.png is from {len(scored)} completed trials, fewer than "
+                         f"{IMPORTANCE_TRIALS}: a rough guide, not a ranking to rely on")
     else:
         notes.append("importances.png not drawn: it needs >= 2 parameters and >= 4 completed "
                      f"trials ({len(study.params)} parameter(s), {len(scored)} trial(s))")
