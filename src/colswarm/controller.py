@@ -550,14 +550,8 @@ class Controller:
         if not len(rows):
             return uo
         _, gx, gy = self.potential.evaluate(dx, dy, ctx)
-        if face is not None:
-            s = np.abs(ctx["dist"])
-            on = face[rows, cols] & (s > 0.0)
-            safe = np.where(on, s, 1.0)
-            nx, ny = dx / safe, dy / safe
-            dot = gx * nx + gy * ny
-            gx = np.where(on, dot * nx, gx)
-            gy = np.where(on, dot * ny, gy)
+        if face is not None:  # J^T grad beside a face, as for the built-in potentials
+            gx, gy = pot.face_projection(gx, gy, diff[rows, cols], ctx["dist"], face[rows, cols])
         uo[:, 0] = -self.c.alpha * np.bincount(rows, gx, minlength=n)
         uo[:, 1] = -self.c.alpha * np.bincount(rows, gy, minlength=n)
         return uo

@@ -744,3 +744,14 @@ def test_the_field_scale_of_a_user_potential_is_its_own_peak(tmp_path):
     mine = base.with_overrides({"control.potential": f"{path}:small"})
     top = FrameRenderer(mine, "x", opt, window).field_top()
     assert 5.0 < top <= 6.0  # the peak of 6 exp(-|r|^2 / 2.75) on the frame's grid
+
+
+def test_the_parameter_line_shows_a_params_value_not_a_control_field_of_its_name(tmp_path):
+    """A user param named like a control field (kg): the line showed control.kg."""
+    from colswarm.viz.render import FrameRenderer, VideoOptions
+
+    path = write(tmp_path, "def w(dist, *, d, kg):\n    return dist * 0 + kg\n")
+    sc = scene().with_overrides({"control.weight": f"{path}:w", "control.params": {"kg": 7.5}})
+    text = FrameRenderer(sc, "x", VideoOptions(size=(320, 240)),
+                         (0.0, 60.0, -20.0, 20.0)).parameters_text()
+    assert "weights mylaws.py:w,  kg = 7.5" in text, text

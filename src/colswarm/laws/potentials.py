@@ -128,8 +128,9 @@ def relative_angle(diff: np.ndarray, dist: np.ndarray) -> np.ndarray:
     """(23), as read here: theta_il = arccos(e_x . (p_o_l - p_i) / |p_o_l - p_i|)
     in [0, pi].  A robot behind the obstacle, heading at it, has theta ~ 0; one
     beside it pi/2; one that has passed it ~ pi.  A robot exactly at the centre
-    (no line of sight) gets theta = pi/2 (arccos of 0; the kernels agree).  diff (N, c, 2) = p_i - p_o, dist (N, c) -> (N, c)."""
-    cos = -diff[:, :, 0] / np.maximum(dist, DISTANCE_FLOOR)
+    (no line of sight) gets theta = pi/2 (arccos of 0; the kernels agree).  diff (N, c, 2) = p_i - p_o, dist (N, c) -> (N, c)
+    (or any leading shape: diff (..., 2), dist (...))."""
+    cos = -diff[..., 0] / np.maximum(dist, DISTANCE_FLOOR)
     return np.arccos(np.clip(cos, -1.0, 1.0))
 
 
@@ -287,14 +288,21 @@ def face_obstacle_gradient(diff: np.ndarray, dist: np.ndarray, face: np.ndarray,
     wx, wy = _safe_widths(strength, width_x, width_y)
     tx = -2.0 * v * diff[..., 0] / wx
     ty = -2.0 * v * diff[..., 1] / wy
+    tx, ty = face_projection(tx, ty, diff, dist, face)
+    return np.stack([tx.sum(axis=1), ty.sum(axis=1)], axis=1)
+
+
+def face_projection(tx: np.ndarray, ty: np.ndarray, diff: np.ndarray, dist: np.ndarray,
+                    face: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """J^T t of gradients t = (tx, ty) in r: n (n . t) beside a face of a
+    segment or polygon core (n = r / |r|, r = diff (..., 2), |r| = |dist|),
+    t itself elsewhere and at r = 0 (where the built-in terms are 0 anyway)."""
     s = np.abs(dist)
     on = face & (s > 0.0)
     safe = np.where(on, s, 1.0)
     nx, ny = diff[..., 0] / safe, diff[..., 1] / safe
     dot = tx * nx + ty * ny
-    tx = np.where(on, dot * nx, tx)
-    ty = np.where(on, dot * ny, ty)
-    return np.stack([tx.sum(axis=1), ty.sum(axis=1)], axis=1)
+    return np.where(on, dot * nx, tx), np.where(on, dot * ny, ty)
 
 
 def face_obstacle_hessian(diff: np.ndarray, normal: np.ndarray, strength: np.ndarray,

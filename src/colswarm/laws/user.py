@@ -57,6 +57,8 @@ from typing import Any
 
 import numpy as np
 
+from .potentials import relative_angle
+
 #: what a weight law may ask for by keyword (besides [control.params])
 WEIGHT_CONTEXT: dict[str, str] = {
     "d": "the formation's spacing d (a float)",
@@ -558,8 +560,7 @@ def pair_context(diff: np.ndarray, dist: np.ndarray, detected: np.ndarray, *, ko
     dx = diff[rows, cols, 0]
     dy = diff[rows, cols, 1]
     s = dist[rows, cols]
-    # theta of (23) as colswarm.laws.potentials.relative_angle reads it
-    theta = np.arccos(np.clip(-dx / np.maximum(np.abs(s), 1e-12), -1.0, 1.0))
+    theta = relative_angle(diff[rows, cols], np.abs(s))  # (23)
     ctx = {"ko": ko[cols], "sigma_o": sigma_o[cols], "R": R[cols], "theta": theta,
            "ah": np.ones(len(rows)), "dist": s, "robot": rows, "obstacle": cols, "r": r, "D": D}
     return rows, cols, dx, dy, ctx

@@ -510,8 +510,9 @@ class FrameRenderer:
         own = c.params or {}
         if getattr(weight, "user", False):  # your own law: its name and its [control.params]
             parts.append(f"weights {weight.label}")
-        parts += [f"{name} = {getattr(c, name, own.get(name)):g}" for name in weight.parameters
-                  if name != "rho"]  # rho: always shown
+        # the control fields a built-in law reads, or a user law's own [control.params]
+        parts += [f"{name} = {own[name] if getattr(weight, 'user', False) else getattr(c, name):g}"
+                  for name in weight.parameters if name != "rho"]  # rho: always shown
         if sc.obstacles:
             for name in ("ko", "sigma_o"):
                 vals = list(dict.fromkeys(getattr(o, name) for o in sc.obstacles))
