@@ -309,6 +309,16 @@ def outline(ref: np.ndarray, verts: np.ndarray, R: float, per_turn: int = 48) ->
     return np.array(pts)
 
 
+def outline_of(o: Any, ref: Sequence[float] | None = None, per_turn: int = 48) -> np.ndarray:
+    """The drawn boundary (K, 2) of obstacle o (config.ObstacleConfig), core + R,
+    with its reference point at ``ref`` (default (x, y)): the one place the
+    figures ask for an obstacle's outline, whatever its kind."""
+    x, y = (o.x, o.y) if ref is None else (float(ref[0]), float(ref[1]))
+    verts = np.asarray(o.vertices, dtype=float) if getattr(o, "shape", "circle") != "circle" \
+        else np.zeros((0, 2))
+    return outline(np.array([x, y]), verts, o.radius, per_turn)
+
+
 def core_extent(o: Any, ref: Sequence[float] | None = None) -> tuple[float, float, float, float]:
     """(xmin, xmax, ymin, ymax) of an obstacle's core (config.ObstacleConfig; a
     circle's: its centre) with its reference point at ``ref`` (default (x, y))."""

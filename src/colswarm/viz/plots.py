@@ -303,9 +303,7 @@ def _obstacle_patch(o: Any, centre: Any, **style: Any) -> Any:
 
     if o.shape == "circle":
         return Circle(tuple(centre), o.radius, **style)
-    loop = shapes.outline(np.asarray(centre, dtype=float), shapes.counter_clockwise(o.vertices),
-                          o.radius)
-    return Polygon(loop, closed=True, **style)
+    return Polygon(shapes.outline_of(o, centre), closed=True, **style)
 
 
 def _obstacles(ax: Any, r: RunResult) -> None:
