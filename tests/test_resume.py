@@ -39,7 +39,7 @@ checkpoint_every = {every}
 
 
 def same_folders(a, b):
-    for name in ("trajectory.npz", "metrics.csv", "stability.csv"):
+    for name in ("trajectory.npz", "metrics.csv", "stability.csv", "contacts.csv"):
         assert (a / name).exists() == (b / name).exists(), name
         if (a / name).exists():
             assert (a / name).read_bytes() == (b / name).read_bytes(), name

@@ -24,7 +24,7 @@ from .kernels import shapes as kshapes
 from .laws import potentials as pot
 from .laws.user import WEIGHT_CONTEXT, pair_context
 from .laws.weights import gates_all_weights
-from .metrics import MetricsRecorder
+from .metrics import ContactTally, MetricsRecorder
 from .patterns import Laws
 from .scene import shapes as shp
 from .scene.formation import Grid
@@ -265,6 +265,7 @@ class Controller:
             (kernels.repulsion_cells, (x, x, self.cutoff, c.kc, c.sigma_c, c.alpha, v,
                                        *w.args())),
             (kernels.combine, (v, ug, v, v, self.scenario.run.max_step, v)),
+            ContactTally.kernel_call(self),
             MetricsRecorder.kernel_call(self),
             # World.contacts_from: body ids (uintp), the robots' index (intp)
             (kernels.contact_pairs, (np.zeros((1, 2), dtype=np.uintp),

@@ -18,6 +18,23 @@ import numpy as np
 if TYPE_CHECKING:
     from .config import Scenario
 
+#: contact validation (colswarm.metrics.ContactReport.measures), counted at every
+#: state: robot-steps with a robot's edge inside an obstacle (clearance < 0) and with
+#: its centre inside, the robots ever so, the deepest penetration (d) and the steps
+#: with any robot's edge inside.  None for a run folder written before them.
+CONTACT_MEASURES = ("inside_edge_robot_steps", "inside_centre_robot_steps", "inside_edge_robots",
+                    "inside_centre_robots", "deepest_penetration", "inside_steps")
+
+
+def contact_measures(run: dict[str, Any]) -> dict[str, Any]:
+    """CONTACT_MEASURES of a run as read_run returns it (None each without its
+    contacts.csv)."""
+    rep = run.get("contacts")
+    if rep is None:
+        return dict.fromkeys(CONTACT_MEASURES)
+    return rep.measures()
+
+
 #: the last-step formation error within 10 % of the obstacle-free run's ...
 RECOVERY_FACTOR = 1.10
 #: ... plus 1 % of the spacing (absolute slack for an error that is near zero).
@@ -71,7 +88,8 @@ def trajectory_measures(run: dict[str, Any], free: dict[str, Any], sc: Scenario)
     ``free``): lateral reversals and second difference near obstacles,
     stagnation, whether and when the formation recovered (within
     RECOVERY_FACTOR x the free run's error + RECOVERY_SLACK d once the tail
-    passed the last obstacle), clearances, contacts and engine corrections."""
+    passed the last obstacle), clearances, contacts, contact validation
+    (CONTACT_MEASURES) and engine corrections."""
     m, f = run["metrics"], free["metrics"]
     d = sc.formation.spacing
     n = min(len(m["step"]), len(f["step"]))  # a diverged run stops early
@@ -115,6 +133,7 @@ def trajectory_measures(run: dict[str, Any], free: dict[str, Any], sc: Scenario)
         "correction_max": float(m["engine_correction_max"].max()),
         # the oscillation measures are noise where this says why ("" where not)
         "oscillation_noise_floor": noise_floor(sc) or "",
+        **contact_measures(run),
     }
 
 

@@ -114,6 +114,8 @@ class MetricsRecorder:
         self.ever_near = np.zeros(n, dtype=bool)
         self.stall = np.zeros(n, dtype=np.int64)
         self.reversals = 0
+        # contact validation over every state (ContactTally, contacts.csv)
+        self.contacts = ContactTally(n, controller.scenario.obstacles, controller.r, plain)
 
     @staticmethod
     def kernel_call(controller: Controller) -> tuple[object, tuple]:
@@ -137,6 +139,7 @@ class MetricsRecorder:
             out["prev_p"] = self.prev_p.copy()
         if self.prev_dp is not None:
             out["prev_dp"] = self.prev_dp.copy()
+        out.update({"contacts/" + k: v for k, v in self.contacts.get_state().items()})
         return out
 
     def set_state(self, state: dict[str, np.ndarray]) -> None:
@@ -146,9 +149,13 @@ class MetricsRecorder:
         self.reversals = int(state["reversals"])
         self.prev_p = state.get("prev_p")
         self.prev_dp = state.get("prev_dp")
+        tally = {k[len("contacts/"):]: v for k, v in state.items() if k.startswith("contacts/")}
+        if tally:  # (a checkpoint written before contact validation has none: the
+            self.contacts.set_state(tally)  # tally then counts from the resumed step on)
 
     def __call__(self, k: int, p: np.ndarray, geom: Geometry, contacts: Contacts,
                  prev_u: np.ndarray | None) -> list[float]:
+        self.contacts(k, geom.obstacle_dist, self.ctrl.R)
         if self.plain:
             return self._plain(k, p, geom, contacts, prev_u)
         ctrl, d = self.ctrl, self.d
@@ -379,3 +386,239 @@ def penetration(positions: np.ndarray, frame_steps: np.ndarray, steps: np.ndarra
     n = int(counts[j])
     return Penetration(depth, int(steps[i]) if depth > 0 else -1, n,
                        int(frame_steps[j]) if n else -1, int(counts[-1]))
+
+
+# ------------------------------------------------------------------ contact validation
+#: the columns of contacts.csv, one row per obstacle and a last row "any"
+CONTACT_COLUMNS = (
+    "obstacle", "shape", "inside_edge_robot_steps", "inside_centre_robot_steps",
+    "inside_edge_robots", "inside_centre_robots", "inside_edge_steps", "inside_centre_steps",
+    "deepest_penetration", "deepest_step", "deepest_robot", "from_step", "states",
+)
+
+
+@dataclass(frozen=True)
+class ContactRow:
+    """Contact validation of one obstacle (or of all of them: ``obstacle = "any"``).
+
+    A robot is "edge inside" an obstacle where its disc overlaps it (clearance
+    ``dist - r - R < 0``, dist the distance of the robot's centre to the core,
+    signed for polygons) and "centre inside" where its centre is within the
+    obstacle (``dist < R``), at a state p[k].  Counted over every state
+    k = from_step..from_step + states - 1, whatever the frame stride.
+
+    Attributes
+    ----------
+    obstacle : str
+        The obstacle's index in the scenario ("0", "1", ...), or "any".
+    shape : str
+        Its shape ("circle", "segment", ...; "" for "any").
+    inside_edge_robot_steps, inside_centre_robot_steps : int
+        Sums over the states of the robots edge (centre) inside.
+    inside_edge_robots, inside_centre_robots : int
+        Robots that were edge (centre) inside at least once.
+    inside_edge_steps, inside_centre_steps : int
+        States with at least one robot edge (centre) inside.
+    deepest_penetration : float
+        The largest ``r + R - dist`` (d): how far a robot's edge went in; 0 if none.
+    deepest_step, deepest_robot : int
+        Where it happened (the first state and robot of that depth); -1 if none.
+    from_step, states : int
+        The states counted (from_step > 0 only for a run resumed from a
+        checkpoint written before contact validation existed).
+    """
+
+    obstacle: str
+    shape: str
+    inside_edge_robot_steps: int = 0
+    inside_centre_robot_steps: int = 0
+    inside_edge_robots: int = 0
+    inside_centre_robots: int = 0
+    inside_edge_steps: int = 0
+    inside_centre_steps: int = 0
+    deepest_penetration: float = 0.0
+    deepest_step: int = -1
+    deepest_robot: int = -1
+    from_step: int = 0
+    states: int = 0
+
+
+@dataclass(frozen=True)
+class ContactReport:
+    """Contact validation of a run: how much and how often robots were inside
+    obstacles, per obstacle and over all of them (``RunResult.contacts``, the
+    run folder's contacts.csv).
+
+    Attributes
+    ----------
+    rows : tuple of ContactRow
+        One per obstacle, in the scenario's order.
+    any : ContactRow
+        Over all obstacles at once (a robot inside two obstacles counts once).
+
+    Examples
+    --------
+    >>> from colswarm.metrics import ContactReport, ContactRow
+    >>> rep = ContactReport((ContactRow("0", "circle", 5, 0, 2, 0, 3, 0, 0.25, 40, 7, 0, 100),),
+    ...                     ContactRow("any", "", 5, 0, 2, 0, 3, 0, 0.25, 40, 7, 0, 100))
+    >>> print(rep.summary())
+    contacts: 5 robot-steps with a robot's edge inside an obstacle (2 robots, in 3 of 100 steps), deepest 0.25 d (robot 7, step 40, obstacle 0); 0 robot-steps with its centre inside
+    >>> rep.measures()["inside_edge_robot_steps"], rep.measures()["deepest_penetration"]
+    (5, 0.25)
+    """
+
+    rows: tuple[ContactRow, ...]
+    any: ContactRow
+
+    def measures(self) -> dict[str, Any]:
+        """The run's contact measures (colswarm.measures.CONTACT_MEASURES)."""
+        a = self.any
+        return {"inside_edge_robot_steps": a.inside_edge_robot_steps,
+                "inside_centre_robot_steps": a.inside_centre_robot_steps,
+                "inside_edge_robots": a.inside_edge_robots,
+                "inside_centre_robots": a.inside_centre_robots,
+                "deepest_penetration": a.deepest_penetration,
+                "inside_steps": a.inside_edge_steps}
+
+    def deepest_obstacle(self) -> str | None:
+        """The obstacle of the deepest penetration (None if none)."""
+        a = self.any
+        if a.deepest_penetration <= 0:
+            return None
+        deep = [r for r in self.rows if r.deepest_penetration == a.deepest_penetration]
+        there = [r for r in deep if (r.deepest_step, r.deepest_robot) == (a.deepest_step,
+                                                                           a.deepest_robot)]
+        return (there or deep)[0].obstacle if (there or deep) else None
+
+    def summary(self) -> str:
+        """One line for the run's summary."""
+        a = self.any
+        since = f" (counted from step {a.from_step})" if a.from_step else ""
+        if not self.rows:
+            return "contacts: no obstacles"
+        if not a.inside_edge_robot_steps:
+            return f"contacts: no robot inside an obstacle in {a.states} steps{since}"
+        return (f"contacts: {a.inside_edge_robot_steps} robot-steps with a robot's edge inside an "
+                f"obstacle ({a.inside_edge_robots} robots, in {a.inside_edge_steps} of "
+                f"{a.states} steps), deepest {a.deepest_penetration:.3g} d (robot "
+                f"{a.deepest_robot}, step {a.deepest_step}, obstacle {self.deepest_obstacle()}); "
+                f"{a.inside_centre_robot_steps} robot-steps with its centre inside"
+                + (f" ({a.inside_centre_robots} robots)" if a.inside_centre_robots else "")
+                + since)
+
+    def csv(self) -> str:
+        """contacts.csv: CONTACT_COLUMNS, one row per obstacle, then "any"."""
+        lines = [",".join(CONTACT_COLUMNS)]
+        for r in (*self.rows, self.any):
+            vals = [getattr(r, c) for c in CONTACT_COLUMNS]
+            lines.append(",".join(repr(v) if isinstance(v, float) else str(v) for v in vals))
+        return "\n".join(lines) + "\n"
+
+    @classmethod
+    def from_columns(cls, cols: dict[str, list[str]]) -> ContactReport:
+        """From contacts.csv's columns (strings; ValueError if one is not a number)."""
+        rows = []
+        for j in range(len(cols["obstacle"])):
+            kw: dict[str, Any] = {}
+            for c in CONTACT_COLUMNS:
+                v = cols[c][j]
+                kw[c] = v if c in ("obstacle", "shape") else (
+                    float(v) if c == "deepest_penetration" else int(v))
+            rows.append(ContactRow(**kw))
+        if not rows or rows[-1].obstacle != "any":
+            raise ValueError("the last row must be obstacle 'any'")
+        return cls(tuple(rows[:-1]), rows[-1])
+
+
+class ContactTally:
+    """Counts, state by state, the robots inside each obstacle (ContactRow's
+    definitions) with kernels.tally_contacts, or in numpy (``plain``, its
+    reference).  Its state travels in the run's checkpoint."""
+
+    def __init__(self, n: int, obstacles: Sequence[Any], r: float, plain: bool = False):
+        self.plain = plain
+        self.r = float(r)
+        self.shapes = tuple(getattr(o, "shape", "circle") for o in obstacles)
+        c = len(self.shapes)
+        self.ever_edge = np.zeros((n, c + 1), dtype=bool)
+        self.ever_centre = np.zeros((n, c + 1), dtype=bool)
+        self.counts = np.zeros((c + 1, 4), dtype=np.int64)
+        self.deepest = np.zeros(c + 1)
+        self.deep_at = np.full((c + 1, 2), -1, dtype=np.int64)
+        self.from_step = 0
+        self.states = 0
+
+    @staticmethod
+    def kernel_call(controller: Controller) -> tuple[object, tuple]:
+        """kernels.tally_contacts with stand-in arguments (Controller.kernel_calls)."""
+        c = len(controller.R)
+        return kernels.tally_contacts, (
+            np.zeros((1, c)), controller.R, controller.r, 0, np.zeros((1, c + 1), dtype=bool),
+            np.zeros((1, c + 1), dtype=bool), np.zeros((c + 1, 4), dtype=np.int64),
+            np.zeros(c + 1), np.zeros((c + 1, 2), dtype=np.int64))
+
+    def __call__(self, k: int, dist: np.ndarray, R: np.ndarray) -> None:
+        if not self.states:
+            self.from_step = k
+        self.states += 1
+        if not len(R):
+            return
+        if self.plain:
+            self._plain(k, dist, R)
+            return
+        kernels.tally_contacts(dist, R, self.r, k, self.ever_edge, self.ever_centre,
+                               self.counts, self.deepest, self.deep_at)
+
+    def _plain(self, k: int, dist: np.ndarray, R: np.ndarray) -> None:
+        depth = self.r + R[None, :] - dist  # (N, c)
+        edge = depth > 0.0
+        centre = dist < R[None, :]
+        edge = np.concatenate([edge, edge.any(axis=1, keepdims=True)], axis=1)
+        centre = np.concatenate([centre, centre.any(axis=1, keepdims=True)], axis=1)
+        self.ever_edge |= edge
+        self.ever_centre |= centre
+        ne, nc = edge.sum(axis=0), centre.sum(axis=0)
+        self.counts += np.stack([ne, nc, ne > 0, nc > 0], axis=1)
+        masked = np.where(edge[:, :-1], depth, 0.0)
+        cols = list(range(len(R))) + [-1]
+        for j, col in enumerate(cols):
+            d = masked if col == -1 else masked[:, [col]]
+            flat = d.max(axis=1) if col == -1 else d[:, 0]
+            i = int(np.argmax(flat))  # the lowest robot of the largest depth
+            if flat[i] > self.deepest[j]:
+                self.deepest[j] = flat[i]
+                self.deep_at[j] = (k, i)
+
+    def get_state(self) -> dict[str, np.ndarray]:
+        return {"ever_edge": self.ever_edge.copy(), "ever_centre": self.ever_centre.copy(),
+                "counts": self.counts.copy(), "deepest": self.deepest.copy(),
+                "deep_at": self.deep_at.copy(), "from_step": np.array(self.from_step),
+                "states": np.array(self.states)}
+
+    def set_state(self, state: dict[str, np.ndarray]) -> None:
+        """From get_state's arrays; ValueError naming one of the wrong shape."""
+        want = {"ever_edge": self.ever_edge.shape, "ever_centre": self.ever_centre.shape,
+                "counts": self.counts.shape, "deepest": self.deepest.shape,
+                "deep_at": self.deep_at.shape, "from_step": (), "states": ()}
+        for name, shape in want.items():
+            if np.shape(state[name]) != shape:
+                raise ValueError(f"contacts/{name} has shape {np.shape(state[name])}, not {shape}")
+        self.ever_edge = np.asarray(state["ever_edge"], dtype=bool).copy()
+        self.ever_centre = np.asarray(state["ever_centre"], dtype=bool).copy()
+        self.counts = np.asarray(state["counts"], dtype=np.int64).copy()
+        self.deepest = np.asarray(state["deepest"], dtype=np.float64).copy()
+        self.deep_at = np.asarray(state["deep_at"], dtype=np.int64).copy()
+        self.from_step = int(state["from_step"])
+        self.states = int(state["states"])
+
+    def report(self) -> ContactReport:
+        """The ContactReport of the states counted so far."""
+        ee, ec = self.ever_edge.sum(axis=0), self.ever_centre.sum(axis=0)
+        names = [str(j) for j in range(len(self.shapes))] + ["any"]
+        shapes = [*self.shapes, ""]
+        rows = [ContactRow(names[j], shapes[j], int(self.counts[j, 0]), int(self.counts[j, 1]),
+                           int(ee[j]), int(ec[j]), int(self.counts[j, 2]), int(self.counts[j, 3]),
+                           float(self.deepest[j]), int(self.deep_at[j, 0]),
+                           int(self.deep_at[j, 1]), self.from_step, self.states)
+                for j in range(len(names))]
+        return ContactReport(tuple(rows[:-1]), rows[-1])

@@ -36,7 +36,7 @@ from .config import HASH_CELLS, MAX_STEPS, NoiseConfig, Scenario, ScenarioError,
 from .controller import Control, Controller, Geometry
 from .laws.potentials import sqnorm
 from .laws.user import LawError
-from .metrics import COLUMNS, INT_COLUMNS, MetricsRecorder, Penetration, penetration
+from .metrics import COLUMNS, INT_COLUMNS, ContactReport, MetricsRecorder, Penetration, penetration
 from .patterns import Laws
 from .tables import Table
 from .world import Contacts, World, check_engine_state
@@ -490,6 +490,13 @@ class RunResult:
         The parameters changed between steps by ``Simulation.set``, each
         ``{"step": k, "key": dotted name, "value": new value}`` (the
         manifest's "changes"); empty for a plain run.
+    contacts : ContactReport or None
+        Contact validation: per obstacle and over all of them, the
+        robot-steps with a robot's edge inside (clearance < 0) and with its
+        centre inside, the robots ever inside, the deepest penetration with
+        its step and robot, the steps with any robot inside; counted at every
+        state, whatever ``record_every`` (colswarm.metrics.ContactReport; the
+        run folder's contacts.csv).  None for a folder written before it.
 
     Examples
     --------
@@ -534,6 +541,9 @@ class RunResult:
     changes: list[dict[str, object]] = field(default_factory=list)
     # status "failed": the user law's own traceback (LawError.detail), for --debug
     detail: str = ""
+    # contact validation over every state (colswarm.metrics.ContactReport; the run
+    # folder's contacts.csv); None for a folder written before it existed
+    contacts: ContactReport | None = None
 
     def __post_init__(self) -> None:
         from .stability import STABILITY_COLUMNS
@@ -1426,6 +1436,7 @@ class _Stepper:
             stability_every=self.stability_every,
             stability_scope=self.stability_scope,
             changes=list(self.changes),
+            contacts=self.metrics.contacts.report(),
         )
 
 

@@ -19,7 +19,7 @@ loop needs (colswarm bench --reference gives the ratio).
                and (17) over them (``repulsion_cells``, ``PairWork``)
 ``update``     the incremental update after the engine held robots back
                (Controller.update): row-wise laws, touched pairs, merged list
-``metrics``    the row of metrics.csv (colswarm.metrics)
+``metrics``    the row of metrics.csv and the contact tally (colswarm.metrics)
 ``contacts``   the engine's arbiters to contacts (World.contacts)
 ``shapes``     scenes with segment or polygon obstacles: (18)+(26) with r = p - c(p)
                and the contact filter by the distance to the cores
@@ -102,7 +102,7 @@ from .laws import (
     same_and_finite,
     target,
 )
-from .metrics import step_metrics
+from .metrics import step_metrics, tally_contacts
 from .update import formation_rows, merge_pairs, moved_rows, obstacles_rows, repulsion_touched
 
 __all__ = [
@@ -132,6 +132,7 @@ __all__ = [
     "same_and_finite",
     "signature",
     "step_metrics",
+    "tally_contacts",
     "target",
     "wait_for_compilation",
     "weight_code",

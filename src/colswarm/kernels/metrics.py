@@ -126,3 +126,73 @@ def step_metrics(x, y, edge_rel, off, dist, R, r, detected, detecting, diff, xg,
         stagnating += stall[i] >= stall_steps
     out[M_EVER_NEAR] = ever
     out[M_STAGNATING] = stagnating
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def tally_contacts(dist, R, r, k, ever_edge, ever_centre, counts, deepest, deep_at):
+    """Contact validation of state k (colswarm.metrics.ContactTally; the numpy
+    reference is its ``plain`` mode): for each obstacle l (and in row c, any
+    obstacle) count the robots whose edge is inside (dist[i, l] < r + R[l]:
+    clearance < 0) and whose centre is inside (dist[i, l] < R[l]), in place:
+    counts[l] += (edge robots, centre robots, 1 if any edge, 1 if any centre),
+    ever_edge / ever_centre[i, l] set, and the deepest penetration
+    r + R[l] - dist[i, l] > deepest[l] with its (step, robot) in deep_at[l]
+    (the first one: the lowest step, then the lowest robot; row c over the
+    robots' deepest obstacle each)."""
+    n = dist.shape[0]
+    c = len(R)
+    edge_any = 0
+    centre_any = 0
+    for ll in range(c):
+        ne = 0
+        nc = 0
+        for i in range(n):
+            s = dist[i, ll]
+            depth = r + R[ll] - s
+            if depth > 0.0:
+                ne += 1
+                ever_edge[i, ll] = True
+                if depth > deepest[ll]:
+                    deepest[ll] = depth
+                    deep_at[ll, 0] = k
+                    deep_at[ll, 1] = i
+                if s < R[ll]:
+                    nc += 1
+                    ever_centre[i, ll] = True
+        counts[ll, 0] += ne
+        counts[ll, 1] += nc
+        if ne:
+            counts[ll, 2] += 1
+            edge_any = 1
+        if nc:
+            counts[ll, 3] += 1
+            centre_any = 1
+    if edge_any:  # robots inside any obstacle (a robot in two counts once)
+        ne = 0
+        nc = 0
+        for i in range(n):
+            e = False
+            ce = False
+            top = 0.0
+            for ll in range(c):
+                s = dist[i, ll]
+                depth = r + R[ll] - s
+                if depth > 0.0:
+                    e = True
+                    top = max(top, depth)
+                    if s < R[ll]:
+                        ce = True
+            if e:
+                ne += 1
+                ever_edge[i, c] = True
+                if top > deepest[c]:
+                    deepest[c] = top
+                    deep_at[c, 0] = k
+                    deep_at[c, 1] = i
+            if ce:
+                nc += 1
+                ever_centre[i, c] = True
+        counts[c, 0] += ne
+        counts[c, 1] += nc
+        counts[c, 2] += 1
+        counts[c, 3] += centre_any

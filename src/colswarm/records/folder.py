@@ -7,6 +7,10 @@
                      float64, the obstacles' centres at each frame, only when
                      some obstacle moves (obstacles.N.velocity)
     metrics.csv      one row per step k = 0..K, columns of colswarm.metrics.COLUMNS
+    contacts.csv     contact validation (colswarm.metrics.ContactReport): one row
+                     per obstacle and a last row "any", columns CONTACT_COLUMNS
+                     (robot-steps, robots and steps with a robot's edge / centre
+                     inside, the deepest penetration with its step and robot)
     formation.npz    (shape "file" only) the formation the run used: ``offsets``
                      (N, 2) from (head_x, center_y) and ``edges`` (H, 2), an NPZ
                      formation file; read back instead of the scenario's path
@@ -44,19 +48,19 @@ from typing import Any
 
 import numpy as np
 
-from ..metrics import COLUMNS, INT_COLUMNS
+from ..metrics import COLUMNS, CONTACT_COLUMNS, INT_COLUMNS, ContactReport
 from ..simulate import RunResult
 from .errors import OutputError, RunFolderError
 from .keys import formation_hash, result_key
 from .locks import LOCK, remove_stale_temps, temp_pattern, writable_folder
 from .outputs import OUTPUTS, _is_one, atomic_write
 
-RESULT_FILES = ("trajectory.npz", "metrics.csv", "stability.csv", "formation.npz")
+RESULT_FILES = ("trajectory.npz", "metrics.csv", "stability.csv", "formation.npz", "contacts.csv")
 
 #: the formation a run of shape "file" used, beside its trajectory
 FORMATION_FILE = "formation.npz"
-
-FORMATION_FILE = "formation.npz"
+#: contact validation (colswarm.metrics.ContactReport)
+CONTACTS_FILE = "contacts.csv"
 CHECKPOINT = "checkpoint.npz"
 
 
@@ -113,8 +117,6 @@ def prepare_out_dir(out: Path, clean: bool = True) -> Path:
     return out
 
 #: the files a run writes into its folder (and only these, with their temporaries)
-RUN_FILES = ("manifest.json", *RESULT_FILES, CHECKPOINT)
-
 RUN_FILES = ("manifest.json", *RESULT_FILES, CHECKPOINT)
 _RUN_TEMP = re.compile("|".join(temp_pattern(n).pattern for n in RUN_FILES))
 
@@ -335,7 +337,7 @@ def write_run(result: RunResult, out: Path) -> Path:
     >>> r = Simulation(sc).run(steps=4)
     >>> folder = write_run(r, tempfile.mkdtemp() + "/run")
     >>> sorted(os.listdir(folder))
-    ['manifest.json', 'metrics.csv', 'trajectory.npz']
+    ['contacts.csv', 'manifest.json', 'metrics.csv', 'trajectory.npz']
     >>> with np.load(folder / "trajectory.npz") as z:
     ...     z["positions"].shape, z["steps"].tolist()
     ((3, 9, 2), [0, 2, 4])
@@ -367,6 +369,11 @@ def write_run(result: RunResult, out: Path) -> Path:
         atomic_write(out / "stability.csv", lambda fh: fh.write(stability_csv(result)), "w")
     if result.stability is None:
         (out / "stability.csv").unlink(missing_ok=True)
+    rep = result.contacts
+    if rep is not None:
+        atomic_write(out / CONTACTS_FILE, lambda fh: fh.write(rep.csv()), "w")
+    else:
+        (out / CONTACTS_FILE).unlink(missing_ok=True)
     text = json.dumps(manifest(result), indent=2, sort_keys=False) + "\n"
     atomic_write(out / "manifest.json", lambda fh: fh.write(text), "w")
     if result.status == "complete":
@@ -537,7 +544,27 @@ def read_run(folder: Path) -> dict[str, Any]:
         out["obstacles"] = obstacles
     if (folder / "stability.csv").is_file():
         out["stability"] = _read_csv(folder / "stability.csv")
+    out["contacts"] = read_contacts(folder)
     return out
+
+
+def read_contacts(folder: Path) -> ContactReport | None:
+    """The folder's contacts.csv as a ContactReport, None if it has none (a run
+    written before contact validation); RunFolderError if it is damaged."""
+    path = Path(folder) / CONTACTS_FILE
+    if not path.is_file():
+        return None
+    try:
+        with open(path, newline="") as fh:
+            rows = list(csv.reader(fh))
+        header, body = rows[0], rows[1:]
+        if tuple(header) != CONTACT_COLUMNS:
+            raise ValueError(f"its header is not {','.join(CONTACT_COLUMNS)}")
+        if any(len(r) != len(header) for r in body):
+            raise ValueError("rows do not match its header")
+        return ContactReport.from_columns({h: [r[i] for r in body] for i, h in enumerate(header)})
+    except (OSError, ValueError, IndexError, UnicodeDecodeError) as e:
+        raise RunFolderError(f"{path}: unreadable ({type(e).__name__}: {e}; truncated?)") from None
 
 
 def run_scenario(folder: Path, man: dict[str, Any], robots: int | None = None) -> Any:
@@ -652,4 +679,5 @@ def load_run(folder: Path) -> RunResult:
         steps_requested=int(man.get("steps_requested", -1)),
         record_every=every if isinstance(every, int) else sc.run.record_every,
         stability_every=man.get("stability_every"),
-        stability_scope=str((man.get("stability") or {}).get("scope", "all")), manifest=man)
+        stability_scope=str((man.get("stability") or {}).get("scope", "all")), manifest=man,
+        contacts=raw["contacts"])
