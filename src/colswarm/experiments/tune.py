@@ -11,6 +11,9 @@ A study file (TOML)::
                                       # "max" only those that can hold a run's largest radius
                                       # (the same max_spectral_radius, far fewer eigensolves)
     seed = 0                          # the sampler's seed
+    seeds = 1                         # K > 1: each run made with K noise seeds (noise.seed,
+                                      # and formation.seed with a jitter, + 0 .. K-1);
+                                      # objectives and constraints are their means
     trials = 40                       # default of --trials
     sampler = "tpe"                   # tpe | random | grid | cmaes | nsga2, or a table
                                       # {kind = "tpe", n_startup_trials = 5, multivariate = true}
@@ -53,7 +56,11 @@ A trial runs every (case, pattern) of the study (its "runs", named ``case/patter
 or ``pattern`` without cases) with the trial's parameters, each into
 ``DIR/trials/<number>/<case>-<pattern>/`` (a run folder of colswarm.records); a run
 whose content key (records.run_key) matches an ended run of an earlier trial is not
-run again, its records are read from there.  With a pruner, every run stops at each
+run again, its records are read from there.  With ``seeds = K`` > 1 a run that
+noise or a formation jitter makes random is made K times, into
+``<case>-<pattern>.seedJ/`` with its seed fields raised by J = 0 .. K-1, and
+every objective and constraint is the mean of its K values (their sample std
+and n in trials.csv and summary.md).  With a pruner, every run stops at each
 stage step (its full state kept as the folder's checkpoint.npz), the first objective
 is computed on the records so far and reported to Optuna, and a trial the pruner
 stops is PRUNED; the others resume from the checkpoint (detect mode: bit for bit the
@@ -141,6 +148,8 @@ MAX_TRIALS = 100_000
 MAX_RUNS = 1000
 MAX_PARAMS = 100
 MAX_MEASURES = 100
+#: the most seeds of a study (``seeds``): a trial makes runs x seeds runs, at most MAX_RUNS
+MAX_SEEDS = MAX_RUNS
 #: the most points of a grid sampler's grid (Optuna lists them all)
 MAX_GRID = 1_000_000
 #: the longest study name (it names best.toml's scenarios) and case name (a
@@ -237,10 +246,29 @@ class Measure:
 
     def violation(self, results: dict[str, dict[str, Any]]) -> float:
         """Optuna's constraint value: <= 0 when satisfied (1e300: no value)."""
-        v = self.value(results)
+        return self.violation_of(self.value(results))
+
+    def violation_of(self, v: float | None) -> float:
+        """Optuna's constraint value of the measure's value ``v``: <= 0 when
+        satisfied (1e300: no value)."""
         if v is None:
             return 1e300
         return self.ge - v if self.ge is not None else v - float(self.le)  # type: ignore[arg-type]
+
+    def over_seeds(self, per_seed: list[dict[str, dict[str, Any]]],
+                   seeded: set[str]) -> tuple[float | None, float | None, int]:
+        """(mean, sample std, n) of the value over the seeds' results (``per_seed``:
+        one {run id: {metric: value}} per seed), with a std only for n >= 2 (ddof
+        = 1); a measure none of whose runs is in ``seeded`` (the runs the seeds
+        change) has the value of the first seed alone, n = 1.  (None, None, 0)
+        if a seed gives no value: the measure has none, as for a run without it."""
+        rids = set(self.target) if self.target is not None else set(self.runs)
+        vals = [self.value(r) for r in (per_seed if rids & seeded else per_seed[:1])]
+        if any(v is None for v in vals):
+            return None, None, 0
+        if len(vals) == 1:
+            return vals[0], None, 1
+        return float(np.mean(vals)), float(np.std(vals, ddof=1)), len(vals)
 
 
 @dataclass(frozen=True)
@@ -340,6 +368,7 @@ class Study:
     fingerprint: str = ""
     steps: int = field(default=0)  # the fewest steps of a run
     stability_scope: str = "all"
+    seeds: int = 1  # K: each run of a trial made with K seeds (seed fields + 0 .. K-1)
 
     @property
     def directions(self) -> list[str]:
@@ -423,6 +452,68 @@ class Study:
         return [Scenario.from_dict(r.scenario).with_overrides(params, source=f"trial {number}")
                 for r in self.runs]
 
+    def trial_units(self, params: dict[str, Any],
+                    number: int) -> list[tuple[int, int | None, Scenario]]:
+        """The runs a trial makes: (index in ``runs``, seed offset, scenario).
+
+        With ``seeds`` = 1, or for a run whose scenario no seed changes (no
+        noise, no formation jitter: ``sweep.seed_fields``), one per run, offset
+        None.  Otherwise ``seeds`` per run, offsets 0 .. K-1: the trial's
+        scenario with each of its seed fields (``noise.seed``, ``formation.seed``)
+        raised by the offset (offset 0 is the trial's scenario itself).
+
+        Examples
+        --------
+        >>> from colswarm.experiments.tune import load_study
+        >>> import os, tempfile
+        >>> from pathlib import Path
+        >>> folder = Path(tempfile.mkdtemp())
+        >>> base = os.path.abspath("scenarios/stability.toml")
+        >>> _ = (folder / "t.toml").write_text(f'''
+        ... base = "{base}"
+        ... patterns = ["a"]
+        ... steps = 4
+        ... seeds = 3
+        ... [overrides]
+        ... "formation.ranks" = 3
+        ... "formation.files" = 3
+        ... "noise.actuation" = 0.01
+        ... "noise.seed" = 7
+        ... [params]
+        ... "control.kg" = {{low = 0.01, high = 0.1}}
+        ... [[objectives]]
+        ... metric = "head_x_end"
+        ... ''')
+        >>> [(i, j, sc.noise.seed) for i, j, sc in load_study(folder / "t.toml").trial_units(
+        ...     {"control.kg": 0.05}, 0)]
+        [(0, 0, 7), (0, 1, 8), (0, 2, 9)]
+        """
+        from .sweep import seed_fields
+
+        out: list[tuple[int, int | None, Scenario]] = []
+        for i, sc in enumerate(self.trial_scenarios(params, number)):
+            names = seed_fields(sc) if self.seeds > 1 else ()
+            if not names:
+                out.append((i, None, sc))
+                continue
+            for j in range(self.seeds):
+                out.append((i, j, sc if j == 0 else sc.with_overrides(
+                    {f: _dotted(sc, f) + j for f in names},
+                    source=f"trial {number}, seed offset {j}")))
+        return out
+
+    def unit_name(self, i: int, j: int | None) -> str:
+        """The folder of run ``i`` with seed offset ``j`` in a trial's folder:
+        the run's, with ``.seedJ`` after it when the seeds change the run."""
+        name = self.runs[i].folder_name
+        return name if j is None else f"{name}.seed{j}"
+
+
+def _dotted(sc: Scenario, name: str) -> Any:
+    """The value of the scenario field ``section.field`` (a seed field)."""
+    section, key = name.split(".")
+    return getattr(getattr(sc, section), key)
+
 
 # ----------------------------------------------------------------- the study file
 #: a name of a study, an objective or a constraint (it names files and columns)
@@ -455,6 +546,9 @@ class StudyFile:
                               "stability_every >= 1; a case may set its own)",
                               choices=("all", "max"))
     seed: int = _f(0, "int", "the sampler's seed", ge=0)
+    seeds: int = _f(1, "int", "K: every run of a trial is made with K noise seeds (its "
+                    "noise.seed and, with a jitter, formation.seed raised by 0 .. K-1); "
+                    "objectives and constraints are the means over them", ge=1, le=MAX_SEEDS)
     trials: int = _f(20, "int", "the default of --trials", ge=1, le=MAX_TRIALS)
     sampler: str | Mapping[str, Any] | None = _f(None, "any", "tpe, random, grid, cmaes or nsga2, or a table {kind, "
                       "options} (default: tpe for one objective, nsga2 for several)",
@@ -779,10 +873,33 @@ def load_study(path: Path) -> Study:
                                 f"number(s), one per objective, got {len(sf.penalty)}")
         penalty = tuple(float(v) for v in sf.penalty)
     enqueue = _enqueue(where, sf.enqueue, params)
+    _check_seeds(where, sf.seeds, bases, params)
     study = Study(sf.name, sf.description, tuple(runs), params, objectives, constraints,
                   every or None, sf.seed, sf.trials, sampler, pruner, penalty, where, enqueue,
-                  steps=steps, stability_scope=scope)
+                  steps=steps, stability_scope=scope, seeds=sf.seeds)
     return _with_fingerprint(study)
+
+
+#: the scenario fields that make a run's seeds matter (sweep.seed_fields)
+_NOISY_FIELDS = ("noise.sensing", "noise.actuation", "formation.jitter")
+
+
+def _check_seeds(where: str, seeds: int, bases: list[Scenario],
+                 params: tuple[Param, ...]) -> None:
+    """``seeds`` > 1 needs a run the seeds change (noise, or a formation jitter,
+    in a base scenario or among the parameters), and at most MAX_RUNS runs a trial."""
+    from .sweep import seed_fields
+
+    if seeds == 1:
+        return
+    if len(bases) * seeds > MAX_RUNS:
+        raise ScenarioError(f"{where}: seeds: a trial would make {len(bases) * seeds} runs "
+                            f"({len(bases)} runs x {seeds} seeds), more than {MAX_RUNS}")
+    if not any(seed_fields(sc) for sc in bases) and not any(
+            p.name in _NOISY_FIELDS for p in params):
+        raise ScenarioError(f"{where}: seeds: {seeds} seeds of runs without noise "
+                            "(noise.sensing, noise.actuation) or a formation.jitter: every seed "
+                            "would make the same run (give seeds = 1, or noise)")
 
 
 def _read_study(path: Path) -> StudyFile:
@@ -968,6 +1085,8 @@ def _with_fingerprint(study: Study) -> Study:
     }
     if study.enqueue:  # (only when given: older studies keep their fingerprints)
         payload["enqueue"] = list(study.enqueue)
+    if study.seeds != 1:  # (likewise)
+        payload["seeds"] = study.seeds
     text = json.dumps(payload, sort_keys=True, default=repr)
     return replace(study, fingerprint=hashlib.sha256(text.encode()).hexdigest())
 
@@ -1313,12 +1432,14 @@ def finished(ostudy: Any) -> list[Any]:
 
 @dataclass
 class _Live:
-    """A trial in flight: its runs, the stage they are at, their results so far."""
+    """A trial in flight: its runs (one per run of the study and seed offset:
+    Study.trial_units), the stage they are at, their results so far."""
     trial: Any
+    units: list[tuple[int, int | None]]  # (index in Study.runs, seed offset or None)
     scenarios: list[Scenario]
     folders: list[Path]
-    todo: list[int]  # indexes of the runs still to run
-    results: dict[int, dict[str, Any]]  # run index -> the result of its last stage
+    todo: list[int]  # indexes (in units) of the runs still to run
+    results: dict[int, dict[str, Any]]  # unit index -> the result of its last stage
     stage: int = 0
     waiting: int = 0
     t0: float = field(default_factory=time.perf_counter)
@@ -1354,56 +1475,57 @@ class Tuner:
         trial = self.ostudy.ask({p.name: p.distribution() for p in self.study.params})
         folder = self.out / "trials" / str(trial.number)
         try:
-            scs = self.study.trial_scenarios(trial.params, trial.number)
+            units = self.study.trial_units(trial.params, trial.number)
         except ScenarioError as e:
             self.finish_failed(trial, "failed", str(e), {})
             return
-        live = _Live(trial, scs, [folder / r.folder_name for r in self.study.runs], [], {})
+        live = _Live(trial, [(i, j) for i, j, _ in units], [sc for _, _, sc in units],
+                     [folder / self.study.unit_name(i, j) for i, j, _ in units], [], {})
         trial.set_user_attr("runs", [str(f.relative_to(self.out)) for f in live.folders])
-        for i, sc in enumerate(scs):
-            key = _key(sc, self.study.runs[i])
+        for u, sc in enumerate(live.scenarios):
+            key = _key(sc, self.study.runs[live.units[u][0]])
             old = self.index.get(key)
             if old is not None and reusable(old, key)[0]:
                 try:
                     run = read_run(old)
-                    live.results[i] = {"ended": True, "status": run["manifest"]["status"],
+                    live.results[u] = {"ended": True, "status": run["manifest"]["status"],
                                        "message": run["manifest"]["message"],
                                        "measures": measures(run, sc)}
                     live.reused.append(str(old.relative_to(self.out)))
                     continue
                 except ValueError:
                     pass
-            live.todo.append(i)
+            live.todo.append(u)
         trial.set_user_attr("reused", live.reused)
         self.live[trial.number] = live
         self._advance(live, submit)
 
     def _advance(self, live: _Live, submit: Any) -> None:
         """Submit the runs of the trial's current stage, or finish it."""
-        pending = [i for i in live.todo if not live.results.get(i, {}).get("ended")]
+        pending = [u for u in live.todo if not live.results.get(u, {}).get("ended")]
         if not pending or live.stage >= len(self.stages):
             self.finish(live)
             return
         until = self.stages[live.stage]
         live.waiting = len(pending)
-        for i in pending:
-            r = self.study.runs[i]
-            submit(live.trial.number, i, (live.scenarios[i].to_dict(), str(live.folders[i]),
+        for u in pending:
+            r = self.study.runs[live.units[u][0]]
+            submit(live.trial.number, u, (live.scenarios[u].to_dict(), str(live.folders[u]),
                                           r.stability_every, until, r.stability_scope))
 
-    def on_result(self, number: int, i: int, res: dict[str, Any], submit: Any) -> None:
+    def on_result(self, number: int, u: int, res: dict[str, Any], submit: Any) -> None:
         live = self.live[number]
-        live.results[i] = res
+        live.results[u] = res
         live.waiting -= 1
         if res.get("ended") and res.get("status") in ("complete", "diverged"):
-            self.index.setdefault(_key(live.scenarios[i], self.study.runs[i]),
-                                  live.folders[i])
+            self.index.setdefault(_key(live.scenarios[u], self.study.runs[live.units[u][0]]),
+                                  live.folders[u])
         if live.waiting:
             return
         failed = [r for r in live.results.values() if r["status"] not in ("complete", "running")]
         until = self.stages[live.stage]
         if until is not None and not failed:
-            value = self.study.objectives[0].value(self._metrics(live))
+            value = self.study.objectives[0].over_seeds(*self._per_seed(live))[0]
             if value is not None:
                 live.trial.report(value, until)
                 if live.trial.should_prune():
@@ -1415,17 +1537,39 @@ class Tuner:
         else:
             self._advance(live, submit)
 
+    def _per_seed(self, live: _Live) -> tuple[list[dict[str, dict[str, Any]]], set[str]]:
+        """The trial's results by seed, one {run id: {metric: value}} per seed
+        offset (a run the seeds do not change in each), and the ids of the runs
+        the seeds change (Measure.over_seeds)."""
+        seeded = {self.study.runs[i].id for i, j in live.units if j is not None}
+        per_seed: list[dict[str, dict[str, Any]]] = [
+            {} for _ in range(self.study.seeds if seeded else 1)]
+        for u, r in sorted(live.results.items()):
+            i, j = live.units[u]
+            for k, res in enumerate(per_seed):
+                if j is None or j == k:
+                    res[self.study.runs[i].id] = r.get("measures") or {}
+        return per_seed, seeded
+
     def _metrics(self, live: _Live) -> dict[str, dict[str, Any]]:
-        return {self.study.runs[i].id: (r.get("measures") or {}) for i, r in live.results.items()}
+        return _mean_metrics(*self._per_seed(live))
+
+    def _unit_id(self, live: _Live, u: int) -> str:
+        i, j = live.units[u]
+        return self.study.runs[i].id + ("" if j is None else f" (seed offset {j})")
 
     def finish(self, live: _Live, pruned: int | None = None) -> None:
         from optuna.trial import TrialState
 
         self.live.pop(live.trial.number, None)
-        trial, metrics = live.trial, self._metrics(live)
+        trial = live.trial
+        per_seed, seeded = self._per_seed(live)
+        metrics = _mean_metrics(per_seed, seeded)
         trial.set_user_attr("metrics", metrics)
+        if seeded:
+            trial.set_user_attr("seed_metrics", _seed_metrics(self.study, per_seed, seeded))
         trial.set_user_attr("duration_s", round(time.perf_counter() - live.t0, 3))
-        bad = [(self.study.runs[i].id, r) for i, r in sorted(live.results.items())
+        bad = [(self._unit_id(live, u), r) for u, r in sorted(live.results.items())
                if r["status"] not in ("complete", "running")]
         if pruned is not None:
             trial.set_user_attr(STATUS, "pruned")
@@ -1437,13 +1581,21 @@ class Tuner:
             status = "diverged" if r["status"] == "diverged" else "failed"
             self.finish_failed(trial, status, f"run {rid}: {r['message']}", metrics)
             return
-        values = [o.value(metrics) for o in self.study.objectives]
+        stats = [o.over_seeds(per_seed, seeded) for o in self.study.objectives]
+        values = [m for m, _, _ in stats]
         missing = [o for o, v in zip(self.study.objectives, values) if v is None]
         if missing:
             self.finish_failed(trial, "failed", f"objective {missing[0].name}: the metric "
                                f"{missing[0].metric} has no finite value on its runs", metrics)
             return
-        _set_constraints(self.study, trial, [c.violation(metrics) for c in self.study.constraints])
+        cstats = [c.over_seeds(per_seed, seeded) for c in self.study.constraints]
+        if self.study.constraints:
+            trial.set_user_attr("constraint_values", [m for m, _, _ in cstats])
+        if self.study.seeds > 1:
+            trial.set_user_attr("spread", {"objectives": [[sd, n] for _, sd, n in stats],
+                                           "constraints": [[sd, n] for _, sd, n in cstats]})
+        _set_constraints(self.study, trial, [c.violation_of(m) for c, (m, _, _) in
+                                             zip(self.study.constraints, cstats)])
         trial.set_user_attr(STATUS, "complete")
         self.ostudy.tell(trial, values)
 
@@ -1460,6 +1612,39 @@ class Tuner:
             self.ostudy.tell(trial, list(self.study.penalty))
         else:
             self.ostudy.tell(trial, state=TrialState.FAIL)
+
+
+def _mean_metrics(per_seed: list[dict[str, dict[str, Any]]],
+                  seeded: set[str]) -> dict[str, dict[str, Any]]:
+    """{run id: {metric: value}} of a trial: a run's own values, or, for a run
+    the seeds change, each metric's mean over the seeds (None unless every seed
+    gave a finite number)."""
+    out: dict[str, dict[str, Any]] = {}
+    for rid, first in per_seed[0].items():
+        if rid not in seeded:
+            out[rid] = first
+            continue
+        keys = list(dict.fromkeys(k for res in per_seed for k in res.get(rid, {})))
+        row: dict[str, Any] = {}
+        for k in keys:
+            vals = [res.get(rid, {}).get(k) for res in per_seed]
+            row[k] = (float(np.mean([float(v) for v in vals]))
+                      if all(_number(v) for v in vals) else None)
+        out[rid] = row
+    return out
+
+
+def _seed_metrics(study: Study, per_seed: list[dict[str, dict[str, Any]]],
+                  seeded: set[str]) -> dict[str, dict[str, list[Any]]]:
+    """{run id: {metric: [its value with each seed]}} of the metrics the
+    objectives and constraints use, on the runs the seeds change."""
+    out: dict[str, dict[str, list[Any]]] = {}
+    for m in study.objectives + study.constraints:
+        for rid in (m.target or m.runs):
+            if rid in seeded:
+                out.setdefault(rid, {})[m.metric] = [res.get(rid, {}).get(m.metric)
+                                                     for res in per_seed]
+    return out
 
 
 def _key(sc: Scenario, run: Run) -> str:
@@ -1605,7 +1790,7 @@ def _tune_loop(study: Study, out: Path, ostudy: Any, total: int, workers: int | 
         if client is None:
             client = stack.enter_context(dask_client(workers, None))
         n_workers = len(client.scheduler_info()["workers"]) or 1
-        slots = max(1, math.ceil(n_workers / len(study.runs)))
+        slots = max(1, math.ceil(n_workers / (len(study.runs) * study.seeds)))
         futures: dict[Any, tuple[int, int]] = {}
 
         def submit(number: int, i: int, args: tuple[Any, ...]) -> None:
@@ -1622,14 +1807,14 @@ def _tune_loop(study: Study, out: Path, ostudy: Any, total: int, workers: int | 
                     break
                 done, _ = wait(list(futures), return_when="FIRST_COMPLETED")
                 for fut in done:
-                    number, i = futures.pop(fut)
+                    number, u = futures.pop(fut)
                     try:
                         res = fut.result()
                     except Exception as e:  # noqa: BLE001 - a lost worker fails the run
                         res = {"ended": True, "status": "failed", "k": None,
                                "message": f"{type(e).__name__}: {e}".splitlines()[0],
                                "measures": None}
-                    tuner.on_result(number, i, res, submit)
+                    tuner.on_result(number, u, res, submit)
                 n_done = len(finished(ostudy))
                 if n_done != bar.n:
                     bar.n = n_done
@@ -1775,7 +1960,9 @@ def scenario_toml(sc: Scenario, header: str) -> str:
     d = sc.to_dict()
     lines = [f"# {line}" if line else "#" for line in header.splitlines()]
     lines += [f"name = {_toml_value(d['name'])}", f"description = {_toml_value(d['description'])}"]
-    for sec in ("formation", "robot", "control", "target", "run"):
+    # every section to_dict gives ([noise] only with noise: it was left out, and a
+    # noisy scenario's best.toml did not read back)
+    for sec in [k for k, v in d.items() if isinstance(v, dict)]:
         lines += ["", f"[{sec}]"] + [f"{k} = {_toml_value(v)}" for k, v in d[sec].items()]
     for o in d["obstacles"]:
         lines += ["", "[[obstacles]]"] + [f"{k} = {_toml_value(v)}" for k, v in o.items()]
@@ -1804,16 +1991,26 @@ def write_outputs(study: Study, ostudy: Any, out: Path, figures: bool) -> list[s
     con_names = [c.name for c in study.constraints]
     used = list(dict.fromkeys((m.metric, rid) for m in study.objectives + study.constraints
                               for rid in (m.target or m.runs)))
+    seeds = study.seeds > 1
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["number", "state", "status", *obj_names, *[f"constraint:{c}" for c in con_names],
+    spread_cols = (lambda n: [n, f"{n}:std", f"{n}:n"]) if seeds else (lambda n: [n])
+    w.writerow(["number", "state", "status", *[c for n in obj_names for c in spread_cols(n)],
+                *[c for n in con_names for c in spread_cols(f"constraint:{n}")],
                 "feasible", *[p.name for p in study.params],
                 *[f"{rid}:{metric}" for metric, rid in used], "duration_s", "reason", "runs",
                 "reused"])
     for t in trials:
         ua = t.user_attrs
         vals = list(t.values) if t.values is not None else [None] * len(obj_names)
-        cons = ua.get("constraints", [None] * len(con_names)) if con_names else []
+        cons = _constraint_values(study, t)
+        spread = ua.get("spread", {})
+        if seeds:  # each value, its std and n (blank where the trial has none)
+            vals = [x for v, sn in zip(vals, spread.get("objectives", [[None, None]] * len(vals)))
+                    for x in (v, *sn)]
+            cons = [x for v, sn in zip(cons, spread.get("constraints",
+                                                        [[None, None]] * len(cons)))
+                    for x in (v, *sn)]
         metrics = ua.get("metrics", {})
         w.writerow([t.number, t.state.name, ua.get(STATUS, ""), *map(_csv_value, vals),
                     *map(_csv_value, cons),
@@ -1841,6 +2038,9 @@ def write_outputs(study: Study, ostudy: Any, out: Path, figures: bool) -> list[s
                                                                       best.values))
                       + "\nparameters: " + ", ".join(f"{k} = {v!r}" for k, v in
                                                      best.params.items())
+                      + (f"\nThe values are means over {study.seeds} seeds; this file is "
+                         "seed offset 0's (its own noise.seed and formation.seed)."
+                         if study.seeds > 1 else "")
                       + "\nWritten by `colswarm tune`; `colswarm run` runs it.")
             text = scenario_toml(sc, header)
             if i == 0:
@@ -1888,6 +2088,12 @@ def summary_md(study: Study, ostudy: Any, best: Any, figs: list[str], notes: lis
             f"{c.reduce} of {c.metric} over {', '.join(c.runs)} "
             + (f">= {c.ge:g}" if c.ge is not None else f"<= {c.le:g}") for c in study.constraints)
             + "."]
+    if study.seeds > 1:
+        L += ["", (f"Seeds: every run that noise or a formation jitter makes random is run "
+              f"with {study.seeds} seeds (its noise.seed, and formation.seed with a jitter, "
+              f"+ 0 .. {study.seeds - 1}: folders `<run>.seedJ`); each objective and "
+              "constraint is the mean over them, shown with its sample standard deviation "
+              "and n (the Pareto front and trials.csv's per-run metrics: means).")]
     L += ["", f"Trials finished: {len(fin)} (" + ", ".join(f"{n} {k}" for k, n in
                                                          sorted(counts.items())) + ")."]
     if study.constraints:
@@ -1902,9 +2108,14 @@ def summary_md(study: Study, ostudy: Any, best: Any, figs: list[str], notes: lis
         L += ["", f"## Best: trial {best.number}" + ("" if _feasible(best) else
                                                   " (infeasible: no trial meets the constraints)"),
               "", "| | value |", "|---|---|"]
-        L += [f"| {o.name} | {v:.4g} |" for o, v in zip(study.objectives, best.values)]
-        L += [f"| constraint {c.name} | {_constraint_text(c, v)} |"
-              for c, v in zip(study.constraints, best.user_attrs.get("constraints", []))]
+        spread = best.user_attrs.get("spread", {})
+        o_spread = spread.get("objectives", [None] * len(best.values))
+        c_spread = spread.get("constraints", [None] * len(study.constraints))
+        L += [f"| {o.name} | {_spread_text(v, sp)} |"
+              for o, v, sp in zip(study.objectives, best.values, o_spread)]
+        L += [f"| constraint {c.name} | {_constraint_text(c, v, m, sp)} |"
+              for c, v, m, sp in zip(study.constraints, best.user_attrs.get("constraints", []),
+                                     _constraint_values(study, best), c_spread)]
         L += [f"| `{k}` | {_param_text(v)} |" for k, v in best.params.items()]
         L += ["", "`best.toml` holds its scenario" + (" (of its first run; `best/` one per run)"
                                                      if len(study.runs) > 1 else "")
@@ -1927,16 +2138,46 @@ def summary_md(study: Study, ostudy: Any, best: Any, figs: list[str], notes: lis
     return "\n".join(L) + "\n"
 
 
-def _constraint_text(c: Measure, violation: float) -> str:
+def _constraint_values(study: Study, t: Any) -> list[float | None]:
+    """The measures of a trial's constraints (means over the seeds), None where
+    it has none: its ``constraint_values``, or (a trial of an older colswarm)
+    taken back from Optuna's violations."""
+    if not study.constraints:
+        return []
+    vals = t.user_attrs.get("constraint_values")
+    if vals is not None:
+        return list(vals)
+    viols = t.user_attrs.get("constraints")
+    if viols is None:
+        return [None] * len(study.constraints)
+    return [None if v >= 1e299 else (c.ge - v if c.ge is not None else float(c.le) + v)
+            for c, v in zip(study.constraints, viols)]
+
+
+def _spread_text(value: float, spread: Any) -> str:
+    """A value to 4 significant digits, with its std and n over seeds when it
+    has them: "0.3123 (std 0.012, 3 seeds)"."""
+    std, n = spread if spread else (None, None)
+    if std is None or not n or n < 2:
+        return f"{value:.4g}"
+    return f"{value:.4g} (std {std:.2g}, {n} seeds)"
+
+
+def _constraint_text(c: Measure, violation: float, value: float | None = None,
+                     spread: Any = None) -> str:
     """A constraint as its measure and its bound: "-0.3455, needs >= 0 (not met)"
-    (Optuna's stored value is the violation, <= 0 when met)."""
+    (Optuna's stored value is the violation, <= 0 when met; ``value``, the
+    measure itself, when known; ``spread``, its [std, n] over seeds)."""
     if violation >= 1e299:
         return "no value (a run without it), not met"
     if c.ge is not None:
-        value, rule = c.ge - violation, f">= {c.ge:g}"
+        rule = f">= {c.ge:g}"
+        value = c.ge - violation if value is None else value
     else:
-        value, rule = float(c.le) + violation, f"<= {c.le:g}"  # type: ignore[arg-type]
-    return f"{value:.4g}, needs {rule} ({'met' if violation <= 0 else 'not met'})"
+        rule = f"<= {c.le:g}"
+        value = float(c.le) + violation if value is None else value  # type: ignore[arg-type]
+    return (f"{_spread_text(value, spread)}, needs {rule} "
+            f"({'met' if violation <= 0 else 'not met'})")
 
 
 def _param_text(v: Any) -> str:

@@ -1,0 +1,156 @@
+"""`seeds = K` in a study: each run of a trial is made with K noise seeds and
+every objective and constraint is the mean over them (with its std and n in
+trials.csv and summary.md); the means are checked against runs of the same
+scenarios made here with colswarm's Simulation, not with the tuner.  K = 1
+leaves a study's fingerprint as it was; bad values are one-line errors."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from colswarm import Simulation
+from colswarm.cli import main
+from colswarm.config import Scenario
+from colswarm.experiments.tune import Tuner, load_study, open_study, run_trial_run, write_outputs
+
+# a 4 x 4 grid with actuation noise before an obstacle (its clearance and the
+# formation error both change with the noise seed)
+BASE = """
+[formation]
+ranks = 4
+files = 4
+head_x = 0.0
+center_y = 0.0
+[target]
+xg = 60.0
+[[obstacles]]
+x = 6.0
+y = 0.4
+radius = 1.0
+ko = 450.0
+sigma_o = 1.5
+[noise]
+actuation = 0.05
+seed = 3
+[run]
+steps = 12
+"""
+
+STUDY = """
+name = "noisy"
+base = "base.toml"
+patterns = ["a"]
+sampler = "random"
+trials = 2
+seed = 1
+{seeds}
+[params]
+"control.kg" = {{low = 0.02, high = 0.2}}
+[[objectives]]
+metric = "formation_error_mean_end"
+[[constraints]]
+name = "clear"
+metric = "min_obstacle_clearance"
+ge = -100.0
+"""
+
+
+def _write(tmp_path: Path, seeds: str, base: str = BASE) -> Path:
+    (tmp_path / "base.toml").write_text(base)
+    path = tmp_path / "study.toml"
+    path.write_text(STUDY.format(seeds=seeds))
+    return path
+
+
+def _run_inline(study, out: Path):
+    """The study's trials through the Tuner, each run made in this process
+    (no Dask): the tuner's own ask/tell and averaging."""
+    ostudy = open_study(study, out)
+    tuner = Tuner(study, out, ostudy, progress=False)
+    queue: list = []
+    for _ in range(study.trials):
+        tuner.start(lambda number, u, args: queue.append((number, u, args)))
+        while queue:
+            number, u, args = queue.pop(0)
+            tuner.on_result(number, u, run_trial_run(*args),
+                            lambda number, u, args: queue.append((number, u, args)))
+    write_outputs(study, ostudy, out, figures=False)
+    return ostudy
+
+
+def _direct(kg: float, noise_seed: int) -> tuple[float, float]:
+    """(formation error mean at the end, smallest obstacle clearance) of the base
+    scenario at ``kg`` with ``noise_seed``, by Simulation directly."""
+    import tomllib
+
+    data = tomllib.loads(BASE)
+    data["control"] = {"kg": kg, "pattern": "a"}
+    data["noise"]["seed"] = noise_seed
+    r = Simulation(Scenario.from_dict(data, "direct")).run()
+    return (float(r.metrics["formation_error_mean"][-1]),
+            float(np.nanmin(r.metrics["min_obstacle_clearance"])))
+
+
+def test_seeds_average_objectives_and_constraints_over_the_noise_seeds(tmp_path):
+    """Catches: the seeds not reaching the runs (the two seeds' runs would be
+    one), an objective of one seed instead of the mean, a constraint judged on
+    one seed, no std / n in trials.csv and summary.md.  (Before seeds existed
+    the study file's `seeds` was an unknown key.)"""
+    study = load_study(_write(tmp_path, "seeds = 2"))
+    assert study.seeds == 2
+    out = tmp_path / "out"
+    out.mkdir()
+    ostudy = _run_inline(study, out)
+    trials = ostudy.trials
+    assert len(trials) == 2 and all(t.state.name == "COMPLETE" for t in trials)
+    rows = list(csv.DictReader((out / "trials.csv").open()))
+    for t, row in zip(trials, rows):
+        kg = t.params["control.kg"]
+        (e3, c3), (e4, c4) = _direct(kg, 3), _direct(kg, 4)
+        assert e3 != e4 and c3 != c4  # the seed matters in this scene
+        assert t.values[0] == pytest.approx((e3 + e4) / 2, rel=1e-12)
+        assert float(row["formation_error_mean_end"]) == pytest.approx((e3 + e4) / 2, rel=1e-12)
+        assert float(row["formation_error_mean_end:std"]) == pytest.approx(
+            abs(e3 - e4) / np.sqrt(2), rel=1e-9)
+        assert row["formation_error_mean_end:n"] == "2"
+        assert float(row["constraint:clear"]) == pytest.approx((c3 + c4) / 2, rel=1e-12)
+        assert t.user_attrs["constraints"][0] == pytest.approx(-100.0 - (c3 + c4) / 2)
+        assert row["runs"] == f"trials/{t.number}/a.seed0;trials/{t.number}/a.seed1"
+        for j in (0, 1):
+            assert (out / "trials" / str(t.number) / f"a.seed{j}" / "metrics.csv").is_file()
+    summary = (out / "summary.md").read_text()
+    assert "with 2 seeds" in summary and "2 seeds)" in summary
+
+
+def test_one_seed_keeps_the_fingerprint_and_the_runs(tmp_path):
+    """seeds = 1 (given or not) is the study it was: the same fingerprint, one
+    run per trial in its own folder; seeds = 2 is another study."""
+    plain = load_study(_write(tmp_path, ""))
+    one = load_study(_write(tmp_path, "seeds = 1"))
+    two = load_study(_write(tmp_path, "seeds = 2"))
+    assert plain.fingerprint == one.fingerprint != two.fingerprint
+    units = plain.trial_units({"control.kg": 0.1}, 0)
+    assert [(i, j) for i, j, _ in units] == [(0, None)] and plain.unit_name(0, None) == "a"
+    assert [(j, sc.noise.seed) for _, j, sc in two.trial_units({"control.kg": 0.1}, 0)] == [
+        (0, 3), (1, 4)]
+
+
+@pytest.mark.parametrize("seeds, base, field", [
+    ("seeds = 0", BASE, "seeds: must be"),
+    ("seeds = 1.5", BASE, "seeds: must be"),
+    ('seeds = "2"', BASE, "seeds: must be"),
+    ("seeds = 2", BASE.replace("actuation = 0.05", "actuation = 0.0"),
+     "seeds: 2 seeds of runs without noise"),
+    ("seeds = 1001", BASE, "seeds:"),
+])
+def test_bad_seeds_are_one_line_errors(tmp_path, capsys, seeds, base, field):
+    path = _write(tmp_path, seeds, base)
+    out = tmp_path / "out"
+    assert main(["tune", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert field in err and len(err.strip().splitlines()) == 1, err
+    assert not out.exists()
