@@ -124,3 +124,25 @@ def test_report_round_trips_through_its_csv():
     cols = {h: [ln.split(",")[i] for ln in lines[1:]] for i, h in enumerate(lines[0].split(","))}
     assert ContactReport.from_columns(cols) == rep
     assert rep.any.inside_edge_robot_steps == 2 and rep.any.inside_centre_robot_steps == 2
+
+
+def test_the_run_summary_says_how_many_robot_steps_were_inside(tmp_path, capsys):
+    from colswarm.cli import main
+    from tests.helpers import SMALL_SCENE
+
+    path = tmp_path / "s.toml"
+    path.write_text("[formation]\nranks = 6\nfiles = 6\nhead_x = 0.0\ncenter_y = 0.0\n"
+                    "[control]\npattern = 'a'\n"
+                    + SMALL_SCENE.replace("x = 6.0", "x = 2.0").replace("ko = 450.0", "ko = 5.0")
+                    + "[run]\nsteps = 60\nrecord_every = 1\n")
+    assert main(["run", str(path), "--out", str(tmp_path / "r")]) == 0
+    out = capsys.readouterr().out
+    run = read_run(tmp_path / "r")
+    from colswarm.config import load_scenario
+
+    want = _by_hand(run["positions"], load_scenario(path))
+    assert want["inside_edge_robot_steps"] > 0
+    assert (f"Contacts: {want['inside_edge_robot_steps']} robot-steps with a robot's edge inside "
+            f"an obstacle ({want['inside_edge_robots']} robots, in {want['inside_steps']} of 61 "
+            "steps)") in out
+    assert "contacts.csv" in out

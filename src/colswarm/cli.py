@@ -539,7 +539,7 @@ def _summary(result: object, out: Path) -> str:
         f"robot-obstacle at most at once, in {int((rr > 0).sum())} and {int((ro > 0).sum())} steps. "
         + (f"{result.message}. " if result.message else "")
         + f"Wrote {out}/ (trajectory.npz with {len(result.frame_steps)} frames, metrics.csv, "
-        f"manifest.json)."
+        + ("contacts.csv, " if result.contacts is not None else "") + "manifest.json)."
     )
 
 
@@ -847,11 +847,14 @@ def _run_error(e: BaseException, out: Path, what: str) -> BaseException:
 
 def _print_run(result: RunResult, out: Path, recorder: object, video: object) -> None:
     """The summary of a finished ``colswarm run``: the run, the penetration
-    warning of detect mode, the video, the stability analysis."""
+    warning of detect mode, the contact validation, the video, the stability
+    analysis."""
     print(_summary(result, out))
     warning = result.penetration().warning()
     if warning:
         print(warning)
+    if result.contacts is not None and result.contacts.rows:  # at every state (contacts.csv)
+        print(result.contacts.summary()[0].upper() + result.contacts.summary()[1:] + ".")
     if recorder is not None:
         print(f"Video: {video} ({recorder.writer.frames} frames).")  # type: ignore[attr-defined]
     if result.stability is not None and len(result.stability):

@@ -1,6 +1,6 @@
 """Run folders: how a run is kept on disk, read back, reused and resumed.
 
-A run folder holds trajectory.npz, metrics.csv, manifest.json (with
+A run folder holds trajectory.npz, metrics.csv, contacts.csv, manifest.json (with
 ``--stability`` also stability.csv; for shape "file" formation.npz; while a
 run can still be resumed checkpoint.npz): colswarm.records.folder describes
 each file.  The package's modules, each of one concern:

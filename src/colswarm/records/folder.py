@@ -1,4 +1,4 @@
-"""Run folders: trajectory.npz, metrics.csv and manifest.json.
+"""Run folders: trajectory.npz, metrics.csv, contacts.csv and manifest.json.
 
     stability.csv    (with --stability) step, spectral_radius, max_real, symmetric,
                      iterations of A[k] (colswarm.stability)
@@ -296,7 +296,8 @@ def stability_csv(result: RunResult) -> str:
 
 
 def write_run(result: RunResult, out: Path) -> Path:
-    """Write a RunResult as a run folder (trajectory.npz, metrics.csv, manifest.json).
+    """Write a RunResult as a run folder (trajectory.npz, metrics.csv, contacts.csv,
+    manifest.json).
 
     With stability records also stability.csv.
 
