@@ -264,11 +264,13 @@ class ObstacleConfig:
                        "and round again) or 'reverse' (back and forth)", omit_default=True,
                        choices=PATH_ENDS, fixed=True)
     shape: str = _f("circle", "str", "the core: 'circle' (the point (x, y)), 'segment' (a wall "
-                    "2R thick) or 'polygon' (convex, rounded by R); docs/guide/scenarios.md, Obstacle shapes",
+                    "2R thick), 'polygon' (convex, rounded by R) or 'polyline' (one wall 2R thick "
+                    "along an open chain of segments); docs/guide/scenarios.md, Obstacle shapes",
                     omit_default=True, choices=OBSTACLE_SHAPES, fixed=True)
     vertices: tuple[tuple[float, float], ...] = _f(
         (), "points", "the core's points [[x, y], ...] relative to (x, y): a segment's 2 end "
-        "points, a polygon's 3 to 64 corners (convex, in order)", omit_default=True,
+        "points, a polygon's 3 to 64 corners (convex, in order), a polyline's 2 to 64 points "
+        "(in order along the wall)", omit_default=True,
         ge=-MAX_COORD, le=MAX_COORD, fixed=True)
 
     @property
