@@ -146,3 +146,16 @@ def test_the_run_summary_says_how_many_robot_steps_were_inside(tmp_path, capsys)
             f"an obstacle ({want['inside_edge_robots']} robots, in {want['inside_steps']} of 61 "
             "steps)") in out
     assert "contacts.csv" in out
+
+
+def test_a_folder_made_before_contact_validation_is_not_reused(tmp_path):
+    from colswarm.records import run_into
+
+    sc = small_scenario(run={"steps": 10})
+    first = run_into(tmp_path / "r", sc)
+    assert first.status == "complete" and (tmp_path / "r" / "contacts.csv").is_file()
+    assert run_into(tmp_path / "r", sc).reused
+    (tmp_path / "r" / "contacts.csv").unlink()  # as an older colswarm left it
+    again = run_into(tmp_path / "r", sc)
+    assert not again.reused and "contacts.csv is missing" in again.why
+    assert read_run(tmp_path / "r")["contacts"] == first.result.contacts

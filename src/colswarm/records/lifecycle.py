@@ -60,8 +60,8 @@ def reusable(folder: Path, key: str) -> tuple[bool, str]:
         return False, ("it was made from other inputs (content key "
                        f"{str(old)[:12]} != {key[:12]})" if old else
                        "it records no content key (made by an older colswarm)")
-    for name in ("trajectory.npz", "metrics.csv"):
-        if not (folder / name).is_file():
+    for name in ("trajectory.npz", "metrics.csv", "contacts.csv"):
+        if not (folder / name).is_file():  # (contacts.csv: made before contact validation)
             return False, f"its {name} is missing"
     return True, f"same inputs (content key {key[:12]}), status {status}"
 
