@@ -35,8 +35,9 @@ ENTRY_POINTS = [
     "colswarm.experiments.tune.load_study", "colswarm.experiments.tune.run_tune", "colswarm.experiments.tune.Study",
     "colswarm.expr.number", "colswarm.experiments.table2.run_table2", "colswarm.experiments.reproduce.reproduce",
     # the types that public results hold: PATTERNS's values, RunResult.laws,
-    # RunResult.penetration()
+    # RunResult.penetration(), RunResult.contacts
     "colswarm.patterns.Pattern", "colswarm.patterns.Laws", "colswarm.metrics.Penetration",
+    "colswarm.metrics.ContactReport", "colswarm.metrics.ContactRow",
 ]
 SECTIONS = ("Parameters", "Returns", "Yields", "Raises", "Warns", "Attributes", "Examples",
             "Notes", "See Also", "Other Parameters", "References")

@@ -426,6 +426,14 @@ class ContactRow:
     from_step, states : int
         The states counted (from_step > 0 only for a run resumed from a
         checkpoint written before contact validation existed).
+
+    Examples
+    --------
+    >>> from colswarm.metrics import ContactRow
+    >>> row = ContactRow("0", "circle", inside_edge_robot_steps=4, inside_edge_robots=2,
+    ...                  deepest_penetration=0.2, deepest_step=7, deepest_robot=3, states=50)
+    >>> row.inside_edge_robot_steps / row.states
+    0.08
     """
 
     obstacle: str
@@ -445,9 +453,10 @@ class ContactRow:
 
 @dataclass(frozen=True)
 class ContactReport:
-    """Contact validation of a run: how much and how often robots were inside
-    obstacles, per obstacle and over all of them (``RunResult.contacts``, the
-    run folder's contacts.csv).
+    """Contact validation of a run: how much and how often robots were inside obstacles.
+
+    Per obstacle and over all of them (``RunResult.contacts``, the run
+    folder's contacts.csv).
 
     Attributes
     ----------
@@ -461,17 +470,30 @@ class ContactReport:
     >>> from colswarm.metrics import ContactReport, ContactRow
     >>> rep = ContactReport((ContactRow("0", "circle", 5, 0, 2, 0, 3, 0, 0.25, 40, 7, 0, 100),),
     ...                     ContactRow("any", "", 5, 0, 2, 0, 3, 0, 0.25, 40, 7, 0, 100))
-    >>> print(rep.summary())
-    contacts: 5 robot-steps with a robot's edge inside an obstacle (2 robots, in 3 of 100 steps), deepest 0.25 d (robot 7, step 40, obstacle 0); 0 robot-steps with its centre inside
-    >>> rep.measures()["inside_edge_robot_steps"], rep.measures()["deepest_penetration"]
-    (5, 0.25)
+    >>> rep.any.inside_edge_robots, rep.rows[0].deepest_step
+    (2, 40)
     """
 
     rows: tuple[ContactRow, ...]
     any: ContactRow
 
     def measures(self) -> dict[str, Any]:
-        """The run's contact measures (colswarm.measures.CONTACT_MEASURES)."""
+        """The run's contact measures, over all obstacles.
+
+        Returns
+        -------
+        dict
+            {name: value} for the names of colswarm.measures.CONTACT_MEASURES:
+            ints, and ``deepest_penetration`` a float (d).
+
+        Examples
+        --------
+        >>> from colswarm.metrics import ContactReport, ContactRow
+        >>> row = ContactRow("any", "", 5, 0, 2, 0, 3, 0, 0.25, 40, 7, 0, 100)
+        >>> m = ContactReport((), row).measures()
+        >>> m["inside_edge_robot_steps"], m["deepest_penetration"], m["inside_steps"]
+        (5, 0.25, 3)
+        """
         a = self.any
         return {"inside_edge_robot_steps": a.inside_edge_robot_steps,
                 "inside_centre_robot_steps": a.inside_centre_robot_steps,
@@ -481,7 +503,22 @@ class ContactReport:
                 "inside_steps": a.inside_edge_steps}
 
     def deepest_obstacle(self) -> str | None:
-        """The obstacle of the deepest penetration (None if none)."""
+        """The obstacle of the deepest penetration.
+
+        Returns
+        -------
+        str or None
+            Its index in the scenario ("0", "1", ...), None if no robot went in.
+
+        Examples
+        --------
+        >>> from colswarm.metrics import ContactReport, ContactRow
+        >>> rows = (ContactRow("0", "circle", 1, 0, 1, 0, 1, 0, 0.1, 3, 2, 0, 9),
+        ...         ContactRow("1", "segment", 2, 0, 1, 0, 2, 0, 0.3, 5, 4, 0, 9))
+        >>> ContactReport(rows, ContactRow("any", "", 3, 0, 2, 0, 3, 0, 0.3, 5, 4, 0, 9)
+        ...               ).deepest_obstacle()
+        '1'
+        """
         a = self.any
         if a.deepest_penetration <= 0:
             return None
@@ -491,7 +528,23 @@ class ContactReport:
         return (there or deep)[0].obstacle if (there or deep) else None
 
     def summary(self) -> str:
-        """One line for the run's summary."""
+        """One line for the run's summary (``colswarm run`` prints it).
+
+        Returns
+        -------
+        str
+            The ``any`` row in words.
+
+        Examples
+        --------
+        >>> from colswarm.metrics import ContactReport, ContactRow
+        >>> row = ContactRow("0", "circle", 5, 0, 2, 0, 3, 0, 0.25, 40, 7, 0, 100)
+        >>> print(ContactReport((row,), ContactRow("any", "", *list(vars(row).values())[2:])
+        ...                     ).summary())  # doctest: +NORMALIZE_WHITESPACE
+        contacts: 5 robot-steps with a robot's edge inside an obstacle (2 robots, in 3 of
+        100 steps), deepest 0.25 d (robot 7, step 40, obstacle 0); 0 robot-steps with its
+        centre inside
+        """
         a = self.any
         since = f" (counted from step {a.from_step})" if a.from_step else ""
         if not self.rows:
@@ -507,7 +560,19 @@ class ContactReport:
                 + since)
 
     def csv(self) -> str:
-        """contacts.csv: CONTACT_COLUMNS, one row per obstacle, then "any"."""
+        """The text of contacts.csv.
+
+        Returns
+        -------
+        str
+            A header of CONTACT_COLUMNS, one row per obstacle, then the row "any".
+
+        Examples
+        --------
+        >>> from colswarm.metrics import ContactReport, ContactRow
+        >>> print(ContactReport((), ContactRow("any", "", states=3)).csv().splitlines()[1])
+        any,,0,0,0,0,0,0,0.0,-1,-1,0,3
+        """
         lines = [",".join(CONTACT_COLUMNS)]
         for r in (*self.rows, self.any):
             vals = [getattr(r, c) for c in CONTACT_COLUMNS]
@@ -516,7 +581,32 @@ class ContactReport:
 
     @classmethod
     def from_columns(cls, cols: dict[str, list[str]]) -> ContactReport:
-        """From contacts.csv's columns (strings; ValueError if one is not a number)."""
+        """The report of contacts.csv's columns.
+
+        Parameters
+        ----------
+        cols : dict of list of str
+            {column of CONTACT_COLUMNS: its cells, as read}.
+
+        Returns
+        -------
+        ContactReport
+
+        Raises
+        ------
+        ValueError
+            A cell that is not a number, or a last row that is not "any".
+
+        Examples
+        --------
+        >>> from colswarm.metrics import CONTACT_COLUMNS, ContactReport, ContactRow
+        >>> text = ContactReport((), ContactRow("any", "", 4, states=9)).csv().splitlines()
+        >>> cells = [line.split(",") for line in text[1:]]
+        >>> rep = ContactReport.from_columns({c: [r[i] for r in cells]
+        ...                                   for i, c in enumerate(CONTACT_COLUMNS)})
+        >>> rep.any.inside_edge_robot_steps, rep.any.states
+        (4, 9)
+        """
         rows = []
         for j in range(len(cols["obstacle"])):
             kw: dict[str, Any] = {}
