@@ -1,7 +1,8 @@
 """The pymunk world: robots as circles on dynamic bodies, obstacles as static
-(or kinematic, when they move) circles, segments or rounded polygons
-(colswarm.scene.shapes), stepping with a commanded velocity, and contact counting from the
-engine's own collision detection.
+(or kinematic, when they move) circles, segments, rounded polygons or
+polylines (one body, one Segment per piece; colswarm.scene.shapes),
+stepping with a commanded velocity, and contact counting from the engine's
+own collision detection.
 
 * Robots are DYNAMIC bodies (KINEMATIC ones ignore collisions and would pass
   through obstacles) with infinite moment, no gravity, no damping.  Each step
@@ -29,6 +30,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from itertools import pairwise
 
 import numpy as np
 import pymunk
@@ -39,7 +41,7 @@ from pymunk._chipmunk_cffi import lib as _lib
 from . import kernels
 from .kernels import shapes as kshapes
 from .laws.potentials import sqnorm
-from .scene.shapes import Cores, core_offset, kind_of
+from .scene.shapes import Cores
 
 ROBOT, OBSTACLE = 1, 2
 
@@ -47,12 +49,16 @@ ROBOT, OBSTACLE = 1, 2
 DT = 1.0
 
 #: the pymunk shape of each obstacle kind (colswarm.scene.shapes.KINDS): a circle
-#: of radius R, a wall (the segment, thickness R), a convex polygon rounded by R
+#: of radius R, a wall (the segment, thickness R), a convex polygon rounded by R,
+#: a polyline's pieces (a tuple of Segments of radius R on the one body: its
+#: contacts are the obstacle's)
 ENGINE_SHAPES: dict[str, Callable[[pymunk.Body, list[tuple[float, float]], float],
-                                  pymunk.Shape]] = {
+                                  pymunk.Shape | tuple[pymunk.Shape, ...]]] = {
     "circle": lambda body, pts, R: pymunk.Circle(body, R),
     "segment": lambda body, pts, R: pymunk.Segment(body, pts[0], pts[1], R),
     "polygon": lambda body, pts, R: pymunk.Poly(body, pts, radius=R),
+    "polyline": lambda body, pts, R: tuple(pymunk.Segment(body, a, b, R)
+                                           for a, b in pairwise(pts)),
 }
 
 
@@ -143,18 +149,23 @@ class World:
         space.add(*self.robot_bodies)
         space.add(*shapes)
         self.obstacle_bodies = []
+        self.obstacle_shapes: list[tuple[pymunk.Shape, ...]] = []  # a polyline's: its pieces
         for l, ((x, y), R) in enumerate(zip(self.po, self.R)):
             kind = pymunk.Body.KINEMATIC if l in self.moving else pymunk.Body.STATIC
             body = pymunk.Body(body_type=kind)
             body.position = (float(x), float(y))
             verts = self.cores.of_obstacle(l) if self.cores is not None else np.zeros((0, 2))
             pts = [(float(vx), float(vy)) for vx, vy in verts]
-            body_shape = ENGINE_SHAPES[kind_of(pts).name](body, pts, float(R))
-            body_shape.elasticity = 0.0
-            body_shape.friction = 0.0
-            body_shape.collision_type = OBSTACLE
-            space.add(body, body_shape)
+            kind = self.cores.kind(l).name if self.cores is not None else "circle"
+            made = ENGINE_SHAPES[kind](body, pts, float(R))
+            pieces = made if isinstance(made, tuple) else (made,)
+            for body_shape in pieces:
+                body_shape.elasticity = 0.0
+                body_shape.friction = 0.0
+                body_shape.collision_type = OBSTACLE
+            space.add(body, *pieces)
             self.obstacle_bodies.append(body)
+            self.obstacle_shapes.append(pieces)
         self.space = space
         self._read_buf = batch.Buffer()
         self._index_bodies()
@@ -340,7 +351,7 @@ class World:
                 dd = sqnorm(p[ro[:, 0]] - self.po[ro[:, 1]])
                 ro = ro[dd < (self.radius + self.R[ro[:, 1]]) ** 2]
             else:  # the signed distance to the core (colswarm.scene.shapes) < r + R
-                s = np.array([core_offset(p[i], self.po[l], self.cores.of_obstacle(l))[1][0]
+                s = np.array([self.cores.offset(l, p[i], self.po[l])[1][0]
                               for i, l in ro]).reshape(-1)
                 ro = ro[s < self.radius + self.R[ro[:, 1]]]
         return Contacts(rr, ro)
@@ -391,8 +402,17 @@ class World:
     # would come back as +0.0, as the engine's position setter writes 0 + x).
 
     def _shapes(self) -> list[pymunk.Shape]:
-        """The shape of robot i at i, of obstacle l at N + l."""
-        return [next(iter(b.shapes)) for b in (*self.robot_bodies, *self.obstacle_bodies)]
+        """The shape of robot i at i, of obstacle l at N + l (a polyline's first
+        piece), then the further pieces of the polylines in order (N + c + j):
+        a scene without polylines numbers its shapes as before them."""
+        first = [next(iter(b.shapes)) for b in self.robot_bodies]
+        first += [pieces[0] for pieces in self.obstacle_shapes]
+        return first + [q for pieces in self.obstacle_shapes for q in pieces[1:]]
+
+    @property
+    def extra_pieces(self) -> int:
+        """The polylines' pieces beyond the first of each (shapes N + c ...)."""
+        return sum(len(pieces) - 1 for pieces in self.obstacle_shapes)
 
     def _cached_arbiters(self) -> list:
         arbs: list = []
@@ -471,7 +491,8 @@ class World:
         stepped), built at the positions of the state it was read from.  Its next
         step is then the step the original world would have taken.  ValueError
         (one line) for arrays that are not such a state for this world."""
-        check_engine_state(state, self.n, len(self.obstacle_bodies), self.mode)
+        check_engine_state(state, self.n, len(self.obstacle_bodies), self.mode,
+                           pieces=self.extra_pieces)
         if self._cached_arbiters() or self._carry is not None:
             raise ValueError("resume: engine state: the world has stepped already (restore it "
                              "into a fresh World at the state's positions)")
@@ -669,14 +690,15 @@ def _state_fix(states: dict[tuple[pymunk.Shape, pymunk.Shape], int]
 
 
 def check_engine_state(state: Mapping[str, np.ndarray], n_robots: int, n_obstacles: int,
-                       mode: str, where: str = "resume") -> None:
+                       mode: str, where: str = "resume", pieces: int = 0) -> None:
     """Check the arrays of a :meth:`World.engine_state` (the ``engine/`` part of a
     checkpoint, without the prefix) against a world of ``n_robots`` robots and
     ``n_obstacles`` obstacles in contact mode ``mode``: every array, its shape,
     dtype and range, before any reaches the engine (a damaged checkpoint must
     not crash it).  ValueError, one line starting with ``where`` and naming the
-    checkpoint's key, otherwise."""
-    n_shapes = n_robots + n_obstacles
+    checkpoint's key, otherwise.  ``pieces``: the polylines' pieces beyond the
+    first of each (World.extra_pieces), shapes of their own."""
+    n_shapes = n_robots + n_obstacles + pieces
 
     def bad(key: str, what: str) -> ValueError:
         return ValueError(f"{where}: engine/{key} {what} (not an engine state of this world: "

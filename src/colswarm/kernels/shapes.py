@@ -1,4 +1,4 @@
-"""The obstacle laws for scenes with segment or polygon obstacles (colswarm.scene.shapes):
+"""The obstacle laws for scenes with segment, polygon or polyline obstacles (colswarm.scene.shapes):
 detection (18) and uo of (26) with r = p - c(p), c(p) the nearest point of the
 core, and the gradient projected by J = dr/dp.  A scene of circles only never
 calls these: it runs kernels.laws.obstacles, whose arithmetic is the paper's.
@@ -11,9 +11,12 @@ calls these: it runs kernels.laws.obstacles, whose arithmetic is the paper's.
 
 The cores are flat arrays: obstacle l has the vertices ``verts[start[l]:
 start[l + 1]]`` relative to its reference point po[l] (none: a circle, 2: a
-segment, >= 3: a counter-clockwise convex polygon), and ``edges[k]`` = (u_x,
-u_y, length) of the edge from vertex k to the next one (precomputed by
-shapes.Cores: no square root or division per robot on a face).
+segment, >= 3: a counter-clockwise convex polygon or a polyline), and
+``edges[k]`` = (u_x, u_y, length) of the edge from vertex k to the next one
+(precomputed by shapes.Cores: no square root or division per robot on a face).
+A polygon's last edge closes it (length > 0); an open chain's last row is
+zeros (a segment's, a polyline's): that row tells a polyline from a polygon,
+so the tables and the kernels' arguments are those of the other kinds.
 """
 from __future__ import annotations
 
@@ -46,6 +49,24 @@ def _segment(px, py, ax, ay, ux, uy, length):
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _chain(px, py, ox, oy, verts, edges, a, b):
+    """(rx, ry, s, nx, ny) of p to the open chain of vertices a .. b - 1 (a
+    polyline): its nearest piece's, the first of equally near ones (one
+    obstacle, one term of the laws)."""
+    rx = 0.0
+    ry = 0.0
+    s = math.inf
+    nx = 0.0
+    ny = 0.0
+    for k in range(a, b - 1):
+        qx, qy, qs, qnx, qny = _segment(px, py, ox + verts[k, 0], oy + verts[k, 1], edges[k, 0],
+                                        edges[k, 1], edges[k, 2])
+        if qs < s:
+            rx, ry, s, nx, ny = qx, qy, qs, qnx, qny
+    return rx, ry, s, nx, ny
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _core(px, py, ox, oy, verts, edges, a, b):
     """(rx, ry, signed s, nx, ny) of p to the core of one obstacle (colswarm.scene.shapes);
     edges[k] = (u_x, u_y, length) of the edge from vertex k to the next."""
@@ -57,6 +78,8 @@ def _core(px, py, ox, oy, verts, edges, a, b):
     if m == 2:
         return _segment(px, py, ox + verts[a, 0], oy + verts[a, 1], edges[a, 0], edges[a, 1],
                         edges[a, 2])
+    if edges[b - 1, 2] == 0.0:  # an open chain: a polyline
+        return _chain(px, py, ox, oy, verts, edges, a, b)
     # polygon: the edge whose line is farthest on the outer side
     best = -math.inf
     bnx = 0.0
