@@ -55,7 +55,12 @@ def _texts(artist: Any, out: list, group: str | None, legend: Any) -> None:
             for lab in (tick.label1, tick.label2):
                 _texts(lab, out, f"{type(artist).__name__} {id(artist)}", legend)
         return
+    from matplotlib.axes import Axes
+    from matplotlib.spines import Spine
+
     for child in artist.get_children():
+        if isinstance(artist, Axes) and not artist.axison and isinstance(child, (Axis, Spine)):
+            continue  # ax.axis("off"): its axes are not drawn
         _texts(child, out, group, legend)
 
 

@@ -6,6 +6,7 @@ on figures built to fail it and one built to pass."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from colswarm.viz.plots import Figures
 from tests.viz.fit import problems
@@ -77,3 +78,126 @@ def test_checker_ignores_invisible_and_empty_texts():
     fig.text(0.5, 0.5, "two").set_visible(False)
     fig.text(0.5, 0.5, "  ")
     assert problems(fig) == [] and t.get_visible()
+
+
+# ------------------------------------------------------------------ compare, sweep
+WIDTHS = (3.5, 5.0, 7.2)
+
+
+def _all_text(fig) -> str:
+    from tests.viz.fit import texts
+
+    return "\n".join(t.get_text() for t, _ in texts(fig))
+
+
+def _compare_table(scenes, patterns, empty=("recovery_step", "oscillation_near")):
+    """A compare table as compare.aggregate makes it, values made up here: the
+    clearance has penetrations (-0.3 .. -1.3) beside clearances of 40."""
+    from colswarm.experiments.compare import METRICS, NEAR
+
+    table = {}
+    for i, s in enumerate(scenes):
+        for j, p in enumerate(patterns):
+            st = {}
+            for k, m in enumerate(METRICS):
+                v = None if m in empty else (-0.3 - 0.25 * j if m == "min_clearance" and i == 0
+                                             else 40.0 - j if m == "min_clearance"
+                                             else (i + 1) * (j + 2) * (k + 1.0))
+                st[m] = ({"mean": None, "std": None, "min": None, "max": None, "n": 0}
+                         if v is None else
+                         {"mean": v, "std": 0.1, "min": v - 0.2, "max": v + 0.2, "n": 3})
+            st[NEAR] = {"mean": 5.0, "std": 0.0, "min": 5.0, "max": 5.0, "n": 3}
+            table[(s, p)] = st
+    return table
+
+
+def _compare(scenes, patterns, seeds=(0, 1, 2)):
+    from colswarm.experiments.compare import Compare, Scene
+
+    return Compare(tuple(Scene(s, f"{s}.toml", True) for s in scenes), tuple(patterns),
+                   seeds, (), ())
+
+
+@pytest.mark.parametrize("width", WIDTHS)
+@pytest.mark.parametrize("scenes", [("funnel_hex_walls",), ("left", "mid", "a_longer_scene")])
+def test_compare_png_fits_at_every_width(width, scenes):
+    from colswarm.experiments.compare import compare_figure
+
+    fig = compare_figure(_compare(scenes, "abcde"), _compare_table(scenes, "abcde"), width)
+    assert problems(fig) == []
+    assert fig.get_size_inches()[0] == pytest.approx(width)
+
+
+def test_compare_png_panels_in_words_with_units_no_empty_panels_explained_bars():
+    from colswarm.experiments.compare import METRICS, compare_figure
+
+    scenes = ("left", "mid")
+    fig = compare_figure(_compare(scenes, "ae"), _compare_table(scenes, "ae"))
+    drawn = [ax for ax in fig.axes if ax.axison]
+    assert len(drawn) == len(METRICS) - 2  # the two metrics without values: no panel
+    titles = [ax.get_title() for ax in drawn]
+    assert not any("_" in t for t in titles), titles  # words, not column names
+    assert all(ax.get_ylabel() for ax in drawn)
+    by_title = {ax.get_title().replace("\n", " "): ax for ax in drawn}
+    assert "[d]" in by_title["Least robot-obstacle clearance (higher is better)"].get_ylabel()
+    text = " ".join(_all_text(fig).split())
+    assert "mean +- std over n seeds, n = 3" in text
+    assert "No values (not drawn): oscillation near obstacles; step of recovery." in text
+    # the penetrations (-0.3 .. -0.55) stay visible beside clearances of 40
+    ax = by_title["Least robot-obstacle clearance (higher is better)"]
+    lo, hi = ax.get_ylim()
+    assert ax.get_yscale() == "symlog" and lo <= -0.55 and hi >= 40
+
+
+def _sweep_rows(seeds: bool):
+    rows = []
+    for i, ko in enumerate((10.0, 100.0, 450.0)):
+        for p in "ae":
+            for s in (0, 1, 2) if seeds else (0,):
+                rows.append({"case": f"{p}{i}{s}", "status": "complete", "pattern": p,
+                             "control.ko": ko, "noise.seed": s,
+                             "formation_error_mean_end_excess": ko / 100 + s * 0.5})
+    return rows
+
+
+@pytest.mark.parametrize("width", WIDTHS)
+@pytest.mark.parametrize("params", [["control.ko"], ["control.ko", "pattern"],
+                                    ["control.ko", "pattern", "noise.seed"], ["pattern"],
+                                    ["pattern", "noise.seed"]])
+def test_sweep_summary_png_fits_at_every_width(width, params):
+    from colswarm.experiments.sweep import summary_figure
+
+    rows = _sweep_rows("noise.seed" in params)
+    if params == ["control.ko"]:
+        rows = [r for r in rows if r["pattern"] == "a"]
+    if params == ["pattern"]:
+        rows = [r for r in rows if r["control.ko"] == 10.0]
+    fig = summary_figure(rows, params, "formation_error_mean_end_excess", width, unit="d")
+    assert problems(fig) == []
+
+
+def test_sweep_summary_png_seed_bands_one_entry_per_line():
+    from matplotlib.collections import PolyCollection
+
+    from colswarm.experiments.sweep import summary_figure
+
+    fig = summary_figure(_sweep_rows(True), ["control.ko", "pattern", "noise.seed"],
+                         "formation_error_mean_end_excess", unit="d")
+    ax = fig.axes[0]
+    assert [line.get_label() for line in ax.get_lines() if not line.get_label().startswith("_")] \
+        == ["pattern = a", "pattern = e"]  # the seeds are no lines of their own
+    mean_a = ax.get_lines()[0].get_ydata()
+    assert np.allclose(mean_a, [0.1 + 0.5, 1.0 + 0.5, 4.5 + 0.5])  # mean of s * 0.5, s = 0..2
+    bands = [c for c in ax.collections if isinstance(c, PolyCollection)]
+    assert len(bands) == 2
+    assert "[d]" in ax.get_ylabel()
+    assert "band from their min to their max" in " ".join(_all_text(fig).split())
+
+
+def test_checker_skips_the_axes_of_an_axis_turned_off():
+    fig, (_, a2) = Figures.subplots(1, 2, figsize=(3.5, 2.0), layout="constrained")
+    a2.set_xticks(np.linspace(0, 1, 12), [f"{v:.6f}" for v in np.linspace(0, 1, 12)])
+    a2.axis("off")
+    assert problems(fig) == []
+    a2.axis("on")
+    assert problems(fig)

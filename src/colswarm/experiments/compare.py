@@ -594,37 +594,139 @@ def write_summary(out: Path, cmp: Compare, table: dict[tuple[str, str], dict[str
     return verdicts
 
 
-def _plot(out: Path, cmp: Compare, table: dict[tuple[str, str], dict[str, Any]]) -> bool:
-    """compare.png: a panel per metric, a group of bars (one per pattern) per
-    scene, error bars the seeds' sample std."""
+#: compare.png's panel of each metric: (title in words, y label; "{d}" is the
+#: length unit, "d" where every scene's spacing is 1, else "world units").  A
+#: metric not listed here is drawn under its column name.
+PANELS: dict[str, tuple[str, str]] = {
+    "reversals_per_robot": ("Lateral reversals near obstacles", "reversals per robot"),
+    "oscillation_near": ("Oscillation near obstacles",
+                         "mean |p[k] - 2p[k-1] + p[k-2]| [{d}]"),
+    "recovered": ("Formation recovered", "fraction of runs"),
+    "formation_error_excess_end": ("Formation error left at the end",
+                                   "minus the obstacle-free twin's [{d}]"),
+    "recovery_step": ("Step of recovery", "step k"),
+    "stagnating_max": ("Robots stalled at once (most)", "robots"),
+    "min_clearance": ("Least robot-obstacle clearance", "clearance [{d}] (< 0: inside)"),
+    "robot_obstacle_contact_steps": ("Steps with a robot-obstacle contact", "steps"),
+    "robot_robot_contact_steps": ("Steps with a robot-robot contact", "steps"),
+}
+#: compare.png's width, inches (a journal page)
+FIGURE_WIDTH = 7.2
+
+
+def _panel(metric: str, unit: str) -> tuple[str, str]:
+    title, ylabel = PANELS.get(metric, (metric.replace("_", " ").capitalize(), metric))
+    if BETTER.get(metric) == "higher":
+        title += " (higher is better)"
+    return title, ylabel.replace("{d}", unit)
+
+
+def compare_figure(cmp: Compare, table: dict[tuple[str, str], dict[str, Any]],
+                   width: float = FIGURE_WIDTH) -> Any | None:
+    """compare.png as a matplotlib Figure ``width`` inches wide (None when no
+    metric has a value): a panel per metric with values, a group of bars (one
+    per pattern) per scene, the bars the means over the seeds and, with several
+    seeds, error bars of their sample std; the metrics without any value are
+    listed in the caption, not drawn as empty panels."""
     # Figures, not pyplot: the caller's matplotlib backend and figures are left alone
     import numpy as np
 
-    from ..records import atomic_write
-    from ..viz.plots import Figures
+    from ..viz.plots import Figures, legend_columns, text_width, wrap
 
-    if not any(st[m]["mean"] is not None for st in table.values() for m in METRICS):
-        return False
-    cols = 3
-    rows = math.ceil(len(METRICS) / cols)
-    fig, axes = Figures.subplots(rows, cols, figsize=(4.0 * cols, 2.8 * rows),
-                                 layout="constrained", squeeze=False)
+    metrics = [m for m in METRICS if m in {k for st in table.values() for k in st}]
+    have = [m for m in metrics if any(st.get(m, {}).get("mean") is not None
+                                      for st in table.values())]
+    if not have:
+        return None
+    empty = [m for m in metrics if m not in have]
+    spacing = {float(c.scenario.get("formation", {}).get("spacing", 1.0)) for c in cmp.cases}
+    unit = "d" if spacing <= {1.0} else "world units"
+    cols = 1 if width < 3.0 else 2 if width < 6.0 else 3
+    cols = min(cols, len(have))
+    rows = math.ceil(len(have) / cols)
+    fs = 7.0
+    panel_w = width / cols
+    # heights: the panels share what is left of a 9 in page below the title,
+    # the legend and the caption, at most 2.2 in each
+    height = min(9.0, rows * min(2.2, 7.4 / rows) + 1.4)
+    fig, axes = Figures.subplots(rows, cols, figsize=(width, height), layout="constrained",
+                                 squeeze=False)
+    one = len(cmp.scenes) == 1
     x = np.arange(len(cmp.scenes))
-    width = 0.8 / len(cmp.patterns)
-    for ax, m in zip(axes.flat, METRICS):
+    bar = 0.8 / len(cmp.patterns)
+    colours = [f"C{j % 10}" for j in range(len(cmp.patterns))]
+    ns: set[int] = set()
+    for ax, m in zip(axes.flat, have):
         for j, p in enumerate(cmp.patterns):
-            st = [table[(s.label, p)][m] for s in cmp.scenes]
-            mean = [np.nan if s["mean"] is None else s["mean"] for s in st]
-            err = [0.0 if s["std"] is None else s["std"] for s in st]
-            ax.bar(x - 0.4 + width * (j + 0.5), mean, width,
-                   yerr=err if cmp.spread else None, capsize=2, label=f"({p})")
-        ax.set_xticks(x, [s.label for s in cmp.scenes], fontsize=7)
-        ax.set_title(m + (" ↑" if BETTER[m] == "higher" else ""), fontsize=8)
-        ax.tick_params(axis="y", labelsize=7)
-    for ax in list(axes.flat)[len(METRICS):]:
+            st = [table.get((s.label, p), {}).get(m, {}) for s in cmp.scenes]
+            mean = [np.nan if s.get("mean") is None else s["mean"] for s in st]
+            err = [0.0 if s.get("std") is None else s["std"] for s in st]
+            ns.update(int(s.get("n") or 0) for s in st if s.get("mean") is not None)
+            ax.bar(x - 0.4 + bar * (j + 0.5), mean, bar, color=colours[j],
+                   yerr=err if cmp.spread else None, capsize=2,
+                   error_kw={"elinewidth": 0.8, "capthick": 0.8}, label=f"({p})")
+        if one:  # one scene: the bars' patterns on the axis, the scene in the caption
+            ax.set_xticks(x - 0.4 + bar * (np.arange(len(cmp.patterns)) + 0.5),
+                          [f"({p})" for p in cmp.patterns], fontsize=fs - 1)
+        else:
+            names = [wrap(s.label.replace("_", " "), fs - 1, 0.9 * panel_w / len(x))
+                     for s in cmp.scenes]
+            wide = sum(text_width(n, fs - 1) for n in names) > 0.7 * (panel_w - 0.5)
+            ax.set_xticks(x, [s.label for s in cmp.scenes] if wide else names, fontsize=fs - 1,
+                          rotation=90 if wide else 0)
+        vals = [table.get((s.label, p), {}).get(m, {}).get("mean") for s in cmp.scenes
+                for p in cmp.patterns]
+        if any(v is not None and v < 0 for v in vals) or m == "min_clearance":
+            ax.axhline(0.0, color="0.3", lw=0.6)
+        _keep_small_negatives(ax, [v for v in vals if v is not None])
+        title, ylabel = _panel(m, unit)
+        ax.set_title(wrap(title, fs, panel_w - 0.7), fontsize=fs)
+        ax.set_ylabel(wrap(ylabel, fs - 1, 1.2), fontsize=fs - 1)
+        ax.tick_params(axis="y", labelsize=fs - 1)
+        ax.grid(axis="y", alpha=0.3)
+    for ax in list(axes.flat)[len(have):]:
         ax.axis("off")
-    axes.flat[0].legend(fontsize=7)
+    pats = ", ".join(f"({p})" for p in cmp.patterns)
+    scenes = "scene " + cmp.scenes[0].label if one else f"{len(cmp.scenes)} scenes"
+    fig.suptitle(wrap(f"Patterns {pats} on {scenes}", fs + 1, width - 0.2), fontsize=fs + 1)
+    if cmp.spread:
+        n = f"n = {min(ns)}" if len(ns) == 1 else f"n = {min(ns)} to {max(ns)}"
+        bars = (f"Bars: mean over the seeds' runs, error bars: +- sample std (mean +- std "
+                f"over n seeds, {n}; a scene without noise or jitter ran once, n = 1).")
+    else:
+        bars = "Bars: one run per scene and pattern."
+    missing = ("No values (not drawn): " + "; ".join(_panel(m, unit)[0].lower() for m in empty)
+               + ".") if empty else ""
+    labels = [f"({p})" for p in cmp.patterns]
+    handles = [axes.flat[0].patches[j * len(cmp.scenes)] for j in range(len(cmp.patterns))]
+    # the caption as the legend's title, below the panels (a legend and a
+    # supxlabel would both take the bottom and overlap)
+    caption = " ".join(t for t in (bars, missing) if t)
+    fig.legend(handles, labels, loc="outside lower center", frameon=False, fontsize=fs,
+               ncol=legend_columns(labels, fs, width - 0.2),
+               title=wrap(caption, fs - 1, width - 0.2), title_fontsize=fs - 1,
+               alignment="left")
+    return fig
+
+
+def _keep_small_negatives(ax: Any, vals: list[float]) -> None:
+    """A symmetric-log y axis where negative values (penetrations: a clearance
+    of -0.7) would vanish beside positive ones ten times larger (40): linear
+    within the largest negative magnitude, logarithmic beyond."""
+    neg = [-v for v in vals if v < 0]
+    pos = [v for v in vals if v > 0]
+    if neg and pos and max(pos) > 10 * max(neg):
+        ax.set_yscale("symlog", linthresh=max(neg), linscale=1.0)
+
+
+def _plot(out: Path, cmp: Compare, table: dict[tuple[str, str], dict[str, Any]]) -> bool:
+    """compare.png (compare_figure); False when there is nothing to plot."""
+    from ..records import atomic_write
+
+    fig = compare_figure(cmp, table)
+    if fig is None:
+        return False
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
+    fig.savefig(buf, format="png", dpi=200)
     atomic_write(out / "compare.png", lambda fh: fh.write(buf.getvalue()), "wb")
     return True

@@ -1201,7 +1201,7 @@ def write_summary(out: Path, sweep: Sweep, rows: dict[str, dict[str, Any]],
         lines += [(f"`*_excess` = the case's end formation error minus that of the same case "
                    f"without obstacles (one of {len(sweep.twins)} no-obstacle twins in "
                    "twins/): what the obstacles left, not the common target's compression."), ""]
-    plotted = _summary_plot(out, table, params, rank)
+    plotted = _summary_plot(out, table, params, rank, length_unit(sweep))
     if plotted:
         lines += ["![summary](summary.png)", ""]
     head = ["rank", *params, *shown, "status"]
@@ -1294,48 +1294,156 @@ def _number(v: Any) -> bool:
 MAX_LINES, MAX_BARS = 20, 200
 
 
-def _summary_plot(out: Path, table: list[dict[str, Any]], params: list[str], rank: str) -> bool:
-    """summary.png: ``rank`` over the varying numeric parameter with the most values
-    (one line per combination of the others), or one bar per case when none is
-    numeric.  False when there is nothing to plot."""
+#: summary.png's y label of each metric ("{d}": the length unit)
+METRIC_WORDS = {
+    "formation_error_mean_end": "mean formation error at the end [{d}]",
+    "formation_error_max_end": "max formation error at the end [{d}]",
+    "head_x_end": "mean x of the leaders at the end [{d}]",
+    "Vg_end": "Vg at the end [{d}^2]",
+    "min_obstacle_clearance": "least robot-obstacle clearance [{d}]",
+    "min_robot_distance": "least robot-robot distance [{d}]",
+    "contact_steps": "steps with a contact",
+    "max_spectral_radius": "largest spectral radius of A[k]",
+    "formation_error_mean_end_no_obstacles": "mean formation error at the end, no obstacles [{d}]",
+    "formation_error_mean_end_excess": "mean formation error at the end minus the twin's [{d}]",
+    "formation_error_max_end_no_obstacles": "max formation error at the end, no obstacles [{d}]",
+    "formation_error_max_end_excess": "max formation error at the end minus the twin's [{d}]",
+    "wall_s": "wall time [s]",
+}
+#: summary.png's width, inches (between a column and a page)
+SUMMARY_WIDTH = 5.0
+
+
+def length_unit(sweep: Sweep) -> str:
+    """"d" when every case's spacing is 1 (lengths in d), else "world units"."""
+    sp = {float(c.scenario.get("formation", {}).get("spacing", 1.0)) for c in sweep.cases}
+    return "d" if sp <= {1.0} else "world units"
+
+
+def summary_figure(table: list[dict[str, Any]], params: list[str], rank: str,
+                   width: float = SUMMARY_WIDTH, unit: str = "world units") -> Any | None:
+    """summary.png as a matplotlib Figure ``width`` inches wide (None when no
+    complete case has a value of ``rank``): ``rank`` over the varying numeric
+    parameter with the most values, one line per combination of the others; a
+    seed among the parameters (SEED_FIELDS) is not a line of its own: each line
+    is the mean over the seeds with a band from their min to their max.  With no
+    numeric parameter, a bar per case."""
     # Figures, not pyplot: the caller's matplotlib backend and figures are left alone
-    from ..records import atomic_write
-    from ..viz.plots import Figures
+    import numpy as np
+
+    from ..viz.plots import Figures, legend_columns, text_width, wrap
 
     done = [r for r in table if _number(r.get(rank)) and r.get("status") == "complete"]
     if not done:
-        return False
-    numeric = [k for k in params if all(_number(r.get(k)) for r in table)]
-    fig, ax = Figures.subplots(figsize=(5.0, 3.2), layout="constrained")
+        return None
+    fs = 7.0
+    ylabel = METRIC_WORDS.get(rank, rank).replace("{d}", unit)
+    seeds = [k for k in params if k in SEED_FIELDS]
+    numeric = [k for k in params if all(_number(r.get(k)) for r in table) and k not in seeds]
+    notes: list[str] = []
     if numeric:
         x = max(numeric, key=lambda k: len({r[k] for r in table}))
-        others = [k for k in params if k != x]
+        others = [k for k in params if k != x and k not in seeds]
         groups: dict[str, list[dict[str, Any]]] = {}
         for r in done:
             label = ", ".join(f"{k} = {_cell(r.get(k))}" for k in others) or rank
             groups.setdefault(label, []).append(r)
+        # the axes' height, and the legend's rows below it
+        labs = [wrap(g, fs - 1, width - 0.6) for g in list(groups)[:MAX_LINES]]
+        cols = legend_columns(labs, fs - 1, width - 0.2)
+        legend_h = math.ceil(len(labs) / cols) * (fs + 3) / 72 * max(
+            g.count("\n") + 1 for g in labs) if len(labs) > 1 or others else 0.0
+        axes_h = min(0.62 * width, 4.0)
+        fig, ax = Figures.subplots(figsize=(width, min(9.0, axes_h + 1.2 + legend_h)),
+                                   layout="constrained")
         # a line per group up to MAX_LINES (thousands of lines and a legend of
         # thousands took minutes and showed nothing); all rows are in summary.md
+        ns: set[int] = set()
         for label, rs in list(groups.items())[:MAX_LINES]:
-            rs.sort(key=lambda r: r[x])
-            ax.plot([r[x] for r in rs], [r[rank] for r in rs], marker="o", label=label)
-        ax.set_xlabel(x if len(groups) <= MAX_LINES else
-                      f"{x} (the first {MAX_LINES} of {len(groups)} lines)")
-        if len(groups) > 1 or others:
-            ax.legend(fontsize=6, loc="best")
+            at: dict[float, list[float]] = {}
+            for r in rs:
+                at.setdefault(r[x], []).append(float(r[rank]))
+            xs = sorted(at)
+            mean = np.array([np.mean(at[v]) for v in xs])
+            (line,) = ax.plot(xs, mean, marker="o", ms=3, label=wrap(label, fs - 1, width - 0.6))
+            if seeds:
+                ns.update(len(at[v]) for v in xs)
+                lo = [min(at[v]) for v in xs]
+                hi = [max(at[v]) for v in xs]
+                ax.fill_between(xs, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
+        ax.set_xlabel(x, fontsize=fs)
+        if len(groups) > MAX_LINES:
+            notes.append(f"The first {MAX_LINES} of {len(groups)} lines (all cases are in "
+                         "summary.md).")
+        if seeds:
+            n = f"n = {min(ns)}" if len(ns) == 1 else f"n = {min(ns)} to {max(ns)}"
+            notes.append(f"Each line: the mean over the seeds ({', '.join(seeds)}; {n}), its "
+                         "band from their min to their max.")
+        show_legend = len(groups) > 1 or bool(others)
     else:
-        done = done[:MAX_BARS]
-        ax.bar(range(len(done)), [r[rank] for r in done])
-        ax.set_xticks(range(len(done)),
-                      [", ".join(_cell(r.get(k)) for k in params) or r["case"] for r in done],
-                      rotation=60, ha="right", fontsize=6)
-        ax.set_xlabel(", ".join(params) or "case")
+        # a bar per case, on its own line with its label beside it (labels side by
+        # side under rotated bars overlap at a column's width); as many as fit
+        # with seeds, a bar per combination of the other parameters: the mean over
+        # the seeds, its whisker from their min to their max
+        keys = [k for k in params if k not in seeds]
+        bars: dict[str, list[float]] = {}
+        for r in done:
+            name = (", ".join(_cell(r.get(k)) for k in keys) or "all cases") if seeds else \
+                (", ".join(_cell(r.get(k)) for k in params) or str(r["case"]))
+            bars.setdefault(name, []).append(float(r[rank]))
+        fit = int((9.0 - 1.4) / 0.13)
+        names = list(bars)[:min(MAX_BARS, fit)]
+        if len(names) < len(bars):
+            notes.append(f"The first {len(names)} of {len(bars)} bars (all cases are in "
+                         "summary.md).")
+        fig, ax = Figures.subplots(figsize=(width, min(9.0, 0.13 * len(names) + 1.4)),
+                                   layout="constrained")
+        mean = np.array([np.mean(bars[n]) for n in names])
+        err = np.array([[mean[i] - min(bars[n]), max(bars[n]) - mean[i]]
+                        for i, n in enumerate(names)]).T if seeds else None
+        ax.barh(range(len(names)), mean, height=0.7, xerr=err, capsize=2)
+        if seeds:
+            counts = sorted({len(v) for v in bars.values()})
+            n = f"n = {counts[0]}" if len(counts) == 1 else f"n = {counts[0]} to {counts[-1]}"
+            notes.append(f"Each bar: the mean over the seeds ({', '.join(seeds)}; {n}), its "
+                         "whisker from their min to their max.")
+            params = keys
+        longest = max(text_width(n, fs - 1) for n in names)
+        most = 0.45 * width
+        names = [n if text_width(n, fs - 1) <= most else wrap(n, fs - 1, most) for n in names]
+        ax.set_yticks(range(len(names)), names, fontsize=fs - 1 if longest < most else fs - 2)
+        ax.invert_yaxis()
+        ax.set_ylabel(wrap(", ".join(params) or "case", fs, 2.0), fontsize=fs)
+        ax.set_xlabel(wrap(ylabel, fs, width - 1.0), fontsize=fs)
+        show_legend = False
     if any(r[rank] < 0 for r in done) or rank.endswith("_excess"):
-        ax.axhline(0.0, color="0.5", lw=0.6)
-    ax.set_ylabel(rank, fontsize=7)
+        (ax.axhline if numeric else ax.axvline)(0.0, color="0.5", lw=0.6)
+    if numeric:
+        ax.set_ylabel(wrap(ylabel, fs, 0.8 * axes_h), fontsize=fs)
+    ax.tick_params(labelsize=fs - 1)
+    caption = " ".join(notes)
+    if show_legend:
+        handles, labels = ax.get_legend_handles_labels()
+        fig.legend(handles, labels, loc="outside lower center", frameon=False, fontsize=fs - 1,
+                   ncol=legend_columns(labels, fs - 1, width - 0.2),
+                   title=wrap(caption, fs - 1, width - 0.2) if caption else None,
+                   title_fontsize=fs - 1, alignment="left")
+    elif caption:
+        fig.supxlabel(wrap(caption, fs - 1, width - 0.2), fontsize=fs - 1, color="0.3")
+    return fig
+
+
+def _summary_plot(out: Path, table: list[dict[str, Any]], params: list[str], rank: str,
+                  unit: str = "world units") -> bool:
+    """summary.png (summary_figure); False when there is nothing to plot."""
     import io as _io
 
+    from ..records import atomic_write
+
+    fig = summary_figure(table, params, rank, unit=unit)
+    if fig is None:
+        return False
     buf = _io.BytesIO()
-    fig.savefig(buf, format="png", dpi=120)
+    fig.savefig(buf, format="png", dpi=200)
     atomic_write(out / "summary.png", lambda fh: fh.write(buf.getvalue()), "wb")
     return True

@@ -175,6 +175,69 @@ def _plt() -> Any:
     return Figures
 
 
+# ------------------------------------------------------------------ text that fits
+_MEASURE: list[Any] = []
+
+
+def text_width(text: str, fontsize: float) -> float:
+    """The drawn width of ``text`` (its widest line) at ``fontsize`` points, in
+    inches, as the Agg renderer measures it (DejaVu Sans, matplotlib's default)."""
+    if not _MEASURE:
+        from matplotlib.backends.backend_agg import RendererAgg
+        from matplotlib.font_manager import FontProperties
+
+        _MEASURE.extend([RendererAgg(10, 10, 72), FontProperties])
+    renderer, props = _MEASURE
+    widest = 0.0
+    for line in text.split("\n"):
+        if line:
+            w, _, _ = renderer.get_text_width_height_descent(line, props(size=fontsize),
+                                                             ismath=False)
+            widest = max(widest, w)
+    return widest / 72.0
+
+
+def wrap(text: str, fontsize: float, width: float) -> str:
+    """``text`` on lines no wider than ``width`` inches at ``fontsize`` (broken
+    at spaces, measured; a word longer than a line keeps its own line)."""
+    out: list[str] = []
+    for para in text.split("\n"):
+        line = ""
+        for word in para.split(" "):
+            trial = f"{line} {word}" if line else word
+            if line and text_width(trial, fontsize) > width:
+                out.append(line)
+                line = word
+            else:
+                line = trial
+        out.append(line)
+    return "\n".join(out)
+
+
+#: room, inches, that a figure's layout leaves at each side of a caption
+CAPTION_MARGIN = 0.1
+
+
+def add_caption(fig: Any, text: str, fontsize: float = 6.0) -> Any:
+    """The caption at the bottom of ``fig`` (its supxlabel, for which the
+    constrained layout makes room), wrapped to the figure's width."""
+    width = fig.get_size_inches()[0] - 2 * CAPTION_MARGIN
+    return fig.supxlabel(wrap(text, fontsize, width), fontsize=fontsize, color="0.3")
+
+
+def legend_columns(labels: Sequence[str], fontsize: float, width: float,
+                   most: int | None = None) -> int:
+    """How many columns of ``labels`` a legend ``width`` inches wide holds (>= 1):
+    each column as wide as the widest label plus the handle and the spacings
+    (matplotlib's defaults 2 + 0.8 + 2 em, and the frame's 2 x 0.4 + 0.5 em)."""
+    if not labels:
+        return 1
+    em = fontsize / 72.0
+    col = max(text_width(lab, fontsize) for lab in labels) + 4.8 * em
+    n = max(1, min(len(labels), int((width - 1.3 * em + 2.0 * em) // col)))
+    return min(n, most) if most else n
+
+
 def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     out: dict[str, Any] = {}
     for k, v in d.items():
