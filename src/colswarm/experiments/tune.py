@@ -2189,81 +2189,385 @@ def _param_text(v: Any) -> str:
 IMPORTANCE_TRIALS = 20
 
 
+#: the units of the metrics (axis labels); "L" is a length: "d" when the
+#: formation spacing is 1 in every run (as in the paper's scenarios), else "world units"
+METRIC_UNITS: dict[str, str] = {
+    "steps_done": "steps", "formation_error_mean_end": "L", "formation_error_max_end": "L",
+    "head_x_end": "L", "min_obstacle_clearance": "L", "min_robot_distance": "L",
+    "contact_steps": "steps", "lateral_reversals": "reversals",
+    "reversals_per_robot": "reversals per robot", "oscillation_near": "L",
+    "robots_near": "robots", "stagnating_max": "robots", "tail_passed_step": "step",
+    "rr_steps": "steps", "ro_steps": "steps", "rr_max": "contacts", "ro_max": "contacts",
+}
+#: the narrowest panel of slice.png, inches, and the least height of a row
+SLICE_PANEL = 2.3
+SLICE_MIN = 1.6
+SLICE_ROW = 1.9
+#: the default width of tune's figures, inches (a journal page: viz.plots.PAGE_WIDTH)
+FIGURE_WIDTH = 7.16
+
+
+def _length_unit(study: Study) -> str:
+    d = {Scenario.from_dict(r.scenario).formation.spacing for r in study.runs}
+    return "d" if d == {1.0} else "world units"
+
+
+def _axis_label(study: Study, m: Measure) -> str:
+    """An objective's axis label: its name, what it is, and its unit."""
+    if m.target is not None:
+        return f"{m.name} ({m.loss} loss of {m.metric})"
+    unit = METRIC_UNITS.get(m.metric, "")
+    unit = _length_unit(study) if unit == "L" else unit
+    what = m.metric if m.name == m.metric else f"{m.name}: {m.metric}"
+    if len(m.runs) > 1:
+        what += f", {m.reduce} over runs"
+    return f"{what} ({unit})" if unit else what
+
+
+def _wrap(text: str, width_in: float, size_pt: float = 8.0) -> str:
+    """``text`` broken into lines that fit ``width_in`` inches at ``size_pt``."""
+    import textwrap
+
+    chars = max(12, int(width_in * 72 / (0.6 * size_pt)))
+    return textwrap.fill(text, chars, break_long_words=False)
+
+
+def _importances(study: Study, scored: list[Any]) -> tuple[dict[str, float], str]:
+    """Optuna's parameter importances for the first objective over ``scored``
+    (the completed, unpenalised trials), and the method's name: fANOVA where
+    scikit-learn is installed, else PED-ANOVA (which needs only numpy)."""
+    import optuna
+    from optuna.importance import (
+        FanovaImportanceEvaluator,
+        PedAnovaImportanceEvaluator,
+        get_param_importances,
+    )
+
+    try:
+        import sklearn  # noqa: F401
+        evaluator: Any = FanovaImportanceEvaluator(seed=study.seed)
+        method = "fANOVA"
+    except ImportError:
+        evaluator, method = PedAnovaImportanceEvaluator(), "PED-ANOVA"
+    sign = 1.0 if study.directions[0] == "minimize" else -1.0
+    quiet = optuna.logging.get_verbosity()
+    optuna.logging.set_verbosity(optuna.logging.ERROR)
+    try:
+        mem = optuna.create_study(directions=study.directions)
+    finally:
+        optuna.logging.set_verbosity(quiet)
+    mem.add_trials(scored)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        imp = get_param_importances(mem, evaluator=evaluator,
+                                    target=lambda t: sign * t.values[0])
+    return dict(imp), method
+
+
+def tune_figures(study: Study, ostudy: Any,
+                 width: float = FIGURE_WIDTH) -> tuple[dict[str, Any], list[str]]:
+    """The study's figures as matplotlib Figures on their own Agg canvas (no
+    pyplot: the caller's backend, rcParams and open figures are left alone),
+    ``width`` inches wide, at most 9 in tall: {file name: Figure}, and a note
+    for each figure left out.
+
+    history.png (history_NAME.png per objective with several): each completed
+    trial's value, feasible and infeasible apart, with the best feasible value
+    so far (and the std over seeds as error bars); importances.png (>= 2
+    parameters, >= 4 completed trials); slice.png: the first objective against
+    each parameter, a panel each; intermediate.png (with a pruner): the first
+    objective at each stage, completed and pruned trials apart; pareto.png (2
+    or 3 objectives): the trials and the feasible Pareto front, a panel per
+    pair of objectives."""
+    from ..viz.plots import _RC, Figures
+
+    scored = _scored(study, ostudy)
+    figs: dict[str, Any] = {}
+    notes: list[str] = []
+    if not scored:
+        return figs, ["no figures: no trial has completed yet"]
+    names = [o.name for o in study.objectives]
+    feas = [t for t in scored if _feasible(t)]
+    infeas = [t for t in scored if not _feasible(t)]
+    constrained = bool(study.constraints)
+    feasible_label = "feasible trial" if constrained else "trial"
+    with Figures.rc_context(_RC), warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        for i, o in enumerate(study.objectives):
+            fname = "history.png" if len(names) == 1 else f"history_{o.name}.png"
+            figs[fname] = _history(study, i, feas, infeas, feasible_label, width)
+        if len(study.params) >= 2 and len(scored) >= 4:
+            try:
+                imp, method = _importances(study, scored)
+                figs["importances.png"] = _importance_figure(study, imp, method, len(scored),
+                                                             width)
+                if len(scored) < IMPORTANCE_TRIALS:
+                    notes.append(f"importances.png is from {len(scored)} completed trials, "
+                                 f"fewer than {IMPORTANCE_TRIALS}: a rough guide, not a ranking "
+                                 "to rely on")
+            except Exception as e:  # noqa: BLE001 - Optuna cannot rank them: a note
+                notes.append(f"importances.png not drawn: {type(e).__name__}: "
+                             f"{(str(e).splitlines() or [''])[0]}")
+        else:
+            notes.append("importances.png not drawn: it needs >= 2 parameters and >= 4 "
+                         f"completed trials ({len(study.params)} parameter(s), {len(scored)} "
+                         "trial(s))")
+        fig, shown = _slice(study, feas, infeas, feasible_label, width)
+        figs["slice.png"] = fig
+        if shown < len(study.params):
+            notes.append(f"slice.png shows the first {shown} of the {len(study.params)} "
+                         "parameters (the panels that fit a page)")
+        if study.pruner["stages"]:
+            figs["intermediate.png"] = _intermediate(study, ostudy, width)
+        if len(names) in (2, 3):
+            figs["pareto.png"] = _pareto(study, feas, infeas, width)
+        elif len(names) > 3:
+            notes.append("pareto.png not drawn: a Pareto front is drawn for 2 or 3 objectives")
+    return figs, notes
+
+
+def _spread_of(t: Any, i: int) -> float:
+    sp = t.user_attrs.get("spread", {}).get("objectives")
+    std = sp[i][0] if sp else None
+    return float(std) if std is not None else 0.0
+
+
+def _history(study: Study, i: int, feas: list[Any], infeas: list[Any], feasible_label: str,
+             width: float) -> Any:
+    from ..viz.plots import Figures
+
+    o = study.objectives[i]
+    fig, ax = Figures.subplots(figsize=(width, min(9.0, max(2.4, 0.55 * width))),
+                               layout="constrained")
+    seeds = study.seeds > 1
+    for group, label, style in ((feas, feasible_label, {"fmt": "o", "color": "C0"}),
+                                (infeas, "infeasible trial", {"fmt": "x", "color": "0.55"})):
+        if not group:
+            continue
+        x = [t.number for t in group]
+        y = [t.values[i] for t in group]
+        if seeds:
+            ax.errorbar(x, y, yerr=[_spread_of(t, i) for t in group], ms=3.5, lw=0,
+                        elinewidth=0.8, capsize=2,
+                        label=f"{label} (mean and std over {study.seeds} seeds)", **style)
+        else:
+            ax.plot(x, y, style["fmt"], color=style["color"], ms=3.5, label=label)
+    if feas:
+        s = 1.0 if o.direction == "minimize" else -1.0
+        order = sorted(feas, key=lambda t: t.number)
+        best, xs, ys = math.inf, [], []
+        for t in order:
+            best = min(best, s * t.values[i])
+            xs.append(t.number)
+            ys.append(s * best)
+        ax.step(xs, ys, where="post", color="C1",
+                label="best feasible so far" if study.constraints else "best so far")
+    _maybe_log(ax, "y", [t.values[i] for t in feas + infeas])
+    ax.set_xlabel("trial number")
+    ax.set_ylabel(_wrap(_axis_label(study, o), 0.45 * min(9.0, max(2.4, 0.55 * width))))
+    fig.suptitle(_wrap(f"{o.name} ({o.direction}) over the trials of {study.name}",
+                       width - 0.4, 9.0))
+    ax.legend(loc="best")
+    return fig
+
+
+def _maybe_log(ax: Any, axis: str, values: list[float]) -> None:
+    """A log scale for positive values spanning more than three decades."""
+    v = np.array([x for x in values if x is not None and math.isfinite(x)], dtype=float)
+    if len(v) and (v > 0).all() and v.max() / v.min() > 1e3:
+        (ax.set_yscale if axis == "y" else ax.set_xscale)("log")
+        _log_ticks(ax.yaxis if axis == "y" else ax.xaxis, 1.5, float(v.min()), float(v.max()))
+
+
+def _log_ticks(axis: Any, length_in: float, lo: float | None = None,
+               hi: float | None = None) -> None:
+    """A log axis' labels as plain numbers ("0.05"), at 1, 2, 5 x 10^n, or 1, 3
+    x 10^n, or powers of ten, whichever leave about half an inch for each
+    along the axis' ``length_in`` inches over [lo, hi] (matplotlib's default
+    labels the minor ticks of a short range "2x10^-2", "3x10^-2", ..., which
+    touch on a narrow panel)."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    if lo is None or hi is None:
+        lo, hi = axis.get_view_interval()
+    decades = math.log10(hi / lo) if lo and hi and lo > 0 and hi > lo else 1.0
+    per_decade = length_in / max(decades, 1e-9) / 0.5
+    subs = (1.0, 2.0, 5.0) if per_decade >= 3 else (1.0, 3.0) if per_decade >= 2 else (1.0,)
+    axis.set_major_locator(LogLocator(base=10.0, subs=subs,
+                                      numticks=max(2, int(length_in / 0.5))))
+    axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    axis.set_minor_formatter(NullFormatter())
+
+
+def _importance_figure(study: Study, imp: dict[str, float], method: str, n: int,
+                       width: float) -> Any:
+    from ..viz.plots import Figures
+
+    names = list(imp)[::-1]  # the most important on top
+    height = min(9.0, max(2.2, 1.0 + 0.28 * len(names)))
+    fig, ax = Figures.subplots(figsize=(width, height), layout="constrained")
+    ax.barh(range(len(names)), [imp[k] for k in names], color="C0",
+            label=f"importance for {study.objectives[0].name}")
+    ax.set_yticks(range(len(names)), names)
+    ax.set_xlabel(_wrap(f"importance ({method}, normalised to sum 1)", 0.55 * width))
+    fig.suptitle(_wrap(f"Parameter importances for {study.objectives[0].name} ({n} completed "
+                       f"trials{'; a rough guide' if n < IMPORTANCE_TRIALS else ''})",
+                       width - 0.4, 9.0))
+    ax.legend(loc="lower right")
+    return fig
+
+
+def _param_values(p: Param, group: list[Any]) -> list[Any]:
+    vals = [t.params.get(p.name) for t in group]
+    return [str(v) for v in vals] if p.kind == "choice" else vals
+
+
+def _slice(study: Study, feas: list[Any], infeas: list[Any], feasible_label: str,
+           width: float) -> tuple[Any, int]:
+    """slice.png: the first objective against each parameter; the number of
+    parameters shown (the panels that fit 9 in)."""
+    from ..viz.plots import Figures
+
+    n = len(study.params)
+    rows_fit = int((9.0 - 0.8) // SLICE_ROW)
+    # panels SLICE_PANEL wide, or narrower (down to SLICE_MIN) where the rows
+    # that fit 9 in would not hold them all
+    ncols = max(1, min(n, max(int(width // SLICE_PANEL), math.ceil(n / rows_fit)),
+                       int(width // SLICE_MIN)))
+    shown = min(n, ncols * rows_fit)
+    nrows = math.ceil(shown / ncols)
+    fig, axes = Figures.subplots(nrows, ncols, figsize=(width, min(9.0, 0.8 + SLICE_ROW * nrows)),
+                                 layout="constrained", squeeze=False)
+    o = study.objectives[0]
+    for k, ax in enumerate(axes.flat):
+        if k >= shown:
+            ax.set_visible(False)
+            continue
+        p = study.params[k]
+        if p.kind == "choice":  # every choice on the axis, in the file's order
+            ax.plot([str(c) for c in p.choices], [math.nan] * len(p.choices), lw=0)
+        for group, label, fmt, color in ((feas, feasible_label, "o", "C0"),
+                                         (infeas, "infeasible trial", "x", "0.55")):
+            if group:
+                ax.plot(_param_values(p, group), [t.values[0] for t in group], fmt, ms=3,
+                        color=color, label=label)
+        if p.log:
+            ax.set_xscale("log")
+            _log_ticks(ax.xaxis, width / ncols - 0.5, p.low, p.high)
+        elif p.kind == "choice" and sum(len(str(c)) + 2 for c in p.choices) * 0.06 > \
+                width / ncols - 0.5:  # choices that would not fit side by side
+            ax.tick_params(axis="x", labelrotation=90)
+        _maybe_log(ax, "y", [t.values[0] for t in feas + infeas])
+        ax.set_xlabel(_wrap(p.name, width / ncols - 0.3))
+        if k % ncols == 0:
+            ax.set_ylabel(_wrap(_axis_label(study, o), SLICE_ROW - 0.3))
+    # one legend for the panels, below them (over none of their points)
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=_legend_cols(labels, width))
+    fig.suptitle(_wrap(f"{o.name} against each parameter ({len(feas) + len(infeas)} completed "
+                       "trials)", width - 0.4, 9.0))
+    return fig, shown
+
+
+def _legend_cols(labels: list[str], width: float) -> int:
+    """The most columns (up to one per entry) in which a legend's entries fit
+    side by side in ``width`` inches (about 0.06 in a character at 7 pt, and
+    0.5 in for a marker and the gaps)."""
+    for n in range(len(labels), 1, -1):
+        rows = [labels[i::n] for i in range(n)]
+        if sum(max(len(x) for x in col) * 0.06 + 0.5 for col in rows if col) <= width - 0.3:
+            return n
+    return 1
+
+
+def _intermediate(study: Study, ostudy: Any, width: float) -> Any:
+    from ..viz.plots import Figures
+
+    fig, ax = Figures.subplots(figsize=(width, min(9.0, max(2.4, 0.55 * width))),
+                               layout="constrained")
+    groups = {"complete": ("completed trial", "C0"), "pruned": ("pruned trial", "C3")}
+    counts = {k: 0 for k in groups}
+    for t in ostudy.get_trials(deepcopy=False):
+        status = t.user_attrs.get(STATUS)
+        if status not in groups or not t.intermediate_values:
+            continue
+        steps = sorted(t.intermediate_values)
+        label, color = groups[status]
+        ax.plot(steps, [t.intermediate_values[k] for k in steps], "o-", ms=2.5, lw=0.8,
+                color=color, alpha=0.7, label=label if not counts[status] else "_nolegend_")
+        counts[status] += 1
+    for h in ax.get_legend_handles_labels()[0]:  # each group's count in its entry
+        status = "complete" if h.get_label() == "completed trial" else "pruned"
+        h.set_label(f"{h.get_label()}s ({counts[status]})")
+    o = study.objectives[0]
+    ax.set_xlabel("step k (a stage of the pruner)")
+    ax.set_ylabel(_wrap(_axis_label(study, o) + ", so far", 0.45 * min(9.0, 0.55 * width)))
+    fig.suptitle(_wrap(f"{o.name} at the pruner's stages ({study.pruner['kind']})",
+                       width - 0.4, 9.0))
+    if any(counts.values()):
+        ax.legend(loc="best")
+    return fig
+
+
+def _pareto(study: Study, feas: list[Any], infeas: list[Any], width: float) -> Any:
+    from ..viz.plots import Figures
+
+    objs = study.objectives
+    pairs = [(0, 1)] if len(objs) == 2 else [(0, 1), (0, 2), (1, 2)]
+    ncols = 1 if len(pairs) == 1 else max(1, min(3, int(width // SLICE_PANEL)))
+    nrows = math.ceil(len(pairs) / ncols)
+    panel_h = min(0.75 * width / ncols, 3.6)
+    fig, axes = Figures.subplots(nrows, ncols, figsize=(width, min(9.0, 0.6 + panel_h * nrows)),
+                                 layout="constrained", squeeze=False)
+    front = pareto_front(study, feas)
+    others = [t for t in feas if t not in front]
+    for k, ax in enumerate(axes.flat):
+        if k >= len(pairs):
+            ax.set_visible(False)
+            continue
+        a, b = pairs[k]
+        for group, label, fmt, color in (
+                (others, "feasible trial" if study.constraints else "trial", "o", "C0"),
+                (infeas, "infeasible trial", "x", "0.55")):
+            if group:
+                ax.plot([t.values[a] for t in group], [t.values[b] for t in group], fmt, ms=3,
+                        color=color, label=label)
+        if front:
+            pts = sorted((t.values[a], t.values[b]) for t in front)
+            ax.plot([p[0] for p in pts], [p[1] for p in pts], "D", ms=4, color="C1",
+                    label="Pareto front" + (" (feasible)" if study.constraints else ""))
+        ax.set_xlabel(_wrap(_axis_label(study, objs[a]), width / ncols - 0.3))
+        ax.set_ylabel(_wrap(_axis_label(study, objs[b]), panel_h - 0.3))
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=_legend_cols(labels, width))
+    fig.suptitle(_wrap(f"Pareto front of {study.name} ({len(feas) + len(infeas)} completed "
+                       "trials" + (f", {len(feas)} feasible" if study.constraints else "") + ")",
+                       width - 0.4, 9.0))
+    return fig
+
+
 def write_figures(study: Study, ostudy: Any, out: Path) -> tuple[list[str], list[str]]:
-    """Optuna's matplotlib figures (Agg): history, importances, slices, intermediate
-    values (with a pruner), Pareto front (several objectives).  Returns the files
-    written and a note for each figure left out."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import optuna.visualization.matplotlib as vm
-    from optuna.exceptions import ExperimentalWarning
-
+    """figures/*.png of ``tune_figures`` (history, importances, slice, intermediate
+    values with a pruner, Pareto front with 2 or 3 objectives), each written
+    atomically.  Returns the files written and a note for each figure left
+    out.  The caller's matplotlib backend and rcParams are left alone."""
     from ..records import atomic_write
+    from ..viz.plots import _RC, Figures
 
     (out / "figures").mkdir(exist_ok=True)
-    scored = _scored(study, ostudy)
     written: list[str] = []
-    notes: list[str] = []
-    names = [o.name for o in study.objectives]
-
-    def save(name: str, make: Any) -> None:
-        # optuna's figures call plt.style.use("ggplot"): keep that to this figure,
-        # not to every later figure of the process (colswarm plot's, a user's)
-        with matplotlib.rc_context():
-            _save(name, make)
-
-    def _save(name: str, make: Any) -> None:
+    try:
+        figs, notes = tune_figures(study, ostudy)
+    except Exception as e:  # noqa: BLE001 - a figure that cannot be drawn is a note
+        first = (str(e).splitlines() or [""])[0]
+        return written, [f"figures not drawn: {type(e).__name__}: {first}"]
+    for name, fig in figs.items():
         try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", ExperimentalWarning)
-                warnings.simplefilter("ignore", UserWarning)
-                ax = make()
-                first = ax.flat[0] if isinstance(ax, np.ndarray) else ax
-                fig = first.figure
-                fig.set_size_inches(max(fig.get_size_inches()[0], 6.4), 4.8)
-                fig.tight_layout()
-            atomic_write(out / "figures" / name, lambda fh: fig.savefig(fh, format="png", dpi=100))
-            plt.close(fig)
+            with Figures.rc_context(_RC):
+                atomic_write(out / "figures" / name,
+                             lambda fh, f=fig: f.savefig(fh, format="png", dpi=150))
             written.append(f"figures/{name}")
-        except Exception as e:  # noqa: BLE001 - a figure optuna cannot draw is a note
-            plt.close("all")
-            notes.append(f"{name} not drawn: {type(e).__name__}: {str(e).splitlines()[0]}")
-
-    if not scored:
-        return written, ["no figures: no trial has completed yet"]
-    for i, n in enumerate(names):
-        fname = "history.png" if len(names) == 1 else f"history_{n}.png"
-
-        def history(i: int = i, n: str = n) -> Any:
-            def target(t: Any) -> float:
-                return float(t.values[i])
-
-            return vm.plot_optimization_history(
-                ostudy, target=target if len(names) > 1 else None, target_name=n)
-
-        save(fname, history)
-    if len(study.params) >= 2 and len(scored) >= 4:
-        save("importances.png", lambda: vm.plot_param_importances(
-            ostudy, target=(lambda t: t.values[0]) if len(names) > 1 else None,
-            target_name=names[0]))
-        if len(scored) < IMPORTANCE_TRIALS:
-            notes.append(f"importances.png is from {len(scored)} completed trials, fewer than "
-                         f"{IMPORTANCE_TRIALS}: a rough guide, not a ranking to rely on")
-    else:
-        notes.append("importances.png not drawn: it needs >= 2 parameters and >= 4 completed "
-                     f"trials ({len(study.params)} parameter(s), {len(scored)} trial(s))")
-    save("slice.png", lambda: vm.plot_slice(
-        ostudy, target=(lambda t: t.values[0]) if len(names) > 1 else None,
-        target_name=names[0]))
-    if study.pruner["stages"]:
-        save("intermediate.png", lambda: vm.plot_intermediate_values(ostudy))
-    if len(names) in (2, 3):
-        save("pareto.png", lambda: vm.plot_pareto_front(
-            ostudy, target_names=names,
-            constraints_func=_constraints_func if study.constraints and not _set_constraint_api()
-            else None))
-    elif len(names) > 3:
-        notes.append("pareto.png not drawn: a Pareto front is drawn for 2 or 3 objectives")
+        except Exception as e:  # noqa: BLE001
+            notes.append(f"{name} not drawn: {type(e).__name__}: "
+                         f"{(str(e).splitlines() or [''])[0]}")
     return written, notes
