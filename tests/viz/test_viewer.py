@@ -375,3 +375,94 @@ def test_bad_view_arguments_are_one_line(tmp_path):
         assert proc.returncode == 2, args
         assert len(proc.stderr.strip().splitlines()) == 1 and want in proc.stderr, proc.stderr
     assert Path(tmp_path).exists()
+
+
+TRAIL_RGB = (190, 190, 190)  # render.TRAIL: the trails' grey
+
+
+def _trail_hits(v, run, upto, avoid):
+    """Of the recorded positions of frames 1..upto (each one the end of a trail
+    segment, so a stamped pixel), those away from the robots now and from
+    ``avoid`` (the selected robot's arrows): (is the pixel trail grey, pixel)."""
+    img = v.screen
+    w, h = v.size
+    now = np.array([v.to_pixel(*q) for q in run.positions[v.source.index]])
+    boxes = list(getattr(v, "overlay_rects", dict)().values())  # the HUD, inspector, timeline
+    out = []
+    for j in range(1, upto + 1):
+        for q in run.positions[j]:
+            x, y = v.to_pixel(*q)
+            if not (40 <= y < h - 40 and 0 <= x < w):  # the frame's texts at the edges
+                continue
+            if any(b.collidepoint(x, y) for b in boxes):
+                continue
+            if np.hypot(*(now - (x, y)).T).min() < v.fr.dot_radius + 3:
+                continue
+            if avoid is not None and np.hypot(x - avoid[0], y - avoid[1]) < 75:
+                continue
+            out.append((tuple(img.get_at((int(x), int(y))))[:3] == TRAIL_RGB, (int(x), int(y))))
+    return out
+
+
+@pytest.mark.display
+def test_replay_trails_survive_select_g_left_t(xdisplay, tmp_path):
+    """The issue's report: in a replay, after selecting a robot and pressing G,
+    Left, T (twice: off, on) the trails vanished until Home and play.  The
+    trails of a replay are the recorded path up to the frame shown, whatever
+    was pressed: here after the select, G and Left (frame 7), and after T T;
+    T alone turns them off.  Fails on the code that wiped the trails on every
+    redraw of the background (G, Left, zoom) and drew only what followed."""
+    from colswarm.viz.viewer import ReplaySource
+
+    sc = small_scenario(run={"steps": 60, "record_every": 5})
+    r = Simulation(sc).run()
+    write_run(r, tmp_path / "run")
+    v = _viewer(ReplaySource(tmp_path / "run"), tmp_path)
+    try:
+        for _ in range(8):  # playing: frames 1..8
+            v.frame()
+        assert v.source.index == 8
+        i = 14
+        at = v.to_pixel(*r.positions[8][i])
+        click(v, at)
+        key(v, "space")
+        v.frame()
+        assert v.selected == i and v.paused
+        key(v, "g")
+        v.frame()
+        key(v, "left")
+        v.frame()
+        assert v.source.index == 7 and v.opt.field and v.opt.trails
+        sel = v.to_pixel(*r.positions[7][i])
+        hits = _trail_hits(v, r, 7, sel)
+        assert len(hits) > 40
+        missing = [p for ok, p in hits if not ok]
+        assert not missing, f"{len(missing)} of {len(hits)} trail pixels missing, e.g. {missing[:3]}"
+        # the segments 7 -> 8 were drawn while playing: after Left they are not part
+        # of the path (where a frame-8 position is 3 px off every earlier segment)
+        px = np.array([[v.to_pixel(*q) for q in f] for f in r.positions[:8]])  # (8, N, 2)
+        a, b = px[:-1].reshape(-1, 2), px[1:].reshape(-1, 2)
+        gone = []
+        for q in r.positions[8]:
+            c = np.array(v.to_pixel(*q))
+            t = np.clip(((c - a) * (b - a)).sum(1) / np.maximum(((b - a) ** 2).sum(1), 1e-12), 0, 1)
+            if np.hypot(*(a + t[:, None] * (b - a) - c).T).min() > 3 and 40 <= c[1] < v.size[1] - 40:
+                gone.append(tuple(v.screen.get_at((int(c[0]), int(c[1]))))[:3] != TRAIL_RGB)
+        assert len(gone) >= 3 and all(gone), gone
+        key(v, "t")
+        v.frame()
+        assert not v.opt.trails
+        assert not any(ok for ok, _ in _trail_hits(v, r, 7, sel))
+        key(v, "t")
+        v.frame()
+        assert v.opt.trails and all(ok for ok, _ in _trail_hits(v, r, 7, sel))
+        key(v, "home")  # the first frame: no path yet
+        v.frame()
+        assert not any(ok for ok, _ in _trail_hits(v, r, 7, v.to_pixel(*r.positions[0][i])))
+        key(v, "end")  # the last: the whole path, drawn at once
+        v.frame()
+        last = len(r.positions) - 1
+        hits = _trail_hits(v, r, last, v.to_pixel(*r.positions[last][i]))
+        assert len(hits) > 100 and all(ok for ok, _ in hits)
+    finally:
+        v.close()

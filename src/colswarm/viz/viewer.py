@@ -6,10 +6,22 @@ run folder with a timeline.
     viewer.loop()         # until Q / Esc / the window is closed
 
 The swarm is drawn by :class:`colswarm.viz.render.FrameRenderer` (vectorised: no
-per-robot Python loop) on a surface the size of the window rounded up to a
-multiple of 16; the viewer moves its camera (``x0``, ``y_top``, ``scale``),
-adds the HUD, the inspector of the selected robot, the contacts and the
-timeline, and records the window with the same encoder as ``--video``.
+per-robot Python loop) on a surface the size of the window rounded down to a
+multiple of 16 (the rest of the window, under 16 px at the right and the
+bottom, is left white, so that the frame's tick labels are all in view); the
+viewer moves its camera (``x0``, ``y_top``, ``scale``), adds the HUD, the
+inspector of the selected robot, the contacts, the timeline and the help, and
+records the window with the same encoder as ``--video``.
+
+The viewer's overlays are laid out each frame from their measured text sizes
+(``font.size``), each on a white box, off each other and off everything the
+renderer drew besides the scene (its step line, parameter line, colour bars,
+tick marks and labels, axis caption, scale label: the rectangles of its blits,
+recorded as it draws, ``frame_rects()``).  They are placed in the order
+timeline, HUD, help, inspector, each at the free spot nearest its corner
+(``place``); where an overlay fits nowhere whole it drops lines in its stated
+order (``hud_lines``, ``inspector_lines``, the help's columns) and, failing
+all, is not drawn (``dropped``).  ``overlay_rects()`` gives what was drawn.
 """
 
 from __future__ import annotations
@@ -87,8 +99,109 @@ def display_problem() -> str | None:
     return None
 
 
-def _ceil16(v: int) -> int:
-    return max(16, -(-v // 16) * 16)
+def _floor16(v: int) -> int:
+    return max(16, v // 16 * 16)
+
+
+# ------------------------------------------------------------------ layout
+MARGIN = 4  # an overlay keeps this far from the window's edges
+GAP = 3  # and this far from another overlay and from the frame's own texts
+PAD = (5, 2)  # the box around an overlay's text, x and y
+BORDER = (150, 150, 150)
+TIMELINE_BAR = 12  # the timeline's bar height, pixels
+QUANTUM = 8  # box widths round up to this (a HUD whose numbers change stays put)
+COLUMN_GAP = 10  # between the columns of a box (the help's keys and what they do)
+TRAIL_CHUNK = 250_000  # trail segments drawn per call when trails are drawn afresh
+
+
+def place(size: tuple[int, int], taken: np.ndarray, bounds: tuple[int, int],
+          want: tuple[float, float]) -> tuple[int, int] | None:
+    """The top-left corner nearest to ``want`` (in x + y distance) at which a
+    box of ``size`` lies inside ``bounds`` (MARGIN from each edge) and overlaps
+    none of ``taken`` ((K, 4) rows x0, y0, x1, y1, grown by GAP already), or
+    None where there is no such place.
+
+    The candidates are the bounds and the edges of the taken boxes in each axis
+    (any free place slides up and then left onto one of them), so a place is
+    found whenever one exists."""
+    w, h = size
+    lo_x, hi_x = MARGIN, bounds[0] - MARGIN - w
+    lo_y, hi_y = MARGIN, bounds[1] - MARGIN - h
+    if hi_x < lo_x or hi_y < lo_y:
+        return None
+    t = np.asarray(taken, dtype=float).reshape(-1, 4)
+    xs = np.unique(np.clip(np.round(np.concatenate(
+        [[lo_x, hi_x, want[0]], t[:, 2], t[:, 0] - w])), lo_x, hi_x))
+    ys = np.unique(np.clip(np.round(np.concatenate(
+        [[lo_y, hi_y, want[1]], t[:, 3], t[:, 1] - h])), lo_y, hi_y))
+    X, Y = (a.ravel() for a in np.meshgrid(xs, ys, indexing="ij"))
+    cost = np.abs(X - want[0]) + np.abs(Y - want[1])
+    if len(t):  # one pass over the taken boxes, the candidates a vector
+        hit = np.zeros(len(X), dtype=bool)
+        for x0, y0, x1, y1 in t:
+            hit |= (X < x1) & (X + w > x0) & (Y < y1) & (Y + h > y0)
+        cost[hit] = np.inf
+    k = int(np.argmin(cost))
+    if not math.isfinite(cost[k]):
+        return None
+    return int(X[k]), int(Y[k])
+
+
+def elide(font: Any, text: str, width: int, keep_end: bool = False) -> str:
+    """``text`` as it is, or cut (with "...") to ``width`` pixels as the font
+    measures it: its start kept, or its end (a file's name) with keep_end."""
+    if font.size(text)[0] <= width:
+        return text
+    lo, hi = 0, len(text)  # the most characters that fit with the ellipsis
+    while lo < hi:
+        mid = (lo + hi + 1) // 2
+        part = "..." + text[-mid:] if keep_end else text[:mid] + "..."
+        if font.size(part)[0] <= width:
+            lo = mid
+        else:
+            hi = mid - 1
+    if lo == 0:
+        return ""
+    return "..." + text[-lo:] if keep_end else text[:lo] + "..."
+
+
+@dataclasses.dataclass
+class Overlay:
+    """One overlay as laid out: its rectangle in the window, the lines it shows
+    (cells split by tabs, set in measured columns) and how many it left out."""
+
+    name: str
+    rect: Any  # pygame.Rect
+    lines: list[str]
+    left_out: int = 0
+
+
+def _recording_surface(pg: Any, size: tuple[int, int]) -> Any:
+    """A 32-bit surface that keeps (source, rectangle) of every blit onto it:
+    the frame's surface, so that the viewer knows where the renderer put its
+    texts, tick marks and colour bars (``Viewer.frame_rects``)."""
+    global _RECORDING
+    if _RECORDING is None:
+        class RecordingSurface(pg.Surface):  # type: ignore[name-defined,misc]
+            def __init__(self, *args: Any, **kw: Any) -> None:
+                super().__init__(*args, **kw)
+                self.drawn: list[tuple[Any, Any]] = []
+
+            def blit(self, source: Any, dest: Any, area: Any = None,
+                     special_flags: int = 0) -> Any:
+                r = super().blit(source, dest, area, special_flags)
+                self.drawn.append((source, r))
+                return r
+
+            def blits(self, blit_sequence: Any, doreturn: Any = True) -> Any:
+                out = [self.blit(*item) for item in blit_sequence]
+                return out if doreturn else None
+
+        _RECORDING = RecordingSurface
+    return _RECORDING(size, depth=32)
+
+
+_RECORDING: Any = None
 
 
 # ------------------------------------------------------------------ sources
@@ -127,6 +240,12 @@ class LiveSource:
 
     def back(self) -> None:  # a live simulation does not go back
         pass
+
+    def recorded_frames(self) -> np.ndarray:
+        """The frames the simulation recorded so far (every run.record_every
+        steps), (m, N, 2), a view: the path the trails are drawn from afresh."""
+        st = self.sim._live()
+        return st.frames.a[: len(st.recorded)]
 
     def metrics(self) -> dict[str, float]:
         return dict(self.sim.state.metrics)
@@ -296,15 +415,27 @@ class Viewer:
     """The window, its camera and its state; ``frame()`` does one frame."""
 
     def __init__(self, source: Any, size: tuple[int, int] = (1280, 720),
-                 shots: Path | None = None, fps_cap: int | None = 60):
+                 shots: Path | None = None, fps_cap: int | None = 60, headless: bool = False):
+        """``headless``: draw into SDL's dummy display (no window, no X server):
+        everything but what a real window adds (tests, the layout)."""
 
-        # render.py's frames default to SDL's dummy driver (no window): a viewer
-        # needs the real one
-        if os.environ.get("SDL_VIDEODRIVER", "dummy") == "dummy":
-            os.environ["SDL_VIDEODRIVER"] = "x11" if os.environ.get("DISPLAY") else "wayland"
         pg = _pygame()
         self.pg = pg
-        pg.display.init()
+        # render.py's frames default to SDL's dummy driver (no window): a viewer
+        # needs the real one, unless headless; the variable is put back after
+        # (SDL reads it when the display starts)
+        saved = os.environ.get("SDL_VIDEODRIVER")
+        if headless:
+            os.environ["SDL_VIDEODRIVER"] = "dummy"
+        elif (saved or "dummy") == "dummy":
+            os.environ["SDL_VIDEODRIVER"] = "x11" if os.environ.get("DISPLAY") else "wayland"
+        try:
+            pg.display.init()
+        finally:
+            if saved is None:
+                os.environ.pop("SDL_VIDEODRIVER", None)
+            else:
+                os.environ["SDL_VIDEODRIVER"] = saved
         self.source = source
         self.sc: Scenario = source.scenario
         self.screen = pg.display.set_mode(size, pg.RESIZABLE)
@@ -332,14 +463,35 @@ class Viewer:
         self._dirty: list[Any] = []
         self._last_dirty: list[Any] = []
         self._last_box: Any = None
-        self.opt = VideoOptions(size=(_ceil16(size[0]), _ceil16(size[1])), trails=True)
+        # what the frame drew on the last frame (frame_rects), what the overlays
+        # took (overlay_rects), the overlays that found no room, the layout's cache
+        self._frame_drawn: list[tuple[Any, Any]] = []
+        self.overlays: list[Overlay] = []
+        self.dropped: list[str] = []
+        self._layout_cache: dict[Any, Overlay | None] = {}
+        # how far the trails are drawn: the replay's frame index (or, live, the
+        # step); None: to be drawn afresh from the recorded path (_sync_trails)
+        self._trail_at: int | None = None
+        w, h = self.screen.get_size()
+        self.opt = VideoOptions(size=(_floor16(w), _floor16(h)), trails=True)
         if source.live:
-            window = scenario_window(self.sc, size)
+            window = scenario_window(self.sc, self.opt.size)
         else:
-            window = trajectory_window(self.sc, source.frames, size)
-        self.fr = FrameRenderer(self.sc, source.label, self.opt, window)
-        self._fit(window, size)
-        self.font = pg.font.Font(None, 20)
+            window = trajectory_window(self.sc, source.frames, self.opt.size)
+        self.fr = self._renderer(window)
+        self._fit(window, self.opt.size)
+        self.font = self._font()
+
+    def _renderer(self, window: tuple[float, float, float, float]) -> FrameRenderer:
+        """The frame's renderer, drawing on a surface that records its blits."""
+        fr = FrameRenderer(self.sc, self.source.label, self.opt, window)
+        fr.surface = _recording_surface(self.pg, (fr.W, fr.H))
+        return fr
+
+    def _font(self) -> Any:
+        """The overlays' font: 20 px at 720 px of height and more, down to 14."""
+        self._layout_cache.clear()
+        return self.pg.font.Font(None, int(np.clip(self.size[1] // 36, 14, 20)))
 
     # ---------------------------------------------------------------- camera
     def _fit(self, window: tuple[float, float, float, float], size: tuple[int, int]) -> None:
@@ -370,6 +522,7 @@ class Viewer:
         fr.obstacle_mask = None
         fr.trail.fill(WHITE)
         fr.prev = None
+        self._trail_at = None  # drawn afresh, from the recorded path (_sync_trails)
 
     def to_world(self, px: float, py: float) -> tuple[float, float]:
         """The world point at the centre of the window pixel (px, py)... at its corner."""
@@ -400,16 +553,19 @@ class Viewer:
             self.screen = pg.display.set_mode((w, h), pg.RESIZABLE)
         fr = self.fr
         cam = (fr.x0, fr.y_top, fr.scale)
-        self.opt = dataclasses.replace(self.opt, size=(_ceil16(w), _ceil16(h)))
-        new = FrameRenderer(self.sc, self.source.label, self.opt, (0.0, 1.0, 0.0, 1.0))
+        w, h = self.size
+        self.opt = dataclasses.replace(self.opt, size=(_floor16(w), _floor16(h)))
+        new = self._renderer((0.0, 1.0, 0.0, 1.0))
         new.field_at = fr.field_at
         self.fr = new
+        self.font = self._font()
         self.set_camera(*cam)
 
     def _set_option(self, **kw: Any) -> None:
+        """T, G, E: a renderer of the new options (its colour bars, the field's
+        scale are its own, built once), the same camera; the trails drawn afresh."""
         self.opt = dataclasses.replace(self.opt, **kw)
-        self.fr.opt = self.opt
-        self._invalidate()
+        self.resize(self.size)
 
     # ---------------------------------------------------------------- select
     def select_at(self, px: int, py: int) -> int | None:
@@ -510,18 +666,19 @@ class Viewer:
                 self.note = str(e)
                 return
             self.sc = src.scenario
-            self.fr.sc = self.sc
-            self.fr.label = src.label
-            self._invalidate()
+            self.resize(self.size)  # a renderer of the new laws (its parameter line), same camera
             self.note = src.message or f"pattern {src.label} from step {src.k}"
 
     def _timeline_rect(self) -> tuple[int, int, int, int]:
-        w, h = self.size
-        return 60, h - 26, w - 120, 12
+        """The timeline's bar (x, y, w, h) as last drawn ((0, 0, 0, 0) if not drawn)."""
+        for ov in self.overlays:
+            if ov.name == "timeline":
+                return self._timeline_bar(ov)
+        return 0, 0, 0, 0
 
     def _timeline_hit(self, pos: tuple[int, int]) -> bool:
         x, y, w, h = self._timeline_rect()
-        if not (x <= pos[0] <= x + w and y - 6 <= pos[1] <= y + h + 6):
+        if w <= 0 or not (x <= pos[0] <= x + w and y - 6 <= pos[1] <= y + h + 6):
             return False
         src = self.source
         src.seek(round((pos[0] - x) / max(w, 1) * (len(src.frames) - 1)))
@@ -570,8 +727,9 @@ class Viewer:
 
     def present(self) -> None:
         """Show the frame: the whole window, or (nothing else having changed) only
-        the rectangles drawn on this frame and the last: the swarm's box, the HUD,
-        the inspector.  Under X the copy to the server is most of a frame's cost."""
+        the rectangles drawn on this frame and the last: the swarm's box, the
+        overlays, the frame's texts that changed.  Under X the copy to the
+        server is most of a frame's cost."""
         pg = self.pg
         if self._full or self.show_help or self.follow:
             pg.display.flip()
@@ -597,14 +755,12 @@ class Viewer:
         pg = self.pg
         w, h = self.size
         # the rectangles this frame changes (see present): the swarm where it was
-        # and is, the overlay line and scale bar of the frame, the texts
+        # and is, the frame's texts that changed, the overlays
         box = self._swarm_rect(p)
-        self._dirty = [box, self._last_box, pg.Rect(0, 0, min(w, 700), 32),
-                       pg.Rect(0, h - 30, min(w, 400), 30)]
+        self._dirty = [box, self._last_box]
         self._last_box = box
         if self.follow:
             c = np.median(p, axis=0)
-            w, h = self.size
             want = (float(c[0]) - w / (2 * fr.scale), float(c[1]) + h / (2 * fr.scale))
             if math.isfinite(want[0]) and math.isfinite(want[1]) \
                     and abs(want[0] - fr.x0) * fr.scale + abs(want[1] - fr.y_top) * fr.scale >= 1:
@@ -614,18 +770,81 @@ class Viewer:
             if (at is None) != (fr.field_at is None) or at is not None:
                 fr.field_at = at
                 fr.base = None
+        if self.opt.trails:
+            self._sync_trails(p)
+        fr.surface.drawn.clear()
         fr.draw(src.k, p)
+        before = {(id(s), tuple(r)) for s, r in self._frame_drawn}
+        # the frame's own blits but the full-frame layers (background, trails);
+        # the surfaces are kept (their ids stay unique) until the next frame's
+        self._frame_drawn = [(s, r) for s, r in fr.surface.drawn
+                             if s.get_size() != (fr.W, fr.H) and r.w > 0 and r.h > 0]
+        self._dirty += [r for s, r in self._frame_drawn if (id(s), tuple(r)) not in before]
         self.screen.blit(fr.surface, (0, 0))
+        if fr.W < w:  # the window beyond the frame (under 16 px): white
+            self.screen.fill(WHITE, (fr.W, 0, w - fr.W, h))
+        if fr.H < h:
+            self.screen.fill(WHITE, (0, fr.H, w, h - fr.H))
         if self.show_contacts:
             self._draw_contacts(p)
         self.inspect()
         if self.inspection is not None:
-            self._draw_inspector(self.inspection)
-        self._draw_hud()
-        if not src.live:
-            self._draw_timeline()
-        if self.show_help:
-            self._draw_help()
+            self._draw_arrows(self.inspection)
+        self._draw_overlays()
+        del pg
+
+    # ---------------------------------------------------------------- trails
+    def _sync_trails(self, p: np.ndarray) -> None:
+        """Make the renderer's trails the path up to the frame shown.  A replay's
+        trails are its recorded frames 0..index: after a seek, Left, Home, a
+        zoom, G or T they are drawn afresh from the frames (they were wiped and
+        only what followed was drawn); played forward, the frames skipped by
+        ``+`` are drawn too.  Live, after a wipe they are drawn afresh from the
+        simulation's recorded frames (every run.record_every steps) and the
+        positions now, and then the renderer adds each frame's segment."""
+        fr, src = self.fr, self.source
+        if src.live:
+            if self._trail_at is None:
+                fr.trail.fill(WHITE)
+                frames = src.recorded_frames()
+                self._trail_segments(frames, 0, len(frames) - 1)
+                if len(frames):
+                    fr.prev = np.array(frames[-1], dtype=float)
+                    fr._trails(p)  # the last recorded frame to now
+                fr.prev = np.array(p, dtype=float)
+            self._trail_at = src.k
+            return
+        i = src.index
+        if self._trail_at is None or i < self._trail_at:
+            fr.trail.fill(WHITE)
+            self._trail_at = 0
+        self._trail_segments(src.frames, self._trail_at, i)
+        self._trail_at = i
+        fr.prev = np.array(p, dtype=float)  # the renderer's own segment is nil
+
+    def _trail_segments(self, frames: np.ndarray, a: int, b: int) -> None:
+        """Draw the trail segments frames[j] -> frames[j + 1], j = a..b-1, into the
+        renderer's trails, a few hundred thousand segments a call."""
+        fr = self.fr
+        if b <= a or frames.ndim != 3 or not frames.shape[1]:
+            return
+        chunk = max(1, TRAIL_CHUNK // frames.shape[1])
+        for j in range(a, b, chunk):
+            e = min(j + chunk, b)
+            fr.prev = np.asarray(frames[j:e], dtype=float).reshape(-1, 2)
+            fr._trails(np.asarray(frames[j + 1:e + 1], dtype=float).reshape(-1, 2))
+
+    # ---------------------------------------------------------------- overlays
+    def frame_rects(self) -> list[Any]:
+        """The rectangles of what the renderer drew over the scene on the last
+        frame: its blits (texts, tick marks, colour bars), as recorded."""
+        return [r for _, r in self._frame_drawn]
+
+    def overlay_rects(self) -> dict[str, Any]:
+        """The viewer's overlays drawn on the last frame: name -> pygame.Rect
+        (timeline, hud, help, inspector; one left out for want of room is in
+        ``dropped``)."""
+        return {ov.name: ov.rect for ov in self.overlays}
 
     def _draw_contacts(self, p: np.ndarray) -> None:
         rr, ro = self.source.contacts()
@@ -643,20 +862,6 @@ class Viewer:
                 pixels[x[ok], y[ok]] = col
         del pixels
 
-    def _text(self, lines: list[str], pos: tuple[int, int], right: bool = False) -> None:
-        imgs = [self.font.render(t, True, TEXT) for t in lines]
-        wmax = max((i.get_width() for i in imgs), default=0)
-        hsum = sum(i.get_height() for i in imgs)
-        x, y = pos
-        if right:
-            x -= wmax + 8
-        rect = self.pg.Rect(x - 4, y - 2, wmax + 8, hsum + 4)
-        self.screen.fill(HUD_BG, rect)
-        self._dirty.append(rect)
-        for img in imgs:
-            self.screen.blit(img, (x, y))
-            y += img.get_height()
-
     def rates(self) -> tuple[float, float]:
         """(simulated steps/s, drawn frames/s) over the last frames."""
         fps = sps = 0.0
@@ -667,36 +872,36 @@ class Viewer:
         return sps, fps
 
     def hud_lines(self) -> list[str]:
+        """The HUD, whole: the step, pattern, robots and state; the rates; the
+        contacts; the formation error; the recording; the last note; "H: help".
+        Short of room it drops, in this order: "H: help", the rates, the
+        formation error, the contacts (the rest is kept, cut to its width)."""
+        return [t for t, _ in self._hud_items()]
+
+    def _hud_items(self) -> list[tuple[str, int]]:
+        """The HUD's lines, each with its rank in the order they are dropped
+        (0: kept; 1 goes first)."""
         src = self.source
         m = src.metrics()
         sps, fps = self.rates()
         n_rr, n_ro = int(m["contacts_robot_robot"]), int(m["contacts_robot_obstacle"])
         state = "paused" if self.paused else f"x{self.per_frame}"
-        lines = [f"step {src.k}   pattern {src.label}   {self.sc.n_robots} robots   {state}",
-                 f"{sps:.0f} steps/s   {fps:.0f} frames/s",
-                 f"contacts {n_rr} robot-robot, {n_ro} robot-obstacle",
-                 f"formation error mean {m['formation_error_mean']:.3g}"]
+        items = [(f"step {src.k}   pattern {src.label}   {self.sc.n_robots} robots   {state}", 0),
+                 (f"{sps:.0f} steps/s   {fps:.0f} frames/s", 2),
+                 (f"contacts {n_rr} robot-robot, {n_ro} robot-obstacle", 4),
+                 (f"formation error mean {m['formation_error_mean']:.3g}", 3)]
         if self.writer is not None:
-            lines.append(f"REC {self.recording_path} ({self.writer.frames} frames)")
+            items.append((f"REC {self.recording_path} ({self.writer.frames} frames)", 0))
         if self.note:
-            lines.append(self.note[:120])
-        lines.append("H: help")
-        return lines
+            items.append((self.note, 0))
+        items.append(("H: help", 1))
+        return items
 
-    def _draw_hud(self) -> None:
-        self._text(self.hud_lines(), (self.size[0] - 4, 6), right=True)
-
-    def _draw_inspector(self, ins: Inspection) -> None:
-        pg, fr = self.pg, self.fr
-        cx, cy = self.to_pixel(*ins.position)
-        self._dirty.append(self.pg.Rect(int(cx) - 66, int(cy) - 66, 132, 132))
+    def inspector_lines(self, ins: Inspection) -> list[str]:
+        """The inspector, whole: the robot, p, |u|, the four terms, the a_ij,
+        one line per obstacle.  Short of room it drops the obstacles from the
+        last (saying how many), then the a_ij, the terms, |u| and p."""
         longest = max(float(np.hypot(*v)) for v in ins.terms.values()) or 1.0
-        gain = 60.0 / longest  # the longest arrow is 60 px
-        for t, v in ins.terms.items():
-            end = (cx + v[0] * gain, cy - v[1] * gain)
-            pg.draw.line(self.screen, TERM_COLOURS[t], (cx, cy), end, 2)
-            pg.draw.circle(self.screen, TERM_COLOURS[t], end, 3)
-        pg.draw.circle(self.screen, RED, (cx, cy), 8, 1)
         where = f"rank {ins.rank}, file {ins.file}" if ins.file >= 0 else f"{ins.rank} hops " \
             "from a leader"
         lines = [f"robot {ins.i}: {where}",
@@ -713,22 +918,174 @@ class Viewer:
                 continue
             lines.append(f"obstacle {o}: ah {d['ah']:.0f} theta {d['theta']:.3f} w {d['w']:.3g} "
                          f"sx {d['sigma_x']:.3g} sy {d['sigma_y']:.3g}")
-        del fr
-        self._text(lines, (8, 40))
+        return lines
 
-    def _draw_timeline(self) -> None:
-        pg, src = self.pg, self.source
-        x, y, w, h = self._timeline_rect()
-        pg.draw.rect(self.screen, (200, 200, 200), (x, y, w, h))
-        self._dirty.append(pg.Rect(x, y, w, h))
-        n = max(len(src.frames) - 1, 1)
-        pg.draw.rect(self.screen, (60, 60, 200), (x, y, round(w * src.index / n), h))
-        self._text([f"{src.k}"], (x + w + 8, y - 3))
+    def _hud_variants(self, width: int) -> list[tuple[int, list[str]]]:
+        items = self._hud_items()
+        keep_end = {len(items) - 2} if self.note else set()  # a note ends in a file's name
+        lines = [elide(self.font, t, width, keep_end=i in keep_end) for i, (t, _) in enumerate(items)]
+        out = []
+        for drop in range(5):  # rank 1, then 2, ... left out
+            shown = [t for t, (_, rank) in zip(lines, items) if rank == 0 or rank > drop]
+            out.append((len(lines) - len(shown), shown))
+        return out
 
-    def _draw_help(self) -> None:
-        lines = ["colswarm view: controls"] + [f"{k:>14}  {v}" for k, v in CONTROLS]
+    def _inspector_variants(self, ins: Inspection, width: int) -> list[tuple[int, list[str]]]:
+        lines = [elide(self.font, t, width) for t in self.inspector_lines(ins)]
+        n_obs = len(ins.obstacles)
+        head = lines[: len(lines) - n_obs]
+        out = []
+        for k in range(n_obs, -1, -1):  # k obstacles shown, the rest said
+            rest = [f"(+ {n_obs - k} obstacles not shown)"] if k < n_obs else []
+            out.append((n_obs - k, head + lines[len(head):len(head) + k] + rest))
+        for keep in (7, 3, 2, 1):  # then the a_ij, the terms, |u| and p go
+            out.append((len(lines) - keep, head[:keep]))
+        return out
+
+    def _help_variants(self, width: int) -> list[tuple[int, list[str]]]:
+        rows = [f"{k}\t{elide(self.font, v, width // 2)}" for k, v in CONTROLS]
+        title = "colswarm view: controls"
+        half = -(-len(rows) // 2)
+        two = [f"{a}\t{b}" for a, b in zip(rows[:half], rows[half:] + [""])]
+        out = [(0, [title, *rows]), (0, [title, *two])]
+        for n in range(len(rows) - 1, 0, -1):  # the first n rows, and where the rest are
+            out.append((len(rows) - n, [title, *rows[:n], "more: colswarm view --help"]))
+        return out
+
+    def _measure(self, lines: list[str]) -> tuple[int, int]:
+        """A box's size from its lines' measured widths (tab-separated cells set
+        in columns) and the font's line height, rounded up to QUANTUM in width."""
+        cols = self._columns(lines)
+        w = sum(cols) + COLUMN_GAP * max(len(cols) - 1, 0) + 2 * PAD[0]
+        h = len(lines) * self.font.get_linesize() + 2 * PAD[1]
+        return -(-w // QUANTUM) * QUANTUM, h
+
+    def _columns(self, lines: list[str]) -> list[int]:
+        cols: list[int] = []
+        for line in lines:
+            for c, cell in enumerate(line.split("\t")):
+                cw = self.font.size(cell)[0]
+                if c < len(cols):
+                    cols[c] = max(cols[c], cw)
+                else:
+                    cols.append(cw)
+        return cols
+
+    def _timeline_variants(self) -> list[tuple[int, tuple[int, int]]]:
+        """The timeline's widths, widest first: from the right of the frame's left
+        column (its y tick labels) to the right margin, the window's width, half."""
         w, h = self.size
-        self._text(lines, (w // 2 - 220, max(h // 2 - 10 * len(lines), 4)))
+        left = max([r.right for r in self.frame_rects()  # the y axis' labels, not the top texts
+                    if r.left < 16 and r.right < w // 4 and r.top > h // 4], default=0)
+        label = self.font.size(f"{int(self.source.steps[-1])}")[0]
+        h = max(TIMELINE_BAR, self.font.get_linesize()) + 2 * PAD[1]
+        least = label + 2 * PAD[0] + GAP + 40  # a bar of 40 px at least
+        return [(0, (width, h)) for width in (w - 2 * MARGIN - left - GAP, w - 2 * MARGIN,
+                                              (w - 2 * MARGIN) // 2) if width >= least]
+
+    def _timeline_bar(self, ov: Overlay) -> tuple[int, int, int, int]:
+        r = ov.rect
+        label = self.font.size(f"{int(self.source.steps[-1])}")[0]
+        return (r.x + PAD[0], r.centery - TIMELINE_BAR // 2,
+                r.w - 2 * PAD[0] - GAP - label, TIMELINE_BAR)
+
+    def _want(self, corner: str, size: tuple[int, int]) -> tuple[float, float]:
+        w, h = self.size
+        return {"top-right": (w - MARGIN - size[0], MARGIN), "top-left": (MARGIN, MARGIN),
+                "centre": ((w - size[0]) / 2, (h - size[1]) / 2),
+                "bottom-right": (w - MARGIN - size[0], h - MARGIN - size[1])}[corner]
+
+    def _lay(self, name: str, corner: str, sizes: list[tuple[int, tuple[int, int], list[str]]],
+             taken: np.ndarray) -> Overlay | None:
+        """The first of an overlay's variants (fullest first) that has a place."""
+        cache = self._layout_cache
+        if len(cache) > 512:
+            cache.clear()
+        key_t = (self.size, taken.tobytes())
+        for left_out, size, lines in sizes:
+            key = (name, corner, size, key_t)
+            if key not in cache:
+                at = place(size, taken, self.size, self._want(corner, size))
+                cache[key] = None if at is None else Overlay(name, self.pg.Rect(at, size), [])
+            got = cache[key]
+            if got is not None:
+                return Overlay(name, got.rect.copy(), lines, left_out)
+        return None
+
+    def _draw_overlays(self) -> None:
+        """Lay out the overlays (timeline, HUD, help, inspector, in that order,
+        each off the frame's texts and the overlays before it) and draw them."""
+        w, _ = self.size
+        rects = [(r.left - GAP, r.top - GAP, r.right + GAP, r.bottom + GAP)
+                 for r in self.frame_rects()]
+        # snapped outward to 4 px: a step number one digit wider moves nothing
+        taken = np.array(rects, dtype=float).reshape(-1, 4)
+        taken[:, :2] = np.floor(taken[:, :2] / 4) * 4
+        taken[:, 2:] = np.ceil(taken[:, 2:] / 4) * 4
+        self.overlays, self.dropped = [], []
+        text_w = max(w - 2 * MARGIN - 2 * PAD[0], 8)
+        specs: list[tuple[str, str, list[tuple[int, tuple[int, int], list[str]]]]] = []
+        if not self.source.live:
+            label = f"{self.source.k}"
+            specs.append(("timeline", "bottom-right",
+                          [(n, size, [label]) for n, size in self._timeline_variants()]))
+        hud_w = min(text_w, max(int(0.6 * w), 200))
+        specs.append(("hud", "top-right", [(n, self._measure(ls), ls)
+                                           for n, ls in self._hud_variants(hud_w)]))
+        if self.show_help:
+            specs.append(("help", "centre", [(n, self._measure(ls), ls)
+                                             for n, ls in self._help_variants(text_w)]))
+        if self.inspection is not None:
+            specs.append(("inspector", "top-left",
+                          [(n, self._measure(ls), ls)
+                           for n, ls in self._inspector_variants(self.inspection, hud_w)]))
+        for name, corner, sizes in specs:
+            ov = self._lay(name, corner, sizes, taken)
+            if ov is None:
+                self.dropped.append(name)
+                continue
+            self.overlays.append(ov)
+            r = ov.rect
+            taken = np.vstack([taken, [r.left - GAP, r.top - GAP, r.right + GAP, r.bottom + GAP]])
+            self._draw_overlay(ov)
+
+    def _draw_overlay(self, ov: Overlay) -> None:
+        pg, screen = self.pg, self.screen
+        screen.fill(HUD_BG, ov.rect)
+        pg.draw.rect(screen, BORDER, ov.rect, 1)
+        self._dirty.append(ov.rect)
+        if ov.name == "timeline":
+            src = self.source
+            x, y, w, h = self._timeline_bar(ov)
+            pg.draw.rect(screen, (200, 200, 200), (x, y, w, h))
+            n = max(len(src.frames) - 1, 1)
+            pg.draw.rect(screen, (60, 60, 200), (x, y, round(w * src.index / n), h))
+            img = self.font.render(ov.lines[0], True, TEXT)
+            screen.blit(img, (ov.rect.right - PAD[0] - img.get_width(),
+                              ov.rect.centery - img.get_height() // 2))
+            return
+        cols = self._columns(ov.lines)
+        x0, y = ov.rect.x + PAD[0], ov.rect.y + PAD[1]
+        for line in ov.lines:
+            x = x0
+            for c, cell in enumerate(line.split("\t")):
+                if cell:
+                    screen.blit(self.font.render(cell, True, TEXT), (x, y))
+                x += cols[c] + COLUMN_GAP
+            y += self.font.get_linesize()
+
+    def _draw_arrows(self, ins: Inspection) -> None:
+        """The selected robot's four terms and u as arrows (the longest 60 px)."""
+        pg = self.pg
+        cx, cy = self.to_pixel(*ins.position)
+        self._dirty.append(self.pg.Rect(int(cx) - 66, int(cy) - 66, 132, 132))
+        longest = max(float(np.hypot(*v)) for v in ins.terms.values()) or 1.0
+        gain = 60.0 / longest  # the longest arrow is 60 px
+        for t, v in ins.terms.items():
+            end = (cx + v[0] * gain, cy - v[1] * gain)
+            pg.draw.line(self.screen, TERM_COLOURS[t], (cx, cy), end, 2)
+            pg.draw.circle(self.screen, TERM_COLOURS[t], end, 3)
+        pg.draw.circle(self.screen, RED, (cx, cy), 8, 1)
 
     # ---------------------------------------------------------------- output
     def _window_bytes(self) -> bytes:
