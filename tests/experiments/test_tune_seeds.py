@@ -15,7 +15,7 @@ import pytest
 from colswarm import Simulation
 from colswarm.cli import main
 from colswarm.config import Scenario
-from colswarm.experiments.tune import Tuner, load_study, open_study, run_trial_run, write_outputs
+from colswarm.experiments.tune import Tuner, _sampler, load_study, run_trial_run, write_outputs
 
 # a 4 x 4 grid with actuation noise before an obstacle (its clearance and the
 # formation error both change with the noise seed)
@@ -68,8 +68,16 @@ def _write(tmp_path: Path, seeds: str, base: str = BASE) -> Path:
 
 def _run_inline(study, out: Path):
     """The study's trials through the Tuner, each run made in this process
-    (no Dask): the tuner's own ask/tell and averaging."""
-    ostudy = open_study(study, out)
+    (no Dask) and the Optuna study in memory (SQLite's set-up takes seconds):
+    the tuner's own ask/tell and averaging."""
+    import optuna
+
+    quiet = optuna.logging.get_verbosity()
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    try:
+        ostudy = optuna.create_study(directions=study.directions, sampler=_sampler(study, 0))
+    finally:
+        optuna.logging.set_verbosity(quiet)
     tuner = Tuner(study, out, ostudy, progress=False)
     queue: list = []
     for _ in range(study.trials):

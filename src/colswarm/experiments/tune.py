@@ -95,6 +95,7 @@ from typing import Any
 import numpy as np
 
 from ..config import Scenario, ScenarioError, load_scenario, read_toml
+from ..measures import CONTACT_MEASURES
 from ..patterns import PATTERNS
 from ..spec import Spec, _brief, _f, _show, _spec, build_table, schema_rows
 
@@ -122,9 +123,22 @@ METRICS: dict[str, str] = {
     "ro_steps": "steps with a robot-obstacle contact",
     "rr_max": "most robot-robot contacts at one step",
     "ro_max": "most robot-obstacle contacts at one step",
+    # contact validation (colswarm.measures.CONTACT_MEASURES), counted at every state
+    # whatever the record stride; fewer (0: none) is safer, so minimize them or bound
+    # them with le (e.g. inside_edge_robot_steps <= 0: no robot ever inside)
+    "inside_edge_robot_steps": "robot-steps with a robot's edge inside an obstacle (its "
+                               "clearance < 0); minimize, or le = 0 for none",
+    "inside_centre_robot_steps": "robot-steps with a robot's centre inside an obstacle; "
+                                 "minimize",
+    "inside_edge_robots": "robots whose edge was ever inside an obstacle; minimize",
+    "inside_centre_robots": "robots whose centre was ever inside an obstacle; minimize",
+    "deepest_penetration": "how far a robot's edge went into an obstacle at most (r + R - "
+                           "distance; 0: none); minimize",
+    "inside_steps": "steps with any robot's edge inside an obstacle; minimize",
 }
 _TRAJECTORY_KEYS = ("reversals_per_robot", "oscillation_near", "robots_near", "stagnating_max",
-                    "tail_passed_step", "rr_steps", "ro_steps", "rr_max", "ro_max")
+                    "tail_passed_step", "rr_steps", "ro_steps", "rr_max", "ro_max",
+                    *CONTACT_MEASURES)
 REDUCE = ("mean", "max", "min", "sum")
 LOSSES = ("squared", "abs", "squared_log_ratio")
 SAMPLERS: dict[str, tuple[str, ...]] = {  # kind -> the options its table may give
@@ -2198,6 +2212,9 @@ METRIC_UNITS: dict[str, str] = {
     "reversals_per_robot": "reversals per robot", "oscillation_near": "L",
     "robots_near": "robots", "stagnating_max": "robots", "tail_passed_step": "step",
     "rr_steps": "steps", "ro_steps": "steps", "rr_max": "contacts", "ro_max": "contacts",
+    "inside_edge_robot_steps": "robot-steps", "inside_centre_robot_steps": "robot-steps",
+    "inside_edge_robots": "robots", "inside_centre_robots": "robots",
+    "deepest_penetration": "L", "inside_steps": "steps",
 }
 #: the narrowest panel of slice.png, inches, and the least height of a row
 SLICE_PANEL = 2.3
