@@ -156,8 +156,8 @@ class World:
             body.position = (float(x), float(y))
             verts = self.cores.of_obstacle(l) if self.cores is not None else np.zeros((0, 2))
             pts = [(float(vx), float(vy)) for vx, vy in verts]
-            kind = self.cores.kind(l).name if self.cores is not None else "circle"
-            made = ENGINE_SHAPES[kind](body, pts, float(R))
+            core = self.cores.kind(l).name if self.cores is not None else "circle"
+            made = ENGINE_SHAPES[core](body, pts, float(R))
             pieces = made if isinstance(made, tuple) else (made,)
             for body_shape in pieces:
                 body_shape.elasticity = 0.0

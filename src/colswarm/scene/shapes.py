@@ -485,13 +485,14 @@ def chain_outline(v: np.ndarray, R: float, per_turn: int = 48) -> np.ndarray:
     wr = _winding(raw, mid - delta * nl) != 0
     keep = wl & ~wr  # the wall on the left (counter-clockwise), outside on the right
     nxt: dict[tuple[float, float], int] = {}
-    for q in np.nonzero(keep)[0]:
-        nxt.setdefault((float(p0[q, 0]), float(p0[q, 1])), int(q))
+    for kept in np.nonzero(keep)[0].tolist():
+        nxt.setdefault((float(p0[kept, 0]), float(p0[kept, 1])), kept)
     loops, used = [], set()
     for q0 in nxt.values():
         if q0 in used:
             continue
-        seq, q = [], q0
+        seq: list[np.ndarray] = []
+        q = q0
         while q not in used:
             used.add(q)
             seq.append(p0[q])
