@@ -336,6 +336,11 @@ def _reproduce_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenarios", type=Path, default=Path("scenarios"), metavar="DIR",
                    help="folder with trajectory.toml, stability.toml, convergence.toml")
     p.add_argument("--no-videos", action="store_true", help="skip the five videos")
+    p.add_argument("--seeds", default="1", metavar="K",
+                   help="run every case K times (an integer, 1 to 10000), from starts jittered by "
+                        "0.01 d with formation.seed = 0 .. K-1, and report every measure as "
+                        "mean ± std (n) and every verdict with the seeds it held in; default 1: "
+                        "once, from the scenario files' exact start")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
@@ -368,6 +373,9 @@ def _compare_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=int, metavar="K", help="steps per run (overrides run.steps)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a field of every scene by dotted name (repeatable)")
+    p.add_argument("--latex", action="store_true",
+                   help="also write OUT/compare.tex: a booktabs table per scene (a row per "
+                        "measure, a column per pattern)")
     _dask_options(p)
 
 
@@ -1115,6 +1123,11 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     from .viz.plots import PlotError
     from .viz.render import RenderError
 
+    text = args.seeds.strip()
+    if not (text.isascii() and text.isdigit()) or not 1 <= int(text) <= 10000:
+        raise UsageError(f"--seeds {args.seeds}: must be an integer from 1 to 10000 (the "
+                         "number of seeds)")
+    seeds = int(text)
     workers = _workers(args) or os.cpu_count() or 1
     for name in SCENARIOS:
         path = args.scenarios / f"{name}.toml"
@@ -1136,7 +1149,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     try:
         path, text = reproduce(args.scenarios, args.out, args.scale, workers,
                                progress=not args.quiet, videos=not args.no_videos,
-                               params=args.params)
+                               params=args.params, seeds=seeds)
     except OSError as e:
         raise UsageError(f"--out {args.out}: cannot be written ({e.strerror or e})") from None
     except (PlotError, RenderError) as e:  # a figure or video there colswarm did not write
@@ -1228,7 +1241,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
                         workers or os.cpu_count() or 1, "run.steps")
     created = _new_folders(args.out)
     try:
-        s = run_compare(cmp, args.out, workers, args.scheduler, progress=not args.quiet)
+        s = run_compare(cmp, args.out, workers, args.scheduler, progress=not args.quiet,
+                        latex=args.latex)
     except (SchedulerError, OutputError) as e:
         _remove_empty(created)
         raise UsageError(str(e)) from None
@@ -1237,7 +1251,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     print(f"Compare: {s['cases']} runs, ran {s['ran']}, reused {s['reused']} (same inputs), "
           f"{len(s['failed'])} failed or diverged; {s['twins']} no-obstacle twins "
           f"({s['twins_ran']} ran). Wrote {args.out}/compare.csv, {args.out}/cases.csv, "
-          f"{args.out}/summary.md and {args.out}/compare.png.")
+          f"{args.out}/summary.md" + (f", {args.out}/compare.tex" if args.latex else "")
+          + f" and {args.out}/compare.png.")
     for scene, verdict in s["verdicts"].items():
         print(f"  {scene}: the paper's ranking {verdict}")
     for cid in s["failed"]:
@@ -1367,8 +1382,9 @@ COMMANDS: tuple[Command, ...] = (
             lambda: ("Run the trajectory (both contact modes and without obstacles), stability "
                  "and convergence experiments for all five patterns, Table 2, the figures and "
                  "the videos, and write REPORT.md: one section per claim of the paper with "
-                 "the measured figures and a verdict (holds / does not hold / partly) under "
-                 "thresholds fixed in code."),
+                 "the measured figures, each claim split into sub-claims with a verdict each "
+                 "(holds / fails / not testable at this scale) under thresholds fixed in code, "
+                 "and the claim's verdict their conjunction."),
             _reproduce_arguments, cmd_reproduce),
     Command("sweep", "run a parameter sweep on Dask (local or a cluster)",
             lambda: ("Run every case of a sweep file (patterns x seeds x the product of axes, or "
@@ -1385,7 +1401,7 @@ COMMANDS: tuple[Command, ...] = (
             lambda: ("Run every pattern of --patterns on each SCENARIO (x each seed of --seeds) "
                  "on Dask, each with its no-obstacle twin, and write OUT/compare.csv (one "
                  "row per scene and pattern: oscillation, recovery, stagnation, min "
-                 "clearance, contacts; over several seeds their mean, std, min, max and "
+                 "clearance, contacts, robots inside obstacles and a safety rank; over several seeds their mean, std, min, max and "
                  "n), OUT/cases.csv (one row per run), OUT/summary.md (a table per scene, "
                  "the patterns ranked per metric, whether the paper's ranking holds) and "
                  "OUT/compare.png. Rerunning into the same --out reuses every run made "

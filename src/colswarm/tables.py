@@ -22,6 +22,7 @@ over rows, ``np.array_equal``); arithmetic and reductions give plain arrays.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator, Sequence
 from typing import Any, Self
 
@@ -216,3 +217,115 @@ class Table(np.ndarray):
             df[index] = df[index].astype("int64")
             df = df.set_index(index)
         return df
+
+
+# ------------------------------------------------------------------ printed tables
+def mean_std(mean: float, std: float | None = None) -> str:
+    """A mean and its spread to consistent precision: the spread to two
+    significant digits and the mean to the same decimal place (a spread of
+    None, one run: the mean to 4 significant digits).
+
+    Parameters
+    ----------
+    mean : float
+    std : float or None
+        The sample standard deviation (or any spread of the same unit).
+
+    Returns
+    -------
+    str
+        "169.9 ± 1.1", "0.0123 ± 0.0041", "(3.2 ± 1.5)e-06", "12 ± 0" (every
+        run the same), or "169.9" without a spread.
+
+    Examples
+    --------
+    >>> mean_std(169.9, 1.087), mean_std(0.0, 0.0), mean_std(2.5), mean_std(1234.5, 250.0)
+    ('169.9 ± 1.1', '0 ± 0', '2.5', '1230 ± 250')
+    >>> mean_std(3.21e-6, 1.5e-6), mean_std(4.0e7, 3.3e6)
+    ('(3.2 ± 1.5)e-06', '(4.00 ± 0.33)e+07')
+    """
+    if std is None or not math.isfinite(std) or not math.isfinite(mean):
+        return f"{mean:.4g}"
+    if std == 0:
+        return f"{mean:.4g} ± 0"
+    e = math.floor(math.log10(abs(std)))
+    if e < -3 or max(abs(mean), std) >= 1e6:  # scientific, the exponent of the larger
+        big = math.floor(math.log10(max(abs(mean), std)))
+        k = min(big - e + 1, 6)  # two significant digits of the spread
+        return f"({mean / 10 ** big:.{k}f} ± {std / 10 ** big:.{k}f})e{big:+03d}"
+    decimals = 1 - e  # two significant digits of the spread
+    if decimals <= 0:
+        step = 10 ** (-decimals)
+        return f"{round(mean / step) * step:.0f} ± {round(std / step) * step:.0f}"
+    return f"{mean:.{decimals}f} ± {std:.{decimals}f}"
+
+
+_LATEX_ESCAPES = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#",
+                  "_": r"\_", "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}",
+                  "^": r"\textasciicircum{}"}
+
+
+def latex_escape(text: str) -> str:
+    """Text for a LaTeX table cell: its special characters escaped, ± as $\\pm$.
+
+    Parameters
+    ----------
+    text : str
+
+    Returns
+    -------
+    str
+
+    Examples
+    --------
+    >>> print(latex_escape("min_clearance 0.5 ± 0.1 (50%)"))
+    min\\_clearance 0.5 $\\pm$ 0.1 (50\\%)
+    """
+    out = "".join(_LATEX_ESCAPES.get(ch, ch) for ch in text)
+    return out.replace("±", r"$\pm$").replace("↑", r"$\uparrow$")
+
+
+def latex_table(head: Sequence[str], rows: Sequence[Sequence[str]], caption: str = "",
+                label: str = "") -> str:
+    """A booktabs table (``\\usepackage{booktabs}``) of text cells: the first
+    column left-aligned, the others right-aligned.
+
+    Parameters
+    ----------
+    head : sequence of str
+        The column headers.
+    rows : sequence of sequences of str
+        The cells (escaped here: pass plain text).
+    caption, label : str
+        The table's caption and ``\\label`` (none if empty).
+
+    Returns
+    -------
+    str
+        A ``table`` environment.
+
+    Examples
+    --------
+    >>> print(latex_table(["pattern", "clearance"], [["(a)", "0.5 ± 0.1"]], "Safety."))
+    \\begin{table}
+    \\centering
+    \\caption{Safety.}
+    \\begin{tabular}{lr}
+    \\toprule
+    pattern & clearance \\\\
+    \\midrule
+    (a) & 0.5 $\\pm$ 0.1 \\\\
+    \\bottomrule
+    \\end{tabular}
+    \\end{table}
+    """
+    lines = [r"\begin{table}", r"\centering"]
+    if caption:
+        lines.append(r"\caption{" + latex_escape(caption) + "}")
+    if label:
+        lines.append(r"\label{" + label + "}")
+    lines += [r"\begin{tabular}{l" + "r" * (len(head) - 1) + "}", r"\toprule",
+              " & ".join(latex_escape(h) for h in head) + r" \\", r"\midrule"]
+    lines += [" & ".join(latex_escape(str(c)) for c in r) + r" \\" for r in rows]
+    lines += [r"\bottomrule", r"\end{tabular}", r"\end{table}"]
+    return "\n".join(lines)

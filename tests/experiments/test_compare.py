@@ -15,6 +15,7 @@ import pytest
 
 from colswarm.cli import main
 from colswarm.experiments.compare import paper_ranking, parse_seeds, ranking, ranking_sentence
+from colswarm.records import read_run
 from tests.experiments import test_sweep
 from tests.experiments.test_sweep import write
 from tests.helpers import ROOT
@@ -111,6 +112,9 @@ def test_compare_equals_separate_runs(compared):
             assert (out / "cases" / f"{path.stem}__{p}" / "metrics.csv").read_bytes() == \
                 (run / "metrics.csv").read_bytes()
             want = measured(run, free)
+            # the contact validation as the separate run's folder has it (its counts
+            # are checked against the positions in tests/test_contact_validation.py)
+            want.update(read_run(run)["contacts"].measures())
             row = table[(path.stem, p)]
             assert row["n"] == "1" and row["status"] == "complete"
             for k, v in want.items():
@@ -378,10 +382,71 @@ def test_the_summary_of_a_noisy_scene_leaves_its_oscillation_unranked(tmp_path):
     cmp = plan([ROOT / "scenarios" / "trajectory_noisy.toml"], ["d", "e"])
     label = cmp.scenes[0].label
     table = {(label, p): {m: {"mean": v, "std": None, "n": 1, "min": v, "max": v}
-                          for m, v in zip((*METRICS, NEAR), [1.0 + i for i in range(10)])}
+                          for m, v in zip((*METRICS, NEAR), [1.0 + i for i in range(len(METRICS) + 1)])}
              for i, p in enumerate("de")}
     write_summary(tmp_path, cmp, table, {(label, p): "complete" for p in "de"}, False)
     text = (tmp_path / "summary.md").read_text()
     assert "- `reversals_per_robot`: not ranked, below the noise floor" in text
     assert "- `oscillation_near`: not ranked, below the noise floor" in text
     assert "- `stagnating_max`: (d)" in text  # the other measures are ranked
+
+
+def _issue_means():
+    """The issue's funnel: (e) had 2,388 robot-steps inside the walls against 40
+    for (a), but the larger least clearance (-0.67 against -0.78)."""
+    return {"a": {"inside_edge_robot_steps": 40, "deepest_penetration": 0.78,
+                  "min_clearance": -0.78},
+            "e": {"inside_edge_robot_steps": 2388, "deepest_penetration": 0.67,
+                  "min_clearance": -0.67}}
+
+
+def test_safety_ranks_by_robot_steps_inside_not_by_the_least_clearance():
+    from colswarm.experiments.compare import safety_ranking, safety_sentence
+
+    means = _issue_means()
+    assert ranking({p: means[p]["min_clearance"] for p in means}, "min_clearance") == ["e", "a"]
+    assert safety_ranking(means) == [["a"], ["e"]]
+    text = safety_sentence(means)
+    assert text.startswith("Safety, safest first")
+    assert "(a) 40 robot-steps inside" in text and "min_clearance alone would rank (e)" in text
+    # equal robot-steps: the shallower penetration is safer; all equal: a tie
+    means["e"]["inside_edge_robot_steps"] = 40
+    assert safety_ranking(means) == [["e"], ["a"]]
+    means["e"].update(deepest_penetration=0.78, min_clearance=-0.78)
+    assert safety_ranking(means) == [["a", "e"]]
+    assert "(a) 40 robot-steps inside, deepest 0.78 = (e) 40" in safety_sentence(means)
+
+
+def test_the_tables_carry_safety_a_rank_consistent_digits_and_latex(tmp_path):
+    from colswarm.experiments.compare import (
+        METRICS,
+        NEAR,
+        _write_compare_csv,
+        latex_tables,
+        plan,
+        write_summary,
+    )
+
+    cmp = plan([ROOT / "scenarios" / "trajectory.toml"], ["a", "e"], seeds=(0, 1, 2))
+    label = cmp.scenes[0].label
+    means = _issue_means()
+    table = {}
+    for p in "ae":
+        st = {m: {"mean": 1.0, "std": 0.5, "n": 3, "min": 0.5, "max": 1.5} for m in (*METRICS, NEAR)}
+        for m, v in means[p].items():
+            st[m] = {"mean": v, "std": 0.0, "n": 3, "min": v, "max": v}
+        st["reversals_per_robot"] = {"mean": 169.9, "std": 1.087, "n": 3, "min": 169.0, "max": 171.0}
+        table[(label, p)] = st
+    status = {(label, p): "complete" for p in "ae"}
+    _write_compare_csv(tmp_path, cmp, table, status)
+    got = {r["pattern"]: r for r in rows(tmp_path / "compare.csv")}
+    assert (got["a"]["safety_rank"], got["e"]["safety_rank"]) == ("1", "2")
+    assert got["e"]["inside_edge_robot_steps_mean"] == "2388"
+    write_summary(tmp_path, cmp, table, status, False)
+    text = (tmp_path / "summary.md").read_text()
+    assert "169.9 ± 1.1 (3)" in text and "1.087" not in text
+    assert "min_clearance alone would rank (e) safest" in text
+    tex = latex_tables(cmp, table)
+    assert "\\begin{tabular}{lrr}" in tex and "(a) & (e)" in tex
+    assert "Robot-steps inside obstacles (edge) [robot-steps] & 40 $\\pm$ 0 & 2388 $\\pm$ 0" in tex
+    assert "169.9 $\\pm$ 1.1" in tex and "\\_" not in tex.split("\\caption")[0]

@@ -38,9 +38,10 @@ from pathlib import Path
 from typing import Any
 
 from ..config import Scenario, ScenarioError, load_scenario
-from ..measures import OSCILLATION_MEASURES, noise_floor
+from ..measures import CONTACT_MEASURES, OSCILLATION_MEASURES, noise_floor
 from ..patterns import PATTERNS
 from ..spec import Spec
+from ..tables import latex_table, mean_std
 from .sweep import (
     MAX_CASES,
     SEED_FIELDS,
@@ -67,6 +68,15 @@ CLAIM_METRICS: tuple[tuple[str, str, str], ...] = (
      "stays recovered (only runs that recovered)")),
     ("stagnating_max", "lower", "stagnation: most robots stalled in front of an obstacle at once"),
     ("min_clearance", "higher", "least robot-obstacle clearance (negative: penetration)"),
+    ("inside_edge_robot_steps", "lower", ("safety: robot-steps with a robot's edge inside an "
+     "obstacle (its disc overlaps it, clearance < 0), counted at every step")),
+    ("inside_centre_robot_steps", "lower", ("safety: robot-steps with a robot's centre inside "
+     "an obstacle")),
+    ("inside_edge_robots", "lower", "safety: robots whose edge was ever inside an obstacle"),
+    ("inside_centre_robots", "lower", "safety: robots whose centre was ever inside an obstacle"),
+    ("deepest_penetration", "lower", ("safety: the deepest a robot's edge went into an obstacle "
+     "(0: none)")),
+    ("inside_steps", "lower", "safety: steps with any robot's edge inside an obstacle"),
     ("robot_obstacle_contact_steps", "lower", "steps with a robot-obstacle contact"),
     ("robot_robot_contact_steps", "lower", "steps with a robot-robot contact"),
 )
@@ -320,6 +330,7 @@ def case_metrics(folder: Path, twin: Path | None, scenario: dict[str, Any]) -> d
         "min_clearance": t["min_clearance"] if math.isfinite(t["min_clearance"]) else None,
         "robot_obstacle_contact_steps": t["ro_steps"],
         "robot_robot_contact_steps": t["rr_steps"],
+        **{m: t[m] for m in CONTACT_MEASURES},
         NEAR: t["robots_near"] if twin is not None else 0,
     }
 
@@ -340,6 +351,75 @@ def ranking(means: dict[str, Any], metric: str) -> list[str]:
     sign = -1.0 if BETTER[metric] == "higher" else 1.0
     have = [p for p, v in means.items() if v is not None]
     return sorted(have, key=lambda p: sign * means[p])
+
+
+#: safety, safest first: the fewest robot-steps inside obstacles, then the
+#: shallowest penetration, then the largest least clearance (each a tie within
+#: ``tie`` passes to the next); min_clearance alone is one moment of one robot
+SAFETY = ("inside_edge_robot_steps", "deepest_penetration", "min_clearance")
+
+
+def safety_ranking(means: dict[str, dict[str, Any]]) -> list[list[str]]:
+    """The patterns safest first by SAFETY, as groups of patterns that tie on
+    all three (a pattern without the robot-steps inside is left out).
+
+    Examples
+    --------
+    >>> means = {"a": {"inside_edge_robot_steps": 40, "deepest_penetration": 0.78,
+    ...                "min_clearance": -0.78},
+    ...          "e": {"inside_edge_robot_steps": 2388, "deepest_penetration": 0.67,
+    ...                "min_clearance": -0.67}}
+    >>> safety_ranking(means)
+    [['a'], ['e']]
+    """
+    import functools
+
+    have = [p for p in means if means[p].get(SAFETY[0]) is not None]
+
+    def cmp(p: str, q: str) -> int:
+        for m in SAFETY:
+            a, b = means[p].get(m), means[q].get(m)
+            if a is None or b is None:
+                if (a is None) != (b is None):
+                    return 1 if a is None else -1
+                continue
+            if tie(a, b):
+                continue
+            sign = -1.0 if BETTER[m] == "higher" else 1.0
+            return -1 if sign * a < sign * b else 1
+        return 0
+
+    order = sorted(have, key=functools.cmp_to_key(cmp))
+    groups: list[list[str]] = []
+    for p in order:
+        if groups and cmp(groups[-1][0], p) == 0:
+            groups[-1].append(p)
+        else:
+            groups.append([p])
+    return groups
+
+
+def safety_sentence(means: dict[str, dict[str, Any]]) -> str:
+    """summary.md's safety line: the safety ranking with its numbers, and where
+    min_clearance alone would put another pattern first."""
+    groups = safety_ranking(means)
+    if not groups:
+        return "Safety: no values."
+
+    def show(p: str) -> str:
+        m = means[p]
+        return (f"({p}) {_g(m[SAFETY[0]])} robot-steps inside, deepest "
+                f"{_g(m.get('deepest_penetration'))}")
+
+    text = ("Safety, safest first (fewest robot-steps with a robot inside an obstacle, then the "
+            "shallowest penetration, then the largest clearance): "
+            + " < ".join(" = ".join(show(p) for p in g) for g in groups))
+    by_clear = ranking({p: means[p].get("min_clearance") for p in means}, "min_clearance")
+    if by_clear and len(groups) > 1 and by_clear[0] not in groups[0]:
+        text += (f". min_clearance alone would rank ({by_clear[0]}) safest "
+                 f"({_g(means[by_clear[0]]['min_clearance'])}): it sees only the one deepest "
+                 "moment, not how often robots were inside")
+    return text + "."
 
 
 def paper_ranking(means: dict[str, dict[str, Any]], floor: str | None = None
@@ -416,10 +496,11 @@ def _g(v: Any) -> str:
 
 # ------------------------------------------------------------------ running
 def run_compare(cmp: Compare, out: Path, workers: int | None = None, scheduler: str | None = None,
-                progress: bool = True) -> dict[str, Any]:
+                progress: bool = True, latex: bool = False) -> dict[str, Any]:
     """Run (or reuse) every case and twin of ``cmp`` into ``out`` and write
     OUT/cases.csv (one row per run), OUT/compare.csv (one per scene x pattern),
-    OUT/summary.md, OUT/compare.png and OUT/compare.json.  Raises SchedulerError
+    OUT/summary.md, OUT/compare.png and OUT/compare.json (with ``latex`` also
+    OUT/compare.tex, latex_tables).  Raises SchedulerError
     or OutputError (records) before creating anything, like colswarm.experiments.sweep."""
     from ..records import atomic_write
 
@@ -439,6 +520,11 @@ def run_compare(cmp: Compare, out: Path, workers: int | None = None, scheduler: 
     _write_compare_csv(out, cmp, table, status)
     plotted = _plot(out, cmp, table)
     verdicts = write_summary(out, cmp, table, status, plotted)
+    if latex:
+        tex = latex_tables(cmp, table)
+        atomic_write(out / "compare.tex", lambda fh: fh.write(tex), "w")
+    else:  # not one of an earlier --latex beside these results
+        (out / "compare.tex").unlink(missing_ok=True)
     ran = b.ran()
     failed = [c.id for c in cmp.cases if per_case[c.id]["status"] != "complete"]
     summary = {"scenes": [s.label for s in cmp.scenes], "patterns": list(cmp.patterns),
@@ -523,22 +609,55 @@ def _write_compare_csv(out: Path, cmp: Compare, table: dict[tuple[str, str], dic
         cols = [f"{m}_{s}" for m in METRICS for s in STATS]
     else:
         cols = list(METRICS)
+    safety: dict[tuple[str, str], int] = {}  # 1: the safest of its scene (SAFETY)
+    for scene in {sc for sc, _ in table}:
+        means = {p: {m: st[m]["mean"] for m in METRICS} for (sc, p), st in table.items()
+                 if sc == scene}
+        for i, group in enumerate(safety_ranking(means), 1):
+            safety.update({(scene, p): i for p in group})
     rows = []
     for (scene, p), stats in table.items():
         n = max((stats[m]["n"] for m in METRICS), default=0)
         vals = ([stats[m][s] for m in METRICS for s in STATS] if cmp.spread
                 else [stats[m]["mean"] for m in METRICS])
-        rows.append([scene, p, n, *vals, status[(scene, p)]])
-    _csv_write(out, "compare.csv", ["scene", "pattern", "n", *cols, "status"], rows)
+        rows.append([scene, p, n, *vals, safety.get((scene, p)), status[(scene, p)]])
+    _csv_write(out, "compare.csv", ["scene", "pattern", "n", *cols, "safety_rank", "status"],
+               rows)
 
 
-def _cell(stats: dict[str, Any], several: bool) -> str:
+def _cell(stats: dict[str, Any], several: bool, n: bool = True) -> str:
+    """A table's cell: the mean, with several seeds "mean ± std (n)", the std to
+    two significant digits and the mean to the same place (tables.mean_std)."""
     if stats["mean"] is None:
         return ""
     if not several:
         return _g(stats["mean"])
-    std = "" if stats["std"] is None else f" ± {_g(stats['std'])}"
-    return f"{_g(stats['mean'])}{std} ({stats['n']})"
+    return mean_std(stats["mean"], stats["std"]) + (f" ({stats['n']})" if n else "")
+
+
+def latex_tables(cmp: Compare, table: dict[tuple[str, str], dict[str, Any]]) -> str:
+    """compare.tex: a booktabs table per scene, a row per metric (in words, with
+    its unit) and a column per pattern; the cells as summary.md's."""
+    spacing = {float(c.scenario.get("formation", {}).get("spacing", 1.0)) for c in cmp.cases}
+    unit = "d" if spacing <= {1.0} else "world units"
+    parts = ["% colswarm compare: \\usepackage{booktabs}; one table per scene"]
+    for scene in cmp.scenes:
+        rows = []
+        for m in METRICS:
+            cells = [_cell(table[(scene.label, p)][m], cmp.spread, n=False)
+                     for p in cmp.patterns]
+            if not any(cells):
+                continue
+            title, ylabel = _panel(m, unit)
+            rows.append([f"{title} [{ylabel}]", *[c or "--" for c in cells]])
+        ns = sorted({table[(scene.label, p)][m]["n"] for p in cmp.patterns for m in METRICS
+                     if table[(scene.label, p)][m]["n"]})
+        spread = (f" Cells: mean ± sample std over n = {ns[0] if len(ns) == 1 else ns} runs "
+                  "(seeds)." if cmp.spread else " One run per pattern.")
+        parts.append(latex_table(["measure", *[f"({p})" for p in cmp.patterns]], rows,
+                                 f"Patterns on scene {scene.label}.{spread}",
+                                 "tab:compare-" + re.sub(r"[^A-Za-z0-9]+", "-", scene.label)))
+    return "\n\n".join(parts) + "\n"
 
 
 def write_summary(out: Path, cmp: Compare, table: dict[tuple[str, str], dict[str, Any]],
@@ -586,7 +705,8 @@ def write_summary(out: Path, cmp: Compare, table: dict[tuple[str, str], dict[str
                 text += f" {sep} ({p}) {_g(means[p][m])}"
             L.append(text)
         verdicts[scene.label] = paper_ranking(means, floor)[0]
-        L += ["", f"**{ranking_sentence(scene.label, means, floor)}**", ""]
+        L += ["", safety_sentence(means), "",
+              f"**{ranking_sentence(scene.label, means, floor)}**", ""]
     L += [("Every run is in cases/<scene>__<pattern>[__seed=S]/, its no-obstacle twin in twins/; "
           "one row per run in cases.csv, one per scene and pattern in compare.csv."), ""]
     text = "\n".join(L)
@@ -609,7 +729,17 @@ PANELS: dict[str, tuple[str, str]] = {
     "min_clearance": ("Least robot-obstacle clearance", "clearance [{d}] (< 0: inside)"),
     "robot_obstacle_contact_steps": ("Steps with a robot-obstacle contact", "steps"),
     "robot_robot_contact_steps": ("Steps with a robot-robot contact", "steps"),
+    "inside_edge_robot_steps": ("Robot-steps inside obstacles (edge)", "robot-steps"),
+    "inside_centre_robot_steps": ("Robot-steps inside obstacles (centre)", "robot-steps"),
+    "inside_edge_robots": ("Robots ever inside an obstacle", "robots"),
+    "inside_centre_robots": ("Robots ever inside an obstacle (centre)", "robots"),
+    "deepest_penetration": ("Deepest penetration", "depth [{d}]"),
+    "inside_steps": ("Steps with a robot inside", "steps"),
 }
+#: measures in the tables but not drawn in compare.png (the robot-steps inside and
+#: the deepest penetration stand for safety there; these follow from them)
+TABLE_ONLY = frozenset({"inside_centre_robot_steps", "inside_edge_robots", "inside_centre_robots",
+                        "inside_steps"})
 #: compare.png's width, inches (a journal page)
 FIGURE_WIDTH = 7.2
 
@@ -633,7 +763,8 @@ def compare_figure(cmp: Compare, table: dict[tuple[str, str], dict[str, Any]],
 
     from ..viz.plots import Figures, legend_columns, text_width, wrap
 
-    metrics = [m for m in METRICS if m in {k for st in table.values() for k in st}]
+    metrics = [m for m in METRICS if m in {k for st in table.values() for k in st}
+               and m not in TABLE_ONLY]
     have = [m for m in metrics if any(st.get(m, {}).get("mean") is not None
                                       for st in table.values())]
     if not have:

@@ -978,7 +978,8 @@ class _Writer:
 #: the files a batch command writes into its output folder (OUT/): their
 #: temporary files (records.atomic_write) are its own to remove
 BATCH_FILES = ("results.csv", "sweep.json", "summary.md", "summary.png", "cases.csv",
-               "compare.csv", "compare.json", "compare.png", ".colswarm-output")
+               "compare.csv", "compare.json", "compare.png", "compare.tex", "summary.tex",
+               ".colswarm-output")
 
 
 def remove_stale_outputs(out: Path) -> list[Path]:
