@@ -264,6 +264,7 @@ def test_the_engine_puts_one_segment_per_piece_on_one_body():
     ctrl = Controller(sc, sc.laws())
     w = World(ctrl.grid.reference, 0.1, ctrl.po, ctrl.R, cores=ctrl.cores)
     assert len(w.obstacle_bodies) == 2 and w.extra_pieces == len(CHAIN) - 2
+    assert shp.extra_pieces(sc.obstacles) == len(CHAIN) - 2
     pieces = w.obstacle_shapes[0]
     assert all(isinstance(q, pymunk.Segment) and q.radius == 0.3 for q in pieces)
     assert [(tuple(q.a), tuple(q.b)) for q in pieces] == [

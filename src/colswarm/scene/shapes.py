@@ -184,6 +184,14 @@ def is_closed(o: Any) -> bool:
     return KINDS[getattr(o, "shape", "circle")].closed
 
 
+def extra_pieces(obstacles: Sequence[Any]) -> int:
+    """The polylines' pieces beyond the first of each: the engine's shapes after
+    the robots' and one per obstacle (World.extra_pieces; the ``pieces`` of
+    world.check_engine_state)."""
+    return sum(len(o.vertices) - 2 for o in obstacles
+               if getattr(o, "shape", "circle") == "polyline")
+
+
 @dataclass(frozen=True)
 class Cores:
     """The cores of a scene's obstacles, flat: obstacle l has the vertices
