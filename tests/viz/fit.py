@@ -8,7 +8,8 @@ are not drawn), offset texts ("1e6"), texts and annotations, legends' entries
 and titles, the figure's texts (suptitle, supxlabel, fig.text), in axes,
 colour bars, subfigures; an invisible artist hides everything in it; empty
 (or blank) strings are no text.  Extents are ``get_window_extent`` with the
-figure's renderer, after ``fig.canvas.draw()`` (so the layout engine has run).
+figure's renderer, after drawing it (``fig.draw_without_rendering()``: the
+layout engine runs, the texts are measured, no pixels are made).
 
 Two texts overlap when their boxes share an area; two tick labels of the same
 axis overlap already when they touch (a gap under ``TICK_GAP`` pixels along
@@ -19,11 +20,14 @@ title or over tick labels hides them).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 #: the largest figure, inches (a journal's page: 7.2 in wide, 9 in tall)
 MAX_WIDTH = 7.2
 MAX_HEIGHT = 9.0
+#: the resolutions problems() draws at: a screen's, matplotlib's default, a print's
+DPIS = (72.0, 100.0, 300.0)
 #: the least gap, pixels, between two tick labels of one axis
 TICK_GAP = 2.0
 #: tolerance, pixels, for a text at the canvas' edge and for boxes that share an edge
@@ -69,35 +73,61 @@ def _name(t: Any) -> str:
     return repr(s if len(s) <= 60 else s[:57] + "...")
 
 
+def _layout(fig: Any) -> Any:
+    """Draw ``fig`` as its canvas would, its layout engine included, without
+    making pixels (Figure.draw_without_rendering: the same text metrics, a
+    third less time); return the renderer that measured it."""
+    fig.draw_without_rendering()
+    return fig._get_renderer()
+
+
 def texts(fig: Any) -> list[tuple[Any, Any]]:
     """The drawn texts of ``fig`` with their extents (pixels): [(Text, Bbox)]."""
-    fig.canvas.draw()
-    renderer = fig.canvas.get_renderer()
+    renderer = _layout(fig)
     found: list = []
     _texts(fig, found, None, None)
     return [(t, t.get_window_extent(renderer)) for t, _, _ in found]
 
 
-def problems(fig: Any) -> list[str]:
+def problems(fig: Any, dpis: Sequence[float] = DPIS) -> list[str]:
     """What keeps ``fig`` out of a paper, in words (an empty list: nothing).
 
-    Draws the figure, then reports a size over MAX_WIDTH x MAX_HEIGHT inches,
-    each text whose extent leaves the canvas, and each pair of texts that
-    overlap (tick labels of one axis: that touch); see the module."""
+    Reports a size over MAX_WIDTH x MAX_HEIGHT inches, then draws the figure
+    at each resolution of ``dpis`` (text is hinted to pixels, so its extent in
+    inches changes with the resolution by several per cent: a caption that
+    fits at 100 dpi can be clipped at 72 or 300) and reports each text whose
+    extent leaves the canvas and each pair of texts that overlap (tick labels
+    of one axis: that touch), once, with the resolutions where it happens; the
+    figure's own dpi is restored.  See the module."""
     out: list[str] = []
     w, h = fig.get_size_inches()
     if w > MAX_WIDTH + 1e-9 or h > MAX_HEIGHT + 1e-9:
         out.append(f"figure {w:.3g} x {h:.3g} in: more than {MAX_WIDTH:g} x {MAX_HEIGHT:g} in")
-    fig.canvas.draw()
-    renderer = fig.canvas.get_renderer()
+    where: dict[str, list[str]] = {}
+    own = fig.dpi
+    try:
+        for dpi in dpis:
+            fig.set_dpi(dpi)
+            for p in _problems_at(fig):
+                where.setdefault(p, []).append(f"{dpi:g}")
+    finally:
+        fig.set_dpi(own)
+    return out + [f"{p} (at {', '.join(d)} dpi)" for p, d in where.items()]
+
+
+def _problems_at(fig: Any) -> list[str]:
+    """problems() at the figure's present dpi (without its size rule)."""
+    out: list[str] = []
+    renderer = _layout(fig)
     found: list = []
     _texts(fig, found, None, None)
     boxes = [(t, g, leg, t.get_window_extent(renderer)) for t, g, leg in found]
     W, H = fig.bbox.width, fig.bbox.height
     for t, _, _, b in boxes:
         if b.x0 < -EPS or b.y0 < -EPS or b.x1 > W + EPS or b.y1 > H + EPS:
-            out.append(f"{_name(t)} leaves the canvas ({b.x0:.0f}..{b.x1:.0f} x "
-                       f"{b.y0:.0f}..{b.y1:.0f} px of {W:.0f} x {H:.0f})")
+            side = [n for n, bad in (("left", b.x0 < -EPS), ("right", b.x1 > W + EPS),
+                                     ("bottom", b.y0 < -EPS), ("top", b.y1 > H + EPS)) if bad]
+            out.append(f"{_name(t)} leaves the canvas at the {' and '.join(side)}")
     for i, (t1, g1, l1, b1) in enumerate(boxes):
         for t2, g2, l2, b2 in boxes[i + 1:]:
             dx = min(b1.x1, b2.x1) - max(b1.x0, b2.x0)  # > 0: the spans share a part

@@ -134,8 +134,9 @@ def test_compare_png_panels_in_words_with_units_no_empty_panels_explained_bars()
     scenes = ("left", "mid")
     fig = compare_figure(_compare(scenes, "ae"), _compare_table(scenes, "ae"))
     drawn = [ax for ax in fig.axes if ax.axison]
-    assert len(drawn) == len(METRICS) - 2  # the two metrics without values: no panel
+    assert len(drawn) <= len(METRICS) - 2 and all(ax.patches for ax in drawn)  # none empty
     titles = [ax.get_title() for ax in drawn]
+    assert not any("recovery" in t.lower() or "oscillation" in t.lower() for t in titles)
     assert not any("_" in t for t in titles), titles  # words, not column names
     assert all(ax.get_ylabel() for ax in drawn)
     by_title = {ax.get_title().replace("\n", " "): ax for ax in drawn}

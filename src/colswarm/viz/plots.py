@@ -181,20 +181,23 @@ _MEASURE: list[Any] = []
 
 def text_width(text: str, fontsize: float) -> float:
     """The drawn width of ``text`` (its widest line) at ``fontsize`` points, in
-    inches, as the Agg renderer measures it (DejaVu Sans, matplotlib's default)."""
+    inches, as the Agg renderer measures it (matplotlib's default font): the
+    largest at 72, 100, 150 and 300 dpi, since hinting to pixels makes a text
+    wider in inches at some resolutions than at others (by up to 7 %)."""
     if not _MEASURE:
         from matplotlib.backends.backend_agg import RendererAgg
-        from matplotlib.font_manager import FontProperties
 
-        _MEASURE.extend([RendererAgg(10, 10, 72), FontProperties])
-    renderer, props = _MEASURE
+        _MEASURE.extend(RendererAgg(10, 10, dpi) for dpi in (72, 100, 150, 300))
+    from matplotlib.font_manager import FontProperties
+
+    props = FontProperties(size=fontsize)
     widest = 0.0
     for line in text.split("\n"):
         if line:
-            w, _, _ = renderer.get_text_width_height_descent(line, props(size=fontsize),
-                                                             ismath=False)
-            widest = max(widest, w)
-    return widest / 72.0
+            for renderer in _MEASURE:
+                w, _, _ = renderer.get_text_width_height_descent(line, props, ismath=False)
+                widest = max(widest, w / renderer.dpi)
+    return widest
 
 
 def wrap(text: str, fontsize: float, width: float) -> str:
