@@ -277,8 +277,9 @@ class Measure:
         change) has the value of the first seed alone, n = 1.  (None, None, 0)
         if a seed gives no value: the measure has none, as for a run without it."""
         rids = set(self.target) if self.target is not None else set(self.runs)
-        vals = [self.value(r) for r in (per_seed if rids & seeded else per_seed[:1])]
-        if any(v is None for v in vals):
+        got = [self.value(r) for r in (per_seed if rids & seeded else per_seed[:1])]
+        vals = [v for v in got if v is not None]
+        if len(vals) < len(got):
             return None, None, 0
         if len(vals) == 1:
             return vals[0], None, 1
@@ -1642,7 +1643,7 @@ def _mean_metrics(per_seed: list[dict[str, dict[str, Any]]],
         row: dict[str, Any] = {}
         for k in keys:
             vals = [res.get(rid, {}).get(k) for res in per_seed]
-            row[k] = (float(np.mean([float(v) for v in vals]))
+            row[k] = (float(np.mean([float(v) for v in vals if v is not None]))
                       if all(_number(v) for v in vals) else None)
         out[rid] = row
     return out
@@ -2164,7 +2165,8 @@ def _constraint_values(study: Study, t: Any) -> list[float | None]:
     viols = t.user_attrs.get("constraints")
     if viols is None:
         return [None] * len(study.constraints)
-    return [None if v >= 1e299 else (c.ge - v if c.ge is not None else float(c.le) + v)
+    return [None if v >= 1e299 else (c.ge - v if c.ge is not None
+                                     else float(c.le) + v)  # type: ignore[arg-type]
             for c, v in zip(study.constraints, viols)]
 
 
@@ -2270,7 +2272,7 @@ def _importances(study: Study, scored: list[Any]) -> tuple[dict[str, float], str
     quiet = optuna.logging.get_verbosity()
     optuna.logging.set_verbosity(optuna.logging.ERROR)
     try:
-        mem = optuna.create_study(directions=study.directions)
+        mem = optuna.create_study(directions=study.directions)  # type: ignore[arg-type]
     finally:
         optuna.logging.set_verbosity(quiet)
     mem.add_trials(scored)
