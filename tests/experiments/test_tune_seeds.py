@@ -162,3 +162,30 @@ def test_bad_seeds_are_one_line_errors(tmp_path, capsys, seeds, base, field):
     err = capsys.readouterr().err
     assert field in err and len(err.strip().splitlines()) == 1, err
     assert not out.exists()
+
+
+@pytest.mark.dask
+def test_a_seeded_study_continues_where_it_stopped(tmp_path):
+    """run_tune with seeds = 2, then the same study with one more trial: the
+    database is continued (the same fingerprint), the earlier trials' runs are
+    neither rerun nor rewritten, the new trial has both seeds' folders."""
+    from distributed import LocalCluster
+
+    from colswarm.experiments.tune import run_tune
+
+    path = _write(tmp_path, "seeds = 2")
+    out = tmp_path / "out"
+    with LocalCluster(n_workers=1, processes=False, dashboard_address=":0",
+                      silence_logs=40) as cluster:
+        first = run_tune(path, out, trials=2, scheduler=cluster.scheduler_address,
+                         progress=False)
+        stamps = {p: p.stat().st_mtime_ns for p in (out / "trials").glob("*/*/metrics.csv")}
+        again = run_tune(path, out, trials=3, scheduler=cluster.scheduler_address,
+                         progress=False)
+    assert first["finished"] == 2 and first["states"] == {"complete": 2}
+    assert again["finished_before"] == 2 and again["ran"] == 1 and again["finished"] == 3
+    assert len(stamps) == 4
+    assert all(p.stat().st_mtime_ns == t for p, t in stamps.items())
+    assert sorted(p.name for p in (out / "trials" / "2").iterdir()) == ["a.seed0", "a.seed1"]
+    rows = list(csv.DictReader((out / "trials.csv").open()))
+    assert [r["formation_error_mean_end:n"] for r in rows] == ["2", "2", "2"]
