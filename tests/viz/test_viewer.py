@@ -386,7 +386,7 @@ def _trail_hits(v, run, upto, avoid):
     ``avoid`` (the selected robot's arrows): (is the pixel trail grey, pixel)."""
     img = v.screen
     w, h = v.size
-    now = np.array([v.to_pixel(*q) for q in run.positions[v.source.index]])
+    now = np.array([v.to_pixel(*q) for q in v.source.positions])
     boxes = list(getattr(v, "overlay_rects", dict)().values())  # the HUD, inspector, timeline
     out = []
     for j in range(1, upto + 1):
@@ -466,3 +466,34 @@ def test_replay_trails_survive_select_g_left_t(xdisplay, tmp_path):
         assert len(hits) > 100 and all(ok for ok, _ in hits)
     finally:
         v.close()
+
+
+@pytest.mark.display
+def test_live_trails_survive_a_zoom_and_a_pan(live):
+    """Live, the trails are the path so far after a zoom (drawn afresh from the
+    simulation's recorded frames) and after a drag (scrolled with the view, and
+    the path that was out of view drawn once the camera rests).  Fails on the
+    code that wiped them on every zoom and pan."""
+    from colswarm.viz.viewer import TRAIL_REST_S
+
+    v, sim = live
+    for _ in range(40):  # playing: 40 steps, a trail segment a frame
+        v.frame()
+    key(v, "space")
+    v.frame()
+    k = sim.k
+    path = sim.result()  # every recorded frame, to step k
+    assert path.frame_steps[-1] == k and len(path.positions) == k + 1
+    v.zoom(2.0, tuple(int(c) for c in v.to_pixel(*np.median(sim.state.positions, axis=0))))
+    v.frame()
+    hits = _trail_hits(v, path, k, None)
+    assert len(hits) > 40 and all(ok for ok, _ in hits), [p for ok, p in hits if not ok][:3]
+    v.pan(150, 0)  # a drag to the right: the path left of the view comes in
+    v.frame()
+    moved = _trail_hits(v, path, k, None)
+    inside = [ok for ok, (x, _) in moved if x >= 152]  # was in view: scrolled with it
+    assert len(inside) > 20 and all(inside)
+    time.sleep(TRAIL_REST_S + 0.05)
+    v.frame()  # the camera rests: all of the path, drawn afresh
+    moved = _trail_hits(v, path, k, None)
+    assert len(moved) > 40 and all(ok for ok, _ in moved)

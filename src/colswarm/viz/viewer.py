@@ -112,6 +112,8 @@ TIMELINE_BAR = 12  # the timeline's bar height, pixels
 QUANTUM = 8  # box widths round up to this (a HUD whose numbers change stays put)
 COLUMN_GAP = 10  # between the columns of a box (the help's keys and what they do)
 TRAIL_CHUNK = 250_000  # trail segments drawn per call when trails are drawn afresh
+TRAIL_BUDGET = 1_000_000  # and at most this many (from every s-th frame beyond)
+TRAIL_REST_S = 0.3  # trails scrolled with the view are drawn afresh once it rests this long
 
 
 def place(size: tuple[int, int], taken: np.ndarray, bounds: tuple[int, int],
@@ -472,6 +474,7 @@ class Viewer:
         # how far the trails are drawn: the replay's frame index (or, live, the
         # step); None: to be drawn afresh from the recorded path (_sync_trails)
         self._trail_at: int | None = None
+        self._trail_moved: float | None = None  # when the trails last scrolled with the view
         w, h = self.screen.get_size()
         self.opt = VideoOptions(size=(_floor16(w), _floor16(h)), trails=True)
         if source.live:
@@ -506,6 +509,12 @@ class Viewer:
 
     def set_camera(self, x0: float, y_top: float, scale: float) -> None:
         fr = self.fr
+        # a move by whole pixels at the same scale (a drag, F): the trails scroll
+        # with the view (drawn afresh from the path once the camera rests)
+        sx, sy = (fr.x0 - x0) * scale, (y_top - fr.y_top) * scale
+        scroll = (scale == fr.scale and self._trail_at is not None
+                  and abs(sx - round(sx)) < 1e-3 and abs(sy - round(sy)) < 1e-3
+                  and abs(sx) < fr.W and abs(sy) < fr.H)
         fr.x0, fr.y_top, fr.scale = float(x0), float(y_top), float(scale)
         r_px = min(self.sc.robot.radius * scale, float(MAX_DOT_RADIUS_PX))
         rad = max(math.floor(r_px), 0)
@@ -513,7 +522,25 @@ class Viewer:
         inside = ox * ox + oy * oy <= max(r_px, 0.5) ** 2
         fr.disk, fr.dot_radius = (ox[inside], oy[inside]), rad
         fr.bars = []
-        self._invalidate()
+        if scroll:
+            self._scroll_trails(round(sx), round(sy))
+        else:
+            self._invalidate()
+
+    def _scroll_trails(self, dx: int, dy: int) -> None:
+        """The view moved by (dx, dy) pixels: the trails move with it, the strips
+        it uncovered are blank until the camera rests (TRAIL_REST_S), when the
+        trails are drawn afresh (the path that was out of view)."""
+        fr = self.fr
+        fr.trail.scroll(dx, dy)
+        for strip in ((0, 0, dx, fr.H) if dx > 0 else (fr.W + dx, 0, -dx, fr.H),
+                      (0, 0, fr.W, dy) if dy > 0 else (0, fr.H + dy, fr.W, -dy)):
+            if strip[2] > 0 and strip[3] > 0:
+                fr.trail.fill(WHITE, strip)
+        self._full = True
+        fr.base = None
+        fr.obstacle_mask = None
+        self._trail_moved = time.perf_counter()
 
     def _invalidate(self) -> None:
         self._full = True  # the next frame updates the whole window
@@ -560,6 +587,7 @@ class Viewer:
         self.fr = new
         self.font = self._font()
         self.set_camera(*cam)
+        self._invalidate()  # a new renderer: its trails drawn afresh
 
     def _set_option(self, **kw: Any) -> None:
         """T, G, E: a renderer of the new options (its colour bars, the field's
@@ -764,12 +792,18 @@ class Viewer:
             want = (float(c[0]) - w / (2 * fr.scale), float(c[1]) + h / (2 * fr.scale))
             if math.isfinite(want[0]) and math.isfinite(want[1]) \
                     and abs(want[0] - fr.x0) * fr.scale + abs(want[1] - fr.y_top) * fr.scale >= 1:
-                self.set_camera(want[0], want[1], fr.scale)
+                # by whole pixels: the trails scroll with the view
+                self.set_camera(fr.x0 + round((want[0] - fr.x0) * fr.scale) / fr.scale,
+                                fr.y_top + round((want[1] - fr.y_top) * fr.scale) / fr.scale,
+                                fr.scale)
         if self.opt.field:
             at = None if self.selected is None else p[self.selected].copy()
             if (at is None) != (fr.field_at is None) or at is not None:
                 fr.field_at = at
                 fr.base = None
+        if self._trail_moved is not None and time.perf_counter() - self._trail_moved > TRAIL_REST_S:
+            self._trail_moved = None  # the camera rests: the path that was out of view too
+            self._trail_at = None
         if self.opt.trails:
             self._sync_trails(p)
         fr.surface.drawn.clear()
@@ -824,15 +858,20 @@ class Viewer:
 
     def _trail_segments(self, frames: np.ndarray, a: int, b: int) -> None:
         """Draw the trail segments frames[j] -> frames[j + 1], j = a..b-1, into the
-        renderer's trails, a few hundred thousand segments a call."""
+        renderer's trails, a few hundred thousand segments a call; beyond
+        TRAIL_BUDGET segments, from every s-th frame (and frame b) only, so that
+        drawing the trails afresh takes well under a second at 10,000 robots."""
         fr = self.fr
-        if b <= a or frames.ndim != 3 or not frames.shape[1]:
+        n = frames.shape[1] if frames.ndim == 3 else 0
+        if b <= a or not n:
             return
-        chunk = max(1, TRAIL_CHUNK // frames.shape[1])
-        for j in range(a, b, chunk):
-            e = min(j + chunk, b)
-            fr.prev = np.asarray(frames[j:e], dtype=float).reshape(-1, 2)
-            fr._trails(np.asarray(frames[j + 1:e + 1], dtype=float).reshape(-1, 2))
+        stride = max(1, -(-(b - a) * n // TRAIL_BUDGET))
+        at = np.unique(np.append(np.arange(a, b, stride), b))
+        chunk = max(1, TRAIL_CHUNK // n)
+        for j in range(0, len(at) - 1, chunk):
+            e = min(j + chunk, len(at) - 1)
+            fr.prev = np.asarray(frames[at[j:e]], dtype=float).reshape(-1, 2)
+            fr._trails(np.asarray(frames[at[j + 1:e + 1]], dtype=float).reshape(-1, 2))
 
     # ---------------------------------------------------------------- overlays
     def frame_rects(self) -> list[Any]:
