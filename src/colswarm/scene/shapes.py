@@ -517,13 +517,37 @@ def chain_outline(v: np.ndarray, R: float, per_turn: int = 48) -> np.ndarray:
     # crossing of two pieces' offsets is there already; where an arc's chord
     # crosses another, the point moves (by at most the chord's sagitta) onto the
     # crossing of the circles, by projections onto the nearest piece's
-    edges = edge_table(v - v[0], closed=False)
-    for _ in range(100):
-        r, s, _ = _chain(best, v, edges)
-        if np.abs(s - R).max() <= 1e-13 * R:
-            break
-        best = best - r + R * r / np.maximum(s, 1e-300)[:, None]
+    best = _onto_boundary(best, v, R)
     return np.concatenate([best, best[:1]])
+
+
+def _onto_boundary(pts: np.ndarray, v: np.ndarray, R: float) -> np.ndarray:
+    """Points (K, 2) near the boundary of chain v + R moved onto it: each off it
+    (beyond 1e-13 R) by Newton's steps on its distance to the nearest piece, and
+    where the next nearest is as near (the crossing of two pieces' boundaries)
+    on both distances at once (a 2 x 2 system)."""
+    edges = edge_table(v - v[0], closed=False)
+    pts = pts.copy()
+    rows = np.arange(len(pts))
+    for _ in range(60):
+        per = [_segment(pts, v[j], edges[j]) for j in range(len(v) - 1)]
+        S = np.stack([q[1] for q in per], axis=1)
+        rr = np.stack([q[0] for q in per], axis=1)
+        order = np.argsort(S, axis=1, kind="stable")
+        s1, s2 = S[rows, order[:, 0]], S[rows, order[:, 1]]
+        off = np.abs(s1 - R) > 1e-13 * R
+        if not off.any():
+            break
+        g1 = rr[rows, order[:, 0]] / np.maximum(s1, 1e-300)[:, None]
+        g2 = rr[rows, order[:, 1]] / np.maximum(s2, 1e-300)[:, None]
+        det = g1[:, 0] * g2[:, 1] - g1[:, 1] * g2[:, 0]
+        both = off & (s2 - R < 2.0 * np.abs(R - s1) + 1e-12 * R) & (np.abs(det) > 1e-6)
+        one = off & ~both
+        pts[one] += (R - s1[one])[:, None] * g1[one]
+        b1, b2, dt = R - s1[both], R - s2[both], det[both]
+        pts[both, 0] += (b1 * g2[both, 1] - b2 * g1[both, 1]) / dt
+        pts[both, 1] += (g1[both, 0] * b2 - g2[both, 0] * b1) / dt
+    return pts
 
 
 def outline_of(o: Any, ref: Sequence[float] | None = None, per_turn: int = 48) -> np.ndarray:
