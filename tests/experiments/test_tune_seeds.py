@@ -189,3 +189,37 @@ def test_a_seeded_study_continues_where_it_stopped(tmp_path):
     assert sorted(p.name for p in (out / "trials" / "2").iterdir()) == ["a.seed0", "a.seed1"]
     rows = list(csv.DictReader((out / "trials.csv").open()))
     assert [r["formation_error_mean_end:n"] for r in rows] == ["2", "2", "2"]
+
+
+def test_the_summary_says_which_trials_the_seeds_do_not_tell_apart(tmp_path):
+    """With seeds, the best trial's first objective is compared with the other
+    feasible trials' within two standard errors of the difference (std / sqrt(n)
+    of each, over the seeds): 1.05 +- 0.05 is not told apart from 1.0 +- 0.05,
+    2.0 is; without seeds there is no such line."""
+    import optuna
+    from optuna.trial import create_trial
+
+    from colswarm.experiments.tune import STATUS, best_trial, summary_md
+
+    study = load_study(_write(tmp_path, "seeds = 4"))
+    quiet = optuna.logging.get_verbosity()
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    try:
+        ostudy = optuna.create_study(directions=study.directions)
+    finally:
+        optuna.logging.set_verbosity(quiet)
+    dist = {"control.kg": study.params[0].distribution()}
+    for kg, value, viol in ((0.1, 1.0, -1.0), (0.15, 1.05, -1.0), (0.2, 2.0, -1.0),
+                            (0.05, 0.5, 1.0)):  # the last is better but infeasible
+        ostudy.add_trial(create_trial(
+            values=[value], params={"control.kg": kg}, distributions=dist,
+            user_attrs={STATUS: "complete", "constraints": [viol],
+                        "spread": {"objectives": [[0.1, 4]], "constraints": [[0.0, 4]]}}))
+    best = best_trial(study, ostudy)
+    assert best.values == [1.0]
+    text = summary_md(study, ostudy, best, [], [])
+    assert ("1 of the 2 other feasible trials have a formation_error_mean_end within two "
+            "standard errors of the best's (over 4 seeds; e.g. trial 1, 1.05)") in text
+    assert "| formation_error_mean_end | 1 (std 0.1, 4 seeds) |" in text
+    plain = load_study(_write(tmp_path, ""))
+    assert "standard errors" not in summary_md(plain, ostudy, best, [], [])

@@ -2132,6 +2132,7 @@ def summary_md(study: Study, ostudy: Any, best: Any, figs: list[str], notes: lis
               for c, v, m, sp in zip(study.constraints, best.user_attrs.get("constraints", []),
                                      _constraint_values(study, best), c_spread)]
         L += [f"| `{k}` | {_param_text(v)} |" for k, v in best.params.items()]
+        L += _resolution(study, ostudy, best)
         L += ["", "`best.toml` holds its scenario" + (" (of its first run; `best/` one per run)"
                                                      if len(study.runs) > 1 else "")
               + ": `colswarm run best.toml` runs it."]
@@ -2151,6 +2152,40 @@ def summary_md(study: Study, ostudy: Any, best: Any, figs: list[str], notes: lis
         L += [f"![{f}]({f})" for f in figs]
         L += [f"- {n}" for n in notes]
     return "\n".join(L) + "\n"
+
+
+def _mean_se(t: Any) -> tuple[float, float] | None:
+    """A trial's first objective and its standard error over the seeds (std /
+    sqrt(n)); None without a spread of n >= 2."""
+    sp = t.user_attrs.get("spread", {}).get("objectives")
+    if not sp or sp[0][0] is None or not sp[0][1] or sp[0][1] < 2:
+        return None
+    return float(t.values[0]), float(sp[0][0]) / math.sqrt(sp[0][1])
+
+
+def _resolution(study: Study, ostudy: Any, best: Any) -> list[str]:
+    """With seeds: how many other feasible trials the best one's first objective
+    does not tell apart from it, their means within two standard errors (of
+    the difference, over the seeds) of the best's; [] without seeds."""
+    b = _mean_se(best)
+    if study.seeds < 2 or b is None:
+        return []
+    others = [t for t in _scored(study, ostudy)
+              if t.number != best.number and _feasible(t) == _feasible(best)]
+    close = [t for t in others if (m := _mean_se(t)) is not None
+             and abs(m[0] - b[0]) <= 2.0 * math.hypot(m[1], b[1])]
+    name = study.objectives[0].name
+    if not others:
+        return []
+    if not close:
+        return ["", (f"No other {'feasible ' if study.constraints else ''}trial's {name} is "
+                "within two standard errors of the best's (over the seeds): the seeds tell "
+                "it apart.")]
+    return ["", (f"{len(close)} of the {len(others)} other "
+            f"{'feasible ' if study.constraints else ''}trials have a {name} within two "
+            f"standard errors of the best's (over {study.seeds} seeds; e.g. trial "
+            f"{close[0].number}, {close[0].values[0]:.4g}): the seeds do not tell them apart "
+            "(more seeds, or a larger difference, would).")]
 
 
 def _constraint_values(study: Study, t: Any) -> list[float | None]:
@@ -2386,8 +2421,16 @@ def _history(study: Study, i: int, feas: list[Any], infeas: list[Any], feasible_
     ax.set_ylabel(_wrap(_axis_label(study, o), 0.45 * min(9.0, max(2.4, 0.55 * width))))
     fig.suptitle(_wrap(f"{o.name} ({o.direction}) over the trials of {study.name}",
                        width - 0.4, 9.0))
-    ax.legend(loc="best")
+    _legend_below(fig, ax, width)
     return fig
+
+
+def _legend_below(fig: Any, ax: Any, width: float) -> None:
+    """The axes' legend below it, outside (over none of its points or bars)."""
+    handles, labels = ax.get_legend_handles_labels()
+    if labels:
+        fig.legend(handles, labels, loc="outside lower center",
+                   ncols=_legend_cols(labels, width))
 
 
 def _maybe_log(ax: Any, axis: str, values: list[float]) -> None:
@@ -2524,7 +2567,7 @@ def _intermediate(study: Study, ostudy: Any, width: float) -> Any:
     fig.suptitle(_wrap(f"{o.name} at the pruner's stages ({study.pruner['kind']})",
                        width - 0.4, 9.0))
     if any(counts.values()):
-        ax.legend(loc="best")
+        _legend_below(fig, ax, width)
     return fig
 
 
