@@ -186,3 +186,54 @@ def test_place_finds_the_nearest_free_spot():
     two = np.array([[0, 100, 180, 200], [220, 100, 400, 200]], dtype=float)
     assert place((40, 100), two, (400, 300), (300, 100)) == (180, 100)
     assert place((41, 90), two, (400, 300), (300, 100)) == (300, 10)  # too wide: above them
+
+
+def test_a_resize_lays_the_overlays_out_again(run_dir, tmp_path):
+    from colswarm.viz.viewer import ReplaySource
+
+    v = _viewer(ReplaySource(run_dir), (1280, 720), tmp_path)
+    try:
+        _everything_on(v)
+        _check_layout(v)
+        for size in ((640, 368), (1000, 700), (1920, 1080)):
+            v.resize(size)
+            v.frame()
+            assert v.size == size
+            _check_layout(v)
+    finally:
+        v.close()
+
+
+def test_a_pattern_switch_redraws_the_parameter_line_and_colour_bars(tmp_path):
+    """After 5 (pattern (e)), E and G the frame is what a renderer of (e) and of
+    those options draws, pixel for pixel: its parameter line (theta_s, ...) and
+    its colour bars.  Fails on the code that changed the renderer's scenario
+    and options in place: its parameter line and colour bars are built once,
+    so (a)'s line stayed and no bar showed."""
+    from colswarm.viz.render import FrameRenderer
+    from colswarm.viz.viewer import LiveSource
+
+    sim = Simulation(small_scenario(control={"pattern": "a"}, run={"steps": 100}))
+    v = _viewer(LiveSource(sim), (1280, 720), tmp_path)
+    try:
+        v.frame()
+        pg = v.pg
+        for name in ("t", "5", "e", "g"):  # no trails: a fresh renderer has none
+            pg.event.post(pg.event.Event(pg.KEYDOWN, key=pg.key.key_code(name), mod=0,
+                                         unicode=name, scancode=0))
+        v.paused = True
+        v.frame()
+        assert sim.laws.pattern == "e" and v.opt.colour == "error" and v.opt.field
+        fr = v.fr
+        fresh = FrameRenderer(sim.scenario, sim.laws.label, v.opt, (0.0, 1.0, 0.0, 1.0))
+        fresh.x0, fresh.y_top, fresh.scale = fr.x0, fr.y_top, fr.scale
+        fresh.disk, fresh.dot_radius, fresh.bars = fr.disk, fr.dot_radius, []
+        fresh.draw(sim.k, sim.state.positions)
+        got, want = (pg.surfarray.array3d(s) for s in (fr.surface, fresh.surface))
+        assert got.shape == want.shape
+        differ = (got != want).any(-1)
+        assert not differ.any(), f"{differ.sum()} pixels differ, e.g. {np.argwhere(differ)[:3]}"
+        _check_layout(v)
+    finally:
+        v.close()
+        sim.close()

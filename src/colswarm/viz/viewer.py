@@ -112,7 +112,7 @@ TIMELINE_BAR = 12  # the timeline's bar height, pixels
 QUANTUM = 8  # box widths round up to this (a HUD whose numbers change stays put)
 COLUMN_GAP = 10  # between the columns of a box (the help's keys and what they do)
 TRAIL_CHUNK = 250_000  # trail segments drawn per call when trails are drawn afresh
-TRAIL_BUDGET = 1_000_000  # and at most this many (from every s-th frame beyond)
+TRAIL_BUDGET = 500_000  # and at most this many (from every s-th frame beyond)
 TRAIL_REST_S = 0.3  # trails scrolled with the view are drawn afresh once it rests this long
 
 
