@@ -159,3 +159,18 @@ def test_a_folder_made_before_contact_validation_is_not_reused(tmp_path):
     again = run_into(tmp_path / "r", sc)
     assert not again.reused and "contacts.csv is missing" in again.why
     assert read_run(tmp_path / "r")["contacts"] == first.result.contacts
+
+
+def test_sweeps_and_tune_read_the_contact_measures_from_the_folder(tmp_path):
+    from colswarm.experiments.sweep import RANKABLE, SUMMARY, summarise
+    from colswarm.measures import CONTACT_MEASURES
+
+    sc = small_scenario(control={"pattern": "a"}, run={"steps": 60, "record_every": 1})
+    sc = Scenario.from_dict({**sc.to_dict(), "obstacles": [
+        {"x": 2.0, "y": 0.4, "radius": 1.0, "ko": 5.0, "sigma_o": 1.5}]}, "small")
+    res = Simulation(sc).run(progress=False)
+    folder = write_run(res, tmp_path / "run")
+    got = summarise(folder)
+    want = _by_hand(res.positions, sc)
+    assert set(CONTACT_MEASURES) <= set(SUMMARY) and "inside_edge_robot_steps" in RANKABLE
+    assert {m: got[m] for m in CONTACT_MEASURES} == pytest.approx(want, rel=0, abs=1e-12)

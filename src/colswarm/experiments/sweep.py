@@ -70,8 +70,10 @@ import numpy as np
 
 from ..config import Scenario, ScenarioError, load_scenario, read_toml
 from ..expr import GRAMMAR, ExprError, number
+from ..measures import CONTACT_MEASURES, contact_measures
 from ..patterns import PATTERNS
 from ..spec import Spec, _f, build_table, schema_rows
+from ..tables import mean_std
 
 #: The most cases one sweep may have (the product of the axes' lengths, or the
 #: number of listed cases, x patterns x seeds).  Each case is a resolved scenario
@@ -80,7 +82,7 @@ from ..spec import Spec, _f, build_table, schema_rows
 MAX_CASES = 100_000
 SUMMARY = ("steps_done", "formation_error_mean_end", "formation_error_max_end", "head_x_end",
            "Vg_end", "min_obstacle_clearance", "min_robot_distance", "contact_steps",
-           "max_spectral_radius")
+           "max_spectral_radius", *CONTACT_MEASURES)
 #: results.csv's columns relative to each case's no-obstacle twin (see Sweep.twins):
 #: the twin's end formation error, and the case's minus the twin's ("excess": what
 #: the obstacles left of the formation error, not the common target's compression)
@@ -710,6 +712,7 @@ def summarise_run(run: dict[str, Any]) -> dict[str, Any]:
         "min_robot_distance": float(np.nanmin(m["min_robot_distance"])),
         "contact_steps": int(((rr > 0) | (ro > 0)).sum()),
         "max_spectral_radius": float(st["spectral_radius"].max()) if st else None,
+        **contact_measures(run),
         "wall_s": man.get("timing", {}).get("wall_time_s"),
     }
 
@@ -1193,7 +1196,7 @@ def write_summary(out: Path, sweep: Sweep, rows: dict[str, dict[str, Any]],
     order = ranked(table, rank)
     params = varying(sweep)
     shown = [rank] + [m for m in ("formation_error_mean_end", "formation_error_mean_end_excess",
-                                  "min_obstacle_clearance") if m != rank
+                                  "min_obstacle_clearance", "inside_edge_robot_steps") if m != rank
                       and (m not in RELATIVE or sweep.twins)]
     best = "largest" if rank in HIGHER_BETTER else "smallest"
     lines = [f"# Sweep '{sweep.name}'", "",
@@ -1281,8 +1284,7 @@ def _seed_spread(sweep: Sweep, table: list[dict[str, Any]], params: list[str],
         for m in shown:
             st = spread([r.get(m) for r in done])
             cells.append("" if st["mean"] is None else
-                         f"{st['mean']:.6g}" + ("" if st["std"] is None else
-                                                f" ± {st['std']:.3g}") + f" ({st['n']})")
+                         mean_std(st["mean"], st["std"]) + f" ({st['n']})")
         lines.append("| " + " | ".join([*key, *cells, str(len(rs))]) + " |")
     return lines + [""]
 
