@@ -223,3 +223,22 @@ def test_the_summary_says_which_trials_the_seeds_do_not_tell_apart(tmp_path):
     assert "| formation_error_mean_end | 1 (std 0.1, 4 seeds) |" in text
     plain = load_study(_write(tmp_path, ""))
     assert "standard errors" not in summary_md(plain, ostudy, best, [], [])
+
+
+def test_a_measure_is_taken_per_seed_then_averaged():
+    """reduce and target losses apply to each seed's runs, then the mean over
+    the seeds; a measure over runs the seeds do not change is their one value
+    (n = 1); a seed without a value leaves the measure without one."""
+    from colswarm.experiments.tune import Measure
+
+    per_seed = [{"x": {"m": 1.0}, "y": {"m": 5.0}}, {"x": {"m": 7.0}, "y": {"m": 5.0}},
+                {"x": {"m": 4.0}, "y": {"m": 5.0}}]
+    worst = Measure("w", "m", ("x", "y"), "max")
+    mean, std, n = worst.over_seeds(per_seed, {"x"})
+    assert (mean, n) == (pytest.approx((5.0 + 7.0 + 5.0) / 3), 3)
+    assert std == pytest.approx(np.std([5.0, 7.0, 5.0], ddof=1))
+    assert Measure("y", "m", ("y",)).over_seeds(per_seed, {"x"}) == (5.0, None, 1)
+    fit = Measure("f", "m", ("x",), target={"x": 2.0}, loss="abs")
+    assert fit.over_seeds(per_seed, {"x"})[0] == pytest.approx((1.0 + 5.0 + 2.0) / 3)
+    per_seed[1]["x"] = {}
+    assert worst.over_seeds(per_seed, {"x"}) == (None, None, 0)
