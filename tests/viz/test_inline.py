@@ -66,3 +66,16 @@ def test_animate_holds_an_mp4_of_the_frames(result, tmp_path):
     assert decoded.shape == (4, 96, 160, 3)  # what ffmpeg reads back: 4 frames of 160 x 96
     with pytest.raises(ValueError, match="stride must be an integer >= 1"):
         result.animate(stride=0)
+
+
+def test_the_html_summary_says_how_many_robots_went_inside():
+    from colswarm.config import Scenario
+
+    sc = small_scenario(control={"pattern": "a"}, run={"steps": 60})
+    sc = Scenario.from_dict({**sc.to_dict(), "obstacles": [
+        {"x": 2.0, "y": 0.4, "radius": 1.0, "ko": 5.0, "sigma_o": 1.5}]}, "small")
+    r = Simulation(sc).run(progress=False)
+    a = r.contacts.any
+    assert a.inside_edge_robot_steps > 0
+    assert (f"{a.inside_edge_robot_steps} robot-steps (edge), {a.inside_centre_robot_steps} "
+            f"(centre); {a.inside_edge_robots} robots") in r._repr_html_()

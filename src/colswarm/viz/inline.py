@@ -159,6 +159,13 @@ def summary_rows(result: Any) -> list[tuple[str, str]]:
         clear = col("min_obstacle_clearance")
         if not np.isnan(clear[0]):
             rows.append(("smallest obstacle clearance", f"{np.nanmin(clear):.3g}"))
+    rep = getattr(result, "contacts", None)
+    if rep is not None and rep.rows:  # counted at every state (contacts.csv)
+        a = rep.any
+        rows.append(("robots inside obstacles", "none" if not a.inside_edge_robot_steps else
+                     f"{a.inside_edge_robot_steps} robot-steps (edge), "
+                     f"{a.inside_centre_robot_steps} (centre); {a.inside_edge_robots} robots; "
+                     f"deepest {a.deepest_penetration:.3g} at step {a.deepest_step}"))
     if result.stability is not None and len(result.stability):
         rows.append(("largest spectral radius", f"{float(result.stability[:, 1].max()):.4g}"))
     if result.wall_time:
