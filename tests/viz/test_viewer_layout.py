@@ -237,3 +237,35 @@ def test_a_pattern_switch_redraws_the_parameter_line_and_colour_bars(tmp_path):
     finally:
         v.close()
         sim.close()
+
+
+def test_a_click_on_an_overlay_keeps_the_selection(run_dir, tmp_path):
+    """A click on the HUD or the inspector's box selects no robot under it and
+    keeps the one selected; on the scene's empty space it deselects.  Fails on
+    the code that took every click outside the timeline for the scene."""
+    from colswarm.viz.viewer import ReplaySource
+
+    v = _viewer(ReplaySource(run_dir), (1280, 720), tmp_path)
+    try:
+        v.paused = True
+        v.frame()
+        pg = v.pg
+        at = v.to_pixel(*v.source.positions[14])
+        for pos in (at, v.overlay_rects()["hud"].center):
+            for t in (pg.MOUSEBUTTONDOWN, pg.MOUSEBUTTONUP):
+                pg.event.post(pg.event.Event(t, pos=(round(pos[0]), round(pos[1])), button=1))
+            v.frame()
+            assert v.selected == 14, pos
+        ins = v.overlay_rects()["inspector"]
+        for t in (pg.MOUSEBUTTONDOWN, pg.MOUSEBUTTONUP):
+            pg.event.post(pg.event.Event(t, pos=ins.center, button=1))
+        v.frame()
+        assert v.selected == 14
+        empty = (v.size[0] // 2, v.size[1] - 120)  # below the swarm, above the timeline
+        assert not any(r.collidepoint(empty) for r in v.overlay_rects().values())
+        for t in (pg.MOUSEBUTTONDOWN, pg.MOUSEBUTTONUP):
+            pg.event.post(pg.event.Event(t, pos=empty, button=1))
+        v.frame()
+        assert v.selected is None
+    finally:
+        v.close()

@@ -642,6 +642,8 @@ class Viewer:
             if drag is not None and not drag[2]:
                 if not self.source.live and self._timeline_hit(ev.pos):
                     return
+                if any(ov.rect.collidepoint(ev.pos) for ov in self.overlays):
+                    return  # a click on the HUD, the help or the inspector selects nothing
                 self.select_at(*ev.pos)
 
     def _key(self, ev: Any) -> None:
