@@ -117,6 +117,12 @@ def test_reproduce_small_writes_every_section(tmp_path, capsys):
     assert main(["reproduce", "--scale", "small", "--out", str(out), "--quiet",
                  "--scenarios", str(ROOT / "scenarios")]) == 0
     text = (out / "REPORT.md").read_text()
+    # the title names the scale and the parameters, and warns that small-scale verdicts
+    # may differ from full-scale ones; no verdict is a bare "partly"
+    lines = text.splitlines()
+    assert lines[0] == "# colswarm reproduction report: small scale, defaults parameters"
+    assert lines[2].startswith("> **Warning:** small scale")
+    assert "partly" not in text and "does not hold" not in text
     for section in ("## Summary", "## 1. Convergence", "## 2. Oscillation",
                     "## 3. Formation recovery", "## 4. Stability", "## 5. Safety",
                     "## Figures and videos"):
@@ -130,10 +136,14 @@ def test_reproduce_small_writes_every_section(tmp_path, capsys):
     # pattern at K = 2500 steps, below 1 %: the verdict must be "holds", and the
     # report's ratios must be that number
     assert verdicts["Fig. 7: all patterns converge to the target"] == "holds"
-    fig7 = text.split("## 1.")[1].split("**Verdict (paper's setting)")[0]
+    fig7 = text.split("## 1.")[1].split("**Verdict, Fig. 7")[0]
     ratios = [float(line.split("|")[5]) for line in fig7.splitlines()
               if line.startswith("| (")]
     assert ratios == pytest.approx([0.999 ** 5000] * 5, rel=2e-3)
+    # at 400 steps no pattern recovers its formation (the tails pass the last obstacle
+    # near step 250): the recovery sub-claims say they cannot be tested here
+    recovery = text.split("## 3.")[1].split("## 4.")[0]
+    assert recovery.count("| not testable at this scale: no pattern recovers") == 2
     # a first run into a fresh folder ran everything and reused nothing
     assert "reused 0; of Table 2 it ran 30 cells and reused 0" in text
     assert (out / "table2" / "table2.md").is_file()
@@ -283,3 +293,46 @@ def test_table2_params_calibrated_uses_the_values(tmp_path, capsys):
     cal = base.with_overrides({"control.sigma_c": 0.3, "control.eps": 0.12})
     assert set(tables["calibrated"]) == {case_key(cal, c, None, 1) for c in cases()}
     assert set(tables["defaults"]) == {case_key(base, c, None, 1) for c in cases()}
+
+
+@pytest.mark.integration
+def test_reproduce_seeds_2_reports_the_mean_of_the_two_runs(tmp_path, capsys):
+    """`reproduce --seeds 2`: every run twice, from starts jittered by 0.01 d with
+    formation.seed 0 and 1 (their manifests say so), each measure the mean ±
+    sample std of the two runs' (here the formation error at the end, read from
+    the two runs' metrics.csv), n = 2, every sub-claim with the seeds it held
+    in; the same command again reuses all 60 runs and 60 Table 2 cells."""
+    import csv
+    import json
+    import statistics
+
+    from colswarm.cli import main
+
+    scen = tiny_scenarios(tmp_path / "s")
+    out = tmp_path / "rep"
+    argv = ["reproduce", "--scale", "full", "--scenarios", str(scen), "--out", str(out),
+            "--quiet", "--no-videos", "--workers", "1", "--seeds", "2"]
+    assert main(argv) == 0
+    text = (out / "REPORT.md").read_text()
+    assert text.splitlines()[0] == ("# colswarm reproduction report: full scale, defaults "
+                                    "parameters, 2 seeds (jittered starts)")
+    ends = []
+    for seed in (0, 1):
+        run = out / "runs" / f"seed-{seed}" / "trajectory-a-detect"
+        formation = json.loads((run / "manifest.json").read_text())["scenario"]["formation"]
+        assert (formation["seed"], formation["jitter"]) == (seed, 0.01)
+        with open(run / "metrics.csv", newline="") as fh:
+            ends.append(float(list(csv.DictReader(fh))[-1]["formation_error_mean"]))
+        assert (out / "table2" / f"seed-{seed}" / "table2.csv").is_file()
+    assert ends[0] != ends[1]  # the seeds' starts differ
+    mean, std = statistics.mean(ends), statistics.stdev(ends)
+    recovery = text.split("## 3.")[1].split("**Verdict")[0]
+    row = next(line for line in recovery.splitlines() if line.startswith("| (a) |"))
+    assert row.split(" | ")[4] == f"{mean:.3g} ± {std:.2g} (n = 2)"
+    subs = [line for line in text.splitlines()
+            if line.startswith("| (") and ("holds in" in line or "fails" in line)]
+    assert subs and all(" of 2 seeds" in line for line in subs)
+    capsys.readouterr()
+    assert main(argv) == 0
+    text = (out / "REPORT.md").read_text()
+    assert "ran 0 of 60 runs and reused 60; of Table 2 it ran 0 cells and reused 60" in text

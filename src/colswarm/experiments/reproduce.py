@@ -27,10 +27,13 @@ is a module constant set before any result was seen, with the reason:
 
 from __future__ import annotations
 
+import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from ..config import Scenario, ScenarioError, load_scenario
 
@@ -66,6 +69,13 @@ LARGE_RADIUS = 10.0
 #: total variation of the spectral radius over its excursion (max - min): one rise
 #: and fall gives about 2; above 6 it has swung up and down at least three times.
 OSCILLATORY_INDEX = 6.0
+
+#: ``--seeds K`` (K > 1): each robot starts off its place by a Gaussian jitter of this
+#: many spacings d, drawn with formation.seed = 0 .. K-1: a hundredth of the spacing
+#: keeps every run close to the paper's exact start (far inside the detection range
+#: and the robots' 0.2 d of free space between neighbours) while making the seeds'
+#: runs distinct.
+SEED_JITTER = 0.01
 
 SCENARIOS = ("trajectory", "stability", "convergence", "convergence_perturbed")
 
@@ -181,16 +191,37 @@ def run_case(name: str, scenario: dict[str, Any], stability_every: int | None,
             "why": done.why}
 
 
-def plan(scs: dict[str, Scenario], out: Path) -> list[tuple[str, dict[str, Any], int | None, str]]:
-    """The report's runs: (name, resolved scenario, stability stride, folder)."""
+def seeded(scs: dict[str, Scenario], seed: int) -> dict[str, Scenario]:
+    """The report's scenarios for seed SEED of ``--seeds K`` (K > 1): each robot
+    starts off its place by a Gaussian jitter of SEED_JITTER d (or the scenario's
+    own, if larger: the perturbed start keeps its 0.2 d) drawn with
+    ``formation.seed = SEED``; a scenario with noise also gets ``noise.seed =
+    SEED`` (as ``colswarm compare --seeds``)."""
+    out = {}
+    for name, sc in scs.items():
+        over: dict[str, Any] = {
+            "formation.seed": seed,
+            "formation.jitter": max(sc.formation.jitter, SEED_JITTER * sc.formation.spacing)}
+        if sc.noise.active:
+            over["noise.seed"] = seed
+        out[name] = sc.with_overrides(over, source=f"--seeds (seed {seed})")
+    return out
+
+
+def plan(scs: dict[str, Scenario], out: Path, seed: int | None = None
+         ) -> list[tuple[str, dict[str, Any], int | None, str]]:
+    """The report's runs: (name, resolved scenario, stability stride, folder),
+    in ``OUT/runs/<name>`` (``seed``: ``OUT/runs/seed-<seed>/<name>``, named
+    ``seed-<seed>/<name>``)."""
     cases = []
     traj = scs["trajectory"]
     free = Scenario.from_dict({**traj.to_dict(), "obstacles": [], "name": traj.name + "-free"})
+    prefix = "" if seed is None else f"seed-{seed}/"
 
     def case(name: str, sc: Scenario, pattern: str, mode: str = "detect",
              every: int | None = None) -> None:
         resolved = sc.with_overrides({"control.pattern": pattern, "run.contacts": mode})
-        cases.append((name, resolved.to_dict(), every, str(out / "runs" / name)))
+        cases.append((prefix + name, resolved.to_dict(), every, str(out / "runs" / prefix / name)))
 
     for p in PATTERNS:
         for mode in ("detect", "resolve"):
@@ -208,15 +239,100 @@ def case_key(case: tuple[str, dict[str, Any], int | None, str]) -> str:
     return run_key(Scenario.from_dict(case[1]), stability_every=case[2])
 
 
-# ---------------------------------------------------------------------- report
-def _v(ok: bool | None, partly: bool = False) -> str:
-    return "partly" if partly else ("holds" if ok else "does not hold")
+# -------------------------------------------------------------- over seeds
+def _number(x: Any) -> bool:
+    return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool)
+
+
+class Stat:
+    """A measure over seeds: its mean, sample standard deviation (ddof = 1),
+    min, max and n over the seeds that gave a finite value (of ``of`` seeds).
+    Formatted as ``mean ± std (n = 3)`` (the format spec applies to the mean,
+    the std gets 2 significant digits), compared by its mean (so a claim's
+    figures can be written from the means; its verdict is counted per seed)."""
+
+    def __init__(self, values: list[Any]) -> None:
+        v = np.array([float(x) for x in values if x is not None and math.isfinite(float(x))])
+        self.values = tuple(float(x) for x in v)
+        self.of = len(values)
+        self.n = len(v)
+        self.mean = float(v.mean()) if self.n else math.nan
+        self.std = float(v.std(ddof=1)) if self.n > 1 else None
+        self.min = float(v.min()) if self.n else math.nan
+        self.max = float(v.max()) if self.n else math.nan
+
+    def __format__(self, spec: str) -> str:
+        if not self.n:
+            return "-"
+        spec = spec or ".4g"
+        n = f"n = {self.n}" + (f" of {self.of}" if self.n < self.of else "")
+        std = "" if self.std is None else f" ± {self.std:.2g}"
+        return f"{self.mean:{spec}}{std} ({n})"
+
+    def __str__(self) -> str:
+        return format(self)
+
+    def __float__(self) -> float:
+        return self.mean
+
+    def __lt__(self, other: Any) -> bool:
+        return self.mean < float(other)
+
+    def __le__(self, other: Any) -> bool:
+        return self.mean <= float(other)
+
+    def __gt__(self, other: Any) -> bool:
+        return self.mean > float(other)
+
+    def __ge__(self, other: Any) -> bool:
+        return self.mean >= float(other)
+
+
+class Count:
+    """A yes/no measure over seeds: true in ``k`` of ``n`` (true only if in all)."""
+
+    def __init__(self, values: list[Any]) -> None:
+        self.k, self.n = sum(bool(v) for v in values), len(values)
+
+    def __bool__(self) -> bool:
+        return self.k == self.n
+
+    def __str__(self) -> str:
+        return "yes" if self.k == self.n else ("no" if not self.k else f"yes in {self.k} of {self.n}")
+
+
+def merge(values: list[Any]) -> Any:
+    """One measure of several seeds' runs (the same key of each seed's measures):
+    dicts key by key, yes/no as a Count, numbers (None and NaN left out) as a
+    Stat, words as themselves if all agree, else each with its count."""
+    if all(isinstance(v, dict) for v in values):
+        return {k: merge([v[k] for v in values]) for k in values[0]}
+    if all(isinstance(v, (bool, np.bool_)) for v in values):
+        return Count(values)
+    if all(v is None or _number(v) for v in values):
+        return None if all(v is None for v in values) else Stat(values)
+    if all(isinstance(v, str) for v in values):
+        kinds = list(dict.fromkeys(values))
+        return kinds[0] if len(kinds) == 1 else ", ".join(
+            f"{k or '-'} ({values.count(k)})" for k in kinds)
+    return values[0]
+
+
+# ---------------------------------------------------------------------- verdicts
+#: the verdicts of a sub-claim; a claim holds if every sub-claim holds, fails if
+#: any fails, and is not testable otherwise (the conjunction)
+HOLDS = "holds"
+FAILS = "fails"
+#: the runs cannot show it at their size or length (the sub-claim says why, with numbers)
+UNTESTABLE = "not testable at this scale"
+#: its measure is below the scene's noise floor (colswarm.measures.noise_floor)
+UNTESTABLE_NOISE = "not testable below the noise floor"
 
 
 def _fmt(x: Any) -> str:
     if x is None:
         return "-"
-    if isinstance(x, bool):
+    if isinstance(x, (bool, np.bool_)):
         return "yes" if x else "no"
     if isinstance(x, float):
         return f"{x:.3g}"
@@ -224,12 +340,123 @@ def _fmt(x: Any) -> str:
 
 
 @dataclass(frozen=True)
+class SubClaim:
+    """One checkable part of a claim: what is checked, with its threshold
+    (``text``), the source of its figures (``source``: which runs), the figures
+    (``numbers``), its verdict (HOLDS, FAILS, UNTESTABLE or UNTESTABLE_NOISE)
+    and, when not testable, why (``why``, with numbers).  Over K seeds
+    (``seeds``) it holds if it holds in every seed, fails if it fails in any,
+    and ``held`` counts the seeds it held in."""
+
+    text: str
+    verdict: str
+    numbers: str
+    source: str = ""
+    why: str = ""
+    held: int = 1
+    seeds: int = 1
+    rule: str = ""
+    untested: int = 0  # over seeds: in how many it was not testable
+
+    @property
+    def full(self) -> str:
+        """The sub-claim with its threshold."""
+        return f"{self.text} ({self.rule})" if self.rule else self.text
+
+    @property
+    def testable(self) -> bool:
+        return self.verdict in (HOLDS, FAILS)
+
+    @property
+    def shown(self) -> str:
+        """The verdict as the report writes it; over seeds, with the number of
+        seeds it held in ("holds in 3 of 3 seeds")."""
+        if self.seeds == 1:
+            return self.verdict
+        if self.verdict == HOLDS:
+            return f"holds in {self.held} of {self.seeds} seeds"
+        if self.verdict == FAILS:
+            return f"fails (holds in {self.held} of {self.seeds} seeds)"
+        return (f"{self.verdict} in {self.untested} of {self.seeds} seeds (holds in "
+                f"{self.held})")
+
+
+def _sub(text: str, ok: Any, numbers: str, source: str = "", why: str = "",
+         untestable: str = UNTESTABLE, rule: str = "") -> SubClaim:
+    """A sub-claim: HOLDS if ``ok``, FAILS if not, ``untestable`` if ``why`` says
+    why the runs cannot show it."""
+    verdict = untestable if why else (HOLDS if ok else FAILS)
+    return SubClaim(text, verdict, numbers, source, why, rule=rule)
+
+
+def conjunction(verdicts: list[str]) -> str:
+    """HOLDS if every verdict holds, FAILS if any fails, else the first 'not
+    testable' one."""
+    if FAILS in verdicts:
+        return FAILS
+    return next((v for v in verdicts if v != HOLDS), HOLDS)
+
+
+@dataclass(frozen=True)
 class Claim:
-    """One of the paper's claims, as the report's summary names it, and its
-    verdict: "holds", "partly" or "does not hold"."""
+    """One of the paper's claims, as the report's summary names it, split into
+    sub-claims: its verdict is their conjunction (``verdict``; stated with
+    ``tally``, "k of n sub-claims hold").  ``checks`` pairs groups of
+    sub-claims that judge the same thing on different sources (the stability
+    run and Table 2): where a pair disagrees, ``flags`` says so.  Over seeds,
+    ``held`` counts the seeds in which every sub-claim held."""
 
     claim: str
-    verdict: str
+    subs: tuple[SubClaim, ...]
+    checks: tuple[tuple[tuple[int, ...], tuple[int, ...]], ...] = ()
+    held: int = 1
+    seeds: int = 1
+
+    @property
+    def verdict(self) -> str:
+        return conjunction([s.verdict for s in self.subs])
+
+    @property
+    def tally(self) -> str:
+        k = sum(s.verdict == HOLDS for s in self.subs)
+        return f"{k} of {len(self.subs)} sub-claims hold"
+
+    @property
+    def shown(self) -> str:
+        if self.seeds == 1:
+            return self.verdict
+        if self.verdict == HOLDS:
+            return f"holds in {self.held} of {self.seeds} seeds"
+        return f"{self.verdict} (holds in {self.held} of {self.seeds} seeds)"
+
+    @property
+    def not_holding(self) -> list[SubClaim]:
+        return [s for s in self.subs if s.verdict != HOLDS]
+
+    @property
+    def flags(self) -> list[str]:
+        """A sentence for each pair of ``checks`` whose verdicts disagree."""
+        out = []
+        for a, b in self.checks:
+            va = conjunction([self.subs[i].verdict for i in a])
+            vb = conjunction([self.subs[i].verdict for i in b])
+            if va != vb:
+                def said(group: tuple[int, ...], v: str) -> str:
+                    s = [self.subs[i] for i in group]
+                    return (f"{s[0].source} says {v} ("
+                            + "; ".join(f"{x.text}: {x.numbers}" for x in s) + ")")
+                out.append(f"{said(a, va)}, but {said(b, vb)}; the claim is judged on both")
+        return out
+
+    @property
+    def disagreeing(self) -> list[str]:
+        """The sources of the checks that disagree ("stability run and Table 2")."""
+        out = []
+        for a, b in self.checks:
+            if (conjunction([self.subs[i].verdict for i in a])
+                    != conjunction([self.subs[i].verdict for i in b])):
+                out.append(f"{self.subs[a[0]].source} and {self.subs[b[0]].source} disagree")
+        return list(dict.fromkeys(out))
 
 
 @dataclass
@@ -244,127 +471,327 @@ class Findings:
     mode; ``osc``: whether a pattern oscillates near obstacles;
     ``stability``: per pattern its run's status, largest spectral radius,
     its step and the oscillation index; ``parted``: the first step at which
-    the detect and resolve runs differ; ``claims``: by key, in the
-    summary's order."""
+    the detect and resolve runs differ; ``table2``: Table 2's cells;
+    ``claims``: by key, in the summary's order.  Over K > 1 seeds
+    (``seeds``) every measure is a Stat or Count over the seeds and every
+    verdict counts the seeds it held in (``judge_seeds``)."""
 
     scs: dict[str, Scenario]
     conv: dict[str, dict[str, Any]]
-    conv_ok: dict[str, bool]
+    conv_ok: dict[str, Any]
     pert: dict[str, dict[str, Any]]
-    pert_ok: dict[str, bool]
+    pert_ok: dict[str, Any]
     tm: dict[str, dict[str, Any]]
     tr: dict[str, dict[str, Any]]
-    osc: dict[str, bool]
+    osc: dict[str, Any]
     stability: dict[str, dict[str, Any]]
-    parted: dict[str, int | None]
+    parted: dict[str, Any]
     claims: dict[str, Claim]
+    table2: dict[tuple[str, str], Any]
+    seeds: int = 1
 
     def verdict(self, key: str) -> str:
-        return self.claims[key].verdict
+        return self.claims[key].shown
 
 
-def _tally(oks: list[bool]) -> str:
-    """holds if all, partly if some, does not hold if none."""
-    return _v(all(oks), partly=any(oks) and not all(oks))
+def _ran(t: dict[str, Any]) -> str:
+    """"" for a complete run, else "; run diverged at step 101"."""
+    return "" if t["status"] == "complete" else f"; run {t['status']}"
 
 
-def _judge_convergence(runs: dict[str, dict[str, Any]]) -> dict[str, Any]:
-    """Fig. 7, from the paper's start and from the perturbed one."""
-    conv = {p: convergence_measures(runs[f"convergence-{p}"]) for p in PATTERNS}
-    pert = {p: convergence_measures(runs[f"convergence_perturbed-{p}"]) for p in PATTERNS}
-    conv_ok = {p: c["mono"] and c["vg_ratio"] <= CONVERGED_VG and c["complete"]
+def _judge_convergence(conv: dict[str, dict[str, Any]], pert: dict[str, dict[str, Any]]
+                       ) -> dict[str, Any]:
+    """Fig. 7, from the paper's start and from the perturbed one: a sub-claim per pattern."""
+    conv_ok = {p: bool(c["mono"] and c["vg_ratio"] <= CONVERGED_VG and c["complete"])
                for p, c in conv.items()}
-    pert_ok = {p: (c["complete"] and c["vg_ratio"] <= CONVERGED_VG
-                   and c["fe_ratio"] <= CONVERGED_FORMATION) for p, c in pert.items()}
+    pert_ok = {p: bool(c["complete"] and c["vg_ratio"] <= CONVERGED_VG
+                       and c["fe_ratio"] <= CONVERGED_FORMATION) for p, c in pert.items()}
     claims = {
-        "converge": Claim("Fig. 7: all patterns converge to the target",
-                          _tally(list(conv_ok.values()))),
-        "converge_perturbed": Claim(("Fig. 7 from a perturbed start: all patterns converge "
-                                     "(target and formation)"), _tally(list(pert_ok.values()))),
+        "converge": Claim("Fig. 7: all patterns converge to the target", tuple(
+            _sub(f"({p}) converges", conv_ok[p],
+                 f"Vg ratio {c['vg_ratio']:.3g}, never increases: {_fmt(c['mono'])}" + _ran(c),
+                 "convergence run",
+                 rule=f"Vg never increases and ends below {CONVERGED_VG:g} of its start")
+            for p, c in conv.items())),
+        "converge_perturbed": Claim(
+            "Fig. 7 from a perturbed start: all patterns converge (target and formation)", tuple(
+                _sub(f"({p}) converges from the perturbed start", pert_ok[p],
+                     f"Vg ratio {c['vg_ratio']:.3g}, formation error ratio {c['fe_ratio']:.3g}"
+                     + _ran(c), "perturbed convergence run",
+                     rule=f"run completes, Vg ends below {CONVERGED_VG:g} and the formation "
+                          f"error below {CONVERGED_FORMATION:g} of their starts")
+                for p, c in pert.items())),
     }
     return {"conv": conv, "conv_ok": conv_ok, "pert": pert, "pert_ok": pert_ok, "claims": claims}
 
 
-def _judge_trajectory(tm: dict[str, dict[str, Any]]) -> tuple[dict[str, bool], dict[str, Claim]]:
-    """Figs. 8-10: oscillation near obstacles, recovery and stagnation."""
-    osc = {p: tm[p]["reversals_per_robot"] > OSCILLATING_REVERSALS for p in PATTERNS}
-    less_r = tm["d"]["reversals_per_robot"] < min(tm[p]["reversals_per_robot"] for p in "abc")
-    less_o = tm["d"]["oscillation_near"] < min(tm[p]["oscillation_near"] for p in "abc")
-    d_norec, d_stag = not tm["d"]["recovered"], tm["d"]["stagnating_max"] > 0
-    e_rec, e_nostag = tm["e"]["recovered"], tm["e"]["stagnating_max"] == 0
+def _judge_trajectory(tm: dict[str, dict[str, Any]], sc: Scenario
+                      ) -> tuple[dict[str, bool], dict[str, Claim]]:
+    """Figs. 8-10 (trajectory runs of scenario ``sc`` in detect mode): oscillation
+    near obstacles, recovery and stagnation.  The oscillation sub-claims are not
+    testable below the noise floor; the recovery ones are not testable at this
+    scale when no pattern recovers (the runs end too soon after the obstacles for
+    any formation to re-form, so "does not recover" says nothing of a pattern)."""
+    src = "trajectory runs (detect)"
+    floor = next((t["oscillation_noise_floor"] for t in tm.values()
+                  if t.get("oscillation_noise_floor")), "")
+    osc = {p: bool(tm[p]["reversals_per_robot"] > OSCILLATING_REVERSALS) for p in PATTERNS}
+    oscillate = tuple(
+        _sub(f"({p}) oscillates near obstacles", osc[p],
+             f"{tm[p]['reversals_per_robot']:.3g}{_ran(tm[p])}", src, floor, UNTESTABLE_NOISE,
+             rule=f"reversals per near robot > {OSCILLATING_REVERSALS:g}")
+        for p in "abc")
+    less = []
+    for key, label in (("reversals_per_robot", "reversals per near robot"),
+                       ("oscillation_near", "second difference near obstacles")):
+        ok = tm["d"][key] < min(tm[p][key] for p in "abc")
+        less.append(_sub(f"(d) oscillates less by {label}", ok,
+                         f"(d) {tm['d'][key]:.3g}; " + ", ".join(
+                             f"({p}) {tm[p][key]:.3g}" for p in "abc"), src, floor,
+                         UNTESTABLE_NOISE, rule=f"{label}: (d) below each of (a), (b), (c)"))
+    no_recovery = ""
+    if not any(tm[p]["recovered"] for p in PATTERNS):
+        tails = [tm[p]["tail_passed_step"] for p in PATTERNS]
+        no_recovery = (
+            "no pattern recovers in these runs (error at end against the obstacle-free "
+            "run's: " + ", ".join(f"({p}) {tm[p]['fe_last']:.3g} vs {tm[p]['fe_free_last']:.3g}"
+                                  for p in PATTERNS)
+            + f"; tails past the last obstacle at steps {', '.join(_fmt(x) for x in tails)} "
+            f"of {sc.run.steps}): not recovering cannot be told from the run ending too soon")
+
+    def rec(p: str) -> str:
+        t = tm[p]
+        return (f"error at end {t['fe_last']:.3g}, without obstacles {t['fe_free_last']:.3g}, "
+                f"tail passed at step {_fmt(t['tail_passed_step'])}{_ran(t)}")
+
+    bound = (f"recovered: error at end <= {RECOVERY_FACTOR:g} x the obstacle-free run's + "
+             f"{RECOVERY_SLACK:g} d, tail past the last obstacle")
     return osc, {
-        "oscillate": Claim("(a), (b), (c) oscillate near obstacles", _tally([osc[p] for p in "abc"])),
-        "d_less": Claim("(d) oscillates less than (a)-(c)",
-                        _v(less_r and less_o, partly=less_r != less_o)),
-        "d_stagnates": Claim("(d) does not recover; it stagnates in front of the large obstacle",
-                             _v(d_norec and d_stag, partly=d_norec != d_stag)),
-        "e_recovers": Claim("(e) recovers the formation without stagnating",
-                            _v(e_rec and e_nostag, partly=e_rec != e_nostag)),
+        "oscillate": Claim("(a), (b), (c) oscillate near obstacles", oscillate),
+        "d_less": Claim("(d) oscillates less than (a)-(c)", tuple(less)),
+        "d_stagnates": Claim("(d) does not recover; it stagnates in front of the large obstacle", (
+            _sub("(d) does not recover its formation", not tm["d"]["recovered"], rec("d"), src,
+                 no_recovery, rule=bound),
+            _sub("(d) stagnates in front of an obstacle", tm["d"]["stagnating_max"] > 0,
+                 f"{tm['d']['stagnating_max']} robots", src, rule="stagnating robots (max) > 0"))),
+        "e_recovers": Claim("(e) recovers the formation without stagnating", (
+            _sub("(e) recovers its formation", tm["e"]["recovered"], rec("e"), src, no_recovery,
+                 rule=bound),
+            _sub("(e) does not stagnate", tm["e"]["stagnating_max"] <= 0,
+                 f"{tm['e']['stagnating_max']} robots", src, rule="stagnating robots (max) = 0"))),
     }
 
 
-def _judge_stability(runs: dict[str, dict[str, Any]], table2: dict[tuple[str, str], float]
-                     ) -> tuple[dict[str, dict[str, Any]], dict[str, Claim]]:
-    """Fig. 11 and Table 2."""
+def _judge_stability(stab: dict[str, dict[str, Any]], table2: dict[tuple[str, str], Any]
+                     ) -> dict[str, Claim]:
+    """Fig. 11 and Table 2: each judged on the stability run and on Table 2's
+    cells where both say something, the two cross-checked."""
+    run = "stability run"
+    cols = list(dict.fromkeys(c for _, c in table2))
+    large = f"max spectral radius >= {LARGE_RADIUS:g}"
+    big: list[SubClaim] = [
+        _sub(f"({p}) reaches tens to hundreds", stab[p]["rmax"] >= LARGE_RADIUS,
+             f"{stab[p]['rmax']:.4g}", run, rule=large) for p in "bc"]
+    checks: list[tuple[tuple[int, ...], tuple[int, ...]]] = []
+    if cols:
+        for i, p in enumerate("bc"):
+            cells = [(c, table2[(p, c)]) for c in cols]
+            low = [(c, v) for c, v in cells if v < LARGE_RADIUS]
+            lo, hi = min(v for _, v in cells), max(v for _, v in cells)
+            big.append(_sub(
+                f"({p}) reaches tens to hundreds in every column", not low,
+                f"{lo:.3g} to {hi:.3g}" + ("; below: " + ", ".join(f"{c} {v:.3g}" for c, v in low)
+                                           if low else ""), "Table 2", rule=large))
+            checks.append(((i,), (i + 2,)))
+    fig11 = tuple(
+        _sub(f"({p}) {'' if p in 'abc' else 'not '}oscillatory",
+             (stab[p]["oi"] > OSCILLATORY_INDEX) == (p in "abc"), f"{stab[p]['oi']:.3g}", run,
+             rule=f"oscillation index {'>' if p in 'abc' else '<='} {OSCILLATORY_INDEX:g}")
+        for p in PATTERNS)
+
+    def smallest(value: Any) -> tuple[bool, str]:
+        """(e) smallest of the patterns' values, and the figures: (e)'s and the
+        smallest of the others'."""
+        other = min((p for p in PATTERNS if p != "e"), key=value)
+        return bool(value("e") < value(other)), f"(e) {value('e'):.3g}, ({other}) {value(other):.3g}"
+
+    rule = "max spectral radius below every other pattern's"
+    small_e = [_sub(f"(e) smallest at {c}", *smallest(lambda p, c=c: table2[(p, c)]),
+                    source="Table 2", rule=rule) for c in cols]
+    small_e.append(_sub("(e) smallest", *smallest(lambda p: stab[p]["rmax"]), source=run,
+                        rule=rule))
+    n = len(small_e) - 1
+    return {
+        "large": Claim("(b), (c) maximum eigenvalue tens to hundreds", tuple(big), tuple(checks)),
+        "fig11": Claim("(a)-(c) oscillatory, (d), (e) not (Fig. 11)", fig11),
+        "table2": Claim("Table 2: (e) smallest in every column", tuple(small_e),
+                        ((tuple(range(n)), (n,)),) if n else ()),
+    }
+
+
+def measure(scs: dict[str, Scenario], runs: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The report's measures of one set of runs (read_run's data, by plan's names)."""
+    traj = scs["trajectory"]
     stab: dict[str, dict[str, Any]] = {}
     for p in PATTERNS:
         st = runs[f"stability-{p}"]["stability"]
         rho = st["spectral_radius"]
+        oi = oscillation_index(rho)
         stab[p] = {"status": _status(runs[f"stability-{p}"]), "rmax": float(rho.max()),
-                   "at_step": int(st["step"][rho.argmax()]), "oi": oscillation_index(rho)}
-    big = all(stab[p]["rmax"] >= LARGE_RADIUS for p in "bc")
-    osc_abc = [stab[p]["oi"] > OSCILLATORY_INDEX for p in "abc"]
-    calm_de = [stab[p]["oi"] <= OSCILLATORY_INDEX for p in "de"]
-    good = all(osc_abc) and all(calm_de)
-    cols = sorted({c for _, c in table2})
-    e_small = [min(PATTERNS, key=lambda p: table2[(p, c)]) == "e" for c in cols]
-    return stab, {
-        "large": Claim("(b), (c) maximum eigenvalue tens to hundreds", _v(big, partly=any(
-            stab[p]["rmax"] >= LARGE_RADIUS for p in "bc") and not big)),
-        "fig11": Claim("(a)-(c) oscillatory, (d), (e) not (Fig. 11)",
-                       _v(good, partly=not good and (any(osc_abc) or any(calm_de)))),
-        "table2": Claim("Table 2: (e) smallest in every column", _tally(e_small)),
+                   "at_step": int(st["step"][rho.argmax()]), "oi": oi,
+                   "oscillatory": oi > OSCILLATORY_INDEX}
+    return {
+        "conv": {p: convergence_measures(runs[f"convergence-{p}"]) for p in PATTERNS},
+        "pert": {p: convergence_measures(runs[f"convergence_perturbed-{p}"]) for p in PATTERNS},
+        "tm": {p: trajectory_measures(runs[f"trajectory-{p}-detect"], runs[f"trajectory-{p}-free"],
+                                      traj) for p in PATTERNS},
+        "tr": {p: trajectory_measures(runs[f"trajectory-{p}-resolve"],
+                                      runs[f"trajectory-{p}-free"], traj) for p in PATTERNS},
+        "stability": stab,
+        "parted": {p: divergence_step(runs[f"trajectory-{p}-detect"],
+                                      runs[f"trajectory-{p}-resolve"]) for p in PATTERNS},
     }
+
+
+def judge_measures(scs: dict[str, Scenario], m: dict[str, Any],
+                   table2: dict[tuple[str, str], Any]) -> Findings:
+    """The verdict on each claim from the report's measures (``measure``'s, or
+    hand-made ones) and Table 2's cells, against the thresholds of this module."""
+    conv = _judge_convergence(m["conv"], m["pert"])
+    osc, traj_claims = _judge_trajectory(m["tm"], scs["trajectory"])
+    claims = dict(conv.pop("claims"))
+    claims.update(traj_claims)
+    claims.update(_judge_stability(m["stability"], table2))
+    return Findings(scs=scs, tm=m["tm"], tr=m["tr"], osc=osc, stability=m["stability"],
+                    parted=m["parted"], claims=claims, table2=table2, **conv)
 
 
 def judge(scs: dict[str, Scenario], runs: dict[str, dict[str, Any]],
           table2: dict[tuple[str, str], float]) -> Findings:
     """The measures of the report's runs (read_run's data, by plan's names) and
     the verdict on each claim, against the thresholds of this module."""
-    traj = scs["trajectory"]
-    tm = {p: trajectory_measures(runs[f"trajectory-{p}-detect"], runs[f"trajectory-{p}-free"], traj)
-          for p in PATTERNS}
-    tr = {p: trajectory_measures(runs[f"trajectory-{p}-resolve"], runs[f"trajectory-{p}-free"],
-                                 traj) for p in PATTERNS}
-    conv = _judge_convergence(runs)
-    osc, traj_claims = _judge_trajectory(tm)
-    stab, stab_claims = _judge_stability(runs, table2)
-    claims = dict(conv.pop("claims"))
-    claims.update(traj_claims)
-    claims.update(stab_claims)
-    parted = {p: divergence_step(runs[f"trajectory-{p}-detect"], runs[f"trajectory-{p}-resolve"])
-              for p in PATTERNS}
-    return Findings(scs=scs, tm=tm, tr=tr, osc=osc, stability=stab, parted=parted,
-                    claims=claims, **conv)
+    return judge_measures(scs, measure(scs, runs), table2)
+
+
+def judge_seeds(scs: dict[str, Scenario], ms: list[dict[str, Any]],
+                table2s: list[dict[tuple[str, str], float]]) -> Findings:
+    """The findings over K seeds from each seed's measures and Table 2: every
+    measure merged (a Stat: mean, std, n; a Count), every sub-claim judged in
+    each seed (it holds if it holds in all; ``held`` counts the seeds), its
+    figures written from the means.  One seed: that seed's findings."""
+    per = [judge_measures(scs, m, t) for m, t in zip(ms, table2s, strict=True)]
+    if len(per) == 1:
+        return per[0]
+    k = len(per)
+    agg = judge_measures(scs, merge(ms), merge(table2s))
+    claims = {}
+    for key, c in agg.claims.items():
+        subs = []
+        for i, s in enumerate(c.subs):
+            each = [f.claims[key].subs[i] for f in per]
+            why = next((x.why for x in each if not x.testable), "")
+            subs.append(replace(s, verdict=conjunction([x.verdict for x in each]), why=why,
+                                held=sum(x.verdict == HOLDS for x in each),
+                                untested=sum(not x.testable for x in each), seeds=k))
+        claims[key] = replace(c, subs=tuple(subs), seeds=k,
+                              held=sum(f.claims[key].verdict == HOLDS for f in per))
+    agg.claims = claims
+    for name in ("conv_ok", "pert_ok", "osc"):
+        setattr(agg, name, {p: Count([getattr(f, name)[p] for f in per]) for p in PATTERNS})
+    agg.seeds = k
+    return agg
 
 
 # -------------------------------------------------------------- the markdown
-def _md_head(f: Findings, scale: str, wall: float, note: str) -> list[str]:
+#: the paper's sizes (robots, steps) of the report's experiments: a report of
+#: other sizes warns that its verdicts may differ from the full scale's
+FULL_SCALE = {"trajectory": (10000, 1500), "stability": (2500, 1200),
+              "convergence": (10000, 3000), "convergence_perturbed": (10000, 3000)}
+
+
+def params_name(spec: str) -> str:
+    """The parameter set as the report's title names it."""
+    return f"{spec} parameters" if spec in PARAMS else f"parameters from {Path(spec).name}"
+
+
+def title(scale: str, params: str, seeds: int = 1) -> str:
+    """The report's first heading: its scale and parameter set (and seeds)."""
+    more = "" if seeds == 1 else f", {seeds} seeds (jittered starts)"
+    return f"# colswarm reproduction report: {scale} scale, {params_name(params)}{more}"
+
+
+def scale_warning(scs: dict[str, Scenario], scale: str) -> str:
+    """A warning line when the runs are not the paper's sizes ("" when they are)."""
+    sizes = {name: (sc.n_robots, sc.run.steps) for name, sc in scs.items()}
+    if all(sizes.get(k) == v for k, v in FULL_SCALE.items()):
+        return ""
+    what = ", ".join(f"{name} {n} robots x {k} steps" for name, (n, k) in sizes.items())
+    full = ", ".join(f"{n} x {k}" for n, k in FULL_SCALE.values())
+    return (f"> **Warning:** {scale} scale: these runs are not the paper's sizes ({what}; the "
+            f"paper's: {full}), and verdicts at this scale may differ from those at full scale. "
+           
+            "`colswarm reproduce --scale full` runs the paper's sizes.\n")
+
+
+def _md_head(f: Findings, scale: str, wall: float, note: str, params: str = "defaults"
+             ) -> list[str]:
     traj, stab, conv = f.scs["trajectory"], f.scs["stability"], f.scs["convergence"]
-    L = ["# colswarm reproduction report\n"]
+    L = [title(scale, params, f.seeds) + "\n"]
+    warning = scale_warning(f.scs, scale)
+    if warning:
+        L.append(warning)
     L.append(f"Scale: **{scale}** ({traj.n_robots} robots in the trajectory experiment, "
              f"{stab.n_robots} in the stability experiment, {conv.n_robots} in the convergence "
              f"experiment; {traj.run.steps}, {stab.run.steps} and {conv.run.steps} steps). "
              f"Wall time {wall / 60:.1f} min. Trajectory runs in `detect` mode unless stated. "
              "Thresholds are fixed in `colswarm/reproduce.py` and `colswarm/metrics.py`.\n")
+    if f.seeds > 1:
+        L.append(f"Seeds: **{f.seeds}**: every run of the report ran once per seed s = 0 .. "
+                 f"{f.seeds - 1}, each robot starting off its place by a Gaussian jitter of "
+                 f"{SEED_JITTER:g} d drawn with `formation.seed = s` (the perturbed start keeps "
+                 "its 0.2 d). Every measure is the mean ± sample standard deviation over the "
+                 "seeds (n = the seeds that gave a value); every sub-claim is judged in each "
+                 "seed, holds if it holds in all of them and says in how many it held. "
+                 "Figures and videos show seed 0.\n")
+    L.append("Each claim is split into sub-claims, each judged on its own figures: a claim "
+             "holds if all of its sub-claims hold, fails if any fails, and is not testable "
+             "(at this scale, or below the noise floor) if none fails and one cannot be "
+             "shown by these runs.\n")
     if note:
         L.append(note + "\n")
     return L
 
 
 def _md_summary(f: Findings) -> str:
-    return "## Summary\n\n| claim | verdict |\n|---|---|\n" + "\n".join(
-        f"| {c.claim} | {c.verdict} |" for c in f.claims.values()) + "\n"
+    rows = []
+    for c in f.claims.values():
+        k = sum(s.verdict == HOLDS for s in c.subs)
+        subs = f"{k} of {len(c.subs)} hold"
+        bad = c.not_holding
+        if bad:
+            subs += "; " + "; ".join(
+                f"{v}: " + ", ".join(s.text for s in bad if s.verdict == v)
+                for v in dict.fromkeys(s.verdict for s in bad))
+        check = "; ".join(c.disagreeing) or "-"
+        rows.append(f"| {c.claim} | {c.shown} | {subs} | {check} |")
+    text = ("## Summary\n\n| claim | verdict | sub-claims that hold | cross-check |\n|---|---|---|---|\n"
+            + "\n".join(rows) + "\n")
+    flags = [(c, fl) for c in f.claims.values() for fl in c.flags]
+    if flags:
+        text += "\n" + "\n".join(f"- **Cross-check ({c.claim}):** {fl}." for c, fl in flags) + "\n"
+    return text
+
+
+def _md_claim(c: Claim) -> list[str]:
+    """A claim's verdict, its sub-claims with their figures, and its cross-checks."""
+    L = [f"\n**Verdict, {c.claim}: {c.shown}** ({c.tally}).\n",
+         "| sub-claim | judged on | figures | verdict |\n|---|---|---|---|"]
+    for s in c.subs:
+        L.append(f"| {s.full} | {s.source} | {s.numbers} | {s.shown}"
+                 + (f": {s.why}" if s.why and s.verdict != HOLDS else "") + " |")
+    L += [f"\n**Cross-check:** {fl}." for fl in c.flags]
+    L.append("")
+    return L
 
 
 def _md_convergence(f: Findings) -> list[str]:
@@ -378,23 +805,26 @@ def _md_convergence(f: Findings) -> list[str]:
              "alone): this part cannot tell the patterns apart. The second table starts from a "
              "perturbed grid (`convergence_perturbed.toml`: jitter 0.2 d, seeded, target 200 d "
              "farther), where the formation law acts.\n")
-    L.append("| pattern | run | Vg[0] | Vg[end] | ratio | never increases | verdict |\n"
+    if f.seeds > 1:
+        L.append(f"With --seeds the robots start off their places by {SEED_JITTER:g} d, so the "
+                 "formation and robot-robot terms act a little here too.\n")
+    L.append("| pattern | run | Vg[0] | Vg[end] | ratio | never increases | converges |\n"
              "|---|---|---|---|---|---|---|")
     for p, c in f.conv.items():
         L.append(f"| ({p}) | {c['status']} | {c['vg0']:.4g} | {c['vg_end']:.4g} | "
-                 f"{c['vg_ratio']:.3g} | {_fmt(c['mono'])} | {_v(f.conv_ok[p])} |")
-    L.append(f"\n**Verdict (paper's setting): {f.verdict('converge')}.**\n")
+                 f"{c['vg_ratio']:.3g} | {_fmt(c['mono'])} | {_fmt(f.conv_ok[p])} |")
+    L += _md_claim(f.claims["converge"])
     L.append(f"From the perturbed start a pattern converges if its run completes, Vg ends below "
              f"{CONVERGED_VG:g} of its start and the mean formation error below "
              f"{CONVERGED_FORMATION:g} of its start (Vg need not fall at every step here: the "
              "formation law moves robots against their own targets while it repairs the grid).\n")
     L.append("| pattern | run | Vg ratio | Vg never increases | formation error at start | "
-             "at end | ratio | verdict |\n|---|---|---|---|---|---|---|---|")
+             "at end | ratio | converges |\n|---|---|---|---|---|---|---|---|")
     for p, c in f.pert.items():
         L.append(f"| ({p}) | {c['status']} | {c['vg_ratio']:.3g} | {_fmt(c['mono'])} | "
                  f"{c['fe0']:.3g} | {c['fe_end']:.3g} | {c['fe_ratio']:.3g} | "
-                 f"{_v(f.pert_ok[p])} |")
-    L.append(f"\n**Verdict (perturbed start): {f.verdict('converge_perturbed')}.**\n")
+                 f"{_fmt(f.pert_ok[p])} |")
+    L += _md_claim(f.claims["converge_perturbed"])
     return L
 
 
@@ -412,8 +842,8 @@ def _md_oscillation(f: Findings) -> list[str]:
     for p, t in f.tm.items():
         L.append(f"| ({p}) | {t['status']} | {t['robots_near']} | {t['reversals_per_robot']:.3g} | "
                  f"{t['oscillation_near']:.3g} | {_fmt(f.osc[p])} |")
-    L.append(f"\n**Verdict, (a)-(c) oscillate: {f.verdict('oscillate')}.** **(d) oscillates less "
-             f"than each of (a)-(c) (both measures): {f.verdict('d_less')}.**\n")
+    L += _md_claim(f.claims["oscillate"])
+    L += _md_claim(f.claims["d_less"])
     return L
 
 
@@ -438,8 +868,8 @@ def _md_recovery(f: Findings) -> list[str]:
         L.append(f"| ({p}) | {t['status']} | {t['free_status']} | {_fmt(t['tail_passed_step'])} | "
                  f"{t['fe_last']:.3g} | {t['fe_free_last']:.3g} | {_fmt(t['recovered'])} | "
                  f"{_fmt(t['recovery_step'])} | {t['stagnating_max']} |")
-    L.append(f"\n**Verdict, (d) does not recover and stagnates: {f.verdict('d_stagnates')}.** "
-             f"**(e) recovers without stagnating: {f.verdict('e_recovers')}.**\n")
+    L += _md_claim(f.claims["d_stagnates"])
+    L += _md_claim(f.claims["e_recovers"])
     return L
 
 
@@ -455,10 +885,12 @@ def _md_stability(f: Findings, table2_md: str) -> list[str]:
              "|---|---|---|---|---|---|")
     for p, s in f.stability.items():
         L.append(f"| ({p}) | {s['status']} | {s['rmax']:.4g} | {s['at_step']} | {s['oi']:.3g} | "
-                 f"{_fmt(s['oi'] > OSCILLATORY_INDEX)} |")
+                 f"{_fmt(s.get('oscillatory', s['oi'] > OSCILLATORY_INDEX))} |")
     L.append("\nTable 2 (largest spectral radius over the run; measured / paper's):\n")
     L.append(table2_md)
-    L.append("")
+    L += _md_claim(f.claims["large"])
+    L += _md_claim(f.claims["fig11"])
+    L += _md_claim(f.claims["table2"])
     return L
 
 
@@ -485,11 +917,12 @@ def _md_safety(f: Findings) -> list[str]:
 
 
 def render(out: Path, f: Findings, table2_md: str, figures: list[Path], videos: list[Path],
-           scale: str, wall: float, note: str = "") -> str:
-    """The report's markdown from its findings (``judge``): the summary of the
-    verdicts, a section per claim with its measures, the figures and videos
+           scale: str, wall: float, note: str = "", params: str = "defaults") -> str:
+    """The report's markdown from its findings (``judge``): the title (scale,
+    parameter set, seeds), the summary of the verdicts and cross-checks, a
+    section per claim with its measures and sub-claims, the figures and videos
     (linked relative to ``out``)."""
-    L = _md_head(f, scale, wall, note)
+    L = _md_head(f, scale, wall, note, params)
     L.append(_md_summary(f))
     for section in (_md_convergence(f), _md_oscillation(f), _md_recovery(f),
                     _md_stability(f, table2_md), _md_safety(f)):
@@ -502,14 +935,31 @@ def render(out: Path, f: Findings, table2_md: str, figures: list[Path], videos: 
 
 def report(out: Path, scs: dict[str, Scenario], runs: dict[str, dict[str, Any]],
            table2_md: str, table2: dict[tuple[str, str], float], figures: list[Path],
-           videos: list[Path], scale: str, wall: float, note: str = "") -> str:
+           videos: list[Path], scale: str, wall: float, note: str = "",
+           params: str = "defaults") -> str:
     """The report's markdown: the verdicts computed from the runs (``judge``),
     then written (``render``)."""
-    return render(out, judge(scs, runs, table2), table2_md, figures, videos, scale, wall, note)
+    return render(out, judge(scs, runs, table2), table2_md, figures, videos, scale, wall, note,
+                  params)
+
+
+def table2_seeds_md(t2: dict[tuple[str, str], Any], steps: int, seeds: int) -> str:
+    """Table 2 over seeds (each cell a Stat of the seeds' values) beside the paper's."""
+    from .table2 import PAPER
+
+    cols = list(dict.fromkeys(c for _, c in t2))
+    L = [(f"Largest spectral radius of A[k] over {steps} steps (every step analysed), mean ± "
+          f"sample std over {seeds} seeds (n); measured here / paper's Table 2."), "",
+         "| pattern | " + " | ".join(cols) + " |", "|---|" + "---|" * len(cols)]
+    for p, pat in PATTERNS.items():
+        L.append(f"| ({p}) {pat.name} | " + " | ".join(
+            f"{t2[(p, c)]:.3g} / {PAPER[p][i]:g}" for i, c in enumerate(cols)) + " |")
+    return "\n".join(L) + "\n"
 
 
 def reproduce(root: Path, out: Path, scale: str, workers: int, progress: bool = True,
-              videos: bool = True, params: str = "defaults") -> tuple[Path, str]:
+              videos: bool = True, params: str = "defaults", seeds: int = 1
+              ) -> tuple[Path, str]:
     """Run the paper's experiments and write the reproduction report ``OUT/REPORT.md``.
 
     The runs of ``plan`` (5 patterns x trajectory in detect and resolve
@@ -518,6 +968,10 @@ def reproduce(root: Path, out: Path, scale: str, workers: int, progress: bool = 
     Table 2 into ``OUT/table2/``, the figures into ``OUT/figures/`` and
     (``videos``) the five trajectory videos into ``OUT/videos/``.  A run
     whose folder was made from the same inputs (content key) is reused.
+    With ``seeds`` K > 1 every run and Table 2 run once per seed s = 0 ..
+    K-1 from a jittered start (``seeded``), into ``OUT/runs/seed-<s>/`` and
+    ``OUT/table2/seed-<s>/``; the report gives every measure over the seeds
+    and every verdict with the seeds it held in (``judge_seeds``).
 
     Parameters
     ----------
@@ -538,6 +992,10 @@ def reproduce(root: Path, out: Path, scale: str, workers: int, progress: bool = 
         "defaults" (the scenario files' values), "calibrated"
         (``ROOT/calibrated/params.toml``) or the path of a parameter file
         (a ``[control]`` table applied on top of each scenario).
+    seeds : int
+        K >= 1: 1 (default) runs each case once, from the scenario files'
+        start; K > 1 runs each K times, from starts jittered by SEED_JITTER d
+        with formation.seed = 0 .. K-1.
 
     Returns
     -------
@@ -567,12 +1025,17 @@ def reproduce(root: Path, out: Path, scale: str, workers: int, progress: bool = 
     from .table2 import COLUMNS as T2COLS
     from .table2 import run_table2
 
+    if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
+        raise ValueError(f"seeds = {seeds!r}: must be an integer >= 1")
     t0 = time.perf_counter()
     ppath = params_file(params, root)
     scs = scenarios(root, scale, ppath)
     note = params_note(params, ppath, load_params(ppath))
     out.mkdir(parents=True, exist_ok=True)
-    cases = plan(scs, out)
+    # one seed: the scenario files' own start, the runs in OUT/runs/<name> as always
+    seed_list: list[int | None] = [None] if seeds == 1 else list(range(seeds))
+    scs_of = {s: scs if s is None else seeded(scs, s) for s in seed_list}
+    cases = [c for s in seed_list for c in plan(scs_of[s], out, s)]
     # a run that ended is reused only if its folder was made from the same inputs
     todo, reasons = [], {}
     for c in cases:
@@ -581,8 +1044,9 @@ def reproduce(root: Path, out: Path, scale: str, workers: int, progress: bool = 
         if not ok:
             todo.append(c)
     reused = len(cases) - len(todo)
-    print(f"reproduce ({scale}, {params} parameters): {len(cases)} runs: reusing {reused} made from the same "
-          f"inputs, running {len(todo)}", flush=True)
+    more = "" if seeds == 1 else f", {seeds} seeds"
+    print(f"reproduce ({scale}, {params} parameters{more}): {len(cases)} runs: reusing {reused} "
+          f"made from the same inputs, running {len(todo)}", flush=True)
     results = run_parallel(run_case, todo, workers, progress, desc=f"reproduce ({scale})")
     # a run that another process finished meanwhile (same inputs) was reused, not run
     reasons.update({r["name"]: r["why"] for r in results if r["reused"]})
@@ -591,24 +1055,38 @@ def reproduce(root: Path, out: Path, scale: str, workers: int, progress: bool = 
     runs = {c[0]: read_run(Path(c[-1])) for c in cases}
     failed = [(name, r["manifest"]) for name, r in runs.items()
               if r["manifest"]["status"] != "complete"]
-    # its cells are reused by content key too (table2.csv keeps each cell's key)
-    t2md, t2counts = run_table2(scs["stability"], out / "table2", workers, None, 1, progress)
     import csv
 
-    with open(out / "table2" / "table2.csv", newline="") as fh:
-        t2 = {(r["pattern"], r["column"]): float(r["max_spectral_radius"])
-              for r in csv.DictReader(fh)}
-    assert len(t2) == len(PATTERNS) * len(T2COLS)
+    measures, t2s = [], []
+    t2counts = {"ran": 0, "reused": 0}
+    for s in seed_list:
+        prefix = "" if s is None else f"seed-{s}/"
+        measures.append(measure(scs_of[s], {c[0][len(prefix):]: runs[c[0]] for c in cases
+                                            if c[0].startswith(prefix) and "/" not in
+                                            c[0][len(prefix):]}))
+        # its cells are reused by content key too (table2.csv keeps each cell's key)
+        t2dir = out / "table2" / ("" if s is None else f"seed-{s}")
+        t2md, counts = run_table2(scs_of[s]["stability"], t2dir, workers, None, 1, progress)
+        t2counts = {k: t2counts[k] + counts[k] for k in t2counts}
+        with open(t2dir / "table2.csv", newline="") as fh:
+            t2 = {(r["pattern"], r["column"]): float(r["max_spectral_radius"])
+                  for r in csv.DictReader(fh)}
+        assert len(t2) == len(PATTERNS) * len(T2COLS)
+        t2s.append(t2)
+    findings = judge_seeds(scs_of[seed_list[0]], measures, t2s)
+    if seeds > 1:
+        t2md = table2_seeds_md(findings.table2, scs["stability"].run.steps, seeds)
     figs = []
     fig_dir = out / "figures"
     wanted = {"trajectory": {"fig8_trajectories.png", "fig9_trajectories_zoom.png",
                              "fig10_head_x.png", "formation_error.png", "clearance.png"},
               "stability": {"fig11_spectral_radius.png"},
               "convergence": {"fig7_vg.png"}}
+    first = out / "runs" / ("" if seeds == 1 else "seed-0")  # the figures show seed 0
     for group, names in (("trajectory", [f"trajectory-{p}-detect" for p in PATTERNS]),
                          ("stability", [f"stability-{p}" for p in PATTERNS]),
                          ("convergence", [f"convergence-{p}" for p in PATTERNS])):
-        made = plot_runs([out / "runs" / n for n in names], fig_dir / group)
+        made = plot_runs([first / n for n in names], fig_dir / group)
         for f in made:
             if f.name in wanted[group]:
                 figs.append(f)
@@ -618,9 +1096,9 @@ def reproduce(root: Path, out: Path, scale: str, workers: int, progress: bool = 
     if videos:
         opt = VideoOptions(size=(1280, 720) if scale == "full" else (640, 368))
         for p in PATTERNS:
-            vids.append(render_run(out / "runs" / f"trajectory-{p}-detect",
+            vids.append(render_run(first / f"trajectory-{p}-detect",
                                    out / "videos" / f"trajectory-{p}.mp4", opt, progress=False))
-    text = report(out, scs, runs, t2md, t2, figs, vids, scale, time.perf_counter() - t0, note)
+    text = render(out, findings, t2md, figs, vids, scale, time.perf_counter() - t0, note, params)
     text += ("\n## Runs reused\n\nA run is reused only when its folder's manifest records the "
              "same content key (a hash of the resolved scenario, steps, recording, analysis "
              "stride and scope, and numerics version) and its run ended. "
