@@ -1330,13 +1330,18 @@ def _check_hash_range(sc: Scenario) -> None:
         if o.vertices:  # a segment or polygon: its bounding box, grown by R
             vx = [o.x + v[0] for v in o.vertices]
             vy = [o.y + v[1] for v in o.vertices]
-            cells = ((max(vx) - min(vx) + 2 * o.radius) / sc.engine_cell + 1) * (
-                (max(vy) - min(vy) + 2 * o.radius) / sc.engine_cell + 1)
-            if cells > (2 * MAX_OBSTACLE_CELLS) ** 2:
-                raise ScenarioError(
-                    f"obstacles.{i}.vertices: the {o.shape}'s bounding box covers {cells:.3g} "
-                    f"engine cells of {sc.engine_cell:.3g}, more than {(2 * MAX_OBSTACLE_CELLS) ** 2:g}: "
-                    "pymunk puts a static shape into every hash cell its box covers; split it")
+            # a polyline's pieces are shapes of their own (one Segment each): each its box
+            boxes = ([(f"piece to vertices[{j}]", vx[j - 1:j + 1], vy[j - 1:j + 1])
+                      for j in range(1, len(vx))] if o.shape == "polyline" else
+                     [(o.shape, vx, vy)])
+            for what, bx, by in boxes:
+                cells = ((max(bx) - min(bx) + 2 * o.radius) / sc.engine_cell + 1) * (
+                    (max(by) - min(by) + 2 * o.radius) / sc.engine_cell + 1)
+                if cells > (2 * MAX_OBSTACLE_CELLS) ** 2:
+                    raise ScenarioError(
+                        f"obstacles.{i}.vertices: the {what}'s bounding box covers {cells:.3g} "
+                        f"engine cells of {sc.engine_cell:.3g}, more than {(2 * MAX_OBSTACLE_CELLS) ** 2:g}: "
+                        "pymunk puts a static shape into every hash cell its box covers; split it")
             far = max(max(abs(a) for a in vx), max(abs(b) for b in vy)) + o.radius
             if far > limit:
                 raise ScenarioError(f"obstacles.{i}.vertices: the {o.shape} reaches |coordinate| "
