@@ -122,6 +122,20 @@ def test_a_polyline_is_one_obstacle_and_round_trips(tmp_path, capsys):
     assert not out.exists()
 
 
+def test_the_engine_cell_check_takes_each_piece_of_a_polyline():
+    """pymunk hashes each piece's Segment by its own bounding box: a long
+    diagonal wall of 1000 d pieces passes where one piece of it all would cover
+    more than 10^6 engine cells (and says which piece)."""
+    wall = {**POLYLINE, "x": 10.0, "y": 10.0, "vertices": [[0.0, 0.0], [3000.0, 3000.0]]}
+    with pytest.raises(ScenarioError, match=r"obstacles\.0\.vertices: the piece to "
+                                            r"vertices\[1\]'s bounding box covers 4\.0\de\+06"):
+        small_scenario(obstacles=[wall])
+    split = [[1000.0 * j, 1000.0 * j] for j in range(4)]
+    assert len(small_scenario(obstacles=[{**wall, "vertices": split}]).obstacles) == 1
+    with pytest.raises(ScenarioError, match=r"the segment's bounding box covers"):
+        small_scenario(obstacles=[{**wall, "shape": "segment"}])
+
+
 # ---------------------------------------------------------------- geometry
 def test_distance_is_to_the_nearest_point_of_the_whole_chain():
     """r = p - c(p), c(p) the nearest point of the chain (brute force), s = |r|
