@@ -165,3 +165,36 @@ def test_every_figure_fits_at_three_widths(tmp_path, width, source):
     assert expect <= set(figs), (sorted(figs), notes)
     for name, fig in figs.items():
         _check(fig, name)
+
+
+def test_importances_rank_the_parameter_the_objective_follows(tmp_path):
+    """An objective that is kg alone (the rho reading drawn at random): kg is
+    the important one, from the completed trials only (a penalised trial, here
+    with an extreme value, is left out)."""
+    import optuna
+    from optuna.trial import create_trial
+
+    from colswarm.experiments.tune import _importances, _scored
+
+    path = tmp_path / "s.toml"
+    path.write_text(STUDY)
+    study = load_study(path)
+    rng = np.random.default_rng(1)
+    quiet = optuna.logging.get_verbosity()
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    try:
+        o = optuna.create_study(directions=study.directions)
+    finally:
+        optuna.logging.set_verbosity(quiet)
+    dist = {p.name: p.distribution() for p in study.params}
+    for k in range(41):
+        kg = float(np.exp(rng.uniform(np.log(0.001), 0.0)))
+        reading = ["paper-7-20", "all-weights", "sensing"][int(rng.integers(3))]
+        o.add_trial(create_trial(values=[1e9 if k == 40 else kg], distributions=dist,
+                                 params={"control.kg": kg, "control.rho_reading": reading},
+                                 user_attrs={STATUS: "failed" if k == 40 else "complete"}))
+    scored = _scored(study, o)
+    assert len(scored) == 40
+    imp, method = _importances(study, scored)
+    assert method == "PED-ANOVA" and max(imp, key=imp.get) == "control.kg"
+    assert imp["control.kg"] > 2 * imp["control.rho_reading"]

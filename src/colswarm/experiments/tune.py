@@ -2288,21 +2288,13 @@ def _wrap(text: str, width_in: float, size_pt: float = 8.0) -> str:
 
 def _importances(study: Study, scored: list[Any]) -> tuple[dict[str, float], str]:
     """Optuna's parameter importances for the first objective over ``scored``
-    (the completed, unpenalised trials), and the method's name: fANOVA where
-    scikit-learn is installed, else PED-ANOVA (which needs only numpy)."""
+    (the completed, unpenalised trials), and the method's name: PED-ANOVA,
+    Optuna's default evaluator (the same on every machine: fANOVA would need
+    scikit-learn), on the first objective made lower-is-better."""
     import optuna
-    from optuna.importance import (
-        FanovaImportanceEvaluator,
-        PedAnovaImportanceEvaluator,
-        get_param_importances,
-    )
+    from optuna.importance import PedAnovaImportanceEvaluator, get_param_importances
 
-    try:
-        import sklearn  # noqa: F401
-        evaluator: Any = FanovaImportanceEvaluator(seed=study.seed)
-        method = "fANOVA"
-    except ImportError:
-        evaluator, method = PedAnovaImportanceEvaluator(), "PED-ANOVA"
+    evaluator, method = PedAnovaImportanceEvaluator(), "PED-ANOVA"
     sign = 1.0 if study.directions[0] == "minimize" else -1.0
     quiet = optuna.logging.get_verbosity()
     optuna.logging.set_verbosity(optuna.logging.ERROR)
@@ -2328,7 +2320,7 @@ def tune_figures(study: Study, ostudy: Any,
     history.png (history_NAME.png per objective with several): each completed
     trial's value, feasible and infeasible apart, with the best feasible value
     so far (and the std over seeds as error bars); importances.png (>= 2
-    parameters, >= 4 completed trials); slice.png: the first objective against
+    parameters, >= 4 completed trials; PED-ANOVA); slice.png: the first objective against
     each parameter, a panel each; intermediate.png (with a pruner): the first
     objective at each stage, completed and pruned trials apart; pareto.png (2
     or 3 objectives): the trials and the feasible Pareto front, a panel per
