@@ -131,9 +131,10 @@ def run_table2(scenario: Path | Scenario, out: Path, workers: int, steps: int | 
     Each cell is the largest spectral radius of A[k] over a run, analysed at
     every ``every``-th step.  With ``reuse`` the cells of ``OUT/table2.csv``
     whose content key is unchanged are taken from there; writes
-    ``OUT/table2.csv`` and ``OUT/table2.md``.  Stopped by a KeyboardInterrupt
-    (a signal), it stops its workers and writes the cells finished so far to
-    ``OUT/table2.csv`` (reused by the next call), no table2.md, and raises
+    ``OUT/table2.csv``, ``OUT/table2.md`` and ``OUT/table2.tex`` (the table for
+    LaTeX).  Stopped by a KeyboardInterrupt (a signal), it stops its workers
+    and writes the cells finished so far to ``OUT/table2.csv`` (reused by the
+    next call), no table2.md nor table2.tex, and raises
     it again with ``kept`` saying so.
 
     Parameters
@@ -185,7 +186,7 @@ def run_table2(scenario: Path | Scenario, out: Path, workers: int, steps: int | 
     >>> out = Path(tempfile.mkdtemp())
     >>> md, counts = run_table2(sc, out, 1, 4, 2, progress=False)
     >>> counts, sorted(os.listdir(out))
-    ({'ran': 30, 'reused': 0}, ['table2.csv', 'table2.md'])
+    ({'ran': 30, 'reused': 0}, ['table2.csv', 'table2.md', 'table2.tex'])
     >>> [line.split(" | ")[0] for line in md.splitlines() if line.startswith("| (")][:2]
     ['| (a) conventional', '| (b) previous 1']
     >>> run_table2(sc, out, 1, 4, 2, progress=False)[1]    # the same inputs: all reused
@@ -217,6 +218,7 @@ def run_table2(scenario: Path | Scenario, out: Path, workers: int, steps: int | 
         if ran:  # the cells of other inputs than an earlier table2.md's
             _write_csv(out, todo, by, keys)
             (out / "table2.md").unlink(missing_ok=True)
+            (out / "table2.tex").unlink(missing_ok=True)
         kept = len(by)
         e.kept = (f"kept the {kept} finished cells of {len(todo)} in {out}/table2.csv "  # type: ignore[attr-defined]
                   f"({ran} ran, {kept - ran} reused): the same command reuses them"
@@ -231,6 +233,8 @@ def run_table2(scenario: Path | Scenario, out: Path, workers: int, steps: int | 
     if note:
         md += f"\n{note}\n"
     atomic_write(out / "table2.md", lambda fh: fh.write(md), "w")
+    tex = latex(by, steps if steps is not None else sc.run.steps, every)
+    atomic_write(out / "table2.tex", lambda fh: fh.write(tex), "w")
     return md, {"ran": len(missing), "reused": len(todo) - len(missing)}
 
 
@@ -253,6 +257,22 @@ def _write_csv(out: Path, todo: list[Case], by: dict[tuple[str, str], dict[str, 
         w.writerow([c.pattern, c.column, repr(r["value"]), r["at_step"], r["analysed_steps"],
                     r["solved_steps"], paper, r["status"], round(r["wall_s"], 2), keys[c]])
     atomic_write(out / "table2.csv", lambda fh: fh.write(buf.getvalue()), "w")
+
+
+def latex(by: dict[tuple[str, str], dict[str, Any]], steps: int, every: int) -> str:
+    """table2.tex: table2.md's table for LaTeX (booktabs), each cell "measured /
+    paper's", to table2.md's 3 significant digits."""
+    from ..tables import latex_table
+
+    cols = [col for col, _, _ in COLUMNS]
+    rows = [[f"({p}) {pat.name}", *[f"{by[(p, c)]['value']:.3g} / {PAPER[p][i]:g}"
+                                    for i, c in enumerate(cols)]]
+            for p, pat in PATTERNS.items()]
+    caption = (f"Largest spectral radius of A[k] over {steps} steps ("
+               + ("every step" if every == 1 else f"every {every}th step")
+               + " analysed): measured here / the paper's Table 2.")
+    return latex_table(["pattern", *[c.replace("=", " = ") for c in cols]], rows, caption,
+                       "tab:table2") + "\n"
 
 
 def markdown(by: dict[tuple[str, str], dict[str, Any]], steps: int, every: int,
