@@ -782,7 +782,6 @@ class Viewer:
     def draw(self) -> None:
         fr, src = self.fr, self.source
         p = src.positions
-        pg = self.pg
         w, h = self.size
         # the rectangles this frame changes (see present): the swarm where it was
         # and is, the frame's texts that changed, the overlays
@@ -827,7 +826,6 @@ class Viewer:
         if self.inspection is not None:
             self._draw_arrows(self.inspection)
         self._draw_overlays()
-        del pg
 
     # ---------------------------------------------------------------- trails
     def _sync_trails(self, p: np.ndarray) -> None:
