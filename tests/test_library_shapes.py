@@ -38,7 +38,7 @@ def gap(sc, x):
 
 def test_corridor_narrows_and_pattern_a_keeps_the_column_inside():
     sc = load_scenario(LIB / "corridor.toml")
-    assert len(sc.obstacles) == 20 and {o.shape for o in sc.obstacles} == {"segment"}
+    assert len(sc.obstacles) == 2 and {o.shape for o in sc.obstacles} == {"polyline"}
     assert sc.n_robots == 10_000
     assert gap(sc, 250.0) == pytest.approx(50.0, abs=0.02)
     # in the funnel (slope 8 / 20): the centre lines 83 apart at x = 170, less R / cos

@@ -38,6 +38,7 @@ from .laws.potentials import sqnorm
 from .laws.user import LawError
 from .metrics import COLUMNS, INT_COLUMNS, ContactReport, MetricsRecorder, Penetration, penetration
 from .patterns import Laws
+from .scene.shapes import extra_pieces
 from .tables import Table
 from .world import Contacts, World, check_engine_state
 
@@ -175,7 +176,8 @@ def check_resume(state: object, scenario: Scenario, p0: np.ndarray, steps: int,
     # cannot go on exactly where robots touch (its impulses and bias velocities)
     engine = _sub(out, "engine/")
     if engine or (scenario.run.contacts == "resolve" and k > 0):
-        check_engine_state(engine, n, nobs, scenario.run.contacts, where="run: resume")
+        check_engine_state(engine, n, nobs, scenario.run.contacts, where="run: resume",
+                           pieces=extra_pieces(scenario.obstacles))
     return out
 
 
@@ -326,14 +328,12 @@ def initial_positions(scenario: Scenario) -> np.ndarray:
 
 
 def check_start_clear(scenario: Scenario, p: np.ndarray, ctrl: Controller) -> None:
-    """In resolve mode no robot may start overlapping a segment or polygon (the
+    """In resolve mode no robot may start overlapping a segment, polyline or polygon (the
     engine would shoot it out at once): ScenarioError naming the obstacle."""
-    from .scene.shapes import core_offset
-
     for l, o in enumerate(scenario.obstacles):
         if o.shape == "circle":
             continue
-        _, s, _ = core_offset(p, ctrl.po[l], ctrl.cores.of_obstacle(l))
+        _, s, _ = ctrl.cores.offset(l, p, ctrl.po[l])  # (a polyline is not a polygon)
         bad = np.nonzero(s < scenario.robot.radius + o.radius)[0]
         if len(bad):
             raise ScenarioError(

@@ -421,3 +421,41 @@ def test_frames_draw_the_wall_not_its_hull():
     assert at(70.0, 11.5) == gray and at(70.0, 12.6) == [255, 255, 255]
     assert at(80.0, 30.0) == [255, 255, 255]  # inside the hull, 8 d from the chain
     assert at(40.0, 70.0) == gray  # the bend's far end
+
+
+def _u_and_wall_scene(vertices, x, steps=50, contacts="resolve"):
+    from colswarm.config import Scenario
+
+    return Scenario.from_dict({
+        "name": "poly", "formation": {"ranks": 3, "files": 3, "head_x": 0.0, "center_y": 0.0},
+        "target": {"xg": 60.0},
+        "obstacles": [{"shape": "polyline", "x": x, "y": 0.0, "radius": 0.3, "ko": 5.0,
+                       "sigma_o": 1.5, "vertices": vertices}],
+        "run": {"steps": steps, "contacts": contacts}}, "poly")
+
+
+def test_a_wall_round_the_start_is_not_taken_for_a_polygon_in_resolve_mode():
+    """A U of three pieces round the formation: no robot overlaps the chain (the
+    nearest is 3 - 0.3 - r away), though all are inside the polygon of its points."""
+    from colswarm import Simulation
+
+    sc = _u_and_wall_scene([[-4.0, -4.0], [4.0, -4.0], [4.0, 4.0], [-4.0, 4.0]], -1.0, steps=2)
+    r = Simulation(sc).run(progress=False)  # ScenarioError on a polygon's inside
+    assert r.status == "complete"
+
+
+def test_a_resolve_run_touching_a_later_piece_resumes_bit_for_bit(tmp_path):
+    """Robots pressed on the second piece of a wall at the cut (the engine's
+    arbiters name that piece): the resumed run equals the straight one."""
+    from colswarm.records import run_into
+
+    sc = _u_and_wall_scene([[0.0, -10.0], [0.0, -3.0], [0.0, 10.0]], 2.0, steps=50)
+    straight = run_into(tmp_path / "straight", sc)
+    assert straight.result.metrics["contacts_robot_obstacle"][40] > 0
+    part = run_into(tmp_path / "cut", sc, until=40)
+    assert part.status == "running" and int(part.state["k"]) == 40
+    rest = run_into(tmp_path / "cut", sc)
+    assert (rest.status, rest.resumed_from) == ("complete", 40)
+    for name in ("trajectory.npz", "metrics.csv", "contacts.csv"):
+        assert (tmp_path / "cut" / name).read_bytes() == \
+            (tmp_path / "straight" / name).read_bytes(), name

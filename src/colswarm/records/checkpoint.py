@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from ..scene.shapes import extra_pieces
 from ..world import check_engine_state
 from .errors import RunFolderError
 from .folder import CHECKPOINT
@@ -73,7 +74,8 @@ def check_resume_state(sc: Any, state: dict[str, np.ndarray], path: Path) -> Non
     engine = {key[len("engine/"):]: v for key, v in state.items() if key.startswith("engine/")}
     if engine or (sc.run.contacts == "resolve" and k > 0):
         try:
-            check_engine_state(engine, n, len(sc.obstacles), sc.run.contacts, where=str(path))
+            check_engine_state(engine, n, len(sc.obstacles), sc.run.contacts, where=str(path),
+                               pieces=extra_pieces(sc.obstacles))
         except ValueError as e:
             raise RunFolderError(f"{e}; it cannot be resumed") from None
 
