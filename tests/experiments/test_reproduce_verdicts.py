@@ -288,3 +288,27 @@ def test_bad_seeds_exit_2_with_one_line(tmp_path, capsys, k):
     assert "--seeds" in err and "integer from 1 to 10000" in err, err
     assert len(err.strip().splitlines()) == 1
     assert not out.exists()
+
+
+def test_one_seed_plans_the_runs_as_before_and_seeds_plan_their_own(small_scs, tmp_path):
+    """--seeds 1: the runs in OUT/runs/<name> from the files' exact start (jitter 0);
+    seed s: OUT/runs/seed-<s>/<name>, jittered, with content keys of their own."""
+    from colswarm.experiments.reproduce import case_key, plan
+
+    one = plan(small_scs, tmp_path)
+    assert one[0][0] == "trajectory-a-detect"
+    assert one[0][3] == str(tmp_path / "runs" / "trajectory-a-detect")
+    assert all(c[1]["formation"].get("jitter", 0.0) == 0.0 for c in one
+               if not c[0].startswith("convergence_perturbed"))
+    s1 = plan(seeded(small_scs, 1), tmp_path, 1)
+    assert s1[0][0] == "seed-1/trajectory-a-detect"
+    assert s1[0][3] == str(tmp_path / "runs" / "seed-1" / "trajectory-a-detect")
+    assert [c[0].split("/")[1] for c in s1] == [c[0] for c in one]
+    s0 = plan(seeded(small_scs, 0), tmp_path, 0)
+    keys = [{case_key(c) for c in p} for p in (one, s0, s1)]
+    assert all(len(k) == 30 for k in keys)
+    assert not keys[0] & keys[1] and not keys[1] & keys[2]
+    # seed 1 of the perturbed start is the file's own (jitter 0.2 d, seed 1): the same
+    # inputs, the same key; every other seeded run differs from the one-seed runs
+    same = {c[0] for c in one if case_key(c) in keys[2]}
+    assert same == {f"convergence_perturbed-{p}" for p in "abcde"}

@@ -23,6 +23,17 @@ is a module constant set before any result was seen, with the reason:
   (d), (e) are not oscillatory (oscillation index of the spectral radius
   series <= ``OSCILLATORY_INDEX``) while (a)-(c) are; (e) has the smallest
   maximum in every column of Table 2.
+
+Each claim is split into sub-claims (a ``SubClaim`` per pattern, measure or
+source, with the figures it was judged on): HOLDS, FAILS, or not testable
+(UNTESTABLE: the runs cannot show it, e.g. no pattern recovers before the
+runs end; UNTESTABLE_NOISE: below the noise floor), each with why.  A
+``Claim``'s verdict is the conjunction of its sub-claims' (no "partly");
+claims judged on two sources (the stability run and Table 2) flag where
+they disagree.  ``--seeds K`` (``reproduce(seeds=K)``) runs everything K
+times from jittered starts (``seeded``) and reports every measure over the
+seeds (``Stat``, ``Count``) and every verdict with the seeds it held in
+(``judge_seeds``).
 """
 
 from __future__ import annotations
