@@ -1155,7 +1155,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     except (PlotError, RenderError) as e:  # a figure or video there colswarm did not write
         raise UsageError(str(e).splitlines()[0]) from None
     except KeyboardInterrupt as e:
-        n = _ended_runs(args.out, ("runs",))
+        # --seeds K > 1: the runs are in runs/seed-<s>/
+        n = _ended_runs(args.out, ("runs",) if seeds == 1
+                        else tuple(f"runs/seed-{s}" for s in range(seeds)))
         t2 = getattr(e, "kept", None)  # Table 2's, if it was running
         e.kept = None  # type: ignore[attr-defined]
         runs = "1 finished run is" if n == 1 else f"{n} finished runs are"
