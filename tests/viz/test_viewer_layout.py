@@ -16,7 +16,8 @@ from colswarm.records import write_run
 from colswarm.simulate import Simulation
 from tests.helpers import small_scenario
 
-SIZES = [(640, 368), (1280, 720), (1920, 1080), (1000, 700), (480, 800), (400, 240)]
+SIZES = [(640, 368), (1280, 720), (1920, 1080), (1000, 700), (480, 800), (400, 240),
+         (586, 305), (1900, 100), (256, 1063)]  # the last three: the scale bar, the arrows
 NOTE = "screenshot /tmp/a/rather/long/folder/of/screenshots/colswarm-view-000030-2.png"
 
 
@@ -111,7 +112,7 @@ def test_replay_overlays_keep_off_each_other_and_the_axes(run_dir, tmp_path, siz
         _everything_on(v)
         boxes = _check_layout(v)
         assert "timeline" in boxes
-        if size[0] >= 1280:  # room for all of it, whole
+        if size[0] >= 1280 and size[1] >= 700:  # room for all of it, whole
             assert set(boxes) == {"timeline", "hud", "help", "inspector"}
             assert all(ov.left_out == 0 for ov in v.overlays) and not v.dropped
         # the timeline's bar is where a click scrubs
@@ -141,30 +142,33 @@ def test_live_overlays_keep_off_each_other_and_the_axes(tmp_path, size):
         sim.close()
 
 
-def test_short_of_room_lines_go_in_the_stated_order(run_dir, tmp_path):
-    """At 400 x 240 with everything on not all fits: what is left out follows
-    the order of docs/guide/viewer.md -- the HUD drops "H: help", then the
-    rates, the formation error, the contacts; the inspector its obstacles,
-    then the a_ij, the terms, |u| and p; and nothing overlaps (checked above)."""
+@pytest.mark.parametrize("size", [(400, 240), (714, 126)], ids=["400x240", "714x126"])
+def test_short_of_room_lines_go_in_the_stated_order(run_dir, tmp_path, size):
+    """With everything on, not all fits (400 x 240: the inspector gives up
+    lines; 714 x 126: the HUD too): what is left out follows the order of
+    docs/guide/viewer.md -- the HUD drops "H: help", then the rates, the
+    formation error, the contacts, the note; the inspector its obstacles,
+    then the a_ij, the terms, |u| and p -- and nothing overlaps."""
     from colswarm.viz.viewer import ReplaySource
 
-    v = _viewer(ReplaySource(run_dir), (400, 240), tmp_path)
+    v = _viewer(ReplaySource(run_dir), size, tmp_path)
     try:
         _everything_on(v)
-        shown = {ov.name: ov.lines for ov in v.overlays}
+        _check_layout(v)
+        shown = {ov.name: ov for ov in v.overlays}
         left_out = sum(ov.left_out for ov in v.overlays) + len(v.dropped)
-        assert left_out > 0  # the window is too small for all of it
-        hud = shown["hud"]
-        order = ["H: help", "steps/s", "formation error", "contacts"]  # dropped first to last
+        assert shown["inspector"].left_out > 0  # the window is too small for all of it
+        hud = shown["hud"].lines
+        order = ["H: help", "steps/s", "formation error", "contacts", ".png"]  # first to last
         present = [any(key in line for line in hud) for key in order]
         assert present == sorted(present), (order, present)  # only a prefix is gone
-        assert hud[0].startswith("step ") and any(line.endswith(".png") for line in hud)
-        if "inspector" in shown:
-            ins = shown["inspector"]
-            order = ["obstacle 0", "a_ij", "uo =", "|u|", "p = ("]
-            present = [any(line.startswith(key) for line in ins) for key in order]
-            assert present == sorted(present), (order, present)
-            assert ins[0].startswith("robot 14")
+        assert hud[0].startswith("step ")
+        assert (shown["hud"].left_out > 0) == (size == (714, 126))
+        ins = shown["inspector"].lines
+        order = ["obstacle 0", "a_ij", "uo =", "|u|", "p = ("]
+        present = [any(line.startswith(key) for line in ins) for key in order]
+        assert present == sorted(present), (order, present)
+        assert ins[0].startswith("robot 14")
         v.show_help = False  # with the help gone there is room again for more
         v.frame()
         assert sum(ov.left_out for ov in v.overlays) + len(v.dropped) < left_out

@@ -206,6 +206,38 @@ def _recording_surface(pg: Any, size: tuple[int, int]) -> Any:
 _RECORDING: Any = None
 
 
+class _DrawRecorder:
+    """pygame.draw whose drawings on a recording surface are recorded there too
+    (the frame's scale bar is lines, not a blit)."""
+
+    def __init__(self, draw: Any):
+        self._draw = draw
+
+    def __getattr__(self, name: str) -> Any:
+        fn = getattr(self._draw, name)
+        if not callable(fn):
+            return fn
+
+        def recorded(surface: Any, *args: Any, **kw: Any) -> Any:
+            r = fn(surface, *args, **kw)
+            drawn = getattr(surface, "drawn", None)
+            if drawn is not None and r is not None:
+                drawn.append((None, r))
+            return r
+        return recorded
+
+
+class _PygameRecorder:
+    """pygame, its draw module a _DrawRecorder: the frame renderer's ``pg``."""
+
+    def __init__(self, pg: Any):
+        self._pg = pg
+        self.draw = _DrawRecorder(pg.draw)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._pg, name)
+
+
 # ------------------------------------------------------------------ sources
 class LiveSource:
     """A Simulation stepped as the viewer draws."""
@@ -489,6 +521,7 @@ class Viewer:
         """The frame's renderer, drawing on a surface that records its blits."""
         fr = FrameRenderer(self.sc, self.source.label, self.opt, window)
         fr.surface = _recording_surface(self.pg, (fr.W, fr.H))
+        fr.pg = _PygameRecorder(self.pg)  # its lines (the scale bar) recorded too
         return fr
 
     def _font(self) -> Any:
@@ -813,7 +846,7 @@ class Viewer:
         # the frame's own blits but the full-frame layers (background, trails);
         # the surfaces are kept (their ids stay unique) until the next frame's
         self._frame_drawn = [(s, r) for s, r in fr.surface.drawn
-                             if s.get_size() != (fr.W, fr.H) and r.w > 0 and r.h > 0]
+                             if (s is None or s.get_size() != (fr.W, fr.H)) and r.w > 0 and r.h > 0]
         self._dirty += [r for s, r in self._frame_drawn if (id(s), tuple(r)) not in before]
         self.screen.blit(fr.surface, (0, 0))
         if fr.W < w:  # the window beyond the frame (under 16 px): white
@@ -825,6 +858,9 @@ class Viewer:
         self.inspect()
         if self.inspection is not None:
             self._draw_arrows(self.inspection)
+        if self.show_contacts or self.inspection is not None:
+            for _, r in self._frame_drawn:  # the frame's texts and marks over those marks
+                self.screen.blit(fr.surface, r, area=r)
         self._draw_overlays()
 
     # ---------------------------------------------------------------- trails
@@ -876,7 +912,8 @@ class Viewer:
     # ---------------------------------------------------------------- overlays
     def frame_rects(self) -> list[Any]:
         """The rectangles of what the renderer drew over the scene on the last
-        frame: its blits (texts, tick marks, colour bars), as recorded."""
+        frame: its blits (texts, tick marks, colour bars) and lines (the scale
+        bar), as recorded."""
         return [r for _, r in self._frame_drawn]
 
     def overlay_rects(self) -> dict[str, Any]:
@@ -914,7 +951,8 @@ class Viewer:
         """The HUD, whole: the step, pattern, robots and state; the rates; the
         contacts; the formation error; the recording; the last note; "H: help".
         Short of room it drops, in this order: "H: help", the rates, the
-        formation error, the contacts (the rest is kept, cut to its width)."""
+        formation error, the contacts, the note, the recording (the step line
+        stays; a line too wide is cut to the width)."""
         return [t for t, _ in self._hud_items()]
 
     def _hud_items(self) -> list[tuple[str, int]]:
@@ -930,9 +968,9 @@ class Viewer:
                  (f"contacts {n_rr} robot-robot, {n_ro} robot-obstacle", 4),
                  (f"formation error mean {m['formation_error_mean']:.3g}", 3)]
         if self.writer is not None:
-            items.append((f"REC {self.recording_path} ({self.writer.frames} frames)", 0))
+            items.append((f"REC {self.recording_path} ({self.writer.frames} frames)", 6))
         if self.note:
-            items.append((self.note, 0))
+            items.append((self.note, 5))
         items.append(("H: help", 1))
         return items
 
@@ -964,7 +1002,7 @@ class Viewer:
         keep_end = {len(items) - 2} if self.note else set()  # a note ends in a file's name
         lines = [elide(self.font, t, width, keep_end=i in keep_end) for i, (t, _) in enumerate(items)]
         out = []
-        for drop in range(5):  # rank 1, then 2, ... left out
+        for drop in range(7):  # rank 1, then 2, ... left out
             shown = [t for t, (_, rank) in zip(lines, items) if rank == 0 or rank > drop]
             out.append((len(lines) - len(shown), shown))
         return out
@@ -993,11 +1031,13 @@ class Viewer:
 
     def _measure(self, lines: list[str]) -> tuple[int, int]:
         """A box's size from its lines' measured widths (tab-separated cells set
-        in columns) and the font's line height, rounded up to QUANTUM in width."""
+        in columns) and the font's line height, rounded up to QUANTUM in width
+        (where the window is that wide)."""
         cols = self._columns(lines)
         w = sum(cols) + COLUMN_GAP * max(len(cols) - 1, 0) + 2 * PAD[0]
         h = len(lines) * self.font.get_linesize() + 2 * PAD[1]
-        return -(-w // QUANTUM) * QUANTUM, h
+        q = -(-w // QUANTUM) * QUANTUM
+        return (q if q <= self.size[0] - 2 * MARGIN else w), h
 
     def _columns(self, lines: list[str]) -> list[int]:
         cols: list[int] = []
