@@ -40,6 +40,17 @@ stages = [10, 20]
 """
 
 
+# three objectives (pareto.png: a panel per pair), no pruner
+THREE = STUDY.split("[pruner]")[0] + """
+[[objectives]]
+metric = "formation_error_mean_end"
+[[objectives]]
+name = "progress"
+metric = "head_x_end"
+direction = "maximize"
+"""
+
+
 def _trials(study, n: int, seed: int = 0):
     """An in-memory Optuna study of ``n`` made-up trials of ``study``: values,
     constraint violations, a std over seeds, intermediate values; every 7th
@@ -146,15 +157,15 @@ def test_figures_fit_a_column_and_show_each_kind_of_point():
 
 @pytest.mark.integration
 @pytest.mark.parametrize("width", [3.5, 5.0, 7.16])
-@pytest.mark.parametrize("source", ["tune_gains", "calibrate_table2", "figs"])
+@pytest.mark.parametrize("source", ["tune_gains", "calibrate_table2", "figs", "three"])
 def test_every_figure_fits_at_three_widths(tmp_path, width, source):
     """Every figure of the worked example (2 objectives, 7 parameters, a
-    constraint), the calibration study (a target loss, choices) and a pruned
-    study with seeds fits a page with no text out of the canvas or over
+    constraint), the calibration study (a target loss, choices), a pruned
+    study with seeds and one of three objectives fits a page with no text out of the canvas or over
     another, at a column's, a middle and a page's width."""
-    if source == "figs":
+    if source in ("figs", "three"):
         path = tmp_path / "s.toml"
-        path.write_text(STUDY)
+        path.write_text(STUDY if source == "figs" else THREE)
     else:
         path = ROOT / "scenarios" / f"{source}.toml"
     study = load_study(path)

@@ -2279,11 +2279,11 @@ def _axis_label(study: Study, m: Measure) -> str:
 
 
 def _wrap(text: str, width_in: float, size_pt: float = 8.0) -> str:
-    """``text`` broken into lines that fit ``width_in`` inches at ``size_pt``."""
-    import textwrap
+    """``text`` broken into lines that fit ``width_in`` inches at ``size_pt``
+    (measured: viz.plots.wrap)."""
+    from ..viz.plots import wrap
 
-    chars = max(12, int(width_in * 72 / (0.6 * size_pt)))
-    return textwrap.fill(text, chars, break_long_words=False)
+    return wrap(text, size_pt, max(width_in, 0.5))
 
 
 def _importances(study: Study, scored: list[Any]) -> tuple[dict[str, float], str]:
@@ -2372,6 +2372,12 @@ def tune_figures(study: Study, ostudy: Any,
     return figs, notes
 
 
+def _single_height(width: float) -> float:
+    """The height of a one-panel figure ``width`` inches wide (room for its
+    title, legend below and a y label of up to three lines)."""
+    return min(9.0, max(3.0, 0.55 * width))
+
+
 def _spread_of(t: Any, i: int) -> float:
     sp = t.user_attrs.get("spread", {}).get("objectives")
     std = sp[i][0] if sp else None
@@ -2383,7 +2389,7 @@ def _history(study: Study, i: int, feas: list[Any], infeas: list[Any], feasible_
     from ..viz.plots import Figures
 
     o = study.objectives[i]
-    fig, ax = Figures.subplots(figsize=(width, min(9.0, max(2.4, 0.55 * width))),
+    fig, ax = Figures.subplots(figsize=(width, _single_height(width)),
                                layout="constrained")
     seeds = study.seeds > 1
     for group, label, style in ((feas, feasible_label, {"fmt": "o", "color": "C0"}),
@@ -2410,7 +2416,7 @@ def _history(study: Study, i: int, feas: list[Any], infeas: list[Any], feasible_
                 label="best feasible so far" if study.constraints else "best so far")
     _maybe_log(ax, "y", [t.values[i] for t in feas + infeas])
     ax.set_xlabel("trial number")
-    ax.set_ylabel(_wrap(_axis_label(study, o), 0.45 * min(9.0, max(2.4, 0.55 * width))))
+    ax.set_ylabel(_wrap(_axis_label(study, o), _single_height(width) - 1.2))
     fig.suptitle(_wrap(f"{o.name} ({o.direction}) over the trials of {study.name}",
                        width - 0.4, 9.0))
     _legend_below(fig, ax, width)
@@ -2480,7 +2486,7 @@ def _slice(study: Study, feas: list[Any], infeas: list[Any], feasible_label: str
            width: float) -> tuple[Any, int]:
     """slice.png: the first objective against each parameter; the number of
     parameters shown (the panels that fit 9 in)."""
-    from ..viz.plots import Figures
+    from ..viz.plots import Figures, text_width
 
     n = len(study.params)
     rows_fit = int((9.0 - 0.8) // SLICE_ROW)
@@ -2508,7 +2514,7 @@ def _slice(study: Study, feas: list[Any], infeas: list[Any], feasible_label: str
         if p.log:
             ax.set_xscale("log")
             _log_ticks(ax.xaxis, width / ncols - 0.5, p.low, p.high)
-        elif p.kind == "choice" and sum(len(str(c)) + 2 for c in p.choices) * 0.06 > \
+        elif p.kind == "choice" and sum(text_width(str(c), 7.0) + 0.15 for c in p.choices) > \
                 width / ncols - 0.5:  # choices that would not fit side by side
             ax.tick_params(axis="x", labelrotation=90)
         _maybe_log(ax, "y", [t.values[0] for t in feas + infeas])
@@ -2524,20 +2530,17 @@ def _slice(study: Study, feas: list[Any], infeas: list[Any], feasible_label: str
 
 
 def _legend_cols(labels: list[str], width: float) -> int:
-    """The most columns (up to one per entry) in which a legend's entries fit
-    side by side in ``width`` inches (about 0.06 in a character at 7 pt, and
-    0.5 in for a marker and the gaps)."""
-    for n in range(len(labels), 1, -1):
-        rows = [labels[i::n] for i in range(n)]
-        if sum(max(len(x) for x in col) * 0.06 + 0.5 for col in rows if col) <= width - 0.3:
-            return n
-    return 1
+    """The most columns in which a legend's entries (7 pt) fit side by side in
+    ``width`` inches (measured: viz.plots.legend_columns)."""
+    from ..viz.plots import legend_columns
+
+    return legend_columns(labels, 7.0, width - 0.2)
 
 
 def _intermediate(study: Study, ostudy: Any, width: float) -> Any:
     from ..viz.plots import Figures
 
-    fig, ax = Figures.subplots(figsize=(width, min(9.0, max(2.4, 0.55 * width))),
+    fig, ax = Figures.subplots(figsize=(width, _single_height(width)),
                                layout="constrained")
     groups = {"complete": ("completed trial", "C0"), "pruned": ("pruned trial", "C3")}
     counts = {k: 0 for k in groups}
@@ -2555,7 +2558,7 @@ def _intermediate(study: Study, ostudy: Any, width: float) -> Any:
         h.set_label(f"{h.get_label()}s ({counts[status]})")
     o = study.objectives[0]
     ax.set_xlabel("step k (a stage of the pruner)")
-    ax.set_ylabel(_wrap(_axis_label(study, o) + ", so far", 0.45 * min(9.0, 0.55 * width)))
+    ax.set_ylabel(_wrap(_axis_label(study, o) + ", so far", _single_height(width) - 1.2))
     fig.suptitle(_wrap(f"{o.name} at the pruner's stages ({study.pruner['kind']})",
                        width - 0.4, 9.0))
     if any(counts.values()):
@@ -2590,7 +2593,7 @@ def _pareto(study: Study, feas: list[Any], infeas: list[Any], width: float) -> A
             pts = sorted((t.values[a], t.values[b]) for t in front)
             ax.plot([p[0] for p in pts], [p[1] for p in pts], "D", ms=4, color="C1",
                     label="Pareto front" + (" (feasible)" if study.constraints else ""))
-        ax.set_xlabel(_wrap(_axis_label(study, objs[a]), width / ncols - 0.3))
+        ax.set_xlabel(_wrap(_axis_label(study, objs[a]), width / ncols - 1.0))
         ax.set_ylabel(_wrap(_axis_label(study, objs[b]), panel_h - 0.3))
     handles, labels = axes.flat[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", ncols=_legend_cols(labels, width))
