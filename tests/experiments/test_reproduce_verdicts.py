@@ -312,3 +312,119 @@ def test_one_seed_plans_the_runs_as_before_and_seeds_plan_their_own(small_scs, t
     # inputs, the same key; every other seeded run differs from the one-seed runs
     same = {c[0] for c in one if case_key(c) in keys[2]}
     assert same == {f"convergence_perturbed-{p}" for p in "abcde"}
+
+
+# ------------------------------------------------- the report from synthetic runs
+def synthetic_run(n=50, status="complete", **cols):
+    """A run dict like read_run's, with every metric column; ``cols`` override."""
+    import numpy as np
+
+    steps = np.arange(n, dtype=float)
+    m = {"step": steps, "formation_error_mean": np.full(n, 0.1),
+         "formation_error_max": np.full(n, 0.2), "min_robot_distance": np.full(n, 0.9),
+         "min_obstacle_clearance": np.full(n, 1.0), "contacts_robot_robot": np.zeros(n),
+         "contacts_robot_obstacle": np.zeros(n), "Vg": 100.0 * 0.9 ** steps,
+         "head_x_mean": steps, "step_max": np.full(n, 0.1),
+         "engine_correction_max": np.zeros(n), "engine_corrections": np.zeros(n),
+         "x_min": np.linspace(0.0, 200.0, n),  # the tail passes the last obstacle
+         "near_obstacle": np.zeros(n), "oscillation_near": np.zeros(n),
+         "lateral_reversals": np.zeros(n), "ever_near": np.full(n, 10.0),
+         "stagnating": np.zeros(n)}
+    m.update({k: np.asarray(v, dtype=float) for k, v in cols.items()})
+    return {"metrics": m, "manifest": {"status": status, "steps": n - 1},
+            "positions": np.zeros((2, 3, 2)), "steps": np.array([0, n - 1])}
+
+
+def synthetic_summary(tmp_path, reversals, vg_up=(), rho_max=None, rho_wiggle=(), t2_best="e",
+                      fe_end=None, stagnating=()):
+    """The summary of a report on synthetic runs: {claim: (verdict, sub-claims)}.
+    Table 2's (b) and (c) are their stability runs' maxima, (e) 1, the others 2."""
+    import numpy as np
+
+    from colswarm.config import load_scenario
+    from colswarm.experiments.reproduce import SCENARIOS, report
+
+    scs = {n: load_scenario(ROOT / "scenarios" / f"{n}.toml") for n in SCENARIOS}
+    runs = {}
+    rho_max = rho_max or {"a": 2.0, "b": 50.0, "c": 30.0, "d": 1.8, "e": 1.5}
+    n = 50
+    for p in "abcde":
+        near = np.zeros(n)
+        near[10:30] = 5
+        fe = np.full(n, 0.1)
+        if fe_end and p in fe_end:
+            fe[-1] = fe_end[p]
+        runs[f"trajectory-{p}-detect"] = synthetic_run(
+            lateral_reversals=np.full(n, 10.0 * reversals[p]), near_obstacle=near,
+            oscillation_near=np.full(n, 0.01 * reversals[p]), formation_error_mean=fe,
+            stagnating=np.full(n, 3.0 if p in stagnating else 0.0))
+        runs[f"trajectory-{p}-resolve"] = synthetic_run()
+        runs[f"trajectory-{p}-free"] = synthetic_run()
+        vg = 100.0 * 0.8 ** np.arange(n)
+        if p in vg_up:
+            vg[20] = vg[19] * 1.5  # Vg rises once
+        runs[f"convergence-{p}"] = synthetic_run(Vg=vg)
+        runs[f"convergence_perturbed-{p}"] = synthetic_run(
+            Vg=vg, formation_error_mean=np.geomspace(0.3, 0.001, n))
+        series = np.linspace(1.0, rho_max[p], 40)
+        if p in rho_wiggle:
+            series = 1.0 + (rho_max[p] - 1.0) * (np.arange(40) % 2)
+        runs[f"stability-{p}"] = {**synthetic_run(), "stability": {
+            "step": np.arange(40.0), "spectral_radius": series}}
+    cols = ["ko=1000", "rho=5"]
+    t2 = {(p, c): (float(rho_max[p]) if p in "bc" else 1.0 if p == "e" else 2.0)
+          for p in "abcde" for c in cols}
+    if t2_best != "e":
+        t2[(t2_best, "ko=1000")] = 0.5  # beats (e) in one column
+    text = report(tmp_path, scs, runs, "(table)\n", t2, [], [], "full", 1.0)
+    assert "partly" not in text and "does not hold" not in text
+    summary = text.split("## Summary")[1].split("## 1.")[0]
+    rows = [line.split(" | ") for line in summary.splitlines()
+            if line.startswith("| ") and not line.startswith("| claim")]
+    return {r[0][2:]: (r[1], r[2]) for r in rows}
+
+
+def test_report_verdicts_on_synthetic_runs_with_known_answers(tmp_path):
+    """The paper's story, as synthetic runs: every claim holds, all its sub-claims."""
+    rev = {"a": 5, "b": 5, "c": 5, "d": 1, "e": 0.5}
+    v = synthetic_summary(tmp_path, rev, rho_wiggle="abc", fe_end={"d": 0.5}, stagnating="d")
+    assert v == {
+        "Fig. 7: all patterns converge to the target": ("holds", "5 of 5 hold"),
+        "Fig. 7 from a perturbed start: all patterns converge (target and formation)":
+            ("holds", "5 of 5 hold"),
+        "(a), (b), (c) oscillate near obstacles": ("holds", "3 of 3 hold"),
+        "(d) oscillates less than (a)-(c)": ("holds", "2 of 2 hold"),
+        "(d) does not recover; it stagnates in front of the large obstacle":
+            ("holds", "2 of 2 hold"),
+        "(e) recovers the formation without stagnating": ("holds", "2 of 2 hold"),
+        "(b), (c) maximum eigenvalue tens to hundreds": ("holds", "4 of 4 hold"),
+        "(a)-(c) oscillatory, (d), (e) not (Fig. 11)": ("holds", "5 of 5 hold"),
+        "Table 2: (e) smallest in every column": ("holds", "3 of 3 hold"),
+    }
+
+
+def test_report_verdicts_turn_when_the_runs_do_and_name_what_failed(tmp_path):
+    rev = {"a": 5, "b": 1, "c": 5, "d": 6, "e": 0.5}  # (b) smooth, (d) the worst
+    v = synthetic_summary(tmp_path, rev, vg_up="b", t2_best="d", stagnating="e",
+                          rho_max={"a": 2, "b": 5, "c": 30, "d": 2, "e": 1.5})
+    assert v["Fig. 7: all patterns converge to the target"] == (
+        "fails", "4 of 5 hold; fails: (b) converges")  # (b)'s Vg rose
+    assert v["(a), (b), (c) oscillate near obstacles"] == (
+        "fails", "2 of 3 hold; fails: (b) oscillates near obstacles")
+    assert v["(d) oscillates less than (a)-(c)"] == (
+        "fails", ("0 of 2 hold; fails: (d) oscillates less by reversals per near robot, "
+        "(d) oscillates less by second difference near obstacles"))
+    # (d) recovered (the same error as without obstacles) and did not stagnate
+    assert v["(d) does not recover; it stagnates in front of the large obstacle"] == (
+        "fails", ("0 of 2 hold; fails: (d) does not recover its formation, (d) stagnates in "
+        "front of an obstacle"))
+    assert v["(e) recovers the formation without stagnating"] == (
+        "fails", "1 of 2 hold; fails: (e) does not stagnate")
+    # (b) only 5, in the stability run and in Table 2 alike
+    assert v["(b), (c) maximum eigenvalue tens to hundreds"] == (
+        "fails", ("2 of 4 hold; fails: (b) reaches tens to hundreds, (b) reaches tens to "
+        "hundreds in every column"))
+    assert v["(a)-(c) oscillatory, (d), (e) not (Fig. 11)"] == (  # none wiggles
+        "fails", "2 of 5 hold; fails: (a) oscillatory, (b) oscillatory, (c) oscillatory")
+    assert v["Table 2: (e) smallest in every column"] == (  # (d) wins one column
+        "fails", "2 of 3 hold; fails: (e) smallest at ko=1000")
