@@ -118,9 +118,13 @@ def _compare(scenes, patterns, seeds=(0, 1, 2)):
                    seeds, (), ())
 
 
-@pytest.mark.parametrize("width", WIDTHS)
-@pytest.mark.parametrize("scenes", [("funnel_hex_walls",), ("left", "mid", "a_longer_scene")])
-def test_compare_png_fits_at_every_width(width, scenes):
+@pytest.mark.parametrize("scenes, width", [
+    # one in the quick suite; a panel grid of 10 or more takes 3 to 5 s to check
+    (("funnel_hex_walls",), 5.0),
+    *(pytest.param(s, w, marks=pytest.mark.integration)
+      for s in (("funnel_hex_walls",), ("left", "mid", "a_longer_scene")) for w in WIDTHS
+      if (s, w) != (("funnel_hex_walls",), 5.0))])
+def test_compare_png_fits_at_every_width(scenes, width):
     from colswarm.experiments.compare import compare_figure
 
     fig = compare_figure(_compare(scenes, "abcde"), _compare_table(scenes, "abcde"), width)
@@ -202,3 +206,139 @@ def test_checker_skips_the_axes_of_an_axis_turned_off():
     assert problems(fig) == []
     a2.axis("on")
     assert problems(fig)
+
+
+# ------------------------------------------------------------------ colswarm plot
+def _runs(kind: str):
+    """Tiny runs (tests/helpers.small_scenario, a 6 x 6 grid before an obstacle)."""
+    from colswarm.simulate import Simulation
+    from tests.helpers import small_scenario
+
+    if kind == "two":  # two patterns and gains, with stability records (Fig. 11)
+        return [Simulation(small_scenario(run={"steps": 150, "record_every": 3}).with_overrides(
+            {"obstacles.0.ko": ko}), pattern=p).run(stability_every=15)
+            for p, ko in (("a", 450.0), ("e", 10.0))]
+    if kind == "long_caption":  # what they share is a long caption (clipped before)
+        return [Simulation(small_scenario(name="trajectory", run={"steps": 60, "record_every": 3})
+                           .with_overrides({"obstacles.0.ko": ko}), pattern="e").run()
+                for ko in (450.0, 1000.0)]
+    if kind == "five_free":  # five patterns without obstacles: Fig. 7's curves coincide
+        sc = small_scenario(obstacles=[], run={"steps": 60, "record_every": 3})
+        return [Simulation(sc, pattern=p).run() for p in "abcde"]
+    if kind == "hex_seeds":  # a hex formation, three jitter seeds of each of two patterns
+        return [Simulation(small_scenario(formation={"shape": "hex", "jitter": 0.1, "seed": s},
+                                          run={"steps": 80, "record_every": 4}), pattern=p).run()
+                for p in "ae" for s in (0, 1, 2)]
+    assert kind == "moving"
+    sc = small_scenario(run={"steps": 80, "record_every": 4}).with_overrides(
+        {"obstacles.0.velocity": [0.0, 0.05]})
+    return [Simulation(sc, pattern=p).run() for p in "ae"]
+
+
+_FIGS: dict = {}
+
+
+def _figures(kind: str, width: float) -> dict:
+    from colswarm.viz.plots import PlotOptions, figures
+
+    if (kind, width) not in _FIGS:
+        if kind not in _FIGS:
+            _FIGS[kind] = _runs(kind)
+        _FIGS[(kind, width)] = figures(_FIGS[kind], PlotOptions(width=width))
+    return _FIGS[(kind, width)]
+
+
+NAMES = ("fig7_vg", "fig8_trajectories", "fig9_trajectories_zoom", "fig10_head_x",
+         "fig11_spectral_radius", "formation_error", "clearance")
+SLOW_SETS = ("five_free", "hex_seeds", "moving")
+
+
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("width", WIDTHS)
+@pytest.mark.parametrize("kind", ["two", "long_caption",
+                                  *(pytest.param(k, marks=pytest.mark.integration)
+                                    for k in SLOW_SETS)])
+def test_plot_figures_fit_at_every_width(kind, width, name):
+    figs = _figures(kind, width)
+    if name not in figs:
+        assert name == "fig11_spectral_radius" and kind != "two"
+        return
+    fig = figs[name]
+    assert fig.get_size_inches()[0] == pytest.approx(width)
+    assert problems(fig) == []
+
+
+def test_plot_width_option_is_checked():
+    from colswarm.viz.plots import PlotError, PlotOptions
+
+    for bad in (2.0, 7.5, float("nan")):
+        with pytest.raises(PlotError, match=r"--width .*: inches from 2.5 to 7.2"):
+            PlotOptions(width=bad)
+
+
+def test_fig7_coinciding_curves_are_one_line_saying_so_and_its_log_axis_has_ticks():
+    figs = _figures("five_free", 3.5)
+    ax = figs["fig7_vg"].axes[0]
+    legend = [" ".join(t.get_text().split()) for t in figs["fig7_vg"].legends[0].get_texts()]
+    drawn = [ln for ln in ax.get_lines() if len(ln.get_xdata())]
+    # the data decide: curves within 0.01 % of each other are one line
+    vg = [r.metrics["Vg"] for r in _FIGS["five_free"]]
+    same = [[j for j in range(5) if np.allclose(vg[i], vg[j], rtol=1e-4, atol=0)]
+            for i in range(5)]
+    groups = {tuple(s) for s in same}
+    assert len(drawn) == len(legend) == len(groups)
+    for g in groups:
+        if len(g) > 1:
+            assert any(f"{len(g)} curves that coincide" in t for t in legend), legend
+    # a log axis spanning less than a decade gets at least three labelled ticks
+    lo, hi = ax.get_ylim()
+    labels = [t for t, loc in zip(ax.get_yticklabels(), ax.get_yticks()) if lo <= loc <= hi
+              and t.get_text()]
+    assert len(labels) >= 3, [t.get_text() for t in labels]
+
+
+def test_fig10_has_a_legend_entry_per_curve_and_seed_bands():
+    from matplotlib.collections import PolyCollection
+
+    figs = _figures("hex_seeds", 3.5)
+    fig10 = figs["fig10_head_x"]
+    assert len(fig10.axes) == 2  # a panel per pattern, its three seeds together
+    for ax in fig10.axes:
+        curves = [ln for ln in ax.get_lines() if len(ln.get_xdata()) > 2]
+        assert len(curves) == 1  # one curve (the mean over rank 0), not one per robot
+        assert any(isinstance(c, PolyCollection) for c in ax.collections)  # its band
+    legend = [t.get_text() for t in fig10.legends[0].get_texts()]
+    assert legend == ["mean over the leaders and seeds", "min to max over the leaders and seeds",
+                      "target xg = 60"]
+    fe = figs["formation_error"]
+    labels = [" ".join(t.get_text().split()) for t in fe.legends[0].get_texts()]
+    assert labels == ["(a) conventional, 3 seeds", "(e) proposed 1 + 2, 3 seeds",
+                      "mean over the hex formation's links", "max over the hex formation's links"]
+    bands = [c for c in fe.axes[0].collections if isinstance(c, PolyCollection)]
+    assert len(bands) == 2
+    # the band is the seeds' min to max, the line their mean
+    mean_line = fe.axes[0].get_lines()[0]
+    runs = _FIGS["hex_seeds"][:3]
+    fe_a = np.stack([r.metrics["formation_error_mean"] for r in runs])
+    assert np.allclose(mean_line.get_ydata(), fe_a.mean(axis=0))
+
+
+def test_clearance_axis_shows_penetrations_beside_large_clearances():
+    import copy
+
+    from colswarm.viz.plots import figures
+
+    runs = [copy.deepcopy(r) for r in _runs("two")]
+    for r in runs:  # far from the obstacle at first (40 d), as in the paper's scenes
+        c = r.metrics["min_obstacle_clearance"]
+        c[:20] = 40.0
+        assert r.metrics["min_obstacle_clearance"][0] == 40.0
+    low = min(float(r.metrics["min_obstacle_clearance"].min()) for r in runs)
+    assert -1.3 < low < -0.3
+    ax = figures(runs)["clearance"].axes[0]
+    lo, hi = ax.get_ylim()
+    assert ax.get_yscale() == "symlog" and hi >= 40 and lo <= low
+    # the penetration takes a visible part of the axis: linear within 1 d of 0
+    to_px = ax.transData.transform
+    span = to_px((0, hi))[1] - to_px((0, lo))[1]
+    assert (to_px((0, 0))[1] - to_px((0, low))[1]) / span > 0.1

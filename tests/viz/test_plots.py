@@ -15,11 +15,13 @@ from tests.helpers import ROOT, small_scenario
 
 DATA = ROOT / "tests" / "data"
 #: Fig. 9 of the two runs of ``two_runs`` at 60 dpi, made by this code and looked
-#: at before it was committed: the obstacle (6, 0.4), R = 1, is an outline with a
-#: light fill drawn over both panels' black paths; panel (e) at ko = 10 shows
-#: paths crossing the disk and red crosses at the positions inside it, its title
-#: counting them; panel (a) at ko = 450 none; axes "x [d]", "y [d]", the
-#: caption "scenario 'small', 36 robots, 150 steps, detect contacts" at the bottom.
+#: at before it was committed: the two panels side by side (7.16 x 3.73 in; they
+#: were stacked, 10.9 in tall, beyond a page), the obstacle (6, 0.4), R = 1, an
+#: outline with a light fill drawn over both panels' black paths; panel (e) at
+#: ko = 10 shows paths crossing the disk and red crosses at the positions inside
+#: it, its title (on two lines) counting them; panel (a) at ko = 450 none; axes
+#: "x [d]" under each, "y [d]" at the left, the caption "scenario 'small', 36
+#: robots, 150 steps, detect contacts" at the bottom.
 REFERENCE = DATA / "fig9_two_runs.png"
 
 
@@ -127,7 +129,8 @@ def test_labels_name_the_parameters_that_differ_and_axes_their_units(two_runs):
         fe = figs["formation_error"]
         legend = [t.get_text() for t in fe.legends[0].get_texts()]
         assert legend == ["(a) conventional, ko = 450", "(e) proposed 1 + 2, ko = 10",
-                          "mean over the grid's edges", "max over the grid's edges"]
+                          "mean over the grid formation's links",
+                          "max over the grid formation's links"]
         ax = fe.axes[0]
         # one colour per run, its mean solid and its max dashed
         lines = [ln for ln in ax.get_lines() if len(ln.get_xdata())]
@@ -156,7 +159,8 @@ def test_robots_inside_an_obstacle_are_marked(two_runs):
         ax_a, ax_e = figs["fig9_trajectories_zoom"].axes
         assert "inside an obstacle" not in ax_a.get_title()
         n = int((np.hypot(e.positions[..., 0] - 6.0, e.positions[..., 1] - 0.4) < 1.0).sum())
-        assert ax_e.get_title().endswith(f"{n} recorded positions inside an obstacle (red)")
+        assert ax_e.get_title().replace("\n", " ").endswith(
+            f"{n} recorded positions inside an obstacle (red)")
         crosses = [ln for ln in ax_e.get_lines() if ln.get_marker() == "x"]
         assert len(crosses) == 1 and len(crosses[0].get_xdata()) == n
         # the obstacle is an outline over the paths, its fill translucent

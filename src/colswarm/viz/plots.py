@@ -29,6 +29,7 @@ an obstacle are marked with red crosses, and the panel's title gives their count
 
 from __future__ import annotations
 
+import math
 import textwrap
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -48,6 +49,10 @@ MAX_MARKS = 2000
 #: Journal column and page widths, inches.
 COLUMN_WIDTH = 3.5
 PAGE_WIDTH = 7.16
+#: the narrowest and widest figure, inches (PlotOptions.width)
+MIN_WIDTH, MAX_WIDTH = 2.5, 7.2
+#: the tallest figure, inches (a journal page's text height)
+MAX_HEIGHT = 9.0
 FORMATS = ("png", "pdf", "svg")
 #: The figures, with their titles in words and the paper's figure numbers.
 TITLES = {
@@ -91,12 +96,17 @@ class PlotOptions:
         The files' format.
     dpi : int
         Resolution of PNGs (and of the rasterised paths in PDF/SVG), 20 to 2400.
+    width : float or None
+        Every figure's width in inches, from MIN_WIDTH (2.5) to MAX_WIDTH (7.2,
+        a journal page); the heights follow (at most 9 in).  Default: a
+        column (COLUMN_WIDTH, 3.5 in) for the series over steps, a page
+        (PAGE_WIDTH, 7.16 in) for the trajectories and Fig. 11.
 
     Raises
     ------
     colswarm.viz.plots.PlotError
-        For a format that is none of these, a dpi out of range, or a window
-        that is not finite with XMIN < XMAX and YMIN < YMAX.
+        For a format that is none of these, a dpi out of range, a width out of
+        range, or a window that is not finite with XMIN < XMAX and YMIN < YMAX.
 
     Examples
     --------
@@ -115,8 +125,13 @@ class PlotOptions:
     paper_titles: bool = False
     format: str = "png"
     dpi: int = 300
+    width: float | None = None
 
     def __post_init__(self) -> None:
+        if self.width is not None and not (isinstance(self.width, (int, float))
+                                           and MIN_WIDTH <= self.width <= MAX_WIDTH):
+            raise PlotError(f"--width {self.width}: inches from {MIN_WIDTH:g} to "
+                            f"{MAX_WIDTH:g} (a journal page)")
         if self.format not in FORMATS:
             raise PlotError(f"--format {self.format}: one of {', '.join(FORMATS)}")
         if not (isinstance(self.dpi, int) and 20 <= self.dpi <= 2400):
@@ -300,14 +315,15 @@ def differing(runs: Sequence[RunResult]) -> list[str]:
     return [k for k in keys if len({_show(p.get(k)) for p in ps}) > 1]
 
 
-def run_labels(runs: Sequence[RunResult], labels: Sequence[str] | None = None) -> list[str]:
+def run_labels(runs: Sequence[RunResult], labels: Sequence[str] | None = None,
+               ignore: Sequence[str] = ()) -> list[str]:
     """A label per run: the pattern, then ``name = value`` for each parameter in
-    which the runs differ (other than the pattern)."""
+    which the runs differ (other than the pattern and ``ignore``)."""
     if labels is not None:
         if len(labels) != len(runs):
             raise PlotError(f"--labels: {len(labels)} labels for {len(runs)} runs")
         return list(labels)
-    diff = [k for k in differing(runs) if k != "control.pattern"]
+    diff = [k for k in differing(runs) if k != "control.pattern" and k not in ignore]
     if any(r.laws.user for r in runs):  # the labels name the laws: "own: mylaws.py:smooth"
         diff = [k for k in diff if k not in ("control.weight", "control.potential",
                                              "control.potential_hessian")]
@@ -448,46 +464,152 @@ def obstacle_window(r: RunResult) -> tuple[float, float, float, float] | None:
             min(c[2] for c in core) - pad, max(c[3] for c in core) + pad)
 
 
-def _trajectory_figure(plt: Any, runs: Sequence[RunResult], labels: list[str], colours: list[Any],
-                       opt: PlotOptions, name: str, zoom: bool) -> Any:
+@dataclass
+class Group:
+    """Runs drawn as one curve: a single run, or runs that differ only in a seed
+    (SEED_KEYS), drawn as their mean with a band from their min to their max."""
+
+    label: str
+    colour: Any
+    runs: list[RunResult]
+
+    @property
+    def seeds(self) -> int:
+        return len(self.runs)
+
+
+#: the scenario fields that are seeds: runs differing only in them are one curve
+SEED_KEYS = ("formation.seed", "noise.seed")
+
+
+def seed_groups(runs: Sequence[RunResult], labels: Sequence[str] | None = None) -> list[Group]:
+    """The runs as curves: runs that differ only in a seed (SEED_KEYS) and have the
+    same steps are one Group (labelled without the seed); every other run is a
+    Group of its own.  Given ``labels`` (one per run), every run is its own Group."""
+    diff = differing(runs)
+    if labels is not None or not any(k in SEED_KEYS for k in diff) or len(runs) < 2:
+        labs = run_labels(runs, labels)
+        return [Group(lab, col, [r]) for r, lab, col in zip(runs, labs, _colours(len(runs)))]
+    keep = [k for k in diff if k not in SEED_KEYS]
+    keys: dict[tuple[str, ...], list[int]] = {}
+    for i, r in enumerate(runs):
+        p = _params(r)
+        keys.setdefault(tuple(_show(p.get(k)) for k in keep), []).append(i)
+    reps = [runs[ix[0]] for ix in keys.values()]
+    labs = run_labels(reps, ignore=SEED_KEYS) if len(reps) > 1 else \
+        [caption_label(reps[0])]
+    cols = _colours(len(reps))
+    out = []
+    for lab, col, ix in zip(labs, cols, keys.values()):
+        out.append(Group(lab + (f", {len(ix)} seeds" if len(ix) > 1 else ""), col,
+                         [runs[i] for i in ix]))
+    return out
+
+
+def caption_label(r: RunResult) -> str:
+    """The label of the only curve of a figure: its pattern."""
+    return r.laws.label
+
+
+def _stack(series: Sequence[np.ndarray]) -> np.ndarray:
+    """Equal-length series (the shortest's length) as rows."""
+    n = min(len(s) for s in series)
+    return np.stack([np.asarray(s, dtype=float)[:n] for s in series])
+
+
+def _curve(ax: Any, x: Any, ys: Sequence[np.ndarray], colour: Any, label: str | None,
+           band: bool = True, **style: Any) -> Any:
+    """One curve: the series itself, or the mean of several (a seed group) with a
+    band from their min to their max (``band``)."""
+    y = _stack(ys)
+    n = y.shape[1]
+    x = np.asarray(x)[:n]
+    (line,) = ax.plot(x, y.mean(axis=0), color=colour, label=label, **style)
+    if len(ys) > 1 and band:
+        ax.fill_between(x, y.min(axis=0), y.max(axis=0), color=colour, alpha=0.2, lw=0)
+    return line
+
+
+#: the default widths, inches: a journal column (the series) and page (the rest)
+def _width(opt: PlotOptions, default: float) -> float:
+    return float(opt.width) if opt.width is not None else default
+
+
+def _grid_of(n: int, width: float, aspect: float, extra: float = 0.45,
+             room: float = MAX_HEIGHT - 0.9) -> tuple[int, int, float]:
+    """(rows, cols, panel height in inches) for ``n`` equal-aspect panels
+    (height/width ``aspect``) across ``width`` inches: the fewest columns whose
+    rows fit ``room`` inches (each panel ``extra`` inches more for its title)."""
+    for cols in range(1, n + 1):
+        rows = math.ceil(n / cols)
+        h = min(max(width / cols * aspect, 1.0), 6.0) + extra
+        if rows * h <= room:
+            return rows, cols, h
+    cols = n
+    return 1, cols, min(room, min(max(width / cols * aspect, 1.0), 6.0) + extra)
+
+
+def _trajectory_figure(plt: Any, runs: Sequence[RunResult], groups: list[Group],
+                       opt: PlotOptions, name: str, zoom: bool, cap: str) -> Any:
     unit = length_unit(runs)
     window = (opt.window or obstacle_window(runs[0]) or _auto_window(runs)) if zoom \
         else _auto_window(runs)
     aspect = (window[3] - window[2]) / (window[1] - window[0])
-    panels = 1 if opt.overlay else len(runs)
-    panel_h = min(max(PAGE_WIDTH * aspect, 1.2), 6.0) + 0.45
-    fig, axes = _new(plt, caption(runs), panels, 1, squeeze=False, sharex=True,
-                     figsize=(PAGE_WIDTH, panel_h * panels + 0.5))
-    for i, (r, lab, col) in enumerate(zip(runs, labels, colours)):
-        ax = axes[0 if opt.overlay else i, 0]
-        every = _paths(ax, r, col if opt.overlay else "k")
+    width = _width(opt, PAGE_WIDTH)
+    panels = 1 if opt.overlay else len(groups)
+    rows, cols, panel_h = _grid_of(panels, width, aspect)
+    notes = [cap]
+    if any(g.seeds > 1 for g in groups):
+        notes.append("a panel's seeds are drawn together")
+    fig, axes = _new(plt, "; ".join(notes), rows, cols, squeeze=False, sharex=True,
+                     sharey=True, figsize=(width, min(MAX_HEIGHT, panel_h * rows + 0.9)))
+    flat = list(axes.flat)
+    for i, g in enumerate(groups):
+        ax = flat[0 if opt.overlay else i]
+        every = 1
+        n_in = 0
+        for r in g.runs:
+            every = _paths(ax, r, g.colour if opt.overlay else "k")
+            n_in += _inside_marks(ax, r)
         if opt.overlay:
-            ax.plot([], [], color=col, label=lab)
+            ax.plot([], [], color=g.colour, label=g.label)
         if i == 0 or not opt.overlay:
-            _obstacles(ax, r)
-        n_in = _inside_marks(ax, r)
+            _obstacles(ax, g.runs[0])
         if not opt.overlay:
-            bits = [lab] + ([f"every {every}th robot's path"] if every > 1 else [])
+            bits = [g.label] + ([f"every {every}th robot's path"] if every > 1 else [])
             if n_in:
                 bits.append(f"{n_in} recorded positions inside an obstacle (red)")
-            ax.set_title("; ".join(bits))
-    for ax in axes[:, 0]:
+            ax.set_title(wrap("; ".join(bits), _RC["axes.titlesize"], width / cols - 0.5))
+    for ax in flat[panels:]:
+        ax.set_visible(False)
+    for k, ax in enumerate(flat[:panels]):
         ax.set_aspect("equal")
         ax.set_xlim(window[0], window[1])
         ax.set_ylim(window[2], window[3])
-        ax.set_ylabel(f"y [{unit}]")
-    axes[-1, 0].set_xlabel(f"x [{unit}]")
+        if k % cols == 0:
+            ax.set_ylabel(f"y [{unit}]")
+        else:
+            ax.tick_params(labelleft=False)
+        if k >= panels - cols:  # the lowest panel of its column
+            ax.set_xlabel(f"x [{unit}]")
+            ax.tick_params(labelbottom=True)
     # equal-aspect panels leave the layout engine less room than it plans
     # for: a little more padding keeps the x label off the legend below
     fig.get_layout_engine().set(h_pad=0.1)
     if opt.overlay:
-        _legend_below(fig, axes[0, 0], ncol=2)
-    fig.suptitle(_title(name, opt))
+        _legend_below(fig, flat[0])
+    fig.suptitle(wrap(_title(name, opt), _RC["figure.titlesize"], width - 0.3))
     return fig
 
 
-def _series_axes(plt: Any, cap: str, rows: int = 1, height: float = 2.4) -> tuple[Any, Any]:
-    fig, axes = _new(plt, cap, rows, 1, figsize=(COLUMN_WIDTH, height * rows + 0.6),
+def _series_axes(plt: Any, cap: str, opt: PlotOptions, rows: int = 1, height: float = 2.0,
+                 legend: int = 1) -> tuple[Any, Any]:
+    """A column of ``rows`` axes sharing the step axis, ``height`` inches each,
+    and room below for a legend of about ``legend`` entries and the caption."""
+    width = _width(opt, COLUMN_WIDTH)
+    room = 0.75 + 0.14 * legend * (1 if width < 5 else 0.6) + 0.1 * len(cap) / (12 * width)
+    fig, axes = _new(plt, cap, rows, 1,
+                     figsize=(width, min(MAX_HEIGHT, height * rows + room)),
                      squeeze=False, sharex=True)
     return fig, axes[:, 0]
 
@@ -498,12 +620,272 @@ def _new(plt: Any, cap: str, *args: Any, **kwargs: Any) -> tuple[Any, Any]:
     return fig, axes
 
 
-def _legend_below(fig: Any, ax: Any, ncol: int = 1) -> None:
-    """The axis' legend below the panels, with the caption as its title."""
-    handles, labs = ax.get_legend_handles_labels()
-    fig.legend(handles, labs, loc="outside lower center", ncol=ncol, frameon=False,
-               title=fig._colswarm_caption, title_fontsize=6)
+def _legend_below(fig: Any, ax: Any, handles: list[Any] | None = None,
+                  labels: list[str] | None = None) -> None:
+    """A legend below the panels (``ax``'s entries, or these), as many columns as
+    fit the figure's width, with the caption as its title, wrapped to fit."""
+    if handles is None or labels is None:
+        handles, labels = ax.get_legend_handles_labels()
+    width = fig.get_size_inches()[0] - 2 * CAPTION_MARGIN
+    fs = _RC["legend.fontsize"]
+    labels = [wrap(lab, fs, width - 0.5) for lab in labels]
+    cap = fig._colswarm_caption
+    fig.legend(handles, labels, loc="outside lower center", frameon=False,
+               ncol=legend_columns(labels, fs, width), alignment="left",
+               title=wrap(cap, 6, width) if cap else None, title_fontsize=6)
     fig._colswarm_caption = None
+
+
+def _log_ticks(ax: Any, values: Sequence[np.ndarray], axis: str = "y") -> None:
+    """Tick labels on a log axis whose data span less than three decades (one
+    label, or none, otherwise): 1, 2, 5 x 10^k, or 1 .. 9 x 10^k, or evenly
+    spaced values, until at least three fall inside; plain numbers."""
+    from matplotlib.ticker import FixedLocator, FuncFormatter, MaxNLocator, NullFormatter
+
+    v = np.concatenate([np.asarray(x, dtype=float).ravel() for x in values])
+    v = v[np.isfinite(v) & (v > 0)]
+    if not len(v):
+        return
+    lo, hi = float(v.min()), float(v.max())
+    if hi / lo >= 1e3:
+        return
+    exps = range(int(np.floor(np.log10(lo))), int(np.floor(np.log10(hi))) + 1)
+    ticks: list[float] = []
+    for subs in ((1.0,), (1.0, 2.0, 5.0), tuple(float(s) for s in range(1, 10))):
+        ticks = [s * 10.0 ** e for e in exps for s in subs if lo <= s * 10.0 ** e <= hi]
+        if len(ticks) >= 3:
+            break
+    if len(ticks) < 3:
+        ticks = [t for t in MaxNLocator(4).tick_values(lo, hi) if lo <= t <= hi and t > 0]
+    axis_ = ax.yaxis if axis == "y" else ax.xaxis
+    axis_.set_major_locator(FixedLocator(ticks))
+    axis_.set_major_formatter(FuncFormatter(lambda x, _: f"{x:.4g}"))
+    axis_.set_minor_formatter(NullFormatter())
+
+
+#: Fig. 7's curves closer than this (relative, at every step) are one line
+COINCIDE = 1e-4
+
+
+def _vg_figure(plt: Any, groups: list[Group], opt: PlotOptions, unit: str, cap: str) -> Any:
+    """Fig. 7: the target potential Vg per step, a line per run, log scale; runs
+    whose curves coincide (within COINCIDE, relative) are one line, the legend
+    saying so; the others differ in line style and staggered markers, and the
+    caption says how close they are when within 1 %."""
+    series = [(g, [r.metrics["Vg"] for r in g.runs], g.runs[0].metrics["step"]) for g in groups]
+    clusters: list[list[int]] = []
+    for i, (_, ys, _) in enumerate(series):
+        for c in clusters:
+            other = series[c[0]][1]
+            if len(other) == len(ys) and all(len(a) == len(b) and np.allclose(a, b, rtol=COINCIDE, atol=0)
+                                             for a, b in zip(other, ys)):
+                c.append(i)
+                break
+        else:
+            clusters.append([i])
+    fig, (ax,) = _series_axes(plt, cap, opt, legend=len(clusters))
+    styles = ("-", "--", "-.", ":")
+    markers = ("o", "s", "^", "v", "D", "P", "X", "*")
+    many = len(clusters) > 1
+    for j, c in enumerate(clusters):
+        g, ys, steps = series[c[0]]
+        label = g.label if len(c) == 1 else \
+            "; ".join(series[i][0].label for i in c) \
+            + f": {len(c)} curves that coincide (within {100 * COINCIDE:g} %)"
+        # curves that nearly coincide stay apart by their line styles and by
+        # markers at staggered steps
+        every = max(1, len(steps) // 8)
+        style: dict[str, Any] = {"ls": styles[j % len(styles)], "marker": markers[j % len(markers)], "ms": 3,
+                 "markevery": (j * every // len(clusters), every)} if many else {}
+        _curve(ax, steps, ys, g.colour, label, **style)
+    spread = _spread(series)
+    if many and spread is not None and spread < 0.01:
+        fig._colswarm_caption = (f"The curves lie within {100 * spread:.2g} % of each other. "
+                                 + fig._colswarm_caption)
+    ax.set_yscale("log")
+    _log_ticks(ax, [y for _, ys, _ in series for y in ys])
+    ax.set_xlabel("step k")
+    ax.set_ylabel(f"Vg = sum kg (x - xg)^2 [{unit}^2]" if _width(opt, COLUMN_WIDTH) >= 5
+                  else f"Vg [{unit}^2]")
+    fig.suptitle(wrap(_title("fig7_vg", opt), _RC["figure.titlesize"], _width(opt, COLUMN_WIDTH)))
+    if _width(opt, COLUMN_WIDTH) < 5:
+        fig._colswarm_caption = "Vg = sum over the robots of kg (x - xg)^2. " \
+            + fig._colswarm_caption
+    _legend_below(fig, ax)
+    return fig
+
+
+def _spread(series: list[tuple[Group, list[np.ndarray], np.ndarray]]) -> float | None:
+    """The largest relative difference between the (mean) curves, over their
+    common steps (None for fewer than two)."""
+    if len(series) < 2:
+        return None
+    y = _stack([_stack(ys).mean(axis=0) for _, ys, _ in series])
+    scale = np.maximum(np.abs(y).max(axis=0), 1e-300)
+    return float(((y.max(axis=0) - y.min(axis=0)) / scale).max())
+
+
+def _head_x_figure(plt: Any, groups: list[Group], opt: PlotOptions, unit: str, cap: str) -> Any:
+    """Fig. 10: the x of the head rank (a grid's) or the leaders per recorded
+    step: a run's mean over those robots, with a band from their min to their
+    max (and over a seed group's runs); the target line; a panel per run (or
+    group) unless overlaid."""
+    runs = [r for g in groups for r in g.runs]
+    panels = 1 if opt.overlay or len(groups) > 6 else len(groups)
+    grids = all(r.scenario.formation.shape == "grid" for r in runs)
+    who = "rank 0" if grids else "the leaders"
+    fig, axes = _series_axes(plt, cap, opt, rows=panels, height=min(1.6, 6.4 / panels),
+                             legend=(len(groups) if panels == 1 else 0) + 2)
+    for i, g in enumerate(groups):
+        ax = axes[0 if panels == 1 else i]
+        heads = [r.positions[:, r.scenario.graph.leaders, 0] for r in g.runs]
+        n = min(len(h) for h in heads)
+        stacked = np.concatenate([h[:n] for h in heads], axis=1)  # frames x robots
+        x = g.runs[0].frame_steps[:n]
+        ax.plot(x, stacked.mean(axis=1), color=g.colour, label=g.label if panels == 1 else None)
+        if stacked.shape[1] > 1:
+            ax.fill_between(x, stacked.min(axis=1), stacked.max(axis=1), color=g.colour,
+                            alpha=0.25, lw=0)
+        if i == 0 or panels > 1:
+            ax.axhline(g.runs[0].scenario.target.xg, color="k", lw=0.8, ls="--")
+        if panels > 1:
+            ax.set_title(wrap(g.label, _RC["axes.titlesize"], _width(opt, COLUMN_WIDTH) - 0.6))
+        ax.set_ylabel(f"x of {who} [{unit}]")
+    axes[-1].set_xlabel("step k")
+    # "head rank" is a grid's word: a wedge's leader is its apex, a line's its head
+    title = _title("fig10_head_x", opt) if grids else \
+        _title("fig10_head_x", opt).replace("the head rank", "the leaders")
+    fig.suptitle(wrap(title, _RC["figure.titlesize"], _width(opt, COLUMN_WIDTH)))
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    handles, labels = axes[0].get_legend_handles_labels()
+    seeds = " and seeds" if any(g.seeds > 1 for g in groups) else ""
+    handles += [Line2D([], [], color="0.3"), Patch(color="0.3", alpha=0.25),
+                Line2D([], [], color="k", lw=0.8, ls="--")]
+    xg = {g.runs[0].scenario.target.xg for g in groups}
+    labels += [f"mean over {who}{seeds}", f"min to max over {who}{seeds}",
+               f"target xg = {xg.pop():g}" if len(xg) == 1 else "target xg"]
+    _legend_below(fig, axes[0], handles, labels)
+    return fig
+
+
+def _spectral_radius_figure(plt: Any, groups: list[Group], opt: PlotOptions,
+                            cap: str) -> Any | None:
+    """Fig. 11: the spectral radius of A[k] of the runs with stability records
+    (None where none has), overall (log scale) and enlarged (0.95 to 2)."""
+    stab = [(r, g.label if g.seeds == 1 else f"{g.label} [{j + 1}]", g.colour)
+            for g in groups for j, r in enumerate(g.runs)
+            if r.stability is not None and len(r.stability)]
+    if not stab:
+        return None
+    width = _width(opt, PAGE_WIDTH)
+    side = width >= 5.0
+    fig, axes = _new(plt, cap, 1 if side else 2, 2 if side else 1,
+                     figsize=(width, (2.8 if side else 4.6) + 0.12 * len(stab)))
+    for ax, zoomed in zip(axes, (False, True)):
+        for r, lab, col in stab:
+            assert r.stability is not None
+            if r.stability_scope == "max":  # only the steps that could hold the max
+                ax.plot(r.stability["step"], r.stability["spectral_radius"], ".",
+                        color=col, ms=2, label=f"{lab} (solved steps only)")
+                continue
+            ax.plot(r.stability["step"], r.stability["spectral_radius"], color=col,
+                    lw=0.8, label=lab)
+        ax.axhline(1.0, color="k", lw=0.6, ls="--")
+        ax.set_xlabel("step k")
+        ax.set_ylabel("spectral radius of A[k]")
+        if zoomed:
+            ax.set_ylim(0.95, 2.0)
+            ax.set_title("enlarged (0.95 to 2)")
+        else:
+            ax.set_yscale("log")
+            _log_ticks(ax, [r.stability["spectral_radius"] for r, _, _ in stab
+                            if r.stability is not None])
+            ax.set_title("overall")
+    fig.suptitle(wrap(_title("fig11_spectral_radius", opt), _RC["figure.titlesize"], width))
+    _legend_below(fig, axes[0])
+    return fig
+
+
+def _links(groups: list[Group]) -> str:
+    """What a formation error is measured over: "the grid's links", "the hex's
+    links", or "the formations' links" for runs of several shapes."""
+    shapes_ = {r.scenario.formation.shape for g in groups for r in g.runs}
+    return f"the {shapes_.pop()} formation's links" if len(shapes_) == 1 else \
+        "the formations' links"
+
+
+def _formation_error_figure(plt: Any, groups: list[Group], opt: PlotOptions, unit: str,
+                            cap: str) -> Any:
+    """The formation error per step: a colour per run, mean solid, max dashed."""
+    fig, (ax,) = _series_axes(plt, cap, opt, legend=len(groups) + 2)
+    for g in groups:
+        steps = g.runs[0].metrics["step"]
+        _curve(ax, steps, [r.metrics["formation_error_mean"] for r in g.runs], g.colour, g.label)
+        _curve(ax, steps, [r.metrics["formation_error_max"] for r in g.runs], g.colour, None,
+               band=False, ls="--", lw=0.8)
+    links = _links(groups)
+    ax.plot([], [], "k-", label=f"mean over {links}")
+    ax.plot([], [], "k--", lw=0.8, label=f"max over {links}")
+    ax.set_yscale("log")
+    _log_ticks(ax, [r.metrics[c] for g in groups for r in g.runs
+                    for c in ("formation_error_mean", "formation_error_max")])
+    ax.set_xlabel("step k")
+    ax.set_ylabel(f"|p_i - p_j - d_ij| [{unit}]")
+    fig.suptitle(wrap(_title("formation_error", opt), _RC["figure.titlesize"],
+                      _width(opt, COLUMN_WIDTH)))
+    _legend_below(fig, ax)
+    return fig
+
+
+#: the clearance axis is linear within this many length units of 0 and
+#: logarithmic beyond, where its values reach ten times further (a 0-40 axis hid
+#: penetrations of -0.3 to -1.3)
+CLEARANCE_LINEAR = 1.0
+
+
+def _clearance_figure(plt: Any, groups: list[Group], opt: PlotOptions, unit: str,
+                      cap: str) -> Any:
+    """The obstacle clearance per step, on its own axis with its zero line, and
+    the robot-robot distance below (with 2r where all runs share one radius)."""
+    runs = [r for g in groups for r in g.runs]
+    fig, (a1, a2) = _series_axes(plt, cap, opt, rows=2, height=1.6, legend=len(groups) + 2)
+    width = _width(opt, COLUMN_WIDTH)
+    for g in groups:
+        steps = g.runs[0].metrics["step"]
+        _curve(a1, steps, [r.metrics["min_obstacle_clearance"] for r in g.runs], g.colour,
+               g.label)
+        _curve(a2, steps, [r.metrics["min_robot_distance"] for r in g.runs], g.colour, None)
+    a1.axhline(0.0, color="r", lw=0.8, ls="--", label="0: touching (below: inside)")
+    clear = np.concatenate([r.metrics["min_obstacle_clearance"] for r in runs])
+    clear = clear[np.isfinite(clear)]
+    if len(clear) and np.abs(clear).max() > 10 * CLEARANCE_LINEAR:
+        a1.set_yscale("symlog", linthresh=CLEARANCE_LINEAR, linscale=1.0)
+        from matplotlib.ticker import FuncFormatter, NullFormatter
+
+        a1.yaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x:g}"))
+        a1.yaxis.set_minor_formatter(NullFormatter())
+        lo = float(clear.min())
+        if lo < 0:  # the penetrations' depth in view, with a margin below
+            a1.set_ylim(bottom=min(-CLEARANCE_LINEAR, 1.3 * lo))
+    diam = {2 * r.scenario.robot.radius for r in runs}
+    if len(diam) == 1:
+        a2.axhline(diam.pop(), color="r", lw=0.8, ls=":", label="2r: touching")
+    low = float(clear.min()) if len(clear) else float("nan")
+    a1.set_ylabel(f"min clearance [{unit}]")
+    a1.set_title(wrap("obstacle clearance |p_i - p_o| - r - R (min over robots)"
+                      + (f"; least {low:.3g} {unit}" if np.isfinite(low) else ""),
+                      _RC["axes.titlesize"], width - 0.6))
+    a2.set_ylabel(f"min distance [{unit}]")
+    a2.set_title(wrap("robot-robot distance (min over pairs)", _RC["axes.titlesize"],
+                      width - 0.6))
+    a2.set_xlabel("step k")
+    fig.suptitle(wrap(_title("clearance", opt), _RC["figure.titlesize"], width))
+    h1, l1 = a1.get_legend_handles_labels()
+    h2, l2 = a2.get_legend_handles_labels()
+    _legend_below(fig, a1, h1 + h2, l1 + l2)
+    return fig
 
 
 def figures(runs: Sequence[RunResult], options: PlotOptions | None = None) -> dict[str, Any]:
@@ -547,144 +929,28 @@ def figures(runs: Sequence[RunResult], options: PlotOptions | None = None) -> di
     if not runs:
         raise PlotError("no runs to plot")
     plt = _plt()
-    labels = run_labels(runs, opt.labels)
-    colours = _colours(len(runs))
+    groups = seed_groups(runs, opt.labels)
     unit = length_unit(runs)
     cap = caption(runs)
+    if any(g.seeds > 1 for g in groups):
+        cap += ("; runs that differ only in a seed are one curve: their mean, and a band "
+                "from their min to their max")
     figs: dict[str, Any] = {}
     with plt.rc_context(_RC):
-        figs["fig7_vg"] = _vg_figure(plt, runs, labels, colours, opt, unit, cap)
+        figs["fig7_vg"] = _vg_figure(plt, groups, opt, unit, cap)
         # Figs. 8 and 9
         for name, zoom in (("fig8_trajectories", False), ("fig9_trajectories_zoom", True)):
-            figs[name] = _trajectory_figure(plt, runs, labels, colours, opt, name, zoom)
-        figs["fig10_head_x"] = _head_x_figure(plt, runs, labels, colours, opt, unit, cap)
-        fig = _spectral_radius_figure(plt, runs, labels, colours, opt, cap)
+            figs[name] = _trajectory_figure(plt, runs, groups, opt, name, zoom, caption(runs))
+        figs["fig10_head_x"] = _head_x_figure(plt, groups, opt, unit, cap)
+        fig = _spectral_radius_figure(plt, groups, opt, caption(runs))
         if fig is not None:
             figs["fig11_spectral_radius"] = fig
-        figs["formation_error"] = _formation_error_figure(plt, runs, labels, colours, opt, unit,
-                                                          cap)
-        figs["clearance"] = _clearance_figure(plt, runs, labels, colours, opt, unit, cap)
+        figs["formation_error"] = _formation_error_figure(plt, groups, opt, unit, cap)
+        figs["clearance"] = _clearance_figure(plt, groups, opt, unit, cap)
         for f in figs.values():
             if f._colswarm_caption:  # not given to a legend below: at the bottom
-                f.supxlabel(f._colswarm_caption, fontsize=6, color="0.3")
+                add_caption(f, f._colswarm_caption)
     return figs
-
-
-def _vg_figure(plt: Any, runs: Sequence[RunResult], labels: list[str], colours: list[Any],
-               opt: PlotOptions, unit: str, cap: str) -> Any:
-    """Fig. 7: the target potential Vg per step, a line per run, log scale."""
-    fig, (ax,) = _series_axes(plt, cap)
-    for r, lab, col in zip(runs, labels, colours):
-        ax.plot(r.metrics["step"], r.metrics["Vg"], color=col, label=lab)
-    ax.set_yscale("log")
-    ax.set_xlabel("step k")
-    ax.set_ylabel(f"Vg = sum of kg (x - xg)^2 [{unit}^2]")
-    fig.suptitle(_title("fig7_vg", opt))
-    _legend_below(fig, ax)
-    return fig
-
-
-def _head_x_figure(plt: Any, runs: Sequence[RunResult], labels: list[str], colours: list[Any],
-                   opt: PlotOptions, unit: str, cap: str) -> Any:
-    """Fig. 10: the x of the head rank (a grid's) or the leaders per recorded
-    step, with the target line; a panel per run unless overlaid."""
-    panels = 1 if opt.overlay else len(runs)
-    grids = all(r.scenario.formation.shape == "grid" for r in runs)
-    fig, axes = _new(plt, cap, panels, 1, figsize=(COLUMN_WIDTH, 1.6 * panels + 0.9),
-                     squeeze=False, sharex=True)
-    for i, (r, lab, col) in enumerate(zip(runs, labels, colours)):
-        ax = axes[0 if opt.overlay else i, 0]
-        head = r.positions[:, r.scenario.graph.leaders, 0]
-        lines = ax.plot(r.frame_steps, head, "-", color=col, lw=0.3)
-        lines[0].set_label(lab)
-        if i == 0 or not opt.overlay:
-            ax.axhline(r.scenario.target.xg, color="k", lw=0.8, ls="--",
-                       label=f"target xg = {r.scenario.target.xg:g}")
-        if not opt.overlay:
-            ax.set_title(lab)
-        ax.set_ylabel(f"x of rank 0 [{unit}]" if grids else f"x of the leaders [{unit}]")
-    axes[-1, 0].set_xlabel("step k")
-    # "head rank" is a grid's word: a wedge's leader is its apex, a line's its head
-    fig.suptitle(_title("fig10_head_x", opt) if grids else
-                 _title("fig10_head_x", opt).replace("the head rank", "the leaders"))
-    if opt.overlay:
-        _legend_below(fig, axes[0, 0])
-    else:
-        axes[0, 0].legend(loc="lower right")
-    return fig
-
-
-def _spectral_radius_figure(plt: Any, runs: Sequence[RunResult], labels: list[str],
-                            colours: list[Any], opt: PlotOptions, cap: str) -> Any | None:
-    """Fig. 11: the spectral radius of A[k] of the runs with stability records
-    (None where none has), overall (log scale) and enlarged (0.95 to 2)."""
-    stab = [(r, lab, col) for r, lab, col in zip(runs, labels, colours)
-            if r.stability is not None and len(r.stability)]
-    if not stab:
-        return None
-    fig, axes = _new(plt, cap, 1, 2, figsize=(PAGE_WIDTH, 2.8))
-    for ax, zoomed in zip(axes, (False, True)):
-        for r, lab, col in stab:
-            assert r.stability is not None
-            if r.stability_scope == "max":  # only the steps that could hold the max
-                ax.plot(r.stability["step"], r.stability["spectral_radius"], ".",
-                        color=col, ms=2, label=f"{lab} (solved steps only)")
-                continue
-            ax.plot(r.stability["step"], r.stability["spectral_radius"], color=col,
-                    lw=0.8, label=lab)
-        ax.axhline(1.0, color="k", lw=0.6, ls="--")
-        ax.set_xlabel("step k")
-        ax.set_ylabel("spectral radius of A[k]")
-        if zoomed:
-            ax.set_ylim(0.95, 2.0)
-            ax.set_title("enlarged (0.95 to 2)")
-        else:
-            ax.set_yscale("log")
-            ax.set_title("overall")
-    fig.suptitle(_title("fig11_spectral_radius", opt))
-    _legend_below(fig, axes[0], ncol=min(len(stab), 3))
-    return fig
-
-
-def _formation_error_figure(plt: Any, runs: Sequence[RunResult], labels: list[str],
-                            colours: list[Any], opt: PlotOptions, unit: str, cap: str) -> Any:
-    """The formation error per step: a colour per run, mean solid, max dashed."""
-    fig, (ax,) = _series_axes(plt, cap)
-    for r, lab, col in zip(runs, labels, colours):
-        ax.plot(r.metrics["step"], r.metrics["formation_error_mean"], "-", color=col,
-                label=lab)
-        ax.plot(r.metrics["step"], r.metrics["formation_error_max"], "--", color=col, lw=0.8)
-    ax.plot([], [], "k-", label="mean over the grid's edges")
-    ax.plot([], [], "k--", lw=0.8, label="max over the grid's edges")
-    ax.set_yscale("log")
-    ax.set_xlabel("step k")
-    ax.set_ylabel(f"|p_i - p_j - d_ij| [{unit}]")
-    fig.suptitle(_title("formation_error", opt))
-    _legend_below(fig, ax)
-    return fig
-
-
-def _clearance_figure(plt: Any, runs: Sequence[RunResult], labels: list[str],
-                      colours: list[Any], opt: PlotOptions, unit: str, cap: str) -> Any:
-    """The obstacle clearance per step, on its own axis with its zero line, and
-    the robot-robot distance below (with 2r where all runs share one radius)."""
-    fig, (a1, a2) = _series_axes(plt, cap, rows=2, height=1.7)
-    for r, lab, col in zip(runs, labels, colours):
-        a1.plot(r.metrics["step"], r.metrics["min_obstacle_clearance"], color=col, label=lab)
-        a2.plot(r.metrics["step"], r.metrics["min_robot_distance"], color=col)
-    a1.axhline(0.0, color="r", lw=0.8, ls="--", label="0: touching (below: inside)")
-    diam = {2 * r.scenario.robot.radius for r in runs}
-    if len(diam) == 1:
-        a2.axhline(diam.pop(), color="r", lw=0.8, ls="--", label="2r: touching")
-        a2.legend(loc="best")
-    a1.set_ylabel(f"min clearance [{unit}]")
-    a1.set_title("obstacle clearance |p_i - p_o| - r - R (min over robots)")
-    a2.set_ylabel(f"min distance [{unit}]")
-    a2.set_title("robot-robot distance (min over pairs)")
-    a2.set_xlabel("step k")
-    fig.suptitle(_title("clearance", opt))
-    _legend_below(fig, a1)
-    return fig
 
 
 def plot_runs(runs: Sequence[Path | str | RunResult], out: Path | str,
