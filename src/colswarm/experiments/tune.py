@@ -337,6 +337,10 @@ class Study:
         made by another study is refused).
     steps : int
         The fewest steps of a run.
+    seeds : int
+        K: each run that noise or a formation jitter makes random is made
+        with K seeds (``trial_units``); objectives and constraints are the
+        means over them.
 
     Examples
     --------
@@ -477,6 +481,23 @@ class Study:
         scenario with each of its seed fields (``noise.seed``, ``formation.seed``)
         raised by the offset (offset 0 is the trial's scenario itself).
 
+        Parameters
+        ----------
+        params : dict of str to value
+            The trial's parameters, by dotted scenario field.
+        number : int
+            The trial's number (named in a validation error).
+
+        Returns
+        -------
+        list of (int, int or None, Scenario)
+            In the order of ``runs``, each run's seed offsets in order.
+
+        Raises
+        ------
+        ScenarioError
+            If a parameter value makes an invalid scenario.
+
         Examples
         --------
         >>> from colswarm.experiments.tune import load_study
@@ -518,8 +539,39 @@ class Study:
         return out
 
     def unit_name(self, i: int, j: int | None) -> str:
-        """The folder of run ``i`` with seed offset ``j`` in a trial's folder:
-        the run's, with ``.seedJ`` after it when the seeds change the run."""
+        """The folder, in a trial's folder, of run ``i`` with seed offset ``j``.
+
+        Parameters
+        ----------
+        i : int
+            The run's index in ``runs``.
+        j : int or None
+            Its seed offset (``trial_units``), None for a run made once.
+
+        Returns
+        -------
+        str
+            The run's folder name, with ``.seedJ`` after it for an offset.
+
+        Examples
+        --------
+        >>> from colswarm.experiments.tune import load_study
+        >>> import os, tempfile
+        >>> from pathlib import Path
+        >>> folder = Path(tempfile.mkdtemp())
+        >>> base = os.path.abspath("scenarios/stability.toml")
+        >>> _ = (folder / "t.toml").write_text(f'''
+        ... base = "{base}"
+        ... patterns = ["a"]
+        ... [params]
+        ... "control.kg" = {{low = 0.01, high = 0.1}}
+        ... [[objectives]]
+        ... metric = "head_x_end"
+        ... ''')
+        >>> st = load_study(folder / "t.toml")
+        >>> st.unit_name(0, None), st.unit_name(0, 2)
+        ('a', 'a.seed2')
+        """
         name = self.runs[i].folder_name
         return name if j is None else f"{name}.seed{j}"
 
