@@ -1063,18 +1063,19 @@ def reproduce(root: Path, out: Path, scale: str, workers: int, progress: bool = 
     reasons.update({r["name"]: r["why"] for r in results if r["reused"]})
     ran = {r["name"] for r in results if not r["reused"]}
     reused = len(cases) - len(ran)
-    runs = {c[0]: read_run(Path(c[-1])) for c in cases}
-    failed = [(name, r["manifest"]) for name, r in runs.items()
-              if r["manifest"]["status"] != "complete"]
     import csv
 
-    measures, t2s = [], []
+    measures, t2s, failed = [], [], []
     t2counts = {"ran": 0, "reused": 0}
     for s in seed_list:
+        # one seed's runs in memory at a time (a full-scale trajectory run holds ~100 MB)
         prefix = "" if s is None else f"seed-{s}/"
-        measures.append(measure(scs_of[s], {c[0][len(prefix):]: runs[c[0]] for c in cases
-                                            if c[0].startswith(prefix) and "/" not in
-                                            c[0][len(prefix):]}))
+        runs = {c[0][len(prefix):]: read_run(Path(c[-1])) for c in cases
+                if c[0].startswith(prefix) and "/" not in c[0][len(prefix):]}
+        failed += [(prefix + name, r["manifest"]) for name, r in runs.items()
+                   if r["manifest"]["status"] != "complete"]
+        measures.append(measure(scs_of[s], runs))
+        del runs
         # its cells are reused by content key too (table2.csv keeps each cell's key)
         t2dir = out / "table2" / ("" if s is None else f"seed-{s}")
         t2md, counts = run_table2(scs_of[s]["stability"], t2dir, workers, None, 1, progress)
