@@ -342,3 +342,21 @@ def test_clearance_axis_shows_penetrations_beside_large_clearances():
     to_px = ax.transData.transform
     span = to_px((0, hi))[1] - to_px((0, lo))[1]
     assert (to_px((0, 0))[1] - to_px((0, low))[1]) / span > 0.1
+
+
+# ------------------------------------------------------------------ colswarm tune
+@pytest.mark.parametrize("width", [3.5, *(pytest.param(w, marks=pytest.mark.integration)
+                                          for w in (5.0, 7.2))])
+def test_tune_figures_fit_at_every_width(tmp_path, width):
+    """tune's figures (their own tests: tests/experiments/test_tune_figures.py,
+    whose made-up trials this takes) at the three widths."""
+    from colswarm.experiments.tune import load_study, tune_figures
+    from tests.experiments.test_tune_figures import STUDY, _trials
+
+    path = tmp_path / "s.toml"
+    path.write_text(STUDY)
+    study = load_study(path)
+    figs, _ = tune_figures(study, _trials(study, 20), width=width)
+    assert {"history.png", "slice.png", "importances.png"} <= set(figs)
+    for name, fig in figs.items():
+        assert problems(fig) == [], name
