@@ -2318,16 +2318,17 @@ def _length_unit(study: Study) -> str:
     return "d" if d == {1.0} else "world units"
 
 
-def _axis_label(study: Study, m: Measure) -> str:
-    """An objective's axis label: its name, what it is, and its unit."""
+def _axis_label(study: Study, m: Measure, suffix: str = "") -> str:
+    """An objective's axis label: its name, what it is (``suffix`` after it),
+    and its unit."""
     if m.target is not None:
-        return f"{m.name} ({m.loss} loss of {m.metric})"
+        return f"{m.name}{suffix} ({m.loss} loss of {m.metric})"
     unit = METRIC_UNITS.get(m.metric, "")
     unit = _length_unit(study) if unit == "L" else unit
     what = m.metric if m.name == m.metric else f"{m.name}: {m.metric}"
     if len(m.runs) > 1:
         what += f", {m.reduce} over runs"
-    return f"{what} ({unit})" if unit else what
+    return f"{what}{suffix} ({unit})" if unit else what + suffix
 
 
 def _wrap(text: str, width_in: float, size_pt: float = 8.0) -> str:
@@ -2560,7 +2561,12 @@ def _slice(study: Study, feas: list[Any], infeas: list[Any], feasible_label: str
             ax.plot([str(c) for c in p.choices], [math.nan] * len(p.choices), lw=0)
         for group, label, fmt, color in ((feas, feasible_label, "o", "C0"),
                                          (infeas, "infeasible trial", "x", "0.55")):
-            if group:
+            if group and study.seeds > 1:  # the std over the seeds as error bars
+                ax.errorbar(_param_values(p, group), [t.values[0] for t in group],
+                            yerr=[_spread_of(t, 0) for t in group], fmt=fmt, ms=3,
+                            elinewidth=0.6, capsize=1.5, color=color,
+                            label=f"{label} (mean and std over {study.seeds} seeds)")
+            elif group:
                 ax.plot(_param_values(p, group), [t.values[0] for t in group], fmt, ms=3,
                         color=color, label=label)
         if p.log:
@@ -2610,7 +2616,7 @@ def _intermediate(study: Study, ostudy: Any, width: float) -> Any:
         h.set_label(f"{h.get_label()}s ({counts[status]})")
     o = study.objectives[0]
     ax.set_xlabel("step k (a stage of the pruner)")
-    ax.set_ylabel(_wrap(_axis_label(study, o) + ", so far", _single_height(width) - 1.2))
+    ax.set_ylabel(_wrap(_axis_label(study, o, " so far"), _single_height(width) - 1.2))
     fig.suptitle(_wrap(f"{o.name} at the pruner's stages ({study.pruner['kind']})",
                        width - 0.4, 9.0))
     if any(counts.values()):
