@@ -182,38 +182,7 @@ def synthetic_report(tmp_path, reversals, vg_up=(), rho_max=None, rho_wiggle=(),
             for line in summary.splitlines() if line.startswith("| ") and "claim" not in line}
 
 
-def test_report_verdicts_on_synthetic_metrics_with_known_answers(tmp_path):
-    # (a)-(c) reverse 5 times per near robot, (d) 1, (e) 0.5: the paper's story on oscillation
-    rev = {"a": 5, "b": 5, "c": 5, "d": 1, "e": 0.5}
-    v = synthetic_report(tmp_path, rev, rho_wiggle="abc",
-                         fe_end={"d": 0.5}, stagnating="d")
-    assert v["Fig. 7: all patterns converge to the target"] == "holds"
-    assert v["(a), (b), (c) oscillate near obstacles"] == "holds"
-    assert v["(d) oscillates less than (a)-(c)"] == "holds"
-    assert v["(d) does not recover; it stagnates in front of the large obstacle"] == "holds"
-    assert v["(e) recovers the formation without stagnating"] == "holds"
-    assert v["(b), (c) maximum eigenvalue tens to hundreds"] == "holds"
-    assert v["(a)-(c) oscillatory, (d), (e) not (Fig. 11)"] == "holds"
-    assert v["Table 2: (e) smallest in every column"] == "holds"
-    assert v["Fig. 7 from a perturbed start: all patterns converge (target and formation)"] \
-        == "holds"
-
-
-def test_report_verdicts_turn_when_the_metrics_do(tmp_path):
-    rev = {"a": 5, "b": 1, "c": 5, "d": 6, "e": 0.5}  # (b) smooth, (d) the worst
-    v = synthetic_report(tmp_path, rev, vg_up="b", rho_max={"a": 2, "b": 5, "c": 30, "d": 2,
-                                                              "e": 1.5},
-                         t2_best="d", stagnating="e")
-    assert v["Fig. 7: all patterns converge to the target"] == "partly"  # (b)'s Vg rose
-    assert v["(a), (b), (c) oscillate near obstacles"] == "partly"
-    assert v["(d) oscillates less than (a)-(c)"] == "does not hold"
-    # (d) recovered (same error as without obstacles) and did not stagnate
-    assert v["(d) does not recover; it stagnates in front of the large obstacle"] \
-        == "does not hold"
-    assert v["(e) recovers the formation without stagnating"] == "partly"  # it stagnated
-    assert v["(b), (c) maximum eigenvalue tens to hundreds"] == "partly"  # (b) only 5
-    assert v["(a)-(c) oscillatory, (d), (e) not (Fig. 11)"] == "partly"  # none wiggles
-    assert v["Table 2: (e) smallest in every column"] == "partly"  # (d) wins one column
+# (the report's verdicts on synthetic runs: tests/experiments/test_reproduce_verdicts.py)
 
 
 @pytest.mark.parametrize("ratio, verdict", [(0.5, "does not hold"), (0.01, "holds")])
