@@ -242,3 +242,19 @@ def test_a_measure_is_taken_per_seed_then_averaged():
     assert fit.over_seeds(per_seed, {"x"})[0] == pytest.approx((1.0 + 5.0 + 2.0) / 3)
     per_seed[1]["x"] = {}
     assert worst.over_seeds(per_seed, {"x"}) == (None, None, 0)
+
+
+def test_tune_noisy_example_validates():
+    """scenarios/tune_noisy.toml, the worked example of seeds and contact
+    measures: 3 seeds of trajectory_noisy's noise (noise.seed 1, 2, 3), two
+    objectives, the formation at the large obstacle."""
+    from tests.helpers import ROOT
+
+    study = load_study(ROOT / "scenarios" / "tune_noisy.toml")
+    assert study.seeds == 3 and [o.metric for o in study.objectives] == [
+        "inside_edge_robot_steps", "formation_error_mean_end"]
+    units = study.trial_units({p.name: p.low for p in study.params}, 0)
+    assert [(j, sc.noise.seed) for _, j, sc in units] == [(0, 1), (1, 2), (2, 3)]
+    sc = units[0][2]
+    assert sc.n_robots == 144 and sc.obstacles[2].x == 140.0
+    assert sc.formation.center_y - 5.5 < sc.obstacles[2].y < sc.formation.center_y + 5.5
