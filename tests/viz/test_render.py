@@ -154,36 +154,39 @@ def test_plots_for_two_runs(tmp_path):
         if p.name.startswith(("fig8", "fig9")):
             assert coloured == 0, p.name  # black paths (one panel per run)
         else:
-            assert coloured > 500, p.name
+            assert coloured > 300, p.name  # (fig7: one line dashed, as curves that nearly coincide)
     fig9 = read_png(out / "fig9_trajectories_zoom.png").astype(int)
     assert (np.abs(fig9 - 236) <= 1).all(axis=-1).sum() > 1000
 
 
 def test_still_frame_png(tmp_path):
     """The PNG read back shows the robots and the obstacle where the window puts
-    them: (-8, 12) x (-5.5, 5.5) in 320 x 176 is 16 px per unit, pixel
-    (16 (x + 8), 16 (5.5 - y)), y up; a robot (radius 0.1: 1.6 px) is a 3 x 3 dot."""
+    them: (-8, 12) x (-5.5, 5.5) in 640 x 352 is 32 px per unit, pixel
+    (32 (x + 8), 32 (5.5 - y)), y up; a robot (radius 0.1: 3.2 px) is a dot of
+    37 pixels.  (At 320 x 176 the overlay's legible text, never cut, takes the
+    frame's top third, over the robots there.)"""
     r = Simulation(small_scenario(run={"steps": 20, "record_every": 5})).run()
     run = write_run(r, tmp_path / "run")
     out = tmp_path / "still.png"
-    assert main(["render", str(run), "-o", str(out), "--at", "12", "--video-size", "320x176",
+    assert main(["render", str(run), "-o", str(out), "--at", "12", "--video-size", "640x352",
                  "--window=-8,12,-5.5,5.5"]) == 0
     img = read_png(out)
-    assert img.shape == (176, 320, 3)
+    assert img.shape == (352, 640, 3)
     p = r.positions[2]  # --at 12: the frame of step 10 (frames every 5 steps)
     assert r.frame_steps[2] == 10
-    cols, rows = np.floor(16 * (p[:, 0] + 8)).astype(int), np.floor(16 * (5.5 - p[:, 1])).astype(int)
+    cols, rows = np.floor(32 * (p[:, 0] + 8)).astype(int), np.floor(32 * (5.5 - p[:, 1])).astype(int)
     for c, w in zip(cols, rows):
         assert (img[w - 1:w + 2, c - 1:c + 2] == 0).all(), (c, w)
-    # nothing else is black between the title and the scale bar, right of the y
-    # ticks: 36 dots of 9 px (a dot too large or too small, a robot drawn twice
-    # or missed, changes this)
-    assert (img[30:140, 32:] == 0).all(axis=-1).sum() == 36 * 9
-    # the obstacle (6, 0.4), radius 1 (16 px): centre (224, 81.6)
-    assert img[81, 224].tolist() == [115, 115, 115]
-    assert img[81, 224 + 14].tolist() == [115, 115, 115]
-    assert img[81, 224 + 18].tolist() == [255, 255, 255]
-    assert img[81 + 18, 224].tolist() == [255, 255, 255]
+    # nothing else is black between the overlay's text and the scale bar, right
+    # of the y ticks: 36 dots of 37 px (a dot too large or too small, a robot
+    # drawn twice or missed, changes this)
+    assert rows.min() > 60 and rows.max() < 300
+    assert (img[60:300, 40:] == 0).all(axis=-1).sum() == 36 * 37
+    # the obstacle (6, 0.4), radius 1 (32 px): centre (448, 163.2)
+    assert img[163, 448].tolist() == [115, 115, 115]
+    assert img[163, 448 + 28].tolist() == [115, 115, 115]
+    assert img[163, 448 + 36].tolist() == [255, 255, 255]
+    assert img[163 + 36, 448].tolist() == [255, 255, 255]
     assert main(["render", str(run), "-o", str(tmp_path / "x.png"), "--at", "-1"]) == 2
 
 
@@ -261,7 +264,7 @@ def test_tiny_window_caps_the_dot_and_renders():
     img = fr.rgb()
     # the square window is 720 px wide, centred: cols 280..999, the rest bars
     assert img[360, 640].tolist() == [115, 115, 115]
-    assert img[100, 300].tolist() == [115, 115, 115] == img[700, 990].tolist()
+    assert img[100, 300].tolist() == [115, 115, 115] == img[680, 990].tolist()  # (not a label)
     assert img[360, 279].tolist() == [224, 224, 224] == img[360, 1000].tolist()
 
 
@@ -821,3 +824,81 @@ def test_overlay_names_the_scenario_and_the_parameters_in_force():
     h = fr.font.get_height()
     row = fr.rgb()[8 + h: 8 + h + fr.small_font.get_height(), 8:400]
     assert (row == 0).all(-1).sum() > 50  # the parameters' text is drawn under the first line
+
+
+# ------------------------------------------------------------ overlay layout
+def _trajectory_like(size=(640, 368)):
+    """The paper's trajectory scene in small (pattern (e): the longest parameter
+    line, theta_s, kx and ky included), in a frame of ``size``."""
+    sc = small_scenario(name="trajectory", control={"pattern": "e"})
+    p = sc.graph.reference
+    window = fit_window(p[:, 0].min() - 8, 12.0, p[:, 1].min() - 3, p[:, 1].max() + 3, size)
+    return FrameRenderer(sc, "(e) proposed 1 + 2", VideoOptions(size=size), window), p
+
+
+@pytest.mark.parametrize("size", [(640, 368), (320, 176), (1280, 720)])
+def test_overlay_fits_the_frame_whole_without_overlaps(size):
+    """At 640 x 368 the parameter line ran off the frame ('... kx = 0.05, ky ='):
+    now every text of the overlay is inside the frame, none over another, and
+    the parameter lines hold every item of the parameter text, whole."""
+    fr, p = _trajectory_like(size)
+    fr.draw(1500, p)
+    W, H = size
+    rects = fr.text_rects
+    assert len(rects) >= 5
+    for r in rects:
+        assert r.left >= 0 and r.top >= 0 and r.right <= W and r.bottom <= H, r
+    for i, a in enumerate(rects):
+        for b in rects[i + 1:]:
+            assert not a.colliderect(b), (a, b)
+    lines = fr.parameter_lines()
+    # all there, in order (the short form only drops spaces)
+    assert "".join(lines).replace(" ", "") == fr.parameters_text().replace(" ", "")
+    assert all(fr.small_font.size(line)[0] <= W - 16 for line in lines)
+    if size == (640, 368):
+        assert len(lines) == 2  # wrapped, not abbreviated
+
+
+def test_overlay_font_shows_decimal_points_at_368_px():
+    """At 368 px of height the overlay's 12 px font drew "eps = 0.1" as "eps = 01"
+    (the point 1 px wide, fainter than mid-gray): the fonts are now of a size
+    at which "0.1" is at least 2 px wider than "01" and the point has 2 dark
+    pixels or more."""
+    fr, _ = _trajectory_like()
+    for font in (fr.font, fr.small_font):
+        assert font.size("eps = 0.1")[0] - font.size("eps = 01")[0] >= 2
+        dot = fr.pg.surfarray.array3d(font.render(".", True, (0, 0, 0), (255, 255, 255)))
+        assert (dot[..., 0] < 128).sum() >= 2
+    # the size 12 of before fails the same rule (the rule can fail)
+    old = fr.pg.font.Font(None, 12)
+    dot = fr.pg.surfarray.array3d(old.render(".", True, (0, 0, 0), (255, 255, 255)))
+    assert old.size("0.1")[0] - old.size("01")[0] < 2 or (dot[..., 0] < 128).sum() < 2
+
+
+def test_y_tick_labels_are_apart_from_their_marks_with_a_minus_sign():
+    """A y tick's mark (7 px from the left edge) touched its label's first
+    character at mid-height, so that "20" read "—20" and "-20" read "—-20": the
+    label now sits above the mark's end, a negative value with the minus sign
+    (U+2212)."""
+    fr, p = _trajectory_like((1280, 720))
+    fr.draw(0, p)
+    _, _, ys = fr.ticks()
+    assert ys.min() < 0 < ys.max()
+    labels = {v: fr._text(f"{v:.0f}".replace("-", "\u2212"), True) for v in ys}
+    placed = {id(img): pos for img, pos in fr._axes()}
+    img = fr.rgb()
+    for v in ys:
+        row = round((fr.y_top - v) * fr.scale)
+        assert (img[row, :7] == 0).all()  # the mark
+        lab = labels[v]
+        if id(lab) not in placed:  # left out where it met the text at the top
+            continue
+        x, y = placed[id(lab)]
+        assert x >= 8 and y + lab.get_height() <= row, v  # past the mark, above its row
+        if v < 0:
+            assert "\u2212" in f"{v:.0f}".replace("-", "\u2212")
+    assert any(v < 0 and id(labels[v]) in placed for v in ys)
+    # no hyphen-minus in any tick label
+    from colswarm.viz.render import tick_label
+
+    assert tick_label(-20.0, 0) == "\u221220" and tick_label(-0.0001, 0) == "0"

@@ -234,6 +234,61 @@ def _potential_parameters(names: tuple[str, ...], c: Any) -> list[str]:
     return out
 
 
+#: the smallest overlay font, pixels, and the gap between a tick mark and its label
+#: (a y tick's label sits above its mark's end, TICK_GAP / 2 past it)
+MIN_FONT, TICK_GAP = 16, 4
+#: a negative tick value's sign: the minus sign, wider than a hyphen (and apart
+#: from the tick mark: "-20" beside a mark read "—20", "—-20")
+MINUS = "\u2212"
+_LEGIBLE: dict[int, int] = {}
+
+
+def legible_size(pg: Any, base: int, most: int = 96) -> int:
+    """The smallest font size >= ``base`` (and MIN_FONT) at which pygame's default
+    font draws a decimal point: "0.1" at least 2 px wider than "01" and the
+    point itself at least 2 px darker than mid-gray (at 12 px it was 1 px and
+    "eps = 0.1" read "eps = 01")."""
+    base = max(base, MIN_FONT)
+    if base in _LEGIBLE:
+        return _LEGIBLE[base]
+    size = base
+    while size < most:
+        f = pg.font.Font(None, size)
+        dot = pg.surfarray.array3d(f.render(".", True, BLACK, WHITE))[..., 0]
+        if f.size("0.1")[0] - f.size("01")[0] >= 2 and int((dot < 128).sum()) >= 2:
+            break
+        size += 1
+    _LEGIBLE[base] = size
+    return size
+
+
+def tick_label(v: float, digits: int) -> str:
+    """A tick value as its label, a negative one with the minus sign (MINUS)."""
+    text = f"{v:.{digits}f}"
+    if text.startswith("-"):
+        text = MINUS + text[1:] if float(text) != 0.0 else text[1:]  # "-0" is 0
+    return text
+
+
+def wrap_items(items: list[str], width: int, measure: Callable[[str], int],
+               sep: str = ",  ") -> list[str]:
+    """``items`` joined by ``sep`` on lines no wider than ``width`` pixels
+    (``measure(text)``: its width), broken between items, never inside one
+    (an item wider than a line has a line of its own)."""
+    lines: list[str] = []
+    line = ""
+    for item in items:
+        trial = f"{line}{sep}{item}" if line else item
+        if line and measure(trial + sep.rstrip()) > width:
+            lines.append(line + sep.rstrip())
+            line = item
+        else:
+            line = trial
+    if line:
+        lines.append(line)
+    return lines
+
+
 def nice_length(span: float) -> float:
     """A round length (1, 2 or 5 times a power of ten) near span / 8."""
     target = span / 8
@@ -287,8 +342,16 @@ class FrameRenderer:
         # robot at this position (2,) sees it (the viewer's selected robot)
         self.field_at: np.ndarray | None = None
         self.obstacle_mask: np.ndarray | None = None  # (W, H), with the background
-        self.font = pg.font.Font(None, max(14, self.H // 36))
-        self.small_font = pg.font.Font(None, max(12, self.H // 48))
+        # sizes at which a decimal point shows (legible_size): at 368 px of
+        # height the 12 px font drew "eps = 0.1" as "eps = 01"
+        self.font = pg.font.Font(None, legible_size(pg, max(14, self.H // 36)))
+        self.small_font = pg.font.Font(None, legible_size(pg, max(12, self.H // 48)))
+        #: the overlay's text rectangles of the last frame drawn (ticks' labels,
+        #: the parameter lines, the scale bar's label ...): inside the frame,
+        #: none over another
+        self.text_rects: list[Any] = []
+        self._axes_rects: list[Any] = []  # the texts of _axes, with _scale_row the
+        self._scale_row: int | None = None  # scale bar's row above the x labels
         self._texts: dict[tuple[str, bool, bool], Any] = {}
         self._bars: list[Any] | None = None
         self._field_top: float | None = None  # the --field scale's top (field_top)
@@ -526,6 +589,23 @@ class FrameRenderer:
                 parts += _potential_parameters(potential.parameters, c)
         return ",  ".join(parts)
 
+    def parameter_lines(self) -> list[str]:
+        """parameters_text() on as many lines as the frame's width needs, broken
+        between its items (never cut: the lines hold every item whole); where
+        that takes more than two lines (a narrow frame), in its short form,
+        "eps=0.1, kg=0.05", abbreviated, not cut."""
+        if self._params is None:
+            def measure(t: str) -> int:
+                return int(self.small_font.size(t)[0])
+
+            items = self.parameters_text().split(",  ")
+            lines = wrap_items(items, self.W - 16, measure)
+            if len(lines) > 2:
+                short = [it.replace(" = ", "=").replace(" deg)", "deg)") for it in items]
+                lines = wrap_items(short, self.W - 16, measure, sep=", ")
+            self._params = "\n".join(lines)
+        return self._params.split("\n")
+
     def _colour_bar(self, rgb: np.ndarray, title: str, low: str, high: str) -> Any:
         """A vertical colour bar (the top is ``rgb[-1]``) with its title and end
         labels, as one surface (built once)."""
@@ -578,57 +658,108 @@ class FrameRenderer:
         return step, xs, ys
 
     def _axes(self) -> list[tuple[Any, tuple[int, int]]]:
-        """Ticks in world units along the bottom and the left edge, labelled, as
-        the (surface, position) blits of one frame: built again only when the
-        window moves (--follow), so that a frame costs one ``blits`` call."""
+        """Ticks in world units along the bottom and the left edge, labelled, and
+        the scale bar's and the units' labels, as the (surface, position) blits
+        of one frame, laid out from the texts' measured sizes: a tick label
+        apart from its mark (TICK_GAP), a negative value with a minus sign; a
+        label that would leave the frame or fall on the parameter lines at the
+        top or the labels at the bottom is left out (never cut).  Built again
+        only when the window moves (--follow), so that a frame costs one
+        ``blits`` call."""
         if self._axes_cache is not None and self._axes_cache[0] == self.x0:
             return self._axes_cache[1]
+        pg = self.pg
         step, xs, ys = self.ticks()
         digits = max(0, -math.floor(math.log10(step) + 1e-9))
         out: list[tuple[Any, tuple[int, int]]] = []
+        taken: list[Any] = []  # the rectangles of the texts placed
+
+        def place(img: Any, pos: tuple[int, int]) -> bool:
+            r = pg.Rect(pos, img.get_size())
+            if r.left < 0 or r.top < 0 or r.right > self.W or r.bottom > self.H \
+                    or r.collidelist(taken) >= 0:
+                return False
+            taken.append(r)
+            out.append((img, pos))
+            return True
+
         if len(xs) <= 40 and len(ys) <= 40:  # no sane frame has more; never thousands
-            vtick, htick = self.pg.Surface((1, 7)), self.pg.Surface((7, 1))
+            vtick, htick = pg.Surface((1, 7)), pg.Surface((7, 1))
             vtick.fill(BLACK)
             htick.fill(BLACK)
+            # the reserved rows: the text block at the top, the bottom labels
+            taken.append(pg.Rect(0, 0, self.W, self._top_block_height()))
+            line = self.small_font.get_height()
+            unit = self._text("x, y in world units", True)
+            scale_row = self.H - 8 - line - 4 - max(unit.get_height(), self.font.get_height())
             for v in xs:
                 c = round((v - self.x0) * self.scale)
-                lab = self._text(f"{v:.{digits}f}", True)
-                out += [(vtick, (c, self.H - 7)),
-                        (lab, (c - lab.get_width() // 2, self.H - 8 - lab.get_height()))]
+                out.append((vtick, (c, self.H - 7)))
+                lab = self._text(tick_label(v, digits), True)
+                place(lab, (c - lab.get_width() // 2, self.H - 8 - lab.get_height()))
+            place(unit, (self.W - unit.get_width() - 6, scale_row))
+            self._scale_row = scale_row
+            bar = self._scale_label()
+            taken.append(pg.Rect(0, scale_row, 40 + self._scale_px() + 6 + bar.get_width() + 4,
+                                 self.H - scale_row))
             for v in ys:
                 r = round((self.y_top - v) * self.scale)
-                lab = self._text(f"{v:.{digits}f}", True)
-                out += [(htick, (0, r)), (lab, (8, r - lab.get_height() // 2))]
-            unit = self._text("x, y in world units", True)
-            out.append((unit, (self.W - unit.get_width() - 6,
-                               self.H - 8 - 2 * unit.get_height())))
+                out.append((htick, (0, r)))
+                lab = self._text(tick_label(v, digits), True)
+                # above its mark, past its end: the mark is below the label's
+                # first digit, never on its middle line, where it read as a minus
+                place(lab, (7 + TICK_GAP // 2, r - lab.get_height() - 1))
         self._axes_cache = (self.x0, out)
+        self._axes_rects = [pg.Rect(pos, img.get_size()) for img, pos in out
+                            if img.get_width() > 1 and img.get_height() > 1]
         return out
+
+    def _top_block_height(self) -> int:
+        """The height of the text at the top: the first line, the parameter lines."""
+        first = wrap_items([f"k = {self.sc.run.steps}", self.label, f"{self.sc.n_robots} robots"],
+                           self.W - 16, lambda t: self.font.size(t)[0], sep="    ")
+        return 6 + len(first) * self.font.get_linesize() + 2 + \
+            len(self.parameter_lines()) * self.small_font.get_linesize() + 4
+
+    def _scale_px(self) -> int:
+        return round(nice_length(self.W / self.scale) * self.scale)
+
+    def _scale_label(self) -> Any:
+        length = nice_length(self.W / self.scale)
+        return self._text(f"{length:g} (d = {self.sc.formation.spacing:g})")
 
     def _overlay(self, k: int) -> None:
         pg, s = self.pg, self.surface
         s.blits(self._axes(), doreturn=False)
-        text = f"k = {k}    {self.label}    {self.sc.n_robots} robots"
-        img = self.font.render(text, True, BLACK, WHITE)
-        s.blit(img, (8, 6))
-        if self._params is None:
-            self._params = self.parameters_text()
-        params = self._text(self._params, True)
-        s.blit(params, (8, 8 + img.get_height()))
-        y = 14 + img.get_height() + params.get_height()
+        rects = list(self._axes_rects)
+        # the first line, broken between its parts if the frame is narrow
+        first = wrap_items([f"k = {k}", self.label, f"{self.sc.n_robots} robots"], self.W - 16,
+                           lambda t: self.font.size(t)[0], sep="    ")
+        y = 6
+        for text in first:
+            img = self.font.render(text, True, BLACK, WHITE)
+            rects.append(s.blit(img, (8, y)))
+            y += self.font.get_linesize()
+        y += 2
+        for text in self.parameter_lines():
+            img = self._text(text, True)
+            rects.append(s.blit(img, (8, y)))
+            y += self.small_font.get_linesize()
+        y += 4
         for bar in self._colour_bars():
-            s.blit(bar, (self.W - bar.get_width() - 8, y))
+            rects.append(s.blit(bar, (self.W - bar.get_width() - 8, y)))
             y += bar.get_height() + 8
-        span = self.W / self.scale
-        length = nice_length(span)
-        px = round(length * self.scale)
-        y = self.H - 22 - self.small_font.get_height()
+        px = self._scale_px()
+        lab = self._scale_label()
+        row = self._scale_row if self._scale_row is not None else \
+            self.H - 22 - self.small_font.get_height()
+        y = row + lab.get_height() // 2
         x = 40
         pg.draw.line(s, BLACK, (x, y), (x + px, y), 2)
         pg.draw.line(s, BLACK, (x, y - 4), (x, y + 4), 2)
         pg.draw.line(s, BLACK, (x + px, y - 4), (x + px, y + 4), 2)
-        lab = self._text(f"{length:g} (d = {self.sc.formation.spacing:g})")
-        s.blit(lab, (x + 6 + px, y - lab.get_height() // 2))
+        rects.append(s.blit(lab, (x + 6 + px, row)))
+        self.text_rects = rects
 
     def draw(self, k: int, p: np.ndarray) -> Any:
         pg, s = self.pg, self.surface
