@@ -2,21 +2,30 @@
 the caller's backend is left alone), one file each,
 comparing any number of runs (e.g. the five patterns, or the cases of a sweep).
 
-    fig7_vg                   Vg over steps (Fig. 7)
+    fig7_vg                   Vg over steps (Fig. 7); curves that coincide are one
+                              line whose legend says so
     fig8_trajectories         trajectories, the whole scene (Fig. 8), a panel per run
     fig9_trajectories_zoom    trajectories around the obstacles (Fig. 9), or in --window
-    fig10_head_x              x of the leaders (a grid's head rank) over steps (Fig. 10)
+    fig10_head_x              x of the leaders (a grid's head rank) over steps (Fig. 10):
+                              their mean, and a band from their min to their max
     fig11_spectral_radius     spectral radius of A[k] over steps, overall and enlarged
                               (Fig. 11; runs made with --stability)
     formation_error           formation error over steps: mean (solid) and max (dashed)
-    clearance                 minimum obstacle clearance (with its zero line) and
+    clearance                 minimum obstacle clearance (with its zero line; symlog
+                              where large clearances would hide penetrations) and
                               minimum robot distance over steps, on their own axes
 
 Lengths are in world units, which are the formation spacing d in the paper's
 scenarios (the axis labels say "d" when d = 1 in every run, "world units"
 otherwise); time is the step k.  Each run has one colour in every figure;
 its label is the pattern plus the parameters in which the runs differ (e.g.
-"(e), ko = 3000"), or ``labels``.  What the runs share is in a caption.
+"(e), ko = 3000"), or ``labels``.  Runs that differ only in a seed (SEED_KEYS)
+are one curve: their mean, with a band from their min to their max
+(``seed_groups``).  What the runs share is in a caption, wrapped to the
+figure's width.  Figures are a journal column (3.5 in) or page (7.16 in) wide,
+or ``PlotOptions.width``, and at most 9 in tall; their texts are wrapped from
+measured sizes (``text_width``, ``wrap``, ``legend_columns``, ``add_caption``:
+compare's, sweep's and tune's figures use them too).
 
 ``plot_runs`` never writes over a file it did not write: a figure name taken
 by another program's file (or by one of ours changed since) is refused,
