@@ -90,15 +90,15 @@ def _run_inline(study, out: Path):
     return ostudy
 
 
-def _direct(kg: float, noise_seed: int) -> tuple[float, float]:
+def _direct(kg: float, noise_seed: int, steps: int | None = None) -> tuple[float, float]:
     """(formation error mean at the end, smallest obstacle clearance) of the base
-    scenario at ``kg`` with ``noise_seed``, by Simulation directly."""
+    scenario at ``kg`` with ``noise_seed`` (``steps`` of it), by Simulation directly."""
     import tomllib
 
     data = tomllib.loads(BASE)
     data["control"] = {"kg": kg, "pattern": "a"}
     data["noise"]["seed"] = noise_seed
-    r = Simulation(Scenario.from_dict(data, "direct")).run()
+    r = Simulation(Scenario.from_dict(data, "direct")).run(steps=steps)
     return (float(r.metrics["formation_error_mean"][-1]),
             float(np.nanmin(r.metrics["min_obstacle_clearance"])))
 
@@ -258,3 +258,20 @@ def test_tune_noisy_example_validates():
     sc = units[0][2]
     assert sc.n_robots == 144 and sc.obstacles[2].x == 140.0
     assert sc.formation.center_y - 5.5 < sc.obstacles[2].y < sc.formation.center_y + 5.5
+
+
+def test_a_pruner_sees_the_mean_over_the_seeds(tmp_path):
+    """At a stage the first objective reported to the pruner is the mean over
+    the seeds of the records so far (a stage at step 5 holds the states to 4,
+    as test_tune's staged runs show), not one seed's."""
+    path = _write(tmp_path, "seeds = 2")
+    path.write_text(path.read_text().replace(
+        "[[constraints]]", '[pruner]\nkind = "median"\nstages = [5]\n[[constraints]]'))
+    study = load_study(path)
+    out = tmp_path / "out"
+    out.mkdir()
+    for t in _run_inline(study, out).trials:
+        kg = t.params["control.kg"]
+        want = [_direct(kg, seed, steps=4)[0] for seed in (3, 4)]
+        assert want[0] != want[1]
+        assert t.intermediate_values[5] == pytest.approx(np.mean(want), rel=1e-12)
