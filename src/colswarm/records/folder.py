@@ -296,8 +296,9 @@ def stability_csv(result: RunResult) -> str:
 
 
 def write_run(result: RunResult, out: Path) -> Path:
-    """Write a RunResult as a run folder (trajectory.npz, metrics.csv, contacts.csv,
-    manifest.json).
+    """Write a RunResult as a run folder (trajectory.npz, metrics.csv, contacts.csv, ...).
+
+    The files: trajectory.npz, metrics.csv, contacts.csv and manifest.json.
 
     With stability records also stability.csv.
 
