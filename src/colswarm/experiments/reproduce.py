@@ -968,6 +968,38 @@ def table2_seeds_md(t2: dict[tuple[str, str], Any], steps: int, seeds: int) -> s
     return "\n".join(L) + "\n"
 
 
+def _figures_and_videos(out: Path, first: Path, scale: str, videos: bool
+                        ) -> tuple[list[Path], list[Path]]:
+    """The report's figures into OUT/figures/ and (``videos``) the five
+    trajectory videos into OUT/videos/, from the runs in ``first`` (seed 0's
+    with several seeds)."""
+    from ..viz.plots import plot_runs
+    from ..viz.render import VideoOptions, render_run
+
+    figs = []
+    fig_dir = out / "figures"
+    wanted = {"trajectory": {"fig8_trajectories.png", "fig9_trajectories_zoom.png",
+                             "fig10_head_x.png", "formation_error.png", "clearance.png"},
+              "stability": {"fig11_spectral_radius.png"},
+              "convergence": {"fig7_vg.png"}}
+    for group, names in (("trajectory", [f"trajectory-{p}-detect" for p in PATTERNS]),
+                         ("stability", [f"stability-{p}" for p in PATTERNS]),
+                         ("convergence", [f"convergence-{p}" for p in PATTERNS])):
+        made = plot_runs([first / n for n in names], fig_dir / group)
+        for f in made:
+            if f.name in wanted[group]:
+                figs.append(f)
+            else:
+                f.unlink()
+    vids = []
+    if videos:
+        opt = VideoOptions(size=(1280, 720) if scale == "full" else (640, 368))
+        for p in PATTERNS:
+            vids.append(render_run(first / f"trajectory-{p}-detect",
+                                   out / "videos" / f"trajectory-{p}.mp4", opt, progress=False))
+    return figs, vids
+
+
 def reproduce(root: Path, out: Path, scale: str, workers: int, progress: bool = True,
               videos: bool = True, params: str = "defaults", seeds: int = 1
               ) -> tuple[Path, str]:
@@ -1031,8 +1063,6 @@ def reproduce(root: Path, out: Path, scale: str, workers: int, progress: bool = 
     (30, ['trajectory-a-detect', 'trajectory-a-resolve', 'trajectory-a-free'])
     """
     from ..records import atomic_write, read_run, reusable
-    from ..viz.plots import plot_runs
-    from ..viz.render import VideoOptions, render_run
     from .table2 import COLUMNS as T2COLS
     from .table2 import run_table2
 
@@ -1088,28 +1118,8 @@ def reproduce(root: Path, out: Path, scale: str, workers: int, progress: bool = 
     findings = judge_seeds(scs_of[seed_list[0]], measures, t2s)
     if seeds > 1:
         t2md = table2_seeds_md(findings.table2, scs["stability"].run.steps, seeds)
-    figs = []
-    fig_dir = out / "figures"
-    wanted = {"trajectory": {"fig8_trajectories.png", "fig9_trajectories_zoom.png",
-                             "fig10_head_x.png", "formation_error.png", "clearance.png"},
-              "stability": {"fig11_spectral_radius.png"},
-              "convergence": {"fig7_vg.png"}}
-    first = out / "runs" / ("" if seeds == 1 else "seed-0")  # the figures show seed 0
-    for group, names in (("trajectory", [f"trajectory-{p}-detect" for p in PATTERNS]),
-                         ("stability", [f"stability-{p}" for p in PATTERNS]),
-                         ("convergence", [f"convergence-{p}" for p in PATTERNS])):
-        made = plot_runs([first / n for n in names], fig_dir / group)
-        for f in made:
-            if f.name in wanted[group]:
-                figs.append(f)
-            else:
-                f.unlink()
-    vids = []
-    if videos:
-        opt = VideoOptions(size=(1280, 720) if scale == "full" else (640, 368))
-        for p in PATTERNS:
-            vids.append(render_run(first / f"trajectory-{p}-detect",
-                                   out / "videos" / f"trajectory-{p}.mp4", opt, progress=False))
+    figs, vids = _figures_and_videos(out, out / "runs" / ("" if seeds == 1 else "seed-0"),
+                                     scale, videos)
     text = render(out, findings, t2md, figs, vids, scale, time.perf_counter() - t0, note, params)
     text += ("\n## Runs reused\n\nA run is reused only when its folder's manifest records the "
              "same content key (a hash of the resolved scenario, steps, recording, analysis "
