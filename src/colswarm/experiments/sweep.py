@@ -1323,6 +1323,52 @@ def length_unit(sweep: Sweep) -> str:
     return "d" if sp <= {1.0} else "world units"
 
 
+def _summary_bars(done: list[dict[str, Any]], params: list[str], seeds: list[str], rank: str,
+                  width: float, ylabel: str, notes: list[str]) -> tuple[Any, Any]:
+    """summary_figure without a numeric parameter: a bar per case (with seeds,
+    per combination of the others); adds its caption's notes to ``notes``."""
+    import numpy as np
+
+    from ..viz.plots import Figures, text_width, wrap
+
+    fs = 7.0
+    # a bar per case, on its own line with its label beside it (labels side by
+    # side under rotated bars overlap at a column's width); as many as fit
+    # with seeds, a bar per combination of the other parameters: the mean over
+    # the seeds, its whisker from their min to their max
+    keys = [k for k in params if k not in seeds]
+    bars: dict[str, list[float]] = {}
+    for r in done:
+        name = (", ".join(_cell(r.get(k)) for k in keys) or "all cases") if seeds else \
+            (", ".join(_cell(r.get(k)) for k in params) or str(r["case"]))
+        bars.setdefault(name, []).append(float(r[rank]))
+    fit = int((9.0 - 1.4) / 0.13)
+    names = list(bars)[:min(MAX_BARS, fit)]
+    if len(names) < len(bars):
+        notes.append(f"The first {len(names)} of {len(bars)} bars (all cases are in "
+                     "summary.md).")
+    fig, ax = Figures.subplots(figsize=(width, min(9.0, 0.13 * len(names) + 1.4)),
+                               layout="constrained")
+    mean = np.array([np.mean(bars[n]) for n in names])
+    err = np.array([[mean[i] - min(bars[n]), max(bars[n]) - mean[i]]
+                    for i, n in enumerate(names)]).T if seeds else None
+    ax.barh(range(len(names)), mean, height=0.7, xerr=err, capsize=2)
+    if seeds:
+        counts = sorted({len(v) for v in bars.values()})
+        n = f"n = {counts[0]}" if len(counts) == 1 else f"n = {counts[0]} to {counts[-1]}"
+        notes.append(f"Each bar: the mean over the seeds ({', '.join(seeds)}; {n}), its "
+                     "whisker from their min to their max.")
+        params = keys
+    longest = max(text_width(n, fs - 1) for n in names)
+    most = 0.45 * width
+    names = [n if text_width(n, fs - 1) <= most else wrap(n, fs - 1, most) for n in names]
+    ax.set_yticks(range(len(names)), names, fontsize=fs - 1 if longest < most else fs - 2)
+    ax.invert_yaxis()
+    ax.set_ylabel(wrap(", ".join(params) or "case", fs, 2.0), fontsize=fs)
+    ax.set_xlabel(wrap(ylabel, fs, width - 1.0), fontsize=fs)
+    return fig, ax
+
+
 def summary_figure(table: list[dict[str, Any]], params: list[str], rank: str,
                    width: float = SUMMARY_WIDTH, unit: str = "world units") -> Any | None:
     """summary.png as a matplotlib Figure ``width`` inches wide (None when no
@@ -1334,7 +1380,7 @@ def summary_figure(table: list[dict[str, Any]], params: list[str], rank: str,
     # Figures, not pyplot: the caller's matplotlib backend and figures are left alone
     import numpy as np
 
-    from ..viz.plots import Figures, legend_columns, text_width, wrap
+    from ..viz.plots import Figures, legend_columns, wrap
 
     done = [r for r in table if _number(r.get(rank)) and r.get("status") == "complete"]
     if not done:
@@ -1384,40 +1430,7 @@ def summary_figure(table: list[dict[str, Any]], params: list[str], rank: str,
                          "band from their min to their max.")
         show_legend = len(groups) > 1 or bool(others)
     else:
-        # a bar per case, on its own line with its label beside it (labels side by
-        # side under rotated bars overlap at a column's width); as many as fit
-        # with seeds, a bar per combination of the other parameters: the mean over
-        # the seeds, its whisker from their min to their max
-        keys = [k for k in params if k not in seeds]
-        bars: dict[str, list[float]] = {}
-        for r in done:
-            name = (", ".join(_cell(r.get(k)) for k in keys) or "all cases") if seeds else \
-                (", ".join(_cell(r.get(k)) for k in params) or str(r["case"]))
-            bars.setdefault(name, []).append(float(r[rank]))
-        fit = int((9.0 - 1.4) / 0.13)
-        names = list(bars)[:min(MAX_BARS, fit)]
-        if len(names) < len(bars):
-            notes.append(f"The first {len(names)} of {len(bars)} bars (all cases are in "
-                         "summary.md).")
-        fig, ax = Figures.subplots(figsize=(width, min(9.0, 0.13 * len(names) + 1.4)),
-                                   layout="constrained")
-        mean = np.array([np.mean(bars[n]) for n in names])
-        err = np.array([[mean[i] - min(bars[n]), max(bars[n]) - mean[i]]
-                        for i, n in enumerate(names)]).T if seeds else None
-        ax.barh(range(len(names)), mean, height=0.7, xerr=err, capsize=2)
-        if seeds:
-            counts = sorted({len(v) for v in bars.values()})
-            n = f"n = {counts[0]}" if len(counts) == 1 else f"n = {counts[0]} to {counts[-1]}"
-            notes.append(f"Each bar: the mean over the seeds ({', '.join(seeds)}; {n}), its "
-                         "whisker from their min to their max.")
-            params = keys
-        longest = max(text_width(n, fs - 1) for n in names)
-        most = 0.45 * width
-        names = [n if text_width(n, fs - 1) <= most else wrap(n, fs - 1, most) for n in names]
-        ax.set_yticks(range(len(names)), names, fontsize=fs - 1 if longest < most else fs - 2)
-        ax.invert_yaxis()
-        ax.set_ylabel(wrap(", ".join(params) or "case", fs, 2.0), fontsize=fs)
-        ax.set_xlabel(wrap(ylabel, fs, width - 1.0), fontsize=fs)
+        fig, ax = _summary_bars(done, params, seeds, rank, width, ylabel, notes)
         show_legend = False
     if any(r[rank] < 0 for r in done) or rank.endswith("_excess"):
         (ax.axhline if numeric else ax.axvline)(0.0, color="0.5", lw=0.6)
