@@ -326,6 +326,7 @@ def test_params_files_many(tmp_path_factory, raw):
 STUDY_KEYS = {
     "name": '"tiny"', "patterns": '["a"]', "steps": "4", "trials": "3", "seed": "0",
     "sampler": '"random"', "stability_every": "0", "penalty": None, "enqueue": None,
+    "seeds": None,
 }
 STUDY_TAIL = """[overrides]
 "formation.ranks" = 3
