@@ -645,6 +645,20 @@ def _legend_below(fig: Any, ax: Any, handles: list[Any] | None = None,
     fig._colswarm_caption = None
 
 
+def tick_text(x: float) -> str:
+    r"""A tick value: a plain number from 0.001 to 99999 ("6500", "0.02"), else
+    its mantissa times a power of ten, "1.8×10^6" (mathtext), never "1.8e+06".
+
+    >>> tick_text(6500.0), tick_text(1.8e6), tick_text(2e-5)
+    ('6500', '$1.8\\times10^{6}$', '$2\\times10^{-5}$')
+    """
+    if x == 0 or 1e-3 <= abs(x) < 1e5:
+        return f"{x:.4g}"
+    m, e = f"{x:.3e}".split("e")
+    m = m.rstrip("0").rstrip(".")
+    return f"${m}\\times10^{{{int(e)}}}$"
+
+
 def _log_ticks(ax: Any, values: Sequence[np.ndarray], axis: str = "y") -> None:
     """Tick labels on a log axis whose data span less than three decades (one
     label, or none, otherwise): 1, 2, 5 x 10^k, or 1 .. 9 x 10^k, or evenly
@@ -668,7 +682,7 @@ def _log_ticks(ax: Any, values: Sequence[np.ndarray], axis: str = "y") -> None:
         ticks = [t for t in MaxNLocator(4).tick_values(lo, hi) if lo <= t <= hi and t > 0]
     axis_ = ax.yaxis if axis == "y" else ax.xaxis
     axis_.set_major_locator(FixedLocator(ticks))
-    axis_.set_major_formatter(FuncFormatter(lambda x, _: f"{x:.4g}"))
+    axis_.set_major_formatter(FuncFormatter(lambda x, _: tick_text(x)))
     axis_.set_minor_formatter(NullFormatter())
 
 
