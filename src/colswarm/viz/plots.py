@@ -868,6 +868,28 @@ def _formation_error_figure(plt: Any, groups: list[Group], opt: PlotOptions, uni
 CLEARANCE_LINEAR = 1.0
 
 
+def symlog_where_needed(ax: Any, values: Any, linear: float = CLEARANCE_LINEAR) -> bool:
+    """A y axis linear within ``linear`` of 0 and logarithmic beyond (symlog,
+    plain tick labels: "-1", "0", "1", "10") where ``values`` reach more than ten
+    times ``linear`` from 0, so that small negative values (penetrations of
+    -0.3 to -1.3 d) keep a visible part of the axis beside large positive ones
+    (a start 40 d away); the bottom is below the lowest value.  True if it did.
+    For any figure with such an axis (the clearance here, compare's bars)."""
+    from matplotlib.ticker import FuncFormatter, NullFormatter
+
+    v = np.asarray(values, dtype=float).ravel()
+    v = v[np.isfinite(v)]
+    if not len(v) or np.abs(v).max() <= 10 * linear:
+        return False
+    ax.set_yscale("symlog", linthresh=linear, linscale=1.0)
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x:g}"))
+    ax.yaxis.set_minor_formatter(NullFormatter())
+    lo = float(v.min())
+    if lo < 0:  # the penetrations' depth in view, with a margin below
+        ax.set_ylim(bottom=min(-linear, 1.3 * lo))
+    return True
+
+
 def _clearance_figure(plt: Any, groups: list[Group], opt: PlotOptions, unit: str,
                       cap: str) -> Any:
     """The obstacle clearance per step, on its own axis with its zero line, and
@@ -883,15 +905,7 @@ def _clearance_figure(plt: Any, groups: list[Group], opt: PlotOptions, unit: str
     a1.axhline(0.0, color="r", lw=0.8, ls="--", label="0: touching (below: inside)")
     clear = np.concatenate([r.metrics["min_obstacle_clearance"] for r in runs])
     clear = clear[np.isfinite(clear)]
-    if len(clear) and np.abs(clear).max() > 10 * CLEARANCE_LINEAR:
-        a1.set_yscale("symlog", linthresh=CLEARANCE_LINEAR, linscale=1.0)
-        from matplotlib.ticker import FuncFormatter, NullFormatter
-
-        a1.yaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x:g}"))
-        a1.yaxis.set_minor_formatter(NullFormatter())
-        lo = float(clear.min())
-        if lo < 0:  # the penetrations' depth in view, with a margin below
-            a1.set_ylim(bottom=min(-CLEARANCE_LINEAR, 1.3 * lo))
+    symlog_where_needed(a1, clear, CLEARANCE_LINEAR)
     diam = {2 * r.scenario.robot.radius for r in runs}
     if len(diam) == 1:
         a2.axhline(diam.pop(), color="r", lw=0.8, ls=":", label="2r: touching")
