@@ -1,6 +1,7 @@
 """colswarm plot: labels, options, layout (text inside the canvas, no
-overlapping labels) and an image comparison against a reference that was
-looked at (see REFERENCE below)."""
+overlapping labels: tests/viz/fit.py, which tests/viz/test_figure_fit.py
+tests and runs at three widths) and an image comparison against a reference
+that was looked at (see REFERENCE below)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from colswarm.records import write_run
 from colswarm.simulate import Simulation
 from colswarm.viz.plots import PlotError, PlotOptions, differing, figures, plot_runs, run_labels
 from tests.helpers import ROOT, small_scenario
+from tests.viz.fit import problems
 
 DATA = ROOT / "tests" / "data"
 #: Fig. 9 of the two runs of ``two_runs`` at 60 dpi, made by this code and looked
@@ -35,69 +37,6 @@ def two_runs():
     return runs
 
 
-def text_problems(fig) -> list[str]:
-    """What is wrong with a figure's text, in words: text (a label, a title, a
-    tick label, a legend) reaching outside the canvas, or two of them
-    overlapping, by their extents as the renderer draws them."""
-    from matplotlib.legend import Legend
-    from matplotlib.text import Text
-
-    fig.canvas.draw()
-    renderer = fig.canvas.get_renderer()
-    canvas = fig.bbox
-    boxes = []
-    legends = [a for a in fig.findobj(Legend)]
-    skip = {id(t) for leg in legends for t in leg.findobj(Text)}
-    for ax in fig.axes:  # tick labels beyond an axis' limits are not drawn
-        for axis in (ax.xaxis, ax.yaxis):
-            lo, hi = sorted(axis.get_view_interval())
-            tol = 1e-9 * max(abs(lo), abs(hi), 1.0)
-            for ticks, locs in ((axis.get_major_ticks(), axis.get_majorticklocs()),
-                                (axis.get_minor_ticks(), axis.get_minorticklocs())):
-                for tick, loc in zip(ticks, locs):
-                    if not lo - tol <= loc <= hi + tol:
-                        skip.update((id(tick.label1), id(tick.label2)))
-    for t in fig.findobj(Text):
-        if id(t) in skip or not t.get_visible() or not t.get_text().strip():
-            continue
-        boxes.append((repr(t.get_text()), t.get_window_extent(renderer)))
-    for leg in legends:
-        if leg.get_visible():
-            boxes.append((f"legend {[t.get_text() for t in leg.get_texts()][:2]}",
-                          leg.get_window_extent(renderer)))
-    problems = []
-    for name, b in boxes:
-        if b.x0 < canvas.x0 - 1 or b.y0 < canvas.y0 - 1 or b.x1 > canvas.x1 + 1 \
-                or b.y1 > canvas.y1 + 1:
-            problems.append(f"{name} outside the canvas")
-    for i, (n1, b1) in enumerate(boxes):
-        for n2, b2 in boxes[i + 1:]:
-            # overlapping by more than a pixel each way (touching is fine)
-            if min(b1.x1, b2.x1) - max(b1.x0, b2.x0) > 1 and \
-                    min(b1.y1, b2.y1) - max(b1.y0, b2.y0) > 1:
-                problems.append(f"{n1} overlaps {n2}")
-    return problems
-
-
-def test_text_problems_finds_overlaps_and_text_outside():
-    """The layout check itself can fail: two titles on top of each other, and
-    a label pushed off the canvas."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(3, 2))
-    ax.set_title("a title")
-    fig.text(0.5, 0.5, "one")
-    fig.text(0.5, 0.5, "two")
-    fig.text(0.99, 0.5, "far off to the right")
-    problems = text_problems(fig)
-    plt.close(fig)
-    assert "'one' overlaps 'two'" in problems
-    assert "'far off to the right' outside the canvas" in problems
-
-
 @pytest.mark.parametrize("overlay, paper", [(False, False), pytest.param(True, True, marks=pytest.mark.integration)])
 def test_figures_have_no_overlapping_or_clipped_text(two_runs, overlay, paper):
     import matplotlib.pyplot as plt
@@ -108,7 +47,7 @@ def test_figures_have_no_overlapping_or_clipped_text(two_runs, overlay, paper):
                          "clearance"}
     try:
         for name, fig in figs.items():
-            assert text_problems(fig) == [], name
+            assert problems(fig) == [], name
             if paper and name.startswith("fig"):
                 assert fig.get_suptitle().startswith(f"Fig. {name[3:].split('_')[0]}:"), name
     finally:
