@@ -878,8 +878,10 @@ def test_overlay_font_shows_decimal_points_at_368_px():
 def test_y_tick_labels_are_apart_from_their_marks_with_a_minus_sign():
     """A y tick's mark (7 px from the left edge) touched its label's first
     character at mid-height, so that "20" read "—20" and "-20" read "—-20": the
-    label now sits above the mark's end, a negative value with the minus sign
-    (U+2212)."""
+    label now starts 2 TICK_GAP (8 px) of white past the mark's end, a negative
+    value with the minus sign (U+2212)."""
+    from colswarm.viz.render import TICK_GAP
+
     fr, p = _trajectory_like((1280, 720))
     fr.draw(0, p)
     _, _, ys = fr.ticks()
@@ -894,7 +896,8 @@ def test_y_tick_labels_are_apart_from_their_marks_with_a_minus_sign():
         if id(lab) not in placed:  # left out where it met the text at the top
             continue
         x, y = placed[id(lab)]
-        assert x >= 8 and y + lab.get_height() <= row, v  # past the mark, above its row
+        assert x >= 7 + 2 * TICK_GAP and y <= row < y + lab.get_height(), v  # apart, level
+        assert (img[row, 7:x] == 255).all(), v  # white between the mark and the label
         if v < 0:
             assert "\u2212" in f"{v:.0f}".replace("-", "\u2212")
     assert any(v < 0 and id(labels[v]) in placed for v in ys)

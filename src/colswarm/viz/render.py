@@ -234,8 +234,8 @@ def _potential_parameters(names: tuple[str, ...], c: Any) -> list[str]:
     return out
 
 
-#: the smallest overlay font, pixels, and the gap between a tick mark and its label
-#: (a y tick's label sits above its mark's end, TICK_GAP / 2 past it)
+#: the smallest overlay font, pixels, and half the gap between a y tick's mark
+#: and its label
 MIN_FONT, TICK_GAP = 16, 4
 #: a negative tick value's sign: the minus sign, wider than a hyphen (and apart
 #: from the tick mark: "-20" beside a mark read "—20", "—-20")
@@ -706,9 +706,9 @@ class FrameRenderer:
                 r = round((self.y_top - v) * self.scale)
                 out.append((htick, (0, r)))
                 lab = self._text(tick_label(v, digits), True)
-                # above its mark, past its end: the mark is below the label's
-                # first digit, never on its middle line, where it read as a minus
-                place(lab, (7 + TICK_GAP // 2, r - lab.get_height() - 1))
+                # a clear gap past its mark's end: the mark touching the label's
+                # first character at mid-height read as a minus ("—20")
+                place(lab, (7 + 2 * TICK_GAP, r - lab.get_height() // 2))
         self._axes_cache = (self.x0, out)
         self._axes_rects = [pg.Rect(pos, img.get_size()) for img, pos in out
                             if img.get_width() > 1 and img.get_height() > 1]
