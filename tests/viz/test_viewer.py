@@ -387,7 +387,8 @@ def _trail_hits(v, run, upto, avoid):
     img = v.screen
     w, h = v.size
     now = np.array([v.to_pixel(*q) for q in v.source.positions])
-    boxes = list(getattr(v, "overlay_rects", dict)().values())  # the HUD, inspector, timeline
+    # the HUD, inspector, timeline, and the renderer's own texts (ticks, parameter line)
+    boxes = list(getattr(v, "overlay_rects", dict)().values()) + list(v.frame_rects())
     out = []
     for j in range(1, upto + 1):
         for q in run.positions[j]:

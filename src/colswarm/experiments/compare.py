@@ -843,11 +843,14 @@ def compare_figure(cmp: Compare, table: dict[tuple[str, str], dict[str, Any]],
 def _keep_small_negatives(ax: Any, vals: list[float]) -> None:
     """A symmetric-log y axis where negative values (penetrations: a clearance
     of -0.7) would vanish beside positive ones ten times larger (40): linear
-    within the largest negative magnitude, logarithmic beyond."""
+    within 1 of 0 and logarithmic beyond, with plain tick labels ("-1", "0", "1",
+    "10"; plots.symlog_where_needed, as the clearance figure)."""
+    from ..viz.plots import symlog_where_needed
+
     neg = [-v for v in vals if v < 0]
     pos = [v for v in vals if v > 0]
     if neg and pos and max(pos) > 10 * max(neg):
-        ax.set_yscale("symlog", linthresh=max(neg), linscale=1.0)
+        symlog_where_needed(ax, vals, 1.0)
 
 
 def _plot(out: Path, cmp: Compare, table: dict[tuple[str, str], dict[str, Any]]) -> bool:
