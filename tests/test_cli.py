@@ -293,3 +293,18 @@ def test_first_run_says_it_is_compiling(scenario_file, tmp_path, capsys, monkeyp
     assert "colswarm: compiling 4 kernels of the step loop (the first run here" in err
     assert run_cli("run", scenario_file, "--steps", "2", "--quiet", "--out", tmp_path / "q") == 0
     assert "compiling" not in capsys.readouterr().err
+
+
+def test_plot_width_sets_every_figure_and_bad_widths_exit_2(tmp_path, capsys):
+    from PIL import Image
+
+    from colswarm import Simulation, write_run
+    from tests.helpers import small_scenario
+
+    run = write_run(Simulation(small_scenario(run={"steps": 10})).run(progress=False),
+                    tmp_path / "run")
+    assert main(["plot", str(run), "-o", str(tmp_path / "f"), "--width", "3.5", "--dpi", "100"]) == 0
+    pngs = sorted((tmp_path / "f").glob("*.png"))
+    assert pngs and all(Image.open(p).size[0] == 350 for p in pngs)
+    assert main(["plot", str(run), "-o", str(tmp_path / "g"), "--width", "9"]) == 2
+    assert "--width 9" in capsys.readouterr().err

@@ -264,6 +264,9 @@ def _plot_arguments(p: argparse.ArgumentParser) -> None:
                    help="file format (default png)")
     p.add_argument("--dpi", type=int, default=300,
                    help="resolution of PNGs and of the rasterised paths (default 300)")
+    p.add_argument("--width", type=float, default=None, metavar="INCHES",
+                   help="every figure's width, 2.5 (a narrow column) to 7.2 (a journal "
+                        "page); default: each figure's own (at most 7.2)")
 
 
 def _bench_arguments(p: argparse.ArgumentParser) -> None:
@@ -972,7 +975,8 @@ def cmd_plot(args: argparse.Namespace) -> int:
         labels = None if args.labels is None else [t.strip() for t in args.labels.split(",")]
         window = None if args.window is None else parse_window(args.window)
         options = PlotOptions(labels=labels, window=window, overlay=args.overlay,
-                              paper_titles=args.paper_titles, format=args.format, dpi=args.dpi)
+                              paper_titles=args.paper_titles, format=args.format, dpi=args.dpi,
+                              width=args.width)
         paths = plot_runs(args.run_dirs, args.out, options)
     except (RunFolderError, PlotError) as e:
         raise UsageError(str(e)) from None
