@@ -40,3 +40,20 @@ def test_figures_leave_the_backend_rcparams_and_open_figures_alone(tmp_path):
     finally:
         plt.close("all")
         matplotlib.use(old)
+
+
+def test_a_video_frame_leaves_the_callers_environment_alone(tmp_path):
+    """Drawing a frame once set SDL_VIDEODRIVER, SDL_AUDIODRIVER and
+    PYGAME_HIDE_SUPPORT_PROMPT in the caller's os.environ (a later pygame window
+    of the caller's would have opened on the dummy driver)."""
+    import os
+
+    from colswarm import Simulation
+    from tests.helpers import small_scenario
+
+    keys = ("SDL_VIDEODRIVER", "SDL_AUDIODRIVER", "PYGAME_HIDE_SUPPORT_PROMPT")
+    before = {k: os.environ.get(k) for k in keys}
+    r = Simulation(small_scenario(run={"steps": 4})).run(progress=False)
+    frame = r.show(size=(320, 176))
+    assert frame.png()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert {k: os.environ.get(k) for k in keys} == before

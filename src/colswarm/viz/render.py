@@ -83,13 +83,20 @@ class RenderInterrupted(Exception):
 
 
 def _pygame() -> Any:
-    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
-    os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+    """pygame with its fonts started.  Frames are drawn on Surfaces and need no
+    display, so no SDL driver is chosen here; the caller's environment is left
+    as it was (pygame's greeting is hidden only while it is imported)."""
+    saved = os.environ.get("PYGAME_HIDE_SUPPORT_PROMPT")
+    os.environ["PYGAME_HIDE_SUPPORT_PROMPT"] = "1"
     try:
         import pygame
     except ImportError as e:  # pragma: no cover - depends on the install
         raise RenderError(f"video needs pygame-ce ({e}); pip install 'colswarm'") from None
+    finally:
+        if saved is None:
+            os.environ.pop("PYGAME_HIDE_SUPPORT_PROMPT", None)
+        else:
+            os.environ["PYGAME_HIDE_SUPPORT_PROMPT"] = saved
     if not pygame.font.get_init():
         pygame.font.init()
     return pygame
