@@ -162,3 +162,13 @@ def test_fig9_matches_the_reference_image(two_runs, tmp_path):
         plots._obstacles = old
     assert compare_images(str(REFERENCE), str(tmp_path / "filled" / "fig9_trajectories_zoom.png"),
                           tol=3) is not None
+
+
+def test_coinciding_curves_share_one_legend_entry_saying_what_they_share():
+    from colswarm.viz.plots import _joined_labels
+
+    labels = ["(a) conventional, formation.jitter = 0, xg = 400",
+              "(e) proposed 1 + 2, formation.jitter = 0, xg =\n400"]  # as wrapped
+    assert _joined_labels(labels) == ("(a) conventional; (e) proposed 1 + 2 (each "
+                                      "formation.jitter = 0, xg = 400)")
+    assert _joined_labels(["(a) x, xg = 1", "(b) y, xg = 2"]) == "(a) x, xg = 1; (b) y, xg = 2"

@@ -984,7 +984,9 @@ def _figures_and_videos(out: Path, first: Path, scale: str, videos: bool
               "convergence": {"fig7_vg.png"}}
     for group, names in (("trajectory", [f"trajectory-{p}-detect" for p in PATTERNS]),
                          ("stability", [f"stability-{p}" for p in PATTERNS]),
-                         ("convergence", [f"convergence-{p}" for p in PATTERNS])):
+                         # Fig. 7 with the perturbed start beside the paper's
+                         ("convergence", [f"convergence-{p}" for p in PATTERNS]
+                          + [f"convergence_perturbed-{p}" for p in PATTERNS])):
         made = plot_runs([first / n for n in names], fig_dir / group)
         for f in made:
             if f.name in wanted[group]:

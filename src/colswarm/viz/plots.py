@@ -690,6 +690,24 @@ def _log_ticks(ax: Any, values: Sequence[np.ndarray], axis: str = "y") -> None:
 COINCIDE = 1e-4
 
 
+def _joined_labels(labels: list[str]) -> str:
+    """Labels of coinciding curves in one legend entry: what they share after
+    their first ", " said once ("(a) conventional, xg = 400" and "(e) proposed
+    1 + 2, xg = 400": "(a) conventional; (e) proposed 1 + 2 (each xg = 400)").
+
+    >>> _joined_labels(["(a) x, jitter = 0", "(b) y, jitter = 0"])
+    '(a) x; (b) y (each jitter = 0)'
+    >>> _joined_labels(["(a) x", "(b) y"])
+    '(a) x; (b) y'
+    """
+    flat = [" ".join(lab.split()) for lab in labels]  # (a label may come wrapped)
+    heads = [lab.split(", ", 1) for lab in flat]
+    tails = {h[1] if len(h) > 1 else "" for h in heads}
+    if len(tails) == 1 and (tail := tails.pop()):
+        return "; ".join(h[0] for h in heads) + f" (each {tail})"
+    return "; ".join(flat)
+
+
 def _vg_figure(plt: Any, groups: list[Group], opt: PlotOptions, unit: str, cap: str) -> Any:
     """Fig. 7: the target potential Vg per step, a line per run, log scale; runs
     whose curves coincide (within COINCIDE, relative) are one line, the legend
@@ -713,7 +731,7 @@ def _vg_figure(plt: Any, groups: list[Group], opt: PlotOptions, unit: str, cap: 
     for j, c in enumerate(clusters):
         g, ys, steps = series[c[0]]
         label = g.label if len(c) == 1 else \
-            "; ".join(series[i][0].label for i in c) \
+            _joined_labels([series[i][0].label for i in c]) \
             + f": {len(c)} curves that coincide (within {100 * COINCIDE:g} %)"
         # curves that nearly coincide stay apart by their line styles and by
         # markers at staggered steps
