@@ -755,7 +755,7 @@ def _md_head(f: Findings, scale: str, wall: float, note: str, params: str = "def
              f"{stab.n_robots} in the stability experiment, {conv.n_robots} in the convergence "
              f"experiment; {traj.run.steps}, {stab.run.steps} and {conv.run.steps} steps). "
              f"Wall time {wall / 60:.1f} min. Trajectory runs in `detect` mode unless stated. "
-             "Thresholds are fixed in `colswarm/reproduce.py` and `colswarm/metrics.py`.\n")
+             "Thresholds are fixed in `colswarm/experiments/reproduce.py`, `colswarm/measures.py` and `colswarm/metrics.py`.\n")
     if f.seeds > 1:
         L.append(f"Seeds: **{f.seeds}**: every run of the report ran once per seed s = 0 .. "
                  f"{f.seeds - 1}, each robot starting off its place by a Gaussian jitter of "
