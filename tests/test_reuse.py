@@ -12,6 +12,7 @@ import pytest
 from colswarm.config import Scenario
 from colswarm.records import reusable, run_key, write_run
 from colswarm.simulate import Simulation
+from tests.experiments.test_reproduce_verdicts import synthetic_run
 from tests.helpers import small_scenario
 
 
@@ -118,68 +119,6 @@ def test_table2_reuses_cells_by_content_key(tmp_path):
 
 # ------------------------------------------------------------- verdicts
 P = "abcde"
-
-
-def synthetic_run(n=50, status="complete", **cols):
-    """A run dict like read_run's, with every metric column; ``cols`` override."""
-    steps = np.arange(n, dtype=float)
-    m = {"step": steps, "formation_error_mean": np.full(n, 0.1),
-         "formation_error_max": np.full(n, 0.2), "min_robot_distance": np.full(n, 0.9),
-         "min_obstacle_clearance": np.full(n, 1.0), "contacts_robot_robot": np.zeros(n),
-         "contacts_robot_obstacle": np.zeros(n), "Vg": 100.0 * 0.9 ** steps,
-         "head_x_mean": steps, "step_max": np.full(n, 0.1),
-         "engine_correction_max": np.zeros(n), "engine_corrections": np.zeros(n),
-         "x_min": np.linspace(0.0, 200.0, n),  # the tail passes the last obstacle
-         "near_obstacle": np.zeros(n),
-         "oscillation_near": np.zeros(n), "lateral_reversals": np.zeros(n),
-         "ever_near": np.full(n, 10.0), "stagnating": np.zeros(n)}
-    m.update({k: np.asarray(v, dtype=float) for k, v in cols.items()})
-    return {"metrics": m, "manifest": {"status": status, "steps": n - 1},
-            "positions": np.zeros((2, 3, 2)), "steps": np.array([0, n - 1])}
-
-
-def synthetic_report(tmp_path, reversals, vg_up=(), rho_max=None, rho_wiggle=(), t2_best="e",
-                     fe_end=None, stagnating=()):
-    from colswarm.config import load_scenario
-    from colswarm.experiments.reproduce import report
-    from tests.helpers import ROOT
-
-    scs = {n: load_scenario(ROOT / "scenarios" / f"{n}.toml") for n in
-           ("trajectory", "stability", "convergence", "convergence_perturbed")}
-    runs = {}
-    rho_max = rho_max or {"a": 2.0, "b": 50.0, "c": 30.0, "d": 1.8, "e": 1.5}
-    for p in P:
-        n = 50
-        near = np.zeros(n)
-        near[10:30] = 5
-        fe = np.full(n, 0.1)
-        if fe_end and p in fe_end:
-            fe[-1] = fe_end[p]
-        runs[f"trajectory-{p}-detect"] = synthetic_run(
-            lateral_reversals=np.full(n, 10.0 * reversals[p]), near_obstacle=near,
-            oscillation_near=np.full(n, 0.01 * reversals[p]), formation_error_mean=fe,
-            stagnating=np.full(n, 3.0 if p in stagnating else 0.0))
-        runs[f"trajectory-{p}-resolve"] = synthetic_run()
-        runs[f"trajectory-{p}-free"] = synthetic_run()
-        vg = 100.0 * 0.8 ** np.arange(n)
-        if p in vg_up:
-            vg[20] = vg[19] * 1.5  # Vg rises once
-        runs[f"convergence-{p}"] = synthetic_run(Vg=vg)
-        runs[f"convergence_perturbed-{p}"] = synthetic_run(
-            Vg=vg, formation_error_mean=np.geomspace(0.3, 0.001, n))
-        series = np.linspace(1.0, rho_max[p], 40)
-        if p in rho_wiggle:
-            series = 1.0 + (rho_max[p] - 1.0) * (np.arange(40) % 2)
-        runs[f"stability-{p}"] = {**synthetic_run(), "stability": {
-            "step": np.arange(40.0), "spectral_radius": series}}
-    cols = ["ko=1000", "rho=5"]
-    t2 = {(p, c): (1.0 if p == "e" else 2.0) for p in P for c in cols}
-    if t2_best != "e":
-        t2[(t2_best, "ko=1000")] = 0.5  # beats (e) in one column
-    text = report(tmp_path, scs, runs, "(table)\n", t2, [], [], "synthetic", 1.0)
-    summary = text.split("## Summary")[1].split("## 1.")[0]
-    return {line.split("|")[1].strip(): line.split("|")[2].strip()
-            for line in summary.splitlines() if line.startswith("| ") and "claim" not in line}
 
 
 # (the report's verdicts on synthetic runs: tests/experiments/test_reproduce_verdicts.py)

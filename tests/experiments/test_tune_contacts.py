@@ -13,6 +13,7 @@ from colswarm.config import Scenario
 from colswarm.experiments.tune import METRICS, best_trial, load_study
 from colswarm.measures import CONTACT_MEASURES
 from tests.experiments.test_tune_seeds import _run_inline
+from tests.helpers import SMALL_SCENE
 
 # a 6 x 6 grid driven hard (kg = 2) at an obstacle just ahead: with ko = 1 the
 # obstacle hardly pushes and robots run into it (detect mode resolves no
@@ -26,14 +27,7 @@ center_y = 0.0
 [control]
 pattern = "a"
 kg = 2.0
-[target]
-xg = 60.0
-[[obstacles]]
-x = 6.0
-y = 0.4
-radius = 1.0
-ko = 450.0
-sigma_o = 1.5
+""" + SMALL_SCENE + """
 [run]
 steps = 30
 """

@@ -16,6 +16,7 @@ from colswarm import Simulation
 from colswarm.cli import main
 from colswarm.config import Scenario
 from colswarm.experiments.tune import Tuner, _sampler, load_study, run_trial_run, write_outputs
+from tests.helpers import SMALL_SCENE
 
 # a 4 x 4 grid with actuation noise before an obstacle (its clearance and the
 # formation error both change with the noise seed)
@@ -25,14 +26,7 @@ ranks = 4
 files = 4
 head_x = 0.0
 center_y = 0.0
-[target]
-xg = 60.0
-[[obstacles]]
-x = 6.0
-y = 0.4
-radius = 1.0
-ko = 450.0
-sigma_o = 1.5
+""" + SMALL_SCENE + """
 [noise]
 actuation = 0.05
 seed = 3
