@@ -172,3 +172,17 @@ def test_coinciding_curves_share_one_legend_entry_saying_what_they_share():
     assert _joined_labels(labels) == ("(a) conventional; (e) proposed 1 + 2 (each "
                                       "formation.jitter = 0, xg = 400)")
     assert _joined_labels(["(a) x, xg = 1", "(b) y, xg = 2"]) == "(a) x, xg = 1; (b) y, xg = 2"
+
+
+def test_a_run_that_stopped_early_is_labelled_by_why_not_by_its_steps():
+    from colswarm import Simulation
+    from colswarm.viz.plots import run_labels
+    from tests.helpers import small_scenario
+
+    a = Simulation(small_scenario(run={"steps": 6})).run(progress=False)
+    b = Simulation(small_scenario(run={"steps": 6}), pattern="e").run(progress=False)
+    b.status, b.steps_done = "diverged", 3  # as a run that stopped at step 3
+    labels = run_labels([a, b])
+    assert "steps" not in labels[0] and labels[1].endswith("diverged at step 3")
+    c = Simulation(small_scenario(run={"steps": 4})).run(progress=False)  # asked for fewer
+    assert run_labels([a, c])[1].endswith("run.steps = 4")

@@ -336,11 +336,18 @@ def run_labels(runs: Sequence[RunResult], labels: Sequence[str] | None = None,
     if any(r.laws.user for r in runs):  # the labels name the laws: "own: mylaws.py:smooth"
         diff = [k for k in diff if k not in ("control.weight", "control.potential",
                                              "control.potential_hessian")]
+    # steps that differ only because some runs stopped early: those say why, the
+    # complete ones nothing ("run.steps = 101" read as a setting)
+    stopped = "run.steps" in diff and len({r.steps_done for r in runs
+                                          if r.status == "complete"}) <= 1
     out = []
     for r in runs:
         p = _params(r)
         parts = [f"{SHORT.get(k, k.split('.', 1)[-1] if k.startswith('control.') else k)} = "
-                 f"{_show(p[k])}" for k in diff if k in p]  # not a field its shape ignores
+                 f"{_show(p[k])}" for k in diff if k in p  # not a field its shape ignores
+                 and not (stopped and k == "run.steps")]
+        if stopped and r.status != "complete":
+            parts.append(f"{r.status} at step {r.steps_done}")
         out.append(", ".join([r.laws.label] + parts))
     if len(set(out)) < len(out):  # identical runs (the same folder twice): number them
         out = [f"{lab} [{i + 1}]" for i, lab in enumerate(out)]
