@@ -174,3 +174,28 @@ def test_sweeps_and_tune_read_the_contact_measures_from_the_folder(tmp_path):
     want = _by_hand(res.positions, sc)
     assert set(CONTACT_MEASURES) <= set(SUMMARY) and "inside_edge_robot_steps" in RANKABLE
     assert {m: got[m] for m in CONTACT_MEASURES} == pytest.approx(want, rel=0, abs=1e-12)
+
+
+def test_a_hand_edited_contacts_csv_is_refused_and_its_run_made_again(tmp_path):
+    """The outsider's edits: the any row's robot-steps from 449 to 9 (below an
+    obstacle's), a negative count; each is refused by name, and run_into does
+    not reuse the folder but runs it again."""
+    from colswarm.records import run_into
+
+    sc = small_scenario(control={"pattern": "a"}, run={"steps": 40})
+    sc = Scenario.from_dict({**sc.to_dict(), "obstacles": [
+        {"x": 2.0, "y": 0.4, "radius": 1.0, "ko": 5.0, "sigma_o": 1.5}]}, "small")
+    first = run_into(tmp_path / "r", sc)
+    rep = first.result.contacts
+    assert rep.any.inside_edge_robot_steps > 1
+    path = tmp_path / "r" / "contacts.csv"
+    good = path.read_text()
+    lines = good.splitlines()
+    for edit, why in ((lambda c: c[:2] + ["1"] + c[3:], "row any: "),
+                      (lambda c: c[:4] + ["-3"] + c[5:], "negative")):
+        cells = lines[-1].split(",")
+        path.write_text("\n".join(lines[:-1] + [",".join(edit(cells))]) + "\n")
+        with pytest.raises(RunFolderError, match=why):
+            read_run(tmp_path / "r")
+        again = run_into(tmp_path / "r", sc)
+        assert not again.reused and path.read_text() == good

@@ -600,12 +600,12 @@ class ContactReport:
         Examples
         --------
         >>> from colswarm.metrics import CONTACT_COLUMNS, ContactReport, ContactRow
-        >>> text = ContactReport((), ContactRow("any", "", 4, states=9)).csv().splitlines()
+        >>> text = ContactReport((), ContactRow("any", "", states=9)).csv().splitlines()
         >>> cells = [line.split(",") for line in text[1:]]
         >>> rep = ContactReport.from_columns({c: [r[i] for r in cells]
         ...                                   for i, c in enumerate(CONTACT_COLUMNS)})
         >>> rep.any.inside_edge_robot_steps, rep.any.states
-        (4, 9)
+        (0, 9)
         """
         rows = []
         for j in range(len(cols["obstacle"])):
@@ -617,7 +617,71 @@ class ContactReport:
             rows.append(ContactRow(**kw))
         if not rows or rows[-1].obstacle != "any":
             raise ValueError("the last row must be obstacle 'any'")
-        return cls(tuple(rows[:-1]), rows[-1])
+        rep = cls(tuple(rows[:-1]), rows[-1])
+        problem = rep.inconsistency()
+        if problem:
+            raise ValueError(problem)
+        return rep
+
+    def inconsistency(self, n_robots: int | None = None) -> str | None:
+        """What no tally can give (a damaged or hand-edited contacts.csv), or None.
+
+        Negative counts, more robots or steps than there were, an "any" row
+        outside what its obstacles' rows allow, a depth without its step.
+
+        Parameters
+        ----------
+        n_robots : int, optional
+            The run's robots (bounds the robots and robot-steps).
+
+        Returns
+        -------
+        str or None
+
+        Examples
+        --------
+        >>> from colswarm.metrics import ContactReport, ContactRow
+        >>> row = ContactRow("0", "circle", 5, 0, 2, 0, 3, 0, 0.25, 4, 7, 0, 9)
+        >>> ContactReport((row,), ContactRow("any", "", 9, 0, 2, 0, 3, 0, 0.25, 4, 7, 0, 9)
+        ...               ).inconsistency()
+        'row any: 9 robot-steps inside, but its obstacles hold 5 at most together'
+        """
+        counts = ("inside_edge_robot_steps", "inside_centre_robot_steps", "inside_edge_robots",
+                  "inside_centre_robots", "inside_edge_steps", "inside_centre_steps")
+        for r in (*self.rows, self.any):
+            where = f"row {r.obstacle}"
+            if any(getattr(r, c) < 0 for c in counts) or r.states < 0 or r.from_step < 0:
+                return f"{where}: a negative count"
+            if (r.from_step, r.states) != (self.any.from_step, self.any.states):
+                return f"{where}: other states counted than row any's"
+            if r.inside_edge_steps > r.states or r.inside_centre_steps > r.inside_edge_steps:
+                return f"{where}: more steps with a robot inside than the {r.states} counted"
+            if r.inside_centre_robot_steps > r.inside_edge_robot_steps \
+                    or r.inside_centre_robots > r.inside_edge_robots:
+                return f"{where}: more robots with the centre inside than with the edge inside"
+            if not (r.inside_edge_steps <= r.inside_edge_robot_steps
+                    <= r.inside_edge_steps * max(n_robots or r.inside_edge_robot_steps, 1)) \
+                    or r.inside_edge_robots > r.inside_edge_robot_steps \
+                    or (r.inside_edge_robot_steps > 0) != (r.inside_edge_robots > 0):
+                return f"{where}: robot-steps, robots and steps inside that do not agree"
+            if n_robots is not None and r.inside_edge_robots > n_robots:
+                return f"{where}: {r.inside_edge_robots} robots inside, of {n_robots}"
+            deep = r.deepest_penetration
+            if not deep >= 0 or (deep > 0) != (r.inside_edge_robot_steps > 0) or (
+                    deep > 0 and not (r.from_step <= r.deepest_step < r.from_step + r.states
+                                      and r.deepest_robot >= 0)):
+                return f"{where}: a deepest penetration without its robot-steps, step or robot"
+        a, rows = self.any, self.rows
+        if rows:
+            most = sum(r.inside_edge_robot_steps for r in rows)
+            if not max(r.inside_edge_robot_steps for r in rows) <= a.inside_edge_robot_steps <= most:
+                return (f"row any: {a.inside_edge_robot_steps} robot-steps inside, but its "
+                        f"obstacles hold {most} at most together")
+            if a.deepest_penetration != max(r.deepest_penetration for r in rows):
+                return "row any: its deepest penetration is not its obstacles' deepest"
+        elif a.inside_edge_robot_steps:
+            return "row any: robots inside, but no obstacle"
+        return None
 
 
 class ContactTally:

@@ -546,13 +546,15 @@ def read_run(folder: Path) -> dict[str, Any]:
         out["obstacles"] = obstacles
     if (folder / "stability.csv").is_file():
         out["stability"] = _read_csv(folder / "stability.csv")
-    out["contacts"] = read_contacts(folder)
+    out["contacts"] = read_contacts(folder, positions.shape[1])
     return out
 
 
-def read_contacts(folder: Path) -> ContactReport | None:
+def read_contacts(folder: Path, n_robots: int | None = None) -> ContactReport | None:
     """The folder's contacts.csv as a ContactReport, None if it has none (a run
-    written before contact validation); RunFolderError if it is damaged."""
+    written before contact validation); RunFolderError if it is damaged or
+    holds what no run's tally can (ContactReport.inconsistency, for a run of
+    ``n_robots``)."""
     path = Path(folder) / CONTACTS_FILE
     if not path.is_file():
         return None
@@ -564,9 +566,14 @@ def read_contacts(folder: Path) -> ContactReport | None:
             raise ValueError(f"its header is not {','.join(CONTACT_COLUMNS)}")
         if any(len(r) != len(header) for r in body):
             raise ValueError("rows do not match its header")
-        return ContactReport.from_columns({h: [r[i] for r in body] for i, h in enumerate(header)})
+        rep = ContactReport.from_columns({h: [r[i] for r in body]
+                                          for i, h in enumerate(header)})
     except (OSError, ValueError, IndexError, UnicodeDecodeError) as e:
-        raise RunFolderError(f"{path}: unreadable ({type(e).__name__}: {e}; truncated?)") from None
+        raise RunFolderError(f"{path}: unreadable ({type(e).__name__}: {e}; damaged?)") from None
+    problem = rep.inconsistency(n_robots)
+    if problem:
+        raise RunFolderError(f"{path}: {problem} (damaged or edited: run it again)")
+    return rep
 
 
 def run_scenario(folder: Path, man: dict[str, Any], robots: int | None = None) -> Any:

@@ -25,6 +25,7 @@ from .folder import (
     CHECKPOINT,
     mark_failed,
     prepare_out_dir,
+    read_contacts,
     read_manifest,
     remove_stale,
     start_run,
@@ -63,6 +64,11 @@ def reusable(folder: Path, key: str) -> tuple[bool, str]:
     for name in ("trajectory.npz", "metrics.csv", "contacts.csv"):
         if not (folder / name).is_file():  # (contacts.csv: made before contact validation)
             return False, f"its {name} is missing"
+    try:  # (small: read whole, so that a damaged or edited one is made again)
+        read_contacts(folder, man.get("n_robots") if isinstance(man.get("n_robots"), int)
+                      else None)
+    except RunFolderError as e:
+        return False, f"its contacts.csv cannot be used ({e})"
     return True, f"same inputs (content key {key[:12]}), status {status}"
 
 
