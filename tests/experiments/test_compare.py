@@ -450,3 +450,28 @@ def test_the_tables_carry_safety_a_rank_consistent_digits_and_latex(tmp_path):
     assert "\\begin{tabular}{lrr}" in tex and "(a) & (e)" in tex
     assert "Robot-steps inside obstacles (edge) [robot-steps] & 40 $\\pm$ 0 & 2388 $\\pm$ 0" in tex
     assert "169.9 $\\pm$ 1.1" in tex and "\\_" not in tex.split("\\caption")[0]
+
+
+def test_differences_no_physics_would_read_are_ties_not_verdicts():
+    """The outsider's scene: (e) 9.707e-05 against (d) 9.293e-05 d of formation
+    error left (recovered both) flipped the paper's ranking; 449 against 450
+    robot-steps inside ranked safety; a gap inside the seeds' spread decided."""
+    from colswarm.experiments.compare import NEAR, safety_ranking
+
+    base = {"reversals_per_robot": 1.0, "stagnating_max": 0, NEAR: 5}
+    means = {"d": {**base, "formation_error_excess_end": 9.293e-05},
+             "e": {**base, "formation_error_excess_end": 9.707e-05}}
+    _verdict, checks = paper_ranking(means)
+    claim = next(c for c in checks if c[0].startswith("(e) recovers"))
+    assert claim[1] is False and "a tie with (d)" in claim[2]
+    means["e"]["formation_error_excess_end"] = 9.293e-05 - 0.02  # better by 2 % of d
+    assert next(c for c in paper_ranking(means)[1] if c[0].startswith("(e) recovers"))[1]
+    s = {"inside_edge_robot_steps": 449, "deepest_penetration": 0.8189, "min_clearance": -0.82}
+    t = {"inside_edge_robot_steps": 450, "deepest_penetration": 0.82, "min_clearance": -0.82}
+    assert safety_ranking({"e": s, "d": t}) == [["e", "d"]]
+    # a difference the seeds' spread covers: a tie with stats, an order without
+    u = {**t, "inside_edge_robot_steps": 470}
+    stats = {"e": {"inside_edge_robot_steps": {"mean": 449, "std": 30.0, "n": 2}},
+             "d": {"inside_edge_robot_steps": {"mean": 470, "std": 30.0, "n": 2}}}
+    assert safety_ranking({"e": s, "d": u}) == [["e"], ["d"]]
+    assert safety_ranking({"e": s, "d": u}, stats) == [["e", "d"]]

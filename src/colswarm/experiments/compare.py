@@ -341,9 +341,48 @@ def aggregate(per_seed: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     return {m: spread([r.get(m) for r in per_seed]) for m in (*METRICS, NEAR)}
 
 
-def tie(a: float, b: float) -> bool:
-    """Whether two means are equal within TIE_ABS + TIE_REL max(|a|, |b|)."""
-    return abs(a - b) <= TIE_ABS + TIE_REL * max(abs(a), abs(b))
+#: differences below which a measure's two means say nothing about the laws
+#: (fixed before any comparison was read): lengths to 1 % of the spacing d (the
+#: recovery slack), the second difference to 0.1 %, counts to 1 % relative
+RESOLUTION: dict[str, tuple[float, float]] = {  # metric: (absolute in d, relative)
+    "formation_error_excess_end": (0.01, 0.0), "min_clearance": (0.01, 0.0),
+    "deepest_penetration": (0.01, 0.0), "oscillation_near": (0.001, 0.0),
+    "reversals_per_robot": (0.0, 0.01), "inside_edge_robot_steps": (0.0, 0.01),
+    "inside_centre_robot_steps": (0.0, 0.01), "inside_steps": (0.0, 0.01),
+    "stagnating_max": (0.0, 0.01), "robot_obstacle_contact_steps": (0.0, 0.01),
+    "robot_robot_contact_steps": (0.0, 0.01),
+}
+
+
+def tie(a: float, b: float, metric: str | None = None, error: float | None = None) -> bool:
+    """Whether two means tell nothing apart: within TIE_ABS + TIE_REL max(|a|,
+    |b|) (rounding), within the metric's RESOLUTION (a difference no physics
+    would read: 9.7e-05 against 9.3e-05 d), or within twice ``error``, the
+    standard error of their difference over the seeds (seed noise).
+
+    Examples
+    --------
+    >>> tie(9.707e-05, 9.293e-05), tie(9.707e-05, 9.293e-05, "formation_error_excess_end")
+    (False, True)
+    >>> tie(449, 450, "inside_edge_robot_steps"), tie(40, 2388, "inside_edge_robot_steps")
+    (True, False)
+    >>> tie(1.0, 1.3, error=0.2), tie(1.0, 1.3, error=0.1)
+    (True, False)
+    """
+    d, top = abs(a - b), max(abs(a), abs(b))
+    absolute, relative = RESOLUTION.get(metric or "", (0.0, 0.0))
+    return (d <= TIE_ABS + TIE_REL * top or d <= absolute + relative * top
+            or (error is not None and d <= 2.0 * error))
+
+
+def difference_error(stats_a: dict[str, Any], stats_b: dict[str, Any]) -> float | None:
+    """The standard error of the difference of two means over seeds,
+    sqrt(s_a^2 / n_a + s_b^2 / n_b) (None unless both have a std over n >= 2)."""
+    sa, sb, na, nb = (stats_a.get("std"), stats_b.get("std"), stats_a.get("n") or 0,
+                      stats_b.get("n") or 0)
+    if sa is None or sb is None or na < 2 or nb < 2:
+        return None
+    return math.sqrt(sa * sa / na + sb * sb / nb)
 
 
 def ranking(means: dict[str, Any], metric: str) -> list[str]:
@@ -359,9 +398,20 @@ def ranking(means: dict[str, Any], metric: str) -> list[str]:
 SAFETY = ("inside_edge_robot_steps", "deepest_penetration", "min_clearance")
 
 
-def safety_ranking(means: dict[str, dict[str, Any]]) -> list[list[str]]:
+def _error(stats: dict[str, dict[str, Any]] | None, p: str, q: str, m: str) -> float | None:
+    """difference_error of patterns p and q on metric m (None without stats)."""
+    if stats is None or p not in stats or q not in stats:
+        return None
+    return difference_error(stats[p].get(m, {}), stats[q].get(m, {}))
+
+
+def safety_ranking(means: dict[str, dict[str, Any]],
+                   stats: dict[str, dict[str, dict[str, Any]]] | None = None
+                   ) -> list[list[str]]:
     """The patterns safest first by SAFETY, as groups of patterns that tie on
-    all three (a pattern without the robot-steps inside is left out).
+    all three (``tie``: with each metric's RESOLUTION and, given ``stats``
+    (each pattern's aggregate), the seeds' standard error; a pattern without
+    the robot-steps inside is left out).
 
     Examples
     --------
@@ -383,7 +433,7 @@ def safety_ranking(means: dict[str, dict[str, Any]]) -> list[list[str]]:
                 if (a is None) != (b is None):
                     return 1 if a is None else -1
                 continue
-            if tie(a, b):
+            if tie(a, b, m, _error(stats, p, q, m)):
                 continue
             sign = -1.0 if BETTER[m] == "higher" else 1.0
             return -1 if sign * a < sign * b else 1
@@ -399,10 +449,11 @@ def safety_ranking(means: dict[str, dict[str, Any]]) -> list[list[str]]:
     return groups
 
 
-def safety_sentence(means: dict[str, dict[str, Any]]) -> str:
+def safety_sentence(means: dict[str, dict[str, Any]],
+                    stats: dict[str, dict[str, dict[str, Any]]] | None = None) -> str:
     """summary.md's safety line: the safety ranking with its numbers, and where
     min_clearance alone would put another pattern first."""
-    groups = safety_ranking(means)
+    groups = safety_ranking(means, stats)
     if not groups:
         return "Safety: no values."
 
@@ -422,7 +473,8 @@ def safety_sentence(means: dict[str, dict[str, Any]]) -> str:
     return text + "."
 
 
-def paper_ranking(means: dict[str, dict[str, Any]], floor: str | None = None
+def paper_ranking(means: dict[str, dict[str, Any]], floor: str | None = None,
+                  stats: dict[str, dict[str, dict[str, Any]]] | None = None
                   ) -> tuple[str, list[tuple[str, bool | None, str]]]:
     """The verdict on the paper's ranking (holds / partly holds / does not hold /
     cannot be judged) from ``means[pattern][metric]``, and each claim of
@@ -430,7 +482,9 @@ def paper_ranking(means: dict[str, dict[str, Any]], floor: str | None = None
     none of its robots came within D of an obstacle: means[p][NEAR] is 0) and the
     figures that decide it.  "Less than" is strict beyond a tie (``tie``).
     ``floor``: why the scene's oscillation measures are below its noise floor
-    (colswarm.measures.noise_floor): their claim is not judged."""
+    (colswarm.measures.noise_floor): their claim is not judged.  "Less" is
+    beyond a ``tie``: the metric's RESOLUTION and, given ``stats`` (each
+    pattern's aggregate), twice the seeds' standard error of the difference."""
     checks: list[tuple[str, bool | None, str]] = []
     for claim, metric, best, others in PAPER_CLAIMS:
         if floor and metric in OSCILLATION_MEASURES:
@@ -449,9 +503,12 @@ def paper_ranking(means: dict[str, dict[str, Any]], floor: str | None = None
                            + " came within D of an obstacle"))
             continue
         sign = -1.0 if BETTER[metric] == "higher" else 1.0
-        ok = all(sign * v < sign * r and not tie(v, r) for _, r in rivals)
+        tied = [o for o, r in rivals if tie(v, r, metric, _error(stats, best, o, metric))]
+        ok = not tied and all(sign * v < sign * r for _, r in rivals)
         checks.append((claim, ok, f"{metric}: ({best}) {_g(v)} vs "
-                       + ", ".join(f"({o}) {_g(r)}" for o, r in rivals)))
+                       + ", ".join(f"({o}) {_g(r)}" for o, r in rivals)
+                       + (f"; a tie with {', '.join(f'({o})' for o in tied)} (within the "
+                          "measure's resolution or the seeds' spread)" if tied else "")))
     judged = [ok for _, ok, _ in checks if ok is not None]
     if not judged:
         verdict = "cannot be judged"
@@ -465,8 +522,9 @@ def paper_ranking(means: dict[str, dict[str, Any]], floor: str | None = None
 
 
 def ranking_sentence(scene: str, means: dict[str, dict[str, Any]],
-                     floor: str | None = None) -> str:
-    verdict, checks = paper_ranking(means, floor)
+                     floor: str | None = None,
+                     stats: dict[str, dict[str, dict[str, Any]]] | None = None) -> str:
+    verdict, checks = paper_ranking(means, floor, stats)
     parts = [f"{c}: {'yes' if ok else 'no'} ({d})" for c, ok, d in checks if ok is not None]
     skipped = [f"{c} ({d})" for c, ok, d in checks if ok is None]
     text = f"The paper's ranking {verdict} on `{scene}`"
@@ -613,7 +671,8 @@ def _write_compare_csv(out: Path, cmp: Compare, table: dict[tuple[str, str], dic
     for scene in {sc for sc, _ in table}:
         means = {p: {m: st[m]["mean"] for m in METRICS} for (sc, p), st in table.items()
                  if sc == scene}
-        for i, group in enumerate(safety_ranking(means), 1):
+        stats = {p: st for (sc, p), st in table.items() if sc == scene}
+        for i, group in enumerate(safety_ranking(means, stats), 1):
             safety.update({(scene, p): i for p in group})
     rows = []
     for (scene, p), stats in table.items():
@@ -690,6 +749,7 @@ def write_summary(out: Path, cmp: Compare, table: dict[tuple[str, str], dict[str
                      + f" | {status[(scene.label, p)]} |")
         means = {p: {m: table[(scene.label, p)][m]["mean"] for m in (*METRICS, NEAR)}
                  for p in cmp.patterns}
+        stats = {p: table[(scene.label, p)] for p in cmp.patterns}
         floor = _scene_floor(cmp, scene.label)
         L += ["", "Ranking, best first:", ""]
         for m in METRICS:
@@ -701,12 +761,13 @@ def write_summary(out: Path, cmp: Compare, table: dict[tuple[str, str], dict[str
             text = f"- `{m}`{' ↑' if up else ''}: " + (f"({order[0]}) {_g(means[order[0]][m])}"
                                                       if order else "no values")
             for prev, p in itertools.pairwise(order):
-                sep = "=" if tie(means[p][m], means[prev][m]) else (">" if up else "<")
+                same = tie(means[p][m], means[prev][m], m, _error(stats, p, prev, m))
+                sep = "=" if same else (">" if up else "<")
                 text += f" {sep} ({p}) {_g(means[p][m])}"
             L.append(text)
-        verdicts[scene.label] = paper_ranking(means, floor)[0]
-        L += ["", safety_sentence(means), "",
-              f"**{ranking_sentence(scene.label, means, floor)}**", ""]
+        verdicts[scene.label] = paper_ranking(means, floor, stats)[0]
+        L += ["", safety_sentence(means, stats), "",
+              f"**{ranking_sentence(scene.label, means, floor, stats)}**", ""]
     L += [("Every run is in cases/<scene>__<pattern>[__seed=S]/, its no-obstacle twin in twins/; "
           "one row per run in cases.csv, one per scene and pattern in compare.csv."), ""]
     text = "\n".join(L)
