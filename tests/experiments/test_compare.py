@@ -309,7 +309,10 @@ def test_sweep_over_a_seed_reports_the_spread(tmp_path, cluster):
         v = np.array([float(r["min_obstacle_clearance"]) for r in res
                       if float(r["control.eps"]) == float(cells[0])])
         assert len(v) == 3 and v.std() > 0
-        assert cells[col] == f"{v.mean():.6g} ± {v.std(ddof=1):.3g} (3)"
+        sd = v.std(ddof=1)
+        places = 1 - int(np.floor(np.log10(sd)))  # the std to two significant digits
+        assert places > 0  # (this scene's spread is below 10 d)
+        assert cells[col] == f"{v.mean():.{places}f} ± {sd:.{places}f} (3)"
     # without a seed axis there is no such section
     path = write(tmp_path, base.replace("seeds = [0, 1, 2]\n", ""), steps=30)
     run_sweep(path, tmp_path / "out2", workers=None, scheduler=str(cluster.file),
