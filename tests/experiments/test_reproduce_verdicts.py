@@ -428,3 +428,21 @@ def test_report_verdicts_turn_when_the_runs_do_and_name_what_failed(tmp_path):
         "fails", "2 of 5 hold; fails: (a) oscillatory, (b) oscillatory, (c) oscillatory")
     assert v["Table 2: (e) smallest in every column"] == (  # (d) wins one column
         "fails", "2 of 3 hold; fails: (e) smallest at ko=1000")
+
+
+def test_a_claim_not_testable_in_every_seed_does_not_read_as_held_in_none():
+    """The outsider read "not testable at this scale (holds in 0 of 2 seeds)"
+    as a failure."""
+    from colswarm.experiments.reproduce import FAILS, HOLDS, UNTESTABLE, Claim, SubClaim
+
+    untested = SubClaim("(e) recovers", UNTESTABLE, "-", held=0, seeds=2, untested=2)
+    held = SubClaim("(e) does not stagnate", HOLDS, "0", held=2, seeds=2)
+    claim = Claim("(e) recovers without stagnating", (untested, held), held=0, seeds=2)
+    assert claim.shown == f"{UNTESTABLE} in 2 of 2 seeds"
+    assert untested.shown == f"{UNTESTABLE} in 2 of 2 seeds"
+    some = SubClaim("(e) recovers", UNTESTABLE, "-", held=1, seeds=2, untested=1)
+    assert some.shown == f"{UNTESTABLE} in 1 of 2 seeds, holds in 1"
+    one_failed = SubClaim("(e) recovers", UNTESTABLE, "-", held=0, seeds=3, untested=2)
+    assert one_failed.shown == f"{UNTESTABLE} in 2 of 3 seeds, fails in 1"
+    assert Claim("x", (SubClaim("y", FAILS, "1", held=1, seeds=2),), held=1, seeds=2
+                 ).shown == "fails (holds in 1 of 2 seeds)"

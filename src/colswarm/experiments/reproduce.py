@@ -388,8 +388,10 @@ class SubClaim:
             return f"holds in {self.held} of {self.seeds} seeds"
         if self.verdict == FAILS:
             return f"fails (holds in {self.held} of {self.seeds} seeds)"
-        return (f"{self.verdict} in {self.untested} of {self.seeds} seeds (holds in "
-                f"{self.held})")
+        held = f", holds in {self.held}" if self.held else ""
+        failed = self.seeds - self.untested - self.held
+        return (f"{self.verdict} in {self.untested} of {self.seeds} seeds{held}"
+                + (f", fails in {failed}" if failed else ""))
 
 
 def _sub(text: str, ok: Any, numbers: str, source: str = "", why: str = "",
@@ -438,7 +440,13 @@ class Claim:
             return self.verdict
         if self.verdict == HOLDS:
             return f"holds in {self.held} of {self.seeds} seeds"
-        return f"{self.verdict} (holds in {self.held} of {self.seeds} seeds)"
+        if self.verdict == FAILS:
+            return f"fails (holds in {self.held} of {self.seeds} seeds)"
+        # not testable: in how many seeds it could not be shown (none failed)
+        if not self.held:
+            return f"{self.verdict} in {self.seeds} of {self.seeds} seeds"
+        return (f"{self.verdict} (holds in {self.held} of {self.seeds} seeds, cannot be "
+                "shown in the others)")
 
     @property
     def not_holding(self) -> list[SubClaim]:
@@ -908,16 +916,22 @@ def _md_stability(f: Findings, table2_md: str) -> list[str]:
 def _md_safety(f: Findings) -> list[str]:
     L = ["## 5. Safety and the two contact modes\n"]
     L.append("Trajectory experiment. `detect` is the paper's ideal dynamics (contacts counted, "
-             "not resolved); in `resolve` the engine pushes overlapping robots apart. Penetration: "
-             "-(min clearance) when negative. Corrections: robots the engine moved off the "
-             "integrator (8).\n")
-    L.append("| pattern | mode | run | min clearance | min robot distance | robot-robot contacts (max, "
+             "not resolved); in `resolve` the engine pushes overlapping robots apart. Inside: "
+             "the contact validation of each run, counted at every step (contacts.csv): the "
+             "robot-steps with a robot's edge inside an obstacle (clearance < 0) and with its "
+             "centre inside, and the deepest penetration (d). Corrections: robots the engine "
+             "moved off the integrator (8).\n")
+    L.append("| pattern | mode | run | min clearance | robot-steps inside (edge, centre) | "
+             "deepest penetration | min robot distance | robot-robot contacts (max, "
              "steps) | robot-obstacle contacts (max, steps) | correction steps | max robots "
              "corrected | max correction | error at end | runs differ from step |")
-    L.append("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for p in PATTERNS:
         for mode, t in (("detect", f.tm[p]), ("resolve", f.tr[p])):
             L.append(f"| ({p}) | {mode} | {t['status']} | {t['min_clearance']:.3g} | "
+                     f"{_fmt(t.get('inside_edge_robot_steps'))}, "
+                     f"{_fmt(t.get('inside_centre_robot_steps'))} | "
+                     f"{_fmt(t.get('deepest_penetration'))} | "
                      f"{t['min_robot_distance']:.3g}"
                      f" | {t['rr_max']}, {t['rr_steps']} | {t['ro_max']}, {t['ro_steps']} | "
                      f"{t['correction_steps']} | {t['corrections_max']} | "
