@@ -23,6 +23,7 @@ over rows, ``np.array_equal``); arithmetic and reductions give plain arrays.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Iterator, Sequence
 from typing import Any, Self
 
@@ -262,7 +263,11 @@ def mean_std(mean: float, std: float | None = None) -> str:
 
 _LATEX_ESCAPES = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#",
                   "_": r"\_", "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}",
-                  "^": r"\textasciicircum{}"}
+                  "^": r"\textasciicircum{}",
+                  # text-mode glyphs the default (OT1) encoding lacks
+                  "<": r"$<$", ">": r"$>$", "|": r"$|$"}
+#: mean_std's scientific form "(6.8 ± 2.8)e-04"
+_SCIENTIFIC = re.compile(r"\(([-0-9.]+) ± ([0-9.]+)\)e([+-])0*(\d+)")
 
 
 def latex_escape(text: str) -> str:
@@ -280,8 +285,15 @@ def latex_escape(text: str) -> str:
     --------
     >>> print(latex_escape("min_clearance 0.5 ± 0.1 (50%)"))
     min\\_clearance 0.5 $\\pm$ 0.1 (50\\%)
+    >>> print(latex_escape("(6.8 ± 2.8)e-04 |u| < 1"))
+    $(6.8 \\pm 2.8) \\times 10^{-4}$ $|$u$|$ $<$ 1
     """
-    out = "".join(_LATEX_ESCAPES.get(ch, ch) for ch in text)
+    # (control characters mark the scientific form's parts through the escaping)
+    sci = _SCIENTIFIC.sub(lambda m: "\0" + m.group(1) + "\1" + m.group(2) + "\2"
+                          + ("-" if m.group(3) == "-" else "") + m.group(4) + "\3", text)
+    out = "".join(_LATEX_ESCAPES.get(ch, ch) for ch in sci)
+    out = out.replace("\0", "$(").replace("\1", r" \pm ").replace("\2", r") \times 10^{")
+    out = out.replace("\3", "}$")
     return out.replace("±", r"$\pm$").replace("↑", r"$\uparrow$")
 
 

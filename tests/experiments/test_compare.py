@@ -451,8 +451,8 @@ def test_the_tables_carry_safety_a_rank_consistent_digits_and_latex(tmp_path):
     assert "min_clearance alone would rank (e) safest" in text
     tex = latex_tables(cmp, table)
     assert "\\begin{tabular}{lrr}" in tex and "(a) & (e)" in tex
-    assert "Robot-steps inside obstacles (edge) [robot-steps] & 40 $\\pm$ 0 & 2388 $\\pm$ 0" in tex
-    assert "169.9 $\\pm$ 1.1" in tex and "\\_" not in tex.split("\\caption")[0]
+    assert "Robot-steps inside obstacles (edge) (robot-steps) & 40 $\\pm$ 0 & 2388 $\\pm$ 0" in tex
+    assert "169.9 $\\pm$ 1.1" in tex and "Deepest penetration [depth [d]]" not in tex and "\\_" not in tex.split("\\caption")[0]
 
 
 def test_differences_no_physics_would_read_are_ties_not_verdicts():

@@ -708,7 +708,9 @@ def latex_tables(cmp: Compare, table: dict[tuple[str, str], dict[str, Any]]) -> 
             if not any(cells):
                 continue
             title, ylabel = _panel(m, unit)
-            rows.append([f"{title} [{ylabel}]", *[c or "--" for c in cells]])
+            bracket = re.search(r"\[([^\]]+)\]", ylabel)  # the unit of "words [d]"
+            name = f"{title} [{bracket.group(1)}]" if bracket else f"{title} ({ylabel})"
+            rows.append([name, *[c or "--" for c in cells]])
         ns = sorted({table[(scene.label, p)][m]["n"] for p in cmp.patterns for m in METRICS
                      if table[(scene.label, p)][m]["n"]})
         spread = (f" Cells: mean ± sample std over n = {ns[0] if len(ns) == 1 else ns} runs "
@@ -883,8 +885,10 @@ def compare_figure(cmp: Compare, table: dict[tuple[str, str], dict[str, Any]],
     fig.suptitle(wrap(f"Patterns {pats} on {scenes}", fs + 1, width - 0.2), fontsize=fs + 1)
     if cmp.spread:
         n = f"n = {min(ns)}" if len(ns) == 1 else f"n = {min(ns)} to {max(ns)}"
+        once = ("; a scene without noise or jitter ran once, n = 1"
+                if any(not s.seeded for s in cmp.scenes) else "")
         bars = (f"Bars: mean over the seeds' runs, error bars: +- sample std (mean +- std "
-                f"over n seeds, {n}; a scene without noise or jitter ran once, n = 1).")
+                f"over n seeds, {n}{once}).")
     else:
         bars = "Bars: one run per scene and pattern."
     missing = ("No values (not drawn): " + "; ".join(_panel(m, unit)[0].lower() for m in empty)

@@ -936,7 +936,7 @@ def _clearance_figure(plt: Any, groups: list[Group], opt: PlotOptions, unit: str
         a2.axhline(diam.pop(), color="r", lw=0.8, ls=":", label="2r: touching")
     low = float(clear.min()) if len(clear) else float("nan")
     a1.set_ylabel(f"min clearance [{unit}]")
-    a1.set_title(wrap("obstacle clearance |p_i - p_o| - r - R (min over robots)"
+    a1.set_title(wrap("obstacle clearance: distance to the core - r - R (min over robots)"
                       + (f"; least {low:.3g} {unit}" if np.isfinite(low) else ""),
                       _RC["axes.titlesize"], width - 0.6))
     a2.set_ylabel(f"min distance [{unit}]")
