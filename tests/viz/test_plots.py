@@ -186,3 +186,23 @@ def test_a_run_that_stopped_early_is_labelled_by_why_not_by_its_steps():
     assert "steps" not in labels[0] and labels[1].endswith("diverged at step 3")
     c = Simulation(small_scenario(run={"steps": 4})).run(progress=False)  # asked for fewer
     assert run_labels([a, c])[1].endswith("run.steps = 4")
+
+
+def test_a_figure_of_an_earlier_plot_that_these_runs_do_not_make_is_removed(tmp_path):
+    """The outsider plotted a run with stability records, then one without, into
+    one folder: the first's fig11 stayed beside the second's figures."""
+    from colswarm import Simulation, write_run
+    from colswarm.viz.plots import plot_runs
+    from tests.helpers import small_scenario
+
+    sc = small_scenario(run={"steps": 6})
+    with_stab = write_run(Simulation(sc).run(stability_every=2, progress=False), tmp_path / "s")
+    without = write_run(Simulation(sc).run(progress=False), tmp_path / "n")
+    out = tmp_path / "figs"
+    assert (out / "fig11_spectral_radius.png") in plot_runs([with_stab], out)
+    mine = out / "notes.png"
+    mine.write_bytes(b"a user's own file")
+    made = plot_runs([without], out)
+    assert not (out / "fig11_spectral_radius.png").exists()
+    assert sorted(p.name for p in out.glob("*.png")) == sorted([p.name for p in made]
+                                                               + ["notes.png"])

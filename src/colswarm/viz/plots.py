@@ -1087,4 +1087,11 @@ def plot_runs(runs: Sequence[Path | str | RunResult], out: Path | str,
     finally:
         for fig in figs.values():
             plt.close(fig)
+    # a figure an earlier plot wrote here that these runs do not make (Fig. 11 of
+    # runs with a stability analysis) would sit beside these as if of them:
+    # removed, where colswarm wrote it and it is unchanged (output_problem)
+    for name in TITLES:
+        stale = out / f"{name}.{opt.format}"
+        if stale not in written and stale.is_file() and output_problem(stale) is None:
+            stale.unlink()
     return written
