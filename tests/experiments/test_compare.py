@@ -478,3 +478,15 @@ def test_differences_no_physics_would_read_are_ties_not_verdicts():
              "d": {"inside_edge_robot_steps": {"mean": 470, "std": 30.0, "n": 2}}}
     assert safety_ranking({"e": s, "d": u}) == [["e"], ["d"]]
     assert safety_ranking({"e": s, "d": u}, stats) == [["e", "d"]]
+
+
+def test_a_panel_whose_values_are_all_zero_says_so_on_a_0_to_1_axis():
+    from colswarm.experiments.compare import METRICS, NEAR, Compare, Scene, compare_figure
+
+    table = {("s", p): {m: {"mean": 0.0 if m == "stagnating_max" else 1.0 + i, "std": None,
+                            "n": 1, "min": 0.0, "max": 0.0} for m in (*METRICS, NEAR)}
+             for i, p in enumerate("ae")}
+    fig = compare_figure(Compare((Scene("s", "s.toml", False),), ("a", "e"), None, (), ()), table)
+    axes = [ax for ax in fig.axes if ax.get_title().startswith("Robots stalled")]
+    assert len(axes) == 1 and axes[0].get_ylim() == (0.0, 1.0)
+    assert "0 for every pattern" in [t.get_text() for t in axes[0].texts]

@@ -873,6 +873,10 @@ def compare_figure(cmp: Compare, table: dict[tuple[str, str], dict[str, Any]],
         if any(v is not None and v < 0 for v in vals) or m == "min_clearance":
             ax.axhline(0.0, color="0.3", lw=0.6)
         _keep_small_negatives(ax, [v for v in vals if v is not None])
+        if all(v == 0 for v in vals if v is not None):  # (matplotlib's axis: -0.04 .. 0.04)
+            ax.set_ylim(0.0, 1.0)
+            ax.text(0.5, 0.5, "0 for every pattern", transform=ax.transAxes, ha="center",
+                    va="center", fontsize=fs - 1, color="0.3")
         title, ylabel = _panel(m, unit)
         ax.set_title(wrap(title, fs, panel_w - 0.7), fontsize=fs)
         ax.set_ylabel(wrap(ylabel, fs - 1, 1.2), fontsize=fs - 1)
