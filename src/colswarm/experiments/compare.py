@@ -868,15 +868,8 @@ def compare_figure(cmp: Compare, table: dict[tuple[str, str], dict[str, Any]],
             wide = sum(text_width(n, fs - 1) for n in names) > 0.7 * (panel_w - 0.5)
             ax.set_xticks(x, [s.label for s in cmp.scenes] if wide else names, fontsize=fs - 1,
                           rotation=90 if wide else 0)
-        vals = [table.get((s.label, p), {}).get(m, {}).get("mean") for s in cmp.scenes
-                for p in cmp.patterns]
-        if any(v is not None and v < 0 for v in vals) or m == "min_clearance":
-            ax.axhline(0.0, color="0.3", lw=0.6)
-        _keep_small_negatives(ax, [v for v in vals if v is not None])
-        if all(v == 0 for v in vals if v is not None):  # (matplotlib's axis: -0.04 .. 0.04)
-            ax.set_ylim(0.0, 1.0)
-            ax.text(0.5, 0.5, "0 for every pattern", transform=ax.transAxes, ha="center",
-                    va="center", fontsize=fs - 1, color="0.3")
+        _zero_and_scale(ax, m, [table.get((s.label, p), {}).get(m, {}).get("mean")
+                                for s in cmp.scenes for p in cmp.patterns], fs)
         title, ylabel = _panel(m, unit)
         ax.set_title(wrap(title, fs, panel_w - 0.7), fontsize=fs)
         ax.set_ylabel(wrap(ylabel, fs - 1, 1.2), fontsize=fs - 1)
@@ -907,6 +900,20 @@ def compare_figure(cmp: Compare, table: dict[tuple[str, str], dict[str, Any]],
                title=wrap(caption, fs - 1, width - 0.2), title_fontsize=fs - 1,
                alignment="left")
     return fig
+
+
+def _zero_and_scale(ax: Any, metric: str, vals: list[float | None], fs: float) -> None:
+    """A compare.png panel's zero line (values below 0, or the clearance), its
+    symlog scale where penetrations would vanish, and a panel of zeros said so
+    on a 0..1 axis (matplotlib's own is -0.04 .. 0.04)."""
+    have = [v for v in vals if v is not None]
+    if any(v < 0 for v in have) or metric == "min_clearance":
+        ax.axhline(0.0, color="0.3", lw=0.6)
+    _keep_small_negatives(ax, have)
+    if all(v == 0 for v in have):
+        ax.set_ylim(0.0, 1.0)
+        ax.text(0.5, 0.5, "0 for every pattern", transform=ax.transAxes, ha="center",
+                va="center", fontsize=fs - 1, color="0.3")
 
 
 def _keep_small_negatives(ax: Any, vals: list[float]) -> None:
