@@ -255,12 +255,12 @@ SLOW_SETS = ("five_free", "hex_seeds", "moving")
 
 @pytest.mark.parametrize("name", NAMES)
 @pytest.mark.parametrize("kind, width", [
-    # the quick suite: two sets at a column's and a page's width (28 checks,
-    # some 15 s); the middle width and the other sets with -m integration
-    *((k, w) for k in ("two", "long_caption") for w in (3.5, 7.2)),
+    # the quick suite: two runs at a column's width, the long caption at a
+    # page's (14 checks); every other set and width with -m integration (CI)
+    ("two", 3.5), ("long_caption", 7.2),
     *(pytest.param(k, w, marks=pytest.mark.integration)
       for k in ("two", "long_caption", *SLOW_SETS) for w in WIDTHS
-      if k in SLOW_SETS or w == 5.0)])
+      if (k, w) not in (("two", 3.5), ("long_caption", 7.2)))])
 def test_plot_figures_fit_at_every_width(kind, width, name):
     figs = _figures(kind, width)
     if name not in figs:

@@ -37,7 +37,9 @@ def two_runs():
     return runs
 
 
-@pytest.mark.parametrize("overlay, paper", [(False, False), pytest.param(True, True, marks=pytest.mark.integration)])
+# (the default figures' fit is in the quick suite as tests/viz/test_figure_fit.py)
+@pytest.mark.parametrize("overlay, paper", [pytest.param(False, False, marks=pytest.mark.integration),
+                                            pytest.param(True, True, marks=pytest.mark.integration)])
 def test_figures_have_no_overlapping_or_clipped_text(two_runs, overlay, paper):
     import matplotlib.pyplot as plt
 
@@ -192,17 +194,17 @@ def test_a_figure_of_an_earlier_plot_that_these_runs_do_not_make_is_removed(tmp_
     """The outsider plotted a run with stability records, then one without, into
     one folder: the first's fig11 stayed beside the second's figures."""
     from colswarm import Simulation, write_run
-    from colswarm.viz.plots import plot_runs
+    from colswarm.viz.plots import PlotOptions, plot_runs
     from tests.helpers import small_scenario
 
     sc = small_scenario(run={"steps": 6})
     with_stab = write_run(Simulation(sc).run(stability_every=2, progress=False), tmp_path / "s")
     without = write_run(Simulation(sc).run(progress=False), tmp_path / "n")
-    out = tmp_path / "figs"
-    assert (out / "fig11_spectral_radius.png") in plot_runs([with_stab], out)
+    out, quick = tmp_path / "figs", PlotOptions(dpi=30)
+    assert (out / "fig11_spectral_radius.png") in plot_runs([with_stab], out, quick)
     mine = out / "notes.png"
     mine.write_bytes(b"a user's own file")
-    made = plot_runs([without], out)
+    made = plot_runs([without], out, quick)
     assert not (out / "fig11_spectral_radius.png").exists()
     assert sorted(p.name for p in out.glob("*.png")) == sorted([p.name for p in made]
                                                                + ["notes.png"])
