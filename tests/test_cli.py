@@ -303,8 +303,8 @@ def test_plot_width_sets_every_figure_and_bad_widths_exit_2(tmp_path, capsys):
 
     run = write_run(Simulation(small_scenario(run={"steps": 10})).run(progress=False),
                     tmp_path / "run")
-    assert main(["plot", str(run), "-o", str(tmp_path / "f"), "--width", "3.5", "--dpi", "100"]) == 0
+    assert main(["plot", str(run), "-o", str(tmp_path / "f"), "--width", "3.5", "--dpi", "20"]) == 0
     pngs = sorted((tmp_path / "f").glob("*.png"))
-    assert pngs and all(Image.open(p).size[0] == 350 for p in pngs)
+    assert pngs and all(Image.open(p).size[0] == 70 for p in pngs)
     assert main(["plot", str(run), "-o", str(tmp_path / "g"), "--width", "9"]) == 2
     assert "--width 9" in capsys.readouterr().err
