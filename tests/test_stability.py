@@ -241,7 +241,6 @@ def test_plot_fig11(tmp_path, monkeypatch):
     (step, spectral radius) series; the enlarged panel shows 0.95..2 on a
     linear axis, the overall one a log axis; and the saved PNG has both
     curves' colours where the enlarged panel's curves lie."""
-    import matplotlib
     import matplotlib.image as mpimg
     from matplotlib.colors import to_rgb
 
@@ -289,8 +288,8 @@ def test_plot_fig11(tmp_path, monkeypatch):
                                       if ln.get_label() == label).get_color()))
         n_px = np.sum(np.all(np.abs(panel - colour) < 0.06, axis=-1))
         assert n_px > 150, (label, n_px)  # more than its legend sample (~25 px)
-    for f in figures:
-        matplotlib.pyplot.close(f)
+    for f in figures:  # (Figures, not pyplot's: nothing holds them)
+        real.close(f)
 
 
 @pytest.mark.parametrize("pattern", ["b", "d", "e"])
