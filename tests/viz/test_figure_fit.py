@@ -165,7 +165,8 @@ def _sweep_rows(seeds: bool):
     return rows
 
 
-@pytest.mark.parametrize("width", WIDTHS)
+@pytest.mark.parametrize("width", [3.5, *(pytest.param(w, marks=pytest.mark.integration)
+                                           for w in WIDTHS if w != 3.5)])
 @pytest.mark.parametrize("params", [["control.ko"], ["control.ko", "pattern"],
                                     ["control.ko", "pattern", "noise.seed"], ["pattern"],
                                     ["pattern", "noise.seed"]])
@@ -255,12 +256,12 @@ SLOW_SETS = ("five_free", "hex_seeds", "moving")
 
 @pytest.mark.parametrize("name", NAMES)
 @pytest.mark.parametrize("kind, width", [
-    # the quick suite: two runs at a column's width, the long caption at a
-    # page's (14 checks); every other set and width with -m integration (CI)
-    ("two", 3.5), ("long_caption", 7.2),
+    # the quick suite: two runs at a column's width (7 checks); every other set
+    # and width with -m integration (CI)
+    ("two", 3.5),
     *(pytest.param(k, w, marks=pytest.mark.integration)
       for k in ("two", "long_caption", *SLOW_SETS) for w in WIDTHS
-      if (k, w) not in (("two", 3.5), ("long_caption", 7.2)))])
+      if (k, w) != ("two", 3.5))])
 def test_plot_figures_fit_at_every_width(kind, width, name):
     figs = _figures(kind, width)
     if name not in figs:
