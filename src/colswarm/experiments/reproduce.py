@@ -350,6 +350,22 @@ def _fmt(x: Any) -> str:
     return str(x)
 
 
+def over_seeds(verdict: str, held: int, seeds: int, untested: int) -> str:
+    """A verdict over ``seeds`` seeds as the report writes it: "holds in 3 of 3
+    seeds", "fails (holds in 1 of 2 seeds)", "not testable at this scale in 2 of
+    2 seeds" (with ", holds in k" and ", fails in m" where some did); one seed:
+    the verdict alone."""
+    if seeds == 1:
+        return verdict
+    if verdict == HOLDS:
+        return f"holds in {held} of {seeds} seeds"
+    if verdict == FAILS:
+        return f"fails (holds in {held} of {seeds} seeds)"
+    failed = seeds - untested - held
+    return (f"{verdict} in {untested} of {seeds} seeds" + (f", holds in {held}" if held else "")
+            + (f", fails in {failed}" if failed else ""))
+
+
 @dataclass(frozen=True)
 class SubClaim:
     """One checkable part of a claim: what is checked, with its threshold
@@ -382,16 +398,7 @@ class SubClaim:
     def shown(self) -> str:
         """The verdict as the report writes it; over seeds, with the number of
         seeds it held in ("holds in 3 of 3 seeds")."""
-        if self.seeds == 1:
-            return self.verdict
-        if self.verdict == HOLDS:
-            return f"holds in {self.held} of {self.seeds} seeds"
-        if self.verdict == FAILS:
-            return f"fails (holds in {self.held} of {self.seeds} seeds)"
-        held = f", holds in {self.held}" if self.held else ""
-        failed = self.seeds - self.untested - self.held
-        return (f"{self.verdict} in {self.untested} of {self.seeds} seeds{held}"
-                + (f", fails in {failed}" if failed else ""))
+        return over_seeds(self.verdict, self.held, self.seeds, self.untested)
 
 
 def _sub(text: str, ok: Any, numbers: str, source: str = "", why: str = "",
@@ -436,17 +443,8 @@ class Claim:
 
     @property
     def shown(self) -> str:
-        if self.seeds == 1:
-            return self.verdict
-        if self.verdict == HOLDS:
-            return f"holds in {self.held} of {self.seeds} seeds"
-        if self.verdict == FAILS:
-            return f"fails (holds in {self.held} of {self.seeds} seeds)"
-        # not testable: in how many seeds it could not be shown (none failed)
-        if not self.held:
-            return f"{self.verdict} in {self.seeds} of {self.seeds} seeds"
-        return (f"{self.verdict} (holds in {self.held} of {self.seeds} seeds, cannot be "
-                "shown in the others)")
+        # not testable: none failed, so it could not be shown in the seeds it did not hold in
+        return over_seeds(self.verdict, self.held, self.seeds, self.seeds - self.held)
 
     @property
     def not_holding(self) -> list[SubClaim]:
