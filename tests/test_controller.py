@@ -234,7 +234,9 @@ def test_cell_list_finds_exactly_the_pairs_within_the_cutoff():
 
 
 def test_spread_out_swarm_falls_back_to_the_kd_tree():
-    """A swarm too spread out for a dense cell grid gives the same result."""
+    """A swarm too spread out for a dense cell grid: the KD-tree's pairs, and
+    (17) summed over them in their (lexicographic) order, within rounding of
+    the cell sweep's sums."""
     sc = small_scenario(formation={"ranks": 30, "files": 30})
     ctrl = Controller(sc, sc.laws())
     narrow = Controller(sc, sc.laws())
@@ -242,22 +244,34 @@ def test_spread_out_swarm_falls_back_to_the_kd_tree():
     for p in kicked_states(5, steps=20):
         (a, ga), (b, gb) = ctrl(p), narrow(p)
         np.testing.assert_array_equal(ga.pairs, gb.pairs)
-        np.testing.assert_array_equal(a.uc, b.uc)
-    work = kernels.PairWork(len(p), 4, 16)
+        np.testing.assert_array_equal(ga.pair_dist, gb.pair_dist)
+        assert ga.min_pair_dist == gb.min_pair_dist == ga.pair_dist.min()
+        scale = np.abs(a.uc).max()
+        assert scale > 0.0
+        np.testing.assert_allclose(b.uc, a.uc, rtol=0, atol=1e-13 * scale)
+    work = kernels.PairWork(len(p), 4)
     x = np.ascontiguousarray(p[:, 0])
-    assert kernels.repulsion_cells(x, x, 1.0, 1.0, 1.0, 1.0, np.empty_like(p), *work.args()) == -1
+    assert not kernels.repulsion_sweep(x, x, 1.0, 1.0, 1.0, 1.0, np.empty_like(p), work)
+    pi = np.empty(10, dtype=np.int64)
+    assert kernels.pair_list(x, x, 1.0, 4, pi, pi.copy(), np.empty(10)) == -1
 
 
-def test_short_pair_buffer_grows():
-    sc = small_scenario(formation={"ranks": 30, "files": 30})
-    ctrl = Controller(sc, sc.laws())
-    ref = Controller(sc, sc.laws())
-    ctrl._work.resize(5)
-    p = next(iter(kicked_states(6, steps=1)))
-    (a, ga), (b, gb) = ctrl(p), ref(p)
-    np.testing.assert_array_equal(ga.pairs, gb.pairs)
-    np.testing.assert_array_equal(a.uc, b.uc)
-    assert ctrl._work.cap > len(ga.pairs)
+def test_robots_past_the_hit_buffer_sum_in_the_same_order():
+    """A robot with more candidates than the sweep's hit buffer (a pile-up) is
+    summed one pair at a time: bit for bit what the buffered path gives (the
+    same terms in the same order), and equal to the numpy reference."""
+    sc = small_scenario(formation={"ranks": 16, "files": 16})
+    ctrl, tiny = Controller(sc, sc.laws()), Controller(sc, sc.laws())
+    plain = Controller(sc, sc.laws(), plain=True)
+    tiny._work.hit = np.empty(1, dtype=np.int64)  # every robot past it
+    tiny._work.hit_d2 = np.empty(1)
+    for seed in range(3):
+        p, _ = piled_state(16, 16, 150, seed)
+        (a, ga), (b, gb), (c, _) = ctrl(p), tiny(p), plain(p)
+        np.testing.assert_array_equal(a.uc, b.uc)
+        assert ga.min_pair_dist == gb.min_pair_dist
+        np.testing.assert_allclose(a.uc, c.uc, rtol=0, atol=1e-12 * np.abs(c.uc).max())
+        assert np.abs(a.uc).max() > 1.0  # the pile's repulsion is what was summed
 
 
 @pytest.mark.parametrize("reading", ["paper-7-20", "all-weights", "sensing"])
@@ -325,6 +339,7 @@ def assert_same_evaluation(got, want):
     for f in ("edge_rel", "edge_dist", "weights", "pairs", "pair_dist", "obstacle_diff",
               "obstacle_dist", "detected", "detecting"):
         np.testing.assert_array_equal(getattr(ga, f), getattr(gb, f), err_msg=f)
+    assert ga.min_pair_dist == gb.min_pair_dist
 
 
 @pytest.mark.parametrize("reading", ["paper-7-20", "sensing"])
@@ -433,17 +448,15 @@ def brute_pairs(p, cutoff):
     return np.stack(np.nonzero(np.triu(dx * dx + dy * dy <= cutoff * cutoff, k=1)), 1)
 
 
-def test_pair_buffer_overflow_in_a_pile_up_equals_the_reference():
-    """A pile-up has far more pairs than the pair buffer's initial room (6 per
-    robot): the kernel overflows it, the controller grows it and sums again,
-    and the result equals the numpy reference and a brute-force pair list."""
+def test_pile_up_equals_the_reference():
+    """A pile-up (~150 robots in a disk of radius 0.4): the pair list equals a
+    brute-force one and the numpy reference's, every term the reference's."""
     sc = small_scenario(formation={"ranks": 16, "files": 16})
     ctrl, plain = Controller(sc, sc.laws()), Controller(sc, sc.laws(), plain=True)
-    cap0 = ctrl._work.cap
     for seed in range(3):
         p, _ = piled_state(16, 16, 150, seed)
         want_pairs = brute_pairs(p, ctrl.cutoff)
-        assert len(want_pairs) > cap0  # the state does overflow the initial buffer
+        assert len(want_pairs) > 6 * len(p)
         (a, ga), (b, gb) = ctrl(p), plain(p)
         np.testing.assert_array_equal(ga.pairs, want_pairs)
         np.testing.assert_array_equal(gb.pairs, want_pairs)
@@ -451,16 +464,13 @@ def test_pair_buffer_overflow_in_a_pile_up_equals_the_reference():
             np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=0, atol=1e-12,
                                        err_msg=name)
         assert np.abs(a.uc).max() > 1.0  # the pile's repulsion is what was summed
-    assert ctrl._work.cap > len(want_pairs)
 
 
-@pytest.mark.parametrize("piled, partial", [(150, 1), (600, 0)])
-def test_update_in_a_pile_up_overflows_and_equals_the_reference(piled, partial):
-    """Controller.update when a robot inside a pile-up moved: with ~150
-    neighbours its new pairs overflow the merge buffer (64 per moved robot +
-    64), with ~600 the window search's (512): the pair list is searched afresh
-    or the whole evaluation redone, and the result equals the numpy reference
-    and, bit for bit, a full evaluation."""
+@pytest.mark.parametrize("piled", [150, 600])
+def test_update_in_a_pile_up_equals_the_reference(piled):
+    """Controller.update when a robot inside a pile-up moved (~150 or ~600
+    neighbours, more than the sweep's hit buffer of 512 at 600): the result
+    equals the numpy reference and, bit for bit, a full evaluation."""
     side = 16 if piled == 150 else 26
     sc = small_scenario(formation={"ranks": side, "files": side})
     ctrl, full = Controller(sc, sc.laws()), Controller(sc, sc.laws())
@@ -470,9 +480,9 @@ def test_update_in_a_pile_up_overflows_and_equals_the_reference(piled, partial):
     q = p.copy()
     q[mover] += [0.05, -0.03]  # stays in the pile
     neighbours = np.sum(np.hypot(*(q - q[mover]).T) <= ctrl.cutoff) - 1
-    assert neighbours > (128 if piled == 150 else 512)  # more than the buffer holds
+    assert neighbours > (128 if piled == 150 else 512)
     got = ctrl.update(q, *ctrl(p))
-    assert ctrl.partial_updates == partial  # which fallback ran
+    assert ctrl.partial_updates == 1
     assert_same_evaluation(got, full(q))
     (a, ga), (b, gb) = got, plain(q)
     np.testing.assert_array_equal(ga.pairs, brute_pairs(q, ctrl.cutoff))

@@ -380,10 +380,11 @@ def test_scope_decides_the_content_key():
     from colswarm.records import run_key
 
     sc = load_scenario(STABILITY)
-    # the key of an "all" run is the one made before scopes existed (c2654fb), so
-    # that its folders stay reusable; update with NUMERICS_VERSION or the version
+    # the key of an "all" run has the layout it had before scopes existed (c2654fb,
+    # then "bb3a3ae0..."), so that its folders stay reusable; this is its value at
+    # NUMERICS_VERSION 3: update with NUMERICS_VERSION or the version
     assert run_key(sc, stability_every=1) == \
-        "bb3a3ae02c8d765ffefa3996174ce02235e104b5bb018a08242c21765f2df855"
+        "c6db7f014f3a5acba5a9a88e954e82f4f9cda2a2008bbe419d0a84469afa13d6"
     assert run_key(sc, stability_every=1) == run_key(sc, stability_every=1,
                                                      stability_scope="all")
     assert run_key(sc, stability_every=1) != run_key(sc, stability_every=1,

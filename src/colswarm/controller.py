@@ -13,6 +13,10 @@ compute it again.
 
 from __future__ import annotations
 
+import itertools
+import math
+from collections.abc import Callable
+from concurrent.futures import Executor
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,10 +54,9 @@ class Control:
 class Geometry:
     """What the controller measured at p[k].
 
-    ``pairs`` and ``pair_dist`` may be computed on first use (after
-    Controller.update, so that the step loop can hand the engine its next step
-    first); the controller computes them before it reuses the arrays they come
-    from."""
+    ``pairs`` and ``pair_dist`` are found on first use (only the stability
+    analysis and a caller's own code read them; the sums of (17) need no pair
+    list), from the positions of the call alone: any time, in any thread."""
 
     edge_rel: np.ndarray  # (H, 2) p_i - p_j per link (Formation.links order)
     edge_dist: np.ndarray  # (H,)
@@ -68,6 +71,8 @@ class Geometry:
     # the signed distance to the core, and this (N, c) whether the robot is beside a
     # face of the core (J = n n^T, n = r / |r|; else J = I); None in a scene of circles
     obstacle_face: np.ndarray | None = None
+    # the least distance between two robots within the cutoff (None: no pair within it)
+    min_pair_dist: float | None = None
 
     def _settle(self) -> None:
         if callable(self._pairs):
@@ -102,6 +107,33 @@ def _read_only(a: np.ndarray) -> np.ndarray:
     return v
 
 
+#: robots from which the sweep's stripes are shared with the helper thread
+#: (below, handing a stripe over costs more than it saves)
+SHARE_FROM = 2000
+
+
+def lex_pairs(x: np.ndarray, y: np.ndarray, cutoff: float, max_cells: int,
+              known: int = -1) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs within the cutoff at positions (x, y), i < j in lexicographic
+    order (P, 2), and their distances (P,): kernels.pair_list, or
+    :func:`cutoff_pairs` where the swarm is too spread out for its cells.
+    ``known``: the number of pairs if known (room for them at once)."""
+    cap = (known if known >= 0 else 8 * len(x)) + 64
+    while True:
+        pi = np.empty(cap, dtype=np.int64)
+        pj = np.empty(cap, dtype=np.int64)
+        d2 = np.empty(cap)
+        count = kernels.pair_list(x, y, cutoff, max_cells, pi, pj, d2)
+        if count < 0:
+            pi, pj, d2 = cutoff_pairs(np.stack([x, y], axis=1), cutoff)
+            count = len(pi)
+            break
+        if count < cap:
+            break
+        cap = count + 64
+    return np.stack([pi[:count], pj[:count]], axis=1), np.sqrt(d2[:count])
+
+
 def cutoff_pairs(p: np.ndarray, cutoff: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The pairs (i, j), i < j, with dx^2 + dy^2 <= cutoff^2 (dx = x_i - x_j, as
     the laws compute it), in lexicographic order, and their squared distances.
@@ -121,7 +153,7 @@ class Controller:
     ``scenario``.  Call it on positions (N, 2); it returns (Control, Geometry).
 
     By default the sums run in the compiled kernels of :mod:`colswarm.kernels`
-    (one pass over the robots each, the pairs from a cell list).  With
+    (one pass over the robots each, (17) summed in a cell sweep).  With
     ``plain=True`` they run in the numpy code of :mod:`colswarm.laws` with a
     fresh KD-tree search of the pairs: the reference the kernels are tested
     against (to 1e-12 per step, 1e-9 over whole runs)."""
@@ -209,8 +241,11 @@ class Controller:
         self._cw, self._c0 = pot.angle_weight_constants(c.cs, c.theta_s, c.c0)
         self._off = np.ascontiguousarray(self.offsets[: graph.n_undirected])
         # the cell list's grid may have this many cells (a swarm spread wider
-        # falls back to a KD-tree); room for 6 pairs per robot, grown on demand
-        self._work = kernels.PairWork(graph.size, max(8 * graph.size, 4096), 6 * graph.size + 64)
+        # falls back to a KD-tree)
+        self._work = kernels.PairWork(graph.size, max(8 * graph.size, 4096))
+        #: an executor (the step loop's engine thread) that may take stripes of
+        #: the robot-robot sweep while this thread takes the others; None: all here
+        self.helper: Executor | None = None
         #: how many of the run's kernels had to be compiled (in neither memory nor
         #: numba's cache) when it was built: nonzero on a first run on a machine
         self.cold_kernels = 0
@@ -262,8 +297,12 @@ class Controller:
             first,
             (getattr(kernels, self._form_names[0]), (x, x, *form)),
             (kernels.target, (x, xg, 2.0 * c.kg, -c.alpha, v)),
-            (kernels.repulsion_cells, (x, x, self.cutoff, c.kc, c.sigma_c, c.alpha, v,
-                                       *w.args())),
+            (kernels.bin_cells, (x, x, self.cutoff, w.max_cells, w.cell, w.order, w.xs, w.ys,
+                                 w.start, w.grid)),
+            (kernels.sweep_stripe, (0, w.grid, self.cutoff, c.kc, c.sigma_c, w.xs, w.ys,
+                                    w.start, w.accx, w.accy, w.hit, w.hit_d2, w.stripe_out)),
+            (kernels.finish_sweep, (w.grid, c.alpha, w.order, w.start, w.accx, w.accy,
+                                    w.stripe_out, v, w.total)),
             (kernels.combine, (v, ug, v, v, self.scenario.run.max_step, v)),
             ContactTally.kernel_call(self),
             MetricsRecorder.kernel_call(self),
@@ -273,6 +312,8 @@ class Controller:
                                      self.graph.size, x, x, self.po, float(self.r), self.R)),
             (kernels.predict, (p, p, 1.0, 1.0, 1, p)),  # World.predict
             (kernels.same_and_finite, (p, p)),
+            # Geometry.pairs: the stability analysis
+            (kernels.pair_list, (x, x, self.cutoff, w.max_cells, rows, rows, x)),
         ]
         if self.shaped:  # World.contacts_from keeps the pairs that overlap the cores
             cores = (self.cores.verts, self.cores.edges, self.cores.start)
@@ -281,15 +322,11 @@ class Controller:
         if self.scenario.run.contacts == "resolve":
             calls += [
                 (kernels.moved_rows, (x, x, p)),
-                (kernels.repulsion_touched, (x, x, x, x, rows, self.cutoff, c.kc, c.sigma_c,
-                                             c.alpha, v, w.meta, w.order, w.start)),
                 (kshapes.obstacles_shaped_rows, (rows, x, x, *shaped, diff, dist, face,
                                                  detected, detecting, v)) if self.shaped else
                 (kernels.obstacles_rows, (rows, x, x, *obstacle, diff, dist, detected,
                                           detecting, v)),
                 (getattr(kernels, self._form_names[1]), (rows, x, x, *form)),
-                (kernels.merge_pairs, (x, x, rows, self.cutoff, w.count, w.pi, w.pj, x, w.meta,
-                                       w.order, w.start)),
             ]
         return calls
 
@@ -319,8 +356,6 @@ class Controller:
         if self._compiling:  # the kernels: compiled, or loaded from the helper's cache
             kernels.wait_for_compilation()
             self._compiling = False
-        if self._last is not None:
-            self._last[2]._settle()  # its pair list may still need the work arrays
         c = self.c
         n, nobs = len(p), len(self.R)
         x = p[:, 0].copy()  # copies: kept for update()
@@ -363,32 +398,73 @@ class Controller:
         kernels.target(x, self.xg, 2.0 * c.kg, -c.alpha, ug)
         # robot-robot (17), over the pairs within the cutoff
         uc = np.empty((n, 2))
-        w = self._work
-        while True:
-            count = kernels.repulsion_cells(x, y, self.cutoff, c.kc, c.sigma_c, c.alpha, uc,
-                                            *w.args())
-            if count < w.cap:  # the kernel needs room for one more
-                break
-            w.resize(count + count // 4 + 64)  # too short: once more, longer
-        pi, pj, d2 = w.pi, w.pj, w.pd2
-        if count < 0:  # too spread out for a cell grid
-            pi, pj, d2 = cutoff_pairs(p, self.cutoff)
-            kernels.accumulate_repulsion(x, y, pi, pj, d2, c.kc, c.sigma_c, c.alpha, uc,
-                                         w.first, w.second)
-            count = len(pi)
-        w.count = count
-        geom = Geometry(half, hdist, a, np.stack([pi[:count], pj[:count]], axis=1),
-                        np.sqrt(d2[:count]), diff, dist, detected, detecting, face)
+        pairs, nearest = self._repulsion(x, y, uc)
+        geom = Geometry(half, hdist, a, pairs, None, diff, dist, detected, detecting, face,
+                        nearest)
         self._last = (x, y, geom)  # what update() starts from (x, y: fresh copies)
         return Control(uf, ug, uc, uo), geom
+
+    def _stripes(self) -> None:
+        """The stripes of the sweep (kernels.sweep_stripe), each taken by the
+        first thread free for it: this one, and the helper once it is done
+        with what it was given before (the engine's step).  The sums do not
+        depend on who took which (each stripe has its own accumulator)."""
+        c, w = self.c, self._work
+        n = int(w.grid[2])
+        args = (w.grid, self.cutoff, c.kc, c.sigma_c, w.xs, w.ys, w.start, w.accx, w.accy)
+        helper = self.helper
+        if helper is None or n < 2 or len(w.order) < SHARE_FROM:
+            for q in range(n):
+                kernels.sweep_stripe(q, *args, w.hit, w.hit_d2, w.stripe_out)
+            return
+        claim = itertools.count()  # next() hands each stripe out once (under the GIL)
+
+        def take(hit: np.ndarray, hit_d2: np.ndarray) -> None:
+            while (q := next(claim)) < n:
+                kernels.sweep_stripe(q, *args, hit, hit_d2, w.stripe_out)
+
+        job = helper.submit(take, w.hit2, w.hit2_d2)
+        try:
+            take(w.hit, w.hit_d2)
+        finally:
+            if not job.cancel():  # it started: wait for the stripe it is on
+                job.result()
+
+    def _repulsion(self, x: np.ndarray, y: np.ndarray, uc: np.ndarray
+                   ) -> tuple[Callable[[], tuple[np.ndarray, np.ndarray]], float | None]:
+        """uc of (17) at (x, y) in place (kernels.repulsion_sweep; a KD-tree's
+        pairs where the swarm is too spread out for its cells); returns the
+        pair list (a function that finds it, or the KD-tree's) and the least
+        pair distance (None if no pair is within the cutoff)."""
+        c, w = self.c, self._work
+        if kernels.bin_cells(x, y, self.cutoff, w.max_cells, w.cell, w.order, w.xs, w.ys,
+                             w.start, w.grid):
+            self._stripes()
+            kernels.finish_sweep(w.grid, c.alpha, w.order, w.start, w.accx, w.accy,
+                                 w.stripe_out, uc, w.total)
+            count, least = int(w.total[0]), float(w.total[1])
+            cutoff, cells = self.cutoff, w.max_cells
+
+            def pair_list() -> tuple[np.ndarray, np.ndarray]:
+                return lex_pairs(x, y, cutoff, cells, count)
+
+            return pair_list, (math.sqrt(least) if count else None)
+        pi, pj, d2 = cutoff_pairs(np.stack([x, y], axis=1), self.cutoff)
+        first, second = np.empty((len(x), 2)), np.empty((len(x), 2))
+        kernels.accumulate_repulsion(x, y, pi, pj, d2, c.kc, c.sigma_c, c.alpha, uc, first,
+                                     second)
+        nearest = math.sqrt(float(d2.min())) if len(d2) else None
+        found = (np.stack([pi, pj], axis=1), np.sqrt(d2))
+        return (lambda: found), nearest
 
     def update(self, p: np.ndarray, control: Control, geom: Geometry,
                in_place: bool = False) -> tuple[Control, Geometry]:
         """The controller at positions ``p`` that differ from those of this
         controller's last call, which returned (control, geom), only for a few
-        robots (the engine held back those in contact): those robots' terms,
-        their neighbours' and their pairs' partners' are computed again, the
-        rest kept; the new pair list is merged when first used.  The result
+        robots (the engine held back those in contact): those robots' obstacle,
+        formation and target terms and their neighbours' formation terms are
+        computed again, the rest kept; the robot-robot term is summed afresh
+        (its order of summation follows the cells of all positions).  The result
         equals ``self(p)`` bit for bit (the tests check it); it is ``self(p)``
         where this cannot be done (plain controller, another last call, too
         many robots moved).  ``in_place``: overwrite the arrays of (control,
@@ -403,17 +479,14 @@ class Controller:
         if len(rows) == 0 or len(rows) > n // 16:
             return self(p)
         c = self.c
-        x = np.ascontiguousarray(p[:, 0])
-        y = np.ascontiguousarray(p[:, 1])
-        w = self._work
+        x = p[:, 0].copy()  # copies: kept for the pair list and the next update()
+        y = p[:, 1].copy()
 
         def own(a: np.ndarray) -> np.ndarray:
             return a if in_place else a.copy()
 
         uc = own(control.uc)
-        if not kernels.repulsion_touched(x, y, px, py, rows, self.cutoff, c.kc, c.sigma_c,
-                                         c.alpha, uc, w.meta, w.order, w.start):
-            return self(p)
+        pairs, nearest = self._repulsion(x, y, uc)
         self.partial_updates += 1
         diff, dist_o, detected, detecting, uo = (own(geom.obstacle_diff), own(geom.obstacle_dist),
                                                  own(geom.detected), own(geom.detecting),
@@ -439,20 +512,8 @@ class Controller:
                   detecting, c.eps, half, hdist, a, uf)
         ug = own(control.ug)  # per robot: only the moved ones change
         ug[rows] = -c.alpha * pot.target_gradient(p[rows], self.xg[rows], c.kg)
-        old_dist = geom.pair_dist
-        count = w.count
-
-        def pair_list() -> tuple[np.ndarray, np.ndarray]:
-            k, pairs, dist = kernels.merge_pairs(x, y, rows, self.cutoff, count, w.pi, w.pj,
-                                                 old_dist, w.meta, w.order, w.start)
-            if k < 0:  # a pile-up overflowed the search buffer: search afresh
-                pi, pj, d2 = cutoff_pairs(p, self.cutoff)
-                return np.stack([pi, pj], axis=1), np.sqrt(d2)
-            return pairs[:k], dist[:k]
-
-        new = Geometry(half, hdist, a, pair_list, None, diff, dist_o, detected, detecting,
-                       face)
-        w.meta[kernels.META_VALID] = 0.0  # the cell list is stale now for the moved robots
+        new = Geometry(half, hdist, a, pairs, None, diff, dist_o, detected, detecting, face,
+                       nearest)
         self._last = (x, y, new)
         return Control(uf, ug, uc, uo), new
 
@@ -506,8 +567,10 @@ class Controller:
             else:
                 uo[near] = -c.alpha * pot.face_obstacle_gradient(sub[0], sub[1], face[near],
                                                                  strength, wx, wy)
-        geom = Geometry(half, hdist, a, np.stack([pi, pj], axis=1), np.sqrt(d2), diff, dist,
-                        detected, detecting, face)
+        dist_pairs = np.sqrt(d2)
+        geom = Geometry(half, hdist, a, np.stack([pi, pj], axis=1), dist_pairs, diff, dist,
+                        detected, detecting, face,
+                        float(dist_pairs.min()) if len(dist_pairs) else None)
         return Control(uf, ug, uc, uo), geom
 
     # ------------------------------------------------------------ user laws

@@ -84,11 +84,13 @@ STAGNATION_STEPS = 50
 
 
 def min_pair_distance(p: np.ndarray, geom: Geometry) -> float:
-    """Smallest centre distance between two robots.  The controller's pair list
-    holds every pair within its cutoff, so its minimum is exact whenever it is
-    not empty; otherwise a nearest-neighbour query finds it."""
+    """Smallest centre distance between two robots.  The controller found it
+    among the pairs within its cutoff (Geometry.min_pair_dist), exact whenever
+    a pair is within it; otherwise a nearest-neighbour query finds it."""
     if len(p) < 2:
         return float("nan")
+    if geom.min_pair_dist is not None:
+        return float(geom.min_pair_dist)
     if len(geom.pair_dist):
         return float(geom.pair_dist.min())
     d, _ = cKDTree(p).query(p, k=2)

@@ -1023,6 +1023,9 @@ class _Stepper:
         self.k_start = self.k
         self.pool = ThreadPoolExecutor(1, thread_name_prefix="colswarm-engine") \
             if sim.pipelined else None
+        # the controller shares the stripes of its robot-robot sweep with the
+        # engine thread once that is done with its step (Controller.helper)
+        self.ctrl.helper = self.pool
         # (arbiters or contacts, positions, step) of the last engine step
         self.pending: list = []
         self.filter_in_engine = True
@@ -1258,7 +1261,6 @@ class _Stepper:
         assert self.pool is not None
         if not self.recorded_row and self.row_in_engine:
             assert self.geom is not None  # advance() ran begin()
-            self.geom._settle()  # its pair list: before the controller reuses the buffers
             self._worker_row = None
             return self.pool.submit(self._metrics_then_engine, k, p, self.geom, self.prev_u, u,
                                     self.filter_in_engine), True
@@ -1395,7 +1397,9 @@ class _Stepper:
         """New laws or parameters from the current step on: state k keeps the
         row recorded under the old ones; u[k] is evaluated afresh."""
         self.record()
+        self.ctrl.helper = None
         self.ctrl = ctrl
+        self.ctrl.helper = self.pool
         self.metrics.ctrl = ctrl
         t0 = time.perf_counter()
         self.control, self.geom = self._control_at(self.p, self.k)
@@ -1403,6 +1407,8 @@ class _Stepper:
 
     def close(self) -> None:
         if self.pool is not None:
+            if self.ctrl.helper is self.pool:
+                self.ctrl.helper = None
             self.pool.shutdown(wait=True)
             self.pool = None
 

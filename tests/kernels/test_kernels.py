@@ -35,8 +35,9 @@ def test_every_public_kernel_is_reachable_from_the_package():
             assert getattr(kernels, kname, None) is f, f"kernels.{kname} (from {name})"
             assert kname in kernels.__all__
             seen.add(kname)
-    assert {"formation", "obstacles", "repulsion_cells", "step_metrics", "contact_pairs",
-            "combine", "same_and_finite", "merge_pairs", "repulsion_touched"} <= seen
+    assert {"formation", "obstacles", "bin_cells", "sweep_stripe", "finish_sweep", "pair_list",
+            "step_metrics",
+            "contact_pairs", "combine", "same_and_finite", "moved_rows"} <= seen
     for name in kernels.__all__:
         assert hasattr(kernels, name), name
 
@@ -91,26 +92,6 @@ def test_potential_codes_are_the_numpy_side_potentials():
         tuple(codes.POTENTIAL_CODES[p] for p in ("circular", "angle", "elliptic"))
 
 
-def test_meta_slots_hold_the_cell_list():
-    rng = np.random.default_rng(3)
-    p = rng.uniform(0.0, 5.0, (200, 2))
-    x, y = p[:, 0].copy(), p[:, 1].copy()
-    work = kernels.PairWork(len(p), 10_000, 4000)
-    assert work.meta[codes.META_VALID] == 0.0 and len(work.meta) == len(codes.META_SLOTS)
-    cutoff = 0.5
-    count = kernels.repulsion_cells(x, y, cutoff, 1.0, 0.1, 0.01, np.empty_like(p), *work.args())
-    assert count > 0
-    meta = work.meta
-    h = 0.5 * cutoff * (1.0 + 1e-9)
-    assert meta[codes.META_VALID] == 1.0
-    assert (meta[codes.META_XMIN], meta[codes.META_YMIN]) == (x.min(), y.min())
-    assert meta[codes.META_CELL] == h
-    assert meta[codes.META_NX] == int((x.max() - x.min()) / h + 1.0)
-    assert meta[codes.META_NY] == int((y.max() - y.min()) / h + 1.0)
-    work.resize(10)  # a new pair buffer: nothing to update from
-    assert meta[codes.META_VALID] == 0.0
-
-
 def test_metric_slots_are_named_metrics_columns():
     from colswarm.metrics import COLUMNS
 
@@ -151,11 +132,12 @@ def test_background_compilation_covers_every_kernel_call_of_a_run(monkeypatch, c
     result = sim.run()
     assert result.status == "complete"
     names = {name for name, _ in seen}
-    assert {"obstacles", "formation", "repulsion_cells", "combine", "step_metrics",
+    assert {"obstacles", "formation", "bin_cells", "sweep_stripe", "finish_sweep", "combine",
+            "step_metrics",
             "contact_pairs", "same_and_finite"} <= names
     if contacts == "resolve":
         assert sim.controller.partial_updates > 0
-        assert {"moved_rows", "repulsion_touched", "formation_rows", "merge_pairs"} <= names
+        assert {"moved_rows", "formation_rows"} <= names
     else:
         assert "moved_rows" not in warm  # detect mode never updates: nothing compiled for it
     for name, sig in seen:
@@ -188,8 +170,8 @@ def test_cached_kernels_are_dropped_when_any_source_of_the_package_changes(tmp_p
     (pkg / "__pycache__").mkdir(parents=True)
     (pkg / "laws.py").write_text("x = 1\n")
     (pkg / "update.py").write_text("y = 2\n")
-    cached = [pkg / "__pycache__" / "update.merge_pairs-10.py311.nbi",
-              pkg / "__pycache__" / "update.merge_pairs-10.py311.1.nbc"]
+    cached = [pkg / "__pycache__" / "update.moved_rows-10.py311.nbi",
+              pkg / "__pycache__" / "update.moved_rows-10.py311.1.nbc"]
     for f in cached:
         f.write_bytes(b"compiled")
     assert guard_cache(pkg)  # first sight: no stamp, so nothing cached can be trusted

@@ -2,11 +2,11 @@
 
 The numpy code of :mod:`colswarm.laws` and ``Controller(plain=True)`` is the
 reference; these kernels compute the same quantities in one pass over the
-robots each, with the same formulas in the same order of operations, so they
-agree with it to rounding (on the development machine bit for bit; the
-elementary functions exp and arccos may differ in the last bit elsewhere: the
-tests hold the kernels to 1e-12 of the reference per step and whole runs to
-1e-9).  Why compiled code: at 10,000 robots the numpy controller spends most
+robots each, with the same formulas, so they agree with it to rounding: the
+robot-robot sums (17) run in the order of a cell sweep (kernels.cells) where
+the reference sums by robot index, and the elementary functions exp and arccos
+may differ in the last bit on other machines; the tests hold the kernels to
+1e-12 of the reference per step and whole runs to 1e-9 over 100 steps.  Why compiled code: at 10,000 robots the numpy controller spends most
 of its time making and gathering temporaries (pair lists, (N, c) arrays); the
 loops touch each robot's data once, which the 200 steps/s floor of the step
 loop needs (colswarm bench --reference gives the ratio).
@@ -15,10 +15,10 @@ loop needs (colswarm bench --reference gives the ratio).
 ``laws``       (13) formation, (18)+(26) obstacles, (17) over a pair list,
                u of (9) and the loop's checks
 ``graph``      (13) over any formation graph (links and a per-robot CSR)
-``cells``      the neighbour search: pairs within the cutoff from a cell list,
-               and (17) over them (``repulsion_cells``, ``PairWork``)
+``cells``      (17) summed in a cell sweep (``repulsion_sweep``, ``PairWork``),
+               and the pair list within the cutoff on demand (``pair_list``)
 ``update``     the incremental update after the engine held robots back
-               (Controller.update): row-wise laws, touched pairs, merged list
+               (Controller.update): the row-wise laws
 ``metrics``    the row of metrics.csv and the contact tally (colswarm.metrics)
 ``contacts``   the engine's arbiters to contacts (World.contacts)
 ``shapes``     scenes with segment or polygon obstacles: (18)+(26) with r = p - c(p)
@@ -26,7 +26,7 @@ loop needs (colswarm bench --reference gives the ratio).
 ``background`` compiles what a run needs in a thread, on a cold cache with a
                helper process beside it (Controller starts it)
 ``codes``      the named codes shared with the numpy side: weight laws,
-               potentials, the slots of PairWork.meta and of the metrics row
+               potentials, the slots of the metrics row
 =============  ==============================================================
 
 All kernels release the GIL (the engine steps in another thread meanwhile)
@@ -80,11 +80,9 @@ guard_cache(_HERE, (*sorted((_HERE.parent / "laws").glob("*.py")), _HERE.parent 
 
 from .background import compile_in_background, signature
 from .background import wait as wait_for_compilation
-from .cells import PairWork, repulsion_cells
+from .cells import PairWork, bin_cells, finish_sweep, pair_list, repulsion_sweep, sweep_stripe
 from .codes import (
     FLOOR,
-    META_SLOTS,
-    META_VALID,
     METRIC_SLOTS,
     POTENTIAL_CODES,
     WEIGHT_CODES,
@@ -103,35 +101,35 @@ from .laws import (
     target,
 )
 from .metrics import step_metrics, tally_contacts
-from .update import formation_rows, merge_pairs, moved_rows, obstacles_rows, repulsion_touched
+from .update import formation_rows, moved_rows, obstacles_rows
 
 __all__ = [
     "FLOOR",
-    "META_SLOTS",
-    "META_VALID",
     "METRIC_SLOTS",
     "POTENTIAL_CODES",
     "WEIGHT_CODES",
     "WEIGHT_GIVEN",
     "PairWork",
     "accumulate_repulsion",
+    "bin_cells",
     "combine",
     "compile_in_background",
     "contact_pairs",
+    "finish_sweep",
     "formation",
     "formation_rows",
     "graph_formation",
     "graph_formation_rows",
-    "merge_pairs",
     "moved_rows",
     "obstacles",
     "obstacles_rows",
+    "pair_list",
     "predict",
-    "repulsion_cells",
-    "repulsion_touched",
+    "repulsion_sweep",
     "same_and_finite",
     "signature",
     "step_metrics",
+    "sweep_stripe",
     "tally_contacts",
     "target",
     "wait_for_compilation",

@@ -1,82 +1,64 @@
-"""The neighbour search: the pairs within the repulsion cutoff from a cell list.
+"""The robot-robot term (17) from a cell list, and the pair list.
 
-* :func:`repulsion_cells` -- (17) over the pairs within the cutoff, found
-  exactly with a cell list (cells of half the cutoff and a hair more, a half
-  shell, each pair once), put in lexicographic order (:func:`_sort_pairs`) and
-  summed in the reference's order (kernels.laws.accumulate_repulsion).
-* :class:`PairWork` -- its scratch arrays, kept between calls, and what the
-  incremental update (kernels.update) starts from: the cell list (``meta``,
-  slots named by kernels.codes.META_SLOTS; ``order``, ``start``) and the
-  pair list.
+* :func:`repulsion_sweep` -- (17) summed inside the cell sweep: the robots
+  binned into square cells a hair wider than the cutoff, each robot against
+  the later robots of its own cell and the cell above it and against the three
+  cells of the next column (a half shell: each pair once), the force of each
+  pair within the cutoff added to both robots as it is found.  No pair list is
+  built or sorted.  The order of the sums is fixed by the positions alone
+  (NUMERICS_VERSION 3; see the module doc of colswarm.controller).
+* :func:`pair_list` -- the pairs within the cutoff, in lexicographic order,
+  with their squared distances: what the stability analysis and
+  ``Geometry.pairs`` read, found on demand with the same cells.
+* :class:`PairWork` -- the sweep's scratch arrays, kept between calls.
 """
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from numba import njit
 
-from .codes import META_CELL, META_NX, META_NY, META_SLOTS, META_VALID, META_XMIN, META_YMIN
-from .laws import accumulate_repulsion
+#: room of the per-robot buffer of the sweep's hits; a robot with more
+#: candidates (a pile-up) is summed without it, in the same order
+HIT_ROOM = 512
+#: bands of cell columns the sweep is cut into (fewer where the grid has fewer
+#: columns): fixed, so that the sums do not depend on which thread took which
+STRIPES = 8
 
 
 class PairWork:
-    """Scratch arrays of :func:`repulsion_cells` for N robots, kept between calls
-    (fresh multi-megabyte arrays at every step cost page faults: ~2.5 ms per
-    step at 40,000 robots).  ``cap`` is the room for pairs (grown on demand).
+    """Scratch arrays of the sweep for N robots, kept between calls (fresh
+    multi-megabyte arrays at every step cost page faults: ~2.5 ms per step at
+    40,000 robots): the cells, one accumulator per stripe, and a hit buffer
+    per thread (``hit``, ``hit_d2`` for the calling thread, ``hit2``,
+    ``hit2_d2`` for a helper)."""
 
-    After a call it also holds what Controller.update starts from: the cell
-    list (``meta``, slots named by codes.META_SLOTS: xmin, ymin, cell size, nx,
-    ny, valid; ``order``,
-    ``start``) and the pair list (``pi``, ``pj``, ``pd2``, ``count``)."""
-
-    def __init__(self, n: int, max_cells: int, cap: int):
+    def __init__(self, n: int, max_cells: int):
         self.n, self.max_cells = n, max_cells
         self.cell = np.empty(n, dtype=np.int64)
         self.order = np.empty(n, dtype=np.int64)
         self.xs = np.empty(n)
         self.ys = np.empty(n)
         self.start = np.empty(max_cells + 2, dtype=np.int64)
-        self.row = np.empty(n + 1, dtype=np.int64)
-        self.first = np.empty((n, 2))
-        self.second = np.empty((n, 2))
-        self.meta = np.zeros(len(META_SLOTS))
-        self.count = 0
-        self.resize(cap)
-
-    def resize(self, cap: int) -> None:
-        self.cap = cap
-        self.pi = np.empty(cap, dtype=np.int64)
-        self.pj = np.empty(cap, dtype=np.int64)
-        self.pd2 = np.empty(cap)
-        self.si = np.empty(cap, dtype=np.int64)
-        self.sj = np.empty(cap, dtype=np.int64)
-        self.sd = np.empty(cap)
-        self.meta[META_VALID] = 0.0  # no pair list to update
-
-    def args(self) -> tuple:
-        return (self.max_cells, self.pi, self.pj, self.pd2, self.meta,
-                self.cell, self.order, self.xs, self.ys, self.start, self.row, self.si, self.sj,
-                self.sd, self.first, self.second)
+        self.grid = np.zeros(3, dtype=np.int64)  # nx, ny, stripes
+        self.accx = np.empty((STRIPES, n))
+        self.accy = np.empty((STRIPES, n))
+        self.stripe_out = np.empty((STRIPES, 2))
+        self.total = np.zeros(2)  # the last call's (number of pairs, least squared distance)
+        self.hit = np.empty(HIT_ROOM, dtype=np.int64)
+        self.hit_d2 = np.empty(HIT_ROOM)
+        self.hit2 = np.empty(HIT_ROOM, dtype=np.int64)
+        self.hit2_d2 = np.empty(HIT_ROOM)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def repulsion_cells(x, y, cutoff, kc, sigma_c, alpha, uc, max_cells, pi, pj, pd2, meta, cell, order, xs, ys, start, row, si, sj, sd, first, second):
-    """uc of (17) over all pairs with |p_i - p_j| <= cutoff, found with a cell
-    list; writes the pairs (i < j, in lexicographic order) and their squared
-    distances into pi, pj, pd2 and uc (N, 2) in place (the other arrays are
-    scratch: :class:`PairWork`).
-
-    Returns the number of pairs P, or -1 if the swarm's bounding box needs more
-    than ``max_cells`` cells (then use a KD-tree and
-    :func:`accumulate_repulsion`).  The pair buffers need room for P + 1
-    entries; if they are shorter, only the returned count is right: call
-    again with longer ones."""
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _bin(x, y, h, max_cells, cell, order, xs, ys, start):
+    """Robots into cells of side h over their bounding box, column-major,
+    in index order within each cell: order[s] is the robot in slot s, (xs, ys)
+    its position, start[k] .. start[k + 1] the slots of cell k.  Returns
+    (nx, ny), or (-1, -1) if more than max_cells cells would be needed."""
     nrob = len(x)
-    meta[META_VALID] = 0.0
-    for i in range(nrob):
-        uc[i, 0] = 0.0
-        uc[i, 1] = 0.0
-    if nrob < 2:
-        return 0
     xmin = x[0]
     xmax = x[0]
     ymin = y[0]
@@ -86,122 +68,276 @@ def repulsion_cells(x, y, cutoff, kc, sigma_c, alpha, uc, max_cells, pi, pj, pd2
         xmax = max(xmax, x[i])
         ymin = min(ymin, y[i])
         ymax = max(ymax, y[i])
-    # cells of half the cutoff (a hair more: two points within the cutoff are at
-    # most 2 cells apart in each axis despite the rounding of (x - xmin) / h)
-    h = 0.5 * cutoff * (1.0 + 1e-9)
     fx = (xmax - xmin) / h + 1.0
     fy = (ymax - ymin) / h + 1.0
     if not (fx * fy <= max_cells):  # also catches non-finite extents
-        return -1
+        return -1, -1
     nx = int(fx)
     ny = int(fy)
-    ncell = nx * ny
-    for k in range(ncell + 2):
+    for k in range(nx * ny + 2):
         start[k] = 0
     for i in range(nrob):
         cx = min(int((x[i] - xmin) / h), nx - 1)
         cy = min(int((y[i] - ymin) / h), ny - 1)
         cell[i] = cx * ny + cy
         start[cell[i] + 2] += 1
-    for k in range(ncell):
+    for k in range(nx * ny):
         start[k + 2] += start[k + 1]
-    for i in range(nrob):  # robots in index order within each cell (start[k + 1]: fill)
+    for i in range(nrob):  # start[k + 1] is the fill pointer of cell k meanwhile
         s = start[cell[i] + 1]
         order[s] = i
         xs[s] = x[i]
         ys[s] = y[i]
         start[cell[i] + 1] = s + 1
-    # now start[k] .. start[k + 1] are the robots of cell k.  Candidates of robot
-    # i in cell (cx, cy) (a half shell, each pair once): the later robots of its
-    # column's cells cy .. cy + 2, and the cells cy - 2 .. cy + 2 of columns
-    # cx + 1 and cx + 2 (three contiguous ranges of the sorted robots).  Every
-    # candidate is written to (si, sj, sd) and kept (count advanced) if within
-    # the cutoff: no branch.  _sort_pairs then puts them in order into pi, pj, pd2.
+    return nx, ny
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _shell(start, cx, cy, nx, ny):
+    """The slots of the half shell of cell (cx, cy) with cells of side >= the
+    cutoff: up to ``top`` in its own column (the cell and the one above), and
+    lo .. hi in the next column (the cells cy - 1 .. cy + 1)."""
+    top = start[cx * ny + min(cy + 2, ny)]
+    lo = 0
+    hi = 0
+    if cx + 1 < nx:
+        q = (cx + 1) * ny
+        lo = start[q + max(cy - 1, 0)]
+        hi = start[q + min(cy + 2, ny)]
+    return top, lo, hi
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def bin_cells(x, y, cutoff, max_cells, cell, order, xs, ys, start, grid):
+    """The sweep's cells (:func:`_bin`, side the cutoff and a hair more) into
+    cell, order, xs, ys, start; grid = (nx, ny, stripes).  Returns False if
+    more than max_cells cells would be needed (grid[0] = -1 then)."""
+    grid[0] = -1
+    if len(x) < 2:
+        grid[0] = grid[1] = grid[2] = 0
+        return True
+    nx, ny = _bin(x, y, cutoff * (1.0 + 1e-9), max_cells, cell, order, xs, ys, start)
+    if nx < 0:
+        return False
+    grid[0] = nx
+    grid[1] = ny
+    grid[2] = min(STRIPES, nx)
+    return True
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _columns(q, nx, stripes):
+    """The columns of stripe q: q nx // stripes .. (q + 1) nx // stripes."""
+    return (q * nx) // stripes, ((q + 1) * nx) // stripes
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def sweep_stripe(q, grid, cutoff, kc, sigma_c, xs, ys, start, accx, accy, hit, hit_d2, out):
+    """The forces of the pairs whose first robot lies in stripe q (a band of
+    cell columns, :func:`_columns`), summed into accx[q], accy[q] (slot-indexed)
+    in the sweep's order: cells column by column, robots of a cell by slot;
+    robot s against its candidates t (the later robots of its cell and the cell
+    above, then the next column's cells below, level and above), each hit's
+    force f = g (p_s - p_t) subtracted from t's sum as it comes and added to
+    s's running sum, which joins s's own when s is done.  out[q] = (pairs,
+    least squared distance).  Stripes touch disjoint accumulators: any thread
+    may take any stripe, in any order, with the same sums."""
+    nx, ny, stripes = grid[0], grid[1], grid[2]
+    c0, c1 = _columns(q, nx, stripes)
+    lo_slot = start[c0 * ny]
+    hi_slot = start[min(c1 + 1, nx) * ny]  # the next column takes this stripe's forces too
+    fx = accx[q]
+    fy = accy[q]
+    for t in range(lo_slot, hi_slot):
+        fx[t] = 0.0
+        fy[t] = 0.0
     cut2 = cutoff * cutoff
-    last = len(pi) - 1
+    g0 = -2.0 * kc / sigma_c
+    room = len(hit)
     count = 0
-    for cx in range(nx):
+    dmin = np.inf
+    for cx in range(c0, c1):
         for cy in range(ny):
             k = cx * ny + cy
             if start[k] == start[k + 1]:
                 continue
-            top = start[cx * ny + min(cy + 3, ny)]
-            lo1 = hi1 = lo2 = hi2 = 0
-            if cx + 1 < nx:
-                q = (cx + 1) * ny
-                lo1 = start[q + max(cy - 2, 0)]
-                hi1 = start[q + min(cy + 3, ny)]
-            if cx + 2 < nx:
-                q = (cx + 2) * ny
-                lo2 = start[q + max(cy - 2, 0)]
-                hi2 = start[q + min(cy + 3, ny)]
+            top, lo, hi = _shell(start, cx, cy, nx, ny)
             for s in range(start[k], start[k + 1]):
-                i = order[s]
                 xi = xs[s]
                 yi = ys[s]
-                for r in range(3):
-                    if r == 0:
-                        lo = s + 1
-                        hi = top
-                    elif r == 1:
-                        lo = lo1
-                        hi = hi1
-                    else:
-                        lo = lo2
-                        hi = hi2
+                ax = 0.0
+                ay = 0.0
+                if top - s - 1 + hi - lo <= room:
+                    # the hits first (no branch), then their forces
+                    m = 0
+                    for t in range(s + 1, top):
+                        dx = xi - xs[t]
+                        dy = yi - ys[t]
+                        d2 = dx * dx + dy * dy
+                        hit[m] = t
+                        hit_d2[m] = d2
+                        m += d2 <= cut2
                     for t in range(lo, hi):
                         dx = xi - xs[t]
                         dy = yi - ys[t]
                         d2 = dx * dx + dy * dy
-                        w = min(count, last)
-                        si[w] = i
-                        sj[w] = order[t]
-                        sd[w] = d2
-                        count += d2 <= cut2
-    if count > last:
-        return count
-    _sort_pairs(nrob, count, si, sj, sd, row, pi, pj, pd2)
-    accumulate_repulsion(x, y, pi[:count], pj[:count], pd2[:count], kc, sigma_c, alpha, uc,
-                         first, second)
-    meta[META_XMIN] = xmin
-    meta[META_YMIN] = ymin
-    meta[META_CELL] = h
-    meta[META_NX] = nx
-    meta[META_NY] = ny
-    meta[META_VALID] = 1.0
-    return count
+                        hit[m] = t
+                        hit_d2[m] = d2
+                        m += d2 <= cut2
+                    for u in range(m):
+                        t = hit[u]
+                        d2 = hit_d2[u]
+                        g = g0 * math.exp(-d2 / sigma_c)
+                        gx = g * (xi - xs[t])
+                        gy = g * (yi - ys[t])
+                        ax += gx
+                        ay += gy
+                        fx[t] -= gx
+                        fy[t] -= gy
+                        dmin = min(dmin, d2)
+                    count += m
+                else:  # a pile-up: the same sums in the same order, one by one
+                    for r in range(2):
+                        a = s + 1 if r == 0 else lo
+                        b = top if r == 0 else hi
+                        for t in range(a, b):
+                            dx = xi - xs[t]
+                            dy = yi - ys[t]
+                            d2 = dx * dx + dy * dy
+                            if d2 <= cut2:
+                                g = g0 * math.exp(-d2 / sigma_c)
+                                gx = g * (xi - xs[t])
+                                gy = g * (yi - ys[t])
+                                ax += gx
+                                ay += gy
+                                fx[t] -= gx
+                                fy[t] -= gy
+                                dmin = min(dmin, d2)
+                                count += 1
+                fx[s] += ax
+                fy[s] += ay
+    out[q, 0] = count
+    out[q, 1] = dmin
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _sort_pairs(nrob, count, si, sj, sd, row, pi, pj, pd2):
-    """The first ``count`` pairs (si, sj) with squared distances sd, put in
-    lexicographic order (i < j, by i, then by j) into pi, pj, pd2: a counting
-    sort by i straight into place and an insertion sort of each row (a few
-    entries; stable).  row (N + 1) is scratch."""
+def finish_sweep(grid, alpha, order, start, accx, accy, out, uc, total):
+    """uc = -alpha (the sums of the stripes) once every stripe is done: a robot
+    in stripe q's first column adds stripe q - 1's sum to its own stripe's
+    (the only robots two stripes reach).  total = (pairs, least squared
+    distance) over the stripes."""
+    nx, ny, stripes = grid[0], grid[1], grid[2]
+    nrob = len(order)
+    total[0] = 0.0
+    total[1] = np.inf
+    if nx <= 0:
+        for i in range(nrob):
+            uc[i, 0] = 0.0
+            uc[i, 1] = 0.0
+        return
+    for q in range(stripes):
+        total[0] += out[q, 0]
+        total[1] = min(total[1], out[q, 1])
+        c0, c1 = _columns(q, nx, stripes)
+        first_end = start[min(c0 + 1, c1) * ny]
+        for t in range(start[c0 * ny], start[c1 * ny]):
+            sx = accx[q, t]
+            sy = accy[q, t]
+            if q > 0 and t < first_end:
+                sx += accx[q - 1, t]
+                sy += accy[q - 1, t]
+            i = order[t]
+            uc[i, 0] = -alpha * sx
+            uc[i, 1] = -alpha * sy
+
+
+def repulsion_sweep(x, y, cutoff, kc, sigma_c, alpha, uc, work: PairWork) -> bool:
+    """uc of (17) over all pairs with dx^2 + dy^2 <= cutoff^2, in place: the
+    cells (:func:`bin_cells`), every stripe (:func:`sweep_stripe`) in this
+    thread, the sums (:func:`finish_sweep`); work.total = (pairs, least squared
+    distance, inf if none).  Returns False, writing nothing, if the swarm's
+    bounding box needs more than ``work.max_cells`` cells (then use
+    :func:`colswarm.kernels.laws.accumulate_repulsion` over a KD-tree's pairs).
+    Controller._repulsion shares the stripes with a second thread."""
+    w = work
+    if not bin_cells(x, y, cutoff, w.max_cells, w.cell, w.order, w.xs, w.ys, w.start, w.grid):
+        return False
+    for q in range(int(w.grid[2])):
+        sweep_stripe(q, w.grid, cutoff, kc, sigma_c, w.xs, w.ys, w.start, w.accx, w.accy,
+                     w.hit, w.hit_d2, w.stripe_out)
+    finish_sweep(w.grid, alpha, w.order, w.start, w.accx, w.accy, w.stripe_out, uc, w.total)
+    return True
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def pair_list(x, y, cutoff, max_cells, pi, pj, pd2):
+    """The pairs (i, j), i < j, with dx^2 + dy^2 <= cutoff^2 (dx = x_i - x_j),
+    in lexicographic order, and their squared distances, into pi, pj, pd2.
+    Returns the number of pairs P, or -1 if the swarm needs more than
+    ``max_cells`` cells.  The buffers need room for P + 1 entries; if they are
+    shorter, only the count is right: call again with longer ones."""
+    nrob = len(x)
+    if nrob < 2:
+        return 0
+    cell = np.empty(nrob, dtype=np.int64)
+    order = np.empty(nrob, dtype=np.int64)
+    xs = np.empty(nrob)
+    ys = np.empty(nrob)
+    start = np.empty(max_cells + 2, dtype=np.int64)
+    nx, ny = _bin(x, y, cutoff * (1.0 + 1e-9), max_cells, cell, order, xs, ys, start)
+    if nx < 0:
+        return -1
+    cut2 = cutoff * cutoff
+    last = len(pi) - 1
+    count = 0
+    for cx in range(nx):  # unordered first (si, sj, sd), no branch
+        for cy in range(ny):
+            k = cx * ny + cy
+            top, lo, hi = _shell(start, cx, cy, nx, ny)
+            for s in range(start[k], start[k + 1]):
+                for r in range(2):
+                    a = s + 1 if r == 0 else lo
+                    b = top if r == 0 else hi
+                    for t in range(a, b):
+                        dx = xs[s] - xs[t]
+                        dy = ys[s] - ys[t]
+                        d2 = dx * dx + dy * dy
+                        w = min(count, last)
+                        pi[w] = min(order[s], order[t])
+                        pj[w] = max(order[s], order[t])
+                        pd2[w] = d2
+                        count += d2 <= cut2
+    if count > last:
+        return count
+    _sort_pairs(nrob, count, pi, pj, pd2)
+    return count
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _counting_pass(nrob, count, by_j, ai, aj, ad, bi, bj, bd, row):
+    """(ai, aj, ad) into (bi, bj, bd) in order of aj (by_j) or ai, stably."""
     for a in range(nrob + 1):
         row[a] = 0
     for k in range(count):
-        row[min(si[k], sj[k]) + 1] += 1
+        row[(aj[k] if by_j else ai[k]) + 1] += 1
     for a in range(nrob):
         row[a + 1] += row[a]
-    for k in range(count):  # row[a] advances to the end of row a - 1 ...
-        a = min(si[k], sj[k])
+    for k in range(count):
+        a = aj[k] if by_j else ai[k]
         t = row[a]
-        pi[t] = a
-        pj[t] = max(si[k], sj[k])
-        pd2[t] = sd[k]
+        bi[t] = ai[k]
+        bj[t] = aj[k]
+        bd[t] = ad[k]
         row[a] = t + 1
-    lo = 0
-    for a in range(nrob):  # ... so row a is lo .. row[a]
-        hi = row[a]
-        for t in range(lo + 1, hi):
-            vj = pj[t]
-            vd = pd2[t]
-            q = t - 1
-            while q >= lo and pj[q] > vj:
-                pj[q + 1] = pj[q]
-                pd2[q + 1] = pd2[q]
-                q -= 1
-            pj[q + 1] = vj
-            pd2[q + 1] = vd
-        lo = hi
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _sort_pairs(nrob, count, pi, pj, pd2):
+    """The first ``count`` pairs (pi < pj) put in lexicographic order in place:
+    a counting sort by pj, then a stable one by pi."""
+    row = np.empty(nrob + 1, dtype=np.int64)
+    ti = np.empty(count, dtype=np.int64)
+    tj = np.empty(count, dtype=np.int64)
+    td = np.empty(count)
+    _counting_pass(nrob, count, True, pi, pj, pd2, ti, tj, td, row)
+    _counting_pass(nrob, count, False, ti, tj, td, pi, pj, pd2, row)

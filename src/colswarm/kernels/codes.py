@@ -43,17 +43,6 @@ POTENTIAL_ELLIPTIC = POTENTIAL_CODES["elliptic"]  # (25), w of (24)
 #: distances are floored here before dividing by them (colswarm.laws.weights)
 FLOOR = DISTANCE_FLOOR
 
-#: slots of PairWork.meta: the cell list of the last repulsion_cells call
-#: (origin, cell size, cells per axis) and whether it and the pair list are
-#: valid for Controller.update
-META_SLOTS = ("xmin", "ymin", "cell", "nx", "ny", "valid")
-META_XMIN = META_SLOTS.index("xmin")
-META_YMIN = META_SLOTS.index("ymin")
-META_CELL = META_SLOTS.index("cell")
-META_NX = META_SLOTS.index("nx")
-META_NY = META_SLOTS.index("ny")
-META_VALID = META_SLOTS.index("valid")
-
 #: slots of the array filled by kernels.step_metrics (columns of metrics.csv)
 METRIC_SLOTS = ("formation_error_mean", "formation_error_max", "min_obstacle_clearance", "Vg",
                 "head_x_mean", "step_max", "engine_correction_max", "engine_corrections",
@@ -73,6 +62,3 @@ M_OSCILLATION = METRIC_SLOTS.index("oscillation_near")
 M_NEW_REVERSALS = METRIC_SLOTS.index("new_reversals")
 M_EVER_NEAR = METRIC_SLOTS.index("ever_near")
 M_STAGNATING = METRIC_SLOTS.index("stagnating")
-
-#: room of the per-robot neighbour buffer of the window search (update)
-WINDOW_ROOM = 512

@@ -18,7 +18,7 @@ from ..simulate import RunResult
 #: Bumped whenever a change of the code changes the numbers a run writes (a law,
 #: the summation order, a metric): it is part of every run's content key, so a
 #: result made by code that computed differently is never reused.
-NUMERICS_VERSION = 2
+NUMERICS_VERSION = 3  # 3: (17) summed in the cell sweep (kernels.repulsion_sweep), 2026-12-20
 
 
 def run_key(scenario: Any, steps: int | None = None, record_every: int | None = None,
