@@ -265,13 +265,23 @@ def test_not_enough_disk_space_is_refused_before_the_run(scenario_file, tmp_path
 def test_bench_prints_the_split_ratios_and_the_reference(capsys):
     """The bench's table (not its timings: those are checked by running it)."""
     assert run_cli("bench", "--sizes", "100,400", "--steps", "5", "--no-render",
-                   "--no-stability", "--reference") == 0
+                   "--no-stability", "--no-view", "--reference") == 0
     out = capsys.readouterr().out
-    head = [line for line in out.splitlines() if line.split()[:2] == ["N", "steps/s"]]
+    head = [line for line in out.splitlines() if line.split()[:3] == ["N", "params", "steps/s"]]
     assert head and all(p + "_ms" in head[0] for p in ("controller", "engine", "contacts",
                                                        "metrics"))
+    assert "calibrated: control.eps = 0.1, control.alpha = 0.01, control.sigma_c = 0.55" in out
+    rows = [line.split() for line in out.splitlines()
+            if line.split()[:2] in (["100", "defaults"], ["400", "defaults"],
+                                    ["100", "calibrated"], ["400", "calibrated"])]
+    assert len(rows) == 6  # each size at each set, and the reference at the defaults
     assert out.count("plain numpy reference: the kernels are") == 2
-    assert "time per step at N = 400 is" in out and "that at N = 100" in out
+    for name in ("defaults", "calibrated"):
+        assert f"{name}: time per step at N = 400 is" in out
+    pair = [line for line in out.splitlines() if "pair term (17):" in line]
+    assert len(pair) == 4 and all("ns per pair" in line and "/ floor" in line for line in pair)
+    assert "within the cutoff 1.66" in pair[0] and "within the cutoff 3.9" in pair[1]
+    assert out.count("calibrated  / defaults: controller") == 2
 
 
 def test_first_run_says_it_is_compiling(scenario_file, tmp_path, capsys, monkeypatch):

@@ -35,16 +35,39 @@ def default_scenario() -> Path:
     raise ScenarioError("cannot find scenarios/trajectory.toml; pass --scenario FILE")
 
 
+def time_pair_term(sim: Simulation, p: np.ndarray, repeats: int = 15) -> dict[str, float]:
+    """The robot-robot term (17) alone at positions p: the number of pairs
+    within the cutoff and the median time of kernels.repulsion_sweep (all its
+    stripes in this one thread) over ``repeats`` calls (the controller's own
+    scratch)."""
+    from . import kernels
+
+    ctrl = sim.controller
+    c, w = ctrl.c, ctrl._work
+    x, y = p[:, 0].copy(), p[:, 1].copy()
+    uc = np.empty_like(p)
+    t = []
+    for _ in range(repeats + 1):
+        t0 = time.perf_counter()
+        kernels.repulsion_sweep(x, y, ctrl.cutoff, c.kc, c.sigma_c, c.alpha, uc, w)
+        t.append(time.perf_counter() - t0)
+    pairs = int(w.total[0])
+    ms = 1e3 * float(np.median(t[1:]))
+    return {"pairs": pairs, "pair_ms": ms, "pair_ns": 1e6 * ms / pairs if pairs else 0.0,
+            "cutoff": ctrl.cutoff}
+
+
 def bench_case(scenario_path: str | Path | None, n: int, steps: int, pattern: str,
                contacts: str, plain: bool = False,
-               overrides: dict[str, object] | None = None) -> dict[str, float]:
+               overrides: dict[str, object] | None = None,
+               pipelined: bool = True) -> dict[str, float]:
     sc = load_scenario(scenario_path or default_scenario())
     side = math.isqrt(n)
     sc = sc.resized(side, side).with_overrides({"run.steps": steps + WARMUP,
                                                 "run.record_every": steps + WARMUP,
                                                 **(overrides or {})})
     t0 = time.perf_counter()
-    sim = Simulation(sc, pattern=pattern, contacts=contacts, plain=plain)
+    sim = Simulation(sc, pattern=pattern, contacts=contacts, plain=plain, pipelined=pipelined)
     build = time.perf_counter() - t0
     result = sim.run()
     timed = result.part_times[WARMUP:-1]  # the last row has no engine step
@@ -56,55 +79,127 @@ def bench_case(scenario_path: str | Path | None, n: int, steps: int, pattern: st
            "ms_per_step": 1e3 * float(np.median(total)), "peak_mb": peak_mb}
     for i, part in enumerate(PARTS):
         out[f"{part}_ms"] = 1e3 * float(np.median(timed[:, i]))
+    if not plain:
+        out.update(time_pair_term(sim, result.positions[-1]))
     return out
 
 
+def calibrated_overrides() -> dict[str, object] | None:
+    """The overrides of scenarios/calibrated/params.toml (``--params
+    calibrated``), or None where no scenario folder is at hand."""
+    from .experiments.reproduce import CALIBRATED_FILE, load_params
+
+    try:
+        path = default_scenario().parent / CALIBRATED_FILE
+    except ScenarioError:
+        return None
+    return load_params(path) if path.is_file() else None
+
+
+def _floor(r: dict[str, float], alone: dict[str, float]) -> None:
+    """The step against its floor: the pipelined step over max(engine alone,
+    controller + metrics alone), both from a run without the engine thread."""
+    r["engine_alone_ms"] = alone["engine_ms"] + alone["contacts_ms"]
+    r["main_alone_ms"] = alone["controller_ms"] + alone["metrics_ms"]
+    r["floor_ms"] = max(r["engine_alone_ms"], r["main_alone_ms"])
+    r["over_floor"] = r["ms_per_step"] / r["floor_ms"]
+
+
 def run_bench(scenario_path: str | Path | None, sizes: list[int], steps: int, pattern: str,
-              contacts: str, profile: str | None = None,
-              reference: bool = False) -> list[dict[str, float]]:
-    """Print the table of ``colswarm bench`` and return its rows; with
-    ``reference`` each size is also run with the plain numpy reference of the
-    controller and metrics, and the speed-up printed."""
+              contacts: str, profile: str | None = None, reference: bool = False,
+              params: tuple[str, ...] = ("defaults", "calibrated"),
+              floor: bool = True) -> list[dict[str, float]]:
+    """Print the table of ``colswarm bench`` and return its rows: each size at
+    each parameter set of ``params`` ("defaults": the scenario's; "calibrated":
+    scenarios/calibrated/params.toml on top), with the robot-robot term's pair
+    count and time, and (``floor``) the step against its floor, from a second
+    run of the same case without the engine thread.  With ``reference`` each
+    size is also run with the plain numpy reference of the controller and
+    metrics (defaults), and the speed-up printed."""
     if profile:
         import cProfile
 
         prof = cProfile.Profile()
         prof.enable()
         try:
-            return run_bench(scenario_path, sizes, steps, pattern, contacts, reference=reference)
+            return run_bench(scenario_path, sizes, steps, pattern, contacts,
+                             reference=reference, params=params, floor=floor)
         finally:
             prof.disable()
             prof.dump_stats(profile)
             print(f"profile written to {profile} (python -m pstats {profile})")
+    sets: list[tuple[str, dict[str, object]]] = []
+    for name in params:
+        over = {} if name == "defaults" else calibrated_overrides()
+        if over is None:
+            print(f"calibrated: skipped (no scenarios/{Path('calibrated') / 'params.toml'} here)")
+            continue
+        sets.append((name, over))
     what = "trajectory scenario" if scenario_path is None else f"scenario {scenario_path}"
     print(f"colswarm bench: {what}, pattern ({pattern}), {contacts} mode, "
           f"{steps} timed steps after {WARMUP} warm-up; medians per step")
     print(f"host: {platform.node()}, {platform.processor() or platform.machine()}, "
           f"python {platform.python_version()}")
-    head = (f"{'N':>8} {'steps/s':>9} {'ms/step':>8} " + " ".join(f"{p + '_ms':>13}" for p in PARTS)
-            + f" {'peak_MB':>8}")
+    for name, over in sets:
+        if over:
+            print(f"{name}: " + ", ".join(f"{k} = {v}" for k, v in over.items()))
+    head = (f"{'N':>8} {'params':>10} {'steps/s':>9} {'ms/step':>8} "
+            + " ".join(f"{p + '_ms':>13}" for p in PARTS) + f" {'peak_MB':>8}")
     print(head)
     rows = []
 
-    def show(r: dict[str, float], label: str = "") -> None:
-        print(f"{int(r['n']):>8d} {r['steps_per_s']:>9.1f} {r['ms_per_step']:>8.2f} "
+    def show(r: dict[str, float], name: str, label: str = "") -> None:
+        print(f"{int(r['n']):>8d} {name:>10} {r['steps_per_s']:>9.1f} {r['ms_per_step']:>8.2f} "
               + " ".join(f"{r[p + '_ms']:>13.3f}" for p in PARTS) + f" {r['peak_mb']:>8.0f}"
               + label, flush=True)
 
     for n in sizes:
-        r = bench_case(scenario_path, n, steps, pattern, contacts)
-        rows.append(r)
-        show(r)
-        if reference:
-            ref = bench_case(scenario_path, n, steps, pattern, contacts, plain=True)
-            r["reference_ms_per_step"] = ref["ms_per_step"]
-            show(ref, f"  plain numpy reference: the kernels are "
-                      f"{ref['ms_per_step'] / r['ms_per_step']:.2f}x faster")
-    for prev, r in itertools.pairwise(rows):
-        print(f"time per step at N = {r['n']} is {r['ms_per_step'] / prev['ms_per_step']:.2f}x "
-              f"that at N = {prev['n']} (N ratio {r['n'] / prev['n']:.1f}x)")
+        here = []
+        for name, over in sets:
+            r = bench_case(scenario_path, n, steps, pattern, contacts, overrides=over)
+            r["params"] = name  # type: ignore[assignment]
+            if floor:
+                _floor(r, bench_case(scenario_path, n, steps, pattern, contacts,
+                                     overrides=over, pipelined=False))
+            rows.append(r)
+            here.append(r)
+            show(r, name)
+            if reference and name == "defaults":
+                ref = bench_case(scenario_path, n, steps, pattern, contacts, plain=True)
+                r["reference_ms_per_step"] = ref["ms_per_step"]
+                show(ref, name, f"  plain numpy reference: the kernels are "
+                                f"{ref['ms_per_step'] / r['ms_per_step']:.2f}x faster")
+        _print_size(here)
+    by_set: dict[str, list[dict[str, float]]] = {}
+    for r in rows:
+        by_set.setdefault(str(r["params"]), []).append(r)
+    for name, rs in by_set.items():
+        for prev, r in itertools.pairwise(rs):
+            print(f"{name}: time per step at N = {r['n']} is "
+                  f"{r['ms_per_step'] / prev['ms_per_step']:.2f}x that at N = {prev['n']} "
+                  f"(N ratio {r['n'] / prev['n']:.1f}x)")
     print("peak_MB: the process's peak resident memory so far (sizes run in the order given)")
+    if floor:
+        print("floor: max(engine alone, controller + metrics alone), each part's median in a "
+              "run of the same case without the engine thread (the engine alone is what "
+              "pymunk takes here)")
     return rows
+
+
+def _print_size(here: list[dict[str, float]]) -> None:
+    """The lines under one size's rows: the pair term, the floor, the ratios."""
+    for r in here:
+        print(f"{'':>8} {r['params']:>10}  pair term (17): {int(r['pairs']):,} pairs within "
+              f"the cutoff {r['cutoff']:.3g}, {r['pair_ms']:.2f} ms ({r['pair_ns']:.1f} ns "
+              "per pair)" + (f"; step {r['ms_per_step']:.2f} ms / floor {r['floor_ms']:.2f} ms "
+                             f"(engine alone {r['engine_alone_ms']:.2f}, controller + metrics "
+                             f"alone {r['main_alone_ms']:.2f}) = {r['over_floor']:.2f}x"
+                             if "floor_ms" in r else ""))
+    if len(here) == 2:
+        a, b = here
+        print(f"{'':>8} {b['params']:>10}  / {a['params']}: controller "
+              f"{b['controller_ms'] / a['controller_ms']:.2f}x, steps/s "
+              f"{b['steps_per_s'] / a['steps_per_s']:.2f}x", flush=True)
 
 
 def own_laws_file() -> Path:

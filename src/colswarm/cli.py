@@ -274,8 +274,16 @@ def _bench_arguments(p: argparse.ArgumentParser) -> None:
                    help="scenario file for all three benchmarks (default: "
                         "scenarios/trajectory.toml for the step and video benchmarks, "
                         "scenarios/stability.toml for the stability one)")
-    p.add_argument("--sizes", default="2500,10000", metavar="N,N,...",
-                   help="swarm sizes (square grids; default 2500,10000)")
+    p.add_argument("--sizes", default="10000,99856", metavar="N,N,...",
+                   help="swarm sizes (square grids; default 10000,99856)")
+    p.add_argument("--params", choices=["defaults", "calibrated", "both"], default="both",
+                   help="the parameter set of the step benchmark: the scenario's "
+                        "('defaults'), scenarios/calibrated/params.toml on top "
+                        "('calibrated', sigma_c = 0.55: some 28 robot-robot pairs per robot "
+                        "instead of 5), or each in turn with their ratios (default 'both')")
+    p.add_argument("--no-floor", action="store_true",
+                   help="skip the step's floor (a second run of each case without the engine "
+                        "thread, for the engine alone and the controller + metrics alone)")
     p.add_argument("--steps", type=int, default=200, metavar="K",
                    help="timed steps per size (default 200)")
     p.add_argument("--pattern", choices=_patterns(), default="e")
@@ -900,8 +908,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
             raise UsageError(f"--scenario: {e}") from None
     if args.steps < 1:
         raise UsageError("--steps: must be >= 1")
+    params = ("defaults", "calibrated") if args.params == "both" else (args.params,)
     run_bench(args.scenario, sizes, args.steps, args.pattern, args.contacts, args.profile,
-              reference=args.reference)
+              reference=args.reference, params=params, floor=not args.no_floor)
     if args.user_laws:
         from .bench import print_user_law_bench
 
@@ -1373,9 +1382,11 @@ COMMANDS: tuple[Command, ...] = (
                  "centres inside an obstacle are marked red."),
             _plot_arguments, cmd_plot),
     Command("bench", "measure steps/s and the split of a step",
-            lambda: ("Time the trajectory scenario's step loop at several swarm sizes and print "
-                 "the median steps/s and the split of a step (controller, engine, contacts, "
-                 "metrics)."),
+            lambda: ("Time the trajectory scenario's step loop at several swarm sizes, at the "
+                 "default and the calibrated parameters, and print the median steps/s, the "
+                 "split of a step (controller, engine, contacts, metrics), the robot-robot "
+                 "term's pairs and time, and the step against its floor (the longer of the "
+                 "engine alone and the controller + metrics alone)."),
             _bench_arguments, cmd_bench),
     Command("table2", "regenerate the paper's Table 2 (stability per pattern, gain, range)",
             lambda: ("Run the stability scenario for the five patterns x ko in {1000, 1200, 1400, "
