@@ -97,3 +97,60 @@ def test_the_sums_depend_on_the_positions_only():
     b = sweep(p, 1.5, 5.0, 0.55, 0.01, work)
     np.testing.assert_array_equal(a[0], b[0])
     assert a[1:] == b[1:]
+
+
+def test_the_bands_give_the_same_sums_in_any_order():
+    """The stripes (bands of cell columns) have their own accumulators: taken
+    in any order, or by another thread, they give the bits of one sweep."""
+    rng = np.random.default_rng(8)
+    g = np.stack(np.meshgrid(np.arange(60.0), np.arange(50.0)), -1).reshape(-1, 2)
+    p = g + rng.normal(0.0, 0.2, g.shape)
+    x, y = p[:, 0].copy(), p[:, 1].copy()
+    cutoff, kc, sigma_c, alpha = 3.9, 5.0, 0.55, 0.01
+    want, count, least = sweep(p, cutoff, kc, sigma_c, alpha)
+    w = kernels.PairWork(len(p), 8 * len(p))
+    assert kernels.bin_cells(x, y, cutoff, w.max_cells, w.cell, w.order, w.xs, w.ys, w.start,
+                             w.grid)
+    assert w.grid[2] == kernels.cells.STRIPES  # 16 columns of cells: every band used
+    for order in (rng.permutation(int(w.grid[2])) for _ in range(3)):
+        for q in order:
+            kernels.sweep_stripe(q, w.grid, cutoff, kc, sigma_c, w.xs, w.ys, w.start, w.accx,
+                                 w.accy, w.hit, w.hit_d2, w.stripe_out)
+        uc = np.full_like(p, np.nan)
+        kernels.finish_sweep(w.grid, alpha, w.order, w.start, w.accx, w.accy, w.stripe_out, uc,
+                             w.total)
+        np.testing.assert_array_equal(uc, want)
+        assert (int(w.total[0]), float(w.total[1])) == (count, least)
+
+
+def test_a_helper_thread_leaves_the_sums_unchanged():
+    """Controller.helper (the step loop's engine thread) takes bands of the
+    sweep: the controller's terms are the same bits with a helper that takes
+    every band, one that takes none, and none at all; and a pipelined run
+    (whose engine thread takes some) equals a run without the engine thread."""
+    from concurrent.futures import Future, ThreadPoolExecutor
+
+    from colswarm.controller import Controller
+    from colswarm.simulate import Simulation
+    from tests.helpers import small_scenario
+
+    class Eager(ThreadPoolExecutor):  # runs the job at once: it takes every band
+        def submit(self, fn, /, *args, **kwargs):
+            f = Future()
+            f.set_result(fn(*args, **kwargs))
+            return f
+
+    sc = small_scenario(formation={"ranks": 50, "files": 50}, control={"sigma_c": 0.55},
+                        run={"steps": 40, "record_every": 20})
+    p = Simulation(sc, pipelined=False).run(steps=5).positions[-1]
+    alone = Controller(sc, sc.laws())
+    want = alone(p)[0].uc
+    for helper in (Eager(1), ThreadPoolExecutor(1)):
+        ctrl = Controller(sc, sc.laws())
+        ctrl.helper = helper
+        np.testing.assert_array_equal(ctrl(p)[0].uc, want)
+        helper.shutdown()
+    a = Simulation(sc).run()
+    b = Simulation(sc, pipelined=False).run()
+    np.testing.assert_array_equal(a.positions, b.positions)
+    np.testing.assert_array_equal(a.metrics, b.metrics)
