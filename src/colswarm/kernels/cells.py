@@ -131,6 +131,18 @@ def _columns(q, nx, stripes):
     return (q * nx) // stripes, ((q + 1) * nx) // stripes
 
 
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _pair_force(xi, yi, t, d2, xs, ys, g0, sigma_c, fx, fy):
+    """The force g (p_s - p_t) of a pair at squared distance d2 on robot s at
+    (xi, yi), subtracted from t's sum; returned for s's."""
+    g = g0 * math.exp(-d2 / sigma_c)
+    gx = g * (xi - xs[t])
+    gy = g * (yi - ys[t])
+    fx[t] -= gx
+    fy[t] -= gy
+    return gx, gy
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def sweep_stripe(q, grid, cutoff, kc, sigma_c, xs, ys, start, accx, accy, hit, hit_d2, out):
     """The forces of the pairs whose first robot lies in stripe q (a band of
@@ -185,16 +197,11 @@ def sweep_stripe(q, grid, cutoff, kc, sigma_c, xs, ys, start, accx, accy, hit, h
                         hit_d2[m] = d2
                         m += d2 <= cut2
                     for u in range(m):
-                        t = hit[u]
-                        d2 = hit_d2[u]
-                        g = g0 * math.exp(-d2 / sigma_c)
-                        gx = g * (xi - xs[t])
-                        gy = g * (yi - ys[t])
+                        gx, gy = _pair_force(xi, yi, hit[u], hit_d2[u], xs, ys, g0, sigma_c,
+                                             fx, fy)
                         ax += gx
                         ay += gy
-                        fx[t] -= gx
-                        fy[t] -= gy
-                        dmin = min(dmin, d2)
+                        dmin = min(dmin, hit_d2[u])
                     count += m
                 else:  # a pile-up: the same sums in the same order, one by one
                     for r in range(2):
@@ -205,13 +212,10 @@ def sweep_stripe(q, grid, cutoff, kc, sigma_c, xs, ys, start, accx, accy, hit, h
                             dy = yi - ys[t]
                             d2 = dx * dx + dy * dy
                             if d2 <= cut2:
-                                g = g0 * math.exp(-d2 / sigma_c)
-                                gx = g * (xi - xs[t])
-                                gy = g * (yi - ys[t])
+                                gx, gy = _pair_force(xi, yi, t, d2, xs, ys, g0, sigma_c, fx,
+                                                     fy)
                                 ax += gx
                                 ay += gy
-                                fx[t] -= gx
-                                fy[t] -= gy
                                 dmin = min(dmin, d2)
                                 count += 1
                 fx[s] += ax
