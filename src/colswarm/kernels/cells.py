@@ -182,20 +182,14 @@ def sweep_stripe(q, grid, cutoff, kc, sigma_c, xs, ys, start, accx, accy, hit, h
                 if top - s - 1 + hi - lo <= room:
                     # the hits first (no branch), then their forces
                     m = 0
-                    for t in range(s + 1, top):
-                        dx = xi - xs[t]
-                        dy = yi - ys[t]
-                        d2 = dx * dx + dy * dy
-                        hit[m] = t
-                        hit_d2[m] = d2
-                        m += d2 <= cut2
-                    for t in range(lo, hi):
-                        dx = xi - xs[t]
-                        dy = yi - ys[t]
-                        d2 = dx * dx + dy * dy
-                        hit[m] = t
-                        hit_d2[m] = d2
-                        m += d2 <= cut2
+                    for r in range(2):  # its own column's later robots, the next column's
+                        for t in range(s + 1 if r == 0 else lo, top if r == 0 else hi):
+                            dx = xi - xs[t]
+                            dy = yi - ys[t]
+                            d2 = dx * dx + dy * dy
+                            hit[m] = t
+                            hit_d2[m] = d2
+                            m += d2 <= cut2
                     for u in range(m):
                         gx, gy = _pair_force(xi, yi, hit[u], hit_d2[u], xs, ys, g0, sigma_c,
                                              fx, fy)
