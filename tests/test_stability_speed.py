@@ -420,3 +420,62 @@ def test_table2_cell_in_max_scope():
     assert some["at_step"] == every["at_step"]
     assert some["analysed_steps"] == every["analysed_steps"] == every["solved_steps"] == 301
     assert some["solved_steps"] < 0.75 * 301
+
+
+def _charge_paths_in_full(bptr, bcol, C, can):
+    """The charging of stability._charge_paths with every common neighbour's
+    room computed (the two rows merged, no test passed over): the reference of
+    the pruned search."""
+    from colswarm.stability import _eig2
+
+    load = np.zeros((len(bcol), 3))
+    for i in range(len(bptr) - 1):
+        for s in range(bptr[i], bptr[i + 1]):
+            j = bcol[s]
+            if j <= i:
+                continue
+            lo, _, ux, uy = _eig2(C[s, 0], C[s, 1], C[s, 2])
+            if lo >= 0.0:
+                continue
+            lxx, lxy, lyy = -2.0 * lo * ux * ux, -2.0 * lo * ux * uy, -2.0 * lo * uy * uy
+            row_i = {int(bcol[a]): a for a in range(bptr[i], bptr[i + 1])}
+            best, b1, b2 = 0.0, -1, -1
+            for b in range(bptr[j], bptr[j + 1]):
+                k = int(bcol[b])
+                if k not in row_i or k in (i, j):
+                    continue
+                ca, cb = can[row_i[k]], can[b]
+                room = min(_eig2(*(C[ca] - load[ca] - (lxx, lxy, lyy)))[0],
+                           _eig2(*(C[cb] - load[cb] - (lxx, lxy, lyy)))[0])
+                if room >= best:
+                    best, b1, b2 = room, ca, cb
+            if b1 >= 0:
+                C[s] -= (lo * ux * ux, lo * ux * uy, lo * uy * uy)
+                load[b1] += (lxx, lxy, lyy)
+                load[b2] += (lxx, lxy, lyy)
+    return load
+
+
+@pytest.mark.parametrize("sigma_c", [0.1, 0.55])
+def test_pruned_path_search_charges_as_the_full_one(sigma_c):
+    """_best_path passes over a common neighbour whose diagonal entries already
+    rule it out: the loads (and so the bounds) are those of computing every
+    neighbour's room, bit for bit, on states near the obstacle at both
+    parameter sets (where a third to all of the couplings have a negative
+    part to charge)."""
+    from colswarm.stability import _canonical_copies, _charge_paths, _read_blocks
+
+    ctrl, pos = reduced("e", sigma_c=sigma_c)
+    charged = 0
+    for k in (140, 180, 220):
+        A = linearise(ctrl, pos[k]).A.tocsr()
+        bptr, bcol, C, ok = _read_blocks(A.indptr, A.indices, A.data)
+        can, ok2 = _canonical_copies(bptr, bcol)
+        assert ok and ok2
+        C2 = C.copy()
+        got = _charge_paths(bptr, bcol, C, can, True)
+        want = _charge_paths_in_full(bptr, bcol, C2, can)
+        np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(C, C2)
+        charged += int(np.count_nonzero(want[:, 0]))
+    assert charged > 100  # the states do charge paths

@@ -491,16 +491,22 @@ def _charge_paths(bptr: np.ndarray, bcol: np.ndarray, C: np.ndarray, can: np.nda
     that fits nowhere stays and counts in the excess (_count_left).  -> the
     loads (xx, xy, yy) per block, all zero where ``charge`` is False."""
     load = np.zeros((len(bcol), 3))
-    for i in range(len(bptr) - 1):
+    m = len(bptr) - 1
+    mark = np.full(m, -1, dtype=np.int64)  # mark[k]: the block (i, k) of row i, or -1
+    for i in range(m):
+        if not charge:
+            break
+        for s in range(bptr[i], bptr[i + 1]):
+            mark[bcol[s]] = s
         for s in range(bptr[i], bptr[i + 1]):
             j = bcol[s]
-            if j <= i or not charge:
+            if j <= i:
                 continue
             lo, _, ux, uy = _eig2(C[s, 0], C[s, 1], C[s, 2])
             if lo >= 0.0:
                 continue
             lxx, lxy, lyy = -2.0 * lo * ux * ux, -2.0 * lo * ux * uy, -2.0 * lo * uy * uy
-            b1, b2 = _best_path(bptr, bcol, C, can, load, i, j, lxx, lxy, lyy)
+            b1, b2 = _best_path(bptr, bcol, C, can, load, mark, i, j, lxx, lxy, lyy)
             if b1 >= 0:
                 C[s, 0] -= lo * ux * ux  # the pair keeps its positive part
                 C[s, 1] -= lo * ux * uy
@@ -509,36 +515,45 @@ def _charge_paths(bptr: np.ndarray, bcol: np.ndarray, C: np.ndarray, can: np.nda
                     load[q, 0] += lxx
                     load[q, 1] += lxy
                     load[q, 2] += lyy
+        for s in range(bptr[i], bptr[i + 1]):
+            mark[bcol[s]] = -1
     return load
+
+
+#: relative slack of the test that _eig2's smaller eigenvalue cannot exceed the
+#: smaller diagonal entry: covers its rounding (a few units in the last place)
+ROUNDING = 1e-14
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _best_path(bptr: np.ndarray, bcol: np.ndarray, C: np.ndarray, can: np.ndarray,
-               load: np.ndarray, i: int, j: int, lxx: float, lxy: float,
+               load: np.ndarray, mark: np.ndarray, i: int, j: int, lxx: float, lxy: float,
                lyy: float) -> tuple[int, int]:
     """The canonical copies (i, k) and (k, j) of the path i - k - j over a common
     neighbour k whose two couplings keep the most room (the larger smallest
     eigenvalue, ties to the later k) after taking the load (lxx, lxy, lyy) on
-    top of theirs; (-1, -1) where no k leaves room >= 0."""
+    top of theirs; (-1, -1) where no k leaves room >= 0.  The common neighbours
+    are row j's columns marked in ``mark`` (row i's blocks), in ascending order."""
     best, b1, b2 = 0.0, -1, -1
-    a, b = bptr[i], bptr[j]
-    while a < bptr[i + 1] and b < bptr[j + 1]:  # merge the two sorted rows
-        if bcol[a] < bcol[b]:
-            a += 1
-        elif bcol[b] < bcol[a]:
-            b += 1
-        else:
-            if bcol[a] != i and bcol[a] != j:
-                ca, cb = can[a], can[b]
-                room = min(
-                    _eig2(C[ca, 0] - load[ca, 0] - lxx, C[ca, 1] - load[ca, 1] - lxy,
-                          C[ca, 2] - load[ca, 2] - lyy)[0],
-                    _eig2(C[cb, 0] - load[cb, 0] - lxx, C[cb, 1] - load[cb, 1] - lxy,
-                          C[cb, 2] - load[cb, 2] - lyy)[0])
-                if room >= best:
-                    best, b1, b2 = room, ca, cb
-            a += 1
-            b += 1
+    for b in range(bptr[j], bptr[j + 1]):
+        k = bcol[b]
+        a = mark[k]
+        if a < 0 or k == i or k == j:
+            continue
+        ca, cb = can[a], can[b]
+        axx, axy, ayy = (C[ca, 0] - load[ca, 0] - lxx, C[ca, 1] - load[ca, 1] - lxy,
+                         C[ca, 2] - load[ca, 2] - lyy)
+        bxx, bxy, byy = (C[cb, 0] - load[cb, 0] - lxx, C[cb, 1] - load[cb, 1] - lxy,
+                         C[cb, 2] - load[cb, 2] - lyy)
+        # a smallest eigenvalue is at most the smaller diagonal entry (plus the
+        # rounding of _eig2): a k that cannot reach ``best`` is passed over
+        # without the two square roots, with the same choice
+        if (min(axx, ayy) + ROUNDING * (abs(axx) + abs(ayy)) >= best and
+                min(bxx, byy) + ROUNDING * (abs(bxx) + abs(byy)) >= best) or \
+                not math.isfinite(axx + ayy + bxx + byy):
+            room = min(_eig2(axx, axy, ayy)[0], _eig2(bxx, bxy, byy)[0])
+            if room >= best:
+                best, b1, b2 = room, ca, cb
     return b1, b2
 
 
