@@ -265,8 +265,9 @@ def test_not_enough_disk_space_is_refused_before_the_run(scenario_file, tmp_path
 def test_bench_prints_the_split_ratios_and_the_reference(capsys):
     """The bench's table (not its timings: those are checked by running it)."""
     assert run_cli("bench", "--sizes", "100,400", "--steps", "5", "--no-render",
-                   "--no-stability", "--no-view", "--reference") == 0
+                   "--no-stability", "--no-view", "--reference", "--rounds", "2") == 0
     out = capsys.readouterr().out
+    assert "each case the least of 2 alternated rounds" in out
     head = [line for line in out.splitlines() if line.split()[:3] == ["N", "params", "steps/s"]]
     assert head and all(p + "_ms" in head[0] for p in ("controller", "engine", "contacts",
                                                        "metrics"))
@@ -282,6 +283,8 @@ def test_bench_prints_the_split_ratios_and_the_reference(capsys):
     assert len(pair) == 4 and all("ns per pair" in line and "/ floor" in line for line in pair)
     assert "within the cutoff 1.66" in pair[0] and "within the cutoff 3.9" in pair[1]
     assert out.count("calibrated  / defaults: controller") == 2
+    assert run_cli("bench", "--rounds", "0", "--no-render") == 2
+    assert "--rounds: must be >= 1" in capsys.readouterr().err
 
 
 def test_first_run_says_it_is_compiling(scenario_file, tmp_path, capsys, monkeypatch):

@@ -108,12 +108,14 @@ def _floor(r: dict[str, float], alone: dict[str, float]) -> None:
 def run_bench(scenario_path: str | Path | None, sizes: list[int], steps: int, pattern: str,
               contacts: str, profile: str | None = None, reference: bool = False,
               params: tuple[str, ...] = ("defaults", "calibrated"),
-              floor: bool = True) -> list[dict[str, float]]:
+              floor: bool = True, rounds: int = 3) -> list[dict[str, float]]:
     """Print the table of ``colswarm bench`` and return its rows: each size at
     each parameter set of ``params`` ("defaults": the scenario's; "calibrated":
     scenarios/calibrated/params.toml on top), with the robot-robot term's pair
     count and time, and (``floor``) the step against its floor, from a second
-    run of the same case without the engine thread.  With ``reference`` each
+    run of the same case without the engine thread; each case the least of
+    ``rounds`` rounds that alternate the sets (a slow spell of a shared machine
+    falls on all of them).  With ``reference`` each
     size is also run with the plain numpy reference of the controller and
     metrics (defaults), and the speed-up printed."""
     if profile:
@@ -123,7 +125,7 @@ def run_bench(scenario_path: str | Path | None, sizes: list[int], steps: int, pa
         prof.enable()
         try:
             return run_bench(scenario_path, sizes, steps, pattern, contacts,
-                             reference=reference, params=params, floor=floor)
+                             reference=reference, params=params, floor=floor, rounds=rounds)
         finally:
             prof.disable()
             prof.dump_stats(profile)
@@ -137,7 +139,8 @@ def run_bench(scenario_path: str | Path | None, sizes: list[int], steps: int, pa
         sets.append((name, over))
     what = "trajectory scenario" if scenario_path is None else f"scenario {scenario_path}"
     print(f"colswarm bench: {what}, pattern ({pattern}), {contacts} mode, "
-          f"{steps} timed steps after {WARMUP} warm-up; medians per step")
+          f"{steps} timed steps after {WARMUP} warm-up; medians per step; each case the "
+          f"least of {rounds} alternated round{'s' if rounds > 1 else ''}")
     print(f"host: {platform.node()}, {platform.processor() or platform.machine()}, "
           f"python {platform.python_version()}")
     for name, over in sets:
@@ -155,12 +158,9 @@ def run_bench(scenario_path: str | Path | None, sizes: list[int], steps: int, pa
 
     for n in sizes:
         here = []
-        for name, over in sets:
-            r = bench_case(scenario_path, n, steps, pattern, contacts, overrides=over)
-            r["params"] = name  # type: ignore[assignment]
-            if floor:
-                _floor(r, bench_case(scenario_path, n, steps, pattern, contacts,
-                                     overrides=over, pipelined=False))
+        for name, r in zip([name for name, _ in sets],
+                           _least_of(scenario_path, n, steps, pattern, contacts, sets, rounds,
+                                     floor)):
             rows.append(r)
             here.append(r)
             show(r, name)
@@ -184,6 +184,40 @@ def run_bench(scenario_path: str | Path | None, sizes: list[int], steps: int, pa
               "run of the same case without the engine thread (the engine alone is what "
               "pymunk takes here)")
     return rows
+
+
+def _least_of(scenario_path: str | Path | None, n: int, steps: int, pattern: str,
+              contacts: str, sets: list[tuple[str, dict[str, object]]], rounds: int,
+              floor: bool) -> list[dict[str, float]]:
+    """Each parameter set at size n, ``rounds`` rounds that alternate the sets:
+    per set the round of the least ms per step, with the floor from the least
+    of its runs without the engine thread (and the least pair-term time)."""
+    best: list[dict[str, float] | None] = [None] * len(sets)
+    alone: list[dict[str, float] | None] = [None] * len(sets)
+    pair_ms = [math.inf] * len(sets)
+    for _ in range(rounds):
+        for i, (name, over) in enumerate(sets):
+            r = bench_case(scenario_path, n, steps, pattern, contacts, overrides=over)
+            r["params"] = name  # type: ignore[assignment]
+            pair_ms[i] = min(pair_ms[i], r["pair_ms"])
+            b = best[i]
+            if b is None or r["ms_per_step"] < b["ms_per_step"]:
+                best[i] = r
+            if floor:
+                a = bench_case(scenario_path, n, steps, pattern, contacts, overrides=over,
+                               pipelined=False)
+                prev = alone[i]
+                if prev is None or a["ms_per_step"] < prev["ms_per_step"]:
+                    alone[i] = a
+    out = []
+    for b, a, ms in zip(best, alone, pair_ms):
+        assert b is not None
+        b["pair_ms"] = ms  # the same final state each round: the same pairs
+        b["pair_ns"] = 1e6 * ms / b["pairs"] if b["pairs"] else 0.0
+        if a is not None:
+            _floor(b, a)
+        out.append(b)
+    return out
 
 
 def _print_size(here: list[dict[str, float]]) -> None:

@@ -281,6 +281,9 @@ def _bench_arguments(p: argparse.ArgumentParser) -> None:
                         "('defaults'), scenarios/calibrated/params.toml on top "
                         "('calibrated', sigma_c = 0.55: some 28 robot-robot pairs per robot "
                         "instead of 5), or each in turn with their ratios (default 'both')")
+    p.add_argument("--rounds", type=int, default=3, metavar="R",
+                   help="rounds of the step benchmark, alternating the parameter sets; each "
+                        "case is the least of its rounds (default 3)")
     p.add_argument("--no-floor", action="store_true",
                    help="skip the step's floor (a second run of each case without the engine "
                         "thread, for the engine alone and the controller + metrics alone)")
@@ -908,9 +911,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
             raise UsageError(f"--scenario: {e}") from None
     if args.steps < 1:
         raise UsageError("--steps: must be >= 1")
+    if args.rounds < 1:
+        raise UsageError("--rounds: must be >= 1")
     params = ("defaults", "calibrated") if args.params == "both" else (args.params,)
     run_bench(args.scenario, sizes, args.steps, args.pattern, args.contacts, args.profile,
-              reference=args.reference, params=params, floor=not args.no_floor)
+              reference=args.reference, params=params, floor=not args.no_floor,
+              rounds=args.rounds)
     if args.user_laws:
         from .bench import print_user_law_bench
 
