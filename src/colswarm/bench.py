@@ -210,12 +210,12 @@ def _least_of(scenario_path: str | Path | None, n: int, steps: int, pattern: str
                 if prev is None or a["ms_per_step"] < prev["ms_per_step"]:
                     alone[i] = a
     out = []
-    for b, a, ms in zip(best, alone, pair_ms):
+    for b, least_alone, ms in zip(best, alone, pair_ms):
         assert b is not None
         b["pair_ms"] = ms  # the same final state each round: the same pairs
         b["pair_ns"] = 1e6 * ms / b["pairs"] if b["pairs"] else 0.0
-        if a is not None:
-            _floor(b, a)
+        if least_alone is not None:
+            _floor(b, least_alone)
         out.append(b)
     return out
 
