@@ -479,3 +479,42 @@ def test_pruned_path_search_charges_as_the_full_one(sigma_c):
         np.testing.assert_array_equal(C, C2)
         charged += int(np.count_nonzero(want[:, 0]))
     assert charged > 100  # the states do charge paths
+
+
+def test_uncharged_bound_is_looser_and_skips_the_same_steps(monkeypatch):
+    """The bound without the charging of paths is at least the charged one (so
+    a step it skips, the charged one skips too), and a run's "max" rows are
+    the same bits with and without that first test."""
+    from colswarm import stability
+
+    for sigma_c in (0.1, 0.55):
+        ctrl, pos = reduced("e", sigma_c=sigma_c)
+        for k in range(100, 301, 20):
+            lin = linearise(ctrl, pos[k])
+            assert stability._uncharged_bound(lin) >= radius_bound(lin)
+    sc = load_scenario(STABILITY).with_overrides(
+        {"formation.ranks": 10, "formation.files": 10, "run.steps": 300,
+         "control.pattern": "e", "control.sigma_c": 0.55}, source="reduced")
+    calls = []
+    real = stability._uncharged_bound
+
+    def counted(lin):
+        b = real(lin)
+        calls.append(b)
+        return b
+
+    charged = []
+    real_charged = stability._radius_bound
+
+    def charged_counted(lin):
+        charged.append(1)
+        return real_charged(lin)
+
+    monkeypatch.setattr(stability, "_uncharged_bound", counted)
+    monkeypatch.setattr(stability, "_radius_bound", charged_counted)
+    rows = Simulation(sc, pipelined=False).run(stability_every=1, stability_scope="max")
+    assert len(charged) < len(calls) - 50  # the first test skipped steps on its own
+    monkeypatch.setattr(stability, "_uncharged_bound", lambda lin: np.inf)  # no first test
+    want = Simulation(sc, pipelined=False).run(stability_every=1, stability_scope="max")
+    assert len(calls) > 100 and 0 < len(want.stability) < 301
+    np.testing.assert_array_equal(rows.stability, want.stability)

@@ -797,11 +797,29 @@ def _radius_bound(lin: Linearisation) -> tuple[float, tuple[np.ndarray, np.ndarr
     return (b if math.isfinite(b) else math.inf), bounds
 
 
+def _uncharged_bound(lin: Linearisation) -> float:
+    """:func:`radius_bound` of symmetric A without charging the couplings'
+    negative parts to paths (each counted where it is): an upper bound of the
+    spectral radius at least the charged one, at a fraction of its cost where
+    robots have many pairs (3 ms against 25-40 ms at sigma_c = 0.55, 2,500
+    robots).  inf where the bounds do not apply."""
+    A = lin.A.tocsr()
+    if A.shape[0] == 0:
+        return math.inf
+    excess, low, ok = _block_bounds(A.indptr, A.indices, A.data, -math.inf)
+    if not ok:
+        return math.inf
+    b = max(abs(1.0 + float(excess.max())), abs(float(low.min())))
+    return b if math.isfinite(b) else math.inf
+
+
 class MaxSpectrum:
     """The largest spectral radius of A[k] over a run, exact, with few eigensolves.
 
     At each analysed step the cheap upper bound :func:`radius_bound` of
-    rho(A[k]) is computed; the eigensolver (:class:`SpectrumSolver`, warm
+    rho(A[k]) is computed (for symmetric A first without charging paths,
+    :func:`_uncharged_bound`, which is looser: a step that even it puts below
+    the level is skipped without the charging); the eigensolver (:class:`SpectrumSolver`, warm
     started from the last solved step) runs only where that bound is not below
     ``(1 - MARGIN)`` times the largest radius solved so far.  A step it skips
     has rho(A[k]) <= bound < (1 - MARGIN) max, so it cannot hold the run's
@@ -832,8 +850,11 @@ class MaxSpectrum:
 
     def __call__(self, lin: Linearisation) -> Spectrum | None:
         self.bounded += 1
+        level = (1.0 - self.MARGIN) * self.best
+        if lin.symmetric and level > 0.0 and _uncharged_bound(lin) < level:
+            return None  # what the charged bound (below it, tighter) would decide too
         bound, blocks = _radius_bound(lin)
-        if bound < (1.0 - self.MARGIN) * self.best:
+        if bound < level:
             return None
         if lin.symmetric or lin.A.shape[0] <= 2:
             # the solver reuses the block bounds (computed without a cap) instead of
