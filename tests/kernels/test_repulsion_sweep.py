@@ -123,6 +123,7 @@ def test_the_bands_give_the_same_sums_in_any_order():
         assert (int(w.total[0]), float(w.total[1])) == (count, least)
 
 
+@pytest.mark.integration  # two runs of 2,500 robots (about 5 s): CI runs it
 def test_a_helper_thread_leaves_the_sums_unchanged():
     """Controller.helper (the step loop's engine thread) takes bands of the
     sweep: the controller's terms are the same bits with a helper that takes
