@@ -13,7 +13,6 @@ compute it again.
 
 from __future__ import annotations
 
-import itertools
 import math
 from collections.abc import Callable
 from concurrent.futures import Executor
@@ -105,11 +104,6 @@ def _read_only(a: np.ndarray) -> np.ndarray:
     v = a.view()
     v.flags.writeable = False
     return v
-
-
-#: robots from which the sweep's stripes are shared with the helper thread
-#: (below, handing a stripe over costs more than it saves)
-SHARE_FROM = 2000
 
 
 def lex_pairs(x: np.ndarray, y: np.ndarray, cutoff: float, max_cells: int,
@@ -404,32 +398,6 @@ class Controller:
         self._last = (x, y, geom)  # what update() starts from (x, y: fresh copies)
         return Control(uf, ug, uc, uo), geom
 
-    def _stripes(self) -> None:
-        """The stripes of the sweep (kernels.sweep_stripe), each taken by the
-        first thread free for it: this one, and the helper once it is done
-        with what it was given before (the engine's step).  The sums do not
-        depend on who took which (each stripe has its own accumulator)."""
-        c, w = self.c, self._work
-        n = int(w.grid[2])
-        args = (w.grid, self.cutoff, c.kc, c.sigma_c, w.xs, w.ys, w.start, w.accx, w.accy)
-        helper = self.helper
-        if helper is None or n < 2 or len(w.order) < SHARE_FROM:
-            for q in range(n):
-                kernels.sweep_stripe(q, *args, w.hit, w.hit_d2, w.stripe_out)
-            return
-        claim = itertools.count()  # next() hands each stripe out once (under the GIL)
-
-        def take(hit: np.ndarray, hit_d2: np.ndarray) -> None:
-            while (q := next(claim)) < n:
-                kernels.sweep_stripe(q, *args, hit, hit_d2, w.stripe_out)
-
-        job = helper.submit(take, w.hit2, w.hit2_d2)
-        try:
-            take(w.hit, w.hit_d2)
-        finally:
-            if not job.cancel():  # it started: wait for the stripe it is on
-                job.result()
-
     def _repulsion(self, x: np.ndarray, y: np.ndarray, uc: np.ndarray
                    ) -> tuple[Callable[[], tuple[np.ndarray, np.ndarray]], float | None]:
         """uc of (17) at (x, y) in place (kernels.repulsion_sweep; a KD-tree's
@@ -437,11 +405,8 @@ class Controller:
         pair list (a function that finds it, or the KD-tree's) and the least
         pair distance (None if no pair is within the cutoff)."""
         c, w = self.c, self._work
-        if kernels.bin_cells(x, y, self.cutoff, w.max_cells, w.cell, w.order, w.xs, w.ys,
-                             w.start, w.grid):
-            self._stripes()
-            kernels.finish_sweep(w.grid, c.alpha, w.order, w.start, w.accx, w.accy,
-                                 w.stripe_out, uc, w.total)
+        if kernels.repulsion_sweep(x, y, self.cutoff, c.kc, c.sigma_c, c.alpha, uc, w,
+                                   self.helper):
             count, least = int(w.total[0]), float(w.total[1])
             cutoff, cells = self.cutoff, w.max_cells
 

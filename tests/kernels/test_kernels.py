@@ -5,6 +5,7 @@ background compilation covering what a run calls."""
 from __future__ import annotations
 
 import importlib
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -129,6 +130,9 @@ def test_background_compilation_covers_every_kernel_call_of_a_run(monkeypatch, c
             return _real(*args)
 
         monkeypatch.setattr(kernels, name, spy)
+        home = sys.modules[real.py_func.__module__]  # calls from within the package too
+        if getattr(home, name, None) is real:
+            monkeypatch.setattr(home, name, spy)
     result = sim.run()
     assert result.status == "complete"
     names = {name for name, _ in seen}

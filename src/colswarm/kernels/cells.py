@@ -14,7 +14,9 @@
 """
 from __future__ import annotations
 
+import itertools
 import math
+from concurrent.futures import Executor
 
 import numpy as np
 from numba import njit
@@ -25,6 +27,9 @@ HIT_ROOM = 512
 #: bands of cell columns the sweep is cut into (fewer where the grid has fewer
 #: columns): fixed, so that the sums do not depend on which thread took which
 STRIPES = 8
+#: robots from which the stripes are shared with a helper thread (below,
+#: handing a stripe over costs more than it saves)
+SHARE_FROM = 2000
 
 
 class PairWork:
@@ -249,20 +254,36 @@ def finish_sweep(grid, alpha, order, start, accx, accy, out, uc, total):
             uc[i, 1] = -alpha * sy
 
 
-def repulsion_sweep(x, y, cutoff, kc, sigma_c, alpha, uc, work: PairWork) -> bool:
+def repulsion_sweep(x, y, cutoff, kc, sigma_c, alpha, uc, work: PairWork,
+                    helper: Executor | None = None) -> bool:
     """uc of (17) over all pairs with dx^2 + dy^2 <= cutoff^2, in place: the
-    cells (:func:`bin_cells`), every stripe (:func:`sweep_stripe`) in this
-    thread, the sums (:func:`finish_sweep`); work.total = (pairs, least squared
-    distance, inf if none).  Returns False, writing nothing, if the swarm's
-    bounding box needs more than ``work.max_cells`` cells (then use
-    :func:`colswarm.kernels.laws.accumulate_repulsion` over a KD-tree's pairs).
-    Controller._repulsion shares the stripes with a second thread."""
+    cells (:func:`bin_cells`), the stripes (:func:`sweep_stripe`), the sums
+    (:func:`finish_sweep`); work.total = (pairs, least squared distance, inf if
+    none).  With a ``helper`` (the step loop's engine thread), from SHARE_FROM
+    robots on, each stripe is taken by the first thread free for it: this one,
+    and the helper once it is done with what it was given before (the
+    engine's step); the sums do not depend on who took which.  Returns False,
+    writing nothing, if the swarm's bounding box needs more than
+    ``work.max_cells`` cells (then use
+    :func:`colswarm.kernels.laws.accumulate_repulsion` over a KD-tree's pairs)."""
     w = work
     if not bin_cells(x, y, cutoff, w.max_cells, w.cell, w.order, w.xs, w.ys, w.start, w.grid):
         return False
-    for q in range(int(w.grid[2])):
-        sweep_stripe(q, w.grid, cutoff, kc, sigma_c, w.xs, w.ys, w.start, w.accx, w.accy,
-                     w.hit, w.hit_d2, w.stripe_out)
+    n = int(w.grid[2])
+    args = (w.grid, cutoff, kc, sigma_c, w.xs, w.ys, w.start, w.accx, w.accy)
+    claim = itertools.count()  # next() hands each stripe out once (under the GIL)
+
+    def take(hit: np.ndarray, hit_d2: np.ndarray) -> None:
+        while (q := next(claim)) < n:
+            sweep_stripe(q, *args, hit, hit_d2, w.stripe_out)
+
+    job = helper.submit(take, w.hit2, w.hit2_d2) \
+        if helper is not None and n > 1 and w.n >= SHARE_FROM else None
+    try:
+        take(w.hit, w.hit_d2)
+    finally:
+        if job is not None and not job.cancel():  # it started: wait for its stripe
+            job.result()
     finish_sweep(w.grid, alpha, w.order, w.start, w.accx, w.accy, w.stripe_out, uc, w.total)
     return True
 
